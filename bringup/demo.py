@@ -1,0 +1,222 @@
+"""The full simulated demo: start every node as its own process, ask the executive to wipe the
+table, follow its progress, write a report (images, plots, metrics) under out/, stop everything.
+
+    python -m bringup.demo --task spills --seed 3          (what `make demo` runs, both tasks)
+    python -m bringup.demo --keep-running                  (leave the graph up for `ros2 ...`)
+
+Every node reads bringup/params/<node>.yaml; `--set node.param=value` overrides one parameter.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+
+from wipe_ros2cli import rosenv
+
+from bringup.supervisor import PARAMS_DIR, REPO, GraphProbe, NodeDied, NodeSpec, Supervisor
+
+
+def node_specs(task: str, seed: int, rtf: float, gui: bool, overrides: dict[str, dict]) -> list[NodeSpec]:
+    """The graph of DESIGN.md, in start order, with what makes each node ready."""
+    sim_time = {"use_sim_time": True}
+    specs = [
+        NodeSpec("wipe_sim", "wipe_sim.node", [("topic", "/clock"), ("topic", "/camera/color/image_raw")],
+                 overrides={"task": task, "seed": seed, "real_time_factor": rtf, "gui": gui}),
+        NodeSpec("wipe_perception", "wipe_perception.node", [("topic", "/perception/dirt_mask")], overrides=sim_time),
+        NodeSpec("wipe_planner", "wipe_planner.node", [("service", "/planner/plan_wipe")], overrides=sim_time),
+        NodeSpec("wipe_trajopt", "wipe_trajopt.node", [("service", "/trajopt/plan")], overrides=sim_time),
+        NodeSpec("wipe_control", "wipe_control.node", [("action", "/control/execute")], overrides=sim_time),
+        NodeSpec("wipe_executive", "wipe_planner.executive", [("action", "/wipe_table")], overrides=sim_time),
+    ]
+    for spec in specs:
+        spec.params_file = PARAMS_DIR / f"{spec.name}.yaml"
+        spec.overrides = {**spec.overrides, **overrides.get(spec.name, {})}
+    return specs
+
+
+def available(spec: NodeSpec) -> bool:
+    return importlib.util.find_spec(spec.module) is not None
+
+
+class Recorder:
+    """Subscribes to what the report shows: perceived and true masks, camera image, planned wipes."""
+
+    def __init__(self, node):
+        from sensor_msgs.msg import Image
+        from wipe_msgs.msg import WipeAction
+
+        self.lock = threading.Lock()
+        self.latest: dict[str, object] = {}
+        self.wipes: list[tuple[float, float, float, float]] = []
+        for topic in ("/perception/dirt_mask", "/sim/dirt_truth", "/camera/color/image_raw"):
+            node.create_subscription(Image, topic, lambda m, t=topic: self._store(t, m), 1)
+        node.create_subscription(WipeAction, "/planner/wipe",
+                                 lambda m: self.wipes.append((m.x, m.y, m.theta, m.length)), 10)
+
+    def _store(self, topic, msg) -> None:
+        with self.lock:
+            self.latest[topic] = msg
+
+    def image(self, topic: str):
+        import numpy as np
+
+        with self.lock:
+            msg = self.latest.get(topic)
+        if msg is None:
+            return None
+        channels = 3 if msg.encoding in ("rgb8", "bgr8") else 1
+        img = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width, channels)
+        return img[..., 0] if channels == 1 else img
+
+
+def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: str, max_wipes: int,
+             out: Path, timeout: float) -> dict:
+    """Send one /wipe_table goal, print its feedback, snapshot masks per wipe; return the metrics."""
+    import numpy as np
+    from rclpy.action import ActionClient
+    from wipe_msgs.action import WipeTable
+
+    client = ActionClient(node, WipeTable, "/wipe_table")
+    if not client.wait_for_server(timeout_sec=10.0):
+        raise RuntimeError("/wipe_table is not available")
+    history: list[dict] = []
+    snapshots: list[tuple[str, object, object]] = []
+    t0 = time.monotonic()
+
+    def on_feedback(fb_msg):
+        fb = fb_msg.feedback
+        print(f"[demo] wipe {fb.wipe_index:2d} {fb.stage:8s} dirty px {fb.dirt_remaining:4d} "
+              f"metric {fb.metric:.3f}  ({time.monotonic() - t0:5.1f} s)", flush=True)
+        if fb.stage == "observe":
+            truth = recorder.image("/sim/dirt_truth")
+            history.append({"wipe": int(fb.wipe_index), "perceived_dirty_px": int(fb.dirt_remaining),
+                            "metric": float(fb.metric), "true_dirty_px": None if truth is None
+                            else int(np.count_nonzero(truth)), "time_s": time.monotonic() - t0})
+            snapshots.append((f"after wipe {fb.wipe_index}", recorder.image("/perception/dirt_mask"), truth))
+
+    goal_future = client.send_goal_async(WipeTable.Goal(task=task, max_wipes=max_wipes), feedback_callback=on_feedback)
+    while not goal_future.done():
+        executor.spin_once(timeout_sec=0.05)
+    handle = goal_future.result()
+    if not handle.accepted:
+        raise RuntimeError("executive rejected the goal")
+    result_future = handle.get_result_async()
+    while not result_future.done():
+        executor.spin_once(timeout_sec=0.05)
+        supervisor.check_alive()
+        if time.monotonic() - t0 > timeout:
+            handle.cancel_goal_async()
+            raise TimeoutError(f"{task}: no result within {timeout:.0f} s")
+    result = result_future.result().result
+    executor.spin_once(timeout_sec=0.2)
+    metrics = {"task": task, "success": bool(result.success), "message": result.message,
+               "wipes_used": int(result.wipes_used), "final_metric": float(result.final_metric),
+               "final_perceived_dirty_px": int(result.final_dirty_pixels),
+               "wall_time_s": round(time.monotonic() - t0, 1), "history": history,
+               "wipes": [list(map(float, w)) for w in recorder.wipes]}
+    truth = recorder.image("/sim/dirt_truth")
+    if truth is not None:
+        metrics["final_true_dirty_px"] = int(np.count_nonzero(truth))
+    from bringup import report
+
+    report.write_task(out / task, metrics, snapshots, recorder.image("/camera/color/image_raw"))
+    recorder.wipes.clear()
+    return metrics
+
+
+def parse_overrides(items: list[str]) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for item in items:
+        try:
+            key, value = item.split("=", 1)
+            node_name, param = key.split(".", 1)
+        except ValueError:
+            raise SystemExit(f"--set expects node.param=value, got {item!r}")
+        out.setdefault(node_name, {})[param] = value
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", choices=["crumbs", "spills", "both"], default="both")
+    ap.add_argument("--seed", type=int, default=0, help="scene seed (chairs, dirt)")
+    ap.add_argument("--max-wipes", type=int, default=20, help="paper: N = 20")
+    ap.add_argument("--rtf", type=float, default=1.0, help="simulation real-time factor")
+    ap.add_argument("--gui", action="store_true", help="PyBullet GUI (needs a display)")
+    ap.add_argument("--out", type=Path, default=REPO / "out")
+    ap.add_argument("--timeout", type=float, default=1800.0, help="wall seconds per task")
+    ap.add_argument("--keep-running", action="store_true", help="leave the graph up after the demo (Ctrl-C stops)")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
+    args = ap.parse_args(argv)
+
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    rosenv.configure(domain)
+    print(f"[demo] ROS_DOMAIN_ID={domain}, discovery {os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}; "
+          f"report under {args.out}", flush=True)
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    tasks = ["crumbs", "spills"] if args.task == "both" else [args.task]
+    overrides = parse_overrides(args.set)
+    rclpy.init()
+    node = rclpy.create_node("_demo_probe")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    recorder = Recorder(node)
+    summary: dict[str, dict] = {}
+    code = 0
+    for task in tasks:
+        specs = node_specs(task, args.seed, args.rtf, args.gui, overrides)
+        missing = [s.name for s in specs if not available(s)]
+        for name in missing:
+            print(f"[demo] {name}: not built yet, skipped", flush=True)
+        specs = [s for s in specs if s.name not in missing]
+        supervisor = Supervisor(specs, args.out / "logs" / task, GraphProbe(node))
+        try:
+            supervisor.start_all(timeout=120.0, spin=lambda t: executor.spin_once(timeout_sec=t))
+            if missing:
+                print(f"[demo] the graph is incomplete ({', '.join(missing)} missing): no wipes run", flush=True)
+                code = 1
+            else:
+                summary[task] = run_task(node, executor, recorder, supervisor, task, args.max_wipes,
+                                         args.out, args.timeout)
+                print(f"[demo] {task}: {summary[task]['message']}", flush=True)
+                code |= 0 if summary[task]["success"] else 1
+            if args.keep_running:
+                print("[demo] graph is up; try `ros2 node list` in another shell. Ctrl-C stops.", flush=True)
+                while True:
+                    executor.spin_once(timeout_sec=0.5)
+                    supervisor.check_alive()
+        except KeyboardInterrupt:
+            print("[demo] interrupted", flush=True)
+            code = 130
+        except (NodeDied, TimeoutError, RuntimeError) as err:
+            print(f"[demo] {task}: FAILED: {err}", file=sys.stderr, flush=True)
+            code = 1
+        finally:
+            codes = supervisor.stop_all()
+            print(f"[demo] stopped: {codes}", flush=True)
+        if code == 130:
+            break
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if summary:
+        from bringup import report
+
+        report.write_index(args.out, summary)
+        print(f"[demo] report: {args.out / 'report.md'}", flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,11 @@
+# Parameters of wipe_planner.executive (ROS 2 parameter file). `ros2 param list /wipe_executive`.
+/**:
+  ros__parameters:
+    default_task: crumbs
+    max_wipes: 20
+    force_setpoint: 10.0
+    settle_time: 1.0
+    crumbs_radius: 0.15
+    clean_tolerance_px: 0
+    push_to_bin: true
+    bin_edge: x_max

@@ -1,0 +1,79 @@
+"""The demo's report: per task a metrics JSON, the perceived and true masks after each wipe with
+the planned wipes drawn on them, the dirt-vs-wipe plot and the last camera frame; an index in
+out/report.md."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+WIPER_LENGTH = 0.30  # m, the pad's long side (DESIGN.md)
+
+
+def _draw_wipe(ax, wipe, table_size, color="tab:orange") -> None:
+    """A wipe (x, y, theta, length) in table metres drawn on a mask shown in pixel units."""
+    x, y, theta, length = wipe
+    sx, sy = 64 / table_size[0], 64 / table_size[1]
+    d = np.array([np.cos(theta), np.sin(theta)])
+    ax.annotate("", xy=((x + length * d[0]) * sx, (y + length * d[1]) * sy), xytext=(x * sx, y * sy),
+                arrowprops={"arrowstyle": "->", "color": color, "lw": 1.5})
+    n = np.array([-d[1], d[0]]) * WIPER_LENGTH / 2
+    ax.plot([(x - n[0]) * sx, (x + n[0]) * sx], [(y - n[1]) * sy, (y + n[1]) * sy], color=color, lw=2)
+
+
+def write_task(folder: Path, metrics: dict, snapshots, camera, table_size=(1.0, 1.0)) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    wipes = metrics.get("wipes", [])
+    if snapshots:
+        n = len(snapshots)
+        fig, axes = plt.subplots(2, n, figsize=(2.2 * n, 4.6), squeeze=False)
+        for i, (label, perceived, truth) in enumerate(snapshots):
+            for row, (img, name) in enumerate(((perceived, "perceived"), (truth, "true"))):
+                ax = axes[row, i]
+                if img is not None:
+                    ax.imshow(img, cmap="gray_r", vmin=0, vmax=255, origin="lower")
+                if row == 0 and i < len(wipes):  # the wipe planned from this observation
+                    _draw_wipe(ax, wipes[i], table_size)
+                ax.set_title(f"{label}\n{name}" if row == 0 else name, fontsize=8)
+                ax.set_xticks([])
+                ax.set_yticks([])
+        fig.suptitle(f"{metrics['task']}: masks in the table frame (x right, y up), planned wipe in orange")
+        fig.tight_layout()
+        fig.savefig(folder / "masks.png", dpi=110)
+        plt.close(fig)
+    history = metrics.get("history", [])
+    if history:
+        fig, ax = plt.subplots(figsize=(5, 3.2))
+        idx = [h["wipe"] for h in history]
+        ax.plot(idx, [h["perceived_dirty_px"] for h in history], "o-", label="perceived")
+        if all(h["true_dirty_px"] is not None for h in history):
+            ax.plot(idx, [h["true_dirty_px"] for h in history], "s--", label="true")
+        ax.set_xlabel("wipe index i")
+        ax.set_ylabel("dirty pixels (of 4096)")
+        ax.set_title(metrics["task"])
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(folder / "dirt_vs_wipe.png", dpi=110)
+        plt.close(fig)
+    if camera is not None:
+        plt.imsave(folder / "camera.png", camera)
+
+
+def write_index(out: Path, summary: dict) -> None:
+    lines = ["# Demo report", "", "| task | success | wipes | final metric | perceived dirty px | true dirty px | wall s |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for task, m in summary.items():
+        lines.append(f"| {task} | {m['success']} | {m['wipes_used']} | {m['final_metric']:.3f} | "
+                     f"{m['final_perceived_dirty_px']} | {m.get('final_true_dirty_px', 'n/a')} | {m['wall_time_s']} |")
+    lines.append("")
+    for task, m in summary.items():
+        lines += [f"## {task}", "", m["message"], "", f"![masks]({task}/masks.png)", "",
+                  f"![dirt vs wipe]({task}/dirt_vs_wipe.png)", "", f"![camera]({task}/camera.png)", ""]
+    (out / "report.md").write_text("\n".join(lines))

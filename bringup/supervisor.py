@@ -1,0 +1,140 @@
+"""Process supervision for the node graph: start each node as its own process, wait until it is
+ready (its topics, services or actions appear in the ROS graph), watch it, and stop them all.
+
+There is no `ros2 launch` on PyPI; this is the plain-Python replacement the bringup uses.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from wipe_ros2cli import rosenv
+
+REPO = Path(__file__).resolve().parent.parent
+PARAMS_DIR = REPO / "bringup" / "params"
+
+
+@dataclass
+class NodeSpec:
+    """One node process: `python -m <module> --ros-args --params-file <params> -p k:=v ...`."""
+
+    name: str
+    module: str
+    # What must be visible in the graph before the node counts as ready:
+    # ("topic", "/clock") means a publisher on /clock, ("service", ...), ("action", ...).
+    ready: list[tuple[str, str]] = field(default_factory=list)
+    params_file: Path | None = None
+    overrides: dict[str, object] = field(default_factory=dict)
+
+    def command(self) -> list[str]:
+        cmd = [sys.executable, "-m", self.module, "--ros-args"]
+        if self.params_file is not None and self.params_file.exists():
+            cmd += ["--params-file", str(self.params_file)]
+        for key, value in self.overrides.items():
+            cmd += ["-p", f"{key}:={_param_literal(value)}"]
+        return cmd
+
+
+def _param_literal(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_param_literal(v) for v in value) + "]"
+    return str(value)
+
+
+class GraphProbe:
+    """A hidden rclpy node that answers "is this topic/service/action in the graph yet?"."""
+
+    def __init__(self, node):
+        self.node = node
+
+    def present(self, kind: str, name: str) -> bool:
+        if kind == "topic":
+            return self.node.count_publishers(name) > 0
+        if kind == "service":
+            return any(n == name for n, _ in self.node.get_service_names_and_types())
+        if kind == "action":
+            # An action server offers <name>/_action/send_goal.
+            return any(n == f"{name}/_action/send_goal" for n, _ in self.node.get_service_names_and_types())
+        raise ValueError(f"unknown readiness kind {kind!r}")
+
+
+class NodeDied(RuntimeError):
+    pass
+
+
+class Supervisor:
+    """Starts NodeSpecs in order, logs each to `<log_dir>/<name>.log`, stops them in reverse order."""
+
+    def __init__(self, specs: list[NodeSpec], log_dir: Path, probe: GraphProbe, env: dict | None = None):
+        self.specs = specs
+        self.log_dir = Path(log_dir)
+        self.probe = probe
+        self.env = env if env is not None else rosenv.child_env()
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs: dict[str, object] = {}
+
+    def start_all(self, timeout: float = 60.0, spin=None) -> None:
+        """Start every node and wait until it is ready; `spin()` lets the probe's node see the graph."""
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        for spec in self.specs:
+            log_path = self.log_dir / f"{spec.name}.log"
+            print(f"[bringup] starting {spec.name}: python -m {spec.module} (log: {log_path})", flush=True)
+            log = open(log_path, "w")
+            self._logs[spec.name] = log
+            self.procs[spec.name] = subprocess.Popen(
+                spec.command(), cwd=REPO, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                start_new_session=True)
+            t0 = time.monotonic()
+            while not all(self.probe.present(k, n) for k, n in spec.ready):
+                self.check_alive()
+                if time.monotonic() - t0 > timeout:
+                    missing = [f"{k} {n}" for k, n in spec.ready if not self.probe.present(k, n)]
+                    raise TimeoutError(f"{spec.name} not ready after {timeout:.0f} s (missing: {', '.join(missing)}); "
+                                       f"see {log_path}")
+                if spin is not None:
+                    spin(0.05)
+                else:
+                    time.sleep(0.05)
+            print(f"[bringup] {spec.name} ready in {time.monotonic() - t0:.1f} s", flush=True)
+
+    def check_alive(self) -> None:
+        for name, proc in self.procs.items():
+            code = proc.poll()
+            if code is not None:
+                raise NodeDied(f"{name} exited with code {code}; last lines of its log:\n{self.tail(name)}")
+
+    def tail(self, name: str, lines: int = 15) -> str:
+        path = self.log_dir / f"{name}.log"
+        try:
+            return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return "(no log)"
+
+    def stop_all(self, grace: float = 5.0) -> dict[str, int | None]:
+        """SIGINT each node (reverse start order), then SIGTERM, then SIGKILL; returns exit codes."""
+        codes: dict[str, int | None] = {}
+        for name in reversed(list(self.procs)):
+            proc = self.procs[name]
+            for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+                if proc.poll() is not None:
+                    break
+                try:
+                    os.killpg(proc.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    proc.wait(timeout=wait)
+                except subprocess.TimeoutExpired:
+                    continue
+            codes[name] = proc.poll()
+            self._logs[name].close()
+        self.procs.clear()
+        return codes

@@ -1,0 +1,253 @@
+"""The executive node (paper Fig. 2): action /wipe_table runs observe -> plan wipe (RL) ->
+optimize (whole-body trajectory) -> execute (admittance control) until the table is clean or
+`max_wipes` wipes are spent. For crumbs, a last wipe pushes the gathered pile into the bin.
+
+Run: python -m wipe_planner.executive   (then: ros2 action send_goal --feedback /wipe_table
+wipe_msgs/action/WipeTable "{task: spills, max_wipes: 10}")
+The decisions (clean? metric? bin wipe?) live in wipe_planner.mission; this file is plumbing.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.time import Time
+from sensor_msgs.msg import Image
+from wipe_msgs.action import ExecuteTrajectory, WipeTable
+from wipe_msgs.msg import WipeAction
+from wipe_msgs.srv import PlanTrajectory, PlanWipe
+
+from wipe_planner import mission
+
+PARAMETERS = {
+    # name: (default, description)
+    "default_task": ("crumbs", "task used when a goal's task is empty: crumbs | spills"),
+    "max_wipes": (20, "wipes per goal when the goal's max_wipes is 0 (paper: N = 20)"),
+    "force_setpoint": (10.0, "normal force (N) the controller holds while wiping (paper: 10 N)"),
+    "settle_time": (1.0, "seconds (ROS time) to wait after a wipe before a mask counts as fresh"),
+    "mask_timeout": (20.0, "wall seconds to wait for a fresh /perception/dirt_mask"),
+    "plan_timeout": (10.0, "wall seconds to wait for /planner/plan_wipe"),
+    "trajopt_timeout": (60.0, "wall seconds to wait for /trajopt/plan"),
+    "execute_timeout": (300.0, "wall seconds to wait for /control/execute"),
+    "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
+    "crumbs_radius": (0.15, "crumbs are gathered when every dirty pixel is this close (m) to the centre"),
+    "clean_tolerance_px": (0, "stray dirty pixels that still count as clean"),
+    "push_to_bin": (True, "crumbs: after gathering, push the pile over the bin edge"),
+    "bin_edge": ("x_max", "table edge next to the bin: x_min | x_max | y_min | y_max (table frame)"),
+}
+
+
+class Executive(Node):
+    def __init__(self):
+        super().__init__("wipe_executive")
+        for name, (default, description) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=description))
+        self._cb = ReentrantCallbackGroup()
+        self._mask_lock = threading.Lock()
+        self._mask: Image | None = None
+        self.create_subscription(Image, "/perception/dirt_mask", self._on_mask, 1, callback_group=self._cb)
+        self._plan = self.create_client(PlanWipe, "/planner/plan_wipe", callback_group=self._cb)
+        self._trajopt = self.create_client(PlanTrajectory, "/trajopt/plan", callback_group=self._cb)
+        self._execute = ActionClient(self, ExecuteTrajectory, "/control/execute", callback_group=self._cb)
+        self._busy = threading.Lock()
+        self._server = ActionServer(
+            self, WipeTable, "/wipe_table", execute_callback=self._run, callback_group=self._cb,
+            goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT)
+        self.get_logger().info("executive ready: action /wipe_table")
+
+    def p(self, name):
+        return self.get_parameter(name).value
+
+    # ---- inputs -------------------------------------------------------------------------------
+
+    def _on_mask(self, msg: Image) -> None:
+        with self._mask_lock:
+            self._mask = msg
+
+    def _on_goal(self, goal: WipeTable.Goal) -> GoalResponse:
+        if self._busy.locked():
+            self.get_logger().warning("rejecting /wipe_table goal: a goal is already running")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def _fresh_mask(self, after: Time) -> Image:
+        """The first mask stamped at or after `after` (perception's stamp is its camera frame's)."""
+        deadline = time.monotonic() + self.p("mask_timeout")
+        while time.monotonic() < deadline:
+            with self._mask_lock:
+                msg = self._mask
+            if msg is not None and Time.from_msg(msg.header.stamp) >= after:
+                return msg
+            time.sleep(0.02)
+        raise RuntimeError(f"no fresh /perception/dirt_mask within {self.p('mask_timeout'):.0f} s "
+                           "(is wipe_perception running and the camera publishing?)")
+
+    @staticmethod
+    def _mask_array(msg: Image) -> np.ndarray:
+        if msg.encoding != "mono8" or len(msg.data) != msg.height * msg.width:
+            raise RuntimeError(f"perceived mask is {msg.width}x{msg.height} {msg.encoding!r}; expected mono8")
+        return np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width)
+
+    def _wait(self, future, timeout: float, what: str):
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout):
+            raise RuntimeError(f"{what}: no answer within {timeout:.0f} s")
+        return future.result()
+
+    # ---- stages ---------------------------------------------------------------------------------
+
+    def _plan_wipe(self, mask: Image, task: str) -> WipeAction:
+        if not self._plan.wait_for_service(timeout_sec=self.p("plan_timeout")):
+            raise RuntimeError("/planner/plan_wipe is not available")
+        resp = self._wait(self._plan.call_async(PlanWipe.Request(mask=mask, task=task)),
+                          self.p("plan_timeout"), "/planner/plan_wipe")
+        if not resp.success:
+            raise RuntimeError(f"planner: {resp.message}")
+        return resp.wipe
+
+    def _optimize(self, wipe: WipeAction) -> PlanTrajectory.Response:
+        if not self._trajopt.wait_for_service(timeout_sec=self.p("plan_timeout")):
+            raise RuntimeError("/trajopt/plan is not available")
+        # Empty obstacles and start state: the optimizer uses the latest perception and joint states.
+        resp = self._wait(self._trajopt.call_async(PlanTrajectory.Request(wipe=wipe)),
+                          self.p("trajopt_timeout"), "/trajopt/plan")
+        if not resp.success:
+            raise RuntimeError(f"trajectory optimization: {resp.message} "
+                               f"(max violation {resp.max_violation:.2e})")
+        return resp
+
+    def _execute_plan(self, plan: PlanTrajectory.Response, goal_handle) -> None:
+        if not self._execute.wait_for_server(timeout_sec=self.p("plan_timeout")):
+            raise RuntimeError("/control/execute is not available")
+        goal = ExecuteTrajectory.Goal(trajectory=plan.trajectory, force_setpoint=float(self.p("force_setpoint")),
+                                      contact_start=plan.contact_start, contact_end=plan.contact_end)
+        handle = self._wait(self._execute.send_goal_async(goal), self.p("plan_timeout"), "/control/execute goal")
+        if not handle.accepted:
+            raise RuntimeError("controller rejected the trajectory")
+        result_future = handle.get_result_async()
+        deadline = time.monotonic() + self.p("execute_timeout")
+        while not result_future.done():
+            if goal_handle.is_cancel_requested:
+                self._wait(handle.cancel_goal_async(), 5.0, "cancel /control/execute")
+                raise InterruptedError("cancelled")
+            if time.monotonic() > deadline:
+                handle.cancel_goal_async()
+                raise RuntimeError(f"execution did not finish within {self.p('execute_timeout'):.0f} s")
+            time.sleep(0.02)
+        result = result_future.result().result
+        if not result.success:
+            raise RuntimeError(f"controller: {result.message}")
+
+    # ---- the loop -------------------------------------------------------------------------------
+
+    def _run(self, goal_handle) -> WipeTable.Result:
+        with self._busy:
+            return self._run_locked(goal_handle)
+
+    def _run_locked(self, goal_handle) -> WipeTable.Result:
+        task = goal_handle.request.task or self.p("default_task")
+        max_wipes = int(goal_handle.request.max_wipes or self.p("max_wipes"))
+        table_size = tuple(self.p("table_size"))
+        criterion = mission.CleanCriterion(self.p("crumbs_radius"), int(self.p("clean_tolerance_px")))
+        result = WipeTable.Result()
+        if task not in mission.TASKS:
+            goal_handle.abort()
+            result.message = f"unknown task {task!r}; expected one of {mission.TASKS}"
+            self.get_logger().error(result.message)
+            return result
+
+        feedback = WipeTable.Feedback()
+        last_motion = self.get_clock().now()
+        pushed_to_bin = False
+        mask = None
+        try:
+            while True:
+                feedback.stage = "observe"
+                mask_msg = self._fresh_mask(last_motion)
+                mask = self._mask_array(mask_msg)
+                feedback.dirt_remaining = int(np.count_nonzero(mask))
+                feedback.metric = mission.mask_metric(task, mask, table_size)
+                goal_handle.publish_feedback(feedback)
+                clean = criterion.done(task, mask, table_size)
+                if clean and (task != "crumbs" or not self.p("push_to_bin") or pushed_to_bin):
+                    result.success = True
+                    result.message = f"{task}: clean after {result.wipes_used} wipes"
+                    break
+                if result.wipes_used >= max_wipes:
+                    result.message = f"{task}: not clean after {max_wipes} wipes"
+                    break
+                if goal_handle.is_cancel_requested:
+                    raise InterruptedError("cancelled")
+
+                feedback.wipe_index = result.wipes_used + 1
+                if clean:  # crumbs gathered: push the pile into the bin (paper §VI)
+                    x, y, theta, length = mission.bin_push_wipe(mask, table_size, self.p("bin_edge"))
+                    wipe = WipeAction(x=x, y=y, theta=theta, length=length)
+                    pushed_to_bin = True
+                else:
+                    feedback.stage = "plan"
+                    goal_handle.publish_feedback(feedback)
+                    wipe = self._plan_wipe(mask_msg, task)
+                feedback.last_wipe = wipe
+                feedback.stage = "optimize"
+                goal_handle.publish_feedback(feedback)
+                plan = self._optimize(wipe)
+                feedback.stage = "execute"
+                goal_handle.publish_feedback(feedback)
+                self.get_logger().info(
+                    f"wipe {feedback.wipe_index}: ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} "
+                    f"length {wipe.length:.2f}; trajectory solved in {plan.solve_time * 1e3:.0f} ms")
+                self._execute_plan(plan, goal_handle)
+                result.wipes_used += 1
+                last_motion = self.get_clock().now() + rclpy.duration.Duration(seconds=self.p("settle_time"))
+        except InterruptedError:
+            result.message = "cancelled"
+            self._finish(result, task, mask, table_size)
+            goal_handle.canceled()
+            return result
+        except RuntimeError as err:
+            result.message = str(err)
+            self.get_logger().error(f"/wipe_table aborted: {err}")
+            self._finish(result, task, mask, table_size)
+            goal_handle.abort()
+            return result
+        self._finish(result, task, mask, table_size)
+        if result.success:
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        self.get_logger().info(result.message)
+        return result
+
+    @staticmethod
+    def _finish(result: WipeTable.Result, task: str, mask: np.ndarray | None, table_size) -> None:
+        if mask is not None:
+            result.final_metric = mission.mask_metric(task, mask, table_size)
+            result.final_dirty_pixels = int(np.count_nonzero(mask))
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = Executive()
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
