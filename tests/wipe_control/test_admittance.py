@@ -1,0 +1,99 @@
+"""The admittance law against a 1-D spring contact: force regulation, approach, release, limits."""
+
+import numpy as np
+import pytest
+
+from wipe_control.admittance import AdmittanceGains, NormalAdmittance, force_setpoint
+
+DT = 1.0 / 250.0
+
+
+def press(k_e: float, gap: float, seconds: float, gains: AdmittanceGains | None = None, f_ref: float = 10.0):
+    """Pad target = admittance offset d (the position-controlled arm follows it exactly); the table
+    surface is ``gap`` metres below the planned pad and pushes back with k_e · penetration."""
+    adm = NormalAdmittance(gains)
+    forces, offsets = [], []
+    f = 0.0
+    for _ in range(int(seconds / DT)):
+        d = adm.step(f, f_ref, DT, pressing=True)
+        f = k_e * max(0.0, d - gap)
+        forces.append(f)
+        offsets.append(d)
+    return np.array(forces), np.array(offsets)
+
+
+@pytest.mark.parametrize("k_e", [2e3, 2e4, 1e5])
+def test_regulates_force_on_springs_of_any_stiffness(k_e):
+    forces, _ = press(k_e, gap=0.0, seconds=3.0)
+    assert forces[-1] == pytest.approx(10.0, abs=0.05)  # K = 0: no steady-state error
+    assert forces.max() < 12.5  # a soft landing, far from the 25 N limit
+    settled = forces[int(2.0 / DT):]
+    assert np.sqrt(np.mean((settled - 10.0) ** 2)) < 0.1
+
+
+def test_approaches_a_lower_table_at_f_ref_over_D_and_then_presses():
+    gains = AdmittanceGains()
+    forces, offsets = press(2e4, gap=0.005, seconds=3.0, gains=gains)
+    first = int(np.argmax(forces > 0))
+    speed = offsets[first - 1] / (first * DT)
+    assert speed == pytest.approx(10.0 / gains.damping, rel=0.05)
+    assert forces[-1] == pytest.approx(10.0, abs=0.05)
+    assert offsets[-1] == pytest.approx(0.005 + 10.0 / 2e4, abs=1e-5)
+
+
+def test_offset_saturates_when_there_is_no_table():
+    gains = AdmittanceGains(max_offset=0.01, max_speed=0.02)
+    _, offsets = press(0.0, gap=0.0, seconds=2.0, gains=gains)
+    assert np.all(np.diff(offsets) <= 0.02 * DT + 1e-12)
+    assert offsets[-1] == pytest.approx(0.01)
+
+
+def test_release_pulls_the_offset_back_to_zero():
+    adm = NormalAdmittance()
+    for _ in range(500):
+        adm.step(0.0, 10.0, DT, pressing=True)
+    assert adm.d > 0.015
+    for _ in range(int(3.0 / DT)):
+        adm.step(0.0, 0.0, DT, pressing=False)
+    assert abs(adm.d) < 1e-3
+
+
+def test_stable_with_long_steps_thanks_to_implicit_euler():
+    # 20 ms steps with D/M = 1000/s: explicit Euler would diverge (dt D / M = 20 > 2).
+    adm = NormalAdmittance(AdmittanceGains(force_cutoff_hz=0.0))
+    f = 0.0
+    for _ in range(300):
+        d = adm.step(f, 10.0, 0.02, pressing=True)
+        f = 2e3 * max(0.0, d)
+    assert f == pytest.approx(10.0, abs=0.05)
+
+
+def test_low_pass_attenuates_noise():
+    rng = np.random.default_rng(0)
+    adm = NormalAdmittance(AdmittanceGains(force_cutoff_hz=10.0))
+    noisy = 10.0 + rng.normal(0.0, 2.0, 2000)
+    filtered = np.array([adm.filter_force(f, DT) for f in noisy])
+    assert filtered[500:].std() < 0.5 * noisy.std()
+    assert filtered[500:].mean() == pytest.approx(10.0, abs=0.2)
+
+
+def test_bad_inputs_raise():
+    adm = NormalAdmittance()
+    with pytest.raises(ValueError):
+        adm.step(float("nan"), 10.0, DT, True)
+    with pytest.raises(ValueError):
+        adm.step(1.0, 10.0, -DT, True)
+    with pytest.raises(ValueError):
+        AdmittanceGains(mass=0.0)
+    with pytest.raises(ValueError):
+        AdmittanceGains(min_offset=0.01)
+    assert adm.step(5.0, 10.0, 0.0, True) == 0.0
+
+
+def test_force_setpoint_ramps_inside_the_window_only():
+    window = (1.0, 3.0)
+    assert force_setpoint(0.99, window, 10.0, 0.5) == 0.0
+    assert force_setpoint(1.25, window, 10.0, 0.5) == pytest.approx(5.0)
+    assert force_setpoint(2.0, window, 10.0, 0.5) == 10.0
+    assert force_setpoint(3.01, window, 10.0, 0.5) == 0.0
+    assert force_setpoint(1.0, window, 10.0, 0.0) == 10.0

@@ -1,0 +1,195 @@
+"""Trajectory sampling, unicycle base tracking, kinematics and the whole-body controller tick."""
+
+import numpy as np
+import pytest
+
+from wipe_control.safety import STATE_JOINTS, SafetyLimits, validate_goal
+from wipe_control.tracking import (
+    ControllerConfig,
+    ExecutionStats,
+    TrajectoryReference,
+    UnicycleGains,
+    WholeBodyKinematics,
+    WipeController,
+    unicycle_tracking,
+    wrap_angle,
+)
+from wipe_sim.robot import HOME_ARM_Q, urdf_path
+
+ARM_Q = np.array([0.1, 0.7, -0.1, -1.4, 0.1, 1.0, 0.2])  # pad in front of the base, away from singularities
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return WholeBodyKinematics(urdf_path())
+
+
+def test_linear_sampling_is_exact_between_knots():
+    times = np.array([0.0, 1.0, 3.0])
+    states = np.outer([0.0, 1.0, 2.0], np.ones(10))
+    ref = TrajectoryReference(times, states, method="linear")
+    x, xd = ref.sample(2.0)
+    np.testing.assert_allclose(x, 1.5)
+    np.testing.assert_allclose(xd, 0.5)
+    x, xd = ref.sample(5.0)  # after the end: hold the last state at rest
+    np.testing.assert_allclose(x, 2.0)
+    np.testing.assert_allclose(xd, 0.0)
+    x, xd = ref.sample(-1.0)
+    np.testing.assert_allclose(x, 0.0)
+    np.testing.assert_allclose(xd, 0.0)
+
+
+def test_cubic_uses_given_velocities_and_pchip_never_overshoots():
+    times = np.linspace(0.0, 2.0, 5)
+    states = np.outer(np.sin(times), np.ones(10))
+    vel = np.outer(np.cos(times), np.ones(10))
+    ref = TrajectoryReference(times, states, vel)
+    for t in (0.5, 0.77, 1.3):
+        x, xd = ref.sample(t)
+        np.testing.assert_allclose(x, np.sin(t), atol=2e-3)
+        np.testing.assert_allclose(xd, np.cos(t), atol=2e-2)
+    step = np.outer([0.0, 0.0, 1.0, 1.0], np.ones(10))
+    ref = TrajectoryReference(np.arange(4.0), step)
+    samples = np.array([ref.sample(t)[0] for t in np.linspace(0, 3, 301)])
+    assert samples.min() >= 0.0 and samples.max() <= 1.0
+    with pytest.raises(ValueError):
+        TrajectoryReference(np.arange(4.0), step, method="quintic")
+
+
+def test_yaw_across_pi_is_unwrapped():
+    states = np.zeros((2, 10))
+    states[:, 2] = [3.1, -3.1]
+    x, xd = TrajectoryReference(np.array([0.0, 1.0]), states, method="linear").sample(0.5)
+    assert abs(wrap_angle(x[2] - np.pi)) < 1e-9
+    assert xd[2] == pytest.approx(2 * np.pi - 6.2)
+
+
+def test_unicycle_feedforward_alone_follows_an_arc_exactly():
+    pose_ref = np.array([1.0, 2.0, 0.3])
+    v, w = 0.2, 0.4
+    rate = np.array([v * np.cos(0.3), v * np.sin(0.3), w])
+    assert unicycle_tracking(pose_ref, pose_ref, rate, UnicycleGains()) == pytest.approx((v, w))
+
+
+def test_unicycle_feedback_converges_onto_a_moving_reference():
+    """Closed loop with the unicycle of eq. (6): start 10 cm off and 0.3 rad turned, end on the arc."""
+    gains = UnicycleGains()
+    dt, v, w = 0.004, 0.15, 0.2
+
+    def reference(t):
+        psi_r = w * t
+        return np.array([v / w * np.sin(psi_r), v / w * (1 - np.cos(psi_r)), psi_r]), np.array([v * np.cos(psi_r), v * np.sin(psi_r), w])
+
+    pose = np.array([-0.05, 0.1, 0.3])
+    steps = int(10.0 / dt)
+    for k in range(steps):
+        u_r, u_psi = unicycle_tracking(pose, *reference(k * dt), gains)
+        pose = pose + dt * np.array([np.cos(pose[2]) * u_r, np.sin(pose[2]) * u_r, u_psi])  # eq. (6)
+    pose_ref, _ = reference(steps * dt)
+    assert np.linalg.norm(pose[:2] - pose_ref[:2]) < 2e-3
+    assert abs(wrap_angle(pose[2] - pose_ref[2])) < 2e-3
+
+
+def test_unicycle_commands_are_limited():
+    gains = UnicycleGains(max_linear=0.3, max_angular=0.5)
+    u_r, u_psi = unicycle_tracking(np.zeros(3), np.array([5.0, 0.0, 2.0]), np.zeros(3), gains)
+    assert u_r == 0.3 and u_psi == 0.5
+
+
+def test_jacobian_matches_finite_differences(kin):
+    x = np.concatenate([[0.3, -0.2, 0.7], ARM_Q])
+    p, R, J = kin.pose_and_jacobian(x)
+    eps = 1e-6
+    for i in range(10):
+        dx = np.zeros(10)
+        dx[i] = eps
+        p2, R2 = kin.pose(x + dx)
+        np.testing.assert_allclose((p2 - p) / eps, J[:3, i], atol=1e-5)
+        omega = R2 @ R.T  # small rotation: skew part is the angular velocity · eps
+        np.testing.assert_allclose([omega[2, 1], omega[0, 2], omega[1, 0]], J[3:, i] * eps, atol=1e-9)
+
+
+def test_base_pose_moves_the_pad_rigidly(kin):
+    x = np.concatenate([[0.0, 0.0, 0.0], HOME_ARM_Q])
+    p0, R0 = kin.pose(x)
+    x[:3] = [1.0, -2.0, np.pi / 2]
+    p1, R1 = kin.pose(x)
+    Rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(p1, Rz @ p0 + [1.0, -2.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(R1, Rz @ R0, atol=1e-12)
+
+
+def make_controller(kin, window=(0.0, 2.0), limits=SafetyLimits()):
+    times = np.array([0.0, 2.0])
+    states = np.tile(np.concatenate([[0.5, 0.1, 0.2], ARM_Q]), (2, 1))
+    goal = validate_goal(list(STATE_JOINTS), times, states, None, window, 10.0, 25.0, kin.position_limits)
+    return WipeController(kin, goal, ControllerConfig(safety=limits), ("s",)), states[0]
+
+
+def test_admittance_offset_moves_the_pad_along_the_table_normal_only(kin):
+    ctrl, x = make_controller(kin)
+    ctrl.safety.watchdog.feed("s", 0.0)
+    p_ref, R_ref = kin.pose(x)
+    dt = 0.004
+    for k in range(200):  # no contact force: the pad descends to look for the table
+        out = ctrl.step(k * dt, dt, x, 0.0, 0.0)
+    assert out.abort is None and out.in_contact_phase and out.force_ref == 10.0
+    assert out.offset > 0.005
+    p_cmd, R_cmd = kin.pose(np.concatenate([x[:3], out.q_arm]))
+    np.testing.assert_allclose(p_cmd - p_ref, [0.0, 0.0, -out.offset], atol=2e-4)
+    np.testing.assert_allclose(R_cmd, R_ref, atol=2e-3)
+    # Commanded joint velocities are the rate of the offset mapped the same way.
+    _, _, J = kin.pose_and_jacobian(np.concatenate([x[:3], out.q_arm]))
+    assert J[2, 3:] @ out.qd_arm == pytest.approx(-ctrl.admittance.d_dot, rel=0.05)
+
+
+def test_controller_reports_tracking_error_and_aborts(kin):
+    ctrl, x = make_controller(kin, window=(0.0, 0.0), limits=SafetyLimits(tracking_error_bound=0.05))
+    ctrl.safety.watchdog.feed("s", 0.0)
+    out = ctrl.step(0.1, 0.004, x, 0.0, 0.0)
+    assert out.tracking_error == pytest.approx(0.0, abs=1e-9) and out.abort is None
+    assert not out.in_contact_phase and out.force_ref == 0.0
+    moved = x.copy()
+    moved[0] += 0.03
+    out = ctrl.step(0.2, 0.004, moved, 0.0, 0.0)
+    assert out.tracking_error == pytest.approx(0.03, abs=1e-9) and out.abort is None
+    assert out.u_r > 0.0 or out.u_r < 0.0  # the base is driven back
+    moved[0] += 0.03
+    assert "tracking error" in ctrl.step(0.3, 0.004, moved, 0.0, 0.0).abort
+    assert "exceeds the limit" in ctrl.step(0.4, 0.004, x, 30.0, 0.0).abort
+    assert "watchdog" in ctrl.step(0.5, 0.004, x, 0.0, 1.0).abort
+
+
+def test_hold_lifts_the_pad(kin):
+    ctrl, x = make_controller(kin)
+    p0, _ = kin.pose(x)
+    p1, _ = kin.pose(np.concatenate([x[:3], ctrl.hold(x, 0.01)]))
+    np.testing.assert_allclose(p1 - p0, [0.0, 0.0, 0.01], atol=2e-4)
+
+
+def test_execution_stats(kin):
+    ctrl, x = make_controller(kin)
+    stats = ExecutionStats()
+    ctrl.safety.watchdog.feed("s", 0.0)
+    for t, f in [(0.1, 0.0), (1.0, 12.0), (1.5, 8.0)]:
+        stats.add(ctrl.step(t, 0.004, x, f, 0.0), 10.0)
+    assert stats.rms_force_error == pytest.approx(2.0)  # the ramp (t = 0.1) is not counted
+    assert stats.max_force == 12.0
+    assert stats.rms_tracking_error == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("compensate", [True, False])
+def test_arm_absorbs_the_base_pose_error(kin, compensate):
+    ctrl, x = make_controller(kin, window=(0.0, 0.0))
+    ctrl = WipeController(kin, ctrl.goal, ControllerConfig(arm_compensates_base=compensate), ("s",))
+    ctrl.safety.watchdog.feed("s", 0.0)
+    p_ref, R_ref = kin.pose(x)
+    moved = x.copy()
+    moved[:3] += [0.02, -0.02, -0.03]  # the base is off its plan (sideways, which it cannot fix at once)
+    out = ctrl.step(0.5, 0.004, moved, 0.0, 0.0)
+    p_cmd, R_cmd = kin.pose(np.concatenate([moved[:3], out.q_arm]))
+    error = np.linalg.norm(p_cmd - p_ref)
+    if compensate:
+        assert error < 1e-3 and np.linalg.norm(R_cmd - R_ref) < 1e-3
+    else:
+        assert error > 0.01  # the pad moves with the base

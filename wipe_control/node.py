@@ -1,0 +1,308 @@
+"""ROS 2 node ``wipe_control``: the action server /control/execute (wipe_msgs/action/ExecuteTrajectory).
+
+Tracks a whole-body JointTrajectory (base through /cmd_vel, arm through /arm/joint_commands) while
+regulating the pad's normal force from /wiper/wrench with the admittance law of
+:mod:`wipe_control.admittance`; the science is in :mod:`wipe_control.tracking` and
+:mod:`wipe_control.safety`, this file only wires ROS to it.
+
+Clocks: the control loop runs on a wall (steady) timer at ``control_rate`` so its rate does not
+depend on how often /clock ticks; the trajectory clock (time from start, admittance dt) is the
+node's clock, i.e. sim time with ``use_sim_time`` (default), so the plan advances with the
+physics even when the sim runs slower or faster than real time. The watchdog measures message
+ages on the steady clock, so it also fires when the whole sim (and /clock) freezes.
+
+One goal at a time: a goal arriving while another executes is rejected (a new plan starts from the
+state the old one left, so preempting mid-wipe would jump). A goal that fails validation is accepted
+and aborted at once, so the client reads the reason in the result's message.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Twist, WrenchStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.task import Future
+from sensor_msgs.msg import JointState
+
+from wipe_control.admittance import AdmittanceGains
+from wipe_control.safety import ARM_JOINTS, BASE_JOINTS, GoalError, SafetyLimits, validate_goal
+from wipe_control.tracking import (
+    ControllerConfig,
+    ExecutionStats,
+    UnicycleGains,
+    WholeBodyKinematics,
+    WipeController,
+)
+from wipe_msgs.action import ExecuteTrajectory
+
+STREAMS = ("/joint_states", "base pose (/odom)", "/wiper/wrench")
+
+# name: (default, description). Declared in one place; bringup/params/wipe_control.yaml sets them.
+PARAMETERS = {
+    "control_rate": (250.0, "control loop rate (Hz, wall clock)"),
+    "feedback_rate": (20.0, "action feedback rate (Hz)"),
+    "force_setpoint": (10.0, "normal force while wiping (N), used when a goal's setpoint is 0"),
+    "force_ramp": (0.3, "seconds for the force setpoint to rise from 0 at the contact start"),
+    "force_limit": (25.0, "abort above this normal force (N)"),
+    "watchdog_timeout": (0.2, "abort when joint states, base pose or wrench are older than this (s, wall clock)"),
+    "tracking_error_bound": (0.05, "abort when the end-effector position error exceeds this (m)"),
+    "retract_distance": (0.01, "on a stop with the pad loaded, raise it this far along the table normal (m)"),
+    "admittance_mass": (AdmittanceGains.mass, "admittance virtual mass M (kg)"),
+    "admittance_damping": (AdmittanceGains.damping, "admittance virtual damping D (N s/m)"),
+    "admittance_stiffness": (AdmittanceGains.stiffness, "admittance stiffness K while pressing (N/m)"),
+    "release_stiffness": (AdmittanceGains.release_stiffness, "stiffness pulling the offset to 0 outside contact (N/m)"),
+    "max_offset": (AdmittanceGains.max_offset, "largest pad offset into the table (m)"),
+    "min_offset": (AdmittanceGains.min_offset, "largest pad offset away from the table (m, negative)"),
+    "max_offset_speed": (AdmittanceGains.max_speed, "largest pad offset rate (m/s)"),
+    "force_cutoff_hz": (AdmittanceGains.force_cutoff_hz, "low-pass cut-off on the measured force (Hz, 0: off)"),
+    "base_k_x": (UnicycleGains.k_x, "base along-track gain (1/s)"),
+    "base_k_y": (UnicycleGains.k_y, "base cross-track gain (1/m^2)"),
+    "base_k_psi": (UnicycleGains.k_psi, "base heading gain (1/s)"),
+    "max_linear": (UnicycleGains.max_linear, "base forward speed limit (m/s)"),
+    "max_angular": (UnicycleGains.max_angular, "base yaw rate limit (rad/s)"),
+    "ik_damping": (ControllerConfig.ik_damping, "damping of the least-squares steps from pad target to arm joints"),
+    "ik_iterations": (ControllerConfig.ik_iterations, "Gauss-Newton steps per control tick for the arm target"),
+    "interpolation": (ControllerConfig.interpolation, "trajectory interpolation: linear | cubic"),
+    "arm_compensates_base": (True, "the arm absorbs the base pose error so the pad stays on its path"),
+    "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
+}
+
+
+def yaw_from_quaternion(q) -> float:
+    """Yaw of a geometry_msgs/Quaternion (rotation about world z)."""
+    return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
+
+
+class ControlNode(Node):
+    def __init__(self) -> None:
+        super().__init__("wipe_control")
+        # rclpy declares use_sim_time itself with default False; ours is True (the sim publishes
+        # /clock) unless the command line or a parameter file sets it.
+        if "use_sim_time" not in self._parameter_overrides:
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        for name, (default, description) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=description))
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.p = p
+        self.config = ControllerConfig(
+            admittance=AdmittanceGains(
+                mass=p["admittance_mass"], damping=p["admittance_damping"], stiffness=p["admittance_stiffness"],
+                release_stiffness=p["release_stiffness"], max_offset=p["max_offset"], min_offset=p["min_offset"],
+                max_speed=p["max_offset_speed"], force_cutoff_hz=p["force_cutoff_hz"],
+            ),
+            base=UnicycleGains(p["base_k_x"], p["base_k_y"], p["base_k_psi"], p["max_linear"], p["max_angular"]),
+            safety=SafetyLimits(p["force_limit"], p["watchdog_timeout"], p["tracking_error_bound"]),
+            force_ramp=p["force_ramp"],
+            ik_damping=p["ik_damping"],
+            ik_iterations=p["ik_iterations"],
+            interpolation=p["interpolation"],
+            arm_compensates_base=p["arm_compensates_base"],
+        )
+        if not p["urdf_path"]:
+            from wipe_sim.robot import urdf_path
+
+            p["urdf_path"] = urdf_path()
+        self.kin = WholeBodyKinematics(p["urdf_path"])
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+
+        # Latest measurements: state x (10,), normal force, and when each stream last arrived.
+        self.x = np.full(10, np.nan)
+        self.f_n = np.nan
+        self.odom_seen = False
+        self.last_seen: dict[str, float] = {}
+
+        self.cmd_vel = self.create_publisher(Twist, "/cmd_vel", 10)
+        self.arm_cmd = self.create_publisher(JointState, "/arm/joint_commands", 10)
+        self.create_subscription(JointState, "/joint_states", self.on_joint_states, 20)
+        self.create_subscription(Odometry, "/odom", self.on_odom, 20)
+        self.create_subscription(WrenchStamped, "/wiper/wrench", self.on_wrench, 20)
+
+        self.active: dict | None = None  # the running goal's handle, controller, stats, clocks
+        self.server = ActionServer(
+            self, ExecuteTrajectory, "/control/execute", self.execute,
+            goal_callback=self.on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
+        )
+        self.timer = self.create_timer(1.0 / p["control_rate"], self.tick, clock=self.steady)
+        self.get_logger().info(f"wipe_control ready: /control/execute, loop {p['control_rate']:.0f} Hz")
+
+    # ----------------------------------------------------------------------------------- inputs
+    def wall(self) -> float:
+        return self.steady.now().nanoseconds * 1e-9
+
+    def on_joint_states(self, msg: JointState) -> None:
+        pos = dict(zip(msg.name, msg.position))
+        if not all(j in pos for j in ARM_JOINTS):
+            self.get_logger().warn(
+                f"/joint_states lacks arm joints {[j for j in ARM_JOINTS if j not in pos]}; ignored",
+                throttle_duration_sec=2.0,
+            )
+            return
+        q = np.array([pos[j] for j in ARM_JOINTS])
+        if not np.all(np.isfinite(q)):
+            self.get_logger().warn("/joint_states has non-finite arm positions; ignored", throttle_duration_sec=2.0)
+            return
+        self.x[3:] = q
+        self.last_seen[STREAMS[0]] = self.wall()
+        if not self.odom_seen and all(j in pos for j in BASE_JOINTS):  # no /odom: base joints stand in
+            self.x[:3] = [pos[j] for j in BASE_JOINTS]
+            self.last_seen[STREAMS[1]] = self.wall()
+
+    def on_odom(self, msg: Odometry) -> None:
+        pose = msg.pose.pose
+        base = np.array([pose.position.x, pose.position.y, yaw_from_quaternion(pose.orientation)])
+        if not np.all(np.isfinite(base)):
+            self.get_logger().warn("/odom has a non-finite pose; ignored", throttle_duration_sec=2.0)
+            return
+        self.odom_seen = True
+        self.x[:3] = base
+        self.last_seen[STREAMS[1]] = self.wall()
+
+    def on_wrench(self, msg: WrenchStamped) -> None:
+        # The wrench is the F/T sensor's reading in the wiper frame, whose z points into the table:
+        # the table pushes the pad along -z, so the pressing (normal) force is -F_z.
+        f_n = -msg.wrench.force.z
+        if not np.isfinite(f_n):
+            self.get_logger().warn("/wiper/wrench is not finite; ignored", throttle_duration_sec=2.0)
+            return
+        self.f_n = float(f_n)
+        self.last_seen[STREAMS[2]] = self.wall()
+
+    # ----------------------------------------------------------------------------------- goals
+    def on_goal(self, request: ExecuteTrajectory.Goal) -> GoalResponse:
+        if self.active is not None:
+            self.get_logger().warn("rejected a goal: another trajectory is executing (one goal at a time)")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def parse_goal(self, request: ExecuteTrajectory.Goal):
+        traj = request.trajectory
+        points = traj.points
+        times = np.array([pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9 for pt in points])
+        if any(len(pt.positions) != len(traj.joint_names) for pt in points):
+            raise GoalError(f"every point needs {len(traj.joint_names)} positions, one per joint name")
+        positions = np.array([pt.positions for pt in points], dtype=float).reshape(len(points), -1)
+        have_vel = [len(pt.velocities) > 0 for pt in points]
+        if any(have_vel) and not all(have_vel):
+            raise GoalError("velocities must be given for every point or for none")
+        velocities = np.array([pt.velocities for pt in points], dtype=float) if all(have_vel) and points else None
+        setpoint = request.force_setpoint if request.force_setpoint != 0.0 else self.p["force_setpoint"]
+        return validate_goal(
+            list(traj.joint_names), times, positions, velocities, (request.contact_start, request.contact_end),
+            setpoint, self.config.safety.force_limit, self.kin.position_limits,
+        )
+
+    async def execute(self, goal_handle) -> ExecuteTrajectory.Result:
+        result = ExecuteTrajectory.Result()
+        try:
+            goal = self.parse_goal(goal_handle.request)
+        except GoalError as e:
+            self.get_logger().error(f"goal aborted: {e}")
+            goal_handle.abort()
+            result.message = f"bad goal: {e}"
+            return result
+        done = Future()
+        controller = WipeController(self.kin, goal, self.config, STREAMS)
+        for stream, t in self.last_seen.items():
+            controller.safety.watchdog.feed(stream, t)
+        self.active = {
+            "handle": goal_handle, "controller": controller, "stats": ExecutionStats(), "done": done,
+            "t_start": None, "t_prev": None, "last_feedback": -np.inf,
+        }
+        self.get_logger().info(
+            f"executing a {controller.duration:.2f} s trajectory, contact {goal.contact_window} s "
+            f"at {goal.force_setpoint:.1f} N"
+        )
+        status, message = await done
+        stats = self.active["stats"]
+        self.active = None
+        result.success = status == "succeeded"
+        result.message = message
+        result.rms_tracking_error = stats.rms_tracking_error
+        result.rms_force_error = stats.rms_force_error
+        result.max_force = stats.max_force
+        {"succeeded": goal_handle.succeed, "canceled": goal_handle.canceled}.get(status, goal_handle.abort)()
+        log = self.get_logger().info if result.success else self.get_logger().warn
+        log(f"goal {status}: {message}")
+        return result
+
+    # ----------------------------------------------------------------------------------- loop
+    def tick(self) -> None:
+        run = self.active
+        if run is None or run["done"].done():
+            return
+        ctrl: WipeController = run["controller"]
+        now = self.get_clock().now().nanoseconds * 1e-9
+        wall = self.wall()
+        for stream, t in self.last_seen.items():
+            ctrl.safety.watchdog.feed(stream, t)
+        if run["handle"].is_cancel_requested:
+            return self.finish("canceled", "cancelled by the client; robot stopped")
+        stale = ctrl.safety.watchdog.stale(wall)
+        if stale:  # before stepping: the state may not even be known yet
+            return self.finish("aborted", "watchdog: no data within "
+                               f"{ctrl.config.safety.watchdog_timeout} s on " + ", ".join(stale))
+        if run["t_start"] is None:
+            run["t_start"] = run["t_prev"] = now
+        t, dt = now - run["t_start"], max(now - run["t_prev"], 0.0)
+        run["t_prev"] = now
+        out = ctrl.step(t, dt, self.x, self.f_n, wall)
+        if out.abort:
+            return self.finish("aborted", out.abort)
+        run["stats"].add(out, ctrl.goal.force_setpoint)
+        self.publish(out.u_r, out.u_psi, out.q_arm, out.qd_arm)
+        if wall - run["last_feedback"] >= 1.0 / self.p["feedback_rate"]:
+            run["last_feedback"] = wall
+            fb = ExecuteTrajectory.Feedback(
+                time_from_start=t, tracking_error=out.tracking_error, force=out.force,
+                force_setpoint=out.force_ref, in_contact_phase=out.in_contact_phase,
+            )
+            run["handle"].publish_feedback(fb)
+        if t >= ctrl.duration:
+            self.finish("succeeded", f"trajectory of {ctrl.duration:.2f} s executed")
+
+    def publish(self, u_r: float, u_psi: float, q_arm: np.ndarray, qd_arm: np.ndarray | None) -> None:
+        twist = Twist()
+        twist.linear.x, twist.angular.z = float(u_r), float(u_psi)
+        self.cmd_vel.publish(twist)
+        cmd = JointState(name=list(ARM_JOINTS), position=[float(v) for v in q_arm])
+        cmd.header.stamp = self.get_clock().now().to_msg()
+        if qd_arm is not None:
+            cmd.velocity = [float(v) for v in qd_arm]
+        self.arm_cmd.publish(cmd)
+
+    def finish(self, status: str, message: str) -> None:
+        """Stop the robot (zero twist, arm held where it is, the pad lifted if loaded) and end the goal."""
+        run = self.active
+        if np.all(np.isfinite(self.x)):
+            loaded = np.isfinite(self.f_n) and self.f_n > 1.0
+            q_hold = run["controller"].hold(self.x, self.p["retract_distance"] if loaded else 0.0)
+            self.publish(0.0, 0.0, q_hold, np.zeros(7))
+        else:
+            self.cmd_vel.publish(Twist())
+        run["done"].set_result((status, message))
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ControlNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

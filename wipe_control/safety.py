@@ -1,0 +1,164 @@
+"""Safety for trajectory execution: goal validation, sensor watchdog and run-time limits.
+
+A goal is checked before it is accepted (joint names, finite values, increasing times, joint
+limits, a sane contact window and force setpoint). While it runs, :class:`SafetyMonitor` aborts
+on a normal force above the limit (25 N by default), a sensor that stopped arriving (watchdog,
+0.2 s), or an end-effector tracking error above a bound. Every failure is a sentence a user can act
+on; the caller stops the robot (zero base twist, arm held) and reports it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wipe_sim.robot import ARM_JOINT_NAMES as ARM_JOINTS
+from wipe_sim.robot import BASE_JOINT_NAMES as BASE_JOINTS
+from wipe_sim.robot import JOINT_NAMES as STATE_JOINTS  # x = (r_x, r_y, ψ, q1..q7) of paper §V
+
+
+class GoalError(ValueError):
+    """A goal that cannot be executed; the message says why."""
+
+
+@dataclass(frozen=True)
+class Goal:
+    """A validated goal: times (K,), states (K, 10) in :data:`STATE_JOINTS` order, velocities
+    (K, 10) or None, the contact window (s) and the force setpoint (N)."""
+
+    times: np.ndarray
+    states: np.ndarray
+    velocities: np.ndarray | None
+    contact_window: tuple[float, float]
+    force_setpoint: float
+
+
+def validate_goal(
+    joint_names: list[str],
+    times: np.ndarray,
+    positions: np.ndarray,
+    velocities: np.ndarray | None,
+    contact_window: tuple[float, float],
+    force_setpoint: float,
+    force_limit: float,
+    position_limits: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Goal:
+    """Check a whole-body trajectory goal and return it in :data:`STATE_JOINTS` order.
+
+    ``joint_names`` may list the ten joints in any order (as joint_trajectory_controller allows);
+    ``positions``/``velocities`` are (K, len(joint_names)); ``velocities`` may be None.
+    ``position_limits`` = (lower, upper) (10,) in STATE_JOINTS order; infinite entries are unbounded.
+    Raises :class:`GoalError` with the reason.
+    """
+    names = list(joint_names)
+    if sorted(names) != sorted(STATE_JOINTS) or len(set(names)) != len(names):
+        missing = [j for j in STATE_JOINTS if j not in names]
+        extra = [j for j in names if j not in STATE_JOINTS]
+        raise GoalError(
+            f"trajectory joint names must be the 10 whole-body joints {list(STATE_JOINTS)}; "
+            f"missing {missing}, unknown {extra}, duplicates {len(names) - len(set(names))}"
+        )
+    order = [names.index(j) for j in STATE_JOINTS]
+    times = np.asarray(times, dtype=float)
+    positions = np.asarray(positions, dtype=float)
+    if times.ndim != 1 or times.size < 2:
+        raise GoalError(f"trajectory needs at least 2 points, got {times.size}")
+    if positions.shape != (times.size, len(names)):
+        raise GoalError(f"every point needs {len(names)} positions; got an array of shape {positions.shape}")
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(positions))):
+        raise GoalError("trajectory contains NaN or infinite times or positions")
+    if times[0] < 0.0 or np.any(np.diff(times) <= 0.0):
+        raise GoalError("time_from_start must start at >= 0 and increase strictly from point to point")
+    states = positions[:, order]
+    if velocities is not None:
+        velocities = np.asarray(velocities, dtype=float)
+        if velocities.shape != positions.shape or not np.all(np.isfinite(velocities)):
+            raise GoalError("velocities must be finite and given for every joint of every point, or for none")
+        velocities = velocities[:, order]
+    if position_limits is not None:
+        lower, upper = position_limits
+        tol = 1e-6
+        bad = np.flatnonzero(np.any((states < lower - tol) | (states > upper + tol), axis=0))
+        if bad.size:
+            j = int(bad[0])
+            raise GoalError(
+                f"trajectory leaves the limits of {STATE_JOINTS[j]} [{lower[j]:.3f}, {upper[j]:.3f}]: "
+                f"range [{states[:, j].min():.3f}, {states[:, j].max():.3f}]"
+            )
+    t0, t1 = (float(c) for c in contact_window)
+    if not (np.isfinite(t0) and np.isfinite(t1) and times[0] <= t0 <= t1 <= times[-1]):
+        raise GoalError(
+            f"contact window [{t0}, {t1}] must satisfy start <= end within the trajectory [{times[0]}, {times[-1]}] s"
+        )
+    if not (np.isfinite(force_setpoint) and 0.0 < force_setpoint < force_limit):
+        raise GoalError(f"force setpoint {force_setpoint} N must be > 0 and below the force limit {force_limit} N")
+    return Goal(times, states, velocities, (t0, t1), float(force_setpoint))
+
+
+class Watchdog:
+    """Ages of the latest message on each watched stream, on a monotonic clock passed in."""
+
+    def __init__(self, timeout: float, streams: tuple[str, ...]) -> None:
+        if not timeout > 0:
+            raise ValueError(f"watchdog timeout must be > 0, got {timeout}")
+        self.timeout = float(timeout)
+        self.last: dict[str, float | None] = {s: None for s in streams}
+
+    def feed(self, stream: str, now: float) -> None:
+        """Record that ``stream`` delivered a message at ``now``."""
+        self.last[stream] = now
+
+    def stale(self, now: float) -> list[str]:
+        """The streams silent for longer than the timeout (or never heard), as readable phrases."""
+        out = []
+        for s, t in self.last.items():
+            if t is None:
+                out.append(f"{s} (never received)")
+            elif now - t > self.timeout:
+                out.append(f"{s} (silent for {now - t:.3f} s)")
+        return out
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Run-time limits of :class:`SafetyMonitor`."""
+
+    force_limit: float = 25.0
+    """Abort when the measured normal force exceeds this (N)."""
+    watchdog_timeout: float = 0.2
+    """Abort when joint states or the wrench have been silent this long (s)."""
+    tracking_error_bound: float = 0.05
+    """Abort when the end-effector position error exceeds this (m)."""
+
+    def __post_init__(self) -> None:
+        if not (self.force_limit > 0 and self.watchdog_timeout > 0 and self.tracking_error_bound > 0):
+            raise ValueError(f"safety limits must be positive, got {self}")
+
+
+@dataclass
+class SafetyMonitor:
+    """Checks the limits every control tick; :meth:`check` returns the abort reason or None."""
+
+    limits: SafetyLimits
+    streams: tuple[str, ...]
+    watchdog: Watchdog = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.watchdog = Watchdog(self.limits.watchdog_timeout, self.streams)
+
+    def check(self, now: float, force: float, tracking_error: float) -> str | None:
+        """``now`` on the watchdog's clock; ``force`` the normal force (N); ``tracking_error`` (m)."""
+        stale = self.watchdog.stale(now)
+        if stale:
+            return f"watchdog: no data within {self.limits.watchdog_timeout} s on " + ", ".join(stale)
+        if not np.isfinite(force):
+            return "measured force is not finite"
+        if abs(force) > self.limits.force_limit:
+            return f"normal force {force:.1f} N exceeds the limit of {self.limits.force_limit} N"
+        if not np.isfinite(tracking_error) or tracking_error > self.limits.tracking_error_bound:
+            return (
+                f"end-effector tracking error {tracking_error:.3f} m exceeds the bound "
+                f"of {self.limits.tracking_error_bound} m"
+            )
+        return None

@@ -1,0 +1,288 @@
+"""Whole-body trajectory tracking with admittance along the table normal (paper §V, "Feedback control").
+
+The pieces, each usable alone:
+
+- :class:`TrajectoryReference` samples the planned JointTrajectory at time t (piecewise linear, or
+  cubic: Hermite with the message's velocities, else shape-preserving PCHIP so the samples never
+  overshoot the knots and the joint limits they satisfy).
+- :func:`unicycle_tracking`: base commands (u_r, u_ψ) for the unicycle of paper eq. (6), the
+  trajectory's feedforward plus the feedback law of Kanayama et al. (ICRA 1990) on the pose error.
+- :class:`WholeBodyKinematics`: p_e(x), R_e(x) and the Jacobian of the ``wiper`` frame (Pinocchio on
+  the shared URDF).
+- :class:`WipeController`: one control tick: sample the plan, run the admittance law of
+  :mod:`wipe_control.admittance` on the measured normal force, map the pad offset to arm joints
+  through the arm Jacobian (damped least squares) together with the pad error caused by the base's
+  own tracking error, compute the base twist and check the safety limits of
+  :mod:`wipe_control.safety`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.interpolate import CubicHermiteSpline, PchipInterpolator, make_interp_spline
+
+from wipe_control.admittance import AdmittanceGains, NormalAdmittance, force_setpoint
+from wipe_control.safety import STATE_JOINTS, Goal, SafetyLimits, SafetyMonitor
+
+YAW = STATE_JOINTS.index("base_yaw")
+ARM = slice(3, 10)
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Angle(s) wrapped to [-π, π)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+class TrajectoryReference:
+    """The planned whole-body trajectory x_ref(t), ẋ_ref(t) for t in [times[0], times[-1]].
+
+    Before the first knot the plan holds its first state, after the last its last state, both at rest.
+    """
+
+    def __init__(
+        self, times: np.ndarray, states: np.ndarray, velocities: np.ndarray | None = None, method: str = "cubic"
+    ) -> None:
+        times = np.asarray(times, dtype=float)
+        states = np.array(states, dtype=float)
+        states[:, YAW] = np.unwrap(states[:, YAW])  # a yaw crossing ±π must not spin the base around
+        if method == "linear":
+            self.spline = make_interp_spline(times, states, k=1)
+        elif method == "cubic":
+            self.spline = (
+                CubicHermiteSpline(times, states, velocities, axis=0)
+                if velocities is not None
+                else PchipInterpolator(times, states, axis=0)
+            )
+        else:
+            raise ValueError(f"interpolation must be 'linear' or 'cubic', got {method!r}")
+        self.d_spline = self.spline.derivative()
+        self.t0, self.t1 = float(times[0]), float(times[-1])
+
+    @property
+    def duration(self) -> float:
+        return self.t1
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(x_ref, ẋ_ref) at time ``t``, each (10,)."""
+        tc = min(max(t, self.t0), self.t1)
+        x = np.asarray(self.spline(tc), dtype=float)
+        xd = np.asarray(self.d_spline(tc), dtype=float) if self.t0 < t < self.t1 else np.zeros_like(x)
+        return x, xd
+
+
+@dataclass(frozen=True)
+class UnicycleGains:
+    """Feedback gains and command limits of :func:`unicycle_tracking`."""
+
+    k_x: float = 2.0
+    """Along-track gain (1/s)."""
+    k_y: float = 100.0
+    """Cross-track gain (1/m², multiplied by the reference speed). The linearized cross-track error
+    obeys ë_y + k_ψ ė_y + u_r_ref² k_y e_y = 0: k_y = k_ψ² / (4 · 0.15²) damps it critically at the
+    paper's wiping speed of 0.15 m/s."""
+    k_psi: float = 3.0
+    """Heading gain (1/s)."""
+    max_linear: float = 0.5
+    """|u_r| limit (m/s)."""
+    max_angular: float = 1.0
+    """|u_ψ| limit (rad/s)."""
+
+
+def unicycle_tracking(
+    pose: np.ndarray, pose_ref: np.ndarray, pose_ref_dot: np.ndarray, gains: UnicycleGains
+) -> tuple[float, float]:
+    """Base command (u_r, u_ψ) tracking (r_x, r_y, ψ)_ref for the unicycle of paper eq. (6).
+
+    Feedforward from eq. (6) inverted: u_r_ref = ṙ_x cos ψ_ref + ṙ_y sin ψ_ref, u_ψ_ref = ψ̇_ref; feedback
+    of Kanayama et al. (1990) on the error in the robot frame (e_x, e_y, e_ψ):
+    u_r = u_r_ref cos e_ψ + k_x e_x,  u_ψ = u_ψ_ref + u_r_ref k_y e_y + k_ψ sin e_ψ
+    (k_ψ is not scaled by the reference speed, so a standing base still corrects its heading).
+    """
+    x, y, psi = pose
+    xr, yr, psir = pose_ref
+    c, s = np.cos(psi), np.sin(psi)
+    e_x = c * (xr - x) + s * (yr - y)
+    e_y = -s * (xr - x) + c * (yr - y)
+    e_psi = float(wrap_angle(psir - psi))
+    u_r_ref = pose_ref_dot[0] * np.cos(psir) + pose_ref_dot[1] * np.sin(psir)
+    u_psi_ref = pose_ref_dot[2]
+    u_r = u_r_ref * np.cos(e_psi) + gains.k_x * e_x
+    u_psi = u_psi_ref + u_r_ref * gains.k_y * e_y + gains.k_psi * np.sin(e_psi)
+    return (
+        float(np.clip(u_r, -gains.max_linear, gains.max_linear)),
+        float(np.clip(u_psi, -gains.max_angular, gains.max_angular)),
+    )
+
+
+class WholeBodyKinematics:
+    """Forward kinematics and Jacobian of a URDF frame as functions of the 10-D state x (Pinocchio).
+
+    The URDF's base joints (base_x, base_y prismatic; base_yaw revolute or continuous) make the base
+    part of the kinematic tree, so one model gives p_e(x), R_e(x) of the whole body.
+    """
+
+    def __init__(self, urdf_path: str, frame: str = "wiper") -> None:
+        self.model = pin.buildModelFromUrdf(str(urdf_path))
+        self.data = self.model.createData()
+        if not self.model.existFrame(frame):
+            raise ValueError(f"URDF {urdf_path} has no frame {frame!r}")
+        self.frame_id = self.model.getFrameId(frame)
+        missing = [j for j in STATE_JOINTS if not self.model.existJointName(j)]
+        if missing:
+            raise ValueError(f"URDF {urdf_path} lacks the joints {missing}")
+        joints = [self.model.joints[self.model.getJointId(j)] for j in STATE_JOINTS]
+        self.idx_q = np.array([jt.idx_q for jt in joints])
+        self.idx_v = np.array([jt.idx_v for jt in joints])
+        self.continuous = np.array([jt.nq == 2 for jt in joints])  # continuous joints: q = (cos, sin)
+        lower, upper = self.model.lowerPositionLimit[self.idx_q], self.model.upperPositionLimit[self.idx_q]
+        bounded = ~self.continuous & (lower < upper) & (upper - lower < 1e10)
+        self.position_limits = (np.where(bounded, lower, -np.inf), np.where(bounded, upper, np.inf))
+
+    def q(self, x: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration for state x (10,)."""
+        q = pin.neutral(self.model)
+        q[self.idx_q] = np.where(self.continuous, np.cos(x), x)
+        q[self.idx_q[self.continuous] + 1] = np.sin(x[self.continuous])
+        return q
+
+    def pose(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(p_e, R_e) of the frame in the world."""
+        pin.framesForwardKinematics(self.model, self.data, self.q(x))
+        oMf = self.data.oMf[self.frame_id]
+        return oMf.translation.copy(), oMf.rotation.copy()
+
+    def pose_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(p_e, R_e, J) with J (6, 10) the frame's (linear; angular) velocity in world-aligned axes
+        per unit rate of each state coordinate."""
+        q = self.q(x)
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        oMf = self.data.oMf[self.frame_id]
+        return oMf.translation.copy(), oMf.rotation.copy(), J[:, self.idx_v]
+
+
+def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
+    """Damped least-squares inverse Jᵀ (J Jᵀ + λ² I)⁻¹, well-behaved near singularities."""
+    return J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(J.shape[0]), np.eye(J.shape[0]))
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything :class:`WipeController` needs besides the robot model."""
+
+    admittance: AdmittanceGains = AdmittanceGains()
+    base: UnicycleGains = UnicycleGains()
+    safety: SafetyLimits = SafetyLimits()
+    force_ramp: float = 0.3
+    """Seconds over which the force setpoint rises from 0 at the contact window's start."""
+    ik_damping: float = 1e-3
+    """λ of the damped least-squares steps from pad target to arm joints."""
+    ik_iterations: int = 2
+    """Gauss-Newton steps per tick (the first is exact to first order in the pad error)."""
+    table_normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    """Outward (upward) table normal in the world; the pad presses along its negative."""
+    interpolation: str = "cubic"
+    """'linear' or 'cubic' (see :class:`TrajectoryReference`)."""
+    arm_compensates_base: bool = True
+    """Let the arm absorb the base's pose error so the pad stays on its planned path."""
+
+    def __post_init__(self) -> None:
+        if self.ik_iterations < 1 or self.ik_damping < 0 or self.force_ramp < 0:
+            raise ValueError(f"need ik_iterations >= 1, ik_damping >= 0, force_ramp >= 0, got {self}")
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """One tick's commands and the figures the action feedback reports."""
+
+    u_r: float
+    u_psi: float
+    q_arm: np.ndarray
+    qd_arm: np.ndarray
+    tracking_error: float
+    force: float
+    force_ref: float
+    in_contact_phase: bool
+    offset: float
+    abort: str | None
+
+
+class WipeController:
+    """Tracks one goal: call :meth:`step` every control tick with the measured state and force."""
+
+    def __init__(self, kinematics: WholeBodyKinematics, goal: Goal, config: ControllerConfig, streams: tuple[str, ...]):
+        self.kin = kinematics
+        self.goal = goal
+        self.config = config
+        self.reference = TrajectoryReference(goal.times, goal.states, goal.velocities, config.interpolation)
+        self.admittance = NormalAdmittance(config.admittance)
+        self.safety = SafetyMonitor(config.safety, streams)
+        self.n_press = -np.asarray(config.table_normal, dtype=float) / np.linalg.norm(config.table_normal)
+
+    @property
+    def duration(self) -> float:
+        return self.reference.duration
+
+    def step(self, t: float, dt: float, x: np.ndarray, f_n: float, now: float) -> ControlOutput:
+        """One tick at trajectory time ``t`` (s), ``dt`` since the last tick, measured state ``x`` (10,),
+        measured normal force ``f_n`` (N, positive when pressing), ``now`` on the watchdog's clock."""
+        cfg = self.config
+        x_ref, xd_ref = self.reference.sample(t)
+        t0, t1 = self.goal.contact_window
+        in_contact = t0 < t1 and t0 <= t <= t1
+        f_ref = force_setpoint(t, self.goal.contact_window, self.goal.force_setpoint, cfg.force_ramp)
+        d_prev = self.admittance.d
+        d = self.admittance.step(f_n, f_ref, dt, pressing=in_contact)
+        d_dot = (d - d_prev) / dt if dt > 0 else 0.0
+        p_ref, R_ref = self.kin.pose(x_ref)
+        # The arm goes where the pad must be given where the base *is*: Gauss-Newton steps at the
+        # measured base, Δq_arm = J_arm⁺ [p_ref + d n − p; log(R_ref Rᵀ)], so a base lagging its plan (it
+        # cannot move sideways, eq. (6)) is absorbed by the arm, and the admittance offset d moves
+        # the pad along the pressing direction n with no rotation.
+        x_cmd = np.concatenate([x[:3], x_ref[ARM]]) if cfg.arm_compensates_base else x_ref.copy()
+        target = p_ref + d * self.n_press
+        for _ in range(cfg.ik_iterations):
+            p, R, J = self.kin.pose_and_jacobian(x_cmd)
+            J_pinv = damped_pinv(J[:, ARM], cfg.ik_damping)
+            x_cmd[ARM] += J_pinv @ np.concatenate([target - p, pin.log3(R_ref @ R.T)])
+        q_arm = x_cmd[ARM]
+        qd_arm = xd_ref[ARM] + d_dot * (J_pinv[:, :3] @ self.n_press)
+        u_r, u_psi = unicycle_tracking(x[:3], x_ref[:3], xd_ref[:3], cfg.base)
+        p_e, _ = self.kin.pose(x)
+        tracking_error = float(np.linalg.norm(p_e - p_ref))
+        abort = self.safety.check(now, f_n, tracking_error)
+        return ControlOutput(u_r, u_psi, q_arm, qd_arm, tracking_error, float(f_n), f_ref, in_contact, d, abort)
+
+    def hold(self, x: np.ndarray, lift: float) -> np.ndarray:
+        """Arm positions that hold the measured arm still, the pad raised ``lift`` metres along the
+        table normal (to unload the pad when stopping in contact)."""
+        _, _, J = self.kin.pose_and_jacobian(x)
+        return x[ARM] - lift * (damped_pinv(J[:, ARM], self.config.ik_damping)[:, :3] @ self.n_press)
+
+
+class ExecutionStats:
+    """Running figures of one execution: RMS end-effector tracking error over the whole run, RMS
+    normal-force error over the contact phase once the setpoint has ramped up, peak force."""
+
+    def __init__(self) -> None:
+        self.sq_tracking, self.n_tracking = 0.0, 0
+        self.sq_force, self.n_force = 0.0, 0
+        self.max_force = 0.0
+
+    def add(self, out: ControlOutput, force_setpoint: float) -> None:
+        self.sq_tracking += out.tracking_error**2
+        self.n_tracking += 1
+        self.max_force = max(self.max_force, out.force)
+        if out.in_contact_phase and out.force_ref >= force_setpoint:
+            self.sq_force += (out.force - out.force_ref) ** 2
+            self.n_force += 1
+
+    @property
+    def rms_tracking_error(self) -> float:
+        return float(np.sqrt(self.sq_tracking / max(self.n_tracking, 1)))
+
+    @property
+    def rms_force_error(self) -> float:
+        return float(np.sqrt(self.sq_force / max(self.n_force, 1)))
