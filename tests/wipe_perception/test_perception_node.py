@@ -1,0 +1,185 @@
+"""The perception node in its own process, fed synthetic camera, odometry and LiDAR messages.
+
+Checks the plumbing end to end (conversions, sensor poses from /odom and the URDF mounts, the
+colour/depth pairing) against the pure functions, and that bad input is skipped with a log line
+while the node keeps serving.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from nav_msgs.msg import Odometry  # noqa: E402
+from perception_synthetic import TABLE_POSE, TABLE_SIZE, box_surface, intrinsics, render  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+from wipe_msgs.msg import ObstacleArray  # noqa: E402
+from wipe_ros2cli import rosenv  # noqa: E402
+
+from wipe_perception import dirt_mask as dm  # noqa: E402
+from wipe_perception.node import image_to_array, xyz_to_cloud  # noqa: E402
+from wipe_sim import robot  # noqa: E402
+
+W, H = 160, 120
+K = intrinsics(W, H, fov_y_deg=60.0)
+BASE = (0.15, 0.0, 0.0)  # base pose (x, y, yaw): the mast camera looks over the table
+SPILLS_RGB = (40, 60, 200)
+CHAIRS = [((1.1, 0.95, 0.45), (0.45, 0.45, 0.9), 0.4), ((2.0, 0.3, 0.45), (0.45, 0.45, 0.9), -0.2)]
+
+
+class Harness:
+    def __init__(self, node):
+        self.node = node
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(node)
+        self.pubs = {t: node.create_publisher(m, t, 10) for t, m in [
+            ("/camera/color/image_raw", Image), ("/camera/depth/image_raw", Image),
+            ("/camera/camera_info", CameraInfo), ("/lidar/points", PointCloud2), ("/odom", Odometry)]}
+        self.got = {"mask": [], "obstacles": [], "markers": []}
+        node.create_subscription(Image, "/perception/dirt_mask", self.got["mask"].append, 10)
+        node.create_subscription(ObstacleArray, "/perception/obstacles", self.got["obstacles"].append, 10)
+        node.create_subscription(MarkerArray, "/perception/markers", self.got["markers"].append, 10)
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def wait_for(self, key, count=1, timeout=10.0):
+        end = time.monotonic() + timeout
+        while len(self.got[key]) < count and time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.05)
+        return self.got[key][count - 1] if len(self.got[key]) >= count else None
+
+    def stamp(self, sec):
+        return rclpy.time.Time(seconds=sec).to_msg()
+
+    def publish_odom(self, sec):
+        x, y, yaw = BASE
+        msg = Odometry()
+        msg.header.stamp, msg.header.frame_id, msg.child_frame_id = self.stamp(sec), "odom", "base_link"
+        msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
+        q = Rotation.from_euler("z", yaw).as_quat()
+        o = msg.pose.pose.orientation
+        o.x, o.y, o.z, o.w = (float(v) for v in q)
+        self.pubs["/odom"].publish(msg)
+
+    def publish_camera(self, sec, rgb, depth, color_encoding="rgb8", info=True):
+        stamp = self.stamp(sec)
+        if info:
+            self.pubs["/camera/camera_info"].publish(CameraInfo(width=W, height=H, k=K.reshape(-1).tolist()))
+        h, w = rgb.shape[:2]
+        self.pubs["/camera/color/image_raw"].publish(Image(
+            height=h, width=w, encoding=color_encoding, step=3 * w, data=rgb.tobytes(), header=_header(stamp, "camera")))
+        h, w = depth.shape
+        self.pubs["/camera/depth/image_raw"].publish(Image(
+            height=h, width=w, encoding="32FC1", step=4 * w, data=depth.astype("<f4").tobytes(),
+            header=_header(stamp, "camera")))
+
+
+def _header(stamp, frame_id):
+    from std_msgs.msg import Header
+    return Header(stamp=stamp, frame_id=frame_id)
+
+
+def camera_pose():
+    return robot.T_world_base(*BASE) @ robot.T_base_camera_optical
+
+
+@pytest.fixture(scope="module")
+def harness():
+    proc = subprocess.Popen([sys.executable, "-m", "wipe_perception.node", "--ros-args", "-p", "use_sim_time:=false"],
+                            env=rosenv.child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rclpy.init()
+    node = rclpy.create_node("perception_test_driver")
+    h = Harness(node)
+    end = time.monotonic() + 20
+    # Handshake: publish until the node answers on both paths, so no later message is lost to discovery.
+    rgb, depth = render(K, camera_pose(), W, H)
+    while not (h.got["mask"] and h.got["obstacles"]):
+        assert time.monotonic() < end and proc.poll() is None, "perception node did not come up"
+        h.publish_odom(1.0)
+        h.publish_camera(1.0, rgb, depth)
+        h.pubs["/lidar/points"].publish(xyz_to_cloud(np.array([[1.0, 0.0, 0.3]]), h.stamp(1.0), "lidar_link"))
+        h.spin_for(0.2)
+    for got in h.got.values():
+        got.clear()
+    yield h, proc
+    node.destroy_node()
+    rclpy.shutdown()
+    proc.terminate()
+    out, _ = proc.communicate(timeout=10)
+    assert proc.returncode == 0, out
+    assert "Traceback" not in out, out
+    # The bad inputs of the tests were logged, not silently dropped.
+    assert "skipping camera frame" in out and "skipping LiDAR cloud: the cloud has no finite points" in out, out
+
+
+def test_mask_matches_the_pure_pipeline(harness):
+    h, _ = harness
+    rgb, depth = render(K, camera_pose(), W, H, [(0.3, 0.2, 0.45, 0.3, SPILLS_RGB)])
+    h.publish_odom(10.0)
+    h.spin_for(0.2)
+    h.publish_camera(10.0, rgb, depth)
+    msg = h.wait_for("mask")
+    assert msg is not None, "no mask published"
+    assert (msg.encoding, msg.width, msg.height, msg.header.frame_id) == ("mono8", 64, 64, "table")
+    assert msg.header.stamp.sec == 10
+    expected = dm.dirt_mask(rgb, depth, K, camera_pose(), TABLE_POSE, TABLE_SIZE,
+                            dm.hsv_ranges_from_flat([5, 120, 60, 25, 255, 255, 95, 120, 60, 130, 255, 255]))
+    got = image_to_array(msg)
+    assert got.any() and np.array_equal(got, expected)
+    assert h.wait_for("markers") is not None
+
+
+def test_bad_camera_input_is_skipped_and_the_node_keeps_going(harness):
+    h, proc = harness
+    rgb, depth = render(K, camera_pose(), W, H, [(0.6, 0.6, 0.7, 0.7, SPILLS_RGB)])
+    n = len(h.got["mask"])
+    h.publish_odom(20.0)
+    h.spin_for(0.2)
+    h.publish_camera(20.0, rgb, depth, color_encoding="bgra8")  # an encoding the node does not take
+    h.publish_camera(20.05, rgb, depth[:-10])                    # depth of another size
+    h.publish_camera(20.1, rgb, np.full_like(depth, np.nan))     # all NaN: a clean (empty) mask
+    h.publish_camera(35.0, rgb, depth)                           # no odometry near this stamp
+    h.spin_for(1.0)
+    assert proc.poll() is None
+    masks = h.got["mask"][n:]
+    assert len(masks) == 1 and not image_to_array(masks[0]).any()
+    h.publish_camera(20.15, rgb, depth)
+    msg = h.wait_for("mask", n + 2)
+    assert msg is not None and image_to_array(msg)[40, 40] == 255
+
+
+def test_obstacles_from_a_cloud_in_the_lidar_frame(harness):
+    h, proc = harness
+    rng = np.random.default_rng(0)
+    world = np.concatenate([box_surface((1.1, 0.0, 0.375), (1.0, 1.0, 0.75), 0.0, 4000, rng)] +
+                           [box_surface(*c, 1500, rng) for c in CHAIRS] +
+                           [np.column_stack((rng.uniform(-1, 3, (2000, 2)), np.zeros(2000)))])
+    T_world_lidar = robot.T_world_base(*BASE) @ robot.T_base_lidar
+    lidar = dm.transform_points(np.linalg.inv(T_world_lidar), world)
+    h.publish_odom(30.0)
+    h.spin_for(0.2)
+    h.pubs["/lidar/points"].publish(xyz_to_cloud(np.empty((0, 3)), h.stamp(30.0), "lidar_link"))
+    h.pubs["/lidar/points"].publish(xyz_to_cloud(lidar, h.stamp(30.0), "lidar_link"))
+    msg = h.wait_for("obstacles")
+    assert msg is not None and proc.poll() is None
+    assert msg.header.frame_id == "world"
+    boxes = {b.id: b for b in msg.boxes}
+    assert set(boxes) == {"table", "chair_0", "chair_1"}
+    assert boxes["table"].pose.position.x == pytest.approx(1.1, abs=0.02)
+    for (cx, cy, _), _, yaw in CHAIRS:
+        b = min(msg.boxes, key=lambda b: np.hypot(b.pose.position.x - cx, b.pose.position.y - cy))
+        assert np.hypot(b.pose.position.x - cx, b.pose.position.y - cy) < 0.02
+        q = b.pose.orientation
+        found = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_euler("xyz")[2]
+        assert abs((found - yaw + np.pi / 4) % (np.pi / 2) - np.pi / 4) < np.deg2rad(2)

@@ -1,0 +1,312 @@
+"""The perception node (paper §III step 1, Fig. 2): camera + LiDAR in, dirt mask and obstacles out.
+
+    python -m wipe_perception.node [--ros-args -p task:=spills ...]
+
+Subscribes /camera/color/image_raw (rgb8), /camera/depth/image_raw (32FC1, metres),
+/camera/camera_info, /lidar/points (PointCloud2 in ``lidar_link``) and /odom (the base pose in the
+world). Sensor poses are the base pose at the sensor's stamp composed with the URDF's fixed mounts
+(``wipe_sim.robot``). Publishes /perception/dirt_mask (mono8 64×64, frame ``table``, stamped with
+its camera frame), /perception/obstacles (wipe_msgs/ObstacleArray, frame ``world``) and
+/perception/markers (the boxes and the mask's dirty cells). The science is in
+:mod:`wipe_perception.dirt_mask` and :mod:`wipe_perception.obstacles`; this file converts messages.
+
+Bad input (wrong encoding, mismatched or NaN images, empty clouds, missing camera_info or odometry)
+is logged, throttled, and skipped: the node keeps running.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+from wipe_msgs.msg import ObstacleArray, ObstacleBox
+
+from wipe_perception import dirt_mask as dm
+from wipe_perception import obstacles as ob
+from wipe_sim import robot
+
+# Dirt colours of the simulated world (wipe_sim.world): crumbs and spills, OpenCV 8-bit HSV.
+CRUMBS_HSV = [5.0, 120.0, 60.0, 25.0, 255.0, 255.0]
+SPILLS_HSV = [95.0, 120.0, 60.0, 130.0, 255.0, 255.0]
+TASKS = ("all", "crumbs", "spills")
+
+PARAMETERS = {
+    # name: (default, description)
+    "task": ("all", "which dirt the mask shows: all | crumbs | spills"),
+    "crumbs_hsv": (CRUMBS_HSV, "HSV ranges of crumbs, 6 numbers per range: h_lo s_lo v_lo h_hi s_hi v_hi "
+                   "(OpenCV: H 0-179, S and V 0-255; h_lo > h_hi wraps through red)"),
+    "spills_hsv": (SPILLS_HSV, "HSV ranges of spills, same layout as crumbs_hsv"),
+    "inflate_px": (2, "dilate the detected dirt by this many mask pixels (paper §VI: 2)"),
+    "max_dirt_height": (0.03, "dirty points up to this height (m) above the table top count as on the table"),
+    "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z of the top (m), yaw (rad)"),
+    "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
+    "sync_tolerance": (0.05, "colour and depth frames pair when their stamps differ by at most this (s)"),
+    "odom_tolerance": (0.2, "a sensor frame needs odometry stamped within this (s) of it"),
+    "floor_height": (0.03, "LiDAR points at or below this height (m) are floor"),
+    "voxel": (0.02, "voxel edge (m) of the cloud downsampling before clustering (0: none)"),
+    "cluster_tolerance": (0.08, "points closer than this (m) belong to one obstacle"),
+    "min_cluster_points": (10, "smaller clusters (after downsampling) are noise"),
+    "robot_radius": (0.45, "points within this horizontal distance (m) of the base centre are the robot"),
+    "robot_height": (2.0, "... up to this height (m)"),
+    "table_tolerance": (0.15, "a box whose footprint matches table_size within this (m) is the table"),
+    "chair_max_extent": (0.9, "boxes whose longer footprint edge is at most this (m) are chairs"),
+}
+
+_FLOAT_DTYPES = {PointField.FLOAT32: np.float32, PointField.FLOAT64: np.float64}
+
+
+# ---- message conversions (no sensor_msgs_py / cv_bridge on PyPI) ------------------------------------
+
+
+def image_to_array(msg: Image) -> np.ndarray:
+    """An ``rgb8``/``bgr8`` image as (H, W, 3) uint8 RGB, ``32FC1``/``16UC1`` depth as (H, W) metres."""
+    channels = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "mono8": (np.uint8, 1),
+                "32FC1": (np.float32, 1), "16UC1": (np.uint16, 1)}
+    if msg.encoding not in channels:
+        raise ValueError(f"unsupported image encoding {msg.encoding!r}")
+    dtype, n = channels[msg.encoding]
+    dtype = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
+    row_bytes = msg.width * n * dtype.itemsize
+    if msg.step < row_bytes or len(msg.data) < msg.step * msg.height:
+        raise ValueError(f"{msg.encoding} image {msg.width}x{msg.height}: step {msg.step} and "
+                         f"{len(msg.data)} bytes are too short")
+    rows = np.frombuffer(bytes(msg.data), np.uint8)[: msg.step * msg.height].reshape(msg.height, msg.step)
+    arr = rows[:, :row_bytes].copy().view(dtype).reshape(msg.height, msg.width, n)
+    if msg.encoding == "bgr8":
+        return arr[..., ::-1].copy()
+    if msg.encoding == "16UC1":  # REP 118: millimetres, 0 = no return
+        return arr[..., 0].astype(np.float32) / 1000.0
+    return arr if n == 3 else arr[..., 0].astype(np.float32 if msg.encoding == "32FC1" else np.uint8)
+
+
+def mask_to_image(mask: np.ndarray, stamp: TimeMsg, frame_id: str = "table") -> Image:
+    """A uint8 (H, W) mask as a ``mono8`` Image."""
+    h, w = mask.shape
+    return Image(header=Header(stamp=stamp, frame_id=frame_id), height=h, width=w, encoding="mono8",
+                 is_bigendian=0, step=w, data=np.ascontiguousarray(mask, np.uint8).tobytes())
+
+
+def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
+    """The finite (x, y, z) of a PointCloud2 as (N, 3) float64, whatever its other fields."""
+    fields = {f.name: f for f in msg.fields}
+    if not {"x", "y", "z"} <= set(fields) or any(fields[a].datatype not in _FLOAT_DTYPES for a in "xyz"):
+        raise ValueError("PointCloud2 needs float32/float64 fields x, y, z")
+    order = ">" if msg.is_bigendian else "<"
+    dtype = np.dtype({"names": list("xyz"),
+                      "formats": [np.dtype(_FLOAT_DTYPES[fields[a].datatype]).newbyteorder(order) for a in "xyz"],
+                      "offsets": [fields[a].offset for a in "xyz"], "itemsize": msg.point_step})
+    n_rows, n_cols = msg.height, msg.width
+    if len(msg.data) < msg.row_step * n_rows or msg.row_step < msg.point_step * n_cols:
+        raise ValueError(f"PointCloud2 of {n_cols}x{n_rows} points has only {len(msg.data)} bytes")
+    raw = np.frombuffer(bytes(msg.data), np.uint8)[: msg.row_step * n_rows].reshape(n_rows, msg.row_step)
+    pts = raw[:, : msg.point_step * n_cols].copy().view(dtype).reshape(-1)
+    xyz = np.column_stack([pts[a].astype(np.float64) for a in "xyz"])
+    return xyz[np.all(np.isfinite(xyz), axis=1)]
+
+
+def xyz_to_cloud(points: np.ndarray, stamp: TimeMsg, frame_id: str) -> PointCloud2:
+    """(N, 3) points as an unorganised float32 PointCloud2 (x, y, z)."""
+    pts = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
+    fields = [PointField(name=a, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, a in enumerate("xyz")]
+    return PointCloud2(header=Header(stamp=stamp, frame_id=frame_id), height=1, width=len(pts), fields=fields,
+                       is_bigendian=False, point_step=12, row_step=12 * len(pts), data=pts.tobytes(), is_dense=True)
+
+
+def pose_to_matrix(pose: Pose) -> np.ndarray:
+    """4×4 transform of a geometry_msgs/Pose."""
+    q = pose.orientation
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
+    T[:3, 3] = (pose.position.x, pose.position.y, pose.position.z)
+    return T
+
+
+def box_to_msg(box: ob.Box) -> ObstacleBox:
+    x, y, z, w = Rotation.from_euler("z", box.yaw).as_quat()
+    pose = Pose(position=Point(x=float(box.center[0]), y=float(box.center[1]), z=float(box.center[2])),
+                orientation=Quaternion(x=x, y=y, z=z, w=w))
+    return ObstacleBox(id=box.id, pose=pose, size=Vector3(x=float(box.size[0]), y=float(box.size[1]),
+                                                          z=float(box.size[2])))
+
+
+def stamp_seconds(stamp: TimeMsg) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+# ---- the node ----------------------------------------------------------------------------------------
+
+
+class PerceptionNode(Node):
+    def __init__(self) -> None:
+        super().__init__("wipe_perception")
+        # rclpy declares use_sim_time itself with default False; ours is True (the sim publishes
+        # /clock) unless the command line or a parameter file sets it.
+        if "use_sim_time" not in self._parameter_overrides:
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        for name, (default, description) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=description))
+        self._frames: dict[str, deque[Image]] = {"color": deque(maxlen=5), "depth": deque(maxlen=5)}
+        self._info: CameraInfo | None = None
+        self._odom: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
+        self.mask_pub = self.create_publisher(Image, "/perception/dirt_mask", 1)
+        self.obstacles_pub = self.create_publisher(ObstacleArray, "/perception/obstacles", 1)
+        self.markers_pub = self.create_publisher(MarkerArray, "/perception/markers", 1)
+        sensor_qos = qos_profile_sensor_data
+        self.create_subscription(Image, "/camera/color/image_raw", lambda m: self._on_frame("color", m), sensor_qos)
+        self.create_subscription(Image, "/camera/depth/image_raw", lambda m: self._on_frame("depth", m), sensor_qos)
+        self.create_subscription(CameraInfo, "/camera/camera_info", self._on_info, sensor_qos)
+        self.create_subscription(PointCloud2, "/lidar/points", self._on_cloud, sensor_qos)
+        self.create_subscription(Odometry, "/odom", self._on_odom, 10)
+        self.get_logger().info("perception ready: /perception/dirt_mask, /perception/obstacles, /perception/markers")
+
+    def p(self, name: str):
+        return self.get_parameter(name).value
+
+    def _skip(self, what: str, err) -> None:
+        self.get_logger().warning(f"skipping {what}: {err}", throttle_duration_sec=5.0)
+
+    # ---- inputs -----------------------------------------------------------------------------------
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        self._info = msg
+
+    def _on_odom(self, msg: Odometry) -> None:
+        self._odom.append((stamp_seconds(msg.header.stamp), pose_to_matrix(msg.pose.pose)))
+
+    def _on_frame(self, kind: str, msg: Image) -> None:
+        """Approximate time sync: pair a frame with the other stream's frame nearest in stamp."""
+        other = self._frames["depth" if kind == "color" else "color"]
+        t = stamp_seconds(msg.header.stamp)
+        match = min(other, key=lambda m: abs(stamp_seconds(m.header.stamp) - t), default=None)
+        if match is None or abs(stamp_seconds(match.header.stamp) - t) > self.p("sync_tolerance"):
+            self._frames[kind].append(msg)
+            return
+        while other and other[0] is not match:  # frames older than the pair will never pair
+            other.popleft()
+        other.popleft()
+        color, depth = (msg, match) if kind == "color" else (match, msg)
+        try:
+            mask = self.compute_mask(color, depth, t)
+        except ValueError as err:
+            self._skip("camera frame", err)
+            return
+        self.mask_pub.publish(mask_to_image(mask, color.header.stamp))
+        self.markers_pub.publish(MarkerArray(markers=[self._mask_marker(mask, color.header.stamp)]))
+
+    def _base_pose_at(self, t: float) -> np.ndarray:
+        """T_world_base from the odometry nearest to time ``t`` (raises when none is close)."""
+        if not self._odom:
+            raise ValueError("no /odom received yet")
+        stamp, T = min(self._odom, key=lambda s: abs(s[0] - t))
+        if abs(stamp - t) > self.p("odom_tolerance"):
+            raise ValueError(f"nearest /odom is {abs(stamp - t):.2f} s from the sensor frame")
+        return T
+
+    # ---- dirt mask --------------------------------------------------------------------------------
+
+    def hsv_ranges(self) -> np.ndarray:
+        task = self.p("task")
+        if task not in TASKS:
+            raise ValueError(f"unknown task {task!r}; expected one of {TASKS}")
+        chosen = ("crumbs", "spills") if task == "all" else (task,)
+        return np.concatenate([dm.hsv_ranges_from_flat(self.p(f"{t}_hsv")) for t in chosen])
+
+    def compute_mask(self, color: Image, depth: Image, t: float) -> np.ndarray:
+        if color.encoding not in ("rgb8", "bgr8"):
+            raise ValueError(f"colour image encoding {color.encoding!r}; expected rgb8")
+        if depth.encoding not in ("32FC1", "16UC1"):
+            raise ValueError(f"depth image encoding {depth.encoding!r}; expected 32FC1")
+        if self._info is None:
+            raise ValueError("no /camera/camera_info received yet")
+        K = np.asarray(self._info.k, dtype=float).reshape(3, 3)
+        if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise ValueError(f"camera_info has an invalid K {list(self._info.k)}")
+        rgb, z = image_to_array(color), image_to_array(depth)
+        if (self._info.width, self._info.height) != (rgb.shape[1], rgb.shape[0]):
+            raise ValueError(f"camera_info is {self._info.width}x{self._info.height}, image {rgb.shape[1]}x{rgb.shape[0]}")
+        T_world_cam = self._base_pose_at(t) @ robot.T_base_camera_optical
+        return dm.dirt_mask(rgb, z, K, T_world_cam, self.p("table_pose"), self.p("table_size"),
+                            self.hsv_ranges(), int(self.p("inflate_px")), self.p("max_dirt_height"))
+
+    def _mask_marker(self, mask: np.ndarray, stamp: TimeMsg) -> Marker:
+        """The dirty cells as a cube list on the table top, in the world frame."""
+        w, h = self.p("table_size")
+        rows, cols = np.nonzero(mask)
+        xy = np.column_stack(((cols + 0.5) * w / mask.shape[1], (rows + 0.5) * h / mask.shape[0]))
+        p_world = dm.transform_points(dm.table_transform(self.p("table_pose")), np.column_stack((xy, np.zeros(len(xy)))))
+        marker = Marker(header=Header(stamp=stamp, frame_id="world"), ns="dirt_mask", id=0, type=Marker.CUBE_LIST,
+                        action=Marker.ADD, scale=Vector3(x=w / mask.shape[1], y=h / mask.shape[0], z=0.005),
+                        color=ColorRGBA(r=1.0, g=0.3, b=0.0, a=0.8))
+        marker.pose.orientation.w = 1.0
+        marker.points = [Point(x=float(x), y=float(y), z=float(z) + 0.003) for x, y, z in p_world]
+        return marker
+
+    # ---- obstacles --------------------------------------------------------------------------------
+
+    def obstacle_params(self) -> ob.ObstacleParams:
+        return ob.ObstacleParams(
+            floor_height=self.p("floor_height"), voxel=self.p("voxel"), cluster_tolerance=self.p("cluster_tolerance"),
+            min_points=int(self.p("min_cluster_points")), robot_radius=self.p("robot_radius"),
+            robot_height=self.p("robot_height"), table_size=tuple(self.p("table_size")),
+            table_tolerance=self.p("table_tolerance"), chair_max_extent=self.p("chair_max_extent"))
+
+    def _on_cloud(self, msg: PointCloud2) -> None:
+        try:
+            points = cloud_to_xyz(msg)
+            if len(points) == 0:
+                raise ValueError("the cloud has no finite points")
+            T_world_base = self._base_pose_at(stamp_seconds(msg.header.stamp))
+            points_world = dm.transform_points(T_world_base @ robot.T_base_lidar, points)
+            boxes = ob.detect_obstacles(points_world, T_world_base, self.obstacle_params())
+        except ValueError as err:
+            self._skip("LiDAR cloud", err)
+            return
+        header = Header(stamp=msg.header.stamp, frame_id="world")
+        self.obstacles_pub.publish(ObstacleArray(header=header, boxes=[box_to_msg(b) for b in boxes]))
+        markers = [Marker(header=header, ns="obstacles", action=Marker.DELETEALL)]
+        for i, box in enumerate(boxes):
+            m = Marker(header=header, ns="obstacles", id=i, type=Marker.CUBE, action=Marker.ADD,
+                       pose=box_to_msg(box).pose, scale=box_to_msg(box).size,
+                       color=ColorRGBA(r=0.2, g=0.6, b=1.0, a=0.4) if box.id != "table" else
+                       ColorRGBA(r=0.6, g=0.4, b=0.2, a=0.4))
+            label = Marker(header=header, ns="obstacle_ids", id=i, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD,
+                           text=box.id, scale=Vector3(z=0.08), color=ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0))
+            label.pose.position = Point(x=float(box.center[0]), y=float(box.center[1]),
+                                        z=float(box.center[2] + box.size[2] / 2 + 0.1))
+            markers += [m, label]
+        self.markers_pub.publish(MarkerArray(markers=markers))
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = PerceptionNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:
+        # SIGTERM shuts the context down; a callback that was publishing at that moment fails
+        # harmlessly. Any other rcl error is real.
+        if rclpy.ok():
+            raise
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
