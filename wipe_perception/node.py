@@ -16,6 +16,8 @@ is logged, throttled, and skipped: the node keeps running.
 
 from __future__ import annotations
 
+import re
+import time
 from collections import deque
 
 import numpy as np
@@ -56,6 +58,7 @@ PARAMETERS = {
     "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
     "sync_tolerance": (0.05, "colour and depth frames pair when their stamps differ by at most this (s)"),
     "odom_tolerance": (0.2, "a sensor frame needs odometry stamped within this (s) of it"),
+    "log_throttle": (5.0, "each kind of skipped-input warning is logged at most once per this many (wall) seconds"),
     "floor_height": (0.03, "LiDAR points at or below this height (m) are floor"),
     "voxel": (0.02, "voxel edge (m) of the cloud downsampling before clustering (0: none)"),
     "cluster_tolerance": (0.08, "points closer than this (m) belong to one obstacle"),
@@ -161,6 +164,7 @@ class PerceptionNode(Node):
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
         self._frames: dict[str, deque[Image]] = {"color": deque(maxlen=5), "depth": deque(maxlen=5)}
         self._info: CameraInfo | None = None
+        self._last_log: dict[str, float] = {}
         self._odom: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
         self.mask_pub = self.create_publisher(Image, "/perception/dirt_mask", 1)
         self.obstacles_pub = self.create_publisher(ObstacleArray, "/perception/obstacles", 1)
@@ -177,7 +181,13 @@ class PerceptionNode(Node):
         return self.get_parameter(name).value
 
     def _skip(self, what: str, err) -> None:
-        self.get_logger().warning(f"skipping {what}: {err}", throttle_duration_sec=5.0)
+        """Log a skipped input, each kind of reason at most once per ``log_throttle`` seconds."""
+        text = f"skipping {what}: {err}"
+        key = re.sub(r"[-+.\d]+", "#", text)  # one throttle per reason, whatever its numbers
+        now = time.monotonic()
+        if now - self._last_log.get(key, -np.inf) >= self.p("log_throttle"):
+            self._last_log[key] = now
+            self.get_logger().warning(text)
 
     # ---- inputs -----------------------------------------------------------------------------------
 
