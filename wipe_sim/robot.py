@@ -29,9 +29,13 @@ FT_JOINT = "wiper_ft_joint"
 CAMERA_OPTICAL_FRAME = "camera_optical_frame"
 LIDAR_LINK = "lidar_link"
 
-# Arm posture for driving and observing: the elbow folded up and back, pad facing down in front of
-# the base, below the camera's line of sight to the table (see tests/wipe_sim/test_world.py).
-HOME_ARM_Q = np.array([0.0, -0.6, 0.0, 1.75, 0.0, -0.8, 0.0])
+# Stowed arm for driving and observing: turned back, forearm level at 1.13 m, the pad hanging face
+# down behind the base's right side, clear of the mast and out of the camera's view of the table
+# (checked in tests/wipe_sim/test_world.py).
+HOME_ARM_Q = np.array([-2.67, 0.26, 0.0, -1.4, 0.0, 1.42, -1.1])
+# Arm reaching forward, the pad face down at about table height 0.6 m ahead of the base centre,
+# wiping direction (wiper x) along base x: the default initial guess of solve_arm_ik.
+READY_ARM_Q = np.array([0.0, 0.6, 0.0, -1.6, 0.0, 0.95, 0.0])
 
 
 def urdf_path() -> str:
@@ -100,3 +104,43 @@ def T_world_base(x: float, y: float, yaw: float) -> np.ndarray:
     T[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
     T[:3, 3] = (x, y, 0.0)
     return T
+
+
+def solve_arm_ik(base: tuple[float, float, float], T_world_wiper: np.ndarray, q_arm0=None, iters: int = 200,
+                 tol: float = 1e-6) -> tuple[np.ndarray, float]:
+    """Arm angles (7) putting the ``wiper`` frame at ``T_world_wiper`` for a fixed base (x, y, yaw).
+
+    Damped least squares on Pinocchio's frame Jacobian with joint-limit clipping; returns the angles
+    and the final pose error (norm of the SE(3) log). A helper for tests, benchmarks and scripted
+    motions; the whole-body planner is ``wipe_trajopt``.
+    """
+    import pinocchio as pin
+
+    model = _pinocchio_model()
+    data = model.createData()
+    fid = model.getFrameId(WIPER_LINK)
+    target = pin.SE3(np.asarray(T_world_wiper)[:3, :3], np.asarray(T_world_wiper)[:3, 3])
+    q = np.r_[base, READY_ARM_Q if q_arm0 is None else q_arm0].astype(float)
+    err = np.inf
+    for _ in range(iters):
+        pin.framesForwardKinematics(model, data, q)
+        e = pin.log6(data.oMf[fid].actInv(target)).vector        # error in the wiper frame
+        err = float(np.linalg.norm(e))
+        if err < tol:
+            break
+        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)[:, 3:]
+        dq = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), e)
+        q[3:] = np.clip(q[3:] + dq, Q_LOWER[3:], Q_UPPER[3:])
+    return q[3:], err
+
+
+_MODEL = None
+
+
+def _pinocchio_model():
+    global _MODEL
+    if _MODEL is None:
+        import pinocchio as pin
+
+        _MODEL = pin.buildModelFromUrdf(urdf_path())
+    return _MODEL
