@@ -13,9 +13,11 @@ the usual ``M ẍ_c + D ẋ_c = f_n − f_ref``. While pressing, ``K = 0``: agai
 error whatever ``k_e`` is, and before contact the pad descends at ``f_ref / D`` (a gentle search).
 Outside the contact phase ``K > 0`` pulls the offset back to zero so the arm returns to the plan.
 
-The law is integrated with backward (implicit) Euler, which is stable for any time step, so the
-large damping a stiff table needs (``D ≥ k_e·dt/2`` for the discrete loop) never makes the
-``M``–``D`` part itself unstable.
+The law is integrated with backward (implicit) Euler, so the ``M``–``D`` part is stable for any time
+step and any damping. Closed over a contact of stiffness ``k_e`` with one sample of delay, the loop
+gain per step is about ``k_e·dt / (M/dt + D)``: with the defaults at 250 Hz and the setpoint ramp
+it settles without ringing up to ``k_e`` ≈ 3·10⁵ N/m (the simulated pad is ≈ 3·10³ N/m); a stiffer
+contact wants more ``D`` (a slower force loop: time constant ≈ D / k_e).
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ class AdmittanceGains:
 
     mass: float = 1.0
     """M: virtual mass (kg)."""
-    damping: float = 1000.0
+    damping: float = 200.0
     """D: virtual damping (N·s/m); the approach speed before contact is f_ref / D."""
     stiffness: float = 0.0
     """K while pressing (N/m); 0 gives zero steady-state force error."""
@@ -43,8 +45,9 @@ class AdmittanceGains:
     """Largest offset away from the table (m), a negative number."""
     max_speed: float = 0.05
     """Largest offset rate |ḋ| (m/s)."""
-    force_cutoff_hz: float = 30.0
-    """Cut-off of the first-order low-pass on the measured force (Hz); 0 disables it."""
+    force_cutoff_hz: float = 0.0
+    """Cut-off of the first-order low-pass on the measured force (Hz); 0 disables it (the simulated
+    F/T sensor is already low-passed at 30 Hz; a raw hardware sensor wants ~30 Hz here)."""
 
     def __post_init__(self) -> None:
         if not (self.mass > 0 and self.damping >= 0 and self.stiffness >= 0 and self.release_stiffness >= 0):

@@ -220,6 +220,7 @@ class WipeController:
         self.admittance = NormalAdmittance(config.admittance)
         self.safety = SafetyMonitor(config.safety, streams)
         self.n_press = -np.asarray(config.table_normal, dtype=float) / np.linalg.norm(config.table_normal)
+        self.q_lower, self.q_upper = (lim[ARM] for lim in kinematics.position_limits)
 
     @property
     def duration(self) -> float:
@@ -247,7 +248,7 @@ class WipeController:
             p, R, J = self.kin.pose_and_jacobian(x_cmd)
             J_pinv = damped_pinv(J[:, ARM], cfg.ik_damping)
             x_cmd[ARM] += J_pinv @ np.concatenate([target - p, pin.log3(R_ref @ R.T)])
-        q_arm = x_cmd[ARM]
+        q_arm = np.clip(x_cmd[ARM], self.q_lower, self.q_upper)
         qd_arm = xd_ref[ARM] + d_dot * (J_pinv[:, :3] @ self.n_press)
         u_r, u_psi = unicycle_tracking(x[:3], x_ref[:3], xd_ref[:3], cfg.base)
         p_e, _ = self.kin.pose(x)

@@ -8,32 +8,39 @@ from wipe_control.admittance import AdmittanceGains, NormalAdmittance, force_set
 DT = 1.0 / 250.0
 
 
-def press(k_e: float, gap: float, seconds: float, gains: AdmittanceGains | None = None, f_ref: float = 10.0):
+def press(k_e: float, gap: float, seconds: float, gains: AdmittanceGains | None = None, ramp: float = 0.3):
     """Pad target = admittance offset d (the position-controlled arm follows it exactly); the table
-    surface is ``gap`` metres below the planned pad and pushes back with k_e · penetration."""
+    surface is ``gap`` metres below the planned pad and pushes back with k_e · penetration. The
+    setpoint ramps to 10 N over ``ramp`` seconds, as in the controller."""
     adm = NormalAdmittance(gains)
     forces, offsets = [], []
     f = 0.0
-    for _ in range(int(seconds / DT)):
-        d = adm.step(f, f_ref, DT, pressing=True)
+    for k in range(int(seconds / DT)):
+        d = adm.step(f, force_setpoint(k * DT, (0.0, seconds), 10.0, ramp), DT, pressing=True)
         f = k_e * max(0.0, d - gap)
         forces.append(f)
         offsets.append(d)
     return np.array(forces), np.array(offsets)
 
 
-@pytest.mark.parametrize("k_e", [2e3, 2e4, 1e5])
+@pytest.mark.parametrize("k_e", [3e3, 3e4, 3e5])  # 3e3 N/m: the simulated pad (wipe_sim.world)
 def test_regulates_force_on_springs_of_any_stiffness(k_e):
     forces, _ = press(k_e, gap=0.0, seconds=3.0)
     assert forces[-1] == pytest.approx(10.0, abs=0.05)  # K = 0: no steady-state error
-    assert forces.max() < 12.5  # a soft landing, far from the 25 N limit
+    assert forces.max() < 11.0  # a soft landing, far from the 25 N limit
     settled = forces[int(2.0 / DT):]
     assert np.sqrt(np.mean((settled - 10.0) ** 2)) < 0.1
 
 
+def test_a_force_step_on_a_very_stiff_table_overshoots_but_settles():
+    forces, _ = press(1e5, gap=0.0, seconds=2.0, ramp=0.0)
+    assert 10.5 < forces.max() < 25.0
+    assert forces[-1] == pytest.approx(10.0, abs=0.05)
+
+
 def test_approaches_a_lower_table_at_f_ref_over_D_and_then_presses():
     gains = AdmittanceGains()
-    forces, offsets = press(2e4, gap=0.005, seconds=3.0, gains=gains)
+    forces, offsets = press(2e4, gap=0.005, seconds=3.0, gains=gains, ramp=0.0)
     first = int(np.argmax(forces > 0))
     speed = offsets[first - 1] / (first * DT)
     assert speed == pytest.approx(10.0 / gains.damping, rel=0.05)

@@ -1,0 +1,125 @@
+"""The controller in-process against the PyBullet world (no ROS): press at 10 N and wipe a line.
+
+The trajectory comes from inverse kinematics in :func:`ik_wipe_plan` (base driving forward, pad
+flat on the planned table top, 0.3 m wipe at the paper's 0.15 m/s). The controller reads the
+world's joint states and F/T wrench, commands the unicycle base and the arm each physics step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from wipe_control.safety import STATE_JOINTS, SafetyLimits, validate_goal
+from wipe_control.tracking import ControllerConfig, ExecutionStats, WholeBodyKinematics, WipeController
+from wipe_sim import robot
+from wipe_sim.world import TABLE_POSE, Scene, World
+
+Z_TOP = TABLE_POSE[2]
+SEED_ARM = np.array([0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0])  # elbow up, pad in front of the base
+R_WIPE = np.diag([-1.0, 1.0, -1.0])  # pad z down into the table, pad x along -x: wiping along world x
+V_BASE = 0.06  # base forward speed during the whole plan (m/s)
+WIPE_START = np.array([0.8, 0.0, Z_TOP])
+WIPE = np.array([0.3, 0.0, 0.0])
+# Pad waypoints (time s, position): 5 cm above the start, down onto the table, dwell while the force
+# ramps up, wipe at 0.15 m/s, dwell, lift. Contact window: on the table.
+WAYPOINTS = [(0.0, [0, 0, 0.05]), (1.0, [0, 0, 0]), (1.5, [0, 0, 0]), (3.5, WIPE), (4.0, WIPE), (5.0, WIPE + [0, 0, 0.05])]
+CONTACT = (1.0, 4.0)
+WIPE_PHASE = (1.5, 3.5)
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return WholeBodyKinematics(robot.urdf_path())
+
+
+def ik_arm(kin, x: np.ndarray, p_target: np.ndarray, iterations: int) -> np.ndarray:
+    """Arm joints putting the pad at p_target with orientation R_WIPE, base fixed at x[:3];
+    Gauss-Newton with the spare degree of freedom pulled towards SEED_ARM."""
+    x = x.copy()
+    for _ in range(iterations):
+        p, R, J = kin.pose_and_jacobian(x)
+        e = np.r_[p_target - p, pin.log3(R_WIPE @ R.T)]
+        J_arm = J[:, 3:]
+        J_pinv = np.linalg.pinv(J_arm)
+        x[3:] += J_pinv @ e + (np.eye(7) - J_pinv @ J_arm) @ (0.05 * (SEED_ARM - x[3:]))
+    assert np.linalg.norm(e) < 1e-6, f"IK did not converge: error {np.linalg.norm(e)}"
+    return x
+
+
+def ik_wipe_plan(kin, dt: float = 0.05):
+    """(times, states (K, 10)) of the wipe above, the base at x = V_BASE t."""
+    t_wp = np.array([w[0] for w in WAYPOINTS])
+    p_wp = WIPE_START + np.array([w[1] for w in WAYPOINTS], dtype=float)
+    times = np.arange(0.0, t_wp[-1] + 1e-9, dt)
+    x = np.r_[0.0, 0.0, 0.0, SEED_ARM]
+    states = []
+    for k, t in enumerate(times):
+        x[0] = V_BASE * t
+        x = ik_arm(kin, x, np.array([np.interp(t, t_wp, p_wp[:, i]) for i in range(3)]), 300 if k == 0 else 30)
+        states.append(x.copy())
+    return times, np.array(states)
+
+
+def run_wipe(kin, table_lift: float = 0.0, limits: SafetyLimits = SafetyLimits(), seconds: float | None = None):
+    """Execute the plan in a world whose table top is ``table_lift`` above the plan's; returns the
+    per-step log (dict of arrays), the stats, the abort reason and the world (closed)."""
+    times, states = ik_wipe_plan(kin)
+    goal = validate_goal(list(STATE_JOINTS), times, states, None, CONTACT, 10.0, 25.0, kin.position_limits)
+    ctrl = WipeController(kin, goal, ControllerConfig(safety=limits), ("sensors",))
+    table_pose = (TABLE_POSE[0], TABLE_POSE[1], Z_TOP + table_lift, TABLE_POSE[3])
+    world = World(Scene(particles=np.zeros((0, 2)), chairs=(), table_pose=table_pose, arm_start=tuple(states[0, 3:])))
+    stats, log, abort = ExecutionStats(), [], None
+    try:
+        n_steps = int(round((seconds or times[-1]) / world.dt))
+        for k in range(n_steps + 1):
+            t = k * world.dt
+            q, _, _ = world.joint_state()
+            f_n = world.wrench()[2]  # the pad's push on the table, along the wiper frame's z
+            ctrl.safety.watchdog.feed("sensors", t)
+            out = ctrl.step(t, world.dt, q, f_n, t)
+            if out.abort:
+                abort = out.abort
+                world.set_base_velocity(0.0, 0.0)
+                world.set_arm_targets(ctrl.hold(q, 0.01))
+                world.step(120)
+                break
+            stats.add(out, goal.force_setpoint)
+            world.set_base_velocity(out.u_r, out.u_psi)
+            world.set_arm_targets(out.q_arm)
+            world.step()
+            p_pad = world.link_pose(robot.WIPER_LINK)[:3, 3]
+            log.append((t, out.tracking_error, f_n, world.contact_normal_force(), out.force_ref, *p_pad))
+        final_contact = world.contact_normal_force()
+    finally:
+        world.close()
+    cols = ("t", "tracking_error", "f_n", "f_true", "f_ref", "px", "py", "pz")
+    return dict(zip(cols, np.array(log).T)), stats, abort, final_contact
+
+
+@pytest.mark.parametrize("table_lift", [0.0, -0.008, 0.008])
+def test_presses_at_10_newton_and_tracks_the_wipe(kin, table_lift):
+    """The table where the plan expects it, 8 mm lower (the pad searches down) or 8 mm higher
+    (the pad lands early and the admittance gives way)."""
+    log, stats, abort, _ = run_wipe(kin, table_lift)
+    assert abort is None
+    t = log["t"]
+    pressing = (t >= CONTACT[0] + 0.5) & (t <= CONTACT[1])  # contact phase after the 0.3 s ramp and landing
+    rms = np.sqrt(np.mean((log["f_n"][pressing] - 10.0) ** 2))
+    assert rms <= 1.5, f"normal force RMS error {rms:.2f} N"
+    assert np.sqrt(np.mean((log["f_true"][pressing] - 10.0) ** 2)) <= 1.5  # the contact itself, not just the sensor
+    assert log["tracking_error"].max() <= 0.02
+    wiping = (t >= WIPE_PHASE[0]) & (t <= WIPE_PHASE[1])
+    travelled = log["px"][wiping].max() - log["px"][wiping].min()
+    assert travelled == pytest.approx(WIPE[0], abs=0.01)  # the pad really wiped the 30 cm line
+    assert np.all(log["f_true"][wiping] > 5.0)  # and never lost the table
+    assert np.all(log["f_true"][t > CONTACT[1] + 0.5] == 0.0)  # then lifted off
+    assert stats.max_force < 25.0
+
+
+def test_force_limit_aborts_and_unloads_the_pad(kin):
+    log, _, abort, final_contact = run_wipe(kin, limits=SafetyLimits(force_limit=8.0))
+    assert abort is not None and "exceeds the limit of 8.0 N" in abort
+    assert CONTACT[0] < log["t"][-1] < CONTACT[0] + 0.5  # while the force was ramping up
+    assert final_contact == 0.0  # the stop raised the pad off the table
