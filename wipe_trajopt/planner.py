@@ -1,0 +1,284 @@
+"""``plan_wipe``: one WipeAction -> a whole-body, collision-free trajectory (paper §V, eq. 10).
+
+Steps: check the request; add the table as an obstacle box; place the base beside the table and
+route it there (``reference``); build the pose reference; an initial guess (the base on its
+route, the arm by three small IK solves at the wipe's key poses, linearly in between) cheaper and
+much better than zero controls; the facets j* of eq. (9) at the guess; fatrop; then a check of
+every constraint on the result (every sphere against every box by exact distance, not only the
+pairs the solver was given), with facet re-selection and another warm-started round while any
+is violated (the paper's outer rounds). A plan that violates a constraint by more than 1e-3 is
+never a success.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from .kinematics import JOINT_NAMES, TOOL_FRAME, Chain, tool_pose_function
+from .ocp import NU, NX, OcpWeights, WipeOcp
+from .reference import (BaseGeometry, Boxes, Reference, ReferenceParams, T_world_base, build_reference,
+                        place_base, wipe_poses)
+from .spheres import SphereCover, sphere_cover
+
+VIOLATION_TOL = 1e-3
+#: Spheres farther than this from a box (in the guess) get no eq. (9) row for it in the first round.
+PRUNE_DISTANCE = 0.35
+#: Allowed sinking of the pad's spheres into the table top (the pad must touch it).
+CONTACT_SINK = 0.005
+#: Largest tool position error in the contact phase of a successful plan (m).
+CONTACT_TOL = 0.02
+
+
+@dataclass
+class PlanResult:
+    success: bool
+    message: str
+    times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    states: np.ndarray = field(default_factory=lambda: np.zeros((0, NX)))
+    controls: np.ndarray = field(default_factory=lambda: np.zeros((0, NU)))
+    contact_window: tuple[float, float] = (0.0, 0.0)
+    solve_time: float = 0.0
+    max_violation: float = float("inf")
+    contact_error: float = float("inf")
+    iterations: int = 0
+    lam_g: np.ndarray | None = None
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """Joint velocities at each knot (K+1, 10): base x/y from the unicycle, the last knot 0."""
+        v = np.zeros_like(self.states)
+        if len(self.controls):
+            u, psi = self.controls, self.states[:-1, 2]
+            v[:-1] = np.c_[np.cos(psi) * u[:, 0], np.sin(psi) * u[:, 0], u[:, 1:]]
+        return v
+
+
+class Planner:
+    """The robot model, sphere cover, IK and OCP solvers, built once from the URDF."""
+
+    def __init__(self, urdf: str, params: ReferenceParams = ReferenceParams(), weights: OcpWeights = OcpWeights()):
+        self.chain = Chain.from_urdf(urdf, JOINT_NAMES)
+        self.cover: SphereCover = sphere_cover(self.chain)
+        self.tool_pose = tool_pose_function(self.chain, TOOL_FRAME)
+        self.params, self.weights = params, weights
+        self.K = int(sum(params.knots))
+        self.geo = self._base_geometry()
+        self._ocps: dict[int, WipeOcp] = {}
+        self._ik = self._build_ik()
+        # Spheres of the tool's rigid body may sink CONTACT_SINK into the table top, no more.
+        M, _ = self.chain.frame_home(TOOL_FRAME)
+        height = np.array([-(np.linalg.inv(M) @ np.r_[self._home_centres()[i], 1.0])[2] for i in range(len(self.cover.r))])
+        tool = np.array([self.chain.frame_home(link)[1] == len(JOINT_NAMES) for link in self.cover.links])
+        self.r_table = np.where(tool, np.minimum(self.cover.r, height - CONTACT_SINK), self.cover.r)
+
+    def _home_centres(self) -> np.ndarray:
+        return self.cover.centres_np(np.zeros((1, NX)))[0]
+
+    def _base_geometry(self) -> BaseGeometry:
+        S = self.chain.S
+
+        def meet(a, b):  # closest point between joint axes a and b (PoE screws): the joint centre
+            pa, pb = np.cross(S[a, :3], S[a, 3:]), np.cross(S[b, :3], S[b, 3:])
+            wa, wb = S[a, :3], S[b, :3]
+            A = np.array([[wa @ wa, -wa @ wb], [wa @ wb, -wb @ wb]])
+            s, t = np.linalg.lstsq(A, [wa @ (pb - pa), wb @ (pb - pa)], rcond=None)[0]
+            return 0.5 * (pa + s * wa + pb + t * wb)
+
+        shoulder, wrist = meet(3, 4), meet(8, 9)
+        base = np.array([self.chain.frame_home(link)[1] <= 3 for link in self.cover.links])
+        C = self._home_centres()
+        M, _ = self.chain.frame_home(TOOL_FRAME)
+        return BaseGeometry(C[base, :2], self.cover.r[base], shoulder, float(np.linalg.norm(M[:3, 3] - wrist)),
+                            float(np.linalg.norm(wrist - shoulder)))
+
+    def _build_ik(self) -> ca.Function:
+        """Arm IK for a fixed base: min |p_e - p|^2 + |y_e - y|^2 + reg, joint limits (IPOPT, 7 vars)."""
+        q, par = ca.SX.sym("q", 7), ca.SX.sym("par", 3 + 3 + 3 + 3 + 7)
+        b, p, y, z, q_reg = par[:3], par[3:6], par[6:9], par[9:12], par[12:]
+        p_e, R_e = self.tool_pose(ca.vertcat(b, q))
+        f = 1e3 * ca.sumsqr(p_e - p) + 1e2 * ca.sumsqr(R_e[:, 1] - y) + 1.0 * ca.sumsqr(R_e[:, 2] - z) + 1e-2 * ca.sumsqr(q - q_reg)
+        return ca.nlpsol("ik", "ipopt", {"x": q, "p": par, "f": f},
+                         {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 60, "tol": 1e-6}})
+
+    def ik(self, base, p, R, q_reg) -> np.ndarray:
+        sol = self._ik(x0=q_reg, p=np.r_[base, p, R[:, 1], R[:, 2], q_reg], lbx=self.chain.lower[3:], ubx=self.chain.upper[3:])
+        return np.array(sol["x"]).ravel()
+
+    def ocp(self, n_boxes: int) -> WipeOcp:
+        if n_boxes not in self._ocps:
+            self._ocps[n_boxes] = WipeOcp(self.chain, self.cover, self.tool_pose, self.K, n_boxes, self.weights)
+        return self._ocps[n_boxes]
+
+    # ------------------------------------------------------------------------------ the plan
+    def plan(self, state, wipe, obstacles, table_pose, table_size=(1.0, 1.0), warm_start: PlanResult | None = None) -> PlanResult:
+        t_start = time.perf_counter()
+        try:
+            state, wipe, boxes = self._check(state, wipe, obstacles, table_pose, table_size)
+        except ValueError as e:
+            return PlanResult(False, f"bad request: {e}")
+        boxes = Boxes.of([_table_box(table_pose, table_size)] + [b for b in boxes if not _is_table(b, table_pose, table_size)])
+        v_max, w_max = self.chain.velocity[0], self.chain.velocity[2]
+        plan = place_base(wipe, table_pose, table_size, boxes, state[:3], self.geo, v_max, w_max, self.params)
+        if plan is None:
+            return PlanResult(False, "infeasible: no base pose beside the table reaches the whole wipe with a free route to it",
+                              solve_time=time.perf_counter() - t_start)
+        T_base_tool0 = np.linalg.inv(T_world_base(state[:3])) @ self._tool_T(state)
+        ref = build_reference(T_base_tool0, state[:3], plan.goal, plan.route_times, plan.route_poses, wipe, table_pose, self.params)
+        ocp = self.ocp(len(boxes))
+        dt = np.diff(ref.times)
+        w_p = np.where(ref.contact, self.weights.w_p_contact, self.weights.w_p)
+        if warm_start is not None and warm_start.states.shape == (self.K + 1, NX):
+            X0, U0, lam = warm_start.states.copy(), warm_start.controls.copy(), warm_start.lam_g
+            X0[0] = state
+        else:
+            (X0, U0), lam = self._guess(state, ref, wipe, table_pose), None
+        X, U, stats, iters = X0, U0, {}, 0
+        C = self.cover.centres_np(X0)[1:]
+        for _ in range(3):  # outer rounds: facet selection j* (eq. 9) at the current iterate
+            A, E = self._facets(C, boxes)
+            params = ocp.pack(state, dt, ref.p_ref, ref.R_ref[:, :, 1], w_p, A, E)
+            X, U, lam, stats = ocp.solve(params, X, U, lam)
+            iters += int(stats.get("iter_count", 0))
+            C = self.cover.centres_np(X)[1:]
+            violation = max(ocp.constraint_violation(params, X, U), self._collision_violation(C, boxes))
+            if violation <= VIOLATION_TOL:
+                break
+        p_e = np.array(self.tool_pose.map(self.K)(X[1:].T)[0]).T
+        contact_error = float(np.max(np.linalg.norm(p_e[ref.contact] - ref.p_ref[ref.contact], axis=1)))
+        solved = bool(stats.get("success", False))
+        ok = solved and violation <= VIOLATION_TOL and contact_error <= CONTACT_TOL
+        msg = "ok" if ok else "; ".join(
+            s for s, bad in ((f"solver: {stats.get('return_status', 'failed')}", not solved),
+                             (f"constraint violation {violation:.2e} > {VIOLATION_TOL}", violation > VIOLATION_TOL),
+                             (f"tool misses the wipe by {contact_error:.3f} m", contact_error > CONTACT_TOL)) if bad)
+        return PlanResult(ok, msg, ref.times, X, U, ref.contact_window, time.perf_counter() - t_start, violation,
+                          contact_error, iters, lam)
+
+    def _tool_T(self, x) -> np.ndarray:
+        p, R = self.tool_pose(x)
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = np.array(R), np.array(p).ravel()
+        return T
+
+    def _guess(self, state, ref: Reference, wipe, table_pose):
+        """States: the base on its route, the arm by IK at above-start, start and end; controls by differences."""
+        start, end, R = wipe_poses(wipe, table_pose)
+        up = np.array([0, 0, self.params.hover])
+        q0 = state[3:]
+        k_start = int(np.argmax(ref.phase == 2)) - 1  # last knot of the descent (pad on the start)
+        k_end = int(np.argmax(ref.phase == 3)) - 1
+        q_above = self.ik(ref.base[k_start], start + up, R, q0)
+        q_s = self.ik(ref.base[k_start], start, R, q_above)
+        q_e = self.ik(ref.base[k_end], end, R, q_s)
+        keys_t = [0.0, ref.times[k_start] - self.params.hover / self.params.v_vertical, ref.times[k_start], ref.times[k_end],
+                  ref.times[k_end] + self.params.hover / self.params.v_vertical, ref.times[-1]]
+        keys_q = np.array([q0, q_above, q_s, q_e, q_e, q0])
+        Q = np.stack([np.interp(ref.times, keys_t, keys_q[:, j]) for j in range(7)], axis=1)
+        X = np.c_[ref.base, Q]
+        X[0] = state
+        dt = np.diff(ref.times)[:, None]
+        dX = np.diff(X, axis=0) / dt
+        u_r = np.cos(X[:-1, 2]) * dX[:, 0] + np.sin(X[:-1, 2]) * dX[:, 1]
+        lo, hi = self.ocp_bounds()
+        U = np.clip(np.c_[u_r, dX[:, 2:]], lo, hi)
+        return X, U
+
+    def ocp_bounds(self):
+        v = self.chain.velocity
+        return -np.r_[v[0], v[2:]], np.r_[v[0], v[2:]]
+
+    def _facets(self, C: np.ndarray, boxes: Boxes):
+        """(a, e) of eq. (9) per knot, box, sphere: A_j*(p - c) >= b_j* + r_i as a'p >= e.
+
+        j*(p) is the facet the ray from the box centre c to p crosses (the paper's rule); for the
+        table and the pad's spheres above its top, the top facet. Pairs farther than
+        PRUNE_DISTANCE in C get a = 0, e = -1 (always satisfied).
+        """
+        K, m = C.shape[:2]
+        A = np.zeros((K, len(boxes), 3, m))
+        E = np.full((K, len(boxes), m), -1.0)
+        sd = boxes.signed_distance(C)  # (K, m, B)
+        for b in range(len(boxes)):
+            R, h = boxes.rot(b), 0.5 * boxes.size[b]
+            r = self.r_table if b == 0 else self.cover.r
+            d = (C - boxes.c[b]) @ R
+            j = np.argmax(np.abs(d) / h, axis=-1)
+            if b == 0:
+                j = np.where((self.r_table < self.cover.r)[None, :] & (d[..., 2] > 0), 2, j)
+            s = np.sign(np.take_along_axis(d, j[..., None], -1)[..., 0])
+            n = R.T[j] * s[..., None]  # (K, m, 3) outward facet normal A_j*
+            e = n @ boxes.c[b] + h[j] + r[None, :]
+            on = sd[..., b] < r[None, :] + PRUNE_DISTANCE
+            A[:, b] = np.where(on[..., None], n, 0.0).transpose(0, 2, 1)
+            E[:, b] = np.where(on, e, -1.0)
+        return A, E
+
+    def _collision_violation(self, C: np.ndarray, boxes: Boxes) -> float:
+        """Largest r_i - dist(p_i, box) over every sphere, box and knot, and of eq. (8)'s pairs."""
+        sd = boxes.signed_distance(C)
+        r = np.stack([self.r_table] + [self.cover.r] * (len(boxes) - 1), axis=-1)
+        i, j = self.cover.pairs.T
+        self_gap = self.cover.r[i] + self.cover.r[j] - np.linalg.norm(C[:, i] - C[:, j], axis=-1)
+        return float(max(np.max(r[None] - sd), np.max(self_gap, initial=0.0), 0.0))
+
+    def _check(self, state, wipe, obstacles, table_pose, table_size):
+        state = np.asarray(state, float).ravel()
+        wipe = np.asarray(wipe, float).ravel()
+        if state.shape != (NX,) or not np.all(np.isfinite(state)):
+            raise ValueError(f"state must be 10 finite numbers, got {state.tolist()}")
+        if wipe.shape != (4,) or not np.all(np.isfinite(wipe)) or wipe[3] < 0:
+            raise ValueError(f"wipe must be 4 finite numbers (x, y, theta, length >= 0), got {wipe.tolist()}")
+        if not np.all(np.isfinite(table_pose)) or len(table_pose) != 4:
+            raise ValueError("table_pose must be 4 finite numbers")
+        w, h = table_size
+        end = wipe[:2] + wipe[3] * np.array([np.cos(wipe[2]), np.sin(wipe[2])])
+        for name, pt in (("start", wipe[:2]), ("end", end)):
+            if not (-1e-6 <= pt[0] <= w + 1e-6 and -1e-6 <= pt[1] <= h + 1e-6):
+                raise ValueError(f"wipe {name} ({pt[0]:.3f}, {pt[1]:.3f}) is off the {w} x {h} m table")
+        lo, hi = self.chain.lower[3:], self.chain.upper[3:]
+        if np.any(state[3:] < lo - 1e-6) or np.any(state[3:] > hi + 1e-6):
+            raise ValueError("arm joints of the start state are outside the URDF limits")
+        boxes = []
+        for k, box in enumerate(obstacles):
+            try:
+                c, s, yaw = (np.asarray(box[0], float), np.asarray(box[1], float), float(box[2]))
+            except (TypeError, ValueError, IndexError) as e:
+                raise ValueError(f"obstacle {k} is not (centre_xyz, size_xyz, yaw): {e}") from None
+            if c.shape != (3,) or s.shape != (3,) or not (np.all(np.isfinite(c)) and np.all(np.isfinite(s)) and np.isfinite(yaw)):
+                raise ValueError(f"obstacle {k} must have a finite 3-D centre and size and a yaw")
+            if np.any(s <= 0):
+                raise ValueError(f"obstacle {k} has a non-positive size {s.tolist()}")
+            boxes.append((c, s, yaw))
+        return state, wipe, boxes
+
+
+def _table_box(table_pose, table_size):
+    """The table as one floor box (top at z_top): an obstacle for all but the pad on its top."""
+    x, y, z, yaw = table_pose
+    w, h = table_size
+    centre = np.array([x, y]) + np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]) @ np.array([w / 2, h / 2])
+    return np.r_[centre, z / 2], np.array([w, h, z]), float(yaw)
+
+
+def _is_table(box, table_pose, table_size) -> bool:
+    """An obstacle that is the table itself (perception reports it too): same footprint and top."""
+    c, s, _ = _table_box(table_pose, table_size)
+    return bool(np.linalg.norm(np.asarray(box[0])[:2] - c[:2]) < 0.15 and abs(box[0][2] + box[1][2] / 2 - table_pose[2]) < 0.08
+                and abs(max(box[1][:2]) - max(s[:2])) < 0.2)
+
+
+@lru_cache(maxsize=None)
+def default_planner() -> Planner:
+    from wipe_sim.robot import urdf_path
+
+    return Planner(urdf_path())
+
+
+def plan_wipe(state, wipe, obstacles, table_pose, warm_start=None, table_size=(1.0, 1.0)) -> PlanResult:
+    """DESIGN.md's entry point: see :meth:`Planner.plan` (the planner is built on the first call)."""
+    return default_planner().plan(state, wipe, obstacles, table_pose, table_size, warm_start)

@@ -1,0 +1,335 @@
+"""From a WipeAction to the pose reference (p_ref_t, R_ref_t) of the OCP and a base plan (§VI).
+
+The tool goes: current pose -> above the wipe start -> down onto the table -> along the wipe at
+v = 0.15 m/s (paper §IV-B: w_t = p_i + t v (cos theta, sin theta)) -> up -> back. "Back" is the
+tool's starting pose relative to the base, with the base where the wipe left it: driving the base
+back to where it came from is not part of a wipe. On the table the pad lies flat (wiper z along
+-z_table) with its x axis turned to the wipe direction theta.
+
+The base must drive around the table to reach a wipe (a 0.8 m arm cannot reach across a 1 m
+table), so the reference also needs a base plan: a placement beside the table from which the arm
+reaches both ends of the wipe (``place_base``) and a collision-free route to it around the
+table and chairs (``base_route``, shortest path on the visibility graph of the obstacles inflated
+by the base's radius, networkx). While driving, the tool reference rides with the base, so the
+OCP's pose cost (7) itself pulls the base along the route; the route is also the initial guess.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+
+@dataclass(frozen=True)
+class ReferenceParams:
+    v: float = 0.15
+    """Wiping speed (m/s), paper §VI."""
+    hover: float = 0.08
+    """Height above the table of the approach and retreat poses (m)."""
+    v_vertical: float = 0.08
+    """Speed of the descent and lift (m/s)."""
+    base_speed_fraction: float = 0.6
+    """Planned base speeds as a fraction of the URDF's limits."""
+    clearance: float = 0.03
+    """Gap kept between the base's spheres and an obstacle when placing and routing it (m)."""
+    reach_fraction: float = 0.95
+    """Largest shoulder-wrist distance used, as a fraction of the stretched arm."""
+    t_retract: float = 2.5
+    """Duration of the return to the starting tool posture (s)."""
+    knots: tuple[int, int, int, int, int] = (12, 3, 14, 3, 8)
+    """Euler steps of transit, descent, wipe, lift, retract (sum = the OCP's K)."""
+
+
+@dataclass(frozen=True)
+class Boxes:
+    """Oriented floor boxes in the world: centres (n, 3), sizes (n, 3), yaws (n,)."""
+
+    c: np.ndarray
+    size: np.ndarray
+    yaw: np.ndarray
+
+    @classmethod
+    def of(cls, boxes) -> "Boxes":
+        boxes = list(boxes)
+        if not boxes:
+            return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+        return cls(*(np.array([np.asarray(b[i], float) for b in boxes]) for i in range(3)))
+
+    def __len__(self) -> int:
+        return len(self.yaw)
+
+    def rot(self, i) -> np.ndarray:
+        return Rotation.from_euler("z", self.yaw[i]).as_matrix()
+
+    def signed_distance(self, P: np.ndarray) -> np.ndarray:
+        """Exact signed distance of points P (..., 3) to each box: (..., n)."""
+        out = []
+        for i in range(len(self)):
+            q = np.abs((P - self.c[i]) @ self.rot(i)) - 0.5 * self.size[i]
+            out.append(np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0))
+        return np.stack(out, axis=-1) if out else np.zeros(P.shape[:-1] + (0,))
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Knot times t_k (K+1), tool reference at knots 1..K, phase weights, base guess (K+1, 3)."""
+
+    times: np.ndarray
+    p_ref: np.ndarray  # (K, 3)
+    R_ref: np.ndarray  # (K, 3, 3)
+    contact: np.ndarray  # (K,) bool: knot k+1 is in the contact phase
+    contact_window: tuple[float, float]
+    base: np.ndarray  # (K+1, 3) base guess (x, y, yaw)
+    phase: np.ndarray  # (K+1,) phase index 0..4 of each knot (0 for the start)
+
+
+def rotz(a) -> np.ndarray:
+    return Rotation.from_euler("z", a).as_matrix()
+
+
+def T_world_table(table_pose) -> np.ndarray:
+    x, y, z, yaw = table_pose
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = rotz(yaw), (x, y, z)
+    return T
+
+
+def wipe_poses(wipe, table_pose):
+    """World start/end points of the wipe and the pad orientation on the table (x along theta)."""
+    x, y, theta, length = wipe
+    T = T_world_table(table_pose)
+    start = T @ np.array([x, y, 0.0, 1.0])
+    end = T @ np.array([x + length * np.cos(theta), y + length * np.sin(theta), 0.0, 1.0])
+    # Pad flat on the table: z_wiper = -z_table, x_wiper along the wipe, y = z × x.
+    R = T[:3, :3] @ rotz(theta) @ np.diag([1.0, -1.0, -1.0])
+    return start[:3], end[:3], R
+
+
+def _segment_hits_box(a, b, c, R, h) -> bool:
+    """Does the segment a-b cross the open rectangle (centre c, rotation R, half sizes h) in xy?
+
+    Liang-Barsky clipping in the box frame (hand-written: no geometry library in the environment).
+    """
+    pa, pb = R[:2, :2].T @ (a - c[:2]), R[:2, :2].T @ (b - c[:2])
+    d, t0, t1 = pb - pa, 0.0, 1.0
+    for i in range(2):
+        for p, q in ((-d[i], pa[i] + h[i]), (d[i], h[i] - pa[i])):
+            if abs(p) < 1e-12:
+                if q <= 0:
+                    return False
+            else:
+                t = q / p
+                t0, t1 = (max(t0, t), t1) if p < 0 else (t0, min(t1, t))
+    return t0 < t1 - 1e-9
+
+
+def base_route(start_xy, goal_xy, boxes: Boxes, inflate: float) -> list[np.ndarray] | None:
+    """Shortest polyline from start to goal around the boxes inflated by ``inflate`` (or None)."""
+    halves = [0.5 * boxes.size[i, :2] + inflate for i in range(len(boxes))]
+    rots = [boxes.rot(i) for i in range(len(boxes))]
+
+    def inside_box(p, i):
+        return bool(np.all(np.abs(rots[i][:2, :2].T @ (p - boxes.c[i, :2])) < halves[i] - 1e-3))
+
+    def inside(p):
+        return any(inside_box(p, i) for i in range(len(boxes)))
+
+    nodes = [np.asarray(start_xy, float), np.asarray(goal_xy, float)]
+    # A start or goal within an inflated box (the base parked beside the table) leaves it directly.
+    exempt = [{i for i in range(len(boxes)) if inside_box(nodes[j], i)} for j in (0, 1)]
+
+    def free(a, b, skip):
+        return not any(_segment_hits_box(a, b, boxes.c[i], rots[i], halves[i] - 1e-3)
+                       for i in range(len(boxes)) if i not in skip)
+
+    for i in range(len(boxes)):
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                corner = boxes.c[i, :2] + rots[i][:2, :2] @ (np.array([sx, sy]) * (halves[i] + 1e-3))
+                if not inside(corner):
+                    nodes.append(corner)
+    G = nx.Graph()
+    for i in range(len(nodes)):
+        for j in range(i + 1, len(nodes)):
+            skip = (exempt[0] if i == 0 else set()) | (exempt[1] if j == 1 else set())
+            if free(nodes[i], nodes[j], skip):
+                G.add_edge(i, j, weight=float(np.linalg.norm(nodes[i] - nodes[j])))
+    try:
+        path = nx.shortest_path(G, 0, 1, weight="weight")
+    except (nx.NetworkXNoPath, nx.NodeNotFound):
+        return None
+    return [nodes[i] for i in path]
+
+
+def pose_path(waypoints_xy, yaw0, yaw_goal, v, omega):
+    """Times and (x, y, yaw) poses of a turn-then-drive unicycle path through the waypoints."""
+    poses = [np.r_[waypoints_xy[0], yaw0]]
+    for a, b in zip(waypoints_xy, waypoints_xy[1:]):
+        if np.linalg.norm(b - a) < 1e-6:
+            continue
+        heading = np.arctan2(*(b - a)[::-1])
+        yaw = poses[-1][2] + np.angle(np.exp(1j * (heading - poses[-1][2])))
+        poses += [np.r_[a, yaw], np.r_[b, yaw]]
+    poses.append(np.r_[waypoints_xy[-1], poses[-1][2] + np.angle(np.exp(1j * (yaw_goal - poses[-1][2])))])
+    poses = np.array(poses)
+    dt = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) / v + np.abs(np.diff(poses[:, 2])) / omega
+    return np.r_[0.0, np.cumsum(dt)], poses
+
+
+def interp_poses(t, times, poses) -> np.ndarray:
+    return np.stack([np.interp(t, times, poses[:, i]) for i in range(3)], axis=-1)
+
+
+def T_world_base(b) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = rotz(b[2]), (b[0], b[1], 0.0)
+    return T
+
+
+def build_reference(
+    T_base_tool0: np.ndarray,
+    base0: np.ndarray,
+    base_goal: np.ndarray,
+    route_times: np.ndarray,
+    route_poses: np.ndarray,
+    wipe,
+    table_pose,
+    params: ReferenceParams,
+) -> Reference:
+    """The tool reference and base guess over the five phases (see the module docstring)."""
+    start, end, R_wipe = wipe_poses(wipe, table_pose)
+    up = T_world_table(table_pose)[:3, 2] * params.hover
+    length = float(wipe[3])
+    heading = np.array([np.cos(base_goal[2]), np.sin(base_goal[2]), 0.0])
+    # Whole-body wiping: the base follows the wipe's component along its heading (driving along
+    # a table side while the arm reaches sideways); facing the table it stays put.
+    along = abs(heading[:2] @ (end - start)[:2]) > 0.7 * np.linalg.norm((end - start)[:2]) if length > 0 else False
+    t_wipe = max(length / params.v, 0.3)
+    durations = [max(route_times[-1], 2.0) + 1.0, params.hover / params.v_vertical, t_wipe,
+                 params.hover / params.v_vertical, params.t_retract]
+    n = params.knots
+    dts = np.concatenate([np.full(k, d / k) for k, d in zip(n, durations)])
+    times = np.r_[0.0, np.cumsum(dts)]
+    phase = np.r_[0, np.repeat(np.arange(5), n)]
+    t_end = np.cumsum(durations)
+    P, Rm, base = [], [], [np.asarray(base0, float)]
+    b_wipe_end = base_goal.copy()
+    if along:
+        b_wipe_end[:2] += heading[:2] * (heading @ (end - start))
+    for k in range(1, len(times)):
+        t, ph = times[k], phase[k]
+        t0 = t_end[ph - 1] if ph > 0 else 0.0
+        s = (t - t0) / durations[ph]
+        if ph == 0:  # transit: ride with the base, blend to above the start in the last part
+            b = interp_poses(t * route_times[-1] / durations[0], route_times, route_poses)
+            Tc = T_world_base(b) @ T_base_tool0
+            sigma = np.clip((s - 0.35) / 0.65, 0.0, 1.0)
+            sigma = sigma * sigma * (3 - 2 * sigma)
+            p = (1 - sigma) * Tc[:3, 3] + sigma * (start + up)
+            R = Slerp([0, 1], Rotation.from_matrix([Tc[:3, :3], R_wipe]))(sigma).as_matrix()
+        elif ph == 1:
+            b, p, R = base_goal, start + (1 - s) * up, R_wipe
+        elif ph == 2:
+            b = base_goal + (b_wipe_end - base_goal) * s
+            p, R = start + s * (end - start), R_wipe
+        elif ph == 3:
+            b, p, R = b_wipe_end, end + s * up, R_wipe
+        else:
+            b = b_wipe_end
+            Tb = T_world_base(b) @ T_base_tool0
+            sigma = s * s * (3 - 2 * s)
+            p = (1 - sigma) * (end + up) + sigma * Tb[:3, 3]
+            R = Slerp([0, 1], Rotation.from_matrix([R_wipe, Tb[:3, :3]]))(sigma).as_matrix()
+        base.append(np.asarray(b, float))
+        P.append(p)
+        Rm.append(R)
+    contact = np.isin(phase[1:], [2]) | ((phase[1:] == 1) & np.isclose(times[1:], t_end[1]))
+    return Reference(times, np.array(P), np.array(Rm), contact, (float(t_end[1]), float(t_end[2])), np.array(base), phase)
+
+
+@dataclass(frozen=True)
+class BaseGeometry:
+    """What placing the base needs, from the URDF (see ``planner.base_geometry``)."""
+
+    centres: np.ndarray  # (n, 2) xy of the base-carried spheres in base_link
+    r: np.ndarray  # (n,)
+    shoulder: np.ndarray  # (3,) arm shoulder (joint 1/2 axes) in base_link
+    wrist_offset: float  # wrist centre to wiper frame (m)
+    reach: float  # shoulder to wrist, arm stretched (m)
+
+    @property
+    def front(self) -> float:
+        return float(np.max(self.centres[:, 0] + self.r))
+
+    @property
+    def side(self) -> float:
+        return float(np.max(np.abs(self.centres[:, 1]) + self.r))
+
+    @property
+    def radius(self) -> float:
+        return float(np.max(np.linalg.norm(self.centres, axis=1) + self.r))
+
+
+@dataclass(frozen=True)
+class BasePlan:
+    goal: np.ndarray  # (x, y, yaw) base pose for the wipe
+    route_times: np.ndarray
+    route_poses: np.ndarray  # (n, 3) turn-then-drive poses from the start to the goal
+
+
+def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeometry, v_max, omega_max,
+               params: ReferenceParams) -> BasePlan | None:
+    """The best base pose beside the table to execute the wipe, and the route to it (or None).
+
+    Candidates: each table side, the base facing the table or parallel to the side (then it drives
+    along the wipe); the arm must reach both wipe ends (shoulder-wrist distance <= reach_fraction
+    of the stretched arm, the wrist above the pad); the base must clear every box; the shortest
+    route wins.
+    """
+    start, end, _ = wipe_poses(wipe, table_pose)
+    T = T_world_table(table_pose)
+    w, h = table_size
+    Rt = T[:2, :2]
+    best = None
+    inflate = geo.radius + params.clearance
+    edges = [((0.5 * w, 0.0), (0, -1)), ((w, 0.5 * h), (1, 0)), ((0.5 * w, h), (0, 1)), ((0.0, 0.5 * h), (-1, 0))]
+    for mid_t, n_t in edges:
+        n = Rt @ np.array(n_t, float)  # outward normal (world)
+        tan = np.array([-n[1], n[0]])
+        edge_pt = (T @ np.array([*mid_t, 0.0, 1.0]))[:2]
+        for yaw_dir, ext in ((-n, geo.front), (tan, geo.side), (-tan, geo.side)):
+            yaw = float(np.arctan2(yaw_dir[1], yaw_dir[0]))
+            Rb = rotz(yaw)[:2, :2]
+            facing = yaw_dir @ -n > 0.5
+            anchor = 0.5 * (start + end) if facing else start
+            sh = Rb @ geo.shoulder[:2]
+            lateral = tan @ (anchor[:2] - edge_pt) - tan @ sh
+            b = np.r_[edge_pt + n * (ext + params.clearance) + tan * lateral, yaw]
+            b_end = b.copy()
+            if not facing:
+                b_end[:2] += yaw_dir * (yaw_dir @ (end - start)[:2])
+            ok = True
+            for bb, target in ((b, start), (b_end, end), (b_end if facing else b, start)):
+                shoulder = np.r_[bb[:2] + Rb @ geo.shoulder[:2], geo.shoulder[2]]
+                wrist = target + T[:3, 2] * geo.wrist_offset
+                if np.linalg.norm(wrist - shoulder) > params.reach_fraction * geo.reach:
+                    ok = False
+            for bb in (b, b_end):
+                C = np.c_[bb[:2] + geo.centres @ Rb.T, np.full(len(geo.r), 0.2)]
+                if np.any(boxes.signed_distance(C) < geo.r[:, None] + 0.5 * params.clearance):
+                    ok = False
+            if not ok:
+                continue
+            staging = b[:2] + n * max(inflate - ext - params.clearance + 0.05, 0.0)
+            start_xy = np.asarray(base0[:2], float)
+            path = base_route(start_xy, staging, boxes, inflate)
+            if path is None:
+                continue
+            times, poses = pose_path(path + [b[:2]], float(base0[2]), yaw, params.base_speed_fraction * v_max,
+                                     params.base_speed_fraction * omega_max)
+            if best is None or times[-1] < best.route_times[-1]:
+                best = BasePlan(b, times, poses)
+    return best
