@@ -41,7 +41,7 @@ PARAMETERS = {
     "crumbs_radius": (0.15, "crumbs are gathered when every dirty pixel is this close (m) to the centre"),
     "clean_tolerance_px": (0, "stray dirty pixels that still count as clean"),
     "push_to_bin": (True, "crumbs: after gathering, push the pile over the bin edge"),
-    "bin_edge": ("x_max", "table edge next to the bin: x_min | x_max | y_min | y_max (table frame)"),
+    "bin_target": ([0.22, 1.0], "table-frame point (m) on the edge beside the bin, where crumbs are pushed"),
 }
 
 
@@ -190,7 +190,7 @@ class Executive(Node):
 
                 feedback.wipe_index = result.wipes_used + 1
                 if clean:  # crumbs gathered: push the pile into the bin (paper §VI)
-                    x, y, theta, length = mission.bin_push_wipe(mask, table_size, self.p("bin_edge"))
+                    x, y, theta, length = mission.bin_push_wipe(mask, table_size, tuple(self.p("bin_target")))
                     wipe = WipeAction(x=x, y=y, theta=theta, length=length)
                     pushed_to_bin = True
                 else:

@@ -62,23 +62,18 @@ class CleanCriterion:
         raise ValueError(f"unknown task {task!r}; expected one of {TASKS}")
 
 
-def bin_push_wipe(mask: np.ndarray, table_size: tuple[float, float], bin_edge: str,
+def bin_push_wipe(mask: np.ndarray, table_size: tuple[float, float], target: tuple[float, float],
                   run_up: float = 0.15) -> tuple[float, float, float, float] | None:
-    """A wipe (x, y, theta, length) that starts `run_up` behind the gathered pile and pushes it over
-    the table edge `bin_edge` ("x_min" | "x_max" | "y_min" | "y_max") where the bin stands.
-    None when the mask is clean."""
+    """A wipe (x, y, theta, length) that starts `run_up` behind the gathered pile and pushes it to
+    `target`, the table-frame point on the edge beside the bin. None when the mask is clean."""
     p = dirty_pixel_centres(mask, table_size)
     if len(p) == 0:
         return None
-    w, h = table_size
-    cx, cy = p.mean(axis=0)
-    theta, start, end = {
-        "x_max": (0.0, (cx - run_up, cy), (w, cy)),
-        "x_min": (np.pi, (cx + run_up, cy), (0.0, cy)),
-        "y_max": (np.pi / 2, (cx, cy - run_up), (cx, h)),
-        "y_min": (3 * np.pi / 2, (cx, cy + run_up), (cx, 0.0)),
-    }[bin_edge]
-    x0 = float(np.clip(start[0], 0.0, w))
-    y0 = float(np.clip(start[1], 0.0, h))
-    length = float(np.hypot(end[0] - x0, end[1] - y0))
-    return x0, y0, float(theta), length
+    pile = p.mean(axis=0)
+    d = np.asarray(target, float) - pile
+    if np.linalg.norm(d) < 1e-6:
+        raise ValueError("the pile already lies on the bin target")
+    d /= np.linalg.norm(d)
+    start = np.clip(pile - run_up * d, 0.0, np.asarray(table_size, float))
+    length = float(np.linalg.norm(np.asarray(target, float) - start))
+    return float(start[0]), float(start[1]), float(np.arctan2(d[1], d[0]) % (2 * np.pi)), length

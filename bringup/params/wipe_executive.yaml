@@ -8,4 +8,4 @@
     crumbs_radius: 0.15
     clean_tolerance_px: 0
     push_to_bin: true
-    bin_edge: x_max
+    bin_target: [0.22, 1.0]  # the bin of the default scene stands beside the +y edge

@@ -149,6 +149,10 @@ def test_clean_criterion_and_bin_wipe():
     assert crit.done("crumbs", mask, (1.0, 1.0)) and not crit.done("spills", mask, (1.0, 1.0))
     mask[2, 2] = 255  # one crumb in a corner
     assert not crit.done("crumbs", mask, (1.0, 1.0))
-    x, y, theta, length = mission.bin_push_wipe(mask[:, :] * (np.arange(64) > 10)[None, :], (1.0, 1.0), "x_max")
-    assert theta == 0.0 and x + length == pytest.approx(1.0)
-    assert mission.bin_push_wipe(np.zeros((64, 64), np.uint8), (1.0, 1.0), "x_max") is None
+    pile = mask * (np.arange(64) > 10)[None, :]  # the centre pile alone, at (0.5, 0.5)
+    x, y, theta, length = mission.bin_push_wipe(pile, (1.0, 1.0), (0.5, 1.0), run_up=0.1)
+    assert (x, y, theta, length) == pytest.approx((0.5, 0.4, np.pi / 2, 0.6))
+    x, y, theta, length = mission.bin_push_wipe(pile, (1.0, 1.0), (0.22, 1.0))
+    end = np.array([x, y]) + length * np.array([np.cos(theta), np.sin(theta)])
+    assert end == pytest.approx([0.22, 1.0])
+    assert mission.bin_push_wipe(np.zeros((64, 64), np.uint8), (1.0, 1.0), (0.5, 1.0)) is None
