@@ -1,0 +1,9 @@
+# Parameters of `python -m wipe_trajopt.node` (see PARAMETERS in wipe_trajopt/node.py).
+/**:
+  ros__parameters:
+    use_sim_time: true
+    table_pose: [0.6, -0.5, 0.75, 0.0]
+    table_size: [1.0, 1.0]
+    wipe_speed: 0.15
+    hover: 0.08
+    urdf_path: ""

@@ -1,0 +1,146 @@
+"""ROS 2 node ``wipe_trajopt``: the service /trajopt/plan (wipe_msgs/srv/PlanTrajectory).
+
+Converts the request (wipe, obstacle boxes, start state; empty fields: the latest /joint_states
+and /perception/obstacles), calls :func:`wipe_trajopt.planner.Planner.plan`, answers with the
+JointTrajectory (base_x, base_y, base_yaw, arm_joint_1..7: positions and velocities per knot),
+the contact window, solve time and largest violation, and publishes it on /trajopt/trajectory.
+A re-plan of the same wipe warm-starts from the previous plan. Bad requests get success=false and the reason.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Duration
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from wipe_msgs.msg import ObstacleArray
+from wipe_msgs.srv import PlanTrajectory
+
+from .kinematics import JOINT_NAMES
+from .planner import Planner
+from .reference import ReferenceParams
+
+# name: (default, description). bringup/params/wipe_trajopt.yaml sets them.
+PARAMETERS = {
+    "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z_top (m), yaw (rad)"),
+    "table_size": ([1.0, 1.0], "table width and depth (m)"),
+    "wipe_speed": (ReferenceParams.v, "pad speed along the wipe (m/s), paper §VI"),
+    "hover": (ReferenceParams.hover, "height of the approach and retreat poses above the table (m)"),
+    "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
+}
+
+
+def yaw_of(q) -> float:
+    return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
+
+
+def boxes_of(msg: ObstacleArray) -> list:
+    """ObstacleBox messages -> (centre, size, yaw) tuples (yaw only: the boxes stand on the floor)."""
+    return [((b.pose.position.x, b.pose.position.y, b.pose.position.z), (b.size.x, b.size.y, b.size.z), yaw_of(b.pose.orientation))
+            for b in msg.boxes]
+
+
+def state_of(msg: JointState) -> np.ndarray:
+    """The 10-D state from a JointState naming all of JOINT_NAMES (any order); ValueError otherwise."""
+    if len(msg.name) != len(msg.position):
+        raise ValueError(f"joint state has {len(msg.name)} names but {len(msg.position)} positions")
+    index = {n: i for i, n in enumerate(msg.name)}
+    missing = [n for n in JOINT_NAMES if n not in index]
+    if missing:
+        raise ValueError(f"joint state lacks joints {missing} (needs {list(JOINT_NAMES)})")
+    return np.array([msg.position[index[n]] for n in JOINT_NAMES], float)
+
+
+def trajectory_msg(result, frame_id: str = "odom") -> JointTrajectory:
+    msg = JointTrajectory()
+    msg.header.frame_id = frame_id
+    msg.joint_names = list(JOINT_NAMES)
+    for t, x, v in zip(result.times, result.states, result.velocities):
+        sec = int(t)
+        msg.points.append(JointTrajectoryPoint(positions=x.tolist(), velocities=v.tolist(),
+                                               time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))))
+    return msg
+
+
+class TrajoptNode(Node):
+    def __init__(self):
+        super().__init__("wipe_trajopt")
+        if "use_sim_time" not in self._parameter_overrides:  # rclpy's default is False; the sim has /clock
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        for name, (default, description) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=description))
+        p = {n: self.get_parameter(n).value for n in PARAMETERS}
+        self.table_pose, self.table_size = tuple(p["table_pose"]), tuple(p["table_size"])
+        if p["urdf_path"]:
+            urdf = p["urdf_path"]
+        else:
+            from wipe_sim.robot import urdf_path
+
+            urdf = urdf_path()
+        self.planner = Planner(urdf, ReferenceParams(v=float(p["wipe_speed"]), hover=float(p["hover"])))
+        self.planner.ocp(3)  # build the solver for table + two chairs now, not in the first request
+        self.previous = None
+        self.joint_state: JointState | None = None
+        self.obstacles: ObstacleArray | None = None
+        self.create_subscription(JointState, "/joint_states", lambda m: setattr(self, "joint_state", m), 10)
+        self.create_subscription(ObstacleArray, "/perception/obstacles", lambda m: setattr(self, "obstacles", m), 10)
+        self.publisher = self.create_publisher(JointTrajectory, "/trajopt/trajectory", 10)
+        self.create_service(PlanTrajectory, "/trajopt/plan", self.on_plan)
+        self.get_logger().info("serving /trajopt/plan")
+
+    def on_plan(self, request: PlanTrajectory.Request, response: PlanTrajectory.Response):
+        try:
+            if request.start_state.name:
+                state = state_of(request.start_state)
+            elif self.joint_state is not None:
+                state = state_of(self.joint_state)
+            else:
+                raise ValueError("no start_state in the request and no /joint_states received yet")
+            boxes = boxes_of(request.obstacles) if request.obstacles.boxes else boxes_of(self.obstacles) if self.obstacles else []
+        except ValueError as e:
+            response.success, response.message = False, f"bad request: {e}"
+            self.get_logger().warn(response.message)
+            return response
+        wipe = (request.wipe.x, request.wipe.y, request.wipe.theta, request.wipe.length)
+        # Warm start from the previous plan when re-planning the same wipe (a new wipe: the cheap guess).
+        warm = self.previous[1] if self.previous is not None and np.allclose(self.previous[0], wipe) else None
+        result = self.planner.plan(state, wipe, boxes, self.table_pose, self.table_size, warm)
+        response.success, response.message = result.success, result.message
+        response.solve_time = float(result.solve_time)
+        response.max_violation = float(min(result.max_violation, 1e300))
+        if len(result.states):
+            response.trajectory = trajectory_msg(result)
+            response.trajectory.header.stamp = self.get_clock().now().to_msg()
+            response.contact_start, response.contact_end = map(float, result.contact_window)
+        if result.success:
+            self.previous = (wipe, result)
+            self.publisher.publish(response.trajectory)
+            self.get_logger().info(f"planned in {result.solve_time * 1e3:.0f} ms, contact {result.contact_window}")
+        else:
+            self.get_logger().warn(f"plan failed: {result.message}")
+        return response
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = TrajoptNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()
