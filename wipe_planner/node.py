@@ -1,0 +1,152 @@
+"""The planner node (paper Fig. 2, step 2): the RL policy of each task behind /planner/plan_wipe.
+
+    python -m wipe_planner.node [--ros-args -p inflate_px:=2 -p use_sim_time:=false]
+
+Service ``/planner/plan_wipe`` (wipe_msgs/srv/PlanWipe): a 64x64 ``mono8`` dirt mask in the table
+frame (255 = dirty) and a task (``crumbs`` | ``spills``) -> the next wipe (x, y, theta, length).
+The mask is inflated by ``inflate_px`` pixels (§VI) before the policy sees it. Each plan is also
+published on ``/planner/wipe`` (wipe_msgs/msg/WipeAction) and drawn on ``/planner/markers``
+(an arrow from the start to the end of the wipe and the outline of the swept area, frame
+``table``). A bad request gets ``success = false`` and a message; the node keeps serving.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Point
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+from visualization_msgs.msg import Marker, MarkerArray
+from wipe_msgs.msg import WipeAction
+from wipe_msgs.srv import PlanWipe
+
+from wipe_planner.policy import POLICY_DIR, TASKS, load_policy
+from wipe_planner.sac import MASK_SIZE
+from wipe_sim.env import inflate
+from wipe_sim.sde import SDEParams, wiper_rect
+
+PARAMETERS = {
+    # name: (default, description)
+    "use_sim_time": (True, "use the /clock of the simulation (false: wall time)"),
+    "policy_dir": ("", "folder holding <task>.safetensors/.json ('' = the shipped wipe_planner/policies)"),
+    "inflate_px": (2, "dilate the perceived mask by this many pixels before the policy (paper §VI: 2)"),
+    "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),
+    "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
+}
+
+
+def mask_from_image(msg: Image) -> np.ndarray:
+    """The (64, 64) uint8 mask of a ``mono8`` Image; a ValueError saying what is wrong otherwise."""
+    if msg.encoding != "mono8":
+        raise ValueError(f"mask encoding must be mono8, got {msg.encoding!r}")
+    if (msg.height, msg.width) != (MASK_SIZE, MASK_SIZE):
+        raise ValueError(f"mask must be {MASK_SIZE}x{MASK_SIZE}, got {msg.height}x{msg.width}")
+    if len(msg.data) != MASK_SIZE * MASK_SIZE:
+        raise ValueError(f"mask data must hold {MASK_SIZE * MASK_SIZE} bytes, got {len(msg.data)}")
+    return np.frombuffer(bytes(msg.data), np.uint8).reshape(MASK_SIZE, MASK_SIZE)
+
+
+def swept_outline(wipe: tuple[float, float, float, float], along: float, across: float) -> np.ndarray:
+    """Closed outline (5, 2) of the area the wiper sweeps during ``wipe`` (x, y, theta, length)."""
+    x, y, theta, length = wipe
+    d = np.array([np.cos(theta), np.sin(theta)])
+    centre = np.array([x, y]) + 0.5 * length * d
+    corners = wiper_rect(*centre, theta, replace(SDEParams(), wiper_along=length + along, wiper_across=across))
+    return np.vstack([corners, corners[:1]])
+
+
+class Planner(Node):
+    def __init__(self):
+        super().__init__("wipe_planner")
+        self.undeclare_parameter("use_sim_time")  # re-declared below with default True + description
+        for name, (default, description) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=description))
+        policy_dir = Path(self.p("policy_dir") or POLICY_DIR)
+        self.policies, self.load_errors = {}, {}
+        for task in TASKS:
+            try:
+                self.policies[task] = load_policy(task, policy_dir)
+            except (OSError, ValueError, KeyError, RuntimeError) as err:
+                self.load_errors[task] = f"no {task} policy: {err}"
+                self.get_logger().error(self.load_errors[task])
+        self.wipe_pub = self.create_publisher(WipeAction, "/planner/wipe", 10)
+        self.marker_pub = self.create_publisher(MarkerArray, "/planner/markers", 10)
+        self.create_service(PlanWipe, "/planner/plan_wipe", self.on_plan_wipe)
+        self.get_logger().info(f"planner ready: /planner/plan_wipe ({', '.join(self.policies) or 'no policy'} "
+                               f"from {policy_dir})")
+
+    def p(self, name):
+        return self.get_parameter(name).value
+
+    def on_plan_wipe(self, request: PlanWipe.Request, response: PlanWipe.Response) -> PlanWipe.Response:
+        try:
+            wipe = self.plan(request.mask, request.task)
+        except ValueError as err:
+            response.success, response.message = False, str(err)
+            self.get_logger().warning(f"plan_wipe rejected: {err}")
+            return response
+        response.wipe = WipeAction(x=wipe[0], y=wipe[1], theta=wipe[2], length=wipe[3])
+        response.success = True
+        response.message = (f"{request.task}: wipe from ({wipe[0]:.3f}, {wipe[1]:.3f}) m, "
+                            f"theta {wipe[2]:.2f} rad, length {wipe[3]:.3f} m")
+        self.wipe_pub.publish(response.wipe)
+        self.marker_pub.publish(self.markers(wipe))
+        return response
+
+    def plan(self, image: Image, task: str) -> tuple[float, float, float, float]:
+        """Validate, inflate, act; every problem is a ValueError with a message for the caller."""
+        if task not in TASKS:
+            raise ValueError(f"unknown task {task!r}: expected one of {', '.join(TASKS)}")
+        if task not in self.policies:
+            raise ValueError(self.load_errors[task])
+        mask = mask_from_image(image)
+        if not mask.any():
+            raise ValueError("the mask has no dirty pixel: nothing to wipe")
+        wipe = self.policies[task].act(inflate(mask, int(self.p("inflate_px"))))
+        if not np.all(np.isfinite(wipe)):
+            raise ValueError(f"the {task} policy returned a non-finite wipe {wipe}")
+        return wipe
+
+    def markers(self, wipe) -> MarkerArray:
+        """The wipe as an arrow (start -> end) and the swept area's outline, in the table frame."""
+        x, y, theta, length = wipe
+        along, across = self.p("wiper_size")
+        stamp, frame = self.get_clock().now().to_msg(), self.p("frame_id")
+        end = (x + length * np.cos(theta), y + length * np.sin(theta))
+        arrow = Marker(ns="wipe", id=0, type=Marker.ARROW, action=Marker.ADD,
+                       points=[Point(x=float(x), y=float(y), z=0.01), Point(x=float(end[0]), y=float(end[1]), z=0.01)])
+        arrow.scale.x, arrow.scale.y, arrow.scale.z = 0.01, 0.03, 0.03  # shaft and head diameters, head length
+        arrow.color.r, arrow.color.g, arrow.color.a = 1.0, 0.5, 1.0
+        outline = Marker(ns="wipe", id=1, type=Marker.LINE_STRIP, action=Marker.ADD,
+                         points=[Point(x=float(px), y=float(py), z=0.005)
+                                 for px, py in swept_outline(wipe, along, across)])
+        outline.scale.x = 0.005
+        outline.color.g, outline.color.a = 1.0, 1.0
+        for m in (arrow, outline):
+            m.header.frame_id, m.header.stamp = frame, stamp
+            m.pose.orientation.w = 1.0
+        return MarkerArray(markers=[arrow, outline])
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Planner()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,201 @@
+"""Train a SAC wipe policy (paper §IV-D, §VI) on the batched wiping environment.
+
+    python -m wipe_planner.train --task crumbs --seed 1 --export-dir wipe_planner/policies
+
+Every field of :class:`Config` is a command-line flag (``--total-updates 20000``). A run writes
+under ``runs/<task>_seed<seed>/``: ``progress.csv`` (one row per log interval), ``latest.*`` and
+``best.*`` policies (checkpoints: a run stopped early still leaves a policy), and ``config.json``.
+The best checkpoint (lowest :func:`wipe_planner.evaluate.score` on held-out Gaussian scenes of
+Fig. 6) is exported to ``--export-dir`` as ``<task>.safetensors`` + ``<task>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import inspect
+import json
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from wipe_planner.evaluate import rollout, score
+from wipe_planner.policy import save_policy
+from wipe_planner.sac import SAC, ReplayBuffer, SACConfig
+from wipe_sim.env import WipeVectorEnv
+from wipe_sim.scenes import sample_scenes
+
+
+@dataclass
+class Config(SACConfig):
+    task: str = "crumbs"
+    """crumbs | spills"""
+    seed: int = 1
+    """seed of torch, the replay buffer, the environments and the evaluation scenes"""
+    total_updates: int = 20_000
+    """gradient updates of the run (batch_size transitions each)"""
+    num_envs: int = 32
+    """tables stepped together: one vector step adds num_envs transitions"""
+    updates_per_step: int = 1
+    """gradient updates after each vector step"""
+    learning_starts: int = 4096
+    """transitions of uniformly random wipes collected before the first update"""
+    batch_size: int = 256
+    """transitions per gradient update"""
+    buffer_size: int = 300_000
+    """replay capacity (transitions; masks are stored as bits)"""
+    eval_every: int = 1000
+    """updates between evaluations of the deterministic policy (and checkpoints)"""
+    eval_episodes: int = 100
+    """held-out Gaussian scenes per evaluation"""
+    log_every: int = 100
+    """updates between rows of progress.csv"""
+    max_minutes: float = 0.0
+    """stop after this many wall-clock minutes (0: no limit); the run is then not reproducible"""
+    torch_threads: int = 1
+    """torch CPU threads"""
+    device: str = "cpu"
+    """torch device of the networks (cpu | cuda)"""
+    run_dir: str = "runs"
+    """where runs/<task>_seed<seed>/ goes"""
+    export_dir: str = ""
+    """copy the best checkpoint here as <task>.safetensors / .json ('' = do not export)"""
+
+
+def parse_args(argv: list[str] | None = None) -> Config:
+    """The command line generated from :class:`Config`: one ``--field-name`` per field."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    types = {"int": int, "float": float, "str": str, "bool": lambda s: s.lower() in ("1", "true", "yes")}
+    docs = field_docs(Config)
+    for f in dataclasses.fields(Config):
+        parser.add_argument("--" + f.name.replace("_", "-"), type=types[f.type], default=f.default,
+                            help=f"{docs.get(f.name, '')} (default: {f.default})")
+    return Config(**vars(parser.parse_args(argv)))
+
+
+def field_docs(cls) -> dict[str, str]:
+    """The one-line docstring under each dataclass field (CleanRL style), for ``--help``."""
+    docs = {}
+    for klass in reversed(cls.__mro__):
+        try:
+            lines = inspect.getsource(klass).splitlines()
+        except (OSError, TypeError):
+            continue
+        for line, nxt in zip(lines, lines[1:]):
+            name = line.strip().split(":")[0]
+            if name in klass.__dict__.get("__dataclass_fields__", {}) and nxt.strip().startswith('"""'):
+                docs[name] = nxt.strip().strip('"')
+    return docs
+
+
+def policy_meta(cfg: Config, agent: SAC, extra: dict) -> dict:
+    """The sidecar JSON of a checkpoint: what rebuilds the networks, the config and command."""
+    arch = {k: getattr(cfg, k) for k in ("latent_dim", "encoder_channels", "hidden_dim", "theta_margin")}
+    return {"task": cfg.task, "low": agent.low.tolist(), "high": agent.high.tolist(), **arch,
+            "config": asdict(cfg), "command": "python -m wipe_planner.train " + " ".join(sys.argv[1:]), **extra}
+
+
+def train(cfg: Config) -> dict:
+    """Run SAC; returns a summary (best score, updates, wall time)."""
+    torch.set_num_threads(cfg.torch_threads)
+    torch.manual_seed(cfg.seed)
+    run = Path(cfg.run_dir) / f"{cfg.task}_seed{cfg.seed}"
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n")
+
+    envs = WipeVectorEnv(cfg.task, num_envs=cfg.num_envs, seed=cfg.seed)
+    low, high = envs.single_action_space.low, envs.single_action_space.high
+    agent = SAC(cfg, low, high).to(cfg.device)
+    rb = ReplayBuffer(cfg.buffer_size, seed=cfg.seed)
+    eval_scenes = sample_scenes("gaussian", np.random.default_rng(10_000 + cfg.seed), cfg.eval_episodes,
+                                envs.config.n_particles, envs.config.sde)
+    rng = np.random.default_rng(cfg.seed)
+
+    log_file = open(run / "progress.csv", "w", newline="")
+    log = csv.writer(log_file)
+    log.writerow(["update", "env_steps", "wall_s", "updates_per_s", "episodes", "return", "wipes",
+                  "qf_loss", "actor_loss", "alpha", "entropy", "q_mean", "eval_score", "eval_median_wipes",
+                  "eval_off_table"])
+    best = {"score": float("inf"), "update": 0}
+    returns, ep_wipes = [], []
+    ep_return = np.zeros(cfg.num_envs)
+    obs, _ = envs.reset(seed=cfg.seed)
+    start, update, env_steps, losses, last_eval = time.time(), 0, 0, {}, {}
+    bar = tqdm(total=cfg.total_updates, desc=f"SAC {cfg.task}", unit="upd", dynamic_ncols=True)
+    while update < cfg.total_updates:
+        # collect: one step of every table (uniform random wipes until learning_starts)
+        if env_steps < cfg.learning_starts:
+            actions = rng.uniform(low, high, size=(cfg.num_envs, len(low))).astype(np.float32)
+        else:
+            actions = agent.act(obs)
+        next_obs, rewards, term, trunc, infos = envs.step(actions)
+        done = term | trunc
+        real_next = np.where(done[:, None, None, None], infos["final_obs"], next_obs) if done.any() else next_obs
+        # store; a truncated episode (N wipes) bootstraps, a terminated one does not
+        rb.add(obs, actions, rewards, real_next, term.astype(np.float32))
+        ep_return += rewards
+        for i in np.nonzero(done)[0]:
+            returns.append(ep_return[i])
+            ep_wipes.append(infos["final_wipes"][i])
+            ep_return[i] = 0.0
+        obs = next_obs
+        env_steps += cfg.num_envs
+        if env_steps < cfg.learning_starts:
+            continue
+
+        # sample, critic loss, actor loss, entropy, target update: SAC.update
+        for _ in range(cfg.updates_per_step):
+            batch = [t.to(cfg.device) for t in rb.sample(cfg.batch_size)]
+            losses = agent.update(*batch)
+            update += 1
+            bar.update(1)
+
+            if update % cfg.eval_every == 0 or update == cfg.total_updates:
+                r = rollout(lambda m: agent.act(m, deterministic=True), cfg.task, eval_scenes, seed=cfg.seed)
+                last_eval = {"eval_score": score(r), "eval_median_wipes": float(np.median(r.wipes)),
+                             "eval_off_table": float(np.mean(r.off_table))}
+                meta = policy_meta(cfg, agent, {"update": update, "env_steps": env_steps, **last_eval})
+                save_policy(run / "latest", agent.encoder, agent.actor, meta)
+                if last_eval["eval_score"] < best["score"]:
+                    best = {"score": last_eval["eval_score"], "update": update}
+                    save_policy(run / "best", agent.encoder, agent.actor, meta)
+            if update % cfg.log_every == 0:
+                elapsed = time.time() - start
+                log.writerow([update, env_steps, round(elapsed, 1), round(bar.format_dict["rate"] or 0.0, 2),
+                              len(returns), np.mean(returns[-100:]) if returns else "",
+                              np.mean(ep_wipes[-100:]) if ep_wipes else "",
+                              *(round(losses[k], 5) for k in ("qf_loss", "actor_loss", "alpha", "entropy", "q_mean")),
+                              *(last_eval.get(k, "") for k in ("eval_score", "eval_median_wipes", "eval_off_table"))])
+                log_file.flush()
+                bar.set_postfix(ret=f"{np.mean(returns[-100:]):.2f}" if returns else "-",
+                                steps_s=f"{env_steps / elapsed:.0f}", best=f"{best['score']:.2f}")
+            if update >= cfg.total_updates:
+                break
+        if cfg.max_minutes and time.time() - start > 60 * cfg.max_minutes:
+            tqdm.write(f"stopping at update {update}: max_minutes={cfg.max_minutes} reached")
+            break
+    bar.close()
+    log_file.close()
+    summary = {"best_score": best["score"], "best_update": best["update"], "updates": update,
+               "env_steps": env_steps, "wall_s": round(time.time() - start, 1)}
+    (run / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if cfg.export_dir and best["update"]:
+        for suffix in (".safetensors", ".json"):
+            Path(cfg.export_dir).mkdir(parents=True, exist_ok=True)
+            shutil.copy(run / f"best{suffix}", Path(cfg.export_dir) / f"{cfg.task}{suffix}")
+    return summary
+
+
+def main(argv: list[str] | None = None) -> None:
+    print(json.dumps(train(parse_args(argv))))
+
+
+if __name__ == "__main__":
+    main()
