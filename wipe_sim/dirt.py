@@ -117,8 +117,11 @@ def rasterize_mask(points: np.ndarray, table_size: tuple[float, float], res: int
 class Dirt:
     """The dirt bodies of one task in a PyBullet client."""
 
-    # Collision groups: spill particles ignore each other (a film), everything else collides.
-    GROUP_DEFAULT, GROUP_SPILL = 1, 2
+    # Spill particles get a collision group of their own, left out of their own mask: they ignore
+    # each other (a film) and still collide with everything else (Bullet's default groups are
+    # 1 = dynamic, 2 = static, with masks that include this bit).
+    GROUP_SPILL = 1 << 5
+    MASK_SPILL = 0xFFFF & ~GROUP_SPILL
 
     def __init__(self, client: int, task: str, positions_world: np.ndarray, params: DirtParams,
                  rng: np.random.Generator):
@@ -148,7 +151,7 @@ class Dirt:
             # Start asleep, resting on the table: a touch by the pad (or a neighbour) wakes it.
             p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_SLEEP, physicsClientId=client)
             if not crumbs:
-                p.setCollisionFilterGroupMask(body, -1, self.GROUP_SPILL, self.GROUP_DEFAULT, physicsClientId=client)
+                p.setCollisionFilterGroupMask(body, -1, self.GROUP_SPILL, self.MASK_SPILL, physicsClientId=client)
 
     def __len__(self) -> int:
         return len(self.ids)

@@ -33,9 +33,10 @@ LIDAR_LINK = "lidar_link"
 # down behind the base's right side, clear of the mast and out of the camera's view of the table
 # (checked in tests/wipe_sim/test_world.py).
 HOME_ARM_Q = np.array([-2.67, 0.26, 0.0, -1.4, 0.0, 1.42, -1.1])
-# Arm reaching forward, the pad face down at about table height 0.6 m ahead of the base centre,
-# wiping direction (wiper x) along base x: the default initial guess of solve_arm_ik.
-READY_ARM_Q = np.array([0.0, 0.6, 0.0, -1.6, 0.0, 0.95, 0.0])
+# Arm reaching forward in its plane, the pad face down 0.6 m ahead of the base centre and 0.85 m
+# above the floor (10 cm over the table top), wiping direction along base x: the default initial
+# guess of solve_arm_ik.
+READY_ARM_Q = np.array([0.0, 0.16, 0.0, -1.78, 0.0, 1.20, 0.0])
 
 
 def urdf_path() -> str:
@@ -103,6 +104,15 @@ def T_world_base(x: float, y: float, yaw: float) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
     T[:3, 3] = (x, y, 0.0)
+    return T
+
+
+def wiper_down_pose(x: float, y: float, z: float, theta: float) -> np.ndarray:
+    """4x4 world pose of a ``wiper`` frame face down (z = -world z) at (x, y, z), wiping along theta."""
+    c, s = np.cos(theta), np.sin(theta)
+    T = np.eye(4)
+    T[:3, :3] = [[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]]   # columns: x along theta, z down
+    T[:3, 3] = (x, y, z)
     return T
 
 

@@ -136,7 +136,7 @@ def pose_matrix(pos, quat) -> np.ndarray:
     return T
 
 
-def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_free_from: float = 0.5
+def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_free_from: float = 0.6
                   ) -> tuple[tuple[float, float, float], ...]:
     """Two chairs on two different sides of the table (+y, -y, far +x), facing it within ±15°.
 
@@ -149,7 +149,7 @@ def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_fre
     for side in sides:
         d = rng.uniform(0.22, 0.35)                     # chair centre to table edge [m]
         if side == 0:    # +y edge: u along x
-            u = rng.uniform(max(0.3, bin_side_free_from) * w, 0.75 * w)
+            u = rng.uniform(bin_side_free_from * w, 0.78 * w)
             xy, yaw = (u, h + d), -np.pi / 2
         elif side == 1:  # -y edge
             xy, yaw = (rng.uniform(0.3, 0.7) * w, -d), np.pi / 2
@@ -162,7 +162,7 @@ def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_fre
 
 def default_bin_xy(table_pose, table_size) -> tuple[float, float]:
     """The bin beside the +y edge, next to the near (-x) end: crumbs pushed over that edge fall in."""
-    world = T_world_table(table_pose) @ np.array([0.22 * table_size[0], table_size[1] + 0.5 * BIN_SIZE[1] + 0.02, 0, 1])
+    world = T_world_table(table_pose) @ np.array([0.17 * table_size[0], table_size[1] + 0.5 * BIN_SIZE[1] + 0.02, 0, 1])
     return float(world[0]), float(world[1])
 
 
@@ -396,10 +396,15 @@ class World:
                                                              physicsClientId=self.client)))
 
     def camera_intrinsics(self) -> np.ndarray:
-        """3x3 K of the camera (pixel centres at integer coordinates, as in ROS CameraInfo)."""
+        """3x3 K of the rendered images, for pixel (u, v) = (column, row) as in ROS CameraInfo.
+
+        f from the field of view; the principal point (W/2, H/2 - 1) is where PyBullet's
+        TinyRenderer puts the optical axis (it rasterises at pixel corners and flips rows); it was
+        measured against rendered depth to < 1e-5 m and is checked in tests/wipe_sim/test_world.py.
+        """
         cp = self.camera_params
         f = 0.5 * cp.height / np.tan(np.radians(cp.vfov_deg) / 2)
-        return np.array([[f, 0, (cp.width - 1) / 2], [0, f, (cp.height - 1) / 2], [0, 0, 1.0]])
+        return np.array([[f, 0, cp.width / 2], [0, f, cp.height / 2 - 1], [0, 0, 1.0]])
 
     def camera(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(rgb (H, W, 3) uint8, depth (H, W) float32 z-depth [m], K 3x3, T_world_camera_optical)."""
@@ -470,6 +475,34 @@ class World:
     def obstacle_boxes(self) -> list[tuple[str, np.ndarray, np.ndarray, float]]:
         """True obstacle boxes (id, centre_xyz, size_xyz, yaw) in the world: table, chairs, bin, boxes."""
         return [(n, c.copy(), s.copy(), y) for n, c, s, y in self._obstacles]
+
+    def sweep_pad(self, start_xy, end_xy, depth: float = 0.003, speed: float = 0.1, hover: float = 0.03,
+                  command_hz: float = 60.0) -> float:
+        """Scripted wipe for tests and benchmarks: lower the pad face down at ``start_xy`` (world)
+        until it is ``depth`` into the table top, slide it to ``end_xy`` at ``speed``, lift it.
+
+        Open-loop position commands from :func:`robot.solve_arm_ik` (the base stays put), so the
+        normal force is about the contact stiffness times ``depth``. Returns the largest IK error.
+        """
+        start, end = np.asarray(start_xy, float), np.asarray(end_xy, float)
+        theta = float(np.arctan2(*(end - start)[::-1]))
+        z_top = self.scene.table_pose[2]
+        base = tuple(self.joint_state()[0][:3])
+        q, worst = robot.solve_arm_ik(base, robot.wiper_down_pose(*start, z_top + hover, theta))
+        self.set_arm_targets(q)                          # travel to the hover pose at the joints' top speed
+        self.step(int((np.max(np.abs(q - self._arm_setpoint) / robot.V_MAX[3:]) + 0.5) * self.physics.hz))
+        length = float(np.linalg.norm(end - start))
+        n_move = max(int(np.ceil(length / speed * command_hz)), 1)
+        waypoints = ([(start, z_top - depth)] * int(command_hz // 2)
+                     + [(start + (end - start) * (k + 1) / n_move, z_top - depth) for k in range(n_move)]
+                     + [(end, z_top + hover)] * int(command_hz // 2))
+        steps = max(int(round(self.physics.hz / command_hz)), 1)
+        for xy, z in waypoints:
+            q, err = robot.solve_arm_ik(base, robot.wiper_down_pose(xy[0], xy[1], z, theta), q)
+            worst = max(worst, err)
+            self.set_arm_targets(q)
+            self.step(steps)
+        return worst
 
     def close(self) -> None:
         if self.client is not None and p.isConnected(self.client):

@@ -94,7 +94,7 @@ def test_camera_looks_down_and_ahead_and_the_pad_faces_out():
     assert z_optical[0] > 0.5 and z_optical[2] < -0.3
     assert robot.T_base_camera_optical[2, 3] > 1.2
     assert 0.2 < robot.T_base_lidar[2, 3] < 0.45  # below the chairs' seats, above the floor
-    np.testing.assert_allclose(robot.T_flange_wiper[:3, :3], np.eye(3))  # wiper z = flange z (outward)
+    np.testing.assert_allclose(robot.T_flange_wiper[:3, 2], [0, 0, 1], atol=1e-12)  # wiper z = flange z (outward)
     assert robot.T_flange_wiper[2, 3] > 0
 
 

@@ -371,10 +371,12 @@
     </collision>
   </link>
   <!-- the force/torque sensor: PyBullet measures the reaction in this fixed joint -->
+  <!-- yawed by pi so that, with the arm bent forward in its plane (q1 = q3 = q5 = q7 = 0) and the
+       pad face down, the wiping direction (wiper x) points away from the base -->
   <joint name="wiper_ft_joint" type="fixed">
     <parent link="flange"/>
     <child link="wiper"/>
-    <origin xyz="0 0 0.055" rpy="0 0 0"/>
+    <origin xyz="0 0 0.055" rpy="0 0 3.141592653589793"/>
   </joint>
   <!-- pad 5 cm (x, wiping direction) x 30 cm (y) x 2.5 cm (z); the frame is the contact surface's centre -->
   <link name="wiper">

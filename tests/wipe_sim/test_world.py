@@ -1,0 +1,319 @@
+"""The PyBullet world: scenes, unicycle base, arm limits, F/T sensor, camera, LiDAR and dirt."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from scipy.ndimage import map_coordinates
+
+from wipe_sim import robot
+from wipe_sim.dirt import footprint_points, rasterize_mask, sample_positions
+from wipe_sim.world import BIN_SIZE, CameraParams, Scene, T_world_table, World
+
+NO_DIRT = np.zeros((0, 2))
+BASE_AT_TABLE = (0.15, 0.0, 0.0)        # base front 15 cm from the table's near edge (x = 0.6)
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = World(Scene(task="crumbs", seed=3))
+    yield w
+    w.close()
+
+
+def overlap(box_a, box_b) -> bool:
+    """Whether two oriented floor rectangles (centre, size, yaw) overlap (dense point test)."""
+    def points(c, size, yaw):
+        g = np.stack(np.meshgrid(*(np.linspace(-0.5, 0.5, 15) * s for s in size[:2])), -1).reshape(-1, 2)
+        R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+        return g @ R.T + np.asarray(c)[:2]
+
+    def inside(pts, c, size, yaw):
+        R = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
+        return np.any(np.all(np.abs((pts - np.asarray(c)[:2]) @ R.T) <= np.asarray(size)[:2] / 2, axis=1))
+
+    return inside(points(*box_a), *box_b) or inside(points(*box_b), *box_a)
+
+
+def patch(x0, x1, y0, y1, step):
+    """Table-frame grid of particle positions."""
+    return np.stack(np.meshgrid(np.arange(x0, x1, step), np.arange(y0, y1, step)), -1).reshape(-1, 2)
+
+
+# ------------------------------------------------------------------------------------------- scene
+def test_scenes_are_reproducible_from_a_seed_and_explicit_when_given():
+    a, b, c = (World(Scene(task="spills", seed=s)) for s in (7, 7, 8))
+    try:
+        assert a.scene.chairs == b.scene.chairs and a.scene.chairs != c.scene.chairs
+        np.testing.assert_array_equal(a.dirt_table_frame()[0], b.dirt_table_frame()[0])
+        chairs = ((1.2, 0.8, -np.pi / 2), (1.9, 0.1, np.pi))
+        a.reset(Scene(task="crumbs", chairs=chairs, bin_xy=(0.3, 0.9), particles=[[0.5, 0.5], [0.1, 0.9]]))
+        names = {n: (ctr, yaw) for n, ctr, _, yaw in a.obstacle_boxes()}
+        assert set(names) == {"table", "chair_0", "chair_1", "bin"}
+        np.testing.assert_allclose(names["chair_1"][0][:2], (1.9, 0.1))
+        np.testing.assert_allclose(names["bin"][0][:2], (0.3, 0.9))
+        np.testing.assert_allclose(a.dirt_table_frame()[0][:, :2], [[0.5, 0.5], [0.1, 0.9]], atol=1e-9)
+        with pytest.raises(ValueError, match="unknown task"):
+            a.reset(Scene(task="soup"))
+    finally:
+        for w in (a, b, c):
+            w.close()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_chairs_stand_beside_the_table_clear_of_bin_robot_and_each_other(seed):
+    w = World(Scene(seed=seed))
+    try:
+        boxes = {n: (ctr, size, yaw) for n, ctr, size, yaw in w.obstacle_boxes()}
+        (tx, ty, _), (tw, th, _), _ = boxes["table"]
+        robot_start = (np.zeros(2), (0.6 + 0.2, 0.5 + 0.2), 0.0)                 # base footprint plus a margin
+        chairs = [boxes[f"chair_{i}"] for i in range(2)]
+        for chair in chairs:
+            gap = np.abs(chair[0][:2] - (tx, ty)) - (tw / 2, th / 2)
+            assert 0.1 < gap.max() < 0.4                                           # outside the top, but close
+            assert not overlap(chair, boxes["bin"]) and not overlap(chair, robot_start)
+            assert overlap(chair, ((tx, ty), (tw + 0.3, th + 0.3), 0.0))           # within 15 cm of the table
+        assert not overlap(*chairs)
+        assert w.dirt_summary()["on_table"] == len(w.dirt) > 100
+        pos, _ = w.dirt_table_frame()
+        d = np.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1) + np.eye(len(pos))
+        assert d.min() >= 2 * w.dirt.half[0] - 1e-9                              # crumbs never start inside each other
+    finally:
+        w.close()
+
+
+def test_sample_positions_keeps_distance_and_table():
+    rng = np.random.default_rng(0)
+    xy = sample_positions("crumbs", rng, 300, (1.0, 0.8), min_distance=0.012)
+    assert 200 <= len(xy) <= 300
+    assert np.all((xy > 0) & (xy < (1.0, 0.8)))
+    d = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(len(xy))
+    assert d.min() >= 0.012
+
+
+# -------------------------------------------------------------------------------------------- mask
+def test_rasterize_mask_follows_the_design_convention():
+    mask = rasterize_mask(np.array([[0.0, 0.0], [0.999, 0.5], [0.2, 0.9], [1.2, 0.5], [-0.01, 0.3]]), (1.0, 1.0))
+    assert mask.shape == (64, 64) and mask.dtype == np.uint8
+    assert set(zip(*np.nonzero(mask))) == {(0, 0), (32, 63), (57, 12)}     # (row = y, col = x); off-table ignored
+    assert mask[0, 0] == 255
+    pts = footprint_points(np.array([[0.5, 0.5]]), np.array([0.0]), np.array([0.02, 0.005]))
+    assert np.ptp(pts[:, 0]) > 3 * np.ptp(pts[:, 1])                        # spread along the particle's x
+
+
+def test_true_mask_marks_the_cells_under_the_particles():
+    w = World(Scene(task="spills", particles=[[0.5, 0.5], [0.105, 0.905]]))
+    try:
+        rows, cols = np.nonzero(w.dirt_mask())
+        half = w.dirt.half[0] * np.sqrt(2)                                   # any yaw
+        for x, y in ((0.5, 0.5), (0.105, 0.905)):
+            near = (np.abs((cols + 0.5) / 64 - x) < half + 1 / 64) & (np.abs((rows + 0.5) / 64 - y) < half + 1 / 64)
+            assert 1 <= near.sum() <= 9
+        assert len(rows) <= 18
+    finally:
+        w.close()
+
+
+# ---------------------------------------------------------------------------------------- commands
+def test_base_follows_the_unicycle_and_never_slides_sideways():
+    w = World(Scene(particles=NO_DIRT))
+    try:
+        v, omega, T = -0.3, 0.5, 2.0                                    # backwards: away from the table
+        w.set_base_velocity(v, omega)
+        for _ in range(int(T * w.physics.hz / 8)):
+            w.step(8)
+            q, qd, _ = w.joint_state()
+            assert abs(-np.sin(q[2]) * qd[0] + np.cos(q[2]) * qd[1]) < 1e-3     # eq. (6): no lateral velocity
+        (x, y, yaw), (v_meas, om_meas) = w.base_pose()
+        np.testing.assert_allclose([x, y, yaw], [v / omega * np.sin(omega * T), v / omega * (1 - np.cos(omega * T)),
+                                                 omega * T], atol=0.01)
+        np.testing.assert_allclose([v_meas, om_meas], [v, omega], atol=1e-3)
+    finally:
+        w.close()
+
+
+def test_bad_commands_are_rejected_and_the_last_good_one_stays():
+    w = World(Scene(particles=NO_DIRT))
+    try:
+        w.set_base_velocity(0.2, 0.0)
+        target = robot.HOME_ARM_Q + 0.1
+        w.set_arm_targets(target)
+        for bad in ((np.nan, 0.0), (0.0, np.inf), (robot.V_MAX[0] * 1.5, 0.0), (0.0, -robot.V_MAX[2] * 2)):
+            with pytest.raises(ValueError):
+                w.set_base_velocity(*bad)
+        over = robot.HOME_ARM_Q.copy()
+        over[3] = robot.Q_UPPER[6] + 0.1
+        for bad, why in ((np.r_[target, 0.0], "7 joint"), (target[:6], "7 joint"), (np.where(np.arange(7) == 2, np.nan, target), "finite"),
+                         (over, "arm_joint_4")):
+            with pytest.raises(ValueError, match=why):
+                w.set_arm_targets(bad)
+        w.step(240)
+        q, _, _ = w.joint_state()
+        assert q[0] == pytest.approx(0.2, abs=0.01)
+        np.testing.assert_allclose(q[3:], target, atol=2e-3)
+    finally:
+        w.close()
+
+
+def test_arm_moves_at_most_at_its_velocity_limit_then_holds_the_target():
+    w = World(Scene(particles=NO_DIRT))
+    try:
+        q0 = w.joint_state()[0][3:]
+        target = q0 + np.array([1.0, 0.3, 0.0, 0.3, 0.0, 0.5, 1.0])
+        w.set_arm_targets(target)
+        w.step(int(0.3 * w.physics.hz))
+        moved = w.joint_state()[0][3:] - q0
+        assert np.all(np.abs(moved) <= robot.V_MAX[3:] * 0.3 * 1.05)
+        assert moved[0] == pytest.approx(robot.V_MAX[3] * 0.3, rel=0.1)   # joint 1 was limited by its top speed
+        w.step(int(1.0 * w.physics.hz))
+        np.testing.assert_allclose(w.joint_state()[0][3:], target, atol=2e-3)
+    finally:
+        w.close()
+
+
+# ------------------------------------------------------------------------------------------- F/T
+def test_wrench_is_tared_in_free_space_and_equals_the_contact_force_when_pressing():
+    w = World(Scene(particles=NO_DIRT, base_start=(-0.6, 0.0, 0.0), arm_start=tuple(robot.READY_ARM_Q)))
+    try:
+        rng = np.random.default_rng(1)
+        for _ in range(3):                                           # any orientation: the pad's weight is removed
+            w.set_arm_targets(np.clip(robot.READY_ARM_Q + rng.uniform(-0.6, 0.6, 7), robot.Q_LOWER[3:], robot.Q_UPPER[3:]))
+            w.step(360)
+            assert w.contact_normal_force() == 0.0
+            assert np.all(np.abs(w.wrench()) < 0.05)
+        w.reset(Scene(particles=NO_DIRT, base_start=BASE_AT_TABLE, arm_start=tuple(robot.READY_ARM_Q)))
+        z_top = w.scene.table_pose[2]
+        forces = []
+        for depth in (0.002, 0.004):
+            q, err = robot.solve_arm_ik(BASE_AT_TABLE[:3], robot.wiper_down_pose(0.85, 0.0, z_top - depth, 0.0))
+            assert err < 1e-6
+            w.set_arm_targets(q)
+            w.step(480)
+            fz = w.wrench()[2]
+            assert fz == pytest.approx(w.contact_normal_force(), rel=0.02)   # force.z > 0 = pad pressing on the table
+            forces.append(fz)
+        k = (forces[1] - forces[0]) / 0.002
+        assert 1500 < k < 6000                                        # compliant enough for a 10 N loop (~3 mm)
+        assert 4 < forces[0] < 10
+    finally:
+        w.close()
+
+
+# ----------------------------------------------------------------------------------------- sensors
+def test_camera_depth_backprojects_onto_the_table_and_sees_it_whole(world):
+    rgb, depth, K, T_wc = world.camera()
+    cp = world.camera_params
+    assert rgb.shape == (cp.height, cp.width, 3) and rgb.dtype == np.uint8
+    assert depth.shape == (cp.height, cp.width) and depth.dtype == np.float32
+    np.testing.assert_allclose(T_wc, robot.T_world_base(*world.base_pose()[0]) @ robot.T_base_camera_optical, atol=1e-6)
+    # Project a grid of table-top points: every one is in view and unoccluded (depth agrees).
+    T_wt = T_world_table(world.scene.table_pose)
+    g = patch(0.02, 1.0, 0.02, 1.0, 0.08)
+    pw = (np.c_[g, np.zeros(len(g)), np.ones(len(g))] @ T_wt.T)
+    pc = (pw @ np.linalg.inv(T_wc).T)[:, :3]
+    uv = (pc @ K.T)[:, :2] / pc[:, 2:]
+    px = np.round(uv).astype(int)
+    assert np.all((px[:, 0] >= 0) & (px[:, 0] < cp.width) & (px[:, 1] >= 0) & (px[:, 1] < cp.height))
+    hit = depth[px[:, 1], px[:, 0]]
+    crumbs = world.dirt_table_frame()[0][:, :2]
+    free = np.min(np.linalg.norm(g[:, None] - crumbs[None], axis=-1), axis=1) > 0.02   # not under a crumb
+    assert free.sum() > 100
+    assert np.all(np.abs(hit - pc[:, 2])[free] < 0.01)
+    # Back-project every pixel: those landing inside the table rectangle lie on the top plane.
+    v, u = np.mgrid[0:cp.height, 0:cp.width]
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
+    pts = (rays * depth[..., None]).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(1)] @ T_wc[:3, :3].T + T_wc[:3, 3]
+    pt = (np.c_[pts, np.ones(len(pts))] @ np.linalg.inv(T_wt).T)[:, :3]
+    inner = np.all((pt[:, :2] > 0.02) & (pt[:, :2] < 0.98), axis=1) & (pt[:, 2] > -0.3)
+    assert inner.sum() > 0.15 * cp.width * cp.height
+    assert np.percentile(np.abs(pt[inner, 2]), 95) < 0.011          # top plane (crumbs stand 1 cm proud)
+
+
+@pytest.mark.parametrize("size", [(320, 240), (160, 120)])
+def test_camera_intrinsics_match_the_rendering_to_sub_millimetre(size):
+    """Points on two vertical faces of a box turned 45° (depth varies along both image axes)."""
+    yaw, half = np.pi / 4, 0.3
+    w = World(Scene(particles=NO_DIRT, boxes=((1.2, 0.0, 2 * half, 2 * half, 2.0, yaw),)),
+              camera=CameraParams(width=size[0], height=size[1]))
+    try:
+        _, depth, K, T_wc = w.camera()
+        s = np.linspace(-0.8, 0.8, 9) * half
+        face = [(-half, t, z) for t in s for z in np.linspace(0.85, 1.2, 8)] + \
+               [(t, half, z) for t in s for z in np.linspace(0.85, 1.2, 8)]
+        R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+        pw = np.array([[*(R @ (a, b) + (1.2, 0.0)), z, 1.0] for a, b, z in face])
+        pc = (pw @ np.linalg.inv(T_wc).T)[:, :3]
+        uv = (pc @ K.T)[:, :2] / pc[:, 2:]
+        seen = np.all((uv > 1) & (uv < np.array(size) - 2), axis=1)
+        assert seen.sum() > 60
+        d = map_coordinates(depth.astype(float), [uv[seen, 1], uv[seen, 0]], order=1)
+        err = np.abs(d - pc[seen, 2])
+        assert np.median(err) < 1e-4 and np.percentile(err, 90) < 1e-3
+    finally:
+        w.close()
+
+
+def test_camera_sees_crumbs_in_their_colour_where_they_are(world):
+    rgb, depth, K, T_wc = world.camera()
+    pos, _ = world.dirt.poses()
+    top = np.c_[pos[:, :2], pos[:, 2] + world.dirt.half[2], np.ones(len(pos))]
+    pc = (top @ np.linalg.inv(T_wc).T)[:, :3]
+    px = np.round((pc @ K.T)[:, :2] / pc[:, 2:]).astype(int)
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[px[:, 1], px[:, 0]]
+    yellow = (np.abs(hsv[:, 0].astype(int) - 24) < 8) & (hsv[:, 1] > 150)
+    assert yellow.mean() > 0.8
+    assert (cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[..., 1] > 150).mean() < 0.2   # most of the view is not dirt-coloured
+
+
+def test_lidar_sees_chairs_and_table_legs_not_the_robot(world):
+    pts, T_wl = world.lidar()
+    assert pts.dtype == np.float32 and pts.ndim == 2 and pts.shape[1] == 3 and len(pts) > 300
+    pw = pts @ T_wl[:3, :3].T + T_wl[:3, 3]
+    r = np.linalg.norm(pts, axis=1)
+    assert np.all((r > 0.04) & (r < world.lidar_params.range_max + 1e-3))
+    base = robot.T_world_base(*world.base_pose()[0])
+    local = (np.c_[pw, np.ones(len(pw))] @ np.linalg.inv(base).T)[:, :3]
+    assert not np.any((np.abs(local[:, 0]) < 0.3) & (np.abs(local[:, 1]) < 0.25) & (local[:, 2] < 1.8))
+    for name, c, size, yaw in world.obstacle_boxes():
+        if name.startswith("chair") or name == "table":
+            d = pw[:, :2] - c[:2]
+            R = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
+            inside = np.all(np.abs(d @ R.T) <= size[:2] / 2 + 0.01, axis=1) & (pw[:, 2] > 0.02)
+            assert inside.sum() >= 10, name
+
+
+# -------------------------------------------------------------------------------------------- dirt
+def test_crumbs_are_pushed_along_by_the_pad_and_none_falls_through():
+    w = World(Scene(task="crumbs", particles=patch(0.30, 0.39, 0.42, 0.58, 0.02), base_start=BASE_AT_TABLE))
+    try:
+        p0, _ = w.dirt_table_frame()
+        err = w.sweep_pad((0.80, 0.0), (1.05, 0.0), depth=0.003)      # table frame x: 0.20 -> 0.45
+        assert err < 1e-3
+        p1, _ = w.dirt_table_frame()
+        d = p1 - p0
+        assert np.mean(d[:, 0] > 0.03) > 0.8                           # moved along the wipe
+        assert np.median(d[:, 0]) > 0.05 and abs(np.median(d[:, 1])) < 0.02
+        assert np.all(p1[:, 0] > 0.40)                                 # in front of the pad's end pose, not under it
+        assert w.dirt_summary()["on_table"] == len(p0)
+        assert np.all(p1[:, 2] > 0.0)                                  # nothing sank into or through the top
+        assert w.dirt_mask()[:, : int(0.38 * 64)].max() == 0           # the swept start area is clean
+    finally:
+        w.close()
+
+
+def test_spill_particles_vanish_under_the_pad_only():
+    under = patch(0.30, 0.39, 0.42, 0.58, 0.02)
+    aside = patch(0.30, 0.39, 0.80, 0.90, 0.02)                       # outside the 30 cm swath
+    w = World(Scene(task="spills", seed=2, particles=np.r_[under, aside], base_start=BASE_AT_TABLE))
+    try:
+        w.sweep_pad((0.80, 0.0), (1.05, 0.0), depth=0.003, speed=0.05)
+        s = w.dirt_summary()
+        assert s["absorbed"] >= 0.5 * len(under) and s["absorbed"] <= len(under)
+        assert s["on_table"] + s["absorbed"] == s["start"] and s["elsewhere"] == 0
+        pos, _ = w.dirt_table_frame()
+        assert np.sum(pos[:, 1] > 0.75) == len(aside)
+        assert np.all(pos[:, 2] > 0.0)
+    finally:
+        w.close()
