@@ -18,12 +18,15 @@ and aborted at once, so the client reads the reason in the result's message.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 import rclpy
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action.server import ServerGoalHandle
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -75,6 +78,22 @@ PARAMETERS = {
 }
 
 
+@dataclass
+class Execution:
+    """The goal being executed and its bookkeeping."""
+
+    handle: ServerGoalHandle
+    controller: WipeController
+    done: Future
+    """Completed by the control loop with (status, message)."""
+    stats: ExecutionStats = field(default_factory=ExecutionStats)
+    t_start: float | None = None
+    """Node-clock time of the first tick (s)."""
+    t_prev: float = 0.0
+    last_feedback: float = -np.inf
+    """Steady-clock time of the last feedback message (s)."""
+
+
 def yaw_from_quaternion(q) -> float:
     """Yaw of a geometry_msgs/Quaternion (rotation about world z)."""
     return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
@@ -124,7 +143,8 @@ class ControlNode(Node):
         self.create_subscription(Odometry, "/odom", self.on_odom, 20)
         self.create_subscription(WrenchStamped, "/wiper/wrench", self.on_wrench, 20)
 
-        self.active: dict | None = None  # the running goal's handle, controller, stats, clocks
+        self.active: Execution | None = None
+        self.busy = False  # a goal is accepted and not finished
         self.server = ActionServer(
             self, ExecuteTrajectory, "/control/execute", self.execute,
             goal_callback=self.on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
@@ -165,9 +185,9 @@ class ControlNode(Node):
         self.last_seen[STREAMS[1]] = self.wall()
 
     def on_wrench(self, msg: WrenchStamped) -> None:
-        # The wrench is the F/T sensor's reading in the wiper frame, whose z points into the table:
-        # the table pushes the pad along -z, so the pressing (normal) force is -F_z.
-        f_n = -msg.wrench.force.z
+        # The tared F/T reading in the wiper frame: the wrench the pad applies to the world
+        # (wipe_sim.world.World.wrench). The frame's z points into the table, so F_z is the pressing force.
+        f_n = msg.wrench.force.z
         if not np.isfinite(f_n):
             self.get_logger().warn("/wiper/wrench is not finite; ignored", throttle_duration_sec=2.0)
             return
@@ -176,9 +196,10 @@ class ControlNode(Node):
 
     # ----------------------------------------------------------------------------------- goals
     def on_goal(self, request: ExecuteTrajectory.Goal) -> GoalResponse:
-        if self.active is not None:
+        if self.busy:
             self.get_logger().warn("rejected a goal: another trajectory is executing (one goal at a time)")
             return GoalResponse.REJECT
+        self.busy = True  # from acceptance on: execute() may start a little later
         return GoalResponse.ACCEPT
 
     def parse_goal(self, request: ExecuteTrajectory.Goal):
@@ -187,7 +208,7 @@ class ControlNode(Node):
         times = np.array([pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9 for pt in points])
         if any(len(pt.positions) != len(traj.joint_names) for pt in points):
             raise GoalError(f"every point needs {len(traj.joint_names)} positions, one per joint name")
-        positions = np.array([pt.positions for pt in points], dtype=float).reshape(len(points), -1)
+        positions = np.array([pt.positions for pt in points], dtype=float).reshape(len(points), len(traj.joint_names))
         have_vel = [len(pt.velocities) > 0 for pt in points]
         if any(have_vel) and not all(have_vel):
             raise GoalError("velocities must be given for every point or for none")
@@ -199,71 +220,74 @@ class ControlNode(Node):
         )
 
     async def execute(self, goal_handle) -> ExecuteTrajectory.Result:
-        result = ExecuteTrajectory.Result()
         try:
+            return await self.run(goal_handle)
+        finally:
+            self.active, self.busy = None, False
+
+    async def run(self, goal_handle) -> ExecuteTrajectory.Result:
+        result = ExecuteTrajectory.Result()
+        try:  # GoalError: a bad request; ValueError: e.g. velocities no spline can honour
             goal = self.parse_goal(goal_handle.request)
-        except GoalError as e:
+            controller = WipeController(self.kin, goal, self.config, STREAMS)
+        except ValueError as e:
             self.get_logger().error(f"goal aborted: {e}")
             goal_handle.abort()
             result.message = f"bad goal: {e}"
             return result
         done = Future()
-        controller = WipeController(self.kin, goal, self.config, STREAMS)
         for stream, t in self.last_seen.items():
             controller.safety.watchdog.feed(stream, t)
-        self.active = {
-            "handle": goal_handle, "controller": controller, "stats": ExecutionStats(), "done": done,
-            "t_start": None, "t_prev": None, "last_feedback": -np.inf,
-        }
+        self.active = Execution(goal_handle, controller, done)
         self.get_logger().info(
             f"executing a {controller.duration:.2f} s trajectory, contact {goal.contact_window} s "
             f"at {goal.force_setpoint:.1f} N"
         )
         status, message = await done
-        stats = self.active["stats"]
-        self.active = None
+        stats = self.active.stats
         result.success = status == "succeeded"
         result.message = message
         result.rms_tracking_error = stats.rms_tracking_error
         result.rms_force_error = stats.rms_force_error
         result.max_force = stats.max_force
         {"succeeded": goal_handle.succeed, "canceled": goal_handle.canceled}.get(status, goal_handle.abort)()
-        log = self.get_logger().info if result.success else self.get_logger().warn
-        log(f"goal {status}: {message}")
+        if result.success:  # two call sites: rclpy forbids one site logging at two severities
+            self.get_logger().info(f"goal {status}: {message}")
+        else:
+            self.get_logger().warn(f"goal {status}: {message}")
         return result
 
     # ----------------------------------------------------------------------------------- loop
     def tick(self) -> None:
         run = self.active
-        if run is None or run["done"].done():
+        if run is None or run.done.done():
             return
-        ctrl: WipeController = run["controller"]
+        ctrl = run.controller
         now = self.get_clock().now().nanoseconds * 1e-9
         wall = self.wall()
         for stream, t in self.last_seen.items():
             ctrl.safety.watchdog.feed(stream, t)
-        if run["handle"].is_cancel_requested:
+        if run.handle.is_cancel_requested:
             return self.finish("canceled", "cancelled by the client; robot stopped")
-        stale = ctrl.safety.watchdog.stale(wall)
-        if stale:  # before stepping: the state may not even be known yet
-            return self.finish("aborted", "watchdog: no data within "
-                               f"{ctrl.config.safety.watchdog_timeout} s on " + ", ".join(stale))
-        if run["t_start"] is None:
-            run["t_start"] = run["t_prev"] = now
-        t, dt = now - run["t_start"], max(now - run["t_prev"], 0.0)
-        run["t_prev"] = now
+        stale = ctrl.safety.watchdog_reason(wall)
+        if stale:  # checked before stepping: the state may not even be known yet
+            return self.finish("aborted", stale)
+        if run.t_start is None:
+            run.t_start = run.t_prev = now
+        t, dt = now - run.t_start, max(now - run.t_prev, 0.0)
+        run.t_prev = now
         out = ctrl.step(t, dt, self.x, self.f_n, wall)
         if out.abort:
             return self.finish("aborted", out.abort)
-        run["stats"].add(out, ctrl.goal.force_setpoint)
+        run.stats.add(out, ctrl.goal.force_setpoint)
         self.publish(out.u_r, out.u_psi, out.q_arm, out.qd_arm)
-        if wall - run["last_feedback"] >= 1.0 / self.p["feedback_rate"]:
-            run["last_feedback"] = wall
+        if wall - run.last_feedback >= 1.0 / self.p["feedback_rate"]:
+            run.last_feedback = wall
             fb = ExecuteTrajectory.Feedback(
                 time_from_start=t, tracking_error=out.tracking_error, force=out.force,
                 force_setpoint=out.force_ref, in_contact_phase=out.in_contact_phase,
             )
-            run["handle"].publish_feedback(fb)
+            run.handle.publish_feedback(fb)
         if t >= ctrl.duration:
             self.finish("succeeded", f"trajectory of {ctrl.duration:.2f} s executed")
 
@@ -282,11 +306,11 @@ class ControlNode(Node):
         run = self.active
         if np.all(np.isfinite(self.x)):
             loaded = np.isfinite(self.f_n) and self.f_n > 1.0
-            q_hold = run["controller"].hold(self.x, self.p["retract_distance"] if loaded else 0.0)
+            q_hold = run.controller.hold(self.x, self.p["retract_distance"] if loaded else 0.0)
             self.publish(0.0, 0.0, q_hold, np.zeros(7))
         else:
             self.cmd_vel.publish(Twist())
-        run["done"].set_result((status, message))
+        run.done.set_result((status, message))
 
 
 def main(args=None) -> None:
@@ -297,6 +321,9 @@ def main(args=None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except ValueError as e:  # a parameter out of range: say which and exit non-zero
+        rclpy.logging.get_logger("wipe_control").fatal(f"bad parameter: {e}")
+        raise SystemExit(2) from None
     finally:
         if node is not None:
             node.destroy_node()

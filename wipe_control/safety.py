@@ -147,11 +147,16 @@ class SafetyMonitor:
     def __post_init__(self) -> None:
         self.watchdog = Watchdog(self.limits.watchdog_timeout, self.streams)
 
+    def watchdog_reason(self, now: float) -> str | None:
+        """Why the watchdog fires at ``now``, or None."""
+        stale = self.watchdog.stale(now)
+        return f"watchdog: no data within {self.limits.watchdog_timeout} s on " + ", ".join(stale) if stale else None
+
     def check(self, now: float, force: float, tracking_error: float) -> str | None:
         """``now`` on the watchdog's clock; ``force`` the normal force (N); ``tracking_error`` (m)."""
-        stale = self.watchdog.stale(now)
-        if stale:
-            return f"watchdog: no data within {self.limits.watchdog_timeout} s on " + ", ".join(stale)
+        reason = self.watchdog_reason(now)
+        if reason:
+            return reason
         if not np.isfinite(force):
             return "measured force is not finite"
         if abs(force) > self.limits.force_limit:

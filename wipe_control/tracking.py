@@ -191,6 +191,8 @@ class ControllerConfig:
     def __post_init__(self) -> None:
         if self.ik_iterations < 1 or self.ik_damping < 0 or self.force_ramp < 0:
             raise ValueError(f"need ik_iterations >= 1, ik_damping >= 0, force_ramp >= 0, got {self}")
+        if self.interpolation not in ("linear", "cubic"):
+            raise ValueError(f"interpolation must be 'linear' or 'cubic', got {self.interpolation!r}")
 
 
 @dataclass(frozen=True)

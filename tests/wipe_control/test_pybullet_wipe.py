@@ -1,6 +1,6 @@
 """The controller in-process against the PyBullet world (no ROS): press at 10 N and wipe a line.
 
-The trajectory comes from inverse kinematics in :func:`ik_wipe_plan` (base driving forward, pad
+The trajectory comes from inverse kinematics (``wipe_plans.ik_wipe_plan``: base driving forward, pad
 flat on the planned table top, 0.3 m wipe at the paper's 0.15 m/s). The controller reads the
 world's joint states and F/T wrench, commands the unicycle base and the arm each physics step.
 """
@@ -8,58 +8,19 @@ world's joint states and F/T wrench, commands the unicycle base and the arm each
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from wipe_control.safety import STATE_JOINTS, SafetyLimits, validate_goal
 from wipe_control.tracking import ControllerConfig, ExecutionStats, WholeBodyKinematics, WipeController
+from wipe_plans import CONTACT, WIPE, WIPE_PHASE, Z_TOP, ik_wipe_plan
 from wipe_sim import robot
 from wipe_sim.world import TABLE_POSE, Scene, World
 
-Z_TOP = TABLE_POSE[2]
-SEED_ARM = np.array([0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0])  # elbow up, pad in front of the base
-R_WIPE = np.diag([-1.0, 1.0, -1.0])  # pad z down into the table, pad x along -x: wiping along world x
-V_BASE = 0.06  # base forward speed during the whole plan (m/s)
-WIPE_START = np.array([0.8, 0.0, Z_TOP])
-WIPE = np.array([0.3, 0.0, 0.0])
-# Pad waypoints (time s, position): 5 cm above the start, down onto the table, dwell while the force
-# ramps up, wipe at 0.15 m/s, dwell, lift. Contact window: on the table.
-WAYPOINTS = [(0.0, [0, 0, 0.05]), (1.0, [0, 0, 0]), (1.5, [0, 0, 0]), (3.5, WIPE), (4.0, WIPE), (5.0, WIPE + [0, 0, 0.05])]
-CONTACT = (1.0, 4.0)
-WIPE_PHASE = (1.5, 3.5)
 
 
 @pytest.fixture(scope="module")
 def kin():
     return WholeBodyKinematics(robot.urdf_path())
-
-
-def ik_arm(kin, x: np.ndarray, p_target: np.ndarray, iterations: int) -> np.ndarray:
-    """Arm joints putting the pad at p_target with orientation R_WIPE, base fixed at x[:3];
-    Gauss-Newton with the spare degree of freedom pulled towards SEED_ARM."""
-    x = x.copy()
-    for _ in range(iterations):
-        p, R, J = kin.pose_and_jacobian(x)
-        e = np.r_[p_target - p, pin.log3(R_WIPE @ R.T)]
-        J_arm = J[:, 3:]
-        J_pinv = np.linalg.pinv(J_arm)
-        x[3:] += J_pinv @ e + (np.eye(7) - J_pinv @ J_arm) @ (0.05 * (SEED_ARM - x[3:]))
-    assert np.linalg.norm(e) < 1e-6, f"IK did not converge: error {np.linalg.norm(e)}"
-    return x
-
-
-def ik_wipe_plan(kin, dt: float = 0.05):
-    """(times, states (K, 10)) of the wipe above, the base at x = V_BASE t."""
-    t_wp = np.array([w[0] for w in WAYPOINTS])
-    p_wp = WIPE_START + np.array([w[1] for w in WAYPOINTS], dtype=float)
-    times = np.arange(0.0, t_wp[-1] + 1e-9, dt)
-    x = np.r_[0.0, 0.0, 0.0, SEED_ARM]
-    states = []
-    for k, t in enumerate(times):
-        x[0] = V_BASE * t
-        x = ik_arm(kin, x, np.array([np.interp(t, t_wp, p_wp[:, i]) for i in range(3)]), 300 if k == 0 else 30)
-        states.append(x.copy())
-    return times, np.array(states)
 
 
 def run_wipe(kin, table_lift: float = 0.0, limits: SafetyLimits = SafetyLimits(), seconds: float | None = None):

@@ -1,0 +1,30 @@
+# Parameters of `python -m wipe_control.node` (see PARAMETERS in wipe_control/node.py).
+/**:
+  ros__parameters:
+    use_sim_time: true
+    control_rate: 250.0  # control loop rate (Hz, wall clock)
+    feedback_rate: 20.0  # action feedback rate (Hz)
+    force_setpoint: 10.0  # normal force while wiping (N), used when a goal's setpoint is 0
+    force_ramp: 0.3  # seconds for the force setpoint to rise from 0 at the contact start
+    force_limit: 25.0  # abort above this normal force (N)
+    watchdog_timeout: 0.2  # abort when joint states, base pose or wrench are older than this (s, wall clock)
+    tracking_error_bound: 0.05  # abort when the end-effector position error exceeds this (m)
+    retract_distance: 0.01  # on a stop with the pad loaded, raise it this far along the table normal (m)
+    admittance_mass: 1.0  # admittance virtual mass M (kg)
+    admittance_damping: 200.0  # admittance virtual damping D (N s/m)
+    admittance_stiffness: 0.0  # admittance stiffness K while pressing (N/m)
+    release_stiffness: 2000.0  # stiffness pulling the offset to 0 outside contact (N/m)
+    max_offset: 0.03  # largest pad offset into the table (m)
+    min_offset: -0.03  # largest pad offset away from the table (m, negative)
+    max_offset_speed: 0.05  # largest pad offset rate (m/s)
+    force_cutoff_hz: 0.0  # low-pass cut-off on the measured force (Hz, 0: off)
+    base_k_x: 2.0  # base along-track gain (1/s)
+    base_k_y: 100.0  # base cross-track gain (1/m^2)
+    base_k_psi: 3.0  # base heading gain (1/s)
+    max_linear: 0.5  # base forward speed limit (m/s)
+    max_angular: 1.0  # base yaw rate limit (rad/s)
+    ik_damping: 0.001  # damping of the least-squares steps from pad target to arm joints
+    ik_iterations: 2  # Gauss-Newton steps per control tick for the arm target
+    interpolation: "cubic"  # trajectory interpolation: linear | cubic
+    arm_compensates_base: true  # the arm absorbs the base pose error so the pad stays on its path
+    urdf_path: ""  # robot URDF; empty: wipe_sim.robot.urdf_path()

@@ -1,0 +1,236 @@
+"""`python -m wipe_control.node` in its own process against a fake robot in this one.
+
+The fake robot is kinematic: the arm is wherever /arm/joint_commands last put it, the base
+integrates /cmd_vel with the unicycle of eq. (6), and the wrench is a 3000 N/m spring under the
+pad at the table top. It publishes /joint_states, /odom and /wiper/wrench at 100 Hz.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from action_msgs.msg import GoalStatus
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import Twist, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.action import ActionClient
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from wipe_control.safety import ARM_JOINTS, STATE_JOINTS
+from wipe_control.tracking import WholeBodyKinematics
+from wipe_msgs.action import ExecuteTrajectory
+from wipe_plans import CONTACT, Z_TOP, ik_wipe_plan
+from wipe_ros2cli.rosenv import child_env
+from wipe_sim import robot
+
+K_TABLE = 3000.0  # N/m
+RATE = 100.0  # Hz of the fake robot
+
+
+class FakeRobot(Node):
+    def __init__(self, kin: WholeBodyKinematics, x0: np.ndarray):
+        super().__init__("fake_robot")
+        self.kin, self.x = kin, x0.copy()
+        self.lock = threading.Lock()
+        self.twist = (0.0, 0.0)
+        self.twists: list[tuple[float, float]] = []
+        self.send_wrench = True
+        self.js = self.create_publisher(JointState, "/joint_states", 10)
+        self.odom = self.create_publisher(Odometry, "/odom", 10)
+        self.wrench = self.create_publisher(WrenchStamped, "/wiper/wrench", 10)
+        self.create_subscription(Twist, "/cmd_vel", self.on_twist, 10)
+        self.create_subscription(JointState, "/arm/joint_commands", self.on_arm, 10)
+        self.create_timer(1.0 / RATE, self.tick)
+
+    def on_twist(self, msg: Twist) -> None:
+        with self.lock:
+            self.twist = (msg.linear.x, msg.angular.z)
+            self.twists.append(self.twist)
+
+    def on_arm(self, msg: JointState) -> None:
+        assert list(msg.name) == list(ARM_JOINTS)
+        with self.lock:
+            self.x[3:] = msg.position
+
+    def reset(self, x0: np.ndarray) -> None:
+        """Put the robot at x0 and wait until the controller has heard about it."""
+        with self.lock:
+            self.x, self.twist, self.twists, self.send_wrench = x0.copy(), (0.0, 0.0), [], True
+        time.sleep(0.2)
+
+    def tick(self) -> None:
+        with self.lock:
+            v, w = self.twist
+            psi = self.x[2]
+            self.x[:3] += np.array([v * np.cos(psi), v * np.sin(psi), w]) / RATE  # eq. (6)
+            x = self.x.copy()
+        stamp = self.get_clock().now().to_msg()
+        js = JointState(name=list(STATE_JOINTS), position=[float(v) for v in x])
+        js.header.stamp = stamp
+        self.js.publish(js)
+        odom = Odometry()
+        odom.header.stamp, odom.header.frame_id, odom.child_frame_id = stamp, "odom", "base_link"
+        odom.pose.pose.position.x, odom.pose.pose.position.y = float(x[0]), float(x[1])
+        odom.pose.pose.orientation.z, odom.pose.pose.orientation.w = float(np.sin(x[2] / 2)), float(np.cos(x[2] / 2))
+        self.odom.publish(odom)
+        if self.send_wrench:
+            p_e, _ = self.kin.pose(x)
+            wrench = WrenchStamped()
+            wrench.header.stamp, wrench.header.frame_id = stamp, "wiper"
+            wrench.wrench.force.z = K_TABLE * max(0.0, Z_TOP - p_e[2])
+            self.wrench.publish(wrench)
+
+
+@pytest.fixture(scope="module")
+def plan():
+    kin = WholeBodyKinematics(robot.urdf_path())
+    times, states = ik_wipe_plan(kin)
+    return kin, times, states
+
+
+@pytest.fixture(scope="module")
+def ros(plan):
+    kin, _, states = plan
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wipe_control.node", "--ros-args", "-p", "use_sim_time:=false"],
+        env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    rclpy.init()
+    fake = FakeRobot(kin, states[0])
+    client_node = Node("control_test_client")
+    client = ActionClient(client_node, ExecuteTrajectory, "/control/execute")
+    executor = MultiThreadedExecutor()
+    executor.add_node(fake)
+    executor.add_node(client_node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        assert client.wait_for_server(timeout_sec=30.0), "wipe_control.node did not offer /control/execute"
+        yield fake, client
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=2.0)
+        client.destroy()
+        fake.destroy_node()
+        client_node.destroy_node()
+        rclpy.shutdown()
+        proc.terminate()
+        out, _ = proc.communicate(timeout=10)
+        assert proc.returncode == 0, out  # SIGTERM: a clean shutdown
+        assert "Traceback" not in out, out
+
+
+def make_goal(times, states, names=STATE_JOINTS, window=CONTACT, force=0.0) -> ExecuteTrajectory.Goal:
+    traj = JointTrajectory(joint_names=list(names))
+    for t, x in zip(times, states):
+        sec = int(t)
+        traj.points.append(JointTrajectoryPoint(
+            positions=[float(v) for v in x], time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))))
+    return ExecuteTrajectory.Goal(trajectory=traj, force_setpoint=force, contact_start=window[0], contact_end=window[1])
+
+
+def send(client, goal, feedback=None):
+    future = client.send_goal_async(goal, feedback_callback=feedback)
+    deadline = time.monotonic() + 10.0
+    while not future.done():
+        assert time.monotonic() < deadline, "no goal response"
+        time.sleep(0.01)
+    return future.result()
+
+
+def wait_result(handle, timeout=20.0):
+    future = handle.get_result_async()
+    deadline = time.monotonic() + timeout
+    while not future.done():
+        assert time.monotonic() < deadline, "no result"
+        time.sleep(0.01)
+    return future.result()
+
+
+def test_executes_a_wipe_with_feedback(ros, plan):
+    fake, client = ros
+    _, times, states = plan
+    fake.reset(states[0])
+    feedback = []
+    handle = send(client, make_goal(times, states), lambda fb: feedback.append(fb.feedback))
+    assert handle.accepted
+    busy = send(client, make_goal(times, states))
+    assert not busy.accepted  # one goal at a time
+    res = wait_result(handle)
+    assert res.status == GoalStatus.STATUS_SUCCEEDED, res.result.message
+    assert res.result.success and res.result.rms_force_error < 1.5 and res.result.rms_tracking_error < 0.02
+    assert 9.0 < res.result.max_force < 12.0
+    assert len(feedback) > 20
+    pressing = [fb for fb in feedback if fb.in_contact_phase and fb.time_from_start > CONTACT[0] + 0.5]
+    assert pressing and all(abs(fb.force - 10.0) < 1.5 and fb.force_setpoint == 10.0 for fb in pressing)
+    assert max(fb.tracking_error for fb in feedback) < 0.02
+    assert feedback[-1].time_from_start > times[-1] - 0.2
+    assert fake.twists[-1] == (0.0, 0.0)  # stopped at the end
+
+
+def test_watchdog_aborts_when_the_wrench_stops(ros, plan):
+    fake, client = ros
+    _, times, states = plan
+    fake.reset(states[0])
+    handle = send(client, make_goal(times, states))
+    time.sleep(0.5)
+    fake.send_wrench = False
+    t_stop = time.monotonic()
+    res = wait_result(handle)
+    assert time.monotonic() - t_stop < 1.0
+    assert res.status == GoalStatus.STATUS_ABORTED
+    assert "watchdog" in res.result.message and "/wiper/wrench" in res.result.message
+    assert fake.twists[-1] == (0.0, 0.0)
+
+
+def test_cancel_stops_the_robot(ros, plan):
+    fake, client = ros
+    _, times, states = plan
+    fake.reset(states[0])
+    handle = send(client, make_goal(times, states))
+    time.sleep(1.0)
+    assert any(v > 0.01 for v, _ in fake.twists)  # the base was driving
+    cancel = handle.cancel_goal_async()
+    res = wait_result(handle)
+    assert cancel.done() and res.status == GoalStatus.STATUS_CANCELED
+    assert not res.result.success
+    time.sleep(0.2)
+    assert fake.twists[-1] == (0.0, 0.0)
+
+
+@pytest.mark.parametrize(
+    "edit, phrase",
+    [
+        (lambda t, s, n: (t, s, n[:9] + ["gripper"]), "unknown ['gripper']"),
+        (lambda t, s, n: (t, np.where(np.eye(len(t), 10, 3) > 0, np.nan, s), n), "NaN"),
+        (lambda t, s, n: (t[::-1].copy(), s, n), "increase strictly"),
+        (lambda t, s, n: (t[:0], s[:0], n), "at least 2 points"),
+    ],
+)
+def test_bad_goals_abort_with_a_reason_and_the_node_keeps_serving(ros, plan, edit, phrase):
+    fake, client = ros
+    _, times, states = plan
+    t, s, n = edit(times, states, list(STATE_JOINTS))
+    handle = send(client, make_goal(t, s, n))
+    res = wait_result(handle, timeout=5.0)
+    assert res.status == GoalStatus.STATUS_ABORTED
+    assert phrase in res.result.message
+
+
+def test_a_goal_far_from_the_current_state_aborts(ros, plan):
+    fake, client = ros
+    _, times, states = plan
+    shifted = states.copy()
+    shifted[:, 1] += 0.2  # the plan starts 20 cm beside the robot
+    fake.reset(states[0])
+    res = wait_result(send(client, make_goal(times, shifted)), timeout=5.0)
+    assert res.status == GoalStatus.STATUS_ABORTED and "tracking error" in res.result.message
