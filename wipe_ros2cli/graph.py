@@ -1,0 +1,177 @@
+"""The CLI's own short-lived ROS node, and the graph waits and QoS rules its commands share.
+
+There is no ros2 daemon here: each command starts a fresh node, so the ROS graph it sees fills in
+as discovery proceeds (tens of milliseconds on localhost). Commands that wait for something
+definite (a publisher, a service) poll for it; listings wait until the graph stops changing.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from contextlib import contextmanager
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+from rclpy.validate_full_topic_name import validate_full_topic_name
+
+from .errors import CliError
+
+POLL_S = 0.01  # graph queries read a local cache: polling them this often costs nothing
+# A listing is complete once the graph has been quiet for QUIET_S and no endpoint's node is unknown,
+# and either another participant has answered or EMPTY_S passed (then nothing else is running);
+# MOST_S bounds a graph that keeps changing.
+QUIET_S, EMPTY_S, MOST_S = 0.3, 1.5, 3.0
+# What rmw reports as an endpoint's node before that node's ros_discovery_info has arrived.
+_UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+is_hidden = topic_or_service_is_hidden
+
+
+@contextmanager
+def cli_node():
+    """A ROS node for one command: hidden name ``_ros2cli_<pid>`` (``node list`` leaves it out),
+    no parameter services and no /rosout, so it starts fast and adds nothing to the graph a user
+    inspects. Ctrl-C raises KeyboardInterrupt (rclpy's signal handler is not installed)."""
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = Node(f"_ros2cli_{os.getpid()}", start_parameter_services=False, enable_rosout=False)
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def executor_for(node: Node) -> SingleThreadedExecutor:
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    return executor
+
+
+def spin_until_done(executor: SingleThreadedExecutor, future, timeout: float | None = None) -> bool:
+    """Spin until ``future`` is done (True) or ``timeout`` seconds passed (False).
+
+    Short waits, so that Ctrl-C (a KeyboardInterrupt once rcl's wait returns) is felt at once.
+    """
+    deadline = None if timeout is None else time.monotonic() + timeout
+    while not future.done():
+        left = None if deadline is None else deadline - time.monotonic()
+        if left is not None and left <= 0:
+            return False
+        executor.spin_once(timeout_sec=0.1 if left is None else min(0.1, left))
+    return True
+
+
+def wait_until(predicate, timeout: float | None = None):
+    """Poll ``predicate`` until it returns something truthy and return that; None after
+    ``timeout`` seconds (None: wait for ever)."""
+    deadline = None if timeout is None else time.monotonic() + timeout
+    while True:
+        result = predicate()
+        if result:
+            return result
+        if deadline is not None and time.monotonic() >= deadline:
+            return None
+        time.sleep(POLL_S)
+
+
+def _discovery_state(node: Node) -> tuple[bool, bool]:
+    """(another participant's endpoints are known, some endpoint's node name is not yet known).
+
+    A participant is found before its ros_discovery_info (which names its nodes) arrives; until
+    then a listing would miss those nodes.
+    """
+    remote = pending = False
+    for topic, _ in node.get_topic_names_and_types():
+        for info in (*node.get_publishers_info_by_topic(topic), *node.get_subscriptions_info_by_topic(topic)):
+            remote |= info.node_name != node.get_name()
+            pending |= info.node_name == _UNKNOWN_NODE
+    return remote, pending
+
+
+def settle(node: Node, snapshot, spin_time: float | None = None):
+    """The graph as ``snapshot()`` sees it once discovery has settled (see QUIET_S); with
+    ``spin_time``, after exactly that long (ros2cli's ``--spin-time``)."""
+    start = last_change = time.monotonic()
+    current = snapshot()
+    while True:
+        now = time.monotonic()
+        if spin_time is not None:
+            if now - start >= spin_time:
+                return current
+        elif now - start >= MOST_S:
+            return current
+        elif now - last_change >= QUIET_S:
+            remote, pending = _discovery_state(node)
+            if not pending and (remote or now - start >= EMPTY_S):
+                return current
+        time.sleep(POLL_S)
+        latest = snapshot()
+        if latest != current:
+            current, last_change = latest, time.monotonic()
+
+
+def full_name(name: str) -> str:
+    """A topic, service or action name made absolute (the CLI node lives in '/') and validated."""
+    name = name if name.startswith("/") else "/" + name
+    try:
+        validate_full_topic_name(name)
+    except Exception as e:  # rclpy's InvalidTopicNameException and friends
+        raise CliError(f"invalid name '{name}': {e}".splitlines()[0]) from None
+    return name
+
+
+_RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
+_DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
+
+
+def qos_from_args(args, reliability: str = "reliable", durability: str = "volatile") -> QoSProfile:
+    """The QoS given by --qos-reliability/--qos-durability/--qos-depth, with these defaults."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=args.qos_depth,
+                      reliability=_RELIABILITY[args.qos_reliability or reliability],
+                      durability=_DURABILITY[args.qos_durability or durability])
+
+
+def qos_for_publishers(args, infos) -> QoSProfile:
+    """A subscription QoS that matches every publisher in ``infos`` (ros2cli's rule): reliable only
+    if all of them are, transient-local (latched) only if all of them are. --qos-* options win."""
+    all_reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+    all_latched = bool(infos) and all(
+        i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+    return qos_from_args(args, "reliable" if all_reliable else "best_effort",
+                         "transient_local" if all_latched else "volatile")
+
+
+def served_types(node: Node, name: str, servers_by_node) -> set[str]:
+    """The types of the servers of service or action ``name`` (clients left out: the graph's
+    plain names-and-types lists count them too), from ``servers_by_node(node_name, namespace)``."""
+    return {t for node_name, ns in node.get_node_names_and_namespaces()
+            for served, types in servers_by_node(node_name, ns) if served == name for t in types}
+
+
+def wait_for_server(is_ready, served, name: str, type_str: str, what: str, timeout: float) -> None:
+    """Wait until a ``what`` ('service' or 'action') server for ``name`` is ready, ``timeout``
+    seconds at most. A server of another type (``served()``: the set of the types served) would
+    never match in DDS: that is an error at once."""
+    def ready():
+        types = sorted(served())
+        if types and type_str not in types:
+            raise CliError(f"{what} '{name}' has type {', '.join(types)}, not {type_str}")
+        return is_ready()
+
+    if not wait_until(ready, timeout):
+        raise CliError(f"{what} '{name}' is not available after {timeout:g} s (see 'ros2 {what} list')")
+
+
+def print_listing(names_and_types, show_types: bool, include_hidden: bool, count: bool = False) -> None:
+    """Print ``/name`` or ``/name [pkg/kind/Type]`` lines (or their count), hidden names left out
+    unless asked."""
+    entries = [(n, t) for n, t in sorted(names_and_types) if include_hidden or not is_hidden(n)]
+    if count:
+        print(len(entries))
+        return
+    for name, types in entries:
+        print(f"{name} [{', '.join(types)}]" if show_types else name)
