@@ -41,9 +41,11 @@ from wipe_perception import dirt_mask as dm
 from wipe_perception import obstacles as ob
 from wipe_sim import robot
 
-# Dirt colours of the simulated world (wipe_sim.world): crumbs and spills, OpenCV 8-bit HSV.
-CRUMBS_HSV = [5.0, 120.0, 60.0, 25.0, 255.0, 255.0]
-SPILLS_HSV = [95.0, 120.0, 60.0, 130.0, 255.0, 255.0]
+# Dirt colours of the simulated world (wipe_sim.dirt.DirtParams), OpenCV 8-bit HSV: crumbs are
+# yellow (rendered H = 23, S ≈ 242, V 145-227), spills purple (H = 145, S ≈ 237, V 99-155). The
+# saturation floor keeps out the brown chairs (H ≈ 13, S ≈ 120) and the near-white table.
+CRUMBS_HSV = [15.0, 150.0, 60.0, 32.0, 255.0, 255.0]
+SPILLS_HSV = [135.0, 150.0, 50.0, 160.0, 255.0, 255.0]
 TASKS = ("all", "crumbs", "spills")
 
 PARAMETERS = {
@@ -61,12 +63,16 @@ PARAMETERS = {
     "log_throttle": (5.0, "each kind of skipped-input warning is logged at most once per this many (wall) seconds"),
     "floor_height": (0.03, "LiDAR points at or below this height (m) are floor"),
     "voxel": (0.02, "voxel edge (m) of the cloud downsampling before clustering (0: none)"),
-    "cluster_tolerance": (0.08, "points closer than this (m) belong to one obstacle"),
-    "min_cluster_points": (10, "smaller clusters (after downsampling) are noise"),
-    "robot_radius": (0.45, "points within this horizontal distance (m) of the base centre are the robot"),
+    "cluster_tolerance": (0.08, "points closer than this (m) belong to one fragment"),
+    "merge_distance": (0.5, "fragments closer than this (m, horizontally) merge into one obstacle ..."),
+    "merge_max_extent": (0.6, "... while the merged footprint's longer edge stays within this (m)"),
+    "min_cluster_points": (5, "obstacles with fewer points (after downsampling) are noise"),
+    "robot_box": ([-0.35, 0.35, -0.3, 0.3], "x_min x_max y_min y_max (m) in base_link: points above it are the robot"),
     "robot_height": (2.0, "... up to this height (m)"),
-    "table_tolerance": (0.15, "a box whose footprint matches table_size within this (m) is the table"),
-    "chair_max_extent": (0.9, "boxes whose longer footprint edge is at most this (m) are chairs"),
+    "table_margin": (0.01, "points within the known table footprint grown by this (m) belong to the table"),
+    "table_yaw_tolerance": (0.1, "the table's fitted yaw is searched within this (rad) of table_pose's"),
+    "chair_extent": ([0.35, 0.6], "boxes whose longer footprint edge lies in this range (m) are chairs"),
+    "chair_size": ([0.42, 0.42], "known chair footprint (m): chairs are refitted with it"),
 }
 
 _FLOAT_DTYPES = {PointField.FLOAT32: np.float32, PointField.FLOAT64: np.float64}
@@ -270,9 +276,11 @@ class PerceptionNode(Node):
     def obstacle_params(self) -> ob.ObstacleParams:
         return ob.ObstacleParams(
             floor_height=self.p("floor_height"), voxel=self.p("voxel"), cluster_tolerance=self.p("cluster_tolerance"),
-            min_points=int(self.p("min_cluster_points")), robot_radius=self.p("robot_radius"),
+            merge_distance=self.p("merge_distance"), merge_max_extent=self.p("merge_max_extent"),
+            min_points=int(self.p("min_cluster_points")), robot_box=tuple(self.p("robot_box")),
             robot_height=self.p("robot_height"), table_size=tuple(self.p("table_size")),
-            table_tolerance=self.p("table_tolerance"), chair_max_extent=self.p("chair_max_extent"))
+            table_margin=self.p("table_margin"), table_yaw_tolerance=self.p("table_yaw_tolerance"),
+            chair_extent=tuple(self.p("chair_extent")), chair_size=tuple(self.p("chair_size")))
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         try:
@@ -281,7 +289,7 @@ class PerceptionNode(Node):
                 raise ValueError("the cloud has no finite points")
             T_world_base = self._base_pose_at(stamp_seconds(msg.header.stamp))
             points_world = dm.transform_points(T_world_base @ robot.T_base_lidar, points)
-            boxes = ob.detect_obstacles(points_world, T_world_base, self.obstacle_params())
+            boxes = ob.detect_obstacles(points_world, T_world_base, self.obstacle_params(), self.p("table_pose"))
         except ValueError as err:
             self._skip("LiDAR cloud", err)
             return

@@ -43,19 +43,30 @@ class ObstacleParams:
     voxel: float = 0.02
     """Voxel edge (m) of the downsampling before clustering (0 = none)."""
     cluster_tolerance: float = 0.08
-    """Two points closer than this (m) belong to the same obstacle."""
-    min_points: int = 10
-    """Clusters with fewer (downsampled) points are noise."""
-    robot_radius: float = 0.45
-    """Points within this horizontal distance (m) of the base centre are the robot itself."""
+    """Two points closer than this (m) belong to the same fragment."""
+    merge_distance: float = 0.5
+    """Fragments closer than this (m, horizontally) merge into one obstacle (a sparse LiDAR sees a chair as its
+    legs, seat edge and backrest, apart) ..."""
+    merge_max_extent: float = 0.6
+    """... as long as the merged footprint's longer edge stays within this (m)."""
+    min_points: int = 5
+    """Obstacles with fewer (downsampled) points are noise."""
+    robot_box: tuple[float, float, float, float] = (-0.35, 0.35, -0.3, 0.3)
+    """(x_min, x_max, y_min, y_max) in ``base_link`` (m): points above this footprint are the robot."""
     robot_height: float = 2.0
     """…up to this height (m) above the floor."""
     table_size: tuple[float, float] = (1.0, 1.0)
-    """Footprint (w̄, h̄) of the table (m), to recognise its box."""
+    """Footprint (w̄, h̄) of the table (m)."""
+    table_margin: float = 0.01
+    """Points within the table's known footprint grown by this (m) belong to the table."""
+    table_yaw_tolerance: float = 0.1
+    """The table's fitted yaw is searched within this (rad) of its known yaw."""
     table_tolerance: float = 0.15
-    """A box whose footprint edges match the table's within this (m) is the table."""
-    chair_max_extent: float = 0.9
-    """Boxes whose longer footprint edge is at most this (m) are chairs; larger ones are obstacles."""
+    """Without a known table pose: the box whose footprint matches table_size within this (m)."""
+    chair_extent: tuple[float, float] = (0.35, 0.6)
+    """Boxes whose longer footprint edge lies in this range (m) are chairs; others are obstacles."""
+    chair_size: tuple[float, float] = (0.42, 0.42)
+    """Known chair footprint (m): a chair seen from one side is grown to it, away from the sensor."""
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -70,11 +81,29 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
 
 
 def remove_floor_and_robot(points: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams) -> np.ndarray:
-    """Drop non-finite points, the floor (z ≤ floor_height) and a vertical cylinder around the base."""
+    """Drop non-finite points, the floor (z ≤ floor_height) and the points above the robot's footprint."""
     points = points[np.all(np.isfinite(points), axis=1)]
-    d_xy = np.linalg.norm(points[:, :2] - T_world_base[:2, 3], axis=1)
-    on_robot = (d_xy <= params.robot_radius) & (points[:, 2] <= params.robot_height)
+    p_base = (points - T_world_base[:3, 3]) @ T_world_base[:3, :3]
+    x_lo, x_hi, y_lo, y_hi = params.robot_box
+    on_robot = ((p_base[:, 0] >= x_lo) & (p_base[:, 0] <= x_hi) & (p_base[:, 1] >= y_lo) & (p_base[:, 1] <= y_hi)
+                & (points[:, 2] <= params.robot_height))
     return points[(points[:, 2] > params.floor_height) & ~on_robot]
+
+
+def split_table(points: np.ndarray, table_pose, params: ObstacleParams) -> tuple[np.ndarray, np.ndarray]:
+    """(table points, the rest): the points under the known table top, inside its footprint + margin.
+
+    The table pose is known (it defines the mask's frame); using it keeps the table, which a
+    base-mounted LiDAR sees only as four legs and a strip of the top's underside, in one piece.
+    """
+    x, y, z_top, yaw = (float(v) for v in table_pose)
+    c, s = np.cos(yaw), np.sin(yaw)
+    d = points[:, :2] - (x, y)
+    u, v = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]  # table-frame x, y
+    m = params.table_margin
+    w, h = params.table_size
+    inside = (u >= -m) & (u <= w + m) & (v >= -m) & (v <= h + m) & (points[:, 2] <= z_top + m)
+    return points[inside], points[~inside]
 
 
 def cluster(points: np.ndarray, tolerance: float, min_points: int = 1) -> list[np.ndarray]:
@@ -92,52 +121,186 @@ def cluster(points: np.ndarray, tolerance: float, min_points: int = 1) -> list[n
     return sorted((c for c in clusters if len(c) >= min_points), key=len, reverse=True)
 
 
-def fit_box(points: np.ndarray, floor_z: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
-    """Oriented box of a cluster: minimum-area xy rectangle (cv2.minAreaRect), z from floor to top.
+def _gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Smallest horizontal distance between two point sets (obstacles stand on the floor)."""
+    return float(cKDTree(a[:, :2]).query(b[:, :2], k=1)[0].min())
 
-    The yaw is brought into [-π/4, π/4) by swapping the edges, since a rectangle's yaw is only
-    defined modulo π/2; ``size[0]`` is the edge along the box's own x axis.
+
+def merge_fragments(clusters: list[np.ndarray], params: ObstacleParams) -> list[np.ndarray]:
+    """Single-linkage merging of fragments, closest first, while the merged footprint stays small.
+
+    Agglomerative clustering with a size cap (hand-written: scipy's hierarchy has no such cap); the
+    cap keeps a chair and a bin standing side by side apart.
     """
-    (cx, cy), (sx, sy), angle = cv2.minAreaRect(points[:, :2].astype(np.float32))
-    yaw = np.deg2rad(angle)
-    turns = int(np.floor((yaw + np.pi / 4) / (np.pi / 2)))
-    yaw -= turns * np.pi / 2
-    if turns % 2:
-        sx, sy = sy, sx
-    z_lo, z_hi = min(floor_z, points[:, 2].min()), points[:, 2].max()
-    return np.array([cx, cy, 0.5 * (z_lo + z_hi)]), np.array([sx, sy, z_hi - z_lo]), float(yaw)
-
-
-def label_boxes(fits, params: ObstacleParams) -> list[Box]:
-    """Name the fitted boxes: the one matching the table footprint best is ``table``, the rest chairs.
-
-    ``fits`` is a list of ``(center, size, yaw)``. Chairs are numbered by distance from the table
-    centre (or from the origin when no table was seen), so ids are stable while the scene is.
-    """
-    table_edges = np.sort(np.asarray(params.table_size, dtype=float))
-    errors = [np.max(np.abs(np.sort(size[:2]) - table_edges)) for _, size, _ in fits]
-    table_idx = int(np.argmin(errors)) if fits and min(errors) <= params.table_tolerance else None
-    ref = fits[table_idx][0][:2] if table_idx is not None else np.zeros(2)
-    boxes = [Box("table", *fits[table_idx])] if table_idx is not None else []
-    others = sorted((f for i, f in enumerate(fits) if i != table_idx), key=lambda f: np.linalg.norm(f[0][:2] - ref))
-    n_chair = n_other = 0
-    for center, size, yaw in others:
-        if max(size[:2]) <= params.chair_max_extent:
-            boxes.append(Box(f"chair_{n_chair}", center, size, yaw))
-            n_chair += 1
+    clusters = list(clusters)
+    gaps = {(i, j): _gap(clusters[i], clusters[j]) for i in range(len(clusters)) for j in range(i + 1, len(clusters))}
+    while True:
+        for (i, j), gap in sorted(gaps.items(), key=lambda kv: kv[1]):
+            if gap > params.merge_distance:
+                return [c for c in clusters if c is not None]
+            merged = np.concatenate((clusters[i], clusters[j]))
+            if max(cv2.minAreaRect(merged[:, :2].astype(np.float32))[1]) <= params.merge_max_extent:
+                break
         else:
-            boxes.append(Box(f"obstacle_{n_other}", center, size, yaw))
-            n_other += 1
+            return [c for c in clusters if c is not None]
+        clusters[i], clusters[j] = merged, None
+        gaps = {k: g for k, g in gaps.items() if j not in k and i not in k}
+        gaps.update({tuple(sorted((i, k))): _gap(merged, c) for k, c in enumerate(clusters) if c is not None and k != i})
+
+
+def fit_rectangle(xy: np.ndarray, yaw_range=(-np.pi / 4, np.pi / 4), yaw_step_deg: float = 1.0,
+                  d0: float = 0.01) -> tuple[np.ndarray, np.ndarray, float]:
+    """Oriented rectangle ``(center_xy, size_xy, yaw)`` of points on an obstacle's visible faces.
+
+    Search-based rectangle fitting with the closeness criterion of Zhang et al., "Efficient L-shape
+    fitting for vehicle detection using laser scanners" (IV 2017): for each yaw on a grid over
+    ``yaw_range`` (default a quarter turn: all rectangles), score Σ_i 1 / max(d_i, d0), d_i the
+    distance of point i to the nearest edge of the points' bounding rectangle at that yaw; keep
+    the best. Unlike the minimum-area rectangle it stays aligned with the faces when a LiDAR sees
+    only one or two sides of an object.
+    """
+    theta = np.arange(yaw_range[0], yaw_range[1], np.deg2rad(yaw_step_deg))
+    c1, c2 = _project(xy, theta)
+    d = np.minimum.reduce([c1 - c1.min(0), c1.max(0) - c1, c2 - c2.min(0), c2.max(0) - c2])
+    best = int(np.argmax((1.0 / np.maximum(d, d0)).sum(0)))
+    lo = np.array([c1[:, best].min(), c2[:, best].min()])
+    hi = np.array([c1[:, best].max(), c2[:, best].max()])
+    return _rot2(theta[best]) @ (0.5 * (lo + hi)), hi - lo, float(theta[best])
+
+
+def fit_known_rectangle(xy: np.ndarray, size_xy, yaw_step_deg: float = 1.0, offset_step: float = 0.01,
+                        d0: float = 0.01):
+    """The rectangle of known edge lengths that best explains the points, or None if none holds them.
+
+    For an object of known footprint (a chair) seen from one side: over a grid of yaws (and both
+    pairings of the edges) and of placements that keep every point inside, maximise the closeness
+    Σ_i 1/max(d1_i, d0) + 1/max(d2_i, d0), d1_i and d2_i the distances of point i to the nearer
+    edge along each axis (a separable form of the criterion of :func:`fit_rectangle`, so each
+    axis's placement is a 1-D search). The unseen side then lies where no point contradicts it.
+    """
+    theta = np.arange(-np.pi / 4, np.pi / 4, np.deg2rad(yaw_step_deg))
+    c1, c2 = _project(xy, theta)
+    best = None
+    for edges in {tuple(size_xy), tuple(size_xy[::-1])}:
+        for k in range(len(theta)):
+            fits = [_place(c[:, k], edge, offset_step, d0) for c, edge in ((c1, edges[0]), (c2, edges[1]))]
+            if None in fits:
+                continue
+            score = fits[0][2] + fits[1][2]
+            if best is None or score > best[0]:
+                lo = np.array([fits[0][0], fits[1][0]])
+                size = np.array([fits[0][1], fits[1][1]])
+                best = (score, _rot2(theta[k]) @ (lo + size / 2), size, float(theta[k]))
+    return None if best is None else best[1:]
+
+
+def _place(c: np.ndarray, edge: float, step: float, d0: float, slack: float = 0.03):
+    """Best start ``a`` of an interval of length ``edge`` covering all ``c``: (a, length, score)."""
+    extent = c.max() - c.min()
+    if extent > edge + slack:
+        return None
+    edge = max(edge, extent)
+    a = np.arange(c.max() - edge, c.min() + 1e-9, step) if extent < edge else np.array([c.min()])
+    d = np.minimum(np.abs(c[:, None] - a), np.abs(a + edge - c[:, None]))
+    score = (1.0 / np.maximum(d, d0)).sum(0)
+    k = int(np.argmax(score))
+    return a[k], edge, score[k]
+
+
+def _project(xy: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Coordinates (N, A) of the points along the x and y axes of boxes at each yaw of ``theta``."""
+    return xy @ np.stack((np.cos(theta), np.sin(theta))), xy @ np.stack((-np.sin(theta), np.cos(theta)))
+
+
+def _rot2(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def fit_box(points: np.ndarray, floor_z: float = 0.0, yaw_range=(-np.pi / 4, np.pi / 4)):
+    """Oriented box ``(center, size, yaw)`` of a cluster: :func:`fit_rectangle` in xy, z from the
+    floor to the highest point.
+
+    The yaw lies in ``yaw_range``, by default [-π/4, π/4) (a rectangle's yaw is defined modulo π/2
+    once its edges may swap); ``size[0]`` is the edge along the box's own x axis.
+    """
+    center_xy, size_xy, yaw = fit_rectangle(points[:, :2], yaw_range)
+    z_lo, z_hi = min(floor_z, points[:, 2].min()), points[:, 2].max()
+    return np.r_[center_xy, 0.5 * (z_lo + z_hi)], np.r_[size_xy, z_hi - z_lo], yaw
+
+
+def label_boxes(fits, params: ObstacleParams, table_fit=None) -> list[Box]:
+    """Name the fitted boxes ``(center, size, yaw)``: ``table``, ``chair_<i>``, ``obstacle_<i>``.
+
+    ``table_fit`` is the table's box when it was found from the known table pose; otherwise the box
+    whose footprint matches ``table_size`` best (within ``table_tolerance``) is the table. Boxes
+    whose longer footprint edge lies in ``chair_extent`` are chairs, the rest obstacles (the bin,
+    unknown clutter). Both are numbered by distance from the table centre (from the origin when no
+    table was seen), so ids are stable while the scene is.
+    """
+    fits = list(fits)
+    if table_fit is None and fits:
+        table_edges = np.sort(np.asarray(params.table_size, dtype=float))
+        errors = [np.max(np.abs(np.sort(size[:2]) - table_edges)) for _, size, _ in fits]
+        if min(errors) <= params.table_tolerance:
+            table_fit = fits.pop(int(np.argmin(errors)))
+    boxes = [Box("table", *table_fit)] if table_fit is not None else []
+    ref = table_fit[0][:2] if table_fit is not None else np.zeros(2)
+    counts = {"chair": 0, "obstacle": 0}
+    for center, size, yaw in sorted(fits, key=lambda f: np.linalg.norm(f[0][:2] - ref)):
+        kind = "chair" if is_chair(size, params) else "obstacle"
+        boxes.append(Box(f"{kind}_{counts[kind]}", center, size, yaw))
+        counts[kind] += 1
     return boxes
 
 
-def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray,
-                     params: ObstacleParams = ObstacleParams(), floor_z: float = 0.0) -> list[Box]:
-    """Oriented obstacle boxes (world frame) from a LiDAR cloud (N, 3) already in the world frame."""
+def fit_table(points: np.ndarray, table_pose, params: ObstacleParams, floor_z: float = 0.0):
+    """The table's box from its points, grown to the known top (size and height).
+
+    A base-mounted LiDAR sees the legs, inset from the top's edge, and little of the top itself, so
+    the fitted footprint is short of the table's by a few centimetres: each footprint edge is grown
+    to ``table_size`` (about the fitted centre, along the fitted axes), and the top to ``z_top``.
+    """
+    yaw0, tol = float(table_pose[3]), params.table_yaw_tolerance
+    center, size, yaw = fit_box(points, floor_z, yaw_range=(yaw0 - tol, yaw0 + tol))
+    size[:2] = np.maximum(size[:2], params.table_size)
+    z_hi = max(center[2] + size[2] / 2, float(table_pose[2]))
+    z_lo = center[2] - size[2] / 2
+    center[2], size[2] = 0.5 * (z_lo + z_hi), z_hi - z_lo
+    return center, size, yaw
+
+
+def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams(),
+                     table_pose=None, floor_z: float = 0.0) -> list[Box]:
+    """Oriented obstacle boxes (world frame) from a LiDAR cloud (N, 3) already in the world frame.
+
+    With ``table_pose`` (x, y, z_top, yaw) the points under the known table top form the table;
+    without it the table is recognised by its size among the clusters. Chair-sized obstacles are
+    refitted with the known chair footprint (:func:`fit_known_rectangle`).
+    """
     points = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
     points = voxel_downsample(remove_floor_and_robot(points, T_world_base, params), params.voxel)
-    clusters = cluster(points, params.cluster_tolerance, params.min_points)
-    return label_boxes([fit_box(c, floor_z) for c in clusters], params)
+    table_fit = None
+    if table_pose is not None:
+        table_points, points = split_table(points, table_pose, params)
+        if len(table_points) >= params.min_points:
+            table_fit = fit_table(table_points, table_pose, params, floor_z)
+    fragments = cluster(points, params.cluster_tolerance)
+    fits = []
+    for c in merge_fragments(fragments, params):
+        if len(c) < params.min_points:
+            continue
+        center, size, yaw = fit_box(c, floor_z)
+        known = fit_known_rectangle(c[:, :2], params.chair_size) if is_chair(size, params) else None
+        if known is not None:
+            center[:2], size[:2], yaw = known
+        fits.append((center, size, yaw))
+    return label_boxes(fits, params, table_fit)
+
+
+def is_chair(size, params: ObstacleParams) -> bool:
+    """Whether a box's footprint is chair-sized: its longer edge within ``chair_extent``."""
+    return bool(params.chair_extent[0] <= max(size[:2]) <= params.chair_extent[1])
 
 
 def yaw_difference(a: float, b: float, period: float = np.pi / 2) -> float:

@@ -25,14 +25,15 @@ from wipe_msgs.msg import ObstacleArray  # noqa: E402
 from wipe_ros2cli import rosenv  # noqa: E402
 
 from wipe_perception import dirt_mask as dm  # noqa: E402
-from wipe_perception.node import image_to_array, xyz_to_cloud  # noqa: E402
+from wipe_perception.node import CRUMBS_HSV, SPILLS_HSV, image_to_array, xyz_to_cloud  # noqa: E402
 from wipe_sim import robot  # noqa: E402
+from wipe_sim.dirt import DirtParams  # noqa: E402
 
 W, H = 160, 120
 K = intrinsics(W, H, fov_y_deg=60.0)
 BASE = (0.15, 0.0, 0.0)  # base pose (x, y, yaw): the mast camera looks over the table
-SPILLS_RGB = (40, 60, 200)
-CHAIRS = [((1.1, 0.95, 0.45), (0.45, 0.45, 0.9), 0.4), ((2.0, 0.3, 0.45), (0.45, 0.45, 0.9), -0.2)]
+SPILLS_RGB = tuple(round(255 * c) for c in DirtParams().spill_rgba[:3])  # the world's spill colour
+CHAIRS = [((1.1, 0.95, 0.45), (0.42, 0.42, 0.9), 0.4), ((2.0, 0.3, 0.45), (0.42, 0.42, 0.9), -0.2)]
 
 
 class Harness:
@@ -134,7 +135,7 @@ def test_mask_matches_the_pure_pipeline(harness):
     assert (msg.encoding, msg.width, msg.height, msg.header.frame_id) == ("mono8", 64, 64, "table")
     assert msg.header.stamp.sec == 10
     expected = dm.dirt_mask(rgb, depth, K, camera_pose(), TABLE_POSE, TABLE_SIZE,
-                            dm.hsv_ranges_from_flat([5, 120, 60, 25, 255, 255, 95, 120, 60, 130, 255, 255]))
+                            CRUMBS_HSV + SPILLS_HSV)
     got = image_to_array(msg)
     assert got.any() and np.array_equal(got, expected)
     assert h.wait_for("markers") is not None

@@ -12,17 +12,12 @@ from wipe_perception.dirt_mask import pose_to_matrix
 TABLE = ((1.1, 0.0, 0.375), (1.0, 1.0, 0.75), 0.0)
 CHAIRS = [((1.1, 1.0, 0.45), (0.45, 0.5, 0.9), 0.35), ((2.15, -0.3, 0.45), (0.45, 0.5, 0.9), -1.2)]
 T_BASE = pose_to_matrix((0.0, 0.0, 0.0), 0.3)
-
-
-def robot_disc(rng, xy, n, radius=0.4):
-    """``n`` points spread uniformly over the robot's footprint, a disc of ``radius`` around ``xy``."""
-    r, phi = radius * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(-np.pi, np.pi, n)
-    return np.asarray(xy) + np.column_stack((r * np.cos(phi), r * np.sin(phi)))
+ROBOT_SIZE = (0.6, 0.5, 1.4)  # the base's footprint, inside ObstacleParams.robot_box
 
 
 def scene_cloud(rng, noise=0.005):
     floor = np.column_stack((rng.uniform(-1, 3, (4000, 2)), rng.normal(0, 0.003, 4000)))
-    robot = np.column_stack((robot_disc(rng, (0.0, 0.0), 1500), rng.uniform(0, 1.4, 1500)))
+    robot = box_surface((0.0, 0.0, 0.7), ROBOT_SIZE, 0.3, 1500, rng)  # the base pose's yaw
     parts = [floor, robot, box_surface(*TABLE, 4000, rng)] + [box_surface(*c, 1500, rng) for c in CHAIRS]
     cloud = np.concatenate(parts)
     return cloud + rng.normal(0, noise, cloud.shape)
@@ -64,7 +59,7 @@ def test_empty_nan_and_floor_only_clouds_give_no_boxes():
 def test_robot_points_are_removed_wherever_the_base_is():
     rng = np.random.default_rng(3)
     T = pose_to_matrix((2.5, 1.0, 0.0), 1.0)
-    robot = box_surface((2.5, 1.0, 0.7), (0.6, 0.6, 1.4), 0.3, 3000, rng)
+    robot = box_surface((2.5, 1.0, 0.7), ROBOT_SIZE, 1.0, 3000, rng)
     assert ob.detect_obstacles(robot, T) == []
     # With the base elsewhere, the same points are one obstacle.
     assert len(ob.detect_obstacles(robot, T_BASE)) == 1
