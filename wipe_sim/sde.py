@@ -29,6 +29,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.special import ndtri
 
 
 @dataclass(frozen=True)
@@ -139,14 +140,248 @@ def simulate_wipe_reference(positions, absorbed, action, params: SDEParams, rng:
     return s, z
 
 
-def simulate_wipe_batch(positions, absorbed, actions, params: SDEParams, rng: np.random.Generator):
-    """One wipe on each of B tables at once (same scheme as :func:`simulate_wipe_reference`).
+# --------------------------------------------------------------------------------------------
+# The fast batched simulator.
+#
+# Numba is not available and a per-step numpy loop over the moving particles costs ~1 ms per
+# wipe, so the scheme above is sampled per particle, in distribution, with few random numbers:
+#
+# 1. Only particles in the strip the wiper sweeps can move: u ∈ [-a/2, (K-1) δ + a/2] along θ
+#    from the start point and |w| <= b/2 across (a = wiper_along, b = wiper_across, δ = v h).
+#    Such a particle is first inside at step k_e = ceil((u - a/2) / δ) and, while inside, moves
+#    by δ plus noise each step: after j inside steps it sits at (u + j δ + X_j, w + Y_j), where
+#    X, Y are independent Gaussian random walks of step σ = α v √h.
+# 2. Relative to the wiper it only diffuses: r = u - (wiper centre) changes by the increments of
+#    X. If r > a/2 (the particle wandered ahead of the wiper) it waits until the wiper catches up
+#    (a "rebound": it skips a step, which is common for particles entering at the front edge); if
+#    r < -a/2, |w| > b/2 or it left the table it stops for good; absorption ends its motion after
+#    the J-th inside step, J ~ Geometric(1 - exp(-λ h)).
+# 3. Back, side and table-edge exits are ruled out up to a step j_cert per particle (for most, the
+#    whole wipe) by a union bound with the reflection principle: the probability of missing one
+#    is below `eps`. Up to j_cert only the rebounds remain, the first crossings of the walk X over
+#    the level m = a/2 - r (+ δ per rebound). They are sampled exactly on the Brownian motion that
+#    the walk is a sampling of: draw X at the horizon; the bridge to it crosses the level with
+#    probability exp(-2 d0 d1 / (σ² D)); if it does, the crossing time is D ρ / (1 + ρ) with
+#    ρ ~ InverseGaussian(d0 / |d1|, d0² / (σ² D)), and the walk at the next grid point is a bridge
+#    sample from there. No step is skipped and nothing is approximated.
+# 4. What is left (particles past j_cert, and the few still rebounding after some rounds of 3) is
+#    stepped explicitly: its walk is drawn as one array (a bridge to the known point, a free walk
+#    after it) and the events are found with argmax along it, one pass per rebound. A particle
+#    that is pushed over a table edge needs only the few steps around the edge.
+# --------------------------------------------------------------------------------------------
+
+_TINY = 1e-12
+
+
+class _Cand:
+    """Per-candidate constants of one batched wipe (flat arrays over all tables' candidates)."""
+
+    def __init__(self, **arrays):
+        self.__dict__.update(arrays)
+
+    def take(self, idx):
+        return _Cand(**{k: v[idx] for k, v in self.__dict__.items()})
+
+
+def _swept_candidates(s, z, actions, params, eps):
+    """The particles of each table's swept strip that the wiper reaches, in wiper coordinates.
+
+    Also flags ``cheap``: the particles whose back, side and table exits are ruled out for the
+    whole wipe by per-table bounds alone (most of them; :func:`_horizons` handles the others).
+    """
+    px, py, theta, length = actions.T
+    K = n_steps(length, params)
+    h = wipe_duration(length, params) / np.maximum(K, 1)
+    cos, sin = np.cos(theta), np.sin(theta)
+    delta = params.v * h
+    sig = params.alpha * params.v * np.sqrt(h)
+    ha, hb = params.wiper_along / 2, params.wiper_across / 2
+    half = (delta * np.maximum(K - 1, 0)) / 2 + ha       # strip u ∈ [-a/2, (K-1) δ + a/2] = |u - mid| <= half
+    dx, dy = s[..., 0] - px[:, None], s[..., 1] - py[:, None]
+    u = dx * cos[:, None] + dy * sin[:, None]
+    w = dy * cos[:, None] - dx * sin[:, None]
+    strip = (np.abs(w) <= hb) & (np.abs(u - (half - ha)[:, None]) <= half[:, None]) & ~z & (K > 0)[:, None]
+    # Per table: the particles' paths stay in u ∈ [-a/2, K δ + a/2], |w| <= b/2; if that box, grown
+    # by the noise margin z σ √K, lies inside the table, no particle of it can leave the table.
+    z1, zb = _z_scores(eps, int(K.max(initial=1)))
+    margin = z1 * sig * np.sqrt(K)
+    corners = [(ua, wb) for ua in (-ha, K * delta + ha) for wb in (-hb, hb)]
+    cx = np.stack([px + ua * cos - wb * sin for ua, wb in corners])
+    cy = np.stack([py + ua * sin + wb * cos for ua, wb in corners])
+    inside = ((cx.min(0) >= margin) & (cx.max(0) <= params.table_w - margin)
+              & (cy.min(0) >= margin) & (cy.max(0) <= params.table_h - margin))
+    side_limit = np.where(inside, hb - margin, -1.0)     # |w0| below this: no side exit
+    back_limit = np.where(2 * ha - delta > zb * sig * np.sqrt(K), zb * sig * np.sqrt(K) - ha, np.inf)
+    bi, pi = np.nonzero(strip)
+    u0 = u[bi, pi]
+    w0 = w[bi, pi]
+    on = inside[bi] | on_table(s[bi, pi], params)         # a safe table's strip holds no off-table particle
+    delta_c = delta[bi]
+    k_e = np.maximum(np.ceil((u0 - ha) / delta_c - 1e-12), 0).astype(np.int64)   # first step inside
+    r_e = u0 - k_e * delta_c                              # position relative to the wiper then
+    keep = np.nonzero(on & (r_e >= -ha))[0]               # r_e < -a/2 only if δ > a (the wiper skips it)
+    if len(keep) < len(bi):
+        bi, pi, u0, w0, delta_c, k_e, r_e = (a[keep] for a in (bi, pi, u0, w0, delta_c, k_e, r_e))
+    cheap = (np.abs(w0) < side_limit[bi]) & (r_e > back_limit[bi])
+    return _Cand(b=bi, p=pi, u0=u0, w0=w0, r_e=r_e, n_tot=K[bi] - k_e, delta=delta_c, sig=sig[bi],
+                 cos=cos[bi], sin=sin[bi], px=px[bi], py=py[bi], h=h[bi]), cheap
+
+
+def _z_scores(eps, n_max):
+    """z with 2 Φ(-z) = eps / 7 (one of seven one-sided bounds), and the same over n_max steps."""
+    return -ndtri(eps / 14), -ndtri(eps / (14 * max(n_max, 1)))
+
+
+def _horizons(c, n_max, params, eps):
+    """(j_cert, cap): no back, side or table exit up to inside step j_cert, surely off the table
+    from step cap on (each wrong with probability < eps; seven one-sided terms)."""
+    ha, hb = params.wiper_along / 2, params.wiper_across / 2
+    n = np.maximum(n_max, 1)
+    z1, zb = _z_scores(eps, int(n.max()))
+    zs = np.maximum(c.sig, _TINY)
+    with np.errstate(over="ignore"):
+        # Back: after entry or a rebound r >= min(r_e, a/2 - δ); an exit needs the walk to fall by
+        # more than that + a/2 from some step on. Side: |w0 + Y_j| > b/2. Both: d > z σ √j.
+        j_back = (np.maximum(np.minimum(c.r_e, ha - c.delta) + ha, 0) / (zb * zs)) ** 2
+        j_side = (np.maximum(hb - np.abs(c.w0), 0) / (z1 * zs)) ** 2
+        j_cert = np.minimum(j_back, j_side)
+        cap = n_max.astype(float)
+        # Table edges: distance f0 + β j along the deterministic path, f0 + β j > z σ √j.
+        x0 = c.px + c.u0 * c.cos - c.w0 * c.sin
+        y0 = c.py + c.u0 * c.sin + c.w0 * c.cos
+        for f0, beta in ((x0, c.delta * c.cos), (params.table_w - x0, -c.delta * c.cos),
+                         (y0, c.delta * c.sin), (params.table_h - y0, -c.delta * c.sin)):
+            f0 = np.maximum(f0, 0)
+            away = np.maximum(-beta, _TINY)                # speed toward the edge
+            root = (np.sqrt((z1 * zs) ** 2 + 4 * away * f0) - z1 * zs) / (2 * away)   # √j at f(j) = z σ √j
+            j_edge = np.where(beta >= 0, (f0 / (z1 * zs)) ** 2, root ** 2)
+            j_cert = np.minimum(j_cert, j_edge)
+            off = np.ceil((f0 + z1 * zs * np.sqrt(n)) / away)   # f(j) < -z σ √n: off the table
+            cap = np.where(beta < 0, np.minimum(cap, off), cap)
+    j_cert = np.minimum(np.floor(j_cert * (1 - 1e-12)), n_max).astype(np.int64)
+    return j_cert, np.maximum(cap, j_cert).astype(np.int64)
+
+
+def _bridge(t0, x0, t1, x1, t, sig, rng):
+    """The walk at time t given x0 at t0 and x1 at t1 (t0 <= t <= t1): a Brownian-bridge sample."""
+    span = np.maximum(t1 - t0, _TINY)
+    return x0 + (t - t0) / span * (x1 - x0) + sig * np.sqrt((t - t0) * (t1 - t) / span) * rng.standard_normal(len(t0))
+
+
+def _front_bridge(c, horizon, params, rng, handoff):
+    """Step 3: rebounds on the Brownian bridge, up to inside step ``horizon`` at most.
+
+    Returns the final (T_f, X_f, level, waits) of every particle and the rows still rebounding
+    when at most ``handoff`` are left, with their state (t, x, T_a, x_a).
+    """
+    m = len(c.u0)
+    L = params.wiper_along / 2 - c.r_e                    # a rebound when X_t > L
+    waits = np.zeros(m, dtype=np.int64)                   # steps spent waiting so far
+    T_f = np.minimum(horizon, c.n_tot)                    # the last inside step, if nothing happens
+    X_f = c.sig * np.sqrt(T_f) * rng.standard_normal(m)  # X there
+    idx, t, x, Li, T_a, x_a = np.arange(m), 0, 0.0, L, T_f, X_f
+    while True:
+        sig2D = c.sig[idx] ** 2 * (T_a - t)
+        d0 = Li - x                                       # >= 0: inside at t
+        # The bridge from (t, x) to (T_a, x_a) crosses L with probability exp(-2 d0 d1 / (σ² D)),
+        # compared as an Exp(1) variate against the exponent (certain when x_a > L).
+        hit = np.nonzero((rng.standard_exponential(len(idx)) * sig2D > 2 * d0 * (Li - x_a)) & (T_a - t > 1))[0]
+        if len(hit) == 0:
+            idx = hit
+            break
+        idx, t, x, Li, T_a, x_a, sig2D, d0 = (a if np.isscalar(a) else a[hit] for a in (idx, t, x, Li, T_a, x_a, sig2D, d0))
+        sig, delta = c.sig[idx], c.delta[idx]
+        D = T_a - t
+        # Crossing time after t: D ρ / (1 + ρ), ρ ~ IG(d0 / |d1|, d0² / (σ² D)).
+        rho = rng.wald(np.maximum(d0, _TINY) / np.maximum(np.abs(Li - x_a), _TINY), np.maximum(d0, _TINY) ** 2 / sig2D)
+        tau = t + D * rho / (1 + rho)
+        g = np.ceil(tau).astype(np.int64)                 # the first grid point after it
+        X_g = _bridge(tau, Li, T_a, x_a, g.astype(float), sig, rng)
+        X_g = np.where(g < T_a, X_g, x_a)                 # a crossing in the last step changes nothing
+        g = np.minimum(g, T_a)
+        s = np.where(X_g > Li, np.ceil((X_g - Li) / delta - 1e-12), 0).astype(np.int64)
+        waits[idx] += s                                   # rebound: wait s steps, the level moves up s δ
+        Li = Li + s * delta
+        T_new = np.minimum(np.minimum(horizon[idx], c.n_tot[idx] - waits[idx]), T_a)
+        T_f[idx], X_f[idx], L[idx] = g, X_g, Li
+        go = np.nonzero((g < T_new) & (X_g >= Li - params.wiper_along))[0]   # not over, not behind
+        idx, t, x, Li, T_a, x_a, T_new = (a[go] for a in (idx, g, X_g, Li, T_a, x_a, T_new))
+        x_a = _bridge(t.astype(float), x, T_a, x_a, T_new.astype(float), c.sig[idx], rng)   # X at the new horizon
+        T_a = T_new
+        T_f[idx], X_f[idx] = T_a, x_a
+        if len(idx) <= handoff:
+            break
+    if len(idx) == 0:
+        idx, t, x, T_a, x_a = (np.zeros(0, dtype=a.dtype) for a in (T_f, T_f, X_f, T_f, X_f))
+    return T_f, X_f, L, waits, (idx, t, x, T_a, x_a)
+
+
+def _explicit(c, end, params, rng, t0, x0, y0, L, waits, T_a, x_a):
+    """Step 4: walk each particle from inside step t0 (X = x0, Y = y0) explicitly, X pinned to x_a
+    at T_a, until an exit, absorption or inside step ``end`` (minus the steps spent waiting).
+    Returns (T_f, X_f, Y_f). Rows are grouped by the length of their walk (powers of two), so
+    that a few long walks do not pad all the others."""
+    args = (end, t0, x0, y0, L, waits, T_a, x_a)
+    width = np.maximum(end - t0, 0)
+    group = np.ceil(np.log2(width + 1)).astype(int) if len(t0) > 4096 else np.zeros(len(t0), dtype=int)
+    out = [np.zeros(len(t0), dtype=np.int64), np.zeros(len(t0)), np.zeros(len(t0))]
+    for g in np.unique(group):
+        rows = np.nonzero(group == g)[0]
+        res = _walk(c.take(rows), params, rng, *(a[rows] for a in args))
+        for o, r in zip(out, res):
+            o[rows] = r
+    return tuple(out)
+
+
+def _walk(c, params, rng, end, t0, x0, y0, L, waits, T_a, x_a):
+    """:func:`_explicit` for one group of rows: the whole walk as one (rows, steps) array."""
+    m = len(t0)
+    ha, hb = params.wiper_along / 2, params.wiper_across / 2
+    W = np.maximum(end - t0, 0)                           # columns needed per row
+    col = np.arange(int(W.max(initial=0)) + 1)
+    F = np.zeros((2, m, len(col)))
+    np.cumsum(c.sig[:, None] * rng.standard_normal((2, m, len(col) - 1)), axis=2, out=F[:, :, 1:])
+    D = T_a - t0
+    F_D = F[0, np.arange(m), D]
+    X = x0[:, None] + F[0] - np.minimum(col / np.maximum(D, 1)[:, None], 1) * (F_D - (x_a - x0))[:, None]
+    Y = y0[:, None] + F[1]
+    u = c.u0[:, None] + (t0[:, None] + col) * c.delta[:, None] + X
+    w = c.w0[:, None] + Y
+    px = c.px[:, None] + u * c.cos[:, None] - w * c.sin[:, None]
+    py = c.py[:, None] + u * c.sin[:, None] + w * c.cos[:, None]
+    blocked = (np.abs(w) > hb) | (px < 0) | (px > params.table_w) | (py < 0) | (py > params.table_h)
+    cur = np.zeros(m, dtype=np.int64)
+    final = np.zeros(m, dtype=np.int64)
+    rows = np.arange(m)
+    L, waits = L.copy(), waits.copy()
+    while len(rows):                                      # one pass per rebound
+        stop = np.minimum(end[rows], c.n_tot[rows] - waits[rows]) - t0[rows]
+        Xr, Lr = X[rows], L[rows, None]
+        ev = (blocked[rows] | (Xr > Lr) | (Xr < Lr - 2 * ha)) & (col >= cur[rows, None]) & (col < stop[:, None])
+        first = np.argmax(ev, axis=1)
+        k = np.arange(len(rows))
+        has = ev[k, first]
+        ahead = has & (Xr[k, first] > L[rows]) & ~blocked[rows, first]
+        final[rows[~has]] = np.maximum(stop[~has], 0)
+        final[rows[has & ~ahead]] = first[has & ~ahead]
+        rows, f = rows[ahead], first[ahead]
+        s = np.ceil((X[rows, f] - L[rows]) / c.delta[rows] - 1e-12).astype(np.int64)
+        waits[rows] += s
+        L[rows] += s * c.delta[rows]
+        cur[rows] = f                                     # re-check there with the new level
+    k = np.arange(m)
+    return t0 + final, X[k, final], Y[k, final]
+
+
+def simulate_wipe_batch(positions, absorbed, actions, params: SDEParams, rng: np.random.Generator,
+                        eps: float = 1e-9, handoff: int = 32):
+    """One wipe on each of B tables at once: the scheme of :func:`simulate_wipe_reference`.
 
     ``positions`` (B, n, 2), ``absorbed`` (B, n) bool, ``actions`` (B, 4) rows (x, y, theta, length)
     in the table frame. Returns new arrays ``(positions, absorbed)``; the inputs are not modified.
-
-    Only particles in the strip the wiper sweeps can move, so they are selected once in wiper
-    coordinates (u along θ from the start point, w across) and only they are stepped.
+    Sampled per particle as described above; ``eps`` bounds the probability, per particle and wipe,
+    that a back, side or table-edge exit is missed; ``handoff`` is the number of rebounding
+    particles below which they are stepped explicitly rather than on the bridge.
     """
     s = np.array(positions, dtype=float)
     z = np.array(absorbed, dtype=bool)
@@ -155,38 +390,34 @@ def simulate_wipe_batch(positions, absorbed, actions, params: SDEParams, rng: np
         raise ValueError(
             f"expected positions (B, n, 2), absorbed (B, n), actions (B, 4); got {s.shape}, {z.shape}, {actions.shape}"
         )
-    px, py, theta, length = actions.T
-    K = n_steps(length, params)
-    h = np.where(K > 0, wipe_duration(length, params) / np.maximum(K, 1), 0.0)
-    cos, sin = np.cos(theta), np.sin(theta)
-    dx, dy = s[..., 0] - px[:, None], s[..., 1] - py[:, None]
-    u = dx * cos[:, None] + dy * sin[:, None]
-    w = -dx * sin[:, None] + dy * cos[:, None]
-    ha, hb = params.wiper_along / 2, params.wiper_across / 2
-    reach = (params.v * h * (K - 1))[:, None] + ha        # last wiper centre + half its length
-    cand = ~z & on_table(s, params) & (np.abs(w) <= hb) & (u >= -ha) & (u <= reach)
-    bi, pi = np.nonzero(cand)
-    if len(bi) == 0:
+    c, cheap = _swept_candidates(s, z, actions, params, eps)
+    m = len(c.u0)
+    if m == 0:
         return s, z
-    cs, sn, hc, Kc = cos[bi], sin[bi], h[bi], K[bi]
-    uc, wc = u[bi, pi], w[bi, pi]
-    sc = s[bi, pi]
-    zc = np.zeros(len(bi), dtype=bool)
-    live = np.ones(len(bi), dtype=bool)                   # on the table and not yet absorbed
-    sig = params.alpha * params.v * np.sqrt(hc)
-    p_absorb = 1.0 - np.exp(-params.lam * hc)
-    for k in range(int(Kc.max())):
-        inside = live & (Kc > k) & (np.abs(uc - params.v * k * hc) <= ha) & (np.abs(wc) <= hb)
-        idx = np.nonzero(inside)[0]
-        if len(idx) == 0:
-            continue
-        xi = rng.standard_normal((len(idx), 2)) * sig[idx, None]
-        uc[idx] += params.v * hc[idx] + xi[:, 0]
-        wc[idx] += xi[:, 1]
-        sc[idx, 0] = px[bi[idx]] + uc[idx] * cs[idx] - wc[idx] * sn[idx]
-        sc[idx, 1] = py[bi[idx]] + uc[idx] * sn[idx] + wc[idx] * cs[idx]
-        zc[idx] = rng.random(len(idx)) < p_absorb[idx]
-        live[idx] &= on_table(sc[idx], params) & ~zc[idx]
-    s[bi, pi] = sc
-    z[bi, pi] = zc
+    # J: the inside step at whose end the particle is absorbed (a Poisson jump in that step).
+    J = rng.geometric(1.0 - np.exp(-params.lam * c.h)) if params.lam > 0 else np.full(m, np.iinfo(np.int64).max)
+    n_max = np.minimum(c.n_tot, J)
+    j_cert, cap = n_max.copy(), n_max.copy()
+    rest = np.nonzero(~cheap)[0]
+    if len(rest):
+        j_cert[rest], cap[rest] = _horizons(c.take(rest), n_max[rest], params, eps)
+    T_f, X_f, L, waits, (pend, t, x, T_a, x_a) = _front_bridge(c, j_cert, params, rng, handoff)
+    # Explicit: the rows still rebounding, and those that reached j_cert before the wipe ended.
+    done = np.ones(m, dtype=bool)
+    done[pend] = False
+    past = np.nonzero(done & (T_f == j_cert) & (j_cert < np.minimum(n_max, c.n_tot - waits)))[0]
+    ex = np.concatenate([pend, past])
+    t0 = np.concatenate([t, T_f[past]])
+    x0 = np.concatenate([x, X_f[past]])
+    e = c.take(ex)
+    T_e, X_e, Y_e = _explicit(e, np.minimum(n_max[ex], cap[ex]), params, rng, t0, x0,
+                              e.sig * np.sqrt(t0) * rng.standard_normal(len(ex)), L[ex], waits[ex],
+                              np.concatenate([T_a, T_f[past]]), np.concatenate([x_a, X_f[past]]))
+    Y_f = c.sig * np.sqrt(T_f) * rng.standard_normal(m)  # no side exit before j_cert
+    T_f[ex], X_f[ex], Y_f[ex] = T_e, X_e, Y_e
+    u = c.u0 + T_f * c.delta + X_f
+    w = c.w0 + Y_f
+    s[c.b, c.p, 0] = c.px + u * c.cos - w * c.sin
+    s[c.b, c.p, 1] = c.py + u * c.sin + w * c.cos
+    z[c.b, c.p] = T_f == J                                 # took its J-th inside step: absorbed
     return s, z
