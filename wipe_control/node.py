@@ -321,9 +321,12 @@ def main(args=None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as e:  # a parameter out of range: say which and exit non-zero
-        rclpy.logging.get_logger("wipe_control").fatal(f"bad parameter: {e}")
-        raise SystemExit(2) from None
+    except Exception as e:
+        if node is None and isinstance(e, ValueError):  # a parameter out of range: say which, exit 2
+            rclpy.logging.get_logger("wipe_control").fatal(f"bad parameter: {e}")
+            raise SystemExit(2) from None
+        if rclpy.ok():  # a callback cut short by a signal's shutdown (e.g. publishing) is no error
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -165,7 +165,7 @@ class WholeBodyKinematics:
 
 def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
     """Damped least-squares inverse Jᵀ (J Jᵀ + λ² I)⁻¹, well-behaved near singularities."""
-    return J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(J.shape[0]), np.eye(J.shape[0]))
+    return np.linalg.solve(J @ J.T + damping**2 * np.eye(J.shape[0]), J).T  # (J Jᵀ + λ² I) is symmetric
 
 
 @dataclass(frozen=True)

@@ -125,8 +125,8 @@ def ros(plan):
         rclpy.shutdown()
         proc.terminate()
         out, _ = proc.communicate(timeout=10)
-        assert proc.returncode == 0, out  # SIGTERM: a clean shutdown
-        assert "Traceback" not in out, out
+        assert proc.returncode == 0, out[-4000:]  # SIGTERM: a clean shutdown
+        assert "Traceback" not in out, out[-4000:]
 
 
 def make_goal(times, states, names=STATE_JOINTS, window=CONTACT, force=0.0) -> ExecuteTrajectory.Goal:
