@@ -49,6 +49,7 @@ class Recorder:
     """Subscribes to what the report shows: perceived and true masks, camera image, planned wipes."""
 
     def __init__(self, node):
+        from rclpy.qos import qos_profile_sensor_data
         from sensor_msgs.msg import Image
         from wipe_msgs.msg import WipeAction
 
@@ -56,7 +57,8 @@ class Recorder:
         self.latest: dict[str, object] = {}
         self.wipes: list[tuple[float, float, float, float]] = []
         for topic in ("/perception/dirt_mask", "/sim/dirt_truth", "/camera/color/image_raw"):
-            node.create_subscription(Image, topic, lambda m, t=topic: self._store(t, m), 1)
+            # Best effort accepts both reliable and best-effort (sensor data) publishers.
+            node.create_subscription(Image, topic, lambda m, t=topic: self._store(t, m), qos_profile_sensor_data)
         node.create_subscription(WipeAction, "/planner/wipe",
                                  lambda m: self.wipes.append((m.x, m.y, m.theta, m.length)), 10)
 
