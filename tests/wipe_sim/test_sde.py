@@ -1,0 +1,164 @@
+"""The particle model of eq. (1): invariants, the deterministic limit, and statistical equivalence
+of the fast batched sampler (simulate_wipe_batch) with the plain step-by-step reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import ks_2samp
+
+from wipe_sim.sde import (SDEParams, n_steps, off_table, on_table, simulate_wipe_batch,
+                          simulate_wipe_reference, wipe_duration, wiper_rect)
+
+P_LEVEL = 1e-3          # two-sample tests: reject "same distribution" below this p-value
+
+
+def _blob(n=200, seed=0, centre=(0.5, 0.5), std=0.08):
+    return np.random.default_rng(seed).normal(centre, std, (n, 2))
+
+
+def _swept(pos, action, p: SDEParams):
+    """Particles inside the strip that the wiper sweeps (the only ones allowed to move)."""
+    x, y, th, ell = action
+    d = np.array([np.cos(th), np.sin(th)])
+    rel = pos - (x, y)
+    u, w = rel @ d, rel @ np.array([-d[1], d[0]])
+    return (np.abs(w) <= p.wiper_across / 2) & (u >= -p.wiper_along / 2) & (u <= ell + p.wiper_along / 2)
+
+
+def test_params_and_discretisation():
+    assert SDEParams.crumbs().alpha == 0.01 and SDEParams.crumbs().lam == 0.0
+    assert SDEParams.spills().lam == 2.0 and SDEParams.spills(alpha=0.05).alpha == 0.05
+    p = SDEParams()
+    assert (p.table_w, p.table_h, p.wiper_along, p.wiper_across, p.v, p.dt) == (1.0, 1.0, 0.05, 0.30, 0.15, 0.1)
+    assert p.L == 1.0 and SDEParams(table_h=0.8).L == 0.8
+    with pytest.raises(ValueError, match="unknown task"):
+        SDEParams.for_task("mud")
+    assert wipe_duration(0.3, p) == pytest.approx(2.0)
+    assert list(n_steps(np.array([0.0, 0.015, 0.016, 0.3]), p)) == [0, 1, 2, 20]
+    corners = wiper_rect(0.5, 0.5, np.pi / 2, p)
+    assert np.ptp(corners[:, 0]) == pytest.approx(0.30) and np.ptp(corners[:, 1]) == pytest.approx(0.05)
+
+
+@pytest.mark.parametrize("sim", ["reference", "batch"])
+def test_mass_conserved_and_only_swept_particles_move(sim):
+    p = SDEParams.spills(alpha=0.05)
+    pos = np.random.default_rng(3).uniform(0, 1, (2000, 2))
+    action = (0.2, 0.3, 0.7, 0.5)
+    rng = np.random.default_rng(4)
+    if sim == "reference":
+        new, ab = simulate_wipe_reference(pos, np.zeros(len(pos), bool), action, p, rng)
+    else:
+        new, ab = simulate_wipe_batch(pos[None], np.zeros((1, len(pos)), bool), np.array([action]), p, rng)
+        new, ab = new[0], ab[0]
+    assert new.shape == pos.shape and np.all(np.isfinite(new))          # no particle created or lost
+    moved = np.any(new != pos, axis=1)
+    swept = _swept(pos, action, p)
+    assert not np.any(moved & ~swept) and not np.any(ab & ~swept)
+    assert moved[swept].mean() > 0.9 and 0.2 < ab[swept].mean() < 1.0
+
+
+def test_absorbed_particles_and_zero_length_wipes_stay_put():
+    p = SDEParams.spills()
+    pos = _blob()[None]
+    ab = np.zeros((1, len(pos[0])), bool)
+    ab[0, ::2] = True
+    new, ab2 = simulate_wipe_batch(pos, ab, np.array([[0.3, 0.5, 0.0, 0.5]]), p, np.random.default_rng(0))
+    assert np.array_equal(new[0, ::2], pos[0, ::2]) and ab2[0, ::2].all()
+    same, ab3 = simulate_wipe_batch(pos, ab, np.array([[0.3, 0.5, 0.0, 0.0]]), p, np.random.default_rng(0))
+    assert np.array_equal(same, pos) and np.array_equal(ab3, ab)
+
+
+def test_noise_free_pushing_matches_reference_exactly():
+    """With α = 0 and λ = 0 the scheme is deterministic: both samplers must agree to rounding."""
+    p = SDEParams(alpha=0.0, lam=0.0)
+    pos = np.random.default_rng(1).uniform(0, 1, (3000, 2))
+    actions = np.array([[0.2, 0.5, 0.0, 0.6], [0.7, 0.2, 2.0, 0.9], [0.5, 0.5, 4.0, 0.33], [0.95, 0.5, 0.1, 0.2]])
+    batch, _ = simulate_wipe_batch(np.repeat(pos[None], len(actions), 0), np.zeros((len(actions), len(pos)), bool),
+                                   actions, p, np.random.default_rng(0))
+    for b, a in enumerate(actions):
+        ref, _ = simulate_wipe_reference(pos, np.zeros(len(pos), bool), a, p, np.random.default_rng(0))
+        np.testing.assert_allclose(batch[b], ref, atol=1e-9)
+    # Pushed crumbs pile up at the front of the wiper's final position, 5 cm deep.
+    d = np.array([1.0, 0.0])
+    pushed = _swept(pos, actions[0], p) & (pos[:, 0] < 0.8)
+    u_end = (batch[0][pushed] - actions[0, :2]) @ d
+    assert u_end.min() >= 0.6 - 0.025 - 1e-9 and u_end.max() <= 0.6 + 0.025 + 1e-9
+    # The last action pushes particles over the edge x = 1: they stop just beyond it.
+    assert off_table(batch[3:], np.zeros((1, len(pos)), bool), p)[0]
+    assert np.all(batch[3][~on_table(batch[3], p), 0] <= 1.0 + 0.015 + 1e-9)
+
+
+def test_bad_shapes_raise():
+    with pytest.raises(ValueError, match="expected positions"):
+        simulate_wipe_batch(np.zeros((2, 10, 2)), np.zeros((2, 10), bool), np.zeros((3, 4)), SDEParams(),
+                            np.random.default_rng(0))
+
+
+def _outcomes(pos0, pos, ab, action, p):
+    """Per-run summaries, and the pooled displacements (along, across the wipe) of the moved particles
+    that stayed on the table surface (particles are independent, so pooling keeps samples i.i.d.)."""
+    th = action[2]
+    d = np.array([np.cos(th), np.sin(th)])
+    moved = np.any(pos != pos0, axis=-1)
+    rel = pos - pos0
+    keep = moved & ~ab
+    runs = {"moved mass": moved.mean(-1), "absorbed fraction": ab.mean(-1),
+            "off-table fraction": (~ab & ~on_table(pos, p)).mean(-1)}
+    pooled = {"along displacement": (rel @ d)[keep], "across displacement": (rel @ np.array([-d[1], d[0]]))[keep]}
+    return runs, pooled
+
+
+def _compare(pos0, action, p, runs=200, seed=0):
+    """Two-sample tests between the reference and the batched sampler; returns {name: p-value}."""
+    n = len(pos0)
+    rng = np.random.default_rng(seed)
+    ref = [simulate_wipe_reference(pos0, np.zeros(n, bool), action, p, rng) for _ in range(runs)]
+    ref_pos, ref_ab = np.stack([r[0] for r in ref]), np.stack([r[1] for r in ref])
+    fast_pos, fast_ab = simulate_wipe_batch(np.repeat(pos0[None], runs, 0), np.zeros((runs, n), bool),
+                                            np.repeat(np.array([action]), runs, 0), p, np.random.default_rng(seed + 1))
+    a, b = _outcomes(pos0, ref_pos, ref_ab, action, p), _outcomes(pos0, fast_pos, fast_ab, action, p)
+    pvalues = {}
+    for (ra, pa), (rb, pb) in [(a, b)]:
+        for key in ra:
+            if np.ptp(ra[key]) == 0 and np.ptp(rb[key]) == 0:      # constant in both: must be equal
+                pvalues[key] = 1.0 if ra[key][0] == rb[key][0] else 0.0
+            else:
+                pvalues[key] = ks_2samp(ra[key], rb[key]).pvalue
+        for key in pa:
+            pvalues[key] = ks_2samp(pa[key], pb[key]).pvalue
+    return pvalues
+
+
+SCENARIOS = {
+    # name: (initial particles, action, params); each stresses one part of the fast sampler.
+    "crumbs, long wipe (rebounds)": (_blob(), (0.2, 0.5, 0.0, 0.6), SDEParams.crumbs()),
+    "spills (absorption)": (_blob(), (0.25, 0.45, 0.4, 0.5), SDEParams.spills()),
+    "fig. 3 spill (α 0.05, λ 5)": (_blob(), (0.3, 0.45, 0.0, 0.4), SDEParams(alpha=0.05, lam=5.0)),
+    "pushed over the edge": (np.column_stack([np.linspace(0.8, 1.0, 200), np.linspace(0.3, 0.7, 200)]),
+                             (0.75, 0.45, 0.3, 0.4), SDEParams.crumbs(alpha=0.03)),
+    "side exits": (np.column_stack([np.linspace(0.3, 0.7, 200), np.linspace(0.33, 0.37, 200)]),
+                   (0.3, 0.5, 0.0, 0.5), SDEParams.crumbs(alpha=0.03)),
+    "wiper skips (δ > a)": (_blob(), (0.3, 0.5, 0.2, 0.6), SDEParams.crumbs(v=0.6)),
+}
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_batch_is_statistically_indistinguishable_from_reference(name):
+    pos0, action, p = SCENARIOS[name]
+    pvalues = _compare(pos0, action, p)
+    assert min(pvalues.values()) > P_LEVEL, pvalues
+
+
+def test_equivalence_test_has_power():
+    """The same tests reject a sampler that is subtly wrong: the reference at twice the diffusion."""
+    pos0, action, _ = SCENARIOS["crumbs, long wipe (rebounds)"]
+    n, runs = len(pos0), 200
+    rng = np.random.default_rng(0)
+    ref = [simulate_wipe_reference(pos0, np.zeros(n, bool), action, SDEParams.crumbs(), rng) for _ in range(runs)]
+    wrong = simulate_wipe_batch(np.repeat(pos0[None], runs, 0), np.zeros((runs, n), bool),
+                                np.repeat(np.array([action]), runs, 0), SDEParams.crumbs(alpha=0.015),
+                                np.random.default_rng(1))
+    _, a = _outcomes(pos0, np.stack([r[0] for r in ref]), np.stack([r[1] for r in ref]), action, SDEParams.crumbs())
+    _, b = _outcomes(pos0, *wrong, action, SDEParams.crumbs())
+    assert ks_2samp(a["across displacement"], b["across displacement"]).pvalue < P_LEVEL
