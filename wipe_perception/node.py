@@ -186,9 +186,9 @@ class PerceptionNode(Node):
     def p(self, name: str):
         return self.get_parameter(name).value
 
-    def _skip(self, what: str, err) -> None:
+    def _skip(self, what: str, err: Exception) -> None:
         """Log a skipped input, each kind of reason at most once per ``log_throttle`` seconds."""
-        text = f"skipping {what}: {err}"
+        text = f"skipping {what}: {err}" if isinstance(err, ValueError) else f"skipping {what}: {err!r}"
         key = re.sub(r"[-+.\d]+", "#", text)  # one throttle per reason, whatever its numbers
         now = time.monotonic()
         if now - self._last_log.get(key, -np.inf) >= self.p("log_throttle"):
@@ -217,7 +217,7 @@ class PerceptionNode(Node):
         color, depth = (msg, match) if kind == "color" else (match, msg)
         try:
             mask = self.compute_mask(color, depth, t)
-        except ValueError as err:
+        except Exception as err:  # bad input (ValueError) or a failure inside: log, keep serving
             self._skip("camera frame", err)
             return
         self.mask_pub.publish(mask_to_image(mask, color.header.stamp))
@@ -290,7 +290,7 @@ class PerceptionNode(Node):
             T_world_base = self._base_pose_at(stamp_seconds(msg.header.stamp))
             points_world = dm.transform_points(T_world_base @ robot.T_base_lidar, points)
             boxes = ob.detect_obstacles(points_world, T_world_base, self.obstacle_params(), self.p("table_pose"))
-        except ValueError as err:
+        except Exception as err:  # bad input (ValueError) or a failure inside: log, keep serving
             self._skip("LiDAR cloud", err)
             return
         header = Header(stamp=msg.header.stamp, frame_id="world")

@@ -107,36 +107,44 @@ def split_table(points: np.ndarray, table_pose, params: ObstacleParams) -> tuple
 
 
 def cluster(points: np.ndarray, tolerance: float, min_points: int = 1) -> list[np.ndarray]:
-    """Euclidean clusters: connected components of the graph linking points closer than ``tolerance``.
+    """Euclidean clusters of the footprint: connected components of the graph linking points whose
+    horizontal distance is below ``tolerance`` (obstacles stand on the floor, so a chair leg hit
+    by several beams is one fragment).
 
-    The same clustering PCL's EuclideanClusterExtraction does, built from scipy's k-d tree and
-    sparse-graph components (no scikit-learn in the environment). Largest cluster first.
+    PCL's EuclideanClusterExtraction, in the plane, built from scipy's k-d tree and sparse-graph
+    components (no scikit-learn in the environment). Largest cluster first.
     """
     if len(points) == 0:
         return []
-    pairs = cKDTree(points).query_pairs(tolerance, output_type="ndarray")
+    pairs = cKDTree(points[:, :2]).query_pairs(tolerance, output_type="ndarray")
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points),) * 2)
     _, labels = connected_components(graph, directed=False)
     clusters = [points[labels == k] for k in np.unique(labels)]
     return sorted((c for c in clusters if len(c) >= min_points), key=len, reverse=True)
 
 
-def _gap(a: np.ndarray, b: np.ndarray) -> float:
-    """Smallest horizontal distance between two point sets (obstacles stand on the floor)."""
-    return float(cKDTree(a[:, :2]).query(b[:, :2], k=1)[0].min())
-
-
 def merge_fragments(clusters: list[np.ndarray], params: ObstacleParams) -> list[np.ndarray]:
     """Single-linkage merging of fragments, closest first, while the merged footprint stays small.
 
-    Agglomerative clustering with a size cap (hand-written: scipy's hierarchy has no such cap); the
-    cap keeps a chair and a bin standing side by side apart.
+    Agglomerative clustering with a size cap (hand-written: scipy's hierarchy has no such cap);
+    the cap keeps a chair and a bin standing side by side apart. Gaps are horizontal distances;
+    after a merge the gap to the union is the smaller of the two (single linkage).
     """
     clusters = list(clusters)
-    gaps = {(i, j): _gap(clusters[i], clusters[j]) for i in range(len(clusters)) for j in range(i + 1, len(clusters))}
+    n = len(clusters)
+    if n < 2:
+        return clusters
+    xy = np.concatenate([c[:, :2] for c in clusters])
+    label = np.repeat(np.arange(n), [len(c) for c in clusters])
+    tree = cKDTree(xy)
+    near = tree.sparse_distance_matrix(tree, params.merge_distance, output_type="ndarray")
+    gap = np.full((n, n), np.inf)
+    np.minimum.at(gap, (label[near["i"]], label[near["j"]]), near["v"])
+    np.fill_diagonal(gap, np.inf)
     while True:
-        for (i, j), gap in sorted(gaps.items(), key=lambda kv: kv[1]):
-            if gap > params.merge_distance:
+        for flat in np.argsort(gap, axis=None):
+            i, j = divmod(int(flat), n)
+            if not np.isfinite(gap[i, j]):
                 return [c for c in clusters if c is not None]
             merged = np.concatenate((clusters[i], clusters[j]))
             if max(cv2.minAreaRect(merged[:, :2].astype(np.float32))[1]) <= params.merge_max_extent:
@@ -144,8 +152,9 @@ def merge_fragments(clusters: list[np.ndarray], params: ObstacleParams) -> list[
         else:
             return [c for c in clusters if c is not None]
         clusters[i], clusters[j] = merged, None
-        gaps = {k: g for k, g in gaps.items() if j not in k and i not in k}
-        gaps.update({tuple(sorted((i, k))): _gap(merged, c) for k, c in enumerate(clusters) if c is not None and k != i})
+        gap[i] = gap[:, i] = np.minimum(gap[i], gap[j])
+        gap[j] = gap[:, j] = np.inf
+        gap[i, i] = np.inf
 
 
 def fit_rectangle(xy: np.ndarray, yaw_range=(-np.pi / 4, np.pi / 4), yaw_step_deg: float = 1.0,
@@ -156,19 +165,21 @@ def fit_rectangle(xy: np.ndarray, yaw_range=(-np.pi / 4, np.pi / 4), yaw_step_de
     fitting for vehicle detection using laser scanners" (IV 2017): for each yaw on a grid over
     ``yaw_range`` (default a quarter turn: all rectangles), score Σ_i 1 / max(d_i, d0), d_i the
     distance of point i to the nearest edge of the points' bounding rectangle at that yaw; keep
-    the best. Unlike the minimum-area rectangle it stays aligned with the faces when a LiDAR sees
-    only one or two sides of an object.
+    the best (refined, see :func:`_search_yaw`). Unlike the minimum-area rectangle it stays aligned
+    with the faces when a LiDAR sees only one or two sides of an object.
     """
-    theta = np.arange(yaw_range[0], yaw_range[1], np.deg2rad(yaw_step_deg))
-    c1, c2 = _project(xy, theta)
-    d = np.minimum.reduce([c1 - c1.min(0), c1.max(0) - c1, c2 - c2.min(0), c2.max(0) - c2])
-    best = int(np.argmax((1.0 / np.maximum(d, d0)).sum(0)))
-    lo = np.array([c1[:, best].min(), c2[:, best].min()])
-    hi = np.array([c1[:, best].max(), c2[:, best].max()])
-    return _rot2(theta[best]) @ (0.5 * (lo + hi)), hi - lo, float(theta[best])
+    def score(theta):
+        c1, c2 = _project(xy, theta)
+        d = np.minimum.reduce([c1 - c1.min(0), c1.max(0) - c1, c2 - c2.min(0), c2.max(0) - c2])
+        return (1.0 / np.maximum(d, d0)).sum(0)
+
+    yaw = _search_yaw(score, yaw_range, yaw_step_deg)
+    c1, c2 = _project(xy, np.array([yaw]))
+    lo, hi = np.array([c1.min(), c2.min()]), np.array([c1.max(), c2.max()])
+    return _rot2(yaw) @ (0.5 * (lo + hi)), hi - lo, yaw
 
 
-def fit_known_rectangle(xy: np.ndarray, size_xy, yaw_step_deg: float = 1.0, offset_step: float = 0.01,
+def fit_known_rectangle(xy: np.ndarray, size_xy, yaw_step_deg: float = 1.0, n_offsets: int = 22,
                         d0: float = 0.01):
     """The rectangle of known edge lengths that best explains the points, or None if none holds them.
 
@@ -178,33 +189,56 @@ def fit_known_rectangle(xy: np.ndarray, size_xy, yaw_step_deg: float = 1.0, offs
     edge along each axis (a separable form of the criterion of :func:`fit_rectangle`, so each
     axis's placement is a 1-D search). The unseen side then lies where no point contradicts it.
     """
-    theta = np.arange(-np.pi / 4, np.pi / 4, np.deg2rad(yaw_step_deg))
-    c1, c2 = _project(xy, theta)
     best = None
     for edges in {tuple(size_xy), tuple(size_xy[::-1])}:
-        for k in range(len(theta)):
-            fits = [_place(c[:, k], edge, offset_step, d0) for c, edge in ((c1, edges[0]), (c2, edges[1]))]
-            if None in fits:
-                continue
-            score = fits[0][2] + fits[1][2]
-            if best is None or score > best[0]:
-                lo = np.array([fits[0][0], fits[1][0]])
-                size = np.array([fits[0][1], fits[1][1]])
-                best = (score, _rot2(theta[k]) @ (lo + size / 2), size, float(theta[k]))
+        def placed(theta, edges=edges):
+            c1, c2 = _project(xy, theta)
+            return _place(c1, edges[0], n_offsets, d0), _place(c2, edges[1], n_offsets, d0)
+
+        def score(theta):
+            (_, _, s1), (_, _, s2) = placed(theta)
+            return s1 + s2
+
+        yaw = _search_yaw(score, (-np.pi / 4, np.pi / 4), yaw_step_deg)
+        (a1, l1, s1), (a2, l2, s2) = placed(np.array([yaw]))
+        total = float(s1[0] + s2[0])
+        if np.isfinite(total) and (best is None or total > best[0]):
+            size = np.array([l1[0], l2[0]])
+            best = (total, _rot2(yaw) @ (np.array([a1[0], a2[0]]) + size / 2), size, yaw)
     return None if best is None else best[1:]
 
 
-def _place(c: np.ndarray, edge: float, step: float, d0: float, slack: float = 0.03):
-    """Best start ``a`` of an interval of length ``edge`` covering all ``c``: (a, length, score)."""
-    extent = c.max() - c.min()
-    if extent > edge + slack:
-        return None
-    edge = max(edge, extent)
-    a = np.arange(c.max() - edge, c.min() + 1e-9, step) if extent < edge else np.array([c.min()])
-    d = np.minimum(np.abs(c[:, None] - a), np.abs(a + edge - c[:, None]))
+def _search_yaw(score, yaw_range, step_deg: float) -> float:
+    """The yaw maximising ``score`` (a vectorised function of an array of yaws): a grid search of
+    ``step_deg``, refined ten times finer around the best; within a plateau of equal best scores
+    (every point closer than d0 to an edge), its middle."""
+    step = np.deg2rad(step_deg)
+    coarse = np.arange(yaw_range[0], yaw_range[1], step)
+    k = int(np.argmax(score(coarse)))
+    fine = coarse[k] + np.linspace(-step, step, 21)
+    s = score(fine)
+    top = s >= s.max() - 1e-9 * abs(s.max())
+    j = int(np.argmax(s))
+    lo, hi = j, j
+    while lo > 0 and top[lo - 1]:
+        lo -= 1
+    while hi < len(s) - 1 and top[hi + 1]:
+        hi += 1
+    return float(0.5 * (fine[lo] + fine[hi]))
+
+
+def _place(c: np.ndarray, edge: float, n: int, d0: float, slack: float = 0.03):
+    """Per yaw (columns of ``c``), the best start of an interval of length ``edge`` covering all
+    points: (start (A,), length (A,), score (A,), -inf where the points span more than edge + slack)."""
+    lo, hi = c.min(0), c.max(0)
+    length = np.maximum(edge, hi - lo)
+    a = (hi - length)[:, None] + np.linspace(0.0, 1.0, n) * (lo - hi + length)[:, None]   # (A, n)
+    d = np.minimum(np.abs(c[:, :, None] - a), np.abs(a + length[:, None] - c[:, :, None]))  # (N, A, n)
     score = (1.0 / np.maximum(d, d0)).sum(0)
-    k = int(np.argmax(score))
-    return a[k], edge, score[k]
+    g = score.argmax(1)
+    cols = np.arange(len(lo))
+    best = np.where(hi - lo > edge + slack, -np.inf, score[cols, g])
+    return a[cols, g], length, best
 
 
 def _project(xy: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

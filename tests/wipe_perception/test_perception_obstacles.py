@@ -86,3 +86,64 @@ def test_yaw_difference_respects_box_symmetry():
     assert ob.yaw_difference(0.1, 0.1 + np.pi / 2) == pytest.approx(0.0)
     assert ob.yaw_difference(np.pi / 4 - 0.01, -np.pi / 4 + 0.01) == pytest.approx(0.02)
     assert ob.yaw_difference(0.0, 0.2) == pytest.approx(0.2)
+
+
+def line(p0, p1, n=30):
+    """``n`` points on a segment at mid-height (a face seen by one LiDAR beam)."""
+    t = np.linspace(0, 1, n)[:, None]
+    return np.column_stack(((1 - t) * np.asarray(p0) + t * np.asarray(p1), np.full(n, 0.3)))
+
+
+def rotate(points, yaw, shift):
+    return points @ pose_to_matrix((0, 0, 0), yaw)[:3, :3].T + shift
+
+
+def test_rectangle_fit_follows_the_faces_of_an_l_shaped_view():
+    # Two faces of a 0.42 m square seen from one corner, turned by 0.3 rad: the faces fix the yaw.
+    pts = rotate(np.concatenate((line((-0.21, -0.21), (0.21, -0.21)), line((0.21, -0.21), (0.21, 0.21)))),
+                 0.3, (1.0, 2.0, 0.0))
+    center, size, yaw = ob.fit_rectangle(pts[:, :2])
+    assert yaw == pytest.approx(0.3, abs=np.deg2rad(1))
+    assert np.allclose(size, 0.42, atol=0.01) and np.allclose(center, (1.0, 2.0), atol=0.01)
+
+
+def test_known_rectangle_completes_a_partly_seen_chair():
+    # The front face and half a side face: the bounding rectangle is 0.42 x 0.21, the chair 0.42 x 0.42.
+    pts = rotate(np.concatenate((line((-0.21, -0.21), (0.21, -0.21)), line((0.21, -0.21), (0.21, 0.0), 15))),
+                 -0.4, (0.5, -1.0, 0.0))
+    free_center, free_size, _ = ob.fit_rectangle(pts[:, :2])
+    assert min(free_size) < 0.25
+    center, size, yaw = ob.fit_known_rectangle(pts[:, :2], (0.42, 0.42))
+    assert np.allclose(size, 0.42, atol=1e-3) and ob.yaw_difference(yaw, -0.4) < np.deg2rad(1.5)
+    assert np.linalg.norm(center - (0.5, -1.0)) < 0.015 < np.linalg.norm(free_center - (0.5, -1.0))
+    # Points spread wider than the known footprint: no fit.
+    assert ob.fit_known_rectangle(line((0, 0), (1.0, 0))[:, :2], (0.42, 0.42)) is None
+
+
+def test_fragments_merge_into_a_chair_but_not_with_the_bin_beside_it():
+    params = ob.ObstacleParams()
+    front, back = line((0.0, 0.0), (0.42, 0.0), 10), line((0.0, 0.4), (0.42, 0.4), 10)
+    bin_wall = np.concatenate((line((0.6, 0.0), (0.9, 0.0), 5), line((0.6, 0.0), (0.6, 0.3), 5)))  # 18 cm beside
+    merged = ob.merge_fragments([front, back, bin_wall], params)
+    assert sorted(len(m) for m in merged) == [10, 20]
+    # Without the size cap the bin would join.
+    loose = ob.ObstacleParams(merge_max_extent=2.0)
+    assert len(ob.merge_fragments([front, back, bin_wall], loose)) == 1
+
+
+def test_points_under_the_known_table_top_are_the_table():
+    params = ob.ObstacleParams()
+    pose = (0.6, -0.5, 0.75, 0.0)
+    pts = np.array([[0.65, -0.45, 0.3],   # a leg
+                    [1.5, 0.4, 0.72],     # under the top
+                    [1.62, 0.0, 0.3],     # 2 cm beside the edge: a chair
+                    [1.0, 0.0, 0.9]])     # above the top (the robot's arm, a bottle)
+    table, rest = ob.split_table(pts, pose, params)
+    assert len(table) == 2 and len(rest) == 2
+    # A table seen as its legs is grown to the known top.
+    legs = np.concatenate([box_surface(c, (0.05, 0.05, 0.71), 0.0, 50, np.random.default_rng(0))
+                           for c in [(0.655, -0.445, 0.355), (1.545, -0.445, 0.355), (0.655, 0.445, 0.355),
+                                     (1.545, 0.445, 0.355)]])
+    center, size, yaw = ob.fit_table(legs, pose, params)
+    assert np.allclose(center[:2], (1.1, 0.0), atol=0.01) and np.allclose(size, (1.0, 1.0, 0.75), atol=0.01)
+    assert abs(yaw) < 0.02
