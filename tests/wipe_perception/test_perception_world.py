@@ -1,0 +1,64 @@
+"""Perception on scenes rendered by the PyBullet world, from the robot's own camera and LiDAR.
+
+A few scenes here (the benchmark, benchmarks/bench_perception.py, runs 20 per task): the perceived
+mask against the world's true mask under the same 2 px inflation, and the chair boxes against the
+true chairs, to the targets of issue 4 (IoU ≥ 0.8; 5 cm, 10°).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from wipe_perception import dirt_mask as dm
+from wipe_perception import obstacles as ob
+from wipe_perception.node import CRUMBS_HSV, PARAMETERS, SPILLS_HSV
+from wipe_sim import robot
+from wipe_sim.world import Scene, World
+
+HSV = {"crumbs": CRUMBS_HSV, "spills": SPILLS_HSV}
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = World(Scene(task="crumbs", seed=0))
+    yield w
+    w.close()
+
+
+@pytest.mark.parametrize("task,seed", [("crumbs", 1), ("spills", 2), ("crumbs", 7)])
+def test_mask_and_chairs_from_the_robots_sensors(world, task, seed):
+    scene = Scene(task=task, seed=seed)
+    world.reset(scene)
+    rgb, depth, K, T_world_cam = world.camera()
+    mask = dm.dirt_mask(rgb, depth, K, T_world_cam, scene.table_pose, scene.table_size, HSV[task])
+    truth = world.dirt_mask()
+    assert truth.any()
+    assert dm.iou(mask, dm.inflate(truth, 2)) >= 0.8
+    # The other task's colours see nothing: the filter is specific.
+    other = "spills" if task == "crumbs" else "crumbs"
+    assert not dm.dirt_mask(rgb, depth, K, T_world_cam, scene.table_pose, scene.table_size, HSV[other]).any()
+
+    points, T_world_lidar = world.lidar()
+    q, _ = world.base_pose()
+    boxes = ob.detect_obstacles(dm.transform_points(T_world_lidar, points.astype(float)), robot.T_world_base(*q),
+                                ob.ObstacleParams(), scene.table_pose)
+    assert sum(b.id == "table" for b in boxes) == 1
+    for name, center, _, yaw in world.obstacle_boxes():
+        if not name.startswith("chair"):
+            continue
+        box = min(boxes, key=lambda b: np.linalg.norm(b.center[:2] - center[:2]))
+        assert box.id.startswith("chair")
+        assert np.linalg.norm(box.center[:2] - center[:2]) <= 0.05
+        assert ob.yaw_difference(box.yaw, yaw) <= np.deg2rad(10)
+
+
+def test_the_bringup_parameter_file_matches_the_node():
+    path = Path(__file__).resolve().parents[2] / "bringup" / "params" / "wipe_perception.yaml"
+    params = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
+    assert set(params) <= set(PARAMETERS)
+    for name, value in params.items():
+        assert type(value) is type(PARAMETERS[name][0]), name
