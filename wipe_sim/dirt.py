@@ -3,7 +3,8 @@
 Deliberately not the planner's SDE (``wipe_sim.sde``): here the dirt is physical, so the planner
 is tested against a world it was not trained on.
 
-- crumbs: small rigid cubes (one colour) that collide with the table, the pad and each other;
+- crumbs: small rigid bodies (one colour, drawn as cubes, colliding as their inscribed spheres)
+  that collide with the table, the pad and each other;
 - spills: flat square particles (another colour) that collide with the table and the pad but not
   with each other (a liquid film); a particle touching the pad is absorbed (removed from the
   world) by a Poisson process of rate ``lam`` per second, the same law as the λ of eq. (1).
@@ -51,6 +52,8 @@ class DirtParams:
     """λ: absorption rate of a spill particle touching the pad [1/s] (paper: λ = 2 for spills)."""
     friction: float = 0.6
     """Lateral friction coefficient of the particles."""
+    rolling_friction: float = 0.01
+    """Rolling and spinning friction of the particles (stops crumbs rolling)."""
 
     def half_extents(self, task: str) -> np.ndarray:
         """Half sizes (x, y, z) of a particle of ``task`` [m]."""
@@ -134,7 +137,13 @@ class Dirt:
             return
         crumbs = task == "crumbs"
         rgba = params.crumb_rgba if crumbs else params.spill_rgba
-        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=self.half.tolist(), physicsClientId=client)
+        # A crumb collides as a sphere inscribed in its cube: one contact point per touch instead of
+        # up to four, which makes pushing a pile of crumbs ~4x cheaper; rolling friction keeps it
+        # from rolling away. It is drawn as the cube (12 triangles: cheap to render).
+        if crumbs:
+            shape = p.createCollisionShape(p.GEOM_SPHERE, radius=float(self.half[0]), physicsClientId=client)
+        else:
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=self.half.tolist(), physicsClientId=client)
         visual = p.createVisualShape(p.GEOM_BOX, halfExtents=self.half.tolist(), rgbaColor=rgba, physicsClientId=client)
         yaws = rng.uniform(0, np.pi / 2, len(positions_world))
         ids = p.createMultiBody(baseMass=params.crumb_mass if crumbs else params.spill_mass,
@@ -145,7 +154,8 @@ class Dirt:
         for body, yaw in zip(self.ids, yaws):
             pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=client)
             p.resetBasePositionAndOrientation(body, pos, p.getQuaternionFromEuler((0, 0, yaw)), physicsClientId=client)
-            p.changeDynamics(body, -1, lateralFriction=params.friction, rollingFriction=1e-4, spinningFriction=1e-4,
+            p.changeDynamics(body, -1, lateralFriction=params.friction, rollingFriction=params.rolling_friction,
+                             spinningFriction=params.rolling_friction,
                              activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING,
                              physicsClientId=client)
             # Start asleep, resting on the table: a touch by the pad (or a neighbour) wakes it.

@@ -102,6 +102,9 @@ class PhysicsParams:
 
     hz: float = 240.0
     """Physics rate [Hz]."""
+    solver_iterations: int = 15
+    """Constraint solver iterations per step (Bullet's default 50 costs 2x with a pile of crumbs
+    and changes neither the pushing nor the pad force measurably)."""
     pad_stiffness: float = 750.0
     """Contact stiffness of the pad per contact point (Bullet; a flat pad on the table has 4) [N/m]."""
     pad_damping: float = 60.0
@@ -194,7 +197,8 @@ class World:
         c = self.client
         p.resetSimulation(physicsClientId=c)
         p.setGravity(0, 0, -GRAVITY, physicsClientId=c)
-        p.setPhysicsEngineParameter(fixedTimeStep=self.dt, deterministicOverlappingPairs=1, physicsClientId=c)
+        p.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSolverIterations=self.physics.solver_iterations,
+                                    deterministicOverlappingPairs=1, physicsClientId=c)
         p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 0, physicsClientId=c)
         self._obstacles: list[tuple[str, np.ndarray, np.ndarray, float]] = []
         self.floor = self._static_boxes("floor", [((0, 0, -0.05), (20.0, 20.0, 0.1))], (0, 0, 0), (0.62, 0.62, 0.6, 1),
@@ -330,6 +334,16 @@ class World:
         q = np.asarray(q, dtype=float).reshape(-1)
         self._check_arm(q)
         self._arm_target = q.copy()
+
+    @property
+    def arm_target(self) -> np.ndarray:
+        """The arm's current joint position targets (7)."""
+        return self._arm_target.copy()
+
+    @property
+    def base_command(self) -> np.ndarray:
+        """The unicycle command (u^r, u^psi) being applied."""
+        return self._cmd_base.copy()
 
     # -------------------------------------------------------------------------------------- stepping
     def step(self, n: int = 1) -> None:

@@ -1,0 +1,189 @@
+"""The sim node in a real process: topics, commands, rejections, reset and a clean shutdown."""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import Twist, WrenchStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
+from std_srvs.srv import Trigger
+
+from wipe_ros2cli import rosenv
+from wipe_sim import robot
+
+TOPICS = {"/clock": Clock, "/joint_states": JointState, "/odom": Odometry, "/wiper/wrench": WrenchStamped,
+          "/camera/color/image_raw": Image, "/camera/depth/image_raw": Image, "/camera/camera_info": CameraInfo,
+          "/lidar/points": PointCloud2, "/sim/dirt_truth": Image}
+W, H, VFOV = 160, 120, 50.0
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    log = tmp_path_factory.mktemp("sim") / "sim.log"
+    args = ["-p", f"camera_width:={W}", "-p", f"camera_height:={H}", "-p", f"camera_vfov:={VFOV}",
+            "-p", "n_particles:=60", "-p", "seed:=1", "-p", "camera_rate:=4.0", "-p", "lidar_rate:=4.0"]
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "wipe_sim.node", "--ros-args", *args],
+                                env=rosenv.child_env(), stdout=out, stderr=subprocess.STDOUT)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("sim_probe", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    last: dict[str, object] = {}
+    for topic, kind in TOPICS.items():
+        qos = qos_profile_sensor_data if topic.startswith(("/camera", "/lidar")) else 10
+        node.create_subscription(kind, topic, lambda m, t=topic: last.__setitem__(t, m), qos)
+    probe = Probe(proc, node, executor, last, log)
+    yield probe
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+class Probe:
+    def __init__(self, proc, node, executor, last, log):
+        self.proc, self.node, self.executor, self.last, self.log = proc, node, executor, last, log
+        self.cmd_vel = node.create_publisher(Twist, "/cmd_vel", 10)
+        self.arm = node.create_publisher(JointState, "/arm/joint_commands", 10)
+
+    def spin(self, seconds: float, until=lambda: False, publish=None) -> bool:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            assert self.proc.poll() is None, self.log.read_text()
+            if publish is not None:
+                publish()
+            self.executor.spin_once(timeout_sec=0.05)
+            if until():
+                return True
+        return False
+
+    def sim_time(self) -> float:
+        c = self.last["/clock"].clock
+        return c.sec + 1e-9 * c.nanosec
+
+    def call(self, srv_type, name, request):
+        client = self.node.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=20.0)
+        future = client.call_async(request)
+        self.spin(30.0, until=future.done)
+        assert future.done(), f"{name} did not answer"
+        return future.result()
+
+    def set_param(self, name: str, value: str):
+        msg = ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value))
+        return self.call(SetParameters, "/wipe_sim/set_parameters", SetParameters.Request(parameters=[msg]))
+
+    def pose(self) -> np.ndarray:
+        o = self.last["/odom"].pose.pose
+        return np.array([o.position.x, o.position.y, 2 * math.atan2(o.orientation.z, o.orientation.w)])
+
+
+def test_every_topic_arrives_with_the_right_type_encoding_and_size(sim):
+    assert sim.spin(60.0, until=lambda: len(sim.last) == len(TOPICS)), f"missing {set(TOPICS) - set(sim.last)}"
+    js = sim.last["/joint_states"]
+    assert tuple(js.name) == robot.JOINT_NAMES and len(js.position) == len(js.velocity) == 10
+    np.testing.assert_allclose(js.position[3:], robot.HOME_ARM_Q, atol=0.02)
+    odom = sim.last["/odom"]
+    assert (odom.header.frame_id, odom.child_frame_id) == ("odom", "base_link")
+    assert sim.last["/wiper/wrench"].header.frame_id == "wiper"
+    rgb, depth, info = (sim.last[t] for t in ("/camera/color/image_raw", "/camera/depth/image_raw", "/camera/camera_info"))
+    assert (rgb.encoding, rgb.width, rgb.height, rgb.step, len(rgb.data)) == ("rgb8", W, H, 3 * W, 3 * W * H)
+    assert (depth.encoding, depth.width, depth.height, depth.step) == ("32FC1", W, H, 4 * W)
+    z = np.frombuffer(bytes(depth.data), np.float32)
+    assert np.isfinite(z).mean() > 0.99 and 0.3 < np.nanmedian(z) < 4.0
+    assert rgb.header.frame_id == depth.header.frame_id == info.header.frame_id == "camera_optical_frame"
+    f = 0.5 * H / math.tan(math.radians(VFOV) / 2)
+    assert (info.width, info.height) == (W, H)
+    np.testing.assert_allclose(np.reshape(info.k, (3, 3))[[0, 1], [0, 1]], [f, f])
+    np.testing.assert_allclose(np.reshape(info.p, (3, 4))[:, :3], np.reshape(info.k, (3, 3)))
+    cloud = sim.last["/lidar/points"]
+    assert cloud.header.frame_id == "lidar_link" and cloud.width > 100 and cloud.point_step == 12
+    assert [(fl.name, fl.offset, fl.datatype) for fl in cloud.fields] == [(a, 4 * i, PointField.FLOAT32)
+                                                                          for i, a in enumerate("xyz")]
+    truth = sim.last["/sim/dirt_truth"]
+    mask = np.frombuffer(bytes(truth.data), np.uint8)
+    assert (truth.encoding, truth.width, truth.height, truth.header.frame_id) == ("mono8", 64, 64, "table")
+    assert set(np.unique(mask)) == {0, 255} and 10 < (mask == 255).sum() < 64 * 64 / 4
+
+
+def test_commands_move_the_robot_and_bad_ones_are_rejected_while_it_keeps_running(sim):
+    assert sim.spin(60.0, until=lambda: "/odom" in sim.last and "/clock" in sim.last)
+    start, t0 = sim.pose(), sim.sim_time()
+    forward = Twist()
+    forward.linear.x = -0.2                                       # backwards: away from the table
+    sim.spin(1.5, publish=lambda: sim.cmd_vel.publish(forward))
+    moved = sim.pose() - start
+    assert moved[0] < -0.05 and abs(moved[1]) < 0.01 and abs(moved[2]) < 0.01
+    sim.spin(1.0)                                                 # cmd_vel timeout: the base stops
+    held = sim.pose()
+    sideways = Twist()
+    sideways.linear.y = 0.2
+    nan = Twist()
+    nan.angular.z = float("nan")
+    fast = Twist()
+    fast.linear.x = 5.0
+    for bad in (sideways, nan, fast):
+        sim.spin(0.3, publish=lambda b=bad: sim.cmd_vel.publish(b))
+    np.testing.assert_allclose(sim.pose(), held, atol=2e-3)
+    bad_arm = [JointState(name=["base_x"], position=[0.1]),
+               JointState(name=["arm_joint_1", "arm_joint_2"], position=[0.1]),
+               JointState(name=["arm_joint_1"], position=[float("nan")]),
+               JointState(name=["arm_joint_4"], position=[3.0])]
+    for bad in bad_arm:
+        sim.arm.publish(bad)
+        sim.spin(0.2)
+    q_before = np.array(sim.last["/joint_states"].position[3:])
+    sim.spin(0.5)
+    np.testing.assert_allclose(sim.last["/joint_states"].position[3:], q_before, atol=2e-3)
+    q1 = robot.HOME_ARM_Q[0] + 0.3
+    sim.arm.publish(JointState(name=["arm_joint_1"], position=[q1]))
+    assert sim.spin(10.0, until=lambda: abs(sim.last["/joint_states"].position[3] - q1) < 0.01)
+    assert sim.sim_time() > t0 + 2.0                              # the clock kept going
+    text = sim.log.read_text()
+    assert "rejected /cmd_vel" in text and "linear.y" in text and "exceeds the limits" in text
+    assert "rejected /arm/joint_commands" in text and "base_x" in text and "positions" in text
+
+
+def test_reset_rebuilds_the_scene_and_refuses_a_bad_one(sim):
+    assert sim.spin(60.0, until=lambda: "/odom" in sim.last)
+    t_before = sim.sim_time()
+    result = sim.call(Trigger, "/sim/reset", Trigger.Request())
+    assert result.success, result.message
+    assert sim.spin(5.0, until=lambda: np.allclose(sim.pose(), 0.0, atol=1e-3))
+    assert sim.sim_time() >= t_before                             # no clock jump backwards
+    assert sim.set_param("task", "spills").results[0].successful
+    result = sim.call(Trigger, "/sim/reset", Trigger.Request())
+    assert result.success and "spills" in result.message
+    assert sim.set_param("task", "soup").results[0].successful
+    result = sim.call(Trigger, "/sim/reset", Trigger.Request())
+    assert not result.success and "unknown task" in result.message
+    clock = sim.sim_time()
+    assert sim.spin(5.0, until=lambda: sim.sim_time() > clock + 0.2)
+
+
+def test_sigint_stops_it_cleanly(sim):
+    assert sim.spin(60.0, until=lambda: "/clock" in sim.last)
+    sim.proc.send_signal(signal.SIGINT)
+    assert sim.proc.wait(timeout=15) == 0
+    assert "Traceback" not in sim.log.read_text()

@@ -1,0 +1,348 @@
+"""The simulation node: steps the PyBullet world (``wipe_sim.world``) and is the graph's clock.
+
+    python -m wipe_sim.node [--ros-args -p task:=spills -p seed:=3 -p real_time_factor:=2.0 ...]
+
+Publishes /clock (every physics step), /joint_states (all 10 joints, ``robot.JOINT_NAMES``),
+/odom (frame ``odom`` = world, child ``base_link``; the true base pose), /wiper/wrench (frame
+``wiper``; force.z > 0 = the pad pressing on the table), /camera/color/image_raw (rgb8),
+/camera/depth/image_raw (32FC1, z-depth in metres, NaN = no return), /camera/camera_info (frame
+``camera_optical_frame``), /lidar/points (PointCloud2 x, y, z float32 in ``lidar_link``) and
+/sim/dirt_truth (mono8 64x64 true dirt mask, frame ``table``; for evaluation only).
+
+Takes /cmd_vel (geometry_msgs/Twist: linear.x and angular.z of the unicycle, eq. (6); any other
+non-zero component, NaN or a value over the limits is rejected) and /arm/joint_commands
+(sensor_msgs/JointState naming the arm joints it moves; unknown or repeated names, mismatched
+lengths, NaN or positions outside the limits are rejected). The base stops when no /cmd_vel came
+for ``cmd_vel_timeout`` seconds. Every rejection is logged with its reason; nothing is applied.
+
+Service /sim/reset (std_srvs/Trigger) rebuilds the scene from the current parameters (``seed``,
+``task``, ``chairs``, ``bin_xy``, ``n_particles``, ``base_start``, ...): set them with
+``ros2 param set /wipe_sim seed 4`` and call the service. The clock keeps running across resets.
+
+This node is the clock source, so it never uses sim time itself.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from geometry_msgs.msg import Quaternion, Twist, WrenchStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
+from std_msgs.msg import Header
+from std_srvs.srv import Trigger
+
+from wipe_sim import robot
+from wipe_sim.dirt import DirtParams
+from wipe_sim.world import CameraParams, LidarParams, PhysicsParams, Scene, World
+
+PARAMETERS = {
+    # name: (default, description)
+    "real_time_factor": (1.0, "simulated seconds per wall second; <= 0: as fast as the machine allows"),
+    "physics_rate": (240.0, "physics steps per simulated second (Hz)"),
+    "state_rate": (120.0, "rate of /joint_states, /odom and /wiper/wrench (Hz, sim time)"),
+    "camera_rate": (5.0, "rate of the RGB-D images and camera_info (Hz, sim time; 0: off)"),
+    "lidar_rate": (5.0, "rate of /lidar/points (Hz, sim time; 0: off)"),
+    "dirt_truth_rate": (2.0, "rate of /sim/dirt_truth (Hz, sim time; 0: off)"),
+    "gui": (False, "open the PyBullet GUI (needs a display)"),
+    "task": ("crumbs", "dirt of the scene: crumbs | spills"),
+    "seed": (0, "seed of the random scene parts (chair poses, dirt, absorption)"),
+    "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z of the top (m), yaw (rad)"),
+    "table_size": ([1.0, 1.0], "table width and depth (m)"),
+    "chairs": ([0.0], "chair poses x, y, yaw (world; 3 numbers per chair); [0.0] or []: two random chairs"),
+    "bin_xy": ([0.0], "bin centre x, y (world); [0.0] or []: beside the table's +y edge"),
+    "n_particles": (0, "number of dirt particles; 0: the task's default (300 crumbs, 250 spill particles)"),
+    "base_start": ([0.0, 0.0, 0.0], "initial base pose x, y, yaw (world)"),
+    "camera_width": (320, "image width (px)"),
+    "camera_height": (240, "image height (px)"),
+    "camera_vfov": (45.0, "vertical field of view (deg)"),
+    "lidar_azimuth_rays": (225, "LiDAR rays per beam"),
+    "lidar_fov": (240.0, "LiDAR horizontal field of view (deg)"),
+    "lidar_elevations": ([-8.0, -4.0, 0.0, 4.0, 8.0, 12.0, 16.0, 20.0], "LiDAR beam elevations (deg)"),
+    "pad_stiffness": (750.0, "pad contact stiffness per contact point (N/m; a flat pad has 4: ~3000 N/m in all)"),
+    "pad_damping": (60.0, "pad contact damping per contact point (N s/m)"),
+    "spill_absorption_rate": (2.0, "lambda: absorption rate of a spill particle touching the pad (1/s)"),
+    "cmd_vel_timeout": (0.5, "stop the base when no /cmd_vel arrived for this long (s, sim time; 0: never)"),
+}
+
+
+# ---- message conversions (no cv_bridge / sensor_msgs_py on PyPI) -------------------------------------
+
+
+def to_stamp(t: float) -> TimeMsg:
+    sec = math.floor(t)
+    return TimeMsg(sec=int(sec), nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+
+
+def array_to_image(arr: np.ndarray, encoding: str, header: Header) -> Image:
+    """(H, W[, C]) uint8 or float32 array as an Image (row-major, little-endian)."""
+    arr = np.ascontiguousarray(arr)
+    h, w = arr.shape[:2]
+    return Image(header=header, height=h, width=w, encoding=encoding, is_bigendian=0,
+                 step=arr.strides[0], data=arr.tobytes())
+
+
+def camera_info(K: np.ndarray, width: int, height: int, header: Header) -> CameraInfo:
+    """CameraInfo of an ideal pinhole (no distortion): K, R = I, P = [K | 0]."""
+    P = np.c_[K, np.zeros(3)]
+    return CameraInfo(header=header, width=width, height=height, distortion_model="plumb_bob",
+                      d=[0.0] * 5, k=K.reshape(-1).tolist(), r=np.eye(3).reshape(-1).tolist(),
+                      p=P.reshape(-1).tolist())
+
+
+def points_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:
+    """(N, 3) float32 points as an unorganised PointCloud2 with fields x, y, z."""
+    pts = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
+    fields = [PointField(name=a, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, a in enumerate("xyz")]
+    return PointCloud2(header=header, height=1, width=len(pts), fields=fields, is_bigendian=False,
+                       point_step=12, row_step=12 * len(pts), data=pts.tobytes(), is_dense=True)
+
+
+def yaw_quaternion(yaw: float) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+
+def twist_to_unicycle(msg: Twist) -> tuple[float, float]:
+    """(u^r, u^psi) of a Twist; ValueError when it asks for motion a unicycle cannot make."""
+    other = {"linear.y": msg.linear.y, "linear.z": msg.linear.z, "angular.x": msg.angular.x, "angular.y": msg.angular.y}
+    bad = [k for k, v in other.items() if v != 0.0]
+    if bad:
+        raise ValueError(f"a unicycle base takes linear.x and angular.z only; got non-zero {bad}")
+    return msg.linear.x, msg.angular.z
+
+
+def arm_targets(msg: JointState, current: np.ndarray) -> np.ndarray:
+    """The 7 arm targets: ``current`` with the joints named in ``msg`` replaced; ValueError on a mismatch."""
+    names = list(msg.name)
+    unknown = [n for n in names if n not in robot.ARM_JOINT_NAMES]
+    if not names or unknown or len(set(names)) != len(names):
+        raise ValueError(f"joint names must be distinct arm joints {list(robot.ARM_JOINT_NAMES)}; got {names}")
+    if len(msg.position) != len(names):
+        raise ValueError(f"{len(names)} names but {len(msg.position)} positions")
+    if len(msg.velocity) not in (0, len(names)) or not np.all(np.isfinite(msg.velocity)):
+        raise ValueError("velocities must be empty or one finite value per named joint")
+    q = np.array(current, dtype=float)
+    for name, value in zip(names, msg.position):
+        q[robot.ARM_JOINT_NAMES.index(name)] = value
+    return q
+
+
+def _optional_tuple(values, size: int, what: str):
+    """A parameter array of ``size``-tuples, or None for the sentinels [] / [0.0]."""
+    values = list(values)
+    if values in ([], [0.0]):
+        return None
+    if len(values) % size:
+        raise ValueError(f"{what} needs {size} numbers per entry, got {len(values)}")
+    return tuple(tuple(float(v) for v in values[i:i + size]) for i in range(0, len(values), size))
+
+
+# ---- the node ----------------------------------------------------------------------------------------
+
+
+class SimNode(Node):
+    def __init__(self) -> None:
+        super().__init__("wipe_sim")
+        for name, (default, description) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=description))
+        if self.get_parameter("use_sim_time").value:
+            self.get_logger().warning("use_sim_time ignored: this node publishes /clock and runs on wall time")
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.joint_pub = self.create_publisher(JointState, "/joint_states", 10)
+        self.odom_pub = self.create_publisher(Odometry, "/odom", 10)
+        self.wrench_pub = self.create_publisher(WrenchStamped, "/wiper/wrench", 10)
+        self.rgb_pub = self.create_publisher(Image, "/camera/color/image_raw", qos_profile_sensor_data)
+        self.depth_pub = self.create_publisher(Image, "/camera/depth/image_raw", qos_profile_sensor_data)
+        self.info_pub = self.create_publisher(CameraInfo, "/camera/camera_info", qos_profile_sensor_data)
+        self.lidar_pub = self.create_publisher(PointCloud2, "/lidar/points", qos_profile_sensor_data)
+        self.truth_pub = self.create_publisher(Image, "/sim/dirt_truth", 1)
+        self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, 10)
+        self.create_subscription(JointState, "/arm/joint_commands", self._on_arm, 10)
+        self.create_service(Trigger, "/sim/reset", self._on_reset)
+        self.world = self._build_world()
+        self.t_offset = 0.0            # sim time of the current scene's start: the clock never runs back
+        self._last_cmd_vel = 0.0
+        self._last_reject: dict[str, float] = {}
+        self._due = {k: 0.0 for k in ("state", "camera", "lidar", "truth")}
+        self.get_logger().info(f"wipe_sim ready: task {self.p('task')}, seed {self.p('seed')}, "
+                               f"{len(self.world.dirt)} particles, real-time factor {self.p('real_time_factor')}")
+
+    def p(self, name: str):
+        return self.get_parameter(name).value
+
+    def now_sim(self) -> float:
+        return self.t_offset + self.world.time
+
+    def _scene(self) -> Scene:
+        n = int(self.p("n_particles"))
+        if n < 0:
+            raise ValueError(f"n_particles must be >= 0, got {n}")
+        bin_xy = _optional_tuple(self.p("bin_xy"), 2, "bin_xy")
+        return Scene(task=self.p("task"), seed=int(self.p("seed")), table_pose=tuple(self.p("table_pose")),
+                     table_size=tuple(self.p("table_size")), chairs=_optional_tuple(self.p("chairs"), 3, "chairs"),
+                     bin_xy=None if bin_xy is None else bin_xy[0], n_particles=n or None,
+                     base_start=tuple(self.p("base_start")))
+
+    def _build_world(self) -> World:
+        camera = CameraParams(width=int(self.p("camera_width")), height=int(self.p("camera_height")),
+                              vfov_deg=float(self.p("camera_vfov")))
+        lidar = LidarParams(n_azimuth=int(self.p("lidar_azimuth_rays")), fov_deg=float(self.p("lidar_fov")),
+                            elevations_deg=tuple(self.p("lidar_elevations")))
+        physics = PhysicsParams(hz=float(self.p("physics_rate")), pad_stiffness=float(self.p("pad_stiffness")),
+                                pad_damping=float(self.p("pad_damping")))
+        dirt = DirtParams(lam=float(self.p("spill_absorption_rate")))
+        return World(self._scene(), gui=bool(self.p("gui")), camera=camera, lidar=lidar, physics=physics, dirt=dirt)
+
+    # ---- inputs -------------------------------------------------------------------------------------
+
+    def _reject(self, what: str, err: Exception) -> None:
+        """Log a rejected command; each kind of reason (numbers aside) at most once a second."""
+        text = f"rejected {what}: {err}"
+        key = re.sub(r"[-+]?(\d+\.?\d*(e[-+]?\d+)?|nan|inf)", "#", text)
+        now = time.monotonic()
+        if now - self._last_reject.get(key, -math.inf) >= 1.0:
+            self._last_reject[key] = now
+            self.get_logger().warning(text)
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        try:
+            self.world.set_base_velocity(*twist_to_unicycle(msg))
+            self._last_cmd_vel = self.now_sim()
+        except ValueError as err:
+            self._reject("/cmd_vel", err)
+
+    def _on_arm(self, msg: JointState) -> None:
+        try:
+            self.world.set_arm_targets(arm_targets(msg, self.world.arm_target))
+        except ValueError as err:
+            self._reject("/arm/joint_commands", err)
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        try:
+            scene = self._scene()
+            t = self.now_sim()
+            self.world.reset(scene)
+        except ValueError as err:
+            response.success, response.message = False, f"reset refused: {err}"
+            self.get_logger().error(response.message)
+            return response
+        self.t_offset = t
+        self._last_cmd_vel = t
+        self._due = dict.fromkeys(self._due, t)
+        response.success = True
+        response.message = (f"scene reset: task {scene.task}, seed {scene.seed}, {len(self.world.dirt)} particles, "
+                            f"chairs {[tuple(round(v, 3) for v in c) for c in self.world.scene.chairs]}")
+        self.get_logger().info(response.message)
+        return response
+
+    # ---- stepping and outputs -----------------------------------------------------------------------
+
+    def step(self) -> None:
+        """One physics step, then every output that is due."""
+        timeout = self.p("cmd_vel_timeout")
+        if timeout > 0 and self.now_sim() - self._last_cmd_vel > timeout and np.any(self.world.base_command != 0):
+            self.world.set_base_velocity(0.0, 0.0)
+        self.world.step()
+        t = self.now_sim()
+        stamp = to_stamp(t)
+        self.clock_pub.publish(Clock(clock=stamp))
+        for key, rate_param, publish in (("state", "state_rate", self.publish_state),
+                                         ("camera", "camera_rate", self.publish_camera),
+                                         ("lidar", "lidar_rate", self.publish_lidar),
+                                         ("truth", "dirt_truth_rate", self.publish_truth)):
+            rate = self.p(rate_param)
+            if rate > 0 and t + 1e-9 >= self._due[key]:
+                self._due[key] = max(self._due[key] + 1.0 / rate, t)
+                publish(stamp)
+
+    def publish_state(self, stamp: TimeMsg) -> None:
+        q, qd, tau = self.world.joint_state()
+        self.joint_pub.publish(JointState(header=Header(stamp=stamp), name=list(robot.JOINT_NAMES),
+                                          position=q.tolist(), velocity=qd.tolist(), effort=tau.tolist()))
+        (x, y, yaw), (v, omega) = self.world.base_pose()
+        odom = Odometry(header=Header(stamp=stamp, frame_id="odom"), child_frame_id=robot.BASE_LINK)
+        odom.pose.pose.position.x, odom.pose.pose.position.y = float(x), float(y)
+        odom.pose.pose.orientation = yaw_quaternion(float(yaw))
+        odom.twist.twist.linear.x, odom.twist.twist.angular.z = float(v), float(omega)
+        self.odom_pub.publish(odom)
+        f = self.world.wrench()
+        msg = WrenchStamped(header=Header(stamp=stamp, frame_id=robot.WIPER_LINK))
+        (msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z,
+         msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z) = (float(v) for v in f)
+        self.wrench_pub.publish(msg)
+
+    def publish_camera(self, stamp: TimeMsg) -> None:
+        rgb, depth, K, _ = self.world.camera()
+        header = Header(stamp=stamp, frame_id=robot.CAMERA_OPTICAL_FRAME)
+        self.rgb_pub.publish(array_to_image(rgb, "rgb8", header))
+        self.depth_pub.publish(array_to_image(depth, "32FC1", header))
+        self.info_pub.publish(camera_info(K, rgb.shape[1], rgb.shape[0], header))
+
+    def publish_lidar(self, stamp: TimeMsg) -> None:
+        points, _ = self.world.lidar()
+        self.lidar_pub.publish(points_to_cloud(points, Header(stamp=stamp, frame_id=robot.LIDAR_LINK)))
+
+    def publish_truth(self, stamp: TimeMsg) -> None:
+        self.truth_pub.publish(array_to_image(self.world.dirt_mask(), "mono8", Header(stamp=stamp, frame_id="table")))
+
+
+def run(node: SimNode, executor: SingleThreadedExecutor) -> None:
+    """Step the world at ``real_time_factor`` x wall time, serving callbacks between steps.
+
+    When a step (with its renders) runs late the schedule slips instead of racing to catch up for
+    more than 0.25 s of wall time, so a slow machine gives a lower, steady real-time factor.
+    """
+    next_wall = time.monotonic()
+    while rclpy.ok(context=executor.context):
+        rtf = node.p("real_time_factor")
+        node.step()
+        if rtf <= 0:
+            executor.spin_once(timeout_sec=0.0)
+            continue
+        next_wall += node.world.dt / rtf
+        now = time.monotonic()
+        if now - next_wall > 0.25:
+            next_wall = now
+        while True:                       # serve callbacks until the next step is due
+            wait = next_wall - time.monotonic()
+            executor.spin_once(timeout_sec=max(wait, 0.0))
+            if wait <= 0:
+                break
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        run(node, executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:
+        # SIGTERM shuts the context down; a publish in flight at that moment fails harmlessly.
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.world.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
