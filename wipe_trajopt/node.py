@@ -84,7 +84,7 @@ class TrajoptNode(Node):
 
             urdf = urdf_path()
         self.planner = Planner(urdf, ReferenceParams(v=float(p["wipe_speed"]), hover=float(p["hover"])))
-        self.planner.ocp(3)  # build the solver for table + two chairs now, not in the first request
+        self.planner.ocp()  # build the solver now, not in the first request
         self.previous = None
         self.joint_state: JointState | None = None
         self.obstacles: ObstacleArray | None = None

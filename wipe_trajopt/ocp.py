@@ -12,6 +12,9 @@ w = (x_0, u_0, x_1, u_1, ..., x_K), x = (r_x, r_y, psi, q1..q7), u = (u_r, u_psi
   |(I - R_e^T R_ref) e_y|^2 = |R_e e_y - R_ref e_y|^2, exactly invariant to pitch and zero only
   for zero roll and yaw error. It is squared (the paper's plain norm is not differentiable at 0).
 - Joint position and velocity limits (box constraints on x_k and u_k).
+- Near the table (descent, wipe, lift) a bound on the pad's tilt, z_e' n >= cos(beta_max): pitch is
+  free in the cost, and this keeps the flange above the table when the pad touches it (the pad's
+  own spheres may sink ``planner.CONTACT_SINK`` into the top; everything else keeps its radius).
 - Self-collision, eq. (8): |p_i - p_j|^2 >= (r_i + r_j)^2 for the pairs of ``spheres.SphereCover``.
 - Obstacles, eq. (9): a_kib' p_i(x_k) >= e_kib for every sphere i and box b at every knot, where
   (a, e) are parameters: the outward normal A_j* of the facet j* and b_j* + r_i + A_j* c; a
@@ -52,9 +55,15 @@ class OcpWeights:
 
 @dataclass(frozen=True)
 class SolverOptions:
-    tol: float = 1e-4
+    solver: str = "fatrop"
+    """``fatrop`` (structure-exploiting interior point) or ``ipopt`` (general sparse, for comparison)."""
+    tol: float = 1e-3
     max_iter: int = 150
     print_level: int = 0
+    hessian: str = "gauss-newton"
+    """``gauss-newton``: no curvature of the sphere rows (see ``WipeOcp._gauss_newton_hessian``); ``exact``."""
+    extra: dict = field(default_factory=dict)
+    """Further options for the solver's own option dictionary."""
 
 
 def unicycle_euler(x, u, dt):
@@ -63,45 +72,63 @@ def unicycle_euler(x, u, dt):
     return x + dt * f
 
 
+@dataclass(frozen=True)
+class Slots:
+    """Rows of eqs. (8)-(9) per knot, filled by the planner with the pairs that can be active."""
+
+    n_obstacle: int = 24
+    """Sphere-box rows a'(P s) >= e per knot (P: the 3 x m sphere centres, s: a one-hot selector)."""
+    n_self: int = 16
+    """Sphere-sphere rows |P d|^2 >= rho^2 per knot (d = e_i - e_j)."""
+
+
 @dataclass(eq=False)
 class WipeOcp:
-    """The NLP of eq. (10) with K Euler steps and n_boxes obstacle slots, built once."""
+    """The NLP of eq. (10) with K Euler steps and a fixed number of constraint slots, built once.
+
+    Which sphere meets which box facet (eq. 9) and which self-collision pair (eq. 8) occupy the
+    slots of a knot are parameters: a row costs the same whether it is used or not, so the
+    planner fills the slots with the rows that can be active at that knot (near in the initial
+    guess or the previous round) instead of carrying every sphere x box x knot row, and the solver
+    is still built only once. An unused row is 0 >= -1.
+    """
 
     chain: Chain
     cover: SphereCover
     tool_pose: ca.Function
     K: int
-    n_boxes: int
     weights: OcpWeights = field(default_factory=OcpWeights)
     options: SolverOptions = field(default_factory=SolverOptions)
+    slots: Slots = field(default_factory=Slots)
 
     def __post_init__(self):
-        K, B, m = self.K, self.n_boxes, len(self.cover.r)
+        K = self.K
         P = ca.SX.sym("p", self.n_params)
-        x0, dt, p_ref, y_ref, w_p, A, E = self.unpack(P)
+        x0, dt, p_ref, y_ref, w_p, z_dir, z_min, S, a, e, D, rho2 = self.unpack(P)
         X = [ca.SX.sym(f"x{k}", NX) for k in range(K + 1)]
         U = [ca.SX.sym(f"u{k}", NU) for k in range(K)]
         W_u = ca.DM(self.weights.w_u)
         lo_x, hi_x = self.chain.lower, self.chain.upper
         lo_u, hi_u = self._control_bounds()
-        pairs, r = self.cover.pairs, self.cover.r
-        g, lbg, ubg, J, w = [], [], [], 0, []
+        no, ns = self.slots.n_obstacle, self.slots.n_self
+        g, lbg, ubg, res, w, sphere_row = [], [], [], [], [], []
 
-        def path(k, x):  # joint limits, eq. (8), eq. (9) at knot k >= 1
-            Pk = self.cover.function(x)
-            d = Pk[:, pairs[:, 0]] - Pk[:, pairs[:, 1]]
-            g.extend([x[3:], ca.sum1(d * d).T])
-            lbg.extend([lo_x[3:], (r[pairs[:, 0]] + r[pairs[:, 1]]) ** 2])
-            ubg.extend([hi_x[3:], np.full(len(pairs), np.inf)])
-            for b in range(B):
-                g.append(ca.sum1(A[k - 1][b] * Pk).T - E[k - 1][b])
-                lbg.append(np.zeros(m))
-                ubg.append(np.full(m, np.inf))
+        def path(k, x):  # joint limits, pad tilt, eq. (9) rows, eq. (8) rows at knot k >= 1
+            Pk = self.cover.function(x)  # (3, m) sphere centres p_i(x)
+            R_e = self.tool_pose(x)[1]
+            obstacle = ca.sum1(a[k - 1] * (Pk @ S[k - 1])).T - e[k - 1]  # A_j*(p_i - c) - b_j* - r_i
+            d = Pk @ D[k - 1]
+            self_rows = ca.sum1(d * d).T - rho2[k - 1]  # |p_i - p_j|^2 - (r_i + r_j)^2
+            g.extend([x[3:], R_e[:, 2].T @ z_dir[:, k - 1] - z_min[k - 1], obstacle, self_rows])
+            sphere_row.extend([np.zeros(8, bool), np.ones(no + ns, bool)])
+            lbg.extend([lo_x[3:], [0.0], np.zeros(no), np.zeros(ns)])
+            ubg.extend([hi_x[3:], [np.inf], np.full(no, np.inf), np.full(ns, np.inf)])
 
         for k in range(K):  # per stage: the gap x_{k+1} - F(x_k, u_k), then stage k's path constraints
             x, u = X[k], U[k]
             w += [x, u]
             g.append(X[k + 1] - unicycle_euler(x, u, dt[k]))  # eq. (6)
+            sphere_row.append(np.zeros(NX + NU + (NX if k == 0 else 0), bool))
             lbg.append(np.zeros(NX))
             ubg.append(np.zeros(NX))
             g.append(u)
@@ -114,59 +141,76 @@ class WipeOcp:
             else:
                 path(k, x)
             p_e, R_e = self.tool_pose(X[k + 1])
-            J += dt[k] * (  # eq. (7)
-                ca.sum1(W_u * u * u)
-                + w_p[k] * ca.sumsqr(p_e - p_ref[:, k])
-                + self.weights.w_R * ca.sumsqr(R_e[:, 1] - y_ref[:, k])
-            )
+            # eq. (7), rectangle rule: dt_k |r_k|^2
+            res.append(ca.sqrt(dt[k]) * ca.vertcat(ca.sqrt(W_u) * u, ca.sqrt(w_p[k]) * (p_e - p_ref[:, k]),
+                                                   np.sqrt(self.weights.w_R) * (R_e[:, 1] - y_ref[:, k])))
         w.append(X[K])
         path(K, X[K])
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
-        nlp = {"x": ca.vertcat(*w), "f": J, "g": ca.vertcat(*g), "p": P}
-        self.solver = ca.nlpsol(
-            "wipe_ocp",
-            "fatrop",
-            nlp,
-            {
-                "structure_detection": "auto",
-                "equality": list(self.lbg == self.ubg),
-                "expand": True,
-                "print_time": False,
-                "fatrop": {"print_level": self.options.print_level, "tol": self.options.tol, "max_iter": self.options.max_iter},
-            },
-        )
+        nlp = {"x": ca.vertcat(*w), "f": ca.sumsqr(ca.vertcat(*res)), "g": ca.vertcat(*g), "p": P}
+        o = self.options
+        if o.solver == "fatrop":
+            opts = {"structure_detection": "auto", "equality": list(self.lbg == self.ubg),
+                    "fatrop": {"print_level": o.print_level, "tol": o.tol, "max_iter": o.max_iter, **o.extra}}
+        else:
+            opts = {"ipopt": {"print_level": o.print_level, "tol": o.tol, "max_iter": o.max_iter, "sb": "yes", **o.extra}}
+        if o.hessian == "gauss-newton":
+            opts["cache"] = {"nlp_hess_l": self._gauss_newton_hessian(nlp, np.concatenate(sphere_row))}
+        self.solver = ca.nlpsol("wipe_ocp", o.solver, nlp, {"print_time": False, **opts})
         self.g_function = ca.Function("g", [nlp["x"], P], [nlp["g"]])
 
+    @staticmethod
+    def _gauss_newton_hessian(nlp, sphere_row: np.ndarray) -> ca.Function:
+        """The Lagrangian Hessian without the curvature of the sphere rows (eqs. 8-9).
+
+        The second derivatives of every sphere centre p_i(x) through the kinematic chain, at every
+        knot, were most of the evaluation time; they are dropped (a Gauss-Newton-type step for
+        those rows: their first derivatives stay exact), while the cost's and the dynamics'
+        curvature are kept. The gradient of the Lagrangian is exact, so a converged solution is
+        the same stationary point.
+        """
+        w, p = nlp["x"], nlp["p"]
+        lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp["g"].numel())
+        gamma = lam_f * nlp["f"] + ca.dot(lam_g, nlp["g"])
+        exact = ca.hessian(gamma, w)[0].sparsity()
+        keep = np.flatnonzero(~sphere_row)
+        H = ca.project(ca.hessian(lam_f * nlp["f"] + ca.dot(lam_g[keep], nlp["g"][keep]), w)[0], exact)
+        return ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.gradient(gamma, w), H],
+                           ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"])
+
     # ----------------------------------------------------------------------------- parameters
+    def _layout(self):
+        K, m, no, ns = self.K, len(self.cover.r), self.slots.n_obstacle, self.slots.n_self
+        # name: per-knot shape (the vector holds K of each, knot-major), x0 once
+        return [("dt", ()), ("p_ref", (3,)), ("y_ref", (3,)), ("w_p", ()), ("z_dir", (3,)), ("z_min", ()),
+                ("S", (m, no)), ("a", (3, no)), ("e", (no,)), ("D", (m, ns)), ("rho2", (ns,))]
+
     @property
     def n_params(self) -> int:
-        K, B, m = self.K, self.n_boxes, len(self.cover.r)
-        return NX + K + 3 * K + 3 * K + K + K * B * 3 * m + K * B * m
+        return NX + self.K * sum(int(np.prod(shape)) for _, shape in self._layout())
 
     def unpack(self, P):
-        """Split the parameter vector into (x0, dt, p_ref, y_ref, w_p, A[k][b] (3, m), E[k][b] (m,))."""
-        K, B, m = self.K, self.n_boxes, len(self.cover.r)
-        i = 0
+        """(x0, dt, p_ref (3, K), y_ref (3, K), w_p, z_dir (3, K), z_min, S[k], a[k], e[k], D[k], rho2[k])."""
+        out, i = [P[:NX]], NX
+        for name, shape in self._layout():
+            n = int(np.prod(shape))
+            block = P[i : i + self.K * n]
+            i += self.K * n
+            if len(shape) <= 1 and name not in ("e", "rho2"):
+                out.append(ca.reshape(block, max(n, 1), self.K) if n > 1 else block)
+            else:  # one matrix per knot; CasADi reshapes column-major, so store each knot transposed
+                out.append([ca.reshape(block[k * n : (k + 1) * n], *(shape if len(shape) == 2 else (n, 1)))
+                            for k in range(self.K)])
+        return tuple(out)
 
-        def take(n):
-            nonlocal i
-            i += n
-            return P[i - n : i]
-
-        x0, dt = take(NX), take(K)
-        p_ref, y_ref = ca.reshape(take(3 * K), 3, K), ca.reshape(take(3 * K), 3, K)
-        w_p = take(K)
-        A = [[ca.reshape(take(3 * m), 3, m) for _ in range(B)] for _ in range(K)]
-        E = [[take(m) for _ in range(B)] for _ in range(K)]
-        return x0, dt, p_ref, y_ref, w_p, A, E
-
-    @staticmethod
-    def pack(x0, dt, p_ref, y_ref, w_p, A, E) -> np.ndarray:
-        """Inverse of :meth:`unpack`; A (K, B, 3, m), E (K, B, m), p_ref/y_ref (K, 3)."""
-        A = np.asarray(A)
-        return np.concatenate(
-            [x0, dt, np.asarray(p_ref).ravel(), np.asarray(y_ref).ravel(), w_p, A.transpose(0, 1, 3, 2).ravel(), np.asarray(E).ravel()]
-        )
+    def pack(self, x0, **values) -> np.ndarray:
+        """Inverse of :meth:`unpack`: per-knot arrays of shape (K, *shape), numpy row-major."""
+        rows = [np.asarray(x0, float).ravel()]
+        for name, shape in self._layout():
+            v = np.asarray(values[name], float).reshape(self.K, *shape)
+            # matrices go column-major to match ca.reshape; vectors per knot as they are
+            rows.append((v.transpose(0, 2, 1) if v.ndim == 3 else v).ravel())
+        return np.concatenate(rows)
 
     def _control_bounds(self):
         v = self.chain.velocity

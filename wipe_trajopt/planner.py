@@ -20,16 +20,18 @@ import casadi as ca
 import numpy as np
 
 from .kinematics import JOINT_NAMES, TOOL_FRAME, Chain, tool_pose_function
-from .ocp import NU, NX, OcpWeights, WipeOcp
-from .reference import (BaseGeometry, Boxes, Reference, ReferenceParams, T_world_base, build_reference,
-                        place_base, wipe_poses)
+from .ocp import NU, NX, OcpWeights, Slots, SolverOptions, WipeOcp
+from .reference import (BaseGeometry, Boxes, Reference, ReferenceParams, T_world_base, T_world_table,
+                        build_reference, place_base, wipe_poses)
 from .spheres import SphereCover, sphere_cover
 
 VIOLATION_TOL = 1e-3
-#: Spheres farther than this from a box (in the guess) get no eq. (9) row for it in the first round.
-PRUNE_DISTANCE = 0.35
+#: Rows of eqs. (8)-(9) whose gap at the current iterate exceeds this are left out of that round.
+PRUNE_DISTANCE = 0.25
 #: Allowed sinking of the pad's spheres into the table top (the pad must touch it).
 CONTACT_SINK = 0.005
+#: Largest tilt of the pad from flat while it is near the table (rad).
+MAX_TILT = np.deg2rad(15.0)
 #: Largest tool position error in the contact phase of a successful plan (m).
 CONTACT_TOL = 0.02
 
@@ -61,18 +63,21 @@ class PlanResult:
 class Planner:
     """The robot model, sphere cover, IK and OCP solvers, built once from the URDF."""
 
-    def __init__(self, urdf: str, params: ReferenceParams = ReferenceParams(), weights: OcpWeights = OcpWeights()):
+    def __init__(self, urdf: str, params: ReferenceParams = ReferenceParams(), weights: OcpWeights = OcpWeights(),
+                 options: SolverOptions = SolverOptions(), slots: Slots = Slots()):
         self.chain = Chain.from_urdf(urdf, JOINT_NAMES)
         self.cover: SphereCover = sphere_cover(self.chain)
         self.tool_pose = tool_pose_function(self.chain, TOOL_FRAME)
-        self.params, self.weights = params, weights
+        self.params, self.weights, self.options, self.slots = params, weights, options, slots
         self.K = int(sum(params.knots))
         self.geo = self._base_geometry()
-        self._ocps: dict[int, WipeOcp] = {}
+        self._ocp: WipeOcp | None = None
         self._ik = self._build_ik()
-        # Spheres of the tool's rigid body may sink CONTACT_SINK into the table top, no more.
+        # Against the table, the spheres of the pad's rigid body (pad, F/T flange, last link) may come
+        # within their height above the pad's face of the top, less CONTACT_SINK: the pad must touch
+        # it. Their radii over-cover thin discs; the tilt bound MAX_TILT keeps the real flange clear.
         M, _ = self.chain.frame_home(TOOL_FRAME)
-        height = np.array([-(np.linalg.inv(M) @ np.r_[self._home_centres()[i], 1.0])[2] for i in range(len(self.cover.r))])
+        height = np.array([-(np.linalg.inv(M) @ np.r_[c, 1.0])[2] for c in self._home_centres()])
         tool = np.array([self.chain.frame_home(link)[1] == len(JOINT_NAMES) for link in self.cover.links])
         self.r_table = np.where(tool, np.minimum(self.cover.r, height - CONTACT_SINK), self.cover.r)
 
@@ -109,10 +114,11 @@ class Planner:
         sol = self._ik(x0=q_reg, p=np.r_[base, p, R[:, 1], R[:, 2], q_reg], lbx=self.chain.lower[3:], ubx=self.chain.upper[3:])
         return np.array(sol["x"]).ravel()
 
-    def ocp(self, n_boxes: int) -> WipeOcp:
-        if n_boxes not in self._ocps:
-            self._ocps[n_boxes] = WipeOcp(self.chain, self.cover, self.tool_pose, self.K, n_boxes, self.weights)
-        return self._ocps[n_boxes]
+    def ocp(self) -> WipeOcp:
+        """The solver, built on first use (a few seconds) and reused by every plan."""
+        if self._ocp is None:
+            self._ocp = WipeOcp(self.chain, self.cover, self.tool_pose, self.K, self.weights, self.options, self.slots)
+        return self._ocp
 
     # ------------------------------------------------------------------------------ the plan
     def plan(self, state, wipe, obstacles, table_pose, table_size=(1.0, 1.0), warm_start: PlanResult | None = None) -> PlanResult:
@@ -129,9 +135,12 @@ class Planner:
                               solve_time=time.perf_counter() - t_start)
         T_base_tool0 = np.linalg.inv(T_world_base(state[:3])) @ self._tool_T(state)
         ref = build_reference(T_base_tool0, state[:3], plan.goal, plan.route_times, plan.route_poses, wipe, table_pose, self.params)
-        ocp = self.ocp(len(boxes))
+        ocp = self.ocp()
         dt = np.diff(ref.times)
         w_p = np.where(ref.contact, self.weights.w_p_contact, self.weights.w_p)
+        near = np.isin(ref.phase[1:], [1, 2, 3])
+        z_dir = np.where(near[:, None], -T_world_table(table_pose)[:3, 2], 0.0)
+        z_min = np.where(near, np.cos(MAX_TILT), -1.0)
         if warm_start is not None and warm_start.states.shape == (self.K + 1, NX):
             X0, U0, lam = warm_start.states.copy(), warm_start.controls.copy(), warm_start.lam_g
             X0[0] = state
@@ -139,9 +148,9 @@ class Planner:
             (X0, U0), lam = self._guess(state, ref, wipe, table_pose), None
         X, U, stats, iters = X0, U0, {}, 0
         C = self.cover.centres_np(X0)[1:]
-        for _ in range(3):  # outer rounds: facet selection j* (eq. 9) at the current iterate
-            A, E = self._facets(C, boxes)
-            params = ocp.pack(state, dt, ref.p_ref, ref.R_ref[:, :, 1], w_p, A, E)
+        for _ in range(3):  # outer rounds: rows and facets j* (eq. 9) chosen at the current iterate
+            params = ocp.pack(state, dt=dt, p_ref=ref.p_ref, y_ref=ref.R_ref[:, :, 1], w_p=w_p, z_dir=z_dir, z_min=z_min,
+                              **self._rows(C, boxes))
             X, U, lam, stats = ocp.solve(params, X, U, lam)
             iters += int(stats.get("iter_count", 0))
             C = self.cover.centres_np(X)[1:]
@@ -192,36 +201,44 @@ class Planner:
         v = self.chain.velocity
         return -np.r_[v[0], v[2:]], np.r_[v[0], v[2:]]
 
-    def _facets(self, C: np.ndarray, boxes: Boxes):
-        """(a, e) of eq. (9) per knot, box, sphere: A_j*(p - c) >= b_j* + r_i as a'p >= e.
+    def _rows(self, C: np.ndarray, boxes: Boxes) -> dict:
+        """Fill each knot's slots of eqs. (8)-(9) with the rows nearest to active at the centres C (K, m, 3).
 
-        j*(p) is the facet the ray from the box centre c to p crosses (the paper's rule); for the
-        table and the pad's spheres above its top, the top facet. Pairs farther than
-        PRUNE_DISTANCE in C get a = 0, e = -1 (always satisfied).
+        Eq. (9): the sphere-box pairs closer than PRUNE_DISTANCE, nearest first, each with the
+        facet j*(p) the ray from the box centre c to p crosses (the paper's rule; for the table and
+        the pad's spheres above its top, the top facet), as a'p >= e with a = A_j* and
+        e = A_j* c + b_j* + r_i. Eq. (8): the listed pairs closer than PRUNE_DISTANCE, nearest first.
         """
         K, m = C.shape[:2]
-        A = np.zeros((K, len(boxes), 3, m))
-        E = np.full((K, len(boxes), m), -1.0)
-        sd = boxes.signed_distance(C)  # (K, m, B)
-        for b in range(len(boxes)):
-            R, h = boxes.rot(b), 0.5 * boxes.size[b]
-            r = self.r_table if b == 0 else self.cover.r
-            d = (C - boxes.c[b]) @ R
-            j = np.argmax(np.abs(d) / h, axis=-1)
-            if b == 0:
-                j = np.where((self.r_table < self.cover.r)[None, :] & (d[..., 2] > 0), 2, j)
-            s = np.sign(np.take_along_axis(d, j[..., None], -1)[..., 0])
-            n = R.T[j] * s[..., None]  # (K, m, 3) outward facet normal A_j*
-            e = n @ boxes.c[b] + h[j] + r[None, :]
-            on = sd[..., b] < r[None, :] + PRUNE_DISTANCE
-            A[:, b] = np.where(on[..., None], n, 0.0).transpose(0, 2, 1)
-            E[:, b] = np.where(on, e, -1.0)
-        return A, E
+        no, ns = self.slots.n_obstacle, self.slots.n_self
+        S, a, e = np.zeros((K, m, no)), np.zeros((K, 3, no)), np.full((K, no), -1.0)
+        D, rho2 = np.zeros((K, m, ns)), np.full((K, ns), -1.0)
+        r_box = self._r_box(len(boxes))  # (m, B)
+        gap = boxes.signed_distance(C) - r_box[None]  # (K, m, B)
+        i, j = self.cover.pairs.T
+        self_gap = np.linalg.norm(C[:, i] - C[:, j], axis=-1) - (self.cover.r[i] + self.cover.r[j])
+        for k in range(K):
+            near = np.argwhere(gap[k] < PRUNE_DISTANCE)
+            for slot, (sph, b) in enumerate(near[np.argsort(gap[k][tuple(near.T)])][:no]):
+                R, h = boxes.rot(b), 0.5 * boxes.size[b]
+                d = R.T @ (C[k, sph] - boxes.c[b])
+                jj = 2 if (b == 0 and r_box[sph, 0] < self.cover.r[sph] and d[2] > 0) else int(np.argmax(np.abs(d) / h))
+                n = R[:, jj] * np.sign(d[jj])  # outward normal A_j* of facet j*
+                S[k, sph, slot], a[k, :, slot], e[k, slot] = 1.0, n, n @ boxes.c[b] + h[jj] + r_box[sph, b]
+            close = np.flatnonzero(self_gap[k] < PRUNE_DISTANCE)
+            for slot, p in enumerate(close[np.argsort(self_gap[k, close])][:ns]):
+                D[k, i[p], slot], D[k, j[p], slot] = 1.0, -1.0
+                rho2[k, slot] = (self.cover.r[i[p]] + self.cover.r[j[p]]) ** 2
+        return dict(S=S, a=a, e=e, D=D, rho2=rho2)
+
+    def _r_box(self, n_boxes: int) -> np.ndarray:
+        """Radii of the spheres against each box (m, B): box 0 is the table."""
+        return np.stack([self.r_table] + [self.cover.r] * (n_boxes - 1), axis=-1)
 
     def _collision_violation(self, C: np.ndarray, boxes: Boxes) -> float:
         """Largest r_i - dist(p_i, box) over every sphere, box and knot, and of eq. (8)'s pairs."""
         sd = boxes.signed_distance(C)
-        r = np.stack([self.r_table] + [self.cover.r] * (len(boxes) - 1), axis=-1)
+        r = self._r_box(len(boxes))
         i, j = self.cover.pairs.T
         self_gap = self.cover.r[i] + self.cover.r[j] - np.linalg.norm(C[:, i] - C[:, j], axis=-1)
         return float(max(np.max(r[None] - sd), np.max(self_gap, initial=0.0), 0.0))

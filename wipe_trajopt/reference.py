@@ -39,7 +39,7 @@ class ReferenceParams:
     """Largest shoulder-wrist distance used, as a fraction of the stretched arm."""
     t_retract: float = 2.5
     """Duration of the return to the starting tool posture (s)."""
-    knots: tuple[int, int, int, int, int] = (12, 3, 14, 3, 8)
+    knots: tuple[int, int, int, int, int] = (10, 2, 8, 2, 6)
     """Euler steps of transit, descent, wipe, lift, retract (sum = the OCP's K)."""
 
 

@@ -1,0 +1,104 @@
+"""plan_wipe: bad requests are refused, a feasible wipe gives a plan that executes without collision."""
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from wipe_sim.robot import HOME_ARM_Q, JOINT_NAMES
+from wipe_sim.world import TABLE_POSE, TABLE_SIZE, Scene, World
+from wipe_trajopt.planner import VIOLATION_TOL, default_planner, plan_wipe
+from wipe_trajopt.reference import wipe_poses
+
+CHAIRS = ((1.1, -0.85, np.pi / 2), (1.95, 0.1, np.pi))
+STATE = np.r_[0.0, 0.0, 0.0, HOME_ARM_Q]
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = World(Scene(chairs=CHAIRS, n_particles=1))
+    yield w
+    w.close()
+
+
+def obstacles(world):
+    return [(c, s, yaw) for _, c, s, yaw in world.obstacle_boxes()]
+
+
+@pytest.mark.parametrize(
+    "wipe, obstacles_, reason",
+    [
+        ((np.nan, 0.5, 0.0, 0.2), [], "finite"),
+        ((0.9, 0.5, 0.0, 0.3), [], "off the"),
+        ((0.5, 0.5, 0.0, -0.1), [], "length"),
+        ((0.5, 0.5, 0.0, 0.1), [((1.0, 1.0, 0.4), (0.4, -0.4, 0.9), 0.0)], "non-positive"),
+        ((0.5, 0.5, 0.0, 0.1), [((1.0, 1.0), (0.4, 0.4, 0.9), 0.0)], "finite 3-D"),
+    ],
+)
+def test_bad_requests_are_refused(wipe, obstacles_, reason):
+    r = plan_wipe(STATE, wipe, obstacles_, TABLE_POSE)
+    assert not r.success and reason in r.message and r.message.startswith("bad request")
+
+
+def test_bad_state_is_refused():
+    assert "state must be 10" in plan_wipe(STATE[:9], (0.5, 0.5, 0, 0.1), [], TABLE_POSE).message
+    bad = STATE.copy()
+    bad[4] = 3.0  # arm_joint_2 beyond its 2.09 rad limit
+    assert "outside the URDF limits" in plan_wipe(bad, (0.5, 0.5, 0, 0.1), [], TABLE_POSE).message
+
+
+def colliding_pairs(world, x):
+    """Robot links touching anything but the floor, other than the pad on the table."""
+    c, robot = world.client, world.robot
+    for j, q in zip(world._j, x):
+        p.resetJointState(robot, j, q, physicsClientId=c)
+    names = {v: k for k, v in world.link_index.items()}
+    hits = set()
+    for body in range(p.getNumBodies(physicsClientId=c)):
+        bid = p.getBodyUniqueId(body, physicsClientId=c)
+        if bid in (robot, world.floor):
+            continue
+        for pt in p.getClosestPoints(robot, bid, 0.0, physicsClientId=c):
+            link = names.get(pt[3], "base")
+            if not (bid == world.table and link == "wiper"):
+                hits.add((link, bid))
+    return hits
+
+
+def test_feasible_wipe_executes_without_collision(world):
+    wipe = (0.5, 0.12, np.pi / 2, 0.3)
+    r = plan_wipe(STATE, wipe, obstacles(world), TABLE_POSE)
+    assert r.success, r.message
+    assert r.max_violation <= VIOLATION_TOL and r.contact_error <= 0.02
+    K = len(r.times) - 1
+    assert r.states.shape == (K + 1, len(JOINT_NAMES)) and r.controls.shape == (K, 9)
+    assert np.allclose(r.states[0], STATE)
+    # Contact window = the wipe at v = 0.15 m/s, starting after the approach.
+    t0, t1 = r.contact_window
+    assert t1 - t0 == pytest.approx(0.3 / 0.15) and 0 < t0 < t1 < r.times[-1]
+    # The pad is on the wipe during the contact window, flat, its x axis along the wipe.
+    planner = default_planner()
+    start, end, R = wipe_poses(wipe, TABLE_POSE)
+    k0, k1 = (int(np.argmin(np.abs(r.times - t))) for t in (t0, t1))
+    for k, target in ((k0, start), (k1, end)):
+        p_e, R_e = (np.array(v) for v in planner.tool_pose(r.states[k]))
+        assert np.linalg.norm(p_e.ravel() - target) < 0.02
+        assert R_e[:, 1] @ R[:, 1] > 0.98  # roll and yaw small (pitch is free)
+    # Unicycle dynamics (eq. 6, Euler) hold between the knots.
+    dt = np.diff(r.times)
+    x, u = r.states, r.controls
+    pred = x[:-1] + dt[:, None] * np.c_[np.cos(x[:-1, 2]) * u[:, 0], np.sin(x[:-1, 2]) * u[:, 0], u[:, 1:]]
+    assert np.abs(pred - x[1:]).max() < 1e-5
+    # Replayed kinematically in PyBullet (knots and midpoints): only the pad touches the table.
+    for k in range(K):
+        for s in (0.0, 0.5):
+            assert not colliding_pairs(world, (1 - s) * r.states[k] + s * r.states[k + 1]), (k, s)
+    # Re-planning after a small drift, warm-started from this plan, succeeds too.
+    drift = STATE + np.r_[0.02, -0.01, 0.01, np.zeros(7)]
+    r2 = plan_wipe(drift, wipe, obstacles(world), TABLE_POSE, warm_start=r)
+    assert r2.success, r2.message
+
+
+def test_unreachable_wipe_is_infeasible():
+    """A wipe across the table's middle, perpendicular to a side, is beyond a 0.82 m arm."""
+    r = plan_wipe(STATE, (0.1, 0.5, 0.0, 0.8), [], TABLE_POSE)
+    assert not r.success and "infeasible" in r.message
