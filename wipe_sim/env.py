@@ -25,7 +25,8 @@ Metric, reward and termination, per task (all constants are fields of :class:`En
   the constant penalty μ (``mu``) is subtracted, at every wipe while that holds (§IV-D, §VI);
   episodes are truncated after N = ``max_wipes`` (20) wipes.
 
-Initial states: :mod:`wipe_sim.scenes` (``gaussian`` = Fig. 6, the default; ``mixture`` = Fig. 8).
+Initial states: :mod:`wipe_sim.scenes` (``gaussian`` = Fig. 6, the default; ``mixture`` = Fig. 8);
+a random crumbs scene that already meets the goal (3 % of the Gaussians) is redrawn.
 
 Two environments share one batched core:
 
@@ -157,8 +158,7 @@ class _WipeCore:
 
     def reset(self, idx: np.ndarray, rng: np.random.Generator, particles=None, scene: str | None = None):
         if particles is None:
-            particles = sample_scenes(scene or self.cfg.scene, rng, len(idx), self.cfg.n_particles,
-                                      self.cfg.sde, self.cfg.scene_params)
+            particles = self._sample(len(idx), rng, scene or self.cfg.scene)
         particles = np.asarray(particles, dtype=float)
         if particles.shape != (len(idx), self.cfg.n_particles, 2) or not np.all(np.isfinite(particles)):
             raise ValueError(f"particles must be a finite ({self.cfg.n_particles}, 2) array per table, "
@@ -167,6 +167,16 @@ class _WipeCore:
         self.absorbed[idx] = False
         self.wipes[idx] = 0
         self.obs[idx] = observe(self.positions[idx], self.absorbed[idx], self.cfg.sde)
+
+    def _sample(self, num: int, rng: np.random.Generator, scene: str) -> np.ndarray:
+        """Random initial states; crumbs scenes that already meet the goal are redrawn."""
+        particles = sample_scenes(scene, rng, num, self.cfg.n_particles, self.cfg.sde, self.cfg.scene_params)
+        if self.cfg.task == "crumbs":
+            no_abs = np.zeros(particles.shape[:2], dtype=bool)
+            solved = np.nonzero(crumbs_error(particles, no_abs, self.cfg.sde) < self.cfg.crumbs_done_error)[0]
+            if len(solved):
+                particles[solved] = self._sample(len(solved), rng, scene)
+        return particles
 
     def metric(self) -> np.ndarray:
         if self.cfg.task == "crumbs":
