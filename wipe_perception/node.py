@@ -56,6 +56,7 @@ PARAMETERS = {
     "spills_hsv": (SPILLS_HSV, "HSV ranges of spills, same layout as crumbs_hsv"),
     "inflate_px": (2, "dilate the detected dirt by this many mask pixels (paper §VI: 2)"),
     "max_dirt_height": (0.03, "dirty points up to this height (m) above the table top count as on the table"),
+    "min_table_in_view": (0.9, "warn when a smaller fraction of the table's cells is in the camera's view"),
     "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z of the top (m), yaw (rad)"),
     "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
     "sync_tolerance": (0.05, "colour and depth frames pair when their stamps differ by at most this (s)"),
@@ -171,6 +172,7 @@ class PerceptionNode(Node):
         self._frames: dict[str, deque[Image]] = {"color": deque(maxlen=5), "depth": deque(maxlen=5)}
         self._info: CameraInfo | None = None
         self._last_log: dict[str, float] = {}
+        self._n_boxes_shown = 0
         self._odom: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
         self.mask_pub = self.create_publisher(Image, "/perception/dirt_mask", 1)
         self.obstacles_pub = self.create_publisher(ObstacleArray, "/perception/obstacles", 1)
@@ -187,8 +189,11 @@ class PerceptionNode(Node):
         return self.get_parameter(name).value
 
     def _skip(self, what: str, err: Exception) -> None:
-        """Log a skipped input, each kind of reason at most once per ``log_throttle`` seconds."""
-        text = f"skipping {what}: {err}" if isinstance(err, ValueError) else f"skipping {what}: {err!r}"
+        """Log a skipped input (throttled, see :meth:`_warn`)."""
+        self._warn(f"skipping {what}: {err}" if isinstance(err, ValueError) else f"skipping {what}: {err!r}")
+
+    def _warn(self, text: str) -> None:
+        """Log a warning, each kind of message at most once per ``log_throttle`` seconds."""
         key = re.sub(r"[-+.\d]+", "#", text)  # one throttle per reason, whatever its numbers
         now = time.monotonic()
         if now - self._last_log.get(key, -np.inf) >= self.p("log_throttle"):
@@ -255,8 +260,12 @@ class PerceptionNode(Node):
         if (self._info.width, self._info.height) != (rgb.shape[1], rgb.shape[0]):
             raise ValueError(f"camera_info is {self._info.width}x{self._info.height}, image {rgb.shape[1]}x{rgb.shape[0]}")
         T_world_cam = self._base_pose_at(t) @ robot.T_base_camera_optical
-        return dm.dirt_mask(rgb, z, K, T_world_cam, self.p("table_pose"), self.p("table_size"),
+        mask = dm.dirt_mask(rgb, z, K, T_world_cam, self.p("table_pose"), self.p("table_size"),
                             self.hsv_ranges(), int(self.p("inflate_px")), self.p("max_dirt_height"))
+        in_view = dm.visible_cells(z, K, T_world_cam, self.p("table_pose"), self.p("table_size")).mean()
+        if in_view < self.p("min_table_in_view"):
+            self._warn(f"only {100 * in_view:.0f} % of the table is in the camera's view: cells out of view read clean")
+        return mask
 
     def _mask_marker(self, mask: np.ndarray, stamp: TimeMsg) -> Marker:
         """The dirty cells as a cube list on the table top, in the world frame."""
@@ -294,19 +303,26 @@ class PerceptionNode(Node):
             self._skip("LiDAR cloud", err)
             return
         header = Header(stamp=msg.header.stamp, frame_id="world")
-        self.obstacles_pub.publish(ObstacleArray(header=header, boxes=[box_to_msg(b) for b in boxes]))
-        markers = [Marker(header=header, ns="obstacles", action=Marker.DELETEALL)]
+        box_msgs = [box_to_msg(b) for b in boxes]
+        self.obstacles_pub.publish(ObstacleArray(header=header, boxes=box_msgs))
+        self.markers_pub.publish(MarkerArray(markers=self._box_markers(header, box_msgs)))
+
+    def _box_markers(self, header: Header, boxes: list[ObstacleBox]) -> list[Marker]:
+        """A translucent cube and an id label per box; boxes gone since the last sweep are deleted."""
+        markers = []
         for i, box in enumerate(boxes):
-            m = Marker(header=header, ns="obstacles", id=i, type=Marker.CUBE, action=Marker.ADD,
-                       pose=box_to_msg(box).pose, scale=box_to_msg(box).size,
-                       color=ColorRGBA(r=0.2, g=0.6, b=1.0, a=0.4) if box.id != "table" else
-                       ColorRGBA(r=0.6, g=0.4, b=0.2, a=0.4))
+            tint = ColorRGBA(r=0.6, g=0.4, b=0.2, a=0.4) if box.id == "table" else ColorRGBA(r=0.2, g=0.6, b=1.0, a=0.4)
+            markers.append(Marker(header=header, ns="obstacles", id=i, type=Marker.CUBE, action=Marker.ADD,
+                                  pose=box.pose, scale=box.size, color=tint))
             label = Marker(header=header, ns="obstacle_ids", id=i, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD,
                            text=box.id, scale=Vector3(z=0.08), color=ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0))
-            label.pose.position = Point(x=float(box.center[0]), y=float(box.center[1]),
-                                        z=float(box.center[2] + box.size[2] / 2 + 0.1))
-            markers += [m, label]
-        self.markers_pub.publish(MarkerArray(markers=markers))
+            label.pose.position = Point(x=box.pose.position.x, y=box.pose.position.y,
+                                        z=box.pose.position.z + box.size.z / 2 + 0.1)
+            markers.append(label)
+        for i in range(len(boxes), self._n_boxes_shown):
+            markers += [Marker(header=header, ns=ns, id=i, action=Marker.DELETE) for ns in ("obstacles", "obstacle_ids")]
+        self._n_boxes_shown = len(boxes)
+        return markers
 
 
 def main(args=None) -> None:

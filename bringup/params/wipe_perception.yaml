@@ -7,6 +7,7 @@
     spills_hsv: [135.0, 150.0, 50.0, 160.0, 255.0, 255.0]
     inflate_px: 2
     max_dirt_height: 0.03
+    min_table_in_view: 0.9
     table_pose: [0.6, -0.5, 0.75, 0.0]
     table_size: [1.0, 1.0]
     sync_tolerance: 0.05

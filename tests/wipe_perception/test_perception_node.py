@@ -138,7 +138,10 @@ def test_mask_matches_the_pure_pipeline(harness):
                             CRUMBS_HSV + SPILLS_HSV)
     got = image_to_array(msg)
     assert got.any() and np.array_equal(got, expected)
-    assert h.wait_for("markers") is not None
+    markers = h.wait_for("markers")
+    assert markers is not None
+    (cubes,) = [m for m in markers.markers if m.ns == "dirt_mask"]
+    assert cubes.header.frame_id == "world" and len(cubes.points) == np.count_nonzero(got)
 
 
 def test_bad_camera_input_is_skipped_and_the_node_keeps_going(harness):
@@ -178,9 +181,28 @@ def test_obstacles_from_a_cloud_in_the_lidar_frame(harness):
     boxes = {b.id: b for b in msg.boxes}
     assert set(boxes) == {"table", "chair_0", "chair_1"}
     assert boxes["table"].pose.position.x == pytest.approx(1.1, abs=0.02)
+    h.spin_for(0.3)
+    labels = [m.text for arr in h.got["markers"] for m in arr.markers if m.ns == "obstacle_ids"]
+    assert sorted(labels) == sorted(boxes)
     for (cx, cy, _), _, yaw in CHAIRS:
         b = min(msg.boxes, key=lambda b: np.hypot(b.pose.position.x - cx, b.pose.position.y - cy))
         assert np.hypot(b.pose.position.x - cx, b.pose.position.y - cy) < 0.02
         q = b.pose.orientation
         found = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_euler("xyz")[2]
         assert abs((found - yaw + np.pi / 4) % (np.pi / 2) - np.pi / 4) < np.deg2rad(2)
+
+
+def test_task_parameter_selects_the_colour_ranges(harness):
+    # In this process (rclpy is up): the node class itself, no spinning needed.
+    from wipe_perception.node import CRUMBS_HSV, SPILLS_HSV, PerceptionNode
+    node = PerceptionNode()
+    try:
+        assert node.hsv_ranges().tolist() == [CRUMBS_HSV, SPILLS_HSV]
+        node.set_parameters([rclpy.parameter.Parameter("task", value="spills")])
+        assert node.hsv_ranges().tolist() == [SPILLS_HSV]
+        node.set_parameters([rclpy.parameter.Parameter("task", value="soup")])
+        with pytest.raises(ValueError, match="unknown task"):
+            node.hsv_ranges()
+        assert node.get_parameter("use_sim_time").value is True  # the default for every node of the graph
+    finally:
+        node.destroy_node()
