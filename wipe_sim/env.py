@@ -210,7 +210,7 @@ class _WipeCore:
         return reward.astype(np.float32), terminated, truncated, metric, off
 
     def observation(self, idx=slice(None)) -> np.ndarray:
-        obs = inflate(self.obs[idx], self.cfg.inflate_px) if self.cfg.inflate_px else self.obs[idx]
+        obs = inflate(self.obs[idx], self.cfg.inflate_px) if self.cfg.inflate_px else self.obs[idx].copy()
         return obs[..., None, :, :]
 
 
