@@ -1,18 +1,40 @@
-"""Episodes of the wiping MDP (wipe_sim.env) under any batched policy: the one loop that the
-training's periodic evaluation and ``wipe_planner.evaluate`` share.
+"""Evaluation of the wipe policies against the baselines (paper §VI, Figs. 7 and 8).
 
-A policy here is ``act_batch(masks (E, 1, 64, 64) uint8) -> wipes (E, 4)``; :func:`batched` turns
+    python -m wipe_planner.evaluate --rollouts 1000 --out out/eval
+
+For each task and each initial-state distribution (``gaussian``: Fig. 6, the training one;
+``mixture``: Fig. 8, never seen in training) the same ``--rollouts`` scenes are wiped by every
+method (RL, CenterBaseline, CovarianceBaseline, GreedyBaseline); written under ``--out``:
+``fig7_<task>.png`` (the metric against the wipe index, mean +- 1 sigma), ``fig8_<task>.png``
+(RL rollouts from mixtures of Gaussians), ``wipes.png`` (wipes to termination) and
+``eval.json`` (the data of every figure, the median wipes to termination and the fraction of
+episodes in which any particle left the table).
+
+The rollout loop (:func:`rollout`) is shared with the training's periodic evaluation. A policy
+here is ``act_batch(masks (E, 1, 64, 64) uint8) -> wipes (E, 4)``; :func:`batched` turns
 per-table methods with ``reset()`` and ``act(mask)`` (the baselines) into one.
 """
 
 from __future__ import annotations
 
+import argparse
+import base64
+import json
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from pathlib import Path
 
-import numpy as np
+import matplotlib
 
-from wipe_sim.env import EnvConfig, WipeVectorEnv
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from wipe_planner.policy import load_policy  # noqa: E402
+from wipe_sim.env import EnvConfig, WipeVectorEnv  # noqa: E402
+from wipe_sim.scenes import sample_scenes  # noqa: E402
 
 
 @dataclass
@@ -85,3 +107,136 @@ def score(r: Rollouts, max_wipes: int = 20) -> float:
     did not terminate or pushed a particle off the table counts as 2 N."""
     failed = (r.wipes > max_wipes) | r.off_table
     return float(np.mean(np.where(failed, 2 * max_wipes, r.wipes)))
+
+
+METHODS = ("RL", "CenterBaseline", "CovarianceBaseline", "GreedyBaseline")
+
+
+def method_act_batch(method: str, task: str, num: int, policy_dir: str | None):
+    """``act_batch`` of a method for ``num`` tables."""
+    if method == "RL":
+        return (load_policy(task, policy_dir) if policy_dir else load_policy(task)).act_batch
+    from wipe_sim import baselines  # the SDE engineer's baselines; only the evaluation needs them
+
+    return batched([getattr(baselines, method)() for _ in range(num)])
+
+
+def summarize(r: Rollouts, max_wipes: int) -> dict:
+    """The figures' data of one (task, scenes, method): Fig. 7 curves and the termination counts."""
+    done = r.wipes <= max_wipes
+    return {
+        "metric_mean": r.metric.mean(0).tolist(), "metric_std": r.metric.std(0).tolist(),
+        "median_wipes": float(np.median(r.wipes)), "mean_wipes_terminated": float(r.wipes[done].mean()) if done.any() else None,
+        "terminated_fraction": float(done.mean()), "off_table_fraction": float(r.off_table.mean()),
+        "off_table_episodes": int(r.off_table.sum()),
+        "wipes_histogram": np.bincount(r.wipes, minlength=max_wipes + 2).tolist(),
+    }
+
+
+def plot_fig7(task: str, results: dict, path: Path) -> None:
+    fig, axes = plt.subplots(1, len(results), figsize=(5.5 * len(results), 4), squeeze=False)
+    for ax, (scene, by_method) in zip(axes[0], results.items()):
+        for method, s in by_method.items():
+            mean, std = np.array(s["metric_mean"]), np.array(s["metric_std"])
+            i = np.arange(len(mean))
+            ax.plot(i, mean, label=f"{method} (median {s['median_wipes']:g} wipes)")
+            ax.fill_between(i, mean - std, mean + std, alpha=0.15)
+        ax.set(title=f"{task}, {scene} scenes", xlabel="wipe index i",
+               ylabel="error e(s) of eq. (2) [m²]" if task == "crumbs" else "dirty pixels")
+        if task == "crumbs":
+            ax.axhline(0.02, color="k", lw=0.8, ls="--")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_fig8(task: str, r: Rollouts, path: Path, table_size=(1.0, 1.0), columns: int = 6) -> None:
+    """Masks before each wipe with the wipe drawn (start dot, arrow to its end), one row per episode."""
+    rows = len(r.masks)
+    fig, axes = plt.subplots(rows, columns, figsize=(1.8 * columns, 1.8 * rows), squeeze=False)
+    w, h = table_size
+    for e in range(rows):
+        for i in range(columns):
+            ax = axes[e, i]
+            ax.imshow(r.masks[e, i], cmap="gray_r", origin="lower", extent=(0, w, 0, h), vmin=0, vmax=255)
+            if i < r.actions.shape[1] and np.all(np.isfinite(r.actions[e, i])):
+                x, y, theta, length = r.actions[e, i]
+                ax.plot(x, y, "o", color="tab:green", ms=3)
+                ax.arrow(x, y, length * np.cos(theta), length * np.sin(theta), color="tab:green",
+                         width=0.008, length_includes_head=True)
+            ax.set(xticks=[], yticks=[], xlim=(0, w), ylim=(0, h))
+            if e == 0:
+                ax.set_title(f"i = {i}", fontsize=8)
+    fig.suptitle(f"RL {task} policy on mixtures of Gaussians (Fig. 8)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_wipes(report: dict, path: Path) -> None:
+    fig, axes = plt.subplots(1, len(report), figsize=(6 * len(report), 3.5), squeeze=False)
+    for ax, (task, by_scene) in zip(axes[0], report.items()):
+        labels, data = [], []
+        for scene, by_method in by_scene.items():
+            for method, s in by_method.items():
+                hist = np.array(s["wipes_histogram"])
+                labels.append(f"{method.replace('Baseline', '')}\n{scene}")
+                data.append(np.repeat(np.arange(len(hist)), hist))
+        ax.boxplot(data, showfliers=False)
+        ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=7)
+        ax.set(title=f"{task}: wipes to termination ({len(hist) - 1} = not done)", ylabel="wipes")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def evaluate(rollouts: int, out: Path, seed: int = 0, tasks=("crumbs", "spills"), methods=METHODS,
+             policy_dir: str | None = None, record: int = 4) -> dict:
+    """Every task x scene kind x method on the same scenes; writes the figures and eval.json."""
+    out.mkdir(parents=True, exist_ok=True)
+    report, fig8 = {}, {}
+    for task in tasks:
+        report[task] = {}
+        for k, scene in enumerate(("gaussian", "mixture")):
+            scenes = sample_scenes(scene, np.random.default_rng([seed, k]), rollouts)
+            report[task][scene] = {}
+            for method in methods:
+                r = rollout(method_act_batch(method, task, rollouts, policy_dir), task, scenes, seed=seed,
+                            record=record if (method, scene) == ("RL", "mixture") else 0)
+                report[task][scene][method] = summarize(r, r.metric.shape[1] - 1)
+                if len(r.masks):
+                    fig8[task] = {"actions": r.actions.tolist(), "metric": r.metric[:record].tolist(),
+                                  "masks_packbits_base64": [base64.b64encode(np.packbits(m > 0)).decode()
+                                                            for m in r.masks.reshape(-1, 64, 64)],
+                                  "masks_shape": list(r.masks.shape)}
+                    plot_fig8(task, r, out / f"fig8_{task}.png")
+        plot_fig7(task, report[task], out / f"fig7_{task}.png")
+    plot_wipes(report, out / "wipes.png")
+    data = {"rollouts": rollouts, "seed": seed, "command": "python -m wipe_planner.evaluate " + " ".join(sys.argv[1:]),
+            "fig7_and_wipes": report, "fig8": fig8}
+    (out / "eval.json").write_text(json.dumps(data, indent=1) + "\n")
+    return data
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rollouts", type=int, default=1000, help="episodes per task, scene kind and method")
+    parser.add_argument("--out", type=Path, default=Path("out/eval"), help="folder of the PNGs and eval.json")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the scenes and of the SDE noise")
+    parser.add_argument("--tasks", nargs="+", default=["crumbs", "spills"], choices=["crumbs", "spills"])
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    parser.add_argument("--policy-dir", default=None, help="policies to evaluate as RL (default: the shipped ones)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    data = evaluate(args.rollouts, args.out, args.seed, args.tasks, args.methods, args.policy_dir)
+    for task, by_scene in data["fig7_and_wipes"].items():
+        for scene, by_method in by_scene.items():
+            for method, s in by_method.items():
+                print(f"{task:7s} {scene:9s} {method:19s} median wipes {s['median_wipes']:4g}  "
+                      f"terminated {s['terminated_fraction']:6.1%}  off-table episodes {s['off_table_episodes']}")
+    print(f"figures and eval.json in {args.out}")
+
+
+if __name__ == "__main__":
+    main()

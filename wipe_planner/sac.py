@@ -33,9 +33,9 @@ class SACConfig:
     """discount factor over wipes (episodes are at most N = 20 wipes long)"""
     tau: float = 0.01
     """Polyak factor of the target encoder and critics"""
-    q_lr: float = 3e-4
+    q_lr: float = 1e-3
     """Adam learning rate of the encoder and the critics"""
-    policy_lr: float = 3e-4
+    policy_lr: float = 1e-3
     """Adam learning rate of the actor"""
     alpha_lr: float = 3e-4
     """Adam learning rate of the entropy temperature"""
@@ -183,6 +183,33 @@ class ReplayBuffer:
             torch.from_numpy(self.rewards[idx]), torch.from_numpy(self.unpack(self.next_obs[idx])),
             torch.from_numpy(self.dones[idx]),
         )
+
+
+def symmetry_augment(obs, actions, next_obs, table_size, rng: np.random.Generator):
+    """Each transition mapped by a random symmetry of the table (SAC on an exactly equivariant MDP):
+    the flips x -> w - x (mask columns reversed, theta -> pi - theta) and y -> h - y (rows
+    reversed, theta -> -theta), and on a square table the transpose x <-> y (theta -> pi/2 - theta).
+    They map the centre to itself and the table onto itself, so eq. (2), eq. (3), the off-table
+    penalty and the SDE (1) are invariant: every stored transition is also a valid one of its
+    image, which multiplies the data the critics see by up to 8 at the price of three flips.
+    """
+    w, h = table_size
+    obs, next_obs, actions = obs.clone(), next_obs.clone(), actions.clone()
+    n_ops = 3 if math.isclose(w, h) else 2
+    for op, pick in enumerate(rng.random((n_ops, len(actions))) < 0.5):
+        i = torch.from_numpy(np.nonzero(pick)[0])
+        x, y, theta = actions[i, 0], actions[i, 1], actions[i, 2]
+        if op == 0:
+            obs[i], next_obs[i] = obs[i].flip(-1), next_obs[i].flip(-1)
+            actions[i, 0], actions[i, 2] = w - x, math.pi - theta
+        elif op == 1:
+            obs[i], next_obs[i] = obs[i].flip(-2), next_obs[i].flip(-2)
+            actions[i, 1], actions[i, 2] = h - y, -theta
+        else:
+            obs[i], next_obs[i] = obs[i].transpose(-1, -2), next_obs[i].transpose(-1, -2)
+            actions[i, 0], actions[i, 1], actions[i, 2] = y, x, math.pi / 2 - theta
+    actions[:, 2] = torch.remainder(actions[:, 2], 2 * math.pi)
+    return obs, actions, next_obs
 
 
 def polyak(target: nn.Module, source: nn.Module, tau: float) -> None:

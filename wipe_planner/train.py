@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from wipe_planner.evaluate import rollout, score
 from wipe_planner.policy import save_policy
-from wipe_planner.sac import SAC, ReplayBuffer, SACConfig
+from wipe_planner.sac import SAC, ReplayBuffer, SACConfig, symmetry_augment
 from wipe_sim.env import WipeVectorEnv
 from wipe_sim.scenes import sample_scenes
 
@@ -47,8 +47,10 @@ class Config(SACConfig):
     """gradient updates after each vector step"""
     learning_starts: int = 4096
     """transitions of uniformly random wipes collected before the first update"""
-    batch_size: int = 256
-    """transitions per gradient update"""
+    batch_size: int = 128
+    """transitions per gradient update (paper: 256; 128 halves the cost of an update on a CPU)"""
+    augment: bool = True
+    """map each sampled transition by a random symmetry of the table (sac.symmetry_augment)"""
     buffer_size: int = 300_000
     """replay capacity (transitions; masks are stored as bits)"""
     eval_every: int = 1000
@@ -117,6 +119,7 @@ def train(cfg: Config) -> dict:
     eval_scenes = sample_scenes("gaussian", np.random.default_rng(10_000 + cfg.seed), cfg.eval_episodes,
                                 envs.config.n_particles, envs.config.sde)
     rng = np.random.default_rng(cfg.seed)
+    table_size = (envs.config.sde.table_w, envs.config.sde.table_h)
 
     log_file = open(run / "progress.csv", "w", newline="")
     log = csv.writer(log_file)
@@ -152,7 +155,10 @@ def train(cfg: Config) -> dict:
 
         # sample, critic loss, actor loss, entropy, target update: SAC.update
         for _ in range(cfg.updates_per_step):
-            batch = [t.to(cfg.device) for t in rb.sample(cfg.batch_size)]
+            obs_b, actions_b, rewards_b, next_obs_b, dones_b = rb.sample(cfg.batch_size)
+            if cfg.augment:
+                obs_b, actions_b, next_obs_b = symmetry_augment(obs_b, actions_b, next_obs_b, table_size, rng)
+            batch = [t.to(cfg.device) for t in (obs_b, actions_b, rewards_b, next_obs_b, dones_b)]
             losses = agent.update(*batch)
             update += 1
             bar.update(1)

@@ -9,7 +9,9 @@ import pytest
 import torch
 from torch.distributions import AffineTransform, Normal, TanhTransform, TransformedDistribution
 
-from wipe_planner.sac import SAC, Actor, ReplayBuffer, SACConfig, action_features, preprocess
+from wipe_planner.sac import SAC, Actor, ReplayBuffer, SACConfig, action_features, preprocess, symmetry_augment
+from wipe_sim.env import observe
+from wipe_sim.sde import SDEParams, simulate_wipe_batch
 
 LOW = np.zeros(4, np.float32)
 HIGH = np.array([1.0, 1.0, 2 * math.pi, 1.0], np.float32)
@@ -112,3 +114,40 @@ def test_update_learns_to_wipe_where_the_blob_is(one_thread):
     err = np.linalg.norm(agent.act(masks, deterministic=True)[:, :2] - centres, axis=1).mean()
     constant = np.linalg.norm(centres - centres.mean(0), axis=1).mean()
     assert err < 0.5 * constant, (err, constant)
+
+
+def table_symmetry(positions: np.ndarray, k: int) -> np.ndarray:
+    """Element k (bits: flip x, flip y, transpose, applied in that order) of the unit square's D4."""
+    p = positions.copy()
+    if k & 1:
+        p[..., 0] = 1.0 - p[..., 0]
+    if k & 2:
+        p[..., 1] = 1.0 - p[..., 1]
+    if k & 4:
+        p = p[..., ::-1].copy()
+    return p
+
+
+def test_symmetry_augment_maps_a_transition_to_a_transition_of_the_sde():
+    """Every augmented (o, a, o') must be what the SDE gives from the mirrored particles."""
+    params = SDEParams.crumbs(alpha=0.0)  # deterministic pushing: the images must match exactly
+    rng = np.random.default_rng(3)
+    P = rng.uniform(0.1, 0.6, (1, 400, 2)) * np.array([1.0, 0.7])  # no symmetry of its own
+    absorbed = np.zeros((1, 400), bool)
+    a = np.array([[0.15, 0.2, 0.5, 0.35]])
+    P1, _ = simulate_wipe_batch(P, absorbed, a, params, rng)
+    n = 48
+    obs = torch.from_numpy(np.repeat(observe(P, absorbed, params), n, 0))
+    next_obs = torch.from_numpy(np.repeat(observe(P1, absorbed, params), n, 0))
+    actions = torch.from_numpy(np.repeat(a, n, 0)).float()
+    aug_obs, aug_actions, aug_next = symmetry_augment(obs, actions, next_obs, (1.0, 1.0), rng)
+    assert torch.equal(obs, torch.from_numpy(np.repeat(observe(P, absorbed, params), n, 0)))  # inputs kept
+    images = [observe(table_symmetry(P, k), absorbed, params)[0] for k in range(8)]
+    seen = set()
+    for o, act, o1 in zip(aug_obs.numpy(), aug_actions.numpy().astype(float), aug_next.numpy()):
+        (k,) = [k for k in range(8) if np.array_equal(images[k], o)]
+        seen.add(k)
+        Pk1, _ = simulate_wipe_batch(table_symmetry(P, k), absorbed, act[None], params, rng)
+        assert np.count_nonzero(observe(Pk1, absorbed, params)[0] != o1) <= 2  # float ties at pixel edges
+        assert np.isclose(act[3], a[0, 3]) and 0 <= act[2] < 2 * math.pi
+    assert len(seen) >= 6

@@ -1,0 +1,96 @@
+"""Policy inference time per act() and the /planner/plan_wipe round trip over ROS.
+
+    python benchmarks/bench_policy.py [--calls 1000] [--ros-calls 200]
+
+Targets (issue 3): inference <= 1 ms per act (paper: 7 ms), round trip <= 5 ms. Prints the
+median and the 95th percentile of each, per task, for the shipped policies.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+
+import numpy as np
+import rclpy
+import torch
+from sensor_msgs.msg import Image
+from wipe_msgs.srv import PlanWipe
+
+from wipe_planner.policy import TASKS, load_policy
+from wipe_ros2cli import rosenv
+from wipe_sim.env import inflate, observe
+from wipe_sim.scenes import sample_scenes
+from wipe_sim.sde import SDEParams
+
+
+def masks(n: int, seed: int = 0) -> np.ndarray:
+    """Perceived-like masks: Gaussian scenes of Fig. 6, inflated by 2 px as the node does."""
+    positions = sample_scenes("gaussian", np.random.default_rng(seed), n)
+    return inflate(observe(positions, np.zeros(positions.shape[:2], bool), SDEParams()), 2)
+
+
+def stats(seconds: list[float]) -> str:
+    ms = 1e3 * np.asarray(seconds)
+    return f"median {np.median(ms):.3f} ms, p95 {np.percentile(ms, 95):.3f} ms"
+
+
+def bench_act(calls: int) -> None:
+    for threads in (1, torch.get_num_threads()):
+        torch.set_num_threads(threads)
+        for task in TASKS:
+            policy, ms = load_policy(task), masks(64)
+            for m in ms[:10]:
+                policy.act(m)  # warm-up
+            times = []
+            for i in range(calls):
+                t = time.perf_counter()
+                policy.act(ms[i % len(ms)])
+                times.append(time.perf_counter() - t)
+            print(f"act() {task:7s} torch threads {threads}: {stats(times)}")
+
+
+def bench_round_trip(calls: int) -> None:
+    env = rosenv.child_env(rosenv.pick_domain_id())
+    rosenv.configure(int(env["ROS_DOMAIN_ID"]))
+    proc = subprocess.Popen([sys.executable, "-m", "wipe_planner.node", "--ros-args", "-p", "use_sim_time:=false"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    rclpy.init()
+    node = rclpy.create_node("bench_plan_wipe")
+    client = node.create_client(PlanWipe, "/planner/plan_wipe")
+    try:
+        if not client.wait_for_service(timeout_sec=60.0):
+            raise RuntimeError("/planner/plan_wipe did not come up within 60 s")
+        requests = [PlanWipe.Request(mask=Image(height=64, width=64, encoding="mono8", step=64, data=m.tobytes()),
+                                     task=TASKS[i % 2]) for i, m in enumerate(masks(64, seed=1))]
+        times = []
+        for i in range(calls + 10):
+            t = time.perf_counter()
+            future = client.call_async(requests[i % len(requests)])
+            rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+            if not (future.done() and future.result().success):
+                raise RuntimeError(f"plan_wipe failed: {future.result()}")
+            if i >= 10:  # the first calls set up the connection
+                times.append(time.perf_counter() - t)
+        print(f"/planner/plan_wipe round trip ({calls} calls, both tasks): {stats(times)}")
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        proc.terminate()
+        proc.wait(timeout=20)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--calls", type=int, default=1000, help="act() calls per task")
+    parser.add_argument("--ros-calls", type=int, default=200, help="service calls (0: skip the ROS benchmark)")
+    args = parser.parse_args()
+    bench_act(args.calls)
+    if args.ros_calls:
+        bench_round_trip(args.ros_calls)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,141 @@
+"""The planner node in its own process: good and bad /planner/plan_wipe requests, its topics,
+and a clean exit on SIGINT."""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+import torch
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import Image
+from visualization_msgs.msg import MarkerArray
+from wipe_msgs.msg import WipeAction
+from wipe_msgs.srv import PlanWipe
+
+from wipe_planner.node import swept_outline
+from wipe_planner.policy import read_policy, save_policy
+from wipe_planner.sac import Actor, Encoder
+from wipe_ros2cli.rosenv import child_env
+from wipe_sim.env import inflate
+
+LOW, HIGH = [0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 2 * math.pi, 1.0]
+
+
+def random_policy(path, seed: int):
+    """An untrained (but deterministic) policy of the shipped format."""
+    torch.manual_seed(seed)
+    meta = {"task": path.stem, "low": LOW, "high": HIGH, "latent_dim": 16, "encoder_channels": 8,
+            "hidden_dim": 32, "theta_margin": math.pi / 2}
+    save_policy(path, Encoder(16, 8), Actor(16, 32, LOW, HIGH, math.pi / 2), meta)
+
+
+def image(data: bytes, height=64, width=64, encoding="mono8") -> Image:
+    return Image(height=height, width=width, encoding=encoding, step=width, data=data)
+
+
+def blob_mask() -> np.ndarray:
+    mask = np.zeros((64, 64), np.uint8)
+    mask[10:14, 40:47] = 255
+    return mask
+
+
+@pytest.fixture(scope="module")
+def planner(tmp_path_factory):
+    """(call, topics, process, policy_dir): the node running on two random policies."""
+    policy_dir = tmp_path_factory.mktemp("policies")
+    for seed, task in enumerate(("crumbs", "spills")):
+        random_policy(policy_dir / task, seed)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wipe_planner.node", "--ros-args", "-p", f"policy_dir:={policy_dir}",
+         "-p", "use_sim_time:=false"], env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("test_planner_client", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    topics = {"wipe": [], "markers": []}
+    node.create_subscription(WipeAction, "/planner/wipe", topics["wipe"].append, 10)
+    node.create_subscription(MarkerArray, "/planner/markers", topics["markers"].append, 10)
+    client = node.create_client(PlanWipe, "/planner/plan_wipe")
+
+    def call(mask_msg: Image, task: str) -> PlanWipe.Response:
+        future = client.call_async(PlanWipe.Request(mask=mask_msg, task=task))
+        executor.spin_until_future_complete(future, timeout_sec=20.0)
+        assert future.done(), "no answer from /planner/plan_wipe"
+        return future.result()
+
+    def spin_for(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+
+    deadline = time.monotonic() + 60.0
+    while not client.wait_for_service(timeout_sec=0.5):
+        assert proc.poll() is None, f"planner node died: {proc.communicate()[1]}"
+        assert time.monotonic() < deadline, "planner node did not offer /planner/plan_wipe within 60 s"
+    spin_for(0.5)  # let the topic subscriptions match
+    yield call, spin_for, topics, proc, policy_dir
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+    if proc.poll() is None:
+        proc.kill()
+        proc.communicate()
+
+
+def test_good_request_is_the_policy_on_the_inflated_mask_and_is_published(planner):
+    call, spin_for, topics, _, policy_dir = planner
+    mask = blob_mask()
+    resp = call(image(mask.tobytes()), "crumbs")
+    assert resp.success, resp.message
+    expected = read_policy(policy_dir / "crumbs").act(inflate(mask, 2))
+    got = (resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
+    assert np.allclose(got, expected, atol=1e-5)
+    assert not np.allclose(got, read_policy(policy_dir / "crumbs").act(mask), atol=1e-5)  # inflation matters
+    spills = call(image(mask.tobytes()), "spills")
+    assert spills.success and not np.isclose(spills.wipe.x, resp.wipe.x)  # one policy per task
+    spin_for(1.0)
+    assert any(np.isclose(w.x, resp.wipe.x) and np.isclose(w.length, resp.wipe.length) for w in topics["wipe"])
+    markers = topics["markers"][-1].markers
+    assert {m.header.frame_id for m in markers} == {"table"} and len(markers) == 2
+    start, end = markers[0].points
+    assert np.isclose(start.x, spills.wipe.x) and np.isclose(start.y, spills.wipe.y)
+    assert np.isclose(math.hypot(end.x - start.x, end.y - start.y), spills.wipe.length, atol=1e-6)
+
+
+@pytest.mark.parametrize("mask_msg, task, words", [
+    (image(blob_mask().tobytes(), encoding="rgb8"), "crumbs", "mono8"),
+    (image(bytes(32 * 32), height=32, width=32), "crumbs", "64x64"),
+    (image(b""), "spills", "4096 bytes"),
+    (image(blob_mask().tobytes()[:4000]), "spills", "4096 bytes"),
+    (image(blob_mask().tobytes()), "mop", "unknown task"),
+    (image(blob_mask().tobytes()), "", "unknown task"),
+    (image(bytes(4096)), "spills", "no dirty pixel"),
+])
+def test_bad_request_gets_a_clear_error_and_the_node_keeps_serving(planner, mask_msg, task, words):
+    call, _, _, proc, _ = planner
+    resp = call(mask_msg, task)
+    assert not resp.success and words in resp.message, resp.message
+    assert proc.poll() is None
+    assert call(image(blob_mask().tobytes()), "crumbs").success
+
+
+def test_swept_outline_covers_the_wipe():
+    outline = swept_outline((0.2, 0.3, math.pi / 2, 0.4), along=0.05, across=0.30)
+    assert outline.shape == (5, 2) and np.allclose(outline[0], outline[-1])
+    assert np.allclose(outline[:, 0].min(), 0.05) and np.allclose(outline[:, 0].max(), 0.35)
+    assert np.allclose(outline[:, 1].min(), 0.275) and np.allclose(outline[:, 1].max(), 0.725)
+
+
+def test_sigint_stops_the_node_without_a_traceback(planner):
+    _, _, _, proc, _ = planner
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=20)
+    assert proc.returncode == 0 and "Traceback" not in stderr, stderr
