@@ -96,7 +96,7 @@ class _MaskPolicy:
         lo, hi = _fit(p, d, self.params, self.margin)
         if lo <= hi:
             ahead = min(max(ahead, lo), hi)
-        back = min(back, _ray(p, -d, self.params, self.margin))
+        back = min(back, _ray(p, -d, self.params, self.margin), self.params.L - ahead)   # ℓ <= L
         return _wipe(p - back * d, math.atan2(d[1], d[0]), max(back + ahead, 0.0))
 
     def _toward_centre(self, point: np.ndarray, extra: float = 0.0):
