@@ -60,8 +60,6 @@ class SolverOptions:
     tol: float = 1e-3
     max_iter: int = 150
     print_level: int = 0
-    hessian: str = "gauss-newton"
-    """``gauss-newton``: no curvature of the sphere rows (see ``WipeOcp._gauss_newton_hessian``); ``exact``."""
     extra: dict = field(default_factory=dict)
     """Further options for the solver's own option dictionary."""
 
@@ -111,7 +109,7 @@ class WipeOcp:
         lo_x, hi_x = self.chain.lower, self.chain.upper
         lo_u, hi_u = self._control_bounds()
         no, ns = self.slots.n_obstacle, self.slots.n_self
-        g, lbg, ubg, res, w, sphere_row = [], [], [], [], [], []
+        g, lbg, ubg, res, w = [], [], [], [], []
 
         def path(k, x):  # joint limits, pad tilt, eq. (9) rows, eq. (8) rows at knot k >= 1
             Pk = self.cover.function(x)  # (3, m) sphere centres p_i(x)
@@ -120,7 +118,6 @@ class WipeOcp:
             d = Pk @ D[k - 1]
             self_rows = ca.sum1(d * d).T - rho2[k - 1]  # |p_i - p_j|^2 - (r_i + r_j)^2
             g.extend([x[3:], R_e[:, 2].T @ z_dir[:, k - 1] - z_min[k - 1], obstacle, self_rows])
-            sphere_row.extend([np.zeros(8, bool), np.ones(no + ns, bool)])
             lbg.extend([lo_x[3:], [0.0], np.zeros(no), np.zeros(ns)])
             ubg.extend([hi_x[3:], [np.inf], np.full(no, np.inf), np.full(ns, np.inf)])
 
@@ -128,7 +125,6 @@ class WipeOcp:
             x, u = X[k], U[k]
             w += [x, u]
             g.append(X[k + 1] - unicycle_euler(x, u, dt[k]))  # eq. (6)
-            sphere_row.append(np.zeros(NX + NU + (NX if k == 0 else 0), bool))
             lbg.append(np.zeros(NX))
             ubg.append(np.zeros(NX))
             g.append(u)
@@ -154,29 +150,8 @@ class WipeOcp:
                     "fatrop": {"print_level": o.print_level, "tol": o.tol, "max_iter": o.max_iter, **o.extra}}
         else:
             opts = {"ipopt": {"print_level": o.print_level, "tol": o.tol, "max_iter": o.max_iter, "sb": "yes", **o.extra}}
-        if o.hessian == "gauss-newton":
-            opts["cache"] = {"nlp_hess_l": self._gauss_newton_hessian(nlp, np.concatenate(sphere_row))}
-        self.solver = ca.nlpsol("wipe_ocp", o.solver, nlp, {"print_time": False, **opts})
+        self.solver = ca.nlpsol("wipe_ocp", o.solver, nlp, {"print_time": False, "expand": True, **opts})
         self.g_function = ca.Function("g", [nlp["x"], P], [nlp["g"]])
-
-    @staticmethod
-    def _gauss_newton_hessian(nlp, sphere_row: np.ndarray) -> ca.Function:
-        """The Lagrangian Hessian without the curvature of the sphere rows (eqs. 8-9).
-
-        The second derivatives of every sphere centre p_i(x) through the kinematic chain, at every
-        knot, were most of the evaluation time; they are dropped (a Gauss-Newton-type step for
-        those rows: their first derivatives stay exact), while the cost's and the dynamics'
-        curvature are kept. The gradient of the Lagrangian is exact, so a converged solution is
-        the same stationary point.
-        """
-        w, p = nlp["x"], nlp["p"]
-        lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp["g"].numel())
-        gamma = lam_f * nlp["f"] + ca.dot(lam_g, nlp["g"])
-        exact = ca.hessian(gamma, w)[0].sparsity()
-        keep = np.flatnonzero(~sphere_row)
-        H = ca.project(ca.hessian(lam_f * nlp["f"] + ca.dot(lam_g[keep], nlp["g"][keep]), w)[0], exact)
-        return ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.gradient(gamma, w), H],
-                           ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"])
 
     # ----------------------------------------------------------------------------- parameters
     def _layout(self):
