@@ -8,7 +8,10 @@
   pad sweeps through a dense patch (the particles awake);
 - real-time factor reached by the sim node's loop (physics at 240 Hz, joint states / wrench at
   120 Hz, camera and LiDAR at 5 Hz, dirt truth at 2 Hz) without ROS publishing, single process;
-- the pad's effective contact stiffness (normal force per millimetre pressed into the table).
+- the pad's effective contact stiffness (normal force per millimetre pressed into the table);
+- with ``--node``: the real sim process (``python -m wipe_sim.node``, all publishers on): the
+  real-time factor it reaches when asked for as fast as possible, and at real_time_factor 1 the
+  longest wall-clock gap between two /joint_states messages (the controller's watchdog allows 0.2 s).
 """
 
 from __future__ import annotations
@@ -50,10 +53,49 @@ def node_loop_rtf(world: World, seconds: float) -> float:
     return (world.time - t0) / (time.perf_counter() - wall)
 
 
+def node_figures(seconds: float) -> list[tuple[str, float, str]]:
+    """Run the sim node twice (as fast as possible, then real time) and watch /clock and /joint_states."""
+    import subprocess
+    import sys
+
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from wipe_ros2cli import rosenv
+
+    rosenv.configure(rosenv.pick_domain_id())
+    rows = []
+    for rtf in (0.0, 1.0):
+        proc = subprocess.Popen([sys.executable, "-m", "wipe_sim.node", "--ros-args", "-p", f"real_time_factor:={rtf}"],
+                                env=rosenv.child_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        rclpy.init()
+        node = rclpy.create_node("bench_world_probe")
+        clock, arrivals = [], []
+        node.create_subscription(Clock, "/clock", lambda m: clock.append((time.perf_counter(), m.clock.sec + 1e-9 * m.clock.nanosec)), 10)
+        node.create_subscription(JointState, "/joint_states", lambda m: arrivals.append(time.perf_counter()), 10)
+        while not clock:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        proc.terminate()
+        proc.wait(timeout=10)
+        node.destroy_node()
+        rclpy.shutdown()
+        (w0, s0), (w1, s1) = clock[0], clock[-1]
+        label = "as fast as possible" if rtf <= 0 else "asked for 1.0"
+        rows.append((f"sim node real-time factor ({label})", (s1 - s0) / (w1 - w0), "x"))
+        if rtf > 0:
+            rows.append(("sim node longest /joint_states gap (wall)", 1e3 * float(np.max(np.diff(arrivals))), "ms"))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds for the real-time factor")
     ap.add_argument("--repeats", type=int, default=20, help="repetitions of each timed call")
+    ap.add_argument("--node", action="store_true", help="also run the sim node process and measure it")
     args = ap.parse_args()
     rows = []
     for width, height in ((320, 240), (160, 120)):
@@ -89,6 +131,8 @@ def main() -> None:
     rows.append(("pad contact stiffness (F/T force.z per depth)", (forces[1] - forces[0]) / 2.0, "N/mm"))
     rows.append(("pad force at 3.3 mm (interpolated)", float(np.interp(3.3, (2, 4), forces)), "N"))
     w.close()
+    if args.node:
+        rows += node_figures(args.seconds)
     width = max(len(r[0]) for r in rows)
     for name, value, unit in rows:
         print(f"{name:<{width}}  {value:9.3f} {unit}")

@@ -25,7 +25,10 @@ This node is the clock source, so it never uses sim time itself.
 from __future__ import annotations
 
 import math
+import os
 import re
+import sys
+import threading
 import time
 
 import numpy as np
@@ -173,15 +176,22 @@ class SimNode(Node):
         self.create_subscription(JointState, "/arm/joint_commands", self._on_arm, 10)
         self.create_service(Trigger, "/sim/reset", self._on_reset)
         self.world = self._build_world()
+        self.lock = threading.Lock()   # the world is stepped by run() and changed by callbacks
         self.t_offset = 0.0            # sim time of the current scene's start: the clock never runs back
         self._last_cmd_vel = 0.0
         self._last_reject: dict[str, float] = {}
-        self._due = {k: 0.0 for k in ("state", "camera", "lidar", "truth")}
+        self._due = self._first_due(0.0)
         self.get_logger().info(f"wipe_sim ready: task {self.p('task')}, seed {self.p('seed')}, "
                                f"{len(self.world.dirt)} particles, real-time factor {self.p('real_time_factor')}")
 
     def p(self, name: str):
         return self.get_parameter(name).value
+
+    def _first_due(self, t: float) -> dict[str, float]:
+        """First publication times: LiDAR and truth half a camera period after the camera, so
+        the slow outputs never fall into one physics step (the state stream stays regular)."""
+        offset = 0.5 / self.p("camera_rate") if self.p("camera_rate") > 0 else 0.0
+        return {"state": t, "camera": t, "lidar": t + offset, "truth": t + 0.5 * offset}
 
     def now_sim(self) -> float:
         return self.t_offset + self.world.time
@@ -204,7 +214,11 @@ class SimNode(Node):
         physics = PhysicsParams(hz=float(self.p("physics_rate")), pad_stiffness=float(self.p("pad_stiffness")),
                                 pad_damping=float(self.p("pad_damping")))
         dirt = DirtParams(lam=float(self.p("spill_absorption_rate")))
-        return World(self._scene(), gui=bool(self.p("gui")), camera=camera, lidar=lidar, physics=physics, dirt=dirt)
+        gui = bool(self.p("gui"))
+        if gui and not os.environ.get("DISPLAY"):
+            self.get_logger().warning("gui requested but DISPLAY is not set: running headless")
+            gui = False
+        return World(self._scene(), gui=gui, camera=camera, lidar=lidar, physics=physics, dirt=dirt)
 
     # ---- inputs -------------------------------------------------------------------------------------
 
@@ -219,29 +233,32 @@ class SimNode(Node):
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         try:
-            self.world.set_base_velocity(*twist_to_unicycle(msg))
-            self._last_cmd_vel = self.now_sim()
+            with self.lock:
+                self.world.set_base_velocity(*twist_to_unicycle(msg))
+                self._last_cmd_vel = self.now_sim()
         except ValueError as err:
             self._reject("/cmd_vel", err)
 
     def _on_arm(self, msg: JointState) -> None:
         try:
-            self.world.set_arm_targets(arm_targets(msg, self.world.arm_target))
+            with self.lock:
+                self.world.set_arm_targets(arm_targets(msg, self.world.arm_target))
         except ValueError as err:
             self._reject("/arm/joint_commands", err)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         try:
             scene = self._scene()
-            t = self.now_sim()
-            self.world.reset(scene)
+            with self.lock:
+                t = self.now_sim()
+                self.world.reset(scene)
+                self.t_offset = t          # the new scene starts where the clock is
+                self._last_cmd_vel = t
+                self._due = self._first_due(t)
         except ValueError as err:
             response.success, response.message = False, f"reset refused: {err}"
             self.get_logger().error(response.message)
             return response
-        self.t_offset = t
-        self._last_cmd_vel = t
-        self._due = dict.fromkeys(self._due, t)
         response.success = True
         response.message = (f"scene reset: task {scene.task}, seed {scene.seed}, {len(self.world.dirt)} particles, "
                             f"chairs {[tuple(round(v, 3) for v in c) for c in self.world.scene.chairs]}")
@@ -299,35 +316,55 @@ class SimNode(Node):
         self.truth_pub.publish(array_to_image(self.world.dirt_mask(), "mono8", Header(stamp=stamp, frame_id="table")))
 
 
-def run(node: SimNode, executor: SingleThreadedExecutor) -> None:
-    """Step the world at ``real_time_factor`` x wall time, serving callbacks between steps.
+def _spin(executor: SingleThreadedExecutor) -> None:
+    try:
+        executor.spin()
+    except (ExternalShutdownException, RCLError):
+        pass
 
-    When a step (with its renders) runs late the schedule slips instead of racing to catch up for
-    more than 0.25 s of wall time, so a slow machine gives a lower, steady real-time factor.
+
+def run(node: SimNode, executor: SingleThreadedExecutor) -> None:
+    """Step the world at ``real_time_factor`` x wall time; callbacks are served meanwhile.
+
+    The executor waits for messages and service calls in a thread of its own (a blocking wait,
+    not a poll per physics step); callbacks and steps share the world under ``node.lock``. When a
+    step (with its renders) runs late, the schedule catches up for at most 0.25 s of wall time,
+    then slips: a slow machine gives a lower, steady real-time factor.
     """
+    spinner = threading.Thread(target=_spin, args=(executor,), name="wipe_sim_executor", daemon=True)
+    spinner.start()
+    try:
+        _step_loop(node, executor)
+    finally:
+        executor.shutdown(timeout_sec=1.0)   # the spinning thread returns before the node goes away
+        spinner.join(timeout=2.0)
+
+
+def _step_loop(node: SimNode, executor: SingleThreadedExecutor) -> None:
     next_wall = time.monotonic()
     while rclpy.ok(context=executor.context):
+        with node.lock:
+            node.step()
         rtf = node.p("real_time_factor")
-        node.step()
         if rtf <= 0:
-            executor.spin_once(timeout_sec=0.0)
             continue
         next_wall += node.world.dt / rtf
         now = time.monotonic()
         if now - next_wall > 0.25:
             next_wall = now
-        while True:                       # serve callbacks until the next step is due
-            wait = next_wall - time.monotonic()
-            executor.spin_once(timeout_sec=max(wait, 0.0))
-            if wait <= 0:
-                break
+        elif next_wall > now:
+            time.sleep(next_wall - now)
 
 
 def main(args=None) -> None:
     rclpy.init(args=args)
-    node = None
     try:
         node = SimNode()
+    except ValueError as err:          # parameters that cannot build a scene: say why, no traceback
+        rclpy.logging.get_logger("wipe_sim").error(f"cannot build the scene: {err}")
+        rclpy.try_shutdown()
+        sys.exit(2)
+    try:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         run(node, executor)
@@ -338,9 +375,8 @@ def main(args=None) -> None:
         if rclpy.ok():
             raise
     finally:
-        if node is not None:
-            node.world.close()
-            node.destroy_node()
+        node.world.close()
+        node.destroy_node()
         rclpy.try_shutdown()
 
 

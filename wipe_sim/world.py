@@ -185,9 +185,13 @@ class World:
     def reset(self, scene: Scene | None = None) -> None:
         """Rebuild the world from ``scene`` (default: the current one again, same seed)."""
         scene = self.scene if scene is None else scene
-        check_task(scene.task)
+        check_task(scene.task)            # validate everything before tearing the old world down
         arm_start = np.asarray(scene.arm_start, dtype=float)
         self._check_arm(arm_start)
+        if scene.particles is not None and not np.all(np.isfinite(np.asarray(scene.particles, dtype=float))):
+            raise ValueError("scene particles contain NaN or inf")
+        if not np.all(np.isfinite(np.r_[scene.base_start, scene.table_pose, scene.table_size])):
+            raise ValueError("scene base_start, table_pose and table_size must be finite")
         rng = np.random.default_rng(scene.seed)
         if scene.chairs is None:
             scene = replace(scene, chairs=random_chairs(rng, scene.table_pose, scene.table_size))
@@ -295,8 +299,6 @@ class World:
         half = self.dirt_params.half_extents(scene.task)
         if scene.particles is not None:
             xy = np.asarray(scene.particles, dtype=float).reshape(-1, 2)
-            if not np.all(np.isfinite(xy)):
-                raise ValueError("scene particles contain NaN or inf")
         else:
             n = scene.n_particles or (self.dirt_params.n_crumbs if scene.task == "crumbs" else self.dirt_params.n_spills)
             min_d = 2.2 * half[0] if scene.task == "crumbs" else 0.0
