@@ -71,7 +71,7 @@ class NodeDied(RuntimeError):
 
 
 class Supervisor:
-    """Starts NodeSpecs in order, logs each to `<log_dir>/<name>.log`, stops them in reverse order."""
+    """Starts NodeSpecs, logs each to `<log_dir>/<name>.log`, stops them in reverse order."""
 
     def __init__(self, specs: list[NodeSpec], log_dir: Path, probe: GraphProbe, env: dict | None = None):
         self.specs = specs
@@ -82,7 +82,8 @@ class Supervisor:
         self._logs: dict[str, object] = {}
 
     def start_all(self, timeout: float = 60.0, spin=None) -> None:
-        """Start every node and wait until it is ready; `spin()` lets the probe's node see the graph."""
+        """Start every node at once (each tolerates its inputs arriving late), then wait until all
+        are ready; `spin(t)` lets the probe's node see the graph."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
         for spec in self.specs:
             log_path = self.log_dir / f"{spec.name}.log"
@@ -92,18 +93,21 @@ class Supervisor:
             self.procs[spec.name] = subprocess.Popen(
                 spec.command(), cwd=REPO, env=self.env, stdout=log, stderr=subprocess.STDOUT,
                 start_new_session=True)
-            t0 = time.monotonic()
-            while not all(self.probe.present(k, n) for k, n in spec.ready):
-                self.check_alive()
-                if time.monotonic() - t0 > timeout:
-                    missing = [f"{k} {n}" for k, n in spec.ready if not self.probe.present(k, n)]
-                    raise TimeoutError(f"{spec.name} not ready after {timeout:.0f} s (missing: {', '.join(missing)}); "
-                                       f"see {log_path}")
-                if spin is not None:
-                    spin(0.05)
-                else:
-                    time.sleep(0.05)
-            print(f"[bringup] {spec.name} ready in {time.monotonic() - t0:.1f} s", flush=True)
+        t0 = time.monotonic()
+        waiting = list(self.specs)
+        while waiting:
+            self.check_alive()
+            for spec in [s for s in waiting if all(self.probe.present(k, n) for k, n in s.ready)]:
+                print(f"[bringup] {spec.name} ready after {time.monotonic() - t0:.1f} s", flush=True)
+                waiting.remove(spec)
+            if waiting and time.monotonic() - t0 > timeout:
+                missing = [f"{s.name}: {k} {n}" for s in waiting for k, n in s.ready if not self.probe.present(k, n)]
+                raise TimeoutError(f"not ready after {timeout:.0f} s (missing {'; '.join(missing)}); "
+                                   f"see the logs in {self.log_dir}")
+            if spin is not None:
+                spin(0.05)
+            else:
+                time.sleep(0.05)
 
     def check_alive(self) -> None:
         for name, proc in self.procs.items():
