@@ -139,7 +139,7 @@ def pose_matrix(pos, quat) -> np.ndarray:
     return T
 
 
-def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_free_from: float = 0.6
+def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_free_from: float = 0.66
                   ) -> tuple[tuple[float, float, float], ...]:
     """Two chairs on two different sides of the table (+y, -y, far +x), facing it within ±15°.
 
@@ -152,7 +152,7 @@ def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_fre
     for side in sides:
         d = rng.uniform(0.22, 0.35)                     # chair centre to table edge [m]
         if side == 0:    # +y edge: u along x
-            u = rng.uniform(bin_side_free_from * w, 0.78 * w)
+            u = rng.uniform(bin_side_free_from * w, 0.8 * w)
             xy, yaw = (u, h + d), -np.pi / 2
         elif side == 1:  # -y edge
             xy, yaw = (rng.uniform(0.3, 0.7) * w, -d), np.pi / 2
@@ -164,8 +164,10 @@ def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_fre
 
 
 def default_bin_xy(table_pose, table_size) -> tuple[float, float]:
-    """The bin beside the +y edge, next to the near (-x) end: crumbs pushed over that edge fall in."""
-    world = T_world_table(table_pose) @ np.array([0.17 * table_size[0], table_size[1] + 0.5 * BIN_SIZE[1] + 0.02, 0, 1])
+    """The bin beside the +y edge, near the robot's end, its near wall 5 cm under the table top
+    (the bin is lower than the top): crumbs pushed over that edge fall in, not onto the wall."""
+    xy_table = (0.235 * table_size[0], table_size[1] + 0.5 * BIN_SIZE[1] - 0.05)   # clear of the table leg
+    world = T_world_table(table_pose) @ np.array([*xy_table, 0, 1])
     return float(world[0]), float(world[1])
 
 
@@ -179,7 +181,11 @@ class World:
         self.client = p.connect(p.GUI if gui else p.DIRECT)
         self.dt = 1.0 / physics.hz
         self._lidar_dirs = self._lidar_directions(lidar)
-        self.reset(scene)
+        try:
+            self.reset(scene)
+        except Exception:
+            p.disconnect(self.client)
+            raise
 
     # ----------------------------------------------------------------------------------- building
     def reset(self, scene: Scene | None = None) -> None:

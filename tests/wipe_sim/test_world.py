@@ -226,7 +226,8 @@ def test_camera_depth_backprojects_onto_the_table_and_sees_it_whole(world):
     pts = (rays * depth[..., None]).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(1)] @ T_wc[:3, :3].T + T_wc[:3, 3]
     pt = (np.c_[pts, np.ones(len(pts))] @ np.linalg.inv(T_wt).T)[:, :3]
-    inner = np.all((pt[:, :2] > 0.02) & (pt[:, :2] < 0.98), axis=1) & (pt[:, 2] > -0.3)
+    # (the table legs, inset 3-8 cm, show under the near edge: keep 10 cm from the edges)
+    inner = np.all((pt[:, :2] > 0.1) & (pt[:, :2] < 0.9), axis=1) & (pt[:, 2] > -0.2)
     assert inner.sum() > 0.15 * cp.width * cp.height
     assert np.percentile(np.abs(pt[inner, 2]), 95) < 0.011          # top plane (crumbs stand 1 cm proud)
 
@@ -299,6 +300,18 @@ def test_crumbs_are_pushed_along_by_the_pad_and_none_falls_through():
         assert w.dirt_summary()["on_table"] == len(p0)
         assert np.all(p1[:, 2] > 0.0)                                  # nothing sank into or through the top
         assert w.dirt_mask()[:, : int(0.38 * 64)].max() == 0           # the swept start area is clean
+    finally:
+        w.close()
+
+
+def test_crumbs_pushed_over_the_edge_by_the_bin_fall_into_it():
+    w = World(Scene(task="crumbs", particles=patch(0.14, 0.32, 0.86, 0.94, 0.02), base_start=(0.25, 0.35, 0.0)))
+    try:
+        bx, _ = w.scene.bin_xy                                         # beside the table's +y edge
+        w.sweep_pad((bx, 0.25), (bx, 0.56), depth=0.003)               # along +y, over the edge (y = 0.5)
+        w.step(240)
+        s = w.dirt_summary()
+        assert s["in_bin"] >= 0.9 * s["start"] and s["elsewhere"] <= 0.05 * s["start"]
     finally:
         w.close()
 
