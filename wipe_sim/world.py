@@ -139,7 +139,7 @@ def pose_matrix(pos, quat) -> np.ndarray:
     return T
 
 
-def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_free_from: float = 0.66
+def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_free_from: float = 0.72
                   ) -> tuple[tuple[float, float, float], ...]:
     """Two chairs on two different sides of the table (+y, -y, far +x), facing it within ±15°.
 
@@ -150,9 +150,9 @@ def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_fre
     sides = rng.choice(3, size=2, replace=False)
     chairs = []
     for side in sides:
-        d = rng.uniform(0.22, 0.35)                     # chair centre to table edge [m]
+        d = rng.uniform(0.25, 0.35)                     # chair centre to table edge [m]: clear of the legs
         if side == 0:    # +y edge: u along x
-            u = rng.uniform(bin_side_free_from * w, 0.8 * w)
+            u = rng.uniform(bin_side_free_from * w, 0.85 * w)
             xy, yaw = (u, h + d), -np.pi / 2
         elif side == 1:  # -y edge
             xy, yaw = (rng.uniform(0.3, 0.7) * w, -d), np.pi / 2
