@@ -26,6 +26,7 @@ Two implementations of that one scheme:
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -174,13 +175,24 @@ _TINY = 1e-12
 
 
 class _Cand:
-    """Per-candidate constants of one batched wipe (flat arrays over all tables' candidates)."""
+    """The candidates of one batched wipe: flat per-candidate arrays (``f`` the flat particle
+    index, ``b`` the table), and per-table quantities gathered the first time they are used."""
 
-    def __init__(self, **arrays):
+    def __init__(self, b, tables, **arrays):
+        self.b, self._tables = b, tables
         self.__dict__.update(arrays)
 
+    def __getattr__(self, name):                          # not set yet: a per-table quantity
+        tables = self.__dict__["_tables"]
+        if name not in tables:
+            raise AttributeError(name)
+        value = tables[name][self.b]
+        setattr(self, name, value)
+        return value
+
     def take(self, idx):
-        return _Cand(**{k: v[idx] for k, v in self.__dict__.items()})
+        arrays = {k: v[idx] for k, v in self.__dict__.items() if k not in ("b", "_tables")}
+        return _Cand(self.b[idx], self._tables, **arrays)
 
 
 def _swept_candidates(s, z, actions, params, eps):
@@ -189,6 +201,7 @@ def _swept_candidates(s, z, actions, params, eps):
     Also flags ``cheap``: the particles whose back, side and table exits are ruled out for the
     whole wipe by per-table bounds alone (most of them; :func:`_horizons` handles the others).
     """
+    B, n = z.shape
     px, py, theta, length = actions.T
     K = n_steps(length, params)
     h = wipe_duration(length, params) / np.maximum(K, 1)
@@ -200,7 +213,7 @@ def _swept_candidates(s, z, actions, params, eps):
     dx, dy = s[..., 0] - px[:, None], s[..., 1] - py[:, None]
     u = dx * cos[:, None] + dy * sin[:, None]
     w = dy * cos[:, None] - dx * sin[:, None]
-    strip = (np.abs(w) <= hb) & (np.abs(u - (half - ha)[:, None]) <= half[:, None]) & ~z & (K > 0)[:, None]
+    strip = (np.abs(w) <= hb) & (np.abs(u - (half - ha)[:, None]) <= np.where(K > 0, half, -1.0)[:, None]) & ~z
     # Per table: the particles' paths stay in u ∈ [-a/2, K δ + a/2], |w| <= b/2; if that box, grown
     # by the noise margin z σ √K, lies inside the table, no particle of it can leave the table.
     z1, zb = _z_scores(eps, int(K.max(initial=1)))
@@ -212,19 +225,22 @@ def _swept_candidates(s, z, actions, params, eps):
               & (cy.min(0) >= margin) & (cy.max(0) <= params.table_h - margin))
     side_limit = np.where(inside, hb - margin, -1.0)     # |w0| below this: no side exit
     back_limit = np.where(2 * ha - delta > zb * sig * np.sqrt(K), zb * sig * np.sqrt(K) - ha, np.inf)
-    bi, pi = np.nonzero(strip)
-    u0 = u[bi, pi]
-    w0 = w[bi, pi]
-    on = inside[bi] | on_table(s[bi, pi], params)         # a safe table's strip holds no off-table particle
-    delta_c = delta[bi]
-    k_e = np.maximum(np.ceil((u0 - ha) / delta_c - 1e-12), 0).astype(np.int64)   # first step inside
+    f = np.flatnonzero(strip)
+    b = f // n
+    u0, w0 = u.ravel()[f], w.ravel()[f]
+    delta_c = delta[b]
+    k_e = np.maximum(np.ceil((u0 - ha) / delta_c), 0)    # first step inside: u0 - k δ <= a/2
+    k_e += u0 - k_e * delta_c > ha                        # (guard against rounding in the division)
     r_e = u0 - k_e * delta_c                              # position relative to the wiper then
-    keep = np.nonzero(on & (r_e >= -ha))[0]               # r_e < -a/2 only if δ > a (the wiper skips it)
-    if len(keep) < len(bi):
-        bi, pi, u0, w0, delta_c, k_e, r_e = (a[keep] for a in (bi, pi, u0, w0, delta_c, k_e, r_e))
-    cheap = (np.abs(w0) < side_limit[bi]) & (r_e > back_limit[bi])
-    return _Cand(b=bi, p=pi, u0=u0, w0=w0, r_e=r_e, n_tot=K[bi] - k_e, delta=delta_c, sig=sig[bi],
-                 cos=cos[bi], sin=sin[bi], px=px[bi], py=py[bi], h=h[bi]), cheap
+    k_e = k_e.astype(np.int64)
+    ok = r_e >= -ha                                       # False only if δ > a (the wiper skips it)
+    unsafe = np.flatnonzero(~inside[b])                   # a safe table's strip has no off-table particle
+    ok[unsafe] &= on_table(s.reshape(-1, 2)[f[unsafe]], params)
+    if not ok.all():
+        f, b, u0, w0, delta_c, k_e, r_e = (a[ok] for a in (f, b, u0, w0, delta_c, k_e, r_e))
+    cheap = (np.abs(w0) < side_limit[b]) & (r_e > back_limit[b])
+    tables = dict(sig=sig, sig2=sig ** 2, cos=cos, sin=sin, px=px, py=py, h=h)
+    return _Cand(b, tables, f=f, u0=u0, w0=w0, r_e=r_e, n_tot=K[b] - k_e, delta=delta_c), cheap
 
 
 def _z_scores(eps, n_max):
@@ -238,28 +254,29 @@ def _horizons(c, n_max, params, eps):
     ha, hb = params.wiper_along / 2, params.wiper_across / 2
     n = np.maximum(n_max, 1)
     z1, zb = _z_scores(eps, int(n.max()))
-    zs = np.maximum(c.sig, _TINY)
+    zs = z1 * np.maximum(c.sig, _TINY)
     with np.errstate(over="ignore"):
         # Back: after entry or a rebound r >= min(r_e, a/2 - δ); an exit needs the walk to fall by
         # more than that + a/2 from some step on. Side: |w0 + Y_j| > b/2. Both: d > z σ √j.
-        j_back = (np.maximum(np.minimum(c.r_e, ha - c.delta) + ha, 0) / (zb * zs)) ** 2
-        j_side = (np.maximum(hb - np.abs(c.w0), 0) / (z1 * zs)) ** 2
-        j_cert = np.minimum(j_back, j_side)
-        cap = n_max.astype(float)
-        # Table edges: distance f0 + β j along the deterministic path, f0 + β j > z σ √j.
+        j_back = (np.maximum(np.minimum(c.r_e, ha - c.delta) + ha, 0) / (zs * zb / z1)) ** 2
+        j_side = (np.maximum(hb - np.abs(c.w0), 0) / zs) ** 2
+        # Table edges x = 0, x = w̄, y = 0, y = h̄: distance f0 + β j along the deterministic path.
         x0 = c.px + c.u0 * c.cos - c.w0 * c.sin
         y0 = c.py + c.u0 * c.sin + c.w0 * c.cos
-        for f0, beta in ((x0, c.delta * c.cos), (params.table_w - x0, -c.delta * c.cos),
-                         (y0, c.delta * c.sin), (params.table_h - y0, -c.delta * c.sin)):
-            f0 = np.maximum(f0, 0)
-            away = np.maximum(-beta, _TINY)                # speed toward the edge
-            root = (np.sqrt((z1 * zs) ** 2 + 4 * away * f0) - z1 * zs) / (2 * away)   # √j at f(j) = z σ √j
-            j_edge = np.where(beta >= 0, (f0 / (z1 * zs)) ** 2, root ** 2)
-            j_cert = np.minimum(j_cert, j_edge)
-            off = np.ceil((f0 + z1 * zs * np.sqrt(n)) / away)   # f(j) < -z σ √n: off the table
-            cap = np.where(beta < 0, np.minimum(cap, off), cap)
+        f0 = np.maximum(np.stack([x0, params.table_w - x0, y0, params.table_h - y0]), 0)
+        beta = c.delta * np.stack([c.cos, -c.cos, c.sin, -c.sin])
+        # Moving away (β > 0): Brownian motion with drift β ever falls by f0 w.p. exp(-2 β f0 / σ²)
+        # (the walk, sampled from it, no more often): then certified for good. Otherwise f0 + β j >
+        # z σ √j up to √j = root, the positive root of |β| s² + z σ s - f0 = 0 (β = 0: (f0 / z σ)²).
+        away = 2 * np.maximum(beta, 0) * f0 / np.maximum(c.sig, _TINY) ** 2 > np.log(7 / eps)
+        toward = np.maximum(-beta, _TINY)
+        root = 2 * f0 / (zs + np.sqrt(zs ** 2 + 4 * toward * f0))
+        j_edge = np.where(away, np.inf, np.where(beta >= 0, (f0 / zs) ** 2, root ** 2))
+        j_cert = np.minimum.reduce([j_back, j_side, *j_edge])
+        # From step (f0 + z σ √n) / |β| on an edge that is approached, the particle is off the table.
+        off = np.where(beta < 0, np.ceil((f0 + zs * np.sqrt(n)) / toward), np.inf).min(axis=0)
     j_cert = np.minimum(np.floor(j_cert * (1 - 1e-12)), n_max).astype(np.int64)
-    return j_cert, np.maximum(cap, j_cert).astype(np.int64)
+    return j_cert, np.maximum(np.minimum(off, n_max), j_cert).astype(np.int64)
 
 
 def _bridge(t0, x0, t1, x1, t, sig, rng):
@@ -281,7 +298,7 @@ def _front_bridge(c, horizon, params, rng, handoff):
     X_f = c.sig * np.sqrt(T_f) * rng.standard_normal(m)  # X there
     idx, t, x, Li, T_a, x_a = np.arange(m), 0, 0.0, L, T_f, X_f
     while True:
-        sig2D = c.sig[idx] ** 2 * (T_a - t)
+        sig2D = (c.sig2 if len(idx) == m else c.sig2[idx]) * (T_a - t)
         d0 = Li - x                                       # >= 0: inside at t
         # The bridge from (t, x) to (T_a, x_a) crosses L with probability exp(-2 d0 d1 / (σ² D)),
         # compared as an Exp(1) variate against the exponent (certain when x_a > L).
@@ -299,7 +316,7 @@ def _front_bridge(c, horizon, params, rng, handoff):
         X_g = _bridge(tau, Li, T_a, x_a, g.astype(float), sig, rng)
         X_g = np.where(g < T_a, X_g, x_a)                 # a crossing in the last step changes nothing
         g = np.minimum(g, T_a)
-        s = np.where(X_g > Li, np.ceil((X_g - Li) / delta - 1e-12), 0).astype(np.int64)
+        s = np.where(X_g > Li, np.ceil((X_g - Li) / delta), 0).astype(np.int64)
         waits[idx] += s                                   # rebound: wait s steps, the level moves up s δ
         Li = Li + s * delta
         T_new = np.minimum(np.minimum(horizon[idx], c.n_tot[idx] - waits[idx]), T_a)
@@ -323,10 +340,15 @@ def _explicit(c, end, params, rng, t0, x0, y0, L, waits, T_a, x_a):
     that a few long walks do not pad all the others."""
     args = (end, t0, x0, y0, L, waits, T_a, x_a)
     width = np.maximum(end - t0, 0)
-    group = np.ceil(np.log2(width + 1)).astype(int) if len(t0) > 4096 else np.zeros(len(t0), dtype=int)
+    group = np.ceil(np.log2(width + 1)).astype(int)
+    sizes = np.bincount(group)
+    for g in range(len(sizes) - 1):                       # fold small groups into the next one up
+        if sizes[g] < 256:
+            group[group == g] = g + 1
+            sizes[g + 1] += sizes[g]
     out = [np.zeros(len(t0), dtype=np.int64), np.zeros(len(t0)), np.zeros(len(t0))]
     for g in np.unique(group):
-        rows = np.nonzero(group == g)[0]
+        rows = np.flatnonzero(group == g)
         res = _walk(c.take(rows), params, rng, *(a[rows] for a in args))
         for o, r in zip(out, res):
             o[rows] = r
@@ -350,38 +372,31 @@ def _walk(c, params, rng, end, t0, x0, y0, L, waits, T_a, x_a):
     px = c.px[:, None] + u * c.cos[:, None] - w * c.sin[:, None]
     py = c.py[:, None] + u * c.sin[:, None] + w * c.cos[:, None]
     blocked = (np.abs(w) > hb) | (px < 0) | (px > params.table_w) | (py < 0) | (py > params.table_h)
-    cur = np.zeros(m, dtype=np.int64)
-    final = np.zeros(m, dtype=np.int64)
-    rows = np.arange(m)
-    L, waits = L.copy(), waits.copy()
-    while len(rows):                                      # one pass per rebound
-        stop = np.minimum(end[rows], c.n_tot[rows] - waits[rows]) - t0[rows]
-        Xr, Lr = X[rows], L[rows, None]
-        ev = (blocked[rows] | (Xr > Lr) | (Xr < Lr - 2 * ha)) & (col >= cur[rows, None]) & (col < stop[:, None])
-        first = np.argmax(ev, axis=1)
-        k = np.arange(len(rows))
-        has = ev[k, first]
-        ahead = has & (Xr[k, first] > L[rows]) & ~blocked[rows, first]
-        final[rows[~has]] = np.maximum(stop[~has], 0)
-        final[rows[has & ~ahead]] = first[has & ~ahead]
-        rows, f = rows[ahead], first[ahead]
-        s = np.ceil((X[rows, f] - L[rows]) / c.delta[rows] - 1e-12).astype(np.int64)
-        waits[rows] += s
-        L[rows] += s * c.delta[rows]
-        cur[rows] = f                                     # re-check there with the new level
+    # Rebounds: at column j the level rises to L + δ ceil((X_j - L) / δ) when X_j > L, so the waits
+    # so far are a running maximum, and every event is a column test (no sequential loop).
+    waits_j = np.maximum.accumulate(np.maximum(np.ceil((X - L[:, None]) / c.delta[:, None]), 0), axis=1)
+    level = L[:, None] + waits_j * c.delta[:, None]
+    stop = (blocked | (X < level - 2 * ha)                 # off the table, past the side, fell behind
+            | (t0[:, None] + col + waits[:, None] + waits_j >= c.n_tot[:, None])   # the wipe is over
+            | (col >= W[:, None]))                         # absorbed / the horizon
+    final = np.argmax(stop, axis=1)
     k = np.arange(m)
     return t0 + final, X[k, final], Y[k, final]
 
 
 def simulate_wipe_batch(positions, absorbed, actions, params: SDEParams, rng: np.random.Generator,
-                        eps: float = 1e-9, handoff: int = 32):
+                        eps: float = 1e-9, handoff: int = 64, workers: int = 1, chunk: int = 128):
     """One wipe on each of B tables at once: the scheme of :func:`simulate_wipe_reference`.
 
     ``positions`` (B, n, 2), ``absorbed`` (B, n) bool, ``actions`` (B, 4) rows (x, y, theta, length)
     in the table frame. Returns new arrays ``(positions, absorbed)``; the inputs are not modified.
     Sampled per particle as described above; ``eps`` bounds the probability, per particle and wipe,
-    that a back, side or table-edge exit is missed; ``handoff`` is the number of rebounding
-    particles below which they are stepped explicitly rather than on the bridge.
+    that a back, side or table-edge exit is missed; below ``handoff`` rebounding particles (plus
+    two per table) they are stepped explicitly rather than on the bridge (fewer numpy calls for
+    small batches, fewer long walks for large ones). The tables are
+    simulated ``chunk`` at a time (arrays that stay in cache), by ``workers`` threads (numpy
+    releases the GIL; each thread draws from its own stream spawned from ``rng``, so the result
+    is reproducible for a given ``rng`` state and ``workers``).
     """
     s = np.array(positions, dtype=float)
     z = np.array(absorbed, dtype=bool)
@@ -390,34 +405,59 @@ def simulate_wipe_batch(positions, absorbed, actions, params: SDEParams, rng: np
         raise ValueError(
             f"expected positions (B, n, 2), absorbed (B, n), actions (B, 4); got {s.shape}, {z.shape}, {actions.shape}"
         )
+    starts = range(0, len(s), chunk)
+    if workers > 1 and len(starts) > 1:
+        streams = rng.spawn(workers)
+        parts = np.array_split(np.arange(len(starts)), workers)
+
+        def run(k):
+            for i in parts[k]:
+                sl = slice(starts[i], starts[i] + chunk)
+                _wipe_chunk(s[sl], z[sl], actions[sl], params, streams[k], eps, handoff)
+
+        with ThreadPoolExecutor(workers) as pool:
+            list(pool.map(run, range(workers)))
+    else:
+        for i in starts:
+            sl = slice(i, i + chunk)
+            _wipe_chunk(s[sl], z[sl], actions[sl], params, rng, eps, handoff)
+    return s, z
+
+
+def _wipe_chunk(s, z, actions, params, rng, eps, handoff):
+    """:func:`simulate_wipe_batch` on some tables, in place on ``s`` and ``z``."""
     c, cheap = _swept_candidates(s, z, actions, params, eps)
     m = len(c.u0)
     if m == 0:
-        return s, z
-    # J: the inside step at whose end the particle is absorbed (a Poisson jump in that step).
-    J = rng.geometric(1.0 - np.exp(-params.lam * c.h)) if params.lam > 0 else np.full(m, np.iinfo(np.int64).max)
-    n_max = np.minimum(c.n_tot, J)
-    j_cert, cap = n_max.copy(), n_max.copy()
-    rest = np.nonzero(~cheap)[0]
+        return
+    # J: the inside step at whose end the particle is absorbed (a Poisson jump in that step):
+    # P(J > j) = exp(-λ h j), so J = floor(E / (λ h)) + 1 with E ~ Exp(1).
+    if params.lam > 0:
+        J = (rng.standard_exponential(m) / (params.lam * c.h)).astype(np.int64) + 1
+        n_max = np.minimum(c.n_tot, J)
+    else:
+        J, n_max = None, c.n_tot
+    j_cert = n_max
+    rest = np.flatnonzero(~cheap)
     if len(rest):
+        j_cert, cap = n_max.copy(), n_max.copy()
         j_cert[rest], cap[rest] = _horizons(c.take(rest), n_max[rest], params, eps)
-    T_f, X_f, L, waits, (pend, t, x, T_a, x_a) = _front_bridge(c, j_cert, params, rng, handoff)
-    # Explicit: the rows still rebounding, and those that reached j_cert before the wipe ended.
-    done = np.ones(m, dtype=bool)
-    done[pend] = False
-    past = np.nonzero(done & (T_f == j_cert) & (j_cert < np.minimum(n_max, c.n_tot - waits)))[0]
-    ex = np.concatenate([pend, past])
-    t0 = np.concatenate([t, T_f[past]])
-    x0 = np.concatenate([x, X_f[past]])
-    e = c.take(ex)
-    T_e, X_e, Y_e = _explicit(e, np.minimum(n_max[ex], cap[ex]), params, rng, t0, x0,
-                              e.sig * np.sqrt(t0) * rng.standard_normal(len(ex)), L[ex], waits[ex],
-                              np.concatenate([T_a, T_f[past]]), np.concatenate([x_a, X_f[past]]))
+    T_f, X_f, L, waits, (pend, t, x, T_a, x_a) = _front_bridge(c, j_cert, params, rng, handoff + 2 * len(s))
     Y_f = c.sig * np.sqrt(T_f) * rng.standard_normal(m)  # no side exit before j_cert
-    T_f[ex], X_f[ex], Y_f[ex] = T_e, X_e, Y_e
-    u = c.u0 + T_f * c.delta + X_f
-    w = c.w0 + Y_f
-    s[c.b, c.p, 0] = c.px + u * c.cos - w * c.sin
-    s[c.b, c.p, 1] = c.py + u * c.sin + w * c.cos
-    z[c.b, c.p] = T_f == J                                 # took its J-th inside step: absorbed
-    return s, z
+    # Explicit: the rows still rebounding, and those that reached j_cert before the wipe ended.
+    past = rest[(T_f[rest] == j_cert[rest]) & (j_cert[rest] < np.minimum(n_max[rest], c.n_tot[rest] - waits[rest]))]
+    past = np.setdiff1d(past, pend, assume_unique=True)
+    ex = np.concatenate([pend, past])
+    if len(ex):
+        t0 = np.concatenate([t, T_f[past]])
+        e = c.take(ex)
+        T_f[ex], X_f[ex], Y_f[ex] = _explicit(
+            e, np.minimum(n_max[ex], cap[ex]) if len(rest) else n_max[ex], params, rng, t0,
+            np.concatenate([x, X_f[past]]), e.sig * np.sqrt(t0) * rng.standard_normal(len(ex)), L[ex],
+            waits[ex], np.concatenate([T_a, T_f[past]]), np.concatenate([x_a, X_f[past]]))
+    du = T_f * c.delta + X_f                              # displacement along and across the wipe
+    flat = s.reshape(-1, 2)
+    flat[c.f, 0] += du * c.cos - Y_f * c.sin
+    flat[c.f, 1] += du * c.sin + Y_f * c.cos
+    if J is not None:
+        z.reshape(-1)[c.f] = T_f == J                      # took its J-th inside step: absorbed

@@ -1,0 +1,87 @@
+"""Speed of the particle model (paper eq. 1): batched wipes per second and the time of one wipe.
+
+    python benchmarks/bench_sde.py [--tables 1000] [--particles 1000] [--workers 1 2]
+
+Targets (issue 3): >= 50,000 wipes/s batched on 2 cores with 10^3 particles per table, and one
+wipe <= 0.2 ms. Initial states are the training Gaussians (Fig. 6); three kinds of wipes:
+
+- ``random``: uniform over the action space A (what SAC explores with; many wipes run off the
+  table and touch few particles);
+- ``centre``: the centre baseline's wipes (edge to centre, eight directions);
+- ``greedy``: the greedy heuristic's wipes, planned from each table's mask (they run through the
+  dirt, so most of the 10^3 particles are in the swept strip: the hardest case).
+
+Wall time is what the targets mean; the CPU time of this process is printed beside it because on a
+shared machine the wall time also counts other processes (the load average is printed too).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from wipe_sim.baselines import CenterBaseline, GreedyBaseline
+from wipe_sim.env import action_bounds, observe
+from wipe_sim.scenes import sample_scenes
+from wipe_sim.sde import SDEParams, simulate_wipe_batch, simulate_wipe_reference
+
+
+def workloads(positions: np.ndarray, params: SDEParams, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """(B, 4) actions of each kind for the given tables."""
+    low, high = action_bounds(params)
+    centre = CenterBaseline(params)
+    centre_actions = []
+    for _ in range(len(positions)):
+        centre.i = int(rng.integers(8))
+        centre_actions.append(centre.act(None))
+    masks = observe(positions, np.zeros(positions.shape[:2], bool), params)
+    greedy = GreedyBaseline("crumbs", params)
+    return {"random": rng.uniform(low, high, (len(positions), 4)),
+            "centre": np.array(centre_actions),
+            "greedy": np.array([greedy.act(m) for m in masks])}
+
+
+def timed(fn, reps: int) -> tuple[float, float]:
+    """Best wall and CPU seconds of ``reps`` calls."""
+    wall = cpu = np.inf
+    for _ in range(reps):
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        wall, cpu = min(wall, time.perf_counter() - w0), min(cpu, time.process_time() - c0)
+    return wall, cpu
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tables", type=int, default=1000, help="tables per batched call (B)")
+    parser.add_argument("--particles", type=int, default=1000, help="particles per table (n)")
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="threads to try")
+    parser.add_argument("--reps", type=int, default=5)
+    parser.add_argument("--single", type=int, default=300, help="one-table calls to time")
+    args = parser.parse_args()
+
+    rng = np.random.default_rng(0)
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; B = {args.tables} tables, "
+          f"n = {args.particles} particles each")
+    for task in ("crumbs", "spills"):
+        params = SDEParams.for_task(task)
+        pos = sample_scenes("gaussian", rng, args.tables, args.particles, params)
+        ab = np.zeros(pos.shape[:2], bool)
+        for kind, actions in workloads(pos, params, rng).items():
+            for workers in args.workers:
+                wall, cpu = timed(lambda: simulate_wipe_batch(pos, ab, actions, params, rng, workers=workers), args.reps)
+                print(f"{task:6s} {kind:6s} batched, {workers} thread(s): {args.tables / wall:8.0f} wipes/s "
+                      f"(CPU time: {args.tables / cpu:8.0f} wipes/s per core)")
+            k = min(args.single, args.tables)
+            wall, cpu = timed(lambda: [simulate_wipe_batch(pos[i:i + 1], ab[i:i + 1], actions[i:i + 1], params, rng)
+                                       for i in range(k)], 1)
+            print(f"{task:6s} {kind:6s} one wipe: {wall / k * 1e3:.3f} ms (CPU {cpu / k * 1e3:.3f} ms)")
+        wall, _ = timed(lambda: [simulate_wipe_reference(pos[i], ab[i], actions[i], params, rng) for i in range(20)], 1)
+        print(f"{task:6s} step-by-step reference (greedy wipes): {wall / 20 * 1e3:.2f} ms per wipe")
+
+
+if __name__ == "__main__":
+    main()
