@@ -50,19 +50,28 @@ def _param_literal(value: object) -> str:
 
 
 class GraphProbe:
-    """A hidden rclpy node that answers "is this topic/service/action in the graph yet?"."""
+    """A hidden rclpy node that answers "does some node offer this topic/service/action yet?".
+
+    Servers are looked up node by node: the graph's plain service list also names services that
+    only have clients (an executive waiting for a planner would make the planner look ready)."""
 
     def __init__(self, node):
         self.node = node
+
+    def _nodes(self):
+        return self.node.get_node_names_and_namespaces()
 
     def present(self, kind: str, name: str) -> bool:
         if kind == "topic":
             return self.node.count_publishers(name) > 0
         if kind == "service":
-            return any(n == name for n, _ in self.node.get_service_names_and_types())
+            return any(n == name for node, ns in self._nodes()
+                       for n, _ in self.node.get_service_names_and_types_by_node(node, ns))
         if kind == "action":
-            # An action server offers <name>/_action/send_goal.
-            return any(n == f"{name}/_action/send_goal" for n, _ in self.node.get_service_names_and_types())
+            from rclpy.action import get_action_server_names_and_types_by_node
+
+            return any(n == name for node, ns in self._nodes()
+                       for n, _ in get_action_server_names_and_types_by_node(self.node, node, ns))
         raise ValueError(f"unknown readiness kind {kind!r}")
 
 

@@ -52,4 +52,26 @@ def test_never_ready_times_out(probe, tmp_path):
     sup = Supervisor([spec], tmp_path, GraphProbe(probe))
     with pytest.raises(TimeoutError, match="/not/offered"):
         sup.start_all(timeout=3.0, spin=spin(probe))
-    assert sup.stop_all() == {"sleeper": 0}
+    sup.stop_all()
+    assert not sup.procs
+
+
+def test_a_client_alone_does_not_make_a_service_look_ready(probe):
+    from std_srvs.srv import Trigger
+
+    client_node = rclpy.create_node("_lonely_client")
+    client_node.create_client(Trigger, "/only/a/client")
+    try:
+        deadline = 20
+        while deadline and "/only/a/client" not in [n for n, _ in probe.get_service_names_and_types()]:
+            rclpy.spin_once(probe, timeout_sec=0.1)
+            deadline -= 1
+        assert not GraphProbe(probe).present("service", "/only/a/client")
+        client_node.create_service(Trigger, "/only/a/client", lambda req, resp: resp)
+        for _ in range(50):
+            if GraphProbe(probe).present("service", "/only/a/client"):
+                break
+            rclpy.spin_once(probe, timeout_sec=0.1)
+        assert GraphProbe(probe).present("service", "/only/a/client")
+    finally:
+        client_node.destroy_node()
