@@ -77,7 +77,7 @@ def sample_positions(task: str, rng: np.random.Generator, n: int, table_size: tu
     """
     params = SDEParams(table_w=float(table_size[0]), table_h=float(table_size[1]))
     margin = 0.5 * max(min_distance, 0.01)
-    candidates = sample_scene(kind, rng, 3 * n if min_distance > 0 else n, params)
+    candidates = sample_scene(kind, rng, 10 * n if min_distance > 0 else n, params)
     candidates = candidates[np.all((candidates > margin) & (candidates < np.asarray(table_size) - margin), axis=1)]
     if min_distance <= 0:
         return candidates[:n]
