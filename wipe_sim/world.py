@@ -16,8 +16,9 @@ Conventions
 - Arm: position control with the URDF's velocity limits (the setpoint moves towards the commanded
   target at most ``v_max dt`` per step).
 - Pad contact is compliant (``PhysicsParams.pad_stiffness``, ``pad_damping``), like a sponge, so a
-  position-controlled arm can hold a 10 N normal force: see ``benchmarks/bench_world.py`` for the
-  measured effective stiffness.
+  position-controlled arm can hold a 10 N normal force: a flat pad touches at 4 points, so the
+  effective stiffness is 4 x 750 = 3000 N/m (measured by ``benchmarks/bench_world.py``: 3.0 N/mm),
+  10 N at 3.3 mm into the table top. The table and the dirt stay rigid.
 - Wrench: the reaction at ``wiper_ft_joint``, expressed in the ``wiper`` frame at its origin, the
   pad's own weight removed (a tared sensor), low-passed; it is the wrench the pad applies to the
   world, so force.z > 0 while the pad presses on the table.
@@ -122,13 +123,17 @@ class PhysicsParams:
     """Cut-off of the first-order low-pass on the F/T reading [Hz]."""
 
 
-def T_world_table(table_pose) -> np.ndarray:
-    """4x4 pose of the table frame (origin at a top corner, z up) in the world."""
-    x, y, z, yaw = table_pose
+def pose_xyz_yaw(x: float, y: float, z: float, yaw: float) -> np.ndarray:
+    """4x4 transform: a rotation by ``yaw`` about z, then the translation (x, y, z)."""
     T = np.eye(4)
     T[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
     T[:3, 3] = (x, y, z)
     return T
+
+
+def T_world_table(table_pose) -> np.ndarray:
+    """4x4 pose of the table frame (origin at a top corner, z up) in the world."""
+    return pose_xyz_yaw(*table_pose)
 
 
 def pose_matrix(pos, quat) -> np.ndarray:
@@ -239,11 +244,8 @@ class World:
         if record:
             lo = np.min([np.subtract(ctr, h) for ctr, h in zip(centres, halves)], axis=0)
             hi = np.max([np.add(ctr, h) for ctr, h in zip(centres, halves)], axis=0)
-            centre_local = np.r_[(lo + hi) / 2, 1.0]
-            T = np.eye(4)
-            T[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
-            T[:3, 3] = (x, y, 0.0)
-            self._obstacles.append((name, (T @ centre_local)[:3], hi - lo, float(yaw)))
+            centre = pose_xyz_yaw(x, y, 0.0, yaw) @ np.r_[(lo + hi) / 2, 1.0]
+            self._obstacles.append((name, centre[:3], hi - lo, float(yaw)))
         return body
 
     def _build_table(self, scene: Scene) -> None:
