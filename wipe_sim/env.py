@@ -93,6 +93,8 @@ class EnvConfig:
     """Ranges of the random scenes."""
     inflate_px: int = 0
     """Inflate each observation by this many pixels (0 in training; 2 mimics the deployed path)."""
+    workers: int = 1
+    """Threads that simulate the wipes of a vector env (see ``simulate_wipe_batch``)."""
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -194,7 +196,7 @@ class _WipeCore:
         actions = np.clip(actions, self.low, self.high)
         before = self.metric()
         self.positions, self.absorbed = simulate_wipe_batch(self.positions, self.absorbed, actions,
-                                                            self.cfg.sde, rng)
+                                                            self.cfg.sde, rng, workers=self.cfg.workers)
         self.obs = observe(self.positions, self.absorbed, self.cfg.sde)
         self.wipes += 1
         metric = self.metric()

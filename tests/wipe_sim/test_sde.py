@@ -162,3 +162,24 @@ def test_equivalence_test_has_power():
     _, a = _outcomes(pos0, np.stack([r[0] for r in ref]), np.stack([r[1] for r in ref]), action, SDEParams.crumbs())
     _, b = _outcomes(pos0, *wrong, action, SDEParams.crumbs())
     assert ks_2samp(a["across displacement"], b["across displacement"]).pvalue < P_LEVEL
+
+
+def test_chunks_and_worker_threads_change_nothing_but_the_streams():
+    """Splitting the batch into chunks and threads keeps the invariants, is reproducible, and
+    samples the same distribution."""
+    p = SDEParams.spills()
+    pos = np.repeat(_blob()[None], 300, 0)
+    actions = np.repeat(np.array([[0.25, 0.45, 0.4, 0.5]]), 300, 0)
+    ab = np.zeros(pos.shape[:2], bool)
+    one = simulate_wipe_batch(pos, ab, actions, p, np.random.default_rng(5))
+    two = [simulate_wipe_batch(pos, ab, actions, p, np.random.default_rng(5), workers=2, chunk=64) for _ in range(2)]
+    assert np.array_equal(two[0][0], two[1][0]) and np.array_equal(two[0][1], two[1][1])
+    swept = _swept(pos[0], actions[0], p)
+    for new, absorbed in (one, two[0]):
+        assert not np.any(new[:, ~swept] != pos[:, ~swept]) and not absorbed[:, ~swept].any()
+    a = _outcomes(pos[0], *one, actions[0], p)
+    b = _outcomes(pos[0], *two[0], actions[0], p)
+    for key in ("absorbed fraction",):
+        assert ks_2samp(a[0][key], b[0][key]).pvalue > P_LEVEL
+    for key in a[1]:
+        assert ks_2samp(a[1][key], b[1][key]).pvalue > P_LEVEL
