@@ -40,7 +40,7 @@ def info(args) -> int:
         return users
 
     with cli_node() as node:
-        users = settle(node, snapshot, args.spin_time)
+        users = settle(node, snapshot, args.spin_time, found=lambda u: u["servers"] or u["clients"])
     if not users["clients"] and not users["servers"]:
         raise CliError(f"unknown action '{action}' (see 'ros2 action list')")
     print(f"Action: {action}")

@@ -1,8 +1,10 @@
 """The CLI's own short-lived ROS node, and the graph waits and QoS rules its commands share.
 
 There is no ros2 daemon here: each command starts a fresh node, so the ROS graph it sees fills in
-as discovery proceeds (tens of milliseconds on localhost). Commands that wait for something
-definite (a publisher, a service) poll for it; listings wait until the graph stops changing.
+as discovery proceeds. With Fast DDS's default settings a running participant often answers a new
+one only at its next periodic announcement, so each other process shows up somewhere within
+about 3 s, independently. Commands that wait for something definite (a publisher, a service, a
+named node) poll for it and go on at once; complete listings listen for one full period.
 """
 
 from __future__ import annotations
@@ -22,10 +24,10 @@ from rclpy.validate_full_topic_name import validate_full_topic_name
 from .errors import CliError
 
 POLL_S = 0.01  # graph queries read a local cache: polling them this often costs nothing
-# A listing is complete once the graph has been quiet for QUIET_S and no endpoint's node is unknown,
-# and either another participant has answered or EMPTY_S passed (then nothing else is running);
-# MOST_S bounds a graph that keeps changing.
-QUIET_S, EMPTY_S, MOST_S = 0.3, 1.5, 3.0
+# A listing is complete after FULL_S (Fast DDS's 3 s participant announcement period, plus margin),
+# once the graph has been quiet for QUIET_S and no endpoint's node is unknown; a lookup of one
+# thing ends when it was found and the graph is quiet. MOST_S bounds a graph that keeps changing.
+QUIET_S, FULL_S, MOST_S = 0.3, 3.3, 5.0
 # What rmw reports as an endpoint's node before that node's ros_discovery_info has arrived.
 _UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 is_hidden = topic_or_service_is_hidden
@@ -78,23 +80,17 @@ def wait_until(predicate, timeout: float | None = None):
         time.sleep(POLL_S)
 
 
-def _discovery_state(node: Node) -> tuple[bool, bool]:
-    """(another participant's endpoints are known, some endpoint's node name is not yet known).
-
-    A participant is found before its ros_discovery_info (which names its nodes) arrives; until
-    then a listing would miss those nodes.
-    """
-    remote = pending = False
-    for topic, _ in node.get_topic_names_and_types():
-        for info in (*node.get_publishers_info_by_topic(topic), *node.get_subscriptions_info_by_topic(topic)):
-            remote |= info.node_name != node.get_name()
-            pending |= info.node_name == _UNKNOWN_NODE
-    return remote, pending
+def _names_pending(node: Node) -> bool:
+    """True while some discovered endpoint's node name is unknown: its participant was found but
+    not yet its ros_discovery_info (which names the nodes), so a listing would miss that node."""
+    return any(info.node_name == _UNKNOWN_NODE for topic, _ in node.get_topic_names_and_types()
+               for info in (*node.get_publishers_info_by_topic(topic), *node.get_subscriptions_info_by_topic(topic)))
 
 
-def settle(node: Node, snapshot, spin_time: float | None = None):
-    """The graph as ``snapshot()`` sees it once discovery has settled (see QUIET_S); with
-    ``spin_time``, after exactly that long (ros2cli's ``--spin-time``)."""
+def settle(node: Node, snapshot, spin_time: float | None = None, found=None):
+    """The graph as ``snapshot()`` sees it once discovery has settled (see FULL_S); with
+    ``spin_time``, after exactly that long (ros2cli's ``--spin-time``). With ``found(snapshot)``,
+    as soon as that is true of a quiet graph: a lookup need not wait for the whole graph."""
     start = last_change = time.monotonic()
     current = snapshot()
     while True:
@@ -104,10 +100,9 @@ def settle(node: Node, snapshot, spin_time: float | None = None):
                 return current
         elif now - start >= MOST_S:
             return current
-        elif now - last_change >= QUIET_S:
-            remote, pending = _discovery_state(node)
-            if not pending and (remote or now - start >= EMPTY_S):
-                return current
+        elif now - last_change >= QUIET_S and (now - start >= FULL_S or (found and found(current))) \
+                and not _names_pending(node):
+            return current
         time.sleep(POLL_S)
         latest = snapshot()
         if latest != current:

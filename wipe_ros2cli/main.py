@@ -40,7 +40,8 @@ def _verb(verbs, name: str, handler: str, help_: str) -> argparse.ArgumentParser
 
 def _spin_time(p) -> None:
     p.add_argument("--spin-time", type=float, default=None, metavar="S",
-                   help="listen to the graph exactly S seconds (default: until discovery settles)")
+                   help="listen to the graph exactly S seconds (default: a full listing listens ~3.3 s, "
+                        "one Fast DDS announcement period; a lookup stops once it found its target)")
 
 
 def _timeout(p, default: float | None, what: str) -> None:
@@ -101,6 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _verb(verbs, "info", "topic:info", "a topic's type and its publishers and subscriptions")
     p.add_argument("topic_name")
     p.add_argument("-v", "--verbose", action="store_true", help="each endpoint's node, GID and QoS")
+    _spin_time(p)
     for name, handler, help_ in (("echo", "topic:echo", "print the messages of a topic as YAML, '---' between"),
                                  ("hz", "topic:hz", "print a topic's publishing rate every second")):
         p = _verb(verbs, name, handler, help_)

@@ -39,7 +39,7 @@ def info(args) -> int:
         ("Action Clients", lambda n: get_action_client_names_and_types_by_node(n, name, ns)),
     )
     with cli_node() as node:
-        if full not in settle(node, lambda: node_names(node), args.spin_time):
+        if full not in settle(node, lambda: node_names(node), args.spin_time, found=lambda names: full in names):
             raise CliError(f"unknown node '{full}' (see 'ros2 node list')")
         found = [(title, sorted(query(node))) for title, query in sections]
     print(full)

@@ -9,9 +9,9 @@ from .interfaces import load_type, type_name
 from .message import from_data, parse_yaml, to_data, to_yaml
 
 
-def _services(args):
+def _services(args, found=None):
     with cli_node() as node:
-        return settle(node, lambda: sorted(node.get_service_names_and_types()), args.spin_time)
+        return settle(node, lambda: sorted(node.get_service_names_and_types()), args.spin_time, found)
 
 
 def list_(args) -> int:
@@ -21,7 +21,7 @@ def list_(args) -> int:
 
 def type_(args) -> int:
     service = full_name(args.service_name)
-    types = dict(_services(args)).get(service)
+    types = dict(_services(args, found=lambda services: service in dict(services))).get(service)
     if not types:
         raise CliError(f"unknown service '{service}' (see 'ros2 service list')")
     print("\n".join(types))

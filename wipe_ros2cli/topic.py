@@ -33,7 +33,8 @@ def info(args) -> int:
     with cli_node() as node:
         types, pubs, subs = settle(node, lambda: (
             sorted(t for n, types in node.get_topic_names_and_types() if n == topic for t in types),
-            node.get_publishers_info_by_topic(topic), node.get_subscriptions_info_by_topic(topic)))
+            node.get_publishers_info_by_topic(topic), node.get_subscriptions_info_by_topic(topic)),
+            args.spin_time, found=lambda snapshot: snapshot[0])
     if not types:
         raise CliError(f"unknown topic '{topic}' (see 'ros2 topic list')")
     sep = "\n" if args.verbose else ""
@@ -56,7 +57,7 @@ def _wait_for_publishers(node, topic: str, wanted_type, timeout: float | None):
 
     def publishers():
         nonlocal told
-        if not told and time.monotonic() - start > 1.0:
+        if not told and timeout is None and time.monotonic() - start > 1.0:  # a hint, for ever-waits
             print(f"waiting for a publisher on '{topic}'...", file=sys.stderr, flush=True)
             told = True
         return node.get_publishers_info_by_topic(topic)
