@@ -28,6 +28,8 @@ from .spheres import SphereCover, sphere_cover
 VIOLATION_TOL = 1e-3
 #: Rows of eqs. (8)-(9) whose gap at the current iterate exceeds this are left out of that round.
 PRUNE_DISTANCE = 0.25
+#: Extra padding of eq. (9)'s rows, for the motion between knots (the exact check uses r_i).
+KNOT_MARGIN = 0.02
 #: Allowed sinking of the pad's spheres into the table top (the pad must touch it).
 CONTACT_SINK = 0.005
 #: Largest tilt of the pad from flat while it is near the table (rad).
@@ -130,9 +132,10 @@ class Planner:
         boxes = Boxes.of([_table_box(table_pose, table_size)] + [b for b in boxes if not _is_table(b, table_pose, table_size)])
         v_max, w_max = self.chain.velocity[0], self.chain.velocity[2]
         plan = place_base(wipe, table_pose, table_size, boxes, state[:3], self.geo, v_max, w_max, self.params)
-        if plan is None:
-            return PlanResult(False, "infeasible: no base pose beside the table reaches the whole wipe with a free route to it",
-                              solve_time=time.perf_counter() - t_start)
+        if isinstance(plan, dict):
+            why = ", ".join(f"{n} fail {k}" for k, n in plan.items() if n)
+            return PlanResult(False, f"infeasible: no base pose beside the table reaches the whole wipe with a free route "
+                              f"to it (of the candidate poses, {why})", solve_time=time.perf_counter() - t_start)
         T_base_tool0 = np.linalg.inv(T_world_base(state[:3])) @ self._tool_T(state)
         ref = build_reference(T_base_tool0, state[:3], plan.goal, plan.route_times, plan.route_poses, wipe, table_pose, self.params)
         ocp = self.ocp()
@@ -207,7 +210,7 @@ class Planner:
         Eq. (9): the sphere-box pairs closer than PRUNE_DISTANCE, nearest first, each with the
         facet j*(p) the ray from the box centre c to p crosses (the paper's rule; for the table and
         the pad's spheres above its top, the top facet), as a'p >= e with a = A_j* and
-        e = A_j* c + b_j* + r_i. Eq. (8): the listed pairs closer than PRUNE_DISTANCE, nearest first.
+        e = A_j* c + b_j* + r_i + KNOT_MARGIN (the pad on the table: no margin). Eq. (8): the listed pairs closer than PRUNE_DISTANCE, nearest first.
         """
         K, m = C.shape[:2]
         no, ns = self.slots.n_obstacle, self.slots.n_self
@@ -224,7 +227,8 @@ class Planner:
                 d = R.T @ (C[k, sph] - boxes.c[b])
                 jj = 2 if (b == 0 and r_box[sph, 0] < self.cover.r[sph] and d[2] > 0) else int(np.argmax(np.abs(d) / h))
                 n = R[:, jj] * np.sign(d[jj])  # outward normal A_j* of facet j*
-                S[k, sph, slot], a[k, :, slot], e[k, slot] = 1.0, n, n @ boxes.c[b] + h[jj] + r_box[sph, b]
+                pad = r_box[sph, b] + (KNOT_MARGIN if r_box[sph, b] == self.cover.r[sph] else 0.0)
+                S[k, sph, slot], a[k, :, slot], e[k, slot] = 1.0, n, n @ boxes.c[b] + h[jj] + pad
             close = np.flatnonzero(self_gap[k] < PRUNE_DISTANCE)
             for slot, p in enumerate(close[np.argsort(self_gap[k, close])][:ns]):
                 D[k, i[p], slot], D[k, j[p], slot] = 1.0, -1.0

@@ -16,6 +16,7 @@ OCP's pose cost (7) itself pulls the base along the route; the route is also the
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import networkx as nx
@@ -33,10 +34,16 @@ class ReferenceParams:
     """Speed of the descent and lift (m/s)."""
     base_speed_fraction: float = 0.6
     """Planned base speeds as a fraction of the URDF's limits."""
-    clearance: float = 0.03
+    clearance: float = 0.02
     """Gap kept between the base's spheres and an obstacle when placing and routing it (m)."""
     reach_fraction: float = 0.95
     """Largest shoulder-wrist distance used, as a fraction of the stretched arm."""
+    reach_weight: float = 10.0
+    """Seconds of driving worth a reach of the whole stretched arm, when choosing the base pose."""
+    shift: float = 0.15
+    """Sideways shift of the extra candidate base poses along a table side (m)."""
+    n_routed: int = 6
+    """Candidate base poses routed around the obstacles (best straight-line score first)."""
     t_retract: float = 2.5
     """Duration of the return to the starting tool posture (s)."""
     knots: tuple[int, int, int, int, int] = (10, 2, 8, 2, 6)
@@ -154,7 +161,7 @@ def base_route(start_xy, goal_xy, boxes: Boxes, inflate: float) -> list[np.ndarr
     G = nx.Graph()
     for i in range(len(nodes)):
         for j in range(i + 1, len(nodes)):
-            skip = (exempt[0] if i == 0 else set()) | (exempt[1] if j == 1 else set())
+            skip = set().union(*(exempt[e] for e in (0, 1) if e in (i, j)))
             if free(nodes[i], nodes[j], skip):
                 G.add_edge(i, j, weight=float(np.linalg.norm(nodes[i] - nodes[j])))
     try:
@@ -281,55 +288,59 @@ class BasePlan:
 
 
 def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeometry, v_max, omega_max,
-               params: ReferenceParams) -> BasePlan | None:
-    """The best base pose beside the table to execute the wipe, and the route to it (or None).
+               params: ReferenceParams) -> BasePlan | dict:
+    """The best base pose beside the table to execute the wipe and the route to it, or, when there
+    is none, how many candidate poses failed the reach, collision and route tests.
 
-    Candidates: each table side, the base facing the table or parallel to the side (then it drives
-    along the wipe); the arm must reach both wipe ends (shoulder-wrist distance <= reach_fraction
-    of the stretched arm, the wrist above the pad); the base must clear every box; the shortest
-    route wins.
+    Candidates, on each table side: the base facing the table with its shoulder abreast of the
+    start, middle or end of the wipe, or parallel to the side (then it drives along the wipe),
+    each also shifted by +-``shift`` along the side. The arm must reach both wipe ends
+    (shoulder-wrist distance <= reach_fraction of the stretched arm, the wrist above the pad) and
+    the base must clear every box; of those, the few with the best straight-line score are
+    routed, and the shortest drive plus ``reach_weight`` x reach ratio wins.
     """
     start, end, _ = wipe_poses(wipe, table_pose)
     T = T_world_table(table_pose)
     w, h = table_size
-    Rt = T[:2, :2]
-    best = None
     inflate = geo.radius + params.clearance
-    edges = [((0.5 * w, 0.0), (0, -1)), ((w, 0.5 * h), (1, 0)), ((0.5 * w, h), (0, 1)), ((0.0, 0.5 * h), (-1, 0))]
-    for mid_t, n_t in edges:
-        n = Rt @ np.array(n_t, float)  # outward normal (world)
+    rejected = {"reach": 0, "collision": 0, "route": 0}
+    v, omega = params.base_speed_fraction * v_max, params.base_speed_fraction * omega_max
+    feasible = []
+    for mid_t, n_t in (((0.5 * w, 0.0), (0, -1)), ((w, 0.5 * h), (1, 0)), ((0.5 * w, h), (0, 1)), ((0.0, 0.5 * h), (-1, 0))):
+        n = T[:2, :2] @ np.array(n_t, float)  # outward normal of the side (world)
         tan = np.array([-n[1], n[0]])
         edge_pt = (T @ np.array([*mid_t, 0.0, 1.0]))[:2]
-        for yaw_dir, ext in ((-n, geo.front), (tan, geo.side), (-tan, geo.side)):
+        modes = [(-n, geo.front, a) for a in (0.0, 0.5, 1.0)] + [(tan, geo.side, 0.0), (-tan, geo.side, 0.0)]
+        for (yaw_dir, ext, at), shift in itertools.product(modes, (-params.shift, 0.0, params.shift)):
             yaw = float(np.arctan2(yaw_dir[1], yaw_dir[0]))
             Rb = rotz(yaw)[:2, :2]
-            facing = yaw_dir @ -n > 0.5
-            anchor = 0.5 * (start + end) if facing else start
             sh = Rb @ geo.shoulder[:2]
-            lateral = tan @ (anchor[:2] - edge_pt) - tan @ sh
+            anchor = start + at * (end - start)  # the shoulder abreast of this point of the wipe
+            lateral = tan @ (anchor[:2] - edge_pt) - tan @ sh + shift
             b = np.r_[edge_pt + n * (ext + params.clearance) + tan * lateral, yaw]
             b_end = b.copy()
-            if not facing:
+            if yaw_dir @ n > -0.5:  # parallel to the side: drive along with the wipe
                 b_end[:2] += yaw_dir * (yaw_dir @ (end - start)[:2])
-            ok = True
-            for bb, target in ((b, start), (b_end, end), (b_end if facing else b, start)):
-                shoulder = np.r_[bb[:2] + Rb @ geo.shoulder[:2], geo.shoulder[2]]
-                wrist = target + T[:3, 2] * geo.wrist_offset
-                if np.linalg.norm(wrist - shoulder) > params.reach_fraction * geo.reach:
-                    ok = False
-            for bb in (b, b_end):
-                C = np.c_[bb[:2] + geo.centres @ Rb.T, np.full(len(geo.r), 0.2)]
-                if np.any(boxes.signed_distance(C) < geo.r[:, None] + 0.5 * params.clearance):
-                    ok = False
-            if not ok:
+            ratio = max(np.linalg.norm(target + T[:3, 2] * geo.wrist_offset - np.r_[bb[:2] + sh, geo.shoulder[2]])
+                        for bb, target in ((b, start), (b_end, end))) / geo.reach
+            if ratio > params.reach_fraction:
+                rejected["reach"] += 1
+                continue
+            C = np.vstack([np.c_[bb[:2] + geo.centres @ Rb.T, np.full(len(geo.r), 0.2)] for bb in (b, b_end)])
+            if np.any(boxes.signed_distance(C) < np.r_[geo.r, geo.r][:, None] + 0.5 * params.clearance):
+                rejected["collision"] += 1
                 continue
             staging = b[:2] + n * max(inflate - ext - params.clearance + 0.05, 0.0)
-            start_xy = np.asarray(base0[:2], float)
-            path = base_route(start_xy, staging, boxes, inflate)
-            if path is None:
-                continue
-            times, poses = pose_path(path + [b[:2]], float(base0[2]), yaw, params.base_speed_fraction * v_max,
-                                     params.base_speed_fraction * omega_max)
-            if best is None or times[-1] < best.route_times[-1]:
-                best = BasePlan(b, times, poses)
-    return best
+            guess = np.linalg.norm(staging - base0[:2]) / v + params.reach_weight * ratio
+            feasible.append((guess, ratio, b, staging))
+    best = None
+    for _, ratio, b, staging in sorted(feasible, key=lambda c: c[0])[: params.n_routed]:
+        path = base_route(np.asarray(base0[:2], float), staging, boxes, inflate)
+        if path is None:
+            rejected["route"] += 1
+            continue
+        times, poses = pose_path(path + [b[:2]], float(base0[2]), float(b[2]), v, omega)
+        score = times[-1] + params.reach_weight * ratio  # a short drive, then a comfortable reach
+        if best is None or score < best[0]:
+            best = (score, BasePlan(b, times, poses))
+    return rejected if best is None else best[1]

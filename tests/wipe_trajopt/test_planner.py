@@ -55,8 +55,8 @@ def colliding_pairs(world, x):
     hits = set()
     for body in range(p.getNumBodies(physicsClientId=c)):
         bid = p.getBodyUniqueId(body, physicsClientId=c)
-        if bid in (robot, world.floor):
-            continue
+        if bid in (robot, world.floor) or p.getDynamicsInfo(bid, -1, physicsClientId=c)[0] > 0:
+            continue  # the robot, the floor, dirt particles (the pad may touch dirt)
         for pt in p.getClosestPoints(robot, bid, 0.0, physicsClientId=c):
             link = names.get(pt[3], "base")
             if not (bid == world.table and link == "wiper"):

@@ -1,0 +1,120 @@
+"""Trajectory optimization benchmark: solve time (cold, warm), success, violation, PyBullet check.
+
+    python benchmarks/bench_trajopt.py [--scenes 10] [--wipes 5] [--seed 0]
+
+Each scene draws two chairs with ``wipe_sim.world.random_chairs`` (the world's own generator) and
+a sequence of wipes like the trained policies' (paper §VI: they point towards the table centre):
+a start anywhere on the table, a direction towards the centre within ±45°, a length of
+0.1-0.5 m cut to stay on the table. The robot starts at the world origin in its home posture
+and each wipe starts where the previous successful plan ended (as the executive chains them).
+
+- cold: ``plan_wipe`` with every constraint and no warm start (the base route and IK guess
+  included, the one-time solver build excluded and printed separately);
+- warm: the same wipe re-planned from a state drifted by 2 cm / 0.02 rad, warm-started from
+  the cold plan (the executive's re-plan case);
+- success rate, largest constraint violation over the successful plans, and the fraction of
+  successful plans that replay collision-free in PyBullet (states set kinematically at every
+  knot and half-way between knots; only the pad may touch the table).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from wipe_sim.robot import HOME_ARM_Q  # noqa: E402
+from wipe_sim.world import TABLE_POSE, TABLE_SIZE, Scene, World, random_chairs  # noqa: E402
+from wipe_trajopt.planner import default_planner  # noqa: E402
+
+
+def policy_like_wipe(rng: np.random.Generator, size=TABLE_SIZE) -> tuple[float, float, float, float]:
+    w, h = size
+    start = rng.uniform([0.02, 0.02], [w - 0.02, h - 0.02])
+    to_centre = np.arctan2(h / 2 - start[1], w / 2 - start[0])
+    theta = to_centre + rng.uniform(-np.pi / 4, np.pi / 4)
+    d = np.array([np.cos(theta), np.sin(theta)])
+    # longest length that stays on the table along d
+    with np.errstate(divide="ignore"):
+        t = np.min(np.where(d > 0, (np.array([w, h]) - start) / d, np.where(d < 0, -start / d, np.inf)))
+    return float(start[0]), float(start[1]), float(theta % (2 * np.pi)), float(min(rng.uniform(0.1, 0.5), 0.98 * t))
+
+
+def collides(world: World, x: np.ndarray) -> bool:
+    c, robot = world.client, world.robot
+    for j, q in zip(world._j, x):
+        p.resetJointState(robot, j, q, physicsClientId=c)
+    wiper = world.link_index["wiper"]
+    for body in range(p.getNumBodies(physicsClientId=c)):
+        bid = p.getBodyUniqueId(body, physicsClientId=c)
+        if bid in (robot, world.floor) or p.getDynamicsInfo(bid, -1, physicsClientId=c)[0] > 0:
+            continue  # the robot, the floor, dirt particles (the pad may touch dirt)
+        for pt in p.getClosestPoints(robot, bid, 0.0, physicsClientId=c):
+            if not (bid == world.table and pt[3] == wiper):
+                return True
+    return False
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", type=int, default=10)
+    ap.add_argument("--wipes", type=int, default=5, help="wipes per scene")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    rng = np.random.default_rng(args.seed)
+
+    t0 = time.perf_counter()
+    planner = default_planner()
+    planner.ocp()
+    print(f"one-time build (URDF, sphere cover, IK, OCP solver): {time.perf_counter() - t0:.1f} s; "
+          f"K = {planner.K} knots, {len(planner.cover.r)} spheres, {len(planner.cover.pairs)} self-collision pairs")
+
+    world = World(Scene(n_particles=1))
+    cold, warm, violations, contact, free, n_ok, n = [], [], [], [], [], 0, 0
+    failures: dict[str, int] = {}
+    for s in range(args.scenes):
+        chairs = random_chairs(rng, TABLE_POSE, TABLE_SIZE)
+        world.reset(Scene(chairs=chairs, n_particles=1, seed=args.seed + s))
+        boxes = [(c, size, yaw) for _, c, size, yaw in world.obstacle_boxes()]
+        state = np.r_[0.0, 0.0, 0.0, HOME_ARM_Q]
+        for _ in range(args.wipes):
+            wipe = policy_like_wipe(rng)
+            n += 1
+            r = planner.plan(state, wipe, boxes, TABLE_POSE, TABLE_SIZE)
+            cold.append(r.solve_time)
+            if not r.success:
+                key = r.message.split(":")[0]
+                failures[key] = failures.get(key, 0) + 1
+                continue
+            n_ok += 1
+            violations.append(r.max_violation)
+            contact.append(r.contact_error)
+            drift = state + np.r_[0.02, -0.02, 0.02, np.zeros(7)]
+            rw = planner.plan(drift, wipe, boxes, TABLE_POSE, TABLE_SIZE, warm_start=r)
+            warm.append(rw.solve_time)
+            X = r.states
+            mids = 0.5 * (X[:-1] + X[1:])
+            free.append(not any(collides(world, x) for x in np.vstack([X, mids])))
+            state = X[-1]
+    world.close()
+
+    def stats(v):
+        return f"median {1e3 * np.median(v):.0f} ms, p90 {1e3 * np.percentile(v, 90):.0f} ms (n = {len(v)})" if v else "n = 0"
+
+    print(f"cold solve (every constraint, no warm start): {stats(cold)}")
+    print(f"warm re-plan (2 cm / 0.02 rad drift):        {stats(warm)}")
+    print(f"success: {n_ok}/{n} = {100 * n_ok / max(n, 1):.0f} %; failures by reason: {failures}")
+    if violations:
+        print(f"largest constraint violation over successes: {max(violations):.2e} (tolerance 1e-3)")
+        print(f"largest pad position error in the contact phase: {100 * max(contact):.2f} cm")
+        print(f"collision-free in PyBullet replay: {sum(free)}/{len(free)}")
+
+
+if __name__ == "__main__":
+    main()
