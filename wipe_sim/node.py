@@ -7,7 +7,8 @@ Publishes /clock (every physics step), /joint_states (all 10 joints, ``robot.JOI
 ``wiper``; force.z > 0 = the pad pressing on the table), /camera/color/image_raw (rgb8),
 /camera/depth/image_raw (32FC1, z-depth in metres, NaN = no return), /camera/camera_info (frame
 ``camera_optical_frame``), /lidar/points (PointCloud2 x, y, z float32 in ``lidar_link``) and
-/sim/dirt_truth (mono8 64x64 true dirt mask, frame ``table``; for evaluation only).
+/sim/dirt_truth (mono8 64x64 true dirt mask, frame ``table``) and /sim/obstacles_truth
+(wipe_msgs/ObstacleArray, frame ``world``, latched: table, chairs, bin), both for evaluation only.
 
 Takes /cmd_vel (geometry_msgs/Twist: linear.x and angular.z of the unicycle, eq. (6); any other
 non-zero component, NaN or a value over the limits is rejected) and /arm/joint_commands
@@ -34,18 +35,19 @@ import time
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
-from geometry_msgs.msg import Quaternion, Twist, WrenchStamped
+from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3, WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
+from wipe_msgs.msg import ObstacleArray, ObstacleBox
 
 from wipe_sim import robot
 from wipe_sim.dirt import DirtParams
@@ -67,6 +69,7 @@ PARAMETERS = {
     "chairs": ([0.0], "chair poses x, y, yaw (world; 3 numbers per chair); [0.0] or []: two random chairs"),
     "bin_xy": ([0.0], "bin centre x, y (world); [0.0] or []: beside the table's +y edge"),
     "n_particles": (0, "number of dirt particles; 0: the task's default (300 crumbs, 250 spill particles)"),
+    "boxes": ([0.0], "extra box obstacles on the floor, 6 numbers each: cx, cy, sx, sy, sz, yaw (world); [0.0]: none"),
     "base_start": ([0.0, 0.0, 0.0], "initial base pose x, y, yaw (world)"),
     "camera_width": (320, "image width (px)"),
     "camera_height": (240, "image height (px)"),
@@ -172,6 +175,8 @@ class SimNode(Node):
         self.info_pub = self.create_publisher(CameraInfo, "/camera/camera_info", qos_profile_sensor_data)
         self.lidar_pub = self.create_publisher(PointCloud2, "/lidar/points", qos_profile_sensor_data)
         self.truth_pub = self.create_publisher(Image, "/sim/dirt_truth", 1)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.obstacles_pub = self.create_publisher(ObstacleArray, "/sim/obstacles_truth", latched)
         self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, 10)
         self.create_subscription(JointState, "/arm/joint_commands", self._on_arm, 10)
         self.create_service(Trigger, "/sim/reset", self._on_reset)
@@ -181,6 +186,7 @@ class SimNode(Node):
         self._last_cmd_vel = 0.0
         self._last_reject: dict[str, float] = {}
         self._due = self._first_due(0.0)
+        self.publish_obstacles()
         self.get_logger().info(f"wipe_sim ready: task {self.p('task')}, seed {self.p('seed')}, "
                                f"{len(self.world.dirt)} particles, real-time factor {self.p('real_time_factor')}")
 
@@ -204,6 +210,7 @@ class SimNode(Node):
         return Scene(task=self.p("task"), seed=int(self.p("seed")), table_pose=tuple(self.p("table_pose")),
                      table_size=tuple(self.p("table_size")), chairs=_optional_tuple(self.p("chairs"), 3, "chairs"),
                      bin_xy=None if bin_xy is None else bin_xy[0], n_particles=n or None,
+                     boxes=_optional_tuple(self.p("boxes"), 6, "boxes") or (),
                      base_start=tuple(self.p("base_start")))
 
     def _build_world(self) -> World:
@@ -255,6 +262,7 @@ class SimNode(Node):
                 self.t_offset = t          # the new scene starts where the clock is
                 self._last_cmd_vel = t
                 self._due = self._first_due(t)
+                self.publish_obstacles()
         except ValueError as err:
             response.success, response.message = False, f"reset refused: {err}"
             self.get_logger().error(response.message)
@@ -311,6 +319,15 @@ class SimNode(Node):
     def publish_lidar(self, stamp: TimeMsg) -> None:
         points, _ = self.world.lidar()
         self.lidar_pub.publish(points_to_cloud(points, Header(stamp=stamp, frame_id=robot.LIDAR_LINK)))
+
+    def publish_obstacles(self) -> None:
+        """The true obstacle boxes (table, chairs, bin, boxes), latched: for evaluation only."""
+        boxes = [ObstacleBox(id=name, pose=Pose(position=Point(x=float(c[0]), y=float(c[1]), z=float(c[2])),
+                                                orientation=yaw_quaternion(yaw)),
+                             size=Vector3(x=float(s[0]), y=float(s[1]), z=float(s[2])))
+                 for name, c, s, yaw in self.world.obstacle_boxes()]
+        self.obstacles_pub.publish(ObstacleArray(header=Header(stamp=to_stamp(self.now_sim()), frame_id="world"),
+                                                 boxes=boxes))
 
     def publish_truth(self, stamp: TimeMsg) -> None:
         self.truth_pub.publish(array_to_image(self.world.dirt_mask(), "mono8", Header(stamp=stamp, frame_id="table")))

@@ -16,6 +16,7 @@
     chairs: [0.0]  # chair poses x, y, yaw (world; 3 numbers per chair); [0.0] or []: two random chairs
     bin_xy: [0.0]  # bin centre x, y (world); [0.0] or []: beside the table's +y edge
     n_particles: 0  # number of dirt particles; 0: the task's default (300 crumbs, 250 spill particles)
+    boxes: [0.0]  # extra box obstacles on the floor, 6 numbers each: cx, cy, sx, sy, sz, yaw (world); [0.0]: none
     base_start: [0.0, 0.0, 0.0]  # initial base pose x, y, yaw (world)
     camera_width: 320  # image width (px)
     camera_height: 240  # image height (px)

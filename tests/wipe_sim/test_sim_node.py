@@ -7,27 +7,31 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 import rclpy
+import yaml
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
 from std_srvs.srv import Trigger
+from wipe_msgs.msg import ObstacleArray
 
 from wipe_ros2cli import rosenv
 from wipe_sim import robot
 
 TOPICS = {"/clock": Clock, "/joint_states": JointState, "/odom": Odometry, "/wiper/wrench": WrenchStamped,
           "/camera/color/image_raw": Image, "/camera/depth/image_raw": Image, "/camera/camera_info": CameraInfo,
-          "/lidar/points": PointCloud2, "/sim/dirt_truth": Image}
+          "/lidar/points": PointCloud2, "/sim/dirt_truth": Image, "/sim/obstacles_truth": ObstacleArray}
+BOX = (-1.0, 1.0, 0.4, 0.3, 0.5, 0.3)       # an extra box obstacle: cx, cy, sx, sy, sz, yaw
 W, H, VFOV = 160, 120, 50.0
 
 
@@ -35,7 +39,8 @@ W, H, VFOV = 160, 120, 50.0
 def sim(tmp_path_factory):
     log = tmp_path_factory.mktemp("sim") / "sim.log"
     args = ["-p", f"camera_width:={W}", "-p", f"camera_height:={H}", "-p", f"camera_vfov:={VFOV}",
-            "-p", "n_particles:=60", "-p", "seed:=1", "-p", "camera_rate:=4.0", "-p", "lidar_rate:=4.0"]
+            "-p", "n_particles:=60", "-p", "seed:=1", "-p", "camera_rate:=4.0", "-p", "lidar_rate:=4.0",
+            "-p", f"boxes:=[{','.join(map(str, BOX))}]"]
     with open(log, "w") as out:
         proc = subprocess.Popen([sys.executable, "-m", "wipe_sim.node", "--ros-args", *args],
                                 env=rosenv.child_env(), stdout=out, stderr=subprocess.STDOUT)
@@ -47,6 +52,8 @@ def sim(tmp_path_factory):
     last: dict[str, object] = {}
     for topic, kind in TOPICS.items():
         qos = qos_profile_sensor_data if topic.startswith(("/camera", "/lidar")) else 10
+        if topic == "/sim/obstacles_truth":
+            qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         node.create_subscription(kind, topic, lambda m, t=topic: last.__setitem__(t, m), qos)
     probe = Probe(proc, node, executor, last, log)
     yield probe
@@ -125,6 +132,12 @@ def test_every_topic_arrives_with_the_right_type_encoding_and_size(sim):
     mask = np.frombuffer(bytes(truth.data), np.uint8)
     assert (truth.encoding, truth.width, truth.height, truth.header.frame_id) == ("mono8", 64, 64, "table")
     assert set(np.unique(mask)) == {0, 255} and 10 < (mask == 255).sum() < 64 * 64 / 4
+    obstacles = {b.id: b for b in sim.last["/sim/obstacles_truth"].boxes}
+    assert set(obstacles) == {"table", "chair_0", "chair_1", "bin", "box_0"}
+    box = obstacles["box_0"]
+    np.testing.assert_allclose([box.pose.position.x, box.pose.position.y, box.pose.position.z, box.size.x, box.size.y,
+                                box.size.z, 2 * math.atan2(box.pose.orientation.z, box.pose.orientation.w)],
+                               [BOX[0], BOX[1], BOX[4] / 2, *BOX[2:5], BOX[5]], atol=1e-9)
 
 
 def test_commands_move_the_robot_and_bad_ones_are_rejected_while_it_keeps_running(sim):
@@ -187,3 +200,13 @@ def test_sigint_stops_it_cleanly(sim):
     sim.proc.send_signal(signal.SIGINT)
     assert sim.proc.wait(timeout=15) == 0
     assert "Traceback" not in sim.log.read_text()
+
+
+def test_the_bringup_parameter_file_matches_the_node():
+    from wipe_sim.node import PARAMETERS
+
+    path = Path(__file__).resolve().parents[2] / "bringup" / "params" / "wipe_sim.yaml"
+    params = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
+    assert set(params) == set(PARAMETERS)
+    for name, value in params.items():
+        assert type(value) is type(PARAMETERS[name][0]) and value == PARAMETERS[name][0], name
