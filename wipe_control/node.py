@@ -32,6 +32,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from wipe_control.admittance import AdmittanceGains
@@ -133,6 +134,7 @@ class ControlNode(Node):
 
         # Latest measurements: state x (10,), normal force, and when each stream last arrived.
         self.x = np.full(10, np.nan)
+        self.x_stamp = 0.0  # header stamp of the joint states in x (node clock, s)
         self.f_n = np.nan
         self.odom_seen = False
         self.last_seen: dict[str, float] = {}
@@ -169,6 +171,7 @@ class ControlNode(Node):
             self.get_logger().warn("/joint_states has non-finite arm positions; ignored", throttle_duration_sec=2.0)
             return
         self.x[3:] = q
+        self.x_stamp = Time.from_msg(msg.header.stamp).nanoseconds * 1e-9
         self.last_seen[STREAMS[0]] = self.wall()
         if not self.odom_seen and all(j in pos for j in BASE_JOINTS):  # no /odom: base joints stand in
             self.x[:3] = [pos[j] for j in BASE_JOINTS]
@@ -276,7 +279,10 @@ class ControlNode(Node):
             run.t_start = run.t_prev = now
         t, dt = now - run.t_start, max(now - run.t_prev, 0.0)
         run.t_prev = now
-        out = ctrl.step(t, dt, self.x, self.f_n, wall)
+        # Compare the plan with the state at the time it was measured, if the stamp is plausible.
+        latency = now - self.x_stamp
+        t_meas = t - latency if 0.0 <= latency <= ctrl.config.safety.watchdog_timeout else t
+        out = ctrl.step(t, dt, self.x, self.f_n, wall, t_meas)
         if out.abort:
             return self.finish("aborted", out.abort)
         run.stats.add(out, ctrl.goal.force_setpoint)

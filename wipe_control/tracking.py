@@ -228,11 +228,22 @@ class WipeController:
     def duration(self) -> float:
         return self.reference.duration
 
-    def step(self, t: float, dt: float, x: np.ndarray, f_n: float, now: float) -> ControlOutput:
-        """One tick at trajectory time ``t`` (s), ``dt`` since the last tick, measured state ``x`` (10,),
-        measured normal force ``f_n`` (N, positive when pressing), ``now`` on the watchdog's clock."""
+    def step(
+        self, t: float, dt: float, x: np.ndarray, f_n: float, now: float, t_meas: float | None = None
+    ) -> ControlOutput:
+        """One tick at trajectory time ``t`` (s), ``dt`` since the last tick, measured state ``x`` (10,)
+        taken at trajectory time ``t_meas`` (default ``t``), measured normal force ``f_n`` (N, positive
+        when pressing), ``now`` on the watchdog's clock.
+
+        Errors compare the measurement with the plan at the measurement's time, so sensor latency
+        is not mistaken for tracking error; the base is assumed to have kept its error since then.
+        """
         cfg = self.config
         x_ref, xd_ref = self.reference.sample(t)
+        x_ref_meas = x_ref if t_meas is None else self.reference.sample(t_meas)[0]
+        base_error = x[:3] - x_ref_meas[:3]
+        base_error[2] = wrap_angle(base_error[2])
+        base_now = x_ref[:3] + base_error
         t0, t1 = self.goal.contact_window
         in_contact = t0 < t1 and t0 <= t <= t1
         f_ref = force_setpoint(t, self.goal.contact_window, self.goal.force_setpoint, cfg.force_ramp)
@@ -241,10 +252,10 @@ class WipeController:
         d_dot = (d - d_prev) / dt if dt > 0 else 0.0
         p_ref, R_ref = self.kin.pose(x_ref)
         # The arm goes where the pad must be given where the base *is*: Gauss-Newton steps at the
-        # measured base, Δq_arm = J_arm⁺ [p_ref + d n − p; log(R_ref Rᵀ)], so a base lagging its plan (it
+        # base's pose, Δq_arm = J_arm⁺ [p_ref + d n − p; log(R_ref Rᵀ)], so a base lagging its plan (it
         # cannot move sideways, eq. (6)) is absorbed by the arm, and the admittance offset d moves
         # the pad along the pressing direction n with no rotation.
-        x_cmd = np.concatenate([x[:3], x_ref[ARM]]) if cfg.arm_compensates_base else x_ref.copy()
+        x_cmd = np.concatenate([base_now, x_ref[ARM]]) if cfg.arm_compensates_base else x_ref.copy()
         target = p_ref + d * self.n_press
         for _ in range(cfg.ik_iterations):
             p, R, J = self.kin.pose_and_jacobian(x_cmd)
@@ -252,9 +263,10 @@ class WipeController:
             x_cmd[ARM] += J_pinv @ np.concatenate([target - p, pin.log3(R_ref @ R.T)])
         q_arm = np.clip(x_cmd[ARM], self.q_lower, self.q_upper)
         qd_arm = xd_ref[ARM] + d_dot * (J_pinv[:, :3] @ self.n_press)
-        u_r, u_psi = unicycle_tracking(x[:3], x_ref[:3], xd_ref[:3], cfg.base)
+        u_r, u_psi = unicycle_tracking(base_now, x_ref[:3], xd_ref[:3], cfg.base)
         p_e, _ = self.kin.pose(x)
-        tracking_error = float(np.linalg.norm(p_e - p_ref))
+        p_ref_meas = p_ref if t_meas is None else self.kin.pose(x_ref_meas)[0]
+        tracking_error = float(np.linalg.norm(p_e - p_ref_meas))
         abort = self.safety.check(now, f_n, tracking_error)
         return ControlOutput(u_r, u_psi, q_arm, qd_arm, tracking_error, float(f_n), f_ref, in_contact, d, abort)
 

@@ -193,3 +193,20 @@ def test_arm_absorbs_the_base_pose_error(kin, compensate):
         assert error < 1e-3 and np.linalg.norm(R_cmd - R_ref) < 1e-3
     else:
         assert error > 0.01  # the pad moves with the base
+
+
+def test_sensor_latency_is_not_tracking_error(kin):
+    """The robot follows a moving plan exactly, but its state arrives 50 ms late."""
+    times = np.array([0.0, 4.0])
+    states = np.tile(np.concatenate([[0.0, 0.0, 0.0], ARM_Q]), (2, 1))
+    states[1, 0] = 0.4  # base driving forward at 0.1 m/s
+    goal = validate_goal(list(STATE_JOINTS), times, states, None, (0.0, 0.0), 10.0, 25.0)
+    ctrl = WipeController(kin, goal, ControllerConfig(interpolation="linear"), ("s",))
+    ctrl.safety.watchdog.feed("s", 0.0)
+    x_late = ctrl.reference.sample(1.95)[0]
+    naive = ctrl.step(2.0, 0.004, x_late, 0.0, 0.0)
+    aware = ctrl.step(2.0, 0.004, x_late, 0.0, 0.0, t_meas=1.95)
+    assert naive.tracking_error == pytest.approx(0.005, abs=1e-6)
+    assert aware.tracking_error == pytest.approx(0.0, abs=1e-9)
+    assert aware.u_r == pytest.approx(0.1, abs=1e-9) and naive.u_r > 0.1  # no spurious catching up
+    np.testing.assert_allclose(aware.q_arm, ARM_Q, atol=1e-9)

@@ -14,7 +14,7 @@ from wipe_sim.world import TABLE_POSE
 
 Z_TOP = TABLE_POSE[2]
 SEED_ARM = np.array([0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0])  # elbow up, pad in front of the base
-R_WIPE = np.diag([-1.0, 1.0, -1.0])  # pad z down into the table, pad x along -x: wiping along world x
+R_WIPE = np.diag([1.0, -1.0, -1.0])  # pad z down into the table, pad x along +x: wiping forward along world x
 V_BASE = 0.06  # base forward speed during the whole plan (m/s)
 WIPE_START = np.array([0.8, 0.0, Z_TOP])
 WIPE = np.array([0.3, 0.0, 0.0])
