@@ -4,7 +4,8 @@ One URDF (``urdf/mobile_iiwa.urdf``) is the single source: a planar base (``base
 ``base_yaw``) carrying a KUKA LBR iiwa 14 arm, a force/torque sensor (``wiper_ft_joint``) and a
 30 x 5 cm wiping pad (frame ``wiper``), a camera on a mast and a LiDAR on the base. This module reads
 the joint names, limits and the fixed sensor mounts out of that file (``xml.etree``; no ROS, no
-physics engine), so nothing here is typed twice.
+physics engine), so nothing here is typed twice; :func:`solve_arm_ik` (Pinocchio, imported on
+first use) places the pad for scripted motions.
 
 The 10-D state is ``x = (r_x, r_y, psi, q_1 ... q_7)`` (paper §V) in the order of
 :data:`JOINT_NAMES`.
@@ -12,6 +13,7 @@ The 10-D state is ``x = (r_x, r_y, psi, q_1 ... q_7)`` (paper §V) in the order 
 
 from __future__ import annotations
 
+import functools
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -144,13 +146,8 @@ def solve_arm_ik(base: tuple[float, float, float], T_world_wiper: np.ndarray, q_
     return q[3:], err
 
 
-_MODEL = None
-
-
+@functools.lru_cache(maxsize=1)
 def _pinocchio_model():
-    global _MODEL
-    if _MODEL is None:
-        import pinocchio as pin
+    import pinocchio as pin
 
-        _MODEL = pin.buildModelFromUrdf(urdf_path())
-    return _MODEL
+    return pin.buildModelFromUrdf(urdf_path())

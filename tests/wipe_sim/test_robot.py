@@ -103,3 +103,19 @@ def test_urdf_has_only_primitive_geometry():
     assert not list(root.iter("mesh"))
     pad = root.find("./link[@name='wiper']/collision/geometry/box")
     assert sorted(float(v) for v in pad.get("size").split())[1:] == [0.05, 0.30]
+
+
+def test_ik_puts_the_pad_face_down_where_asked(pinocchio_model):
+    model, data = pinocchio_model
+    base = (0.15, -0.1, 0.2)
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        x, y, theta = rng.uniform(0.75, 0.95), rng.uniform(-0.25, 0.15), rng.uniform(-0.6, 0.6)
+        T = robot.wiper_down_pose(x, y, 0.76, theta)
+        np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(T[:3, :3]) == pytest.approx(1.0)
+        q_arm, err = robot.solve_arm_ik(base, T)
+        assert err < 1e-6
+        assert np.all((q_arm >= robot.Q_LOWER[3:]) & (q_arm <= robot.Q_UPPER[3:]))
+        pin.framesForwardKinematics(model, data, np.r_[base, q_arm])
+        np.testing.assert_allclose(data.oMf[model.getFrameId("wiper")].homogeneous, T, atol=1e-5)
