@@ -15,9 +15,11 @@ wiper lies on the table, so pushed dirt moves between two points of the table.
   dirty pixels' covariance (largest eigenvalue σ₁²), oriented toward the table centre, from
   half a wiper behind μ − 2σ₁ e to μ + 2σ₁ e (the ±2σ extent of the dirt along e), cut to the table.
 - :class:`GreedyBaseline` (the strong heuristic of issue 3): wipe from half a wiper behind the dirty
-  pixel farthest from the centre straight to the centre (crumbs); for spills the wipe goes on
-  ``overshoot`` past the centre, so the dirt it gathers stays under the wiper long enough to be
-  absorbed.
+  pixel farthest from the centre straight to the centre. Once all dirt lies within ``gathered``
+  (20 cm) of the centre the wipe goes on ``overshoot`` (20 cm) past it, so that the gathered dirt
+  stays under the wiper long enough to be absorbed. The same rule serves both tasks: gathered
+  crumbs have (nearly always) met the goal by then, while a spill piled at the centre needs
+  wiping through (a crumbs-only variant needs a median of 13 wipes for spills instead of 7).
 
 An empty mask gives the no-op wipe (w̄/2, h̄/2, 0, 0).
 """
@@ -32,9 +34,13 @@ from wipe_sim.sde import SDEParams
 
 
 def dirty_points(mask: np.ndarray, params: SDEParams) -> np.ndarray:
-    """Table-frame centres (N, 2) of the dirty pixels of a (64, 64) or (1, 64, 64) mask."""
+    """Table-frame centres (N, 2) of the dirty pixels of an (H, W) or (1, H, W) mask (64 x 64 in
+    DESIGN.md; pixel (r, c) covers x ∈ [c w̄/W, (c+1) w̄/W), y ∈ [r h̄/H, (r+1) h̄/H))."""
     mask = np.asarray(mask)
-    mask = mask.reshape(mask.shape[-2:])
+    if mask.ndim == 3 and mask.shape[0] == 1:
+        mask = mask[0]
+    if mask.ndim != 2 or mask.size == 0:
+        raise ValueError(f"a dirt mask is an (H, W) or (1, H, W) image, got shape {mask.shape}")
     rows, cols = np.nonzero(mask)
     h, w = mask.shape
     return np.column_stack([(cols + 0.5) * params.table_w / w, (rows + 0.5) * params.table_h / h])
@@ -143,19 +149,18 @@ class CovarianceBaseline(_MaskPolicy):
 
 
 class GreedyBaseline(_MaskPolicy):
-    """Strong heuristic: from the dirty pixel farthest from the centre straight to the centre."""
+    """Strong heuristic: from the dirty pixel farthest from the centre straight to the centre; once
+    all dirt lies within ``gathered`` of the centre, ``overshoot`` past it."""
 
-    def __init__(self, task: str = "crumbs", params: SDEParams | None = None, margin: float = 0.01,
-                 overshoot: float = 0.2):
+    def __init__(self, params: SDEParams | None = None, margin: float = 0.01, overshoot: float = 0.2,
+                 gathered: float = 0.2):
         super().__init__(params, margin)
-        if task not in ("crumbs", "spills"):
-            raise ValueError(f"unknown task {task!r}: expected 'crumbs' or 'spills'")
-        self.task = task
-        self.overshoot = overshoot
+        self.overshoot, self.gathered = overshoot, gathered
 
     def act(self, mask: np.ndarray):
         pts = dirty_points(mask, self.params)
         if len(pts) == 0:
             return self._noop()
-        far = pts[np.argmax(np.linalg.norm(pts - self.centre, axis=1))]
-        return self._toward_centre(far, self.overshoot if self.task == "spills" else 0.0)
+        dist = np.linalg.norm(pts - self.centre, axis=1)
+        far = pts[np.argmax(dist)]
+        return self._toward_centre(far, self.overshoot if dist.max() < self.gathered else 0.0)

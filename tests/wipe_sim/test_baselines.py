@@ -55,19 +55,22 @@ def test_covariance_baseline_wipes_along_the_principal_axis_toward_the_centre():
 
 def test_greedy_starts_behind_the_farthest_dirt_and_ends_at_the_centre():
     mask = _mask((32, 40), (5, 60), (30, 30))                    # (5, 60) is the farthest
-    x, y, th, ell = GreedyBaseline("crumbs").act(mask)
+    x, y, th, ell = GreedyBaseline().act(mask)
     far = dirty_points(_mask((5, 60)), P)[0]
     d = np.array([math.cos(th), math.sin(th)])
     np.testing.assert_allclose(d, (CENTRE - far) / np.linalg.norm(CENTRE - far), atol=1e-9)
     np.testing.assert_allclose(_end((x, y, th, ell)), CENTRE, atol=1e-9)
     assert np.dot(far - (x, y), d) >= -P.wiper_along / 2        # the farthest dirt is not behind the wiper
-    spill = GreedyBaseline("spills").act(mask)
-    assert spill[3] == pytest.approx(ell + 0.2) and spill[2] == pytest.approx(th)
-    with pytest.raises(ValueError, match="unknown task"):
-        GreedyBaseline("mud")
+    # Once the dirt is gathered within 20 cm of the centre, the wipe runs 20 cm past it.
+    near = _mask((32, 40), (38, 38))                             # (38, 38) is the farther, 14 cm out
+    x, y, th, ell = GreedyBaseline().act(near)
+    far = dirty_points(_mask((38, 38)), P)[0]
+    assert ell == pytest.approx(np.linalg.norm(CENTRE - far) + P.wiper_along / 2 + 0.2)
+    with pytest.raises(ValueError, match="dirt mask"):
+        GreedyBaseline().act(np.zeros((64, 64, 3), np.uint8))
 
 
-@pytest.mark.parametrize("policy", [CenterBaseline, CovarianceBaseline, lambda: GreedyBaseline("spills")])
+@pytest.mark.parametrize("policy", [CenterBaseline, CovarianceBaseline, GreedyBaseline])
 def test_actions_are_in_the_action_space_and_empty_masks_are_no_ops(policy):
     low, high = action_bounds(P)
     rng = np.random.default_rng(0)
@@ -100,7 +103,7 @@ def _rollouts(task, make, episodes=40, seed=0):
 @pytest.mark.parametrize("task", ["crumbs", "spills"])
 def test_greedy_beats_the_centre_baseline_and_nothing_leaves_the_table(task):
     centre, centre_off = _rollouts(task, CenterBaseline)
-    greedy, greedy_off = _rollouts(task, lambda: GreedyBaseline(task))
+    greedy, greedy_off = _rollouts(task, GreedyBaseline)
     assert not centre_off.any() and not greedy_off.any()
     assert np.median(greedy) < np.median(centre)
     assert (greedy <= 20).mean() >= 0.95                         # the heuristic finishes within N
