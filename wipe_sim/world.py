@@ -278,8 +278,10 @@ class World:
 
     def _build_robot(self, scene: Scene, arm_start: np.ndarray) -> None:
         c = self.client
-        self.robot = p.loadURDF(robot.urdf_path(), useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE,
-                                physicsClientId=c)
+        # Self-collision on (the arm cannot pass through the base or the mast), except between a
+        # link and its parent, whose primitives touch at the joint.
+        flags = p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_SELF_COLLISION | p.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
+        self.robot = p.loadURDF(robot.urdf_path(), useFixedBase=True, flags=flags, physicsClientId=c)
         info = [p.getJointInfo(self.robot, j, physicsClientId=c) for j in range(p.getNumJoints(self.robot, physicsClientId=c))]
         self.joint_index = {i[1].decode(): i[0] for i in info}
         self.link_index = {i[12].decode(): i[0] for i in info}

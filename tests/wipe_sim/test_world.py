@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pybullet as p
 import pytest
 from scipy.ndimage import map_coordinates
 
@@ -157,7 +158,7 @@ def test_bad_commands_are_rejected_and_the_last_good_one_stays():
 
 
 def test_arm_moves_at_most_at_its_velocity_limit_then_holds_the_target():
-    w = World(Scene(particles=NO_DIRT))
+    w = World(Scene(particles=NO_DIRT, base_start=(-1.0, 0.0, 0.0), arm_start=tuple(robot.READY_ARM_Q)))
     try:
         q0 = w.joint_state()[0][3:]
         target = q0 + np.array([1.0, 0.3, 0.0, 0.3, 0.0, 0.5, 1.0])
@@ -173,6 +174,20 @@ def test_arm_moves_at_most_at_its_velocity_limit_then_holds_the_target():
 
 
 # ------------------------------------------------------------------------------------------- F/T
+def test_the_arm_collides_with_its_own_mast():
+    w = World(Scene(particles=NO_DIRT, base_start=(-1.0, 0.0, 0.0), arm_start=tuple(robot.READY_ARM_Q)))
+    try:
+        back = np.array([np.pi - 0.2, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])    # swing round, upper arm tilted into the mast
+        w.set_arm_targets(back)
+        w.step(960)
+        q = w.joint_state()[0][3:]
+        assert abs(q[0] - back[0]) > 0.01                              # blocked on the way round (free: < 2e-3)
+        contacts = p.getContactPoints(w.robot, w.robot, physicsClientId=w.client)
+        assert any(w.link_index["mast_link"] in (c[3], c[4]) for c in contacts)
+    finally:
+        w.close()
+
+
 def test_wrench_is_tared_in_free_space_and_equals_the_contact_force_when_pressing():
     w = World(Scene(particles=NO_DIRT, base_start=(-0.6, 0.0, 0.0), arm_start=tuple(robot.READY_ARM_Q)))
     try:
