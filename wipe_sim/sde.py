@@ -162,13 +162,19 @@ def simulate_wipe_reference(positions, absorbed, action, params: SDEParams, rng:
 #    is below `eps`. Up to j_cert only the rebounds remain, the first crossings of the walk X over
 #    the level m = a/2 - r (+ δ per rebound). They are sampled exactly on the Brownian motion that
 #    the walk is a sampling of: draw X at the horizon; the bridge to it crosses the level with
-#    probability exp(-2 d0 d1 / (σ² D)); if it does, the crossing time is D ρ / (1 + ρ) with
-#    ρ ~ InverseGaussian(d0 / |d1|, d0² / (σ² D)), and the walk at the next grid point is a bridge
-#    sample from there. No step is skipped and nothing is approximated.
+#    probability exp(-2 d0 d1 / (σ² D)) (d0, d1: distances to the level at its ends, D steps);
+#    if it does, the crossing time is D ρ / (1 + ρ) with ρ ~ InverseGaussian(d0 / |d1|,
+#    d0² / (σ² D)) (the density of the first-passage time times that of the rest of the path, in
+#    ρ = τ / (D - τ)), and the walk at the next grid point is a bridge sample from there. No step
+#    is skipped and nothing is approximated: only the grid points where a rebound may happen are
+#    ever drawn.
 # 4. What is left (particles past j_cert, and the few still rebounding after some rounds of 3) is
 #    stepped explicitly: its walk is drawn as one array (a bridge to the known point, a free walk
-#    after it) and the events are found with argmax along it, one pass per rebound. A particle
-#    that is pushed over a table edge needs only the few steps around the edge.
+#    after it); the waits are a running maximum along it and every event is a column test, so
+#    one argmax finds where the particle stops. A particle pushed over a table edge needs only
+#    the few steps around the edge.
+# The cost per table is a few numpy passes over its n particles plus ~3 random draws per swept
+# particle (benchmarks/bench_sde.py measures it).
 # --------------------------------------------------------------------------------------------
 
 _TINY = 1e-12
@@ -223,7 +229,7 @@ def _swept_candidates(s, z, actions, params, eps):
     cy = np.stack([py + ua * sin + wb * cos for ua, wb in corners])
     inside = ((cx.min(0) >= margin) & (cx.max(0) <= params.table_w - margin)
               & (cy.min(0) >= margin) & (cy.max(0) <= params.table_h - margin))
-    side_limit = np.where(inside, hb - margin, -1.0)     # |w0| below this: no side exit
+    side_limit = hb - margin                              # |w0| below this: no side exit
     back_limit = np.where(2 * ha - delta > zb * sig * np.sqrt(K), zb * sig * np.sqrt(K) - ha, np.inf)
     f = np.flatnonzero(strip)
     b = f // n
@@ -234,11 +240,22 @@ def _swept_candidates(s, z, actions, params, eps):
     r_e = u0 - k_e * delta_c                              # position relative to the wiper then
     k_e = k_e.astype(np.int64)
     ok = r_e >= -ha                                       # False only if δ > a (the wiper skips it)
-    unsafe = np.flatnonzero(~inside[b])                   # a safe table's strip has no off-table particle
-    ok[unsafe] &= on_table(s.reshape(-1, 2)[f[unsafe]], params)
-    if not ok.all():
-        f, b, u0, w0, delta_c, k_e, r_e = (a[ok] for a in (f, b, u0, w0, delta_c, k_e, r_e))
     cheap = (np.abs(w0) < side_limit[b]) & (r_e > back_limit[b])
+    # In the other tables, test each particle's own path: a segment from its start to at most
+    # n_tot δ further along θ, both ends (and so all of it) the noise margin inside the table.
+    unsafe = np.flatnonzero(~inside[b])
+    if len(unsafe):
+        fu, bu = f[unsafe], b[unsafe]
+        flat = s.reshape(-1, 2)
+        x0, y0 = flat[fu, 0], flat[fu, 1]
+        reach = (K[bu] - k_e[unsafe]) * delta_c[unsafe]
+        x1, y1 = x0 + reach * cos[bu], y0 + reach * sin[bu]
+        mu = margin[bu]
+        ok[unsafe] &= (x0 >= 0) & (x0 <= params.table_w) & (y0 >= 0) & (y0 <= params.table_h)
+        cheap[unsafe] &= ((np.minimum(x0, x1) >= mu) & (np.maximum(x0, x1) <= params.table_w - mu)
+                          & (np.minimum(y0, y1) >= mu) & (np.maximum(y0, y1) <= params.table_h - mu))
+    if not ok.all():
+        f, b, u0, w0, delta_c, k_e, r_e, cheap = (a[ok] for a in (f, b, u0, w0, delta_c, k_e, r_e, cheap))
     tables = dict(sig=sig, sig2=sig ** 2, cos=cos, sin=sin, px=px, py=py, h=h)
     return _Cand(b, tables, f=f, u0=u0, w0=w0, r_e=r_e, n_tot=K[b] - k_e, delta=delta_c), cheap
 
