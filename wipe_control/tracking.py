@@ -163,9 +163,16 @@ class WholeBodyKinematics:
         return oMf.translation.copy(), oMf.rotation.copy(), J[:, self.idx_v]
 
 
-def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
-    """Damped least-squares inverse Jᵀ (J Jᵀ + λ² I)⁻¹, well-behaved near singularities."""
-    return np.linalg.solve(J @ J.T + damping**2 * np.eye(J.shape[0]), J).T  # (J Jᵀ + λ² I) is symmetric
+def damped_pinv(J: np.ndarray, damping: float, threshold: float) -> np.ndarray:
+    """Damped least-squares inverse V diag(σ / (σ² + λ²)) Uᵀ of J = U diag(σ) Vᵀ, with the damping
+    switched on only near a singularity: λ² = damping² (1 − (σ_min / threshold)²) when
+    σ_min < threshold, else 0 (Chiaverini, Egeland, Kanestrøm 1991). Away from singularities it is the
+    exact pseudo-inverse; near one (e.g. the iiwa's q2 = 0, joints 1 and 3 aligned) joint steps stay
+    bounded instead of blowing up."""
+    U, sigma, Vt = np.linalg.svd(J, full_matrices=False)
+    s_min = sigma[-1]
+    lam2 = damping**2 * (1.0 - (s_min / threshold) ** 2) if s_min < threshold else 0.0
+    return (Vt.T * (sigma / (sigma**2 + lam2))) @ U.T
 
 
 @dataclass(frozen=True)
@@ -177,8 +184,10 @@ class ControllerConfig:
     safety: SafetyLimits = SafetyLimits()
     force_ramp: float = 0.3
     """Seconds over which the force setpoint rises from 0 at the contact window's start."""
-    ik_damping: float = 1e-3
-    """λ of the damped least-squares steps from pad target to arm joints."""
+    ik_damping: float = 0.1
+    """Largest λ of the damped least-squares steps from pad target to arm joints."""
+    ik_singular_threshold: float = 0.1
+    """Smallest singular value of the arm Jacobian below which the damping is switched on."""
     ik_iterations: int = 2
     """Gauss-Newton steps per tick (the first is exact to first order in the pad error)."""
     table_normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
@@ -189,8 +198,10 @@ class ControllerConfig:
     """Let the arm absorb the base's pose error so the pad stays on its planned path."""
 
     def __post_init__(self) -> None:
-        if self.ik_iterations < 1 or self.ik_damping < 0 or self.force_ramp < 0:
-            raise ValueError(f"need ik_iterations >= 1, ik_damping >= 0, force_ramp >= 0, got {self}")
+        if self.ik_iterations < 1 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0:
+            raise ValueError(
+                f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, got {self}"
+            )
         if self.interpolation not in ("linear", "cubic"):
             raise ValueError(f"interpolation must be 'linear' or 'cubic', got {self.interpolation!r}")
 
@@ -259,7 +270,7 @@ class WipeController:
         target = p_ref + d * self.n_press
         for _ in range(cfg.ik_iterations):
             p, R, J = self.kin.pose_and_jacobian(x_cmd)
-            J_pinv = damped_pinv(J[:, ARM], cfg.ik_damping)
+            J_pinv = damped_pinv(J[:, ARM], cfg.ik_damping, cfg.ik_singular_threshold)
             x_cmd[ARM] += J_pinv @ np.concatenate([target - p, pin.log3(R_ref @ R.T)])
         q_arm = np.clip(x_cmd[ARM], self.q_lower, self.q_upper)
         qd_arm = xd_ref[ARM] + d_dot * (J_pinv[:, :3] @ self.n_press)
@@ -274,7 +285,8 @@ class WipeController:
         """Arm positions that hold the measured arm still, the pad raised ``lift`` metres along the
         table normal (to unload the pad when stopping in contact)."""
         _, _, J = self.kin.pose_and_jacobian(x)
-        return x[ARM] - lift * (damped_pinv(J[:, ARM], self.config.ik_damping)[:, :3] @ self.n_press)
+        J_pinv = damped_pinv(J[:, ARM], self.config.ik_damping, self.config.ik_singular_threshold)
+        return x[ARM] - lift * (J_pinv[:, :3] @ self.n_press)
 
 
 class ExecutionStats:

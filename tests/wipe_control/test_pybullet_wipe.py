@@ -23,17 +23,23 @@ def kin():
     return WholeBodyKinematics(robot.urdf_path())
 
 
-def run_wipe(kin, table_lift: float = 0.0, limits: SafetyLimits = SafetyLimits(), seconds: float | None = None):
-    """Execute the plan in a world whose table top is ``table_lift`` above the plan's; returns the
-    per-step log (dict of arrays), the stats, the abort reason and the world (closed)."""
+def run_wipe(kin, table_lift: float = 0.0, limits: SafetyLimits = SafetyLimits()):
+    """Execute the IK plan in a world whose table top is ``table_lift`` above the plan's."""
     times, states = ik_wipe_plan(kin)
-    goal = validate_goal(list(STATE_JOINTS), times, states, None, CONTACT, 10.0, 25.0, kin.position_limits)
-    ctrl = WipeController(kin, goal, ControllerConfig(safety=limits), ("sensors",))
     table_pose = (TABLE_POSE[0], TABLE_POSE[1], Z_TOP + table_lift, TABLE_POSE[3])
-    world = World(Scene(particles=np.zeros((0, 2)), chairs=(), table_pose=table_pose, arm_start=tuple(states[0, 3:])))
+    scene = Scene(particles=np.zeros((0, 2)), chairs=(), table_pose=table_pose, arm_start=tuple(states[0, 3:]))
+    return run_plan(kin, times, states, None, CONTACT, scene, limits)
+
+
+def run_plan(kin, times, states, velocities, window, scene: Scene, limits: SafetyLimits = SafetyLimits(), **config):
+    """Execute a plan in the world of ``scene``; returns the per-step log (dict of arrays), the
+    stats, the abort reason (or None) and the pad's contact force once stopped."""
+    goal = validate_goal(list(STATE_JOINTS), times, states, velocities, window, 10.0, 25.0, kin.position_limits)
+    ctrl = WipeController(kin, goal, ControllerConfig(safety=limits, **config), ("sensors",))
+    world = World(scene)
     stats, log, abort = ExecutionStats(), [], None
     try:
-        n_steps = int(round((seconds or times[-1]) / world.dt))
+        n_steps = int(round(times[-1] / world.dt))
         for k in range(n_steps + 1):
             t = k * world.dt
             q, _, _ = world.joint_state()
