@@ -19,7 +19,7 @@ import torch
 from sensor_msgs.msg import Image
 from wipe_msgs.srv import PlanWipe
 
-from wipe_planner.policy import TASKS, load_policy
+from wipe_planner.policy import POLICY_DIR, TASKS, load_policy
 from wipe_ros2cli import rosenv
 from wipe_sim.env import inflate, observe
 from wipe_sim.scenes import sample_scenes
@@ -37,11 +37,11 @@ def stats(seconds: list[float]) -> str:
     return f"median {np.median(ms):.3f} ms, p95 {np.percentile(ms, 95):.3f} ms"
 
 
-def bench_act(calls: int) -> None:
+def bench_act(calls: int, policy_dir: str) -> None:
     for threads in (1, torch.get_num_threads()):
         torch.set_num_threads(threads)
         for task in TASKS:
-            policy, ms = load_policy(task), masks(64)
+            policy, ms = load_policy(task, policy_dir), masks(64)
             for m in ms[:10]:
                 policy.act(m)  # warm-up
             times = []
@@ -52,10 +52,11 @@ def bench_act(calls: int) -> None:
             print(f"act() {task:7s} torch threads {threads}: {stats(times)}")
 
 
-def bench_round_trip(calls: int) -> None:
+def bench_round_trip(calls: int, policy_dir: str) -> None:
     env = rosenv.child_env(rosenv.pick_domain_id())
     rosenv.configure(int(env["ROS_DOMAIN_ID"]))
-    proc = subprocess.Popen([sys.executable, "-m", "wipe_planner.node", "--ros-args", "-p", "use_sim_time:=false"],
+    proc = subprocess.Popen([sys.executable, "-m", "wipe_planner.node", "--ros-args", "-p", "use_sim_time:=false",
+                             "-p", f"policy_dir:={policy_dir}"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rclpy.init()
     node = rclpy.create_node("bench_plan_wipe")
@@ -86,10 +87,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--calls", type=int, default=1000, help="act() calls per task")
     parser.add_argument("--ros-calls", type=int, default=200, help="service calls (0: skip the ROS benchmark)")
+    parser.add_argument("--policy-dir", default=str(POLICY_DIR), help="policies to time (default: the shipped ones)")
     args = parser.parse_args()
-    bench_act(args.calls)
+    bench_act(args.calls, args.policy_dir)
     if args.ros_calls:
-        bench_round_trip(args.ros_calls)
+        bench_round_trip(args.ros_calls, args.policy_dir)
 
 
 if __name__ == "__main__":

@@ -2,8 +2,9 @@
 
 Reads top to bottom like CleanRL's ``sac_continuous_action.py``: the hyper-parameters
 (:class:`SACConfig`), the observation preprocessing, the networks (:class:`Encoder`,
-:class:`SoftQNetwork`, :class:`Actor`), the replay buffer, and one update step
-(:meth:`SAC.update`: critic loss, actor loss, entropy temperature, target update).
+:class:`SoftQNetwork`, :class:`Actor`), the replay buffer, the table-symmetry augmentation of a
+sampled batch, and one update step (:meth:`SAC.update`: critic loss, actor loss, entropy
+temperature, target update).
 
 The observation is the 64x64 mask o(s) of paper §IV-B; the action a = (x, y, theta, length) of
 §IV-B lives in A = [0, w] x [0, h] x [0, 2 pi] x [0, L]. Design for cheap updates on a CPU: one

@@ -17,7 +17,6 @@ import dataclasses
 import inspect
 import json
 import shutil
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -29,6 +28,7 @@ from tqdm import tqdm
 from wipe_planner.evaluate import rollout, score
 from wipe_planner.policy import save_policy
 from wipe_planner.sac import SAC, ReplayBuffer, SACConfig, symmetry_augment
+from wipe_sim import baselines
 from wipe_sim.env import WipeVectorEnv
 from wipe_sim.scenes import sample_scenes
 
@@ -46,7 +46,13 @@ class Config(SACConfig):
     updates_per_step: int = 1
     """gradient updates after each vector step"""
     learning_starts: int = 4096
-    """transitions of uniformly random wipes collected before the first update"""
+    """transitions collected before the first update (uniformly random wipes, or the guide's)"""
+    guide: str = "GreedyBaseline"
+    """wipe_sim.baselines policy that drives the first guide_fraction of the tables ('' = none)"""
+    guide_fraction: float = 0.25
+    """share of the tables that always follow the guide, its wipes perturbed by guide_noise"""
+    guide_noise: float = 0.05
+    """std of the Gaussian noise on the guide's wipes, as a fraction of each action range"""
     batch_size: int = 128
     """transitions per gradient update (paper: 256; 128 halves the cost of an update on a CPU)"""
     augment: bool = True
@@ -101,7 +107,14 @@ def policy_meta(cfg: Config, agent: SAC, extra: dict) -> dict:
     """The sidecar JSON of a checkpoint: what rebuilds the networks, the config and command."""
     arch = {k: getattr(cfg, k) for k in ("latent_dim", "encoder_channels", "hidden_dim", "theta_margin")}
     return {"task": cfg.task, "low": agent.low.tolist(), "high": agent.high.tolist(), **arch,
-            "config": asdict(cfg), "command": "python -m wipe_planner.train " + " ".join(sys.argv[1:]), **extra}
+            "config": asdict(cfg), "command": command_line(cfg), **extra}
+
+
+def command_line(cfg: Config) -> str:
+    """The training command that reproduces ``cfg`` (the fields that differ from the defaults)."""
+    flags = [f"--{f.name.replace('_', '-')} {getattr(cfg, f.name)}" for f in dataclasses.fields(cfg)
+             if getattr(cfg, f.name) != f.default]
+    return " ".join(["python -m wipe_planner.train", *flags])
 
 
 def train(cfg: Config) -> dict:
@@ -120,6 +133,8 @@ def train(cfg: Config) -> dict:
                                 envs.config.n_particles, envs.config.sde)
     rng = np.random.default_rng(cfg.seed)
     table_size = (envs.config.sde.table_w, envs.config.sde.table_h)
+    n_guided = round(cfg.guide_fraction * cfg.num_envs) if cfg.guide else 0
+    guides = [getattr(baselines, cfg.guide)(envs.config.sde) for _ in range(n_guided)]
 
     log_file = open(run / "progress.csv", "w", newline="")
     log = csv.writer(log_file)
@@ -133,11 +148,17 @@ def train(cfg: Config) -> dict:
     start, update, env_steps, losses, last_eval = time.time(), 0, 0, {}, {}
     bar = tqdm(total=cfg.total_updates, desc=f"SAC {cfg.task}", unit="upd", dynamic_ncols=True)
     while update < cfg.total_updates:
-        # collect: one step of every table (uniform random wipes until learning_starts)
+        # collect: one step of every table (uniform random wipes until learning_starts, then SAC's);
+        # the first n_guided tables follow the guide with noise, off-policy data that shows SAC
+        # the good wipes its own exploration finds only after far more updates than a CPU affords
         if env_steps < cfg.learning_starts:
             actions = rng.uniform(low, high, size=(cfg.num_envs, len(low))).astype(np.float32)
         else:
             actions = agent.act(obs)
+        if n_guided:
+            guided = np.array([g.act(o[0]) for g, o in zip(guides, obs)])
+            guided += rng.normal(0.0, cfg.guide_noise, guided.shape) * (high - low)
+            actions[:n_guided] = np.clip(guided, low, high)
         next_obs, rewards, term, trunc, infos = envs.step(actions)
         done = term | trunc
         real_next = np.where(done[:, None, None, None], infos["final_obs"], next_obs) if done.any() else next_obs
@@ -145,6 +166,8 @@ def train(cfg: Config) -> dict:
         rb.add(obs, actions, rewards, real_next, term.astype(np.float32))
         ep_return += rewards
         for i in np.nonzero(done)[0]:
+            if i < n_guided:
+                guides[i].reset()
             returns.append(ep_return[i])
             ep_wipes.append(infos["final_wipes"][i])
             ep_return[i] = 0.0

@@ -104,3 +104,10 @@ def test_cli_is_generated_from_the_config(capsys):
         train.parse_args(["--help"])
     help_text = capsys.readouterr().out
     assert "--total-updates" in help_text and "discount factor over wipes" in help_text
+
+
+def test_command_line_reproduces_the_config():
+    cfg = train.Config(task="spills", seed=4, augment=False, tau=0.02)
+    command = train.command_line(cfg)
+    assert command == "python -m wipe_planner.train --tau 0.02 --task spills --seed 4 --augment False"
+    assert train.parse_args(command.split()[3:]) == cfg
