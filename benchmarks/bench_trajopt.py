@@ -9,7 +9,10 @@ a start anywhere on the table, a direction towards the centre within ±45°, a l
 and each wipe starts where the previous successful plan ended (as the executive chains them).
 
 - cold: ``plan_wipe`` with every constraint and no warm start (the base route and IK guess
-  included, the one-time solver build excluded and printed separately);
+  included, the one-time solver build excluded and printed separately), over the wipes that
+  reach the solver (a wipe no base pose can reach is refused in milliseconds, counted apart);
+  wall-clock and process CPU time (the same on an idle machine; CPU time is the fair figure on
+  a shared one);
 - warm: the same wipe re-planned from a state drifted by 2 cm / 0.02 rad, warm-started from
   the cold plan (the executive's re-plan case);
 - success rate, largest constraint violation over the successful plans, and the fraction of
@@ -76,7 +79,7 @@ def main() -> None:
           f"K = {planner.K} knots, {len(planner.cover.r)} spheres, {len(planner.cover.pairs)} self-collision pairs")
 
     world = World(Scene(n_particles=1))
-    cold, warm, violations, contact, free, n_ok, n = [], [], [], [], [], 0, 0
+    cold, warm, cold_cpu, warm_cpu, iters, violations, contact, free, n_ok, n = [], [], [], [], [], [], [], [], 0, 0
     failures: dict[str, int] = {}
     for s in range(args.scenes):
         chairs = random_chairs(rng, TABLE_POSE, TABLE_SIZE)
@@ -87,7 +90,10 @@ def main() -> None:
             wipe = policy_like_wipe(rng)
             n += 1
             r = planner.plan(state, wipe, boxes, TABLE_POSE, TABLE_SIZE)
-            cold.append(r.solve_time)
+            if r.iterations:  # the solver ran (not refused as out of reach)
+                cold.append(r.solve_time)
+                cold_cpu.append(r.cpu_time)
+                iters.append(r.iterations)
             if not r.success:
                 key = r.message.split(":")[0]
                 failures[key] = failures.get(key, 0) + 1
@@ -98,6 +104,7 @@ def main() -> None:
             drift = state + np.r_[0.02, -0.02, 0.02, np.zeros(7)]
             rw = planner.plan(drift, wipe, boxes, TABLE_POSE, TABLE_SIZE, warm_start=r)
             warm.append(rw.solve_time)
+            warm_cpu.append(rw.cpu_time)
             X = r.states
             mids = 0.5 * (X[:-1] + X[1:])
             free.append(not any(collides(world, x) for x in np.vstack([X, mids])))
@@ -107,8 +114,9 @@ def main() -> None:
     def stats(v):
         return f"median {1e3 * np.median(v):.0f} ms, p90 {1e3 * np.percentile(v, 90):.0f} ms (n = {len(v)})" if v else "n = 0"
 
-    print(f"cold solve (every constraint, no warm start): {stats(cold)}")
-    print(f"warm re-plan (2 cm / 0.02 rad drift):        {stats(warm)}")
+    print(f"cold solve (every constraint, no warm start): wall {stats(cold)}; CPU {stats(cold_cpu)}; "
+          f"iterations median {np.median(iters) if iters else 0:.0f}")
+    print(f"warm re-plan (2 cm / 0.02 rad drift):        wall {stats(warm)}; CPU {stats(warm_cpu)}")
     print(f"success: {n_ok}/{n} = {100 * n_ok / max(n, 1):.0f} %; failures by reason: {failures}")
     if violations:
         print(f"largest constraint violation over successes: {max(violations):.2e} (tolerance 1e-3)")

@@ -57,7 +57,7 @@ class OcpWeights:
 class SolverOptions:
     solver: str = "fatrop"
     """``fatrop`` (structure-exploiting interior point) or ``ipopt`` (general sparse, for comparison)."""
-    tol: float = 1e-3
+    tol: float = 1e-2
     max_iter: int = 150
     print_level: int = 0
     extra: dict = field(default_factory=dict)

@@ -30,6 +30,8 @@ VIOLATION_TOL = 1e-3
 PRUNE_DISTANCE = 0.25
 #: Extra padding of eq. (9)'s rows, for the motion between knots (the exact check uses r_i).
 KNOT_MARGIN = 0.02
+#: Speed at which sphere pairs that overlap in the start state must separate (m/s).
+SEPARATION_SPEED = 0.1
 #: Allowed sinking of the pad's spheres into the table top (the pad must touch it).
 CONTACT_SINK = 0.005
 #: Largest tilt of the pad from flat while it is near the table (rad).
@@ -47,6 +49,9 @@ class PlanResult:
     controls: np.ndarray = field(default_factory=lambda: np.zeros((0, NU)))
     contact_window: tuple[float, float] = (0.0, 0.0)
     solve_time: float = 0.0
+    """Wall-clock seconds of the whole plan_wipe call (base placement, guess, solver rounds, checks)."""
+    cpu_time: float = 0.0
+    """Process CPU seconds of the same (equals solve_time on an idle machine: all single-threaded)."""
     max_violation: float = float("inf")
     contact_error: float = float("inf")
     iterations: int = 0
@@ -71,7 +76,7 @@ class Planner:
         self.cover: SphereCover = sphere_cover(self.chain)
         self.tool_pose = tool_pose_function(self.chain, TOOL_FRAME)
         self.params, self.weights, self.options, self.slots = params, weights, options, slots
-        self.K = int(sum(params.knots))
+        self.K = params.K
         self.geo = self._base_geometry()
         self._ocp: WipeOcp | None = None
         self._ik = self._build_ik()
@@ -124,7 +129,7 @@ class Planner:
 
     # ------------------------------------------------------------------------------ the plan
     def plan(self, state, wipe, obstacles, table_pose, table_size=(1.0, 1.0), warm_start: PlanResult | None = None) -> PlanResult:
-        t_start = time.perf_counter()
+        t_start, cpu_start = time.perf_counter(), time.process_time()
         try:
             state, wipe, boxes = self._check(state, wipe, obstacles, table_pose, table_size)
         except ValueError as e:
@@ -151,25 +156,29 @@ class Planner:
             (X0, U0), lam = self._guess(state, ref, wipe, table_pose), None
         X, U, stats, iters = X0, U0, {}, 0
         C = self.cover.centres_np(X0)[1:]
+        allow = self._allowance(state, ref.times, boxes)
         for _ in range(3):  # outer rounds: rows and facets j* (eq. 9) chosen at the current iterate
             params = ocp.pack(state, dt=dt, p_ref=ref.p_ref, y_ref=ref.R_ref[:, :, 1], w_p=w_p, z_dir=z_dir, z_min=z_min,
-                              **self._rows(C, boxes))
+                              **self._rows(C, boxes, allow))
             X, U, lam, stats = ocp.solve(params, X, U, lam)
             iters += int(stats.get("iter_count", 0))
             C = self.cover.centres_np(X)[1:]
-            violation = max(ocp.constraint_violation(params, X, U), self._collision_violation(C, boxes))
+            violation = max(ocp.constraint_violation(params, X, U), self._collision_violation(C, boxes, allow))
             if violation <= VIOLATION_TOL:
                 break
         p_e = np.array(self.tool_pose.map(self.K)(X[1:].T)[0]).T
         contact_error = float(np.max(np.linalg.norm(p_e[ref.contact] - ref.p_ref[ref.contact], axis=1)))
+        # Success is decided on the plan itself: every constraint within VIOLATION_TOL (checked
+        # above on all spheres and boxes) and the pad on the wipe. A solver stopped at its
+        # iteration limit short of its optimality tolerance can still return such a plan.
         solved = bool(stats.get("success", False))
-        ok = solved and violation <= VIOLATION_TOL and contact_error <= CONTACT_TOL
-        msg = "ok" if ok else "; ".join(
-            s for s, bad in ((f"solver: {stats.get('return_status', 'failed')}", not solved),
+        ok = violation <= VIOLATION_TOL and contact_error <= CONTACT_TOL
+        msg = "; ".join(
+            s for s, bad in ((f"solver stopped before optimality (status {stats.get('return_status', '?')})", not solved),
                              (f"constraint violation {violation:.2e} > {VIOLATION_TOL}", violation > VIOLATION_TOL),
-                             (f"tool misses the wipe by {contact_error:.3f} m", contact_error > CONTACT_TOL)) if bad)
-        return PlanResult(ok, msg, ref.times, X, U, ref.contact_window, time.perf_counter() - t_start, violation,
-                          contact_error, iters, lam)
+                             (f"tool misses the wipe by {contact_error:.3f} m", contact_error > CONTACT_TOL)) if bad) or "ok"
+        return PlanResult(ok, msg, ref.times, X, U, ref.contact_window, time.perf_counter() - t_start,
+                          time.process_time() - cpu_start, violation, contact_error, iters, lam)
 
     def _tool_T(self, x) -> np.ndarray:
         p, R = self.tool_pose(x)
@@ -204,22 +213,37 @@ class Planner:
         v = self.chain.velocity
         return -np.r_[v[0], v[2:]], np.r_[v[0], v[2:]]
 
-    def _rows(self, C: np.ndarray, boxes: Boxes) -> dict:
+    def _gaps(self, C: np.ndarray, boxes: Boxes):
+        """Signed gaps of eq. (9) (K, m, B): dist(p_i, box) - r_i, and of eq. (8) (K, P)."""
+        i, j = self.cover.pairs.T
+        return (boxes.signed_distance(C) - self._r_box(len(boxes))[None],
+                np.linalg.norm(C[:, i] - C[:, j], axis=-1) - (self.cover.r[i] + self.cover.r[j]))
+
+    def _allowance(self, state, times, boxes: Boxes):
+        """How far below zero each gap may be at each knot: the sphere cover over-approximates the
+        links, so the start state itself can overlap (the home posture does); such a pair must
+        separate at SEPARATION_SPEED, every other pair must clear from the first knot on."""
+        g0 = self._gaps(self.cover.centres_np(state[None]), boxes)
+        t = times[1:, None]
+        return tuple(np.maximum(np.maximum(-g[0], 0.0)[None] - SEPARATION_SPEED * t.reshape((-1,) + (1,) * (g.ndim - 1)), 0.0)
+                     for g in g0)
+
+    def _rows(self, C: np.ndarray, boxes: Boxes, allow) -> dict:
         """Fill each knot's slots of eqs. (8)-(9) with the rows nearest to active at the centres C (K, m, 3).
 
         Eq. (9): the sphere-box pairs closer than PRUNE_DISTANCE, nearest first, each with the
         facet j*(p) the ray from the box centre c to p crosses (the paper's rule; for the table and
         the pad's spheres above its top, the top facet), as a'p >= e with a = A_j* and
-        e = A_j* c + b_j* + r_i + KNOT_MARGIN (the pad on the table: no margin). Eq. (8): the listed pairs closer than PRUNE_DISTANCE, nearest first.
+        e = A_j* c + b_j* + r_i + margin, the margin up to KNOT_MARGIN where C leaves room (none for
+        the pad on the table). Eq. (8): the listed pairs closer than PRUNE_DISTANCE, nearest first.
         """
         K, m = C.shape[:2]
         no, ns = self.slots.n_obstacle, self.slots.n_self
         S, a, e = np.zeros((K, m, no)), np.zeros((K, 3, no)), np.full((K, no), -1.0)
         D, rho2 = np.zeros((K, m, ns)), np.full((K, ns), -1.0)
         r_box = self._r_box(len(boxes))  # (m, B)
-        gap = boxes.signed_distance(C) - r_box[None]  # (K, m, B)
+        gap, self_gap = self._gaps(C, boxes)
         i, j = self.cover.pairs.T
-        self_gap = np.linalg.norm(C[:, i] - C[:, j], axis=-1) - (self.cover.r[i] + self.cover.r[j])
         for k in range(K):
             near = np.argwhere(gap[k] < PRUNE_DISTANCE)
             for slot, (sph, b) in enumerate(near[np.argsort(gap[k][tuple(near.T)])][:no]):
@@ -227,25 +251,23 @@ class Planner:
                 d = R.T @ (C[k, sph] - boxes.c[b])
                 jj = 2 if (b == 0 and r_box[sph, 0] < self.cover.r[sph] and d[2] > 0) else int(np.argmax(np.abs(d) / h))
                 n = R[:, jj] * np.sign(d[jj])  # outward normal A_j* of facet j*
-                pad = r_box[sph, b] + (KNOT_MARGIN if r_box[sph, b] == self.cover.r[sph] else 0.0)
-                S[k, sph, slot], a[k, :, slot], e[k, slot] = 1.0, n, n @ boxes.c[b] + h[jj] + pad
+                margin = np.clip(gap[k, sph, b], 0.0, KNOT_MARGIN) if r_box[sph, b] == self.cover.r[sph] else 0.0
+                S[k, sph, slot], a[k, :, slot] = 1.0, n
+                e[k, slot] = n @ boxes.c[b] + h[jj] + r_box[sph, b] + margin - allow[0][k, sph, b]
             close = np.flatnonzero(self_gap[k] < PRUNE_DISTANCE)
             for slot, p in enumerate(close[np.argsort(self_gap[k, close])][:ns]):
                 D[k, i[p], slot], D[k, j[p], slot] = 1.0, -1.0
-                rho2[k, slot] = (self.cover.r[i[p]] + self.cover.r[j[p]]) ** 2
+                rho2[k, slot] = max(self.cover.r[i[p]] + self.cover.r[j[p]] - allow[1][k, p], 0.0) ** 2
         return dict(S=S, a=a, e=e, D=D, rho2=rho2)
 
     def _r_box(self, n_boxes: int) -> np.ndarray:
         """Radii of the spheres against each box (m, B): box 0 is the table."""
         return np.stack([self.r_table] + [self.cover.r] * (n_boxes - 1), axis=-1)
 
-    def _collision_violation(self, C: np.ndarray, boxes: Boxes) -> float:
-        """Largest r_i - dist(p_i, box) over every sphere, box and knot, and of eq. (8)'s pairs."""
-        sd = boxes.signed_distance(C)
-        r = self._r_box(len(boxes))
-        i, j = self.cover.pairs.T
-        self_gap = self.cover.r[i] + self.cover.r[j] - np.linalg.norm(C[:, i] - C[:, j], axis=-1)
-        return float(max(np.max(r[None] - sd), np.max(self_gap, initial=0.0), 0.0))
+    def _collision_violation(self, C: np.ndarray, boxes: Boxes, allow) -> float:
+        """Largest violation of eqs. (8)-(9) over every sphere, box, listed pair and knot."""
+        gap, self_gap = self._gaps(C, boxes)
+        return float(max(np.max(-gap - allow[0]), np.max(-self_gap - allow[1], initial=0.0), 0.0))
 
     def _check(self, state, wipe, obstacles, table_pose, table_size):
         state = np.asarray(state, float).ravel()

@@ -46,8 +46,10 @@ class ReferenceParams:
     """Candidate base poses routed around the obstacles (best straight-line score first)."""
     t_retract: float = 2.5
     """Duration of the return to the starting tool posture (s)."""
-    knots: tuple[int, int, int, int, int] = (10, 2, 8, 2, 6)
-    """Euler steps of transit, descent, wipe, lift, retract (sum = the OCP's K)."""
+    K: int = 28
+    """Euler steps of the whole plan (the OCP's K), shared out in proportion to the phases' durations."""
+    min_knots: tuple[int, int, int, int, int] = (5, 2, 3, 2, 3)
+    """Fewest Euler steps of transit, descent, wipe, lift, retract."""
 
 
 @dataclass(frozen=True)
@@ -116,11 +118,11 @@ def wipe_poses(wipe, table_pose):
 
 
 def _segment_hits_box(a, b, c, R, h) -> bool:
-    """Does the segment a-b cross the open rectangle (centre c, rotation R, half sizes h) in xy?
+    """Does the segment a-b cross the open rectangle (centre c, 2x2 rotation R, half sizes h) in xy?
 
     Liang-Barsky clipping in the box frame (hand-written: no geometry library in the environment).
     """
-    pa, pb = R[:2, :2].T @ (a - c[:2]), R[:2, :2].T @ (b - c[:2])
+    pa, pb = R.T @ (a - c[:2]), R.T @ (b - c[:2])
     d, t0, t1 = pb - pa, 0.0, 1.0
     for i in range(2):
         for p, q in ((-d[i], pa[i] + h[i]), (d[i], h[i] - pa[i])):
@@ -134,35 +136,30 @@ def _segment_hits_box(a, b, c, R, h) -> bool:
 
 
 def base_route(start_xy, goal_xy, boxes: Boxes, inflate: float) -> list[np.ndarray] | None:
-    """Shortest polyline from start to goal around the boxes inflated by ``inflate`` (or None)."""
-    halves = [0.5 * boxes.size[i, :2] + inflate for i in range(len(boxes))]
-    rots = [boxes.rot(i) for i in range(len(boxes))]
+    """Shortest polyline from start to goal around the boxes inflated by ``inflate`` (or None).
 
-    def inside_box(p, i):
-        return bool(np.all(np.abs(rots[i][:2, :2].T @ (p - boxes.c[i, :2])) < halves[i] - 1e-3))
-
-    def inside(p):
-        return any(inside_box(p, i) for i in range(len(boxes)))
-
+    A start or goal closer to a box than ``inflate`` (the base parked beside the table) may leave
+    or reach it, but no edge at that end goes deeper into the box than the end point itself.
+    """
+    rots = [boxes.rot(i)[:2, :2] for i in range(len(boxes))]
+    half = 0.5 * boxes.size[:, :2]
     nodes = [np.asarray(start_xy, float), np.asarray(goal_xy, float)]
-    # A start or goal within an inflated box (the base parked beside the table) leaves it directly.
-    exempt = [{i for i in range(len(boxes)) if inside_box(nodes[j], i)} for j in (0, 1)]
 
-    def free(a, b, skip):
-        return not any(_segment_hits_box(a, b, boxes.c[i], rots[i], halves[i] - 1e-3)
-                       for i in range(len(boxes)) if i not in skip)
+    def depth(p):  # per box: how far p is outside it (L-infinity, negative inside)
+        return np.array([np.max(np.abs(rots[i].T @ (p - boxes.c[i, :2])) - half[i]) for i in range(len(boxes))])
 
+    grow = [np.minimum(inflate, depth(q) - 1e-3) for q in nodes]  # the allowed inflation at each end
     for i in range(len(boxes)):
         for sx in (-1, 1):
             for sy in (-1, 1):
-                corner = boxes.c[i, :2] + rots[i][:2, :2] @ (np.array([sx, sy]) * (halves[i] + 1e-3))
-                if not inside(corner):
+                corner = boxes.c[i, :2] + rots[i] @ (np.array([sx, sy]) * (half[i] + inflate + 1e-3))
+                if np.all(depth(corner) > inflate):
                     nodes.append(corner)
     G = nx.Graph()
     for i in range(len(nodes)):
         for j in range(i + 1, len(nodes)):
-            skip = set().union(*(exempt[e] for e in (0, 1) if e in (i, j)))
-            if free(nodes[i], nodes[j], skip):
+            g = np.min([grow[e] for e in (0, 1) if e in (i, j)] + [np.full(len(boxes), inflate)], axis=0)
+            if not any(_segment_hits_box(nodes[i], nodes[j], boxes.c[b], rots[b], half[b] + g[b] - 1e-3) for b in range(len(boxes))):
                 G.add_edge(i, j, weight=float(np.linalg.norm(nodes[i] - nodes[j])))
     try:
         path = nx.shortest_path(G, 0, 1, weight="weight")
@@ -196,6 +193,14 @@ def T_world_base(b) -> np.ndarray:
     return T
 
 
+def knot_counts(durations, K: int, minimum) -> np.ndarray:
+    """K steps shared out in proportion to the phase durations, at least ``minimum`` each."""
+    n = np.array(minimum, int)
+    for _ in range(K - n.sum()):  # give the next step to the phase with the longest step now
+        n[np.argmax(np.asarray(durations) / n)] += 1
+    return n
+
+
 def build_reference(
     T_base_tool0: np.ndarray,
     base0: np.ndarray,
@@ -217,7 +222,7 @@ def build_reference(
     t_wipe = max(length / params.v, 0.3)
     durations = [max(route_times[-1], 2.0) + 1.0, params.hover / params.v_vertical, t_wipe,
                  params.hover / params.v_vertical, params.t_retract]
-    n = params.knots
+    n = knot_counts(durations, params.K, params.min_knots)
     dts = np.concatenate([np.full(k, d / k) for k, d in zip(n, durations)])
     times = np.r_[0.0, np.cumsum(dts)]
     phase = np.r_[0, np.repeat(np.arange(5), n)]
