@@ -266,8 +266,9 @@ def _z_scores(eps, n_max):
 
 
 def _horizons(c, n_max, params, eps):
-    """(j_cert, cap): no back, side or table exit up to inside step j_cert, surely off the table
-    from step cap on (each wrong with probability < eps; seven one-sided terms)."""
+    """(j_cert, cap, side_only, j_side): no back, side or table exit up to inside step j_cert, and
+    surely off the table from step cap on (each wrong with probability < eps; seven one-sided
+    terms); ``side_only`` marks the particles for which only a side exit, after j_side, remains."""
     ha, hb = params.wiper_along / 2, params.wiper_across / 2
     n = np.maximum(n_max, 1)
     z1, zb = _z_scores(eps, int(n.max()))
@@ -289,11 +290,14 @@ def _horizons(c, n_max, params, eps):
         toward = np.maximum(-beta, _TINY)
         root = 2 * f0 / (zs + np.sqrt(zs ** 2 + 4 * toward * f0))
         j_edge = np.where(away, np.inf, np.where(beta >= 0, (f0 / zs) ** 2, root ** 2))
-        j_cert = np.minimum.reduce([j_back, j_side, *j_edge])
+        j_other = np.floor(np.minimum.reduce([j_back, *j_edge]) * (1 - 1e-12))
+        j_side = np.floor(j_side * (1 - 1e-12))
         # From step (f0 + z σ √n) / |β| on an edge that is approached, the particle is off the table.
         off = np.where(beta < 0, np.ceil((f0 + zs * np.sqrt(n)) / toward), np.inf).min(axis=0)
-    j_cert = np.minimum(np.floor(j_cert * (1 - 1e-12)), n_max).astype(np.int64)
-    return j_cert, np.maximum(np.minimum(off, n_max), j_cert).astype(np.int64)
+    j_cert = np.minimum(np.minimum(j_other, j_side), n_max).astype(np.int64)
+    side_only = (j_other >= n_max) & (j_side < n_max)
+    return (j_cert, np.maximum(np.minimum(off, n_max), j_cert).astype(np.int64), side_only,
+            np.minimum(j_side, n_max).astype(np.int64))
 
 
 def _bridge(t0, x0, t1, x1, t, sig, rng):
@@ -350,29 +354,61 @@ def _front_bridge(c, horizon, params, rng, handoff):
     return T_f, X_f, L, waits, (idx, t, x, T_a, x_a)
 
 
-def _explicit(c, end, params, rng, t0, x0, y0, L, waits, T_a, x_a):
-    """Step 4: walk each particle from inside step t0 (X = x0, Y = y0) explicitly, X pinned to x_a
-    at T_a, until an exit, absorption or inside step ``end`` (minus the steps spent waiting).
-    Returns (T_f, X_f, Y_f). Rows are grouped by the length of their walk (powers of two), so
-    that a few long walks do not pad all the others."""
-    args = (end, t0, x0, y0, L, waits, T_a, x_a)
-    width = np.maximum(end - t0, 0)
+def _groups(width, min_rows=256):
+    """Rows in groups of similar walk length (powers of two, small groups folded into the next
+    one up), so that a few long walks do not pad all the others."""
     group = np.ceil(np.log2(width + 1)).astype(int)
     sizes = np.bincount(group)
-    for g in range(len(sizes) - 1):                       # fold small groups into the next one up
-        if sizes[g] < 256:
+    for g in range(len(sizes) - 1):
+        if sizes[g] < min_rows:
             group[group == g] = g + 1
             sizes[g + 1] += sizes[g]
+    return [np.flatnonzero(group == g) for g in np.unique(group)]
+
+
+def _side_walk(c, j_side, end, params, rng):
+    """The walk Y of particles that can only leave the wiper sideways, from inside step j_side
+    (Y there drawn as N(0, σ² j_side): no exit before) to ``end``. Y is independent of X, so the
+    first step with |w0 + Y| > b/2 is simply a horizon for the rebounds of X. Returns that step
+    (``end`` if none) and a function giving Y at per-row inside steps j_side + k."""
+    stop, walks = end.copy(), []
+    for rows in _groups(end - j_side):
+        m, width = len(rows), end[rows] - j_side[rows]
+        sig = c.sig[rows]
+        Y = np.zeros((m, int(width.max(initial=0)) + 1))
+        Y[:, 0] = sig * np.sqrt(j_side[rows]) * rng.standard_normal(m)
+        Y[:, 1:] = sig[:, None] * rng.standard_normal((m, Y.shape[1] - 1))
+        np.cumsum(Y, axis=1, out=Y)
+        out = (np.abs(c.w0[rows, None] + Y) > params.wiper_across / 2) & (np.arange(Y.shape[1]) <= width[:, None])
+        first = np.argmax(out, axis=1)
+        hit = out[np.arange(m), first]
+        stop[rows[hit]] = j_side[rows[hit]] + first[hit]
+        walks.append((rows, Y))
+
+    def at(k):
+        values = np.zeros(len(k))
+        for rows, Y in walks:
+            values[rows] = Y[np.arange(len(rows)), k[rows]]
+        return values
+
+    return stop, at
+
+
+def _explicit(c, end, params, rng, t0, x0, y0, L, waits, T_a, x_a, side):
+    """Step 4: walk each particle from inside step t0 (X = x0, Y = y0) explicitly, X pinned to x_a
+    at T_a, until an exit, absorption or inside step ``end`` (minus the steps spent waiting); a
+    side exit counts where ``side`` (elsewhere :func:`_side_walk` has decided it). Returns
+    (T_f, X_f, Y_f), walking rows of similar lengths together."""
+    args = (end, t0, x0, y0, L, waits, T_a, x_a, side)
     out = [np.zeros(len(t0), dtype=np.int64), np.zeros(len(t0)), np.zeros(len(t0))]
-    for g in np.unique(group):
-        rows = np.flatnonzero(group == g)
+    for rows in _groups(np.maximum(end - t0, 0)):
         res = _walk(c.take(rows), params, rng, *(a[rows] for a in args))
         for o, r in zip(out, res):
             o[rows] = r
     return tuple(out)
 
 
-def _walk(c, params, rng, end, t0, x0, y0, L, waits, T_a, x_a):
+def _walk(c, params, rng, end, t0, x0, y0, L, waits, T_a, x_a, side):
     """:func:`_explicit` for one group of rows: the whole walk as one (rows, steps) array."""
     m = len(t0)
     ha, hb = params.wiper_along / 2, params.wiper_across / 2
@@ -388,7 +424,7 @@ def _walk(c, params, rng, end, t0, x0, y0, L, waits, T_a, x_a):
     w = c.w0[:, None] + Y
     px = c.px[:, None] + u * c.cos[:, None] - w * c.sin[:, None]
     py = c.py[:, None] + u * c.sin[:, None] + w * c.cos[:, None]
-    blocked = (np.abs(w) > hb) | (px < 0) | (px > params.table_w) | (py < 0) | (py > params.table_h)
+    blocked = ((np.abs(w) > hb) & side[:, None]) | (px < 0) | (px > params.table_w) | (py < 0) | (py > params.table_h)
     # Rebounds: at column j the level rises to L + δ ceil((X_j - L) / δ) when X_j > L, so the waits
     # so far are a running maximum, and every event is a column test (no sequential loop).
     waits_j = np.maximum.accumulate(np.maximum(np.ceil((X - L[:, None]) / c.delta[:, None]), 0), axis=1)
@@ -454,24 +490,37 @@ def _wipe_chunk(s, z, actions, params, rng, eps, handoff):
         n_max = np.minimum(c.n_tot, J)
     else:
         J, n_max = None, c.n_tot
-    j_cert = n_max
+    j_cert = end = n_max                                   # end: the last inside step possible
     rest = np.flatnonzero(~cheap)
+    side = rest[:0]
     if len(rest):
-        j_cert, cap = n_max.copy(), n_max.copy()
-        j_cert[rest], cap[rest] = _horizons(c.take(rest), n_max[rest], params, eps)
+        j_cert, end = n_max.copy(), n_max.copy()
+        j_cert[rest], cap, side_only, j_side = _horizons(c.take(rest), n_max[rest], params, eps)
+        end[rest] = np.minimum(n_max[rest], cap)
+        side, j_side = rest[side_only], j_side[side_only]
+        if len(side):                                      # a side exit ends the walk: a horizon
+            j_cert[side], side_y = _side_walk(c.take(side), j_side, n_max[side], params, rng)
+            end[side] = j_cert[side]
     T_f, X_f, L, waits, (pend, t, x, T_a, x_a) = _front_bridge(c, j_cert, params, rng, handoff + 2 * len(s))
     Y_f = c.sig * np.sqrt(T_f) * rng.standard_normal(m)  # no side exit before j_cert
     # Explicit: the rows still rebounding, and those that reached j_cert before the wipe ended.
-    past = rest[(T_f[rest] == j_cert[rest]) & (j_cert[rest] < np.minimum(n_max[rest], c.n_tot[rest] - waits[rest]))]
+    past = rest[(T_f[rest] == j_cert[rest]) & (j_cert[rest] < np.minimum(end[rest], c.n_tot[rest] - waits[rest]))]
     past = np.setdiff1d(past, pend, assume_unique=True)
     ex = np.concatenate([pend, past])
     if len(ex):
         t0 = np.concatenate([t, T_f[past]])
         e = c.take(ex)
         T_f[ex], X_f[ex], Y_f[ex] = _explicit(
-            e, np.minimum(n_max[ex], cap[ex]) if len(rest) else n_max[ex], params, rng, t0,
-            np.concatenate([x, X_f[past]]), e.sig * np.sqrt(t0) * rng.standard_normal(len(ex)), L[ex],
-            waits[ex], np.concatenate([T_a, T_f[past]]), np.concatenate([x_a, X_f[past]]))
+            e, end[ex], params, rng, t0, np.concatenate([x, X_f[past]]),
+            e.sig * np.sqrt(t0) * rng.standard_normal(len(ex)), L[ex], waits[ex],
+            np.concatenate([T_a, T_f[past]]), np.concatenate([x_a, X_f[past]]), ~np.isin(ex, side))
+    if len(side):                                          # their Y is the side walk's
+        k = T_f[side] - j_side
+        Y_f[side] = side_y(np.maximum(k, 0))
+        e = np.flatnonzero(k < 0)                          # stopped before j_side: bridge to it
+        if len(e):
+            Y_f[side[e]] = _bridge(np.zeros(len(e)), 0.0, j_side[e].astype(float), Y_f[side[e]],
+                                   T_f[side[e]].astype(float), c.sig[side[e]], rng)
     du = T_f * c.delta + X_f                              # displacement along and across the wipe
     flat = s.reshape(-1, 2)
     flat[c.f, 0] += du * c.cos - Y_f * c.sin
