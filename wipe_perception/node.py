@@ -17,6 +17,8 @@ is logged, throttled, and skipped: the node keeps running.
 from __future__ import annotations
 
 import re
+import signal
+import threading
 import time
 from collections import deque
 
@@ -26,11 +28,11 @@ from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
-from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Header
@@ -326,18 +328,23 @@ class PerceptionNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
+    # Signals are handled here, not by rclpy: under load rclpy's own SIGTERM handler now and then
+    # left this node spinning (seen in tests/wipe_perception/test_perception_node.py). Python
+    # handlers run between waits, so a spin loop with a short timeout stops within 0.2 s.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     node = PerceptionNode()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.2)
+    except ExternalShutdownException:
         pass
-    except RCLError:
-        # SIGTERM shuts the context down; a callback that was publishing at that moment fails
-        # harmlessly. Any other rcl error is real.
-        if rclpy.ok():
-            raise
     finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
 

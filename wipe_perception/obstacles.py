@@ -1,12 +1,21 @@
 """Obstacle boxes from a LiDAR point cloud: the obstacles 𝒪 of paper §III step 1 and Fig. 5.
 
 The trajectory optimizer (§V, eq. 9) needs every obstacle as a polytope {p : A(p − c) ≤ b}; we
-give it oriented bounding boxes. From a cloud in the world frame: drop the floor and the points on
-the robot, voxel-downsample, cluster by Euclidean connectivity, fit to each cluster the
-minimum-area rectangle of its xy-footprint (an oriented box; obstacles stand upright) with the
-z-extent of its points down to the floor, and name the box whose footprint matches the table
-``table`` and the others ``chair_<i>`` (or ``obstacle_<i>`` when a box is neither table- nor
-chair-sized). Pure numpy / scipy / OpenCV: no ROS here.
+give it oriented bounding boxes (obstacles stand upright on the floor: a rectangle in the plane and
+a z-extent from the floor to the highest point). From a cloud in the world frame:
+
+1. drop non-finite points, the floor and the points above the robot's footprint; voxel-downsample;
+2. the points under the known table top (``table_pose``, which also defines the mask's frame) are
+   the table: a base-mounted LiDAR sees it as four legs and a strip of its top's underside;
+3. cluster the rest by Euclidean connectivity in the plane, then merge the fragments a sparse
+   LiDAR makes of one object (a chair's front legs and its backrest) while the merged footprint
+   stays object-sized;
+4. fit each obstacle's rectangle with the closeness criterion (faces, not hull area), and refit
+   chair-sized ones with the known chair footprint, which places the side the LiDAR cannot see;
+5. name them ``table``, ``chair_<i>`` (chair-sized) and ``obstacle_<i>`` (the bin, clutter).
+
+Evaluated against the world's true boxes by benchmarks/bench_perception.py. Pure numpy / scipy /
+OpenCV: no ROS here.
 """
 
 from __future__ import annotations
@@ -66,7 +75,7 @@ class ObstacleParams:
     chair_extent: tuple[float, float] = (0.35, 0.6)
     """Boxes whose longer footprint edge lies in this range (m) are chairs; others are obstacles."""
     chair_size: tuple[float, float] = (0.42, 0.42)
-    """Known chair footprint (m): a chair seen from one side is grown to it, away from the sensor."""
+    """Known chair footprint (m): chair-sized obstacles are refitted with it (:func:`fit_known_rectangle`)."""
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -304,6 +313,20 @@ def fit_table(points: np.ndarray, table_pose, params: ObstacleParams, floor_z: f
     return center, size, yaw
 
 
+def is_chair(size, params: ObstacleParams) -> bool:
+    """Whether a box's footprint is chair-sized: its longer edge within ``chair_extent``."""
+    return bool(params.chair_extent[0] <= max(size[:2]) <= params.chair_extent[1])
+
+
+def canonical(center: np.ndarray, size: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The same box with its yaw in [-π/4, π/4): a quarter turn swaps the footprint edges."""
+    turns = int(np.floor((yaw + np.pi / 4) / (np.pi / 2)))
+    size = size.copy()
+    if turns % 2:
+        size[:2] = size[1::-1]
+    return center, size, float(yaw - turns * np.pi / 2)
+
+
 def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams(),
                      table_pose=None, floor_z: float = 0.0) -> list[Box]:
     """Oriented obstacle boxes (world frame) from a LiDAR cloud (N, 3) already in the world frame.
@@ -328,13 +351,8 @@ def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params:
         known = fit_known_rectangle(c[:, :2], params.chair_size) if is_chair(size, params) else None
         if known is not None:
             center[:2], size[:2], yaw = known
-        fits.append((center, size, yaw))
+        fits.append(canonical(center, size, yaw))
     return label_boxes(fits, params, table_fit)
-
-
-def is_chair(size, params: ObstacleParams) -> bool:
-    """Whether a box's footprint is chair-sized: its longer edge within ``chair_extent``."""
-    return bool(params.chair_extent[0] <= max(size[:2]) <= params.chair_extent[1])
 
 
 def yaw_difference(a: float, b: float, period: float = np.pi / 2) -> float:

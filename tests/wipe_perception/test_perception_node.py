@@ -117,7 +117,11 @@ def harness():
     node.destroy_node()
     rclpy.shutdown()
     proc.terminate()
-    out, _ = proc.communicate(timeout=10)
+    try:
+        out, _ = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        pytest.fail(f"the node did not exit on SIGTERM: {proc.communicate()[0]}")
     assert proc.returncode == 0, out
     assert "Traceback" not in out, out
     # The bad inputs of the tests were logged, not silently dropped.

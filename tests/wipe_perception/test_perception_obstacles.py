@@ -147,3 +147,9 @@ def test_points_under_the_known_table_top_are_the_table():
     center, size, yaw = ob.fit_table(legs, pose, params)
     assert np.allclose(center[:2], (1.1, 0.0), atol=0.01) and np.allclose(size, (1.0, 1.0, 0.75), atol=0.01)
     assert abs(yaw) < 0.02
+
+
+def test_canonical_box_is_the_same_box():
+    center, size, yaw = ob.canonical(np.zeros(3), np.array([0.2, 0.5, 1.0]), 1.2)
+    assert -np.pi / 4 <= yaw < np.pi / 4 and yaw == pytest.approx(1.2 - np.pi / 2)
+    assert size.tolist() == [0.5, 0.2, 1.0]
