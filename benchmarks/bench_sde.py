@@ -38,7 +38,7 @@ def workloads(positions: np.ndarray, params: SDEParams, rng: np.random.Generator
         centre.i = int(rng.integers(8))
         centre_actions.append(centre.act(None))
     masks = observe(positions, np.zeros(positions.shape[:2], bool), params)
-    greedy = GreedyBaseline("crumbs", params)
+    greedy = GreedyBaseline(params)
     return {"random": rng.uniform(low, high, (len(positions), 4)),
             "centre": np.array(centre_actions),
             "greedy": np.array([greedy.act(m) for m in masks])}
