@@ -166,6 +166,12 @@ class SimNode(Node):
         if self.get_parameter("use_sim_time").value:
             self.get_logger().warning("use_sim_time ignored: this node publishes /clock and runs on wall time")
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
+        self.world = self._build_world()
+        self.lock = threading.Lock()   # the world is stepped by run() and changed by callbacks
+        self.t_offset = 0.0            # sim time of the current scene's start: the clock never runs back
+        self._last_cmd_vel = 0.0
+        self._last_reject: dict[str, float] = {}
+        self._due = self._first_due(0.0)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.joint_pub = self.create_publisher(JointState, "/joint_states", 10)
         self.odom_pub = self.create_publisher(Odometry, "/odom", 10)
@@ -180,12 +186,6 @@ class SimNode(Node):
         self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, 10)
         self.create_subscription(JointState, "/arm/joint_commands", self._on_arm, 10)
         self.create_service(Trigger, "/sim/reset", self._on_reset)
-        self.world = self._build_world()
-        self.lock = threading.Lock()   # the world is stepped by run() and changed by callbacks
-        self.t_offset = 0.0            # sim time of the current scene's start: the clock never runs back
-        self._last_cmd_vel = 0.0
-        self._last_reject: dict[str, float] = {}
-        self._due = self._first_due(0.0)
         self.publish_obstacles()
         self.get_logger().info(f"wipe_sim ready: task {self.p('task')}, seed {self.p('seed')}, "
                                f"{len(self.world.dirt)} particles, real-time factor {self.p('real_time_factor')}")
@@ -353,8 +353,8 @@ def run(node: SimNode, executor: SingleThreadedExecutor) -> None:
     try:
         _step_loop(node, executor)
     finally:
-        executor.shutdown(timeout_sec=1.0)   # the spinning thread returns before the node goes away
-        spinner.join(timeout=2.0)
+        executor.shutdown(timeout_sec=5.0)   # the spinning thread returns before the node goes away
+        spinner.join(timeout=5.0)
 
 
 def _step_loop(node: SimNode, executor: SingleThreadedExecutor) -> None:

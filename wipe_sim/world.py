@@ -106,6 +106,9 @@ class PhysicsParams:
     solver_iterations: int = 15
     """Constraint solver iterations per step (Bullet's default 50 costs 2x with a pile of crumbs
     and changes neither the pushing nor the pad force measurably)."""
+    contact_breaking_threshold: float = 0.005
+    """Distance at which Bullet keeps/creates contact points [m]; its default 0.02 makes every
+    1 cm crumb a candidate pair with ~20 neighbours, twice the step time at rest and pushing."""
     pad_stiffness: float = 750.0
     """Contact stiffness of the pad per contact point (Bullet; a flat pad on the table has 4) [N/m]."""
     pad_damping: float = 60.0
@@ -213,6 +216,7 @@ class World:
         p.resetSimulation(physicsClientId=c)
         p.setGravity(0, 0, -GRAVITY, physicsClientId=c)
         p.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSolverIterations=self.physics.solver_iterations,
+                                    contactBreakingThreshold=self.physics.contact_breaking_threshold,
                                     deterministicOverlappingPairs=1, physicsClientId=c)
         p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 0, physicsClientId=c)
         self._obstacles: list[tuple[str, np.ndarray, np.ndarray, float]] = []

@@ -198,8 +198,9 @@ def test_reset_rebuilds_the_scene_and_refuses_a_bad_one(sim):
 def test_sigint_stops_it_cleanly(sim):
     assert sim.spin(60.0, until=lambda: "/clock" in sim.last)
     sim.proc.send_signal(signal.SIGINT)
-    assert sim.proc.wait(timeout=15) == 0
-    assert "Traceback" not in sim.log.read_text()
+    rc = sim.proc.wait(timeout=20)
+    text = sim.log.read_text()
+    assert rc == 0 and "Traceback" not in text, f"exit code {rc}:\n{text[-3000:]}"
 
 
 def test_the_bringup_parameter_file_matches_the_node():
