@@ -64,6 +64,12 @@ class SolverOptions:
     """Further options for the solver's own option dictionary."""
 
 
+def control_bounds(chain: Chain) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of u = (u_r, u_psi, u1..u7) from the URDF's velocity limits (base_x's is the forward speed)."""
+    v = chain.velocity
+    return -np.r_[v[0], v[2:]], np.r_[v[0], v[2:]]
+
+
 def unicycle_euler(x, u, dt):
     """x_{k+1} of eq. (6) by forward Euler."""
     f = ca.vertcat(ca.cos(x[2]) * u[0], ca.sin(x[2]) * u[0], u[1:])
@@ -107,7 +113,7 @@ class WipeOcp:
         U = [ca.SX.sym(f"u{k}", NU) for k in range(K)]
         W_u = ca.DM(self.weights.w_u)
         lo_x, hi_x = self.chain.lower, self.chain.upper
-        lo_u, hi_u = self._control_bounds()
+        lo_u, hi_u = control_bounds(self.chain)
         no, ns = self.slots.n_obstacle, self.slots.n_self
         g, lbg, ubg, res, w = [], [], [], [], []
 
@@ -186,10 +192,6 @@ class WipeOcp:
             # matrices go column-major to match ca.reshape; vectors per knot as they are
             rows.append((v.transpose(0, 2, 1) if v.ndim == 3 else v).ravel())
         return np.concatenate(rows)
-
-    def _control_bounds(self):
-        v = self.chain.velocity
-        return np.r_[-v[0], -v[2], -v[3:]], np.r_[v[0], v[2], v[3:]]
 
     # ---------------------------------------------------------------------------------- solve
     def solve(self, params: np.ndarray, X0: np.ndarray, U0: np.ndarray, lam_g0=None):

@@ -20,12 +20,14 @@ import casadi as ca
 import numpy as np
 
 from .kinematics import JOINT_NAMES, TOOL_FRAME, Chain, tool_pose_function
-from .ocp import NU, NX, OcpWeights, Slots, SolverOptions, WipeOcp
+from .ocp import NU, NX, OcpWeights, Slots, SolverOptions, WipeOcp, control_bounds
 from .reference import (BaseGeometry, Boxes, Reference, ReferenceParams, T_world_base, T_world_table,
                         build_reference, place_base, wipe_poses)
 from .spheres import SphereCover, sphere_cover
 
 VIOLATION_TOL = 1e-3
+#: Solver rounds at most, each with the rows and facets re-selected at the previous solution.
+OUTER_ROUNDS = 4
 #: Rows of eqs. (8)-(9) whose gap at the current iterate exceeds this are left out of that round.
 PRUNE_DISTANCE = 0.25
 #: Extra padding of eq. (9)'s rows, for the motion between knots (the exact check uses r_i).
@@ -157,7 +159,7 @@ class Planner:
         X, U, stats, iters = X0, U0, {}, 0
         C = self.cover.centres_np(X0)[1:]
         allow = self._allowance(state, ref.times, boxes)
-        for _ in range(3):  # outer rounds: rows and facets j* (eq. 9) chosen at the current iterate
+        for _ in range(OUTER_ROUNDS):  # outer rounds: rows and facets j* (eq. 9) chosen at the current iterate
             params = ocp.pack(state, dt=dt, p_ref=ref.p_ref, y_ref=ref.R_ref[:, :, 1], w_p=w_p, z_dir=z_dir, z_min=z_min,
                               **self._rows(C, boxes, allow))
             X, U, lam, stats = ocp.solve(params, X, U, lam)
@@ -205,13 +207,7 @@ class Planner:
         dt = np.diff(ref.times)[:, None]
         dX = np.diff(X, axis=0) / dt
         u_r = np.cos(X[:-1, 2]) * dX[:, 0] + np.sin(X[:-1, 2]) * dX[:, 1]
-        lo, hi = self.ocp_bounds()
-        U = np.clip(np.c_[u_r, dX[:, 2:]], lo, hi)
-        return X, U
-
-    def ocp_bounds(self):
-        v = self.chain.velocity
-        return -np.r_[v[0], v[2:]], np.r_[v[0], v[2:]]
+        return X, np.clip(np.c_[u_r, dX[:, 2:]], *control_bounds(self.chain))
 
     def _gaps(self, C: np.ndarray, boxes: Boxes):
         """Signed gaps of eq. (9) (K, m, B): dist(p_i, box) - r_i, and of eq. (8) (K, P)."""

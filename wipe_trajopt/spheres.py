@@ -124,7 +124,7 @@ def sphere_cover(
     """The robot's sphere cover and self-collision pairs, computed from its URDF."""
     urdf = urdf or chain.urdf
     model = chain._model
-    geom = pin.buildGeomFromUrdf(model, urdf, pin.COLLISION, [str(Path(urdf).parent)])
+    geom = pin.buildGeomFromUrdf(model, urdf, pin.COLLISION, package_dirs=[str(Path(urdf).parent)])
     data = model.createData()
     pin.framesForwardKinematics(model, data, chain.pin_q(np.zeros(len(chain.joint_names))))
     per_link: dict[str, list[np.ndarray]] = {}

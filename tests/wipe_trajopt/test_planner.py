@@ -102,3 +102,22 @@ def test_unreachable_wipe_is_infeasible():
     """A wipe across the table's middle, perpendicular to a side, is beyond a 0.82 m arm."""
     r = plan_wipe(STATE, (0.1, 0.5, 0.0, 0.8), [], TABLE_POSE)
     assert not r.success and "infeasible" in r.message
+
+
+def test_parameter_vector_round_trip():
+    """pack() writes each per-knot block where unpack() (the NLP's view) reads it."""
+    import casadi as ca
+
+    ocp = default_planner().ocp()
+    K, m = ocp.K, len(ocp.cover.r)
+    rng = np.random.default_rng(0)
+    values = {name: rng.normal(size=(K, *shape)) for name, shape in ocp._layout()}
+    x0 = rng.normal(size=10)
+    P = ca.SX.sym("P", ocp.n_params)
+    parts = ocp.unpack(P)
+    flat = [parts[0], parts[1], parts[2], parts[3], parts[4], parts[5], parts[6]] + [ca.vec(M) for blk in parts[7:] for M in blk]
+    out = np.array(ca.Function("f", [P], [ca.vertcat(*[ca.vec(f) for f in flat])])(ocp.pack(x0, **values))).ravel()
+    expect = [x0, values["dt"], values["p_ref"].T, values["y_ref"].T, values["w_p"], values["z_dir"].T, values["z_min"]]
+    expect += [values[n][k].ravel(order="F") for n in ("S", "a", "e", "D", "rho2") for k in range(K)]
+    assert np.allclose(out, np.concatenate([np.ravel(e, order="F") for e in expect]))
+    assert m == values["S"].shape[1]

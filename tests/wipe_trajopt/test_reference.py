@@ -1,0 +1,76 @@
+"""Reference pieces: pad pose on the table, box distances, base routes, knot shares, the OCP's layout."""
+
+import numpy as np
+import pytest
+import yaml
+
+from wipe_trajopt.reference import Boxes, _segment_hits_box, base_route, knot_counts, rotz, wipe_poses
+
+TABLE = (0.6, -0.5, 0.75, 0.3)
+
+
+def test_pad_lies_flat_on_the_table_turned_to_the_wipe():
+    theta = 0.7
+    start, end, R = wipe_poses((0.2, 0.3, theta, 0.4), TABLE)
+    Rt = rotz(TABLE[3])
+    assert np.allclose(start, [0.6, -0.5, 0.75] + Rt @ [0.2, 0.3, 0.0])
+    assert np.allclose(end - start, 0.4 * Rt @ [np.cos(theta), np.sin(theta), 0.0])
+    assert np.allclose(R[:, 0], Rt @ [np.cos(theta), np.sin(theta), 0.0])  # x along the wipe
+    assert np.allclose(R[:, 2], [0, 0, -1])  # z into the table
+    assert np.allclose(R.T @ R, np.eye(3)) and np.isclose(np.linalg.det(R), 1.0)
+
+
+def test_signed_distance_to_an_oriented_box():
+    boxes = Boxes.of([((1.0, 0.0, 0.5), (2.0, 1.0, 1.0), np.pi / 2)])  # 2 m along world y after the yaw
+    P = np.array([[1.0, 0.0, 0.5], [1.0, 1.5, 0.5], [2.0, 0.0, 0.5], [1.0, 0.0, 2.0], [2.5, 1.0 + 1.0, 1.5]])
+    d = boxes.signed_distance(P)[:, 0]
+    assert np.allclose(d, [-0.5, 0.5, 0.5, 1.0, np.sqrt(1.0 + 1.0 + 0.25)])
+
+
+def test_segment_box_clipping():
+    R = np.eye(2)
+    assert _segment_hits_box(np.array([-2.0, 0.0]), np.array([2.0, 0.0]), np.zeros(3), R, np.array([1.0, 1.0]))
+    assert not _segment_hits_box(np.array([-2.0, 1.5]), np.array([2.0, 1.5]), np.zeros(3), R, np.array([1.0, 1.0]))
+    assert not _segment_hits_box(np.array([-2.0, 0.0]), np.array([-1.5, 0.0]), np.zeros(3), R, np.array([1.0, 1.0]))
+
+
+def test_route_goes_around_the_table_and_clears_every_inflated_box():
+    boxes = Boxes.of([((1.1, 0.0, 0.375), (1.0, 1.0, 0.75), 0.0), ((1.95, 0.1, 0.45), (0.42, 0.42, 0.9), np.pi)])
+    inflate = 0.45
+    path = base_route(np.array([0.0, 0.0]), np.array([1.1, 1.1]), boxes, inflate)
+    assert path is not None and np.allclose(path[0], [0, 0]) and np.allclose(path[-1], [1.1, 1.1])
+    for a, b in zip(path, path[1:]):
+        for s in np.linspace(0, 1, 50):
+            q = (1 - s) * a + s * b
+            assert np.all(boxes.signed_distance(np.r_[q, 0.3][None])[0] > -1e-6)  # outside every box
+            assert np.all(np.abs(q - boxes.c[:, :2]).max(axis=1) >= 0.5 * boxes.size[:, :2].max(axis=1) + inflate - 1e-2)
+    # the straight line would cross the table; the route is longer, but not absurdly
+    length = sum(np.linalg.norm(b - a) for a, b in zip(path, path[1:]))
+    assert np.linalg.norm([1.1, 1.1]) < length < 3.5
+
+
+def test_route_from_a_start_beside_the_table_leaves_it_without_crossing_it():
+    boxes = Boxes.of([((1.1, 0.0, 0.375), (1.0, 1.0, 0.75), 0.0)])
+    path = base_route(np.array([1.1, 0.85]), np.array([1.1, -0.85]), boxes, 0.45)
+    assert path is not None and len(path) > 2  # around, not through
+    for a, b in zip(path, path[1:]):
+        assert not _segment_hits_box(a, b, boxes.c[0], np.eye(2), np.array([0.5, 0.5]))
+
+
+def test_knots_follow_the_phase_durations():
+    n = knot_counts([10.0, 1.0, 4.0, 1.0, 2.5], 28, (5, 2, 3, 2, 3))
+    assert n.sum() == 28 and np.all(n >= (5, 2, 3, 2, 3))
+    assert n[0] > n[2] > n[1]
+    assert np.all(knot_counts([1, 1, 1, 1, 1], 12, (2, 2, 2, 2, 2)) >= 2)
+
+
+def test_bringup_yaml_sets_exactly_the_node_parameters():
+    from pathlib import Path
+
+    from wipe_trajopt.node import PARAMETERS
+
+    path = Path(__file__).resolve().parents[2] / "bringup" / "params" / "wipe_trajopt.yaml"
+    params = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
+    assert set(params) == set(PARAMETERS) | {"use_sim_time"}
+    for name, (default, _) in PARAMETERS.items():
+        assert params[name] == pytest.approx(default) if not isinstance(default, str) else params[name] == default
