@@ -233,7 +233,8 @@ class WipeController:
         self.admittance = NormalAdmittance(config.admittance)
         self.safety = SafetyMonitor(config.safety, streams)
         self.n_press = -np.asarray(config.table_normal, dtype=float) / np.linalg.norm(config.table_normal)
-        self.q_lower, self.q_upper = (lim[ARM] for lim in kinematics.position_limits)
+        # Targets stay a hair inside the limits, so a driver parsing the URDF to other last bits accepts them.
+        self.q_lower, self.q_upper = kinematics.position_limits[0][ARM] + 1e-9, kinematics.position_limits[1][ARM] - 1e-9
 
     @property
     def duration(self) -> float:
@@ -286,7 +287,7 @@ class WipeController:
         table normal (to unload the pad when stopping in contact)."""
         _, _, J = self.kin.pose_and_jacobian(x)
         J_pinv = damped_pinv(J[:, ARM], self.config.ik_damping, self.config.ik_singular_threshold)
-        return x[ARM] - lift * (J_pinv[:, :3] @ self.n_press)
+        return np.clip(x[ARM] - lift * (J_pinv[:, :3] @ self.n_press), self.q_lower, self.q_upper)
 
 
 class ExecutionStats:

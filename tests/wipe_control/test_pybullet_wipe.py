@@ -90,3 +90,38 @@ def test_force_limit_aborts_and_unloads_the_pad(kin):
     assert abort is not None and "exceeds the limit of 8.0 N" in abort
     assert CONTACT[0] < log["t"][-1] < CONTACT[0] + 0.5  # while the force was ramping up
     assert final_contact == 0.0  # the stop raised the pad off the table
+
+
+@pytest.fixture(scope="module")
+def trajopt_plan():
+    """A wipe planned by wipe_trajopt (DESIGN.md's plan_wipe) from the world's start state."""
+    planner = pytest.importorskip("wipe_trajopt.planner")
+    state = np.r_[0.0, 0.0, 0.0, robot.HOME_ARM_Q]
+    wipe = (0.3, 0.5, 0.0, 0.3)  # table frame: start 30 cm in, mid-depth, along the width, 30 cm long
+    result = planner.plan_wipe(state, wipe, [], TABLE_POSE)
+    assert result.success, result.message
+    return result
+
+
+def test_presses_and_tracks_a_trajopt_wipe(kin, trajopt_plan):
+    """The planner's wipe from about 1 s before its contact phase (the robot starts there) to
+    about 1 s after it. The transits before and after are left out: the planner's Euler knots there
+    are over a second apart while the base turns and drives at once, which no unicycle follows to
+    within the 5 cm bound (see the control report)."""
+    times, states, (c0, c1) = trajopt_plan.times, trajopt_plan.states, trajopt_plan.contact_window
+    k0 = int(np.flatnonzero(times <= c0 - 0.9)[-1])
+    k1 = int(np.flatnonzero(times >= c1 + 0.9)[0])
+    times, states = times[k0 : k1 + 1] - times[k0], states[k0 : k1 + 1]
+    window = (c0 - trajopt_plan.times[k0], c1 - trajopt_plan.times[k0])
+    scene = Scene(particles=np.zeros((0, 2)), chairs=(), base_start=tuple(states[0, :3]), arm_start=tuple(states[0, 3:]))
+    log, stats, abort, _ = run_plan(kin, times, states, None, window, scene)
+    assert abort is None
+    t = log["t"]
+    pressing = (t >= window[0] + 0.5) & (t <= window[1])
+    assert np.sqrt(np.mean((log["f_n"][pressing] - 10.0) ** 2)) <= 1.5
+    assert np.all(log["f_true"][pressing] > 5.0)
+    assert log["tracking_error"].max() <= 0.02
+    in_window = (t >= window[0]) & (t <= window[1])
+    travelled = log["px"][in_window].max() - log["px"][in_window].min()  # the wipe runs along world x
+    assert travelled == pytest.approx(0.3, abs=0.03)
+    assert stats.max_force < 25.0
