@@ -205,7 +205,8 @@ def _swept_candidates(s, z, actions, params, eps):
     """The particles of each table's swept strip that the wiper reaches, in wiper coordinates.
 
     Also flags ``cheap``: the particles whose back, side and table exits are ruled out for the
-    whole wipe by per-table bounds alone (most of them; :func:`_horizons` handles the others).
+    whole wipe by cheap bounds, per table or, near a table edge, per particle (most of them;
+    :func:`_horizons` handles the others).
     """
     B, n = z.shape
     px, py, theta, length = actions.T
