@@ -140,3 +140,25 @@ def test_vector_env_batches_and_autoresets_in_the_same_step():
     assert env.observation_space.shape == (B, 1, 64, 64) and env.action_space.shape == (B, 4)
     again = WipeVectorEnv("spills", num_envs=B, seed=0, config=EnvConfig(task="spills", max_wipes=2))
     assert np.array_equal(again.reset()[0], obs)
+
+
+def test_scenes_start_on_the_table_and_differ_by_kind():
+    from wipe_sim.scenes import sample_scenes
+    rng = np.random.default_rng(0)
+    gauss, mix = sample_scenes("gaussian", rng, 50, 500), sample_scenes("mixture", rng, 50, 500)
+    assert gauss.shape == mix.shape == (50, 500, 2)
+    for s in (gauss, mix):
+        assert s.min() >= 0 and s.max() <= 1
+    # A mixture of small blobs covers fewer pixels per particle than one big Gaussian.
+    none = np.zeros((50, 500), bool)
+    assert np.median(dirty_pixels(observe(mix, none, P))) < np.median(dirty_pixels(observe(gauss, none, P)))
+    with pytest.raises(ValueError, match="unknown scene"):
+        sample_scenes("blob", rng, 1)
+
+
+def test_deployment_inflation_in_the_observation():
+    pos = np.tile([[0.5, 0.5]], (1000, 1))
+    env = WipeEnv("crumbs", config=EnvConfig(task="crumbs", inflate_px=2))
+    obs, info = env.reset(options={"particles": pos})
+    assert dirty_pixels(obs[0]) == dirty_pixels(inflate(observe(pos, np.zeros(1000, bool), P))) > 1
+    assert info["metric"] == pytest.approx(0.0)
