@@ -73,7 +73,7 @@ PARAMETERS = {
     "robot_box": ([-0.35, 0.35, -0.3, 0.3], "x_min x_max y_min y_max (m) in base_link: points above it are the robot"),
     "robot_height": (2.0, "... up to this height (m)"),
     "table_margin": (0.01, "points within the known table footprint grown by this (m) belong to the table"),
-    "table_yaw_tolerance": (0.1, "the table's fitted yaw is searched within this (rad) of table_pose's"),
+    "table_yaw_tolerance": (0.05, "the table's fitted yaw is searched within this (rad) of table_pose's"),
     "chair_extent": ([0.35, 0.6], "boxes whose longer footprint edge lies in this range (m) are chairs"),
     "chair_size": ([0.42, 0.42], "known chair footprint (m): chairs are refitted with it"),
 }

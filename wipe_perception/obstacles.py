@@ -68,7 +68,7 @@ class ObstacleParams:
     """Footprint (w̄, h̄) of the table (m)."""
     table_margin: float = 0.01
     """Points within the table's known footprint grown by this (m) belong to the table."""
-    table_yaw_tolerance: float = 0.1
+    table_yaw_tolerance: float = 0.05
     """The table's fitted yaw is searched within this (rad) of its known yaw."""
     table_tolerance: float = 0.15
     """Without a known table pose: the box whose footprint matches table_size within this (m)."""

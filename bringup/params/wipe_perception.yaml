@@ -22,6 +22,6 @@
     robot_box: [-0.35, 0.35, -0.3, 0.3]
     robot_height: 2.0
     table_margin: 0.01
-    table_yaw_tolerance: 0.1
+    table_yaw_tolerance: 0.05
     chair_extent: [0.35, 0.6]
     chair_size: [0.42, 0.42]
