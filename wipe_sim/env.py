@@ -190,7 +190,10 @@ class _WipeCore:
                 "wipes": self.wipes.copy()}
 
     def step(self, actions: np.ndarray, rng: np.random.Generator):
-        actions = np.asarray(actions, dtype=float).reshape(self.num, 4)
+        actions = np.asarray(actions, dtype=float)
+        if actions.size != self.num * 4:
+            raise ValueError(f"expected {self.num} wipe(s) (x, y, theta, length), got an array of shape {actions.shape}")
+        actions = actions.reshape(self.num, 4)
         if not np.all(np.isfinite(actions)):
             raise ValueError(f"wipe action contains NaN or inf: {actions}")
         actions = np.clip(actions, self.low, self.high)

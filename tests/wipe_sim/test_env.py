@@ -111,6 +111,8 @@ def test_truncation_after_n_wipes_and_bad_actions():
     assert flags == [False, False, True]
     with pytest.raises(ValueError, match="NaN"):
         env.step(np.array([np.nan, 0.5, 0.0, 0.3]))
+    with pytest.raises(ValueError, match="expected 1 wipe"):
+        env.step(np.array([0.5, 0.5, 0.0]))
     # Out-of-range actions are clipped into A: a 5 m wipe from x = -1 is one of L = 1 m from x = 0,
     # which pushes the dirt just over the far edge (it stops within one step, δ = 1.5 cm, of it).
     pos = np.column_stack([np.full(1000, 0.05), np.linspace(0.45, 0.55, 1000)])
