@@ -487,7 +487,7 @@ def _wipe_chunk(s, z, actions, params, rng, eps, handoff):
     # J: the inside step at whose end the particle is absorbed (a Poisson jump in that step):
     # P(J > j) = exp(-λ h j), so J = floor(E / (λ h)) + 1 with E ~ Exp(1).
     if params.lam > 0:
-        J = (rng.standard_exponential(m) / (params.lam * c.h)).astype(np.int64) + 1
+        J = np.minimum(rng.standard_exponential(m) / (params.lam * c.h), 2.0 ** 62).astype(np.int64) + 1
         n_max = np.minimum(c.n_tot, J)
     else:
         J, n_max = None, c.n_tot
