@@ -12,7 +12,8 @@ pose, arm at home) it renders the robot's own camera and LiDAR and prints:
   (modulo the box's π/2 symmetry), and whether it got a ``chair_*`` id; the table's errors;
 - time per call of the perception pipelines (dirt mask from one RGB-D frame, boxes from one sweep).
 
-Targets: IoU ≥ 0.8 on every scene; chairs within 5 cm and 10°.
+Targets: IoU ≥ 0.8 on every scene; chairs within 5 cm and 10°. Crumbs and spills scenes of one
+seed share their chair layout, so each chair layout is counted twice.
 """
 
 from __future__ import annotations

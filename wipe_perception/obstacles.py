@@ -14,8 +14,10 @@ a z-extent from the floor to the highest point). From a cloud in the world frame
    chair-sized ones with the known chair footprint, which places the side the LiDAR cannot see;
 5. name them ``table``, ``chair_<i>`` (chair-sized) and ``obstacle_<i>`` (the bin, clutter).
 
-Evaluated against the world's true boxes by benchmarks/bench_perception.py. Pure numpy / scipy /
-OpenCV: no ROS here.
+Evaluated against the world's true boxes by benchmarks/bench_perception.py. Known limit: a chair
+whose near side is hidden (behind the bin and a table leg) shows the LiDAR only its far edge, and
+the placement of its unseen side along that edge is then a guess (about one scene in 16 there).
+Pure numpy / scipy / OpenCV: no ROS here.
 """
 
 from __future__ import annotations
