@@ -234,7 +234,7 @@ class ControlNode(Node):
         result = ExecuteTrajectory.Result()
         try:  # GoalError: a bad request; ValueError: e.g. velocities no spline can honour
             goal = self.parse_goal(goal_handle.request)
-            controller = WipeController(self.kin, goal, self.config, STREAMS)
+            controller = WipeController(self.kin, goal, self.config, STREAMS, start=self.wall())
         except ValueError as e:
             self.get_logger().error(f"goal aborted: {e}")
             goal_handle.abort()
@@ -277,6 +277,8 @@ class ControlNode(Node):
         stale = ctrl.safety.watchdog_reason(wall)
         if stale:  # checked before stepping: the state may not even be known yet
             return self.finish("aborted", stale)
+        if not ctrl.safety.watchdog.all_heard():  # a fresh node: the first messages are on their way
+            return
         if run.t_start is None:
             run.t_start = run.t_prev = now
         t, dt = now - run.t_start, max(now - run.t_prev, 0.0)

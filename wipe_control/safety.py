@@ -97,13 +97,21 @@ def validate_goal(
 
 
 class Watchdog:
-    """Ages of the latest message on each watched stream, on a monotonic clock passed in."""
+    """Ages of the latest message on each watched stream, on a monotonic clock passed in.
 
-    def __init__(self, timeout: float, streams: tuple[str, ...]) -> None:
+    A stream never heard counts as silent since ``start`` (e.g. when a goal arrived; None: always).
+    """
+
+    def __init__(self, timeout: float, streams: tuple[str, ...], start: float | None = None) -> None:
         if not timeout > 0:
             raise ValueError(f"watchdog timeout must be > 0, got {timeout}")
         self.timeout = float(timeout)
+        self.start = start
         self.last: dict[str, float | None] = {s: None for s in streams}
+
+    def all_heard(self) -> bool:
+        """Whether every stream has delivered at least one message."""
+        return all(t is not None for t in self.last.values())
 
     def feed(self, stream: str, now: float) -> None:
         """Record that ``stream`` delivered a message at ``now``."""
@@ -114,7 +122,8 @@ class Watchdog:
         out = []
         for s, t in self.last.items():
             if t is None:
-                out.append(f"{s} (never received)")
+                if self.start is None or now - self.start > self.timeout:
+                    out.append(f"{s} (never received)")
             elif now - t > self.timeout:
                 out.append(f"{s} (silent for {now - t:.3f} s)")
         return out
@@ -142,10 +151,12 @@ class SafetyMonitor:
 
     limits: SafetyLimits
     streams: tuple[str, ...]
+    start: float | None = None
+    """When watching began, on the watchdog's clock (see :class:`Watchdog`)."""
     watchdog: Watchdog = field(init=False)
 
     def __post_init__(self) -> None:
-        self.watchdog = Watchdog(self.limits.watchdog_timeout, self.streams)
+        self.watchdog = Watchdog(self.limits.watchdog_timeout, self.streams, self.start)
 
     def watchdog_reason(self, now: float) -> str | None:
         """Why the watchdog fires at ``now``, or None."""

@@ -225,13 +225,21 @@ class ControlOutput:
 class WipeController:
     """Tracks one goal: call :meth:`step` every control tick with the measured state and force."""
 
-    def __init__(self, kinematics: WholeBodyKinematics, goal: Goal, config: ControllerConfig, streams: tuple[str, ...]):
+    def __init__(
+        self,
+        kinematics: WholeBodyKinematics,
+        goal: Goal,
+        config: ControllerConfig,
+        streams: tuple[str, ...],
+        start: float | None = None,
+    ):
+        """``streams``: the sensor streams the watchdog watches, first heard by ``start`` + timeout."""
         self.kin = kinematics
         self.goal = goal
         self.config = config
         self.reference = TrajectoryReference(goal.times, goal.states, goal.velocities, config.interpolation)
         self.admittance = NormalAdmittance(config.admittance)
-        self.safety = SafetyMonitor(config.safety, streams)
+        self.safety = SafetyMonitor(config.safety, streams, start)
         self.n_press = -np.asarray(config.table_normal, dtype=float) / np.linalg.norm(config.table_normal)
         # Targets stay a hair inside the limits, so a driver parsing the URDF to other last bits accepts them.
         self.q_lower, self.q_upper = kinematics.position_limits[0][ARM] + 1e-9, kinematics.position_limits[1][ARM] - 1e-9

@@ -80,3 +80,12 @@ def test_monitor_checks_force_tracking_and_watchdog():
     assert "watchdog" in mon.check(0.3, 10.0, 0.0)
     with pytest.raises(ValueError):
         SafetyLimits(force_limit=-1.0)
+
+
+def test_watchdog_gives_streams_never_heard_one_timeout_from_its_start():
+    wd = Watchdog(0.2, ("a", "b"), start=1.0)
+    assert wd.stale(1.15) == [] and not wd.all_heard()
+    wd.feed("a", 1.1)
+    assert wd.stale(1.25) == ["b (never received)"]
+    wd.feed("b", 1.25)
+    assert wd.all_heard() and wd.stale(1.3) == []
