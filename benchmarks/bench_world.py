@@ -72,7 +72,8 @@ def node_figures(seconds: float) -> list[tuple[str, float, str]]:
         rclpy.init()
         node = rclpy.create_node("bench_world_probe")
         clock, arrivals = [], []
-        node.create_subscription(Clock, "/clock", lambda m: clock.append((time.perf_counter(), m.clock.sec + 1e-9 * m.clock.nanosec)), 10)
+        node.create_subscription(Clock, "/clock", lambda m: clock.append(
+            (time.perf_counter(), m.clock.sec + 1e-9 * m.clock.nanosec)), 10)
         node.create_subscription(JointState, "/joint_states", lambda m: arrivals.append(time.perf_counter()), 10)
         while not clock:
             rclpy.spin_once(node, timeout_sec=0.1)

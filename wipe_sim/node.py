@@ -333,44 +333,50 @@ class SimNode(Node):
         self.truth_pub.publish(array_to_image(self.world.dirt_mask(), "mono8", Header(stamp=stamp, frame_id="table")))
 
 
-def _spin(executor: SingleThreadedExecutor) -> None:
+def run(node: SimNode, executor: SingleThreadedExecutor) -> None:
+    """Serve callbacks in this (the main) thread while a physics thread steps the world.
+
+    The physics thread steps at ``real_time_factor`` x wall time; callbacks and steps share the
+    world under ``node.lock``. When a step (with its renders) runs late, the schedule catches up
+    for at most 0.25 s of wall time, then slips: a slow machine gives a lower, steady real-time
+    factor. On shutdown (Ctrl-C, SIGTERM) the physics thread finishes its step and stops before
+    the world and the node are torn down.
+    """
+    stop = threading.Event()
+    failure: list[BaseException] = []
+    stepper = threading.Thread(target=_step_loop, args=(node, stop, failure), name="wipe_sim_physics")
+    stepper.start()
     try:
         executor.spin()
-    except (ExternalShutdownException, RCLError):
-        pass
-
-
-def run(node: SimNode, executor: SingleThreadedExecutor) -> None:
-    """Step the world at ``real_time_factor`` x wall time; callbacks are served meanwhile.
-
-    The executor waits for messages and service calls in a thread of its own (a blocking wait,
-    not a poll per physics step); callbacks and steps share the world under ``node.lock``. When a
-    step (with its renders) runs late, the schedule catches up for at most 0.25 s of wall time,
-    then slips: a slow machine gives a lower, steady real-time factor.
-    """
-    spinner = threading.Thread(target=_spin, args=(executor,), name="wipe_sim_executor", daemon=True)
-    spinner.start()
-    try:
-        _step_loop(node, executor)
     finally:
-        executor.shutdown(timeout_sec=5.0)   # the spinning thread returns before the node goes away
-        spinner.join(timeout=5.0)
+        stop.set()
+        stepper.join()
+    if failure:
+        raise failure[0]
 
 
-def _step_loop(node: SimNode, executor: SingleThreadedExecutor) -> None:
+def _step_loop(node: SimNode, stop: threading.Event, failure: list) -> None:
     next_wall = time.monotonic()
-    while rclpy.ok(context=executor.context):
-        with node.lock:
-            node.step()
-        rtf = node.p("real_time_factor")
-        if rtf <= 0:
-            continue
-        next_wall += node.world.dt / rtf
-        now = time.monotonic()
-        if now - next_wall > 0.25:
-            next_wall = now
-        elif next_wall > now:
-            time.sleep(next_wall - now)
+    try:
+        while not stop.is_set():
+            with node.lock:
+                node.step()
+            rtf = node.p("real_time_factor")
+            if rtf <= 0:
+                continue
+            next_wall += node.world.dt / rtf
+            now = time.monotonic()
+            if now - next_wall > 0.25:
+                next_wall = now
+            elif next_wall > now:
+                stop.wait(next_wall - now)
+    except RCLError:
+        if node.context.ok():          # a publish failing because the context went down is shutdown
+            failure.append(sys.exc_info()[1])
+            node.context.try_shutdown()
+    except Exception as err:           # a real error: stop the node, report it from the main thread
+        failure.append(err)
+        node.context.try_shutdown()
 
 
 def main(args=None) -> None:
@@ -387,10 +393,6 @@ def main(args=None) -> None:
         run(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
-        # SIGTERM shuts the context down; a publish in flight at that moment fails harmlessly.
-        if rclpy.ok():
-            raise
     finally:
         node.world.close()
         node.destroy_node()

@@ -14,7 +14,8 @@ Conventions
   ``psi' = u^psi``; each physics step turns (u^r, u^psi) into velocity targets of the joints
   ``base_x``, ``base_y``, ``base_yaw``, so the base never slides sideways.
 - Arm: position control with the URDF's velocity limits (the setpoint moves towards the commanded
-  target at most ``v_max dt`` per step).
+  target at most ``v_max dt`` per step). The robot collides with itself (the arm cannot pass
+  through its base or mast), except between a link and its parent.
 - Pad contact is compliant (``PhysicsParams.pad_stiffness``, ``pad_damping``), like a sponge, so a
   position-controlled arm can hold a 10 N normal force: a flat pad touches at 4 points, so the
   effective stiffness is 4 x 750 = 3000 N/m (measured by ``benchmarks/bench_world.py``: 3.0 N/mm),
@@ -286,7 +287,8 @@ class World:
         # link and its parent, whose primitives touch at the joint.
         flags = p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_SELF_COLLISION | p.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
         self.robot = p.loadURDF(robot.urdf_path(), useFixedBase=True, flags=flags, physicsClientId=c)
-        info = [p.getJointInfo(self.robot, j, physicsClientId=c) for j in range(p.getNumJoints(self.robot, physicsClientId=c))]
+        n_joints = p.getNumJoints(self.robot, physicsClientId=c)
+        info = [p.getJointInfo(self.robot, j, physicsClientId=c) for j in range(n_joints)]
         self.joint_index = {i[1].decode(): i[0] for i in info}
         self.link_index = {i[12].decode(): i[0] for i in info}
         self._j = [self.joint_index[n] for n in robot.JOINT_NAMES]

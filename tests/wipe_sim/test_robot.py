@@ -70,11 +70,11 @@ def test_mount_transforms_match_pinocchio(pinocchio_model):
     q = random_configurations(1, seed=3)[0]
     pin.framesForwardKinematics(model, data, q)
     pose = lambda f: data.oMf[model.getFrameId(f)].homogeneous  # noqa: E731
-    base = pose(robot.BASE_LINK)
-    np.testing.assert_allclose(base, robot.T_world_base(*q[:3]), atol=1e-9)
-    np.testing.assert_allclose(np.linalg.inv(base) @ pose(robot.CAMERA_OPTICAL_FRAME), robot.T_base_camera_optical, atol=1e-9)
-    np.testing.assert_allclose(np.linalg.inv(base) @ pose(robot.LIDAR_LINK), robot.T_base_lidar, atol=1e-9)
-    np.testing.assert_allclose(np.linalg.inv(pose(robot.FLANGE_LINK)) @ pose(robot.WIPER_LINK), robot.T_flange_wiper, atol=1e-9)
+    np.testing.assert_allclose(pose(robot.BASE_LINK), robot.T_world_base(*q[:3]), atol=1e-9)
+    for parent, child, T in ((robot.BASE_LINK, robot.CAMERA_OPTICAL_FRAME, robot.T_base_camera_optical),
+                             (robot.BASE_LINK, robot.LIDAR_LINK, robot.T_base_lidar),
+                             (robot.FLANGE_LINK, robot.WIPER_LINK, robot.T_flange_wiper)):
+        np.testing.assert_allclose(np.linalg.inv(pose(parent)) @ pose(child), T, atol=1e-9)
     with pytest.raises(ValueError):
         robot.fixed_transform(robot.BASE_LINK, robot.WIPER_LINK)  # through moving joints
 

@@ -10,7 +10,7 @@ from scipy.ndimage import map_coordinates
 
 from wipe_sim import robot
 from wipe_sim.dirt import footprint_points, rasterize_mask, sample_positions
-from wipe_sim.world import BIN_SIZE, CameraParams, Scene, T_world_table, World
+from wipe_sim.world import CameraParams, Scene, T_world_table, World
 
 NO_DIRT = np.zeros((0, 2))
 BASE_AT_TABLE = (0.15, 0.0, 0.0)        # base front 15 cm from the table's near edge (x = 0.6)
@@ -145,8 +145,8 @@ def test_bad_commands_are_rejected_and_the_last_good_one_stays():
                 w.set_base_velocity(*bad)
         over = robot.HOME_ARM_Q.copy()
         over[3] = robot.Q_UPPER[6] + 0.1
-        for bad, why in ((np.r_[target, 0.0], "7 joint"), (target[:6], "7 joint"), (np.where(np.arange(7) == 2, np.nan, target), "finite"),
-                         (over, "arm_joint_4")):
+        nan = np.where(np.arange(7) == 2, np.nan, target)
+        for bad, why in ((np.r_[target, 0.0], "7 joint"), (target[:6], "7 joint"), (nan, "finite"), (over, "arm_joint_4")):
             with pytest.raises(ValueError, match=why):
                 w.set_arm_targets(bad)
         w.step(240)
