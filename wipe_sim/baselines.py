@@ -13,7 +13,8 @@ wiper lies on the table, so pushed dirt moves between two points of the table.
   in direction −θ_i, and ends at c: length ℓ_i = r. The mask is not looked at.
 - :class:`CovarianceBaseline` (the paper's second baseline): wipe along the principal axis e of the
   dirty pixels' covariance (largest eigenvalue σ₁²), oriented toward the table centre, from
-  half a wiper behind μ − 2σ₁ e to μ + 2σ₁ e (the ±2σ extent of the dirt along e), cut to the table.
+  half a wiper behind μ − 2σ₁ e to μ + 2σ₁ e (the ±2σ extent of the dirt along e), cut to the table;
+  where the wiper fits nowhere on that line (it runs along an edge), from μ toward the centre.
 - :class:`GreedyBaseline` (the strong heuristic of issue 3): wipe from half a wiper behind the dirty
   pixel farthest from the centre straight to the centre. Once all dirt lies within ``gathered``
   (20 cm) of the centre the wipe goes on ``overshoot`` (20 cm) past it, so that the gathered dirt
@@ -99,9 +100,8 @@ class _MaskPolicy:
         """Wipe along d from p − back d to p + ahead d: the start is kept on the table, the end where
         the whole wiper lies on it (``ahead`` moved into the interval where it fits). Pushed dirt
         then moves on a segment between two points of the (convex) table: none goes over an edge."""
-        lo, hi = _fit(p, d, self.params, self.margin)
-        if lo <= hi:
-            ahead = min(max(ahead, lo), hi)
+        lo, hi = _fit(p, d, self.params, self.margin)      # non-empty on every line through the centre
+        ahead = min(max(ahead, lo), hi)
         back = min(back, _ray(p, -d, self.params, self.margin), self.params.L - ahead)   # ℓ <= L
         return _wipe(p - back * d, math.atan2(d[1], d[0]), max(back + ahead, 0.0))
 
@@ -144,6 +144,9 @@ class CovarianceBaseline(_MaskPolicy):
         e = evecs[:, -1]
         if np.dot(self.centre - mu, e) < 0:                     # toward the centre
             e = -e
+        lo, hi = _fit(mu, e, self.params, self.margin)
+        if lo > hi:                     # the wiper fits nowhere on that line (it runs along an edge)
+            return self._toward_centre(mu)
         two_sigma = 2 * math.sqrt(max(evals[-1], 0.0))
         return self._along(mu, e, two_sigma + self.params.wiper_along / 2, two_sigma)
 
