@@ -59,8 +59,9 @@ def node_figures(seconds: float) -> list[tuple[str, float, str]]:
     import sys
 
     import rclpy
+    from rclpy.qos import qos_profile_sensor_data
     from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
+    from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 
     from wipe_ros2cli import rosenv
 
@@ -75,11 +76,17 @@ def node_figures(seconds: float) -> list[tuple[str, float, str]]:
         node.create_subscription(Clock, "/clock", lambda m: clock.append(
             (time.perf_counter(), m.clock.sec + 1e-9 * m.clock.nanosec)), 10)
         node.create_subscription(JointState, "/joint_states", lambda m: arrivals.append(time.perf_counter()), 10)
+        frames = []                              # subscribe to every render: the node skips unwatched ones
+        for topic, kind in (("/camera/color/image_raw", Image), ("/camera/depth/image_raw", Image),
+                            ("/camera/camera_info", CameraInfo), ("/lidar/points", PointCloud2),
+                            ("/sim/dirt_truth", Image)):
+            node.create_subscription(kind, topic, lambda m: frames.append(m), qos_profile_sensor_data)
         while not clock:
             rclpy.spin_once(node, timeout_sec=0.1)
         end = time.perf_counter() + seconds
         while time.perf_counter() < end:
             rclpy.spin_once(node, timeout_sec=0.1)
+            frames.clear()
         proc.terminate()
         proc.wait(timeout=10)
         node.destroy_node()

@@ -10,6 +10,8 @@ Publishes /clock (every physics step), /joint_states (all 10 joints, ``robot.JOI
 /sim/dirt_truth (mono8 64x64 true dirt mask, frame ``table``) and /sim/obstacles_truth
 (wipe_msgs/ObstacleArray, frame ``world``, latched: table, chairs, bin), both for evaluation only.
 
+The camera, LiDAR and truth outputs are rendered only while someone subscribes to them.
+
 Takes /cmd_vel (geometry_msgs/Twist: linear.x and angular.z of the unicycle, eq. (6); any other
 non-zero component, NaN or a value over the limits is rejected) and /arm/joint_commands
 (sensor_msgs/JointState naming the arm joints it moves; unknown or repeated names, mismatched
@@ -291,7 +293,14 @@ class SimNode(Node):
             rate = self.p(rate_param)
             if rate > 0 and t + 1e-9 >= self._due[key]:
                 self._due[key] = max(self._due[key] + 1.0 / rate, t)
-                publish(stamp)
+                if key == "state" or self._wanted(key):
+                    publish(stamp)
+
+    def _wanted(self, key: str) -> bool:
+        """Whether anyone listens to an expensive output (renders are skipped when nobody does)."""
+        pubs = {"camera": (self.rgb_pub, self.depth_pub, self.info_pub), "lidar": (self.lidar_pub,),
+                "truth": (self.truth_pub,)}[key]
+        return any(pub.get_subscription_count() > 0 for pub in pubs)
 
     def publish_state(self, stamp: TimeMsg) -> None:
         q, qd, tau = self.world.joint_state()

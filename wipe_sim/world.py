@@ -397,7 +397,9 @@ class World:
         raw = np.array(p.getJointState(self.robot, self.ft_joint, physicsClientId=self.client)[2])
         R = self.link_pose(robot.WIPER_LINK)[:3, :3]
         f = raw[:3] + R.T @ np.array([0.0, 0.0, -self._pad_mass * GRAVITY])
-        measured = np.r_[f, raw[3:] + np.cross(self._pad_com, f)]
+        r = self._pad_com
+        r_x_f = (r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0])  # np.cross: 10x slower
+        measured = np.r_[f, raw[3:] + r_x_f]
         a = 1.0 - np.exp(-2 * np.pi * self.physics.wrench_cutoff_hz * self.dt)   # first-order low-pass
         self._wrench += a * (measured - self._wrench)
 
