@@ -80,7 +80,7 @@ def unicycle_euler(x, u, dt):
 class Slots:
     """Rows of eqs. (8)-(9) per knot, filled by the planner with the pairs that can be active."""
 
-    n_obstacle: int = 24
+    n_obstacle: int = 32
     """Sphere-box rows a'(P s) >= e per knot (P: the 3 x m sphere centres, s: a one-hot selector)."""
     n_self: int = 16
     """Sphere-sphere rows |P d|^2 >= rho^2 per knot (d = e_i - e_j)."""

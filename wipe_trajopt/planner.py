@@ -29,7 +29,7 @@ VIOLATION_TOL = 1e-3
 #: Solver rounds at most, each with the rows and facets re-selected at the previous solution.
 OUTER_ROUNDS = 4
 #: Rows of eqs. (8)-(9) whose gap at the current iterate exceeds this are left out of that round.
-PRUNE_DISTANCE = 0.25
+PRUNE_DISTANCE = 0.35
 #: Extra padding of eq. (9)'s rows, for the motion between knots (the exact check uses r_i).
 KNOT_MARGIN = 0.02
 #: Speed at which sphere pairs that overlap in the start state must separate (m/s).
