@@ -211,3 +211,24 @@ def test_the_bringup_parameter_file_matches_the_node():
     assert set(params) == set(PARAMETERS)
     for name, value in params.items():
         assert type(value) is type(PARAMETERS[name][0]) and value == PARAMETERS[name][0], name
+
+
+def test_command_conversions_replace_named_joints_and_refuse_mismatches():
+    from wipe_sim.node import arm_targets, to_stamp, twist_to_unicycle
+
+    current = np.arange(7, dtype=float)
+    q = arm_targets(JointState(name=["arm_joint_3", "arm_joint_1"], position=[9.0, 8.0]), current)
+    np.testing.assert_array_equal(q, [8.0, 1, 9.0, 3, 4, 5, 6])
+    for bad in (JointState(name=[], position=[]), JointState(name=["arm_joint_1", "arm_joint_1"], position=[0, 0]),
+                JointState(name=["arm_joint_1"], position=[0.0], velocity=[0.0, 1.0]),
+                JointState(name=["arm_joint_1"], position=[0.0], velocity=[float("inf")])):
+        with pytest.raises(ValueError):
+            arm_targets(bad, current)
+    twist = Twist()
+    twist.linear.x, twist.angular.z = 0.2, -0.3
+    assert twist_to_unicycle(twist) == (0.2, -0.3)
+    twist.angular.x = 0.1
+    with pytest.raises(ValueError, match="angular.x"):
+        twist_to_unicycle(twist)
+    stamp = to_stamp(2.9999999999)
+    assert (stamp.sec, stamp.nanosec) == (2, 999_999_999)
