@@ -62,6 +62,21 @@ def test_scenes_are_reproducible_from_a_seed_and_explicit_when_given():
             w.close()
 
 
+def test_a_turned_table_carries_its_dirt_chairs_and_mask_along():
+    pose, xy = (0.5, -0.3, 0.7, 0.4), np.array([[0.2, 0.7], [0.9, 0.1]])
+    w = World(Scene(task="spills", table_pose=pose, particles=xy, seed=5))
+    try:
+        np.testing.assert_allclose(w.dirt_table_frame()[0], np.c_[xy, np.full(2, w.dirt.half[2])], atol=1e-9)
+        corner = T_world_table(pose) @ np.array([0.9, 0.1, 0.0, 1.0])
+        assert np.linalg.norm(w.dirt.poses()[0][:, :2] - corner[:2], axis=1).min() < 1e-9
+        table = next(b for b in w.obstacle_boxes() if b[0] == "table")
+        assert table[3] == pytest.approx(0.4) and table[1][2] == pytest.approx(0.35)
+        mask = w.dirt_mask()
+        assert mask[int(0.7 * 64), int(0.2 * 64)] == 255 and mask[int(0.1 * 64), int(0.9 * 64)] == 255
+    finally:
+        w.close()
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_random_chairs_stand_beside_the_table_clear_of_bin_robot_and_each_other(seed):
     w = World(Scene(seed=seed))
