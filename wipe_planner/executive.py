@@ -38,8 +38,8 @@ PARAMETERS = {
     "trajopt_timeout": (60.0, "wall seconds to wait for /trajopt/plan"),
     "execute_timeout": (300.0, "wall seconds to wait for /control/execute"),
     "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
-    "crumbs_radius": (0.15, "crumbs are gathered when every dirty pixel is this close (m) to the centre"),
-    "clean_tolerance_px": (0, "stray dirty pixels that still count as clean"),
+    "crumbs_done_error": (0.02, "crumbs are gathered when the mask's eq. (2) error (m²) is below this"),
+    "clean_tolerance_px": (0, "spills: stray dirty pixels that still count as clean"),
     "push_to_bin": (True, "crumbs: after gathering, push the pile over the bin edge"),
     "bin_target": ([0.22, 1.0], "table-frame point (m) on the edge beside the bin, where crumbs are pushed"),
 }
@@ -157,7 +157,7 @@ class Executive(Node):
         task = goal_handle.request.task or self.p("default_task")
         max_wipes = int(goal_handle.request.max_wipes or self.p("max_wipes"))
         table_size = tuple(self.p("table_size"))
-        criterion = mission.CleanCriterion(self.p("crumbs_radius"), int(self.p("clean_tolerance_px")))
+        criterion = mission.CleanCriterion(self.p("crumbs_done_error"), int(self.p("clean_tolerance_px")))
         result = WipeTable.Result()
         if task not in mission.TASKS:
             goal_handle.abort()

@@ -22,18 +22,19 @@ def dirty_pixel_centres(mask: np.ndarray, table_size: tuple[float, float]) -> np
     return np.stack([(cols + 0.5) * w / mask.shape[1], (rows + 0.5) * h / mask.shape[0]], axis=1)
 
 
-def crumbs_spread(mask: np.ndarray, table_size: tuple[float, float]) -> float:
-    """Eq. (2) read on a mask: mean distance (m) of the dirty pixels to the table centre (0 if clean)."""
+def crumbs_error(mask: np.ndarray, table_size: tuple[float, float]) -> float:
+    """Eq. (2) read on a mask: mean squared distance (m²) of the dirty pixel centres to the table
+    centre, the reading of wipe_sim.env (there over particles, here over what can be seen); 0 if clean."""
     p = dirty_pixel_centres(mask, table_size)
     if len(p) == 0:
         return 0.0
-    return float(np.linalg.norm(p - np.asarray(table_size) / 2.0, axis=1).mean())
+    return float(np.sum((p - np.asarray(table_size) / 2.0) ** 2, axis=1).mean())
 
 
 def mask_metric(task: str, mask: np.ndarray, table_size: tuple[float, float]) -> float:
-    """The paper's metric of the task: crumbs, the eq. (2) spread (m); spills, the dirty pixels."""
+    """The paper's metric of the task: crumbs, the eq. (2) error (m²); spills, the dirty pixels."""
     if task == "crumbs":
-        return crumbs_spread(mask, table_size)
+        return crumbs_error(mask, table_size)
     if task == "spills":
         return float(np.count_nonzero(mask))
     raise ValueError(f"unknown task {task!r}; expected one of {TASKS}")
@@ -43,12 +44,12 @@ def mask_metric(task: str, mask: np.ndarray, table_size: tuple[float, float]) ->
 class CleanCriterion:
     """When the task is done (paper §VI).
 
-    spills: no dirty pixel is left. crumbs: every dirty pixel lies within `crumbs_radius` of the
-    table centre (the paper equates its eq. (2) threshold of 0.02 with "all particles within a 15 cm
-    radius"; a perceived, inflated mask is read with the radius, which is what can be observed).
+    spills: no dirty pixel is left (beyond `tolerance_px`). crumbs: the eq. (2) error of the mask
+    is below `crumbs_done_error` (0.02 m², an RMS distance of 14 cm: the paper's "all particles
+    within a 15 cm radius"), the termination rule the policy was trained with (wipe_sim.env).
     """
 
-    crumbs_radius: float = 0.15
+    crumbs_done_error: float = 0.02
     # Perception noise: this many stray dirty pixels still count as clean.
     tolerance_px: int = 0
 
@@ -56,9 +57,7 @@ class CleanCriterion:
         if task == "spills":
             return int(np.count_nonzero(mask)) <= self.tolerance_px
         if task == "crumbs":
-            p = dirty_pixel_centres(mask, table_size)
-            outside = np.linalg.norm(p - np.asarray(table_size) / 2.0, axis=1) > self.crumbs_radius
-            return int(outside.sum()) <= self.tolerance_px
+            return crumbs_error(mask, table_size) < self.crumbs_done_error
         raise ValueError(f"unknown task {task!r}; expected one of {TASKS}")
 
 

@@ -5,7 +5,7 @@
     max_wipes: 20
     force_setpoint: 10.0
     settle_time: 1.0
-    crumbs_radius: 0.15
+    crumbs_done_error: 0.02
     clean_tolerance_px: 0
     push_to_bin: true
     bin_target: [0.22, 1.0]  # the bin of the default scene stands beside the +y edge

@@ -143,11 +143,13 @@ def test_wipes_until_clean(graph):
 
 
 def test_clean_criterion_and_bin_wipe():
-    crit = mission.CleanCriterion(crumbs_radius=0.15)
+    crit = mission.CleanCriterion(crumbs_done_error=0.02)
     mask = np.zeros((64, 64), np.uint8)
     mask[30:34, 30:34] = 255  # a pile at the centre
     assert crit.done("crumbs", mask, (1.0, 1.0)) and not crit.done("spills", mask, (1.0, 1.0))
-    mask[2, 2] = 255  # one crumb in a corner
+    assert mission.crumbs_error(mask, (1.0, 1.0)) < 1e-3
+    mask[0:4, 0:4] = 255  # as many crumbs in a corner: half the pixels 0.66 m from the centre
+    assert mission.crumbs_error(mask, (1.0, 1.0)) == pytest.approx(0.5 * 2 * (0.5 - 2 / 64) ** 2, rel=0.05)
     assert not crit.done("crumbs", mask, (1.0, 1.0))
     pile = mask * (np.arange(64) > 10)[None, :]  # the centre pile alone, at (0.5, 0.5)
     x, y, theta, length = mission.bin_push_wipe(pile, (1.0, 1.0), (0.5, 1.0), run_up=0.1)
