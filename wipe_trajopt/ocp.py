@@ -15,15 +15,18 @@ w = (x_0, u_0, x_1, u_1, ..., x_K), x = (r_x, r_y, psi, q1..q7), u = (u_r, u_psi
 - Near the table (descent, wipe, lift) a bound on the pad's tilt, z_e' n >= cos(beta_max): pitch is
   free in the cost, and this keeps the flange above the table when the pad touches it (the pad's
   own spheres may sink ``planner.CONTACT_SINK`` into the top; everything else keeps its radius).
-- Self-collision, eq. (8): |p_i - p_j|^2 >= (r_i + r_j)^2 for the pairs of ``spheres.SphereCover``.
-- Obstacles, eq. (9): a_kib' p_i(x_k) >= e_kib for every sphere i and box b at every knot, where
-  (a, e) are parameters: the outward normal A_j* of the facet j* and b_j* + r_i + A_j* c; a
-  zero row switches a pair off. ``facet_parameters`` chooses them (the paper's j*).
+- Self-collision, eq. (8): |p_i - p_j|^2 >= (r_i + r_j)^2, and obstacles, eq. (9):
+  A_j*(p_i - c) >= b_j* + r_i, in a fixed number of rows per knot (``Slots``) whose content (which
+  sphere, pair, facet normal, offset) is a parameter: the planner fills them with the rows that can
+  be active at that knot and checks every sphere, pair and box afterwards (``planner``).
 
-All the problem's data are parameters, so the solver is built once per (K, number of boxes) and
-reused: a solve is only fatrop's iterations. Fatrop (shipped with CasADi) exploits the stage
-structure: its cost is linear in K and in the number of inequalities per stage, where IPOPT's
-sparse LDL^T of the whole KKT system dominated (see the issue's measurements).
+All the problem's data are parameters, so the solver is built once (a few seconds) and reused:
+a request only runs the solver's iterations. The solver is fatrop (shipped with CasADi), an
+interior-point method whose Newton steps are a Riccati recursion over the stages: its linear
+algebra is linear in K and in the rows per stage and was under 10 % of a solve here, where
+IPOPT's sparse LDL^T of the whole KKT matrix dominated (the issue's measurements). The exact
+Hessian is kept: without the sphere rows' curvature (Gauss-Newton-like) each iteration was 2.5x
+cheaper but it took 4x more of them.
 """
 
 from __future__ import annotations
@@ -55,9 +58,12 @@ class OcpWeights:
 
 @dataclass(frozen=True)
 class SolverOptions:
+    """The NLP solver and its termination."""
+
     solver: str = "fatrop"
     """``fatrop`` (structure-exploiting interior point) or ``ipopt`` (general sparse, for comparison)."""
     tol: float = 1e-2
+    """Overall (mostly dual) tolerance: feasibility is checked by the planner to 1e-3 anyway."""
     max_iter: int = 150
     print_level: int = 0
     extra: dict = field(default_factory=dict)
@@ -161,36 +167,36 @@ class WipeOcp:
 
     # ----------------------------------------------------------------------------- parameters
     def _layout(self):
-        K, m, no, ns = self.K, len(self.cover.r), self.slots.n_obstacle, self.slots.n_self
-        # name: per-knot shape (the vector holds K of each, knot-major), x0 once
-        return [("dt", ()), ("p_ref", (3,)), ("y_ref", (3,)), ("w_p", ()), ("z_dir", (3,)), ("z_min", ()),
-                ("S", (m, no)), ("a", (3, no)), ("e", (no,)), ("D", (m, ns)), ("rho2", (ns,))]
+        """(name, per-knot shape, as_list): the parameter vector holds x0, then K of each block,
+        knot-major; as_list blocks become one CasADi matrix per knot, the others one (n, K) matrix."""
+        m, no, ns = len(self.cover.r), self.slots.n_obstacle, self.slots.n_self
+        return [("dt", (1,), False), ("p_ref", (3,), False), ("y_ref", (3,), False), ("w_p", (1,), False),
+                ("z_dir", (3,), False), ("z_min", (1,), False), ("S", (m, no), True), ("a", (3, no), True),
+                ("e", (no, 1), True), ("D", (m, ns), True), ("rho2", (ns, 1), True)]
 
     @property
     def n_params(self) -> int:
-        return NX + self.K * sum(int(np.prod(shape)) for _, shape in self._layout())
+        return NX + self.K * sum(int(np.prod(shape)) for _, shape, _ in self._layout())
 
     def unpack(self, P):
         """(x0, dt, p_ref (3, K), y_ref (3, K), w_p, z_dir (3, K), z_min, S[k], a[k], e[k], D[k], rho2[k])."""
         out, i = [P[:NX]], NX
-        for name, shape in self._layout():
+        for _, shape, as_list in self._layout():
             n = int(np.prod(shape))
             block = P[i : i + self.K * n]
             i += self.K * n
-            if len(shape) <= 1 and name not in ("e", "rho2"):
-                out.append(ca.reshape(block, max(n, 1), self.K) if n > 1 else block)
-            else:  # one matrix per knot; CasADi reshapes column-major, so store each knot transposed
-                out.append([ca.reshape(block[k * n : (k + 1) * n], *(shape if len(shape) == 2 else (n, 1)))
-                            for k in range(self.K)])
+            if as_list:  # CasADi reshapes column-major; pack() stores each knot's matrix so
+                out.append([ca.reshape(block[k * n : (k + 1) * n], *shape) for k in range(self.K)])
+            else:
+                out.append(ca.reshape(block, n, self.K) if n > 1 else block)
         return tuple(out)
 
     def pack(self, x0, **values) -> np.ndarray:
         """Inverse of :meth:`unpack`: per-knot arrays of shape (K, *shape), numpy row-major."""
         rows = [np.asarray(x0, float).ravel()]
-        for name, shape in self._layout():
+        for name, shape, _ in self._layout():
             v = np.asarray(values[name], float).reshape(self.K, *shape)
-            # matrices go column-major to match ca.reshape; vectors per knot as they are
-            rows.append((v.transpose(0, 2, 1) if v.ndim == 3 else v).ravel())
+            rows.append((v.transpose(0, 2, 1) if v.ndim == 3 else v).ravel())  # column-major per knot
         return np.concatenate(rows)
 
     # ---------------------------------------------------------------------------------- solve

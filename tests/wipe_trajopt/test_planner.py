@@ -111,13 +111,13 @@ def test_parameter_vector_round_trip():
     ocp = default_planner().ocp()
     K, m = ocp.K, len(ocp.cover.r)
     rng = np.random.default_rng(0)
-    values = {name: rng.normal(size=(K, *shape)) for name, shape in ocp._layout()}
+    values = {name: rng.normal(size=(K, *shape)) for name, shape, _ in ocp._layout()}
     x0 = rng.normal(size=10)
     P = ca.SX.sym("P", ocp.n_params)
     parts = ocp.unpack(P)
     flat = [parts[0], parts[1], parts[2], parts[3], parts[4], parts[5], parts[6]] + [ca.vec(M) for blk in parts[7:] for M in blk]
     out = np.array(ca.Function("f", [P], [ca.vertcat(*[ca.vec(f) for f in flat])])(ocp.pack(x0, **values))).ravel()
-    expect = [x0, values["dt"], values["p_ref"].T, values["y_ref"].T, values["w_p"], values["z_dir"].T, values["z_min"]]
-    expect += [values[n][k].ravel(order="F") for n in ("S", "a", "e", "D", "rho2") for k in range(K)]
+    expect = [x0] + [values[n].reshape(K, -1).T for n in ("dt", "p_ref", "y_ref", "w_p", "z_dir", "z_min")]
+    expect += [values[n][k] for n in ("S", "a", "e", "D", "rho2") for k in range(K)]
     assert np.allclose(out, np.concatenate([np.ravel(e, order="F") for e in expect]))
     assert m == values["S"].shape[1]
