@@ -148,6 +148,7 @@ def pose_to_matrix(pose: Pose) -> np.ndarray:
 
 
 def box_to_msg(box: ob.Box) -> ObstacleBox:
+    """A :class:`wipe_perception.obstacles.Box` (yaw about z) as a wipe_msgs/ObstacleBox."""
     x, y, z, w = Rotation.from_euler("z", box.yaw).as_quat()
     pose = Pose(position=Point(x=float(box.center[0]), y=float(box.center[1]), z=float(box.center[2])),
                 orientation=Quaternion(x=x, y=y, z=z, w=w))
@@ -156,6 +157,7 @@ def box_to_msg(box: ob.Box) -> ObstacleBox:
 
 
 def stamp_seconds(stamp: TimeMsg) -> float:
+    """A builtin_interfaces/Time in seconds."""
     return stamp.sec + 1e-9 * stamp.nanosec
 
 
@@ -188,6 +190,7 @@ class PerceptionNode(Node):
         self.get_logger().info("perception ready: /perception/dirt_mask, /perception/obstacles, /perception/markers")
 
     def p(self, name: str):
+        """The current value of parameter ``name``."""
         return self.get_parameter(name).value
 
     def _skip(self, what: str, err: Exception) -> None:
@@ -242,6 +245,7 @@ class PerceptionNode(Node):
     # ---- dirt mask --------------------------------------------------------------------------------
 
     def hsv_ranges(self) -> np.ndarray:
+        """The (k, 6) HSV ranges of the dirt the ``task`` parameter selects."""
         task = self.p("task")
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; expected one of {TASKS}")
@@ -249,6 +253,7 @@ class PerceptionNode(Node):
         return np.concatenate([dm.hsv_ranges_from_flat(self.p(f"{t}_hsv")) for t in chosen])
 
     def compute_mask(self, color: Image, depth: Image, t: float) -> np.ndarray:
+        """The inflated 64×64 dirt mask of one colour/depth pair taken at time ``t`` (ValueError on bad input)."""
         if color.encoding not in ("rgb8", "bgr8"):
             raise ValueError(f"colour image encoding {color.encoding!r}; expected rgb8")
         if depth.encoding not in ("32FC1", "16UC1"):
@@ -285,6 +290,7 @@ class PerceptionNode(Node):
     # ---- obstacles --------------------------------------------------------------------------------
 
     def obstacle_params(self) -> ob.ObstacleParams:
+        """The obstacle pipeline's tunables, from the node's parameters."""
         return ob.ObstacleParams(
             floor_height=self.p("floor_height"), voxel=self.p("voxel"), cluster_tolerance=self.p("cluster_tolerance"),
             merge_distance=self.p("merge_distance"), merge_max_extent=self.p("merge_max_extent"),
