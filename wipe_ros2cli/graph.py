@@ -4,7 +4,8 @@ There is no ros2 daemon here: each command starts a fresh node, so the ROS graph
 as discovery proceeds. With Fast DDS's default settings a running participant often answers a new
 one only at its next periodic announcement, so each other process shows up somewhere within
 about 3 s, independently. Commands that wait for something definite (a publisher, a service, a
-named node) poll for it and go on at once; complete listings listen for one full period.
+named node) poll for it and go on at once; complete listings listen for one full period. Processes
+started with DISCOVERY_PROFILE (see fastdds_discovery.xml) announce every 0.5 s instead.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import os
 import time
 from contextlib import contextmanager
+from pathlib import Path
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -24,10 +26,14 @@ from rclpy.validate_full_topic_name import validate_full_topic_name
 from .errors import CliError
 
 POLL_S = 0.01  # graph queries read a local cache: polling them this often costs nothing
-# A listing is complete after FULL_S (Fast DDS's 3 s participant announcement period, plus margin),
+DISCOVERY_PROFILE = Path(__file__).with_name("fastdds_discovery.xml")
+# A listing is complete after FULL_S (one participant announcement period, plus margin: 3 s by
+# default, 0.5 s when this environment loads DISCOVERY_PROFILE, taken to be the graph's setting),
 # once the graph has been quiet for QUIET_S and no endpoint's node is unknown; a lookup of one
 # thing ends when it was found and the graph is quiet. MOST_S bounds a graph that keeps changing.
-QUIET_S, FULL_S, MOST_S = 0.3, 3.3, 5.0
+_FAST_ANNOUNCEMENTS = Path(os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", "/nonexistent")).resolve() == \
+    DISCOVERY_PROFILE.resolve()
+QUIET_S, FULL_S, MOST_S = 0.3, 0.9 if _FAST_ANNOUNCEMENTS else 3.3, 5.0
 # What rmw reports as an endpoint's node before that node's ros_discovery_info has arrived.
 _UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 is_hidden = topic_or_service_is_hidden

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import rclpy
 from rclpy.action import ActionServer
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 
 sys.path.insert(0, str(Path(__file__).parent))
+from peers import spin  # noqa: E402
 from samples import sample  # noqa: E402
 
 # Sample indices both processes use: what the test sends, and what the peer answers.
@@ -70,17 +70,7 @@ class RoundTripPeer(Node):
 
 def main():
     rclpy.init()
-    node = RoundTripPeer()
-    executor = MultiThreadedExecutor(num_threads=2)
-    executor.add_node(node)
-    print("READY", flush=True)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    spin(RoundTripPeer())
 
 
 if __name__ == "__main__":

@@ -3,8 +3,6 @@ roundtrip_peer.py), over the real middleware, with every field set to a non-defa
 
 from __future__ import annotations
 
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -17,11 +15,10 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from wipe_ros2cli.rosenv import child_env
-
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 from roundtrip_peer import FEEDBACK_K, REQUEST_K, RESPONSE_K, RESULT_K, interfaces, load  # noqa: E402
+from peers import node_process  # noqa: E402
 from samples import sample  # noqa: E402
 
 TIMEOUT_S = 20.0
@@ -29,18 +26,8 @@ TIMEOUT_S = 20.0
 
 @pytest.fixture(scope="module")
 def peer():
-    proc = subprocess.Popen([sys.executable, str(HERE / "roundtrip_peer.py")], env=child_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        assert proc.stdout.readline().strip() == "READY"
+    with node_process(HERE / "roundtrip_peer.py") as (proc, _):
         yield proc
-    finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 class Side:
@@ -60,8 +47,10 @@ class Side:
             self.executor.spin_once(timeout_sec=0.05)
 
     def close(self) -> None:
+        self.executor.shutdown()
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
+        self.context.destroy()  # the DDS participant goes now, not when garbage-collected
 
 
 @pytest.fixture(scope="module")

@@ -8,17 +8,20 @@ message it receives, so the test can check what ``ros2 topic pub`` delivered.
 import json
 import sys
 import time
+from pathlib import Path
 
 import rclpy
 from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, GoalResponse
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 from wipe_msgs.action import WipeTable
 from wipe_msgs.srv import PlanWipe
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "wipe_msgs"))
+from peers import spin  # noqa: E402
 
 MASK_SIZE = 64
 # The published mask's dirty pixels: rows 10..19 of columns 0..31 (320 pixels).
@@ -93,17 +96,7 @@ class CliTestNode(Node):
 
 def main():
     rclpy.init()
-    node = CliTestNode()
-    executor = MultiThreadedExecutor(num_threads=2)
-    executor.add_node(node)
-    print("READY", flush=True)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    spin(CliTestNode())
     return 0
 
 

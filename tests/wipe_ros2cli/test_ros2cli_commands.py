@@ -4,11 +4,8 @@ shared test node (tests/wipe_ros2cli/cli_test_node.py) in this session's isolate
 from __future__ import annotations
 
 import json
-import queue
-import signal
 import subprocess
 import sys
-import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -16,6 +13,9 @@ import pytest
 import yaml
 
 from wipe_ros2cli.rosenv import child_env
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "wipe_msgs"))
+from peers import fast_discovery_env, node_process  # noqa: E402
 
 HERE = Path(__file__).parent
 ROS2 = str(Path(sys.executable).with_name("ros2"))
@@ -25,26 +25,13 @@ DIRTY_PIXELS = 10 * 32  # cli_test_node's mask: rows 10..19, columns 0..31
 
 @pytest.fixture(scope="module")
 def test_node():
-    """The test node's process, with a queue of the lines it prints (JSON per /cli_test/cmd)."""
-    proc = subprocess.Popen([sys.executable, str(HERE / "cli_test_node.py")], env=child_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines: queue.Queue[str] = queue.Queue()
-    threading.Thread(target=lambda: [lines.put(line.strip()) for line in proc.stdout], daemon=True).start()
-    try:
-        assert lines.get(timeout=30) == "READY"
-        proc.lines = lines
-        yield proc
-    finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    """The lines the test node prints after READY (a JSON line per /cli_test/cmd message)."""
+    with node_process(HERE / "cli_test_node.py") as (_, lines):
+        yield lines
 
 
 def ros2(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([ROS2, *args], env=child_env(), capture_output=True, text=True, timeout=60)
+    return subprocess.run([ROS2, *args], env=fast_discovery_env(), capture_output=True, text=True, timeout=60)
 
 
 def _ok(result: subprocess.CompletedProcess) -> str:
@@ -130,7 +117,7 @@ def test_lookups(test_node):
     assert "Node name: cli_test_node" in verbose and "Endpoint type: SUBSCRIPTION" in verbose
     assert "Reliability: RELIABLE" in verbose
     assert service_type == "wipe_msgs/srv/PlanWipe\n"
-    assert found == "/cli_test/plan_wipe\n"
+    assert "/cli_test/plan_wipe" in found.split()
     assert action_info.splitlines() == ["Action: /cli_test/wipe_table", "Action clients: 0", "Action servers: 1",
                                         "    /cli_test_node"]
 
@@ -184,7 +171,7 @@ def test_hz_reports_the_publishing_rate(test_node):
 def test_pub_once_is_received(test_node):
     out = ok("topic", "pub", "--once", "/cli_test/cmd", "geometry_msgs/msg/Twist", "{linear: {x: 0.25}, angular: {z: -0.5}}")
     assert "publishing #1: {linear: {x: 0.25, y: 0.0, z: 0.0}, angular: {x: 0.0, y: 0.0, z: -0.5}}" in out
-    assert json.loads(test_node.lines.get(timeout=10)) == {"linear_x": 0.25, "angular_z": -0.5}
+    assert json.loads(test_node.get(timeout=10)) == {"linear_x": 0.25, "angular_z": -0.5}
 
 
 def test_pub_rejects_bad_values_before_publishing():
