@@ -188,6 +188,8 @@ class World:
                  dirt: DirtParams = DirtParams()):
         self.camera_params, self.lidar_params, self.physics, self.dirt_params = camera, lidar, physics, dirt
         self.client = p.connect(p.GUI if gui else p.DIRECT)
+        if self.client < 0:
+            raise RuntimeError("cannot start PyBullet" + (" with a GUI (is there a display?)" if gui else ""))
         self.dt = 1.0 / physics.hz
         self._lidar_dirs = self._lidar_directions(lidar)
         try:
