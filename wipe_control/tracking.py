@@ -188,8 +188,9 @@ class ControllerConfig:
     """Largest λ of the damped least-squares steps from pad target to arm joints."""
     ik_singular_threshold: float = 0.1
     """Smallest singular value of the arm Jacobian below which the damping is switched on."""
-    ik_iterations: int = 2
-    """Gauss-Newton steps per tick (the first is exact to first order in the pad error)."""
+    ik_iterations: int = 3
+    """Gauss-Newton steps per tick (the first is exact to first order in the pad error; later ones
+    also re-solve around joints clamped at their limits)."""
     table_normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
     """Outward (upward) table normal in the world; the pad presses along its negative."""
     interpolation: str = "cubic"
@@ -277,11 +278,18 @@ class WipeController:
         # the pad along the pressing direction n with no rotation.
         x_cmd = np.concatenate([base_now, x_ref[ARM]]) if cfg.arm_compensates_base else x_ref.copy()
         target = p_ref + d * self.n_press
+        # Joint clamping: a joint a step pushes past its limit stays there and the next step solves
+        # with the other six (the arm is redundant), instead of silently losing the pad's target.
+        free = np.ones(7, dtype=bool)
+        J_pinv = np.zeros((7, 6))
         for _ in range(cfg.ik_iterations):
             p, R, J = self.kin.pose_and_jacobian(x_cmd)
-            J_pinv = damped_pinv(J[:, ARM], cfg.ik_damping, cfg.ik_singular_threshold)
-            x_cmd[ARM] += J_pinv @ np.concatenate([target - p, pin.log3(R_ref @ R.T)])
-        q_arm = np.clip(x_cmd[ARM], self.q_lower, self.q_upper)
+            J_pinv[:] = 0.0
+            J_pinv[free] = damped_pinv(J[:, ARM][:, free], cfg.ik_damping, cfg.ik_singular_threshold)
+            q = x_cmd[ARM] + J_pinv @ np.concatenate([target - p, pin.log3(R_ref @ R.T)])
+            free &= (q > self.q_lower) & (q < self.q_upper)
+            x_cmd[ARM] = np.clip(q, self.q_lower, self.q_upper)
+        q_arm = x_cmd[ARM]
         qd_arm = xd_ref[ARM] + d_dot * (J_pinv[:, :3] @ self.n_press)
         u_r, u_psi = unicycle_tracking(base_now, x_ref[:3], xd_ref[:3], cfg.base)
         p_e, _ = self.kin.pose(x)

@@ -174,6 +174,7 @@ def test_executes_a_wipe_with_feedback(ros, plan):
     assert pressing and all(abs(fb.force - 10.0) < 1.5 and fb.force_setpoint == 10.0 for fb in pressing)
     assert max(fb.tracking_error for fb in feedback) < 0.02
     assert feedback[-1].time_from_start > times[-1] - 0.2
+    time.sleep(0.2)  # the result may overtake the last /cmd_vel
     assert fake.twists[-1] == (0.0, 0.0)  # stopped at the end
 
 
@@ -189,6 +190,7 @@ def test_watchdog_aborts_when_the_wrench_stops(ros, plan):
     assert time.monotonic() - t_stop < 1.0
     assert res.status == GoalStatus.STATUS_ABORTED
     assert "watchdog" in res.result.message and "/wiper/wrench" in res.result.message
+    time.sleep(0.2)
     assert fake.twists[-1] == (0.0, 0.0)
 
 

@@ -1,8 +1,10 @@
 """The controller in-process against the PyBullet world (no ROS): press at 10 N and wipe a line.
 
-The trajectory comes from inverse kinematics (``wipe_plans.ik_wipe_plan``: base driving forward, pad
-flat on the planned table top, 0.3 m wipe at the paper's 0.15 m/s). The controller reads the
-world's joint states and F/T wrench, commands the unicycle base and the arm each physics step.
+Two sources of plans: inverse kinematics (``wipe_plans.ik_wipe_plan``: base driving forward, pad
+flat on the planned table top, 0.3 m wipe at the paper's 0.15 m/s), run against tables higher
+and lower than planned; and a whole wipe planned by ``wipe_trajopt.planner.plan_wipe`` from the
+world's start state. The controller reads the world's joint states and F/T wrench and commands
+the unicycle base and the arm every physics step (240 Hz).
 """
 
 from __future__ import annotations
@@ -106,8 +108,9 @@ def trajopt_plan():
 def test_presses_and_tracks_a_trajopt_wipe(kin, trajopt_plan):
     """The planner's wipe from about 1 s before its contact phase (the robot starts there) to
     about 1 s after it. The transits before and after are left out: the planner's Euler knots there
-    are over a second apart while the base turns and drives at once, which no unicycle follows to
-    within the 5 cm bound (see the control report)."""
+    are up to a second apart while the base turns and drives at once, a path no unicycle follows
+    exactly (an exact arc ends up to 13 cm from the next knot), so whether the arm can absorb the
+    base's error there depends on the plan: that is a planner property, not this controller's."""
     times, states, (c0, c1) = trajopt_plan.times, trajopt_plan.states, trajopt_plan.contact_window
     k0 = int(np.flatnonzero(times <= c0 - 0.9)[-1])
     k1 = int(np.flatnonzero(times >= c1 + 0.9)[0])
@@ -117,7 +120,7 @@ def test_presses_and_tracks_a_trajopt_wipe(kin, trajopt_plan):
     log, stats, abort, _ = run_plan(kin, times, states, None, window, scene)
     assert abort is None
     t = log["t"]
-    pressing = (t >= window[0] + 0.5) & (t <= window[1])
+    pressing = (t >= window[0] + 0.5) & (t <= window[1])  # after landing and the 0.3 s setpoint ramp
     assert np.sqrt(np.mean((log["f_n"][pressing] - 10.0) ** 2)) <= 1.5
     assert np.all(log["f_true"][pressing] > 5.0)
     assert log["tracking_error"].max() <= 0.02
@@ -125,3 +128,4 @@ def test_presses_and_tracks_a_trajopt_wipe(kin, trajopt_plan):
     travelled = log["px"][in_window].max() - log["px"][in_window].min()  # the wipe runs along world x
     assert travelled == pytest.approx(0.3, abs=0.03)
     assert stats.max_force < 25.0
+    assert np.all(log["f_true"][t > window[1] + 0.8] == 0.0)  # lifted off afterwards
