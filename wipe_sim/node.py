@@ -315,7 +315,7 @@ class SimNode(Node):
         f = self.world.wrench()
         msg = WrenchStamped(header=Header(stamp=stamp, frame_id=robot.WIPER_LINK))
         (msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z,
-         msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z) = (float(v) for v in f)
+         msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z) = (float(c) for c in f)
         self.wrench_pub.publish(msg)
 
     def publish_camera(self, stamp: TimeMsg) -> None:
