@@ -23,8 +23,9 @@
     base_k_psi: 3.0  # base heading gain (1/s)
     max_linear: 0.5  # base forward speed limit (m/s)
     max_angular: 1.0  # base yaw rate limit (rad/s)
-    ik_damping: 0.001  # damping of the least-squares steps from pad target to arm joints
-    ik_iterations: 2  # Gauss-Newton steps per control tick for the arm target
+    ik_damping: 0.1  # largest damping of the least-squares steps to arm joints
+    ik_singular_threshold: 0.1  # arm Jacobian singular value below which damping starts
+    ik_iterations: 3  # Gauss-Newton steps per control tick for the arm target
     interpolation: "cubic"  # trajectory interpolation: linear | cubic
     arm_compensates_base: true  # the arm absorbs the base pose error so the pad stays on its path
     urdf_path: ""  # robot URDF; empty: wipe_sim.robot.urdf_path()
