@@ -334,6 +334,19 @@ def test_crumbs_are_pushed_along_by_the_pad_and_none_falls_through():
         w.close()
 
 
+@pytest.mark.parametrize("task", ["crumbs", "spills"])
+def test_the_pad_landing_on_dirt_presses_none_of_it_through_the_table(task):
+    w = World(Scene(task=task, particles=patch(0.30, 0.39, 0.42, 0.58, 0.02), base_start=BASE_AT_TABLE))
+    try:
+        w.sweep_pad((0.94, 0.0), (1.10, 0.0), depth=0.004)           # lands on the patch (table x 0.34)
+        w.step(240)
+        s = w.dirt_summary()
+        assert s["elsewhere"] == 0 and s["on_table"] + s["absorbed"] == s["start"]
+        assert np.all(w.dirt_table_frame()[0][:, 2] > 0.0)
+    finally:
+        w.close()
+
+
 def test_crumbs_pushed_over_the_edge_by_the_bin_fall_into_it():
     w = World(Scene(task="crumbs", particles=patch(0.14, 0.32, 0.86, 0.94, 0.02), base_start=(0.25, 0.35, 0.0)))
     try:
