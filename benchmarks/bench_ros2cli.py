@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -44,22 +45,30 @@ except (KeyboardInterrupt, ExternalShutdownException):
 """
 
 
-def time_command(args: list[str], env: dict, runs: int, expect: str) -> list[float]:
-    walls = []
+def time_command(args: list[str], env: dict, runs: int, expect: str) -> tuple[list[float], float]:
+    """Wall times of ``runs`` runs, and their mean CPU time (user + sys), which a loaded machine
+    does not inflate: on an idle one, wall is about CPU plus the discovery wait."""
+    walls, cpu_before = [], _children_cpu()
     for _ in range(runs):
         start = time.perf_counter()
         result = subprocess.run([ROS2, *args], env=env, capture_output=True, text=True, timeout=60)
         walls.append(time.perf_counter() - start)
         if result.returncode != 0 or expect not in result.stdout:
             sys.exit(f"ros2 {' '.join(args)} failed: {result.stderr.strip()}")
-    return walls
+    return walls, (_children_cpu() - cpu_before) / runs
 
 
-def report(label: str, walls: list[float]) -> None:
-    walls = sorted(walls)
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def report(label: str, timed: tuple[list[float], float]) -> list[float]:
+    walls, cpu = sorted(timed[0]), timed[1]
     p90 = walls[min(len(walls) - 1, round(0.9 * (len(walls) - 1)))]
-    print(f"{label:<48} median {statistics.median(walls):.3f} s   min {walls[0]:.3f}   p90 {p90:.3f}   "
-          f"max {walls[-1]:.3f}   (n={len(walls)})")
+    print(f"{label:<58} wall median {statistics.median(walls):.3f} s  min {walls[0]:.3f}  p90 {p90:.3f}  "
+          f"max {walls[-1]:.3f}  CPU {cpu:.3f} s  (n={len(walls)})")
+    return walls
 
 
 def main() -> None:
@@ -76,8 +85,8 @@ def main() -> None:
         talker = subprocess.Popen([sys.executable, "-c", PUBLISHER], env=env, stdout=subprocess.PIPE, text=True)
         try:
             assert talker.stdout.readline().strip() == "READY"
-            echo = time_command(["topic", "echo", "--once", "/bench/chatter"], env, args.runs, "data: wipe")
-            report("ros2 topic echo --once /bench/chatter", echo)
+            echo = report("ros2 topic echo --once /bench/chatter",
+                          time_command(["topic", "echo", "--once", "/bench/chatter"], env, args.runs, "data: wipe"))
             report("ros2 topic echo --once /bench/chatter std_msgs/msg/String",
                    time_command(["topic", "echo", "--once", "/bench/chatter", "std_msgs/msg/String"], env,
                                 args.runs, "data: wipe"))
