@@ -86,6 +86,7 @@ def node_loop(seconds: float, rate: float) -> np.ndarray:
         result = result_future.result().result
         if not result.success:
             raise RuntimeError(f"goal failed: {result.message}")
+        print(f"node's own count: {result.message}")
         arrivals = np.array(probe.arrivals)
     finally:
         executor.shutdown(timeout_sec=2.0)

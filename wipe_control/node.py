@@ -251,7 +251,7 @@ class ControlNode(Node):
         status, message = await done
         stats = self.active.stats
         result.success = status == "succeeded"
-        result.message = message
+        result.message = f"{message} ({stats.loop_summary()})"
         result.rms_tracking_error = stats.rms_tracking_error
         result.rms_force_error = stats.rms_force_error
         result.max_force = stats.max_force
@@ -270,6 +270,7 @@ class ControlNode(Node):
         ctrl = run.controller
         now = self.get_clock().now().nanoseconds * 1e-9
         wall = self.wall()
+        run.stats.ticks.append(wall)
         for stream, t in self.last_seen.items():
             ctrl.safety.watchdog.feed(stream, t)
         if run.handle.is_cancel_requested:

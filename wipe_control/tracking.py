@@ -286,7 +286,10 @@ class WipeController:
             p, R, J = self.kin.pose_and_jacobian(x_cmd)
             J_pinv[:] = 0.0
             J_pinv[free] = damped_pinv(J[:, ARM][:, free], cfg.ik_damping, cfg.ik_singular_threshold)
-            q = x_cmd[ARM] + J_pinv @ np.concatenate([target - p, pin.log3(R_ref @ R.T)])
+            e = np.concatenate([target - p, pin.log3(R_ref @ R.T)])
+            if np.linalg.norm(e) < 1e-9:  # converged (always, at once, when the base is on its plan)
+                break
+            q = x_cmd[ARM] + J_pinv @ e
             free &= (q > self.q_lower) & (q < self.q_upper)
             x_cmd[ARM] = np.clip(q, self.q_lower, self.q_upper)
         q_arm = x_cmd[ARM]
@@ -311,6 +314,7 @@ class ExecutionStats:
     normal-force error over the contact phase once the setpoint has ramped up, peak force."""
 
     def __init__(self) -> None:
+        self.ticks: list[float] = []  # wall-clock time of each control tick (s)
         self.sq_tracking, self.n_tracking = 0.0, 0
         self.sq_force, self.n_force = 0.0, 0
         self.max_force = 0.0
@@ -330,3 +334,10 @@ class ExecutionStats:
     @property
     def rms_force_error(self) -> float:
         return float(np.sqrt(self.sq_force / max(self.n_force, 1)))
+
+    def loop_summary(self) -> str:
+        """The control loop's achieved rate and 99th-percentile period, from :attr:`ticks`."""
+        if len(self.ticks) < 3:
+            return "control loop: too few ticks to measure"
+        periods = np.diff(self.ticks)
+        return f"control loop {1.0 / periods.mean():.0f} Hz, p99 period {np.percentile(periods, 99) * 1e3:.1f} ms"

@@ -168,6 +168,7 @@ def test_executes_a_wipe_with_feedback(ros, plan):
     res = wait_result(handle)
     assert res.status == GoalStatus.STATUS_SUCCEEDED, res.result.message
     assert res.result.success and res.result.rms_force_error < 1.5 and res.result.rms_tracking_error < 0.02
+    assert "control loop" in res.result.message and "Hz, p99 period" in res.result.message
     assert 9.0 < res.result.max_force < 12.0
     assert len(feedback) > 20
     pressing = [fb for fb in feedback if fb.in_contact_phase and fb.time_from_start > CONTACT[0] + 0.5]
