@@ -345,10 +345,10 @@ class SimNode(Node):
 def run(node: SimNode, executor: SingleThreadedExecutor) -> None:
     """Serve callbacks in this (the main) thread while a physics thread steps the world.
 
-    The physics thread steps at ``real_time_factor`` x wall time; callbacks and steps share the
-    world under ``node.lock``. When a step (with its renders) runs late, the schedule catches up
-    for at most 0.25 s of wall time, then slips: a slow machine gives a lower, steady real-time
-    factor. On shutdown (Ctrl-C, SIGTERM) the physics thread finishes its step and stops before
+    The physics thread steps at ``real_time_factor`` x wall time (in bursts between naps of at
+    least 10 ms); callbacks and steps share the world under ``node.lock``. When a step (with its
+    renders) runs late, the schedule catches up for at most 0.25 s of wall time, then slips: a slow
+    machine gives a lower, steady real-time factor. On shutdown (Ctrl-C, SIGTERM) the physics thread finishes its step and stops before
     the world and the node are torn down.
     """
     stop = threading.Event()
@@ -377,7 +377,7 @@ def _step_loop(node: SimNode, stop: threading.Event, failure: list) -> None:
             now = time.monotonic()
             if now - next_wall > 0.25:
                 next_wall = now
-            elif next_wall > now:
+            elif next_wall - now > 0.01:    # sleep in >= 10 ms naps: a loaded machine oversleeps short ones
                 stop.wait(next_wall - now)
     except RCLError:
         if node.context.ok():          # a publish failing because the context went down is shutdown
