@@ -57,6 +57,7 @@ PARAMETERS = {
     "force_limit": (25.0, "abort above this normal force (N)"),
     "watchdog_timeout": (0.2, "abort when joint states, base pose or wrench are older than this (s, wall clock)"),
     "tracking_error_bound": (0.05, "abort when the end-effector position error exceeds this (m)"),
+    "first_message_timeout": (2.0, "how long a goal waits for a sensor stream never heard yet (s, wall clock)"),
     "retract_distance": (0.01, "on a stop with the pad loaded, raise it this far along the table normal (m)"),
     "admittance_mass": (AdmittanceGains.mass, "admittance virtual mass M (kg)"),
     "admittance_damping": (AdmittanceGains.damping, "admittance virtual damping D (N s/m)"),
@@ -119,7 +120,9 @@ class ControlNode(Node):
                 max_speed=p["max_offset_speed"], force_cutoff_hz=p["force_cutoff_hz"],
             ),
             base=UnicycleGains(p["base_k_x"], p["base_k_y"], p["base_k_psi"], p["max_linear"], p["max_angular"]),
-            safety=SafetyLimits(p["force_limit"], p["watchdog_timeout"], p["tracking_error_bound"]),
+            safety=SafetyLimits(
+                p["force_limit"], p["watchdog_timeout"], p["tracking_error_bound"], p["first_message_timeout"]
+            ),
             force_ramp=p["force_ramp"],
             ik_damping=p["ik_damping"],
             ik_singular_threshold=p["ik_singular_threshold"],

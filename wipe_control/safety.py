@@ -1,6 +1,6 @@
 """Safety for trajectory execution: goal validation, sensor watchdog and run-time limits.
 
-A goal is checked before it is accepted (joint names, finite values, increasing times, joint
+A goal is checked before it starts (joint names, finite values, increasing times, joint
 limits, a sane contact window and force setpoint). While it runs, :class:`SafetyMonitor` aborts
 on a normal force above the limit (25 N by default), a sensor that stopped arriving (watchdog,
 0.2 s), or an end-effector tracking error above a bound. Every failure is a sentence a user can act
@@ -99,13 +99,17 @@ def validate_goal(
 class Watchdog:
     """Ages of the latest message on each watched stream, on a monotonic clock passed in.
 
-    A stream never heard counts as silent since ``start`` (e.g. when a goal arrived; None: always).
+    A stream never heard counts as silent once ``first_timeout`` (default: ``timeout``) has passed
+    since ``start`` (e.g. when a goal arrived; None: from the beginning of time).
     """
 
-    def __init__(self, timeout: float, streams: tuple[str, ...], start: float | None = None) -> None:
+    def __init__(
+        self, timeout: float, streams: tuple[str, ...], start: float | None = None, first_timeout: float | None = None
+    ) -> None:
         if not timeout > 0:
             raise ValueError(f"watchdog timeout must be > 0, got {timeout}")
         self.timeout = float(timeout)
+        self.first_timeout = self.timeout if first_timeout is None else float(first_timeout)
         self.start = start
         self.last: dict[str, float | None] = {s: None for s in streams}
 
@@ -122,7 +126,7 @@ class Watchdog:
         out = []
         for s, t in self.last.items():
             if t is None:
-                if self.start is None or now - self.start > self.timeout:
+                if self.start is None or now - self.start > self.first_timeout:
                     out.append(f"{s} (never received)")
             elif now - t > self.timeout:
                 out.append(f"{s} (silent for {now - t:.3f} s)")
@@ -139,9 +143,13 @@ class SafetyLimits:
     """Abort when joint states or the wrench have been silent this long (s)."""
     tracking_error_bound: float = 0.05
     """Abort when the end-effector position error exceeds this (m)."""
+    first_message_timeout: float = 2.0
+    """How long a goal waits for the first message of a stream it has never heard (s): a node
+    that has just started may still be discovering its publishers."""
 
     def __post_init__(self) -> None:
-        if not (self.force_limit > 0 and self.watchdog_timeout > 0 and self.tracking_error_bound > 0):
+        if not (self.force_limit > 0 and self.watchdog_timeout > 0 and self.tracking_error_bound > 0
+                and self.first_message_timeout > 0):
             raise ValueError(f"safety limits must be positive, got {self}")
 
 
@@ -156,12 +164,14 @@ class SafetyMonitor:
     watchdog: Watchdog = field(init=False)
 
     def __post_init__(self) -> None:
-        self.watchdog = Watchdog(self.limits.watchdog_timeout, self.streams, self.start)
+        self.watchdog = Watchdog(
+            self.limits.watchdog_timeout, self.streams, self.start, self.limits.first_message_timeout
+        )
 
     def watchdog_reason(self, now: float) -> str | None:
         """Why the watchdog fires at ``now``, or None."""
         stale = self.watchdog.stale(now)
-        return f"watchdog: no data within {self.limits.watchdog_timeout} s on " + ", ".join(stale) if stale else None
+        return f"watchdog ({self.limits.watchdog_timeout} s): no data on " + ", ".join(stale) if stale else None
 
     def check(self, now: float, force: float, tracking_error: float) -> str | None:
         """``now`` on the watchdog's clock; ``force`` the normal force (N); ``tracking_error`` (m)."""

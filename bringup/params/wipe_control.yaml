@@ -9,6 +9,7 @@
     force_limit: 25.0  # abort above this normal force (N)
     watchdog_timeout: 0.2  # abort when joint states, base pose or wrench are older than this (s, wall clock)
     tracking_error_bound: 0.05  # abort when the end-effector position error exceeds this (m)
+    first_message_timeout: 2.0  # how long a goal waits for a sensor stream never heard yet (s, wall clock)
     retract_distance: 0.01  # on a stop with the pad loaded, raise it this far along the table normal (m)
     admittance_mass: 1.0  # admittance virtual mass M (kg)
     admittance_damping: 200.0  # admittance virtual damping D (N s/m)

@@ -89,3 +89,13 @@ def test_watchdog_gives_streams_never_heard_one_timeout_from_its_start():
     assert wd.stale(1.25) == ["b (never received)"]
     wd.feed("b", 1.25)
     assert wd.all_heard() and wd.stale(1.3) == []
+
+
+def test_monitor_waits_longer_for_a_first_message_than_for_the_next():
+    limits = SafetyLimits(watchdog_timeout=0.2, first_message_timeout=2.0)
+    mon = SafetyMonitor(limits, ("js",), start=10.0)
+    assert mon.check(11.5, 0.0, 0.0) is None  # a fresh node still discovering its publishers
+    assert "never received" in mon.check(12.1, 0.0, 0.0)
+    mon.watchdog.feed("js", 12.0)
+    assert mon.check(12.15, 0.0, 0.0) is None
+    assert "silent for 0.250 s" in mon.check(12.25, 0.0, 0.0)
