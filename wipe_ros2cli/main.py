@@ -207,6 +207,22 @@ def build_parser() -> argparse.ArgumentParser:
     return root
 
 
+def _without_code_generator() -> None:
+    """Generated message classes import ``rosidl_generator_py`` only for ``import_type_support``,
+    but its ``__init__`` also imports the code generator (rosidl_parser's lark grammar: ~0.1 s of
+    CPU, a sixth of a command's start-up). Register the package without running that ``__init__``."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("rosidl_generator_py")
+    if spec is None or "rosidl_generator_py" in sys.modules:
+        return
+    package = importlib.util.module_from_spec(spec)  # a package with its __path__, not executed
+    sys.modules["rosidl_generator_py"] = package
+    from rosidl_generator_py.import_type_support_impl import import_type_support
+
+    package.import_type_support = import_type_support
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if not hasattr(args, "handler"):  # `ros2` or `ros2 topic` alone: show what there is
@@ -215,6 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     module_name, function = args.handler.split(":")
     prog = args.prog
     rosenv.configure()  # the venv's ament index, localhost-only discovery unless the user set it
+    _without_code_generator()
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends a command like Ctrl-C
     try:
         return importlib.import_module(f"{__package__}.{module_name}").__dict__[function](args)
