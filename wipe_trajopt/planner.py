@@ -157,17 +157,28 @@ class Planner:
         else:
             (X0, U0), lam = self._guess(state, ref, wipe, table_pose), None
         X, U, stats, iters = X0, U0, {}, 0
+        t = ref.times
+        allow = self._allowance(state, t[1:], boxes)  # at the knots 1..K
+        allow_mid = self._allowance(state, 0.5 * (t[:-1] + t[1:]), boxes)  # half-way between knots
+        extra = [np.zeros_like(a) for a in allow]  # padding added where a half-way point collided
         C = self.cover.centres_np(X0)[1:]
-        allow = self._allowance(state, ref.times, boxes)
         for _ in range(OUTER_ROUNDS):  # outer rounds: rows and facets j* (eq. 9) chosen at the current iterate
-            params = ocp.pack(state, dt=dt, p_ref=ref.p_ref, y_ref=ref.R_ref[:, :, 1], w_p=w_p, z_dir=z_dir, z_min=z_min,
-                              **self._rows(C, boxes, allow))
+            rows = self._rows(C, boxes, [a - x for a, x in zip(allow, extra)])
+            params = ocp.pack(state, dt=dt, p_ref=ref.p_ref, y_ref=ref.R_ref[:, :, 1], w_p=w_p, z_dir=z_dir, z_min=z_min, **rows)
             X, U, lam, stats = ocp.solve(params, X, U, lam)
             iters += int(stats.get("iter_count", 0))
             C = self.cover.centres_np(X)[1:]
-            violation = max(ocp.constraint_violation(params, X, U), self._collision_violation(C, boxes, allow))
+            # Every constraint at the knots, and eqs. (8)-(9) half-way between knots (the motion
+            # between them is the straight line in joint space the controller interpolates).
+            at_knots = self._gap_violations(C, boxes, allow)
+            half_way = self._gap_violations(self.cover.centres_np(0.5 * (X[:-1] + X[1:])), boxes, allow_mid)
+            violation = max(ocp.constraint_violation(params, X, U), *(float(v.max(initial=0.0)) for v in at_knots + half_way))
             if violation <= VIOLATION_TOL:
                 break
+            for x, v in zip(extra, half_way):  # pad both knots around a colliding half-way point
+                bump = np.where(v > 0, v + KNOT_MARGIN / 4, 0.0)
+                x += bump
+                x[:-1] += bump[1:]
         p_e = np.array(self.tool_pose.map(self.K)(X[1:].T)[0]).T
         contact_error = float(np.max(np.linalg.norm(p_e[ref.contact] - ref.p_ref[ref.contact], axis=1)))
         # Success is decided on the plan itself: every constraint within VIOLATION_TOL (checked
@@ -216,11 +227,11 @@ class Planner:
                 np.linalg.norm(C[:, i] - C[:, j], axis=-1) - (self.cover.r[i] + self.cover.r[j]))
 
     def _allowance(self, state, times, boxes: Boxes):
-        """How far below zero each gap may be at each knot: the sphere cover over-approximates the
-        links, so the start state itself can overlap (the home posture does); such a pair must
+        """How far below zero each gap may be at the given times: the sphere cover over-approximates
+        the links, so the start state itself can overlap (the home posture does); such a pair must
         separate at SEPARATION_SPEED, every other pair must clear from the first knot on."""
         g0 = self._gaps(self.cover.centres_np(state[None]), boxes)
-        t = times[1:, None]
+        t = np.asarray(times)[:, None]
         return tuple(np.maximum(np.maximum(-g[0], 0.0)[None] - SEPARATION_SPEED * t.reshape((-1,) + (1,) * (g.ndim - 1)), 0.0)
                      for g in g0)
 
@@ -260,10 +271,10 @@ class Planner:
         """Radii of the spheres against each box (m, B): box 0 is the table."""
         return np.stack([self.r_table] + [self.cover.r] * (n_boxes - 1), axis=-1)
 
-    def _collision_violation(self, C: np.ndarray, boxes: Boxes, allow) -> float:
-        """Largest violation of eqs. (8)-(9) over every sphere, box, listed pair and knot."""
+    def _gap_violations(self, C: np.ndarray, boxes: Boxes, allow) -> tuple[np.ndarray, np.ndarray]:
+        """Violations of eq. (9) (K, m, B) and eq. (8) (K, P) for every sphere, box and listed pair."""
         gap, self_gap = self._gaps(C, boxes)
-        return float(max(np.max(-gap - allow[0]), np.max(-self_gap - allow[1], initial=0.0), 0.0))
+        return -gap - allow[0], -self_gap - allow[1]
 
     def _check(self, state, wipe, obstacles, table_pose, table_size):
         state = np.asarray(state, float).ravel()
