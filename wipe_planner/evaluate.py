@@ -32,7 +32,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from wipe_planner.policy import load_policy  # noqa: E402
+from wipe_planner.policy import load_policy, swept_outline  # noqa: E402
 from wipe_sim.env import EnvConfig, WipeVectorEnv  # noqa: E402
 from wipe_sim.scenes import sample_scenes  # noqa: E402
 
@@ -126,7 +126,8 @@ def summarize(r: Rollouts, max_wipes: int) -> dict:
     done = r.wipes <= max_wipes
     return {
         "metric_mean": r.metric.mean(0).tolist(), "metric_std": r.metric.std(0).tolist(),
-        "median_wipes": float(np.median(r.wipes)), "mean_wipes_terminated": float(r.wipes[done].mean()) if done.any() else None,
+        "median_wipes": float(np.median(r.wipes)),
+        "mean_wipes_terminated": float(r.wipes[done].mean()) if done.any() else None,
         "terminated_fraction": float(done.mean()), "off_table_fraction": float(r.off_table.mean()),
         "off_table_episodes": int(r.off_table.sum()),
         "wipes_histogram": np.bincount(r.wipes, minlength=max_wipes + 2).tolist(),
@@ -152,7 +153,8 @@ def plot_fig7(task: str, results: dict, path: Path) -> None:
 
 
 def plot_fig8(task: str, r: Rollouts, path: Path, table_size=(1.0, 1.0), columns: int = 6) -> None:
-    """Masks before each wipe with the wipe drawn (start dot, arrow to its end), one row per episode."""
+    """Masks before each wipe with the wipe drawn (start dot, arrow to its end, the swept area
+    shaded), one row per episode."""
     rows = len(r.masks)
     fig, axes = plt.subplots(rows, columns, figsize=(1.8 * columns, 1.8 * rows), squeeze=False)
     w, h = table_size
@@ -162,6 +164,7 @@ def plot_fig8(task: str, r: Rollouts, path: Path, table_size=(1.0, 1.0), columns
             ax.imshow(r.masks[e, i], cmap="gray_r", origin="lower", extent=(0, w, 0, h), vmin=0, vmax=255)
             if i < r.actions.shape[1] and np.all(np.isfinite(r.actions[e, i])):
                 x, y, theta, length = r.actions[e, i]
+                ax.fill(*swept_outline(r.actions[e, i], 0.05, 0.30).T, color="tab:green", alpha=0.2, lw=0)
                 ax.plot(x, y, "o", color="tab:green", ms=3)
                 ax.arrow(x, y, length * np.cos(theta), length * np.sin(theta), color="tab:green",
                          width=0.008, length_includes_head=True)

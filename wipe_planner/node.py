@@ -12,11 +12,11 @@ published on ``/planner/wipe`` (wipe_msgs/msg/WipeAction) and drawn on ``/planne
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import rclpy
+import torch
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
@@ -26,10 +26,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanWipe
 
-from wipe_planner.policy import POLICY_DIR, TASKS, load_policy
+from wipe_planner.policy import POLICY_DIR, TASKS, load_policy, swept_outline
 from wipe_planner.sac import MASK_SIZE
 from wipe_sim.env import inflate
-from wipe_sim.sde import SDEParams, wiper_rect
 
 PARAMETERS = {
     # name: (default, description)
@@ -50,15 +49,6 @@ def mask_from_image(msg: Image) -> np.ndarray:
     if len(msg.data) != MASK_SIZE * MASK_SIZE:
         raise ValueError(f"mask data must hold {MASK_SIZE * MASK_SIZE} bytes, got {len(msg.data)}")
     return np.frombuffer(bytes(msg.data), np.uint8).reshape(MASK_SIZE, MASK_SIZE)
-
-
-def swept_outline(wipe: tuple[float, float, float, float], along: float, across: float) -> np.ndarray:
-    """Closed outline (5, 2) of the area the wiper sweeps during ``wipe`` (x, y, theta, length)."""
-    x, y, theta, length = wipe
-    d = np.array([np.cos(theta), np.sin(theta)])
-    centre = np.array([x, y]) + 0.5 * length * d
-    corners = wiper_rect(*centre, theta, replace(SDEParams(), wiper_along=length + along, wiper_across=across))
-    return np.vstack([corners, corners[:1]])
 
 
 class Planner(Node):
@@ -135,6 +125,7 @@ class Planner(Node):
 
 
 def main(args=None) -> None:
+    torch.set_num_threads(1)  # one 64x64 mask per call: threads only add overhead and contention
     rclpy.init(args=args)
     node = None
     try:

@@ -5,12 +5,14 @@ A policy is two files side by side: ``<name>.safetensors`` (the encoder's and th
 and ``<name>.json`` (what rebuilds the networks, the training config and command, and the
 checkpoint's evaluation). :func:`load_policy` loads the one shipped for a task from
 ``wipe_planner/policies/``; its :meth:`Policy.act` maps a 64x64 uint8 mask to the deterministic
-(mean) wipe (x, y, theta, length) in the ``table`` frame.
+(mean) wipe (x, y, theta, length) in the ``table`` frame; :func:`swept_outline` is the area that
+wipe covers (for drawing it).
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +20,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from wipe_planner.sac import MASK_SIZE, Actor, Encoder
+from wipe_sim.sde import SDEParams, wiper_rect
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 TASKS = ("crumbs", "spills")
@@ -31,6 +34,15 @@ def check_mask(mask) -> np.ndarray:
     if mask.shape not in ((MASK_SIZE, MASK_SIZE), (1, MASK_SIZE, MASK_SIZE)):
         raise ValueError(f"mask must be {MASK_SIZE}x{MASK_SIZE}, got shape {mask.shape}")
     return mask.reshape(MASK_SIZE, MASK_SIZE)
+
+
+def swept_outline(wipe: tuple[float, float, float, float], along: float, across: float) -> np.ndarray:
+    """Closed outline (5, 2) of the area the wiper sweeps during ``wipe`` (x, y, theta, length)."""
+    x, y, theta, length = wipe
+    d = np.array([np.cos(theta), np.sin(theta)])
+    centre = np.array([x, y]) + 0.5 * length * d
+    corners = wiper_rect(*centre, theta, replace(SDEParams(), wiper_along=length + along, wiper_across=across))
+    return np.vstack([corners, corners[:1]])
 
 
 class Policy:
@@ -56,8 +68,9 @@ class Policy:
 
 
 def save_policy(path: str | Path, encoder: Encoder, actor: Actor, meta: dict) -> Path:
-    """Write ``path``.safetensors and ``path``.json; ``meta`` must hold ``latent_dim``,
-    ``encoder_channels``, ``hidden_dim``, ``theta_margin``, ``low`` and ``high`` (what :func:`read_policy` rebuilds from)."""
+    """Write ``path``.safetensors and ``path``.json; ``meta`` must hold what :func:`read_policy`
+    rebuilds the networks from: ``latent_dim``, ``encoder_channels``, ``hidden_dim``,
+    ``theta_margin``, ``low`` and ``high``."""
     path = Path(path).with_suffix("")
     path.parent.mkdir(parents=True, exist_ok=True)
     tensors = {f"encoder.{k}": v for k, v in encoder.state_dict().items()}

@@ -17,6 +17,7 @@ import dataclasses
 import inspect
 import json
 import shutil
+import subprocess
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -110,6 +111,16 @@ def policy_meta(cfg: Config, agent: SAC, extra: dict) -> dict:
             "config": asdict(cfg), "command": command_line(cfg), **extra}
 
 
+def code_version() -> str:
+    """``git describe`` of the checkout (with ``-dirty`` for uncommitted changes): the policy is
+    reproducible bit for bit with the same command on the same wipe_sim and wipe_planner code."""
+    try:
+        return subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent,
+                              capture_output=True, text=True, timeout=10).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
 def command_line(cfg: Config) -> str:
     """The training command that reproduces ``cfg`` (the fields that differ from the defaults)."""
     flags = [f"--{f.name.replace('_', '-')} {getattr(cfg, f.name)}" for f in dataclasses.fields(cfg)
@@ -124,6 +135,7 @@ def train(cfg: Config) -> dict:
     run = Path(cfg.run_dir) / f"{cfg.task}_seed{cfg.seed}"
     run.mkdir(parents=True, exist_ok=True)
     (run / "config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n")
+    version = code_version()
 
     envs = WipeVectorEnv(cfg.task, num_envs=cfg.num_envs, seed=cfg.seed)
     low, high = envs.single_action_space.low, envs.single_action_space.high
@@ -190,7 +202,7 @@ def train(cfg: Config) -> dict:
                 r = rollout(lambda m: agent.act(m, deterministic=True), cfg.task, eval_scenes, seed=cfg.seed)
                 last_eval = {"eval_score": score(r), "eval_median_wipes": float(np.median(r.wipes)),
                              "eval_off_table": float(np.mean(r.off_table))}
-                meta = policy_meta(cfg, agent, {"update": update, "env_steps": env_steps, **last_eval})
+                meta = policy_meta(cfg, agent, {"update": update, "env_steps": env_steps, "code": version, **last_eval})
                 save_policy(run / "latest", agent.encoder, agent.actor, meta)
                 if last_eval["eval_score"] < best["score"]:
                     best = {"score": last_eval["eval_score"], "update": update}

@@ -19,8 +19,7 @@ from visualization_msgs.msg import MarkerArray
 from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanWipe
 
-from wipe_planner.node import swept_outline
-from wipe_planner.policy import read_policy, save_policy
+from wipe_planner.policy import read_policy, save_policy, swept_outline
 from wipe_planner.sac import Actor, Encoder
 from wipe_ros2cli.rosenv import child_env
 from wipe_sim.env import inflate

@@ -82,7 +82,8 @@ def test_training_run_writes_logs_checkpoints_and_is_reproducible(tmp_path):
     first = train.train(tiny_config(tmp_path / "a"))
     second = train.train(tiny_config(tmp_path / "b"))
     torch.set_num_threads(threads)
-    assert first["updates"] == 6 and first["env_steps"] == 32 + 5 * 8  # updates start at the step reaching learning_starts
+    # the first update comes in the vector step that reaches learning_starts
+    assert first["updates"] == 6 and first["env_steps"] == 32 + 5 * 8
     run = tmp_path / "a" / "runs" / "spills_seed3"
     rows = (run / "progress.csv").read_text().splitlines()
     assert rows[0].startswith("update,env_steps") and len(rows) == 1 + 3
