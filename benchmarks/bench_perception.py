@@ -8,8 +8,9 @@ pose, arm at home) it renders the robot's own camera and LiDAR and prints:
 - dirt mask: IoU of the perceived mask against the true one (``World.dirt_mask()``), both inflated
   by the same 2 px (the perceived mask is inflated by design, paper §VI), and the IoU of the raw
   (uninflated) masks; the fraction of table cells in view (compared on the whole table);
-- obstacles: for each true chair the nearest detected box's centre error (xy) and yaw error
-  (modulo the box's π/2 symmetry), and whether it got a ``chair_*`` id; the table's errors;
+- obstacles (LiDAR sweep + every 4th depth pixel, as the node; ``--depth-stride 0``: LiDAR only):
+  for each true chair the nearest detected box's centre error (xy) and yaw error (modulo the box's
+  π/2 symmetry), and whether it got a ``chair_*`` id; the table's errors;
 - time per call of the perception pipelines (dirt mask from one RGB-D frame, boxes from one sweep).
 
 Targets: IoU ≥ 0.8 on every scene; chairs within 5 cm and 10°. Crumbs and spills scenes of one
@@ -32,7 +33,7 @@ from wipe_sim.world import Scene, World
 HSV = {"crumbs": CRUMBS_HSV, "spills": SPILLS_HSV}
 
 
-def evaluate(world: World, scene: Scene, params: ob.ObstacleParams) -> dict:
+def evaluate(world: World, scene: Scene, params: ob.ObstacleParams, depth_stride: int) -> dict:
     """Perceive one scene and compare with the world's ground truth."""
     rgb, depth, K, T_world_cam = world.camera()
     t0 = time.perf_counter()
@@ -45,8 +46,10 @@ def evaluate(world: World, scene: Scene, params: ob.ObstacleParams) -> dict:
     points, T_world_lidar = world.lidar()
     q, _ = world.base_pose()
     t0 = time.perf_counter()
-    boxes = ob.detect_obstacles(dm.transform_points(T_world_lidar, points.astype(float)), robot.T_world_base(*q),
-                                params, scene.table_pose)
+    cloud = dm.transform_points(T_world_lidar, points.astype(float))
+    if depth_stride > 0:
+        cloud = np.concatenate((cloud, ob.depth_points(depth, K, T_world_cam, depth_stride)))
+    boxes = ob.detect_obstacles(cloud, robot.T_world_base(*q), params, scene.table_pose)
     t_boxes = time.perf_counter() - t0
     errors = {}
     for name, center, _, yaw in world.obstacle_boxes():
@@ -60,6 +63,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--scenes", type=int, default=20, help="random scenes per task")
     parser.add_argument("--seed", type=int, default=0, help="first scene seed")
+    parser.add_argument("--depth-stride", type=int, default=4,
+                        help="obstacles also from every n-th depth pixel, as the node does (0: LiDAR only)")
     args = parser.parse_args()
     params = ob.ObstacleParams()
     world = None
@@ -72,7 +77,7 @@ def main() -> None:
                 world = World(scene)
             else:
                 world.reset(scene)
-            r = evaluate(world, scene, params)
+            r = evaluate(world, scene, params, args.depth_stride)
             ious.append(r["iou"])
             raws.append(r["iou_raw"])
             t_mask.append(r["t_mask"])
@@ -98,7 +103,8 @@ def main() -> None:
     print(f"== table: centre error max {100 * table_err[:, 0].max():.1f} cm, yaw error max "
           f"{np.degrees(table_err[:, 1].max()):.1f} deg")
     print(f"== time per call: dirt mask {1e3 * np.mean(t_mask):.1f} ms (camera "
-          f"{world.camera_params.width}x{world.camera_params.height}), obstacle boxes {1e3 * np.mean(t_boxes):.1f} ms")
+          f"{world.camera_params.width}x{world.camera_params.height}), obstacle boxes {1e3 * np.mean(t_boxes):.1f} ms "
+          f"(depth stride {args.depth_stride})")
     world.close()
 
 

@@ -5,7 +5,8 @@
 Subscribes /camera/color/image_raw (rgb8), /camera/depth/image_raw (32FC1, metres),
 /camera/camera_info, /lidar/points (PointCloud2 in ``lidar_link``) and /odom (the base pose in the
 world). Sensor poses are the base pose at the sensor's stamp composed with the URDF's fixed mounts
-(``wipe_sim.robot``). Publishes /perception/dirt_mask (mono8 64×64, frame ``table``, stamped with
+(``wipe_sim.robot``). Obstacles come from the LiDAR sweep together with the last depth image's
+points (the mast camera sees over what blocks the base LiDAR; ``camera_depth_stride`` 0: LiDAR only). Publishes /perception/dirt_mask (mono8 64×64, frame ``table``, stamped with
 its camera frame), /perception/obstacles (wipe_msgs/ObstacleArray, frame ``world``) and
 /perception/markers (the boxes and the mask's dirty cells). The science is in
 :mod:`wipe_perception.dirt_mask` and :mod:`wipe_perception.obstacles`; this file converts messages.
@@ -64,6 +65,8 @@ PARAMETERS = {
     "sync_tolerance": (0.05, "colour and depth frames pair when their stamps differ by at most this (s)"),
     "odom_tolerance": (0.2, "a sensor frame needs odometry stamped within this (s) of it"),
     "log_throttle": (5.0, "each kind of skipped-input warning is logged at most once per this many (wall) seconds"),
+    "camera_depth_stride": (4, "obstacles also from every n-th depth pixel of the mast camera (0: LiDAR only)"),
+    "camera_depth_max_age": (1.0, "... from a depth image at most this (s) older or newer than the LiDAR sweep"),
     "floor_height": (0.03, "LiDAR points at or below this height (m) are floor"),
     "voxel": (0.02, "voxel edge (m) of the cloud downsampling before clustering (0: none)"),
     "cluster_tolerance": (0.08, "points closer than this (m) belong to one fragment"),
@@ -175,6 +178,7 @@ class PerceptionNode(Node):
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
         self._frames: dict[str, deque[Image]] = {"color": deque(maxlen=5), "depth": deque(maxlen=5)}
         self._info: CameraInfo | None = None
+        self._depth_cloud: tuple[float, np.ndarray] | None = None  # (stamp, world points) of the last depth image
         self._last_log: dict[str, float] = {}
         self._n_boxes_shown = 0
         self._odom: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
@@ -269,6 +273,8 @@ class PerceptionNode(Node):
         T_world_cam = self._base_pose_at(t) @ robot.T_base_camera_optical
         mask = dm.dirt_mask(rgb, z, K, T_world_cam, self.p("table_pose"), self.p("table_size"),
                             self.hsv_ranges(), int(self.p("inflate_px")), self.p("max_dirt_height"))
+        stride = int(self.p("camera_depth_stride"))
+        self._depth_cloud = (t, ob.depth_points(z, K, T_world_cam, stride)) if stride > 0 else None
         in_view = dm.visible_cells(z, K, T_world_cam, self.p("table_pose"), self.p("table_size")).mean()
         if in_view < self.p("min_table_in_view"):
             self._warn(f"only {100 * in_view:.0f} % of the table is in the camera's view: cells out of view read clean")
@@ -304,8 +310,11 @@ class PerceptionNode(Node):
             points = cloud_to_xyz(msg)
             if len(points) == 0:
                 raise ValueError("the cloud has no finite points")
-            T_world_base = self._base_pose_at(stamp_seconds(msg.header.stamp))
+            t = stamp_seconds(msg.header.stamp)
+            T_world_base = self._base_pose_at(t)
             points_world = dm.transform_points(T_world_base @ robot.T_base_lidar, points)
+            if self._depth_cloud is not None and abs(self._depth_cloud[0] - t) <= self.p("camera_depth_max_age"):
+                points_world = np.concatenate((points_world, self._depth_cloud[1]))
             boxes = ob.detect_obstacles(points_world, T_world_base, self.obstacle_params(), self.p("table_pose"))
         except Exception as err:  # bad input (ValueError) or a failure inside: log, keep serving
             self._skip("LiDAR cloud", err)

@@ -6,7 +6,8 @@ a z-extent from the floor to the highest point). From a cloud in the world frame
 
 1. drop non-finite points, the floor and the points above the robot's footprint; voxel-downsample;
 2. the points under the known table top (``table_pose``, which also defines the mask's frame) are
-   the table: a base-mounted LiDAR sees it as four legs and a strip of its top's underside;
+   the table: a base-mounted LiDAR sees it as four legs and a strip of its top's underside (the
+   mast camera's depth, when fused, adds its top); points above the top are dropped;
 3. cluster the rest by Euclidean connectivity in the plane, then merge the fragments a sparse
    LiDAR makes of one object (a chair's front legs and its backrest) while the merged footprint
    stays object-sized;
@@ -29,6 +30,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
+
+from wipe_perception.dirt_mask import backproject, transform_points
 
 
 @dataclass(frozen=True)
@@ -102,10 +105,12 @@ def remove_floor_and_robot(points: np.ndarray, T_world_base: np.ndarray, params:
 
 
 def split_table(points: np.ndarray, table_pose, params: ObstacleParams) -> tuple[np.ndarray, np.ndarray]:
-    """(table points, the rest): the points under the known table top, inside its footprint + margin.
+    """(table points, the rest) of the points above the known table's footprint grown by the margin.
 
-    The table pose is known (it defines the mask's frame); using it keeps the table, which a
-    base-mounted LiDAR sees only as four legs and a strip of the top's underside, in one piece.
+    Points up to the top (+ margin) are the table; points higher above it are dropped: they are
+    dirt or the robot's own arm, not obstacles for the base. The table pose is known (it defines
+    the mask's frame); using it keeps the table, which a base-mounted LiDAR sees only as four legs
+    and a strip of the top's underside, in one piece.
     """
     x, y, z_top, yaw = (float(v) for v in table_pose)
     c, s = np.cos(yaw), np.sin(yaw)
@@ -113,8 +118,9 @@ def split_table(points: np.ndarray, table_pose, params: ObstacleParams) -> tuple
     u, v = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]  # table-frame x, y
     m = params.table_margin
     w, h = params.table_size
-    inside = (u >= -m) & (u <= w + m) & (v >= -m) & (v <= h + m) & (points[:, 2] <= z_top + m)
-    return points[inside], points[~inside]
+    over = (u >= -m) & (u <= w + m) & (v >= -m) & (v <= h + m)
+    below_top = points[:, 2] <= z_top + m
+    return points[over & below_top], points[~over]
 
 
 def cluster(points: np.ndarray, tolerance: float, min_points: int = 1) -> list[np.ndarray]:
@@ -262,6 +268,12 @@ def _rot2(yaw: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
+def footprint(points: np.ndarray, cell: float = 0.01) -> np.ndarray:
+    """The distinct xy positions of the points on a grid of ``cell``: what a rectangle fit needs
+    (points stacked vertically, a leg hit by several beams, count once)."""
+    return np.unique(np.round(points[:, :2] / cell), axis=0) * cell
+
+
 def fit_box(points: np.ndarray, floor_z: float = 0.0, yaw_range=(-np.pi / 4, np.pi / 4)):
     """Oriented box ``(center, size, yaw)`` of a cluster: :func:`fit_rectangle` in xy, z from the
     floor to the highest point.
@@ -269,7 +281,7 @@ def fit_box(points: np.ndarray, floor_z: float = 0.0, yaw_range=(-np.pi / 4, np.
     The yaw lies in ``yaw_range``, by default [-π/4, π/4) (a rectangle's yaw is defined modulo π/2
     once its edges may swap); ``size[0]`` is the edge along the box's own x axis.
     """
-    center_xy, size_xy, yaw = fit_rectangle(points[:, :2], yaw_range)
+    center_xy, size_xy, yaw = fit_rectangle(footprint(points), yaw_range)
     z_lo, z_hi = min(floor_z, points[:, 2].min()), points[:, 2].max()
     return np.r_[center_xy, 0.5 * (z_lo + z_hi)], np.r_[size_xy, z_hi - z_lo], yaw
 
@@ -315,6 +327,18 @@ def fit_table(points: np.ndarray, table_pose, params: ObstacleParams, floor_z: f
     return center, size, yaw
 
 
+def depth_points(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, stride: int = 4) -> np.ndarray:
+    """World points (N, 3) of every ``stride``-th pixel of a z-depth image (pinhole ``K``, pose ``T_world_cam``).
+
+    The mast camera sees the obstacles from above, where the base LiDAR is blocked (a chair behind
+    the bin); subsampling keeps the cloud near the LiDAR's density. Pixel (u', v') of the
+    subsampled image is pixel (stride·u', stride·v'), so its intrinsics are K's first two rows / stride.
+    """
+    K_sub = np.array(K, dtype=float)
+    K_sub[:2] /= stride
+    return transform_points(T_world_cam, backproject(np.asarray(depth)[::stride, ::stride], K_sub))
+
+
 def is_chair(size, params: ObstacleParams) -> bool:
     """Whether a box's footprint is chair-sized: its longer edge within ``chair_extent``."""
     return bool(params.chair_extent[0] <= max(size[:2]) <= params.chair_extent[1])
@@ -331,7 +355,8 @@ def canonical(center: np.ndarray, size: np.ndarray, yaw: float) -> tuple[np.ndar
 
 def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams(),
                      table_pose=None, floor_z: float = 0.0) -> list[Box]:
-    """Oriented obstacle boxes (world frame) from a LiDAR cloud (N, 3) already in the world frame.
+    """Oriented obstacle boxes (world frame) from a cloud (N, 3) in the world frame: a LiDAR sweep,
+    optionally with the camera's depth points (:func:`depth_points`) stacked on it.
 
     With ``table_pose`` (x, y, z_top, yaw) the points under the known table top form the table;
     without it the table is recognised by its size among the clusters. Chair-sized obstacles are
@@ -350,7 +375,7 @@ def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params:
         if len(c) < params.min_points:
             continue
         center, size, yaw = fit_box(c, floor_z)
-        known = fit_known_rectangle(c[:, :2], params.chair_size) if is_chair(size, params) else None
+        known = fit_known_rectangle(footprint(c), params.chair_size) if is_chair(size, params) else None
         if known is not None:
             center[:2], size[:2], yaw = known
         fits.append(canonical(center, size, yaw))

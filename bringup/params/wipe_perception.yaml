@@ -13,6 +13,8 @@
     sync_tolerance: 0.05
     odom_tolerance: 0.2
     log_throttle: 5.0
+    camera_depth_stride: 4
+    camera_depth_max_age: 1.0
     floor_height: 0.03
     voxel: 0.02
     cluster_tolerance: 0.08

@@ -137,3 +137,17 @@ def test_visible_cells_and_iou(view):
     assert dm.iou(a, b) == pytest.approx(50 / 150)
     assert dm.iou(a, a) == 1.0 and dm.iou(0 * a, 0 * a) == 1.0
     assert dm.iou(a, b, where=cells(0, 10, 0, 10) > 0) == pytest.approx(0.5)
+
+
+def test_depth_points_lie_on_the_rendered_surfaces(view):
+    from wipe_perception.obstacles import depth_points
+
+    K, T = view
+    _, depth = render(K, T, 640, 480)
+    pts = depth_points(depth, K, T, stride=4)
+    assert len(pts) == np.count_nonzero(np.isfinite(depth[::4, ::4]))
+    on_table = np.abs(pts[:, 2] - TABLE_POSE[2]) < 1e-6
+    assert np.all(on_table | (np.abs(pts[:, 2]) < 1e-6)) and on_table.any()
+    # The subsampled pixels back-project exactly where the full-resolution ones do.
+    full = dm.transform_points(T, dm.backproject(depth, K))
+    assert np.allclose(pts[0], full[0]) and np.allclose(pts[1], full[4])

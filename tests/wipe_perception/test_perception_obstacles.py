@@ -139,7 +139,7 @@ def test_points_under_the_known_table_top_are_the_table():
                     [1.62, 0.0, 0.3],     # 2 cm beside the edge: a chair
                     [1.0, 0.0, 0.9]])     # above the top (the robot's arm, a bottle)
     table, rest = ob.split_table(pts, pose, params)
-    assert len(table) == 2 and len(rest) == 2
+    assert len(table) == 2 and len(rest) == 1 and rest[0, 0] == 1.62  # what stands on the table is dropped
     # A table seen as its legs is grown to the known top.
     legs = np.concatenate([box_surface(c, (0.05, 0.05, 0.71), 0.0, 50, np.random.default_rng(0))
                            for c in [(0.655, -0.445, 0.355), (1.545, -0.445, 0.355), (0.655, 0.445, 0.355),

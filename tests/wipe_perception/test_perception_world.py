@@ -44,8 +44,27 @@ def test_mask_and_chairs_from_the_robots_sensors(world, task, seed):
 
     points, T_world_lidar = world.lidar()
     q, _ = world.base_pose()
-    boxes = ob.detect_obstacles(dm.transform_points(T_world_lidar, points.astype(float)), robot.T_world_base(*q),
-                                ob.ObstacleParams(), scene.table_pose)
+    cloud = dm.transform_points(T_world_lidar, points.astype(float))
+    # LiDAR only, and with the camera's depth as the node fuses it by default.
+    for cloud in (cloud, np.concatenate((cloud, ob.depth_points(depth, K, T_world_cam, 4)))):
+        check_boxes(world, ob.detect_obstacles(cloud, robot.T_world_base(*q), ob.ObstacleParams(), scene.table_pose))
+
+
+def test_camera_depth_places_the_chair_hidden_from_the_lidar(world):
+    # Seed 3: a chair behind the bin shows the base LiDAR only its far edge (its box lands 30 cm
+    # off from the LiDAR alone); the mast camera sees it from above.
+    scene = Scene(task="crumbs", seed=3)
+    world.reset(scene)
+    _, depth, K, T_world_cam = world.camera()
+    points, T_world_lidar = world.lidar()
+    q, _ = world.base_pose()
+    cloud = np.concatenate((dm.transform_points(T_world_lidar, points.astype(float)),
+                            ob.depth_points(depth, K, T_world_cam, 4)))
+    check_boxes(world, ob.detect_obstacles(cloud, robot.T_world_base(*q), ob.ObstacleParams(), scene.table_pose))
+
+
+def check_boxes(world, boxes):
+    """One table; every true chair matched by a chair box within 5 cm and 10°."""
     assert sum(b.id == "table" for b in boxes) == 1
     for name, center, _, yaw in world.obstacle_boxes():
         if not name.startswith("chair"):
