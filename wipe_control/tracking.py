@@ -10,10 +10,11 @@ The pieces, each usable alone:
 - :class:`WholeBodyKinematics`: p_e(x), R_e(x) and the Jacobian of the ``wiper`` frame (Pinocchio on
   the shared URDF).
 - :class:`WipeController`: one control tick: sample the plan, run the admittance law of
-  :mod:`wipe_control.admittance` on the measured normal force, map the pad offset to arm joints
-  through the arm Jacobian (damped least squares) together with the pad error caused by the base's
-  own tracking error, compute the base twist and check the safety limits of
-  :mod:`wipe_control.safety`.
+  :mod:`wipe_control.admittance` on the measured normal force, map the pad offset, together with
+  the pad error the base's own tracking error causes, to arm joints through the arm Jacobian
+  (Gauss-Newton steps, damped near singularities, joints clamped at their limits), compute the
+  base twist and check the safety limits of :mod:`wipe_control.safety`. Errors compare the
+  measurement with the plan at the measurement's own time stamp.
 """
 
 from __future__ import annotations
@@ -292,7 +293,7 @@ class WipeController:
             q = x_cmd[ARM] + J_pinv @ e
             free &= (q > self.q_lower) & (q < self.q_upper)
             x_cmd[ARM] = np.clip(q, self.q_lower, self.q_upper)
-        q_arm = x_cmd[ARM]
+        q_arm = np.clip(x_cmd[ARM], self.q_lower, self.q_upper)  # goals may touch a limit within 1e-6
         qd_arm = xd_ref[ARM] + d_dot * (J_pinv[:, :3] @ self.n_press)
         u_r, u_psi = unicycle_tracking(base_now, x_ref[:3], xd_ref[:3], cfg.base)
         p_e, _ = self.kin.pose(x)
