@@ -89,10 +89,31 @@ def test_noise_free_pushing_matches_reference_exactly():
     assert np.all(batch[3][~on_table(batch[3], p), 0] <= 1.0 + 0.015 + 1e-9)
 
 
-def test_bad_shapes_raise():
+def test_closed_sets_on_the_edges():
+    """Particles exactly on the wiper's front, back and side edges and on the table's edge are
+    inside (closed sets): with α = 0 both samplers push them the whole wipe. Binary fractions keep
+    every coordinate exact, so an open inequality anywhere would leave one of them behind."""
+    p = SDEParams(wiper_along=0.25, wiper_across=0.5, v=0.25, dt=0.5, alpha=0.0)   # δ = 0.125, K = 4
+    action = np.array([0.25, 0.25, 0.0, 0.5])                                      # w_0 = (0.25, 0.25)
+    pos = np.array([[0.375, 0.25],        # front edge at t_0
+                    [0.125, 0.25],        # back edge (it stays on it while pushed)
+                    [0.25, 0.5],          # side edge
+                    [0.25, 0.0],          # other side edge, on the table edge y = 0
+                    [0.25, 0.5 + 1e-7]])  # just beside the wiper: stays put
+    expected = pos + np.array([[0.5, 0.0]] * 4 + [[0.0, 0.0]])
+    ref, _ = simulate_wipe_reference(pos, np.zeros(5, bool), action, p, np.random.default_rng(0))
+    batch, _ = simulate_wipe_batch(pos[None], np.zeros((1, 5), bool), action[None], p, np.random.default_rng(0))
+    np.testing.assert_array_equal(ref, expected)
+    np.testing.assert_array_equal(batch[0], expected)
+
+
+def test_bad_input_raises():
     with pytest.raises(ValueError, match="expected positions"):
         simulate_wipe_batch(np.zeros((2, 10, 2)), np.zeros((2, 10), bool), np.zeros((3, 4)), SDEParams(),
                             np.random.default_rng(0))
+    with pytest.raises(ValueError, match="NaN"):
+        simulate_wipe_batch(np.zeros((1, 10, 2)), np.zeros((1, 10), bool), np.array([[0.5, np.nan, 0.0, 0.3]]),
+                            SDEParams(), np.random.default_rng(0))
 
 
 def _outcomes(pos0, pos, ab, action, p):
@@ -165,15 +186,18 @@ def test_equivalence_test_has_power():
 
 
 def test_chunks_and_worker_threads_change_nothing_but_the_streams():
-    """Splitting the batch into chunks and threads keeps the invariants, is reproducible, and
-    samples the same distribution."""
+    """Splitting the batch into chunks keeps the invariants and samples the same distribution; the
+    result is reproducible from the seed and does not depend on the number of threads."""
     p = SDEParams.spills()
     pos = np.repeat(_blob()[None], 300, 0)
     actions = np.repeat(np.array([[0.25, 0.45, 0.4, 0.5]]), 300, 0)
     ab = np.zeros(pos.shape[:2], bool)
-    one = simulate_wipe_batch(pos, ab, actions, p, np.random.default_rng(5))
-    two = [simulate_wipe_batch(pos, ab, actions, p, np.random.default_rng(5), workers=2, chunk=64) for _ in range(2)]
-    assert np.array_equal(two[0][0], two[1][0]) and np.array_equal(two[0][1], two[1][1])
+    one = simulate_wipe_batch(pos, ab, actions, p, np.random.default_rng(5), chunk=300)
+    two = [simulate_wipe_batch(pos, ab, actions, p, np.random.default_rng(5), workers=w, chunk=64) for w in (2, 2, 1, 3)]
+    for other in two[1:]:
+        assert np.array_equal(two[0][0], other[0]) and np.array_equal(two[0][1], other[1])
+    other_seed = simulate_wipe_batch(pos, ab, actions, p, np.random.default_rng(6), workers=2, chunk=64)
+    assert not np.array_equal(two[0][0], other_seed[0])
     swept = _swept(pos[0], actions[0], p)
     for new, absorbed in (one, two[0]):
         assert not np.any(new[:, ~swept] != pos[:, ~swept]) and not absorbed[:, ~swept].any()
