@@ -49,7 +49,7 @@ def evaluate(world: World, scene: Scene, params: ob.ObstacleParams, depth_stride
     cloud = dm.transform_points(T_world_lidar, points.astype(float))
     if depth_stride > 0:
         cloud = np.concatenate((cloud, ob.depth_points(depth, K, T_world_cam, depth_stride)))
-    boxes = ob.detect_obstacles(cloud, robot.T_world_base(*q), params, scene.table_pose)
+    boxes = ob.detect_obstacles(cloud, robot.T_world_base(*q), params, scene.table_pose, q=world.joint_state()[0])
     t_boxes = time.perf_counter() - t0
     errors = {}
     for name, center, _, yaw in world.obstacle_boxes():

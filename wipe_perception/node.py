@@ -3,8 +3,8 @@
     python -m wipe_perception.node [--ros-args -p task:=spills ...]
 
 Subscribes /camera/color/image_raw (rgb8), /camera/depth/image_raw (32FC1, metres),
-/camera/camera_info, /lidar/points (PointCloud2 in ``lidar_link``) and /odom (the base pose in the
-world). Sensor poses are the base pose at the sensor's stamp composed with the URDF's fixed mounts
+/camera/camera_info, /lidar/points (PointCloud2 in ``lidar_link``), /odom (the base pose in the
+world) and /joint_states (for the arm self-filter of the obstacle clouds). Sensor poses are the base pose at the sensor's stamp composed with the URDF's fixed mounts
 (``wipe_sim.robot``). Obstacles come from the LiDAR sweep together with the last depth image's
 points (the mast camera sees over what blocks the base LiDAR; ``camera_depth_stride`` 0: LiDAR only). Publishes /perception/dirt_mask (mono8 64×64, frame ``table``, stamped with
 its camera frame), /perception/obstacles (wipe_msgs/ObstacleArray, frame ``world``) and
@@ -35,7 +35,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from scipy.spatial.transform import Rotation
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
@@ -75,6 +75,7 @@ PARAMETERS = {
     "min_cluster_points": (5, "obstacles with fewer points (after downsampling) are noise"),
     "robot_box": ([-0.35, 0.35, -0.3, 0.3], "x_min x_max y_min y_max (m) in base_link: points above it are the robot"),
     "robot_height": (2.0, "... up to this height (m)"),
+    "self_filter_radius": (0.18, "points within this (m) of the arm's links (from /joint_states) are the arm"),
     "table_margin": (0.01, "points within the known table footprint grown by this (m) belong to the table"),
     "table_yaw_tolerance": (0.05, "the table's fitted yaw is searched within this (rad) of table_pose's"),
     "chair_extent": ([0.35, 0.6], "boxes whose longer footprint edge lies in this range (m) are chairs"),
@@ -179,6 +180,7 @@ class PerceptionNode(Node):
         self._frames: dict[str, deque[Image]] = {"color": deque(maxlen=5), "depth": deque(maxlen=5)}
         self._info: CameraInfo | None = None
         self._depth_cloud: tuple[float, np.ndarray] | None = None  # (stamp, world points) of the last depth image
+        self._q: np.ndarray | None = None  # last joint state, robot.JOINT_NAMES order: the arm self-filter
         self._last_log: dict[str, float] = {}
         self._n_boxes_shown = 0
         self._odom: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
@@ -191,6 +193,7 @@ class PerceptionNode(Node):
         self.create_subscription(CameraInfo, "/camera/camera_info", self._on_info, sensor_qos)
         self.create_subscription(PointCloud2, "/lidar/points", self._on_cloud, sensor_qos)
         self.create_subscription(Odometry, "/odom", self._on_odom, 10)
+        self.create_subscription(JointState, "/joint_states", self._on_joints, 10)
         self.get_logger().info("perception ready: /perception/dirt_mask, /perception/obstacles, /perception/markers")
 
     def p(self, name: str):
@@ -213,6 +216,15 @@ class PerceptionNode(Node):
 
     def _on_info(self, msg: CameraInfo) -> None:
         self._info = msg
+
+    def _on_joints(self, msg: JointState) -> None:
+        position = dict(zip(msg.name, msg.position))
+        q = np.array([position.get(name, np.nan) for name in robot.JOINT_NAMES])
+        if np.all(np.isfinite(q)):
+            self._q = q
+        else:
+            self._warn(f"/joint_states lacks {[n for n, v in zip(robot.JOINT_NAMES, q) if not np.isfinite(v)]}: "
+                       "the arm self-filter uses the last complete state")
 
     def _on_odom(self, msg: Odometry) -> None:
         self._odom.append((stamp_seconds(msg.header.stamp), pose_to_matrix(msg.pose.pose)))
@@ -301,7 +313,7 @@ class PerceptionNode(Node):
             floor_height=self.p("floor_height"), voxel=self.p("voxel"), cluster_tolerance=self.p("cluster_tolerance"),
             merge_distance=self.p("merge_distance"), merge_max_extent=self.p("merge_max_extent"),
             min_points=int(self.p("min_cluster_points")), robot_box=tuple(self.p("robot_box")),
-            robot_height=self.p("robot_height"), table_size=tuple(self.p("table_size")),
+            robot_height=self.p("robot_height"), self_filter_radius=self.p("self_filter_radius"), table_size=tuple(self.p("table_size")),
             table_margin=self.p("table_margin"), table_yaw_tolerance=self.p("table_yaw_tolerance"),
             chair_extent=tuple(self.p("chair_extent")), chair_size=tuple(self.p("chair_size")))
 
@@ -315,7 +327,7 @@ class PerceptionNode(Node):
             points_world = dm.transform_points(T_world_base @ robot.T_base_lidar, points)
             if self._depth_cloud is not None and abs(self._depth_cloud[0] - t) <= self.p("camera_depth_max_age"):
                 points_world = np.concatenate((points_world, self._depth_cloud[1]))
-            boxes = ob.detect_obstacles(points_world, T_world_base, self.obstacle_params(), self.p("table_pose"))
+            boxes = ob.detect_obstacles(points_world, T_world_base, self.obstacle_params(), self.p("table_pose"), q=self._q)
         except Exception as err:  # bad input (ValueError) or a failure inside: log, keep serving
             self._skip("LiDAR cloud", err)
             return

@@ -23,15 +23,21 @@ Pure numpy / scipy / OpenCV: no ROS here.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import pinocchio as pin
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from wipe_perception.dirt_mask import backproject, transform_points
+from wipe_sim import robot
+
+# The arm's chain of link origins, base to pad: the robot self-filter's skeleton.
+ARM_FRAMES = tuple(f"arm_link_{i}" for i in range(8)) + (robot.FLANGE_LINK, robot.WIPER_LINK)
 
 
 @dataclass(frozen=True)
@@ -69,6 +75,8 @@ class ObstacleParams:
     """(x_min, x_max, y_min, y_max) in ``base_link`` (m): points above this footprint are the robot."""
     robot_height: float = 2.0
     """…up to this height (m) above the floor."""
+    self_filter_radius: float = 0.18
+    """Points within this distance (m) of the arm's skeleton (:func:`arm_segments`) are the arm."""
     table_size: tuple[float, float] = (1.0, 1.0)
     """Footprint (w̄, h̄) of the table (m)."""
     table_margin: float = 0.01
@@ -102,6 +110,34 @@ def remove_floor_and_robot(points: np.ndarray, T_world_base: np.ndarray, params:
     on_robot = ((p_base[:, 0] >= x_lo) & (p_base[:, 0] <= x_hi) & (p_base[:, 1] >= y_lo) & (p_base[:, 1] <= y_hi)
                 & (points[:, 2] <= params.robot_height))
     return points[(points[:, 2] > params.floor_height) & ~on_robot]
+
+
+@functools.cache
+def _arm_model() -> tuple[pin.Model, list[int]]:
+    model = pin.buildModelFromUrdf(robot.urdf_path())
+    return model, [model.getFrameId(name) for name in ARM_FRAMES]
+
+
+def arm_segments(q: np.ndarray) -> np.ndarray:
+    """(K, 2, 3) world segments between the arm's consecutive link origins for the 10-D state ``q``
+    (``robot.JOINT_NAMES`` order; the base joints are the base pose in the world), by Pinocchio
+    from the shared URDF."""
+    model, frames = _arm_model()
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float))
+    origins = np.array([data.oMf[f].translation for f in frames])
+    return np.stack((origins[:-1], origins[1:]), axis=1)
+
+
+def remove_near_segments(points: np.ndarray, segments: np.ndarray, radius: float) -> np.ndarray:
+    """Drop the points within ``radius`` of any segment: a self-filter for the robot's arm (which the
+    mast camera sees when it reaches out; the base is :func:`remove_floor_and_robot`'s)."""
+    if len(points) == 0 or len(segments) == 0 or radius <= 0:
+        return points
+    a, ab = segments[:, 0], segments[:, 1] - segments[:, 0]                     # (K, 3)
+    t = np.einsum("nkj,kj->nk", points[:, None, :] - a, ab) / np.maximum((ab ** 2).sum(1), 1e-12)
+    closest = a + np.clip(t, 0.0, 1.0)[..., None] * ab                          # (N, K, 3)
+    return points[np.linalg.norm(points[:, None, :] - closest, axis=-1).min(1) > radius]
 
 
 def split_table(points: np.ndarray, table_pose, params: ObstacleParams) -> tuple[np.ndarray, np.ndarray]:
@@ -354,16 +390,19 @@ def canonical(center: np.ndarray, size: np.ndarray, yaw: float) -> tuple[np.ndar
 
 
 def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams(),
-                     table_pose=None, floor_z: float = 0.0) -> list[Box]:
+                     table_pose=None, floor_z: float = 0.0, q=None) -> list[Box]:
     """Oriented obstacle boxes (world frame) from a cloud (N, 3) in the world frame: a LiDAR sweep,
     optionally with the camera's depth points (:func:`depth_points`) stacked on it.
 
     With ``table_pose`` (x, y, z_top, yaw) the points under the known table top form the table;
     without it the table is recognised by its size among the clusters. Chair-sized obstacles are
-    refitted with the known chair footprint (:func:`fit_known_rectangle`).
+    refitted with the known chair footprint (:func:`fit_known_rectangle`). With the joint state
+    ``q`` (10-D) the points on the arm are dropped too.
     """
     points = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
     points = voxel_downsample(remove_floor_and_robot(points, T_world_base, params), params.voxel)
+    if q is not None:
+        points = remove_near_segments(points, arm_segments(q), params.self_filter_radius)
     table_fit = None
     if table_pose is not None:
         table_points, points = split_table(points, table_pose, params)

@@ -23,6 +23,7 @@
     min_cluster_points: 5
     robot_box: [-0.35, 0.35, -0.3, 0.3]
     robot_height: 2.0
+    self_filter_radius: 0.18
     table_margin: 0.01
     table_yaw_tolerance: 0.05
     chair_extent: [0.35, 0.6]

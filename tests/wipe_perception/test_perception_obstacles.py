@@ -153,3 +153,19 @@ def test_canonical_box_is_the_same_box():
     center, size, yaw = ob.canonical(np.zeros(3), np.array([0.2, 0.5, 1.0]), 1.2)
     assert -np.pi / 4 <= yaw < np.pi / 4 and yaw == pytest.approx(1.2 - np.pi / 2)
     assert size.tolist() == [0.5, 0.2, 1.0]
+
+
+def test_arm_self_filter_drops_points_on_the_arm_only():
+    from wipe_sim import robot
+
+    q = np.r_[1.0, -0.5, 0.7, robot.HOME_ARM_Q]
+    segments = ob.arm_segments(q)
+    assert segments.shape == (len(ob.ARM_FRAMES) - 1, 2, 3)
+    # The chain starts on the base (moved and turned by the base joints) and is connected.
+    assert np.allclose(segments[1:, 0], segments[:-1, 1])
+    base_xy = segments[0, 0, :2] - (1.0, -0.5)
+    assert np.linalg.norm(base_xy) < 0.4
+    on_arm = segments[:, 0] + [0.05, 0.0, 0.0]           # 5 cm beside each link origin
+    away = segments[:, 0] + [0.0, 0.0, 2.0]              # 2 m above them
+    kept = ob.remove_near_segments(np.concatenate((on_arm, away)), segments, 0.18)
+    assert np.array_equal(kept, away)

@@ -63,6 +63,22 @@ def test_camera_depth_places_the_chair_hidden_from_the_lidar(world):
     check_boxes(world, ob.detect_obstacles(cloud, robot.T_world_base(*q), ob.ObstacleParams(), scene.table_pose))
 
 
+def test_arm_reaching_beside_the_table_is_not_an_obstacle(world):
+    # The arm swung out over the bin's corner: the mast camera sees it; the self-filter drops it.
+    scene = Scene(task="crumbs", seed=1, arm_start=(0.9, 0.9, 0.0, -0.6, 0.0, 0.6, 0.0))
+    world.reset(scene)
+    _, depth, K, T_world_cam = world.camera()
+    points, T_world_lidar = world.lidar()
+    q = world.joint_state()[0]
+    cloud = np.concatenate((dm.transform_points(T_world_lidar, points.astype(float)),
+                            ob.depth_points(depth, K, T_world_cam, 4)))
+    unfiltered = ob.detect_obstacles(cloud, robot.T_world_base(*q[:3]), ob.ObstacleParams(), scene.table_pose)
+    boxes = ob.detect_obstacles(cloud, robot.T_world_base(*q[:3]), ob.ObstacleParams(), scene.table_pose, q=q)
+    assert len(unfiltered) == len(boxes) + 1
+    assert len(boxes) == len(world.obstacle_boxes())  # table, two chairs, bin
+    check_boxes(world, boxes)
+
+
 def check_boxes(world, boxes):
     """One table; every true chair matched by a chair box within 5 cm and 10°."""
     assert sum(b.id == "table" for b in boxes) == 1
