@@ -1,10 +1,11 @@
-"""Obstacle boxes from a LiDAR point cloud: the obstacles 𝒪 of paper §III step 1 and Fig. 5.
+"""Obstacle boxes from LiDAR (and depth) point clouds: the obstacles 𝒪 of paper §III step 1 and Fig. 5.
 
 The trajectory optimizer (§V, eq. 9) needs every obstacle as a polytope {p : A(p − c) ≤ b}; we
 give it oriented bounding boxes (obstacles stand upright on the floor: a rectangle in the plane and
 a z-extent from the floor to the highest point). From a cloud in the world frame:
 
-1. drop non-finite points, the floor and the points above the robot's footprint; voxel-downsample;
+1. drop non-finite points, the floor, the points above the robot's footprint and, given the joint
+   state, those on the arm (a self-filter); voxel-downsample;
 2. the points under the known table top (``table_pose``, which also defines the mask's frame) are
    the table: a base-mounted LiDAR sees it as four legs and a strip of its top's underside (the
    mast camera's depth, when fused, adds its top); points above the top are dropped;
@@ -15,10 +16,12 @@ a z-extent from the floor to the highest point). From a cloud in the world frame
    chair-sized ones with the known chair footprint, which places the side the LiDAR cannot see;
 5. name them ``table``, ``chair_<i>`` (chair-sized) and ``obstacle_<i>`` (the bin, clutter).
 
-Evaluated against the world's true boxes by benchmarks/bench_perception.py. Known limit: a chair
-whose near side is hidden (behind the bin and a table leg) shows the LiDAR only its far edge, and
-the placement of its unseen side along that edge is then a guess (about one scene in 16 there).
-Pure numpy / scipy / OpenCV: no ROS here.
+The cloud is a LiDAR sweep, by default with the mast camera's depth points stacked on it (paper
+§III: "LiDAR pointclouds and camera depth"): a chair whose near side is hidden from the base
+LiDAR (behind the bin and a table leg) shows it only its far edge, and the placement of its
+unseen side is then a guess, which the camera's view from above settles. Evaluated against the
+world's true boxes by benchmarks/bench_perception.py. Pure numpy / scipy / OpenCV / Pinocchio:
+no ROS here.
 """
 
 from __future__ import annotations
