@@ -7,12 +7,18 @@ wipe <= 0.2 ms. Initial states are the training Gaussians (Fig. 6); three kinds 
 
 - ``random``: uniform over the action space A (what SAC explores with; many wipes run off the
   table and touch few particles);
-- ``centre``: the centre baseline's wipes (edge to centre, eight directions);
+- ``centre``: the centre baseline's wipes (edge to centre through the dirt, eight directions);
 - ``greedy``: the greedy heuristic's wipes, planned from each table's mask (they run through the
   dirt, so most of the 10^3 particles are in the swept strip: the hardest case).
 
-Wall time is what the targets mean; the CPU time of this process is printed beside it because on a
-shared machine the wall time also counts other processes (the load average is printed too).
+The cost is proportional to the particle-steps spent inside the wiper, so crumbs (pushed along
+for the rest of the wipe) cost more than spills (absorbed after ~5 steps).
+
+Wall time is what the targets mean, but on a shared machine it also counts other processes: each
+line also gives the figure from this process's CPU time (``per CPU-s``: wipes per CPU-second,
+which on idle cores is the wall rate of one thread, and ~``workers`` times it for several), and
+how many CPUs the other processes kept busy meanwhile (from /proc/stat). The numba kernel is
+compiled on first use (or loaded from __pycache__); that time is printed first.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ import time
 
 import numpy as np
 
+from wipe_sim import sde
 from wipe_sim.baselines import CenterBaseline, GreedyBaseline
 from wipe_sim.env import action_bounds, observe
 from wipe_sim.scenes import sample_scenes
@@ -44,14 +51,27 @@ def workloads(positions: np.ndarray, params: SDEParams, rng: np.random.Generator
             "greedy": np.array([greedy.act(m) for m in masks])}
 
 
-def timed(fn, reps: int) -> tuple[float, float]:
-    """Best wall and CPU seconds of ``reps`` calls."""
+def busy_jiffies() -> tuple[int, int]:
+    """(busy, total) CPU jiffies of the whole machine since boot (Linux /proc/stat)."""
+    with open("/proc/stat") as f:
+        values = [int(v) for v in f.readline().split()[1:]]
+    idle = values[3] + values[4]                          # idle + iowait
+    return sum(values) - idle, sum(values)
+
+
+def timed(fn, reps: int) -> tuple[float, float, float]:
+    """Best wall and CPU seconds of ``reps`` calls, and the CPUs other processes used meanwhile."""
     wall = cpu = np.inf
+    b0, t0 = busy_jiffies()
+    w_all = c_all = 0.0
     for _ in range(reps):
         w0, c0 = time.perf_counter(), time.process_time()
         fn()
-        wall, cpu = min(wall, time.perf_counter() - w0), min(cpu, time.process_time() - c0)
-    return wall, cpu
+        w, c = time.perf_counter() - w0, time.process_time() - c0
+        wall, cpu, w_all, c_all = min(wall, w), min(cpu, c), w_all + w, c_all + c
+    b1, t1 = busy_jiffies()
+    machine = (b1 - b0) / max(t1 - t0, 1) * os.cpu_count()      # CPUs busy, on average
+    return wall, cpu, max(machine - c_all / w_all, 0.0)
 
 
 def main() -> None:
@@ -66,20 +86,31 @@ def main() -> None:
     rng = np.random.default_rng(0)
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; B = {args.tables} tables, "
           f"n = {args.particles} particles each")
+    t0 = time.perf_counter()
+    simulate_wipe_batch(np.zeros((1, 1, 2)), np.zeros((1, 1), bool), np.zeros((1, 4)), SDEParams(), rng)
+    first = time.perf_counter() - t0
+    import numba                                          # noqa: E402 (imported by the first call)
+
+    t0 = time.perf_counter()
+    numba.njit(nogil=True)(sde._wipe_tables).compile(sde._kernel().signatures[0])
+    print(f"first call (imports numba, {'loads the kernel from __pycache__' if sde._kernel().stats.cache_hits else 'compiles'}): "
+          f"{first:.2f} s; compiling the kernel from scratch: {time.perf_counter() - t0:.2f} s")
     for task in ("crumbs", "spills"):
         params = SDEParams.for_task(task)
         pos = sample_scenes("gaussian", rng, args.tables, args.particles, params)
         ab = np.zeros(pos.shape[:2], bool)
         for kind, actions in workloads(pos, params, rng).items():
             for workers in args.workers:
-                wall, cpu = timed(lambda: simulate_wipe_batch(pos, ab, actions, params, rng, workers=workers), args.reps)
+                wall, cpu, others = timed(lambda: simulate_wipe_batch(pos, ab, actions, params, rng, workers=workers),
+                                          args.reps)
                 print(f"{task:6s} {kind:6s} batched, {workers} thread(s): {args.tables / wall:8.0f} wipes/s "
-                      f"(CPU time: {args.tables / cpu:8.0f} wipes/s per core)")
+                      f"({args.tables / cpu:8.0f} per CPU-s; others busy on {others:.1f} CPUs)")
             k = min(args.single, args.tables)
-            wall, cpu = timed(lambda: [simulate_wipe_batch(pos[i:i + 1], ab[i:i + 1], actions[i:i + 1], params, rng)
-                                       for i in range(k)], 1)
-            print(f"{task:6s} {kind:6s} one wipe: {wall / k * 1e3:.3f} ms (CPU {cpu / k * 1e3:.3f} ms)")
-        wall, _ = timed(lambda: [simulate_wipe_reference(pos[i], ab[i], actions[i], params, rng) for i in range(20)], 1)
+            wall, cpu, others = timed(lambda: [simulate_wipe_batch(pos[i:i + 1], ab[i:i + 1], actions[i:i + 1], params, rng)
+                                               for i in range(k)], 1)
+            print(f"{task:6s} {kind:6s} one wipe: {wall / k * 1e3:.3f} ms (CPU {cpu / k * 1e3:.3f} ms; "
+                  f"others busy on {others:.1f} CPUs)")
+        wall, _, _ = timed(lambda: [simulate_wipe_reference(pos[i], ab[i], actions[i], params, rng) for i in range(20)], 1)
         print(f"{task:6s} step-by-step reference (greedy wipes): {wall / 20 * 1e3:.2f} ms per wipe")
 
 
