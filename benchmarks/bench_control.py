@@ -3,9 +3,14 @@
 Starts the node (wall clock: ``use_sim_time:=false``), publishes static /joint_states, /odom and
 /wiper/wrench from this process, sends a goal that holds the robot still for ``--seconds`` and
 records when each /arm/joint_commands message arrives here: the period a robot driver would see,
-DDS delivery included. Then times one controller tick (:meth:`WipeController.step`) in-process.
+DDS delivery included. Before that, times one controller tick (:meth:`WipeController.step`).
 
-    python benchmarks/bench_control.py [--seconds 10] [--rate 250]
+With ``--wipe`` it also prints the wiping figures of the controller in-process against the
+PyBullet world (the PyBullet tests' runs, tests/wipe_control/test_pybullet_wipe.py): normal-force
+RMS error over the contact phase and end-effector tracking error, for the IK wipe and for a
+wipe_trajopt plan, whole and its contact phase alone.
+
+    python benchmarks/bench_control.py [--seconds 10] [--rate 250] [--wipe]
 """
 
 from __future__ import annotations
@@ -111,10 +116,44 @@ def tick_cost(n: int = 2000) -> np.ndarray:
     return times
 
 
+def wipe_figures() -> None:
+    """Force and tracking figures of the PyBullet wipes (helpers shared with the tests)."""
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "wipe_control"))
+    import test_pybullet_wipe as runs  # noqa: E402  (the tests' scenario code, not duplicated here)
+    from wipe_sim.world import Scene
+
+    kin = WholeBodyKinematics(urdf_path())
+
+    def report(name, log, abort, window):
+        t = log["t"]
+        pressing = (t >= window[0] + 0.5) & (t <= window[1])
+        rms = np.sqrt(np.mean((log["f_n"][pressing] - 10.0) ** 2)) if pressing.any() else float("nan")
+        print(f"  {name}: {'aborted: ' + abort if abort else 'completed'}; force RMS error {rms:.2f} N "
+              f"(goal <= 1.5) over {pressing.sum()} steps; max tracking error {log['tracking_error'].max() * 100:.2f} cm")
+
+    print("PyBullet wipes at 10 N (controller in-process, 240 Hz):")
+    for lift in (0.0, -0.008, 0.008):
+        log, _, abort, _ = runs.run_wipe(kin, lift)
+        report(f"IK wipe, table {lift * 1000:+.0f} mm from plan", log, abort, runs.CONTACT)
+    plan, failures = runs.first_trajopt_plan()
+    if plan is None:
+        print("  wipe_trajopt.plan_wipe solved none of the wipes: " + "; ".join(failures))
+        return
+    log, _, abort, _ = runs.run_plan(kin, plan.times, plan.states, None, plan.contact_window,
+                                     Scene(particles=np.zeros((0, 2)), chairs=()))
+    report(f"wipe_trajopt plan, whole ({plan.times[-1]:.1f} s)", log, abort, plan.contact_window)
+    times, states, window, scene = runs.contact_slice(plan)
+    log, _, abort, _ = runs.run_plan(kin, times, states, None, window, scene)
+    report("wipe_trajopt plan, its contact phase ±0.9 s", log, abort, window)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="length of the measured goal (s)")
     ap.add_argument("--rate", type=float, default=250.0, help="control_rate parameter of the node (Hz)")
+    ap.add_argument("--wipe", action="store_true", help="also print the PyBullet wiping figures")
     args = ap.parse_args()
     rosenv.configure(rosenv.pick_domain_id())
     cost = tick_cost()
@@ -126,6 +165,8 @@ def main() -> None:
     print(f"  rate {1.0 / periods.mean():.1f} Hz (goal >= 200)")
     print(f"  period mean {ms.mean():.2f} ms, p50 {np.percentile(ms, 50):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms "
           f"(goal <= 8), max {ms.max():.2f} ms, std {ms.std():.2f} ms")
+    if args.wipe:
+        wipe_figures()
 
 
 if __name__ == "__main__":

@@ -94,20 +94,43 @@ def test_force_limit_aborts_and_unloads_the_pad(kin):
     assert final_contact == 0.0  # the stop raised the pad off the table
 
 
+# Table frame (x, y, theta, length): 30 cm wipes along the width near mid-depth.
+TRAJOPT_WIPES = [(0.3, 0.5, 0.0, 0.3), (0.3, 0.45, 0.0, 0.3), (0.35, 0.55, 0.0, 0.3)]
+
+
+def first_trajopt_plan():
+    """(the first of TRAJOPT_WIPES that wipe_trajopt.plan_wipe solves from the world's start, or
+    None; the failures): whether it solves a given wipe is the planner's tests' business."""
+    from wipe_trajopt.planner import plan_wipe
+
+    state = np.r_[0.0, 0.0, 0.0, robot.HOME_ARM_Q]
+    failures = []
+    for wipe in TRAJOPT_WIPES:
+        result = plan_wipe(state, wipe, [], TABLE_POSE)
+        if result.success:
+            return result, failures
+        failures.append(f"{wipe}: {result.message}")
+    return None, failures
+
+
+def contact_slice(plan):
+    """(times, states, contact window, scene starting the robot there) of a plan's knots from ~0.9 s
+    before its contact phase to ~0.9 s after it."""
+    times, (c0, c1) = plan.times, plan.contact_window
+    k0 = int(np.flatnonzero(times <= c0 - 0.9)[-1])
+    k1 = int(np.flatnonzero(times >= c1 + 0.9)[0])
+    states = plan.states[k0 : k1 + 1]
+    scene = Scene(particles=np.zeros((0, 2)), chairs=(), base_start=tuple(states[0, :3]), arm_start=tuple(states[0, 3:]))
+    return times[k0 : k1 + 1] - times[k0], states, (c0 - times[k0], c1 - times[k0]), scene
+
+
 @pytest.fixture(scope="module")
 def trajopt_plan():
-    """A wipe planned by wipe_trajopt (DESIGN.md's plan_wipe) from the world's start state."""
-    planner = pytest.importorskip("wipe_trajopt.planner")
-    state = np.r_[0.0, 0.0, 0.0, robot.HOME_ARM_Q]
-    # Table frame (x, y, theta, length): 30 cm wipes along the width near mid-depth. The first the
-    # planner solves is used: whether it solves a given one is the planner's tests' business.
-    failures = []
-    for wipe in [(0.3, 0.5, 0.0, 0.3), (0.3, 0.45, 0.0, 0.3), (0.35, 0.55, 0.0, 0.3)]:
-        result = planner.plan_wipe(state, wipe, [], TABLE_POSE)
-        if result.success:
-            return result
-        failures.append(f"{wipe}: {result.message}")
-    pytest.skip("wipe_trajopt.plan_wipe solved none of the wipes: " + "; ".join(failures))
+    pytest.importorskip("wipe_trajopt.planner")
+    result, failures = first_trajopt_plan()
+    if result is None:
+        pytest.skip("wipe_trajopt.plan_wipe solved none of the wipes: " + "; ".join(failures))
+    return result
 
 
 def test_presses_and_tracks_a_trajopt_wipe(kin, trajopt_plan):
@@ -116,12 +139,7 @@ def test_presses_and_tracks_a_trajopt_wipe(kin, trajopt_plan):
     are up to a second apart while the base turns and drives at once, a path no unicycle follows
     exactly (an exact arc ends up to 13 cm from the next knot), so whether the arm can absorb the
     base's error there depends on the plan: that is a planner property, not this controller's."""
-    times, states, (c0, c1) = trajopt_plan.times, trajopt_plan.states, trajopt_plan.contact_window
-    k0 = int(np.flatnonzero(times <= c0 - 0.9)[-1])
-    k1 = int(np.flatnonzero(times >= c1 + 0.9)[0])
-    times, states = times[k0 : k1 + 1] - times[k0], states[k0 : k1 + 1]
-    window = (c0 - trajopt_plan.times[k0], c1 - trajopt_plan.times[k0])
-    scene = Scene(particles=np.zeros((0, 2)), chairs=(), base_start=tuple(states[0, :3]), arm_start=tuple(states[0, 3:]))
+    times, states, window, scene = contact_slice(trajopt_plan)
     log, stats, abort, _ = run_plan(kin, times, states, None, window, scene)
     assert abort is None
     t = log["t"]
