@@ -113,6 +113,8 @@ class ControlNode(Node):
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
         p = {name: self.get_parameter(name).value for name in PARAMETERS}
         self.p = p
+        if not (p["control_rate"] > 0 and p["feedback_rate"] > 0 and p["retract_distance"] >= 0):
+            raise ValueError("control_rate and feedback_rate must be > 0 and retract_distance >= 0")
         self.config = ControllerConfig(
             admittance=AdmittanceGains(
                 mass=p["admittance_mass"], damping=p["admittance_damping"], stiffness=p["admittance_stiffness"],
