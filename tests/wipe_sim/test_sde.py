@@ -49,7 +49,9 @@ def test_mass_conserved_and_only_swept_particles_move(sim):
     if sim == "reference":
         new, ab = simulate_wipe_reference(pos, np.zeros(len(pos), bool), action, p, rng)
     else:
-        new, ab = simulate_wipe_batch(pos[None], np.zeros((1, len(pos)), bool), np.array([action]), p, rng)
+        pos_in, ab_in = pos[None].copy(), np.zeros((1, len(pos)), bool)
+        new, ab = simulate_wipe_batch(pos_in, ab_in, np.array([action]), p, rng)
+        assert np.array_equal(pos_in[0], pos) and not ab_in.any()                # inputs not modified
         new, ab = new[0], ab[0]
     assert new.shape == pos.shape and np.all(np.isfinite(new))          # no particle created or lost
     moved = np.any(new != pos, axis=1)
