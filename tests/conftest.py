@@ -3,8 +3,16 @@
 from __future__ import annotations
 
 import os
+import sys
+from pathlib import Path
 
 from wipe_ros2cli import rosenv
+
+# With --import-mode=importlib (see pyproject.toml) a test folder is not put on sys.path; its helper
+# modules (tests/wipe_control/wipe_plans.py, ...) are imported by their plain names, so add them.
+for folder in sorted(Path(__file__).parent.iterdir()):
+    if folder.is_dir() and not folder.name.startswith((".", "_")):
+        sys.path.append(str(folder))
 
 # Respect an explicit ROS_DOMAIN_ID (CI may pin one); otherwise derive one from the pid, so two
 # pytest runs on one machine do not see each other's nodes.
