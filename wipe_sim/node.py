@@ -73,8 +73,8 @@ PARAMETERS = {
     "n_particles": (0, "number of dirt particles; 0: the task's default (300 crumbs, 250 spill particles)"),
     "boxes": ([0.0], "extra box obstacles on the floor, 6 numbers each: cx, cy, sx, sy, sz, yaw (world); [0.0]: none"),
     "base_start": ([0.0, 0.0, 0.0], "initial base pose x, y, yaw (world)"),
-    "camera_width": (320, "image width (px)"),
-    "camera_height": (240, "image height (px)"),
+    "camera_width": (160, "image width (px); 160x120 renders in ~15 ms, 320x240 in ~60 ms (benchmarks/bench_world.py)"),
+    "camera_height": (120, "image height (px)"),
     "camera_vfov": (45.0, "vertical field of view (deg)"),
     "lidar_azimuth_rays": (225, "LiDAR rays per beam"),
     "lidar_fov": (240.0, "LiDAR horizontal field of view (deg)"),
@@ -286,15 +286,18 @@ class SimNode(Node):
         t = self.now_sim()
         stamp = to_stamp(t)
         self.clock_pub.publish(Clock(clock=stamp))
-        for key, rate_param, publish in (("state", "state_rate", self.publish_state),
-                                         ("camera", "camera_rate", self.publish_camera),
-                                         ("lidar", "lidar_rate", self.publish_lidar),
-                                         ("truth", "dirt_truth_rate", self.publish_truth)):
+        due = []
+        for key, rate_param in (("state", "state_rate"), ("camera", "camera_rate"), ("lidar", "lidar_rate"),
+                                ("truth", "dirt_truth_rate")):
             rate = self.p(rate_param)
             if rate > 0 and t + 1e-9 >= self._due[key]:
                 self._due[key] = max(self._due[key] + 1.0 / rate, t)
-                if key == "state" or self._wanted(key):
-                    publish(stamp)
+                due.append(key)
+        renders = [k for k in due if k != "state" and self._wanted(k)]
+        if "state" in due or renders:
+            self.publish_state(stamp)   # right before a render too: the state stream never waits on one
+        for key in renders:
+            {"camera": self.publish_camera, "lidar": self.publish_lidar, "truth": self.publish_truth}[key](stamp)
 
     def _wanted(self, key: str) -> bool:
         """Whether anyone listens to an expensive output (renders are skipped when nobody does)."""

@@ -18,8 +18,8 @@
     n_particles: 0  # number of dirt particles; 0: the task's default (300 crumbs, 250 spill particles)
     boxes: [0.0]  # extra box obstacles on the floor, 6 numbers each: cx, cy, sx, sy, sz, yaw (world); [0.0]: none
     base_start: [0.0, 0.0, 0.0]  # initial base pose x, y, yaw (world)
-    camera_width: 320  # image width (px)
-    camera_height: 240  # image height (px)
+    camera_width: 160  # image width (px); 160x120 renders in ~15 ms, 320x240 in ~60 ms (benchmarks/bench_world.py)
+    camera_height: 120  # image height (px)
     camera_vfov: 45.0  # vertical field of view (deg)
     lidar_azimuth_rays: 225  # LiDAR rays per beam
     lidar_fov: 240.0  # LiDAR horizontal field of view (deg)
