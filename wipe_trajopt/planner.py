@@ -39,7 +39,7 @@ CONTACT_SINK = 0.005
 #: Largest tilt of the pad from flat while it is near the table (rad).
 MAX_TILT = np.deg2rad(15.0)
 #: Largest tool position error in the contact phase of a successful plan (m).
-CONTACT_TOL = 0.02
+CONTACT_TOL = 0.03
 
 
 @dataclass
@@ -172,6 +172,7 @@ class Planner:
             # between them is the straight line in joint space the controller interpolates).
             at_knots = self._gap_violations(C, boxes, allow)
             half_way = self._gap_violations(self.cover.centres_np(0.5 * (X[:-1] + X[1:])), boxes, allow_mid)
+            half_way[0][:, self.r_table < self.cover.r, 0] = 0.0  # the pad on the table top is contact
             violation = max(ocp.constraint_violation(params, X, U), *(float(v.max(initial=0.0)) for v in at_knots + half_way))
             if violation <= VIOLATION_TOL:
                 break

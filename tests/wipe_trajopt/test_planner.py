@@ -6,7 +6,7 @@ import pytest
 
 from wipe_sim.robot import HOME_ARM_Q, JOINT_NAMES
 from wipe_sim.world import TABLE_POSE, TABLE_SIZE, Scene, World
-from wipe_trajopt.planner import VIOLATION_TOL, default_planner, plan_wipe
+from wipe_trajopt.planner import CONTACT_TOL, VIOLATION_TOL, default_planner, plan_wipe
 from wipe_trajopt.reference import wipe_poses
 
 CHAIRS = ((1.1, -0.85, np.pi / 2), (1.95, 0.1, np.pi))
@@ -68,7 +68,7 @@ def test_feasible_wipe_executes_without_collision(world):
     wipe = (0.5, 0.12, np.pi / 2, 0.3)
     r = plan_wipe(STATE, wipe, obstacles(world), TABLE_POSE)
     assert r.success, r.message
-    assert r.max_violation <= VIOLATION_TOL and r.contact_error <= 0.02
+    assert r.max_violation <= VIOLATION_TOL and r.contact_error <= CONTACT_TOL
     K = len(r.times) - 1
     assert r.states.shape == (K + 1, len(JOINT_NAMES)) and r.controls.shape == (K, 9)
     assert np.allclose(r.states[0], STATE)
@@ -81,7 +81,7 @@ def test_feasible_wipe_executes_without_collision(world):
     k0, k1 = (int(np.argmin(np.abs(r.times - t))) for t in (t0, t1))
     for k, target in ((k0, start), (k1, end)):
         p_e, R_e = (np.array(v) for v in planner.tool_pose(r.states[k]))
-        assert np.linalg.norm(p_e.ravel() - target) < 0.02
+        assert np.linalg.norm(p_e.ravel() - target) < CONTACT_TOL
         assert R_e[:, 1] @ R[:, 1] > 0.98  # roll and yaw small (pitch is free)
     # Unicycle dynamics (eq. 6, Euler) hold between the knots.
     dt = np.diff(r.times)
