@@ -77,7 +77,7 @@ class Scene:
 
 @dataclass(frozen=True)
 class CameraParams:
-    """Pinhole RGB-D camera at ``camera_optical_frame``."""
+    """Pinhole RGB-D camera at ``camera_optical_frame`` (the sim node defaults to 160x120: cheaper)."""
 
     width: int = 320
     height: int = 240
