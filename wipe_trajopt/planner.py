@@ -2,12 +2,13 @@
 
 Steps: check the request; add the table as an obstacle box; place the base beside the table and
 route it there (``reference``); build the pose reference; an initial guess (the base on its
-route, the arm by three small IK solves at the wipe's key poses, linearly in between) cheaper and
-much better than zero controls; the facets j* of eq. (9) at the guess; fatrop; then a check of
-every constraint on the result (every sphere against every box by exact distance, not only the
-pairs the solver was given), with facet re-selection and another warm-started round while any
-is violated (the paper's outer rounds). A plan that violates a constraint by more than 1e-3 is
-never a success.
+route, the arm by three small IK solves at the wipe's key poses, linearly in between), cheaper
+and much better than zero controls; fill the OCP's constraint slots with the rows of eqs. (8)-(9)
+that can be active, each with the facet j* of eq. (9) at the guess; solve (fatrop); then check
+every constraint on the result, every sphere against every box and every listed pair, at the
+knots and half-way between them, and while any is violated re-select rows and facets at the new
+iterate (the paper's outer rounds) and solve again, warm-started. A plan that violates a
+constraint by more than 1e-3, or leaves the pad off the wipe, is never a success.
 """
 
 from __future__ import annotations
