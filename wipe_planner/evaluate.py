@@ -32,7 +32,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from wipe_planner.policy import load_policy, swept_outline  # noqa: E402
+from wipe_planner.policy import code_version, load_policy, swept_outline  # noqa: E402
+from wipe_sim import baselines  # noqa: E402
 from wipe_sim.env import EnvConfig, WipeVectorEnv  # noqa: E402
 from wipe_sim.scenes import sample_scenes  # noqa: E402
 
@@ -68,7 +69,7 @@ def rollout(act_batch: Callable[[np.ndarray], np.ndarray], task: str, particles:
     The vector env auto-resets finished tables; their rows keep running (the actions are
     computed but the results ignored) so that the policy always sees a full batch.
     """
-    E = len(particles)
+    E, R = len(particles), min(record, len(particles))
     config = replace(config or EnvConfig(task=task), task=task, n_particles=particles.shape[1])
     envs = WipeVectorEnv(task, num_envs=E, seed=seed, config=config)
     obs, info = envs.reset(options={"particles": particles})
@@ -77,22 +78,21 @@ def rollout(act_batch: Callable[[np.ndarray], np.ndarray], task: str, particles:
     metric[:, 0] = info["metric"]
     wipes = np.full(E, N + 1)
     off = np.asarray(info["off_table"], bool).copy()
-    masks = np.zeros((min(record, E), N + 1, *obs.shape[-2:]), np.uint8)
-    actions = np.full((len(masks), N, 4), np.nan)
-    masks[:, 0] = obs[: len(masks), 0]
+    masks = np.zeros((R, N + 1, *obs.shape[-2:]), np.uint8)
+    actions = np.full((R, N, 4), np.nan)
+    masks[:, 0] = obs[:R, 0]
     running = np.ones(E, bool)
     for i in range(1, N + 1):
         a = np.asarray(act_batch(obs), dtype=float)
-        actions[running[: len(masks)], i - 1] = a[: len(masks)][running[: len(masks)]]
+        actions[running[:R], i - 1] = a[:R][running[:R]]
         obs, _, term, trunc, info = envs.step(a)
+        # rows that just ended were reset: their last state is in the final_* entries
         done = term | trunc
-        final = {k: info.get(f"final_{k}", info[k]) for k in ("metric", "off_table")}
-        final_obs = info.get("final_obs", obs)
-        m = np.where(done, final["metric"], info["metric"])
-        metric[:, i] = np.where(running, m, metric[:, i - 1])
-        off |= running & np.where(done, final["off_table"], info["off_table"])
-        masks[:, i] = np.where(running[: len(masks), None, None], np.where(
-            done[: len(masks), None, None], final_obs[: len(masks), 0], obs[: len(masks), 0]), masks[:, i - 1])
+        final = {k: np.where(done, info.get(f"final_{k}", info[k]), info[k]) for k in ("metric", "off_table")}
+        last_obs = np.where(done[:, None, None, None], info.get("final_obs", obs), obs)
+        metric[:, i] = np.where(running, final["metric"], metric[:, i - 1])
+        off |= running & final["off_table"]
+        masks[:, i] = np.where(running[:R, None, None], last_obs[:R, 0], masks[:, i - 1])
         wipes[running & term] = i
         running &= ~done
         if not running.any():
@@ -116,8 +116,6 @@ def method_act_batch(method: str, task: str, num: int, policy_dir: str | None):
     """``act_batch`` of a method for ``num`` tables."""
     if method == "RL":
         return (load_policy(task, policy_dir) if policy_dir else load_policy(task)).act_batch
-    from wipe_sim import baselines  # the SDE engineer's baselines; only the evaluation needs them
-
     return batched([getattr(baselines, method)() for _ in range(num)])
 
 
@@ -217,7 +215,7 @@ def evaluate(rollouts: int, out: Path, seed: int = 0, tasks=("crumbs", "spills")
         plot_fig7(task, report[task], out / f"fig7_{task}.png")
     plot_wipes(report, out / "wipes.png")
     data = {"rollouts": rollouts, "seed": seed, "command": "python -m wipe_planner.evaluate " + " ".join(sys.argv[1:]),
-            "fig7_and_wipes": report, "fig8": fig8}
+            "code": code_version(), "fig7_and_wipes": report, "fig8": fig8}
     (out / "eval.json").write_text(json.dumps(data, indent=1) + "\n")
     return data
 

@@ -12,6 +12,7 @@ wipe covers (for drawing it).
 from __future__ import annotations
 
 import json
+import subprocess
 from dataclasses import replace
 from pathlib import Path
 
@@ -65,6 +66,16 @@ class Policy:
         """The wipe (x, y, theta, length) [m, m, rad, m] in the table frame for one mask."""
         x, y, theta, length = self.act_batch(check_mask(mask)[None])[0]
         return float(x), float(y), float(theta), float(length)
+
+
+def code_version() -> str:
+    """``git describe`` of the checkout (with ``-dirty`` for uncommitted changes): the policy is
+    reproducible bit for bit with the same command on the same wipe_sim and wipe_planner code."""
+    try:
+        return subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent,
+                              capture_output=True, text=True, timeout=10).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
 
 
 def save_policy(path: str | Path, encoder: Encoder, actor: Actor, meta: dict) -> Path:

@@ -17,7 +17,6 @@ import dataclasses
 import inspect
 import json
 import shutil
-import subprocess
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -27,7 +26,7 @@ import torch
 from tqdm import tqdm
 
 from wipe_planner.evaluate import rollout, score
-from wipe_planner.policy import save_policy
+from wipe_planner.policy import code_version, save_policy
 from wipe_planner.sac import SAC, ReplayBuffer, SACConfig, symmetry_augment
 from wipe_sim import baselines
 from wipe_sim.env import WipeVectorEnv
@@ -109,16 +108,6 @@ def policy_meta(cfg: Config, agent: SAC, extra: dict) -> dict:
     arch = {k: getattr(cfg, k) for k in ("latent_dim", "encoder_channels", "hidden_dim", "theta_margin")}
     return {"task": cfg.task, "low": agent.low.tolist(), "high": agent.high.tolist(), **arch,
             "config": asdict(cfg), "command": command_line(cfg), **extra}
-
-
-def code_version() -> str:
-    """``git describe`` of the checkout (with ``-dirty`` for uncommitted changes): the policy is
-    reproducible bit for bit with the same command on the same wipe_sim and wipe_planner code."""
-    try:
-        return subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent,
-                              capture_output=True, text=True, timeout=10).stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def command_line(cfg: Config) -> str:
