@@ -190,8 +190,10 @@ def merge_fragments(clusters: list[np.ndarray], params: ObstacleParams) -> list[
     n = len(clusters)
     if n < 2:
         return clusters
-    xy = np.concatenate([c[:, :2] for c in clusters])
-    label = np.repeat(np.arange(n), [len(c) for c in clusters])
+    # Gaps from each fragment's footprint on a 2 cm grid: far fewer pairs, gaps within 1.5 cm.
+    prints = [footprint(c, 0.02) for c in clusters]
+    xy = np.concatenate(prints)
+    label = np.repeat(np.arange(n), [len(f) for f in prints])
     tree = cKDTree(xy)
     near = tree.sparse_distance_matrix(tree, params.merge_distance, output_type="ndarray")
     gap = np.full((n, n), np.inf)
