@@ -7,7 +7,7 @@
 - physics step with the full dirt load (300 crumbs / 250 spill particles): resting, and while the
   pad sweeps through a dense patch (the particles awake);
 - real-time factor reached by the sim node's loop (physics at 240 Hz, joint states / wrench at
-  120 Hz, camera and LiDAR at 5 Hz, dirt truth at 2 Hz) without ROS publishing, single process;
+  120 Hz, 160x120 camera and LiDAR at 5 Hz, dirt truth at 2 Hz) without ROS publishing;
 - the pad's effective contact stiffness (normal force per millimetre pressed into the table);
 - with ``--node``: the real sim process (``python -m wipe_sim.node``, all publishers on): the
   real-time factor it reaches when asked for as fast as possible, and at real_time_factor 1 the
@@ -25,6 +25,7 @@ from wipe_sim import robot
 from wipe_sim.world import CameraParams, Scene, World
 
 BASE_AT_TABLE = (0.15, 0.0, 0.0)
+NODE_CAMERA = CameraParams(width=160, height=120)   # the sim node's default
 
 
 def timed(fn, repeats: int) -> float:
@@ -114,7 +115,7 @@ def main() -> None:
             rows.append((f"LiDAR sweep ({rays} rays, {len(w.lidar()[0])} hits)", timed(w.lidar, args.repeats), "ms"))
         w.close()
     for task in ("crumbs", "spills"):
-        w = World(Scene(task=task, seed=0, base_start=BASE_AT_TABLE))
+        w = World(Scene(task=task, seed=0, base_start=BASE_AT_TABLE), camera=NODE_CAMERA)
         n = len(w.dirt)
         rows.append((f"physics step, {n} {task} resting", timed(w.step, 10 * args.repeats), "ms"))
         # A dense patch right in the pad's path (table frame x 0.20-0.30, a 30 cm swath).
@@ -127,7 +128,8 @@ def main() -> None:
         per_step = (time.perf_counter() - wall) / ((w.time - steps0) * w.physics.hz)
         rows.append((f"physics step, {len(w.dirt)} {task}, pad sweeping {len(g)} of them", 1e3 * per_step, "ms"))
         w.reset(Scene(task=task, seed=0))
-        rows.append((f"real-time factor, node schedule, {len(w.dirt)} {task}", node_loop_rtf(w, args.seconds), "x"))
+        rows.append((f"real-time factor, node schedule (camera 160x120), {len(w.dirt)} {task}",
+                     node_loop_rtf(w, args.seconds), "x"))
         w.close()
     w = World(Scene(particles=np.zeros((0, 2)), base_start=BASE_AT_TABLE))
     forces = []
