@@ -232,3 +232,21 @@ def test_command_conversions_replace_named_joints_and_refuse_mismatches():
         twist_to_unicycle(twist)
     stamp = to_stamp(2.9999999999)
     assert (stamp.sec, stamp.nanosec) == (2, 999_999_999)
+
+
+def test_a_scene_it_cannot_build_is_refused_at_start_and_sigterm_ends_it_cleanly(tmp_path):
+    bad = subprocess.run([sys.executable, "-m", "wipe_sim.node", "--ros-args", "-p", "chairs:=[1.0,2.0]"],
+                         env=rosenv.child_env(), capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "cannot build the scene: chairs needs 3 numbers" in bad.stdout + bad.stderr
+    log = tmp_path / "sim.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "wipe_sim.node", "--ros-args", "-p", "n_particles:=10"],
+                                env=rosenv.child_env(), stdout=out, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 60
+    while "wipe_sim ready" not in log.read_text() and time.monotonic() < deadline:
+        assert proc.poll() is None, log.read_text()
+        time.sleep(0.2)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=20) == 0
+    assert "Traceback" not in log.read_text()
