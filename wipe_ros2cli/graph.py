@@ -23,7 +23,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rclpy.validate_full_topic_name import validate_full_topic_name
 
-from .errors import CliError
+from .errors import CliError, check_interrupt, pause
 
 POLL_S = 0.01  # graph queries read a local cache: polling them this often costs nothing
 DISCOVERY_PROFILE = Path(__file__).with_name("fastdds_discovery.xml")
@@ -43,7 +43,7 @@ is_hidden = topic_or_service_is_hidden
 def cli_node():
     """A ROS node for one command: hidden name ``_ros2cli_<pid>`` (``node list`` leaves it out),
     no parameter services and no /rosout, so it starts fast and adds nothing to the graph a user
-    inspects. Ctrl-C raises KeyboardInterrupt (rclpy's signal handler is not installed)."""
+    inspects. rclpy's signal handler is not installed: Ctrl-C is handled as errors.py says."""
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node(f"_ros2cli_{os.getpid()}", start_parameter_services=False, enable_rosout=False)
     try:
@@ -62,7 +62,7 @@ def executor_for(node: Node) -> SingleThreadedExecutor:
 def spin_until_done(executor: SingleThreadedExecutor, future, timeout: float | None = None) -> bool:
     """Spin until ``future`` is done (True) or ``timeout`` seconds passed (False).
 
-    Short waits, so that Ctrl-C (a KeyboardInterrupt once rcl's wait returns) is felt at once.
+    Short waits, so that Ctrl-C is felt at once.
     """
     deadline = None if timeout is None else time.monotonic() + timeout
     while not future.done():
@@ -70,6 +70,7 @@ def spin_until_done(executor: SingleThreadedExecutor, future, timeout: float | N
         if left is not None and left <= 0:
             return False
         executor.spin_once(timeout_sec=0.1 if left is None else min(0.1, left))
+        check_interrupt()
     return True
 
 
@@ -83,7 +84,7 @@ def wait_until(predicate, timeout: float | None = None):
             return result
         if deadline is not None and time.monotonic() >= deadline:
             return None
-        time.sleep(POLL_S)
+        pause(POLL_S)
 
 
 def _names_pending(node: Node) -> bool:
@@ -109,7 +110,7 @@ def settle(node: Node, snapshot, spin_time: float | None = None, found=None):
         elif now - last_change >= QUIET_S and (now - start >= FULL_S or (found and found(current))) \
                 and not _names_pending(node):
             return current
-        time.sleep(POLL_S)
+        pause(POLL_S)
         latest = snapshot()
         if latest != current:
             current, last_change = latest, time.monotonic()

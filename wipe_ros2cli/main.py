@@ -16,11 +16,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
-import signal
 import sys
 
 from . import rosenv
-from .errors import CliError
+from .errors import CliError, catch_interrupts
 
 TRUNCATE_LENGTH = 128  # message.TRUNCATE_LENGTH, repeated so `--help` imports no ROS module
 
@@ -232,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     prog = args.prog
     rosenv.configure()  # the venv's ament index, localhost-only discovery unless the user set it
     _without_code_generator()
-    signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends a command like Ctrl-C
+    catch_interrupts()  # Ctrl-C and SIGTERM end a command at its next wait (see errors.py)
     try:
         return importlib.import_module(f"{__package__}.{module_name}").__dict__[function](args)
     except CliError as e:

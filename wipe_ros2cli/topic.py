@@ -9,7 +9,7 @@ from collections import deque
 
 from rclpy.duration import Duration
 
-from .errors import CliError
+from .errors import CliError, check_interrupt, pause
 from .graph import (cli_node, executor_for, full_name, print_listing, qos_for_publishers, qos_from_args, settle,
                     wait_until)
 from .interfaces import load_type, type_name
@@ -105,6 +105,7 @@ def echo(args) -> int:
                 if not received and left == 0.0:
                     raise CliError(f"no message on '{topic}' within {args.timeout:g} s")
                 executor.spin_once(timeout_sec=0.1 if left is None else min(0.1, left))
+                check_interrupt()
         except KeyboardInterrupt:
             pass
     return 0
@@ -125,6 +126,7 @@ def hz(args) -> int:
         try:
             while not (args.count and reports >= args.count):
                 executor.spin_once(timeout_sec=min(0.1, max(0.0, next_report - time.monotonic())))
+                check_interrupt()
                 if time.monotonic() < next_report:
                     continue
                 next_report += 1.0
@@ -178,7 +180,7 @@ def pub(args) -> int:
                 if times and count >= times:
                     break
                 next_time += 1.0 / args.rate
-                time.sleep(max(0.0, next_time - time.monotonic()))
+                pause(next_time - time.monotonic())
                 msg = from_data(msg_type, values)  # again, so 'now' and 'auto' stamps advance
             # Reliable delivery: return as soon as every subscription acknowledged, within keep-alive.
             publisher.wait_for_all_acked(Duration(seconds=args.keep_alive))

@@ -13,7 +13,7 @@ from pathlib import Path
 import rclpy
 from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.action import ActionServer, GoalResponse
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
@@ -42,7 +42,7 @@ class CliTestNode(Node):
         self.create_subscription(Twist, "/cli_test/cmd", self.on_cmd, 10)
         self.create_service(PlanWipe, "/cli_test/plan_wipe", self.plan_wipe)
         ActionServer(self, WipeTable, "/cli_test/wipe_table", self.wipe_table,
-                     goal_callback=self.accept_goal)
+                     goal_callback=self.accept_goal, cancel_callback=lambda _: CancelResponse.ACCEPT)
 
     def publish_chatter(self):
         self.count += 1
@@ -85,7 +85,10 @@ class CliTestNode(Node):
     def wipe_table(self, handle):
         n = handle.request.max_wipes
         for i in range(1, n + 1):
-            feedback = WipeTable.Feedback(wipe_index=i, dirt_remaining=100 - 10 * i, stage="execute")
+            if handle.is_cancel_requested:
+                handle.canceled()
+                return WipeTable.Result(success=False, message="canceled", wipes_used=i - 1)
+            feedback = WipeTable.Feedback(wipe_index=i, dirt_remaining=max(0, 100 - 10 * i), stage="execute")
             feedback.last_wipe.theta = 0.1 * i
             handle.publish_feedback(feedback)
             time.sleep(0.05)

@@ -4,6 +4,7 @@ shared test node (tests/wipe_ros2cli/cli_test_node.py) in this session's isolate
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -230,6 +231,24 @@ def test_send_goal_with_feedback(test_node):
     result = yaml.safe_load(out.split("Result:\n", 1)[1].split("\n\n")[0])
     assert result["success"] is True and result["wipes_used"] == 3 and result["message"] == "wiped for crumbs"
     assert out.rstrip().endswith("Goal finished with status: SUCCEEDED")
+
+
+def test_ctrl_c_cancels_the_goal(test_node):
+    proc = subprocess.Popen([ROS2, "action", "send_goal", "--feedback", "/cli_test/wipe_table",
+                             "wipe_msgs/action/WipeTable", "{task: spills, max_wipes: 1000}"],
+                            env=fast_discovery_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for line in proc.stdout:  # until the goal runs
+            if line.startswith("Feedback:"):
+                break
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 1 and "Traceback" not in err  # 1: the goal did not succeed
+    assert "Canceling goal..." in err
+    assert yaml.safe_load(out.split("Result:\n", 1)[1].split("\n\n")[0])["message"] == "canceled"
+    assert out.rstrip().endswith("Goal finished with status: CANCELED")
 
 
 def test_send_goal_errors(test_node):
