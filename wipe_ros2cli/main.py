@@ -6,9 +6,17 @@ plain ROS 2 (Fast DDS, the standard type names), so a real ROS 2 Jazzy installat
 same nodes. This module holds the whole command-line syntax; each verb's work lives in the module
 named by its command and is imported only when that verb runs, to keep start-up short.
 
+Output is ros2cli's YAML, ``---`` after each echoed message. Arrays longer than
+``--truncate-length`` (128) print as ``'<sequence type: uint8, length: 4096>'`` (an image's data)
+and long strings end in ``...``; ``--full-length`` prints everything.
+
 Errors (bad YAML, unknown type or field, absent service, wrong arguments) print one line on stderr
-and exit non-zero: 1 for a failed command, 2 for bad arguments, 130 when interrupted. Set
-``WIPE_ROS2CLI_DEBUG=1`` to get the traceback of an unexpected error instead.
+and exit non-zero: 1 for a failed command (and a goal that did not succeed), 2 for bad arguments,
+130 when interrupted. Ctrl-C ends echo, hz and pub normally (exit 0) and cancels a running goal.
+Set ``WIPE_ROS2CLI_DEBUG=1`` to get the traceback of an unexpected error instead.
+
+Discovery: no daemon, so each command is a fresh participant; see graph.py for what that costs
+and fastdds_discovery.xml for the Fast DDS setting that makes it fast.
 """
 
 from __future__ import annotations
