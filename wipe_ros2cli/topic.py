@@ -88,7 +88,7 @@ def echo(args) -> int:
     start = time.monotonic()
     with cli_node() as node:
         msg_type, infos = _wait_for_publishers(node, topic, wanted, args.timeout)
-        read = field_reader(msg_type, args.field) if args.field else (lambda m, **kw: to_data(m, **kw))
+        read = field_reader(msg_type, args.field) if args.field else to_data
         received = 0
 
         def on_message(msg):
