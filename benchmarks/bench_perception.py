@@ -3,7 +3,8 @@
     python benchmarks/bench_perception.py [--scenes 20] [--seed 0]
 
 For each random scene (crumbs and spills, seeds seed .. seed+scenes-1, robot at the scene's start
-pose, arm at home) it renders the robot's own camera and LiDAR and prints:
+pose, arm at home) it renders the robot's own camera (``--camera``, default the sim node's
+160x120) and LiDAR and prints:
 
 - dirt mask: IoU of the perceived mask against the true one (``World.dirt_mask()``), both inflated
   by the same 2 px (the perceived mask is inflated by design, paper §VI), and the IoU of the raw
@@ -28,7 +29,7 @@ from wipe_perception import dirt_mask as dm
 from wipe_perception import obstacles as ob
 from wipe_perception.node import CRUMBS_HSV, SPILLS_HSV
 from wipe_sim import robot
-from wipe_sim.world import Scene, World
+from wipe_sim.world import CameraParams, Scene, World
 
 HSV = {"crumbs": CRUMBS_HSV, "spills": SPILLS_HSV}
 
@@ -63,6 +64,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--scenes", type=int, default=20, help="random scenes per task")
     parser.add_argument("--seed", type=int, default=0, help="first scene seed")
+    parser.add_argument("--camera", default="160x120", help="image size WxH (wipe_sim.node's default: 160x120)")
     parser.add_argument("--depth-stride", type=int, default=4,
                         help="obstacles also from every n-th depth pixel, as the node does (0: LiDAR only)")
     args = parser.parse_args()
@@ -74,7 +76,8 @@ def main() -> None:
         for seed in range(args.seed, args.seed + args.scenes):
             scene = Scene(task=task, seed=seed)
             if world is None:
-                world = World(scene)
+                width, height = (int(v) for v in args.camera.split("x"))
+                world = World(scene, camera=CameraParams(width=width, height=height))
             else:
                 world.reset(scene)
             r = evaluate(world, scene, params, args.depth_stride)

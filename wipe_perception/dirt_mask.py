@@ -122,28 +122,61 @@ def table_points(depth, K, T_world_cam, table_pose, pixel_mask=None, max_height:
     return p_table[keep]
 
 
+def cell_pixels(K, T_world_cam, table_pose, table_size, image_shape, shape=MASK_SHAPE):
+    """Where each mask cell's centre appears in the image: (v, u) integer pixels (rows, cols of the
+    mask's shape), its expected z-depth, and whether it lies in front of the camera inside the image."""
+    w, h = (float(v) for v in table_size)
+    rows, cols = shape
+    x, y = np.meshgrid((np.arange(cols) + 0.5) * w / cols, (np.arange(rows) + 0.5) * h / rows)
+    centres = np.stack((x, y, np.zeros_like(x)), -1).reshape(-1, 3)
+    p_cam = transform_points(np.linalg.inv(T_world_cam) @ table_transform(table_pose), centres)
+    z = p_cam[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.rint(K[0, 0] * p_cam[:, 0] / z + K[0, 2])
+        v = np.rint(K[1, 1] * p_cam[:, 1] / z + K[1, 2])
+    inside = (z > 0) & (u >= 0) & (u < image_shape[1]) & (v >= 0) & (v < image_shape[0])
+    u, v = np.where(inside, u, 0).astype(int), np.where(inside, v, 0).astype(int)
+    return v.reshape(shape), u.reshape(shape), z.reshape(shape), inside.reshape(shape)
+
+
+def seen_cells(depth, K, T_world_cam, table_pose, table_size, shape=MASK_SHAPE, tol: float = 0.03) -> np.ndarray:
+    """Boolean mask of the cells whose centre the camera sees: inside the image and not occluded
+    (the depth there is the table top's, within ``tol``; dirt on it is thinner than that)."""
+    v, u, z, inside = cell_pixels(K, T_world_cam, table_pose, table_size, np.shape(depth), shape)
+    with np.errstate(invalid="ignore"):
+        return inside & (np.abs(np.asarray(depth)[v, u] - z) <= tol)
+
+
 def dirt_mask(rgb, depth, K, T_world_cam, table_pose, table_size, hsv_ranges, inflate_px: int = 2,
               max_height: float = 0.03, shape=MASK_SHAPE) -> np.ndarray:
     """The perceived, inflated 64×64 dirt mask (uint8, 255 = dirty) from one RGB-D frame.
 
     ``K`` is the 3×3 intrinsic matrix, ``T_world_cam`` the 4×4 pose of the optical frame in the
     world, ``table_pose`` (x, y, z_top, yaw) and ``table_size`` (w̄, h̄) the table in the world.
+    A cell is dirty when a dirty pixel back-projects into it (catches dirt smaller than a cell
+    where pixels are finer than cells) or when the pixel at its centre is dirty and sees the table
+    top (fills the cells between pixels where, far away, pixels are coarser than cells).
     """
     rgb, depth = np.asarray(rgb), np.asarray(depth)
     if rgb.shape[:2] != depth.shape:
         raise ValueError(f"colour image {rgb.shape[:2]} and depth image {depth.shape} differ in size")
     dirty = color_mask(rgb, hsv_ranges)
     p_table = table_points(depth, K, T_world_cam, table_pose, dirty, max_height)
-    return inflate(rasterize(p_table[:, :2], table_size, shape), inflate_px)
+    mask = rasterize(p_table[:, :2], table_size, shape)
+    v, u, _, _ = cell_pixels(K, T_world_cam, table_pose, table_size, depth.shape, shape)
+    mask[seen_cells(depth, K, T_world_cam, table_pose, table_size, shape, max_height) & dirty[v, u]] = 255
+    return inflate(mask, inflate_px)
 
 
 def visible_cells(depth, K, T_world_cam, table_pose, table_size, shape=MASK_SHAPE) -> np.ndarray:
-    """Boolean mask of the table cells the camera sees (any pixel's depth lands on that cell).
+    """Boolean mask of the table cells in the camera's view: a pixel's depth lands on the cell, or
+    the cell's centre is seen (:func:`seen_cells`), so the answer holds at any image resolution.
 
     Lets a caller restrict a comparison, or trust a clean verdict, to the part of the table in view.
     """
     p_table = table_points(depth, K, T_world_cam, table_pose, None)
-    return rasterize(p_table[:, :2], table_size, shape) > 0
+    return (rasterize(p_table[:, :2], table_size, shape) > 0) | seen_cells(depth, K, T_world_cam, table_pose,
+                                                                           table_size, shape)
 
 
 def iou(a: np.ndarray, b: np.ndarray, where: np.ndarray | None = None) -> float:

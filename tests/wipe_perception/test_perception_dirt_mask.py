@@ -127,7 +127,7 @@ def test_nan_depth_and_size_mismatch(view):
 def test_visible_cells_and_iou(view):
     K, T = view
     _, depth = render(K, T, 640, 480)
-    assert dm.visible_cells(depth, K, T, TABLE_POSE, TABLE_SIZE).all()
+    assert dm.visible_cells(depth, K, T, TABLE_POSE, TABLE_SIZE).mean() > 0.98  # all but a few edge cells
     # A camera looking at one corner sees only part of the table.
     T_corner = look_at((0.45, -0.6, 0.95), (0.7, -0.4, 0.75))
     _, depth = render(K, T_corner, 640, 480)
@@ -151,3 +151,19 @@ def test_depth_points_lie_on_the_rendered_surfaces(view):
     # The subsampled pixels back-project exactly where the full-resolution ones do.
     full = dm.transform_points(T, dm.backproject(depth, K))
     assert np.allclose(pts[0], full[0]) and np.allclose(pts[1], full[4])
+
+
+def test_coarse_pixels_leave_no_holes_in_the_mask():
+    # 80x60 pixels over the 64x64 table: far cells are smaller than a pixel, so back-projecting
+    # pixel centres alone leaves holes; the cell-centre look-up fills them.
+    K = intrinsics(80, 60, fov_y_deg=70.0)
+    T = look_at((0.35, 0.0, 1.75), (1.1, 0.0, 0.75))
+    rgb, depth = render(K, T, 80, 60, [(0.1, 0.1, 0.9, 0.9, RED)])
+    p_table = dm.table_points(depth, K, T, TABLE_POSE, dm.color_mask(rgb, RED_HSV))
+    back_projected = dm.rasterize(p_table[:, :2], TABLE_SIZE)
+    mask = dm.dirt_mask(rgb, depth, K, T, TABLE_POSE, TABLE_SIZE, RED_HSV, inflate_px=0)
+    interior = cells(8, 56, 8, 56) > 0  # one cell inside the patch's edges
+    assert not back_projected[interior].all()
+    assert mask[interior].all()
+    assert not mask[~(cells(3, 61, 3, 61) > 0)].any()  # no dirt beyond a coarse pixel of the patch
+    assert dm.visible_cells(depth, K, T, TABLE_POSE, TABLE_SIZE).mean() > 0.98  # all but a few edge cells
