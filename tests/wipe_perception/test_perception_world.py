@@ -94,6 +94,6 @@ def check_boxes(world, boxes):
 def test_the_bringup_parameter_file_matches_the_node():
     path = Path(__file__).resolve().parents[2] / "bringup" / "params" / "wipe_perception.yaml"
     params = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
-    assert set(params) <= set(PARAMETERS)
+    assert set(params) == set(PARAMETERS)  # every tunable is in the file bringup reads
     for name, value in params.items():
         assert type(value) is type(PARAMETERS[name][0]), name
