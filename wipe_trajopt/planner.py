@@ -28,7 +28,7 @@ from .spheres import SphereCover, sphere_cover
 
 VIOLATION_TOL = 1e-3
 #: Solver rounds at most, each with the rows and facets re-selected at the previous solution.
-OUTER_ROUNDS = 4
+OUTER_ROUNDS = 6
 #: Rows of eqs. (8)-(9) whose gap at the current iterate exceeds this are left out of that round.
 PRUNE_DISTANCE = 0.35
 #: Extra padding of eq. (9)'s rows, for the motion between knots (the exact check uses r_i).
@@ -178,7 +178,7 @@ class Planner:
             if violation <= VIOLATION_TOL:
                 break
             for x, v in zip(extra, half_way):  # pad both knots around a colliding half-way point
-                bump = np.where(v > 0, v + KNOT_MARGIN / 4, 0.0)
+                bump = np.where(v > 0, v + KNOT_MARGIN / 2, 0.0)
                 x += bump
                 x[:-1] += bump[1:]
         p_e = np.array(self.tool_pose.map(self.K)(X[1:].T)[0]).T
