@@ -178,7 +178,7 @@ class Planner:
             if violation <= VIOLATION_TOL:
                 break
             for x, v in zip(extra, half_way):  # pad both knots around a colliding half-way point
-                bump = np.where(v > 0, v + KNOT_MARGIN / 2, 0.0)
+                bump = np.where(v > 0, v + KNOT_MARGIN / 4, 0.0)
                 x += bump
                 x[:-1] += bump[1:]
         p_e = np.array(self.tool_pose.map(self.K)(X[1:].T)[0]).T
