@@ -32,7 +32,7 @@ $(DEPS_STAMP): requirements.lock | $(PY)
 	@rm -f $(PROJECT_STAMP) $(MSGS_STAMP)
 	touch $@
 
-$(PROJECT_STAMP): $(DEPS_STAMP) pyproject.toml
+$(PROJECT_STAMP): $(DEPS_STAMP) pyproject.toml bringup/patch_activate.sh
 	@echo "==> installing this project in editable mode (packages and the ros2 command)"
 	$(UV) pip install --quiet --python $(PY) --no-deps -e .
 	bash bringup/patch_activate.sh $(VENV)

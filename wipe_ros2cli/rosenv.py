@@ -9,6 +9,12 @@ from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
+
+# Fast DDS participant defaults of this project: announce every 0.5 s instead of 3 s, so a fresh
+# process (a `ros2` command, a node) discovers the running ones in well under a second. Timing only;
+# the wire protocol is unchanged (see the file).
+DISCOVERY_PROFILE = Path(__file__).with_name("fastdds_discovery.xml")
 
 
 def ament_prefix() -> str:
@@ -19,7 +25,8 @@ def ament_prefix() -> str:
 def configure(domain_id: int | None = None, environ: os._Environ | dict | None = None) -> dict:
     """Set the ROS variables in ``environ`` (default ``os.environ``) and return it.
 
-    Localhost-only discovery unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is already set; the given
+    Localhost-only discovery unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is already set, the
+    project's Fast DDS profile unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` is set; the given
     ``domain_id`` (0..101) overrides ``ROS_DOMAIN_ID``.
     """
     env = os.environ if environ is None else environ
@@ -27,6 +34,7 @@ def configure(domain_id: int | None = None, environ: os._Environ | dict | None =
     if ament_prefix() not in prefixes:
         env["AMENT_PREFIX_PATH"] = os.pathsep.join([ament_prefix(), *prefixes])
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(DISCOVERY_PROFILE))
     if domain_id is not None:
         if not 0 <= int(domain_id) <= 101:
             raise ValueError(f"ROS_DOMAIN_ID must be in 0..101, got {domain_id}")
