@@ -2,7 +2,8 @@
 
 Converts the request (wipe, obstacle boxes, start state; empty fields: the latest /joint_states
 and /perception/obstacles), calls :func:`wipe_trajopt.planner.Planner.plan`, answers with the
-JointTrajectory (base_x, base_y, base_yaw, arm_joint_1..7: positions and velocities per knot),
+JointTrajectory (base_x, base_y, base_yaw, arm_joint_1..7: positions and velocities at most 0.1 s
+apart along the plan's motion, see PlanResult.resampled),
 the contact window, solve time and largest violation, and publishes it on /trajopt/trajectory.
 A re-plan of the same wipe warm-starts from the previous plan. Bad requests get success=false and the reason.
 """
@@ -61,7 +62,7 @@ def trajectory_msg(result, frame_id: str = "odom") -> JointTrajectory:
     msg = JointTrajectory()
     msg.header.frame_id = frame_id
     msg.joint_names = list(JOINT_NAMES)
-    for t, x, v in zip(result.times, result.states, result.velocities):
+    for t, x, v in zip(*result.resampled()):
         sec = int(t)
         msg.points.append(JointTrajectoryPoint(positions=x.tolist(), velocities=v.tolist(),
                                                time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))))

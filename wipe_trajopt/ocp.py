@@ -3,7 +3,9 @@
 Decision variables, in stage order (the order fatrop's Riccati recursion needs):
 w = (x_0, u_0, x_1, u_1, ..., x_K), x = (r_x, r_y, psi, q1..q7), u = (u_r, u_psi, u1..u7).
 
-- Dynamics, eq. (6) by forward Euler: x_{k+1} = x_k + dt_k f(x_k, u_k).
+- Dynamics, eq. (6), integrated exactly over each step for controls held constant (the base
+  drives an arc; the paper's forward Euler drives the chord, which a real base cannot follow at
+  these step lengths): see :func:`unicycle_step`. The rest of the scheme is Euler's.
 - Cost, eq. (7) by the rectangle rule, with weights:
       sum_k dt_k ( u_k' W_u u_k + w_p,k |p_e(x_{k+1}) - p_ref,k|^2 + w_R |R_e(x_{k+1}) e_y - R_ref,k e_y|^2 ).
   The orientation term is the paper's |I - R_e^T R_ref| read as in §VI: roll and yaw penalized,
@@ -76,10 +78,25 @@ def control_bounds(chain: Chain) -> tuple[np.ndarray, np.ndarray]:
     return -np.r_[v[0], v[2:]], np.r_[v[0], v[2:]]
 
 
-def unicycle_euler(x, u, dt):
-    """x_{k+1} of eq. (6) by forward Euler."""
-    f = ca.vertcat(ca.cos(x[2]) * u[0], ca.sin(x[2]) * u[0], u[1:])
-    return x + dt * f
+def sinc_half(a):
+    """sin(a/2) / (a/2) by its Taylor series to a^6 (error < 3e-6 for |a| <= 2): smooth at a = 0."""
+    h2 = (a / 2) ** 2
+    return 1 - h2 / 6 + h2 * h2 / 120 - h2 * h2 * h2 / 5040
+
+
+def unicycle_step(x, u, dt):
+    """x_{k+1} of eq. (6) for controls held over the step: the exact unicycle arc.
+
+    Forward Euler moves the base along its initial heading; with the knots 0.2-1.5 s apart that
+    chord leaves the arc the real base drives by up to ~14 cm (turning at 1 rad/s), which no
+    controller can follow. The arc: heading change a = u_psi dt, displacement u_r dt sinc(a/2)
+    along the mean heading psi + a/2; it tends to forward Euler as dt -> 0."""
+    a = u[1] * dt
+    chord = u[0] * dt * sinc_half(a)
+    mid = x[2] + a / 2
+    if isinstance(x, np.ndarray):
+        return np.r_[x[0] + chord * np.cos(mid), x[1] + chord * np.sin(mid), x[2:] + dt * np.asarray(u)[1:]]
+    return ca.vertcat(x[0] + chord * ca.cos(mid), x[1] + chord * ca.sin(mid), x[2:] + dt * u[1:])
 
 
 @dataclass(frozen=True)
@@ -136,7 +153,7 @@ class WipeOcp:
         for k in range(K):  # per stage: the gap x_{k+1} - F(x_k, u_k), then stage k's path constraints
             x, u = X[k], U[k]
             w += [x, u]
-            g.append(X[k + 1] - unicycle_euler(x, u, dt[k]))  # eq. (6)
+            g.append(X[k + 1] - unicycle_step(x, u, dt[k]))  # eq. (6), exact for held controls
             lbg.append(np.zeros(NX))
             ubg.append(np.zeros(NX))
             g.append(u)

@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 from .kinematics import JOINT_NAMES, TOOL_FRAME, Chain, tool_pose_function
-from .ocp import NU, NX, OcpWeights, Slots, SolverOptions, WipeOcp, control_bounds
+from .ocp import NU, NX, OcpWeights, Slots, SolverOptions, WipeOcp, control_bounds, unicycle_step
 from .reference import (BaseGeometry, Boxes, Reference, ReferenceParams, T_world_base, T_world_table,
                         build_reference, place_base, wipe_poses)
 from .spheres import SphereCover, sphere_cover
@@ -68,6 +68,25 @@ class PlanResult:
             u, psi = self.controls, self.states[:-1, 2]
             v[:-1] = np.c_[np.cos(psi) * u[:, 0], np.sin(psi) * u[:, 0], u[:, 1:]]
         return v
+
+    def resampled(self, dt_max: float = 0.1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(times, states, velocities) at most ``dt_max`` apart along the motion the plan's held
+        controls produce: the base on its eq. (6) arcs, the arm joints linear. The knots alone are
+        up to 1.5 s apart; a controller interpolating them linearly would cut the base's arcs."""
+        if len(self.controls) == 0:
+            return self.times, self.states, self.velocities
+        times, states, vels = [], [], []
+        for k, u in enumerate(self.controls):
+            t0, dt = self.times[k], self.times[k + 1] - self.times[k]
+            for s in np.arange(int(np.ceil(dt / dt_max))) * dt / np.ceil(dt / dt_max):
+                x = unicycle_step(self.states[k], u, s)
+                times.append(t0 + s)
+                states.append(x)
+                vels.append(np.r_[np.cos(x[2]) * u[0], np.sin(x[2]) * u[0], u[1:]])
+        times.append(self.times[-1])
+        states.append(self.states[-1])
+        vels.append(np.zeros(NX))
+        return np.array(times), np.array(states), np.array(vels)
 
 
 class Planner:

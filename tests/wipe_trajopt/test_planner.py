@@ -6,6 +6,7 @@ import pytest
 
 from wipe_sim.robot import HOME_ARM_Q, JOINT_NAMES
 from wipe_sim.world import TABLE_POSE, TABLE_SIZE, Scene, World
+from wipe_trajopt.ocp import unicycle_step
 from wipe_trajopt.planner import CONTACT_TOL, VIOLATION_TOL, default_planner, plan_wipe
 from wipe_trajopt.reference import wipe_poses
 
@@ -83,11 +84,11 @@ def test_feasible_wipe_executes_without_collision(world):
         p_e, R_e = (np.array(v) for v in planner.tool_pose(r.states[k]))
         assert np.linalg.norm(p_e.ravel() - target) < CONTACT_TOL
         assert R_e[:, 1] @ R[:, 1] > 0.98  # roll and yaw small (pitch is free)
-    # Unicycle dynamics (eq. 6, Euler) hold between the knots.
+    # Unicycle dynamics (eq. 6, the exact arc of the held controls) hold between the knots.
     dt = np.diff(r.times)
     x, u = r.states, r.controls
-    pred = x[:-1] + dt[:, None] * np.c_[np.cos(x[:-1, 2]) * u[:, 0], np.sin(x[:-1, 2]) * u[:, 0], u[:, 1:]]
-    assert np.abs(pred - x[1:]).max() < 1e-5
+    pred = np.array([unicycle_step(xk, uk, h) for xk, uk, h in zip(x[:-1], u, dt)])
+    assert np.abs(pred - x[1:]).max() < 1e-4  # the solver's equality tolerance; plans are checked to 1e-3
     # Replayed kinematically in PyBullet (knots and midpoints): only the pad touches the table.
     for k in range(K):
         for s in (0.0, 0.5):
