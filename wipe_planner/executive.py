@@ -40,6 +40,7 @@ PARAMETERS = {
     "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
     "crumbs_done_error": (0.02, "crumbs are gathered when the mask's eq. (2) error (m²) is below this"),
     "clean_tolerance_px": (0, "spills: stray dirty pixels that still count as clean"),
+    "shorten_on_failure": ([0.6, 0.35], "when the optimizer refuses a wipe, retry it shortened to these fractions of its length (the policy would propose the same wipe again)"),
     "push_to_bin": (True, "crumbs: after gathering, push the pile over the bin edge"),
     "bin_target": ([0.22, 1.0], "table-frame point (m) on the edge beside the bin, where crumbs are pushed"),
 }
@@ -114,16 +115,23 @@ class Executive(Node):
             raise RuntimeError(f"planner: {resp.message}")
         return resp.wipe
 
-    def _optimize(self, wipe: WipeAction) -> PlanTrajectory.Response:
+    def _optimize(self, wipe: WipeAction) -> tuple[WipeAction, PlanTrajectory.Response]:
+        """A trajectory for the wipe, or for the longest of its shortened versions that the
+        optimizer accepts (same start and direction); the wipe actually planned is returned."""
         if not self._trajopt.wait_for_service(timeout_sec=self.p("plan_timeout")):
             raise RuntimeError("/trajopt/plan is not available")
-        # Empty obstacles and start state: the optimizer uses the latest perception and joint states.
-        resp = self._wait(self._trajopt.call_async(PlanTrajectory.Request(wipe=wipe)),
-                          self.p("trajopt_timeout"), "/trajopt/plan")
-        if not resp.success:
-            raise RuntimeError(f"trajectory optimization: {resp.message} "
-                               f"(max violation {resp.max_violation:.2e})")
-        return resp
+        failures = []
+        for fraction in [1.0, *self.p("shorten_on_failure")]:
+            tried = WipeAction(x=wipe.x, y=wipe.y, theta=wipe.theta, length=wipe.length * fraction)
+            # Empty obstacles and start state: the optimizer uses the latest perception and joint states.
+            resp = self._wait(self._trajopt.call_async(PlanTrajectory.Request(wipe=tried)),
+                              self.p("trajopt_timeout"), "/trajopt/plan")
+            if resp.success:
+                if fraction < 1.0:
+                    self.get_logger().warning(f"wipe shortened to {fraction:.0%} of its length: {'; '.join(failures)}")
+                return tried, resp
+            failures.append(f"{tried.length:.2f} m: {resp.message}")
+        raise RuntimeError(f"trajectory optimization refused the wipe at every length ({'; '.join(failures)})")
 
     def _execute_plan(self, plan: PlanTrajectory.Response, goal_handle) -> None:
         if not self._execute.wait_for_server(timeout_sec=self.p("plan_timeout")):
@@ -200,7 +208,8 @@ class Executive(Node):
                 feedback.last_wipe = wipe
                 feedback.stage = "optimize"
                 goal_handle.publish_feedback(feedback)
-                plan = self._optimize(wipe)
+                wipe, plan = self._optimize(wipe)
+                feedback.last_wipe = wipe
                 feedback.stage = "execute"
                 goal_handle.publish_feedback(feedback)
                 self.get_logger().info(

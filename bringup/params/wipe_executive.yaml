@@ -9,3 +9,4 @@
     clean_tolerance_px: 0
     push_to_bin: true
     bin_target: [0.22, 1.0]  # the bin of the default scene stands beside the +y edge
+    shorten_on_failure: [0.6, 0.35]

@@ -58,6 +58,9 @@ class FakeWorld:
         return resp
 
     def optimize(self, req, resp):
+        if req.wipe.length > 0.15:  # out of reach: the executive must retry it shortened
+            resp.success, resp.message = False, "infeasible: out of reach"
+            return resp
         self.pending = req.wipe
         traj = JointTrajectory(joint_names=["base_x"])
         traj.points = [JointTrajectoryPoint(positions=[0.0])]
@@ -134,6 +137,7 @@ def test_wipes_until_clean(graph):
     result, feedback = send(client, "spills", max_wipes=10)
     assert result.success, result.message
     assert result.wipes_used == 3 == len(world.executed)
+    assert [w.length for w in world.executed] == pytest.approx([0.2 * 0.6] * 3)  # shortened once each
     assert result.final_dirty_pixels == 0
     stages = [f.stage for f in feedback]
     assert stages[:4] == ["observe", "plan", "optimize", "execute"]
