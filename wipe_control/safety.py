@@ -142,13 +142,20 @@ class SafetyLimits:
     watchdog_timeout: float = 0.2
     """Abort when joint states or the wrench have been silent this long (s)."""
     tracking_error_bound: float = 0.05
-    """Abort when the end-effector position error exceeds this (m)."""
+    """Abort when the end-effector position error exceeds this (m) near the table: in the contact
+    window and ``contact_margin`` seconds around it (descent and lift)."""
+    transit_tracking_error_bound: float = 0.15
+    """The same bound while the pad is in the air, away from the table (m): driving with
+    piecewise-constant planned velocities, the base lags its plan by centimetres."""
+    contact_margin: float = 1.5
+    """Seconds before and after the contact window in which the tight bound already applies."""
     first_message_timeout: float = 2.0
     """How long a goal waits for the first message of a stream it has never heard (s): a node
     that has just started may still be discovering its publishers."""
 
     def __post_init__(self) -> None:
         if not (self.force_limit > 0 and self.watchdog_timeout > 0 and self.tracking_error_bound > 0
+                and self.transit_tracking_error_bound > 0 and self.contact_margin >= 0
                 and self.first_message_timeout > 0):
             raise ValueError(f"safety limits must be positive, got {self}")
 
@@ -173,8 +180,9 @@ class SafetyMonitor:
         stale = self.watchdog.stale(now)
         return f"watchdog ({self.limits.watchdog_timeout} s): no data on " + ", ".join(stale) if stale else None
 
-    def check(self, now: float, force: float, tracking_error: float) -> str | None:
-        """``now`` on the watchdog's clock; ``force`` the normal force (N); ``tracking_error`` (m)."""
+    def check(self, now: float, force: float, tracking_error: float, near_table: bool = True) -> str | None:
+        """``now`` on the watchdog's clock; ``force`` the normal force (N); ``tracking_error`` (m);
+        ``near_table``: the tight tracking bound applies (else the transit bound)."""
         reason = self.watchdog_reason(now)
         if reason:
             return reason
@@ -182,9 +190,8 @@ class SafetyMonitor:
             return "measured force is not finite"
         if abs(force) > self.limits.force_limit:
             return f"normal force {force:.1f} N exceeds the limit of {self.limits.force_limit} N"
-        if not np.isfinite(tracking_error) or tracking_error > self.limits.tracking_error_bound:
-            return (
-                f"end-effector tracking error {tracking_error:.3f} m exceeds the bound "
-                f"of {self.limits.tracking_error_bound} m"
-            )
+        bound = self.limits.tracking_error_bound if near_table else self.limits.transit_tracking_error_bound
+        if not np.isfinite(tracking_error) or tracking_error > bound:
+            where = "near the table" if near_table else "in transit"
+            return f"end-effector tracking error {tracking_error:.3f} m exceeds the bound of {bound} m ({where})"
         return None

@@ -299,7 +299,9 @@ class WipeController:
         p_e, _ = self.kin.pose(x)
         p_ref_meas = p_ref if t_meas is None else self.kin.pose(x_ref_meas)[0]
         tracking_error = float(np.linalg.norm(p_e - p_ref_meas))
-        abort = self.safety.check(now, f_n, tracking_error)
+        margin = self.safety.limits.contact_margin
+        near_table = t0 < t1 and t0 - margin <= t <= t1 + margin
+        abort = self.safety.check(now, f_n, tracking_error, near_table)
         return ControlOutput(u_r, u_psi, q_arm, qd_arm, tracking_error, float(f_n), f_ref, in_contact, d, abort)
 
     def hold(self, x: np.ndarray, lift: float) -> np.ndarray:

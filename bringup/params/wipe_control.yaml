@@ -8,7 +8,9 @@
     force_ramp: 0.3  # seconds for the force setpoint to rise from 0 at the contact start
     force_limit: 25.0  # abort above this normal force (N)
     watchdog_timeout: 0.2  # abort when joint states, base pose or wrench are older than this (s, wall clock)
-    tracking_error_bound: 0.05  # abort when the end-effector position error exceeds this (m)
+    tracking_error_bound: 0.05  # abort when the end-effector position error exceeds this near the table (m)
+    transit_tracking_error_bound: 0.15  # the same bound while the pad is in the air, away from the table (m)
+    contact_margin: 1.5  # seconds around the contact window in which the near-table bound applies
     first_message_timeout: 2.0  # how long a goal waits for a sensor stream never heard yet (s, wall clock)
     retract_distance: 0.01  # on a stop with the pad loaded, raise it this far along the table normal (m)
     admittance_mass: 1.0  # admittance virtual mass M (kg)

@@ -144,7 +144,8 @@ def test_admittance_offset_moves_the_pad_along_the_table_normal_only(kin):
 
 
 def test_controller_reports_tracking_error_and_aborts(kin):
-    ctrl, x = make_controller(kin, window=(0.0, 0.0), limits=SafetyLimits(tracking_error_bound=0.05))
+    limits = SafetyLimits(tracking_error_bound=0.05, transit_tracking_error_bound=0.1, contact_margin=0.5)
+    ctrl, x = make_controller(kin, window=(0.6, 2.0), limits=limits)  # t >= 0.1: near the table already
     ctrl.safety.watchdog.feed("s", 0.0)
     out = ctrl.step(0.1, 0.004, x, 0.0, 0.0)
     assert out.tracking_error == pytest.approx(0.0, abs=1e-9) and out.abort is None
@@ -158,6 +159,18 @@ def test_controller_reports_tracking_error_and_aborts(kin):
     assert "tracking error" in ctrl.step(0.3, 0.004, moved, 0.0, 0.0).abort
     assert "exceeds the limit" in ctrl.step(0.4, 0.004, x, 30.0, 0.0).abort
     assert "watchdog" in ctrl.step(0.5, 0.004, x, 0.0, 1.0).abort
+
+
+def test_tracking_bound_is_looser_in_transit(kin):
+    limits = SafetyLimits(tracking_error_bound=0.05, transit_tracking_error_bound=0.1, contact_margin=0.5)
+    ctrl, x = make_controller(kin, window=(1.5, 2.0), limits=limits)
+    ctrl.safety.watchdog.feed("s", 0.0)
+    moved = x.copy()
+    moved[0] += 0.06
+    assert ctrl.step(0.1, 0.004, moved, 0.0, 0.0).abort is None  # 6 cm in the air: tolerated
+    assert "near the table" in ctrl.step(1.1, 0.004, moved, 0.0, 0.0).abort  # 0.4 s before contact
+    moved[0] += 0.06
+    assert "in transit" in ctrl.step(0.2, 0.004, moved, 0.0, 0.0).abort
 
 
 def test_hold_lifts_the_pad(kin):
