@@ -132,7 +132,8 @@ def twist_to_unicycle(msg: Twist) -> tuple[float, float]:
 
 
 def arm_targets(msg: JointState, current: np.ndarray) -> np.ndarray:
-    """The 7 arm targets: ``current`` with the joints named in ``msg`` replaced; ValueError on a mismatch."""
+    """The 7 arm targets: ``current`` with the joints named in ``msg`` replaced; ValueError on a mismatch.
+    (Velocities, when given, are read by :func:`arm_velocities`.)"""
     names = list(msg.name)
     unknown = [n for n in names if n not in robot.ARM_JOINT_NAMES]
     if not names or unknown or len(set(names)) != len(names):
@@ -145,6 +146,17 @@ def arm_targets(msg: JointState, current: np.ndarray) -> np.ndarray:
     for name, value in zip(names, msg.position):
         q[robot.ARM_JOINT_NAMES.index(name)] = value
     return q
+
+
+def arm_velocities(msg: JointState) -> np.ndarray | None:
+    """The 7 commanded arm velocities (0 for joints not named), or None when the command has none;
+    call after :func:`arm_targets` has validated the message."""
+    if not len(msg.velocity):
+        return None
+    qd = np.zeros(len(robot.ARM_JOINT_NAMES))
+    for name, value in zip(msg.name, msg.velocity):
+        qd[robot.ARM_JOINT_NAMES.index(name)] = value
+    return qd
 
 
 def _optional_tuple(values, size: int, what: str):
@@ -251,7 +263,7 @@ class SimNode(Node):
     def _on_arm(self, msg: JointState) -> None:
         try:
             with self.lock:
-                self.world.set_arm_targets(arm_targets(msg, self.world.arm_target))
+                self.world.set_arm_targets(arm_targets(msg, self.world.arm_target), arm_velocities(msg))
         except ValueError as err:
             self._reject("/arm/joint_commands", err)
 

@@ -121,6 +121,10 @@ class PhysicsParams:
     """Kp of PyBullet's POSITION_CONTROL of the arm joints."""
     velocity_gain: float = 1.0
     """Kd of PyBullet's POSITION_CONTROL of the arm joints."""
+    command_horizon: float = 0.1
+    """Arm commands carry velocities: the target moves on along them for at most this long after
+    the last command [s], so commands arriving irregularly (a loaded machine, DDS) give a smooth
+    motion instead of stop-and-go, whose accelerations a real F/T sensor would also feel."""
     base_force: float = 5000.0
     """Force (N) / torque (N m) the base joint motors may use."""
     wrench_cutoff_hz: float = 30.0
@@ -310,6 +314,8 @@ class World:
         self._pad_mass, self._pad_com = dyn[0], np.array(dyn[3])   # com in the wiper (link) frame
         self._cmd_base = np.zeros(2)
         self._arm_target = arm_start.copy()
+        self._arm_target_velocity = np.zeros(7)
+        self._arm_target_time = 0.0
         self._arm_setpoint = arm_start.copy()
         self._wrench = np.zeros(6)
 
@@ -348,12 +354,17 @@ class World:
             names = [n for n, b in zip(robot.ARM_JOINT_NAMES, bad) if b]
             raise ValueError(f"arm command outside the joint limits for {names}")
 
-    def set_arm_targets(self, q) -> None:
-        """Arm joint position targets (7, in ARM_JOINT_NAMES order); ValueError if wrong length,
-        NaN or outside the limits. The joints move there at most at their velocity limits."""
+    def set_arm_targets(self, q, qd=None) -> None:
+        """Arm joint position targets (7, in ARM_JOINT_NAMES order) and optionally their velocities;
+        ValueError if wrong length, NaN or outside the limits. The joints move there at most at
+        their velocity limits; with velocities the target moves on along them for at most
+        ``PhysicsParams.command_horizon`` until the next command."""
         q = np.asarray(q, dtype=float).reshape(-1)
         self._check_arm(q)
-        self._arm_target = q.copy()
+        qd = np.zeros(7) if qd is None else np.asarray(qd, dtype=float).reshape(-1)
+        if qd.shape != (7,) or not np.all(np.isfinite(qd)):
+            raise ValueError(f"arm velocities must be 7 finite values, got {qd}")
+        self._arm_target, self._arm_target_velocity, self._arm_target_time = q.copy(), qd, self.time
 
     @property
     def arm_target(self) -> np.ndarray:
@@ -378,7 +389,9 @@ class World:
                                         targetVelocities=[v * np.cos(psi), v * np.sin(psi), omega],
                                         forces=[ph.base_force] * 3, physicsClientId=c)
             previous = self._arm_setpoint
-            self._arm_setpoint = previous + np.clip(self._arm_target - previous, -vmax_arm, vmax_arm)
+            ahead = min(self.time - self._arm_target_time, ph.command_horizon)
+            target = np.clip(self._arm_target + ahead * self._arm_target_velocity, robot.Q_LOWER[3:], robot.Q_UPPER[3:])
+            self._arm_setpoint = previous + np.clip(target - previous, -vmax_arm, vmax_arm)
             p.setJointMotorControlArray(self.robot, self._j[3:], p.POSITION_CONTROL,
                                         targetPositions=self._arm_setpoint.tolist(),
                                         targetVelocities=((self._arm_setpoint - previous) / self.dt).tolist(),

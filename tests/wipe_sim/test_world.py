@@ -189,6 +189,22 @@ def test_arm_moves_at_most_at_its_velocity_limit_then_holds_the_target():
 
 
 # ------------------------------------------------------------------------------------------- F/T
+def test_commanded_velocities_carry_the_target_on_for_the_command_horizon():
+    w = World(Scene(particles=NO_DIRT))
+    try:
+        q0 = w.joint_state()[0][3:].copy()
+        qd = np.zeros(7)
+        qd[0] = 0.2  # rad/s on joint 1, no further command
+        w.set_arm_targets(q0, qd)
+        with pytest.raises(ValueError, match="velocities"):
+            w.set_arm_targets(q0, np.r_[qd[:6], np.nan])
+        w.step(int(round(1.0 * w.physics.hz)))  # 1 s: the target moved on for the horizon only
+        moved = w.joint_state()[0][3] - q0[0]
+        assert moved == pytest.approx(0.2 * w.physics.command_horizon, abs=2e-3)
+    finally:
+        w.close()
+
+
 def test_the_arm_collides_with_its_own_mast():
     w = World(Scene(particles=NO_DIRT, base_start=(-1.0, 0.0, 0.0), arm_start=tuple(robot.READY_ARM_Q)))
     try:
