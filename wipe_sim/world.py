@@ -125,6 +125,10 @@ class PhysicsParams:
     """Arm commands carry velocities: the target moves on along them for at most this long after
     the last command [s], so commands arriving irregularly (a loaded machine, DDS) give a smooth
     motion instead of stop-and-go, whose accelerations a real F/T sensor would also feel."""
+    base_acceleration: tuple[float, float] = (1.5, 3.0)
+    """Largest base accelerations (linear [m/s²], angular [rad/s²]): the applied unicycle velocity
+    ramps to the command, like a real drive; a velocity step in one physics step would shake the
+    arm and show on the F/T sensor as tens of newtons of inertia."""
     base_force: float = 5000.0
     """Force (N) / torque (N m) the base joint motors may use."""
     wrench_cutoff_hz: float = 30.0
@@ -313,6 +317,7 @@ class World:
         dyn = p.getDynamicsInfo(self.robot, self.wiper, physicsClientId=c)
         self._pad_mass, self._pad_com = dyn[0], np.array(dyn[3])   # com in the wiper (link) frame
         self._cmd_base = np.zeros(2)
+        self._base_velocity = np.zeros(2)  # applied (u^r, u^psi), ramping to _cmd_base
         self._arm_target = arm_start.copy()
         self._arm_target_velocity = np.zeros(7)
         self._arm_target_time = 0.0
@@ -383,7 +388,9 @@ class World:
         vmax_arm = robot.V_MAX[3:] * self.dt
         for _ in range(n):
             psi = p.getJointState(self.robot, self._j[2], physicsClientId=c)[0]
-            v, omega = self._cmd_base
+            dv = np.asarray(ph.base_acceleration) * self.dt
+            self._base_velocity += np.clip(self._cmd_base - self._base_velocity, -dv, dv)
+            v, omega = self._base_velocity
             # eq. (6): r_x' = u^r cos(psi), r_y' = u^r sin(psi), psi' = u^psi
             p.setJointMotorControlArray(self.robot, self._j[:3], p.VELOCITY_CONTROL,
                                         targetVelocities=[v * np.cos(psi), v * np.sin(psi), omega],

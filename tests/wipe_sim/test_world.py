@@ -10,7 +10,7 @@ from scipy.ndimage import map_coordinates
 
 from wipe_sim import robot
 from wipe_sim.dirt import footprint_points, rasterize_mask, sample_positions
-from wipe_sim.world import CameraParams, Scene, T_world_table, World
+from wipe_sim.world import CameraParams, PhysicsParams, Scene, T_world_table, World
 
 NO_DIRT = np.zeros((0, 2))
 BASE_AT_TABLE = (0.15, 0.0, 0.0)        # base front 15 cm from the table's near edge (x = 0.6)
@@ -132,8 +132,11 @@ def test_true_mask_marks_the_cells_under_the_particles():
 
 
 # ---------------------------------------------------------------------------------------- commands
+INSTANT_BASE = PhysicsParams(base_acceleration=(np.inf, np.inf))  # velocity steps, for exact arcs
+
+
 def test_base_follows_the_unicycle_and_never_slides_sideways():
-    w = World(Scene(particles=NO_DIRT))
+    w = World(Scene(particles=NO_DIRT), physics=INSTANT_BASE)
     try:
         v, omega, T = -0.3, 0.5, 2.0                                    # backwards: away from the table
         w.set_base_velocity(v, omega)
@@ -149,8 +152,23 @@ def test_base_follows_the_unicycle_and_never_slides_sideways():
         w.close()
 
 
-def test_bad_commands_are_rejected_and_the_last_good_one_stays():
+def test_base_velocity_ramps_at_the_acceleration_limit():
     w = World(Scene(particles=NO_DIRT))
+    try:
+        a_lin, a_ang = w.physics.base_acceleration
+        w.set_base_velocity(0.3, 0.6)
+        w.step(int(round(0.05 * w.physics.hz)))  # 50 ms: still ramping
+        _, (v, om) = w.base_pose()
+        assert v == pytest.approx(0.05 * a_lin, abs=5e-3) and om == pytest.approx(0.05 * a_ang, abs=1e-2)
+        w.step(int(round(0.5 * w.physics.hz)))
+        _, (v, om) = w.base_pose()
+        assert (v, om) == pytest.approx((0.3, 0.6), abs=1e-3)
+    finally:
+        w.close()
+
+
+def test_bad_commands_are_rejected_and_the_last_good_one_stays():
+    w = World(Scene(particles=NO_DIRT), physics=INSTANT_BASE)
     try:
         w.set_base_velocity(0.2, 0.0)
         target = robot.HOME_ARM_Q + 0.1
