@@ -138,7 +138,10 @@ class SafetyLimits:
     """Run-time limits of :class:`SafetyMonitor`."""
 
     force_limit: float = 25.0
-    """Abort when the measured normal force exceeds this (N)."""
+    """Abort when the measured normal force exceeds this (N) ..."""
+    force_limit_hold: float = 0.03
+    """... for this long (s): one sample of an impact (a contact forming at a few cm/s on a stiff
+    table) can read 30+ N for a few ms without loading anything; a press that stays does abort."""
     watchdog_timeout: float = 0.2
     """Abort when joint states or the wrench have been silent this long (s)."""
     tracking_error_bound: float = 0.05
@@ -154,7 +157,7 @@ class SafetyLimits:
     that has just started may still be discovering its publishers."""
 
     def __post_init__(self) -> None:
-        if not (self.force_limit > 0 and self.watchdog_timeout > 0 and self.tracking_error_bound > 0
+        if not (self.force_limit > 0 and self.force_limit_hold >= 0 and self.watchdog_timeout > 0 and self.tracking_error_bound > 0
                 and self.transit_tracking_error_bound > 0 and self.contact_margin >= 0
                 and self.first_message_timeout > 0):
             raise ValueError(f"safety limits must be positive, got {self}")
@@ -169,6 +172,8 @@ class SafetyMonitor:
     start: float | None = None
     """When watching began, on the watchdog's clock (see :class:`Watchdog`)."""
     watchdog: Watchdog = field(init=False)
+    over_since: float | None = None
+    """When the force went above the limit (watchdog clock), None while below it."""
 
     def __post_init__(self) -> None:
         self.watchdog = Watchdog(
@@ -189,7 +194,12 @@ class SafetyMonitor:
         if not np.isfinite(force):
             return "measured force is not finite"
         if abs(force) > self.limits.force_limit:
-            return f"normal force {force:.1f} N exceeds the limit of {self.limits.force_limit} N"
+            self.over_since = now if self.over_since is None else self.over_since
+            if now - self.over_since >= self.limits.force_limit_hold:
+                return (f"normal force {force:.1f} N exceeds the limit of {self.limits.force_limit} N "
+                        f"(for {now - self.over_since:.3f} s)")
+        else:
+            self.over_since = None
         bound = self.limits.tracking_error_bound if near_table else self.limits.transit_tracking_error_bound
         if not np.isfinite(tracking_error) or tracking_error > bound:
             where = "near the table" if near_table else "in transit"

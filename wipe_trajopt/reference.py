@@ -30,8 +30,9 @@ class ReferenceParams:
     """Wiping speed (m/s), paper §VI."""
     hover: float = 0.08
     """Height above the table of the approach and retreat poses (m)."""
-    v_vertical: float = 0.08
-    """Speed of the descent and lift (m/s)."""
+    v_vertical: float = 0.03
+    """Speed of the descent and lift (m/s): the pad lands at this speed; with ~0.1 s of sensing
+    latency in the graph, 3 cm/s overshoots the 10 N by a few newtons (8 cm/s passed 25 N)."""
     base_speed_fraction: float = 0.6
     """Planned base speeds as a fraction of the URDF's limits."""
     clearance: float = 0.02

@@ -115,10 +115,10 @@ def first_trajopt_plan():
 
 def contact_slice(plan):
     """(times, states, contact window, scene starting the robot there) of a plan's knots from ~0.9 s
-    before its contact phase to ~0.9 s after it."""
+    before its contact phase to ~2 s after it (the pad lifts at 3 cm/s)."""
     times, (c0, c1) = plan.times, plan.contact_window
     k0 = int(np.flatnonzero(times <= c0 - 0.9)[-1])
-    k1 = int(np.flatnonzero(times >= c1 + 0.9)[0])
+    k1 = int(np.flatnonzero(times >= c1 + 2.0)[0])
     states = plan.states[k0 : k1 + 1]
     scene = Scene(particles=np.zeros((0, 2)), chairs=(), base_start=tuple(states[0, :3]), arm_start=tuple(states[0, 3:]))
     return times[k0 : k1 + 1] - times[k0], states, (c0 - times[k0], c1 - times[k0]), scene
@@ -151,4 +151,4 @@ def test_presses_and_tracks_a_trajopt_wipe(kin, trajopt_plan):
     travelled = log["px"][in_window].max() - log["px"][in_window].min()  # the wipe runs along world x
     assert travelled == pytest.approx(0.3, abs=0.03)
     assert stats.max_force < 25.0
-    assert np.all(log["f_true"][t > window[1] + 0.8] == 0.0)  # lifted off afterwards
+    assert np.all(log["f_true"][t > window[1] + 1.8] == 0.0)  # lifted off afterwards

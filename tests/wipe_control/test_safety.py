@@ -74,7 +74,10 @@ def test_monitor_checks_force_tracking_and_watchdog():
     mon = SafetyMonitor(SafetyLimits(force_limit=25.0, watchdog_timeout=0.2, tracking_error_bound=0.05), ("js",))
     mon.watchdog.feed("js", 0.0)
     assert mon.check(0.1, 24.9, 0.049) is None
-    assert "26.0 N exceeds the limit of 25.0 N" in mon.check(0.1, 26.0, 0.0)
+    assert mon.check(0.1, 40.0, 0.0) is None  # one impact sample: not yet (force_limit_hold)
+    assert mon.check(0.11, 10.0, 0.0) is None  # back below: the hold restarts
+    assert mon.check(0.12, 26.0, 0.0) is None
+    assert "26.0 N exceeds the limit of 25.0 N" in mon.check(0.12 + mon.limits.force_limit_hold, 26.0, 0.0)
     assert "tracking error 0.060 m" in mon.check(0.1, 10.0, 0.06)
     assert "not finite" in mon.check(0.1, np.nan, 0.0)
     assert "watchdog" in mon.check(0.3, 10.0, 0.0)

@@ -157,7 +157,8 @@ def test_controller_reports_tracking_error_and_aborts(kin):
     assert out.u_r > 0.0 or out.u_r < 0.0  # the base is driven back
     moved[0] += 0.03
     assert "tracking error" in ctrl.step(0.3, 0.004, moved, 0.0, 0.0).abort
-    assert "exceeds the limit" in ctrl.step(0.4, 0.004, x, 30.0, 0.0).abort
+    assert ctrl.step(0.4, 0.004, x, 30.0, 0.0).abort is None  # an impact sample
+    assert "exceeds the limit" in ctrl.step(0.44, 0.004, x, 30.0, 0.04).abort  # held 40 ms
     assert "watchdog" in ctrl.step(0.5, 0.004, x, 0.0, 1.0).abort
 
 
