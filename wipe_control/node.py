@@ -28,7 +28,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
@@ -45,6 +45,7 @@ from wipe_control.tracking import (
     WipeController,
 )
 from wipe_msgs.action import ExecuteTrajectory
+from wipe_ros2cli import shutdown
 
 STREAMS = ("/joint_states", "base pose (/odom)", "/wiper/wrench")
 
@@ -337,24 +338,24 @@ class ControlNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
+    stop = shutdown.init(args)
     node = None
     try:
         node = ControlNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        shutdown.spin(executor, stop)
+    except ExternalShutdownException:
         pass
-    except Exception as e:
-        if node is None and isinstance(e, ValueError):  # a parameter out of range: say which, exit 2
-            rclpy.logging.get_logger("wipe_control").fatal(f"bad parameter: {e}")
-            raise SystemExit(2) from None
-        if rclpy.ok():  # a callback cut short by a signal's shutdown (e.g. publishing) is no error
+    except ValueError as e:
+        if node is not None:
             raise
+        rclpy.logging.get_logger("wipe_control").fatal(f"bad parameter: {e}")  # say which, exit 2
+        raise SystemExit(2) from None
     finally:
         if node is not None:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
 
 from wipe_planner import mission
+from wipe_ros2cli import shutdown
 
 PARAMETERS = {
     # name: (default, description)
@@ -245,13 +246,13 @@ class Executive(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
+    stop = shutdown.init(args)
     node = Executive()
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        shutdown.spin(executor, stop)
+    except ExternalShutdownException:
         pass
     finally:
         node.destroy_node()

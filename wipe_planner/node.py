@@ -19,7 +19,7 @@ import rclpy
 import torch
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import Marker, MarkerArray
@@ -29,6 +29,7 @@ from wipe_msgs.srv import PlanWipe
 from wipe_planner.policy import POLICY_DIR, TASKS, load_policy, swept_outline
 from wipe_planner.sac import MASK_SIZE
 from wipe_sim.env import inflate
+from wipe_ros2cli import shutdown
 
 PARAMETERS = {
     # name: (default, description)
@@ -126,12 +127,14 @@ class Planner(Node):
 
 def main(args=None) -> None:
     torch.set_num_threads(1)  # one 64x64 mask per call: threads only add overhead and contention
-    rclpy.init(args=args)
+    stop = shutdown.init(args)
     node = None
     try:
         node = Planner()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        shutdown.spin(executor, stop)
+    except ExternalShutdownException:
         pass
     finally:
         if node is not None:

@@ -69,13 +69,21 @@ def send_goal(args) -> int:
         _block("Sending goal", goal)
         on_feedback = (lambda fb: _block("Feedback", fb.feedback)) if args.feedback else None
         sent = client.send_goal_async(goal, feedback_callback=on_feedback)
-        spin_until_done(executor, sent)
+        interrupted = False
+        try:
+            spin_until_done(executor, sent)
+        except KeyboardInterrupt:  # Ctrl-C before the acceptance arrived: still cancel the goal
+            interrupted = True
+            if not spin_until_done(executor, sent, args.timeout):
+                return 130
         handle = sent.result()
         if not handle.accepted:
             raise CliError(f"the goal was rejected by the server of '{action}'")
         print(f"Goal accepted with ID: {bytes(handle.goal_id.uuid).hex()}\n", flush=True)
         result = handle.get_result_async()
         try:
+            if interrupted:
+                raise KeyboardInterrupt
             spin_until_done(executor, result)
         except KeyboardInterrupt:
             print("Canceling goal...", file=sys.stderr, flush=True)

@@ -51,6 +51,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
 
+from wipe_ros2cli import shutdown
 from wipe_sim import robot
 from wipe_sim.dirt import DirtParams
 from wipe_sim.world import CameraParams, LidarParams, PhysicsParams, Scene, World
@@ -357,7 +358,7 @@ class SimNode(Node):
         self.truth_pub.publish(array_to_image(self.world.dirt_mask(), "mono8", Header(stamp=stamp, frame_id="table")))
 
 
-def run(node: SimNode, executor: SingleThreadedExecutor) -> None:
+def run(node: SimNode, executor: SingleThreadedExecutor, stop_spinning: threading.Event) -> None:
     """Serve callbacks in this (the main) thread while a physics thread steps the world.
 
     The physics thread steps at ``real_time_factor`` x wall time (in bursts between naps of at
@@ -371,7 +372,7 @@ def run(node: SimNode, executor: SingleThreadedExecutor) -> None:
     stepper = threading.Thread(target=_step_loop, args=(node, stop, failure), name="wipe_sim_physics")
     stepper.start()
     try:
-        executor.spin()
+        shutdown.spin(executor, stop_spinning)
     finally:
         stop.set()
         stepper.join()
@@ -404,7 +405,7 @@ def _step_loop(node: SimNode, stop: threading.Event, failure: list) -> None:
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
+    stop = shutdown.init(args)
     try:
         node = SimNode()
     except ValueError as err:          # parameters that cannot build a scene: say why, no traceback
@@ -414,7 +415,7 @@ def main(args=None) -> None:
     try:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        run(node, executor)
+        run(node, executor, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -14,7 +14,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Duration
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -22,6 +22,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from wipe_msgs.msg import ObstacleArray
 from wipe_msgs.srv import PlanTrajectory
+from wipe_ros2cli import shutdown
 
 from .kinematics import JOINT_NAMES
 from .planner import Planner
@@ -129,18 +130,19 @@ class TrajoptNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
+    stop = shutdown.init(args)
     node = None
     try:
         node = TrajoptNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        shutdown.spin(executor, stop)
+    except ExternalShutdownException:
         pass
     finally:
         if node is not None:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":

@@ -1,0 +1,36 @@
+"""Clean shutdown for the project's nodes: Python's own SIGINT/SIGTERM handlers set an event and
+the node's spin loop stops within ``period`` seconds.
+
+rclpy's default handlers shut the context down from inside the signal handler; under load that
+now and then left a node spinning after SIGTERM (seen for wipe_perception and wipe_sim in tests),
+and the bringup would have to SIGKILL it. Usage in a node's main():
+
+    stop = shutdown.init(args)          # instead of rclpy.init(args=args)
+    ... build the node and an executor ...
+    shutdown.spin(executor, stop)       # instead of executor.spin() / rclpy.spin(node)
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+
+def init(args=None) -> threading.Event:
+    """rclpy.init without rclpy's signal handlers; returns the event SIGINT/SIGTERM set."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
+
+
+def spin(executor, stop: threading.Event, period: float = 0.2) -> None:
+    """Spin ``executor`` until ``stop`` is set or the context shuts down."""
+    import rclpy
+
+    while not stop.is_set() and rclpy.ok():
+        executor.spin_once(timeout_sec=period)
