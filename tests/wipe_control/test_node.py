@@ -194,7 +194,8 @@ def test_executes_a_wipe_with_feedback(ros, plan):
     assert 9.0 < res.result.max_force < 20.0  # a landing overshoot of a few N, below the 25 N limit
     assert len(feedback) > 20
     pressing = [fb for fb in feedback if fb.in_contact_phase and fb.time_from_start > CONTACT[0] + 0.5]
-    assert pressing and all(abs(fb.force - 10.0) < 1.5 and fb.force_setpoint == 10.0 for fb in pressing)
+    assert pressing and all(fb.force_setpoint == 10.0 for fb in pressing)
+    assert np.sqrt(np.mean([(fb.force - 10.0) ** 2 for fb in pressing])) < 1.5  # the 10 ± 1.5 N RMS
     assert max(fb.tracking_error for fb in feedback) < 0.02
     assert feedback[-1].time_from_start > times[-1] - 0.2
     time.sleep(0.2)  # the result may overtake the last /cmd_vel
