@@ -10,7 +10,7 @@ from rclpy.action import (ActionClient, get_action_client_names_and_types_by_nod
                           get_action_server_names_and_types_by_node)
 
 from .errors import CliError
-from .graph import (cli_node, executor_for, full_name, print_listing, served_types, settle, spin_until_done,
+from .graph import (cli_node, executor_for, full_name, per_node, print_listing, served_types, settle, spin_until_done,
                     wait_for_server)
 from .interfaces import load_type, type_name
 from .message import from_data, parse_yaml, to_data, to_yaml
@@ -36,7 +36,7 @@ def info(args) -> int:
                              ("servers", get_action_server_names_and_types_by_node)):
             users[title] = sorted(
                 (ns.rstrip("/") + "/" + name, types) for name, ns in nodes
-                for n, types in query(node, name, ns) if n == action)
+                for n, types in per_node(query, node, name, ns) if n == action)
         return users
 
     with cli_node() as node:

@@ -147,11 +147,22 @@ def qos_for_publishers(args, infos) -> QoSProfile:
                          "transient_local" if all_latched else "volatile")
 
 
+def per_node(query, *args) -> list:
+    """A per-node graph query; a node that left the graph between the listing and the query
+    (rcl: "Failed to get ...") has nothing."""
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+
+    try:
+        return query(*args)
+    except rclpy_implementation.RCLError:
+        return []
+
+
 def served_types(node: Node, name: str, servers_by_node) -> set[str]:
     """The types of the servers of service or action ``name`` (clients left out: the graph's
     plain names-and-types lists count them too), from ``servers_by_node(node_name, namespace)``."""
     return {t for node_name, ns in node.get_node_names_and_namespaces()
-            for served, types in servers_by_node(node_name, ns) if served == name for t in types}
+            for served, types in per_node(servers_by_node, node_name, ns) if served == name for t in types}
 
 
 def wait_for_server(is_ready, served, name: str, type_str: str, what: str, timeout: float) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from rclpy.action import get_action_client_names_and_types_by_node, get_action_server_names_and_types_by_node
 
 from .errors import CliError
-from .graph import cli_node, is_hidden, settle
+from .graph import cli_node, is_hidden, per_node, settle
 
 
 def _split(full: str) -> tuple[str, str]:
@@ -31,12 +31,12 @@ def info(args) -> int:
     full = args.node_name if args.node_name.startswith("/") else "/" + args.node_name
     name, ns = _split(full)
     sections = (
-        ("Subscribers", lambda n: n.get_subscriber_names_and_types_by_node(name, ns)),
-        ("Publishers", lambda n: n.get_publisher_names_and_types_by_node(name, ns)),
-        ("Service Servers", lambda n: n.get_service_names_and_types_by_node(name, ns)),
-        ("Service Clients", lambda n: n.get_client_names_and_types_by_node(name, ns)),
-        ("Action Servers", lambda n: get_action_server_names_and_types_by_node(n, name, ns)),
-        ("Action Clients", lambda n: get_action_client_names_and_types_by_node(n, name, ns)),
+        ("Subscribers", lambda n: per_node(n.get_subscriber_names_and_types_by_node, name, ns)),
+        ("Publishers", lambda n: per_node(n.get_publisher_names_and_types_by_node, name, ns)),
+        ("Service Servers", lambda n: per_node(n.get_service_names_and_types_by_node, name, ns)),
+        ("Service Clients", lambda n: per_node(n.get_client_names_and_types_by_node, name, ns)),
+        ("Action Servers", lambda n: per_node(get_action_server_names_and_types_by_node, n, name, ns)),
+        ("Action Clients", lambda n: per_node(get_action_client_names_and_types_by_node, n, name, ns)),
     )
     with cli_node() as node:
         if full not in settle(node, lambda: node_names(node), args.spin_time, found=lambda names: full in names):
