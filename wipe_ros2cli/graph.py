@@ -33,7 +33,7 @@ DISCOVERY_PROFILE = Path(__file__).with_name("fastdds_discovery.xml")
 # thing ends when it was found and the graph is quiet. MOST_S bounds a graph that keeps changing.
 _FAST_ANNOUNCEMENTS = Path(os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", "/nonexistent")).resolve() == \
     DISCOVERY_PROFILE.resolve()
-QUIET_S, FULL_S, MOST_S = 0.3, 0.9 if _FAST_ANNOUNCEMENTS else 3.3, 5.0
+QUIET_S, FULL_S, MOST_S = 0.3, 1.6 if _FAST_ANNOUNCEMENTS else 3.3, 5.0  # 1.6: three 0.5 s announcement periods
 # What rmw reports as an endpoint's node before that node's ros_discovery_info has arrived.
 _UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 is_hidden = topic_or_service_is_hidden
