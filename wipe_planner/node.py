@@ -15,11 +15,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import rclpy
 import torch
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import Marker, MarkerArray
@@ -127,19 +125,7 @@ class Planner(Node):
 
 def main(args=None) -> None:
     torch.set_num_threads(1)  # one 64x64 mask per call: threads only add overhead and contention
-    stop = shutdown.init(args)
-    node = None
-    try:
-        node = Planner()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        shutdown.spin(executor, stop)
-    except ExternalShutdownException:
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    shutdown.run_node(Planner, args)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,8 @@ and the bringup would have to SIGKILL it. Usage in a node's main():
     stop = shutdown.init(args)          # instead of rclpy.init(args=args)
     ... build the node and an executor ...
     shutdown.spin(executor, stop)       # instead of executor.spin() / rclpy.spin(node)
+
+or, for a node with nothing special around it, ``shutdown.run_node(MyNode, args)``.
 """
 
 from __future__ import annotations
@@ -34,3 +36,23 @@ def spin(executor, stop: threading.Event, period: float = 0.2) -> None:
 
     while not stop.is_set() and rclpy.ok():
         executor.spin_once(timeout_sec=period)
+
+
+def run_node(make_node, args=None) -> None:
+    """init, build the node, spin it on a single-threaded executor until a signal, tear down."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    stop = init(args)
+    node = None
+    try:
+        node = make_node()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin(executor, stop)
+    except ExternalShutdownException:
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

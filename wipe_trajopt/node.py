@@ -11,10 +11,8 @@ A re-plan of the same wipe warm-starts from the previous plan. Bad requests get 
 from __future__ import annotations
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Duration
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -130,19 +128,7 @@ class TrajoptNode(Node):
 
 
 def main(args=None) -> None:
-    stop = shutdown.init(args)
-    node = None
-    try:
-        node = TrajoptNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        shutdown.spin(executor, stop)
-    except ExternalShutdownException:
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    shutdown.run_node(TrajoptNode, args)
 
 
 if __name__ == "__main__":
