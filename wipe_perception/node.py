@@ -18,22 +18,17 @@ is logged, throttled, and skipped: the node keeps running.
 from __future__ import annotations
 
 import re
-import signal
-import threading
 import time
 from collections import deque
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
-from rclpy.signals import SignalHandlerOptions
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Header
@@ -42,6 +37,7 @@ from wipe_msgs.msg import ObstacleArray, ObstacleBox
 
 from wipe_perception import dirt_mask as dm
 from wipe_perception import obstacles as ob
+from wipe_ros2cli import shutdown
 from wipe_sim import robot
 
 # Dirt colours of the simulated world (wipe_sim.dirt.DirtParams), OpenCV 8-bit HSV: crumbs are
@@ -355,25 +351,9 @@ class PerceptionNode(Node):
 
 
 def main(args=None) -> None:
-    # Signals are handled here, not by rclpy: under load rclpy's own SIGTERM handler now and then
-    # left this node spinning (seen in tests/wipe_perception/test_perception_node.py). Python
-    # handlers run between waits, so a spin loop with a short timeout stops within 0.2 s.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    node = PerceptionNode()
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.2)
-    except ExternalShutdownException:
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # Signals are handled by wipe_ros2cli.shutdown, not by rclpy: under load rclpy's own SIGTERM
+    # handler now and then left this node spinning (seen in tests/wipe_perception/test_perception_node.py).
+    shutdown.run_node(PerceptionNode, args)
 
 
 if __name__ == "__main__":
