@@ -26,6 +26,8 @@ from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
 
 from wipe_planner import mission
+from wipe_sim.baselines import GreedyBaseline
+from wipe_sim.sde import SDEParams
 from wipe_ros2cli import shutdown
 
 PARAMETERS = {
@@ -44,7 +46,20 @@ PARAMETERS = {
     "shorten_on_failure": ([0.6, 0.35], "when the optimizer refuses a wipe, retry it shortened to these fractions of its length (the policy would propose the same wipe again)"),
     "push_to_bin": (True, "crumbs: after gathering, push the pile over the bin edge"),
     "bin_target": ([0.22, 1.0], "table-frame point (m) on the edge beside the bin, where crumbs are pushed"),
+    "max_failed_wipes": (3, "wipes in a row that may fail (refused by the optimizer at every length, or stopped by the "
+                            "controller's safety checks) before the goal aborts; after a failure the loop observes again"),
+    "fallback_heuristic": (True, "when the optimizer refuses the policy's wipe at every length, try the greedy "
+                                 "heuristic's wipe on the same mask (the policy would propose the same wipe again)"),
 }
+
+
+class WipeFailed(RuntimeError):
+    """One wipe could not be planned or executed; the robot is stopped and the loop may go on.
+    ``moved``: the controller had started it (it counts as a wipe used)."""
+
+    def __init__(self, message: str, moved: bool = False):
+        super().__init__(message)
+        self.moved = moved
 
 
 class Executive(Node):
@@ -132,7 +147,7 @@ class Executive(Node):
                     self.get_logger().warning(f"wipe shortened to {fraction:.0%} of its length: {'; '.join(failures)}")
                 return tried, resp
             failures.append(f"{tried.length:.2f} m: {resp.message}")
-        raise RuntimeError(f"trajectory optimization refused the wipe at every length ({'; '.join(failures)})")
+        raise WipeFailed(f"trajectory optimization refused the wipe at every length ({'; '.join(failures)})")
 
     def _execute_plan(self, plan: PlanTrajectory.Response, goal_handle) -> None:
         if not self._execute.wait_for_server(timeout_sec=self.p("plan_timeout")):
@@ -153,8 +168,33 @@ class Executive(Node):
                 raise RuntimeError(f"execution did not finish within {self.p('execute_timeout'):.0f} s")
             time.sleep(0.02)
         result = result_future.result().result
-        if not result.success:
-            raise RuntimeError(f"controller: {result.message}")
+        if not result.success:  # the controller stopped the robot (force limit, tracking, watchdog)
+            raise WipeFailed(f"controller: {result.message}", moved=True)
+
+    def _wipe(self, wipe: WipeAction, mask: np.ndarray, task: str, fallback: bool, feedback, goal_handle) -> bool:
+        """Optimize and execute one wipe; when the optimizer refuses it at every length and
+        ``fallback`` is set, the greedy heuristic's wipe on the same mask instead. Returns True
+        once executed; raises WipeFailed (robot stopped) when it cannot be."""
+        feedback.last_wipe = wipe
+        feedback.stage = "optimize"
+        goal_handle.publish_feedback(feedback)
+        try:
+            wipe, plan = self._optimize(wipe)
+        except WipeFailed as err:
+            if not (fallback and self.p("fallback_heuristic")):
+                raise
+            x, y, theta, length = GreedyBaseline(SDEParams.for_task(task)).act(mask)
+            self.get_logger().warning(f"{err}; trying the greedy heuristic's wipe ({x:.2f}, {y:.2f}) theta "
+                                      f"{theta:.2f} length {length:.2f} instead")
+            wipe, plan = self._optimize(WipeAction(x=float(x), y=float(y), theta=float(theta), length=float(length)))
+        feedback.last_wipe = wipe
+        feedback.stage = "execute"
+        goal_handle.publish_feedback(feedback)
+        self.get_logger().info(
+            f"wipe {feedback.wipe_index}: ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} "
+            f"length {wipe.length:.2f}; trajectory solved in {plan.solve_time * 1e3:.0f} ms")
+        self._execute_plan(plan, goal_handle)
+        return True
 
     # ---- the loop -------------------------------------------------------------------------------
 
@@ -178,6 +218,7 @@ class Executive(Node):
         last_motion = self.get_clock().now()
         pushed_to_bin = False
         mask = None
+        failed_in_row, failures = 0, []
         try:
             while True:
                 feedback.stage = "observe"
@@ -206,19 +247,20 @@ class Executive(Node):
                     feedback.stage = "plan"
                     goal_handle.publish_feedback(feedback)
                     wipe = self._plan_wipe(mask_msg, task)
-                feedback.last_wipe = wipe
-                feedback.stage = "optimize"
-                goal_handle.publish_feedback(feedback)
-                wipe, plan = self._optimize(wipe)
-                feedback.last_wipe = wipe
-                feedback.stage = "execute"
-                goal_handle.publish_feedback(feedback)
-                self.get_logger().info(
-                    f"wipe {feedback.wipe_index}: ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} "
-                    f"length {wipe.length:.2f}; trajectory solved in {plan.solve_time * 1e3:.0f} ms")
-                self._execute_plan(plan, goal_handle)
-                result.wipes_used += 1
-                last_motion = self.get_clock().now() + rclpy.duration.Duration(seconds=self.p("settle_time"))
+                try:
+                    moved = self._wipe(wipe, mask, task, not clean, feedback, goal_handle)
+                    failed_in_row = 0
+                except WipeFailed as err:
+                    failed_in_row += 1
+                    failures.append(str(err))
+                    moved = err.moved
+                    self.get_logger().warning(f"wipe {feedback.wipe_index} failed ({failed_in_row} in a row, "
+                                              f"at most {self.p('max_failed_wipes')}): {err}")
+                if moved:  # a wipe the controller started counts, finished or stopped
+                    result.wipes_used += 1
+                    last_motion = self.get_clock().now() + rclpy.duration.Duration(seconds=self.p("settle_time"))
+                if failed_in_row >= self.p("max_failed_wipes"):
+                    raise RuntimeError(f"{failed_in_row} wipes failed in a row; the last: {failures[-1]}")
         except InterruptedError:
             result.message = "cancelled"
             self._finish(result, task, mask, table_size)
@@ -230,6 +272,8 @@ class Executive(Node):
             self._finish(result, task, mask, table_size)
             goal_handle.abort()
             return result
+        if failures:
+            result.message += f" ({len(failures)} failed along the way, the last: {failures[-1]})"
         self._finish(result, task, mask, table_size)
         if result.success:
             goal_handle.succeed()

@@ -34,6 +34,8 @@ class FakeWorld:
         for k in range(blobs):
             self.mask[10 + 15 * k: 14 + 15 * k, 20:30] = 255
         self.fail_planner = False
+        self.abort_executions = 0  # the controller stops this many of the next executions
+        self.refuse_policy_wipes = False  # the optimizer refuses the fake policy's wipes (theta 0)
         self.executed: list[WipeAction] = []
         self.pending: WipeAction | None = None
         self.pub = node.create_publisher(Image, "/perception/dirt_mask", 1)
@@ -58,7 +60,7 @@ class FakeWorld:
         return resp
 
     def optimize(self, req, resp):
-        if req.wipe.length > 0.15:  # out of reach: the executive must retry it shortened
+        if req.wipe.length > 0.15 or (self.refuse_policy_wipes and req.wipe.theta == 0.0):  # out of reach
             resp.success, resp.message = False, "infeasible: out of reach"
             return resp
         self.pending = req.wipe
@@ -70,6 +72,11 @@ class FakeWorld:
     def execute(self, goal_handle):
         assert goal_handle.request.force_setpoint == pytest.approx(10.0)
         wipe = self.pending
+        if self.abort_executions > 0:
+            self.abort_executions -= 1
+            self.executed.append(None)
+            goal_handle.abort()
+            return ExecuteTrajectory.Result(success=False, message="normal force 31.0 N exceeds the limit of 25.0 N")
         r, c = int(round(wipe.y * 64)), int(round(wipe.x * 64))
         self.mask[max(r - 1, 0): r + 6, max(c - 1, 0): c + 12] = 0
         self.executed.append(wipe)
@@ -144,6 +151,51 @@ def test_wipes_until_clean(graph):
     assert stages.count("execute") == 3
     remaining = [f.dirt_remaining for f in feedback if f.stage == "observe"]
     assert remaining == sorted(remaining, reverse=True) and remaining[-1] == 0
+
+
+def test_a_stopped_wipe_is_counted_and_the_loop_goes_on(graph):
+    world, client = graph
+    world.executed.clear()
+    world.mask[:] = 0
+    world.mask[10:14, 20:30] = 255
+    world.abort_executions = 1
+    result, feedback = send(client, "spills", max_wipes=10)
+    assert result.success, result.message
+    assert result.wipes_used == 2 and world.executed[0] is None and world.executed[1] is not None
+    assert "1 failed along the way" in result.message and "31.0 N exceeds" in result.message
+
+
+def test_wipes_failing_in_a_row_abort_the_goal(graph):
+    world, client = graph
+    world.executed.clear()
+    world.mask[10:14, 20:30] = 255
+    world.abort_executions = 10
+    try:
+        result, _ = send(client, "spills", max_wipes=10)
+    finally:
+        world.abort_executions = 0
+    assert not result.success and "3 wipes failed in a row" in result.message
+    assert result.wipes_used == 3 == len(world.executed)
+
+
+def test_a_refused_policy_wipe_falls_back_to_the_greedy_heuristic(graph):
+    from wipe_sim.baselines import GreedyBaseline
+    from wipe_sim.sde import SDEParams
+
+    world, client = graph
+    world.executed.clear()
+    world.mask[:] = 0
+    world.mask[10:14, 20:30] = 255
+    expected = GreedyBaseline(SDEParams.spills()).act(world.mask.copy())
+    world.refuse_policy_wipes = True
+    try:
+        result, _ = send(client, "spills", max_wipes=1)
+    finally:
+        world.refuse_policy_wipes = False
+    assert result.wipes_used == 1, result.message
+    (wipe,) = world.executed
+    assert (wipe.x, wipe.y, wipe.theta) == pytest.approx(expected[:3], abs=1e-6)
+    assert wipe.length == pytest.approx(0.35 * expected[3], abs=1e-6)  # the optimizer's length limit, shortened
 
 
 def test_clean_criterion_and_bin_wipe():
