@@ -4,9 +4,11 @@
 
 For each task and each initial-state distribution (``gaussian``: Fig. 6, the training one;
 ``mixture``: Fig. 8, never seen in training) the same ``--rollouts`` scenes are wiped by every
-method (RL, CenterBaseline, CovarianceBaseline, GreedyBaseline); written under ``--out``:
-``fig7_<task>.png`` (the metric against the wipe index, mean +- 1 sigma), ``fig8_<task>.png``
-(RL rollouts from mixtures of Gaussians), ``wipes.png`` (wipes to termination) and
+method (RL: the raw policy; RLShielded: the same policy behind the action shield of
+:func:`wipe_planner.policy.shield`, as the planner node deploys it; CenterBaseline,
+CovarianceBaseline, GreedyBaseline); written under ``--out``: ``fig7_<task>.png`` (the metric
+against the wipe index, mean +- 1 sigma), ``fig8_<task>.png`` (rollouts of the deployed policy,
+RLShielded where it is evaluated, from mixtures of Gaussians), ``wipes.png`` (wipes to termination) and
 ``eval.json`` (the data of every figure, the median wipes to termination and the fraction of
 episodes in which any particle left the table).
 
@@ -32,7 +34,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from wipe_planner.policy import code_version, load_policy, swept_outline  # noqa: E402
+from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, code_version, load_policy, swept_outline  # noqa: E402
 from wipe_sim import baselines  # noqa: E402
 from wipe_sim.env import EnvConfig, WipeVectorEnv  # noqa: E402
 from wipe_sim.scenes import sample_scenes  # noqa: E402
@@ -109,13 +111,14 @@ def score(r: Rollouts, max_wipes: int = 20) -> float:
     return float(np.mean(np.where(failed, 2 * max_wipes, r.wipes)))
 
 
-METHODS = ("RL", "CenterBaseline", "CovarianceBaseline", "GreedyBaseline")
+METHODS = ("RL", "RLShielded", "CenterBaseline", "CovarianceBaseline", "GreedyBaseline")
 
 
 def method_act_batch(method: str, task: str, num: int, policy_dir: str | None):
-    """``act_batch`` of a method for ``num`` tables."""
-    if method == "RL":
-        return (load_policy(task, policy_dir) if policy_dir else load_policy(task)).act_batch
+    """``act_batch`` of a method for ``num`` tables (RL: the raw policy, RLShielded: shielded)."""
+    if method in ("RL", "RLShielded"):
+        margin = SHIELD_MARGIN if method == "RLShielded" else None
+        return load_policy(task, policy_dir or POLICY_DIR, shield_margin=margin).act_batch
     return batched([getattr(baselines, method)() for _ in range(num)])
 
 
@@ -150,7 +153,8 @@ def plot_fig7(task: str, results: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_fig8(task: str, r: Rollouts, path: Path, table_size=(1.0, 1.0), columns: int = 6) -> None:
+def plot_fig8(task: str, r: Rollouts, path: Path, method: str = "RL", table_size=(1.0, 1.0),
+              columns: int = 6) -> None:
     """Masks before each wipe with the wipe drawn (start dot, arrow to its end, the swept area
     shaded), one row per episode."""
     rows = len(r.masks)
@@ -169,7 +173,7 @@ def plot_fig8(task: str, r: Rollouts, path: Path, table_size=(1.0, 1.0), columns
             ax.set(xticks=[], yticks=[], xlim=(0, w), ylim=(0, h))
             if e == 0:
                 ax.set_title(f"i = {i}", fontsize=8)
-    fig.suptitle(f"RL {task} policy on mixtures of Gaussians (Fig. 8)", fontsize=9)
+    fig.suptitle(f"{method} {task} policy on mixtures of Gaussians (Fig. 8)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -197,6 +201,7 @@ def evaluate(rollouts: int, out: Path, seed: int = 0, tasks=("crumbs", "spills")
     """Every task x scene kind x method on the same scenes; writes the figures and eval.json."""
     out.mkdir(parents=True, exist_ok=True)
     report, fig8 = {}, {}
+    fig8_method = "RLShielded" if "RLShielded" in methods else "RL"
     for task in tasks:
         report[task] = {}
         for k, scene in enumerate(("gaussian", "mixture")):
@@ -204,14 +209,14 @@ def evaluate(rollouts: int, out: Path, seed: int = 0, tasks=("crumbs", "spills")
             report[task][scene] = {}
             for method in methods:
                 r = rollout(method_act_batch(method, task, rollouts, policy_dir), task, scenes, seed=seed,
-                            record=record if (method, scene) == ("RL", "mixture") else 0)
+                            record=record if (method, scene) == (fig8_method, "mixture") else 0)
                 report[task][scene][method] = summarize(r, r.metric.shape[1] - 1)
                 if len(r.masks):
-                    fig8[task] = {"actions": r.actions.tolist(), "metric": r.metric[:record].tolist(),
+                    fig8[task] = {"method": method, "actions": r.actions.tolist(), "metric": r.metric[:record].tolist(),
                                   "masks_packbits_base64": [base64.b64encode(np.packbits(m > 0)).decode()
                                                             for m in r.masks.reshape(-1, 64, 64)],
                                   "masks_shape": list(r.masks.shape)}
-                    plot_fig8(task, r, out / f"fig8_{task}.png")
+                    plot_fig8(task, r, out / f"fig8_{task}.png", method)
         plot_fig7(task, report[task], out / f"fig7_{task}.png")
     plot_wipes(report, out / "wipes.png")
     data = {"rollouts": rollouts, "seed": seed, "command": "python -m wipe_planner.evaluate " + " ".join(sys.argv[1:]),

@@ -4,7 +4,9 @@
 
 Service ``/planner/plan_wipe`` (wipe_msgs/srv/PlanWipe): a 64x64 ``mono8`` dirt mask in the table
 frame (255 = dirty) and a task (``crumbs`` | ``spills``) -> the next wipe (x, y, theta, length).
-The mask is inflated by ``inflate_px`` pixels (§VI) before the policy sees it. Each plan is also
+The mask is inflated by ``inflate_px`` pixels (§VI) before the policy sees it; the wipe is passed
+through the action shield (:func:`wipe_planner.policy.shield`: ℓ shortened so that no dirt of the
+mask is pushed over a table edge) unless ``shield`` is false. Each plan is also
 published on ``/planner/wipe`` (wipe_msgs/msg/WipeAction) and drawn on ``/planner/markers``
 (an arrow from the start to the end of the wipe and the outline of the swept area, frame
 ``table``). A bad request gets ``success = false`` and a message; the node keeps serving.
@@ -24,7 +26,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanWipe
 
-from wipe_planner.policy import POLICY_DIR, TASKS, load_policy, swept_outline
+from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, load_policy, swept_outline
 from wipe_planner.sac import MASK_SIZE
 from wipe_sim.env import inflate
 from wipe_ros2cli import shutdown
@@ -34,6 +36,7 @@ PARAMETERS = {
     "use_sim_time": (True, "use the /clock of the simulation (false: wall time)"),
     "policy_dir": ("", "folder holding <task>.safetensors/.json ('' = the shipped wipe_planner/policies)"),
     "inflate_px": (2, "dilate the perceived mask by this many pixels before the policy (paper §VI: 2)"),
+    "shield": (True, "shorten wipes that would push dirt of the mask over a table edge (false: the raw policy)"),
     "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),
     "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
 }
@@ -60,7 +63,7 @@ class Planner(Node):
         self.policies, self.load_errors = {}, {}
         for task in TASKS:
             try:
-                self.policies[task] = load_policy(task, policy_dir)
+                self.policies[task] = load_policy(task, policy_dir, SHIELD_MARGIN if self.p("shield") else None)
             except (OSError, ValueError, KeyError, RuntimeError) as err:
                 self.load_errors[task] = f"no {task} policy: {err}"
                 self.get_logger().error(self.load_errors[task])

@@ -7,6 +7,16 @@ checkpoint's evaluation). :func:`load_policy` loads the one shipped for a task f
 ``wipe_planner/policies/``; its :meth:`Policy.act` maps a 64x64 uint8 mask to the deterministic
 (mean) wipe (x, y, theta, length) in the ``table`` frame; :func:`swept_outline` is the area that
 wipe covers (for drawing it).
+
+Action shield (a safety filter in the sense of paper §IV-D, ref. [45]: it modifies the policy's
+action so that the chance constraint of §IV-C, no particle leaves T, holds). The policy was trained
+with the penalty μ only (eq. 4's Lagrangian relaxation), and its raw wipes do push dirt over an edge
+now and then: every such wipe in the evaluation points toward a near edge and runs on until the
+wiper's front corners stand beyond it (by 1 to 57 cm). :func:`shield` shortens ℓ, keeping
+(x, y, θ), just enough that all the dirt the wipe carries stays ``margin`` inside the table; a wipe
+that carries nothing over an edge is returned unchanged. :class:`Policy` applies it in ``act`` and
+``act_batch`` (the evaluation, the training's evaluation and the planner node all call those);
+``shield_margin=None`` gives the raw policy.
 """
 
 from __future__ import annotations
@@ -25,6 +35,9 @@ from wipe_sim.sde import SDEParams, wiper_rect
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 TASKS = ("crumbs", "spills")
+SHIELD_MARGIN = 0.01
+"""[m] the shield keeps carried dirt this far inside the table edges (the baselines' margin; it also
+covers the diffusion of eq. (1), a few mm over the longest wipe)"""
 
 
 def check_mask(mask) -> np.ndarray:
@@ -46,12 +59,78 @@ def swept_outline(wipe: tuple[float, float, float, float], along: float, across:
     return np.vstack([corners, corners[:1]])
 
 
-class Policy:
-    """A trained encoder + actor in evaluation mode; ``act`` returns the mean action."""
+def _exit_along(p: np.ndarray, d: np.ndarray, nrm: np.ndarray, w: np.ndarray, size: np.ndarray,
+                margin: float) -> np.ndarray:
+    """U(w): where the lines p + u d + w nrm leave the table shrunk by ``margin`` going along d, the
+    largest u (B, J) that the edges d points toward allow (p, d, nrm (B, 2); w (B, J))."""
+    u = np.full(w.shape, np.inf)
+    for k in range(2):
+        coord, dk = p[:, k, None] + w * nrm[:, k, None], d[:, k, None]   # k-coordinate at u = 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.minimum(u, np.where(dk > 1e-12, (size[k] - margin - coord) / dk, np.inf))
+            u = np.minimum(u, np.where(dk < -1e-12, (margin - coord) / dk, np.inf))
+    return u
 
-    def __init__(self, encoder: Encoder, actor: Actor, meta: dict):
+
+def shield(wipes, masks=None, params: SDEParams = SDEParams(), margin: float = SHIELD_MARGIN) -> np.ndarray:
+    """The wipes (B, 4) with ℓ shortened so that no dirt they push leaves the table (a copy).
+
+    Eq. (1): a particle moves only while it is inside the wiper W_t (and on T), by v dt along θ plus
+    α v R(θ) dB_t; it is carried ahead of the wiper's front edge and ends, at most, on the front edge
+    of the final wiper (up to the noise). In the wipe's frame (u along θ from the start p, w across)
+    a particle at across-offset w, |w| <= 30/2 cm, ahead of the wiper's back edge, ends on its own
+    line at u <= ℓ + 5/2 cm, so it stays on the table if ℓ + 5/2 cm <= U(w), where U(w) is where
+    the line leaves the table (shrunk by ``margin``) going along θ. Edges θ points away from never
+    bound U: the carried dirt moves away from them.
+
+    ``masks`` (B, 64, 64) or (B, 1, 64, 64), the policy's observation: only the across-offsets
+    that hold dirty pixels (each pixel's whole square, since a particle may lie anywhere in it)
+    bound ℓ, so a wipe whose corner overhangs a clean part of an edge is kept; U is concave in w
+    (a minimum of linear functions), so each pixel's w-interval is checked at its ends. Without
+    masks the whole 30-cm strip counts as dirty (ℓ <= U at both front corners). Where even ℓ = 0
+    is too long (dirt under the wiper's start would go over the edge), the wipe becomes ℓ = 0,
+    which moves nothing.
+    """
+    wipes = np.array(wipes, dtype=float).reshape(-1, 4)
+    size = np.array([params.table_w, params.table_h])
+    wipes[:, :2] = np.clip(wipes[:, :2], 0.0, size)          # the env's action box
+    wipes[:, 3] = np.clip(wipes[:, 3], 0.0, params.L)
+    p, theta = wipes[:, :2], wipes[:, 2]
+    d = np.stack([np.cos(theta), np.sin(theta)], 1)
+    nrm = np.stack([-d[:, 1], d[:, 0]], 1)
+    ha, hb = params.wiper_along / 2, params.wiper_across / 2
+    if masks is None:
+        longest = _exit_along(p, d, nrm, np.tile([-hb, hb], (len(p), 1)), size, margin).min(1) - ha
+    else:
+        dirty = np.asarray(masks).reshape(len(p), -1, np.shape(masks)[-1]) > 0
+        b, r, c = np.nonzero(dirty)
+        cell = size / np.array(dirty.shape[:0:-1])            # pixel (r, c) spans x: c cell_x, y: r cell_y
+        rel = np.stack([(c + 0.5) * cell[0], (r + 0.5) * cell[1]], 1) - p[b]
+        uc, wc = np.sum(rel * d[b], 1), np.sum(rel * nrm[b], 1)
+        # half the extent of the pixel's square along d and across (nrm)
+        half_u = 0.5 * (cell[0] * np.abs(d[b, 0]) + cell[1] * np.abs(d[b, 1]))
+        half_w = 0.5 * (cell[0] * np.abs(nrm[b, 0]) + cell[1] * np.abs(nrm[b, 1]))
+        # pixels the wiper may reach: in the strip, ahead of its start's back edge, not beyond its end
+        swept = ((uc + half_u >= -ha) & (uc - half_u <= wipes[b, 3] + ha)
+                 & (wc - half_w <= hb) & (wc + half_w >= -hb))
+        b, ends = b[swept], np.stack([np.maximum(wc - half_w, -hb), np.minimum(wc + half_w, hb)], 1)[swept]
+        u_exit = _exit_along(p[b], d[b], nrm[b], ends, size, margin).min(1)
+        longest = np.full(len(p), np.inf)
+        np.minimum.at(longest, b, u_exit - ha)
+    wipes[:, 3] = np.clip(np.minimum(wipes[:, 3], longest), 0.0, None)
+    return wipes
+
+
+class Policy:
+    """A trained encoder + actor in evaluation mode; ``act`` returns the mean action, passed
+    through :func:`shield` unless ``shield_margin`` is None."""
+
+    def __init__(self, encoder: Encoder, actor: Actor, meta: dict, shield_margin: float | None = SHIELD_MARGIN):
         self.encoder, self.actor, self.meta = encoder.eval(), actor.eval(), meta
         self.task = meta.get("task")
+        self.shield_margin = shield_margin
+        # the table of the action box A = [0, w] x [0, h] x [0, 2 pi] x [0, L] it was trained on
+        self.sde = SDEParams(table_w=float(meta["high"][0]), table_h=float(meta["high"][1]))
 
     def reset(self) -> None:
         """Policies are memoryless (the baselines' interface has a reset)."""
@@ -60,7 +139,10 @@ class Policy:
     def act_batch(self, masks: np.ndarray) -> np.ndarray:
         """Wipes (B, 4) for uint8 masks (B, 64, 64) or (B, 1, 64, 64)."""
         z = self.encoder(torch.from_numpy(np.ascontiguousarray(masks)))
-        return self.actor.squash(self.actor(z)[0]).numpy().astype(np.float64)
+        wipes = self.actor.squash(self.actor(z)[0]).numpy().astype(np.float64)
+        if self.shield_margin is None:
+            return wipes
+        return shield(wipes, masks, self.sde, self.shield_margin)
 
     def act(self, mask) -> tuple[float, float, float, float]:
         """The wipe (x, y, theta, length) [m, m, rad, m] in the table frame for one mask."""
@@ -91,8 +173,9 @@ def save_policy(path: str | Path, encoder: Encoder, actor: Actor, meta: dict) ->
     return path
 
 
-def read_policy(path: str | Path) -> Policy:
-    """Load a policy written by :func:`save_policy` (safetensors: no unpickling)."""
+def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN) -> Policy:
+    """Load a policy written by :func:`save_policy` (safetensors: no unpickling); ``shield_margin``
+    as :class:`Policy` (None: the raw policy)."""
     path = Path(path).with_suffix("")
     meta = json.loads(Path(str(path) + ".json").read_text())
     tensors = load_file(str(path) + ".safetensors")
@@ -100,15 +183,16 @@ def read_policy(path: str | Path) -> Policy:
     actor = Actor(meta["latent_dim"], meta["hidden_dim"], meta["low"], meta["high"], meta["theta_margin"])
     for prefix, module in (("encoder.", encoder), ("actor.", actor)):
         module.load_state_dict({k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)})
-    return Policy(encoder, actor, meta)
+    return Policy(encoder, actor, meta, shield_margin)
 
 
-def load_policy(task: str, directory: str | Path = POLICY_DIR) -> Policy:
-    """The shipped policy of ``task`` (``crumbs`` | ``spills``)."""
+def load_policy(task: str, directory: str | Path = POLICY_DIR, shield_margin: float | None = SHIELD_MARGIN) -> Policy:
+    """The shipped policy of ``task`` (``crumbs`` | ``spills``), shielded unless ``shield_margin``
+    is None."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}: expected one of {TASKS}")
     path = Path(directory) / f"{task}.safetensors"
     if not path.exists():
         raise FileNotFoundError(f"no trained policy for {task!r} at {path}: "
                                 f"train one with `python -m wipe_planner.train --task {task}`")
-    return read_policy(path)
+    return read_policy(path, shield_margin)

@@ -1,0 +1,108 @@
+"""The action shield: wipes that would push dirt over a table edge are shortened until they push
+none off in the SDE of eq. (1); wipes that push nothing off are left as they are."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from wipe_planner.policy import SHIELD_MARGIN, Policy, shield
+from wipe_planner.sac import Actor, Encoder
+from wipe_sim.env import observe
+from wipe_sim.sde import SDEParams, off_table, simulate_wipe_batch
+
+P = SDEParams.spills(lam=0.0)  # no absorption: every particle the wiper meets is pushed to the end
+HA = P.wiper_along / 2
+
+
+def blob(centre, std, n=1000, seed=0) -> np.ndarray:
+    return np.clip(np.random.default_rng(seed).normal(centre, std, (n, 2)), 0.0, 1.0)
+
+
+def mask_of(particles: np.ndarray) -> np.ndarray:
+    return observe(particles, np.zeros(len(particles), bool), P)
+
+
+def pushed_off(particles: np.ndarray, wipe, seed: int = 0) -> int:
+    """Particles on the table before the wipe and off it after (the SDE, numba kernel)."""
+    s, z = simulate_wipe_batch(particles[None], np.zeros((1, len(particles)), bool), np.asarray(wipe)[None], P,
+                               np.random.default_rng(seed))
+    x, y = s[0, :, 0], s[0, :, 1]
+    return int(np.sum(~z[0] & ((x < 0) | (x > 1) | (y < 0) | (y > 1))))
+
+
+@pytest.mark.parametrize("use_mask", [False, True])
+def test_a_wipe_toward_an_edge_is_shortened_to_stop_a_margin_short_and_pushes_nothing_off(use_mask):
+    dirt = blob((0.8, 0.5), 0.04)
+    wipe = (0.5, 0.5, 0.0, 0.6)                     # ends at x = 1.1: the dirt goes over x = 1
+    assert pushed_off(dirt, wipe) > 100
+    safe = shield([wipe], mask_of(dirt)[None] if use_mask else None, P)[0]
+    assert safe[:3] == pytest.approx(wipe[:3])
+    assert safe[3] == pytest.approx(1.0 - SHIELD_MARGIN - HA - 0.5)    # front edge at x = 1 - margin
+    assert pushed_off(dirt, safe) == 0
+    s, _ = simulate_wipe_batch(dirt[None], np.zeros((1, 1000), bool), safe[None], P, np.random.default_rng(0))
+    assert np.mean(s[0, :, 0] > 0.9) > 0.3             # the shortened wipe still gathers the dirt
+
+
+def test_a_wipe_well_inside_the_table_is_unchanged():
+    dirt = blob((0.4, 0.4), 0.05)
+    wipes = np.array([(0.2, 0.4, 0.0, 0.5), (0.5, 0.2, math.pi / 2, 0.6), (0.8, 0.8, 1.25 * math.pi, 0.5)])
+    for masks in (None, np.repeat(mask_of(dirt)[None], 3, 0)):
+        assert np.array_equal(shield(wipes, masks, P), wipes)
+
+
+def test_with_the_mask_only_dirt_the_wipe_carries_bounds_its_length():
+    wipe = (0.3, 0.5, math.pi / 2, 0.6)               # ends at y = 1.1 on the column x in [0.15, 0.45]
+    clean_path = blob((0.8, 0.8), 0.03)                # dirt beside the strip: not pushed
+    dirt_ahead = blob((0.3, 0.7), 0.03)
+    assert pushed_off(clean_path, wipe) == 0 and pushed_off(dirt_ahead, wipe) > 100
+    assert shield([wipe], mask_of(clean_path)[None], P)[0, 3] == pytest.approx(0.6)
+    assert shield([wipe], None, P)[0, 3] == pytest.approx(1 - SHIELD_MARGIN - HA - 0.5)
+    safe = shield([wipe], mask_of(dirt_ahead)[None], P)[0]
+    assert safe[3] == pytest.approx(1 - SHIELD_MARGIN - HA - 0.5) and pushed_off(dirt_ahead, safe) == 0
+    behind = (0.3, 0.9, -math.pi / 2, 0.6)             # away from the dirt's near edge: unchanged
+    assert shield([behind], mask_of(dirt_ahead)[None], P)[0, 3] == pytest.approx(0.6)
+
+
+def test_dirt_under_a_wiper_that_already_overhangs_the_edge_it_moves_to_gets_a_wipe_of_length_zero():
+    dirt = blob((0.03, 0.5), 0.01)
+    wipe = (0.03, 0.5, math.pi, 0.3)                 # the wiper's front edge starts at x = 0.005
+    assert pushed_off(dirt, wipe) > 0
+    safe = shield([wipe], mask_of(dirt)[None], P)[0]
+    assert safe[3] == 0.0 and pushed_off(dirt, safe) == 0
+
+
+def test_shielded_random_wipes_push_no_particle_off_and_are_never_longer():
+    rng = np.random.default_rng(1)
+    n = 200
+    tables = np.stack([blob(rng.uniform(0.05, 0.95, 2), rng.uniform(0.01, 0.08), 300, seed=k) for k in range(n)])
+    wipes = np.column_stack([rng.uniform(0, 1, (n, 2)), rng.uniform(0, 2 * np.pi, n), rng.uniform(0, 1, n)])
+    masks = observe(tables, np.zeros(tables.shape[:2], bool), P)
+    no = np.zeros(tables.shape[:2], bool)
+    raw, _ = simulate_wipe_batch(tables, no, wipes, P, np.random.default_rng(2))
+    assert off_table(raw, no, P).sum() > 20                    # the raw wipes do push dirt off
+    for masks_or_none in (masks, None):
+        safe = shield(wipes, masks_or_none, P)
+        assert np.all(safe[:, 3] <= wipes[:, 3]) and np.array_equal(safe[:, :3], wipes[:, :3])
+        assert np.array_equal(shield(safe, masks_or_none, P), safe)           # idempotent
+        s, z = simulate_wipe_batch(tables, no, safe, P, np.random.default_rng(2))
+        assert not off_table(s, z, P).any()
+    assert np.all(shield(wipes, masks, P)[:, 3] >= shield(wipes, None, P)[:, 3])  # the mask only relaxes it
+
+
+def test_the_policy_acts_through_the_shield_unless_its_margin_is_none():
+    torch.manual_seed(0)
+    low, high = [0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 2 * math.pi, 1.0]
+    meta = {"task": "spills", "low": low, "high": high}
+    encoder, actor = Encoder(16, 8), Actor(16, 32, low, high, math.pi / 2)
+    with torch.no_grad():
+        actor.net[-1].bias[3] = 5.0                            # wipes of (nearly) full length L
+    masks = (np.random.default_rng(0).random((16, 64, 64)) < 0.05).astype(np.uint8) * 255
+    raw = Policy(encoder, actor, meta, shield_margin=None).act_batch(masks)
+    shielded = Policy(encoder, actor, meta).act_batch(masks)
+    assert np.array_equal(shielded, shield(raw, masks, SDEParams()))
+    assert np.any(shielded[:, 3] < raw[:, 3] - 0.1)
+    assert Policy(encoder, actor, meta).act(masks[0]) == tuple(shielded[0])
