@@ -179,6 +179,41 @@ def visible_cells(depth, K, T_world_cam, table_pose, table_size, shape=MASK_SHAP
                                                                            table_size, shape)
 
 
+class DirtMap:
+    """The table's dirt as last seen, cell by cell, for a camera that never sees the whole table.
+
+    Each frame overwrites the cells in its view (:func:`visible_cells`) with what it saw, dirty or
+    clean; the cells out of view, or hidden behind the arm or the pad, keep their last observation
+    instead of reading clean. Cells never seen read clean and are counted in :attr:`unseen`.
+    Fused before the inflation, so inflating the result once is the same as for a single frame.
+    """
+
+    def __init__(self, shape=MASK_SHAPE):
+        self.dirty = np.zeros(shape, bool)
+        self.seen = np.zeros(shape, bool)
+
+    def clear(self) -> None:
+        """Forget everything (a new scene or a new task)."""
+        self.dirty[:] = False
+        self.seen[:] = False
+
+    def update(self, raw_mask: np.ndarray, in_view: np.ndarray) -> None:
+        """Fuse one frame's uninflated mask, trusted in the cells ``in_view`` only."""
+        if raw_mask.shape != self.dirty.shape or in_view.shape != self.dirty.shape:
+            raise ValueError(f"mask {raw_mask.shape} and view {in_view.shape} must be {self.dirty.shape}")
+        self.dirty[in_view] = raw_mask[in_view] > 0
+        self.seen |= in_view
+
+    @property
+    def unseen(self) -> float:
+        """Fraction of the table's cells never seen since the last :meth:`clear`."""
+        return float(1.0 - self.seen.mean())
+
+    def mask(self, inflate_px: int = 2) -> np.ndarray:
+        """The fused mask, uint8 255 = dirty, inflated by ``inflate_px`` cells."""
+        return inflate(np.where(self.dirty, 255, 0).astype(np.uint8), inflate_px)
+
+
 def iou(a: np.ndarray, b: np.ndarray, where: np.ndarray | None = None) -> float:
     """Intersection over union of two masks (nonzero = set), optionally restricted to ``where``.
 

@@ -32,6 +32,7 @@ from rclpy.qos import qos_profile_sensor_data
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Header
+from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
 
@@ -56,6 +57,8 @@ PARAMETERS = {
     "inflate_px": (2, "dilate the detected dirt by this many mask pixels (paper §VI: 2)"),
     "max_dirt_height": (0.03, "dirty points up to this height (m) above the table top count as on the table"),
     "min_table_in_view": (0.9, "warn when a smaller fraction of the table's cells is in the camera's view"),
+    "memory": (True, "cells out of view keep their last observation (wipe_perception.dirt_mask.DirtMap); "
+                     "false: each mask is one frame's, cells out of view read clean. /perception/clear_map forgets"),
     "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z of the top (m), yaw (rad)"),
     "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
     "sync_tolerance": (0.05, "colour and depth frames pair when their stamps differ by at most this (s)"),
@@ -180,6 +183,8 @@ class PerceptionNode(Node):
         self._last_log: dict[str, float] = {}
         self._n_boxes_shown = 0
         self._odom: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
+        self.map = dm.DirtMap()
+        self.create_service(Trigger, "/perception/clear_map", self._clear_map)
         self.mask_pub = self.create_publisher(Image, "/perception/dirt_mask", 1)
         self.obstacles_pub = self.create_publisher(ObstacleArray, "/perception/obstacles", 1)
         self.markers_pub = self.create_publisher(MarkerArray, "/perception/markers", 1)
@@ -279,14 +284,27 @@ class PerceptionNode(Node):
         if (self._info.width, self._info.height) != (rgb.shape[1], rgb.shape[0]):
             raise ValueError(f"camera_info is {self._info.width}x{self._info.height}, image {rgb.shape[1]}x{rgb.shape[0]}")
         T_world_cam = self._base_pose_at(t) @ robot.T_base_camera_optical
-        mask = dm.dirt_mask(rgb, z, K, T_world_cam, self.p("table_pose"), self.p("table_size"),
-                            self.hsv_ranges(), int(self.p("inflate_px")), self.p("max_dirt_height"))
+        raw = dm.dirt_mask(rgb, z, K, T_world_cam, self.p("table_pose"), self.p("table_size"),
+                           self.hsv_ranges(), 0, self.p("max_dirt_height"))
         stride = int(self.p("camera_depth_stride"))
         self._depth_cloud = (t, ob.depth_points(z, K, T_world_cam, stride)) if stride > 0 else None
-        in_view = dm.visible_cells(z, K, T_world_cam, self.p("table_pose"), self.p("table_size")).mean()
-        if in_view < self.p("min_table_in_view"):
-            self._warn(f"only {100 * in_view:.0f} % of the table is in the camera's view: cells out of view read clean")
-        return mask
+        in_view = dm.visible_cells(z, K, T_world_cam, self.p("table_pose"), self.p("table_size"))
+        if not self.p("memory"):
+            if in_view.mean() < self.p("min_table_in_view"):
+                self._warn(f"only {100 * in_view.mean():.0f} % of the table is in the camera's view: "
+                           "cells out of view read clean")
+            return dm.inflate(raw, int(self.p("inflate_px")))
+        self.map.update(raw, in_view)
+        if in_view.mean() < self.p("min_table_in_view"):
+            self._warn(f"only {100 * in_view.mean():.0f} % of the table is in the camera's view: the other cells "
+                       f"keep their last observation ({100 * self.map.unseen:.0f} % never seen, read clean)")
+        return self.map.mask(int(self.p("inflate_px")))
+
+    def _clear_map(self, _request, response: Trigger.Response) -> Trigger.Response:
+        self.map.clear()
+        response.success, response.message = True, "dirt map cleared: every cell unseen"
+        self.get_logger().info(response.message)
+        return response
 
     def _mask_marker(self, mask: np.ndarray, stamp: TimeMsg) -> Marker:
         """The dirty cells as a cube list on the table top, in the world frame."""

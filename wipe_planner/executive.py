@@ -21,6 +21,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import Image
+from std_srvs.srv import Trigger
 from wipe_msgs.action import ExecuteTrajectory, WipeTable
 from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
@@ -46,6 +47,8 @@ PARAMETERS = {
     "shorten_on_failure": ([0.6, 0.35], "when the optimizer refuses a wipe, retry it shortened to these fractions of its length (the policy would propose the same wipe again)"),
     "push_to_bin": (True, "crumbs: after gathering, push the pile over the bin edge"),
     "bin_target": ([0.22, 1.0], "table-frame point (m) on the edge beside the bin, where crumbs are pushed"),
+    "clear_map_on_start": (True, "each goal starts by calling /perception/clear_map (std_srvs/Trigger), so no "
+                                 "dirt remembered from before the goal (another scene, a /sim/reset) is wiped"),
     "max_failed_wipes": (3, "wipes in a row that may fail (refused by the optimizer at every length, or stopped by the "
                             "controller's safety checks) before the goal aborts; after a failure the loop observes again"),
     "fallback_heuristic": (True, "when the optimizer refuses the policy's wipe at every length, try the greedy "
@@ -74,6 +77,7 @@ class Executive(Node):
         self._plan = self.create_client(PlanWipe, "/planner/plan_wipe", callback_group=self._cb)
         self._trajopt = self.create_client(PlanTrajectory, "/trajopt/plan", callback_group=self._cb)
         self._execute = ActionClient(self, ExecuteTrajectory, "/control/execute", callback_group=self._cb)
+        self._clear_map = self.create_client(Trigger, "/perception/clear_map", callback_group=self._cb)
         self._busy = threading.Lock()
         self._server = ActionServer(
             self, WipeTable, "/wipe_table", execute_callback=self._run, callback_group=self._cb,
@@ -121,6 +125,15 @@ class Executive(Node):
         return future.result()
 
     # ---- stages ---------------------------------------------------------------------------------
+
+    def _forget_dirt(self) -> None:
+        """Ask perception to forget the dirt it remembers (its map of cells out of view)."""
+        if not self._clear_map.wait_for_service(timeout_sec=2.0):
+            self.get_logger().warning("/perception/clear_map is not available: the first mask may hold dirt seen before")
+            return
+        resp = self._wait(self._clear_map.call_async(Trigger.Request()), self.p("plan_timeout"), "/perception/clear_map")
+        if not resp.success:
+            self.get_logger().warning(f"/perception/clear_map: {resp.message}")
 
     def _plan_wipe(self, mask: Image, task: str) -> WipeAction:
         if not self._plan.wait_for_service(timeout_sec=self.p("plan_timeout")):
@@ -215,6 +228,8 @@ class Executive(Node):
             return result
 
         feedback = WipeTable.Feedback()
+        if self.p("clear_map_on_start"):
+            self._forget_dirt()
         last_motion = self.get_clock().now()
         pushed_to_bin = False
         mask = None

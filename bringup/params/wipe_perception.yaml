@@ -8,6 +8,7 @@
     inflate_px: 2
     max_dirt_height: 0.03
     min_table_in_view: 0.9
+    memory: true  # cells out of view keep their last observation; /perception/clear_map forgets (false: one frame each)
     table_pose: [0.6, -0.5, 0.75, 0.0]
     table_size: [1.0, 1.0]
     sync_tolerance: 0.05

@@ -16,6 +16,7 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.action import ActionClient, ActionServer  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 from wipe_msgs.action import ExecuteTrajectory, WipeTable  # noqa: E402
 from wipe_msgs.msg import WipeAction  # noqa: E402
@@ -42,6 +43,8 @@ class FakeWorld:
         node.create_timer(0.05, self.publish)
         node.create_service(PlanWipe, "/planner/plan_wipe", self.plan)
         node.create_service(PlanTrajectory, "/trajopt/plan", self.optimize)
+        self.map_clears = 0
+        node.create_service(Trigger, "/perception/clear_map", self.clear_map)
         self.server = ActionServer(node, ExecuteTrajectory, "/control/execute", self.execute)
 
     def publish(self):
@@ -49,6 +52,11 @@ class FakeWorld:
         msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.header.frame_id = "table"
         self.pub.publish(msg)
+
+    def clear_map(self, req, resp):
+        self.map_clears += 1
+        resp.success = True
+        return resp
 
     def plan(self, req, resp):
         if self.fail_planner:
@@ -141,8 +149,10 @@ def test_planner_failure_aborts_with_its_reason(graph):
 
 def test_wipes_until_clean(graph):
     world, client = graph
+    clears = world.map_clears
     result, feedback = send(client, "spills", max_wipes=10)
     assert result.success, result.message
+    assert world.map_clears == clears + 1  # perception's memory of earlier dirt was cleared first
     assert result.wipes_used == 3 == len(world.executed)
     assert [w.length for w in world.executed] == pytest.approx([0.2 * 0.6] * 3)  # shortened once each
     assert result.final_dirty_pixels == 0

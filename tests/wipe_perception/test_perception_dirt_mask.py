@@ -167,3 +167,31 @@ def test_coarse_pixels_leave_no_holes_in_the_mask():
     assert mask[interior].all()
     assert not mask[~(cells(3, 61, 3, 61) > 0)].any()  # no dirt beyond a coarse pixel of the patch
     assert dm.visible_cells(depth, K, T, TABLE_POSE, TABLE_SIZE).mean() > 0.98  # all but a few edge cells
+
+
+def test_dirt_map_keeps_the_cells_out_of_view(view):
+    """A full view of two blobs, then a corner view of the table wiped clean: the corner reads
+    clean, the blob out of that view stays dirty; clear() forgets everything."""
+    K, T = view
+    T_corner = look_at((0.7, -0.4, 1.05), (0.72, -0.38, 0.75))  # 30 cm above a corner, looking down
+
+    def frame(T_cam, patches):
+        rgb, depth = render(K, T_cam, 640, 480, patches)
+        raw = dm.dirt_mask(rgb, depth, K, T_cam, TABLE_POSE, TABLE_SIZE, RED_HSV, inflate_px=0)
+        return raw, dm.visible_cells(depth, K, T_cam, TABLE_POSE, TABLE_SIZE)
+
+    dirt_map = dm.DirtMap()
+    assert dirt_map.unseen == 1.0 and not dirt_map.mask().any()
+    first, seen_all = frame(T, [(0.6, 0.6, 0.75, 0.75, RED), (0.03, 0.03, 0.12, 0.12, RED)])
+    dirt_map.update(first, seen_all)
+    assert np.array_equal(dirt_map.mask(2), dm.inflate(first, 2)) and dirt_map.unseen < 0.02
+    clean, seen = frame(T_corner, [])
+    assert first[seen].any() and first[~seen].any()  # one blob in the corner view, one outside it
+    dirt_map.update(clean, seen)
+    fused = dirt_map.mask(0)
+    assert not fused[seen].any()
+    assert np.array_equal(fused[~seen], first[~seen])
+    dirt_map.clear()
+    assert dirt_map.unseen == 1.0 and not dirt_map.mask().any()
+    with pytest.raises(ValueError):
+        dirt_map.update(first[:32], seen)

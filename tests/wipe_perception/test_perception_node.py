@@ -60,6 +60,16 @@ class Harness:
             self.executor.spin_once(timeout_sec=0.05)
         return self.got[key][count - 1] if len(self.got[key]) >= count else None
 
+    def clear_map(self):
+        from std_srvs.srv import Trigger
+
+        client = self.node.create_client(Trigger, "/perception/clear_map")
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(Trigger.Request())
+        self.executor.spin_until_future_complete(future, timeout_sec=10.0)
+        self.node.destroy_client(client)
+        assert future.done() and future.result().success
+
     def stamp(self, sec):
         return rclpy.time.Time(seconds=sec).to_msg()
 
@@ -151,6 +161,7 @@ def test_mask_matches_the_pure_pipeline(harness):
 def test_bad_camera_input_is_skipped_and_the_node_keeps_going(harness):
     h, proc = harness
     rgb, depth = render(K, camera_pose(), W, H, [(0.6, 0.6, 0.7, 0.7, SPILLS_RGB)])
+    h.clear_map()  # forget the earlier tests' dirt: a frame that sees nothing then reads clean
     n = len(h.got["mask"])
     h.publish_odom(20.0)
     h.spin_for(0.2)
@@ -165,6 +176,24 @@ def test_bad_camera_input_is_skipped_and_the_node_keeps_going(harness):
     h.publish_camera(20.15, rgb, depth)
     msg = h.wait_for("mask", n + 2)
     assert msg is not None and image_to_array(msg)[40, 40] == 255
+
+
+def test_cells_out_of_view_keep_their_last_observation(harness):
+    h, _ = harness
+    rgb, depth = render(K, camera_pose(), W, H, [(0.3, 0.2, 0.45, 0.3, SPILLS_RGB)])
+    h.publish_odom(40.0)
+    h.spin_for(0.2)
+    n = len(h.got["mask"])
+    h.publish_camera(40.0, rgb, depth)
+    seen = h.wait_for("mask", n + 1)
+    h.publish_camera(40.1, rgb, np.full_like(depth, np.nan))  # the view blocked: nothing seen
+    blocked = h.wait_for("mask", n + 2)
+    assert seen is not None and blocked is not None
+    assert image_to_array(seen).any() and np.array_equal(image_to_array(blocked), image_to_array(seen))
+    h.clear_map()
+    h.publish_camera(40.15, rgb, np.full_like(depth, np.nan))
+    cleared = h.wait_for("mask", n + 3)
+    assert cleared is not None and not image_to_array(cleared).any()
 
 
 def test_obstacles_from_a_cloud_in_the_lidar_frame(harness):
