@@ -55,6 +55,8 @@ PARAMETERS = {
     "feedback_rate": (20.0, "action feedback rate (Hz)"),
     "force_setpoint": (10.0, "normal force while wiping (N), used when a goal's setpoint is 0"),
     "force_ramp": (0.3, "seconds for the force setpoint to rise from 0 at the contact start"),
+    "force_window": (ControllerConfig.force_window, "seconds around the contact window in which the measured force "
+                     "drives the admittance (outside, the pad is in the air and the reading is ignored)"),
     "force_limit": (25.0, "abort above this normal force (N) held for force_limit_hold"),
     "force_limit_hold": (0.03, "seconds the force must stay above force_limit before the abort (impacts read high for ms)"),
     "watchdog_timeout": (0.2, "abort when joint states, base pose or wrench are older than this (s, wall clock)"),
@@ -134,6 +136,7 @@ class ControlNode(Node):
                 contact_margin=p["contact_margin"], first_message_timeout=p["first_message_timeout"],
             ),
             force_ramp=p["force_ramp"],
+            force_window=p["force_window"],
             ik_damping=p["ik_damping"],
             ik_singular_threshold=p["ik_singular_threshold"],
             ik_iterations=p["ik_iterations"],

@@ -185,6 +185,11 @@ class ControllerConfig:
     safety: SafetyLimits = SafetyLimits()
     force_ramp: float = 0.3
     """Seconds over which the force setpoint rises from 0 at the contact window's start."""
+    force_window: float = 1.0
+    """Seconds before and after the contact window in which the measured force drives the
+    admittance law (a table higher than planned is met early; the pad leaves it late). Outside,
+    the pad is in the air: the F/T reading is the pad's inertia and noise, and feeding it back
+    would only shake the arm (the safety limit still watches it)."""
     ik_damping: float = 0.1
     """Largest λ of the damped least-squares steps from pad target to arm joints."""
     ik_singular_threshold: float = 0.1
@@ -200,9 +205,11 @@ class ControllerConfig:
     """Let the arm absorb the base's pose error so the pad stays on its planned path."""
 
     def __post_init__(self) -> None:
-        if self.ik_iterations < 1 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0:
+        if (self.ik_iterations < 1 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
+                or self.force_window < 0):
             raise ValueError(
-                f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, got {self}"
+                f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
+                f"force_window >= 0, got {self}"
             )
         if self.interpolation not in ("linear", "cubic"):
             raise ValueError(f"interpolation must be 'linear' or 'cubic', got {self.interpolation!r}")
@@ -270,7 +277,8 @@ class WipeController:
         in_contact = t0 < t1 and t0 <= t <= t1
         f_ref = force_setpoint(t, self.goal.contact_window, self.goal.force_setpoint, cfg.force_ramp)
         d_prev = self.admittance.d
-        d = self.admittance.step(f_n, f_ref, dt, pressing=in_contact)
+        feel = t0 < t1 and t0 - cfg.force_window <= t <= t1 + cfg.force_window
+        d = self.admittance.step(f_n if feel else 0.0, f_ref, dt, pressing=in_contact)
         d_dot = (d - d_prev) / dt if dt > 0 else 0.0
         p_ref, R_ref = self.kin.pose(x_ref)
         # The arm goes where the pad must be given where the base *is*: Gauss-Newton steps at the

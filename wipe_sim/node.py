@@ -264,7 +264,10 @@ class SimNode(Node):
     def _on_arm(self, msg: JointState) -> None:
         try:
             with self.lock:
-                self.world.set_arm_targets(arm_targets(msg, self.world.arm_target), arm_velocities(msg))
+                stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+                # A stamped command continues from its stamp (sim time); unstamped ones from now.
+                self.world.set_arm_targets(arm_targets(msg, self.world.arm_target), arm_velocities(msg),
+                                           stamp - self.t_offset if stamp > 0 else None)
         except ValueError as err:
             self._reject("/arm/joint_commands", err)
 

@@ -359,17 +359,24 @@ class World:
             names = [n for n, b in zip(robot.ARM_JOINT_NAMES, bad) if b]
             raise ValueError(f"arm command outside the joint limits for {names}")
 
-    def set_arm_targets(self, q, qd=None) -> None:
+    def set_arm_targets(self, q, qd=None, stamp: float | None = None) -> None:
         """Arm joint position targets (7, in ARM_JOINT_NAMES order) and optionally their velocities;
         ValueError if wrong length, NaN or outside the limits. The joints move there at most at
         their velocity limits; with velocities the target moves on along them for at most
-        ``PhysicsParams.command_horizon`` until the next command."""
+        ``PhysicsParams.command_horizon`` until the next command.
+
+        ``stamp``: the (world) time the command is meant for, e.g. its header stamp. The target
+        moves on from then, not from when the command arrived, so a command delayed in transit
+        continues the previous one instead of pulling the arm back by delay × velocity (a jerk the
+        F/T sensor reads as force). Clamped to the last ``command_horizon``; None: now."""
         q = np.asarray(q, dtype=float).reshape(-1)
         self._check_arm(q)
         qd = np.zeros(7) if qd is None else np.asarray(qd, dtype=float).reshape(-1)
         if qd.shape != (7,) or not np.all(np.isfinite(qd)):
             raise ValueError(f"arm velocities must be 7 finite values, got {qd}")
-        self._arm_target, self._arm_target_velocity, self._arm_target_time = q.copy(), qd, self.time
+        t0 = self.time if stamp is None or not np.isfinite(stamp) else float(
+            np.clip(stamp, self.time - self.physics.command_horizon, self.time))
+        self._arm_target, self._arm_target_velocity, self._arm_target_time = q.copy(), qd, t0
 
     @property
     def arm_target(self) -> np.ndarray:

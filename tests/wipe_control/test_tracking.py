@@ -162,6 +162,24 @@ def test_controller_reports_tracking_error_and_aborts(kin):
     assert "watchdog" in ctrl.step(0.5, 0.004, x, 0.0, 1.0).abort
 
 
+def test_force_in_the_air_is_ignored_until_near_the_contact_window(kin):
+    """A 15 N reading (pad inertia, noise) 2 s before contact leaves the pad where it is; the same
+    reading 0.5 s before contact (the table higher than planned) makes the pad give way."""
+    times = np.array([0.0, 6.0])
+    states = np.tile(np.concatenate([[0.5, 0.1, 0.2], ARM_Q]), (2, 1))
+    goal = validate_goal(list(STATE_JOINTS), times, states, None, (3.0, 5.0), 10.0, 25.0, kin.position_limits)
+    ctrl = WipeController(kin, goal, ControllerConfig(force_window=1.0), ("s",))
+    x = states[0]
+    ctrl.safety.watchdog.feed("s", 0.0)
+    dt = 0.004
+    for t in np.arange(0.5, 1.0, dt):
+        out = ctrl.step(t, dt, x, 15.0, 0.0)
+    assert out.offset == 0.0 and out.abort is None
+    for t in np.arange(2.5, 2.6, dt):
+        out = ctrl.step(t, dt, x, 15.0, 0.0)
+    assert out.offset < -1e-3  # away from the table
+
+
 def test_tracking_bound_is_looser_in_transit(kin):
     limits = SafetyLimits(tracking_error_bound=0.05, transit_tracking_error_bound=0.1, contact_margin=0.5)
     ctrl, x = make_controller(kin, window=(1.5, 2.0), limits=limits)

@@ -219,6 +219,17 @@ def test_commanded_velocities_carry_the_target_on_for_the_command_horizon():
         w.step(int(round(1.0 * w.physics.hz)))  # 1 s: the target moved on for the horizon only
         moved = w.joint_state()[0][3] - q0[0]
         assert moved == pytest.approx(0.2 * w.physics.command_horizon, abs=2e-3)
+        # A command stamped 40 ms ago (delayed in transit) has already moved on for those 40 ms;
+        # stamps older than the horizon count from the horizon's start, future ones from now.
+        q1 = w.joint_state()[0][3:].copy()
+        n = 7  # physics steps after the command
+        for age, expected in ((0.04, 0.04), (5.0, w.physics.command_horizon), (-5.0, 0.0), (None, 0.0)):
+            w.set_arm_targets(q1, qd, stamp=None if age is None else w.time - age)
+            w.step(n)
+            ahead = w._arm_setpoint[0] - q1[0]
+            assert ahead == pytest.approx(0.2 * min(expected + n * w.dt, w.physics.command_horizon), abs=1e-3), age
+            w.set_arm_targets(q1)
+            w.step(int(round(0.5 * w.physics.hz)))
     finally:
         w.close()
 
