@@ -61,6 +61,25 @@ class Recorder:
             node.create_subscription(Image, topic, lambda m, t=topic: self._store(t, m), qos_profile_sensor_data)
         node.create_subscription(WipeAction, "/planner/wipe",
                                  lambda m: self.wipes.append((m.x, m.y, m.theta, m.length)), 10)
+        # The controller's action feedback (20 Hz): force, setpoint and tracking error of each execution.
+        from wipe_msgs.action import ExecuteTrajectory
+
+        self.executions: dict[bytes, list[tuple[float, float, float, float, bool]]] = {}
+        node.create_subscription(ExecuteTrajectory.Impl.FeedbackMessage, "/control/execute/_action/feedback",
+                                 self._on_execution, 100)
+
+    def _on_execution(self, msg) -> None:
+        fb = msg.feedback
+        with self.lock:
+            self.executions.setdefault(bytes(msg.goal_id.uuid), []).append(
+                (fb.time_from_start, fb.force, fb.force_setpoint, fb.tracking_error, bool(fb.in_contact_phase)))
+
+    def take_executions(self) -> list[dict]:
+        """Per executed trajectory, in order: arrays of t, force, setpoint, tracking error, contact flag."""
+        with self.lock:
+            runs, self.executions = list(self.executions.values()), {}
+        cols = ("t", "force", "force_setpoint", "tracking_error", "in_contact")
+        return [dict(zip(cols, map(list, zip(*rows)))) for rows in runs if rows]
 
     def _store(self, topic, msg) -> None:
         with self.lock:
@@ -122,7 +141,7 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
                "wipes_used": int(result.wipes_used), "final_metric": float(result.final_metric),
                "final_perceived_dirty_px": int(result.final_dirty_pixels),
                "wall_time_s": round(time.monotonic() - t0, 1), "history": history,
-               "wipes": [list(map(float, w)) for w in recorder.wipes]}
+               "wipes": [list(map(float, w)) for w in recorder.wipes], "executions": recorder.take_executions()}
     truth = recorder.image("/sim/dirt_truth")
     if truth is not None:
         metrics["final_true_dirty_px"] = int(np.count_nonzero(truth))

@@ -29,6 +29,7 @@ def _draw_wipe(ax, wipe, table_size, color="tab:orange") -> None:
 
 def write_task(folder: Path, metrics: dict, snapshots, camera, table_size=(1.0, 1.0)) -> None:
     folder.mkdir(parents=True, exist_ok=True)
+    metrics["execution_summary"] = [execution_summary(run) for run in metrics.get("executions", [])]
     (folder / "metrics.json").write_text(json.dumps(metrics, indent=2))
     wipes = metrics.get("wipes", [])
     if snapshots:
@@ -64,6 +65,43 @@ def write_task(folder: Path, metrics: dict, snapshots, camera, table_size=(1.0, 
         plt.close(fig)
     if camera is not None:
         plt.imsave(folder / "camera.png", camera)
+    executions = metrics.get("executions", [])
+    if executions:
+        plot_executions(executions, folder / "execution.png", metrics["task"])
+
+
+def execution_summary(run: dict) -> dict:
+    """Peak force, RMS force error while the full setpoint is commanded, largest tracking error."""
+    f, f_ref, err = (np.asarray(run[k], float) for k in ("force", "force_setpoint", "tracking_error"))
+    pressing = np.asarray(run["in_contact"], bool) & (f_ref >= f_ref.max() - 1e-9) & (f_ref > 0)
+    return {"duration_s": float(run["t"][-1]), "max_force_n": float(f.max()),
+            "rms_force_error_n": float(np.sqrt(np.mean((f - f_ref)[pressing] ** 2))) if pressing.any() else None,
+            "max_tracking_error_m": float(err.max())}
+
+
+def plot_executions(executions: list[dict], path: Path, task: str) -> None:
+    """One row per executed trajectory: normal force against its setpoint, and the tool's tracking
+    error, from the controller's action feedback."""
+    fig, axes = plt.subplots(len(executions), 2, figsize=(9, 2.1 * len(executions)), squeeze=False)
+    for i, run in enumerate(executions):
+        t = np.asarray(run["t"])
+        contact = np.asarray(run["in_contact"], bool)
+        ax = axes[i, 0]
+        ax.plot(t, run["force"], lw=1, label="measured")
+        ax.plot(t, run["force_setpoint"], "--", lw=1, label="setpoint")
+        if contact.any():
+            ax.axvspan(t[contact][0], t[contact][-1], color="tab:green", alpha=0.1, label="contact phase")
+        ax.set_ylabel("normal force (N)")
+        ax.set_title(f"execution {i + 1}", fontsize=8)
+        axes[i, 1].plot(t, 100 * np.asarray(run["tracking_error"]), lw=1, color="tab:red")
+        axes[i, 1].set_ylabel("tool error (cm)")
+    axes[0, 0].legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("trajectory time (s)")
+    fig.suptitle(f"{task}: the controller's feedback per wipe (20 Hz)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def write_index(out: Path, summary: dict) -> None:
@@ -76,4 +114,12 @@ def write_index(out: Path, summary: dict) -> None:
     for task, m in summary.items():
         lines += [f"## {task}", "", m["message"], "", f"![masks]({task}/masks.png)", "",
                   f"![dirt vs wipe]({task}/dirt_vs_wipe.png)", "", f"![camera]({task}/camera.png)", ""]
+        if m.get("executions"):
+            lines += ["| execution | s | peak force N | RMS force error N | max tool error cm |", "| --- | --- | --- | --- | --- |"]
+            for i, run in enumerate(m["executions"]):
+                e = execution_summary(run)
+                rms = "n/a" if e["rms_force_error_n"] is None else f"{e['rms_force_error_n']:.2f}"
+                lines.append(f"| {i + 1} | {e['duration_s']:.1f} | {e['max_force_n']:.1f} | {rms} | "
+                             f"{100 * e['max_tracking_error_m']:.1f} |")
+            lines += ["", f"![execution]({task}/execution.png)", ""]
     (out / "report.md").write_text("\n".join(lines))
