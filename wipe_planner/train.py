@@ -7,6 +7,17 @@ under ``runs/<task>_seed<seed>/``: ``progress.csv`` (one row per log interval), 
 ``best.*`` policies (checkpoints: a run stopped early still leaves a policy), and ``config.json``.
 The best checkpoint (lowest :func:`wipe_planner.evaluate.score` on held-out Gaussian scenes of
 Fig. 6) is exported to ``--export-dir`` as ``<task>.safetensors`` + ``<task>.json``.
+
+Fine-tuning a shipped policy (``--init-from``): the encoder and the actor start from the exported
+policy (the critics, which a policy file does not hold, start fresh and learn alone for the first
+``--critic-warmup`` updates, so that the actor is not pulled by untrained critics); with
+``--shield true`` every wipe goes through the action shield of :func:`wipe_planner.policy.shield`
+before the environment, as in deployment (the replay keeps the policy's own wipe: the shield is
+part of the environment the policy learns in), and the evaluations that pick the checkpoint are
+shielded too::
+
+    python -m wipe_planner.train --task spills --init-from wipe_planner/policies/spills \
+        --critic-warmup 1000 --shield true --total-updates 6000 --run-dir runs/finetune
 """
 
 from __future__ import annotations
@@ -26,7 +37,7 @@ import torch
 from tqdm import tqdm
 
 from wipe_planner.evaluate import rollout, score
-from wipe_planner.policy import code_version, save_policy
+from wipe_planner.policy import SHIELD_MARGIN, code_version, read_policy, save_policy, shield
 from wipe_planner.sac import SAC, ReplayBuffer, SACConfig, symmetry_augment
 from wipe_sim import baselines
 from wipe_sim.env import WipeVectorEnv
@@ -75,6 +86,13 @@ class Config(SACConfig):
     """where runs/<task>_seed<seed>/ goes"""
     export_dir: str = ""
     """copy the best checkpoint here as <task>.safetensors / .json ('' = do not export)"""
+    init_from: str = ""
+    """exported policy (path, with or without .safetensors) whose encoder and actor start the run; the
+    first wipes then come from it instead of uniform ones ('' = random initialisation)"""
+    critic_warmup: int = 0
+    """first updates that train only the critics' heads (encoder and actor fixed): for --init-from"""
+    shield: bool = False
+    """pass every wipe through the action shield (wipe_planner.policy.shield) before the environment"""
 
 
 def parse_args(argv: list[str] | None = None) -> Config:
@@ -129,6 +147,11 @@ def train(cfg: Config) -> dict:
     envs = WipeVectorEnv(cfg.task, num_envs=cfg.num_envs, seed=cfg.seed)
     low, high = envs.single_action_space.low, envs.single_action_space.high
     agent = SAC(cfg, low, high).to(cfg.device)
+    if cfg.init_from:
+        start_policy = read_policy(cfg.init_from)
+        agent.encoder.load_state_dict(start_policy.encoder.state_dict())
+        agent.encoder_target.load_state_dict(start_policy.encoder.state_dict())
+        agent.actor.load_state_dict(start_policy.actor.state_dict())
     rb = ReplayBuffer(cfg.buffer_size, seed=cfg.seed)
     eval_scenes = sample_scenes("gaussian", np.random.default_rng(10_000 + cfg.seed), cfg.eval_episodes,
                                 envs.config.n_particles, envs.config.sde)
@@ -136,6 +159,15 @@ def train(cfg: Config) -> dict:
     table_size = (envs.config.sde.table_w, envs.config.sde.table_h)
     n_guided = round(cfg.guide_fraction * cfg.num_envs) if cfg.guide else 0
     guides = [getattr(baselines, cfg.guide)(envs.config.sde) for _ in range(n_guided)]
+
+    def executed(wipes: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        """The wipes the environment runs: the policy's, or the shielded ones."""
+        return shield(wipes, masks, envs.config.sde, SHIELD_MARGIN) if cfg.shield else wipes
+
+    def evaluate_agent() -> dict:
+        r = rollout(lambda m: executed(agent.act(m, deterministic=True), m), cfg.task, eval_scenes, seed=cfg.seed)
+        return {"eval_score": score(r), "eval_median_wipes": float(np.median(r.wipes)),
+                "eval_off_table": float(np.mean(r.off_table))}
 
     log_file = open(run / "progress.csv", "w", newline="")
     log = csv.writer(log_file)
@@ -146,13 +178,14 @@ def train(cfg: Config) -> dict:
     returns, ep_wipes = [], []
     ep_return = np.zeros(cfg.num_envs)
     obs, _ = envs.reset(seed=cfg.seed)
+    initial_eval = evaluate_agent() if cfg.init_from else {}
     start, update, env_steps, losses, last_eval = time.time(), 0, 0, {}, {}
     bar = tqdm(total=cfg.total_updates, desc=f"SAC {cfg.task}", unit="upd", dynamic_ncols=True)
     while update < cfg.total_updates:
         # collect: one step of every table (uniform random wipes until learning_starts, then SAC's);
         # the first n_guided tables follow the guide with noise, off-policy data that shows SAC
         # the good wipes its own exploration finds only after far more updates than a CPU affords
-        if env_steps < cfg.learning_starts:
+        if env_steps < cfg.learning_starts and not cfg.init_from:
             actions = rng.uniform(low, high, size=(cfg.num_envs, len(low))).astype(np.float32)
         else:
             actions = agent.act(obs)
@@ -160,7 +193,7 @@ def train(cfg: Config) -> dict:
             guided = np.array([g.act(o[0]) for g, o in zip(guides, obs)])
             guided += rng.normal(0.0, cfg.guide_noise, guided.shape) * (high - low)
             actions[:n_guided] = np.clip(guided, low, high)
-        next_obs, rewards, term, trunc, infos = envs.step(actions)
+        next_obs, rewards, term, trunc, infos = envs.step(executed(actions, obs))
         done = term | trunc
         real_next = np.where(done[:, None, None, None], infos["final_obs"], next_obs) if done.any() else next_obs
         # store; a truncated episode (N wipes) bootstraps, a terminated one does not
@@ -183,14 +216,12 @@ def train(cfg: Config) -> dict:
             if cfg.augment:
                 obs_b, actions_b, next_obs_b = symmetry_augment(obs_b, actions_b, next_obs_b, table_size, rng)
             batch = [t.to(cfg.device) for t in (obs_b, actions_b, rewards_b, next_obs_b, dones_b)]
-            losses = agent.update(*batch)
+            losses = agent.update(*batch, critic_only=update < cfg.critic_warmup)
             update += 1
             bar.update(1)
 
             if update % cfg.eval_every == 0 or update == cfg.total_updates:
-                r = rollout(lambda m: agent.act(m, deterministic=True), cfg.task, eval_scenes, seed=cfg.seed)
-                last_eval = {"eval_score": score(r), "eval_median_wipes": float(np.median(r.wipes)),
-                             "eval_off_table": float(np.mean(r.off_table))}
+                last_eval = evaluate_agent()
                 meta = policy_meta(cfg, agent, {"update": update, "env_steps": env_steps, "code": version, **last_eval})
                 save_policy(run / "latest", agent.encoder, agent.actor, meta)
                 if last_eval["eval_score"] < best["score"]:
@@ -214,7 +245,7 @@ def train(cfg: Config) -> dict:
     bar.close()
     log_file.close()
     summary = {"best_score": best["score"], "best_update": best["update"], "updates": update,
-               "env_steps": env_steps, "wall_s": round(time.time() - start, 1)}
+               "env_steps": env_steps, "wall_s": round(time.time() - start, 1), "initial_eval": initial_eval}
     (run / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if cfg.export_dir and best["update"]:
         for suffix in (".safetensors", ".json"):

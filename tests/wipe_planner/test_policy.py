@@ -97,6 +97,20 @@ def test_training_run_writes_logs_checkpoints_and_is_reproducible(tmp_path):
     assert len(policy.act(random_masks(1)[0])) == 4
 
 
+def test_fine_tuning_starts_from_the_exported_policy_and_its_warmup_trains_only_the_critics(tmp_path):
+    threads = torch.get_num_threads()
+    train.train(tiny_config(tmp_path / "a"))
+    start = tmp_path / "a" / "export" / "spills"
+    tuned = train.train(tiny_config(tmp_path / "b", init_from=str(start), critic_warmup=6, shield=True))
+    torch.set_num_threads(threads)
+    assert tuned["initial_eval"]["eval_off_table"] == 0.0        # shielded evaluation of the start policy
+    before, after = read_policy(start), read_policy(tmp_path / "b" / "export" / "spills")
+    masks = random_masks(4)
+    assert np.array_equal(before.act_batch(masks), after.act_batch(masks))   # encoder and actor untouched
+    meta = json.loads((tmp_path / "b" / "export" / "spills.json").read_text())
+    assert "--init-from" in meta["command"] and "--shield True" in meta["command"]
+
+
 def test_cli_is_generated_from_the_config(capsys):
     cfg = train.parse_args(["--task", "spills", "--total-updates", "12", "--augment", "false", "--q-lr", "0.002"])
     assert (cfg.task, cfg.total_updates, cfg.augment, cfg.q_lr) == ("spills", 12, False, 0.002)
