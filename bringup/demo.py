@@ -64,6 +64,10 @@ class Recorder:
         # The controller's action feedback (20 Hz): force, setpoint and tracking error of each execution.
         from wipe_msgs.action import ExecuteTrajectory
 
+        from trajectory_msgs.msg import JointTrajectory
+
+        self.plans: list[dict] = []  # every trajectory the optimizer published, for replay and plots
+        node.create_subscription(JointTrajectory, "/trajopt/trajectory", self._on_plan, 10)
         self.executions: dict[bytes, list[tuple[float, float, float, float, bool]]] = {}
         node.create_subscription(ExecuteTrajectory.Impl.FeedbackMessage, "/control/execute/_action/feedback",
                                  self._on_execution, 100)
@@ -73,6 +77,12 @@ class Recorder:
         with self.lock:
             self.executions.setdefault(bytes(msg.goal_id.uuid), []).append(
                 (fb.time_from_start, fb.force, fb.force_setpoint, fb.tracking_error, bool(fb.in_contact_phase)))
+
+    def _on_plan(self, msg) -> None:
+        with self.lock:
+            self.plans.append({"joint_names": list(msg.joint_names),
+                               "t": [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points],
+                               "positions": [list(p.positions) for p in msg.points]})
 
     def take_executions(self) -> list[dict]:
         """Per executed trajectory, in order: arrays of t, force, setpoint, tracking error, contact flag."""
@@ -148,6 +158,9 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
     from bringup import report
 
     report.write_task(out / task, metrics, snapshots, recorder.image("/camera/color/image_raw"))
+    with recorder.lock:
+        (out / task / "plans.json").write_text(json.dumps(recorder.plans))
+        recorder.plans = []
     recorder.wipes.clear()
     return metrics
 

@@ -276,10 +276,8 @@ class WipeController:
         t0, t1 = self.goal.contact_window
         in_contact = t0 < t1 and t0 <= t <= t1
         f_ref = force_setpoint(t, self.goal.contact_window, self.goal.force_setpoint, cfg.force_ramp)
-        d_prev = self.admittance.d
         feel = t0 < t1 and t0 - cfg.force_window <= t <= t1 + cfg.force_window
         d = self.admittance.step(f_n if feel else 0.0, f_ref, dt, pressing=in_contact)
-        d_dot = (d - d_prev) / dt if dt > 0 else 0.0
         p_ref, R_ref = self.kin.pose(x_ref)
         # The arm goes where the pad must be given where the base *is*: Gauss-Newton steps at the
         # base's pose, Δq_arm = J_arm⁺ [p_ref + d n − p; log(R_ref Rᵀ)], so a base lagging its plan (it
@@ -302,7 +300,10 @@ class WipeController:
             free &= (q > self.q_lower) & (q < self.q_upper)
             x_cmd[ARM] = np.clip(q, self.q_lower, self.q_upper)
         q_arm = np.clip(x_cmd[ARM], self.q_lower, self.q_upper)  # goals may touch a limit within 1e-6
-        qd_arm = xd_ref[ARM] + d_dot * (J_pinv[:, :3] @ self.n_press)
+        # Velocities: the plan's feedforward only. The admittance offset goes by position: a
+        # driver extrapolating a late command along its velocities (the sim does, for up to 0.1 s)
+        # would otherwise keep pushing the pad into the table at ḋ while the loop waits.
+        qd_arm = xd_ref[ARM]
         u_r, u_psi = unicycle_tracking(base_now, x_ref[:3], xd_ref[:3], cfg.base)
         p_e, _ = self.kin.pose(x)
         p_ref_meas = p_ref if t_meas is None else self.kin.pose(x_ref_meas)[0]

@@ -14,7 +14,7 @@
     transit_tracking_error_bound: 0.15  # the same bound while the pad is in the air, away from the table (m)
     contact_margin: 1.5  # seconds around the contact window in which the near-table bound applies
     first_message_timeout: 2.0  # how long a goal waits for a sensor stream never heard yet (s, wall clock)
-    retract_distance: 0.01  # on a stop with the pad loaded, raise it this far along the table normal (m)
+    retract_distance: 0.03  # on a stop with the pad loaded, raise it this far along the table normal (m)
     admittance_mass: 1.0  # admittance virtual mass M (kg)
     admittance_damping: 200.0  # admittance virtual damping D (N s/m)
     admittance_stiffness: 0.0  # admittance stiffness K while pressing (N/m)

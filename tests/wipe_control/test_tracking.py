@@ -138,9 +138,9 @@ def test_admittance_offset_moves_the_pad_along_the_table_normal_only(kin):
     p_cmd, R_cmd = kin.pose(np.concatenate([x[:3], out.q_arm]))
     np.testing.assert_allclose(p_cmd - p_ref, [0.0, 0.0, -out.offset], atol=2e-4)
     np.testing.assert_allclose(R_cmd, R_ref, atol=2e-3)
-    # Commanded joint velocities are the rate of the offset mapped the same way.
-    _, _, J = kin.pose_and_jacobian(np.concatenate([x[:3], out.q_arm]))
-    assert J[2, 3:] @ out.qd_arm == pytest.approx(-ctrl.admittance.d_dot, rel=0.05)
+    # Commanded joint velocities are the plan's (here at rest): the offset goes by position only,
+    # so a driver extrapolating a late command does not keep pressing.
+    assert np.all(out.qd_arm == 0.0)
 
 
 def test_controller_reports_tracking_error_and_aborts(kin):
