@@ -11,14 +11,17 @@ wipe <= 0.2 ms. Initial states are the training Gaussians (Fig. 6); three kinds 
 - ``greedy``: the greedy heuristic's wipes, planned from each table's mask (they run through the
   dirt, so most of the 10^3 particles are in the swept strip: the hardest case).
 
-The cost is proportional to the particle-steps spent inside the wiper, so crumbs (pushed along
-for the rest of the wipe) cost more than spills (absorbed after ~5 steps).
+The cost is proportional to the particle-steps spent inside the wiper (each draws two N(0, 1)
+numbers, about half the kernel's time), so crumbs (pushed along for the rest of the wipe) cost more
+than spills (absorbed after ~5 steps).
 
 Wall time is what the targets mean, but on a shared machine it also counts other processes: each
 line also gives the figure from this process's CPU time (``per CPU-s``: wipes per CPU-second,
-which on idle cores is the wall rate of one thread, and ~``workers`` times it for several), and
-how many CPUs the other processes kept busy meanwhile (from /proc/stat). The numba kernel is
-compiled on first use (or loaded from __pycache__); that time is printed first.
+which on idle cores is the wall rate of one thread), the rate it would reach on ``workers`` free
+cores (``on N free cores``: the main thread's own CPU time, the part that does not run in
+parallel, plus the rest of the CPU time shared out over the threads), and how many CPUs the other
+processes kept busy meanwhile (from /proc/stat). The numba kernel is compiled on first use (or
+loaded from __pycache__); that time is printed first.
 """
 
 from __future__ import annotations
@@ -59,19 +62,27 @@ def busy_jiffies() -> tuple[int, int]:
     return sum(values) - idle, sum(values)
 
 
-def timed(fn, reps: int) -> tuple[float, float, float]:
-    """Best wall and CPU seconds of ``reps`` calls, and the CPUs other processes used meanwhile."""
-    wall = cpu = np.inf
+def timed(fn, reps: int, workers: int = 1) -> tuple[float, float, float, float]:
+    """Best of ``reps`` calls: wall seconds, CPU seconds (all threads), the seconds the call would
+    take on ``workers`` free cores, and the CPUs other processes used meanwhile.
+
+    With several workers the tables are simulated in pool threads, so the main thread's own CPU
+    time is the serial part: on free cores a call takes that plus the rest divided by ``workers``
+    (the threads share the chunks of tables evenly).
+    """
+    wall = cpu = free = np.inf
     b0, t0 = busy_jiffies()
     w_all = c_all = 0.0
     for _ in range(reps):
-        w0, c0 = time.perf_counter(), time.process_time()
+        w0, c0, m0 = time.perf_counter(), time.process_time(), time.thread_time()
         fn()
-        w, c = time.perf_counter() - w0, time.process_time() - c0
-        wall, cpu, w_all, c_all = min(wall, w), min(cpu, c), w_all + w, c_all + c
+        w, c, m = time.perf_counter() - w0, time.process_time() - c0, time.thread_time() - m0
+        serial = c if workers == 1 else m
+        wall, cpu, free = min(wall, w), min(cpu, c), min(free, serial + (c - serial) / workers)
+        w_all, c_all = w_all + w, c_all + c
     b1, t1 = busy_jiffies()
     machine = (b1 - b0) / max(t1 - t0, 1) * os.cpu_count()      # CPUs busy, on average
-    return wall, cpu, max(machine - c_all / w_all, 0.0)
+    return wall, cpu, free, max(machine - c_all / w_all, 0.0)
 
 
 def main() -> None:
@@ -101,16 +112,18 @@ def main() -> None:
         ab = np.zeros(pos.shape[:2], bool)
         for kind, actions in workloads(pos, params, rng).items():
             for workers in args.workers:
-                wall, cpu, others = timed(lambda: simulate_wipe_batch(pos, ab, actions, params, rng, workers=workers),
-                                          args.reps)
+                wall, cpu, free, others = timed(
+                    lambda: simulate_wipe_batch(pos, ab, actions, params, rng, workers=workers), args.reps, workers)
                 print(f"{task:6s} {kind:6s} batched, {workers} thread(s): {args.tables / wall:8.0f} wipes/s "
-                      f"({args.tables / cpu:8.0f} per CPU-s; others busy on {others:.1f} CPUs)")
+                      f"({args.tables / cpu:8.0f} per CPU-s; on {workers} free core(s) {args.tables / free:8.0f}; "
+                      f"others busy on {others:.1f} CPUs)")
             k = min(args.single, args.tables)
-            wall, cpu, others = timed(lambda: [simulate_wipe_batch(pos[i:i + 1], ab[i:i + 1], actions[i:i + 1], params, rng)
-                                               for i in range(k)], 1)
+            wall, cpu, _, others = timed(
+                lambda: [simulate_wipe_batch(pos[i:i + 1], ab[i:i + 1], actions[i:i + 1], params, rng) for i in range(k)], 1)
             print(f"{task:6s} {kind:6s} one wipe: {wall / k * 1e3:.3f} ms (CPU {cpu / k * 1e3:.3f} ms; "
                   f"others busy on {others:.1f} CPUs)")
-        wall, _, _ = timed(lambda: [simulate_wipe_reference(pos[i], ab[i], actions[i], params, rng) for i in range(20)], 1)
+        wall, _, _, _ = timed(
+            lambda: [simulate_wipe_reference(pos[i], ab[i], actions[i], params, rng) for i in range(20)], 1)
         print(f"{task:6s} step-by-step reference (greedy wipes): {wall / 20 * 1e3:.2f} ms per wipe")
 
 

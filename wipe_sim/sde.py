@@ -21,10 +21,11 @@ Two implementations of that one scheme:
 - :func:`simulate_wipe_reference`: the plain step-by-step loop over all particles of one table,
   written to be obviously correct. Tests compare the fast one against it.
 - :func:`simulate_wipe_batch`: the fast one, many tables at once (the entry point of DESIGN.md):
-  the same loop compiled with numba, run per particle and only over the steps at which the
-  particle is inside W_t (it starts when the wiper first reaches the particle and ends when the
-  particle is left behind or beside the wiper, leaves the table or is absorbed), the tables split
-  into chunks that threads simulate in parallel.
+  the same scheme compiled with numba, run per particle, in the wiper's frame, and only over the
+  steps at which the particle is inside W_t (it starts when the wiper first reaches the particle
+  and ends when the particle is left behind or beside the wiper, leaves the table or is absorbed,
+  the absorption drawn as one exponential clock per particle), the tables split into chunks that
+  threads simulate in parallel.
 """
 
 from __future__ import annotations
@@ -153,55 +154,93 @@ def simulate_wipe_reference(positions, absorbed, action, params: SDEParams, rng:
 # *ahead* of the wiper (the noise carried it past the front edge): then it waits until the wiper
 # catches up. Behind the wiper, beside it, off the table or absorbed, it is done for the rest of
 # the wipe. So each particle is stepped only at the steps it spends inside W_t, with the same
-# indicator, increments and absorption probability as the reference loop: both sample the same
+# indicator, increments and absorption law as the reference loop: both sample the same
 # distribution (they draw the random numbers in a different order, so not draw for draw).
 #
-# The particle is followed in the frame of the wipe: u along θ from the start point p, w across.
-# The wiper centre is at u = k δ at step k (δ = v h), and an Euler-Maruyama step of eq. (1),
-# s += v h (cos θ, sin θ) + α v √h R(θ) ξ, is (u, w) += (δ + σ ξ_0, σ ξ_1) with σ = α v √h.
+# The particle is followed in the frame of the wiper: w across θ, and r = u - k δ along θ, where
+# u is measured from the start point p and k δ (δ = v h) is where the wiper centre w_{t_k} is at
+# step k. An Euler-Maruyama step of eq. (1), s += v h (cos θ, sin θ) + α v √h R(θ) ξ, moves the
+# particle by δ + σ ξ_0 along and σ ξ_1 across (σ = α v √h) while the wiper advances by δ: in the
+# wiper's frame a pushed particle only diffuses, (r, w) += σ (ξ_0, ξ_1). While it waits ahead, r
+# drops by δ a step. It is inside W_{t_k} when |r| <= a/2 and |w| <= b/2 (a, b: the wiper's sides
+# along and across θ).
+#
+# Two more shortcuts, both exact:
+# - The table test of the indicator is needed only at the steps at which W_{t_k} pokes out of T:
+#   where the rectangle lies in T, inside W_{t_k} implies inside T. As T is convex and the centre
+#   moves on a line, those steps with W_{t_k} ⊂ T are one interval [k_lo, k_hi].
+# - Absorption: the reference flips a coin of probability 1 - exp(-λ h) at every step a particle
+#   spends inside, so the number G of inside steps up to the jump of the Poisson process is
+#   geometric, P(G > m) = exp(-λ h m). That is the law of ceil(E / (λ h)) with E ~ Exp(1): one
+#   exponential clock per particle (the Poisson process's first jump time E / λ, in steps of h),
+#   counted down by one at each inside step; the particle is absorbed at the step it runs out.
 # --------------------------------------------------------------------------------------------
 
 
-def _wipe_tables(s, z, actions, table_w, table_h, ha, hb, v, dt, alpha, lam, rng):
-    """Eq. (1) by Euler-Maruyama on the tables ``s`` (B, n, 2), ``z`` (B, n), in place.
+def _wipe_tables(s0, z0, s, z, actions, table_w, table_h, ha, hb, v, dt, alpha, lam, rng):
+    """Eq. (1) by Euler-Maruyama on the tables ``s0`` (B, n, 2), ``z0`` (B, n); the result goes to
+    ``s``, ``z`` (same shapes; the inputs are only read).
 
     ``ha``, ``hb``: half the wiper's sides along and across θ. Compiled by :func:`_kernel`.
     """
-    for b in range(s.shape[0]):
+    for b in range(s0.shape[0]):
         px, py, theta, length = actions[b, 0], actions[b, 1], actions[b, 2], actions[b, 3]
         T = length / v                                            # T_i = ℓ_i / v
         K = max(math.ceil(T / dt - 1e-9), 0)                      # as n_steps()
-        if K == 0:
-            continue
-        h = T / K
+        h = T / K if K > 0 else 0.0
         cos, sin = math.cos(theta), math.sin(theta)
-        delta = v * h
-        sig = alpha * v * math.sqrt(h)
-        p_absorb = 1.0 - math.exp(-lam * h)                       # P(Poisson jump in a step)
-        for i in range(s.shape[1]):
-            x, y = s[b, i, 0], s[b, i, 1]
-            if z[b, i] or not (0.0 <= x <= table_w and 0.0 <= y <= table_h):
+        delta = v * h                                             # the wiper's advance per step
+        sig = alpha * v * math.sqrt(h)                            # the noise's step, α v √h
+        # Steps k with W_{t_k} ⊂ T: the centre (px, py) + k δ (cos θ, sin θ) stays at least the
+        # rectangle's half extent (ex, ey) from the edges (plus 1e-9 against rounding).
+        ex = ha * abs(cos) + hb * abs(sin) + 1e-9
+        ey = ha * abs(sin) + hb * abs(cos) + 1e-9
+        lo, hi = 0.0, K - 1.0
+        for c0, dc, c_min, c_max in ((px, delta * cos, ex, table_w - ex), (py, delta * sin, ey, table_h - ey)):
+            if dc > 0.0:
+                lo, hi = max(lo, (c_min - c0) / dc), min(hi, (c_max - c0) / dc)
+            elif dc < 0.0:
+                lo, hi = max(lo, (c_max - c0) / dc), min(hi, (c_min - c0) / dc)
+            elif not c_min <= c0 <= c_max:
+                hi = -1.0
+        k_lo, k_hi = (math.ceil(lo), math.floor(hi)) if lo <= hi else (K, -1)
+
+        for i in range(s0.shape[1]):
+            x, y = s0[b, i, 0], s0[b, i, 1]
+            s[b, i, 0], s[b, i, 1], z[b, i] = x, y, z0[b, i]      # stays put unless stepped below
+            if K == 0 or z0[b, i] or not (0.0 <= x <= table_w and 0.0 <= y <= table_h):
                 continue
             u = (x - px) * cos + (y - py) * sin
             w = (y - py) * cos - (x - px) * sin
-            if abs(w) > hb or u < -ha:                            # never in the swept strip
+            if abs(w) > hb or u < -ha or u - (K - 1) * delta > ha:   # beside, behind or past the wipe
                 continue
+            clock = rng.standard_exponential() / (lam * h) if lam > 0.0 else math.inf
             k = max(int((u - ha) / delta), 0)                     # at or just before the first reach
+            r = u - k * delta                                     # along, from the wiper centre w_{t_k}
+            moved = False
             while k < K:
-                r = u - k * delta                                 # along, from the wiper centre w_{t_k}
                 if r > ha:                                        # ahead: wait for the wiper
-                    k += max(int((r - ha) / delta), 1)            # (never past its first reach)
+                    m = max(int((r - ha) / delta), 1)             # (never past its first reach)
+                    k, r = k + m, r - m * delta
                     continue
-                if r < -ha or abs(w) > hb or not (0.0 <= x <= table_w and 0.0 <= y <= table_h):
-                    break                                         # behind, beside or off: done
-                u += delta + sig * rng.standard_normal()          # eq. (1), one EM step
-                w += sig * rng.standard_normal()
-                x, y = px + u * cos - w * sin, py + u * sin + w * cos
+                if r < -ha or abs(w) > hb:
+                    break                                         # behind or beside: done
+                if k < k_lo or k > k_hi:                          # W_{t_k} pokes out of T
+                    u = r + k * delta
+                    x, y = px + u * cos - w * sin, py + u * sin + w * cos
+                    if not (0.0 <= x <= table_w and 0.0 <= y <= table_h):
+                        break                                     # off the table: done
+                r += sig * rng.standard_normal()                  # eq. (1), one EM step, in the
+                w += sig * rng.standard_normal()                  # wiper's frame
                 k += 1
-                if lam > 0.0 and rng.random() < p_absorb:         # s^z jumps to 1
+                moved = True
+                clock -= 1.0
+                if clock <= 0.0:                                  # s^z jumps to 1
                     z[b, i] = True
                     break
-            s[b, i, 0], s[b, i, 1] = x, y
+            if moved:
+                u = r + k * delta
+                s[b, i, 0], s[b, i, 1] = px + u * cos - w * sin, py + u * sin + w * cos
 
 
 @functools.cache
@@ -224,24 +263,26 @@ def simulate_wipe_batch(positions, absorbed, actions, params: SDEParams, rng: np
     each chunk draws from its own generator spawned from ``rng`` (``rng.spawn``), so the result
     depends on ``rng`` and ``chunk`` but not on ``workers``; a single chunk draws from ``rng``.
     """
-    s = np.array(positions, dtype=float, order="C")
-    z = np.array(absorbed, dtype=bool, order="C")
+    s0 = np.ascontiguousarray(positions, dtype=float)
+    z0 = np.ascontiguousarray(absorbed, dtype=bool)
     actions = np.ascontiguousarray(actions, dtype=float)
-    if s.ndim != 3 or s.shape[-1] != 2 or z.shape != s.shape[:2] or actions.shape != (len(s), 4):
+    if s0.ndim != 3 or s0.shape[-1] != 2 or z0.shape != s0.shape[:2] or actions.shape != (len(s0), 4):
         raise ValueError(
-            f"expected positions (B, n, 2), absorbed (B, n), actions (B, 4); got {s.shape}, {z.shape}, {actions.shape}"
+            f"expected positions (B, n, 2), absorbed (B, n), actions (B, 4); "
+            f"got {s0.shape}, {z0.shape}, {actions.shape}"
         )
     if not np.all(np.isfinite(actions)):
         raise ValueError("actions contain NaN or inf")
     kernel = _kernel()
     p = params
     consts = (p.table_w, p.table_h, p.wiper_along / 2, p.wiper_across / 2, p.v, p.dt, p.alpha, p.lam)
-    starts = range(0, len(s), chunk)
+    s, z = np.empty_like(s0), np.empty_like(z0)               # the kernel writes every entry
+    starts = range(0, len(s0), chunk)
     streams = [rng] if len(starts) == 1 else rng.spawn(len(starts))
 
     def run(i):
         sl = slice(starts[i], starts[i] + chunk)
-        kernel(s[sl], z[sl], actions[sl], *consts, streams[i])
+        kernel(s0[sl], z0[sl], s[sl], z[sl], actions[sl], *consts, streams[i])
 
     if workers > 1 and len(starts) > 1:
         with ThreadPoolExecutor(min(workers, len(starts))) as pool:

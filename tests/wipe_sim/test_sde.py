@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.stats import ks_2samp
+from scipy.stats import chisquare, ks_2samp
 
 from wipe_sim.sde import (SDEParams, n_steps, off_table, on_table, simulate_wipe_batch,
                           simulate_wipe_reference, wipe_duration, wiper_rect)
@@ -163,6 +163,12 @@ SCENARIOS = {
     "side exits": (np.column_stack([np.linspace(0.3, 0.7, 200), np.linspace(0.33, 0.37, 200)]),
                    (0.3, 0.5, 0.0, 0.5), SDEParams.crumbs(alpha=0.03)),
     "wiper skips (δ > a)": (_blob(), (0.3, 0.5, 0.2, 0.6), SDEParams.crumbs(v=0.6)),
+    # W_t pokes out of T for the first steps, then lies inside it (the table test is skipped there).
+    "from a corner (W_t partly off T)": (_blob(centre=(0.15, 0.15), std=0.06), (0.05, 0.1, 0.8, 0.6),
+                                         SDEParams.crumbs(alpha=0.03)),
+    # W_t pokes out of T at every step; pushed particles diffuse off the edge y = 0 and stop there.
+    "along the edge, absorbing": (np.column_stack([np.linspace(0.3, 0.7, 200), np.linspace(0.0, 0.02, 200)]),
+                                  (0.25, 0.1, 0.0, 0.5), SDEParams.spills(alpha=0.03, lam=1.0)),
 }
 
 
@@ -171,6 +177,33 @@ def test_batch_is_statistically_indistinguishable_from_reference(name):
     pos0, action, p = SCENARIOS[name]
     pvalues = _compare(pos0, action, p)
     assert min(pvalues.values()) > P_LEVEL, pvalues
+
+
+@pytest.mark.parametrize("sim", ["reference", "batch"])
+def test_absorption_step_is_geometric(sim):
+    """The Poisson process of rate λ absorbs a particle at its G-th step inside the wiper, with
+    P(G = g) = p (1 - p)^(g - 1), p = 1 - exp(-λ h): the reference flips that coin every step, the
+    batched sampler runs one exponential clock per particle. With α = 0 every particle starts inside
+    W_0 and is pushed the whole wipe, so its displacement counts its inside steps."""
+    p = SDEParams(alpha=0.0, lam=2.0)
+    action = np.array([0.2, 0.5, 0.0, 0.6])                                    # K = 40 steps of h = 0.1
+    n = 2000 if sim == "reference" else 20000
+    pos0 = np.column_stack([np.linspace(0.18, 0.22, n), np.full(n, 0.5)])
+    rng = np.random.default_rng(7)
+    if sim == "reference":
+        pos, ab = simulate_wipe_reference(pos0, np.zeros(n, bool), action, p, rng)
+    else:
+        pos, ab = simulate_wipe_batch(pos0.reshape(20, -1, 2), np.zeros((20, n // 20), bool),
+                                      np.repeat(action[None], 20, 0), p, rng)
+        pos, ab = pos.reshape(n, 2), ab.reshape(n)
+    steps = np.rint((pos[:, 0] - pos0[:, 0]) / (p.v * p.dt)).astype(int)
+    assert np.all(steps[~ab] == 40) and np.all((steps[ab] >= 1) & (steps[ab] <= 40))
+    q = 1.0 - np.exp(-p.lam * p.dt)
+    g = np.where(ab, steps, 41)                                                # 41: never absorbed
+    bins = np.minimum(g, 12)                                                   # 1..11, and 12 or later
+    observed = np.bincount(bins, minlength=13)[1:]
+    expected = n * np.append(q * (1 - q) ** np.arange(11), (1 - q) ** 11)
+    assert chisquare(observed, expected).pvalue > P_LEVEL
 
 
 def test_equivalence_test_has_power():
