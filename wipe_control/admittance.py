@@ -82,10 +82,11 @@ class NormalAdmittance:
             self.f_filtered += beta * (float(f_n) - self.f_filtered)
         return self.f_filtered
 
-    def step(self, f_n: float, f_ref: float, dt: float, pressing: bool) -> float:
+    def step(self, f_n: float, f_ref: float, dt: float, pressing: bool, rest: float = 0.0) -> float:
         """Advance by ``dt`` seconds with measured normal force ``f_n`` and setpoint ``f_ref`` (N).
 
-        ``pressing`` selects ``K``: the contact-phase stiffness or the release stiffness.
+        ``pressing`` selects ``K``: the contact-phase stiffness or the release stiffness; ``rest``
+        is the offset (m) that ``K`` pulls towards (the law with ``K (d − rest)``).
         """
         if not (np.isfinite(f_n) and np.isfinite(f_ref) and np.isfinite(dt)) or dt < 0.0:
             raise ValueError(f"admittance step needs finite inputs and dt >= 0, got f_n={f_n}, f_ref={f_ref}, dt={dt}")
@@ -94,9 +95,9 @@ class NormalAdmittance:
         g = self.gains
         f = self.filter_force(f_n, dt)
         K = g.stiffness if pressing else g.release_stiffness
-        # Backward Euler of M d̈ + D ḋ + K d = f_ref − f_n, solved for the new rate ḋ⁺ with
-        # d⁺ = d + dt ḋ⁺:  (M + dt D + dt² K) ḋ⁺ = M ḋ + dt (f_ref − f_n − K d).
-        d_dot = (g.mass * self.d_dot + dt * (f_ref - f - K * self.d)) / (g.mass + dt * g.damping + dt * dt * K)
+        # Backward Euler of M d̈ + D ḋ + K (d − rest) = f_ref − f_n, solved for the new rate ḋ⁺ with
+        # d⁺ = d + dt ḋ⁺:  (M + dt D + dt² K) ḋ⁺ = M ḋ + dt (f_ref − f_n − K (d − rest)).
+        d_dot = (g.mass * self.d_dot + dt * (f_ref - f - K * (self.d - rest))) / (g.mass + dt * g.damping + dt * dt * K)
         d_dot = float(np.clip(d_dot, -g.max_speed, g.max_speed))
         d = self.d + dt * d_dot
         if not g.min_offset <= d <= g.max_offset:  # at a limit: stop there (no wind-up of the rate)

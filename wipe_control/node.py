@@ -55,6 +55,8 @@ PARAMETERS = {
     "feedback_rate": (20.0, "action feedback rate (Hz)"),
     "force_setpoint": (10.0, "normal force while wiping (N), used when a goal's setpoint is 0"),
     "force_ramp": (0.3, "seconds for the force setpoint to rise from 0 at the contact start"),
+    "approach_offset": (ControllerConfig.approach_offset, "the pad arrives this far (m) above its planned path at the "
+                        "contact start and the admittance lowers it onto the table (a soft landing)"),
     "force_window": (ControllerConfig.force_window, "seconds around the contact window in which the measured force "
                      "drives the admittance (outside, the pad is in the air and the reading is ignored)"),
     "force_limit": (25.0, "abort above this normal force (N) held for force_limit_hold"),
@@ -137,6 +139,7 @@ class ControlNode(Node):
             ),
             force_ramp=p["force_ramp"],
             force_window=p["force_window"],
+            approach_offset=p["approach_offset"],
             ik_damping=p["ik_damping"],
             ik_singular_threshold=p["ik_singular_threshold"],
             ik_iterations=p["ik_iterations"],

@@ -190,6 +190,12 @@ class ControllerConfig:
     admittance law (a table higher than planned is met early; the pad leaves it late). Outside,
     the pad is in the air: the F/T reading is the pad's inertia and noise, and feeding it back
     would only shake the arm (the safety limit still watches it)."""
+    approach_offset: float = 0.005
+    """Height (m) above its planned path at which the pad arrives at the contact window's start
+    (the offset is pulled there during the ``force_window`` before it); the admittance law then
+    lowers it onto the table at f_ref / D at most. Without it the plan's own descent lands the
+    pad, and a plan that puts the pad a few mm into the table (its spheres may sink 5 mm)
+    lands it hard: one stiff millimetre is ~3 N."""
     ik_damping: float = 0.1
     """Largest λ of the damped least-squares steps from pad target to arm joints."""
     ik_singular_threshold: float = 0.1
@@ -206,10 +212,10 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         if (self.ik_iterations < 1 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
-                or self.force_window < 0):
+                or self.force_window < 0 or self.approach_offset < 0):
             raise ValueError(
                 f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
-                f"force_window >= 0, got {self}"
+                f"force_window, approach_offset >= 0, got {self}"
             )
         if self.interpolation not in ("linear", "cubic"):
             raise ValueError(f"interpolation must be 'linear' or 'cubic', got {self.interpolation!r}")
@@ -277,7 +283,9 @@ class WipeController:
         in_contact = t0 < t1 and t0 <= t <= t1
         f_ref = force_setpoint(t, self.goal.contact_window, self.goal.force_setpoint, cfg.force_ramp)
         feel = t0 < t1 and t0 - cfg.force_window <= t <= t1 + cfg.force_window
-        d = self.admittance.step(f_n if feel else 0.0, f_ref, dt, pressing=in_contact)
+        approaching = t0 < t1 and t0 - cfg.force_window <= t < t0
+        d = self.admittance.step(f_n if feel else 0.0, f_ref, dt, pressing=in_contact,
+                                 rest=-cfg.approach_offset if approaching else 0.0)
         p_ref, R_ref = self.kin.pose(x_ref)
         # The arm goes where the pad must be given where the base *is*: Gauss-Newton steps at the
         # base's pose, Δq_arm = J_arm⁺ [p_ref + d n − p; log(R_ref Rᵀ)], so a base lagging its plan (it
