@@ -191,6 +191,7 @@ def _wipe_tables(s0, z0, s, z, actions, table_w, table_h, ha, hb, v, dt, alpha, 
         cos, sin = math.cos(theta), math.sin(theta)
         delta = v * h                                             # the wiper's advance per step
         sig = alpha * v * math.sqrt(h)                            # the noise's step, α v √h
+        inv_delta = 1.0 / delta if K > 0 else 0.0
         # Steps k with W_{t_k} ⊂ T: the centre (px, py) + k δ (cos θ, sin θ) stays at least the
         # rectangle's half extent (ex, ey) from the edges (plus 1e-9 against rounding).
         ex = ha * abs(cos) + hb * abs(sin) + 1e-9
@@ -215,12 +216,12 @@ def _wipe_tables(s0, z0, s, z, actions, table_w, table_h, ha, hb, v, dt, alpha, 
             if abs(w) > hb or u < -ha or u - (K - 1) * delta > ha:   # beside, behind or past the wipe
                 continue
             clock = rng.standard_exponential() / (lam * h) if lam > 0.0 else math.inf
-            k = max(int((u - ha) / delta), 0)                     # at or just before the first reach
+            k = max(int((u - ha) * inv_delta), 0)                 # at or just before the first reach
             r = u - k * delta                                     # along, from the wiper centre w_{t_k}
             moved = False
             while k < K:
                 if r > ha:                                        # ahead: wait for the wiper
-                    m = max(int((r - ha) / delta), 1)             # (never past its first reach)
+                    m = max(int((r - ha) * inv_delta), 1)         # (never past its first reach)
                     k, r = k + m, r - m * delta
                     continue
                 if r < -ha or abs(w) > hb:
