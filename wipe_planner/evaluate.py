@@ -4,11 +4,12 @@
 
 For each task and each initial-state distribution (``gaussian``: Fig. 6, the training one;
 ``mixture``: Fig. 8, never seen in training) the same ``--rollouts`` scenes are wiped by every
-method (RL: the raw policy; RLShielded: the same policy behind the action shield of
-:func:`wipe_planner.policy.shield`, as the planner node deploys it; CenterBaseline,
-CovarianceBaseline, GreedyBaseline); written under ``--out``: ``fig7_<task>.png`` (the metric
-against the wipe index, mean +- 1 sigma), ``fig8_<task>.png`` (rollouts of the deployed policy,
-RLShielded where it is evaluated, from mixtures of Gaussians), ``wipes.png`` (wipes to termination) and
+method (RL: the raw policy, its mean action; RLShielded: the same behind the action shield of
+:func:`wipe_planner.policy.shield`; RLDeployed: shielded and with the stall rule of
+:mod:`wipe_planner.policy`, the policy as ``load_policy`` and the planner node give it;
+CenterBaseline, CovarianceBaseline, GreedyBaseline); written under ``--out``: ``fig7_<task>.png``
+(the metric against the wipe index, mean +- 1 sigma), ``fig8_<task>.png`` (rollouts of the
+most deployed-like RL method evaluated, from mixtures of Gaussians), ``wipes.png`` (wipes to termination) and
 ``eval.json`` (the data of every figure, the median wipes to termination and the fraction of
 episodes in which any particle left the table).
 
@@ -111,14 +112,16 @@ def score(r: Rollouts, max_wipes: int = 20) -> float:
     return float(np.mean(np.where(failed, 2 * max_wipes, r.wipes)))
 
 
-METHODS = ("RL", "RLShielded", "CenterBaseline", "CovarianceBaseline", "GreedyBaseline")
+RL_METHODS = {"RL": (None, False), "RLShielded": (SHIELD_MARGIN, False), "RLDeployed": (SHIELD_MARGIN, True)}
+"""the RL rows: (shield margin, stall rule) of :func:`wipe_planner.policy.load_policy`"""
+METHODS = (*RL_METHODS, "CenterBaseline", "CovarianceBaseline", "GreedyBaseline")
 
 
 def method_act_batch(method: str, task: str, num: int, policy_dir: str | None):
-    """``act_batch`` of a method for ``num`` tables (RL: the raw policy, RLShielded: shielded)."""
-    if method in ("RL", "RLShielded"):
-        margin = SHIELD_MARGIN if method == "RLShielded" else None
-        return load_policy(task, policy_dir or POLICY_DIR, shield_margin=margin).act_batch
+    """``act_batch`` of a method for ``num`` tables."""
+    if method in RL_METHODS:
+        margin, explore = RL_METHODS[method]
+        return load_policy(task, policy_dir or POLICY_DIR, margin, explore).act_batch
     return batched([getattr(baselines, method)() for _ in range(num)])
 
 
@@ -201,7 +204,7 @@ def evaluate(rollouts: int, out: Path, seed: int = 0, tasks=("crumbs", "spills")
     """Every task x scene kind x method on the same scenes; writes the figures and eval.json."""
     out.mkdir(parents=True, exist_ok=True)
     report, fig8 = {}, {}
-    fig8_method = "RLShielded" if "RLShielded" in methods else "RL"
+    fig8_method = next((m for m in reversed(RL_METHODS) if m in methods), "RL")   # the most deployed-like
     for task in tasks:
         report[task] = {}
         for k, scene in enumerate(("gaussian", "mixture")):

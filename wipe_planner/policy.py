@@ -17,6 +17,14 @@ wiper's front corners stand beyond it (by 1 to 57 cm). :func:`shield` shortens �
 that carries nothing over an edge is returned unchanged. :class:`Policy` applies it in ``act`` and
 ``act_batch`` (the evaluation, the training's evaluation and the planner node all call those);
 ``shield_margin=None`` gives the raw policy.
+
+Stall rule (``explore_on_stall``). The deterministic (mean) policy is a function of the mask alone,
+so a wipe that changes nothing (it misses all the dirt left) is repeated with the same mask until
+the episode runs out: every episode the raw policies fail to finish in the evaluation ends that
+way. Where a table's mask is the same as at the policy's previous call, the wipe is therefore
+drawn from the SAC policy's own Gaussian π(a | o) instead of taken at its mean (an action that
+depends on the observations o(s_{t_j}), j <= i, as §IV-D allows). The draws come from a generator
+seeded by ``seed`` at :meth:`Policy.reset`, so an evaluation stays reproducible.
 """
 
 from __future__ import annotations
@@ -122,24 +130,39 @@ def shield(wipes, masks=None, params: SDEParams = SDEParams(), margin: float = S
 
 
 class Policy:
-    """A trained encoder + actor in evaluation mode; ``act`` returns the mean action, passed
-    through :func:`shield` unless ``shield_margin`` is None."""
+    """A trained encoder + actor in evaluation mode; ``act`` returns the mean action (a sample of
+    π where the mask did not change since the previous call, unless ``explore_on_stall`` is
+    False), passed through :func:`shield` unless ``shield_margin`` is None."""
 
-    def __init__(self, encoder: Encoder, actor: Actor, meta: dict, shield_margin: float | None = SHIELD_MARGIN):
+    def __init__(self, encoder: Encoder, actor: Actor, meta: dict, shield_margin: float | None = SHIELD_MARGIN,
+                 explore_on_stall: bool = True, seed: int = 0):
         self.encoder, self.actor, self.meta = encoder.eval(), actor.eval(), meta
         self.task = meta.get("task")
-        self.shield_margin = shield_margin
+        self.shield_margin, self.explore_on_stall, self.seed = shield_margin, explore_on_stall, seed
         # the table of the action box A = [0, w] x [0, h] x [0, 2 pi] x [0, L] it was trained on
         self.sde = SDEParams(table_w=float(meta["high"][0]), table_h=float(meta["high"][1]))
+        self.reset()
 
     def reset(self) -> None:
-        """Policies are memoryless (the baselines' interface has a reset)."""
+        """Forget the masks of the previous call and restart the stall rule's random draws."""
+        self._last_masks = None
+        self._rng = torch.Generator().manual_seed(self.seed)
 
     @torch.inference_mode()
     def act_batch(self, masks: np.ndarray) -> np.ndarray:
-        """Wipes (B, 4) for uint8 masks (B, 64, 64) or (B, 1, 64, 64)."""
-        z = self.encoder(torch.from_numpy(np.ascontiguousarray(masks)))
-        wipes = self.actor.squash(self.actor(z)[0]).numpy().astype(np.float64)
+        """Wipes (B, 4) for uint8 masks (B, 64, 64) or (B, 1, 64, 64), row b for table b (the same
+        tables, in the same order, from call to call: the stall rule compares row by row)."""
+        masks = np.ascontiguousarray(masks)
+        mean, log_std = self.actor(self.encoder(torch.from_numpy(masks)))
+        u, flat = mean, masks.reshape(len(masks), -1)
+        if self.explore_on_stall:
+            if self._last_masks is not None and self._last_masks.shape == flat.shape:
+                stalled = torch.from_numpy(np.all(flat == self._last_masks, axis=1))
+                if stalled.any():                             # a ~ π(a | o) there: u = mean + std ξ
+                    sample = mean + log_std.exp() * torch.randn(mean.shape, generator=self._rng)
+                    u = torch.where(stalled[:, None], sample, mean)
+            self._last_masks = flat.copy()
+        wipes = self.actor.squash(u).numpy().astype(np.float64)
         if self.shield_margin is None:
             return wipes
         return shield(wipes, masks, self.sde, self.shield_margin)
@@ -173,9 +196,9 @@ def save_policy(path: str | Path, encoder: Encoder, actor: Actor, meta: dict) ->
     return path
 
 
-def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN) -> Policy:
+def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN, explore_on_stall: bool = True) -> Policy:
     """Load a policy written by :func:`save_policy` (safetensors: no unpickling); ``shield_margin``
-    as :class:`Policy` (None: the raw policy)."""
+    and ``explore_on_stall`` as :class:`Policy` (None and False: the raw mean policy)."""
     path = Path(path).with_suffix("")
     meta = json.loads(Path(str(path) + ".json").read_text())
     tensors = load_file(str(path) + ".safetensors")
@@ -183,16 +206,17 @@ def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN) -
     actor = Actor(meta["latent_dim"], meta["hidden_dim"], meta["low"], meta["high"], meta["theta_margin"])
     for prefix, module in (("encoder.", encoder), ("actor.", actor)):
         module.load_state_dict({k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)})
-    return Policy(encoder, actor, meta, shield_margin)
+    return Policy(encoder, actor, meta, shield_margin, explore_on_stall)
 
 
-def load_policy(task: str, directory: str | Path = POLICY_DIR, shield_margin: float | None = SHIELD_MARGIN) -> Policy:
-    """The shipped policy of ``task`` (``crumbs`` | ``spills``), shielded unless ``shield_margin``
-    is None."""
+def load_policy(task: str, directory: str | Path = POLICY_DIR, shield_margin: float | None = SHIELD_MARGIN,
+                explore_on_stall: bool = True) -> Policy:
+    """The shipped policy of ``task`` (``crumbs`` | ``spills``) as deployed: shielded and with the
+    stall rule (``shield_margin=None, explore_on_stall=False``: the raw mean policy)."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}: expected one of {TASKS}")
     path = Path(directory) / f"{task}.safetensors"
     if not path.exists():
         raise FileNotFoundError(f"no trained policy for {task!r} at {path}: "
                                 f"train one with `python -m wipe_planner.train --task {task}`")
-    return read_policy(path, shield_margin)
+    return read_policy(path, shield_margin, explore_on_stall)

@@ -29,12 +29,12 @@ def test_saved_policy_acts_as_the_trained_agent(tmp_path):
     meta = {"task": "crumbs", "low": LOW.tolist(), "high": HIGH.tolist(), "latent_dim": 16,
             "encoder_channels": 8, "hidden_dim": 32, "theta_margin": cfg.theta_margin}
     save_policy(tmp_path / "crumbs", agent.encoder, agent.actor, meta)
-    policy = read_policy(tmp_path / "crumbs.safetensors", shield_margin=None)   # the raw actor
+    policy = read_policy(tmp_path / "crumbs.safetensors", None, explore_on_stall=False)   # the raw actor
     masks = random_masks(8)
     assert np.allclose(policy.act_batch(masks), agent.act(masks, deterministic=True), atol=1e-6)
     assert np.allclose(policy.act(masks[3]), policy.act_batch(masks[3:4])[0])
     assert policy.act(masks[3][None]) == policy.act(masks[3])  # (1, 64, 64) is accepted too
-    assert load_policy("crumbs", tmp_path, shield_margin=None).act(masks[0]) == policy.act(masks[0])
+    assert load_policy("crumbs", tmp_path, None, False).act(masks[0]) == policy.act(masks[0])
 
 
 @pytest.mark.parametrize("bad, words", [

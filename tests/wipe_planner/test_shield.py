@@ -106,3 +106,23 @@ def test_the_policy_acts_through_the_shield_unless_its_margin_is_none():
     assert np.array_equal(shielded, shield(raw, masks, SDEParams()))
     assert np.any(shielded[:, 3] < raw[:, 3] - 0.1)
     assert Policy(encoder, actor, meta).act(masks[0]) == tuple(shielded[0])
+
+
+def test_the_stall_rule_samples_only_where_the_mask_did_not_change_and_is_reproducible():
+    torch.manual_seed(1)
+    low, high = [0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 2 * math.pi, 1.0]
+    meta = {"task": "crumbs", "low": low, "high": high}
+    encoder, actor = Encoder(16, 8), Actor(16, 32, low, high, math.pi / 2)
+    masks = (np.random.default_rng(0).random((4, 64, 64)) < 0.05).astype(np.uint8) * 255
+    mean = Policy(encoder, actor, meta, None, explore_on_stall=False)
+    policy = Policy(encoder, actor, meta, None)
+    first = policy.act_batch(masks)
+    assert np.array_equal(first, mean.act_batch(masks)) and np.array_equal(mean.act_batch(masks), first)
+    changed = masks.copy()
+    changed[1, 0, 0] ^= 255                                   # table 1's wipe changed its mask
+    second = policy.act_batch(changed)
+    assert np.array_equal(second[1], mean.act_batch(changed)[1])
+    assert not np.any(np.isclose(second[[0, 2, 3]], first[[0, 2, 3]]).all(axis=1))   # stalled: sampled
+    policy.reset()
+    assert np.array_equal(policy.act_batch(masks), first)     # reset forgets the previous masks
+    assert np.array_equal(policy.act_batch(changed), second)  # and restarts the same draws
