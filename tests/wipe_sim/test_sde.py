@@ -182,7 +182,7 @@ def test_batch_is_statistically_indistinguishable_from_reference(name):
 @pytest.mark.parametrize("sim", ["reference", "batch"])
 def test_absorption_step_is_geometric(sim):
     """The Poisson process of rate λ absorbs a particle at its G-th step inside the wiper, with
-    P(G = g) = p (1 - p)^(g - 1), p = 1 - exp(-λ h): the reference flips that coin every step, the
+    P(G = g) = q (1 - q)^(g - 1), q = 1 - exp(-λ h): the reference flips that coin every step, the
     batched sampler runs one exponential clock per particle. With α = 0 every particle starts inside
     W_0 and is pushed the whole wipe, so its displacement counts its inside steps."""
     p = SDEParams(alpha=0.0, lam=2.0)
