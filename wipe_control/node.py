@@ -85,6 +85,9 @@ PARAMETERS = {
     "ik_iterations": (ControllerConfig.ik_iterations, "Gauss-Newton steps per control tick for the arm target"),
     "interpolation": (ControllerConfig.interpolation, "trajectory interpolation: linear | cubic"),
     "arm_compensates_base": (True, "the arm absorbs the base pose error so the pad stays on its path"),
+    "slow_down_error": (list(ControllerConfig.slow_down_error), "tool errors (m) between which the trajectory clock "
+                        "slows from real time to min_time_scale, so a lagging robot catches up"),
+    "min_time_scale": (ControllerConfig.min_time_scale, "slowest rate of the trajectory clock (0 < s <= 1)"),
     "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
 }
 
@@ -101,6 +104,10 @@ class Execution:
     t_start: float | None = None
     """Node-clock time of the first tick (s)."""
     t_prev: float = 0.0
+    t_traj: float = 0.0
+    """Trajectory time (s): node-clock time since the first tick, slowed while the tool lags."""
+    last_error: float = 0.0
+    """Tool tracking error of the last tick (m)."""
     last_feedback: float = -np.inf
     """Steady-clock time of the last feedback message (s)."""
 
@@ -145,6 +152,8 @@ class ControlNode(Node):
             ik_iterations=p["ik_iterations"],
             interpolation=p["interpolation"],
             arm_compensates_base=p["arm_compensates_base"],
+            slow_down_error=tuple(p["slow_down_error"]),
+            min_time_scale=p["min_time_scale"],
         )
         if not p["urdf_path"]:
             from wipe_sim.robot import urdf_path
@@ -301,14 +310,20 @@ class ControlNode(Node):
             return
         if run.t_start is None:
             run.t_start = run.t_prev = now
-        t, dt = now - run.t_start, max(now - run.t_prev, 0.0)
+        dt = max(now - run.t_prev, 0.0)
         run.t_prev = now
+        # The trajectory clock runs at real (sim) time while the tool tracks its plan and slower
+        # when it lags, so the robot catches up (ControllerConfig.slow_down_error).
+        scale = ctrl.time_scale(run.last_error)
+        run.t_traj += dt * scale
+        t = run.t_traj
         # Compare the plan with the state at the time it was measured, if the stamp is plausible.
         latency = now - self.x_stamp
-        t_meas = t - latency if 0.0 <= latency <= ctrl.config.safety.watchdog_timeout else t
+        t_meas = t - scale * latency if 0.0 <= latency <= ctrl.config.safety.watchdog_timeout else t
         out = ctrl.step(t, dt, self.x, self.f_n, wall, t_meas)
         if out.abort:
             return self.finish("aborted", out.abort)
+        run.last_error = out.tracking_error
         run.stats.add(out, ctrl.goal.force_setpoint)
         self.publish(out.u_r, out.u_psi, out.q_arm, out.qd_arm)
         if wall - run.last_feedback >= 1.0 / self.p["feedback_rate"]:

@@ -209,13 +209,21 @@ class ControllerConfig:
     """'linear' or 'cubic' (see :class:`TrajectoryReference`)."""
     arm_compensates_base: bool = True
     """Let the arm absorb the base's pose error so the pad stays on its planned path."""
+    slow_down_error: tuple[float, float] = (0.03, 0.10)
+    """Tool tracking errors (m) between which the trajectory clock slows from real time down to
+    ``min_time_scale`` (:meth:`WipeController.time_scale`): a robot that lags its plan (a base
+    ramping up to a planned speed step, a loaded machine) gets time to catch up instead of
+    being aborted by the tracking bound."""
+    min_time_scale: float = 0.25
+    """Slowest rate of the trajectory clock (trajectory seconds per second), > 0."""
 
     def __post_init__(self) -> None:
         if (self.ik_iterations < 1 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
-                or self.force_window < 0 or self.approach_offset < 0):
+                or self.force_window < 0 or self.approach_offset < 0 or not 0 < self.min_time_scale <= 1
+                or not 0 <= self.slow_down_error[0] < self.slow_down_error[1]):
             raise ValueError(
                 f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
-                f"force_window, approach_offset >= 0, got {self}"
+                f"force_window, approach_offset >= 0, 0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
             )
         if self.interpolation not in ("linear", "cubic"):
             raise ValueError(f"interpolation must be 'linear' or 'cubic', got {self.interpolation!r}")
@@ -262,6 +270,12 @@ class WipeController:
     @property
     def duration(self) -> float:
         return self.reference.duration
+
+    def time_scale(self, tracking_error: float) -> float:
+        """Rate of the trajectory clock for the last tracking error: 1 up to slow_down_error[0],
+        falling linearly to min_time_scale at slow_down_error[1] and beyond."""
+        e0, e1 = self.config.slow_down_error
+        return float(np.clip(1.0 - (tracking_error - e0) / (e1 - e0), self.config.min_time_scale, 1.0))
 
     def step(
         self, t: float, dt: float, x: np.ndarray, f_n: float, now: float, t_meas: float | None = None

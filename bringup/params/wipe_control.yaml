@@ -34,4 +34,6 @@
     ik_iterations: 3  # Gauss-Newton steps per control tick for the arm target
     interpolation: "cubic"  # trajectory interpolation: linear | cubic
     arm_compensates_base: true  # the arm absorbs the base pose error so the pad stays on its path
+    slow_down_error: [0.03, 0.1]  # tool errors (m) between which the trajectory clock slows to min_time_scale
+    min_time_scale: 0.25  # slowest rate of the trajectory clock
     urdf_path: ""  # robot URDF; empty: wipe_sim.robot.urdf_path()

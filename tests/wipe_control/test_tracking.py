@@ -242,3 +242,14 @@ def test_sensor_latency_is_not_tracking_error(kin):
     assert aware.tracking_error == pytest.approx(0.0, abs=1e-9)
     assert aware.u_r == pytest.approx(0.1, abs=1e-9) and naive.u_r > 0.1  # no spurious catching up
     np.testing.assert_allclose(aware.q_arm, ARM_Q, atol=1e-9)
+
+
+def test_the_trajectory_clock_slows_while_the_tool_lags(kin):
+    ctrl, _ = make_controller(kin)
+    assert ctrl.time_scale(0.0) == 1.0 == ctrl.time_scale(0.03)
+    assert ctrl.time_scale(0.065) == pytest.approx(0.5)
+    assert ctrl.time_scale(0.10) == 0.25 == ctrl.time_scale(1.0)
+    with pytest.raises(ValueError):
+        ControllerConfig(min_time_scale=0.0)
+    with pytest.raises(ValueError):
+        ControllerConfig(slow_down_error=(0.1, 0.05))
