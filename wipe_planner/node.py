@@ -6,7 +6,9 @@ Service ``/planner/plan_wipe`` (wipe_msgs/srv/PlanWipe): a 64x64 ``mono8`` dirt 
 frame (255 = dirty) and a task (``crumbs`` | ``spills``) -> the next wipe (x, y, theta, length).
 The mask is inflated by ``inflate_px`` pixels (§VI) before the policy sees it; the wipe is passed
 through the action shield (:func:`wipe_planner.policy.shield`: ℓ shortened so that no dirt of the
-mask is pushed over a table edge) unless ``shield`` is false. Each plan is also
+mask is pushed over a table edge) unless ``shield`` is false, and where a task's mask is the same
+as at its previous request the wipe is drawn from the policy instead of taken at its mean (the
+stall rule of :mod:`wipe_planner.policy`). Each plan is also
 published on ``/planner/wipe`` (wipe_msgs/msg/WipeAction) and drawn on ``/planner/markers``
 (an arrow from the start to the end of the wipe and the outline of the swept area, frame
 ``table``). A bad request gets ``success = false`` and a message; the node keeps serving.

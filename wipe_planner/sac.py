@@ -256,10 +256,11 @@ class SAC(nn.Module):
         action, _, mean = self.actor.get_action(self.encoder(torch.as_tensor(masks, device=self.low.device)))
         return (mean if deterministic else action).cpu().numpy()
 
-    def update(self, obs, actions, rewards, next_obs, dones, critic_only: bool = False) -> dict[str, float]:
-        """One gradient step of the critics + encoder, the actor and the temperature; with
-        ``critic_only`` of the critics' heads alone (the encoder and the actor stay as they are:
-        fresh critics catching up with a trained actor, see ``train.Config.critic_warmup``)."""
+    def update(self, obs, actions, rewards, next_obs, dones, train_encoder: bool = True,
+               train_actor: bool = True) -> dict[str, float]:
+        """One gradient step of the critics + encoder, the actor and the temperature; the encoder
+        and the actor (with the temperature) can be held fixed (fine-tuning a trained actor: see
+        ``train.Config.critic_warmup`` and ``freeze_encoder``)."""
         alpha = self.log_alpha.exp().detach()
         # soft Bellman target: r + gamma (1 - done) (min_j Q'_j(o', a') - alpha log pi(a' | o'));
         # the target encoder also feeds the actor here (one encoder pass over o' instead of two)
@@ -271,7 +272,7 @@ class SAC(nn.Module):
             q_target = rewards + (1.0 - dones) * self.cfg.gamma * (min_q_next - alpha * next_log_pi)
 
         # critic loss (trains the shared encoder too)
-        with torch.set_grad_enabled(not critic_only):
+        with torch.set_grad_enabled(train_encoder):
             z = self.encoder(obs)
         f = self.features(actions)
         qf1_a, qf2_a = self.qf1(z, f), self.qf2(z, f)
@@ -285,14 +286,14 @@ class SAC(nn.Module):
         pi, log_pi, _ = self.actor.get_action(z)
         f_pi = self.features(pi)
         actor_loss = (alpha * log_pi - torch.min(self.qf1(z, f_pi), self.qf2(z, f_pi))).mean()
-        if not critic_only:
+        if train_actor:
             self.actor_optimizer.zero_grad()
             actor_loss.backward()
             self.actor_optimizer.step()
 
         # entropy temperature: drive the policy's entropy towards target_entropy
         alpha_loss = torch.zeros(())
-        if self.cfg.autotune and not critic_only:
+        if self.cfg.autotune and train_actor:
             alpha_loss = (-self.log_alpha.exp() * (log_pi.detach() + self.target_entropy)).mean()
             self.alpha_optimizer.zero_grad()
             alpha_loss.backward()

@@ -13,11 +13,11 @@ policy (the critics, which a policy file does not hold, start fresh and learn al
 ``--critic-warmup`` updates, so that the actor is not pulled by untrained critics); with
 ``--shield true`` every wipe goes through the action shield of :func:`wipe_planner.policy.shield`
 before the environment, as in deployment (the replay keeps the policy's own wipe: the shield is
-part of the environment the policy learns in), and the evaluations that pick the checkpoint are
-shielded too::
-
-    python -m wipe_planner.train --task spills --init-from wipe_planner/policies/spills \
-        --critic-warmup 1000 --shield true --total-updates 6000 --run-dir runs/finetune
+part of the environment the policy learns in), and the evaluations that pick the checkpoint run
+the deployed policy (shield and stall rule); ``--freeze-encoder true`` keeps the features the
+actor was trained on. E.g.
+``python -m wipe_planner.train --task spills --init-from runs/finetune_init/spills --critic-warmup 3000
+--freeze-encoder true --shield true --run-dir runs/finetune``.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ import torch
 from tqdm import tqdm
 
 from wipe_planner.evaluate import rollout, score
-from wipe_planner.policy import SHIELD_MARGIN, code_version, read_policy, save_policy, shield
+from wipe_planner.policy import SHIELD_MARGIN, Policy, code_version, read_policy, save_policy, shield
 from wipe_planner.sac import SAC, ReplayBuffer, SACConfig, symmetry_augment
 from wipe_sim import baselines
 from wipe_sim.env import WipeVectorEnv
@@ -91,8 +91,11 @@ class Config(SACConfig):
     first wipes then come from it instead of uniform ones ('' = random initialisation)"""
     critic_warmup: int = 0
     """first updates that train only the critics' heads (encoder and actor fixed): for --init-from"""
+    freeze_encoder: bool = False
+    """keep the encoder's initial weights throughout (for --init-from: the actor's features stay put)"""
     shield: bool = False
-    """pass every wipe through the action shield (wipe_planner.policy.shield) before the environment"""
+    """pass every wipe through the action shield (wipe_planner.policy.shield) before the environment,
+    and pick the checkpoint by the deployed policy (shield and stall rule of wipe_planner.policy)"""
 
 
 def parse_args(argv: list[str] | None = None) -> Config:
@@ -165,7 +168,12 @@ def train(cfg: Config) -> dict:
         return shield(wipes, masks, envs.config.sde, SHIELD_MARGIN) if cfg.shield else wipes
 
     def evaluate_agent() -> dict:
-        r = rollout(lambda m: executed(agent.act(m, deterministic=True), m), cfg.task, eval_scenes, seed=cfg.seed)
+        """The checkpoint's score: of the mean policy, or with --shield of the deployed one."""
+        act = lambda m: agent.act(m, deterministic=True)  # noqa: E731
+        if cfg.shield:
+            act = Policy(agent.encoder, agent.actor, {"task": cfg.task, "high": high.tolist()}).act_batch
+        r = rollout(act, cfg.task, eval_scenes, seed=cfg.seed)
+        agent.encoder.train(), agent.actor.train()
         return {"eval_score": score(r), "eval_median_wipes": float(np.median(r.wipes)),
                 "eval_off_table": float(np.mean(r.off_table))}
 
@@ -216,7 +224,8 @@ def train(cfg: Config) -> dict:
             if cfg.augment:
                 obs_b, actions_b, next_obs_b = symmetry_augment(obs_b, actions_b, next_obs_b, table_size, rng)
             batch = [t.to(cfg.device) for t in (obs_b, actions_b, rewards_b, next_obs_b, dones_b)]
-            losses = agent.update(*batch, critic_only=update < cfg.critic_warmup)
+            warm = update < cfg.critic_warmup
+            losses = agent.update(*batch, train_encoder=not (warm or cfg.freeze_encoder), train_actor=not warm)
             update += 1
             bar.update(1)
 

@@ -101,7 +101,7 @@ def test_fine_tuning_starts_from_the_exported_policy_and_its_warmup_trains_only_
     threads = torch.get_num_threads()
     train.train(tiny_config(tmp_path / "a"))
     start = tmp_path / "a" / "export" / "spills"
-    tuned = train.train(tiny_config(tmp_path / "b", init_from=str(start), critic_warmup=6, shield=True))
+    tuned = train.train(tiny_config(tmp_path / "b", init_from=str(start), critic_warmup=6, shield=True, freeze_encoder=True))
     torch.set_num_threads(threads)
     assert tuned["initial_eval"]["eval_off_table"] == 0.0        # shielded evaluation of the start policy
     before, after = read_policy(start), read_policy(tmp_path / "b" / "export" / "spills")
