@@ -23,6 +23,7 @@ and each wipe starts where the previous successful plan ended (as the executive 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from pathlib import Path
@@ -80,6 +81,7 @@ def main() -> None:
 
     world = World(Scene(n_particles=1))
     cold, warm, cold_cpu, warm_cpu, iters, violations, contact, free, n_ok, n = [], [], [], [], [], [], [], [], 0, 0
+    profiles, warm_iters = [], []
     failures: dict[str, int] = {}
     for s in range(args.scenes):
         chairs = random_chairs(rng, TABLE_POSE, TABLE_SIZE)
@@ -94,8 +96,9 @@ def main() -> None:
                 cold.append(r.solve_time)
                 cold_cpu.append(r.cpu_time)
                 iters.append(r.iterations)
+                profiles.append(r.profile)
             if not r.success:
-                key = r.message.split(":")[0]
+                key = re.sub(r"[-+]?\d[\d.e+-]*", "#", r.message.split(" (")[0] if r.message.startswith("infeasible") else r.message)
                 failures[key] = failures.get(key, 0) + 1
                 continue
             n_ok += 1
@@ -105,6 +108,7 @@ def main() -> None:
             rw = planner.plan(drift, wipe, boxes, TABLE_POSE, TABLE_SIZE, warm_start=r)
             warm.append(rw.solve_time)
             warm_cpu.append(rw.cpu_time)
+            warm_iters.append(rw.iterations)
             X = r.states
             mids = 0.5 * (X[:-1] + X[1:])
             free.append(not any(collides(world, x) for x in np.vstack([X, mids])))
@@ -116,7 +120,16 @@ def main() -> None:
 
     print(f"cold solve (every constraint, no warm start): wall {stats(cold)}; CPU {stats(cold_cpu)}; "
           f"iterations median {np.median(iters) if iters else 0:.0f}")
-    print(f"warm re-plan (2 cm / 0.02 rad drift):        wall {stats(warm)}; CPU {stats(warm_cpu)}")
+    print(f"warm re-plan (2 cm / 0.02 rad drift):        wall {stats(warm)}; CPU {stats(warm_cpu)}; "
+          f"iterations median {np.median(warm_iters) if warm_iters else 0:.0f}")
+    if profiles:  # where the cold solves' CPU time went
+        steps = ("place_base", "reference", "guess", "rows", "solve", "check")
+        print("cold breakdown, median CPU ms per plan: " + ", ".join(f"{k} {1e3 * np.median([q[k] for q in profiles]):.1f}" for k in steps))
+        rounds = [len(q["iterations"]) for q in profiles]
+        per_iter = [q["solve"] / max(sum(q["iterations"]), 1) for q in profiles]
+        print(f"  outer rounds: median {np.median(rounds):.0f}, max {max(rounds)}, one round in {np.mean(np.array(rounds) == 1):.0%}; "
+              f"iterations per solver call median {np.median([i for q in profiles for i in q['iterations']]):.0f}; "
+              f"CPU per iteration median {1e3 * np.median(per_iter):.1f} ms")
     print(f"success: {n_ok}/{n} = {100 * n_ok / max(n, 1):.0f} %; failures by reason: {failures}")
     if violations:
         print(f"largest constraint violation over successes: {max(violations):.2e} (tolerance 1e-3)")

@@ -17,10 +17,11 @@ w = (x_0, u_0, x_1, u_1, ..., x_K), x = (r_x, r_y, psi, q1..q7), u = (u_r, u_psi
 - Near the table (descent, wipe, lift) a bound on the pad's tilt, z_e' n >= cos(beta_max): pitch is
   free in the cost, and this keeps the flange above the table when the pad touches it (the pad's
   own spheres may sink ``planner.CONTACT_SINK`` into the top; everything else keeps its radius).
-- Self-collision, eq. (8): |p_i - p_j|^2 >= (r_i + r_j)^2, and obstacles, eq. (9):
-  A_j*(p_i - c) >= b_j* + r_i, in a fixed number of rows per knot (``Slots``) whose content (which
-  sphere, pair, facet normal, offset) is a parameter: the planner fills them with the rows that can
-  be active at that knot and checks every sphere, pair and box afterwards (``planner``).
+- Self-collision, eq. (8): |p_i - p_j|^2 >= (r_i + r_j)^2 for every listed pair at every knot,
+  and obstacles, eq. (9): A_j*'(p_i - c) >= b_j* + r_i, a fixed number of rows per sphere and
+  knot (``Slots``) whose facet normal and offset are parameters: the planner fills them with the
+  facets of the boxes near each sphere and checks every sphere, pair and box afterwards
+  (``planner``).
 
 All the problem's data are parameters, so the solver is built once (a few seconds) and reused:
 a request only runs the solver's iterations. The solver is fatrop (shipped with CasADi), an
@@ -70,6 +71,12 @@ class SolverOptions:
     print_level: int = 0
     extra: dict = field(default_factory=dict)
     """Further options for the solver's own option dictionary."""
+    warm: dict = field(default_factory=lambda: {"mu_init": 1e-3, "bound_push": 1e-4, "bound_frac": 1e-4})
+    """Options of a second solver instance for starts from the solution of a nearby problem (a
+    re-plan from the previous plan): a small initial barrier parameter and bound push, so the
+    interior point does not first walk away from that solution (fatrop 1.1 takes no multipliers:
+    its CasADi interface has no warm_start_init_point). Re-plans took 40 % less CPU; the planner's
+    outer rounds, whose rows change between rounds, did better without it."""
 
 
 def control_bounds(chain: Chain) -> tuple[np.ndarray, np.ndarray]:
@@ -101,23 +108,24 @@ def unicycle_step(x, u, dt):
 
 @dataclass(frozen=True)
 class Slots:
-    """Rows of eqs. (8)-(9) per knot, filled by the planner with the pairs that can be active."""
+    """Rows of eq. (9) per knot: each sphere has ``facets`` rows, filled by the planner."""
 
-    n_obstacle: int = 32
-    """Sphere-box rows a'(P s) >= e per knot (P: the 3 x m sphere centres, s: a one-hot selector)."""
-    n_self: int = 16
-    """Sphere-sphere rows |P d|^2 >= rho^2 per knot (d = e_i - e_j)."""
+    facets: int = 2
+    """Rows a'p_i(x) >= e per sphere and knot: one for each of the sphere's nearest boxes (its
+    facet j* of eq. 9). Eq. (8) has one row per listed pair and knot, always present."""
 
 
 @dataclass(eq=False)
 class WipeOcp:
-    """The NLP of eq. (10) with K Euler steps and a fixed number of constraint slots, built once.
+    """The NLP of eq. (10) with K Euler steps and fixed constraint rows, built once.
 
-    Which sphere meets which box facet (eq. 9) and which self-collision pair (eq. 8) occupy the
-    slots of a knot are parameters: a row costs the same whether it is used or not, so the
-    planner fills the slots with the rows that can be active at that knot (near in the initial
-    guess or the previous round) instead of carrying every sphere x box x knot row, and the solver
-    is still built only once. An unused row is 0 >= -1.
+    Eq. (9): each sphere i has ``slots.facets`` rows a'p_i(x) >= e per knot whose facet normal a
+    (the A_j* of the box the sphere is nearest to) and offset e are parameters, so the planner can
+    re-select the facet j* (and leave a far box out: a = 0, e = -1) without rebuilding the solver.
+    Eq. (8): one row |p_i - p_j|^2 >= rho^2 per listed pair and knot, rho^2 a parameter (the start
+    state's overlap may shrink it). Rows of a sphere's own centre cost a few operations each: in
+    an earlier version each row picked its sphere by a one-hot parameter vector (a 3 x m product
+    per row), and evaluating those products was most of the solver's time.
     """
 
     chain: Chain
@@ -131,29 +139,36 @@ class WipeOcp:
     def __post_init__(self):
         K = self.K
         P = ca.SX.sym("p", self.n_params)
-        x0, dt, p_ref, y_ref, w_p, z_dir, z_min, S, a, e, D, rho2 = self.unpack(P)
+        x0, dt, p_ref, y_ref, w_p, z_dir, z_min, a, e, n, rho, a_mid, e_mid, n_mid, rho_mid = self.unpack(P)
         X = [ca.SX.sym(f"x{k}", NX) for k in range(K + 1)]
         U = [ca.SX.sym(f"u{k}", NU) for k in range(K)]
         W_u = ca.DM(self.weights.w_u)
-        lo_x, hi_x = self.chain.lower, self.chain.upper
+        lo_x, hi_x = self.chain.lower[3:], self.chain.upper[3:]
         lo_u, hi_u = control_bounds(self.chain)
-        no, ns = self.slots.n_obstacle, self.slots.n_self
+        m, L = len(self.cover.r), self.slots.facets
+        i, j = self.cover.pairs.T
         g, lbg, ubg, res, w = [], [], [], [], []
 
-        def path(k, x):  # joint limits, pad tilt, eq. (9) rows, eq. (8) rows at knot k >= 1
-            Pk = self.cover.function(x)  # (3, m) sphere centres p_i(x)
+        def spheres(x, a_k, e_k, n_k, rho_k):  # eq. (9) rows, then eq. (8) rows, at the state x
+            P_x = self.cover.function(x)  # (3, m) sphere centres p_i(x)
+            obstacle = [ca.sum1(a_k[l] * P_x).T - e_k[:, l] for l in range(L)]  # A_j*'p_i - (A_j*'c + b_j* + r_i)
+            d = P_x[:, i] - P_x[:, j]
+            g.extend([*obstacle, ca.sum1(n_k * d).T - rho_k])  # n'(p_i - p_j) - (r_i + r_j), implies eq. (8)
+            lbg.extend([np.zeros(m * L), np.zeros(len(i))])
+            ubg.extend([np.full(m * L, np.inf), np.full(len(i), np.inf)])
+
+        def path(k, x):  # joint limits, pad tilt, eqs. (8)-(9) at knot k >= 1
             R_e = self.tool_pose(x)[1]
-            obstacle = ca.sum1(a[k - 1] * (Pk @ S[k - 1])).T - e[k - 1]  # A_j*(p_i - c) - b_j* - r_i
-            d = Pk @ D[k - 1]
-            self_rows = ca.sum1(d * d).T - rho2[k - 1]  # |p_i - p_j|^2 - (r_i + r_j)^2
-            g.extend([x[3:], R_e[:, 2].T @ z_dir[:, k - 1] - z_min[k - 1], obstacle, self_rows])
-            lbg.extend([lo_x[3:], [0.0], np.zeros(no), np.zeros(ns)])
-            ubg.extend([hi_x[3:], [np.inf], np.full(no, np.inf), np.full(ns, np.inf)])
+            g.extend([x[3:], R_e[:, 2].T @ z_dir[:, k - 1] - z_min[k - 1]])
+            lbg.extend([lo_x, [0.0]])
+            ubg.extend([hi_x, [np.inf]])
+            spheres(x, a[k - 1], e[k - 1], n[k - 1], rho[:, k - 1])
 
         for k in range(K):  # per stage: the gap x_{k+1} - F(x_k, u_k), then stage k's path constraints
             x, u = X[k], U[k]
             w += [x, u]
-            g.append(X[k + 1] - unicycle_step(x, u, dt[k]))  # eq. (6), exact for held controls
+            x_next = unicycle_step(x, u, dt[k])
+            g.append(X[k + 1] - x_next)  # eq. (6), exact for held controls
             lbg.append(np.zeros(NX))
             ubg.append(np.zeros(NX))
             g.append(u)
@@ -165,6 +180,10 @@ class WipeOcp:
                 ubg.append(np.zeros(NX))
             else:
                 path(k, x)
+            # Eqs. (8)-(9) half-way to the next knot too, at (x_k + x_{k+1}) / 2, a function of
+            # (x_k, u_k) by eq. (6): the knots are up to 1.5 s apart, and between them the arm
+            # sweeps through what no knot sees.
+            spheres(0.5 * (x + x_next), a_mid[k], e_mid[k], n_mid[k], rho_mid[:, k])
             p_e, R_e = self.tool_pose(X[k + 1])
             # eq. (7), rectangle rule: dt_k |r_k|^2
             res.append(ca.sqrt(dt[k]) * ca.vertcat(ca.sqrt(W_u) * u, ca.sqrt(w_p[k]) * (p_e - p_ref[:, k]),
@@ -180,30 +199,43 @@ class WipeOcp:
         else:
             opts = {"ipopt": {"print_level": o.print_level, "tol": o.tol, "max_iter": o.max_iter, "sb": "yes", **o.extra}}
         self.solver = ca.nlpsol("wipe_ocp", o.solver, nlp, {"print_time": False, "expand": True, **opts})
+        self.warm_solver = self.solver
+        if o.solver == "fatrop" and o.warm:
+            opts["fatrop"] = {**opts["fatrop"], **o.warm}
+            self.warm_solver = ca.nlpsol("wipe_ocp_warm", o.solver, nlp, {"print_time": False, "expand": True, **opts})
         self.g_function = ca.Function("g", [nlp["x"], P], [nlp["g"]])
 
     # ----------------------------------------------------------------------------- parameters
     def _layout(self):
         """(name, per-knot shape, as_list): the parameter vector holds x0, then K of each block,
-        knot-major; as_list blocks become one CasADi matrix per knot, the others one (n, K) matrix."""
-        m, no, ns = len(self.cover.r), self.slots.n_obstacle, self.slots.n_self
+        knot-major; as_list blocks become one list of CasADi matrices per knot (split along the
+        last axis), the others one (n, K) matrix."""
+        m, L, n_pairs = len(self.cover.r), self.slots.facets, len(self.cover.pairs)
         return [("dt", (1,), False), ("p_ref", (3,), False), ("y_ref", (3,), False), ("w_p", (1,), False),
-                ("z_dir", (3,), False), ("z_min", (1,), False), ("S", (m, no), True), ("a", (3, no), True),
-                ("e", (no, 1), True), ("D", (m, ns), True), ("rho2", (ns, 1), True)]
+                ("z_dir", (3,), False), ("z_min", (1,), False), ("a", (3, m, L), True), ("e", (m, L), True),
+                ("n", (3, n_pairs), True), ("rho", (n_pairs,), False), ("a_mid", (3, m, L), True),
+                ("e_mid", (m, L), True), ("n_mid", (3, n_pairs), True), ("rho_mid", (n_pairs,), False)]
 
     @property
     def n_params(self) -> int:
         return NX + self.K * sum(int(np.prod(shape)) for _, shape, _ in self._layout())
 
     def unpack(self, P):
-        """(x0, dt, p_ref (3, K), y_ref (3, K), w_p, z_dir (3, K), z_min, S[k], a[k], e[k], D[k], rho2[k])."""
+        """(x0, dt, p_ref (3, K), y_ref (3, K), w_p, z_dir (3, K), z_min, a[k][l] (3, m), e[k] (m, L), n[k] (3, P),
+        rho (P, K), and a, e, n, rho again for the points half-way between knots k and k+1)."""
         out, i = [P[:NX]], NX
         for _, shape, as_list in self._layout():
             n = int(np.prod(shape))
             block = P[i : i + self.K * n]
             i += self.K * n
-            if as_list:  # CasADi reshapes column-major; pack() stores each knot's matrix so
-                out.append([ca.reshape(block[k * n : (k + 1) * n], *shape) for k in range(self.K)])
+            if as_list:  # knot k's array, stored column-major (pack), read back as matrices
+                knots = [block[k * n : (k + 1) * n] for k in range(self.K)]
+                if len(shape) == 3:  # (3, m, L): L matrices (3, m)
+                    step = shape[0] * shape[1]
+                    out.append([[ca.reshape(b[l * step : (l + 1) * step], shape[0], shape[1]) for l in range(shape[2])]
+                                for b in knots])
+                else:
+                    out.append([ca.reshape(b, *shape) for b in knots])
             else:
                 out.append(ca.reshape(block, n, self.K) if n > 1 else block)
         return tuple(out)
@@ -213,19 +245,24 @@ class WipeOcp:
         rows = [np.asarray(x0, float).ravel()]
         for name, shape, _ in self._layout():
             v = np.asarray(values[name], float).reshape(self.K, *shape)
-            rows.append((v.transpose(0, 2, 1) if v.ndim == 3 else v).ravel())  # column-major per knot
+            if v.ndim > 2:  # knot k's array column-major, as CasADi reshapes
+                v = v.transpose(0, *range(v.ndim - 1, 0, -1))
+            rows.append(v.ravel())
         return np.concatenate(rows)
 
     # ---------------------------------------------------------------------------------- solve
-    def solve(self, params: np.ndarray, X0: np.ndarray, U0: np.ndarray, lam_g0=None):
-        """Solve from the guess (X0 (K+1, 10), U0 (K, 9)); returns (X, U, lam_g, stats)."""
+    def solve(self, params: np.ndarray, X0: np.ndarray, U0: np.ndarray, lam_g0=None, warm: bool = False):
+        """Solve from the guess (X0 (K+1, 10), U0 (K, 9)); returns (X, U, lam_g, stats).
+
+        ``warm``: the guess is the solution of a nearby problem (a re-plan): the warm-start solver."""
         w0 = self.stack(X0, U0)
         args = dict(x0=w0, p=params, lbg=self.lbg, ubg=self.ubg)
+        solver = self.warm_solver if warm else self.solver
         if lam_g0 is not None:
             args["lam_g0"] = lam_g0
-        sol = self.solver(**args)
+        sol = solver(**args)
         X, U = self.unstack(np.array(sol["x"]).ravel())
-        return X, U, np.array(sol["lam_g"]).ravel(), self.solver.stats()
+        return X, U, np.array(sol["lam_g"]).ravel(), solver.stats()
 
     def stack(self, X, U) -> np.ndarray:
         return np.concatenate([np.r_[X[k], U[k]] for k in range(self.K)] + [X[self.K]])

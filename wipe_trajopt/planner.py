@@ -30,7 +30,7 @@ VIOLATION_TOL = 1e-3
 #: Solver rounds at most, each with the rows and facets re-selected at the previous solution.
 OUTER_ROUNDS = 6
 #: Rows of eqs. (8)-(9) whose gap at the current iterate exceeds this are left out of that round.
-PRUNE_DISTANCE = 0.35
+PRUNE_DISTANCE = np.inf
 #: Extra padding of eq. (9)'s rows, for the motion between knots (the exact check uses r_i).
 KNOT_MARGIN = 0.02
 #: Speed at which sphere pairs that overlap in the start state must separate (m/s).
@@ -59,6 +59,9 @@ class PlanResult:
     contact_error: float = float("inf")
     iterations: int = 0
     lam_g: np.ndarray | None = None
+    profile: dict = field(default_factory=dict)
+    """Where the time went: CPU seconds per step (place_base, reference, guess, rows, solve, check),
+    solver iterations per outer round and the violation each round's check found, by kind."""
 
     @property
     def velocities(self) -> np.ndarray:
@@ -157,12 +160,23 @@ class Planner:
         except ValueError as e:
             return PlanResult(False, f"bad request: {e}")
         boxes = Boxes.of([_table_box(table_pose, table_size)] + [b for b in boxes if not _is_table(b, table_pose, table_size)])
+        profile = {"place_base": 0.0, "reference": 0.0, "guess": 0.0, "rows": 0.0, "solve": 0.0, "check": 0.0,
+                   "iterations": [], "violations": []}
+        clock = [time.process_time()]
+
+        def lap(step):  # charge the CPU time since the last lap to a step
+            now = time.process_time()
+            profile[step] += now - clock[0]
+            clock[0] = now
+
         v_max, w_max = self.chain.velocity[0], self.chain.velocity[2]
         plan = place_base(wipe, table_pose, table_size, boxes, state[:3], self.geo, v_max, w_max, self.params)
+        lap("place_base")
         if isinstance(plan, dict):
             why = ", ".join(f"{n} fail {k}" for k, n in plan.items() if n)
             return PlanResult(False, f"infeasible: no base pose beside the table reaches the whole wipe with a free route "
-                              f"to it (of the candidate poses, {why})", solve_time=time.perf_counter() - t_start)
+                              f"to it (of the candidate poses, {why})", solve_time=time.perf_counter() - t_start,
+                              cpu_time=time.process_time() - cpu_start, profile=profile)
         T_base_tool0 = np.linalg.inv(T_world_base(state[:3])) @ self._tool_T(state)
         ref = build_reference(T_base_tool0, state[:3], plan.goal, plan.route_times, plan.route_poses, wipe, table_pose, self.params)
         ocp = self.ocp()
@@ -171,8 +185,11 @@ class Planner:
         near = np.isin(ref.phase[1:], [1, 2, 3])
         z_dir = np.where(near[:, None], -T_world_table(table_pose)[:3, 2], 0.0)
         z_min = np.where(near, np.cos(MAX_TILT), -1.0)
-        if warm_start is not None and warm_start.states.shape == (self.K + 1, NX):
+        lap("reference")
+        warm = warm_start is not None and warm_start.states.shape == (self.K + 1, NX)
+        if warm:
             X0, U0, lam = warm_start.states.copy(), warm_start.controls.copy(), warm_start.lam_g
+            lam = lam if lam is not None and lam.shape == ocp.lbg.shape else None
             X0[0] = state
         else:
             (X0, U0), lam = self._guess(state, ref, wipe, table_pose), None
@@ -180,28 +197,36 @@ class Planner:
         t = ref.times
         allow = self._allowance(state, t[1:], boxes)  # at the knots 1..K
         allow_mid = self._allowance(state, 0.5 * (t[:-1] + t[1:]), boxes)  # half-way between knots
-        extra = [np.zeros_like(a) for a in allow]  # padding added where a half-way point collided
-        C = self.cover.centres_np(X0)[1:]
+        extra = [np.zeros_like(a) for a in allow]  # padding added where a knot collided
+        extra_mid = [np.zeros_like(a) for a in allow_mid]  # and where a half-way point did
+        C, C_mid = self.cover.centres_np(X0)[1:], self.cover.centres_np(0.5 * (X0[:-1] + X0[1:]))
+        lap("guess")
         for _ in range(OUTER_ROUNDS):  # outer rounds: rows and facets j* (eq. 9) chosen at the current iterate
             rows = self._rows(C, boxes, [a - x for a, x in zip(allow, extra)])
-            params = ocp.pack(state, dt=dt, p_ref=ref.p_ref, y_ref=ref.R_ref[:, :, 1], w_p=w_p, z_dir=z_dir, z_min=z_min, **rows)
-            X, U, lam, stats = ocp.solve(params, X, U, lam)
+            mid = self._rows(C_mid, boxes, [a - x for a, x in zip(allow_mid, extra_mid)], pad_on_table=True)
+            params = ocp.pack(state, dt=dt, p_ref=ref.p_ref, y_ref=ref.R_ref[:, :, 1], w_p=w_p, z_dir=z_dir, z_min=z_min,
+                              **rows, **{f"{k}_mid": v for k, v in mid.items()})
+            lap("rows")
+            X, U, lam, stats = ocp.solve(params, X, U, lam, warm=warm and not profile["iterations"])
+            lap("solve")
             iters += int(stats.get("iter_count", 0))
-            C = self.cover.centres_np(X)[1:]
+            profile["iterations"].append(int(stats.get("iter_count", 0)))
+            C, C_mid = self.cover.centres_np(X)[1:], self.cover.centres_np(0.5 * (X[:-1] + X[1:]))
             # Every constraint at the knots, and eqs. (8)-(9) half-way between knots (the motion
             # between them is the straight line in joint space the controller interpolates).
             at_knots = self._gap_violations(C, boxes, allow)
-            half_way = self._gap_violations(self.cover.centres_np(0.5 * (X[:-1] + X[1:])), boxes, allow_mid)
+            half_way = self._gap_violations(C_mid, boxes, allow_mid)
             half_way[0][:, self.r_table < self.cover.r, 0] = 0.0  # the pad on the table top is contact
-            violation = max(ocp.constraint_violation(params, X, U), *(float(v.max(initial=0.0)) for v in at_knots + half_way))
-            if violation <= VIOLATION_TOL:
+            found = dict(zip(("nlp", "obstacle_knots", "self_knots", "obstacle_half_way", "self_half_way"),
+                             (ocp.constraint_violation(params, X, U), *(float(v.max(initial=0.0)) for v in at_knots + half_way))))
+            profile["violations"].append({k: float(f"{v:.1e}") for k, v in found.items() if v > VIOLATION_TOL})
+            violation = max(found.values())
+            contact_error = self._contact_error(X, ref)
+            lap("check")
+            if violation <= VIOLATION_TOL and contact_error <= CONTACT_TOL:
                 break
-            for x, v in zip(extra, half_way):  # pad both knots around a colliding half-way point
-                bump = np.where(v > 0, v + KNOT_MARGIN / 4, 0.0)
-                x += bump
-                x[:-1] += bump[1:]
-        p_e = np.array(self.tool_pose.map(self.K)(X[1:].T)[0]).T
-        contact_error = float(np.max(np.linalg.norm(p_e[ref.contact] - ref.p_ref[ref.contact], axis=1)))
+            for x, v in zip(extra + extra_mid, at_knots + half_way):  # pad the rows that were violated
+                x += np.where(v > 0, v + KNOT_MARGIN / 4, 0.0)
         # Success is decided on the plan itself: every constraint within VIOLATION_TOL (checked
         # above on all spheres and boxes) and the pad on the wipe. A solver stopped at its
         # iteration limit short of its optimality tolerance can still return such a plan.
@@ -212,7 +237,12 @@ class Planner:
                              (f"constraint violation {violation:.2e} > {VIOLATION_TOL}", violation > VIOLATION_TOL),
                              (f"tool misses the wipe by {contact_error:.3f} m", contact_error > CONTACT_TOL)) if bad) or "ok"
         return PlanResult(ok, msg, ref.times, X, U, ref.contact_window, time.perf_counter() - t_start,
-                          time.process_time() - cpu_start, violation, contact_error, iters, lam)
+                          time.process_time() - cpu_start, violation, contact_error, iters, lam, profile)
+
+    def _contact_error(self, X, ref: Reference) -> float:
+        """Largest distance of the pad from its reference in the contact phase (m)."""
+        p_e = np.array(self.tool_pose.map(self.K)(X[1:].T)[0]).T
+        return float(np.max(np.linalg.norm(p_e[ref.contact] - ref.p_ref[ref.contact], axis=1)))
 
     def _tool_T(self, x) -> np.ndarray:
         p, R = self.tool_pose(x)
@@ -256,37 +286,55 @@ class Planner:
         return tuple(np.maximum(np.maximum(-g[0], 0.0)[None] - SEPARATION_SPEED * t.reshape((-1,) + (1,) * (g.ndim - 1)), 0.0)
                      for g in g0)
 
-    def _rows(self, C: np.ndarray, boxes: Boxes, allow) -> dict:
-        """Fill each knot's slots of eqs. (8)-(9) with the rows nearest to active at the centres C (K, m, 3).
+    def _rows(self, C: np.ndarray, boxes: Boxes, allow, pad_on_table: bool = False) -> dict:
+        """Fill each knot's rows of eqs. (8)-(9) for the sphere centres C (K, m, 3).
 
-        Eq. (9): the sphere-box pairs closer than PRUNE_DISTANCE, nearest first, each with the
-        facet j*(p) the ray from the box centre c to p crosses (the paper's rule; for the table and
-        the pad's spheres above its top, the top facet), as a'p >= e with a = A_j* and
+        Eq. (9): each sphere's ``slots.facets`` nearest boxes closer than PRUNE_DISTANCE, each with
+        a facet j*(p), as a'p >= e with a = A_j* and
         e = A_j* c + b_j* + r_i + margin, the margin up to KNOT_MARGIN where C leaves room (none for
-        the pad on the table). Eq. (8): the listed pairs closer than PRUNE_DISTANCE, nearest first.
+        the pad on the table). A farther box is left out (a = 0, e = -1): its facet j* may still
+        change. The facet: the paper's j*(p) is the one the ray from the box centre c to p crosses
+        (the largest |d_j| / h_j in the box frame); here it is the one p lies farthest outside of,
+        the largest |d_j| - h_j, which keeps the widest half-space of the box's facets at p. They
+        agree on a cube; on the table (1 x 1 x 0.75 m) the ray rule gave a shoulder sphere 10 cm
+        beside the edge, below top + r, the top facet: a row the arm cannot meet, the solver failed.
+        For the table and the pad's spheres above its top, the top facet. Eq. (8): every listed pair, rho = r_i + r_j less the start state's allowance.
+        ``pad_on_table``: the pad's spheres get no row against the table (half-way between knots on
+        the table the pad is in contact; the check exempts it too).
         """
         K, m = C.shape[:2]
-        no, ns = self.slots.n_obstacle, self.slots.n_self
-        S, a, e = np.zeros((K, m, no)), np.zeros((K, 3, no)), np.full((K, no), -1.0)
-        D, rho2 = np.zeros((K, m, ns)), np.full((K, ns), -1.0)
+        L = self.slots.facets
         r_box = self._r_box(len(boxes))  # (m, B)
-        gap, self_gap = self._gaps(C, boxes)
+        gap = self._gaps(C, boxes)[0]  # (K, m, B)
+        A, E = np.zeros((K, m, len(boxes), 3)), np.zeros((K, m, len(boxes)))
+        for b in range(len(boxes)):  # facet j* of box b for every sphere and knot
+            R, h = boxes.rot(b), 0.5 * boxes.size[b]
+            d = (C - boxes.c[b]) @ R  # (K, m, 3) in the box frame
+            jj = np.argmax(np.abs(d) - h, axis=-1)  # the facet p lies farthest outside of (see above)
+            if b == 0:  # the pad's spheres above the table top: the top facet
+                jj = np.where((r_box[:, 0] < self.cover.r)[None] & (d[..., 2] > 0), 2, jj)
+            d_j = np.take_along_axis(d, jj[..., None], -1)[..., 0]
+            A[:, :, b] = R.T[jj] * np.sign(d_j)[..., None]  # outward normal A_j* (rows of R.T = columns of R)
+            tight = r_box[:, b] < self.cover.r
+            margin = np.where(tight[None], 0.0, np.clip(gap[..., b], 0.0, KNOT_MARGIN))
+            E[:, :, b] = A[:, :, b] @ boxes.c[b] + h[jj] + r_box[None, :, b] + margin - allow[0][..., b]
+        if pad_on_table:
+            gap = gap.copy()
+            gap[:, r_box[:, 0] < self.cover.r, 0] = np.inf
+        order = np.argsort(gap, axis=-1)[..., :L]  # (K, m, L) nearest boxes first
+        use = np.take_along_axis(gap, order, -1) < PRUNE_DISTANCE
+        a = np.where(use[..., None], np.take_along_axis(A, order[..., None], 2), 0.0)  # (K, m, L, 3)
+        e = np.where(use, np.take_along_axis(E, order, -1), -1.0)
+        if order.shape[-1] < L:  # fewer boxes than rows: the rest unused
+            a = np.concatenate([a, np.zeros((K, m, L - order.shape[-1], 3))], axis=2)
+            e = np.concatenate([e, np.full((K, m, L - order.shape[-1]), -1.0)], axis=2)
         i, j = self.cover.pairs.T
-        for k in range(K):
-            near = np.argwhere(gap[k] < PRUNE_DISTANCE)
-            for slot, (sph, b) in enumerate(near[np.argsort(gap[k][tuple(near.T)])][:no]):
-                R, h = boxes.rot(b), 0.5 * boxes.size[b]
-                d = R.T @ (C[k, sph] - boxes.c[b])
-                jj = 2 if (b == 0 and r_box[sph, 0] < self.cover.r[sph] and d[2] > 0) else int(np.argmax(np.abs(d) / h))
-                n = R[:, jj] * np.sign(d[jj])  # outward normal A_j* of facet j*
-                margin = np.clip(gap[k, sph, b], 0.0, KNOT_MARGIN) if r_box[sph, b] == self.cover.r[sph] else 0.0
-                S[k, sph, slot], a[k, :, slot] = 1.0, n
-                e[k, slot] = n @ boxes.c[b] + h[jj] + r_box[sph, b] + margin - allow[0][k, sph, b]
-            close = np.flatnonzero(self_gap[k] < PRUNE_DISTANCE)
-            for slot, p in enumerate(close[np.argsort(self_gap[k, close])][:ns]):
-                D[k, i[p], slot], D[k, j[p], slot] = 1.0, -1.0
-                rho2[k, slot] = max(self.cover.r[i[p]] + self.cover.r[j[p]] - allow[1][k, p], 0.0) ** 2
-        return dict(S=S, a=a, e=e, D=D, rho2=rho2)
+        d = C[:, i] - C[:, j]  # (K, P, 3)
+        dist = np.linalg.norm(d, axis=-1)
+        near = dist - (self.cover.r[i] + self.cover.r[j]) < PRUNE_DISTANCE
+        n = np.where(near[..., None], d / np.maximum(dist, 1e-9)[..., None], 0.0)
+        rho = np.where(near, np.maximum(self.cover.r[i] + self.cover.r[j] - allow[1], 0.0), -1.0)
+        return dict(a=a.transpose(0, 3, 1, 2), e=e, n=n.transpose(0, 2, 1), rho=rho)
 
     def _r_box(self, n_boxes: int) -> np.ndarray:
         """Radii of the spheres against each box (m, B): box 0 is the table."""

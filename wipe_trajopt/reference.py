@@ -72,7 +72,7 @@ class Boxes:
         return len(self.yaw)
 
     def rot(self, i) -> np.ndarray:
-        return Rotation.from_euler("z", self.yaw[i]).as_matrix()
+        return rotz(self.yaw[i])
 
     def signed_distance(self, P: np.ndarray) -> np.ndarray:
         """Exact signed distance of points P (..., 3) to each box: (..., n)."""
@@ -97,7 +97,8 @@ class Reference:
 
 
 def rotz(a) -> np.ndarray:
-    return Rotation.from_euler("z", a).as_matrix()
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def T_world_table(table_pose) -> np.ndarray:

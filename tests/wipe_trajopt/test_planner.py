@@ -110,15 +110,25 @@ def test_parameter_vector_round_trip():
     import casadi as ca
 
     ocp = default_planner().ocp()
-    K, m = ocp.K, len(ocp.cover.r)
+    K = ocp.K
     rng = np.random.default_rng(0)
-    values = {name: rng.normal(size=(K, *shape)) for name, shape, _ in ocp._layout()}
+    layout = ocp._layout()
+    values = {name: rng.normal(size=(K, *shape)) for name, shape, _ in layout}
     x0 = rng.normal(size=10)
     P = ca.SX.sym("P", ocp.n_params)
     parts = ocp.unpack(P)
-    flat = [parts[0], parts[1], parts[2], parts[3], parts[4], parts[5], parts[6]] + [ca.vec(M) for blk in parts[7:] for M in blk]
-    out = np.array(ca.Function("f", [P], [ca.vertcat(*[ca.vec(f) for f in flat])])(ocp.pack(x0, **values))).ravel()
-    expect = [x0] + [values[n].reshape(K, -1).T for n in ("dt", "p_ref", "y_ref", "w_p", "z_dir", "z_min")]
-    expect += [values[n][k] for n in ("S", "a", "e", "D", "rho2") for k in range(K)]
-    assert np.allclose(out, np.concatenate([np.ravel(e, order="F") for e in expect]))
-    assert m == values["S"].shape[1]
+    f = ca.Function("f", [P], list(parts[:1]) + [ca.vec(parts[1 + b]) if not as_list else
+                                              ca.vertcat(*[ca.vec(M) for knot in parts[1 + b]
+                                                           for M in (knot if isinstance(knot, list) else [knot])])
+                                              for b, (_, _, as_list) in enumerate(layout)])
+    out = [np.array(v).ravel() for v in f(ocp.pack(x0, **values))]
+    assert np.allclose(out[0], x0)
+    for b, (name, shape, as_list) in enumerate(layout):
+        v = values[name]
+        if not as_list:  # one (n, K) matrix: column k is knot k
+            expect = v.reshape(K, -1).T.ravel(order="F")
+        elif len(shape) == 3:  # per knot, L matrices (3, m): v[k, :, :, l]
+            expect = np.concatenate([v[k, :, :, l].ravel(order="F") for k in range(K) for l in range(shape[2])])
+        else:  # per knot one matrix
+            expect = np.concatenate([v[k].ravel(order="F") for k in range(K)])
+        assert np.allclose(out[1 + b], expect), name
