@@ -4,13 +4,14 @@ without pickle.
 A policy is two files side by side: ``<name>.safetensors`` (the encoder's and the actor's tensors)
 and ``<name>.json`` (what rebuilds the networks, the training config and command, and the
 checkpoint's evaluation). :func:`load_policy` loads the one shipped for a task from
-``wipe_planner/policies/``; its :meth:`Policy.act` maps a 64x64 uint8 mask to the deterministic
-(mean) wipe (x, y, theta, length) in the ``table`` frame; :func:`swept_outline` is the area that
-wipe covers (for drawing it).
+``wipe_planner/policies/``; its :meth:`Policy.act` maps a 64x64 uint8 mask to the wipe
+(x, y, theta, length) in the ``table`` frame: the actor's mean action (a sample under the stall
+rule below), through the action shield; :func:`swept_outline` is the area that wipe covers (for
+drawing it).
 
 Action shield (a safety filter in the sense of paper §IV-D, ref. [45]: it modifies the policy's
 action so that the chance constraint of §IV-C, no particle leaves T, holds). The policy was trained
-with the penalty μ only (eq. 4's Lagrangian relaxation), and its raw wipes do push dirt over an edge
+with the penalty μ only (§IV-D's Lagrangian relaxation), and its raw wipes do push dirt over an edge
 now and then: every such wipe in the evaluation points toward a near edge and runs on until the
 wiper's front corners stand beyond it (by 1 to 57 cm). :func:`shield` shortens ℓ, keeping
 (x, y, θ), just enough that all the dirt the wipe carries stays ``margin`` inside the table; a wipe
