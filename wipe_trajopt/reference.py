@@ -42,7 +42,8 @@ class ReferenceParams:
     reach_weight: float = 10.0
     """Seconds of driving worth a reach of the whole stretched arm, when choosing the base pose."""
     shift: float = 0.15
-    """Sideways shift of the extra candidate base poses along a table side (m)."""
+    """Sideways shift of the extra candidate base poses along a table side (m): candidates at
+    +-shift, and +-2 shift where those fail (room beside a chair)."""
     n_routed: int = 6
     """Candidate base poses routed around the obstacles (best straight-line score first)."""
     t_retract: float = 2.5
@@ -301,7 +302,8 @@ def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
 
     Candidates, on each table side: the base facing the table with its shoulder abreast of the
     start, middle or end of the wipe, or parallel to the side (then it drives along the wipe),
-    each also shifted by +-``shift`` along the side. The arm must reach both wipe ends
+    each also shifted by +-``shift`` along the side (and, only where none of these works, by
+    +-2 ``shift``: room beside a chair, at a longer reach). The arm must reach both wipe ends
     (shoulder-wrist distance <= reach_fraction of the stretched arm, the wrist above the pad) and
     the base must clear every box; of those, the few with the best straight-line score are
     routed, and the shortest drive plus ``reach_weight`` x reach ratio wins.
@@ -318,7 +320,7 @@ def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
         tan = np.array([-n[1], n[0]])
         edge_pt = (T @ np.array([*mid_t, 0.0, 1.0]))[:2]
         modes = [(-n, geo.front, a) for a in (0.0, 0.5, 1.0)] + [(tan, geo.side, 0.0), (-tan, geo.side, 0.0)]
-        for (yaw_dir, ext, at), shift in itertools.product(modes, (-params.shift, 0.0, params.shift)):
+        for (yaw_dir, ext, at), shift in itertools.product(modes, params.shift * np.arange(-2, 3)):
             yaw = float(np.arctan2(yaw_dir[1], yaw_dir[0]))
             Rb = rotz(yaw)[:2, :2]
             sh = Rb @ geo.shoulder[:2]
@@ -339,15 +341,15 @@ def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
                 continue
             staging = b[:2] + n * max(inflate - ext - params.clearance + 0.05, 0.0)
             guess = np.linalg.norm(staging - base0[:2]) / v + params.reach_weight * ratio
-            feasible.append((guess, ratio, b, staging))
+            feasible.append((abs(shift) > 1.5 * params.shift, guess, ratio, b, staging))
     best = None
-    for _, ratio, b, staging in sorted(feasible, key=lambda c: c[0])[: params.n_routed]:
+    for far, _, ratio, b, staging in sorted(feasible, key=lambda c: c[:2])[: params.n_routed]:
         path = base_route(np.asarray(base0[:2], float), staging, boxes, inflate)
         if path is None:
             rejected["route"] += 1
             continue
         times, poses = pose_path(path + [b[:2]], float(base0[2]), float(b[2]), v, omega)
-        score = times[-1] + params.reach_weight * ratio  # a short drive, then a comfortable reach
+        score = (far, times[-1] + params.reach_weight * ratio)  # a short drive, then a comfortable reach
         if best is None or score < best[0]:
             best = (score, BasePlan(b, times, poses))
     return rejected if best is None else best[1]
