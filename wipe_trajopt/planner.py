@@ -39,6 +39,9 @@ SEPARATION_SPEED = 0.1
 CONTACT_SINK = 0.005
 #: Largest tilt of the pad from flat while it is near the table (rad).
 MAX_TILT = np.deg2rad(15.0)
+#: ... and while it wipes: pressed tilted, one edge of the pad digs into the top (pitch is free in
+#: the cost, eq. 7 read as in §VI, and the optimizer used the full 15° to reach farther).
+MAX_TILT_WIPING = np.deg2rad(8.0)
 #: Largest tool position error in the contact phase of a successful plan (m).
 CONTACT_TOL = 0.03
 
@@ -182,9 +185,11 @@ class Planner:
         ocp = self.ocp()
         dt = np.diff(ref.times)
         w_p = np.where(ref.contact, self.weights.w_p_contact, self.weights.w_p)
-        near = np.isin(ref.phase[1:], [1, 2, 3])
+        near_all = np.isin(ref.phase, [1, 2, 3])  # descent, wipe, lift: the pad may touch the top
+        near, near_mid = near_all[1:], near_all[:-1] | near_all[1:]  # at knots 1..K, half-way before them
         z_dir = np.where(near[:, None], -T_world_table(table_pose)[:3, 2], 0.0)
-        z_min = np.where(near, np.cos(MAX_TILT), -1.0)
+        wiping = ref.phase[1:] == 2
+        z_min = np.where(wiping, np.cos(MAX_TILT_WIPING), np.where(near, np.cos(MAX_TILT), -1.0))
         lap("reference")
         warm = warm_start is not None and warm_start.states.shape == (self.K + 1, NX)
         if warm:
@@ -202,8 +207,8 @@ class Planner:
         C, C_mid = self.cover.centres_np(X0)[1:], self.cover.centres_np(0.5 * (X0[:-1] + X0[1:]))
         lap("guess")
         for _ in range(OUTER_ROUNDS):  # outer rounds: rows and facets j* (eq. 9) chosen at the current iterate
-            rows = self._rows(C, boxes, [a - x for a, x in zip(allow, extra)])
-            mid = self._rows(C_mid, boxes, [a - x for a, x in zip(allow_mid, extra_mid)], pad_on_table=True)
+            rows = self._rows(C, boxes, [a - x for a, x in zip(allow, extra)], near)
+            mid = self._rows(C_mid, boxes, [a - x for a, x in zip(allow_mid, extra_mid)], near_mid, pad_on_table=True)
             params = ocp.pack(state, dt=dt, p_ref=ref.p_ref, y_ref=ref.R_ref[:, :, 1], w_p=w_p, z_dir=z_dir, z_min=z_min,
                               **rows, **{f"{k}_mid": v for k, v in mid.items()})
             lap("rows")
@@ -214,9 +219,9 @@ class Planner:
             C, C_mid = self.cover.centres_np(X)[1:], self.cover.centres_np(0.5 * (X[:-1] + X[1:]))
             # Every constraint at the knots, and eqs. (8)-(9) half-way between knots (the motion
             # between them is the straight line in joint space the controller interpolates).
-            at_knots = self._gap_violations(C, boxes, allow)
-            half_way = self._gap_violations(C_mid, boxes, allow_mid)
-            half_way[0][:, self.r_table < self.cover.r, 0] = 0.0  # the pad on the table top is contact
+            at_knots = self._gap_violations(C, boxes, allow, near)
+            half_way = self._gap_violations(C_mid, boxes, allow_mid, near_mid)
+            half_way[0][near_mid[:, None] & (self.r_table < self.cover.r)[None], 0] = 0.0  # the pad on the top: contact
             found = dict(zip(("nlp", "obstacle_knots", "self_knots", "obstacle_half_way", "self_half_way"),
                              (ocp.constraint_violation(params, X, U), *(float(v.max(initial=0.0)) for v in at_knots + half_way))))
             profile["violations"].append({k: float(f"{v:.1e}") for k, v in found.items() if v > VIOLATION_TOL})
@@ -271,10 +276,11 @@ class Planner:
         u_r = np.cos(X[:-1, 2]) * dX[:, 0] + np.sin(X[:-1, 2]) * dX[:, 1]
         return X, np.clip(np.c_[u_r, dX[:, 2:]], *control_bounds(self.chain))
 
-    def _gaps(self, C: np.ndarray, boxes: Boxes):
-        """Signed gaps of eq. (9) (K, m, B): dist(p_i, box) - r_i, and of eq. (8) (K, P)."""
+    def _gaps(self, C: np.ndarray, boxes: Boxes, near=None):
+        """Signed gaps of eq. (9) (K, m, B): dist(p_i, box) - r_i, and of eq. (8) (K, P); ``near``
+        (K,): the knots where the pad may touch the table top (see :meth:`_r_box`)."""
         i, j = self.cover.pairs.T
-        return (boxes.signed_distance(C) - self._r_box(len(boxes))[None],
+        return (boxes.signed_distance(C) - self._r_box(len(boxes), near, len(C)),
                 np.linalg.norm(C[:, i] - C[:, j], axis=-1) - (self.cover.r[i] + self.cover.r[j]))
 
     def _allowance(self, state, times, boxes: Boxes):
@@ -286,7 +292,7 @@ class Planner:
         return tuple(np.maximum(np.maximum(-g[0], 0.0)[None] - SEPARATION_SPEED * t.reshape((-1,) + (1,) * (g.ndim - 1)), 0.0)
                      for g in g0)
 
-    def _rows(self, C: np.ndarray, boxes: Boxes, allow, pad_on_table: bool = False) -> dict:
+    def _rows(self, C: np.ndarray, boxes: Boxes, allow, near, pad_on_table: bool = False) -> dict:
         """Fill each knot's rows of eqs. (8)-(9) for the sphere centres C (K, m, 3).
 
         Eq. (9): each sphere's ``slots.facets`` nearest boxes closer than PRUNE_DISTANCE, each with
@@ -304,23 +310,23 @@ class Planner:
         """
         K, m = C.shape[:2]
         L = self.slots.facets
-        r_box = self._r_box(len(boxes))  # (m, B)
-        gap = self._gaps(C, boxes)[0]  # (K, m, B)
+        r_box = self._r_box(len(boxes), near, K)  # (K, m, B)
+        gap = self._gaps(C, boxes, near)[0]  # (K, m, B)
         A, E = np.zeros((K, m, len(boxes), 3)), np.zeros((K, m, len(boxes)))
         for b in range(len(boxes)):  # facet j* of box b for every sphere and knot
             R, h = boxes.rot(b), 0.5 * boxes.size[b]
             d = (C - boxes.c[b]) @ R  # (K, m, 3) in the box frame
             jj = np.argmax(np.abs(d) - h, axis=-1)  # the facet p lies farthest outside of (see above)
             if b == 0:  # the pad's spheres above the table top: the top facet
-                jj = np.where((r_box[:, 0] < self.cover.r)[None] & (d[..., 2] > 0), 2, jj)
+                jj = np.where((r_box[..., 0] < self.cover.r) & (d[..., 2] > 0), 2, jj)
             d_j = np.take_along_axis(d, jj[..., None], -1)[..., 0]
             A[:, :, b] = R.T[jj] * np.sign(d_j)[..., None]  # outward normal A_j* (rows of R.T = columns of R)
-            tight = r_box[:, b] < self.cover.r
-            margin = np.where(tight[None], 0.0, np.clip(gap[..., b], 0.0, KNOT_MARGIN))
-            E[:, :, b] = A[:, :, b] @ boxes.c[b] + h[jj] + r_box[None, :, b] + margin - allow[0][..., b]
+            tight = r_box[..., b] < self.cover.r
+            margin = np.where(tight, 0.0, np.clip(gap[..., b], 0.0, KNOT_MARGIN))
+            E[:, :, b] = A[:, :, b] @ boxes.c[b] + h[jj] + r_box[..., b] + margin - allow[0][..., b]
         if pad_on_table:
             gap = gap.copy()
-            gap[:, r_box[:, 0] < self.cover.r, 0] = np.inf
+            gap[r_box[..., 0] < self.cover.r, 0] = np.inf
         order = np.argsort(gap, axis=-1)[..., :L]  # (K, m, L) nearest boxes first
         use = np.take_along_axis(gap, order, -1) < PRUNE_DISTANCE
         a = np.where(use[..., None], np.take_along_axis(A, order[..., None], 2), 0.0)  # (K, m, L, 3)
@@ -336,13 +342,18 @@ class Planner:
         rho = np.where(near, np.maximum(self.cover.r[i] + self.cover.r[j] - allow[1], 0.0), -1.0)
         return dict(a=a.transpose(0, 3, 1, 2), e=e, n=n.transpose(0, 2, 1), rho=rho)
 
-    def _r_box(self, n_boxes: int) -> np.ndarray:
-        """Radii of the spheres against each box (m, B): box 0 is the table."""
-        return np.stack([self.r_table] + [self.cover.r] * (n_boxes - 1), axis=-1)
+    def _r_box(self, n_boxes: int, near=None, K: int = 1) -> np.ndarray:
+        """Radii of the spheres against each box at K knots (K, m, B): box 0 is the table, against
+        which the pad's spheres have their reduced radii ``r_table`` only at the ``near`` knots
+        (descent, wipe, lift: the pad is flat within MAX_TILT and must touch). Elsewhere a tilted
+        pad's corner could reach below a reduced sphere: full radii. ``near`` None: nowhere."""
+        near = np.zeros(K, bool) if near is None else np.asarray(near, bool)
+        table = np.where(near[:, None], self.r_table[None], self.cover.r[None])
+        return np.concatenate([table[..., None], np.broadcast_to(self.cover.r[None, :, None], (len(near), len(self.cover.r), n_boxes - 1))], axis=-1)
 
-    def _gap_violations(self, C: np.ndarray, boxes: Boxes, allow) -> tuple[np.ndarray, np.ndarray]:
+    def _gap_violations(self, C: np.ndarray, boxes: Boxes, allow, near) -> tuple[np.ndarray, np.ndarray]:
         """Violations of eq. (9) (K, m, B) and eq. (8) (K, P) for every sphere, box and listed pair."""
-        gap, self_gap = self._gaps(C, boxes)
+        gap, self_gap = self._gaps(C, boxes, near)
         return -gap - allow[0], -self_gap - allow[1]
 
     def _check(self, state, wipe, obstacles, table_pose, table_size):
