@@ -79,6 +79,7 @@ PARAMETERS = {
     "table_yaw_tolerance": (0.05, "the table's fitted yaw is searched within this (rad) of table_pose's"),
     "chair_extent": ([0.35, 0.6], "boxes whose longer footprint edge lies in this range (m) are chairs"),
     "chair_size": ([0.42, 0.42], "known chair footprint (m): chairs are refitted with it"),
+    "chair_height": (0.91, "known chair height (m): a chair's box reaches at least this high (0: as seen)"),
 }
 
 _FLOAT_DTYPES = {PointField.FLOAT32: np.float32, PointField.FLOAT64: np.float64}
@@ -329,7 +330,8 @@ class PerceptionNode(Node):
             min_points=int(self.p("min_cluster_points")), robot_box=tuple(self.p("robot_box")),
             robot_height=self.p("robot_height"), self_filter_radius=self.p("self_filter_radius"), table_size=tuple(self.p("table_size")),
             table_margin=self.p("table_margin"), table_yaw_tolerance=self.p("table_yaw_tolerance"),
-            chair_extent=tuple(self.p("chair_extent")), chair_size=tuple(self.p("chair_size")))
+            chair_extent=tuple(self.p("chair_extent")), chair_size=tuple(self.p("chair_size")),
+            chair_height=self.p("chair_height"))
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         try:

@@ -92,6 +92,10 @@ class ObstacleParams:
     """Boxes whose longer footprint edge lies in this range (m) are chairs; others are obstacles."""
     chair_size: tuple[float, float] = (0.42, 0.42)
     """Known chair footprint (m): chair-sized obstacles are refitted with it (:func:`fit_known_rectangle`)."""
+    chair_height: float = 0.91
+    """Known chair height (m, backrest top above the floor): a chair's box reaches at least this high.
+    From some base poses the LiDAR's beams and the camera see only the seat; a box of that height
+    let the optimizer swing the arm over the backrest (seen in the demo). 0: the points' height."""
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -422,6 +426,9 @@ def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params:
         known = fit_known_rectangle(footprint(c), params.chair_size) if is_chair(size, params) else None
         if known is not None:
             center[:2], size[:2], yaw = known
+            z_lo = center[2] - size[2] / 2
+            size[2] = max(size[2], floor_z + params.chair_height - z_lo)
+            center[2] = z_lo + size[2] / 2
         fits.append(canonical(center, size, yaw))
     return label_boxes(fits, params, table_fit)
 

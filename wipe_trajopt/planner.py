@@ -29,6 +29,9 @@ from .spheres import SphereCover, sphere_cover
 VIOLATION_TOL = 1e-3
 #: Solver rounds at most, each with the rows and facets re-selected at the previous solution.
 OUTER_ROUNDS = 6
+#: A feasible round that leaves the pad off the wipe is followed by another only while the pad's
+#: distance from the wipe shrinks below this fraction of the previous feasible round's.
+STALL_RATIO = 0.8
 #: Rows of eqs. (8)-(9) whose gap at the current iterate exceeds this are left out of that round.
 PRUNE_DISTANCE = np.inf
 #: Extra padding of eq. (9)'s rows, for the motion between knots (the exact check uses r_i).
@@ -42,6 +45,8 @@ MAX_TILT = np.deg2rad(15.0)
 #: ... and while it wipes: pressed tilted, one edge of the pad digs into the top (pitch is free in
 #: the cost, eq. 7 read as in §VI, and the optimizer used the full 15° to reach farther).
 MAX_TILT_WIPING = np.deg2rad(8.0)
+#: Start states up to this far (rad) past an arm joint limit are planned from the limit.
+START_LIMIT_TOLERANCE = 0.05
 #: Largest tool position error in the contact phase of a successful plan (m).
 CONTACT_TOL = 0.03
 
@@ -206,6 +211,7 @@ class Planner:
         extra_mid = [np.zeros_like(a) for a in allow_mid]  # and where a half-way point did
         C, C_mid = self.cover.centres_np(X0)[1:], self.cover.centres_np(0.5 * (X0[:-1] + X0[1:]))
         lap("guess")
+        misses = []  # the pad's distance from the wipe after each feasible round
         for _ in range(OUTER_ROUNDS):  # outer rounds: rows and facets j* (eq. 9) chosen at the current iterate
             rows = self._rows(C, boxes, [a - x for a, x in zip(allow, extra)], near)
             mid = self._rows(C_mid, boxes, [a - x for a, x in zip(allow_mid, extra_mid)], near_mid, pad_on_table=True)
@@ -230,6 +236,10 @@ class Planner:
             lap("check")
             if violation <= VIOLATION_TOL and contact_error <= CONTACT_TOL:
                 break
+            if violation <= VIOLATION_TOL:  # feasible, the pad off the wipe: rounds re-linearize
+                misses.append(contact_error)  # eq. (8)'s half-planes; stop when that stalls
+                if len(misses) >= 2 and misses[-1] > STALL_RATIO * misses[-2]:
+                    break
             for x, v in zip(extra + extra_mid, at_knots + half_way):  # pad the rows that were violated
                 x += np.where(v > 0, v + KNOT_MARGIN / 4, 0.0)
         # Success is decided on the plan itself: every constraint within VIOLATION_TOL (checked
@@ -371,8 +381,14 @@ class Planner:
             if not (-1e-6 <= pt[0] <= w + 1e-6 and -1e-6 <= pt[1] <= h + 1e-6):
                 raise ValueError(f"wipe {name} ({pt[0]:.3f}, {pt[1]:.3f}) is off the {w} x {h} m table")
         lo, hi = self.chain.lower[3:], self.chain.upper[3:]
-        if np.any(state[3:] < lo - 1e-6) or np.any(state[3:] > hi + 1e-6):
-            raise ValueError("arm joints of the start state are outside the URDF limits")
+        # A measured state a little past a limit (a loaded stop pushes a joint over by a few mrad)
+        # starts from the limit; farther off, the state is wrong.
+        out = np.maximum(lo - state[3:], state[3:] - hi)
+        if np.any(out > START_LIMIT_TOLERANCE):
+            bad = [JOINT_NAMES[3 + j] for j in np.flatnonzero(out > START_LIMIT_TOLERANCE)]
+            raise ValueError(f"arm joints {bad} of the start state are more than {START_LIMIT_TOLERANCE} rad "
+                             "outside the URDF limits")
+        state[3:] = np.clip(state[3:], lo, hi)
         boxes = []
         for k, box in enumerate(obstacles):
             try:

@@ -29,3 +29,4 @@
     table_yaw_tolerance: 0.05
     chair_extent: [0.35, 0.6]
     chair_size: [0.42, 0.42]
+    chair_height: 0.91

@@ -169,3 +169,14 @@ def test_arm_self_filter_drops_points_on_the_arm_only():
     away = segments[:, 0] + [0.0, 0.0, 2.0]              # 2 m above them
     kept = ob.remove_near_segments(np.concatenate((on_arm, away)), segments, 0.18)
     assert np.array_equal(kept, away)
+
+
+def test_a_chair_seen_only_up_to_its_seat_gets_the_known_height():
+    rng = np.random.default_rng(3)
+    seat = box_surface((1.1, 1.0, 0.23), (0.42, 0.42, 0.46), 0.35, 1500, rng)  # the backrest unseen
+    (box,) = ob.detect_obstacles(seat, T_BASE)
+    assert box.id == "chair_0"
+    assert box.center[2] + box.size[2] / 2 == pytest.approx(0.91, abs=1e-6)
+    assert box.center[2] - box.size[2] / 2 == pytest.approx(0.0, abs=0.01)  # still from the floor
+    (as_seen,) = ob.detect_obstacles(seat, T_BASE, ob.ObstacleParams(chair_height=0.0))
+    assert as_seen.center[2] + as_seen.size[2] / 2 == pytest.approx(0.46, abs=0.02)

@@ -45,6 +45,15 @@ def test_bad_state_is_refused():
     bad = STATE.copy()
     bad[4] = 3.0  # arm_joint_2 beyond its 2.09 rad limit
     assert "outside the URDF limits" in plan_wipe(bad, (0.5, 0.5, 0, 0.1), [], TABLE_POSE).message
+    # A few mrad past a limit (a loaded stop pushed the joint over) is planned from the limit.
+    from wipe_trajopt.planner import default_planner
+
+    over = STATE.copy()
+    over[4] = default_planner().chain.upper[4] + 0.01
+    r = plan_wipe(over, (0.5, 0.5, 0, 0.1), [], TABLE_POSE)
+    assert "bad request" not in r.message
+    if r.success:
+        assert r.states[0, 4] == pytest.approx(default_planner().chain.upper[4])
 
 
 def colliding_pairs(world, x):
