@@ -15,7 +15,7 @@ import time
 import numpy as np
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
@@ -30,6 +30,7 @@ from wipe_planner import mission
 from wipe_sim.baselines import GreedyBaseline
 from wipe_sim.sde import SDEParams
 from wipe_ros2cli import shutdown
+from wipe_ros2cli.action_client import LockedActionClient
 
 PARAMETERS = {
     # name: (default, description)
@@ -76,7 +77,9 @@ class Executive(Node):
         self.create_subscription(Image, "/perception/dirt_mask", self._on_mask, 1, callback_group=self._cb)
         self._plan = self.create_client(PlanWipe, "/planner/plan_wipe", callback_group=self._cb)
         self._trajopt = self.create_client(PlanTrajectory, "/trajopt/plan", callback_group=self._cb)
-        self._execute = ActionClient(self, ExecuteTrajectory, "/control/execute", callback_group=self._cb)
+        # Goals are sent from the /wipe_table thread while the executor spins: rclpy's plain client can
+        # then drop the goal response (see wipe_ros2cli.action_client).
+        self._execute = LockedActionClient(self, ExecuteTrajectory, "/control/execute", callback_group=self._cb)
         self._clear_map = self.create_client(Trigger, "/perception/clear_map", callback_group=self._cb)
         self._busy = threading.Lock()
         self._server = ActionServer(
