@@ -33,6 +33,8 @@ PARAMETERS = {
     "wipe_speed": (ReferenceParams.v, "pad speed along the wipe (m/s), paper §VI"),
     "hover": (ReferenceParams.hover, "height of the approach and retreat poses above the table (m)"),
     "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
+    "obstacle_margin": (0.05, "perceived obstacles (all but the table) grow by this much on every side (m): "
+                              "perception places boxes to within ~5 cm and sees some from one side only"),
 }
 
 
@@ -40,10 +42,13 @@ def yaw_of(q) -> float:
     return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
 
 
-def boxes_of(msg: ObstacleArray) -> list:
-    """ObstacleBox messages -> (centre, size, yaw) tuples (yaw only: the boxes stand on the floor)."""
-    return [((b.pose.position.x, b.pose.position.y, b.pose.position.z), (b.size.x, b.size.y, b.size.z), yaw_of(b.pose.orientation))
-            for b in msg.boxes]
+def boxes_of(msg: ObstacleArray, margin: float = 0.0) -> list:
+    """ObstacleBox messages -> (centre, size, yaw) tuples (yaw only: the boxes stand on the floor),
+    every box but the one with id ``table`` grown by ``margin`` on each side of its footprint."""
+    def grow(b):
+        return 0.0 if b.id == "table" else 2.0 * margin
+    return [((b.pose.position.x, b.pose.position.y, b.pose.position.z),
+             (b.size.x + grow(b), b.size.y + grow(b), b.size.z), yaw_of(b.pose.orientation)) for b in msg.boxes]
 
 
 def state_of(msg: JointState) -> np.ndarray:
@@ -102,7 +107,9 @@ class TrajoptNode(Node):
                 state = state_of(self.joint_state)
             else:
                 raise ValueError("no start_state in the request and no /joint_states received yet")
-            boxes = boxes_of(request.obstacles) if request.obstacles.boxes else boxes_of(self.obstacles) if self.obstacles else []
+            margin = float(self.get_parameter("obstacle_margin").value)
+            source = request.obstacles if request.obstacles.boxes else self.obstacles
+            boxes = boxes_of(source, margin) if source is not None else []
         except ValueError as e:
             response.success, response.message = False, f"bad request: {e}"
             self.get_logger().warn(response.message)

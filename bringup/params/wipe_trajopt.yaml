@@ -7,3 +7,4 @@
     wipe_speed: 0.15
     hover: 0.08
     urdf_path: ""
+    obstacle_margin: 0.05  # perceived obstacles but the table grow by this on every side (m)
