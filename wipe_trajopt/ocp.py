@@ -17,11 +17,16 @@ w = (x_0, u_0, x_1, u_1, ..., x_K), x = (r_x, r_y, psi, q1..q7), u = (u_r, u_psi
 - Near the table (descent, wipe, lift) a bound on the pad's tilt, z_e' n >= cos(beta_max): pitch is
   free in the cost, and this keeps the flange above the table when the pad touches it (the pad's
   own spheres may sink ``planner.CONTACT_SINK`` into the top; everything else keeps its radius).
-- Self-collision, eq. (8): |p_i - p_j|^2 >= (r_i + r_j)^2 for every listed pair at every knot,
-  and obstacles, eq. (9): A_j*'(p_i - c) >= b_j* + r_i, a fixed number of rows per sphere and
-  knot (``Slots``) whose facet normal and offset are parameters: the planner fills them with the
-  facets of the boxes near each sphere and checks every sphere, pair and box afterwards
-  (``planner``).
+- Self-collision, eq. (8), for every listed pair at every knot, as the half-plane
+  n'(p_i - p_j) >= r_i + r_j with n the pair's unit direction at the previous iterate (a
+  parameter): it implies |p_i - p_j| >= r_i + r_j. The squared-distance form has negative
+  curvature; with it fatrop regularized the exact Hessian by up to 1e2 and took 2-3x more
+  iterations. Obstacles, eq. (9): A_j*'(p_i - c) >= b_j* + r_i, a fixed number of rows per sphere
+  and knot (``Slots``) whose facet normal and offset are parameters: the planner fills them with
+  the facets of the boxes near each sphere, re-linearizes both between its outer rounds and
+  checks every sphere, pair and box afterwards (``planner``).
+- Eqs. (8)-(9) also half-way between knots, at (x_k + x_{k+1}) / 2: the knots are up to 1.5 s
+  apart, and the check found most collisions there.
 
 All the problem's data are parameters, so the solver is built once (a few seconds) and reused:
 a request only runs the solver's iterations. The solver is fatrop (shipped with CasADi), an
@@ -29,7 +34,8 @@ interior-point method whose Newton steps are a Riccati recursion over the stages
 algebra is linear in K and in the rows per stage and was under 10 % of a solve here, where
 IPOPT's sparse LDL^T of the whole KKT matrix dominated (the issue's measurements). The exact
 Hessian is kept: without the sphere rows' curvature (Gauss-Newton-like) each iteration was 2.5x
-cheaper but it took 4x more of them.
+cheaper but it took 4x more of them. An iteration is ~10 ms, 70 % of it CasADi's SX virtual
+machine evaluating the Jacobian and Hessian through the kinematic chain (~0.5M operations each).
 """
 
 from __future__ import annotations

@@ -2,14 +2,14 @@
 
 Steps: check the request; add the table as an obstacle box; place the base beside the table and
 route it there (``reference``); build the pose reference; an initial guess (the base on its
-route, the arm by three small IK solves at the wipe's key poses, linearly in between), cheaper
-and much better than zero controls; fill the OCP's constraint slots with the rows of eqs. (8)-(9)
-that can be active, each with the facet j* of eq. (9) at the guess; solve (fatrop); then check
-every constraint on the result, every sphere against every box and every listed pair, at the
-knots and half-way between them, and while any is violated re-select rows and facets at the new
-iterate (the paper's outer rounds) and solve again, warm-started. A plan that violates a
-constraint by more than 1e-3, or leaves the pad off the wipe, is never a success.
-"""
+route, the arm by small IK solves at the knots near the table, linearly in between), cheaper
+and much better than zero controls; fill the OCP's rows of eqs. (8)-(9), at the knots and
+half-way between them, with the facet j* of eq. (9) and the pair directions at the guess; solve
+(fatrop); then check every constraint on the result, every sphere against every box and every
+listed pair, at the knots and half-way between them, and while any is violated, or the pad
+misses the wipe, re-select facets and directions at the new iterate (the paper's outer rounds)
+and solve again, warm-started. A plan that violates a constraint by more than 1e-3, or leaves
+the pad off the wipe, is never a success."""
 
 from __future__ import annotations
 
@@ -266,19 +266,20 @@ class Planner:
         return T
 
     def _guess(self, state, ref: Reference, wipe, table_pose):
-        """States: the base on its route, the arm by IK at above-start, start and end; controls by differences."""
-        start, end, R = wipe_poses(wipe, table_pose)
-        up = np.array([0, 0, self.params.hover])
+        """States: the base on its route, the arm by IK at every knot near the table (descent, wipe,
+        lift: the pose reference there, each IK started from the previous knot's answer) and
+        linearly from the start posture to the first and from the last back to it; controls by
+        differences. The solver then starts with the pad on its reference where eq. (7) weighs
+        most: with the arm interpolated between three IK postures it took ~40 % more iterations."""
         q0 = state[3:]
-        k_start = int(np.argmax(ref.phase == 2)) - 1  # last knot of the descent (pad on the start)
-        k_end = int(np.argmax(ref.phase == 3)) - 1
-        q_above = self.ik(ref.base[k_start], start + up, R, q0)
-        q_s = self.ik(ref.base[k_start], start, R, q_above)
-        q_e = self.ik(ref.base[k_end], end, R, q_s)
-        keys_t = [0.0, ref.times[k_start] - self.params.hover / self.params.v_vertical, ref.times[k_start], ref.times[k_end],
-                  ref.times[k_end] + self.params.hover / self.params.v_vertical, ref.times[-1]]
-        keys_q = np.array([q0, q_above, q_s, q_e, q_e, q0])
-        Q = np.stack([np.interp(ref.times, keys_t, keys_q[:, j]) for j in range(7)], axis=1)
+        near = np.flatnonzero(np.isin(ref.phase, [1, 2, 3]))  # knots k >= 1 near the table
+        Q = np.empty((len(ref.times), 7))
+        q = q0
+        for k in near:
+            q = Q[k] = self.ik(ref.base[k], ref.p_ref[k - 1], ref.R_ref[k - 1], q)
+        keys = np.r_[0, near, len(ref.times) - 1]
+        keys_q = np.vstack([q0, Q[near], q0])
+        Q = np.stack([np.interp(ref.times, ref.times[keys], keys_q[:, j]) for j in range(7)], axis=1)
         X = np.c_[ref.base, Q]
         X[0] = state
         dt = np.diff(ref.times)[:, None]
