@@ -141,3 +141,29 @@ def test_parameter_vector_round_trip():
         else:  # per knot one matrix
             expect = np.concatenate([v[k].ravel(order="F") for k in range(K)])
         assert np.allclose(out[1 + b], expect), name
+
+
+def test_obstacle_row_of_a_sphere_beside_the_table_edge_holds_there():
+    """Eq. (9)'s facet for a sphere 3 cm clear of the table's side and less than its radius above
+    the top: the side facet (the one it lies farthest outside of), so the row holds where the
+    sphere is. The ray from the box centre (the paper's j*) crosses the top facet there, whose row
+    p_z >= top + r the sphere violates although it clears the table."""
+    from wipe_trajopt.planner import _table_box
+    from wipe_trajopt.reference import Boxes
+
+    planner = default_planner()
+    centre, size, yaw = _table_box(TABLE_POSE, TABLE_SIZE)
+    boxes = Boxes.of([(centre, size, yaw)])
+    m, n_pairs = len(planner.cover.r), len(planner.cover.pairs)
+    i = int(np.argmax(planner.cover.r))  # a large sphere (r ~ 0.19 m)
+    side = boxes.rot(0)[:, 0]  # outward normal of the table's +x side
+    C = np.tile(centre + 10.0 * side, (1, m, 1))  # every other sphere far away
+    r = planner.cover.r[i]
+    C[0, i] = centre + side * (0.5 * size[0] + r + 0.03) + np.r_[0, 0, 0.5 * size[2] + 0.95 * r]
+    d = np.abs((C[0, i] - centre) @ boxes.rot(0)) / (0.5 * size)  # in the box frame
+    assert d[2] > d[0]  # the paper's ray rule would pick the top facet here
+    allow = (np.zeros((1, m, 1)), np.zeros((1, n_pairs)))
+    rows = planner._rows(C, boxes, allow, np.zeros(1, bool))
+    a, e = rows["a"][0, :, i, 0], rows["e"][0, i, 0]  # sphere i's row against its nearest box
+    assert np.allclose(a, side)  # the side facet's outward normal, not the top's
+    assert a @ C[0, i] - e >= 0.0  # the row holds where the sphere is
