@@ -39,6 +39,8 @@ PARAMETERS = {
     "policy_dir": ("", "folder holding <task>.safetensors/.json ('' = the shipped wipe_planner/policies)"),
     "inflate_px": (2, "dilate the perceived mask by this many pixels before the policy (paper §VI: 2)"),
     "shield": (True, "shorten wipes that would push dirt of the mask over a table edge (false: the raw policy)"),
+    "stall_tolerance": (0.05, "stall rule: a task's mask counts as unchanged since the last request when at most this "
+                              "fraction of its dirty pixels changed (perceived masks flicker; 0: identical masks only)"),
     "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),
     "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
 }
@@ -65,7 +67,8 @@ class Planner(Node):
         self.policies, self.load_errors = {}, {}
         for task in TASKS:
             try:
-                self.policies[task] = load_policy(task, policy_dir, SHIELD_MARGIN if self.p("shield") else None)
+                self.policies[task] = load_policy(task, policy_dir, SHIELD_MARGIN if self.p("shield") else None,
+                                                  stall_tolerance=self.p("stall_tolerance"))
             except (OSError, ValueError, KeyError, RuntimeError) as err:
                 self.load_errors[task] = f"no {task} policy: {err}"
                 self.get_logger().error(self.load_errors[task])

@@ -136,10 +136,13 @@ class Policy:
     False), passed through :func:`shield` unless ``shield_margin`` is None."""
 
     def __init__(self, encoder: Encoder, actor: Actor, meta: dict, shield_margin: float | None = SHIELD_MARGIN,
-                 explore_on_stall: bool = True, seed: int = 0):
+                 explore_on_stall: bool = True, seed: int = 0, stall_tolerance: float = 0.0):
         self.encoder, self.actor, self.meta = encoder.eval(), actor.eval(), meta
         self.task = meta.get("task")
         self.shield_margin, self.explore_on_stall, self.seed = shield_margin, explore_on_stall, seed
+        self.stall_tolerance = float(stall_tolerance)
+        """A mask counts as unchanged when at most this fraction of its dirty pixels changed (0: the
+        very same mask, as in the SDE; a perceived mask flickers by a few pixels from frame to frame)."""
         # the table of the action box A = [0, w] x [0, h] x [0, 2 pi] x [0, L] it was trained on
         self.sde = SDEParams(table_w=float(meta["high"][0]), table_h=float(meta["high"][1]))
         self.reset()
@@ -158,7 +161,9 @@ class Policy:
         u, flat = mean, masks.reshape(len(masks), -1)
         if self.explore_on_stall:
             if self._last_masks is not None and self._last_masks.shape == flat.shape:
-                stalled = torch.from_numpy(np.all(flat == self._last_masks, axis=1))
+                changed = np.count_nonzero(flat != self._last_masks, axis=1)
+                dirty = np.maximum(np.count_nonzero(flat, axis=1), 1)
+                stalled = torch.from_numpy(changed <= self.stall_tolerance * dirty)
                 if stalled.any():                             # a ~ π(a | o) there: u = mean + std ξ
                     sample = mean + log_std.exp() * torch.randn(mean.shape, generator=self._rng)
                     u = torch.where(stalled[:, None], sample, mean)
@@ -197,7 +202,8 @@ def save_policy(path: str | Path, encoder: Encoder, actor: Actor, meta: dict) ->
     return path
 
 
-def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN, explore_on_stall: bool = True) -> Policy:
+def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN, explore_on_stall: bool = True,
+                stall_tolerance: float = 0.0) -> Policy:
     """Load a policy written by :func:`save_policy` (safetensors: no unpickling); ``shield_margin``
     and ``explore_on_stall`` as :class:`Policy` (None and False: the raw mean policy)."""
     path = Path(path).with_suffix("")
@@ -207,11 +213,11 @@ def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN, e
     actor = Actor(meta["latent_dim"], meta["hidden_dim"], meta["low"], meta["high"], meta["theta_margin"])
     for prefix, module in (("encoder.", encoder), ("actor.", actor)):
         module.load_state_dict({k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)})
-    return Policy(encoder, actor, meta, shield_margin, explore_on_stall)
+    return Policy(encoder, actor, meta, shield_margin, explore_on_stall, stall_tolerance=stall_tolerance)
 
 
 def load_policy(task: str, directory: str | Path = POLICY_DIR, shield_margin: float | None = SHIELD_MARGIN,
-                explore_on_stall: bool = True) -> Policy:
+                explore_on_stall: bool = True, stall_tolerance: float = 0.0) -> Policy:
     """The shipped policy of ``task`` (``crumbs`` | ``spills``) as deployed: shielded and with the
     stall rule (``shield_margin=None, explore_on_stall=False``: the raw mean policy)."""
     if task not in TASKS:
@@ -220,4 +226,4 @@ def load_policy(task: str, directory: str | Path = POLICY_DIR, shield_margin: fl
     if not path.exists():
         raise FileNotFoundError(f"no trained policy for {task!r} at {path}: "
                                 f"train one with `python -m wipe_planner.train --task {task}`")
-    return read_policy(path, shield_margin, explore_on_stall)
+    return read_policy(path, shield_margin, explore_on_stall, stall_tolerance)

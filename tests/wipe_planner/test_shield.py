@@ -126,3 +126,24 @@ def test_the_stall_rule_samples_only_where_the_mask_did_not_change_and_is_reprod
     policy.reset()
     assert np.array_equal(policy.act_batch(masks), first)     # reset forgets the previous masks
     assert np.array_equal(policy.act_batch(changed), second)  # and restarts the same draws
+
+
+def test_the_stall_tolerance_counts_a_flickering_mask_as_unchanged():
+    """Perceived masks differ by a few pixels between frames: with a tolerance of 5 % of the dirty
+    pixels a 1-pixel flicker is a stall (sampled), a wipe that cleaned a fifth of them is not."""
+    torch.manual_seed(2)
+    low, high = [0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 2 * math.pi, 1.0]
+    meta = {"task": "spills", "low": low, "high": high}
+    encoder, actor = Encoder(16, 8), Actor(16, 32, low, high, math.pi / 2)
+    mask = np.zeros((1, 64, 64), np.uint8)
+    mask[0, 10:30, 10:30] = 255  # 400 dirty pixels
+    flicker, cleaned = mask.copy(), mask.copy()
+    flicker[0, 40, 40] = 255
+    cleaned[0, 10:14, 10:30] = 0  # 80 pixels wiped
+    mean = Policy(encoder, actor, meta, None, explore_on_stall=False)
+    for tolerance, expect_sampled in ((0.0, False), (0.05, True)):
+        policy = Policy(encoder, actor, meta, None, stall_tolerance=tolerance)
+        policy.act_batch(mask)
+        sampled = not np.allclose(policy.act_batch(flicker), mean.act_batch(flicker))
+        assert sampled == expect_sampled, tolerance
+        assert np.allclose(policy.act_batch(cleaned), mean.act_batch(cleaned))  # progress: the mean wipe
