@@ -17,7 +17,8 @@ and each wipe starts where the previous successful plan ended (as the executive 
   the cold plan (the executive's re-plan case);
 - success rate, largest constraint violation over the successful plans, and the fraction of
   successful plans that replay collision-free in PyBullet (states set kinematically at every
-  knot and half-way between knots; only the pad may touch the table).
+  knot and half-way between knots; only the pad may touch the table, and only from the descent's
+  start to the lift's end).
 """
 
 from __future__ import annotations
@@ -50,7 +51,9 @@ def policy_like_wipe(rng: np.random.Generator, size=TABLE_SIZE) -> tuple[float, 
     return float(start[0]), float(start[1]), float(theta % (2 * np.pi)), float(min(rng.uniform(0.1, 0.5), 0.98 * t))
 
 
-def collides(world: World, x: np.ndarray) -> bool:
+def collides(world: World, x: np.ndarray, pad_may_touch: bool = True) -> bool:
+    """Whether the robot at x touches anything but the floor and dirt; the pad may touch the table
+    only where ``pad_may_touch`` (descent, wipe, lift): elsewhere the pad is in transit."""
     c, robot = world.client, world.robot
     for j, q in zip(world._j, x):
         p.resetJointState(robot, j, q, physicsClientId=c)
@@ -60,7 +63,7 @@ def collides(world: World, x: np.ndarray) -> bool:
         if bid in (robot, world.floor) or p.getDynamicsInfo(bid, -1, physicsClientId=c)[0] > 0:
             continue  # the robot, the floor, dirt particles (the pad may touch dirt)
         for pt in p.getClosestPoints(robot, bid, 0.0, physicsClientId=c):
-            if not (bid == world.table and pt[3] == wiper):
+            if not (pad_may_touch and bid == world.table and pt[3] == wiper):
                 return True
     return False
 
@@ -111,7 +114,13 @@ def main() -> None:
             warm_iters.append(rw.iterations)
             X = r.states
             mids = 0.5 * (X[:-1] + X[1:])
-            free.append(not any(collides(world, x) for x in np.vstack([X, mids])))
+            # The pad may touch the table from the descent's start to the lift's end: the contact
+            # window grown by the time to descend (and lift) the hover height.
+            t0, t1 = r.contact_window
+            reach = planner.params.hover / planner.params.v_vertical + 0.5
+            times = np.r_[r.times, 0.5 * (r.times[:-1] + r.times[1:])]
+            near = (times >= t0 - reach) & (times <= t1 + reach)
+            free.append(not any(collides(world, x, n) for x, n in zip(np.vstack([X, mids]), near)))
             state = X[-1]
     world.close()
 
