@@ -55,6 +55,6 @@ def test_resampled_plan_follows_the_arcs_and_meets_every_knot():
     pred = v[:-1, :2] * np.diff(t)[:, None]
     assert np.max(np.linalg.norm(dpos - pred, axis=1)) < 0.01
     heading = np.c_[np.cos(x[:, 2]), np.sin(x[:, 2])]
-    lateral = np.abs(np.cross(heading[:-1], v[:-1, :2]))
+    lateral = np.abs(heading[:-1, 0] * v[:-1, 1] - heading[:-1, 1] * v[:-1, 0])  # the 2-D cross product
     assert np.max(lateral) < 1e-9  # never sideways
     assert np.all(v[-1] == 0)
