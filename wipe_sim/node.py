@@ -389,6 +389,10 @@ def _step_loop(node: SimNode, stop: threading.Event, failure: list) -> None:
         while not stop.is_set():
             with node.lock:
                 node.step()
+            # Let a callback waiting for the lock (a command) in: Python's lock is not fair, and in a
+            # burst of steps this thread would take it straight back, so commands queued up and were
+            # applied in bunches (the controller's loop then runs open for tens of ms).
+            time.sleep(0)
             rtf = node.p("real_time_factor")
             if rtf <= 0:
                 continue
