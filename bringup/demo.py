@@ -84,6 +84,12 @@ class Recorder:
                                "t": [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points],
                                "positions": [list(p.positions) for p in msg.points]})
 
+    def take_plans(self) -> list[dict]:
+        """Every trajectory published since the last call: joint names, times, positions."""
+        with self.lock:
+            plans, self.plans = self.plans, []
+        return plans
+
     def take_executions(self) -> list[dict]:
         """Per executed trajectory, in order: arrays of t, force, setpoint, tracking error, contact flag."""
         with self.lock:
@@ -158,9 +164,7 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
     from bringup import report
 
     report.write_task(out / task, metrics, snapshots, recorder.image("/camera/color/image_raw"))
-    with recorder.lock:
-        (out / task / "plans.json").write_text(json.dumps(recorder.plans))
-        recorder.plans = []
+    (out / task / "plans.json").write_text(json.dumps(recorder.take_plans()))
     recorder.wipes.clear()
     return metrics
 

@@ -116,8 +116,7 @@ def write_index(out: Path, summary: dict) -> None:
                   f"![dirt vs wipe]({task}/dirt_vs_wipe.png)", "", f"![camera]({task}/camera.png)", ""]
         if m.get("executions"):
             lines += ["| execution | s | peak force N | RMS force error N | max tool error cm |", "| --- | --- | --- | --- | --- |"]
-            for i, run in enumerate(m["executions"]):
-                e = execution_summary(run)
+            for i, e in enumerate(m["execution_summary"]):
                 rms = "n/a" if e["rms_force_error_n"] is None else f"{e['rms_force_error_n']:.2f}"
                 lines.append(f"| {i + 1} | {e['duration_s']:.1f} | {e['max_force_n']:.1f} | {rms} | "
                              f"{100 * e['max_tracking_error_m']:.1f} |")

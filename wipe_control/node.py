@@ -101,9 +101,8 @@ class Execution:
     done: Future
     """Completed by the control loop with (status, message)."""
     stats: ExecutionStats = field(default_factory=ExecutionStats)
-    t_start: float | None = None
-    """Node-clock time of the first tick (s)."""
-    t_prev: float = 0.0
+    t_prev: float | None = None
+    """Node-clock time of the last tick (s); None before the first."""
     t_traj: float = 0.0
     """Trajectory time (s): node-clock time since the first tick, slowed while the tool lags."""
     last_error: float = 0.0
@@ -308,9 +307,7 @@ class ControlNode(Node):
             return self.finish("aborted", stale)
         if not ctrl.safety.watchdog.all_heard():  # a fresh node: the first messages are on their way
             return
-        if run.t_start is None:
-            run.t_start = run.t_prev = now
-        dt = max(now - run.t_prev, 0.0)
+        dt = 0.0 if run.t_prev is None else max(now - run.t_prev, 0.0)
         run.t_prev = now
         # The trajectory clock runs at real (sim) time while the tool tracks its plan and slower
         # when it lags, so the robot catches up (ControllerConfig.slow_down_error).

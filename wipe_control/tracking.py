@@ -294,10 +294,14 @@ class WipeController:
         base_error[2] = wrap_angle(base_error[2])
         base_now = x_ref[:3] + base_error
         t0, t1 = self.goal.contact_window
-        in_contact = t0 < t1 and t0 <= t <= t1
+
+        def near(margin: float) -> bool:  # within ``margin`` s of a (non-empty) contact window
+            return t0 < t1 and t0 - margin <= t <= t1 + margin
+
+        in_contact = near(0.0)
         f_ref = force_setpoint(t, self.goal.contact_window, self.goal.force_setpoint, cfg.force_ramp)
-        feel = t0 < t1 and t0 - cfg.force_window <= t <= t1 + cfg.force_window
-        approaching = t0 < t1 and t0 - cfg.force_window <= t < t0
+        feel = near(cfg.force_window)
+        approaching = feel and t < t0
         d = self.admittance.step(f_n if feel else 0.0, f_ref, dt, pressing=in_contact,
                                  rest=-cfg.approach_offset if approaching else 0.0)
         p_ref, R_ref = self.kin.pose(x_ref)
@@ -330,9 +334,7 @@ class WipeController:
         p_e, _ = self.kin.pose(x)
         p_ref_meas = p_ref if t_meas is None else self.kin.pose(x_ref_meas)[0]
         tracking_error = float(np.linalg.norm(p_e - p_ref_meas))
-        margin = self.safety.limits.contact_margin
-        near_table = t0 < t1 and t0 - margin <= t <= t1 + margin
-        abort = self.safety.check(now, f_n, tracking_error, near_table)
+        abort = self.safety.check(now, f_n, tracking_error, near(self.safety.limits.contact_margin))
         return ControlOutput(u_r, u_psi, q_arm, qd_arm, tracking_error, float(f_n), f_ref, in_contact, d, abort)
 
     def hold(self, x: np.ndarray, lift: float) -> np.ndarray:

@@ -198,9 +198,10 @@ class DirtMap:
         self.seen[:] = False
 
     def update(self, raw_mask: np.ndarray, in_view: np.ndarray) -> None:
-        """Fuse one frame's uninflated mask, trusted in the cells ``in_view`` only."""
+        """Fuse one frame's uninflated mask, trusted in the cells ``in_view`` (and wherever it saw dirt)."""
         if raw_mask.shape != self.dirty.shape or in_view.shape != self.dirty.shape:
             raise ValueError(f"mask {raw_mask.shape} and view {in_view.shape} must be {self.dirty.shape}")
+        in_view = in_view | (raw_mask > 0)
         self.dirty[in_view] = raw_mask[in_view] > 0
         self.seen |= in_view
 

@@ -291,14 +291,12 @@ class PerceptionNode(Node):
         self._depth_cloud = (t, ob.depth_points(z, K, T_world_cam, stride)) if stride > 0 else None
         in_view = dm.visible_cells(z, K, T_world_cam, self.p("table_pose"), self.p("table_size"))
         if not self.p("memory"):
-            if in_view.mean() < self.p("min_table_in_view"):
-                self._warn(f"only {100 * in_view.mean():.0f} % of the table is in the camera's view: "
-                           "cells out of view read clean")
-            return dm.inflate(raw, int(self.p("inflate_px")))
+            self.map.clear()  # this frame alone: the cells out of its view read clean
         self.map.update(raw, in_view)
         if in_view.mean() < self.p("min_table_in_view"):
+            rest = "keep their last observation" if self.p("memory") else "read clean"
             self._warn(f"only {100 * in_view.mean():.0f} % of the table is in the camera's view: the other cells "
-                       f"keep their last observation ({100 * self.map.unseen:.0f} % never seen, read clean)")
+                       f"{rest} ({100 * self.map.unseen:.0f} % never seen, read clean)")
         return self.map.mask(int(self.p("inflate_px")))
 
     def _clear_map(self, _request, response: Trigger.Response) -> Trigger.Response:

@@ -17,7 +17,7 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import Image
@@ -187,10 +187,10 @@ class Executive(Node):
         if not result.success:  # the controller stopped the robot (force limit, tracking, watchdog)
             raise WipeFailed(f"controller: {result.message}", moved=True)
 
-    def _wipe(self, wipe: WipeAction, mask: np.ndarray, task: str, fallback: bool, feedback, goal_handle) -> bool:
+    def _wipe(self, wipe: WipeAction, mask: np.ndarray, task: str, fallback: bool, feedback, goal_handle) -> None:
         """Optimize and execute one wipe; when the optimizer refuses it at every length and
-        ``fallback`` is set, the greedy heuristic's wipe on the same mask instead. Returns True
-        once executed; raises WipeFailed (robot stopped) when it cannot be."""
+        ``fallback`` is set, the greedy heuristic's wipe on the same mask instead. Raises
+        WipeFailed (robot stopped) when it cannot be done."""
         feedback.last_wipe = wipe
         feedback.stage = "optimize"
         goal_handle.publish_feedback(feedback)
@@ -210,7 +210,6 @@ class Executive(Node):
             f"wipe {feedback.wipe_index}: ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} "
             f"length {wipe.length:.2f}; trajectory solved in {plan.solve_time * 1e3:.0f} ms")
         self._execute_plan(plan, goal_handle)
-        return True
 
     # ---- the loop -------------------------------------------------------------------------------
 
@@ -266,8 +265,8 @@ class Executive(Node):
                     goal_handle.publish_feedback(feedback)
                     wipe = self._plan_wipe(mask_msg, task)
                 try:
-                    moved = self._wipe(wipe, mask, task, not clean, feedback, goal_handle)
-                    failed_in_row = 0
+                    self._wipe(wipe, mask, task, not clean, feedback, goal_handle)
+                    moved, failed_in_row = True, 0
                 except WipeFailed as err:
                     failed_in_row += 1
                     failures.append(str(err))
@@ -308,17 +307,8 @@ class Executive(Node):
 
 
 def main(args=None) -> None:
-    stop = shutdown.init(args)
-    node = Executive()
-    executor = MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
-    try:
-        shutdown.spin(executor, stop)
-    except ExternalShutdownException:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # Several threads: the /wipe_table goal blocks one while services and actions are answered.
+    shutdown.run_node(Executive, args, lambda: MultiThreadedExecutor(num_threads=4))
 
 
 if __name__ == "__main__":

@@ -38,8 +38,9 @@ def spin(executor, stop: threading.Event, period: float = 0.2) -> None:
         executor.spin_once(timeout_sec=period)
 
 
-def run_node(make_node, args=None) -> None:
-    """init, build the node, spin it on a single-threaded executor until a signal, tear down."""
+def run_node(make_node, args=None, make_executor=None) -> None:
+    """init, build the node, spin it on ``make_executor()`` (default: a single-threaded executor)
+    until a signal, tear down."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
@@ -47,7 +48,7 @@ def run_node(make_node, args=None) -> None:
     node = None
     try:
         node = make_node()
-        executor = SingleThreadedExecutor()
+        executor = (make_executor or SingleThreadedExecutor)()
         executor.add_node(node)
         spin(executor, stop)
     except ExternalShutdownException:

@@ -51,9 +51,14 @@ def node_process(script: Path):
         assert lines.get(timeout=60) == "READY"
         yield proc, lines
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        interrupt(proc)
+
+
+def interrupt(proc: subprocess.Popen, timeout: float = 10.0) -> None:
+    """Stop a node's process as Ctrl-C would (SIGINT); kill it if it is not gone after ``timeout`` s."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()

@@ -23,6 +23,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
 from std_srvs.srv import Trigger
+from peers import interrupt
 from wipe_msgs.msg import ObstacleArray
 
 from wipe_ros2cli import rosenv
@@ -58,12 +59,7 @@ def sim(tmp_path_factory):
     probe = Probe(proc, node, executor, last, log)
     yield probe
     if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        interrupt(proc)
     node.destroy_node()
     rclpy.shutdown(context=context)
 
