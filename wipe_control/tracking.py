@@ -190,12 +190,13 @@ class ControllerConfig:
     admittance law (a table higher than planned is met early; the pad leaves it late). Outside,
     the pad is in the air: the F/T reading is the pad's inertia and noise, and feeding it back
     would only shake the arm (the safety limit still watches it)."""
-    approach_offset: float = 0.005
+    approach_offset: float = 0.0
     """Height (m) above its planned path at which the pad arrives at the contact window's start
     (the offset is pulled there during the ``force_window`` before it); the admittance law then
-    lowers it onto the table at f_ref / D at most. Without it the plan's own descent lands the
-    pad, and a plan that puts the pad a few mm into the table (its spheres may sink 5 mm)
-    lands it hard: one stiff millimetre is ~3 N."""
+    lowers it onto the table at f_ref / D at most, for plans that put the pad a few mm into the
+    table (one stiff millimetre is ~3 N). Off (0) by default: with 5 mm the search ate into the
+    contact phase and the force error over it grew from ~0.2 N to 0.5–5 N in
+    tests/wipe_control/test_node.py."""
     ik_damping: float = 0.1
     """Largest λ of the damped least-squares steps from pad target to arm joints."""
     ik_singular_threshold: float = 0.1

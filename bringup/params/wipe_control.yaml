@@ -7,7 +7,7 @@
     force_setpoint: 10.0  # normal force while wiping (N), used when a goal's setpoint is 0
     force_ramp: 0.3  # seconds for the force setpoint to rise from 0 at the contact start
     force_window: 1.0  # seconds around the contact window in which the measured force drives the admittance
-    approach_offset: 0.005  # the pad arrives this far (m) above its planned path at the contact start; the admittance lowers it
+    approach_offset: 0.0  # the pad arrives this far (m) above its planned path at the contact start; the admittance lowers it
     force_limit: 25.0  # abort above this normal force (N) held for force_limit_hold
     force_limit_hold: 0.03  # seconds the force must stay above force_limit before the abort (impacts read high for ms)
     watchdog_timeout: 0.2  # abort when joint states, base pose or wrench are older than this (s, wall clock)
