@@ -1,93 +1,79 @@
-"""`python -m wipe_control.node` in its own process against a fake robot in this one.
+"""`python -m wipe_control.node` in its own process against a fake robot in another (fake_robot.py).
 
 The fake robot is kinematic: the arm is wherever /arm/joint_commands last put it, the base
 integrates /cmd_vel with the unicycle of eq. (6), and the wrench is a 3000 N/m spring under the
-pad at the table top. It publishes /joint_states, /odom and /wiper/wrench at 100 Hz.
+pad at the table top. It publishes /joint_states, /odom and /wiper/wrench at 100 Hz. This process
+holds only the action client.
 """
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import threading
 import time
+import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 import rclpy
 from action_msgs.msg import GoalStatus
 from builtin_interfaces.msg import Duration
-from geometry_msgs.msg import Twist, WrenchStamped
-from nav_msgs.msg import Odometry
 from rclpy.action import ActionClient
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from wipe_control.safety import ARM_JOINTS, STATE_JOINTS
+from wipe_control.safety import STATE_JOINTS
 from wipe_control.tracking import WholeBodyKinematics
 from wipe_msgs.action import ExecuteTrajectory
-from wipe_plans import CONTACT, Z_TOP, ik_wipe_plan
+from wipe_plans import CONTACT, ik_wipe_plan
 from wipe_ros2cli.rosenv import child_env
 from wipe_sim import robot
 
-K_TABLE = 3000.0  # N/m
-RATE = 100.0  # Hz of the fake robot
 
+class FakeRobot:
+    """The test's end of fake_robot.py: one command line out, one JSON line back."""
 
-class FakeRobot(Node):
-    def __init__(self, kin: WholeBodyKinematics, x0: np.ndarray):
-        super().__init__("fake_robot")
-        self.kin, self.x = kin, x0.copy()
-        self.lock = threading.Lock()
-        self.twist = (0.0, 0.0)
-        self.twists: list[tuple[float, float]] = []
-        self.send_wrench = True
-        self.js = self.create_publisher(JointState, "/joint_states", 10)
-        self.odom = self.create_publisher(Odometry, "/odom", 10)
-        self.wrench = self.create_publisher(WrenchStamped, "/wiper/wrench", 10)
-        self.create_subscription(Twist, "/cmd_vel", self.on_twist, 10)
-        self.create_subscription(JointState, "/arm/joint_commands", self.on_arm, 10)
-        self.create_timer(1.0 / RATE, self.tick)
+    def __init__(self, x0: np.ndarray):
+        self.proc = subprocess.Popen(
+            [sys.executable, str(Path(__file__).with_name("fake_robot.py")), *map(repr, map(float, x0))],
+            env=child_env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        )
+        assert json.loads(self.proc.stdout.readline()) == {"ready": True}, "fake_robot.py did not start"
 
-    def on_twist(self, msg: Twist) -> None:
-        with self.lock:
-            self.twist = (msg.linear.x, msg.angular.z)
-            self.twists.append(self.twist)
-
-    def on_arm(self, msg: JointState) -> None:
-        assert list(msg.name) == list(ARM_JOINTS)
-        with self.lock:
-            self.x[3:] = msg.position
+    def ask(self, line: str) -> dict:
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        reply = json.loads(self.proc.stdout.readline())
+        assert "error" not in reply, reply
+        return reply
 
     def reset(self, x0: np.ndarray) -> None:
         """Put the robot at x0 and wait until the controller has heard about it."""
-        with self.lock:
-            self.x, self.twist, self.twists, self.send_wrench = x0.copy(), (0.0, 0.0), [], True
+        self.ask("reset " + " ".join(map(repr, map(float, x0))))
         time.sleep(0.2)
 
-    def tick(self) -> None:
-        with self.lock:
-            v, w = self.twist
-            psi = self.x[2]
-            self.x[:3] += np.array([v * np.cos(psi), v * np.sin(psi), w]) / RATE  # eq. (6)
-            x = self.x.copy()
-        stamp = self.get_clock().now().to_msg()
-        js = JointState(name=list(STATE_JOINTS), position=[float(v) for v in x])
-        js.header.stamp = stamp
-        self.js.publish(js)
-        odom = Odometry()
-        odom.header.stamp, odom.header.frame_id, odom.child_frame_id = stamp, "odom", "base_link"
-        odom.pose.pose.position.x, odom.pose.pose.position.y = float(x[0]), float(x[1])
-        odom.pose.pose.orientation.z, odom.pose.pose.orientation.w = float(np.sin(x[2] / 2)), float(np.cos(x[2] / 2))
-        self.odom.publish(odom)
-        if self.send_wrench:
-            p_e, _ = self.kin.pose(x)
-            wrench = WrenchStamped()
-            wrench.header.stamp, wrench.header.frame_id = stamp, "wiper"
-            wrench.wrench.force.z = K_TABLE * max(0.0, Z_TOP - p_e[2])
-            self.wrench.publish(wrench)
+    def mute_wrench(self) -> None:
+        self.ask("wrench off")
+
+    def drove(self) -> bool:
+        return self.ask("twists")["max_v"] > 0.01
+
+    def stopped(self, timeout: float = 2.0) -> bool:
+        """Whether the last /cmd_vel heard is zero (it may trail the action's result)."""
+        deadline = time.monotonic() + timeout
+        while self.ask("twists")["last"] != [0.0, 0.0]:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.05)
+        return True
+
+    def close(self) -> None:
+        self.proc.communicate("quit\n", timeout=10)
+        assert self.proc.returncode == 0
 
 
 @pytest.fixture(scope="module")
@@ -99,20 +85,19 @@ def plan():
 
 @pytest.fixture(scope="module")
 def ros(plan):
-    kin, _, states = plan
+    _, _, states = plan
     proc = subprocess.Popen(
-        # The fake robot shares this process with the test's clients: its streams can pause for a
-        # couple of hundred ms under load, so the watchdog gets 0.5 s here (0.2 s by default).
+        # On a loaded 2-core machine the fake robot's streams can pause for a couple of hundred ms,
+        # so the watchdog gets 0.5 s here (0.2 s by default).
         [sys.executable, "-m", "wipe_control.node", "--ros-args", "-p", "use_sim_time:=false",
          "-p", "watchdog_timeout:=0.5"],
         env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
+    fake = FakeRobot(states[0])
     rclpy.init()
-    fake = FakeRobot(kin, states[0])
     client_node = Node("control_test_client")
     client = ActionClient(client_node, ExecuteTrajectory, "/control/execute")
-    executor = MultiThreadedExecutor()
-    executor.add_node(fake)
+    executor = SingleThreadedExecutor()
     executor.add_node(client_node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
@@ -123,9 +108,9 @@ def ros(plan):
         executor.shutdown(timeout_sec=2.0)
         spinner.join(timeout=2.0)
         client.destroy()
-        fake.destroy_node()
         client_node.destroy_node()
         rclpy.shutdown()
+        fake.close()
         proc.terminate()
         out, _ = proc.communicate(timeout=10)
         assert proc.returncode == 0, out[-4000:]  # SIGTERM: a clean shutdown
@@ -160,9 +145,9 @@ def wait_result(handle, timeout=20.0):
 
 
 def retried(test, attempts=3):
-    """Run a timing-sensitive test up to ``attempts`` times: the fake robot shares this process with
-    the test's clients, and on a loaded machine it can stall for a few hundred ms (its streams go
-    silent, the base lags), which the node rightly reports. A broken node fails every attempt."""
+    """Run a timing-sensitive test up to ``attempts`` times: on a loaded 2-core machine the fake
+    robot's process can be starved for a few hundred ms (its streams go silent, the base lags),
+    which the node rightly reports. A broken node fails every attempt."""
     import functools
 
     @functools.wraps(test)
@@ -170,9 +155,10 @@ def retried(test, attempts=3):
         for attempt in range(attempts):
             try:
                 return test(*args, **kwargs)
-            except AssertionError:
+            except AssertionError as e:
                 if attempt == attempts - 1:
                     raise
+                warnings.warn(f"{test.__name__}: attempt {attempt + 1} failed, retrying: {str(e)[:200]}")
                 time.sleep(0.5)
     return run
 
@@ -198,8 +184,7 @@ def test_executes_a_wipe_with_feedback(ros, plan):
     assert np.sqrt(np.mean([(fb.force - 10.0) ** 2 for fb in pressing])) < 1.5  # the issue's 10 ± 1.5 N RMS
     assert max(fb.tracking_error for fb in feedback) < 0.02
     assert feedback[-1].time_from_start > times[-1] - 0.2
-    time.sleep(0.2)  # the result may overtake the last /cmd_vel
-    assert fake.twists[-1] == (0.0, 0.0)  # stopped at the end
+    assert fake.stopped()  # at the end
 
 
 @retried
@@ -209,14 +194,13 @@ def test_watchdog_aborts_when_the_wrench_stops(ros, plan):
     fake.reset(states[0])
     handle = send(client, make_goal(times, states))
     time.sleep(0.5)
-    fake.send_wrench = False
+    fake.mute_wrench()
     t_stop = time.monotonic()
     res = wait_result(handle)
     assert time.monotonic() - t_stop < 1.0
     assert res.status == GoalStatus.STATUS_ABORTED
     assert "watchdog" in res.result.message and "/wiper/wrench" in res.result.message
-    time.sleep(0.2)
-    assert fake.twists[-1] == (0.0, 0.0)
+    assert fake.stopped()
 
 
 @retried
@@ -226,13 +210,12 @@ def test_cancel_stops_the_robot(ros, plan):
     fake.reset(states[0])
     handle = send(client, make_goal(times, states))
     time.sleep(1.0)
-    assert any(v > 0.01 for v, _ in fake.twists)  # the base was driving
+    assert fake.drove()  # the base was driving
     cancel = handle.cancel_goal_async()
     res = wait_result(handle)
     assert cancel.done() and res.status == GoalStatus.STATUS_CANCELED, res.result.message
     assert not res.result.success
-    time.sleep(0.2)
-    assert fake.twists[-1] == (0.0, 0.0)
+    assert fake.stopped()
 
 
 @pytest.mark.parametrize(
