@@ -174,10 +174,23 @@ def simulate_wipe_reference(positions, absorbed, action, params: SDEParams, rng:
 #   geometric, P(G > m) = exp(-λ h m). That is the law of ceil(E / (λ h)) with E ~ Exp(1): one
 #   exponential clock per particle (the Poisson process's first jump time E / λ, in steps of h),
 #   counted down by one at each inside step; the particle is absorbed at the step it runs out.
+#
+# And one that is exact up to a probability below 1e-8 per particle and wipe:
+# - Jumps. Inside W_t the particle only diffuses, so m steps in a row sum to σ √m ξ, one draw.
+#   The m steps may be taken at once where nothing can happen in between: no table test is due
+#   (the steps lie in [k_lo, k_hi]), the clock does not run out (m < clock), and the particle
+#   stays inside, which holds unless its walk strays farther than d, its distance from the nearest
+#   side of W_t (front, back or beside). m is chosen with JUMP_SIGMAS σ √m <= d; by the
+#   reflection principle a walk of m Gaussian steps strays that far with probability at most
+#   2 P(ξ > JUMP_SIGMAS) = 2e-9 per side. A pushed crumb rides the whole wipe ~1 cm inside the
+#   front edge (4 σ √K for the longest wipe): it is stepped a few times instead of up to K = 67.
 # --------------------------------------------------------------------------------------------
 
+#: Jumps of m steps keep JUMP_SIGMAS σ √m inside the wiper (see above).
+JUMP_SIGMAS = 6.0
 
-def _wipe_tables(s0, z0, s, z, actions, table_w, table_h, ha, hb, v, dt, alpha, lam, rng):
+
+def _wipe_tables(s0, z0, s, z, actions, table_w, table_h, ha, hb, v, dt, alpha, lam, rng, jump_sigmas):
     """Eq. (1) by Euler-Maruyama on the tables ``s0`` (B, n, 2), ``z0`` (B, n); the result goes to
     ``s``, ``z`` (same shapes; the inputs are only read).
 
@@ -231,6 +244,21 @@ def _wipe_tables(s0, z0, s, z, actions, table_w, table_h, ha, hb, v, dt, alpha, 
                     x, y = px + u * cos - w * sin, py + u * sin + w * cos
                     if not (0.0 <= x <= table_w and 0.0 <= y <= table_h):
                         break                                     # off the table: done
+                else:                                             # a jump of m steps (see above)
+                    d = min(ha - r, r + ha, hb - abs(w))
+                    m = min(K - k, k_hi + 1 - k)
+                    if sig > 0.0 and d < jump_sigmas * sig * math.sqrt(m):
+                        m = int((d / (jump_sigmas * sig)) ** 2)
+                    if clock < math.inf:
+                        m = min(m, math.ceil(clock) - 1)
+                    if m >= 2:
+                        step = sig * math.sqrt(m)
+                        r += step * rng.standard_normal()
+                        w += step * rng.standard_normal()
+                        k += m
+                        moved = True
+                        clock -= m
+                        continue
                 r += sig * rng.standard_normal()                  # eq. (1), one EM step, in the
                 w += sig * rng.standard_normal()                  # wiper's frame
                 k += 1
@@ -283,7 +311,7 @@ def simulate_wipe_batch(positions, absorbed, actions, params: SDEParams, rng: np
 
     def run(i):
         sl = slice(starts[i], starts[i] + chunk)
-        kernel(s0[sl], z0[sl], s[sl], z[sl], actions[sl], *consts, streams[i])
+        kernel(s0[sl], z0[sl], s[sl], z[sl], actions[sl], *consts, streams[i], JUMP_SIGMAS)
 
     if workers > 1 and len(starts) > 1:
         with ThreadPoolExecutor(min(workers, len(starts))) as pool:
