@@ -34,8 +34,12 @@ def test_one_wipe_through_the_whole_graph(tmp_path):
         assert f" {stage} " in log, log[-4000:]
     # Executed (the table is then not clean after one wipe), or stopped by the controller's own
     # safety (force or tracking limit): never a planning, perception or plumbing failure.
-    assert (m["wipes_used"] == 1 and "not clean after 1 wipes" in m["message"]) or m["message"].startswith("controller:"), m["message"]
-    if m["wipes_used"] == 1:
+    # The executive reports a wipe the controller stopped as "(1 failed along the way, the last:
+    # controller: ...)"; such a wipe may end before the pad touched the dirt.
+    stopped_by_controller = m["message"].startswith("controller:") or "the last: controller:" in m["message"]
+    assert (m["wipes_used"] == 1 and "not clean after 1 wipes" in m["message"]) or stopped_by_controller, m["message"]
+    assert "failed along the way" not in m["message"] or stopped_by_controller, m["message"]
+    if m["wipes_used"] == 1 and not stopped_by_controller:
         assert m["history"][-1]["true_dirty_px"] < m["history"][0]["true_dirty_px"], m["history"]
     assert (out / "spills" / "masks.png").exists() and (out / "report.md").exists()
     stopped = [line for line in log.splitlines() if line.startswith("[demo] stopped:")]
