@@ -24,8 +24,8 @@ Two implementations of that one scheme:
   the same scheme compiled with numba, run per particle, in the wiper's frame, and only over the
   steps at which the particle is inside W_t (it starts when the wiper first reaches the particle
   and ends when the particle is left behind or beside the wiper, leaves the table or is absorbed,
-  the absorption drawn as one exponential clock per particle), the tables split into chunks that
-  threads simulate in parallel.
+  the absorption drawn as one exponential clock per particle, and where nothing can happen for m
+  steps those m steps taken as one), the tables split into chunks that threads simulate in parallel.
 """
 
 from __future__ import annotations
