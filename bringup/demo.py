@@ -46,11 +46,14 @@ def available(spec: NodeSpec) -> bool:
 
 
 class Recorder:
-    """Subscribes to what the report shows: perceived and true masks, camera image, planned wipes."""
+    """Subscribes to what the report shows: perceived and true masks, camera image, planned wipes,
+    the optimizer's trajectories and the controller's feedback."""
 
     def __init__(self, node):
         from rclpy.qos import qos_profile_sensor_data
         from sensor_msgs.msg import Image
+        from trajectory_msgs.msg import JointTrajectory
+        from wipe_msgs.action import ExecuteTrajectory
         from wipe_msgs.msg import WipeAction
 
         self.lock = threading.Lock()
@@ -61,13 +64,9 @@ class Recorder:
             node.create_subscription(Image, topic, lambda m, t=topic: self._store(t, m), qos_profile_sensor_data)
         node.create_subscription(WipeAction, "/planner/wipe",
                                  lambda m: self.wipes.append((m.x, m.y, m.theta, m.length)), 10)
-        # The controller's action feedback (20 Hz): force, setpoint and tracking error of each execution.
-        from wipe_msgs.action import ExecuteTrajectory
-
-        from trajectory_msgs.msg import JointTrajectory
-
         self.plans: list[dict] = []  # every trajectory the optimizer published, for replay and plots
         node.create_subscription(JointTrajectory, "/trajopt/trajectory", self._on_plan, 10)
+        # The controller's action feedback (20 Hz): force, setpoint and tracking error of each execution.
         self.executions: dict[bytes, list[tuple[float, float, float, float, bool]]] = {}
         node.create_subscription(ExecuteTrajectory.Impl.FeedbackMessage, "/control/execute/_action/feedback",
                                  self._on_execution, 100)

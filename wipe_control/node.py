@@ -21,14 +21,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
@@ -356,24 +354,7 @@ class ControlNode(Node):
 
 
 def main(args=None) -> None:
-    stop = shutdown.init(args)
-    node = None
-    try:
-        node = ControlNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        shutdown.spin(executor, stop)
-    except ExternalShutdownException:
-        pass
-    except ValueError as e:
-        if node is not None:
-            raise
-        rclpy.logging.get_logger("wipe_control").fatal(f"bad parameter: {e}")  # say which, exit 2
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    shutdown.run_node(ControlNode, args, bad_parameters="wipe_control")  # a bad parameter: say which, exit 2
 
 
 if __name__ == "__main__":

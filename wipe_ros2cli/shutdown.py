@@ -38,9 +38,11 @@ def spin(executor, stop: threading.Event, period: float = 0.2) -> None:
         executor.spin_once(timeout_sec=period)
 
 
-def run_node(make_node, args=None, make_executor=None) -> None:
+def run_node(make_node, args=None, make_executor=None, bad_parameters: str | None = None) -> None:
     """init, build the node, spin it on ``make_executor()`` (default: a single-threaded executor)
-    until a signal, tear down."""
+    until a signal, tear down. ``bad_parameters``: a logger name; a ValueError while building the
+    node (a bad parameter) is then logged there as fatal, without a traceback, and the process
+    exits with 2."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
@@ -53,6 +55,11 @@ def run_node(make_node, args=None, make_executor=None) -> None:
         spin(executor, stop)
     except ExternalShutdownException:
         pass
+    except ValueError as e:
+        if node is not None or bad_parameters is None:
+            raise
+        rclpy.logging.get_logger(bad_parameters).fatal(f"bad parameter: {e}")
+        raise SystemExit(2) from None
     finally:
         if node is not None:
             node.destroy_node()

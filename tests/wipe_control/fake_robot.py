@@ -29,12 +29,11 @@ from sensor_msgs.msg import JointState
 
 from wipe_control.safety import ARM_JOINTS, STATE_JOINTS
 from wipe_control.tracking import WholeBodyKinematics
+from wipe_plans import Z_TOP
 from wipe_sim import robot
-from wipe_sim.world import TABLE_POSE
 
 K_TABLE = 3000.0  # N/m
 RATE = 100.0  # Hz
-Z_TOP = TABLE_POSE[2]
 
 
 class FakeRobot(Node):
