@@ -49,6 +49,8 @@ MAX_TILT_WIPING = np.deg2rad(8.0)
 START_LIMIT_TOLERANCE = 0.05
 #: Largest tool position error in the contact phase of a successful plan (m).
 CONTACT_TOL = 0.03
+#: Weight of the guess IK's penalty on arm spheres sunk into the table top (per m^2).
+IK_TABLE_WEIGHT = 1e4
 
 
 @dataclass
@@ -112,7 +114,6 @@ class Planner:
         self.K = params.K
         self.geo = self._base_geometry()
         self._ocp: WipeOcp | None = None
-        self._ik = self._build_ik()
         # Against the table, the spheres of the pad's rigid body (pad, F/T flange, last link) may come
         # within their height above the pad's face of the top, less CONTACT_SINK: the pad must touch
         # it. Their radii over-cover thin discs; the tilt bound MAX_TILT keeps the real flange clear.
@@ -120,6 +121,7 @@ class Planner:
         height = np.array([-(np.linalg.inv(M) @ np.r_[c, 1.0])[2] for c in self._home_centres()])
         tool = np.array([self.chain.frame_home(link)[1] == len(JOINT_NAMES) for link in self.cover.links])
         self.r_table = np.where(tool, np.minimum(self.cover.r, height - CONTACT_SINK), self.cover.r)
+        self._ik = self._build_ik()
 
     def _home_centres(self) -> np.ndarray:
         return self.cover.centres_np(np.zeros((1, NX)))[0]
@@ -142,16 +144,33 @@ class Planner:
                             float(np.linalg.norm(wrist - shoulder)))
 
     def _build_ik(self) -> ca.Function:
-        """Arm IK for a fixed base: min |p_e - p|^2 + |y_e - y|^2 + reg, joint limits (IPOPT, 7 vars)."""
-        q, par = ca.SX.sym("q", 7), ca.SX.sym("par", 3 + 3 + 3 + 3 + 7)
-        b, p, y, z, q_reg = par[:3], par[3:6], par[6:9], par[9:12], par[12:]
-        p_e, R_e = self.tool_pose(ca.vertcat(b, q))
+        """Arm IK for a fixed base: min |p_e - p|^2 + |y_e - y|^2 + reg + a penalty on every sphere
+        that sinks into the table top while over its footprint, joint limits (IPOPT, 7 vars).
+        Without the penalty, a far reach put the elbow or the wrist up to 20 cm into the table in
+        a third of the failed plans' guesses, and the solver then failed from there."""
+        q, par = ca.SX.sym("q", 7), ca.SX.sym("par", 3 + 3 + 3 + 3 + 7 + 6)
+        b, p, y, z, q_reg, table = par[:3], par[3:6], par[6:9], par[9:12], par[12:19], par[19:]
+        x = ca.vertcat(b, q)
+        p_e, R_e = self.tool_pose(x)
         f = 1e3 * ca.sumsqr(p_e - p) + 1e2 * ca.sumsqr(R_e[:, 1] - y) + 1.0 * ca.sumsqr(R_e[:, 2] - z) + 1e-2 * ca.sumsqr(q - q_reg)
+        # table = (centre x, y, half width, half depth, yaw, top z); the arm's spheres only (not the base's)
+        c, s_ = ca.cos(table[4]), ca.sin(table[4])
+        P = self.cover.function(x)  # (3, m)
+        dx, dy = P[0, :] - table[0], P[1, :] - table[1]
+        u, v = c * dx + s_ * dy, -s_ * dx + c * dy
+        r = ca.DM(self.r_table + np.where(self.r_table < self.cover.r, 0.0, KNOT_MARGIN)).T
+        over = ca.fmin(table[2] - ca.fabs(u), table[3] - ca.fabs(v)) + r  # > 0: over the footprint
+        sink = ca.fmax(table[5] + r - P[2, :], 0.0)
+        arm = ca.DM(np.array([self.chain.frame_home(link)[1] > 3 for link in self.cover.links], float)).T
+        f += IK_TABLE_WEIGHT * ca.sum2(arm * sink**2 / (1 + ca.exp(-over / 0.01)))
         return ca.nlpsol("ik", "ipopt", {"x": q, "p": par, "f": f},
                          {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 60, "tol": 1e-6}})
 
-    def ik(self, base, p, R, q_reg) -> np.ndarray:
-        sol = self._ik(x0=q_reg, p=np.r_[base, p, R[:, 1], R[:, 2], q_reg], lbx=self.chain.lower[3:], ubx=self.chain.upper[3:])
+    def ik(self, base, p, R, q_reg, table: Boxes) -> np.ndarray:
+        """Arm joints putting the tool at (p, R) from ``base``, near ``q_reg``, clear of the top of
+        ``table`` (box 0: a floor box)."""
+        top = np.r_[table.c[0, :2], 0.5 * table.size[0, :2], table.yaw[0], table.c[0, 2] + 0.5 * table.size[0, 2]]
+        sol = self._ik(x0=q_reg, p=np.r_[base, p, R[:, 1], R[:, 2], q_reg, top], lbx=self.chain.lower[3:], ubx=self.chain.upper[3:])
         return np.array(sol["x"]).ravel()
 
     def ocp(self) -> WipeOcp:
@@ -186,7 +205,7 @@ class Planner:
                               f"to it (of the candidate poses, {why})", solve_time=time.perf_counter() - t_start,
                               cpu_time=time.process_time() - cpu_start, profile=profile)
         T_base_tool0 = np.linalg.inv(T_world_base(state[:3])) @ self._tool_T(state)
-        ref = build_reference(T_base_tool0, state[:3], plan.goal, plan.route_times, plan.route_poses, wipe, table_pose, self.params)
+        ref = build_reference(T_base_tool0, state[:3], plan.goal, plan.wipe_end, plan.route_times, plan.route_poses, wipe, table_pose, self.params)
         ocp = self.ocp()
         dt = np.diff(ref.times)
         w_p = np.where(ref.contact, self.weights.w_p_contact, self.weights.w_p)
@@ -202,7 +221,7 @@ class Planner:
             lam = lam if lam is not None and lam.shape == ocp.lbg.shape else None
             X0[0] = state
         else:
-            (X0, U0), lam = self._guess(state, ref, wipe, table_pose), None
+            (X0, U0), lam = self._guess(state, ref, boxes), None
         X, U, stats, iters = X0, U0, {}, 0
         t = ref.times
         allow = self._allowance(state, t[1:], boxes)  # at the knots 1..K
@@ -265,7 +284,7 @@ class Planner:
         T[:3, :3], T[:3, 3] = np.array(R), np.array(p).ravel()
         return T
 
-    def _guess(self, state, ref: Reference, wipe, table_pose):
+    def _guess(self, state, ref: Reference, boxes: Boxes):
         """States: the base on its route, the arm by IK at every knot near the table (descent, wipe,
         lift: the pose reference there, each IK started from the previous knot's answer) and
         linearly from the start posture to the first and from the last back to it; controls by
@@ -276,7 +295,7 @@ class Planner:
         Q = np.empty((len(ref.times), 7))
         q = q0
         for k in near:
-            q = Q[k] = self.ik(ref.base[k], ref.p_ref[k - 1], ref.R_ref[k - 1], q)
+            q = Q[k] = self.ik(ref.base[k], ref.p_ref[k - 1], ref.R_ref[k - 1], q, boxes)
         keys = np.r_[0, near, len(ref.times) - 1]
         keys_q = np.vstack([q0, Q[near], q0])
         Q = np.stack([np.interp(ref.times, ref.times[keys], keys_q[:, j]) for j in range(7)], axis=1)

@@ -208,6 +208,7 @@ def build_reference(
     T_base_tool0: np.ndarray,
     base0: np.ndarray,
     base_goal: np.ndarray,
+    base_wipe_end: np.ndarray,
     route_times: np.ndarray,
     route_poses: np.ndarray,
     wipe,
@@ -218,10 +219,6 @@ def build_reference(
     start, end, R_wipe = wipe_poses(wipe, table_pose)
     up = T_world_table(table_pose)[:3, 2] * params.hover
     length = float(wipe[3])
-    heading = np.array([np.cos(base_goal[2]), np.sin(base_goal[2]), 0.0])
-    # Whole-body wiping: the base follows the wipe's component along its heading (driving along
-    # a table side while the arm reaches sideways); facing the table it stays put.
-    along = abs(heading[:2] @ (end - start)[:2]) > 0.7 * np.linalg.norm((end - start)[:2]) if length > 0 else False
     t_wipe = max(length / params.v, 0.3)
     durations = [max(route_times[-1], 2.0) + 1.0, params.hover / params.v_vertical, t_wipe,
                  params.hover / params.v_vertical, params.t_retract]
@@ -231,9 +228,7 @@ def build_reference(
     phase = np.r_[0, np.repeat(np.arange(5), n)]
     t_end = np.cumsum(durations)
     P, Rm, base = [], [], [np.asarray(base0, float)]
-    b_wipe_end = base_goal.copy()
-    if along:
-        b_wipe_end[:2] += heading[:2] * (heading @ (end - start))
+    b_wipe_end = np.asarray(base_wipe_end, float)
     for k in range(1, len(times)):
         t, ph = times[k], phase[k]
         t0 = t_end[ph - 1] if ph > 0 else 0.0
@@ -291,6 +286,7 @@ class BaseGeometry:
 @dataclass(frozen=True)
 class BasePlan:
     goal: np.ndarray  # (x, y, yaw) base pose for the wipe
+    wipe_end: np.ndarray  # (x, y, yaw) where the base is at the wipe's end (goal, or driven along a side)
     route_times: np.ndarray
     route_poses: np.ndarray  # (n, 3) turn-then-drive poses from the start to the goal
 
@@ -341,9 +337,9 @@ def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
                 continue
             staging = b[:2] + n * max(inflate - ext - params.clearance + 0.05, 0.0)
             guess = np.linalg.norm(staging - base0[:2]) / v + params.reach_weight * ratio
-            feasible.append((abs(shift) > 1.5 * params.shift, guess, ratio, b, staging))
+            feasible.append((abs(shift) > 1.5 * params.shift, guess, ratio, b, b_end, staging))
     best = None
-    for far, _, ratio, b, staging in sorted(feasible, key=lambda c: c[:2])[: params.n_routed]:
+    for far, _, ratio, b, b_end, staging in sorted(feasible, key=lambda c: c[:2])[: params.n_routed]:
         path = base_route(np.asarray(base0[:2], float), staging, boxes, inflate)
         if path is None:
             rejected["route"] += 1
@@ -351,5 +347,5 @@ def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
         times, poses = pose_path(path + [b[:2]], float(base0[2]), float(b[2]), v, omega)
         score = (far, times[-1] + params.reach_weight * ratio)  # a short drive, then a comfortable reach
         if best is None or score < best[0]:
-            best = (score, BasePlan(b, times, poses))
+            best = (score, BasePlan(b, b_end, times, poses))
     return rejected if best is None else best[1]

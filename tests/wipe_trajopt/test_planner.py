@@ -167,3 +167,46 @@ def test_obstacle_row_of_a_sphere_beside_the_table_edge_holds_there():
     a, e = rows["a"][0, :, i, 0], rows["e"][0, i, 0]  # sphere i's row against its nearest box
     assert np.allclose(a, side)  # the side facet's outward normal, not the top's
     assert a @ C[0, i] - e >= 0.0  # the row holds where the sphere is
+
+
+def _scene_boxes(world):
+    from wipe_trajopt.planner import _table_box
+    from wipe_trajopt.reference import Boxes
+
+    return Boxes.of([_table_box(TABLE_POSE, TABLE_SIZE)] + obstacles(world)[1:])
+
+
+@pytest.mark.parametrize("wipe", [(0.05, 0.5, 0.0, 0.2), (0.05, 0.3, 0.0, 0.25), (0.1, 0.6, 0.2, 0.2)])
+def test_base_guess_stays_out_of_the_table_when_the_wipe_points_into_it(world, wipe):
+    """A wipe along the normal of the side the base faces: the base stays put during it (place_base
+    checked the reach from there). The reference used to drive the base along its heading by the
+    wipe's length, into the table."""
+    from wipe_trajopt.reference import build_reference, place_base
+
+    planner = default_planner()
+    boxes = _scene_boxes(world)
+    v, w = planner.chain.velocity[0], planner.chain.velocity[2]
+    plan = place_base(wipe, TABLE_POSE, TABLE_SIZE, boxes, STATE[:3], planner.geo, v, w, planner.params)
+    assert not isinstance(plan, dict), plan
+    ref = build_reference(np.eye(4), STATE[:3], plan.goal, plan.wipe_end, plan.route_times, plan.route_poses, wipe,
+                          TABLE_POSE, planner.params)
+    base = np.array([planner.chain.frame_home(link)[1] <= 3 for link in planner.cover.links])
+    X = np.c_[ref.base, np.tile(HOME_ARM_Q, (len(ref.base), 1))]
+    gap = boxes.signed_distance(planner.cover.centres_np(X)[:, base]) - planner.cover.r[base][None, :, None]
+    assert gap[1:, :, 0].min() > 0.0  # no base sphere in the table at any knot after the start
+
+
+def test_ik_guess_keeps_the_arm_above_the_table_top(world):
+    """The IK behind the initial guess penalizes arm spheres below the top over the table: a far
+    reach to the pad flat on the table, whose unpenalized answer put the elbow into the table."""
+    planner = default_planner()
+    boxes = _scene_boxes(world)
+    start, _, R = wipe_poses((0.458, 0.171, 2.533, 0.1), TABLE_POSE)
+    base = np.array([0.23, -0.3, 0.0])  # without the penalty: the elbow 22 cm in the table, the pad on target
+    q = planner.ik(base, start, R, HOME_ARM_Q, boxes)
+    C = planner.cover.centres_np(np.r_[base, q][None])[0]
+    arm = np.array([planner.chain.frame_home(link)[1] > 3 for link in planner.cover.links])
+    gap = boxes.signed_distance(C)[:, 0] - planner.r_table
+    assert gap[arm].min() > -0.01
+    p_e, _ = planner.tool_pose(np.r_[base, q])
+    assert np.linalg.norm(np.array(p_e).ravel() - start) < 0.1  # and the pad still near the wipe (5.6 cm)
