@@ -131,12 +131,16 @@ def wipe_figures() -> None:
         pressing = (t >= window[0] + 0.5) & (t <= window[1])
         rms = np.sqrt(np.mean((log["f_n"][pressing] - 10.0) ** 2)) if pressing.any() else float("nan")
         print(f"  {name}: {'aborted: ' + abort if abort else 'completed'}; force RMS error {rms:.2f} N "
-              f"(goal <= 1.5) over {pressing.sum()} steps; max tracking error {log['tracking_error'].max() * 100:.2f} cm")
+              f"(goal <= 1.5) over {pressing.sum()} steps; peak contact force {log['f_true'].max():.1f} N; "
+              f"max tracking error {log['tracking_error'].max() * 100:.2f} cm")
 
     print("PyBullet wipes at 10 N (controller in-process, 240 Hz):")
     for lift in (0.0, -0.008, 0.008):
         log, _, abort, _ = runs.run_wipe(kin, lift)
         report(f"IK wipe, table {lift * 1000:+.0f} mm from plan", log, abort, runs.CONTACT)
+    for delay in (0.05, 0.1):  # measurements late, as in a loaded graph
+        log, _, abort, _ = runs.run_wipe(kin, delay=delay)
+        report(f"IK wipe, joint states and wrench {delay * 1000:.0f} ms late", log, abort, runs.CONTACT)
     plan, failures = runs.first_trajopt_plan()
     if plan is None:
         print("  wipe_trajopt.plan_wipe solved none of the wipes: " + "; ".join(failures))
@@ -147,6 +151,8 @@ def wipe_figures() -> None:
     times, states, window, scene = runs.contact_slice(plan)
     log, _, abort, _ = runs.run_plan(kin, times, states, None, window, scene)
     report("wipe_trajopt plan, its contact phase ±0.9 s", log, abort, window)
+    log, _, abort, _ = runs.run_plan(kin, times, states, None, window, scene, delay=0.1)
+    report("wipe_trajopt plan, its contact phase ±0.9 s, measurements 100 ms late", log, abort, window)
 
 
 def main() -> None:

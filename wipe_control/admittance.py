@@ -18,6 +18,12 @@ step and any damping. Closed over a contact of stiffness ``k_e`` with one sample
 gain per step is about ``k_e·dt / (M/dt + D)``: with the defaults at 250 Hz and the setpoint ramp
 it settles without ringing up to ``k_e`` ≈ 3·10⁵ N/m (the simulated pad is ≈ 3·10³ N/m); a stiffer
 contact wants more ``D`` (a slower force loop: time constant ≈ D / k_e).
+
+Measurement delay sets D's lower end: in the graph the controller sees joint states and wrench
+late (transport, and a busy CPU on a loaded machine). With D = 200 N·s/m (time constant ≈ 67 ms
+on the simulated pad) 50 ms of delay made the force loop ring (3–8 N RMS, landing peaks of
+24–27 N over the 25 N safety limit); D = 300 holds 10 N within 1.5 N RMS with up to 100 ms of
+delay and lands below 13 N, for 0.4–1.2 N RMS without delay (tests/wipe_control/test_pybullet_wipe.py).
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ class AdmittanceGains:
 
     mass: float = 1.0
     """M: virtual mass (kg)."""
-    damping: float = 200.0
+    damping: float = 300.0
     """D: virtual damping (N·s/m); the approach speed before contact is f_ref / D."""
     stiffness: float = 0.0
     """K while pressing (N/m); 0 gives zero steady-state force error."""

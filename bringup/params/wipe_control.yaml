@@ -17,7 +17,7 @@
     first_message_timeout: 2.0  # how long a goal waits for a sensor stream never heard yet (s, wall clock)
     retract_distance: 0.03  # on a stop with the pad loaded, raise it this far along the table normal (m)
     admittance_mass: 1.0  # admittance virtual mass M (kg)
-    admittance_damping: 200.0  # admittance virtual damping D (N s/m)
+    admittance_damping: 300.0  # admittance virtual damping D (N s/m)
     admittance_stiffness: 0.0  # admittance stiffness K while pressing (N/m)
     release_stiffness: 2000.0  # stiffness pulling the offset to 0 outside contact (N/m)
     max_offset: 0.03  # largest pad offset into the table (m)

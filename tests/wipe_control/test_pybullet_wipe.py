@@ -25,29 +25,34 @@ def kin():
     return WholeBodyKinematics(robot.urdf_path())
 
 
-def run_wipe(kin, table_lift: float = 0.0, limits: SafetyLimits = SafetyLimits()):
+def run_wipe(kin, table_lift: float = 0.0, limits: SafetyLimits = SafetyLimits(), delay: float = 0.0):
     """Execute the IK plan in a world whose table top is ``table_lift`` above the plan's."""
     times, states = ik_wipe_plan(kin)
     table_pose = (TABLE_POSE[0], TABLE_POSE[1], Z_TOP + table_lift, TABLE_POSE[3])
     scene = Scene(particles=np.zeros((0, 2)), chairs=(), table_pose=table_pose, arm_start=tuple(states[0, 3:]))
-    return run_plan(kin, times, states, None, CONTACT, scene, limits)
+    return run_plan(kin, times, states, None, CONTACT, scene, limits, delay=delay)
 
 
-def run_plan(kin, times, states, velocities, window, scene: Scene, limits: SafetyLimits = SafetyLimits(), **config):
-    """Execute a plan in the world of ``scene``; returns the per-step log (dict of arrays), the
-    stats, the abort reason (or None) and the pad's contact force once stopped."""
+def run_plan(kin, times, states, velocities, window, scene: Scene, limits: SafetyLimits = SafetyLimits(),
+             delay: float = 0.0, **config):
+    """Execute a plan in the world of ``scene``, the controller seeing joint states and wrench
+    ``delay`` seconds old (the graph's transport and scheduling); returns the per-step log (dict
+    of arrays), the stats, the abort reason (or None) and the pad's contact force once stopped."""
     goal = validate_goal(list(STATE_JOINTS), times, states, velocities, window, 10.0, 25.0, kin.position_limits)
     ctrl = WipeController(kin, goal, ControllerConfig(safety=limits, **config), ("sensors",))
     world = World(scene)
     stats, log, abort = ExecutionStats(), [], None
+    lag = int(round(delay / world.dt))
+    measured = []  # (t, q, f_n) of the last lag + 1 steps
     try:
         n_steps = int(round(times[-1] / world.dt))
         for k in range(n_steps + 1):
             t = k * world.dt
-            q, _, _ = world.joint_state()
-            f_n = world.wrench()[2]  # the pad's push on the table, along the wiper frame's z
+            measured = measured[-lag:] if lag else []
+            measured.append((t, world.joint_state()[0], world.wrench()[2]))  # f_n: the pad's push along wiper z
+            t_meas, q, f_n = measured[0]
             ctrl.safety.watchdog.feed("sensors", t)
-            out = ctrl.step(t, world.dt, q, f_n, t)
+            out = ctrl.step(t, world.dt, q, f_n, t, t_meas=t_meas)
             if out.abort:
                 abort = out.abort
                 world.set_base_velocity(0.0, 0.0)
@@ -85,6 +90,19 @@ def test_presses_at_10_newton_and_tracks_the_wipe(kin, table_lift):
     assert np.all(log["f_true"][wiping] > 5.0)  # and never lost the table
     assert np.all(log["f_true"][t > CONTACT[1] + 0.5] == 0.0)  # then lifted off
     assert stats.max_force < 25.0
+
+
+@pytest.mark.parametrize("delay", [0.05, 0.1])
+def test_presses_at_10_newton_with_late_measurements(kin, delay):
+    """Joint states and wrench 50-100 ms old, as when the control node waits for a busy CPU in the
+    graph: the admittance still lands without a spike and holds 10 N (with D = 200 N s/m, 50 ms
+    made the force loop ring: 3-8 N RMS, peaks of 24-27 N that trip the 25 N limit)."""
+    log, stats, abort, _ = run_wipe(kin, delay=delay)
+    assert abort is None
+    t = log["t"]
+    pressing = (t >= CONTACT[0] + 0.5) & (t <= CONTACT[1])
+    assert np.sqrt(np.mean((log["f_true"][pressing] - 10.0) ** 2)) <= 1.5
+    assert log["f_true"].max() < 15.0
 
 
 def test_force_limit_aborts_and_unloads_the_pad(kin):
