@@ -24,16 +24,20 @@ from bringup.supervisor import PARAMS_DIR, REPO, GraphProbe, NodeDied, NodeSpec,
 
 
 def node_specs(task: str, seed: int, rtf: float, gui: bool, overrides: dict[str, dict]) -> list[NodeSpec]:
-    """The graph of DESIGN.md, in start order, with what makes each node ready."""
+    """The graph of DESIGN.md, in start order, with what makes each node ready. Perception, the
+    two planners and the executive run at niceness 10: on 2 cores their bursts (a mask fusion, a
+    trajectory solve) starved the control loop for up to 200 ms, and a controller that misses
+    0.15 s of ticks while pressing lets the force run to 27-68 N (in-process, the commands held
+    along their velocities meanwhile)."""
     sim_time = {"use_sim_time": True}
     specs = [
         NodeSpec("wipe_sim", "wipe_sim.node", [("topic", "/clock"), ("topic", "/camera/color/image_raw")],
                  overrides={"task": task, "seed": seed, "real_time_factor": rtf, "gui": gui}),
-        NodeSpec("wipe_perception", "wipe_perception.node", [("topic", "/perception/dirt_mask")], overrides=sim_time),
-        NodeSpec("wipe_planner", "wipe_planner.node", [("service", "/planner/plan_wipe")], overrides=sim_time),
-        NodeSpec("wipe_trajopt", "wipe_trajopt.node", [("service", "/trajopt/plan")], overrides=sim_time),
+        NodeSpec("wipe_perception", "wipe_perception.node", [("topic", "/perception/dirt_mask")], overrides=sim_time, nice=10),
+        NodeSpec("wipe_planner", "wipe_planner.node", [("service", "/planner/plan_wipe")], overrides=sim_time, nice=10),
+        NodeSpec("wipe_trajopt", "wipe_trajopt.node", [("service", "/trajopt/plan")], overrides=sim_time, nice=10),
         NodeSpec("wipe_control", "wipe_control.node", [("action", "/control/execute")], overrides=sim_time),
-        NodeSpec("wipe_executive", "wipe_planner.executive", [("action", "/wipe_table")], overrides=sim_time),
+        NodeSpec("wipe_executive", "wipe_planner.executive", [("action", "/wipe_table")], overrides=sim_time, nice=10),
     ]
     for spec in specs:
         spec.params_file = PARAMS_DIR / f"{spec.name}.yaml"

@@ -31,6 +31,9 @@ class NodeSpec:
     ready: list[tuple[str, str]] = field(default_factory=list)
     params_file: Path | None = None
     overrides: dict[str, object] = field(default_factory=dict)
+    nice: int = 0
+    """Niceness added to the process (>= 0 needs no privileges): nodes off the real-time path
+    yield the CPU to the simulator and the controller on a machine with few cores."""
 
     def command(self) -> list[str]:
         cmd = [sys.executable, "-m", self.module, "--ros-args"]
@@ -101,7 +104,7 @@ class Supervisor:
             self._logs[spec.name] = log
             self.procs[spec.name] = subprocess.Popen(
                 spec.command(), cwd=REPO, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                start_new_session=True)
+                start_new_session=True, preexec_fn=(lambda n=spec.nice: os.nice(n)) if spec.nice else None)
         t0 = time.monotonic()
         waiting = list(self.specs)
         while waiting:
