@@ -18,7 +18,12 @@ and each wipe starts where the previous successful plan ended (as the executive 
 - success rate, largest constraint violation over the successful plans, and the fraction of
   successful plans that replay collision-free in PyBullet (states set kinematically at every
   knot and half-way between knots; only the pad may touch the table, and only from the descent's
-  start to the lift's end).
+  start to the lift's end);
+- with ``--execute``, every successful plan also executed by the admittance controller
+  (``wipe_control.tracking.WipeController``, in-process at the physics rate, base and arm
+  driven, no dirt on the table): the largest end-effector tracking error, the F/T reading away
+  from the contact window (the pad in the air: inertia, or a knock) and any contact but the
+  floor's and the pad's with the table from the descent to the lift.
 """
 
 from __future__ import annotations
@@ -68,11 +73,51 @@ def collides(world: World, x: np.ndarray, pad_may_touch: bool = True) -> bool:
     return False
 
 
+def execute(plan, scene: Scene, hover_time: float):
+    """Run ``plan`` through the admittance controller in a world of ``scene`` (starting at the
+    plan's first state): (largest tracking error (m), largest |F/T| normal reading more than 1 s
+    away from the contact window (N), the unwanted contacts as (body kind, robot link) pairs)."""
+    from wipe_control.safety import STATE_JOINTS, SafetyLimits, validate_goal
+    from wipe_control.tracking import ControllerConfig, WholeBodyKinematics, WipeController
+    from wipe_sim.robot import urdf_path
+
+    kin = WholeBodyKinematics(urdf_path())
+    times, states, vels = plan.resampled()
+    goal = validate_goal(list(STATE_JOINTS), times, states, vels, plan.contact_window, 10.0, 25.0, kin.position_limits)
+    # Limits off: the figures say how far execution strays, the node's limits would stop it first.
+    ctrl = WipeController(kin, goal, ControllerConfig(safety=SafetyLimits(force_limit=1e9, tracking_error_bound=1e9)), ("s",))
+    (c0, c1), world = plan.contact_window, World(scene)
+    worst, f_away, hits, clock = 0.0, 0.0, set(), 0.0
+    try:
+        for k in range(int(2 * times[-1] / world.dt)):  # the clock slows while the tool lags
+            t = k * world.dt
+            q, f = world.joint_state()[0], world.wrench()[2]
+            ctrl.safety.watchdog.feed("s", t)
+            out = ctrl.step(clock, world.dt, q, f, t)
+            clock += world.dt * ctrl.time_scale(out.tracking_error)
+            world.set_base_velocity(out.u_r, out.u_psi)
+            world.set_arm_targets(out.q_arm, out.qd_arm, t)
+            world.step()
+            worst = max(worst, out.tracking_error)
+            if not c0 - 1.0 < clock < c1 + 1.0:
+                f_away = max(f_away, abs(f))
+            pad_may_touch = c0 - hover_time <= clock <= c1 + hover_time
+            for cp in p.getContactPoints(bodyA=world.robot, physicsClientId=world.client):
+                if cp[2] != world.floor and not (cp[2] == world.table and cp[3] == world.wiper and pad_may_touch):
+                    hits.add(("table" if cp[2] == world.table else "obstacle", cp[3]))
+            if clock >= times[-1]:
+                break
+    finally:
+        world.close()
+    return worst, f_away, hits
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", type=int, default=10)
     ap.add_argument("--wipes", type=int, default=5, help="wipes per scene")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--execute", action="store_true", help="also execute every plan with the controller in PyBullet")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
 
@@ -84,7 +129,7 @@ def main() -> None:
 
     world = World(Scene(n_particles=1))
     cold, warm, cold_cpu, warm_cpu, iters, violations, contact, free, n_ok, n = [], [], [], [], [], [], [], [], 0, 0
-    profiles, warm_iters = [], []
+    profiles, warm_iters, executed = [], [], []
     failures: dict[str, int] = {}
     for s in range(args.scenes):
         chairs = random_chairs(rng, TABLE_POSE, TABLE_SIZE)
@@ -121,6 +166,10 @@ def main() -> None:
             times = np.r_[r.times, 0.5 * (r.times[:-1] + r.times[1:])]
             near = (times >= t0 - reach) & (times <= t1 + reach)
             free.append(not any(collides(world, x, n) for x, n in zip(np.vstack([X, mids]), near)))
+            if args.execute:
+                scene = Scene(chairs=chairs, particles=np.zeros((0, 2)), seed=args.seed + s,
+                              base_start=tuple(state[:3]), arm_start=tuple(state[3:]))
+                executed.append(execute(r, scene, reach))
             state = X[-1]
     world.close()
 
@@ -144,6 +193,12 @@ def main() -> None:
         print(f"largest constraint violation over successes: {max(violations):.2e} (tolerance 1e-3)")
         print(f"largest pad position error in the contact phase: {100 * max(contact):.2f} cm")
         print(f"collision-free in PyBullet replay: {sum(free)}/{len(free)}")
+    if executed:
+        track, f_away, hits = (np.array([e[0] for e in executed]), np.array([e[1] for e in executed]), [e[2] for e in executed])
+        print(f"executed by the controller in PyBullet: {len(executed)} plans; largest tracking error median "
+              f"{100 * np.median(track):.1f} cm, max {100 * track.max():.1f} cm, over 2 cm in {np.sum(track > 0.02)}; "
+              f"F/T reading away from contact max {f_away.max():.1f} N (over 25 N in {np.sum(f_away > 25)}); "
+              f"without unwanted contact {sum(not h for h in hits)}/{len(hits)} {[sorted(h) for h in hits if h]}")
 
 
 if __name__ == "__main__":
