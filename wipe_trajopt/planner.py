@@ -6,7 +6,8 @@ route, the arm by small IK solves at the knots near the table, linearly in betwe
 and much better than zero controls; fill the OCP's rows of eqs. (8)-(9), at the knots and
 half-way between them, with the facet j* of eq. (9) and the pair directions at the guess; solve
 (fatrop); then check every constraint on the result, every sphere against every box and every
-listed pair, at the knots and half-way between them, and while any is violated, or the pad
+listed pair, at the knots and half-way between them (the boxes also at the BETWEEN points of
+each step, along the motion the controller is given), and while any is violated, or the pad
 misses the wipe, re-select facets and directions at the new iterate (the paper's outer rounds)
 and solve again, warm-started. A plan that violates a constraint by more than 1e-3, or leaves
 the pad off the wipe, is never a success."""
@@ -47,6 +48,15 @@ MAX_TILT = np.deg2rad(15.0)
 MAX_TILT_WIPING = np.deg2rad(8.0)
 #: Start states up to this far (rad) past an arm joint limit are planned from the limit.
 START_LIMIT_TOLERANCE = 0.05
+#: Points of each step, as fractions of it, at which the check also evaluates eq. (9) along the
+#: motion the held controls produce (the base's arc, the arm linear): the OCP's rows sit at the
+#: knots and half-way only, and between them a plan's pad once went 2.8 cm into a chair's
+#: backrest (found executing the benchmark's plans in PyBullet). A violation found here pads the
+#: nearest row (knot or half-way) in the next outer round. Eq. (8)'s pairs are checked at the
+#: knots and half-way only: between them listed pairs came up to ~1 cm closer, inside the 1 cm
+#: margin every sphere has over its link's surface, and checking them too cost a second outer
+#: round in a quarter of the plans.
+BETWEEN = np.array([0.125, 0.25, 0.375, 0.625, 0.75, 0.875])
 #: Largest tool position error in the contact phase of a successful plan (m).
 CONTACT_TOL = 0.03
 #: Weight of the guess IK's penalty on arm spheres sunk into the table top (per m^2).
@@ -226,6 +236,8 @@ class Planner:
         t = ref.times
         allow = self._allowance(state, t[1:], boxes)  # at the knots 1..K
         allow_mid = self._allowance(state, 0.5 * (t[:-1] + t[1:]), boxes)  # half-way between knots
+        allow_sub = self._allowance(state, (t[:-1, None] + BETWEEN[None] * dt[:, None]).ravel(), boxes)
+        near_sub = np.repeat(near_mid, len(BETWEEN))
         extra = [np.zeros_like(a) for a in allow]  # padding added where a knot collided
         extra_mid = [np.zeros_like(a) for a in allow_mid]  # and where a half-way point did
         C, C_mid = self.cover.centres_np(X0)[1:], self.cover.centres_np(0.5 * (X0[:-1] + X0[1:]))
@@ -247,8 +259,12 @@ class Planner:
             at_knots = self._gap_violations(C, boxes, allow, near)
             half_way = self._gap_violations(C_mid, boxes, allow_mid, near_mid)
             half_way[0][near_mid[:, None] & (self.r_table < self.cover.r)[None], 0] = 0.0  # the pad on the top: contact
-            found = dict(zip(("nlp", "obstacle_knots", "self_knots", "obstacle_half_way", "self_half_way"),
-                             (ocp.constraint_violation(params, X, U), *(float(v.max(initial=0.0)) for v in at_knots + half_way))))
+            between = self._gap_violations(self.cover.centres_np(self._between(X, U, dt)), boxes, allow_sub, near_sub)[:1]
+            between[0][near_sub[:, None] & (self.r_table < self.cover.r)[None], 0] = 0.0
+            found = dict(zip(("nlp", "obstacle_knots", "self_knots", "obstacle_half_way", "self_half_way",
+                              "obstacle_between"),
+                             (ocp.constraint_violation(params, X, U),
+                              *(float(v.max(initial=0.0)) for v in at_knots + half_way + between))))
             profile["violations"].append({k: float(f"{v:.1e}") for k, v in found.items() if v > VIOLATION_TOL})
             violation = max(found.values())
             contact_error = self._contact_error(X, ref)
@@ -261,6 +277,12 @@ class Planner:
                     break
             for x, v in zip(extra + extra_mid, at_knots + half_way):  # pad the rows that were violated
                 x += np.where(v > 0, v + KNOT_MARGIN / 4, 0.0)
+            for x, x_mid, v in zip(extra, extra_mid, between):  # ... and the rows nearest a violation between them
+                pad = np.where(v > 0, v + KNOT_MARGIN / 4, 0.0).reshape(self.K, len(BETWEEN), *v.shape[1:])
+                x_mid += pad[:, (BETWEEN >= 0.25) & (BETWEEN <= 0.75)].max(axis=1, initial=0.0)
+                x[:] += pad[:, BETWEEN > 0.75].max(axis=1, initial=0.0)  # knot k + 1 is row k
+                x[:-1] += pad[1:, BETWEEN < 0.25].max(axis=1, initial=0.0)  # knot k >= 1 is row k - 1
+                x_mid[0] += pad[0, BETWEEN < 0.25].max(axis=0, initial=0.0)  # knot 0 is the start: its step's half-way row
         # Success is decided on the plan itself: every constraint within VIOLATION_TOL (checked
         # above on all spheres and boxes) and the pad on the wipe. A solver stopped at its
         # iteration limit short of its optimality tolerance can still return such a plan.
@@ -272,6 +294,12 @@ class Planner:
                              (f"tool misses the wipe by {contact_error:.3f} m", contact_error > CONTACT_TOL)) if bad) or "ok"
         return PlanResult(ok, msg, ref.times, X, U, ref.contact_window, time.perf_counter() - t_start,
                           time.process_time() - cpu_start, violation, contact_error, iters, lam, profile)
+
+    def _between(self, X, U, dt) -> np.ndarray:
+        """States at the BETWEEN fractions of every step (K * len(BETWEEN), 10), step-major, along
+        the held controls' motion (eq. 6's arc for the base, the arm linear), as the controller
+        is given it (:meth:`PlanResult.resampled`)."""
+        return np.array([unicycle_step(x, u, f * h) for x, u, h in zip(X[:-1], U, dt) for f in BETWEEN])
 
     def _contact_error(self, X, ref: Reference) -> float:
         """Largest distance of the pad from its reference in the contact phase (m)."""

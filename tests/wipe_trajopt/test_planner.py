@@ -98,6 +98,14 @@ def test_feasible_wipe_executes_without_collision(world):
     x, u = r.states, r.controls
     pred = np.array([unicycle_step(xk, uk, h) for xk, uk, h in zip(x[:-1], u, dt)])
     assert np.abs(pred - x[1:]).max() < 1e-4  # the solver's equality tolerance; plans are checked to 1e-3
+    # Along the motion the controller is given (every 20 ms), no sphere is in a chair or
+    # the bin: the check covers the steps between the OCP's rows too (planner.BETWEEN).
+    from wipe_trajopt.reference import Boxes
+
+    _, X_fine, _ = r.resampled(0.02)
+    boxes = Boxes.of(obstacles(world)[1:])  # chairs and bin (the table: the pad touches it)
+    gap = boxes.signed_distance(planner.cover.centres_np(X_fine)) - planner.cover.r[None, :, None]
+    assert gap.min() > -VIOLATION_TOL
     # Replayed kinematically in PyBullet (knots and midpoints): only the pad touches the table.
     for k in range(K):
         for s in (0.0, 0.5):
@@ -210,3 +218,28 @@ def test_ik_guess_keeps_the_arm_above_the_table_top(world):
     assert gap[arm].min() > -0.01
     p_e, _ = planner.tool_pose(np.r_[base, q])
     assert np.linalg.norm(np.array(p_e).ravel() - start) < 0.1  # and the pad still near the wipe (5.6 cm)
+
+
+def test_no_sphere_enters_a_chair_between_the_rows():
+    """Two chained wipes from the trajopt benchmark's first scene: the second plan's pad swung
+    2.8 cm into a chair's backrest between a half-way row and the next knot, which the check at
+    the knots and half-way points did not see (nor the PyBullet replay there); executing it, the
+    controller knocked the chair. The check now also samples the steps (planner.BETWEEN)."""
+    from wipe_trajopt.reference import Boxes
+
+    chairs = ((0.9066, -0.7541, 1.7337), (1.9413, 0.0427, 3.2609))
+    w = World(Scene(chairs=chairs, n_particles=1))
+    try:
+        boxes = obstacles(w)
+    finally:
+        w.close()
+    planner = default_planner()
+    first = planner.plan(STATE, (0.5419, 0.9177, 5.1086, 0.1011), boxes, TABLE_POSE, TABLE_SIZE)
+    assert first.success, first.message
+    second = planner.plan(first.states[-1], (0.8431, 0.0522, 2.5854, 0.1703), boxes, TABLE_POSE, TABLE_SIZE)
+    if second.success:
+        _, X_fine, _ = second.resampled(0.01)
+        gap = Boxes.of(boxes[1:]).signed_distance(planner.cover.centres_np(X_fine)) - planner.cover.r[None, :, None]
+        assert gap.min() > -VIOLATION_TOL
+    else:  # refusing it is right too, but say why
+        assert "violation" in second.message or "misses" in second.message, second.message
