@@ -1,7 +1,8 @@
 """The whole-body optimal control problem of paper eq. (10), discretized by Euler, solved by fatrop.
 
 Decision variables, in stage order (the order fatrop's Riccati recursion needs):
-w = (x_0, u_0, x_1, u_1, ..., x_K), x = (r_x, r_y, psi, q1..q7), u = (u_r, u_psi, u1..u7).
+w = (x_0, b_0, u_0, x_1, b_1, u_1, ..., x_K, b_K), x = (r_x, r_y, psi, q1..q7), u = (u_r, u_psi, u1..u7),
+b_k = (u_r, u_psi) of stage k - 1 (of stage 0 for b_0).
 
 - Dynamics, eq. (6), integrated exactly over each step for controls held constant (the base
   drives an arc; the paper's forward Euler drives the chord, which a real base cannot follow at
@@ -13,7 +14,10 @@ w = (x_0, u_0, x_1, u_1, ..., x_K), x = (r_x, r_y, psi, q1..q7), u = (u_r, u_psi
   about the pad's y axis (its 30 cm side), so only the column e_y of I - R_e^T R_ref is kept:
   |(I - R_e^T R_ref) e_y|^2 = |R_e e_y - R_ref e_y|^2, exactly invariant to pitch and zero only
   for zero roll and yaw error. It is squared (the paper's plain norm is not differentiable at 0).
-- Joint position and velocity limits (box constraints on x_k and u_k).
+- Joint position and velocity limits (box constraints on x_k and u_k), and a bound on the base's
+  acceleration, |u_k - u_{k-1}| <= a dt_k for (u_r, u_psi) (``WipeOcp.base_acceleration``; not in the
+  paper: without it plans reversed the base at a knot faster than a real base ramps). Each stage
+  state carries the previous base controls so that the bound stays stage-wise (``NB``).
 - Near the table (descent, wipe, lift) a bound on the pad's tilt, z_e' n >= cos(beta_max): pitch is
   free in the cost, and this keeps the flange above the table when the pad touches it (the pad's
   own spheres may sink ``planner.CONTACT_SINK`` into the top; everything else keeps its radius).
@@ -49,6 +53,11 @@ from .kinematics import Chain
 from .spheres import SphereCover
 
 NX, NU = 10, 9
+#: The solver's stage state carries the previous stage's base controls (u_r, u_psi) after x, so
+#: that the base's acceleration bound couples consecutive controls stage by stage (fatrop's
+#: structure allows constraints on (x_k, u_k) only). Callers see x alone: stack/unstack add and
+#: drop the two.
+NB = 2
 
 
 @dataclass(frozen=True)
@@ -141,12 +150,17 @@ class WipeOcp:
     weights: OcpWeights = field(default_factory=OcpWeights)
     options: SolverOptions = field(default_factory=SolverOptions)
     slots: Slots = field(default_factory=Slots)
+    base_acceleration: tuple[float, float] = (1.0, 2.0)
+    """Largest change of (u_r, u_psi) per second between consecutive stages (m/s², rad/s²). The
+    paper's cost (7) and eq. (6) let the base reverse from -0.25 to +0.5 m/s at a knot; a real
+    base (the sim's ramps at 1.5 m/s², 3 rad/s²) lagged 3 cm there, the arm making up for it
+    lagged in turn, and the pad dropped 3.7 cm onto the crumbs on the table (25 N in transit)."""
 
     def __post_init__(self):
         K = self.K
         P = ca.SX.sym("p", self.n_params)
         x0, dt, p_ref, y_ref, w_p, z_dir, z_min, a, e, n, rho, a_mid, e_mid, n_mid, rho_mid = self.unpack(P)
-        X = [ca.SX.sym(f"x{k}", NX) for k in range(K + 1)]
+        X = [ca.SX.sym(f"x{k}", NX + NB) for k in range(K + 1)]  # x, then the previous stage's (u_r, u_psi)
         U = [ca.SX.sym(f"u{k}", NU) for k in range(K)]
         W_u = ca.DM(self.weights.w_u)
         lo_x, hi_x = self.chain.lower[3:], self.chain.upper[3:]
@@ -170,32 +184,37 @@ class WipeOcp:
             ubg.extend([hi_x, [np.inf]])
             spheres(x, a[k - 1], e[k - 1], n[k - 1], rho[:, k - 1])
 
+        acc = np.asarray(self.base_acceleration, float)
         for k in range(K):  # per stage: the gap x_{k+1} - F(x_k, u_k), then stage k's path constraints
-            x, u = X[k], U[k]
-            w += [x, u]
+            x_aug, u = X[k], U[k]
+            x, u_prev = x_aug[:NX], x_aug[NX:]
+            w += [x_aug, u]
             x_next = unicycle_step(x, u, dt[k])
-            g.append(X[k + 1] - x_next)  # eq. (6), exact for held controls
-            lbg.append(np.zeros(NX))
-            ubg.append(np.zeros(NX))
+            g.append(X[k + 1] - ca.vertcat(x_next, u[:NB]))  # eq. (6), exact for held controls; carry (u_r, u_psi)
+            lbg.append(np.zeros(NX + NB))
+            ubg.append(np.zeros(NX + NB))
             g.append(u)
             lbg.append(lo_u)
             ubg.append(hi_u)
-            if k == 0:
-                g.append(x - x0)
-                lbg.append(np.zeros(NX))
-                ubg.append(np.zeros(NX))
+            if k == 0:  # the start: x given, the base free to start at any speed
+                g.append(ca.vertcat(x - x0, u_prev - u[:NB]))
+                lbg.append(np.zeros(NX + NB))
+                ubg.append(np.zeros(NX + NB))
             else:
+                g.append((u[:NB] - u_prev) / dt[k])  # the base's acceleration bound
+                lbg.append(-acc)
+                ubg.append(acc)
                 path(k, x)
             # Eqs. (8)-(9) half-way to the next knot too, at (x_k + x_{k+1}) / 2, a function of
             # (x_k, u_k) by eq. (6): the knots are up to 1.5 s apart, and between them the arm
             # sweeps through what no knot sees.
             spheres(0.5 * (x + x_next), a_mid[k], e_mid[k], n_mid[k], rho_mid[:, k])
-            p_e, R_e = self.tool_pose(X[k + 1])
+            p_e, R_e = self.tool_pose(X[k + 1][:NX])
             # eq. (7), rectangle rule: dt_k |r_k|^2
             res.append(ca.sqrt(dt[k]) * ca.vertcat(ca.sqrt(W_u) * u, ca.sqrt(w_p[k]) * (p_e - p_ref[:, k]),
                                                    np.sqrt(self.weights.w_R) * (R_e[:, 1] - y_ref[:, k])))
         w.append(X[K])
-        path(K, X[K])
+        path(K, X[K][:NX])
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         nlp = {"x": ca.vertcat(*w), "f": ca.sumsqr(ca.vertcat(*res)), "g": ca.vertcat(*g), "p": P}
         o = self.options
@@ -271,12 +290,15 @@ class WipeOcp:
         return X, U, np.array(sol["lam_g"]).ravel(), solver.stats()
 
     def stack(self, X, U) -> np.ndarray:
-        return np.concatenate([np.r_[X[k], U[k]] for k in range(self.K)] + [X[self.K]])
+        """w from X (K+1, 10) and U (K, 9): each stage state followed by the previous stage's base
+        controls (the first stage's own)."""
+        prev = np.vstack([U[:1, :NB], U[:, :NB]])
+        return np.concatenate([np.r_[X[k], prev[k], U[k]] for k in range(self.K)] + [np.r_[X[self.K], prev[self.K]]])
 
     def unstack(self, w):
         K = self.K
-        Z = w[: K * (NX + NU)].reshape(K, NX + NU)
-        return np.vstack([Z[:, :NX], w[K * (NX + NU) :]]), Z[:, NX:]
+        Z = w[: K * (NX + NB + NU)].reshape(K, NX + NB + NU)
+        return np.vstack([Z[:, :NX], w[K * (NX + NB + NU) : K * (NX + NB + NU) + NX]]), Z[:, NX + NB :]
 
     def constraint_violation(self, params, X, U) -> float:
         """Largest violation of the NLP's constraints (dynamics, limits, eqs. 8-9) at (X, U)."""

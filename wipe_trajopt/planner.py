@@ -48,7 +48,7 @@ MAX_TILT = np.deg2rad(15.0)
 MAX_TILT_WIPING = np.deg2rad(8.0)
 #: Start states up to this far (rad) past an arm joint limit are planned from the limit.
 START_LIMIT_TOLERANCE = 0.05
-#: Points of each step, as fractions of it, at which the check also evaluates eq. (9) along the
+#: Points of each step (sixteenths), as fractions of it, at which the check also evaluates eq. (9) along the
 #: motion the held controls produce (the base's arc, the arm linear): the OCP's rows sit at the
 #: knots and half-way only, and between them a plan's pad once went 2.8 cm into a chair's
 #: backrest (found executing the benchmark's plans in PyBullet). A violation found here pads the
@@ -56,7 +56,7 @@ START_LIMIT_TOLERANCE = 0.05
 #: knots and half-way only: between them listed pairs came up to ~1 cm closer, inside the 1 cm
 #: margin every sphere has over its link's surface, and checking them too cost a second outer
 #: round in a quarter of the plans.
-BETWEEN = np.array([0.125, 0.25, 0.375, 0.625, 0.75, 0.875])
+BETWEEN = np.array([f for f in np.arange(1, 16) / 16 if f != 0.5])
 #: Largest tool position error in the contact phase of a successful plan (m).
 CONTACT_TOL = 0.03
 #: Weight of the guess IK's penalty on arm spheres sunk into the table top (per m^2).
