@@ -361,13 +361,20 @@ class SimNode(Node):
         self.truth_pub.publish(array_to_image(self.world.dirt_mask(), "mono8", Header(stamp=stamp, frame_id="table")))
 
 
+#: Longest lag (wall s) the physics thread makes up by stepping back to back. It was 0.25 s: on the
+#: loaded 2-core demo machine the sim then stepped up to 83 ms of sim time in one burst, the
+#: controller's commands ran open loop meanwhile, and the pad's force read 59-118 N mid-wipe.
+MAX_CATCH_UP = 0.03
+
+
 def run(node: SimNode, executor: SingleThreadedExecutor, stop_spinning: threading.Event) -> None:
     """Serve callbacks in this (the main) thread while a physics thread steps the world.
 
     The physics thread steps at ``real_time_factor`` x wall time (in bursts between naps of at
     least 10 ms); callbacks and steps share the world under ``node.lock``. When a step (with its
-    renders) runs late, the schedule catches up for at most 0.25 s of wall time, then slips: a slow
-    machine gives a lower, steady real-time factor. On shutdown (Ctrl-C, SIGTERM) the physics thread finishes its step and stops before
+    renders) runs late, the schedule catches up for at most ``MAX_CATCH_UP`` of wall time, then
+    slips: a slow machine gives a lower real-time factor instead of bursts of physics that no
+    controller can answer. On shutdown (Ctrl-C, SIGTERM) the physics thread finishes its step and stops before
     the world and the node are torn down.
     """
     stop = threading.Event()
@@ -398,7 +405,7 @@ def _step_loop(node: SimNode, stop: threading.Event, failure: list) -> None:
                 continue
             next_wall += node.world.dt / rtf
             now = time.monotonic()
-            if now - next_wall > 0.25:
+            if now - next_wall > MAX_CATCH_UP:
                 next_wall = now
             elif next_wall - now > 0.01:    # sleep in >= 10 ms naps: a loaded machine oversleeps short ones
                 stop.wait(next_wall - now)
