@@ -217,14 +217,22 @@ class ControllerConfig:
     being aborted by the tracking bound."""
     min_time_scale: float = 0.25
     """Slowest rate of the trajectory clock (trajectory seconds per second), > 0."""
+    start_blend: float = 0.5
+    """Seconds over which the arm's command blends from where the arm is at the goal's first tick
+    into the plan (a raised-cosine fade of the difference). A plan starts at the state the
+    executive read when it asked for it; an arm still moving then (lifting the pad after a
+    stopped wipe) is elsewhere by the time the goal starts, and commanding the plan's first
+    posture at once jumped it there: the pad's inertia read 40-45 N on the F/T sensor and the
+    force limit stopped the next two wipes in the spills demo."""
 
     def __post_init__(self) -> None:
         if (self.ik_iterations < 1 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
                 or self.force_window < 0 or self.approach_offset < 0 or not 0 < self.min_time_scale <= 1
+                or self.start_blend < 0
                 or not 0 <= self.slow_down_error[0] < self.slow_down_error[1]):
             raise ValueError(
                 f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
-                f"force_window, approach_offset >= 0, 0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
+                f"force_window, approach_offset, start_blend >= 0, 0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
             )
         if self.interpolation not in ("linear", "cubic"):
             raise ValueError(f"interpolation must be 'linear' or 'cubic', got {self.interpolation!r}")
@@ -267,6 +275,7 @@ class WipeController:
         self.n_press = -np.asarray(config.table_normal, dtype=float) / np.linalg.norm(config.table_normal)
         # Targets stay a hair inside the limits, so a driver parsing the URDF to other last bits accepts them.
         self.q_lower, self.q_upper = kinematics.position_limits[0][ARM] + 1e-9, kinematics.position_limits[1][ARM] - 1e-9
+        self._start: tuple[float, np.ndarray] | None = None  # (t, arm minus plan) at the first tick
 
     @property
     def duration(self) -> float:
@@ -326,11 +335,18 @@ class WipeController:
             q = x_cmd[ARM] + J_pinv @ e
             free &= (q > self.q_lower) & (q < self.q_upper)
             x_cmd[ARM] = np.clip(q, self.q_lower, self.q_upper)
-        q_arm = np.clip(x_cmd[ARM], self.q_lower, self.q_upper)  # goals may touch a limit within 1e-6
         # Velocities: the plan's feedforward only. The admittance offset goes by position: a
         # driver extrapolating a late command along its velocities (the sim does, for up to 0.1 s)
         # would otherwise keep pushing the pad into the table at ḋ while the loop waits.
-        qd_arm = xd_ref[ARM]
+        qd_arm = xd_ref[ARM].copy()
+        if self._start is None:
+            self._start = (t, x[ARM] - x_ref[ARM])
+        t_start, gap = self._start
+        if cfg.start_blend > 0 and t - t_start < cfg.start_blend:  # fade the start's difference out
+            phase = np.pi * (t - t_start) / cfg.start_blend
+            x_cmd[ARM] += gap * 0.5 * (1 + np.cos(phase))
+            qd_arm -= gap * 0.5 * np.pi / cfg.start_blend * np.sin(phase)
+        q_arm = np.clip(x_cmd[ARM], self.q_lower, self.q_upper)  # goals may touch a limit within 1e-6
         u_r, u_psi = unicycle_tracking(base_now, x_ref[:3], xd_ref[:3], cfg.base)
         p_e, _ = self.kin.pose(x)
         p_ref_meas = p_ref if t_meas is None else self.kin.pose(x_ref_meas)[0]

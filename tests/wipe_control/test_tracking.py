@@ -253,3 +253,19 @@ def test_the_trajectory_clock_slows_while_the_tool_lags(kin):
         ControllerConfig(min_time_scale=0.0)
     with pytest.raises(ValueError):
         ControllerConfig(slow_down_error=(0.1, 0.05))
+
+
+def test_the_arm_blends_from_where_it_is_into_the_plan(kin):
+    """The goal's first posture 0.1 rad off the measured arm (it was still lifting the pad when
+    the plan was asked for): the first command is the measured arm, not a jump; after
+    ``start_blend`` the command is the plan's (the contact window far off: no admittance offset)."""
+    ctrl, x = make_controller(kin, window=(1.9, 2.0))
+    ctrl.safety.watchdog.feed("s", 0.0)
+    measured = x.copy()
+    measured[3:] += 0.1
+    first = ctrl.step(0.0, 0.004, measured, 0.0, 0.0)
+    np.testing.assert_allclose(first.q_arm, measured[3:], atol=1e-6)
+    mid = ctrl.step(0.25, 0.004, measured, 0.0, 0.0)
+    assert np.all(mid.qd_arm < 0.0)  # fading the 0.1 rad out
+    late = ctrl.step(ctrl.config.start_blend + 0.01, 0.004, measured, 0.0, 0.0)
+    np.testing.assert_allclose(late.q_arm, x[3:], atol=1e-6)
