@@ -73,15 +73,15 @@ def collides(world: World, x: np.ndarray, pad_may_touch: bool = True) -> bool:
     return False
 
 
-def execute(plan, scene: Scene, hover_time: float):
-    """Run ``plan`` through the admittance controller in a world of ``scene`` (starting at the
-    plan's first state): (largest tracking error (m), largest |F/T| normal reading more than 1 s
-    away from the contact window (N), the unwanted contacts as (body kind, robot link) pairs)."""
+def execute(plan, scene: Scene, hover_time: float, kin):
+    """Run ``plan`` through the admittance controller (kinematics ``kin``) in a world of ``scene``
+    (starting at the plan's first state): (largest tracking error (m), largest |F/T| normal
+    reading more than 1 s away from the contact window (N), the unwanted contacts as (body kind,
+    robot link) pairs). Unlike tests/wipe_control/test_pybullet_wipe.py's run_plan, the whole plan
+    with its velocities and the slowing trajectory clock, as the node runs it."""
     from wipe_control.safety import STATE_JOINTS, SafetyLimits, validate_goal
-    from wipe_control.tracking import ControllerConfig, WholeBodyKinematics, WipeController
-    from wipe_sim.robot import urdf_path
+    from wipe_control.tracking import ControllerConfig, WipeController
 
-    kin = WholeBodyKinematics(urdf_path())
     times, states, vels = plan.resampled()
     goal = validate_goal(list(STATE_JOINTS), times, states, vels, plan.contact_window, 10.0, 25.0, kin.position_limits)
     # Limits off: the figures say how far execution strays, the node's limits would stop it first.
@@ -130,6 +130,11 @@ def main() -> None:
     world = World(Scene(n_particles=1))
     cold, warm, cold_cpu, warm_cpu, iters, violations, contact, free, n_ok, n = [], [], [], [], [], [], [], [], 0, 0
     profiles, warm_iters, executed = [], [], []
+    if args.execute:
+        from wipe_control.tracking import WholeBodyKinematics
+        from wipe_sim.robot import urdf_path
+
+        kin = WholeBodyKinematics(urdf_path())
     failures: dict[str, int] = {}
     for s in range(args.scenes):
         chairs = random_chairs(rng, TABLE_POSE, TABLE_SIZE)
@@ -169,7 +174,7 @@ def main() -> None:
             if args.execute:
                 scene = Scene(chairs=chairs, particles=np.zeros((0, 2)), seed=args.seed + s,
                               base_start=tuple(state[:3]), arm_start=tuple(state[3:]))
-                executed.append(execute(r, scene, reach))
+                executed.append(execute(r, scene, reach, kin))
             state = X[-1]
     world.close()
 

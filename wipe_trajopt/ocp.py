@@ -113,11 +113,17 @@ def unicycle_step(x, u, dt):
     chord leaves the arc the real base drives by up to ~14 cm (turning at 1 rad/s), which no
     controller can follow. The arc: heading change a = u_psi dt, displacement u_r dt sinc(a/2)
     along the mean heading psi + a/2; it tends to forward Euler as dt -> 0."""
+    if isinstance(x, np.ndarray):  # numpy: states, controls and steps broadcast over leading axes
+        u, dt = np.asarray(u, float), np.asarray(dt, float)[..., None]
+        lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1], dt.shape[:-1])
+        x = np.broadcast_to(x, lead + x.shape[-1:])
+        a = u[..., 1:2] * dt
+        chord, mid = u[..., :1] * dt * sinc_half(a), x[..., 2:3] + a / 2
+        return np.concatenate([x[..., :1] + chord * np.cos(mid), x[..., 1:2] + chord * np.sin(mid),
+                               x[..., 2:] + dt * u[..., 1:]], axis=-1)
     a = u[1] * dt
     chord = u[0] * dt * sinc_half(a)
     mid = x[2] + a / 2
-    if isinstance(x, np.ndarray):
-        return np.r_[x[0] + chord * np.cos(mid), x[1] + chord * np.sin(mid), x[2:] + dt * np.asarray(u)[1:]]
     return ca.vertcat(x[0] + chord * ca.cos(mid), x[1] + chord * ca.sin(mid), x[2:] + dt * u[1:])
 
 

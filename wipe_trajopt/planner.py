@@ -122,6 +122,9 @@ class Planner:
         self.tool_pose = tool_pose_function(self.chain, TOOL_FRAME)
         self.params, self.weights, self.options, self.slots = params, weights, options, slots
         self.K = params.K
+        # The joint each sphere's link hangs from: the three base joints carry the base's spheres.
+        joint = np.array([self.chain.frame_home(link)[1] for link in self.cover.links])
+        self.on_base = joint <= 3
         self.geo = self._base_geometry()
         self._ocp: WipeOcp | None = None
         # Against the table, the spheres of the pad's rigid body (pad, F/T flange, last link) may come
@@ -129,7 +132,7 @@ class Planner:
         # it. Their radii over-cover thin discs; the tilt bound MAX_TILT keeps the real flange clear.
         M, _ = self.chain.frame_home(TOOL_FRAME)
         height = np.array([-(np.linalg.inv(M) @ np.r_[c, 1.0])[2] for c in self._home_centres()])
-        tool = np.array([self.chain.frame_home(link)[1] == len(JOINT_NAMES) for link in self.cover.links])
+        tool = joint == len(JOINT_NAMES)
         self.r_table = np.where(tool, np.minimum(self.cover.r, height - CONTACT_SINK), self.cover.r)
         self._ik = self._build_ik()
 
@@ -147,7 +150,7 @@ class Planner:
             return 0.5 * (pa + s * wa + pb + t * wb)
 
         shoulder, wrist = meet(3, 4), meet(8, 9)
-        base = np.array([self.chain.frame_home(link)[1] <= 3 for link in self.cover.links])
+        base = self.on_base
         C = self._home_centres()
         M, _ = self.chain.frame_home(TOOL_FRAME)
         return BaseGeometry(C[base, :2], self.cover.r[base], shoulder, float(np.linalg.norm(M[:3, 3] - wrist)),
@@ -171,7 +174,7 @@ class Planner:
         r = ca.DM(self.r_table + np.where(self.r_table < self.cover.r, 0.0, KNOT_MARGIN)).T
         over = ca.fmin(table[2] - ca.fabs(u), table[3] - ca.fabs(v)) + r  # > 0: over the footprint
         sink = ca.fmax(table[5] + r - P[2, :], 0.0)
-        arm = ca.DM(np.array([self.chain.frame_home(link)[1] > 3 for link in self.cover.links], float)).T
+        arm = ca.DM((~self.on_base).astype(float)).T
         f += IK_TABLE_WEIGHT * ca.sum2(arm * sink**2 / (1 + ca.exp(-over / 0.01)))
         return ca.nlpsol("ik", "ipopt", {"x": q, "p": par, "f": f},
                          {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 60, "tol": 1e-6}})
@@ -299,7 +302,7 @@ class Planner:
         """States at the BETWEEN fractions of every step (K * len(BETWEEN), 10), step-major, along
         the held controls' motion (eq. 6's arc for the base, the arm linear), as the controller
         is given it (:meth:`PlanResult.resampled`)."""
-        return np.array([unicycle_step(x, u, f * h) for x, u, h in zip(X[:-1], U, dt) for f in BETWEEN])
+        return unicycle_step(X[:-1, None], U[:, None], dt[:, None] * BETWEEN[None]).reshape(-1, NX)
 
     def _contact_error(self, X, ref: Reference) -> float:
         """Largest distance of the pad from its reference in the contact phase (m)."""
