@@ -86,6 +86,8 @@ PARAMETERS = {
     "slow_down_error": (list(ControllerConfig.slow_down_error), "tool errors (m) between which the trajectory clock "
                         "slows from real time to min_time_scale, so a lagging robot catches up"),
     "min_time_scale": (ControllerConfig.min_time_scale, "slowest rate of the trajectory clock (0 < s <= 1)"),
+    "base_smoothing": (ControllerConfig.base_smoothing, "width (s) of the moving average of the plan the base tracks "
+                       "(the plan's velocity steps at its knots become ramps); 0: the plan itself"),
     "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
 }
 
@@ -151,6 +153,7 @@ class ControlNode(Node):
             arm_compensates_base=p["arm_compensates_base"],
             slow_down_error=tuple(p["slow_down_error"]),
             min_time_scale=p["min_time_scale"],
+            base_smoothing=p["base_smoothing"],
         )
         if not p["urdf_path"]:
             from wipe_sim.robot import urdf_path

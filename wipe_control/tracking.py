@@ -60,7 +60,9 @@ class TrajectoryReference:
         else:
             raise ValueError(f"interpolation must be 'linear' or 'cubic', got {method!r}")
         self.d_spline = self.spline.derivative()
+        self.i_spline = self.spline.antiderivative()
         self.t0, self.t1 = float(times[0]), float(times[-1])
+        self._i0 = np.asarray(self.i_spline(self.t0), dtype=float)
 
     @property
     def duration(self) -> float:
@@ -72,6 +74,20 @@ class TrajectoryReference:
         x = np.asarray(self.spline(tc), dtype=float)
         xd = np.asarray(self.d_spline(tc), dtype=float) if self.t0 < t < self.t1 else np.zeros_like(x)
         return x, xd
+
+    def integral(self, t: float) -> np.ndarray:
+        """∫ x_ref from t0 to ``t`` (10,), the held first and last states counted outside the plan."""
+        tc = min(max(t, self.t0), self.t1)
+        return np.asarray(self.i_spline(tc), dtype=float) - self._i0 + (t - tc) * self.sample(tc)[0]
+
+    def sample_averaged(self, t: float, width: float) -> tuple[np.ndarray, np.ndarray]:
+        """(x̄, x̄̇) of the moving average x̄(t) = (1/w) ∫ x_ref over [t − w/2, t + w/2], w = ``width``:
+        a velocity step Δv of the plan becomes a ramp of Δv / w over w, centred on the step, and
+        x̄ stays within Δv w / 8 of x_ref. ``width`` 0 gives :meth:`sample`."""
+        if width <= 0:
+            return self.sample(t)
+        a, b = t - 0.5 * width, t + 0.5 * width
+        return (self.integral(b) - self.integral(a)) / width, (self.sample(b)[0] - self.sample(a)[0]) / width
 
 
 @dataclass(frozen=True)
@@ -225,14 +241,23 @@ class ControllerConfig:
     posture at once jumped it there: the pad's inertia read 40-45 N on the F/T sensor and the
     force limit stopped the next two wipes in the spills demo."""
 
+    base_smoothing: float = 0.4
+    """Width (s) of the moving average the base tracks instead of the plan itself
+    (:meth:`TrajectoryReference.sample_averaged`); the arm still puts the pad on the plan. The
+    plan's base velocity is constant between knots 0.4-1.5 s apart and steps at each (by up to
+    the OCP's acceleration bound times the step): the Hermite reference turned a step into 0.1 s,
+    several m/s² that no base drives (the sim's ramp at 1.5 m/s²), and the base lagged its plan by
+    up to 12 cm in transit (``benchmarks/bench_trajopt.py --execute``). Centred, the average
+    anticipates the step instead; 0 tracks the plan."""
+
     def __post_init__(self) -> None:
-        if (self.ik_iterations < 1 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
+        if (self.ik_iterations < 1 or self.base_smoothing < 0 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
                 or self.force_window < 0 or self.approach_offset < 0 or not 0 < self.min_time_scale <= 1
                 or self.start_blend < 0
                 or not 0 <= self.slow_down_error[0] < self.slow_down_error[1]):
             raise ValueError(
                 f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
-                f"force_window, approach_offset, start_blend >= 0, 0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
+                f"force_window, approach_offset, start_blend, base_smoothing >= 0, 0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
             )
         if self.interpolation not in ("linear", "cubic"):
             raise ValueError(f"interpolation must be 'linear' or 'cubic', got {self.interpolation!r}")
@@ -300,9 +325,12 @@ class WipeController:
         cfg = self.config
         x_ref, xd_ref = self.reference.sample(t)
         x_ref_meas = x_ref if t_meas is None else self.reference.sample(t_meas)[0]
-        base_error = x[:3] - x_ref_meas[:3]
+        # The base tracks the plan's moving average (``base_smoothing``), the pad the plan itself.
+        b_ref, bd_ref = (v[:3] for v in self.reference.sample_averaged(t, cfg.base_smoothing))
+        b_ref_meas = b_ref if t_meas is None else self.reference.sample_averaged(t_meas, cfg.base_smoothing)[0][:3]
+        base_error = x[:3] - b_ref_meas
         base_error[2] = wrap_angle(base_error[2])
-        base_now = x_ref[:3] + base_error
+        base_now = b_ref + base_error
         t0, t1 = self.goal.contact_window
 
         def near(margin: float) -> bool:  # within ``margin`` s of a (non-empty) contact window
@@ -347,7 +375,7 @@ class WipeController:
             x_cmd[ARM] += gap * 0.5 * (1 + np.cos(phase))
             qd_arm -= gap * 0.5 * np.pi / cfg.start_blend * np.sin(phase)
         q_arm = np.clip(x_cmd[ARM], self.q_lower, self.q_upper)  # goals may touch a limit within 1e-6
-        u_r, u_psi = unicycle_tracking(base_now, x_ref[:3], xd_ref[:3], cfg.base)
+        u_r, u_psi = unicycle_tracking(base_now, b_ref, bd_ref, cfg.base)
         p_e, _ = self.kin.pose(x)
         p_ref_meas = p_ref if t_meas is None else self.kin.pose(x_ref_meas)[0]
         tracking_error = float(np.linalg.norm(p_e - p_ref_meas))

@@ -2,7 +2,7 @@
 
 Decision variables, in stage order (the order fatrop's Riccati recursion needs):
 w = (x_0, b_0, u_0, x_1, b_1, u_1, ..., x_K, b_K), x = (r_x, r_y, psi, q1..q7), u = (u_r, u_psi, u1..u7),
-b_k = (u_r, u_psi) of stage k - 1 (of stage 0 for b_0).
+b_k = (u_r, u_psi) of stage k - 1 (b_0 = 0: the base starts at rest).
 
 - Dynamics, eq. (6), integrated exactly over each step for controls held constant (the base
   drives an arc; the paper's forward Euler drives the chord, which a real base cannot follow at
@@ -15,9 +15,10 @@ b_k = (u_r, u_psi) of stage k - 1 (of stage 0 for b_0).
   |(I - R_e^T R_ref) e_y|^2 = |R_e e_y - R_ref e_y|^2, exactly invariant to pitch and zero only
   for zero roll and yaw error. It is squared (the paper's plain norm is not differentiable at 0).
 - Joint position and velocity limits (box constraints on x_k and u_k), and a bound on the base's
-  acceleration, |u_k - u_{k-1}| <= a dt_k for (u_r, u_psi) (``WipeOcp.base_acceleration``; not in the
-  paper: without it plans reversed the base at a knot faster than a real base ramps). Each stage
-  state carries the previous base controls so that the bound stays stage-wise (``NB``).
+  acceleration, |u_k - u_{k-1}| <= a min(dt_k, 0.3 s) for (u_r, u_psi) from rest
+  (``WipeOcp.base_acceleration``, ``base_ramp_time``; not in the paper: without it plans reversed
+  the base at a knot faster than a real base ramps). Each stage state carries the previous base
+  controls so that the bound stays stage-wise (``NB``).
 - Near the table (descent, wipe, lift) a bound on the pad's tilt, z_e' n >= cos(beta_max): pitch is
   free in the cost, and this keeps the flange above the table when the pad touches it (the pad's
   own spheres may sink ``planner.CONTACT_SINK`` into the top; everything else keeps its radius).
@@ -161,6 +162,13 @@ class WipeOcp:
     paper's cost (7) and eq. (6) let the base reverse from -0.25 to +0.5 m/s at a knot; a real
     base (the sim's ramps at 1.5 m/s², 3 rad/s²) lagged 3 cm there, the arm making up for it
     lagged in turn, and the pad dropped 3.7 cm onto the crumbs on the table (25 N in transit)."""
+    base_ramp_time: float = 0.3
+    """The bound applies to a stage's change of (u_r, u_psi) as if it happened over
+    min(dt_k, base_ramp_time): |u_k - u_{k-1}| <= a min(dt_k, base_ramp_time), and |u_0| from rest.
+    Over a whole step of 1.4 s the bound let the yaw rate reverse from -0.8 to +0.8 rad/s at a
+    knot; the controller ramps each change over ``base_smoothing`` (0.4 s) centred on the knot,
+    and its base then strayed 2 cm and 5 deg from the plan, enough for an arm link to touch a
+    chair the plan cleared."""
 
     def __post_init__(self):
         K = self.K
@@ -202,14 +210,15 @@ class WipeOcp:
             g.append(u)
             lbg.append(lo_u)
             ubg.append(hi_u)
-            if k == 0:  # the start: x given, the base free to start at any speed
-                g.append(ca.vertcat(x - x0, u_prev - u[:NB]))
+            if k == 0:  # the start: x given, the base at rest
+                g.append(ca.vertcat(x - x0, u_prev))
                 lbg.append(np.zeros(NX + NB))
                 ubg.append(np.zeros(NX + NB))
-            else:
-                g.append((u[:NB] - u_prev) / dt[k])  # the base's acceleration bound
-                lbg.append(-acc)
-                ubg.append(acc)
+            # The base's acceleration bound, the step's change taken over at most base_ramp_time.
+            g.append((u[:NB] - u_prev) / ca.fmin(dt[k], self.base_ramp_time))
+            lbg.append(-acc)
+            ubg.append(acc)
+            if k > 0:
                 path(k, x)
             # Eqs. (8)-(9) half-way to the next knot too, at (x_k + x_{k+1}) / 2, a function of
             # (x_k, u_k) by eq. (6): the knots are up to 1.5 s apart, and between them the arm
@@ -297,8 +306,8 @@ class WipeOcp:
 
     def stack(self, X, U) -> np.ndarray:
         """w from X (K+1, 10) and U (K, 9): each stage state followed by the previous stage's base
-        controls (the first stage's own)."""
-        prev = np.vstack([U[:1, :NB], U[:, :NB]])
+        controls (zero before the first: the base starts at rest)."""
+        prev = np.vstack([np.zeros((1, NB)), U[:, :NB]])
         return np.concatenate([np.r_[X[k], prev[k], U[k]] for k in range(self.K)] + [np.r_[X[self.K], prev[self.K]]])
 
     def unstack(self, w):

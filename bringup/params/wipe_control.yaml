@@ -36,4 +36,5 @@
     arm_compensates_base: true  # the arm absorbs the base pose error so the pad stays on its path
     slow_down_error: [0.03, 0.1]  # tool errors (m) between which the trajectory clock slows to min_time_scale
     min_time_scale: 0.25  # slowest rate of the trajectory clock
+    base_smoothing: 0.4  # width (s) of the moving average of the plan the base tracks
     urdf_path: ""  # robot URDF; empty: wipe_sim.robot.urdf_path()

@@ -269,3 +269,49 @@ def test_the_arm_blends_from_where_it_is_into_the_plan(kin):
     assert np.all(mid.qd_arm < 0.0)  # fading the 0.1 rad out
     late = ctrl.step(ctrl.config.start_blend + 0.01, 0.004, measured, 0.0, 0.0)
     np.testing.assert_allclose(late.q_arm, x[3:], atol=1e-6)
+
+
+def test_the_moving_average_turns_a_velocity_step_into_a_centred_ramp():
+    """The plan's base speed steps from 0 to 0.3 m/s at t = 1 s (its controls are held between
+    knots): the average over w = 0.4 s ramps the speed over [0.8, 1.2] s at 0.3 / w, strays at most
+    Δv w / 8 from the plan, and is the plan wherever the plan is linear for w / 2 around."""
+    times = np.array([0.0, 1.0, 3.0])
+    states = np.zeros((3, 10))
+    states[2, 0] = 0.6
+    ref = TrajectoryReference(times, states, method="linear")
+    w = 0.4
+    for t, speed in [(0.7, 0.0), (0.8, 0.0), (0.9, 0.075), (1.0, 0.15), (1.1, 0.225), (1.2, 0.3), (2.0, 0.3)]:
+        x, xd = ref.sample_averaged(t, w)
+        assert xd[0] == pytest.approx(speed, abs=1e-9), t
+        assert abs(x[0] - ref.sample(t)[0][0]) <= 0.3 * w / 8 + 1e-9
+    assert ref.sample_averaged(2.0, w)[0][0] == pytest.approx(0.3, abs=1e-9)
+    assert ref.sample_averaged(1.0, w)[0][0] == pytest.approx(0.3 * w / 8, abs=1e-9)
+    x_end, xd_end = ref.sample_averaged(3.3, w)  # past the end: the last state held, at rest
+    assert x_end[0] == pytest.approx(0.6) and xd_end[0] == 0.0
+    np.testing.assert_array_equal(ref.sample_averaged(1.0, 0.0)[0], ref.sample(1.0)[0])
+
+
+def test_the_base_anticipates_a_speed_step_and_the_pad_stays_on_the_plan(kin):
+    """With base_smoothing the base's feedforward starts its ramp w / 2 before the plan's speed
+    step (a real base cannot take the step; tracking it lagged 12 cm in transit), while the arm,
+    given where the base is, still puts the pad on the plan's pad pose."""
+    times = np.array([0.0, 1.0, 3.0])
+    states = np.tile(np.concatenate([[0.0, 0.0, 0.0], ARM_Q]), (3, 1))
+    states[2, 0] = 0.6
+    goal = validate_goal(list(STATE_JOINTS), times, states, None, (0.0, 0.0), 10.0, 25.0)
+    smooth = WipeController(kin, goal, ControllerConfig(interpolation="linear", base_smoothing=0.4), ("s",))
+    plain = WipeController(kin, goal, ControllerConfig(interpolation="linear", base_smoothing=0.0), ("s",))
+    for c in (smooth, plain):
+        c.safety.watchdog.feed("s", 0.0)
+        c._start = (0.0, np.zeros(7))  # no start blend: the arm on its plan
+    t = 0.9
+    x_base = smooth.reference.sample_averaged(t, 0.4)[0][:3]  # the base on its averaged path
+    x = np.concatenate([x_base, ARM_Q])
+    out = smooth.step(t, 0.004, x, 0.0, 0.0)
+    assert out.u_r == pytest.approx(0.075, abs=1e-6)  # already ramping up
+    assert plain.step(t, 0.004, states[0], 0.0, 0.0).u_r == pytest.approx(0.0, abs=1e-9)
+    p_cmd, R_cmd = kin.pose(np.concatenate([x_base, out.q_arm]))
+    p_plan, R_plan = kin.pose(smooth.reference.sample(t)[0])
+    assert np.linalg.norm(p_cmd - p_plan) < 1e-4 and np.linalg.norm(R_cmd - R_plan) < 1e-4
+    with pytest.raises(ValueError):
+        ControllerConfig(base_smoothing=-0.1)

@@ -246,13 +246,17 @@ def test_no_sphere_enters_a_chair_between_the_rows():
 
 
 def test_base_controls_change_no_faster_than_the_base_can_accelerate(world):
-    """Consecutive (u_r, u_psi) differ by at most WipeOcp.base_acceleration x dt: a real base ramps
-    (the sim's at 1.5 m/s², 3 rad/s²). From this start the OCP without the bound changed u_r at
-    1.6 m/s² per step; elsewhere it reversed the base from +0.6 to -0.14 m/s at one knot, the base
-    lagged 9 cm and the pad dropped onto the table in transit."""
+    """Consecutive (u_r, u_psi), the first from rest, differ by at most WipeOcp.base_acceleration x
+    min(dt, base_ramp_time): a real base ramps (the sim's at 1.5 m/s², 3 rad/s²). From this start
+    the OCP without the bound changed u_r at 1.6 m/s² per step; elsewhere it reversed the base
+    from +0.6 to -0.14 m/s at one knot, the base lagged 9 cm and the pad dropped onto the table in
+    transit; with the bound over whole steps of 1.4 s the yaw rate still reversed from -0.8 to
+    +0.8 rad/s at a knot."""
     planner = default_planner()
     start = np.r_[0.0, 0.0, -np.pi / 2, HOME_ARM_Q]
     r = plan_wipe(start, (0.5, 0.12, np.pi / 2, 0.3), obstacles(world), TABLE_POSE)
     assert r.success, r.message
-    accel = np.abs(np.diff(r.controls[:, :2], axis=0)) / np.diff(r.times)[1:, None]
-    assert np.all(accel.max(axis=0) <= np.asarray(planner.ocp().base_acceleration) + 1e-3), accel.max(axis=0)
+    ocp = planner.ocp()
+    change = np.abs(np.diff(np.vstack([np.zeros(2), r.controls[:, :2]]), axis=0))
+    bound = np.asarray(ocp.base_acceleration) * np.minimum(np.diff(r.times), ocp.base_ramp_time)[:, None]
+    assert np.all(change <= bound + 1e-3 * ocp.base_ramp_time), (change / bound).max(axis=0)
