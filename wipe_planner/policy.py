@@ -26,6 +26,12 @@ way. Where a table's mask is the same as at the policy's previous call, the wipe
 drawn from the SAC policy's own Gaussian π(a | o) instead of taken at its mean (an action that
 depends on the observations o(s_{t_j}), j <= i, as §IV-D allows). The draws come from a generator
 seeded by ``seed`` at :meth:`Policy.reset`, so an evaluation stays reproducible.
+
+Critic selection (``select_samples`` K > 0, for a policy saved with its twin critics). The wipe is
+the best of the actor's mean and K draws from π(a | o) by the critics' min_j Q_j(o, a), one step of
+policy improvement on the learned Q (as in QT-Opt's sampling-based argmax); under the stall rule
+the mean is left out. Candidates are scored before the shield (the critics were trained on the
+raw wipes), and the chosen one is shielded.
 """
 
 from __future__ import annotations
@@ -39,7 +45,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from wipe_planner.sac import MASK_SIZE, Actor, Encoder
+from wipe_planner.sac import MASK_SIZE, Actor, Encoder, SoftQNetwork, action_features
 from wipe_sim.sde import SDEParams, wiper_rect
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
@@ -136,8 +142,14 @@ class Policy:
     False), passed through :func:`shield` unless ``shield_margin`` is None."""
 
     def __init__(self, encoder: Encoder, actor: Actor, meta: dict, shield_margin: float | None = SHIELD_MARGIN,
-                 explore_on_stall: bool = True, seed: int = 0, stall_tolerance: float = 0.0):
+                 explore_on_stall: bool = True, seed: int = 0, stall_tolerance: float = 0.0,
+                 critics: tuple[SoftQNetwork, SoftQNetwork] | None = None, select_samples: int | None = None):
         self.encoder, self.actor, self.meta = encoder.eval(), actor.eval(), meta
+        self.critics = tuple(q.eval() for q in critics) if critics else None
+        self.select_samples = int(meta.get("select_samples", 0) if select_samples is None else select_samples)
+        """K of the critic selection (0: off); needs ``critics``."""
+        if self.select_samples < 0 or (self.select_samples and self.critics is None):
+            raise ValueError(f"select_samples={self.select_samples} needs a policy saved with its critics")
         self.task = meta.get("task")
         self.shield_margin, self.explore_on_stall, self.seed = shield_margin, explore_on_stall, seed
         self.stall_tolerance = float(stall_tolerance)
@@ -145,6 +157,8 @@ class Policy:
         very same mask, as in the SDE; a perceived mask flickers by a few pixels from frame to frame)."""
         # the table of the action box A = [0, w] x [0, h] x [0, 2 pi] x [0, L] it was trained on
         self.sde = SDEParams(table_w=float(meta["high"][0]), table_h=float(meta["high"][1]))
+        self._low = torch.as_tensor(meta.get("low", [0.0] * 4), dtype=torch.float32)
+        self._high = torch.as_tensor(meta["high"], dtype=torch.float32)
         self.reset()
 
     def reset(self) -> None:
@@ -157,21 +171,37 @@ class Policy:
         """Wipes (B, 4) for uint8 masks (B, 64, 64) or (B, 1, 64, 64), row b for table b (the same
         tables, in the same order, from call to call: the stall rule compares row by row)."""
         masks = np.ascontiguousarray(masks)
-        mean, log_std = self.actor(self.encoder(torch.from_numpy(masks)))
+        z = self.encoder(torch.from_numpy(masks))
+        mean, log_std = self.actor(z)
         u, flat = mean, masks.reshape(len(masks), -1)
+        stalled = torch.zeros(len(masks), dtype=torch.bool)
         if self.explore_on_stall:
             if self._last_masks is not None and self._last_masks.shape == flat.shape:
                 changed = np.count_nonzero(flat != self._last_masks, axis=1)
                 dirty = np.maximum(np.count_nonzero(flat, axis=1), 1)
                 stalled = torch.from_numpy(changed <= self.stall_tolerance * dirty)
-                if stalled.any():                             # a ~ π(a | o) there: u = mean + std ξ
+                if stalled.any() and not self.select_samples:  # a ~ π(a | o) there: u = mean + std ξ
                     sample = mean + log_std.exp() * torch.randn(mean.shape, generator=self._rng)
                     u = torch.where(stalled[:, None], sample, mean)
             self._last_masks = flat.copy()
+        if self.select_samples:
+            u = self._select(z, mean, log_std, stalled)
         wipes = self.actor.squash(u).numpy().astype(np.float64)
         if self.shield_margin is None:
             return wipes
         return shield(wipes, masks, self.sde, self.shield_margin)
+
+    def _select(self, z: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor, stalled: torch.Tensor) -> torch.Tensor:
+        """The Gaussian pre-image u (B, 4) of the best candidate per table: the mean (not where
+        ``stalled``) and K draws of π, ranked by min_j Q_j(z, a) of the raw wipes."""
+        B, K = len(mean), self.select_samples
+        xi = torch.randn((B, K, mean.shape[1]), generator=self._rng)
+        cand = torch.cat([mean[:, None], mean[:, None] + log_std.exp()[:, None] * xi], dim=1)  # (B, K + 1, 4)
+        f = action_features(self.actor.squash(cand.reshape(B * (K + 1), -1)), self._low, self._high)
+        zz = z.repeat_interleave(K + 1, dim=0)
+        q = torch.minimum(self.critics[0](zz, f), self.critics[1](zz, f)).reshape(B, K + 1)
+        q[:, 0] = torch.where(stalled, torch.tensor(-torch.inf), q[:, 0])
+        return cand[torch.arange(B), q.argmax(dim=1)]
 
     def act(self, mask) -> tuple[float, float, float, float]:
         """The wipe (x, y, theta, length) [m, m, rad, m] in the table frame for one mask."""
@@ -189,41 +219,51 @@ def code_version() -> str:
         return "unknown"
 
 
-def save_policy(path: str | Path, encoder: Encoder, actor: Actor, meta: dict) -> Path:
+def save_policy(path: str | Path, encoder: Encoder, actor: Actor, meta: dict,
+                critics: tuple[SoftQNetwork, SoftQNetwork] | None = None) -> Path:
     """Write ``path``.safetensors and ``path``.json; ``meta`` must hold what :func:`read_policy`
     rebuilds the networks from: ``latent_dim``, ``encoder_channels``, ``hidden_dim``,
-    ``theta_margin``, ``low`` and ``high``."""
+    ``theta_margin``, ``low`` and ``high``. With ``critics`` (the twin Q heads on the same
+    encoder) the file also serves the critic selection (``meta['select_samples']``)."""
     path = Path(path).with_suffix("")
     path.parent.mkdir(parents=True, exist_ok=True)
     tensors = {f"encoder.{k}": v for k, v in encoder.state_dict().items()}
     tensors |= {f"actor.{k}": v for k, v in actor.state_dict().items()}
+    for name, q in zip(("qf1", "qf2"), critics or ()):
+        tensors |= {f"{name}.{k}": v for k, v in q.state_dict().items()}
     save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(path) + ".safetensors")
     Path(str(path) + ".json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
     return path
 
 
 def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN, explore_on_stall: bool = True,
-                stall_tolerance: float = 0.0) -> Policy:
-    """Load a policy written by :func:`save_policy` (safetensors: no unpickling); ``shield_margin``
-    and ``explore_on_stall`` as :class:`Policy` (None and False: the raw mean policy)."""
+                stall_tolerance: float = 0.0, select_samples: int | None = None) -> Policy:
+    """Load a policy written by :func:`save_policy` (safetensors: no unpickling); ``shield_margin``,
+    ``explore_on_stall`` and ``select_samples`` as :class:`Policy` (None, False and 0: the raw mean
+    policy; ``select_samples`` None: the file's own)."""
     path = Path(path).with_suffix("")
     meta = json.loads(Path(str(path) + ".json").read_text())
     tensors = load_file(str(path) + ".safetensors")
     encoder = Encoder(meta["latent_dim"], meta["encoder_channels"])
     actor = Actor(meta["latent_dim"], meta["hidden_dim"], meta["low"], meta["high"], meta["theta_margin"])
-    for prefix, module in (("encoder.", encoder), ("actor.", actor)):
+    critics = None
+    if any(k.startswith("qf1.") for k in tensors):
+        critics = (SoftQNetwork(meta["latent_dim"], meta["hidden_dim"]), SoftQNetwork(meta["latent_dim"], meta["hidden_dim"]))
+    for prefix, module in (("encoder.", encoder), ("actor.", actor), *zip(("qf1.", "qf2."), critics or ())):
         module.load_state_dict({k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)})
-    return Policy(encoder, actor, meta, shield_margin, explore_on_stall, stall_tolerance=stall_tolerance)
+    return Policy(encoder, actor, meta, shield_margin, explore_on_stall, stall_tolerance=stall_tolerance,
+                  critics=critics, select_samples=select_samples)
 
 
 def load_policy(task: str, directory: str | Path = POLICY_DIR, shield_margin: float | None = SHIELD_MARGIN,
-                explore_on_stall: bool = True, stall_tolerance: float = 0.0) -> Policy:
-    """The shipped policy of ``task`` (``crumbs`` | ``spills``) as deployed: shielded and with the
-    stall rule (``shield_margin=None, explore_on_stall=False``: the raw mean policy)."""
+                explore_on_stall: bool = True, stall_tolerance: float = 0.0, select_samples: int | None = None) -> Policy:
+    """The shipped policy of ``task`` (``crumbs`` | ``spills``) as deployed: shielded, with the
+    stall rule and the critic selection its file asks for (``shield_margin=None,
+    explore_on_stall=False, select_samples=0``: the raw mean policy)."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}: expected one of {TASKS}")
     path = Path(directory) / f"{task}.safetensors"
     if not path.exists():
         raise FileNotFoundError(f"no trained policy for {task!r} at {path}: "
                                 f"train one with `python -m wipe_planner.train --task {task}`")
-    return read_policy(path, shield_margin, explore_on_stall, stall_tolerance)
+    return read_policy(path, shield_margin, explore_on_stall, stall_tolerance, select_samples)

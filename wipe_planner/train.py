@@ -18,6 +18,13 @@ the deployed policy (shield and stall rule); ``--freeze-encoder true`` keeps the
 actor was trained on. E.g.
 ``python -m wipe_planner.train --task spills --init-from runs/finetune_init/spills --critic-warmup 3000
 --freeze-encoder true --shield true --run-dir runs/finetune``.
+
+Critics for a shipped actor (``--select-samples K``): with ``--init-from`` a policy,
+``--freeze-encoder true`` and ``--critic-warmup`` at least ``--total-updates`` only the twin
+critic heads learn, on the frozen features, from the actor's own wipes (with ``--autotune false
+--init-alpha 1e-6`` the soft Q is the plain Q^π of γ = 0.95); the actor never changes, and the
+exported policy carries the critics for :class:`wipe_planner.policy.Policy`'s critic selection,
+with which the checkpoints are scored.
 """
 
 from __future__ import annotations
@@ -87,12 +94,15 @@ class Config(SACConfig):
     export_dir: str = ""
     """copy the best checkpoint here as <task>.safetensors / .json ('' = do not export)"""
     init_from: str = ""
-    """exported policy (path, with or without .safetensors) whose encoder and actor start the run; the
-    first wipes then come from it instead of uniform ones ('' = random initialisation)"""
+    """exported policy (path, with or without .safetensors) whose encoder and actor (and critics, if it holds
+    them) start the run; the first wipes then come from it instead of uniform ones ('' = random initialisation)"""
     critic_warmup: int = 0
     """first updates that train only the critics' heads (encoder and actor fixed): for --init-from"""
     freeze_encoder: bool = False
     """keep the encoder's initial weights throughout (for --init-from: the actor's features stay put)"""
+    select_samples: int = 0
+    """deploy with the critic selection (wipe_planner.policy.Policy): the best of the mean and this many
+    draws of pi by the critics' min Q; checkpoints then carry the critics and are scored that way (0: off)"""
     shield: bool = False
     """pass every wipe through the action shield (wipe_planner.policy.shield) before the environment,
     and pick the checkpoint by the deployed policy (shield and stall rule of wipe_planner.policy)"""
@@ -155,6 +165,10 @@ def train(cfg: Config) -> dict:
         agent.encoder.load_state_dict(start_policy.encoder.state_dict())
         agent.encoder_target.load_state_dict(start_policy.encoder.state_dict())
         agent.actor.load_state_dict(start_policy.actor.state_dict())
+        for q, q_target, start_q in zip((agent.qf1, agent.qf2), (agent.qf1_target, agent.qf2_target),
+                                        start_policy.critics or ()):  # a file with critics: they start trained too
+            q.load_state_dict(start_q.state_dict())
+            q_target.load_state_dict(start_q.state_dict())
     rb = ReplayBuffer(cfg.buffer_size, seed=cfg.seed)
     eval_scenes = sample_scenes("gaussian", np.random.default_rng(10_000 + cfg.seed), cfg.eval_episodes,
                                 envs.config.n_particles, envs.config.sde)
@@ -167,13 +181,19 @@ def train(cfg: Config) -> dict:
         """The wipes the environment runs: the policy's, or the shielded ones."""
         return shield(wipes, masks, envs.config.sde, SHIELD_MARGIN) if cfg.shield else wipes
 
+    def critics():
+        """The twin critics, for checkpoints of the critic selection (None without it)."""
+        return (agent.qf1, agent.qf2) if cfg.select_samples else None
+
     def evaluate_agent() -> dict:
         """The checkpoint's score: of the mean policy, or with --shield of the deployed one."""
         act = lambda m: agent.act(m, deterministic=True)  # noqa: E731
-        if cfg.shield:
-            act = Policy(agent.encoder, agent.actor, {"task": cfg.task, "high": high.tolist()}).act_batch
+        if cfg.shield or cfg.select_samples:
+            act = Policy(agent.encoder, agent.actor, {"task": cfg.task, "low": low.tolist(), "high": high.tolist()},
+                         critics=critics(), select_samples=cfg.select_samples).act_batch  # as deployed
         r = rollout(act, cfg.task, eval_scenes, seed=cfg.seed)
-        agent.encoder.train(), agent.actor.train()
+        for module in (agent.encoder, agent.actor, agent.qf1, agent.qf2):
+            module.train()
         return {"eval_score": score(r), "eval_median_wipes": float(np.median(r.wipes)),
                 "eval_off_table": float(np.mean(r.off_table))}
 
@@ -231,11 +251,12 @@ def train(cfg: Config) -> dict:
 
             if update % cfg.eval_every == 0 or update == cfg.total_updates:
                 last_eval = evaluate_agent()
-                meta = policy_meta(cfg, agent, {"update": update, "env_steps": env_steps, "code": version, **last_eval})
-                save_policy(run / "latest", agent.encoder, agent.actor, meta)
+                meta = policy_meta(cfg, agent, {"update": update, "env_steps": env_steps, "code": version,
+                                                "select_samples": cfg.select_samples, **last_eval})
+                save_policy(run / "latest", agent.encoder, agent.actor, meta, critics())
                 if last_eval["eval_score"] < best["score"]:
                     best = {"score": last_eval["eval_score"], "update": update}
-                    save_policy(run / "best", agent.encoder, agent.actor, meta)
+                    save_policy(run / "best", agent.encoder, agent.actor, meta, critics())
             if update % cfg.log_every == 0:
                 elapsed = time.time() - start
                 log.writerow([update, env_steps, round(elapsed, 1), round(bar.format_dict["rate"] or 0.0, 2),

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from wipe_planner import train
-from wipe_planner.policy import POLICY_DIR, TASKS, check_mask, load_policy, read_policy, save_policy
+from wipe_planner.policy import POLICY_DIR, TASKS, Policy, check_mask, load_policy, read_policy, save_policy
 from wipe_planner.sac import SAC, SACConfig
 from wipe_sim.env import WipeEnv
 
@@ -126,3 +126,75 @@ def test_command_line_reproduces_the_config():
     command = train.command_line(cfg)
     assert command == "python -m wipe_planner.train --tau 0.02 --task spills --seed 4 --augment False"
     assert train.parse_args(command.split()[3:]) == cfg
+
+
+class PrefersX(torch.nn.Module):
+    """A stand-in critic: Q(z, a) = sign * (x of the wipe, scaled to [-1, 1])."""
+
+    def __init__(self, sign: float):
+        super().__init__()
+        self.sign = sign
+
+    def forward(self, z, features):
+        return self.sign * features[:, 0]
+
+
+def selecting_policy(tmp_path, critics, select_samples: int):
+    torch.manual_seed(0)
+    cfg = SACConfig(latent_dim=16, hidden_dim=32, encoder_channels=8)
+    agent = SAC(cfg, LOW, HIGH)
+    meta = {"task": "crumbs", "low": LOW.tolist(), "high": HIGH.tolist(), "latent_dim": 16, "encoder_channels": 8,
+            "hidden_dim": 32, "theta_margin": cfg.theta_margin, "select_samples": select_samples}
+    save_policy(tmp_path / "crumbs", agent.encoder, agent.actor, meta, (agent.qf1, agent.qf2))
+    policy = read_policy(tmp_path / "crumbs", None)
+    assert policy.select_samples == select_samples and policy.critics is not None   # read back from the file
+    mean = read_policy(tmp_path / "crumbs", None, explore_on_stall=False, select_samples=0)
+    policy.critics = critics
+    return policy, mean
+
+
+def test_critic_selection_takes_the_candidate_the_critics_rank_best(tmp_path):
+    masks = random_masks(6)
+    for sign in (1.0, -1.0):
+        policy, mean = selecting_policy(tmp_path, (PrefersX(sign), PrefersX(sign)), 32)
+        picked, at_mean = policy.act_batch(masks), mean.act_batch(masks)
+        assert np.all(sign * (picked[:, 0] - at_mean[:, 0]) > 0)   # the mean is a candidate, and is beaten
+        policy.reset()
+        assert np.array_equal(policy.act_batch(masks), picked)     # seeded: reproducible after reset
+
+
+def test_critic_selection_leaves_the_mean_out_on_a_stall(tmp_path):
+    """A critic that always ranks the mean first: picked while the mask changes, never on a stall."""
+    policy, mean = selecting_policy(tmp_path, None, 8)
+    at_mean = torch.as_tensor(mean.act_batch(random_masks(3))[:, 0])
+
+    class PrefersTheMean(torch.nn.Module):
+        def forward(self, z, features):
+            x = (features[:, 0] + 1.0) / 2.0   # back to metres (LOW = 0, HIGH = 1)
+            return -(x - at_mean.repeat_interleave(9)).abs()
+
+    policy.critics = (PrefersTheMean(), PrefersTheMean())
+    masks = random_masks(3)
+    np.testing.assert_allclose(policy.act_batch(masks), mean.act_batch(masks), atol=1e-6)
+    stalled = policy.act_batch(masks)
+    assert not np.any(np.isclose(stalled[:, 0], mean.act_batch(masks)[:, 0], atol=1e-6))
+    with pytest.raises(ValueError, match="critics"):
+        Policy(mean.encoder, mean.actor, mean.meta, select_samples=4)   # nothing to rank by
+
+
+def test_critics_only_training_keeps_the_actor_and_exports_the_critics(tmp_path):
+    threads = torch.get_num_threads()
+    train.train(tiny_config(tmp_path / "a"))
+    start = tmp_path / "a" / "export" / "spills"
+    train.train(tiny_config(tmp_path / "b", init_from=str(start), critic_warmup=100, freeze_encoder=True,
+                            autotune=False, init_alpha=1e-6, select_samples=4))
+    torch.set_num_threads(threads)
+    before = read_policy(start, None, explore_on_stall=False)
+    after = read_policy(tmp_path / "b" / "export" / "spills")
+    assert after.critics is not None and after.select_samples == 4
+    masks = random_masks(4)
+    plain = read_policy(tmp_path / "b" / "export" / "spills", None, explore_on_stall=False, select_samples=0)
+    assert np.array_equal(before.act_batch(masks), plain.act_batch(masks))   # encoder and actor untouched
+    torch.manual_seed(3)   # the run's seed: the critics it started from
+    fresh = SAC(SACConfig(latent_dim=16, hidden_dim=32, encoder_channels=8), LOW, HIGH)
+    assert not torch.allclose(after.critics[0].net[0].weight, fresh.qf1.net[0].weight)   # they learned
