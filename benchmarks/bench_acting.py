@@ -75,7 +75,8 @@ def wait(future, timeout: float, what: str):
 def run(args) -> list[dict]:
     rows: list[dict] = []
     rng = np.random.default_rng(args.seed)
-    specs = [s for s in node_specs("crumbs", args.seed, 1.0, False, {}) if s.name in ("wipe_sim", "wipe_trajopt", "wipe_control")]
+    sim = {"wipe_sim": {"n_particles": args.particles}} if args.particles else {}
+    specs = [s for s in node_specs(args.task, args.seed, 1.0, False, sim) if s.name in ("wipe_sim", "wipe_trajopt", "wipe_control")]
     rclpy.init()
     client = Client()
     executor = MultiThreadedExecutor()
@@ -114,7 +115,9 @@ def run(args) -> list[dict]:
                     result = wait(handle.get_result_async(), 300.0, "/control/execute result").result
                     row.update(executed=result.success, result=result.message, rms_force=result.rms_force_error,
                                rms_tracking=result.rms_tracking_error, max_force=result.max_force,
-                               max_tracking=max((f.tracking_error for f in feedback), default=float("nan")))
+                               max_tracking=max((f.tracking_error for f in feedback), default=float("nan")),
+                               contact=(plan.contact_start, plan.contact_end),
+                               feedback=[(f.time_from_start, f.force, f.force_setpoint, f.tracking_error) for f in feedback])
                     time.sleep(0.5)  # the arm settles before the next plan starts from it
                 rows.append(row)
                 status = (f"executed {'to the end' if row['executed'] else 'STOPPED: ' + row['result']}; force RMS error "
@@ -130,12 +133,50 @@ def run(args) -> list[dict]:
     return rows
 
 
+def write_report(rows: list[dict], out: Path) -> None:
+    """acting.json (every row, with the 20 Hz feedback) and acting.png (force and tool error per wipe)."""
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "acting.json").write_text(json.dumps(rows, indent=1) + "\n")
+    runs = [r for r in rows if r.get("feedback")]
+    if not runs:
+        return
+    fig, axes = plt.subplots(len(runs), 2, figsize=(10, 2.2 * len(runs)), squeeze=False)
+    for (a, b), r in zip(axes, runs):
+        t, f, f_ref, e = np.array(r["feedback"]).T
+        a.axvspan(*r["contact"], color="tab:green", alpha=0.15)
+        a.plot(t, f, lw=0.8, label="measured")
+        a.plot(t, f_ref, "--", lw=0.8, label="setpoint")
+        a.set_ylabel("normal force (N)")
+        a.set_title(f"scene {r['scene']}: RMS error {r['rms_force']:.2f} N", fontsize=8)
+        b.plot(t, 100 * e, color="tab:red", lw=0.8)
+        b.set_ylabel("tool error (cm)")
+    axes[0, 0].legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("trajectory time (s)")
+    fig.tight_layout()
+    fig.savefig(out / "acting.png", dpi=90)
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", type=int, default=4)
     ap.add_argument("--wipes", type=int, default=4, help="wipes per scene")
     ap.add_argument("--seed", type=int, default=0)
-    rows = run(ap.parse_args())
+    ap.add_argument("--task", choices=("crumbs", "spills"), default="crumbs", help="the sim's dirt")
+    ap.add_argument("--particles", type=int, default=0, help="dirt particles of the sim (0: the task's default)")
+    ap.add_argument("--out", type=Path, help="write every wipe's feedback (JSON) and a plot of it (PNG) here")
+    args = ap.parse_args()
+    rows = run(args)
+    if args.out:
+        write_report(rows, args.out)
     done = [r for r in rows if r["planned"]]
     print(f"planned {len(done)}/{len(rows)}; executed to the end {sum(r['executed'] for r in done)}/{len(done)}")
     if done:

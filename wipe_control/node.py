@@ -88,6 +88,8 @@ PARAMETERS = {
     "min_time_scale": (ControllerConfig.min_time_scale, "slowest rate of the trajectory clock (0 < s <= 1)"),
     "base_smoothing": (ControllerConfig.base_smoothing, "width (s) of the moving average of the plan the base tracks "
                        "(the plan's velocity steps at its knots become ramps); 0: the plan itself"),
+    "base_error_filter": (ControllerConfig.base_error_filter, "time constant (s) of the low-pass on the base pose "
+                          "error the arm makes up for (0: none)"),
     "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
 }
 
@@ -154,6 +156,7 @@ class ControlNode(Node):
             slow_down_error=tuple(p["slow_down_error"]),
             min_time_scale=p["min_time_scale"],
             base_smoothing=p["base_smoothing"],
+            base_error_filter=p["base_error_filter"],
         )
         if not p["urdf_path"]:
             from wipe_sim.robot import urdf_path

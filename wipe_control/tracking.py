@@ -250,14 +250,18 @@ class ControllerConfig:
     up to 12 cm in transit (``benchmarks/bench_trajopt.py --execute``). Centred, the average
     anticipates the step instead; 0 tracks the plan."""
 
+    base_error_filter: float = 0.05
+    """Time constant (s) of the first-order low-pass on the base's pose error that the arm makes
+    up for and the base's feedback corrects (0: none; see :meth:`WipeController.step`)."""
+
     def __post_init__(self) -> None:
-        if (self.ik_iterations < 1 or self.base_smoothing < 0 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
+        if (self.ik_iterations < 1 or self.base_smoothing < 0 or self.base_error_filter < 0 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
                 or self.force_window < 0 or self.approach_offset < 0 or not 0 < self.min_time_scale <= 1
                 or self.start_blend < 0
                 or not 0 <= self.slow_down_error[0] < self.slow_down_error[1]):
             raise ValueError(
                 f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
-                f"force_window, approach_offset, start_blend, base_smoothing >= 0, 0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
+                f"force_window, approach_offset, start_blend, base_smoothing, base_error_filter >= 0, 0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
             )
         if self.interpolation not in ("linear", "cubic"):
             raise ValueError(f"interpolation must be 'linear' or 'cubic', got {self.interpolation!r}")
@@ -301,6 +305,7 @@ class WipeController:
         # Targets stay a hair inside the limits, so a driver parsing the URDF to other last bits accepts them.
         self.q_lower, self.q_upper = kinematics.position_limits[0][ARM] + 1e-9, kinematics.position_limits[1][ARM] - 1e-9
         self._start: tuple[float, np.ndarray] | None = None  # (t, arm minus plan) at the first tick
+        self._base_error: np.ndarray | None = None  # low-passed base pose error (x, y, yaw)
 
     @property
     def duration(self) -> float:
@@ -330,7 +335,15 @@ class WipeController:
         b_ref_meas = b_ref if t_meas is None else self.reference.sample_averaged(t_meas, cfg.base_smoothing)[0][:3]
         base_error = x[:3] - b_ref_meas
         base_error[2] = wrap_angle(base_error[2])
-        base_now = b_ref + base_error
+        # Low-passed (``base_error_filter``): the error is the base's slow lag plus the jitter of
+        # matching a 120 Hz state to the plan through quantized stamps (v x 4-8 ms: ~1 mm, ~1 mrad),
+        # which the arm's compensation amplified near a stretched elbow into 10-18 mrad steps
+        # of its command between ticks: 40-50 N spikes on the pad in the graph.
+        if self._base_error is None or cfg.base_error_filter <= 0:
+            self._base_error = base_error
+        else:
+            self._base_error = self._base_error + dt / (cfg.base_error_filter + dt) * (base_error - self._base_error)
+        base_now = b_ref + self._base_error
         t0, t1 = self.goal.contact_window
 
         def near(margin: float) -> bool:  # within ``margin`` s of a (non-empty) contact window
@@ -363,10 +376,16 @@ class WipeController:
             q = x_cmd[ARM] + J_pinv @ e
             free &= (q > self.q_lower) & (q < self.q_upper)
             x_cmd[ARM] = np.clip(q, self.q_lower, self.q_upper)
-        # Velocities: the plan's feedforward only. The admittance offset goes by position: a
-        # driver extrapolating a late command along its velocities (the sim does, for up to 0.1 s)
-        # would otherwise keep pushing the pad into the table at ḋ while the loop waits.
+        # Velocities: the plan's feedforward, plus the arm's rate of making up for the base
+        # driving its averaged path instead of the plan, q̇ = −J_arm⁺ J_base (ḃ_ref − ẋ_ref,base): a
+        # driver extrapolating a command along its velocities until the next one (the sim does,
+        # for up to 0.1 s) otherwise holds that part still and jumps at each command (a sawtooth
+        # on the pad: 30 N spikes with commands applied every 3 physics steps). The admittance
+        # offset goes by position: extrapolated, it would keep pushing the pad into the table at
+        # ḋ while the loop waits.
         qd_arm = xd_ref[ARM].copy()
+        if cfg.arm_compensates_base:
+            qd_arm -= J_pinv @ (J[:, :3] @ (bd_ref - xd_ref[:3]))
         if self._start is None:
             self._start = (t, x[ARM] - x_ref[ARM])
         t_start, gap = self._start

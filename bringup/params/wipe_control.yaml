@@ -37,4 +37,5 @@
     slow_down_error: [0.03, 0.1]  # tool errors (m) between which the trajectory clock slows to min_time_scale
     min_time_scale: 0.25  # slowest rate of the trajectory clock
     base_smoothing: 0.4  # width (s) of the moving average of the plan the base tracks
+    base_error_filter: 0.05  # time constant (s) of the low-pass on the base pose error the arm makes up for
     urdf_path: ""  # robot URDF; empty: wipe_sim.robot.urdf_path()

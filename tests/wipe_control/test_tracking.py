@@ -233,11 +233,12 @@ def test_sensor_latency_is_not_tracking_error(kin):
     states = np.tile(np.concatenate([[0.0, 0.0, 0.0], ARM_Q]), (2, 1))
     states[1, 0] = 0.4  # base driving forward at 0.1 m/s
     goal = validate_goal(list(STATE_JOINTS), times, states, None, (0.0, 0.0), 10.0, 25.0)
-    ctrl = WipeController(kin, goal, ControllerConfig(interpolation="linear"), ("s",))
-    ctrl.safety.watchdog.feed("s", 0.0)
+    ctrl, fresh = (WipeController(kin, goal, ControllerConfig(interpolation="linear"), ("s",)) for _ in range(2))
+    for c in (ctrl, fresh):
+        c.safety.watchdog.feed("s", 0.0)
     x_late = ctrl.reference.sample(1.95)[0]
     naive = ctrl.step(2.0, 0.004, x_late, 0.0, 0.0)
-    aware = ctrl.step(2.0, 0.004, x_late, 0.0, 0.0, t_meas=1.95)
+    aware = fresh.step(2.0, 0.004, x_late, 0.0, 0.0, t_meas=1.95)  # its own (unfiltered) first tick
     assert naive.tracking_error == pytest.approx(0.005, abs=1e-6)
     assert aware.tracking_error == pytest.approx(0.0, abs=1e-9)
     assert aware.u_r == pytest.approx(0.1, abs=1e-9) and naive.u_r > 0.1  # no spurious catching up
@@ -313,5 +314,38 @@ def test_the_base_anticipates_a_speed_step_and_the_pad_stays_on_the_plan(kin):
     p_cmd, R_cmd = kin.pose(np.concatenate([x_base, out.q_arm]))
     p_plan, R_plan = kin.pose(smooth.reference.sample(t)[0])
     assert np.linalg.norm(p_cmd - p_plan) < 1e-4 and np.linalg.norm(R_cmd - R_plan) < 1e-4
+    # ... and the arm's velocity feedforward cancels the base's: the pad stands still, as planned
+    # before the step (a driver extrapolating the command between ticks keeps it on the plan).
+    _, _, J = kin.pose_and_jacobian(np.concatenate([x_base, out.q_arm]))
+    base_rate = smooth.reference.sample_averaged(t, 0.4)[1][:3]
+    assert np.linalg.norm(J[:, :3] @ base_rate) > 0.05   # the base alone would move the pad
+    assert np.linalg.norm(J[:, :3] @ base_rate + J[:, 3:] @ out.qd_arm) < 2e-3
     with pytest.raises(ValueError):
         ControllerConfig(base_smoothing=-0.1)
+
+
+def test_the_base_error_is_low_passed_before_the_arm_makes_up_for_it(kin):
+    """A base pose jittering by ±1 mm and ±1 mrad from tick to tick (a 120 Hz state matched to the
+    plan through quantized stamps) barely moves the arm's command, while a steady offset is still
+    made up for in full: without the filter the jitter went straight into the command (10-18 mrad
+    steps near a stretched elbow, 40-50 N on the pad in the graph)."""
+    ctrl0, x = make_controller(kin, window=(0.0, 0.0))
+    spread = {}
+    for tau in (0.0, 0.05):
+        ctrl = WipeController(kin, ctrl0.goal, ControllerConfig(base_error_filter=tau, start_blend=0.0), ("s",))
+        ctrl.safety.watchdog.feed("s", 0.0)
+        cmds = []
+        for k in range(250):
+            jitter = x.copy()
+            jitter[1:3] += (1e-3 if k % 2 else -1e-3)
+            cmds.append(ctrl.step(0.5 + 0.004 * k, 0.004, jitter, 0.0, 0.0).q_arm)
+        spread[tau] = np.ptp(np.array(cmds[-50:]), axis=0).max()
+        moved = x.copy()
+        moved[:3] += [0.02, -0.01, 0.01]
+        for k in range(250):  # 1 s = 20 time constants at a steady offset
+            out = ctrl.step(1.5 + 0.004 * k, 0.004, moved, 0.0, 0.0)
+        p_cmd, _ = kin.pose(np.concatenate([moved[:3], out.q_arm]))
+        assert np.linalg.norm(p_cmd - kin.pose(x)[0]) < 1e-4
+    assert spread[0.05] < 0.1 * spread[0.0], spread
+    with pytest.raises(ValueError):
+        ControllerConfig(base_error_filter=-0.01)
