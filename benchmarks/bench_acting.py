@@ -6,8 +6,9 @@ seed) it asks /trajopt/plan for random wipes like the policies' (those of
 
     python benchmarks/bench_acting.py [--scenes 4] [--wipes 4] [--seed 0]
 
-Per executed wipe it prints the action's result (RMS normal-force error over the contact phase,
-RMS and largest tool tracking error from the feedback, peak force) and whether the controller
+Per executed wipe it prints the action's result (RMS normal-force error over the contact phase
+once the setpoint has ramped up, and from the 20 Hz feedback after the landing, 0.5 s in; RMS and
+largest tool tracking error; peak force) and whether the controller
 finished it; then medians and maxima. Obstacles come from the sim's ground truth
 (/sim/obstacles_truth) in the request, as perception would give them. Unlike
 ``python -m bringup.demo`` no perception, policy or executive share the 2 cores: this is the
@@ -61,6 +62,17 @@ class Client(Node):
         self.execute = ActionClient(self, ExecuteTrajectory, "/control/execute")
         self.params = AsyncParameterClient(self, "wipe_sim")
         self.feedback: list = []
+
+
+LANDING = 0.5
+"""Seconds from the contact phase's start that the "after the landing" figure leaves out (the
+setpoint's 0.3 s ramp and the pad settling on the table; tests/wipe_control/test_node.py's window)."""
+
+
+def landed_rms(feedback, contact_start: float, contact_end: float) -> float:
+    """RMS normal-force error (N) of the 20 Hz feedback from ``LANDING`` s into the contact phase to its end."""
+    f = [fb.force - fb.force_setpoint for fb in feedback if contact_start + LANDING <= fb.time_from_start <= contact_end]
+    return float(np.sqrt(np.mean(np.square(f)))) if f else float("nan")
 
 
 def wait(future, timeout: float, what: str):
@@ -117,11 +129,13 @@ def run(args) -> list[dict]:
                                rms_tracking=result.rms_tracking_error, max_force=result.max_force,
                                max_tracking=max((f.tracking_error for f in feedback), default=float("nan")),
                                contact=(plan.contact_start, plan.contact_end),
+                               rms_force_landed=landed_rms(feedback, plan.contact_start, plan.contact_end),
                                feedback=[(f.time_from_start, f.force, f.force_setpoint, f.tracking_error) for f in feedback])
                     time.sleep(0.5)  # the arm settles before the next plan starts from it
                 rows.append(row)
                 status = (f"executed {'to the end' if row['executed'] else 'STOPPED: ' + row['result']}; force RMS error "
-                          f"{row['rms_force']:.2f} N, peak {row['max_force']:.1f} N; tool error RMS "
+                          f"{row['rms_force']:.2f} N ({row['rms_force_landed']:.2f} N after the landing), peak "
+                          f"{row['max_force']:.1f} N; tool error RMS "
                           f"{100 * row['rms_tracking']:.2f} cm, max {100 * row['max_tracking']:.2f} cm"
                           if plan.success else f"not planned: {plan.message[:100]}")
                 print(f"scene {seed} wipe {w}: ({x:.2f}, {y:.2f}) theta {theta:.2f} length {length:.2f}: {status}", flush=True)
@@ -181,10 +195,13 @@ def main() -> None:
     print(f"planned {len(done)}/{len(rows)}; executed to the end {sum(r['executed'] for r in done)}/{len(done)}")
     if done:
         f = np.array([r["rms_force"] for r in done if r["executed"]])
+        landed = np.array([r["rms_force_landed"] for r in done if r["executed"]])
         e = np.array([r["max_tracking"] for r in done])
         print(f"normal-force RMS error over the contact phase: median {np.median(f):.2f} N, max {f.max():.2f} N "
               f"(goal <= 1.5 N), within 1.5 N in {np.sum(f <= 1.5)}/{len(f)}; peak force max "
               f"{max(r['max_force'] for r in done):.1f} N")
+        print(f"  after the landing ({LANDING} s into the contact phase, 20 Hz feedback): median {np.median(landed):.2f} N, "
+              f"max {landed.max():.2f} N, within 1.5 N in {np.sum(landed <= 1.5)}/{len(landed)}")
         print(f"largest tool tracking error: median {100 * np.median(e):.2f} cm, max {100 * e.max():.2f} cm (goal <= 2 cm)")
 
 
