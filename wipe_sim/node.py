@@ -2,7 +2,8 @@
 
     python -m wipe_sim.node [--ros-args -p task:=spills -p seed:=3 -p real_time_factor:=2.0 ...]
 
-Publishes /clock (every physics step), /joint_states (all 10 joints, ``robot.JOINT_NAMES``),
+Publishes /clock (``clock_rate``, 120 Hz: with the state stream), /joint_states (all 10 joints,
+``robot.JOINT_NAMES``),
 /odom (frame ``odom`` = world, child ``base_link``; the true base pose), /wiper/wrench (frame
 ``wiper``; force.z > 0 = the pad pressing on the table), /camera/color/image_raw (rgb8),
 /camera/depth/image_raw (32FC1, z-depth in metres, NaN = no return), /camera/camera_info (frame
@@ -61,6 +62,8 @@ PARAMETERS = {
     "real_time_factor": (1.0, "simulated seconds per wall second; <= 0: as fast as the machine allows"),
     "physics_rate": (240.0, "physics steps per simulated second (Hz)"),
     "state_rate": (120.0, "rate of /joint_states, /odom and /wiper/wrench (Hz, sim time)"),
+    "clock_rate": (120.0, "rate of /clock (Hz, sim time; 0: every physics step). Every node on sim time "
+                   "deserializes each one: at 240 Hz that cost an idle Python node ~14 % of a core"),
     "camera_rate": (5.0, "rate of the RGB-D images and camera_info (Hz, sim time; 0: off)"),
     "lidar_rate": (5.0, "rate of /lidar/points (Hz, sim time; 0: off)"),
     "dirt_truth_rate": (2.0, "rate of /sim/dirt_truth (Hz, sim time; 0: off)"),
@@ -212,7 +215,7 @@ class SimNode(Node):
         """First publication times: LiDAR and truth half a camera period after the camera, so
         the slow outputs never fall into one physics step (the state stream stays regular)."""
         offset = 0.5 / self.p("camera_rate") if self.p("camera_rate") > 0 else 0.0
-        return {"state": t, "camera": t, "lidar": t + offset, "truth": t + 0.5 * offset}
+        return {"state": t, "camera": t, "lidar": t + offset, "truth": t + 0.5 * offset, "clock": t}
 
     def now_sim(self) -> float:
         return self.t_offset + self.world.time
@@ -301,7 +304,10 @@ class SimNode(Node):
         self.world.step()
         t = self.now_sim()
         stamp = to_stamp(t)
-        self.clock_pub.publish(Clock(clock=stamp))
+        rate = self.p("clock_rate")
+        if rate <= 0 or t + 1e-9 >= self._due["clock"]:
+            self._due["clock"] = max(self._due["clock"] + 1.0 / rate, t) if rate > 0 else t
+            self.clock_pub.publish(Clock(clock=stamp))
         due = []
         for key, rate_param in (("state", "state_rate"), ("camera", "camera_rate"), ("lidar", "lidar_rate"),
                                 ("truth", "dirt_truth_rate")):

@@ -5,6 +5,7 @@
     real_time_factor: 1.0  # simulated seconds per wall second; <= 0: as fast as the machine allows
     physics_rate: 240.0  # physics steps per simulated second (Hz)
     state_rate: 120.0  # rate of /joint_states, /odom and /wiper/wrench (Hz, sim time)
+    clock_rate: 120.0  # rate of /clock (Hz, sim time; 0: every physics step)
     camera_rate: 5.0  # rate of the RGB-D images and camera_info (Hz, sim time; 0: off)
     lidar_rate: 5.0  # rate of /lidar/points (Hz, sim time; 0: off)
     dirt_truth_rate: 2.0  # rate of /sim/dirt_truth (Hz, sim time; 0: off)

@@ -136,6 +136,22 @@ def test_every_topic_arrives_with_the_right_type_encoding_and_size(sim):
                                [BOX[0], BOX[1], BOX[4] / 2, *BOX[2:5], BOX[5]], atol=1e-9)
 
 
+def test_clock_ticks_at_its_rate_with_the_state_stream(sim):
+    """/clock at clock_rate (120 Hz of sim time, default), each tick a joint-state stamp: every
+    node on sim time deserializes each one (at the physics rate, 240 Hz, an idle node spent ~14 %
+    of a core on them)."""
+    ticks, states = [], []
+    sub_c = sim.node.create_subscription(Clock, "/clock", lambda m: ticks.append(m.clock.sec + 1e-9 * m.clock.nanosec), 100)
+    sub_j = sim.node.create_subscription(JointState, "/joint_states",
+                                         lambda m: states.append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec), 100)
+    assert sim.spin(30.0, until=lambda: len(ticks) > 200)
+    sim.node.destroy_subscription(sub_c)
+    sim.node.destroy_subscription(sub_j)
+    period = np.median(np.diff(ticks))
+    assert period == pytest.approx(1 / 120, abs=1e-4)
+    assert np.isin(np.round(ticks[10:-10], 6), np.round(states, 6)).mean() > 0.95
+
+
 def test_commands_move_the_robot_and_bad_ones_are_rejected_while_it_keeps_running(sim):
     assert sim.spin(60.0, until=lambda: "/odom" in sim.last and "/clock" in sim.last)
     start, t0 = sim.pose(), sim.sim_time()
@@ -246,3 +262,4 @@ def test_a_scene_it_cannot_build_is_refused_at_start_and_sigterm_ends_it_cleanly
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=20) == 0
     assert "Traceback" not in log.read_text()
+
