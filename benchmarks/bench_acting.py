@@ -88,7 +88,8 @@ def run(args) -> list[dict]:
     rows: list[dict] = []
     rng = np.random.default_rng(args.seed)
     sim = {"wipe_sim": {"n_particles": args.particles}} if args.particles else {}
-    specs = [s for s in node_specs(args.task, args.seed, 1.0, False, sim) if s.name in ("wipe_sim", "wipe_trajopt", "wipe_control")]
+    acting = ("wipe_sim", "wipe_trajopt", "wipe_control")
+    specs = [s for s in node_specs(args.task, args.seed, 1.0, False, sim) if s.name in acting]
     rclpy.init()
     client = Client()
     executor = MultiThreadedExecutor()

@@ -255,13 +255,14 @@ class ControllerConfig:
     up for and the base's feedback corrects (0: none; see :meth:`WipeController.step`)."""
 
     def __post_init__(self) -> None:
-        if (self.ik_iterations < 1 or self.base_smoothing < 0 or self.base_error_filter < 0 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
+        if (self.ik_iterations < 1 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
                 or self.force_window < 0 or self.approach_offset < 0 or not 0 < self.min_time_scale <= 1
-                or self.start_blend < 0
+                or self.start_blend < 0 or self.base_smoothing < 0 or self.base_error_filter < 0
                 or not 0 <= self.slow_down_error[0] < self.slow_down_error[1]):
             raise ValueError(
                 f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
-                f"force_window, approach_offset, start_blend, base_smoothing, base_error_filter >= 0, 0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
+                f"force_window, approach_offset, start_blend, base_smoothing, base_error_filter >= 0, "
+                f"0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
             )
         if self.interpolation not in ("linear", "cubic"):
             raise ValueError(f"interpolation must be 'linear' or 'cubic', got {self.interpolation!r}")

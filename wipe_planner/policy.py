@@ -191,7 +191,8 @@ class Policy:
             return wipes
         return shield(wipes, masks, self.sde, self.shield_margin)
 
-    def _select(self, z: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor, stalled: torch.Tensor) -> torch.Tensor:
+    def _select(self, z: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor,
+                stalled: torch.Tensor) -> torch.Tensor:
         """The Gaussian pre-image u (B, 4) of the best candidate per table: the mean (not where
         ``stalled``) and K draws of π, ranked by min_j Q_j(z, a) of the raw wipes."""
         B, K = len(mean), self.select_samples
@@ -248,7 +249,7 @@ def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN, e
     actor = Actor(meta["latent_dim"], meta["hidden_dim"], meta["low"], meta["high"], meta["theta_margin"])
     critics = None
     if any(k.startswith("qf1.") for k in tensors):
-        critics = (SoftQNetwork(meta["latent_dim"], meta["hidden_dim"]), SoftQNetwork(meta["latent_dim"], meta["hidden_dim"]))
+        critics = tuple(SoftQNetwork(meta["latent_dim"], meta["hidden_dim"]) for _ in range(2))
     for prefix, module in (("encoder.", encoder), ("actor.", actor), *zip(("qf1.", "qf2."), critics or ())):
         module.load_state_dict({k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)})
     return Policy(encoder, actor, meta, shield_margin, explore_on_stall, stall_tolerance=stall_tolerance,
@@ -256,7 +257,8 @@ def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN, e
 
 
 def load_policy(task: str, directory: str | Path = POLICY_DIR, shield_margin: float | None = SHIELD_MARGIN,
-                explore_on_stall: bool = True, stall_tolerance: float = 0.0, select_samples: int | None = None) -> Policy:
+                explore_on_stall: bool = True, stall_tolerance: float = 0.0,
+                select_samples: int | None = None) -> Policy:
     """The shipped policy of ``task`` (``crumbs`` | ``spills``) as deployed: shielded, with the
     stall rule and the critic selection its file asks for (``shield_margin=None,
     explore_on_stall=False, select_samples=0``: the raw mean policy)."""
