@@ -61,7 +61,6 @@ class Client(Node):
         self.plan = self.create_client(PlanTrajectory, "/trajopt/plan")
         self.execute = ActionClient(self, ExecuteTrajectory, "/control/execute")
         self.params = AsyncParameterClient(self, "wipe_sim")
-        self.feedback: list = []
 
 
 LANDING = 0.5

@@ -29,7 +29,7 @@ import numpy as np
 
 from wipe_planner.evaluate import batched, rollout
 from wipe_sim import baselines
-from wipe_sim.env import EnvConfig, crumbs_error, dirty_pixels, observe
+from wipe_sim.env import EnvConfig, action_bounds, crumbs_error, dirty_pixels, observe
 from wipe_sim.scenes import sample_scenes
 from wipe_sim.sde import SDEParams, simulate_wipe_batch
 
@@ -52,13 +52,12 @@ def wipe_metric(task: str, scene: np.ndarray, wipes: np.ndarray, cfg: EnvConfig,
     return dirty_pixels(observe(pos, absorbed, cfg.sde)).astype(float)
 
 
-def best_one_wipe(task: str, scene: np.ndarray, rng: np.random.Generator, rounds: int = 10, population: int = 1024,
-                  elite: int = 64) -> float:
-    """The lowest metric one wipe reaches: the grid, then ``rounds`` of the cross-entropy method
-    (a Gaussian over A refitted to the ``elite`` best wipes so far)."""
-    cfg = EnvConfig(task=task)
-    low, high = np.zeros(4), np.array([cfg.sde.table_w, cfg.sde.table_h, 2 * np.pi, cfg.sde.L])
-    wipes = wipe_grid(cfg.sde)
+def best_one_wipe(task: str, scene: np.ndarray, cfg: EnvConfig, grid: np.ndarray, rng: np.random.Generator,
+                  rounds: int = 10, population: int = 1024, elite: int = 64) -> float:
+    """The lowest metric one wipe reaches: the ``grid`` of wipes, then ``rounds`` of the
+    cross-entropy method (a Gaussian over A refitted to the ``elite`` best wipes so far)."""
+    low, high = (b.astype(float) for b in action_bounds(cfg.sde))
+    wipes = grid
     metric = wipe_metric(task, scene, wipes, cfg, rng)
     for _ in range(rounds):
         best = wipes[np.argsort(metric)[:elite]]
@@ -74,7 +73,8 @@ def one_wipe_share(task: str, particles: np.ndarray, rng: np.random.Generator) -
     """(share of scenes one wipe found by :func:`best_one_wipe` terminates, share it leaves within
     2x the goal: 2x the crumbs error, at most 2 dirty pixels)."""
     cfg = EnvConfig(task=task)
-    best = np.array([best_one_wipe(task, scene, rng) for scene in particles])
+    grid = wipe_grid(cfg.sde)
+    best = np.array([best_one_wipe(task, scene, cfg, grid, rng) for scene in particles])
     if task == "crumbs":
         return float(np.mean(best < cfg.crumbs_done_error)), float(np.mean(best < 2 * cfg.crumbs_done_error))
     return float(np.mean(best == 0)), float(np.mean(best <= 2))

@@ -75,10 +75,15 @@ class TrajectoryReference:
         xd = np.asarray(self.d_spline(tc), dtype=float) if self.t0 < t < self.t1 else np.zeros_like(x)
         return x, xd
 
+    def _position(self, t: float) -> np.ndarray:
+        """x_ref(t) alone (no velocity), the first and last states held outside the plan."""
+        return np.asarray(self.spline(min(max(t, self.t0), self.t1)), dtype=float)
+
     def integral(self, t: float) -> np.ndarray:
         """∫ x_ref from t0 to ``t`` (10,), the held first and last states counted outside the plan."""
         tc = min(max(t, self.t0), self.t1)
-        return np.asarray(self.i_spline(tc), dtype=float) - self._i0 + (t - tc) * self.sample(tc)[0]
+        inside = np.asarray(self.i_spline(tc), dtype=float) - self._i0
+        return inside if t == tc else inside + (t - tc) * self._position(tc)
 
     def sample_averaged(self, t: float, width: float) -> tuple[np.ndarray, np.ndarray]:
         """(x̄, x̄̇) of the moving average x̄(t) = (1/w) ∫ x_ref over [t − w/2, t + w/2], w = ``width``:
@@ -87,7 +92,7 @@ class TrajectoryReference:
         if width <= 0:
             return self.sample(t)
         a, b = t - 0.5 * width, t + 0.5 * width
-        return (self.integral(b) - self.integral(a)) / width, (self.sample(b)[0] - self.sample(a)[0]) / width
+        return (self.integral(b) - self.integral(a)) / width, (self._position(b) - self._position(a)) / width
 
 
 @dataclass(frozen=True)
@@ -332,8 +337,11 @@ class WipeController:
         x_ref, xd_ref = self.reference.sample(t)
         x_ref_meas = x_ref if t_meas is None else self.reference.sample(t_meas)[0]
         # The base tracks the plan's moving average (``base_smoothing``), the pad the plan itself.
-        b_ref, bd_ref = (v[:3] for v in self.reference.sample_averaged(t, cfg.base_smoothing))
-        b_ref_meas = b_ref if t_meas is None else self.reference.sample_averaged(t_meas, cfg.base_smoothing)[0][:3]
+        if cfg.base_smoothing > 0:
+            b_ref, bd_ref = (v[:3] for v in self.reference.sample_averaged(t, cfg.base_smoothing))
+            b_ref_meas = b_ref if t_meas is None else self.reference.sample_averaged(t_meas, cfg.base_smoothing)[0][:3]
+        else:
+            b_ref, bd_ref, b_ref_meas = x_ref[:3], xd_ref[:3], x_ref_meas[:3]
         base_error = x[:3] - b_ref_meas
         base_error[2] = wrap_angle(base_error[2])
         # Low-passed (``base_error_filter``): the error is the base's slow lag plus the jitter of
