@@ -42,7 +42,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from bench_trajopt import policy_like_wipe  # noqa: E402
-from bringup.demo import node_specs  # noqa: E402
+from bringup.demo import node_specs, parse_overrides  # noqa: E402
 from bringup.supervisor import GraphProbe, Supervisor  # noqa: E402
 from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
 from wipe_msgs.msg import ObstacleArray, WipeAction  # noqa: E402
@@ -86,9 +86,11 @@ def wait(future, timeout: float, what: str):
 def run(args) -> list[dict]:
     rows: list[dict] = []
     rng = np.random.default_rng(args.seed)
-    sim = {"wipe_sim": {"n_particles": args.particles}} if args.particles else {}
+    overrides = parse_overrides(args.set)
+    if args.particles:
+        overrides.setdefault("wipe_sim", {})["n_particles"] = args.particles
     acting = ("wipe_sim", "wipe_trajopt", "wipe_control")
-    specs = [s for s in node_specs(args.task, args.seed, 1.0, False, sim) if s.name in acting]
+    specs = [s for s in node_specs(args.task, args.seed, 1.0, False, overrides) if s.name in acting]
     rclpy.init()
     client = Client()
     executor = MultiThreadedExecutor()
@@ -187,6 +189,8 @@ def main() -> None:
     ap.add_argument("--task", choices=("crumbs", "spills"), default="crumbs", help="the sim's dirt")
     ap.add_argument("--particles", type=int, default=0, help="dirt particles of the sim (0: the task's default)")
     ap.add_argument("--out", type=Path, help="write every wipe's feedback (JSON) and a plot of it (PNG) here")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="override a node parameter, as in python -m bringup.demo (e.g. wipe_control.hold_depth=false)")
     args = ap.parse_args()
     rows = run(args)
     if args.out:

@@ -51,13 +51,20 @@ class AdmittanceGains:
     """Largest offset away from the table (m), a negative number."""
     max_speed: float = 0.05
     """Largest offset rate |ḋ| (m/s)."""
+    contact_stiffness: float = 3000.0
+    """k_c: the contact's expected stiffness (N/m), for the feedforward of the setpoint's rate: the
+    pad moves in at ḟ_ref / k_c while the setpoint ramps, instead of only after a force error has
+    built up (a lag of ḟ_ref D / k_c: 3 N at the end of a 0.3 s ramp to 10 N). 0 disables it. The
+    simulated pad is 3000 N/m flat on the table and half that on one edge; the stiffer figure
+    errs towards too little feedforward, never an overshoot."""
     force_cutoff_hz: float = 0.0
     """Cut-off of the first-order low-pass on the measured force (Hz); 0 disables it (the simulated
     F/T sensor is already low-passed at 30 Hz; a raw hardware sensor wants ~30 Hz here)."""
 
     def __post_init__(self) -> None:
-        if not (self.mass > 0 and self.damping >= 0 and self.stiffness >= 0 and self.release_stiffness >= 0):
-            raise ValueError(f"admittance gains must be M > 0, D, K >= 0, got {self}")
+        if not (self.mass > 0 and self.damping >= 0 and self.stiffness >= 0 and self.release_stiffness >= 0
+                and self.contact_stiffness >= 0):
+            raise ValueError(f"admittance gains must be M > 0, D, K, k_c >= 0, got {self}")
         if not self.min_offset <= 0.0 <= self.max_offset:
             raise ValueError(f"need min_offset <= 0 <= max_offset, got {self.min_offset}, {self.max_offset}")
         if not (self.max_speed > 0 and self.force_cutoff_hz >= 0):
@@ -88,22 +95,28 @@ class NormalAdmittance:
             self.f_filtered += beta * (float(f_n) - self.f_filtered)
         return self.f_filtered
 
-    def step(self, f_n: float, f_ref: float, dt: float, pressing: bool, rest: float = 0.0) -> float:
+    def step(self, f_n: float, f_ref: float, dt: float, pressing: bool, rest: float = 0.0,
+             f_ref_rate: float = 0.0) -> float:
         """Advance by ``dt`` seconds with measured normal force ``f_n`` and setpoint ``f_ref`` (N).
 
         ``pressing`` selects ``K``: the contact-phase stiffness or the release stiffness; ``rest``
-        is the offset (m) that ``K`` pulls towards (the law with ``K (d − rest)``).
+        is the offset (m) that ``K`` pulls towards (the law with ``K (d − rest)``); ``f_ref_rate``
+        (N/s) is the setpoint's rate, fed forward while pressing (``contact_stiffness``).
         """
-        if not (np.isfinite(f_n) and np.isfinite(f_ref) and np.isfinite(dt)) or dt < 0.0:
-            raise ValueError(f"admittance step needs finite inputs and dt >= 0, got f_n={f_n}, f_ref={f_ref}, dt={dt}")
+        if not (np.isfinite(f_n) and np.isfinite(f_ref) and np.isfinite(dt) and np.isfinite(f_ref_rate)) or dt < 0.0:
+            raise ValueError(f"admittance step needs finite inputs and dt >= 0, got f_n={f_n}, f_ref={f_ref}, "
+                             f"dt={dt}, f_ref_rate={f_ref_rate}")
         if dt == 0.0:
             return self.d
         g = self.gains
         f = self.filter_force(f_n, dt)
         K = g.stiffness if pressing else g.release_stiffness
-        # Backward Euler of M d̈ + D ḋ + K (d − rest) = f_ref − f_n, solved for the new rate ḋ⁺ with
-        # d⁺ = d + dt ḋ⁺:  (M + dt D + dt² K) ḋ⁺ = M ḋ + dt (f_ref − f_n − K (d − rest)).
-        d_dot = (g.mass * self.d_dot + dt * (f_ref - f - K * (self.d - rest))) / (g.mass + dt * g.damping + dt * dt * K)
+        # The damping acts on the rate's deviation from the feedforward v_ff = ḟ_ref / k_c:
+        # backward Euler of M d̈ + D (ḋ − v_ff) + K (d − rest) = f_ref − f_n, solved for the new rate
+        # ḋ⁺ with d⁺ = d + dt ḋ⁺:  (M + dt D + dt² K) ḋ⁺ = M ḋ + dt (f_ref − f_n − K (d − rest) + D v_ff).
+        v_ff = f_ref_rate / g.contact_stiffness if pressing and g.contact_stiffness > 0 else 0.0
+        d_dot = (g.mass * self.d_dot + dt * (f_ref - f - K * (self.d - rest) + g.damping * v_ff)) / (
+            g.mass + dt * g.damping + dt * dt * K)
         d_dot = float(np.clip(d_dot, -g.max_speed, g.max_speed))
         d = self.d + dt * d_dot
         if not g.min_offset <= d <= g.max_offset:  # at a limit: stop there (no wind-up of the rate)

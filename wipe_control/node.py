@@ -52,11 +52,16 @@ PARAMETERS = {
     "control_rate": (250.0, "control loop rate (Hz, wall clock)"),
     "feedback_rate": (20.0, "action feedback rate (Hz)"),
     "force_setpoint": (10.0, "normal force while wiping (N), used when a goal's setpoint is 0"),
-    "force_ramp": (0.3, "seconds for the force setpoint to rise from 0 at the contact start"),
+    "force_ramp": (0.3, "seconds for the force setpoint to rise from the force felt at the landing (or 0) at the contact start"),
     "approach_offset": (ControllerConfig.approach_offset, "the pad arrives this far (m) above its planned path at the "
                         "contact start and the admittance lowers it onto the table (a soft landing)"),
     "force_window": (ControllerConfig.force_window, "seconds around the contact window in which the measured force "
                      "drives the admittance (outside, the pad is in the air and the reading is ignored)"),
+    "landing_force": (ControllerConfig.landing_force, "force (N) at which a pad touching the table within force_window "
+                      "before the contact window counts as landed: pressing and the setpoint ramp start there"),
+    "hold_depth": (ControllerConfig.hold_depth, "while pressing, the admittance alone sets the pad's depth along the "
+                   "table normal (the plan's normal motion is dropped); false: plan + admittance offset"),
+    "pad_half_size": (list(ControllerConfig.pad_half_size), "half extents (m) of the pad's face along wiper x and y"),
     "force_limit": (25.0, "abort above this normal force (N) held for force_limit_hold"),
     "force_limit_hold": (0.03, "seconds the force must stay above force_limit before the abort (impacts read high for ms)"),
     "watchdog_timeout": (0.2, "abort when joint states, base pose or wrench are older than this (s, wall clock)"),
@@ -72,6 +77,8 @@ PARAMETERS = {
     "max_offset": (AdmittanceGains.max_offset, "largest pad offset into the table (m)"),
     "min_offset": (AdmittanceGains.min_offset, "largest pad offset away from the table (m, negative)"),
     "max_offset_speed": (AdmittanceGains.max_speed, "largest pad offset rate (m/s)"),
+    "contact_stiffness": (AdmittanceGains.contact_stiffness, "expected contact stiffness k_c (N/m): the pad moves in at "
+                          "the setpoint's rate / k_c while it ramps (0: no feedforward)"),
     "force_cutoff_hz": (AdmittanceGains.force_cutoff_hz, "low-pass cut-off on the measured force (Hz, 0: off)"),
     "base_k_x": (UnicycleGains.k_x, "base along-track gain (1/s)"),
     "base_k_y": (UnicycleGains.k_y, "base cross-track gain (1/m^2)"),
@@ -136,6 +143,7 @@ class ControlNode(Node):
                 mass=p["admittance_mass"], damping=p["admittance_damping"], stiffness=p["admittance_stiffness"],
                 release_stiffness=p["release_stiffness"], max_offset=p["max_offset"], min_offset=p["min_offset"],
                 max_speed=p["max_offset_speed"], force_cutoff_hz=p["force_cutoff_hz"],
+                contact_stiffness=p["contact_stiffness"],
             ),
             base=UnicycleGains(p["base_k_x"], p["base_k_y"], p["base_k_psi"], p["max_linear"], p["max_angular"]),
             safety=SafetyLimits(
@@ -148,6 +156,9 @@ class ControlNode(Node):
             force_ramp=p["force_ramp"],
             force_window=p["force_window"],
             approach_offset=p["approach_offset"],
+            landing_force=p["landing_force"],
+            hold_depth=p["hold_depth"],
+            pad_half_size=tuple(p["pad_half_size"]),
             ik_damping=p["ik_damping"],
             ik_singular_threshold=p["ik_singular_threshold"],
             ik_iterations=p["ik_iterations"],

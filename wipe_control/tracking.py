@@ -259,14 +259,33 @@ class ControllerConfig:
     """Time constant (s) of the first-order low-pass on the base's pose error that the arm makes
     up for and the base's feedback corrects (0: none; see :meth:`WipeController.step`)."""
 
+    landing_force: float = 3.0
+    """Measured normal force (N) at which the pad counts as landed when it touches within the
+    ``force_window`` before the contact window (a table higher than planned, or a plan whose
+    tilted pad meets the top with one edge before its descent ends): pressing starts there, the
+    setpoint ramping from the force measured at that tick. Without contact pressing starts at the
+    contact window's start."""
+    hold_depth: bool = True
+    """While pressing, the pad's deepest face point keeps the depth along the table normal it had
+    when pressing started, and the admittance offset alone moves it (hybrid force/position
+    control: the normal is force-controlled, the tangent and the orientation follow the plan).
+    The plan's own motion along the normal is dropped there: its descent continuing after an
+    early landing, and the few millimetres its pad height ripples over the wipe, which the
+    admittance otherwise has to undo through the contact (~3 N per mm)."""
+    pad_half_size: tuple[float, float] = (0.025, 0.15)
+    """Half extents (m) of the pad's face along the wiper frame's x and y (the 5 x 30 cm pad), whose
+    corners give the deepest face point for ``hold_depth``."""
+
     def __post_init__(self) -> None:
         if (self.ik_iterations < 1 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
                 or self.force_window < 0 or self.approach_offset < 0 or not 0 < self.min_time_scale <= 1
                 or self.start_blend < 0 or self.base_smoothing < 0 or self.base_error_filter < 0
+                or self.landing_force <= 0 or min(self.pad_half_size) < 0
                 or not 0 <= self.slow_down_error[0] < self.slow_down_error[1]):
             raise ValueError(
                 f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
-                f"force_window, approach_offset, start_blend, base_smoothing, base_error_filter >= 0, "
+                f"force_window, approach_offset, start_blend, base_smoothing, base_error_filter, pad_half_size >= 0, "
+                f"landing_force > 0, "
                 f"0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
             )
         if self.interpolation not in ("linear", "cubic"):
@@ -312,6 +331,10 @@ class WipeController:
         self.q_lower, self.q_upper = kinematics.position_limits[0][ARM] + 1e-9, kinematics.position_limits[1][ARM] - 1e-9
         self._start: tuple[float, np.ndarray] | None = None  # (t, arm minus plan) at the first tick
         self._base_error: np.ndarray | None = None  # low-passed base pose error (x, y, yaw)
+        hx, hy = config.pad_half_size
+        self._corners = np.array([[sx * hx, sy * hy, 0.0] for sx in (-1, 1) for sy in (-1, 1)])  # wiper frame
+        self._landing: tuple[float, float, float] | None = None  # (t, force, deepest face depth) when pressing began
+        self._hold = 0.0  # ``hold_depth``'s correction of the plan along the pressing direction (m)
 
     @property
     def duration(self) -> float:
@@ -359,12 +382,30 @@ class WipeController:
             return t0 < t1 and t0 - margin <= t <= t1 + margin
 
         in_contact = near(0.0)
-        f_ref = force_setpoint(t, self.goal.contact_window, self.goal.force_setpoint, cfg.force_ramp)
         feel = near(cfg.force_window)
-        approaching = feel and t < t0
-        d = self.admittance.step(f_n if feel else 0.0, f_ref, dt, pressing=in_contact,
-                                 rest=-cfg.approach_offset if approaching else 0.0)
         p_ref, R_ref = self.kin.pose(x_ref)
+        depth = float(np.max((p_ref + self._corners @ R_ref.T) @ self.n_press))  # the plan's deepest face point
+        # Pressing starts at the contact window or at a landing felt before it (``landing_force``),
+        # the setpoint ramping from the force measured then, and lasts to the window's end.
+        if self._landing is None and t0 < t1 and (t0 <= t <= t1 or (feel and t < t0 and f_n >= cfg.landing_force)):
+            self._landing = (t, float(np.clip(f_n, 0.0, self.goal.force_setpoint)), depth)
+        pressing = self._landing is not None and t <= t1
+        if pressing:
+            t_land, f_land, depth_land = self._landing
+            f_ref = f_land + force_setpoint(t, (t_land, t1), self.goal.force_setpoint - f_land, cfg.force_ramp)
+        else:
+            f_ref = 0.0
+        hold_before = self._hold
+        if pressing and cfg.hold_depth:  # hybrid force/position: the normal is the admittance's alone
+            self._hold = depth_land - depth
+        elif self._hold:  # pressing ended: the offset takes the hold over, so the target does not jump
+            self.admittance.d += self._hold
+            self._hold = hold_before = 0.0
+        approaching = feel and t < t0 and not pressing
+        ramping = pressing and cfg.force_ramp > 0 and t < self._landing[0] + cfg.force_ramp
+        f_ref_rate = (self.goal.force_setpoint - self._landing[1]) / cfg.force_ramp if ramping else 0.0
+        d = self.admittance.step(f_n if feel else 0.0, f_ref, dt, pressing=pressing,
+                                 rest=-cfg.approach_offset if approaching else 0.0, f_ref_rate=f_ref_rate) + self._hold
         # The arm goes where the pad must be given where the base *is*: Gauss-Newton steps at the
         # base's pose, Δq_arm = J_arm⁺ [p_ref + d n − p; log(R_ref Rᵀ)], so a base lagging its plan (it
         # cannot move sideways, eq. (6)) is absorbed by the arm, and the admittance offset d moves
@@ -395,6 +436,8 @@ class WipeController:
         qd_arm = xd_ref[ARM].copy()
         if cfg.arm_compensates_base:
             qd_arm -= J_pinv @ (J[:, :3] @ (bd_ref - xd_ref[:3]))
+        if dt > 0 and self._hold != hold_before:  # and the rate of the hold (it cancels the plan's normal motion)
+            qd_arm += J_pinv[:, :3] @ (self.n_press * (self._hold - hold_before) / dt)
         if self._start is None:
             self._start = (t, x[ARM] - x_ref[ARM])
         t_start, gap = self._start

@@ -8,15 +8,18 @@ from wipe_control.admittance import AdmittanceGains, NormalAdmittance, force_set
 DT = 1.0 / 250.0
 
 
-def press(k_e: float, gap: float, seconds: float, gains: AdmittanceGains | None = None, ramp: float = 0.3):
+def press(k_e: float, gap: float, seconds: float, gains: AdmittanceGains | None = None, ramp: float = 0.3,
+          feedforward: bool = False):
     """Pad target = admittance offset d (the position-controlled arm follows it exactly); the table
     surface is ``gap`` metres below the planned pad and pushes back with k_e · penetration. The
-    setpoint ramps to 10 N over ``ramp`` seconds, as in the controller."""
+    setpoint ramps to 10 N over ``ramp`` seconds, as in the controller (with ``feedforward`` its
+    rate is given to the law, as the controller does)."""
     adm = NormalAdmittance(gains)
     forces, offsets = [], []
     f = 0.0
     for k in range(int(seconds / DT)):
-        d = adm.step(f, force_setpoint(k * DT, (0.0, seconds), 10.0, ramp), DT, pressing=True)
+        rate = 10.0 / ramp if feedforward and ramp > 0 and k * DT < ramp else 0.0
+        d = adm.step(f, force_setpoint(k * DT, (0.0, seconds), 10.0, ramp), DT, pressing=True, f_ref_rate=rate)
         f = k_e * max(0.0, d - gap)
         forces.append(f)
         offsets.append(d)
@@ -104,3 +107,17 @@ def test_force_setpoint_ramps_inside_the_window_only():
     assert force_setpoint(2.0, window, 10.0, 0.5) == 10.0
     assert force_setpoint(3.01, window, 10.0, 0.5) == 0.0
     assert force_setpoint(1.0, window, 10.0, 0.0) == 10.0
+
+
+@pytest.mark.parametrize("k_e", [3e3, 1.5e3])  # the simulated pad flat on the table, and on one edge
+def test_the_setpoint_rate_fed_forward_removes_the_ramp_lag(k_e):
+    """Without feedforward the force lags a 0.3 s ramp by ~D ḟ_ref / k_e (3 N at its end on the flat
+    pad); moving in at ḟ_ref / k_c follows it, and a contact softer than k_c never overshoots."""
+    end = int(0.3 / DT)
+    lagging, _ = press(k_e, gap=0.0, seconds=1.0)
+    following, _ = press(k_e, gap=0.0, seconds=1.0, feedforward=True)
+    assert 10.0 - lagging[end] > 2.5
+    assert 10.0 - following[end] < 0.5 * (10.0 - lagging[end])
+    assert following.max() < 10.1
+    ramp = np.minimum(np.arange(len(following)) * DT / 0.3, 1.0) * 10.0
+    assert np.sqrt(np.mean((following - ramp) ** 2)) < 0.5 * np.sqrt(np.mean((lagging - ramp) ** 2))

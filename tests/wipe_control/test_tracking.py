@@ -349,3 +349,60 @@ def test_the_base_error_is_low_passed_before_the_arm_makes_up_for_it(kin):
     assert spread[0.05] < 0.1 * spread[0.0], spread
     with pytest.raises(ValueError):
         ControllerConfig(base_error_filter=-0.01)
+
+
+def test_a_landing_felt_before_the_window_starts_pressing_there(kin):
+    """The pad meets the table 0.5 s before the planned contact (a higher table, a tilted pad's
+    edge): pressing starts at that tick and the setpoint ramps from the force felt there."""
+    times = np.array([0.0, 6.0])
+    states = np.tile(np.concatenate([[0.5, 0.1, 0.2], ARM_Q]), (2, 1))
+    goal = validate_goal(list(STATE_JOINTS), times, states, None, (3.0, 5.0), 10.0, 25.0, kin.position_limits)
+    ctrl = WipeController(kin, goal, ControllerConfig(force_window=1.0, force_ramp=0.3, landing_force=3.0), ("s",))
+    ctrl.safety.watchdog.feed("s", 0.0)
+    dt = 0.004
+    for t in np.arange(2.0, 2.5, dt):  # in the force window, below the landing force: not yet
+        assert ctrl.step(t, dt, states[0], 2.0, 0.0).force_ref == 0.0
+    out = ctrl.step(2.5, dt, states[0], 4.0, 0.0)
+    assert out.force_ref == pytest.approx(4.0) and not out.in_contact_phase
+    out = ctrl.step(2.65, dt, states[0], 4.0, 0.0)
+    assert out.force_ref == pytest.approx(7.0)  # half-way up the 0.3 s ramp from 4 N
+    assert ctrl.step(2.9, dt, states[0], 4.0, 0.0).force_ref == pytest.approx(10.0)
+    assert ctrl.step(5.1, dt, states[0], 0.0, 0.0).force_ref == 0.0  # the window's end still ends it
+
+
+def test_pressing_holds_the_pad_depth_and_releases_without_a_jump(kin):
+    """A plan whose pad moves along the table normal while pressing (its descent continuing, its
+    height rippling): the commanded pad keeps the depth of the landing (the admittance in
+    equilibrium adds nothing) and follows the plan along the table; when pressing ends, the
+    offset takes the hold over, so the command does not jump."""
+    times = np.array([0.0, 2.0])
+    lower = ARM_Q + np.r_[0.0, 0.06, 0.0, 0.0, 0.0, 0.0, 0.0]
+    states = np.vstack([np.r_[0.5, 0.1, 0.2, ARM_Q], np.r_[0.5, 0.1, 0.2, lower]])
+    goal = validate_goal(list(STATE_JOINTS), times, states, None, (0.0, 1.0), 10.0, 25.0, kin.position_limits)
+    cfg = ControllerConfig(force_ramp=0.0, start_blend=0.0, interpolation="linear")
+    ctrl = WipeController(kin, goal, cfg, ("s",))
+    ctrl.safety.watchdog.feed("s", 0.0)
+    corners = np.array([[sx * 0.025, sy * 0.15, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
+
+    def deepest(x):  # lowest point of the pad's face (m)
+        p, R = kin.pose(x)
+        return float(np.min((p + corners @ R.T)[:, 2]))
+
+    dt, x = 0.004, states[0]
+    out = ctrl.step(0.0, dt, x, 10.0, 0.0)
+    z_land = deepest(np.r_[x[:3], out.q_arm])
+    for t in np.arange(dt, 1.0, dt):
+        out = ctrl.step(t, dt, x, 10.0, 0.0)  # 10 N: the admittance stays in equilibrium
+    x_ref = ctrl.reference.sample(1.0 - dt)[0]
+    assert deepest(x_ref) < z_land - 0.005  # the plan went on down
+    cmd = np.r_[x[:3], out.q_arm]
+    assert deepest(cmd) == pytest.approx(z_land, abs=3e-4)  # the command did not
+    np.testing.assert_allclose(kin.pose(cmd)[0][:2], kin.pose(x_ref)[0][:2], atol=1e-3)  # along the table: the plan
+    # The velocity feedforward cancels the plan's normal motion too (a driver extrapolates it).
+    h, (x_mid, xd_mid) = 1e-3, ctrl.reference.sample(0.5)
+    plan_rate = (deepest(x_mid + h * xd_mid) - deepest(x_mid)) / h
+    cmd_rate = (deepest(np.r_[x[:3], out.q_arm + h * out.qd_arm]) - deepest(cmd)) / h
+    assert abs(cmd_rate) < 0.05 * abs(plan_rate)
+    after = ctrl.step(1.0 + dt, dt, x, 0.0, 0.0)
+    jump = kin.pose(np.r_[x[:3], after.q_arm])[0] - kin.pose(cmd)[0]
+    assert np.linalg.norm(jump) < 1e-3
