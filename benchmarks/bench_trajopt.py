@@ -1,6 +1,6 @@
 """Trajectory optimization benchmark: solve time (cold, warm), success, violation, PyBullet check.
 
-    python benchmarks/bench_trajopt.py [--scenes 10] [--wipes 5] [--seed 0]
+    python benchmarks/bench_trajopt.py [--scenes 10] [--wipes 5] [--seed 0] [--execute [--delay 0.03 --hold 2]]
 
 Each scene draws two chairs with ``wipe_sim.world.random_chairs`` (the world's own generator) and
 a sequence of wipes like the trained policies' (paper §VI: they point towards the table centre):
@@ -22,8 +22,10 @@ and each wipe starts where the previous successful plan ended (as the executive 
 - with ``--execute``, every successful plan also executed by the admittance controller
   (``wipe_control.tracking.WipeController``, in-process at the physics rate, base and arm
   driven, no dirt on the table): the largest end-effector tracking error, the F/T reading away
-  from the contact window (the pad in the air: inertia, or a knock) and any contact but the
-  floor's and the pad's with the table from the descent to the lift.
+  from the contact window (the pad in the air: inertia, or a knock), any contact but the
+  floor's and the pad's with the table from the descent to the lift, and the normal-force error
+  at 10 N over the contact phase; ``--delay 0.03 --hold 2`` has the controller see its
+  measurements 30 ms late and command every second physics step, as in the ROS graph.
 """
 
 from __future__ import annotations
@@ -73,31 +75,44 @@ def collides(world: World, x: np.ndarray, pad_may_touch: bool = True) -> bool:
     return False
 
 
-def execute(plan, scene: Scene, hover_time: float, kin):
+def execute(plan, scene: Scene, hover_time: float, kin, delay: float = 0.0, hold: int = 1):
     """Run ``plan`` through the admittance controller (kinematics ``kin``) in a world of ``scene``
-    (starting at the plan's first state): (largest tracking error (m), largest |F/T| normal
-    reading more than 1 s away from the contact window (N), the unwanted contacts as (body kind,
-    robot link) pairs). Unlike tests/wipe_control/test_pybullet_wipe.py's run_plan, the whole plan
-    with its velocities and the slowing trajectory clock, as the node runs it."""
+    (starting at the plan's first state), the controller seeing joint states and wrench ``delay``
+    s late and commanding every ``hold`` physics steps (the graph's transport and scheduling):
+    (largest tracking error (m), largest |F/T| normal reading more than 1 s away from the contact
+    window (N), the unwanted contacts as (body kind, robot link) pairs, the RMS normal-force error
+    over the contact phase once the setpoint has ramped up (the node's figure, N), the same from
+    0.5 s into the contact phase (N), the largest contact force around it (N)). Unlike
+    tests/wipe_control/test_pybullet_wipe.py's run_plan, the whole plan with its velocities and the
+    slowing trajectory clock, as the node runs it."""
     from wipe_control.safety import STATE_JOINTS, SafetyLimits, validate_goal
-    from wipe_control.tracking import ControllerConfig, WipeController
+    from wipe_control.tracking import ControllerConfig, ExecutionStats, WipeController
 
     times, states, vels = plan.resampled()
     goal = validate_goal(list(STATE_JOINTS), times, states, vels, plan.contact_window, 10.0, 25.0, kin.position_limits)
     # Limits off: the figures say how far execution strays, the node's limits would stop it first.
     ctrl = WipeController(kin, goal, ControllerConfig(safety=SafetyLimits(force_limit=1e9, tracking_error_bound=1e9)), ("s",))
     (c0, c1), world = plan.contact_window, World(scene)
-    worst, f_away, hits, clock = 0.0, 0.0, set(), 0.0
+    worst, f_away, hits, clock, out = 0.0, 0.0, set(), 0.0, None
+    stats, landed, peak, lag, measured = ExecutionStats(), [], 0.0, int(round(delay / world.dt)), []
     try:
         for k in range(int(2 * times[-1] / world.dt)):  # the clock slows while the tool lags
             t = k * world.dt
-            q, f = world.joint_state()[0], world.wrench()[2]
+            measured = measured[-lag:] if lag else []
+            measured.append((t, world.joint_state()[0], world.wrench()[2]))
+            t_meas, q, f = measured[0]
             ctrl.safety.watchdog.feed("s", t)
-            out = ctrl.step(clock, world.dt, q, f, t)
+            if k % hold == 0:
+                out = ctrl.step(clock, world.dt * hold, q, f, t, t_meas=clock - (t - t_meas))
+                stats.add(out, goal.force_setpoint)
+                world.set_base_velocity(out.u_r, out.u_psi)
+                world.set_arm_targets(out.q_arm, out.qd_arm, t)
             clock += world.dt * ctrl.time_scale(out.tracking_error)
-            world.set_base_velocity(out.u_r, out.u_psi)
-            world.set_arm_targets(out.q_arm, out.qd_arm, t)
             world.step()
+            if c0 - 1.0 <= clock <= c1 + 0.5:
+                peak = max(peak, world.contact_normal_force())
+            if c0 + 0.5 <= clock <= c1:
+                landed.append(world.wrench()[2])
             worst = max(worst, out.tracking_error)
             if not c0 - 1.0 < clock < c1 + 1.0:
                 f_away = max(f_away, abs(f))
@@ -109,7 +124,8 @@ def execute(plan, scene: Scene, hover_time: float, kin):
                 break
     finally:
         world.close()
-    return worst, f_away, hits
+    landed_rms = float(np.sqrt(np.mean((np.array(landed) - goal.force_setpoint) ** 2))) if landed else float("nan")
+    return worst, f_away, hits, stats.rms_force_error, landed_rms, peak
 
 
 def main() -> None:
@@ -118,6 +134,8 @@ def main() -> None:
     ap.add_argument("--wipes", type=int, default=5, help="wipes per scene")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--execute", action="store_true", help="also execute every plan with the controller in PyBullet")
+    ap.add_argument("--delay", type=float, default=0.0, help="with --execute: measurements this late (s)")
+    ap.add_argument("--hold", type=int, default=1, help="with --execute: a command every this many physics steps")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
 
@@ -174,7 +192,7 @@ def main() -> None:
             if args.execute:
                 scene = Scene(chairs=chairs, particles=np.zeros((0, 2)), seed=args.seed + s,
                               base_start=tuple(state[:3]), arm_start=tuple(state[3:]))
-                executed.append(execute(r, scene, reach, kin))
+                executed.append(execute(r, scene, reach, kin, args.delay, args.hold))
             state = X[-1]
     world.close()
 
@@ -204,6 +222,11 @@ def main() -> None:
               f"{100 * np.median(track):.1f} cm, max {100 * track.max():.1f} cm, over 2 cm in {np.sum(track > 0.02)}; "
               f"F/T reading away from contact max {f_away.max():.1f} N (over 25 N in {np.sum(f_away > 25)}); "
               f"without unwanted contact {sum(not h for h in hits)}/{len(hits)} {[sorted(h) for h in hits if h]}")
+        rms, landed, peak = (np.array([e[i] for e in executed]) for i in (3, 4, 5))
+        print(f"  normal force at 10 N (measurements {1e3 * args.delay:.0f} ms late, a command every {args.hold} "
+              f"physics steps): RMS error over the contact phase once ramped up median {np.median(rms):.2f} N, "
+              f"max {rms.max():.2f} N, within 1.5 N in {np.sum(rms <= 1.5)}/{len(rms)}; from 0.5 s in median "
+              f"{np.nanmedian(landed):.2f} N; contact force peak max {peak.max():.1f} N")
 
 
 if __name__ == "__main__":

@@ -24,6 +24,14 @@ late (transport, and a busy CPU on a loaded machine). With D = 200 N·s/m (time 
 on the simulated pad) 50 ms of delay made the force loop ring (3–8 N RMS, landing peaks of
 24–27 N over the 25 N safety limit); D = 300 holds 10 N within 1.5 N RMS with up to 100 ms of
 delay and lands below 13 N, for 0.4–1.2 N RMS without delay (tests/wipe_control/test_pybullet_wipe.py).
+
+The measured force is low-passed at ``force_cutoff_hz`` (5 Hz) for the simulated pad, a damped
+sponge: above a few hertz its force follows the pad's velocity (c ẋ, c = 4 × 60 N·s/m) more than
+its depth, the loop's gain there is about c / D, and with 30 ms old measurements the unfiltered
+loop fell into a 13 Hz limit cycle (0–24 N) in half of the benchmark's plans. The filter's lag is
+what a soft contact's slow loop can afford; on a stiff contact (3·10⁴ N/m and up: a rigid tool
+on a rigid table) the loop is faster and the filter makes it ring, so there the filter goes off
+and D goes up (tests/wipe_control/test_admittance.py has both).
 """
 
 from __future__ import annotations
@@ -57,9 +65,13 @@ class AdmittanceGains:
     built up (a lag of ḟ_ref D / k_c: 3 N at the end of a 0.3 s ramp to 10 N). 0 disables it. The
     simulated pad is 3000 N/m flat on the table and half that on one edge; the stiffer figure
     errs towards too little feedforward, never an overshoot."""
-    force_cutoff_hz: float = 0.0
-    """Cut-off of the first-order low-pass on the measured force (Hz); 0 disables it (the simulated
-    F/T sensor is already low-passed at 30 Hz; a raw hardware sensor wants ~30 Hz here)."""
+    force_cutoff_hz: float = 5.0
+    """Cut-off of the first-order low-pass on the measured force (Hz); 0 disables it. The pad's
+    contact is a damped sponge (4 x 60 N s/m in the sim), so above a few hertz the force answers
+    the pad's velocity more than its depth, and the loop's gain there is ~c/D: with 30 ms old
+    measurements and a command every second physics step, 13 of 26 benchmark plans fell into a
+    13 Hz limit cycle (0-24 N, 4-6 N RMS) that 5 Hz removes (0.6-1.5 N), for 17° of lag at the
+    loop's 1.6 Hz crossover (k_e / 2πD)."""
 
     def __post_init__(self) -> None:
         if not (self.mass > 0 and self.damping >= 0 and self.stiffness >= 0 and self.release_stiffness >= 0

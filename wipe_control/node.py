@@ -61,6 +61,8 @@ PARAMETERS = {
                       "before the contact window counts as landed: pressing and the setpoint ramp start there"),
     "hold_depth": (ControllerConfig.hold_depth, "while pressing, the admittance alone sets the pad's depth along the "
                    "table normal (the plan's normal motion is dropped); false: plan + admittance offset"),
+    "level_pad": (ControllerConfig.level_pad, "near the contact, turn the pad's long side level with the table (the "
+                  "plan's roll dropped, its pitch kept)"),
     "pad_half_size": (list(ControllerConfig.pad_half_size), "half extents (m) of the pad's face along wiper x and y"),
     "force_limit": (25.0, "abort above this normal force (N) held for force_limit_hold"),
     "force_limit_hold": (0.03, "seconds the force must stay above force_limit before the abort (impacts read high for ms)"),
@@ -158,6 +160,7 @@ class ControlNode(Node):
             approach_offset=p["approach_offset"],
             landing_force=p["landing_force"],
             hold_depth=p["hold_depth"],
+            level_pad=p["level_pad"],
             pad_half_size=tuple(p["pad_half_size"]),
             ik_damping=p["ik_damping"],
             ik_singular_threshold=p["ik_singular_threshold"],

@@ -185,6 +185,19 @@ class WholeBodyKinematics:
         return oMf.translation.copy(), oMf.rotation.copy(), J[:, self.idx_v]
 
 
+def level_long_axis(R: np.ndarray, up: np.ndarray, weight: float = 1.0) -> np.ndarray:
+    """R turned by the smallest rotation that brings its y axis (the pad's 30 cm side) level, i.e.
+    perpendicular to the unit vector ``up``, scaled by ``weight`` in [0, 1]: the roll about the
+    pad's x axis goes, the pitch about its y axis stays."""
+    y = R[:, 1]
+    y_level = y - (y @ up) * up
+    axis = np.cross(y, y_level / np.linalg.norm(y_level))
+    sin_angle = np.linalg.norm(axis)
+    if sin_angle < 1e-12 or weight <= 0.0:
+        return R
+    return pin.exp3(axis / sin_angle * (weight * np.arcsin(min(sin_angle, 1.0)))) @ R
+
+
 def damped_pinv(J: np.ndarray, damping: float, threshold: float) -> np.ndarray:
     """Damped least-squares inverse V diag(σ / (σ² + λ²)) Uᵀ of J = U diag(σ) Vᵀ, with the damping
     switched on only near a singularity: λ² = damping² (1 − (σ_min / threshold)²) when
@@ -272,6 +285,14 @@ class ControllerConfig:
     The plan's own motion along the normal is dropped there: its descent continuing after an
     early landing, and the few millimetres its pad height ripples over the wipe, which the
     admittance otherwise has to undo through the contact (~3 N per mm)."""
+    level_pad: bool = True
+    """Near the contact (within ``force_window`` of it) turn the pad's long (y) axis level with the
+    table: the plan's roll is dropped, its pitch (free in eq. 7, §VI) kept. A roll left by the OCP
+    (median 0.9°, up to 6.6° in ``benchmarks/bench_trajopt.py``'s plans) lifts one end of the 30 cm
+    pad 5 mm per degree, more than the ~3 mm the pad sinks at 10 N: it pressed on one corner, a
+    quarter of the contact's stiffness, until the pad's pitch turned it flat, and the force
+    jumped from 9 to 25 N. The levelling fades in over the first half of the force window before
+    the contact and out over the half window after it."""
     pad_half_size: tuple[float, float] = (0.025, 0.15)
     """Half extents (m) of the pad's face along the wiper frame's x and y (the 5 x 30 cm pad), whose
     corners give the deepest face point for ``hold_depth``."""
@@ -340,6 +361,17 @@ class WipeController:
     def duration(self) -> float:
         return self.reference.duration
 
+    def _level_weight(self, t: float) -> float:
+        """How much of the pad's roll ``level_pad`` removes at time ``t``: a smoothstep from 0 to 1
+        over the first half of the force window before the contact window (the pad in the air),
+        1 over the window, and back to 0 over the half window after it, while the pad lifts: both
+        ends then stay above the lower of the plan's ends and the pad's centre."""
+        (t0, t1), half = self.goal.contact_window, 0.5 * self.config.force_window
+        if half <= 0:
+            return 1.0 if t0 <= t <= t1 else 0.0
+        u = float(np.clip(min(t - (t0 - 2 * half), (t1 + half) - t) / half, 0.0, 1.0))
+        return u * u * (3.0 - 2.0 * u)
+
     def time_scale(self, tracking_error: float) -> float:
         """Rate of the trajectory clock for the last tracking error: 1 up to slow_down_error[0],
         falling linearly to min_time_scale at slow_down_error[1] and beyond."""
@@ -384,6 +416,8 @@ class WipeController:
         in_contact = near(0.0)
         feel = near(cfg.force_window)
         p_ref, R_ref = self.kin.pose(x_ref)
+        if cfg.level_pad and feel:
+            R_ref = level_long_axis(R_ref, -self.n_press, self._level_weight(t))
         depth = float(np.max((p_ref + self._corners @ R_ref.T) @ self.n_press))  # the plan's deepest face point
         # Pressing starts at the contact window or at a landing felt before it (``landing_force``),
         # the setpoint ramping from the force measured then, and lasts to the window's end.

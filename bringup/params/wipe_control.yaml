@@ -10,6 +10,7 @@
     approach_offset: 0.0  # the pad arrives this far (m) above its planned path at the contact start; the admittance lowers it
     landing_force: 3.0  # force (N) at which a pad touching the table within force_window before the contact window counts as landed
     hold_depth: true  # while pressing, the admittance alone sets the pad's depth along the table normal
+    level_pad: true  # near the contact, turn the pad's long side level with the table (the plan's roll dropped, its pitch kept)
     pad_half_size: [0.025, 0.15]  # half extents (m) of the pad's face along wiper x and y
     force_limit: 25.0  # abort above this normal force (N) held for force_limit_hold
     force_limit_hold: 0.03  # seconds the force must stay above force_limit before the abort (impacts read high for ms)
@@ -27,7 +28,7 @@
     min_offset: -0.03  # largest pad offset away from the table (m, negative)
     max_offset_speed: 0.05  # largest pad offset rate (m/s)
     contact_stiffness: 3000.0  # expected contact stiffness k_c (N/m): the pad moves in at the setpoint's rate / k_c while it ramps
-    force_cutoff_hz: 0.0  # low-pass cut-off on the measured force (Hz, 0: off)
+    force_cutoff_hz: 5.0  # low-pass cut-off on the measured force (Hz, 0: off)
     base_k_x: 2.0  # base along-track gain (1/s)
     base_k_y: 100.0  # base cross-track gain (1/m^2)
     base_k_psi: 3.0  # base heading gain (1/s)

@@ -13,8 +13,9 @@ def press(k_e: float, gap: float, seconds: float, gains: AdmittanceGains | None 
     """Pad target = admittance offset d (the position-controlled arm follows it exactly); the table
     surface is ``gap`` metres below the planned pad and pushes back with k_e · penetration. The
     setpoint ramps to 10 N over ``ramp`` seconds, as in the controller (with ``feedforward`` its
-    rate is given to the law, as the controller does)."""
-    adm = NormalAdmittance(gains)
+    rate is given to the law, as the controller does). Unless ``gains`` say otherwise, the law
+    alone: no low-pass on the force (for the damped sponge of the sim, see the last test)."""
+    adm = NormalAdmittance(gains or AdmittanceGains(force_cutoff_hz=0.0))
     forces, offsets = [], []
     f = 0.0
     for k in range(int(seconds / DT)):
@@ -42,7 +43,7 @@ def test_a_force_step_on_a_very_stiff_table_overshoots_but_settles():
 
 
 def test_approaches_a_lower_table_at_f_ref_over_D_and_then_presses():
-    gains = AdmittanceGains()
+    gains = AdmittanceGains(force_cutoff_hz=0.0)
     forces, offsets = press(2e4, gap=0.005, seconds=3.0, gains=gains, ramp=0.0)
     first = int(np.argmax(forces > 0))
     speed = offsets[first - 1] / (first * DT)
@@ -121,3 +122,28 @@ def test_the_setpoint_rate_fed_forward_removes_the_ramp_lag(k_e):
     assert following.max() < 10.1
     ramp = np.minimum(np.arange(len(following)) * DT / 0.3, 1.0) * 10.0
     assert np.sqrt(np.mean((following - ramp) ** 2)) < 0.5 * np.sqrt(np.mean((lagging - ramp) ** 2))
+
+
+def sponge(cutoff_hz: float, delay: float = 0.03, hold: int = 2, k: float = 3000.0, c: float = 240.0) -> np.ndarray:
+    """The sim's pad: a damped sponge (f = k x + c ẋ while touching, 4 points x 750 N/m and 60 N s/m)
+    under a stiff position servo at 240 Hz; the law sees the force ``delay`` s late and commands
+    every ``hold`` steps (the graph). Returns the contact force over 3 s of pressing at 10 N."""
+    dt = 1.0 / 240.0
+    adm = NormalAdmittance(AdmittanceGains(force_cutoff_hz=cutoff_hz))
+    lag, x, target, forces = int(round(delay / dt)), 0.0, 0.0, []
+    for i in range(int(3.0 / dt)):
+        x_dot, x = (target - x) / dt, target
+        forces.append(max(0.0, k * x + c * x_dot) if x > 0 else 0.0)
+        if i % hold == 0:
+            measured = forces[-1 - lag] if len(forces) > lag else 0.0
+            target = adm.step(measured, force_setpoint(i * dt, (0.0, 3.0), 10.0, 0.3), hold * dt, pressing=True)
+    return np.array(forces)
+
+
+def test_the_force_low_pass_stops_the_limit_cycle_on_the_damped_sponge():
+    """Above a few hertz the sponge's force answers the pad's velocity (c ẋ) more than its depth:
+    with 30 ms of delay the unfiltered loop cycles between 0 and ~24 N; 5 Hz holds 10 N."""
+    settled = slice(240, None)  # after the first second
+    unfiltered, filtered = sponge(0.0)[settled], sponge(5.0)[settled]
+    assert np.sqrt(np.mean((unfiltered - 10.0) ** 2)) > 3.0 and unfiltered.min() == 0.0
+    assert np.sqrt(np.mean((filtered - 10.0) ** 2)) < 0.3 and filtered.max() < 11.0

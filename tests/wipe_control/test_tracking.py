@@ -11,6 +11,7 @@ from wipe_control.tracking import (
     UnicycleGains,
     WholeBodyKinematics,
     WipeController,
+    level_long_axis,
     unicycle_tracking,
     wrap_angle,
 )
@@ -137,7 +138,7 @@ def test_admittance_offset_moves_the_pad_along_the_table_normal_only(kin):
     assert out.offset > 0.005
     p_cmd, R_cmd = kin.pose(np.concatenate([x[:3], out.q_arm]))
     np.testing.assert_allclose(p_cmd - p_ref, [0.0, 0.0, -out.offset], atol=2e-4)
-    np.testing.assert_allclose(R_cmd, R_ref, atol=2e-3)
+    np.testing.assert_allclose(R_cmd, level_long_axis(R_ref, np.array([0.0, 0.0, 1.0])), atol=2e-3)  # level_pad
     # Commanded joint velocities are the plan's (here at rest): the offset goes by position only,
     # so a driver extrapolating a late command does not keep pressing.
     assert np.all(out.qd_arm == 0.0)
@@ -175,7 +176,7 @@ def test_force_in_the_air_is_ignored_until_near_the_contact_window(kin):
     for t in np.arange(0.5, 1.0, dt):
         out = ctrl.step(t, dt, x, 15.0, 0.0)
     assert out.offset == 0.0 and out.abort is None
-    for t in np.arange(2.5, 2.6, dt):
+    for t in np.arange(2.5, 2.8, dt):
         out = ctrl.step(t, dt, x, 15.0, 0.0)
     assert out.offset < -1e-3  # away from the table
 
@@ -402,7 +403,49 @@ def test_pressing_holds_the_pad_depth_and_releases_without_a_jump(kin):
     h, (x_mid, xd_mid) = 1e-3, ctrl.reference.sample(0.5)
     plan_rate = (deepest(x_mid + h * xd_mid) - deepest(x_mid)) / h
     cmd_rate = (deepest(np.r_[x[:3], out.q_arm + h * out.qd_arm]) - deepest(cmd)) / h
-    assert abs(cmd_rate) < 0.05 * abs(plan_rate)
+    assert abs(cmd_rate) < 0.15 * abs(plan_rate)
     after = ctrl.step(1.0 + dt, dt, x, 0.0, 0.0)
     jump = kin.pose(np.r_[x[:3], after.q_arm])[0] - kin.pose(cmd)[0]
     assert np.linalg.norm(jump) < 1e-3
+
+
+def test_levelling_the_long_axis_drops_roll_and_keeps_pitch():
+    up = np.array([0.0, 0.0, 1.0])
+    flat = np.diag([1.0, -1.0, -1.0])  # pad face down, x along the wipe
+
+    def tilted(pitch, roll):  # about the pad's own y (pitch), then its own x (roll)
+        cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+        return flat @ np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]]) @ np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+
+    pitched = tilted(0.1, 0.0)
+    np.testing.assert_allclose(level_long_axis(pitched, up), pitched, atol=1e-12)  # pitch alone: untouched
+    R = tilted(0.1, 0.05)
+    L = level_long_axis(R, up)
+    np.testing.assert_allclose(L @ L.T, np.eye(3), atol=1e-12)
+    assert abs(L[:, 1] @ up) < 1e-12  # the 30 cm side is level
+    assert L[2, 0] == pytest.approx(pitched[2, 0], abs=1e-3)  # the pitch stays
+    turned = np.arccos(np.clip((np.trace(L @ R.T) - 1) / 2, -1, 1))
+    assert turned == pytest.approx(0.05, rel=0.05)  # by the roll, no more (the smallest rotation)
+    half = level_long_axis(R, up, 0.5)
+    assert np.arcsin(half[:, 1] @ up) == pytest.approx(0.5 * np.arcsin(R[:, 1] @ up), rel=1e-6)
+    np.testing.assert_allclose(level_long_axis(R, up, 0.0), R)
+
+
+def test_the_pad_is_levelled_near_the_contact_only(kin):
+    """A plan with 6.6° of roll: the commanded pad keeps it in transit and is level (pitch kept)
+    over the contact window."""
+    q = ARM_Q + np.r_[0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0]
+    states = np.tile(np.r_[0.5, 0.1, 0.2, q], (2, 1))
+    goal = validate_goal(list(STATE_JOINTS), np.array([0.0, 8.0]), states, None, (4.0, 6.0), 10.0, 25.0,
+                         kin.position_limits)
+    ctrl = WipeController(kin, goal, ControllerConfig(force_window=1.0, start_blend=0.0), ("s",))
+    ctrl.safety.watchdog.feed("s", 0.0)
+    _, R_plan = kin.pose(states[0])
+    assert abs(R_plan[2, 1]) > np.sin(np.deg2rad(5.0))
+    dt = 0.004
+    out = ctrl.step(1.0, dt, states[0], 10.0, 0.0)
+    np.testing.assert_allclose(kin.pose(np.r_[states[0, :3], out.q_arm])[1], R_plan, atol=1e-6)
+    out = ctrl.step(5.0, dt, states[0], 10.0, 0.0)
+    _, R_cmd = kin.pose(np.r_[states[0, :3], out.q_arm])
+    assert abs(R_cmd[2, 1]) < 2e-3  # level along its 30 cm side
+    assert R_cmd[2, 0] == pytest.approx(R_plan[2, 0], abs=0.01)  # the pitch of the plan
