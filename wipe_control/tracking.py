@@ -219,11 +219,13 @@ class ControllerConfig:
     safety: SafetyLimits = SafetyLimits()
     force_ramp: float = 0.3
     """Seconds over which the force setpoint rises from 0 at the contact window's start."""
-    force_window: float = 1.0
+    force_window: float = 2.0
     """Seconds before and after the contact window in which the measured force drives the
     admittance law (a table higher than planned is met early; the pad leaves it late). Outside,
     the pad is in the air: the F/T reading is the pad's inertia and noise, and feeding it back
-    would only shake the arm (the safety limit still watches it)."""
+    would only shake the arm (the safety limit still watches it). It covers most of the descent
+    (8 cm at 3 cm/s): with 1 s, plans that tilt the pad pressed a corner on the table up to 2 s
+    before their wipe, unheard, at up to 25 N."""
     approach_offset: float = 0.0
     """Height (m) above its planned path at which the pad arrives at the contact window's start
     (the offset is pulled there during the ``force_window`` before it); the admittance law then
@@ -365,12 +367,19 @@ class WipeController:
         """How much of the pad's roll ``level_pad`` removes at time ``t``: a smoothstep from 0 to 1
         over the first half of the force window before the contact window (the pad in the air),
         1 over the window, and back to 0 over the half window after it, while the pad lifts: both
-        ends then stay above the lower of the plan's ends and the pad's centre."""
+        ends then stay above the lower of the plan's ends and the pad's centre. Once pressing has
+        started the weight does not grow: turning a pad that presses one corner flat puts the
+        admittance's depth on all four (a rolled plan landing early read 26 N)."""
         (t0, t1), half = self.goal.contact_window, 0.5 * self.config.force_window
-        if half <= 0:
-            return 1.0 if t0 <= t <= t1 else 0.0
-        u = float(np.clip(min(t - (t0 - 2 * half), (t1 + half) - t) / half, 0.0, 1.0))
-        return u * u * (3.0 - 2.0 * u)
+
+        def weight(t: float) -> float:
+            if half <= 0:
+                return 1.0 if t0 <= t <= t1 else 0.0
+            u = float(np.clip(min(t - (t0 - 2 * half), (t1 + half) - t) / half, 0.0, 1.0))
+            return u * u * (3.0 - 2.0 * u)
+
+        landed = self._landing is not None and t >= self._landing[0]
+        return min(weight(t), weight(self._landing[0])) if landed else weight(t)
 
     def time_scale(self, tracking_error: float) -> float:
         """Rate of the trajectory clock for the last tracking error: 1 up to slow_down_error[0],

@@ -132,10 +132,11 @@ def first_trajopt_plan():
 
 
 def contact_slice(plan):
-    """(times, states, contact window, scene starting the robot there) of a plan's knots from ~0.9 s
-    before its contact phase to ~2 s after it (the pad lifts at 3 cm/s)."""
+    """(times, states, contact window, scene starting the robot there) of a plan's knots from ~2.5 s
+    before its contact phase (the pad in the air, its descent starting: a tilted pad may touch
+    the table with a corner up to 2 s before the wipe) to ~2 s after it (the pad lifts at 3 cm/s)."""
     times, (c0, c1) = plan.times, plan.contact_window
-    k0 = int(np.flatnonzero(times <= c0 - 0.9)[-1])
+    k0 = int(np.flatnonzero(times <= c0 - 2.5)[-1])
     k1 = int(np.flatnonzero(times >= c1 + 2.0)[0])
     states = plan.states[k0 : k1 + 1]
     scene = Scene(particles=np.zeros((0, 2)), chairs=(), base_start=tuple(states[0, :3]), arm_start=tuple(states[0, 3:]))
@@ -152,8 +153,8 @@ def trajopt_plan():
 
 
 def test_presses_and_tracks_a_trajopt_wipe(kin, trajopt_plan):
-    """The planner's wipe from about 1 s before its contact phase (the robot starts there) to
-    about 1 s after it. The transits before and after are left out: the planner's Euler knots there
+    """The planner's wipe from about 2.5 s before its contact phase (the robot starts there) to
+    about 2 s after it. The transits before and after are left out: the planner's Euler knots there
     are up to a second apart while the base turns and drives at once, a path no unicycle follows
     exactly (an exact arc ends up to 13 cm from the next knot), so whether the arm can absorb the
     base's error there depends on the plan: that is a planner property, not this controller's."""

@@ -260,8 +260,10 @@ def test_the_trajectory_clock_slows_while_the_tool_lags(kin):
 def test_the_arm_blends_from_where_it_is_into_the_plan(kin):
     """The goal's first posture 0.1 rad off the measured arm (it was still lifting the pad when
     the plan was asked for): the first command is the measured arm, not a jump; after
-    ``start_blend`` the command is the plan's (the contact window far off: no admittance offset)."""
+    ``start_blend`` the command is the plan's (the contact window far off: no admittance offset,
+    no levelling)."""
     ctrl, x = make_controller(kin, window=(1.9, 2.0))
+    ctrl = WipeController(kin, ctrl.goal, ControllerConfig(force_window=1.0), ("s",))
     ctrl.safety.watchdog.feed("s", 0.0)
     measured = x.copy()
     measured[3:] += 0.1
@@ -449,3 +451,11 @@ def test_the_pad_is_levelled_near_the_contact_only(kin):
     _, R_cmd = kin.pose(np.r_[states[0, :3], out.q_arm])
     assert abs(R_cmd[2, 1]) < 2e-3  # level along its 30 cm side
     assert R_cmd[2, 0] == pytest.approx(R_plan[2, 0], abs=0.01)  # the pitch of the plan
+    # Landed early (0.9 s before the window, the levelling 10 % in): it goes no further while
+    # pressing, so a pad pressing one corner is not turned flat onto all four.
+    ctrl = WipeController(kin, goal, ControllerConfig(force_window=1.0, start_blend=0.0), ("s",))
+    ctrl.safety.watchdog.feed("s", 0.0)
+    ctrl.step(3.1, dt, states[0], 10.0, 0.0)
+    out = ctrl.step(5.0, dt, states[0], 10.0, 0.0)
+    _, R_cmd = kin.pose(np.r_[states[0, :3], out.q_arm])
+    assert np.arcsin(R_cmd[2, 1]) == pytest.approx((1 - 0.104) * np.arcsin(R_plan[2, 1]), rel=0.02)
