@@ -59,6 +59,9 @@ PARAMETERS = {
                      "drives the admittance (outside, the pad is in the air and the reading is ignored)"),
     "landing_force": (ControllerConfig.landing_force, "force (N) at which a pad touching the table within force_window "
                       "before the contact window counts as landed: pressing and the setpoint ramp start there"),
+    "landing_time": (ControllerConfig.landing_time, "seconds the force must hold landing_force for a landing"),
+    "landing_height": (ControllerConfig.landing_height, "a landing needs the plan's pad within this (m) above its depth "
+                       "at the contact start"),
     "hold_depth": (ControllerConfig.hold_depth, "while pressing, the admittance alone sets the pad's depth along the "
                    "table normal (the plan's normal motion is dropped); false: plan + admittance offset"),
     "level_pad": (ControllerConfig.level_pad, "near the contact, turn the pad's long side level with the table (the "
@@ -159,6 +162,8 @@ class ControlNode(Node):
             force_window=p["force_window"],
             approach_offset=p["approach_offset"],
             landing_force=p["landing_force"],
+            landing_time=p["landing_time"],
+            landing_height=p["landing_height"],
             hold_depth=p["hold_depth"],
             level_pad=p["level_pad"],
             pad_half_size=tuple(p["pad_half_size"]),

@@ -279,7 +279,14 @@ class ControllerConfig:
     ``force_window`` before the contact window (a table higher than planned, or a plan whose
     tilted pad meets the top with one edge before its descent ends): pressing starts there, the
     setpoint ramping from the force measured at that tick. Without contact pressing starts at the
-    contact window's start."""
+    contact window's start. The force must hold for ``landing_time`` with the plan's pad within
+    ``landing_height`` of its depth at the window's start: in the full demo single F/T spikes of
+    5-12 N in the air started pressing 6 cm above the table, where the pad then hovered."""
+    landing_time: float = 0.03
+    """Seconds the force must stay at ``landing_force`` for a landing."""
+    landing_height: float = 0.025
+    """Height (m) above its depth at the contact window's start within which the plan's deepest
+    pad point must be for a landing (tilted plans touched with a corner 17 mm above)."""
     hold_depth: bool = True
     """While pressing, the pad's deepest face point keeps the depth along the table normal it had
     when pressing started, and the admittance offset alone moves it (hybrid force/position
@@ -303,12 +310,13 @@ class ControllerConfig:
         if (self.ik_iterations < 1 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
                 or self.force_window < 0 or self.approach_offset < 0 or not 0 < self.min_time_scale <= 1
                 or self.start_blend < 0 or self.base_smoothing < 0 or self.base_error_filter < 0
-                or self.landing_force <= 0 or min(self.pad_half_size) < 0
+                or self.landing_force <= 0 or min(self.pad_half_size) < 0 or self.landing_time < 0
+                or self.landing_height < 0
                 or not 0 <= self.slow_down_error[0] < self.slow_down_error[1]):
             raise ValueError(
                 f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
                 f"force_window, approach_offset, start_blend, base_smoothing, base_error_filter, pad_half_size >= 0, "
-                f"landing_force > 0, "
+                f"landing_force > 0, landing_time, landing_height >= 0, "
                 f"0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
             )
         if self.interpolation not in ("linear", "cubic"):
@@ -357,11 +365,20 @@ class WipeController:
         hx, hy = config.pad_half_size
         self._corners = np.array([[sx * hx, sy * hy, 0.0] for sx in (-1, 1) for sy in (-1, 1)])  # wiper frame
         self._landing: tuple[float, float, float] | None = None  # (t, force, deepest face depth) when pressing began
+        self._touching_since: float | None = None  # trajectory time since which the force is at landing_force
+        t0 = goal.contact_window[0]
+        p0, R0 = kinematics.pose(self.reference.sample(t0)[0])
+        self._depth_at_contact = self._deepest(p0, R0)
         self._hold = 0.0  # ``hold_depth``'s correction of the plan along the pressing direction (m)
 
     @property
     def duration(self) -> float:
         return self.reference.duration
+
+    def _deepest(self, p: np.ndarray, R: np.ndarray) -> float:
+        """How far (m) the deepest corner of the pad's face at pose (p, R) lies along the pressing
+        direction."""
+        return float(np.max((p + self._corners @ R.T) @ self.n_press))
 
     def _level_weight(self, t: float) -> float:
         """How much of the pad's roll ``level_pad`` removes at time ``t``: a smoothstep from 0 to 1
@@ -425,12 +442,16 @@ class WipeController:
         in_contact = near(0.0)
         feel = near(cfg.force_window)
         p_ref, R_ref = self.kin.pose(x_ref)
+        plan_depth = self._deepest(p_ref, R_ref)  # of the plan itself, for the landing's gate
         if cfg.level_pad and feel:
             R_ref = level_long_axis(R_ref, -self.n_press, self._level_weight(t))
-        depth = float(np.max((p_ref + self._corners @ R_ref.T) @ self.n_press))  # the plan's deepest face point
+        depth = self._deepest(p_ref, R_ref)  # the commanded pad's deepest face point
         # Pressing starts at the contact window or at a landing felt before it (``landing_force``),
         # the setpoint ramping from the force measured then, and lasts to the window's end.
-        if self._landing is None and t0 < t1 and (t0 <= t <= t1 or (feel and t < t0 and f_n >= cfg.landing_force)):
+        touching = feel and t < t0 and f_n >= cfg.landing_force and plan_depth >= self._depth_at_contact - cfg.landing_height
+        self._touching_since = (self._touching_since if self._touching_since is not None else t) if touching else None
+        landed = touching and t - self._touching_since >= cfg.landing_time
+        if self._landing is None and t0 < t1 and (t0 <= t <= t1 or landed):
             self._landing = (t, float(np.clip(f_n, 0.0, self.goal.force_setpoint)), depth)
         pressing = self._landing is not None and t <= t1
         if pressing:

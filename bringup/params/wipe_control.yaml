@@ -9,6 +9,8 @@
     force_window: 2.0  # seconds around the contact window in which the measured force drives the admittance
     approach_offset: 0.0  # the pad arrives this far (m) above its planned path at the contact start; the admittance lowers it
     landing_force: 3.0  # force (N) at which a pad touching the table within force_window before the contact window counts as landed
+    landing_time: 0.03  # seconds the force must hold landing_force for a landing
+    landing_height: 0.025  # a landing needs the plan's pad within this (m) above its depth at the contact start
     hold_depth: true  # while pressing, the admittance alone sets the pad's depth along the table normal
     level_pad: true  # near the contact, turn the pad's long side level with the table (the plan's roll dropped, its pitch kept)
     pad_half_size: [0.025, 0.15]  # half extents (m) of the pad's face along wiper x and y

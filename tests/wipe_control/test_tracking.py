@@ -356,21 +356,47 @@ def test_the_base_error_is_low_passed_before_the_arm_makes_up_for_it(kin):
 
 def test_a_landing_felt_before_the_window_starts_pressing_there(kin):
     """The pad meets the table 0.5 s before the planned contact (a higher table, a tilted pad's
-    edge): pressing starts at that tick and the setpoint ramps from the force felt there."""
+    edge): once the force has held for ``landing_time``, pressing starts and the setpoint ramps
+    from the force felt there. A single spike (the pad's inertia, a knock) is no landing."""
     times = np.array([0.0, 6.0])
     states = np.tile(np.concatenate([[0.5, 0.1, 0.2], ARM_Q]), (2, 1))
     goal = validate_goal(list(STATE_JOINTS), times, states, None, (3.0, 5.0), 10.0, 25.0, kin.position_limits)
-    ctrl = WipeController(kin, goal, ControllerConfig(force_window=1.0, force_ramp=0.3, landing_force=3.0), ("s",))
+    cfg = ControllerConfig(force_window=1.0, force_ramp=0.3, landing_force=3.0, landing_time=0.03)
+    ctrl = WipeController(kin, goal, cfg, ("s",))
     ctrl.safety.watchdog.feed("s", 0.0)
     dt = 0.004
     for t in np.arange(2.0, 2.5, dt):  # in the force window, below the landing force: not yet
         assert ctrl.step(t, dt, states[0], 2.0, 0.0).force_ref == 0.0
-    out = ctrl.step(2.5, dt, states[0], 4.0, 0.0)
-    assert out.force_ref == pytest.approx(4.0) and not out.in_contact_phase
-    out = ctrl.step(2.65, dt, states[0], 4.0, 0.0)
-    assert out.force_ref == pytest.approx(7.0)  # half-way up the 0.3 s ramp from 4 N
-    assert ctrl.step(2.9, dt, states[0], 4.0, 0.0).force_ref == pytest.approx(10.0)
+    assert ctrl.step(2.5, dt, states[0], 12.0, 0.0).force_ref == 0.0  # a spike
+    assert ctrl.step(2.504, dt, states[0], 0.5, 0.0).force_ref == 0.0
+    t, out = 2.508, None
+    while out is None or out.force_ref == 0.0:
+        out = ctrl.step(t, dt, states[0], 4.0, 0.0)
+        t += dt
+    t_land = t - dt
+    assert t_land - 2.508 == pytest.approx(0.03, abs=dt + 1e-9) and not out.in_contact_phase
+    assert out.force_ref == pytest.approx(4.0)
+    assert ctrl.step(t_land + 0.15, dt, states[0], 4.0, 0.0).force_ref == pytest.approx(7.0)  # half-way up the ramp
+    assert ctrl.step(t_land + 0.31, dt, states[0], 4.0, 0.0).force_ref == pytest.approx(10.0)
     assert ctrl.step(5.1, dt, states[0], 0.0, 0.0).force_ref == 0.0  # the window's end still ends it
+
+
+def test_no_landing_while_the_plan_holds_the_pad_high(kin):
+    """A force felt while the plan's pad is still more than ``landing_height`` above where it will
+    press is no landing: pressing there would hold the pad in the air."""
+    high = ARM_Q + np.r_[0.0, -0.15, 0.0, 0.0, 0.0, 0.0, 0.0]  # the pad a few cm higher
+    states = np.vstack([np.r_[0.5, 0.1, 0.2, high], np.r_[0.5, 0.1, 0.2, ARM_Q], np.r_[0.5, 0.1, 0.2, ARM_Q]])
+    assert kin.pose(states[0])[0][2] - kin.pose(states[1])[0][2] > 0.04
+    goal = validate_goal(list(STATE_JOINTS), np.array([0.0, 3.0, 6.0]), states, None, (3.0, 5.0), 10.0, 25.0,
+                         kin.position_limits)
+    ctrl = WipeController(kin, goal, ControllerConfig(force_window=2.0, interpolation="linear"), ("s",))
+    ctrl.safety.watchdog.feed("s", 0.0)
+    dt = 0.004
+    for t in np.arange(1.2, 1.4, dt):  # 4 cm up: a steady 6 N is not the table
+        assert ctrl.step(t, dt, states[0], 6.0, 0.0).force_ref == 0.0
+    for t in np.arange(2.8, 2.9, dt):  # < 1 cm up: it is
+        out = ctrl.step(t, dt, states[0], 6.0, 0.0)
+    assert out.force_ref > 6.0
 
 
 def test_pressing_holds_the_pad_depth_and_releases_without_a_jump(kin):
@@ -451,11 +477,13 @@ def test_the_pad_is_levelled_near_the_contact_only(kin):
     _, R_cmd = kin.pose(np.r_[states[0, :3], out.q_arm])
     assert abs(R_cmd[2, 1]) < 2e-3  # level along its 30 cm side
     assert R_cmd[2, 0] == pytest.approx(R_plan[2, 0], abs=0.01)  # the pitch of the plan
-    # Landed early (0.9 s before the window, the levelling 10 % in): it goes no further while
+    # Landed early (0.9 s before the window): the levelling goes no further while
     # pressing, so a pad pressing one corner is not turned flat onto all four.
     ctrl = WipeController(kin, goal, ControllerConfig(force_window=1.0, start_blend=0.0), ("s",))
     ctrl.safety.watchdog.feed("s", 0.0)
-    ctrl.step(3.1, dt, states[0], 10.0, 0.0)
+    for t in np.arange(3.1, 3.15, dt):  # the force held for landing_time
+        ctrl.step(t, dt, states[0], 10.0, 0.0)
     out = ctrl.step(5.0, dt, states[0], 10.0, 0.0)
     _, R_cmd = kin.pose(np.r_[states[0, :3], out.q_arm])
-    assert np.arcsin(R_cmd[2, 1]) == pytest.approx((1 - 0.104) * np.arcsin(R_plan[2, 1]), rel=0.02)
+    # landed 0.03 s after the touch at 3.1 s, the levelling's smoothstep then at 17-18 %
+    assert 0.80 < np.arcsin(R_cmd[2, 1]) / np.arcsin(R_plan[2, 1]) < 0.85
