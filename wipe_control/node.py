@@ -66,6 +66,7 @@ PARAMETERS = {
                    "table normal (the plan's normal motion is dropped); false: plan + admittance offset"),
     "level_pad": (ControllerConfig.level_pad, "near the contact, turn the pad's long side level with the table (the "
                   "plan's roll dropped, its pitch kept)"),
+    "level_fade": (ControllerConfig.level_fade, "seconds over which level_pad fades out once it drives a joint to its limit"),
     "pad_half_size": (list(ControllerConfig.pad_half_size), "half extents (m) of the pad's face along wiper x and y"),
     "force_limit": (25.0, "abort above this normal force (N) held for force_limit_hold"),
     "force_limit_hold": (0.03, "seconds the force must stay above force_limit before the abort (impacts read high for ms)"),
@@ -166,6 +167,7 @@ class ControlNode(Node):
             landing_height=p["landing_height"],
             hold_depth=p["hold_depth"],
             level_pad=p["level_pad"],
+            level_fade=p["level_fade"],
             pad_half_size=tuple(p["pad_half_size"]),
             ik_damping=p["ik_damping"],
             ik_singular_threshold=p["ik_singular_threshold"],

@@ -302,6 +302,9 @@ class ControllerConfig:
     quarter of the contact's stiffness, until the pad's pitch turned it flat, and the force
     jumped from 9 to 25 N. The levelling fades in over the first half of the force window before
     the contact and out over the half window after it."""
+    level_fade: float = 0.5
+    """Seconds over which ``level_pad`` fades out for the rest of a goal once it drives an arm
+    joint to its limit."""
     pad_half_size: tuple[float, float] = (0.025, 0.15)
     """Half extents (m) of the pad's face along the wiper frame's x and y (the 5 x 30 cm pad), whose
     corners give the deepest face point for ``hold_depth``."""
@@ -311,12 +314,12 @@ class ControllerConfig:
                 or self.force_window < 0 or self.approach_offset < 0 or not 0 < self.min_time_scale <= 1
                 or self.start_blend < 0 or self.base_smoothing < 0 or self.base_error_filter < 0
                 or self.landing_force <= 0 or min(self.pad_half_size) < 0 or self.landing_time < 0
-                or self.landing_height < 0
+                or self.landing_height < 0 or self.level_fade < 0
                 or not 0 <= self.slow_down_error[0] < self.slow_down_error[1]):
             raise ValueError(
                 f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
                 f"force_window, approach_offset, start_blend, base_smoothing, base_error_filter, pad_half_size >= 0, "
-                f"landing_force > 0, landing_time, landing_height >= 0, "
+                f"landing_force > 0, landing_time, landing_height, level_fade >= 0, "
                 f"0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
             )
         if self.interpolation not in ("linear", "cubic"):
@@ -365,6 +368,7 @@ class WipeController:
         hx, hy = config.pad_half_size
         self._corners = np.array([[sx * hx, sy * hy, 0.0] for sx in (-1, 1) for sy in (-1, 1)])  # wiper frame
         self._landing: tuple[float, float, float] | None = None  # (t, force, deepest face depth) when pressing began
+        self._level_scale, self._level_fading = 1.0, False  # level_pad's share, and whether it is fading out
         self._touching_since: float | None = None  # trajectory time since which the force is at landing_force
         t0 = goal.contact_window[0]
         p0, R0 = kinematics.pose(self.reference.sample(t0)[0])
@@ -443,8 +447,9 @@ class WipeController:
         feel = near(cfg.force_window)
         p_ref, R_ref = self.kin.pose(x_ref)
         plan_depth = self._deepest(p_ref, R_ref)  # of the plan itself, for the landing's gate
-        if cfg.level_pad and feel:
-            R_ref = level_long_axis(R_ref, -self.n_press, self._level_weight(t))
+        level = self._level_weight(t) * self._level_scale if cfg.level_pad and feel else 0.0
+        if level > 0:
+            R_ref = level_long_axis(R_ref, -self.n_press, level)
         depth = self._deepest(p_ref, R_ref)  # the commanded pad's deepest face point
         # Pressing starts at the contact window or at a landing felt before it (``landing_force``),
         # the setpoint ramping from the force measured then, and lasts to the window's end.
@@ -483,6 +488,8 @@ class WipeController:
         for _ in range(cfg.ik_iterations):
             p, R, J = self.kin.pose_and_jacobian(x_cmd)
             J_pinv[:] = 0.0
+            if not free.any():  # every joint at a limit: nothing left to move
+                break
             J_pinv[free] = damped_pinv(J[:, ARM][:, free], cfg.ik_damping, cfg.ik_singular_threshold)
             e = np.concatenate([target - p, pin.log3(R_ref @ R.T)])
             if np.linalg.norm(e) < 1e-9:  # converged (always, at once, when the base is on its plan)
@@ -490,6 +497,13 @@ class WipeController:
             q = x_cmd[ARM] + J_pinv @ e
             free &= (q > self.q_lower) & (q < self.q_upper)
             x_cmd[ARM] = np.clip(q, self.q_lower, self.q_upper)
+        # A levelling that drives a joint to its limit asks more than the arm has (plans run joints
+        # 1 and 3 at theirs): it fades out over ``level_fade`` for the rest of the goal, so the pad
+        # keeps its target (a tool 5 cm off near the table stopped a wipe of the crumbs demo).
+        if level > 0 and not free.all():
+            self._level_fading = True
+        if self._level_fading:
+            self._level_scale = max(0.0, self._level_scale - dt / cfg.level_fade) if cfg.level_fade > 0 else 0.0
         # Velocities: the plan's feedforward, plus the arm's rate of making up for the base
         # driving its averaged path instead of the plan, q̇ = −J_arm⁺ J_base (ḃ_ref − ẋ_ref,base): a
         # driver extrapolating a command along its velocities until the next one (the sim does,

@@ -13,6 +13,7 @@
     landing_height: 0.025  # a landing needs the plan's pad within this (m) above its depth at the contact start
     hold_depth: true  # while pressing, the admittance alone sets the pad's depth along the table normal
     level_pad: true  # near the contact, turn the pad's long side level with the table (the plan's roll dropped, its pitch kept)
+    level_fade: 0.5  # seconds over which level_pad fades out once it drives a joint to its limit
     pad_half_size: [0.025, 0.15]  # half extents (m) of the pad's face along wiper x and y
     force_limit: 25.0  # abort above this normal force (N) held for force_limit_hold
     force_limit_hold: 0.03  # seconds the force must stay above force_limit before the abort (impacts read high for ms)

@@ -487,3 +487,25 @@ def test_the_pad_is_levelled_near_the_contact_only(kin):
     _, R_cmd = kin.pose(np.r_[states[0, :3], out.q_arm])
     # landed 0.03 s after the touch at 3.1 s, the levelling's smoothstep then at 17-18 %
     assert 0.80 < np.arcsin(R_cmd[2, 1]) / np.arcsin(R_plan[2, 1]) < 0.85
+
+
+def test_the_levelling_fades_out_when_it_drives_a_joint_to_its_limit(kin):
+    """Every arm joint of a rolled plan at its limit on one side (plans run joints 1 and 3 at
+    theirs): levelling would push some past it, so it fades out over ``level_fade`` and the
+    command returns to the plan, the pad on its target, instead of clamping off it."""
+    q = ARM_Q + np.r_[0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0]
+    states = np.tile(np.r_[0.5, 0.1, 0.2, q], (2, 1))
+    goal = validate_goal(list(STATE_JOINTS), np.array([0.0, 8.0]), states, None, (4.0, 6.0), 10.0, 25.0,
+                         kin.position_limits)
+    cfg = ControllerConfig(force_window=1.0, start_blend=0.0, level_fade=0.5, hold_depth=False)  # the fade alone
+    ctrl = WipeController(kin, goal, cfg, ("s",))
+    ctrl.q_lower = q - 1e-9  # the plan sits at the (lower) limits; the levelling needs room below
+    ctrl.safety.watchdog.feed("s", 0.0)
+    dt = 0.004
+    out = ctrl.step(4.0, dt, states[0], 10.0, 0.0)
+    assert np.any(out.q_arm <= ctrl.q_lower + 1e-12)  # levelling at full weight: clamped
+    for t in np.arange(4.0 + dt, 4.6, dt):
+        out = ctrl.step(t, dt, states[0], 10.0, 0.0)
+    np.testing.assert_allclose(out.q_arm, q, atol=1e-5)  # faded out: the plan's posture
+    _, R_plan = kin.pose(states[0])
+    np.testing.assert_allclose(kin.pose(np.r_[states[0, :3], out.q_arm])[1], R_plan, atol=1e-5)
