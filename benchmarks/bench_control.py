@@ -150,9 +150,9 @@ def wipe_figures() -> None:
     report(f"wipe_trajopt plan, whole ({plan.times[-1]:.1f} s)", log, abort, plan.contact_window)
     times, states, window, scene = runs.contact_slice(plan)
     log, _, abort, _ = runs.run_plan(kin, times, states, None, window, scene)
-    report("wipe_trajopt plan, its contact phase ±0.9 s", log, abort, window)
+    report("wipe_trajopt plan, from 2.5 s before its contact phase to 2 s after", log, abort, window)
     log, _, abort, _ = runs.run_plan(kin, times, states, None, window, scene, delay=0.1)
-    report("wipe_trajopt plan, its contact phase ±0.9 s, measurements 100 ms late", log, abort, window)
+    report("wipe_trajopt plan, from 2.5 s before its contact phase to 2 s after, measurements 100 ms late", log, abort, window)
 
 
 def main() -> None:
