@@ -218,7 +218,8 @@ class ControllerConfig:
     base: UnicycleGains = UnicycleGains()
     safety: SafetyLimits = SafetyLimits()
     force_ramp: float = 0.3
-    """Seconds over which the force setpoint rises from 0 at the contact window's start."""
+    """Seconds over which the force setpoint rises to the goal's from where pressing starts: 0 N at
+    the contact window's start, or the force felt at a landing before it (``landing_force``)."""
     force_window: float = 2.0
     """Seconds before and after the contact window in which the measured force drives the
     admittance law (a table higher than planned is met early; the pad leaves it late). Outside,
@@ -459,11 +460,12 @@ class WipeController:
         if self._landing is None and t0 < t1 and (t0 <= t <= t1 or landed):
             self._landing = (t, float(np.clip(f_n, 0.0, self.goal.force_setpoint)), depth)
         pressing = self._landing is not None and t <= t1
+        f_ref, f_ref_rate = 0.0, 0.0
         if pressing:
             t_land, f_land, depth_land = self._landing
             f_ref = f_land + force_setpoint(t, (t_land, t1), self.goal.force_setpoint - f_land, cfg.force_ramp)
-        else:
-            f_ref = 0.0
+            if cfg.force_ramp > 0 and t < t_land + cfg.force_ramp:  # the ramp's rate, fed forward
+                f_ref_rate = (self.goal.force_setpoint - f_land) / cfg.force_ramp
         hold_before = self._hold
         if pressing and cfg.hold_depth:  # hybrid force/position: the normal is the admittance's alone
             self._hold = depth_land - depth
@@ -471,8 +473,6 @@ class WipeController:
             self.admittance.d += self._hold
             self._hold = hold_before = 0.0
         approaching = feel and t < t0 and not pressing
-        ramping = pressing and cfg.force_ramp > 0 and t < self._landing[0] + cfg.force_ramp
-        f_ref_rate = (self.goal.force_setpoint - self._landing[1]) / cfg.force_ramp if ramping else 0.0
         d = self.admittance.step(f_n if feel else 0.0, f_ref, dt, pressing=pressing,
                                  rest=-cfg.approach_offset if approaching else 0.0, f_ref_rate=f_ref_rate) + self._hold
         # The arm goes where the pad must be given where the base *is*: Gauss-Newton steps at the
