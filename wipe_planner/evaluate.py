@@ -5,7 +5,7 @@
 For each task and each initial-state distribution (``gaussian``: Fig. 6, the training one;
 ``mixture``: Fig. 8, never seen in training) the same ``--rollouts`` scenes are wiped by every
 method (RL: the raw policy, its mean action; RLShielded: the same behind the action shield of
-:func:`wipe_planner.policy.shield`; RLDeployed: shielded and with the stall rule of
+:func:`wipe_planner.policy.shield`; RLDeployed: shielded and with the stall and idle-wipe rules of
 :mod:`wipe_planner.policy`, the policy as ``load_policy`` and the planner node give it;
 CenterBaseline, CovarianceBaseline, GreedyBaseline); written under ``--out``: ``fig7_<task>.png``
 (the metric against the wipe index, mean +- 1 sigma), ``fig8_<task>.png`` (rollouts of the
@@ -35,7 +35,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, code_version, load_policy, swept_outline  # noqa: E402
+from wipe_planner.policy import IDLE_DRAWS, POLICY_DIR, SHIELD_MARGIN, code_version, load_policy, swept_outline  # noqa: E402
 from wipe_sim import baselines  # noqa: E402
 from wipe_sim.env import EnvConfig, WipeVectorEnv  # noqa: E402
 from wipe_sim.scenes import sample_scenes  # noqa: E402
@@ -112,16 +112,17 @@ def score(r: Rollouts, max_wipes: int = 20) -> float:
     return float(np.mean(np.where(failed, 2 * max_wipes, r.wipes)))
 
 
-RL_METHODS = {"RL": (None, False), "RLShielded": (SHIELD_MARGIN, False), "RLDeployed": (SHIELD_MARGIN, True)}
-"""the RL rows: (shield margin, stall rule) of :func:`wipe_planner.policy.load_policy`"""
+RL_METHODS = {"RL": (None, False, 0), "RLShielded": (SHIELD_MARGIN, False, 0),
+              "RLDeployed": (SHIELD_MARGIN, True, IDLE_DRAWS)}
+"""the RL rows: (shield margin, stall rule, idle-wipe draws) of :func:`wipe_planner.policy.load_policy`"""
 METHODS = (*RL_METHODS, "CenterBaseline", "CovarianceBaseline", "GreedyBaseline")
 
 
 def method_act_batch(method: str, task: str, num: int, policy_dir: str | None):
     """``act_batch`` of a method for ``num`` tables."""
     if method in RL_METHODS:
-        margin, explore = RL_METHODS[method]
-        return load_policy(task, policy_dir or POLICY_DIR, margin, explore).act_batch
+        margin, explore, idle_draws = RL_METHODS[method]
+        return load_policy(task, policy_dir or POLICY_DIR, margin, explore, idle_draws=idle_draws).act_batch
     return batched([getattr(baselines, method)() for _ in range(num)])
 
 

@@ -8,7 +8,8 @@ The mask is inflated by ``inflate_px`` pixels (§VI) before the policy sees it; 
 through the action shield (:func:`wipe_planner.policy.shield`: ℓ shortened so that no dirt of the
 mask is pushed over a table edge) unless ``shield`` is false, and where a task's mask is the same
 as at its previous request the wipe is drawn from the policy instead of taken at its mean (the
-stall rule of :mod:`wipe_planner.policy`). Each plan is also
+stall rule of :mod:`wipe_planner.policy`), and a wipe that would reach no dirt of the mask is drawn
+again from the policy (its idle-wipe rule). Each plan is also
 published on ``/planner/wipe`` (wipe_msgs/msg/WipeAction) and drawn on ``/planner/markers``
 (an arrow from the start to the end of the wipe and the outline of the swept area, frame
 ``table``). A bad request gets ``success = false`` and a message; the node keeps serving.
@@ -41,6 +42,8 @@ PARAMETERS = {
     "shield": (True, "shorten wipes that would push dirt of the mask over a table edge (false: the raw policy)"),
     "stall_tolerance": (0.05, "stall rule: a task's mask counts as unchanged since the last request when at most this "
                               "fraction of its dirty pixels changed (perceived masks flicker; 0: identical masks only)"),
+    "idle_draws": (16, "idle-wipe rule: a wipe that reaches no dirty pixel of the mask is drawn again from the "
+                       "policy, up to this many times (0: off)"),
     "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),
     "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
 }
@@ -68,7 +71,8 @@ class Planner(Node):
         for task in TASKS:
             try:
                 self.policies[task] = load_policy(task, policy_dir, SHIELD_MARGIN if self.p("shield") else None,
-                                                  stall_tolerance=self.p("stall_tolerance"))
+                                                  stall_tolerance=self.p("stall_tolerance"),
+                                                  idle_draws=self.p("idle_draws"))
             except (OSError, ValueError, KeyError, RuntimeError) as err:
                 self.load_errors[task] = f"no {task} policy: {err}"
                 self.get_logger().error(self.load_errors[task])

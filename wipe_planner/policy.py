@@ -27,6 +27,17 @@ drawn from the SAC policy's own Gaussian π(a | o) instead of taken at its mean 
 depends on the observations o(s_{t_j}), j <= i, as §IV-D allows). The draws come from a generator
 seeded by ``seed`` at :meth:`Policy.reset`, so an evaluation stays reproducible.
 
+Idle-wipe rule (``idle_draws`` K > 0). Eq. (1) moves only the particles inside W_t, and every
+particle lies in a dirty pixel of o(s): a wipe whose swept area reaches no dirty pixel
+(:func:`reached_dirt` = 0, each pixel's whole square counted) moves nothing, and costs a wipe. In
+the evaluation 11 % of the shipped spills policy's deployed wipes cleaned nothing, 80 % of them
+because they reach no dirt at all (most in the long episodes, over the last scattered pixels).
+Where the wipe that would be executed (after the shield) reaches no dirt of a non-empty mask, it
+is drawn again from π(a | o), up to K times, and the first draw that reaches dirt is taken:
+π conditioned on the wipe doing something (where all K draws reach nothing, the wipe stays). Like
+the stall rule it only ever replaces a wipe known to be wasted, and it draws from the same seeded
+generator.
+
 Critic selection (``select_samples`` K > 0, for a policy saved with its twin critics). The wipe is
 the best of the actor's mean and K draws from π(a | o) by the critics' min_j Q_j(o, a), one step of
 policy improvement on the learned Q (as in QT-Opt's sampling-based argmax); under the stall rule
@@ -50,6 +61,8 @@ from wipe_sim.sde import SDEParams, wiper_rect
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 TASKS = ("crumbs", "spills")
+IDLE_DRAWS = 16
+"""K of the idle-wipe rule as deployed (:func:`load_policy`, :func:`read_policy`)"""
 SHIELD_MARGIN = 0.01
 """[m] the shield keeps carried dirt this far inside the table edges (the baselines' margin; it also
 covers the diffusion of eq. (1), a few mm over the longest wipe)"""
@@ -87,8 +100,45 @@ def _exit_along(p: np.ndarray, d: np.ndarray, nrm: np.ndarray, w: np.ndarray, si
     return u
 
 
-def shield(wipes, masks=None, params: SDEParams = SDEParams(), margin: float = SHIELD_MARGIN) -> np.ndarray:
-    """The wipes (B, 4) with ℓ shortened so that no dirt they push leaves the table (a copy).
+def _reached_pixels(wipes: np.ndarray, masks, params: SDEParams) -> tuple[np.ndarray, np.ndarray]:
+    """The dirty pixels of ``masks`` (B, 64, 64) or (B, 1, 64, 64) that the wiper may reach during
+    ``wipes`` (B, 4): each pixel's whole square counts (a particle may lie anywhere in it), tested
+    by its extent along θ and across in the wipe's frame (u along θ from the start, w across): in
+    the 30-cm strip, ahead of the start's back edge, not beyond the end's front edge. Returns the
+    wipe index b (M,) of each reached pixel, its across-interval [w_lo, w_hi] (M, 2), cut to the
+    strip, and where its square begins along θ (M,): it stays reached by the same wipe shortened to
+    any ℓ >= that - 5/2 cm."""
+    size = np.array([params.table_w, params.table_h])
+    p, theta = wipes[:, :2], wipes[:, 2]
+    d = np.stack([np.cos(theta), np.sin(theta)], 1)
+    nrm = np.stack([-d[:, 1], d[:, 0]], 1)
+    ha, hb = params.wiper_along / 2, params.wiper_across / 2
+    dirty = np.asarray(masks).reshape(len(p), -1, np.shape(masks)[-1]) > 0
+    b, r, c = np.nonzero(dirty)
+    cell = size / np.array(dirty.shape[:0:-1])            # pixel (r, c) spans x: c cell_x, y: r cell_y
+    rel = np.stack([(c + 0.5) * cell[0], (r + 0.5) * cell[1]], 1) - p[b]
+    uc, wc = np.sum(rel * d[b], 1), np.sum(rel * nrm[b], 1)
+    # half the extent of the pixel's square along d and across (nrm)
+    half_u = 0.5 * (cell[0] * np.abs(d[b, 0]) + cell[1] * np.abs(d[b, 1]))
+    half_w = 0.5 * (cell[0] * np.abs(nrm[b, 0]) + cell[1] * np.abs(nrm[b, 1]))
+    swept = ((uc + half_u >= -ha) & (uc - half_u <= wipes[b, 3] + ha)
+             & (wc - half_w <= hb) & (wc + half_w >= -hb))
+    ends = np.stack([np.maximum(wc - half_w, -hb), np.minimum(wc + half_w, hb)], 1)
+    return b[swept], ends[swept], (uc - half_u)[swept]
+
+
+def reached_dirt(wipes, masks, params: SDEParams = SDEParams()) -> np.ndarray:
+    """Dirty pixels (B,) of each mask that the wiper may reach during its wipe (see
+    :func:`_reached_pixels`). Zero means the wipe moves nothing: eq. (1) moves only the particles
+    inside W_t, and every particle lies in a dirty pixel of its observation o(s)."""
+    wipes = np.asarray(wipes, dtype=float).reshape(-1, 4)
+    return np.bincount(_reached_pixels(wipes, masks, params)[0], minlength=len(wipes))
+
+
+def shield(wipes, masks=None, params: SDEParams = SDEParams(), margin: float = SHIELD_MARGIN,
+           return_reached: bool = False):
+    """The wipes (B, 4) with ℓ shortened so that no dirt they push leaves the table (a copy); with
+    ``return_reached`` (and ``masks``) also :func:`reached_dirt` of the shortened wipes (B,).
 
     Eq. (1): a particle moves only while it is inside the wiper W_t (and on T), by v dt along θ plus
     α v R(θ) dB_t; it is carried ahead of the wiper's front edge and ends, at most, on the front edge
@@ -117,23 +167,17 @@ def shield(wipes, masks=None, params: SDEParams = SDEParams(), margin: float = S
     if masks is None:
         longest = _exit_along(p, d, nrm, np.tile([-hb, hb], (len(p), 1)), size, margin).min(1) - ha
     else:
-        dirty = np.asarray(masks).reshape(len(p), -1, np.shape(masks)[-1]) > 0
-        b, r, c = np.nonzero(dirty)
-        cell = size / np.array(dirty.shape[:0:-1])            # pixel (r, c) spans x: c cell_x, y: r cell_y
-        rel = np.stack([(c + 0.5) * cell[0], (r + 0.5) * cell[1]], 1) - p[b]
-        uc, wc = np.sum(rel * d[b], 1), np.sum(rel * nrm[b], 1)
-        # half the extent of the pixel's square along d and across (nrm)
-        half_u = 0.5 * (cell[0] * np.abs(d[b, 0]) + cell[1] * np.abs(d[b, 1]))
-        half_w = 0.5 * (cell[0] * np.abs(nrm[b, 0]) + cell[1] * np.abs(nrm[b, 1]))
-        # pixels the wiper may reach: in the strip, ahead of its start's back edge, not beyond its end
-        swept = ((uc + half_u >= -ha) & (uc - half_u <= wipes[b, 3] + ha)
-                 & (wc - half_w <= hb) & (wc + half_w >= -hb))
-        b, ends = b[swept], np.stack([np.maximum(wc - half_w, -hb), np.minimum(wc + half_w, hb)], 1)[swept]
+        b, ends, u_lo = _reached_pixels(wipes, masks, params)
         u_exit = _exit_along(p[b], d[b], nrm[b], ends, size, margin).min(1)
         longest = np.full(len(p), np.inf)
         np.minimum.at(longest, b, u_exit - ha)
     wipes[:, 3] = np.clip(np.minimum(wipes[:, 3], longest), 0.0, None)
-    return wipes
+    if not return_reached:
+        return wipes
+    if masks is None:
+        raise ValueError("return_reached needs the masks")
+    # shortening keeps (x, y, θ): the pixels still reached are those that begin within the new ℓ
+    return wipes, np.bincount(b[u_lo <= wipes[b, 3] + ha], minlength=len(wipes))
 
 
 class Policy:
@@ -143,7 +187,8 @@ class Policy:
 
     def __init__(self, encoder: Encoder, actor: Actor, meta: dict, shield_margin: float | None = SHIELD_MARGIN,
                  explore_on_stall: bool = True, seed: int = 0, stall_tolerance: float = 0.0,
-                 critics: tuple[SoftQNetwork, SoftQNetwork] | None = None, select_samples: int | None = None):
+                 critics: tuple[SoftQNetwork, SoftQNetwork] | None = None, select_samples: int | None = None,
+                 idle_draws: int = 0):
         self.encoder, self.actor, self.meta = encoder.eval(), actor.eval(), meta
         self.critics = tuple(q.eval() for q in critics) if critics else None
         self.select_samples = int(meta.get("select_samples", 0) if select_samples is None else select_samples)
@@ -152,6 +197,10 @@ class Policy:
             raise ValueError(f"select_samples={self.select_samples} needs a policy saved with its critics")
         self.task = meta.get("task")
         self.shield_margin, self.explore_on_stall, self.seed = shield_margin, explore_on_stall, seed
+        self.idle_draws = int(idle_draws)
+        """K of the idle-wipe rule: draws of π that may replace a wipe that reaches no dirt (0: off)."""
+        if self.idle_draws < 0:
+            raise ValueError(f"idle_draws must be >= 0, got {self.idle_draws}")
         self.stall_tolerance = float(stall_tolerance)
         """A mask counts as unchanged when at most this fraction of its dirty pixels changed (0: the
         very same mask, as in the SDE; a perceived mask flickers by a few pixels from frame to frame)."""
@@ -186,10 +235,34 @@ class Policy:
             self._last_masks = flat.copy()
         if self.select_samples:
             u = self._select(z, mean, log_std, stalled)
+        wipes, reached = self._executed(u, masks)
+        if self.idle_draws:
+            wipes = self._redraw_idle(wipes, reached, mean, log_std, masks, flat)
+        return wipes
+
+    def _executed(self, u: torch.Tensor, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """The wipes (B, 4) of the Gaussian pre-images u, squashed, then shielded (unless the margin
+        is None), and the dirty pixels each reaches (None for raw wipes without the idle-wipe rule)."""
         wipes = self.actor.squash(u).numpy().astype(np.float64)
-        if self.shield_margin is None:
-            return wipes
-        return shield(wipes, masks, self.sde, self.shield_margin)
+        if self.shield_margin is not None:
+            return shield(wipes, masks, self.sde, self.shield_margin, return_reached=True)
+        return wipes, reached_dirt(wipes, masks, self.sde) if self.idle_draws else None
+
+    def _redraw_idle(self, wipes: np.ndarray, reached: np.ndarray, mean: torch.Tensor, log_std: torch.Tensor,
+                     masks: np.ndarray, flat: np.ndarray) -> np.ndarray:
+        """The idle-wipe rule: rows whose wipe reaches no dirt of a non-empty mask take the first of
+        up to ``idle_draws`` draws of π that does."""
+        idle = np.flatnonzero((reached == 0) & flat.any(axis=1))
+        for _ in range(self.idle_draws):
+            if not len(idle):
+                break
+            rows = torch.from_numpy(idle)
+            draw = mean[rows] + log_std[rows].exp() * torch.randn((len(idle), mean.shape[1]), generator=self._rng)
+            candidates, reach = self._executed(draw, masks[idle])
+            reach = reach > 0
+            wipes[idle[reach]] = candidates[reach]
+            idle = idle[~reach]
+        return wipes
 
     def _select(self, z: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor,
                 stalled: torch.Tensor) -> torch.Tensor:
@@ -238,7 +311,8 @@ def save_policy(path: str | Path, encoder: Encoder, actor: Actor, meta: dict,
 
 
 def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN, explore_on_stall: bool = True,
-                stall_tolerance: float = 0.0, select_samples: int | None = None) -> Policy:
+                stall_tolerance: float = 0.0, select_samples: int | None = None,
+                idle_draws: int = IDLE_DRAWS) -> Policy:
     """Load a policy written by :func:`save_policy` (safetensors: no unpickling); ``shield_margin``,
     ``explore_on_stall`` and ``select_samples`` as :class:`Policy` (None, False and 0: the raw mean
     policy; ``select_samples`` None: the file's own)."""
@@ -253,19 +327,19 @@ def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN, e
     for prefix, module in (("encoder.", encoder), ("actor.", actor), *zip(("qf1.", "qf2."), critics or ())):
         module.load_state_dict({k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)})
     return Policy(encoder, actor, meta, shield_margin, explore_on_stall, stall_tolerance=stall_tolerance,
-                  critics=critics, select_samples=select_samples)
+                  critics=critics, select_samples=select_samples, idle_draws=idle_draws)
 
 
 def load_policy(task: str, directory: str | Path = POLICY_DIR, shield_margin: float | None = SHIELD_MARGIN,
                 explore_on_stall: bool = True, stall_tolerance: float = 0.0,
-                select_samples: int | None = None) -> Policy:
+                select_samples: int | None = None, idle_draws: int = IDLE_DRAWS) -> Policy:
     """The shipped policy of ``task`` (``crumbs`` | ``spills``) as deployed: shielded, with the
-    stall rule and the critic selection its file asks for (``shield_margin=None,
-    explore_on_stall=False, select_samples=0``: the raw mean policy)."""
+    stall rule, the idle-wipe rule and the critic selection its file asks for (``shield_margin=None,
+    explore_on_stall=False, select_samples=0, idle_draws=0``: the raw mean policy)."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}: expected one of {TASKS}")
     path = Path(directory) / f"{task}.safetensors"
     if not path.exists():
         raise FileNotFoundError(f"no trained policy for {task!r} at {path}: "
                                 f"train one with `python -m wipe_planner.train --task {task}`")
-    return read_policy(path, shield_margin, explore_on_stall, stall_tolerance, select_samples)
+    return read_policy(path, shield_margin, explore_on_stall, stall_tolerance, select_samples, idle_draws)

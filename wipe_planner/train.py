@@ -44,7 +44,7 @@ import torch
 from tqdm import tqdm
 
 from wipe_planner.evaluate import rollout, score
-from wipe_planner.policy import SHIELD_MARGIN, Policy, code_version, read_policy, save_policy, shield
+from wipe_planner.policy import IDLE_DRAWS, SHIELD_MARGIN, Policy, code_version, read_policy, save_policy, shield
 from wipe_planner.sac import SAC, ReplayBuffer, SACConfig, symmetry_augment
 from wipe_sim import baselines
 from wipe_sim.env import WipeVectorEnv
@@ -190,7 +190,8 @@ def train(cfg: Config) -> dict:
         act = lambda m: agent.act(m, deterministic=True)  # noqa: E731
         if cfg.shield or cfg.select_samples:
             act = Policy(agent.encoder, agent.actor, {"task": cfg.task, "low": low.tolist(), "high": high.tolist()},
-                         critics=critics(), select_samples=cfg.select_samples).act_batch  # as deployed
+                         critics=critics(), select_samples=cfg.select_samples,
+                         idle_draws=IDLE_DRAWS if cfg.shield else 0).act_batch  # as deployed
         r = rollout(act, cfg.task, eval_scenes, seed=cfg.seed)
         for module in (agent.encoder, agent.actor, agent.qf1, agent.qf2):
             module.train()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from wipe_planner.policy import SHIELD_MARGIN, Policy, shield
+from wipe_planner.policy import SHIELD_MARGIN, Policy, reached_dirt, shield
 from wipe_planner.sac import Actor, Encoder
 from wipe_sim.env import observe
 from wipe_sim.sde import SDEParams, off_table, simulate_wipe_batch
@@ -147,3 +147,56 @@ def test_the_stall_tolerance_counts_a_flickering_mask_as_unchanged():
         sampled = not np.allclose(policy.act_batch(flicker), mean.act_batch(flicker))
         assert sampled == expect_sampled, tolerance
         assert np.allclose(policy.act_batch(cleaned), mean.act_batch(cleaned))  # progress: the mean wipe
+
+
+def test_a_wipe_that_reaches_no_dirty_pixel_moves_no_particle_in_the_sde():
+    """reached_dirt = 0 must mean that eq. (1) moves nothing (every particle lies in a dirty pixel),
+    and a wipe through the dirt must reach it."""
+    rng = np.random.default_rng(3)
+    particles = np.concatenate([blob((0.3, 0.3), 0.03, 300, seed=1), blob((0.7, 0.6), 0.05, 300, seed=2)])
+    mask = mask_of(particles)
+    wipes = np.column_stack([rng.uniform(0, 1, (400, 2)), rng.uniform(0, 2 * math.pi, 400), rng.uniform(0, 0.6, 400)])
+    reached = reached_dirt(wipes, np.repeat(mask[None], len(wipes), 0), P)
+    s, _ = simulate_wipe_batch(np.repeat(particles[None], len(wipes), 0), np.zeros((len(wipes), len(particles)), bool),
+                               wipes, P, np.random.default_rng(0))
+    moved = np.any(np.abs(s - particles[None]) > 0, axis=(1, 2))
+    assert np.all(reached[~moved] >= 0) and not np.any(moved & (reached == 0))   # nothing reached: nothing moved
+    assert np.sum(reached == 0) > 50 and np.sum(moved) > 50                      # both kinds are tested
+    through = reached_dirt([(0.1, 0.3, 0.0, 0.4)], mask[None], P)[0]
+    assert through > 0.5 * np.count_nonzero(mask[16:24, 16:24])                  # the wipe through blob 1
+
+
+def test_the_idle_wipe_rule_redraws_only_wipes_that_reach_no_dirt_and_is_reproducible():
+    torch.manual_seed(4)
+    low, high = [0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 2 * math.pi, 1.0]
+    meta = {"task": "spills", "low": low, "high": high}
+    encoder, actor = Encoder(16, 8), Actor(16, 32, low, high, math.pi / 2)
+    with torch.no_grad():   # the mean wipe: short, from the table's corner (0.05, 0.05)
+        actor.net[-1].weight.mul_(0.01)
+        actor.net[-1].bias[:4] = torch.tensor([-1.47, -1.47, 0.0, -2.5])
+        actor.net[-1].bias[4:] = 0.6     # a broad π(a | o): std 1.5 before the tanh
+    far, near = np.zeros((64, 64), np.uint8), np.zeros((64, 64), np.uint8)
+    far[24:, 24:] = 255                  # dirt the mean wipe does not reach
+    near[2:6, 2:6] = 255                 # dirt under the mean wipe's start
+    masks = np.stack([far, near])
+    mean = Policy(encoder, actor, meta, explore_on_stall=False).act_batch(masks)
+    assert reached_dirt(mean, masks, P).tolist()[0] == 0 and reached_dirt(mean, masks, P)[1] > 0
+    policy = Policy(encoder, actor, meta, explore_on_stall=False, idle_draws=16)
+    wipes = policy.act_batch(masks)
+    assert reached_dirt(wipes, masks, P)[0] > 0 and not np.allclose(wipes[0], mean[0])   # redrawn
+    assert np.array_equal(wipes[1], mean[1])                                            # kept: it reaches dirt
+    assert np.array_equal(wipes, shield(wipes, masks, P))                               # still shielded
+    policy.reset()
+    assert np.array_equal(policy.act_batch(masks), wipes)
+    empty = np.zeros((1, 64, 64), np.uint8)                                            # nothing to reach
+    assert np.array_equal(policy.act_batch(empty), Policy(encoder, actor, meta, explore_on_stall=False).act_batch(empty))
+
+
+def test_the_shield_counts_the_dirt_its_shortened_wipes_reach():
+    rng = np.random.default_rng(5)
+    masks = (rng.random((64, 64, 64)) < 0.03).astype(np.uint8) * 255
+    wipes = np.column_stack([rng.uniform(0, 1, (64, 2)), rng.uniform(0, 2 * math.pi, 64), rng.uniform(0, 1, 64)])
+    shielded, reached = shield(wipes, masks, P, return_reached=True)
+    assert np.array_equal(shielded, shield(wipes, masks, P))
+    assert np.array_equal(reached, reached_dirt(shielded, masks, P))
+    assert np.any(shielded[:, 3] < wipes[:, 3] - 0.1) and np.any(reached < reached_dirt(wipes, masks, P))
