@@ -100,7 +100,7 @@ def _exit_along(p: np.ndarray, d: np.ndarray, nrm: np.ndarray, w: np.ndarray, si
     return u
 
 
-def _reached_pixels(wipes: np.ndarray, masks, params: SDEParams) -> tuple[np.ndarray, np.ndarray]:
+def _reached_pixels(wipes: np.ndarray, masks, params: SDEParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The dirty pixels of ``masks`` (B, 64, 64) or (B, 1, 64, 64) that the wiper may reach during
     ``wipes`` (B, 4): each pixel's whole square counts (a particle may lie anywhere in it), tested
     by its extent along θ and across in the wipe's frame (u along θ from the start, w across): in

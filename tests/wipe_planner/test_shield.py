@@ -189,7 +189,8 @@ def test_the_idle_wipe_rule_redraws_only_wipes_that_reach_no_dirt_and_is_reprodu
     policy.reset()
     assert np.array_equal(policy.act_batch(masks), wipes)
     empty = np.zeros((1, 64, 64), np.uint8)                                            # nothing to reach
-    assert np.array_equal(policy.act_batch(empty), Policy(encoder, actor, meta, explore_on_stall=False).act_batch(empty))
+    plain = Policy(encoder, actor, meta, explore_on_stall=False)
+    assert np.array_equal(policy.act_batch(empty), plain.act_batch(empty))
 
 
 def test_the_shield_counts_the_dirt_its_shortened_wipes_reach():
