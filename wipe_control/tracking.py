@@ -455,7 +455,10 @@ class WipeController:
         # Pressing starts at the contact window or at a landing felt before it (``landing_force``),
         # the setpoint ramping from the force measured then, and lasts to the window's end.
         touching = feel and t < t0 and f_n >= cfg.landing_force and plan_depth >= self._depth_at_contact - cfg.landing_height
-        self._touching_since = (self._touching_since if self._touching_since is not None else t) if touching else None
+        if not touching:
+            self._touching_since = None
+        elif self._touching_since is None:
+            self._touching_since = t
         landed = touching and t - self._touching_since >= cfg.landing_time
         if self._landing is None and t0 < t1 and (t0 <= t <= t1 or landed):
             self._landing = (t, float(np.clip(f_n, 0.0, self.goal.force_setpoint)), depth)

@@ -100,6 +100,13 @@ def _exit_along(p: np.ndarray, d: np.ndarray, nrm: np.ndarray, w: np.ndarray, si
     return u
 
 
+def _wipe_frame(wipes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each wipe's start p, unit direction d along θ and unit normal across it, all (B, 2)."""
+    theta = wipes[:, 2]
+    d = np.stack([np.cos(theta), np.sin(theta)], 1)
+    return wipes[:, :2], d, np.stack([-d[:, 1], d[:, 0]], 1)
+
+
 def _reached_pixels(wipes: np.ndarray, masks, params: SDEParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The dirty pixels of ``masks`` (B, 64, 64) or (B, 1, 64, 64) that the wiper may reach during
     ``wipes`` (B, 4): each pixel's whole square counts (a particle may lie anywhere in it), tested
@@ -109,9 +116,7 @@ def _reached_pixels(wipes: np.ndarray, masks, params: SDEParams) -> tuple[np.nda
     strip, and where its square begins along θ (M,): it stays reached by the same wipe shortened to
     any ℓ >= that - 5/2 cm."""
     size = np.array([params.table_w, params.table_h])
-    p, theta = wipes[:, :2], wipes[:, 2]
-    d = np.stack([np.cos(theta), np.sin(theta)], 1)
-    nrm = np.stack([-d[:, 1], d[:, 0]], 1)
+    p, d, nrm = _wipe_frame(wipes)
     ha, hb = params.wiper_along / 2, params.wiper_across / 2
     dirty = np.asarray(masks).reshape(len(p), -1, np.shape(masks)[-1]) > 0
     b, r, c = np.nonzero(dirty)
@@ -160,9 +165,7 @@ def shield(wipes, masks=None, params: SDEParams = SDEParams(), margin: float = S
     size = np.array([params.table_w, params.table_h])
     wipes[:, :2] = np.clip(wipes[:, :2], 0.0, size)          # the env's action box
     wipes[:, 3] = np.clip(wipes[:, 3], 0.0, params.L)
-    p, theta = wipes[:, :2], wipes[:, 2]
-    d = np.stack([np.cos(theta), np.sin(theta)], 1)
-    nrm = np.stack([-d[:, 1], d[:, 0]], 1)
+    p, d, nrm = _wipe_frame(wipes)
     ha, hb = params.wiper_along / 2, params.wiper_across / 2
     if masks is None:
         longest = _exit_along(p, d, nrm, np.tile([-hb, hb], (len(p), 1)), size, margin).min(1) - ha
@@ -230,7 +233,7 @@ class Policy:
                 dirty = np.maximum(np.count_nonzero(flat, axis=1), 1)
                 stalled = torch.from_numpy(changed <= self.stall_tolerance * dirty)
                 if stalled.any() and not self.select_samples:  # a ~ π(a | o) there: u = mean + std ξ
-                    sample = mean + log_std.exp() * torch.randn(mean.shape, generator=self._rng)
+                    sample = self._draw(mean, log_std)
                     u = torch.where(stalled[:, None], sample, mean)
             self._last_masks = flat.copy()
         if self.select_samples:
@@ -239,6 +242,10 @@ class Policy:
         if self.idle_draws:
             wipes = self._redraw_idle(wipes, reached, mean, log_std, masks, flat)
         return wipes
+
+    def _draw(self, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+        """Gaussian pre-images u ~ N(mean, std²) of draws a ~ π(a | o), from the seeded generator."""
+        return mean + log_std.exp() * torch.randn(mean.shape, generator=self._rng)
 
     def _executed(self, u: torch.Tensor, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """The wipes (B, 4) of the Gaussian pre-images u, squashed, then shielded (unless the margin
@@ -257,8 +264,7 @@ class Policy:
             if not len(idle):
                 break
             rows = torch.from_numpy(idle)
-            draw = mean[rows] + log_std[rows].exp() * torch.randn((len(idle), mean.shape[1]), generator=self._rng)
-            candidates, reach = self._executed(draw, masks[idle])
+            candidates, reach = self._executed(self._draw(mean[rows], log_std[rows]), masks[idle])
             reach = reach > 0
             wipes[idle[reach]] = candidates[reach]
             idle = idle[~reach]
