@@ -25,7 +25,8 @@ Metric, reward and termination, per task (all constants are fields of :class:`En
   the constant penalty μ (``mu``) is subtracted, at every wipe while that holds (§IV-D, §VI);
   episodes are truncated after N = ``max_wipes`` (20) wipes.
 
-Initial states: :mod:`wipe_sim.scenes` (``gaussian`` = Fig. 6, the default; ``mixture`` = Fig. 8);
+Initial states: :mod:`wipe_sim.scenes` (``gaussian`` = Fig. 6, the default; ``mixture`` = Fig. 8;
+the other families and the ``train`` mix; NaN rows of given particles are absent particles);
 a random crumbs scene that already meets the goal (3 % of the Gaussians) is redrawn.
 
 Two environments share one batched core:
@@ -60,7 +61,7 @@ import cv2
 import gymnasium as gym
 import numpy as np
 
-from wipe_sim.scenes import SCENES, SceneParams, sample_scenes
+from wipe_sim.scenes import SceneParams, check_kind, sample_mix, sample_scenes
 from wipe_sim.sde import SDEParams, off_table, on_table, simulate_wipe_batch
 
 MASK_SIZE = 64
@@ -88,7 +89,9 @@ class EnvConfig:
     spills_reward_scale: float = 0.01
     """Spills reward = scale · (dirty pixels cleaned by the wipe)."""
     scene: str = "gaussian"
-    """Initial-state distribution of :mod:`wipe_sim.scenes` (``gaussian`` | ``mixture``)."""
+    """Initial-state family or mix of :mod:`wipe_sim.scenes` (``gaussian``, ..., ``train``, ``all``)."""
+    count_range: tuple[int, int] | None = None
+    """Particles per random scene drawn in this range (n_particles is then its top); None: n_particles."""
     scene_params: SceneParams = field(default_factory=SceneParams)
     """Ranges of the random scenes."""
     inflate_px: int = 0
@@ -99,8 +102,9 @@ class EnvConfig:
     def __post_init__(self):
         if self.task not in TASKS:
             raise ValueError(f"unknown task {self.task!r}: expected one of {TASKS}")
-        if self.scene not in SCENES:
-            raise ValueError(f"unknown scene {self.scene!r}: expected one of {SCENES}")
+        check_kind(self.scene)
+        if self.count_range is not None:
+            object.__setattr__(self, "n_particles", int(self.count_range[1]))
         if self.sde is None:
             object.__setattr__(self, "sde", SDEParams.for_task(self.task))
 
@@ -162,20 +166,25 @@ class _WipeCore:
         if particles is None:
             particles = self._sample(len(idx), rng, scene or self.cfg.scene)
         particles = np.asarray(particles, dtype=float)
-        if particles.shape != (len(idx), self.cfg.n_particles, 2) or not np.all(np.isfinite(particles)):
-            raise ValueError(f"particles must be a finite ({self.cfg.n_particles}, 2) array per table, "
-                             f"got shape {particles.shape[1:]}")
-        self.positions[idx] = particles
-        self.absorbed[idx] = False
+        present = ~np.isnan(particles).all(-1)
+        if particles.shape != (len(idx), self.cfg.n_particles, 2) or not np.all(np.isfinite(particles[present])):
+            raise ValueError(f"particles must be a ({self.cfg.n_particles}, 2) array per table, finite rows or NaN "
+                             f"rows (absent particles), got shape {particles.shape[1:]}")
+        self.positions[idx] = np.where(present[..., None], particles, 0.0)
+        self.absorbed[idx] = ~present
         self.wipes[idx] = 0
         self.obs[idx] = observe(self.positions[idx], self.absorbed[idx], self.cfg.sde)
 
     def _sample(self, num: int, rng: np.random.Generator, scene: str) -> np.ndarray:
         """Random initial states; crumbs scenes that already meet the goal are redrawn."""
-        particles = sample_scenes(scene, rng, num, self.cfg.n_particles, self.cfg.sde, self.cfg.scene_params)
+        if self.cfg.count_range is not None:
+            particles = sample_mix(scene, rng, num, self.cfg.count_range, self.cfg.sde, self.cfg.scene_params)
+        else:
+            particles = sample_scenes(scene, rng, num, self.cfg.n_particles, self.cfg.sde, self.cfg.scene_params)
         if self.cfg.task == "crumbs":
-            no_abs = np.zeros(particles.shape[:2], dtype=bool)
-            solved = np.nonzero(crumbs_error(particles, no_abs, self.cfg.sde) < self.cfg.crumbs_done_error)[0]
+            absent = np.isnan(particles).all(-1)
+            error = crumbs_error(np.nan_to_num(particles), absent, self.cfg.sde)
+            solved = np.nonzero(error < self.cfg.crumbs_done_error)[0]
             if len(solved):
                 particles[solved] = self._sample(len(solved), rng, scene)
         return particles

@@ -62,8 +62,20 @@ def test_reset_from_given_particles_and_seeded_determinism():
     obs, info = env.reset(options={"particles": pos})
     assert np.array_equal(obs[0], observe(pos, np.zeros(1000, bool), P))
     assert info["metric"] == pytest.approx(crumbs_error(pos, np.zeros(1000, bool), P)) and info["wipes"] == 0
+    half = pos.copy()
+    half[:400] = np.nan                                   # NaN rows: absent particles
+    obs, info = env.reset(options={"particles": half})
+    assert np.array_equal(obs[0], observe(pos[400:], np.zeros(600, bool), P)) and env.absorbed[:400].all()
+    assert info["metric"] == pytest.approx(crumbs_error(pos[400:], np.zeros(600, bool), P))
+    for bad in (np.inf, -np.inf):
+        broken = pos.copy()
+        broken[3, 0] = bad
+        with pytest.raises(ValueError, match="finite"):
+            env.reset(options={"particles": broken})
+    broken = pos.copy()
+    broken[3, 1] = np.nan                                  # half a row missing is an error, not an absence
     with pytest.raises(ValueError, match="finite"):
-        env.reset(options={"particles": np.full((1000, 2), np.nan)})
+        env.reset(options={"particles": broken})
     with pytest.raises(ValueError, match="finite"):
         env.reset(options={"particles": pos[:10]})
     runs = []
