@@ -4,7 +4,8 @@ optimize (whole-body trajectory) -> execute (admittance control) until the table
 
 Run: python -m wipe_planner.executive   (then: ros2 action send_goal --feedback /wipe_table
 wipe_msgs/action/WipeTable "{task: spills, max_wipes: 10}")
-The decisions (clean? metric? bin wipe?) live in wipe_planner.mission; this file is plumbing.
+The decisions (when to observe, which wipe, retry, fallback, skip, done, abort) live in
+wipe_planner.loop and wipe_planner.mission; this file builds the loop's stages from the clients.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from wipe_msgs.action import ExecuteTrajectory, WipeTable
 from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
 
-from wipe_planner import mission
+from wipe_planner import loop, mission
 from wipe_sim.baselines import GreedyBaseline
 from wipe_sim.sde import SDEParams
 from wipe_ros2cli import shutdown
@@ -54,16 +55,14 @@ PARAMETERS = {
                             "controller's safety checks) before the goal aborts; after a failure the loop observes again"),
     "fallback_heuristic": (True, "when the optimizer refuses the policy's wipe at every length, try the greedy "
                                  "heuristic's wipe on the same mask (the policy would propose the same wipe again)"),
+    "unchanged_px": (2, "a wipe that ran to its end changed nothing when at most this many mask pixels changed; "
+                        "the planner's proposal of such a wipe again on that evidence is not executed (fallback or skip)"),
+    "same_wipe_tolerance": (0.03, "two wipes are the same when their starts and their ends lie this close (m)"),
 }
 
 
-class WipeFailed(RuntimeError):
-    """One wipe could not be planned or executed; the robot is stopped and the loop may go on.
-    ``moved``: the controller had started it (it counts as a wipe used)."""
-
-    def __init__(self, message: str, moved: bool = False):
-        super().__init__(message)
-        self.moved = moved
+def wipe_msg(wipe: loop.Wipe) -> WipeAction:
+    return WipeAction(x=float(wipe.x), y=float(wipe.y), theta=float(wipe.theta), length=float(wipe.length))
 
 
 class Executive(Node):
@@ -138,34 +137,32 @@ class Executive(Node):
         if not resp.success:
             self.get_logger().warning(f"/perception/clear_map: {resp.message}")
 
-    def _plan_wipe(self, mask: Image, task: str) -> WipeAction:
+    def _plan_wipe(self, mask: np.ndarray, task: str, header) -> loop.Wipe:
         if not self._plan.wait_for_service(timeout_sec=self.p("plan_timeout")):
             raise RuntimeError("/planner/plan_wipe is not available")
-        resp = self._wait(self._plan.call_async(PlanWipe.Request(mask=mask, task=task)),
+        msg = Image(header=header, height=mask.shape[0], width=mask.shape[1], encoding="mono8",
+                    step=mask.shape[1], data=mask.tobytes())
+        resp = self._wait(self._plan.call_async(PlanWipe.Request(mask=msg, task=task)),
                           self.p("plan_timeout"), "/planner/plan_wipe")
         if not resp.success:
             raise RuntimeError(f"planner: {resp.message}")
-        return resp.wipe
+        return loop.Wipe(resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
 
-    def _optimize(self, wipe: WipeAction) -> tuple[WipeAction, PlanTrajectory.Response]:
-        """A trajectory for the wipe, or for the longest of its shortened versions that the
-        optimizer accepts (same start and direction); the wipe actually planned is returned."""
+    def _optimize(self, wipe: loop.Wipe) -> PlanTrajectory.Response:
+        """A trajectory for the wipe; raises loop.Refused with the optimizer's message."""
         if not self._trajopt.wait_for_service(timeout_sec=self.p("plan_timeout")):
             raise RuntimeError("/trajopt/plan is not available")
-        failures = []
-        for fraction in [1.0, *self.p("shorten_on_failure")]:
-            tried = WipeAction(x=wipe.x, y=wipe.y, theta=wipe.theta, length=wipe.length * fraction)
-            # Empty obstacles and start state: the optimizer uses the latest perception and joint states.
-            resp = self._wait(self._trajopt.call_async(PlanTrajectory.Request(wipe=tried)),
-                              self.p("trajopt_timeout"), "/trajopt/plan")
-            if resp.success:
-                if fraction < 1.0:
-                    self.get_logger().warning(f"wipe shortened to {fraction:.0%} of its length: {'; '.join(failures)}")
-                return tried, resp
-            failures.append(f"{tried.length:.2f} m: {resp.message}")
-        raise WipeFailed(f"trajectory optimization refused the wipe at every length ({'; '.join(failures)})")
+        # Empty obstacles and start state: the optimizer uses the latest perception and joint states.
+        resp = self._wait(self._trajopt.call_async(PlanTrajectory.Request(wipe=wipe_msg(wipe))),
+                          self.p("trajopt_timeout"), "/trajopt/plan")
+        if not resp.success:
+            raise loop.Refused(resp.message)
+        self.get_logger().info(f"trajectory solved in {resp.solve_time * 1e3:.0f} ms")
+        return resp
 
     def _execute_plan(self, plan: PlanTrajectory.Response, goal_handle) -> None:
+        """Run the plan on the controller; raises loop.Stopped or loop.Cancelled. Motion, finished
+        or not, moves the time a fresh mask must be stamped after."""
         if not self._execute.wait_for_server(timeout_sec=self.p("plan_timeout")):
             raise RuntimeError("/control/execute is not available")
         goal = ExecuteTrajectory.Goal(trajectory=plan.trajectory, force_setpoint=float(self.p("force_setpoint")),
@@ -173,137 +170,95 @@ class Executive(Node):
         handle = self._wait(self._execute.send_goal_async(goal), self.p("plan_timeout"), "/control/execute goal")
         if not handle.accepted:
             raise RuntimeError("controller rejected the trajectory")
-        result_future = handle.get_result_async()
-        deadline = time.monotonic() + self.p("execute_timeout")
-        while not result_future.done():
-            if goal_handle.is_cancel_requested:
-                self._wait(handle.cancel_goal_async(), 5.0, "cancel /control/execute")
-                raise InterruptedError("cancelled")
-            if time.monotonic() > deadline:
-                handle.cancel_goal_async()
-                raise RuntimeError(f"execution did not finish within {self.p('execute_timeout'):.0f} s")
-            time.sleep(0.02)
+        try:
+            result_future = handle.get_result_async()
+            deadline = time.monotonic() + self.p("execute_timeout")
+            while not result_future.done():
+                if goal_handle.is_cancel_requested:
+                    self._wait(handle.cancel_goal_async(), 5.0, "cancel /control/execute")
+                    raise loop.Cancelled()
+                if time.monotonic() > deadline:
+                    handle.cancel_goal_async()
+                    raise RuntimeError(f"execution did not finish within {self.p('execute_timeout'):.0f} s")
+                time.sleep(0.02)
+        finally:
+            self._settled_after = self.get_clock().now() + rclpy.duration.Duration(seconds=self.p("settle_time"))
         result = result_future.result().result
         if not result.success:  # the controller stopped the robot (force limit, tracking, watchdog)
-            raise WipeFailed(f"controller: {result.message}", moved=True)
+            raise loop.Stopped(result.message)
 
-    def _wipe(self, wipe: WipeAction, mask: np.ndarray, task: str, fallback: bool, feedback, goal_handle) -> None:
-        """Optimize and execute one wipe; when the optimizer refuses it at every length and
-        ``fallback`` is set, the greedy heuristic's wipe on the same mask instead. Raises
-        WipeFailed (robot stopped) when it cannot be done."""
-        feedback.last_wipe = wipe
-        feedback.stage = "optimize"
-        goal_handle.publish_feedback(feedback)
-        try:
-            wipe, plan = self._optimize(wipe)
-        except WipeFailed as err:
-            if not (fallback and self.p("fallback_heuristic")):
-                raise
-            x, y, theta, length = GreedyBaseline(SDEParams.for_task(task)).act(mask)
-            self.get_logger().warning(f"{err}; trying the greedy heuristic's wipe ({x:.2f}, {y:.2f}) theta "
-                                      f"{theta:.2f} length {length:.2f} instead")
-            wipe, plan = self._optimize(WipeAction(x=float(x), y=float(y), theta=float(theta), length=float(length)))
-        feedback.last_wipe = wipe
-        feedback.stage = "execute"
-        goal_handle.publish_feedback(feedback)
-        self.get_logger().info(
-            f"wipe {feedback.wipe_index}: ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} "
-            f"length {wipe.length:.2f}; trajectory solved in {plan.solve_time * 1e3:.0f} ms")
-        self._execute_plan(plan, goal_handle)
-
-    # ---- the loop -------------------------------------------------------------------------------
+    # ---- the goal -------------------------------------------------------------------------------
 
     def _run(self, goal_handle) -> WipeTable.Result:
         with self._busy:
             return self._run_locked(goal_handle)
 
+    def _rules(self, task: str, max_wipes: int) -> loop.Rules:
+        return loop.Rules(
+            task=task, max_wipes=max_wipes, table_size=tuple(self.p("table_size")),
+            criterion=mission.CleanCriterion(self.p("crumbs_done_error"), int(self.p("clean_tolerance_px"))),
+            shorten_on_failure=tuple(self.p("shorten_on_failure")), push_to_bin=bool(self.p("push_to_bin")),
+            bin_target=tuple(self.p("bin_target")), max_failed_wipes=int(self.p("max_failed_wipes")),
+            fallback_heuristic=bool(self.p("fallback_heuristic")), unchanged_px=int(self.p("unchanged_px")),
+            same_wipe_tolerance=float(self.p("same_wipe_tolerance")))
+
     def _run_locked(self, goal_handle) -> WipeTable.Result:
+        """Builds the loop's stages from the clients, runs wipe_planner.loop, reports its outcome."""
         task = goal_handle.request.task or self.p("default_task")
-        max_wipes = int(goal_handle.request.max_wipes or self.p("max_wipes"))
-        table_size = tuple(self.p("table_size"))
-        criterion = mission.CleanCriterion(self.p("crumbs_done_error"), int(self.p("clean_tolerance_px")))
         result = WipeTable.Result()
-        if task not in mission.TASKS:
+        try:
+            rules = self._rules(task, int(goal_handle.request.max_wipes or self.p("max_wipes")))
+        except ValueError as err:
             goal_handle.abort()
-            result.message = f"unknown task {task!r}; expected one of {mission.TASKS}"
+            result.message = str(err)
             self.get_logger().error(result.message)
             return result
-
-        feedback = WipeTable.Feedback()
         if self.p("clear_map_on_start"):
             self._forget_dirt()
-        last_motion = self.get_clock().now()
-        pushed_to_bin = False
-        mask = None
-        failed_in_row, failures = 0, []
-        try:
-            while True:
-                feedback.stage = "observe"
-                mask_msg = self._fresh_mask(last_motion)
-                mask = self._mask_array(mask_msg)
-                feedback.dirt_remaining = int(np.count_nonzero(mask))
-                feedback.metric = mission.mask_metric(task, mask, table_size)
-                goal_handle.publish_feedback(feedback)
-                clean = criterion.done(task, mask, table_size)
-                if clean and (task != "crumbs" or not self.p("push_to_bin") or pushed_to_bin):
-                    result.success = True
-                    result.message = f"{task}: clean after {result.wipes_used} wipes"
-                    break
-                if result.wipes_used >= max_wipes:
-                    result.message = f"{task}: not clean after {max_wipes} wipes"
-                    break
-                if goal_handle.is_cancel_requested:
-                    raise InterruptedError("cancelled")
+        self._settled_after = self.get_clock().now()
+        header = [None]
+        feedback = WipeTable.Feedback()
 
-                feedback.wipe_index = result.wipes_used + 1
-                if clean:  # crumbs gathered: push the pile into the bin (paper §VI)
-                    x, y, theta, length = mission.bin_push_wipe(mask, table_size, tuple(self.p("bin_target")))
-                    wipe = WipeAction(x=x, y=y, theta=theta, length=length)
-                    pushed_to_bin = True
-                else:
-                    feedback.stage = "plan"
-                    goal_handle.publish_feedback(feedback)
-                    wipe = self._plan_wipe(mask_msg, task)
-                try:
-                    self._wipe(wipe, mask, task, not clean, feedback, goal_handle)
-                    moved, failed_in_row = True, 0
-                except WipeFailed as err:
-                    failed_in_row += 1
-                    failures.append(str(err))
-                    moved = err.moved
-                    self.get_logger().warning(f"wipe {feedback.wipe_index} failed ({failed_in_row} in a row, "
-                                              f"at most {self.p('max_failed_wipes')}): {err}")
-                if moved:  # a wipe the controller started counts, finished or stopped
-                    result.wipes_used += 1
-                    last_motion = self.get_clock().now() + rclpy.duration.Duration(seconds=self.p("settle_time"))
-                if failed_in_row >= self.p("max_failed_wipes"):
-                    raise RuntimeError(f"{failed_in_row} wipes failed in a row; the last: {failures[-1]}")
-        except InterruptedError:
-            result.message = "cancelled"
-            self._finish(result, task, mask, table_size)
+        def observe() -> np.ndarray:
+            msg = self._fresh_mask(self._settled_after)
+            header[0] = msg.header
+            return self._mask_array(msg)
+
+        def progress(stage: str, index: int, mask: np.ndarray | None, wipe: loop.Wipe | None) -> None:
+            feedback.stage, feedback.wipe_index = stage, index
+            if stage == "observe":
+                feedback.dirt_remaining = int(np.count_nonzero(mask))
+                feedback.metric = mission.mask_metric(task, mask, rules.table_size)
+            if wipe is not None:
+                feedback.last_wipe = wipe_msg(wipe)
+            goal_handle.publish_feedback(feedback)
+
+        logger = self.get_logger()
+        outcome = loop.WipeLoop(rules, loop.Stages(
+            observe=observe, plan=lambda mask, task: self._plan_wipe(mask, task, header[0]),
+            optimize=self._optimize, execute=lambda plan: self._execute_plan(plan, goal_handle),
+            fallback=lambda mask, task: GreedyBaseline(SDEParams.for_task(task)).act(mask),
+            cancelled=lambda: goal_handle.is_cancel_requested, progress=progress,
+            warn=logger.warning, info=logger.info)).run()
+
+        result.success, result.message, result.wipes_used = outcome.success, outcome.message, outcome.wipes_used
+        if outcome.mask is not None:
+            result.final_metric = mission.mask_metric(task, outcome.mask, rules.table_size)
+            result.final_dirty_pixels = int(np.count_nonzero(outcome.mask))
+        tally = (f"{outcome.finished} wipes finished, {outcome.stopped} stopped by the controller, "
+                 f"{outcome.refused} refused by the optimizer, {outcome.skipped} skipped as repeats")
+        if outcome.status == "cancelled":
             goal_handle.canceled()
-            return result
-        except RuntimeError as err:
-            result.message = str(err)
-            self.get_logger().error(f"/wipe_table aborted: {err}")
-            self._finish(result, task, mask, table_size)
-            goal_handle.abort()
-            return result
-        if failures:
-            result.message += f" ({len(failures)} failed along the way, the last: {failures[-1]})"
-        self._finish(result, task, mask, table_size)
-        if result.success:
+        elif outcome.success:
             goal_handle.succeed()
         else:
             goal_handle.abort()
-        self.get_logger().info(result.message)
+        summary = f"/wipe_table {outcome.status}: {outcome.message}; {tally}"
+        if outcome.status == "aborted":
+            logger.error(summary)
+        else:
+            logger.info(summary)
         return result
-
-    @staticmethod
-    def _finish(result: WipeTable.Result, task: str, mask: np.ndarray | None, table_size) -> None:
-        if mask is not None:
-            result.final_metric = mission.mask_metric(task, mask, table_size)
-            result.final_dirty_pixels = int(np.count_nonzero(mask))
 
 
 def main(args=None) -> None:

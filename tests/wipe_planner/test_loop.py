@@ -1,0 +1,280 @@
+"""The executive's wipe loop (wipe_planner.loop) against fake stages: no ROS, each rule of the
+module docstring on its own."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from wipe_planner import mission
+from wipe_planner.loop import Cancelled, Refused, Rules, Stages, Stopped, Wipe, WipeLoop, changed_px, same_wipe
+
+FALLBACK = Wipe(0.7, 0.8, np.pi / 2, 0.1)
+
+
+class FakeTable:
+    """A mask of spill blobs; the fake policy aims a 0.2 m wipe at the first dirty pixel, the fake
+    optimizer refuses wipes longer than ``reach``, and an executed wipe erases what it covers."""
+
+    def __init__(self, blobs: int = 3, reach: float = 0.15):
+        self.mask = np.zeros((64, 64), np.uint8)
+        for k in range(blobs):
+            self.mask[10 + 15 * k: 14 + 15 * k, 20:30] = 255
+        self.reach = reach
+        self.observed, self.proposed, self.sent, self.executed = 0, [], [], []
+        self.stages_seen: list[str] = []
+        self.erases = True          # executed wipes clean what they cover
+        self.stop_next = 0          # the controller stops this many of the next executions
+        self.refusal = "infeasible: out of reach"
+
+    def observe(self):
+        self.observed += 1
+        return self.mask.copy()
+
+    def plan(self, mask, task):
+        rows, cols = np.nonzero(mask)
+        wipe = Wipe(cols.min() / 64, rows.min() / 64, 0.0, 0.2)
+        self.proposed.append(wipe)
+        return wipe
+
+    def fallback(self, mask, task):
+        return FALLBACK
+
+    def optimize(self, wipe):
+        self.sent.append(wipe)
+        if wipe.length > self.reach:
+            raise Refused(self.refusal)
+        return wipe
+
+    def execute(self, plan):
+        if self.stop_next > 0:
+            self.stop_next -= 1
+            raise Stopped("normal force 31.0 N exceeds the limit of 25.0 N")
+        self.executed.append(plan)
+        if self.erases:
+            r, c = int(round(plan.y * 64)), int(round(plan.x * 64))
+            self.mask[max(r - 1, 0): r + 6, max(c - 1, 0): c + 12] = 0
+
+    def stages(self, **changes) -> Stages:
+        kw = dict(observe=self.observe, plan=self.plan, optimize=self.optimize, execute=self.execute,
+                  fallback=self.fallback, progress=lambda stage, *_: self.stages_seen.append(stage))
+        return Stages(**{**kw, **changes})
+
+
+def run(table: FakeTable, **rules):
+    return WipeLoop(Rules(**{"task": "spills", **rules}), table.stages()).run()
+
+
+def test_wipes_until_clean_observing_before_every_decision():
+    table = FakeTable(blobs=3)
+    out = run(table)
+    assert out.success and out.message == "spills: clean after 3 wipes"
+    assert out.wipes_used == out.finished == len(table.executed) == 3
+    assert table.observed == 4 and not out.mask.any()
+    assert table.stages_seen[:5] == ["observe", "plan", "optimize", "execute", "observe"]
+    assert table.stages_seen.count("observe") == 4
+
+
+def test_a_refused_wipe_is_retried_shortened_in_order():
+    table = FakeTable(blobs=1, reach=0.1)
+    run(table, shorten_on_failure=(0.6, 0.35))
+    first = table.sent[:3]
+    assert [w.length for w in first] == pytest.approx([0.2, 0.12, 0.07])
+    assert all(w[:3] == first[0][:3] for w in first)  # same start and direction
+    assert table.executed[0].length == pytest.approx(0.07)
+
+
+def test_a_wipe_refused_at_every_length_falls_back_to_the_heuristic():
+    table = FakeTable(blobs=1, reach=0.15)
+    table.plan = lambda mask, task: Wipe(0.3, 0.2, 0.0, 0.5)  # too long even at 35 %
+    out = run(table, max_wipes=1)
+    assert table.executed == [FALLBACK] and out.refused == 0
+    assert [w.length for w in table.sent] == pytest.approx([0.5, 0.3, 0.175, 0.1])
+
+
+def test_without_the_fallback_a_refused_wipe_is_a_failure_and_nothing_moves():
+    table = FakeTable(blobs=1, reach=0.15)
+    table.plan = lambda mask, task: Wipe(0.3, 0.2, 0.0, 0.5)
+    out = run(table, fallback_heuristic=False, max_failed_wipes=2)
+    assert table.executed == [] and out.wipes_used == 0 and out.refused == 2
+    assert out.status == "aborted" and "2 wipes failed in a row" in out.message
+
+
+def test_a_refusal_message_quotes_the_optimizer_and_invents_no_distance():
+    table = FakeTable(blobs=1, reach=0.0)
+    table.refusal = "solver stopped before optimality; tool misses the wipe by 0.031 m"
+    out = run(table, max_failed_wipes=1)
+    assert out.status == "aborted" and table.executed == []
+    assert out.message.count(table.refusal) == len(table.sent) == 6   # policy's and fallback's, 3 lengths each
+    told = {f"{w.length:.2f}" for w in table.sent} | {"0.031"}
+    assert set(re.findall(r"(\d+\.\d+) m\b", out.message)) == told
+
+
+def test_a_controller_stop_counts_as_a_wipe_and_its_reason_is_kept():
+    table = FakeTable(blobs=1)
+    table.stop_next = 1
+    out = run(table)
+    assert out.success and out.wipes_used == 2 and out.stopped == 1 and out.finished == 1
+    assert "1 failed along the way" in out.message
+    assert "controller: normal force 31.0 N exceeds the limit of 25.0 N" in out.message
+
+
+def test_wipes_failing_in_a_row_abort_but_a_success_resets_the_count():
+    table = FakeTable(blobs=3)
+    table.stop_next = 10
+    out = run(table, max_failed_wipes=3)
+    assert out.status == "aborted" and out.message.startswith("3 wipes failed in a row; the last: controller:")
+    assert out.wipes_used == 3 and table.executed == []
+
+    table = FakeTable(blobs=3)
+    stops = iter([True, True, False, True, True, False, True, True, False])
+
+    def execute(plan):
+        if next(stops):
+            raise Stopped("tracking error 6.0 cm exceeds 5.0 cm")
+        FakeTable.execute(table, plan)
+
+    out = WipeLoop(Rules(task="spills", max_failed_wipes=3), table.stages(execute=execute)).run()
+    assert out.success and out.stopped == 6 and out.wipes_used == 9
+
+
+def test_max_wipes_ends_the_goal_unclean():
+    table = FakeTable(blobs=3)
+    out = run(table, max_wipes=2)
+    assert out.status == "unclean" and not out.success and out.message == "spills: not clean after 2 wipes"
+    assert len(table.executed) == 2 and table.observed == 3
+
+
+def test_a_planner_error_aborts_with_its_message():
+    table = FakeTable()
+
+    def plan(mask, task):
+        raise RuntimeError("planner: policy exploded")
+
+    out = WipeLoop(Rules(task="spills"), table.stages(plan=plan)).run()
+    assert out.status == "aborted" and out.message == "planner: policy exploded" and table.executed == []
+
+
+def test_cancel_before_a_wipe_and_during_one():
+    table = FakeTable(blobs=3)
+    out = WipeLoop(Rules(task="spills"), table.stages(cancelled=lambda: len(table.executed) >= 1)).run()
+    assert out.status == "cancelled" and len(table.executed) == 1 and out.wipes_used == 1
+
+    def execute(plan):
+        raise Cancelled()
+
+    out = WipeLoop(Rules(task="spills"), FakeTable().stages(execute=execute)).run()
+    assert out.status == "cancelled" and out.wipes_used == 0
+
+
+def test_unknown_task_is_refused():
+    with pytest.raises(ValueError, match="unknown task 'windows'"):
+        Rules(task="windows")
+
+
+# ---- crumbs: the push into the bin comes last ---------------------------------------------------
+
+def gathered_pile() -> np.ndarray:
+    mask = np.zeros((64, 64), np.uint8)
+    mask[30:34, 30:34] = 255   # at the centre: the clean criterion of crumbs holds
+    return mask
+
+
+def test_gathered_crumbs_are_pushed_to_the_bin_once_then_done():
+    table = FakeTable(reach=1.0)
+    table.mask = gathered_pile()
+    table.erases = False  # even if the pile stays, the push is tried once
+    out = run(table, task="crumbs", bin_target=(0.22, 1.0))
+    expected = mission.bin_push_wipe(gathered_pile(), (1.0, 1.0), (0.22, 1.0))
+    assert out.success and out.wipes_used == 1 and table.proposed == []
+    assert table.executed == [pytest.approx(expected)]
+
+
+def test_without_push_to_bin_gathered_crumbs_are_done_at_once():
+    table = FakeTable(reach=1.0)
+    table.mask = gathered_pile()
+    out = run(table, task="crumbs", push_to_bin=False)
+    assert out.success and out.wipes_used == 0 and table.executed == []
+
+
+def test_scattered_crumbs_are_wiped_before_the_bin_push():
+    table = FakeTable(reach=1.0)
+    table.mask = gathered_pile()
+    table.mask[2:5, 2:6] = 255   # far from the centre: not gathered
+    out = run(table, task="crumbs")
+    assert out.success and out.wipes_used == 2
+    assert table.executed == [table.proposed[0],
+                              pytest.approx(mission.bin_push_wipe(gathered_pile(), (1.0, 1.0), (0.22, 1.0)))]
+
+
+# ---- a wipe that changed nothing is not planned again on the same evidence ----------------------
+
+def test_an_idle_wipe_proposed_again_gives_way_to_the_fallback():
+    table = FakeTable(blobs=1, reach=1.0)
+    table.erases = False
+    out = run(table, max_wipes=2)
+    policy = table.proposed[0]
+    assert table.proposed[1] == policy                   # the planner proposed it again ...
+    assert table.executed == [policy, FALLBACK]          # ... and it was not executed again
+    assert out.wipes_used == 2
+
+
+def test_without_a_fallback_the_repeat_is_skipped_until_the_goal_aborts():
+    table = FakeTable(blobs=1, reach=1.0)
+    table.erases = False
+    out = run(table, fallback_heuristic=False, max_failed_wipes=3)
+    assert len(table.executed) == 1 and out.skipped == 3 and out.wipes_used == 1
+    assert out.status == "aborted" and "repeats a wipe that changed nothing" in out.message
+
+
+def test_perception_noise_within_unchanged_px_is_no_change():
+    table = FakeTable(blobs=1, reach=1.0)
+    flicker = iter(range(40, 64))
+
+    def execute(plan):   # nothing cleaned; one stray pixel appears
+        table.executed.append(plan)
+        table.mask[63, next(flicker)] = 255
+
+    WipeLoop(Rules(task="spills", max_wipes=2, unchanged_px=2), table.stages(execute=execute)).run()
+    assert table.executed[1] == FALLBACK
+
+
+def test_a_wipe_that_changed_the_mask_may_be_executed_again():
+    table = FakeTable(blobs=1, reach=1.0)
+    table.plan = lambda mask, task: Wipe(0.3, 0.2, 0.0, 0.2)
+    strips = iter(range(10, 14))
+
+    def execute(plan):   # each pass wipes one row of the blob
+        table.executed.append(plan)
+        table.mask[next(strips)] = 0
+
+    out = WipeLoop(Rules(task="spills"), table.stages(execute=execute)).run()
+    assert out.success and table.executed == [Wipe(0.3, 0.2, 0.0, 0.2)] * 4
+
+
+def test_the_idle_wipes_are_forgotten_once_the_evidence_changes():
+    table = FakeTable(blobs=1, reach=1.0)
+    policy = Wipe(0.3, 0.2, 0.0, 0.2)
+    table.plan = lambda mask, task: policy
+
+    def execute(plan):   # the policy's wipe does nothing; the fallback's dirties a new pixel
+        table.executed.append(plan)
+        if plan == FALLBACK:
+            table.mask[50:53, 50:53] = 255
+
+    WipeLoop(Rules(task="spills", max_wipes=3), table.stages(execute=execute)).run()
+    assert table.executed == [policy, FALLBACK, policy]
+
+
+def test_masks_and_wipes_compare_as_documented():
+    a = np.zeros((64, 64), np.uint8)
+    b = a.copy()
+    b[0, :3] = 255
+    assert changed_px(a, b) == 3 and changed_px(a, a) == 0
+    w = Wipe(0.2, 0.2, 0.0, 0.3)
+    assert same_wipe(w, Wipe(0.21, 0.21, 0.0, 0.3), 0.03)
+    assert not same_wipe(w, Wipe(0.2, 0.2, 0.3, 0.3), 0.03)       # the end swings 9 cm
+    assert not same_wipe(w, Wipe(0.2, 0.2, 0.0, 0.2), 0.03)       # 10 cm shorter
+    assert same_wipe(w, Wipe(0.5, 0.2, np.pi, 0.3), 0.03) is False  # the reverse stroke is another wipe

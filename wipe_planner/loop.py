@@ -1,0 +1,267 @@
+"""The executive's wipe loop (paper Fig. 2), free of ROS: observe -> plan wipe -> optimize ->
+execute until the table is clean. ``wipe_planner.executive`` hands it the stages as plain callables.
+
+Rules of one goal:
+- Observe before every decision: at the start and after every wipe tried (run, stopped or refused).
+- Done when ``mission.CleanCriterion`` holds and, for crumbs with ``push_to_bin``, once the pile's
+  push into the bin has been tried (paper §VI); not done after ``max_wipes`` wipes that moved the
+  robot; aborted after ``max_failed_wipes`` failed wipes in a row, on an error, or on cancel.
+- A refused wipe is retried shortened (``shorten_on_failure``: same start and direction); a policy
+  wipe refused at every length gives way to the fallback heuristic's wipe on the same mask.
+- A wipe that changed nothing is not planned again on the same evidence: while the masks seen
+  since a wipe ran to its end differ from the mask it was planned on in at most ``unchanged_px``
+  pixels, a proposal with both ends within ``same_wipe_tolerance`` of such an idle wipe is
+  replaced by the fallback's wipe, and the round is a failed (skipped) wipe when that repeats one too.
+- Failure messages quote the optimizer and the controller verbatim, beside the length that was sent.
+
+Wipes are (x, y, theta, length): start in the table frame (m), direction (rad), length (m).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, NamedTuple
+
+import numpy as np
+
+from wipe_planner import mission
+
+
+class Wipe(NamedTuple):
+    x: float
+    y: float
+    theta: float
+    length: float
+
+    def shortened(self, fraction: float) -> Wipe:
+        return Wipe(self.x, self.y, self.theta, self.length * fraction)
+
+    def ends(self) -> np.ndarray:
+        """(2, 2) start and end point (m)."""
+        start = np.array([self.x, self.y], float)
+        return np.stack([start, start + self.length * np.array([np.cos(self.theta), np.sin(self.theta)])])
+
+
+class Refused(Exception):
+    """optimize(): the trajectory optimizer refused the wipe; the message is the optimizer's own."""
+
+
+class Stopped(Exception):
+    """execute(): the controller stopped the robot during the wipe; the message is the controller's own."""
+
+
+class Cancelled(Exception):
+    """execute(): the goal was cancelled during the wipe (the robot is stopped)."""
+
+
+@dataclass(frozen=True)
+class Rules:
+    """What one goal asks and how the loop treats failures (the executive's parameters)."""
+
+    task: str = "crumbs"
+    max_wipes: int = 20
+    """wipes that moved the robot (finished or stopped) before the goal ends unclean (paper: N = 20)"""
+    table_size: tuple[float, float] = (1.0, 1.0)
+    """table width and depth (m): the mask's extent"""
+    criterion: mission.CleanCriterion = mission.CleanCriterion()
+    shorten_on_failure: tuple[float, ...] = (0.6, 0.35)
+    """fractions of its length a refused wipe is retried at, in order"""
+    push_to_bin: bool = True
+    """crumbs: once gathered, push the pile to ``bin_target``"""
+    bin_target: tuple[float, float] = (0.22, 1.0)
+    """table-frame point (m) on the edge beside the bin"""
+    max_failed_wipes: int = 3
+    """failed wipes in a row (refused at every length, stopped, skipped) before the goal aborts"""
+    fallback_heuristic: bool = True
+    """a policy wipe refused at every length, or repeating an idle wipe, gives way to the fallback's"""
+    unchanged_px: int = 2
+    """a finished wipe changed nothing when at most this many mask pixels changed (perception noise)"""
+    same_wipe_tolerance: float = 0.03
+    """two wipes are the same when their starts and their ends lie this close (m)"""
+
+    def __post_init__(self):
+        if self.task not in mission.TASKS:
+            raise ValueError(f"unknown task {self.task!r}; expected one of {mission.TASKS}")
+
+
+@dataclass
+class Stages:
+    """The callables the loop drives. ``optimize`` raises Refused, ``execute`` Stopped or Cancelled;
+    any RuntimeError from a stage aborts the goal with its message."""
+
+    observe: Callable[[], np.ndarray]
+    """a fresh 64x64 uint8 mask (255 = dirty), taken after the last motion has settled"""
+    plan: Callable[[np.ndarray, str], Wipe]
+    optimize: Callable[[Wipe], Any]
+    """a plan (trajectory) for the wipe, or raises Refused"""
+    execute: Callable[[Any], None]
+    fallback: Callable[[np.ndarray, str], Wipe] | None = None
+    """the heuristic's wipe for a mask (wipe_sim.baselines.GreedyBaseline in the executive)"""
+    cancelled: Callable[[], bool] = lambda: False
+    progress: Callable[[str, int, np.ndarray | None, Wipe | None], None] = lambda stage, index, mask, wipe: None
+    """(stage, wipe index, mask, wipe): observe | plan | optimize | execute, as the action's feedback"""
+    warn: Callable[[str], None] = lambda text: None
+    info: Callable[[str], None] = lambda text: None
+
+
+@dataclass
+class Outcome:
+    """How a goal ended: ``status`` succeeded | unclean | aborted | cancelled, and its tallies."""
+
+    status: str = "aborted"
+    message: str = ""
+    wipes_used: int = 0
+    mask: np.ndarray | None = None
+    """the last mask observed (None before the first)"""
+    finished: int = 0
+    stopped: int = 0
+    refused: int = 0
+    skipped: int = 0
+    failures: list[str] = field(default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        return self.status == "succeeded"
+
+
+class _Failed(Exception):
+    def __init__(self, message: str, kind: str):
+        super().__init__(message)
+        self.kind = kind  # refused | stopped | skipped
+
+
+def changed_px(before: np.ndarray, after: np.ndarray) -> int:
+    """Pixels whose dirty/clean state differs between two masks."""
+    return int(np.count_nonzero((before > 0) != (after > 0)))
+
+
+def same_wipe(a: Wipe, b: Wipe, tolerance: float) -> bool:
+    """Both ends of the two wipes within ``tolerance`` (m) of each other."""
+    return bool(np.all(np.linalg.norm(a.ends() - b.ends(), axis=1) <= tolerance))
+
+
+class WipeLoop:
+    """Runs one goal: ``WipeLoop(rules, stages).run()`` -> Outcome."""
+
+    def __init__(self, rules: Rules, stages: Stages):
+        self.rules, self.stages = rules, stages
+        self._last_finished: tuple[Wipe, np.ndarray] | None = None   # last wipe run to its end, its mask
+        self._idle: list[Wipe] = []           # finished wipes that changed nothing on the evidence below
+        self._evidence: np.ndarray | None = None
+
+    def run(self) -> Outcome:
+        r, s, out = self.rules, self.stages, Outcome()
+        pushed_to_bin, failed_in_row, index = False, 0, 0
+        try:
+            while True:
+                out.mask = mask = s.observe()
+                s.progress("observe", index, mask, None)
+                self._note_evidence(mask)
+                clean = r.criterion.done(r.task, mask, r.table_size)
+                push = mission.bin_push_wipe(mask, r.table_size, r.bin_target) \
+                    if clean and r.task == "crumbs" and r.push_to_bin and not pushed_to_bin else None
+                if clean and push is None:
+                    out.status, out.message = "succeeded", f"{r.task}: clean after {out.wipes_used} wipes"
+                    break
+                if out.wipes_used >= r.max_wipes:
+                    out.status, out.message = "unclean", f"{r.task}: not clean after {r.max_wipes} wipes"
+                    break
+                if s.cancelled():
+                    raise Cancelled()
+                index = out.wipes_used + 1
+                try:
+                    if push is not None:  # crumbs gathered: push the pile into the bin (paper §VI), tried once
+                        pushed_to_bin = True
+                        self._wipe(index, mask, [("bin wipe", lambda: Wipe(*push))], check_idle=False)
+                    else:
+                        s.progress("plan", index, mask, None)
+                        self._wipe(index, mask, self._candidates(mask))
+                    out.finished += 1
+                    out.wipes_used += 1
+                    failed_in_row = 0
+                except _Failed as err:
+                    failed_in_row += 1
+                    out.failures.append(str(err))
+                    setattr(out, err.kind, getattr(out, err.kind) + 1)
+                    out.wipes_used += err.kind == "stopped"   # a wipe the controller started counts
+                    s.warn(f"wipe {index} failed ({failed_in_row} in a row, at most {r.max_failed_wipes}): {err}")
+                    if failed_in_row >= r.max_failed_wipes:
+                        raise RuntimeError(f"{failed_in_row} wipes failed in a row; the last: {err}") from None
+        except Cancelled:
+            out.status, out.message = "cancelled", "cancelled"
+            return out
+        except RuntimeError as err:
+            out.status, out.message = "aborted", str(err)
+            return out
+        if out.failures:
+            out.message += f" ({len(out.failures)} failed along the way, the last: {out.failures[-1]})"
+        return out
+
+    # ---- the rule for wipes that changed nothing --------------------------------------------------
+
+    def _note_evidence(self, mask: np.ndarray) -> None:
+        """Record whether the last finished wipe changed the mask; forget the idle wipes once the
+        mask differs from the evidence they were tried on."""
+        px = self.rules.unchanged_px
+        if self._last_finished is not None:
+            wipe, before = self._last_finished
+            self._last_finished = None
+            if changed_px(before, mask) <= px:
+                if not self._idle:
+                    self._evidence = before
+                self._idle.append(wipe)
+        if self._idle and changed_px(self._evidence, mask) > px:
+            self._idle.clear()
+
+    def _repeats_idle(self, wipe: Wipe) -> bool:
+        return any(same_wipe(wipe, idle, self.rules.same_wipe_tolerance) for idle in self._idle)
+
+    def _candidates(self, mask: np.ndarray) -> list[tuple[str, Callable[[], Wipe]]]:
+        """The wipes to try in order, as (name, thunk): the policy's, then the fallback's."""
+        r, s = self.rules, self.stages
+        wipe = Wipe(*s.plan(mask, r.task))
+        candidates = [("policy's wipe", lambda: wipe)]
+        if s.fallback is not None and r.fallback_heuristic:
+            candidates.append(("fallback's wipe", lambda: Wipe(*s.fallback(mask, r.task))))
+        return candidates
+
+    # ---- one wipe ---------------------------------------------------------------------------------
+
+    def _wipe(self, index: int, mask: np.ndarray, candidates, check_idle: bool = True) -> None:
+        """Optimize the first candidate that is no idle wipe and that the optimizer accepts at some
+        length, and execute it; raises _Failed (robot stopped) when none can be done."""
+        s, reasons, refused = self.stages, [], False
+        for k, (name, make) in enumerate(candidates):
+            wipe = make()
+            last = k == len(candidates) - 1
+            if check_idle and self._repeats_idle(wipe):
+                reasons.append(f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
+                               f"{wipe.length:.2f} repeats a wipe that changed nothing on this mask")
+            else:
+                s.progress("optimize", index, mask, wipe)
+                tried = []
+                for fraction in [1.0, *self.rules.shorten_on_failure]:
+                    attempt = wipe.shortened(fraction)
+                    try:
+                        plan = s.optimize(attempt)
+                    except Refused as why:
+                        tried.append(f"length {attempt.length:.2f} m: {why}")
+                        continue
+                    if fraction < 1.0:
+                        s.warn(f"wipe shortened to {fraction:.0%} of its length: {'; '.join(tried)}")
+                    self._execute(index, mask, attempt, plan)
+                    return
+                refused = True
+                reasons.append(f"the optimizer refused the {name} at every length ({'; '.join(tried)})")
+            if not last:
+                s.warn(f"{reasons[-1]}; trying the {candidates[k + 1][0]}")
+        raise _Failed("; ".join(reasons), "refused" if refused else "skipped")
+
+    def _execute(self, index: int, mask: np.ndarray, wipe: Wipe, plan) -> None:
+        self.stages.progress("execute", index, mask, wipe)
+        self.stages.info(f"wipe {index}: ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length {wipe.length:.2f}")
+        try:
+            self.stages.execute(plan)
+        except Stopped as why:
+            raise _Failed(f"controller: {why}", "stopped") from None
+        self._last_finished = (wipe, mask)
