@@ -56,7 +56,8 @@ PARAMETERS = {
     "fallback_heuristic": (True, "when the optimizer refuses the policy's wipe at every length, try the greedy "
                                  "heuristic's wipe on the same mask (the policy would propose the same wipe again)"),
     "unchanged_px": (2, "a wipe that ran to its end changed nothing when at most this many mask pixels changed; "
-                        "the planner's proposal of such a wipe again on that evidence is not executed (fallback or skip)"),
+                        "the planner's proposal of such a wipe again on that evidence is not executed "
+                        "(fallback or skip)"),
     "same_wipe_tolerance": (0.03, "two wipes are the same when their starts and their ends lie this close (m)"),
 }
 
