@@ -117,8 +117,10 @@ class Recorder:
 
 
 def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: str, max_wipes: int,
-             out: Path, timeout: float) -> dict:
-    """Send one /wipe_table goal, print its feedback, snapshot masks per wipe; return the metrics."""
+             out: Path, timeout: float, on_feedback=None, write_report: bool = True) -> dict:
+    """Send one /wipe_table goal, print its feedback, snapshot masks per wipe; return the metrics.
+    ``on_feedback(feedback)`` also sees every feedback; ``write_report=False`` writes no files under
+    ``out`` (benchmarks)."""
     import numpy as np
     from rclpy.action import ActionClient
     from wipe_msgs.action import WipeTable
@@ -130,8 +132,10 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
     snapshots: list[tuple[str, object, object]] = []
     t0 = time.monotonic()
 
-    def on_feedback(fb_msg):
+    def feedback(fb_msg):
         fb = fb_msg.feedback
+        if on_feedback is not None:
+            on_feedback(fb)
         print(f"[demo] wipe {fb.wipe_index:2d} {fb.stage:8s} dirty px {fb.dirt_remaining:4d} "
               f"metric {fb.metric:.3f}  ({time.monotonic() - t0:5.1f} s)", flush=True)
         if fb.stage == "observe":
@@ -141,7 +145,7 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
                             else int(np.count_nonzero(truth)), "time_s": time.monotonic() - t0})
             snapshots.append((f"after wipe {fb.wipe_index}", recorder.image("/perception/dirt_mask"), truth))
 
-    goal_future = client.send_goal_async(WipeTable.Goal(task=task, max_wipes=max_wipes), feedback_callback=on_feedback)
+    goal_future = client.send_goal_async(WipeTable.Goal(task=task, max_wipes=max_wipes), feedback_callback=feedback)
     while not goal_future.done():
         executor.spin_once(timeout_sec=0.05)
     handle = goal_future.result()
@@ -164,10 +168,13 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
     truth = recorder.image("/sim/dirt_truth")
     if truth is not None:
         metrics["final_true_dirty_px"] = int(np.count_nonzero(truth))
-    from bringup import report
+    if write_report:
+        from bringup import report
 
-    report.write_task(out / task, metrics, snapshots, recorder.image("/camera/color/image_raw"))
-    (out / task / "plans.json").write_text(json.dumps(recorder.take_plans()))
+        report.write_task(out / task, metrics, snapshots, recorder.image("/camera/color/image_raw"))
+        (out / task / "plans.json").write_text(json.dumps(recorder.take_plans()))
+    else:
+        recorder.take_plans()
     recorder.wipes.clear()
     return metrics
 

@@ -8,10 +8,15 @@ Publishes /clock (``clock_rate``, 120 Hz: with the state stream), /joint_states 
 ``wiper``; force.z > 0 = the pad pressing on the table), /camera/color/image_raw (rgb8),
 /camera/depth/image_raw (32FC1, z-depth in metres, NaN = no return), /camera/camera_info (frame
 ``camera_optical_frame``), /lidar/points (PointCloud2 x, y, z float32 in ``lidar_link``) and
-/sim/dirt_truth (mono8 64x64 true dirt mask, frame ``table``) and /sim/obstacles_truth
-(wipe_msgs/ObstacleArray, frame ``world``, latched: table, chairs, bin), both for evaluation only.
+/sim/dirt_truth (mono8 64x64 true dirt mask, frame ``table``), /sim/obstacles_truth
+(wipe_msgs/ObstacleArray, frame ``world``, latched: table, chairs, bin) and /sim/truth_summary
+(std_msgs/String, JSON at ``dirt_truth_rate``: sim time ``t`` (s), ``dirt`` (``World.dirt_summary``
+counts), ``dirty_cells`` of the true mask, and since the scene's start ``peak_pad_force`` (N) and
+``contacts`` of robot links other than the pad with the table or a chair, ``wipe_sim.world.TruthTally``),
+all for evaluation only.
 
-The camera, LiDAR and truth outputs are rendered only while someone subscribes to them.
+The camera, LiDAR and truth outputs are rendered only while someone subscribes to them; the
+summary's contact tally runs every physics step while /sim/truth_summary has a subscriber.
 
 Takes /cmd_vel (geometry_msgs/Twist: linear.x and angular.z of the unicycle, eq. (6); any other
 non-zero component, NaN or a value over the limits is rejected) and /arm/joint_commands
@@ -28,6 +33,7 @@ This node is the clock source, so it never uses sim time itself.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -48,14 +54,14 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
-from std_msgs.msg import Header
+from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
 
 from wipe_ros2cli import shutdown
 from wipe_sim import robot
 from wipe_sim.dirt import DirtParams
-from wipe_sim.world import CameraParams, LidarParams, PhysicsParams, Scene, World
+from wipe_sim.world import CameraParams, LidarParams, PhysicsParams, Scene, TruthTally, World
 
 PARAMETERS = {
     # name: (default, description)
@@ -199,6 +205,8 @@ class SimNode(Node):
         self.info_pub = self.create_publisher(CameraInfo, "/camera/camera_info", qos_profile_sensor_data)
         self.lidar_pub = self.create_publisher(PointCloud2, "/lidar/points", qos_profile_sensor_data)
         self.truth_pub = self.create_publisher(Image, "/sim/dirt_truth", 1)
+        self.summary_pub = self.create_publisher(String, "/sim/truth_summary", 1)
+        self.tally, self._tallying = TruthTally(), False
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.obstacles_pub = self.create_publisher(ObstacleArray, "/sim/obstacles_truth", latched)
         self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, 10)
@@ -280,6 +288,7 @@ class SimNode(Node):
             with self.lock:
                 t = self.now_sim()
                 self.world.reset(scene)
+                self.tally = TruthTally()
                 self.t_offset = t          # the new scene starts where the clock is
                 self._last_cmd_vel = t
                 self._due = self._first_due(t)
@@ -302,6 +311,8 @@ class SimNode(Node):
         if timeout > 0 and self.now_sim() - self._last_cmd_vel > timeout and np.any(self.world.base_command != 0):
             self.world.set_base_velocity(0.0, 0.0)
         self.world.step()
+        if self._tallying:
+            self.tally.update(self.world)
         t = self.now_sim()
         stamp = to_stamp(t)
         rate = self.p("clock_rate")
@@ -324,7 +335,7 @@ class SimNode(Node):
     def _wanted(self, key: str) -> bool:
         """Whether anyone listens to an expensive output (renders are skipped when nobody does)."""
         pubs = {"camera": (self.rgb_pub, self.depth_pub, self.info_pub), "lidar": (self.lidar_pub,),
-                "truth": (self.truth_pub,)}[key]
+                "truth": (self.truth_pub, self.summary_pub)}[key]
         return any(pub.get_subscription_count() > 0 for pub in pubs)
 
     def publish_state(self, stamp: TimeMsg) -> None:
@@ -364,7 +375,13 @@ class SimNode(Node):
                                                  boxes=boxes))
 
     def publish_truth(self, stamp: TimeMsg) -> None:
-        self.truth_pub.publish(array_to_image(self.world.dirt_mask(), "mono8", Header(stamp=stamp, frame_id="table")))
+        mask = self.world.dirt_mask()
+        self.truth_pub.publish(array_to_image(mask, "mono8", Header(stamp=stamp, frame_id="table")))
+        self._tallying = self.summary_pub.get_subscription_count() > 0
+        if self._tallying:
+            summary = {"t": self.now_sim(), "dirt": self.world.dirt_summary(),
+                       "dirty_cells": int(np.count_nonzero(mask)), **self.tally.as_dict()}
+            self.summary_pub.publish(String(data=json.dumps(summary)))
 
 
 #: Longest lag (wall s) the physics thread makes up by stepping back to back. It was 0.25 s: on the

@@ -231,6 +231,7 @@ class World:
                                     deterministicOverlappingPairs=1, physicsClientId=c)
         p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 0, physicsClientId=c)
         self._obstacles: list[tuple[str, np.ndarray, np.ndarray, float]] = []
+        self.bodies: dict[str, int] = {}   # static body ids by name: floor, table, chair_<i>, bin, box_<i>
         self.floor = self._static_boxes("floor", [((0, 0, -0.05), (20.0, 20.0, 0.1))], (0, 0, 0), (0.62, 0.62, 0.6, 1),
                                         record=False)
         self._build_table(scene)
@@ -256,6 +257,7 @@ class World:
                                        rgbaColors=[rgba] * len(boxes), physicsClientId=c)
         body = p.createMultiBody(0.0, col, vis, basePosition=(x, y, 0.0),
                                  baseOrientation=p.getQuaternionFromEuler((0, 0, yaw)), physicsClientId=c)
+        self.bodies[name] = body
         if record:
             lo = np.min([np.subtract(ctr, h) for ctr, h in zip(centres, halves)], axis=0)
             hi = np.max([np.add(ctr, h) for ctr, h in zip(centres, halves)], axis=0)
@@ -525,15 +527,32 @@ class World:
         pts = footprint_points(pos[on, :2], yaw[on], self.dirt.half[:2])
         return rasterize_mask(pts, self.scene.table_size)
 
-    def dirt_summary(self) -> dict[str, int]:
-        """Counts: ``start``, ``on_table``, ``in_bin``, ``absorbed``, ``elsewhere`` (floor, ...)."""
+    def dirt_summary(self, radius: float = 0.15) -> dict[str, int]:
+        """Counts: ``start``, ``on_table``, ``in_bin``, ``absorbed``, ``elsewhere`` (floor, ...) and
+        ``near_centre``: on the table within ``radius`` (m) of its centre (paper §VI: 15 cm)."""
         pos, _ = self.dirt.poses()
         on = self.dirt_on_table()
+        xy = self.dirt_table_frame()[0][:, :2] - np.asarray(self.scene.table_size, float) / 2
+        near = on & (np.hypot(xy[:, 0], xy[:, 1]) <= radius)
         bx, by = self.scene.bin_xy
         in_bin = (np.abs(pos[:, 0] - bx) < BIN_SIZE[0] / 2) & (np.abs(pos[:, 1] - by) < BIN_SIZE[1] / 2) \
             & (pos[:, 2] < BIN_SIZE[2])
         return {"start": self.n_dirt_start, "on_table": int(on.sum()), "in_bin": int(in_bin.sum()),
-                "absorbed": self.dirt.absorbed, "elsewhere": int((~on & ~in_bin).sum())}
+                "absorbed": self.dirt.absorbed, "elsewhere": int((~on & ~in_bin).sum()), "near_centre": int(near.sum())}
+
+    def robot_contacts(self, prefixes: tuple[str, ...] = ("table", "chair_")) -> list[tuple[str, str, float]]:
+        """(robot link, body, normal force N) of every contact point between a robot link other than
+        the pad and a static body whose name starts with one of ``prefixes`` (the collisions eq. (9)
+        keeps a plan clear of)."""
+        names = {body: name for name, body in self.bodies.items() if name.startswith(prefixes)}
+        return [(self._link_name(cp[3]), names[cp[2]], float(cp[9]))
+                for cp in p.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
+                if cp[2] in names and cp[3] != self.wiper]
+
+    def _link_name(self, index: int) -> str:
+        if index < 0:
+            return p.getBodyInfo(self.robot, physicsClientId=self.client)[0].decode()
+        return p.getJointInfo(self.robot, index, physicsClientId=self.client)[12].decode()
 
     def obstacle_boxes(self) -> list[tuple[str, np.ndarray, np.ndarray, float]]:
         """True obstacle boxes (id, centre_xyz, size_xyz, yaw) in the world: table, chairs, bin, boxes."""
@@ -571,3 +590,30 @@ class World:
         if self.client is not None and p.isConnected(self.client):
             p.disconnect(self.client)
         self.client = None
+
+
+class TruthTally:
+    """What the physics did over a scene, fed after every step (for evaluation only): the largest
+    normal force (N) between the pad and anything, and per (robot link, body) pair of
+    ``World.robot_contacts`` its contact onsets, seconds in contact and largest normal force (N)."""
+
+    def __init__(self) -> None:
+        self.peak_pad_force = 0.0
+        self.contacts: dict[str, dict[str, float]] = {}
+        self._touching: set[str] = set()
+
+    def update(self, world: World) -> None:
+        self.peak_pad_force = max(self.peak_pad_force, world.contact_normal_force())
+        forces: dict[str, float] = {}
+        for link, body, force in world.robot_contacts():
+            key = f"{link}>{body}"
+            forces[key] = forces.get(key, 0.0) + force
+        for key, force in forces.items():
+            c = self.contacts.setdefault(key, {"onsets": 0, "seconds": 0.0, "peak_force": 0.0})
+            c["onsets"] += key not in self._touching
+            c["seconds"] += world.dt
+            c["peak_force"] = max(c["peak_force"], force)
+        self._touching = set(forces)
+
+    def as_dict(self) -> dict:
+        return {"peak_pad_force": self.peak_pad_force, "contacts": self.contacts}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import signal
 import subprocess
@@ -22,6 +23,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from peers import interrupt
 from wipe_msgs.msg import ObstacleArray
@@ -31,7 +33,8 @@ from wipe_sim import robot
 
 TOPICS = {"/clock": Clock, "/joint_states": JointState, "/odom": Odometry, "/wiper/wrench": WrenchStamped,
           "/camera/color/image_raw": Image, "/camera/depth/image_raw": Image, "/camera/camera_info": CameraInfo,
-          "/lidar/points": PointCloud2, "/sim/dirt_truth": Image, "/sim/obstacles_truth": ObstacleArray}
+          "/lidar/points": PointCloud2, "/sim/dirt_truth": Image, "/sim/obstacles_truth": ObstacleArray,
+          "/sim/truth_summary": String}
 BOX = (-1.0, 1.0, 0.4, 0.3, 0.5, 0.3)       # an extra box obstacle: cx, cy, sx, sy, sz, yaw
 W, H, VFOV = 160, 120, 50.0
 
@@ -128,6 +131,10 @@ def test_every_topic_arrives_with_the_right_type_encoding_and_size(sim):
     mask = np.frombuffer(bytes(truth.data), np.uint8)
     assert (truth.encoding, truth.width, truth.height, truth.header.frame_id) == ("mono8", 64, 64, "table")
     assert set(np.unique(mask)) == {0, 255} and 10 < (mask == 255).sum() < 64 * 64 / 4
+    summary = json.loads(sim.last["/sim/truth_summary"].data)
+    assert summary["dirt"]["start"] == summary["dirt"]["on_table"] == 60 and summary["dirt"]["in_bin"] == 0
+    assert 10 < summary["dirty_cells"] < 64 * 64 / 4 and summary["t"] > 0
+    assert summary["contacts"] == {} and summary["peak_pad_force"] == 0.0   # the arm rests at home, off the table
     obstacles = {b.id: b for b in sim.last["/sim/obstacles_truth"].boxes}
     assert set(obstacles) == {"table", "chair_0", "chair_1", "bin", "box_0"}
     box = obstacles["box_0"]

@@ -1,0 +1,232 @@
+"""The whole demo graph (the processes of ``make demo``, ``bringup.demo.node_specs``) on several
+scene seeds, one fresh graph per seed, scored from the simulator's ground truth.
+
+    python benchmarks/bench_demo.py --task spills --seeds 3 [--first-seed 0] [--max-wipes 20]
+
+Per seed: the executive's result; wipes executed (the controller finished them), stopped (the
+controller's safety checks; with their reasons) and refused (a round whose wipes the optimizer
+refused at every length, fallback included: an ``optimize`` feedback with no ``execute`` after it);
+spills: the true dirty cells of /sim/dirt_truth's mask before and after and the share removed;
+crumbs: particles in the bin and on the table within 15 cm of its centre (paper §VI); wall time;
+the largest pad normal force (PyBullet's contact forces, every physics step; beside it the
+controller's F/T reading from its feedback); contacts of robot links other than the pad with the
+table or a chair (``wipe_sim.world.TruthTally``, from /sim/truth_summary). Then one summary line.
+
+A full run loads both cores of the demo machine for minutes per seed: keep other work off it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import statistics
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from wipe_ros2cli import rosenv  # noqa: E402
+
+rosenv.configure(rosenv.pick_domain_id())
+
+import rclpy  # noqa: E402
+from action_msgs.msg import GoalStatus, GoalStatusArray  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import qos_profile_action_status_default  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
+
+from bringup.demo import Recorder, available, node_specs, parse_overrides, run_task  # noqa: E402
+from bringup.supervisor import GraphProbe, Supervisor  # noqa: E402
+
+TERMINAL = {GoalStatus.STATUS_SUCCEEDED: "succeeded", GoalStatus.STATUS_ABORTED: "stopped",
+            GoalStatus.STATUS_CANCELED: "cancelled"}
+
+
+class ControllerResults:
+    """Every /control/execute goal's end, read like any action client reads it: the status topic
+    names the goals that ended, ``get_result`` gives each one's result (success, message, max_force)."""
+
+    def __init__(self, node):
+        self.node = node
+        self.results: dict[bytes, tuple[str, str]] = {}
+        self._asked: set[bytes] = set()
+        self._client = node.create_client(ExecuteTrajectory.Impl.GetResultService,
+                                          "/control/execute/_action/get_result")
+        node.create_subscription(GoalStatusArray, "/control/execute/_action/status", self._on_status,
+                                 qos_profile_action_status_default)
+
+    def _on_status(self, msg: GoalStatusArray) -> None:
+        for st in msg.status_list:
+            key = bytes(st.goal_info.goal_id.uuid)
+            if st.status in TERMINAL and key not in self._asked:
+                self._asked.add(key)
+                request = ExecuteTrajectory.Impl.GetResultService.Request(goal_id=st.goal_info.goal_id)
+                future = self._client.call_async(request)
+                future.add_done_callback(lambda f, k=key, s=TERMINAL[st.status]: self._store(k, s, f))
+
+    def _store(self, key: bytes, status: str, future) -> None:
+        self.results[key] = (status, future.result().result.message)
+
+    def pending(self) -> bool:
+        return len(self.results) < len(self._asked)
+
+    def take(self) -> list[tuple[str, str]]:
+        out = list(self.results.values())
+        self.results.clear()
+        self._asked.clear()
+        return out
+
+
+class Truth:
+    """The latest /sim/truth_summary (JSON; see wipe_sim.node)."""
+
+    def __init__(self, node):
+        self.latest: dict | None = None
+        node.create_subscription(String, "/sim/truth_summary", self._on, 1)
+
+    def _on(self, msg: String) -> None:
+        self.latest = json.loads(msg.data)
+
+
+class Rounds:
+    """Refused rounds from the /wipe_table feedback: an ``optimize`` stage with no ``execute`` before
+    the next ``observe`` (or the end)."""
+
+    def __init__(self):
+        self.refused, self._optimized, self._executed = 0, False, False
+
+    def __call__(self, fb) -> None:
+        if fb.stage == "observe":
+            self.close()
+        self._optimized |= fb.stage == "optimize"
+        self._executed |= fb.stage == "execute"
+
+    def close(self) -> None:
+        self.refused += self._optimized and not self._executed
+        self._optimized = self._executed = False
+
+
+def reason_kind(message: str) -> str:
+    """A stop reason with its numbers left out, so that stops group by kind."""
+    return re.sub(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?", "#", message)
+
+
+def spin_until(executor, done, seconds: float) -> bool:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if done():
+            return True
+        executor.spin_once(timeout_sec=0.05)
+    return done()
+
+
+def run_seed(node, executor, recorder, results, truth, args, seed: int, overrides) -> dict:
+    specs = node_specs(args.task, seed, args.rtf, False, overrides)
+    missing = [s.name for s in specs if not available(s)]
+    if missing:
+        raise RuntimeError(f"not built: {', '.join(missing)}")
+    supervisor = Supervisor(specs, args.out / f"{args.task}_{seed}", GraphProbe(node))
+    truth.latest = None
+    results.take()
+    try:
+        supervisor.start_all(timeout=120.0, spin=lambda t: executor.spin_once(timeout_sec=t))
+        if not spin_until(executor, lambda: truth.latest is not None, 30.0):
+            raise RuntimeError("no /sim/truth_summary from wipe_sim")
+        before = truth.latest
+        rounds = Rounds()
+        metrics = run_task(node, executor, recorder, supervisor, args.task, args.max_wipes, args.out, args.timeout,
+                           on_feedback=rounds, write_report=False)
+        rounds.close()
+        t_end = truth.latest["t"]
+        spin_until(executor, lambda: truth.latest["t"] > t_end + 0.5 and not results.pending(), 10.0)
+        after = truth.latest
+    finally:
+        supervisor.stop_all()
+    stops = results.take()
+    ft_peak = max((max(run["force"]) for run in metrics["executions"] if run.get("force")), default=0.0)
+    return {"seed": seed, "message": metrics["message"], "success": metrics["success"],
+            "executed": sum(s == "succeeded" for s, _ in stops), "stopped": [m for s, m in stops if s == "stopped"],
+            "refused": rounds.refused, "before": before, "after": after, "wall_s": metrics["wall_time_s"],
+            "peak_force": after["peak_pad_force"], "ft_peak_force": ft_peak, "contacts": after["contacts"]}
+
+
+def seed_line(task: str, r: dict) -> str:
+    b, a = r["before"], r["after"]
+    if task == "spills":
+        removed = 1.0 - a["dirty_cells"] / b["dirty_cells"] if b["dirty_cells"] else float("nan")
+        dirt = f"true dirty cells {b['dirty_cells']} -> {a['dirty_cells']} ({removed:.0%} removed)"
+    else:
+        d = a["dirt"]
+        dirt = f"crumbs in the bin {d['in_bin']}/{d['start']}, within 15 cm of the centre {d['near_centre']}"
+    contacts = ", ".join(f"{k} {c['onsets']}x {c['seconds']:.2f} s {c['peak_force']:.0f} N"
+                         for k, c in r["contacts"].items()) or "none"
+    stops = "; ".join(f"{n}x {k}" for k, n in Counter(map(reason_kind, r["stopped"])).items()) or "none"
+    return (f"seed {r['seed']}: {r['message']}\n"
+            f"  wipes executed {r['executed']}, refused {r['refused']}, stopped {len(r['stopped'])} | {dirt} | "
+            f"{r['wall_s']:.0f} s | largest normal force {r['peak_force']:.1f} N (contact), "
+            f"{r['ft_peak_force']:.1f} N (F/T)\n  other links touching the table or a chair: {contacts}\n"
+            f"  controller stops: {stops}")
+
+
+def summary_line(task: str, rows: list[dict]) -> str:
+    n = len(rows)
+    text = (f"{task}, {n} seeds: {sum(r['success'] for r in rows)} succeeded; wipes executed "
+            f"{sum(r['executed'] for r in rows)}, refused {sum(r['refused'] for r in rows)}, stopped "
+            f"{sum(len(r['stopped']) for r in rows)}")
+    if task == "spills":
+        before = sum(r["before"]["dirty_cells"] for r in rows)
+        after = sum(r["after"]["dirty_cells"] for r in rows)
+        text += f"; true dirty cells {before} -> {after} ({1 - after / max(before, 1):.0%} removed)"
+    else:
+        start = sum(r["after"]["dirt"]["start"] for r in rows)
+        text += (f"; crumbs in the bin {sum(r['after']['dirt']['in_bin'] for r in rows)}/{start}, within 15 cm "
+                 f"{sum(r['after']['dirt']['near_centre'] for r in rows)}")
+    contacts = sum(c["onsets"] for r in rows for c in r["contacts"].values())
+    return (text + f"; wall median {statistics.median(r['wall_s'] for r in rows):.0f} s; largest normal force "
+            f"{max(r['peak_force'] for r in rows):.1f} N; other-link contacts {contacts} "
+            f"(in {sum(bool(r['contacts']) for r in rows)} seeds)")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", choices=["crumbs", "spills"], required=True)
+    ap.add_argument("--seeds", type=int, default=3, help="how many scene seeds")
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--max-wipes", type=int, default=20, help="paper: N = 20")
+    ap.add_argument("--rtf", type=float, default=1.0, help="simulation real-time factor")
+    ap.add_argument("--timeout", type=float, default=1800.0, help="wall seconds per seed")
+    ap.add_argument("--out", type=Path, default=None, help="node logs (default: a temporary folder)")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
+    args = ap.parse_args()
+    args.out = args.out or Path(tempfile.mkdtemp(prefix="bench_demo_"))
+    print(f"[bench_demo] node logs under {args.out}", flush=True)
+    overrides = parse_overrides(args.set)
+
+    rclpy.init()
+    node = rclpy.create_node("_bench_demo")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    recorder, results, truth = Recorder(node), ControllerResults(node), Truth(node)
+    rows = []
+    try:
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
+            try:
+                rows.append(run_seed(node, executor, recorder, results, truth, args, seed, overrides))
+            except (RuntimeError, TimeoutError) as err:   # NodeDied is a RuntimeError
+                print(f"seed {seed}: FAILED: {err}", flush=True)
+                continue
+            print(seed_line(args.task, rows[-1]), flush=True)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    if rows:
+        print(summary_line(args.task, rows), flush=True)
+    return 0 if len(rows) == args.seeds else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
