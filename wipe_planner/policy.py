@@ -57,6 +57,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from wipe_planner.sac import MASK_SIZE, Actor, Encoder, SoftQNetwork, action_features
+from wipe_planner.selection import SelectionParams, select
 from wipe_sim.sde import SDEParams, wiper_rect
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
@@ -64,8 +65,9 @@ TASKS = ("crumbs", "spills")
 IDLE_DRAWS = 16
 """K of the idle-wipe rule as deployed (:func:`load_policy`, :func:`read_policy`)"""
 SHIELD_MARGIN = 0.01
-"""[m] the shield keeps carried dirt this far inside the table edges (the baselines' margin; it also
-covers the diffusion of eq. (1), a few mm over the longest wipe)"""
+"""[m] the shield keeps carried dirt this far inside the table edges (the baselines' margin)"""
+SHIELD_SIGMAS = 5.0
+"""the shield's bound on eq. (1)'s diffusion, in standard deviations of its noise over the wipe"""
 
 
 def check_mask(mask) -> np.ndarray:
@@ -90,7 +92,8 @@ def swept_outline(wipe: tuple[float, float, float, float], along: float, across:
 def _exit_along(p: np.ndarray, d: np.ndarray, nrm: np.ndarray, w: np.ndarray, size: np.ndarray,
                 margin: float) -> np.ndarray:
     """U(w): where the lines p + u d + w nrm leave the table shrunk by ``margin`` going along d, the
-    largest u (B, J) that the edges d points toward allow (p, d, nrm (B, 2); w (B, J))."""
+    largest u (B, J) that the edges d points toward allow (p, d, nrm (B, 2); w (B, J); margin a
+    scalar or (B, 1))."""
     u = np.full(w.shape, np.inf)
     for k in range(2):
         coord, dk = p[:, k, None] + w * nrm[:, k, None], d[:, k, None]   # k-coordinate at u = 0
@@ -107,14 +110,15 @@ def _wipe_frame(wipes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return wipes[:, :2], d, np.stack([-d[:, 1], d[:, 0]], 1)
 
 
-def _reached_pixels(wipes: np.ndarray, masks, params: SDEParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _reached_pixels(wipes: np.ndarray, masks, params: SDEParams, edges: bool = False) -> tuple[np.ndarray, ...]:
     """The dirty pixels of ``masks`` (B, 64, 64) or (B, 1, 64, 64) that the wiper may reach during
     ``wipes`` (B, 4): each pixel's whole square counts (a particle may lie anywhere in it), tested
     by its extent along θ and across in the wipe's frame (u along θ from the start, w across): in
     the 30-cm strip, ahead of the start's back edge, not beyond the end's front edge. Returns the
     wipe index b (M,) of each reached pixel, its across-interval [w_lo, w_hi] (M, 2), cut to the
     strip, and where its square begins along θ (M,): it stays reached by the same wipe shortened to
-    any ℓ >= that - 5/2 cm."""
+    any ℓ >= that - 5/2 cm. With ``edges``, also the square's distance (M, 4) to the edges x = 0,
+    x = w̄, y = 0, y = h̄."""
     size = np.array([params.table_w, params.table_h])
     p, d, nrm = _wipe_frame(wipes)
     ha, hb = params.wiper_along / 2, params.wiper_across / 2
@@ -129,7 +133,11 @@ def _reached_pixels(wipes: np.ndarray, masks, params: SDEParams) -> tuple[np.nda
     swept = ((uc + half_u >= -ha) & (uc - half_u <= wipes[b, 3] + ha)
              & (wc - half_w <= hb) & (wc + half_w >= -hb))
     ends = np.stack([np.maximum(wc - half_w, -hb), np.minimum(wc + half_w, hb)], 1)
-    return b[swept], ends[swept], (uc - half_u)[swept]
+    if not edges:
+        return b[swept], ends[swept], (uc - half_u)[swept]
+    x0, y0 = c * cell[0], r * cell[1]
+    gaps = np.stack([x0, size[0] - x0 - cell[0], y0, size[1] - y0 - cell[1]], 1)
+    return b[swept], ends[swept], (uc - half_u)[swept], gaps[swept]
 
 
 def reached_dirt(wipes, masks, params: SDEParams = SDEParams()) -> np.ndarray:
@@ -140,26 +148,43 @@ def reached_dirt(wipes, masks, params: SDEParams = SDEParams()) -> np.ndarray:
     return np.bincount(_reached_pixels(wipes, masks, params)[0], minlength=len(wipes))
 
 
+def _diffusion_sigma(length: np.ndarray, params: SDEParams) -> np.ndarray:
+    """Std [m] of eq. (1)'s noise α v R(θ) dB over a whole wipe of ``length``: α v √T_i = α √(v ℓ)."""
+    return params.alpha * np.sqrt(params.v * np.maximum(length, 0.0))
+
+
+def _drifts_off(gaps: np.ndarray, d: np.ndarray, length: np.ndarray, params: SDEParams, sigmas: float) -> np.ndarray:
+    """Whether a particle at ``gaps`` (M, 4) from the edges x = 0, x = w̄, y = 0, y = h̄, carried by
+    a wipe of direction d (M, 2) and ``length`` (M,), may diffuse over an edge it does not move
+    toward: its gap grows by a t (a = v times the speed away) while the noise of eq. (1) reaches
+    ``sigmas`` α v √t; the least gap over the Euler-Maruyama steps t ∈ [h, T_i] is tested."""
+    away = np.stack([d[:, 0], -d[:, 0], d[:, 1], -d[:, 1]], 1) * params.v      # (M, 4) [m/s], > 0: away
+    T = length / params.v
+    h = np.where(T > 0, T / np.maximum(np.ceil(T / params.dt - 1e-9), 1), 0.0)        # the EM step
+    b = sigmas * params.alpha * params.v
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_star = np.where(away > 0, (b / (2 * away)) ** 2, np.inf)                # where a t - b √t is least
+    t = np.clip(t_star, h[:, None], T[:, None])
+    least = gaps + np.maximum(away, 0.0) * t - b * np.sqrt(t)
+    return np.any((away >= 0) & (least < 0) & (T[:, None] > 0), axis=1)
+
+
 def shield(wipes, masks=None, params: SDEParams = SDEParams(), margin: float = SHIELD_MARGIN,
-           return_reached: bool = False):
-    """The wipes (B, 4) with ℓ shortened so that no dirt they push leaves the table (a copy); with
-    ``return_reached`` (and ``masks``) also :func:`reached_dirt` of the shortened wipes (B,).
+           return_reached: bool = False, sigmas: float = SHIELD_SIGMAS):
+    """The wipes (B, 4) with ℓ shortened so that no dirt they push leaves the table, diffusion
+    included (a copy); with ``return_reached`` (and ``masks``) also :func:`reached_dirt` of the
+    shortened wipes (B,).
 
-    Eq. (1): a particle moves only while it is inside the wiper W_t (and on T), by v dt along θ plus
-    α v R(θ) dB_t; it is carried ahead of the wiper's front edge and ends, at most, on the front edge
-    of the final wiper (up to the noise). In the wipe's frame (u along θ from the start p, w across)
-    a particle at across-offset w, |w| <= 30/2 cm, ahead of the wiper's back edge, ends on its own
-    line at u <= ℓ + 5/2 cm, so it stays on the table if ℓ + 5/2 cm <= U(w), where U(w) is where
-    the line leaves the table (shrunk by ``margin``) going along θ. Edges θ points away from never
-    bound U: the carried dirt moves away from them.
+    Eq. (1): a particle moves only while inside the wiper W_t, by v dt along θ plus α v R(θ) dB_t.
+    In the wipe's frame (u along θ from the start p, w across) a carried particle at across-offset
+    w, |w| <= 15 cm, ends at u <= ℓ + 2.5 cm: toward the edges θ points at it stays on the table if
+    ℓ + 2.5 cm <= U(w), where U(w) is where its line leaves the table shrunk by ``margin`` plus
+    ``sigmas`` times the noise's std over the wipe, α √(v ℓ). Toward the other edges (those θ is
+    parallel to or points away from) only the noise moves it: a pixel whose particles might diffuse
+    over such an edge (:func:`_drifts_off`) is not reached at all (ℓ stops before it).
 
-    ``masks`` (B, 64, 64) or (B, 1, 64, 64), the policy's observation: only the across-offsets
-    that hold dirty pixels (each pixel's whole square, since a particle may lie anywhere in it)
-    bound ℓ, so a wipe whose corner overhangs a clean part of an edge is kept; U is concave in w
-    (a minimum of linear functions), so each pixel's w-interval is checked at its ends. Without
-    masks the whole 30-cm strip counts as dirty (ℓ <= U at both front corners). Where even ℓ = 0
-    is too long (dirt under the wiper's start would go over the edge), the wipe becomes ℓ = 0,
-    which moves nothing.
+    ``masks`` (B, 64, 64) or (B, 1, 64, 64): only the dirty pixels (each pixel's whole square: a
+    particle may lie anywhere in it) bound ℓ; without masks every pixel counts as dirty. Where even ℓ = 0 is too long the wipe becomes ℓ = 0, which moves nothing.
     """
     wipes = np.array(wipes, dtype=float).reshape(-1, 4)
     size = np.array([params.table_w, params.table_h])
@@ -167,18 +192,22 @@ def shield(wipes, masks=None, params: SDEParams = SDEParams(), margin: float = S
     wipes[:, 3] = np.clip(wipes[:, 3], 0.0, params.L)
     p, d, nrm = _wipe_frame(wipes)
     ha, hb = params.wiper_along / 2, params.wiper_across / 2
+    spread = margin + sigmas * _diffusion_sigma(wipes[:, 3], params)[:, None]       # (B, 1)
     if masks is None:
-        longest = _exit_along(p, d, nrm, np.tile([-hb, hb], (len(p), 1)), size, margin).min(1) - ha
-    else:
-        b, ends, u_lo = _reached_pixels(wipes, masks, params)
-        u_exit = _exit_along(p[b], d[b], nrm[b], ends, size, margin).min(1)
-        longest = np.full(len(p), np.inf)
-        np.minimum.at(longest, b, u_exit - ha)
+        masks = np.full((len(wipes), 64, 64), 255, np.uint8)
+    b, ends, u_lo, gaps = _reached_pixels(wipes, masks, params, edges=True)
+    longest = np.full(len(p), np.inf)
+    np.minimum.at(longest, b, _exit_along(p[b], d[b], nrm[b], ends, size, spread[b]).min(1) - ha)
+    for _ in range(4):  # a shorter wipe has other EM steps: re-test the pixels it still reaches
+        length = np.clip(np.minimum(wipes[:, 3], longest), 0.0, None)
+        reached = u_lo <= length[b] + ha
+        risky = reached & _drifts_off(gaps, d[b], length[b], params, sigmas)
+        if not risky.any():
+            break
+        np.minimum.at(longest, b[risky], u_lo[risky] - ha - 1e-6)
     wipes[:, 3] = np.clip(np.minimum(wipes[:, 3], longest), 0.0, None)
     if not return_reached:
         return wipes
-    if masks is None:
-        raise ValueError("return_reached needs the masks")
     # shortening keeps (x, y, θ): the pixels still reached are those that begin within the new ℓ
     return wipes, np.bincount(b[u_lo <= wipes[b, 3] + ha], minlength=len(wipes))
 
@@ -191,7 +220,7 @@ class Policy:
     def __init__(self, encoder: Encoder, actor: Actor, meta: dict, shield_margin: float | None = SHIELD_MARGIN,
                  explore_on_stall: bool = True, seed: int = 0, stall_tolerance: float = 0.0,
                  critics: tuple[SoftQNetwork, SoftQNetwork] | None = None, select_samples: int | None = None,
-                 idle_draws: int = 0):
+                 idle_draws: int = 0, selection: SelectionParams | None = None):
         self.encoder, self.actor, self.meta = encoder.eval(), actor.eval(), meta
         self.critics = tuple(q.eval() for q in critics) if critics else None
         self.select_samples = int(meta.get("select_samples", 0) if select_samples is None else select_samples)
@@ -207,8 +236,11 @@ class Policy:
         self.stall_tolerance = float(stall_tolerance)
         """A mask counts as unchanged when at most this fraction of its dirty pixels changed (0: the
         very same mask, as in the SDE; a perceived mask flickers by a few pixels from frame to frame)."""
-        # the table of the action box A = [0, w] x [0, h] x [0, 2 pi] x [0, L] it was trained on
-        self.sde = SDEParams(table_w=float(meta["high"][0]), table_h=float(meta["high"][1]))
+        self.selection = selection if selection is not None and selection.samples else None
+        """the model-predictive selection (wipe_planner.selection); None: the mean and the rules above"""
+        # eq. (1) of the task, on the table of the action box A = [0, w] x [0, h] x [0, 2 pi] x [0, L]
+        table = {"table_w": float(meta["high"][0]), "table_h": float(meta["high"][1])}
+        self.sde = SDEParams.for_task(self.task, **table) if self.task in TASKS else SDEParams(**table)
         self._low = torch.as_tensor(meta.get("low", [0.0] * 4), dtype=torch.float32)
         self._high = torch.as_tensor(meta["high"], dtype=torch.float32)
         self.reset()
@@ -217,12 +249,20 @@ class Policy:
         """Forget the masks of the previous call and restart the stall rule's random draws."""
         self._last_masks = None
         self._rng = torch.Generator().manual_seed(self.seed)
+        self._np_rng = np.random.default_rng(self.seed)
 
     @torch.inference_mode()
-    def act_batch(self, masks: np.ndarray) -> np.ndarray:
+    def act_batch(self, masks: np.ndarray, evidence: np.ndarray | None = None) -> np.ndarray:
         """Wipes (B, 4) for uint8 masks (B, 64, 64) or (B, 1, 64, 64), row b for table b (the same
-        tables, in the same order, from call to call: the stall rule compares row by row)."""
+        tables, in the same order, from call to call: the stall rule compares row by row). The
+        selection's rollouts start from ``evidence`` (B, 64, 64) when given (the mask before its
+        inflation), else from ``masks``."""
         masks = np.ascontiguousarray(masks)
+        if self.selection is not None:
+            candidates = self.propose(masks)
+            evidence = masks if evidence is None else np.asarray(evidence)
+            return select(self.task, evidence.reshape(len(masks), MASK_SIZE, MASK_SIZE), candidates, self.sde,
+                          self._np_rng, self.selection, self.propose)
         z = self.encoder(torch.from_numpy(masks))
         mean, log_std = self.actor(z)
         u, flat = mean, masks.reshape(len(masks), -1)
@@ -242,6 +282,20 @@ class Policy:
         if self.idle_draws:
             wipes = self._redraw_idle(wipes, reached, mean, log_std, masks, flat)
         return wipes
+
+    @torch.inference_mode()
+    def propose(self, masks: np.ndarray) -> np.ndarray:
+        """The selection's candidates (B, K + 1, 4): the mean wipe and K draws of π(a | o) for each
+        mask (B, 64, 64), shielded."""
+        masks = np.ascontiguousarray(masks).reshape(len(masks), 1, MASK_SIZE, MASK_SIZE)
+        mean, log_std = self.actor(self.encoder(torch.from_numpy(masks)))
+        B, K = len(masks), self.selection.samples
+        xi = torch.randn((B, K, mean.shape[1]), generator=self._rng)
+        u = torch.cat([mean[:, None], mean[:, None] + log_std.exp()[:, None] * xi], dim=1).reshape(B * (K + 1), -1)
+        wipes = self.actor.squash(u).numpy().astype(np.float64)
+        if self.shield_margin is not None:
+            wipes = shield(wipes, np.repeat(masks, K + 1, axis=0), self.sde, self.shield_margin)
+        return wipes.reshape(B, K + 1, 4)
 
     def _draw(self, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
         """Gaussian pre-images u ~ N(mean, std²) of draws a ~ π(a | o), from the seeded generator."""
@@ -283,9 +337,11 @@ class Policy:
         q[:, 0] = torch.where(stalled, torch.tensor(-torch.inf), q[:, 0])
         return cand[torch.arange(B), q.argmax(dim=1)]
 
-    def act(self, mask) -> tuple[float, float, float, float]:
-        """The wipe (x, y, theta, length) [m, m, rad, m] in the table frame for one mask."""
-        x, y, theta, length = self.act_batch(check_mask(mask)[None])[0]
+    def act(self, mask, evidence=None) -> tuple[float, float, float, float]:
+        """The wipe (x, y, theta, length) [m, m, rad, m] in the table frame for one mask (the
+        selection's rollouts from ``evidence``, the mask before inflation, when given)."""
+        evidence = None if evidence is None else check_mask(evidence)[None]
+        x, y, theta, length = self.act_batch(check_mask(mask)[None], evidence)[0]
         return float(x), float(y), float(theta), float(length)
 
 
@@ -318,7 +374,7 @@ def save_policy(path: str | Path, encoder: Encoder, actor: Actor, meta: dict,
 
 def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN, explore_on_stall: bool = True,
                 stall_tolerance: float = 0.0, select_samples: int | None = None,
-                idle_draws: int = IDLE_DRAWS) -> Policy:
+                idle_draws: int = IDLE_DRAWS, selection: SelectionParams | None = None) -> Policy:
     """Load a policy written by :func:`save_policy` (safetensors: no unpickling); ``shield_margin``,
     ``explore_on_stall`` and ``select_samples`` as :class:`Policy` (None, False and 0: the raw mean
     policy; ``select_samples`` None: the file's own)."""
@@ -333,19 +389,21 @@ def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN, e
     for prefix, module in (("encoder.", encoder), ("actor.", actor), *zip(("qf1.", "qf2."), critics or ())):
         module.load_state_dict({k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)})
     return Policy(encoder, actor, meta, shield_margin, explore_on_stall, stall_tolerance=stall_tolerance,
-                  critics=critics, select_samples=select_samples, idle_draws=idle_draws)
+                  critics=critics, select_samples=select_samples, idle_draws=idle_draws, selection=selection)
 
 
 def load_policy(task: str, directory: str | Path = POLICY_DIR, shield_margin: float | None = SHIELD_MARGIN,
                 explore_on_stall: bool = True, stall_tolerance: float = 0.0,
-                select_samples: int | None = None, idle_draws: int = IDLE_DRAWS) -> Policy:
+                select_samples: int | None = None, idle_draws: int = IDLE_DRAWS,
+                selection: SelectionParams | None = SelectionParams()) -> Policy:
     """The shipped policy of ``task`` (``crumbs`` | ``spills``) as deployed: shielded, with the
-    stall rule, the idle-wipe rule and the critic selection its file asks for (``shield_margin=None,
-    explore_on_stall=False, select_samples=0, idle_draws=0``: the raw mean policy)."""
+    model-predictive selection (``selection=None``: the mean with the stall and idle-wipe rules;
+    ``shield_margin=None, explore_on_stall=False, select_samples=0, idle_draws=0, selection=None``:
+    the raw mean policy)."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}: expected one of {TASKS}")
     path = Path(directory) / f"{task}.safetensors"
     if not path.exists():
         raise FileNotFoundError(f"no trained policy for {task!r} at {path}: "
                                 f"train one with `python -m wipe_planner.train --task {task}`")
-    return read_policy(path, shield_margin, explore_on_stall, stall_tolerance, select_samples, idle_draws)
+    return read_policy(path, shield_margin, explore_on_stall, stall_tolerance, select_samples, idle_draws, selection)

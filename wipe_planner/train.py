@@ -5,8 +5,8 @@
 Every field of :class:`Config` is a command-line flag (``--total-updates 20000``). A run writes
 under ``runs/<task>_seed<seed>/``: ``progress.csv`` (one row per log interval), ``latest.*`` and
 ``best.*`` policies (checkpoints: a run stopped early still leaves a policy), and ``config.json``.
-The best checkpoint (lowest :func:`wipe_planner.evaluate.score` on held-out Gaussian scenes of
-Fig. 6) is exported to ``--export-dir`` as ``<task>.safetensors`` + ``<task>.json``.
+The best checkpoint (lowest :func:`wipe_planner.evaluate.score` on validation scenes of the
+training mix, drawn from another seed) is exported to ``--export-dir`` as ``<task>.safetensors`` + ``<task>.json``.
 
 Fine-tuning a shipped policy (``--init-from``): the encoder and the actor start from the exported
 policy (the critics, which a policy file does not hold, start fresh and learn alone for the first
@@ -47,8 +47,7 @@ from wipe_planner.evaluate import rollout, score
 from wipe_planner.policy import IDLE_DRAWS, SHIELD_MARGIN, Policy, code_version, read_policy, save_policy, shield
 from wipe_planner.sac import SAC, ReplayBuffer, SACConfig, symmetry_augment
 from wipe_sim import baselines
-from wipe_sim.env import WipeVectorEnv
-from wipe_sim.scenes import sample_scenes
+from wipe_sim.env import EnvConfig, WipeVectorEnv, initial_states
 
 
 @dataclass
@@ -61,6 +60,12 @@ class Config(SACConfig):
     """gradient updates of the run (batch_size transitions each)"""
     num_envs: int = 32
     """tables stepped together: one vector step adds num_envs transitions"""
+    scene: str = "train"
+    """initial states: a family or mix of wipe_sim.scenes (train: the training families; held-out ones never)"""
+    count_min: int = 50
+    """fewest particles of a training scene"""
+    count_max: int = 2000
+    """most particles of a training scene"""
     updates_per_step: int = 1
     """gradient updates after each vector step"""
     learning_starts: int = 4096
@@ -80,7 +85,7 @@ class Config(SACConfig):
     eval_every: int = 1000
     """updates between evaluations of the deterministic policy (and checkpoints)"""
     eval_episodes: int = 100
-    """held-out Gaussian scenes per evaluation"""
+    """validation scenes (of --scene, another seed) per evaluation"""
     log_every: int = 100
     """updates between rows of progress.csv"""
     max_minutes: float = 0.0
@@ -157,7 +162,8 @@ def train(cfg: Config) -> dict:
     (run / "config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n")
     version = code_version()
 
-    envs = WipeVectorEnv(cfg.task, num_envs=cfg.num_envs, seed=cfg.seed)
+    env_config = EnvConfig(task=cfg.task, scene=cfg.scene, count_range=(cfg.count_min, cfg.count_max))
+    envs = WipeVectorEnv(cfg.task, num_envs=cfg.num_envs, seed=cfg.seed, config=env_config)
     low, high = envs.single_action_space.low, envs.single_action_space.high
     agent = SAC(cfg, low, high).to(cfg.device)
     if cfg.init_from:
@@ -170,8 +176,7 @@ def train(cfg: Config) -> dict:
             q.load_state_dict(start_q.state_dict())
             q_target.load_state_dict(start_q.state_dict())
     rb = ReplayBuffer(cfg.buffer_size, seed=cfg.seed)
-    eval_scenes = sample_scenes("gaussian", np.random.default_rng(10_000 + cfg.seed), cfg.eval_episodes,
-                                envs.config.n_particles, envs.config.sde)
+    eval_scenes = initial_states(envs.config, np.random.default_rng(10_000 + cfg.seed), cfg.eval_episodes)
     rng = np.random.default_rng(cfg.seed)
     table_size = (envs.config.sde.table_w, envs.config.sde.table_h)
     n_guided = round(cfg.guide_fraction * cfg.num_envs) if cfg.guide else 0

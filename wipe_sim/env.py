@@ -151,6 +151,21 @@ def action_bounds(params: SDEParams) -> tuple[np.ndarray, np.ndarray]:
             np.array([params.table_w, params.table_h, 2 * np.pi, params.L], dtype=np.float32))
 
 
+def initial_states(config: EnvConfig, rng: np.random.Generator, num: int) -> np.ndarray:
+    """``num`` random initial states (num, n, 2) of ``config.scene`` (NaN rows: absent particles);
+    crumbs scenes that already meet the goal are redrawn."""
+    if config.count_range is not None:
+        particles = sample_mix(config.scene, rng, num, config.count_range, config.sde, config.scene_params)
+    else:
+        particles = sample_scenes(config.scene, rng, num, config.n_particles, config.sde, config.scene_params)
+    if config.task == "crumbs":
+        absent = np.isnan(particles).all(-1)
+        solved = np.nonzero(crumbs_error(np.nan_to_num(particles), absent, config.sde) < config.crumbs_done_error)[0]
+        if len(solved):
+            particles[solved] = initial_states(config, rng, len(solved))
+    return particles
+
+
 class _WipeCore:
     """B tables in numpy: the state, one batched wipe, metric, reward and termination."""
 
@@ -176,18 +191,7 @@ class _WipeCore:
         self.obs[idx] = observe(self.positions[idx], self.absorbed[idx], self.cfg.sde)
 
     def _sample(self, num: int, rng: np.random.Generator, scene: str) -> np.ndarray:
-        """Random initial states; crumbs scenes that already meet the goal are redrawn."""
-        if self.cfg.count_range is not None:
-            particles = sample_mix(scene, rng, num, self.cfg.count_range, self.cfg.sde, self.cfg.scene_params)
-        else:
-            particles = sample_scenes(scene, rng, num, self.cfg.n_particles, self.cfg.sde, self.cfg.scene_params)
-        if self.cfg.task == "crumbs":
-            absent = np.isnan(particles).all(-1)
-            error = crumbs_error(np.nan_to_num(particles), absent, self.cfg.sde)
-            solved = np.nonzero(error < self.cfg.crumbs_done_error)[0]
-            if len(solved):
-                particles[solved] = self._sample(len(solved), rng, scene)
-        return particles
+        return initial_states(replace(self.cfg, scene=scene), rng, num)
 
     def metric(self) -> np.ndarray:
         if self.cfg.task == "crumbs":

@@ -34,7 +34,7 @@ def test_saved_policy_acts_as_the_trained_agent(tmp_path):
     assert np.allclose(policy.act_batch(masks), agent.act(masks, deterministic=True), atol=1e-6)
     assert np.allclose(policy.act(masks[3]), policy.act_batch(masks[3:4])[0])
     assert policy.act(masks[3][None]) == policy.act(masks[3])  # (1, 64, 64) is accepted too
-    assert load_policy("crumbs", tmp_path, None, False).act(masks[0]) == policy.act(masks[0])
+    assert load_policy("crumbs", tmp_path, None, False, selection=None).act(masks[0]) == policy.act(masks[0])
 
 
 @pytest.mark.parametrize("bad, words", [

@@ -9,13 +9,18 @@ import numpy as np
 import pytest
 import torch
 
-from wipe_planner.policy import SHIELD_MARGIN, Policy, reached_dirt, shield
+from wipe_planner.policy import SHIELD_MARGIN, SHIELD_SIGMAS, Policy, reached_dirt, shield
 from wipe_planner.sac import Actor, Encoder
 from wipe_sim.env import observe
 from wipe_sim.sde import SDEParams, off_table, simulate_wipe_batch
 
 P = SDEParams.spills(lam=0.0)  # no absorption: every particle the wiper meets is pushed to the end
 HA = P.wiper_along / 2
+
+
+def spread(length: float) -> float:
+    """How far inside an edge the shield stops carried dirt: the margin and 5 σ of eq. (1)'s noise."""
+    return SHIELD_MARGIN + SHIELD_SIGMAS * P.alpha * math.sqrt(P.v * length)
 
 
 def blob(centre, std, n=1000, seed=0) -> np.ndarray:
@@ -41,10 +46,35 @@ def test_a_wipe_toward_an_edge_is_shortened_to_stop_a_margin_short_and_pushes_no
     assert pushed_off(dirt, wipe) > 100
     safe = shield([wipe], mask_of(dirt)[None] if use_mask else None, P)[0]
     assert safe[:3] == pytest.approx(wipe[:3])
-    assert safe[3] == pytest.approx(1.0 - SHIELD_MARGIN - HA - 0.5)    # front edge at x = 1 - margin
+    assert safe[3] == pytest.approx(1.0 - spread(0.6) - HA - 0.5)    # front edge at x = 1 - margin - 5 σ
     assert pushed_off(dirt, safe) == 0
     s, _ = simulate_wipe_batch(dirt[None], np.zeros((1, 1000), bool), safe[None], P, np.random.default_rng(0))
     assert np.mean(s[0, :, 0] > 0.9) > 0.3             # the shortened wipe still gathers the dirt
+
+
+@pytest.mark.parametrize("theta", [0.0, math.pi, 0.05, math.pi - 0.05, 2 * math.pi - 0.03])
+def test_a_wipe_along_an_edge_does_not_diffuse_the_dirt_beside_it_off_the_table(theta):
+    """The issue's case: 400 particles within 4 mm of the edge y = 0, a wipe parallel to it (or
+    nearly), whose strip covers them: without the diffusion term about a third went over."""
+    rng = np.random.default_rng(0)
+    dirt = np.column_stack([rng.uniform(0.3, 0.7, 400), rng.uniform(0.0, 0.004, 400)])
+    x0 = 0.1 if math.cos(theta) > 0 else 0.9
+    wipe = (x0, 0.12, theta, 0.8)                   # the strip y in [-0.03, 0.27] sweeps the dirt
+    if theta in (0.0, math.pi):                     # what was shipped: the noise was not bounded
+        old = shield([wipe], mask_of(dirt)[None], P, sigmas=0.0)[0]
+        assert old[3] > 0.5 and sum(pushed_off(dirt, old, seed) for seed in range(5)) > 100
+    safe = shield([wipe], mask_of(dirt)[None], P)[0]
+    assert all(pushed_off(dirt, safe, seed) == 0 for seed in range(20))
+    assert reached_dirt([safe], mask_of(dirt)[None], P)[0] == 0     # it stops before that dirt
+
+
+def test_a_wipe_leaving_an_edge_still_cleans_the_dirt_on_it():
+    rng = np.random.default_rng(0)
+    dirt = np.column_stack([rng.uniform(0.4, 0.6, 300), rng.uniform(0.0, 0.004, 300)])
+    wipe = (0.5, 0.0, math.pi / 2, 0.4)             # straight away from y = 0
+    safe = shield([wipe], mask_of(dirt)[None], P)[0]
+    assert safe[3] == pytest.approx(0.4)
+    assert all(pushed_off(dirt, safe, seed) == 0 for seed in range(20))
 
 
 def test_a_wipe_well_inside_the_table_is_unchanged():
@@ -60,9 +90,9 @@ def test_with_the_mask_only_dirt_the_wipe_carries_bounds_its_length():
     dirt_ahead = blob((0.3, 0.7), 0.03)
     assert pushed_off(clean_path, wipe) == 0 and pushed_off(dirt_ahead, wipe) > 100
     assert shield([wipe], mask_of(clean_path)[None], P)[0, 3] == pytest.approx(0.6)
-    assert shield([wipe], None, P)[0, 3] == pytest.approx(1 - SHIELD_MARGIN - HA - 0.5)
+    assert shield([wipe], None, P)[0, 3] == pytest.approx(1 - spread(0.6) - HA - 0.5)
     safe = shield([wipe], mask_of(dirt_ahead)[None], P)[0]
-    assert safe[3] == pytest.approx(1 - SHIELD_MARGIN - HA - 0.5) and pushed_off(dirt_ahead, safe) == 0
+    assert safe[3] == pytest.approx(1 - spread(0.6) - HA - 0.5) and pushed_off(dirt_ahead, safe) == 0
     behind = (0.3, 0.9, -math.pi / 2, 0.6)             # away from the dirt's near edge: unchanged
     assert shield([behind], mask_of(dirt_ahead)[None], P)[0, 3] == pytest.approx(0.6)
 
@@ -79,6 +109,7 @@ def test_shielded_random_wipes_push_no_particle_off_and_are_never_longer():
     rng = np.random.default_rng(1)
     n = 200
     tables = np.stack([blob(rng.uniform(0.05, 0.95, 2), rng.uniform(0.01, 0.08), 300, seed=k) for k in range(n)])
+    tables[: n // 4, :, 1] = rng.uniform(0.0, 0.005, (n // 4, 300))          # dirt hugging the edge y = 0
     wipes = np.column_stack([rng.uniform(0, 1, (n, 2)), rng.uniform(0, 2 * np.pi, n), rng.uniform(0, 1, n)])
     masks = observe(tables, np.zeros(tables.shape[:2], bool), P)
     no = np.zeros(tables.shape[:2], bool)
@@ -88,8 +119,9 @@ def test_shielded_random_wipes_push_no_particle_off_and_are_never_longer():
         safe = shield(wipes, masks_or_none, P)
         assert np.all(safe[:, 3] <= wipes[:, 3]) and np.array_equal(safe[:, :3], wipes[:, :3])
         assert np.array_equal(shield(safe, masks_or_none, P), safe)           # idempotent
-        s, z = simulate_wipe_batch(tables, no, safe, P, np.random.default_rng(2))
-        assert not off_table(s, z, P).any()
+        for seed in range(3):
+            s, z = simulate_wipe_batch(tables, no, safe, P, np.random.default_rng(seed))
+            assert not off_table(s, z, P).any()
     assert np.all(shield(wipes, masks, P)[:, 3] >= shield(wipes, None, P)[:, 3])  # the mask only relaxes it
 
 

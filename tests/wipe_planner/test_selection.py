@@ -1,0 +1,86 @@
+"""Model-predictive selection: particles from the mask, candidates rolled out through eq. (1),
+the best safe one taken."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from wipe_planner.policy import Policy
+from wipe_planner.sac import Actor, Encoder
+from wipe_planner.selection import SelectionParams, rollout_candidates, sample_particles, select
+from wipe_sim.env import observe
+from wipe_sim.sde import SDEParams
+
+SPILLS, CRUMBS = SDEParams.spills(), SDEParams.crumbs()
+
+
+def mask_of(points) -> np.ndarray:
+    points = np.asarray(points, float)
+    return observe(points, np.zeros(len(points), bool), SDEParams())
+
+
+def test_particles_are_sampled_inside_the_dirty_pixels_only():
+    rng = np.random.default_rng(0)
+    mask = mask_of(rng.uniform(0.2, 0.4, (300, 2)))
+    pos, absent, share = sample_particles(mask[None], 3, rng, SPILLS, per_pixel=2)
+    assert pos.shape[:2] == (1, 3) and share[0] == 1.0
+    assert np.array_equal(observe(pos[0], absent[0], SPILLS), np.repeat(mask[None], 3, 0))
+    assert (~absent).sum(-1).tolist() == [[2 * np.count_nonzero(mask)] * 3]
+    big = np.full((64, 64), 255, np.uint8)
+    pos, absent, share = sample_particles(big[None], 2, rng, SPILLS, max_particles=500)
+    assert (~absent).sum() == 1000 and share[0] == pytest.approx(500 / 4096)
+
+
+def test_spills_takes_the_candidate_that_wipes_the_dirt():
+    mask = mask_of(np.random.default_rng(1).normal((0.5, 0.5), 0.03, (400, 2)))
+    candidates = np.array([[[0.2, 0.9, 0.0, 0.5],                  # over clean table
+                            [0.3, 0.5, 0.0, 0.4],                  # through the spill
+                            [0.5, 0.3, math.pi / 2, 0.1]]])        # short, touches its edge
+    chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0))
+    np.testing.assert_array_equal(chosen[0], candidates[0, 1])
+
+
+def test_crumbs_takes_the_candidate_that_gathers_toward_the_centre():
+    mask = mask_of(np.random.default_rng(2).normal((0.2, 0.5), 0.03, (400, 2)))
+    toward, away = [0.1, 0.5, 0.0, 0.3], [0.3, 0.5, math.pi, 0.15]
+    chosen = select("crumbs", mask[None], np.array([[away, toward]]), CRUMBS, np.random.default_rng(0))
+    np.testing.assert_array_equal(chosen[0], toward)
+
+
+def test_a_candidate_that_may_push_dirt_off_is_never_taken():
+    mask = mask_of(np.random.default_rng(3).normal((0.9, 0.5), 0.02, (300, 2)))
+    over = [0.7, 0.5, 0.0, 0.5]                 # pushes the spill over x = 1: no dirty pixel is left
+    partial = [0.85, 0.2, math.pi / 2, 0.3]     # along the edge direction, over part of it
+    candidates = np.array([[over, partial]])
+    rng = np.random.default_rng(0)
+    pos, absent, share = sample_particles(mask[None], 4, rng, SPILLS)
+    score, off, _, _ = rollout_candidates("spills", pos, absent, candidates, SPILLS, rng, share)
+    assert off[0, 0].all() and score[0, 0].mean() < score[0, 1].mean()     # the metric alone prefers it
+    chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0))
+    np.testing.assert_array_equal(chosen[0], partial)
+    only_unsafe = select("spills", mask[None], np.array([[over]]), SPILLS, np.random.default_rng(0))
+    assert only_unsafe[0, 3] == 0.0 and np.array_equal(only_unsafe[0, :3], over[:3])
+
+
+def test_the_policy_selects_among_its_own_shielded_draws_reproducibly():
+    torch.manual_seed(0)
+    low, high = [0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 2 * math.pi, 1.0]
+    meta = {"task": "spills", "low": low, "high": high}
+    encoder, actor = Encoder(16, 8), Actor(16, 32, low, high, math.pi / 2)
+    masks = np.stack([mask_of(np.random.default_rng(k).normal((0.4, 0.6), 0.05, (300, 2))) for k in range(3)])
+    for lookahead in (False, True):
+        policy = Policy(encoder, actor, meta, selection=SelectionParams(samples=6, rollouts=2, lookahead=lookahead))
+        first = policy.act_batch(masks)
+        policy.reset()
+        np.testing.assert_array_equal(policy.act_batch(masks), first)
+        policy.reset()
+        candidates = policy.propose(masks)
+        assert candidates.shape == (3, 7, 4)
+        for b in range(3):   # the choice is one of the candidates drawn for that table
+            assert np.any(np.all(np.isclose(candidates[b], first[b]), axis=1)) or first[b, 3] == 0.0
+    with pytest.raises(ValueError, match="rollouts"):
+        SelectionParams(rollouts=0)
