@@ -4,12 +4,13 @@
 
 Service ``/planner/plan_wipe`` (wipe_msgs/srv/PlanWipe): a 64x64 ``mono8`` dirt mask in the table
 frame (255 = dirty) and a task (``crumbs`` | ``spills``) -> the next wipe (x, y, theta, length).
-The mask is inflated by ``inflate_px`` pixels (§VI) before the policy sees it; the wipe is passed
-through the action shield (:func:`wipe_planner.policy.shield`: ℓ shortened so that no dirt of the
-mask is pushed over a table edge) unless ``shield`` is false, and where a task's mask is the same
-as at its previous request the wipe is drawn from the policy instead of taken at its mean (the
-stall rule of :mod:`wipe_planner.policy`), and a wipe that would reach no dirt of the mask is drawn
-again from the policy (its idle-wipe rule). Each plan is also
+The mask is inflated by ``inflate_px`` pixels (§VI) before the policy sees it. The wipe is chosen
+by the model-predictive selection of :mod:`wipe_planner.selection` (parameters ``samples`` K,
+``rollouts`` M, ``lookahead``) among the policy's mean and K draws, each passed through the action
+shield (:func:`wipe_planner.policy.shield`: no dirt pushed over an edge, diffusion included) and
+rolled out M times through eq. (1) from particles in the mask before inflation. With ``samples``
+0 it is the shielded mean, drawn from the policy where the mask did not change since the last
+request (stall rule) or where it would reach no dirt (idle-wipe rule). Each plan is also
 published on ``/planner/wipe`` (wipe_msgs/msg/WipeAction) and drawn on ``/planner/markers``
 (an arrow from the start to the end of the wipe and the outline of the swept area, frame
 ``table``). A bad request gets ``success = false`` and a message; the node keeps serving.
@@ -31,6 +32,7 @@ from wipe_msgs.srv import PlanWipe
 
 from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, load_policy, swept_outline
 from wipe_planner.sac import MASK_SIZE
+from wipe_planner.selection import SelectionParams
 from wipe_sim.env import inflate
 from wipe_ros2cli import shutdown
 
@@ -43,7 +45,12 @@ PARAMETERS = {
     "stall_tolerance": (0.05, "stall rule: a task's mask counts as unchanged since the last request when at most this "
                               "fraction of its dirty pixels changed (perceived masks flicker; 0: identical masks only)"),
     "idle_draws": (16, "idle-wipe rule: a wipe that reaches no dirty pixel of the mask is drawn again from the "
-                       "policy, up to this many times (0: off)"),
+                       "policy, up to this many times (0: off; only without the selection)"),
+    "samples": (SelectionParams.samples, "model-predictive selection: K draws of the policy besides its mean, each "
+                                         "rolled out through eq. (1) (0: off, the mean wipe with the stall and idle rules)"),
+    "rollouts": (SelectionParams.rollouts, "model-predictive selection: M rollouts of eq. (1) per candidate wipe"),
+    "lookahead": (SelectionParams.lookahead, "model-predictive selection: value the best candidates by the best "
+                                             "policy wipe after them (two wipes ahead)"),
     "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),
     "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
 }
@@ -70,9 +77,11 @@ class Planner(Node):
         self.policies, self.load_errors = {}, {}
         for task in TASKS:
             try:
+                selection = SelectionParams(samples=int(self.p("samples")), rollouts=int(self.p("rollouts")),
+                                            lookahead=bool(self.p("lookahead")))
                 self.policies[task] = load_policy(task, policy_dir, SHIELD_MARGIN if self.p("shield") else None,
                                                   stall_tolerance=self.p("stall_tolerance"),
-                                                  idle_draws=self.p("idle_draws"))
+                                                  idle_draws=self.p("idle_draws"), selection=selection)
             except (OSError, ValueError, KeyError, RuntimeError) as err:
                 self.load_errors[task] = f"no {task} policy: {err}"
                 self.get_logger().error(self.load_errors[task])
@@ -109,7 +118,8 @@ class Planner(Node):
         mask = mask_from_image(image)
         if not mask.any():
             raise ValueError("the mask has no dirty pixel: nothing to wipe")
-        wipe = self.policies[task].act(inflate(mask, int(self.p("inflate_px"))))
+        # the policy sees the inflated mask (§VI); the selection's rollouts start from the mask itself
+        wipe = self.policies[task].act(inflate(mask, int(self.p("inflate_px"))), evidence=mask)
         if not np.all(np.isfinite(wipe)):
             raise ValueError(f"the {task} policy returned a non-finite wipe {wipe}")
         return wipe

@@ -285,12 +285,14 @@ class Policy:
 
     @torch.inference_mode()
     def propose(self, masks: np.ndarray) -> np.ndarray:
-        """The selection's candidates (B, K + 1, 4): the mean wipe and K draws of π(a | o) for each
-        mask (B, 64, 64), shielded."""
+        """The selection's candidates (B, K + 1, 4): the mean wipe and K draws of π(a | o), some
+        widened (``SelectionParams.wide_fraction``), for each mask (B, 64, 64), shielded."""
         masks = np.ascontiguousarray(masks).reshape(len(masks), 1, MASK_SIZE, MASK_SIZE)
         mean, log_std = self.actor(self.encoder(torch.from_numpy(masks)))
         B, K = len(masks), self.selection.samples
         xi = torch.randn((B, K, mean.shape[1]), generator=self._rng)
+        wide = torch.arange(K) < round(self.selection.wide_fraction * K)        # the tempered draws
+        xi = torch.where(wide[None, :, None], self.selection.wide_scale * xi, xi)
         u = torch.cat([mean[:, None], mean[:, None] + log_std.exp()[:, None] * xi], dim=1).reshape(B * (K + 1), -1)
         wipes = self.actor.squash(u).numpy().astype(np.float64)
         if self.shield_margin is not None:

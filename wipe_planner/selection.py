@@ -31,6 +31,11 @@ DONE_BONUS = 1e6
 class SelectionParams:
     samples: int = 16
     """K: draws of π per table besides its mean (0: no selection)"""
+    wide_fraction: float = 0.5
+    """share of the K draws taken from π widened by ``wide_scale`` (a tempered π: other wipes where
+    π's own are all alike)"""
+    wide_scale: float = 4.0
+    """factor on π's standard deviation (before the tanh squashing) for the widened draws"""
     rollouts: int = 4
     """M: rollouts of eq. (1) per candidate"""
     lookahead: bool = False

@@ -20,6 +20,7 @@ from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanWipe
 
 from wipe_planner.policy import read_policy, save_policy, swept_outline
+from wipe_planner.selection import SelectionParams
 from wipe_planner.sac import Actor, Encoder
 from wipe_ros2cli.rosenv import child_env
 from wipe_sim.env import inflate
@@ -89,12 +90,13 @@ def planner(tmp_path_factory):
         proc.communicate()
 
 
-def test_good_request_is_the_policy_on_the_inflated_mask_and_is_published(planner):
+def test_good_request_is_the_selection_on_the_inflated_mask_and_is_published(planner):
     call, spin_for, topics, _, policy_dir = planner
     mask = blob_mask()
     resp = call(image(mask.tobytes()), "crumbs")
     assert resp.success, resp.message
-    expected = read_policy(policy_dir / "crumbs").act(inflate(mask, 2))
+    deployed = read_policy(policy_dir / "crumbs", selection=SelectionParams())   # the node's defaults
+    expected = deployed.act(inflate(mask, 2), evidence=mask)
     got = (resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
     assert np.allclose(got, expected, atol=1e-5)
     assert not np.allclose(got, read_policy(policy_dir / "crumbs").act(mask), atol=1e-5)  # inflation matters
