@@ -1,9 +1,11 @@
-"""Policy inference time per act() and the /planner/plan_wipe round trip over ROS.
+"""The deployed planner's time per act() (network, shield and model-predictive selection with its
+rollouts) and the /planner/plan_wipe round trip over ROS.
 
-    python benchmarks/bench_policy.py [--calls 1000] [--ros-calls 200]
+    python benchmarks/bench_policy.py [--calls 300] [--ros-calls 200] [--lookahead]
 
-Targets (issue 3): inference <= 1 ms per act (paper: 7 ms), round trip <= 5 ms. Prints the
-median and the 95th percentile of each, per task, for the shipped policies.
+Target: act() <= 50 ms on one core, rollouts included (paper: 7 ms for the network alone). Masks
+come from every scene family of wipe_sim.scenes (50-2000 particles). Prints the median and the
+95th percentile per task, for the shipped policies.
 """
 
 from __future__ import annotations
@@ -20,16 +22,18 @@ from sensor_msgs.msg import Image
 from wipe_msgs.srv import PlanWipe
 
 from wipe_planner.policy import POLICY_DIR, TASKS, load_policy
+from wipe_planner.selection import SelectionParams
 from wipe_ros2cli import rosenv
 from wipe_sim.env import inflate, observe
-from wipe_sim.scenes import sample_scenes
+from wipe_sim.scenes import sample_mix
 from wipe_sim.sde import SDEParams
 
 
 def masks(n: int, seed: int = 0) -> np.ndarray:
-    """Perceived-like masks: Gaussian scenes of Fig. 6, inflated by 2 px as the node does."""
-    positions = sample_scenes("gaussian", np.random.default_rng(seed), n)
-    return inflate(observe(positions, np.zeros(positions.shape[:2], bool), SDEParams()), 2)
+    """Masks of scenes of every family (the evidence; the node inflates them by 2 px for the network)."""
+    positions = sample_mix("all", np.random.default_rng(seed), n)
+    absent = np.isnan(positions).all(-1)
+    return observe(np.nan_to_num(positions), absent, SDEParams())
 
 
 def stats(seconds: list[float]) -> str:
@@ -37,19 +41,20 @@ def stats(seconds: list[float]) -> str:
     return f"median {np.median(ms):.3f} ms, p95 {np.percentile(ms, 95):.3f} ms"
 
 
-def bench_act(calls: int, policy_dir: str) -> None:
-    for threads in (1, torch.get_num_threads()):
-        torch.set_num_threads(threads)
-        for task in TASKS:
-            policy, ms = load_policy(task, policy_dir), masks(64)
-            for m in ms[:10]:
-                policy.act(m)  # warm-up
-            times = []
-            for i in range(calls):
-                t = time.perf_counter()
-                policy.act(ms[i % len(ms)])
-                times.append(time.perf_counter() - t)
-            print(f"act() {task:7s} torch threads {threads}: {stats(times)}")
+def bench_act(calls: int, policy_dir: str, selection: SelectionParams) -> None:
+    torch.set_num_threads(1)
+    ms = masks(64)
+    for task in TASKS:
+        policy = load_policy(task, policy_dir, selection=selection)
+        for m in ms[:10]:
+            policy.act(inflate(m, 2), evidence=m)  # warm-up (numba compiles on the first call)
+        times = []
+        for i in range(calls):
+            t = time.perf_counter()
+            policy.act(inflate(ms[i % len(ms)], 2), evidence=ms[i % len(ms)])
+            times.append(time.perf_counter() - t)
+        print(f"act() {task:7s} one thread, K = {selection.samples}, M = {selection.rollouts}, "
+              f"lookahead {selection.lookahead}: {stats(times)}")
 
 
 def bench_round_trip(calls: int, policy_dir: str) -> None:
@@ -85,11 +90,15 @@ def bench_round_trip(calls: int, policy_dir: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--calls", type=int, default=1000, help="act() calls per task")
+    parser.add_argument("--calls", type=int, default=300, help="act() calls per task")
+    parser.add_argument("--samples", type=int, default=SelectionParams.samples, help="K of the selection")
+    parser.add_argument("--rollouts", type=int, default=SelectionParams.rollouts, help="M of the selection")
+    parser.add_argument("--lookahead", action="store_true", help="the selection looks two wipes ahead")
     parser.add_argument("--ros-calls", type=int, default=200, help="service calls (0: skip the ROS benchmark)")
     parser.add_argument("--policy-dir", default=str(POLICY_DIR), help="policies to time (default: the shipped ones)")
     args = parser.parse_args()
-    bench_act(args.calls, args.policy_dir)
+    bench_act(args.calls, args.policy_dir, SelectionParams(samples=args.samples, rollouts=args.rollouts,
+                                                           lookahead=args.lookahead))
     if args.ros_calls:
         bench_round_trip(args.ros_calls, args.policy_dir)
 

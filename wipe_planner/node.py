@@ -8,7 +8,9 @@ The mask is inflated by ``inflate_px`` pixels (§VI) before the policy sees it. 
 by the model-predictive selection of :mod:`wipe_planner.selection` (parameters ``samples`` K,
 ``rollouts`` M, ``lookahead``) among the policy's mean and K draws, each passed through the action
 shield (:func:`wipe_planner.policy.shield`: no dirt pushed over an edge, diffusion included) and
-rolled out M times through eq. (1) from particles in the mask before inflation. With ``samples``
+rolled out M times through eq. (1) from particles in the mask before inflation; with
+``reachability`` the best one that a free base pose beside the table reaches, given the latest
+/perception/obstacles (the test wipe_trajopt's base placement makes). With ``samples``
 0 it is the shielded mean, drawn from the policy where the mask did not change since the last
 request (stall rule) or where it would reach no dirt (idle-wipe rule). Each plan is also
 published on ``/planner/wipe`` (wipe_msgs/msg/WipeAction) and drawn on ``/planner/markers``
@@ -27,13 +29,18 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import Marker, MarkerArray
-from wipe_msgs.msg import WipeAction
+from wipe_msgs.msg import ObstacleArray, WipeAction
 from wipe_msgs.srv import PlanWipe
 
 from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, load_policy, swept_outline
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
 from wipe_sim.env import inflate
+from wipe_sim.robot import urdf_path
+from wipe_trajopt.node import boxes_of
+from wipe_trajopt.planner import Planner as TrajoptPlanner
+from wipe_trajopt.planner import obstacle_boxes
+from wipe_trajopt.reference import reachable
 from wipe_ros2cli import shutdown
 
 PARAMETERS = {
@@ -51,6 +58,12 @@ PARAMETERS = {
     "rollouts": (SelectionParams.rollouts, "model-predictive selection: M rollouts of eq. (1) per candidate wipe"),
     "lookahead": (SelectionParams.lookahead, "model-predictive selection: value the best candidates by the best "
                                              "policy wipe after them (two wipes ahead)"),
+    "reachability": (True, "the selection takes the best wipe that some free base pose reaches, given "
+                           "/perception/obstacles (wipe_trajopt.reference.reachable); false: the best wipe"),
+    "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z_top (m), yaw (rad), for the reachability"),
+    "table_size": ([1.0, 1.0], "table width and depth (m), for the reachability"),
+    "obstacle_margin": (0.05, "perceived obstacles (all but the table) grow by this much on every side (m), "
+                              "as in wipe_trajopt"),
     "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),
     "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
 }
@@ -85,6 +98,10 @@ class Planner(Node):
             except (OSError, ValueError, KeyError, RuntimeError) as err:
                 self.load_errors[task] = f"no {task} policy: {err}"
                 self.get_logger().error(self.load_errors[task])
+        self.geometry = TrajoptPlanner(urdf_path()).geo if self.p("reachability") else None
+        self.obstacles: ObstacleArray | None = None
+        self.out_of_reach = 0
+        self.create_subscription(ObstacleArray, "/perception/obstacles", lambda m: setattr(self, "obstacles", m), 10)
         self.wipe_pub = self.create_publisher(WipeAction, "/planner/wipe", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "/planner/markers", 10)
         self.create_service(PlanWipe, "/planner/plan_wipe", self.on_plan_wipe)
@@ -105,6 +122,8 @@ class Planner(Node):
         response.success = True
         response.message = (f"{request.task}: wipe from ({wipe[0]:.3f}, {wipe[1]:.3f}) m, "
                             f"theta {wipe[2]:.2f} rad, length {wipe[3]:.3f} m")
+        if self.out_of_reach:
+            response.message += f" ({self.out_of_reach} better wipes out of the robot's reach passed over)"
         self.wipe_pub.publish(response.wipe)
         self.marker_pub.publish(self.markers(wipe))
         return response
@@ -119,10 +138,26 @@ class Planner(Node):
         if not mask.any():
             raise ValueError("the mask has no dirty pixel: nothing to wipe")
         # the policy sees the inflated mask (§VI); the selection's rollouts start from the mask itself
-        wipe = self.policies[task].act(inflate(mask, int(self.p("inflate_px"))), evidence=mask)
+        wipe = self.policies[task].act(inflate(mask, int(self.p("inflate_px"))), evidence=mask,
+                                       feasible=self.feasible())
         if not np.all(np.isfinite(wipe)):
             raise ValueError(f"the {task} policy returned a non-finite wipe {wipe}")
         return wipe
+
+    def feasible(self):
+        """wipe -> whether a free base pose reaches it, given the latest obstacles (None: no test)."""
+        if self.geometry is None:
+            return None
+        table_pose, table_size = tuple(self.p("table_pose")), tuple(self.p("table_size"))
+        perceived = boxes_of(self.obstacles, float(self.p("obstacle_margin"))) if self.obstacles else []
+        boxes = obstacle_boxes(perceived, table_pose, table_size)
+        self.out_of_reach = 0
+
+        def test(wipe) -> bool:
+            ok = reachable(wipe, table_pose, table_size, boxes, self.geometry)
+            self.out_of_reach += not ok
+            return ok
+        return test
 
     def markers(self, wipe) -> MarkerArray:
         """The wipe as an arrow (start -> end) and the swept area's outline, in the table frame."""

@@ -21,6 +21,8 @@ import numpy as np
 from wipe_sim.env import crumbs_error, dirty_pixels, observe
 from wipe_sim.sde import SDEParams, off_table, simulate_wipe_batch
 
+Feasible = Callable[[np.ndarray], bool]
+"""a wipe (4,) -> whether the robot can execute it (e.g. a base pose reaches it)"""
 Proposer = Callable[[np.ndarray], np.ndarray]
 """masks (N, 64, 64) uint8 -> candidate wipes (N, C, 4), shielded, the mean first"""
 DONE_BONUS = 1e6
@@ -123,9 +125,12 @@ def _with_done(task: str, score: np.ndarray, selection: SelectionParams) -> np.n
 
 
 def select(task: str, evidence: np.ndarray, candidates: np.ndarray, params: SDEParams, rng: np.random.Generator,
-           selection: SelectionParams = SelectionParams(), propose: Proposer | None = None) -> np.ndarray:
-    """The chosen wipe (B, 4) among ``candidates`` (B, C, 4) for the masks ``evidence`` (B, 64, 64).
-    Where every candidate may push dirt off, the mean's wipe at ℓ = 0 (which moves nothing)."""
+           selection: SelectionParams = SelectionParams(), propose: Proposer | None = None,
+           feasible: Feasible | None = None) -> np.ndarray:
+    """The chosen wipe (B, 4) among ``candidates`` (B, C, 4) for the masks ``evidence`` (B, 64, 64):
+    the best safe one, and with ``feasible`` the best safe one the robot can execute (where none
+    can, the best safe one). Where every candidate may push dirt off, the mean's wipe at ℓ = 0
+    (which moves nothing)."""
     B, C, _ = candidates.shape
     pos, absent, share = sample_particles(evidence, selection.rollouts, rng, params,
                                           selection.particles_per_pixel, selection.max_particles)
@@ -135,6 +140,10 @@ def select(task: str, evidence: np.ndarray, candidates: np.ndarray, params: SDEP
     if selection.lookahead and propose is not None:
         value = _lookahead(task, value, score, s, z, share, params, rng, selection, propose)
     best = np.argmin(value, axis=1)
+    if feasible is not None:
+        for b in range(B):
+            order = [c for c in np.argsort(value[b], kind="stable") if np.isfinite(value[b, c])]
+            best[b] = next((c for c in order if feasible(candidates[b, c])), best[b])
     wipes = candidates[np.arange(B), best].copy()
     unsafe = ~np.isfinite(value[np.arange(B), best])
     wipes[unsafe] = candidates[unsafe, 0]

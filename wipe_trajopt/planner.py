@@ -199,7 +199,7 @@ class Planner:
             state, wipe, boxes = self._check(state, wipe, obstacles, table_pose, table_size)
         except ValueError as e:
             return PlanResult(False, f"bad request: {e}")
-        boxes = Boxes.of([_table_box(table_pose, table_size)] + [b for b in boxes if not _is_table(b, table_pose, table_size)])
+        boxes = obstacle_boxes(boxes, table_pose, table_size)
         profile = {"place_base": 0.0, "reference": 0.0, "guess": 0.0, "rows": 0.0, "solve": 0.0, "check": 0.0,
                    "iterations": [], "violations": []}
         clock = [time.process_time()]
@@ -467,6 +467,13 @@ def _is_table(box, table_pose, table_size) -> bool:
     c, s, _ = _table_box(table_pose, table_size)
     return bool(np.linalg.norm(np.asarray(box[0])[:2] - c[:2]) < 0.15 and abs(box[0][2] + box[1][2] / 2 - table_pose[2]) < 0.08
                 and abs(max(box[1][:2]) - max(s[:2])) < 0.2)
+
+
+def obstacle_boxes(obstacles, table_pose, table_size) -> Boxes:
+    """The boxes the robot must clear: the table as given by its pose and size, and every other
+    (centre, size, yaw) obstacle (a perceived box of the table itself is replaced)."""
+    return Boxes.of([_table_box(table_pose, table_size)] +
+                    [b for b in obstacles if not _is_table(b, table_pose, table_size)])
 
 
 @lru_cache(maxsize=None)

@@ -291,26 +291,14 @@ class BasePlan:
     route_poses: np.ndarray  # (n, 3) turn-then-drive poses from the start to the goal
 
 
-def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeometry, v_max, omega_max,
-               params: ReferenceParams) -> BasePlan | dict:
-    """The best base pose beside the table to execute the wipe and the route to it, or, when there
-    is none, how many candidate poses failed the reach, collision and route tests.
-
-    Candidates, on each table side: the base facing the table with its shoulder abreast of the
-    start, middle or end of the wipe, or parallel to the side (then it drives along the wipe),
-    each also shifted by +-``shift`` along the side (and, only where none of these works, by
-    +-2 ``shift``: room beside a chair, at a longer reach). The arm must reach both wipe ends
-    (shoulder-wrist distance <= reach_fraction of the stretched arm, the wrist above the pad) and
-    the base must clear every box; of those, the few with the best straight-line score are
-    routed, and the shortest drive plus ``reach_weight`` x reach ratio wins.
-    """
+def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, params: ReferenceParams,
+                rejected: dict):
+    """The candidate base poses of ``place_base`` that reach both ends of the wipe and clear every
+    box, lazily: (far shift, reach ratio, pose at the start, pose at the end, outward side normal);
+    ``rejected`` counts those that fail the reach and the collision test."""
     start, end, _ = wipe_poses(wipe, table_pose)
     T = T_world_table(table_pose)
     w, h = table_size
-    inflate = geo.radius + params.clearance
-    rejected = {"reach": 0, "collision": 0, "route": 0}
-    v, omega = params.base_speed_fraction * v_max, params.base_speed_fraction * omega_max
-    feasible = []
     for mid_t, n_t in (((0.5 * w, 0.0), (0, -1)), ((w, 0.5 * h), (1, 0)), ((0.5 * w, h), (0, 1)), ((0.0, 0.5 * h), (-1, 0))):
         n = T[:2, :2] @ np.array(n_t, float)  # outward normal of the side (world)
         tan = np.array([-n[1], n[0]])
@@ -335,9 +323,38 @@ def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
             if np.any(boxes.signed_distance(C) < np.r_[geo.r, geo.r][:, None] + 0.5 * params.clearance):
                 rejected["collision"] += 1
                 continue
-            staging = b[:2] + n * max(inflate - ext - params.clearance + 0.05, 0.0)
-            guess = np.linalg.norm(staging - base0[:2]) / v + params.reach_weight * ratio
-            feasible.append((abs(shift) > 1.5 * params.shift, guess, ratio, b, b_end, staging))
+            yield abs(shift) > 1.5 * params.shift, ratio, b, b_end, n, ext
+
+
+def reachable(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry,
+              params: ReferenceParams = ReferenceParams()) -> bool:
+    """Whether some base pose beside the table, clear of every box, reaches both ends of the wipe:
+    ``place_base``'s reach and collision tests without its routing (fast: the first pose found)."""
+    return next(_base_poses(wipe, table_pose, table_size, boxes, geo, params, {"reach": 0, "collision": 0}),
+                None) is not None
+
+
+def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeometry, v_max, omega_max,
+               params: ReferenceParams) -> BasePlan | dict:
+    """The best base pose beside the table to execute the wipe and the route to it, or, when there
+    is none, how many candidate poses failed the reach, collision and route tests.
+
+    Candidates, on each table side: the base facing the table with its shoulder abreast of the
+    start, middle or end of the wipe, or parallel to the side (then it drives along the wipe),
+    each also shifted by +-``shift`` along the side (and, only where none of these works, by
+    +-2 ``shift``: room beside a chair, at a longer reach). The arm must reach both wipe ends
+    (shoulder-wrist distance <= reach_fraction of the stretched arm, the wrist above the pad) and
+    the base must clear every box; of those, the few with the best straight-line score are
+    routed, and the shortest drive plus ``reach_weight`` x reach ratio wins.
+    """
+    inflate = geo.radius + params.clearance
+    rejected = {"reach": 0, "collision": 0, "route": 0}
+    v, omega = params.base_speed_fraction * v_max, params.base_speed_fraction * omega_max
+    feasible = []
+    for far, ratio, b, b_end, n, ext in _base_poses(wipe, table_pose, table_size, boxes, geo, params, rejected):
+        staging = b[:2] + n * max(inflate - ext - params.clearance + 0.05, 0.0)
+        guess = np.linalg.norm(staging - base0[:2]) / v + params.reach_weight * ratio
+        feasible.append((far, guess, ratio, b, b_end, staging))
     best = None
     for far, _, ratio, b, b_end, staging in sorted(feasible, key=lambda c: c[:2])[: params.n_routed]:
         path = base_route(np.asarray(base0[:2], float), staging, boxes, inflate)

@@ -21,6 +21,10 @@ from wipe_msgs.srv import PlanWipe
 
 from wipe_planner.policy import read_policy, save_policy, swept_outline
 from wipe_planner.selection import SelectionParams
+from wipe_sim.robot import urdf_path
+from wipe_trajopt.planner import Planner as TrajoptPlanner
+from wipe_trajopt.planner import obstacle_boxes
+from wipe_trajopt.reference import reachable
 from wipe_planner.sac import Actor, Encoder
 from wipe_ros2cli.rosenv import child_env
 from wipe_sim.env import inflate
@@ -96,9 +100,14 @@ def test_good_request_is_the_selection_on_the_inflated_mask_and_is_published(pla
     resp = call(image(mask.tobytes()), "crumbs")
     assert resp.success, resp.message
     deployed = read_policy(policy_dir / "crumbs", selection=SelectionParams())   # the node's defaults
-    expected = deployed.act(inflate(mask, 2), evidence=mask)
+    table_pose, table_size = (0.6, -0.5, 0.75, 0.0), (1.0, 1.0)
+    geometry = TrajoptPlanner(urdf_path()).geo
+
+    def reaches(wipe):    # no obstacles perceived: the table alone
+        return reachable(wipe, table_pose, table_size, obstacle_boxes([], table_pose, table_size), geometry)
+    expected = deployed.act(inflate(mask, 2), evidence=mask, feasible=reaches)
     got = (resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
-    assert np.allclose(got, expected, atol=1e-5)
+    assert np.allclose(got, expected, atol=1e-5) and reaches(got)
     assert not np.allclose(got, read_policy(policy_dir / "crumbs").act(mask), atol=1e-5)  # inflation matters
     spills = call(image(mask.tobytes()), "spills")
     assert spills.success and not np.isclose(spills.wipe.x, resp.wipe.x)  # one policy per task

@@ -84,3 +84,19 @@ def test_the_policy_selects_among_its_own_shielded_draws_reproducibly():
             assert np.any(np.all(np.isclose(candidates[b], first[b]), axis=1)) or first[b, 3] == 0.0
     with pytest.raises(ValueError, match="rollouts"):
         SelectionParams(rollouts=0)
+
+
+def test_with_a_feasibility_test_the_best_feasible_candidate_is_taken():
+    mask = mask_of(np.random.default_rng(1).normal((0.5, 0.5), 0.03, (400, 2)))
+    through, short, clean = [0.3, 0.5, 0.0, 0.4], [0.5, 0.3, math.pi / 2, 0.2], [0.2, 0.9, 0.0, 0.5]
+    candidates = np.array([[clean, through, short]])
+    asked = []
+
+    def feasible(wipe):
+        asked.append(tuple(wipe))
+        return tuple(wipe) != tuple(through)        # the best one is out of reach
+    chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=feasible)
+    np.testing.assert_array_equal(chosen[0], short)
+    assert asked == [tuple(through), tuple(short)]   # best first, and no further than needed
+    none = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=lambda w: False)
+    np.testing.assert_array_equal(none[0], through)   # nothing reachable: the best, for the loop to handle

@@ -260,3 +260,24 @@ def test_base_controls_change_no_faster_than_the_base_can_accelerate(world):
     change = np.abs(np.diff(np.vstack([np.zeros(2), r.controls[:, :2]]), axis=0))
     bound = np.asarray(ocp.base_acceleration) * np.minimum(np.diff(r.times), ocp.base_ramp_time)[:, None]
     assert np.all(change <= bound + 1e-3 * ocp.base_ramp_time), (change / bound).max(axis=0)
+
+
+def test_the_reachability_test_agrees_with_the_base_placement(world):
+    """reachable() is place_base's reach and collision test: over random wipes in the scene with
+    its chairs, a wipe is reachable exactly where place_base finds a pose or fails only its route;
+    and the wipe across the middle is not."""
+    from wipe_trajopt.reference import place_base, reachable
+
+    planner = default_planner()
+    boxes = _scene_boxes(world)
+    v, w = planner.chain.velocity[0], planner.chain.velocity[2]
+    rng = np.random.default_rng(4)
+    verdicts = []
+    for _ in range(40):
+        wipe = (*rng.uniform(0, 1, 2), rng.uniform(0, 2 * np.pi), rng.uniform(0.05, 0.6))
+        plan = place_base(wipe, TABLE_POSE, TABLE_SIZE, boxes, STATE[:3], planner.geo, v, w, planner.params)
+        placed = not isinstance(plan, dict) or plan["route"] > 0
+        assert reachable(wipe, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, planner.params) == placed
+        verdicts.append(placed)
+    assert 0 < sum(verdicts) < len(verdicts)
+    assert not reachable((0.1, 0.5, 0.0, 0.8), TABLE_POSE, TABLE_SIZE, boxes, planner.geo)
