@@ -57,7 +57,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from wipe_planner.sac import MASK_SIZE, Actor, Encoder, SoftQNetwork, action_features
-from wipe_planner.selection import SelectionParams, select
+from wipe_planner.selection import SelectionParams, select, table_symmetries, transform_masks, untransform_wipes
 from wipe_sim.sde import SDEParams, wiper_rect
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
@@ -286,19 +286,27 @@ class Policy:
 
     @torch.inference_mode()
     def propose(self, masks: np.ndarray) -> np.ndarray:
-        """The selection's candidates (B, K + 1, 4): the mean wipe and K draws of π(a | o), some
-        widened (``SelectionParams.wide_fraction``), for each mask (B, 64, 64), shielded."""
-        masks = np.ascontiguousarray(masks).reshape(len(masks), 1, MASK_SIZE, MASK_SIZE)
-        mean, log_std = self.actor(self.encoder(torch.from_numpy(masks)))
-        B, K = len(masks), self.selection.samples
-        xi = torch.randn((B, K, mean.shape[1]), generator=self._rng)
+        """The selection's candidates (B, C, 4) for each mask (B, 64, 64), shielded: the mean wipe
+        and draws of π(a | o), some widened (``SelectionParams.wide_fraction``); with
+        ``SelectionParams.symmetries`` the same for the mask's images under the table's symmetries,
+        the wipes mapped back (the mean of each image, K / (symmetries) draws each)."""
+        masks = np.ascontiguousarray(masks).reshape(len(masks), MASK_SIZE, MASK_SIZE)
+        table = (self.sde.table_w, self.sde.table_h)
+        group = table_symmetries(table) if self.selection.symmetries else [(False, False, False)]
+        images = np.stack([transform_masks(g, masks) for g in group], 1)            # (B, S, 64, 64)
+        B, S = images.shape[:2]
+        K = max(self.selection.samples // S, 1)
+        mean, log_std = self.actor(self.encoder(torch.from_numpy(images.reshape(B * S, 1, MASK_SIZE, MASK_SIZE))))
+        xi = torch.randn((B * S, K, mean.shape[1]), generator=self._rng)
         wide = torch.arange(K) < round(self.selection.wide_fraction * K)        # the tempered draws
         xi = torch.where(wide[None, :, None], self.selection.wide_scale * xi, xi)
-        u = torch.cat([mean[:, None], mean[:, None] + log_std.exp()[:, None] * xi], dim=1).reshape(B * (K + 1), -1)
-        wipes = self.actor.squash(u).numpy().astype(np.float64)
+        u = torch.cat([mean[:, None], mean[:, None] + log_std.exp()[:, None] * xi], dim=1)
+        wipes = self.actor.squash(u.reshape(B * S * (K + 1), -1)).numpy().astype(np.float64).reshape(B, S, K + 1, 4)
+        wipes = np.stack([untransform_wipes(g, wipes[:, i], table) for i, g in enumerate(group)], 1)
+        wipes = wipes.reshape(B * S * (K + 1), 4)
         if self.shield_margin is not None:
-            wipes = shield(wipes, np.repeat(masks, K + 1, axis=0), self.sde, self.shield_margin)
-        return wipes.reshape(B, K + 1, 4)
+            wipes = shield(wipes, np.repeat(masks, S * (K + 1), axis=0), self.sde, self.shield_margin)
+        return wipes.reshape(B, S * (K + 1), 4)
 
     def _draw(self, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
         """Gaussian pre-images u ~ N(mean, std²) of draws a ~ π(a | o), from the seeded generator."""

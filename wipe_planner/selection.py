@@ -13,6 +13,8 @@ valued by the best of π's wipes after them (a two-wipe search through the model
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -38,6 +40,9 @@ class SelectionParams:
     π's own are all alike)"""
     wide_scale: float = 4.0
     """factor on π's standard deviation (before the tanh squashing) for the widened draws"""
+    symmetries: bool = True
+    """also ask π about the mask's images under the table's symmetries (flips, and the transpose of
+    a square table), the wipes mapped back: the mean of each image and K / (symmetries) draws"""
     rollouts: int = 4
     """M: rollouts of eq. (1) per candidate"""
     lookahead: bool = False
@@ -57,6 +62,36 @@ class SelectionParams:
         for name in ("samples", "rollouts", "lookahead_width", "particles_per_pixel", "max_particles"):
             if getattr(self, name) < (0 if name == "samples" else 1):
                 raise ValueError(f"{name} must be >= {0 if name == 'samples' else 1}, got {getattr(self, name)}")
+
+
+def table_symmetries(table_size) -> list[tuple[bool, bool, bool]]:
+    """The symmetries of the table as (flip x, flip y, transpose): 8 for a square, else 4. Each maps
+    the table and its centre onto themselves, so eq. (1)-(3) are invariant under it."""
+    square = math.isclose(table_size[0], table_size[1])
+    return [g for g in itertools.product((False, True), repeat=3) if square or not g[2]]
+
+
+def transform_masks(g, masks: np.ndarray) -> np.ndarray:
+    """The images (..., 64, 64) of masks under g: x flip (columns), then y flip (rows), then transpose."""
+    fx, fy, tr = g
+    out = masks[..., ::-1] if fx else masks
+    out = out[..., ::-1, :] if fy else out
+    return np.ascontiguousarray(np.swapaxes(out, -1, -2) if tr else out)
+
+
+def untransform_wipes(g, wipes: np.ndarray, table_size) -> np.ndarray:
+    """Wipes (..., 4) on the image of a mask under g, mapped back onto the mask itself (g undone:
+    transpose, then y flip, then x flip; each is its own inverse)."""
+    w, h = table_size
+    fx, fy, tr = g
+    x, y, theta = wipes[..., 0].copy(), wipes[..., 1].copy(), wipes[..., 2].copy()
+    if tr:
+        x, y, theta = y, x, np.pi / 2 - theta
+    if fy:
+        y, theta = h - y, -theta
+    if fx:
+        x, theta = w - x, np.pi - theta
+    return np.stack([x, y, np.remainder(theta, 2 * np.pi), wipes[..., 3]], -1)
 
 
 def sample_particles(masks: np.ndarray, rollouts: int, rng: np.random.Generator, params: SDEParams,

@@ -11,7 +11,9 @@ import torch
 
 from wipe_planner.policy import Policy
 from wipe_planner.sac import Actor, Encoder
-from wipe_planner.selection import SelectionParams, rollout_candidates, sample_particles, select
+from wipe_planner.policy import reached_dirt
+from wipe_planner.selection import (SelectionParams, rollout_candidates, sample_particles, select, table_symmetries,
+                                    transform_masks, untransform_wipes)
 from wipe_sim.env import observe
 from wipe_sim.sde import SDEParams
 
@@ -79,7 +81,7 @@ def test_the_policy_selects_among_its_own_shielded_draws_reproducibly():
         np.testing.assert_array_equal(policy.act_batch(masks), first)
         policy.reset()
         candidates = policy.propose(masks)
-        assert candidates.shape == (3, 7, 4)
+        assert candidates.shape == (3, 16, 4)          # 8 images of each mask x (the mean + 1 draw)
         for b in range(3):   # the choice is one of the candidates drawn for that table
             assert np.any(np.all(np.isclose(candidates[b], first[b]), axis=1)) or first[b, 3] == 0.0
     with pytest.raises(ValueError, match="rollouts"):
@@ -100,3 +102,18 @@ def test_with_a_feasibility_test_the_best_feasible_candidate_is_taken():
     assert asked == [tuple(through), tuple(short)]   # best first, and no further than needed
     none = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=lambda w: False)
     np.testing.assert_array_equal(none[0], through)   # nothing reachable: the best, for the loop to handle
+
+
+@pytest.mark.parametrize("g", table_symmetries((1.0, 1.0)))
+def test_a_wipe_on_a_symmetric_image_maps_back_to_the_same_wipe_of_the_mask(g):
+    """The symmetries the selection asks π about: a wipe on the image of a mask, mapped back,
+    reaches the same dirt of the mask, and the SDE moves the same particles the same way."""
+    rng = np.random.default_rng(0)
+    points = rng.uniform(0.05, 0.6, (300, 2))
+    mask = mask_of(points)
+    image = transform_masks(g, mask)
+    wipes = np.column_stack([rng.uniform(0, 1, (50, 2)), rng.uniform(0, 2 * np.pi, 50), rng.uniform(0, 0.8, 50)])
+    back = untransform_wipes(g, wipes, (1.0, 1.0))
+    assert np.array_equal(reached_dirt(wipes, np.repeat(image[None], 50, 0)),
+                          reached_dirt(back, np.repeat(mask[None], 50, 0)))
+    assert len(table_symmetries((1.0, 1.0))) == 8 and len(table_symmetries((1.2, 0.8))) == 4
