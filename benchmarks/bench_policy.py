@@ -93,12 +93,13 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=300, help="act() calls per task")
     parser.add_argument("--samples", type=int, default=SelectionParams.samples, help="K of the selection")
     parser.add_argument("--rollouts", type=int, default=SelectionParams.rollouts, help="M of the selection")
-    parser.add_argument("--lookahead", action="store_true", help="the selection looks two wipes ahead")
+    parser.add_argument("--lookahead", type=int, choices=(0, 1), default=int(SelectionParams.lookahead),
+                        help="the selection looks two wipes ahead (1) or one (0)")
     parser.add_argument("--ros-calls", type=int, default=200, help="service calls (0: skip the ROS benchmark)")
     parser.add_argument("--policy-dir", default=str(POLICY_DIR), help="policies to time (default: the shipped ones)")
     args = parser.parse_args()
     bench_act(args.calls, args.policy_dir, SelectionParams(samples=args.samples, rollouts=args.rollouts,
-                                                           lookahead=args.lookahead))
+                                                           lookahead=bool(args.lookahead)))
     if args.ros_calls:
         bench_round_trip(args.ros_calls, args.policy_dir)
 

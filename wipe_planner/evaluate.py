@@ -292,10 +292,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=SelectionParams.samples, help="K of the deployed selection")
     parser.add_argument("--rollouts-per-wipe", type=int, default=SelectionParams.rollouts,
                         help="M of the deployed selection")
-    parser.add_argument("--lookahead", action="store_true", help="the deployed selection looks two wipes ahead")
+    parser.add_argument("--lookahead", type=int, choices=(0, 1), default=int(SelectionParams.lookahead),
+                        help="the deployed selection looks two wipes ahead (1) or one (0)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    selection = SelectionParams(samples=args.samples, rollouts=args.rollouts_per_wipe, lookahead=args.lookahead)
+    selection = SelectionParams(samples=args.samples, rollouts=args.rollouts_per_wipe, lookahead=bool(args.lookahead))
     data = evaluate(args.rollouts, args.out, args.seed, args.tasks, args.methods, args.policy_dir,
                     families=args.families, selection=selection)
     print(markdown_table(data["fig7_and_wipes"], args.methods))

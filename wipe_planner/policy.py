@@ -263,7 +263,7 @@ class Policy:
             candidates = self.propose(masks)
             evidence = masks if evidence is None else np.asarray(evidence)
             return select(self.task, evidence.reshape(len(masks), MASK_SIZE, MASK_SIZE), candidates, self.sde,
-                          self._np_rng, self.selection, self.propose, feasible)
+                          self._np_rng, self.selection, self._propose_second, feasible)
         z = self.encoder(torch.from_numpy(masks))
         mean, log_std = self.actor(z)
         u, flat = mean, masks.reshape(len(masks), -1)
@@ -285,17 +285,19 @@ class Policy:
         return wipes
 
     @torch.inference_mode()
-    def propose(self, masks: np.ndarray) -> np.ndarray:
+    def propose(self, masks: np.ndarray, samples: int | None = None, symmetries: bool | None = None) -> np.ndarray:
         """The selection's candidates (B, C, 4) for each mask (B, 64, 64), shielded: the mean wipe
         and draws of π(a | o), some widened (``SelectionParams.wide_fraction``); with
         ``SelectionParams.symmetries`` the same for the mask's images under the table's symmetries,
-        the wipes mapped back (the mean of each image, K / (symmetries) draws each)."""
+        the wipes mapped back (the mean of each image, K / (symmetries) draws each). ``samples`` and
+        ``symmetries`` override the selection's."""
         masks = np.ascontiguousarray(masks).reshape(len(masks), MASK_SIZE, MASK_SIZE)
         table = (self.sde.table_w, self.sde.table_h)
-        group = table_symmetries(table) if self.selection.symmetries else [(False, False, False)]
+        symmetries = self.selection.symmetries if symmetries is None else symmetries
+        group = table_symmetries(table) if symmetries else [(False, False, False)]
         images = np.stack([transform_masks(g, masks) for g in group], 1)            # (B, S, 64, 64)
         B, S = images.shape[:2]
-        K = max(self.selection.samples // S, 1)
+        K = max((self.selection.samples if samples is None else samples) // S, 1)
         mean, log_std = self.actor(self.encoder(torch.from_numpy(images.reshape(B * S, 1, MASK_SIZE, MASK_SIZE))))
         xi = torch.randn((B * S, K, mean.shape[1]), generator=self._rng)
         wide = torch.arange(K) < round(self.selection.wide_fraction * K)        # the tempered draws
@@ -307,6 +309,10 @@ class Policy:
         if self.shield_margin is not None:
             wipes = shield(wipes, np.repeat(masks, S * (K + 1), axis=0), self.sde, self.shield_margin)
         return wipes.reshape(B, S * (K + 1), 4)
+
+    def _propose_second(self, masks: np.ndarray) -> np.ndarray:
+        """The lookahead's second wipes: the mean and ``lookahead_samples`` draws, no symmetries."""
+        return self.propose(masks, self.selection.lookahead_samples, symmetries=False)
 
     def _draw(self, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
         """Gaussian pre-images u ~ N(mean, std²) of draws a ~ π(a | o), from the seeded generator."""

@@ -45,10 +45,12 @@ class SelectionParams:
     a square table), the wipes mapped back: the mean of each image and K / (symmetries) draws"""
     rollouts: int = 4
     """M: rollouts of eq. (1) per candidate"""
-    lookahead: bool = False
+    lookahead: bool = True
     """value the best ``lookahead_width`` candidates by the best wipe of π after them"""
     lookahead_width: int = 4
     """first wipes that the lookahead values"""
+    lookahead_samples: int = 4
+    """draws of π (besides its mean) for the lookahead's second wipe"""
     particles_per_pixel: int = 2
     """particles sampled in each dirty pixel (fewer where the mask has many)"""
     max_particles: int = 512

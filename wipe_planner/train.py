@@ -58,7 +58,7 @@ class Config(SACConfig):
     """seed of torch, the replay buffer, the environments and the evaluation scenes"""
     total_updates: int = 20_000
     """gradient updates of the run (batch_size transitions each)"""
-    num_envs: int = 32
+    num_envs: int = 256
     """tables stepped together: one vector step adds num_envs transitions"""
     scene: str = "train"
     """initial states: a family or mix of wipe_sim.scenes (train: the training families; held-out ones never)"""
@@ -80,7 +80,7 @@ class Config(SACConfig):
     """transitions per gradient update (paper: 256; 128 halves the cost of an update on a CPU)"""
     augment: bool = True
     """map each sampled transition by a random symmetry of the table (sac.symmetry_augment)"""
-    buffer_size: int = 300_000
+    buffer_size: int = 1_000_000
     """replay capacity (transitions; masks are stored as bits)"""
     eval_every: int = 1000
     """updates between evaluations of the deterministic policy (and checkpoints)"""
