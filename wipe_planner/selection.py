@@ -33,7 +33,7 @@ DONE_BONUS = 1e6
 
 @dataclass(frozen=True)
 class SelectionParams:
-    samples: int = 16
+    samples: int = 32
     """K: draws of π per table besides its mean (0: no selection)"""
     wide_fraction: float = 0.5
     """share of the K draws taken from π widened by ``wide_scale`` (a tempered π: other wipes where
