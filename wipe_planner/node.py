@@ -40,7 +40,7 @@ from wipe_sim.robot import urdf_path
 from wipe_trajopt.node import boxes_of
 from wipe_trajopt.planner import Planner as TrajoptPlanner
 from wipe_trajopt.planner import obstacle_boxes
-from wipe_trajopt.reference import reachable
+from wipe_trajopt.reference import ReferenceParams, reachable
 from wipe_ros2cli import shutdown
 
 PARAMETERS = {
@@ -62,6 +62,8 @@ PARAMETERS = {
                            "/perception/obstacles (wipe_trajopt.reference.reachable); false: the best wipe"),
     "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z_top (m), yaw (rad), for the reachability"),
     "table_size": ([1.0, 1.0], "table width and depth (m), for the reachability"),
+    "reach_fraction": (0.85, "the reachability test's largest shoulder-wrist distance, as a fraction of the "
+                             "stretched arm (wipe_trajopt plans up to 0.95; a margin for its solver)"),
     "obstacle_margin": (0.05, "perceived obstacles (all but the table) grow by this much on every side (m), "
                               "as in wipe_trajopt"),
     "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),
@@ -124,6 +126,7 @@ class Planner(Node):
                             f"theta {wipe[2]:.2f} rad, length {wipe[3]:.3f} m")
         if self.out_of_reach:
             response.message += f" ({self.out_of_reach} better wipes out of the robot's reach passed over)"
+        self.get_logger().info(response.message)
         self.wipe_pub.publish(response.wipe)
         self.marker_pub.publish(self.markers(wipe))
         return response
@@ -151,10 +154,11 @@ class Planner(Node):
         table_pose, table_size = tuple(self.p("table_pose")), tuple(self.p("table_size"))
         perceived = boxes_of(self.obstacles, float(self.p("obstacle_margin"))) if self.obstacles else []
         boxes = obstacle_boxes(perceived, table_pose, table_size)
+        params = ReferenceParams(reach_fraction=float(self.p("reach_fraction")))
         self.out_of_reach = 0
 
         def test(wipe) -> bool:
-            ok = reachable(wipe, table_pose, table_size, boxes, self.geometry)
+            ok = reachable(wipe, table_pose, table_size, boxes, self.geometry, params)
             self.out_of_reach += not ok
             return ok
         return test

@@ -57,6 +57,10 @@ class SelectionParams:
     """most particles per sampled table"""
     particle_weight: float = 0.05
     """spills: dirty pixels a whole table's particles count for, as a tie-break"""
+    prefix_tries: int = 3
+    """with a feasibility test: better candidates out of reach whose first segment is also tried"""
+    prefix_fractions: tuple[float, ...] = (0.7, 0.45)
+    """the segments tried: these fractions of ℓ (same start and direction), the first reachable one"""
     crumbs_done_error: float = 0.02
     """crumbs: eq. (2) error [m²] below which a rollout counts as finished (wipe_sim.env)"""
 
@@ -165,8 +169,8 @@ def select(task: str, evidence: np.ndarray, candidates: np.ndarray, params: SDEP
            selection: SelectionParams = SelectionParams(), propose: Proposer | None = None,
            feasible: Feasible | None = None) -> np.ndarray:
     """The chosen wipe (B, 4) among ``candidates`` (B, C, 4) for the masks ``evidence`` (B, 64, 64):
-    the best safe one, and with ``feasible`` the best safe one the robot can execute (where none
-    can, the best safe one). Where every candidate may push dirt off, the mean's wipe at ℓ = 0
+    the best safe one, and with ``feasible`` the best safe one the robot can execute or the first
+    reachable segment of a better one (where none can, the best safe one). Where every candidate may push dirt off, the mean's wipe at ℓ = 0
     (which moves nothing)."""
     B, C, _ = candidates.shape
     pos, absent, share = sample_particles(evidence, selection.rollouts, rng, params,
@@ -177,15 +181,44 @@ def select(task: str, evidence: np.ndarray, candidates: np.ndarray, params: SDEP
     if selection.lookahead and propose is not None:
         value = _lookahead(task, value, score, s, z, share, params, rng, selection, propose)
     best = np.argmin(value, axis=1)
-    if feasible is not None:
-        for b in range(B):
-            order = [c for c in np.argsort(value[b], kind="stable") if np.isfinite(value[b, c])]
-            best[b] = next((c for c in order if feasible(candidates[b, c])), best[b])
     wipes = candidates[np.arange(B), best].copy()
     unsafe = ~np.isfinite(value[np.arange(B), best])
     wipes[unsafe] = candidates[unsafe, 0]
     wipes[unsafe, 3] = 0.0
+    if feasible is not None:
+        for b in np.flatnonzero(~unsafe):
+            wipes[b] = _best_feasible(task, value[b], candidates[b], pos[b:b + 1], absent[b:b + 1], share[b:b + 1],
+                                      params, rng, selection, feasible)
     return wipes
+
+
+def _best_feasible(task, value, candidates, pos, absent, share, params, rng, selection: SelectionParams,
+                   feasible: Feasible) -> np.ndarray:
+    """Of one table's candidates (C, 4), best first: the first the robot can execute, unless the
+    start of a better one (its first ``prefix_fractions`` of ℓ, the first segment of a wipe too
+    long for one reach) does better in the model. Where none can be executed, the best."""
+    order = [c for c in np.argsort(value, kind="stable") if np.isfinite(value[c])]
+    prefixes = []
+    for c in order:
+        if feasible(candidates[c]):
+            chosen = candidates[c]
+            break
+        if len(prefixes) < selection.prefix_tries:
+            for f in selection.prefix_fractions:
+                segment = np.r_[candidates[c, :3], f * candidates[c, 3]]
+                if feasible(segment):
+                    prefixes.append(segment)
+                    break
+    else:
+        if not prefixes:
+            return candidates[order[0]] if order else candidates[0]
+        chosen = None
+    pool = np.array(([chosen] if chosen is not None else []) + prefixes)
+    if len(pool) == 1:
+        return pool[0]
+    score, off, _, _ = rollout_candidates(task, pos, absent, pool[None], params, rng, share, selection.particle_weight)
+    one_step = np.where(off[0].any(-1), np.inf, _with_done(task, score[0], selection).mean(-1))
+    return pool[int(np.argmin(one_step))]
 
 
 def _lookahead(task, value, score, s, z, share, params, rng, selection: SelectionParams,

@@ -96,10 +96,10 @@ def test_with_a_feasibility_test_the_best_feasible_candidate_is_taken():
 
     def feasible(wipe):
         asked.append(tuple(wipe))
-        return tuple(wipe) != tuple(through)        # the best one is out of reach
+        return wipe[0] != through[0]                 # the best one is out of reach, and so is its start
     chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=feasible)
     np.testing.assert_array_equal(chosen[0], short)
-    assert asked == [tuple(through), tuple(short)]   # best first, and no further than needed
+    assert [w[3] for w in asked] == pytest.approx([0.4, 0.28, 0.18, 0.2])   # best first, its segments, then on
     none = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=lambda w: False)
     np.testing.assert_array_equal(none[0], through)   # nothing reachable: the best, for the loop to handle
 
@@ -117,3 +117,14 @@ def test_a_wipe_on_a_symmetric_image_maps_back_to_the_same_wipe_of_the_mask(g):
     assert np.array_equal(reached_dirt(wipes, np.repeat(image[None], 50, 0)),
                           reached_dirt(back, np.repeat(mask[None], 50, 0)))
     assert len(table_symmetries((1.0, 1.0))) == 8 and len(table_symmetries((1.2, 0.8))) == 4
+
+
+def test_a_better_wipe_out_of_reach_gives_its_first_reachable_segment():
+    mask = mask_of(np.random.default_rng(1).normal((0.5, 0.5), 0.04, (400, 2)))
+    long_through, clean = [0.25, 0.5, 0.0, 0.6], [0.2, 0.9, 0.0, 0.5]
+    candidates = np.array([[clean, long_through]])
+
+    def feasible(wipe):      # only wipes up to 0.45 m reach
+        return wipe[3] <= 0.45
+    chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=feasible)
+    np.testing.assert_allclose(chosen[0], [0.25, 0.5, 0.0, 0.7 * 0.6])     # the segment, not the idle wipe
