@@ -62,8 +62,8 @@ PARAMETERS = {
                            "/perception/obstacles (wipe_trajopt.reference.reachable); false: the best wipe"),
     "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z_top (m), yaw (rad), for the reachability"),
     "table_size": ([1.0, 1.0], "table width and depth (m), for the reachability"),
-    "reach_fraction": (0.85, "the reachability test's largest shoulder-wrist distance, as a fraction of the "
-                             "stretched arm (wipe_trajopt plans up to 0.95; a margin for its solver)"),
+    "reach_fraction": (ReferenceParams.reach_fraction, "the reachability test's largest shoulder-wrist distance, "
+                                                       "as a fraction of the stretched arm (wipe_trajopt's own)"),
     "obstacle_margin": (0.05, "perceived obstacles (all but the table) grow by this much on every side (m), "
                               "as in wipe_trajopt"),
     "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),

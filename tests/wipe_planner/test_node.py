@@ -24,7 +24,7 @@ from wipe_planner.selection import SelectionParams
 from wipe_sim.robot import urdf_path
 from wipe_trajopt.planner import Planner as TrajoptPlanner
 from wipe_trajopt.planner import obstacle_boxes
-from wipe_trajopt.reference import ReferenceParams, reachable
+from wipe_trajopt.reference import reachable
 from wipe_planner.sac import Actor, Encoder
 from wipe_ros2cli.rosenv import child_env
 from wipe_sim.env import inflate
@@ -104,8 +104,7 @@ def test_good_request_is_the_selection_on_the_inflated_mask_and_is_published(pla
     geometry = TrajoptPlanner(urdf_path()).geo
 
     def reaches(wipe):    # no obstacles perceived: the table alone
-        return reachable(wipe, table_pose, table_size, obstacle_boxes([], table_pose, table_size), geometry,
-                         ReferenceParams(reach_fraction=0.85))
+        return reachable(wipe, table_pose, table_size, obstacle_boxes([], table_pose, table_size), geometry)
     expected = deployed.act(inflate(mask, 2), evidence=mask, feasible=reaches)
     got = (resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
     assert np.allclose(got, expected, atol=1e-5) and reaches(got)
