@@ -138,12 +138,13 @@ class Executive(Node):
         if not resp.success:
             self.get_logger().warning(f"/perception/clear_map: {resp.message}")
 
-    def _plan_wipe(self, mask: np.ndarray, task: str, header) -> loop.Wipe:
+    def _plan_wipe(self, mask: np.ndarray, task: str, avoid: list[loop.Wipe], header) -> loop.Wipe:
         if not self._plan.wait_for_service(timeout_sec=self.p("plan_timeout")):
             raise RuntimeError("/planner/plan_wipe is not available")
         msg = Image(header=header, height=mask.shape[0], width=mask.shape[1], encoding="mono8",
                     step=mask.shape[1], data=mask.tobytes())
-        resp = self._wait(self._plan.call_async(PlanWipe.Request(mask=msg, task=task)),
+        request = PlanWipe.Request(mask=msg, task=task, avoid=[wipe_msg(w) for w in avoid])
+        resp = self._wait(self._plan.call_async(request),
                           self.p("plan_timeout"), "/planner/plan_wipe")
         if not resp.success:
             raise RuntimeError(f"planner: {resp.message}")
@@ -236,7 +237,7 @@ class Executive(Node):
 
         logger = self.get_logger()
         outcome = loop.WipeLoop(rules, loop.Stages(
-            observe=observe, plan=lambda mask, task: self._plan_wipe(mask, task, header[0]),
+            observe=observe, plan=lambda mask, task, avoid: self._plan_wipe(mask, task, avoid, header[0]),
             optimize=self._optimize, execute=lambda plan: self._execute_plan(plan, goal_handle),
             fallback=lambda mask, task: GreedyBaseline(SDEParams.for_task(task)).act(mask),
             cancelled=lambda: goal_handle.is_cancel_requested, progress=progress,

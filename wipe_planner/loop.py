@@ -12,6 +12,8 @@ Rules of one goal:
   since a wipe ran to its end differ from the mask it was planned on in at most ``unchanged_px``
   pixels, a proposal with both ends within ``same_wipe_tolerance`` of such an idle wipe is
   replaced by the fallback's wipe, and the round is a failed (skipped) wipe when that repeats one too.
+- Nor is a wipe the optimizer refused at every length: the planner is asked for a wipe that avoids
+  the refused and the idle wipes of the current evidence (``plan``'s third argument).
 - Failure messages quote the optimizer and the controller verbatim, beside the length that was sent.
 
 Wipes are (x, y, theta, length): start in the table frame (m), direction (rad), length (m).
@@ -91,7 +93,8 @@ class Stages:
 
     observe: Callable[[], np.ndarray]
     """a fresh 64x64 uint8 mask (255 = dirty), taken after the last motion has settled"""
-    plan: Callable[[np.ndarray, str], Wipe]
+    plan: Callable[[np.ndarray, str, list[Wipe]], Wipe]
+    """the planner's wipe for a mask and task, avoiding the given wipes"""
     optimize: Callable[[Wipe], Any]
     """a plan (trajectory) for the wipe, or raises Refused"""
     execute: Callable[[Any], None]
@@ -148,6 +151,7 @@ class WipeLoop:
         self._last_finished: tuple[Wipe, np.ndarray] | None = None   # last wipe run to its end, its mask
         self._idle: list[Wipe] = []           # finished wipes that changed nothing on the evidence below
         self._evidence: np.ndarray | None = None
+        self._refused: list[tuple[Wipe, np.ndarray]] = []   # policy wipes refused at every length, their masks
 
     def run(self) -> Outcome:
         r, s, out = self.rules, self.stages, Outcome()
@@ -212,6 +216,7 @@ class WipeLoop:
                 self._idle.append(wipe)
         if self._idle and changed_px(self._evidence, mask) > px:
             self._idle.clear()
+        self._refused = [(w, m) for w, m in self._refused if changed_px(m, mask) <= px]
 
     def _repeats_idle(self, wipe: Wipe) -> bool:
         return any(same_wipe(wipe, idle, self.rules.same_wipe_tolerance) for idle in self._idle)
@@ -219,7 +224,7 @@ class WipeLoop:
     def _candidates(self, mask: np.ndarray) -> list[tuple[str, Callable[[], Wipe]]]:
         """The wipes to try in order, as (name, thunk): the policy's, then the fallback's."""
         r, s = self.rules, self.stages
-        wipe = Wipe(*s.plan(mask, r.task))
+        wipe = Wipe(*s.plan(mask, r.task, self._idle + [w for w, _ in self._refused]))
         candidates = [("policy's wipe", lambda: wipe)]
         if s.fallback is not None and r.fallback_heuristic:
             candidates.append(("fallback's wipe", lambda: Wipe(*s.fallback(mask, r.task))))
@@ -252,6 +257,8 @@ class WipeLoop:
                     self._execute(index, mask, attempt, plan)
                     return
                 refused = True
+                if k == 0 and check_idle:
+                    self._refused.append((wipe, mask))
                 reasons.append(f"the optimizer refused the {name} at every length ({'; '.join(tried)})")
             if not last:
                 s.warn(f"{reasons[-1]}; trying the {candidates[k + 1][0]}")

@@ -82,6 +82,13 @@ def mask_from_image(msg: Image) -> np.ndarray:
     return np.frombuffer(bytes(msg.data), np.uint8).reshape(MASK_SIZE, MASK_SIZE)
 
 
+def near(wipe, other, distance: float = 0.05, angle: float = np.radians(15)) -> bool:
+    """Whether two wipes (x, y, theta, length) start within ``distance`` (m) in directions within
+    ``angle`` (rad) of each other (the same wipe, or a part of it)."""
+    turn = abs((wipe[2] - other[2] + np.pi) % (2 * np.pi) - np.pi)
+    return bool(np.hypot(wipe[0] - other[0], wipe[1] - other[1]) <= distance and turn <= angle)
+
+
 class Planner(Node):
     def __init__(self):
         super().__init__("wipe_planner")
@@ -115,7 +122,7 @@ class Planner(Node):
 
     def on_plan_wipe(self, request: PlanWipe.Request, response: PlanWipe.Response) -> PlanWipe.Response:
         try:
-            wipe = self.plan(request.mask, request.task)
+            wipe = self.plan(request.mask, request.task, [(a.x, a.y, a.theta, a.length) for a in request.avoid])
         except ValueError as err:
             response.success, response.message = False, str(err)
             self.get_logger().warning(f"plan_wipe rejected: {err}")
@@ -125,13 +132,13 @@ class Planner(Node):
         response.message = (f"{request.task}: wipe from ({wipe[0]:.3f}, {wipe[1]:.3f}) m, "
                             f"theta {wipe[2]:.2f} rad, length {wipe[3]:.3f} m")
         if self.out_of_reach:
-            response.message += f" ({self.out_of_reach} better wipes out of the robot's reach passed over)"
+            response.message += f" ({self.out_of_reach} better wipes out of reach or to avoid passed over)"
         self.get_logger().info(response.message)
         self.wipe_pub.publish(response.wipe)
         self.marker_pub.publish(self.markers(wipe))
         return response
 
-    def plan(self, image: Image, task: str) -> tuple[float, float, float, float]:
+    def plan(self, image: Image, task: str, avoid=()) -> tuple[float, float, float, float]:
         """Validate, inflate, act; every problem is a ValueError with a message for the caller."""
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}: expected one of {', '.join(TASKS)}")
@@ -142,23 +149,24 @@ class Planner(Node):
             raise ValueError("the mask has no dirty pixel: nothing to wipe")
         # the policy sees the inflated mask (§VI); the selection's rollouts start from the mask itself
         wipe = self.policies[task].act(inflate(mask, int(self.p("inflate_px"))), evidence=mask,
-                                       feasible=self.feasible())
+                                       feasible=self.feasible(avoid))
         if not np.all(np.isfinite(wipe)):
             raise ValueError(f"the {task} policy returned a non-finite wipe {wipe}")
         return wipe
 
-    def feasible(self):
-        """wipe -> whether a free base pose reaches it, given the latest obstacles (None: no test)."""
+    def feasible(self, avoid=()):
+        """wipe -> whether it avoids the ``avoid`` wipes (same start within 5 cm, direction within
+        15 deg) and a free base pose reaches it, given the latest obstacles (None: no test)."""
+        self.out_of_reach = 0
         if self.geometry is None:
-            return None
+            return (lambda wipe: not any(near(wipe, a) for a in avoid)) if avoid else None
         table_pose, table_size = tuple(self.p("table_pose")), tuple(self.p("table_size"))
         perceived = boxes_of(self.obstacles, float(self.p("obstacle_margin"))) if self.obstacles else []
         boxes = obstacle_boxes(perceived, table_pose, table_size)
         params = ReferenceParams(reach_fraction=float(self.p("reach_fraction")))
-        self.out_of_reach = 0
 
         def test(wipe) -> bool:
-            ok = reachable(wipe, table_pose, table_size, boxes, self.geometry, params)
+            ok = not any(near(wipe, a) for a in avoid) and reachable(wipe, table_pose, table_size, boxes, self.geometry, params)
             self.out_of_reach += not ok
             return ok
         return test

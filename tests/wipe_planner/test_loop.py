@@ -23,7 +23,7 @@ class FakeTable:
         for k in range(blobs):
             self.mask[10 + 15 * k: 14 + 15 * k, 20:30] = 255
         self.reach = reach
-        self.observed, self.proposed, self.sent, self.executed = 0, [], [], []
+        self.observed, self.proposed, self.sent, self.executed, self.avoided = 0, [], [], [], []
         self.stages_seen: list[str] = []
         self.erases = True          # executed wipes clean what they cover
         self.stop_next = 0          # the controller stops this many of the next executions
@@ -33,10 +33,11 @@ class FakeTable:
         self.observed += 1
         return self.mask.copy()
 
-    def plan(self, mask, task):
+    def plan(self, mask, task, avoid=()):
         rows, cols = np.nonzero(mask)
         wipe = Wipe(cols.min() / 64, rows.min() / 64, 0.0, 0.2)
         self.proposed.append(wipe)
+        self.avoided.append(list(avoid))
         return wipe
 
     def fallback(self, mask, task):
@@ -88,7 +89,7 @@ def test_a_refused_wipe_is_retried_shortened_in_order():
 
 def test_a_wipe_refused_at_every_length_falls_back_to_the_heuristic():
     table = FakeTable(blobs=1, reach=0.15)
-    table.plan = lambda mask, task: Wipe(0.3, 0.2, 0.0, 0.5)  # too long even at 35 %
+    table.plan = lambda mask, task, avoid=(): Wipe(0.3, 0.2, 0.0, 0.5)  # too long even at 35 %
     out = run(table, max_wipes=1)
     assert table.executed == [FALLBACK] and out.refused == 0
     assert [w.length for w in table.sent] == pytest.approx([0.5, 0.3, 0.175, 0.1])
@@ -96,10 +97,24 @@ def test_a_wipe_refused_at_every_length_falls_back_to_the_heuristic():
 
 def test_without_the_fallback_a_refused_wipe_is_a_failure_and_nothing_moves():
     table = FakeTable(blobs=1, reach=0.15)
-    table.plan = lambda mask, task: Wipe(0.3, 0.2, 0.0, 0.5)
+    table.plan = lambda mask, task, avoid=(): Wipe(0.3, 0.2, 0.0, 0.5)
     out = run(table, fallback_heuristic=False, max_failed_wipes=2)
     assert table.executed == [] and out.wipes_used == 0 and out.refused == 2
     assert out.status == "aborted" and "2 wipes failed in a row" in out.message
+
+
+def test_a_wipe_refused_at_every_length_is_avoided_while_the_evidence_stands():
+    table = FakeTable(reach=0.01)
+    out = WipeLoop(Rules(task="spills", fallback_heuristic=False, max_failed_wipes=3), table.stages()).run()
+    assert out.refused == 3 and table.avoided[0] == []
+    assert table.avoided[1] == [table.proposed[0]] and table.avoided[2] == table.proposed[:2]
+    table = FakeTable(reach=0.01)
+    loop = WipeLoop(Rules(task="spills", fallback_heuristic=False, max_failed_wipes=2), table.stages())
+    loop.run()
+    table.mask[:] = 0
+    table.mask[40:50, 40:50] = 255                    # new evidence: the refusals are forgotten
+    loop._note_evidence(table.mask)
+    assert loop._refused == []
 
 
 def test_a_refusal_message_quotes_the_optimizer_and_invents_no_distance():
@@ -150,7 +165,7 @@ def test_max_wipes_ends_the_goal_unclean():
 def test_a_planner_error_aborts_with_its_message():
     table = FakeTable()
 
-    def plan(mask, task):
+    def plan(mask, task, avoid):
         raise RuntimeError("planner: policy exploded")
 
     out = WipeLoop(Rules(task="spills"), table.stages(plan=plan)).run()
@@ -243,7 +258,7 @@ def test_perception_noise_within_unchanged_px_is_no_change():
 
 def test_a_wipe_that_changed_the_mask_may_be_executed_again():
     table = FakeTable(blobs=1, reach=1.0)
-    table.plan = lambda mask, task: Wipe(0.3, 0.2, 0.0, 0.2)
+    table.plan = lambda mask, task, avoid=(): Wipe(0.3, 0.2, 0.0, 0.2)
     strips = iter(range(10, 14))
 
     def execute(plan):   # each pass wipes one row of the blob
@@ -257,7 +272,7 @@ def test_a_wipe_that_changed_the_mask_may_be_executed_again():
 def test_the_idle_wipes_are_forgotten_once_the_evidence_changes():
     table = FakeTable(blobs=1, reach=1.0)
     policy = Wipe(0.3, 0.2, 0.0, 0.2)
-    table.plan = lambda mask, task: policy
+    table.plan = lambda mask, task, avoid=(): policy
 
     def execute(plan):   # the policy's wipe does nothing; the fallback's dirties a new pixel
         table.executed.append(plan)

@@ -69,8 +69,8 @@ def planner(tmp_path_factory):
     node.create_subscription(MarkerArray, "/planner/markers", topics["markers"].append, 10)
     client = node.create_client(PlanWipe, "/planner/plan_wipe")
 
-    def call(mask_msg: Image, task: str) -> PlanWipe.Response:
-        future = client.call_async(PlanWipe.Request(mask=mask_msg, task=task))
+    def call(mask_msg: Image, task: str, avoid=()) -> PlanWipe.Response:
+        future = client.call_async(PlanWipe.Request(mask=mask_msg, task=task, avoid=list(avoid)))
         executor.spin_until_future_complete(future, timeout_sec=20.0)
         assert future.done(), "no answer from /planner/plan_wipe"
         return future.result()
@@ -118,6 +118,17 @@ def test_good_request_is_the_selection_on_the_inflated_mask_and_is_published(pla
     start, end = markers[0].points
     assert np.isclose(start.x, spills.wipe.x) and np.isclose(start.y, spills.wipe.y)
     assert np.isclose(math.hypot(end.x - start.x, end.y - start.y), spills.wipe.length, atol=1e-6)
+
+
+def test_a_wipe_to_avoid_is_not_proposed_again(planner):
+    call, _, _, _, _ = planner
+    mask = blob_mask()
+    first = call(image(mask.tobytes()), "spills").wipe
+    resp = call(image(mask.tobytes()), "spills", avoid=[first])
+    assert resp.success, resp.message
+    w = resp.wipe
+    turn = abs((w.theta - first.theta + math.pi) % (2 * math.pi) - math.pi)
+    assert math.hypot(w.x - first.x, w.y - first.y) > 0.05 or turn > math.radians(15)
 
 
 @pytest.mark.parametrize("mask_msg, task, words", [
