@@ -12,8 +12,9 @@ Rules of one goal:
   since a wipe ran to its end differ from the mask it was planned on in at most ``unchanged_px``
   pixels, a proposal with both ends within ``same_wipe_tolerance`` of such an idle wipe is
   replaced by the fallback's wipe, and the round is a failed (skipped) wipe when that repeats one too.
-- Nor is a wipe the optimizer refused at every length: the planner is asked for a wipe that avoids
-  the refused and the idle wipes of the current evidence (``plan``'s third argument).
+- Nor is a wipe the optimizer refused at every length, until a wipe runs (a refusal moves nothing,
+  and perceived masks flicker): the planner is asked to avoid the refused and the idle wipes
+  (``plan``'s third argument).
 - Failure messages quote the optimizer and the controller verbatim, beside the length that was sent.
 
 Wipes are (x, y, theta, length): start in the table frame (m), direction (rad), length (m).
@@ -151,7 +152,7 @@ class WipeLoop:
         self._last_finished: tuple[Wipe, np.ndarray] | None = None   # last wipe run to its end, its mask
         self._idle: list[Wipe] = []           # finished wipes that changed nothing on the evidence below
         self._evidence: np.ndarray | None = None
-        self._refused: list[tuple[Wipe, np.ndarray]] = []   # policy wipes refused at every length, their masks
+        self._refused: list[Wipe] = []        # policy wipes refused at every length since the last wipe ran
 
     def run(self) -> Outcome:
         r, s, out = self.rules, self.stages, Outcome()
@@ -216,7 +217,6 @@ class WipeLoop:
                 self._idle.append(wipe)
         if self._idle and changed_px(self._evidence, mask) > px:
             self._idle.clear()
-        self._refused = [(w, m) for w, m in self._refused if changed_px(m, mask) <= px]
 
     def _repeats_idle(self, wipe: Wipe) -> bool:
         return any(same_wipe(wipe, idle, self.rules.same_wipe_tolerance) for idle in self._idle)
@@ -224,7 +224,7 @@ class WipeLoop:
     def _candidates(self, mask: np.ndarray) -> list[tuple[str, Callable[[], Wipe]]]:
         """The wipes to try in order, as (name, thunk): the policy's, then the fallback's."""
         r, s = self.rules, self.stages
-        wipe = Wipe(*s.plan(mask, r.task, self._idle + [w for w, _ in self._refused]))
+        wipe = Wipe(*s.plan(mask, r.task, self._idle + self._refused))
         candidates = [("policy's wipe", lambda: wipe)]
         if s.fallback is not None and r.fallback_heuristic:
             candidates.append(("fallback's wipe", lambda: Wipe(*s.fallback(mask, r.task))))
@@ -258,13 +258,14 @@ class WipeLoop:
                     return
                 refused = True
                 if k == 0 and check_idle:
-                    self._refused.append((wipe, mask))
+                    self._refused.append(wipe)
                 reasons.append(f"the optimizer refused the {name} at every length ({'; '.join(tried)})")
             if not last:
                 s.warn(f"{reasons[-1]}; trying the {candidates[k + 1][0]}")
         raise _Failed("; ".join(reasons), "refused" if refused else "skipped")
 
     def _execute(self, index: int, mask: np.ndarray, wipe: Wipe, plan) -> None:
+        self._refused.clear()    # the robot moves: the refusals were of another state
         self.stages.progress("execute", index, mask, wipe)
         self.stages.info(f"wipe {index}: ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length {wipe.length:.2f}")
         try:

@@ -103,18 +103,19 @@ def test_without_the_fallback_a_refused_wipe_is_a_failure_and_nothing_moves():
     assert out.status == "aborted" and "2 wipes failed in a row" in out.message
 
 
-def test_a_wipe_refused_at_every_length_is_avoided_while_the_evidence_stands():
+def test_a_wipe_refused_at_every_length_is_avoided_until_a_wipe_runs():
     table = FakeTable(reach=0.01)
     out = WipeLoop(Rules(task="spills", fallback_heuristic=False, max_failed_wipes=3), table.stages()).run()
     assert out.refused == 3 and table.avoided[0] == []
     assert table.avoided[1] == [table.proposed[0]] and table.avoided[2] == table.proposed[:2]
-    table = FakeTable(reach=0.01)
-    loop = WipeLoop(Rules(task="spills", fallback_heuristic=False, max_failed_wipes=2), table.stages())
-    loop.run()
-    table.mask[:] = 0
-    table.mask[40:50, 40:50] = 255                    # new evidence: the refusals are forgotten
-    loop._note_evidence(table.mask)
-    assert loop._refused == []
+    table = FakeTable(blobs=2)
+    reach = iter([0.01, 0.5, 0.5])                    # the first wipe is refused, then they run
+
+    def optimize(wipe):
+        table.reach = next(reach, 0.5) if wipe.length == 0.2 else table.reach
+        return table.optimize(wipe)
+    WipeLoop(Rules(task="spills", fallback_heuristic=False), table.stages(optimize=optimize)).run()
+    assert table.avoided[1] == [table.proposed[0]] and table.avoided[2] == []   # forgotten once one ran
 
 
 def test_a_refusal_message_quotes_the_optimizer_and_invents_no_distance():
