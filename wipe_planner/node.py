@@ -111,6 +111,7 @@ class Planner(Node):
         self.obstacles: ObstacleArray | None = None
         self.out_of_reach = 0
         self.create_subscription(ObstacleArray, "/perception/obstacles", lambda m: setattr(self, "obstacles", m), 10)
+        self._warm_up()
         self.wipe_pub = self.create_publisher(WipeAction, "/planner/wipe", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "/planner/markers", 10)
         self.create_service(PlanWipe, "/planner/plan_wipe", self.on_plan_wipe)
@@ -119,6 +120,15 @@ class Planner(Node):
 
     def p(self, name):
         return self.get_parameter(name).value
+
+    def _warm_up(self) -> None:
+        """One plan per policy before the service is offered: the first compiles eq. (1)'s kernel
+        (numba, ~10 s in a fresh checkout), which would time a caller out."""
+        mask = np.zeros((MASK_SIZE, MASK_SIZE), np.uint8)
+        mask[28:36, 28:36] = 255
+        for policy in self.policies.values():
+            policy.act(mask)
+            policy.reset()
 
     def on_plan_wipe(self, request: PlanWipe.Request, response: PlanWipe.Response) -> PlanWipe.Response:
         try:
