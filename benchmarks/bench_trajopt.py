@@ -43,7 +43,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from wipe_sim.robot import HOME_ARM_Q  # noqa: E402
 from wipe_sim.world import TABLE_POSE, TABLE_SIZE, Scene, World, random_chairs  # noqa: E402
-from wipe_trajopt.planner import default_planner  # noqa: E402
+from wipe_trajopt.planner import default_planner, obstacle_boxes  # noqa: E402
+from wipe_trajopt.reference import reachable  # noqa: E402
 
 
 def policy_like_wipe(rng: np.random.Generator, size=TABLE_SIZE) -> tuple[float, float, float, float]:
@@ -154,6 +155,7 @@ def main() -> None:
 
         kin = WholeBodyKinematics(urdf_path())
     failures: dict[str, int] = {}
+    passed, passed_ok = 0, 0  # wipes that pass the planner's reachability test, and of those planned
     for s in range(args.scenes):
         chairs = random_chairs(rng, TABLE_POSE, TABLE_SIZE)
         world.reset(Scene(chairs=chairs, n_particles=1, seed=args.seed + s))
@@ -163,6 +165,9 @@ def main() -> None:
             wipe = policy_like_wipe(rng)
             n += 1
             r = planner.plan(state, wipe, boxes, TABLE_POSE, TABLE_SIZE)
+            if reachable(wipe, TABLE_POSE, TABLE_SIZE, obstacle_boxes(boxes, TABLE_POSE, TABLE_SIZE), planner.geo, planner.params):
+                passed += 1
+                passed_ok += r.success
             if r.iterations:  # the solver ran (not refused as out of reach)
                 cold.append(r.solve_time)
                 cold_cpu.append(r.cpu_time)
@@ -212,6 +217,8 @@ def main() -> None:
               f"iterations per solver call median {np.median([i for q in profiles for i in q['iterations']]):.0f}; "
               f"CPU per iteration median {1e3 * np.median(per_iter):.1f} ms")
     print(f"success: {n_ok}/{n} = {100 * n_ok / max(n, 1):.0f} %; failures by reason: {failures}")
+    print(f"planned among the wipes that pass the reachability test (wipe_trajopt.reference.reachable, the "
+          f"planner's filter): {passed_ok}/{passed} = {100 * passed_ok / max(passed, 1):.0f} %")
     if violations:
         print(f"largest constraint violation over successes: {max(violations):.2e} (tolerance 1e-3)")
         print(f"largest pad position error in the contact phase: {100 * max(contact):.2f} cm")

@@ -20,10 +20,11 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from wipe_sim.robot import READY_ARM_Q
 
 from .kinematics import JOINT_NAMES, TOOL_FRAME, Chain, tool_pose_function
 from .ocp import NU, NX, OcpWeights, Slots, SolverOptions, WipeOcp, control_bounds, unicycle_step
-from .reference import (BaseGeometry, Boxes, Reference, ReferenceParams, T_world_base, T_world_table,
+from .reference import (BaseGeometry, BasePlan, Boxes, Reference, ReferenceParams, T_world_base, T_world_table,
                         build_reference, place_base, wipe_poses)
 from .spheres import SphereCover, sphere_cover
 
@@ -179,12 +180,24 @@ class Planner:
         return ca.nlpsol("ik", "ipopt", {"x": q, "p": par, "f": f},
                          {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 60, "tol": 1e-6}})
 
-    def ik(self, base, p, R, q_reg, table: Boxes) -> np.ndarray:
+    def ik(self, base, p, R, q_reg, table: Boxes, seeds=()) -> np.ndarray:
         """Arm joints putting the tool at (p, R) from ``base``, near ``q_reg``, clear of the top of
-        ``table`` (box 0: a floor box)."""
+        ``table`` (box 0: a floor box): the best of the solves started at ``q_reg`` and ``seeds``."""
         top = np.r_[table.c[0, :2], 0.5 * table.size[0, :2], table.yaw[0], table.c[0, 2] + 0.5 * table.size[0, 2]]
-        sol = self._ik(x0=q_reg, p=np.r_[base, p, R[:, 1], R[:, 2], q_reg, top], lbx=self.chain.lower[3:], ubx=self.chain.upper[3:])
-        return np.array(sol["x"]).ravel()
+        best = None
+        for q0 in [q_reg, *seeds]:
+            sol = self._ik(x0=q0, p=np.r_[base, p, R[:, 1], R[:, 2], q_reg, top], lbx=self.chain.lower[3:], ubx=self.chain.upper[3:])
+            if best is None or float(sol["f"]) < float(best["f"]):
+                best = sol
+        return np.array(best["x"]).ravel()
+
+    def _reaching(self, base, p) -> np.ndarray:
+        """READY_ARM_Q turned at joint 1 towards the point p (world): an IK seed in front of the arm.
+        From the stowed posture (turned back) the IK ended at joint limits, the pad 3-7 cm off."""
+        d = np.linalg.inv(T_world_base(base))[:2] @ np.r_[p, 1.0] - self.geo.shoulder[:2]
+        q = READY_ARM_Q.copy()
+        q[0] = np.clip(np.arctan2(d[1], d[0]), self.chain.lower[3], self.chain.upper[3])
+        return q
 
     def ocp(self) -> WipeOcp:
         """The solver, built on first use (a few seconds) and reused by every plan."""
@@ -217,6 +230,12 @@ class Planner:
             return PlanResult(False, f"infeasible: no base pose beside the table reaches the whole wipe with a free route "
                               f"to it (of the candidate poses, {why})", solve_time=time.perf_counter() - t_start,
                               cpu_time=time.process_time() - cpu_start, profile=profile)
+        result = self._solve(state, wipe, boxes, table_pose, plan, warm_start, profile, lap)
+        result.solve_time, result.cpu_time = time.perf_counter() - t_start, time.process_time() - cpu_start
+        return result
+
+    def _solve(self, state, wipe, boxes: Boxes, table_pose, plan: BasePlan, warm_start, profile, lap) -> PlanResult:
+        """The OCP of eq. (10) from ``state`` with the base placed by ``plan``, in outer rounds."""
         T_base_tool0 = np.linalg.inv(T_world_base(state[:3])) @ self._tool_T(state)
         ref = build_reference(T_base_tool0, state[:3], plan.goal, plan.wipe_end, plan.route_times, plan.route_poses, wipe, table_pose, self.params)
         ocp = self.ocp()
@@ -295,8 +314,8 @@ class Planner:
             s for s, bad in ((f"solver stopped before optimality (status {stats.get('return_status', '?')})", not solved),
                              (f"constraint violation {violation:.2e} > {VIOLATION_TOL}", violation > VIOLATION_TOL),
                              (f"tool misses the wipe by {contact_error:.3f} m", contact_error > CONTACT_TOL)) if bad) or "ok"
-        return PlanResult(ok, msg, ref.times, X, U, ref.contact_window, time.perf_counter() - t_start,
-                          time.process_time() - cpu_start, violation, contact_error, iters, lam, profile)
+        return PlanResult(ok, msg, ref.times, X, U, ref.contact_window, max_violation=violation,
+                          contact_error=contact_error, iterations=iters, lam_g=lam, profile=profile)
 
     def _between(self, X, U, dt) -> np.ndarray:
         """States at the BETWEEN fractions of every step (K * len(BETWEEN), 10), step-major, along
@@ -325,8 +344,9 @@ class Planner:
         near = np.flatnonzero(np.isin(ref.phase, [1, 2, 3]))  # knots k >= 1 near the table
         Q = np.empty((len(ref.times), 7))
         q = q0
-        for k in near:
-            q = Q[k] = self.ik(ref.base[k], ref.p_ref[k - 1], ref.R_ref[k - 1], q, boxes)
+        for i, k in enumerate(near):  # the first also from a forward-reaching seed
+            seeds = [self._reaching(ref.base[k], ref.p_ref[k - 1])] if i == 0 else []
+            q = Q[k] = self.ik(ref.base[k], ref.p_ref[k - 1], ref.R_ref[k - 1], q, boxes, seeds)
         keys = np.r_[0, near, len(ref.times) - 1]
         keys_q = np.vstack([q0, Q[near], q0])
         Q = np.stack([np.interp(ref.times, ref.times[keys], keys_q[:, j]) for j in range(7)], axis=1)

@@ -364,5 +364,6 @@ def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
         times, poses = pose_path(path + [b[:2]], float(base0[2]), float(b[2]), v, omega)
         score = (far, times[-1] + params.reach_weight * ratio)  # a short drive, then a comfortable reach
         if best is None or score < best[0]:
-            best = (score, BasePlan(b, b_end, times, poses))
+            turns = poses[-1, 2] - b[2]  # the yaw the route arrives at, not its wrap to (-pi, pi]
+            best = (score, BasePlan(b + np.r_[0, 0, turns], b_end + np.r_[0, 0, turns], times, poses))
     return rejected if best is None else best[1]

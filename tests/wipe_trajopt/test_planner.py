@@ -281,3 +281,68 @@ def test_the_reachability_test_agrees_with_the_base_placement(world):
         verdicts.append(placed)
     assert 0 < sum(verdicts) < len(verdicts)
     assert not reachable((0.1, 0.5, 0.0, 0.8), TABLE_POSE, TABLE_SIZE, boxes, planner.geo)
+
+
+# Two wipes of `benchmarks/bench_trajopt.py`-like scenes (chairs and the bin as boxes) that pass
+# the reachability test and that trajopt used to refuse ("tool misses the wipe by 0.26 / 0.40 m").
+BIN = ((0.835, 0.6, 0.275), (0.3, 0.3, 0.55), 0.0)
+TABLE = ((1.1, 0.0, 0.375), (1.0, 1.0, 0.75), 0.0)
+
+
+def _chairs(*poses):
+    return [TABLE, *(((x, y, 0.455), (0.42, 0.42, 0.91), yaw) for x, y, yaw in poses), BIN]
+
+
+def test_base_goal_yaw_continues_the_route(world):
+    """The base pose the plan drives to has the yaw its route arrives at, not that yaw wrapped to
+    (-pi, pi]: a goal 2 pi away from the route's end made the OCP spin the base a whole turn and
+    the pad missed the wipe (0.40 m, the second regression case below)."""
+    from wipe_trajopt.reference import place_base
+
+    planner = default_planner()
+    boxes = _scene_boxes(world)
+    v, w = planner.chain.velocity[0], planner.chain.velocity[2]
+    rng = np.random.default_rng(7)
+    for yaw0 in (-2 * np.pi, -np.pi, 3.0, np.pi, 5.0):
+        for _ in range(5):
+            wipe = (*rng.uniform(0.1, 0.9, 2), rng.uniform(0, 2 * np.pi), 0.1)
+            plan = place_base(wipe, TABLE_POSE, TABLE_SIZE, boxes, np.r_[0.0, 0.0, yaw0], planner.geo, v, w, planner.params)
+            if isinstance(plan, dict):
+                continue
+            assert plan.goal[2] == pytest.approx(plan.route_poses[-1, 2])
+            assert plan.wipe_end[2] == pytest.approx(plan.goal[2])
+
+
+@pytest.mark.parametrize("start, wipe, chairs", [
+    ((0.0, 0.0, 0.0), (0.2382, 0.9377, 5.0016, 0.3019), ((1.8632, 0.0502, 2.9244), (1.1624, -0.7775, 1.3184))),
+    ((0.0, 0.0, 0.0), (0.7457, 0.2597, 2.4242, 0.1039), ((1.3662, 0.8484, -1.4997), (1.1045, -0.7824, 1.5423))),
+])
+def test_reachable_wipes_that_used_to_be_refused_are_planned(start, wipe, chairs):
+    from wipe_trajopt.planner import obstacle_boxes
+    from wipe_trajopt.reference import reachable
+
+    planner = default_planner()
+    boxes = _chairs(*chairs)
+    assert reachable(wipe, TABLE_POSE, TABLE_SIZE, obstacle_boxes(boxes, TABLE_POSE, TABLE_SIZE), planner.geo)
+    r = planner.plan(np.r_[start, HOME_ARM_Q], wipe, boxes, TABLE_POSE, TABLE_SIZE)
+    assert r.success, r.message
+
+
+def test_guess_ik_from_the_stowed_arm_reaches_the_pose_above_the_wipe():
+    """From the stowed posture (turned back) the guess IK ended at joint limits with the pad 3-7 cm
+    off its target; started also from the forward-reaching seed it lands on it."""
+    planner = default_planner()
+    boxes = obstacle_boxes_of(_chairs((1.8632, 0.0502, 2.9244), (1.1624, -0.7775, 1.3184)))
+    start, _, R = wipe_poses((0.2382, 0.9377, 5.0016, 0.3019), TABLE_POSE)
+    target = start + np.r_[0.0, 0.0, planner.params.hover]
+    base = np.array([0.23, 0.0, 0.0])
+    q = planner.ik(base, target, R, HOME_ARM_Q, boxes, seeds=[planner._reaching(base, target)])
+    p_e, _ = planner.tool_pose(np.r_[base, q])
+    assert np.linalg.norm(np.array(p_e).ravel() - target) < 0.01
+    assert np.all(np.abs(q - planner.chain.lower[3:]) > 1e-3) and np.all(np.abs(q - planner.chain.upper[3:]) > 1e-3)
+
+
+def obstacle_boxes_of(boxes):
+    from wipe_trajopt.planner import obstacle_boxes
+
+    return obstacle_boxes(boxes, TABLE_POSE, TABLE_SIZE)
