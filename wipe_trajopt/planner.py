@@ -25,7 +25,7 @@ from wipe_sim.robot import READY_ARM_Q
 from .kinematics import JOINT_NAMES, TOOL_FRAME, Chain, tool_pose_function
 from .ocp import NU, NX, OcpWeights, Slots, SolverOptions, WipeOcp, control_bounds, unicycle_step
 from .reference import (BaseGeometry, BasePlan, Boxes, Reference, ReferenceParams, T_world_base, T_world_table,
-                        build_reference, place_base, wipe_poses)
+                        base_plans, build_reference, wipe_poses)
 from .spheres import SphereCover, sphere_cover
 
 VIOLATION_TOL = 1e-3
@@ -58,6 +58,8 @@ START_LIMIT_TOLERANCE = 0.05
 #: margin every sphere has over its link's surface, and checking them too cost a second outer
 #: round in a quarter of the plans.
 BETWEEN = np.array([f for f in np.arange(1, 16) / 16 if f != 0.5])
+#: Base poses (best first, ``reference.base_plans``) the OCP is solved from until one plan succeeds.
+BASE_TRIES = 2
 #: Largest tool position error in the contact phase of a successful plan (m).
 CONTACT_TOL = 0.03
 #: Weight of the guess IK's penalty on arm spheres sunk into the table top (per m^2).
@@ -223,14 +225,18 @@ class Planner:
             clock[0] = now
 
         v_max, w_max = self.chain.velocity[0], self.chain.velocity[2]
-        plan = place_base(wipe, table_pose, table_size, boxes, state[:3], self.geo, v_max, w_max, self.params)
+        plans = base_plans(wipe, table_pose, table_size, boxes, state[:3], self.geo, v_max, w_max, self.params)
         lap("place_base")
-        if isinstance(plan, dict):
-            why = ", ".join(f"{n} fail {k}" for k, n in plan.items() if n)
+        if isinstance(plans, dict):
+            why = ", ".join(f"{n} fail {k}" for k, n in plans.items() if n)
             return PlanResult(False, f"infeasible: no base pose beside the table reaches the whole wipe with a free route "
                               f"to it (of the candidate poses, {why})", solve_time=time.perf_counter() - t_start,
                               cpu_time=time.process_time() - cpu_start, profile=profile)
-        result = self._solve(state, wipe, boxes, table_pose, plan, warm_start, profile, lap)
+        for i, plan in enumerate(plans[:BASE_TRIES]):  # the next base pose where the OCP fails from one
+            result = self._solve(state, wipe, boxes, table_pose, plan, warm_start if i == 0 else None, profile, lap)
+            if result.success:
+                break
+        result.profile["base_tries"] = i + 1
         result.solve_time, result.cpu_time = time.perf_counter() - t_start, time.process_time() - cpu_start
         return result
 

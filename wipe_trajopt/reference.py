@@ -337,7 +337,16 @@ def reachable(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry,
 def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeometry, v_max, omega_max,
                params: ReferenceParams) -> BasePlan | dict:
     """The best base pose beside the table to execute the wipe and the route to it, or, when there
-    is none, how many candidate poses failed the reach, collision and route tests.
+    is none, how many candidate poses failed the reach, collision and route tests
+    (:func:`base_plans`' first)."""
+    plans = base_plans(wipe, table_pose, table_size, boxes, base0, geo, v_max, omega_max, params)
+    return plans[0] if isinstance(plans, list) else plans
+
+
+def base_plans(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeometry, v_max, omega_max,
+               params: ReferenceParams) -> list[BasePlan] | dict:
+    """The base poses beside the table that execute the wipe, with their routes, best first, or,
+    when there is none, how many candidate poses failed the reach, collision and route tests.
 
     Candidates, on each table side: the base facing the table with its shoulder abreast of the
     start, middle or end of the wipe, or parallel to the side (then it drives along the wipe),
@@ -345,7 +354,7 @@ def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
     +-2 ``shift``: room beside a chair, at a longer reach). The arm must reach both wipe ends
     (shoulder-wrist distance <= reach_fraction of the stretched arm, the wrist above the pad) and
     the base must clear every box; of those, the few with the best straight-line score are
-    routed, and the shortest drive plus ``reach_weight`` x reach ratio wins.
+    routed, and they are ranked by the shortest drive plus ``reach_weight`` x reach ratio.
     """
     inflate = geo.radius + params.clearance
     rejected = {"reach": 0, "collision": 0, "route": 0}
@@ -355,15 +364,15 @@ def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
         staging = b[:2] + n * max(inflate - ext - params.clearance + 0.05, 0.0)
         guess = np.linalg.norm(staging - base0[:2]) / v + params.reach_weight * ratio
         feasible.append((far, guess, ratio, b, b_end, staging))
-    best = None
+    ranked = []
     for far, _, ratio, b, b_end, staging in sorted(feasible, key=lambda c: c[:2])[: params.n_routed]:
         path = base_route(np.asarray(base0[:2], float), staging, boxes, inflate)
         if path is None:
             rejected["route"] += 1
             continue
         times, poses = pose_path(path + [b[:2]], float(base0[2]), float(b[2]), v, omega)
+        turns = poses[-1, 2] - b[2]  # the yaw the route arrives at, not its wrap to (-pi, pi]
         score = (far, times[-1] + params.reach_weight * ratio)  # a short drive, then a comfortable reach
-        if best is None or score < best[0]:
-            turns = poses[-1, 2] - b[2]  # the yaw the route arrives at, not its wrap to (-pi, pi]
-            best = (score, BasePlan(b + np.r_[0, 0, turns], b_end + np.r_[0, 0, turns], times, poses))
-    return rejected if best is None else best[1]
+        ranked.append((score, BasePlan(b + np.r_[0, 0, turns], b_end + np.r_[0, 0, turns], times, poses)))
+    ranked.sort(key=lambda sp: sp[0])
+    return [p for _, p in ranked] if ranked else rejected
