@@ -177,7 +177,7 @@ def select(task: str, evidence: np.ndarray, candidates: np.ndarray, params: SDEP
                                           selection.particles_per_pixel, selection.max_particles)
     score, off, s, z = rollout_candidates(task, pos, absent, candidates, params, rng, share,
                                           selection.particle_weight)
-    value = np.where(off.any(-1), np.inf, _with_done(task, score, selection).mean(-1))   # (B, C)
+    value = one_step = np.where(off.any(-1), np.inf, _with_done(task, score, selection).mean(-1))   # (B, C)
     if selection.lookahead and propose is not None:
         value = _lookahead(task, value, score, s, z, share, params, rng, selection, propose)
     best = np.argmin(value, axis=1)
@@ -187,17 +187,19 @@ def select(task: str, evidence: np.ndarray, candidates: np.ndarray, params: SDEP
     wipes[unsafe, 3] = 0.0
     if feasible is not None:
         for b in np.flatnonzero(~unsafe):
-            wipes[b] = _best_feasible(task, value[b], candidates[b], pos[b:b + 1], absent[b:b + 1], share[b:b + 1],
-                                      params, rng, selection, feasible)
+            wipes[b] = _best_feasible(task, value[b], one_step[b], candidates[b], pos[b:b + 1], absent[b:b + 1],
+                                      share[b:b + 1], params, rng, selection, feasible)
     return wipes
 
 
-def _best_feasible(task, value, candidates, pos, absent, share, params, rng, selection: SelectionParams,
+def _best_feasible(task, value, one_step, candidates, pos, absent, share, params, rng, selection: SelectionParams,
                    feasible: Feasible) -> np.ndarray:
-    """Of one table's candidates (C, 4), best first: the first the robot can execute, unless the
-    start of a better one (its first ``prefix_fractions`` of ℓ, the first segment of a wipe too
-    long for one reach) does better in the model. Where none can be executed, the best."""
-    order = [c for c in np.argsort(value, kind="stable") if np.isfinite(value[c])]
+    """Of one table's candidates (C, 4), best first (by ``value``, then the safe ones the lookahead
+    left out by their ``one_step`` value): the first the robot can execute, unless the start of a
+    better one (its first ``prefix_fractions`` of ℓ, the first segment of a wipe too long for one
+    reach) does better in the model. Where none can be executed, the best."""
+    ranked = [c for c in np.argsort(value, kind="stable") if np.isfinite(value[c])]
+    order = ranked + [c for c in np.argsort(one_step, kind="stable") if np.isfinite(one_step[c]) and c not in ranked]
     prefixes = []
     for c in order:
         if feasible(candidates[c]):

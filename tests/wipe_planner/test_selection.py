@@ -104,6 +104,19 @@ def test_with_a_feasibility_test_the_best_feasible_candidate_is_taken():
     np.testing.assert_array_equal(none[0], through)   # nothing reachable: the best, for the loop to handle
 
 
+def test_with_the_lookahead_a_reachable_candidate_outside_its_width_is_still_taken():
+    """The lookahead values only its best ``lookahead_width`` candidates; where none of those is
+    reachable, the reachable one among the rest (by its one-wipe value) is taken, not the best
+    unreachable one (the spills demo, seed 10: trajopt refused such a wipe three times in a row)."""
+    mask = mask_of(np.random.default_rng(1).normal((0.5, 0.5), 0.03, (400, 2)))
+    through, short, clean = [0.3, 0.5, 0.0, 0.4], [0.5, 0.3, math.pi / 2, 0.2], [0.2, 0.9, 0.0, 0.5]
+    candidates = np.array([[clean, through, short]])
+    params = SelectionParams(lookahead=True, lookahead_width=1)
+    chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), params,
+                    propose=lambda masks: np.zeros((len(masks), 1, 4)), feasible=lambda w: w[0] != through[0])
+    np.testing.assert_array_equal(chosen[0], short)
+
+
 @pytest.mark.parametrize("g", table_symmetries((1.0, 1.0)))
 def test_a_wipe_on_a_symmetric_image_maps_back_to_the_same_wipe_of_the_mask(g):
     """The symmetries the selection asks π about: a wipe on the image of a mask, mapped back,
