@@ -18,7 +18,6 @@ A full run loads both cores of the demo machine for minutes per seed: keep other
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import statistics
 import sys
@@ -36,11 +35,11 @@ import rclpy  # noqa: E402
 from action_msgs.msg import GoalStatus, GoalStatusArray  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import qos_profile_action_status_default  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
 from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
 
 from bringup.demo import Recorder, available, node_specs, parse_overrides, run_task  # noqa: E402
 from bringup.supervisor import GraphProbe, Supervisor  # noqa: E402
+from bringup.truth import Truth, contacts_text, dirt_text  # noqa: E402
 
 TERMINAL = {GoalStatus.STATUS_SUCCEEDED: "succeeded", GoalStatus.STATUS_ABORTED: "stopped",
             GoalStatus.STATUS_CANCELED: "cancelled"}
@@ -79,17 +78,6 @@ class ControllerResults:
         self.results.clear()
         self._asked.clear()
         return out
-
-
-class Truth:
-    """The latest /sim/truth_summary (JSON; see wipe_sim.node)."""
-
-    def __init__(self, node):
-        self.latest: dict | None = None
-        node.create_subscription(String, "/sim/truth_summary", self._on, 1)
-
-    def _on(self, msg: String) -> None:
-        self.latest = json.loads(msg.data)
 
 
 class Rounds:
@@ -155,15 +143,7 @@ def run_seed(node, executor, recorder, results, truth, args, seed: int, override
 
 
 def seed_line(task: str, r: dict) -> str:
-    b, a = r["before"], r["after"]
-    if task == "spills":
-        removed = 1.0 - a["dirty_cells"] / b["dirty_cells"] if b["dirty_cells"] else float("nan")
-        dirt = f"true dirty cells {b['dirty_cells']} -> {a['dirty_cells']} ({removed:.0%} removed)"
-    else:
-        d = a["dirt"]
-        dirt = f"crumbs in the bin {d['in_bin']}/{d['start']}, within 15 cm of the centre {d['near_centre']}"
-    contacts = ", ".join(f"{k} {c['onsets']}x {c['seconds']:.2f} s {c['peak_force']:.0f} N"
-                         for k, c in r["contacts"].items()) or "none"
+    dirt, contacts = dirt_text(task, r["before"], r["after"]), contacts_text(r["after"])
     stops = "; ".join(f"{n}x {k}" for k, n in Counter(map(reason_kind, r["stopped"])).items()) or "none"
     return (f"seed {r['seed']}: {r['message']}\n"
             f"  wipes executed {r['executed']}, refused {r['refused']}, stopped {len(r['stopped'])} | {dirt} | "

@@ -21,6 +21,7 @@ from pathlib import Path
 from wipe_ros2cli import rosenv
 
 from bringup.supervisor import PARAMS_DIR, REPO, GraphProbe, NodeDied, NodeSpec, Supervisor
+from bringup.truth import Truth, cleaned, verdict
 
 
 def node_specs(task: str, seed: int, rtf: float, gui: bool, overrides: dict[str, dict]) -> list[NodeSpec]:
@@ -219,6 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     recorder = Recorder(node)
+    truth = Truth(node)
     summary: dict[str, dict] = {}
     code = 0
     for task in tasks:
@@ -234,9 +236,15 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"[demo] the graph is incomplete ({', '.join(missing)} missing): no wipes run", flush=True)
                 code = 1
             else:
+                before = _fresh(executor, truth, None)
                 summary[task] = run_task(node, executor, recorder, supervisor, task, args.max_wipes,
                                          args.out, args.timeout)
                 print(f"[demo] {task}: {summary[task]['message']}", flush=True)
+                after = _fresh(executor, truth, before)
+                if before is not None and after is not None:
+                    summary[task]["truth"] = {"cleaned": cleaned(task, before, after), "verdict": verdict(task, before, after),
+                                              "before": before, "after": after}
+                    print(f"[demo] {task}: {summary[task]['truth']['verdict']}", flush=True)
                 code |= 0 if summary[task]["success"] else 1
             if args.keep_running:
                 print("[demo] graph is up; try `ros2 node list` in another shell. Ctrl-C stops.", flush=True)
@@ -264,6 +272,16 @@ def main(argv: list[str] | None = None) -> int:
     node.destroy_node()
     rclpy.try_shutdown()
     return code
+
+
+def _fresh(executor, truth: Truth, previous: dict | None, seconds: float = 10.0) -> dict | None:
+    """A /sim/truth_summary newer than ``previous`` (any, where None), or None after ``seconds``."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if truth.latest is not None and (previous is None or truth.latest["t"] > previous["t"]):
+            return truth.latest
+        executor.spin_once(timeout_sec=0.05)
+    return None
 
 
 if __name__ == "__main__":

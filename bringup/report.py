@@ -112,7 +112,8 @@ def write_index(out: Path, summary: dict) -> None:
                      f"{m['final_perceived_dirty_px']} | {m.get('final_true_dirty_px', 'n/a')} | {m['wall_time_s']} |")
     lines.append("")
     for task, m in summary.items():
-        lines += [f"## {task}", "", m["message"], "", f"![masks]({task}/masks.png)", "",
+        truth = m.get("truth", {}).get("verdict", "no ground truth received")
+        lines += [f"## {task}", "", m["message"], "", f"Ground truth: {truth}", "", f"![masks]({task}/masks.png)", "",
                   f"![dirt vs wipe]({task}/dirt_vs_wipe.png)", "", f"![camera]({task}/camera.png)", ""]
         if m.get("executions"):
             lines += ["| execution | s | peak force N | RMS force error N | max tool error cm |", "| --- | --- | --- | --- | --- |"]

@@ -42,5 +42,8 @@ def test_one_wipe_through_the_whole_graph(tmp_path):
     if m["wipes_used"] == 1 and not stopped_by_controller:
         assert m["history"][-1]["true_dirty_px"] < m["history"][0]["true_dirty_px"], m["history"]
     assert (out / "spills" / "masks.png").exists() and (out / "report.md").exists()
+    # The demo's verdict from the simulator's truth: one wipe does not clean this table.
+    assert "[demo] spills: table NOT cleaned: true dirty cells" in log, log[-4000:]
+    assert m["truth"]["before"]["dirty_cells"] > 100 and not m["truth"]["cleaned"], m["truth"]
     stopped = [line for line in log.splitlines() if line.startswith("[demo] stopped:")]
     assert stopped and "-9" not in stopped[0] and "None" not in stopped[0], stopped  # SIGINT sufficed
