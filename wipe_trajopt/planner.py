@@ -25,7 +25,7 @@ from wipe_sim.robot import READY_ARM_Q
 from .kinematics import JOINT_NAMES, TOOL_FRAME, Chain, tool_pose_function
 from .ocp import NU, NX, OcpWeights, Slots, SolverOptions, WipeOcp, control_bounds, unicycle_step
 from .reference import (BaseGeometry, BasePlan, Boxes, Reference, ReferenceParams, T_world_base, T_world_table,
-                        base_plans, build_reference, drive_controls, wipe_poses)
+                        base_plans, build_reference, drive_controls, onto_table, wipe_poses)
 from .spheres import SphereCover, sphere_cover
 
 VIOLATION_TOL = 1e-3
@@ -215,6 +215,7 @@ class Planner:
         except ValueError as e:
             return PlanResult(False, f"bad request: {e}")
         boxes = obstacle_boxes(boxes, table_pose, table_size)
+        wipe = onto_table(wipe, table_size, self.params.pad_half_width)  # the pad's path, its width on the table
         profile = {"place_base": 0.0, "reference": 0.0, "guess": 0.0, "rows": 0.0, "solve": 0.0, "check": 0.0,
                    "iterations": [], "violations": []}
         clock = [time.process_time()]

@@ -52,6 +52,9 @@ class ReferenceParams:
     """Euler steps of the whole plan (the OCP's K), shared out in proportion to the phases' durations."""
     min_knots: tuple[int, int, int, int, int] = (5, 2, 3, 2, 3)
     """Fewest Euler steps of transit, descent, wipe, lift, retract."""
+    pad_half_width: float = 0.15
+    """Half the pad's width across the wipe (m; the URDF's wiper box is 0.30 m wide): the pad's
+    path is moved sideways so that its width stays on the table (:func:`onto_table`)."""
 
 
 @dataclass(frozen=True)
@@ -118,6 +121,23 @@ def wipe_poses(wipe, table_pose):
     # Pad flat on the table: z_wiper = -z_table, x_wiper along the wipe, y = z × x.
     R = T[:3, :3] @ rotz(theta) @ np.diag([1.0, -1.0, -1.0])
     return start[:3], end[:3], R
+
+
+def onto_table(wipe, table_size, half_width: float):
+    """The wipe translated by the least amount that puts the pad's width (``half_width`` to either
+    side of its path, at both ends) on the table (on an axis where none fits, centred), and
+    shortened by what that moved its end farther along its direction (the shield's bound holds).
+    A path along an edge had half the pad over it: pressed on a line, the force peaked at 40-56 N
+    in-process."""
+    x, y, theta, length = (float(v) for v in wipe)
+    n = half_width * np.array([-np.sin(theta), np.cos(theta)])
+    start = np.array([x, y])
+    ends = np.array([start, start + length * np.array([np.cos(theta), np.sin(theta)])])
+    corners = np.vstack([ends + n, ends - n])  # (4, 2)
+    lo, hi = -corners.min(axis=0), np.asarray(table_size, float) - corners.max(axis=0)
+    shift = np.where(lo <= hi, np.clip(0.0, lo, hi), 0.5 * (lo + hi))
+    ahead = float(shift @ (ends[1] - ends[0])) / max(length, 1e-9)  # the end never goes farther along
+    return (x + shift[0], y + shift[1], theta, max(length - max(ahead, 0.0), 0.0))
 
 
 def _segment_hits_box(a, b, c, R, h) -> bool:
@@ -328,7 +348,7 @@ def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, p
     """The candidate base poses of ``place_base`` that reach both ends of the wipe and clear every
     box, lazily: (far shift, reach ratio, pose at the start, pose at the end, outward side normal);
     ``rejected`` counts those that fail the reach and the collision test."""
-    start, end, _ = wipe_poses(wipe, table_pose)
+    start, end, _ = wipe_poses(onto_table(wipe, table_size, params.pad_half_width), table_pose)
     T = T_world_table(table_pose)
     w, h = table_size
     for mid_t, n_t in (((0.5 * w, 0.0), (0, -1)), ((w, 0.5 * h), (1, 0)), ((0.5 * w, h), (0, 1)), ((0.0, 0.5 * h), (-1, 0))):

@@ -97,3 +97,20 @@ def test_drive_controls_reach_every_waypoint_within_the_base_acceleration():
     assert np.all(change[:, 0] <= 1.0 * 0.3 + 1e-12) and np.all(change[:, 1] <= 2.0 * 0.3 + 1e-12)
     assert np.all(np.abs(u[:, 0]) <= 0.3 + 1e-12) and np.all(np.abs(u[:, 1]) <= 0.6 + 1e-12)
     assert np.all((u[:, 0] == 0) | (u[:, 1] == 0))  # turn, then drive: never both
+
+
+@pytest.mark.parametrize("wipe", [(0.994, 0.999, 3.44, 0.4), (0.5, 0.02, 0.0, 0.3), (0.02, 0.02, np.pi / 4, 0.9),
+                                  (0.98, 0.5, np.pi / 2, 0.45), (0.3, 0.4, 2.0, 0.2)])
+def test_the_pad_path_keeps_the_pads_width_on_the_table_and_its_end_no_farther(wipe):
+    from wipe_trajopt.reference import onto_table
+
+    x, y, theta, length = onto_table(wipe, (1.0, 1.0), 0.15)
+    d, n = np.array([np.cos(theta), np.sin(theta)]), 0.15 * np.array([-np.sin(theta), np.cos(theta)])
+    ends = np.array([[x, y], [x, y] + length * d])
+    corners = np.vstack([ends + n, ends - n])
+    assert np.all(corners >= -1e-9) and np.all(corners <= 1.0 + 1e-9)
+    assert theta == wipe[2] and length <= wipe[3]
+    old_end = np.array(wipe[:2]) + wipe[3] * d
+    assert ends[1] @ d <= old_end @ d + 1e-9                    # not farther along its direction
+    if np.all(np.abs(np.array(wipe[:2]) - 0.5) < 0.2):           # a wipe in the middle is left alone
+        assert (x, y, length) == pytest.approx(wipe[:2] + (wipe[3],))
