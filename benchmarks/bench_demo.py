@@ -132,6 +132,7 @@ def run_seed(node, executor, recorder, results, truth, args, seed: int, override
         t_end = truth.latest["t"]
         spin_until(executor, lambda: truth.latest["t"] > t_end + 0.5 and not results.pending(), 10.0)
         after = truth.latest
+        cpu = supervisor.cpu_shares()
     finally:
         supervisor.stop_all()
     stops = results.take()
@@ -139,7 +140,8 @@ def run_seed(node, executor, recorder, results, truth, args, seed: int, override
     return {"seed": seed, "message": metrics["message"], "success": metrics["success"],
             "executed": sum(s == "succeeded" for s, _ in stops), "stopped": [m for s, m in stops if s == "stopped"],
             "refused": rounds.refused, "before": before, "after": after, "wall_s": metrics["wall_time_s"],
-            "peak_force": after["peak_pad_force"], "ft_peak_force": ft_peak, "contacts": after["contacts"]}
+            "peak_force": after["peak_pad_force"], "ft_peak_force": ft_peak, "contacts": after["contacts"],
+            "cpu_share": cpu}
 
 
 def seed_line(task: str, r: dict) -> str:
@@ -149,7 +151,8 @@ def seed_line(task: str, r: dict) -> str:
             f"  wipes executed {r['executed']}, refused {r['refused']}, stopped {len(r['stopped'])} | {dirt} | "
             f"{r['wall_s']:.0f} s | largest normal force {r['peak_force']:.1f} N (contact), "
             f"{r['ft_peak_force']:.1f} N (F/T)\n  other links touching the table or a chair: {contacts}\n"
-            f"  controller stops: {stops}")
+            f"  controller stops: {stops}\n  CPU share of one core since each node started: "
+            + ", ".join(f"{name.removeprefix('wipe_')} {share:.0%}" for name, share in r["cpu_share"].items()))
 
 
 def summary_line(task: str, rows: list[dict]) -> str:

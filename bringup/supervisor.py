@@ -92,6 +92,7 @@ class Supervisor:
         self.env = env if env is not None else rosenv.child_env()
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: dict[str, object] = {}
+        self._started: dict[str, float] = {}
 
     def start_all(self, timeout: float = 60.0, spin=None) -> None:
         """Start every node at once (each tolerates its inputs arriving late), then wait until all
@@ -102,6 +103,7 @@ class Supervisor:
             print(f"[bringup] starting {spec.name}: python -m {spec.module} (log: {log_path})", flush=True)
             log = open(log_path, "w")
             self._logs[spec.name] = log
+            self._started[spec.name] = time.monotonic()
             self.procs[spec.name] = subprocess.Popen(
                 spec.command(), cwd=REPO, env=self.env, stdout=log, stderr=subprocess.STDOUT,
                 start_new_session=True, preexec_fn=(lambda n=spec.nice: os.nice(n)) if spec.nice else None)
@@ -120,6 +122,20 @@ class Supervisor:
                 spin(0.05)
             else:
                 time.sleep(0.05)
+
+    def cpu_shares(self) -> dict[str, float]:
+        """Each running node's CPU time (user + system, all threads) since it started, as a share of
+        one core over the wall time since then, from /proc/<pid>/stat (Linux); exited nodes left out."""
+        tick = os.sysconf("SC_CLK_TCK")
+        used = {}
+        for name, proc in self.procs.items():
+            try:
+                fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            seconds = (int(fields[11]) + int(fields[12])) / tick  # utime, stime (fields 14, 15)
+            used[name] = seconds / max(time.monotonic() - self._started[name], 1e-9)
+        return used
 
     def check_alive(self) -> None:
         for name, proc in self.procs.items():

@@ -75,3 +75,24 @@ def test_a_client_alone_does_not_make_a_service_look_ready(probe):
         assert GraphProbe(probe).present("service", "/only/a/client")
     finally:
         client_node.destroy_node()
+
+
+def test_cpu_shares_read_each_node_process_time(tmp_path):
+    """A process that spins for its whole life uses about one core; one that sleeps, about none."""
+    import subprocess
+    import sys
+    import time
+
+    from bringup.supervisor import Supervisor
+
+    sup = Supervisor([], tmp_path, probe=None, env={})
+    busy = "import time\nt = time.monotonic()\nwhile time.monotonic() - t < 5: pass"
+    for name, code in (("busy", busy), ("idle", "import time; time.sleep(5)")):
+        sup.procs[name] = subprocess.Popen([sys.executable, "-c", code])
+        sup._started[name] = time.monotonic()
+    time.sleep(1.5)
+    shares = sup.cpu_shares()
+    for proc in sup.procs.values():
+        proc.kill()
+        proc.wait()
+    assert shares["busy"] > 0.25 and shares["idle"] < 0.1, shares  # busy: ~0.9 idle, ~0.5 with 2 cores loaded
