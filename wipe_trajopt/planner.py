@@ -251,8 +251,9 @@ class Planner:
     def _drive(self, state, plan: BasePlan, boxes: Boxes):
         """The base-only drive along the route to its staging point, facing the goal, the arm held
         in the start posture: (times, states, controls), or None where a sphere would come closer
-        to a box than at the start. In the OCP's few transit knots a route around the table became
-        arcs that the controller's base cut by up to 6 cm, and the pad knocked the bin."""
+        to a box than the routing's clearance (or than at the start, where it is closer there).
+        In the OCP's few transit knots a route around the table became arcs that the controller's
+        base cut by up to 6 cm."""
         heading = plan.path[-1] - plan.path[-2]
         yaw_goal = np.arctan2(heading[1], heading[0]) if np.linalg.norm(heading) > 1e-6 else plan.goal[2]
         frac, ocp = self.params.base_speed_fraction, self.ocp()
@@ -266,7 +267,7 @@ class Planner:
         fine = unicycle_step(X[:-1, None], U[:, None], dt[:, None] * np.linspace(0, 1, 9)[None]).reshape(-1, NX)
         g0 = boxes.signed_distance(self.cover.centres_np(X[:1])[0]) - self.cover.r[:, None]
         gaps = boxes.signed_distance(self.cover.centres_np(fine)) - self.cover.r[None, :, None]
-        if np.any(gaps < np.minimum(g0, 0.0)[None] - 1e-3):
+        if np.any(gaps < np.minimum(g0, self.params.clearance)[None] - 1e-3):
             return None
         return np.r_[0.0, np.cumsum(dt)], X, U
 
