@@ -25,7 +25,7 @@ from wipe_sim.robot import READY_ARM_Q
 from .kinematics import JOINT_NAMES, TOOL_FRAME, Chain, tool_pose_function
 from .ocp import NU, NX, OcpWeights, Slots, SolverOptions, WipeOcp, control_bounds, unicycle_step
 from .reference import (BaseGeometry, BasePlan, Boxes, Reference, ReferenceParams, T_world_base, T_world_table,
-                        base_plans, build_reference, drive_controls, onto_table, wipe_poses)
+                        base_plans, build_reference, onto_table, wipe_poses)
 from .spheres import SphereCover, sphere_cover
 
 VIOLATION_TOL = 1e-3
@@ -234,42 +234,12 @@ class Planner:
                               f"to it (of the candidate poses, {why})", solve_time=time.perf_counter() - t_start,
                               cpu_time=time.process_time() - cpu_start, profile=profile)
         for i, plan in enumerate(plans[:BASE_TRIES]):  # the next base pose where the OCP fails from one
-            drive = self._drive(state, plan, boxes) if len(plan.path) > 3 else None
-            if drive is not None:  # around the table first, the arm held; the OCP from the staging point
-                again = base_plans(wipe, table_pose, table_size, boxes, drive[1][-1, :3], self.geo, v_max, w_max, self.params)
-                drive, plan = (drive, again[0]) if isinstance(again, list) else (None, plan)
-            result = self._solve(state if drive is None else drive[1][-1], wipe, boxes, table_pose, plan,
-                                 warm_start if i == 0 and drive is None else None, profile, lap)
-            if drive is not None:
-                result = _after(drive, result)
+            result = self._solve(state, wipe, boxes, table_pose, plan, warm_start if i == 0 else None, profile, lap)
             if result.success:
                 break
         result.profile["base_tries"] = i + 1
         result.solve_time, result.cpu_time = time.perf_counter() - t_start, time.process_time() - cpu_start
         return result
-
-    def _drive(self, state, plan: BasePlan, boxes: Boxes):
-        """The base-only drive along the route to its staging point, facing the goal, the arm held
-        in the start posture: (times, states, controls), or None where a sphere would come closer
-        to a box than the routing's clearance (or than at the start, where it is closer there).
-        In the OCP's few transit knots a route around the table became arcs that the controller's
-        base cut by up to 6 cm."""
-        heading = plan.path[-1] - plan.path[-2]
-        yaw_goal = np.arctan2(heading[1], heading[0]) if np.linalg.norm(heading) > 1e-6 else plan.goal[2]
-        frac, ocp = self.params.base_speed_fraction, self.ocp()
-        u, dt = drive_controls(plan.path[:-1], state[2], yaw_goal, frac * self.chain.velocity[0],
-                               frac * self.chain.velocity[2], ocp.base_acceleration, ocp.base_ramp_time)
-        U = np.c_[u, np.zeros((len(u), NU - 2))]
-        X = [np.asarray(state, float)]
-        for k in range(len(U)):
-            X.append(unicycle_step(X[-1], U[k], dt[k]))
-        X = np.array(X)
-        fine = unicycle_step(X[:-1, None], U[:, None], dt[:, None] * np.linspace(0, 1, 9)[None]).reshape(-1, NX)
-        g0 = boxes.signed_distance(self.cover.centres_np(X[:1])[0]) - self.cover.r[:, None]
-        gaps = boxes.signed_distance(self.cover.centres_np(fine)) - self.cover.r[None, :, None]
-        if np.any(gaps < np.minimum(g0, self.params.clearance)[None] - 1e-3):
-            return None
-        return np.r_[0.0, np.cumsum(dt)], X, U
 
     def _solve(self, state, wipe, boxes: Boxes, table_pose, plan: BasePlan, warm_start, profile, lap) -> PlanResult:
         """The OCP of eq. (10) from ``state`` with the base placed by ``plan``, in outer rounds."""
@@ -509,19 +479,6 @@ class Planner:
                 raise ValueError(f"obstacle {k} has a non-positive size {s.tolist()}")
             boxes.append((c, s, yaw))
         return state, wipe, boxes
-
-
-def _after(drive, result: PlanResult) -> PlanResult:
-    """``result`` with the base-only ``drive`` (times, states, controls) before it."""
-    t, X, U = drive
-    if len(result.states):
-        result.times = np.r_[t, t[-1] + result.times[1:]]
-        result.states = np.vstack([X, result.states[1:]])
-        result.controls = np.vstack([U, result.controls])
-        result.contact_window = tuple(float(t[-1] + c) for c in result.contact_window)
-    result.lam_g = None  # the solver's multipliers fit the OCP's knots only
-    result.profile["drive"] = float(t[-1])
-    return result
 
 
 def _table_box(table_pose, table_size):

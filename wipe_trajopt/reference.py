@@ -206,37 +206,6 @@ def pose_path(waypoints_xy, yaw0, yaw_goal, v, omega):
     return np.r_[0.0, np.cumsum(dt)], poses
 
 
-def drive_controls(waypoints_xy, yaw0, yaw_goal, v, omega, acc, step: float = 0.3):
-    """Held (u_r, u_psi) controls and their durations (n, 2), (n,) of a turn-then-drive path
-    through the waypoints: each turn and each straight run ramps up and down in two or more steps
-    of ``step`` s, no velocity change above ``acc`` (m/s^2, rad/s^2) x ``step``."""
-    controls, durations = [], []
-
-    def run(amount, top, a, axis):  # a trapezoid of held steps: distance = peak (n step + cruise)
-        if abs(amount) < 1e-9:
-            return
-        n = max(2, int(np.ceil(top / (a * step))))
-        peak = min(top, abs(amount) / (n * step))
-        steps = [step] * (2 * n - 1)
-        steps[n - 1] += max(abs(amount) / peak - n * step, 0.0)
-        for i, d in enumerate(steps):
-            u = np.zeros(2)
-            u[axis] = np.sign(amount) * peak * min(i + 1, 2 * n - 1 - i) / n
-            controls.append(u)
-            durations.append(d)
-
-    yaw = float(yaw0)
-    for a, b in zip(waypoints_xy, waypoints_xy[1:]):
-        if np.linalg.norm(b - a) < 1e-6:
-            continue
-        turn = float(np.angle(np.exp(1j * (np.arctan2(*(b - a)[::-1]) - yaw))))
-        run(turn, omega, acc[1], 1)
-        yaw += turn
-        run(float(np.linalg.norm(b - a)), v, acc[0], 0)
-    run(float(np.angle(np.exp(1j * (yaw_goal - yaw)))), omega, acc[1], 1)
-    return np.array(controls).reshape(-1, 2), np.array(durations)
-
-
 def interp_poses(t, times, poses) -> np.ndarray:
     return np.stack([np.interp(t, times, poses[:, i]) for i in range(3)], axis=-1)
 
@@ -340,7 +309,6 @@ class BasePlan:
     wipe_end: np.ndarray  # (x, y, yaw) where the base is at the wipe's end (goal, or driven along a side)
     route_times: np.ndarray
     route_poses: np.ndarray  # (n, 3) turn-then-drive poses from the start to the goal
-    path: np.ndarray  # (n, 2) the route's waypoints: the start, the corners, the staging point, the goal
 
 
 def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, params: ReferenceParams,
@@ -425,7 +393,6 @@ def base_plans(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
         times, poses = pose_path(path + [b[:2]], float(base0[2]), float(b[2]), v, omega)
         turns = poses[-1, 2] - b[2]  # the yaw the route arrives at, not its wrap to (-pi, pi]
         score = (far, times[-1] + params.reach_weight * ratio)  # a short drive, then a comfortable reach
-        ranked.append((score, BasePlan(b + np.r_[0, 0, turns], b_end + np.r_[0, 0, turns], times, poses,
-                                       np.array(path + [b[:2]]))))
+        ranked.append((score, BasePlan(b + np.r_[0, 0, turns], b_end + np.r_[0, 0, turns], times, poses)))
     ranked.sort(key=lambda sp: sp[0])
     return [p for _, p in ranked] if ranked else rejected

@@ -346,17 +346,3 @@ def obstacle_boxes_of(boxes):
     from wipe_trajopt.planner import obstacle_boxes
 
     return obstacle_boxes(boxes, TABLE_POSE, TABLE_SIZE)
-
-
-def test_a_route_around_the_table_is_driven_first_with_the_arm_held():
-    """A wipe on the far side of the table: the base drives the route to its staging point alone
-    (arm velocities 0, the arm in its start posture), then the OCP plans the wipe from there."""
-    boxes = _chairs((1.3662, 0.8484, -1.4997), (1.1045, -0.7824, 1.5423))
-    r = default_planner().plan(STATE, (0.7457, 0.2597, 2.4242, 0.1039), boxes, TABLE_POSE, TABLE_SIZE)
-    assert r.success, r.message
-    t_drive = r.profile["drive"]
-    assert t_drive > 5.0 and r.contact_window[0] > t_drive
-    driving = r.times[1:] <= t_drive + 1e-9
-    assert driving.sum() > 5 and np.all(r.controls[driving, 2:] == 0.0)
-    np.testing.assert_allclose(r.states[r.times <= t_drive + 1e-9, 3:], np.tile(HOME_ARM_Q, (driving.sum() + 1, 1)))
-    assert np.linalg.norm(r.states[r.times <= t_drive + 1e-9][-1, :2] - STATE[:2]) > 1.0

@@ -76,29 +76,6 @@ def test_bringup_yaml_sets_exactly_the_node_parameters():
         assert params[name] == pytest.approx(default) if not isinstance(default, str) else params[name] == default
 
 
-def test_drive_controls_reach_every_waypoint_within_the_base_acceleration():
-    from wipe_trajopt.ocp import unicycle_step
-    from wipe_trajopt.reference import drive_controls
-
-    path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.2], [0.4, 1.5]])
-    u, dt = drive_controls(path, 0.3, -2.0, 0.3, 0.6, (1.0, 2.0))
-    x, corners = np.zeros(10), []
-    x[2] = 0.3
-    for k in range(len(u)):
-        x = unicycle_step(x, np.r_[u[k], np.zeros(7)], dt[k])
-        if np.all(np.abs(u[k]) < 1e-12):
-            continue
-        corners.append(x[:2].copy())
-    np.testing.assert_allclose(x[:2], path[-1], atol=1e-9)
-    assert np.angle(np.exp(1j * (x[2] + 2.0))) == pytest.approx(0.0, abs=1e-9)
-    for p in path[1:]:  # the base passes through every corner
-        assert min(np.linalg.norm(c - p) for c in corners) < 1e-9
-    change = np.abs(np.diff(np.vstack([np.zeros(2), u, np.zeros(2)]), axis=0))
-    assert np.all(change[:, 0] <= 1.0 * 0.3 + 1e-12) and np.all(change[:, 1] <= 2.0 * 0.3 + 1e-12)
-    assert np.all(np.abs(u[:, 0]) <= 0.3 + 1e-12) and np.all(np.abs(u[:, 1]) <= 0.6 + 1e-12)
-    assert np.all((u[:, 0] == 0) | (u[:, 1] == 0))  # turn, then drive: never both
-
-
 @pytest.mark.parametrize("wipe", [(0.994, 0.999, 3.44, 0.4), (0.5, 0.02, 0.0, 0.3), (0.02, 0.02, np.pi / 4, 0.9),
                                   (0.98, 0.5, np.pi / 2, 0.45), (0.3, 0.4, 2.0, 0.2)])
 def test_the_pad_path_keeps_the_pads_width_on_the_table_and_its_end_no_farther(wipe):
