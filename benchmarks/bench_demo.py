@@ -22,7 +22,6 @@ import re
 import statistics
 import sys
 import tempfile
-import time
 from collections import Counter
 from pathlib import Path
 
@@ -37,7 +36,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import qos_profile_action_status_default  # noqa: E402
 from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
 
-from bringup.demo import Recorder, available, node_specs, parse_overrides, run_task  # noqa: E402
+from bringup.demo import Recorder, available, node_specs, parse_overrides, run_task, spin_until  # noqa: E402
 from bringup.supervisor import GraphProbe, Supervisor  # noqa: E402
 from bringup.truth import Truth, contacts_text, dirt_text  # noqa: E402
 
@@ -101,15 +100,6 @@ class Rounds:
 def reason_kind(message: str) -> str:
     """A stop reason with its numbers left out, so that stops group by kind."""
     return re.sub(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?", "#", message)
-
-
-def spin_until(executor, done, seconds: float) -> bool:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        if done():
-            return True
-        executor.spin_once(timeout_sec=0.05)
-    return done()
 
 
 def run_seed(node, executor, recorder, results, truth, args, seed: int, overrides) -> dict:

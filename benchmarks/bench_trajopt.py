@@ -160,12 +160,13 @@ def main() -> None:
         chairs = random_chairs(rng, TABLE_POSE, TABLE_SIZE)
         world.reset(Scene(chairs=chairs, n_particles=1, seed=args.seed + s))
         boxes = [(c, size, yaw) for _, c, size, yaw in world.obstacle_boxes()]
+        scene_boxes = obstacle_boxes(boxes, TABLE_POSE, TABLE_SIZE)  # the table and the obstacles, as the planner sees them
         state = np.r_[0.0, 0.0, 0.0, HOME_ARM_Q]
         for _ in range(args.wipes):
             wipe = policy_like_wipe(rng)
             n += 1
             r = planner.plan(state, wipe, boxes, TABLE_POSE, TABLE_SIZE)
-            if reachable(wipe, TABLE_POSE, TABLE_SIZE, obstacle_boxes(boxes, TABLE_POSE, TABLE_SIZE), planner.geo, planner.params):
+            if reachable(wipe, TABLE_POSE, TABLE_SIZE, scene_boxes, planner.geo, planner.params):
                 passed += 1
                 passed_ok += r.success
             if r.iterations:  # the solver ran (not refused as out of reach)

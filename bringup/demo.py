@@ -274,14 +274,22 @@ def main(argv: list[str] | None = None) -> int:
     return code
 
 
-def _fresh(executor, truth: Truth, previous: dict | None, seconds: float = 10.0) -> dict | None:
-    """A /sim/truth_summary newer than ``previous`` (any, where None), or None after ``seconds``."""
+def spin_until(executor, done, seconds: float) -> bool:
+    """Spin ``executor`` until ``done()`` or ``seconds`` have passed; whether ``done()``."""
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        if truth.latest is not None and (previous is None or truth.latest["t"] > previous["t"]):
-            return truth.latest
+        if done():
+            return True
         executor.spin_once(timeout_sec=0.05)
-    return None
+    return done()
+
+
+def _fresh(executor, truth: Truth, previous: dict | None, seconds: float = 10.0) -> dict | None:
+    """A /sim/truth_summary newer than ``previous`` (any, where None), or None after ``seconds``."""
+    def newer() -> bool:
+        return truth.latest is not None and (previous is None or truth.latest["t"] > previous["t"])
+
+    return truth.latest if spin_until(executor, newer, seconds) else None
 
 
 if __name__ == "__main__":

@@ -199,7 +199,8 @@ def _best_feasible(task, value, one_step, candidates, pos, absent, share, params
     better one (its first ``prefix_fractions`` of ℓ, the first segment of a wipe too long for one
     reach) does better in the model. Where none can be executed, the best."""
     ranked = [c for c in np.argsort(value, kind="stable") if np.isfinite(value[c])]
-    order = ranked + [c for c in np.argsort(one_step, kind="stable") if np.isfinite(one_step[c]) and c not in ranked]
+    left_out = np.isfinite(one_step) & ~np.isfinite(value)
+    order = ranked + [c for c in np.argsort(one_step, kind="stable") if left_out[c]]
     prefixes = []
     for c in order:
         if feasible(candidates[c]):
