@@ -1,6 +1,6 @@
 """The executive node (paper Fig. 2): action /wipe_table runs observe -> plan wipe (RL) ->
 optimize (whole-body trajectory) -> execute (admittance control) until the table is clean or
-`max_wipes` wipes are spent. For crumbs, a last wipe pushes the gathered pile into the bin.
+`max_wipes` wipes are spent. For crumbs, the gathered pile is then pushed into the bin.
 
 Run: python -m wipe_planner.executive   (then: ros2 action send_goal --feedback /wipe_table
 wipe_msgs/action/WipeTable "{task: spills, max_wipes: 10}")
@@ -47,8 +47,8 @@ PARAMETERS = {
     "crumbs_done_error": (0.02, "crumbs are gathered when the mask's eq. (2) error (m²) is below this"),
     "clean_tolerance_px": (0, "spills: stray dirty pixels that still count as clean"),
     "shorten_on_failure": ([0.6, 0.35], "when the optimizer refuses a wipe, retry it shortened to these fractions of its length (the policy would propose the same wipe again)"),
-    "push_to_bin": (True, "crumbs: after gathering, push the pile over the bin edge"),
-    "bin_target": ([0.22, 1.0], "table-frame point (m) on the edge beside the bin, where crumbs are pushed"),
+    "push_to_bin": (True, "crumbs: once gathered, push the pile into the bin (the planner's task bin) until the "
+                          "table is clean"),
     "clear_map_on_start": (True, "each goal starts by calling /perception/clear_map (std_srvs/Trigger), so no "
                                  "dirt remembered from before the goal (another scene, a /sim/reset) is wiped"),
     "max_failed_wipes": (3, "wipes in a row that may fail (refused by the optimizer at every length, or stopped by the "
@@ -146,8 +146,8 @@ class Executive(Node):
         request = PlanWipe.Request(mask=msg, task=task, avoid=[wipe_msg(w) for w in avoid])
         resp = self._wait(self._plan.call_async(request),
                           self.p("plan_timeout"), "/planner/plan_wipe")
-        if not resp.success:
-            raise RuntimeError(f"planner: {resp.message}")
+        if not resp.success:  # a bad mask is an error; no reachable push to the bin is an outcome
+            raise (loop.NoWipe if task == "bin" else RuntimeError)(f"planner: {resp.message}")
         return loop.Wipe(resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
 
     def _optimize(self, wipe: loop.Wipe) -> PlanTrajectory.Response:
@@ -200,7 +200,7 @@ class Executive(Node):
             task=task, max_wipes=max_wipes, table_size=tuple(self.p("table_size")),
             criterion=mission.CleanCriterion(self.p("crumbs_done_error"), int(self.p("clean_tolerance_px"))),
             shorten_on_failure=tuple(self.p("shorten_on_failure")), push_to_bin=bool(self.p("push_to_bin")),
-            bin_target=tuple(self.p("bin_target")), max_failed_wipes=int(self.p("max_failed_wipes")),
+            max_failed_wipes=int(self.p("max_failed_wipes")),
             fallback_heuristic=bool(self.p("fallback_heuristic")), unchanged_px=int(self.p("unchanged_px")),
             same_wipe_tolerance=float(self.p("same_wipe_tolerance")))
 

@@ -3,9 +3,13 @@ execute until the table is clean. ``wipe_planner.executive`` hands it the stages
 
 Rules of one goal:
 - Observe before every decision: at the start and after every wipe tried (run, stopped or refused).
-- Done when ``mission.CleanCriterion`` holds and, for crumbs with ``push_to_bin``, once the pile's
-  push into the bin has been tried (paper §VI); not done after ``max_wipes`` wipes that moved the
-  robot; aborted after ``max_failed_wipes`` failed wipes in a row, on an error, or on cancel.
+- Done when ``mission.CleanCriterion`` holds; for crumbs with ``push_to_bin`` the gathered pile is
+  then pushed into the bin (paper §VI): from the first mask on which the crumbs are gathered, and
+  while they stay one pile (``bin_push.pile_spread`` below the criterion's error), each wipe is the
+  planner's next push toward the bin (task ``bin``), and the goal is done when the mask is clean;
+  once the crumbs no longer form one pile the policy gathers them again. Unclean when the planner
+  finds no reachable push for a pile, or after ``max_wipes`` wipes that moved the robot; aborted
+  after ``max_failed_wipes`` failed wipes in a row, on an error, or on cancel.
 - A refused wipe is retried shortened (``shorten_on_failure``: same start and direction); a policy
   wipe refused at every length gives way to the fallback heuristic's wipe on the same mask.
 - A wipe that changed nothing is not planned again on the same evidence: while the masks seen
@@ -28,6 +32,7 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from wipe_planner import mission
+from wipe_planner.bin_push import pile_spread
 
 
 class Wipe(NamedTuple):
@@ -43,6 +48,10 @@ class Wipe(NamedTuple):
         """(2, 2) start and end point (m)."""
         start = np.array([self.x, self.y], float)
         return np.stack([start, start + self.length * np.array([np.cos(self.theta), np.sin(self.theta)])])
+
+
+class NoWipe(Exception):
+    """plan(): the planner has no wipe for this mask (task ``bin``: no reachable push); its message."""
 
 
 class Refused(Exception):
@@ -70,9 +79,7 @@ class Rules:
     shorten_on_failure: tuple[float, ...] = (0.6, 0.35)
     """fractions of its length a refused wipe is retried at, in order"""
     push_to_bin: bool = True
-    """crumbs: once gathered, push the pile to ``bin_target``"""
-    bin_target: tuple[float, float] = (0.22, 1.0)
-    """table-frame point (m) on the edge beside the bin"""
+    """crumbs: once gathered, push the pile into the bin (the planner's task ``bin``)"""
     max_failed_wipes: int = 3
     """failed wipes in a row (refused at every length, stopped, skipped) before the goal aborts"""
     fallback_heuristic: bool = True
@@ -95,7 +102,8 @@ class Stages:
     observe: Callable[[], np.ndarray]
     """a fresh 64x64 uint8 mask (255 = dirty), taken after the last motion has settled"""
     plan: Callable[[np.ndarray, str, list[Wipe]], Wipe]
-    """the planner's wipe for a mask and task, avoiding the given wipes"""
+    """the planner's wipe for a mask and task (crumbs | spills | bin), avoiding the given wipes;
+    raises NoWipe when it has none"""
     optimize: Callable[[Wipe], Any]
     """a plan (trajectory) for the wipe, or raises Refused"""
     execute: Callable[[Any], None]
@@ -156,16 +164,14 @@ class WipeLoop:
 
     def run(self) -> Outcome:
         r, s, out = self.rules, self.stages, Outcome()
-        pushed_to_bin, failed_in_row, index = False, 0, 0
+        to_bin, failed_in_row, index = False, 0, 0
         try:
             while True:
                 out.mask = mask = s.observe()
                 s.progress("observe", index, mask, None)
                 self._note_evidence(mask)
-                clean = r.criterion.done(r.task, mask, r.table_size)
-                push = mission.bin_push_wipe(mask, r.table_size, r.bin_target) \
-                    if clean and r.task == "crumbs" and r.push_to_bin and not pushed_to_bin else None
-                if clean and push is None:
+                to_bin, clean = self._phase(mask, to_bin)
+                if clean:
                     out.status, out.message = "succeeded", f"{r.task}: clean after {out.wipes_used} wipes"
                     break
                 if out.wipes_used >= r.max_wipes:
@@ -175,11 +181,15 @@ class WipeLoop:
                     raise Cancelled()
                 index = out.wipes_used + 1
                 try:
-                    if push is not None:  # crumbs gathered: push the pile into the bin (paper §VI), tried once
-                        pushed_to_bin = True
-                        self._wipe(index, mask, [("bin wipe", lambda: Wipe(*push))], check_idle=False)
+                    s.progress("plan", index, mask, None)
+                    if to_bin:  # crumbs gathered: push the pile into the bin (paper §VI)
+                        try:
+                            push = Wipe(*s.plan(mask, "bin", self._idle + self._refused))
+                        except NoWipe as why:
+                            out.status, out.message = "unclean", f"crumbs gathered but not in the bin: {why}"
+                            break
+                        self._wipe(index, mask, [("push to the bin", lambda: push)])
                     else:
-                        s.progress("plan", index, mask, None)
                         self._wipe(index, mask, self._candidates(mask))
                     out.finished += 1
                     out.wipes_used += 1
@@ -201,6 +211,21 @@ class WipeLoop:
         if out.failures:
             out.message += f" ({len(out.failures)} failed along the way, the last: {out.failures[-1]})"
         return out
+
+    def _phase(self, mask: np.ndarray, to_bin: bool) -> tuple[bool, bool]:
+        """(pushing the pile to the bin, done) on this mask: crumbs go to the bin once gathered
+        and while they stay one pile; with the bin, done is a clean mask, else the criterion."""
+        r = self.rules
+        gathered = r.criterion.done(r.task, mask, r.table_size)
+        if r.task != "crumbs" or not r.push_to_bin:
+            return False, gathered
+        pile = pile_spread(mask, r.table_size) < r.criterion.crumbs_done_error
+        if to_bin and not pile:
+            self.stages.info("the crumbs no longer form one pile: gathering them again")
+        elif gathered and not to_bin:
+            self.stages.info("crumbs gathered: pushing the pile into the bin")
+        to_bin = (to_bin and pile) or gathered
+        return to_bin, to_bin and int(np.count_nonzero(mask)) <= r.criterion.tolerance_px
 
     # ---- the rule for wipes that changed nothing --------------------------------------------------
 
@@ -232,14 +257,14 @@ class WipeLoop:
 
     # ---- one wipe ---------------------------------------------------------------------------------
 
-    def _wipe(self, index: int, mask: np.ndarray, candidates, check_idle: bool = True) -> None:
+    def _wipe(self, index: int, mask: np.ndarray, candidates) -> None:
         """Optimize the first candidate that is no idle wipe and that the optimizer accepts at some
         length, and execute it; raises _Failed (robot stopped) when none can be done."""
         s, reasons, refused = self.stages, [], False
         for k, (name, make) in enumerate(candidates):
             wipe = make()
             last = k == len(candidates) - 1
-            if check_idle and self._repeats_idle(wipe):
+            if self._repeats_idle(wipe):
                 reasons.append(f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
                                f"{wipe.length:.2f} repeats a wipe that changed nothing on this mask")
             else:
@@ -257,7 +282,7 @@ class WipeLoop:
                     self._execute(index, mask, attempt, plan)
                     return
                 refused = True
-                if k == 0 and check_idle:
+                if k == 0:
                     self._refused.append(wipe)
                 reasons.append(f"the optimizer refused the {name} at every length ({'; '.join(tried)})")
             if not last:

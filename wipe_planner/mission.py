@@ -1,6 +1,5 @@
-"""The executive's decisions, free of ROS: when is the table clean, what is the metric of a perceived
-mask, and the last wipe of the crumbs task that pushes the gathered pile into the bin (paper §VI:
-"we compute a wiping trajectory to a bin once all crumbs are closely together").
+"""The executive's decisions, free of ROS: when is the table clean and what is the metric of a
+perceived mask (the push of gathered crumbs into the bin is :mod:`wipe_planner.bin_push`).
 
 Masks follow DESIGN.md: 64x64 uint8, pixel (r, c) covers x in [c w/64, (c+1) w/64), y in
 [r h/64, (r+1) h/64) of the table frame; 255 = dirty.
@@ -59,20 +58,3 @@ class CleanCriterion:
         if task == "crumbs":
             return crumbs_error(mask, table_size) < self.crumbs_done_error
         raise ValueError(f"unknown task {task!r}; expected one of {TASKS}")
-
-
-def bin_push_wipe(mask: np.ndarray, table_size: tuple[float, float], target: tuple[float, float],
-                  run_up: float = 0.15) -> tuple[float, float, float, float] | None:
-    """A wipe (x, y, theta, length) that starts `run_up` behind the gathered pile and pushes it to
-    `target`, the table-frame point on the edge beside the bin. None when the mask is clean."""
-    p = dirty_pixel_centres(mask, table_size)
-    if len(p) == 0:
-        return None
-    pile = p.mean(axis=0)
-    d = np.asarray(target, float) - pile
-    if np.linalg.norm(d) < 1e-6:
-        raise ValueError("the pile already lies on the bin target")
-    d /= np.linalg.norm(d)
-    start = np.clip(pile - run_up * d, 0.0, np.asarray(table_size, float))
-    length = float(np.linalg.norm(np.asarray(target, float) - start))
-    return float(start[0]), float(start[1]), float(np.arctan2(d[1], d[0]) % (2 * np.pi)), length

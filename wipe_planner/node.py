@@ -3,7 +3,9 @@
     python -m wipe_planner.node [--ros-args -p inflate_px:=2 -p use_sim_time:=false]
 
 Service ``/planner/plan_wipe`` (wipe_msgs/srv/PlanWipe): a 64x64 ``mono8`` dirt mask in the table
-frame (255 = dirty) and a task (``crumbs`` | ``spills``) -> the next wipe (x, y, theta, length).
+frame (255 = dirty) and a task (``crumbs`` | ``spills``) -> the next wipe (x, y, theta, length);
+task ``bin``: the next push of gathered crumbs toward the bin at ``bin_target``
+(:mod:`wipe_planner.bin_push`), each one that a free base pose reaches.
 The mask is inflated by ``inflate_px`` pixels (§VI) before the policy sees it. The wipe is chosen
 by the model-predictive selection of :mod:`wipe_planner.selection` (parameters ``samples`` K,
 ``rollouts`` M, ``lookahead``) among the policy's mean and K draws, each passed through the action
@@ -32,6 +34,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from wipe_msgs.msg import ObstacleArray, WipeAction
 from wipe_msgs.srv import PlanWipe
 
+from wipe_planner.bin_push import BinParams, next_push
 from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, load_policy, swept_outline
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
@@ -66,6 +69,10 @@ PARAMETERS = {
                                                        "as a fraction of the stretched arm (wipe_trajopt's own)"),
     "obstacle_margin": (0.05, "perceived obstacles (all but the table) grow by this much on every side (m), "
                               "as in wipe_trajopt"),
+    "bin_target": (list(BinParams.target), "task bin: table-frame point (m) on the edge beside the bin, the middle "
+                                           "of its opening"),
+    "bin_half_span": (BinParams.half_span, "task bin: the pile is pushed over the edge once all of it lies within "
+                                           "this (m) of bin_target along the edge"),
     "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),
     "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
 }
@@ -109,7 +116,7 @@ class Planner(Node):
                 self.get_logger().error(self.load_errors[task])
         self.geometry = TrajoptPlanner(urdf_path()).geo if self.p("reachability") else None
         self.obstacles: ObstacleArray | None = None
-        self.out_of_reach = 0
+        self.out_of_reach, self.push_kind = 0, ""
         self.create_subscription(ObstacleArray, "/perception/obstacles", lambda m: setattr(self, "obstacles", m), 10)
         self._warm_up()
         self.wipe_pub = self.create_publisher(WipeAction, "/planner/wipe", 10)
@@ -139,7 +146,8 @@ class Planner(Node):
             return response
         response.wipe = WipeAction(x=wipe[0], y=wipe[1], theta=wipe[2], length=wipe[3])
         response.success = True
-        response.message = (f"{request.task}: wipe from ({wipe[0]:.3f}, {wipe[1]:.3f}) m, "
+        kind = f" ({self.push_kind})" if request.task == "bin" else ""
+        response.message = (f"{request.task}{kind}: wipe from ({wipe[0]:.3f}, {wipe[1]:.3f}) m, "
                             f"theta {wipe[2]:.2f} rad, length {wipe[3]:.3f} m")
         if self.out_of_reach:
             response.message += f" ({self.out_of_reach} better wipes out of reach or to avoid passed over)"
@@ -150,13 +158,18 @@ class Planner(Node):
 
     def plan(self, image: Image, task: str, avoid=()) -> tuple[float, float, float, float]:
         """Validate, inflate, act; every problem is a ValueError with a message for the caller."""
-        if task not in TASKS:
-            raise ValueError(f"unknown task {task!r}: expected one of {', '.join(TASKS)}")
-        if task not in self.policies:
+        if task not in (*TASKS, "bin"):
+            raise ValueError(f"unknown task {task!r}: expected one of {', '.join(TASKS)}, bin")
+        if task in TASKS and task not in self.policies:
             raise ValueError(self.load_errors[task])
         mask = mask_from_image(image)
         if not mask.any():
             raise ValueError("the mask has no dirty pixel: nothing to wipe")
+        if task == "bin":
+            params = BinParams(target=tuple(self.p("bin_target")), half_span=float(self.p("bin_half_span")),
+                               lead=0.5 * float(self.p("wiper_size")[0]))
+            wipe, self.push_kind = next_push(mask, tuple(self.p("table_size")), params, self.feasible(avoid))
+            return np.array(wipe)
         # the policy sees the inflated mask (§VI); the selection's rollouts start from the mask itself
         wipe = self.policies[task].act(inflate(mask, int(self.p("inflate_px"))), evidence=mask,
                                        feasible=self.feasible(avoid))

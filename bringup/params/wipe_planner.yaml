@@ -11,3 +11,4 @@
     wiper_size: [0.05, 0.30]  # pad along / across the wipe (m), for /planner/markers
     frame_id: table
     stall_tolerance: 0.05     # the stall rule counts a mask with at most 5 % of its dirty pixels changed as unchanged
+    bin_target: [0.22, 1.0]   # the bin of the default scene stands beside the +y edge

@@ -208,7 +208,7 @@ def test_a_refused_policy_wipe_falls_back_to_the_greedy_heuristic(graph):
     assert wipe.length == pytest.approx(0.35 * expected[3], abs=1e-6)  # the optimizer's length limit, shortened
 
 
-def test_clean_criterion_and_bin_wipe():
+def test_clean_criterion():
     crit = mission.CleanCriterion(crumbs_done_error=0.02)
     mask = np.zeros((64, 64), np.uint8)
     mask[30:34, 30:34] = 255  # a pile at the centre
@@ -217,10 +217,3 @@ def test_clean_criterion_and_bin_wipe():
     mask[0:4, 0:4] = 255  # as many crumbs in a corner: half the pixels 0.66 m from the centre
     assert mission.crumbs_error(mask, (1.0, 1.0)) == pytest.approx(0.5 * 2 * (0.5 - 2 / 64) ** 2, rel=0.05)
     assert not crit.done("crumbs", mask, (1.0, 1.0))
-    pile = mask * (np.arange(64) > 10)[None, :]  # the centre pile alone, at (0.5, 0.5)
-    x, y, theta, length = mission.bin_push_wipe(pile, (1.0, 1.0), (0.5, 1.0), run_up=0.1)
-    assert (x, y, theta, length) == pytest.approx((0.5, 0.4, np.pi / 2, 0.6))
-    x, y, theta, length = mission.bin_push_wipe(pile, (1.0, 1.0), (0.22, 1.0))
-    end = np.array([x, y]) + length * np.array([np.cos(theta), np.sin(theta)])
-    assert end == pytest.approx([0.22, 1.0])
-    assert mission.bin_push_wipe(np.zeros((64, 64), np.uint8), (1.0, 1.0), (0.5, 1.0)) is None

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from wipe_planner import mission
-from wipe_planner.loop import Cancelled, Refused, Rules, Stages, Stopped, Wipe, WipeLoop, changed_px, same_wipe
+from wipe_planner.loop import Cancelled, NoWipe, Refused, Rules, Stages, Stopped, Wipe, WipeLoop, changed_px, same_wipe
 
 FALLBACK = Wipe(0.7, 0.8, np.pi / 2, 0.1)
 
@@ -190,7 +190,7 @@ def test_unknown_task_is_refused():
         Rules(task="windows")
 
 
-# ---- crumbs: the push into the bin comes last ---------------------------------------------------
+# ---- crumbs: once gathered, the pile is pushed into the bin ---------------------------------------------------
 
 def gathered_pile() -> np.ndarray:
     mask = np.zeros((64, 64), np.uint8)
@@ -198,14 +198,39 @@ def gathered_pile() -> np.ndarray:
     return mask
 
 
-def test_gathered_crumbs_are_pushed_to_the_bin_once_then_done():
+PUSH = Wipe(0.5, 0.4, np.pi / 2, 0.6)
+
+
+def bin_planner(table: FakeTable, tasks: list[str]):
+    """The fake planner: the policy's wipe for crumbs | spills, ``PUSH`` for the task bin."""
+    def plan(mask, task, avoid=()):
+        tasks.append(task)
+        return PUSH if task == "bin" else FakeTable.plan(table, mask, task, avoid)
+    return plan
+
+
+def test_gathered_crumbs_are_pushed_to_the_bin_until_the_table_is_clean():
+    table, tasks = FakeTable(reach=1.0), []
+    table.mask = gathered_pile()
+    pushes = iter([lambda m: np.roll(m, 12, axis=0), lambda m: m * 0])   # half way, then into the bin
+
+    def execute(plan):
+        table.executed.append(plan)
+        table.mask = next(pushes)(table.mask)
+    out = WipeLoop(Rules(task="crumbs"), table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
+    assert out.success and out.message == "crumbs: clean after 2 wipes"
+    assert tasks == ["bin", "bin"] and table.executed == [PUSH, PUSH]
+
+
+def test_a_pile_with_no_reachable_push_ends_the_goal_unclean():
     table = FakeTable(reach=1.0)
     table.mask = gathered_pile()
-    table.erases = False  # even if the pile stays, the push is tried once
-    out = run(table, task="crumbs", bin_target=(0.22, 1.0))
-    expected = mission.bin_push_wipe(gathered_pile(), (1.0, 1.0), (0.22, 1.0))
-    assert out.success and out.wipes_used == 1 and table.proposed == []
-    assert table.executed == [pytest.approx(expected)]
+
+    def plan(mask, task, avoid=()):
+        raise NoWipe("planner: no reachable push over the edge at (0.22, 1.0)")
+    out = WipeLoop(Rules(task="crumbs"), table.stages(plan=plan)).run()
+    assert out.status == "unclean" and table.executed == []
+    assert out.message == "crumbs gathered but not in the bin: planner: no reachable push over the edge at (0.22, 1.0)"
 
 
 def test_without_push_to_bin_gathered_crumbs_are_done_at_once():
@@ -215,14 +240,26 @@ def test_without_push_to_bin_gathered_crumbs_are_done_at_once():
     assert out.success and out.wipes_used == 0 and table.executed == []
 
 
-def test_scattered_crumbs_are_wiped_before_the_bin_push():
-    table = FakeTable(reach=1.0)
+def test_scattered_crumbs_are_gathered_before_the_bin_push():
+    table, tasks = FakeTable(reach=1.0), []
     table.mask = gathered_pile()
     table.mask[2:5, 2:6] = 255   # far from the centre: not gathered
-    out = run(table, task="crumbs")
-    assert out.success and out.wipes_used == 2
-    assert table.executed == [table.proposed[0],
-                              pytest.approx(mission.bin_push_wipe(gathered_pile(), (1.0, 1.0), (0.22, 1.0)))]
+    out = WipeLoop(Rules(task="crumbs", max_wipes=2), table.stages(plan=bin_planner(table, tasks))).run()
+    assert tasks == ["crumbs", "bin"] and table.executed == [table.proposed[0], PUSH]
+    assert out.status == "unclean"   # the fake push erased nothing
+
+
+def test_crumbs_that_no_longer_form_one_pile_are_gathered_again():
+    table, tasks = FakeTable(reach=1.0), []
+    table.mask = gathered_pile()
+
+    def execute(plan):   # the push leaves half the pile behind and carries half to the far edge
+        table.executed.append(plan)
+        if plan == PUSH:
+            table.mask[30:32, 30:34] = 0
+            table.mask[60:62, 30:34] = 255
+    WipeLoop(Rules(task="crumbs", max_wipes=2), table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
+    assert tasks == ["bin", "crumbs"]
 
 
 # ---- a wipe that changed nothing is not planned again on the same evidence ----------------------

@@ -19,6 +19,7 @@ from visualization_msgs.msg import MarkerArray
 from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanWipe
 
+from wipe_planner.bin_push import BinParams, next_push
 from wipe_planner.policy import read_policy, save_policy, swept_outline
 from wipe_planner.selection import SelectionParams
 from wipe_sim.robot import urdf_path
@@ -129,6 +130,22 @@ def test_a_wipe_to_avoid_is_not_proposed_again(planner):
     w = resp.wipe
     turn = abs((w.theta - first.theta + math.pi) % (2 * math.pi) - math.pi)
     assert math.hypot(w.x - first.x, w.y - first.y) > 0.05 or turn > math.radians(15)
+
+
+def test_task_bin_is_the_next_reachable_push_of_the_pile(planner):
+    call, _, _, _, _ = planner
+    mask = np.zeros((64, 64), np.uint8)
+    mask[29:35, 29:35] = 255   # gathered at the centre, not in front of the bin's opening
+    table_pose, table_size = (0.6, -0.5, 0.75, 0.0), (1.0, 1.0)
+    geometry = TrajoptPlanner(urdf_path()).geo
+
+    def reaches(wipe):    # no obstacles perceived: the table alone
+        return reachable(wipe, table_pose, table_size, obstacle_boxes([], table_pose, table_size), geometry)
+    resp = call(image(mask.tobytes()), "bin")
+    assert resp.success and resp.message.startswith("bin (staging)"), resp.message
+    expected, _ = next_push(mask, table_size, BinParams(lead=0.025), reaches)
+    got = (resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
+    assert np.allclose(got, expected, atol=1e-5) and reaches(got)
 
 
 @pytest.mark.parametrize("mask_msg, task, words", [
