@@ -22,6 +22,7 @@ import re
 import statistics
 import sys
 import tempfile
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -114,14 +115,14 @@ def run_seed(node, executor, recorder, results, truth, args, seed: int, override
         supervisor.start_all(timeout=120.0, spin=lambda t: executor.spin_once(timeout_sec=t))
         if not spin_until(executor, lambda: truth.latest is not None, 30.0):
             raise RuntimeError("no /sim/truth_summary from wipe_sim")
-        before = truth.latest
+        before, wall0 = truth.latest, time.monotonic()
         rounds = Rounds()
         metrics = run_task(node, executor, recorder, supervisor, args.task, args.max_wipes, args.out, args.timeout,
                            on_feedback=rounds, write_report=False)
         rounds.close()
         t_end = truth.latest["t"]
         spin_until(executor, lambda: truth.latest["t"] > t_end + 0.5 and not results.pending(), 10.0)
-        after = truth.latest
+        after, wall1 = truth.latest, time.monotonic()
         cpu = supervisor.cpu_shares()
     finally:
         supervisor.stop_all()
@@ -131,7 +132,13 @@ def run_seed(node, executor, recorder, results, truth, args, seed: int, override
             "executed": sum(s == "succeeded" for s, _ in stops), "stopped": [m for s, m in stops if s == "stopped"],
             "refused": rounds.refused, "before": before, "after": after, "wall_s": metrics["wall_time_s"],
             "peak_force": after["peak_pad_force"], "ft_peak_force": ft_peak, "contacts": after["contacts"],
-            "cpu_share": cpu}
+            "cpu_share": cpu, "rtf": (after["t"] - before["t"]) / (wall1 - wall0),
+            "iou": (metrics.get("iou_median"), metrics.get("iou_worst"))}
+
+
+def iou_text(iou) -> str:
+    median, worst = iou
+    return "n/a" if median is None else f"median {median:.2f}, worst {worst:.2f}"
 
 
 def seed_line(task: str, r: dict) -> str:
@@ -139,8 +146,8 @@ def seed_line(task: str, r: dict) -> str:
     stops = "; ".join(f"{n}x {k}" for k, n in Counter(map(reason_kind, r["stopped"])).items()) or "none"
     return (f"seed {r['seed']}: {r['message']}\n"
             f"  wipes executed {r['executed']}, refused {r['refused']}, stopped {len(r['stopped'])} | {dirt} | "
-            f"{r['wall_s']:.0f} s | largest normal force {r['peak_force']:.1f} N (contact), "
-            f"{r['ft_peak_force']:.1f} N (F/T)\n  other links touching the table or a chair: {contacts}\n"
+            f"{r['wall_s']:.0f} s (real-time factor {r['rtf']:.2f}) | largest normal force {r['peak_force']:.1f} N (contact), "
+            f"{r['ft_peak_force']:.1f} N (F/T) | perceived-vs-true IoU {iou_text(r['iou'])}\n  other links touching the table or a chair: {contacts}\n"
             f"  controller stops: {stops}\n  CPU share of one core since each node started: "
             + ", ".join(f"{name.removeprefix('wipe_')} {share:.0%}" for name, share in r["cpu_share"].items()))
 
@@ -158,6 +165,10 @@ def summary_line(task: str, rows: list[dict]) -> str:
         start = sum(r["after"]["dirt"]["start"] for r in rows)
         text += (f"; crumbs in the bin {sum(r['after']['dirt']['in_bin'] for r in rows)}/{start}, within 15 cm "
                  f"{sum(r['after']['dirt']['near_centre'] for r in rows)}")
+    ious = [r["iou"] for r in rows if r["iou"][0] is not None]
+    if ious:
+        text += (f"; perceived-vs-true IoU median {statistics.median(m for m, _ in ious):.2f} (of the seeds' "
+                 f"medians), worst {min(w for _, w in ious):.2f}")
     contacts = sum(c["onsets"] for r in rows for c in r["contacts"].values())
     return (text + f"; wall median {statistics.median(r['wall_s'] for r in rows):.0f} s; largest normal force "
             f"{max(r['peak_force'] for r in rows):.1f} N; other-link contacts {contacts} "

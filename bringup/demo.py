@@ -21,7 +21,7 @@ from pathlib import Path
 from wipe_ros2cli import rosenv
 
 from bringup.supervisor import PARAMS_DIR, REPO, GraphProbe, NodeDied, NodeSpec, Supervisor
-from bringup.truth import Truth, cleaned, verdict
+from bringup.truth import Truth, cleaned, mask_iou, verdict
 
 
 def node_specs(task: str, seed: int, rtf: float, gui: bool, overrides: dict[str, dict]) -> list[NodeSpec]:
@@ -140,11 +140,12 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
         print(f"[demo] wipe {fb.wipe_index:2d} {fb.stage:8s} dirty px {fb.dirt_remaining:4d} "
               f"metric {fb.metric:.3f}  ({time.monotonic() - t0:5.1f} s)", flush=True)
         if fb.stage == "observe":
-            truth = recorder.image("/sim/dirt_truth")
+            truth, perceived = recorder.image("/sim/dirt_truth"), recorder.image("/perception/dirt_mask")
             history.append({"wipe": int(fb.wipe_index), "perceived_dirty_px": int(fb.dirt_remaining),
                             "metric": float(fb.metric), "true_dirty_px": None if truth is None
-                            else int(np.count_nonzero(truth)), "time_s": time.monotonic() - t0})
-            snapshots.append((f"after wipe {fb.wipe_index}", recorder.image("/perception/dirt_mask"), truth))
+                            else int(np.count_nonzero(truth)), "time_s": time.monotonic() - t0,
+                            "iou": None if truth is None or perceived is None else mask_iou(perceived, truth)})
+            snapshots.append((f"after wipe {fb.wipe_index}", perceived, truth))
 
     goal_future = client.send_goal_async(WipeTable.Goal(task=task, max_wipes=max_wipes), feedback_callback=feedback)
     while not goal_future.done():
@@ -169,6 +170,9 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
     truth = recorder.image("/sim/dirt_truth")
     if truth is not None:
         metrics["final_true_dirty_px"] = int(np.count_nonzero(truth))
+    ious = [h["iou"] for h in history if h["iou"] is not None]
+    if ious:  # perceived against true dirt at each observation
+        metrics["iou_median"], metrics["iou_worst"] = float(np.median(ious)), float(min(ious))
     if write_report:
         from bringup import report
 

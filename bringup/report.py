@@ -59,7 +59,12 @@ def write_task(folder: Path, metrics: dict, snapshots, camera, table_size=(1.0, 
         ax.set_xlabel("wipe index i")
         ax.set_ylabel("dirty pixels (of 4096)")
         ax.set_title(metrics["task"])
-        ax.legend()
+        ax.legend(loc="upper left")
+        if any(h.get("iou") is not None for h in history):  # perceived against true, per observation
+            iou = ax.twinx()
+            iou.plot(idx, [h.get("iou") for h in history], "^:", color="tab:green")
+            iou.set_ylim(0.0, 1.05)
+            iou.set_ylabel("perceived-vs-true IoU", color="tab:green")
         fig.tight_layout()
         fig.savefig(folder / "dirt_vs_wipe.png", dpi=110)
         plt.close(fig)
@@ -113,7 +118,9 @@ def write_index(out: Path, summary: dict) -> None:
     lines.append("")
     for task, m in summary.items():
         truth = m.get("truth", {}).get("verdict", "no ground truth received")
-        lines += [f"## {task}", "", m["message"], "", f"Ground truth: {truth}", "", f"![masks]({task}/masks.png)", "",
+        iou = (f"Perceived against true dirt, IoU per observation: median {m['iou_median']:.2f}, worst "
+               f"{m['iou_worst']:.2f}" if "iou_median" in m else "No true mask received: no IoU")
+        lines += [f"## {task}", "", m["message"], "", f"Ground truth: {truth}", "", iou, "", f"![masks]({task}/masks.png)", "",
                   f"![dirt vs wipe]({task}/dirt_vs_wipe.png)", "", f"![camera]({task}/camera.png)", ""]
         if m.get("executions"):
             lines += ["| execution | s | peak force N | RMS force error N | max tool error cm |", "| --- | --- | --- | --- | --- |"]

@@ -8,8 +8,10 @@ regulating the pad's normal force from /wiper/wrench with the admittance law of
 Clocks: the control loop runs on a wall (steady) timer at ``control_rate`` so its rate does not
 depend on how often /clock ticks; the trajectory clock (time from start, admittance dt) is the
 node's clock, i.e. sim time with ``use_sim_time`` (default), so the plan advances with the
-physics even when the sim runs slower or faster than real time. The watchdog measures message
-ages on the steady clock, so it also fires when the whole sim (and /clock) freezes.
+physics even when the sim runs slower or faster than real time. A tick steps the controller only
+when that clock advanced (on sim time, at /clock's rate): a step on the same clock and the same
+state would repeat the last command. The watchdog measures message ages on the steady clock at
+every tick, so it also fires when the whole sim (and /clock) freezes.
 
 One goal at a time: a goal arriving while another executes is rejected (a new plan starts from the
 state the old one left, so preempting mid-wipe would jump). A goal that fails validation is accepted
@@ -332,7 +334,9 @@ class ControlNode(Node):
             return self.finish("aborted", stale)
         if not ctrl.safety.watchdog.all_heard():  # a fresh node: the first messages are on their way
             return
-        dt = 0.0 if run.t_prev is None else max(now - run.t_prev, 0.0)
+        if run.t_prev is not None and now <= run.t_prev:
+            return  # no sim time passed since the last step: the same inputs, the same command
+        dt = 0.0 if run.t_prev is None else now - run.t_prev
         run.t_prev = now
         # The trajectory clock runs at real (sim) time while the tool tracks its plan and slower
         # when it lags, so the robot catches up (ControllerConfig.slow_down_error).

@@ -5,7 +5,8 @@ at a time, each re-planned on a fresh mask and each one the robot reaches.
 A pile at the table's centre is at the edge of the arm's reach, and the bin stands where the base
 cannot, so one straight push from the centre into the bin is rarely reachable. :func:`next_push`
 returns the push over the edge when the pile lies in front of the bin opening and that push is
-reachable; otherwise a staging push (any direction, a few lengths) that brings the pile closest to
+reachable (the pad centred on the opening: what lies beside it stays on the table for the next
+push); otherwise a staging push (any direction, a few lengths) that brings the pile closest to
 a point from which the push over the edge is reachable.
 
 Wipes are (x, y, theta, length) in the table frame (m, rad), as everywhere in the planner.
@@ -33,8 +34,10 @@ class NoPush(ValueError):
 class BinParams:
     target: tuple[float, float] = (0.22, 1.0)
     """table-frame point (m) on the edge beside the bin: the middle of the bin's opening"""
-    half_span: float = 0.12
-    """the pile goes over the edge when all of it lies within this (m) of the target along the edge"""
+    half_span: float = 0.08
+    """the pile is pushed over the edge once its centroid lies within this (m) of the target along the edge"""
+    pad_half_width: float = 0.15
+    """half the pad's width across the wipe (m): the band in front of the opening that a push sweeps"""
     run_up: float = 0.10
     """a push starts this far (m) behind the pile's rearmost dirty pixel"""
     lead: float = 0.025
@@ -68,16 +71,18 @@ def pile_spread(mask: np.ndarray, table_size) -> float:
 
 
 def over_edge(pile: np.ndarray, table_size, params: BinParams) -> tuple[float, float, float, float] | None:
-    """The push (normal to the bin's edge) that sweeps the pile (n, 2) over the edge into the bin,
-    its pad ending on the edge; None when part of the pile lies outside the bin's opening."""
+    """The push (normal to the bin's edge, the pad centred on the opening) that sweeps what lies
+    in front of the opening of the pile (n, 2) over the edge into the bin, its pad ending on the
+    edge; None when the pile's centroid lies farther than ``half_span`` from the opening's middle."""
     n, t = edge_frame(params.target, table_size)
     target = np.asarray(params.target, float)
     along = (pile - target) @ t
-    if along.min() < -params.half_span or along.max() > params.half_span:
+    if abs(along.mean()) > params.half_span:
         return None
-    depth = float(np.max((target - pile) @ n)) + params.run_up   # from the edge to the start
+    swept = pile[np.abs(along) <= params.pad_half_width] if np.any(np.abs(along) <= params.pad_half_width) else pile
+    depth = float(np.max((target - swept) @ n)) + params.run_up   # from the edge to the start
     depth = min(depth, float(abs(np.asarray(table_size) @ n)))
-    start = target + t * 0.5 * (along.min() + along.max()) - n * depth
+    start = target - n * depth
     return float(start[0]), float(start[1]), float(np.arctan2(n[1], n[0]) % (2 * np.pi)), depth
 
 
@@ -98,7 +103,7 @@ def pushes(pile: np.ndarray, centre: np.ndarray, table_size, params: BinParams):
 
 
 def next_push(mask: np.ndarray, table_size, params: BinParams = BinParams(),
-              feasible: Feasible | None = None, budget: int = 400) -> tuple[tuple[float, float, float, float], str]:
+              feasible: Feasible | None = None, budget: int = 600) -> tuple[tuple[float, float, float, float], str]:
     """The next push of the pile in ``mask`` toward the bin and what it is ("over the edge" or
     "staging"); raises NoPush when none is found within ``budget`` calls of ``feasible`` (the
     reachability test; None: every push is reachable).

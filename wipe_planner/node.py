@@ -71,8 +71,8 @@ PARAMETERS = {
                               "as in wipe_trajopt"),
     "bin_target": (list(BinParams.target), "task bin: table-frame point (m) on the edge beside the bin, the middle "
                                            "of its opening"),
-    "bin_half_span": (BinParams.half_span, "task bin: the pile is pushed over the edge once all of it lies within "
-                                           "this (m) of bin_target along the edge"),
+    "bin_half_span": (BinParams.half_span, "task bin: the pile is pushed over the edge once its centroid lies "
+                                           "within this (m) of bin_target along the edge"),
     "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),
     "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
 }
@@ -167,7 +167,8 @@ class Planner(Node):
             raise ValueError("the mask has no dirty pixel: nothing to wipe")
         if task == "bin":
             params = BinParams(target=tuple(self.p("bin_target")), half_span=float(self.p("bin_half_span")),
-                               lead=0.5 * float(self.p("wiper_size")[0]))
+                               lead=0.5 * float(self.p("wiper_size")[0]),
+                               pad_half_width=0.5 * float(self.p("wiper_size")[1]))
             wipe, self.push_kind = next_push(mask, tuple(self.p("table_size")), params, self.feasible(avoid))
             return np.array(wipe)
         # the policy sees the inflated mask (§VI); the selection's rollouts start from the mask itself

@@ -42,11 +42,16 @@ def test_a_pile_in_front_of_the_opening_goes_straight_over_the_edge():
     assert end_of(wipe)[1] == pytest.approx(1.0)                # the pad ends on the edge
     rear = dirty_pixel_centres(mask, SIZE)[:, 1].min()
     assert wipe[1] == pytest.approx(rear - BinParams.run_up)   # the run-up behind the pile
+    assert wipe[0] == pytest.approx(0.22)                      # the pad centred on the opening
 
 
-def test_a_pile_wider_than_the_opening_has_no_push_over_the_edge():
-    pile = dirty_pixel_centres(pile_at(0.25, 0.6, half=10), SIZE)   # 0.31 m wide
-    assert over_edge(pile, SIZE, BinParams()) is None
+def test_a_pile_off_the_opening_has_no_push_over_the_edge_and_a_wide_one_is_swept_in_front_of_it():
+    assert over_edge(dirty_pixel_centres(pile_at(0.40, 0.6), SIZE), SIZE, BinParams()) is None
+    wide = dirty_pixel_centres(pile_at(0.25, 0.6, half=12), SIZE)   # 0.38 m wide: more than the pad
+    x, y, theta, length = over_edge(wide, SIZE, BinParams())
+    assert x == pytest.approx(0.22)                                 # the pad centred on the opening
+    swept = wide[np.abs(wide[:, 0] - 0.22) <= BinParams.pad_half_width]
+    assert y == pytest.approx(swept[:, 1].min() - BinParams.run_up) and y + length == pytest.approx(1.0)
 
 
 def test_a_pile_at_the_centre_is_staged_and_each_push_is_reachable():
