@@ -18,6 +18,7 @@ A full run loads both cores of the demo machine for minutes per seed: keep other
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import statistics
 import sys
@@ -120,6 +121,7 @@ def run_seed(node, executor, recorder, results, truth, args, seed: int, override
         metrics = run_task(node, executor, recorder, supervisor, args.task, args.max_wipes, args.out, args.timeout,
                            on_feedback=rounds, write_report=False)
         rounds.close()
+        (args.out / f"{args.task}_{seed}" / "metrics.json").write_text(json.dumps(metrics))  # history, executions
         t_end = truth.latest["t"]
         spin_until(executor, lambda: truth.latest["t"] > t_end + 0.5 and not results.pending(), 10.0)
         after, wall1 = truth.latest, time.monotonic()

@@ -21,7 +21,7 @@ from pathlib import Path
 from wipe_ros2cli import rosenv
 
 from bringup.supervisor import PARAMS_DIR, REPO, GraphProbe, NodeDied, NodeSpec, Supervisor
-from bringup.truth import Truth, cleaned, mask_iou, verdict
+from bringup.truth import Truth, cleaned, verdict
 
 
 def node_specs(task: str, seed: int, rtf: float, gui: bool, overrides: dict[str, dict]) -> list[NodeSpec]:
@@ -126,6 +126,8 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
     from rclpy.action import ActionClient
     from wipe_msgs.action import WipeTable
 
+    from wipe_perception.dirt_mask import iou
+
     client = ActionClient(node, WipeTable, "/wipe_table")
     if not client.wait_for_server(timeout_sec=10.0):
         raise RuntimeError("/wipe_table is not available")
@@ -144,7 +146,7 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
             history.append({"wipe": int(fb.wipe_index), "perceived_dirty_px": int(fb.dirt_remaining),
                             "metric": float(fb.metric), "true_dirty_px": None if truth is None
                             else int(np.count_nonzero(truth)), "time_s": time.monotonic() - t0,
-                            "iou": None if truth is None or perceived is None else mask_iou(perceived, truth)})
+                            "iou": None if truth is None or perceived is None else iou(perceived, truth)})
             snapshots.append((f"after wipe {fb.wipe_index}", perceived, truth))
 
     goal_future = client.send_goal_async(WipeTable.Goal(task=task, max_wipes=max_wipes), feedback_callback=feedback)

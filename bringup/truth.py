@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
-
 SPILLS_LEFT = 0.01
 CRUMBS_IN_BIN = 0.95
 
@@ -56,9 +54,3 @@ def verdict(task: str, before: dict, after: dict) -> str:
     return (f"{word}: {dirt_text(task, before, after)}; largest pad normal force {after['peak_pad_force']:.1f} N; "
             f"other links touching the table or a chair: {contacts_text(after)}")
 
-
-def mask_iou(perceived, true) -> float:
-    """Intersection over union of the dirty cells of two masks (1 when both are clean)."""
-    a, b = np.asarray(perceived) > 0, np.asarray(true) > 0
-    union = np.count_nonzero(a | b)
-    return float(np.count_nonzero(a & b) / union) if union else 1.0

@@ -54,7 +54,8 @@ PARAMETERS = {
     "crumbs_hsv": (CRUMBS_HSV, "HSV ranges of crumbs, 6 numbers per range: h_lo s_lo v_lo h_hi s_hi v_hi "
                    "(OpenCV: H 0-179, S and V 0-255; h_lo > h_hi wraps through red)"),
     "spills_hsv": (SPILLS_HSV, "HSV ranges of spills, same layout as crumbs_hsv"),
-    "inflate_px": (2, "dilate the detected dirt by this many mask pixels (paper §VI: 2)"),
+    "inflate_px": (0, "dilate the detected dirt by this many mask pixels (0: the mask is the detected dirt; "
+                      "the planner inflates it by 2 px for the policy, paper §VI)"),
     "max_dirt_height": (0.03, "dirty points up to this height (m) above the table top count as on the table"),
     "min_table_in_view": (0.9, "warn when a smaller fraction of the table's cells is in the camera's view"),
     "memory": (True, "cells out of view keep their last observation (wipe_perception.dirt_mask.DirtMap); "

@@ -5,7 +5,7 @@
     task: all
     crumbs_hsv: [15.0, 150.0, 60.0, 32.0, 255.0, 255.0]
     spills_hsv: [135.0, 150.0, 50.0, 160.0, 255.0, 255.0]
-    inflate_px: 2
+    inflate_px: 0  # the mask is the detected dirt; the planner inflates it for the policy (paper §VI)
     max_dirt_height: 0.03
     min_table_in_view: 0.9
     memory: true  # cells out of view keep their last observation; /perception/clear_map forgets (false: one frame each)

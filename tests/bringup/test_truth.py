@@ -1,9 +1,6 @@
 """The demo's verdict from the simulator's truth: the targets' thresholds, in words."""
 
-import numpy as np
-import pytest
-
-from bringup.truth import cleaned, mask_iou, verdict
+from bringup.truth import cleaned, verdict
 
 
 def summary(dirty_cells=0, in_bin=0, start=100, near_centre=0, contacts=None, force=12.0):
@@ -26,11 +23,3 @@ def test_crumbs_are_clean_with_95_percent_in_the_bin():
     assert line.startswith("table NOT cleaned: crumbs in the bin 94/100, within 15 cm of the centre 6")
     assert "largest pad normal force 31.5 N" in line and "link_4>chair_1 1x 0.25 s 7 N" in line
 
-
-def test_mask_iou_counts_dirty_cells_of_both_masks():
-    a, b = np.zeros((64, 64), np.uint8), np.zeros((64, 64), np.uint8)
-    assert mask_iou(a, b) == 1.0                   # both clean: nothing missed, nothing invented
-    a[0, :4] = 255
-    b[0, 2:6] = 255
-    assert mask_iou(a, b) == pytest.approx(2 / 6)
-    assert mask_iou(a, np.zeros_like(a)) == 0.0

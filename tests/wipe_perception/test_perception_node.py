@@ -149,7 +149,7 @@ def test_mask_matches_the_pure_pipeline(harness):
     assert (msg.encoding, msg.width, msg.height, msg.header.frame_id) == ("mono8", 64, 64, "table")
     assert msg.header.stamp.sec == 10
     expected = dm.dirt_mask(rgb, depth, K, camera_pose(), TABLE_POSE, TABLE_SIZE,
-                            CRUMBS_HSV + SPILLS_HSV)
+                            CRUMBS_HSV + SPILLS_HSV, inflate_px=0)   # the node's default: the detected dirt
     got = image_to_array(msg)
     assert got.any() and np.array_equal(got, expected)
     markers = h.wait_for("markers")

@@ -55,7 +55,8 @@ def test_mask_from_the_running_sim_matches_its_truth(graph):
     assert "/perception/dirt_mask" in got and "/sim/dirt_truth" in got, "no mask or truth within 60 s"
     mask, truth = image_to_array(got["/perception/dirt_mask"]), image_to_array(got["/sim/dirt_truth"])
     assert truth.any() and got["/perception/dirt_mask"].header.frame_id == "table"
-    assert dm.iou(mask, dm.inflate(truth, 2)) >= 0.8
+    assert dm.iou(mask, truth) >= 0.7      # the detected dirt (the node publishes it uninflated)
+    assert dm.iou(dm.inflate(mask, 2), dm.inflate(truth, 2)) >= 0.9   # as the policy sees it
 
 
 def test_obstacles_from_the_running_sim(graph):
