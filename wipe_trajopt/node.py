@@ -10,6 +10,8 @@ A re-plan of the same wipe warm-starts from the previous plan. Bad requests get 
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 from builtin_interfaces.msg import Duration
 from rcl_interfaces.msg import ParameterDescriptor
@@ -129,8 +131,11 @@ class TrajoptNode(Node):
             self.previous = (wipe, result)
             self.publisher.publish(response.trajectory)
             self.get_logger().info(f"planned in {result.solve_time * 1e3:.0f} ms, contact {result.contact_window}")
-        else:
-            self.get_logger().warn(f"plan failed: {result.message}")
+        else:  # with Planner.plan's arguments (the obstacles grown by the margin), to replay it in-process
+            request_json = json.dumps({"state": np.round(state, 5).tolist(), "wipe": np.round(wipe, 5).tolist(),
+                                       "obstacles": [[np.round(c, 4).tolist(), np.round(sz, 4).tolist(), round(float(yaw), 4)]
+                                                     for c, sz, yaw in boxes]})
+            self.get_logger().warn(f"plan failed: {result.message}; request {request_json}")
         return response
 
 
