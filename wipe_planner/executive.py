@@ -18,7 +18,6 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import Image
@@ -32,6 +31,7 @@ from wipe_sim.baselines import GreedyBaseline
 from wipe_sim.sde import SDEParams
 from wipe_ros2cli import shutdown
 from wipe_ros2cli.action_client import LockedActionClient
+from wipe_ros2cli.executors import HandOffExecutor
 
 PARAMETERS = {
     # name: (default, description)
@@ -49,6 +49,8 @@ PARAMETERS = {
     "shorten_on_failure": ([0.6, 0.35], "when the optimizer refuses a wipe, retry it shortened to these fractions of its length (the policy would propose the same wipe again)"),
     "push_to_bin": (True, "crumbs: once gathered, push the pile into the bin (the planner's task bin) until the "
                           "table is clean"),
+    "pile_spread": (0.04, "crumbs: the pile is pushed on to the bin while the crumbs' spread about their centroid "
+                          "is below this (m², eq. (2) about the pile); above it they are gathered again"),
     "clear_map_on_start": (True, "each goal starts by calling /perception/clear_map (std_srvs/Trigger), so no "
                                  "dirt remembered from before the goal (another scene, a /sim/reset) is wiped"),
     "max_failed_wipes": (3, "wipes in a row that may fail (refused by the optimizer at every length, or stopped by the "
@@ -200,6 +202,7 @@ class Executive(Node):
             task=task, max_wipes=max_wipes, table_size=tuple(self.p("table_size")),
             criterion=mission.CleanCriterion(self.p("crumbs_done_error"), int(self.p("clean_tolerance_px"))),
             shorten_on_failure=tuple(self.p("shorten_on_failure")), push_to_bin=bool(self.p("push_to_bin")),
+            pile_spread=float(self.p("pile_spread")),
             max_failed_wipes=int(self.p("max_failed_wipes")),
             fallback_heuristic=bool(self.p("fallback_heuristic")), unchanged_px=int(self.p("unchanged_px")),
             same_wipe_tolerance=float(self.p("same_wipe_tolerance")))
@@ -265,7 +268,7 @@ class Executive(Node):
 
 def main(args=None) -> None:
     # Several threads: the /wipe_table goal blocks one while services and actions are answered.
-    shutdown.run_node(Executive, args, lambda: MultiThreadedExecutor(num_threads=4))
+    shutdown.run_node(Executive, args, lambda: HandOffExecutor(num_threads=4))
 
 
 if __name__ == "__main__":

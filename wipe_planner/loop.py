@@ -5,7 +5,7 @@ Rules of one goal:
 - Observe before every decision: at the start and after every wipe tried (run, stopped or refused).
 - Done when ``mission.CleanCriterion`` holds; for crumbs with ``push_to_bin`` the gathered pile is
   then pushed into the bin (paper §VI): from the first mask on which the crumbs are gathered, and
-  while they stay one pile (``bin_push.pile_spread`` below the criterion's error), each wipe is the
+  while they stay one pile (``bin_push.pile_spread`` below ``pile_spread``), each wipe is the
   planner's next push toward the bin (task ``bin``), and the goal is done when the mask is clean;
   once the crumbs no longer form one pile the policy gathers them again. Unclean when the planner
   finds no reachable push for a pile, or after ``max_wipes`` wipes that moved the robot; aborted
@@ -80,6 +80,9 @@ class Rules:
     """fractions of its length a refused wipe is retried at, in order"""
     push_to_bin: bool = True
     """crumbs: once gathered, push the pile into the bin (the planner's task ``bin``)"""
+    pile_spread: float = 0.04
+    """crumbs are one pile, to push on to the bin, while their spread about their own centroid is
+    below this (m²): twice the gathering criterion, as a push leaves them along the pad's front"""
     max_failed_wipes: int = 3
     """failed wipes in a row (refused at every length, stopped, skipped) before the goal aborts"""
     fallback_heuristic: bool = True
@@ -219,7 +222,7 @@ class WipeLoop:
         gathered = r.criterion.done(r.task, mask, r.table_size)
         if r.task != "crumbs" or not r.push_to_bin:
             return False, gathered
-        pile = pile_spread(mask, r.table_size) < r.criterion.crumbs_done_error
+        pile = pile_spread(mask, r.table_size) < r.pile_spread
         if to_bin and not pile:
             self.stages.info("the crumbs no longer form one pile: gathering them again")
         elif gathered and not to_bin:

@@ -46,11 +46,12 @@ def yaw_of(q) -> float:
 
 def boxes_of(msg: ObstacleArray, margin: float = 0.0) -> list:
     """ObstacleBox messages -> (centre, size, yaw) tuples (yaw only: the boxes stand on the floor),
-    every box but the one with id ``table`` grown by ``margin`` on each side of its footprint."""
-    def grow(b):
-        return 0.0 if b.id == "table" else 2.0 * margin
+    each grown by ``margin`` on each side of its footprint. The box with id ``table`` is left out:
+    the table is the known one of ``table_pose`` (a LiDAR fit of it, its legs hidden by the bin or
+    a chair, can lie decimetres off and block the robot's own side)."""
     return [((b.pose.position.x, b.pose.position.y, b.pose.position.z),
-             (b.size.x + grow(b), b.size.y + grow(b), b.size.z), yaw_of(b.pose.orientation)) for b in msg.boxes]
+             (b.size.x + 2.0 * margin, b.size.y + 2.0 * margin, b.size.z), yaw_of(b.pose.orientation))
+            for b in msg.boxes if b.id != "table"]
 
 
 def state_of(msg: JointState) -> np.ndarray:

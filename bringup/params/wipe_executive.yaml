@@ -8,6 +8,7 @@
     crumbs_done_error: 0.02
     clean_tolerance_px: 0
     push_to_bin: true
+    pile_spread: 0.04  # m²: crumbs spread more than this about their centroid are gathered again
     shorten_on_failure: [0.6, 0.35]
     clear_map_on_start: true  # each goal starts by calling /perception/clear_map
     max_failed_wipes: 3  # wipes in a row that may fail (optimizer refusal, controller stop) before the goal aborts

@@ -249,6 +249,18 @@ def test_scattered_crumbs_are_gathered_before_the_bin_push():
     assert out.status == "unclean"   # the fake push erased nothing
 
 
+def test_a_pile_pushed_into_a_line_along_the_pad_is_pushed_on():
+    table, tasks = FakeTable(reach=1.0), []
+    table.mask = gathered_pile()
+
+    def execute(plan):   # the push leaves the crumbs along the pad's 0.3 m front, off the centre
+        table.executed.append(plan)
+        table.mask[:] = 0
+        table.mask[52:54, 22:42] = 255
+    WipeLoop(Rules(task="crumbs", max_wipes=2), table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
+    assert tasks == ["bin", "bin"]
+
+
 def test_crumbs_that_no_longer_form_one_pile_are_gathered_again():
     table, tasks = FakeTable(reach=1.0), []
     table.mask = gathered_pile()

@@ -115,12 +115,12 @@ def test_sigint_stops_the_node_without_a_traceback(trajopt):
     assert proc.returncode == 0 and "Traceback" not in stderr, stderr
 
 
-def test_perceived_obstacles_but_the_table_grow_by_the_margin():
+def test_perceived_obstacles_grow_by_the_margin_and_the_perceived_table_is_left_out():
     from wipe_trajopt.node import boxes_of
 
     msg = ObstacleArray(boxes=[ObstacleBox(id="table", size=Vector3(x=1.0, y=1.0, z=0.75)),
                                ObstacleBox(id="chair_0", size=Vector3(x=0.42, y=0.42, z=0.91))])
     msg.boxes[0].pose.orientation.w = msg.boxes[1].pose.orientation.w = 1.0
-    (_, table, _), (_, chair, _) = boxes_of(msg, 0.05)
-    assert table == (1.0, 1.0, 0.75)
+    msg.boxes[0].pose.position.y = 0.26     # a LiDAR fit of the table, off by 26 cm
+    ((_, chair, _),) = boxes_of(msg, 0.05)   # the planner uses the known table_pose instead
     assert chair == pytest.approx((0.52, 0.52, 0.91))
