@@ -10,7 +10,7 @@ spills: the true dirty cells of /sim/dirt_truth's mask before and after and the 
 crumbs: particles in the bin and on the table within 15 cm of its centre (paper §VI); wall time;
 the largest pad normal force (PyBullet's contact forces, every physics step; beside it the
 controller's F/T reading from its feedback); contacts of robot links other than the pad with the
-table or a chair (``wipe_sim.world.TruthTally``, from /sim/truth_summary). Then one summary line.
+table, a chair or the bin (``wipe_sim.world.TruthTally``, from /sim/truth_summary). Then one summary line.
 
 A full run loads both cores of the demo machine for minutes per seed: keep other work off it.
 """
@@ -149,7 +149,7 @@ def seed_line(task: str, r: dict) -> str:
     return (f"seed {r['seed']}: {r['message']}\n"
             f"  wipes executed {r['executed']}, refused {r['refused']}, stopped {len(r['stopped'])} | {dirt} | "
             f"{r['wall_s']:.0f} s (real-time factor {r['rtf']:.2f}) | largest normal force {r['peak_force']:.1f} N (contact), "
-            f"{r['ft_peak_force']:.1f} N (F/T) | perceived-vs-true IoU {iou_text(r['iou'])}\n  other links touching the table or a chair: {contacts}\n"
+            f"{r['ft_peak_force']:.1f} N (F/T) | perceived-vs-true IoU {iou_text(r['iou'])}\n  other links touching the table, a chair or the bin: {contacts}\n"
             f"  controller stops: {stops}\n  CPU share of one core since each node started: "
             + ", ".join(f"{name.removeprefix('wipe_')} {share:.0%}" for name, share in r["cpu_share"].items()))
 

@@ -43,7 +43,7 @@ def dirt_text(task: str, before: dict, after: dict) -> str:
 
 
 def contacts_text(after: dict) -> str:
-    """Robot links other than the pad that touched the table or a chair: onsets, seconds, peak."""
+    """Robot links other than the pad that touched the table, a chair, the bin or a box: onsets, seconds, peak."""
     return ", ".join(f"{k} {c['onsets']}x {c['seconds']:.2f} s {c['peak_force']:.0f} N"
                      for k, c in after["contacts"].items()) or "none"
 
@@ -52,5 +52,5 @@ def verdict(task: str, before: dict, after: dict) -> str:
     """One line: cleaned or not, the true dirt, the largest pad force and the unwanted contacts."""
     word = "table cleaned" if cleaned(task, before, after) else "table NOT cleaned"
     return (f"{word}: {dirt_text(task, before, after)}; largest pad normal force {after['peak_pad_force']:.1f} N; "
-            f"other links touching the table or a chair: {contacts_text(after)}")
+            f"other links touching the table, a chair or the bin: {contacts_text(after)}")
 

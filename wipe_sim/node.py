@@ -12,7 +12,7 @@ Publishes /clock (``clock_rate``, 120 Hz: with the state stream), /joint_states 
 (wipe_msgs/ObstacleArray, frame ``world``, latched: table, chairs, bin) and /sim/truth_summary
 (std_msgs/String, JSON at ``dirt_truth_rate``: sim time ``t`` (s), ``dirt`` (``World.dirt_summary``
 counts), ``dirty_cells`` of the true mask, and since the scene's start ``peak_pad_force`` (N) and
-``contacts`` of robot links other than the pad with the table or a chair, ``wipe_sim.world.TruthTally``),
+``contacts`` of robot links other than the pad with the table, a chair, the bin or a box, ``wipe_sim.world.TruthTally``),
 all for evaluation only.
 
 The camera, LiDAR and truth outputs are rendered only while someone subscribes to them; the

@@ -540,7 +540,7 @@ class World:
         return {"start": self.n_dirt_start, "on_table": int(on.sum()), "in_bin": int(in_bin.sum()),
                 "absorbed": self.dirt.absorbed, "elsewhere": int((~on & ~in_bin).sum()), "near_centre": int(near.sum())}
 
-    def robot_contacts(self, prefixes: tuple[str, ...] = ("table", "chair_")) -> list[tuple[str, str, float]]:
+    def robot_contacts(self, prefixes: tuple[str, ...] = ("table", "chair_", "bin", "box_")) -> list[tuple[str, str, float]]:
         """(robot link, body, normal force N) of every contact point between a robot link other than
         the pad and a static body whose name starts with one of ``prefixes`` (the collisions eq. (9)
         keeps a plan clear of)."""

@@ -1,5 +1,5 @@
 """Ground truth for evaluation (wipe_sim.world): crumbs near the table centre, contacts of robot
-links other than the pad with the table or a chair, and their tally over physics steps."""
+links other than the pad with the table, a chair or the bin, and their tally over physics steps."""
 
 from __future__ import annotations
 
@@ -26,6 +26,15 @@ def test_near_centre_counts_the_crumbs_within_the_radius_of_the_table_centre():
     try:
         assert w.dirt_summary()["near_centre"] == 2
         assert w.dirt_summary(radius=0.2)["near_centre"] == 3
+    finally:
+        w.close()
+
+
+def test_the_base_against_the_bin_is_a_contact_too():
+    w = World(Scene(task="crumbs", seed=0, base_start=(0.84, 0.95, 0.0)))   # overlapping the bin's north half
+    try:
+        w.step(2)
+        assert {(link, body) for link, body, _ in w.robot_contacts()} == {("base_link", "bin")}
     finally:
         w.close()
 
