@@ -60,9 +60,6 @@ PARAMETERS = {
     "min_table_in_view": (0.9, "warn when a smaller fraction of the table's cells is in the camera's view"),
     "min_obstacle_depth": (ob.ObstacleParams.min_depth, "obstacles other than chairs are at least this deep (m) "
                                                         "behind the side the sensors saw"),
-    "obstacle_memory": (True, "obstacles are fitted to the union of the obstacle points of every sweep since the last "
-                              "/perception/clear_map (wipe_perception.obstacles.ObstacleMemory; a static world), "
-                              "false: to each sweep alone"),
     "memory": (True, "cells out of view keep their last observation (wipe_perception.dirt_mask.DirtMap); "
                      "false: each mask is one frame's, cells out of view read clean. /perception/clear_map forgets"),
     "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z of the top (m), yaw (rad)"),
@@ -191,7 +188,6 @@ class PerceptionNode(Node):
         self._n_boxes_shown = 0
         self._odom: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
         self.map = dm.DirtMap()
-        self._obstacles_seen = ob.ObstacleMemory(float(self.p("voxel")))
         self.create_service(Trigger, "/perception/clear_map", self._clear_map)
         self.mask_pub = self.create_publisher(Image, "/perception/dirt_mask", 1)
         self.obstacles_pub = self.create_publisher(ObstacleArray, "/perception/obstacles", 1)
@@ -308,8 +304,7 @@ class PerceptionNode(Node):
 
     def _clear_map(self, _request, response: Trigger.Response) -> Trigger.Response:
         self.map.clear()
-        self._obstacles_seen.clear()
-        response.success, response.message = True, "dirt map cleared: every cell unseen; obstacle points forgotten"
+        response.success, response.message = True, "dirt map cleared: every cell unseen"
         self.get_logger().info(response.message)
         return response
 
@@ -349,13 +344,7 @@ class PerceptionNode(Node):
             points_world = dm.transform_points(T_world_base @ robot.T_base_lidar, points)
             if self._depth_cloud is not None and abs(self._depth_cloud[0] - t) <= self.p("camera_depth_max_age"):
                 points_world = np.concatenate((points_world, self._depth_cloud[1]))
-            params = self.obstacle_params()
-            table_points, points = ob.obstacle_points(points_world, T_world_base, params, self.p("table_pose"), q=self._q)
-            if self.p("obstacle_memory"):
-                if self._obstacles_seen.voxel != params.voxel:
-                    self._obstacles_seen = ob.ObstacleMemory(params.voxel)
-                points = self._obstacles_seen.add(points)
-            boxes = ob.fit_obstacles(points, table_points, params, self.p("table_pose"), viewpoint=T_world_base[:2, 3])
+            boxes = ob.detect_obstacles(points_world, T_world_base, self.obstacle_params(), self.p("table_pose"), q=self._q)
         except Exception as err:  # bad input (ValueError) or a failure inside: log, keep serving
             self._skip("LiDAR cloud", err)
             return

@@ -465,31 +465,6 @@ def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params:
     return fit_obstacles(points, table_points, params, table_pose, floor_z, viewpoint=T_world_base[:2, 3])
 
 
-class ObstacleMemory:
-    """The obstacle points seen since the last :meth:`clear`, one per voxel of edge ``voxel`` (m).
-    One sweep shows an obstacle from one side only (from the robot's start, the bin's near wall:
-    a 2 x 18 cm box); the union of the sweeps shows what the robot has seen of it. The world is
-    taken to be static: a point is forgotten only by :meth:`clear`."""
-
-    def __init__(self, voxel: float):
-        if voxel <= 0:
-            raise ValueError(f"voxel must be > 0, got {voxel}")
-        self.voxel = voxel
-        self._keys = np.zeros((0, 3), np.int64)
-
-    def add(self, points: np.ndarray) -> np.ndarray:
-        """Remember ``points`` (N, 3); all points remembered, at their voxels' centres."""
-        keys = np.floor(np.asarray(points, float).reshape(-1, 3) / self.voxel).astype(np.int64)
-        self._keys = np.unique(np.concatenate((self._keys, keys)), axis=0)
-        return self.points()
-
-    def points(self) -> np.ndarray:
-        return (self._keys + 0.5) * self.voxel
-
-    def clear(self) -> None:
-        self._keys = np.zeros((0, 3), np.int64)
-
-
 def yaw_difference(a: float, b: float, period: float = np.pi / 2) -> float:
     """|a − b| modulo a box's symmetry ``period`` (π/2 for a rectangle up to edge swap), in [0, period/2]."""
     d = (a - b) % period

@@ -182,17 +182,6 @@ def test_a_chair_seen_only_up_to_its_seat_gets_the_known_height():
     assert as_seen.center[2] + as_seen.size[2] / 2 == pytest.approx(0.46, abs=0.02)
 
 
-def test_obstacle_memory_keeps_the_union_of_sweeps_until_cleared():
-    memory = ob.ObstacleMemory(0.02)
-    memory.add(np.array([[1.0, 1.0, 0.3], [1.005, 1.005, 0.305]]))   # one voxel
-    both = memory.add(np.array([[2.0, 1.0, 0.3]]))
-    assert len(both) == 2 and np.allclose(np.sort(both[:, 0]), [1.01, 2.01])
-    memory.clear()
-    assert len(memory.points()) == 0
-    with pytest.raises(ValueError, match="voxel"):
-        ob.ObstacleMemory(0.0)
-
-
 def test_a_thin_box_is_deepened_away_from_the_viewpoint():
     center, size = np.array([1.0, 0.0, 0.3]), np.array([0.02, 0.2, 0.6])
     c, s, _ = ob.deepen(center, size, 0.0, viewpoint=(0.0, 0.0), depth=0.3)

@@ -99,28 +99,23 @@ def test_the_bringup_parameter_file_matches_the_node():
         assert type(value) is type(PARAMETERS[name][0]), name
 
 
-def test_the_bin_seen_from_the_start_and_then_from_its_far_side():
-    """From the robot's start the LiDAR sees the bin's near wall only; the box covers the bin's
-    depth behind it (``min_depth``), and with the sweeps remembered the second view completes it."""
+def test_the_bin_seen_from_the_start_is_as_deep_as_the_bin():
+    """From the robot's start the LiDAR sees the bin's near wall only (2 cm thick); its box covers
+    the bin's depth behind it (``min_depth``)."""
     scene = Scene(task="crumbs", seed=14)
-    memory, found = ob.ObstacleMemory(ob.ObstacleParams().voxel), []
-    for pose in [(0.0, 0.0, 0.0), (0.3, 1.3, -0.8)]:
-        w = World(replace_start(scene, pose))
-        try:
-            points, T_world_lidar = w.lidar()
-            truth = {name: (c, s) for name, c, s, _ in w.obstacle_boxes()}
-        finally:
-            w.close()
-        T_world_base = T_world_lidar @ np.linalg.inv(robot.T_base_lidar)
-        table, rest = ob.obstacle_points(dm.transform_points(T_world_lidar, points), T_world_base, table_pose=scene.table_pose)
-        boxes = ob.fit_obstacles(memory.add(rest), table, table_pose=scene.table_pose, viewpoint=pose[:2])
-        (bin_box,) = [b for b in boxes if b.id.startswith("obstacle")]
-        found.append(bin_box)
+    w = World(scene)
+    try:
+        points, T_world_lidar = w.lidar()
+        truth = {name: (c, s) for name, c, s, _ in w.obstacle_boxes()}
+    finally:
+        w.close()
+    T_world_base = T_world_lidar @ np.linalg.inv(robot.T_base_lidar)
+    boxes = ob.detect_obstacles(dm.transform_points(T_world_lidar, points), T_world_base, table_pose=scene.table_pose)
+    (bin_box,) = [b for b in boxes if b.id.startswith("obstacle")]
     c, s = truth["bin"]
-    first, second = found
-    x_far = max(x for x, _ in footprint_corners(first))
-    assert x_far >= c[0] + s[0] / 2 - 0.03      # the 2 cm wall, deepened back to the bin's far side
-    assert np.all(np.abs(second.center[:2] - c[:2]) < 0.05) and np.all(np.abs(second.size[:2] - s[:2]) < 0.03)
+    x = footprint_corners(bin_box)[:, 0]
+    assert x.min() == pytest.approx(c[0] - s[0] / 2, abs=0.03)   # the wall seen
+    assert x.max() >= c[0] + s[0] / 2 - 0.03                       # and the bin's far side behind it
 
 
 def footprint_corners(box) -> np.ndarray:
@@ -128,8 +123,3 @@ def footprint_corners(box) -> np.ndarray:
     half = box.size[:2] / 2
     return box.center[:2] + np.array([[sx, sy] for sx in (-1, 1) for sy in (-1, 1)]) * half @ u.T
 
-
-def replace_start(scene: Scene, pose) -> Scene:
-    from dataclasses import replace
-
-    return replace(scene, base_start=tuple(pose))
