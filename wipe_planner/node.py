@@ -35,7 +35,7 @@ from wipe_msgs.msg import ObstacleArray, WipeAction
 from wipe_msgs.srv import PlanWipe
 
 from wipe_planner.bin_push import BinParams, next_push
-from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, load_policy, swept_outline
+from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, cut_at_edge, load_policy, swept_outline
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
 from wipe_sim.env import inflate
@@ -176,7 +176,7 @@ class Planner(Node):
                                        feasible=self.feasible(avoid))
         if not np.all(np.isfinite(wipe)):
             raise ValueError(f"the {task} policy returned a non-finite wipe {wipe}")
-        return wipe
+        return cut_at_edge(wipe, tuple(self.p("table_size")))
 
     def feasible(self, avoid=()):
         """wipe -> whether it avoids the ``avoid`` wipes (same start within 5 cm, direction within

@@ -89,6 +89,17 @@ def swept_outline(wipe: tuple[float, float, float, float], along: float, across:
     return np.vstack([corners, corners[:1]])
 
 
+def cut_at_edge(wipe, table_size) -> np.ndarray:
+    """The wipe (x, y, θ, ℓ) with ℓ cut where its end would leave the table (the pad's centre stays
+    on it; the env lets a wipe run off the table, the robot's pad cannot)."""
+    wipe = np.array(wipe, dtype=float)
+    p, d, size = wipe[:2], np.array([np.cos(wipe[2]), np.sin(wipe[2])]), np.asarray(table_size, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(d > 1e-12, (size - p) / d, np.where(d < -1e-12, -p / d, np.inf))
+    wipe[3] = float(np.clip(min(wipe[3], room.min()), 0.0, None))
+    return wipe
+
+
 def _exit_along(p: np.ndarray, d: np.ndarray, nrm: np.ndarray, w: np.ndarray, size: np.ndarray,
                 margin: float) -> np.ndarray:
     """U(w): where the lines p + u d + w nrm leave the table shrunk by ``margin`` going along d, the

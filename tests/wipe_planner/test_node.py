@@ -20,7 +20,7 @@ from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanWipe
 
 from wipe_planner.bin_push import BinParams, next_push
-from wipe_planner.policy import read_policy, save_policy, swept_outline
+from wipe_planner.policy import cut_at_edge, read_policy, save_policy, swept_outline
 from wipe_planner.selection import SelectionParams
 from wipe_sim.robot import urdf_path
 from wipe_trajopt.planner import Planner as TrajoptPlanner
@@ -106,7 +106,7 @@ def test_good_request_is_the_selection_on_the_inflated_mask_and_is_published(pla
 
     def reaches(wipe):    # no obstacles perceived: the table alone
         return reachable(wipe, table_pose, table_size, obstacle_boxes([], table_pose, table_size), geometry)
-    expected = deployed.act(inflate(mask, 2), evidence=mask, feasible=reaches)
+    expected = cut_at_edge(deployed.act(inflate(mask, 2), evidence=mask, feasible=reaches), (1.0, 1.0))
     got = (resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
     assert np.allclose(got, expected, atol=1e-5) and reaches(got)
     assert not np.allclose(got, read_policy(policy_dir / "crumbs").act(mask), atol=1e-5)  # inflation matters

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from wipe_planner.policy import SHIELD_MARGIN, SHIELD_SIGMAS, Policy, reached_dirt, shield
+from wipe_planner.policy import SHIELD_MARGIN, SHIELD_SIGMAS, Policy, cut_at_edge, reached_dirt, shield
 from wipe_planner.sac import Actor, Encoder
 from wipe_sim.env import observe
 from wipe_sim.sde import SDEParams, off_table, simulate_wipe_batch
@@ -233,3 +233,11 @@ def test_the_shield_counts_the_dirt_its_shortened_wipes_reach():
     assert np.array_equal(shielded, shield(wipes, masks, P))
     assert np.array_equal(reached, reached_dirt(shielded, masks, P))
     assert np.any(shielded[:, 3] < wipes[:, 3] - 0.1) and np.any(reached < reached_dirt(wipes, masks, P))
+
+
+def test_a_wipe_is_cut_where_its_end_would_leave_the_table():
+    assert cut_at_edge((0.99, 0.01, 0.3, 0.2), (1.0, 1.0))[3] == pytest.approx(0.01 / np.cos(0.3))
+    assert cut_at_edge((0.5, 0.5, np.pi, 0.8), (1.0, 1.0))[3] == pytest.approx(0.5)
+    assert cut_at_edge((0.5, 0.5, np.pi / 2, 0.3), (1.0, 1.0))[3] == pytest.approx(0.3)   # on the table: kept
+    x, y, theta, length = cut_at_edge((0.2, 0.9, 1.2, 0.5), (1.0, 1.0))
+    assert 0.0 <= x + length * np.cos(theta) <= 1.0 and y + length * np.sin(theta) == pytest.approx(1.0)
