@@ -131,11 +131,15 @@ class TrajoptNode(Node):
         if result.success:
             self.previous = (wipe, result)
             self.publisher.publish(response.trajectory)
-            self.get_logger().info(f"planned in {result.solve_time * 1e3:.0f} ms, contact {result.contact_window}")
-        else:  # with Planner.plan's arguments (the obstacles grown by the margin), to replay it in-process
-            request_json = json.dumps({"state": np.round(state, 5).tolist(), "wipe": np.round(wipe, 5).tolist(),
-                                       "obstacles": [[np.round(c, 4).tolist(), np.round(sz, 4).tolist(), round(float(yaw), 4)]
-                                                     for c, sz, yaw in boxes]})
+        # Each answer names its request as Planner.plan takes it (the obstacles grown by the
+        # margin), to replay it in-process.
+        request_json = json.dumps({"state": np.round(state, 5).tolist(), "wipe": np.round(wipe, 5).tolist(),
+                                   "obstacles": [[np.round(c, 4).tolist(), np.round(sz, 4).tolist(), round(float(yaw), 4)]
+                                                 for c, sz, yaw in boxes]})
+        if result.success:
+            self.get_logger().info(f"planned in {result.solve_time * 1e3:.0f} ms, contact {result.contact_window}; "
+                                   f"request {request_json}")
+        else:
             self.get_logger().warn(f"plan failed: {result.message}; request {request_json}")
         return response
 
