@@ -118,8 +118,14 @@ def run_seed(node, executor, recorder, results, truth, args, seed: int, override
             raise RuntimeError("no /sim/truth_summary from wipe_sim")
         before, wall0 = truth.latest, time.monotonic()
         rounds = Rounds()
-        metrics = run_task(node, executor, recorder, supervisor, args.task, args.max_wipes, args.out, args.timeout,
-                           on_feedback=rounds, write_report=False)
+        try:
+            metrics = run_task(node, executor, recorder, supervisor, args.task, args.max_wipes, args.out, args.timeout,
+                               on_feedback=rounds, write_report=False)
+        except TimeoutError as err:  # the goal was cancelled: score what the robot did until then
+            metrics = {"message": str(err), "success": False, "wall_time_s": args.timeout, "history": [],
+                       "executions": recorder.take_executions()}
+            recorder.wipes.clear()
+            recorder.take_plans()
         rounds.close()
         (args.out / f"{args.task}_{seed}" / "metrics.json").write_text(json.dumps(metrics))  # history, executions
         t_end = truth.latest["t"]
