@@ -53,4 +53,3 @@ def verdict(task: str, before: dict, after: dict) -> str:
     word = "table cleaned" if cleaned(task, before, after) else "table NOT cleaned"
     return (f"{word}: {dirt_text(task, before, after)}; largest pad normal force {after['peak_pad_force']:.1f} N; "
             f"other links touching the table, a chair or the bin: {contacts_text(after)}")
-

@@ -401,20 +401,6 @@ def canonical(center: np.ndarray, size: np.ndarray, yaw: float) -> tuple[np.ndar
     return center, size, float(yaw - turns * np.pi / 2)
 
 
-def obstacle_points(points_world: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams(),
-                    table_pose=None, q=None) -> tuple[np.ndarray, np.ndarray]:
-    """(table points, obstacle points) of a cloud (N, 3) in the world frame, one per voxel: the
-    floor, the robot (and with the joint state ``q`` (10-D) its arm) and what lies on the table
-    top removed; with ``table_pose`` (x, y, z_top, yaw) the points under the known top are the table's."""
-    points = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
-    points = voxel_downsample(remove_floor_and_robot(points, T_world_base, params), params.voxel)
-    if q is not None:
-        points = remove_near_segments(points, arm_segments(q), params.self_filter_radius)
-    if table_pose is None:
-        return np.zeros((0, 3)), points
-    return split_table(points, table_pose, params)
-
-
 def deepen(center: np.ndarray, size: np.ndarray, yaw: float, viewpoint, depth: float):
     """The box (center, size, yaw) with its shorter footprint edge grown to ``depth`` (m), away
     from ``viewpoint`` (xy): the side seen stays, the unseen one moves back."""
@@ -429,15 +415,26 @@ def deepen(center: np.ndarray, size: np.ndarray, yaw: float, viewpoint, depth: f
     return center, size, yaw
 
 
-def fit_obstacles(points: np.ndarray, table_points: np.ndarray, params: ObstacleParams = ObstacleParams(),
-                  table_pose=None, floor_z: float = 0.0, viewpoint=None) -> list[Box]:
-    """Oriented, labelled obstacle boxes from :func:`obstacle_points`' output. Chair-sized
-    obstacles are refitted with the known chair footprint (:func:`fit_known_rectangle`); the
-    others, with the sensor's ``viewpoint`` (xy), are at least ``min_depth`` deep (:func:`deepen`);
-    without ``table_pose`` the table is recognised by its size among the clusters."""
+def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams(),
+                     table_pose=None, floor_z: float = 0.0, q=None) -> list[Box]:
+    """Oriented obstacle boxes (world frame) from a cloud (N, 3) in the world frame: a LiDAR sweep,
+    optionally with the camera's depth points (:func:`depth_points`) stacked on it.
+
+    With ``table_pose`` (x, y, z_top, yaw) the points under the known table top form the table;
+    without it the table is recognised by its size among the clusters. Chair-sized obstacles are
+    refitted with the known chair footprint (:func:`fit_known_rectangle`); the others are at least
+    ``min_depth`` deep behind the side seen from the base (:func:`deepen`). With the joint state
+    ``q`` (10-D) the points on the arm are dropped too.
+    """
+    points = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+    points = voxel_downsample(remove_floor_and_robot(points, T_world_base, params), params.voxel)
+    if q is not None:
+        points = remove_near_segments(points, arm_segments(q), params.self_filter_radius)
     table_fit = None
-    if table_pose is not None and len(table_points) >= params.min_points:
-        table_fit = fit_table(table_points, table_pose, params, floor_z)
+    if table_pose is not None:
+        table_points, points = split_table(points, table_pose, params)
+        if len(table_points) >= params.min_points:
+            table_fit = fit_table(table_points, table_pose, params, floor_z)
     fragments = cluster(points, params.cluster_tolerance)
     fits = []
     for c in merge_fragments(fragments, params):
@@ -450,19 +447,10 @@ def fit_obstacles(points: np.ndarray, table_points: np.ndarray, params: Obstacle
             z_lo = center[2] - size[2] / 2
             size[2] = max(size[2], floor_z + params.chair_height - z_lo)
             center[2] = z_lo + size[2] / 2
-        elif viewpoint is not None and not is_chair(size, params):
-            center, size, yaw = deepen(center, size, yaw, viewpoint, params.min_depth)
+        elif not is_chair(size, params):
+            center, size, yaw = deepen(center, size, yaw, T_world_base[:2, 3], params.min_depth)
         fits.append(canonical(center, size, yaw))
     return label_boxes(fits, params, table_fit)
-
-
-def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams(),
-                     table_pose=None, floor_z: float = 0.0, q=None) -> list[Box]:
-    """Oriented obstacle boxes (world frame) from one cloud (N, 3) in the world frame: a LiDAR
-    sweep, optionally with the camera's depth points (:func:`depth_points`) stacked on it
-    (:func:`obstacle_points`, then :func:`fit_obstacles`)."""
-    table_points, points = obstacle_points(points_world, T_world_base, params, table_pose, q)
-    return fit_obstacles(points, table_points, params, table_pose, floor_z, viewpoint=T_world_base[:2, 3])
 
 
 def yaw_difference(a: float, b: float, period: float = np.pi / 2) -> float:

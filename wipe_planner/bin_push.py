@@ -49,7 +49,7 @@ class BinParams:
     margin: float = 0.10
     """a staging push leaves the pile's centre this far (m) inside the table"""
     depths: tuple[float, ...] = (0.10, 0.20, 0.30, 0.40, 0.50, 0.60)
-    """pile depths (m, from the bin's edge) tried for the push over the edge"""
+    """pile depths (m, from the bin's edge) in front of the opening that the search heads for"""
     min_progress: float = 0.03
     """a staging push must bring the pile this much (m) closer to a reachable push over the edge"""
 
@@ -63,13 +63,6 @@ def edge_frame(target, table_size) -> tuple[np.ndarray, np.ndarray]:
     return n, np.array([-n[1], n[0]])
 
 
-def pile_spread(mask: np.ndarray, table_size) -> float:
-    """Mean squared distance (m²) of the dirty pixel centres to their own centroid (0 if clean):
-    eq. (2) about the pile instead of the table centre."""
-    p = dirty_pixel_centres(mask, table_size)
-    return float(np.sum((p - p.mean(axis=0)) ** 2, axis=1).mean()) if len(p) else 0.0
-
-
 def over_edge(pile: np.ndarray, table_size, params: BinParams) -> tuple[float, float, float, float] | None:
     """The push (normal to the bin's edge, the pad centred on the opening) that sweeps what lies
     in front of the opening of the pile (n, 2) over the edge into the bin, its pad ending on the
@@ -79,7 +72,8 @@ def over_edge(pile: np.ndarray, table_size, params: BinParams) -> tuple[float, f
     along = (pile - target) @ t
     if abs(along.mean()) > params.half_span:
         return None
-    swept = pile[np.abs(along) <= params.pad_half_width] if np.any(np.abs(along) <= params.pad_half_width) else pile
+    in_band = np.abs(along) <= params.pad_half_width
+    swept = pile[in_band] if in_band.any() else pile
     depth = float(np.max((target - swept) @ n)) + params.run_up   # from the edge to the start
     depth = min(depth, float(abs(np.asarray(table_size) @ n)))
     start = target - n * depth

@@ -5,7 +5,7 @@ Rules of one goal:
 - Observe before every decision: at the start and after every wipe tried (run, stopped or refused).
 - Done when ``mission.CleanCriterion`` holds; for crumbs with ``push_to_bin`` the gathered pile is
   then pushed into the bin (paper §VI): from the first mask on which the crumbs are gathered, and
-  while they stay one pile (``bin_push.pile_spread`` below ``pile_spread``), each wipe is the
+  while they stay one pile (``mission.pile_spread`` below ``pile_spread``), each wipe is the
   planner's next push toward the bin (task ``bin``), and the goal is done when the mask is clean;
   once the crumbs no longer form one pile the policy gathers them again. Unclean when the planner
   finds no reachable push for a pile, or after ``max_wipes`` wipes that moved the robot; aborted
@@ -32,7 +32,6 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from wipe_planner import mission
-from wipe_planner.bin_push import pile_spread
 
 
 class Wipe(NamedTuple):
@@ -222,7 +221,7 @@ class WipeLoop:
         gathered = r.criterion.done(r.task, mask, r.table_size)
         if r.task != "crumbs" or not r.push_to_bin:
             return False, gathered
-        pile = pile_spread(mask, r.table_size) < r.pile_spread
+        pile = mission.pile_spread(mask, r.table_size) < r.pile_spread
         if to_bin and not pile:
             self.stages.info("the crumbs no longer form one pile: gathering them again")
         elif gathered and not to_bin:

@@ -21,13 +21,24 @@ def dirty_pixel_centres(mask: np.ndarray, table_size: tuple[float, float]) -> np
     return np.stack([(cols + 0.5) * w / mask.shape[1], (rows + 0.5) * h / mask.shape[0]], axis=1)
 
 
-def crumbs_error(mask: np.ndarray, table_size: tuple[float, float]) -> float:
-    """Eq. (2) read on a mask: mean squared distance (m²) of the dirty pixel centres to the table
-    centre, the reading of wipe_sim.env (there over particles, here over what can be seen); 0 if clean."""
+def _mean_squared_distance(mask: np.ndarray, table_size, centre=None) -> float:
+    """Mean squared distance (m²) of the dirty pixel centres to ``centre`` (None: their centroid); 0 if clean."""
     p = dirty_pixel_centres(mask, table_size)
     if len(p) == 0:
         return 0.0
-    return float(np.sum((p - np.asarray(table_size) / 2.0) ** 2, axis=1).mean())
+    return float(np.sum((p - (p.mean(axis=0) if centre is None else centre)) ** 2, axis=1).mean())
+
+
+def crumbs_error(mask: np.ndarray, table_size: tuple[float, float]) -> float:
+    """Eq. (2) read on a mask: mean squared distance (m²) of the dirty pixel centres to the table
+    centre, the reading of wipe_sim.env (there over particles, here over what can be seen); 0 if clean."""
+    return _mean_squared_distance(mask, table_size, np.asarray(table_size) / 2.0)
+
+
+def pile_spread(mask: np.ndarray, table_size) -> float:
+    """Eq. (2) about the pile instead of the table centre: the dirty pixel centres' mean squared
+    distance (m²) to their own centroid (0 if clean)."""
+    return _mean_squared_distance(mask, table_size)
 
 
 def mask_metric(task: str, mask: np.ndarray, table_size: tuple[float, float]) -> float:

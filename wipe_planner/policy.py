@@ -93,10 +93,9 @@ def cut_at_edge(wipe, table_size) -> np.ndarray:
     """The wipe (x, y, θ, ℓ) with ℓ cut where its end would leave the table (the pad's centre stays
     on it; the env lets a wipe run off the table, the robot's pad cannot)."""
     wipe = np.array(wipe, dtype=float)
-    p, d, size = wipe[:2], np.array([np.cos(wipe[2]), np.sin(wipe[2])]), np.asarray(table_size, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        room = np.where(d > 1e-12, (size - p) / d, np.where(d < -1e-12, -p / d, np.inf))
-    wipe[3] = float(np.clip(min(wipe[3], room.min()), 0.0, None))
+    p, d, nrm = _wipe_frame(wipe[None])
+    room = _exit_along(p, d, nrm, np.zeros((1, 1)), np.asarray(table_size, float), 0.0)[0, 0]
+    wipe[3] = float(np.clip(min(wipe[3], room), 0.0, None))
     return wipe
 
 

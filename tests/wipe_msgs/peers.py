@@ -41,7 +41,7 @@ def fast_discovery_env() -> dict:
 
 @contextmanager
 def node_process(script: Path):
-    """Run ``script`` in this session's ROS domain (fast discovery) until it printed READY; yield
+    """Run ``script`` in the test run's own ROS domain (fast discovery) until it printed READY; yield
     (process, queue of the lines it prints after that); stop it with SIGINT at the end."""
     proc = subprocess.Popen([sys.executable, str(script)], env=fast_discovery_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wipe_planner.bin_push import BinParams, NoPush, edge_frame, next_push, over_edge, pile_spread
-from wipe_planner.mission import dirty_pixel_centres
+from wipe_planner.bin_push import BinParams, NoPush, edge_frame, next_push, over_edge
+from wipe_planner.mission import dirty_pixel_centres, pile_spread
 
 SIZE = (1.0, 1.0)
 

@@ -1,5 +1,5 @@
 """The ``ros2`` command as a user runs it: real subprocesses of the venv's ``bin/ros2`` against one
-shared test node (tests/wipe_ros2cli/cli_test_node.py) in this session's isolated ROS domain."""
+shared test node (tests/wipe_ros2cli/cli_test_node.py) in the test run's own ROS domain."""
 
 from __future__ import annotations
 
