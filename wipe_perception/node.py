@@ -7,7 +7,9 @@ Subscribes /camera/color/image_raw (rgb8), /camera/depth/image_raw (32FC1, metre
 world) and /joint_states (for the arm self-filter of the obstacle clouds). Sensor poses are the base pose at the sensor's stamp composed with the URDF's fixed mounts
 (``wipe_sim.robot``). Obstacles come from the LiDAR sweep together with the last depth image's
 points (the mast camera sees over what blocks the base LiDAR; ``camera_depth_stride`` 0: LiDAR only). Publishes /perception/dirt_mask (mono8 64×64, frame ``table``, stamped with
-its camera frame), /perception/obstacles (wipe_msgs/ObstacleArray, frame ``world``) and
+its camera frame), /perception/obstacles (wipe_msgs/ObstacleArray, frame ``world``: boxes fitted to
+the obstacle points of every sweep until a later ray passes through them,
+:mod:`wipe_perception.obstacle_map`) and
 /perception/markers (the boxes and the mask's dirty cells). The science is in
 :mod:`wipe_perception.dirt_mask` and :mod:`wipe_perception.obstacles`; this file converts messages.
 
@@ -37,6 +39,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
 
 from wipe_perception import dirt_mask as dm
+from wipe_perception import obstacle_map as om
 from wipe_perception import obstacles as ob
 from wipe_ros2cli import shutdown
 from wipe_sim import robot
@@ -62,6 +65,10 @@ PARAMETERS = {
                                                         "behind the side the sensors saw"),
     "memory": (True, "cells out of view keep their last observation (wipe_perception.dirt_mask.DirtMap); "
                      "false: each mask is one frame's, cells out of view read clean. /perception/clear_map forgets"),
+    "obstacle_memory": (True, "obstacle points outlive their sweep until a later ray passes through them "
+                              "(wipe_perception.obstacle_map.ObstacleMemory); false: each sweep's boxes alone"),
+    "obstacle_rate": (2.0, "boxes are fitted and published at most this often (Hz, sim time; every sweep "
+                           "updates the memory)"),
     "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z of the top (m), yaw (rad)"),
     "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
     "sync_tolerance": (0.05, "colour and depth frames pair when their stamps differ by at most this (s)"),
@@ -182,12 +189,15 @@ class PerceptionNode(Node):
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
         self._frames: dict[str, deque[Image]] = {"color": deque(maxlen=5), "depth": deque(maxlen=5)}
         self._info: CameraInfo | None = None
-        self._depth_cloud: tuple[float, np.ndarray] | None = None  # (stamp, world points) of the last depth image
+        # (stamp, world points, camera origin) of the last depth image
+        self._depth_cloud: tuple[float, np.ndarray, np.ndarray] | None = None
         self._q: np.ndarray | None = None  # last joint state, robot.JOINT_NAMES order: the arm self-filter
         self._last_log: dict[str, float] = {}
         self._n_boxes_shown = 0
         self._odom: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
         self.map = dm.DirtMap()
+        self.obstacle_memory = om.ObstacleMemory(self.p("voxel") if self.p("voxel") > 0 else ob.ObstacleParams.voxel)
+        self._boxes_at = -np.inf   # sim time of the last published boxes
         self.create_service(Trigger, "/perception/clear_map", self._clear_map)
         self.mask_pub = self.create_publisher(Image, "/perception/dirt_mask", 1)
         self.obstacles_pub = self.create_publisher(ObstacleArray, "/perception/obstacles", 1)
@@ -291,7 +301,7 @@ class PerceptionNode(Node):
         raw = dm.dirt_mask(rgb, z, K, T_world_cam, self.p("table_pose"), self.p("table_size"),
                            self.hsv_ranges(), 0, self.p("max_dirt_height"))
         stride = int(self.p("camera_depth_stride"))
-        self._depth_cloud = (t, ob.depth_points(z, K, T_world_cam, stride)) if stride > 0 else None
+        self._depth_cloud = (t, ob.depth_points(z, K, T_world_cam, stride), T_world_cam[:3, 3]) if stride > 0 else None
         in_view = dm.visible_cells(z, K, T_world_cam, self.p("table_pose"), self.p("table_size"))
         if not self.p("memory"):
             self.map.clear()  # this frame alone: the cells out of its view read clean
@@ -304,7 +314,8 @@ class PerceptionNode(Node):
 
     def _clear_map(self, _request, response: Trigger.Response) -> Trigger.Response:
         self.map.clear()
-        response.success, response.message = True, "dirt map cleared: every cell unseen"
+        response.success, response.message = True, ("dirt map cleared: every cell unseen (the obstacle memory "
+                                                    "stays: rays clear it)")
         self.get_logger().info(response.message)
         return response
 
@@ -341,10 +352,20 @@ class PerceptionNode(Node):
                 raise ValueError("the cloud has no finite points")
             t = stamp_seconds(msg.header.stamp)
             T_world_base = self._base_pose_at(t)
-            points_world = dm.transform_points(T_world_base @ robot.T_base_lidar, points)
+            T_world_lidar = T_world_base @ robot.T_base_lidar
+            points_world = dm.transform_points(T_world_lidar, points)
+            rays = [(T_world_lidar[:3, 3], points_world)]
             if self._depth_cloud is not None and abs(self._depth_cloud[0] - t) <= self.p("camera_depth_max_age"):
-                points_world = np.concatenate((points_world, self._depth_cloud[1]))
-            boxes = ob.detect_obstacles(points_world, T_world_base, self.obstacle_params(), self.p("table_pose"), q=self._q)
+                rays.append((self._depth_cloud[2], self._depth_cloud[1]))
+            params = self.obstacle_params()
+            table_points, others = ob.obstacle_points(np.concatenate([r[1] for r in rays]), T_world_base, params,
+                                                      self.p("table_pose"), q=self._q)
+            if self.p("obstacle_memory"):
+                others = self.obstacle_memory.update(others, rays, om.base_box(T_world_base, params))
+            if 0.0 <= t - self._boxes_at < 1.0 / max(float(self.p("obstacle_rate")), 1e-3):   # (t back: a sim reset)
+                return
+            self._boxes_at = t
+            boxes = ob.boxes_from(table_points, others, T_world_base, params, self.p("table_pose"))
         except Exception as err:  # bad input (ValueError) or a failure inside: log, keep serving
             self._skip("LiDAR cloud", err)
             return

@@ -415,33 +415,48 @@ def deepen(center: np.ndarray, size: np.ndarray, yaw: float, viewpoint, depth: f
     return center, size, yaw
 
 
-def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams(),
-                     table_pose=None, floor_z: float = 0.0, q=None) -> list[Box]:
-    """Oriented obstacle boxes (world frame) from a cloud (N, 3) in the world frame: a LiDAR sweep,
-    optionally with the camera's depth points (:func:`depth_points`) stacked on it.
-
-    With ``table_pose`` (x, y, z_top, yaw) the points under the known table top form the table;
-    without it the table is recognised by its size among the clusters. Chair-sized obstacles are
-    refitted with the known chair footprint (:func:`fit_known_rectangle`); the others are at least
-    ``min_depth`` deep behind the side seen from the base (:func:`deepen`). With the joint state
-    ``q`` (10-D) the points on the arm are dropped too.
-    """
+def obstacle_points(points_world: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams(),
+                    table_pose=None, q=None) -> tuple[np.ndarray, np.ndarray]:
+    """(table points, the other obstacle points), world frame, of a cloud (N, 3): floor and robot
+    dropped, voxel-downsampled; with the joint state ``q`` (10-D) the points on the arm dropped too.
+    Without ``table_pose`` (x, y, z_top, yaw) no point is the table's."""
     points = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
     points = voxel_downsample(remove_floor_and_robot(points, T_world_base, params), params.voxel)
     if q is not None:
         points = remove_near_segments(points, arm_segments(q), params.self_filter_radius)
+    if table_pose is None:
+        return np.empty((0, 3)), points
+    return split_table(points, table_pose, params)
+
+
+def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams(),
+                     table_pose=None, floor_z: float = 0.0, q=None) -> list[Box]:
+    """Oriented obstacle boxes (world frame) from a cloud (N, 3) in the world frame: a LiDAR sweep,
+    optionally with the camera's depth points (:func:`depth_points`) stacked on it
+    (:func:`obstacle_points`, then :func:`boxes_from`)."""
+    table_points, points = obstacle_points(points_world, T_world_base, params, table_pose, q)
+    return boxes_from(table_points, points, T_world_base, params, table_pose, floor_z)
+
+
+def boxes_from(table_points: np.ndarray, points: np.ndarray, T_world_base: np.ndarray,
+               params: ObstacleParams = ObstacleParams(), table_pose=None, floor_z: float = 0.0) -> list[Box]:
+    """The boxes of :func:`obstacle_points`' output.
+
+    With ``table_pose`` the table's points form the table; without it the table is recognised by
+    its size among the clusters. Chair-sized obstacles are refitted with the known chair footprint
+    (:func:`fit_known_rectangle`); the others are at least ``min_depth`` deep behind the side seen
+    from the base (:func:`deepen`).
+    """
     table_fit = None
-    if table_pose is not None:
-        table_points, points = split_table(points, table_pose, params)
-        if len(table_points) >= params.min_points:
-            table_fit = fit_table(table_points, table_pose, params, floor_z)
+    if table_pose is not None and len(table_points) >= params.min_points:
+        table_fit = fit_table(table_points, table_pose, params, floor_z)
     fragments = cluster(points, params.cluster_tolerance)
     fits = []
     for c in merge_fragments(fragments, params):
         if len(c) < params.min_points:
             continue
         center, size, yaw = fit_box(c, floor_z)
-        known = fit_known_rectangle(footprint(c), params.chair_size) if is_chair(size, params) else None
+        known = fit_known_rectangle(footprint(c, 0.02), params.chair_size, yaw_step_deg=2.0) if is_chair(size, params) else None
         if known is not None:
             center[:2], size[:2], yaw = known
             z_lo = center[2] - size[2] / 2

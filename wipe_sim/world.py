@@ -350,6 +350,14 @@ class World:
             raise ValueError(f"base command (v, omega) = {u} exceeds the limits ±{limit}")
         self._cmd_base = u
 
+    def place_base(self, x: float, y: float, yaw: float) -> None:
+        """Put the base at world (x [m], y [m], yaw [rad]) at rest, arm as it is (a teleport: for
+        sensing from chosen poses, not a motion)."""
+        for j, value in zip(self._j[:3], (x, y, yaw)):
+            p.resetJointState(self.robot, j, float(value), 0.0, physicsClientId=self.client)
+        self._cmd_base = np.zeros(2)
+        self._base_velocity = np.zeros(2)
+
     def _check_arm(self, q: np.ndarray) -> None:
         if q.shape != (7,):
             raise ValueError(f"arm command needs 7 joint positions, got shape {q.shape}")

@@ -9,6 +9,8 @@
     max_dirt_height: 0.03
     min_table_in_view: 0.9
     memory: true  # cells out of view keep their last observation; /perception/clear_map forgets (false: one frame each)
+    obstacle_memory: true  # obstacle points stay until a later ray passes through them (false: each sweep alone)
+    obstacle_rate: 2.0  # Hz: boxes fitted and published (every sweep updates the memory)
     table_pose: [0.6, -0.5, 0.75, 0.0]
     table_size: [1.0, 1.0]
     sync_tolerance: 0.05
