@@ -30,6 +30,46 @@ from wipe_perception import obstacles as ob
 from wipe_sim import robot
 from wipe_sim.world import Scene, World
 
+def _rot(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def corners(center, size, yaw) -> np.ndarray:
+    """The four footprint corners (4, 2) of a box, world xy."""
+    half = np.asarray(size, float)[:2] / 2
+    local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half
+    return local @ _rot(yaw).T + np.asarray(center, float)[:2]
+
+
+def footprints_overlap(a: tuple, b: tuple) -> bool:
+    """Whether the footprints of boxes ``a`` and ``b`` (center, size, yaw) intersect (separating axes)."""
+    ca, cb = corners(*a), corners(*b)
+    for yaw in (a[2], b[2]):
+        for axis in _rot(yaw).T:
+            pa, pb = ca @ axis, cb @ axis
+            if pa.max() < pb.min() or pb.max() < pa.min():
+                return False
+    return True
+
+
+def inside(points: np.ndarray, box: tuple, shrink: float = 0.0) -> np.ndarray:
+    """Boolean (N,): which points (N, 3) lie in ``box`` (center, size, yaw) shrunk by ``shrink`` (m)."""
+    center, size, yaw = box
+    local = points - center
+    local[:, :2] = local[:, :2] @ _rot(yaw)
+    return np.all(np.abs(local) <= np.asarray(size) / 2 - shrink, axis=1)
+
+
+def base_box(T_world_base: np.ndarray, params: ob.ObstacleParams = ob.ObstacleParams()) -> tuple:
+    """The robot's box (center, size, yaw), world frame: ``robot_box`` up to ``robot_height``."""
+    x_lo, x_hi, y_lo, y_hi = params.robot_box
+    center = T_world_base[:3, :3] @ np.array([(x_lo + x_hi) / 2, (y_lo + y_hi) / 2, 0.0]) + T_world_base[:3, 3]
+    center[2] = params.robot_height / 2
+    yaw = float(np.arctan2(T_world_base[1, 0], T_world_base[0, 0]))
+    return center, np.array([x_hi - x_lo, y_hi - y_lo, params.robot_height]), yaw
+
+
 GRID = 0.02
 TRUTH_SHRINK = 0.03   # a fit within 3 cm is not a miss (the planners grow each box by 5 cm)
 
@@ -51,7 +91,7 @@ def covered(points: np.ndarray, boxes) -> np.ndarray:
     for center, size, yaw in boxes:
         flat = points.copy()
         flat[:, 2] = center[2]
-        hit |= om.inside(flat, (center, size, yaw))
+        hit |= inside(flat, (center, size, yaw))
     return hit
 
 
@@ -77,8 +117,8 @@ def route(world: World, scene: Scene, n: int) -> list[tuple[float, float, float]
         r = 0.65 + 0.5 * max(w, h) / max(abs(d[0]), abs(d[1]))   # 0.65 m outside the square table
         xy = centre + r * d
         pose = (float(xy[0]), float(xy[1]), float(a + np.pi))
-        base = om.base_box(robot.T_world_base(*pose), params)
-        if not any(om.footprints_overlap(base, o) for o in obstacles):
+        base = base_box(robot.T_world_base(*pose), params)
+        if not any(footprints_overlap(base, o) for o in obstacles):
             poses.append(pose)
     return poses
 
@@ -115,7 +155,7 @@ def main() -> None:
             sweep = ob.boxes_from(table_points, rest, T_base, params, scene.table_pose)
             t0 = time.perf_counter()
             remembered = memory.update(rest, [(T_lidar[:3, 3], lidar_world), (T_cam[:3, 3], depth_world)],
-                                       om.base_box(T_base, params))
+                                       lambda pts: ob.on_robot(pts, T_base, params, q))
             mapped = ob.boxes_from(table_points, remembered, T_base, params, scene.table_pose)
             t_map.append(time.perf_counter() - t0)
             for name, boxes in (("sweep", sweep), ("map", mapped)):

@@ -9,7 +9,7 @@ world) and /joint_states (for the arm self-filter of the obstacle clouds). Senso
 points (the mast camera sees over what blocks the base LiDAR; ``camera_depth_stride`` 0: LiDAR only). Publishes /perception/dirt_mask (mono8 64×64, frame ``table``, stamped with
 its camera frame), /perception/obstacles (wipe_msgs/ObstacleArray, frame ``world``: boxes fitted to
 the obstacle points of every sweep until a later ray passes through them,
-:mod:`wipe_perception.obstacle_map`) and
+:mod:`wipe_perception.obstacle_map`; the points themselves on /perception/obstacle_points) and
 /perception/markers (the boxes and the mask's dirty cells). The science is in
 :mod:`wipe_perception.dirt_mask` and :mod:`wipe_perception.obstacles`; this file converts messages.
 
@@ -189,9 +189,9 @@ class PerceptionNode(Node):
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
         self._frames: dict[str, deque[Image]] = {"color": deque(maxlen=5), "depth": deque(maxlen=5)}
         self._info: CameraInfo | None = None
-        # (stamp, world points, camera origin) of the last depth image
-        self._depth_cloud: tuple[float, np.ndarray, np.ndarray] | None = None
-        self._q: np.ndarray | None = None  # last joint state, robot.JOINT_NAMES order: the arm self-filter
+        # (stamp, world points, those the robot did not occupy, camera origin) of the last depth image
+        self._depth_cloud: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._joints: deque[tuple[float, np.ndarray]] = deque(maxlen=200)  # (stamp, q in robot.JOINT_NAMES order)
         self._last_log: dict[str, float] = {}
         self._n_boxes_shown = 0
         self._odom: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
@@ -202,6 +202,7 @@ class PerceptionNode(Node):
         self.mask_pub = self.create_publisher(Image, "/perception/dirt_mask", 1)
         self.obstacles_pub = self.create_publisher(ObstacleArray, "/perception/obstacles", 1)
         self.markers_pub = self.create_publisher(MarkerArray, "/perception/markers", 1)
+        self.obstacle_points_pub = self.create_publisher(PointCloud2, "/perception/obstacle_points", 1)
         sensor_qos = qos_profile_sensor_data
         self.create_subscription(Image, "/camera/color/image_raw", lambda m: self._on_frame("color", m), sensor_qos)
         self.create_subscription(Image, "/camera/depth/image_raw", lambda m: self._on_frame("depth", m), sensor_qos)
@@ -236,10 +237,10 @@ class PerceptionNode(Node):
         position = dict(zip(msg.name, msg.position))
         q = np.array([position.get(name, np.nan) for name in robot.JOINT_NAMES])
         if np.all(np.isfinite(q)):
-            self._q = q
+            self._joints.append((stamp_seconds(msg.header.stamp), q))
         else:
             self._warn(f"/joint_states lacks {[n for n, v in zip(robot.JOINT_NAMES, q) if not np.isfinite(v)]}: "
-                       "the arm self-filter uses the last complete state")
+                       "the arm self-filter uses the complete states")
 
     def _on_odom(self, msg: Odometry) -> None:
         self._odom.append((stamp_seconds(msg.header.stamp), pose_to_matrix(msg.pose.pose)))
@@ -273,6 +274,17 @@ class PerceptionNode(Node):
             raise ValueError(f"nearest /odom is {abs(stamp - t):.2f} s from the sensor frame")
         return T
 
+    def _q_at(self, t: float) -> np.ndarray | None:
+        """The joint state nearest to time ``t`` (None when none is within ``odom_tolerance``: no arm filter)."""
+        if not self._joints:
+            return None
+        stamp, q = min(self._joints, key=lambda s: abs(s[0] - t))
+        return q if abs(stamp - t) <= self.p("odom_tolerance") else None
+
+    def _robot_free(self, points: np.ndarray, t: float) -> np.ndarray:
+        """The points (N, 3, world) the robot did not occupy at time ``t`` (base and arm at that time)."""
+        return points[~ob.on_robot(points, self._base_pose_at(t), self.obstacle_params(), self._q_at(t))]
+
     # ---- dirt mask --------------------------------------------------------------------------------
 
     def hsv_ranges(self) -> np.ndarray:
@@ -301,7 +313,11 @@ class PerceptionNode(Node):
         raw = dm.dirt_mask(rgb, z, K, T_world_cam, self.p("table_pose"), self.p("table_size"),
                            self.hsv_ranges(), 0, self.p("max_dirt_height"))
         stride = int(self.p("camera_depth_stride"))
-        self._depth_cloud = (t, ob.depth_points(z, K, T_world_cam, stride), T_world_cam[:3, 3]) if stride > 0 else None
+        if stride > 0:   # the robot filtered out at the image's own time: it moves before the next sweep
+            cloud = ob.depth_points(z, K, T_world_cam, stride)
+            self._depth_cloud = (t, cloud, self._robot_free(cloud, t), T_world_cam[:3, 3])
+        else:
+            self._depth_cloud = None
         in_view = dm.visible_cells(z, K, T_world_cam, self.p("table_pose"), self.p("table_size"))
         if not self.p("memory"):
             self.map.clear()  # this frame alone: the cells out of its view read clean
@@ -355,13 +371,15 @@ class PerceptionNode(Node):
             T_world_lidar = T_world_base @ robot.T_base_lidar
             points_world = dm.transform_points(T_world_lidar, points)
             rays = [(T_world_lidar[:3, 3], points_world)]
+            returns = [self._robot_free(points_world, t)]
             if self._depth_cloud is not None and abs(self._depth_cloud[0] - t) <= self.p("camera_depth_max_age"):
-                rays.append((self._depth_cloud[2], self._depth_cloud[1]))
+                rays.append((self._depth_cloud[3], self._depth_cloud[1]))
+                returns.append(self._depth_cloud[2])
             params = self.obstacle_params()
-            table_points, others = ob.obstacle_points(np.concatenate([r[1] for r in rays]), T_world_base, params,
-                                                      self.p("table_pose"), q=self._q)
+            table_points, others = ob.obstacle_points(np.concatenate(returns), T_world_base, params, self.p("table_pose"))
             if self.p("obstacle_memory"):
-                others = self.obstacle_memory.update(others, rays, om.base_box(T_world_base, params))
+                q = self._q_at(t)
+                others = self.obstacle_memory.update(others, rays, lambda p: ob.on_robot(p, T_world_base, params, q))
             if 0.0 <= t - self._boxes_at < 1.0 / max(float(self.p("obstacle_rate")), 1e-3):   # (t back: a sim reset)
                 return
             self._boxes_at = t
@@ -370,6 +388,7 @@ class PerceptionNode(Node):
             self._skip("LiDAR cloud", err)
             return
         header = Header(stamp=msg.header.stamp, frame_id="world")
+        self.obstacle_points_pub.publish(xyz_to_cloud(others, msg.header.stamp, "world"))
         box_msgs = [box_to_msg(b) for b in boxes]
         self.obstacles_pub.publish(ObstacleArray(header=header, boxes=box_msgs))
         self.markers_pub.publish(MarkerArray(markers=self._box_markers(header, box_msgs)))

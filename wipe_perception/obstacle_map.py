@@ -8,55 +8,15 @@ far side, and a chair seen edge-on is fitted off its place. The planners take th
 - each sweep marks the voxels of its returns (floor, robot and arm dropped) occupied;
 - a voxel that a ray of the sweep crosses before its return is seen free and is cleared, unless
   the same sweep also returned from it (the obstacle layer of a costmap clears by ray tracing the same way);
-- the voxels under the robot's base are free: the robot stands there.
+- the voxels the robot occupies now (its base, its arm) are free.
 """
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 from scipy.spatial import cKDTree
-
-from wipe_perception.obstacles import ObstacleParams
-
-
-def _rot(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s], [s, c]])
-
-
-def corners(center, size, yaw) -> np.ndarray:
-    """The four footprint corners (4, 2) of a box, world xy."""
-    half = np.asarray(size, float)[:2] / 2
-    local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half
-    return local @ _rot(yaw).T + np.asarray(center, float)[:2]
-
-
-def footprints_overlap(a: tuple, b: tuple) -> bool:
-    """Whether the footprints of boxes ``a`` and ``b`` (center, size, yaw) intersect (separating axes)."""
-    ca, cb = corners(*a), corners(*b)
-    for yaw in (a[2], b[2]):
-        for axis in _rot(yaw).T:
-            pa, pb = ca @ axis, cb @ axis
-            if pa.max() < pb.min() or pb.max() < pa.min():
-                return False
-    return True
-
-
-def inside(points: np.ndarray, box: tuple, shrink: float = 0.0) -> np.ndarray:
-    """Boolean (N,): which points (N, 3) lie in ``box`` (center, size, yaw) shrunk by ``shrink`` (m)."""
-    center, size, yaw = box
-    local = points - center
-    local[:, :2] = local[:, :2] @ _rot(yaw)
-    return np.all(np.abs(local) <= np.asarray(size) / 2 - shrink, axis=1)
-
-
-def base_box(T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams()) -> tuple:
-    """The robot's box (center, size, yaw), world frame: ``robot_box`` up to ``robot_height``."""
-    x_lo, x_hi, y_lo, y_hi = params.robot_box
-    center = T_world_base[:3, :3] @ np.array([(x_lo + x_hi) / 2, (y_lo + y_hi) / 2, 0.0]) + T_world_base[:3, 3]
-    center[2] = params.robot_height / 2
-    yaw = float(np.arctan2(T_world_base[1, 0], T_world_base[0, 0]))
-    return center, np.array([x_hi - x_lo, y_hi - y_lo, params.robot_height]), yaw
 
 
 class ObstacleMemory:
@@ -76,19 +36,21 @@ class ObstacleMemory:
         ijk = np.floor(points / self.voxel).astype(np.int64) + (1 << 20)    # ±20 km at 2 cm
         return (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
 
-    def update(self, returns: np.ndarray, rays: list[tuple[np.ndarray, np.ndarray]], base: tuple) -> np.ndarray:
+    def update(self, returns: np.ndarray, rays: list[tuple[np.ndarray, np.ndarray]],
+               robot: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
         """Fuse one sweep; return the remembered points (K, 3).
 
         ``returns``: the sweep's obstacle points (N, 3) (floor, robot and arm dropped); ``rays``:
         (origin (3,), ends (M, 3)) per sensor, every return of the sweep, to clear along;
-        ``base``: the robot base's box (center, size, yaw), cleared.
+        ``robot``: which of some points (N, 3) the robot occupies now (boolean (N,)): they are cleared
+        (:func:`wipe_perception.obstacles.on_robot`).
         """
         returns = np.asarray(returns, float).reshape(-1, 3)
         new_keys = self._key(returns)
         free = np.concatenate([self._crossed(np.asarray(o, float), np.asarray(e, float).reshape(-1, 3)) for o, e in rays]
                               or [np.empty(0, np.int64)])
         keep = ~np.isin(self.keys, free) & ~np.isin(self.keys, new_keys)
-        keep &= ~inside(self.points, base)
+        keep &= ~np.asarray(robot(self.points), bool)
         keys = np.concatenate((self.keys[keep], new_keys))
         points = np.concatenate((self.points[keep], returns))
         keys, first = np.unique(keys[::-1], return_index=True)          # one point per voxel, the newest

@@ -115,11 +115,24 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
 def remove_floor_and_robot(points: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams) -> np.ndarray:
     """Drop non-finite points, the floor (z ≤ floor_height) and the points above the robot's footprint."""
     points = points[np.all(np.isfinite(points), axis=1)]
+    return points[(points[:, 2] > params.floor_height) & ~on_base(points, T_world_base, params)]
+
+
+def on_base(points: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams) -> np.ndarray:
+    """Boolean (N,): which points (N, 3) lie above the robot's footprint (``robot_box``), up to ``robot_height``."""
     p_base = (points - T_world_base[:3, 3]) @ T_world_base[:3, :3]
     x_lo, x_hi, y_lo, y_hi = params.robot_box
-    on_robot = ((p_base[:, 0] >= x_lo) & (p_base[:, 0] <= x_hi) & (p_base[:, 1] >= y_lo) & (p_base[:, 1] <= y_hi)
-                & (points[:, 2] <= params.robot_height))
-    return points[(points[:, 2] > params.floor_height) & ~on_robot]
+    return ((p_base[:, 0] >= x_lo) & (p_base[:, 0] <= x_hi) & (p_base[:, 1] >= y_lo) & (p_base[:, 1] <= y_hi)
+            & (points[:, 2] <= params.robot_height))
+
+
+def on_robot(points: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams, q=None) -> np.ndarray:
+    """Boolean (N,): which points the robot occupies, its base (:func:`on_base`) and, with the joint
+    state ``q`` (10-D), its arm (within ``self_filter_radius`` of :func:`arm_segments`)."""
+    mask = on_base(points, T_world_base, params)
+    if q is not None and len(points):
+        mask |= near_segments(points, arm_segments(q), params.self_filter_radius)
+    return mask
 
 
 @functools.cache
@@ -142,12 +155,17 @@ def arm_segments(q: np.ndarray) -> np.ndarray:
 def remove_near_segments(points: np.ndarray, segments: np.ndarray, radius: float) -> np.ndarray:
     """Drop the points within ``radius`` of any segment: a self-filter for the robot's arm (which the
     mast camera sees when it reaches out; the base is :func:`remove_floor_and_robot`'s)."""
+    return points[~near_segments(points, segments, radius)]
+
+
+def near_segments(points: np.ndarray, segments: np.ndarray, radius: float) -> np.ndarray:
+    """Boolean (N,): which points lie within ``radius`` (m) of any segment (K, 2, 3)."""
     if len(points) == 0 or len(segments) == 0 or radius <= 0:
-        return points
+        return np.zeros(len(points), bool)
     a, ab = segments[:, 0], segments[:, 1] - segments[:, 0]                     # (K, 3)
     t = np.einsum("nkj,kj->nk", points[:, None, :] - a, ab) / np.maximum((ab ** 2).sum(1), 1e-12)
     closest = a + np.clip(t, 0.0, 1.0)[..., None] * ab                          # (N, K, 3)
-    return points[np.linalg.norm(points[:, None, :] - closest, axis=-1).min(1) > radius]
+    return np.linalg.norm(points[:, None, :] - closest, axis=-1).min(1) <= radius
 
 
 def split_table(points: np.ndarray, table_pose, params: ObstacleParams) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,12 @@ from wipe_sim import robot
 from wipe_sim.world import Scene, World
 
 ORIGIN = np.array([0.0, 0.0, 0.3])
-FAR_BASE = (np.array([-5.0, -5.0, 1.0]), np.array([0.7, 0.6, 2.0]), 0.0)   # a base box far from everything
+PARAMS = ob.ObstacleParams()
+
+
+def FAR_BASE(points):
+    """The robot far from everything: it occupies none of the points."""
+    return ob.on_robot(points, robot.T_world_base(-5.0, -5.0, 0.0), PARAMS)
 
 
 def wall(x: float, n: int = 40) -> np.ndarray:
@@ -41,20 +46,21 @@ def test_rays_through_a_remembered_obstacle_clear_it_and_rays_ending_on_it_do_no
     assert len(memory.update(wall(1.0), [(ORIGIN, beyond), (ORIGIN, wall(1.0))], FAR_BASE)) == n0
 
 
-def test_points_under_the_base_are_the_robot():
+def test_points_the_robot_occupies_now_are_the_robot():
     memory = om.ObstacleMemory(0.02)
     memory.update(wall(1.0), [(ORIGIN, wall(1.0))], FAR_BASE)
-    base = om.base_box(robot.T_world_base(1.0, 0.0, 0.0))
-    assert len(memory.update(np.empty((0, 3)), [], base)) == 0
+    assert len(memory.update(np.empty((0, 3)), [], lambda p: ob.on_robot(p, robot.T_world_base(1.0, 0.0, 0.0), PARAMS))) == 0
+    # the arm alone (q's base joints put it over the wall's top; the base box is far away)
+    memory.update(wall(1.0), [(ORIGIN, wall(1.0))], FAR_BASE)
+    q = np.r_[0.7, 0.0, 0.0, robot.HOME_ARM_Q]
+    near = ob.near_segments(memory.points, ob.arm_segments(q), PARAMS.self_filter_radius)
+    assert near.any() and not near.all()
+    left = memory.update(np.empty((0, 3)), [], lambda p: ob.on_robot(p, robot.T_world_base(-5.0, -5.0, 0.0), PARAMS, q))
+    assert len(left) == len(near) - near.sum()
 
 
-def test_footprints_overlap():
-    a = (np.zeros(3), np.array([1.0, 1.0, 1.0]), 0.0)
-    assert om.footprints_overlap(a, (np.array([0.9, 0.0, 0.0]), np.array([1.0, 1.0, 1.0]), 0.0))
-    assert not om.footprints_overlap(a, (np.array([1.1, 0.0, 0.0]), np.array([1.0, 1.0, 1.0]), 0.0))
-    # a diamond whose corner would reach in were it axis-aligned: 1.2 m away, half diagonal 0.71 m
-    assert not om.footprints_overlap(a, (np.array([1.25, 1.25, 0.0]), np.array([1.0, 1.0, 1.0]), np.pi / 4))
-    assert om.footprints_overlap(a, (np.array([1.15, 0.0, 0.0]), np.array([1.0, 1.0, 1.0]), np.pi / 4))
+def _rot(yaw: float) -> np.ndarray:
+    return np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +82,8 @@ def sense(world, scene, pose, memory=None):
     table_points, others = ob.obstacle_points(np.concatenate((lidar, camera)), T_base, params, scene.table_pose,
                                               world.joint_state()[0])
     if memory is not None:
-        others = memory.update(others, [(T_lidar[:3, 3], lidar), (T_cam[:3, 3], camera)], om.base_box(T_base, params))
+        others = memory.update(others, [(T_lidar[:3, 3], lidar), (T_cam[:3, 3], camera)],
+                               lambda p: ob.on_robot(p, T_base, params, world.joint_state()[0]))
     return ob.boxes_from(table_points, others, T_base, params, scene.table_pose)
 
 
@@ -88,7 +95,8 @@ def test_the_bin_behind_the_table_is_remembered(world):
     far = (0.49, -1.06, 7.33)
 
     def covers_bin(boxes):
-        return any(om.inside(bin_center[None], b.as_tuple())[0] for b in boxes if b.id != "table")
+        return any(np.all(np.abs(_rot(-b.yaw) @ (bin_center[:2] - b.center[:2])) <= b.size[:2] / 2)
+                   for b in boxes if b.id != "table")
 
     assert not covers_bin(sense(world, scene, far))
     memory = om.ObstacleMemory(0.02)
