@@ -55,8 +55,10 @@ PARAMETERS = {
                                  "dirt remembered from before the goal (another scene, a /sim/reset) is wiped"),
     "max_failed_wipes": (3, "wipes in a row that may fail (refused by the optimizer at every length, or stopped by the "
                             "controller's safety checks) before the goal aborts; after a failure the loop observes again"),
-    "fallback_heuristic": (True, "when the optimizer refuses the policy's wipe at every length, try the greedy "
-                                 "heuristic's wipe on the same mask (the policy would propose the same wipe again)"),
+    "replans": (1, "when the optimizer refuses the policy's wipe at every length, ask the planner this many more "
+                   "times in the same round, every refused wipe avoided"),
+    "fallback_heuristic": (True, "when the optimizer refuses the planner's wipes at every length, try the greedy "
+                                 "heuristic's wipe on the same mask"),
     "unchanged_px": (2, "a wipe that ran to its end changed nothing when at most this many mask pixels changed; "
                         "the planner's proposal of such a wipe again on that evidence is not executed "
                         "(fallback or skip)"),
@@ -203,7 +205,7 @@ class Executive(Node):
             criterion=mission.CleanCriterion(self.p("crumbs_done_error"), int(self.p("clean_tolerance_px"))),
             shorten_on_failure=tuple(self.p("shorten_on_failure")), push_to_bin=bool(self.p("push_to_bin")),
             pile_spread=float(self.p("pile_spread")),
-            max_failed_wipes=int(self.p("max_failed_wipes")),
+            max_failed_wipes=int(self.p("max_failed_wipes")), replans=int(self.p("replans")),
             fallback_heuristic=bool(self.p("fallback_heuristic")), unchanged_px=int(self.p("unchanged_px")),
             same_wipe_tolerance=float(self.p("same_wipe_tolerance")))
 

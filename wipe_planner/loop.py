@@ -11,14 +11,15 @@ Rules of one goal:
   finds no reachable push for a pile, or after ``max_wipes`` wipes that moved the robot; aborted
   after ``max_failed_wipes`` failed wipes in a row, on an error, or on cancel.
 - A refused wipe is retried shortened (``shorten_on_failure``: same start and direction); a policy
-  wipe refused at every length gives way to the fallback heuristic's wipe on the same mask.
+  wipe refused at every length gives way, in the same round, to up to ``replans`` further
+  proposals of the planner (every refused wipe avoided), then to the fallback heuristic's wipe.
 - A wipe that changed nothing is not planned again on the same evidence: while the masks seen
   since a wipe ran to its end differ from the mask it was planned on in at most ``unchanged_px``
   pixels, a proposal with both ends within ``same_wipe_tolerance`` of such an idle wipe is
   replaced by the fallback's wipe, and the round is a failed (skipped) wipe when that repeats one too.
-- Nor is a wipe the optimizer refused at every length, until a wipe runs (a refusal moves nothing,
-  and perceived masks flicker): the planner is asked to avoid the refused and the idle wipes
-  (``plan``'s third argument).
+- Nor is a wipe the optimizer refused at every length, for the rest of the goal (a refusal
+  depends on the wipe and the obstacles, not on the dirt): the planner is asked to avoid the
+  refused and the idle wipes (``plan``'s third argument).
 - Failure messages quote the optimizer and the controller verbatim, beside the length that was sent.
 
 Wipes are (x, y, theta, length): start in the table frame (m), direction (rad), length (m).
@@ -84,6 +85,8 @@ class Rules:
     below this (m²): twice the gathering criterion, as a push leaves them along the pad's front"""
     max_failed_wipes: int = 3
     """failed wipes in a row (refused at every length, stopped, skipped) before the goal aborts"""
+    replans: int = 1
+    """a policy wipe refused at every length: further proposals of the planner in the same round"""
     fallback_heuristic: bool = True
     """a policy wipe refused at every length, or repeating an idle wipe, gives way to the fallback's"""
     unchanged_px: int = 2
@@ -162,7 +165,7 @@ class WipeLoop:
         self._last_finished: tuple[Wipe, np.ndarray] | None = None   # last wipe run to its end, its mask
         self._idle: list[Wipe] = []           # finished wipes that changed nothing on the evidence below
         self._evidence: np.ndarray | None = None
-        self._refused: list[Wipe] = []        # policy wipes refused at every length since the last wipe ran
+        self._refused: list[Wipe] = []        # planner wipes refused at every length in this goal
 
     def run(self) -> Outcome:
         r, s, out = self.rules, self.stages, Outcome()
@@ -249,10 +252,12 @@ class WipeLoop:
         return any(same_wipe(wipe, idle, self.rules.same_wipe_tolerance) for idle in self._idle)
 
     def _candidates(self, mask: np.ndarray) -> list[tuple[str, Callable[[], Wipe]]]:
-        """The wipes to try in order, as (name, thunk): the policy's, then the fallback's."""
+        """The wipes to try in order, as (name, thunk): the policy's, its next ``replans`` (asked
+        for when the one before was refused, avoiding it), then the fallback's."""
         r, s = self.rules, self.stages
         wipe = Wipe(*s.plan(mask, r.task, self._idle + self._refused))
         candidates = [("policy's wipe", lambda: wipe)]
+        candidates += [("policy's next wipe", lambda: Wipe(*s.plan(mask, r.task, self._idle + self._refused)))] * r.replans
         if s.fallback is not None and r.fallback_heuristic:
             candidates.append(("fallback's wipe", lambda: Wipe(*s.fallback(mask, r.task))))
         return candidates
@@ -266,9 +271,13 @@ class WipeLoop:
         for k, (name, make) in enumerate(candidates):
             wipe = make()
             last = k == len(candidates) - 1
+            planner = not name.startswith("fallback")
             if self._repeats_idle(wipe):
                 reasons.append(f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
                                f"{wipe.length:.2f} repeats a wipe that changed nothing on this mask")
+            elif any(same_wipe(wipe, no, self.rules.same_wipe_tolerance) for no in self._refused):
+                reasons.append(f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
+                               f"{wipe.length:.2f} repeats a refused wipe")
             else:
                 s.progress("optimize", index, mask, wipe)
                 tried = []
@@ -284,7 +293,7 @@ class WipeLoop:
                     self._execute(index, mask, attempt, plan)
                     return
                 refused = True
-                if k == 0:
+                if planner:
                     self._refused.append(wipe)
                 reasons.append(f"the optimizer refused the {name} at every length ({'; '.join(tried)})")
             if not last:
@@ -292,7 +301,6 @@ class WipeLoop:
         raise _Failed("; ".join(reasons), "refused" if refused else "skipped")
 
     def _execute(self, index: int, mask: np.ndarray, wipe: Wipe, plan) -> None:
-        self._refused.clear()    # the robot moves: the refusals were of another state
         self.stages.progress("execute", index, mask, wipe)
         self.stages.info(f"wipe {index}: ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length {wipe.length:.2f}")
         try:

@@ -12,6 +12,7 @@
     shorten_on_failure: [0.6, 0.35]
     clear_map_on_start: true  # each goal starts by calling /perception/clear_map
     max_failed_wipes: 3  # wipes in a row that may fail (optimizer refusal, controller stop) before the goal aborts
+    replans: 1  # a wipe the optimizer refuses at every length: the planner proposes another (refused ones avoided)
     fallback_heuristic: true  # a wipe the optimizer refuses at every length is replaced by the greedy heuristic's
     unchanged_px: 2  # a finished wipe that changed at most this many mask pixels is not executed again on that mask
     same_wipe_tolerance: 0.03  # m: wipes whose starts and ends lie this close are the same

@@ -25,7 +25,7 @@ from wipe_msgs.msg import ObstacleArray  # noqa: E402
 from wipe_ros2cli import rosenv  # noqa: E402
 
 from wipe_perception import dirt_mask as dm  # noqa: E402
-from wipe_perception.node import CRUMBS_HSV, SPILLS_HSV, image_to_array, xyz_to_cloud  # noqa: E402
+from wipe_perception.node import CRUMBS_HSV, SPILLS_HSV, cloud_to_xyz, image_to_array, xyz_to_cloud  # noqa: E402
 from wipe_sim import robot  # noqa: E402
 from wipe_sim.dirt import DirtParams  # noqa: E402
 
@@ -44,7 +44,8 @@ class Harness:
         self.pubs = {t: node.create_publisher(m, t, 10) for t, m in [
             ("/camera/color/image_raw", Image), ("/camera/depth/image_raw", Image),
             ("/camera/camera_info", CameraInfo), ("/lidar/points", PointCloud2), ("/odom", Odometry)]}
-        self.got = {"mask": [], "obstacles": [], "markers": []}
+        self.got = {"mask": [], "obstacles": [], "markers": [], "points": []}
+        node.create_subscription(PointCloud2, "/perception/obstacle_points", self.got["points"].append, 10)
         node.create_subscription(Image, "/perception/dirt_mask", self.got["mask"].append, 10)
         node.create_subscription(ObstacleArray, "/perception/obstacles", self.got["obstacles"].append, 10)
         node.create_subscription(MarkerArray, "/perception/markers", self.got["markers"].append, 10)
@@ -213,6 +214,16 @@ def test_obstacles_from_a_cloud_in_the_lidar_frame(harness):
     assert msg.header.frame_id == "world"
     boxes = {b.id: b for b in msg.boxes}
     assert set(boxes) == {"table", "chair_0", "chair_1"}
+    remembered = h.wait_for("points")     # the obstacle memory's points: the chairs' (not the table's, floor's)
+    assert remembered is not None and remembered.header.frame_id == "world"
+    xyz = cloud_to_xyz(remembered)
+    assert len(xyz) > 100 and xyz[:, 2].min() > 0.03
+    in_chair = np.zeros(len(xyz), bool)
+    for (cx, cy, _), (sx, sy, _), yaw in CHAIRS:
+        d = xyz[:, :2] - (cx, cy)
+        u, v = d @ (np.cos(yaw), np.sin(yaw)), d @ (-np.sin(yaw), np.cos(yaw))
+        in_chair |= (np.abs(u) <= sx / 2 + 0.03) & (np.abs(v) <= sy / 2 + 0.03)
+    assert in_chair.all()
     assert boxes["table"].pose.position.x == pytest.approx(1.1, abs=0.02)
     h.spin_for(0.3)
     labels = [m.text for arr in h.got["markers"] for m in arr.markers if m.ns == "obstacle_ids"]

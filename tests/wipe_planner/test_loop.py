@@ -97,25 +97,35 @@ def test_a_wipe_refused_at_every_length_falls_back_to_the_heuristic():
 
 def test_without_the_fallback_a_refused_wipe_is_a_failure_and_nothing_moves():
     table = FakeTable(blobs=1, reach=0.15)
-    table.plan = lambda mask, task, avoid=(): Wipe(0.3, 0.2, 0.0, 0.5)
+    table.plan = lambda mask, task, avoid=(): Wipe(0.3, 0.2, 0.0, 0.5)   # a planner with nothing else to offer
     out = run(table, fallback_heuristic=False, max_failed_wipes=2)
-    assert table.executed == [] and out.wipes_used == 0 and out.refused == 2
+    assert table.executed == [] and out.wipes_used == 0
     assert out.status == "aborted" and "2 wipes failed in a row" in out.message
+    # refused at 3 lengths once; then proposed again, it is not sent again: a repeat of a refused wipe
+    assert len(table.sent) == 3 and out.refused == 1 and out.skipped == 1
+    assert "repeats a refused wipe" in out.message
 
 
-def test_a_wipe_refused_at_every_length_is_avoided_until_a_wipe_runs():
-    table = FakeTable(reach=0.01)
-    out = WipeLoop(Rules(task="spills", fallback_heuristic=False, max_failed_wipes=3), table.stages()).run()
-    assert out.refused == 3 and table.avoided[0] == []
-    assert table.avoided[1] == [table.proposed[0]] and table.avoided[2] == table.proposed[:2]
-    table = FakeTable(blobs=2)
-    reach = iter([0.01, 0.5, 0.5])                    # the first wipe is refused, then they run
+def test_a_refused_wipe_is_followed_by_the_planners_next_and_avoided_for_the_goal():
+    table = FakeTable(blobs=3)
+    proposals = iter([Wipe(0.1, 0.1, 0.0, 0.2), Wipe(0.5, 0.1, 0.0, 0.2)])
 
-    def optimize(wipe):
-        table.reach = next(reach, 0.5) if wipe.length == 0.2 else table.reach
-        return table.optimize(wipe)
-    WipeLoop(Rules(task="spills", fallback_heuristic=False), table.stages(optimize=optimize)).run()
-    assert table.avoided[1] == [table.proposed[0]] and table.avoided[2] == []   # forgotten once one ran
+    def plan(mask, task, avoid=()):
+        table.avoided.append(list(avoid))
+        return next(proposals, None) or FakeTable.plan(table, mask, task, avoid)
+
+    def optimize(wipe):   # the first two proposals are refused at every length
+        table.sent.append(wipe)
+        if wipe.y == 0.1:
+            raise Refused("tool misses the wipe by 0.050 m")
+        return wipe
+    out = WipeLoop(Rules(task="spills", fallback_heuristic=False, replans=1),
+                   table.stages(plan=plan, optimize=optimize)).run()
+    refused = [Wipe(0.1, 0.1, 0.0, 0.2), Wipe(0.5, 0.1, 0.0, 0.2)]
+    assert table.avoided[0] == [] and table.avoided[1] == refused[:1]   # the next, in the same round
+    assert out.refused == 1 and out.success
+    assert all(avoid == refused for avoid in table.avoided[2:])           # kept after wipes ran
+    assert len(table.executed) == 3 and all(w.y != 0.1 for w in table.executed)
 
 
 def test_a_refusal_message_quotes_the_optimizer_and_invents_no_distance():
@@ -123,7 +133,8 @@ def test_a_refusal_message_quotes_the_optimizer_and_invents_no_distance():
     table.refusal = "solver stopped before optimality; tool misses the wipe by 0.031 m"
     out = run(table, max_failed_wipes=1)
     assert out.status == "aborted" and table.executed == []
-    assert out.message.count(table.refusal) == len(table.sent) == 6   # policy's and fallback's, 3 lengths each
+    # the policy's (its next one repeats it: not sent) and the fallback's, 3 lengths each
+    assert out.message.count(table.refusal) == len(table.sent) == 6
     told = {f"{w.length:.2f}" for w in table.sent} | {"0.031"}
     assert set(re.findall(r"(\d+\.\d+) m\b", out.message)) == told
 
