@@ -44,6 +44,10 @@ class ReferenceParams:
     shift: float = 0.15
     """Sideways shift of the extra candidate base poses along a table side (m): candidates at
     +-shift, and +-2 shift where those fail (room beside a chair)."""
+    arm_clearance: float = 0.08
+    """The straight line from the shoulder to each wipe end, 5 cm above the pad's target, keeps
+    this far from every box but the table (m): an arm that must swing around a chair's box to
+    reach the wipe mostly fails the OCP."""
     n_routed: int = 6
     """Candidate base poses routed around the obstacles (best straight-line score first)."""
     t_retract: float = 2.5
@@ -319,6 +323,8 @@ def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, p
     start, end, _ = wipe_poses(onto_table(wipe, table_size, params.pad_half_width), table_pose)
     T = T_world_table(table_pose)
     w, h = table_size
+    under = np.array([np.all(np.abs(boxes.rot(i)[:2, :2].T @ (start[:2] - boxes.c[i, :2])) <= boxes.size[i, :2] / 2)
+                      for i in range(len(boxes))], bool)   # the table: the arm reaches over it
     for mid_t, n_t in (((0.5 * w, 0.0), (0, -1)), ((w, 0.5 * h), (1, 0)), ((0.5 * w, h), (0, 1)), ((0.0, 0.5 * h), (-1, 0))):
         n = T[:2, :2] @ np.array(n_t, float)  # outward normal of the side (world)
         tan = np.array([-n[1], n[0]])
@@ -343,14 +349,25 @@ def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, p
             if np.any(boxes.signed_distance(C) < np.r_[geo.r, geo.r][:, None] + 0.5 * params.clearance):
                 rejected["collision"] += 1
                 continue
+            if np.any(boxes.signed_distance(_arm_lines(b, b_end, sh, start, end))[:, ~under] < params.arm_clearance):
+                rejected["arm clearance"] += 1
+                continue
             yield abs(shift) > 1.5 * params.shift, ratio, b, b_end, n, ext
+
+
+def _arm_lines(b, b_end, shoulder_offset, start, end, n: int = 12) -> np.ndarray:
+    """Points (2n, 3) on the straight lines from the shoulder (base poses b, b_end; its world xy
+    offset) to the wipe's start and end, 5 cm above them."""
+    a = np.linspace(0.0, 1.0, n)[:, None]
+    lines = [(bb[:2] + shoulder_offset) * (1 - a) + target[:2] * a for bb, target in ((b, start), (b_end, end))]
+    return np.c_[np.vstack(lines), np.r_[np.full(n, start[2]), np.full(n, end[2])] + 0.05]
 
 
 def reachable(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry,
               params: ReferenceParams = ReferenceParams()) -> bool:
     """Whether some base pose beside the table, clear of every box, reaches both ends of the wipe:
     ``place_base``'s reach and collision tests without its routing (fast: the first pose found)."""
-    return next(_base_poses(wipe, table_pose, table_size, boxes, geo, params, {"reach": 0, "collision": 0}),
+    return next(_base_poses(wipe, table_pose, table_size, boxes, geo, params, {"reach": 0, "collision": 0, "arm clearance": 0}),
                 None) is not None
 
 
@@ -377,7 +394,7 @@ def base_plans(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
     routed, and they are ranked by the shortest drive plus ``reach_weight`` x reach ratio.
     """
     inflate = geo.radius + params.clearance
-    rejected = {"reach": 0, "collision": 0, "route": 0}
+    rejected = {"reach": 0, "collision": 0, "arm clearance": 0, "route": 0}
     v, omega = params.base_speed_fraction * v_max, params.base_speed_fraction * omega_max
     feasible = []
     for far, ratio, b, b_end, n, ext in _base_poses(wipe, table_pose, table_size, boxes, geo, params, rejected):

@@ -346,3 +346,35 @@ def obstacle_boxes_of(boxes):
     from wipe_trajopt.planner import obstacle_boxes
 
     return obstacle_boxes(boxes, TABLE_POSE, TABLE_SIZE)
+
+
+def test_base_poses_whose_arm_must_reach_past_a_chair_are_not_candidates():
+    """A wipe beside a chair at the table's east side (crumbs seed 10: refused in the graph from
+    every pose tried): without the arm's clearance some candidate base poses have the straight
+    line from the shoulder to a wipe end pass within 8 cm of the chair's box, and the wipe passes
+    the reachability test; with it, it does not. A wipe the arm reaches clear of the chairs keeps
+    its poses."""
+    from dataclasses import replace
+
+    from wipe_trajopt.planner import obstacle_boxes
+    from wipe_trajopt.reference import _arm_lines, _base_poses, onto_table, reachable, rotz, wipe_poses
+
+    planner = default_planner()
+    chairs = ((1.93, -0.14, np.pi), (1.18, -0.76, np.radians(100)))
+    boxes = obstacle_boxes([(c, (s[0] + 0.1, s[1] + 0.1, s[2]), y) for c, s, y in _chairs(*chairs)[1:]],
+                           TABLE_POSE, TABLE_SIZE)   # grown by the planner's 5 cm margin, the table from its pose
+    lenient = replace(planner.params, arm_clearance=-np.inf)
+
+    def clearances(wipe, params):
+        start, end, _ = wipe_poses(onto_table(wipe, TABLE_SIZE, planner.params.pad_half_width), TABLE_POSE)
+        found = _base_poses(wipe, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, params,
+                            {"reach": 0, "collision": 0, "arm clearance": 0})
+        return [boxes.signed_distance(_arm_lines(b, b_end, rotz(b[2])[:2, :2] @ planner.geo.shoulder[:2], start, end))[:, 1:].min()
+                for _, _, b, b_end, _, _ in found]
+    beside_chair = (0.91, 0.19, 2.84, 0.28)
+    assert min(clearances(beside_chair, lenient)) < planner.params.arm_clearance
+    assert reachable(beside_chair, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, lenient)
+    assert not reachable(beside_chair, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, planner.params)
+    clear = (0.4, 0.6, np.pi / 2, 0.3)
+    kept = clearances(clear, planner.params)
+    assert kept and min(kept) >= planner.params.arm_clearance
