@@ -65,6 +65,8 @@ PARAMETERS = {
                            "/perception/obstacles (wipe_trajopt.reference.reachable); false: the best wipe"),
     "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z_top (m), yaw (rad), for the reachability"),
     "table_size": ([1.0, 1.0], "table width and depth (m), for the reachability"),
+    "min_length": (0.05, "a policy wipe shorter than this (m) once cut at the table's edge is not proposed where "
+                         "a longer one can be executed"),
     "reach_fraction": (ReferenceParams.reach_fraction, "the reachability test's largest shoulder-wrist distance, "
                                                        "as a fraction of the stretched arm (wipe_trajopt's own)"),
     "obstacle_margin": (0.05, "perceived obstacles (all but the table) grow by this much on every side (m), "
@@ -150,7 +152,7 @@ class Planner(Node):
         response.message = (f"{request.task}{kind}: wipe from ({wipe[0]:.3f}, {wipe[1]:.3f}) m, "
                             f"theta {wipe[2]:.2f} rad, length {wipe[3]:.3f} m")
         if self.out_of_reach:
-            response.message += f" ({self.out_of_reach} better wipes out of reach or to avoid passed over)"
+            response.message += f" ({self.out_of_reach} better wipes out of reach, too short or to avoid passed over)"
         self.get_logger().info(response.message)
         self.wipe_pub.publish(response.wipe)
         self.marker_pub.publish(self.markers(wipe))
@@ -173,24 +175,31 @@ class Planner(Node):
             return np.array(wipe)
         # the policy sees the inflated mask (§VI); the selection's rollouts start from the mask itself
         wipe = self.policies[task].act(inflate(mask, int(self.p("inflate_px"))), evidence=mask,
-                                       feasible=self.feasible(avoid))
+                                       feasible=self.feasible(avoid, cut=True))
         if not np.all(np.isfinite(wipe)):
             raise ValueError(f"the {task} policy returned a non-finite wipe {wipe}")
         return cut_at_edge(wipe, tuple(self.p("table_size")))
 
-    def feasible(self, avoid=()):
+    def feasible(self, avoid=(), cut: bool = False):
         """wipe -> whether it avoids the ``avoid`` wipes (same start within 5 cm, direction within
-        15 deg) and a free base pose reaches it, given the latest obstacles (None: no test)."""
+        15 deg) and a free base pose reaches it, given the latest obstacles (None: no test); with
+        ``cut``, the wipe as cut at the table's edge, at least ``min_length`` long."""
         self.out_of_reach = 0
-        if self.geometry is None:
-            return (lambda wipe: not any(near(wipe, a) for a in avoid)) if avoid else None
         table_pose, table_size = tuple(self.p("table_pose")), tuple(self.p("table_size"))
+        min_length = float(self.p("min_length")) if cut else -np.inf
+        if self.geometry is None:
+            if not avoid and not cut:
+                return None
+            return lambda wipe: (not any(near(wipe, a) for a in avoid)
+                                 and (not cut or cut_at_edge(wipe, table_size)[3] >= min_length))
         perceived = boxes_of(self.obstacles, float(self.p("obstacle_margin"))) if self.obstacles else []
         boxes = obstacle_boxes(perceived, table_pose, table_size)
         params = ReferenceParams(reach_fraction=float(self.p("reach_fraction")))
 
         def test(wipe) -> bool:
-            ok = not any(near(wipe, a) for a in avoid) and reachable(wipe, table_pose, table_size, boxes, self.geometry, params)
+            wipe = cut_at_edge(wipe, table_size) if cut else wipe
+            ok = (wipe[3] >= min_length and not any(near(wipe, a) for a in avoid)
+                  and reachable(wipe, table_pose, table_size, boxes, self.geometry, params))
             self.out_of_reach += not ok
             return ok
         return test

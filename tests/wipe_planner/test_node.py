@@ -104,8 +104,10 @@ def test_good_request_is_the_selection_on_the_inflated_mask_and_is_published(pla
     table_pose, table_size = (0.6, -0.5, 0.75, 0.0), (1.0, 1.0)
     geometry = TrajoptPlanner(urdf_path()).geo
 
-    def reaches(wipe):    # no obstacles perceived: the table alone
-        return reachable(wipe, table_pose, table_size, obstacle_boxes([], table_pose, table_size), geometry)
+    def reaches(wipe):    # cut at the edge, 5 cm at least; no obstacles perceived: the table alone
+        wipe = cut_at_edge(wipe, table_size)
+        return wipe[3] >= 0.05 and reachable(wipe, table_pose, table_size, obstacle_boxes([], table_pose, table_size),
+                                             geometry)
     expected = cut_at_edge(deployed.act(inflate(mask, 2), evidence=mask, feasible=reaches), (1.0, 1.0))
     got = (resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
     assert np.allclose(got, expected, atol=1e-5) and reaches(got)
@@ -130,6 +132,16 @@ def test_a_wipe_to_avoid_is_not_proposed_again(planner):
     w = resp.wipe
     turn = abs((w.theta - first.theta + math.pi) % (2 * math.pi) - math.pi)
     assert math.hypot(w.x - first.x, w.y - first.y) > 0.05 or turn > math.radians(15)
+
+
+def test_dirt_on_the_edge_gets_a_wipe_longer_than_min_length(planner):
+    call, _, _, _, _ = planner
+    for rows, cols in ((slice(0, 3), slice(30, 36)), (slice(60, 64), slice(60, 64))):   # an edge strip, a corner
+        mask = np.zeros((64, 64), np.uint8)
+        mask[rows, cols] = 255
+        resp = call(image(mask.tobytes()), "spills")
+        assert resp.success, resp.message
+        assert resp.wipe.length >= 0.05
 
 
 def test_task_bin_is_the_next_reachable_push_of_the_pile(planner):
