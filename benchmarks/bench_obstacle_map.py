@@ -30,6 +30,7 @@ from wipe_perception import obstacles as ob
 from wipe_sim import robot
 from wipe_sim.world import Scene, World
 
+
 def _rot(yaw: float) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s], [s, c]])
@@ -53,12 +54,10 @@ def footprints_overlap(a: tuple, b: tuple) -> bool:
     return True
 
 
-def inside(points: np.ndarray, box: tuple, shrink: float = 0.0) -> np.ndarray:
-    """Boolean (N,): which points (N, 3) lie in ``box`` (center, size, yaw) shrunk by ``shrink`` (m)."""
+def inside_footprint(xy: np.ndarray, box: tuple) -> np.ndarray:
+    """Boolean (N,): which points (N, 2) lie in the footprint of ``box`` (center, size, yaw)."""
     center, size, yaw = box
-    local = points - center
-    local[:, :2] = local[:, :2] @ _rot(yaw)
-    return np.all(np.abs(local) <= np.asarray(size) / 2 - shrink, axis=1)
+    return np.all(np.abs((xy - np.asarray(center)[:2]) @ _rot(yaw)) <= np.asarray(size)[:2] / 2, axis=1)
 
 
 def base_box(T_world_base: np.ndarray, params: ob.ObstacleParams = ob.ObstacleParams()) -> tuple:
@@ -75,23 +74,18 @@ TRUTH_SHRINK = 0.03   # a fit within 3 cm is not a miss (the planners grow each 
 
 
 def grid_in(box, margin: float = 0.0) -> np.ndarray:
-    """Footprint sample points (K, 3) of a box grown by ``margin``, at its mid height."""
+    """Footprint sample points (K, 2) of a box grown by ``margin``."""
     center, size, yaw = box
     half = np.asarray(size[:2]) / 2 + margin
     u, v = np.meshgrid(np.arange(-half[0], half[0] + 1e-9, GRID), np.arange(-half[1], half[1] + 1e-9, GRID))
-    local = np.c_[u.ravel(), v.ravel()]
-    c, s = np.cos(yaw), np.sin(yaw)
-    xy = local @ np.array([[c, s], [-s, c]]) + center[:2]
-    return np.c_[xy, np.full(len(xy), center[2])]
+    return np.c_[u.ravel(), v.ravel()] @ _rot(yaw).T + np.asarray(center)[:2]
 
 
-def covered(points: np.ndarray, boxes) -> np.ndarray:
-    """Which footprint points (K, 3) any box covers (in xy)."""
-    hit = np.zeros(len(points), bool)
-    for center, size, yaw in boxes:
-        flat = points.copy()
-        flat[:, 2] = center[2]
-        hit |= inside(flat, (center, size, yaw))
+def covered(xy: np.ndarray, boxes) -> np.ndarray:
+    """Which footprint points (K, 2) any box covers."""
+    hit = np.zeros(len(xy), bool)
+    for box in boxes:
+        hit |= inside_footprint(xy, box)
     return hit
 
 

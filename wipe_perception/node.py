@@ -191,6 +191,7 @@ class PerceptionNode(Node):
         self._info: CameraInfo | None = None
         # (stamp, world points, those the robot did not occupy, camera origin) of the last depth image
         self._depth_cloud: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._depth_fused = False   # whether the obstacle memory has taken the last depth image in
         self._joints: deque[tuple[float, np.ndarray]] = deque(maxlen=200)  # (stamp, q in robot.JOINT_NAMES order)
         self._last_log: dict[str, float] = {}
         self._n_boxes_shown = 0
@@ -281,9 +282,11 @@ class PerceptionNode(Node):
         stamp, q = min(self._joints, key=lambda s: abs(s[0] - t))
         return q if abs(stamp - t) <= self.p("odom_tolerance") else None
 
-    def _robot_free(self, points: np.ndarray, t: float) -> np.ndarray:
-        """The points (N, 3, world) the robot did not occupy at time ``t`` (base and arm at that time)."""
-        return points[~ob.on_robot(points, self._base_pose_at(t), self.obstacle_params(), self._q_at(t))]
+    def _robot_at(self, t: float, params: ob.ObstacleParams, T_world_base: np.ndarray | None = None):
+        """points (N, 3, world) -> which of them the robot occupied at time ``t`` (its base and arm then)."""
+        T_world_base = self._base_pose_at(t) if T_world_base is None else T_world_base
+        q = self._q_at(t)
+        return lambda points: ob.on_robot(points, T_world_base, params, q)
 
     # ---- dirt mask --------------------------------------------------------------------------------
 
@@ -315,7 +318,9 @@ class PerceptionNode(Node):
         stride = int(self.p("camera_depth_stride"))
         if stride > 0:   # the robot filtered out at the image's own time: it moves before the next sweep
             cloud = ob.depth_points(z, K, T_world_cam, stride)
-            self._depth_cloud = (t, cloud, self._robot_free(cloud, t), T_world_cam[:3, 3])
+            robot_then = self._robot_at(t, self.obstacle_params())
+            self._depth_cloud = (t, cloud, cloud[~robot_then(cloud)], T_world_cam[:3, 3])
+            self._depth_fused = False
         else:
             self._depth_cloud = None
         in_view = dm.visible_cells(z, K, T_world_cam, self.p("table_pose"), self.p("table_size"))
@@ -370,16 +375,19 @@ class PerceptionNode(Node):
             T_world_base = self._base_pose_at(t)
             T_world_lidar = T_world_base @ robot.T_base_lidar
             points_world = dm.transform_points(T_world_lidar, points)
-            rays = [(T_world_lidar[:3, 3], points_world)]
-            returns = [self._robot_free(points_world, t)]
-            if self._depth_cloud is not None and abs(self._depth_cloud[0] - t) <= self.p("camera_depth_max_age"):
-                rays.append((self._depth_cloud[3], self._depth_cloud[1]))
-                returns.append(self._depth_cloud[2])
             params = self.obstacle_params()
+            robot_now = self._robot_at(t, params, T_world_base)
+            rays = [(T_world_lidar[:3, 3], points_world)]
+            returns = [points_world[~robot_now(points_world)]]
+            depth = self._depth_cloud
+            if depth is not None and abs(depth[0] - t) <= self.p("camera_depth_max_age"):
+                returns.append(depth[2])
+                if not self._depth_fused:   # its rays clear the memory once: again they would clear nothing new
+                    rays.append((depth[3], depth[1]))
+                    self._depth_fused = True
             table_points, others = ob.obstacle_points(np.concatenate(returns), T_world_base, params, self.p("table_pose"))
             if self.p("obstacle_memory"):
-                q = self._q_at(t)
-                others = self.obstacle_memory.update(others, rays, lambda p: ob.on_robot(p, T_world_base, params, q))
+                others = self.obstacle_memory.update(others, rays, robot_now)
             if 0.0 <= t - self._boxes_at < 1.0 / max(float(self.p("obstacle_rate")), 1e-3):   # (t back: a sim reset)
                 return
             self._boxes_at = t

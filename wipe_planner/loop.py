@@ -193,7 +193,7 @@ class WipeLoop:
                         except NoWipe as why:
                             out.status, out.message = "unclean", f"crumbs gathered but not in the bin: {why}"
                             break
-                        self._wipe(index, mask, [("push to the bin", lambda: push)])
+                        self._wipe(index, mask, [("push to the bin", lambda: push, True)])
                     else:
                         self._wipe(index, mask, self._candidates(mask))
                     out.finished += 1
@@ -251,15 +251,15 @@ class WipeLoop:
     def _repeats_idle(self, wipe: Wipe) -> bool:
         return any(same_wipe(wipe, idle, self.rules.same_wipe_tolerance) for idle in self._idle)
 
-    def _candidates(self, mask: np.ndarray) -> list[tuple[str, Callable[[], Wipe]]]:
-        """The wipes to try in order, as (name, thunk): the policy's, its next ``replans`` (asked
-        for when the one before was refused, avoiding it), then the fallback's."""
+    def _candidates(self, mask: np.ndarray) -> list[tuple[str, Callable[[], Wipe], bool]]:
+        """The wipes to try in order, as (name, thunk, the planner's): the policy's, its next
+        ``replans`` (asked for when the one before was refused, avoiding it), then the fallback's."""
         r, s = self.rules, self.stages
         wipe = Wipe(*s.plan(mask, r.task, self._idle + self._refused))
-        candidates = [("policy's wipe", lambda: wipe)]
-        candidates += [("policy's next wipe", lambda: Wipe(*s.plan(mask, r.task, self._idle + self._refused)))] * r.replans
+        candidates = [("policy's wipe", lambda: wipe, True)]
+        candidates += [("policy's next wipe", lambda: Wipe(*s.plan(mask, r.task, self._idle + self._refused)), True)] * r.replans
         if s.fallback is not None and r.fallback_heuristic:
-            candidates.append(("fallback's wipe", lambda: Wipe(*s.fallback(mask, r.task))))
+            candidates.append(("fallback's wipe", lambda: Wipe(*s.fallback(mask, r.task)), False))
         return candidates
 
     # ---- one wipe ---------------------------------------------------------------------------------
@@ -268,10 +268,9 @@ class WipeLoop:
         """Optimize the first candidate that is no idle wipe and that the optimizer accepts at some
         length, and execute it; raises _Failed (robot stopped) when none can be done."""
         s, reasons, refused = self.stages, [], False
-        for k, (name, make) in enumerate(candidates):
+        for k, (name, make, planner) in enumerate(candidates):
             wipe = make()
             last = k == len(candidates) - 1
-            planner = not name.startswith("fallback")
             if self._repeats_idle(wipe):
                 reasons.append(f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
                                f"{wipe.length:.2f} repeats a wipe that changed nothing on this mask")

@@ -186,20 +186,22 @@ class Planner(Node):
         ``cut``, the wipe as cut at the table's edge, at least ``min_length`` long."""
         self.out_of_reach = 0
         table_pose, table_size = tuple(self.p("table_pose")), tuple(self.p("table_size"))
-        min_length = float(self.p("min_length")) if cut else -np.inf
-        if self.geometry is None:
-            if not avoid and not cut:
-                return None
-            return lambda wipe: (not any(near(wipe, a) for a in avoid)
-                                 and (not cut or cut_at_edge(wipe, table_size)[3] >= min_length))
-        perceived = boxes_of(self.obstacles, float(self.p("obstacle_margin"))) if self.obstacles else []
-        boxes = obstacle_boxes(perceived, table_pose, table_size)
-        params = ReferenceParams(reach_fraction=float(self.p("reach_fraction")))
+        min_length = float(self.p("min_length"))
+        reaches = None
+        if self.geometry is not None:
+            perceived = boxes_of(self.obstacles, float(self.p("obstacle_margin"))) if self.obstacles else []
+            boxes = obstacle_boxes(perceived, table_pose, table_size)
+            params = ReferenceParams(reach_fraction=float(self.p("reach_fraction")))
+
+            def reaches(wipe) -> bool:
+                return reachable(wipe, table_pose, table_size, boxes, self.geometry, params)
+        elif not avoid and not cut:
+            return None
 
         def test(wipe) -> bool:
             wipe = cut_at_edge(wipe, table_size) if cut else wipe
-            ok = (wipe[3] >= min_length and not any(near(wipe, a) for a in avoid)
-                  and reachable(wipe, table_pose, table_size, boxes, self.geometry, params))
+            ok = ((not cut or wipe[3] >= min_length) and not any(near(wipe, a) for a in avoid)
+                  and (reaches is None or reaches(wipe)))
             self.out_of_reach += not ok
             return ok
         return test
