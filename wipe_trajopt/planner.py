@@ -25,7 +25,7 @@ from wipe_sim.robot import READY_ARM_Q
 from .kinematics import JOINT_NAMES, TOOL_FRAME, Chain, tool_pose_function
 from .ocp import NU, NX, OcpWeights, Slots, SolverOptions, WipeOcp, control_bounds, unicycle_step
 from .reference import (BaseGeometry, BasePlan, Boxes, Reference, ReferenceParams, T_world_base, T_world_table,
-                        base_plans, build_reference, onto_table, wipe_poses)
+                        base_plans, build_reference, onto_table, rotz, wipe_poses)
 from .spheres import SphereCover, sphere_cover
 
 VIOLATION_TOL = 1e-3
@@ -64,6 +64,9 @@ BASE_TRIES = 2
 CONTACT_TOL = 0.03
 #: Weight of the guess IK's penalty on arm spheres sunk into the table top (per m^2).
 IK_TABLE_WEIGHT = 1e4
+#: Boxes besides the table the guess IK keeps its arm spheres clear of (the nearest ones; perception
+#: reports two to four).
+IK_BOXES = 6
 
 
 @dataclass
@@ -161,11 +164,14 @@ class Planner:
 
     def _build_ik(self) -> ca.Function:
         """Arm IK for a fixed base: min |p_e - p|^2 + |y_e - y|^2 + reg + a penalty on every sphere
-        that sinks into the table top while over its footprint, joint limits (IPOPT, 7 vars).
-        Without the penalty, a far reach put the elbow or the wrist up to 20 cm into the table in
-        a third of the failed plans' guesses, and the solver then failed from there."""
-        q, par = ca.SX.sym("q", 7), ca.SX.sym("par", 3 + 3 + 3 + 3 + 7 + 6)
-        b, p, y, z, q_reg, table = par[:3], par[3:6], par[6:9], par[9:12], par[12:19], par[19:]
+        that sinks into the table top while over its footprint, and on every sphere closer than
+        its radius plus KNOT_MARGIN to one of IK_BOXES other boxes (IPOPT, 7 vars, joint limits).
+        Without the table's penalty, a far reach put the elbow or the wrist up to 20 cm into the
+        table in a third of the failed plans' guesses; without the boxes', the guess's wiping
+        posture lay in a chair in a third of the refused plans (docs/decisions.md)."""
+        n_par = 3 + 3 + 3 + 3 + 7 + 6 + 7 * IK_BOXES
+        q, par = ca.SX.sym("q", 7), ca.SX.sym("par", n_par)
+        b, p, y, z, q_reg, table, others = par[:3], par[3:6], par[6:9], par[9:12], par[12:19], par[19:25], par[25:]
         x = ca.vertcat(b, q)
         p_e, R_e = self.tool_pose(x)
         f = 1e3 * ca.sumsqr(p_e - p) + 1e2 * ca.sumsqr(R_e[:, 1] - y) + 1.0 * ca.sumsqr(R_e[:, 2] - z) + 1e-2 * ca.sumsqr(q - q_reg)
@@ -179,16 +185,30 @@ class Planner:
         sink = ca.fmax(table[5] + r - P[2, :], 0.0)
         arm = ca.DM((~self.on_base).astype(float)).T
         f += IK_TABLE_WEIGHT * ca.sum2(arm * sink**2 / (1 + ca.exp(-over / 0.01)))
+        r_full = ca.DM(self.cover.r + KNOT_MARGIN).T
+        for k in range(IK_BOXES):  # box k = (centre xyz, half sizes xyz, yaw): eq. (9)'s distance, penalized
+            bc, bh, yaw = others[7 * k : 7 * k + 3], others[7 * k + 3 : 7 * k + 6], others[7 * k + 6]
+            c, s_ = ca.cos(yaw), ca.sin(yaw)
+            dx, dy, dz = P[0, :] - bc[0], P[1, :] - bc[1], P[2, :] - bc[2]
+            qx, qy, qz = ca.fabs(c * dx + s_ * dy) - bh[0], ca.fabs(-s_ * dx + c * dy) - bh[1], ca.fabs(dz) - bh[2]
+            outside = ca.sqrt(ca.fmax(qx, 0) ** 2 + ca.fmax(qy, 0) ** 2 + ca.fmax(qz, 0) ** 2 + 1e-8)
+            sd = outside + ca.fmin(ca.fmax(qx, ca.fmax(qy, qz)), 0.0)
+            f += IK_TABLE_WEIGHT * ca.sum2(arm * ca.fmax(r_full - sd, 0.0) ** 2)
         return ca.nlpsol("ik", "ipopt", {"x": q, "p": par, "f": f},
                          {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 60, "tol": 1e-6}})
 
     def ik(self, base, p, R, q_reg, table: Boxes, seeds=()) -> np.ndarray:
         """Arm joints putting the tool at (p, R) from ``base``, near ``q_reg``, clear of the top of
-        ``table`` (box 0: a floor box): the best of the solves started at ``q_reg`` and ``seeds``."""
+        ``table``'s box 0 (a floor box) and of its next IK_BOXES boxes: the best of the solves
+        started at ``q_reg`` and ``seeds``."""
         top = np.r_[table.c[0, :2], 0.5 * table.size[0, :2], table.yaw[0], table.c[0, 2] + 0.5 * table.size[0, 2]]
+        others = np.tile(np.r_[1e3, 1e3, 1e3, 1e-3, 1e-3, 1e-3, 0.0], IK_BOXES)  # unused slots: far away
+        for k in range(min(len(table) - 1, IK_BOXES)):
+            others[7 * k : 7 * k + 7] = np.r_[table.c[k + 1], 0.5 * table.size[k + 1], table.yaw[k + 1]]
         best = None
         for q0 in [q_reg, *seeds]:
-            sol = self._ik(x0=q0, p=np.r_[base, p, R[:, 1], R[:, 2], q_reg, top], lbx=self.chain.lower[3:], ubx=self.chain.upper[3:])
+            sol = self._ik(x0=q0, p=np.r_[base, p, R[:, 1], R[:, 2], q_reg, top, others], lbx=self.chain.lower[3:],
+                           ubx=self.chain.upper[3:])
             if best is None or float(sol["f"]) < float(best["f"]):
                 best = sol
         return np.array(best["x"]).ravel()
@@ -496,11 +516,52 @@ def _is_table(box, table_pose, table_size) -> bool:
                 and abs(max(box[1][:2]) - max(s[:2])) < 0.2)
 
 
+def cut_at_table(box, table_pose, table_size):
+    """The box without what it has over the table's footprint, (centre, size, yaw): the box's
+    face towards the table moved back, along the box axis nearest the side's normal, until no
+    corner is over the footprint. Nothing but dirt is above the top, and the table itself blocks
+    the base below it; a perceived chair box reached 5-25 cm over the top in nearly every graph
+    request (an inflated fit of a chair beside the edge), over the dirt the pad had to wipe.
+    A box more than half over the footprint, or beside none of its sides, is kept whole."""
+    c, size, yaw = np.asarray(box[0], float), np.asarray(box[1], float), float(box[2])
+    T = T_world_table(table_pose)
+    w, h = table_size
+    Rb = rotz(yaw - table_pose[3])[:2, :2]  # the box's axes in the table frame
+    ct = (np.linalg.inv(T) @ np.r_[c, 1.0])[:2]
+    corners = ct + (np.array([[sx, sy] for sx in (-1, 1) for sy in (-1, 1)]) * size[:2] / 2) @ Rb.T
+    # the side the box lies beyond: its centre's largest distance outside the footprint
+    outside = np.array([-ct[1], ct[0] - w, ct[1] - h, -ct[0]])  # beyond side -y, +x, +y, -x
+    side = int(np.argmax(outside))
+    if outside[side] <= 0:
+        return c, size, yaw
+    normal = np.array([(0, -1), (1, 0), (0, 1), (-1, 0)][side], float)
+    edge = np.array([0.0, w, h, 0.0])[side] * (1 if side in (1, 2) else -1)
+    depth = float(np.max(edge - corners @ normal))  # how far the deepest corner is over the side
+    table = np.array([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]])
+    apart = (corners.max(axis=0) <= 0).any() or (corners.min(axis=0) >= (w, h)).any() or any(  # separating axes
+        (table @ Rb[:, i]).max() <= (corners @ Rb[:, i]).min() or (table @ Rb[:, i]).min() >= (corners @ Rb[:, i]).max()
+        for i in range(2))
+    if depth <= 0 or apart:
+        return c, size, yaw
+    axis = int(np.argmax(np.abs(Rb.T @ normal)))  # the box axis nearest the normal
+    cos = abs(Rb[:, axis] @ normal)
+    cut = depth / cos
+    if cut >= size[axis]:
+        return c, size, yaw
+    new_size = size.copy()
+    new_size[axis] -= cut
+    shift = 0.5 * cut * np.sign(Rb[:, axis] @ normal) * Rb[:, axis]  # away from the table
+    new_c = c.copy()
+    new_c[:2] += T[:2, :2] @ shift
+    return new_c, new_size, yaw
+
+
 def obstacle_boxes(obstacles, table_pose, table_size) -> Boxes:
     """The boxes the robot must clear: the table as given by its pose and size, and every other
-    (centre, size, yaw) obstacle (a perceived box of the table itself is replaced)."""
+    (centre, size, yaw) obstacle (a perceived box of the table itself is replaced), cut at the
+    table's footprint (:func:`cut_at_table`)."""
     return Boxes.of([_table_box(table_pose, table_size)] +
-                    [b for b in obstacles if not _is_table(b, table_pose, table_size)])
+                    [cut_at_table(b, table_pose, table_size) for b in obstacles if not _is_table(b, table_pose, table_size)])
 
 
 @lru_cache(maxsize=None)

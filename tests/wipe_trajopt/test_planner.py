@@ -378,3 +378,48 @@ def test_base_poses_whose_arm_must_reach_past_a_chair_are_not_candidates():
     clear = (0.4, 0.6, np.pi / 2, 0.3)
     kept = clearances(clear, planner.params)
     assert kept and min(kept) >= planner.params.arm_clearance
+
+
+def test_obstacle_boxes_are_cut_at_the_table_footprint():
+    """A perceived chair box reaching over the table's edge loses what is over the footprint (and
+    no more, when it is square to the edge); a box beside the table is kept as it is."""
+    from wipe_trajopt.planner import obstacle_boxes
+
+    x0, y0, _, _ = TABLE_POSE
+    w, h = TABLE_SIZE
+    straddling = ((x0 + 0.3, y0 + h + 0.1, 0.45), (0.55, 0.5, 0.9), 0.0)  # 15 cm over the +y edge
+    yawed = ((x0 - 0.12, y0 + 0.5, 0.45), (0.5, 0.55, 0.9), 0.2)  # over the -x edge, turned
+    beside = ((x0 + w + 0.4, y0 + 0.5, 0.45), (0.5, 0.5, 0.9), 0.1)
+    boxes = obstacle_boxes([straddling, yawed, beside], TABLE_POSE, TABLE_SIZE)
+    u, v = np.meshgrid(np.linspace(0, w, 41), np.linspace(0, h, 41))
+    top = np.c_[x0 + u.ravel(), y0 + v.ravel(), np.full(u.size, 0.5)]
+    assert boxes.signed_distance(top)[:, 1:].min() >= -1e-9  # nothing of them over the footprint
+    np.testing.assert_allclose(boxes.size[1], (0.55, 0.35, 0.9))  # cut by the 15 cm only
+    np.testing.assert_allclose(boxes.c[1], (x0 + 0.3, y0 + h + 0.175, 0.45))
+    assert boxes.size[2, 0] < 0.5 and boxes.size[2, 1] == pytest.approx(0.55)  # the yawed one, along its x
+    np.testing.assert_allclose(boxes.c[3], beside[0])
+    np.testing.assert_allclose(boxes.size[3], beside[1])
+
+
+def test_ik_guess_keeps_the_arm_out_of_a_box(world):
+    """The guess IK also keeps the arm's spheres out of the other boxes: a box put where the
+    answer without it has its highest sphere moves the arm out, the pad still within CONTACT_TOL."""
+    from wipe_trajopt.reference import Boxes
+
+    planner = default_planner()
+    table = _scene_boxes(world)
+    table = Boxes(table.c[:1], table.size[:1], table.yaw[:1])
+    start, _, R = wipe_poses((0.3, 0.6, 0.0, 0.1), TABLE_POSE)
+    base = np.array([TABLE_POSE[0] - 0.37, TABLE_POSE[1] + 0.5, 0.0])
+    free = planner.ik(base, start, R, HOME_ARM_Q, table)
+    C = planner.cover.centres_np(np.r_[base, free][None])[0]
+    arm = np.array([planner.chain.frame_home(link)[1] > 3 for link in planner.cover.links])
+    elbow = int(np.flatnonzero(arm)[np.argmax(C[arm, 2])])  # the highest arm sphere
+    box = (C[elbow], np.full(3, 0.06), 0.0)
+    boxes = Boxes.of([(table.c[0], table.size[0], table.yaw[0]), box])
+    assert boxes.signed_distance(C)[elbow, 1] < 0  # the free answer is in the box
+    q = planner.ik(base, start, R, HOME_ARM_Q, boxes)
+    C = planner.cover.centres_np(np.r_[base, q][None])[0]
+    assert (boxes.signed_distance(C)[arm, 1] - planner.cover.r[arm]).min() > -0.01
+    p_e, _ = planner.tool_pose(np.r_[base, q])
+    assert np.linalg.norm(np.array(p_e).ravel() - start) < CONTACT_TOL
