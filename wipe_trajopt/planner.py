@@ -25,7 +25,7 @@ from wipe_sim.robot import READY_ARM_Q
 from .kinematics import JOINT_NAMES, TOOL_FRAME, Chain, tool_pose_function
 from .ocp import NU, NX, OcpWeights, Slots, SolverOptions, WipeOcp, control_bounds, unicycle_step
 from .reference import (BaseGeometry, BasePlan, Boxes, Reference, ReferenceParams, T_world_base, T_world_table,
-                        base_plans, build_reference, onto_table, rotz, wipe_poses)
+                        base_plans, base_route, build_reference, onto_table, pose_path, rotz, wipe_poses)
 from .spheres import SphereCover, sphere_cover
 
 VIOLATION_TOL = 1e-3
@@ -67,6 +67,17 @@ IK_TABLE_WEIGHT = 1e4
 #: Boxes besides the table the guess IK keeps its arm spheres clear of (the nearest ones; perception
 #: reports two to four).
 IK_BOXES = 6
+
+
+#: A route that drives longer than this (s) is driven first, the arm carried in CARRY_ARM_Q, to
+#: the route's staging pose; the OCP then plans the wipe from there (docs/decisions.md).
+DRIVE_FIRST = 3.0
+#: Accelerations of that drive's trapezoidal speed profiles (m/s^2, rad/s^2) and its sampling step (s).
+DRIVE_ACCELERATION = (0.5, 1.0)
+DRIVE_STEP = 0.1
+#: The arm raised over the base for that drive: beyond the base's 0.40 m radius every sphere of it
+#: is above 1.3 m (chairs' backrests: 0.91 m), and no listed pair is nearer than 2.5 cm.
+CARRY_ARM_Q = np.array([0.0, -0.4, 0.0, -1.1, 0.0, 1.2, 0.0])
 
 
 @dataclass
@@ -254,7 +265,17 @@ class Planner:
                               f"to it (of the candidate poses, {why})", solve_time=time.perf_counter() - t_start,
                               cpu_time=time.process_time() - cpu_start, profile=profile)
         for i, plan in enumerate(plans[:BASE_TRIES]):  # the next base pose where the OCP fails from one
-            result = self._solve(state, wipe, boxes, table_pose, plan, warm_start if i == 0 else None, profile, lap)
+            drive = self._drive(state, plan, boxes) if plan.route_times[-1] > DRIVE_FIRST else None
+            lap("place_base")
+            if drive is None:
+                result = self._solve(state, wipe, boxes, table_pose, plan, warm_start if i == 0 else None, profile, lap)
+            else:  # drive to the staging pose, then the OCP from there: the short route staging -> goal
+                heading = float(drive[1][-1, 2])
+                local = BasePlan(plan.goal, plan.wipe_end, *pose_path([plan.staging, plan.goal[:2]], heading,
+                                                                     float(plan.goal[2]), v_max * self.params.base_speed_fraction,
+                                                                     w_max * self.params.base_speed_fraction), plan.staging)
+                result = _after_drive(drive, self._solve(drive[1][-1], wipe, boxes, table_pose, local, None, profile, lap))
+            profile["drive"] = 0.0 if drive is None else float(drive[0][-1])
             if result.success:
                 break
         result.profile["base_tries"] = i + 1
@@ -343,6 +364,85 @@ class Planner:
                              (f"tool misses the wipe by {contact_error:.3f} m", contact_error > CONTACT_TOL)) if bad) or "ok"
         return PlanResult(ok, msg, ref.times, X, U, ref.contact_window, max_violation=violation,
                           contact_error=contact_error, iterations=iters, lam_g=lam, profile=profile)
+
+    def _drive(self, state, plan: BasePlan, boxes: Boxes):
+        """(times (n+1), states (n+1, 10), held controls (n, 9)) driving the base to the plan's
+        staging pose, turned towards its goal: first straight back until it can turn in place
+        (parked at a table or a chair, a turn swept its corners into it), then the shortest route
+        (turn, then drive, trapezoidal speeds), the arm raised to CARRY_ARM_Q meanwhile and
+        lowered to READY_ARM_Q at the staging pose (smoothsteps; left raised where lowering it
+        collides); None where a sphere comes nearer a box, or a listed pair nearer each other,
+        than allowed (the OCP then plans the whole route)."""
+        if plan.staging is None:
+            return None
+        geo, inflate = self.geo, self.geo.radius + self.params.clearance
+        heading = np.array([np.cos(state[2]), np.sin(state[2])])
+
+        def can_turn(xy):
+            return bool(np.all(boxes.signed_distance(np.r_[xy, 0.2]) >= geo.radius + 0.5 * self.params.clearance))
+
+        back = next((d for d in np.arange(0.0, 0.45, 0.05) if can_turn(state[:2] - d * heading)), None)
+        if back is None:
+            return None
+        start = state[:2] - back * heading
+        goal = np.asarray(plan.staging, float)
+        path = base_route(start, goal, boxes, inflate)
+        if path is None:
+            return None
+        to_goal = plan.goal[:2] - goal
+        yaw_goal = float(np.arctan2(to_goal[1], to_goal[0])) if np.linalg.norm(to_goal) > 1e-6 else float(plan.goal[2])
+        _, poses = pose_path(path, float(state[2]), yaw_goal, 1.0, 1.0)
+        segments = [(0, -back)] if back > 0 else []  # (0: drive, 1: turn; signed length)
+        for p, q in zip(poses[:-1], poses[1:]):
+            d, turn = float(np.linalg.norm(q[:2] - p[:2])), float(q[2] - p[2])
+            segments.append((0, d) if d > 1e-6 else (1, turn))
+        frac = self.params.base_speed_fraction
+        speeds = (frac * self.chain.velocity[0], frac * self.chain.velocity[2])
+        steps = []  # per step: (dt, u_r, u_psi)
+        for kind, signed in segments:
+            length = abs(signed)
+            if length < 1e-6:
+                continue
+            v, acc = speeds[kind], DRIVE_ACCELERATION[kind]
+            t_ramp = min(v / acc, np.sqrt(length / acc))  # trapezoid (triangle when short)
+            v_peak, T = acc * t_ramp, t_ramp + length / (acc * t_ramp)
+            n = int(np.ceil(T / DRIVE_STEP))
+            t = np.linspace(0.0, T, n + 1)
+            s_t = np.where(t < t_ramp, 0.5 * acc * t**2, np.where(t <= T - t_ramp, v_peak * (t - 0.5 * t_ramp),
+                                                                  length - 0.5 * acc * (T - t) ** 2))
+            rate = np.diff(s_t) / (T / n) * np.sign(signed)
+            steps += [(T / n, r, 0.0) if kind == 0 else (T / n, 0.0, r) for r in rate]
+        def arm_time(dq):  # smoothstep at half the joints' speed limits at its peak
+            return max(1.0, 1.5 * float(np.max(np.abs(dq) / self.chain.velocity[3:])) / 0.5)
+
+        t_carry = arm_time(CARRY_ARM_Q - state[3:])
+        while sum(s[0] for s in steps) < t_carry:  # the base waits for the arm
+            steps.append((DRIVE_STEP, 0.0, 0.0))
+        for last in (READY_ARM_Q, None):  # at the staging pose, the arm lowered to READY_ARM_Q, or left carried
+            keys = [(0.0, state[3:]), (t_carry, CARRY_ARM_Q)]
+            steps_k = list(steps)
+            if last is not None:
+                t_base = sum(s[0] for s in steps)
+                t_last = arm_time(last - CARRY_ARM_Q)
+                steps_k += [(DRIVE_STEP, 0.0, 0.0)] * int(np.ceil(t_last / DRIVE_STEP))
+                keys += [(t_base, CARRY_ARM_Q), (t_base + t_last, last)]
+            dts = np.array([s[0] for s in steps_k])
+            times = np.r_[0.0, np.cumsum(dts)]
+            Q = np.empty((len(times), 7))
+            for (ta, qa), (tb, qb) in zip(keys[:-1], keys[1:]):
+                sig = np.clip((times - ta) / max(tb - ta, 1e-9), 0.0, 1.0)
+                Q[times >= ta - 1e-9] = (qa + (3 * sig**2 - 2 * sig**3)[:, None] * (qb - qa))[times >= ta - 1e-9]
+            U = np.c_[[s[1:] for s in steps_k], np.diff(Q, axis=0) / dts[:, None]]
+            X = [np.r_[state[:3], Q[0]]]
+            for k in range(len(dts)):
+                X.append(unicycle_step(X[-1], U[k], dts[k]))
+            X = np.array(X)
+            X[:, 3:] = Q
+            allow = self._allowance(state, times, boxes)
+            bad = self._gap_violations(self.cover.centres_np(X), boxes, allow, None)
+            if max(float(v.max(initial=0.0)) for v in bad) <= VIOLATION_TOL:
+                return times, X, U
+        return None
 
     def _between(self, X, U, dt) -> np.ndarray:
         """States at the BETWEEN fractions of every step (K * len(BETWEEN), 10), step-major, along
@@ -499,6 +599,20 @@ class Planner:
                 raise ValueError(f"obstacle {k} has a non-positive size {s.tolist()}")
             boxes.append((c, s, yaw))
         return state, wipe, boxes
+
+
+def _after_drive(drive, result: PlanResult) -> PlanResult:
+    """The drive (times, states, controls) followed by the plan from its last state."""
+    times, X, U = drive
+    if not len(result.states):
+        return result
+    T = float(times[-1])
+    result.times = np.r_[times, T + result.times[1:]]
+    result.states = np.vstack([X, result.states[1:]])
+    result.controls = np.vstack([U, result.controls])
+    result.contact_window = (T + result.contact_window[0], T + result.contact_window[1])
+    result.lam_g = None
+    return result
 
 
 def _table_box(table_pose, table_size):

@@ -313,6 +313,7 @@ class BasePlan:
     wipe_end: np.ndarray  # (x, y, yaw) where the base is at the wipe's end (goal, or driven along a side)
     route_times: np.ndarray
     route_poses: np.ndarray  # (n, 3) turn-then-drive poses from the start to the goal
+    staging: np.ndarray | None = None  # (x, y) the route's last waypoint, clear of the table, before the goal
 
 
 def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, params: ReferenceParams,
@@ -410,6 +411,6 @@ def base_plans(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
         times, poses = pose_path(path + [b[:2]], float(base0[2]), float(b[2]), v, omega)
         turns = poses[-1, 2] - b[2]  # the yaw the route arrives at, not its wrap to (-pi, pi]
         score = (far, times[-1] + params.reach_weight * ratio)  # a short drive, then a comfortable reach
-        ranked.append((score, BasePlan(b + np.r_[0, 0, turns], b_end + np.r_[0, 0, turns], times, poses)))
+        ranked.append((score, BasePlan(b + np.r_[0, 0, turns], b_end + np.r_[0, 0, turns], times, poses, staging)))
     ranked.sort(key=lambda sp: sp[0])
     return [p for _, p in ranked] if ranked else rejected

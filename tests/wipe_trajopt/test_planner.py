@@ -423,3 +423,35 @@ def test_ik_guess_keeps_the_arm_out_of_a_box(world):
     assert (boxes.signed_distance(C)[arm, 1] - planner.cover.r[arm]).min() > -0.01
     p_e, _ = planner.tool_pose(np.r_[base, q])
     assert np.linalg.norm(np.array(p_e).ravel() - start) < CONTACT_TOL
+
+
+def test_a_long_route_is_driven_first_then_planned_from_the_staging_pose(world):
+    """From the table's far side, the base drives around it with the arm raised (trapezoidal
+    speeds, eq. 6 exact for the held controls), lowers the arm at the staging pose, and the OCP
+    plans the wipe from there: one trajectory, clear of the chairs, the pad on the wipe."""
+    from wipe_trajopt.planner import DRIVE_FIRST, READY_ARM_Q
+    from wipe_trajopt.reference import Boxes
+
+    start = np.r_[TABLE_POSE[0] + 0.5, TABLE_POSE[1] + TABLE_SIZE[1] + 0.8, -np.pi / 2, READY_ARM_Q]
+    wipe = (0.25, 0.3, -np.pi / 2, 0.2)
+    r = plan_wipe(start, wipe, obstacles(world), TABLE_POSE)
+    assert r.success, r.message
+    assert r.profile["drive"] > DRIVE_FIRST
+    assert r.contact_window[0] > r.profile["drive"]
+    dt = np.diff(r.times)
+    pred = np.array([unicycle_step(xk, uk, h) for xk, uk, h in zip(r.states[:-1], r.controls, dt)])
+    assert np.abs(pred - r.states[1:]).max() < 1e-4
+    planner = default_planner()
+    v = planner.chain.velocity  # the URDF's limits: base_x's is the forward speed
+    assert np.all(np.abs(r.controls[:, 0]) <= v[0] + 1e-6) and np.all(np.abs(r.controls[:, 1:]) <= v[2:] + 1e-6)
+    drive = r.times <= r.profile["drive"]
+    np.testing.assert_allclose(r.states[drive][-1, 3:], READY_ARM_Q, atol=1e-6)
+    _, X_fine, _ = r.resampled(0.02)
+    boxes = Boxes.of(obstacles(world)[1:])
+    gap = boxes.signed_distance(planner.cover.centres_np(X_fine)) - planner.cover.r[None, :, None]
+    assert gap.min() > -VIOLATION_TOL
+    for x in r.states[drive][::5]:
+        assert not colliding_pairs(world, x)
+    k0 = int(np.argmin(np.abs(r.times - r.contact_window[0])))
+    p_e, _ = planner.tool_pose(r.states[k0])
+    assert np.linalg.norm(np.array(p_e).ravel() - wipe_poses(wipe, TABLE_POSE)[0]) < CONTACT_TOL
