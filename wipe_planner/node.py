@@ -17,7 +17,9 @@ rolled out M times through eq. (1) from particles in the mask before inflation; 
 request (stall rule) or where it would reach no dirt (idle-wipe rule). Each plan is also
 published on ``/planner/wipe`` (wipe_msgs/msg/WipeAction) and drawn on ``/planner/markers``
 (an arrow from the start to the end of the wipe and the outline of the swept area, frame
-``table``). A bad request gets ``success = false`` and a message; the node keeps serving.
+``table``). With ``rate_selection``, of the best executable wipes the one with the most expected
+gain per second (the drive to it from the base pose on /joint_states, plus ``wipe_overhead``).
+A bad request gets ``success = false`` and a message; the node keeps serving.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import torch
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import Image, JointState
 from visualization_msgs.msg import Marker, MarkerArray
 from wipe_msgs.msg import ObstacleArray, WipeAction
 from wipe_msgs.srv import PlanWipe
@@ -43,7 +45,8 @@ from wipe_sim.robot import urdf_path
 from wipe_trajopt.node import boxes_of
 from wipe_trajopt.planner import Planner as TrajoptPlanner
 from wipe_trajopt.planner import obstacle_boxes
-from wipe_trajopt.reference import ReferenceParams, reachable
+from wipe_trajopt.kinematics import JOINT_NAMES
+from wipe_trajopt.reference import ReferenceParams, drive_time, reachable
 from wipe_ros2cli import shutdown
 
 PARAMETERS = {
@@ -63,6 +66,9 @@ PARAMETERS = {
                                              "policy wipe after them (two wipes ahead)"),
     "reachability": (True, "the selection takes the best wipe that some free base pose reaches, given "
                            "/perception/obstacles (wipe_trajopt.reference.reachable); false: the best wipe"),
+    "rate_selection": (True, "with reachability and /joint_states: of the best executable wipes, the one with the "
+                             "most expected gain per second of driving to it and wipe_overhead"),
+    "wipe_overhead": (SelectionParams.wipe_overhead, "rate_selection: seconds a wipe takes besides the drive to it"),
     "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z_top (m), yaw (rad), for the reachability"),
     "table_size": ([1.0, 1.0], "table width and depth (m), for the reachability"),
     "min_length": (0.05, "a policy wipe shorter than this (m) once cut at the table's edge is not proposed where "
@@ -78,6 +84,9 @@ PARAMETERS = {
     "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),
     "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
 }
+
+
+BASE_JOINTS = JOINT_NAMES[:3]
 
 
 def mask_from_image(msg: Image) -> np.ndarray:
@@ -109,17 +118,22 @@ class Planner(Node):
         for task in TASKS:
             try:
                 selection = SelectionParams(samples=int(self.p("samples")), rollouts=int(self.p("rollouts")),
-                                            lookahead=bool(self.p("lookahead")))
+                                            lookahead=bool(self.p("lookahead")),
+                                            wipe_overhead=float(self.p("wipe_overhead")))
                 self.policies[task] = load_policy(task, policy_dir, SHIELD_MARGIN if self.p("shield") else None,
                                                   stall_tolerance=self.p("stall_tolerance"),
                                                   idle_draws=self.p("idle_draws"), selection=selection)
             except (OSError, ValueError, KeyError, RuntimeError) as err:
                 self.load_errors[task] = f"no {task} policy: {err}"
                 self.get_logger().error(self.load_errors[task])
-        self.geometry = TrajoptPlanner(urdf_path()).geo if self.p("reachability") else None
+        trajopt = TrajoptPlanner(urdf_path()) if self.p("reachability") else None
+        self.geometry = trajopt.geo if trajopt is not None else None
+        self.speeds = (trajopt.chain.velocity[0], trajopt.chain.velocity[2]) if trajopt is not None else (0.0, 0.0)
         self.obstacles: ObstacleArray | None = None
         self.out_of_reach, self.push_kind = 0, ""
         self.create_subscription(ObstacleArray, "/perception/obstacles", lambda m: setattr(self, "obstacles", m), 10)
+        self.base: np.ndarray | None = None  # (x, y, yaw) from /joint_states, for the drive times
+        self.create_subscription(JointState, "/joint_states", self._on_joints, 10)
         self._warm_up()
         self.wipe_pub = self.create_publisher(WipeAction, "/planner/wipe", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "/planner/markers", 10)
@@ -129,6 +143,13 @@ class Planner(Node):
 
     def p(self, name):
         return self.get_parameter(name).value
+
+    def _on_joints(self, msg: JointState) -> None:
+        index = {n: i for i, n in enumerate(msg.name)}
+        if all(n in index for n in BASE_JOINTS) and len(msg.position) == len(msg.name):
+            base = np.array([msg.position[index[n]] for n in BASE_JOINTS], float)
+            if np.all(np.isfinite(base)):
+                self.base = base
 
     def _warm_up(self) -> None:
         """One plan per policy before the service is offered: the first compiles eq. (1)'s kernel
@@ -175,7 +196,7 @@ class Planner(Node):
             return np.array(wipe)
         # the policy sees the inflated mask (§VI); the selection's rollouts start from the mask itself
         wipe = self.policies[task].act(inflate(mask, int(self.p("inflate_px"))), evidence=mask,
-                                       feasible=self.feasible(avoid, cut=True))
+                                       feasible=self.feasible(avoid, cut=True), drive=self.drive())
         if not np.all(np.isfinite(wipe)):
             raise ValueError(f"the {task} policy returned a non-finite wipe {wipe}")
         return cut_at_edge(wipe, tuple(self.p("table_size")))
@@ -205,6 +226,21 @@ class Planner(Node):
             self.out_of_reach += not ok
             return ok
         return test
+
+    def drive(self):
+        """wipe -> seconds the base drives to it from where it is now, given the latest obstacles
+        (None without rate_selection, reachability or a base pose yet)."""
+        if not (self.p("rate_selection") and self.geometry is not None and self.base is not None):
+            return None
+        table_pose, table_size = tuple(self.p("table_pose")), tuple(self.p("table_size"))
+        perceived = boxes_of(self.obstacles, float(self.p("obstacle_margin"))) if self.obstacles else []
+        boxes = obstacle_boxes(perceived, table_pose, table_size)
+        params = ReferenceParams(reach_fraction=float(self.p("reach_fraction")))
+        base, (v, omega) = self.base.copy(), self.speeds
+
+        def seconds(wipe) -> float:
+            return drive_time(cut_at_edge(wipe, table_size), table_pose, table_size, boxes, self.geometry, base, v, omega, params)
+        return seconds
 
     def markers(self, wipe) -> MarkerArray:
         """The wipe as an arrow (start -> end) and the swept area's outline, in the table frame."""

@@ -262,18 +262,18 @@ class Policy:
         self._np_rng = np.random.default_rng(self.seed)
 
     @torch.inference_mode()
-    def act_batch(self, masks: np.ndarray, evidence: np.ndarray | None = None, feasible=None) -> np.ndarray:
+    def act_batch(self, masks: np.ndarray, evidence: np.ndarray | None = None, feasible=None, drive=None) -> np.ndarray:
         """Wipes (B, 4) for uint8 masks (B, 64, 64) or (B, 1, 64, 64), row b for table b (the same
         tables, in the same order, from call to call: the stall rule compares row by row). The
         selection's rollouts start from ``evidence`` (B, 64, 64) when given (the mask before its
         inflation), else from ``masks``; ``feasible`` (wipe -> bool) restricts its choice to wipes
-        the robot can execute."""
+        the robot can execute, ``drive`` (wipe -> seconds) to the one that cleans fastest."""
         masks = np.ascontiguousarray(masks)
         if self.selection is not None:
             candidates = self.propose(masks)
             evidence = masks if evidence is None else np.asarray(evidence)
             return select(self.task, evidence.reshape(len(masks), MASK_SIZE, MASK_SIZE), candidates, self.sde,
-                          self._np_rng, self.selection, self._propose_second, feasible)
+                          self._np_rng, self.selection, self._propose_second, feasible, drive)
         z = self.encoder(torch.from_numpy(masks))
         mean, log_std = self.actor(z)
         u, flat = mean, masks.reshape(len(masks), -1)
@@ -364,12 +364,12 @@ class Policy:
         q[:, 0] = torch.where(stalled, torch.tensor(-torch.inf), q[:, 0])
         return cand[torch.arange(B), q.argmax(dim=1)]
 
-    def act(self, mask, evidence=None, feasible=None) -> tuple[float, float, float, float]:
+    def act(self, mask, evidence=None, feasible=None, drive=None) -> tuple[float, float, float, float]:
         """The wipe (x, y, theta, length) [m, m, rad, m] in the table frame for one mask (the
         selection's rollouts from ``evidence``, the mask before inflation, when given; its choice
-        among the wipes ``feasible`` accepts)."""
+        among the wipes ``feasible`` accepts, by gain per second with ``drive``)."""
         evidence = None if evidence is None else check_mask(evidence)[None]
-        x, y, theta, length = self.act_batch(check_mask(mask)[None], evidence, feasible)[0]
+        x, y, theta, length = self.act_batch(check_mask(mask)[None], evidence, feasible, drive)[0]
         return float(x), float(y), float(theta), float(length)
 
 

@@ -25,6 +25,8 @@ from wipe_sim.sde import SDEParams, off_table, simulate_wipe_batch
 
 Feasible = Callable[[np.ndarray], bool]
 """a wipe (4,) -> whether the robot can execute it (e.g. a base pose reaches it)"""
+DriveTime = Callable[[np.ndarray], float]
+"""a wipe (4,) -> seconds the robot drives before it can start it"""
 Proposer = Callable[[np.ndarray], np.ndarray]
 """masks (N, 64, 64) uint8 -> candidate wipes (N, C, 4), shielded, the mean first"""
 DONE_BONUS = 1e6
@@ -63,6 +65,11 @@ class SelectionParams:
     """the segments tried: these fractions of ℓ (same start and direction), the first reachable one"""
     crumbs_done_error: float = 0.02
     """crumbs: eq. (2) error [m²] below which a rollout counts as finished (wipe_sim.env)"""
+    wipe_overhead: float = 20.0
+    """with a drive-time estimate: seconds a wipe takes besides driving to it (descent, wipe, lift,
+    retract, observing, planning), for the rate that the choice maximizes"""
+    rate_pool: int = 8
+    """with a drive-time estimate: executable candidates (best first) among which the choice is made"""
 
     def __post_init__(self):
         for name in ("samples", "rollouts", "lookahead_width", "particles_per_pixel", "max_particles"):
@@ -167,11 +174,13 @@ def _with_done(task: str, score: np.ndarray, selection: SelectionParams) -> np.n
 
 def select(task: str, evidence: np.ndarray, candidates: np.ndarray, params: SDEParams, rng: np.random.Generator,
            selection: SelectionParams = SelectionParams(), propose: Proposer | None = None,
-           feasible: Feasible | None = None) -> np.ndarray:
+           feasible: Feasible | None = None, drive: DriveTime | None = None) -> np.ndarray:
     """The chosen wipe (B, 4) among ``candidates`` (B, C, 4) for the masks ``evidence`` (B, 64, 64):
     the best safe one, and with ``feasible`` the best safe one the robot can execute or the first
-    reachable segment of a better one (where none can, the best safe one). Where every candidate may push dirt off, the mean's wipe at ℓ = 0
-    (which moves nothing)."""
+    reachable segment of a better one (where none can, the best safe one); with ``drive`` too, of
+    the best ``rate_pool`` executable ones the one that cleans fastest (expected gain per second
+    of driving and ``wipe_overhead``). Where every candidate may push dirt off, the mean's wipe at
+    ℓ = 0 (which moves nothing)."""
     B, C, _ = candidates.shape
     pos, absent, share = sample_particles(evidence, selection.rollouts, rng, params,
                                           selection.particles_per_pixel, selection.max_particles)
@@ -188,40 +197,48 @@ def select(task: str, evidence: np.ndarray, candidates: np.ndarray, params: SDEP
     if feasible is not None:
         for b in np.flatnonzero(~unsafe):
             wipes[b] = _best_feasible(task, value[b], one_step[b], candidates[b], pos[b:b + 1], absent[b:b + 1],
-                                      share[b:b + 1], params, rng, selection, feasible)
+                                      share[b:b + 1], params, rng, selection, feasible, drive)
     return wipes
 
 
 def _best_feasible(task, value, one_step, candidates, pos, absent, share, params, rng, selection: SelectionParams,
-                   feasible: Feasible) -> np.ndarray:
+                   feasible: Feasible, drive: DriveTime | None = None) -> np.ndarray:
     """Of one table's candidates (C, 4), best first (by ``value``, then the safe ones the lookahead
     left out by their ``one_step`` value): the first the robot can execute, unless the start of a
     better one (its first ``prefix_fractions`` of ℓ, the first segment of a wipe too long for one
-    reach) does better in the model. Where none can be executed, the best."""
+    reach) does better in the model. With ``drive``, the first ``rate_pool`` executable ones (and
+    those segments) are compared by expected gain per second instead. Where none can be executed,
+    the best."""
     ranked = [c for c in np.argsort(value, kind="stable") if np.isfinite(value[c])]
     left_out = np.isfinite(one_step) & ~np.isfinite(value)
     order = ranked + [c for c in np.argsort(one_step, kind="stable") if left_out[c]]
-    prefixes = []
+    prefixes, chosen = [], []
     for c in order:
         if feasible(candidates[c]):
-            chosen = candidates[c]
-            break
-        if len(prefixes) < selection.prefix_tries:
+            chosen.append(candidates[c])
+            if drive is None or len(chosen) >= selection.rate_pool:
+                break
+        elif len(prefixes) < selection.prefix_tries and not chosen:
             for f in selection.prefix_fractions:
                 segment = np.r_[candidates[c, :3], f * candidates[c, 3]]
                 if feasible(segment):
                     prefixes.append(segment)
                     break
-    else:
-        if not prefixes:
-            return candidates[order[0]] if order else candidates[0]
-        chosen = None
-    pool = np.array(([chosen] if chosen is not None else []) + prefixes)
+    if not chosen and not prefixes:
+        return candidates[order[0]] if order else candidates[0]
+    pool = np.array(chosen + prefixes)
     if len(pool) == 1:
         return pool[0]
     score, off, _, _ = rollout_candidates(task, pos, absent, pool[None], params, rng, share, selection.particle_weight)
     one_step = np.where(off[0].any(-1), np.inf, _with_done(task, score[0], selection).mean(-1))
-    return pool[int(np.argmin(one_step))]
+    if drive is None:
+        return pool[int(np.argmin(one_step))]
+    now = float(np.mean(outcome(task, pos[0], absent[0], params, share[0], selection.particle_weight)))
+    seconds = selection.wipe_overhead + np.array([drive(w) for w in pool])
+    rate = np.where(np.isfinite(one_step), (now - one_step) / seconds, -np.inf)  # gain per second
+    if not np.any(rate > 0):
+        return pool[int(np.argmin(one_step))]
+    return pool[int(np.argmax(rate))]
 
 
 def _lookahead(task, value, score, s, z, share, params, rng, selection: SelectionParams,

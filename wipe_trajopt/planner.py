@@ -396,7 +396,7 @@ class Planner:
         for p, q in zip(poses[:-1], poses[1:]):
             d, turn = float(np.linalg.norm(q[:2] - p[:2])), float(q[2] - p[2])
             segments.append((0, d) if d > 1e-6 else (1, turn))
-        frac = self.params.base_speed_fraction
+        frac = self.params.drive_speed_fraction
         speeds = (frac * self.chain.velocity[0], frac * self.chain.velocity[2])
         steps = []  # per step: (dt, u_r, u_psi)
         for kind, signed in segments:

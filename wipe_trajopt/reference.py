@@ -35,6 +35,9 @@ class ReferenceParams:
     latency in the graph, 3 cm/s overshoots the 10 N by a few newtons (8 cm/s passed 25 N)."""
     base_speed_fraction: float = 0.6
     """Planned base speeds as a fraction of the URDF's limits."""
+    drive_speed_fraction: float = 0.8
+    """... on a route driven before the OCP's plan (``planner.DRIVE_FIRST``): the arm is raised and
+    still, and the controller's feedback keeps a fifth of the limits."""
     clearance: float = 0.02
     """Gap kept between the base's spheres and an obstacle when placing and routing it (m)."""
     reach_fraction: float = 0.95
@@ -364,6 +367,29 @@ def _arm_lines(b, b_end, shoulder_offset, start, end, n: int = 12) -> np.ndarray
     return np.c_[np.vstack(lines), np.r_[np.full(n, start[2]), np.full(n, end[2])] + 0.05]
 
 
+def _staging(b, n, ext, geo: BaseGeometry, params: ReferenceParams) -> np.ndarray:
+    """The route's last waypoint before the base pose b beside a side (outward normal n): backed
+    off the side until the base's circle clears it, so that the base can turn there."""
+    return b[:2] + n * max(geo.radius - ext + 0.05, 0.0)
+
+
+def drive_time(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, base0, v_max, omega_max,
+               params: ReferenceParams = ReferenceParams(), nearest: int = 3) -> float:
+    """Seconds of driving (turn-then-drive at the planned speeds, around the boxes) from ``base0``
+    to the quickest of the ``nearest`` (straight-line) base poses that execute the wipe; inf where
+    no pose reaches it or none has a route."""
+    rejected = {"reach": 0, "collision": 0, "arm clearance": 0}
+    poses = [(b, n, ext) for _, _, b, _, n, ext in _base_poses(wipe, table_pose, table_size, boxes, geo, params, rejected)]
+    poses.sort(key=lambda p: float(np.linalg.norm(p[0][:2] - np.asarray(base0[:2], float))))
+    v, omega = params.drive_speed_fraction * v_max, params.drive_speed_fraction * omega_max
+    best = np.inf
+    for b, n, ext in poses[:nearest]:
+        path = base_route(np.asarray(base0[:2], float), _staging(b, n, ext, geo, params), boxes, geo.radius + params.clearance)
+        if path is not None:
+            best = min(best, float(pose_path(path + [b[:2]], float(base0[2]), float(b[2]), v, omega)[0][-1]))
+    return best
+
+
 def reachable(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry,
               params: ReferenceParams = ReferenceParams()) -> bool:
     """Whether some base pose beside the table, clear of every box, reaches both ends of the wipe:
@@ -399,7 +425,7 @@ def base_plans(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
     v, omega = params.base_speed_fraction * v_max, params.base_speed_fraction * omega_max
     feasible = []
     for far, ratio, b, b_end, n, ext in _base_poses(wipe, table_pose, table_size, boxes, geo, params, rejected):
-        staging = b[:2] + n * max(inflate - ext - params.clearance + 0.05, 0.0)
+        staging = _staging(b, n, ext, geo, params)
         guess = np.linalg.norm(staging - base0[:2]) / v + params.reach_weight * ratio
         feasible.append((far, guess, ratio, b, b_end, staging))
     ranked = []

@@ -141,3 +141,22 @@ def test_a_better_wipe_out_of_reach_gives_its_first_reachable_segment():
         return wipe[3] <= 0.45
     chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=feasible)
     np.testing.assert_allclose(chosen[0], [0.25, 0.5, 0.0, 0.7 * 0.6])     # the segment, not the idle wipe
+
+
+def test_with_drive_times_the_wipe_that_cleans_fastest_is_taken():
+    """Two spills: the wipe through the big one gains more, but a long drive away; per second of
+    driving and wipe_overhead the near wipe through the small one is worth more, until the drives
+    are alike. Without drive times the bigger gain is taken."""
+    rng = np.random.default_rng(4)
+    mask = mask_of(np.r_[rng.normal((0.5, 0.75), 0.03, (400, 2)), rng.normal((0.5, 0.25), 0.02, (150, 2))])
+    big, small = [0.3, 0.75, 0.0, 0.4], [0.35, 0.25, 0.0, 0.3]
+    candidates = np.array([[big, small]])
+    params = SelectionParams(wipe_overhead=20.0)
+
+    def chosen(drive):
+        return select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), params,
+                      feasible=lambda w: True, drive=drive)[0]
+    np.testing.assert_array_equal(chosen(None), big)
+    np.testing.assert_array_equal(chosen(lambda w: 60.0 if w[1] > 0.5 else 0.0), small)
+    np.testing.assert_array_equal(chosen(lambda w: 5.0), big)
+    np.testing.assert_array_equal(chosen(lambda w: np.inf if w[1] < 0.5 else 5.0), big)  # no route: never

@@ -455,3 +455,22 @@ def test_a_long_route_is_driven_first_then_planned_from_the_staging_pose(world):
     k0 = int(np.argmin(np.abs(r.times - r.contact_window[0])))
     p_e, _ = planner.tool_pose(r.states[k0])
     assert np.linalg.norm(np.array(p_e).ravel() - wipe_poses(wipe, TABLE_POSE)[0]) < CONTACT_TOL
+
+
+def test_drive_time_is_short_beside_the_wipe_and_long_from_the_far_side(world):
+    """The drive-time estimate of the selection: a wipe by the side the base stands at takes no
+    long drive; the same wipe from the opposite side drives around the table; off reach: inf."""
+    from wipe_trajopt.reference import drive_time
+
+    planner = default_planner()
+    boxes = _scene_boxes(world)
+    v, w = planner.chain.velocity[0], planner.chain.velocity[2]
+    x0, y0, _, _ = TABLE_POSE
+    wipe = (0.2, 0.5, np.pi / 2, 0.2)  # by the table's -x side
+    near = np.array([x0 - 0.45, y0 + 0.5, 0.0])
+    far = np.array([x0 + TABLE_SIZE[0] + 0.6, y0 + 0.5, np.pi])
+    t_near = drive_time(wipe, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, near, v, w, planner.params)
+    t_far = drive_time(wipe, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, far, v, w, planner.params)
+    assert t_near < 0.5 * t_far
+    assert t_far > (TABLE_SIZE[0] + 1.0) / v  # around the table, not through it
+    assert drive_time((0.1, 0.5, 0.0, 0.8), TABLE_POSE, TABLE_SIZE, boxes, planner.geo, near, v, w, planner.params) == np.inf
