@@ -17,7 +17,7 @@ rolled out M times through eq. (1) from particles in the mask before inflation; 
 request (stall rule) or where it would reach no dirt (idle-wipe rule). Each plan is also
 published on ``/planner/wipe`` (wipe_msgs/msg/WipeAction) and drawn on ``/planner/markers``
 (an arrow from the start to the end of the wipe and the outline of the swept area, frame
-``table``). With ``rate_selection``, of the best executable wipes the one with the most expected
+``table``). With ``rate_selection`` (off by default), of the best executable wipes the one with the most expected
 gain per second (the drive to it from the base pose on /joint_states, plus ``wipe_overhead``).
 A bad request gets ``success = false`` and a message; the node keeps serving.
 """
@@ -66,7 +66,7 @@ PARAMETERS = {
                                              "policy wipe after them (two wipes ahead)"),
     "reachability": (True, "the selection takes the best wipe that some free base pose reaches, given "
                            "/perception/obstacles (wipe_trajopt.reference.reachable); false: the best wipe"),
-    "rate_selection": (True, "with reachability and /joint_states: of the best executable wipes, the one with the "
+    "rate_selection": (False, "with reachability and /joint_states: of the best executable wipes, the one with the "
                              "most expected gain per second of driving to it and wipe_overhead"),
     "wipe_overhead": (SelectionParams.wipe_overhead, "rate_selection: seconds a wipe takes besides the drive to it"),
     "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z_top (m), yaw (rad), for the reachability"),
