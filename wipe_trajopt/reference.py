@@ -35,9 +35,10 @@ class ReferenceParams:
     latency in the graph, 3 cm/s overshoots the 10 N by a few newtons (8 cm/s passed 25 N)."""
     base_speed_fraction: float = 0.6
     """Planned base speeds as a fraction of the URDF's limits."""
-    drive_speed_fraction: float = 0.8
-    """... on a route driven before the OCP's plan (``planner.DRIVE_FIRST``): the arm is raised and
-    still, and the controller's feedback keeps a fifth of the limits."""
+    drive_speed_fraction: float = 0.6
+    """... on a route driven before the OCP's plan (``planner.DRIVE_FIRST``). 0.8 was tried
+    (docs/results.md: not shown to help on spills seeds 11 and 13); 0.6 is what the benchmarks of
+    7c47d56 ran."""
     clearance: float = 0.02
     """Gap kept between the base's spheres and an obstacle when placing and routing it (m)."""
     reach_fraction: float = 0.95
