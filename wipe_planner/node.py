@@ -133,6 +133,7 @@ class Planner(Node):
         self.out_of_reach, self.push_kind = 0, ""
         self.create_subscription(ObstacleArray, "/perception/obstacles", lambda m: setattr(self, "obstacles", m), 10)
         self.base: np.ndarray | None = None  # (x, y, yaw) from /joint_states, for the drive times
+        self._joint_names, self._base_index = None, None
         self.create_subscription(JointState, "/joint_states", self._on_joints, 10)
         self._warm_up()
         self.wipe_pub = self.create_publisher(WipeAction, "/planner/wipe", 10)
@@ -145,9 +146,12 @@ class Planner(Node):
         return self.get_parameter(name).value
 
     def _on_joints(self, msg: JointState) -> None:
-        index = {n: i for i, n in enumerate(msg.name)}
-        if all(n in index for n in BASE_JOINTS) and len(msg.position) == len(msg.name):
-            base = np.array([msg.position[index[n]] for n in BASE_JOINTS], float)
+        names = tuple(msg.name)
+        if names != self._joint_names:  # the base joints' indices, found once per name list
+            self._joint_names = names
+            self._base_index = [names.index(n) for n in BASE_JOINTS] if set(BASE_JOINTS) <= set(names) else None
+        if self._base_index is not None and len(msg.position) == len(names):
+            base = np.array([msg.position[i] for i in self._base_index], float)
             if np.all(np.isfinite(base)):
                 self.base = base
 
@@ -210,9 +214,7 @@ class Planner(Node):
         min_length = float(self.p("min_length"))
         reaches = None
         if self.geometry is not None:
-            perceived = boxes_of(self.obstacles, float(self.p("obstacle_margin"))) if self.obstacles else []
-            boxes = obstacle_boxes(perceived, table_pose, table_size)
-            params = ReferenceParams(reach_fraction=float(self.p("reach_fraction")))
+            boxes, params = self._boxes()
 
             def reaches(wipe) -> bool:
                 return reachable(wipe, table_pose, table_size, boxes, self.geometry, params)
@@ -227,16 +229,20 @@ class Planner(Node):
             return ok
         return test
 
+    def _boxes(self):
+        """The boxes the robot must clear (the table and the latest perceived obstacles, as
+        wipe_trajopt takes them) and the reachability test's parameters."""
+        perceived = boxes_of(self.obstacles, float(self.p("obstacle_margin"))) if self.obstacles else []
+        boxes = obstacle_boxes(perceived, tuple(self.p("table_pose")), tuple(self.p("table_size")))
+        return boxes, ReferenceParams(reach_fraction=float(self.p("reach_fraction")))
+
     def drive(self):
         """wipe -> seconds the base drives to it from where it is now, given the latest obstacles
         (None without rate_selection, reachability or a base pose yet)."""
         if not (self.p("rate_selection") and self.geometry is not None and self.base is not None):
             return None
         table_pose, table_size = tuple(self.p("table_pose")), tuple(self.p("table_size"))
-        perceived = boxes_of(self.obstacles, float(self.p("obstacle_margin"))) if self.obstacles else []
-        boxes = obstacle_boxes(perceived, table_pose, table_size)
-        params = ReferenceParams(reach_fraction=float(self.p("reach_fraction")))
-        base, (v, omega) = self.base.copy(), self.speeds
+        (boxes, params), base, (v, omega) = self._boxes(), self.base.copy(), self.speeds
 
         def seconds(wipe) -> float:
             return drive_time(cut_at_edge(wipe, table_size), table_pose, table_size, boxes, self.geometry, base, v, omega, params)

@@ -400,29 +400,22 @@ class Planner:
         speeds = (frac * self.chain.velocity[0], frac * self.chain.velocity[2])
         steps = []  # per step: (dt, u_r, u_psi)
         for kind, signed in segments:
-            length = abs(signed)
-            if length < 1e-6:
-                continue
-            v, acc = speeds[kind], DRIVE_ACCELERATION[kind]
-            t_ramp = min(v / acc, np.sqrt(length / acc))  # trapezoid (triangle when short)
-            v_peak, T = acc * t_ramp, t_ramp + length / (acc * t_ramp)
-            n = int(np.ceil(T / DRIVE_STEP))
-            t = np.linspace(0.0, T, n + 1)
-            s_t = np.where(t < t_ramp, 0.5 * acc * t**2, np.where(t <= T - t_ramp, v_peak * (t - 0.5 * t_ramp),
-                                                                  length - 0.5 * acc * (T - t) ** 2))
-            rate = np.diff(s_t) / (T / n) * np.sign(signed)
-            steps += [(T / n, r, 0.0) if kind == 0 else (T / n, 0.0, r) for r in rate]
+            dt, rate = _trapezoid(abs(signed), speeds[kind], DRIVE_ACCELERATION[kind])
+            steps += [(dt, np.sign(signed) * r, 0.0) if kind == 0 else (dt, 0.0, np.sign(signed) * r) for r in rate]
+
         def arm_time(dq):  # smoothstep at half the joints' speed limits at its peak
             return max(1.0, 1.5 * float(np.max(np.abs(dq) / self.chain.velocity[3:])) / 0.5)
 
         t_carry = arm_time(CARRY_ARM_Q - state[3:])
-        while sum(s[0] for s in steps) < t_carry:  # the base waits for the arm
-            steps.append((DRIVE_STEP, 0.0, 0.0))
+        t_base = sum(step[0] for step in steps)
+        if t_base < t_carry:  # the base waits for the arm
+            n_wait = int(np.ceil((t_carry - t_base) / DRIVE_STEP - 1e-9))
+            steps += [(DRIVE_STEP, 0.0, 0.0)] * n_wait
+            t_base += n_wait * DRIVE_STEP
         for last in (READY_ARM_Q, None):  # at the staging pose, the arm lowered to READY_ARM_Q, or left carried
             keys = [(0.0, state[3:]), (t_carry, CARRY_ARM_Q)]
             steps_k = list(steps)
             if last is not None:
-                t_base = sum(s[0] for s in steps)
                 t_last = arm_time(last - CARRY_ARM_Q)
                 steps_k += [(DRIVE_STEP, 0.0, 0.0)] * int(np.ceil(t_last / DRIVE_STEP))
                 keys += [(t_base, CARRY_ARM_Q), (t_base + t_last, last)]
@@ -599,6 +592,20 @@ class Planner:
                 raise ValueError(f"obstacle {k} has a non-positive size {s.tolist()}")
             boxes.append((c, s, yaw))
         return state, wipe, boxes
+
+
+def _trapezoid(length: float, v: float, acc: float) -> tuple[float, np.ndarray]:
+    """The step (s) and the mean speed of each step of a rest-to-rest trapezoidal profile over
+    ``length`` (top speed v, acceleration acc; a triangle when short), steps of at most DRIVE_STEP."""
+    if length < 1e-6:
+        return DRIVE_STEP, np.zeros(0)
+    t_ramp = min(v / acc, np.sqrt(length / acc))
+    v_peak, T = acc * t_ramp, t_ramp + length / (acc * t_ramp)
+    n = int(np.ceil(T / DRIVE_STEP))
+    t = np.linspace(0.0, T, n + 1)
+    s_t = np.where(t < t_ramp, 0.5 * acc * t**2, np.where(t <= T - t_ramp, v_peak * (t - 0.5 * t_ramp),
+                                                          length - 0.5 * acc * (T - t) ** 2))
+    return T / n, np.diff(s_t) / (T / n)
 
 
 def _after_drive(drive, result: PlanResult) -> PlanResult:

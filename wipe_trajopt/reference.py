@@ -368,7 +368,7 @@ def _arm_lines(b, b_end, shoulder_offset, start, end, n: int = 12) -> np.ndarray
     return np.c_[np.vstack(lines), np.r_[np.full(n, start[2]), np.full(n, end[2])] + 0.05]
 
 
-def _staging(b, n, ext, geo: BaseGeometry, params: ReferenceParams) -> np.ndarray:
+def _staging(b, n, ext, geo: BaseGeometry) -> np.ndarray:
     """The route's last waypoint before the base pose b beside a side (outward normal n): backed
     off the side until the base's circle clears it, so that the base can turn there."""
     return b[:2] + n * max(geo.radius - ext + 0.05, 0.0)
@@ -385,7 +385,7 @@ def drive_time(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, ba
     v, omega = params.drive_speed_fraction * v_max, params.drive_speed_fraction * omega_max
     best = np.inf
     for b, n, ext in poses[:nearest]:
-        path = base_route(np.asarray(base0[:2], float), _staging(b, n, ext, geo, params), boxes, geo.radius + params.clearance)
+        path = base_route(np.asarray(base0[:2], float), _staging(b, n, ext, geo), boxes, geo.radius + params.clearance)
         if path is not None:
             best = min(best, float(pose_path(path + [b[:2]], float(base0[2]), float(b[2]), v, omega)[0][-1]))
     return best
@@ -426,7 +426,7 @@ def base_plans(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
     v, omega = params.base_speed_fraction * v_max, params.base_speed_fraction * omega_max
     feasible = []
     for far, ratio, b, b_end, n, ext in _base_poses(wipe, table_pose, table_size, boxes, geo, params, rejected):
-        staging = _staging(b, n, ext, geo, params)
+        staging = _staging(b, n, ext, geo)
         guess = np.linalg.norm(staging - base0[:2]) / v + params.reach_weight * ratio
         feasible.append((far, guess, ratio, b, b_end, staging))
     ranked = []
