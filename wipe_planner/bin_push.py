@@ -1,57 +1,81 @@
 """The crumbs task's last stage (paper §VI: "we compute a wiping trajectory to a bin once all crumbs
-are closely together"): the gathered pile is pushed over the table edge beside the bin, one push
-at a time, each re-planned on a fresh mask and each one the robot reaches.
+are closely together"): the crumbs are pushed over the table edge beside the bin, one reachable
+push at a time, each re-planned on a fresh mask.
 
 A pile at the table's centre is at the edge of the arm's reach, and the bin stands where the base
-cannot, so one straight push from the centre into the bin is rarely reachable. :func:`next_push`
-returns the push over the edge when the pile lies in front of the bin opening and that push is
-reachable (the pad centred on the opening: what lies beside it stays on the table for the next
-push); otherwise a staging push (any direction, a few lengths) that brings the pile closest to
-a point from which the push over the edge is reachable.
+cannot, so one straight push from the centre into the bin is rarely reachable. :func:`cost_to_go`
+finds, for every cell of the table, the fewest reachable pushes that bring a crumb there into the
+bin (a breadth-first search back from the bin over short pushes, each one tested for reach);
+:func:`next_push` takes the reachable push that lowers the crumbs' summed cost-to-go most, rolled
+out through eq. (1) from particles sampled in the mask, so that an elongated pile, a pile split
+by a push, or stragglers are pushed on as well as a compact pile.
 
 Wipes are (x, y, theta, length) in the table frame (m, rad), as everywhere in the planner.
 """
 
 from __future__ import annotations
 
-import heapq
-import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from wipe_planner.mission import dirty_pixel_centres
+from wipe_planner.selection import sample_particles
+from wipe_sim.sde import SDEParams, simulate_wipe_batch
 
 Feasible = Callable[[tuple[float, float, float, float]], bool]
 
 
 class NoPush(ValueError):
-    """No reachable push brings the pile closer to the bin; the message says why."""
+    """No reachable push brings the crumbs closer to the bin; the message says why."""
 
 
 @dataclass(frozen=True)
 class BinParams:
     target: tuple[float, float] = (0.22, 1.0)
     """table-frame point (m) on the edge beside the bin: the middle of the bin's opening"""
-    half_span: float = 0.08
-    """the pile is pushed over the edge once its centroid lies within this (m) of the target along the edge"""
+    half_span: float = 0.10
+    """crumbs pushed over the edge within this (m) of ``target`` along the edge fall into the bin"""
     pad_half_width: float = 0.15
-    """half the pad's width across the wipe (m): the band in front of the opening that a push sweeps"""
-    run_up: float = 0.10
-    """a push starts this far (m) behind the pile's rearmost dirty pixel"""
+    """half the pad's width across the wipe (m): the band a push sweeps"""
+    run_up: float = 0.05
+    """a push starts this far (m) behind the crumbs it moves"""
     lead: float = 0.025
     """the pushed crumbs end this far (m) ahead of the pad's centre (half the pad along the wipe)"""
-    steps: tuple[float, ...] = (0.10, 0.20, 0.30, 0.45)
-    """how far (m) a staging push moves the pile"""
+    cell: float = 0.10
+    """side (m) of the cost-to-go grid's cells"""
     directions: int = 16
-    """directions of the staging pushes, evenly spread"""
-    margin: float = 0.10
-    """a staging push leaves the pile's centre this far (m) inside the table"""
-    depths: tuple[float, ...] = (0.10, 0.20, 0.30, 0.40, 0.50, 0.60)
-    """pile depths (m, from the bin's edge) in front of the opening that the search heads for"""
-    min_progress: float = 0.03
-    """a staging push must bring the pile this much (m) closer to a reachable push over the edge"""
+    """directions of the pushes, evenly spread"""
+    steps: tuple[float, ...] = (0.15, 0.30)
+    """how far (m) a push moves a crumb, besides the push over the edge"""
+    lost: float = 30.0
+    """cost (pushes) of a crumb pushed off the table beside the bin, or where no push reaches"""
+    rollouts: int = 4
+    """eq. (1) rollouts per candidate push"""
+    min_gain: float = 0.05
+    """a push must lower the crumbs' mean cost-to-go by this much (pushes per crumb)"""
+
+
+@dataclass
+class CostToGo:
+    """V[r, c]: the fewest reachable pushes that bring a crumb at cell (r, c) into the bin (inf:
+    none); ``pushes[(r, c)]``: the reachable pushes from the cell's centre to a cell of one less."""
+
+    V: np.ndarray
+    cell: float
+    pushes: dict = field(default_factory=dict)
+    tests: int = 0
+
+    def of(self, xy: np.ndarray, table_size, params: BinParams) -> np.ndarray:
+        """Cost-to-go (pushes) of points (..., 2): 0 in the bin, ``lost`` off the table beside it."""
+        w, h = table_size
+        rows, cols = self.V.shape
+        r = np.clip((xy[..., 1] / self.cell).astype(int), 0, rows - 1)
+        c = np.clip((xy[..., 0] / self.cell).astype(int), 0, cols - 1)
+        v = np.minimum(self.V[r, c], params.lost)
+        on = (xy[..., 0] >= 0) & (xy[..., 0] <= w) & (xy[..., 1] >= 0) & (xy[..., 1] <= h)
+        return np.where(on, v, np.where(in_bin(xy, table_size, params), 0.0, params.lost))
 
 
 def edge_frame(target, table_size) -> tuple[np.ndarray, np.ndarray]:
@@ -63,89 +87,141 @@ def edge_frame(target, table_size) -> tuple[np.ndarray, np.ndarray]:
     return n, np.array([-n[1], n[0]])
 
 
-def over_edge(pile: np.ndarray, table_size, params: BinParams) -> tuple[float, float, float, float] | None:
-    """The push (normal to the bin's edge, the pad centred on the opening) that sweeps what lies
-    in front of the opening of the pile (n, 2) over the edge into the bin, its pad ending on the
-    edge; None when the pile's centroid lies farther than ``half_span`` from the opening's middle."""
+def in_bin(xy: np.ndarray, table_size, params: BinParams) -> np.ndarray:
+    """Whether points (..., 2) lie past the bin's edge within ``half_span`` of its opening."""
     n, t = edge_frame(params.target, table_size)
-    target = np.asarray(params.target, float)
-    along = (pile - target) @ t
-    if abs(along.mean()) > params.half_span:
-        return None
-    in_band = np.abs(along) <= params.pad_half_width
-    swept = pile[in_band] if in_band.any() else pile
-    depth = float(np.max((target - swept) @ n)) + params.run_up   # from the edge to the start
-    depth = min(depth, float(abs(np.asarray(table_size) @ n)))
-    start = target - n * depth
-    return float(start[0]), float(start[1]), float(np.arctan2(n[1], n[0]) % (2 * np.pi)), depth
+    rel = np.asarray(xy, float) - np.asarray(params.target, float)
+    return (rel @ n > 0.0) & (np.abs(rel @ t) <= params.half_span)
 
 
-def pushes(pile: np.ndarray, centre: np.ndarray, table_size, params: BinParams):
-    """The staging pushes of a pile (n, 2) with centroid ``centre``: (the centroid after, the push),
-    each starting ``run_up`` behind the pile and leaving it ``margin`` inside the table."""
-    size = np.asarray(table_size, float)
+def _push(p: np.ndarray, phi: float, step: float, params: BinParams) -> tuple[float, float, float, float]:
+    """The wipe that moves a crumb at ``p`` by ``step`` along ``phi``: from ``run_up`` behind it to
+    where the pad's front leaves it."""
+    d = np.array([np.cos(phi), np.sin(phi)])
+    start = p - params.run_up * d
+    return float(start[0]), float(start[1]), float(phi % (2 * np.pi)), float(params.run_up + step - params.lead)
+
+
+def _moves(p: np.ndarray, table_size, params: BinParams):
+    """(direction, step, where the crumb ends) of every push from ``p`` that keeps its start on the
+    table: the ``steps`` and, toward the bin's edge, the step that carries it 5 cm past the edge."""
+    n, _ = edge_frame(params.target, table_size)
+    w, h = table_size
     for phi in np.arange(params.directions) * 2 * np.pi / params.directions:
         d = np.array([np.cos(phi), np.sin(phi)])
-        rear = float(np.max((centre - pile) @ d)) + params.run_up
-        start = centre - rear * d
-        if np.any(start < 0.0) or np.any(start > size):
+        start = p - params.run_up * d
+        if not (0.0 <= start[0] <= w and 0.0 <= start[1] <= h):
             continue
-        for step in params.steps:
-            after = centre + step * d
-            if np.all(after >= params.margin) and np.all(after <= size - params.margin):
-                yield after, (float(start[0]), float(start[1]), float(phi), float(rear + step - params.lead))
+        steps = list(params.steps)
+        if d @ n > 0.7:
+            edge = np.asarray(params.target, float) @ n
+            steps.append((edge - p @ n) / (d @ n) + 0.05)
+        for step in steps:
+            yield phi, step, p + step * d
 
 
-def next_push(mask: np.ndarray, table_size, params: BinParams = BinParams(),
-              feasible: Feasible | None = None, budget: int = 600) -> tuple[tuple[float, float, float, float], str]:
-    """The next push of the pile in ``mask`` toward the bin and what it is ("over the edge" or
-    "staging"); raises NoPush when none is found within ``budget`` calls of ``feasible`` (the
-    reachability test; None: every push is reachable).
+def cost_to_go(table_size, params: BinParams, reach: Feasible | None = None) -> CostToGo:
+    """Breadth-first back from the bin: level k holds the cells with a reachable push to level
+    k - 1 (level 0: the bin); each push is tested for reach once (``reach`` None: all reachable)."""
+    reach = reach or (lambda wipe: True)
+    w, h = table_size
+    rows, cols = int(round(h / params.cell)), int(round(w / params.cell))
+    V = np.full((rows, cols), np.inf)
+    out = CostToGo(V, params.cell)
+    centre = {(r, c): np.array([(c + 0.5) * params.cell, (r + 0.5) * params.cell]) for r in range(rows) for c in range(cols)}
 
-    Staging pushes are searched (A*, fewest pushes) over the pile's centroid, the pile moving as a
-    rigid shape by each push's step, until a pile position from which the push over the edge is
-    reachable; the first push of that sequence is returned."""
-    feasible = feasible or (lambda wipe: True)
+    def level_of(q) -> float:
+        if 0.0 <= q[0] <= w and 0.0 <= q[1] <= h:
+            return V[min(int(q[1] / params.cell), rows - 1), min(int(q[0] / params.cell), cols - 1)]
+        return 0.0 if in_bin(q, table_size, params) else np.inf
+
+    level = 0
+    while True:
+        level += 1
+        new = []
+        for rc, p in centre.items():
+            if np.isfinite(V[rc]):
+                continue
+            found = []
+            for phi, step, q in _moves(p, table_size, params):
+                if level_of(q) == level - 1:
+                    wipe = _push(p, phi, step, params)
+                    out.tests += 1
+                    if reach(wipe):
+                        found.append(wipe)
+            if found:
+                new.append(rc)
+                out.pushes[rc] = found
+        if not new:
+            return out
+        for rc in new:
+            V[rc] = level
+
+
+def _extended(wipe, pile: np.ndarray, table_size, params: BinParams):
+    """The push started ``run_up`` behind the rearmost crumb (within 0.3 m) in its band, to the
+    same end: it carries along what lies just behind its cell. None when that is the push itself."""
+    x, y, phi, length = wipe
+    d = np.array([np.cos(phi), np.sin(phi)])
+    start, end = np.array([x, y]), np.array([x, y]) + length * d
+    rel = pile - start
+    behind = rel @ d
+    band = (np.abs(rel @ np.array([-d[1], d[0]])) <= params.pad_half_width) & (behind < 0) & (behind >= -0.3)
+    if not band.any():
+        return None
+    new = start + (behind[band].min() - params.run_up) * d
+    w, h = table_size
+    if not (0.0 <= new[0] <= w and 0.0 <= new[1] <= h):
+        return None
+    return float(new[0]), float(new[1]), float(phi), float(np.linalg.norm(end - new))
+
+
+def next_push(mask: np.ndarray, table_size, params: BinParams = BinParams(), reach: Feasible | None = None,
+              avoid: Feasible | None = None, field: CostToGo | None = None, sde: SDEParams | None = None,
+              rng: np.random.Generator | None = None) -> tuple[tuple[float, float, float, float], str]:
+    """The next push of the crumbs in ``mask`` toward the bin and what it is ("over the edge" when
+    its rollouts put crumbs in the bin, else "staging"); raises NoPush when no reachable push
+    lowers their mean cost-to-go by ``min_gain``.
+
+    Candidates: the cost-to-go's pushes from every cell holding dirt, each also started behind the
+    crumbs just behind it (when reachable) and allowed by ``avoid``; each is rolled out through
+    eq. (1) (``sde``: the crumbs' parameters) and scored by the crumbs' mean cost-to-go after it."""
+    reach = reach or (lambda wipe: True)
+    sde = sde or SDEParams.for_task("crumbs", table_w=float(table_size[0]), table_h=float(table_size[1]))
+    rng = rng or np.random.default_rng(0)
+    field = field or cost_to_go(table_size, params, reach)
     pile = dirty_pixel_centres(mask, table_size)
     if len(pile) == 0:
         raise NoPush("the mask has no dirty pixel: nothing to push into the bin")
+    rows, cols = field.V.shape
+    cells = {(min(int(y / field.cell), rows - 1), min(int(x / field.cell), cols - 1)) for x, y in pile}
+    candidates = []
+    for rc in sorted(cells):
+        for wipe in field.pushes.get(rc, []):
+            longer = _extended(wipe, pile, table_size, params)
+            for cand in ([longer] if longer is not None and reach(longer) else []) + [wipe]:
+                if avoid is None or avoid(cand):
+                    candidates.append(cand)
     centre = pile.mean(axis=0)
-    shape = pile - centre
-    calls = [0]
-
-    def reachable(wipe) -> bool:
-        calls[0] += 1
-        return feasible(wipe)
-
-    def final(c):
-        wipe = over_edge(shape + c, table_size, params)
-        return wipe if wipe is not None and reachable(wipe) else None
-
-    wipe = final(centre)
-    if wipe is not None:
-        return wipe, "over the edge"
-    n, _ = edge_frame(params.target, table_size)
-    goals = np.array([np.asarray(params.target, float) - n * depth for depth in params.depths])
-
-    def h(c) -> float:  # pushes still needed, at least
-        return float(np.min(np.linalg.norm(goals - c, axis=1))) / max(params.steps)
-
-    def cell(c):
-        return tuple(np.round(c / 0.05).astype(int))
-
-    queue, tie, seen = [], itertools.count(), {cell(centre)}
-    for after, push in pushes(pile, centre, table_size, params):
-        heapq.heappush(queue, (1 + h(after), 1, next(tie), after, push, push))
-    while queue and calls[0] < budget:
-        _, g, _, c, first, push = heapq.heappop(queue)
-        if cell(c) in seen or not reachable(push):
-            continue
-        seen.add(cell(c))
-        if final(c) is not None:
-            return first, "staging"
-        for after, nxt in pushes(shape + c, c, table_size, params):
-            if cell(after) not in seen:
-                heapq.heappush(queue, (g + 1 + h(after), g + 1, next(tie), after, first, nxt))
-    why = "the search gave up" if queue else "no sequence of reachable pushes leads there"
-    raise NoPush(f"no reachable push over the edge at {params.target} for the pile at ({centre[0]:.2f}, "
-                 f"{centre[1]:.2f}) m: {why} after {calls[0]} reachability tests")
+    where = f"the crumbs at ({centre[0]:.2f}, {centre[1]:.2f}) m"
+    if not candidates:
+        raise NoPush(f"no reachable push toward the bin at {params.target} for {where} "
+                     f"(cost-to-go {np.min(field.of(pile, table_size, params)):.0f}+ pushes; "
+                     f"{field.tests} pushes tested for reach)")
+    pos, absent, _ = sample_particles(mask[None], params.rollouts, rng, sde)
+    M, n = pos.shape[1], pos.shape[2]
+    C = len(candidates)
+    s = np.broadcast_to(pos[0][None], (C, M, n, 2)).reshape(-1, n, 2).copy()
+    z = np.broadcast_to(absent[0][None], (C, M, n)).reshape(-1, n).copy()
+    a = np.repeat(np.asarray(candidates, float), M, axis=0)
+    s1, z1 = simulate_wipe_batch(s, z, a, sde, rng)
+    keep = ~z1.reshape(C, M, n)   # absorbed or padding: gone
+    v = field.of(s1.reshape(C, M, n, 2), table_size, params)
+    score = np.sum(np.where(keep, v, 0.0), axis=-1).mean(axis=1) / max(int(np.sum(~absent[0])), 1)
+    now = float(np.mean(field.of(pos[0][~absent[0]], table_size, params)))
+    best = int(np.argmin(score))
+    if score[best] > now - params.min_gain:
+        raise NoPush(f"no reachable push brings {where} closer to the bin at {params.target}: the best of "
+                     f"{C} lowers their mean cost-to-go from {now:.2f} to {score[best]:.2f} pushes")
+    binned = np.mean(np.sum(in_bin(s1.reshape(C, M, n, 2)[best], table_size, params) & keep[best], axis=-1))
+    return candidates[best], ("over the edge" if binned >= 1.0 else "staging")

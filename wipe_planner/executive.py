@@ -40,7 +40,8 @@ PARAMETERS = {
     "force_setpoint": (10.0, "normal force (N) the controller holds while wiping (paper: 10 N)"),
     "settle_time": (1.0, "seconds (ROS time) to wait after a wipe before a mask counts as fresh"),
     "mask_timeout": (20.0, "wall seconds to wait for a fresh /perception/dirt_mask"),
-    "plan_timeout": (10.0, "wall seconds to wait for /planner/plan_wipe"),
+    "plan_timeout": (30.0, "wall seconds to wait for /planner/plan_wipe (the first bin push computes the bin's "
+                           "cost-to-go: seconds)"),
     "trajopt_timeout": (60.0, "wall seconds to wait for /trajopt/plan"),
     "execute_timeout": (300.0, "wall seconds to wait for /control/execute"),
     "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
@@ -51,6 +52,8 @@ PARAMETERS = {
                           "table is clean"),
     "pile_spread": (0.04, "crumbs: the pile is pushed on to the bin while the crumbs' spread about their centroid "
                           "is below this (m², eq. (2) about the pile); above it they are gathered again"),
+    "gather_spread": (0.025, "crumbs: crumbs closer together than this (m², eq. (2) about their centroid) are "
+                             "pushed to the bin wherever they lie, as well as once gathered at the centre"),
     "clear_map_on_start": (True, "each goal starts by calling /perception/clear_map (std_srvs/Trigger), so no "
                                  "dirt remembered from before the goal (another scene, a /sim/reset) is wiped"),
     "max_failed_wipes": (3, "wipes in a row that may fail (refused by the optimizer at every length, or stopped by the "
@@ -204,7 +207,7 @@ class Executive(Node):
             task=task, max_wipes=max_wipes, table_size=tuple(self.p("table_size")),
             criterion=mission.CleanCriterion(self.p("crumbs_done_error"), int(self.p("clean_tolerance_px"))),
             shorten_on_failure=tuple(self.p("shorten_on_failure")), push_to_bin=bool(self.p("push_to_bin")),
-            pile_spread=float(self.p("pile_spread")),
+            pile_spread=float(self.p("pile_spread")), gather_spread=float(self.p("gather_spread")),
             max_failed_wipes=int(self.p("max_failed_wipes")), replans=int(self.p("replans")),
             fallback_heuristic=bool(self.p("fallback_heuristic")), unchanged_px=int(self.p("unchanged_px")),
             same_wipe_tolerance=float(self.p("same_wipe_tolerance")))

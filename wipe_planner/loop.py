@@ -7,9 +7,11 @@ Rules of one goal:
   then pushed into the bin (paper §VI): from the first mask on which the crumbs are gathered, and
   while they stay one pile (``mission.pile_spread`` below ``pile_spread``), each wipe is the
   planner's next push toward the bin (task ``bin``), and the goal is done when the mask is clean;
-  once the crumbs no longer form one pile the policy gathers them again. Unclean when the planner
-  finds no reachable push for a pile, or after ``max_wipes`` wipes that moved the robot; aborted
-  after ``max_failed_wipes`` failed wipes in a row, on an error, or on cancel.
+  once the crumbs no longer form one pile the policy gathers them again, and where the planner has
+  no push that brings them closer to the bin the policy's wipe is taken instead. Crumbs closer
+  together than ``gather_spread`` go to the bin wherever they lie. Unclean after ``max_wipes``
+  wipes that moved the robot; aborted after ``max_failed_wipes`` failed wipes in a row, on an
+  error, or on cancel.
 - A refused wipe is retried shortened (``shorten_on_failure``: same start and direction); a policy
   wipe refused at every length gives way, in the same round, to up to ``replans`` further
   proposals of the planner (every refused wipe avoided), then to the fallback heuristic's wipe.
@@ -83,6 +85,9 @@ class Rules:
     pile_spread: float = 0.04
     """crumbs are one pile, to push on to the bin, while their spread about their own centroid is
     below this (m²): twice the gathering criterion, as a push leaves them along the pad's front"""
+    gather_spread: float = 0.025
+    """crumbs closer together than this (m², about their own centroid) go to the bin wherever they
+    lie (paper §VI: "once all crumbs are closely together"), not only once gathered at the centre"""
     max_failed_wipes: int = 3
     """failed wipes in a row (refused at every length, stopped, skipped) before the goal aborts"""
     replans: int = 1
@@ -190,10 +195,10 @@ class WipeLoop:
                     if to_bin:  # crumbs gathered: push the pile into the bin (paper §VI)
                         try:
                             push = Wipe(*s.plan(mask, "bin", self._idle + self._refused))
-                        except NoWipe as why:
-                            out.status, out.message = "unclean", f"crumbs gathered but not in the bin: {why}"
-                            break
-                        self._wipe(index, mask, [("push to the bin", lambda: push, True)])
+                            self._wipe(index, mask, [("push to the bin", lambda: push, True)])
+                        except NoWipe as why:  # no push gains: the policy gathers them on
+                            s.info(f"no push toward the bin ({why}): gathering the crumbs on")
+                            self._wipe(index, mask, self._candidates(mask))
                     else:
                         self._wipe(index, mask, self._candidates(mask))
                     out.finished += 1
@@ -218,18 +223,20 @@ class WipeLoop:
         return out
 
     def _phase(self, mask: np.ndarray, to_bin: bool) -> tuple[bool, bool]:
-        """(pushing the pile to the bin, done) on this mask: crumbs go to the bin once gathered
-        and while they stay one pile; with the bin, done is a clean mask, else the criterion."""
+        """(pushing the pile to the bin, done) on this mask: crumbs go to the bin once gathered or
+        close together, and while they stay one pile; with the bin, done is a clean mask, else the
+        criterion."""
         r = self.rules
         gathered = r.criterion.done(r.task, mask, r.table_size)
         if r.task != "crumbs" or not r.push_to_bin:
             return False, gathered
-        pile = mission.pile_spread(mask, r.table_size) < r.pile_spread
+        spread = mission.pile_spread(mask, r.table_size)
+        pile, close = spread < r.pile_spread, spread < r.gather_spread
         if to_bin and not pile:
             self.stages.info("the crumbs no longer form one pile: gathering them again")
-        elif gathered and not to_bin:
-            self.stages.info("crumbs gathered: pushing the pile into the bin")
-        to_bin = (to_bin and pile) or gathered
+        elif (gathered or close) and not to_bin:
+            self.stages.info(f"crumbs {'gathered' if gathered else 'close together'}: pushing the pile into the bin")
+        to_bin = (to_bin and pile) or gathered or close
         return to_bin, to_bin and int(np.count_nonzero(mask)) <= r.criterion.tolerance_px
 
     # ---- the rule for wipes that changed nothing --------------------------------------------------

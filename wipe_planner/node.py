@@ -36,7 +36,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from wipe_msgs.msg import ObstacleArray, WipeAction
 from wipe_msgs.srv import PlanWipe
 
-from wipe_planner.bin_push import BinParams, next_push
+from wipe_planner.bin_push import BinParams, CostToGo, cost_to_go, next_push
 from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, cut_at_edge, load_policy, swept_outline
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
@@ -79,8 +79,8 @@ PARAMETERS = {
                               "as in wipe_trajopt"),
     "bin_target": (list(BinParams.target), "task bin: table-frame point (m) on the edge beside the bin, the middle "
                                            "of its opening"),
-    "bin_half_span": (BinParams.half_span, "task bin: the pile is pushed over the edge once its centroid lies "
-                                           "within this (m) of bin_target along the edge"),
+    "bin_half_span": (BinParams.half_span, "task bin: crumbs pushed over the edge within this (m) of bin_target "
+                                           "along the edge fall into the bin"),
     "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),
     "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
 }
@@ -107,6 +107,20 @@ def near(wipe, other, distance: float = 0.05, angle: float = np.radians(15)) -> 
     return bool(np.hypot(wipe[0] - other[0], wipe[1] - other[1]) <= distance and turn <= angle)
 
 
+def same_boxes(boxes, others, tolerance: float = 0.05) -> bool:
+    """Whether two lists of (centre, size, yaw) boxes pair up, each within ``tolerance`` (m, rad)."""
+    if len(boxes) != len(others):
+        return False
+    left = list(others)
+    for centre, size, yaw in boxes:
+        match = next((o for o in left if np.max(np.abs(np.r_[centre, size] - np.r_[o[0], o[1]])) < tolerance
+                      and abs((yaw - o[2] + np.pi / 2) % np.pi - np.pi / 2) < 2 * tolerance), None)
+        if match is None:
+            return False
+        left.remove(match)
+    return True
+
+
 class Planner(Node):
     def __init__(self):
         super().__init__("wipe_planner")
@@ -130,7 +144,7 @@ class Planner(Node):
         self.geometry = trajopt.geo if trajopt is not None else None
         self.speeds = (trajopt.chain.velocity[0], trajopt.chain.velocity[2]) if trajopt is not None else (0.0, 0.0)
         self.obstacles: ObstacleArray | None = None
-        self.out_of_reach, self.push_kind = 0, ""
+        self.out_of_reach, self.push_kind, self._bin_field = 0, "", None
         self.create_subscription(ObstacleArray, "/perception/obstacles", lambda m: setattr(self, "obstacles", m), 10)
         self.base: np.ndarray | None = None  # (x, y, yaw) from /joint_states, for the drive times
         self._joint_names, self._base_index = None, None
@@ -196,7 +210,10 @@ class Planner(Node):
             params = BinParams(target=tuple(self.p("bin_target")), half_span=float(self.p("bin_half_span")),
                                lead=0.5 * float(self.p("wiper_size")[0]),
                                pad_half_width=0.5 * float(self.p("wiper_size")[1]))
-            wipe, self.push_kind = next_push(mask, tuple(self.p("table_size")), params, self.feasible(avoid))
+            table_size = tuple(self.p("table_size"))
+            wipe, self.push_kind = next_push(mask, table_size, params, reach=self.reaches(),
+                                             avoid=lambda w: not any(near(w, a) for a in avoid),
+                                             field=self.bin_field(table_size, params))
             return np.array(wipe)
         # the policy sees the inflated mask (§VI); the selection's rollouts start from the mask itself
         wipe = self.policies[task].act(inflate(mask, int(self.p("inflate_px"))), evidence=mask,
@@ -205,6 +222,26 @@ class Planner(Node):
             raise ValueError(f"the {task} policy returned a non-finite wipe {wipe}")
         return cut_at_edge(wipe, tuple(self.p("table_size")))
 
+    def reaches(self):
+        """wipe -> whether a free base pose reaches it, given the latest obstacles (None: no test)."""
+        if self.geometry is None:
+            return None
+        table_pose, table_size = tuple(self.p("table_pose")), tuple(self.p("table_size"))
+        boxes, params = self._boxes()
+        return lambda wipe: reachable(wipe, table_pose, table_size, boxes, self.geometry, params)
+
+    def bin_field(self, table_size, params: BinParams) -> CostToGo:
+        """The bin's cost-to-go for the latest obstacles, computed again (seconds) only when the
+        table, the bin or the number of perceived boxes changed, or a box moved by 5 cm or more."""
+        perceived = boxes_of(self.obstacles) if self.obstacles is not None and self.geometry is not None else []
+        key = (tuple(self.p("table_pose")), table_size, params)
+        if self._bin_field is not None and self._bin_field[0] == key and same_boxes(self._bin_field[1], perceived):
+            return self._bin_field[2]
+        field = cost_to_go(table_size, params, self.reaches())
+        self._bin_field = (key, perceived, field)
+        self.get_logger().info(f"bin cost-to-go for {len(perceived)} obstacles: {field.tests} pushes tested for reach")
+        return field
+
     def feasible(self, avoid=(), cut: bool = False):
         """wipe -> whether it avoids the ``avoid`` wipes (same start within 5 cm, direction within
         15 deg) and a free base pose reaches it, given the latest obstacles (None: no test); with
@@ -212,13 +249,8 @@ class Planner(Node):
         self.out_of_reach = 0
         table_pose, table_size = tuple(self.p("table_pose")), tuple(self.p("table_size"))
         min_length = float(self.p("min_length"))
-        reaches = None
-        if self.geometry is not None:
-            boxes, params = self._boxes()
-
-            def reaches(wipe) -> bool:
-                return reachable(wipe, table_pose, table_size, boxes, self.geometry, params)
-        elif not avoid and not cut:
+        reaches = self.reaches()
+        if reaches is None and not avoid and not cut:
             return None
 
         def test(wipe) -> bool:

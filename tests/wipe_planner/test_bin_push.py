@@ -1,12 +1,12 @@
-"""The push of gathered crumbs into the bin (wipe_planner.bin_push), with a fake reachability test."""
+"""The push of gathered crumbs into the bin (wipe_planner.bin_push), with fake reachability tests."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from wipe_planner.bin_push import BinParams, NoPush, edge_frame, next_push, over_edge
-from wipe_planner.mission import dirty_pixel_centres, pile_spread
+from wipe_planner.bin_push import BinParams, NoPush, cost_to_go, edge_frame, in_bin, next_push
+from wipe_planner.mission import pile_spread
 
 SIZE = (1.0, 1.0)
 
@@ -34,49 +34,58 @@ def test_the_edge_is_the_one_nearest_the_target():
     assert edge_frame((1.0, 0.4), SIZE)[0] == pytest.approx([1, 0])
 
 
-def test_a_pile_in_front_of_the_opening_goes_straight_over_the_edge():
-    mask = pile_at(0.25, 0.6)
-    wipe, kind = next_push(mask, SIZE)
+def test_the_bin_is_past_its_edge_within_half_span_of_the_opening():
+    points = np.array([[0.22, 1.01], [0.31, 1.05], [0.34, 1.01], [0.22, 0.99], [0.22, -0.01]])
+    assert in_bin(points, SIZE, BinParams()).tolist() == [True, True, False, False, False]
+
+
+def test_cost_to_go_counts_pushes_back_from_the_bin():
+    field = cost_to_go(SIZE, BinParams())
+    assert np.all(np.isfinite(field.V))              # with everything reachable, every cell has a way
+    assert field.V[9, 2] == 1                        # in front of the opening: one push over the edge
+    assert field.V[9, 9] == 3                        # the far corner: across, on, then over the edge
+    for wipe in field.pushes[(9, 2)]:                # each push from there ends past the edge
+        assert end_of(wipe)[1] > 1.0 - BinParams.lead
+
+
+def test_cost_to_go_tests_each_push_for_reach_and_leaves_unreachable_cells_out():
+    reach = within(0.45)
+    field = cost_to_go(SIZE, BinParams(), reach)
+    assert np.all(np.isinf(field.V[:, 4:]))          # no push from there lies within 0.45 m of x = 0
+    assert np.isfinite(field.V[5, 1]) and field.V[5, 1] >= cost_to_go(SIZE, BinParams()).V[5, 1]
+    assert field.tests > 0 and all(reach(w) for pushes in field.pushes.values() for w in pushes)
+
+
+def test_a_pile_in_front_of_the_opening_goes_over_the_edge():
+    wipe, kind = next_push(pile_at(0.25, 0.75), SIZE)
     assert kind == "over the edge"
-    assert wipe[2] == pytest.approx(np.pi / 2)                  # normal to the bin's edge
-    assert end_of(wipe)[1] == pytest.approx(1.0)                # the pad ends on the edge
-    rear = dirty_pixel_centres(mask, SIZE)[:, 1].min()
-    assert wipe[1] == pytest.approx(rear - BinParams.run_up)   # the run-up behind the pile
-    assert wipe[0] == pytest.approx(0.22)                      # the pad centred on the opening
+    assert np.sin(wipe[2]) > 0.9 and end_of(wipe)[1] > 0.95   # toward the bin's edge and up to it
 
 
-def test_a_pile_off_the_opening_has_no_push_over_the_edge_and_a_wide_one_is_swept_in_front_of_it():
-    assert over_edge(dirty_pixel_centres(pile_at(0.40, 0.6), SIZE), SIZE, BinParams()) is None
-    wide = dirty_pixel_centres(pile_at(0.25, 0.6, half=12), SIZE)   # 0.38 m wide: more than the pad
-    x, y, theta, length = over_edge(wide, SIZE, BinParams())
-    assert x == pytest.approx(0.22)                                 # the pad centred on the opening
-    swept = wide[np.abs(wide[:, 0] - 0.22) <= BinParams.pad_half_width]
-    assert y == pytest.approx(swept[:, 1].min() - BinParams.run_up) and y + length == pytest.approx(1.0)
-
-
-def test_a_pile_at_the_centre_is_staged_and_each_push_is_reachable():
-    mask = pile_at(0.5, 0.5)
+def test_a_pile_at_the_centre_is_staged_by_a_reachable_push():
     reach = within(0.7)
-    assert over_edge(dirty_pixel_centres(mask, SIZE), SIZE, BinParams()) is None  # not in front of the bin
-    wipe, kind = next_push(mask, SIZE, feasible=reach)
+    wipe, kind = next_push(pile_at(0.5, 0.5), SIZE, reach=reach)
     assert kind == "staging" and reach(wipe)
-    assert np.cos(wipe[2]) < -0.9      # along -x, in front of the opening in one push
-    with pytest.raises(NoPush):        # from 0.45 m the push behind the pile (at 0.65 m) is out of reach
-        next_push(mask, SIZE, feasible=within(0.45))
 
 
-def test_staging_searches_past_a_push_that_gains_nothing_alone():
-    # The opening is at x = 0.22 but only pushes with both ends at y >= 0.7 are reachable: the
-    # pile at (0.6, 0.5) must first go up (+y, which brings it no closer), then across, then over.
-    def reach(wipe):
-        return min(wipe[1], end_of(wipe)[1]) >= 0.7 or (wipe[0] >= 0.5 and abs(np.cos(wipe[2])) < 0.1)
-    wipe, kind = next_push(pile_at(0.6, 0.5), SIZE, feasible=reach)
-    assert kind == "staging" and np.sin(wipe[2]) > 0.9 and reach(wipe)
+def test_a_pile_spread_along_the_pad_front_is_pushed_on():
+    mask = np.zeros((64, 64), np.uint8)
+    mask[50:52, 10:40] = 255     # a line 0.47 m long, as a push leaves the crumbs
+    wipe, _ = next_push(mask, SIZE, reach=within(0.8))
+    assert within(0.8)(wipe)
+
+
+def test_avoided_pushes_are_passed_over():
+    best, _ = next_push(pile_at(0.5, 0.5), SIZE)
+    other, _ = next_push(pile_at(0.5, 0.5), SIZE, avoid=lambda w: not np.allclose(w, best))
+    assert not np.allclose(other, best)
 
 
 def test_no_reachable_push_says_why():
-    with pytest.raises(NoPush, match="no reachable push over the edge"):
-        next_push(pile_at(0.5, 0.5), SIZE, feasible=lambda wipe: False)
+    with pytest.raises(NoPush, match="no reachable push toward the bin"):
+        next_push(pile_at(0.5, 0.5), SIZE, reach=lambda wipe: False)
+    with pytest.raises(NoPush, match="no reachable push toward the bin"):
+        next_push(pile_at(0.5, 0.5), SIZE, avoid=lambda wipe: False)
     with pytest.raises(NoPush, match="no dirty pixel"):
         next_push(np.zeros((64, 64), np.uint8), SIZE)
 

@@ -233,15 +233,31 @@ def test_gathered_crumbs_are_pushed_to_the_bin_until_the_table_is_clean():
     assert tasks == ["bin", "bin"] and table.executed == [PUSH, PUSH]
 
 
-def test_a_pile_with_no_reachable_push_ends_the_goal_unclean():
-    table = FakeTable(reach=1.0)
-    table.mask = gathered_pile()
+def test_a_pile_with_no_push_toward_the_bin_is_gathered_on_by_the_policy():
+    table, tasks, infos = FakeTable(reach=1.0), [], []
+    table.mask, table.erases = gathered_pile(), False
 
     def plan(mask, task, avoid=()):
-        raise NoWipe("planner: no reachable push over the edge at (0.22, 1.0)")
-    out = WipeLoop(Rules(task="crumbs"), table.stages(plan=plan)).run()
-    assert out.status == "unclean" and table.executed == []
-    assert out.message == "crumbs gathered but not in the bin: planner: no reachable push over the edge at (0.22, 1.0)"
+        tasks.append(task)
+        if task == "bin":
+            raise NoWipe("planner: no reachable push brings the crumbs closer to the bin")
+        return FakeTable.plan(table, mask, task, avoid)
+    out = WipeLoop(Rules(task="crumbs", max_wipes=2), table.stages(plan=plan, info=infos.append)).run()
+    assert tasks[:4] == ["bin", "crumbs", "bin", "crumbs"] and tasks.count("bin") == 2 and len(table.executed) == 2
+    assert out.status == "unclean" and out.wipes_used == 2
+    assert any("no push toward the bin (planner: no reachable push" in m for m in infos)
+
+
+def test_crumbs_close_together_off_the_centre_go_to_the_bin():
+    table, tasks = FakeTable(reach=1.0), []
+    table.mask = np.zeros((64, 64), np.uint8)
+    table.mask[50:56, 8:14] = 255   # one tight pile near a corner: eq. (2) far from done
+    assert not mission.CleanCriterion().done("crumbs", table.mask, (1.0, 1.0))
+    WipeLoop(Rules(task="crumbs", max_wipes=1), table.stages(plan=bin_planner(table, tasks))).run()
+    assert tasks == ["bin"]
+    tasks.clear()
+    WipeLoop(Rules(task="crumbs", max_wipes=1, gather_spread=0.0), table.stages(plan=bin_planner(table, tasks))).run()
+    assert tasks == ["crumbs"]
 
 
 def test_without_push_to_bin_gathered_crumbs_are_done_at_once():
