@@ -1,0 +1,168 @@
+"""The crumbs goal's planning without ROS, on the PyBullet world's rigid crumbs: the executive's
+wipe loop (``wipe_planner.loop``) with the planner as deployed (the crumbs policy with the
+selection, the bin pushes, both restricted to wipes the reachability test accepts against the
+scene's true chairs and bin grown by the planner's margin), each wipe swept by a free pad (no
+robot, no trajectory optimization, no perception: the true mask), per scene seed.
+
+    python benchmarks/bench_crumbs_loop.py --seeds 5 --first-seed 10 [--max-wipes 20] [--log]
+
+Per seed: how the goal ended, wipes, crumbs in the bin / on the table / within 15 cm of the centre
+/ elsewhere (world truth), wall time; then a summary line. What it leaves out of the full graph
+(``bench_demo.py``): optimizer refusals, the controller and its forces, the perceived mask.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+import numpy as np
+import pybullet as p
+
+from wipe_planner import loop, mission
+from wipe_planner.bin_push import BinParams, NoPush, cost_to_go, next_push
+from wipe_planner.node import near
+from wipe_planner.policy import SHIELD_MARGIN, cut_at_edge, load_policy
+from wipe_sim.baselines import GreedyBaseline
+from wipe_sim.env import inflate
+from wipe_sim.robot import urdf_path
+from wipe_sim.sde import SDEParams
+from wipe_sim.world import Scene, T_world_table, World
+from wipe_trajopt.planner import Planner as TrajoptPlanner
+from wipe_trajopt.planner import obstacle_boxes
+from wipe_trajopt.reference import ReferenceParams, reachable
+
+PAD = (0.05, 0.30, 0.025)      # along, across, thick (m): the URDF's wiper
+MARGIN = 0.05                  # the planner's obstacle_margin (m)
+
+
+class Pad:
+    """A pad held by a fixed constraint and moved along a wipe, 0.5 mm above the table top."""
+
+    def __init__(self, world: World):
+        self.world, c = world, world.client
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[s / 2 for s in PAD], physicsClientId=c)
+        self.park = [0.0, 0.0, 3.0]
+        self.body = p.createMultiBody(1.0, shape, -1, self.park, physicsClientId=c)
+        self.cid = p.createConstraint(self.body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], self.park,
+                                      physicsClientId=c)
+
+    def _go(self, xyz, yaw: float, steps: int) -> None:
+        q = p.getQuaternionFromEuler([0, 0, yaw])
+        p.changeConstraint(self.cid, list(map(float, xyz)), q, maxForce=500.0, physicsClientId=self.world.client)
+        self.world.step(steps)
+
+    def sweep(self, wipe, speed: float = ReferenceParams.v, hz: float = 60.0) -> None:
+        """Lower the pad at the wipe's start, slide it to its end at ``speed`` (m/s), lift, park."""
+        x, y, theta, length = wipe
+        T = T_world_table(self.world.scene.table_pose)
+        yaw = theta + self.world.scene.table_pose[3]
+        top = self.world.scene.table_pose[2] + PAD[2] / 2 + 0.0005
+        steps = max(int(round(self.world.physics.hz / hz)), 1)
+
+        def at(s: float, z: float):
+            xy = np.array([x, y]) + s * np.array([np.cos(theta), np.sin(theta)])
+            return (T @ np.array([*xy, 0.0, 1.0]))[:3] + [0, 0, z - self.world.scene.table_pose[2]]
+        p.resetBasePositionAndOrientation(self.body, at(0.0, top + 0.03), p.getQuaternionFromEuler([0, 0, yaw]),
+                                          physicsClientId=self.world.client)
+        for k in range(int(0.3 * hz)):
+            self._go(at(0.0, top + 0.03 * (1 - (k + 1) / (0.3 * hz))), yaw, steps)
+        n = max(int(np.ceil(length / speed * hz)), 1)
+        for k in range(n):
+            self._go(at(length * (k + 1) / n, top), yaw, steps)
+        for k in range(int(0.3 * hz)):
+            self._go(at(length, top + 0.03 * (k + 1) / (0.3 * hz)), yaw, steps)
+        p.resetBasePositionAndOrientation(self.body, self.park, [0, 0, 0, 1], physicsClientId=self.world.client)
+        self.world.step(int(0.5 * self.world.physics.hz))   # let the crumbs settle
+
+
+def run_seed(seed: int, args, geometry) -> dict:
+    world = World(Scene(task="crumbs", seed=seed))
+    world.place_base(-4.0, -4.0, 0.0)          # the robot out of the way: the pad does the wiping
+    pad = Pad(world)
+    scene = world.scene
+    table_pose, table_size = scene.table_pose, scene.table_size
+    perceived = [(c, s + 2 * MARGIN * np.array([1, 1, 0]), yaw) for name, c, s, yaw in world.obstacle_boxes()
+                 if name != "table"]
+    boxes = obstacle_boxes(perceived, table_pose, table_size)
+
+    def reaches(wipe) -> bool:
+        return reachable(wipe, table_pose, table_size, boxes, geometry, ReferenceParams())
+    policy = load_policy("crumbs", shield_margin=SHIELD_MARGIN, stall_tolerance=0.05)
+    bin_params = BinParams(lead=PAD[0] / 2, pad_half_width=PAD[1] / 2,
+                           **({"half_span": args.half_span} if args.half_span is not None else {}))
+    field = cost_to_go(table_size, bin_params, reaches)
+    log = []
+
+    def plan(mask, task, avoid=()):
+        if task == "bin":
+            try:
+                wipe, kind = next_push(mask, table_size, bin_params, reach=reaches, field=field,
+                                       avoid=lambda w: not any(near(w, a) for a in avoid))
+            except NoPush as err:
+                raise loop.NoWipe(str(err)) from None
+        else:
+            def feasible(wipe) -> bool:
+                wipe = cut_at_edge(wipe, table_size)
+                return wipe[3] >= 0.05 and not any(near(wipe, a) for a in avoid) and reaches(wipe)
+            wipe, kind = cut_at_edge(policy.act(inflate(mask, 2), evidence=mask, feasible=feasible), table_size), task
+        log.append(kind)
+        return loop.Wipe(*map(float, wipe))
+
+    def optimize(wipe):
+        if not reaches(tuple(wipe)):
+            raise loop.Refused("no base pose reaches the wipe")
+        return wipe
+
+    def info(text: str) -> None:
+        if args.log:
+            print(f"  [{seed}] {text}", flush=True)
+
+    def progress(stage, index, mask, wipe):
+        if args.log and stage == "observe" and mask is not None:
+            print(f"  [{seed}] wipe {index:2d}: {log[-1] if log else '-':13s} eq. (2) "
+                  f"{mission.crumbs_error(mask, table_size):.3f}, spread {mission.pile_spread(mask, table_size):.3f} "
+                  f"m², in the bin {world.dirt_summary()['in_bin']}, elsewhere {world.dirt_summary()['elsewhere']}",
+                  flush=True)
+
+    stages = loop.Stages(observe=world.dirt_mask, plan=plan, optimize=optimize, execute=pad.sweep,
+                         fallback=lambda mask, task: GreedyBaseline(SDEParams.for_task(task)).act(mask),
+                         progress=progress, info=info, warn=info)
+    t0 = time.monotonic()
+    rules = loop.Rules(task="crumbs", max_wipes=args.max_wipes, table_size=table_size)
+    rules = replace(rules, **{k: v for k, v in (("pile_spread", args.pile_spread),
+                                                       ("gather_spread", args.gather_spread)) if v is not None})
+    out = loop.WipeLoop(rules, stages).run()
+    truth = world.dirt_summary()
+    world.close()
+    return {"seed": seed, "status": out.status, "message": out.message, "wipes": out.wipes_used,
+            "pushes": log.count("staging") + log.count("over the edge"), **truth, "wall": time.monotonic() - t0}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--first-seed", type=int, default=10)
+    ap.add_argument("--max-wipes", type=int, default=20, help="paper: N = 20")
+    ap.add_argument("--log", action="store_true", help="print every wipe")
+    ap.add_argument("--pile-spread", type=float, help="the loop's pile_spread (m²; default: the executive's)")
+    ap.add_argument("--gather-spread", type=float, help="the loop's gather_spread (m²)")
+    ap.add_argument("--half-span", type=float, help="the bin's half_span (m; default: the planner's)")
+    args = ap.parse_args()
+    geometry = TrajoptPlanner(urdf_path()).geo
+    rows = []
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
+        r = run_seed(seed, args, geometry)
+        rows.append(r)
+        print(f"seed {seed}: {r['status']} after {r['wipes']} wipes ({r['pushes']} toward the bin) | in the bin "
+              f"{r['in_bin']}/{r['start']}, on the table {r['on_table']} ({r['near_centre']} within 15 cm of the "
+              f"centre), elsewhere {r['elsewhere']} | {r['wall']:.0f} s | {r['message']}", flush=True)
+    share = [r["in_bin"] / r["start"] for r in rows]
+    print(f"all: {sum(r['in_bin'] for r in rows)} of {sum(r['start'] for r in rows)} crumbs in the bin, "
+          f"{sum(s >= 0.95 for s in share)}/{len(rows)} seeds with >= 95 %, median {np.median([r['wipes'] for r in rows]):.0f} "
+          f"wipes, {sum(r['elsewhere'] for r in rows)} elsewhere")
+
+
+if __name__ == "__main__":
+    main()
