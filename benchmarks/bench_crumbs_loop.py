@@ -91,7 +91,8 @@ def run_seed(seed: int, args, geometry) -> dict:
         return reachable(wipe, table_pose, table_size, boxes, geometry, ReferenceParams())
     policy = load_policy("crumbs", shield_margin=SHIELD_MARGIN, stall_tolerance=0.05)
     bin_params = BinParams(lead=PAD[0] / 2, pad_half_width=PAD[1] / 2,
-                           **({"half_span": args.half_span} if args.half_span is not None else {}))
+                           **{k: v for k, v in (("half_span", args.half_span), ("over_edge_cos", args.over_edge_cos))
+                              if v is not None})
     field = cost_to_go(table_size, bin_params, reaches)
     log = []
 
@@ -131,8 +132,8 @@ def run_seed(seed: int, args, geometry) -> dict:
                          progress=progress, info=info, warn=info)
     t0 = time.monotonic()
     rules = loop.Rules(task="crumbs", max_wipes=args.max_wipes, table_size=table_size)
-    rules = replace(rules, **{k: v for k, v in (("pile_spread", args.pile_spread),
-                                                       ("gather_spread", args.gather_spread)) if v is not None})
+    rules = replace(rules, **{k: v for k, v in (("pile_spread", args.pile_spread), ("gather_spread", args.gather_spread),
+                                                ("gather_stall", args.gather_stall)) if v is not None})
     out = loop.WipeLoop(rules, stages).run()
     truth = world.dirt_summary()
     world.close()
@@ -148,7 +149,9 @@ def main() -> None:
     ap.add_argument("--log", action="store_true", help="print every wipe")
     ap.add_argument("--pile-spread", type=float, help="the loop's pile_spread (m²; default: the executive's)")
     ap.add_argument("--gather-spread", type=float, help="the loop's gather_spread (m²)")
+    ap.add_argument("--gather-stall", type=int, help="the loop's gather_stall (observations)")
     ap.add_argument("--half-span", type=float, help="the bin's half_span (m; default: the planner's)")
+    ap.add_argument("--over-edge-cos", type=float, help="the bin's over_edge_cos (default: the planner's)")
     args = ap.parse_args()
     geometry = TrajoptPlanner(urdf_path()).geo
     rows = []

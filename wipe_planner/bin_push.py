@@ -49,6 +49,8 @@ class BinParams:
     """directions of the pushes, evenly spread"""
     steps: tuple[float, ...] = (0.15, 0.30)
     """how far (m) a push moves a crumb, besides the push over the edge"""
+    over_edge_cos: float = 0.7
+    """pushes over the edge run within this cosine of its normal"""
     lost: float = 30.0
     """cost (pushes) of a crumb pushed off the table beside the bin, or where no push reaches"""
     rollouts: int = 4
@@ -113,7 +115,7 @@ def _moves(p: np.ndarray, table_size, params: BinParams):
         if not (0.0 <= start[0] <= w and 0.0 <= start[1] <= h):
             continue
         steps = list(params.steps)
-        if d @ n > 0.7:
+        if d @ n > params.over_edge_cos:
             edge = np.asarray(params.target, float) @ n
             steps.append((edge - p @ n) / (d @ n) + 0.05)
         for step in steps:

@@ -9,7 +9,9 @@ Rules of one goal:
   planner's next push toward the bin (task ``bin``), and the goal is done when the mask is clean;
   once the crumbs no longer form one pile the policy gathers them again, and where the planner has
   no push that brings them closer to the bin the policy's wipe is taken instead. Crumbs closer
-  together than ``gather_spread`` go to the bin wherever they lie. Unclean after ``max_wipes``
+  together than ``gather_spread`` go to the bin wherever they lie, and so do crumbs the policy has
+  brought no closer to the centre in ``gather_stall`` observations (then for the rest of the
+  goal, however they spread). Unclean after ``max_wipes``
   wipes that moved the robot; aborted after ``max_failed_wipes`` failed wipes in a row, on an
   error, or on cancel.
 - A refused wipe is retried shortened (``shorten_on_failure``: same start and direction); a policy
@@ -88,6 +90,9 @@ class Rules:
     gather_spread: float = 0.025
     """crumbs closer together than this (m², about their own centroid) go to the bin wherever they
     lie (paper §VI: "once all crumbs are closely together"), not only once gathered at the centre"""
+    gather_stall: int = 4
+    """crumbs whose eq. (2) error has not fallen 5 % below its best in this many observations go to
+    the bin as they lie, and stay in the bin phase however they spread (0: never)"""
     max_failed_wipes: int = 3
     """failed wipes in a row (refused at every length, stopped, skipped) before the goal aborts"""
     replans: int = 1
@@ -171,6 +176,8 @@ class WipeLoop:
         self._idle: list[Wipe] = []           # finished wipes that changed nothing on the evidence below
         self._evidence: np.ndarray | None = None
         self._refused: list[Wipe] = []        # planner wipes refused at every length in this goal
+        self._errors: list[float] = []        # eq. (2) errors observed while gathering
+        self._stalled = False                 # the gathering stalled: in the bin phase for good
 
     def run(self) -> Outcome:
         r, s, out = self.rules, self.stages, Outcome()
@@ -231,12 +238,19 @@ class WipeLoop:
         if r.task != "crumbs" or not r.push_to_bin:
             return False, gathered
         spread = mission.pile_spread(mask, r.table_size)
-        pile, close = spread < r.pile_spread, spread < r.gather_spread
+        pile, close = spread < r.pile_spread or self._stalled, spread < r.gather_spread
+        if not to_bin:
+            self._errors.append(mission.crumbs_error(mask, r.table_size))
+            k = r.gather_stall
+            self._stalled = k > 0 and len(self._errors) > k and min(self._errors[-k:]) > 0.95 * min(self._errors[:-k])
         if to_bin and not pile:
             self.stages.info("the crumbs no longer form one pile: gathering them again")
-        elif (gathered or close) and not to_bin:
-            self.stages.info(f"crumbs {'gathered' if gathered else 'close together'}: pushing the pile into the bin")
-        to_bin = (to_bin and pile) or gathered or close
+            self._errors = []
+        elif (gathered or close or self._stalled) and not to_bin:
+            why = "gathered" if gathered else "close together" if close else \
+                f"no closer to the centre in {r.gather_stall} observations"
+            self.stages.info(f"crumbs {why}: pushing them into the bin")
+        to_bin = (to_bin and pile) or gathered or close or self._stalled
         return to_bin, to_bin and int(np.count_nonzero(mask)) <= r.criterion.tolerance_px
 
     # ---- the rule for wipes that changed nothing --------------------------------------------------

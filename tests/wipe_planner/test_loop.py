@@ -260,6 +260,26 @@ def test_crumbs_close_together_off_the_centre_go_to_the_bin():
     assert tasks == ["crumbs"]
 
 
+def test_crumbs_the_policy_brings_no_closer_go_to_the_bin_as_they_lie():
+    table, tasks = FakeTable(reach=1.0), []
+    corners = [np.zeros((64, 64), np.uint8) for _ in range(2)]
+    corners[0][2:6, 2:6] = corners[0][58:62, 58:62] = 255   # two piles far apart, on either diagonal:
+    corners[1][2:6, 58:62] = corners[1][58:62, 2:6] = 255   # the same eq. (2) error
+    table.mask = corners[0].copy()
+
+    def execute(plan):   # every gathering wipe moves the crumbs to the other diagonal
+        table.executed.append(plan)
+        table.mask = corners[len(table.executed) % 2].copy()
+    WipeLoop(Rules(task="crumbs", max_wipes=6, gather_stall=4),
+             table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
+    assert tasks[:5] == ["crumbs"] * 4 + ["bin"] and set(tasks[5:]) == {"bin"}   # and stays there
+    tasks.clear()
+    table.mask = corners[0].copy()
+    WipeLoop(Rules(task="crumbs", max_wipes=6, gather_stall=0),
+             table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
+    assert set(tasks) == {"crumbs"}
+
+
 def test_without_push_to_bin_gathered_crumbs_are_done_at_once():
     table = FakeTable(reach=1.0)
     table.mask = gathered_pile()
