@@ -95,6 +95,8 @@ def mask_from_image(msg: Image) -> np.ndarray:
         raise ValueError(f"mask encoding must be mono8, got {msg.encoding!r}")
     if (msg.height, msg.width) != (MASK_SIZE, MASK_SIZE):
         raise ValueError(f"mask must be {MASK_SIZE}x{MASK_SIZE}, got {msg.height}x{msg.width}")
+    if msg.step != MASK_SIZE:
+        raise ValueError(f"mask step must be {MASK_SIZE} bytes per row (mono8, unpadded), got {msg.step}")
     if len(msg.data) != MASK_SIZE * MASK_SIZE:
         raise ValueError(f"mask data must hold {MASK_SIZE * MASK_SIZE} bytes, got {len(msg.data)}")
     return np.frombuffer(bytes(msg.data), np.uint8).reshape(MASK_SIZE, MASK_SIZE)
@@ -210,7 +212,7 @@ class Planner(Node):
             params = BinParams(target=tuple(self.p("bin_target")), half_span=float(self.p("bin_half_span")),
                                lead=0.5 * float(self.p("wiper_size")[0]),
                                pad_half_width=0.5 * float(self.p("wiper_size")[1]))
-            table_size = tuple(self.p("table_size"))
+            table_size, self.out_of_reach = tuple(self.p("table_size")), 0
             wipe, self.push_kind = next_push(mask, table_size, params, reach=self.reaches(),
                                              avoid=lambda w: not any(near(w, a) for a in avoid),
                                              field=self.bin_field(table_size, params))

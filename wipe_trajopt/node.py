@@ -35,6 +35,7 @@ PARAMETERS = {
     "wipe_speed": (ReferenceParams.v, "pad speed along the wipe (m/s), paper §VI"),
     "hover": (ReferenceParams.hover, "height of the approach and retreat poses above the table (m)"),
     "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
+    "workspace_radius": (10.0, "a start state's base must lie within this distance (m) of the table frame's origin"),
     "obstacle_margin": (0.05, "perceived obstacles (all but the table) grow by this much on every side (m): "
                               "perception places boxes to within ~5 cm and sees some from one side only"),
 }
@@ -44,11 +45,28 @@ def yaw_of(q) -> float:
     return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
 
 
+def check_box(b, field: str) -> None:
+    """ValueError naming ``field`` unless the ObstacleBox has a finite centre, a finite positive
+    size and a finite, normalizable orientation."""
+    q = b.pose.orientation
+    numbers = {"pose.position": (b.pose.position.x, b.pose.position.y, b.pose.position.z),
+               "pose.orientation": (q.x, q.y, q.z, q.w), "size": (b.size.x, b.size.y, b.size.z)}
+    for name, values in numbers.items():
+        if not np.all(np.isfinite(values)):
+            raise ValueError(f"{field}.{name} must be finite, got {values}")
+    if min(numbers["size"]) <= 0.0:
+        raise ValueError(f"{field}.size is non-positive on an axis (before any margin): {numbers['size']}")
+    if np.linalg.norm(numbers["pose.orientation"]) < 1e-6:
+        raise ValueError(f"{field}.pose.orientation is not a rotation (norm ~0)")
+
+
 def boxes_of(msg: ObstacleArray, margin: float = 0.0) -> list:
     """ObstacleBox messages -> (centre, size, yaw) tuples (yaw only: the boxes stand on the floor),
-    each grown by ``margin`` on each side of its footprint. The box with id ``table`` is left out:
-    the table is the known one of ``table_pose`` (a LiDAR fit of it, its legs hidden by the bin or
-    a chair, can lie decimetres off and block the robot's own side)."""
+    each grown by ``margin`` on each side of its footprint, after :func:`check_box`. The box with id
+    ``table`` is left out: the table is the known one of ``table_pose`` (a LiDAR fit of it, its
+    legs hidden by the bin or a chair, can lie decimetres off and block the robot's own side)."""
+    for i, b in enumerate(msg.boxes):
+        check_box(b, f"obstacles.boxes[{i}]")
     return [((b.pose.position.x, b.pose.position.y, b.pose.position.z),
              (b.size.x + 2.0 * margin, b.size.y + 2.0 * margin, b.size.z), yaw_of(b.pose.orientation))
             for b in msg.boxes if b.id != "table"]
@@ -62,7 +80,12 @@ def state_of(msg: JointState) -> np.ndarray:
     missing = [n for n in JOINT_NAMES if n not in index]
     if missing:
         raise ValueError(f"joint state lacks joints {missing} (needs {list(JOINT_NAMES)})")
-    return np.array([msg.position[index[n]] for n in JOINT_NAMES], float)
+    if len(index) != len(msg.name):
+        raise ValueError(f"joint state names a joint twice: {list(msg.name)}")
+    state = np.array([msg.position[index[n]] for n in JOINT_NAMES], float)
+    if not np.all(np.isfinite(state)):
+        raise ValueError(f"joint state positions must be finite, got {state.tolist()}")
+    return state
 
 
 def trajectory_msg(result, frame_id: str = "odom") -> JointTrajectory:
@@ -102,22 +125,38 @@ class TrajoptNode(Node):
         self.create_service(PlanTrajectory, "/trajopt/plan", self.on_plan)
         self.get_logger().info("serving /trajopt/plan")
 
+    def check_state(self, state: np.ndarray) -> None:
+        """ValueError unless the base lies within ``workspace_radius`` of the table and every arm
+        joint within its URDF limits (1e-3 rad of slack)."""
+        radius = float(self.get_parameter("workspace_radius").value)
+        distance = float(np.hypot(state[0] - self.table_pose[0], state[1] - self.table_pose[1]))
+        if distance > radius:
+            raise ValueError(f"start_state's base is {distance:.1f} m from the table, beyond workspace_radius {radius} m")
+        lower, upper = self.planner.chain.lower, self.planner.chain.upper
+        out = [f"{JOINT_NAMES[i]} {state[i]:.3f} not in [{lower[i]:.3f}, {upper[i]:.3f}]"
+               for i in range(3, len(JOINT_NAMES)) if not lower[i] - 1e-3 <= state[i] <= upper[i] + 1e-3]
+        if out:
+            raise ValueError("start_state outside the joint limits: " + "; ".join(out))
+
     def on_plan(self, request: PlanTrajectory.Request, response: PlanTrajectory.Response):
         try:
-            if request.start_state.name:
+            if request.start_state.name or len(request.start_state.position):
                 state = state_of(request.start_state)
             elif self.joint_state is not None:
                 state = state_of(self.joint_state)
             else:
                 raise ValueError("no start_state in the request and no /joint_states received yet")
+            self.check_state(state)
             margin = float(self.get_parameter("obstacle_margin").value)
             source = request.obstacles if request.obstacles.boxes else self.obstacles
             boxes = boxes_of(source, margin) if source is not None else []
+            wipe = (request.wipe.x, request.wipe.y, request.wipe.theta, request.wipe.length)
+            if not np.all(np.isfinite(wipe)) or wipe[3] <= 0.0:
+                raise ValueError(f"wipe must be finite with a positive length, got {wipe}")
         except ValueError as e:
             response.success, response.message = False, f"bad request: {e}"
             self.get_logger().warn(response.message)
             return response
-        wipe = (request.wipe.x, request.wipe.y, request.wipe.theta, request.wipe.length)
         # Warm start from the previous plan when re-planning the same wipe (a new wipe: the cheap guess).
         warm = self.previous[1] if self.previous is not None and np.allclose(self.previous[0], wipe) else None
         result = self.planner.plan(state, wipe, boxes, self.table_pose, self.table_size, warm)

@@ -164,6 +164,8 @@ def test_task_bin_is_the_next_reachable_push_of_the_pile(planner):
     (image(blob_mask().tobytes(), encoding="rgb8"), "crumbs", "mono8"),
     (image(bytes(32 * 32), height=32, width=32), "crumbs", "64x64"),
     (image(b""), "spills", "4096 bytes"),
+    (Image(height=64, width=64, encoding="mono8", step=65, data=blob_mask().tobytes()), "crumbs", "step must be 64"),
+    (Image(height=64, width=64, encoding="mono8", step=0, data=blob_mask().tobytes()), "crumbs", "step must be 64"),
     (image(blob_mask().tobytes()[:4000]), "spills", "4096 bytes"),
     (image(blob_mask().tobytes()), "mop", "unknown task"),
     (image(blob_mask().tobytes()), "", "unknown task"),

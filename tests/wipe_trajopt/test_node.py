@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
-from geometry_msgs.msg import Pose, Vector3
+from geometry_msgs.msg import Pose, Quaternion, Vector3
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -93,6 +93,15 @@ def test_good_request_gives_a_whole_body_trajectory_and_publishes_it(trajopt):
     (dict(wipe=WipeAction(x=0.9, y=0.5, theta=0.0, length=0.5)), "off the"),
     (dict(wipe=GOOD, start_state=start_state([*JOINT_NAMES[:9], "elbow"])), "lacks joints"),
     (dict(wipe=GOOD, obstacles=ObstacleArray(boxes=[ObstacleBox(size=Vector3(x=0.4, y=-1.0, z=0.9))])), "non-positive"),
+    (dict(wipe=GOOD, obstacles=ObstacleArray(boxes=[ObstacleBox(size=Vector3(x=0.4, y=0.0, z=0.9))])),
+     "boxes[0].size is non-positive"),    # a zero size is refused before the 5 cm margin is added
+    (dict(wipe=GOOD, obstacles=ObstacleArray(boxes=[ObstacleBox(size=Vector3(x=0.4, y=0.4, z=0.9),
+                                                                pose=Pose(orientation=Quaternion(z=float("inf"))))])),
+     "boxes[0].pose.orientation must be finite"),
+    (dict(wipe=GOOD, start_state=JointState(position=[0.0] * 10)), "0 names but 10 positions"),
+    (dict(wipe=GOOD, start_state=JointState(name=list(JOINT_NAMES), position=[1e6] + [0.0] * 9)), "workspace_radius"),
+    (dict(wipe=GOOD, start_state=JointState(name=list(JOINT_NAMES), position=[0.0] * 4 + [3.0] + [0.0] * 5)),
+     "outside the joint limits"),
 ])
 def test_bad_request_gets_a_clear_error_and_the_node_keeps_serving(trajopt, request_, words):
     call, _, _, proc = trajopt
