@@ -31,7 +31,7 @@ from wipe_sim.sde import SDEParams
 from wipe_sim.world import Scene, T_world_table, World
 from wipe_trajopt.planner import Planner as TrajoptPlanner
 from wipe_trajopt.planner import obstacle_boxes
-from wipe_trajopt.reference import ReferenceParams, reachable
+from wipe_trajopt.reference import ReferenceParams, onto_table, reachable
 
 PAD = (0.05, 0.30, 0.025)      # along, across, thick (m): the URDF's wiper
 MARGIN = 0.05                  # the planner's obstacle_margin (m)
@@ -54,8 +54,9 @@ class Pad:
         self.world.step(steps)
 
     def sweep(self, wipe, speed: float = ReferenceParams.v, hz: float = 60.0) -> None:
-        """Lower the pad at the wipe's start, slide it to its end at ``speed`` (m/s), lift, park."""
-        x, y, theta, length = wipe
+        """Lower the pad at the wipe's start, slide it to its end at ``speed`` (m/s), lift, park:
+        the wipe as wipe_trajopt executes it (:func:`onto_table`: the pad's width on the table)."""
+        x, y, theta, length = onto_table(wipe, self.world.scene.table_size, PAD[1] / 2)
         T = T_world_table(self.world.scene.table_pose)
         yaw = theta + self.world.scene.table_pose[3]
         top = self.world.scene.table_pose[2] + PAD[2] / 2 + 0.0005

@@ -23,6 +23,7 @@ import numpy as np
 from wipe_planner.mission import dirty_pixel_centres
 from wipe_planner.selection import sample_particles
 from wipe_sim.sde import SDEParams, simulate_wipe_batch
+from wipe_trajopt.reference import onto_table
 
 Feasible = Callable[[tuple[float, float, float, float]], bool]
 
@@ -186,8 +187,9 @@ def next_push(mask: np.ndarray, table_size, params: BinParams = BinParams(), rea
     lowers their mean cost-to-go by ``min_gain``.
 
     Candidates: the cost-to-go's pushes from every cell holding dirt, each also started behind the
-    crumbs just behind it (when reachable) and allowed by ``avoid``; each is rolled out through
-    eq. (1) (``sde``: the crumbs' parameters) and scored by the crumbs' mean cost-to-go after it."""
+    crumbs just behind it (when reachable) and allowed by ``avoid``, moved as wipe_trajopt moves a
+    wipe to keep the pad's width on the table; each is rolled out through eq. (1) (``sde``: the
+    crumbs' parameters) and scored by the crumbs' mean cost-to-go after it."""
     reach = reach or (lambda wipe: True)
     sde = sde or SDEParams.for_task("crumbs", table_w=float(table_size[0]), table_h=float(table_size[1]))
     rng = rng or np.random.default_rng(0)
@@ -201,9 +203,10 @@ def next_push(mask: np.ndarray, table_size, params: BinParams = BinParams(), rea
     for rc in sorted(cells):
         for wipe in field.pushes.get(rc, []):
             longer = _extended(wipe, pile, table_size, params)
-            for cand in ([longer] if longer is not None and reach(longer) else []) + [wipe]:
-                if avoid is None or avoid(cand):
-                    candidates.append(cand)
+            candidates += ([longer] if longer is not None and reach(longer) else []) + [wipe]
+    # scored, avoided and sent as wipe_trajopt executes them: the pad's width kept on the table
+    executed = {tuple(map(float, onto_table(c, table_size, params.pad_half_width))) for c in candidates}
+    candidates = sorted(c for c in executed if c[3] >= 0.02 and (avoid is None or avoid(c)))
     centre = pile.mean(axis=0)
     where = f"the crumbs at ({centre[0]:.2f}, {centre[1]:.2f}) m"
     if not candidates:

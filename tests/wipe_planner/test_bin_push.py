@@ -7,6 +7,7 @@ import pytest
 
 from wipe_planner.bin_push import BinParams, NoPush, cost_to_go, edge_frame, in_bin, next_push
 from wipe_planner.mission import pile_spread
+from wipe_trajopt.reference import onto_table
 
 SIZE = (1.0, 1.0)
 
@@ -60,6 +61,12 @@ def test_a_pile_in_front_of_the_opening_goes_over_the_edge():
     wipe, kind = next_push(pile_at(0.25, 0.75), SIZE)
     assert kind == "over the edge"
     assert np.sin(wipe[2]) > 0.9 and end_of(wipe)[1] > 0.95   # toward the bin's edge and up to it
+
+
+@pytest.mark.parametrize("x, y", [(0.25, 0.75), (0.5, 0.5), (0.1, 0.9), (0.8, 0.85)])
+def test_each_push_is_the_wipe_the_optimizer_executes_with_the_pad_on_the_table(x, y):
+    wipe, _ = next_push(pile_at(x, y), SIZE)
+    assert np.allclose(onto_table(wipe, SIZE, BinParams.pad_half_width), wipe)
 
 
 def test_a_pile_at_the_centre_is_staged_by_a_reachable_push():
