@@ -8,3 +8,4 @@
     hover: 0.08
     urdf_path: ""
     obstacle_margin: 0.05  # perceived obstacles but the table grow by this on every side (m)
+    workspace_radius: 10.0  # m: a start state whose base lies farther from the table is refused
