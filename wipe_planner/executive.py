@@ -50,8 +50,8 @@ PARAMETERS = {
     "shorten_on_failure": ([0.6, 0.35], "when the optimizer refuses a wipe, retry it shortened to these fractions of its length (the policy would propose the same wipe again)"),
     "push_to_bin": (True, "crumbs: once gathered, push the pile into the bin (the planner's task bin) until the "
                           "table is clean"),
-    "pile_spread": (0.04, "crumbs: the pile is pushed on to the bin while the crumbs' spread about their centroid "
-                          "is below this (m², eq. (2) about the pile); above it they are gathered again"),
+    "pile_spread": (0.15, "crumbs: once at the bin, the crumbs are pushed on while their spread about their "
+                          "centroid is below this (m², eq. (2) about the pile); above it they are gathered again"),
     "gather_spread": (0.025, "crumbs: crumbs closer together than this (m², eq. (2) about their centroid) are "
                              "pushed to the bin wherever they lie, as well as once gathered at the centre"),
     "gather_stall": (4, "crumbs: crumbs whose eq. (2) error has not fallen 5 % below its best in this many "

@@ -84,9 +84,9 @@ class Rules:
     """fractions of its length a refused wipe is retried at, in order"""
     push_to_bin: bool = True
     """crumbs: once gathered, push the pile into the bin (the planner's task ``bin``)"""
-    pile_spread: float = 0.04
-    """crumbs are one pile, to push on to the bin, while their spread about their own centroid is
-    below this (m²): twice the gathering criterion, as a push leaves them along the pad's front"""
+    pile_spread: float = 0.15
+    """once at the bin, the crumbs are pushed on while their spread about their own centroid is
+    below this (m²; 0.17 is an even scatter over a 1 m table), else gathered again"""
     gather_spread: float = 0.025
     """crumbs closer together than this (m², about their own centroid) go to the bin wherever they
     lie (paper §VI: "once all crumbs are closely together"), not only once gathered at the centre"""

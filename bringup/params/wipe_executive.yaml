@@ -8,7 +8,7 @@
     crumbs_done_error: 0.02
     clean_tolerance_px: 0
     push_to_bin: true
-    pile_spread: 0.04  # m²: crumbs spread more than this about their centroid are gathered again
+    pile_spread: 0.15  # m²: crumbs at the bin spread more than this about their centroid are gathered again
     gather_spread: 0.025  # m²: crumbs closer together than this go to the bin wherever they lie
     gather_stall: 4  # observations without a 5 % better eq. (2) error before the crumbs go to the bin as they lie
     shorten_on_failure: [0.6, 0.35]

@@ -296,14 +296,14 @@ def test_scattered_crumbs_are_gathered_before_the_bin_push():
     assert out.status == "unclean"   # the fake push erased nothing
 
 
-def test_a_pile_pushed_into_a_line_along_the_pad_is_pushed_on():
+def test_a_pile_pushed_apart_is_pushed_on():
     table, tasks = FakeTable(reach=1.0), []
     table.mask = gathered_pile()
 
-    def execute(plan):   # the push leaves the crumbs along the pad's 0.3 m front, off the centre
+    def execute(plan):   # the push leaves half the crumbs behind and carries half to the far edge
         table.executed.append(plan)
         table.mask[:] = 0
-        table.mask[52:54, 22:42] = 255
+        table.mask[30:32, 30:34] = table.mask[60:62, 30:34] = 255
     WipeLoop(Rules(task="crumbs", max_wipes=2), table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
     assert tasks == ["bin", "bin"]
 
@@ -312,11 +312,11 @@ def test_crumbs_that_no_longer_form_one_pile_are_gathered_again():
     table, tasks = FakeTable(reach=1.0), []
     table.mask = gathered_pile()
 
-    def execute(plan):   # the push leaves half the pile behind and carries half to the far edge
+    def execute(plan):   # the push scatters the pile to two opposite corners
         table.executed.append(plan)
         if plan == PUSH:
-            table.mask[30:32, 30:34] = 0
-            table.mask[60:62, 30:34] = 255
+            table.mask[:] = 0
+            table.mask[0:2, 0:4] = table.mask[62:64, 60:64] = 255
     WipeLoop(Rules(task="crumbs", max_wipes=2), table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
     assert tasks == ["bin", "crumbs"]
 
