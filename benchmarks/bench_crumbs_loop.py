@@ -22,8 +22,7 @@ import pybullet as p
 
 from wipe_planner import loop, mission
 from wipe_planner.bin_push import BinParams, NoPush, cost_to_go, next_push
-from wipe_planner.node import near
-from wipe_planner.policy import SHIELD_MARGIN, cut_at_edge, load_policy
+from wipe_planner.policy import SHIELD_MARGIN, cut_at_edge, load_policy, wipe_test
 from wipe_sim.baselines import GreedyBaseline
 from wipe_sim.env import inflate
 from wipe_sim.robot import urdf_path
@@ -101,13 +100,11 @@ def run_seed(seed: int, args, geometry) -> dict:
         if task == "bin":
             try:
                 wipe, kind = next_push(mask, table_size, bin_params, reach=reaches, field=field,
-                                       avoid=lambda w: not any(near(w, a) for a in avoid))
+                                       avoid=wipe_test(None, avoid))
             except NoPush as err:
                 raise loop.NoWipe(str(err)) from None
         else:
-            def feasible(wipe) -> bool:
-                wipe = cut_at_edge(wipe, table_size)
-                return wipe[3] >= 0.05 and not any(near(wipe, a) for a in avoid) and reaches(wipe)
+            feasible = wipe_test(reaches, avoid, table_size, min_length=0.05)   # the planner node's min_length
             wipe, kind = cut_at_edge(policy.act(inflate(mask, 2), evidence=mask, feasible=feasible), table_size), task
         log.append(kind)
         return loop.Wipe(*map(float, wipe))
@@ -123,10 +120,10 @@ def run_seed(seed: int, args, geometry) -> dict:
 
     def progress(stage, index, mask, wipe):
         if args.log and stage == "observe" and mask is not None:
+            truth = world.dirt_summary()
             print(f"  [{seed}] wipe {index:2d}: {log[-1] if log else '-':13s} eq. (2) "
                   f"{mission.crumbs_error(mask, table_size):.3f}, spread {mission.pile_spread(mask, table_size):.3f} "
-                  f"m², in the bin {world.dirt_summary()['in_bin']}, elsewhere {world.dirt_summary()['elsewhere']}",
-                  flush=True)
+                  f"m², in the bin {truth['in_bin']}, elsewhere {truth['elsewhere']}", flush=True)
 
     stages = loop.Stages(observe=world.dirt_mask, plan=plan, optimize=optimize, execute=pad.sweep,
                          fallback=lambda mask, task: GreedyBaseline(SDEParams.for_task(task)).act(mask),

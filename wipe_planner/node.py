@@ -37,7 +37,7 @@ from wipe_msgs.msg import ObstacleArray, WipeAction
 from wipe_msgs.srv import PlanWipe
 
 from wipe_planner.bin_push import BinParams, CostToGo, cost_to_go, next_push
-from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, cut_at_edge, load_policy, swept_outline
+from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, cut_at_edge, load_policy, swept_outline, wipe_test
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
 from wipe_sim.env import inflate
@@ -100,13 +100,6 @@ def mask_from_image(msg: Image) -> np.ndarray:
     if len(msg.data) != MASK_SIZE * MASK_SIZE:
         raise ValueError(f"mask data must hold {MASK_SIZE * MASK_SIZE} bytes, got {len(msg.data)}")
     return np.frombuffer(bytes(msg.data), np.uint8).reshape(MASK_SIZE, MASK_SIZE)
-
-
-def near(wipe, other, distance: float = 0.05, angle: float = np.radians(15)) -> bool:
-    """Whether two wipes (x, y, theta, length) start within ``distance`` (m) in directions within
-    ``angle`` (rad) of each other (the same wipe, or a part of it)."""
-    turn = abs((wipe[2] - other[2] + np.pi) % (2 * np.pi) - np.pi)
-    return bool(np.hypot(wipe[0] - other[0], wipe[1] - other[1]) <= distance and turn <= angle)
 
 
 def same_boxes(boxes, others, tolerance: float = 0.05) -> bool:
@@ -213,9 +206,9 @@ class Planner(Node):
                                lead=0.5 * float(self.p("wiper_size")[0]),
                                pad_half_width=0.5 * float(self.p("wiper_size")[1]))
             table_size, self.out_of_reach = tuple(self.p("table_size")), 0
-            wipe, self.push_kind = next_push(mask, table_size, params, reach=self.reaches(),
-                                             avoid=lambda w: not any(near(w, a) for a in avoid),
-                                             field=self.bin_field(table_size, params))
+            reach = self.reaches()
+            wipe, self.push_kind = next_push(mask, table_size, params, reach=reach, avoid=wipe_test(None, avoid),
+                                             field=self.bin_field(table_size, params, reach))
             return np.array(wipe)
         # the policy sees the inflated mask (§VI); the selection's rollouts start from the mask itself
         wipe = self.policies[task].act(inflate(mask, int(self.p("inflate_px"))), evidence=mask,
@@ -232,14 +225,14 @@ class Planner(Node):
         boxes, params = self._boxes()
         return lambda wipe: reachable(wipe, table_pose, table_size, boxes, self.geometry, params)
 
-    def bin_field(self, table_size, params: BinParams) -> CostToGo:
+    def bin_field(self, table_size, params: BinParams, reach) -> CostToGo:
         """The bin's cost-to-go for the latest obstacles, computed again (seconds) only when the
         table, the bin or the number of perceived boxes changed, or a box moved by 5 cm or more."""
         perceived = boxes_of(self.obstacles) if self.obstacles is not None and self.geometry is not None else []
         key = (tuple(self.p("table_pose")), table_size, params)
         if self._bin_field is not None and self._bin_field[0] == key and same_boxes(self._bin_field[1], perceived):
             return self._bin_field[2]
-        field = cost_to_go(table_size, params, self.reaches())
+        field = cost_to_go(table_size, params, reach)
         self._bin_field = (key, perceived, field)
         self.get_logger().info(f"bin cost-to-go for {len(perceived)} obstacles: {field.tests} pushes tested for reach")
         return field
@@ -249,16 +242,13 @@ class Planner(Node):
         15 deg) and a free base pose reaches it, given the latest obstacles (None: no test); with
         ``cut``, the wipe as cut at the table's edge, at least ``min_length`` long."""
         self.out_of_reach = 0
-        table_pose, table_size = tuple(self.p("table_pose")), tuple(self.p("table_size"))
-        min_length = float(self.p("min_length"))
         reaches = self.reaches()
         if reaches is None and not avoid and not cut:
             return None
+        accepts = wipe_test(reaches, avoid, tuple(self.p("table_size")) if cut else None, float(self.p("min_length")))
 
         def test(wipe) -> bool:
-            wipe = cut_at_edge(wipe, table_size) if cut else wipe
-            ok = ((not cut or wipe[3] >= min_length) and not any(near(wipe, a) for a in avoid)
-                  and (reaches is None or reaches(wipe)))
+            ok = accepts(wipe)
             self.out_of_reach += not ok
             return ok
         return test

@@ -89,6 +89,26 @@ def swept_outline(wipe: tuple[float, float, float, float], along: float, across:
     return np.vstack([corners, corners[:1]])
 
 
+def near(wipe, other, distance: float = 0.05, angle: float = np.radians(15)) -> bool:
+    """Whether two wipes (x, y, theta, length) start within ``distance`` (m) in directions within
+    ``angle`` (rad) of each other (the same wipe, or a part of it)."""
+    turn = abs((wipe[2] - other[2] + np.pi) % (2 * np.pi) - np.pi)
+    return bool(np.hypot(wipe[0] - other[0], wipe[1] - other[1]) <= distance and turn <= angle)
+
+
+def wipe_test(reaches, avoid=(), table_size=None, min_length: float = 0.0):
+    """wipe -> whether it is none of the ``avoid`` wipes (:func:`near`) and ``reaches`` accepts it
+    (None: no test); with ``table_size``, the wipe as cut at the table's edge, at least
+    ``min_length`` (m) long."""
+    def test(wipe) -> bool:
+        if table_size is not None:
+            wipe = cut_at_edge(wipe, table_size)
+            if wipe[3] < min_length:
+                return False
+        return not any(near(wipe, a) for a in avoid) and (reaches is None or reaches(wipe))
+    return test
+
+
 def cut_at_edge(wipe, table_size) -> np.ndarray:
     """The wipe (x, y, θ, ℓ) with ℓ cut where its end would leave the table (the pad's centre stays
     on it; the env lets a wipe run off the table, the robot's pad cannot)."""
