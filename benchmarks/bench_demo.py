@@ -38,7 +38,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import qos_profile_action_status_default  # noqa: E402
 from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
 
-from bringup.demo import Recorder, available, node_specs, parse_overrides, run_task, spin_until  # noqa: E402
+from bringup.demo import GoalTimeout, Recorder, available, node_specs, parse_overrides, run_task, spin_until  # noqa: E402
 from bringup.supervisor import GraphProbe, Supervisor  # noqa: E402
 from bringup.truth import Truth, contacts_text, dirt_text  # noqa: E402
 
@@ -120,10 +120,11 @@ def run_seed(node, executor, recorder, results, truth, args, seed: int, override
         rounds = Rounds()
         try:
             metrics = run_task(node, executor, recorder, supervisor, args.task, args.max_wipes, args.out, args.timeout,
-                               on_feedback=rounds, write_report=False)
-        except TimeoutError as err:  # the goal was cancelled: score what the robot did until then
-            metrics = {"message": str(err), "success": False, "wall_time_s": args.timeout, "history": [],
+                               on_feedback=rounds, write_report=False, truth=truth)
+        except GoalTimeout as err:  # the goal was cancelled: score what the robot did until then
+            metrics = {"message": str(err), "success": False, "wall_time_s": args.timeout, "history": err.history,
                        "executions": recorder.take_executions()}
+            metrics["wipes"] = [list(map(float, w)) for w in recorder.wipes]   # every wipe the planner proposed
             recorder.wipes.clear()
             recorder.take_plans()
         rounds.close()
@@ -141,7 +142,13 @@ def run_seed(node, executor, recorder, results, truth, args, seed: int, override
             "refused": rounds.refused, "before": before, "after": after, "wall_s": metrics["wall_time_s"],
             "peak_force": after["peak_pad_force"], "ft_peak_force": ft_peak, "contacts": after["contacts"],
             "cpu_share": cpu, "rtf": (after["t"] - before["t"]) / (wall1 - wall0),
-            "iou": (metrics.get("iou_median"), metrics.get("iou_worst"))}
+            "iou": iou_stats(metrics["history"])}
+
+
+def iou_stats(history: list[dict]) -> tuple[float | None, float | None]:
+    """Median and worst perceived-vs-true IoU over a goal's observations (None, None without any)."""
+    ious = [h["iou"] for h in history if h.get("iou") is not None]
+    return (statistics.median(ious), min(ious)) if ious else (None, None)
 
 
 def iou_text(iou) -> str:

@@ -117,11 +117,20 @@ class Recorder:
         return img[..., 0] if channels == 1 else img
 
 
+class GoalTimeout(TimeoutError):
+    """The goal was cancelled after the timeout; ``history`` holds its observations until then."""
+
+    def __init__(self, message: str, history: list[dict]):
+        super().__init__(message)
+        self.history = history
+
+
 def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: str, max_wipes: int,
-             out: Path, timeout: float, on_feedback=None, write_report: bool = True) -> dict:
+             out: Path, timeout: float, on_feedback=None, write_report: bool = True, truth=None) -> dict:
     """Send one /wipe_table goal, print its feedback, snapshot masks per wipe; return the metrics.
     ``on_feedback(feedback)`` also sees every feedback; ``write_report=False`` writes no files under
-    ``out`` (benchmarks)."""
+    ``out`` (benchmarks); with ``truth`` (:class:`bringup.truth.Truth`) each observation records the
+    simulator's dirt counts (``World.dirt_summary``). Raises :class:`GoalTimeout` after ``timeout`` s."""
     import numpy as np
     from rclpy.action import ActionClient
     from wipe_msgs.action import WipeTable
@@ -131,6 +140,7 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
     client = ActionClient(node, WipeTable, "/wipe_table")
     if not client.wait_for_server(timeout_sec=10.0):
         raise RuntimeError("/wipe_table is not available")
+    truth_summary = truth
     history: list[dict] = []
     snapshots: list[tuple[str, object, object]] = []
     t0 = time.monotonic()
@@ -146,7 +156,9 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
             history.append({"wipe": int(fb.wipe_index), "perceived_dirty_px": int(fb.dirt_remaining),
                             "metric": float(fb.metric), "true_dirty_px": None if truth is None
                             else int(np.count_nonzero(truth)), "time_s": time.monotonic() - t0,
-                            "iou": None if truth is None or perceived is None else iou(perceived, truth)})
+                            "iou": None if truth is None or perceived is None else iou(perceived, truth),
+                            "truth_dirt": None if truth_summary is None or truth_summary.latest is None
+                            else truth_summary.latest["dirt"]})
             snapshots.append((f"after wipe {fb.wipe_index}", perceived, truth))
 
     goal_future = client.send_goal_async(WipeTable.Goal(task=task, max_wipes=max_wipes), feedback_callback=feedback)
@@ -161,7 +173,7 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
         supervisor.check_alive()
         if time.monotonic() - t0 > timeout:
             handle.cancel_goal_async()
-            raise TimeoutError(f"{task}: no result within {timeout:.0f} s")
+            raise GoalTimeout(f"{task}: no result within {timeout:.0f} s", history)
     result = result_future.result().result
     executor.spin_once(timeout_sec=0.2)
     metrics = {"task": task, "success": bool(result.success), "message": result.message,
@@ -244,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 before = _fresh(executor, truth, None)
                 summary[task] = run_task(node, executor, recorder, supervisor, task, args.max_wipes,
-                                         args.out, args.timeout)
+                                         args.out, args.timeout, truth=truth)
                 print(f"[demo] {task}: {summary[task]['message']}", flush=True)
                 after = _fresh(executor, truth, before)
                 if before is not None and after is not None:
