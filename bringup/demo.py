@@ -71,6 +71,9 @@ class Recorder:
                                  lambda m: self.wipes.append((m.x, m.y, m.theta, m.length)), 10)
         self.plans: list[dict] = []  # every trajectory the optimizer published, for replay and plots
         node.create_subscription(JointTrajectory, "/trajopt/trajectory", self._on_plan, 10)
+        from wipe_msgs.msg import ObstacleArray
+
+        node.create_subscription(ObstacleArray, "/perception/obstacles", lambda m: self._store("obstacles", m), 1)
         # The controller's action feedback (20 Hz): force, setpoint and tracking error of each execution.
         self.executions: dict[bytes, list[tuple[float, float, float, float, bool]]] = {}
         node.create_subscription(ExecuteTrajectory.Impl.FeedbackMessage, "/control/execute/_action/feedback",
@@ -87,6 +90,14 @@ class Recorder:
             self.plans.append({"joint_names": list(msg.joint_names),
                                "t": [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points],
                                "positions": [list(p.positions) for p in msg.points]})
+
+    def boxes(self) -> list[list]:
+        """The latest /perception/obstacles as [id, centre x, y, z, size x, y, z] (m), world frame."""
+        with self.lock:
+            msg = self.latest.get("obstacles")
+        return [] if msg is None else [[b.id, *(round(float(v), 3) for v in (b.pose.position.x, b.pose.position.y,
+                                                                              b.pose.position.z, b.size.x, b.size.y, b.size.z))]
+                                       for b in msg.boxes]
 
     def take_plans(self) -> list[dict]:
         """Every trajectory published since the last call: joint names, times, positions."""
@@ -157,6 +168,7 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
                             "metric": float(fb.metric), "true_dirty_px": None if truth is None
                             else int(np.count_nonzero(truth)), "time_s": time.monotonic() - t0,
                             "iou": None if truth is None or perceived is None else iou(perceived, truth),
+                            "obstacles": recorder.boxes(),
                             "truth_dirt": None if truth_summary is None or truth_summary.latest is None
                             else truth_summary.latest["dirt"]})
             snapshots.append((f"after wipe {fb.wipe_index}", perceived, truth))
