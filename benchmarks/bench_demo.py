@@ -27,6 +27,8 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from wipe_ros2cli import rosenv  # noqa: E402
 
@@ -81,6 +83,27 @@ class ControllerResults:
         return out
 
 
+class ObstaclePoints:
+    """The perception's remembered obstacle points (/perception/obstacle_points, world) at each
+    observation of the goal, saved per seed as ``obstacle_points.npz`` (arrays ``observation_<i>``)."""
+
+    def __init__(self, node):
+        from sensor_msgs.msg import PointCloud2
+
+        self.latest, self.taken = None, []
+        node.create_subscription(PointCloud2, "/perception/obstacle_points", lambda m: setattr(self, "latest", m), 1)
+
+    def __call__(self, fb) -> None:
+        if fb.stage == "observe" and self.latest is not None:
+            from wipe_perception.node import cloud_to_xyz
+
+            self.taken.append(cloud_to_xyz(self.latest).astype(np.float32))
+
+    def save(self, path: Path) -> None:
+        np.savez_compressed(path, **{f"observation_{i}": p for i, p in enumerate(self.taken)})
+        self.taken, self.latest = [], None
+
+
 class Rounds:
     """Refused rounds from the /wipe_table feedback: an ``optimize`` stage with no ``execute`` before
     the next ``observe`` (or the end)."""
@@ -104,7 +127,7 @@ def reason_kind(message: str) -> str:
     return re.sub(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?", "#", message)
 
 
-def run_seed(node, executor, recorder, results, truth, args, seed: int, overrides) -> dict:
+def run_seed(node, executor, recorder, results, truth, points, args, seed: int, overrides) -> dict:
     specs = node_specs(args.task, seed, args.rtf, False, overrides)
     missing = [s.name for s in specs if not available(s)]
     if missing:
@@ -118,9 +141,13 @@ def run_seed(node, executor, recorder, results, truth, args, seed: int, override
             raise RuntimeError("no /sim/truth_summary from wipe_sim")
         before, wall0 = truth.latest, time.monotonic()
         rounds = Rounds()
+
+        def on_feedback(fb):
+            rounds(fb)
+            points(fb)
         try:
             metrics = run_task(node, executor, recorder, supervisor, args.task, args.max_wipes, args.out, args.timeout,
-                               on_feedback=rounds, write_report=False, truth=truth)
+                               on_feedback=on_feedback, write_report=False, truth=truth)
         except GoalTimeout as err:  # the goal was cancelled: score what the robot did until then
             metrics = {"message": str(err), "success": False, "wall_time_s": args.timeout, "history": err.history,
                        "executions": recorder.take_executions()}
@@ -129,6 +156,7 @@ def run_seed(node, executor, recorder, results, truth, args, seed: int, override
             recorder.take_plans()
         rounds.close()
         (args.out / f"{args.task}_{seed}" / "metrics.json").write_text(json.dumps(metrics))  # history, executions
+        points.save(args.out / f"{args.task}_{seed}" / "obstacle_points.npz")
         t_end = truth.latest["t"]
         spin_until(executor, lambda: truth.latest["t"] > t_end + 0.5 and not results.pending(), 10.0)
         after, wall1 = truth.latest, time.monotonic()
@@ -209,12 +237,12 @@ def main() -> int:
     node = rclpy.create_node("_bench_demo")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    recorder, results, truth = Recorder(node), ControllerResults(node), Truth(node)
+    recorder, results, truth, points = Recorder(node), ControllerResults(node), Truth(node), ObstaclePoints(node)
     rows = []
     try:
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             try:
-                rows.append(run_seed(node, executor, recorder, results, truth, args, seed, overrides))
+                rows.append(run_seed(node, executor, recorder, results, truth, points, args, seed, overrides))
             except (RuntimeError, TimeoutError) as err:   # NodeDied is a RuntimeError
                 print(f"seed {seed}: FAILED: {err}", flush=True)
                 continue

@@ -87,7 +87,7 @@ PARAMETERS = {
     "self_filter_radius": (0.18, "points within this (m) of the arm's links (from /joint_states) are the arm"),
     "table_margin": (0.01, "points within the known table footprint grown by this (m) belong to the table"),
     "table_yaw_tolerance": (0.05, "the table's fitted yaw is searched within this (rad) of table_pose's"),
-    "chair_extent": ([0.35, 0.6], "boxes whose longer footprint edge lies in this range (m) are chairs"),
+    "chair_extent": ([0.38, 0.6], "boxes whose longer footprint edge lies in this range (m) are chairs"),
     "chair_size": ([0.42, 0.42], "known chair footprint (m): chairs are refitted with it"),
     "chair_height": (0.91, "known chair height (m): a chair's box reaches at least this high (0: as seen)"),
 }

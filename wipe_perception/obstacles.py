@@ -88,7 +88,7 @@ class ObstacleParams:
     """The table's fitted yaw is searched within this (rad) of its known yaw."""
     table_tolerance: float = 0.15
     """Without a known table pose: the box whose footprint matches table_size within this (m)."""
-    chair_extent: tuple[float, float] = (0.35, 0.6)
+    chair_extent: tuple[float, float] = (0.38, 0.6)
     """Boxes whose longer footprint edge lies in this range (m) are chairs; others are obstacles."""
     chair_size: tuple[float, float] = (0.42, 0.42)
     """Known chair footprint (m): chair-sized obstacles are refitted with it (:func:`fit_known_rectangle`)."""

@@ -29,7 +29,7 @@
     self_filter_radius: 0.18
     table_margin: 0.01
     table_yaw_tolerance: 0.05
-    chair_extent: [0.35, 0.6]
+    chair_extent: [0.38, 0.6]
     chair_size: [0.42, 0.42]
     chair_height: 0.91
     min_obstacle_depth: 0.3  # m: a bin seen as its near wall is taken to be this deep behind it
