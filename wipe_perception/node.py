@@ -86,6 +86,8 @@ PARAMETERS = {
     "robot_height": (2.0, "... up to this height (m)"),
     "self_filter_radius": (0.18, "points within this (m) of the arm's links (from /joint_states) are the arm"),
     "table_margin": (0.01, "points within the known table footprint grown by this (m) belong to the table"),
+    "table_edge_band": (ob.ObstacleParams.table_edge_band, "points this far (m) beyond the table's footprint and no more "
+                        "than this below its top are its edge or falling dirt, not obstacles"),
     "table_yaw_tolerance": (0.05, "the table's fitted yaw is searched within this (rad) of table_pose's"),
     "chair_extent": ([0.38, 0.6], "boxes whose longer footprint edge lies in this range (m) are chairs"),
     "chair_size": ([0.42, 0.42], "known chair footprint (m): chairs are refitted with it"),
@@ -362,7 +364,7 @@ class PerceptionNode(Node):
             merge_distance=self.p("merge_distance"), merge_max_extent=self.p("merge_max_extent"),
             min_points=int(self.p("min_cluster_points")), robot_box=tuple(self.p("robot_box")),
             robot_height=self.p("robot_height"), self_filter_radius=self.p("self_filter_radius"), table_size=tuple(self.p("table_size")),
-            table_margin=self.p("table_margin"), table_yaw_tolerance=self.p("table_yaw_tolerance"),
+            table_margin=self.p("table_margin"), table_edge_band=self.p("table_edge_band"), table_yaw_tolerance=self.p("table_yaw_tolerance"),
             chair_extent=tuple(self.p("chair_extent")), chair_size=tuple(self.p("chair_size")),
             chair_height=self.p("chair_height"), min_depth=self.p("min_obstacle_depth"))
 

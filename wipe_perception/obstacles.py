@@ -84,6 +84,10 @@ class ObstacleParams:
     """Footprint (w̄, h̄) of the table (m)."""
     table_margin: float = 0.01
     """Points within the table's known footprint grown by this (m) belong to the table."""
+    table_edge_band: float = 0.06
+    """Points up to this far (m) beyond the table's footprint and no more than this below its top
+    are the top's edge or dirt falling off it (smeared by the sensors' timing), not obstacles: kept,
+    they grew the bin beside the table to the top's height and the pad could not push over it."""
     table_yaw_tolerance: float = 0.05
     """The table's fitted yaw is searched within this (rad) of its known yaw."""
     table_tolerance: float = 0.15
@@ -172,7 +176,8 @@ def split_table(points: np.ndarray, table_pose, params: ObstacleParams) -> tuple
     """(table points, the rest) of the points above the known table's footprint grown by the margin.
 
     Points up to the top (+ margin) are the table; points higher above it are dropped: they are
-    dirt or the robot's own arm, not obstacles for the base. The table pose is known (it defines
+    dirt or the robot's own arm, not obstacles for the base; so are those in the band of
+    ``table_edge_band`` just beyond the edge near the top's height. The table pose is known (it defines
     the mask's frame); using it keeps the table, which a base-mounted LiDAR sees only as four legs
     and a strip of the top's underside, in one piece.
     """
@@ -180,11 +185,13 @@ def split_table(points: np.ndarray, table_pose, params: ObstacleParams) -> tuple
     c, s = np.cos(yaw), np.sin(yaw)
     d = points[:, :2] - (x, y)
     u, v = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]  # table-frame x, y
-    m = params.table_margin
+    m, band = params.table_margin, params.table_margin + params.table_edge_band
     w, h = params.table_size
     over = (u >= -m) & (u <= w + m) & (v >= -m) & (v <= h + m)
     below_top = points[:, 2] <= z_top + m
-    return points[over & below_top], points[~over]
+    edge = ~over & (u >= -band) & (u <= w + band) & (v >= -band) & (v <= h + band) \
+        & (points[:, 2] >= z_top - params.table_edge_band)
+    return points[over & below_top], points[~over & ~edge]
 
 
 def cluster(points: np.ndarray, tolerance: float, min_points: int = 1) -> list[np.ndarray]:

@@ -28,6 +28,7 @@
     robot_height: 2.0
     self_filter_radius: 0.18
     table_margin: 0.01
+    table_edge_band: 0.06
     table_yaw_tolerance: 0.05
     chair_extent: [0.38, 0.6]
     chair_size: [0.42, 0.42]

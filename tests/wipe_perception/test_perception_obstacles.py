@@ -140,6 +140,10 @@ def test_points_under_the_known_table_top_are_the_table():
                     [1.0, 0.0, 0.9]])     # above the top (the robot's arm, a bottle)
     table, rest = ob.split_table(pts, pose, params)
     assert len(table) == 2 and len(rest) == 1 and rest[0, 0] == 1.62  # what stands on the table is dropped
+    # Just beyond the edge near the top's height: the edge smeared, or a crumb falling off it.
+    edge = np.array([[1.0, 0.53, 0.75], [1.64, 0.0, 0.71], [1.0, 0.53, 0.6], [1.0, 0.6, 0.75]])
+    _, rest = ob.split_table(edge, pose, params)
+    assert rest.tolist() == [[1.0, 0.53, 0.6], [1.0, 0.6, 0.75]]   # lower, or farther out: obstacles
     # A table seen as its legs is grown to the known top.
     legs = np.concatenate([box_surface(c, (0.05, 0.05, 0.71), 0.0, 50, np.random.default_rng(0))
                            for c in [(0.655, -0.445, 0.355), (1.545, -0.445, 0.355), (0.655, 0.445, 0.355),
