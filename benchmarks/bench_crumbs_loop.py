@@ -91,7 +91,7 @@ def run_seed(seed: int, args, geometry) -> dict:
         return reachable(wipe, table_pose, table_size, boxes, geometry, ReferenceParams())
     policy = load_policy("crumbs", shield_margin=SHIELD_MARGIN, stall_tolerance=0.05)
     bin_params = BinParams(lead=PAD[0] / 2, pad_half_width=PAD[1] / 2,
-                           **{k: v for k, v in (("half_span", args.half_span), ("over_edge_cos", args.over_edge_cos))
+                           **{k: v for k, v in (("half_span", args.half_span), ("over_edge_cos", args.over_edge_cos), ("plow", args.plow))
                               if v is not None})
     field = cost_to_go(table_size, bin_params, reaches)
     log = []
@@ -150,6 +150,7 @@ def main() -> None:
     ap.add_argument("--gather-stall", type=int, help="the loop's gather_stall (observations)")
     ap.add_argument("--half-span", type=float, help="the bin's half_span (m; default: the planner's)")
     ap.add_argument("--over-edge-cos", type=float, help="the bin's over_edge_cos (default: the planner's)")
+    ap.add_argument("--plow", type=float, help="the bin's plow (m; default: the planner's)")
     args = ap.parse_args()
     geometry = TrajoptPlanner(urdf_path()).geo
     rows = []

@@ -54,6 +54,9 @@ class BinParams:
     """pushes over the edge run within this cosine of its normal"""
     lost: float = 30.0
     """cost (pushes) of a crumb pushed off the table beside the bin, or where no push reaches"""
+    plow: float = 0.05
+    """the rollouts run each push this much (m) longer: rigid crumbs heap up ahead of the pad,
+    beyond the rectangle eq. (1) moves them in, and a push ending this near an edge spills them"""
     rollouts: int = 4
     """eq. (1) rollouts per candidate push"""
     min_gain: float = 0.05
@@ -218,7 +221,7 @@ def next_push(mask: np.ndarray, table_size, params: BinParams = BinParams(), rea
     C = len(candidates)
     s = np.broadcast_to(pos[0][None], (C, M, n, 2)).reshape(-1, n, 2).copy()
     z = np.broadcast_to(absent[0][None], (C, M, n)).reshape(-1, n).copy()
-    a = np.repeat(np.asarray(candidates, float), M, axis=0)
+    a = np.repeat(np.asarray(candidates, float) + [0.0, 0.0, 0.0, params.plow], M, axis=0)
     s1, z1 = simulate_wipe_batch(s, z, a, sde, rng)
     keep = ~z1.reshape(C, M, n)   # absorbed or padding: gone
     v = field.of(s1.reshape(C, M, n, 2), table_size, params)
