@@ -16,7 +16,9 @@ Rules of one goal:
   error, or on cancel.
 - A refused wipe is retried shortened (``shorten_on_failure``: same start and direction); a policy
   wipe refused at every length gives way, in the same round, to up to ``replans`` further
-  proposals of the planner (every refused wipe avoided), then to the fallback heuristic's wipe.
+  proposals of the planner (every refused wipe avoided), then to the fallback heuristic's wipe;
+  a push to the bin, to up to ``replans`` further pushes (and, where the planner has none left,
+  to the policy's wipe).
 - A wipe that changed nothing is not planned again on the same evidence: while the masks seen
   since a wipe ran to its end differ from the mask it was planned on in at most ``unchanged_px``
   pixels, a proposal with both ends within ``same_wipe_tolerance`` of such an idle wipe is
@@ -96,7 +98,7 @@ class Rules:
     max_failed_wipes: int = 3
     """failed wipes in a row (refused at every length, stopped, skipped) before the goal aborts"""
     replans: int = 1
-    """a policy wipe refused at every length: further proposals of the planner in the same round"""
+    """a policy wipe or a push refused at every length: further proposals of the planner in the same round"""
     fallback_heuristic: bool = True
     """a policy wipe refused at every length, or repeating an idle wipe, gives way to the fallback's"""
     unchanged_px: int = 2
@@ -202,7 +204,9 @@ class WipeLoop:
                     if to_bin:  # crumbs gathered: push the pile into the bin (paper §VI)
                         try:
                             push = Wipe(*s.plan(mask, "bin", self._idle + self._refused))
-                            self._wipe(index, mask, [("push to the bin", lambda: push, True)])
+                            self._wipe(index, mask, [("push to the bin", lambda: push, True)] + [
+                                ("next push to the bin", lambda: Wipe(*s.plan(mask, "bin", self._idle + self._refused)), True)
+                            ] * r.replans)
                         except NoWipe as why:  # no push gains: the policy gathers them on
                             s.info(f"no push toward the bin ({why}): gathering the crumbs on")
                             self._wipe(index, mask, self._candidates(mask))

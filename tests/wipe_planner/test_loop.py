@@ -390,3 +390,48 @@ def test_masks_and_wipes_compare_as_documented():
     assert not same_wipe(w, Wipe(0.2, 0.2, 0.3, 0.3), 0.03)       # the end swings 9 cm
     assert not same_wipe(w, Wipe(0.2, 0.2, 0.0, 0.2), 0.03)       # 10 cm shorter
     assert same_wipe(w, Wipe(0.5, 0.2, np.pi, 0.3), 0.03) is False  # the reverse stroke is another wipe
+
+
+def test_a_refused_push_gives_way_to_the_planners_next_push_avoiding_it():
+    table, tasks = FakeTable(reach=1.0), []
+    table.mask = gathered_pile()
+    refused, other = Wipe(0.5, 0.4, np.pi / 2, 0.6), Wipe(0.3, 0.4, np.pi / 2, 0.6)
+
+    def plan(mask, task, avoid=()):
+        tasks.append(task)
+        table.avoided.append(list(avoid))
+        if task != "bin":
+            return FakeTable.plan(table, mask, task, avoid)
+        return other if any(same_wipe(refused, a, 0.01) for a in avoid) else refused
+
+    def optimize(wipe):
+        table.sent.append(wipe)
+        if wipe.x == refused.x:   # at every length
+            raise Refused("tool misses the wipe by 0.036 m")
+        return wipe
+
+    def execute(plan):
+        table.executed.append(plan)
+        table.mask = table.mask * 0
+    out = WipeLoop(Rules(task="crumbs"), table.stages(plan=plan, optimize=optimize, execute=execute)).run()
+    assert out.success and table.executed == [other] and tasks == ["bin", "bin"]
+    assert table.avoided[1] == [refused]   # the next push was asked for avoiding the refused one
+    assert out.refused == 0 and out.wipes_used == 1
+
+
+def test_when_no_push_is_left_after_a_refusal_the_policy_gathers_on():
+    table, tasks = FakeTable(reach=1.0), []
+    table.mask = gathered_pile()
+
+    def plan(mask, task, avoid=()):
+        tasks.append(task)
+        if task == "bin" and avoid:
+            raise NoWipe("no reachable push brings the crumbs closer to the bin")
+        return PUSH if task == "bin" else FakeTable.plan(table, mask, task, avoid)
+
+    def optimize(wipe):
+        if wipe.x == PUSH.x and wipe.theta == PUSH.theta:
+            raise Refused("tool misses the wipe by 0.036 m")
+        return wipe
+    out = WipeLoop(Rules(task="crumbs", max_wipes=1), table.stages(plan=plan, optimize=optimize)).run()
+    assert tasks[:3] == ["bin", "bin", "crumbs"] and len(table.executed) == 1 and out.wipes_used == 1
