@@ -131,7 +131,8 @@ def run_seed(seed: int, args, geometry) -> dict:
     t0 = time.monotonic()
     rules = loop.Rules(task="crumbs", max_wipes=args.max_wipes, table_size=table_size)
     rules = replace(rules, **{k: v for k, v in (("pile_spread", args.pile_spread), ("gather_spread", args.gather_spread),
-                                                ("gather_stall", args.gather_stall)) if v is not None})
+                                                ("gather_stall", args.gather_stall), ("bin_progress", args.bin_progress))
+                                if v is not None})
     out = loop.WipeLoop(rules, stages).run()
     truth = world.dirt_summary()
     world.close()
@@ -148,6 +149,7 @@ def main() -> None:
     ap.add_argument("--pile-spread", type=float, help="the loop's pile_spread (m²; default: the executive's)")
     ap.add_argument("--gather-spread", type=float, help="the loop's gather_spread (m²)")
     ap.add_argument("--gather-stall", type=int, help="the loop's gather_stall (observations)")
+    ap.add_argument("--bin-progress", type=float, help="the loop's bin_progress (fraction of the dirty pixels)")
     ap.add_argument("--half-span", type=float, help="the bin's half_span (m; default: the planner's)")
     ap.add_argument("--over-edge-cos", type=float, help="the bin's over_edge_cos (default: the planner's)")
     ap.add_argument("--plow", type=float, help="the bin's plow (m; default: the planner's)")

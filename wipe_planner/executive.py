@@ -56,6 +56,8 @@ PARAMETERS = {
                              "pushed to the bin wherever they lie, as well as once gathered at the centre"),
     "gather_stall": (4, "crumbs: crumbs whose eq. (2) error has not fallen 5 % below its best in this many "
                         "observations are pushed to the bin as they lie, for the rest of the goal (0: never)"),
+    "bin_progress": (0.7, "crumbs: once the bin pushes leave at most this fraction of the dirty pixels seen when "
+                          "they began, the rest are pushed to the bin as they lie, however they spread (0: never)"),
     "clear_map_on_start": (True, "each goal starts by calling /perception/clear_map (std_srvs/Trigger), so no "
                                  "dirt remembered from before the goal (another scene, a /sim/reset) is wiped"),
     "max_failed_wipes": (3, "wipes in a row that may fail (refused by the optimizer at every length, or stopped by the "
@@ -210,7 +212,7 @@ class Executive(Node):
             criterion=mission.CleanCriterion(self.p("crumbs_done_error"), int(self.p("clean_tolerance_px"))),
             shorten_on_failure=tuple(self.p("shorten_on_failure")), push_to_bin=bool(self.p("push_to_bin")),
             pile_spread=float(self.p("pile_spread")), gather_spread=float(self.p("gather_spread")),
-            gather_stall=int(self.p("gather_stall")),
+            gather_stall=int(self.p("gather_stall")), bin_progress=float(self.p("bin_progress")),
             max_failed_wipes=int(self.p("max_failed_wipes")), replans=int(self.p("replans")),
             fallback_heuristic=bool(self.p("fallback_heuristic")), unchanged_px=int(self.p("unchanged_px")),
             same_wipe_tolerance=float(self.p("same_wipe_tolerance")))

@@ -11,7 +11,8 @@ Rules of one goal:
   no push that brings them closer to the bin the policy's wipe is taken instead. Crumbs closer
   together than ``gather_spread`` go to the bin wherever they lie, and so do crumbs the policy has
   brought no closer to the centre in ``gather_stall`` observations (then for the rest of the
-  goal, however they spread). Unclean after ``max_wipes``
+  goal, however they spread), and so do the crumbs left once the pushes have taken all but
+  ``bin_progress`` of the dirty pixels off the table. Unclean after ``max_wipes``
   wipes that moved the robot; aborted after ``max_failed_wipes`` failed wipes in a row, on an
   error, or on cancel.
 - A refused wipe is retried shortened (``shorten_on_failure``: same start and direction); a policy
@@ -95,6 +96,9 @@ class Rules:
     gather_stall: int = 4
     """crumbs whose eq. (2) error has not fallen 5 % below its best in this many observations go to
     the bin as they lie, and stay in the bin phase however they spread (0: never)"""
+    bin_progress: float = 0.7
+    """once the bin pushes leave at most this fraction of the dirty pixels seen when they began,
+    the rest go to the bin as they lie, however they spread (0: never)"""
     max_failed_wipes: int = 3
     """failed wipes in a row (refused at every length, stopped, skipped) before the goal aborts"""
     replans: int = 1
@@ -180,6 +184,7 @@ class WipeLoop:
         self._refused: list[Wipe] = []        # planner wipes refused at every length in this goal
         self._errors: list[float] = []        # eq. (2) errors observed while gathering
         self._stalled = False                 # the gathering stalled: in the bin phase for good
+        self._bin_entry_px: int | None = None  # dirty pixels when the bin phase began
 
     def run(self) -> Outcome:
         r, s, out = self.rules, self.stages, Outcome()
@@ -242,7 +247,9 @@ class WipeLoop:
         if r.task != "crumbs" or not r.push_to_bin:
             return False, gathered
         spread = mission.pile_spread(mask, r.table_size)
-        pile, close = spread < r.pile_spread or self._stalled, spread < r.gather_spread
+        px = int(np.count_nonzero(mask))
+        binned = to_bin and self._bin_entry_px is not None and px <= r.bin_progress * self._bin_entry_px
+        pile, close = spread < r.pile_spread or self._stalled or binned, spread < r.gather_spread
         if not to_bin:
             self._errors.append(mission.crumbs_error(mask, r.table_size))
             k = r.gather_stall
@@ -254,8 +261,15 @@ class WipeLoop:
             why = "gathered" if gathered else "close together" if close else \
                 f"no closer to the centre in {r.gather_stall} observations"
             self.stages.info(f"crumbs {why}: pushing them into the bin")
+        if binned and not self._stalled:
+            self.stages.info(f"the pushes took {1 - px / self._bin_entry_px:.0%} of the dirt off the table: "
+                             f"the rest go to the bin as they lie")
+            self._stalled = True
+        was = to_bin
         to_bin = (to_bin and pile) or gathered or close or self._stalled
-        return to_bin, to_bin and int(np.count_nonzero(mask)) <= r.criterion.tolerance_px
+        if to_bin and not was:
+            self._bin_entry_px = px
+        return to_bin, to_bin and px <= r.criterion.tolerance_px
 
     # ---- the rule for wipes that changed nothing --------------------------------------------------
 

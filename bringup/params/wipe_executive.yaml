@@ -11,6 +11,7 @@
     pile_spread: 0.15  # m²: crumbs at the bin spread more than this about their centroid are gathered again
     gather_spread: 0.025  # m²: crumbs closer together than this go to the bin wherever they lie
     gather_stall: 4  # observations without a 5 % better eq. (2) error before the crumbs go to the bin as they lie
+    bin_progress: 0.7  # the pushes left this fraction of the dirty pixels: the rest go to the bin as they lie
     shorten_on_failure: [0.6, 0.35]
     clear_map_on_start: true  # each goal starts by calling /perception/clear_map
     max_failed_wipes: 3  # wipes in a row that may fail (optimizer refusal, controller stop) before the goal aborts

@@ -321,6 +321,22 @@ def test_crumbs_that_no_longer_form_one_pile_are_gathered_again():
     assert tasks == ["bin", "crumbs"]
 
 
+def test_the_crumbs_left_after_the_pushes_took_most_are_pushed_as_they_lie():
+    def tasks_after_a_push(**rules):
+        table, tasks = FakeTable(reach=1.0), []
+        table.mask = gathered_pile()   # 16 px
+
+        def execute(plan):   # 12 px into the bin, 4 left scattered in two corners
+            table.executed.append(plan)
+            if plan == PUSH:
+                table.mask[:] = 0
+                table.mask[0:1, 0:2] = table.mask[63:64, 62:64] = 255
+        WipeLoop(Rules(task="crumbs", max_wipes=3, **rules), table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
+        return tasks
+    assert set(tasks_after_a_push()) == {"bin"}                     # and stays in the bin phase
+    assert tasks_after_a_push(bin_progress=0.2)[:2] == ["bin", "crumbs"]   # 25 % left > 20 %: gathered again
+
+
 # ---- a wipe that changed nothing is not planned again on the same evidence ----------------------
 
 def test_an_idle_wipe_proposed_again_gives_way_to_the_fallback():
