@@ -90,6 +90,7 @@ PARAMETERS = {
                         "than this below its top are its edge or falling dirt, not obstacles"),
     "table_yaw_tolerance": (0.05, "the table's fitted yaw is searched within this (rad) of table_pose's"),
     "chair_extent": ([0.38, 0.6], "boxes whose longer footprint edge lies in this range (m) are chairs"),
+    "bin_top": (list(ob.ObstacleParams.bin_top), "boxes whose top lies in this band (m) are not chairs (the bin's rim)"),
     "chair_size": ([0.42, 0.42], "known chair footprint (m): chairs are refitted with it"),
     "chair_height": (0.91, "known chair height (m): a chair's box reaches at least this high (0: as seen)"),
 }
@@ -365,7 +366,7 @@ class PerceptionNode(Node):
             min_points=int(self.p("min_cluster_points")), robot_box=tuple(self.p("robot_box")),
             robot_height=self.p("robot_height"), self_filter_radius=self.p("self_filter_radius"), table_size=tuple(self.p("table_size")),
             table_margin=self.p("table_margin"), table_edge_band=self.p("table_edge_band"), table_yaw_tolerance=self.p("table_yaw_tolerance"),
-            chair_extent=tuple(self.p("chair_extent")), chair_size=tuple(self.p("chair_size")),
+            chair_extent=tuple(self.p("chair_extent")), bin_top=tuple(self.p("bin_top")), chair_size=tuple(self.p("chair_size")),
             chair_height=self.p("chair_height"), min_depth=self.p("min_obstacle_depth"))
 
     def _on_cloud(self, msg: PointCloud2) -> None:

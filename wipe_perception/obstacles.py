@@ -94,6 +94,9 @@ class ObstacleParams:
     """Without a known table pose: the box whose footprint matches table_size within this (m)."""
     chair_extent: tuple[float, float] = (0.38, 0.6)
     """Boxes whose longer footprint edge lies in this range (m) are chairs; others are obstacles."""
+    bin_top: tuple[float, float] = (0.50, 0.66)
+    """Boxes whose top lies in this band (m) are not chairs: the bin's rim is at 0.55 m, a chair
+    shows its seat (0.46 m) or its backrest (0.73-0.91 m remembered in the graph's runs)."""
     chair_size: tuple[float, float] = (0.42, 0.42)
     """Known chair footprint (m): chair-sized obstacles are refitted with it (:func:`fit_known_rectangle`)."""
     min_depth: float = 0.30
@@ -364,8 +367,8 @@ def label_boxes(fits, params: ObstacleParams, table_fit=None) -> list[Box]:
 
     ``table_fit`` is the table's box when it was found from the known table pose; otherwise the box
     whose footprint matches ``table_size`` best (within ``table_tolerance``) is the table. Boxes
-    whose longer footprint edge lies in ``chair_extent`` are chairs, the rest obstacles (the bin,
-    unknown clutter). Both are numbered by distance from the table centre (from the origin when no
+    whose longer footprint edge lies in ``chair_extent`` and whose top is outside ``bin_top`` are
+    chairs, the rest obstacles (the bin, unknown clutter). Both are numbered by distance from the table centre (from the origin when no
     table was seen), so ids are stable while the scene is.
     """
     fits = list(fits)
@@ -378,7 +381,7 @@ def label_boxes(fits, params: ObstacleParams, table_fit=None) -> list[Box]:
     ref = table_fit[0][:2] if table_fit is not None else np.zeros(2)
     counts = {"chair": 0, "obstacle": 0}
     for center, size, yaw in sorted(fits, key=lambda f: np.linalg.norm(f[0][:2] - ref)):
-        kind = "chair" if is_chair(size, params) else "obstacle"
+        kind = "chair" if is_chair(center, size, params) else "obstacle"
         boxes.append(Box(f"{kind}_{counts[kind]}", center, size, yaw))
         counts[kind] += 1
     return boxes
@@ -412,9 +415,12 @@ def depth_points(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, stri
     return transform_points(T_world_cam, backproject(np.asarray(depth)[::stride, ::stride], K_sub))
 
 
-def is_chair(size, params: ObstacleParams) -> bool:
-    """Whether a box's footprint is chair-sized: its longer edge within ``chair_extent``."""
-    return bool(params.chair_extent[0] <= max(size[:2]) <= params.chair_extent[1])
+def is_chair(center, size, params: ObstacleParams) -> bool:
+    """Whether a box is chair-like: its longer footprint edge within ``chair_extent`` and its top
+    outside the bin's band ``bin_top``."""
+    top = float(center[2] + size[2] / 2)
+    return bool(params.chair_extent[0] <= max(size[:2]) <= params.chair_extent[1]
+                and not params.bin_top[0] <= top <= params.bin_top[1])
 
 
 def canonical(center: np.ndarray, size: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray, float]:
@@ -481,13 +487,14 @@ def boxes_from(table_points: np.ndarray, points: np.ndarray, T_world_base: np.nd
         if len(c) < params.min_points:
             continue
         center, size, yaw = fit_box(c, floor_z)
-        known = fit_known_rectangle(footprint(c, 0.02), params.chair_size, yaw_step_deg=2.0) if is_chair(size, params) else None
+        chair = is_chair(center, size, params)
+        known = fit_known_rectangle(footprint(c, 0.02), params.chair_size, yaw_step_deg=2.0) if chair else None
         if known is not None:
             center[:2], size[:2], yaw = known
             z_lo = center[2] - size[2] / 2
             size[2] = max(size[2], floor_z + params.chair_height - z_lo)
             center[2] = z_lo + size[2] / 2
-        elif not is_chair(size, params):
+        elif not chair:
             center, size, yaw = deepen(center, size, yaw, T_world_base[:2, 3], params.min_depth)
         fits.append(canonical(center, size, yaw))
     return label_boxes(fits, params, table_fit)

@@ -31,6 +31,7 @@
     table_edge_band: 0.06
     table_yaw_tolerance: 0.05
     chair_extent: [0.38, 0.6]
+    bin_top: [0.5, 0.66]
     chair_size: [0.42, 0.42]
     chair_height: 0.91
     min_obstacle_depth: 0.3  # m: a bin seen as its near wall is taken to be this deep behind it

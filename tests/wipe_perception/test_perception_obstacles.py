@@ -196,11 +196,11 @@ def test_a_thin_box_is_deepened_away_from_the_viewpoint():
     assert np.allclose(c, center) and s[:2] == pytest.approx([0.4, 0.35])
 
 
-def test_a_bin_seen_a_few_centimetres_too_wide_keeps_its_height():
-    # The remembered bin (0.30 m square, 0.55 m tall) creeps to 0.34-0.36 m over many views; as a
+def test_a_bin_seen_too_wide_keeps_its_height():
+    # The remembered bin (0.30 m square, 0.55 m tall) creeps to 0.34-0.42 m over many views; as a
     # chair it would become 0.91 m tall, over the table top, and block every push into it.
     rng = np.random.default_rng(4)
-    for width in (0.30, 0.36):
+    for width in (0.30, 0.36, 0.45):   # and as wide as a chair: its top at the rim's 0.55 m says bin
         walls = box_surface((1.1, 1.0, 0.275), (width, 0.30, 0.55), 0.0, 1500, rng)
         (box,) = ob.detect_obstacles(walls, T_BASE)
         assert box.id == "obstacle_0"
