@@ -40,9 +40,10 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import qos_profile_action_status_default  # noqa: E402
 from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
 
-from bringup.demo import GoalTimeout, Recorder, available, node_specs, parse_overrides, run_task, spin_until  # noqa: E402
+from bringup.demo import GoalTimeout, Recorder, available, iou_stats, node_specs, parse_overrides, run_task, spin_until  # noqa: E402
 from bringup.supervisor import GraphProbe, Supervisor  # noqa: E402
 from bringup.truth import Truth, contacts_text, dirt_text  # noqa: E402
+from wipe_perception.node import cloud_to_xyz  # noqa: E402
 
 TERMINAL = {GoalStatus.STATUS_SUCCEEDED: "succeeded", GoalStatus.STATUS_ABORTED: "stopped",
             GoalStatus.STATUS_CANCELED: "cancelled"}
@@ -95,8 +96,6 @@ class ObstaclePoints:
 
     def __call__(self, fb) -> None:
         if fb.stage == "observe" and self.latest is not None:
-            from wipe_perception.node import cloud_to_xyz
-
             self.taken.append(cloud_to_xyz(self.latest).astype(np.float32))
 
     def save(self, path: Path) -> None:
@@ -171,12 +170,6 @@ def run_seed(node, executor, recorder, results, truth, points, args, seed: int, 
             "peak_force": after["peak_pad_force"], "ft_peak_force": ft_peak, "contacts": after["contacts"],
             "cpu_share": cpu, "rtf": (after["t"] - before["t"]) / (wall1 - wall0),
             "iou": iou_stats(metrics["history"])}
-
-
-def iou_stats(history: list[dict]) -> tuple[float | None, float | None]:
-    """Median and worst perceived-vs-true IoU over a goal's observations (None, None without any)."""
-    ious = [h["iou"] for h in history if h.get("iou") is not None]
-    return (statistics.median(ious), min(ious)) if ious else (None, None)
 
 
 def iou_text(iou) -> str:

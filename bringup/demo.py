@@ -13,6 +13,7 @@ import argparse
 import importlib.util
 import json
 import os
+import statistics
 import sys
 import threading
 import time
@@ -59,7 +60,7 @@ class Recorder:
         from sensor_msgs.msg import Image
         from trajectory_msgs.msg import JointTrajectory
         from wipe_msgs.action import ExecuteTrajectory
-        from wipe_msgs.msg import WipeAction
+        from wipe_msgs.msg import ObstacleArray, WipeAction
 
         self.lock = threading.Lock()
         self.latest: dict[str, object] = {}
@@ -71,8 +72,6 @@ class Recorder:
                                  lambda m: self.wipes.append((m.x, m.y, m.theta, m.length)), 10)
         self.plans: list[dict] = []  # every trajectory the optimizer published, for replay and plots
         node.create_subscription(JointTrajectory, "/trajopt/trajectory", self._on_plan, 10)
-        from wipe_msgs.msg import ObstacleArray
-
         node.create_subscription(ObstacleArray, "/perception/obstacles", lambda m: self._store("obstacles", m), 1)
         # The controller's action feedback (20 Hz): force, setpoint and tracking error of each execution.
         self.executions: dict[bytes, list[tuple[float, float, float, float, bool]]] = {}
@@ -151,7 +150,6 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
     client = ActionClient(node, WipeTable, "/wipe_table")
     if not client.wait_for_server(timeout_sec=10.0):
         raise RuntimeError("/wipe_table is not available")
-    truth_summary = truth
     history: list[dict] = []
     snapshots: list[tuple[str, object, object]] = []
     t0 = time.monotonic()
@@ -163,15 +161,14 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
         print(f"[demo] wipe {fb.wipe_index:2d} {fb.stage:8s} dirty px {fb.dirt_remaining:4d} "
               f"metric {fb.metric:.3f}  ({time.monotonic() - t0:5.1f} s)", flush=True)
         if fb.stage == "observe":
-            truth, perceived = recorder.image("/sim/dirt_truth"), recorder.image("/perception/dirt_mask")
+            true_mask, perceived = recorder.image("/sim/dirt_truth"), recorder.image("/perception/dirt_mask")
             history.append({"wipe": int(fb.wipe_index), "perceived_dirty_px": int(fb.dirt_remaining),
-                            "metric": float(fb.metric), "true_dirty_px": None if truth is None
-                            else int(np.count_nonzero(truth)), "time_s": time.monotonic() - t0,
-                            "iou": None if truth is None or perceived is None else iou(perceived, truth),
+                            "metric": float(fb.metric), "true_dirty_px": None if true_mask is None
+                            else int(np.count_nonzero(true_mask)), "time_s": time.monotonic() - t0,
+                            "iou": None if true_mask is None or perceived is None else iou(perceived, true_mask),
                             "obstacles": recorder.boxes(),
-                            "truth_dirt": None if truth_summary is None or truth_summary.latest is None
-                            else truth_summary.latest["dirt"]})
-            snapshots.append((f"after wipe {fb.wipe_index}", perceived, truth))
+                            "truth_dirt": None if truth is None or truth.latest is None else truth.latest["dirt"]})
+            snapshots.append((f"after wipe {fb.wipe_index}", perceived, true_mask))
 
     goal_future = client.send_goal_async(WipeTable.Goal(task=task, max_wipes=max_wipes), feedback_callback=feedback)
     while not goal_future.done():
@@ -193,12 +190,12 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
                "final_perceived_dirty_px": int(result.final_dirty_pixels),
                "wall_time_s": round(time.monotonic() - t0, 1), "history": history,
                "wipes": [list(map(float, w)) for w in recorder.wipes], "executions": recorder.take_executions()}
-    truth = recorder.image("/sim/dirt_truth")
-    if truth is not None:
-        metrics["final_true_dirty_px"] = int(np.count_nonzero(truth))
-    ious = [h["iou"] for h in history if h["iou"] is not None]
-    if ious:  # perceived against true dirt at each observation
-        metrics["iou_median"], metrics["iou_worst"] = float(np.median(ious)), float(min(ious))
+    true_mask = recorder.image("/sim/dirt_truth")
+    if true_mask is not None:
+        metrics["final_true_dirty_px"] = int(np.count_nonzero(true_mask))
+    median, worst = iou_stats(history)
+    if median is not None:  # perceived against true dirt at each observation
+        metrics["iou_median"], metrics["iou_worst"] = median, worst
     if write_report:
         from bringup import report
 
@@ -208,6 +205,12 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
         recorder.take_plans()
     recorder.wipes.clear()
     return metrics
+
+
+def iou_stats(history: list[dict]) -> tuple[float | None, float | None]:
+    """Median and worst perceived-vs-true IoU over a goal's observations ((None, None) without any)."""
+    ious = [h["iou"] for h in history if h.get("iou") is not None]
+    return (float(statistics.median(ious)), float(min(ious))) if ious else (None, None)
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict]:

@@ -184,7 +184,7 @@ class WipeLoop:
         self._refused: list[Wipe] = []        # planner wipes refused at every length in this goal
         self._errors: list[float] = []        # eq. (2) errors observed while gathering
         self._stalled = False                 # the gathering stalled: in the bin phase for good
-        self._bin_entry_px: int | None = None  # dirty pixels when the bin phase began
+        self._bin_entry_px = 0                 # dirty pixels when the bin phase began
 
     def run(self) -> Outcome:
         r, s, out = self.rules, self.stages, Outcome()
@@ -208,10 +208,7 @@ class WipeLoop:
                     s.progress("plan", index, mask, None)
                     if to_bin:  # crumbs gathered: push the pile into the bin (paper §VI)
                         try:
-                            push = Wipe(*s.plan(mask, "bin", self._idle + self._refused))
-                            self._wipe(index, mask, [("push to the bin", lambda: push, True)] + [
-                                ("next push to the bin", lambda: Wipe(*s.plan(mask, "bin", self._idle + self._refused)), True)
-                            ] * r.replans)
+                            self._wipe(index, mask, self._proposals(mask, "bin", "push to the bin", "next push to the bin"))
                         except NoWipe as why:  # no push gains: the policy gathers them on
                             s.info(f"no push toward the bin ({why}): gathering the crumbs on")
                             self._wipe(index, mask, self._candidates(mask))
@@ -248,9 +245,13 @@ class WipeLoop:
             return False, gathered
         spread = mission.pile_spread(mask, r.table_size)
         px = int(np.count_nonzero(mask))
-        binned = to_bin and self._bin_entry_px is not None and px <= r.bin_progress * self._bin_entry_px
-        pile, close = spread < r.pile_spread or self._stalled or binned, spread < r.gather_spread
+        if to_bin and not self._stalled and px <= r.bin_progress * self._bin_entry_px:
+            self.stages.info(f"the pushes took {1 - px / max(self._bin_entry_px, 1):.0%} of the dirt off the table: "
+                             f"the rest go to the bin as they lie")
+            self._stalled = True
+        pile, close = spread < r.pile_spread or self._stalled, spread < r.gather_spread
         if not to_bin:
+            self._bin_entry_px = px   # where the bin phase begins, if it does now
             self._errors.append(mission.crumbs_error(mask, r.table_size))
             k = r.gather_stall
             self._stalled = k > 0 and len(self._errors) > k and min(self._errors[-k:]) > 0.95 * min(self._errors[:-k])
@@ -261,14 +262,7 @@ class WipeLoop:
             why = "gathered" if gathered else "close together" if close else \
                 f"no closer to the centre in {r.gather_stall} observations"
             self.stages.info(f"crumbs {why}: pushing them into the bin")
-        if binned and not self._stalled:
-            self.stages.info(f"the pushes took {1 - px / self._bin_entry_px:.0%} of the dirt off the table: "
-                             f"the rest go to the bin as they lie")
-            self._stalled = True
-        was = to_bin
         to_bin = (to_bin and pile) or gathered or close or self._stalled
-        if to_bin and not was:
-            self._bin_entry_px = px
         return to_bin, to_bin and px <= r.criterion.tolerance_px
 
     # ---- the rule for wipes that changed nothing --------------------------------------------------
@@ -290,13 +284,18 @@ class WipeLoop:
     def _repeats_idle(self, wipe: Wipe) -> bool:
         return any(same_wipe(wipe, idle, self.rules.same_wipe_tolerance) for idle in self._idle)
 
+    def _proposals(self, mask: np.ndarray, task: str, name: str, next_name: str) -> list[tuple[str, Callable[[], Wipe], bool]]:
+        """The planner's wipe for ``task`` (asked for now) and its next ``replans`` (asked for when
+        the one before was refused, avoiding it), as (name, thunk, the planner's)."""
+        s = self.stages
+        wipe = Wipe(*s.plan(mask, task, self._idle + self._refused))
+        nxt = (next_name, lambda: Wipe(*s.plan(mask, task, self._idle + self._refused)), True)
+        return [(name, lambda: wipe, True)] + [nxt] * self.rules.replans
+
     def _candidates(self, mask: np.ndarray) -> list[tuple[str, Callable[[], Wipe], bool]]:
-        """The wipes to try in order, as (name, thunk, the planner's): the policy's, its next
-        ``replans`` (asked for when the one before was refused, avoiding it), then the fallback's."""
+        """The wipes to try in order: the policy's and its next (:meth:`_proposals`), then the fallback's."""
         r, s = self.rules, self.stages
-        wipe = Wipe(*s.plan(mask, r.task, self._idle + self._refused))
-        candidates = [("policy's wipe", lambda: wipe, True)]
-        candidates += [("policy's next wipe", lambda: Wipe(*s.plan(mask, r.task, self._idle + self._refused)), True)] * r.replans
+        candidates = self._proposals(mask, r.task, "policy's wipe", "policy's next wipe")
         if s.fallback is not None and r.fallback_heuristic:
             candidates.append(("fallback's wipe", lambda: Wipe(*s.fallback(mask, r.task)), False))
         return candidates
