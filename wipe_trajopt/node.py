@@ -34,6 +34,8 @@ PARAMETERS = {
     "table_size": ([1.0, 1.0], "table width and depth (m)"),
     "wipe_speed": (ReferenceParams.v, "pad speed along the wipe (m/s), paper §VI"),
     "hover": (ReferenceParams.hover, "height of the approach and retreat poses above the table (m)"),
+    "drive_speed_fraction": (ReferenceParams.drive_speed_fraction, "speeds of the drive before the wipe (the arm "
+                             "carried) as a fraction of the base's URDF limits"),
     "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
     "workspace_radius": (10.0, "a start state's base must lie within this distance (m) of the table frame's origin"),
     "obstacle_margin": (0.05, "perceived obstacles (all but the table) grow by this much on every side (m): "
@@ -114,7 +116,8 @@ class TrajoptNode(Node):
             from wipe_sim.robot import urdf_path
 
             urdf = urdf_path()
-        self.planner = Planner(urdf, ReferenceParams(v=float(p["wipe_speed"]), hover=float(p["hover"])))
+        self.planner = Planner(urdf, ReferenceParams(v=float(p["wipe_speed"]), hover=float(p["hover"]),
+                                                     drive_speed_fraction=float(p["drive_speed_fraction"])))
         self.planner.ocp()  # build the solver now, not in the first request
         self.previous = None
         self.joint_state: JointState | None = None

@@ -35,10 +35,8 @@ class ReferenceParams:
     latency in the graph, 3 cm/s overshoots the 10 N by a few newtons (8 cm/s passed 25 N)."""
     base_speed_fraction: float = 0.6
     """Planned base speeds as a fraction of the URDF's limits."""
-    drive_speed_fraction: float = 0.6
-    """... on a route driven before the OCP's plan (``planner.DRIVE_FIRST``). 0.8 was tried
-    (docs/results.md: not shown to help on spills seeds 11 and 13); 0.6 is what the benchmarks of
-    7c47d56 ran."""
+    drive_speed_fraction: float = 0.9
+    """... on a route driven before the OCP's plan (``planner.DRIVE_FIRST``)."""
     clearance: float = 0.02
     """Gap kept between the base's spheres and an obstacle when placing and routing it (m)."""
     reach_fraction: float = 0.95

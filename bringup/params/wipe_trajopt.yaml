@@ -6,6 +6,7 @@
     table_size: [1.0, 1.0]
     wipe_speed: 0.15
     hover: 0.08
+    drive_speed_fraction: 0.9  # the drive before the wipe, of the base's URDF limits (0.5 m/s, 1 rad/s)
     urdf_path: ""
     obstacle_margin: 0.05  # perceived obstacles but the table grow by this on every side (m)
     workspace_radius: 10.0  # m: a start state whose base lies farther from the table is refused
