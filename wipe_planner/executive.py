@@ -47,7 +47,8 @@ PARAMETERS = {
     "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
     "crumbs_done_error": (0.02, "crumbs are gathered when the mask's eq. (2) error (m²) is below this"),
     "clean_tolerance_px": (0, "spills: stray dirty pixels that still count as clean"),
-    "shorten_on_failure": ([0.6, 0.35], "when the optimizer refuses a wipe, retry it shortened to these fractions of its length (the policy would propose the same wipe again)"),
+    "shorten_on_failure": ([0.6, 0.35], "when the optimizer refuses a wipe, retry it shortened to these fractions of its length, at each its "
+                                        "last part (the end kept), then its first part (the policy would propose the same wipe again)"),
     "push_to_bin": (True, "crumbs: once gathered, push the pile into the bin (the planner's task bin) until the "
                           "table is clean"),
     "pile_spread": (0.15, "crumbs: once at the bin, the crumbs are pushed on while their spread about their "

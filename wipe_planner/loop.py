@@ -15,7 +15,9 @@ Rules of one goal:
   ``bin_progress`` of the dirty pixels off the table. Unclean after ``max_wipes``
   wipes that moved the robot; aborted after ``max_failed_wipes`` failed wipes in a row, on an
   error, or on cancel.
-- A refused wipe is retried shortened (``shorten_on_failure``: same start and direction); a policy
+- A refused wipe is retried shortened (``shorten_on_failure``), at each fraction first its last
+  part (same end and direction: the optimizer mostly misses a wipe's start, at the reach's edge),
+  then its first part (same start and direction); a policy
   wipe refused at every length gives way, in the same round, to up to ``replans`` further
   proposals of the planner (every refused wipe avoided), then to the fallback heuristic's wipe;
   a push to the bin, to up to ``replans`` further pushes (and, where the planner has none left,
@@ -49,7 +51,13 @@ class Wipe(NamedTuple):
     length: float
 
     def shortened(self, fraction: float) -> Wipe:
+        """The first ``fraction`` of the wipe: same start and direction."""
         return Wipe(self.x, self.y, self.theta, self.length * fraction)
+
+    def tail(self, fraction: float) -> Wipe:
+        """The last ``fraction`` of the wipe: same end and direction."""
+        skip = self.length * (1.0 - fraction)
+        return Wipe(self.x + skip * np.cos(self.theta), self.y + skip * np.sin(self.theta), self.theta, self.length * fraction)
 
     def ends(self) -> np.ndarray:
         """(2, 2) start and end point (m)."""
@@ -84,7 +92,8 @@ class Rules:
     """table width and depth (m): the mask's extent"""
     criterion: mission.CleanCriterion = mission.CleanCriterion()
     shorten_on_failure: tuple[float, ...] = (0.6, 0.35)
-    """fractions of its length a refused wipe is retried at, in order"""
+    """fractions of its length a refused wipe is retried at, in order: at each, its last part (the
+    end kept), then its first part (the start kept)"""
     push_to_bin: bool = True
     """crumbs: once gathered, push the pile into the bin (the planner's task ``bin``)"""
     pile_spread: float = 0.15
@@ -318,15 +327,16 @@ class WipeLoop:
             else:
                 s.progress("optimize", index, mask, wipe)
                 tried = []
-                for fraction in [1.0, *self.rules.shorten_on_failure]:
-                    attempt = wipe.shortened(fraction)
+                attempts = [(1.0, wipe, "")] + [(f, part, kept) for f in self.rules.shorten_on_failure
+                                                  for part, kept in ((wipe.tail(f), "end"), (wipe.shortened(f), "start"))]
+                for fraction, attempt, kept in attempts:
                     try:
                         plan = s.optimize(attempt)
                     except Refused as why:
-                        tried.append(f"length {attempt.length:.2f} m: {why}")
+                        tried.append(f"length {attempt.length:.2f} m{f' ({kept} kept)' if kept else ''}: {why}")
                         continue
                     if fraction < 1.0:
-                        s.warn(f"wipe shortened to {fraction:.0%} of its length: {'; '.join(tried)}")
+                        s.warn(f"wipe shortened to {fraction:.0%} of its length, its {kept} kept: {'; '.join(tried)}")
                     self._execute(index, mask, attempt, plan)
                     return
                 refused = True

@@ -24,6 +24,7 @@ from wipe_msgs.srv import PlanTrajectory, PlanWipe  # noqa: E402
 from wipe_ros2cli import rosenv  # noqa: E402
 
 from wipe_planner import mission  # noqa: E402
+from wipe_planner.loop import Wipe  # noqa: E402
 
 
 class FakeWorld:
@@ -68,7 +69,9 @@ class FakeWorld:
         return resp
 
     def optimize(self, req, resp):
-        if req.wipe.length > 0.15 or (self.refuse_policy_wipes and req.wipe.theta == 0.0):  # out of reach
+        w = req.wipe
+        end_x = w.x + w.length * np.cos(w.theta)
+        if w.length > 0.15 or end_x > 0.47 or (self.refuse_policy_wipes and w.theta == 0.0):  # out of reach
             resp.success, resp.message = False, "infeasible: out of reach"
             return resp
         self.pending = req.wipe
@@ -154,7 +157,8 @@ def test_wipes_until_clean(graph):
     assert result.success, result.message
     assert world.map_clears == clears + 1  # perception's memory of earlier dirt was cleared first
     assert result.wipes_used == 3 == len(world.executed)
-    assert [w.length for w in world.executed] == pytest.approx([0.2 * 0.6] * 3)  # shortened once each
+    # shortened once each: the last 60 % ends out of reach (x > 0.47 m), the first 60 % runs
+    assert [w.length for w in world.executed] == pytest.approx([0.2 * 0.6] * 3)
     assert result.final_dirty_pixels == 0
     stages = [f.stage for f in feedback]
     assert stages[:4] == ["observe", "plan", "optimize", "execute"]
@@ -204,8 +208,11 @@ def test_a_refused_policy_wipe_falls_back_to_the_greedy_heuristic(graph):
         world.refuse_policy_wipes = False
     assert result.wipes_used == 1, result.message
     (wipe,) = world.executed
-    assert (wipe.x, wipe.y, wipe.theta) == pytest.approx(expected[:3], abs=1e-6)
+    assert wipe.theta == pytest.approx(expected[2], abs=1e-6)
     assert wipe.length == pytest.approx(0.35 * expected[3], abs=1e-6)  # the optimizer's length limit, shortened
+    full = Wipe(*expected).ends()
+    part = Wipe(wipe.x, wipe.y, wipe.theta, wipe.length).ends()
+    assert min(np.linalg.norm(part[k] - full[k]) for k in (0, 1)) < 1e-6   # its first or its last part
 
 
 def test_clean_criterion():

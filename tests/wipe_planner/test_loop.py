@@ -18,7 +18,7 @@ class FakeTable:
     """A mask of spill blobs; the fake policy aims a 0.2 m wipe at the first dirty pixel, the fake
     optimizer refuses wipes longer than ``reach``, and an executed wipe erases what it covers."""
 
-    def __init__(self, blobs: int = 3, reach: float = 0.15):
+    def __init__(self, blobs: int = 3, reach: float = 0.25):
         self.mask = np.zeros((64, 64), np.uint8)
         for k in range(blobs):
             self.mask[10 + 15 * k: 14 + 15 * k, 20:30] = 255
@@ -78,13 +78,37 @@ def test_wipes_until_clean_observing_before_every_decision():
     assert table.stages_seen.count("observe") == 4
 
 
-def test_a_refused_wipe_is_retried_shortened_in_order():
+def test_a_refused_wipe_is_retried_shortened_in_order_its_end_kept_first():
     table = FakeTable(blobs=1, reach=0.1)
     run(table, shorten_on_failure=(0.6, 0.35))
-    first = table.sent[:3]
-    assert [w.length for w in first] == pytest.approx([0.2, 0.12, 0.07])
-    assert all(w[:3] == first[0][:3] for w in first)  # same start and direction
-    assert table.executed[0].length == pytest.approx(0.07)
+    full, *parts = table.sent[:4]
+    assert [w.length for w in table.sent[:4]] == pytest.approx([0.2, 0.12, 0.12, 0.07])
+    assert all(w.theta == full.theta for w in parts)
+    np.testing.assert_allclose(parts[0].ends()[1], full.ends()[1])   # the last 60 %: same end
+    np.testing.assert_allclose(parts[1].ends()[0], full.ends()[0])   # the first 60 %: same start
+    np.testing.assert_allclose(parts[2].ends()[1], full.ends()[1])
+    assert table.executed[0] == parts[2]
+
+
+@pytest.mark.parametrize("unreachable", ["start", "end"])
+def test_a_wipe_whose_one_end_is_out_of_reach_runs_the_part_that_is_not(unreachable):
+    """The optimizer mostly misses a wipe's start at the reach's edge: shortening from the start
+    alone would send the same miss three times."""
+    table = FakeTable(blobs=1, reach=1.0)
+    wipe = Wipe(0.3, 0.15, 0.0, 0.3)
+    bad = wipe.ends()[0 if unreachable == "start" else 1]
+    table.plan = lambda mask, task, avoid=(): wipe
+
+    def optimize(w):
+        table.sent.append(w)
+        if np.any(np.linalg.norm(w.ends() - bad, axis=1) < 0.05):
+            raise Refused("tool misses the wipe by 0.090 m")
+        return w
+    WipeLoop(Rules(task="spills", max_wipes=1, shorten_on_failure=(0.6, 0.35)), table.stages(optimize=optimize)).run()
+    executed = table.executed[0]
+    assert executed.length == pytest.approx(0.18)
+    np.testing.assert_allclose(executed.ends()[1 if unreachable == "start" else 0], wipe.ends()[1 if unreachable == "start" else 0])
+    assert len(table.sent) == (2 if unreachable == "start" else 3)
 
 
 def test_a_wipe_refused_at_every_length_falls_back_to_the_heuristic():
@@ -92,7 +116,7 @@ def test_a_wipe_refused_at_every_length_falls_back_to_the_heuristic():
     table.plan = lambda mask, task, avoid=(): Wipe(0.3, 0.2, 0.0, 0.5)  # too long even at 35 %
     out = run(table, max_wipes=1)
     assert table.executed == [FALLBACK] and out.refused == 0
-    assert [w.length for w in table.sent] == pytest.approx([0.5, 0.3, 0.175, 0.1])
+    assert [w.length for w in table.sent] == pytest.approx([0.5, 0.3, 0.3, 0.175, 0.175, 0.1])
 
 
 def test_without_the_fallback_a_refused_wipe_is_a_failure_and_nothing_moves():
@@ -101,8 +125,8 @@ def test_without_the_fallback_a_refused_wipe_is_a_failure_and_nothing_moves():
     out = run(table, fallback_heuristic=False, max_failed_wipes=2)
     assert table.executed == [] and out.wipes_used == 0
     assert out.status == "aborted" and "2 wipes failed in a row" in out.message
-    # refused at 3 lengths once; then proposed again, it is not sent again: a repeat of a refused wipe
-    assert len(table.sent) == 3 and out.refused == 1 and out.skipped == 1
+    # refused at 5 lengths and ends once; then proposed again, it is not sent again: a repeat of a refused wipe
+    assert len(table.sent) == 5 and out.refused == 1 and out.skipped == 1
     assert "repeats a refused wipe" in out.message
 
 
@@ -133,8 +157,8 @@ def test_a_refusal_message_quotes_the_optimizer_and_invents_no_distance():
     table.refusal = "solver stopped before optimality; tool misses the wipe by 0.031 m"
     out = run(table, max_failed_wipes=1)
     assert out.status == "aborted" and table.executed == []
-    # the policy's (its next one repeats it: not sent) and the fallback's, 3 lengths each
-    assert out.message.count(table.refusal) == len(table.sent) == 6
+    # the policy's (its next one repeats it: not sent) and the fallback's, 5 lengths and ends each
+    assert out.message.count(table.refusal) == len(table.sent) == 10
     told = {f"{w.length:.2f}" for w in table.sent} | {"0.031"}
     assert set(re.findall(r"(\d+\.\d+) m\b", out.message)) == told
 
