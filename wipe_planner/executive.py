@@ -70,6 +70,9 @@ PARAMETERS = {
     "unchanged_px": (2, "a wipe that ran to its end changed nothing when at most this many mask pixels changed; "
                         "the planner's proposal of such a wipe again on that evidence is not executed "
                         "(fallback or skip)"),
+    "idle_gain": (0.05, "... or when the task's measure (crumbs being gathered: eq. (2) error; spills: dirty pixels) "
+                        "fell by less than this fraction of itself; such wipes are avoided until it falls this far "
+                        "below (0: pixels only)"),
     "same_wipe_tolerance": (0.03, "two wipes are the same when their starts and their ends lie this close (m)"),
 }
 
@@ -216,7 +219,7 @@ class Executive(Node):
             gather_stall=int(self.p("gather_stall")), bin_progress=float(self.p("bin_progress")),
             max_failed_wipes=int(self.p("max_failed_wipes")), replans=int(self.p("replans")),
             fallback_heuristic=bool(self.p("fallback_heuristic")), unchanged_px=int(self.p("unchanged_px")),
-            same_wipe_tolerance=float(self.p("same_wipe_tolerance")))
+            idle_gain=float(self.p("idle_gain")), same_wipe_tolerance=float(self.p("same_wipe_tolerance")))
 
     def _run_locked(self, goal_handle) -> WipeTable.Result:
         """Builds the loop's stages from the clients, runs wipe_planner.loop, reports its outcome."""

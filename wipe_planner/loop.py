@@ -22,10 +22,15 @@ Rules of one goal:
   proposals of the planner (every refused wipe avoided), then to the fallback heuristic's wipe;
   a push to the bin, to up to ``replans`` further pushes (and, where the planner has none left,
   to the policy's wipe).
-- A wipe that changed nothing is not planned again on the same evidence: while the masks seen
-  since a wipe ran to its end differ from the mask it was planned on in at most ``unchanged_px``
-  pixels, a proposal with both ends within ``same_wipe_tolerance`` of such an idle wipe is
-  replaced by the fallback's wipe, and the round is a failed (skipped) wipe when that repeats one too.
+- A wipe that changed nothing is not planned again on the same evidence. A wipe that ran to its
+  end is idle when at most ``unchanged_px`` pixels changed or the task's measure fell by less than
+  ``idle_gain`` of itself (crumbs being gathered: eq. (2)'s error; in the bin phase and for
+  spills: the dirty pixels, so a staging push is idle too, and the next push starts elsewhere):
+  a perceived mask flickers by more than a few pixels. Until the measure falls by ``idle_gain``
+  below the mask the first idle wipe was planned on (by pixels: until the mask differs from it
+  in more), the planner avoids the idle wipes, and a proposal with both ends within
+  ``same_wipe_tolerance`` of one is replaced by the fallback's wipe (the round a failed, skipped
+  wipe when that repeats one too).
 - Nor is a wipe the optimizer refused at every length, for the rest of the goal (a refusal
   depends on the wipe and the obstacles, not on the dirt): the planner is asked to avoid the
   refused and the idle wipes (``plan``'s third argument).
@@ -116,6 +121,9 @@ class Rules:
     """a policy wipe refused at every length, or repeating an idle wipe, gives way to the fallback's"""
     unchanged_px: int = 2
     """a finished wipe changed nothing when at most this many mask pixels changed (perception noise)"""
+    idle_gain: float = 0.05
+    """... or when the task's measure fell by less than this fraction of itself; idle wipes are
+    forgotten once the measure falls this far below their evidence's (0: pixels only, both)"""
     same_wipe_tolerance: float = 0.03
     """two wipes are the same when their starts and their ends lie this close (m)"""
 
@@ -187,9 +195,10 @@ class WipeLoop:
 
     def __init__(self, rules: Rules, stages: Stages):
         self.rules, self.stages = rules, stages
-        self._last_finished: tuple[Wipe, np.ndarray] | None = None   # last wipe run to its end, its mask
+        self._last_finished: tuple[Wipe, np.ndarray, bool] | None = None   # last wipe run to its end, its mask, to the bin
         self._idle: list[Wipe] = []           # finished wipes that changed nothing on the evidence below
-        self._evidence: np.ndarray | None = None
+        self._evidence: tuple[np.ndarray, bool] | None = None
+        self._to_bin = False                  # the phase the current wipe is planned in
         self._refused: list[Wipe] = []        # planner wipes refused at every length in this goal
         self._errors: list[float] = []        # eq. (2) errors observed while gathering
         self._stalled = False                 # the gathering stalled: in the bin phase for good
@@ -215,6 +224,7 @@ class WipeLoop:
                 index = out.wipes_used + 1
                 try:
                     s.progress("plan", index, mask, None)
+                    self._to_bin = to_bin
                     if to_bin:  # crumbs gathered: push the pile into the bin (paper §VI)
                         try:
                             self._wipe(index, mask, self._proposals(mask, "bin", "push to the bin", "next push to the bin"))
@@ -276,19 +286,33 @@ class WipeLoop:
 
     # ---- the rule for wipes that changed nothing --------------------------------------------------
 
+    def _measure(self, mask: np.ndarray, to_bin: bool) -> float | None:
+        """The task's measure of the dirt left (crumbs being gathered: eq. (2)'s error, m²; in the bin
+        phase and for spills: dirty pixels); None where idleness is judged by pixels alone (``idle_gain`` 0)."""
+        if self.rules.idle_gain <= 0:
+            return None
+        if self.rules.task == "crumbs" and not to_bin:
+            return mission.crumbs_error(mask, self.rules.table_size)
+        return float(np.count_nonzero(mask))
+
     def _note_evidence(self, mask: np.ndarray) -> None:
         """Record whether the last finished wipe changed the mask; forget the idle wipes once the
         mask differs from the evidence they were tried on."""
-        px = self.rules.unchanged_px
+        r = self.rules
         if self._last_finished is not None:
-            wipe, before = self._last_finished
+            wipe, before, to_bin = self._last_finished
             self._last_finished = None
-            if changed_px(before, mask) <= px:
+            m0, m1 = self._measure(before, to_bin), self._measure(mask, to_bin)
+            if changed_px(before, mask) <= r.unchanged_px or (m0 is not None and m1 > (1.0 - r.idle_gain) * m0):
                 if not self._idle:
-                    self._evidence = before
+                    self._evidence = (before, to_bin)
                 self._idle.append(wipe)
-        if self._idle and changed_px(self._evidence, mask) > px:
-            self._idle.clear()
+        if self._idle:
+            before, to_bin = self._evidence
+            m0 = self._measure(before, to_bin)
+            if (changed_px(before, mask) > r.unchanged_px if m0 is None
+                    else self._measure(mask, to_bin) < (1.0 - r.idle_gain) * m0):
+                self._idle.clear()
 
     def _repeats_idle(self, wipe: Wipe) -> bool:
         return any(same_wipe(wipe, idle, self.rules.same_wipe_tolerance) for idle in self._idle)
@@ -354,4 +378,4 @@ class WipeLoop:
             self.stages.execute(plan)
         except Stopped as why:
             raise _Failed(f"controller: {why}", "stopped") from None
-        self._last_finished = (wipe, mask)
+        self._last_finished = (wipe, mask, self._to_bin)

@@ -18,4 +18,5 @@
     replans: 1  # a wipe the optimizer refuses at every length: the planner proposes another (refused ones avoided)
     fallback_heuristic: true  # a wipe the optimizer refuses at every length is replaced by the greedy heuristic's
     unchanged_px: 2  # a finished wipe that changed at most this many mask pixels is not executed again on that mask
+    idle_gain: 0.05  # ... or that lowered eq. (2) (crumbs) or the dirty pixels (spills) by less than 5 %
     same_wipe_tolerance: 0.03  # m: wipes whose starts and ends lie this close are the same

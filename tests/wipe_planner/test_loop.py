@@ -248,13 +248,19 @@ def test_gathered_crumbs_are_pushed_to_the_bin_until_the_table_is_clean():
     table, tasks = FakeTable(reach=1.0), []
     table.mask = gathered_pile()
     pushes = iter([lambda m: np.roll(m, 12, axis=0), lambda m: m * 0])   # half way, then into the bin
+    second = Wipe(0.5, 0.6, np.pi / 2, 0.4)                               # the next push, from where the pile is
+
+    def plan(mask, task, avoid=()):
+        tasks.append(task)
+        return second if avoid else PUSH
 
     def execute(plan):
         table.executed.append(plan)
         table.mask = next(pushes)(table.mask)
-    out = WipeLoop(Rules(task="crumbs"), table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
+    out = WipeLoop(Rules(task="crumbs"), table.stages(plan=plan, execute=execute)).run()
     assert out.success and out.message == "crumbs: clean after 2 wipes"
-    assert tasks == ["bin", "bin"] and table.executed == [PUSH, PUSH]
+    # the staging push took no pixel off the table: it is idle on that evidence, and avoided
+    assert tasks == ["bin", "bin"] and table.executed == [PUSH, second]
 
 
 def test_a_pile_with_no_push_toward_the_bin_is_gathered_on_by_the_policy():
@@ -294,12 +300,12 @@ def test_crumbs_the_policy_brings_no_closer_go_to_the_bin_as_they_lie():
     def execute(plan):   # every gathering wipe moves the crumbs to the other diagonal
         table.executed.append(plan)
         table.mask = corners[len(table.executed) % 2].copy()
-    WipeLoop(Rules(task="crumbs", max_wipes=6, gather_stall=4),
+    WipeLoop(Rules(task="crumbs", max_wipes=6, gather_stall=4, idle_gain=0.0),
              table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
     assert tasks[:5] == ["crumbs"] * 4 + ["bin"] and set(tasks[5:]) == {"bin"}   # and stays there
     tasks.clear()
     table.mask = corners[0].copy()
-    WipeLoop(Rules(task="crumbs", max_wipes=6, gather_stall=0),
+    WipeLoop(Rules(task="crumbs", max_wipes=6, gather_stall=0, idle_gain=0.0),
              table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
     assert set(tasks) == {"crumbs"}
 
@@ -329,7 +335,7 @@ def test_a_pile_pushed_apart_is_pushed_on():
         table.mask[:] = 0
         table.mask[30:32, 30:34] = table.mask[60:62, 30:34] = 255
     WipeLoop(Rules(task="crumbs", max_wipes=2), table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
-    assert tasks == ["bin", "bin"]
+    assert tasks[:2] == ["bin", "bin"] and set(tasks) == {"bin"}
 
 
 def test_crumbs_that_no_longer_form_one_pile_are_gathered_again():
@@ -406,18 +412,70 @@ def test_a_wipe_that_changed_the_mask_may_be_executed_again():
     assert out.success and table.executed == [Wipe(0.3, 0.2, 0.0, 0.2)] * 4
 
 
-def test_the_idle_wipes_are_forgotten_once_the_evidence_changes():
+@pytest.mark.parametrize("idle_gain", [0.05, 0.0])
+def test_the_idle_wipes_are_forgotten_once_the_evidence_changes(idle_gain):
     table = FakeTable(blobs=1, reach=1.0)
     policy = Wipe(0.3, 0.2, 0.0, 0.2)
     table.plan = lambda mask, task, avoid=(): policy
 
-    def execute(plan):   # the policy's wipe does nothing; the fallback's dirties a new pixel
+    def execute(plan):   # the policy's wipe does nothing; the fallback's cleans half the blob
         table.executed.append(plan)
         if plan == FALLBACK:
-            table.mask[50:53, 50:53] = 255
+            table.mask[10:12] = 0
 
-    WipeLoop(Rules(task="spills", max_wipes=3), table.stages(execute=execute)).run()
+    WipeLoop(Rules(task="spills", max_wipes=3, idle_gain=idle_gain), table.stages(execute=execute)).run()
     assert table.executed == [policy, FALLBACK, policy]
+
+
+def test_idle_wipes_stay_avoided_while_the_dirt_only_moves():
+    table = FakeTable(blobs=1, reach=1.0)
+    policy = Wipe(0.3, 0.2, 0.0, 0.2)
+    table.plan = lambda mask, task, avoid=(): (table.avoided.append(list(avoid)), policy)[1]
+
+    def execute(plan):   # nothing cleaned; the fallback moves the blob 8 rows down
+        table.executed.append(plan)
+        if plan == FALLBACK:
+            table.mask = np.roll(table.mask, 8, axis=0)
+    out = WipeLoop(Rules(task="spills", max_wipes=3, max_failed_wipes=1), table.stages(execute=execute)).run()
+    assert table.executed == [policy, FALLBACK] and table.avoided[-1] == [policy, FALLBACK]
+    assert out.skipped == 1 and "repeats a wipe that changed nothing" in out.message
+
+
+def test_a_wipe_that_lowered_the_measure_by_less_than_idle_gain_is_idle_and_avoided():
+    """A perceived mask flickers by more than ``unchanged_px``: a wipe that moved some pixels but
+    left the dirt as it was (spills: 1 of 40 dirty pixels gone, 6 stray ones appear) counts as idle."""
+    table = FakeTable(blobs=1, reach=1.0)
+    policy = Wipe(0.3, 0.2, 0.0, 0.2)
+    table.plan = lambda mask, task, avoid=(): (table.avoided.append(list(avoid)), policy)[1]
+    flicker = iter(range(0, 60, 6))
+
+    def execute(plan):
+        table.executed.append(plan)
+        c = next(flicker)
+        table.mask[63, c:c + 6] = 255 - table.mask[63, c:c + 6]   # 6 pixels flicker
+        table.mask[10, 20 + len(table.executed)] = 0             # one dirty pixel wiped
+    WipeLoop(Rules(task="spills", max_wipes=2, unchanged_px=2), table.stages(execute=execute)).run()
+    assert table.executed == [policy, FALLBACK]
+    assert table.avoided[1] == [policy]                           # the planner is told to avoid it
+    table = FakeTable(blobs=1, reach=1.0)
+    table.plan = lambda mask, task, avoid=(): policy
+    flicker = iter(range(0, 60, 6))
+    WipeLoop(Rules(task="spills", max_wipes=2, unchanged_px=2, idle_gain=0.0), table.stages(execute=execute)).run()
+    assert table.executed == [policy, policy]                     # pixels alone: not idle
+
+
+def test_crumbs_wipes_are_idle_when_eq_2_does_not_fall():
+    table, tasks = FakeTable(reach=1.0), []
+    table.mask = np.zeros((64, 64), np.uint8)
+    table.mask[5:9, 5:9] = table.mask[55:59, 55:59] = 255    # two piles at opposite corners: not gathered
+    policy = Wipe(0.1, 0.1, np.pi / 4, 0.3)
+    table.plan = lambda mask, task, avoid=(): (tasks.append(list(avoid)), policy)[1]
+
+    def execute(plan):   # the piles shift sideways: pixels change, eq. (2) does not fall
+        table.executed.append(plan)
+        table.mask = np.roll(table.mask, 1, axis=1)
+    WipeLoop(Rules(task="crumbs", max_wipes=2, gather_stall=0), table.stages(execute=execute)).run()
+    assert table.executed == [policy, FALLBACK] and tasks[1] == [policy]
 
 
 def test_masks_and_wipes_compare_as_documented():
