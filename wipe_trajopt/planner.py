@@ -80,6 +80,12 @@ DRIVE_STEP = 0.1
 CARRY_ARM_Q = np.array([0.0, -0.4, 0.0, -1.1, 0.0, 1.2, 0.0])
 
 
+def miss_where(errors) -> str:
+    """Where along the wipe the pad's largest miss is, from the errors at its contact knots (start first)."""
+    k = int(np.argmax(errors))
+    return "at its start" if k == 0 else "at its end" if k == len(errors) - 1 else "along it"
+
+
 @dataclass
 class PlanResult:
     success: bool
@@ -361,7 +367,8 @@ class Planner:
         msg = "; ".join(
             s for s, bad in ((f"solver stopped before optimality (status {stats.get('return_status', '?')})", not solved),
                              (f"constraint violation {violation:.2e} > {VIOLATION_TOL}", violation > VIOLATION_TOL),
-                             (f"tool misses the wipe by {contact_error:.3f} m", contact_error > CONTACT_TOL)) if bad) or "ok"
+                             (f"tool misses the wipe by {contact_error:.3f} m {miss_where(self._contact_errors(X, ref))}",
+                              contact_error > CONTACT_TOL)) if bad) or "ok"
         return PlanResult(ok, msg, ref.times, X, U, ref.contact_window, max_violation=violation,
                           contact_error=contact_error, iterations=iters, lam_g=lam, profile=profile)
 
@@ -443,10 +450,14 @@ class Planner:
         is given it (:meth:`PlanResult.resampled`)."""
         return unicycle_step(X[:-1, None], U[:, None], dt[:, None] * BETWEEN[None]).reshape(-1, NX)
 
+    def _contact_errors(self, X, ref: Reference) -> np.ndarray:
+        """Distance of the pad from its reference at each knot of the contact phase (m)."""
+        p_e = np.array(self.tool_pose.map(self.K)(X[1:].T)[0]).T
+        return np.linalg.norm(p_e[ref.contact] - ref.p_ref[ref.contact], axis=1)
+
     def _contact_error(self, X, ref: Reference) -> float:
         """Largest distance of the pad from its reference in the contact phase (m)."""
-        p_e = np.array(self.tool_pose.map(self.K)(X[1:].T)[0]).T
-        return float(np.max(np.linalg.norm(p_e[ref.contact] - ref.p_ref[ref.contact], axis=1)))
+        return float(np.max(self._contact_errors(X, ref)))
 
     def _tool_T(self, x) -> np.ndarray:
         p, R = self.tool_pose(x)

@@ -474,3 +474,29 @@ def test_drive_time_is_short_beside_the_wipe_and_long_from_the_far_side(world):
     assert t_near < 0.5 * t_far
     assert t_far > (TABLE_SIZE[0] + 1.0) / v  # around the table, not through it
     assert drive_time((0.1, 0.5, 0.0, 0.8), TABLE_POSE, TABLE_SIZE, boxes, planner.geo, near, v, w, planner.params) == np.inf
+
+
+def test_miss_where_names_the_part_of_the_wipe_the_pad_misses():
+    from wipe_trajopt.planner import miss_where
+
+    assert miss_where([0.09, 0.05, 0.004]) == "at its start"
+    assert miss_where([0.004, 0.005, 0.057]) == "at its end"
+    assert miss_where([0.004, 0.04, 0.005]) == "along it"
+
+
+def test_a_wipe_missed_at_its_start_plans_without_its_start():
+    """A request of the spills demo (seed 20) that the optimizer refused at every length with the
+    start kept: a wipe from the +y edge, where the bin and a chair leave no base pose, reached
+    from the -x side. Its last 60 % plans (the loop's first retry, wipe_planner.loop)."""
+    state = np.array([2.32447, -0.00236, -3.11116, -0.09479, 0.90283, -0.18942, -0.67558, 0.20777, 1.17819, -0.17265])
+    boxes = [(np.array([0.835, 0.66, 0.275]), np.array([0.41, 0.4, 0.55]), 0.0),
+             (np.array([0.9411, -0.7567, 0.455]), np.array([0.5415, 0.5319, 0.91]), 0.2478),
+             (np.array([1.38, 0.76, 0.455]), np.array([0.54, 0.54, 0.91]), 0.0)]
+    x, y, theta, length = 0.42244, 0.9988, 4.64498, 0.53796
+    planner = default_planner()
+    r = planner.plan(state, (x, y, theta, length), boxes, TABLE_POSE, TABLE_SIZE)
+    assert not r.success and r.message.startswith("tool misses the wipe by") and r.message.endswith("at its start")
+    skip = 0.4 * length
+    tail = (x + skip * np.cos(theta), y + skip * np.sin(theta), theta, 0.6 * length)
+    r = planner.plan(state, tail, boxes, TABLE_POSE, TABLE_SIZE)
+    assert r.success, r.message
