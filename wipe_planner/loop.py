@@ -198,7 +198,6 @@ class WipeLoop:
         self._last_finished: tuple[Wipe, np.ndarray, bool] | None = None   # last wipe run to its end, its mask, to the bin
         self._idle: list[Wipe] = []           # finished wipes that changed nothing on the evidence below
         self._evidence: tuple[np.ndarray, bool] | None = None
-        self._to_bin = False                  # the phase the current wipe is planned in
         self._refused: list[Wipe] = []        # planner wipes refused at every length in this goal
         self._errors: list[float] = []        # eq. (2) errors observed while gathering
         self._stalled = False                 # the gathering stalled: in the bin phase for good
@@ -224,15 +223,14 @@ class WipeLoop:
                 index = out.wipes_used + 1
                 try:
                     s.progress("plan", index, mask, None)
-                    self._to_bin = to_bin
                     if to_bin:  # crumbs gathered: push the pile into the bin (paper §VI)
                         try:
-                            self._wipe(index, mask, self._proposals(mask, "bin", "push to the bin", "next push to the bin"))
+                            self._wipe(index, mask, self._proposals(mask, "bin", "push to the bin", "next push to the bin"), to_bin)
                         except NoWipe as why:  # no push gains: the policy gathers them on
                             s.info(f"no push toward the bin ({why}): gathering the crumbs on")
-                            self._wipe(index, mask, self._candidates(mask))
+                            self._wipe(index, mask, self._candidates(mask), to_bin)
                     else:
-                        self._wipe(index, mask, self._candidates(mask))
+                        self._wipe(index, mask, self._candidates(mask), to_bin)
                     out.finished += 1
                     out.wipes_used += 1
                     failed_in_row = 0
@@ -335,7 +333,7 @@ class WipeLoop:
 
     # ---- one wipe ---------------------------------------------------------------------------------
 
-    def _wipe(self, index: int, mask: np.ndarray, candidates) -> None:
+    def _wipe(self, index: int, mask: np.ndarray, candidates, to_bin: bool) -> None:
         """Optimize the first candidate that is no idle wipe and that the optimizer accepts at some
         length, and execute it; raises _Failed (robot stopped) when none can be done."""
         s, reasons, refused = self.stages, [], False
@@ -361,7 +359,7 @@ class WipeLoop:
                         continue
                     if fraction < 1.0:
                         s.warn(f"wipe shortened to {fraction:.0%} of its length, its {kept} kept: {'; '.join(tried)}")
-                    self._execute(index, mask, attempt, plan)
+                    self._execute(index, mask, attempt, plan, to_bin)
                     return
                 refused = True
                 if planner:
@@ -371,11 +369,11 @@ class WipeLoop:
                 s.warn(f"{reasons[-1]}; trying the {candidates[k + 1][0]}")
         raise _Failed("; ".join(reasons), "refused" if refused else "skipped")
 
-    def _execute(self, index: int, mask: np.ndarray, wipe: Wipe, plan) -> None:
+    def _execute(self, index: int, mask: np.ndarray, wipe: Wipe, plan, to_bin: bool) -> None:
         self.stages.progress("execute", index, mask, wipe)
         self.stages.info(f"wipe {index}: ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length {wipe.length:.2f}")
         try:
             self.stages.execute(plan)
         except Stopped as why:
             raise _Failed(f"controller: {why}", "stopped") from None
-        self._last_finished = (wipe, mask, self._to_bin)
+        self._last_finished = (wipe, mask, to_bin)

@@ -343,7 +343,8 @@ class Planner:
                               *(float(v.max(initial=0.0)) for v in at_knots + half_way + between))))
             profile["violations"].append({k: float(f"{v:.1e}") for k, v in found.items() if v > VIOLATION_TOL})
             violation = max(found.values())
-            contact_error = self._contact_error(X, ref)
+            contact_errors = self._contact_errors(X, ref)
+            contact_error = float(np.max(contact_errors))
             lap("check")
             if violation <= VIOLATION_TOL and contact_error <= CONTACT_TOL:
                 break
@@ -367,7 +368,7 @@ class Planner:
         msg = "; ".join(
             s for s, bad in ((f"solver stopped before optimality (status {stats.get('return_status', '?')})", not solved),
                              (f"constraint violation {violation:.2e} > {VIOLATION_TOL}", violation > VIOLATION_TOL),
-                             (f"tool misses the wipe by {contact_error:.3f} m {miss_where(self._contact_errors(X, ref))}",
+                             (f"tool misses the wipe by {contact_error:.3f} m {miss_where(contact_errors)}",
                               contact_error > CONTACT_TOL)) if bad) or "ok"
         return PlanResult(ok, msg, ref.times, X, U, ref.contact_window, max_violation=violation,
                           contact_error=contact_error, iterations=iters, lam_g=lam, profile=profile)
@@ -454,10 +455,6 @@ class Planner:
         """Distance of the pad from its reference at each knot of the contact phase (m)."""
         p_e = np.array(self.tool_pose.map(self.K)(X[1:].T)[0]).T
         return np.linalg.norm(p_e[ref.contact] - ref.p_ref[ref.contact], axis=1)
-
-    def _contact_error(self, X, ref: Reference) -> float:
-        """Largest distance of the pad from its reference in the contact phase (m)."""
-        return float(np.max(self._contact_errors(X, ref)))
 
     def _tool_T(self, x) -> np.ndarray:
         p, R = self.tool_pose(x)
