@@ -42,7 +42,7 @@ from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
 
 from bringup.demo import GoalTimeout, Recorder, available, iou_stats, node_specs, parse_overrides, run_task, spin_until  # noqa: E402
 from bringup.supervisor import GraphProbe, Supervisor  # noqa: E402
-from bringup.truth import Truth, contacts_text, dirt_text  # noqa: E402
+from bringup.truth import Truth, contacts_text, dirt_text, force_text  # noqa: E402
 from wipe_perception.node import cloud_to_xyz  # noqa: E402
 
 TERMINAL = {GoalStatus.STATUS_SUCCEEDED: "succeeded", GoalStatus.STATUS_ABORTED: "stopped",
@@ -167,7 +167,8 @@ def run_seed(node, executor, recorder, results, truth, points, args, seed: int, 
     return {"seed": seed, "message": metrics["message"], "success": metrics["success"],
             "executed": sum(s == "succeeded" for s, _ in stops), "stopped": [m for s, m in stops if s == "stopped"],
             "refused": rounds.refused, "before": before, "after": after, "wall_s": metrics["wall_time_s"],
-            "peak_force": after["peak_pad_force"], "ft_peak_force": ft_peak, "contacts": after["contacts"],
+            "peak_force": after["peak_pad_force"], "peak_table_force": after.get("peak_pad_table_force", 0.0),
+            "over_limit": after.get("over_limit", {}), "ft_peak_force": ft_peak, "contacts": after["contacts"],
             "cpu_share": cpu, "rtf": (after["t"] - before["t"]) / (wall1 - wall0),
             "iou": iou_stats(metrics["history"])}
 
@@ -182,8 +183,9 @@ def seed_line(task: str, r: dict) -> str:
     stops = "; ".join(f"{n}x {k}" for k, n in Counter(map(reason_kind, r["stopped"])).items()) or "none"
     return (f"seed {r['seed']}: {r['message']}\n"
             f"  wipes executed {r['executed']}, refused {r['refused']}, stopped {len(r['stopped'])} | {dirt} | "
-            f"{r['wall_s']:.0f} s (real-time factor {r['rtf']:.2f}) | largest normal force {r['peak_force']:.1f} N (contact), "
-            f"{r['ft_peak_force']:.1f} N (F/T) | perceived-vs-true IoU {iou_text(r['iou'])}\n  other links touching the table, a chair or the bin: {contacts}\n"
+            f"{r['wall_s']:.0f} s (real-time factor {r['rtf']:.2f}) | {force_text(r['after'])}; F/T peak "
+            f"{r['ft_peak_force']:.1f} N | "
+            f"perceived-vs-true IoU {iou_text(r['iou'])}\n  other links touching the table, a chair or the bin: {contacts}\n"
             f"  controller stops: {stops}\n  CPU share of one core since each node started: "
             + ", ".join(f"{name.removeprefix('wipe_')} {share:.0%}" for name, share in r["cpu_share"].items()))
 
@@ -207,7 +209,9 @@ def summary_line(task: str, rows: list[dict]) -> str:
                  f"medians), worst {min(w for _, w in ious):.2f}")
     contacts = sum(c["onsets"] for r in rows for c in r["contacts"].values())
     return (text + f"; wall median {statistics.median(r['wall_s'] for r in rows):.0f} s; largest normal force "
-            f"{max(r['peak_force'] for r in rows):.1f} N; other-link contacts {contacts} "
+            f"{max(r['peak_force'] for r in rows):.1f} N ({max(r['peak_table_force'] for r in rows):.1f} N on the table "
+            f"alone; above 25 N in {sum(r['over_limit'].get('steps', 0) for r in rows)} physics steps, the longest "
+            f"{1000 * max(r['over_limit'].get('longest_s', 0.0) for r in rows):.0f} ms); other-link contacts {contacts} "
             f"(in {sum(bool(r['contacts']) for r in rows)} seeds)")
 
 

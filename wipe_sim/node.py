@@ -312,7 +312,7 @@ class SimNode(Node):
             self.world.set_base_velocity(0.0, 0.0)
         self.world.step()
         if self._tallying:
-            self.tally.update(self.world)
+            self.tally.update(self.world, self.now_sim())
         t = self.now_sim()
         stamp = to_stamp(t)
         rate = self.p("clock_rate")

@@ -465,8 +465,18 @@ class World:
 
     def contact_normal_force(self) -> float:
         """Sum of the normal forces between the pad and everything (ground truth for the F/T sensor)."""
-        return float(sum(cp[9] for cp in p.getContactPoints(bodyA=self.robot, linkIndexA=self.wiper,
-                                                             physicsClientId=self.client)))
+        return sum(self.pad_normal_forces())
+
+    def pad_normal_forces(self) -> tuple[float, float]:
+        """(pad on the table, pad on everything else: crumbs, spill particles, ...) summed normal
+        forces (N) of this physics step's contact points."""
+        table, other = 0.0, 0.0
+        for cp in p.getContactPoints(bodyA=self.robot, linkIndexA=self.wiper, physicsClientId=self.client):
+            if cp[2] == self.table:
+                table += cp[9]
+            else:
+                other += cp[9]
+        return float(table), float(other)
 
     def camera_intrinsics(self) -> np.ndarray:
         """3x3 K of the rendered images, for pixel (u, v) = (column, row) as in ROS CameraInfo.
@@ -602,16 +612,34 @@ class World:
 
 class TruthTally:
     """What the physics did over a scene, fed after every step (for evaluation only): the largest
-    normal force (N) between the pad and anything, and per (robot link, body) pair of
-    ``World.robot_contacts`` its contact onsets, seconds in contact and largest normal force (N)."""
+    normal force (N) between the pad and anything and between the pad and the table alone, the
+    physics steps and longest run (s) of the pad's force above ``force_limit`` (N), and per (robot
+    link, body) pair of ``World.robot_contacts`` its contact onsets, seconds in contact and largest
+    normal force (N)."""
 
-    def __init__(self) -> None:
+    def __init__(self, force_limit: float = 25.0) -> None:
+        self.force_limit = force_limit
         self.peak_pad_force = 0.0
+        self.peak_pad_force_t: float | None = None   # sim time (s) of the largest
+        self.peak_pad_table_force = 0.0
+        self.over_limit = {"steps": 0, "onsets": 0, "longest_s": 0.0}
+        self._over_run = 0.0
         self.contacts: dict[str, dict[str, float]] = {}
         self._touching: set[str] = set()
 
-    def update(self, world: World) -> None:
-        self.peak_pad_force = max(self.peak_pad_force, world.contact_normal_force())
+    def update(self, world: World, t: float | None = None) -> None:
+        """Tally this physics step; ``t`` (s) is its time on the caller's clock (None: the world's)."""
+        table, other = world.pad_normal_forces()
+        if table + other > self.peak_pad_force:
+            self.peak_pad_force, self.peak_pad_force_t = table + other, world.time if t is None else t
+        self.peak_pad_table_force = max(self.peak_pad_table_force, table)
+        if table + other > self.force_limit:
+            self.over_limit["onsets"] += self._over_run == 0.0
+            self.over_limit["steps"] += 1
+            self._over_run += world.dt
+            self.over_limit["longest_s"] = max(self.over_limit["longest_s"], self._over_run)
+        else:
+            self._over_run = 0.0
         forces: dict[str, float] = {}
         for link, body, force in world.robot_contacts():
             key = f"{link}>{body}"
@@ -624,4 +652,6 @@ class TruthTally:
         self._touching = set(forces)
 
     def as_dict(self) -> dict:
-        return {"peak_pad_force": self.peak_pad_force, "contacts": self.contacts}
+        return {"peak_pad_force": self.peak_pad_force, "peak_pad_force_t": self.peak_pad_force_t,
+                "peak_pad_table_force": self.peak_pad_table_force,
+                "force_limit": self.force_limit, "over_limit": dict(self.over_limit), "contacts": self.contacts}

@@ -72,16 +72,21 @@ def test_the_tally_counts_onsets_seconds_and_the_pad_force():
 
         w2 = World(Scene(task="crumbs", seed=0, base_start=(0.15, 0.0, 0.0)))
         try:
-            t2, step = TruthTally(), w2.step
+            t2, low, step = TruthTally(), TruthTally(force_limit=1.0), w2.step
 
             def step_and_tally(n: int = 1) -> None:   # the sim node's loop: a tally after every step
                 for _ in range(n):
                     step()
                     t2.update(w2)
+                    low.update(w2)
 
             w2.step = step_and_tally
             w2.sweep_pad((0.94, 0.0), (0.96, 0.0), depth=0.004)
             assert t2.peak_pad_force > 1.0 and t2.contacts == {}   # the pad pressing is no unwanted contact
+            assert 1.0 < t2.peak_pad_table_force <= t2.peak_pad_force + 1e-9
+            # pressed through the half-second hold at depth and the slide: a run above 1 N over 0.5 s
+            assert low.over_limit["onsets"] >= 1 and low.over_limit["longest_s"] > 0.5
+            assert low.over_limit["steps"] * w2.dt >= low.over_limit["longest_s"] - 1e-9
         finally:
             w2.close()
     finally:
