@@ -8,9 +8,11 @@ controller's safety checks; with their reasons) and refused (a round whose wipes
 refused at every length, fallback included: an ``optimize`` feedback with no ``execute`` after it);
 spills: the true dirty cells of /sim/dirt_truth's mask before and after and the share removed;
 crumbs: particles in the bin and on the table within 15 cm of its centre (paper §VI); wall time;
-the largest pad normal force (PyBullet's contact forces, every physics step; beside it the
-controller's F/T reading from its feedback); contacts of robot links other than the pad with the
+the largest pad normal force (PyBullet's contact forces, every physics step; on the table alone;
+the physics steps above 25 N; beside it the controller's F/T reading from its feedback); contacts of robot links other than the pad with the
 table, a chair or the bin (``wipe_sim.world.TruthTally``, from /sim/truth_summary). Then one summary line.
+Per seed, ``--out`` keeps the nodes' logs, ``metrics.json`` (the goal's history and executions) and
+``truth.json`` (the truth summaries before and after).
 
 A full run loads both cores of the demo machine for minutes per seed: keep other work off it.
 """
@@ -159,6 +161,7 @@ def run_seed(node, executor, recorder, results, truth, points, args, seed: int, 
         t_end = truth.latest["t"]
         spin_until(executor, lambda: truth.latest["t"] > t_end + 0.5 and not results.pending(), 10.0)
         after, wall1 = truth.latest, time.monotonic()
+        (args.out / f"{args.task}_{seed}" / "truth.json").write_text(json.dumps({"before": before, "after": after}))
         cpu = supervisor.cpu_shares()
     finally:
         supervisor.stop_all()
