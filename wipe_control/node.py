@@ -54,7 +54,7 @@ PARAMETERS = {
     "control_rate": (250.0, "control loop rate (Hz, wall clock)"),
     "feedback_rate": (20.0, "action feedback rate (Hz)"),
     "force_setpoint": (10.0, "normal force while wiping (N), used when a goal's setpoint is 0"),
-    "force_ramp": (0.3, "seconds for the force setpoint to rise from the force felt at the landing (or 0) at the contact start"),
+    "force_ramp": (ControllerConfig.force_ramp, "seconds for the force setpoint to rise from the force felt at the landing (or 0) at the contact start"),
     "approach_offset": (ControllerConfig.approach_offset, "the pad arrives this far (m) above its planned path at the "
                         "contact start and the admittance lowers it onto the table (a soft landing)"),
     "force_window": (ControllerConfig.force_window, "seconds around the contact window in which the measured force "
@@ -345,7 +345,10 @@ class ControlNode(Node):
         t = run.t_traj
         # Compare the plan with the state at the time it was measured, if the stamp is plausible.
         latency = now - self.x_stamp
-        t_meas = t - scale * latency if 0.0 <= latency <= ctrl.config.safety.watchdog_timeout else t
+        plausible = 0.0 <= latency <= ctrl.config.safety.watchdog_timeout
+        t_meas = t - scale * latency if plausible else t
+        if plausible:
+            run.stats.latencies.append(latency)
         out = ctrl.step(t, dt, self.x, self.f_n, wall, t_meas)
         if out.abort:
             return self.finish("aborted", out.abort)

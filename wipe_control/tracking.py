@@ -217,7 +217,7 @@ class ControllerConfig:
     admittance: AdmittanceGains = AdmittanceGains()
     base: UnicycleGains = UnicycleGains()
     safety: SafetyLimits = SafetyLimits()
-    force_ramp: float = 0.3
+    force_ramp: float = 0.6
     """Seconds over which the force setpoint rises to the goal's from where pressing starts: 0 N at
     the contact window's start, or the force felt at a landing before it (``landing_force``)."""
     force_window: float = 2.0
@@ -548,6 +548,7 @@ class ExecutionStats:
 
     def __init__(self) -> None:
         self.ticks: list[float] = []  # wall-clock time of each control tick (s)
+        self.latencies: list[float] = []  # age of the joint state each tick used (s, sim clock)
         self.sq_tracking, self.n_tracking = 0.0, 0
         self.sq_force, self.n_force = 0.0, 0
         self.max_force = 0.0
@@ -573,4 +574,8 @@ class ExecutionStats:
         if len(self.ticks) < 3:
             return "control loop: too few ticks to measure"
         periods = np.diff(self.ticks)
-        return f"control loop {1.0 / periods.mean():.0f} Hz, p99 period {np.percentile(periods, 99) * 1e3:.1f} ms"
+        text = f"control loop {1.0 / periods.mean():.0f} Hz, p99 period {np.percentile(periods, 99) * 1e3:.1f} ms"
+        if self.latencies:
+            age = 1e3 * np.asarray(self.latencies)
+            text += f", joint states {np.median(age):.0f} ms old (median), p99 {np.percentile(age, 99):.0f} ms"
+        return text

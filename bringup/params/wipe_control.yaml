@@ -5,7 +5,7 @@
     control_rate: 250.0  # control loop rate (Hz, wall clock)
     feedback_rate: 20.0  # action feedback rate (Hz)
     force_setpoint: 10.0  # normal force while wiping (N), used when a goal's setpoint is 0
-    force_ramp: 0.3  # seconds for the force setpoint to rise from the force felt at the landing (or 0) at the contact start
+    force_ramp: 0.6  # seconds for the force setpoint to rise from the force felt at the landing (or 0) at the contact start
     force_window: 2.0  # seconds around the contact window in which the measured force drives the admittance
     approach_offset: 0.0  # the pad arrives this far (m) above its planned path at the contact start; the admittance lowers it
     landing_force: 3.0  # force (N) at which a pad touching the table within force_window before the contact window counts as landed

@@ -27,7 +27,7 @@ from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from wipe_control.safety import STATE_JOINTS
-from wipe_control.tracking import WholeBodyKinematics
+from wipe_control.tracking import ControllerConfig, WholeBodyKinematics
 from wipe_msgs.action import ExecuteTrajectory
 from wipe_plans import CONTACT, ik_wipe_plan
 from wipe_ros2cli.rosenv import child_env
@@ -179,7 +179,8 @@ def test_executes_a_wipe_with_feedback(ros, plan):
     assert "control loop" in res.result.message and "Hz, p99 period" in res.result.message
     assert 9.0 < res.result.max_force < 20.0  # a landing overshoot of a few N, below the 25 N limit
     assert len(feedback) > 20
-    pressing = [fb for fb in feedback if fb.in_contact_phase and fb.time_from_start > CONTACT[0] + 0.5]
+    ramped = CONTACT[0] + ControllerConfig.force_ramp + 0.1
+    pressing = [fb for fb in feedback if fb.in_contact_phase and fb.time_from_start > ramped]
     assert pressing and all(fb.force_setpoint == 10.0 for fb in pressing)
     assert np.sqrt(np.mean([(fb.force - 10.0) ** 2 for fb in pressing])) < 1.5  # the 10 ± 1.5 N RMS
     assert max(fb.tracking_error for fb in feedback) < 0.02
