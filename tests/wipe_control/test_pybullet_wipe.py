@@ -162,7 +162,7 @@ def test_presses_and_tracks_a_trajopt_wipe(kin, trajopt_plan):
     log, stats, abort, _ = run_plan(kin, times, states, None, window, scene)
     assert abort is None
     t = log["t"]
-    pressing = (t >= window[0] + 0.5) & (t <= window[1])  # after landing and the 0.3 s setpoint ramp
+    pressing = (t >= window[0] + ControllerConfig.force_ramp + 0.2) & (t <= window[1])  # landed, ramped up
     assert np.sqrt(np.mean((log["f_n"][pressing] - 10.0) ** 2)) <= 1.5
     assert np.all(log["f_true"][pressing] > 5.0)
     assert log["tracking_error"].max() <= 0.02
@@ -171,3 +171,4 @@ def test_presses_and_tracks_a_trajopt_wipe(kin, trajopt_plan):
     assert travelled == pytest.approx(0.3, abs=0.03)
     assert stats.max_force < 25.0
     assert np.all(log["f_true"][t > window[1] + 1.8] == 0.0)  # lifted off afterwards
+
