@@ -69,6 +69,8 @@ PARAMETERS = {
     "rate_selection": (False, "with reachability and /joint_states: of the best executable wipes, the one with the "
                              "most expected gain per second of driving to it and wipe_overhead"),
     "wipe_overhead": (SelectionParams.wipe_overhead, "rate_selection: seconds a wipe takes besides the drive to it"),
+    "scored_as_executed": (["spills"], "tasks whose candidate wipes the selection scores as wipe_trajopt executes them: "
+                                       "moved onto the table by the pad's half width (wiper_size), not as proposed"),
     "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z_top (m), yaw (rad), for the reachability"),
     "table_size": ([1.0, 1.0], "table width and depth (m), for the reachability"),
     "min_length": (0.05, "a policy wipe shorter than this (m) once cut at the table's edge is not proposed where "
@@ -81,7 +83,7 @@ PARAMETERS = {
                                            "of its opening"),
     "bin_half_span": (BinParams.half_span, "task bin: crumbs pushed over the edge within this (m) of bin_target "
                                            "along the edge fall into the bin"),
-    "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers"),
+    "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers and scored_as_executed"),
     "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
 }
 
@@ -126,9 +128,11 @@ class Planner(Node):
         self.policies, self.load_errors = {}, {}
         for task in TASKS:
             try:
+                executed = task in list(self.p("scored_as_executed"))
                 selection = SelectionParams(samples=int(self.p("samples")), rollouts=int(self.p("rollouts")),
                                             lookahead=bool(self.p("lookahead")),
-                                            wipe_overhead=float(self.p("wipe_overhead")))
+                                            wipe_overhead=float(self.p("wipe_overhead")),
+                                            pad_half_width=0.5 * float(self.p("wiper_size")[1]) if executed else 0.0)
                 self.policies[task] = load_policy(task, policy_dir, SHIELD_MARGIN if self.p("shield") else None,
                                                   stall_tolerance=self.p("stall_tolerance"),
                                                   idle_draws=self.p("idle_draws"), selection=selection)

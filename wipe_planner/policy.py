@@ -59,6 +59,7 @@ from safetensors.torch import load_file, save_file
 from wipe_planner.sac import MASK_SIZE, Actor, Encoder, SoftQNetwork, action_features
 from wipe_planner.selection import SelectionParams, select, table_symmetries, transform_masks, untransform_wipes
 from wipe_sim.sde import SDEParams, wiper_rect
+from wipe_trajopt.reference import onto_table
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 TASKS = ("crumbs", "spills")
@@ -338,6 +339,8 @@ class Policy:
         wipes = wipes.reshape(B * S * (K + 1), 4)
         if self.shield_margin is not None:
             wipes = shield(wipes, np.repeat(masks, S * (K + 1), axis=0), self.sde, self.shield_margin)
+        if self.selection.pad_half_width > 0:   # as executed: a wipe from an edge starts inside it
+            wipes = np.array([onto_table(w, table, self.selection.pad_half_width) for w in wipes])
         return wipes.reshape(B, S * (K + 1), 4)
 
     def _propose_second(self, masks: np.ndarray) -> np.ndarray:

@@ -70,6 +70,10 @@ class SelectionParams:
     retract, observing, planning), for the rate that the choice maximizes"""
     rate_pool: int = 8
     """with a drive-time estimate: executable candidates (best first) among which the choice is made"""
+    pad_half_width: float = 0.0
+    """> 0: the candidates are scored as wipe_trajopt executes them, moved onto the table so that
+    this (m) to either side of the pad's path lies on it (``wipe_trajopt.reference.onto_table``);
+    0: as proposed"""
 
     def __post_init__(self):
         for name in ("samples", "rollouts", "lookahead_width", "particles_per_pixel", "max_particles"):

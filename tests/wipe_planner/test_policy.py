@@ -198,3 +198,21 @@ def test_critics_only_training_keeps_the_actor_and_exports_the_critics(tmp_path)
     torch.manual_seed(3)   # the run's seed: the critics it started from
     fresh = SAC(SACConfig(latent_dim=16, hidden_dim=32, encoder_channels=8), LOW, HIGH)
     assert not torch.allclose(after.critics[0].net[0].weight, fresh.qf1.net[0].weight)   # they learned
+
+
+def test_candidates_scored_as_executed_keep_the_pad_on_the_table():
+    """With ``pad_half_width`` the selection's candidates are the wipes wipe_trajopt executes: the
+    pad's width on the table (a wipe from an edge moved inside it), so the rollouts score the dirt
+    the pad reaches; without it, oblique wipes from the edge are scored where the pad cannot go."""
+    from wipe_planner.selection import SelectionParams
+    from wipe_trajopt.reference import onto_table
+
+    mask = np.zeros((64, 64), np.uint8)
+    mask[10:50, 60:64] = 255   # a strip of spill along the +x edge
+    off = []
+    for half in (0.0, 0.15):
+        policy = load_policy("spills", selection=SelectionParams(pad_half_width=half))
+        wipes = policy.propose(mask[None])[0]
+        moved = np.array([onto_table(w, (1.0, 1.0), 0.15) for w in wipes])
+        off.append(int(np.sum(np.abs(moved[:, :2] - wipes[:, :2]).max(axis=1) > 1e-6)))
+    assert off[0] > 0 and off[1] == 0, off
