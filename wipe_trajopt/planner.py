@@ -291,7 +291,12 @@ class Planner:
     def _solve(self, state, wipe, boxes: Boxes, table_pose, plan: BasePlan, warm_start, profile, lap) -> PlanResult:
         """The OCP of eq. (10) from ``state`` with the base placed by ``plan``, in outer rounds."""
         T_base_tool0 = np.linalg.inv(T_world_base(state[:3])) @ self._tool_T(state)
-        ref = build_reference(T_base_tool0, state[:3], plan.goal, plan.wipe_end, plan.route_times, plan.route_poses, wipe, table_pose, self.params)
+        # Every plan ends in the carry posture: the next one then starts from a posture known to
+        # clear the base's surroundings (a plan ending where it started drifted the arm's posture
+        # over the wipes, and from one such end no later request planned).
+        T_base_carry = self._tool_T(np.r_[0.0, 0.0, 0.0, CARRY_ARM_Q])
+        ref = build_reference(T_base_tool0, state[:3], plan.goal, plan.wipe_end, plan.route_times, plan.route_poses, wipe,
+                              table_pose, self.params, T_base_carry)
         ocp = self.ocp()
         dt = np.diff(ref.times)
         w_p = np.where(ref.contact, self.weights.w_p_contact, self.weights.w_p)
@@ -465,7 +470,7 @@ class Planner:
     def _guess(self, state, ref: Reference, boxes: Boxes):
         """States: the base on its route, the arm by IK at every knot near the table (descent, wipe,
         lift: the pose reference there, each IK started from the previous knot's answer) and
-        linearly from the start posture to the first and from the last back to it; controls by
+        linearly from the start posture to the first and from the last to CARRY_ARM_Q; controls by
         differences. The solver then starts with the pad on its reference where eq. (7) weighs
         most: with the arm interpolated between three IK postures it took ~40 % more iterations."""
         q0 = state[3:]
@@ -476,7 +481,7 @@ class Planner:
             seeds = [self._reaching(ref.base[k], ref.p_ref[k - 1])] if i == 0 else []
             q = Q[k] = self.ik(ref.base[k], ref.p_ref[k - 1], ref.R_ref[k - 1], q, boxes, seeds)
         keys = np.r_[0, near, len(ref.times) - 1]
-        keys_q = np.vstack([q0, Q[near], q0])
+        keys_q = np.vstack([q0, Q[near], CARRY_ARM_Q])   # the retract ends in the carry posture
         Q = np.stack([np.interp(ref.times, ref.times[keys], keys_q[:, j]) for j in range(7)], axis=1)
         X = np.c_[ref.base, Q]
         X[0] = state

@@ -2,8 +2,8 @@
 
 The tool goes: current pose -> above the wipe start -> down onto the table -> along the wipe at
 v = 0.15 m/s (paper §IV-B: w_t = p_i + t v (cos theta, sin theta)) -> up -> back. "Back" is the
-tool's starting pose relative to the base, with the base where the wipe left it: driving the base
-back to where it came from is not part of a wipe. On the table the pad lies flat (wiper z along
+tool's pose in the carry posture relative to the base (the planner's ``CARRY_ARM_Q``), with the
+base where the wipe left it: driving the base back to where it came from is not part of a wipe. On the table the pad lies flat (wiper z along
 -z_table) with its x axis turned to the wipe direction theta.
 
 The base must drive around the table to reach a wipe (a 0.8 m arm cannot reach across a 1 m
@@ -240,8 +240,11 @@ def build_reference(
     wipe,
     table_pose,
     params: ReferenceParams,
+    T_base_tool_end: np.ndarray | None = None,
 ) -> Reference:
-    """The tool reference and base guess over the five phases (see the module docstring)."""
+    """The tool reference and base guess over the five phases (see the module docstring); the
+    retract ends at ``T_base_tool_end`` relative to the base (None: ``T_base_tool0``)."""
+    T_base_tool_end = T_base_tool0 if T_base_tool_end is None else T_base_tool_end
     start, end, R_wipe = wipe_poses(wipe, table_pose)
     up = T_world_table(table_pose)[:3, 2] * params.hover
     length = float(wipe[3])
@@ -275,7 +278,7 @@ def build_reference(
             b, p, R = b_wipe_end, end + s * up, R_wipe
         else:
             b = b_wipe_end
-            Tb = T_world_base(b) @ T_base_tool0
+            Tb = T_world_base(b) @ T_base_tool_end
             sigma = s * s * (3 - 2 * s)
             p = (1 - sigma) * (end + up) + sigma * Tb[:3, 3]
             R = Slerp([0, 1], Rotation.from_matrix([R_wipe, Tb[:3, :3]]))(sigma).as_matrix()

@@ -7,7 +7,7 @@ import pytest
 from wipe_sim.robot import HOME_ARM_Q, JOINT_NAMES
 from wipe_sim.world import TABLE_POSE, TABLE_SIZE, Scene, World
 from wipe_trajopt.ocp import unicycle_step
-from wipe_trajopt.planner import CONTACT_TOL, VIOLATION_TOL, default_planner, plan_wipe
+from wipe_trajopt.planner import CARRY_ARM_Q, CONTACT_TOL, VIOLATION_TOL, default_planner, plan_wipe
 from wipe_trajopt.reference import wipe_poses
 
 CHAIRS = ((1.1, -0.85, np.pi / 2), (1.95, 0.1, np.pi))
@@ -110,6 +110,18 @@ def test_feasible_wipe_executes_without_collision(world):
     for k in range(K):
         for s in (0.0, 0.5):
             assert not colliding_pairs(world, (1 - s) * r.states[k] + s * r.states[k + 1]), (k, s)
+    # It ends with the tool raised toward where the carry posture holds it over the base (its
+    # height; the pose cost is soft, so within 30 cm): the next plan starts there, not in whatever
+    # posture this one started in (the stowed arm, turned back; before, the tool ended 0.45 m lower).
+    def tool_in_base(x):
+        p_e, _ = planner.tool_pose(x)
+        c, s = np.cos(x[2]), np.sin(x[2])
+        d = np.array(p_e).ravel()[:2] - x[:2]
+        return np.r_[c * d[0] + s * d[1], -s * d[0] + c * d[1], float(np.array(p_e).ravel()[2])]
+    carry = tool_in_base(np.r_[0.0, 0.0, 0.0, CARRY_ARM_Q])
+    end = tool_in_base(r.states[-1])
+    assert abs(end[2] - carry[2]) < 0.03 and np.linalg.norm(end - carry) < 0.3, (end, carry)
+    assert np.linalg.norm(tool_in_base(STATE) - carry) > 0.3
     # Re-planning after a small drift, warm-started from this plan, succeeds too.
     drift = STATE + np.r_[0.02, -0.01, 0.01, np.zeros(7)]
     r2 = plan_wipe(drift, wipe, obstacles(world), TABLE_POSE, warm_start=r)
