@@ -170,8 +170,7 @@ def run_seed(node, executor, recorder, results, truth, points, args, seed: int, 
     return {"seed": seed, "message": metrics["message"], "success": metrics["success"],
             "executed": sum(s == "succeeded" for s, _ in stops), "stopped": [m for s, m in stops if s == "stopped"],
             "refused": rounds.refused, "before": before, "after": after, "wall_s": metrics["wall_time_s"],
-            "peak_force": after["peak_pad_force"], "peak_table_force": after.get("peak_pad_table_force", 0.0),
-            "over_limit": after.get("over_limit", {}), "ft_peak_force": ft_peak, "contacts": after["contacts"],
+            "peak_force": after["peak_pad_force"], "ft_peak_force": ft_peak, "contacts": after["contacts"],
             "cpu_share": cpu, "rtf": (after["t"] - before["t"]) / (wall1 - wall0),
             "iou": iou_stats(metrics["history"])}
 
@@ -211,11 +210,19 @@ def summary_line(task: str, rows: list[dict]) -> str:
         text += (f"; perceived-vs-true IoU median {statistics.median(m for m, _ in ious):.2f} (of the seeds' "
                  f"medians), worst {min(w for _, w in ious):.2f}")
     contacts = sum(c["onsets"] for r in rows for c in r["contacts"].values())
-    return (text + f"; wall median {statistics.median(r['wall_s'] for r in rows):.0f} s; largest normal force "
-            f"{max(r['peak_force'] for r in rows):.1f} N ({max(r['peak_table_force'] for r in rows):.1f} N on the table "
-            f"alone; above 25 N in {sum(r['over_limit'].get('steps', 0) for r in rows)} physics steps, the longest "
-            f"{1000 * max(r['over_limit'].get('longest_s', 0.0) for r in rows):.0f} ms); other-link contacts {contacts} "
-            f"(in {sum(bool(r['contacts']) for r in rows)} seeds)")
+    return (text + f"; wall median {statistics.median(r['wall_s'] for r in rows):.0f} s; {force_text(peak_of(rows))}; "
+            f"other-link contacts {contacts} (in {sum(bool(r['contacts']) for r in rows)} seeds)")
+
+
+def peak_of(rows: list[dict]) -> dict:
+    """The seeds' truth summaries merged for :func:`force_text`: the largest forces, the steps
+    above the limit summed, the longest run."""
+    afters = [r["after"] for r in rows]
+    overs = [a.get("over_limit") or {} for a in afters]
+    return {"peak_pad_force": max(a["peak_pad_force"] for a in afters),
+            "peak_pad_table_force": max(a.get("peak_pad_table_force", a["peak_pad_force"]) for a in afters),
+            "force_limit": afters[0].get("force_limit", 25.0),
+            "over_limit": {k: f(o.get(k, 0) for o in overs) for k, f in (("steps", sum), ("onsets", sum), ("longest_s", max))}}
 
 
 def main() -> int:

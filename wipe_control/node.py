@@ -310,11 +310,12 @@ class ControlNode(Node):
         result.rms_force_error = stats.rms_force_error
         result.max_force = stats.max_force
         {"succeeded": goal_handle.succeed, "canceled": goal_handle.canceled}.get(status, goal_handle.abort)()
-        figures = f"RMS force error {stats.rms_force_error:.2f} N, peak {stats.max_force:.1f} N"
+        line = (f"goal {status}: {result.message}; RMS force error {stats.rms_force_error:.2f} N, "
+                f"peak {stats.max_force:.1f} N")
         if result.success:  # two call sites: rclpy forbids one site logging at two severities
-            self.get_logger().info(f"goal {status}: {result.message}; {figures}")
+            self.get_logger().info(line)
         else:
-            self.get_logger().warn(f"goal {status}: {result.message}; {figures}")
+            self.get_logger().warn(line)
         return result
 
     # ----------------------------------------------------------------------------------- loop

@@ -630,10 +630,11 @@ class TruthTally:
     def update(self, world: World, t: float | None = None) -> None:
         """Tally this physics step; ``t`` (s) is its time on the caller's clock (None: the world's)."""
         table, other = world.pad_normal_forces()
-        if table + other > self.peak_pad_force:
-            self.peak_pad_force, self.peak_pad_force_t = table + other, world.time if t is None else t
+        total = table + other
+        if total > self.peak_pad_force:
+            self.peak_pad_force, self.peak_pad_force_t = total, world.time if t is None else t
         self.peak_pad_table_force = max(self.peak_pad_table_force, table)
-        if table + other > self.force_limit:
+        if total > self.force_limit:
             self.over_limit["onsets"] += self._over_run == 0.0
             self.over_limit["steps"] += 1
             self._over_run += world.dt

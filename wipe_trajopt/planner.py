@@ -149,6 +149,10 @@ class Planner:
         joint = np.array([self.chain.frame_home(link)[1] for link in self.cover.links])
         self.on_base = joint <= 3
         self.geo = self._base_geometry()
+        # Every plan ends in the carry posture: the next one then starts from a posture known to
+        # clear the base's surroundings (a plan ending where it started drifted the arm's posture
+        # over the wipes, and from one such end no later request planned).
+        self._T_base_carry = self._tool_T(np.r_[0.0, 0.0, 0.0, CARRY_ARM_Q])
         self._ocp: WipeOcp | None = None
         # Against the table, the spheres of the pad's rigid body (pad, F/T flange, last link) may come
         # within their height above the pad's face of the top, less CONTACT_SINK: the pad must touch
@@ -291,12 +295,8 @@ class Planner:
     def _solve(self, state, wipe, boxes: Boxes, table_pose, plan: BasePlan, warm_start, profile, lap) -> PlanResult:
         """The OCP of eq. (10) from ``state`` with the base placed by ``plan``, in outer rounds."""
         T_base_tool0 = np.linalg.inv(T_world_base(state[:3])) @ self._tool_T(state)
-        # Every plan ends in the carry posture: the next one then starts from a posture known to
-        # clear the base's surroundings (a plan ending where it started drifted the arm's posture
-        # over the wipes, and from one such end no later request planned).
-        T_base_carry = self._tool_T(np.r_[0.0, 0.0, 0.0, CARRY_ARM_Q])
         ref = build_reference(T_base_tool0, state[:3], plan.goal, plan.wipe_end, plan.route_times, plan.route_poses, wipe,
-                              table_pose, self.params, T_base_carry)
+                              table_pose, self.params, self._T_base_carry)
         ocp = self.ocp()
         dt = np.diff(ref.times)
         w_p = np.where(ref.contact, self.weights.w_p_contact, self.weights.w_p)

@@ -3,8 +3,9 @@
 The tool goes: current pose -> above the wipe start -> down onto the table -> along the wipe at
 v = 0.15 m/s (paper §IV-B: w_t = p_i + t v (cos theta, sin theta)) -> up -> back. "Back" is the
 tool's pose in the carry posture relative to the base (the planner's ``CARRY_ARM_Q``), with the
-base where the wipe left it: driving the base back to where it came from is not part of a wipe. On the table the pad lies flat (wiper z along
--z_table) with its x axis turned to the wipe direction theta.
+base where the wipe left it: driving the base back to where it came from is not part of a wipe.
+On the table the pad lies flat (wiper z along -z_table) with its x axis turned to the wipe
+direction theta.
 
 The base must drive around the table to reach a wipe (a 0.8 m arm cannot reach across a 1 m
 table), so the reference also needs a base plan: a placement beside the table from which the arm

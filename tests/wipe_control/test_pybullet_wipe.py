@@ -171,4 +171,3 @@ def test_presses_and_tracks_a_trajopt_wipe(kin, trajopt_plan):
     assert travelled == pytest.approx(0.3, abs=0.03)
     assert stats.max_force < 25.0
     assert np.all(log["f_true"][t > window[1] + 1.8] == 0.0)  # lifted off afterwards
-
