@@ -52,7 +52,7 @@ class BinParams:
     """how far (m) a push moves a crumb, besides the push over the edge"""
     over_edge_cos: float = 0.7
     """pushes over the edge run within this cosine of its normal"""
-    lost: float = 30.0
+    lost: float = 8.0
     """cost (pushes) of a crumb pushed off the table beside the bin, or where no push reaches"""
     plow: float = 0.05
     """the rollouts run each push this much (m) longer: rigid crumbs heap up ahead of the pad,
@@ -61,6 +61,13 @@ class BinParams:
     """eq. (1) rollouts per candidate push"""
     min_gain: float = 0.05
     """a push must lower the crumbs' mean cost-to-go by this much (pushes per crumb)"""
+    offsets: tuple[float, ...] = (0.1,)
+    """cost-to-go: pushes also shifted this far (m) to either side of a cell's centre, where the push
+    through the centre leaves it outside the pad's band once kept on the table"""
+    cover: float = 0.03
+    """cost-to-go: a crumb is swept when it lies this far (m) inside the pad's band"""
+    shifts: tuple[float, ...] = (0.05,)
+    """next_push: each push of the cost-to-go also tried this far (m) to either side"""
 
 
 @dataclass
@@ -109,21 +116,32 @@ def _push(p: np.ndarray, phi: float, step: float, params: BinParams) -> tuple[fl
 
 
 def _moves(p: np.ndarray, table_size, params: BinParams):
-    """(direction, step, where the crumb ends) of every push from ``p`` that keeps its start on the
-    table: the ``steps`` and, toward the bin's edge, the step that carries it 5 cm past the edge."""
+    """(push, where the crumb at ``p`` ends) of every push that keeps its start on the table, as
+    wipe_trajopt executes it (:func:`onto_table`: the pad's width on the table) and only where its
+    band still sweeps ``p``: the ``steps`` and, toward the bin's edge, the step that carries it 5 cm
+    past the edge; each from ``p`` and, where a push through ``p`` misses it once kept on the
+    table, shifted across by ``offsets`` (a crumb in a corner is swept by the pad's side)."""
     n, _ = edge_frame(params.target, table_size)
     w, h = table_size
     for phi in np.arange(params.directions) * 2 * np.pi / params.directions:
         d = np.array([np.cos(phi), np.sin(phi)])
-        start = p - params.run_up * d
-        if not (0.0 <= start[0] <= w and 0.0 <= start[1] <= h):
-            continue
+        across = np.array([-d[1], d[0]])
         steps = list(params.steps)
         if d @ n > params.over_edge_cos:
             edge = np.asarray(params.target, float) @ n
             steps.append((edge - p @ n) / (d @ n) + 0.05)
         for step in steps:
-            yield phi, step, p + step * d
+            for offset in (0.0,) + tuple(o * s for o in params.offsets for s in (1.0, -1.0)):
+                start = p - params.run_up * d + offset * across
+                if not (0.0 <= start[0] <= w and 0.0 <= start[1] <= h):
+                    continue
+                push = _push(p + offset * across, phi, step, params)
+                x, y, _, length = onto_table(push, table_size, params.pad_half_width)
+                rel = p - np.array([x, y])
+                if abs(rel @ across) > params.pad_half_width - params.cover or rel @ d < 0.0 or length < 0.02:
+                    continue   # the push as executed leaves this crumb behind or beside the pad
+                yield push, p + step * d
+                break
 
 
 def cost_to_go(table_size, params: BinParams, reach: Feasible | None = None) -> CostToGo:
@@ -149,9 +167,8 @@ def cost_to_go(table_size, params: BinParams, reach: Feasible | None = None) -> 
             if np.isfinite(V[rc]):
                 continue
             found = []
-            for phi, step, q in _moves(p, table_size, params):
+            for wipe, q in _moves(p, table_size, params):
                 if level_of(q) == level - 1:
-                    wipe = _push(p, phi, step, params)
                     out.tests += 1
                     if reach(wipe):
                         found.append(wipe)
@@ -207,6 +224,9 @@ def next_push(mask: np.ndarray, table_size, params: BinParams = BinParams(), rea
         for wipe in field.pushes.get(rc, []):
             longer = _extended(wipe, pile, table_size, params)
             candidates += ([longer] if longer is not None and reach(longer) else []) + [wipe]
+            for shift in params.shifts:   # the same push beside the cell's centre: the pile's side in the band
+                across = shift * np.array([-np.sin(wipe[2]), np.cos(wipe[2]), 0.0, 0.0])
+                candidates += [w for w in (tuple(np.add(wipe, across)), tuple(np.subtract(wipe, across))) if reach(w)]
     # scored, avoided and sent as wipe_trajopt executes them: the pad's width kept on the table
     executed = {tuple(map(float, onto_table(c, table_size, params.pad_half_width))) for c in candidates}
     candidates = sorted(c for c in executed if c[3] >= 0.02 and (avoid is None or avoid(c)))

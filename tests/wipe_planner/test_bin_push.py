@@ -70,9 +70,22 @@ def test_each_push_is_the_wipe_the_optimizer_executes_with_the_pad_on_the_table(
 
 
 def test_a_pile_at_the_centre_is_staged_by_a_reachable_push():
-    reach = within(0.7)
+    reach = lambda wipe: wipe[3] <= 0.35   # noqa: E731 -- an arm without the base: no push across the table
     wipe, kind = next_push(pile_at(0.5, 0.5), SIZE, reach=reach)
     assert kind == "staging" and reach(wipe)
+
+
+def test_a_pile_at_the_centre_goes_over_the_edge_at_once_where_that_push_is_reachable():
+    wipe, kind = next_push(pile_at(0.5, 0.5), SIZE, reach=within(0.7))
+    assert kind == "over the edge" and np.sin(wipe[2]) > 0.7
+
+
+def test_the_corner_beside_the_bin_takes_a_push_along_the_edge_first():
+    field = cost_to_go(SIZE, BinParams())
+    # a push over the edge from (0.05, 0.95) toward the opening, kept on the table, leaves the
+    # corner beside the pad: the corner's crumbs go along the edge to the opening, then over it
+    assert field.V[9, 0] == 2
+    assert any(abs(np.cos(w[2])) > 0.9 for w in field.pushes[(9, 0)])
 
 
 def test_a_pile_spread_along_the_pad_front_is_pushed_on():

@@ -154,8 +154,8 @@ def test_task_bin_is_the_next_reachable_push_of_the_pile(planner):
     def reaches(wipe):    # no obstacles perceived: the table alone
         return reachable(wipe, table_pose, table_size, obstacle_boxes([], table_pose, table_size), geometry)
     resp = call(image(mask.tobytes()), "bin")
-    assert resp.success and resp.message.startswith("bin (staging)"), resp.message
-    expected, _ = next_push(mask, table_size, BinParams(lead=0.025), reach=reaches)
+    expected, kind = next_push(mask, table_size, BinParams(lead=0.025), reach=reaches)
+    assert resp.success and resp.message.startswith(f"bin ({kind})"), resp.message
     got = (resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
     assert np.allclose(got, expected, atol=1e-5) and reaches(got)
 
