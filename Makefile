@@ -15,7 +15,7 @@ MSGS_SOURCES := $(wildcard wipe_msgs/msg/*.msg wipe_msgs/srv/*.srv wipe_msgs/act
                 wipe_msgs/CMakeLists.txt wipe_msgs/package.xml
 ROS_ENV := AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) PATH=$(CURDIR)/$(VENV)/bin:$$PATH
 
-.PHONY: setup demo test lock clean
+.PHONY: setup demo test lint lock clean
 
 setup: $(MSGS_STAMP) $(PROJECT_STAMP)
 
@@ -49,8 +49,13 @@ $(MSGS_STAMP): $(DEPS_STAMP) $(MSGS_SOURCES)
 demo: setup
 	$(PY) -m bringup.demo
 
-test: setup
+test: lint
 	$(PY) -m pytest
+
+# ruff's rules and format ([tool.ruff] in pyproject.toml): `$(VENV)/bin/ruff format .` fixes the format.
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 # Recompile requirements.lock after editing requirements.in.
 lock: | $(PY)

@@ -33,6 +33,7 @@ from wipe_ros2cli import rosenv  # noqa: E402
 rosenv.configure(rosenv.pick_domain_id())
 
 import rclpy  # noqa: E402
+from bench_trajopt import policy_like_wipe  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
@@ -41,7 +42,6 @@ from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from bench_trajopt import policy_like_wipe  # noqa: E402
 from bringup.demo import node_specs, parse_overrides  # noqa: E402
 from bringup.supervisor import GraphProbe, Supervisor  # noqa: E402
 from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
@@ -56,7 +56,9 @@ class Client(Node):
         super().__init__("bench_acting")
         self.obstacles: ObstacleArray | None = None
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(ObstacleArray, "/sim/obstacles_truth", lambda m: setattr(self, "obstacles", m), latched)
+        self.create_subscription(
+            ObstacleArray, "/sim/obstacles_truth", lambda m: setattr(self, "obstacles", m), latched
+        )
         self.reset = self.create_client(Trigger, "/sim/reset")
         self.plan = self.create_client(PlanTrajectory, "/trajopt/plan")
         self.execute = ActionClient(self, ExecuteTrajectory, "/control/execute")
@@ -70,7 +72,9 @@ setpoint's 0.3 s ramp and the pad settling on the table; tests/wipe_control/test
 
 def landed_rms(feedback, contact_start: float, contact_end: float) -> float:
     """RMS normal-force error (N) of the 20 Hz feedback from ``LANDING`` s into the contact phase to its end."""
-    f = [fb.force - fb.force_setpoint for fb in feedback if contact_start + LANDING <= fb.time_from_start <= contact_end]
+    f = [
+        fb.force - fb.force_setpoint for fb in feedback if contact_start + LANDING <= fb.time_from_start <= contact_end
+    ]
     return float(np.sqrt(np.mean(np.square(f)))) if f else float("nan")
 
 
@@ -114,33 +118,52 @@ def run(args) -> list[dict]:
             time.sleep(1.0)  # the controller hears the reset robot
             for w in range(args.wipes):
                 x, y, theta, length = policy_like_wipe(rng)
-                req = PlanTrajectory.Request(wipe=WipeAction(x=x, y=y, theta=theta, length=length),
-                                             obstacles=client.obstacles)
+                req = PlanTrajectory.Request(
+                    wipe=WipeAction(x=x, y=y, theta=theta, length=length), obstacles=client.obstacles
+                )
                 plan = wait(client.plan.call_async(req), 120.0, "/trajopt/plan")
                 row = {"scene": seed, "wipe": (x, y, theta, length), "planned": plan.success, "message": plan.message}
                 if plan.success:
                     feedback = []
-                    goal = ExecuteTrajectory.Goal(trajectory=plan.trajectory, force_setpoint=10.0,
-                                                  contact_start=plan.contact_start, contact_end=plan.contact_end)
-                    handle = wait(client.execute.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback)),
-                                  10.0, "/control/execute")
+                    goal = ExecuteTrajectory.Goal(
+                        trajectory=plan.trajectory,
+                        force_setpoint=10.0,
+                        contact_start=plan.contact_start,
+                        contact_end=plan.contact_end,
+                    )
+                    handle = wait(
+                        client.execute.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback)),
+                        10.0,
+                        "/control/execute",
+                    )
                     if not handle.accepted:
                         raise RuntimeError("the controller rejected a plan of the optimizer")
                     result = wait(handle.get_result_async(), 300.0, "/control/execute result").result
-                    row.update(executed=result.success, result=result.message, rms_force=result.rms_force_error,
-                               rms_tracking=result.rms_tracking_error, max_force=result.max_force,
-                               max_tracking=max((f.tracking_error for f in feedback), default=float("nan")),
-                               contact=(plan.contact_start, plan.contact_end),
-                               rms_force_landed=landed_rms(feedback, plan.contact_start, plan.contact_end),
-                               feedback=[(f.time_from_start, f.force, f.force_setpoint, f.tracking_error) for f in feedback])
+                    row.update(
+                        executed=result.success,
+                        result=result.message,
+                        rms_force=result.rms_force_error,
+                        rms_tracking=result.rms_tracking_error,
+                        max_force=result.max_force,
+                        max_tracking=max((f.tracking_error for f in feedback), default=float("nan")),
+                        contact=(plan.contact_start, plan.contact_end),
+                        rms_force_landed=landed_rms(feedback, plan.contact_start, plan.contact_end),
+                        feedback=[(f.time_from_start, f.force, f.force_setpoint, f.tracking_error) for f in feedback],
+                    )
                     time.sleep(0.5)  # the arm settles before the next plan starts from it
                 rows.append(row)
-                status = (f"executed {'to the end' if row['executed'] else 'STOPPED: ' + row['result']}; force RMS error "
-                          f"{row['rms_force']:.2f} N ({row['rms_force_landed']:.2f} N after the landing), peak "
-                          f"{row['max_force']:.1f} N; tool error RMS "
-                          f"{100 * row['rms_tracking']:.2f} cm, max {100 * row['max_tracking']:.2f} cm"
-                          if plan.success else f"not planned: {plan.message[:100]}")
-                print(f"scene {seed} wipe {w}: ({x:.2f}, {y:.2f}) theta {theta:.2f} length {length:.2f}: {status}", flush=True)
+                status = (
+                    f"executed {'to the end' if row['executed'] else 'STOPPED: ' + row['result']}; force RMS error "
+                    f"{row['rms_force']:.2f} N ({row['rms_force_landed']:.2f} N after the landing), peak "
+                    f"{row['max_force']:.1f} N; tool error RMS "
+                    f"{100 * row['rms_tracking']:.2f} cm, max {100 * row['max_tracking']:.2f} cm"
+                    if plan.success
+                    else f"not planned: {plan.message[:100]}"
+                )
+                print(
+                    f"scene {seed} wipe {w}: ({x:.2f}, {y:.2f}) theta {theta:.2f} length {length:.2f}: {status}",
+                    flush=True,
+                )
     finally:
         supervisor.stop_all()
         executor.shutdown(timeout_sec=2.0)
@@ -189,8 +212,13 @@ def main() -> None:
     ap.add_argument("--task", choices=("crumbs", "spills"), default="crumbs", help="the sim's dirt")
     ap.add_argument("--particles", type=int, default=0, help="dirt particles of the sim (0: the task's default)")
     ap.add_argument("--out", type=Path, help="write every wipe's feedback (JSON) and a plot of it (PNG) here")
-    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
-                    help="override a node parameter, as in python -m bringup.demo (e.g. wipe_control.hold_depth=false)")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=VALUE",
+        help="override a node parameter, as in python -m bringup.demo (e.g. wipe_control.hold_depth=false)",
+    )
     args = ap.parse_args()
     rows = run(args)
     if args.out:
@@ -201,12 +229,20 @@ def main() -> None:
         f = np.array([r["rms_force"] for r in done if r["executed"]])
         landed = np.array([r["rms_force_landed"] for r in done if r["executed"]])
         e = np.array([r["max_tracking"] for r in done])
-        print(f"normal-force RMS error over the contact phase: median {np.median(f):.2f} N, max {f.max():.2f} N "
-              f"(goal <= 1.5 N), within 1.5 N in {np.sum(f <= 1.5)}/{len(f)}; peak force max "
-              f"{max(r['max_force'] for r in done):.1f} N")
-        print(f"  after the landing ({LANDING} s into the contact phase, 20 Hz feedback): median {np.median(landed):.2f} N, "
-              f"max {landed.max():.2f} N, within 1.5 N in {np.sum(landed <= 1.5)}/{len(landed)}")
-        print(f"largest tool tracking error: median {100 * np.median(e):.2f} cm, max {100 * e.max():.2f} cm (goal <= 2 cm)")
+        print(
+            f"normal-force RMS error over the contact phase: median {np.median(f):.2f} N, max {f.max():.2f} N "
+            f"(goal <= 1.5 N), within 1.5 N in {np.sum(f <= 1.5)}/{len(f)}; peak force max "
+            f"{max(r['max_force'] for r in done):.1f} N"
+        )
+        print(
+            f"  after the landing ({LANDING} s into the contact phase, 20 Hz feedback): median "
+            f"{np.median(landed):.2f} N, "
+            f"max {landed.max():.2f} N, within 1.5 N in {np.sum(landed <= 1.5)}/{len(landed)}"
+        )
+        print(
+            f"largest tool tracking error: median {100 * np.median(e):.2f} cm, max {100 * e.max():.2f} "
+            "cm (goal <= 2 cm)"
+        )
 
 
 if __name__ == "__main__":

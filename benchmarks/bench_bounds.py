@@ -52,8 +52,16 @@ def wipe_metric(task: str, scene: np.ndarray, wipes: np.ndarray, cfg: EnvConfig,
     return dirty_pixels(observe(pos, absorbed, cfg.sde)).astype(float)
 
 
-def best_one_wipe(task: str, scene: np.ndarray, cfg: EnvConfig, grid: np.ndarray, rng: np.random.Generator,
-                  rounds: int = 10, population: int = 1024, elite: int = 64) -> float:
+def best_one_wipe(
+    task: str,
+    scene: np.ndarray,
+    cfg: EnvConfig,
+    grid: np.ndarray,
+    rng: np.random.Generator,
+    rounds: int = 10,
+    population: int = 1024,
+    elite: int = 64,
+) -> float:
     """The lowest metric one wipe reaches: the ``grid`` of wipes, then ``rounds`` of the
     cross-entropy method (a Gaussian over A refitted to the ``elite`` best wipes so far)."""
     low, high = (b.astype(float) for b in action_bounds(cfg.sde))
@@ -65,7 +73,10 @@ def best_one_wipe(task: str, scene: np.ndarray, cfg: EnvConfig, grid: np.ndarray
         trial = rng.normal(mean, std, (population, 4))
         trial[:, 2] %= 2 * np.pi
         trial = np.clip(trial, low, high)
-        wipes, metric = np.vstack([best, trial]), np.r_[np.sort(metric)[:elite], wipe_metric(task, scene, trial, cfg, rng)]
+        wipes, metric = (
+            np.vstack([best, trial]),
+            np.r_[np.sort(metric)[:elite], wipe_metric(task, scene, trial, cfg, rng)],
+        )
     return float(metric.min())
 
 
@@ -93,20 +104,31 @@ def main() -> None:
             scenes = sample_scenes(kind, np.random.default_rng([args.seed, k]), max(args.scenes, args.search_scenes))
             t0 = time.perf_counter()
             cfg = EnvConfig(task=task, max_wipes=args.max_wipes)
-            r = rollout(batched([baselines.CenterBaseline() for _ in range(args.scenes)]), task, scenes[:args.scenes],
-                        seed=args.seed, config=cfg)
+            r = rollout(
+                batched([baselines.CenterBaseline() for _ in range(args.scenes)]),
+                task,
+                scenes[: args.scenes],
+                seed=args.seed,
+                config=cfg,
+            )
             median = np.median(r.wipes)
-            print(f"{task:6s} {kind:8s}  centre, uncapped: median {'> ' if median > args.max_wipes else ''}"
-                  f"{min(median, args.max_wipes):.0f} wipes, {100 * np.mean(r.wipes <= args.max_wipes):.0f} % done in "
-                  f"{args.max_wipes}, {100 * np.mean(r.wipes <= 20):.0f} % in 20 (0.3x median: "
-                  f"{'> ' if median > args.max_wipes else ''}{0.3 * min(median, args.max_wipes):.1f});  "
-                  f"[{time.perf_counter() - t0:.0f} s]", flush=True)
+            print(
+                f"{task:6s} {kind:8s}  centre, uncapped: median {'> ' if median > args.max_wipes else ''}"
+                f"{min(median, args.max_wipes):.0f} wipes, {100 * np.mean(r.wipes <= args.max_wipes):.0f} % done in "
+                f"{args.max_wipes}, {100 * np.mean(r.wipes <= 20):.0f} % in 20 (0.3x median: "
+                f"{'> ' if median > args.max_wipes else ''}{0.3 * min(median, args.max_wipes):.1f});  "
+                f"[{time.perf_counter() - t0:.0f} s]",
+                flush=True,
+            )
             if task == "crumbs":  # a spill is never absorbed in one wipe (eq. 1: rate lambda = 2 /s under the wiper)
                 t0 = time.perf_counter()
-                share, near = one_wipe_share(task, scenes[:args.search_scenes], rng)
-                print(f"{task:6s} {kind:8s}  one-wipe search over {args.search_scenes} scenes: one wipe terminates "
-                      f"{100 * share:.0f} % (leaves under 2x the goal: {100 * near:.0f} %)  "
-                      f"[{time.perf_counter() - t0:.0f} s]", flush=True)
+                share, near = one_wipe_share(task, scenes[: args.search_scenes], rng)
+                print(
+                    f"{task:6s} {kind:8s}  one-wipe search over {args.search_scenes} scenes: one wipe terminates "
+                    f"{100 * share:.0f} % (leaves under 2x the goal: {100 * near:.0f} %)  "
+                    f"[{time.perf_counter() - t0:.0f} s]",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -25,7 +25,6 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import WrenchStamped
-from nav_msgs.msg import Odometry
 from rclpy.action import ActionClient
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
@@ -49,7 +48,9 @@ class Probe(Node):
         self.arrivals: list[float] = []
         self.js = self.create_publisher(JointState, "/joint_states", 10)
         self.wrench = self.create_publisher(WrenchStamped, "/wiper/wrench", 10)
-        self.create_subscription(JointState, "/arm/joint_commands", lambda _: self.arrivals.append(time.monotonic()), 50)
+        self.create_subscription(
+            JointState, "/arm/joint_commands", lambda _: self.arrivals.append(time.monotonic()), 50
+        )
         self.create_timer(0.01, self.publish_sensors)
 
     def publish_sensors(self) -> None:
@@ -67,10 +68,20 @@ def hold_goal(seconds: float) -> ExecuteTrajectory.Goal:
 def node_loop(seconds: float, rate: float) -> np.ndarray:
     """Periods (s) between consecutive /arm/joint_commands during one goal."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "wipe_control.node", "--ros-args", "-p", "use_sim_time:=false",
-         "-p", f"control_rate:={rate}",
-         # Only the loop is measured: a loaded machine may starve this probe's publishers for a while.
-         "-p", "watchdog_timeout:=1.0"], env=rosenv.child_env(),
+        [
+            sys.executable,
+            "-m",
+            "wipe_control.node",
+            "--ros-args",
+            "-p",
+            "use_sim_time:=false",
+            "-p",
+            f"control_rate:={rate}",
+            # Only the loop is measured: a loaded machine may starve this probe's publishers for a while.
+            "-p",
+            "watchdog_timeout:=1.0",
+        ],
+        env=rosenv.child_env(),
     )
     rclpy.init()
     probe = Probe()
@@ -122,6 +133,7 @@ def wipe_figures() -> None:
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "wipe_control"))
     import test_pybullet_wipe as runs  # noqa: E402  (the tests' scenario code, not duplicated here)
+
     from wipe_sim.world import Scene
 
     kin = WholeBodyKinematics(urdf_path())
@@ -130,9 +142,11 @@ def wipe_figures() -> None:
         t = log["t"]
         pressing = (t >= window[0] + 0.5) & (t <= window[1])
         rms = np.sqrt(np.mean((log["f_n"][pressing] - 10.0) ** 2)) if pressing.any() else float("nan")
-        print(f"  {name}: {'aborted: ' + abort if abort else 'completed'}; force RMS error {rms:.2f} N "
-              f"(goal <= 1.5) over {pressing.sum()} steps; peak contact force {log['f_true'].max():.1f} N; "
-              f"max tracking error {log['tracking_error'].max() * 100:.2f} cm")
+        print(
+            f"  {name}: {'aborted: ' + abort if abort else 'completed'}; force RMS error {rms:.2f} N "
+            f"(goal <= 1.5) over {pressing.sum()} steps; peak contact force {log['f_true'].max():.1f} N; "
+            f"max tracking error {log['tracking_error'].max() * 100:.2f} cm"
+        )
 
     print("PyBullet wipes at 10 N (controller in-process, 240 Hz):")
     for lift in (0.0, -0.008, 0.008):
@@ -145,14 +159,20 @@ def wipe_figures() -> None:
     if plan is None:
         print("  wipe_trajopt.plan_wipe solved none of the wipes: " + "; ".join(failures))
         return
-    log, _, abort, _ = runs.run_plan(kin, plan.times, plan.states, None, plan.contact_window,
-                                     Scene(particles=np.zeros((0, 2)), chairs=()))
+    log, _, abort, _ = runs.run_plan(
+        kin, plan.times, plan.states, None, plan.contact_window, Scene(particles=np.zeros((0, 2)), chairs=())
+    )
     report(f"wipe_trajopt plan, whole ({plan.times[-1]:.1f} s)", log, abort, plan.contact_window)
     times, states, window, scene = runs.contact_slice(plan)
     log, _, abort, _ = runs.run_plan(kin, times, states, None, window, scene)
     report("wipe_trajopt plan, from 2.5 s before its contact phase to 2 s after", log, abort, window)
     log, _, abort, _ = runs.run_plan(kin, times, states, None, window, scene, delay=0.1)
-    report("wipe_trajopt plan, from 2.5 s before its contact phase to 2 s after, measurements 100 ms late", log, abort, window)
+    report(
+        "wipe_trajopt plan, from 2.5 s before its contact phase to 2 s after, measurements 100 ms late",
+        log,
+        abort,
+        window,
+    )
 
 
 def main() -> None:
@@ -163,14 +183,21 @@ def main() -> None:
     args = ap.parse_args()
     rosenv.configure(rosenv.pick_domain_id())
     cost = tick_cost()
-    print(f"controller tick (WipeController.step): mean {cost.mean() * 1e6:.0f} us, p99 {np.percentile(cost, 99) * 1e6:.0f} us")
+    print(
+        f"controller tick (WipeController.step): mean {cost.mean() * 1e6:.0f} us, p99 "
+        f"{np.percentile(cost, 99) * 1e6:.0f} us"
+    )
     periods = node_loop(args.seconds, args.rate)
     ms = periods * 1e3
-    print(f"node loop at control_rate={args.rate:.0f} Hz over {args.seconds:.0f} s ({len(periods)} periods, "
-          f"measured at a subscriber in another process):")
+    print(
+        f"node loop at control_rate={args.rate:.0f} Hz over {args.seconds:.0f} s ({len(periods)} periods, "
+        f"measured at a subscriber in another process):"
+    )
     print(f"  rate {1.0 / periods.mean():.1f} Hz (goal >= 200)")
-    print(f"  period mean {ms.mean():.2f} ms, p50 {np.percentile(ms, 50):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms "
-          f"(goal <= 8), max {ms.max():.2f} ms, std {ms.std():.2f} ms")
+    print(
+        f"  period mean {ms.mean():.2f} ms, p50 {np.percentile(ms, 50):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms "
+        f"(goal <= 8), max {ms.max():.2f} ms, std {ms.std():.2f} ms"
+    )
     if args.wipe:
         wipe_figures()
 

@@ -32,8 +32,8 @@ from wipe_trajopt.planner import Planner as TrajoptPlanner
 from wipe_trajopt.planner import obstacle_boxes
 from wipe_trajopt.reference import ReferenceParams, onto_table, reachable
 
-PAD = (0.05, 0.30, 0.025)      # along, across, thick (m): the URDF's wiper
-MARGIN = 0.05                  # the planner's obstacle_margin (m)
+PAD = (0.05, 0.30, 0.025)  # along, across, thick (m): the URDF's wiper
+MARGIN = 0.05  # the planner's obstacle_margin (m)
 
 
 class Pad:
@@ -44,8 +44,9 @@ class Pad:
         shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[s / 2 for s in PAD], physicsClientId=c)
         self.park = [0.0, 0.0, 3.0]
         self.body = p.createMultiBody(1.0, shape, -1, self.park, physicsClientId=c)
-        self.cid = p.createConstraint(self.body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], self.park,
-                                      physicsClientId=c)
+        self.cid = p.createConstraint(
+            self.body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], self.park, physicsClientId=c
+        )
 
     def _go(self, xyz, yaw: float, steps: int) -> None:
         q = p.getQuaternionFromEuler([0, 0, yaw])
@@ -64,8 +65,10 @@ class Pad:
         def at(s: float, z: float):
             xy = np.array([x, y]) + s * np.array([np.cos(theta), np.sin(theta)])
             return (T @ np.array([*xy, 0.0, 1.0]))[:3] + [0, 0, z - self.world.scene.table_pose[2]]
-        p.resetBasePositionAndOrientation(self.body, at(0.0, top + 0.03), p.getQuaternionFromEuler([0, 0, yaw]),
-                                          physicsClientId=self.world.client)
+
+        p.resetBasePositionAndOrientation(
+            self.body, at(0.0, top + 0.03), p.getQuaternionFromEuler([0, 0, yaw]), physicsClientId=self.world.client
+        )
         for k in range(int(0.3 * hz)):
             self._go(at(0.0, top + 0.03 * (1 - (k + 1) / (0.3 * hz))), yaw, steps)
         n = max(int(np.ceil(length / speed * hz)), 1)
@@ -74,37 +77,46 @@ class Pad:
         for k in range(int(0.3 * hz)):
             self._go(at(length, top + 0.03 * (k + 1) / (0.3 * hz)), yaw, steps)
         p.resetBasePositionAndOrientation(self.body, self.park, [0, 0, 0, 1], physicsClientId=self.world.client)
-        self.world.step(int(0.5 * self.world.physics.hz))   # let the crumbs settle
+        self.world.step(int(0.5 * self.world.physics.hz))  # let the crumbs settle
 
 
 def run_seed(seed: int, args, geometry) -> dict:
     world = World(Scene(task="crumbs", seed=seed))
-    world.place_base(-4.0, -4.0, 0.0)          # the robot out of the way: the pad does the wiping
+    world.place_base(-4.0, -4.0, 0.0)  # the robot out of the way: the pad does the wiping
     pad = Pad(world)
     scene = world.scene
     table_pose, table_size = scene.table_pose, scene.table_size
-    perceived = [(c, s + 2 * MARGIN * np.array([1, 1, 0]), yaw) for name, c, s, yaw in world.obstacle_boxes()
-                 if name != "table"]
+    perceived = [
+        (c, s + 2 * MARGIN * np.array([1, 1, 0]), yaw) for name, c, s, yaw in world.obstacle_boxes() if name != "table"
+    ]
     boxes = obstacle_boxes(perceived, table_pose, table_size)
 
     def reaches(wipe) -> bool:
         return reachable(wipe, table_pose, table_size, boxes, geometry, ReferenceParams())
+
     policy = load_policy("crumbs", shield_margin=SHIELD_MARGIN, stall_tolerance=0.05)
-    bin_params = BinParams(lead=PAD[0] / 2, pad_half_width=PAD[1] / 2,
-                           **{k: v for k, v in (("half_span", args.half_span), ("over_edge_cos", args.over_edge_cos), ("plow", args.plow))
-                              if v is not None})
+    bin_params = BinParams(
+        lead=PAD[0] / 2,
+        pad_half_width=PAD[1] / 2,
+        **{
+            k: v
+            for k, v in (("half_span", args.half_span), ("over_edge_cos", args.over_edge_cos), ("plow", args.plow))
+            if v is not None
+        },
+    )
     field = cost_to_go(table_size, bin_params, reaches)
     log = []
 
     def plan(mask, task, avoid=()):
         if task == "bin":
             try:
-                wipe, kind = next_push(mask, table_size, bin_params, reach=reaches, field=field,
-                                       avoid=wipe_test(None, avoid))
+                wipe, kind = next_push(
+                    mask, table_size, bin_params, reach=reaches, field=field, avoid=wipe_test(None, avoid)
+                )
             except NoPush as err:
                 raise loop.NoWipe(str(err)) from None
         else:
-            feasible = wipe_test(reaches, avoid, table_size, min_length=0.05)   # the planner node's min_length
+            feasible = wipe_test(reaches, avoid, table_size, min_length=0.05)  # the planner node's min_length
             wipe, kind = cut_at_edge(policy.act(inflate(mask, 2), evidence=mask, feasible=feasible), table_size), task
         log.append(kind)
         return loop.Wipe(*map(float, wipe))
@@ -121,23 +133,50 @@ def run_seed(seed: int, args, geometry) -> dict:
     def progress(stage, index, mask, wipe):
         if args.log and stage == "observe" and mask is not None:
             truth = world.dirt_summary()
-            print(f"  [{seed}] wipe {index:2d}: {log[-1] if log else '-':13s} eq. (2) "
-                  f"{mission.crumbs_error(mask, table_size):.3f}, spread {mission.pile_spread(mask, table_size):.3f} "
-                  f"m², in the bin {truth['in_bin']}, elsewhere {truth['elsewhere']}", flush=True)
+            print(
+                f"  [{seed}] wipe {index:2d}: {log[-1] if log else '-':13s} eq. (2) "
+                f"{mission.crumbs_error(mask, table_size):.3f}, spread {mission.pile_spread(mask, table_size):.3f} "
+                f"m², in the bin {truth['in_bin']}, elsewhere {truth['elsewhere']}",
+                flush=True,
+            )
 
-    stages = loop.Stages(observe=world.dirt_mask, plan=plan, optimize=optimize, execute=pad.sweep,
-                         fallback=lambda mask, task: GreedyBaseline(SDEParams.for_task(task)).act(mask),
-                         progress=progress, info=info, warn=info)
+    stages = loop.Stages(
+        observe=world.dirt_mask,
+        plan=plan,
+        optimize=optimize,
+        execute=pad.sweep,
+        fallback=lambda mask, task: GreedyBaseline(SDEParams.for_task(task)).act(mask),
+        progress=progress,
+        info=info,
+        warn=info,
+    )
     t0 = time.monotonic()
     rules = loop.Rules(task="crumbs", max_wipes=args.max_wipes, table_size=table_size)
-    rules = replace(rules, **{k: v for k, v in (("pile_spread", args.pile_spread), ("gather_spread", args.gather_spread),
-                                                ("gather_stall", args.gather_stall), ("bin_progress", args.bin_progress))
-                                if v is not None})
+    rules = replace(
+        rules,
+        **{
+            k: v
+            for k, v in (
+                ("pile_spread", args.pile_spread),
+                ("gather_spread", args.gather_spread),
+                ("gather_stall", args.gather_stall),
+                ("bin_progress", args.bin_progress),
+            )
+            if v is not None
+        },
+    )
     out = loop.WipeLoop(rules, stages).run()
     truth = world.dirt_summary()
     world.close()
-    return {"seed": seed, "status": out.status, "message": out.message, "wipes": out.wipes_used,
-            "pushes": log.count("staging") + log.count("over the edge"), **truth, "wall": time.monotonic() - t0}
+    return {
+        "seed": seed,
+        "status": out.status,
+        "message": out.message,
+        "wipes": out.wipes_used,
+        "pushes": log.count("staging") + log.count("over the edge"),
+        **truth,
+        "wall": time.monotonic() - t0,
+    }
 
 
 def main() -> None:
@@ -159,13 +198,19 @@ def main() -> None:
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         r = run_seed(seed, args, geometry)
         rows.append(r)
-        print(f"seed {seed}: {r['status']} after {r['wipes']} wipes ({r['pushes']} toward the bin) | in the bin "
-              f"{r['in_bin']}/{r['start']}, on the table {r['on_table']} ({r['near_centre']} within 15 cm of the "
-              f"centre), elsewhere {r['elsewhere']} | {r['wall']:.0f} s | {r['message']}", flush=True)
+        print(
+            f"seed {seed}: {r['status']} after {r['wipes']} wipes ({r['pushes']} toward the bin) | in the bin "
+            f"{r['in_bin']}/{r['start']}, on the table {r['on_table']} ({r['near_centre']} within 15 cm of the "
+            f"centre), elsewhere {r['elsewhere']} | {r['wall']:.0f} s | {r['message']}",
+            flush=True,
+        )
     share = [r["in_bin"] / r["start"] for r in rows]
-    print(f"all: {sum(r['in_bin'] for r in rows)} of {sum(r['start'] for r in rows)} crumbs in the bin, "
-          f"{sum(s >= 0.95 for s in share)}/{len(rows)} seeds with >= 95 %, median {np.median([r['wipes'] for r in rows]):.0f} "
-          f"wipes, {sum(r['elsewhere'] for r in rows)} elsewhere")
+    print(
+        f"all: {sum(r['in_bin'] for r in rows)} of {sum(r['start'] for r in rows)} crumbs in the bin, "
+        f"{sum(s >= 0.95 for s in share)}/{len(rows)} seeds with >= 95 %, median "
+        f"{np.median([r['wipes'] for r in rows]):.0f} "
+        f"wipes, {sum(r['elsewhere'] for r in rows)} elsewhere"
+    )
 
 
 if __name__ == "__main__":

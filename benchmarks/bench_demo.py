@@ -9,7 +9,8 @@ refused at every length, fallback included: an ``optimize`` feedback with no ``e
 spills: the true dirty cells of /sim/dirt_truth's mask before and after and the share removed;
 crumbs: particles in the bin and on the table within 15 cm of its centre (paper §VI); wall time;
 the largest pad normal force (PyBullet's contact forces, every physics step; on the table alone;
-the physics steps above 25 N; beside it the controller's F/T reading from its feedback); contacts of robot links other than the pad with the
+the physics steps above 25 N; beside it the controller's F/T reading from its feedback); contacts
+of robot links other than the pad with the
 table, a chair or the bin (``wipe_sim.world.TruthTally``, from /sim/truth_summary). Then one summary line.
 Per seed, ``--out`` keeps the nodes' logs, ``metrics.json`` (the goal's history and executions) and
 ``truth.json`` (the truth summaries before and after).
@@ -40,15 +41,27 @@ import rclpy  # noqa: E402
 from action_msgs.msg import GoalStatus, GoalStatusArray  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import qos_profile_action_status_default  # noqa: E402
-from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
 
-from bringup.demo import GoalTimeout, Recorder, available, iou_stats, node_specs, parse_overrides, run_task, spin_until  # noqa: E402
+from bringup.demo import (  # noqa: E402
+    GoalTimeout,
+    Recorder,
+    available,
+    iou_stats,
+    node_specs,
+    parse_overrides,
+    run_task,
+    spin_until,
+)
 from bringup.supervisor import GraphProbe, Supervisor  # noqa: E402
 from bringup.truth import Truth, contacts_text, dirt_text, force_text  # noqa: E402
+from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
 from wipe_perception.node import cloud_to_xyz  # noqa: E402
 
-TERMINAL = {GoalStatus.STATUS_SUCCEEDED: "succeeded", GoalStatus.STATUS_ABORTED: "stopped",
-            GoalStatus.STATUS_CANCELED: "cancelled"}
+TERMINAL = {
+    GoalStatus.STATUS_SUCCEEDED: "succeeded",
+    GoalStatus.STATUS_ABORTED: "stopped",
+    GoalStatus.STATUS_CANCELED: "cancelled",
+}
 
 
 class ControllerResults:
@@ -59,10 +72,12 @@ class ControllerResults:
         self.node = node
         self.results: dict[bytes, tuple[str, str]] = {}
         self._asked: set[bytes] = set()
-        self._client = node.create_client(ExecuteTrajectory.Impl.GetResultService,
-                                          "/control/execute/_action/get_result")
-        node.create_subscription(GoalStatusArray, "/control/execute/_action/status", self._on_status,
-                                 qos_profile_action_status_default)
+        self._client = node.create_client(
+            ExecuteTrajectory.Impl.GetResultService, "/control/execute/_action/get_result"
+        )
+        node.create_subscription(
+            GoalStatusArray, "/control/execute/_action/status", self._on_status, qos_profile_action_status_default
+        )
 
     def _on_status(self, msg: GoalStatusArray) -> None:
         for st in msg.status_list:
@@ -146,13 +161,30 @@ def run_seed(node, executor, recorder, results, truth, points, args, seed: int, 
         def on_feedback(fb):
             rounds(fb)
             points(fb)
+
         try:
-            metrics = run_task(node, executor, recorder, supervisor, args.task, args.max_wipes, args.out, args.timeout,
-                               on_feedback=on_feedback, write_report=False, truth=truth)
+            metrics = run_task(
+                node,
+                executor,
+                recorder,
+                supervisor,
+                args.task,
+                args.max_wipes,
+                args.out,
+                args.timeout,
+                on_feedback=on_feedback,
+                write_report=False,
+                truth=truth,
+            )
         except GoalTimeout as err:  # the goal was cancelled: score what the robot did until then
-            metrics = {"message": str(err), "success": False, "wall_time_s": args.timeout, "history": err.history,
-                       "executions": recorder.take_executions()}
-            metrics["wipes"] = [list(map(float, w)) for w in recorder.wipes]   # every wipe the planner proposed
+            metrics = {
+                "message": str(err),
+                "success": False,
+                "wall_time_s": args.timeout,
+                "history": err.history,
+                "executions": recorder.take_executions(),
+            }
+            metrics["wipes"] = [list(map(float, w)) for w in recorder.wipes]  # every wipe the planner proposed
             recorder.wipes.clear()
             recorder.take_plans()
         rounds.close()
@@ -167,12 +199,23 @@ def run_seed(node, executor, recorder, results, truth, points, args, seed: int, 
         supervisor.stop_all()
     stops = results.take()
     ft_peak = max((max(run["force"]) for run in metrics["executions"] if run.get("force")), default=0.0)
-    return {"seed": seed, "message": metrics["message"], "success": metrics["success"],
-            "executed": sum(s == "succeeded" for s, _ in stops), "stopped": [m for s, m in stops if s == "stopped"],
-            "refused": rounds.refused, "before": before, "after": after, "wall_s": metrics["wall_time_s"],
-            "peak_force": after["peak_pad_force"], "ft_peak_force": ft_peak, "contacts": after["contacts"],
-            "cpu_share": cpu, "rtf": (after["t"] - before["t"]) / (wall1 - wall0),
-            "iou": iou_stats(metrics["history"])}
+    return {
+        "seed": seed,
+        "message": metrics["message"],
+        "success": metrics["success"],
+        "executed": sum(s == "succeeded" for s, _ in stops),
+        "stopped": [m for s, m in stops if s == "stopped"],
+        "refused": rounds.refused,
+        "before": before,
+        "after": after,
+        "wall_s": metrics["wall_time_s"],
+        "peak_force": after["peak_pad_force"],
+        "ft_peak_force": ft_peak,
+        "contacts": after["contacts"],
+        "cpu_share": cpu,
+        "rtf": (after["t"] - before["t"]) / (wall1 - wall0),
+        "iou": iou_stats(metrics["history"]),
+    }
 
 
 def iou_text(iou) -> str:
@@ -183,35 +226,46 @@ def iou_text(iou) -> str:
 def seed_line(task: str, r: dict) -> str:
     dirt, contacts = dirt_text(task, r["before"], r["after"]), contacts_text(r["after"])
     stops = "; ".join(f"{n}x {k}" for k, n in Counter(map(reason_kind, r["stopped"])).items()) or "none"
-    return (f"seed {r['seed']}: {r['message']}\n"
-            f"  wipes executed {r['executed']}, refused {r['refused']}, stopped {len(r['stopped'])} | {dirt} | "
-            f"{r['wall_s']:.0f} s (real-time factor {r['rtf']:.2f}) | {force_text(r['after'])}; F/T peak "
-            f"{r['ft_peak_force']:.1f} N | "
-            f"perceived-vs-true IoU {iou_text(r['iou'])}\n  other links touching the table, a chair or the bin: {contacts}\n"
-            f"  controller stops: {stops}\n  CPU share of one core since each node started: "
-            + ", ".join(f"{name.removeprefix('wipe_')} {share:.0%}" for name, share in r["cpu_share"].items()))
+    return (
+        f"seed {r['seed']}: {r['message']}\n"
+        f"  wipes executed {r['executed']}, refused {r['refused']}, stopped {len(r['stopped'])} | {dirt} | "
+        f"{r['wall_s']:.0f} s (real-time factor {r['rtf']:.2f}) | {force_text(r['after'])}; F/T peak "
+        f"{r['ft_peak_force']:.1f} N | "
+        f"perceived-vs-true IoU {iou_text(r['iou'])}\n  other links touching the table, a chair or the "
+        f"bin: {contacts}\n"
+        f"  controller stops: {stops}\n  CPU share of one core since each node started: "
+        + ", ".join(f"{name.removeprefix('wipe_')} {share:.0%}" for name, share in r["cpu_share"].items())
+    )
 
 
 def summary_line(task: str, rows: list[dict]) -> str:
     n = len(rows)
-    text = (f"{task}, {n} seeds: {sum(r['success'] for r in rows)} succeeded; wipes executed "
-            f"{sum(r['executed'] for r in rows)}, refused {sum(r['refused'] for r in rows)}, stopped "
-            f"{sum(len(r['stopped']) for r in rows)}")
+    text = (
+        f"{task}, {n} seeds: {sum(r['success'] for r in rows)} succeeded; wipes executed "
+        f"{sum(r['executed'] for r in rows)}, refused {sum(r['refused'] for r in rows)}, stopped "
+        f"{sum(len(r['stopped']) for r in rows)}"
+    )
     if task == "spills":
         before = sum(r["before"]["dirty_cells"] for r in rows)
         after = sum(r["after"]["dirty_cells"] for r in rows)
         text += f"; true dirty cells {before} -> {after} ({1 - after / max(before, 1):.0%} removed)"
     else:
         start = sum(r["after"]["dirt"]["start"] for r in rows)
-        text += (f"; crumbs in the bin {sum(r['after']['dirt']['in_bin'] for r in rows)}/{start}, within 15 cm "
-                 f"{sum(r['after']['dirt']['near_centre'] for r in rows)}")
+        text += (
+            f"; crumbs in the bin {sum(r['after']['dirt']['in_bin'] for r in rows)}/{start}, within 15 cm "
+            f"{sum(r['after']['dirt']['near_centre'] for r in rows)}"
+        )
     ious = [r["iou"] for r in rows if r["iou"][0] is not None]
     if ious:
-        text += (f"; perceived-vs-true IoU median {statistics.median(m for m, _ in ious):.2f} (of the seeds' "
-                 f"medians), worst {min(w for _, w in ious):.2f}")
+        text += (
+            f"; perceived-vs-true IoU median {statistics.median(m for m, _ in ious):.2f} (of the seeds' "
+            f"medians), worst {min(w for _, w in ious):.2f}"
+        )
     contacts = sum(c["onsets"] for r in rows for c in r["contacts"].values())
-    return (text + f"; wall median {statistics.median(r['wall_s'] for r in rows):.0f} s; {force_text(peak_of(rows))}; "
-            f"other-link contacts {contacts} (in {sum(bool(r['contacts']) for r in rows)} seeds)")
+    return (
+        text + f"; wall median {statistics.median(r['wall_s'] for r in rows):.0f} s; {force_text(peak_of(rows))}; "
+        f"other-link contacts {contacts} (in {sum(bool(r['contacts']) for r in rows)} seeds)"
+    )
 
 
 def peak_of(rows: list[dict]) -> dict:
@@ -219,10 +273,14 @@ def peak_of(rows: list[dict]) -> dict:
     above the limit summed, the longest run."""
     afters = [r["after"] for r in rows]
     overs = [a.get("over_limit") or {} for a in afters]
-    return {"peak_pad_force": max(a["peak_pad_force"] for a in afters),
-            "peak_pad_table_force": max(a.get("peak_pad_table_force", a["peak_pad_force"]) for a in afters),
-            "force_limit": afters[0].get("force_limit", 25.0),
-            "over_limit": {k: f(o.get(k, 0) for o in overs) for k, f in (("steps", sum), ("onsets", sum), ("longest_s", max))}}
+    return {
+        "peak_pad_force": max(a["peak_pad_force"] for a in afters),
+        "peak_pad_table_force": max(a.get("peak_pad_table_force", a["peak_pad_force"]) for a in afters),
+        "force_limit": afters[0].get("force_limit", 25.0),
+        "over_limit": {
+            k: f(o.get(k, 0) for o in overs) for k, f in (("steps", sum), ("onsets", sum), ("longest_s", max))
+        },
+    }
 
 
 def main() -> int:
@@ -250,7 +308,7 @@ def main() -> int:
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             try:
                 rows.append(run_seed(node, executor, recorder, results, truth, points, args, seed, overrides))
-            except (RuntimeError, TimeoutError) as err:   # NodeDied is a RuntimeError
+            except (RuntimeError, TimeoutError) as err:  # NodeDied is a RuntimeError
                 print(f"seed {seed}: FAILED: {err}", flush=True)
                 continue
             print(seed_line(args.task, rows[-1]), flush=True)

@@ -70,7 +70,7 @@ def base_box(T_world_base: np.ndarray, params: ob.ObstacleParams = ob.ObstaclePa
 
 
 GRID = 0.02
-TRUTH_SHRINK = 0.03   # a fit within 3 cm is not a miss (the planners grow each box by 5 cm)
+TRUTH_SHRINK = 0.03  # a fit within 3 cm is not a miss (the planners grow each box by 5 cm)
 
 
 def grid_in(box, margin: float = 0.0) -> np.ndarray:
@@ -94,7 +94,7 @@ def score(true_boxes, perceived) -> tuple[float, float]:
     truth = np.vstack([grid_in(b, -TRUTH_SHRINK) for b in true_boxes])
     missed = 1.0 - covered(truth, perceived).mean()
     grown = [(c, s + np.r_[0.1, 0.1, 0.0], y) for c, s, y in true_boxes]
-    phantom = sum(np.sum(~covered(grid_in(b), grown)) for b in perceived) * GRID ** 2
+    phantom = sum(np.sum(~covered(grid_in(b), grown)) for b in perceived) * GRID**2
     return float(missed), float(phantom)
 
 
@@ -102,13 +102,16 @@ def route(world: World, scene: Scene, n: int) -> list[tuple[float, float, float]
     """The start pose, then ``n`` free poses on a ring around the table facing its centre."""
     x0, y0, _, yaw0 = scene.table_pose
     w, h = scene.table_size
-    centre = np.array([x0, y0]) + np.array([[np.cos(yaw0), -np.sin(yaw0)], [np.sin(yaw0), np.cos(yaw0)]]) @ (w / 2, h / 2)
+    centre = np.array([x0, y0]) + np.array([[np.cos(yaw0), -np.sin(yaw0)], [np.sin(yaw0), np.cos(yaw0)]]) @ (
+        w / 2,
+        h / 2,
+    )
     params = ob.ObstacleParams()
     obstacles = [(c, s + np.r_[0.1, 0.1, 0.0], y) for name, c, s, y in world.obstacle_boxes() if name != "table"]
     poses = [tuple(scene.base_start)]
     for a in np.linspace(-np.pi, np.pi, n, endpoint=False) + np.pi:
         d = np.array([np.cos(a), np.sin(a)])
-        r = 0.65 + 0.5 * max(w, h) / max(abs(d[0]), abs(d[1]))   # 0.65 m outside the square table
+        r = 0.65 + 0.5 * max(w, h) / max(abs(d[0]), abs(d[1]))  # 0.65 m outside the square table
         xy = centre + r * d
         pose = (float(xy[0]), float(xy[1]), float(a + np.pi))
         base = base_box(robot.T_world_base(*pose), params)
@@ -148,8 +151,11 @@ def main() -> None:
             table_points, rest = ob.obstacle_points(cloud, T_base, params, scene.table_pose, q)
             sweep = ob.boxes_from(table_points, rest, T_base, params, scene.table_pose)
             t0 = time.perf_counter()
-            remembered = memory.update(rest, [(T_lidar[:3, 3], lidar_world), (T_cam[:3, 3], depth_world)],
-                                       lambda pts: ob.on_robot(pts, T_base, params, q))
+            remembered = memory.update(
+                rest,
+                [(T_lidar[:3, 3], lidar_world), (T_cam[:3, 3], depth_world)],
+                lambda pts: ob.on_robot(pts, T_base, params, q),
+            )
             mapped = ob.boxes_from(table_points, remembered, T_base, params, scene.table_pose)
             t_map.append(time.perf_counter() - t0)
             for name, boxes in (("sweep", sweep), ("map", mapped)):
@@ -158,15 +164,22 @@ def main() -> None:
                 rows.append((name, s))
         sweep_rows = np.array([s for n, s in rows if n == "sweep"])
         map_rows = np.array([s for n, s in rows if n == "map"])
-        print(f"seed {seed:3d}: {len(sweep_rows)} poses; missed sweep {100 * sweep_rows[:, 0].mean():5.1f} % "
-              f"(worst {100 * sweep_rows[:, 0].max():5.1f}), map {100 * map_rows[:, 0].mean():5.1f} % "
-              f"(worst {100 * map_rows[:, 0].max():5.1f}); phantom sweep {sweep_rows[:, 1].mean():.3f} m², "
-              f"map {map_rows[:, 1].mean():.3f} m² (worst {map_rows[:, 1].max():.3f})", flush=True)
+        print(
+            f"seed {seed:3d}: {len(sweep_rows)} poses; missed sweep {100 * sweep_rows[:, 0].mean():5.1f} % "
+            f"(worst {100 * sweep_rows[:, 0].max():5.1f}), map {100 * map_rows[:, 0].mean():5.1f} % "
+            f"(worst {100 * map_rows[:, 0].max():5.1f}); phantom sweep {sweep_rows[:, 1].mean():.3f} m², "
+            f"map {map_rows[:, 1].mean():.3f} m² (worst {map_rows[:, 1].max():.3f})",
+            flush=True,
+        )
     for name, rows in totals.items():
         rows = np.array(rows)
-        print(f"== {name}: missed footprint mean {100 * rows[:, 0].mean():.1f} %, worst pose {100 * rows[:, 0].max():.1f} %, "
-              f"poses missing > 20 %: {np.sum(rows[:, 0] > 0.2)}/{len(rows)}; phantom area mean {rows[:, 1].mean():.3f} m², "
-              f"worst {rows[:, 1].max():.3f} m²")
+        print(
+            f"== {name}: missed footprint mean {100 * rows[:, 0].mean():.1f} %, worst pose "
+            f"{100 * rows[:, 0].max():.1f} %, "
+            f"poses missing > 20 %: {np.sum(rows[:, 0] > 0.2)}/{len(rows)}; phantom area mean "
+            f"{rows[:, 1].mean():.3f} m², "
+            f"worst {rows[:, 1].max():.3f} m²"
+        )
     print(f"== memory update + boxes: {1e3 * np.mean(t_map):.1f} ms per sweep (mean)")
     world.close()
 

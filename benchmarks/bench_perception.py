@@ -56,8 +56,15 @@ def evaluate(world: World, scene: Scene, params: ob.ObstacleParams, depth_stride
     for name, center, _, yaw in world.obstacle_boxes():
         box = min(boxes, key=lambda b: np.linalg.norm(b.center[:2] - center[:2]))
         errors[name] = (float(np.linalg.norm(box.center[:2] - center[:2])), ob.yaw_difference(box.yaw, yaw), box.id)
-    return {"iou": dm.iou(perceived, dm.inflate(truth, 2)), "iou_raw": dm.iou(raw, truth), "visible": visible.mean(),
-            "errors": errors, "t_mask": t_mask, "t_boxes": t_boxes, "n_boxes": len(boxes)}
+    return {
+        "iou": dm.iou(perceived, dm.inflate(truth, 2)),
+        "iou_raw": dm.iou(raw, truth),
+        "visible": visible.mean(),
+        "errors": errors,
+        "t_mask": t_mask,
+        "t_boxes": t_boxes,
+        "n_boxes": len(boxes),
+    }
 
 
 def main() -> None:
@@ -65,8 +72,12 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=20, help="random scenes per task")
     parser.add_argument("--seed", type=int, default=0, help="first scene seed")
     parser.add_argument("--camera", default="160x120", help="image size WxH (wipe_sim.node's default: 160x120)")
-    parser.add_argument("--depth-stride", type=int, default=4,
-                        help="obstacles also from every n-th depth pixel, as the node does (0: LiDAR only)")
+    parser.add_argument(
+        "--depth-stride",
+        type=int,
+        default=4,
+        help="obstacles also from every n-th depth pixel, as the node does (0: LiDAR only)",
+    )
     args = parser.parse_args()
     params = ob.ObstacleParams()
     world = None
@@ -90,24 +101,34 @@ def main() -> None:
                     chair_err.append((d, dyaw, found_id.startswith("chair")))
                 elif name == "table":
                     table_err.append((d, dyaw))
-            print(f"{task:6s} seed {seed:3d}: IoU {r['iou']:.3f} (raw {r['iou_raw']:.3f}), table in view "
-                  f"{100 * r['visible']:.1f} %, {r['n_boxes']} boxes, " +
-                  ", ".join(f"{n} {100 * d:.1f} cm {np.degrees(a):.1f} deg" for n, (d, a, _) in r["errors"].items()))
+            print(
+                f"{task:6s} seed {seed:3d}: IoU {r['iou']:.3f} (raw {r['iou_raw']:.3f}), table in view "
+                f"{100 * r['visible']:.1f} %, {r['n_boxes']} boxes, "
+                + ", ".join(f"{n} {100 * d:.1f} cm {np.degrees(a):.1f} deg" for n, (d, a, _) in r["errors"].items())
+            )
         ious = np.array(ious)
-        print(f"== {task}: IoU (both inflated 2 px) mean {ious.mean():.3f} min {ious.min():.3f}, "
-              f"{np.sum(ious >= 0.8)}/{len(ious)} scenes >= 0.8; raw IoU mean {np.mean(raws):.3f}")
+        print(
+            f"== {task}: IoU (both inflated 2 px) mean {ious.mean():.3f} min {ious.min():.3f}, "
+            f"{np.sum(ious >= 0.8)}/{len(ious)} scenes >= 0.8; raw IoU mean {np.mean(raws):.3f}"
+        )
     chair_err = np.array(chair_err, dtype=float)
     ok = (chair_err[:, 0] <= 0.05) & (chair_err[:, 1] <= np.radians(10))
-    print(f"== chairs ({len(chair_err)}): centre error mean {100 * chair_err[:, 0].mean():.1f} cm "
-          f"max {100 * chair_err[:, 0].max():.1f} cm; yaw error mean {np.degrees(chair_err[:, 1].mean()):.1f} deg "
-          f"max {np.degrees(chair_err[:, 1].max()):.1f} deg; within 5 cm and 10 deg: {int(ok.sum())}/{len(ok)}; "
-          f"named chair_*: {int(chair_err[:, 2].sum())}/{len(ok)}")
+    print(
+        f"== chairs ({len(chair_err)}): centre error mean {100 * chair_err[:, 0].mean():.1f} cm "
+        f"max {100 * chair_err[:, 0].max():.1f} cm; yaw error mean {np.degrees(chair_err[:, 1].mean()):.1f} deg "
+        f"max {np.degrees(chair_err[:, 1].max()):.1f} deg; within 5 cm and 10 deg: {int(ok.sum())}/{len(ok)}; "
+        f"named chair_*: {int(chair_err[:, 2].sum())}/{len(ok)}"
+    )
     table_err = np.array(table_err)
-    print(f"== table: centre error max {100 * table_err[:, 0].max():.1f} cm, yaw error max "
-          f"{np.degrees(table_err[:, 1].max()):.1f} deg")
-    print(f"== time per call: dirt mask {1e3 * np.mean(t_mask):.1f} ms (camera "
-          f"{world.camera_params.width}x{world.camera_params.height}), obstacle boxes {1e3 * np.mean(t_boxes):.1f} ms "
-          f"(depth stride {args.depth_stride})")
+    print(
+        f"== table: centre error max {100 * table_err[:, 0].max():.1f} cm, yaw error max "
+        f"{np.degrees(table_err[:, 1].max()):.1f} deg"
+    )
+    print(
+        f"== time per call: dirt mask {1e3 * np.mean(t_mask):.1f} ms (camera "
+        f"{world.camera_params.width}x{world.camera_params.height}), obstacle boxes {1e3 * np.mean(t_boxes):.1f} ms "
+        f"(depth stride {args.depth_stride})"
+    )
     world.close()
 
 

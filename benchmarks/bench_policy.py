@@ -19,8 +19,8 @@ import numpy as np
 import rclpy
 import torch
 from sensor_msgs.msg import Image
-from wipe_msgs.srv import PlanWipe
 
+from wipe_msgs.srv import PlanWipe
 from wipe_planner.policy import POLICY_DIR, TASKS, load_policy
 from wipe_planner.selection import SelectionParams
 from wipe_ros2cli import rosenv
@@ -53,24 +53,42 @@ def bench_act(calls: int, policy_dir: str, selection: SelectionParams) -> None:
             t = time.perf_counter()
             policy.act(inflate(ms[i % len(ms)], 2), evidence=ms[i % len(ms)])
             times.append(time.perf_counter() - t)
-        print(f"act() {task:7s} one thread, K = {selection.samples}, M = {selection.rollouts}, "
-              f"lookahead {selection.lookahead}: {stats(times)}")
+        print(
+            f"act() {task:7s} one thread, K = {selection.samples}, M = {selection.rollouts}, "
+            f"lookahead {selection.lookahead}: {stats(times)}"
+        )
 
 
 def bench_round_trip(calls: int, policy_dir: str) -> None:
     env = rosenv.child_env(rosenv.pick_domain_id())
     rosenv.configure(int(env["ROS_DOMAIN_ID"]))
-    proc = subprocess.Popen([sys.executable, "-m", "wipe_planner.node", "--ros-args", "-p", "use_sim_time:=false",
-                             "-p", f"policy_dir:={policy_dir}"],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "wipe_planner.node",
+            "--ros-args",
+            "-p",
+            "use_sim_time:=false",
+            "-p",
+            f"policy_dir:={policy_dir}",
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     rclpy.init()
     node = rclpy.create_node("bench_plan_wipe")
     client = node.create_client(PlanWipe, "/planner/plan_wipe")
     try:
         if not client.wait_for_service(timeout_sec=60.0):
             raise RuntimeError("/planner/plan_wipe did not come up within 60 s")
-        requests = [PlanWipe.Request(mask=Image(height=64, width=64, encoding="mono8", step=64, data=m.tobytes()),
-                                     task=TASKS[i % 2]) for i, m in enumerate(masks(64, seed=1))]
+        requests = [
+            PlanWipe.Request(
+                mask=Image(height=64, width=64, encoding="mono8", step=64, data=m.tobytes()), task=TASKS[i % 2]
+            )
+            for i, m in enumerate(masks(64, seed=1))
+        ]
         times = []
         for i in range(calls + 10):
             t = time.perf_counter()
@@ -93,13 +111,21 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=300, help="act() calls per task")
     parser.add_argument("--samples", type=int, default=SelectionParams.samples, help="K of the selection")
     parser.add_argument("--rollouts", type=int, default=SelectionParams.rollouts, help="M of the selection")
-    parser.add_argument("--lookahead", type=int, choices=(0, 1), default=int(SelectionParams.lookahead),
-                        help="the selection looks two wipes ahead (1) or one (0)")
+    parser.add_argument(
+        "--lookahead",
+        type=int,
+        choices=(0, 1),
+        default=int(SelectionParams.lookahead),
+        help="the selection looks two wipes ahead (1) or one (0)",
+    )
     parser.add_argument("--ros-calls", type=int, default=200, help="service calls (0: skip the ROS benchmark)")
     parser.add_argument("--policy-dir", default=str(POLICY_DIR), help="policies to time (default: the shipped ones)")
     args = parser.parse_args()
-    bench_act(args.calls, args.policy_dir, SelectionParams(samples=args.samples, rollouts=args.rollouts,
-                                                           lookahead=bool(args.lookahead)))
+    bench_act(
+        args.calls,
+        args.policy_dir,
+        SelectionParams(samples=args.samples, rollouts=args.rollouts, lookahead=bool(args.lookahead)),
+    )
     if args.ros_calls:
         bench_round_trip(args.ros_calls, args.policy_dir)
 

@@ -66,8 +66,10 @@ def _children_cpu() -> float:
 def report(label: str, timed: tuple[list[float], float]) -> list[float]:
     walls, cpu = sorted(timed[0]), timed[1]
     p90 = walls[min(len(walls) - 1, round(0.9 * (len(walls) - 1)))]
-    print(f"{label:<58} wall median {statistics.median(walls):.3f} s  min {walls[0]:.3f}  p90 {p90:.3f}  "
-          f"max {walls[-1]:.3f}  CPU {cpu:.3f} s  (n={len(walls)})")
+    print(
+        f"{label:<58} wall median {statistics.median(walls):.3f} s  min {walls[0]:.3f}  p90 {p90:.3f}  "
+        f"max {walls[-1]:.3f}  CPU {cpu:.3f} s  (n={len(walls)})"
+    )
     return walls
 
 
@@ -78,18 +80,25 @@ def main() -> None:
     domain = rosenv.pick_domain_id()
     print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     report("ros2 --help", time_command(["--help"], rosenv.child_env(domain), args.runs, "usage"))
-    for title, extra in (("Fast DDS defaults", {}),
-                         ("fastdds_discovery.xml", {"FASTRTPS_DEFAULT_PROFILES_FILE": str(DISCOVERY_PROFILE)})):
+    for title, extra in (
+        ("Fast DDS defaults", {}),
+        ("fastdds_discovery.xml", {"FASTRTPS_DEFAULT_PROFILES_FILE": str(DISCOVERY_PROFILE)}),
+    ):
         print(f"-- {title}")
         env = rosenv.child_env(domain, **extra)
         talker = subprocess.Popen([sys.executable, "-c", PUBLISHER], env=env, stdout=subprocess.PIPE, text=True)
         try:
             assert talker.stdout.readline().strip() == "READY"
-            echo = report("ros2 topic echo --once /bench/chatter",
-                          time_command(["topic", "echo", "--once", "/bench/chatter"], env, args.runs, "data: wipe"))
-            report("ros2 topic echo --once /bench/chatter std_msgs/msg/String",
-                   time_command(["topic", "echo", "--once", "/bench/chatter", "std_msgs/msg/String"], env,
-                                args.runs, "data: wipe"))
+            echo = report(
+                "ros2 topic echo --once /bench/chatter",
+                time_command(["topic", "echo", "--once", "/bench/chatter"], env, args.runs, "data: wipe"),
+            )
+            report(
+                "ros2 topic echo --once /bench/chatter std_msgs/msg/String",
+                time_command(
+                    ["topic", "echo", "--once", "/bench/chatter", "std_msgs/msg/String"], env, args.runs, "data: wipe"
+                ),
+            )
             report("ros2 topic list", time_command(["topic", "list"], env, max(1, args.runs // 3), "/bench/chatter"))
             print(f"echo --once within the 1.5 s goal: {sum(w <= 1.5 for w in echo)}/{len(echo)} runs")
         finally:

@@ -49,16 +49,18 @@ def workloads(positions: np.ndarray, params: SDEParams, rng: np.random.Generator
         centre_actions.append(centre.act(None))
     masks = observe(positions, np.zeros(positions.shape[:2], bool), params)
     greedy = GreedyBaseline(params)
-    return {"random": rng.uniform(low, high, (len(positions), 4)),
-            "centre": np.array(centre_actions),
-            "greedy": np.array([greedy.act(m) for m in masks])}
+    return {
+        "random": rng.uniform(low, high, (len(positions), 4)),
+        "centre": np.array(centre_actions),
+        "greedy": np.array([greedy.act(m) for m in masks]),
+    }
 
 
 def busy_jiffies() -> tuple[int, int]:
     """(busy, total) CPU jiffies of the whole machine since boot (Linux /proc/stat)."""
     with open("/proc/stat") as f:
         values = [int(v) for v in f.readline().split()[1:]]
-    idle = values[3] + values[4]                          # idle + iowait
+    idle = values[3] + values[4]  # idle + iowait
     return sum(values) - idle, sum(values)
 
 
@@ -81,7 +83,7 @@ def timed(fn, reps: int, workers: int = 1) -> tuple[float, float, float, float]:
         wall, cpu, free = min(wall, w), min(cpu, c), min(free, serial + (c - serial) / workers)
         w_all, c_all = w_all + w, c_all + c
     b1, t1 = busy_jiffies()
-    machine = (b1 - b0) / max(t1 - t0, 1) * os.cpu_count()      # CPUs busy, on average
+    machine = (b1 - b0) / max(t1 - t0, 1) * os.cpu_count()  # CPUs busy, on average
     return wall, cpu, free, max(machine - c_all / w_all, 0.0)
 
 
@@ -95,17 +97,22 @@ def main() -> None:
     args = parser.parse_args()
 
     rng = np.random.default_rng(0)
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; B = {args.tables} tables, "
-          f"n = {args.particles} particles each")
+    print(
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; B = {args.tables} tables, "
+        f"n = {args.particles} particles each"
+    )
     t0 = time.perf_counter()
     simulate_wipe_batch(np.zeros((1, 1, 2)), np.zeros((1, 1), bool), np.zeros((1, 4)), SDEParams(), rng)
     first = time.perf_counter() - t0
-    import numba                                          # noqa: E402 (imported by the first call)
+    import numba  # noqa: E402 (imported by the first call)
 
     t0 = time.perf_counter()
     numba.njit(nogil=True)(sde._wipe_tables).compile(sde._kernel().signatures[0])
-    print(f"first call (imports numba, {'loads the kernel from __pycache__' if sde._kernel().stats.cache_hits else 'compiles'}): "
-          f"{first:.2f} s; compiling the kernel from scratch: {time.perf_counter() - t0:.2f} s")
+    print(
+        "first call (imports numba, "
+        f"{'loads the kernel from __pycache__' if sde._kernel().stats.cache_hits else 'compiles'}): "
+        f"{first:.2f} s; compiling the kernel from scratch: {time.perf_counter() - t0:.2f} s"
+    )
     for task in ("crumbs", "spills"):
         params = SDEParams.for_task(task)
         pos = sample_scenes("gaussian", rng, args.tables, args.particles, params)
@@ -113,17 +120,28 @@ def main() -> None:
         for kind, actions in workloads(pos, params, rng).items():
             for workers in args.workers:
                 wall, cpu, free, others = timed(
-                    lambda: simulate_wipe_batch(pos, ab, actions, params, rng, workers=workers), args.reps, workers)
-                print(f"{task:6s} {kind:6s} batched, {workers} thread(s): {args.tables / wall:8.0f} wipes/s "
-                      f"({args.tables / cpu:8.0f} per CPU-s; on {workers} free core(s) {args.tables / free:8.0f}; "
-                      f"others busy on {others:.1f} CPUs)")
+                    lambda: simulate_wipe_batch(pos, ab, actions, params, rng, workers=workers), args.reps, workers
+                )
+                print(
+                    f"{task:6s} {kind:6s} batched, {workers} thread(s): {args.tables / wall:8.0f} wipes/s "
+                    f"({args.tables / cpu:8.0f} per CPU-s; on {workers} free core(s) {args.tables / free:8.0f}; "
+                    f"others busy on {others:.1f} CPUs)"
+                )
             k = min(args.single, args.tables)
             wall, cpu, _, others = timed(
-                lambda: [simulate_wipe_batch(pos[i:i + 1], ab[i:i + 1], actions[i:i + 1], params, rng) for i in range(k)], 1)
-            print(f"{task:6s} {kind:6s} one wipe: {wall / k * 1e3:.3f} ms (CPU {cpu / k * 1e3:.3f} ms; "
-                  f"others busy on {others:.1f} CPUs)")
+                lambda: [
+                    simulate_wipe_batch(pos[i : i + 1], ab[i : i + 1], actions[i : i + 1], params, rng)
+                    for i in range(k)
+                ],
+                1,
+            )
+            print(
+                f"{task:6s} {kind:6s} one wipe: {wall / k * 1e3:.3f} ms (CPU {cpu / k * 1e3:.3f} ms; "
+                f"others busy on {others:.1f} CPUs)"
+            )
         wall, _, _, _ = timed(
-            lambda: [simulate_wipe_reference(pos[i], ab[i], actions[i], params, rng) for i in range(20)], 1)
+            lambda: [simulate_wipe_reference(pos[i], ab[i], actions[i], params, rng) for i in range(20)], 1
+        )
         print(f"{task:6s} step-by-step reference (greedy wipes): {wall / 20 * 1e3:.2f} ms per wipe")
 
 

@@ -92,7 +92,9 @@ def execute(plan, scene: Scene, hover_time: float, kin, delay: float = 0.0, hold
     times, states, vels = plan.resampled()
     goal = validate_goal(list(STATE_JOINTS), times, states, vels, plan.contact_window, 10.0, 25.0, kin.position_limits)
     # Limits off: the figures say how far execution strays, the node's limits would stop it first.
-    ctrl = WipeController(kin, goal, ControllerConfig(safety=SafetyLimits(force_limit=1e9, tracking_error_bound=1e9)), ("s",))
+    ctrl = WipeController(
+        kin, goal, ControllerConfig(safety=SafetyLimits(force_limit=1e9, tracking_error_bound=1e9)), ("s",)
+    )
     (c0, c1), world = plan.contact_window, World(scene)
     worst, f_away, hits, clock, out = 0.0, 0.0, set(), 0.0, None
     stats, landed, peak, lag, measured = ExecutionStats(), [], 0.0, int(round(delay / world.dt)), []
@@ -143,8 +145,10 @@ def main() -> None:
     t0 = time.perf_counter()
     planner = default_planner()
     planner.ocp()
-    print(f"one-time build (URDF, sphere cover, IK, OCP solver): {time.perf_counter() - t0:.1f} s; "
-          f"K = {planner.K} knots, {len(planner.cover.r)} spheres, {len(planner.cover.pairs)} self-collision pairs")
+    print(
+        f"one-time build (URDF, sphere cover, IK, OCP solver): {time.perf_counter() - t0:.1f} s; "
+        f"K = {planner.K} knots, {len(planner.cover.r)} spheres, {len(planner.cover.pairs)} self-collision pairs"
+    )
 
     world = World(Scene(n_particles=1))
     cold, warm, cold_cpu, warm_cpu, iters, violations, contact, free, n_ok, n = [], [], [], [], [], [], [], [], 0, 0
@@ -160,7 +164,9 @@ def main() -> None:
         chairs = random_chairs(rng, TABLE_POSE, TABLE_SIZE)
         world.reset(Scene(chairs=chairs, n_particles=1, seed=args.seed + s))
         boxes = [(c, size, yaw) for _, c, size, yaw in world.obstacle_boxes()]
-        scene_boxes = obstacle_boxes(boxes, TABLE_POSE, TABLE_SIZE)  # the table and the obstacles, as the planner sees them
+        scene_boxes = obstacle_boxes(
+            boxes, TABLE_POSE, TABLE_SIZE
+        )  # the table and the obstacles, as the planner sees them
         state = np.r_[0.0, 0.0, 0.0, HOME_ARM_Q]
         for _ in range(args.wipes):
             wipe = policy_like_wipe(rng)
@@ -175,7 +181,11 @@ def main() -> None:
                 iters.append(r.iterations)
                 profiles.append(r.profile)
             if not r.success:
-                key = re.sub(r"[-+]?\d[\d.e+-]*", "#", r.message.split(" (")[0] if r.message.startswith("infeasible") else r.message)
+                key = re.sub(
+                    r"[-+]?\d[\d.e+-]*",
+                    "#",
+                    r.message.split(" (")[0] if r.message.startswith("infeasible") else r.message,
+                )
                 failures[key] = failures.get(key, 0) + 1
                 continue
             n_ok += 1
@@ -196,45 +206,74 @@ def main() -> None:
             near = (times >= t0 - reach) & (times <= t1 + reach)
             free.append(not any(collides(world, x, n) for x, n in zip(np.vstack([X, mids]), near)))
             if args.execute:
-                scene = Scene(chairs=chairs, particles=np.zeros((0, 2)), seed=args.seed + s,
-                              base_start=tuple(state[:3]), arm_start=tuple(state[3:]))
+                scene = Scene(
+                    chairs=chairs,
+                    particles=np.zeros((0, 2)),
+                    seed=args.seed + s,
+                    base_start=tuple(state[:3]),
+                    arm_start=tuple(state[3:]),
+                )
                 executed.append(execute(r, scene, reach, kin, args.delay, args.hold))
             state = X[-1]
     world.close()
 
     def stats(v):
-        return f"median {1e3 * np.median(v):.0f} ms, p90 {1e3 * np.percentile(v, 90):.0f} ms (n = {len(v)})" if v else "n = 0"
+        return (
+            f"median {1e3 * np.median(v):.0f} ms, p90 {1e3 * np.percentile(v, 90):.0f} ms (n = {len(v)})"
+            if v
+            else "n = 0"
+        )
 
-    print(f"cold solve (every constraint, no warm start): wall {stats(cold)}; CPU {stats(cold_cpu)}; "
-          f"iterations median {np.median(iters) if iters else 0:.0f}")
-    print(f"warm re-plan (2 cm / 0.02 rad drift):        wall {stats(warm)}; CPU {stats(warm_cpu)}; "
-          f"iterations median {np.median(warm_iters) if warm_iters else 0:.0f}")
+    print(
+        f"cold solve (every constraint, no warm start): wall {stats(cold)}; CPU {stats(cold_cpu)}; "
+        f"iterations median {np.median(iters) if iters else 0:.0f}"
+    )
+    print(
+        f"warm re-plan (2 cm / 0.02 rad drift):        wall {stats(warm)}; CPU {stats(warm_cpu)}; "
+        f"iterations median {np.median(warm_iters) if warm_iters else 0:.0f}"
+    )
     if profiles:  # where the cold solves' CPU time went
         steps = ("place_base", "reference", "guess", "rows", "solve", "check")
-        print("cold breakdown, median CPU ms per plan: " + ", ".join(f"{k} {1e3 * np.median([q[k] for q in profiles]):.1f}" for k in steps))
+        print(
+            "cold breakdown, median CPU ms per plan: "
+            + ", ".join(f"{k} {1e3 * np.median([q[k] for q in profiles]):.1f}" for k in steps)
+        )
         rounds = [len(q["iterations"]) for q in profiles]
         per_iter = [q["solve"] / max(sum(q["iterations"]), 1) for q in profiles]
-        print(f"  outer rounds: median {np.median(rounds):.0f}, max {max(rounds)}, one round in {np.mean(np.array(rounds) == 1):.0%}; "
-              f"iterations per solver call median {np.median([i for q in profiles for i in q['iterations']]):.0f}; "
-              f"CPU per iteration median {1e3 * np.median(per_iter):.1f} ms")
+        print(
+            f"  outer rounds: median {np.median(rounds):.0f}, max {max(rounds)}, one round in "
+            f"{np.mean(np.array(rounds) == 1):.0%}; "
+            f"iterations per solver call median {np.median([i for q in profiles for i in q['iterations']]):.0f}; "
+            f"CPU per iteration median {1e3 * np.median(per_iter):.1f} ms"
+        )
     print(f"success: {n_ok}/{n} = {100 * n_ok / max(n, 1):.0f} %; failures by reason: {failures}")
-    print(f"planned among the wipes that pass the reachability test (wipe_trajopt.reference.reachable, the "
-          f"planner's filter): {passed_ok}/{passed} = {100 * passed_ok / max(passed, 1):.0f} %")
+    print(
+        f"planned among the wipes that pass the reachability test (wipe_trajopt.reference.reachable, the "
+        f"planner's filter): {passed_ok}/{passed} = {100 * passed_ok / max(passed, 1):.0f} %"
+    )
     if violations:
         print(f"largest constraint violation over successes: {max(violations):.2e} (tolerance 1e-3)")
         print(f"largest pad position error in the contact phase: {100 * max(contact):.2f} cm")
         print(f"collision-free in PyBullet replay: {sum(free)}/{len(free)}")
     if executed:
-        track, f_away, hits = (np.array([e[0] for e in executed]), np.array([e[1] for e in executed]), [e[2] for e in executed])
-        print(f"executed by the controller in PyBullet: {len(executed)} plans; largest tracking error median "
-              f"{100 * np.median(track):.1f} cm, max {100 * track.max():.1f} cm, over 2 cm in {np.sum(track > 0.02)}; "
-              f"F/T reading away from contact max {f_away.max():.1f} N (over 25 N in {np.sum(f_away > 25)}); "
-              f"without unwanted contact {sum(not h for h in hits)}/{len(hits)} {[sorted(h) for h in hits if h]}")
+        track, f_away, hits = (
+            np.array([e[0] for e in executed]),
+            np.array([e[1] for e in executed]),
+            [e[2] for e in executed],
+        )
+        print(
+            f"executed by the controller in PyBullet: {len(executed)} plans; largest tracking error median "
+            f"{100 * np.median(track):.1f} cm, max {100 * track.max():.1f} cm, over 2 cm in {np.sum(track > 0.02)}; "
+            f"F/T reading away from contact max {f_away.max():.1f} N (over 25 N in {np.sum(f_away > 25)}); "
+            f"without unwanted contact {sum(not h for h in hits)}/{len(hits)} {[sorted(h) for h in hits if h]}"
+        )
         rms, landed, peak = (np.array([e[i] for e in executed]) for i in (3, 4, 5))
-        print(f"  normal force at 10 N (measurements {1e3 * args.delay:.0f} ms late, a command every {args.hold} "
-              f"physics steps): RMS error over the contact phase once ramped up median {np.median(rms):.2f} N, "
-              f"max {rms.max():.2f} N, within 1.5 N in {np.sum(rms <= 1.5)}/{len(rms)}; from 0.5 s in median "
-              f"{np.nanmedian(landed):.2f} N; contact force peak max {peak.max():.1f} N")
+        print(
+            f"  normal force at 10 N (measurements {1e3 * args.delay:.0f} ms late, a command every {args.hold} "
+            f"physics steps): RMS error over the contact phase once ramped up median {np.median(rms):.2f} N, "
+            f"max {rms.max():.2f} N, within 1.5 N in {np.sum(rms <= 1.5)}/{len(rms)}; from 0.5 s in median "
+            f"{np.nanmedian(landed):.2f} N; contact force peak max {peak.max():.1f} N"
+        )
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ from wipe_sim import robot
 from wipe_sim.world import CameraParams, Scene, World
 
 BASE_AT_TABLE = (0.15, 0.0, 0.0)
-NODE_CAMERA = CameraParams(width=160, height=120)   # the sim node's default
+NODE_CAMERA = CameraParams(width=160, height=120)  # the sim node's default
 
 
 def timed(fn, repeats: int) -> float:
@@ -41,8 +41,12 @@ def timed(fn, repeats: int) -> float:
 def node_loop_rtf(world: World, seconds: float) -> float:
     """Simulated seconds per wall second of the node's schedule (no ROS)."""
     rates = {"state": 120.0, "camera": 5.0, "lidar": 5.0, "truth": 2.0}
-    outputs = {"state": lambda: (world.joint_state(), world.base_pose(), world.wrench()),
-               "camera": world.camera, "lidar": world.lidar, "truth": world.dirt_mask}
+    outputs = {
+        "state": lambda: (world.joint_state(), world.base_pose(), world.wrench()),
+        "camera": world.camera,
+        "lidar": world.lidar,
+        "truth": world.dirt_mask,
+    }
     due = dict.fromkeys(rates, 0.0)
     t0, wall = world.time, time.perf_counter()
     while world.time - t0 < seconds:
@@ -69,18 +73,27 @@ def node_figures(seconds: float) -> list[tuple[str, float, str]]:
     rosenv.configure(rosenv.pick_domain_id())
     rows = []
     for rtf in (0.0, 1.0):
-        proc = subprocess.Popen([sys.executable, "-m", "wipe_sim.node", "--ros-args", "-p", f"real_time_factor:={rtf}"],
-                                env=rosenv.child_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "wipe_sim.node", "--ros-args", "-p", f"real_time_factor:={rtf}"],
+            env=rosenv.child_env(),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         rclpy.init()
         node = rclpy.create_node("bench_world_probe")
         clock, arrivals = [], []
-        node.create_subscription(Clock, "/clock", lambda m: clock.append(
-            (time.perf_counter(), m.clock.sec + 1e-9 * m.clock.nanosec)), 10)
+        node.create_subscription(
+            Clock, "/clock", lambda m: clock.append((time.perf_counter(), m.clock.sec + 1e-9 * m.clock.nanosec)), 10
+        )
         node.create_subscription(JointState, "/joint_states", lambda m: arrivals.append(time.perf_counter()), 10)
-        frames = []                              # subscribe to every render: the node skips unwatched ones
-        for topic, kind in (("/camera/color/image_raw", Image), ("/camera/depth/image_raw", Image),
-                            ("/camera/camera_info", CameraInfo), ("/lidar/points", PointCloud2),
-                            ("/sim/dirt_truth", Image)):
+        frames = []  # subscribe to every render: the node skips unwatched ones
+        for topic, kind in (
+            ("/camera/color/image_raw", Image),
+            ("/camera/depth/image_raw", Image),
+            ("/camera/camera_info", CameraInfo),
+            ("/lidar/points", PointCloud2),
+            ("/sim/dirt_truth", Image),
+        ):
             node.create_subscription(kind, topic, lambda m: frames.append(m), qos_profile_sensor_data)
         while not clock:
             rclpy.spin_once(node, timeout_sec=0.1)
@@ -120,16 +133,27 @@ def main() -> None:
         rows.append((f"physics step, {n} {task} resting", timed(w.step, 10 * args.repeats), "ms"))
         # A dense patch right in the pad's path (table frame x 0.20-0.30, a 30 cm swath).
         g = np.stack(np.meshgrid(np.arange(0.22, 0.32, 0.012), np.arange(0.36, 0.64, 0.012)), -1).reshape(-1, 2)
-        w.reset(Scene(task=task, seed=0, base_start=BASE_AT_TABLE,
-                      particles=np.r_[g, w.dirt_table_frame()[0][: n - len(g), :2]]))
-        w.sweep_pad((0.75, 0.0), (0.76, 0.0))               # reach the start first (not timed)
+        w.reset(
+            Scene(
+                task=task,
+                seed=0,
+                base_start=BASE_AT_TABLE,
+                particles=np.r_[g, w.dirt_table_frame()[0][: n - len(g), :2]],
+            )
+        )
+        w.sweep_pad((0.75, 0.0), (0.76, 0.0))  # reach the start first (not timed)
         steps0, wall = w.time, time.perf_counter()
         w.sweep_pad((0.78, 0.0), (1.08, 0.0), depth=0.003)
         per_step = (time.perf_counter() - wall) / ((w.time - steps0) * w.physics.hz)
         rows.append((f"physics step, {len(w.dirt)} {task}, pad sweeping {len(g)} of them", 1e3 * per_step, "ms"))
         w.reset(Scene(task=task, seed=0))
-        rows.append((f"real-time factor, node schedule (camera 160x120), {len(w.dirt)} {task}",
-                     node_loop_rtf(w, args.seconds), "x"))
+        rows.append(
+            (
+                f"real-time factor, node schedule (camera 160x120), {len(w.dirt)} {task}",
+                node_loop_rtf(w, args.seconds),
+                "x",
+            )
+        )
         w.close()
     w = World(Scene(particles=np.zeros((0, 2)), base_start=BASE_AT_TABLE))
     forces = []

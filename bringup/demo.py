@@ -19,10 +19,9 @@ import threading
 import time
 from pathlib import Path
 
-from wipe_ros2cli import rosenv
-
 from bringup.supervisor import PARAMS_DIR, REPO, GraphProbe, NodeDied, NodeSpec, Supervisor
 from bringup.truth import Truth, cleaned, verdict
+from wipe_ros2cli import rosenv
 
 
 def node_specs(task: str, seed: int, rtf: float, gui: bool, overrides: dict[str, dict]) -> list[NodeSpec]:
@@ -33,9 +32,15 @@ def node_specs(task: str, seed: int, rtf: float, gui: bool, overrides: dict[str,
     along their velocities meanwhile)."""
     sim_time = {"use_sim_time": True}
     specs = [
-        NodeSpec("wipe_sim", "wipe_sim.node", [("topic", "/clock"), ("topic", "/camera/color/image_raw")],
-                 overrides={"task": task, "seed": seed, "real_time_factor": rtf, "gui": gui}),
-        NodeSpec("wipe_perception", "wipe_perception.node", [("topic", "/perception/dirt_mask")], overrides=sim_time, nice=10),
+        NodeSpec(
+            "wipe_sim",
+            "wipe_sim.node",
+            [("topic", "/clock"), ("topic", "/camera/color/image_raw")],
+            overrides={"task": task, "seed": seed, "real_time_factor": rtf, "gui": gui},
+        ),
+        NodeSpec(
+            "wipe_perception", "wipe_perception.node", [("topic", "/perception/dirt_mask")], overrides=sim_time, nice=10
+        ),
         NodeSpec("wipe_planner", "wipe_planner.node", [("service", "/planner/plan_wipe")], overrides=sim_time, nice=10),
         NodeSpec("wipe_trajopt", "wipe_trajopt.node", [("service", "/trajopt/plan")], overrides=sim_time, nice=10),
         NodeSpec("wipe_control", "wipe_control.node", [("action", "/control/execute")], overrides=sim_time),
@@ -59,6 +64,7 @@ class Recorder:
         from rclpy.qos import qos_profile_sensor_data
         from sensor_msgs.msg import Image
         from trajectory_msgs.msg import JointTrajectory
+
         from wipe_msgs.action import ExecuteTrajectory
         from wipe_msgs.msg import ObstacleArray, WipeAction
 
@@ -68,35 +74,53 @@ class Recorder:
         for topic in ("/perception/dirt_mask", "/sim/dirt_truth", "/camera/color/image_raw"):
             # Best effort accepts both reliable and best-effort (sensor data) publishers.
             node.create_subscription(Image, topic, lambda m, t=topic: self._store(t, m), qos_profile_sensor_data)
-        node.create_subscription(WipeAction, "/planner/wipe",
-                                 lambda m: self.wipes.append((m.x, m.y, m.theta, m.length)), 10)
+        node.create_subscription(
+            WipeAction, "/planner/wipe", lambda m: self.wipes.append((m.x, m.y, m.theta, m.length)), 10
+        )
         self.plans: list[dict] = []  # every trajectory the optimizer published, for replay and plots
         node.create_subscription(JointTrajectory, "/trajopt/trajectory", self._on_plan, 10)
         node.create_subscription(ObstacleArray, "/perception/obstacles", lambda m: self._store("obstacles", m), 1)
         # The controller's action feedback (20 Hz): force, setpoint and tracking error of each execution.
         self.executions: dict[bytes, list[tuple[float, float, float, float, bool]]] = {}
-        node.create_subscription(ExecuteTrajectory.Impl.FeedbackMessage, "/control/execute/_action/feedback",
-                                 self._on_execution, 100)
+        node.create_subscription(
+            ExecuteTrajectory.Impl.FeedbackMessage, "/control/execute/_action/feedback", self._on_execution, 100
+        )
 
     def _on_execution(self, msg) -> None:
         fb = msg.feedback
         with self.lock:
             self.executions.setdefault(bytes(msg.goal_id.uuid), []).append(
-                (fb.time_from_start, fb.force, fb.force_setpoint, fb.tracking_error, bool(fb.in_contact_phase)))
+                (fb.time_from_start, fb.force, fb.force_setpoint, fb.tracking_error, bool(fb.in_contact_phase))
+            )
 
     def _on_plan(self, msg) -> None:
         with self.lock:
-            self.plans.append({"joint_names": list(msg.joint_names),
-                               "t": [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points],
-                               "positions": [list(p.positions) for p in msg.points]})
+            self.plans.append(
+                {
+                    "joint_names": list(msg.joint_names),
+                    "t": [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points],
+                    "positions": [list(p.positions) for p in msg.points],
+                }
+            )
 
     def boxes(self) -> list[list]:
         """The latest /perception/obstacles as [id, centre x, y, z, size x, y, z] (m), world frame."""
         with self.lock:
             msg = self.latest.get("obstacles")
-        return [] if msg is None else [[b.id, *(round(float(v), 3) for v in (b.pose.position.x, b.pose.position.y,
-                                                                              b.pose.position.z, b.size.x, b.size.y, b.size.z))]
-                                       for b in msg.boxes]
+        return (
+            []
+            if msg is None
+            else [
+                [
+                    b.id,
+                    *(
+                        round(float(v), 3)
+                        for v in (b.pose.position.x, b.pose.position.y, b.pose.position.z, b.size.x, b.size.y, b.size.z)
+                    ),
+                ]
+                for b in msg.boxes
+            ]
+        )
 
     def take_plans(self) -> list[dict]:
         """Every trajectory published since the last call: joint names, times, positions."""
@@ -135,16 +159,27 @@ class GoalTimeout(TimeoutError):
         self.history = history
 
 
-def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: str, max_wipes: int,
-             out: Path, timeout: float, on_feedback=None, write_report: bool = True, truth=None) -> dict:
+def run_task(
+    node,
+    executor,
+    recorder: Recorder,
+    supervisor: Supervisor,
+    task: str,
+    max_wipes: int,
+    out: Path,
+    timeout: float,
+    on_feedback=None,
+    write_report: bool = True,
+    truth=None,
+) -> dict:
     """Send one /wipe_table goal, print its feedback, snapshot masks per wipe; return the metrics.
     ``on_feedback(feedback)`` also sees every feedback; ``write_report=False`` writes no files under
     ``out`` (benchmarks); with ``truth`` (:class:`bringup.truth.Truth`) each observation records the
     simulator's dirt counts (``World.dirt_summary``). Raises :class:`GoalTimeout` after ``timeout`` s."""
     import numpy as np
     from rclpy.action import ActionClient
-    from wipe_msgs.action import WipeTable
 
+    from wipe_msgs.action import WipeTable
     from wipe_perception.dirt_mask import iou
 
     client = ActionClient(node, WipeTable, "/wipe_table")
@@ -158,16 +193,25 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
         fb = fb_msg.feedback
         if on_feedback is not None:
             on_feedback(fb)
-        print(f"[demo] wipe {fb.wipe_index:2d} {fb.stage:8s} dirty px {fb.dirt_remaining:4d} "
-              f"metric {fb.metric:.3f}  ({time.monotonic() - t0:5.1f} s)", flush=True)
+        print(
+            f"[demo] wipe {fb.wipe_index:2d} {fb.stage:8s} dirty px {fb.dirt_remaining:4d} "
+            f"metric {fb.metric:.3f}  ({time.monotonic() - t0:5.1f} s)",
+            flush=True,
+        )
         if fb.stage == "observe":
             true_mask, perceived = recorder.image("/sim/dirt_truth"), recorder.image("/perception/dirt_mask")
-            history.append({"wipe": int(fb.wipe_index), "perceived_dirty_px": int(fb.dirt_remaining),
-                            "metric": float(fb.metric), "true_dirty_px": None if true_mask is None
-                            else int(np.count_nonzero(true_mask)), "time_s": time.monotonic() - t0,
-                            "iou": None if true_mask is None or perceived is None else iou(perceived, true_mask),
-                            "obstacles": recorder.boxes(),
-                            "truth_dirt": None if truth is None or truth.latest is None else truth.latest["dirt"]})
+            history.append(
+                {
+                    "wipe": int(fb.wipe_index),
+                    "perceived_dirty_px": int(fb.dirt_remaining),
+                    "metric": float(fb.metric),
+                    "true_dirty_px": None if true_mask is None else int(np.count_nonzero(true_mask)),
+                    "time_s": time.monotonic() - t0,
+                    "iou": None if true_mask is None or perceived is None else iou(perceived, true_mask),
+                    "obstacles": recorder.boxes(),
+                    "truth_dirt": None if truth is None or truth.latest is None else truth.latest["dirt"],
+                }
+            )
             snapshots.append((f"after wipe {fb.wipe_index}", perceived, true_mask))
 
     goal_future = client.send_goal_async(WipeTable.Goal(task=task, max_wipes=max_wipes), feedback_callback=feedback)
@@ -185,11 +229,18 @@ def run_task(node, executor, recorder: Recorder, supervisor: Supervisor, task: s
             raise GoalTimeout(f"{task}: no result within {timeout:.0f} s", history)
     result = result_future.result().result
     executor.spin_once(timeout_sec=0.2)
-    metrics = {"task": task, "success": bool(result.success), "message": result.message,
-               "wipes_used": int(result.wipes_used), "final_metric": float(result.final_metric),
-               "final_perceived_dirty_px": int(result.final_dirty_pixels),
-               "wall_time_s": round(time.monotonic() - t0, 1), "history": history,
-               "wipes": [list(map(float, w)) for w in recorder.wipes], "executions": recorder.take_executions()}
+    metrics = {
+        "task": task,
+        "success": bool(result.success),
+        "message": result.message,
+        "wipes_used": int(result.wipes_used),
+        "final_metric": float(result.final_metric),
+        "final_perceived_dirty_px": int(result.final_dirty_pixels),
+        "wall_time_s": round(time.monotonic() - t0, 1),
+        "history": history,
+        "wipes": [list(map(float, w)) for w in recorder.wipes],
+        "executions": recorder.take_executions(),
+    }
     true_mask = recorder.image("/sim/dirt_truth")
     if true_mask is not None:
         metrics["final_true_dirty_px"] = int(np.count_nonzero(true_mask))
@@ -240,8 +291,11 @@ def main(argv: list[str] | None = None) -> int:
 
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0"))
     rosenv.configure(domain)
-    print(f"[demo] ROS_DOMAIN_ID={domain}, discovery {os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}; "
-          f"report under {args.out}", flush=True)
+    print(
+        f"[demo] ROS_DOMAIN_ID={domain}, discovery {os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}; "
+        f"report under {args.out}",
+        flush=True,
+    )
 
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -270,13 +324,18 @@ def main(argv: list[str] | None = None) -> int:
                 code = 1
             else:
                 before = _fresh(executor, truth, None)
-                summary[task] = run_task(node, executor, recorder, supervisor, task, args.max_wipes,
-                                         args.out, args.timeout, truth=truth)
+                summary[task] = run_task(
+                    node, executor, recorder, supervisor, task, args.max_wipes, args.out, args.timeout, truth=truth
+                )
                 print(f"[demo] {task}: {summary[task]['message']}", flush=True)
                 after = _fresh(executor, truth, before)
                 if before is not None and after is not None:
-                    summary[task]["truth"] = {"cleaned": cleaned(task, before, after), "verdict": verdict(task, before, after),
-                                              "before": before, "after": after}
+                    summary[task]["truth"] = {
+                        "cleaned": cleaned(task, before, after),
+                        "verdict": verdict(task, before, after),
+                        "before": before,
+                        "after": after,
+                    }
                     print(f"[demo] {task}: {summary[task]['truth']['verdict']}", flush=True)
                 code |= 0 if summary[task]["success"] else 1
             if args.keep_running:
@@ -319,6 +378,7 @@ def spin_until(executor, done, seconds: float) -> bool:
 
 def _fresh(executor, truth: Truth, previous: dict | None, seconds: float = 10.0) -> dict | None:
     """A /sim/truth_summary newer than ``previous`` (any, where None), or None after ``seconds``."""
+
     def newer() -> bool:
         return truth.latest is not None and (previous is None or truth.latest["t"] > previous["t"])
 

@@ -21,8 +21,12 @@ def _draw_wipe(ax, wipe, table_size, color="tab:orange") -> None:
     x, y, theta, length = wipe
     sx, sy = 64 / table_size[0], 64 / table_size[1]
     d = np.array([np.cos(theta), np.sin(theta)])
-    ax.annotate("", xy=((x + length * d[0]) * sx, (y + length * d[1]) * sy), xytext=(x * sx, y * sy),
-                arrowprops={"arrowstyle": "->", "color": color, "lw": 1.5})
+    ax.annotate(
+        "",
+        xy=((x + length * d[0]) * sx, (y + length * d[1]) * sy),
+        xytext=(x * sx, y * sy),
+        arrowprops={"arrowstyle": "->", "color": color, "lw": 1.5},
+    )
     n = np.array([-d[1], d[0]]) * WIPER_LENGTH / 2
     ax.plot([(x - n[0]) * sx, (x + n[0]) * sx], [(y - n[1]) * sy, (y + n[1]) * sy], color=color, lw=2)
 
@@ -79,9 +83,12 @@ def execution_summary(run: dict) -> dict:
     """Peak force, RMS force error while the full setpoint is commanded, largest tracking error."""
     f, f_ref, err = (np.asarray(run[k], float) for k in ("force", "force_setpoint", "tracking_error"))
     pressing = np.asarray(run["in_contact"], bool) & (f_ref >= f_ref.max() - 1e-9) & (f_ref > 0)
-    return {"duration_s": float(run["t"][-1]), "max_force_n": float(f.max()),
-            "rms_force_error_n": float(np.sqrt(np.mean((f - f_ref)[pressing] ** 2))) if pressing.any() else None,
-            "max_tracking_error_m": float(err.max())}
+    return {
+        "duration_s": float(run["t"][-1]),
+        "max_force_n": float(f.max()),
+        "rms_force_error_n": float(np.sqrt(np.mean((f - f_ref)[pressing] ** 2))) if pressing.any() else None,
+        "max_tracking_error_m": float(err.max()),
+    }
 
 
 def plot_executions(executions: list[dict], path: Path, task: str) -> None:
@@ -110,23 +117,52 @@ def plot_executions(executions: list[dict], path: Path, task: str) -> None:
 
 
 def write_index(out: Path, summary: dict) -> None:
-    lines = ["# Demo report", "", "| task | success | wipes | final metric | perceived dirty px | true dirty px | wall s |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "# Demo report",
+        "",
+        "| task | success | wipes | final metric | perceived dirty px | true dirty px | wall s |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for task, m in summary.items():
-        lines.append(f"| {task} | {m['success']} | {m['wipes_used']} | {m['final_metric']:.3f} | "
-                     f"{m['final_perceived_dirty_px']} | {m.get('final_true_dirty_px', 'n/a')} | {m['wall_time_s']} |")
+        lines.append(
+            f"| {task} | {m['success']} | {m['wipes_used']} | {m['final_metric']:.3f} | "
+            f"{m['final_perceived_dirty_px']} | {m.get('final_true_dirty_px', 'n/a')} | {m['wall_time_s']} |"
+        )
     lines.append("")
     for task, m in summary.items():
         truth = m.get("truth", {}).get("verdict", "no ground truth received")
-        iou = (f"Perceived against true dirt, IoU per observation: median {m['iou_median']:.2f}, worst "
-               f"{m['iou_worst']:.2f}" if "iou_median" in m else "No true mask received: no IoU")
-        lines += [f"## {task}", "", m["message"], "", f"Ground truth: {truth}", "", iou, "", f"![masks]({task}/masks.png)", "",
-                  f"![dirt vs wipe]({task}/dirt_vs_wipe.png)", "", f"![camera]({task}/camera.png)", ""]
+        iou = (
+            f"Perceived against true dirt, IoU per observation: median {m['iou_median']:.2f}, worst "
+            f"{m['iou_worst']:.2f}"
+            if "iou_median" in m
+            else "No true mask received: no IoU"
+        )
+        lines += [
+            f"## {task}",
+            "",
+            m["message"],
+            "",
+            f"Ground truth: {truth}",
+            "",
+            iou,
+            "",
+            f"![masks]({task}/masks.png)",
+            "",
+            f"![dirt vs wipe]({task}/dirt_vs_wipe.png)",
+            "",
+            f"![camera]({task}/camera.png)",
+            "",
+        ]
         if m.get("executions"):
-            lines += ["| execution | s | peak force N | RMS force error N | max tool error cm |", "| --- | --- | --- | --- | --- |"]
+            lines += [
+                "| execution | s | peak force N | RMS force error N | max tool error cm |",
+                "| --- | --- | --- | --- | --- |",
+            ]
             for i, e in enumerate(m["execution_summary"]):
                 rms = "n/a" if e["rms_force_error_n"] is None else f"{e['rms_force_error_n']:.2f}"
-                lines.append(f"| {i + 1} | {e['duration_s']:.1f} | {e['max_force_n']:.1f} | {rms} | "
-                             f"{100 * e['max_tracking_error_m']:.1f} |")
+                lines.append(
+                    f"| {i + 1} | {e['duration_s']:.1f} | {e['max_force_n']:.1f} | {rms} | "
+                    f"{100 * e['max_tracking_error_m']:.1f} |"
+                )
             lines += ["", f"![execution]({task}/execution.png)", ""]
     (out / "report.md").write_text("\n".join(lines))

@@ -68,13 +68,19 @@ class GraphProbe:
         if kind == "topic":
             return self.node.count_publishers(name) > 0
         if kind == "service":
-            return any(n == name for node, ns in self._nodes()
-                       for n, _ in self.node.get_service_names_and_types_by_node(node, ns))
+            return any(
+                n == name
+                for node, ns in self._nodes()
+                for n, _ in self.node.get_service_names_and_types_by_node(node, ns)
+            )
         if kind == "action":
             from rclpy.action import get_action_server_names_and_types_by_node
 
-            return any(n == name for node, ns in self._nodes()
-                       for n, _ in get_action_server_names_and_types_by_node(self.node, node, ns))
+            return any(
+                n == name
+                for node, ns in self._nodes()
+                for n, _ in get_action_server_names_and_types_by_node(self.node, node, ns)
+            )
         raise ValueError(f"unknown readiness kind {kind!r}")
 
 
@@ -105,8 +111,14 @@ class Supervisor:
             self._logs[spec.name] = log
             self._started[spec.name] = time.monotonic()
             self.procs[spec.name] = subprocess.Popen(
-                spec.command(), cwd=REPO, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                start_new_session=True, preexec_fn=(lambda n=spec.nice: os.nice(n)) if spec.nice else None)
+                spec.command(),
+                cwd=REPO,
+                env=self.env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                preexec_fn=(lambda n=spec.nice: os.nice(n)) if spec.nice else None,
+            )
         t0 = time.monotonic()
         waiting = list(self.specs)
         while waiting:
@@ -116,8 +128,9 @@ class Supervisor:
                 waiting.remove(spec)
             if waiting and time.monotonic() - t0 > timeout:
                 missing = [f"{s.name}: {k} {n}" for s in waiting for k, n in s.ready if not self.probe.present(k, n)]
-                raise TimeoutError(f"not ready after {timeout:.0f} s (missing {'; '.join(missing)}); "
-                                   f"see the logs in {self.log_dir}")
+                raise TimeoutError(
+                    f"not ready after {timeout:.0f} s (missing {'; '.join(missing)}); see the logs in {self.log_dir}"
+                )
             if spin is not None:
                 spin(0.05)
             else:

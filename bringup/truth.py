@@ -44,24 +44,34 @@ def dirt_text(task: str, before: dict, after: dict) -> str:
 
 def contacts_text(after: dict) -> str:
     """Robot links other than the pad that touched the table, a chair, the bin or a box: onsets, seconds, peak."""
-    return ", ".join(f"{k} {c['onsets']}x {c['seconds']:.2f} s {c['peak_force']:.0f} N"
-                     for k, c in after["contacts"].items()) or "none"
+    return (
+        ", ".join(
+            f"{k} {c['onsets']}x {c['seconds']:.2f} s {c['peak_force']:.0f} N" for k, c in after["contacts"].items()
+        )
+        or "none"
+    )
 
 
 def force_text(after: dict) -> str:
     """The pad's largest normal force (PyBullet contacts, every physics step), on the table alone,
     and its steps above the limit."""
     over = after.get("over_limit") or {}
-    text = (f"largest pad normal force {after['peak_pad_force']:.1f} N "
-            f"({after.get('peak_pad_table_force', after['peak_pad_force']):.1f} N on the table alone)")
+    text = (
+        f"largest pad normal force {after['peak_pad_force']:.1f} N "
+        f"({after.get('peak_pad_table_force', after['peak_pad_force']):.1f} N on the table alone)"
+    )
     if not over.get("steps"):
         return text + f", never above {after.get('force_limit', 25.0):.0f} N"
-    return (text + f", above {after['force_limit']:.0f} N in {over['steps']} physics steps ({over['onsets']} times, "
-            f"the longest {1000 * over['longest_s']:.0f} ms)")
+    return (
+        text + f", above {after['force_limit']:.0f} N in {over['steps']} physics steps ({over['onsets']} times, "
+        f"the longest {1000 * over['longest_s']:.0f} ms)"
+    )
 
 
 def verdict(task: str, before: dict, after: dict) -> str:
     """One line: cleaned or not, the true dirt, the largest pad force and the unwanted contacts."""
     word = "table cleaned" if cleaned(task, before, after) else "table NOT cleaned"
-    return (f"{word}: {dirt_text(task, before, after)}; {force_text(after)}; "
-            f"other links touching the table, a chair or the bin: {contacts_text(after)}")
+    return (
+        f"{word}: {dirt_text(task, before, after)}; {force_text(after)}; "
+        f"other links touching the table, a chair or the bin: {contacts_text(after)}"
+    )

@@ -74,8 +74,13 @@ class AdmittanceGains:
     loop's 1.6 Hz crossover (k_e / 2πD)."""
 
     def __post_init__(self) -> None:
-        if not (self.mass > 0 and self.damping >= 0 and self.stiffness >= 0 and self.release_stiffness >= 0
-                and self.contact_stiffness >= 0):
+        if not (
+            self.mass > 0
+            and self.damping >= 0
+            and self.stiffness >= 0
+            and self.release_stiffness >= 0
+            and self.contact_stiffness >= 0
+        ):
             raise ValueError(f"admittance gains must be M > 0, D, K, k_c >= 0, got {self}")
         if not self.min_offset <= 0.0 <= self.max_offset:
             raise ValueError(f"need min_offset <= 0 <= max_offset, got {self.min_offset}, {self.max_offset}")
@@ -107,8 +112,9 @@ class NormalAdmittance:
             self.f_filtered += beta * (float(f_n) - self.f_filtered)
         return self.f_filtered
 
-    def step(self, f_n: float, f_ref: float, dt: float, pressing: bool, rest: float = 0.0,
-             f_ref_rate: float = 0.0) -> float:
+    def step(
+        self, f_n: float, f_ref: float, dt: float, pressing: bool, rest: float = 0.0, f_ref_rate: float = 0.0
+    ) -> float:
         """Advance by ``dt`` seconds with measured normal force ``f_n`` and setpoint ``f_ref`` (N).
 
         ``pressing`` selects ``K``: the contact-phase stiffness or the release stiffness; ``rest``
@@ -116,8 +122,10 @@ class NormalAdmittance:
         (N/s) is the setpoint's rate, fed forward while pressing (``contact_stiffness``).
         """
         if not (np.isfinite(f_n) and np.isfinite(f_ref) and np.isfinite(dt) and np.isfinite(f_ref_rate)) or dt < 0.0:
-            raise ValueError(f"admittance step needs finite inputs and dt >= 0, got f_n={f_n}, f_ref={f_ref}, "
-                             f"dt={dt}, f_ref_rate={f_ref_rate}")
+            raise ValueError(
+                f"admittance step needs finite inputs and dt >= 0, got f_n={f_n}, f_ref={f_ref}, "
+                f"dt={dt}, f_ref_rate={f_ref_rate}"
+            )
         if dt == 0.0:
             return self.d
         g = self.gains
@@ -128,7 +136,8 @@ class NormalAdmittance:
         # ḋ⁺ with d⁺ = d + dt ḋ⁺:  (M + dt D + dt² K) ḋ⁺ = M ḋ + dt (f_ref − f_n − K (d − rest) + D v_ff).
         v_ff = f_ref_rate / g.contact_stiffness if pressing and g.contact_stiffness > 0 else 0.0
         d_dot = (g.mass * self.d_dot + dt * (f_ref - f - K * (self.d - rest) + g.damping * v_ff)) / (
-            g.mass + dt * g.damping + dt * dt * K)
+            g.mass + dt * g.damping + dt * dt * K
+        )
         d_dot = float(np.clip(d_dot, -g.max_speed, g.max_speed))
         d = self.d + dt * d_dot
         if not g.min_offset <= d <= g.max_offset:  # at a limit: stop there (no wind-up of the rate)

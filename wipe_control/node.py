@@ -54,24 +54,49 @@ PARAMETERS = {
     "control_rate": (250.0, "control loop rate (Hz, wall clock)"),
     "feedback_rate": (20.0, "action feedback rate (Hz)"),
     "force_setpoint": (10.0, "normal force while wiping (N), used when a goal's setpoint is 0"),
-    "force_ramp": (ControllerConfig.force_ramp, "seconds for the force setpoint to rise from the force felt at the landing (or 0) at the contact start"),
-    "approach_offset": (ControllerConfig.approach_offset, "the pad arrives this far (m) above its planned path at the "
-                        "contact start and the admittance lowers it onto the table (a soft landing)"),
-    "force_window": (ControllerConfig.force_window, "seconds around the contact window in which the measured force "
-                     "drives the admittance (outside, the pad is in the air and the reading is ignored)"),
-    "landing_force": (ControllerConfig.landing_force, "force (N) at which a pad touching the table within force_window "
-                      "before the contact window counts as landed: pressing and the setpoint ramp start there"),
+    "force_ramp": (
+        ControllerConfig.force_ramp,
+        "seconds for the force setpoint to rise from the force felt at the landing (or 0) at the contact start",
+    ),
+    "approach_offset": (
+        ControllerConfig.approach_offset,
+        "the pad arrives this far (m) above its planned path at the "
+        "contact start and the admittance lowers it onto the table (a soft landing)",
+    ),
+    "force_window": (
+        ControllerConfig.force_window,
+        "seconds around the contact window in which the measured force "
+        "drives the admittance (outside, the pad is in the air and the reading is ignored)",
+    ),
+    "landing_force": (
+        ControllerConfig.landing_force,
+        "force (N) at which a pad touching the table within force_window "
+        "before the contact window counts as landed: pressing and the setpoint ramp start there",
+    ),
     "landing_time": (ControllerConfig.landing_time, "seconds the force must hold landing_force for a landing"),
-    "landing_height": (ControllerConfig.landing_height, "a landing needs the plan's pad within this (m) above its depth "
-                       "at the contact start"),
-    "hold_depth": (ControllerConfig.hold_depth, "while pressing, the admittance alone sets the pad's depth along the "
-                   "table normal (the plan's normal motion is dropped); false: plan + admittance offset"),
-    "level_pad": (ControllerConfig.level_pad, "near the contact, turn the pad's long side level with the table (the "
-                  "plan's roll dropped, its pitch kept)"),
-    "level_fade": (ControllerConfig.level_fade, "seconds over which level_pad fades out once it drives a joint to its limit"),
+    "landing_height": (
+        ControllerConfig.landing_height,
+        "a landing needs the plan's pad within this (m) above its depth at the contact start",
+    ),
+    "hold_depth": (
+        ControllerConfig.hold_depth,
+        "while pressing, the admittance alone sets the pad's depth along the "
+        "table normal (the plan's normal motion is dropped); false: plan + admittance offset",
+    ),
+    "level_pad": (
+        ControllerConfig.level_pad,
+        "near the contact, turn the pad's long side level with the table (the plan's roll dropped, its pitch kept)",
+    ),
+    "level_fade": (
+        ControllerConfig.level_fade,
+        "seconds over which level_pad fades out once it drives a joint to its limit",
+    ),
     "pad_half_size": (list(ControllerConfig.pad_half_size), "half extents (m) of the pad's face along wiper x and y"),
     "force_limit": (25.0, "abort above this normal force (N) held for force_limit_hold"),
-    "force_limit_hold": (0.03, "seconds the force must stay above force_limit before the abort (impacts read high for ms)"),
+    "force_limit_hold": (
+        0.03,
+        "seconds the force must stay above force_limit before the abort (impacts read high for ms)",
+    ),
     "watchdog_timeout": (0.2, "abort when joint states, base pose or wrench are older than this (s, wall clock)"),
     "tracking_error_bound": (0.05, "abort when the end-effector position error exceeds this near the table (m)"),
     "transit_tracking_error_bound": (0.15, "the same bound while the pad is in the air, away from the table (m)"),
@@ -85,8 +110,11 @@ PARAMETERS = {
     "max_offset": (AdmittanceGains.max_offset, "largest pad offset into the table (m)"),
     "min_offset": (AdmittanceGains.min_offset, "largest pad offset away from the table (m, negative)"),
     "max_offset_speed": (AdmittanceGains.max_speed, "largest pad offset rate (m/s)"),
-    "contact_stiffness": (AdmittanceGains.contact_stiffness, "expected contact stiffness k_c (N/m): the pad moves in at "
-                          "the setpoint's rate / k_c while it ramps (0: no feedforward)"),
+    "contact_stiffness": (
+        AdmittanceGains.contact_stiffness,
+        "expected contact stiffness k_c (N/m): the pad moves in at "
+        "the setpoint's rate / k_c while it ramps (0: no feedforward)",
+    ),
     "force_cutoff_hz": (AdmittanceGains.force_cutoff_hz, "low-pass cut-off on the measured force (Hz, 0: off)"),
     "base_k_x": (UnicycleGains.k_x, "base along-track gain (1/s)"),
     "base_k_y": (UnicycleGains.k_y, "base cross-track gain (1/m^2)"),
@@ -94,17 +122,28 @@ PARAMETERS = {
     "max_linear": (UnicycleGains.max_linear, "base forward speed limit (m/s)"),
     "max_angular": (UnicycleGains.max_angular, "base yaw rate limit (rad/s)"),
     "ik_damping": (ControllerConfig.ik_damping, "largest damping of the least-squares steps to arm joints"),
-    "ik_singular_threshold": (ControllerConfig.ik_singular_threshold, "arm Jacobian singular value below which damping starts"),
+    "ik_singular_threshold": (
+        ControllerConfig.ik_singular_threshold,
+        "arm Jacobian singular value below which damping starts",
+    ),
     "ik_iterations": (ControllerConfig.ik_iterations, "Gauss-Newton steps per control tick for the arm target"),
     "interpolation": (ControllerConfig.interpolation, "trajectory interpolation: linear | cubic"),
     "arm_compensates_base": (True, "the arm absorbs the base pose error so the pad stays on its path"),
-    "slow_down_error": (list(ControllerConfig.slow_down_error), "tool errors (m) between which the trajectory clock "
-                        "slows from real time to min_time_scale, so a lagging robot catches up"),
+    "slow_down_error": (
+        list(ControllerConfig.slow_down_error),
+        "tool errors (m) between which the trajectory clock "
+        "slows from real time to min_time_scale, so a lagging robot catches up",
+    ),
     "min_time_scale": (ControllerConfig.min_time_scale, "slowest rate of the trajectory clock (0 < s <= 1)"),
-    "base_smoothing": (ControllerConfig.base_smoothing, "width (s) of the moving average of the plan the base tracks "
-                       "(the plan's velocity steps at its knots become ramps); 0: the plan itself"),
-    "base_error_filter": (ControllerConfig.base_error_filter, "time constant (s) of the low-pass on the base pose "
-                          "error the arm makes up for (0: none)"),
+    "base_smoothing": (
+        ControllerConfig.base_smoothing,
+        "width (s) of the moving average of the plan the base tracks "
+        "(the plan's velocity steps at its knots become ramps); 0: the plan itself",
+    ),
+    "base_error_filter": (
+        ControllerConfig.base_error_filter,
+        "time constant (s) of the low-pass on the base pose error the arm makes up for (0: none)",
+    ),
     "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
 }
 
@@ -148,18 +187,25 @@ class ControlNode(Node):
             raise ValueError("control_rate and feedback_rate must be > 0 and retract_distance >= 0")
         self.config = ControllerConfig(
             admittance=AdmittanceGains(
-                mass=p["admittance_mass"], damping=p["admittance_damping"], stiffness=p["admittance_stiffness"],
-                release_stiffness=p["release_stiffness"], max_offset=p["max_offset"], min_offset=p["min_offset"],
-                max_speed=p["max_offset_speed"], force_cutoff_hz=p["force_cutoff_hz"],
+                mass=p["admittance_mass"],
+                damping=p["admittance_damping"],
+                stiffness=p["admittance_stiffness"],
+                release_stiffness=p["release_stiffness"],
+                max_offset=p["max_offset"],
+                min_offset=p["min_offset"],
+                max_speed=p["max_offset_speed"],
+                force_cutoff_hz=p["force_cutoff_hz"],
                 contact_stiffness=p["contact_stiffness"],
             ),
             base=UnicycleGains(p["base_k_x"], p["base_k_y"], p["base_k_psi"], p["max_linear"], p["max_angular"]),
             safety=SafetyLimits(
-                force_limit=p["force_limit"], force_limit_hold=p["force_limit_hold"],
+                force_limit=p["force_limit"],
+                force_limit_hold=p["force_limit_hold"],
                 watchdog_timeout=p["watchdog_timeout"],
                 tracking_error_bound=p["tracking_error_bound"],
                 transit_tracking_error_bound=p["transit_tracking_error_bound"],
-                contact_margin=p["contact_margin"], first_message_timeout=p["first_message_timeout"],
+                contact_margin=p["contact_margin"],
+                first_message_timeout=p["first_message_timeout"],
             ),
             force_ramp=p["force_ramp"],
             force_window=p["force_window"],
@@ -204,8 +250,12 @@ class ControlNode(Node):
         self.active: Execution | None = None
         self.busy = False  # a goal is accepted and not finished
         self.server = ActionServer(
-            self, ExecuteTrajectory, "/control/execute", self.execute,
-            goal_callback=self.on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
+            self,
+            ExecuteTrajectory,
+            "/control/execute",
+            self.execute,
+            goal_callback=self.on_goal,
+            cancel_callback=lambda _: CancelResponse.ACCEPT,
         )
         self.timer = self.create_timer(1.0 / p["control_rate"], self.tick, clock=self.steady)
         self.get_logger().info(f"wipe_control ready: /control/execute, loop {p['control_rate']:.0f} Hz")
@@ -274,8 +324,14 @@ class ControlNode(Node):
         velocities = np.array([pt.velocities for pt in points], dtype=float) if all(have_vel) and points else None
         setpoint = request.force_setpoint if request.force_setpoint != 0.0 else self.p["force_setpoint"]
         return validate_goal(
-            list(traj.joint_names), times, positions, velocities, (request.contact_start, request.contact_end),
-            setpoint, self.config.safety.force_limit, self.kin.position_limits,
+            list(traj.joint_names),
+            times,
+            positions,
+            velocities,
+            (request.contact_start, request.contact_end),
+            setpoint,
+            self.config.safety.force_limit,
+            self.kin.position_limits,
         )
 
     async def execute(self, goal_handle) -> ExecuteTrajectory.Result:
@@ -310,8 +366,10 @@ class ControlNode(Node):
         result.rms_force_error = stats.rms_force_error
         result.max_force = stats.max_force
         {"succeeded": goal_handle.succeed, "canceled": goal_handle.canceled}.get(status, goal_handle.abort)()
-        line = (f"goal {status}: {result.message}; RMS force error {stats.rms_force_error:.2f} N, "
-                f"peak {stats.max_force:.1f} N")
+        line = (
+            f"goal {status}: {result.message}; RMS force error {stats.rms_force_error:.2f} N, "
+            f"peak {stats.max_force:.1f} N"
+        )
         if result.success:  # two call sites: rclpy forbids one site logging at two severities
             self.get_logger().info(line)
         else:
@@ -360,8 +418,11 @@ class ControlNode(Node):
         if wall - run.last_feedback >= 1.0 / self.p["feedback_rate"]:
             run.last_feedback = wall
             fb = ExecuteTrajectory.Feedback(
-                time_from_start=t, tracking_error=out.tracking_error, force=out.force,
-                force_setpoint=out.force_ref, in_contact_phase=out.in_contact_phase,
+                time_from_start=t,
+                tracking_error=out.tracking_error,
+                force=out.force,
+                force_setpoint=out.force_ref,
+                in_contact_phase=out.in_contact_phase,
             )
             run.handle.publish_feedback(fb)
         if t >= ctrl.duration:

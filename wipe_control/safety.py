@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from wipe_sim.robot import ARM_JOINT_NAMES as ARM_JOINTS
-from wipe_sim.robot import BASE_JOINT_NAMES as BASE_JOINTS
+from wipe_sim.robot import ARM_JOINT_NAMES as ARM_JOINTS  # noqa: F401 (the controller's joint names)
+from wipe_sim.robot import BASE_JOINT_NAMES as BASE_JOINTS  # noqa: F401
 from wipe_sim.robot import JOINT_NAMES as STATE_JOINTS  # x = (r_x, r_y, ψ, q1..q7) of paper §V
 
 
@@ -157,9 +157,15 @@ class SafetyLimits:
     that has just started may still be discovering its publishers."""
 
     def __post_init__(self) -> None:
-        if not (self.force_limit > 0 and self.force_limit_hold >= 0 and self.watchdog_timeout > 0 and self.tracking_error_bound > 0
-                and self.transit_tracking_error_bound > 0 and self.contact_margin >= 0
-                and self.first_message_timeout > 0):
+        if not (
+            self.force_limit > 0
+            and self.force_limit_hold >= 0
+            and self.watchdog_timeout > 0
+            and self.tracking_error_bound > 0
+            and self.transit_tracking_error_bound > 0
+            and self.contact_margin >= 0
+            and self.first_message_timeout > 0
+        ):
             raise ValueError(f"safety limits must be positive, got {self}")
 
 
@@ -196,8 +202,10 @@ class SafetyMonitor:
         if abs(force) > self.limits.force_limit:
             self.over_since = now if self.over_since is None else self.over_since
             if now - self.over_since >= self.limits.force_limit_hold:
-                return (f"normal force {force:.1f} N exceeds the limit of {self.limits.force_limit} N "
-                        f"(for {now - self.over_since:.3f} s)")
+                return (
+                    f"normal force {force:.1f} N exceeds the limit of {self.limits.force_limit} N "
+                    f"(for {now - self.over_since:.3f} s)"
+                )
         else:
             self.over_since = None
         bound = self.limits.tracking_error_bound if near_table else self.limits.transit_tracking_error_bound

@@ -311,12 +311,24 @@ class ControllerConfig:
     corners give the deepest face point for ``hold_depth``."""
 
     def __post_init__(self) -> None:
-        if (self.ik_iterations < 1 or self.ik_damping < 0 or self.ik_singular_threshold <= 0 or self.force_ramp < 0
-                or self.force_window < 0 or self.approach_offset < 0 or not 0 < self.min_time_scale <= 1
-                or self.start_blend < 0 or self.base_smoothing < 0 or self.base_error_filter < 0
-                or self.landing_force <= 0 or min(self.pad_half_size) < 0 or self.landing_time < 0
-                or self.landing_height < 0 or self.level_fade < 0
-                or not 0 <= self.slow_down_error[0] < self.slow_down_error[1]):
+        if (
+            self.ik_iterations < 1
+            or self.ik_damping < 0
+            or self.ik_singular_threshold <= 0
+            or self.force_ramp < 0
+            or self.force_window < 0
+            or self.approach_offset < 0
+            or not 0 < self.min_time_scale <= 1
+            or self.start_blend < 0
+            or self.base_smoothing < 0
+            or self.base_error_filter < 0
+            or self.landing_force <= 0
+            or min(self.pad_half_size) < 0
+            or self.landing_time < 0
+            or self.landing_height < 0
+            or self.level_fade < 0
+            or not 0 <= self.slow_down_error[0] < self.slow_down_error[1]
+        ):
             raise ValueError(
                 f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
                 f"force_window, approach_offset, start_blend, base_smoothing, base_error_filter, pad_half_size >= 0, "
@@ -363,7 +375,10 @@ class WipeController:
         self.safety = SafetyMonitor(config.safety, streams, start)
         self.n_press = -np.asarray(config.table_normal, dtype=float) / np.linalg.norm(config.table_normal)
         # Targets stay a hair inside the limits, so a driver parsing the URDF to other last bits accepts them.
-        self.q_lower, self.q_upper = kinematics.position_limits[0][ARM] + 1e-9, kinematics.position_limits[1][ARM] - 1e-9
+        self.q_lower, self.q_upper = (
+            kinematics.position_limits[0][ARM] + 1e-9,
+            kinematics.position_limits[1][ARM] - 1e-9,
+        )
         self._start: tuple[float, np.ndarray] | None = None  # (t, arm minus plan) at the first tick
         self._base_error: np.ndarray | None = None  # low-passed base pose error (x, y, yaw)
         hx, hy = config.pad_half_size
@@ -454,7 +469,9 @@ class WipeController:
         depth = self._deepest(p_ref, R_ref)  # the commanded pad's deepest face point
         # Pressing starts at the contact window or at a landing felt before it (``landing_force``),
         # the setpoint ramping from the force measured then, and lasts to the window's end.
-        touching = feel and t < t0 and f_n >= cfg.landing_force and plan_depth >= self._depth_at_contact - cfg.landing_height
+        touching = (
+            feel and t < t0 and f_n >= cfg.landing_force and plan_depth >= self._depth_at_contact - cfg.landing_height
+        )
         if not touching:
             self._touching_since = None
         elif self._touching_since is None:
@@ -476,8 +493,17 @@ class WipeController:
             self.admittance.d += self._hold
             self._hold = hold_before = 0.0
         approaching = feel and t < t0 and not pressing
-        d = self.admittance.step(f_n if feel else 0.0, f_ref, dt, pressing=pressing,
-                                 rest=-cfg.approach_offset if approaching else 0.0, f_ref_rate=f_ref_rate) + self._hold
+        d = (
+            self.admittance.step(
+                f_n if feel else 0.0,
+                f_ref,
+                dt,
+                pressing=pressing,
+                rest=-cfg.approach_offset if approaching else 0.0,
+                f_ref_rate=f_ref_rate,
+            )
+            + self._hold
+        )
         # The arm goes where the pad must be given where the base *is*: Gauss-Newton steps at the
         # base's pose, Δq_arm = J_arm⁺ [p_ref + d n − p; log(R_ref Rᵀ)], so a base lagging its plan (it
         # cannot move sideways, eq. (6)) is absorbed by the arm, and the admittance offset d moves

@@ -108,8 +108,9 @@ def inflate(mask: np.ndarray, px: int = 2) -> np.ndarray:
     return cv2.dilate(mask, np.ones((2 * px + 1, 2 * px + 1), np.uint8))
 
 
-def table_points(depth, K, T_world_cam, table_pose, pixel_mask=None, max_height: float = 0.03,
-                 below_tol: float = 0.01) -> np.ndarray:
+def table_points(
+    depth, K, T_world_cam, table_pose, pixel_mask=None, max_height: float = 0.03, below_tol: float = 0.01
+) -> np.ndarray:
     """Table-frame points (N, 3) of the selected pixels that lie on the table top.
 
     A point is on the table when its height above the surface is in [-below_tol, max_height]
@@ -147,8 +148,18 @@ def seen_cells(depth, K, T_world_cam, table_pose, table_size, shape=MASK_SHAPE, 
         return inside & (np.abs(np.asarray(depth)[v, u] - z) <= tol)
 
 
-def dirt_mask(rgb, depth, K, T_world_cam, table_pose, table_size, hsv_ranges, inflate_px: int = 2,
-              max_height: float = 0.03, shape=MASK_SHAPE) -> np.ndarray:
+def dirt_mask(
+    rgb,
+    depth,
+    K,
+    T_world_cam,
+    table_pose,
+    table_size,
+    hsv_ranges,
+    inflate_px: int = 2,
+    max_height: float = 0.03,
+    shape=MASK_SHAPE,
+) -> np.ndarray:
     """The perceived, inflated 64×64 dirt mask (uint8, 255 = dirty) from one RGB-D frame.
 
     ``K`` is the 3×3 intrinsic matrix, ``T_world_cam`` the 4×4 pose of the optical frame in the
@@ -175,8 +186,9 @@ def visible_cells(depth, K, T_world_cam, table_pose, table_size, shape=MASK_SHAP
     Lets a caller restrict a comparison, or trust a clean verdict, to the part of the table in view.
     """
     p_table = table_points(depth, K, T_world_cam, table_pose, None)
-    return (rasterize(p_table[:, :2], table_size, shape) > 0) | seen_cells(depth, K, T_world_cam, table_pose,
-                                                                           table_size, shape)
+    return (rasterize(p_table[:, :2], table_size, shape) > 0) | seen_cells(
+        depth, K, T_world_cam, table_pose, table_size, shape
+    )
 
 
 class DirtMap:

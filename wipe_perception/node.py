@@ -4,9 +4,11 @@
 
 Subscribes /camera/color/image_raw (rgb8), /camera/depth/image_raw (32FC1, metres),
 /camera/camera_info, /lidar/points (PointCloud2 in ``lidar_link``), /odom (the base pose in the
-world) and /joint_states (for the arm self-filter of the obstacle clouds). Sensor poses are the base pose at the sensor's stamp composed with the URDF's fixed mounts
+world) and /joint_states (for the arm self-filter of the obstacle clouds). Sensor poses are the
+base pose at the sensor's stamp composed with the URDF's fixed mounts
 (``wipe_sim.robot``). Obstacles come from the LiDAR sweep together with the last depth image's
-points (the mast camera sees over what blocks the base LiDAR; ``camera_depth_stride`` 0: LiDAR only). Publishes /perception/dirt_mask (mono8 64×64, frame ``table``, stamped with
+points (the mast camera sees over what blocks the base LiDAR; ``camera_depth_stride`` 0: LiDAR
+only). Publishes /perception/dirt_mask (mono8 64×64, frame ``table``, stamped with
 its camera frame), /perception/obstacles (wipe_msgs/ObstacleArray, frame ``world``: boxes fitted to
 the obstacle points of every sweep until a later ray passes through them,
 :mod:`wipe_perception.obstacle_map`; the points themselves on /perception/obstacle_points) and
@@ -36,8 +38,8 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointFie
 from std_msgs.msg import ColorRGBA, Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
-from wipe_msgs.msg import ObstacleArray, ObstacleBox
 
+from wipe_msgs.msg import ObstacleArray, ObstacleBox
 from wipe_perception import dirt_mask as dm
 from wipe_perception import obstacle_map as om
 from wipe_perception import obstacles as ob
@@ -54,21 +56,37 @@ TASKS = ("all", "crumbs", "spills")
 PARAMETERS = {
     # name: (default, description)
     "task": ("all", "which dirt the mask shows: all | crumbs | spills"),
-    "crumbs_hsv": (CRUMBS_HSV, "HSV ranges of crumbs, 6 numbers per range: h_lo s_lo v_lo h_hi s_hi v_hi "
-                   "(OpenCV: H 0-179, S and V 0-255; h_lo > h_hi wraps through red)"),
+    "crumbs_hsv": (
+        CRUMBS_HSV,
+        "HSV ranges of crumbs, 6 numbers per range: h_lo s_lo v_lo h_hi s_hi v_hi "
+        "(OpenCV: H 0-179, S and V 0-255; h_lo > h_hi wraps through red)",
+    ),
     "spills_hsv": (SPILLS_HSV, "HSV ranges of spills, same layout as crumbs_hsv"),
-    "inflate_px": (0, "dilate the detected dirt by this many mask pixels (0: the mask is the detected dirt; "
-                      "the planner inflates it by 2 px for the policy, paper §VI)"),
+    "inflate_px": (
+        0,
+        "dilate the detected dirt by this many mask pixels (0: the mask is the detected dirt; "
+        "the planner inflates it by 2 px for the policy, paper §VI)",
+    ),
     "max_dirt_height": (0.03, "dirty points up to this height (m) above the table top count as on the table"),
     "min_table_in_view": (0.9, "warn when a smaller fraction of the table's cells is in the camera's view"),
-    "min_obstacle_depth": (ob.ObstacleParams.min_depth, "obstacles other than chairs are at least this deep (m) "
-                                                        "behind the side the sensors saw"),
-    "memory": (True, "cells out of view keep their last observation (wipe_perception.dirt_mask.DirtMap); "
-                     "false: each mask is one frame's, cells out of view read clean. /perception/clear_map forgets"),
-    "obstacle_memory": (True, "obstacle points outlive their sweep until a later ray passes through them "
-                              "(wipe_perception.obstacle_map.ObstacleMemory); false: each sweep's boxes alone"),
-    "obstacle_rate": (2.0, "boxes are fitted and published at most this often (Hz, sim time; every sweep "
-                           "updates the memory)"),
+    "min_obstacle_depth": (
+        ob.ObstacleParams.min_depth,
+        "obstacles other than chairs are at least this deep (m) behind the side the sensors saw",
+    ),
+    "memory": (
+        True,
+        "cells out of view keep their last observation (wipe_perception.dirt_mask.DirtMap); "
+        "false: each mask is one frame's, cells out of view read clean. /perception/clear_map forgets",
+    ),
+    "obstacle_memory": (
+        True,
+        "obstacle points outlive their sweep until a later ray passes through them "
+        "(wipe_perception.obstacle_map.ObstacleMemory); false: each sweep's boxes alone",
+    ),
+    "obstacle_rate": (
+        2.0,
+        "boxes are fitted and published at most this often (Hz, sim time; every sweep updates the memory)",
+    ),
     "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z of the top (m), yaw (rad)"),
     "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
     "sync_tolerance": (0.05, "colour and depth frames pair when their stamps differ by at most this (s)"),
@@ -86,11 +104,17 @@ PARAMETERS = {
     "robot_height": (2.0, "... up to this height (m)"),
     "self_filter_radius": (0.18, "points within this (m) of the arm's links (from /joint_states) are the arm"),
     "table_margin": (0.01, "points within the known table footprint grown by this (m) belong to the table"),
-    "table_edge_band": (ob.ObstacleParams.table_edge_band, "points this far (m) beyond the table's footprint and no more "
-                        "than this below its top are its edge or falling dirt, not obstacles"),
+    "table_edge_band": (
+        ob.ObstacleParams.table_edge_band,
+        "points this far (m) beyond the table's footprint and no more "
+        "than this below its top are its edge or falling dirt, not obstacles",
+    ),
     "table_yaw_tolerance": (0.05, "the table's fitted yaw is searched within this (rad) of table_pose's"),
     "chair_extent": ([0.38, 0.6], "boxes whose longer footprint edge lies in this range (m) are chairs"),
-    "bin_top": (list(ob.ObstacleParams.bin_top), "boxes whose top lies in this band (m) are not chairs (the bin's rim)"),
+    "bin_top": (
+        list(ob.ObstacleParams.bin_top),
+        "boxes whose top lies in this band (m) are not chairs (the bin's rim)",
+    ),
     "chair_size": ([0.42, 0.42], "known chair footprint (m): chairs are refitted with it"),
     "chair_height": (0.91, "known chair height (m): a chair's box reaches at least this high (0: as seen)"),
 }
@@ -103,16 +127,22 @@ _FLOAT_DTYPES = {PointField.FLOAT32: np.float32, PointField.FLOAT64: np.float64}
 
 def image_to_array(msg: Image) -> np.ndarray:
     """An ``rgb8``/``bgr8`` image as (H, W, 3) uint8 RGB, ``32FC1``/``16UC1`` depth as (H, W) metres."""
-    channels = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "mono8": (np.uint8, 1),
-                "32FC1": (np.float32, 1), "16UC1": (np.uint16, 1)}
+    channels = {
+        "rgb8": (np.uint8, 3),
+        "bgr8": (np.uint8, 3),
+        "mono8": (np.uint8, 1),
+        "32FC1": (np.float32, 1),
+        "16UC1": (np.uint16, 1),
+    }
     if msg.encoding not in channels:
         raise ValueError(f"unsupported image encoding {msg.encoding!r}")
     dtype, n = channels[msg.encoding]
     dtype = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
     row_bytes = msg.width * n * dtype.itemsize
     if msg.step < row_bytes or len(msg.data) < msg.step * msg.height:
-        raise ValueError(f"{msg.encoding} image {msg.width}x{msg.height}: step {msg.step} and "
-                         f"{len(msg.data)} bytes are too short")
+        raise ValueError(
+            f"{msg.encoding} image {msg.width}x{msg.height}: step {msg.step} and {len(msg.data)} bytes are too short"
+        )
     rows = np.frombuffer(bytes(msg.data), np.uint8)[: msg.step * msg.height].reshape(msg.height, msg.step)
     arr = rows[:, :row_bytes].copy().view(dtype).reshape(msg.height, msg.width, n)
     if msg.encoding == "bgr8":
@@ -125,8 +155,15 @@ def image_to_array(msg: Image) -> np.ndarray:
 def mask_to_image(mask: np.ndarray, stamp: TimeMsg, frame_id: str = "table") -> Image:
     """A uint8 (H, W) mask as a ``mono8`` Image."""
     h, w = mask.shape
-    return Image(header=Header(stamp=stamp, frame_id=frame_id), height=h, width=w, encoding="mono8",
-                 is_bigendian=0, step=w, data=np.ascontiguousarray(mask, np.uint8).tobytes())
+    return Image(
+        header=Header(stamp=stamp, frame_id=frame_id),
+        height=h,
+        width=w,
+        encoding="mono8",
+        is_bigendian=0,
+        step=w,
+        data=np.ascontiguousarray(mask, np.uint8).tobytes(),
+    )
 
 
 def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
@@ -135,9 +172,14 @@ def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
     if not {"x", "y", "z"} <= set(fields) or any(fields[a].datatype not in _FLOAT_DTYPES for a in "xyz"):
         raise ValueError("PointCloud2 needs float32/float64 fields x, y, z")
     order = ">" if msg.is_bigendian else "<"
-    dtype = np.dtype({"names": list("xyz"),
-                      "formats": [np.dtype(_FLOAT_DTYPES[fields[a].datatype]).newbyteorder(order) for a in "xyz"],
-                      "offsets": [fields[a].offset for a in "xyz"], "itemsize": msg.point_step})
+    dtype = np.dtype(
+        {
+            "names": list("xyz"),
+            "formats": [np.dtype(_FLOAT_DTYPES[fields[a].datatype]).newbyteorder(order) for a in "xyz"],
+            "offsets": [fields[a].offset for a in "xyz"],
+            "itemsize": msg.point_step,
+        }
+    )
     n_rows, n_cols = msg.height, msg.width
     if len(msg.data) < msg.row_step * n_rows or msg.row_step < msg.point_step * n_cols:
         raise ValueError(f"PointCloud2 of {n_cols}x{n_rows} points has only {len(msg.data)} bytes")
@@ -151,8 +193,17 @@ def xyz_to_cloud(points: np.ndarray, stamp: TimeMsg, frame_id: str) -> PointClou
     """(N, 3) points as an unorganised float32 PointCloud2 (x, y, z)."""
     pts = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
     fields = [PointField(name=a, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, a in enumerate("xyz")]
-    return PointCloud2(header=Header(stamp=stamp, frame_id=frame_id), height=1, width=len(pts), fields=fields,
-                       is_bigendian=False, point_step=12, row_step=12 * len(pts), data=pts.tobytes(), is_dense=True)
+    return PointCloud2(
+        header=Header(stamp=stamp, frame_id=frame_id),
+        height=1,
+        width=len(pts),
+        fields=fields,
+        is_bigendian=False,
+        point_step=12,
+        row_step=12 * len(pts),
+        data=pts.tobytes(),
+        is_dense=True,
+    )
 
 
 def pose_to_matrix(pose: Pose) -> np.ndarray:
@@ -167,10 +218,13 @@ def pose_to_matrix(pose: Pose) -> np.ndarray:
 def box_to_msg(box: ob.Box) -> ObstacleBox:
     """A :class:`wipe_perception.obstacles.Box` (yaw about z) as a wipe_msgs/ObstacleBox."""
     x, y, z, w = Rotation.from_euler("z", box.yaw).as_quat()
-    pose = Pose(position=Point(x=float(box.center[0]), y=float(box.center[1]), z=float(box.center[2])),
-                orientation=Quaternion(x=x, y=y, z=z, w=w))
-    return ObstacleBox(id=box.id, pose=pose, size=Vector3(x=float(box.size[0]), y=float(box.size[1]),
-                                                          z=float(box.size[2])))
+    pose = Pose(
+        position=Point(x=float(box.center[0]), y=float(box.center[1]), z=float(box.center[2])),
+        orientation=Quaternion(x=x, y=y, z=z, w=w),
+    )
+    return ObstacleBox(
+        id=box.id, pose=pose, size=Vector3(x=float(box.size[0]), y=float(box.size[1]), z=float(box.size[2]))
+    )
 
 
 def stamp_seconds(stamp: TimeMsg) -> float:
@@ -194,14 +248,14 @@ class PerceptionNode(Node):
         self._info: CameraInfo | None = None
         # (stamp, world points, those the robot did not occupy, camera origin) of the last depth image
         self._depth_cloud: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._depth_fused = False   # whether the obstacle memory has taken the last depth image in
+        self._depth_fused = False  # whether the obstacle memory has taken the last depth image in
         self._joints: deque[tuple[float, np.ndarray]] = deque(maxlen=200)  # (stamp, q in robot.JOINT_NAMES order)
         self._last_log: dict[str, float] = {}
         self._n_boxes_shown = 0
         self._odom: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
         self.map = dm.DirtMap()
         self.obstacle_memory = om.ObstacleMemory(self.p("voxel") if self.p("voxel") > 0 else ob.ObstacleParams.voxel)
-        self._boxes_at = -np.inf   # sim time of the last published boxes
+        self._boxes_at = -np.inf  # sim time of the last published boxes
         self.create_service(Trigger, "/perception/clear_map", self._clear_map)
         self.mask_pub = self.create_publisher(Image, "/perception/dirt_mask", 1)
         self.obstacles_pub = self.create_publisher(ObstacleArray, "/perception/obstacles", 1)
@@ -243,8 +297,10 @@ class PerceptionNode(Node):
         if np.all(np.isfinite(q)):
             self._joints.append((stamp_seconds(msg.header.stamp), q))
         else:
-            self._warn(f"/joint_states lacks {[n for n, v in zip(robot.JOINT_NAMES, q) if not np.isfinite(v)]}: "
-                       "the arm self-filter uses the complete states")
+            self._warn(
+                f"/joint_states lacks {[n for n, v in zip(robot.JOINT_NAMES, q) if not np.isfinite(v)]}: "
+                "the arm self-filter uses the complete states"
+            )
 
     def _on_odom(self, msg: Odometry) -> None:
         self._odom.append((stamp_seconds(msg.header.stamp), pose_to_matrix(msg.pose.pose)))
@@ -314,12 +370,23 @@ class PerceptionNode(Node):
             raise ValueError(f"camera_info has an invalid K {list(self._info.k)}")
         rgb, z = image_to_array(color), image_to_array(depth)
         if (self._info.width, self._info.height) != (rgb.shape[1], rgb.shape[0]):
-            raise ValueError(f"camera_info is {self._info.width}x{self._info.height}, image {rgb.shape[1]}x{rgb.shape[0]}")
+            raise ValueError(
+                f"camera_info is {self._info.width}x{self._info.height}, image {rgb.shape[1]}x{rgb.shape[0]}"
+            )
         T_world_cam = self._base_pose_at(t) @ robot.T_base_camera_optical
-        raw = dm.dirt_mask(rgb, z, K, T_world_cam, self.p("table_pose"), self.p("table_size"),
-                           self.hsv_ranges(), 0, self.p("max_dirt_height"))
+        raw = dm.dirt_mask(
+            rgb,
+            z,
+            K,
+            T_world_cam,
+            self.p("table_pose"),
+            self.p("table_size"),
+            self.hsv_ranges(),
+            0,
+            self.p("max_dirt_height"),
+        )
         stride = int(self.p("camera_depth_stride"))
-        if stride > 0:   # the robot filtered out at the image's own time: it moves before the next sweep
+        if stride > 0:  # the robot filtered out at the image's own time: it moves before the next sweep
             cloud = ob.depth_points(z, K, T_world_cam, stride)
             robot_then = self._robot_at(t, self.obstacle_params())
             self._depth_cloud = (t, cloud, cloud[~robot_then(cloud)], T_world_cam[:3, 3])
@@ -332,14 +399,18 @@ class PerceptionNode(Node):
         self.map.update(raw, in_view)
         if in_view.mean() < self.p("min_table_in_view"):
             rest = "keep their last observation" if self.p("memory") else "read clean"
-            self._warn(f"only {100 * in_view.mean():.0f} % of the table is in the camera's view: the other cells "
-                       f"{rest} ({100 * self.map.unseen:.0f} % never seen, read clean)")
+            self._warn(
+                f"only {100 * in_view.mean():.0f} % of the table is in the camera's view: the other cells "
+                f"{rest} ({100 * self.map.unseen:.0f} % never seen, read clean)"
+            )
         return self.map.mask(int(self.p("inflate_px")))
 
     def _clear_map(self, _request, response: Trigger.Response) -> Trigger.Response:
         self.map.clear()
-        response.success, response.message = True, ("dirt map cleared: every cell unseen (the obstacle memory "
-                                                    "stays: rays clear it)")
+        response.success, response.message = (
+            True,
+            ("dirt map cleared: every cell unseen (the obstacle memory stays: rays clear it)"),
+        )
         self.get_logger().info(response.message)
         return response
 
@@ -348,10 +419,18 @@ class PerceptionNode(Node):
         w, h = self.p("table_size")
         rows, cols = np.nonzero(mask)
         xy = np.column_stack(((cols + 0.5) * w / mask.shape[1], (rows + 0.5) * h / mask.shape[0]))
-        p_world = dm.transform_points(dm.table_transform(self.p("table_pose")), np.column_stack((xy, np.zeros(len(xy)))))
-        marker = Marker(header=Header(stamp=stamp, frame_id="world"), ns="dirt_mask", id=0, type=Marker.CUBE_LIST,
-                        action=Marker.ADD, scale=Vector3(x=w / mask.shape[1], y=h / mask.shape[0], z=0.005),
-                        color=ColorRGBA(r=1.0, g=0.3, b=0.0, a=0.8))
+        p_world = dm.transform_points(
+            dm.table_transform(self.p("table_pose")), np.column_stack((xy, np.zeros(len(xy))))
+        )
+        marker = Marker(
+            header=Header(stamp=stamp, frame_id="world"),
+            ns="dirt_mask",
+            id=0,
+            type=Marker.CUBE_LIST,
+            action=Marker.ADD,
+            scale=Vector3(x=w / mask.shape[1], y=h / mask.shape[0], z=0.005),
+            color=ColorRGBA(r=1.0, g=0.3, b=0.0, a=0.8),
+        )
         marker.pose.orientation.w = 1.0
         marker.points = [Point(x=float(x), y=float(y), z=float(z) + 0.003) for x, y, z in p_world]
         return marker
@@ -361,13 +440,25 @@ class PerceptionNode(Node):
     def obstacle_params(self) -> ob.ObstacleParams:
         """The obstacle pipeline's tunables, from the node's parameters."""
         return ob.ObstacleParams(
-            floor_height=self.p("floor_height"), voxel=self.p("voxel"), cluster_tolerance=self.p("cluster_tolerance"),
-            merge_distance=self.p("merge_distance"), merge_max_extent=self.p("merge_max_extent"),
-            min_points=int(self.p("min_cluster_points")), robot_box=tuple(self.p("robot_box")),
-            robot_height=self.p("robot_height"), self_filter_radius=self.p("self_filter_radius"), table_size=tuple(self.p("table_size")),
-            table_margin=self.p("table_margin"), table_edge_band=self.p("table_edge_band"), table_yaw_tolerance=self.p("table_yaw_tolerance"),
-            chair_extent=tuple(self.p("chair_extent")), bin_top=tuple(self.p("bin_top")), chair_size=tuple(self.p("chair_size")),
-            chair_height=self.p("chair_height"), min_depth=self.p("min_obstacle_depth"))
+            floor_height=self.p("floor_height"),
+            voxel=self.p("voxel"),
+            cluster_tolerance=self.p("cluster_tolerance"),
+            merge_distance=self.p("merge_distance"),
+            merge_max_extent=self.p("merge_max_extent"),
+            min_points=int(self.p("min_cluster_points")),
+            robot_box=tuple(self.p("robot_box")),
+            robot_height=self.p("robot_height"),
+            self_filter_radius=self.p("self_filter_radius"),
+            table_size=tuple(self.p("table_size")),
+            table_margin=self.p("table_margin"),
+            table_edge_band=self.p("table_edge_band"),
+            table_yaw_tolerance=self.p("table_yaw_tolerance"),
+            chair_extent=tuple(self.p("chair_extent")),
+            bin_top=tuple(self.p("bin_top")),
+            chair_size=tuple(self.p("chair_size")),
+            chair_height=self.p("chair_height"),
+            min_depth=self.p("min_obstacle_depth"),
+        )
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         try:
@@ -385,13 +476,15 @@ class PerceptionNode(Node):
             depth = self._depth_cloud
             if depth is not None and abs(depth[0] - t) <= self.p("camera_depth_max_age"):
                 returns.append(depth[2])
-                if not self._depth_fused:   # its rays clear the memory once: again they would clear nothing new
+                if not self._depth_fused:  # its rays clear the memory once: again they would clear nothing new
                     rays.append((depth[3], depth[1]))
                     self._depth_fused = True
-            table_points, others = ob.obstacle_points(np.concatenate(returns), T_world_base, params, self.p("table_pose"))
+            table_points, others = ob.obstacle_points(
+                np.concatenate(returns), T_world_base, params, self.p("table_pose")
+            )
             if self.p("obstacle_memory"):
                 others = self.obstacle_memory.update(others, rays, robot_now)
-            if 0.0 <= t - self._boxes_at < 1.0 / max(float(self.p("obstacle_rate")), 1e-3):   # (t back: a sim reset)
+            if 0.0 <= t - self._boxes_at < 1.0 / max(float(self.p("obstacle_rate")), 1e-3):  # (t back: a sim reset)
                 return
             self._boxes_at = t
             boxes = ob.boxes_from(table_points, others, T_world_base, params, self.p("table_pose"))
@@ -409,15 +502,36 @@ class PerceptionNode(Node):
         markers = []
         for i, box in enumerate(boxes):
             tint = ColorRGBA(r=0.6, g=0.4, b=0.2, a=0.4) if box.id == "table" else ColorRGBA(r=0.2, g=0.6, b=1.0, a=0.4)
-            markers.append(Marker(header=header, ns="obstacles", id=i, type=Marker.CUBE, action=Marker.ADD,
-                                  pose=box.pose, scale=box.size, color=tint))
-            label = Marker(header=header, ns="obstacle_ids", id=i, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD,
-                           text=box.id, scale=Vector3(z=0.08), color=ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0))
-            label.pose.position = Point(x=box.pose.position.x, y=box.pose.position.y,
-                                        z=box.pose.position.z + box.size.z / 2 + 0.1)
+            markers.append(
+                Marker(
+                    header=header,
+                    ns="obstacles",
+                    id=i,
+                    type=Marker.CUBE,
+                    action=Marker.ADD,
+                    pose=box.pose,
+                    scale=box.size,
+                    color=tint,
+                )
+            )
+            label = Marker(
+                header=header,
+                ns="obstacle_ids",
+                id=i,
+                type=Marker.TEXT_VIEW_FACING,
+                action=Marker.ADD,
+                text=box.id,
+                scale=Vector3(z=0.08),
+                color=ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0),
+            )
+            label.pose.position = Point(
+                x=box.pose.position.x, y=box.pose.position.y, z=box.pose.position.z + box.size.z / 2 + 0.1
+            )
             markers.append(label)
         for i in range(len(boxes), self._n_boxes_shown):
-            markers += [Marker(header=header, ns=ns, id=i, action=Marker.DELETE) for ns in ("obstacles", "obstacle_ids")]
+            markers += [
+                Marker(header=header, ns=ns, id=i, action=Marker.DELETE) for ns in ("obstacles", "obstacle_ids")
+            ]
         self._n_boxes_shown = len(boxes)
         return markers
 

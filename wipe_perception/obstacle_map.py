@@ -26,18 +26,19 @@ class ObstacleMemory:
         if voxel <= 0:
             raise ValueError(f"voxel must be > 0 m, got {voxel}")
         self.voxel, self.max_range = float(voxel), float(max_range)
-        self.keys = np.empty(0, np.int64)      # sorted
+        self.keys = np.empty(0, np.int64)  # sorted
         self.points = np.empty((0, 3))
 
     def clear(self) -> None:
         self.keys, self.points = np.empty(0, np.int64), np.empty((0, 3))
 
     def _key(self, points: np.ndarray) -> np.ndarray:
-        ijk = np.floor(points / self.voxel).astype(np.int64) + (1 << 20)    # ±20 km at 2 cm
+        ijk = np.floor(points / self.voxel).astype(np.int64) + (1 << 20)  # ±20 km at 2 cm
         return (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
 
-    def update(self, returns: np.ndarray, rays: list[tuple[np.ndarray, np.ndarray]],
-               robot: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    def update(
+        self, returns: np.ndarray, rays: list[tuple[np.ndarray, np.ndarray]], robot: Callable[[np.ndarray], np.ndarray]
+    ) -> np.ndarray:
         """Fuse one sweep; return the remembered points (K, 3).
 
         ``returns``: the sweep's obstacle points (N, 3) (floor, robot and arm dropped); ``rays``:
@@ -47,13 +48,15 @@ class ObstacleMemory:
         """
         returns = np.asarray(returns, float).reshape(-1, 3)
         new_keys = self._key(returns)
-        free = np.concatenate([self._crossed(np.asarray(o, float), np.asarray(e, float).reshape(-1, 3)) for o, e in rays]
-                              or [np.empty(0, np.int64)])
+        free = np.concatenate(
+            [self._crossed(np.asarray(o, float), np.asarray(e, float).reshape(-1, 3)) for o, e in rays]
+            or [np.empty(0, np.int64)]
+        )
         keep = ~np.isin(self.keys, free) & ~np.isin(self.keys, new_keys)
         keep &= ~np.asarray(robot(self.points), bool)
         keys = np.concatenate((self.keys[keep], new_keys))
         points = np.concatenate((self.points[keep], returns))
-        keys, first = np.unique(keys[::-1], return_index=True)          # one point per voxel, the newest
+        keys, first = np.unique(keys[::-1], return_index=True)  # one point per voxel, the newest
         self.keys, self.points = keys, points[::-1][first]
         return self.points
 

@@ -129,8 +129,13 @@ def on_base(points: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams
     """Boolean (N,): which points (N, 3) lie above the robot's footprint (``robot_box``), up to ``robot_height``."""
     p_base = (points - T_world_base[:3, 3]) @ T_world_base[:3, :3]
     x_lo, x_hi, y_lo, y_hi = params.robot_box
-    return ((p_base[:, 0] >= x_lo) & (p_base[:, 0] <= x_hi) & (p_base[:, 1] >= y_lo) & (p_base[:, 1] <= y_hi)
-            & (points[:, 2] <= params.robot_height))
+    return (
+        (p_base[:, 0] >= x_lo)
+        & (p_base[:, 0] <= x_hi)
+        & (p_base[:, 1] >= y_lo)
+        & (p_base[:, 1] <= y_hi)
+        & (points[:, 2] <= params.robot_height)
+    )
 
 
 def on_robot(points: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams, q=None) -> np.ndarray:
@@ -169,9 +174,9 @@ def near_segments(points: np.ndarray, segments: np.ndarray, radius: float) -> np
     """Boolean (N,): which points lie within ``radius`` (m) of any segment (K, 2, 3)."""
     if len(points) == 0 or len(segments) == 0 or radius <= 0:
         return np.zeros(len(points), bool)
-    a, ab = segments[:, 0], segments[:, 1] - segments[:, 0]                     # (K, 3)
-    t = np.einsum("nkj,kj->nk", points[:, None, :] - a, ab) / np.maximum((ab ** 2).sum(1), 1e-12)
-    closest = a + np.clip(t, 0.0, 1.0)[..., None] * ab                          # (N, K, 3)
+    a, ab = segments[:, 0], segments[:, 1] - segments[:, 0]  # (K, 3)
+    t = np.einsum("nkj,kj->nk", points[:, None, :] - a, ab) / np.maximum((ab**2).sum(1), 1e-12)
+    closest = a + np.clip(t, 0.0, 1.0)[..., None] * ab  # (N, K, 3)
     return np.linalg.norm(points[:, None, :] - closest, axis=-1).min(1) <= radius
 
 
@@ -192,8 +197,14 @@ def split_table(points: np.ndarray, table_pose, params: ObstacleParams) -> tuple
     w, h = params.table_size
     over = (u >= -m) & (u <= w + m) & (v >= -m) & (v <= h + m)
     below_top = points[:, 2] <= z_top + m
-    edge = ~over & (u >= -band) & (u <= w + band) & (v >= -band) & (v <= h + band) \
+    edge = (
+        ~over
+        & (u >= -band)
+        & (u <= w + band)
+        & (v >= -band)
+        & (v <= h + band)
         & (points[:, 2] >= z_top - params.table_edge_band)
+    )
     return points[over & below_top], points[~over & ~edge]
 
 
@@ -250,8 +261,9 @@ def merge_fragments(clusters: list[np.ndarray], params: ObstacleParams) -> list[
         gap[i, i] = np.inf
 
 
-def fit_rectangle(xy: np.ndarray, yaw_range=(-np.pi / 4, np.pi / 4), yaw_step_deg: float = 1.0,
-                  d0: float = 0.01) -> tuple[np.ndarray, np.ndarray, float]:
+def fit_rectangle(
+    xy: np.ndarray, yaw_range=(-np.pi / 4, np.pi / 4), yaw_step_deg: float = 1.0, d0: float = 0.01
+) -> tuple[np.ndarray, np.ndarray, float]:
     """Oriented rectangle ``(center_xy, size_xy, yaw)`` of points on an obstacle's visible faces.
 
     Search-based rectangle fitting with the closeness criterion of Zhang et al., "Efficient L-shape
@@ -261,6 +273,7 @@ def fit_rectangle(xy: np.ndarray, yaw_range=(-np.pi / 4, np.pi / 4), yaw_step_de
     the best (refined, see :func:`_search_yaw`). Unlike the minimum-area rectangle it stays aligned
     with the faces when a LiDAR sees only one or two sides of an object.
     """
+
     def score(theta):
         c1, c2 = _project(xy, theta)
         d = np.minimum.reduce([c1 - c1.min(0), c1.max(0) - c1, c2 - c2.min(0), c2.max(0) - c2])
@@ -272,8 +285,7 @@ def fit_rectangle(xy: np.ndarray, yaw_range=(-np.pi / 4, np.pi / 4), yaw_step_de
     return _rot2(yaw) @ (0.5 * (lo + hi)), hi - lo, yaw
 
 
-def fit_known_rectangle(xy: np.ndarray, size_xy, yaw_step_deg: float = 1.0, n_offsets: int = 22,
-                        d0: float = 0.01):
+def fit_known_rectangle(xy: np.ndarray, size_xy, yaw_step_deg: float = 1.0, n_offsets: int = 22, d0: float = 0.01):
     """The rectangle of known edge lengths that best explains the points, or None if none holds them.
 
     For an object of known footprint (a chair) seen from one side: over a grid of yaws (and both
@@ -284,6 +296,7 @@ def fit_known_rectangle(xy: np.ndarray, size_xy, yaw_step_deg: float = 1.0, n_of
     """
     best = None
     for edges in {tuple(size_xy), tuple(size_xy[::-1])}:
+
         def placed(theta, edges=edges):
             c1, c2 = _project(xy, theta)
             return _place(c1, edges[0], n_offsets, d0), _place(c2, edges[1], n_offsets, d0)
@@ -325,7 +338,7 @@ def _place(c: np.ndarray, edge: float, n: int, d0: float, slack: float = 0.03):
     points: (start (A,), length (A,), score (A,), -inf where the points span more than edge + slack)."""
     lo, hi = c.min(0), c.max(0)
     length = np.maximum(edge, hi - lo)
-    a = (hi - length)[:, None] + np.linspace(0.0, 1.0, n) * (lo - hi + length)[:, None]   # (A, n)
+    a = (hi - length)[:, None] + np.linspace(0.0, 1.0, n) * (lo - hi + length)[:, None]  # (A, n)
     d = np.minimum(np.abs(c[:, :, None] - a), np.abs(a + length[:, None] - c[:, :, None]))  # (N, A, n)
     score = (1.0 / np.maximum(d, d0)).sum(0)
     g = score.argmax(1)
@@ -368,7 +381,8 @@ def label_boxes(fits, params: ObstacleParams, table_fit=None) -> list[Box]:
     ``table_fit`` is the table's box when it was found from the known table pose; otherwise the box
     whose footprint matches ``table_size`` best (within ``table_tolerance``) is the table. Boxes
     whose longer footprint edge lies in ``chair_extent`` and whose top is outside ``bin_top`` are
-    chairs, the rest obstacles (the bin, unknown clutter). Both are numbered by distance from the table centre (from the origin when no
+    chairs, the rest obstacles (the bin, unknown clutter). Both are numbered by distance from the
+    table centre (from the origin when no
     table was seen), so ids are stable while the scene is.
     """
     fits = list(fits)
@@ -419,8 +433,10 @@ def is_chair(center, size, params: ObstacleParams) -> bool:
     """Whether a box is chair-like: its longer footprint edge within ``chair_extent`` and its top
     outside the bin's band ``bin_top``."""
     top = float(center[2] + size[2] / 2)
-    return bool(params.chair_extent[0] <= max(size[:2]) <= params.chair_extent[1]
-                and not params.bin_top[0] <= top <= params.bin_top[1])
+    return bool(
+        params.chair_extent[0] <= max(size[:2]) <= params.chair_extent[1]
+        and not params.bin_top[0] <= top <= params.bin_top[1]
+    )
 
 
 def canonical(center: np.ndarray, size: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray, float]:
@@ -446,8 +462,13 @@ def deepen(center: np.ndarray, size: np.ndarray, yaw: float, viewpoint, depth: f
     return center, size, yaw
 
 
-def obstacle_points(points_world: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams(),
-                    table_pose=None, q=None) -> tuple[np.ndarray, np.ndarray]:
+def obstacle_points(
+    points_world: np.ndarray,
+    T_world_base: np.ndarray,
+    params: ObstacleParams = ObstacleParams(),
+    table_pose=None,
+    q=None,
+) -> tuple[np.ndarray, np.ndarray]:
     """(table points, the other obstacle points), world frame, of a cloud (N, 3): floor and robot
     dropped, voxel-downsampled; with the joint state ``q`` (10-D) the points on the arm dropped too.
     Without ``table_pose`` (x, y, z_top, yaw) no point is the table's."""
@@ -460,8 +481,14 @@ def obstacle_points(points_world: np.ndarray, T_world_base: np.ndarray, params: 
     return split_table(points, table_pose, params)
 
 
-def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params: ObstacleParams = ObstacleParams(),
-                     table_pose=None, floor_z: float = 0.0, q=None) -> list[Box]:
+def detect_obstacles(
+    points_world: np.ndarray,
+    T_world_base: np.ndarray,
+    params: ObstacleParams = ObstacleParams(),
+    table_pose=None,
+    floor_z: float = 0.0,
+    q=None,
+) -> list[Box]:
     """Oriented obstacle boxes (world frame) from a cloud (N, 3) in the world frame: a LiDAR sweep,
     optionally with the camera's depth points (:func:`depth_points`) stacked on it
     (:func:`obstacle_points`, then :func:`boxes_from`)."""
@@ -469,8 +496,14 @@ def detect_obstacles(points_world: np.ndarray, T_world_base: np.ndarray, params:
     return boxes_from(table_points, points, T_world_base, params, table_pose, floor_z)
 
 
-def boxes_from(table_points: np.ndarray, points: np.ndarray, T_world_base: np.ndarray,
-               params: ObstacleParams = ObstacleParams(), table_pose=None, floor_z: float = 0.0) -> list[Box]:
+def boxes_from(
+    table_points: np.ndarray,
+    points: np.ndarray,
+    T_world_base: np.ndarray,
+    params: ObstacleParams = ObstacleParams(),
+    table_pose=None,
+    floor_z: float = 0.0,
+) -> list[Box]:
     """The boxes of :func:`obstacle_points`' output.
 
     With ``table_pose`` the table's points form the table; without it the table is recognised by

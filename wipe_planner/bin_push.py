@@ -139,7 +139,7 @@ def _moves(p: np.ndarray, table_size, params: BinParams):
                 x, y, _, length = onto_table(push, table_size, params.pad_half_width)
                 rel = p - np.array([x, y])
                 if abs(rel @ across) > params.pad_half_width - params.cover or rel @ d < 0.0 or length < 0.02:
-                    continue   # the push as executed leaves this crumb behind or beside the pad
+                    continue  # the push as executed leaves this crumb behind or beside the pad
                 yield push, p + step * d
                 break
 
@@ -152,7 +152,9 @@ def cost_to_go(table_size, params: BinParams, reach: Feasible | None = None) -> 
     rows, cols = int(round(h / params.cell)), int(round(w / params.cell))
     V = np.full((rows, cols), np.inf)
     out = CostToGo(V, params.cell)
-    centre = {(r, c): np.array([(c + 0.5) * params.cell, (r + 0.5) * params.cell]) for r in range(rows) for c in range(cols)}
+    centre = {
+        (r, c): np.array([(c + 0.5) * params.cell, (r + 0.5) * params.cell]) for r in range(rows) for c in range(cols)
+    }
 
     def level_of(q) -> float:
         if 0.0 <= q[0] <= w and 0.0 <= q[1] <= h:
@@ -199,9 +201,16 @@ def _extended(wipe, pile: np.ndarray, table_size, params: BinParams):
     return float(new[0]), float(new[1]), float(phi), float(np.linalg.norm(end - new))
 
 
-def next_push(mask: np.ndarray, table_size, params: BinParams = BinParams(), reach: Feasible | None = None,
-              avoid: Feasible | None = None, field: CostToGo | None = None, sde: SDEParams | None = None,
-              rng: np.random.Generator | None = None) -> tuple[tuple[float, float, float, float], str]:
+def next_push(
+    mask: np.ndarray,
+    table_size,
+    params: BinParams = BinParams(),
+    reach: Feasible | None = None,
+    avoid: Feasible | None = None,
+    field: CostToGo | None = None,
+    sde: SDEParams | None = None,
+    rng: np.random.Generator | None = None,
+) -> tuple[tuple[float, float, float, float], str]:
     """The next push of the crumbs in ``mask`` toward the bin and what it is ("over the edge" when
     its rollouts put crumbs in the bin, else "staging"); raises NoPush when no reachable push
     lowers their mean cost-to-go by ``min_gain``.
@@ -224,7 +233,7 @@ def next_push(mask: np.ndarray, table_size, params: BinParams = BinParams(), rea
         for wipe in field.pushes.get(rc, []):
             longer = _extended(wipe, pile, table_size, params)
             candidates += ([longer] if longer is not None and reach(longer) else []) + [wipe]
-            for shift in params.shifts:   # the same push beside the cell's centre: the pile's side in the band
+            for shift in params.shifts:  # the same push beside the cell's centre: the pile's side in the band
                 across = shift * np.array([-np.sin(wipe[2]), np.cos(wipe[2]), 0.0, 0.0])
                 candidates += [w for w in (tuple(np.add(wipe, across)), tuple(np.subtract(wipe, across))) if reach(w)]
     # scored, avoided and sent as wipe_trajopt executes them: the pad's width kept on the table
@@ -233,9 +242,11 @@ def next_push(mask: np.ndarray, table_size, params: BinParams = BinParams(), rea
     centre = pile.mean(axis=0)
     where = f"the crumbs at ({centre[0]:.2f}, {centre[1]:.2f}) m"
     if not candidates:
-        raise NoPush(f"no reachable push toward the bin at {params.target} for {where} "
-                     f"(cost-to-go {np.min(field.of(pile, table_size, params)):.0f}+ pushes; "
-                     f"{field.tests} pushes tested for reach)")
+        raise NoPush(
+            f"no reachable push toward the bin at {params.target} for {where} "
+            f"(cost-to-go {np.min(field.of(pile, table_size, params)):.0f}+ pushes; "
+            f"{field.tests} pushes tested for reach)"
+        )
     pos, absent, _ = sample_particles(mask[None], params.rollouts, rng, sde)
     M, n = pos.shape[1], pos.shape[2]
     C = len(candidates)
@@ -243,13 +254,15 @@ def next_push(mask: np.ndarray, table_size, params: BinParams = BinParams(), rea
     z = np.broadcast_to(absent[0][None], (C, M, n)).reshape(-1, n).copy()
     a = np.repeat(np.asarray(candidates, float) + [0.0, 0.0, 0.0, params.plow], M, axis=0)
     s1, z1 = simulate_wipe_batch(s, z, a, sde, rng)
-    keep = ~z1.reshape(C, M, n)   # absorbed or padding: gone
+    keep = ~z1.reshape(C, M, n)  # absorbed or padding: gone
     v = field.of(s1.reshape(C, M, n, 2), table_size, params)
     score = np.sum(np.where(keep, v, 0.0), axis=-1).mean(axis=1) / max(int(np.sum(~absent[0])), 1)
     now = float(np.mean(field.of(pos[0][~absent[0]], table_size, params)))
     best = int(np.argmin(score))
     if score[best] > now - params.min_gain:
-        raise NoPush(f"no reachable push brings {where} closer to the bin at {params.target}: the best of "
-                     f"{C} lowers their mean cost-to-go from {now:.2f} to {score[best]:.2f} pushes")
+        raise NoPush(
+            f"no reachable push brings {where} closer to the bin at {params.target}: the best of "
+            f"{C} lowers their mean cost-to-go from {now:.2f} to {score[best]:.2f} pushes"
+        )
     binned = np.mean(np.sum(in_bin(s1.reshape(C, M, n, 2)[best], table_size, params) & keep[best], axis=-1))
     return candidates[best], ("over the edge" if binned >= 1.0 else "staging")

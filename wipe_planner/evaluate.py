@@ -35,11 +35,22 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from wipe_planner.policy import IDLE_DRAWS, POLICY_DIR, SHIELD_MARGIN, code_version, load_policy, swept_outline  # noqa: E402
+from wipe_planner.policy import (  # noqa: E402
+    IDLE_DRAWS,
+    POLICY_DIR,
+    SHIELD_MARGIN,
+    code_version,
+    load_policy,
+    swept_outline,
+)
 from wipe_planner.selection import SelectionParams  # noqa: E402
-from wipe_sim.env import TASKS  # noqa: E402
 from wipe_sim import baselines  # noqa: E402
-from wipe_sim.env import EnvConfig, WipeVectorEnv, initial_states  # noqa: E402
+from wipe_sim.env import (  # noqa: E402
+    TASKS,  # noqa: E402
+    EnvConfig,
+    WipeVectorEnv,
+    initial_states,
+)
 from wipe_sim.scenes import HELD_OUT_SCENES, SCENES, TRAIN_SCENES  # noqa: E402
 
 
@@ -67,8 +78,15 @@ def batched(methods: list) -> Callable[[np.ndarray], np.ndarray]:
     return lambda masks: np.array([m.act(mask.reshape(mask.shape[-2:])) for m, mask in zip(methods, masks)])
 
 
-def rollout(act_batch: Callable[[np.ndarray], np.ndarray], task: str, particles: np.ndarray, seed: int = 0,
-            config: EnvConfig | None = None, record: int = 0, running_only: bool = False) -> Rollouts:
+def rollout(
+    act_batch: Callable[[np.ndarray], np.ndarray],
+    task: str,
+    particles: np.ndarray,
+    seed: int = 0,
+    config: EnvConfig | None = None,
+    record: int = 0,
+    running_only: bool = False,
+) -> Rollouts:
     """One episode from each initial state ``particles`` (E, n, 2; NaN rows: absent particles), all
     tables stepped together.
 
@@ -107,8 +125,8 @@ def rollout(act_batch: Callable[[np.ndarray], np.ndarray], task: str, particles:
         wipes[running & term] = i
         running &= ~done
         if not running.any():
-            metric[:, i + 1:] = metric[:, i: i + 1]
-            masks[:, i + 1:] = masks[:, i: i + 1]
+            metric[:, i + 1 :] = metric[:, i : i + 1]
+            masks[:, i + 1 :] = masks[:, i : i + 1]
             break
     return Rollouts(metric, wipes, off, masks, actions)
 
@@ -120,22 +138,27 @@ def score(r: Rollouts, max_wipes: int = 20) -> float:
     return float(np.mean(np.where(failed, 2 * max_wipes, r.wipes)))
 
 
-RL_METHODS = {"RL": (None, False, 0, None), "RLRules": (SHIELD_MARGIN, True, IDLE_DRAWS, None),
-              "RLDeployed": (SHIELD_MARGIN, False, 0, SelectionParams())}
+RL_METHODS = {
+    "RL": (None, False, 0, None),
+    "RLRules": (SHIELD_MARGIN, True, IDLE_DRAWS, None),
+    "RLDeployed": (SHIELD_MARGIN, False, 0, SelectionParams()),
+}
 """the RL rows: (shield margin, stall rule, idle-wipe draws, selection) of :func:`load_policy`: the
 actor's mean; shielded with the stall and idle-wipe rules; as deployed, with the selection"""
 METHODS = ("RL", "RLDeployed", "CenterBaseline", "CovarianceBaseline", "GreedyBaseline")
 ALL_METHODS = (*RL_METHODS, "CenterBaseline", "CovarianceBaseline", "GreedyBaseline")
 
 
-def method_act_batch(method: str, task: str, num: int, policy_dir: str | None,
-                     selection: SelectionParams | None = None):
+def method_act_batch(
+    method: str, task: str, num: int, policy_dir: str | None, selection: SelectionParams | None = None
+):
     """``act_batch`` of a method for ``num`` tables (``selection`` overrides RLDeployed's)."""
     if method in RL_METHODS:
         margin, explore, idle_draws, default = RL_METHODS[method]
         chosen = (selection or default) if method == "RLDeployed" else None
-        return load_policy(task, policy_dir or POLICY_DIR, margin, explore, idle_draws=idle_draws,
-                           selection=chosen).act_batch
+        return load_policy(
+            task, policy_dir or POLICY_DIR, margin, explore, idle_draws=idle_draws, selection=chosen
+        ).act_batch
     return batched([getattr(baselines, method)() for _ in range(num)])
 
 
@@ -143,10 +166,12 @@ def summarize(r: Rollouts, max_wipes: int) -> dict:
     """The figures' data of one (task, scenes, method): Fig. 7 curves and the termination counts."""
     done = r.wipes <= max_wipes
     return {
-        "metric_mean": r.metric.mean(0).tolist(), "metric_std": r.metric.std(0).tolist(),
+        "metric_mean": r.metric.mean(0).tolist(),
+        "metric_std": r.metric.std(0).tolist(),
         "median_wipes": float(np.median(r.wipes)),
         "mean_wipes_terminated": float(r.wipes[done].mean()) if done.any() else None,
-        "terminated_fraction": float(done.mean()), "off_table_fraction": float(r.off_table.mean()),
+        "terminated_fraction": float(done.mean()),
+        "off_table_fraction": float(r.off_table.mean()),
         "off_table_episodes": int(r.off_table.sum()),
         "wipes_histogram": np.bincount(r.wipes, minlength=max_wipes + 2).tolist(),
     }
@@ -154,9 +179,10 @@ def summarize(r: Rollouts, max_wipes: int) -> dict:
 
 def plot_fig7(task: str, results: dict, path: Path, columns: int = 4) -> None:
     rows = -(-len(results) // columns)
-    fig, axes = plt.subplots(rows, min(columns, len(results)), figsize=(5 * min(columns, len(results)), 3.8 * rows),
-                             squeeze=False)
-    for ax in axes.flat[len(results):]:
+    fig, axes = plt.subplots(
+        rows, min(columns, len(results)), figsize=(5 * min(columns, len(results)), 3.8 * rows), squeeze=False
+    )
+    for ax in axes.flat[len(results) :]:
         ax.set_visible(False)
     for ax, (scene, by_method) in zip(axes.flat, results.items()):
         for method, s in by_method.items():
@@ -165,8 +191,11 @@ def plot_fig7(task: str, results: dict, path: Path, columns: int = 4) -> None:
             ax.plot(i, mean, label=f"{method} (median {s['median_wipes']:g} wipes)")
             ax.fill_between(i, mean - std, mean + std, alpha=0.15)
         held = " (held out)" if scene in HELD_OUT_SCENES else ""
-        ax.set(title=f"{task}, {scene} scenes{held}", xlabel="wipe index i",
-               ylabel="error e(s) of eq. (2) [m²]" if task == "crumbs" else "dirty pixels")
+        ax.set(
+            title=f"{task}, {scene} scenes{held}",
+            xlabel="wipe index i",
+            ylabel="error e(s) of eq. (2) [m²]" if task == "crumbs" else "dirty pixels",
+        )
         if task == "crumbs":
             ax.axhline(0.02, color="k", lw=0.8, ls="--")
         ax.legend(fontsize=8)
@@ -175,8 +204,15 @@ def plot_fig7(task: str, results: dict, path: Path, columns: int = 4) -> None:
     plt.close(fig)
 
 
-def plot_fig8(task: str, r: Rollouts, path: Path, method: str = "RL", family: str = "mixture",
-              table_size=(1.0, 1.0), columns: int = 6) -> None:
+def plot_fig8(
+    task: str,
+    r: Rollouts,
+    path: Path,
+    method: str = "RL",
+    family: str = "mixture",
+    table_size=(1.0, 1.0),
+    columns: int = 6,
+) -> None:
     """Masks before each wipe with the wipe drawn (start dot, arrow to its end, the swept area
     shaded), one row per episode."""
     rows = len(r.masks)
@@ -190,8 +226,15 @@ def plot_fig8(task: str, r: Rollouts, path: Path, method: str = "RL", family: st
                 x, y, theta, length = r.actions[e, i]
                 ax.fill(*swept_outline(r.actions[e, i], 0.05, 0.30).T, color="tab:green", alpha=0.2, lw=0)
                 ax.plot(x, y, "o", color="tab:green", ms=3)
-                ax.arrow(x, y, length * np.cos(theta), length * np.sin(theta), color="tab:green",
-                         width=0.008, length_includes_head=True)
+                ax.arrow(
+                    x,
+                    y,
+                    length * np.cos(theta),
+                    length * np.sin(theta),
+                    color="tab:green",
+                    width=0.008,
+                    length_includes_head=True,
+                )
             ax.set(xticks=[], yticks=[], xlim=(0, w), ylim=(0, h))
             if e == 0:
                 ax.set_title(f"i = {i}", fontsize=8)
@@ -232,19 +275,31 @@ def markdown_table(report: dict, methods) -> str:
     for task, by_family in report.items():
         for family, by_method in by_family.items():
             tag = "held-out" if family in HELD_OUT_SCENES else "train"
-            cells = [f"{by_method[m]['median_wipes']:g}, {by_method[m]['terminated_fraction']:.1%}, "
-                     f"{by_method[m]['off_table_episodes']}" for m in methods]
+            cells = [
+                f"{by_method[m]['median_wipes']:g}, {by_method[m]['terminated_fraction']:.1%}, "
+                f"{by_method[m]['off_table_episodes']}"
+                for m in methods
+            ]
             lines.append(f"| {task} / {family} ({tag}) | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
-def evaluate(rollouts: int, out: Path, seed: int = 0, tasks=TASKS, methods=METHODS,
-             policy_dir: str | None = None, record: int = 4, families=SCENES,
-             selection: SelectionParams | None = None, progress: bool = True) -> dict:
+def evaluate(
+    rollouts: int,
+    out: Path,
+    seed: int = 0,
+    tasks=TASKS,
+    methods=METHODS,
+    policy_dir: str | None = None,
+    record: int = 4,
+    families=SCENES,
+    selection: SelectionParams | None = None,
+    progress: bool = True,
+) -> dict:
     """Every task x family x method on the same scenes; writes the figures, eval.json and table.md."""
     out.mkdir(parents=True, exist_ok=True)
     report, fig8 = {}, {}
-    fig8_method = next((m for m in reversed(RL_METHODS) if m in methods), "RL")   # the most deployed-like
+    fig8_method = next((m for m in reversed(RL_METHODS) if m in methods), "RL")  # the most deployed-like
     fig8_family = next((f for f in families if f in HELD_OUT_SCENES), families[0])
     start = time.time()
     for task in tasks:
@@ -254,27 +309,49 @@ def evaluate(rollouts: int, out: Path, seed: int = 0, tasks=TASKS, methods=METHO
             report[task][family] = {}
             for method in methods:
                 keep = record if (method, family) == (fig8_method, fig8_family) else 0
-                r = rollout(method_act_batch(method, task, rollouts, policy_dir, selection), task, scenes, seed=seed,
-                            record=keep, running_only=method == "RLDeployed")
+                r = rollout(
+                    method_act_batch(method, task, rollouts, policy_dir, selection),
+                    task,
+                    scenes,
+                    seed=seed,
+                    record=keep,
+                    running_only=method == "RLDeployed",
+                )
                 report[task][family][method] = summarize(r, r.metric.shape[1] - 1)
                 if progress:
                     s = report[task][family][method]
-                    print(f"[{time.time() - start:6.0f} s] {task:7s} {family:9s} {method:19s} median wipes "
-                          f"{s['median_wipes']:4g}  finished {s['terminated_fraction']:6.1%}  "
-                          f"off-table episodes {s['off_table_episodes']}", flush=True)
+                    print(
+                        f"[{time.time() - start:6.0f} s] {task:7s} {family:9s} {method:19s} median wipes "
+                        f"{s['median_wipes']:4g}  finished {s['terminated_fraction']:6.1%}  "
+                        f"off-table episodes {s['off_table_episodes']}",
+                        flush=True,
+                    )
                 if len(r.masks):
-                    fig8[task] = {"method": method, "family": family, "actions": r.actions.tolist(),
-                                  "metric": r.metric[:record].tolist(),
-                                  "masks_packbits_base64": [base64.b64encode(np.packbits(m > 0)).decode()
-                                                            for m in r.masks.reshape(-1, 64, 64)],
-                                  "masks_shape": list(r.masks.shape)}
+                    fig8[task] = {
+                        "method": method,
+                        "family": family,
+                        "actions": r.actions.tolist(),
+                        "metric": r.metric[:record].tolist(),
+                        "masks_packbits_base64": [
+                            base64.b64encode(np.packbits(m > 0)).decode() for m in r.masks.reshape(-1, 64, 64)
+                        ],
+                        "masks_shape": list(r.masks.shape),
+                    }
                     plot_fig8(task, r, out / f"fig8_{task}.png", method, family)
         plot_fig7(task, report[task], out / f"fig7_{task}.png")
     plot_wipes(report, out / "wipes.png")
     (out / "table.md").write_text(markdown_table(report, methods))
-    data = {"rollouts": rollouts, "seed": seed, "command": "python -m wipe_planner.evaluate " + " ".join(sys.argv[1:]),
-            "code": code_version(), "wall_s": round(time.time() - start, 1), "train_families": list(TRAIN_SCENES),
-            "held_out_families": list(HELD_OUT_SCENES), "fig7_and_wipes": report, "fig8": fig8}
+    data = {
+        "rollouts": rollouts,
+        "seed": seed,
+        "command": "python -m wipe_planner.evaluate " + " ".join(sys.argv[1:]),
+        "code": code_version(),
+        "wall_s": round(time.time() - start, 1),
+        "train_families": list(TRAIN_SCENES),
+        "held_out_families": list(HELD_OUT_SCENES),
+        "fig7_and_wipes": report,
+        "fig8": fig8,
+    }
     (out / "eval.json").write_text(json.dumps(data, indent=1) + "\n")
     return data
 
@@ -285,20 +362,39 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("out/eval"), help="folder of the PNGs, eval.json, table.md")
     parser.add_argument("--seed", type=int, default=0, help="seed of the scenes and of the SDE noise")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
-    parser.add_argument("--families", nargs="+", default=list(SCENES), choices=list(SCENES),
-                        help=f"scene families (held out of training: {', '.join(HELD_OUT_SCENES)})")
+    parser.add_argument(
+        "--families",
+        nargs="+",
+        default=list(SCENES),
+        choices=list(SCENES),
+        help=f"scene families (held out of training: {', '.join(HELD_OUT_SCENES)})",
+    )
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(ALL_METHODS))
     parser.add_argument("--policy-dir", default=None, help="policies to evaluate as RL (default: the shipped ones)")
     parser.add_argument("--samples", type=int, default=SelectionParams.samples, help="K of the deployed selection")
-    parser.add_argument("--rollouts-per-wipe", type=int, default=SelectionParams.rollouts,
-                        help="M of the deployed selection")
-    parser.add_argument("--lookahead", type=int, choices=(0, 1), default=int(SelectionParams.lookahead),
-                        help="the deployed selection looks two wipes ahead (1) or one (0)")
+    parser.add_argument(
+        "--rollouts-per-wipe", type=int, default=SelectionParams.rollouts, help="M of the deployed selection"
+    )
+    parser.add_argument(
+        "--lookahead",
+        type=int,
+        choices=(0, 1),
+        default=int(SelectionParams.lookahead),
+        help="the deployed selection looks two wipes ahead (1) or one (0)",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     selection = SelectionParams(samples=args.samples, rollouts=args.rollouts_per_wipe, lookahead=bool(args.lookahead))
-    data = evaluate(args.rollouts, args.out, args.seed, args.tasks, args.methods, args.policy_dir,
-                    families=args.families, selection=selection)
+    data = evaluate(
+        args.rollouts,
+        args.out,
+        args.seed,
+        args.tasks,
+        args.methods,
+        args.policy_dir,
+        families=args.families,
+        selection=selection,
+    )
     print(markdown_table(data["fig7_and_wipes"], args.methods))
     print(f"{data['wall_s']:.0f} s; figures, eval.json and table.md in {args.out}")
 

@@ -22,16 +22,16 @@ from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
+
 from wipe_msgs.action import ExecuteTrajectory, WipeTable
 from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
-
 from wipe_planner import loop, mission
-from wipe_sim.baselines import GreedyBaseline
-from wipe_sim.sde import SDEParams
 from wipe_ros2cli import shutdown
 from wipe_ros2cli.action_client import LockedActionClient
 from wipe_ros2cli.executors import HandOffExecutor
+from wipe_sim.baselines import GreedyBaseline
+from wipe_sim.sde import SDEParams
 
 PARAMETERS = {
     # name: (default, description)
@@ -40,39 +40,76 @@ PARAMETERS = {
     "force_setpoint": (10.0, "normal force (N) the controller holds while wiping (paper: 10 N)"),
     "settle_time": (1.0, "seconds (ROS time) to wait after a wipe before a mask counts as fresh"),
     "mask_timeout": (20.0, "wall seconds to wait for a fresh /perception/dirt_mask"),
-    "plan_timeout": (30.0, "wall seconds to wait for /planner/plan_wipe (the first bin push computes the bin's "
-                           "cost-to-go: seconds)"),
+    "plan_timeout": (
+        30.0,
+        "wall seconds to wait for /planner/plan_wipe (the first bin push computes the bin's cost-to-go: seconds)",
+    ),
     "trajopt_timeout": (60.0, "wall seconds to wait for /trajopt/plan"),
     "execute_timeout": (300.0, "wall seconds to wait for /control/execute"),
     "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
     "crumbs_done_error": (0.02, "crumbs are gathered when the mask's eq. (2) error (m²) is below this"),
     "clean_tolerance_px": (0, "spills: stray dirty pixels that still count as clean"),
-    "shorten_on_failure": ([0.6, 0.35], "when the optimizer refuses a wipe, retry it shortened to these fractions of its length, at each its "
-                                        "last part (the end kept), then its first part (the policy would propose the same wipe again)"),
-    "push_to_bin": (True, "crumbs: once gathered, push the pile into the bin (the planner's task bin) until the "
-                          "table is clean"),
-    "pile_spread": (0.15, "crumbs: once at the bin, the crumbs are pushed on while their spread about their "
-                          "centroid is below this (m², eq. (2) about the pile); above it they are gathered again"),
-    "gather_spread": (0.025, "crumbs: crumbs closer together than this (m², eq. (2) about their centroid) are "
-                             "pushed to the bin wherever they lie, as well as once gathered at the centre"),
-    "gather_stall": (4, "crumbs: crumbs whose eq. (2) error has not fallen 5 % below its best in this many "
-                        "observations are pushed to the bin as they lie, for the rest of the goal (0: never)"),
-    "bin_progress": (0.7, "crumbs: once the bin pushes leave at most this fraction of the dirty pixels seen when "
-                          "they began, the rest are pushed to the bin as they lie, however they spread (0: never)"),
-    "clear_map_on_start": (True, "each goal starts by calling /perception/clear_map (std_srvs/Trigger), so no "
-                                 "dirt remembered from before the goal (another scene, a /sim/reset) is wiped"),
-    "max_failed_wipes": (3, "wipes in a row that may fail (refused by the optimizer at every length, or stopped by the "
-                            "controller's safety checks) before the goal aborts; after a failure the loop observes again"),
-    "replans": (1, "when the optimizer refuses the policy's wipe at every length, ask the planner this many more "
-                   "times in the same round, every refused wipe avoided"),
-    "fallback_heuristic": (True, "when the optimizer refuses the planner's wipes at every length, try the greedy "
-                                 "heuristic's wipe on the same mask"),
-    "unchanged_px": (2, "a wipe that ran to its end changed nothing when at most this many mask pixels changed; "
-                        "the planner's proposal of such a wipe again on that evidence is not executed "
-                        "(fallback or skip)"),
-    "idle_gain": (0.05, "... or when the task's measure (crumbs being gathered: eq. (2) error; spills: dirty pixels) "
-                        "fell by less than this fraction of itself; such wipes are avoided until it falls this far "
-                        "below (0: pixels only)"),
+    "shorten_on_failure": (
+        [0.6, 0.35],
+        "when the optimizer refuses a wipe, retry it shortened to these fractions of its length, at each its "
+        "last part (the end kept), then its first part (the policy would propose the same wipe again)",
+    ),
+    "push_to_bin": (
+        True,
+        "crumbs: once gathered, push the pile into the bin (the planner's task bin) until the table is clean",
+    ),
+    "pile_spread": (
+        0.15,
+        "crumbs: once at the bin, the crumbs are pushed on while their spread about their "
+        "centroid is below this (m², eq. (2) about the pile); above it they are gathered again",
+    ),
+    "gather_spread": (
+        0.025,
+        "crumbs: crumbs closer together than this (m², eq. (2) about their centroid) are "
+        "pushed to the bin wherever they lie, as well as once gathered at the centre",
+    ),
+    "gather_stall": (
+        4,
+        "crumbs: crumbs whose eq. (2) error has not fallen 5 % below its best in this many "
+        "observations are pushed to the bin as they lie, for the rest of the goal (0: never)",
+    ),
+    "bin_progress": (
+        0.7,
+        "crumbs: once the bin pushes leave at most this fraction of the dirty pixels seen when "
+        "they began, the rest are pushed to the bin as they lie, however they spread (0: never)",
+    ),
+    "clear_map_on_start": (
+        True,
+        "each goal starts by calling /perception/clear_map (std_srvs/Trigger), so no "
+        "dirt remembered from before the goal (another scene, a /sim/reset) is wiped",
+    ),
+    "max_failed_wipes": (
+        3,
+        "wipes in a row that may fail (refused by the optimizer at every length, or stopped by the "
+        "controller's safety checks) before the goal aborts; after a failure the loop observes again",
+    ),
+    "replans": (
+        1,
+        "when the optimizer refuses the policy's wipe at every length, ask the planner this many more "
+        "times in the same round, every refused wipe avoided",
+    ),
+    "fallback_heuristic": (
+        True,
+        "when the optimizer refuses the planner's wipes at every length, try the greedy "
+        "heuristic's wipe on the same mask",
+    ),
+    "unchanged_px": (
+        2,
+        "a wipe that ran to its end changed nothing when at most this many mask pixels changed; "
+        "the planner's proposal of such a wipe again on that evidence is not executed "
+        "(fallback or skip)",
+    ),
+    "idle_gain": (
+        0.05,
+        "... or when the task's measure (crumbs being gathered: eq. (2) error; spills: dirty pixels) "
+        "fell by less than this fraction of itself; such wipes are avoided until it falls this far "
+        "below (0: pixels only)",
+    ),
     "same_wipe_tolerance": (0.03, "two wipes are the same when their starts and their ends lie this close (m)"),
 }
 
@@ -98,8 +135,14 @@ class Executive(Node):
         self._clear_map = self.create_client(Trigger, "/perception/clear_map", callback_group=self._cb)
         self._busy = threading.Lock()
         self._server = ActionServer(
-            self, WipeTable, "/wipe_table", execute_callback=self._run, callback_group=self._cb,
-            goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT)
+            self,
+            WipeTable,
+            "/wipe_table",
+            execute_callback=self._run,
+            callback_group=self._cb,
+            goal_callback=self._on_goal,
+            cancel_callback=lambda _: CancelResponse.ACCEPT,
+        )
         self.get_logger().info("executive ready: action /wipe_table")
 
     def p(self, name):
@@ -126,8 +169,10 @@ class Executive(Node):
             if msg is not None and Time.from_msg(msg.header.stamp) >= after:
                 return msg
             time.sleep(0.02)
-        raise RuntimeError(f"no fresh /perception/dirt_mask within {self.p('mask_timeout'):.0f} s "
-                           "(is wipe_perception running and the camera publishing?)")
+        raise RuntimeError(
+            f"no fresh /perception/dirt_mask within {self.p('mask_timeout'):.0f} s "
+            "(is wipe_perception running and the camera publishing?)"
+        )
 
     @staticmethod
     def _mask_array(msg: Image) -> np.ndarray:
@@ -147,20 +192,29 @@ class Executive(Node):
     def _forget_dirt(self) -> None:
         """Ask perception to forget the dirt it remembers (its map of cells out of view)."""
         if not self._clear_map.wait_for_service(timeout_sec=2.0):
-            self.get_logger().warning("/perception/clear_map is not available: the first mask may hold dirt seen before")
+            self.get_logger().warning(
+                "/perception/clear_map is not available: the first mask may hold dirt seen before"
+            )
             return
-        resp = self._wait(self._clear_map.call_async(Trigger.Request()), self.p("plan_timeout"), "/perception/clear_map")
+        resp = self._wait(
+            self._clear_map.call_async(Trigger.Request()), self.p("plan_timeout"), "/perception/clear_map"
+        )
         if not resp.success:
             self.get_logger().warning(f"/perception/clear_map: {resp.message}")
 
     def _plan_wipe(self, mask: np.ndarray, task: str, avoid: list[loop.Wipe], header) -> loop.Wipe:
         if not self._plan.wait_for_service(timeout_sec=self.p("plan_timeout")):
             raise RuntimeError("/planner/plan_wipe is not available")
-        msg = Image(header=header, height=mask.shape[0], width=mask.shape[1], encoding="mono8",
-                    step=mask.shape[1], data=mask.tobytes())
+        msg = Image(
+            header=header,
+            height=mask.shape[0],
+            width=mask.shape[1],
+            encoding="mono8",
+            step=mask.shape[1],
+            data=mask.tobytes(),
+        )
         request = PlanWipe.Request(mask=msg, task=task, avoid=[wipe_msg(w) for w in avoid])
-        resp = self._wait(self._plan.call_async(request),
-                          self.p("plan_timeout"), "/planner/plan_wipe")
+        resp = self._wait(self._plan.call_async(request), self.p("plan_timeout"), "/planner/plan_wipe")
         if not resp.success:  # a bad mask is an error; no reachable push to the bin is an outcome
             raise (loop.NoWipe if task == "bin" else RuntimeError)(f"planner: {resp.message}")
         return loop.Wipe(resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
@@ -170,8 +224,11 @@ class Executive(Node):
         if not self._trajopt.wait_for_service(timeout_sec=self.p("plan_timeout")):
             raise RuntimeError("/trajopt/plan is not available")
         # Empty obstacles and start state: the optimizer uses the latest perception and joint states.
-        resp = self._wait(self._trajopt.call_async(PlanTrajectory.Request(wipe=wipe_msg(wipe))),
-                          self.p("trajopt_timeout"), "/trajopt/plan")
+        resp = self._wait(
+            self._trajopt.call_async(PlanTrajectory.Request(wipe=wipe_msg(wipe))),
+            self.p("trajopt_timeout"),
+            "/trajopt/plan",
+        )
         if not resp.success:
             raise loop.Refused(resp.message)
         self.get_logger().info(f"trajectory solved in {resp.solve_time * 1e3:.0f} ms")
@@ -182,8 +239,12 @@ class Executive(Node):
         or not, moves the time a fresh mask must be stamped after."""
         if not self._execute.wait_for_server(timeout_sec=self.p("plan_timeout")):
             raise RuntimeError("/control/execute is not available")
-        goal = ExecuteTrajectory.Goal(trajectory=plan.trajectory, force_setpoint=float(self.p("force_setpoint")),
-                                      contact_start=plan.contact_start, contact_end=plan.contact_end)
+        goal = ExecuteTrajectory.Goal(
+            trajectory=plan.trajectory,
+            force_setpoint=float(self.p("force_setpoint")),
+            contact_start=plan.contact_start,
+            contact_end=plan.contact_end,
+        )
         handle = self._wait(self._execute.send_goal_async(goal), self.p("plan_timeout"), "/control/execute goal")
         if not handle.accepted:
             raise RuntimeError("controller rejected the trajectory")
@@ -212,14 +273,23 @@ class Executive(Node):
 
     def _rules(self, task: str, max_wipes: int) -> loop.Rules:
         return loop.Rules(
-            task=task, max_wipes=max_wipes, table_size=tuple(self.p("table_size")),
+            task=task,
+            max_wipes=max_wipes,
+            table_size=tuple(self.p("table_size")),
             criterion=mission.CleanCriterion(self.p("crumbs_done_error"), int(self.p("clean_tolerance_px"))),
-            shorten_on_failure=tuple(self.p("shorten_on_failure")), push_to_bin=bool(self.p("push_to_bin")),
-            pile_spread=float(self.p("pile_spread")), gather_spread=float(self.p("gather_spread")),
-            gather_stall=int(self.p("gather_stall")), bin_progress=float(self.p("bin_progress")),
-            max_failed_wipes=int(self.p("max_failed_wipes")), replans=int(self.p("replans")),
-            fallback_heuristic=bool(self.p("fallback_heuristic")), unchanged_px=int(self.p("unchanged_px")),
-            idle_gain=float(self.p("idle_gain")), same_wipe_tolerance=float(self.p("same_wipe_tolerance")))
+            shorten_on_failure=tuple(self.p("shorten_on_failure")),
+            push_to_bin=bool(self.p("push_to_bin")),
+            pile_spread=float(self.p("pile_spread")),
+            gather_spread=float(self.p("gather_spread")),
+            gather_stall=int(self.p("gather_stall")),
+            bin_progress=float(self.p("bin_progress")),
+            max_failed_wipes=int(self.p("max_failed_wipes")),
+            replans=int(self.p("replans")),
+            fallback_heuristic=bool(self.p("fallback_heuristic")),
+            unchanged_px=int(self.p("unchanged_px")),
+            idle_gain=float(self.p("idle_gain")),
+            same_wipe_tolerance=float(self.p("same_wipe_tolerance")),
+        )
 
     def _run_locked(self, goal_handle) -> WipeTable.Result:
         """Builds the loop's stages from the clients, runs wipe_planner.loop, reports its outcome."""
@@ -253,19 +323,29 @@ class Executive(Node):
             goal_handle.publish_feedback(feedback)
 
         logger = self.get_logger()
-        outcome = loop.WipeLoop(rules, loop.Stages(
-            observe=observe, plan=lambda mask, task, avoid: self._plan_wipe(mask, task, avoid, header[0]),
-            optimize=self._optimize, execute=lambda plan: self._execute_plan(plan, goal_handle),
-            fallback=lambda mask, task: GreedyBaseline(SDEParams.for_task(task)).act(mask),
-            cancelled=lambda: goal_handle.is_cancel_requested, progress=progress,
-            warn=logger.warning, info=logger.info)).run()
+        outcome = loop.WipeLoop(
+            rules,
+            loop.Stages(
+                observe=observe,
+                plan=lambda mask, task, avoid: self._plan_wipe(mask, task, avoid, header[0]),
+                optimize=self._optimize,
+                execute=lambda plan: self._execute_plan(plan, goal_handle),
+                fallback=lambda mask, task: GreedyBaseline(SDEParams.for_task(task)).act(mask),
+                cancelled=lambda: goal_handle.is_cancel_requested,
+                progress=progress,
+                warn=logger.warning,
+                info=logger.info,
+            ),
+        ).run()
 
         result.success, result.message, result.wipes_used = outcome.success, outcome.message, outcome.wipes_used
         if outcome.mask is not None:
             result.final_metric = mission.mask_metric(task, outcome.mask, rules.table_size)
             result.final_dirty_pixels = int(np.count_nonzero(outcome.mask))
-        tally = (f"{outcome.finished} wipes finished, {outcome.stopped} stopped by the controller, "
-                 f"{outcome.refused} refused by the optimizer, {outcome.skipped} skipped as repeats")
+        tally = (
+            f"{outcome.finished} wipes finished, {outcome.stopped} stopped by the controller, "
+            f"{outcome.refused} refused by the optimizer, {outcome.skipped} skipped as repeats"
+        )
         if outcome.status == "cancelled":
             goal_handle.canceled()
         elif outcome.success:

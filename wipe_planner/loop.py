@@ -62,7 +62,9 @@ class Wipe(NamedTuple):
     def tail(self, fraction: float) -> Wipe:
         """The last ``fraction`` of the wipe: same end and direction."""
         skip = self.length * (1.0 - fraction)
-        return Wipe(self.x + skip * np.cos(self.theta), self.y + skip * np.sin(self.theta), self.theta, self.length * fraction)
+        return Wipe(
+            self.x + skip * np.cos(self.theta), self.y + skip * np.sin(self.theta), self.theta, self.length * fraction
+        )
 
     def ends(self) -> np.ndarray:
         """(2, 2) start and end point (m)."""
@@ -195,13 +197,15 @@ class WipeLoop:
 
     def __init__(self, rules: Rules, stages: Stages):
         self.rules, self.stages = rules, stages
-        self._last_finished: tuple[Wipe, np.ndarray, bool] | None = None   # last wipe run to its end, its mask, to the bin
-        self._idle: list[Wipe] = []           # finished wipes that changed nothing on the evidence below
+        self._last_finished: tuple[Wipe, np.ndarray, bool] | None = (
+            None  # last wipe run to its end, its mask, to the bin
+        )
+        self._idle: list[Wipe] = []  # finished wipes that changed nothing on the evidence below
         self._evidence: tuple[np.ndarray, bool] | None = None
-        self._refused: list[Wipe] = []        # planner wipes refused at every length in this goal
-        self._errors: list[float] = []        # eq. (2) errors observed while gathering
-        self._stalled = False                 # the gathering stalled: in the bin phase for good
-        self._bin_entry_px = 0                 # dirty pixels when the bin phase began
+        self._refused: list[Wipe] = []  # planner wipes refused at every length in this goal
+        self._errors: list[float] = []  # eq. (2) errors observed while gathering
+        self._stalled = False  # the gathering stalled: in the bin phase for good
+        self._bin_entry_px = 0  # dirty pixels when the bin phase began
 
     def run(self) -> Outcome:
         r, s, out = self.rules, self.stages, Outcome()
@@ -225,7 +229,12 @@ class WipeLoop:
                     s.progress("plan", index, mask, None)
                     if to_bin:  # crumbs gathered: push the pile into the bin (paper §VI)
                         try:
-                            self._wipe(index, mask, self._proposals(mask, "bin", "push to the bin", "next push to the bin"), to_bin)
+                            self._wipe(
+                                index,
+                                mask,
+                                self._proposals(mask, "bin", "push to the bin", "next push to the bin"),
+                                to_bin,
+                            )
                         except NoWipe as why:  # no push gains: the policy gathers them on
                             s.info(f"no push toward the bin ({why}): gathering the crumbs on")
                             self._wipe(index, mask, self._candidates(mask), to_bin)
@@ -238,7 +247,7 @@ class WipeLoop:
                     failed_in_row += 1
                     out.failures.append(str(err))
                     setattr(out, err.kind, getattr(out, err.kind) + 1)
-                    out.wipes_used += err.kind == "stopped"   # a wipe the controller started counts
+                    out.wipes_used += err.kind == "stopped"  # a wipe the controller started counts
                     s.warn(f"wipe {index} failed ({failed_in_row} in a row, at most {r.max_failed_wipes}): {err}")
                     if failed_in_row >= r.max_failed_wipes:
                         raise RuntimeError(f"{failed_in_row} wipes failed in a row; the last: {err}") from None
@@ -263,12 +272,14 @@ class WipeLoop:
         spread = mission.pile_spread(mask, r.table_size)
         px = int(np.count_nonzero(mask))
         if to_bin and not self._stalled and px <= r.bin_progress * self._bin_entry_px:
-            self.stages.info(f"the pushes took {1 - px / max(self._bin_entry_px, 1):.0%} of the dirt off the table: "
-                             f"the rest go to the bin as they lie")
+            self.stages.info(
+                f"the pushes took {1 - px / max(self._bin_entry_px, 1):.0%} of the dirt off the table: "
+                f"the rest go to the bin as they lie"
+            )
             self._stalled = True
         pile, close = spread < r.pile_spread or self._stalled, spread < r.gather_spread
         if not to_bin:
-            self._bin_entry_px = px   # where the bin phase begins, if it does now
+            self._bin_entry_px = px  # where the bin phase begins, if it does now
             self._errors.append(mission.crumbs_error(mask, r.table_size))
             k = r.gather_stall
             self._stalled = k > 0 and len(self._errors) > k and min(self._errors[-k:]) > 0.95 * min(self._errors[:-k])
@@ -276,8 +287,13 @@ class WipeLoop:
             self.stages.info("the crumbs no longer form one pile: gathering them again")
             self._errors = []
         elif (gathered or close or self._stalled) and not to_bin:
-            why = "gathered" if gathered else "close together" if close else \
-                f"no closer to the centre in {r.gather_stall} observations"
+            why = (
+                "gathered"
+                if gathered
+                else "close together"
+                if close
+                else f"no closer to the centre in {r.gather_stall} observations"
+            )
             self.stages.info(f"crumbs {why}: pushing them into the bin")
         to_bin = (to_bin and pile) or gathered or close or self._stalled
         return to_bin, to_bin and px <= r.criterion.tolerance_px
@@ -308,14 +324,19 @@ class WipeLoop:
         if self._idle:
             before, to_bin = self._evidence
             m0 = self._measure(before, to_bin)
-            if (changed_px(before, mask) > r.unchanged_px if m0 is None
-                    else self._measure(mask, to_bin) < (1.0 - r.idle_gain) * m0):
+            if (
+                changed_px(before, mask) > r.unchanged_px
+                if m0 is None
+                else self._measure(mask, to_bin) < (1.0 - r.idle_gain) * m0
+            ):
                 self._idle.clear()
 
     def _repeats_idle(self, wipe: Wipe) -> bool:
         return any(same_wipe(wipe, idle, self.rules.same_wipe_tolerance) for idle in self._idle)
 
-    def _proposals(self, mask: np.ndarray, task: str, name: str, next_name: str) -> list[tuple[str, Callable[[], Wipe], bool]]:
+    def _proposals(
+        self, mask: np.ndarray, task: str, name: str, next_name: str
+    ) -> list[tuple[str, Callable[[], Wipe], bool]]:
         """The planner's wipe for ``task`` (asked for now) and its next ``replans`` (asked for when
         the one before was refused, avoiding it), as (name, thunk, the planner's)."""
         s = self.stages
@@ -341,16 +362,23 @@ class WipeLoop:
             wipe = make()
             last = k == len(candidates) - 1
             if self._repeats_idle(wipe):
-                reasons.append(f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
-                               f"{wipe.length:.2f} repeats a wipe that changed nothing on this mask")
+                reasons.append(
+                    f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
+                    f"{wipe.length:.2f} repeats a wipe that changed nothing on this mask"
+                )
             elif any(same_wipe(wipe, no, self.rules.same_wipe_tolerance) for no in self._refused):
-                reasons.append(f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
-                               f"{wipe.length:.2f} repeats a refused wipe")
+                reasons.append(
+                    f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
+                    f"{wipe.length:.2f} repeats a refused wipe"
+                )
             else:
                 s.progress("optimize", index, mask, wipe)
                 tried = []
-                attempts = [(1.0, wipe, "")] + [(f, part, kept) for f in self.rules.shorten_on_failure
-                                                  for part, kept in ((wipe.tail(f), "end"), (wipe.shortened(f), "start"))]
+                attempts = [(1.0, wipe, "")] + [
+                    (f, part, kept)
+                    for f in self.rules.shorten_on_failure
+                    for part, kept in ((wipe.tail(f), "end"), (wipe.shortened(f), "start"))
+                ]
                 for fraction, attempt, kept in attempts:
                     try:
                         plan = s.optimize(attempt)

@@ -33,21 +33,21 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 from visualization_msgs.msg import Marker, MarkerArray
+
 from wipe_msgs.msg import ObstacleArray, WipeAction
 from wipe_msgs.srv import PlanWipe
-
 from wipe_planner.bin_push import BinParams, CostToGo, cost_to_go, next_push
 from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, cut_at_edge, load_policy, swept_outline, wipe_test
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
+from wipe_ros2cli import shutdown
 from wipe_sim.env import inflate
 from wipe_sim.robot import urdf_path
+from wipe_trajopt.kinematics import JOINT_NAMES
 from wipe_trajopt.node import boxes_of
 from wipe_trajopt.planner import Planner as TrajoptPlanner
 from wipe_trajopt.planner import obstacle_boxes
-from wipe_trajopt.kinematics import JOINT_NAMES
 from wipe_trajopt.reference import ReferenceParams, drive_time, reachable
-from wipe_ros2cli import shutdown
 
 PARAMETERS = {
     # name: (default, description)
@@ -55,34 +55,69 @@ PARAMETERS = {
     "policy_dir": ("", "folder holding <task>.safetensors/.json ('' = the shipped wipe_planner/policies)"),
     "inflate_px": (2, "dilate the perceived mask by this many pixels before the policy (paper §VI: 2)"),
     "shield": (True, "shorten wipes that would push dirt of the mask over a table edge (false: the raw policy)"),
-    "stall_tolerance": (0.05, "stall rule: a task's mask counts as unchanged since the last request when at most this "
-                              "fraction of its dirty pixels changed (perceived masks flicker; 0: identical masks only)"),
-    "idle_draws": (16, "idle-wipe rule: a wipe that reaches no dirty pixel of the mask is drawn again from the "
-                       "policy, up to this many times (0: off; only without the selection)"),
-    "samples": (SelectionParams.samples, "model-predictive selection: K draws of the policy besides its mean, each "
-                                         "rolled out through eq. (1) (0: off, the mean wipe with the stall and idle rules)"),
+    "stall_tolerance": (
+        0.05,
+        "stall rule: a task's mask counts as unchanged since the last request when at most this "
+        "fraction of its dirty pixels changed (perceived masks flicker; 0: identical masks only)",
+    ),
+    "idle_draws": (
+        16,
+        "idle-wipe rule: a wipe that reaches no dirty pixel of the mask is drawn again from the "
+        "policy, up to this many times (0: off; only without the selection)",
+    ),
+    "samples": (
+        SelectionParams.samples,
+        "model-predictive selection: K draws of the policy besides its mean, each "
+        "rolled out through eq. (1) (0: off, the mean wipe with the stall and idle rules)",
+    ),
     "rollouts": (SelectionParams.rollouts, "model-predictive selection: M rollouts of eq. (1) per candidate wipe"),
-    "lookahead": (SelectionParams.lookahead, "model-predictive selection: value the best candidates by the best "
-                                             "policy wipe after them (two wipes ahead)"),
-    "reachability": (True, "the selection takes the best wipe that some free base pose reaches, given "
-                           "/perception/obstacles (wipe_trajopt.reference.reachable); false: the best wipe"),
-    "rate_selection": (False, "with reachability and /joint_states: of the best executable wipes, the one with the "
-                             "most expected gain per second of driving to it and wipe_overhead"),
+    "lookahead": (
+        SelectionParams.lookahead,
+        "model-predictive selection: value the best candidates by the best policy wipe after them (two wipes ahead)",
+    ),
+    "reachability": (
+        True,
+        "the selection takes the best wipe that some free base pose reaches, given "
+        "/perception/obstacles (wipe_trajopt.reference.reachable); false: the best wipe",
+    ),
+    "rate_selection": (
+        False,
+        "with reachability and /joint_states: of the best executable wipes, the one with the "
+        "most expected gain per second of driving to it and wipe_overhead",
+    ),
     "wipe_overhead": (SelectionParams.wipe_overhead, "rate_selection: seconds a wipe takes besides the drive to it"),
-    "scored_as_executed": (["spills"], "tasks whose candidate wipes the selection scores as wipe_trajopt executes them: "
-                                       "moved onto the table by the pad's half width (wiper_size), not as proposed"),
-    "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z_top (m), yaw (rad), for the reachability"),
+    "scored_as_executed": (
+        ["spills"],
+        "tasks whose candidate wipes the selection scores as wipe_trajopt executes them: "
+        "moved onto the table by the pad's half width (wiper_size), not as proposed",
+    ),
+    "table_pose": (
+        [0.6, -0.5, 0.75, 0.0],
+        "table frame in the world: x, y, z_top (m), yaw (rad), for the reachability",
+    ),
     "table_size": ([1.0, 1.0], "table width and depth (m), for the reachability"),
-    "min_length": (0.05, "a policy wipe shorter than this (m) once cut at the table's edge is not proposed where "
-                         "a longer one can be executed"),
-    "reach_fraction": (ReferenceParams.reach_fraction, "the reachability test's largest shoulder-wrist distance, "
-                                                       "as a fraction of the stretched arm (wipe_trajopt's own)"),
-    "obstacle_margin": (0.05, "perceived obstacles (all but the table) grow by this much on every side (m), "
-                              "as in wipe_trajopt"),
-    "bin_target": (list(BinParams.target), "task bin: table-frame point (m) on the edge beside the bin, the middle "
-                                           "of its opening"),
-    "bin_half_span": (BinParams.half_span, "task bin: crumbs pushed over the edge within this (m) of bin_target "
-                                           "along the edge fall into the bin"),
+    "min_length": (
+        0.05,
+        "a policy wipe shorter than this (m) once cut at the table's edge is not proposed where "
+        "a longer one can be executed",
+    ),
+    "reach_fraction": (
+        ReferenceParams.reach_fraction,
+        "the reachability test's largest shoulder-wrist distance, "
+        "as a fraction of the stretched arm (wipe_trajopt's own)",
+    ),
+    "obstacle_margin": (
+        0.05,
+        "perceived obstacles (all but the table) grow by this much on every side (m), as in wipe_trajopt",
+    ),
+    "bin_target": (
+        list(BinParams.target),
+        "task bin: table-frame point (m) on the edge beside the bin, the middle of its opening",
+    ),
+    "bin_half_span": (
+        BinParams.half_span,
+        "task bin: crumbs pushed over the edge within this (m) of bin_target along the edge fall into the bin",
+    ),
     "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers and scored_as_executed"),
     "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
 }
@@ -110,8 +145,15 @@ def same_boxes(boxes, others, tolerance: float = 0.05) -> bool:
         return False
     left = list(others)
     for centre, size, yaw in boxes:
-        match = next((o for o in left if np.max(np.abs(np.r_[centre, size] - np.r_[o[0], o[1]])) < tolerance
-                      and abs((yaw - o[2] + np.pi / 2) % np.pi - np.pi / 2) < 2 * tolerance), None)
+        match = next(
+            (
+                o
+                for o in left
+                if np.max(np.abs(np.r_[centre, size] - np.r_[o[0], o[1]])) < tolerance
+                and abs((yaw - o[2] + np.pi / 2) % np.pi - np.pi / 2) < 2 * tolerance
+            ),
+            None,
+        )
         if match is None:
             return False
         left.remove(match)
@@ -129,13 +171,21 @@ class Planner(Node):
         for task in TASKS:
             try:
                 executed = task in list(self.p("scored_as_executed"))
-                selection = SelectionParams(samples=int(self.p("samples")), rollouts=int(self.p("rollouts")),
-                                            lookahead=bool(self.p("lookahead")),
-                                            wipe_overhead=float(self.p("wipe_overhead")),
-                                            pad_half_width=0.5 * float(self.p("wiper_size")[1]) if executed else 0.0)
-                self.policies[task] = load_policy(task, policy_dir, SHIELD_MARGIN if self.p("shield") else None,
-                                                  stall_tolerance=self.p("stall_tolerance"),
-                                                  idle_draws=self.p("idle_draws"), selection=selection)
+                selection = SelectionParams(
+                    samples=int(self.p("samples")),
+                    rollouts=int(self.p("rollouts")),
+                    lookahead=bool(self.p("lookahead")),
+                    wipe_overhead=float(self.p("wipe_overhead")),
+                    pad_half_width=0.5 * float(self.p("wiper_size")[1]) if executed else 0.0,
+                )
+                self.policies[task] = load_policy(
+                    task,
+                    policy_dir,
+                    SHIELD_MARGIN if self.p("shield") else None,
+                    stall_tolerance=self.p("stall_tolerance"),
+                    idle_draws=self.p("idle_draws"),
+                    selection=selection,
+                )
             except (OSError, ValueError, KeyError, RuntimeError) as err:
                 self.load_errors[task] = f"no {task} policy: {err}"
                 self.get_logger().error(self.load_errors[task])
@@ -152,8 +202,9 @@ class Planner(Node):
         self.wipe_pub = self.create_publisher(WipeAction, "/planner/wipe", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "/planner/markers", 10)
         self.create_service(PlanWipe, "/planner/plan_wipe", self.on_plan_wipe)
-        self.get_logger().info(f"planner ready: /planner/plan_wipe ({', '.join(self.policies) or 'no policy'} "
-                               f"from {policy_dir})")
+        self.get_logger().info(
+            f"planner ready: /planner/plan_wipe ({', '.join(self.policies) or 'no policy'} from {policy_dir})"
+        )
 
     def p(self, name):
         return self.get_parameter(name).value
@@ -187,8 +238,10 @@ class Planner(Node):
         response.wipe = WipeAction(x=wipe[0], y=wipe[1], theta=wipe[2], length=wipe[3])
         response.success = True
         kind = f" ({self.push_kind})" if request.task == "bin" else ""
-        response.message = (f"{request.task}{kind}: wipe from ({wipe[0]:.3f}, {wipe[1]:.3f}) m, "
-                            f"theta {wipe[2]:.2f} rad, length {wipe[3]:.3f} m")
+        response.message = (
+            f"{request.task}{kind}: wipe from ({wipe[0]:.3f}, {wipe[1]:.3f}) m, "
+            f"theta {wipe[2]:.2f} rad, length {wipe[3]:.3f} m"
+        )
         if self.out_of_reach:
             response.message += f" ({self.out_of_reach} better wipes out of reach, too short or to avoid passed over)"
         self.get_logger().info(response.message)
@@ -206,17 +259,30 @@ class Planner(Node):
         if not mask.any():
             raise ValueError("the mask has no dirty pixel: nothing to wipe")
         if task == "bin":
-            params = BinParams(target=tuple(self.p("bin_target")), half_span=float(self.p("bin_half_span")),
-                               lead=0.5 * float(self.p("wiper_size")[0]),
-                               pad_half_width=0.5 * float(self.p("wiper_size")[1]))
+            params = BinParams(
+                target=tuple(self.p("bin_target")),
+                half_span=float(self.p("bin_half_span")),
+                lead=0.5 * float(self.p("wiper_size")[0]),
+                pad_half_width=0.5 * float(self.p("wiper_size")[1]),
+            )
             table_size, self.out_of_reach = tuple(self.p("table_size")), 0
             reach = self.reaches()
-            wipe, self.push_kind = next_push(mask, table_size, params, reach=reach, avoid=wipe_test(None, avoid),
-                                             field=self.bin_field(table_size, params, reach))
+            wipe, self.push_kind = next_push(
+                mask,
+                table_size,
+                params,
+                reach=reach,
+                avoid=wipe_test(None, avoid),
+                field=self.bin_field(table_size, params, reach),
+            )
             return np.array(wipe)
         # the policy sees the inflated mask (§VI); the selection's rollouts start from the mask itself
-        wipe = self.policies[task].act(inflate(mask, int(self.p("inflate_px"))), evidence=mask,
-                                       feasible=self.feasible(avoid, cut=True), drive=self.drive())
+        wipe = self.policies[task].act(
+            inflate(mask, int(self.p("inflate_px"))),
+            evidence=mask,
+            feasible=self.feasible(avoid, cut=True),
+            drive=self.drive(),
+        )
         if not np.all(np.isfinite(wipe)):
             raise ValueError(f"the {task} policy returned a non-finite wipe {wipe}")
         return cut_at_edge(wipe, tuple(self.p("table_size")))
@@ -255,6 +321,7 @@ class Planner(Node):
             ok = accepts(wipe)
             self.out_of_reach += not ok
             return ok
+
         return test
 
     def _boxes(self):
@@ -273,7 +340,10 @@ class Planner(Node):
         (boxes, params), base, (v, omega) = self._boxes(), self.base.copy(), self.speeds
 
         def seconds(wipe) -> float:
-            return drive_time(cut_at_edge(wipe, table_size), table_pose, table_size, boxes, self.geometry, base, v, omega, params)
+            return drive_time(
+                cut_at_edge(wipe, table_size), table_pose, table_size, boxes, self.geometry, base, v, omega, params
+            )
+
         return seconds
 
     def markers(self, wipe) -> MarkerArray:
@@ -282,13 +352,22 @@ class Planner(Node):
         along, across = self.p("wiper_size")
         stamp, frame = self.get_clock().now().to_msg(), self.p("frame_id")
         end = (x + length * np.cos(theta), y + length * np.sin(theta))
-        arrow = Marker(ns="wipe", id=0, type=Marker.ARROW, action=Marker.ADD,
-                       points=[Point(x=float(x), y=float(y), z=0.01), Point(x=float(end[0]), y=float(end[1]), z=0.01)])
+        arrow = Marker(
+            ns="wipe",
+            id=0,
+            type=Marker.ARROW,
+            action=Marker.ADD,
+            points=[Point(x=float(x), y=float(y), z=0.01), Point(x=float(end[0]), y=float(end[1]), z=0.01)],
+        )
         arrow.scale.x, arrow.scale.y, arrow.scale.z = 0.01, 0.03, 0.03  # shaft and head diameters, head length
         arrow.color.r, arrow.color.g, arrow.color.a = 1.0, 0.5, 1.0
-        outline = Marker(ns="wipe", id=1, type=Marker.LINE_STRIP, action=Marker.ADD,
-                         points=[Point(x=float(px), y=float(py), z=0.005)
-                                 for px, py in swept_outline(wipe, along, across)])
+        outline = Marker(
+            ns="wipe",
+            id=1,
+            type=Marker.LINE_STRIP,
+            action=Marker.ADD,
+            points=[Point(x=float(px), y=float(py), z=0.005) for px, py in swept_outline(wipe, along, across)],
+        )
         outline.scale.x = 0.005
         outline.color.g, outline.color.a = 1.0, 1.0
         for m in (arrow, outline):

@@ -37,12 +37,6 @@ is drawn again from π(a | o), up to K times, and the first draw that reaches di
 π conditioned on the wipe doing something (where all K draws reach nothing, the wipe stays). Like
 the stall rule it only ever replaces a wipe known to be wasted, and it draws from the same seeded
 generator.
-
-Critic selection (``select_samples`` K > 0, for a policy saved with its twin critics). The wipe is
-the best of the actor's mean and K draws from π(a | o) by the critics' min_j Q_j(o, a), one step of
-policy improvement on the learned Q (as in QT-Opt's sampling-based argmax); under the stall rule
-the mean is left out. Candidates are scored before the shield (the critics were trained on the
-raw wipes), and the chosen one is shielded.
 """
 
 from __future__ import annotations
@@ -56,7 +50,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from wipe_planner.sac import MASK_SIZE, Actor, Encoder, SoftQNetwork, action_features
+from wipe_planner.sac import MASK_SIZE, Actor, Encoder
 from wipe_planner.selection import SelectionParams, select, table_symmetries, transform_masks, untransform_wipes
 from wipe_sim.sde import SDEParams, wiper_rect
 from wipe_trajopt.reference import onto_table
@@ -101,12 +95,14 @@ def wipe_test(reaches, avoid=(), table_size=None, min_length: float = 0.0):
     """wipe -> whether it is none of the ``avoid`` wipes (:func:`near`) and ``reaches`` accepts it
     (None: no test); with ``table_size``, the wipe as cut at the table's edge, at least
     ``min_length`` (m) long."""
+
     def test(wipe) -> bool:
         if table_size is not None:
             wipe = cut_at_edge(wipe, table_size)
             if wipe[3] < min_length:
                 return False
         return not any(near(wipe, a) for a in avoid) and (reaches is None or reaches(wipe))
+
     return test
 
 
@@ -120,14 +116,15 @@ def cut_at_edge(wipe, table_size) -> np.ndarray:
     return wipe
 
 
-def _exit_along(p: np.ndarray, d: np.ndarray, nrm: np.ndarray, w: np.ndarray, size: np.ndarray,
-                margin: float) -> np.ndarray:
+def _exit_along(
+    p: np.ndarray, d: np.ndarray, nrm: np.ndarray, w: np.ndarray, size: np.ndarray, margin: float
+) -> np.ndarray:
     """U(w): where the lines p + u d + w nrm leave the table shrunk by ``margin`` going along d, the
     largest u (B, J) that the edges d points toward allow (p, d, nrm (B, 2); w (B, J); margin a
     scalar or (B, 1))."""
     u = np.full(w.shape, np.inf)
     for k in range(2):
-        coord, dk = p[:, k, None] + w * nrm[:, k, None], d[:, k, None]   # k-coordinate at u = 0
+        coord, dk = p[:, k, None] + w * nrm[:, k, None], d[:, k, None]  # k-coordinate at u = 0
         with np.errstate(divide="ignore", invalid="ignore"):
             u = np.minimum(u, np.where(dk > 1e-12, (size[k] - margin - coord) / dk, np.inf))
             u = np.minimum(u, np.where(dk < -1e-12, (margin - coord) / dk, np.inf))
@@ -155,14 +152,13 @@ def _reached_pixels(wipes: np.ndarray, masks, params: SDEParams, edges: bool = F
     ha, hb = params.wiper_along / 2, params.wiper_across / 2
     dirty = np.asarray(masks).reshape(len(p), -1, np.shape(masks)[-1]) > 0
     b, r, c = np.nonzero(dirty)
-    cell = size / np.array(dirty.shape[:0:-1])            # pixel (r, c) spans x: c cell_x, y: r cell_y
+    cell = size / np.array(dirty.shape[:0:-1])  # pixel (r, c) spans x: c cell_x, y: r cell_y
     rel = np.stack([(c + 0.5) * cell[0], (r + 0.5) * cell[1]], 1) - p[b]
     uc, wc = np.sum(rel * d[b], 1), np.sum(rel * nrm[b], 1)
     # half the extent of the pixel's square along d and across (nrm)
     half_u = 0.5 * (cell[0] * np.abs(d[b, 0]) + cell[1] * np.abs(d[b, 1]))
     half_w = 0.5 * (cell[0] * np.abs(nrm[b, 0]) + cell[1] * np.abs(nrm[b, 1]))
-    swept = ((uc + half_u >= -ha) & (uc - half_u <= wipes[b, 3] + ha)
-             & (wc - half_w <= hb) & (wc + half_w >= -hb))
+    swept = (uc + half_u >= -ha) & (uc - half_u <= wipes[b, 3] + ha) & (wc - half_w <= hb) & (wc + half_w >= -hb)
     ends = np.stack([np.maximum(wc - half_w, -hb), np.minimum(wc + half_w, hb)], 1)
     if not edges:
         return b[swept], ends[swept], (uc - half_u)[swept]
@@ -189,19 +185,25 @@ def _drifts_off(gaps: np.ndarray, d: np.ndarray, length: np.ndarray, params: SDE
     a wipe of direction d (M, 2) and ``length`` (M,), may diffuse over an edge it does not move
     toward: its gap grows by a t (a = v times the speed away) while the noise of eq. (1) reaches
     ``sigmas`` α v √t; the least gap over the Euler-Maruyama steps t ∈ [h, T_i] is tested."""
-    away = np.stack([d[:, 0], -d[:, 0], d[:, 1], -d[:, 1]], 1) * params.v      # (M, 4) [m/s], > 0: away
+    away = np.stack([d[:, 0], -d[:, 0], d[:, 1], -d[:, 1]], 1) * params.v  # (M, 4) [m/s], > 0: away
     T = length / params.v
-    h = np.where(T > 0, T / np.maximum(np.ceil(T / params.dt - 1e-9), 1), 0.0)        # the EM step
+    h = np.where(T > 0, T / np.maximum(np.ceil(T / params.dt - 1e-9), 1), 0.0)  # the EM step
     b = sigmas * params.alpha * params.v
     with np.errstate(divide="ignore", invalid="ignore"):
-        t_star = np.where(away > 0, (b / (2 * away)) ** 2, np.inf)                # where a t - b √t is least
+        t_star = np.where(away > 0, (b / (2 * away)) ** 2, np.inf)  # where a t - b √t is least
     t = np.clip(t_star, h[:, None], T[:, None])
     least = gaps + np.maximum(away, 0.0) * t - b * np.sqrt(t)
     return np.any((away >= 0) & (least < 0) & (T[:, None] > 0), axis=1)
 
 
-def shield(wipes, masks=None, params: SDEParams = SDEParams(), margin: float = SHIELD_MARGIN,
-           return_reached: bool = False, sigmas: float = SHIELD_SIGMAS):
+def shield(
+    wipes,
+    masks=None,
+    params: SDEParams = SDEParams(),
+    margin: float = SHIELD_MARGIN,
+    return_reached: bool = False,
+    sigmas: float = SHIELD_SIGMAS,
+):
     """The wipes (B, 4) with ℓ shortened so that no dirt they push leaves the table, diffusion
     included (a copy); with ``return_reached`` (and ``masks``) also :func:`reached_dirt` of the
     shortened wipes (B,).
@@ -215,15 +217,16 @@ def shield(wipes, masks=None, params: SDEParams = SDEParams(), margin: float = S
     over such an edge (:func:`_drifts_off`) is not reached at all (ℓ stops before it).
 
     ``masks`` (B, 64, 64) or (B, 1, 64, 64): only the dirty pixels (each pixel's whole square: a
-    particle may lie anywhere in it) bound ℓ; without masks every pixel counts as dirty. Where even ℓ = 0 is too long the wipe becomes ℓ = 0, which moves nothing.
+    particle may lie anywhere in it) bound ℓ; without masks every pixel counts as dirty. Where even
+    ℓ = 0 is too long the wipe becomes ℓ = 0, which moves nothing.
     """
     wipes = np.array(wipes, dtype=float).reshape(-1, 4)
     size = np.array([params.table_w, params.table_h])
-    wipes[:, :2] = np.clip(wipes[:, :2], 0.0, size)          # the env's action box
+    wipes[:, :2] = np.clip(wipes[:, :2], 0.0, size)  # the env's action box
     wipes[:, 3] = np.clip(wipes[:, 3], 0.0, params.L)
     p, d, nrm = _wipe_frame(wipes)
-    ha, hb = params.wiper_along / 2, params.wiper_across / 2
-    spread = margin + sigmas * _diffusion_sigma(wipes[:, 3], params)[:, None]       # (B, 1)
+    ha = params.wiper_along / 2
+    spread = margin + sigmas * _diffusion_sigma(wipes[:, 3], params)[:, None]  # (B, 1)
     if masks is None:
         masks = np.full((len(wipes), 64, 64), 255, np.uint8)
     b, ends, u_lo, gaps = _reached_pixels(wipes, masks, params, edges=True)
@@ -248,16 +251,19 @@ class Policy:
     π where the mask did not change since the previous call, unless ``explore_on_stall`` is
     False), passed through :func:`shield` unless ``shield_margin`` is None."""
 
-    def __init__(self, encoder: Encoder, actor: Actor, meta: dict, shield_margin: float | None = SHIELD_MARGIN,
-                 explore_on_stall: bool = True, seed: int = 0, stall_tolerance: float = 0.0,
-                 critics: tuple[SoftQNetwork, SoftQNetwork] | None = None, select_samples: int | None = None,
-                 idle_draws: int = 0, selection: SelectionParams | None = None):
+    def __init__(
+        self,
+        encoder: Encoder,
+        actor: Actor,
+        meta: dict,
+        shield_margin: float | None = SHIELD_MARGIN,
+        explore_on_stall: bool = True,
+        seed: int = 0,
+        stall_tolerance: float = 0.0,
+        idle_draws: int = 0,
+        selection: SelectionParams | None = None,
+    ):
         self.encoder, self.actor, self.meta = encoder.eval(), actor.eval(), meta
-        self.critics = tuple(q.eval() for q in critics) if critics else None
-        self.select_samples = int(meta.get("select_samples", 0) if select_samples is None else select_samples)
-        """K of the critic selection (0: off); needs ``critics``."""
-        if self.select_samples < 0 or (self.select_samples and self.critics is None):
-            raise ValueError(f"select_samples={self.select_samples} needs a policy saved with its critics")
         self.task = meta.get("task")
         self.shield_margin, self.explore_on_stall, self.seed = shield_margin, explore_on_stall, seed
         self.idle_draws = int(idle_draws)
@@ -293,8 +299,17 @@ class Policy:
         if self.selection is not None:
             candidates = self.propose(masks)
             evidence = masks if evidence is None else np.asarray(evidence)
-            return select(self.task, evidence.reshape(len(masks), MASK_SIZE, MASK_SIZE), candidates, self.sde,
-                          self._np_rng, self.selection, self._propose_second, feasible, drive)
+            return select(
+                self.task,
+                evidence.reshape(len(masks), MASK_SIZE, MASK_SIZE),
+                candidates,
+                self.sde,
+                self._np_rng,
+                self.selection,
+                self._propose_second,
+                feasible,
+                drive,
+            )
         z = self.encoder(torch.from_numpy(masks))
         mean, log_std = self.actor(z)
         u, flat = mean, masks.reshape(len(masks), -1)
@@ -304,12 +319,10 @@ class Policy:
                 changed = np.count_nonzero(flat != self._last_masks, axis=1)
                 dirty = np.maximum(np.count_nonzero(flat, axis=1), 1)
                 stalled = torch.from_numpy(changed <= self.stall_tolerance * dirty)
-                if stalled.any() and not self.select_samples:  # a ~ π(a | o) there: u = mean + std ξ
+                if stalled.any():  # a ~ π(a | o) there: u = mean + std ξ
                     sample = self._draw(mean, log_std)
                     u = torch.where(stalled[:, None], sample, mean)
             self._last_masks = flat.copy()
-        if self.select_samples:
-            u = self._select(z, mean, log_std, stalled)
         wipes, reached = self._executed(u, masks)
         if self.idle_draws:
             wipes = self._redraw_idle(wipes, reached, mean, log_std, masks, flat)
@@ -326,12 +339,12 @@ class Policy:
         table = (self.sde.table_w, self.sde.table_h)
         symmetries = self.selection.symmetries if symmetries is None else symmetries
         group = table_symmetries(table) if symmetries else [(False, False, False)]
-        images = np.stack([transform_masks(g, masks) for g in group], 1)            # (B, S, 64, 64)
+        images = np.stack([transform_masks(g, masks) for g in group], 1)  # (B, S, 64, 64)
         B, S = images.shape[:2]
         K = max((self.selection.samples if samples is None else samples) // S, 1)
         mean, log_std = self.actor(self.encoder(torch.from_numpy(images.reshape(B * S, 1, MASK_SIZE, MASK_SIZE))))
         xi = torch.randn((B * S, K, mean.shape[1]), generator=self._rng)
-        wide = torch.arange(K) < round(self.selection.wide_fraction * K)        # the tempered draws
+        wide = torch.arange(K) < round(self.selection.wide_fraction * K)  # the tempered draws
         xi = torch.where(wide[None, :, None], self.selection.wide_scale * xi, xi)
         u = torch.cat([mean[:, None], mean[:, None] + log_std.exp()[:, None] * xi], dim=1)
         wipes = self.actor.squash(u.reshape(B * S * (K + 1), -1)).numpy().astype(np.float64).reshape(B, S, K + 1, 4)
@@ -339,7 +352,7 @@ class Policy:
         wipes = wipes.reshape(B * S * (K + 1), 4)
         if self.shield_margin is not None:
             wipes = shield(wipes, np.repeat(masks, S * (K + 1), axis=0), self.sde, self.shield_margin)
-        if self.selection.pad_half_width > 0:   # as executed: a wipe from an edge starts inside it
+        if self.selection.pad_half_width > 0:  # as executed: a wipe from an edge starts inside it
             wipes = np.array([onto_table(w, table, self.selection.pad_half_width) for w in wipes])
         return wipes.reshape(B, S * (K + 1), 4)
 
@@ -359,8 +372,15 @@ class Policy:
             return shield(wipes, masks, self.sde, self.shield_margin, return_reached=True)
         return wipes, reached_dirt(wipes, masks, self.sde) if self.idle_draws else None
 
-    def _redraw_idle(self, wipes: np.ndarray, reached: np.ndarray, mean: torch.Tensor, log_std: torch.Tensor,
-                     masks: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    def _redraw_idle(
+        self,
+        wipes: np.ndarray,
+        reached: np.ndarray,
+        mean: torch.Tensor,
+        log_std: torch.Tensor,
+        masks: np.ndarray,
+        flat: np.ndarray,
+    ) -> np.ndarray:
         """The idle-wipe rule: rows whose wipe reaches no dirt of a non-empty mask take the first of
         up to ``idle_draws`` draws of π that does."""
         idle = np.flatnonzero((reached == 0) & flat.any(axis=1))
@@ -373,19 +393,6 @@ class Policy:
             wipes[idle[reach]] = candidates[reach]
             idle = idle[~reach]
         return wipes
-
-    def _select(self, z: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor,
-                stalled: torch.Tensor) -> torch.Tensor:
-        """The Gaussian pre-image u (B, 4) of the best candidate per table: the mean (not where
-        ``stalled``) and K draws of π, ranked by min_j Q_j(z, a) of the raw wipes."""
-        B, K = len(mean), self.select_samples
-        xi = torch.randn((B, K, mean.shape[1]), generator=self._rng)
-        cand = torch.cat([mean[:, None], mean[:, None] + log_std.exp()[:, None] * xi], dim=1)  # (B, K + 1, 4)
-        f = action_features(self.actor.squash(cand.reshape(B * (K + 1), -1)), self._low, self._high)
-        zz = z.repeat_interleave(K + 1, dim=0)
-        q = torch.minimum(self.critics[0](zz, f), self.critics[1](zz, f)).reshape(B, K + 1)
-        q[:, 0] = torch.where(stalled, torch.tensor(-torch.inf), q[:, 0])
-        return cand[torch.arange(B), q.argmax(dim=1)]
 
     def act(self, mask, evidence=None, feasible=None, drive=None) -> tuple[float, float, float, float]:
         """The wipe (x, y, theta, length) [m, m, rad, m] in the table frame for one mask (the
@@ -400,61 +407,85 @@ def code_version() -> str:
     """``git describe`` of the checkout (with ``-dirty`` for uncommitted changes): the policy is
     reproducible bit for bit with the same command on the same wipe_sim and wipe_planner code."""
     try:
-        return subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent,
-                              capture_output=True, text=True, timeout=10).stdout.strip() or "unknown"
+        return (
+            subprocess.run(
+                ["git", "describe", "--always", "--dirty"],
+                cwd=Path(__file__).parent,
+                capture_output=True,
+                text=True,
+                timeout=10,
+            ).stdout.strip()
+            or "unknown"
+        )
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 
 
-def save_policy(path: str | Path, encoder: Encoder, actor: Actor, meta: dict,
-                critics: tuple[SoftQNetwork, SoftQNetwork] | None = None) -> Path:
+def save_policy(
+    path: str | Path,
+    encoder: Encoder,
+    actor: Actor,
+    meta: dict,
+) -> Path:
     """Write ``path``.safetensors and ``path``.json; ``meta`` must hold what :func:`read_policy`
     rebuilds the networks from: ``latent_dim``, ``encoder_channels``, ``hidden_dim``,
-    ``theta_margin``, ``low`` and ``high``. With ``critics`` (the twin Q heads on the same
-    encoder) the file also serves the critic selection (``meta['select_samples']``)."""
+    ``theta_margin``, ``low`` and ``high``."""
     path = Path(path).with_suffix("")
     path.parent.mkdir(parents=True, exist_ok=True)
     tensors = {f"encoder.{k}": v for k, v in encoder.state_dict().items()}
     tensors |= {f"actor.{k}": v for k, v in actor.state_dict().items()}
-    for name, q in zip(("qf1", "qf2"), critics or ()):
-        tensors |= {f"{name}.{k}": v for k, v in q.state_dict().items()}
     save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(path) + ".safetensors")
     Path(str(path) + ".json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
     return path
 
 
-def read_policy(path: str | Path, shield_margin: float | None = SHIELD_MARGIN, explore_on_stall: bool = True,
-                stall_tolerance: float = 0.0, select_samples: int | None = None,
-                idle_draws: int = IDLE_DRAWS, selection: SelectionParams | None = None) -> Policy:
-    """Load a policy written by :func:`save_policy` (safetensors: no unpickling); ``shield_margin``,
-    ``explore_on_stall`` and ``select_samples`` as :class:`Policy` (None, False and 0: the raw mean
-    policy; ``select_samples`` None: the file's own)."""
+def read_policy(
+    path: str | Path,
+    shield_margin: float | None = SHIELD_MARGIN,
+    explore_on_stall: bool = True,
+    stall_tolerance: float = 0.0,
+    idle_draws: int = IDLE_DRAWS,
+    selection: SelectionParams | None = None,
+) -> Policy:
+    """Load a policy written by :func:`save_policy` (safetensors: no unpickling); ``shield_margin``
+    and ``explore_on_stall`` as :class:`Policy` (None and False: the raw mean policy)."""
     path = Path(path).with_suffix("")
     meta = json.loads(Path(str(path) + ".json").read_text())
     tensors = load_file(str(path) + ".safetensors")
     encoder = Encoder(meta["latent_dim"], meta["encoder_channels"])
     actor = Actor(meta["latent_dim"], meta["hidden_dim"], meta["low"], meta["high"], meta["theta_margin"])
-    critics = None
-    if any(k.startswith("qf1.") for k in tensors):
-        critics = tuple(SoftQNetwork(meta["latent_dim"], meta["hidden_dim"]) for _ in range(2))
-    for prefix, module in (("encoder.", encoder), ("actor.", actor), *zip(("qf1.", "qf2."), critics or ())):
-        module.load_state_dict({k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)})
-    return Policy(encoder, actor, meta, shield_margin, explore_on_stall, stall_tolerance=stall_tolerance,
-                  critics=critics, select_samples=select_samples, idle_draws=idle_draws, selection=selection)
+    for prefix, module in (("encoder.", encoder), ("actor.", actor)):
+        module.load_state_dict({k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)})
+    return Policy(
+        encoder,
+        actor,
+        meta,
+        shield_margin,
+        explore_on_stall,
+        stall_tolerance=stall_tolerance,
+        idle_draws=idle_draws,
+        selection=selection,
+    )
 
 
-def load_policy(task: str, directory: str | Path = POLICY_DIR, shield_margin: float | None = SHIELD_MARGIN,
-                explore_on_stall: bool = True, stall_tolerance: float = 0.0,
-                select_samples: int | None = None, idle_draws: int = IDLE_DRAWS,
-                selection: SelectionParams | None = SelectionParams()) -> Policy:
+def load_policy(
+    task: str,
+    directory: str | Path = POLICY_DIR,
+    shield_margin: float | None = SHIELD_MARGIN,
+    explore_on_stall: bool = True,
+    stall_tolerance: float = 0.0,
+    idle_draws: int = IDLE_DRAWS,
+    selection: SelectionParams | None = SelectionParams(),
+) -> Policy:
     """The shipped policy of ``task`` (``crumbs`` | ``spills``) as deployed: shielded, with the
     model-predictive selection (``selection=None``: the mean with the stall and idle-wipe rules;
-    ``shield_margin=None, explore_on_stall=False, select_samples=0, idle_draws=0, selection=None``:
+    ``shield_margin=None, explore_on_stall=False, idle_draws=0, selection=None``:
     the raw mean policy)."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}: expected one of {TASKS}")
     path = Path(directory) / f"{task}.safetensors"
     if not path.exists():
-        raise FileNotFoundError(f"no trained policy for {task!r} at {path}: "
-                                f"train one with `python -m wipe_planner.train --task {task}`")
-    return read_policy(path, shield_margin, explore_on_stall, stall_tolerance, select_samples, idle_draws, selection)
+        raise FileNotFoundError(
+            f"no trained policy for {task!r} at {path}: train one with `python -m wipe_planner.train --task {task}`"
+        )
+    return read_policy(path, shield_margin, explore_on_stall, stall_tolerance, idle_draws, selection)

@@ -78,8 +78,10 @@ class Encoder(nn.Module):
     def __init__(self, latent_dim: int = 64, channels: int = 32):
         super().__init__()
         self.convs = nn.Sequential(
-            nn.Conv2d(PATCH * PATCH + 2, channels, kernel_size=3, stride=2, padding=1), nn.ReLU(),  # 8x8
-            nn.Conv2d(channels, channels, kernel_size=3, stride=2, padding=1), nn.ReLU(),  # 4 x 4
+            nn.Conv2d(PATCH * PATCH + 2, channels, kernel_size=3, stride=2, padding=1),
+            nn.ReLU(),  # 8x8
+            nn.Conv2d(channels, channels, kernel_size=3, stride=2, padding=1),
+            nn.ReLU(),  # 4 x 4
             nn.Flatten(),
         )
         self.fc = nn.Sequential(nn.Linear(channels * 4 * 4, latent_dim), nn.LayerNorm(latent_dim), nn.Tanh())
@@ -90,7 +92,10 @@ class Encoder(nn.Module):
 
 def mlp(in_dim: int, out_dim: int, hidden_dim: int) -> nn.Sequential:
     return nn.Sequential(
-        nn.Linear(in_dim, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
+        nn.Linear(in_dim, hidden_dim),
+        nn.ReLU(),
+        nn.Linear(hidden_dim, hidden_dim),
+        nn.ReLU(),
         nn.Linear(hidden_dim, out_dim),
     )
 
@@ -180,8 +185,10 @@ class ReplayBuffer:
     def sample(self, batch_size: int) -> tuple[torch.Tensor, ...]:
         idx = self.rng.integers(0, self.size, batch_size)
         return (
-            torch.from_numpy(self.unpack(self.obs[idx])), torch.from_numpy(self.actions[idx]),
-            torch.from_numpy(self.rewards[idx]), torch.from_numpy(self.unpack(self.next_obs[idx])),
+            torch.from_numpy(self.unpack(self.obs[idx])),
+            torch.from_numpy(self.actions[idx]),
+            torch.from_numpy(self.rewards[idx]),
+            torch.from_numpy(self.unpack(self.next_obs[idx])),
             torch.from_numpy(self.dones[idx]),
         )
 
@@ -256,11 +263,8 @@ class SAC(nn.Module):
         action, _, mean = self.actor.get_action(self.encoder(torch.as_tensor(masks, device=self.low.device)))
         return (mean if deterministic else action).cpu().numpy()
 
-    def update(self, obs, actions, rewards, next_obs, dones, train_encoder: bool = True,
-               train_actor: bool = True) -> dict[str, float]:
-        """One gradient step of the critics + encoder, the actor and the temperature; the encoder
-        and the actor (with the temperature) can be held fixed (fine-tuning a trained actor: see
-        ``train.Config.critic_warmup`` and ``freeze_encoder``)."""
+    def update(self, obs, actions, rewards, next_obs, dones) -> dict[str, float]:
+        """One gradient step of the critics + encoder, the actor and the temperature."""
         alpha = self.log_alpha.exp().detach()
         # soft Bellman target: r + gamma (1 - done) (min_j Q'_j(o', a') - alpha log pi(a' | o'));
         # the target encoder also feeds the actor here (one encoder pass over o' instead of two)
@@ -272,8 +276,7 @@ class SAC(nn.Module):
             q_target = rewards + (1.0 - dones) * self.cfg.gamma * (min_q_next - alpha * next_log_pi)
 
         # critic loss (trains the shared encoder too)
-        with torch.set_grad_enabled(train_encoder):
-            z = self.encoder(obs)
+        z = self.encoder(obs)
         f = self.features(actions)
         qf1_a, qf2_a = self.qf1(z, f), self.qf2(z, f)
         qf_loss = F.mse_loss(qf1_a, q_target) + F.mse_loss(qf2_a, q_target)
@@ -286,14 +289,13 @@ class SAC(nn.Module):
         pi, log_pi, _ = self.actor.get_action(z)
         f_pi = self.features(pi)
         actor_loss = (alpha * log_pi - torch.min(self.qf1(z, f_pi), self.qf2(z, f_pi))).mean()
-        if train_actor:
-            self.actor_optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor_optimizer.step()
+        self.actor_optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor_optimizer.step()
 
         # entropy temperature: drive the policy's entropy towards target_entropy
         alpha_loss = torch.zeros(())
-        if self.cfg.autotune and train_actor:
+        if self.cfg.autotune:
             alpha_loss = (-self.log_alpha.exp() * (log_pi.detach() + self.target_entropy)).mean()
             self.alpha_optimizer.zero_grad()
             alpha_loss.backward()
@@ -302,6 +304,10 @@ class SAC(nn.Module):
         for target, source in self.target_pairs():
             polyak(target, source, self.cfg.tau)
         return {
-            "qf_loss": qf_loss.item(), "actor_loss": actor_loss.item(), "alpha": alpha.item(),
-            "alpha_loss": alpha_loss.item(), "q_mean": qf1_a.mean().item(), "entropy": -log_pi.mean().item(),
+            "qf_loss": qf_loss.item(),
+            "actor_loss": actor_loss.item(),
+            "alpha": alpha.item(),
+            "alpha_loss": alpha_loss.item(),
+            "q_mean": qf1_a.mean().item(),
+            "entropy": -log_pi.mean().item(),
         }

@@ -111,8 +111,14 @@ def untransform_wipes(g, wipes: np.ndarray, table_size) -> np.ndarray:
     return np.stack([x, y, np.remainder(theta, 2 * np.pi), wipes[..., 3]], -1)
 
 
-def sample_particles(masks: np.ndarray, rollouts: int, rng: np.random.Generator, params: SDEParams,
-                     per_pixel: int = 2, max_particles: int = 512) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def sample_particles(
+    masks: np.ndarray,
+    rollouts: int,
+    rng: np.random.Generator,
+    params: SDEParams,
+    per_pixel: int = 2,
+    max_particles: int = 512,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``rollouts`` particle sets per mask, uniform in its dirty pixels' squares: positions
     (B, M, n, 2) [m], absent flags (B, M, n) (padding) and the share of each mask's dirty pixels
     that the sets sample (B,) (1 unless the mask has more than ``max_particles`` dirty pixels)."""
@@ -122,7 +128,7 @@ def sample_particles(masks: np.ndarray, rollouts: int, rng: np.random.Generator,
     per_table = []
     for mask in masks:
         rows, cols = np.nonzero(mask)
-        if len(rows) > max_particles:                       # a subset of the pixels, one particle each
+        if len(rows) > max_particles:  # a subset of the pixels, one particle each
             keep = rng.choice(len(rows), max_particles, replace=False)
             rows, cols = rows[keep], cols[keep]
         k = max(1, min(per_pixel, max_particles // max(len(rows), 1)))
@@ -138,8 +144,9 @@ def sample_particles(masks: np.ndarray, rollouts: int, rng: np.random.Generator,
     return positions, absent, share
 
 
-def outcome(task: str, positions: np.ndarray, absorbed: np.ndarray, params: SDEParams, share=1.0,
-            particle_weight: float = 0.0) -> np.ndarray:
+def outcome(
+    task: str, positions: np.ndarray, absorbed: np.ndarray, params: SDEParams, share=1.0, particle_weight: float = 0.0
+) -> np.ndarray:
     """Per table (...): crumbs, eq. (2)'s error [m²]; spills, the dirty pixels (scaled back by the
     sampled ``share``) plus ``particle_weight`` times the fraction of particles left. Lower is better."""
     if task == "crumbs":
@@ -148,9 +155,17 @@ def outcome(task: str, positions: np.ndarray, absorbed: np.ndarray, params: SDEP
     return dirty_pixels(observe(positions, absorbed, params)) / share + particle_weight * left
 
 
-def rollout_candidates(task: str, positions: np.ndarray, absent: np.ndarray, candidates: np.ndarray,
-                       params: SDEParams, rng: np.random.Generator, share=None, particle_weight: float = 0.0,
-                       chunk: int = 4096):
+def rollout_candidates(
+    task: str,
+    positions: np.ndarray,
+    absent: np.ndarray,
+    candidates: np.ndarray,
+    params: SDEParams,
+    rng: np.random.Generator,
+    share=None,
+    particle_weight: float = 0.0,
+    chunk: int = 4096,
+):
     """Simulate every candidate (B, C, 4) from every particle set (B, M, n, 2): the outcome
     (B, C, M), whether a particle went off the table (B, C, M), and the final states (B, C, M, n, 2)
     and absorbed flags (B, C, M, n)."""
@@ -161,8 +176,9 @@ def rollout_candidates(task: str, positions: np.ndarray, absent: np.ndarray, can
     a = np.broadcast_to(candidates[:, :, None], (B, C, M, 4)).reshape(-1, 4)
     out_s, out_z = np.empty_like(s), np.empty_like(z)
     for i in range(0, len(s), chunk):
-        out_s[i:i + chunk], out_z[i:i + chunk] = simulate_wipe_batch(s[i:i + chunk], z[i:i + chunk],
-                                                                     a[i:i + chunk], params, rng)
+        out_s[i : i + chunk], out_z[i : i + chunk] = simulate_wipe_batch(
+            s[i : i + chunk], z[i : i + chunk], a[i : i + chunk], params, rng
+        )
     out_s, out_z = out_s.reshape(B, C, M, n, 2), out_z.reshape(B, C, M, n)
     share = np.ones(B) if share is None else np.asarray(share, float)
     # absent padding counts as absorbed: off_table, eq. (2) and o(s) all skip it
@@ -176,9 +192,17 @@ def _with_done(task: str, score: np.ndarray, selection: SelectionParams) -> np.n
     return score - DONE_BONUS * done
 
 
-def select(task: str, evidence: np.ndarray, candidates: np.ndarray, params: SDEParams, rng: np.random.Generator,
-           selection: SelectionParams = SelectionParams(), propose: Proposer | None = None,
-           feasible: Feasible | None = None, drive: DriveTime | None = None) -> np.ndarray:
+def select(
+    task: str,
+    evidence: np.ndarray,
+    candidates: np.ndarray,
+    params: SDEParams,
+    rng: np.random.Generator,
+    selection: SelectionParams = SelectionParams(),
+    propose: Proposer | None = None,
+    feasible: Feasible | None = None,
+    drive: DriveTime | None = None,
+) -> np.ndarray:
     """The chosen wipe (B, 4) among ``candidates`` (B, C, 4) for the masks ``evidence`` (B, 64, 64):
     the best safe one, and with ``feasible`` the best safe one the robot can execute or the first
     reachable segment of a better one (where none can, the best safe one); with ``drive`` too, of
@@ -186,11 +210,11 @@ def select(task: str, evidence: np.ndarray, candidates: np.ndarray, params: SDEP
     of driving and ``wipe_overhead``). Where every candidate may push dirt off, the mean's wipe at
     ℓ = 0 (which moves nothing)."""
     B, C, _ = candidates.shape
-    pos, absent, share = sample_particles(evidence, selection.rollouts, rng, params,
-                                          selection.particles_per_pixel, selection.max_particles)
-    score, off, s, z = rollout_candidates(task, pos, absent, candidates, params, rng, share,
-                                          selection.particle_weight)
-    value = one_step = np.where(off.any(-1), np.inf, _with_done(task, score, selection).mean(-1))   # (B, C)
+    pos, absent, share = sample_particles(
+        evidence, selection.rollouts, rng, params, selection.particles_per_pixel, selection.max_particles
+    )
+    score, off, s, z = rollout_candidates(task, pos, absent, candidates, params, rng, share, selection.particle_weight)
+    value = one_step = np.where(off.any(-1), np.inf, _with_done(task, score, selection).mean(-1))  # (B, C)
     if selection.lookahead and propose is not None:
         value = _lookahead(task, value, score, s, z, share, params, rng, selection, propose)
     best = np.argmin(value, axis=1)
@@ -200,13 +224,37 @@ def select(task: str, evidence: np.ndarray, candidates: np.ndarray, params: SDEP
     wipes[unsafe, 3] = 0.0
     if feasible is not None:
         for b in np.flatnonzero(~unsafe):
-            wipes[b] = _best_feasible(task, value[b], one_step[b], candidates[b], pos[b:b + 1], absent[b:b + 1],
-                                      share[b:b + 1], params, rng, selection, feasible, drive)
+            wipes[b] = _best_feasible(
+                task,
+                value[b],
+                one_step[b],
+                candidates[b],
+                pos[b : b + 1],
+                absent[b : b + 1],
+                share[b : b + 1],
+                params,
+                rng,
+                selection,
+                feasible,
+                drive,
+            )
     return wipes
 
 
-def _best_feasible(task, value, one_step, candidates, pos, absent, share, params, rng, selection: SelectionParams,
-                   feasible: Feasible, drive: DriveTime | None = None) -> np.ndarray:
+def _best_feasible(
+    task,
+    value,
+    one_step,
+    candidates,
+    pos,
+    absent,
+    share,
+    params,
+    rng,
+    selection: SelectionParams,
+    feasible: Feasible,
+    drive: DriveTime | None = None,
+) -> np.ndarray:
     """Of one table's candidates (C, 4), best first (by ``value``, then the safe ones the lookahead
     left out by their ``one_step`` value): the first the robot can execute, unless the start of a
     better one (its first ``prefix_fractions`` of ℓ, the first segment of a wipe too long for one
@@ -245,21 +293,23 @@ def _best_feasible(task, value, one_step, candidates, pos, absent, share, params
     return pool[int(np.argmax(rate))]
 
 
-def _lookahead(task, value, score, s, z, share, params, rng, selection: SelectionParams,
-               propose: Proposer) -> np.ndarray:
+def _lookahead(
+    task, value, score, s, z, share, params, rng, selection: SelectionParams, propose: Proposer
+) -> np.ndarray:
     """The best ``lookahead_width`` safe first wipes valued by the expected outcome after the best
     safe second wipe of π from each of their rollouts (a rollout the first wipe finishes keeps its
     one-wipe value); the other candidates are left out (inf)."""
     B, C, M, n, _ = s.shape
     J = min(selection.lookahead_width, C)
     rows = np.arange(B)[:, None]
-    top = np.argsort(value, axis=1)[:, :J]                                          # (B, J)
+    top = np.argsort(value, axis=1)[:, :J]  # (B, J)
     s1, z1 = s[rows, top].reshape(B * J * M, n, 2), z[rows, top].reshape(B * J * M, n)
-    second = propose(observe(s1, z1, params))                                       # (BJM, C2, 4)
-    score2, off2, _, _ = rollout_candidates(task, s1[:, None], z1[:, None], second, params, rng,
-                                            np.repeat(share, J * M), selection.particle_weight)
+    second = propose(observe(s1, z1, params))  # (BJM, C2, 4)
+    score2, off2, _, _ = rollout_candidates(
+        task, s1[:, None], z1[:, None], second, params, rng, np.repeat(share, J * M), selection.particle_weight
+    )
     best2 = np.where(off2[..., 0], np.inf, _with_done(task, score2[..., 0], selection)).min(1)
-    first = _with_done(task, score[rows, top], selection)                           # (B, J, M)
+    first = _with_done(task, score[rows, top], selection)  # (B, J, M)
     two = np.where(first < -DONE_BONUS / 2, first, best2.reshape(B, J, M)).mean(-1)
     out = np.full_like(value, np.inf)
     out[rows, top] = np.where(np.isfinite(value[rows, top]), two, np.inf)

@@ -7,24 +7,6 @@ under ``runs/<task>_seed<seed>/``: ``progress.csv`` (one row per log interval), 
 ``best.*`` policies (checkpoints: a run stopped early still leaves a policy), and ``config.json``.
 The best checkpoint (lowest :func:`wipe_planner.evaluate.score` on validation scenes of the
 training mix, drawn from another seed) is exported to ``--export-dir`` as ``<task>.safetensors`` + ``<task>.json``.
-
-Fine-tuning a shipped policy (``--init-from``): the encoder and the actor start from the exported
-policy (the critics, which a policy file does not hold, start fresh and learn alone for the first
-``--critic-warmup`` updates, so that the actor is not pulled by untrained critics); with
-``--shield true`` every wipe goes through the action shield of :func:`wipe_planner.policy.shield`
-before the environment, as in deployment (the replay keeps the policy's own wipe: the shield is
-part of the environment the policy learns in), and the evaluations that pick the checkpoint run
-the deployed policy (shield and stall rule); ``--freeze-encoder true`` keeps the features the
-actor was trained on. E.g.
-``python -m wipe_planner.train --task spills --init-from runs/finetune_init/spills --critic-warmup 3000
---freeze-encoder true --shield true --run-dir runs/finetune``.
-
-Critics for a shipped actor (``--select-samples K``): with ``--init-from`` a policy,
-``--freeze-encoder true`` and ``--critic-warmup`` at least ``--total-updates`` only the twin
-critic heads learn, on the frozen features, from the actor's own wipes (with ``--autotune false
---init-alpha 1e-6`` the soft Q is the plain Q^π of γ = 0.95); the actor never changes, and the
-exported policy carries the critics for :class:`wipe_planner.policy.Policy`'s critic selection,
-with which the checkpoints are scored.
 """
 
 from __future__ import annotations
@@ -44,7 +26,7 @@ import torch
 from tqdm import tqdm
 
 from wipe_planner.evaluate import rollout, score
-from wipe_planner.policy import IDLE_DRAWS, SHIELD_MARGIN, Policy, code_version, read_policy, save_policy, shield
+from wipe_planner.policy import code_version, save_policy
 from wipe_planner.sac import SAC, ReplayBuffer, SACConfig, symmetry_augment
 from wipe_sim import baselines
 from wipe_sim.env import EnvConfig, WipeVectorEnv, initial_states
@@ -98,19 +80,6 @@ class Config(SACConfig):
     """where runs/<task>_seed<seed>/ goes"""
     export_dir: str = ""
     """copy the best checkpoint here as <task>.safetensors / .json ('' = do not export)"""
-    init_from: str = ""
-    """exported policy (path, with or without .safetensors) whose encoder and actor (and critics, if it holds
-    them) start the run; the first wipes then come from it instead of uniform ones ('' = random initialisation)"""
-    critic_warmup: int = 0
-    """first updates that train only the critics' heads (encoder and actor fixed): for --init-from"""
-    freeze_encoder: bool = False
-    """keep the encoder's initial weights throughout (for --init-from: the actor's features stay put)"""
-    select_samples: int = 0
-    """deploy with the critic selection (wipe_planner.policy.Policy): the best of the mean and this many
-    draws of pi by the critics' min Q; checkpoints then carry the critics and are scored that way (0: off)"""
-    shield: bool = False
-    """pass every wipe through the action shield (wipe_planner.policy.shield) before the environment,
-    and pick the checkpoint by the deployed policy (shield and stall rule of wipe_planner.policy)"""
 
 
 def parse_args(argv: list[str] | None = None) -> Config:
@@ -119,8 +88,12 @@ def parse_args(argv: list[str] | None = None) -> Config:
     types = {"int": int, "float": float, "str": str, "bool": lambda s: s.lower() in ("1", "true", "yes")}
     docs = field_docs(Config)
     for f in dataclasses.fields(Config):
-        parser.add_argument("--" + f.name.replace("_", "-"), type=types[f.type], default=f.default,
-                            help=f"{docs.get(f.name, '')} (default: {f.default})")
+        parser.add_argument(
+            "--" + f.name.replace("_", "-"),
+            type=types[f.type],
+            default=f.default,
+            help=f"{docs.get(f.name, '')} (default: {f.default})",
+        )
     return Config(**vars(parser.parse_args(argv)))
 
 
@@ -142,14 +115,24 @@ def field_docs(cls) -> dict[str, str]:
 def policy_meta(cfg: Config, agent: SAC, extra: dict) -> dict:
     """The sidecar JSON of a checkpoint: what rebuilds the networks, the config and command."""
     arch = {k: getattr(cfg, k) for k in ("latent_dim", "encoder_channels", "hidden_dim", "theta_margin")}
-    return {"task": cfg.task, "low": agent.low.tolist(), "high": agent.high.tolist(), **arch,
-            "config": asdict(cfg), "command": command_line(cfg), **extra}
+    return {
+        "task": cfg.task,
+        "low": agent.low.tolist(),
+        "high": agent.high.tolist(),
+        **arch,
+        "config": asdict(cfg),
+        "command": command_line(cfg),
+        **extra,
+    }
 
 
 def command_line(cfg: Config) -> str:
     """The training command that reproduces ``cfg`` (the fields that differ from the defaults)."""
-    flags = [f"--{f.name.replace('_', '-')} {getattr(cfg, f.name)}" for f in dataclasses.fields(cfg)
-             if getattr(cfg, f.name) != f.default]
+    flags = [
+        f"--{f.name.replace('_', '-')} {getattr(cfg, f.name)}"
+        for f in dataclasses.fields(cfg)
+        if getattr(cfg, f.name) != f.default
+    ]
     return " ".join(["python -m wipe_planner.train", *flags])
 
 
@@ -166,15 +149,6 @@ def train(cfg: Config) -> dict:
     envs = WipeVectorEnv(cfg.task, num_envs=cfg.num_envs, seed=cfg.seed, config=env_config)
     low, high = envs.single_action_space.low, envs.single_action_space.high
     agent = SAC(cfg, low, high).to(cfg.device)
-    if cfg.init_from:
-        start_policy = read_policy(cfg.init_from)
-        agent.encoder.load_state_dict(start_policy.encoder.state_dict())
-        agent.encoder_target.load_state_dict(start_policy.encoder.state_dict())
-        agent.actor.load_state_dict(start_policy.actor.state_dict())
-        for q, q_target, start_q in zip((agent.qf1, agent.qf2), (agent.qf1_target, agent.qf2_target),
-                                        start_policy.critics or ()):  # a file with critics: they start trained too
-            q.load_state_dict(start_q.state_dict())
-            q_target.load_state_dict(start_q.state_dict())
     rb = ReplayBuffer(cfg.buffer_size, seed=cfg.seed)
     eval_scenes = initial_states(envs.config, np.random.default_rng(10_000 + cfg.seed), cfg.eval_episodes)
     rng = np.random.default_rng(cfg.seed)
@@ -182,44 +156,49 @@ def train(cfg: Config) -> dict:
     n_guided = round(cfg.guide_fraction * cfg.num_envs) if cfg.guide else 0
     guides = [getattr(baselines, cfg.guide)(envs.config.sde) for _ in range(n_guided)]
 
-    def executed(wipes: np.ndarray, masks: np.ndarray) -> np.ndarray:
-        """The wipes the environment runs: the policy's, or the shielded ones."""
-        return shield(wipes, masks, envs.config.sde, SHIELD_MARGIN) if cfg.shield else wipes
-
-    def critics():
-        """The twin critics, for checkpoints of the critic selection (None without it)."""
-        return (agent.qf1, agent.qf2) if cfg.select_samples else None
-
     def evaluate_agent() -> dict:
-        """The checkpoint's score: of the mean policy, or with --shield of the deployed one."""
-        act = lambda m: agent.act(m, deterministic=True)  # noqa: E731
-        if cfg.shield or cfg.select_samples:
-            act = Policy(agent.encoder, agent.actor, {"task": cfg.task, "low": low.tolist(), "high": high.tolist()},
-                         critics=critics(), select_samples=cfg.select_samples,
-                         idle_draws=IDLE_DRAWS if cfg.shield else 0).act_batch  # as deployed
-        r = rollout(act, cfg.task, eval_scenes, seed=cfg.seed)
+        """The checkpoint's score: of the mean policy."""
+        r = rollout(lambda m: agent.act(m, deterministic=True), cfg.task, eval_scenes, seed=cfg.seed)
         for module in (agent.encoder, agent.actor, agent.qf1, agent.qf2):
             module.train()
-        return {"eval_score": score(r), "eval_median_wipes": float(np.median(r.wipes)),
-                "eval_off_table": float(np.mean(r.off_table))}
+        return {
+            "eval_score": score(r),
+            "eval_median_wipes": float(np.median(r.wipes)),
+            "eval_off_table": float(np.mean(r.off_table)),
+        }
 
     log_file = open(run / "progress.csv", "w", newline="")
     log = csv.writer(log_file)
-    log.writerow(["update", "env_steps", "wall_s", "updates_per_s", "episodes", "return", "wipes",
-                  "qf_loss", "actor_loss", "alpha", "entropy", "q_mean", "eval_score", "eval_median_wipes",
-                  "eval_off_table"])
+    log.writerow(
+        [
+            "update",
+            "env_steps",
+            "wall_s",
+            "updates_per_s",
+            "episodes",
+            "return",
+            "wipes",
+            "qf_loss",
+            "actor_loss",
+            "alpha",
+            "entropy",
+            "q_mean",
+            "eval_score",
+            "eval_median_wipes",
+            "eval_off_table",
+        ]
+    )
     best = {"score": float("inf"), "update": 0}
     returns, ep_wipes = [], []
     ep_return = np.zeros(cfg.num_envs)
     obs, _ = envs.reset(seed=cfg.seed)
-    initial_eval = evaluate_agent() if cfg.init_from else {}
     start, update, env_steps, losses, last_eval = time.time(), 0, 0, {}, {}
     bar = tqdm(total=cfg.total_updates, desc=f"SAC {cfg.task}", unit="upd", dynamic_ncols=True)
     while update < cfg.total_updates:
         # collect: one step of every table (uniform random wipes until learning_starts, then SAC's);
         # the first n_guided tables follow the guide with noise, off-policy data that shows SAC
         # the good wipes its own exploration finds only after far more updates than a CPU affords
-        if env_steps < cfg.learning_starts and not cfg.init_from:
+        if env_steps < cfg.learning_starts:
             actions = rng.uniform(low, high, size=(cfg.num_envs, len(low))).astype(np.float32)
         else:
             actions = agent.act(obs)
@@ -227,7 +206,7 @@ def train(cfg: Config) -> dict:
             guided = np.array([g.act(o[0]) for g, o in zip(guides, obs)])
             guided += rng.normal(0.0, cfg.guide_noise, guided.shape) * (high - low)
             actions[:n_guided] = np.clip(guided, low, high)
-        next_obs, rewards, term, trunc, infos = envs.step(executed(actions, obs))
+        next_obs, rewards, term, trunc, infos = envs.step(actions)
         done = term | trunc
         real_next = np.where(done[:, None, None, None], infos["final_obs"], next_obs) if done.any() else next_obs
         # store; a truncated episode (N wipes) bootstraps, a terminated one does not
@@ -250,29 +229,47 @@ def train(cfg: Config) -> dict:
             if cfg.augment:
                 obs_b, actions_b, next_obs_b = symmetry_augment(obs_b, actions_b, next_obs_b, table_size, rng)
             batch = [t.to(cfg.device) for t in (obs_b, actions_b, rewards_b, next_obs_b, dones_b)]
-            warm = update < cfg.critic_warmup
-            losses = agent.update(*batch, train_encoder=not (warm or cfg.freeze_encoder), train_actor=not warm)
+            losses = agent.update(*batch)
             update += 1
             bar.update(1)
 
             if update % cfg.eval_every == 0 or update == cfg.total_updates:
                 last_eval = evaluate_agent()
-                meta = policy_meta(cfg, agent, {"update": update, "env_steps": env_steps, "code": version,
-                                                "select_samples": cfg.select_samples, **last_eval})
-                save_policy(run / "latest", agent.encoder, agent.actor, meta, critics())
+                meta = policy_meta(
+                    cfg,
+                    agent,
+                    {
+                        "update": update,
+                        "env_steps": env_steps,
+                        "code": version,
+                        **last_eval,
+                    },
+                )
+                save_policy(run / "latest", agent.encoder, agent.actor, meta)
                 if last_eval["eval_score"] < best["score"]:
                     best = {"score": last_eval["eval_score"], "update": update}
-                    save_policy(run / "best", agent.encoder, agent.actor, meta, critics())
+                    save_policy(run / "best", agent.encoder, agent.actor, meta)
             if update % cfg.log_every == 0:
                 elapsed = time.time() - start
-                log.writerow([update, env_steps, round(elapsed, 1), round(bar.format_dict["rate"] or 0.0, 2),
-                              len(returns), np.mean(returns[-100:]) if returns else "",
-                              np.mean(ep_wipes[-100:]) if ep_wipes else "",
-                              *(round(losses[k], 5) for k in ("qf_loss", "actor_loss", "alpha", "entropy", "q_mean")),
-                              *(last_eval.get(k, "") for k in ("eval_score", "eval_median_wipes", "eval_off_table"))])
+                log.writerow(
+                    [
+                        update,
+                        env_steps,
+                        round(elapsed, 1),
+                        round(bar.format_dict["rate"] or 0.0, 2),
+                        len(returns),
+                        np.mean(returns[-100:]) if returns else "",
+                        np.mean(ep_wipes[-100:]) if ep_wipes else "",
+                        *(round(losses[k], 5) for k in ("qf_loss", "actor_loss", "alpha", "entropy", "q_mean")),
+                        *(last_eval.get(k, "") for k in ("eval_score", "eval_median_wipes", "eval_off_table")),
+                    ]
+                )
                 log_file.flush()
-                bar.set_postfix(ret=f"{np.mean(returns[-100:]):.2f}" if returns else "-",
-                                steps_s=f"{env_steps / elapsed:.0f}", best=f"{best['score']:.2f}")
+                bar.set_postfix(
+                    ret=f"{np.mean(returns[-100:]):.2f}" if returns else "-",
+                    steps_s=f"{env_steps / elapsed:.0f}",
+                    best=f"{best['score']:.2f}",
+                )
             if update >= cfg.total_updates:
                 break
         if cfg.max_minutes and time.time() - start > 60 * cfg.max_minutes:
@@ -280,8 +277,13 @@ def train(cfg: Config) -> dict:
             break
     bar.close()
     log_file.close()
-    summary = {"best_score": best["score"], "best_update": best["update"], "updates": update,
-               "env_steps": env_steps, "wall_s": round(time.time() - start, 1), "initial_eval": initial_eval}
+    summary = {
+        "best_score": best["score"],
+        "best_update": best["update"],
+        "updates": update,
+        "env_steps": env_steps,
+        "wall_s": round(time.time() - start, 1),
+    }
     (run / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if cfg.export_dir and best["update"]:
         for suffix in (".safetensors", ".json"):

@@ -6,16 +6,29 @@ import sys
 import textwrap
 
 from action_msgs.msg import GoalStatus
-from rclpy.action import (ActionClient, get_action_client_names_and_types_by_node, get_action_names_and_types,
-                          get_action_server_names_and_types_by_node)
+from rclpy.action import (
+    ActionClient,
+    get_action_client_names_and_types_by_node,
+    get_action_names_and_types,
+    get_action_server_names_and_types_by_node,
+)
 
 from .errors import CliError
-from .graph import (cli_node, executor_for, full_name, per_node, print_listing, served_types, settle, spin_until_done,
-                    wait_for_server)
+from .graph import (
+    cli_node,
+    executor_for,
+    full_name,
+    per_node,
+    print_listing,
+    served_types,
+    settle,
+    spin_until_done,
+    wait_for_server,
+)
 from .interfaces import load_type, type_name
 from .message import from_data, parse_yaml, to_data, to_yaml
 
-_STATUS = {v: k[len("STATUS_"):] for k, v in vars(GoalStatus).items() if k.startswith("STATUS_")}
+_STATUS = {v: k[len("STATUS_") :] for k, v in vars(GoalStatus).items() if k.startswith("STATUS_")}
 
 
 def list_(args) -> int:
@@ -32,11 +45,16 @@ def info(args) -> int:
     def snapshot():
         nodes = node.get_node_names_and_namespaces()
         users = {}
-        for title, query in (("clients", get_action_client_names_and_types_by_node),
-                             ("servers", get_action_server_names_and_types_by_node)):
+        for title, query in (
+            ("clients", get_action_client_names_and_types_by_node),
+            ("servers", get_action_server_names_and_types_by_node),
+        ):
             users[title] = sorted(
-                (ns.rstrip("/") + "/" + name, types) for name, ns in nodes
-                for n, types in per_node(query, node, name, ns) if n == action)
+                (ns.rstrip("/") + "/" + name, types)
+                for name, ns in nodes
+                for n, types in per_node(query, node, name, ns)
+                if n == action
+            )
         return users
 
     with cli_node() as node:
@@ -64,8 +82,14 @@ def send_goal(args) -> int:
         executor = executor_for(node)
         print("Waiting for an action server to become available...", flush=True)
         servers_by_node = lambda name, ns: get_action_server_names_and_types_by_node(node, name, ns)  # noqa: E731
-        wait_for_server(client.server_is_ready, lambda: served_types(node, action, servers_by_node), action,
-                        type_name(action_type), "action", args.timeout)
+        wait_for_server(
+            client.server_is_ready,
+            lambda: served_types(node, action, servers_by_node),
+            action,
+            type_name(action_type),
+            "action",
+            args.timeout,
+        )
         _block("Sending goal", goal)
         on_feedback = (lambda fb: _block("Feedback", fb.feedback)) if args.feedback else None
         sent = client.send_goal_async(goal, feedback_callback=on_feedback)

@@ -31,8 +31,9 @@ DISCOVERY_PROFILE = Path(__file__).with_name("fastdds_discovery.xml")
 # default, 0.5 s when this environment loads DISCOVERY_PROFILE, taken to be the graph's setting),
 # once the graph has been quiet for QUIET_S and no endpoint's node is unknown; a lookup of one
 # thing ends when it was found and the graph is quiet. MOST_S bounds a graph that keeps changing.
-_FAST_ANNOUNCEMENTS = Path(os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", "/nonexistent")).resolve() == \
-    DISCOVERY_PROFILE.resolve()
+_FAST_ANNOUNCEMENTS = (
+    Path(os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", "/nonexistent")).resolve() == DISCOVERY_PROFILE.resolve()
+)
 QUIET_S, FULL_S, MOST_S = 0.3, 1.6 if _FAST_ANNOUNCEMENTS else 3.3, 5.0  # 1.6: three 0.5 s announcement periods
 # What rmw reports as an endpoint's node before that node's ros_discovery_info has arrived.
 _UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
@@ -90,8 +91,11 @@ def wait_until(predicate, timeout: float | None = None):
 def _names_pending(node: Node) -> bool:
     """True while some discovered endpoint's node name is unknown: its participant was found but
     not yet its ros_discovery_info (which names the nodes), so a listing would miss that node."""
-    return any(info.node_name == _UNKNOWN_NODE for topic, _ in node.get_topic_names_and_types()
-               for info in (*node.get_publishers_info_by_topic(topic), *node.get_subscriptions_info_by_topic(topic)))
+    return any(
+        info.node_name == _UNKNOWN_NODE
+        for topic, _ in node.get_topic_names_and_types()
+        for info in (*node.get_publishers_info_by_topic(topic), *node.get_subscriptions_info_by_topic(topic))
+    )
 
 
 def settle(node: Node, snapshot, spin_time: float | None = None, found=None):
@@ -107,8 +111,11 @@ def settle(node: Node, snapshot, spin_time: float | None = None, found=None):
                 return current
         elif now - start >= MOST_S:
             return current
-        elif now - last_change >= QUIET_S and (now - start >= FULL_S or (found and found(current))) \
-                and not _names_pending(node):
+        elif (
+            now - last_change >= QUIET_S
+            and (now - start >= FULL_S or (found and found(current)))
+            and not _names_pending(node)
+        ):
             return current
         pause(POLL_S)
         latest = snapshot()
@@ -132,19 +139,22 @@ _DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": Durabil
 
 def qos_from_args(args, reliability: str = "reliable", durability: str = "volatile") -> QoSProfile:
     """The QoS given by --qos-reliability/--qos-durability/--qos-depth, with these defaults."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=args.qos_depth,
-                      reliability=_RELIABILITY[args.qos_reliability or reliability],
-                      durability=_DURABILITY[args.qos_durability or durability])
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=args.qos_depth,
+        reliability=_RELIABILITY[args.qos_reliability or reliability],
+        durability=_DURABILITY[args.qos_durability or durability],
+    )
 
 
 def qos_for_publishers(args, infos) -> QoSProfile:
     """A subscription QoS that matches every publisher in ``infos`` (ros2cli's rule): reliable only
     if all of them are, transient-local (latched) only if all of them are. --qos-* options win."""
     all_reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-    all_latched = bool(infos) and all(
-        i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-    return qos_from_args(args, "reliable" if all_reliable else "best_effort",
-                         "transient_local" if all_latched else "volatile")
+    all_latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+    return qos_from_args(
+        args, "reliable" if all_reliable else "best_effort", "transient_local" if all_latched else "volatile"
+    )
 
 
 def per_node(query, *args) -> list:
@@ -161,14 +171,20 @@ def per_node(query, *args) -> list:
 def served_types(node: Node, name: str, servers_by_node) -> set[str]:
     """The types of the servers of service or action ``name`` (clients left out: the graph's
     plain names-and-types lists count them too), from ``servers_by_node(node_name, namespace)``."""
-    return {t for node_name, ns in node.get_node_names_and_namespaces()
-            for served, types in per_node(servers_by_node, node_name, ns) if served == name for t in types}
+    return {
+        t
+        for node_name, ns in node.get_node_names_and_namespaces()
+        for served, types in per_node(servers_by_node, node_name, ns)
+        if served == name
+        for t in types
+    }
 
 
 def wait_for_server(is_ready, served, name: str, type_str: str, what: str, timeout: float) -> None:
     """Wait until a ``what`` ('service' or 'action') server for ``name`` is ready, ``timeout``
     seconds at most. A server of another type (``served()``: the set of the types served) would
     never match in DDS: that is an error at once."""
+
     def ready():
         types = sorted(served())
         if types and type_str not in types:

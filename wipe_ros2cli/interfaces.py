@@ -14,8 +14,11 @@ from .errors import CliError
 
 KINDS = ("msg", "srv", "action")
 # What a generated class of each kind must have, so a stray module attribute is not taken for one.
-_KIND_MARKERS = {"msg": ("get_fields_and_field_types",), "srv": ("Request", "Response"),
-                 "action": ("Goal", "Result", "Feedback")}
+_KIND_MARKERS = {
+    "msg": ("get_fields_and_field_types",),
+    "srv": ("Request", "Response"),
+    "action": ("Goal", "Result", "Feedback"),
+}
 
 
 def split_type_name(name: str, kind: str | None = None) -> tuple[str, str | None, str]:
@@ -25,8 +28,7 @@ def split_type_name(name: str, kind: str | None = None) -> tuple[str, str | None
         return parts[0], kind, parts[1]
     if len(parts) == 3 and all(parts) and parts[1] in KINDS:
         return parts[0], parts[1], parts[2]
-    raise CliError(f"invalid type name '{name}': expected pkg/msg/Name, pkg/srv/Name, pkg/action/Name"
-                   " or pkg/Name")
+    raise CliError(f"invalid type name '{name}': expected pkg/msg/Name, pkg/srv/Name, pkg/action/Name or pkg/Name")
 
 
 def load_type(name: str, kind: str | None = None):
@@ -45,8 +47,10 @@ def load_type(name: str, kind: str | None = None):
         cls = getattr(module, type_, None)
         if cls is not None and all(hasattr(cls, m) for m in _KIND_MARKERS[candidate]):
             return cls
-    raise CliError(f"unknown {named_kind or 'interface'} type '{pkg}/{named_kind or '*'}/{type_}'"
-                   " (is its package built and installed? see 'ros2 interface list')")
+    raise CliError(
+        f"unknown {named_kind or 'interface'} type '{pkg}/{named_kind or '*'}/{type_}'"
+        " (is its package built and installed? see 'ros2 interface list')"
+    )
 
 
 def type_name(cls) -> str:
@@ -63,8 +67,9 @@ def list_interfaces() -> dict[str, list[str]]:
     for pkg in sorted(get_resources("rosidl_interfaces")):
         content, _ = get_resource("rosidl_interfaces", pkg)
         # Each line is a file of the package relative to share/<pkg>: msg/X.idl and msg/X.msg.
-        names = {os.path.splitext(line.strip())[0] for line in content.splitlines()
-                 if line.strip().split("/")[0] in KINDS}
+        names = {
+            os.path.splitext(line.strip())[0] for line in content.splitlines() if line.strip().split("/")[0] in KINDS
+        }
         found[pkg] = sorted(names)
     return found
 
@@ -124,9 +129,11 @@ def definition_text(name: str, all_comments: bool = False, no_comments: bool = F
 
 # --- ros2 interface ---------------------------------------------------------------------------------
 
+
 def list_(args) -> int:
-    wanted = {k for k, flag in (("msg", args.only_msgs), ("srv", args.only_srvs), ("action", args.only_actions))
-              if flag} or set(KINDS)
+    wanted = {
+        k for k, flag in (("msg", args.only_msgs), ("srv", args.only_srvs), ("action", args.only_actions)) if flag
+    } or set(KINDS)
     everything = list_interfaces()
     for kind, title in (("msg", "Messages"), ("srv", "Services"), ("action", "Actions")):
         if kind in wanted:

@@ -46,14 +46,24 @@ def _verb(verbs, name: str, handler: str, help_: str) -> argparse.ArgumentParser
 
 
 def _spin_time(p) -> None:
-    p.add_argument("--spin-time", type=float, default=None, metavar="S",
-                   help="listen to the graph exactly S seconds (default: a full listing listens ~3.3 s, "
-                        "one Fast DDS announcement period; a lookup stops once it found its target)")
+    p.add_argument(
+        "--spin-time",
+        type=float,
+        default=None,
+        metavar="S",
+        help="listen to the graph exactly S seconds (default: a full listing listens ~3.3 s, "
+        "one Fast DDS announcement period; a lookup stops once it found its target)",
+    )
 
 
 def _timeout(p, default: float | None, what: str) -> None:
-    p.add_argument("--timeout", type=float, default=default, metavar="S",
-                   help=f"{what} (default: {'wait for ever' if default is None else f'{default:g} s'})")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=default,
+        metavar="S",
+        help=f"{what} (default: {'wait for ever' if default is None else f'{default:g} s'})",
+    )
 
 
 def _list_verb(verbs, what: str, hidden: bool = True) -> None:
@@ -62,25 +72,45 @@ def _list_verb(verbs, what: str, hidden: bool = True) -> None:
     p.add_argument("-t", "--show-types", action="store_true", help=f"print each {what}'s type")
     p.add_argument("-c", f"--count-{what}s", action="store_true", help=f"print only the number of {what}s")
     if hidden:
-        p.add_argument(f"--include-hidden-{what}s", action="store_true",
-                       help=f"also hidden {what}s (a name part starting with '_')")
+        p.add_argument(
+            f"--include-hidden-{what}s",
+            action="store_true",
+            help=f"also hidden {what}s (a name part starting with '_')",
+        )
     _spin_time(p)
 
 
 def _qos(p) -> None:
-    p.add_argument("--qos-reliability", choices=("reliable", "best_effort"),
-                   help="default: reliable for pub; for echo/hz: matched to the publishers")
-    p.add_argument("--qos-durability", choices=("volatile", "transient_local"),
-                   help="default: volatile for pub; for echo/hz: matched to the publishers")
+    p.add_argument(
+        "--qos-reliability",
+        choices=("reliable", "best_effort"),
+        help="default: reliable for pub; for echo/hz: matched to the publishers",
+    )
+    p.add_argument(
+        "--qos-durability",
+        choices=("volatile", "transient_local"),
+        help="default: volatile for pub; for echo/hz: matched to the publishers",
+    )
     p.add_argument("--qos-depth", type=int, default=10, metavar="N", help="queue depth (default 10)")
 
 
 def _format(p) -> None:
-    p.add_argument("-l", "--truncate-length", type=int, default=TRUNCATE_LENGTH, metavar="N",
-                   help="arrays longer than N print as a summary such as '<sequence type: uint8, "
-                        f"length: 4096>', strings are cut with '...' (default {TRUNCATE_LENGTH})")
-    p.add_argument("-f", "--full-length", "--no-truncate", action="store_true",
-                   help="print every element of every array and the whole of every string")
+    p.add_argument(
+        "-l",
+        "--truncate-length",
+        type=int,
+        default=TRUNCATE_LENGTH,
+        metavar="N",
+        help="arrays longer than N print as a summary such as '<sequence type: uint8, "
+        f"length: 4096>', strings are cut with '...' (default {TRUNCATE_LENGTH})",
+    )
+    p.add_argument(
+        "-f",
+        "--full-length",
+        "--no-truncate",
+        action="store_true",
+        help="print every element of every array and the whole of every string",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -110,12 +140,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("topic_name")
     p.add_argument("-v", "--verbose", action="store_true", help="each endpoint's node, GID and QoS")
     _spin_time(p)
-    for name, handler, help_ in (("echo", "topic:echo", "print the messages of a topic as YAML, '---' between"),
-                                 ("hz", "topic:hz", "print a topic's publishing rate every second")):
+    for name, handler, help_ in (
+        ("echo", "topic:echo", "print the messages of a topic as YAML, '---' between"),
+        ("hz", "topic:hz", "print a topic's publishing rate every second"),
+    ):
         p = _verb(verbs, name, handler, help_)
         p.add_argument("topic_name")
-        p.add_argument("message_type", nargs="?",
-                       help="e.g. sensor_msgs/msg/Image (default: the publishers' type, from the graph)")
+        p.add_argument(
+            "message_type", nargs="?", help="e.g. sensor_msgs/msg/Image (default: the publishers' type, from the graph)"
+        )
         _qos(p)
         _timeout(p, None, "give up when no message came within S seconds")
     echo, hz = verbs.choices["echo"], verbs.choices["hz"]
@@ -124,26 +157,48 @@ def build_parser() -> argparse.ArgumentParser:
     echo.add_argument("--no-arr", action="store_true", help="print every array as a summary")
     echo.add_argument("--no-str", action="store_true", help="print every string as a summary")
     _format(echo)
-    hz.add_argument("-w", "--window", type=int, default=10000, metavar="N",
-                    help="average over the last N messages (default 10000)")
+    hz.add_argument(
+        "-w", "--window", type=int, default=10000, metavar="N", help="average over the last N messages (default 10000)"
+    )
     hz.add_argument("--count", type=int, default=0, metavar="N", help="exit after N reports (default: Ctrl-C)")
     p = _verb(verbs, "pub", "topic:pub", "publish a message given as YAML")
     p.add_argument("topic_name")
     p.add_argument("message_type", help="e.g. geometry_msgs/msg/Twist")
-    p.add_argument("values", nargs="?", default=None, help="the fields as YAML, e.g. '{linear: {x: 0.1}}'; "
-                   "'now' sets a builtin_interfaces/Time and 'auto' a std_msgs/Header to the current time")
+    p.add_argument(
+        "values",
+        nargs="?",
+        default=None,
+        help="the fields as YAML, e.g. '{linear: {x: 0.1}}'; "
+        "'now' sets a builtin_interfaces/Time and 'auto' a std_msgs/Header to the current time",
+    )
     p.add_argument("-r", "--rate", type=float, default=1.0, metavar="HZ", help="publishing rate (default 1 Hz)")
     p.add_argument("-1", "--once", action="store_true", help="publish one message and exit")
     p.add_argument("-t", "--times", type=int, default=0, metavar="N", help="publish N messages and exit")
     p.add_argument("-p", "--print", type=int, default=1, metavar="N", help="print every N-th message (0: none)")
-    p.add_argument("-w", "--wait-matching-subscriptions", type=int, default=None, metavar="N",
-                   help="wait for N matching subscriptions first (default 1 with --once/--times, else 0)")
-    p.add_argument("--max-wait-time-secs", type=float, default=None, metavar="S",
-                   help="give up waiting for subscriptions after S seconds (default: wait for ever)")
-    p.add_argument("--keep-alive", type=float, default=5.0, metavar="S",
-                   help="after the last message, wait up to S seconds for reliable subscriptions to "
-                        "acknowledge it: usually milliseconds, but a subscription that matched late "
-                        "gets it on the writer's next heartbeat, up to 3 s later (default 5 s)")
+    p.add_argument(
+        "-w",
+        "--wait-matching-subscriptions",
+        type=int,
+        default=None,
+        metavar="N",
+        help="wait for N matching subscriptions first (default 1 with --once/--times, else 0)",
+    )
+    p.add_argument(
+        "--max-wait-time-secs",
+        type=float,
+        default=None,
+        metavar="S",
+        help="give up waiting for subscriptions after S seconds (default: wait for ever)",
+    )
+    p.add_argument(
+        "--keep-alive",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="after the last message, wait up to S seconds for reliable subscriptions to "
+        "acknowledge it: usually milliseconds, but a subscription that matched late "
+        "gets it on the writer's next heartbeat, up to 3 s later (default 5 s)",
+    )
     _qos(p)
 
     # ros2 service
@@ -170,8 +225,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("action_name")
     p.add_argument("-t", "--show-types", action="store_true", help="print the action's type")
     _spin_time(p)
-    p = _verb(verbs, "send_goal", "action:send_goal", "send a goal given as YAML and wait for its result; "
-              "Ctrl-C cancels the goal; exits 0 only when it SUCCEEDED")
+    p = _verb(
+        verbs,
+        "send_goal",
+        "action:send_goal",
+        "send a goal given as YAML and wait for its result; Ctrl-C cancels the goal; exits 0 only when it SUCCEEDED",
+    )
     p.add_argument("action_name")
     p.add_argument("action_type", help="e.g. wipe_msgs/action/WipeTable")
     p.add_argument("goal", nargs="?", default=None, help="the goal's fields as YAML (default: all defaults)")
@@ -197,9 +256,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = _verb(verbs, "list", "param:list_", "list the parameters of one node, or of every node")
     p.add_argument("node_name", nargs="?")
     _spin_time(p)
-    for name, handler, help_ in (("get", "param:get", "print a parameter's value"),
-                                 ("describe", "param:describe", "print a parameter's type, description and limits"),
-                                 ("set", "param:set_", "set a parameter (the value is read as YAML: 1, 1.0, true, [1, 2], text)")):
+    for name, handler, help_ in (
+        ("get", "param:get", "print a parameter's value"),
+        ("describe", "param:describe", "print a parameter's type, description and limits"),
+        ("set", "param:set_", "set a parameter (the value is read as YAML: 1, 1.0, true, [1, 2], text)"),
+    ):
         p = _verb(verbs, name, handler, help_)
         p.add_argument("node_name")
         p.add_argument("parameter_name")
@@ -253,8 +314,10 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # noqa: BLE001 - a one-line error, never a traceback, for users
         if os.environ.get("WIPE_ROS2CLI_DEBUG"):
             raise
-        print(f"{prog}: unexpected error: {type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}",
-              file=sys.stderr)
+        print(
+            f"{prog}: unexpected error: {type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}",
+            file=sys.stderr,
+        )
         return 1
 
 

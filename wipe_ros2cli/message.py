@@ -13,8 +13,13 @@ import time
 
 import yaml
 from rosidl_parser.definition import (
-    FLOATING_POINT_TYPES, INTEGER_TYPES, AbstractGenericString, AbstractNestedType, Array,
-    BoundedSequence, NamespacedType,
+    FLOATING_POINT_TYPES,
+    INTEGER_TYPES,
+    AbstractGenericString,
+    AbstractNestedType,
+    Array,
+    BoundedSequence,
+    NamespacedType,
 )
 
 from .errors import CliError
@@ -28,8 +33,10 @@ _Loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 def _fields(cls):
     """(name, type string, rosidl_parser type) of each field of a message class, in order."""
-    return [(name, type_str, slot) for (name, type_str), slot
-            in zip(cls.get_fields_and_field_types().items(), cls.SLOT_TYPES)]
+    return [
+        (name, type_str, slot)
+        for (name, type_str), slot in zip(cls.get_fields_and_field_types().items(), cls.SLOT_TYPES)
+    ]
 
 
 def _class_of(slot: NamespacedType):
@@ -42,10 +49,11 @@ def _is_basic(slot) -> bool:
 
 # --- message -> data --------------------------------------------------------------------------------
 
+
 def _array_summary(type_str: str, length: int) -> str:
     # Type strings read 'double[36]' or 'sequence<uint8>' / 'sequence<uint8, 10>' (bounded).
     if type_str.startswith("sequence<"):
-        return f"<sequence type: {type_str[len('sequence<'):-1]}, length: {length}>"
+        return f"<sequence type: {type_str[len('sequence<') : -1]}, length: {length}>"
     return f"<array type: {type_str}>"
 
 
@@ -74,27 +82,30 @@ def _value_to_data(value, type_str: str, slot, truncate_length: int | None, no_a
     return _basic_to_data(value)
 
 
-def to_data(msg, truncate_length: int | None = TRUNCATE_LENGTH, no_arr: bool = False,
-            no_str: bool = False) -> dict:
+def to_data(msg, truncate_length: int | None = TRUNCATE_LENGTH, no_arr: bool = False, no_str: bool = False) -> dict:
     """A message as a dict of builtins (nested dicts and lists), in field order.
 
     Arrays longer than ``truncate_length`` (None: never) become a summary string such as
     ``'<sequence type: uint8, length: 4096>'`` and strings are cut with ``...``; ``no_arr`` and
     ``no_str`` summarise every array and string.
     """
-    return {name: _value_to_data(getattr(msg, name), type_str, slot, truncate_length, no_arr, no_str)
-            for name, type_str, slot in _fields(type(msg))}
+    return {
+        name: _value_to_data(getattr(msg, name), type_str, slot, truncate_length, no_arr, no_str)
+        for name, type_str, slot in _fields(type(msg))
+    }
 
 
 def to_yaml(data, flow: bool = False) -> str:
     """YAML text of plain data as ros2cli prints it (block style, floats as ``1.0``), ending in a
     newline; a bare scalar prints alone (no ``...`` end marker)."""
-    text = yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=flow,
-                     allow_unicode=True, width=2**31 - 1)
+    text = yaml.dump(
+        data, Dumper=_Dumper, sort_keys=False, default_flow_style=flow, allow_unicode=True, width=2**31 - 1
+    )
     return text[:-4] if text.endswith("\n...\n") else text
 
 
 # --- data -> message --------------------------------------------------------------------------------
+
 
 def parse_yaml(text: str | None):
     """Plain data from YAML text given on the command line; a CliError on bad YAML."""
@@ -199,8 +210,9 @@ def from_data(cls, data, path: str = ""):
     fields = {name: slot for name, _, slot in _fields(cls)}
     for key, value in data.items():
         if key not in fields:
-            raise CliError(f"'{path}{key}' is not a field of {type_name(cls)} (its fields: "
-                           f"{', '.join(fields) or 'none'})")
+            raise CliError(
+                f"'{path}{key}' is not a field of {type_name(cls)} (its fields: {', '.join(fields) or 'none'})"
+            )
         converted = _value_from_data(value, fields[key], f"{path}{key}")
         try:
             setattr(msg, key, converted)
@@ -216,12 +228,14 @@ def field_reader(cls, field: str):
     owner, slot, type_str = cls, None, ""
     for depth, part in enumerate(parts):
         if owner is None:
-            raise CliError(f"invalid field '{field}': '{'.'.join(parts[:depth])}' is a {type_str}, "
-                           f"which has no field '{part}'")
+            raise CliError(
+                f"invalid field '{field}': '{'.'.join(parts[:depth])}' is a {type_str}, which has no field '{part}'"
+            )
         fields = {name: (t, s) for name, t, s in _fields(owner)}
         if part not in fields:
-            raise CliError(f"invalid field '{field}': {type_name(owner)} has no field '{part}' "
-                           f"(its fields: {', '.join(fields)})")
+            raise CliError(
+                f"invalid field '{field}': {type_name(owner)} has no field '{part}' (its fields: {', '.join(fields)})"
+            )
         type_str, slot = fields[part]
         owner = _class_of(slot) if isinstance(slot, NamespacedType) else None
 

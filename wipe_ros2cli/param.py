@@ -37,12 +37,19 @@ def _call(node, srv_type, node_name: str, suffix: str, timeout: float, **request
     service = f"{_full(node_name)}/{suffix}"
     client = node.create_client(srv_type, service)
     try:
-        wait_for_server(client.service_is_ready,
-                        lambda: served_types(node, service, node.get_service_names_and_types_by_node), service,
-                        type_name(srv_type), "service", timeout)
+        wait_for_server(
+            client.service_is_ready,
+            lambda: served_types(node, service, node.get_service_names_and_types_by_node),
+            service,
+            type_name(srv_type),
+            "service",
+            timeout,
+        )
     except CliError:
-        raise CliError(f"node '{_full(node_name)}' does not answer parameter requests ({service} "
-                       f"unavailable after {timeout:g} s; see 'ros2 node list')") from None
+        raise CliError(
+            f"node '{_full(node_name)}' does not answer parameter requests ({service} "
+            f"unavailable after {timeout:g} s; see 'ros2 node list')"
+        ) from None
     future = client.call_async(srv_type.Request(**request))
     if not spin_until_done(executor_for(node), future, timeout):
         raise CliError(f"{service} did not answer within {timeout:g} s")
@@ -65,8 +72,11 @@ def list_(args) -> int:
         if args.node_name:
             names = {_full(args.node_name): _names(node, args.node_name, args.timeout)}
         else:
-            nodes = [n for n in settle(node, lambda: node_names(node), args.spin_time)
-                     if not n.rpartition("/")[2].startswith("_")]
+            nodes = [
+                n
+                for n in settle(node, lambda: node_names(node), args.spin_time)
+                if not n.rpartition("/")[2].startswith("_")
+            ]
             names = {n: _names(node, n, args.timeout) for n in nodes}
     for node_name, params in names.items():
         if not args.node_name:
@@ -88,8 +98,9 @@ def get(args) -> int:
 def set_(args) -> int:
     parameter = Parameter(name=args.parameter_name, value=get_parameter_value(args.value))
     with cli_node() as node:
-        result = _call(node, SetParameters, args.node_name, "set_parameters", args.timeout,
-                       parameters=[parameter]).results[0]
+        result = _call(
+            node, SetParameters, args.node_name, "set_parameters", args.timeout, parameters=[parameter]
+        ).results[0]
     if not result.successful:
         raise CliError(f"setting parameter failed: {result.reason or 'rejected by the node'}")
     print("Set parameter successful")
@@ -98,13 +109,16 @@ def set_(args) -> int:
 
 def describe(args) -> int:
     with cli_node() as node:
-        descriptor = _call(node, DescribeParameters, args.node_name, "describe_parameters", args.timeout,
-                           names=[args.parameter_name]).descriptors[0]
+        descriptor = _call(
+            node, DescribeParameters, args.node_name, "describe_parameters", args.timeout, names=[args.parameter_name]
+        ).descriptors[0]
     if descriptor.type == ParameterType.PARAMETER_NOT_SET:
         raise CliError(f"parameter '{args.parameter_name}' is not declared on node '{_full(args.node_name)}'")
     print(f"Parameter name: {descriptor.name}\n  Type: {_TYPES[descriptor.type][0]}")
-    for label, text in (("Description", descriptor.description),
-                        ("Additional constraints", descriptor.additional_constraints)):
+    for label, text in (
+        ("Description", descriptor.description),
+        ("Additional constraints", descriptor.additional_constraints),
+    ):
         if text:
             print(f"  {label}: {text}")
     ranges = [(r.from_value, r.to_value, r.step) for r in (*descriptor.floating_point_range, *descriptor.integer_range)]

@@ -3,8 +3,16 @@
 from __future__ import annotations
 
 from .errors import CliError
-from .graph import (cli_node, executor_for, full_name, print_listing, served_types, settle, spin_until_done,
-                    wait_for_server)
+from .graph import (
+    cli_node,
+    executor_for,
+    full_name,
+    print_listing,
+    served_types,
+    settle,
+    spin_until_done,
+    wait_for_server,
+)
 from .interfaces import load_type, type_name
 from .message import from_data, parse_yaml, to_data, to_yaml
 
@@ -41,13 +49,20 @@ def call(args) -> int:
     with cli_node() as node:
         client = node.create_client(srv_type, service)
         print("waiting for service to become available...", flush=True)
-        wait_for_server(client.service_is_ready,
-                        lambda: served_types(node, service, node.get_service_names_and_types_by_node), service,
-                        type_name(srv_type), "service", args.timeout)
+        wait_for_server(
+            client.service_is_ready,
+            lambda: served_types(node, service, node.get_service_names_and_types_by_node),
+            service,
+            type_name(srv_type),
+            "service",
+            args.timeout,
+        )
         print(f"requester: making request: {to_yaml(to_data(request), flow=True).strip()}\n", flush=True)
         future = client.call_async(request)
         spin_until_done(executor_for(node), future)
         print("response:")
-        print(to_yaml(to_data(future.result(), truncate_length=None if args.full_length else args.truncate_length)),
-              end="")
+        print(
+            to_yaml(to_data(future.result(), truncate_length=None if args.full_length else args.truncate_length)),
+            end="",
+        )
     return 0

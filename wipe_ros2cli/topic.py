@@ -10,15 +10,26 @@ from collections import deque
 from rclpy.duration import Duration
 
 from .errors import CliError, check_interrupt, pause
-from .graph import (cli_node, executor_for, full_name, print_listing, qos_for_publishers, qos_from_args, settle,
-                    wait_until)
+from .graph import (
+    cli_node,
+    executor_for,
+    full_name,
+    print_listing,
+    qos_for_publishers,
+    qos_from_args,
+    settle,
+    wait_until,
+)
 from .interfaces import load_type, type_name
 from .message import field_reader, from_data, parse_yaml, to_data, to_yaml
 
 
 def _format_options(args) -> dict:
-    return {"truncate_length": None if args.full_length else args.truncate_length,
-            "no_arr": args.no_arr, "no_str": args.no_str}
+    return {
+        "truncate_length": None if args.full_length else args.truncate_length,
+        "no_arr": args.no_arr,
+        "no_str": args.no_str,
+    }
 
 
 def list_(args) -> int:
@@ -31,10 +42,16 @@ def list_(args) -> int:
 def info(args) -> int:
     topic = full_name(args.topic_name)
     with cli_node() as node:
-        types, pubs, subs = settle(node, lambda: (
-            sorted(t for n, types in node.get_topic_names_and_types() if n == topic for t in types),
-            node.get_publishers_info_by_topic(topic), node.get_subscriptions_info_by_topic(topic)),
-            args.spin_time, found=lambda snapshot: snapshot[0])
+        types, pubs, subs = settle(
+            node,
+            lambda: (
+                sorted(t for n, types in node.get_topic_names_and_types() if n == topic for t in types),
+                node.get_publishers_info_by_topic(topic),
+                node.get_subscriptions_info_by_topic(topic),
+            ),
+            args.spin_time,
+            found=lambda snapshot: snapshot[0],
+        )
     if not types:
         raise CliError(f"unknown topic '{topic}' (see 'ros2 topic list')")
     sep = "\n" if args.verbose else ""
@@ -119,8 +136,9 @@ def hz(args) -> int:
         msg_type, infos = _wait_for_publishers(node, topic, wanted, args.timeout)
         arrivals: deque[float] = deque(maxlen=args.window + 1)  # window intervals need one more stamp
         # Raw: only arrival times matter, so skip deserialising (cheap for images at camera rate).
-        node.create_subscription(msg_type, topic, lambda _: arrivals.append(time.monotonic()),
-                                 qos_for_publishers(args, infos), raw=True)
+        node.create_subscription(
+            msg_type, topic, lambda _: arrivals.append(time.monotonic()), qos_for_publishers(args, infos), raw=True
+        )
         executor = executor_for(node)
         reports, next_report, last_seen = 0, time.monotonic() + 1.0, None
         try:
@@ -143,8 +161,11 @@ def hz(args) -> int:
                 periods = [b - a for a, b in zip(stamps, stamps[1:])]
                 if periods:
                     mean = statistics.fmean(periods)
-                    print(f"average rate: {1.0 / mean:.3f}\n\tmin: {min(periods):.3f}s max: {max(periods):.3f}s "
-                          f"std dev: {statistics.pstdev(periods):.5f}s window: {len(stamps)}", flush=True)
+                    print(
+                        f"average rate: {1.0 / mean:.3f}\n\tmin: {min(periods):.3f}s max: {max(periods):.3f}s "
+                        f"std dev: {statistics.pstdev(periods):.5f}s window: {len(stamps)}",
+                        flush=True,
+                    )
                     reports += 1
         except KeyboardInterrupt:
             pass
@@ -168,8 +189,9 @@ def pub(args) -> int:
         if wait_for:
             print(f"Waiting for at least {wait_for} matching subscription(s)...", flush=True)
             if not wait_until(lambda: publisher.get_subscription_count() >= wait_for, args.max_wait_time_secs):
-                raise CliError(f"fewer than {wait_for} subscription(s) on '{topic}' after "
-                               f"{args.max_wait_time_secs:g} s")
+                raise CliError(
+                    f"fewer than {wait_for} subscription(s) on '{topic}' after {args.max_wait_time_secs:g} s"
+                )
         count, next_time = 0, time.monotonic()
         try:
             while True:
@@ -187,4 +209,3 @@ def pub(args) -> int:
         except KeyboardInterrupt:
             pass
     return 0
-

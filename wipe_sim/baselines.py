@@ -67,7 +67,7 @@ def _fit(p: np.ndarray, d: np.ndarray, params: SDEParams, margin: float) -> tupl
     for sa, sb in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
         corner = p + sa * ha * d + sb * hb * n
         for k, size in ((0, params.table_w), (1, params.table_h)):
-            a, b = (margin - corner[k], size - margin - corner[k])   # a <= r d_k <= b
+            a, b = (margin - corner[k], size - margin - corner[k])  # a <= r d_k <= b
             if abs(d[k]) < 1e-12:
                 if a > 0 or b < 0:
                     return math.inf, -math.inf
@@ -100,9 +100,9 @@ class _MaskPolicy:
         """Wipe along d from p − back d to p + ahead d: the start is kept on the table, the end where
         the whole wiper lies on it (``ahead`` moved into the interval where it fits). Pushed dirt
         then moves on a segment between two points of the (convex) table: none goes over an edge."""
-        lo, hi = _fit(p, d, self.params, self.margin)      # non-empty on every line through the centre
+        lo, hi = _fit(p, d, self.params, self.margin)  # non-empty on every line through the centre
         ahead = min(max(ahead, lo), hi)
-        back = min(back, _ray(p, -d, self.params, self.margin), self.params.L - ahead)   # ℓ <= L
+        back = min(back, _ray(p, -d, self.params, self.margin), self.params.L - ahead)  # ℓ <= L
         return _wipe(p - back * d, math.atan2(d[1], d[0]), max(back + ahead, 0.0))
 
     def _toward_centre(self, point: np.ndarray, extra: float = 0.0):
@@ -142,10 +142,10 @@ class CovarianceBaseline(_MaskPolicy):
         cov = np.cov(pts.T) if len(pts) > 1 else np.zeros((2, 2))
         evals, evecs = np.linalg.eigh(cov)
         e = evecs[:, -1]
-        if np.dot(self.centre - mu, e) < 0:                     # toward the centre
+        if np.dot(self.centre - mu, e) < 0:  # toward the centre
             e = -e
         lo, hi = _fit(mu, e, self.params, self.margin)
-        if lo > hi:                     # the wiper fits nowhere on that line (it runs along an edge)
+        if lo > hi:  # the wiper fits nowhere on that line (it runs along an edge)
             return self._toward_centre(mu)
         two_sigma = 2 * math.sqrt(max(evals[-1], 0.0))
         return self._along(mu, e, two_sigma + self.params.wiper_along / 2, two_sigma)
@@ -155,8 +155,9 @@ class GreedyBaseline(_MaskPolicy):
     """Strong heuristic: from the dirty pixel farthest from the centre straight to the centre; once
     all dirt lies within ``gathered`` of the centre, ``overshoot`` past it."""
 
-    def __init__(self, params: SDEParams | None = None, margin: float = 0.01, overshoot: float = 0.2,
-                 gathered: float = 0.2):
+    def __init__(
+        self, params: SDEParams | None = None, margin: float = 0.01, overshoot: float = 0.2, gathered: float = 0.2
+    ):
         super().__init__(params, margin)
         self.overshoot, self.gathered = overshoot, gathered
 

@@ -68,8 +68,14 @@ def check_task(task: str) -> str:
     return task
 
 
-def sample_positions(task: str, rng: np.random.Generator, n: int, table_size: tuple[float, float],
-                     min_distance: float = 0.0, kind: str = "mixture") -> np.ndarray:
+def sample_positions(
+    task: str,
+    rng: np.random.Generator,
+    n: int,
+    table_size: tuple[float, float],
+    min_distance: float = 0.0,
+    kind: str = "mixture",
+) -> np.ndarray:
     """Random dirt positions (m, 2) in the table frame, m <= n: the scenes of ``wipe_sim.scenes``.
 
     Candidates closer than ``min_distance`` to an accepted one are dropped (crumbs must not start
@@ -99,10 +105,15 @@ def sample_positions(task: str, rng: np.random.Generator, n: int, table_size: tu
 def footprint_points(xy: np.ndarray, yaw: np.ndarray, half_xy: np.ndarray, k: int = 4) -> np.ndarray:
     """(m k², 2) points spread over the rectangular footprints of m particles (centres ``xy``)."""
     s = (np.arange(k) + 0.5) / k * 2.0 - 1.0
-    offsets = np.stack(np.meshgrid(s * half_xy[0], s * half_xy[1]), -1).reshape(-1, 2)   # (k², 2)
+    offsets = np.stack(np.meshgrid(s * half_xy[0], s * half_xy[1]), -1).reshape(-1, 2)  # (k², 2)
     c, sn = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    return np.stack([xy[:, None, 0] + c * offsets[:, 0] - sn * offsets[:, 1],
-                     xy[:, None, 1] + sn * offsets[:, 0] + c * offsets[:, 1]], -1).reshape(-1, 2)
+    return np.stack(
+        [
+            xy[:, None, 0] + c * offsets[:, 0] - sn * offsets[:, 1],
+            xy[:, None, 1] + sn * offsets[:, 0] + c * offsets[:, 1],
+        ],
+        -1,
+    ).reshape(-1, 2)
 
 
 def rasterize_mask(points: np.ndarray, table_size: tuple[float, float], res: int = MASK_RES) -> np.ndarray:
@@ -126,8 +137,9 @@ class Dirt:
     GROUP_SPILL = 1 << 5
     MASK_SPILL = 0xFFFF & ~GROUP_SPILL
 
-    def __init__(self, client: int, task: str, positions_world: np.ndarray, params: DirtParams,
-                 rng: np.random.Generator):
+    def __init__(
+        self, client: int, task: str, positions_world: np.ndarray, params: DirtParams, rng: np.random.Generator
+    ):
         self.client, self.task, self.params, self.rng = client, check_task(task), params, rng
         self.half = params.half_extents(task)
         positions_world = np.asarray(positions_world, dtype=float).reshape(-1, 3)
@@ -146,18 +158,27 @@ class Dirt:
             shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=self.half.tolist(), physicsClientId=client)
         visual = p.createVisualShape(p.GEOM_BOX, halfExtents=self.half.tolist(), rgbaColor=rgba, physicsClientId=client)
         yaws = rng.uniform(0, np.pi / 2, len(positions_world))
-        ids = p.createMultiBody(baseMass=params.crumb_mass if crumbs else params.spill_mass,
-                                baseCollisionShapeIndex=shape, baseVisualShapeIndex=visual,
-                                batchPositions=positions_world.tolist(), useMaximalCoordinates=True,
-                                physicsClientId=client)
+        ids = p.createMultiBody(
+            baseMass=params.crumb_mass if crumbs else params.spill_mass,
+            baseCollisionShapeIndex=shape,
+            baseVisualShapeIndex=visual,
+            batchPositions=positions_world.tolist(),
+            useMaximalCoordinates=True,
+            physicsClientId=client,
+        )
         self.ids = [ids] if isinstance(ids, int) else list(ids)
         for body, yaw in zip(self.ids, yaws):
             pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=client)
             p.resetBasePositionAndOrientation(body, pos, p.getQuaternionFromEuler((0, 0, yaw)), physicsClientId=client)
-            p.changeDynamics(body, -1, lateralFriction=params.friction, rollingFriction=params.rolling_friction,
-                             spinningFriction=params.rolling_friction,
-                             activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING,
-                             physicsClientId=client)
+            p.changeDynamics(
+                body,
+                -1,
+                lateralFriction=params.friction,
+                rollingFriction=params.rolling_friction,
+                spinningFriction=params.rolling_friction,
+                activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING,
+                physicsClientId=client,
+            )
             # Start asleep, resting on the table: a touch by the pad (or a neighbour) wakes it.
             p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_SLEEP, physicsClientId=client)
             if not crumbs:

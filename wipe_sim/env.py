@@ -147,8 +147,10 @@ def dirty_pixels(masks: np.ndarray) -> np.ndarray:
 
 def action_bounds(params: SDEParams) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) of the action box A = [0, w̄] x [0, h̄] x [0, 2π] x [0, L] (§IV-B)."""
-    return (np.zeros(4, dtype=np.float32),
-            np.array([params.table_w, params.table_h, 2 * np.pi, params.L], dtype=np.float32))
+    return (
+        np.zeros(4, dtype=np.float32),
+        np.array([params.table_w, params.table_h, 2 * np.pi, params.L], dtype=np.float32),
+    )
 
 
 def initial_states(config: EnvConfig, rng: np.random.Generator, num: int) -> np.ndarray:
@@ -183,8 +185,10 @@ class _WipeCore:
         particles = np.asarray(particles, dtype=float)
         present = ~np.isnan(particles).all(-1)
         if particles.shape != (len(idx), self.cfg.n_particles, 2) or not np.all(np.isfinite(particles[present])):
-            raise ValueError(f"particles must be a ({self.cfg.n_particles}, 2) array per table, finite rows or NaN "
-                             f"rows (absent particles), got shape {particles.shape[1:]}")
+            raise ValueError(
+                f"particles must be a ({self.cfg.n_particles}, 2) array per table, finite rows or NaN "
+                f"rows (absent particles), got shape {particles.shape[1:]}"
+            )
         self.positions[idx] = np.where(present[..., None], particles, 0.0)
         self.absorbed[idx] = ~present
         self.wipes[idx] = 0
@@ -199,31 +203,37 @@ class _WipeCore:
         return dirty_pixels(self.obs).astype(float)
 
     def info(self) -> dict:
-        return {"metric": self.metric(), "off_table": off_table(self.positions, self.absorbed, self.cfg.sde),
-                "wipes": self.wipes.copy()}
+        return {
+            "metric": self.metric(),
+            "off_table": off_table(self.positions, self.absorbed, self.cfg.sde),
+            "wipes": self.wipes.copy(),
+        }
 
     def step(self, actions: np.ndarray, rng: np.random.Generator):
         actions = np.asarray(actions, dtype=float)
         if actions.size != self.num * 4:
-            raise ValueError(f"expected {self.num} wipe(s) (x, y, theta, length), got an array of shape {actions.shape}")
+            raise ValueError(
+                f"expected {self.num} wipe(s) (x, y, theta, length), got an array of shape {actions.shape}"
+            )
         actions = actions.reshape(self.num, 4)
         if not np.all(np.isfinite(actions)):
             raise ValueError(f"wipe action contains NaN or inf: {actions}")
         actions = np.clip(actions, self.low, self.high)
         before = self.metric()
-        self.positions, self.absorbed = simulate_wipe_batch(self.positions, self.absorbed, actions,
-                                                            self.cfg.sde, rng, workers=self.cfg.workers)
+        self.positions, self.absorbed = simulate_wipe_batch(
+            self.positions, self.absorbed, actions, self.cfg.sde, rng, workers=self.cfg.workers
+        )
         self.obs = observe(self.positions, self.absorbed, self.cfg.sde)
         self.wipes += 1
         metric = self.metric()
         off = off_table(self.positions, self.absorbed, self.cfg.sde)
         if self.cfg.task == "crumbs":
-            reward = -self.cfg.crumbs_reward_scale * metric                     # eq. (2)
+            reward = -self.cfg.crumbs_reward_scale * metric  # eq. (2)
             terminated = metric < self.cfg.crumbs_done_error
         else:
-            reward = self.cfg.spills_reward_scale * (before - metric)          # eq. (3)
+            reward = self.cfg.spills_reward_scale * (before - metric)  # eq. (3)
             terminated = metric == 0
-        reward = reward - self.cfg.mu * off                                    # §IV-D penalty
+        reward = reward - self.cfg.mu * off  # §IV-D penalty
         truncated = ~terminated & (self.wipes >= self.cfg.max_wipes)
         return reward.astype(np.float32), terminated, truncated, metric, off
 
@@ -268,8 +278,12 @@ class WipeEnv(gym.Env):
         super().reset(seed=seed)
         options = options or {}
         particles = options.get("particles")
-        self._core.reset(np.array([0]), self.np_random, None if particles is None else np.asarray(particles)[None],
-                         options.get("scene"))
+        self._core.reset(
+            np.array([0]),
+            self.np_random,
+            None if particles is None else np.asarray(particles)[None],
+            options.get("scene"),
+        )
         return self._core.observation()[0], self._info()
 
     def step(self, action):
@@ -282,8 +296,9 @@ class WipeVectorEnv(gym.vector.VectorEnv):
 
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
 
-    def __init__(self, task: str = "crumbs", num_envs: int = 64, seed: int | None = None,
-                 config: EnvConfig | None = None):
+    def __init__(
+        self, task: str = "crumbs", num_envs: int = 64, seed: int | None = None, config: EnvConfig | None = None
+    ):
         self.config = _config(task, config)
         self.num_envs = num_envs
         self._core = _WipeCore(self.config, num_envs)

@@ -25,15 +25,17 @@ from scipy.ndimage import gaussian_filter  # noqa: E402
 from wipe_sim.scenes import sample_scenes  # noqa: E402
 from wipe_sim.sde import SDEParams, simulate_wipe_batch  # noqa: E402
 
-FIG3_SETTINGS = ((0.0, 0.0), (0.0, 0.05), (5.0, 0.05))          # (λ, α) of Fig. 3 (2)-(4)
+FIG3_SETTINGS = ((0.0, 0.0), (0.0, 0.05), (5.0, 0.05))  # (λ, α) of Fig. 3 (2)-(4)
 
 
-def density(positions: np.ndarray, absorbed: np.ndarray, params: SDEParams, res: int = 256,
-            blur_px: float = 2.5) -> np.ndarray:
+def density(
+    positions: np.ndarray, absorbed: np.ndarray, params: SDEParams, res: int = 256, blur_px: float = 2.5
+) -> np.ndarray:
     """Gaussian-filtered histogram (res, res) of the particles on the table (row = y)."""
     keep = ~absorbed
-    hist, _, _ = np.histogram2d(positions[keep, 1], positions[keep, 0], bins=res,
-                                range=[[0, params.table_h], [0, params.table_w]])
+    hist, _, _ = np.histogram2d(
+        positions[keep, 1], positions[keep, 0], bins=res, range=[[0, params.table_h], [0, params.table_w]]
+    )
     return gaussian_filter(hist, blur_px)
 
 
@@ -49,8 +51,14 @@ def swept_region(action, params: SDEParams) -> np.ndarray:
 
 def _show(ax, img, params, title, scale=None):
     """Dirt in black, saturated at ``scale`` (default: the image's own maximum)."""
-    ax.imshow(-img, cmap="gray", vmin=-(scale or img.max() or 1.0), vmax=0, origin="lower",
-              extent=(0, params.table_w, 0, params.table_h))
+    ax.imshow(
+        -img,
+        cmap="gray",
+        vmin=-(scale or img.max() or 1.0),
+        vmax=0,
+        origin="lower",
+        extent=(0, params.table_w, 0, params.table_h),
+    )
     ax.set_title(title, fontsize=9)
     ax.set_xticks([])
     ax.set_yticks([])
@@ -67,8 +75,13 @@ def fig3(out: Path, seed: int = 0, n_particles: int = 1000, action=(0.25, 0.5, 0
     for ax, (k, (lam, alpha)) in zip(axes[1:], enumerate(FIG3_SETTINGS, start=2)):
         p = SDEParams(lam=lam, alpha=alpha)
         pos, ab = simulate_wipe_batch(pos0[None], np.zeros((1, n_particles), bool), np.array([action]), p, rng)
-        _show(ax, density(pos[0], ab[0], p), p,
-              f"({k}) λ = {lam:g}, α = {alpha:g}: {ab[0].mean():.0%} absorbed", scale=img0.max())
+        _show(
+            ax,
+            density(pos[0], ab[0], p),
+            p,
+            f"({k}) λ = {lam:g}, α = {alpha:g}: {ab[0].mean():.0%} absorbed",
+            scale=img0.max(),
+        )
         ax.add_patch(Polygon(swept_region(action, p), closed=True, fill=True, alpha=0.25, color="tab:green"))
     fig.tight_layout()
     return _save(fig, out)

@@ -12,7 +12,8 @@ Publishes /clock (``clock_rate``, 120 Hz: with the state stream), /joint_states 
 (wipe_msgs/ObstacleArray, frame ``world``, latched: table, chairs, bin) and /sim/truth_summary
 (std_msgs/String, JSON at ``dirt_truth_rate``: sim time ``t`` (s), ``dirt`` (``World.dirt_summary``
 counts), ``dirty_cells`` of the true mask, and since the scene's start ``peak_pad_force`` (N) and
-``contacts`` of robot links other than the pad with the table, a chair, the bin or a box, ``wipe_sim.world.TruthTally``),
+``contacts`` of robot links other than the pad with the table, a chair, the bin or a box,
+``wipe_sim.world.TruthTally``),
 all for evaluation only.
 
 The camera, LiDAR and truth outputs are rendered only while someone subscribes to them; the
@@ -56,8 +57,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
-from wipe_msgs.msg import ObstacleArray, ObstacleBox
 
+from wipe_msgs.msg import ObstacleArray, ObstacleBox
 from wipe_ros2cli import shutdown
 from wipe_sim import robot
 from wipe_sim.dirt import DirtParams
@@ -68,8 +69,11 @@ PARAMETERS = {
     "real_time_factor": (1.0, "simulated seconds per wall second; <= 0: as fast as the machine allows"),
     "physics_rate": (240.0, "physics steps per simulated second (Hz)"),
     "state_rate": (120.0, "rate of /joint_states, /odom and /wiper/wrench (Hz, sim time)"),
-    "clock_rate": (120.0, "rate of /clock (Hz, sim time; 0: every physics step). Every node on sim time "
-                   "deserializes each one: at 240 Hz that cost an idle Python node ~14 % of a core"),
+    "clock_rate": (
+        120.0,
+        "rate of /clock (Hz, sim time; 0: every physics step). Every node on sim time "
+        "deserializes each one: at 240 Hz that cost an idle Python node ~14 % of a core",
+    ),
     "camera_rate": (5.0, "rate of the RGB-D images and camera_info (Hz, sim time; 0: off)"),
     "lidar_rate": (5.0, "rate of /lidar/points (Hz, sim time; 0: off)"),
     "dirt_truth_rate": (2.0, "rate of /sim/dirt_truth (Hz, sim time; 0: off)"),
@@ -108,24 +112,41 @@ def array_to_image(arr: np.ndarray, encoding: str, header: Header) -> Image:
     """(H, W[, C]) uint8 or float32 array as an Image (row-major, little-endian)."""
     arr = np.ascontiguousarray(arr)
     h, w = arr.shape[:2]
-    return Image(header=header, height=h, width=w, encoding=encoding, is_bigendian=0,
-                 step=arr.strides[0], data=arr.tobytes())
+    return Image(
+        header=header, height=h, width=w, encoding=encoding, is_bigendian=0, step=arr.strides[0], data=arr.tobytes()
+    )
 
 
 def camera_info(K: np.ndarray, width: int, height: int, header: Header) -> CameraInfo:
     """CameraInfo of an ideal pinhole (no distortion): K, R = I, P = [K | 0]."""
     P = np.c_[K, np.zeros(3)]
-    return CameraInfo(header=header, width=width, height=height, distortion_model="plumb_bob",
-                      d=[0.0] * 5, k=K.reshape(-1).tolist(), r=np.eye(3).reshape(-1).tolist(),
-                      p=P.reshape(-1).tolist())
+    return CameraInfo(
+        header=header,
+        width=width,
+        height=height,
+        distortion_model="plumb_bob",
+        d=[0.0] * 5,
+        k=K.reshape(-1).tolist(),
+        r=np.eye(3).reshape(-1).tolist(),
+        p=P.reshape(-1).tolist(),
+    )
 
 
 def points_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:
     """(N, 3) float32 points as an unorganised PointCloud2 with fields x, y, z."""
     pts = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
     fields = [PointField(name=a, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, a in enumerate("xyz")]
-    return PointCloud2(header=header, height=1, width=len(pts), fields=fields, is_bigendian=False,
-                       point_step=12, row_step=12 * len(pts), data=pts.tobytes(), is_dense=True)
+    return PointCloud2(
+        header=header,
+        height=1,
+        width=len(pts),
+        fields=fields,
+        is_bigendian=False,
+        point_step=12,
+        row_step=12 * len(pts),
+        data=pts.tobytes(),
+        is_dense=True,
+    )
 
 
 def yaw_quaternion(yaw: float) -> Quaternion:
@@ -176,7 +197,7 @@ def _optional_tuple(values, size: int, what: str):
         return None
     if len(values) % size:
         raise ValueError(f"{what} needs {size} numbers per entry, got {len(values)}")
-    return tuple(tuple(float(v) for v in values[i:i + size]) for i in range(0, len(values), size))
+    return tuple(tuple(float(v) for v in values[i : i + size]) for i in range(0, len(values), size))
 
 
 # ---- the node ----------------------------------------------------------------------------------------
@@ -191,8 +212,8 @@ class SimNode(Node):
             self.get_logger().warning("use_sim_time ignored: this node publishes /clock and runs on wall time")
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
         self.world = self._build_world()
-        self.lock = threading.Lock()   # the world is stepped by run() and changed by callbacks
-        self.t_offset = 0.0            # sim time of the current scene's start: the clock never runs back
+        self.lock = threading.Lock()  # the world is stepped by run() and changed by callbacks
+        self.t_offset = 0.0  # sim time of the current scene's start: the clock never runs back
         self._last_cmd_vel = 0.0
         self._last_reject: dict[str, float] = {}
         self._due = self._first_due(0.0)
@@ -213,8 +234,10 @@ class SimNode(Node):
         self.create_subscription(JointState, "/arm/joint_commands", self._on_arm, 10)
         self.create_service(Trigger, "/sim/reset", self._on_reset)
         self.publish_obstacles()
-        self.get_logger().info(f"wipe_sim ready: task {self.p('task')}, seed {self.p('seed')}, "
-                               f"{len(self.world.dirt)} particles, real-time factor {self.p('real_time_factor')}")
+        self.get_logger().info(
+            f"wipe_sim ready: task {self.p('task')}, seed {self.p('seed')}, "
+            f"{len(self.world.dirt)} particles, real-time factor {self.p('real_time_factor')}"
+        )
 
     def p(self, name: str):
         return self.get_parameter(name).value
@@ -233,19 +256,34 @@ class SimNode(Node):
         if n < 0:
             raise ValueError(f"n_particles must be >= 0, got {n}")
         bin_xy = _optional_tuple(self.p("bin_xy"), 2, "bin_xy")
-        return Scene(task=self.p("task"), seed=int(self.p("seed")), table_pose=tuple(self.p("table_pose")),
-                     table_size=tuple(self.p("table_size")), chairs=_optional_tuple(self.p("chairs"), 3, "chairs"),
-                     bin_xy=None if bin_xy is None else bin_xy[0], n_particles=n or None,
-                     boxes=_optional_tuple(self.p("boxes"), 6, "boxes") or (),
-                     base_start=tuple(self.p("base_start")))
+        return Scene(
+            task=self.p("task"),
+            seed=int(self.p("seed")),
+            table_pose=tuple(self.p("table_pose")),
+            table_size=tuple(self.p("table_size")),
+            chairs=_optional_tuple(self.p("chairs"), 3, "chairs"),
+            bin_xy=None if bin_xy is None else bin_xy[0],
+            n_particles=n or None,
+            boxes=_optional_tuple(self.p("boxes"), 6, "boxes") or (),
+            base_start=tuple(self.p("base_start")),
+        )
 
     def _build_world(self) -> World:
-        camera = CameraParams(width=int(self.p("camera_width")), height=int(self.p("camera_height")),
-                              vfov_deg=float(self.p("camera_vfov")))
-        lidar = LidarParams(n_azimuth=int(self.p("lidar_azimuth_rays")), fov_deg=float(self.p("lidar_fov")),
-                            elevations_deg=tuple(self.p("lidar_elevations")))
-        physics = PhysicsParams(hz=float(self.p("physics_rate")), pad_stiffness=float(self.p("pad_stiffness")),
-                                pad_damping=float(self.p("pad_damping")))
+        camera = CameraParams(
+            width=int(self.p("camera_width")),
+            height=int(self.p("camera_height")),
+            vfov_deg=float(self.p("camera_vfov")),
+        )
+        lidar = LidarParams(
+            n_azimuth=int(self.p("lidar_azimuth_rays")),
+            fov_deg=float(self.p("lidar_fov")),
+            elevations_deg=tuple(self.p("lidar_elevations")),
+        )
+        physics = PhysicsParams(
+            hz=float(self.p("physics_rate")),
+            pad_stiffness=float(self.p("pad_stiffness")),
+            pad_damping=float(self.p("pad_damping")),
+        )
         dirt = DirtParams(lam=float(self.p("spill_absorption_rate")))
         gui = bool(self.p("gui"))
         if gui and not os.environ.get("DISPLAY"):
@@ -277,8 +315,11 @@ class SimNode(Node):
             with self.lock:
                 stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
                 # A stamped command continues from its stamp (sim time); unstamped ones from now.
-                self.world.set_arm_targets(arm_targets(msg, self.world.arm_target), arm_velocities(msg),
-                                           stamp - self.t_offset if stamp > 0 else None)
+                self.world.set_arm_targets(
+                    arm_targets(msg, self.world.arm_target),
+                    arm_velocities(msg),
+                    stamp - self.t_offset if stamp > 0 else None,
+                )
         except ValueError as err:
             self._reject("/arm/joint_commands", err)
 
@@ -289,7 +330,7 @@ class SimNode(Node):
                 t = self.now_sim()
                 self.world.reset(scene)
                 self.tally = TruthTally()
-                self.t_offset = t          # the new scene starts where the clock is
+                self.t_offset = t  # the new scene starts where the clock is
                 self._last_cmd_vel = t
                 self._due = self._first_due(t)
                 self.publish_obstacles()
@@ -298,8 +339,10 @@ class SimNode(Node):
             self.get_logger().error(response.message)
             return response
         response.success = True
-        response.message = (f"scene reset: task {scene.task}, seed {scene.seed}, {len(self.world.dirt)} particles, "
-                            f"chairs {[tuple(round(v, 3) for v in c) for c in self.world.scene.chairs]}")
+        response.message = (
+            f"scene reset: task {scene.task}, seed {scene.seed}, {len(self.world.dirt)} particles, "
+            f"chairs {[tuple(round(v, 3) for v in c) for c in self.world.scene.chairs]}"
+        )
         self.get_logger().info(response.message)
         return response
 
@@ -320,28 +363,42 @@ class SimNode(Node):
             self._due["clock"] = max(self._due["clock"] + 1.0 / rate, t) if rate > 0 else t
             self.clock_pub.publish(Clock(clock=stamp))
         due = []
-        for key, rate_param in (("state", "state_rate"), ("camera", "camera_rate"), ("lidar", "lidar_rate"),
-                                ("truth", "dirt_truth_rate")):
+        for key, rate_param in (
+            ("state", "state_rate"),
+            ("camera", "camera_rate"),
+            ("lidar", "lidar_rate"),
+            ("truth", "dirt_truth_rate"),
+        ):
             rate = self.p(rate_param)
             if rate > 0 and t + 1e-9 >= self._due[key]:
                 self._due[key] = max(self._due[key] + 1.0 / rate, t)
                 due.append(key)
         renders = [k for k in due if k != "state" and self._wanted(k)]
         if "state" in due or renders:
-            self.publish_state(stamp)   # right before a render too: the state stream never waits on one
+            self.publish_state(stamp)  # right before a render too: the state stream never waits on one
         for key in renders:
             {"camera": self.publish_camera, "lidar": self.publish_lidar, "truth": self.publish_truth}[key](stamp)
 
     def _wanted(self, key: str) -> bool:
         """Whether anyone listens to an expensive output (renders are skipped when nobody does)."""
-        pubs = {"camera": (self.rgb_pub, self.depth_pub, self.info_pub), "lidar": (self.lidar_pub,),
-                "truth": (self.truth_pub, self.summary_pub)}[key]
+        pubs = {
+            "camera": (self.rgb_pub, self.depth_pub, self.info_pub),
+            "lidar": (self.lidar_pub,),
+            "truth": (self.truth_pub, self.summary_pub),
+        }[key]
         return any(pub.get_subscription_count() > 0 for pub in pubs)
 
     def publish_state(self, stamp: TimeMsg) -> None:
         q, qd, tau = self.world.joint_state()
-        self.joint_pub.publish(JointState(header=Header(stamp=stamp), name=list(robot.JOINT_NAMES),
-                                          position=q.tolist(), velocity=qd.tolist(), effort=tau.tolist()))
+        self.joint_pub.publish(
+            JointState(
+                header=Header(stamp=stamp),
+                name=list(robot.JOINT_NAMES),
+                position=q.tolist(),
+                velocity=qd.tolist(),
+                effort=tau.tolist(),
+            )
+        )
         (x, y, yaw), (v, omega) = self.world.base_pose()
         odom = Odometry(header=Header(stamp=stamp, frame_id="odom"), child_frame_id=robot.BASE_LINK)
         odom.pose.pose.position.x, odom.pose.pose.position.y = float(x), float(y)
@@ -350,8 +407,14 @@ class SimNode(Node):
         self.odom_pub.publish(odom)
         f = self.world.wrench()
         msg = WrenchStamped(header=Header(stamp=stamp, frame_id=robot.WIPER_LINK))
-        (msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z,
-         msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z) = (float(c) for c in f)
+        (
+            msg.wrench.force.x,
+            msg.wrench.force.y,
+            msg.wrench.force.z,
+            msg.wrench.torque.x,
+            msg.wrench.torque.y,
+            msg.wrench.torque.z,
+        ) = (float(c) for c in f)
         self.wrench_pub.publish(msg)
 
     def publish_camera(self, stamp: TimeMsg) -> None:
@@ -367,20 +430,29 @@ class SimNode(Node):
 
     def publish_obstacles(self) -> None:
         """The true obstacle boxes (table, chairs, bin, boxes), latched: for evaluation only."""
-        boxes = [ObstacleBox(id=name, pose=Pose(position=Point(x=float(c[0]), y=float(c[1]), z=float(c[2])),
-                                                orientation=yaw_quaternion(yaw)),
-                             size=Vector3(x=float(s[0]), y=float(s[1]), z=float(s[2])))
-                 for name, c, s, yaw in self.world.obstacle_boxes()]
-        self.obstacles_pub.publish(ObstacleArray(header=Header(stamp=to_stamp(self.now_sim()), frame_id="world"),
-                                                 boxes=boxes))
+        boxes = [
+            ObstacleBox(
+                id=name,
+                pose=Pose(position=Point(x=float(c[0]), y=float(c[1]), z=float(c[2])), orientation=yaw_quaternion(yaw)),
+                size=Vector3(x=float(s[0]), y=float(s[1]), z=float(s[2])),
+            )
+            for name, c, s, yaw in self.world.obstacle_boxes()
+        ]
+        self.obstacles_pub.publish(
+            ObstacleArray(header=Header(stamp=to_stamp(self.now_sim()), frame_id="world"), boxes=boxes)
+        )
 
     def publish_truth(self, stamp: TimeMsg) -> None:
         mask = self.world.dirt_mask()
         self.truth_pub.publish(array_to_image(mask, "mono8", Header(stamp=stamp, frame_id="table")))
         self._tallying = self.summary_pub.get_subscription_count() > 0
         if self._tallying:
-            summary = {"t": self.now_sim(), "dirt": self.world.dirt_summary(),
-                       "dirty_cells": int(np.count_nonzero(mask)), **self.tally.as_dict()}
+            summary = {
+                "t": self.now_sim(),
+                "dirt": self.world.dirt_summary(),
+                "dirty_cells": int(np.count_nonzero(mask)),
+                **self.tally.as_dict(),
+            }
             self.summary_pub.publish(String(data=json.dumps(summary)))
 
 
@@ -430,13 +502,13 @@ def _step_loop(node: SimNode, stop: threading.Event, failure: list) -> None:
             now = time.monotonic()
             if now - next_wall > MAX_CATCH_UP:
                 next_wall = now
-            elif next_wall - now > 0.01:    # sleep in >= 10 ms naps: a loaded machine oversleeps short ones
+            elif next_wall - now > 0.01:  # sleep in >= 10 ms naps: a loaded machine oversleeps short ones
                 stop.wait(next_wall - now)
     except RCLError:
-        if node.context.ok():          # a publish failing because the context went down is shutdown
+        if node.context.ok():  # a publish failing because the context went down is shutdown
             failure.append(sys.exc_info()[1])
             node.context.try_shutdown()
-    except Exception as err:           # a real error: stop the node, report it from the main thread
+    except Exception as err:  # a real error: stop the node, report it from the main thread
         failure.append(err)
         node.context.try_shutdown()
 
@@ -445,7 +517,7 @@ def main(args=None) -> None:
     stop = shutdown.init(args)
     try:
         node = SimNode()
-    except ValueError as err:          # parameters that cannot build a scene: say why, no traceback
+    except ValueError as err:  # parameters that cannot build a scene: say why, no traceback
         rclpy.logging.get_logger("wipe_sim").error(f"cannot build the scene: {err}")
         rclpy.try_shutdown()
         sys.exit(2)

@@ -70,8 +70,9 @@ def joint_limits() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     top yaw rate (rad/s): the bounds of the unicycle inputs ``u^r``, ``u^psi`` of eq. (6).
     """
     joints = _joints_by_name(_load())
-    limits = np.array([[float(joints[n].find("limit").get(k)) for k in ("lower", "upper", "velocity")]
-                       for n in JOINT_NAMES])
+    limits = np.array(
+        [[float(joints[n].find("limit").get(k)) for k in ("lower", "upper", "velocity")] for n in JOINT_NAMES]
+    )
     return limits[:, 0].copy(), limits[:, 1].copy(), limits[:, 2].copy()
 
 
@@ -113,13 +114,14 @@ def wiper_down_pose(x: float, y: float, z: float, theta: float) -> np.ndarray:
     """4x4 world pose of a ``wiper`` frame face down (z = -world z) at (x, y, z), wiping along theta."""
     c, s = np.cos(theta), np.sin(theta)
     T = np.eye(4)
-    T[:3, :3] = [[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]]   # columns: x along theta, z down
+    T[:3, :3] = [[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]]  # columns: x along theta, z down
     T[:3, 3] = (x, y, z)
     return T
 
 
-def solve_arm_ik(base: tuple[float, float, float], T_world_wiper: np.ndarray, q_arm0=None, iters: int = 200,
-                 tol: float = 1e-6) -> tuple[np.ndarray, float]:
+def solve_arm_ik(
+    base: tuple[float, float, float], T_world_wiper: np.ndarray, q_arm0=None, iters: int = 200, tol: float = 1e-6
+) -> tuple[np.ndarray, float]:
     """Arm angles (7) putting the ``wiper`` frame at ``T_world_wiper`` for a fixed base (x, y, yaw).
 
     Damped least squares on Pinocchio's frame Jacobian with joint-limit clipping; returns the angles
@@ -136,7 +138,7 @@ def solve_arm_ik(base: tuple[float, float, float], T_world_wiper: np.ndarray, q_
     err = np.inf
     for _ in range(iters):
         pin.framesForwardKinematics(model, data, q)
-        e = pin.log6(data.oMf[fid].actInv(target)).vector        # error in the wiper frame
+        e = pin.log6(data.oMf[fid].actInv(target)).vector  # error in the wiper frame
         err = float(np.linalg.norm(e))
         if err < tol:
             break

@@ -69,8 +69,9 @@ class SceneParams:
     """Smallest distance between far-apart clusters (fraction of min(w̄, h̄))."""
 
 
-def _gaussian_family(kind: str, rng: np.random.Generator, num: int, n_particles: int, params: SDEParams,
-                     scene: SceneParams) -> np.ndarray:
+def _gaussian_family(
+    kind: str, rng: np.random.Generator, num: int, n_particles: int, params: SDEParams, scene: SceneParams
+) -> np.ndarray:
     """``gaussian`` and ``mixture`` scenes (num, n, 2), vectorized over the scenes."""
     if kind == "gaussian":
         C, mean_rng, std_rng = 1, scene.gaussian_mean, scene.gaussian_std
@@ -88,11 +89,11 @@ def _gaussian_family(kind: str, rng: np.random.Generator, num: int, n_particles:
     weights = rng.dirichlet(np.ones(C), size=num) * (np.arange(C) < n_comp[:, None])
     cum = np.cumsum(weights / weights.sum(1, keepdims=True), axis=1)
     comp = np.minimum((rng.random((num, n_particles, 1)) > cum[:, None, :]).sum(-1), n_comp[:, None] - 1)
-    mu = np.take_along_axis(means, comp[..., None], axis=1)                     # (num, n, 2)
-    A = np.take_along_axis(chol, comp[..., None, None], axis=1)                 # (num, n, 2, 2)
+    mu = np.take_along_axis(means, comp[..., None], axis=1)  # (num, n, 2)
+    A = np.take_along_axis(chol, comp[..., None, None], axis=1)  # (num, n, 2, 2)
     positions = np.empty((num, n_particles, 2))
     todo = np.ones((num, n_particles), dtype=bool)
-    while todo.any():                                                           # truncate to T
+    while todo.any():  # truncate to T
         xi = rng.standard_normal((int(todo.sum()), 2))
         positions[todo] = mu[todo] + np.einsum("kij,kj->ki", A[todo], xi)
         todo[todo] = ~on_table(positions[todo], params)
@@ -105,14 +106,16 @@ def _unit(phi) -> np.ndarray:
 
 def _blobs(rng: np.random.Generator, centres: np.ndarray, stds: np.ndarray) -> Callable[[int], np.ndarray]:
     """Points from isotropic blobs (C, 2) of std (C,), each point from a uniformly chosen blob."""
+
     def draw(k: int) -> np.ndarray:
         c = rng.integers(len(centres), size=k)
         return centres[c] + stds[c, None] * rng.standard_normal((k, 2))
+
     return draw
 
 
 def _scatter(rng, size, L, s: SceneParams):
-    if rng.random() < 0.3:                                       # the whole table
+    if rng.random() < 0.3:  # the whole table
         return lambda k: rng.uniform(0.0, 1.0, (k, 2)) * size
     centre = rng.uniform(0.2, 0.8, 2) * size
     half = rng.uniform(0.1, 0.4, 2) * L
@@ -133,6 +136,7 @@ def _streak(rng, size, L, s: SceneParams):
         along = rng.uniform(-0.5, 0.5, k) * lengths[c]
         across = rng.standard_normal(k) * widths[c]
         return centres[c] + along[:, None] * dirs[c] + across[:, None] * dirs[c][:, ::-1] * [-1, 1]
+
     return draw
 
 
@@ -141,7 +145,7 @@ def _edge(rng, size, L, s: SceneParams):
     centres = rng.uniform(0.1, 0.9, (C, 2)) * size
     for c in range(C):
         offsets = rng.uniform(*s.edge_offset, 2) * L
-        far = rng.integers(2, size=2)                            # the near or the far edge, per axis
+        far = rng.integers(2, size=2)  # the near or the far edge, per axis
         corner = rng.random() < 0.5
         for k in (0, 1) if corner else (rng.integers(2),):
             centres[c, k] = size[k] - offsets[k] if far[k] else offsets[k]
@@ -166,7 +170,7 @@ def _clusters(rng, size, L, s: SceneParams):
                 centres.append(c)
                 break
         else:
-            break                                                # no room for another one
+            break  # no room for another one
     return _blobs(rng, np.array(centres), rng.uniform(*s.cluster_std, len(centres)) * L)
 
 
@@ -177,8 +181,14 @@ def _sparse(rng, size, L, s: SceneParams):
     return _blobs(rng, rng.uniform(0.1, 0.9, (C, 2)) * size, rng.uniform(0.005, 0.03, C) * L)
 
 
-_FAMILIES = {"scatter": _scatter, "streak": _streak, "edge": _edge, "ring": _ring, "clusters": _clusters,
-             "sparse": _sparse}
+_FAMILIES = {
+    "scatter": _scatter,
+    "streak": _streak,
+    "edge": _edge,
+    "ring": _ring,
+    "clusters": _clusters,
+    "sparse": _sparse,
+}
 
 
 def _on_table_draws(draw: Callable[[int], np.ndarray], n: int, params: SDEParams) -> np.ndarray:
@@ -212,8 +222,13 @@ def sample_scenes(
     if kind in ("gaussian", "mixture"):
         return _gaussian_family(kind, rng, num, n_particles, params, scene)
     size = np.array([params.table_w, params.table_h])
-    return np.stack([_on_table_draws(_FAMILIES[kind](rng, size, params.L, scene), n_particles, params)
-                     for _ in range(num)]) if num else np.empty((0, n_particles, 2))
+    return (
+        np.stack(
+            [_on_table_draws(_FAMILIES[kind](rng, size, params.L, scene), n_particles, params) for _ in range(num)]
+        )
+        if num
+        else np.empty((0, n_particles, 2))
+    )
 
 
 def sample_mix(
@@ -233,13 +248,21 @@ def sample_mix(
     lo, hi = np.log(count_range[0]), np.log(count_range[1] + 1)
     for i in range(num):
         family = families[rng.integers(len(families))]
-        n = int(rng.integers(*SPARSE_COUNT, endpoint=True)) if family == "sparse" else \
-            min(int(np.exp(rng.uniform(lo, hi))), n_max)
+        n = (
+            int(rng.integers(*SPARSE_COUNT, endpoint=True))
+            if family == "sparse"
+            else min(int(np.exp(rng.uniform(lo, hi))), n_max)
+        )
         out[i, :n] = sample_scenes(family, rng, 1, n, params, scene)[0]
     return out
 
 
-def sample_scene(kind: str, rng: np.random.Generator, n_particles: int = 1000, params: SDEParams = SDEParams(),
-                 scene: SceneParams = SceneParams()) -> np.ndarray:
+def sample_scene(
+    kind: str,
+    rng: np.random.Generator,
+    n_particles: int = 1000,
+    params: SDEParams = SDEParams(),
+    scene: SceneParams = SceneParams(),
+) -> np.ndarray:
     """One initial state (n, 2); see :func:`sample_scenes`."""
     return sample_scenes(kind, rng, 1, n_particles, params, scene)[0]

@@ -127,19 +127,19 @@ def simulate_wipe_reference(positions, absorbed, action, params: SDEParams, rng:
         return s, z
     h = float(wipe_duration(length, params)) / K
     R = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
-    drift = params.v * h * R[:, 0]                      # b h = v h (cos θ, sin θ)
-    p_absorb = 1.0 - math.exp(-params.lam * h)          # P(Poisson jump in [t_k, t_k + h])
+    drift = params.v * h * R[:, 0]  # b h = v h (cos θ, sin θ)
+    p_absorb = 1.0 - math.exp(-params.lam * h)  # P(Poisson jump in [t_k, t_k + h])
     for k in range(K):
-        centre = np.array([x, y]) + params.v * k * h * R[:, 0]        # w_{t_k}
-        rel = (s - centre) @ R                                        # (along, across) in W
+        centre = np.array([x, y]) + params.v * k * h * R[:, 0]  # w_{t_k}
+        rel = (s - centre) @ R  # (along, across) in W
         inside = (
             (np.abs(rel[:, 0]) <= params.wiper_along / 2)
             & (np.abs(rel[:, 1]) <= params.wiper_across / 2)
             & on_table(s, params)
             & ~z
-        )                                                             # 1{s ∈ W_t ∩ T, s^z = 0}
+        )  # 1{s ∈ W_t ∩ T, s^z = 0}
         xi = rng.standard_normal((len(s), 2))
-        step = drift + params.alpha * params.v * math.sqrt(h) * xi @ R.T   # eq. (1), EM step
+        step = drift + params.alpha * params.v * math.sqrt(h) * xi @ R.T  # eq. (1), EM step
         jump = rng.random(len(s)) < p_absorb
         s[inside] += step[inside]
         z |= inside & jump
@@ -198,12 +198,12 @@ def _wipe_tables(s0, z0, s, z, actions, table_w, table_h, ha, hb, v, dt, alpha, 
     """
     for b in range(s0.shape[0]):
         px, py, theta, length = actions[b, 0], actions[b, 1], actions[b, 2], actions[b, 3]
-        T = length / v                                            # T_i = ℓ_i / v
-        K = max(math.ceil(T / dt - 1e-9), 0)                      # as n_steps()
+        T = length / v  # T_i = ℓ_i / v
+        K = max(math.ceil(T / dt - 1e-9), 0)  # as n_steps()
         h = T / K if K > 0 else 0.0
         cos, sin = math.cos(theta), math.sin(theta)
-        delta = v * h                                             # the wiper's advance per step
-        sig = alpha * v * math.sqrt(h)                            # the noise's step, α v √h
+        delta = v * h  # the wiper's advance per step
+        sig = alpha * v * math.sqrt(h)  # the noise's step, α v √h
         inv_delta = 1.0 / delta if K > 0 else 0.0
         # Steps k with W_{t_k} ⊂ T: the centre (px, py) + k δ (cos θ, sin θ) stays at least the
         # rectangle's half extent (ex, ey) from the edges (plus 1e-9 against rounding).
@@ -221,30 +221,30 @@ def _wipe_tables(s0, z0, s, z, actions, table_w, table_h, ha, hb, v, dt, alpha, 
 
         for i in range(s0.shape[1]):
             x, y = s0[b, i, 0], s0[b, i, 1]
-            s[b, i, 0], s[b, i, 1], z[b, i] = x, y, z0[b, i]      # stays put unless stepped below
+            s[b, i, 0], s[b, i, 1], z[b, i] = x, y, z0[b, i]  # stays put unless stepped below
             if K == 0 or z0[b, i] or not (0.0 <= x <= table_w and 0.0 <= y <= table_h):
                 continue
             u = (x - px) * cos + (y - py) * sin
             w = (y - py) * cos - (x - px) * sin
-            if abs(w) > hb or u < -ha or u - (K - 1) * delta > ha:   # beside, behind or past the wipe
+            if abs(w) > hb or u < -ha or u - (K - 1) * delta > ha:  # beside, behind or past the wipe
                 continue
             clock = rng.standard_exponential() / (lam * h) if lam > 0.0 else math.inf
-            k = max(int((u - ha) * inv_delta), 0)                 # at or just before the first reach
-            r = u - k * delta                                     # along, from the wiper centre w_{t_k}
+            k = max(int((u - ha) * inv_delta), 0)  # at or just before the first reach
+            r = u - k * delta  # along, from the wiper centre w_{t_k}
             moved = False
             while k < K:
-                if r > ha:                                        # ahead: wait for the wiper
-                    m = max(int((r - ha) * inv_delta), 1)         # (never past its first reach)
+                if r > ha:  # ahead: wait for the wiper
+                    m = max(int((r - ha) * inv_delta), 1)  # (never past its first reach)
                     k, r = k + m, r - m * delta
                     continue
                 if r < -ha or abs(w) > hb:
-                    break                                         # behind or beside: done
-                if k < k_lo or k > k_hi:                          # W_{t_k} pokes out of T
+                    break  # behind or beside: done
+                if k < k_lo or k > k_hi:  # W_{t_k} pokes out of T
                     u = r + k * delta
                     x, y = px + u * cos - w * sin, py + u * sin + w * cos
                     if not (0.0 <= x <= table_w and 0.0 <= y <= table_h):
-                        break                                     # off the table: done
-                else:                                             # a jump of m steps (see above)
+                        break  # off the table: done
+                else:  # a jump of m steps (see above)
                     d = min(ha - r, r + ha, hb - abs(w))
                     m = min(K - k, k_hi + 1 - k)
                     if sig > 0.0 and d < jump_sigmas * sig * math.sqrt(m):
@@ -259,12 +259,12 @@ def _wipe_tables(s0, z0, s, z, actions, table_w, table_h, ha, hb, v, dt, alpha, 
                         moved = True
                         clock -= m
                         continue
-                r += sig * rng.standard_normal()                  # eq. (1), one EM step, in the
-                w += sig * rng.standard_normal()                  # wiper's frame
+                r += sig * rng.standard_normal()  # eq. (1), one EM step, in the
+                w += sig * rng.standard_normal()  # wiper's frame
                 k += 1
                 moved = True
                 clock -= 1.0
-                if clock <= 0.0:                                  # s^z jumps to 1
+                if clock <= 0.0:  # s^z jumps to 1
                     z[b, i] = True
                     break
             if moved:
@@ -282,8 +282,9 @@ def _kernel():
     return numba.njit(cache=True, nogil=True)(_wipe_tables)
 
 
-def simulate_wipe_batch(positions, absorbed, actions, params: SDEParams, rng: np.random.Generator,
-                        workers: int = 1, chunk: int = 64):
+def simulate_wipe_batch(
+    positions, absorbed, actions, params: SDEParams, rng: np.random.Generator, workers: int = 1, chunk: int = 64
+):
     """One wipe on each of B tables at once: the scheme of :func:`simulate_wipe_reference`.
 
     ``positions`` (B, n, 2), ``absorbed`` (B, n) bool, ``actions`` (B, 4) rows (x, y, theta, length)
@@ -305,7 +306,7 @@ def simulate_wipe_batch(positions, absorbed, actions, params: SDEParams, rng: np
     kernel = _kernel()
     p = params
     consts = (p.table_w, p.table_h, p.wiper_along / 2, p.wiper_across / 2, p.v, p.dt, p.alpha, p.lam)
-    s, z = np.empty_like(s0), np.empty_like(z0)               # the kernel writes every entry
+    s, z = np.empty_like(s0), np.empty_like(z0)  # the kernel writes every entry
     starts = range(0, len(s0), chunk)
     streams = [rng] if len(starts) == 1 else rng.spawn(len(starts))
 

@@ -41,7 +41,7 @@ from wipe_sim.dirt import Dirt, DirtParams, check_task, footprint_points, raster
 TABLE_POSE = (0.6, -0.5, 0.75, 0.0)
 TABLE_SIZE = (1.0, 1.0)
 TABLE_THICKNESS = 0.04
-CHAIR_SIZE = (0.42, 0.42, 0.91)   # seat depth (x, facing the table), width (y), backrest top height
+CHAIR_SIZE = (0.42, 0.42, 0.91)  # seat depth (x, facing the table), width (y), backrest top height
 CHAIR_SEAT_HEIGHT = 0.46
 BIN_SIZE = (0.30, 0.30, 0.55)
 GRAVITY = 9.81
@@ -156,8 +156,9 @@ def pose_matrix(pos, quat) -> np.ndarray:
     return T
 
 
-def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_free_from: float = 0.72
-                  ) -> tuple[tuple[float, float, float], ...]:
+def random_chairs(
+    rng: np.random.Generator, table_pose, table_size, bin_side_free_from: float = 0.72
+) -> tuple[tuple[float, float, float], ...]:
     """Two chairs on two different sides of the table (+y, -y, far +x), facing it within ±15°.
 
     The chair on the bin's side (+y) stays in the far part of that edge (``bin_side_free_from``).
@@ -167,13 +168,13 @@ def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_fre
     sides = rng.choice(3, size=2, replace=False)
     chairs = []
     for side in sides:
-        d = rng.uniform(0.25, 0.35)                     # chair centre to table edge [m]: clear of the legs
-        if side == 0:    # +y edge: u along x
+        d = rng.uniform(0.25, 0.35)  # chair centre to table edge [m]: clear of the legs
+        if side == 0:  # +y edge: u along x
             u = rng.uniform(bin_side_free_from * w, 0.85 * w)
             xy, yaw = (u, h + d), -np.pi / 2
         elif side == 1:  # -y edge
             xy, yaw = (rng.uniform(0.3, 0.7) * w, -d), np.pi / 2
-        else:            # far +x edge
+        else:  # far +x edge
             xy, yaw = (w + d, rng.uniform(0.3, 0.7) * h), np.pi
         world = T @ np.array([*xy, 0.0, 1.0])
         chairs.append((float(world[0]), float(world[1]), float(yaw + table_pose[3] + rng.uniform(-0.26, 0.26))))
@@ -183,7 +184,7 @@ def random_chairs(rng: np.random.Generator, table_pose, table_size, bin_side_fre
 def default_bin_xy(table_pose, table_size) -> tuple[float, float]:
     """The bin beside the +y edge, near the robot's end, its near wall 5 cm under the table top
     (the bin is lower than the top): crumbs pushed over that edge fall in, not onto the wall."""
-    xy_table = (0.235 * table_size[0], table_size[1] + 0.5 * BIN_SIZE[1] - 0.05)   # clear of the table leg
+    xy_table = (0.235 * table_size[0], table_size[1] + 0.5 * BIN_SIZE[1] - 0.05)  # clear of the table leg
     world = T_world_table(table_pose) @ np.array([*xy_table, 0, 1])
     return float(world[0]), float(world[1])
 
@@ -191,9 +192,15 @@ def default_bin_xy(table_pose, table_size) -> tuple[float, float]:
 class World:
     """One PyBullet client holding the scene, the robot and the dirt; see the module docstring."""
 
-    def __init__(self, scene: Scene = Scene(), gui: bool = False, camera: CameraParams = CameraParams(),
-                 lidar: LidarParams = LidarParams(), physics: PhysicsParams = PhysicsParams(),
-                 dirt: DirtParams = DirtParams()):
+    def __init__(
+        self,
+        scene: Scene = Scene(),
+        gui: bool = False,
+        camera: CameraParams = CameraParams(),
+        lidar: LidarParams = LidarParams(),
+        physics: PhysicsParams = PhysicsParams(),
+        dirt: DirtParams = DirtParams(),
+    ):
         self.camera_params, self.lidar_params, self.physics, self.dirt_params = camera, lidar, physics, dirt
         self.client = p.connect(p.GUI if gui else p.DIRECT)
         if self.client < 0:
@@ -210,7 +217,7 @@ class World:
     def reset(self, scene: Scene | None = None) -> None:
         """Rebuild the world from ``scene`` (default: the current one again, same seed)."""
         scene = self.scene if scene is None else scene
-        check_task(scene.task)            # validate everything before tearing the old world down
+        check_task(scene.task)  # validate everything before tearing the old world down
         arm_start = np.asarray(scene.arm_start, dtype=float)
         self._check_arm(arm_start)
         if scene.particles is not None and not np.all(np.isfinite(np.asarray(scene.particles, dtype=float))):
@@ -226,14 +233,19 @@ class World:
         c = self.client
         p.resetSimulation(physicsClientId=c)
         p.setGravity(0, 0, -GRAVITY, physicsClientId=c)
-        p.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSolverIterations=self.physics.solver_iterations,
-                                    contactBreakingThreshold=self.physics.contact_breaking_threshold,
-                                    deterministicOverlappingPairs=1, physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=self.dt,
+            numSolverIterations=self.physics.solver_iterations,
+            contactBreakingThreshold=self.physics.contact_breaking_threshold,
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
         p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 0, physicsClientId=c)
         self._obstacles: list[tuple[str, np.ndarray, np.ndarray, float]] = []
-        self.bodies: dict[str, int] = {}   # static body ids by name: floor, table, chair_<i>, bin, box_<i>
-        self.floor = self._static_boxes("floor", [((0, 0, -0.05), (20.0, 20.0, 0.1))], (0, 0, 0), (0.62, 0.62, 0.6, 1),
-                                        record=False)
+        self.bodies: dict[str, int] = {}  # static body ids by name: floor, table, chair_<i>, bin, box_<i>
+        self.floor = self._static_boxes(
+            "floor", [((0, 0, -0.05), (20.0, 20.0, 0.1))], (0, 0, 0), (0.62, 0.62, 0.6, 1), record=False
+        )
         self._build_table(scene)
         for i, (x, y, yaw) in enumerate(scene.chairs):
             self._build_chair(f"chair_{i}", x, y, yaw)
@@ -251,12 +263,24 @@ class World:
         centres = [list(map(float, b[0])) for b in boxes]
         halves = [[0.5 * float(s) for s in b[1]] for b in boxes]
         c = self.client
-        col = p.createCollisionShapeArray([p.GEOM_BOX] * len(boxes), halfExtents=halves, collisionFramePositions=centres,
-                                          physicsClientId=c)
-        vis = p.createVisualShapeArray([p.GEOM_BOX] * len(boxes), halfExtents=halves, visualFramePositions=centres,
-                                       rgbaColors=[rgba] * len(boxes), physicsClientId=c)
-        body = p.createMultiBody(0.0, col, vis, basePosition=(x, y, 0.0),
-                                 baseOrientation=p.getQuaternionFromEuler((0, 0, yaw)), physicsClientId=c)
+        col = p.createCollisionShapeArray(
+            [p.GEOM_BOX] * len(boxes), halfExtents=halves, collisionFramePositions=centres, physicsClientId=c
+        )
+        vis = p.createVisualShapeArray(
+            [p.GEOM_BOX] * len(boxes),
+            halfExtents=halves,
+            visualFramePositions=centres,
+            rgbaColors=[rgba] * len(boxes),
+            physicsClientId=c,
+        )
+        body = p.createMultiBody(
+            0.0,
+            col,
+            vis,
+            basePosition=(x, y, 0.0),
+            baseOrientation=p.getQuaternionFromEuler((0, 0, yaw)),
+            physicsClientId=c,
+        )
         self.bodies[name] = body
         if record:
             lo = np.min([np.subtract(ctr, h) for ctr, h in zip(centres, halves)], axis=0)
@@ -268,19 +292,32 @@ class World:
     def _build_table(self, scene: Scene) -> None:
         (w, h), z_top = scene.table_size, scene.table_pose[2]
         leg, inset = 0.05, 0.03
-        legs = [((sx * (w / 2 - inset - leg / 2), sy * (h / 2 - inset - leg / 2), (z_top - TABLE_THICKNESS) / 2),
-                 (leg, leg, z_top - TABLE_THICKNESS)) for sx in (-1, 1) for sy in (-1, 1)]
+        legs = [
+            (
+                (sx * (w / 2 - inset - leg / 2), sy * (h / 2 - inset - leg / 2), (z_top - TABLE_THICKNESS) / 2),
+                (leg, leg, z_top - TABLE_THICKNESS),
+            )
+            for sx in (-1, 1)
+            for sy in (-1, 1)
+        ]
         top = ((0.0, 0.0, z_top - TABLE_THICKNESS / 2), (w, h, TABLE_THICKNESS))
         centre = T_world_table(scene.table_pose) @ np.array([w / 2, h / 2, 0, 1])
-        self.table = self._static_boxes("table", [top, *legs], (centre[0], centre[1], scene.table_pose[3]),
-                                        (0.93, 0.93, 0.9, 1))
+        self.table = self._static_boxes(
+            "table", [top, *legs], (centre[0], centre[1], scene.table_pose[3]), (0.93, 0.93, 0.9, 1)
+        )
         p.changeDynamics(self.table, -1, lateralFriction=self.physics.table_friction, physicsClientId=self.client)
 
     def _build_chair(self, name: str, x: float, y: float, yaw: float) -> None:
         d, w, top = CHAIR_SIZE
         seat_t, leg, back_t = 0.04, 0.035, 0.04
-        legs = [((sx * (d / 2 - leg / 2), sy * (w / 2 - leg / 2), (CHAIR_SEAT_HEIGHT - seat_t) / 2),
-                 (leg, leg, CHAIR_SEAT_HEIGHT - seat_t)) for sx in (-1, 1) for sy in (-1, 1)]
+        legs = [
+            (
+                (sx * (d / 2 - leg / 2), sy * (w / 2 - leg / 2), (CHAIR_SEAT_HEIGHT - seat_t) / 2),
+                (leg, leg, CHAIR_SEAT_HEIGHT - seat_t),
+            )
+            for sx in (-1, 1)
+            for sy in (-1, 1)
+        ]
         seat = ((0.0, 0.0, CHAIR_SEAT_HEIGHT - seat_t / 2), (d, w, seat_t))
         back = ((-d / 2 + back_t / 2, 0.0, (CHAIR_SEAT_HEIGHT + top) / 2), (back_t, w, top - CHAIR_SEAT_HEIGHT))
         self._static_boxes(name, [seat, back, *legs], (x, y, yaw), (0.3, 0.22, 0.16, 1))
@@ -288,9 +325,13 @@ class World:
     def _build_bin(self, x: float, y: float) -> None:
         sx, sy, sz = BIN_SIZE
         t = 0.01
-        walls = [((0, 0, t / 2), (sx, sy, t)), ((sx / 2 - t / 2, 0, sz / 2), (t, sy, sz)),
-                 ((-sx / 2 + t / 2, 0, sz / 2), (t, sy, sz)), ((0, sy / 2 - t / 2, sz / 2), (sx, t, sz)),
-                 ((0, -sy / 2 + t / 2, sz / 2), (sx, t, sz))]
+        walls = [
+            ((0, 0, t / 2), (sx, sy, t)),
+            ((sx / 2 - t / 2, 0, sz / 2), (t, sy, sz)),
+            ((-sx / 2 + t / 2, 0, sz / 2), (t, sy, sz)),
+            ((0, sy / 2 - t / 2, sz / 2), (sx, t, sz)),
+            ((0, -sy / 2 + t / 2, sz / 2), (sx, t, sz)),
+        ]
         self.bin = self._static_boxes("bin", walls, (x, y, 0.0), (0.15, 0.4, 0.25, 1))
 
     def _build_robot(self, scene: Scene, arm_start: np.ndarray) -> None:
@@ -311,13 +352,18 @@ class World:
         self.wiper = self.link_index[robot.WIPER_LINK]
         self.ft_joint = self.joint_index[robot.FT_JOINT]
         p.enableJointForceTorqueSensor(self.robot, self.ft_joint, True, physicsClientId=c)
-        p.changeDynamics(self.robot, self.wiper, contactStiffness=self.physics.pad_stiffness,
-                         contactDamping=self.physics.pad_damping, lateralFriction=self.physics.pad_friction,
-                         physicsClientId=c)
+        p.changeDynamics(
+            self.robot,
+            self.wiper,
+            contactStiffness=self.physics.pad_stiffness,
+            contactDamping=self.physics.pad_damping,
+            lateralFriction=self.physics.pad_friction,
+            physicsClientId=c,
+        )
         # The base rides on the floor (wheels): no friction fight between base box and floor.
         p.setCollisionFilterPair(self.robot, self.floor, self.link_index[robot.BASE_LINK], -1, 0, physicsClientId=c)
         dyn = p.getDynamicsInfo(self.robot, self.wiper, physicsClientId=c)
-        self._pad_mass, self._pad_com = dyn[0], np.array(dyn[3])   # com in the wiper (link) frame
+        self._pad_mass, self._pad_com = dyn[0], np.array(dyn[3])  # com in the wiper (link) frame
         self._cmd_base = np.zeros(2)
         self._base_velocity = np.zeros(2)  # applied (u^r, u^psi), ramping to _cmd_base
         self._arm_target = arm_start.copy()
@@ -331,7 +377,9 @@ class World:
         if scene.particles is not None:
             xy = np.asarray(scene.particles, dtype=float).reshape(-1, 2)
         else:
-            n = scene.n_particles or (self.dirt_params.n_crumbs if scene.task == "crumbs" else self.dirt_params.n_spills)
+            n = scene.n_particles or (
+                self.dirt_params.n_crumbs if scene.task == "crumbs" else self.dirt_params.n_spills
+            )
             min_d = 2.2 * half[0] if scene.task == "crumbs" else 0.0
             xy = sample_positions(scene.task, rng, n, scene.table_size, min_distance=min_d)
         # Particles start resting on the top (they start asleep: nothing to settle).
@@ -384,8 +432,11 @@ class World:
         qd = np.zeros(7) if qd is None else np.asarray(qd, dtype=float).reshape(-1)
         if qd.shape != (7,) or not np.all(np.isfinite(qd)):
             raise ValueError(f"arm velocities must be 7 finite values, got {qd}")
-        t0 = self.time if stamp is None or not np.isfinite(stamp) else float(
-            np.clip(stamp, self.time - self.physics.command_horizon, self.time))
+        t0 = (
+            self.time
+            if stamp is None or not np.isfinite(stamp)
+            else float(np.clip(stamp, self.time - self.physics.command_horizon, self.time))
+        )
         self._arm_target, self._arm_target_velocity, self._arm_target_time = q.copy(), qd, t0
 
     @property
@@ -409,23 +460,36 @@ class World:
             self._base_velocity += np.clip(self._cmd_base - self._base_velocity, -dv, dv)
             v, omega = self._base_velocity
             # eq. (6): r_x' = u^r cos(psi), r_y' = u^r sin(psi), psi' = u^psi
-            p.setJointMotorControlArray(self.robot, self._j[:3], p.VELOCITY_CONTROL,
-                                        targetVelocities=[v * np.cos(psi), v * np.sin(psi), omega],
-                                        forces=[ph.base_force] * 3, physicsClientId=c)
+            p.setJointMotorControlArray(
+                self.robot,
+                self._j[:3],
+                p.VELOCITY_CONTROL,
+                targetVelocities=[v * np.cos(psi), v * np.sin(psi), omega],
+                forces=[ph.base_force] * 3,
+                physicsClientId=c,
+            )
             previous = self._arm_setpoint
             ahead = min(self.time - self._arm_target_time, ph.command_horizon)
             target = np.clip(self._arm_target + ahead * self._arm_target_velocity, robot.Q_LOWER[3:], robot.Q_UPPER[3:])
             self._arm_setpoint = previous + np.clip(target - previous, -vmax_arm, vmax_arm)
-            p.setJointMotorControlArray(self.robot, self._j[3:], p.POSITION_CONTROL,
-                                        targetPositions=self._arm_setpoint.tolist(),
-                                        targetVelocities=((self._arm_setpoint - previous) / self.dt).tolist(),
-                                        positionGains=[ph.position_gain] * 7, velocityGains=[ph.velocity_gain] * 7,
-                                        forces=self._effort[3:].tolist(), physicsClientId=c)
+            p.setJointMotorControlArray(
+                self.robot,
+                self._j[3:],
+                p.POSITION_CONTROL,
+                targetPositions=self._arm_setpoint.tolist(),
+                targetVelocities=((self._arm_setpoint - previous) / self.dt).tolist(),
+                positionGains=[ph.position_gain] * 7,
+                velocityGains=[ph.velocity_gain] * 7,
+                forces=self._effort[3:].tolist(),
+                physicsClientId=c,
+            )
             p.stepSimulation(physicsClientId=c)
             self.time += self.dt
             self._filter_wrench()
             if self.dirt.task == "spills":
-                touching = {cp[2] for cp in p.getContactPoints(bodyA=self.robot, linkIndexA=self.wiper, physicsClientId=c)}
+                touching = {
+                    cp[2] for cp in p.getContactPoints(bodyA=self.robot, linkIndexA=self.wiper, physicsClientId=c)
+                }
                 self.dirt.absorb(touching, self.dt)
 
     def _filter_wrench(self) -> None:
@@ -437,9 +501,13 @@ class World:
         R = self.link_pose(robot.WIPER_LINK)[:3, :3]
         f = raw[:3] + R.T @ np.array([0.0, 0.0, -self._pad_mass * GRAVITY])
         r = self._pad_com
-        r_x_f = (r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0])  # np.cross: 10x slower
+        r_x_f = (
+            r[1] * f[2] - r[2] * f[1],
+            r[2] * f[0] - r[0] * f[2],
+            r[0] * f[1] - r[1] * f[0],
+        )  # np.cross: 10x slower
         measured = np.r_[f, raw[3:] + r_x_f]
-        a = 1.0 - np.exp(-2 * np.pi * self.physics.wrench_cutoff_hz * self.dt)   # first-order low-pass
+        a = 1.0 - np.exp(-2 * np.pi * self.physics.wrench_cutoff_hz * self.dt)  # first-order low-pass
         self._wrench += a * (measured - self._wrench)
 
     # ----------------------------------------------------------------------------------- state out
@@ -456,7 +524,9 @@ class World:
 
     def link_pose(self, link: str) -> np.ndarray:
         """4x4 world pose of a URDF link frame of the robot."""
-        s = p.getLinkState(self.robot, self.link_index[link], computeForwardKinematics=True, physicsClientId=self.client)
+        s = p.getLinkState(
+            self.robot, self.link_index[link], computeForwardKinematics=True, physicsClientId=self.client
+        )
         return pose_matrix(s[4], s[5])
 
     def wrench(self) -> np.ndarray:
@@ -493,15 +563,22 @@ class World:
         """(rgb (H, W, 3) uint8, depth (H, W) float32 z-depth [m], K 3x3, T_world_camera_optical)."""
         cp = self.camera_params
         T_wc = self.link_pose(robot.CAMERA_OPTICAL_FRAME)
-        T_gl = T_wc @ np.diag([1.0, -1.0, -1.0, 1.0])          # OpenGL camera: y up, looking along -z
-        view = np.linalg.inv(T_gl).T.reshape(-1).tolist()       # column-major
+        T_gl = T_wc @ np.diag([1.0, -1.0, -1.0, 1.0])  # OpenGL camera: y up, looking along -z
+        view = np.linalg.inv(T_gl).T.reshape(-1).tolist()  # column-major
         proj = p.computeProjectionMatrixFOV(cp.vfov_deg, cp.width / cp.height, cp.near, cp.far)
-        _, _, rgba, zbuf, _ = p.getCameraImage(cp.width, cp.height, view, proj, shadow=0,
-                                               renderer=p.ER_TINY_RENDERER, flags=p.ER_NO_SEGMENTATION_MASK,
-                                               physicsClientId=self.client)
+        _, _, rgba, zbuf, _ = p.getCameraImage(
+            cp.width,
+            cp.height,
+            view,
+            proj,
+            shadow=0,
+            renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=self.client,
+        )
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(cp.height, cp.width, 4)[..., :3].copy()
         zbuf = np.asarray(zbuf, dtype=np.float64).reshape(cp.height, cp.width)
-        depth = cp.far * cp.near / (cp.far - (cp.far - cp.near) * zbuf)    # OpenGL z-buffer -> metres
+        depth = cp.far * cp.near / (cp.far - (cp.far - cp.near) * zbuf)  # OpenGL z-buffer -> metres
         depth[zbuf >= 1.0] = np.nan
         return rgb, depth.astype(np.float32), self.camera_intrinsics(), T_wc
 
@@ -535,8 +612,14 @@ class World:
         """Boolean (m,): which remaining particles lie on the table top."""
         pos, _ = self.dirt_table_frame()
         w, h = self.scene.table_size
-        return ((pos[:, 0] >= 0) & (pos[:, 0] <= w) & (pos[:, 1] >= 0) & (pos[:, 1] <= h)
-                & (pos[:, 2] > -0.005) & (pos[:, 2] < 0.05))
+        return (
+            (pos[:, 0] >= 0)
+            & (pos[:, 0] <= w)
+            & (pos[:, 1] >= 0)
+            & (pos[:, 1] <= h)
+            & (pos[:, 2] > -0.005)
+            & (pos[:, 2] < 0.05)
+        )
 
     def dirt_mask(self) -> np.ndarray:
         """The true 64x64 mono8 dirt mask (DESIGN.md convention, not inflated): cells under a particle."""
@@ -553,19 +636,32 @@ class World:
         xy = self.dirt_table_frame()[0][:, :2] - np.asarray(self.scene.table_size, float) / 2
         near = on & (np.hypot(xy[:, 0], xy[:, 1]) <= radius)
         bx, by = self.scene.bin_xy
-        in_bin = (np.abs(pos[:, 0] - bx) < BIN_SIZE[0] / 2) & (np.abs(pos[:, 1] - by) < BIN_SIZE[1] / 2) \
+        in_bin = (
+            (np.abs(pos[:, 0] - bx) < BIN_SIZE[0] / 2)
+            & (np.abs(pos[:, 1] - by) < BIN_SIZE[1] / 2)
             & (pos[:, 2] < BIN_SIZE[2])
-        return {"start": self.n_dirt_start, "on_table": int(on.sum()), "in_bin": int(in_bin.sum()),
-                "absorbed": self.dirt.absorbed, "elsewhere": int((~on & ~in_bin).sum()), "near_centre": int(near.sum())}
+        )
+        return {
+            "start": self.n_dirt_start,
+            "on_table": int(on.sum()),
+            "in_bin": int(in_bin.sum()),
+            "absorbed": self.dirt.absorbed,
+            "elsewhere": int((~on & ~in_bin).sum()),
+            "near_centre": int(near.sum()),
+        }
 
-    def robot_contacts(self, prefixes: tuple[str, ...] = ("table", "chair_", "bin", "box_")) -> list[tuple[str, str, float]]:
+    def robot_contacts(
+        self, prefixes: tuple[str, ...] = ("table", "chair_", "bin", "box_")
+    ) -> list[tuple[str, str, float]]:
         """(robot link, body, normal force N) of every contact point between a robot link other than
         the pad and a static body whose name starts with one of ``prefixes`` (the collisions eq. (9)
         keeps a plan clear of)."""
         names = {body: name for name, body in self.bodies.items() if name.startswith(prefixes)}
-        return [(self._link_name(cp[3]), names[cp[2]], float(cp[9]))
-                for cp in p.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
-                if cp[2] in names and cp[3] != self.wiper]
+        return [
+            (self._link_name(cp[3]), names[cp[2]], float(cp[9]))
+            for cp in p.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
+            if cp[2] in names and cp[3] != self.wiper
+        ]
 
     def _link_name(self, index: int) -> str:
         if index < 0:
@@ -576,8 +672,9 @@ class World:
         """True obstacle boxes (id, centre_xyz, size_xyz, yaw) in the world: table, chairs, bin, boxes."""
         return [(n, c.copy(), s.copy(), y) for n, c, s, y in self._obstacles]
 
-    def sweep_pad(self, start_xy, end_xy, depth: float = 0.003, speed: float = 0.1, hover: float = 0.03,
-                  command_hz: float = 60.0) -> float:
+    def sweep_pad(
+        self, start_xy, end_xy, depth: float = 0.003, speed: float = 0.1, hover: float = 0.03, command_hz: float = 60.0
+    ) -> float:
         """Scripted wipe for tests and benchmarks: lower the pad face down at ``start_xy`` (world)
         until it is ``depth`` into the table top, slide it to ``end_xy`` at ``speed``, lift it.
 
@@ -589,13 +686,15 @@ class World:
         z_top = self.scene.table_pose[2]
         base = tuple(self.joint_state()[0][:3])
         q, worst = robot.solve_arm_ik(base, robot.wiper_down_pose(*start, z_top + hover, theta))
-        self.set_arm_targets(q)                          # travel to the hover pose at the joints' top speed
+        self.set_arm_targets(q)  # travel to the hover pose at the joints' top speed
         self.step(int((np.max(np.abs(q - self._arm_setpoint) / robot.V_MAX[3:]) + 0.5) * self.physics.hz))
         length = float(np.linalg.norm(end - start))
         n_move = max(int(np.ceil(length / speed * command_hz)), 1)
-        waypoints = ([(start, z_top - depth)] * int(command_hz // 2)
-                     + [(start + (end - start) * (k + 1) / n_move, z_top - depth) for k in range(n_move)]
-                     + [(end, z_top + hover)] * int(command_hz // 2))
+        waypoints = (
+            [(start, z_top - depth)] * int(command_hz // 2)
+            + [(start + (end - start) * (k + 1) / n_move, z_top - depth) for k in range(n_move)]
+            + [(end, z_top + hover)] * int(command_hz // 2)
+        )
         steps = max(int(round(self.physics.hz / command_hz)), 1)
         for xy, z in waypoints:
             q, err = robot.solve_arm_ik(base, robot.wiper_down_pose(xy[0], xy[1], z, theta), q)
@@ -620,7 +719,7 @@ class TruthTally:
     def __init__(self, force_limit: float = 25.0) -> None:
         self.force_limit = force_limit
         self.peak_pad_force = 0.0
-        self.peak_pad_force_t: float | None = None   # sim time (s) of the largest
+        self.peak_pad_force_t: float | None = None  # sim time (s) of the largest
         self.peak_pad_table_force = 0.0
         self.over_limit = {"steps": 0, "onsets": 0, "longest_s": 0.0}
         self._over_run = 0.0
@@ -653,6 +752,11 @@ class TruthTally:
         self._touching = set(forces)
 
     def as_dict(self) -> dict:
-        return {"peak_pad_force": self.peak_pad_force, "peak_pad_force_t": self.peak_pad_force_t,
-                "peak_pad_table_force": self.peak_pad_table_force,
-                "force_limit": self.force_limit, "over_limit": dict(self.over_limit), "contacts": self.contacts}
+        return {
+            "peak_pad_force": self.peak_pad_force,
+            "peak_pad_force_t": self.peak_pad_force_t,
+            "peak_pad_table_force": self.peak_pad_table_force,
+            "force_limit": self.force_limit,
+            "over_limit": dict(self.over_limit),
+            "contacts": self.contacts,
+        }

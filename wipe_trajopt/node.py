@@ -34,12 +34,17 @@ PARAMETERS = {
     "table_size": ([1.0, 1.0], "table width and depth (m)"),
     "wipe_speed": (ReferenceParams.v, "pad speed along the wipe (m/s), paper §VI"),
     "hover": (ReferenceParams.hover, "height of the approach and retreat poses above the table (m)"),
-    "drive_speed_fraction": (ReferenceParams.drive_speed_fraction, "speeds of the drive before the wipe (the arm "
-                             "carried) as a fraction of the base's URDF limits"),
+    "drive_speed_fraction": (
+        ReferenceParams.drive_speed_fraction,
+        "speeds of the drive before the wipe (the arm carried) as a fraction of the base's URDF limits",
+    ),
     "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
     "workspace_radius": (10.0, "a start state's base must lie within this distance (m) of the table frame's origin"),
-    "obstacle_margin": (0.05, "perceived obstacles (all but the table) grow by this much on every side (m): "
-                              "perception places boxes to within ~5 cm and sees some from one side only"),
+    "obstacle_margin": (
+        0.05,
+        "perceived obstacles (all but the table) grow by this much on every side (m): "
+        "perception places boxes to within ~5 cm and sees some from one side only",
+    ),
 }
 
 
@@ -51,8 +56,11 @@ def check_box(b, field: str) -> None:
     """ValueError naming ``field`` unless the ObstacleBox has a finite centre, a finite positive
     size and a finite, normalizable orientation."""
     q = b.pose.orientation
-    numbers = {"pose.position": (b.pose.position.x, b.pose.position.y, b.pose.position.z),
-               "pose.orientation": (q.x, q.y, q.z, q.w), "size": (b.size.x, b.size.y, b.size.z)}
+    numbers = {
+        "pose.position": (b.pose.position.x, b.pose.position.y, b.pose.position.z),
+        "pose.orientation": (q.x, q.y, q.z, q.w),
+        "size": (b.size.x, b.size.y, b.size.z),
+    }
     for name, values in numbers.items():
         if not np.all(np.isfinite(values)):
             raise ValueError(f"{field}.{name} must be finite, got {values}")
@@ -69,9 +77,15 @@ def boxes_of(msg: ObstacleArray, margin: float = 0.0) -> list:
     legs hidden by the bin or a chair, can lie decimetres off and block the robot's own side)."""
     for i, b in enumerate(msg.boxes):
         check_box(b, f"obstacles.boxes[{i}]")
-    return [((b.pose.position.x, b.pose.position.y, b.pose.position.z),
-             (b.size.x + 2.0 * margin, b.size.y + 2.0 * margin, b.size.z), yaw_of(b.pose.orientation))
-            for b in msg.boxes if b.id != "table"]
+    return [
+        (
+            (b.pose.position.x, b.pose.position.y, b.pose.position.z),
+            (b.size.x + 2.0 * margin, b.size.y + 2.0 * margin, b.size.z),
+            yaw_of(b.pose.orientation),
+        )
+        for b in msg.boxes
+        if b.id != "table"
+    ]
 
 
 def state_of(msg: JointState) -> np.ndarray:
@@ -96,8 +110,13 @@ def trajectory_msg(result, frame_id: str = "odom") -> JointTrajectory:
     msg.joint_names = list(JOINT_NAMES)
     for t, x, v in zip(*result.resampled()):
         sec = int(t)
-        msg.points.append(JointTrajectoryPoint(positions=x.tolist(), velocities=v.tolist(),
-                                               time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))))
+        msg.points.append(
+            JointTrajectoryPoint(
+                positions=x.tolist(),
+                velocities=v.tolist(),
+                time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9))),
+            )
+        )
     return msg
 
 
@@ -116,8 +135,12 @@ class TrajoptNode(Node):
             from wipe_sim.robot import urdf_path
 
             urdf = urdf_path()
-        self.planner = Planner(urdf, ReferenceParams(v=float(p["wipe_speed"]), hover=float(p["hover"]),
-                                                     drive_speed_fraction=float(p["drive_speed_fraction"])))
+        self.planner = Planner(
+            urdf,
+            ReferenceParams(
+                v=float(p["wipe_speed"]), hover=float(p["hover"]), drive_speed_fraction=float(p["drive_speed_fraction"])
+            ),
+        )
         self.planner.ocp()  # build the solver now, not in the first request
         self.previous = None
         self.joint_state: JointState | None = None
@@ -134,10 +157,15 @@ class TrajoptNode(Node):
         radius = float(self.get_parameter("workspace_radius").value)
         distance = float(np.hypot(state[0] - self.table_pose[0], state[1] - self.table_pose[1]))
         if distance > radius:
-            raise ValueError(f"start_state's base is {distance:.1f} m from the table, beyond workspace_radius {radius} m")
+            raise ValueError(
+                f"start_state's base is {distance:.1f} m from the table, beyond workspace_radius {radius} m"
+            )
         lower, upper = self.planner.chain.lower, self.planner.chain.upper
-        out = [f"{JOINT_NAMES[i]} {state[i]:.3f} not in [{lower[i]:.3f}, {upper[i]:.3f}]"
-               for i in range(3, len(JOINT_NAMES)) if not lower[i] - 1e-3 <= state[i] <= upper[i] + 1e-3]
+        out = [
+            f"{JOINT_NAMES[i]} {state[i]:.3f} not in [{lower[i]:.3f}, {upper[i]:.3f}]"
+            for i in range(3, len(JOINT_NAMES))
+            if not lower[i] - 1e-3 <= state[i] <= upper[i] + 1e-3
+        ]
         if out:
             raise ValueError("start_state outside the joint limits: " + "; ".join(out))
 
@@ -175,12 +203,19 @@ class TrajoptNode(Node):
             self.publisher.publish(response.trajectory)
         # Each answer names its request as Planner.plan takes it (the obstacles grown by the
         # margin), to replay it in-process.
-        request_json = json.dumps({"state": np.round(state, 5).tolist(), "wipe": np.round(wipe, 5).tolist(),
-                                   "obstacles": [[np.round(c, 4).tolist(), np.round(sz, 4).tolist(), round(float(yaw), 4)]
-                                                 for c, sz, yaw in boxes]})
+        request_json = json.dumps(
+            {
+                "state": np.round(state, 5).tolist(),
+                "wipe": np.round(wipe, 5).tolist(),
+                "obstacles": [
+                    [np.round(c, 4).tolist(), np.round(sz, 4).tolist(), round(float(yaw), 4)] for c, sz, yaw in boxes
+                ],
+            }
+        )
         if result.success:
-            self.get_logger().info(f"planned in {result.solve_time * 1e3:.0f} ms, contact {result.contact_window}; "
-                                   f"request {request_json}")
+            self.get_logger().info(
+                f"planned in {result.solve_time * 1e3:.0f} ms, contact {result.contact_window}; request {request_json}"
+            )
         else:
             self.get_logger().warn(f"plan failed: {result.message}; request {request_json}")
         return response

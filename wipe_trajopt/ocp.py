@@ -120,8 +120,9 @@ def unicycle_step(x, u, dt):
         x = np.broadcast_to(x, lead + x.shape[-1:])
         a = u[..., 1:2] * dt
         chord, mid = u[..., :1] * dt * sinc_half(a), x[..., 2:3] + a / 2
-        return np.concatenate([x[..., :1] + chord * np.cos(mid), x[..., 1:2] + chord * np.sin(mid),
-                               x[..., 2:] + dt * u[..., 1:]], axis=-1)
+        return np.concatenate(
+            [x[..., :1] + chord * np.cos(mid), x[..., 1:2] + chord * np.sin(mid), x[..., 2:] + dt * u[..., 1:]], axis=-1
+        )
     a = u[1] * dt
     chord = u[0] * dt * sinc_half(a)
     mid = x[2] + a / 2
@@ -185,7 +186,7 @@ class WipeOcp:
 
         def spheres(x, a_k, e_k, n_k, rho_k):  # eq. (9) rows, then eq. (8) rows, at the state x
             P_x = self.cover.function(x)  # (3, m) sphere centres p_i(x)
-            obstacle = [ca.sum1(a_k[l] * P_x).T - e_k[:, l] for l in range(L)]  # A_j*'p_i - (A_j*'c + b_j* + r_i)
+            obstacle = [ca.sum1(a_k[ob] * P_x).T - e_k[:, ob] for ob in range(L)]  # A_j*'p_i - (A_j*'c + b_j* + r_i)
             d = P_x[:, i] - P_x[:, j]
             g.extend([*obstacle, ca.sum1(n_k * d).T - rho_k])  # n'(p_i - p_j) - (r_i + r_j), implies eq. (8)
             lbg.extend([np.zeros(m * L), np.zeros(len(i))])
@@ -226,18 +227,29 @@ class WipeOcp:
             spheres(0.5 * (x + x_next), a_mid[k], e_mid[k], n_mid[k], rho_mid[:, k])
             p_e, R_e = self.tool_pose(X[k + 1][:NX])
             # eq. (7), rectangle rule: dt_k |r_k|^2
-            res.append(ca.sqrt(dt[k]) * ca.vertcat(ca.sqrt(W_u) * u, ca.sqrt(w_p[k]) * (p_e - p_ref[:, k]),
-                                                   np.sqrt(self.weights.w_R) * (R_e[:, 1] - y_ref[:, k])))
+            res.append(
+                ca.sqrt(dt[k])
+                * ca.vertcat(
+                    ca.sqrt(W_u) * u,
+                    ca.sqrt(w_p[k]) * (p_e - p_ref[:, k]),
+                    np.sqrt(self.weights.w_R) * (R_e[:, 1] - y_ref[:, k]),
+                )
+            )
         w.append(X[K])
         path(K, X[K][:NX])
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         nlp = {"x": ca.vertcat(*w), "f": ca.sumsqr(ca.vertcat(*res)), "g": ca.vertcat(*g), "p": P}
         o = self.options
         if o.solver == "fatrop":
-            opts = {"structure_detection": "auto", "equality": list(self.lbg == self.ubg),
-                    "fatrop": {"print_level": o.print_level, "tol": o.tol, "max_iter": o.max_iter, **o.extra}}
+            opts = {
+                "structure_detection": "auto",
+                "equality": list(self.lbg == self.ubg),
+                "fatrop": {"print_level": o.print_level, "tol": o.tol, "max_iter": o.max_iter, **o.extra},
+            }
         else:
-            opts = {"ipopt": {"print_level": o.print_level, "tol": o.tol, "max_iter": o.max_iter, "sb": "yes", **o.extra}}
+            opts = {
+                "ipopt": {"print_level": o.print_level, "tol": o.tol, "max_iter": o.max_iter, "sb": "yes", **o.extra}
+            }
         self.solver = ca.nlpsol("wipe_ocp", o.solver, nlp, {"print_time": False, "expand": True, **opts})
         self.warm_solver = self.solver
         if o.solver == "fatrop" and o.warm:
@@ -251,10 +263,22 @@ class WipeOcp:
         knot-major; as_list blocks become one list of CasADi matrices per knot (split along the
         last axis), the others one (n, K) matrix."""
         m, L, n_pairs = len(self.cover.r), self.slots.facets, len(self.cover.pairs)
-        return [("dt", (1,), False), ("p_ref", (3,), False), ("y_ref", (3,), False), ("w_p", (1,), False),
-                ("z_dir", (3,), False), ("z_min", (1,), False), ("a", (3, m, L), True), ("e", (m, L), True),
-                ("n", (3, n_pairs), True), ("rho", (n_pairs,), False), ("a_mid", (3, m, L), True),
-                ("e_mid", (m, L), True), ("n_mid", (3, n_pairs), True), ("rho_mid", (n_pairs,), False)]
+        return [
+            ("dt", (1,), False),
+            ("p_ref", (3,), False),
+            ("y_ref", (3,), False),
+            ("w_p", (1,), False),
+            ("z_dir", (3,), False),
+            ("z_min", (1,), False),
+            ("a", (3, m, L), True),
+            ("e", (m, L), True),
+            ("n", (3, n_pairs), True),
+            ("rho", (n_pairs,), False),
+            ("a_mid", (3, m, L), True),
+            ("e_mid", (m, L), True),
+            ("n_mid", (3, n_pairs), True),
+            ("rho_mid", (n_pairs,), False),
+        ]
 
     @property
     def n_params(self) -> int:
@@ -272,8 +296,12 @@ class WipeOcp:
                 knots = [block[k * n : (k + 1) * n] for k in range(self.K)]
                 if len(shape) == 3:  # (3, m, L): L matrices (3, m)
                     step = shape[0] * shape[1]
-                    out.append([[ca.reshape(b[l * step : (l + 1) * step], shape[0], shape[1]) for l in range(shape[2])]
-                                for b in knots])
+                    out.append(
+                        [
+                            [ca.reshape(b[m * step : (m + 1) * step], shape[0], shape[1]) for m in range(shape[2])]
+                            for b in knots
+                        ]
+                    )
                 else:
                     out.append([ca.reshape(b, *shape) for b in knots])
             else:

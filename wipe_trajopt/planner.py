@@ -20,12 +20,26 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+
 from wipe_sim.robot import READY_ARM_Q
 
 from .kinematics import JOINT_NAMES, TOOL_FRAME, Chain, tool_pose_function
 from .ocp import NU, NX, OcpWeights, Slots, SolverOptions, WipeOcp, control_bounds, unicycle_step
-from .reference import (BaseGeometry, BasePlan, Boxes, Reference, ReferenceParams, T_world_base, T_world_table,
-                        base_plans, base_route, build_reference, onto_table, pose_path, rotz, wipe_poses)
+from .reference import (
+    BaseGeometry,
+    BasePlan,
+    Boxes,
+    Reference,
+    ReferenceParams,
+    T_world_base,
+    T_world_table,
+    base_plans,
+    base_route,
+    build_reference,
+    onto_table,
+    pose_path,
+    rotz,
+)
 from .spheres import SphereCover, sphere_cover
 
 VIOLATION_TOL = 1e-3
@@ -138,8 +152,14 @@ class PlanResult:
 class Planner:
     """The robot model, sphere cover, IK and OCP solvers, built once from the URDF."""
 
-    def __init__(self, urdf: str, params: ReferenceParams = ReferenceParams(), weights: OcpWeights = OcpWeights(),
-                 options: SolverOptions = SolverOptions(), slots: Slots = Slots()):
+    def __init__(
+        self,
+        urdf: str,
+        params: ReferenceParams = ReferenceParams(),
+        weights: OcpWeights = OcpWeights(),
+        options: SolverOptions = SolverOptions(),
+        slots: Slots = Slots(),
+    ):
         self.chain = Chain.from_urdf(urdf, JOINT_NAMES)
         self.cover: SphereCover = sphere_cover(self.chain)
         self.tool_pose = tool_pose_function(self.chain, TOOL_FRAME)
@@ -180,8 +200,13 @@ class Planner:
         base = self.on_base
         C = self._home_centres()
         M, _ = self.chain.frame_home(TOOL_FRAME)
-        return BaseGeometry(C[base, :2], self.cover.r[base], shoulder, float(np.linalg.norm(M[:3, 3] - wrist)),
-                            float(np.linalg.norm(wrist - shoulder)))
+        return BaseGeometry(
+            C[base, :2],
+            self.cover.r[base],
+            shoulder,
+            float(np.linalg.norm(M[:3, 3] - wrist)),
+            float(np.linalg.norm(wrist - shoulder)),
+        )
 
     def _build_ik(self) -> ca.Function:
         """Arm IK for a fixed base: min |p_e - p|^2 + |y_e - y|^2 + reg + a penalty on every sphere
@@ -195,7 +220,12 @@ class Planner:
         b, p, y, z, q_reg, table, others = par[:3], par[3:6], par[6:9], par[9:12], par[12:19], par[19:25], par[25:]
         x = ca.vertcat(b, q)
         p_e, R_e = self.tool_pose(x)
-        f = 1e3 * ca.sumsqr(p_e - p) + 1e2 * ca.sumsqr(R_e[:, 1] - y) + 1.0 * ca.sumsqr(R_e[:, 2] - z) + 1e-2 * ca.sumsqr(q - q_reg)
+        f = (
+            1e3 * ca.sumsqr(p_e - p)
+            + 1e2 * ca.sumsqr(R_e[:, 1] - y)
+            + 1.0 * ca.sumsqr(R_e[:, 2] - z)
+            + 1e-2 * ca.sumsqr(q - q_reg)
+        )
         # table = (centre x, y, half width, half depth, yaw, top z); the arm's spheres only (not the base's)
         c, s_ = ca.cos(table[4]), ca.sin(table[4])
         P = self.cover.function(x)  # (3, m)
@@ -215,8 +245,12 @@ class Planner:
             outside = ca.sqrt(ca.fmax(qx, 0) ** 2 + ca.fmax(qy, 0) ** 2 + ca.fmax(qz, 0) ** 2 + 1e-8)
             sd = outside + ca.fmin(ca.fmax(qx, ca.fmax(qy, qz)), 0.0)
             f += IK_TABLE_WEIGHT * ca.sum2(arm * ca.fmax(r_full - sd, 0.0) ** 2)
-        return ca.nlpsol("ik", "ipopt", {"x": q, "p": par, "f": f},
-                         {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 60, "tol": 1e-6}})
+        return ca.nlpsol(
+            "ik",
+            "ipopt",
+            {"x": q, "p": par, "f": f},
+            {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 60, "tol": 1e-6}},
+        )
 
     def ik(self, base, p, R, q_reg, table: Boxes, seeds=()) -> np.ndarray:
         """Arm joints putting the tool at (p, R) from ``base``, near ``q_reg``, clear of the top of
@@ -228,8 +262,12 @@ class Planner:
             others[7 * k : 7 * k + 7] = np.r_[table.c[k + 1], 0.5 * table.size[k + 1], table.yaw[k + 1]]
         best = None
         for q0 in [q_reg, *seeds]:
-            sol = self._ik(x0=q0, p=np.r_[base, p, R[:, 1], R[:, 2], q_reg, top, others], lbx=self.chain.lower[3:],
-                           ubx=self.chain.upper[3:])
+            sol = self._ik(
+                x0=q0,
+                p=np.r_[base, p, R[:, 1], R[:, 2], q_reg, top, others],
+                lbx=self.chain.lower[3:],
+                ubx=self.chain.upper[3:],
+            )
             if best is None or float(sol["f"]) < float(best["f"]):
                 best = sol
         return np.array(best["x"]).ravel()
@@ -249,7 +287,9 @@ class Planner:
         return self._ocp
 
     # ------------------------------------------------------------------------------ the plan
-    def plan(self, state, wipe, obstacles, table_pose, table_size=(1.0, 1.0), warm_start: PlanResult | None = None) -> PlanResult:
+    def plan(
+        self, state, wipe, obstacles, table_pose, table_size=(1.0, 1.0), warm_start: PlanResult | None = None
+    ) -> PlanResult:
         t_start, cpu_start = time.perf_counter(), time.process_time()
         try:
             state, wipe, boxes = self._check(state, wipe, obstacles, table_pose, table_size)
@@ -257,8 +297,16 @@ class Planner:
             return PlanResult(False, f"bad request: {e}")
         boxes = obstacle_boxes(boxes, table_pose, table_size)
         wipe = onto_table(wipe, table_size, self.params.pad_half_width)  # the pad's path, its width on the table
-        profile = {"place_base": 0.0, "reference": 0.0, "guess": 0.0, "rows": 0.0, "solve": 0.0, "check": 0.0,
-                   "iterations": [], "violations": []}
+        profile = {
+            "place_base": 0.0,
+            "reference": 0.0,
+            "guess": 0.0,
+            "rows": 0.0,
+            "solve": 0.0,
+            "check": 0.0,
+            "iterations": [],
+            "violations": [],
+        }
         clock = [time.process_time()]
 
         def lap(step):  # charge the CPU time since the last lap to a step
@@ -271,9 +319,14 @@ class Planner:
         lap("place_base")
         if isinstance(plans, dict):
             why = ", ".join(f"{n} fail {k}" for k, n in plans.items() if n)
-            return PlanResult(False, f"infeasible: no base pose beside the table reaches the whole wipe with a free route "
-                              f"to it (of the candidate poses, {why})", solve_time=time.perf_counter() - t_start,
-                              cpu_time=time.process_time() - cpu_start, profile=profile)
+            return PlanResult(
+                False,
+                f"infeasible: no base pose beside the table reaches the whole wipe with a free route "
+                f"to it (of the candidate poses, {why})",
+                solve_time=time.perf_counter() - t_start,
+                cpu_time=time.process_time() - cpu_start,
+                profile=profile,
+            )
         for i, plan in enumerate(plans[:BASE_TRIES]):  # the next base pose where the OCP fails from one
             drive = self._drive(state, plan, boxes) if plan.route_times[-1] > DRIVE_FIRST else None
             lap("place_base")
@@ -281,10 +334,21 @@ class Planner:
                 result = self._solve(state, wipe, boxes, table_pose, plan, warm_start if i == 0 else None, profile, lap)
             else:  # drive to the staging pose, then the OCP from there: the short route staging -> goal
                 heading = float(drive[1][-1, 2])
-                local = BasePlan(plan.goal, plan.wipe_end, *pose_path([plan.staging, plan.goal[:2]], heading,
-                                                                     float(plan.goal[2]), v_max * self.params.base_speed_fraction,
-                                                                     w_max * self.params.base_speed_fraction), plan.staging)
-                result = _after_drive(drive, self._solve(drive[1][-1], wipe, boxes, table_pose, local, None, profile, lap))
+                local = BasePlan(
+                    plan.goal,
+                    plan.wipe_end,
+                    *pose_path(
+                        [plan.staging, plan.goal[:2]],
+                        heading,
+                        float(plan.goal[2]),
+                        v_max * self.params.base_speed_fraction,
+                        w_max * self.params.base_speed_fraction,
+                    ),
+                    plan.staging,
+                )
+                result = _after_drive(
+                    drive, self._solve(drive[1][-1], wipe, boxes, table_pose, local, None, profile, lap)
+                )
             profile["drive"] = 0.0 if drive is None else float(drive[0][-1])
             if result.success:
                 break
@@ -295,8 +359,18 @@ class Planner:
     def _solve(self, state, wipe, boxes: Boxes, table_pose, plan: BasePlan, warm_start, profile, lap) -> PlanResult:
         """The OCP of eq. (10) from ``state`` with the base placed by ``plan``, in outer rounds."""
         T_base_tool0 = np.linalg.inv(T_world_base(state[:3])) @ self._tool_T(state)
-        ref = build_reference(T_base_tool0, state[:3], plan.goal, plan.wipe_end, plan.route_times, plan.route_poses, wipe,
-                              table_pose, self.params, self._T_base_carry)
+        ref = build_reference(
+            T_base_tool0,
+            state[:3],
+            plan.goal,
+            plan.wipe_end,
+            plan.route_times,
+            plan.route_poses,
+            wipe,
+            table_pose,
+            self.params,
+            self._T_base_carry,
+        )
         ocp = self.ocp()
         dt = np.diff(ref.times)
         w_p = np.where(ref.contact, self.weights.w_p_contact, self.weights.w_p)
@@ -327,8 +401,17 @@ class Planner:
         for _ in range(OUTER_ROUNDS):  # outer rounds: rows and facets j* (eq. 9) chosen at the current iterate
             rows = self._rows(C, boxes, [a - x for a, x in zip(allow, extra)], near)
             mid = self._rows(C_mid, boxes, [a - x for a, x in zip(allow_mid, extra_mid)], near_mid, pad_on_table=True)
-            params = ocp.pack(state, dt=dt, p_ref=ref.p_ref, y_ref=ref.R_ref[:, :, 1], w_p=w_p, z_dir=z_dir, z_min=z_min,
-                              **rows, **{f"{k}_mid": v for k, v in mid.items()})
+            params = ocp.pack(
+                state,
+                dt=dt,
+                p_ref=ref.p_ref,
+                y_ref=ref.R_ref[:, :, 1],
+                w_p=w_p,
+                z_dir=z_dir,
+                z_min=z_min,
+                **rows,
+                **{f"{k}_mid": v for k, v in mid.items()},
+            )
             lap("rows")
             X, U, lam, stats = ocp.solve(params, X, U, lam, warm=warm and not profile["iterations"])
             lap("solve")
@@ -340,12 +423,19 @@ class Planner:
             at_knots = self._gap_violations(C, boxes, allow, near)
             half_way = self._gap_violations(C_mid, boxes, allow_mid, near_mid)
             half_way[0][near_mid[:, None] & (self.r_table < self.cover.r)[None], 0] = 0.0  # the pad on the top: contact
-            between = self._gap_violations(self.cover.centres_np(self._between(X, U, dt)), boxes, allow_sub, near_sub)[:1]
+            between = self._gap_violations(self.cover.centres_np(self._between(X, U, dt)), boxes, allow_sub, near_sub)[
+                :1
+            ]
             between[0][near_sub[:, None] & (self.r_table < self.cover.r)[None], 0] = 0.0
-            found = dict(zip(("nlp", "obstacle_knots", "self_knots", "obstacle_half_way", "self_half_way",
-                              "obstacle_between"),
-                             (ocp.constraint_violation(params, X, U),
-                              *(float(v.max(initial=0.0)) for v in at_knots + half_way + between))))
+            found = dict(
+                zip(
+                    ("nlp", "obstacle_knots", "self_knots", "obstacle_half_way", "self_half_way", "obstacle_between"),
+                    (
+                        ocp.constraint_violation(params, X, U),
+                        *(float(v.max(initial=0.0)) for v in at_knots + half_way + between),
+                    ),
+                )
+            )
             profile["violations"].append({k: float(f"{v:.1e}") for k, v in found.items() if v > VIOLATION_TOL})
             violation = max(found.values())
             contact_errors = self._contact_errors(X, ref)
@@ -364,19 +454,42 @@ class Planner:
                 x_mid += pad[:, (BETWEEN >= 0.25) & (BETWEEN <= 0.75)].max(axis=1, initial=0.0)
                 x[:] += pad[:, BETWEEN > 0.75].max(axis=1, initial=0.0)  # knot k + 1 is row k
                 x[:-1] += pad[1:, BETWEEN < 0.25].max(axis=1, initial=0.0)  # knot k >= 1 is row k - 1
-                x_mid[0] += pad[0, BETWEEN < 0.25].max(axis=0, initial=0.0)  # knot 0 is the start: its step's half-way row
+                x_mid[0] += pad[0, BETWEEN < 0.25].max(
+                    axis=0, initial=0.0
+                )  # knot 0 is the start: its step's half-way row
         # Success is decided on the plan itself: every constraint within VIOLATION_TOL (checked
         # above on all spheres and boxes) and the pad on the wipe. A solver stopped at its
         # iteration limit short of its optimality tolerance can still return such a plan.
         solved = bool(stats.get("success", False))
         ok = violation <= VIOLATION_TOL and contact_error <= CONTACT_TOL
-        msg = "; ".join(
-            s for s, bad in ((f"solver stopped before optimality (status {stats.get('return_status', '?')})", not solved),
-                             (f"constraint violation {violation:.2e} > {VIOLATION_TOL}", violation > VIOLATION_TOL),
-                             (f"tool misses the wipe by {contact_error:.3f} m {miss_where(contact_errors)}",
-                              contact_error > CONTACT_TOL)) if bad) or "ok"
-        return PlanResult(ok, msg, ref.times, X, U, ref.contact_window, max_violation=violation,
-                          contact_error=contact_error, iterations=iters, lam_g=lam, profile=profile)
+        msg = (
+            "; ".join(
+                s
+                for s, bad in (
+                    (f"solver stopped before optimality (status {stats.get('return_status', '?')})", not solved),
+                    (f"constraint violation {violation:.2e} > {VIOLATION_TOL}", violation > VIOLATION_TOL),
+                    (
+                        f"tool misses the wipe by {contact_error:.3f} m {miss_where(contact_errors)}",
+                        contact_error > CONTACT_TOL,
+                    ),
+                )
+                if bad
+            )
+            or "ok"
+        )
+        return PlanResult(
+            ok,
+            msg,
+            ref.times,
+            X,
+            U,
+            ref.contact_window,
+            max_violation=violation,
+            contact_error=contact_error,
+            iterations=iters,
+            lam_g=lam,
+            profile=profile,
+        )
 
     def _drive(self, state, plan: BasePlan, boxes: Boxes):
         """(times (n+1), states (n+1, 10), held controls (n, 9)) driving the base to the plan's
@@ -481,7 +594,7 @@ class Planner:
             seeds = [self._reaching(ref.base[k], ref.p_ref[k - 1])] if i == 0 else []
             q = Q[k] = self.ik(ref.base[k], ref.p_ref[k - 1], ref.R_ref[k - 1], q, boxes, seeds)
         keys = np.r_[0, near, len(ref.times) - 1]
-        keys_q = np.vstack([q0, Q[near], CARRY_ARM_Q])   # the retract ends in the carry posture
+        keys_q = np.vstack([q0, Q[near], CARRY_ARM_Q])  # the retract ends in the carry posture
         Q = np.stack([np.interp(ref.times, ref.times[keys], keys_q[:, j]) for j in range(7)], axis=1)
         X = np.c_[ref.base, Q]
         X[0] = state
@@ -494,8 +607,10 @@ class Planner:
         """Signed gaps of eq. (9) (K, m, B): dist(p_i, box) - r_i, and of eq. (8) (K, P); ``near``
         (K,): the knots where the pad may touch the table top (see :meth:`_r_box`)."""
         i, j = self.cover.pairs.T
-        return (boxes.signed_distance(C) - self._r_box(len(boxes), near, len(C)),
-                np.linalg.norm(C[:, i] - C[:, j], axis=-1) - (self.cover.r[i] + self.cover.r[j]))
+        return (
+            boxes.signed_distance(C) - self._r_box(len(boxes), near, len(C)),
+            np.linalg.norm(C[:, i] - C[:, j], axis=-1) - (self.cover.r[i] + self.cover.r[j]),
+        )
 
     def _allowance(self, state, times, boxes: Boxes):
         """How far below zero each gap may be at the given times: the sphere cover over-approximates
@@ -503,8 +618,10 @@ class Planner:
         separate at SEPARATION_SPEED, every other pair must clear from the first knot on."""
         g0 = self._gaps(self.cover.centres_np(state[None]), boxes)
         t = np.asarray(times)[:, None]
-        return tuple(np.maximum(np.maximum(-g[0], 0.0)[None] - SEPARATION_SPEED * t.reshape((-1,) + (1,) * (g.ndim - 1)), 0.0)
-                     for g in g0)
+        return tuple(
+            np.maximum(np.maximum(-g[0], 0.0)[None] - SEPARATION_SPEED * t.reshape((-1,) + (1,) * (g.ndim - 1)), 0.0)
+            for g in g0
+        )
 
     def _rows(self, C: np.ndarray, boxes: Boxes, allow, near, pad_on_table: bool = False) -> dict:
         """Fill each knot's rows of eqs. (8)-(9) for the sphere centres C (K, m, 3).
@@ -518,7 +635,8 @@ class Planner:
         the largest |d_j| - h_j, which keeps the widest half-space of the box's facets at p. They
         agree on a cube; on the table (1 x 1 x 0.75 m) the ray rule gave a shoulder sphere 10 cm
         beside the edge, below top + r, the top facet: a row the arm cannot meet, the solver failed.
-        For the table and the pad's spheres above its top, the top facet. Eq. (8): every listed pair, rho = r_i + r_j less the start state's allowance.
+        For the table and the pad's spheres above its top, the top facet. Eq. (8): every listed
+        pair, rho = r_i + r_j less the start state's allowance.
         ``pad_on_table``: the pad's spheres get no row against the table (half-way between knots on
         the table the pad is in contact; the check exempts it too).
         """
@@ -563,7 +681,13 @@ class Planner:
         pad's corner could reach below a reduced sphere: full radii. ``near`` None: nowhere."""
         near = np.zeros(K, bool) if near is None else np.asarray(near, bool)
         table = np.where(near[:, None], self.r_table[None], self.cover.r[None])
-        return np.concatenate([table[..., None], np.broadcast_to(self.cover.r[None, :, None], (len(near), len(self.cover.r), n_boxes - 1))], axis=-1)
+        return np.concatenate(
+            [
+                table[..., None],
+                np.broadcast_to(self.cover.r[None, :, None], (len(near), len(self.cover.r), n_boxes - 1)),
+            ],
+            axis=-1,
+        )
 
     def _gap_violations(self, C: np.ndarray, boxes: Boxes, allow, near) -> tuple[np.ndarray, np.ndarray]:
         """Violations of eq. (9) (K, m, B) and eq. (8) (K, P) for every sphere, box and listed pair."""
@@ -590,8 +714,9 @@ class Planner:
         out = np.maximum(lo - state[3:], state[3:] - hi)
         if np.any(out > START_LIMIT_TOLERANCE):
             bad = [JOINT_NAMES[3 + j] for j in np.flatnonzero(out > START_LIMIT_TOLERANCE)]
-            raise ValueError(f"arm joints {bad} of the start state are more than {START_LIMIT_TOLERANCE} rad "
-                             "outside the URDF limits")
+            raise ValueError(
+                f"arm joints {bad} of the start state are more than {START_LIMIT_TOLERANCE} rad outside the URDF limits"
+            )
         state[3:] = np.clip(state[3:], lo, hi)
         boxes = []
         for k, box in enumerate(obstacles):
@@ -599,7 +724,11 @@ class Planner:
                 c, s, yaw = (np.asarray(box[0], float), np.asarray(box[1], float), float(box[2]))
             except (TypeError, ValueError, IndexError) as e:
                 raise ValueError(f"obstacle {k} is not (centre_xyz, size_xyz, yaw): {e}") from None
-            if c.shape != (3,) or s.shape != (3,) or not (np.all(np.isfinite(c)) and np.all(np.isfinite(s)) and np.isfinite(yaw)):
+            if (
+                c.shape != (3,)
+                or s.shape != (3,)
+                or not (np.all(np.isfinite(c)) and np.all(np.isfinite(s)) and np.isfinite(yaw))
+            ):
                 raise ValueError(f"obstacle {k} must have a finite 3-D centre and size and a yaw")
             if np.any(s <= 0):
                 raise ValueError(f"obstacle {k} has a non-positive size {s.tolist()}")
@@ -616,8 +745,11 @@ def _trapezoid(length: float, v: float, acc: float) -> tuple[float, np.ndarray]:
     v_peak, T = acc * t_ramp, t_ramp + length / (acc * t_ramp)
     n = int(np.ceil(T / DRIVE_STEP))
     t = np.linspace(0.0, T, n + 1)
-    s_t = np.where(t < t_ramp, 0.5 * acc * t**2, np.where(t <= T - t_ramp, v_peak * (t - 0.5 * t_ramp),
-                                                          length - 0.5 * acc * (T - t) ** 2))
+    s_t = np.where(
+        t < t_ramp,
+        0.5 * acc * t**2,
+        np.where(t <= T - t_ramp, v_peak * (t - 0.5 * t_ramp), length - 0.5 * acc * (T - t) ** 2),
+    )
     return T / n, np.diff(s_t) / (T / n)
 
 
@@ -639,15 +771,20 @@ def _table_box(table_pose, table_size):
     """The table as one floor box (top at z_top): an obstacle for all but the pad on its top."""
     x, y, z, yaw = table_pose
     w, h = table_size
-    centre = np.array([x, y]) + np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]) @ np.array([w / 2, h / 2])
+    centre = np.array([x, y]) + np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]) @ np.array(
+        [w / 2, h / 2]
+    )
     return np.r_[centre, z / 2], np.array([w, h, z]), float(yaw)
 
 
 def _is_table(box, table_pose, table_size) -> bool:
     """An obstacle that is the table itself (perception reports it too): same footprint and top."""
     c, s, _ = _table_box(table_pose, table_size)
-    return bool(np.linalg.norm(np.asarray(box[0])[:2] - c[:2]) < 0.15 and abs(box[0][2] + box[1][2] / 2 - table_pose[2]) < 0.08
-                and abs(max(box[1][:2]) - max(s[:2])) < 0.2)
+    return bool(
+        np.linalg.norm(np.asarray(box[0])[:2] - c[:2]) < 0.15
+        and abs(box[0][2] + box[1][2] / 2 - table_pose[2]) < 0.08
+        and abs(max(box[1][:2]) - max(s[:2])) < 0.2
+    )
 
 
 def cut_at_table(box, table_pose, table_size):
@@ -672,9 +809,15 @@ def cut_at_table(box, table_pose, table_size):
     edge = np.array([0.0, w, h, 0.0])[side] * (1 if side in (1, 2) else -1)
     depth = float(np.max(edge - corners @ normal))  # how far the deepest corner is over the side
     table = np.array([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]])
-    apart = (corners.max(axis=0) <= 0).any() or (corners.min(axis=0) >= (w, h)).any() or any(  # separating axes
-        (table @ Rb[:, i]).max() <= (corners @ Rb[:, i]).min() or (table @ Rb[:, i]).min() >= (corners @ Rb[:, i]).max()
-        for i in range(2))
+    apart = (
+        (corners.max(axis=0) <= 0).any()
+        or (corners.min(axis=0) >= (w, h)).any()
+        or any(  # separating axes
+            (table @ Rb[:, i]).max() <= (corners @ Rb[:, i]).min()
+            or (table @ Rb[:, i]).min() >= (corners @ Rb[:, i]).max()
+            for i in range(2)
+        )
+    )
     if depth <= 0 or apart:
         return c, size, yaw
     axis = int(np.argmax(np.abs(Rb.T @ normal)))  # the box axis nearest the normal
@@ -694,8 +837,10 @@ def obstacle_boxes(obstacles, table_pose, table_size) -> Boxes:
     """The boxes the robot must clear: the table as given by its pose and size, and every other
     (centre, size, yaw) obstacle (a perceived box of the table itself is replaced), cut at the
     table's footprint (:func:`cut_at_table`)."""
-    return Boxes.of([_table_box(table_pose, table_size)] +
-                    [cut_at_table(b, table_pose, table_size) for b in obstacles if not _is_table(b, table_pose, table_size)])
+    return Boxes.of(
+        [_table_box(table_pose, table_size)]
+        + [cut_at_table(b, table_pose, table_size) for b in obstacles if not _is_table(b, table_pose, table_size)]
+    )
 
 
 @lru_cache(maxsize=None)

@@ -189,7 +189,10 @@ def base_route(start_xy, goal_xy, boxes: Boxes, inflate: float) -> list[np.ndarr
     for i in range(len(nodes)):
         for j in range(i + 1, len(nodes)):
             g = np.min([grow[e] for e in (0, 1) if e in (i, j)] + [np.full(len(boxes), inflate)], axis=0)
-            if not any(_segment_hits_box(nodes[i], nodes[j], boxes.c[b], rots[b], half[b] + g[b] - 1e-3) for b in range(len(boxes))):
+            if not any(
+                _segment_hits_box(nodes[i], nodes[j], boxes.c[b], rots[b], half[b] + g[b] - 1e-3)
+                for b in range(len(boxes))
+            ):
                 G.add_edge(i, j, weight=float(np.linalg.norm(nodes[i] - nodes[j])))
     try:
         path = nx.shortest_path(G, 0, 1, weight="weight")
@@ -250,8 +253,13 @@ def build_reference(
     up = T_world_table(table_pose)[:3, 2] * params.hover
     length = float(wipe[3])
     t_wipe = max(length / params.v, 0.3)
-    durations = [max(route_times[-1], 2.0) + 1.0, params.hover / params.v_vertical, t_wipe,
-                 params.hover / params.v_vertical, params.t_retract]
+    durations = [
+        max(route_times[-1], 2.0) + 1.0,
+        params.hover / params.v_vertical,
+        t_wipe,
+        params.hover / params.v_vertical,
+        params.t_retract,
+    ]
     n = knot_counts(durations, params.K, params.min_knots)
     dts = np.concatenate([np.full(k, d / k) for k, d in zip(n, durations)])
     times = np.r_[0.0, np.cumsum(dts)]
@@ -287,7 +295,9 @@ def build_reference(
         P.append(p)
         Rm.append(R)
     contact = np.isin(phase[1:], [2]) | ((phase[1:] == 1) & np.isclose(times[1:], t_end[1]))
-    return Reference(times, np.array(P), np.array(Rm), contact, (float(t_end[1]), float(t_end[2])), np.array(base), phase)
+    return Reference(
+        times, np.array(P), np.array(Rm), contact, (float(t_end[1]), float(t_end[2])), np.array(base), phase
+    )
 
 
 @dataclass(frozen=True)
@@ -322,17 +332,26 @@ class BasePlan:
     staging: np.ndarray | None = None  # (x, y) the route's last waypoint, clear of the table, before the goal
 
 
-def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, params: ReferenceParams,
-                rejected: dict):
+def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, params: ReferenceParams, rejected: dict):
     """The candidate base poses of ``place_base`` that reach both ends of the wipe and clear every
     box, lazily: (far shift, reach ratio, pose at the start, pose at the end, outward side normal);
     ``rejected`` counts those that fail the reach and the collision test."""
     start, end, _ = wipe_poses(onto_table(wipe, table_size, params.pad_half_width), table_pose)
     T = T_world_table(table_pose)
     w, h = table_size
-    under = np.array([np.all(np.abs(boxes.rot(i)[:2, :2].T @ (start[:2] - boxes.c[i, :2])) <= boxes.size[i, :2] / 2)
-                      for i in range(len(boxes))], bool)   # the table: the arm reaches over it
-    for mid_t, n_t in (((0.5 * w, 0.0), (0, -1)), ((w, 0.5 * h), (1, 0)), ((0.5 * w, h), (0, 1)), ((0.0, 0.5 * h), (-1, 0))):
+    under = np.array(
+        [
+            np.all(np.abs(boxes.rot(i)[:2, :2].T @ (start[:2] - boxes.c[i, :2])) <= boxes.size[i, :2] / 2)
+            for i in range(len(boxes))
+        ],
+        bool,
+    )  # the table: the arm reaches over it
+    for mid_t, n_t in (
+        ((0.5 * w, 0.0), (0, -1)),
+        ((w, 0.5 * h), (1, 0)),
+        ((0.5 * w, h), (0, 1)),
+        ((0.0, 0.5 * h), (-1, 0)),
+    ):
         n = T[:2, :2] @ np.array(n_t, float)  # outward normal of the side (world)
         tan = np.array([-n[1], n[0]])
         edge_pt = (T @ np.array([*mid_t, 0.0, 1.0]))[:2]
@@ -347,8 +366,13 @@ def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, p
             b_end = b.copy()
             if yaw_dir @ n > -0.5:  # parallel to the side: drive along with the wipe
                 b_end[:2] += yaw_dir * (yaw_dir @ (end - start)[:2])
-            ratio = max(np.linalg.norm(target + T[:3, 2] * geo.wrist_offset - np.r_[bb[:2] + sh, geo.shoulder[2]])
-                        for bb, target in ((b, start), (b_end, end))) / geo.reach
+            ratio = (
+                max(
+                    np.linalg.norm(target + T[:3, 2] * geo.wrist_offset - np.r_[bb[:2] + sh, geo.shoulder[2]])
+                    for bb, target in ((b, start), (b_end, end))
+                )
+                / geo.reach
+            )
             if ratio > params.reach_fraction:
                 rejected["reach"] += 1
                 continue
@@ -376,13 +400,25 @@ def _staging(b, n, ext, geo: BaseGeometry) -> np.ndarray:
     return b[:2] + n * max(geo.radius - ext + 0.05, 0.0)
 
 
-def drive_time(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, base0, v_max, omega_max,
-               params: ReferenceParams = ReferenceParams(), nearest: int = 3) -> float:
+def drive_time(
+    wipe,
+    table_pose,
+    table_size,
+    boxes: Boxes,
+    geo: BaseGeometry,
+    base0,
+    v_max,
+    omega_max,
+    params: ReferenceParams = ReferenceParams(),
+    nearest: int = 3,
+) -> float:
     """Seconds of driving (turn-then-drive at the planned speeds, around the boxes) from ``base0``
     to the quickest of the ``nearest`` (straight-line) base poses that execute the wipe; inf where
     no pose reaches it or none has a route."""
     rejected = {"reach": 0, "collision": 0, "arm clearance": 0}
-    poses = [(b, n, ext) for _, _, b, _, n, ext in _base_poses(wipe, table_pose, table_size, boxes, geo, params, rejected)]
+    poses = [
+        (b, n, ext) for _, _, b, _, n, ext in _base_poses(wipe, table_pose, table_size, boxes, geo, params, rejected)
+    ]
     poses.sort(key=lambda p: float(np.linalg.norm(p[0][:2] - np.asarray(base0[:2], float))))
     v, omega = params.drive_speed_fraction * v_max, params.drive_speed_fraction * omega_max
     best = np.inf
@@ -393,16 +429,25 @@ def drive_time(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, ba
     return best
 
 
-def reachable(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry,
-              params: ReferenceParams = ReferenceParams()) -> bool:
+def reachable(
+    wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, params: ReferenceParams = ReferenceParams()
+) -> bool:
     """Whether some base pose beside the table, clear of every box, reaches both ends of the wipe:
     ``place_base``'s reach and collision tests without its routing (fast: the first pose found)."""
-    return next(_base_poses(wipe, table_pose, table_size, boxes, geo, params, {"reach": 0, "collision": 0, "arm clearance": 0}),
-                None) is not None
+    return (
+        next(
+            _base_poses(
+                wipe, table_pose, table_size, boxes, geo, params, {"reach": 0, "collision": 0, "arm clearance": 0}
+            ),
+            None,
+        )
+        is not None
+    )
 
 
-def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeometry, v_max, omega_max,
-               params: ReferenceParams) -> BasePlan | dict:
+def place_base(
+    wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeometry, v_max, omega_max, params: ReferenceParams
+) -> BasePlan | dict:
     """The best base pose beside the table to execute the wipe and the route to it, or, when there
     is none, how many candidate poses failed the reach, collision and route tests
     (:func:`base_plans`' first)."""
@@ -410,8 +455,9 @@ def place_base(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeome
     return plans[0] if isinstance(plans, list) else plans
 
 
-def base_plans(wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeometry, v_max, omega_max,
-               params: ReferenceParams) -> list[BasePlan] | dict:
+def base_plans(
+    wipe, table_pose, table_size, boxes: Boxes, base0, geo: BaseGeometry, v_max, omega_max, params: ReferenceParams
+) -> list[BasePlan] | dict:
     """The base poses beside the table that execute the wipe, with their routes, best first, or,
     when there is none, how many candidate poses failed the reach, collision and route tests.
 

@@ -3,7 +3,6 @@ a node that dies or never becomes ready is reported with its log."""
 
 from __future__ import annotations
 
-
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
@@ -25,8 +24,12 @@ def spin(node):
 
 
 def test_start_ready_and_clean_stop(probe, tmp_path):
-    spec = NodeSpec("wipe_executive", "wipe_planner.executive", [("action", "/wipe_table")],
-                    overrides={"use_sim_time": False, "max_wipes": 3})
+    spec = NodeSpec(
+        "wipe_executive",
+        "wipe_planner.executive",
+        [("action", "/wipe_table")],
+        overrides={"use_sim_time": False, "max_wipes": 3},
+    )
     assert spec.command()[-4:] == ["-p", "use_sim_time:=false", "-p", "max_wipes:=3"]
     sup = Supervisor([spec], tmp_path, GraphProbe(probe))
     try:
@@ -47,8 +50,9 @@ def test_dead_node_is_reported_with_its_log(probe, tmp_path):
 
 
 def test_never_ready_times_out(probe, tmp_path):
-    spec = NodeSpec("sleeper", "wipe_planner.executive", [("service", "/not/offered")],
-                    overrides={"use_sim_time": False})
+    spec = NodeSpec(
+        "sleeper", "wipe_planner.executive", [("service", "/not/offered")], overrides={"use_sim_time": False}
+    )
     sup = Supervisor([spec], tmp_path, GraphProbe(probe))
     with pytest.raises(TimeoutError, match="/not/offered"):
         sup.start_all(timeout=3.0, spin=spin(probe))

@@ -19,9 +19,26 @@ from wipe_ros2cli import rosenv
 def test_one_wipe_through_the_whole_graph(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.run(
-        [sys.executable, "-m", "bringup.demo", "--task", "spills", "--max-wipes", "1", "--seed", "0",
-         "--out", str(out), "--timeout", "400"],
-        env=rosenv.child_env(), capture_output=True, text=True, timeout=580)
+        [
+            sys.executable,
+            "-m",
+            "bringup.demo",
+            "--task",
+            "spills",
+            "--max-wipes",
+            "1",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+            "--timeout",
+            "400",
+        ],
+        env=rosenv.child_env(),
+        capture_output=True,
+        text=True,
+        timeout=580,
+    )
     log = proc.stdout + proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert "spills" in summary, log[-4000:]

@@ -18,13 +18,13 @@ from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
+
 from wipe_msgs.action import ExecuteTrajectory, WipeTable  # noqa: E402
 from wipe_msgs.msg import WipeAction  # noqa: E402
 from wipe_msgs.srv import PlanTrajectory, PlanWipe  # noqa: E402
-from wipe_ros2cli import rosenv  # noqa: E402
-
 from wipe_planner import mission  # noqa: E402
 from wipe_planner.loop import Wipe  # noqa: E402
+from wipe_ros2cli import rosenv  # noqa: E402
 
 
 class FakeWorld:
@@ -34,7 +34,7 @@ class FakeWorld:
         self.node = node
         self.mask = np.zeros((64, 64), np.uint8)
         for k in range(blobs):
-            self.mask[10 + 15 * k: 14 + 15 * k, 20:30] = 255
+            self.mask[10 + 15 * k : 14 + 15 * k, 20:30] = 255
         self.fail_planner = False
         self.abort_executions = 0  # the controller stops this many of the next executions
         self.refuse_policy_wipes = False  # the optimizer refuses the fake policy's wipes (theta 0)
@@ -89,7 +89,7 @@ class FakeWorld:
             goal_handle.abort()
             return ExecuteTrajectory.Result(success=False, message="normal force 31.0 N exceeds the limit of 25.0 N")
         r, c = int(round(wipe.y * 64)), int(round(wipe.x * 64))
-        self.mask[max(r - 1, 0): r + 6, max(c - 1, 0): c + 12] = 0
+        self.mask[max(r - 1, 0) : r + 6, max(c - 1, 0) : c + 12] = 0
         self.executed.append(wipe)
         goal_handle.succeed()
         return ExecuteTrajectory.Result(success=True, message="ok")
@@ -97,9 +97,24 @@ class FakeWorld:
 
 @pytest.fixture(scope="module")
 def graph():
-    proc = subprocess.Popen([sys.executable, "-m", "wipe_planner.executive", "--ros-args",
-                             "-p", "use_sim_time:=false", "-p", "settle_time:=0.1", "-p", "plan_timeout:=5.0"],
-                            env=rosenv.child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "wipe_planner.executive",
+            "--ros-args",
+            "-p",
+            "use_sim_time:=false",
+            "-p",
+            "settle_time:=0.1",
+            "-p",
+            "plan_timeout:=5.0",
+        ],
+        env=rosenv.child_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     rclpy.init()
     node = rclpy.create_node("fake_world")
     world = FakeWorld(node, blobs=3)
@@ -120,8 +135,9 @@ def graph():
 
 def send(client, task, max_wipes=10, timeout=60.0):
     feedback = []
-    future = client.send_goal_async(WipeTable.Goal(task=task, max_wipes=max_wipes),
-                                    feedback_callback=lambda fb: feedback.append(fb.feedback))
+    future = client.send_goal_async(
+        WipeTable.Goal(task=task, max_wipes=max_wipes), feedback_callback=lambda fb: feedback.append(fb.feedback)
+    )
     deadline = time.monotonic() + timeout
     while not future.done():
         assert time.monotonic() < deadline
@@ -212,7 +228,7 @@ def test_a_refused_policy_wipe_falls_back_to_the_greedy_heuristic(graph):
     assert wipe.length == pytest.approx(0.35 * expected[3], abs=1e-6)  # the optimizer's length limit, shortened
     full = Wipe(*expected).ends()
     part = Wipe(wipe.x, wipe.y, wipe.theta, wipe.length).ends()
-    assert min(np.linalg.norm(part[k] - full[k]) for k in (0, 1)) < 1e-6   # its first or its last part
+    assert min(np.linalg.norm(part[k] - full[k]) for k in (0, 1)) < 1e-6  # its first or its last part
 
 
 def test_clean_criterion():

@@ -26,10 +26,10 @@ from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from wipe_plans import Z_TOP
 
 from wipe_control.safety import ARM_JOINTS, STATE_JOINTS
 from wipe_control.tracking import WholeBodyKinematics
-from wipe_plans import Z_TOP
 from wipe_sim import robot
 
 K_TABLE = 3000.0  # N/m

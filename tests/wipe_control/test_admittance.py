@@ -8,8 +8,14 @@ from wipe_control.admittance import AdmittanceGains, NormalAdmittance, force_set
 DT = 1.0 / 250.0
 
 
-def press(k_e: float, gap: float, seconds: float, gains: AdmittanceGains | None = None, ramp: float = 0.3,
-          feedforward: bool = False):
+def press(
+    k_e: float,
+    gap: float,
+    seconds: float,
+    gains: AdmittanceGains | None = None,
+    ramp: float = 0.3,
+    feedforward: bool = False,
+):
     """Pad target = admittance offset d (the position-controlled arm follows it exactly); the table
     surface is ``gap`` metres below the planned pad and pushes back with k_e · penetration. The
     setpoint ramps to 10 N over ``ramp`` seconds, as in the controller (with ``feedforward`` its
@@ -32,7 +38,7 @@ def test_regulates_force_on_springs_of_any_stiffness(k_e):
     forces, _ = press(k_e, gap=0.0, seconds=3.0)
     assert forces[-1] == pytest.approx(10.0, abs=0.05)  # K = 0: no steady-state error
     assert forces.max() < 11.0  # a soft landing, far from the 25 N limit
-    settled = forces[int(2.0 / DT):]
+    settled = forces[int(2.0 / DT) :]
     assert np.sqrt(np.mean((settled - 10.0) ** 2)) < 0.1
 
 

@@ -25,11 +25,11 @@ from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from wipe_plans import CONTACT, ik_wipe_plan
 
 from wipe_control.safety import STATE_JOINTS
 from wipe_control.tracking import ControllerConfig, WholeBodyKinematics
 from wipe_msgs.action import ExecuteTrajectory
-from wipe_plans import CONTACT, ik_wipe_plan
 from wipe_ros2cli.rosenv import child_env
 from wipe_sim import robot
 
@@ -40,7 +40,10 @@ class FakeRobot:
     def __init__(self, x0: np.ndarray):
         self.proc = subprocess.Popen(
             [sys.executable, str(Path(__file__).with_name("fake_robot.py")), *map(repr, map(float, x0))],
-            env=child_env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+            env=child_env(),
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
         )
         assert json.loads(self.proc.stdout.readline()) == {"ready": True}, "fake_robot.py did not start"
 
@@ -89,9 +92,20 @@ def ros(plan):
     proc = subprocess.Popen(
         # On a loaded 2-core machine the fake robot's streams can pause for a couple of hundred ms,
         # so the watchdog gets 0.5 s here (0.2 s by default).
-        [sys.executable, "-m", "wipe_control.node", "--ros-args", "-p", "use_sim_time:=false",
-         "-p", "watchdog_timeout:=0.5"],
-        env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            sys.executable,
+            "-m",
+            "wipe_control.node",
+            "--ros-args",
+            "-p",
+            "use_sim_time:=false",
+            "-p",
+            "watchdog_timeout:=0.5",
+        ],
+        env=child_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     fake = FakeRobot(states[0])
     rclpy.init()
@@ -121,8 +135,11 @@ def make_goal(times, states, names=STATE_JOINTS, window=CONTACT, force=0.0) -> E
     traj = JointTrajectory(joint_names=list(names))
     for t, x in zip(times, states):
         sec = int(t)
-        traj.points.append(JointTrajectoryPoint(
-            positions=[float(v) for v in x], time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))))
+        traj.points.append(
+            JointTrajectoryPoint(
+                positions=[float(v) for v in x], time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))
+            )
+        )
     return ExecuteTrajectory.Goal(trajectory=traj, force_setpoint=force, contact_start=window[0], contact_end=window[1])
 
 
@@ -160,6 +177,7 @@ def retried(test, attempts=3):
                     raise
                 warnings.warn(f"{test.__name__}: attempt {attempt + 1} failed, retrying: {str(e)[:200]}")
                 time.sleep(0.5)
+
     return run
 
 

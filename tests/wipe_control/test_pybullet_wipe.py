@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from wipe_plans import CONTACT, WIPE, WIPE_PHASE, Z_TOP, ik_wipe_plan
 
 from wipe_control.safety import STATE_JOINTS, SafetyLimits, validate_goal
 from wipe_control.tracking import ControllerConfig, ExecutionStats, WholeBodyKinematics, WipeController
-from wipe_plans import CONTACT, WIPE, WIPE_PHASE, Z_TOP, ik_wipe_plan
 from wipe_sim import robot
 from wipe_sim.world import TABLE_POSE, Scene, World
-
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +32,17 @@ def run_wipe(kin, table_lift: float = 0.0, limits: SafetyLimits = SafetyLimits()
     return run_plan(kin, times, states, None, CONTACT, scene, limits, delay=delay)
 
 
-def run_plan(kin, times, states, velocities, window, scene: Scene, limits: SafetyLimits = SafetyLimits(),
-             delay: float = 0.0, **config):
+def run_plan(
+    kin,
+    times,
+    states,
+    velocities,
+    window,
+    scene: Scene,
+    limits: SafetyLimits = SafetyLimits(),
+    delay: float = 0.0,
+    **config,
+):
     """Execute a plan in the world of ``scene``, the controller seeing joint states and wrench
     ``delay`` seconds old (the graph's transport and scheduling); returns the per-step log (dict
     of arrays), the stats, the abort reason (or None) and the pad's contact force once stopped."""
@@ -139,7 +147,9 @@ def contact_slice(plan):
     k0 = int(np.flatnonzero(times <= c0 - 2.5)[-1])
     k1 = int(np.flatnonzero(times >= c1 + 2.0)[0])
     states = plan.states[k0 : k1 + 1]
-    scene = Scene(particles=np.zeros((0, 2)), chairs=(), base_start=tuple(states[0, :3]), arm_start=tuple(states[0, 3:]))
+    scene = Scene(
+        particles=np.zeros((0, 2)), chairs=(), base_start=tuple(states[0, :3]), arm_start=tuple(states[0, 3:])
+    )
     return times[k0 : k1 + 1] - times[k0], states, (c0 - times[k0], c1 - times[k0]), scene
 
 

@@ -79,7 +79,9 @@ def test_unicycle_feedback_converges_onto_a_moving_reference():
 
     def reference(t):
         psi_r = w * t
-        return np.array([v / w * np.sin(psi_r), v / w * (1 - np.cos(psi_r)), psi_r]), np.array([v * np.cos(psi_r), v * np.sin(psi_r), w])
+        return np.array([v / w * np.sin(psi_r), v / w * (1 - np.cos(psi_r)), psi_r]), np.array(
+            [v * np.cos(psi_r), v * np.sin(psi_r), w]
+        )
 
     pose = np.array([-0.05, 0.1, 0.3])
     steps = int(10.0 / dt)
@@ -321,7 +323,7 @@ def test_the_base_anticipates_a_speed_step_and_the_pad_stays_on_the_plan(kin):
     # before the step (a driver extrapolating the command between ticks keeps it on the plan).
     _, _, J = kin.pose_and_jacobian(np.concatenate([x_base, out.q_arm]))
     base_rate = smooth.reference.sample_averaged(t, 0.4)[1][:3]
-    assert np.linalg.norm(J[:, :3] @ base_rate) > 0.05   # the base alone would move the pad
+    assert np.linalg.norm(J[:, :3] @ base_rate) > 0.05  # the base alone would move the pad
     assert np.linalg.norm(J[:, :3] @ base_rate + J[:, 3:] @ out.qd_arm) < 2e-3
     with pytest.raises(ValueError):
         ControllerConfig(base_smoothing=-0.1)
@@ -340,7 +342,7 @@ def test_the_base_error_is_low_passed_before_the_arm_makes_up_for_it(kin):
         cmds = []
         for k in range(250):
             jitter = x.copy()
-            jitter[1:3] += (1e-3 if k % 2 else -1e-3)
+            jitter[1:3] += 1e-3 if k % 2 else -1e-3
             cmds.append(ctrl.step(0.5 + 0.004 * k, 0.004, jitter, 0.0, 0.0).q_arm)
         spread[tau] = np.ptp(np.array(cmds[-50:]), axis=0).max()
         moved = x.copy()
@@ -387,8 +389,9 @@ def test_no_landing_while_the_plan_holds_the_pad_high(kin):
     high = ARM_Q + np.r_[0.0, -0.15, 0.0, 0.0, 0.0, 0.0, 0.0]  # the pad a few cm higher
     states = np.vstack([np.r_[0.5, 0.1, 0.2, high], np.r_[0.5, 0.1, 0.2, ARM_Q], np.r_[0.5, 0.1, 0.2, ARM_Q]])
     assert kin.pose(states[0])[0][2] - kin.pose(states[1])[0][2] > 0.04
-    goal = validate_goal(list(STATE_JOINTS), np.array([0.0, 3.0, 6.0]), states, None, (3.0, 5.0), 10.0, 25.0,
-                         kin.position_limits)
+    goal = validate_goal(
+        list(STATE_JOINTS), np.array([0.0, 3.0, 6.0]), states, None, (3.0, 5.0), 10.0, 25.0, kin.position_limits
+    )
     ctrl = WipeController(kin, goal, ControllerConfig(force_window=2.0, interpolation="linear"), ("s",))
     ctrl.safety.watchdog.feed("s", 0.0)
     dt = 0.004
@@ -443,7 +446,9 @@ def test_levelling_the_long_axis_drops_roll_and_keeps_pitch():
 
     def tilted(pitch, roll):  # about the pad's own y (pitch), then its own x (roll)
         cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
-        return flat @ np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]]) @ np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+        return (
+            flat @ np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]]) @ np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+        )
 
     pitched = tilted(0.1, 0.0)
     np.testing.assert_allclose(level_long_axis(pitched, up), pitched, atol=1e-12)  # pitch alone: untouched
@@ -464,8 +469,9 @@ def test_the_pad_is_levelled_near_the_contact_only(kin):
     over the contact window."""
     q = ARM_Q + np.r_[0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0]
     states = np.tile(np.r_[0.5, 0.1, 0.2, q], (2, 1))
-    goal = validate_goal(list(STATE_JOINTS), np.array([0.0, 8.0]), states, None, (4.0, 6.0), 10.0, 25.0,
-                         kin.position_limits)
+    goal = validate_goal(
+        list(STATE_JOINTS), np.array([0.0, 8.0]), states, None, (4.0, 6.0), 10.0, 25.0, kin.position_limits
+    )
     ctrl = WipeController(kin, goal, ControllerConfig(force_window=1.0, start_blend=0.0), ("s",))
     ctrl.safety.watchdog.feed("s", 0.0)
     _, R_plan = kin.pose(states[0])
@@ -495,8 +501,9 @@ def test_the_levelling_fades_out_when_it_drives_a_joint_to_its_limit(kin):
     command returns to the plan, the pad on its target, instead of clamping off it."""
     q = ARM_Q + np.r_[0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0]
     states = np.tile(np.r_[0.5, 0.1, 0.2, q], (2, 1))
-    goal = validate_goal(list(STATE_JOINTS), np.array([0.0, 8.0]), states, None, (4.0, 6.0), 10.0, 25.0,
-                         kin.position_limits)
+    goal = validate_goal(
+        list(STATE_JOINTS), np.array([0.0, 8.0]), states, None, (4.0, 6.0), 10.0, 25.0, kin.position_limits
+    )
     cfg = ControllerConfig(force_window=1.0, start_blend=0.0, level_fade=0.5, hold_depth=False)  # the fade alone
     ctrl = WipeController(kin, goal, cfg, ("s",))
     ctrl.q_lower = q - 1e-9  # the plan sits at the (lower) limits; the levelling needs room below

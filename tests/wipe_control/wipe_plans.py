@@ -20,7 +20,14 @@ WIPE_START = np.array([0.8, 0.0, Z_TOP])
 WIPE = np.array([0.3, 0.0, 0.0])
 # Pad waypoints (time s, position): 5 cm above the start, down onto the table, dwell while the force
 # ramps up, wipe at 0.15 m/s, dwell, lift. Contact window: on the table.
-WAYPOINTS = [(0.0, [0, 0, 0.05]), (1.0, [0, 0, 0]), (1.5, [0, 0, 0]), (3.5, WIPE), (4.0, WIPE), (5.0, WIPE + [0, 0, 0.05])]
+WAYPOINTS = [
+    (0.0, [0, 0, 0.05]),
+    (1.0, [0, 0, 0]),
+    (1.5, [0, 0, 0]),
+    (3.5, WIPE),
+    (4.0, WIPE),
+    (5.0, WIPE + [0, 0, 0.05]),
+]
 CONTACT = (1.0, 4.0)
 WIPE_PHASE = (1.5, 3.5)
 

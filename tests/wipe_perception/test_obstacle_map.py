@@ -29,17 +29,17 @@ def wall(x: float, n: int = 40) -> np.ndarray:
 def test_points_out_of_view_stay():
     memory = om.ObstacleMemory(0.02)
     memory.update(wall(1.0), [(ORIGIN, wall(1.0))], FAR_BASE)
-    kept = memory.update(np.empty((0, 3)), [(ORIGIN, -wall(1.0))], FAR_BASE)   # rays the other way
+    kept = memory.update(np.empty((0, 3)), [(ORIGIN, -wall(1.0))], FAR_BASE)  # rays the other way
     assert len(kept) > 0 and np.allclose(np.sort(kept[:, 0]), 1.0, atol=0.01)
 
 
 def test_rays_through_a_remembered_obstacle_clear_it_and_rays_ending_on_it_do_not():
     memory = om.ObstacleMemory(0.02)
     n0 = len(memory.update(wall(1.0), [(ORIGIN, wall(1.0))], FAR_BASE))
-    assert len(memory.update(np.empty((0, 3)), [(ORIGIN, wall(0.99))], FAR_BASE)) == n0   # ends at the wall
-    beyond = ORIGIN + 2.0 * (wall(1.0) - ORIGIN)     # the same rays, returning from twice as far
+    assert len(memory.update(np.empty((0, 3)), [(ORIGIN, wall(0.99))], FAR_BASE)) == n0  # ends at the wall
+    beyond = ORIGIN + 2.0 * (wall(1.0) - ORIGIN)  # the same rays, returning from twice as far
     half = beyond[beyond[:, 1] > 0.01]
-    assert len(memory.update(np.empty((0, 3)), [(ORIGIN, half)], FAR_BASE)) < 0.6 * n0     # half seen through
+    assert len(memory.update(np.empty((0, 3)), [(ORIGIN, half)], FAR_BASE)) < 0.6 * n0  # half seen through
     assert len(memory.update(np.empty((0, 3)), [(ORIGIN, beyond)], FAR_BASE)) == 0
     # The same wall returned again in the sweep whose other rays pass it: the returns win.
     memory.update(wall(1.0), [(ORIGIN, wall(1.0))], FAR_BASE)
@@ -49,7 +49,10 @@ def test_rays_through_a_remembered_obstacle_clear_it_and_rays_ending_on_it_do_no
 def test_points_the_robot_occupies_now_are_the_robot():
     memory = om.ObstacleMemory(0.02)
     memory.update(wall(1.0), [(ORIGIN, wall(1.0))], FAR_BASE)
-    assert len(memory.update(np.empty((0, 3)), [], lambda p: ob.on_robot(p, robot.T_world_base(1.0, 0.0, 0.0), PARAMS))) == 0
+    assert (
+        len(memory.update(np.empty((0, 3)), [], lambda p: ob.on_robot(p, robot.T_world_base(1.0, 0.0, 0.0), PARAMS)))
+        == 0
+    )
     # the arm alone (q's base joints put it over the wall's top; the base box is far away)
     memory.update(wall(1.0), [(ORIGIN, wall(1.0))], FAR_BASE)
     q = np.r_[0.7, 0.0, 0.0, robot.HOME_ARM_Q]
@@ -79,11 +82,15 @@ def sense(world, scene, pose, memory=None):
     lidar = dm.transform_points(T_lidar, points.astype(float))
     _, depth, K, T_cam = world.camera()
     camera = ob.depth_points(depth, K, T_cam, 4)
-    table_points, others = ob.obstacle_points(np.concatenate((lidar, camera)), T_base, params, scene.table_pose,
-                                              world.joint_state()[0])
+    table_points, others = ob.obstacle_points(
+        np.concatenate((lidar, camera)), T_base, params, scene.table_pose, world.joint_state()[0]
+    )
     if memory is not None:
-        others = memory.update(others, [(T_lidar[:3, 3], lidar), (T_cam[:3, 3], camera)],
-                               lambda p: ob.on_robot(p, T_base, params, world.joint_state()[0]))
+        others = memory.update(
+            others,
+            [(T_lidar[:3, 3], lidar), (T_cam[:3, 3], camera)],
+            lambda p: ob.on_robot(p, T_base, params, world.joint_state()[0]),
+        )
     return ob.boxes_from(table_points, others, T_base, params, scene.table_pose)
 
 
@@ -91,12 +98,15 @@ def test_the_bin_behind_the_table_is_remembered(world):
     # From (0.49, -1.06) the table hides the bin (benchmarks/bench_obstacle_map.py, seed 10).
     scene = Scene(task="crumbs", seed=10)
     world.reset(scene)
-    (_, bin_center, _, _), = [b for b in world.obstacle_boxes() if b[0] == "bin"]
+    ((_, bin_center, _, _),) = [b for b in world.obstacle_boxes() if b[0] == "bin"]
     far = (0.49, -1.06, 7.33)
 
     def covers_bin(boxes):
-        return any(np.all(np.abs(_rot(-b.yaw) @ (bin_center[:2] - b.center[:2])) <= b.size[:2] / 2)
-                   for b in boxes if b.id != "table")
+        return any(
+            np.all(np.abs(_rot(-b.yaw) @ (bin_center[:2] - b.center[:2])) <= b.size[:2] / 2)
+            for b in boxes
+            if b.id != "table"
+        )
 
     assert not covers_bin(sense(world, scene, far))
     memory = om.ObstacleMemory(0.02)

@@ -79,8 +79,10 @@ def test_cell_aligned_patches_map_to_exactly_their_cells(view):
     K, T = view
     # Patches on whole cells, inset a hair so pixel rounding cannot leak into neighbours.
     eps = 1e-3
-    patches = [(10 * CELL + eps, 40 * CELL + eps, 14 * CELL - eps, 43 * CELL - eps, RED),
-               (50 * CELL + eps, 5 * CELL + eps, 52 * CELL - eps, 9 * CELL - eps, BLUE)]
+    patches = [
+        (10 * CELL + eps, 40 * CELL + eps, 14 * CELL - eps, 43 * CELL - eps, RED),
+        (50 * CELL + eps, 5 * CELL + eps, 52 * CELL - eps, 9 * CELL - eps, BLUE),
+    ]
     rgb, depth = render(K, T, 640, 480, patches)
     hsv = list(RED_HSV) + list(BLUE_HSV)
     mask = dm.dirt_mask(rgb, depth, K, T, TABLE_POSE, TABLE_SIZE, hsv, inflate_px=0)

@@ -21,11 +21,11 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
-from wipe_msgs.msg import ObstacleArray  # noqa: E402
-from wipe_ros2cli import rosenv  # noqa: E402
 
+from wipe_msgs.msg import ObstacleArray  # noqa: E402
 from wipe_perception import dirt_mask as dm  # noqa: E402
 from wipe_perception.node import CRUMBS_HSV, SPILLS_HSV, cloud_to_xyz, image_to_array, xyz_to_cloud  # noqa: E402
+from wipe_ros2cli import rosenv  # noqa: E402
 from wipe_sim import robot  # noqa: E402
 from wipe_sim.dirt import DirtParams  # noqa: E402
 
@@ -41,9 +41,16 @@ class Harness:
         self.node = node
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(node)
-        self.pubs = {t: node.create_publisher(m, t, 10) for t, m in [
-            ("/camera/color/image_raw", Image), ("/camera/depth/image_raw", Image),
-            ("/camera/camera_info", CameraInfo), ("/lidar/points", PointCloud2), ("/odom", Odometry)]}
+        self.pubs = {
+            t: node.create_publisher(m, t, 10)
+            for t, m in [
+                ("/camera/color/image_raw", Image),
+                ("/camera/depth/image_raw", Image),
+                ("/camera/camera_info", CameraInfo),
+                ("/lidar/points", PointCloud2),
+                ("/odom", Odometry),
+            ]
+        }
         self.got = {"mask": [], "obstacles": [], "markers": [], "points": []}
         node.create_subscription(PointCloud2, "/perception/obstacle_points", self.got["points"].append, 10)
         node.create_subscription(Image, "/perception/dirt_mask", self.got["mask"].append, 10)
@@ -89,16 +96,32 @@ class Harness:
         if info:
             self.pubs["/camera/camera_info"].publish(CameraInfo(width=W, height=H, k=K.reshape(-1).tolist()))
         h, w = rgb.shape[:2]
-        self.pubs["/camera/color/image_raw"].publish(Image(
-            height=h, width=w, encoding=color_encoding, step=3 * w, data=rgb.tobytes(), header=_header(stamp, "camera")))
+        self.pubs["/camera/color/image_raw"].publish(
+            Image(
+                height=h,
+                width=w,
+                encoding=color_encoding,
+                step=3 * w,
+                data=rgb.tobytes(),
+                header=_header(stamp, "camera"),
+            )
+        )
         h, w = depth.shape
-        self.pubs["/camera/depth/image_raw"].publish(Image(
-            height=h, width=w, encoding="32FC1", step=4 * w, data=depth.astype("<f4").tobytes(),
-            header=_header(stamp, "camera")))
+        self.pubs["/camera/depth/image_raw"].publish(
+            Image(
+                height=h,
+                width=w,
+                encoding="32FC1",
+                step=4 * w,
+                data=depth.astype("<f4").tobytes(),
+                header=_header(stamp, "camera"),
+            )
+        )
 
 
 def _header(stamp, frame_id):
     from std_msgs.msg import Header
+
     return Header(stamp=stamp, frame_id=frame_id)
 
 
@@ -108,8 +131,13 @@ def camera_pose():
 
 @pytest.fixture(scope="module")
 def harness():
-    proc = subprocess.Popen([sys.executable, "-m", "wipe_perception.node", "--ros-args", "-p", "use_sim_time:=false"],
-                            env=rosenv.child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wipe_perception.node", "--ros-args", "-p", "use_sim_time:=false"],
+        env=rosenv.child_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     rclpy.init()
     node = rclpy.create_node("perception_test_driver")
     h = Harness(node)
@@ -149,8 +177,9 @@ def test_mask_matches_the_pure_pipeline(harness):
     assert msg is not None, "no mask published"
     assert (msg.encoding, msg.width, msg.height, msg.header.frame_id) == ("mono8", 64, 64, "table")
     assert msg.header.stamp.sec == 10
-    expected = dm.dirt_mask(rgb, depth, K, camera_pose(), TABLE_POSE, TABLE_SIZE,
-                            CRUMBS_HSV + SPILLS_HSV, inflate_px=0)   # the node's default: the detected dirt
+    expected = dm.dirt_mask(
+        rgb, depth, K, camera_pose(), TABLE_POSE, TABLE_SIZE, CRUMBS_HSV + SPILLS_HSV, inflate_px=0
+    )  # the node's default: the detected dirt
     got = image_to_array(msg)
     assert got.any() and np.array_equal(got, expected)
     markers = h.wait_for("markers")
@@ -167,9 +196,9 @@ def test_bad_camera_input_is_skipped_and_the_node_keeps_going(harness):
     h.publish_odom(20.0)
     h.spin_for(0.2)
     h.publish_camera(20.0, rgb, depth, color_encoding="bgra8")  # an encoding the node does not take
-    h.publish_camera(20.05, rgb, depth[:-10])                    # depth of another size
-    h.publish_camera(20.1, rgb, np.full_like(depth, np.nan))     # all NaN: a clean (empty) mask
-    h.publish_camera(35.0, rgb, depth)                           # no odometry near this stamp
+    h.publish_camera(20.05, rgb, depth[:-10])  # depth of another size
+    h.publish_camera(20.1, rgb, np.full_like(depth, np.nan))  # all NaN: a clean (empty) mask
+    h.publish_camera(35.0, rgb, depth)  # no odometry near this stamp
     h.spin_for(1.0)
     assert proc.poll() is None
     masks = h.got["mask"][n:]
@@ -200,9 +229,11 @@ def test_cells_out_of_view_keep_their_last_observation(harness):
 def test_obstacles_from_a_cloud_in_the_lidar_frame(harness):
     h, proc = harness
     rng = np.random.default_rng(0)
-    world = np.concatenate([box_surface((1.1, 0.0, 0.375), (1.0, 1.0, 0.75), 0.0, 4000, rng)] +
-                           [box_surface(*c, 1500, rng) for c in CHAIRS] +
-                           [np.column_stack((rng.uniform(-1, 3, (2000, 2)), np.zeros(2000)))])
+    world = np.concatenate(
+        [box_surface((1.1, 0.0, 0.375), (1.0, 1.0, 0.75), 0.0, 4000, rng)]
+        + [box_surface(*c, 1500, rng) for c in CHAIRS]
+        + [np.column_stack((rng.uniform(-1, 3, (2000, 2)), np.zeros(2000)))]
+    )
     T_world_lidar = robot.T_world_base(*BASE) @ robot.T_base_lidar
     lidar = dm.transform_points(np.linalg.inv(T_world_lidar), world)
     h.publish_odom(30.0)
@@ -214,7 +245,7 @@ def test_obstacles_from_a_cloud_in_the_lidar_frame(harness):
     assert msg.header.frame_id == "world"
     boxes = {b.id: b for b in msg.boxes}
     assert set(boxes) == {"table", "chair_0", "chair_1"}
-    remembered = h.wait_for("points")     # the obstacle memory's points: the chairs' (not the table's, floor's)
+    remembered = h.wait_for("points")  # the obstacle memory's points: the chairs' (not the table's, floor's)
     assert remembered is not None and remembered.header.frame_id == "world"
     xyz = cloud_to_xyz(remembered)
     assert len(xyz) > 100 and xyz[:, 2].min() > 0.03
@@ -239,6 +270,7 @@ def test_obstacles_from_a_cloud_in_the_lidar_frame(harness):
 def test_task_parameter_selects_the_colour_ranges(harness):
     # In this process (rclpy is up): the node class itself, no spinning needed.
     from wipe_perception.node import CRUMBS_HSV, SPILLS_HSV, PerceptionNode
+
     node = PerceptionNode()
     try:
         assert node.hsv_ranges().tolist() == [CRUMBS_HSV, SPILLS_HSV]

@@ -29,7 +29,9 @@ def test_table_and_chairs_are_found_and_named():
     assert set(boxes) == {"table", "chair_0", "chair_1"}
     # Chairs are numbered by distance from the table centre.
     table_xy = boxes["table"].center[:2]
-    assert np.linalg.norm(boxes["chair_0"].center[:2] - table_xy) <= np.linalg.norm(boxes["chair_1"].center[:2] - table_xy)
+    assert np.linalg.norm(boxes["chair_0"].center[:2] - table_xy) <= np.linalg.norm(
+        boxes["chair_1"].center[:2] - table_xy
+    )
     for center, size, yaw in [TABLE, *CHAIRS]:
         box = min(boxes.values(), key=lambda b: np.linalg.norm(b.center[:2] - center[:2]))
         assert np.linalg.norm(box.center[:2] - center[:2]) < 0.02
@@ -77,8 +79,10 @@ def test_cluster_splits_at_the_tolerance_and_drops_small_clusters():
 
 def test_oversized_boxes_are_not_chairs():
     params = ob.ObstacleParams()
-    fits = [(np.array([0.0, 3.0, 0.5]), np.array([2.0, 0.3, 1.0]), 0.0),
-            (np.array([1.1, 0.0, 0.4]), np.array([1.02, 0.98, 0.75]), 0.0)]
+    fits = [
+        (np.array([0.0, 3.0, 0.5]), np.array([2.0, 0.3, 1.0]), 0.0),
+        (np.array([1.1, 0.0, 0.4]), np.array([1.02, 0.98, 0.75]), 0.0),
+    ]
     assert [b.id for b in ob.label_boxes(fits, params)] == ["table", "obstacle_0"]
 
 
@@ -100,8 +104,9 @@ def rotate(points, yaw, shift):
 
 def test_rectangle_fit_follows_the_faces_of_an_l_shaped_view():
     # Two faces of a 0.42 m square seen from one corner, turned by 0.3 rad: the faces fix the yaw.
-    pts = rotate(np.concatenate((line((-0.21, -0.21), (0.21, -0.21)), line((0.21, -0.21), (0.21, 0.21)))),
-                 0.3, (1.0, 2.0, 0.0))
+    pts = rotate(
+        np.concatenate((line((-0.21, -0.21), (0.21, -0.21)), line((0.21, -0.21), (0.21, 0.21)))), 0.3, (1.0, 2.0, 0.0)
+    )
     center, size, yaw = ob.fit_rectangle(pts[:, :2])
     assert yaw == pytest.approx(0.3, abs=np.deg2rad(1))
     assert np.allclose(size, 0.42, atol=0.01) and np.allclose(center, (1.0, 2.0), atol=0.01)
@@ -109,8 +114,11 @@ def test_rectangle_fit_follows_the_faces_of_an_l_shaped_view():
 
 def test_known_rectangle_completes_a_partly_seen_chair():
     # The front face and half a side face: the bounding rectangle is 0.42 x 0.21, the chair 0.42 x 0.42.
-    pts = rotate(np.concatenate((line((-0.21, -0.21), (0.21, -0.21)), line((0.21, -0.21), (0.21, 0.0), 15))),
-                 -0.4, (0.5, -1.0, 0.0))
+    pts = rotate(
+        np.concatenate((line((-0.21, -0.21), (0.21, -0.21)), line((0.21, -0.21), (0.21, 0.0), 15))),
+        -0.4,
+        (0.5, -1.0, 0.0),
+    )
     free_center, free_size, _ = ob.fit_rectangle(pts[:, :2])
     assert min(free_size) < 0.25
     center, size, yaw = ob.fit_known_rectangle(pts[:, :2], (0.42, 0.42))
@@ -134,20 +142,27 @@ def test_fragments_merge_into_a_chair_but_not_with_the_bin_beside_it():
 def test_points_under_the_known_table_top_are_the_table():
     params = ob.ObstacleParams()
     pose = (0.6, -0.5, 0.75, 0.0)
-    pts = np.array([[0.65, -0.45, 0.3],   # a leg
-                    [1.5, 0.4, 0.72],     # under the top
-                    [1.62, 0.0, 0.3],     # 2 cm beside the edge: a chair
-                    [1.0, 0.0, 0.9]])     # above the top (the robot's arm, a bottle)
+    pts = np.array(
+        [
+            [0.65, -0.45, 0.3],  # a leg
+            [1.5, 0.4, 0.72],  # under the top
+            [1.62, 0.0, 0.3],  # 2 cm beside the edge: a chair
+            [1.0, 0.0, 0.9],
+        ]
+    )  # above the top (the robot's arm, a bottle)
     table, rest = ob.split_table(pts, pose, params)
     assert len(table) == 2 and len(rest) == 1 and rest[0, 0] == 1.62  # what stands on the table is dropped
     # Just beyond the edge near the top's height: the edge smeared, or a crumb falling off it.
     edge = np.array([[1.0, 0.53, 0.75], [1.64, 0.0, 0.71], [1.0, 0.53, 0.6], [1.0, 0.6, 0.75]])
     _, rest = ob.split_table(edge, pose, params)
-    assert rest.tolist() == [[1.0, 0.53, 0.6], [1.0, 0.6, 0.75]]   # lower, or farther out: obstacles
+    assert rest.tolist() == [[1.0, 0.53, 0.6], [1.0, 0.6, 0.75]]  # lower, or farther out: obstacles
     # A table seen as its legs is grown to the known top.
-    legs = np.concatenate([box_surface(c, (0.05, 0.05, 0.71), 0.0, 50, np.random.default_rng(0))
-                           for c in [(0.655, -0.445, 0.355), (1.545, -0.445, 0.355), (0.655, 0.445, 0.355),
-                                     (1.545, 0.445, 0.355)]])
+    legs = np.concatenate(
+        [
+            box_surface(c, (0.05, 0.05, 0.71), 0.0, 50, np.random.default_rng(0))
+            for c in [(0.655, -0.445, 0.355), (1.545, -0.445, 0.355), (0.655, 0.445, 0.355), (1.545, 0.445, 0.355)]
+        ]
+    )
     center, size, yaw = ob.fit_table(legs, pose, params)
     assert np.allclose(center[:2], (1.1, 0.0), atol=0.01) and np.allclose(size, (1.0, 1.0, 0.75), atol=0.01)
     assert abs(yaw) < 0.02
@@ -169,8 +184,8 @@ def test_arm_self_filter_drops_points_on_the_arm_only():
     assert np.allclose(segments[1:, 0], segments[:-1, 1])
     base_xy = segments[0, 0, :2] - (1.0, -0.5)
     assert np.linalg.norm(base_xy) < 0.4
-    on_arm = segments[:, 0] + [0.05, 0.0, 0.0]           # 5 cm beside each link origin
-    away = segments[:, 0] + [0.0, 0.0, 2.0]              # 2 m above them
+    on_arm = segments[:, 0] + [0.05, 0.0, 0.0]  # 5 cm beside each link origin
+    away = segments[:, 0] + [0.0, 0.0, 2.0]  # 2 m above them
     kept = ob.remove_near_segments(np.concatenate((on_arm, away)), segments, 0.18)
     assert np.array_equal(kept, away)
 
@@ -189,7 +204,7 @@ def test_a_chair_seen_only_up_to_its_seat_gets_the_known_height():
 def test_a_thin_box_is_deepened_away_from_the_viewpoint():
     center, size = np.array([1.0, 0.0, 0.3]), np.array([0.02, 0.2, 0.6])
     c, s, _ = ob.deepen(center, size, 0.0, viewpoint=(0.0, 0.0), depth=0.3)
-    assert s[:2] == pytest.approx([0.3, 0.2]) and c[0] == pytest.approx(1.0 + 0.14)   # the near face stays at 0.99
+    assert s[:2] == pytest.approx([0.3, 0.2]) and c[0] == pytest.approx(1.0 + 0.14)  # the near face stays at 0.99
     c, _, _ = ob.deepen(center, size, 0.0, viewpoint=(2.0, 0.0), depth=0.3)
     assert c[0] == pytest.approx(1.0 - 0.14)
     c, s, _ = ob.deepen(center, np.array([0.4, 0.35, 0.6]), 0.0, viewpoint=(0.0, 0.0), depth=0.3)
@@ -200,7 +215,7 @@ def test_a_bin_seen_too_wide_keeps_its_height():
     # The remembered bin (0.30 m square, 0.55 m tall) creeps to 0.34-0.42 m over many views; as a
     # chair it would become 0.91 m tall, over the table top, and block every push into it.
     rng = np.random.default_rng(4)
-    for width in (0.30, 0.36, 0.45):   # and as wide as a chair: its top at the rim's 0.55 m says bin
+    for width in (0.30, 0.36, 0.45):  # and as wide as a chair: its top at the rim's 0.55 m says bin
         walls = box_surface((1.1, 1.0, 0.275), (width, 0.30, 0.55), 0.0, 1500, rng)
         (box,) = ob.detect_obstacles(walls, T_BASE)
         assert box.id == "obstacle_0"

@@ -16,11 +16,11 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 from sensor_msgs.msg import Image  # noqa: E402
-from wipe_msgs.msg import ObstacleArray  # noqa: E402
-from wipe_ros2cli import rosenv  # noqa: E402
 
+from wipe_msgs.msg import ObstacleArray  # noqa: E402
 from wipe_perception import dirt_mask as dm  # noqa: E402
 from wipe_perception.node import image_to_array  # noqa: E402
+from wipe_ros2cli import rosenv  # noqa: E402
 from wipe_sim.world import Scene, World  # noqa: E402
 
 SEED, TASK = 1, "spills"  # (seed 3 is the occluded-chair case of benchmarks/bench_perception.py)
@@ -28,15 +28,27 @@ SEED, TASK = 1, "spills"  # (seed 3 is the occluded-chair case of benchmarks/ben
 
 @pytest.fixture(scope="module")
 def graph():
-    procs = [subprocess.Popen([sys.executable, "-m", module, "--ros-args", *args], env=rosenv.child_env(),
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-             for module, args in [("wipe_sim.node", ["-p", f"task:={TASK}", "-p", f"seed:={SEED}"]),
-                                  ("wipe_perception.node", [])]]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", module, "--ros-args", *args],
+            env=rosenv.child_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for module, args in [
+            ("wipe_sim.node", ["-p", f"task:={TASK}", "-p", f"seed:={SEED}"]),
+            ("wipe_perception.node", []),
+        ]
+    ]
     rclpy.init()
     node = rclpy.create_node("perception_sim_test")
     got: dict[str, object] = {}
-    for topic, kind in [("/perception/dirt_mask", Image), ("/sim/dirt_truth", Image),
-                        ("/perception/obstacles", ObstacleArray)]:
+    for topic, kind in [
+        ("/perception/dirt_mask", Image),
+        ("/sim/dirt_truth", Image),
+        ("/perception/obstacles", ObstacleArray),
+    ]:
         node.create_subscription(kind, topic, lambda m, t=topic: got.__setitem__(t, m), 1)
     end = time.monotonic() + 60
     while len(got) < 3 and time.monotonic() < end and all(p.poll() is None for p in procs):
@@ -55,8 +67,8 @@ def test_mask_from_the_running_sim_matches_its_truth(graph):
     assert "/perception/dirt_mask" in got and "/sim/dirt_truth" in got, "no mask or truth within 60 s"
     mask, truth = image_to_array(got["/perception/dirt_mask"]), image_to_array(got["/sim/dirt_truth"])
     assert truth.any() and got["/perception/dirt_mask"].header.frame_id == "table"
-    assert dm.iou(mask, truth) >= 0.7      # the detected dirt (the node publishes it uninflated)
-    assert dm.iou(dm.inflate(mask, 2), dm.inflate(truth, 2)) >= 0.9   # as the policy sees it
+    assert dm.iou(mask, truth) >= 0.7  # the detected dirt (the node publishes it uninflated)
+    assert dm.iou(dm.inflate(mask, 2), dm.inflate(truth, 2)) >= 0.9  # as the policy sees it
 
 
 def test_obstacles_from_the_running_sim(graph):

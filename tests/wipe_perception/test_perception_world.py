@@ -58,8 +58,9 @@ def test_camera_depth_places_the_chair_hidden_from_the_lidar(world):
     _, depth, K, T_world_cam = world.camera()
     points, T_world_lidar = world.lidar()
     q, _ = world.base_pose()
-    cloud = np.concatenate((dm.transform_points(T_world_lidar, points.astype(float)),
-                            ob.depth_points(depth, K, T_world_cam, 4)))
+    cloud = np.concatenate(
+        (dm.transform_points(T_world_lidar, points.astype(float)), ob.depth_points(depth, K, T_world_cam, 4))
+    )
     check_boxes(world, ob.detect_obstacles(cloud, robot.T_world_base(*q), ob.ObstacleParams(), scene.table_pose))
 
 
@@ -70,8 +71,9 @@ def test_arm_reaching_beside_the_table_is_not_an_obstacle(world):
     _, depth, K, T_world_cam = world.camera()
     points, T_world_lidar = world.lidar()
     q = world.joint_state()[0]
-    cloud = np.concatenate((dm.transform_points(T_world_lidar, points.astype(float)),
-                            ob.depth_points(depth, K, T_world_cam, 4)))
+    cloud = np.concatenate(
+        (dm.transform_points(T_world_lidar, points.astype(float)), ob.depth_points(depth, K, T_world_cam, 4))
+    )
     unfiltered = ob.detect_obstacles(cloud, robot.T_world_base(*q[:3]), ob.ObstacleParams(), scene.table_pose)
     boxes = ob.detect_obstacles(cloud, robot.T_world_base(*q[:3]), ob.ObstacleParams(), scene.table_pose, q=q)
     assert len(unfiltered) == len(boxes) + 1
@@ -114,12 +116,11 @@ def test_the_bin_seen_from_the_start_is_as_deep_as_the_bin():
     (bin_box,) = [b for b in boxes if b.id.startswith("obstacle")]
     c, s = truth["bin"]
     x = footprint_corners(bin_box)[:, 0]
-    assert x.min() == pytest.approx(c[0] - s[0] / 2, abs=0.03)   # the wall seen
-    assert x.max() >= c[0] + s[0] / 2 - 0.03                       # and the bin's far side behind it
+    assert x.min() == pytest.approx(c[0] - s[0] / 2, abs=0.03)  # the wall seen
+    assert x.max() >= c[0] + s[0] / 2 - 0.03  # and the bin's far side behind it
 
 
 def footprint_corners(box) -> np.ndarray:
     u = np.array([[np.cos(box.yaw), -np.sin(box.yaw)], [np.sin(box.yaw), np.cos(box.yaw)]])
     half = box.size[:2] / 2
     return box.center[:2] + np.array([[sx, sy] for sx in (-1, 1) for sy in (-1, 1)]) * half @ u.T
-

@@ -15,7 +15,7 @@ SIZE = (1.0, 1.0)
 def pile_at(x: float, y: float, half: int = 3) -> np.ndarray:
     mask = np.zeros((64, 64), np.uint8)
     c, r = int(x * 64), int(y * 64)
-    mask[r - half: r + half, c - half: c + half] = 255
+    mask[r - half : r + half, c - half : c + half] = 255
     return mask
 
 
@@ -42,17 +42,17 @@ def test_the_bin_is_past_its_edge_within_half_span_of_the_opening():
 
 def test_cost_to_go_counts_pushes_back_from_the_bin():
     field = cost_to_go(SIZE, BinParams())
-    assert np.all(np.isfinite(field.V))              # with everything reachable, every cell has a way
-    assert field.V[9, 2] == 1                        # in front of the opening: one push over the edge
-    assert field.V[9, 9] == 3                        # the far corner: across, on, then over the edge
-    for wipe in field.pushes[(9, 2)]:                # each push from there ends past the edge
+    assert np.all(np.isfinite(field.V))  # with everything reachable, every cell has a way
+    assert field.V[9, 2] == 1  # in front of the opening: one push over the edge
+    assert field.V[9, 9] == 3  # the far corner: across, on, then over the edge
+    for wipe in field.pushes[(9, 2)]:  # each push from there ends past the edge
         assert end_of(wipe)[1] > 1.0 - BinParams.lead
 
 
 def test_cost_to_go_tests_each_push_for_reach_and_leaves_unreachable_cells_out():
     reach = within(0.45)
     field = cost_to_go(SIZE, BinParams(), reach)
-    assert np.all(np.isinf(field.V[:, 4:]))          # no push from there lies within 0.45 m of x = 0
+    assert np.all(np.isinf(field.V[:, 4:]))  # no push from there lies within 0.45 m of x = 0
     assert np.isfinite(field.V[5, 1]) and field.V[5, 1] >= cost_to_go(SIZE, BinParams()).V[5, 1]
     assert field.tests > 0 and all(reach(w) for pushes in field.pushes.values() for w in pushes)
 
@@ -60,7 +60,7 @@ def test_cost_to_go_tests_each_push_for_reach_and_leaves_unreachable_cells_out()
 def test_a_pile_in_front_of_the_opening_goes_over_the_edge():
     wipe, kind = next_push(pile_at(0.25, 0.75), SIZE)
     assert kind == "over the edge"
-    assert np.sin(wipe[2]) > 0.9 and end_of(wipe)[1] > 0.95   # toward the bin's edge and up to it
+    assert np.sin(wipe[2]) > 0.9 and end_of(wipe)[1] > 0.95  # toward the bin's edge and up to it
 
 
 @pytest.mark.parametrize("x, y", [(0.25, 0.75), (0.5, 0.5), (0.1, 0.9), (0.8, 0.85)])
@@ -70,7 +70,7 @@ def test_each_push_is_the_wipe_the_optimizer_executes_with_the_pad_on_the_table(
 
 
 def test_a_pile_at_the_centre_is_staged_by_a_reachable_push():
-    reach = lambda wipe: wipe[3] <= 0.35   # noqa: E731 -- an arm without the base: no push across the table
+    reach = lambda wipe: wipe[3] <= 0.35  # noqa: E731 -- an arm without the base: no push across the table
     wipe, kind = next_push(pile_at(0.5, 0.5), SIZE, reach=reach)
     assert kind == "staging" and reach(wipe)
 
@@ -90,7 +90,7 @@ def test_the_corner_beside_the_bin_takes_a_push_along_the_edge_first():
 
 def test_a_pile_spread_along_the_pad_front_is_pushed_on():
     mask = np.zeros((64, 64), np.uint8)
-    mask[50:52, 10:40] = 255     # a line 0.47 m long, as a push leaves the crumbs
+    mask[50:52, 10:40] = 255  # a line 0.47 m long, as a push leaves the crumbs
     wipe, _ = next_push(mask, SIZE, reach=within(0.8))
     assert within(0.8)(wipe)
 
@@ -113,5 +113,5 @@ def test_no_reachable_push_says_why():
 def test_pile_spread_is_eq2_about_the_pile():
     assert pile_spread(pile_at(0.2, 0.8), SIZE) == pytest.approx(pile_spread(pile_at(0.5, 0.5), SIZE))
     two = pile_at(0.2, 0.2) | pile_at(0.8, 0.8)
-    assert pile_spread(two, SIZE) == pytest.approx(0.3 ** 2 * 2, rel=0.05)
+    assert pile_spread(two, SIZE) == pytest.approx(0.3**2 * 2, rel=0.05)
     assert pile_spread(np.zeros((64, 64), np.uint8), SIZE) == 0.0

@@ -72,10 +72,23 @@ def test_batched_resets_each_method_and_feeds_it_its_own_table():
 
 
 def test_evaluate_writes_every_figure_and_its_data(tmp_path, monkeypatch):
-    monkeypatch.setattr(evaluate, "method_act_batch", lambda method, task, num, policy_dir, selection: constant(
-        (0.5, 0.1, math.pi / 2, 0.8) if method == "RL" else (0.99, 0.01, 0.0, 0.0)))
-    data = evaluate.evaluate(4, tmp_path, seed=1, tasks=("spills",), methods=("RL", "CenterBaseline"), record=2,
-                             families=("mixture", "ring"), progress=False)
+    monkeypatch.setattr(
+        evaluate,
+        "method_act_batch",
+        lambda method, task, num, policy_dir, selection: constant(
+            (0.5, 0.1, math.pi / 2, 0.8) if method == "RL" else (0.99, 0.01, 0.0, 0.0)
+        ),
+    )
+    data = evaluate.evaluate(
+        4,
+        tmp_path,
+        seed=1,
+        tasks=("spills",),
+        methods=("RL", "CenterBaseline"),
+        record=2,
+        families=("mixture", "ring"),
+        progress=False,
+    )
     for name in ("fig7_spills.png", "fig8_spills.png", "wipes.png", "eval.json"):
         assert (tmp_path / name).stat().st_size > 1000, name
     saved = json.loads((tmp_path / "eval.json").read_text())
@@ -98,5 +111,6 @@ def test_running_only_gives_the_policy_the_running_tables_alone():
     def act(masks):
         sizes.append(len(masks))
         return np.tile([0.99, 0.01, 0.0, 0.0], (len(masks), 1))
+
     r = rollout(act, "crumbs", np.stack([gathered, spread]), running_only=True)
     assert list(r.wipes) == [1, N + 1] and sizes == [2] + [1] * (N - 1)

@@ -21,12 +21,12 @@ class FakeTable:
     def __init__(self, blobs: int = 3, reach: float = 0.25):
         self.mask = np.zeros((64, 64), np.uint8)
         for k in range(blobs):
-            self.mask[10 + 15 * k: 14 + 15 * k, 20:30] = 255
+            self.mask[10 + 15 * k : 14 + 15 * k, 20:30] = 255
         self.reach = reach
         self.observed, self.proposed, self.sent, self.executed, self.avoided = 0, [], [], [], []
         self.stages_seen: list[str] = []
-        self.erases = True          # executed wipes clean what they cover
-        self.stop_next = 0          # the controller stops this many of the next executions
+        self.erases = True  # executed wipes clean what they cover
+        self.stop_next = 0  # the controller stops this many of the next executions
         self.refusal = "infeasible: out of reach"
 
     def observe(self):
@@ -56,11 +56,17 @@ class FakeTable:
         self.executed.append(plan)
         if self.erases:
             r, c = int(round(plan.y * 64)), int(round(plan.x * 64))
-            self.mask[max(r - 1, 0): r + 6, max(c - 1, 0): c + 12] = 0
+            self.mask[max(r - 1, 0) : r + 6, max(c - 1, 0) : c + 12] = 0
 
     def stages(self, **changes) -> Stages:
-        kw = dict(observe=self.observe, plan=self.plan, optimize=self.optimize, execute=self.execute,
-                  fallback=self.fallback, progress=lambda stage, *_: self.stages_seen.append(stage))
+        kw = dict(
+            observe=self.observe,
+            plan=self.plan,
+            optimize=self.optimize,
+            execute=self.execute,
+            fallback=self.fallback,
+            progress=lambda stage, *_: self.stages_seen.append(stage),
+        )
         return Stages(**{**kw, **changes})
 
 
@@ -84,8 +90,8 @@ def test_a_refused_wipe_is_retried_shortened_in_order_its_end_kept_first():
     full, *parts = table.sent[:4]
     assert [w.length for w in table.sent[:4]] == pytest.approx([0.2, 0.12, 0.12, 0.07])
     assert all(w.theta == full.theta for w in parts)
-    np.testing.assert_allclose(parts[0].ends()[1], full.ends()[1])   # the last 60 %: same end
-    np.testing.assert_allclose(parts[1].ends()[0], full.ends()[0])   # the first 60 %: same start
+    np.testing.assert_allclose(parts[0].ends()[1], full.ends()[1])  # the last 60 %: same end
+    np.testing.assert_allclose(parts[1].ends()[0], full.ends()[0])  # the first 60 %: same start
     np.testing.assert_allclose(parts[2].ends()[1], full.ends()[1])
     assert table.executed[0] == parts[2]
 
@@ -104,10 +110,13 @@ def test_a_wipe_whose_one_end_is_out_of_reach_runs_the_part_that_is_not(unreacha
         if np.any(np.linalg.norm(w.ends() - bad, axis=1) < 0.05):
             raise Refused("tool misses the wipe by 0.090 m")
         return w
+
     WipeLoop(Rules(task="spills", max_wipes=1, shorten_on_failure=(0.6, 0.35)), table.stages(optimize=optimize)).run()
     executed = table.executed[0]
     assert executed.length == pytest.approx(0.18)
-    np.testing.assert_allclose(executed.ends()[1 if unreachable == "start" else 0], wipe.ends()[1 if unreachable == "start" else 0])
+    np.testing.assert_allclose(
+        executed.ends()[1 if unreachable == "start" else 0], wipe.ends()[1 if unreachable == "start" else 0]
+    )
     assert len(table.sent) == (2 if unreachable == "start" else 3)
 
 
@@ -121,7 +130,7 @@ def test_a_wipe_refused_at_every_length_falls_back_to_the_heuristic():
 
 def test_without_the_fallback_a_refused_wipe_is_a_failure_and_nothing_moves():
     table = FakeTable(blobs=1, reach=0.15)
-    table.plan = lambda mask, task, avoid=(): Wipe(0.3, 0.2, 0.0, 0.5)   # a planner with nothing else to offer
+    table.plan = lambda mask, task, avoid=(): Wipe(0.3, 0.2, 0.0, 0.5)  # a planner with nothing else to offer
     out = run(table, fallback_heuristic=False, max_failed_wipes=2)
     assert table.executed == [] and out.wipes_used == 0
     assert out.status == "aborted" and "2 wipes failed in a row" in out.message
@@ -138,17 +147,19 @@ def test_a_refused_wipe_is_followed_by_the_planners_next_and_avoided_for_the_goa
         table.avoided.append(list(avoid))
         return next(proposals, None) or FakeTable.plan(table, mask, task, avoid)
 
-    def optimize(wipe):   # the first two proposals are refused at every length
+    def optimize(wipe):  # the first two proposals are refused at every length
         table.sent.append(wipe)
         if wipe.y == 0.1:
             raise Refused("tool misses the wipe by 0.050 m")
         return wipe
-    out = WipeLoop(Rules(task="spills", fallback_heuristic=False, replans=1),
-                   table.stages(plan=plan, optimize=optimize)).run()
+
+    out = WipeLoop(
+        Rules(task="spills", fallback_heuristic=False, replans=1), table.stages(plan=plan, optimize=optimize)
+    ).run()
     refused = [Wipe(0.1, 0.1, 0.0, 0.2), Wipe(0.5, 0.1, 0.0, 0.2)]
-    assert table.avoided[0] == [] and table.avoided[1] == refused[:1]   # the next, in the same round
+    assert table.avoided[0] == [] and table.avoided[1] == refused[:1]  # the next, in the same round
     assert out.refused == 1 and out.success
-    assert all(avoid == refused for avoid in table.avoided[2:])           # kept after wipes ran
+    assert all(avoid == refused for avoid in table.avoided[2:])  # kept after wipes ran
     assert len(table.executed) == 3 and all(w.y != 0.1 for w in table.executed)
 
 
@@ -227,9 +238,10 @@ def test_unknown_task_is_refused():
 
 # ---- crumbs: once gathered, the pile is pushed into the bin ---------------------------------------------------
 
+
 def gathered_pile() -> np.ndarray:
     mask = np.zeros((64, 64), np.uint8)
-    mask[30:34, 30:34] = 255   # at the centre: the clean criterion of crumbs holds
+    mask[30:34, 30:34] = 255  # at the centre: the clean criterion of crumbs holds
     return mask
 
 
@@ -238,17 +250,19 @@ PUSH = Wipe(0.5, 0.4, np.pi / 2, 0.6)
 
 def bin_planner(table: FakeTable, tasks: list[str]):
     """The fake planner: the policy's wipe for crumbs | spills, ``PUSH`` for the task bin."""
+
     def plan(mask, task, avoid=()):
         tasks.append(task)
         return PUSH if task == "bin" else FakeTable.plan(table, mask, task, avoid)
+
     return plan
 
 
 def test_gathered_crumbs_are_pushed_to_the_bin_until_the_table_is_clean():
     table, tasks = FakeTable(reach=1.0), []
     table.mask = gathered_pile()
-    pushes = iter([lambda m: np.roll(m, 12, axis=0), lambda m: m * 0])   # half way, then into the bin
-    second = Wipe(0.5, 0.6, np.pi / 2, 0.4)                               # the next push, from where the pile is
+    pushes = iter([lambda m: np.roll(m, 12, axis=0), lambda m: m * 0])  # half way, then into the bin
+    second = Wipe(0.5, 0.6, np.pi / 2, 0.4)  # the next push, from where the pile is
 
     def plan(mask, task, avoid=()):
         tasks.append(task)
@@ -257,6 +271,7 @@ def test_gathered_crumbs_are_pushed_to_the_bin_until_the_table_is_clean():
     def execute(plan):
         table.executed.append(plan)
         table.mask = next(pushes)(table.mask)
+
     out = WipeLoop(Rules(task="crumbs"), table.stages(plan=plan, execute=execute)).run()
     assert out.success and out.message == "crumbs: clean after 2 wipes"
     # the staging push took no pixel off the table: it is idle on that evidence, and avoided
@@ -272,6 +287,7 @@ def test_a_pile_with_no_push_toward_the_bin_is_gathered_on_by_the_policy():
         if task == "bin":
             raise NoWipe("planner: no reachable push brings the crumbs closer to the bin")
         return FakeTable.plan(table, mask, task, avoid)
+
     out = WipeLoop(Rules(task="crumbs", max_wipes=2), table.stages(plan=plan, info=infos.append)).run()
     assert tasks[:4] == ["bin", "crumbs", "bin", "crumbs"] and tasks.count("bin") == 2 and len(table.executed) == 2
     assert out.status == "unclean" and out.wipes_used == 2
@@ -281,7 +297,7 @@ def test_a_pile_with_no_push_toward_the_bin_is_gathered_on_by_the_policy():
 def test_crumbs_close_together_off_the_centre_go_to_the_bin():
     table, tasks = FakeTable(reach=1.0), []
     table.mask = np.zeros((64, 64), np.uint8)
-    table.mask[50:56, 8:14] = 255   # one tight pile near a corner: eq. (2) far from done
+    table.mask[50:56, 8:14] = 255  # one tight pile near a corner: eq. (2) far from done
     assert not mission.CleanCriterion().done("crumbs", table.mask, (1.0, 1.0))
     WipeLoop(Rules(task="crumbs", max_wipes=1), table.stages(plan=bin_planner(table, tasks))).run()
     assert tasks == ["bin"]
@@ -293,20 +309,25 @@ def test_crumbs_close_together_off_the_centre_go_to_the_bin():
 def test_crumbs_the_policy_brings_no_closer_go_to_the_bin_as_they_lie():
     table, tasks = FakeTable(reach=1.0), []
     corners = [np.zeros((64, 64), np.uint8) for _ in range(2)]
-    corners[0][2:6, 2:6] = corners[0][58:62, 58:62] = 255   # two piles far apart, on either diagonal:
-    corners[1][2:6, 58:62] = corners[1][58:62, 2:6] = 255   # the same eq. (2) error
+    corners[0][2:6, 2:6] = corners[0][58:62, 58:62] = 255  # two piles far apart, on either diagonal:
+    corners[1][2:6, 58:62] = corners[1][58:62, 2:6] = 255  # the same eq. (2) error
     table.mask = corners[0].copy()
 
-    def execute(plan):   # every gathering wipe moves the crumbs to the other diagonal
+    def execute(plan):  # every gathering wipe moves the crumbs to the other diagonal
         table.executed.append(plan)
         table.mask = corners[len(table.executed) % 2].copy()
-    WipeLoop(Rules(task="crumbs", max_wipes=6, gather_stall=4, idle_gain=0.0),
-             table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
-    assert tasks[:5] == ["crumbs"] * 4 + ["bin"] and set(tasks[5:]) == {"bin"}   # and stays there
+
+    WipeLoop(
+        Rules(task="crumbs", max_wipes=6, gather_stall=4, idle_gain=0.0),
+        table.stages(plan=bin_planner(table, tasks), execute=execute),
+    ).run()
+    assert tasks[:5] == ["crumbs"] * 4 + ["bin"] and set(tasks[5:]) == {"bin"}  # and stays there
     tasks.clear()
     table.mask = corners[0].copy()
-    WipeLoop(Rules(task="crumbs", max_wipes=6, gather_stall=0, idle_gain=0.0),
-             table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
+    WipeLoop(
+        Rules(task="crumbs", max_wipes=6, gather_stall=0, idle_gain=0.0),
+        table.stages(plan=bin_planner(table, tasks), execute=execute),
+    ).run()
     assert set(tasks) == {"crumbs"}
 
 
@@ -320,20 +341,21 @@ def test_without_push_to_bin_gathered_crumbs_are_done_at_once():
 def test_scattered_crumbs_are_gathered_before_the_bin_push():
     table, tasks = FakeTable(reach=1.0), []
     table.mask = gathered_pile()
-    table.mask[2:5, 2:6] = 255   # far from the centre: not gathered
+    table.mask[2:5, 2:6] = 255  # far from the centre: not gathered
     out = WipeLoop(Rules(task="crumbs", max_wipes=2), table.stages(plan=bin_planner(table, tasks))).run()
     assert tasks == ["crumbs", "bin"] and table.executed == [table.proposed[0], PUSH]
-    assert out.status == "unclean"   # the fake push erased nothing
+    assert out.status == "unclean"  # the fake push erased nothing
 
 
 def test_a_pile_pushed_apart_is_pushed_on():
     table, tasks = FakeTable(reach=1.0), []
     table.mask = gathered_pile()
 
-    def execute(plan):   # the push leaves half the crumbs behind and carries half to the far edge
+    def execute(plan):  # the push leaves half the crumbs behind and carries half to the far edge
         table.executed.append(plan)
         table.mask[:] = 0
         table.mask[30:32, 30:34] = table.mask[60:62, 30:34] = 255
+
     WipeLoop(Rules(task="crumbs", max_wipes=2), table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
     assert tasks[:2] == ["bin", "bin"] and set(tasks) == {"bin"}
 
@@ -342,11 +364,12 @@ def test_crumbs_that_no_longer_form_one_pile_are_gathered_again():
     table, tasks = FakeTable(reach=1.0), []
     table.mask = gathered_pile()
 
-    def execute(plan):   # the push scatters the pile to two opposite corners
+    def execute(plan):  # the push scatters the pile to two opposite corners
         table.executed.append(plan)
         if plan == PUSH:
             table.mask[:] = 0
             table.mask[0:2, 0:4] = table.mask[62:64, 60:64] = 255
+
     WipeLoop(Rules(task="crumbs", max_wipes=2), table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
     assert tasks == ["bin", "crumbs"]
 
@@ -354,28 +377,33 @@ def test_crumbs_that_no_longer_form_one_pile_are_gathered_again():
 def test_the_crumbs_left_after_the_pushes_took_most_are_pushed_as_they_lie():
     def tasks_after_a_push(**rules):
         table, tasks = FakeTable(reach=1.0), []
-        table.mask = gathered_pile()   # 16 px
+        table.mask = gathered_pile()  # 16 px
 
-        def execute(plan):   # 12 px into the bin, 4 left scattered in two corners
+        def execute(plan):  # 12 px into the bin, 4 left scattered in two corners
             table.executed.append(plan)
             if plan == PUSH:
                 table.mask[:] = 0
                 table.mask[0:1, 0:2] = table.mask[63:64, 62:64] = 255
-        WipeLoop(Rules(task="crumbs", max_wipes=3, **rules), table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
+
+        WipeLoop(
+            Rules(task="crumbs", max_wipes=3, **rules), table.stages(plan=bin_planner(table, tasks), execute=execute)
+        ).run()
         return tasks
-    assert set(tasks_after_a_push()) == {"bin"}                     # and stays in the bin phase
-    assert tasks_after_a_push(bin_progress=0.2)[:2] == ["bin", "crumbs"]   # 25 % left > 20 %: gathered again
+
+    assert set(tasks_after_a_push()) == {"bin"}  # and stays in the bin phase
+    assert tasks_after_a_push(bin_progress=0.2)[:2] == ["bin", "crumbs"]  # 25 % left > 20 %: gathered again
 
 
 # ---- a wipe that changed nothing is not planned again on the same evidence ----------------------
+
 
 def test_an_idle_wipe_proposed_again_gives_way_to_the_fallback():
     table = FakeTable(blobs=1, reach=1.0)
     table.erases = False
     out = run(table, max_wipes=2)
     policy = table.proposed[0]
-    assert table.proposed[1] == policy                   # the planner proposed it again ...
-    assert table.executed == [policy, FALLBACK]          # ... and it was not executed again
+    assert table.proposed[1] == policy  # the planner proposed it again ...
+    assert table.executed == [policy, FALLBACK]  # ... and it was not executed again
     assert out.wipes_used == 2
 
 
@@ -391,7 +419,7 @@ def test_perception_noise_within_unchanged_px_is_no_change():
     table = FakeTable(blobs=1, reach=1.0)
     flicker = iter(range(40, 64))
 
-    def execute(plan):   # nothing cleaned; one stray pixel appears
+    def execute(plan):  # nothing cleaned; one stray pixel appears
         table.executed.append(plan)
         table.mask[63, next(flicker)] = 255
 
@@ -404,7 +432,7 @@ def test_a_wipe_that_changed_the_mask_may_be_executed_again():
     table.plan = lambda mask, task, avoid=(): Wipe(0.3, 0.2, 0.0, 0.2)
     strips = iter(range(10, 14))
 
-    def execute(plan):   # each pass wipes one row of the blob
+    def execute(plan):  # each pass wipes one row of the blob
         table.executed.append(plan)
         table.mask[next(strips)] = 0
 
@@ -418,7 +446,7 @@ def test_the_idle_wipes_are_forgotten_once_the_evidence_changes(idle_gain):
     policy = Wipe(0.3, 0.2, 0.0, 0.2)
     table.plan = lambda mask, task, avoid=(): policy
 
-    def execute(plan):   # the policy's wipe does nothing; the fallback's cleans half the blob
+    def execute(plan):  # the policy's wipe does nothing; the fallback's cleans half the blob
         table.executed.append(plan)
         if plan == FALLBACK:
             table.mask[10:12] = 0
@@ -432,10 +460,11 @@ def test_idle_wipes_stay_avoided_while_the_dirt_only_moves():
     policy = Wipe(0.3, 0.2, 0.0, 0.2)
     table.plan = lambda mask, task, avoid=(): (table.avoided.append(list(avoid)), policy)[1]
 
-    def execute(plan):   # nothing cleaned; the fallback moves the blob 8 rows down
+    def execute(plan):  # nothing cleaned; the fallback moves the blob 8 rows down
         table.executed.append(plan)
         if plan == FALLBACK:
             table.mask = np.roll(table.mask, 8, axis=0)
+
     out = WipeLoop(Rules(task="spills", max_wipes=3, max_failed_wipes=1), table.stages(execute=execute)).run()
     assert table.executed == [policy, FALLBACK] and table.avoided[-1] == [policy, FALLBACK]
     assert out.skipped == 1 and "repeats a wipe that changed nothing" in out.message
@@ -452,28 +481,30 @@ def test_a_wipe_that_lowered_the_measure_by_less_than_idle_gain_is_idle_and_avoi
     def execute(plan):
         table.executed.append(plan)
         c = next(flicker)
-        table.mask[63, c:c + 6] = 255 - table.mask[63, c:c + 6]   # 6 pixels flicker
-        table.mask[10, 20 + len(table.executed)] = 0             # one dirty pixel wiped
+        table.mask[63, c : c + 6] = 255 - table.mask[63, c : c + 6]  # 6 pixels flicker
+        table.mask[10, 20 + len(table.executed)] = 0  # one dirty pixel wiped
+
     WipeLoop(Rules(task="spills", max_wipes=2, unchanged_px=2), table.stages(execute=execute)).run()
     assert table.executed == [policy, FALLBACK]
-    assert table.avoided[1] == [policy]                           # the planner is told to avoid it
+    assert table.avoided[1] == [policy]  # the planner is told to avoid it
     table = FakeTable(blobs=1, reach=1.0)
     table.plan = lambda mask, task, avoid=(): policy
     flicker = iter(range(0, 60, 6))
     WipeLoop(Rules(task="spills", max_wipes=2, unchanged_px=2, idle_gain=0.0), table.stages(execute=execute)).run()
-    assert table.executed == [policy, policy]                     # pixels alone: not idle
+    assert table.executed == [policy, policy]  # pixels alone: not idle
 
 
 def test_crumbs_wipes_are_idle_when_eq_2_does_not_fall():
     table, tasks = FakeTable(reach=1.0), []
     table.mask = np.zeros((64, 64), np.uint8)
-    table.mask[5:9, 5:9] = table.mask[55:59, 55:59] = 255    # two piles at opposite corners: not gathered
+    table.mask[5:9, 5:9] = table.mask[55:59, 55:59] = 255  # two piles at opposite corners: not gathered
     policy = Wipe(0.1, 0.1, np.pi / 4, 0.3)
     table.plan = lambda mask, task, avoid=(): (tasks.append(list(avoid)), policy)[1]
 
-    def execute(plan):   # the piles shift sideways: pixels change, eq. (2) does not fall
+    def execute(plan):  # the piles shift sideways: pixels change, eq. (2) does not fall
         table.executed.append(plan)
         table.mask = np.roll(table.mask, 1, axis=1)
+
     WipeLoop(Rules(task="crumbs", max_wipes=2, gather_stall=0), table.stages(execute=execute)).run()
     assert table.executed == [policy, FALLBACK] and tasks[1] == [policy]
 
@@ -485,8 +516,8 @@ def test_masks_and_wipes_compare_as_documented():
     assert changed_px(a, b) == 3 and changed_px(a, a) == 0
     w = Wipe(0.2, 0.2, 0.0, 0.3)
     assert same_wipe(w, Wipe(0.21, 0.21, 0.0, 0.3), 0.03)
-    assert not same_wipe(w, Wipe(0.2, 0.2, 0.3, 0.3), 0.03)       # the end swings 9 cm
-    assert not same_wipe(w, Wipe(0.2, 0.2, 0.0, 0.2), 0.03)       # 10 cm shorter
+    assert not same_wipe(w, Wipe(0.2, 0.2, 0.3, 0.3), 0.03)  # the end swings 9 cm
+    assert not same_wipe(w, Wipe(0.2, 0.2, 0.0, 0.2), 0.03)  # 10 cm shorter
     assert same_wipe(w, Wipe(0.5, 0.2, np.pi, 0.3), 0.03) is False  # the reverse stroke is another wipe
 
 
@@ -504,16 +535,17 @@ def test_a_refused_push_gives_way_to_the_planners_next_push_avoiding_it():
 
     def optimize(wipe):
         table.sent.append(wipe)
-        if wipe.x == refused.x:   # at every length
+        if wipe.x == refused.x:  # at every length
             raise Refused("tool misses the wipe by 0.036 m")
         return wipe
 
     def execute(plan):
         table.executed.append(plan)
         table.mask = table.mask * 0
+
     out = WipeLoop(Rules(task="crumbs"), table.stages(plan=plan, optimize=optimize, execute=execute)).run()
     assert out.success and table.executed == [other] and tasks == ["bin", "bin"]
-    assert table.avoided[1] == [refused]   # the next push was asked for avoiding the refused one
+    assert table.avoided[1] == [refused]  # the next push was asked for avoiding the refused one
     assert out.refused == 0 and out.wipes_used == 1
 
 
@@ -531,5 +563,6 @@ def test_when_no_push_is_left_after_a_refusal_the_policy_gathers_on():
         if wipe.x == PUSH.x and wipe.theta == PUSH.theta:
             raise Refused("tool misses the wipe by 0.036 m")
         return wipe
+
     out = WipeLoop(Rules(task="crumbs", max_wipes=1), table.stages(plan=plan, optimize=optimize)).run()
     assert tasks[:3] == ["bin", "bin", "crumbs"] and len(table.executed) == 1 and out.wipes_used == 1

@@ -16,19 +16,19 @@ import torch
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import MarkerArray
+
 from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanWipe
-
 from wipe_planner.bin_push import BinParams, next_push
 from wipe_planner.policy import cut_at_edge, read_policy, save_policy, swept_outline
+from wipe_planner.sac import Actor, Encoder
 from wipe_planner.selection import SelectionParams
+from wipe_ros2cli.rosenv import child_env
+from wipe_sim.env import inflate
 from wipe_sim.robot import urdf_path
 from wipe_trajopt.planner import Planner as TrajoptPlanner
 from wipe_trajopt.planner import obstacle_boxes
 from wipe_trajopt.reference import reachable
-from wipe_planner.sac import Actor, Encoder
-from wipe_ros2cli.rosenv import child_env
-from wipe_sim.env import inflate
 
 LOW, HIGH = [0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 2 * math.pi, 1.0]
 
@@ -36,8 +36,15 @@ LOW, HIGH = [0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 2 * math.pi, 1.0]
 def random_policy(path, seed: int):
     """An untrained (but deterministic) policy of the shipped format."""
     torch.manual_seed(seed)
-    meta = {"task": path.stem, "low": LOW, "high": HIGH, "latent_dim": 16, "encoder_channels": 8,
-            "hidden_dim": 32, "theta_margin": math.pi / 2}
+    meta = {
+        "task": path.stem,
+        "low": LOW,
+        "high": HIGH,
+        "latent_dim": 16,
+        "encoder_channels": 8,
+        "hidden_dim": 32,
+        "theta_margin": math.pi / 2,
+    }
     save_policy(path, Encoder(16, 8), Actor(16, 32, LOW, HIGH, math.pi / 2), meta)
 
 
@@ -58,8 +65,21 @@ def planner(tmp_path_factory):
     for seed, task in enumerate(("crumbs", "spills")):
         random_policy(policy_dir / task, seed)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "wipe_planner.node", "--ros-args", "-p", f"policy_dir:={policy_dir}",
-         "-p", "use_sim_time:=false"], env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-m",
+            "wipe_planner.node",
+            "--ros-args",
+            "-p",
+            f"policy_dir:={policy_dir}",
+            "-p",
+            "use_sim_time:=false",
+        ],
+        env=child_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node("test_planner_client", context=ctx)
@@ -100,14 +120,16 @@ def test_good_request_is_the_selection_on_the_inflated_mask_and_is_published(pla
     mask = blob_mask()
     resp = call(image(mask.tobytes()), "crumbs")
     assert resp.success, resp.message
-    deployed = read_policy(policy_dir / "crumbs", selection=SelectionParams())   # the node's defaults
+    deployed = read_policy(policy_dir / "crumbs", selection=SelectionParams())  # the node's defaults
     table_pose, table_size = (0.6, -0.5, 0.75, 0.0), (1.0, 1.0)
     geometry = TrajoptPlanner(urdf_path()).geo
 
-    def reaches(wipe):    # cut at the edge, 5 cm at least; no obstacles perceived: the table alone
+    def reaches(wipe):  # cut at the edge, 5 cm at least; no obstacles perceived: the table alone
         wipe = cut_at_edge(wipe, table_size)
-        return wipe[3] >= 0.05 and reachable(wipe, table_pose, table_size, obstacle_boxes([], table_pose, table_size),
-                                             geometry)
+        return wipe[3] >= 0.05 and reachable(
+            wipe, table_pose, table_size, obstacle_boxes([], table_pose, table_size), geometry
+        )
+
     expected = cut_at_edge(deployed.act(inflate(mask, 2), evidence=mask, feasible=reaches), (1.0, 1.0))
     got = (resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
     assert np.allclose(got, expected, atol=1e-5) and reaches(got)
@@ -136,7 +158,7 @@ def test_a_wipe_to_avoid_is_not_proposed_again(planner):
 
 def test_dirt_on_the_edge_gets_a_wipe_longer_than_min_length(planner):
     call, _, _, _, _ = planner
-    for rows, cols in ((slice(0, 3), slice(30, 36)), (slice(60, 64), slice(60, 64))):   # an edge strip, a corner
+    for rows, cols in ((slice(0, 3), slice(30, 36)), (slice(60, 64), slice(60, 64))):  # an edge strip, a corner
         mask = np.zeros((64, 64), np.uint8)
         mask[rows, cols] = 255
         resp = call(image(mask.tobytes()), "spills")
@@ -147,12 +169,13 @@ def test_dirt_on_the_edge_gets_a_wipe_longer_than_min_length(planner):
 def test_task_bin_is_the_next_reachable_push_of_the_pile(planner):
     call, _, _, _, _ = planner
     mask = np.zeros((64, 64), np.uint8)
-    mask[29:35, 29:35] = 255   # gathered at the centre, not in front of the bin's opening
+    mask[29:35, 29:35] = 255  # gathered at the centre, not in front of the bin's opening
     table_pose, table_size = (0.6, -0.5, 0.75, 0.0), (1.0, 1.0)
     geometry = TrajoptPlanner(urdf_path()).geo
 
-    def reaches(wipe):    # no obstacles perceived: the table alone
+    def reaches(wipe):  # no obstacles perceived: the table alone
         return reachable(wipe, table_pose, table_size, obstacle_boxes([], table_pose, table_size), geometry)
+
     resp = call(image(mask.tobytes()), "bin")
     expected, kind = next_push(mask, table_size, BinParams(lead=0.025), reach=reaches)
     assert resp.success and resp.message.startswith(f"bin ({kind})"), resp.message
@@ -160,17 +183,24 @@ def test_task_bin_is_the_next_reachable_push_of_the_pile(planner):
     assert np.allclose(got, expected, atol=1e-5) and reaches(got)
 
 
-@pytest.mark.parametrize("mask_msg, task, words", [
-    (image(blob_mask().tobytes(), encoding="rgb8"), "crumbs", "mono8"),
-    (image(bytes(32 * 32), height=32, width=32), "crumbs", "64x64"),
-    (image(b""), "spills", "4096 bytes"),
-    (Image(height=64, width=64, encoding="mono8", step=65, data=blob_mask().tobytes()), "crumbs", "step must be 64"),
-    (Image(height=64, width=64, encoding="mono8", step=0, data=blob_mask().tobytes()), "crumbs", "step must be 64"),
-    (image(blob_mask().tobytes()[:4000]), "spills", "4096 bytes"),
-    (image(blob_mask().tobytes()), "mop", "unknown task"),
-    (image(blob_mask().tobytes()), "", "unknown task"),
-    (image(bytes(4096)), "spills", "no dirty pixel"),
-])
+@pytest.mark.parametrize(
+    "mask_msg, task, words",
+    [
+        (image(blob_mask().tobytes(), encoding="rgb8"), "crumbs", "mono8"),
+        (image(bytes(32 * 32), height=32, width=32), "crumbs", "64x64"),
+        (image(b""), "spills", "4096 bytes"),
+        (
+            Image(height=64, width=64, encoding="mono8", step=65, data=blob_mask().tobytes()),
+            "crumbs",
+            "step must be 64",
+        ),
+        (Image(height=64, width=64, encoding="mono8", step=0, data=blob_mask().tobytes()), "crumbs", "step must be 64"),
+        (image(blob_mask().tobytes()[:4000]), "spills", "4096 bytes"),
+        (image(blob_mask().tobytes()), "mop", "unknown task"),
+        (image(blob_mask().tobytes()), "", "unknown task"),
+        (image(bytes(4096)), "spills", "no dirty pixel"),
+    ],
+)
 def test_bad_request_gets_a_clear_error_and_the_node_keeps_serving(planner, mask_msg, task, words):
     call, _, _, proc, _ = planner
     resp = call(mask_msg, task)

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from wipe_planner import train
-from wipe_planner.policy import POLICY_DIR, TASKS, Policy, check_mask, load_policy, read_policy, save_policy
+from wipe_planner.policy import POLICY_DIR, TASKS, check_mask, load_policy, read_policy, save_policy
 from wipe_planner.sac import SAC, SACConfig
 from wipe_sim.env import WipeEnv
 
@@ -26,10 +26,17 @@ def test_saved_policy_acts_as_the_trained_agent(tmp_path):
     torch.manual_seed(0)
     cfg = SACConfig(latent_dim=16, hidden_dim=32, encoder_channels=8)
     agent = SAC(cfg, LOW, HIGH)
-    meta = {"task": "crumbs", "low": LOW.tolist(), "high": HIGH.tolist(), "latent_dim": 16,
-            "encoder_channels": 8, "hidden_dim": 32, "theta_margin": cfg.theta_margin}
+    meta = {
+        "task": "crumbs",
+        "low": LOW.tolist(),
+        "high": HIGH.tolist(),
+        "latent_dim": 16,
+        "encoder_channels": 8,
+        "hidden_dim": 32,
+        "theta_margin": cfg.theta_margin,
+    }
     save_policy(tmp_path / "crumbs", agent.encoder, agent.actor, meta)
-    policy = read_policy(tmp_path / "crumbs.safetensors", None, explore_on_stall=False)   # the raw actor
+    policy = read_policy(tmp_path / "crumbs.safetensors", None, explore_on_stall=False)  # the raw actor
     masks = random_masks(8)
     assert np.allclose(policy.act_batch(masks), agent.act(masks, deterministic=True), atol=1e-6)
     assert np.allclose(policy.act(masks[3]), policy.act_batch(masks[3:4])[0])
@@ -37,11 +44,14 @@ def test_saved_policy_acts_as_the_trained_agent(tmp_path):
     assert load_policy("crumbs", tmp_path, None, False, selection=None).act(masks[0]) == policy.act(masks[0])
 
 
-@pytest.mark.parametrize("bad, words", [
-    (np.zeros((64, 64), np.float32), "uint8"),
-    (np.zeros((32, 32), np.uint8), "64x64"),
-    (np.zeros((2, 64, 64), np.uint8), "64x64"),
-])
+@pytest.mark.parametrize(
+    "bad, words",
+    [
+        (np.zeros((64, 64), np.float32), "uint8"),
+        (np.zeros((32, 32), np.uint8), "64x64"),
+        (np.zeros((2, 64, 64), np.uint8), "64x64"),
+    ],
+)
 def test_check_mask_rejects_bad_masks(bad, words):
     with pytest.raises(ValueError, match=words):
         check_mask(bad)
@@ -70,11 +80,26 @@ def test_shipped_policy_is_small_reproducible_and_wipes_inside_the_table(task):
 
 
 def tiny_config(tmp_path, **overrides) -> train.Config:
-    return train.Config(**{
-        "task": "spills", "seed": 3, "total_updates": 6, "num_envs": 8, "learning_starts": 32, "batch_size": 16,
-        "buffer_size": 512, "eval_every": 3, "eval_episodes": 4, "log_every": 2, "latent_dim": 16,
-        "hidden_dim": 32, "encoder_channels": 8, "run_dir": str(tmp_path / "runs"),
-        "export_dir": str(tmp_path / "export"), **overrides})
+    return train.Config(
+        **{
+            "task": "spills",
+            "seed": 3,
+            "total_updates": 6,
+            "num_envs": 8,
+            "learning_starts": 32,
+            "batch_size": 16,
+            "buffer_size": 512,
+            "eval_every": 3,
+            "eval_episodes": 4,
+            "log_every": 2,
+            "latent_dim": 16,
+            "hidden_dim": 32,
+            "encoder_channels": 8,
+            "run_dir": str(tmp_path / "runs"),
+            "export_dir": str(tmp_path / "export"),
+            **overrides,
+        }
+    )
 
 
 def test_training_run_writes_logs_checkpoints_and_is_reproducible(tmp_path):
@@ -84,6 +109,7 @@ def test_training_run_writes_logs_checkpoints_and_is_reproducible(tmp_path):
     torch.set_num_threads(threads)
     # the first update comes in the vector step that reaches learning_starts
     assert first["updates"] == 6 and first["env_steps"] == 32 + 5 * 8
+    assert second["best_update"] == first["best_update"]
     run = tmp_path / "a" / "runs" / "spills_seed3"
     rows = (run / "progress.csv").read_text().splitlines()
     assert rows[0].startswith("update,env_steps") and len(rows) == 1 + 3
@@ -95,20 +121,6 @@ def test_training_run_writes_logs_checkpoints_and_is_reproducible(tmp_path):
     assert meta["update"] == first["best_update"] and meta["config"]["seed"] == 3
     policy = load_policy("spills", tmp_path / "a" / "export")
     assert len(policy.act(random_masks(1)[0])) == 4
-
-
-def test_fine_tuning_starts_from_the_exported_policy_and_its_warmup_trains_only_the_critics(tmp_path):
-    threads = torch.get_num_threads()
-    train.train(tiny_config(tmp_path / "a"))
-    start = tmp_path / "a" / "export" / "spills"
-    tuned = train.train(tiny_config(tmp_path / "b", init_from=str(start), critic_warmup=6, shield=True, freeze_encoder=True))
-    torch.set_num_threads(threads)
-    assert tuned["initial_eval"]["eval_off_table"] == 0.0        # shielded evaluation of the start policy
-    before, after = read_policy(start), read_policy(tmp_path / "b" / "export" / "spills")
-    masks = random_masks(4)
-    assert np.array_equal(before.act_batch(masks), after.act_batch(masks))   # encoder and actor untouched
-    meta = json.loads((tmp_path / "b" / "export" / "spills.json").read_text())
-    assert "--init-from" in meta["command"] and "--shield True" in meta["command"]
 
 
 def test_cli_is_generated_from_the_config(capsys):
@@ -128,78 +140,6 @@ def test_command_line_reproduces_the_config():
     assert train.parse_args(command.split()[3:]) == cfg
 
 
-class PrefersX(torch.nn.Module):
-    """A stand-in critic: Q(z, a) = sign * (x of the wipe, scaled to [-1, 1])."""
-
-    def __init__(self, sign: float):
-        super().__init__()
-        self.sign = sign
-
-    def forward(self, z, features):
-        return self.sign * features[:, 0]
-
-
-def selecting_policy(tmp_path, critics, select_samples: int):
-    torch.manual_seed(0)
-    cfg = SACConfig(latent_dim=16, hidden_dim=32, encoder_channels=8)
-    agent = SAC(cfg, LOW, HIGH)
-    meta = {"task": "crumbs", "low": LOW.tolist(), "high": HIGH.tolist(), "latent_dim": 16, "encoder_channels": 8,
-            "hidden_dim": 32, "theta_margin": cfg.theta_margin, "select_samples": select_samples}
-    save_policy(tmp_path / "crumbs", agent.encoder, agent.actor, meta, (agent.qf1, agent.qf2))
-    policy = read_policy(tmp_path / "crumbs", None)
-    assert policy.select_samples == select_samples and policy.critics is not None   # read back from the file
-    mean = read_policy(tmp_path / "crumbs", None, explore_on_stall=False, select_samples=0)
-    policy.critics = critics
-    return policy, mean
-
-
-def test_critic_selection_takes_the_candidate_the_critics_rank_best(tmp_path):
-    masks = random_masks(6)
-    for sign in (1.0, -1.0):
-        policy, mean = selecting_policy(tmp_path, (PrefersX(sign), PrefersX(sign)), 32)
-        picked, at_mean = policy.act_batch(masks), mean.act_batch(masks)
-        assert np.all(sign * (picked[:, 0] - at_mean[:, 0]) > 0)   # the mean is a candidate, and is beaten
-        policy.reset()
-        assert np.array_equal(policy.act_batch(masks), picked)     # seeded: reproducible after reset
-
-
-def test_critic_selection_leaves_the_mean_out_on_a_stall(tmp_path):
-    """A critic that always ranks the mean first: picked while the mask changes, never on a stall."""
-    policy, mean = selecting_policy(tmp_path, None, 8)
-    at_mean = torch.as_tensor(mean.act_batch(random_masks(3))[:, 0])
-
-    class PrefersTheMean(torch.nn.Module):
-        def forward(self, z, features):
-            x = (features[:, 0] + 1.0) / 2.0   # back to metres (LOW = 0, HIGH = 1)
-            return -(x - at_mean.repeat_interleave(9)).abs()
-
-    policy.critics = (PrefersTheMean(), PrefersTheMean())
-    masks = random_masks(3)
-    np.testing.assert_allclose(policy.act_batch(masks), mean.act_batch(masks), atol=1e-6)
-    stalled = policy.act_batch(masks)
-    assert not np.any(np.isclose(stalled[:, 0], mean.act_batch(masks)[:, 0], atol=1e-6))
-    with pytest.raises(ValueError, match="critics"):
-        Policy(mean.encoder, mean.actor, mean.meta, select_samples=4)   # nothing to rank by
-
-
-def test_critics_only_training_keeps_the_actor_and_exports_the_critics(tmp_path):
-    threads = torch.get_num_threads()
-    train.train(tiny_config(tmp_path / "a"))
-    start = tmp_path / "a" / "export" / "spills"
-    train.train(tiny_config(tmp_path / "b", init_from=str(start), critic_warmup=100, freeze_encoder=True,
-                            autotune=False, init_alpha=1e-6, select_samples=4))
-    torch.set_num_threads(threads)
-    before = read_policy(start, None, explore_on_stall=False)
-    after = read_policy(tmp_path / "b" / "export" / "spills")
-    assert after.critics is not None and after.select_samples == 4
-    masks = random_masks(4)
-    plain = read_policy(tmp_path / "b" / "export" / "spills", None, explore_on_stall=False, select_samples=0)
-    assert np.array_equal(before.act_batch(masks), plain.act_batch(masks))   # encoder and actor untouched
-    torch.manual_seed(3)   # the run's seed: the critics it started from
-    fresh = SAC(SACConfig(latent_dim=16, hidden_dim=32, encoder_channels=8), LOW, HIGH)
-    assert not torch.allclose(after.critics[0].net[0].weight, fresh.qf1.net[0].weight)   # they learned
-
-
 def test_candidates_scored_as_executed_keep_the_pad_on_the_table():
     """With ``pad_half_width`` the selection's candidates are the wipes wipe_trajopt executes: the
     pad's width on the table (a wipe from an edge moved inside it), so the rollouts score the dirt
@@ -208,7 +148,7 @@ def test_candidates_scored_as_executed_keep_the_pad_on_the_table():
     from wipe_trajopt.reference import onto_table
 
     mask = np.zeros((64, 64), np.uint8)
-    mask[10:50, 60:64] = 255   # a strip of spill along the +x edge
+    mask[10:50, 60:64] = 255  # a strip of spill along the +x edge
     off = []
     for half in (0.0, 0.15):
         policy = load_policy("spills", selection=SelectionParams(pad_half_width=half))

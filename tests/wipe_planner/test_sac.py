@@ -37,8 +37,9 @@ def test_actor_actions_in_bounds_and_log_prob_is_the_tanh_change_of_variables():
     assert torch.all(a[:, 2] < 2 * math.pi) and torch.all(torch.isfinite(log_prob))
     # reference density: tanh then affine transform of the same Gaussian (no theta margin here)
     mu, log_std = actor(z)
-    ref = TransformedDistribution(Normal(mu, log_std.exp()), [TanhTransform(), AffineTransform(
-        actor.action_bias, actor.action_scale)])
+    ref = TransformedDistribution(
+        Normal(mu, log_std.exp()), [TanhTransform(), AffineTransform(actor.action_bias, actor.action_scale)]
+    )
     torch.manual_seed(1)
     a, log_prob, _ = actor.get_action(z)
     inner = (a[:, [0, 1, 3]] > 1e-3).all(1) & (a[:, [0, 1, 3]] < 1 - 1e-3).all(1)

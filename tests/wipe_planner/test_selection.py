@@ -9,11 +9,17 @@ import numpy as np
 import pytest
 import torch
 
-from wipe_planner.policy import Policy
+from wipe_planner.policy import Policy, reached_dirt
 from wipe_planner.sac import Actor, Encoder
-from wipe_planner.policy import reached_dirt
-from wipe_planner.selection import (SelectionParams, rollout_candidates, sample_particles, select, table_symmetries,
-                                    transform_masks, untransform_wipes)
+from wipe_planner.selection import (
+    SelectionParams,
+    rollout_candidates,
+    sample_particles,
+    select,
+    table_symmetries,
+    transform_masks,
+    untransform_wipes,
+)
 from wipe_sim.env import observe
 from wipe_sim.sde import SDEParams
 
@@ -39,9 +45,15 @@ def test_particles_are_sampled_inside_the_dirty_pixels_only():
 
 def test_spills_takes_the_candidate_that_wipes_the_dirt():
     mask = mask_of(np.random.default_rng(1).normal((0.5, 0.5), 0.03, (400, 2)))
-    candidates = np.array([[[0.2, 0.9, 0.0, 0.5],                  # over clean table
-                            [0.3, 0.5, 0.0, 0.4],                  # through the spill
-                            [0.5, 0.3, math.pi / 2, 0.1]]])        # short, touches its edge
+    candidates = np.array(
+        [
+            [
+                [0.2, 0.9, 0.0, 0.5],  # over clean table
+                [0.3, 0.5, 0.0, 0.4],  # through the spill
+                [0.5, 0.3, math.pi / 2, 0.1],
+            ]
+        ]
+    )  # short, touches its edge
     chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0))
     np.testing.assert_array_equal(chosen[0], candidates[0, 1])
 
@@ -55,13 +67,13 @@ def test_crumbs_takes_the_candidate_that_gathers_toward_the_centre():
 
 def test_a_candidate_that_may_push_dirt_off_is_never_taken():
     mask = mask_of(np.random.default_rng(3).normal((0.9, 0.5), 0.02, (300, 2)))
-    over = [0.7, 0.5, 0.0, 0.5]                 # pushes the spill over x = 1: no dirty pixel is left
-    partial = [0.85, 0.2, math.pi / 2, 0.3]     # along the edge direction, over part of it
+    over = [0.7, 0.5, 0.0, 0.5]  # pushes the spill over x = 1: no dirty pixel is left
+    partial = [0.85, 0.2, math.pi / 2, 0.3]  # along the edge direction, over part of it
     candidates = np.array([[over, partial]])
     rng = np.random.default_rng(0)
     pos, absent, share = sample_particles(mask[None], 4, rng, SPILLS)
     score, off, _, _ = rollout_candidates("spills", pos, absent, candidates, SPILLS, rng, share)
-    assert off[0, 0].all() and score[0, 0].mean() < score[0, 1].mean()     # the metric alone prefers it
+    assert off[0, 0].all() and score[0, 0].mean() < score[0, 1].mean()  # the metric alone prefers it
     chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0))
     np.testing.assert_array_equal(chosen[0], partial)
     only_unsafe = select("spills", mask[None], np.array([[over]]), SPILLS, np.random.default_rng(0))
@@ -81,8 +93,8 @@ def test_the_policy_selects_among_its_own_shielded_draws_reproducibly():
         np.testing.assert_array_equal(policy.act_batch(masks), first)
         policy.reset()
         candidates = policy.propose(masks)
-        assert candidates.shape == (3, 16, 4)          # 8 images of each mask x (the mean + 1 draw)
-        for b in range(3):   # the choice is one of the candidates drawn for that table
+        assert candidates.shape == (3, 16, 4)  # 8 images of each mask x (the mean + 1 draw)
+        for b in range(3):  # the choice is one of the candidates drawn for that table
             assert np.any(np.all(np.isclose(candidates[b], first[b]), axis=1)) or first[b, 3] == 0.0
     with pytest.raises(ValueError, match="rollouts"):
         SelectionParams(rollouts=0)
@@ -96,12 +108,13 @@ def test_with_a_feasibility_test_the_best_feasible_candidate_is_taken():
 
     def feasible(wipe):
         asked.append(tuple(wipe))
-        return wipe[0] != through[0]                 # the best one is out of reach, and so is its start
+        return wipe[0] != through[0]  # the best one is out of reach, and so is its start
+
     chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=feasible)
     np.testing.assert_array_equal(chosen[0], short)
-    assert [w[3] for w in asked] == pytest.approx([0.4, 0.28, 0.18, 0.2])   # best first, its segments, then on
+    assert [w[3] for w in asked] == pytest.approx([0.4, 0.28, 0.18, 0.2])  # best first, its segments, then on
     none = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=lambda w: False)
-    np.testing.assert_array_equal(none[0], through)   # nothing reachable: the best, for the loop to handle
+    np.testing.assert_array_equal(none[0], through)  # nothing reachable: the best, for the loop to handle
 
 
 def test_with_the_lookahead_a_reachable_candidate_outside_its_width_is_still_taken():
@@ -112,8 +125,16 @@ def test_with_the_lookahead_a_reachable_candidate_outside_its_width_is_still_tak
     through, short, clean = [0.3, 0.5, 0.0, 0.4], [0.5, 0.3, math.pi / 2, 0.2], [0.2, 0.9, 0.0, 0.5]
     candidates = np.array([[clean, through, short]])
     params = SelectionParams(lookahead=True, lookahead_width=1)
-    chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), params,
-                    propose=lambda masks: np.zeros((len(masks), 1, 4)), feasible=lambda w: w[0] != through[0])
+    chosen = select(
+        "spills",
+        mask[None],
+        candidates,
+        SPILLS,
+        np.random.default_rng(0),
+        params,
+        propose=lambda masks: np.zeros((len(masks), 1, 4)),
+        feasible=lambda w: w[0] != through[0],
+    )
     np.testing.assert_array_equal(chosen[0], short)
 
 
@@ -127,8 +148,9 @@ def test_a_wipe_on_a_symmetric_image_maps_back_to_the_same_wipe_of_the_mask(g):
     image = transform_masks(g, mask)
     wipes = np.column_stack([rng.uniform(0, 1, (50, 2)), rng.uniform(0, 2 * np.pi, 50), rng.uniform(0, 0.8, 50)])
     back = untransform_wipes(g, wipes, (1.0, 1.0))
-    assert np.array_equal(reached_dirt(wipes, np.repeat(image[None], 50, 0)),
-                          reached_dirt(back, np.repeat(mask[None], 50, 0)))
+    assert np.array_equal(
+        reached_dirt(wipes, np.repeat(image[None], 50, 0)), reached_dirt(back, np.repeat(mask[None], 50, 0))
+    )
     assert len(table_symmetries((1.0, 1.0))) == 8 and len(table_symmetries((1.2, 0.8))) == 4
 
 
@@ -137,10 +159,11 @@ def test_a_better_wipe_out_of_reach_gives_its_first_reachable_segment():
     long_through, clean = [0.25, 0.5, 0.0, 0.6], [0.2, 0.9, 0.0, 0.5]
     candidates = np.array([[clean, long_through]])
 
-    def feasible(wipe):      # only wipes up to 0.45 m reach
+    def feasible(wipe):  # only wipes up to 0.45 m reach
         return wipe[3] <= 0.45
+
     chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=feasible)
-    np.testing.assert_allclose(chosen[0], [0.25, 0.5, 0.0, 0.7 * 0.6])     # the segment, not the idle wipe
+    np.testing.assert_allclose(chosen[0], [0.25, 0.5, 0.0, 0.7 * 0.6])  # the segment, not the idle wipe
 
 
 def test_with_drive_times_the_wipe_that_cleans_fastest_is_taken():
@@ -154,8 +177,17 @@ def test_with_drive_times_the_wipe_that_cleans_fastest_is_taken():
     params = SelectionParams(wipe_overhead=20.0)
 
     def chosen(drive):
-        return select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), params,
-                      feasible=lambda w: True, drive=drive)[0]
+        return select(
+            "spills",
+            mask[None],
+            candidates,
+            SPILLS,
+            np.random.default_rng(0),
+            params,
+            feasible=lambda w: True,
+            drive=drive,
+        )[0]
+
     np.testing.assert_array_equal(chosen(None), big)
     np.testing.assert_array_equal(chosen(lambda w: 60.0 if w[1] > 0.5 else 0.0), small)
     np.testing.assert_array_equal(chosen(lambda w: 5.0), big)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 import torch
@@ -44,9 +42,9 @@ def case(request):
 
 def test_the_shipped_actor_needs_fewer_wipes_than_the_centre_baseline_and_a_random_one_does_not(case):
     task, scenes, centre = case
-    actor = load_policy(task, selection=None)                      # the network's own wipes, shielded
+    actor = load_policy(task, selection=None)  # the network's own wipes, shielded
     assert mean_wipes(actor.act_batch, task, scenes) < centre
-    assert mean_wipes(untrained(task).act_batch, task, scenes) >= centre   # the test can fail
+    assert mean_wipes(untrained(task).act_batch, task, scenes) >= centre  # the test can fail
 
 
 def test_the_deployed_planner_needs_fewer_wipes_than_the_centre_baseline(case):

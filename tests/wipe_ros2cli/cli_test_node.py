@@ -17,6 +17,7 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
+
 from wipe_msgs.action import WipeTable
 from wipe_msgs.srv import PlanWipe
 
@@ -41,8 +42,14 @@ class CliTestNode(Node):
         self.create_timer(0.2, self.publish_mask)
         self.create_subscription(Twist, "/cli_test/cmd", self.on_cmd, 10)
         self.create_service(PlanWipe, "/cli_test/plan_wipe", self.plan_wipe)
-        ActionServer(self, WipeTable, "/cli_test/wipe_table", self.wipe_table,
-                     goal_callback=self.accept_goal, cancel_callback=lambda _: CancelResponse.ACCEPT)
+        ActionServer(
+            self,
+            WipeTable,
+            "/cli_test/wipe_table",
+            self.wipe_table,
+            goal_callback=self.accept_goal,
+            cancel_callback=lambda _: CancelResponse.ACCEPT,
+        )
 
     def publish_chatter(self):
         self.count += 1
@@ -51,7 +58,7 @@ class CliTestNode(Node):
     def publish_mask(self):
         data = bytearray(MASK_SIZE * MASK_SIZE)
         for r in DIRTY_ROWS:
-            data[r * MASK_SIZE + DIRTY_COLS.start:r * MASK_SIZE + DIRTY_COLS.stop] = b"\xff" * len(DIRTY_COLS)
+            data[r * MASK_SIZE + DIRTY_COLS.start : r * MASK_SIZE + DIRTY_COLS.stop] = b"\xff" * len(DIRTY_COLS)
         msg = Image(height=MASK_SIZE, width=MASK_SIZE, encoding="mono8", step=MASK_SIZE, data=bytes(data))
         msg.header.frame_id = "table"
         self.mask_pub.publish(msg)
@@ -61,10 +68,13 @@ class CliTestNode(Node):
 
     def plan_wipe(self, request, response):
         mask = request.mask
-        if (mask.width, mask.height, mask.encoding) != (MASK_SIZE, MASK_SIZE, "mono8") or \
-                len(mask.data) != MASK_SIZE * MASK_SIZE:
+        if (mask.width, mask.height, mask.encoding) != (MASK_SIZE, MASK_SIZE, "mono8") or len(
+            mask.data
+        ) != MASK_SIZE * MASK_SIZE:
             response.success = False
-            response.message = f"mask must be {MASK_SIZE}x{MASK_SIZE} mono8, got {mask.width}x{mask.height} {mask.encoding!r}"
+            response.message = (
+                f"mask must be {MASK_SIZE}x{MASK_SIZE} mono8, got {mask.width}x{mask.height} {mask.encoding!r}"
+            )
             return response
         if request.task not in ("crumbs", "spills"):
             response.success = False
@@ -93,8 +103,9 @@ class CliTestNode(Node):
             handle.publish_feedback(feedback)
             time.sleep(0.05)
         handle.succeed()
-        return WipeTable.Result(success=True, message=f"wiped for {handle.request.task}", wipes_used=n,
-                                final_metric=0.25)
+        return WipeTable.Result(
+            success=True, message=f"wiped for {handle.request.task}", wipes_used=n, final_metric=0.25
+        )
 
 
 def main():

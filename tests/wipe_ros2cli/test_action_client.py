@@ -11,8 +11,8 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 from rclpy.action import ActionClient, ActionServer  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
-from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
 
+from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
 from wipe_ros2cli.action_client import LockedActionClient  # noqa: E402
 
 

@@ -29,13 +29,13 @@ def test_callbacks_run_while_another_one_blocks_and_none_is_lost():
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     try:
-        time.sleep(0.5)   # the blocker holds one worker from its first tick on
+        time.sleep(0.5)  # the blocker holds one worker from its first tick on
         for k in range(50):
             pub.publish(Int32(data=k))
             time.sleep(0.005)
         time.sleep(0.5)
-        assert not release.is_set() and len(ticks) > 20     # the other timer kept ticking
-        assert sorted(received) == list(range(50))           # every message, once
+        assert not release.is_set() and len(ticks) > 20  # the other timer kept ticking
+        assert sorted(received) == list(range(50))  # every message, once
     finally:
         release.set()
         executor.shutdown()

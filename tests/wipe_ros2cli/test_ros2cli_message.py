@@ -32,8 +32,16 @@ def every_message_class():
 def test_every_installed_type_survives_echo_then_pub():
     classes = list(every_message_class())
     packages = {type_name(c).split("/")[0] for c in classes}
-    assert {"std_msgs", "geometry_msgs", "sensor_msgs", "nav_msgs", "trajectory_msgs", "visualization_msgs",
-            "builtin_interfaces", "wipe_msgs"} <= packages
+    assert {
+        "std_msgs",
+        "geometry_msgs",
+        "sensor_msgs",
+        "nav_msgs",
+        "trajectory_msgs",
+        "visualization_msgs",
+        "builtin_interfaces",
+        "wipe_msgs",
+    } <= packages
     for cls in classes:
         msg = sample(cls)
         text = to_yaml(to_data(msg, truncate_length=None))
@@ -46,7 +54,8 @@ def test_output_follows_ros2cli():
     from std_msgs.msg import String
 
     assert to_yaml(to_data(Twist())) == (
-        "linear:\n  x: 0.0\n  y: 0.0\n  z: 0.0\nangular:\n  x: 0.0\n  y: 0.0\n  z: 0.0\n")
+        "linear:\n  x: 0.0\n  y: 0.0\n  z: 0.0\nangular:\n  x: 0.0\n  y: 0.0\n  z: 0.0\n"
+    )
     assert to_yaml(to_data(String(data=""))) == "data: ''\n"
     assert to_yaml(to_data(String(data="1.0"))) == "data: '1.0'\n"  # quoted: it is not a float
     assert to_yaml(1e-300) == "1.0e-300\n" and to_yaml(float("nan")) == ".nan\n"
@@ -73,14 +82,18 @@ def test_arrays_bytes_and_bounds():
     from visualization_msgs.msg import Marker
 
     assert from_data(ByteMultiArray, {"data": [0, 255]}).data == [b"\x00", b"\xff"]
-    assert from_data(ParameterValue, parse_yaml("{byte_array_value: !!binary AP8=}")).byte_array_value == [b"\x00", b"\xff"]
+    assert from_data(ParameterValue, parse_yaml("{byte_array_value: !!binary AP8=}")).byte_array_value == [
+        b"\x00",
+        b"\xff",
+    ]
     marker = from_data(Marker, {"points": [{"x": 1}, {"y": 2.5}], "colors": [{"r": 1.0, "a": 1}]})
     assert [(p.x, p.y) for p in marker.points] == [(1.0, 0.0), (0.0, 2.5)] and marker.colors[0].a == 1.0
     assert np.allclose(from_data(SolidPrimitive, {"dimensions": [1, 2, 3]}).dimensions, [1, 2, 3])
     for data, message in (
-            ({"dimensions": [1, 2, 3, 4]}, "expected at most 3 elements"),
-            ({"dimensions": 1}, "expected a list"),
-            ({"dimensions": ["a"]}, "field 'dimensions[0]': expected a number")):
+        ({"dimensions": [1, 2, 3, 4]}, "expected at most 3 elements"),
+        ({"dimensions": 1}, "expected a list"),
+        ({"dimensions": ["a"]}, "field 'dimensions[0]': expected a number"),
+    ):
         with pytest.raises(CliError, match=message.replace("[", r"\[")):
             from_data(SolidPrimitive, data)
     with pytest.raises(CliError, match="expected exactly 36 elements"):
@@ -96,8 +109,13 @@ def test_scalar_checks():
 
     assert from_data(Int8, {"data": -128}).data == -128 and from_data(Int8, {"data": 3.0}).data == 3
     assert from_data(UInt64, {"data": 2**64 - 1}).data == 2**64 - 1
-    for cls, value, message in ((Int8, 128, r"in \[-128, 127\]"), (UInt64, -1, "in \\[0, "),
-                                (Int8, 1.5, "an integer"), (Int8, True, "a number"), (Bool, "yes", "true or false")):
+    for cls, value, message in (
+        (Int8, 128, r"in \[-128, 127\]"),
+        (UInt64, -1, "in \\[0, "),
+        (Int8, 1.5, "an integer"),
+        (Int8, True, "a number"),
+        (Bool, "yes", "true or false"),
+    ):
         with pytest.raises(CliError, match=message):
             from_data(cls, {"data": value})
 
@@ -140,9 +158,13 @@ def test_type_names():
     assert split_type_name("std_msgs/String", "msg") == ("std_msgs", "msg", "String")
     assert type_name(load_type("std_msgs/String", "msg")) == "std_msgs/msg/String"
     assert type_name(load_type("wipe_msgs/WipeTable")) == "wipe_msgs/action/WipeTable"  # first kind that exists
-    for name, kind, message in (("std_msgs", "msg", "invalid type name"), ("std_msgs/msgs/String", None, "invalid"),
-                                ("std_msgs/msg/Nope", "msg", "unknown msg type"), ("nopkg/msg/X", "msg", "unknown msg"),
-                                ("std_srvs/srv/Trigger", "msg", "is a srv type, but a msg type is needed")):
+    for name, kind, message in (
+        ("std_msgs", "msg", "invalid type name"),
+        ("std_msgs/msgs/String", None, "invalid"),
+        ("std_msgs/msg/Nope", "msg", "unknown msg type"),
+        ("nopkg/msg/X", "msg", "unknown msg"),
+        ("std_srvs/srv/Trigger", "msg", "is a srv type, but a msg type is needed"),
+    ):
         with pytest.raises(CliError, match=message):
             load_type(name, kind)
 
@@ -153,5 +175,7 @@ def test_definition_text_options():
     assert "\t\tfloat64 w 1" in full.splitlines()  # nested two levels, default value kept
     assert not any(line.startswith("\t") and "#" in line for line in full.splitlines())  # nested comments dropped
     assert "#" not in definition_text("geometry_msgs/msg/PoseStamped", no_comments=True)
-    assert any(line.startswith("\t") and "#" in line
-               for line in definition_text("sensor_msgs/msg/CameraInfo", all_comments=True).splitlines())
+    assert any(
+        line.startswith("\t") and "#" in line
+        for line in definition_text("sensor_msgs/msg/CameraInfo", all_comments=True).splitlines()
+    )

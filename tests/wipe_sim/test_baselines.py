@@ -39,30 +39,30 @@ def test_center_baseline_wipes_to_the_centre_rotating_by_a_quarter_pi():
     np.testing.assert_allclose(np.diff(np.unwrap(thetas)), math.pi / 4, atol=1e-12)
     for a in actions:
         np.testing.assert_allclose(_end(a), CENTRE, atol=1e-9)
-        assert min(a[0], a[1]) >= 0.01 - 1e-9 and max(a[0], a[1]) <= 0.99 + 1e-9   # starts at the edge
+        assert min(a[0], a[1]) >= 0.01 - 1e-9 and max(a[0], a[1]) <= 0.99 + 1e-9  # starts at the edge
     assert actions[0][3] == pytest.approx(0.49)
     pol.reset()
     assert pol.act(None) == actions[0]
 
 
 def test_covariance_baseline_wipes_along_the_principal_axis_toward_the_centre():
-    line = _mask(*[(40, c) for c in range(5, 25)])              # along x, left of the centre
+    line = _mask(*[(40, c) for c in range(5, 25)])  # along x, left of the centre
     x, y, th, ell = CovarianceBaseline().act(line)
-    assert math.cos(th) == pytest.approx(1.0, abs=1e-9)          # +x: toward the centre
+    assert math.cos(th) == pytest.approx(1.0, abs=1e-9)  # +x: toward the centre
     pts = dirty_points(line, P)
     assert x < pts[:, 0].min() and _end((x, y, th, ell))[0] > pts[:, 0].max() - 0.05
 
 
 def test_greedy_starts_behind_the_farthest_dirt_and_ends_at_the_centre():
-    mask = _mask((32, 40), (5, 60), (30, 30))                    # (5, 60) is the farthest
+    mask = _mask((32, 40), (5, 60), (30, 30))  # (5, 60) is the farthest
     x, y, th, ell = GreedyBaseline().act(mask)
     far = dirty_points(_mask((5, 60)), P)[0]
     d = np.array([math.cos(th), math.sin(th)])
     np.testing.assert_allclose(d, (CENTRE - far) / np.linalg.norm(CENTRE - far), atol=1e-9)
     np.testing.assert_allclose(_end((x, y, th, ell)), CENTRE, atol=1e-9)
-    assert np.dot(far - (x, y), d) >= -P.wiper_along / 2        # the farthest dirt is not behind the wiper
+    assert np.dot(far - (x, y), d) >= -P.wiper_along / 2  # the farthest dirt is not behind the wiper
     # Once the dirt is gathered within 20 cm of the centre, the wipe runs 20 cm past it.
-    near = _mask((32, 40), (38, 38))                             # (38, 38) is the farther, 14 cm out
+    near = _mask((32, 40), (38, 38))  # (38, 38) is the farther, 14 cm out
     x, y, th, ell = GreedyBaseline().act(near)
     far = dirty_points(_mask((38, 38)), P)[0]
     assert ell == pytest.approx(np.linalg.norm(CENTRE - far) + P.wiper_along / 2 + 0.2)
@@ -106,4 +106,4 @@ def test_greedy_beats_the_centre_baseline_and_nothing_leaves_the_table(task):
     greedy, greedy_off = _rollouts(task, GreedyBaseline)
     assert not centre_off.any() and not greedy_off.any()
     assert np.median(greedy) < np.median(centre)
-    assert (greedy <= 20).mean() >= 0.95                         # the heuristic finishes within N
+    assert (greedy <= 20).mean() >= 0.95  # the heuristic finishes within N

@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from wipe_sim.env import (EnvConfig, WipeEnv, WipeVectorEnv, crumbs_error, dirty_pixels, inflate,
-                          observe)
+from wipe_sim.env import EnvConfig, WipeEnv, WipeVectorEnv, crumbs_error, dirty_pixels, inflate, observe
 from wipe_sim.sde import SDEParams
 
 P = SDEParams()
@@ -32,7 +31,7 @@ def test_inflate_grows_each_dirty_pixel_by_two():
     mask[30, 30] = 255
     big = inflate(mask, px=2)
     assert big[30, 32] == big[28, 30] == 255 and big[30, 33] == 0 and big[32, 32] == 0
-    assert mask.sum() == 255                                   # the input is not modified
+    assert mask.sum() == 255  # the input is not modified
     assert np.array_equal(inflate(mask, px=0), mask)
     assert inflate(np.stack([mask, mask]), 1).shape == (2, 64, 64)
 
@@ -40,11 +39,11 @@ def test_inflate_grows_each_dirty_pixel_by_two():
 def test_crumbs_error_reading_of_eq2():
     centre = np.array([0.5, 0.5])
     ring = centre + np.sqrt(0.02) * np.column_stack([np.cos(np.arange(100)), np.sin(np.arange(100))])
-    assert crumbs_error(ring, np.zeros(100, bool), P) == pytest.approx(0.02)   # RMS radius 14.1 cm
+    assert crumbs_error(ring, np.zeros(100, bool), P) == pytest.approx(0.02)  # RMS radius 14.1 cm
     assert crumbs_error(np.tile(centre, (10, 1)), np.zeros(10, bool), P) == pytest.approx(0.0)
 
 
-@pytest.mark.filterwarnings("ignore:.*symmetric and normalized")     # A is the paper's box, not [-1, 1]
+@pytest.mark.filterwarnings("ignore:.*symmetric and normalized")  # A is the paper's box, not [-1, 1]
 def test_registered_and_passes_the_gymnasium_checker():
     env = gym.make("wipe_sim.env:WipeCrumbs-v0")
     obs, info = env.reset(seed=0)
@@ -63,7 +62,7 @@ def test_reset_from_given_particles_and_seeded_determinism():
     assert np.array_equal(obs[0], observe(pos, np.zeros(1000, bool), P))
     assert info["metric"] == pytest.approx(crumbs_error(pos, np.zeros(1000, bool), P)) and info["wipes"] == 0
     half = pos.copy()
-    half[:400] = np.nan                                   # NaN rows: absent particles
+    half[:400] = np.nan  # NaN rows: absent particles
     obs, info = env.reset(options={"particles": half})
     assert np.array_equal(obs[0], observe(pos[400:], np.zeros(600, bool), P)) and env.absorbed[:400].all()
     assert info["metric"] == pytest.approx(crumbs_error(pos[400:], np.zeros(600, bool), P))
@@ -73,7 +72,7 @@ def test_reset_from_given_particles_and_seeded_determinism():
         with pytest.raises(ValueError, match="finite"):
             env.reset(options={"particles": broken})
     broken = pos.copy()
-    broken[3, 1] = np.nan                                  # half a row missing is an error, not an absence
+    broken[3, 1] = np.nan  # half a row missing is an error, not an absence
     with pytest.raises(ValueError, match="finite"):
         env.reset(options={"particles": broken})
     with pytest.raises(ValueError, match="finite"):
@@ -104,7 +103,7 @@ def test_spills_reward_termination_and_off_table_penalty():
     spill = np.random.default_rng(1).uniform((0.45, 0.45), (0.55, 0.55), (1000, 2))
     _, info = env.reset(options={"particles": spill})
     dirty = info["metric"]
-    _, reward, terminated, _, info = env.step(np.array([0.4, 0.5, 0.0, 0.3]))    # absorbs all (λ = 100)
+    _, reward, terminated, _, info = env.step(np.array([0.4, 0.5, 0.0, 0.3]))  # absorbs all (λ = 100)
     assert terminated and info["metric"] == 0 and reward == pytest.approx(0.01 * dirty)
     # Pushing dirt over the edge x = w̄ costs μ at every wipe while it lies there.
     edge = np.column_stack([np.full(1000, 0.97), np.linspace(0.4, 0.6, 1000)])
@@ -150,7 +149,7 @@ def test_vector_env_batches_and_autoresets_in_the_same_step():
     assert not (term | trunc).any() and "final_obs" not in info and np.array_equal(obs1, obs)
     obs2, rew, term, trunc, info = env.step(actions)
     assert trunc.all() and np.array_equal(info["final_obs"], obs1) and np.all(info["final_wipes"] == 2)
-    assert np.all(info["wipes"] == 0) and not np.array_equal(obs2, obs1)       # new episodes
+    assert np.all(info["wipes"] == 0) and not np.array_equal(obs2, obs1)  # new episodes
     assert env.observation_space.shape == (B, 1, 64, 64) and env.action_space.shape == (B, 4)
     again = WipeVectorEnv("spills", num_envs=B, seed=0, config=EnvConfig(task="spills", max_wipes=2))
     assert np.array_equal(again.reset()[0], obs)
@@ -158,6 +157,7 @@ def test_vector_env_batches_and_autoresets_in_the_same_step():
 
 def test_scenes_start_on_the_table_and_differ_by_kind():
     from wipe_sim.scenes import sample_scenes
+
     rng = np.random.default_rng(0)
     gauss, mix = sample_scenes("gaussian", rng, 50, 500), sample_scenes("mixture", rng, 50, 500)
     assert gauss.shape == mix.shape == (50, 500, 2)

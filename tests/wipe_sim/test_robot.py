@@ -41,8 +41,7 @@ def random_configurations(n: int, seed: int = 0) -> np.ndarray:
 def test_joint_order_is_the_shared_state(bullet, pinocchio_model):
     _, _, joints, links = bullet
     model, _ = pinocchio_model
-    movable = [name for name, _ in sorted(joints.items(), key=lambda kv: kv[1])
-               if name in robot.JOINT_NAMES]
+    movable = [name for name, _ in sorted(joints.items(), key=lambda kv: kv[1]) if name in robot.JOINT_NAMES]
     assert tuple(movable) == robot.JOINT_NAMES
     assert tuple(model.names[1:]) == robot.JOINT_NAMES and model.nq == 10
     for link in ("base_link", "flange", "wiper", "camera_link", "camera_optical_frame", "lidar_link"):
@@ -71,9 +70,11 @@ def test_mount_transforms_match_pinocchio(pinocchio_model):
     pin.framesForwardKinematics(model, data, q)
     pose = lambda f: data.oMf[model.getFrameId(f)].homogeneous  # noqa: E731
     np.testing.assert_allclose(pose(robot.BASE_LINK), robot.T_world_base(*q[:3]), atol=1e-9)
-    for parent, child, T in ((robot.BASE_LINK, robot.CAMERA_OPTICAL_FRAME, robot.T_base_camera_optical),
-                             (robot.BASE_LINK, robot.LIDAR_LINK, robot.T_base_lidar),
-                             (robot.FLANGE_LINK, robot.WIPER_LINK, robot.T_flange_wiper)):
+    for parent, child, T in (
+        (robot.BASE_LINK, robot.CAMERA_OPTICAL_FRAME, robot.T_base_camera_optical),
+        (robot.BASE_LINK, robot.LIDAR_LINK, robot.T_base_lidar),
+        (robot.FLANGE_LINK, robot.WIPER_LINK, robot.T_flange_wiper),
+    ):
         np.testing.assert_allclose(np.linalg.inv(pose(parent)) @ pose(child), T, atol=1e-9)
     with pytest.raises(ValueError):
         robot.fixed_transform(robot.BASE_LINK, robot.WIPER_LINK)  # through moving joints

@@ -22,7 +22,7 @@ def test_every_family_starts_on_the_table_and_is_reproducible(kind):
         assert counts.min() >= SPARSE_COUNT[0] and counts.max() <= SPARSE_COUNT[1]
     else:
         assert counts.min() >= 50 and counts.max() <= 2000 and counts.max() > 4 * counts.min()
-    assert present[:, 0].all() and not np.any(present[:, 1:] & ~present[:, :-1])   # padding at the end
+    assert present[:, 0].all() and not np.any(present[:, 1:] & ~present[:, :-1])  # padding at the end
 
 
 def test_held_out_families_are_not_trained_on():
@@ -43,10 +43,12 @@ def test_shapes_differ_as_named():
     # a single streak is long and thin: its smallest principal spread is far below its largest
     single = [s for s in streaks if _second_moments(s)[0] < 1e-3]
     assert len(single) > 20
+
     # an arc or ring is hollow: few particles near its centre of mass, relative to its RMS radius
     def core(points):
         d = np.linalg.norm(points - points.mean(0), axis=1)
-        return np.mean(d < 0.3 * np.sqrt(np.mean(d ** 2)))
+        return np.mean(d < 0.3 * np.sqrt(np.mean(d**2)))
+
     hollow = np.mean([core(r) for r in rings])
     assert hollow < 0.5 * np.mean([core(g) for g in sample_scenes("gaussian", rng, 200, 400)])
     # edge clusters hug an edge: most particles within 10 cm of one

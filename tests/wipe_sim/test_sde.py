@@ -7,10 +7,18 @@ import numpy as np
 import pytest
 from scipy.stats import chisquare, ks_2samp
 
-from wipe_sim.sde import (SDEParams, n_steps, off_table, on_table, simulate_wipe_batch,
-                          simulate_wipe_reference, wipe_duration, wiper_rect)
+from wipe_sim.sde import (
+    SDEParams,
+    n_steps,
+    off_table,
+    on_table,
+    simulate_wipe_batch,
+    simulate_wipe_reference,
+    wipe_duration,
+    wiper_rect,
+)
 
-P_LEVEL = 1e-3          # two-sample tests: reject "same distribution" below this p-value
+P_LEVEL = 1e-3  # two-sample tests: reject "same distribution" below this p-value
 
 
 def _blob(n=200, seed=0, centre=(0.5, 0.5), std=0.08):
@@ -51,9 +59,9 @@ def test_mass_conserved_and_only_swept_particles_move(sim):
     else:
         pos_in, ab_in = pos[None].copy(), np.zeros((1, len(pos)), bool)
         new, ab = simulate_wipe_batch(pos_in, ab_in, np.array([action]), p, rng)
-        assert np.array_equal(pos_in[0], pos) and not ab_in.any()                # inputs not modified
+        assert np.array_equal(pos_in[0], pos) and not ab_in.any()  # inputs not modified
         new, ab = new[0], ab[0]
-    assert new.shape == pos.shape and np.all(np.isfinite(new))          # no particle created or lost
+    assert new.shape == pos.shape and np.all(np.isfinite(new))  # no particle created or lost
     moved = np.any(new != pos, axis=1)
     swept = _swept(pos, action, p)
     assert not np.any(moved & ~swept) and not np.any(ab & ~swept)
@@ -76,8 +84,13 @@ def test_noise_free_pushing_matches_reference_exactly():
     p = SDEParams(alpha=0.0, lam=0.0)
     pos = np.random.default_rng(1).uniform(0, 1, (3000, 2))
     actions = np.array([[0.2, 0.5, 0.0, 0.6], [0.7, 0.2, 2.0, 0.9], [0.5, 0.5, 4.0, 0.33], [0.95, 0.5, 0.1, 0.2]])
-    batch, _ = simulate_wipe_batch(np.repeat(pos[None], len(actions), 0), np.zeros((len(actions), len(pos)), bool),
-                                   actions, p, np.random.default_rng(0))
+    batch, _ = simulate_wipe_batch(
+        np.repeat(pos[None], len(actions), 0),
+        np.zeros((len(actions), len(pos)), bool),
+        actions,
+        p,
+        np.random.default_rng(0),
+    )
     for b, a in enumerate(actions):
         ref, _ = simulate_wipe_reference(pos, np.zeros(len(pos), bool), a, p, np.random.default_rng(0))
         np.testing.assert_allclose(batch[b], ref, atol=1e-9)
@@ -95,13 +108,17 @@ def test_closed_sets_on_the_edges():
     """Particles exactly on the wiper's front, back and side edges and on the table's edge are
     inside (closed sets): with α = 0 both samplers push them the whole wipe. Binary fractions keep
     every coordinate exact, so an open inequality anywhere would leave one of them behind."""
-    p = SDEParams(wiper_along=0.25, wiper_across=0.5, v=0.25, dt=0.5, alpha=0.0)   # δ = 0.125, K = 4
-    action = np.array([0.25, 0.25, 0.0, 0.5])                                      # w_0 = (0.25, 0.25)
-    pos = np.array([[0.375, 0.25],        # front edge at t_0
-                    [0.125, 0.25],        # back edge (it stays on it while pushed)
-                    [0.25, 0.5],          # side edge
-                    [0.25, 0.0],          # other side edge, on the table edge y = 0
-                    [0.25, 0.5 + 1e-7]])  # just beside the wiper: stays put
+    p = SDEParams(wiper_along=0.25, wiper_across=0.5, v=0.25, dt=0.5, alpha=0.0)  # δ = 0.125, K = 4
+    action = np.array([0.25, 0.25, 0.0, 0.5])  # w_0 = (0.25, 0.25)
+    pos = np.array(
+        [
+            [0.375, 0.25],  # front edge at t_0
+            [0.125, 0.25],  # back edge (it stays on it while pushed)
+            [0.25, 0.5],  # side edge
+            [0.25, 0.0],  # other side edge, on the table edge y = 0
+            [0.25, 0.5 + 1e-7],
+        ]
+    )  # just beside the wiper: stays put
     expected = pos + np.array([[0.5, 0.0]] * 4 + [[0.0, 0.0]])
     ref, _ = simulate_wipe_reference(pos, np.zeros(5, bool), action, p, np.random.default_rng(0))
     batch, _ = simulate_wipe_batch(pos[None], np.zeros((1, 5), bool), action[None], p, np.random.default_rng(0))
@@ -111,11 +128,17 @@ def test_closed_sets_on_the_edges():
 
 def test_bad_input_raises():
     with pytest.raises(ValueError, match="expected positions"):
-        simulate_wipe_batch(np.zeros((2, 10, 2)), np.zeros((2, 10), bool), np.zeros((3, 4)), SDEParams(),
-                            np.random.default_rng(0))
+        simulate_wipe_batch(
+            np.zeros((2, 10, 2)), np.zeros((2, 10), bool), np.zeros((3, 4)), SDEParams(), np.random.default_rng(0)
+        )
     with pytest.raises(ValueError, match="NaN"):
-        simulate_wipe_batch(np.zeros((1, 10, 2)), np.zeros((1, 10), bool), np.array([[0.5, np.nan, 0.0, 0.3]]),
-                            SDEParams(), np.random.default_rng(0))
+        simulate_wipe_batch(
+            np.zeros((1, 10, 2)),
+            np.zeros((1, 10), bool),
+            np.array([[0.5, np.nan, 0.0, 0.3]]),
+            SDEParams(),
+            np.random.default_rng(0),
+        )
 
 
 def _outcomes(pos0, pos, ab, action, p):
@@ -126,8 +149,11 @@ def _outcomes(pos0, pos, ab, action, p):
     moved = np.any(pos != pos0, axis=-1)
     rel = pos - pos0
     keep = moved & ~ab
-    runs = {"moved mass": moved.mean(-1), "absorbed fraction": ab.mean(-1),
-            "off-table fraction": (~ab & ~on_table(pos, p)).mean(-1)}
+    runs = {
+        "moved mass": moved.mean(-1),
+        "absorbed fraction": ab.mean(-1),
+        "off-table fraction": (~ab & ~on_table(pos, p)).mean(-1),
+    }
     pooled = {"along displacement": (rel @ d)[keep], "across displacement": (rel @ np.array([-d[1], d[0]]))[keep]}
     return runs, pooled
 
@@ -138,13 +164,18 @@ def _compare(pos0, action, p, runs=200, seed=0):
     rng = np.random.default_rng(seed)
     ref = [simulate_wipe_reference(pos0, np.zeros(n, bool), action, p, rng) for _ in range(runs)]
     ref_pos, ref_ab = np.stack([r[0] for r in ref]), np.stack([r[1] for r in ref])
-    fast_pos, fast_ab = simulate_wipe_batch(np.repeat(pos0[None], runs, 0), np.zeros((runs, n), bool),
-                                            np.repeat(np.array([action]), runs, 0), p, np.random.default_rng(seed + 1))
+    fast_pos, fast_ab = simulate_wipe_batch(
+        np.repeat(pos0[None], runs, 0),
+        np.zeros((runs, n), bool),
+        np.repeat(np.array([action]), runs, 0),
+        p,
+        np.random.default_rng(seed + 1),
+    )
     a, b = _outcomes(pos0, ref_pos, ref_ab, action, p), _outcomes(pos0, fast_pos, fast_ab, action, p)
     pvalues = {}
     for (ra, pa), (rb, pb) in [(a, b)]:
         for key in ra:
-            if np.ptp(ra[key]) == 0 and np.ptp(rb[key]) == 0:      # constant in both: must be equal
+            if np.ptp(ra[key]) == 0 and np.ptp(rb[key]) == 0:  # constant in both: must be equal
                 pvalues[key] = 1.0 if ra[key][0] == rb[key][0] else 0.0
             else:
                 pvalues[key] = ks_2samp(ra[key], rb[key]).pvalue
@@ -158,17 +189,29 @@ SCENARIOS = {
     "crumbs, long wipe (rebounds)": (_blob(), (0.2, 0.5, 0.0, 0.6), SDEParams.crumbs()),
     "spills (absorption)": (_blob(), (0.25, 0.45, 0.4, 0.5), SDEParams.spills()),
     "fig. 3 spill (α 0.05, λ 5)": (_blob(), (0.3, 0.45, 0.0, 0.4), SDEParams(alpha=0.05, lam=5.0)),
-    "pushed over the edge": (np.column_stack([np.linspace(0.8, 1.0, 200), np.linspace(0.3, 0.7, 200)]),
-                             (0.75, 0.45, 0.3, 0.4), SDEParams.crumbs(alpha=0.03)),
-    "side exits": (np.column_stack([np.linspace(0.3, 0.7, 200), np.linspace(0.33, 0.37, 200)]),
-                   (0.3, 0.5, 0.0, 0.5), SDEParams.crumbs(alpha=0.03)),
+    "pushed over the edge": (
+        np.column_stack([np.linspace(0.8, 1.0, 200), np.linspace(0.3, 0.7, 200)]),
+        (0.75, 0.45, 0.3, 0.4),
+        SDEParams.crumbs(alpha=0.03),
+    ),
+    "side exits": (
+        np.column_stack([np.linspace(0.3, 0.7, 200), np.linspace(0.33, 0.37, 200)]),
+        (0.3, 0.5, 0.0, 0.5),
+        SDEParams.crumbs(alpha=0.03),
+    ),
     "wiper skips (δ > a)": (_blob(), (0.3, 0.5, 0.2, 0.6), SDEParams.crumbs(v=0.6)),
     # W_t pokes out of T for the first steps, then lies inside it (the table test is skipped there).
-    "from a corner (W_t partly off T)": (_blob(centre=(0.15, 0.15), std=0.06), (0.05, 0.1, 0.8, 0.6),
-                                         SDEParams.crumbs(alpha=0.03)),
+    "from a corner (W_t partly off T)": (
+        _blob(centre=(0.15, 0.15), std=0.06),
+        (0.05, 0.1, 0.8, 0.6),
+        SDEParams.crumbs(alpha=0.03),
+    ),
     # W_t pokes out of T at every step; pushed particles diffuse off the edge y = 0 and stop there.
-    "along the edge, absorbing": (np.column_stack([np.linspace(0.3, 0.7, 200), np.linspace(0.0, 0.02, 200)]),
-                                  (0.25, 0.1, 0.0, 0.5), SDEParams.spills(alpha=0.03, lam=1.0)),
+    "along the edge, absorbing": (
+        np.column_stack([np.linspace(0.3, 0.7, 200), np.linspace(0.0, 0.02, 200)]),
+        (0.25, 0.1, 0.0, 0.5),
+        SDEParams.spills(alpha=0.03, lam=1.0),
+    ),
 }
 
 
@@ -186,21 +229,22 @@ def test_absorption_step_is_geometric(sim):
     batched sampler runs one exponential clock per particle. With α = 0 every particle starts inside
     W_0 and is pushed the whole wipe, so its displacement counts its inside steps."""
     p = SDEParams(alpha=0.0, lam=2.0)
-    action = np.array([0.2, 0.5, 0.0, 0.6])                                    # K = 40 steps of h = 0.1
+    action = np.array([0.2, 0.5, 0.0, 0.6])  # K = 40 steps of h = 0.1
     n = 2000 if sim == "reference" else 20000
     pos0 = np.column_stack([np.linspace(0.18, 0.22, n), np.full(n, 0.5)])
     rng = np.random.default_rng(7)
     if sim == "reference":
         pos, ab = simulate_wipe_reference(pos0, np.zeros(n, bool), action, p, rng)
     else:
-        pos, ab = simulate_wipe_batch(pos0.reshape(20, -1, 2), np.zeros((20, n // 20), bool),
-                                      np.repeat(action[None], 20, 0), p, rng)
+        pos, ab = simulate_wipe_batch(
+            pos0.reshape(20, -1, 2), np.zeros((20, n // 20), bool), np.repeat(action[None], 20, 0), p, rng
+        )
         pos, ab = pos.reshape(n, 2), ab.reshape(n)
     steps = np.rint((pos[:, 0] - pos0[:, 0]) / (p.v * p.dt)).astype(int)
     assert np.all(steps[~ab] == 40) and np.all((steps[ab] >= 1) & (steps[ab] <= 40))
     q = 1.0 - np.exp(-p.lam * p.dt)
-    g = np.where(ab, steps, 41)                                                # 41: never absorbed
-    bins = np.minimum(g, 12)                                                   # 1..11, and 12 or later
+    g = np.where(ab, steps, 41)  # 41: never absorbed
+    bins = np.minimum(g, 12)  # 1..11, and 12 or later
     observed = np.bincount(bins, minlength=13)[1:]
     expected = n * np.append(q * (1 - q) ** np.arange(11), (1 - q) ** 11)
     assert chisquare(observed, expected).pvalue > P_LEVEL
@@ -212,9 +256,13 @@ def test_equivalence_test_has_power():
     n, runs = len(pos0), 200
     rng = np.random.default_rng(0)
     ref = [simulate_wipe_reference(pos0, np.zeros(n, bool), action, SDEParams.crumbs(), rng) for _ in range(runs)]
-    wrong = simulate_wipe_batch(np.repeat(pos0[None], runs, 0), np.zeros((runs, n), bool),
-                                np.repeat(np.array([action]), runs, 0), SDEParams.crumbs(alpha=0.015),
-                                np.random.default_rng(1))
+    wrong = simulate_wipe_batch(
+        np.repeat(pos0[None], runs, 0),
+        np.zeros((runs, n), bool),
+        np.repeat(np.array([action]), runs, 0),
+        SDEParams.crumbs(alpha=0.015),
+        np.random.default_rng(1),
+    )
     _, a = _outcomes(pos0, np.stack([r[0] for r in ref]), np.stack([r[1] for r in ref]), action, SDEParams.crumbs())
     _, b = _outcomes(pos0, *wrong, action, SDEParams.crumbs())
     assert ks_2samp(a["across displacement"], b["across displacement"]).pvalue < P_LEVEL
@@ -228,7 +276,9 @@ def test_chunks_and_worker_threads_change_nothing_but_the_streams():
     actions = np.repeat(np.array([[0.25, 0.45, 0.4, 0.5]]), 300, 0)
     ab = np.zeros(pos.shape[:2], bool)
     one = simulate_wipe_batch(pos, ab, actions, p, np.random.default_rng(5), chunk=300)
-    two = [simulate_wipe_batch(pos, ab, actions, p, np.random.default_rng(5), workers=w, chunk=64) for w in (2, 2, 1, 3)]
+    two = [
+        simulate_wipe_batch(pos, ab, actions, p, np.random.default_rng(5), workers=w, chunk=64) for w in (2, 2, 1, 3)
+    ]
     for other in two[1:]:
         assert np.array_equal(two[0][0], other[0]) and np.array_equal(two[0][1], other[1])
     other_seed = simulate_wipe_batch(pos, ab, actions, p, np.random.default_rng(6), workers=2, chunk=64)

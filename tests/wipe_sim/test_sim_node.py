@@ -16,6 +16,7 @@ import rclpy
 import yaml
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
+from peers import interrupt
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -25,29 +26,56 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
-from peers import interrupt
-from wipe_msgs.msg import ObstacleArray
 
+from wipe_msgs.msg import ObstacleArray
 from wipe_ros2cli import rosenv
 from wipe_sim import robot
 
-TOPICS = {"/clock": Clock, "/joint_states": JointState, "/odom": Odometry, "/wiper/wrench": WrenchStamped,
-          "/camera/color/image_raw": Image, "/camera/depth/image_raw": Image, "/camera/camera_info": CameraInfo,
-          "/lidar/points": PointCloud2, "/sim/dirt_truth": Image, "/sim/obstacles_truth": ObstacleArray,
-          "/sim/truth_summary": String}
-BOX = (-1.0, 1.0, 0.4, 0.3, 0.5, 0.3)       # an extra box obstacle: cx, cy, sx, sy, sz, yaw
+TOPICS = {
+    "/clock": Clock,
+    "/joint_states": JointState,
+    "/odom": Odometry,
+    "/wiper/wrench": WrenchStamped,
+    "/camera/color/image_raw": Image,
+    "/camera/depth/image_raw": Image,
+    "/camera/camera_info": CameraInfo,
+    "/lidar/points": PointCloud2,
+    "/sim/dirt_truth": Image,
+    "/sim/obstacles_truth": ObstacleArray,
+    "/sim/truth_summary": String,
+}
+BOX = (-1.0, 1.0, 0.4, 0.3, 0.5, 0.3)  # an extra box obstacle: cx, cy, sx, sy, sz, yaw
 W, H, VFOV = 160, 120, 50.0
 
 
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
     log = tmp_path_factory.mktemp("sim") / "sim.log"
-    args = ["-p", f"camera_width:={W}", "-p", f"camera_height:={H}", "-p", f"camera_vfov:={VFOV}",
-            "-p", "n_particles:=60", "-p", "seed:=1", "-p", "camera_rate:=4.0", "-p", "lidar_rate:=4.0",
-            "-p", f"boxes:=[{','.join(map(str, BOX))}]"]
+    args = [
+        "-p",
+        f"camera_width:={W}",
+        "-p",
+        f"camera_height:={H}",
+        "-p",
+        f"camera_vfov:={VFOV}",
+        "-p",
+        "n_particles:=60",
+        "-p",
+        "seed:=1",
+        "-p",
+        "camera_rate:=4.0",
+        "-p",
+        "lidar_rate:=4.0",
+        "-p",
+        f"boxes:=[{','.join(map(str, BOX))}]",
+    ]
     with open(log, "w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "wipe_sim.node", "--ros-args", *args],
-                                env=rosenv.child_env(), stdout=out, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "wipe_sim.node", "--ros-args", *args],
+            env=rosenv.child_env(),
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("sim_probe", context=context)
@@ -113,7 +141,9 @@ def test_every_topic_arrives_with_the_right_type_encoding_and_size(sim):
     odom = sim.last["/odom"]
     assert (odom.header.frame_id, odom.child_frame_id) == ("odom", "base_link")
     assert sim.last["/wiper/wrench"].header.frame_id == "wiper"
-    rgb, depth, info = (sim.last[t] for t in ("/camera/color/image_raw", "/camera/depth/image_raw", "/camera/camera_info"))
+    rgb, depth, info = (
+        sim.last[t] for t in ("/camera/color/image_raw", "/camera/depth/image_raw", "/camera/camera_info")
+    )
     assert (rgb.encoding, rgb.width, rgb.height, rgb.step, len(rgb.data)) == ("rgb8", W, H, 3 * W, 3 * W * H)
     assert (depth.encoding, depth.width, depth.height, depth.step) == ("32FC1", W, H, 4 * W)
     z = np.frombuffer(bytes(depth.data), np.float32)
@@ -125,8 +155,9 @@ def test_every_topic_arrives_with_the_right_type_encoding_and_size(sim):
     np.testing.assert_allclose(np.reshape(info.p, (3, 4))[:, :3], np.reshape(info.k, (3, 3)))
     cloud = sim.last["/lidar/points"]
     assert cloud.header.frame_id == "lidar_link" and cloud.width > 100 and cloud.point_step == 12
-    assert [(fl.name, fl.offset, fl.datatype) for fl in cloud.fields] == [(a, 4 * i, PointField.FLOAT32)
-                                                                          for i, a in enumerate("xyz")]
+    assert [(fl.name, fl.offset, fl.datatype) for fl in cloud.fields] == [
+        (a, 4 * i, PointField.FLOAT32) for i, a in enumerate("xyz")
+    ]
     truth = sim.last["/sim/dirt_truth"]
     mask = np.frombuffer(bytes(truth.data), np.uint8)
     assert (truth.encoding, truth.width, truth.height, truth.header.frame_id) == ("mono8", 64, 64, "table")
@@ -134,13 +165,23 @@ def test_every_topic_arrives_with_the_right_type_encoding_and_size(sim):
     summary = json.loads(sim.last["/sim/truth_summary"].data)
     assert summary["dirt"]["start"] == summary["dirt"]["on_table"] == 60 and summary["dirt"]["in_bin"] == 0
     assert 10 < summary["dirty_cells"] < 64 * 64 / 4 and summary["t"] > 0
-    assert summary["contacts"] == {} and summary["peak_pad_force"] == 0.0   # the arm rests at home, off the table
+    assert summary["contacts"] == {} and summary["peak_pad_force"] == 0.0  # the arm rests at home, off the table
     obstacles = {b.id: b for b in sim.last["/sim/obstacles_truth"].boxes}
     assert set(obstacles) == {"table", "chair_0", "chair_1", "bin", "box_0"}
     box = obstacles["box_0"]
-    np.testing.assert_allclose([box.pose.position.x, box.pose.position.y, box.pose.position.z, box.size.x, box.size.y,
-                                box.size.z, 2 * math.atan2(box.pose.orientation.z, box.pose.orientation.w)],
-                               [BOX[0], BOX[1], BOX[4] / 2, *BOX[2:5], BOX[5]], atol=1e-9)
+    np.testing.assert_allclose(
+        [
+            box.pose.position.x,
+            box.pose.position.y,
+            box.pose.position.z,
+            box.size.x,
+            box.size.y,
+            box.size.z,
+            2 * math.atan2(box.pose.orientation.z, box.pose.orientation.w),
+        ],
+        [BOX[0], BOX[1], BOX[4] / 2, *BOX[2:5], BOX[5]],
+        atol=1e-9,
+    )
 
 
 def test_clock_ticks_at_its_rate_with_the_state_stream(sim):
@@ -148,9 +189,12 @@ def test_clock_ticks_at_its_rate_with_the_state_stream(sim):
     node on sim time deserializes each one (at the physics rate, 240 Hz, an idle node spent ~14 %
     of a core on them)."""
     ticks, states = [], []
-    sub_c = sim.node.create_subscription(Clock, "/clock", lambda m: ticks.append(m.clock.sec + 1e-9 * m.clock.nanosec), 100)
-    sub_j = sim.node.create_subscription(JointState, "/joint_states",
-                                         lambda m: states.append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec), 100)
+    sub_c = sim.node.create_subscription(
+        Clock, "/clock", lambda m: ticks.append(m.clock.sec + 1e-9 * m.clock.nanosec), 100
+    )
+    sub_j = sim.node.create_subscription(
+        JointState, "/joint_states", lambda m: states.append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec), 100
+    )
     assert sim.spin(30.0, until=lambda: len(ticks) > 200)
     sim.node.destroy_subscription(sub_c)
     sim.node.destroy_subscription(sub_j)
@@ -163,11 +207,11 @@ def test_commands_move_the_robot_and_bad_ones_are_rejected_while_it_keeps_runnin
     assert sim.spin(60.0, until=lambda: "/odom" in sim.last and "/clock" in sim.last)
     start, t0 = sim.pose(), sim.sim_time()
     forward = Twist()
-    forward.linear.x = -0.2                                       # backwards: away from the table
+    forward.linear.x = -0.2  # backwards: away from the table
     sim.spin(1.5, publish=lambda: sim.cmd_vel.publish(forward))
     moved = sim.pose() - start
     assert moved[0] < -0.05 and abs(moved[1]) < 0.01 and abs(moved[2]) < 0.01
-    sim.spin(1.0)                                                 # cmd_vel timeout: the base stops
+    sim.spin(1.0)  # cmd_vel timeout: the base stops
     held = sim.pose()
     sideways = Twist()
     sideways.linear.y = 0.2
@@ -178,10 +222,12 @@ def test_commands_move_the_robot_and_bad_ones_are_rejected_while_it_keeps_runnin
     for bad in (sideways, nan, fast):
         sim.spin(0.3, publish=lambda b=bad: sim.cmd_vel.publish(b))
     np.testing.assert_allclose(sim.pose(), held, atol=2e-3)
-    bad_arm = [JointState(name=["base_x"], position=[0.1]),
-               JointState(name=["arm_joint_1", "arm_joint_2"], position=[0.1]),
-               JointState(name=["arm_joint_1"], position=[float("nan")]),
-               JointState(name=["arm_joint_4"], position=[3.0])]
+    bad_arm = [
+        JointState(name=["base_x"], position=[0.1]),
+        JointState(name=["arm_joint_1", "arm_joint_2"], position=[0.1]),
+        JointState(name=["arm_joint_1"], position=[float("nan")]),
+        JointState(name=["arm_joint_4"], position=[3.0]),
+    ]
     for bad in bad_arm:
         sim.arm.publish(bad)
         sim.spin(0.2)
@@ -191,7 +237,7 @@ def test_commands_move_the_robot_and_bad_ones_are_rejected_while_it_keeps_runnin
     q1 = robot.HOME_ARM_Q[0] + 0.3
     sim.arm.publish(JointState(name=["arm_joint_1"], position=[q1]))
     assert sim.spin(10.0, until=lambda: abs(sim.last["/joint_states"].position[3] - q1) < 0.01)
-    assert sim.sim_time() > t0 + 2.0                              # the clock kept going
+    assert sim.sim_time() > t0 + 2.0  # the clock kept going
     text = sim.log.read_text()
     assert "rejected /cmd_vel" in text and "linear.y" in text and "exceeds the limits" in text
     assert "rejected /arm/joint_commands" in text and "base_x" in text and "positions" in text
@@ -203,7 +249,7 @@ def test_reset_rebuilds_the_scene_and_refuses_a_bad_one(sim):
     result = sim.call(Trigger, "/sim/reset", Trigger.Request())
     assert result.success, result.message
     assert sim.spin(5.0, until=lambda: np.allclose(sim.pose(), 0.0, atol=1e-3))
-    assert sim.sim_time() >= t_before                             # no clock jump backwards
+    assert sim.sim_time() >= t_before  # no clock jump backwards
     assert sim.set_param("task", "spills").results[0].successful
     result = sim.call(Trigger, "/sim/reset", Trigger.Request())
     assert result.success and "spills" in result.message
@@ -238,9 +284,12 @@ def test_command_conversions_replace_named_joints_and_refuse_mismatches():
     current = np.arange(7, dtype=float)
     q = arm_targets(JointState(name=["arm_joint_3", "arm_joint_1"], position=[9.0, 8.0]), current)
     np.testing.assert_array_equal(q, [8.0, 1, 9.0, 3, 4, 5, 6])
-    for bad in (JointState(name=[], position=[]), JointState(name=["arm_joint_1", "arm_joint_1"], position=[0, 0]),
-                JointState(name=["arm_joint_1"], position=[0.0], velocity=[0.0, 1.0]),
-                JointState(name=["arm_joint_1"], position=[0.0], velocity=[float("inf")])):
+    for bad in (
+        JointState(name=[], position=[]),
+        JointState(name=["arm_joint_1", "arm_joint_1"], position=[0, 0]),
+        JointState(name=["arm_joint_1"], position=[0.0], velocity=[0.0, 1.0]),
+        JointState(name=["arm_joint_1"], position=[0.0], velocity=[float("inf")]),
+    ):
         with pytest.raises(ValueError):
             arm_targets(bad, current)
     twist = Twist()
@@ -254,13 +303,22 @@ def test_command_conversions_replace_named_joints_and_refuse_mismatches():
 
 
 def test_a_scene_it_cannot_build_is_refused_at_start_and_sigterm_ends_it_cleanly(tmp_path):
-    bad = subprocess.run([sys.executable, "-m", "wipe_sim.node", "--ros-args", "-p", "chairs:=[1.0,2.0]"],
-                         env=rosenv.child_env(), capture_output=True, text=True, timeout=60)
+    bad = subprocess.run(
+        [sys.executable, "-m", "wipe_sim.node", "--ros-args", "-p", "chairs:=[1.0,2.0]"],
+        env=rosenv.child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert bad.returncode == 2 and "cannot build the scene: chairs needs 3 numbers" in bad.stdout + bad.stderr
     log = tmp_path / "sim.log"
     with open(log, "w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "wipe_sim.node", "--ros-args", "-p", "n_particles:=10"],
-                                env=rosenv.child_env(), stdout=out, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "wipe_sim.node", "--ros-args", "-p", "n_particles:=10"],
+            env=rosenv.child_env(),
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
     deadline = time.monotonic() + 60
     while "wipe_sim ready" not in log.read_text() and time.monotonic() < deadline:
         assert proc.poll() is None, log.read_text()
@@ -269,4 +327,3 @@ def test_a_scene_it_cannot_build_is_refused_at_start_and_sigterm_ends_it_cleanly
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=20) == 0
     assert "Traceback" not in log.read_text()
-

@@ -3,7 +3,6 @@ links other than the pad with the table, a chair or the bin, and their tally ove
 
 from __future__ import annotations
 
-import numpy as np
 import pybullet as p
 import pytest
 
@@ -21,7 +20,7 @@ def set_arm(world: World, q) -> None:
 
 
 def test_near_centre_counts_the_crumbs_within_the_radius_of_the_table_centre():
-    particles = [(0.5, 0.5), (0.6, 0.55), (0.5, 0.68), (0.1, 0.1)]   # 0, 11, 18 and 57 cm from it
+    particles = [(0.5, 0.5), (0.6, 0.55), (0.5, 0.68), (0.1, 0.1)]  # 0, 11, 18 and 57 cm from it
     w = World(Scene(task="crumbs", particles=particles))
     try:
         assert w.dirt_summary()["near_centre"] == 2
@@ -31,7 +30,7 @@ def test_near_centre_counts_the_crumbs_within_the_radius_of_the_table_centre():
 
 
 def test_the_base_against_the_bin_is_a_contact_too():
-    w = World(Scene(task="crumbs", seed=0, base_start=(0.84, 0.95, 0.0)))   # overlapping the bin's north half
+    w = World(Scene(task="crumbs", seed=0, base_start=(0.84, 0.95, 0.0)))  # overlapping the bin's north half
     try:
         w.step(2)
         assert {(link, body) for link, body, _ in w.robot_contacts()} == {("base_link", "bin")}
@@ -42,7 +41,7 @@ def test_the_base_against_the_bin_is_a_contact_too():
 def test_robot_contacts_name_the_link_and_the_body_and_leave_the_pad_out():
     w = World(Scene(task="crumbs", seed=0, base_start=(0.55, 0.0, 0.0)))
     try:
-        assert w.robot_contacts() == []                      # home pose: nothing touches
+        assert w.robot_contacts() == []  # home pose: nothing touches
         set_arm(w, INTO_TABLE)
         contacts = w.robot_contacts()
         links = {link for link, body, _ in contacts}
@@ -74,7 +73,7 @@ def test_the_tally_counts_onsets_seconds_and_the_pad_force():
         try:
             t2, low, step = TruthTally(), TruthTally(force_limit=1.0), w2.step
 
-            def step_and_tally(n: int = 1) -> None:   # the sim node's loop: a tally after every step
+            def step_and_tally(n: int = 1) -> None:  # the sim node's loop: a tally after every step
                 for _ in range(n):
                     step()
                     t2.update(w2)
@@ -82,7 +81,7 @@ def test_the_tally_counts_onsets_seconds_and_the_pad_force():
 
             w2.step = step_and_tally
             w2.sweep_pad((0.94, 0.0), (0.96, 0.0), depth=0.004)
-            assert t2.peak_pad_force > 1.0 and t2.contacts == {}   # the pad pressing is no unwanted contact
+            assert t2.peak_pad_force > 1.0 and t2.contacts == {}  # the pad pressing is no unwanted contact
             assert 1.0 < t2.peak_pad_table_force <= t2.peak_pad_force + 1e-9
             # pressed through the half-second hold at depth and the slide: a run above 1 N over 0.5 s
             assert low.over_limit["onsets"] >= 1 and low.over_limit["longest_s"] > 0.5

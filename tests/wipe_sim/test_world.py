@@ -13,7 +13,7 @@ from wipe_sim.dirt import footprint_points, rasterize_mask, sample_positions
 from wipe_sim.world import CameraParams, PhysicsParams, Scene, T_world_table, World
 
 NO_DIRT = np.zeros((0, 2))
-BASE_AT_TABLE = (0.15, 0.0, 0.0)        # base front 15 cm from the table's near edge (x = 0.6)
+BASE_AT_TABLE = (0.15, 0.0, 0.0)  # base front 15 cm from the table's near edge (x = 0.6)
 
 
 @pytest.fixture(scope="module")
@@ -25,6 +25,7 @@ def world():
 
 def overlap(box_a, box_b) -> bool:
     """Whether two oriented floor rectangles (centre, size, yaw) overlap (dense point test)."""
+
     def points(c, size, yaw):
         g = np.stack(np.meshgrid(*(np.linspace(-0.5, 0.5, 15) * s for s in size[:2])), -1).reshape(-1, 2)
         R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
@@ -83,18 +84,18 @@ def test_random_chairs_stand_beside_the_table_clear_of_bin_robot_and_each_other(
     try:
         boxes = {n: (ctr, size, yaw) for n, ctr, size, yaw in w.obstacle_boxes()}
         (tx, ty, _), (tw, th, _), _ = boxes["table"]
-        robot_start = (np.zeros(2), (0.6 + 0.2, 0.5 + 0.2), 0.0)                 # base footprint plus a margin
+        robot_start = (np.zeros(2), (0.6 + 0.2, 0.5 + 0.2), 0.0)  # base footprint plus a margin
         chairs = [boxes[f"chair_{i}"] for i in range(2)]
         for chair in chairs:
             gap = np.abs(chair[0][:2] - (tx, ty)) - (tw / 2, th / 2)
-            assert 0.1 < gap.max() < 0.4                                           # outside the top, but close
+            assert 0.1 < gap.max() < 0.4  # outside the top, but close
             assert not overlap(chair, boxes["bin"]) and not overlap(chair, robot_start)
-            assert overlap(chair, ((tx, ty), (tw + 0.3, th + 0.3), 0.0))           # within 15 cm of the table
+            assert overlap(chair, ((tx, ty), (tw + 0.3, th + 0.3), 0.0))  # within 15 cm of the table
         assert not overlap(*chairs)
         assert w.dirt_summary()["on_table"] == len(w.dirt) > 100
         pos, _ = w.dirt_table_frame()
         d = np.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1) + np.eye(len(pos))
-        assert d.min() >= 2 * w.dirt.half[0] - 1e-9                              # crumbs never start inside each other
+        assert d.min() >= 2 * w.dirt.half[0] - 1e-9  # crumbs never start inside each other
     finally:
         w.close()
 
@@ -112,17 +113,17 @@ def test_sample_positions_keeps_distance_and_table():
 def test_rasterize_mask_follows_the_design_convention():
     mask = rasterize_mask(np.array([[0.0, 0.0], [0.999, 0.5], [0.2, 0.9], [1.2, 0.5], [-0.01, 0.3]]), (1.0, 1.0))
     assert mask.shape == (64, 64) and mask.dtype == np.uint8
-    assert set(zip(*np.nonzero(mask))) == {(0, 0), (32, 63), (57, 12)}     # (row = y, col = x); off-table ignored
+    assert set(zip(*np.nonzero(mask))) == {(0, 0), (32, 63), (57, 12)}  # (row = y, col = x); off-table ignored
     assert mask[0, 0] == 255
     pts = footprint_points(np.array([[0.5, 0.5]]), np.array([0.0]), np.array([0.02, 0.005]))
-    assert np.ptp(pts[:, 0]) > 3 * np.ptp(pts[:, 1])                        # spread along the particle's x
+    assert np.ptp(pts[:, 0]) > 3 * np.ptp(pts[:, 1])  # spread along the particle's x
 
 
 def test_true_mask_marks_the_cells_under_the_particles():
     w = World(Scene(task="spills", particles=[[0.5, 0.5], [0.105, 0.905]]))
     try:
         rows, cols = np.nonzero(w.dirt_mask())
-        half = w.dirt.half[0] * np.sqrt(2)                                   # any yaw
+        half = w.dirt.half[0] * np.sqrt(2)  # any yaw
         for x, y in ((0.5, 0.5), (0.105, 0.905)):
             near = (np.abs((cols + 0.5) / 64 - x) < half + 1 / 64) & (np.abs((rows + 0.5) / 64 - y) < half + 1 / 64)
             assert 1 <= near.sum() <= 9
@@ -138,15 +139,16 @@ INSTANT_BASE = PhysicsParams(base_acceleration=(np.inf, np.inf))  # velocity ste
 def test_base_follows_the_unicycle_and_never_slides_sideways():
     w = World(Scene(particles=NO_DIRT), physics=INSTANT_BASE)
     try:
-        v, omega, T = -0.3, 0.5, 2.0                                    # backwards: away from the table
+        v, omega, T = -0.3, 0.5, 2.0  # backwards: away from the table
         w.set_base_velocity(v, omega)
         for _ in range(int(T * w.physics.hz / 8)):
             w.step(8)
             q, qd, _ = w.joint_state()
-            assert abs(-np.sin(q[2]) * qd[0] + np.cos(q[2]) * qd[1]) < 1e-3     # eq. (6): no lateral velocity
+            assert abs(-np.sin(q[2]) * qd[0] + np.cos(q[2]) * qd[1]) < 1e-3  # eq. (6): no lateral velocity
         (x, y, yaw), (v_meas, om_meas) = w.base_pose()
-        np.testing.assert_allclose([x, y, yaw], [v / omega * np.sin(omega * T), v / omega * (1 - np.cos(omega * T)),
-                                                 omega * T], atol=0.01)
+        np.testing.assert_allclose(
+            [x, y, yaw], [v / omega * np.sin(omega * T), v / omega * (1 - np.cos(omega * T)), omega * T], atol=0.01
+        )
         np.testing.assert_allclose([v_meas, om_meas], [v, omega], atol=1e-3)
     finally:
         w.close()
@@ -179,7 +181,12 @@ def test_bad_commands_are_rejected_and_the_last_good_one_stays():
         over = robot.HOME_ARM_Q.copy()
         over[3] = robot.Q_UPPER[6] + 0.1
         nan = np.where(np.arange(7) == 2, np.nan, target)
-        for bad, why in ((np.r_[target, 0.0], "7 joint"), (target[:6], "7 joint"), (nan, "finite"), (over, "arm_joint_4")):
+        for bad, why in (
+            (np.r_[target, 0.0], "7 joint"),
+            (target[:6], "7 joint"),
+            (nan, "finite"),
+            (over, "arm_joint_4"),
+        ):
             with pytest.raises(ValueError, match=why):
                 w.set_arm_targets(bad)
         w.step(240)
@@ -199,7 +206,7 @@ def test_arm_moves_at_most_at_its_velocity_limit_then_holds_the_target():
         w.step(int(0.3 * w.physics.hz))
         moved = w.joint_state()[0][3:] - q0
         assert np.all(np.abs(moved) <= robot.V_MAX[3:] * 0.3 * 1.05)
-        assert moved[0] == pytest.approx(robot.V_MAX[3] * 0.3, rel=0.1)   # joint 1 was limited by its top speed
+        assert moved[0] == pytest.approx(robot.V_MAX[3] * 0.3, rel=0.1)  # joint 1 was limited by its top speed
         w.step(int(1.0 * w.physics.hz))
         np.testing.assert_allclose(w.joint_state()[0][3:], target, atol=2e-3)
     finally:
@@ -237,11 +244,11 @@ def test_commanded_velocities_carry_the_target_on_for_the_command_horizon():
 def test_the_arm_collides_with_its_own_mast():
     w = World(Scene(particles=NO_DIRT, base_start=(-1.0, 0.0, 0.0), arm_start=tuple(robot.READY_ARM_Q)))
     try:
-        back = np.array([np.pi - 0.2, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])    # swing round, upper arm tilted into the mast
+        back = np.array([np.pi - 0.2, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # swing round, upper arm tilted into the mast
         w.set_arm_targets(back)
         w.step(960)
         q = w.joint_state()[0][3:]
-        assert abs(q[0] - back[0]) > 0.01                              # blocked on the way round (free: < 2e-3)
+        assert abs(q[0] - back[0]) > 0.01  # blocked on the way round (free: < 2e-3)
         contacts = p.getContactPoints(w.robot, w.robot, physicsClientId=w.client)
         assert any(w.link_index["mast_link"] in (c[3], c[4]) for c in contacts)
     finally:
@@ -252,8 +259,10 @@ def test_wrench_is_tared_in_free_space_and_equals_the_contact_force_when_pressin
     w = World(Scene(particles=NO_DIRT, base_start=(-0.6, 0.0, 0.0), arm_start=tuple(robot.READY_ARM_Q)))
     try:
         rng = np.random.default_rng(1)
-        for _ in range(3):                                           # any orientation: the pad's weight is removed
-            w.set_arm_targets(np.clip(robot.READY_ARM_Q + rng.uniform(-0.6, 0.6, 7), robot.Q_LOWER[3:], robot.Q_UPPER[3:]))
+        for _ in range(3):  # any orientation: the pad's weight is removed
+            w.set_arm_targets(
+                np.clip(robot.READY_ARM_Q + rng.uniform(-0.6, 0.6, 7), robot.Q_LOWER[3:], robot.Q_UPPER[3:])
+            )
             w.step(360)
             assert w.contact_normal_force() == 0.0
             assert np.all(np.abs(w.wrench()) < 0.05)
@@ -266,10 +275,10 @@ def test_wrench_is_tared_in_free_space_and_equals_the_contact_force_when_pressin
             w.set_arm_targets(q)
             w.step(480)
             fz = w.wrench()[2]
-            assert fz == pytest.approx(w.contact_normal_force(), rel=0.02)   # force.z > 0 = pad pressing on the table
+            assert fz == pytest.approx(w.contact_normal_force(), rel=0.02)  # force.z > 0 = pad pressing on the table
             forces.append(fz)
         k = (forces[1] - forces[0]) / 0.002
-        assert 1500 < k < 6000                                        # compliant enough for a 10 N loop (~3 mm)
+        assert 1500 < k < 6000  # compliant enough for a 10 N loop (~3 mm)
         assert 4 < forces[0] < 10
     finally:
         w.close()
@@ -285,18 +294,18 @@ def test_camera_depth_backprojects_onto_the_table_and_sees_it_whole(world):
     # Project a grid of table-top points: every one is in view and unoccluded (depth agrees).
     T_wt = T_world_table(world.scene.table_pose)
     g = patch(0.02, 1.0, 0.02, 1.0, 0.08)
-    pw = (np.c_[g, np.zeros(len(g)), np.ones(len(g))] @ T_wt.T)
+    pw = np.c_[g, np.zeros(len(g)), np.ones(len(g))] @ T_wt.T
     pc = (pw @ np.linalg.inv(T_wc).T)[:, :3]
     uv = (pc @ K.T)[:, :2] / pc[:, 2:]
     px = np.round(uv).astype(int)
     assert np.all((px[:, 0] >= 0) & (px[:, 0] < cp.width) & (px[:, 1] >= 0) & (px[:, 1] < cp.height))
     hit = depth[px[:, 1], px[:, 0]]
     crumbs = world.dirt_table_frame()[0][:, :2]
-    free = np.min(np.linalg.norm(g[:, None] - crumbs[None], axis=-1), axis=1) > 0.02   # not under a crumb
+    free = np.min(np.linalg.norm(g[:, None] - crumbs[None], axis=-1), axis=1) > 0.02  # not under a crumb
     assert free.sum() > 100
     assert np.all(np.abs(hit - pc[:, 2])[free] < 0.01)
     # Back-project every pixel: those landing inside the table rectangle lie on the top plane.
-    v, u = np.mgrid[0:cp.height, 0:cp.width]
+    v, u = np.mgrid[0 : cp.height, 0 : cp.width]
     rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
     pts = (rays * depth[..., None]).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(1)] @ T_wc[:3, :3].T + T_wc[:3, 3]
@@ -304,20 +313,23 @@ def test_camera_depth_backprojects_onto_the_table_and_sees_it_whole(world):
     # (the table legs, inset 3-8 cm, show under the near edge: keep 10 cm from the edges)
     inner = np.all((pt[:, :2] > 0.1) & (pt[:, :2] < 0.9), axis=1) & (pt[:, 2] > -0.2)
     assert inner.sum() > 0.15 * cp.width * cp.height
-    assert np.percentile(np.abs(pt[inner, 2]), 95) < 0.011          # top plane (crumbs stand 1 cm proud)
+    assert np.percentile(np.abs(pt[inner, 2]), 95) < 0.011  # top plane (crumbs stand 1 cm proud)
 
 
 @pytest.mark.parametrize("size", [(320, 240), (160, 120)])
 def test_camera_intrinsics_match_the_rendering_to_sub_millimetre(size):
     """Points on two vertical faces of a box turned 45° (depth varies along both image axes)."""
     yaw, half = np.pi / 4, 0.3
-    w = World(Scene(particles=NO_DIRT, boxes=((1.2, 0.0, 2 * half, 2 * half, 2.0, yaw),)),
-              camera=CameraParams(width=size[0], height=size[1]))
+    w = World(
+        Scene(particles=NO_DIRT, boxes=((1.2, 0.0, 2 * half, 2 * half, 2.0, yaw),)),
+        camera=CameraParams(width=size[0], height=size[1]),
+    )
     try:
         _, depth, K, T_wc = w.camera()
         s = np.linspace(-0.8, 0.8, 9) * half
-        face = [(-half, t, z) for t in s for z in np.linspace(0.85, 1.2, 8)] + \
-               [(t, half, z) for t in s for z in np.linspace(0.85, 1.2, 8)]
+        face = [(-half, t, z) for t in s for z in np.linspace(0.85, 1.2, 8)] + [
+            (t, half, z) for t in s for z in np.linspace(0.85, 1.2, 8)
+        ]
         R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
         pw = np.array([[*(R @ (a, b) + (1.2, 0.0)), z, 1.0] for a, b, z in face])
         pc = (pw @ np.linalg.inv(T_wc).T)[:, :3]
@@ -340,7 +352,7 @@ def test_camera_sees_crumbs_in_their_colour_where_they_are(world):
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[px[:, 1], px[:, 0]]
     yellow = (np.abs(hsv[:, 0].astype(int) - 24) < 8) & (hsv[:, 1] > 150)
     assert yellow.mean() > 0.8
-    assert (cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[..., 1] > 150).mean() < 0.2   # most of the view is not dirt-coloured
+    assert (cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[..., 1] > 150).mean() < 0.2  # most of the view is not dirt-coloured
 
 
 def test_lidar_sees_chairs_and_table_legs_not_the_robot(world):
@@ -365,16 +377,16 @@ def test_crumbs_are_pushed_along_by_the_pad_and_none_falls_through():
     w = World(Scene(task="crumbs", particles=patch(0.30, 0.39, 0.42, 0.58, 0.02), base_start=BASE_AT_TABLE))
     try:
         p0, _ = w.dirt_table_frame()
-        err = w.sweep_pad((0.80, 0.0), (1.05, 0.0), depth=0.003)      # table frame x: 0.20 -> 0.45
+        err = w.sweep_pad((0.80, 0.0), (1.05, 0.0), depth=0.003)  # table frame x: 0.20 -> 0.45
         assert err < 1e-3
         p1, _ = w.dirt_table_frame()
         d = p1 - p0
-        assert np.mean(d[:, 0] > 0.03) > 0.8                           # moved along the wipe
+        assert np.mean(d[:, 0] > 0.03) > 0.8  # moved along the wipe
         assert np.median(d[:, 0]) > 0.05 and abs(np.median(d[:, 1])) < 0.02
-        assert np.all(p1[:, 0] > 0.40)                                 # in front of the pad's end pose, not under it
+        assert np.all(p1[:, 0] > 0.40)  # in front of the pad's end pose, not under it
         assert w.dirt_summary()["on_table"] == len(p0)
-        assert np.all(p1[:, 2] > 0.0)                                  # nothing sank into or through the top
-        assert w.dirt_mask()[:, : int(0.38 * 64)].max() == 0           # the swept start area is clean
+        assert np.all(p1[:, 2] > 0.0)  # nothing sank into or through the top
+        assert w.dirt_mask()[:, : int(0.38 * 64)].max() == 0  # the swept start area is clean
     finally:
         w.close()
 
@@ -383,7 +395,7 @@ def test_crumbs_are_pushed_along_by_the_pad_and_none_falls_through():
 def test_the_pad_landing_on_dirt_presses_none_of_it_through_the_table(task):
     w = World(Scene(task=task, particles=patch(0.30, 0.39, 0.42, 0.58, 0.02), base_start=BASE_AT_TABLE))
     try:
-        w.sweep_pad((0.94, 0.0), (1.10, 0.0), depth=0.004)           # lands on the patch (table x 0.34)
+        w.sweep_pad((0.94, 0.0), (1.10, 0.0), depth=0.004)  # lands on the patch (table x 0.34)
         w.step(240)
         s = w.dirt_summary()
         assert s["elsewhere"] == 0 and s["on_table"] + s["absorbed"] == s["start"]
@@ -395,8 +407,8 @@ def test_the_pad_landing_on_dirt_presses_none_of_it_through_the_table(task):
 def test_crumbs_pushed_over_the_edge_by_the_bin_fall_into_it():
     w = World(Scene(task="crumbs", particles=patch(0.14, 0.32, 0.86, 0.94, 0.02), base_start=(0.25, 0.35, 0.0)))
     try:
-        bx, _ = w.scene.bin_xy                                         # beside the table's +y edge
-        w.sweep_pad((bx, 0.25), (bx, 0.56), depth=0.003)               # along +y, over the edge (y = 0.5)
+        bx, _ = w.scene.bin_xy  # beside the table's +y edge
+        w.sweep_pad((bx, 0.25), (bx, 0.56), depth=0.003)  # along +y, over the edge (y = 0.5)
         w.step(240)
         s = w.dirt_summary()
         assert s["in_bin"] >= 0.9 * s["start"] and s["elsewhere"] <= 0.05 * s["start"]
@@ -406,7 +418,7 @@ def test_crumbs_pushed_over_the_edge_by_the_bin_fall_into_it():
 
 def test_spill_particles_vanish_under_the_pad_only():
     under = patch(0.30, 0.39, 0.42, 0.58, 0.02)
-    aside = patch(0.30, 0.39, 0.80, 0.90, 0.02)                       # outside the 30 cm swath
+    aside = patch(0.30, 0.39, 0.80, 0.90, 0.02)  # outside the 30 cm swath
     w = World(Scene(task="spills", seed=2, particles=np.r_[under, aside], base_start=BASE_AT_TABLE))
     try:
         w.sweep_pad((0.80, 0.0), (1.05, 0.0), depth=0.003, speed=0.05)

@@ -12,7 +12,10 @@ from wipe_trajopt.kinematics import JOINT_NAMES, Chain, points_function, tool_po
 from wipe_trajopt.spheres import _surface_points, sphere_cover
 
 KUKA = os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf")
-CASES = [(urdf_path(), JOINT_NAMES, "wiper"), (KUKA, tuple(f"lbr_iiwa_joint_{i}" for i in range(1, 8)), "lbr_iiwa_link_7")]
+CASES = [
+    (urdf_path(), JOINT_NAMES, "wiper"),
+    (KUKA, tuple(f"lbr_iiwa_joint_{i}" for i in range(1, 8)), "lbr_iiwa_link_7"),
+]
 
 
 def random_states(chain, n, seed=0):
@@ -28,7 +31,9 @@ def test_poe_matches_pinocchio_and_pybullet(urdf, joints, frame):
     client = p.connect(p.DIRECT)
     try:
         body = p.loadURDF(urdf, useFixedBase=True, physicsClientId=client)
-        info = [p.getJointInfo(body, j, physicsClientId=client) for j in range(p.getNumJoints(body, physicsClientId=client))]
+        info = [
+            p.getJointInfo(body, j, physicsClientId=client) for j in range(p.getNumJoints(body, physicsClientId=client))
+        ]
         jidx = {i[1].decode(): i[0] for i in info}
         link = {i[12].decode(): i[0] for i in info}[frame]
         for x in random_states(chain, 20):

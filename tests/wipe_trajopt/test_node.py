@@ -14,9 +14,9 @@ from geometry_msgs.msg import Pose, Quaternion, Vector3
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
+
 from wipe_msgs.msg import ObstacleArray, ObstacleBox, WipeAction
 from wipe_msgs.srv import PlanTrajectory
-
 from wipe_ros2cli.rosenv import child_env
 from wipe_sim.robot import HOME_ARM_Q, JOINT_NAMES
 
@@ -40,8 +40,13 @@ def start_state(names=JOINT_NAMES) -> JointState:
 
 @pytest.fixture(scope="module")
 def trajopt():
-    proc = subprocess.Popen([sys.executable, "-m", "wipe_trajopt.node", "--ros-args", "-p", "use_sim_time:=false"],
-                            env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wipe_trajopt.node", "--ros-args", "-p", "use_sim_time:=false"],
+        env=child_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node("test_trajopt_client", context=ctx)
@@ -88,21 +93,44 @@ def test_good_request_gives_a_whole_body_trajectory_and_publishes_it(trajopt):
     assert published and len(published[-1].points) == len(traj.points)
 
 
-@pytest.mark.parametrize("request_, words", [
-    (dict(wipe=WipeAction(x=float("nan"), y=0.5, theta=0.0, length=0.2)), "finite"),
-    (dict(wipe=WipeAction(x=0.9, y=0.5, theta=0.0, length=0.5)), "off the"),
-    (dict(wipe=GOOD, start_state=start_state([*JOINT_NAMES[:9], "elbow"])), "lacks joints"),
-    (dict(wipe=GOOD, obstacles=ObstacleArray(boxes=[ObstacleBox(size=Vector3(x=0.4, y=-1.0, z=0.9))])), "non-positive"),
-    (dict(wipe=GOOD, obstacles=ObstacleArray(boxes=[ObstacleBox(size=Vector3(x=0.4, y=0.0, z=0.9))])),
-     "boxes[0].size is non-positive"),    # a zero size is refused before the 5 cm margin is added
-    (dict(wipe=GOOD, obstacles=ObstacleArray(boxes=[ObstacleBox(size=Vector3(x=0.4, y=0.4, z=0.9),
-                                                                pose=Pose(orientation=Quaternion(z=float("inf"))))])),
-     "boxes[0].pose.orientation must be finite"),
-    (dict(wipe=GOOD, start_state=JointState(position=[0.0] * 10)), "0 names but 10 positions"),
-    (dict(wipe=GOOD, start_state=JointState(name=list(JOINT_NAMES), position=[1e6] + [0.0] * 9)), "workspace_radius"),
-    (dict(wipe=GOOD, start_state=JointState(name=list(JOINT_NAMES), position=[0.0] * 4 + [3.0] + [0.0] * 5)),
-     "outside the joint limits"),
-])
+@pytest.mark.parametrize(
+    "request_, words",
+    [
+        (dict(wipe=WipeAction(x=float("nan"), y=0.5, theta=0.0, length=0.2)), "finite"),
+        (dict(wipe=WipeAction(x=0.9, y=0.5, theta=0.0, length=0.5)), "off the"),
+        (dict(wipe=GOOD, start_state=start_state([*JOINT_NAMES[:9], "elbow"])), "lacks joints"),
+        (
+            dict(wipe=GOOD, obstacles=ObstacleArray(boxes=[ObstacleBox(size=Vector3(x=0.4, y=-1.0, z=0.9))])),
+            "non-positive",
+        ),
+        (
+            dict(wipe=GOOD, obstacles=ObstacleArray(boxes=[ObstacleBox(size=Vector3(x=0.4, y=0.0, z=0.9))])),
+            "boxes[0].size is non-positive",
+        ),  # a zero size is refused before the 5 cm margin is added
+        (
+            dict(
+                wipe=GOOD,
+                obstacles=ObstacleArray(
+                    boxes=[
+                        ObstacleBox(
+                            size=Vector3(x=0.4, y=0.4, z=0.9), pose=Pose(orientation=Quaternion(z=float("inf")))
+                        )
+                    ]
+                ),
+            ),
+            "boxes[0].pose.orientation must be finite",
+        ),
+        (dict(wipe=GOOD, start_state=JointState(position=[0.0] * 10)), "0 names but 10 positions"),
+        (
+            dict(wipe=GOOD, start_state=JointState(name=list(JOINT_NAMES), position=[1e6] + [0.0] * 9)),
+            "workspace_radius",
+        ),
+        (
+            dict(wipe=GOOD, start_state=JointState(name=list(JOINT_NAMES), position=[0.0] * 4 + [3.0] + [0.0] * 5)),
+            "outside the joint limits",
+        ),
+    ],
+)
 def test_bad_request_gets_a_clear_error_and_the_node_keeps_serving(trajopt, request_, words):
     call, _, _, proc = trajopt
     request_.setdefault("start_state", start_state())
@@ -127,9 +155,13 @@ def test_sigint_stops_the_node_without_a_traceback(trajopt):
 def test_perceived_obstacles_grow_by_the_margin_and_the_perceived_table_is_left_out():
     from wipe_trajopt.node import boxes_of
 
-    msg = ObstacleArray(boxes=[ObstacleBox(id="table", size=Vector3(x=1.0, y=1.0, z=0.75)),
-                               ObstacleBox(id="chair_0", size=Vector3(x=0.42, y=0.42, z=0.91))])
+    msg = ObstacleArray(
+        boxes=[
+            ObstacleBox(id="table", size=Vector3(x=1.0, y=1.0, z=0.75)),
+            ObstacleBox(id="chair_0", size=Vector3(x=0.42, y=0.42, z=0.91)),
+        ]
+    )
     msg.boxes[0].pose.orientation.w = msg.boxes[1].pose.orientation.w = 1.0
-    msg.boxes[0].pose.position.y = 0.26     # a LiDAR fit of the table, off by 26 cm
-    ((_, chair, _),) = boxes_of(msg, 0.05)   # the planner uses the known table_pose instead
+    msg.boxes[0].pose.position.y = 0.26  # a LiDAR fit of the table, off by 26 cm
+    ((_, chair, _),) = boxes_of(msg, 0.05)  # the planner uses the known table_pose instead
     assert chair == pytest.approx((0.52, 0.52, 0.91))

@@ -110,6 +110,7 @@ def test_feasible_wipe_executes_without_collision(world):
     for k in range(K):
         for s in (0.0, 0.5):
             assert not colliding_pairs(world, (1 - s) * r.states[k] + s * r.states[k + 1]), (k, s)
+
     # It ends with the tool raised toward where the carry posture holds it over the base (its
     # height; the pose cost is soft, so within 30 cm): the next plan starts there, not in whatever
     # posture this one started in (the stowed arm, turned back; before, the tool ended 0.45 m lower).
@@ -118,6 +119,7 @@ def test_feasible_wipe_executes_without_collision(world):
         c, s = np.cos(x[2]), np.sin(x[2])
         d = np.array(p_e).ravel()[:2] - x[:2]
         return np.r_[c * d[0] + s * d[1], -s * d[0] + c * d[1], float(np.array(p_e).ravel()[2])]
+
     carry = tool_in_base(np.r_[0.0, 0.0, 0.0, CARRY_ARM_Q])
     end = tool_in_base(r.states[-1])
     assert abs(end[2] - carry[2]) < 0.03 and np.linalg.norm(end - carry) < 0.3, (end, carry)
@@ -146,10 +148,17 @@ def test_parameter_vector_round_trip():
     x0 = rng.normal(size=10)
     P = ca.SX.sym("P", ocp.n_params)
     parts = ocp.unpack(P)
-    f = ca.Function("f", [P], list(parts[:1]) + [ca.vec(parts[1 + b]) if not as_list else
-                                              ca.vertcat(*[ca.vec(M) for knot in parts[1 + b]
-                                                           for M in (knot if isinstance(knot, list) else [knot])])
-                                              for b, (_, _, as_list) in enumerate(layout)])
+    f = ca.Function(
+        "f",
+        [P],
+        list(parts[:1])
+        + [
+            ca.vec(parts[1 + b])
+            if not as_list
+            else ca.vertcat(*[ca.vec(M) for knot in parts[1 + b] for M in (knot if isinstance(knot, list) else [knot])])
+            for b, (_, _, as_list) in enumerate(layout)
+        ],
+    )
     out = [np.array(v).ravel() for v in f(ocp.pack(x0, **values))]
     assert np.allclose(out[0], x0)
     for b, (name, shape, as_list) in enumerate(layout):
@@ -157,7 +166,7 @@ def test_parameter_vector_round_trip():
         if not as_list:  # one (n, K) matrix: column k is knot k
             expect = v.reshape(K, -1).T.ravel(order="F")
         elif len(shape) == 3:  # per knot, L matrices (3, m): v[k, :, :, l]
-            expect = np.concatenate([v[k, :, :, l].ravel(order="F") for k in range(K) for l in range(shape[2])])
+            expect = np.concatenate([v[k, :, :, i].ravel(order="F") for k in range(K) for i in range(shape[2])])
         else:  # per knot one matrix
             expect = np.concatenate([v[k].ravel(order="F") for k in range(K)])
         assert np.allclose(out[1 + b], expect), name
@@ -208,8 +217,17 @@ def test_base_guess_stays_out_of_the_table_when_the_wipe_points_into_it(world, w
     v, w = planner.chain.velocity[0], planner.chain.velocity[2]
     plan = place_base(wipe, TABLE_POSE, TABLE_SIZE, boxes, STATE[:3], planner.geo, v, w, planner.params)
     assert not isinstance(plan, dict), plan
-    ref = build_reference(np.eye(4), STATE[:3], plan.goal, plan.wipe_end, plan.route_times, plan.route_poses, wipe,
-                          TABLE_POSE, planner.params)
+    ref = build_reference(
+        np.eye(4),
+        STATE[:3],
+        plan.goal,
+        plan.wipe_end,
+        plan.route_times,
+        plan.route_poses,
+        wipe,
+        TABLE_POSE,
+        planner.params,
+    )
     base = np.array([planner.chain.frame_home(link)[1] <= 3 for link in planner.cover.links])
     X = np.c_[ref.base, np.tile(HOME_ARM_Q, (len(ref.base), 1))]
     gap = boxes.signed_distance(planner.cover.centres_np(X)[:, base]) - planner.cover.r[base][None, :, None]
@@ -318,17 +336,22 @@ def test_base_goal_yaw_continues_the_route(world):
     for yaw0 in (-2 * np.pi, -np.pi, 3.0, np.pi, 5.0):
         for _ in range(5):
             wipe = (*rng.uniform(0.1, 0.9, 2), rng.uniform(0, 2 * np.pi), 0.1)
-            plan = place_base(wipe, TABLE_POSE, TABLE_SIZE, boxes, np.r_[0.0, 0.0, yaw0], planner.geo, v, w, planner.params)
+            plan = place_base(
+                wipe, TABLE_POSE, TABLE_SIZE, boxes, np.r_[0.0, 0.0, yaw0], planner.geo, v, w, planner.params
+            )
             if isinstance(plan, dict):
                 continue
             assert plan.goal[2] == pytest.approx(plan.route_poses[-1, 2])
             assert plan.wipe_end[2] == pytest.approx(plan.goal[2])
 
 
-@pytest.mark.parametrize("start, wipe, chairs", [
-    ((0.0, 0.0, 0.0), (0.2382, 0.9377, 5.0016, 0.3019), ((1.8632, 0.0502, 2.9244), (1.1624, -0.7775, 1.3184))),
-    ((0.0, 0.0, 0.0), (0.7457, 0.2597, 2.4242, 0.1039), ((1.3662, 0.8484, -1.4997), (1.1045, -0.7824, 1.5423))),
-])
+@pytest.mark.parametrize(
+    "start, wipe, chairs",
+    [
+        ((0.0, 0.0, 0.0), (0.2382, 0.9377, 5.0016, 0.3019), ((1.8632, 0.0502, 2.9244), (1.1624, -0.7775, 1.3184))),
+        ((0.0, 0.0, 0.0), (0.7457, 0.2597, 2.4242, 0.1039), ((1.3662, 0.8484, -1.4997), (1.1045, -0.7824, 1.5423))),
+    ],
+)
 def test_reachable_wipes_that_used_to_be_refused_are_planned(start, wipe, chairs):
     from wipe_trajopt.planner import obstacle_boxes
     from wipe_trajopt.reference import reachable
@@ -373,16 +396,23 @@ def test_base_poses_whose_arm_must_reach_past_a_chair_are_not_candidates():
 
     planner = default_planner()
     chairs = ((1.93, -0.14, np.pi), (1.18, -0.76, np.radians(100)))
-    boxes = obstacle_boxes([(c, (s[0] + 0.1, s[1] + 0.1, s[2]), y) for c, s, y in _chairs(*chairs)[1:]],
-                           TABLE_POSE, TABLE_SIZE)   # grown by the planner's 5 cm margin, the table from its pose
+    boxes = obstacle_boxes(
+        [(c, (s[0] + 0.1, s[1] + 0.1, s[2]), y) for c, s, y in _chairs(*chairs)[1:]], TABLE_POSE, TABLE_SIZE
+    )  # grown by the planner's 5 cm margin, the table from its pose
     lenient = replace(planner.params, arm_clearance=-np.inf)
 
     def clearances(wipe, params):
         start, end, _ = wipe_poses(onto_table(wipe, TABLE_SIZE, planner.params.pad_half_width), TABLE_POSE)
-        found = _base_poses(wipe, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, params,
-                            {"reach": 0, "collision": 0, "arm clearance": 0})
-        return [boxes.signed_distance(_arm_lines(b, b_end, rotz(b[2])[:2, :2] @ planner.geo.shoulder[:2], start, end))[:, 1:].min()
-                for _, _, b, b_end, _, _ in found]
+        found = _base_poses(
+            wipe, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, params, {"reach": 0, "collision": 0, "arm clearance": 0}
+        )
+        return [
+            boxes.signed_distance(_arm_lines(b, b_end, rotz(b[2])[:2, :2] @ planner.geo.shoulder[:2], start, end))[
+                :, 1:
+            ].min()
+            for _, _, b, b_end, _, _ in found
+        ]
+
     beside_chair = (0.91, 0.19, 2.84, 0.28)
     assert min(clearances(beside_chair, lenient)) < planner.params.arm_clearance
     assert reachable(beside_chair, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, lenient)
@@ -485,7 +515,10 @@ def test_drive_time_is_short_beside_the_wipe_and_long_from_the_far_side(world):
     t_far = drive_time(wipe, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, far, v, w, planner.params)
     assert t_near < 0.5 * t_far
     assert t_far > (TABLE_SIZE[0] + 1.0) / v  # around the table, not through it
-    assert drive_time((0.1, 0.5, 0.0, 0.8), TABLE_POSE, TABLE_SIZE, boxes, planner.geo, near, v, w, planner.params) == np.inf
+    assert (
+        drive_time((0.1, 0.5, 0.0, 0.8), TABLE_POSE, TABLE_SIZE, boxes, planner.geo, near, v, w, planner.params)
+        == np.inf
+    )
 
 
 def test_miss_where_names_the_part_of_the_wipe_the_pad_misses():
@@ -501,9 +534,11 @@ def test_a_wipe_missed_at_its_start_plans_without_its_start():
     start kept: a wipe from the +y edge, where the bin and a chair leave no base pose, reached
     from the -x side. Its last 60 % plans (the loop's first retry, wipe_planner.loop)."""
     state = np.array([2.32447, -0.00236, -3.11116, -0.09479, 0.90283, -0.18942, -0.67558, 0.20777, 1.17819, -0.17265])
-    boxes = [(np.array([0.835, 0.66, 0.275]), np.array([0.41, 0.4, 0.55]), 0.0),
-             (np.array([0.9411, -0.7567, 0.455]), np.array([0.5415, 0.5319, 0.91]), 0.2478),
-             (np.array([1.38, 0.76, 0.455]), np.array([0.54, 0.54, 0.91]), 0.0)]
+    boxes = [
+        (np.array([0.835, 0.66, 0.275]), np.array([0.41, 0.4, 0.55]), 0.0),
+        (np.array([0.9411, -0.7567, 0.455]), np.array([0.5415, 0.5319, 0.91]), 0.2478),
+        (np.array([1.38, 0.76, 0.455]), np.array([0.54, 0.54, 0.91]), 0.0),
+    ]
     x, y, theta, length = 0.42244, 0.9988, 4.64498, 0.53796
     planner = default_planner()
     r = planner.plan(state, (x, y, theta, length), boxes, TABLE_POSE, TABLE_SIZE)

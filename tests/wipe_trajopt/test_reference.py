@@ -43,7 +43,9 @@ def test_route_goes_around_the_table_and_clears_every_inflated_box():
         for s in np.linspace(0, 1, 50):
             q = (1 - s) * a + s * b
             assert np.all(boxes.signed_distance(np.r_[q, 0.3][None])[0] > -1e-6)  # outside every box
-            assert np.all(np.abs(q - boxes.c[:, :2]).max(axis=1) >= 0.5 * boxes.size[:, :2].max(axis=1) + inflate - 1e-2)
+            assert np.all(
+                np.abs(q - boxes.c[:, :2]).max(axis=1) >= 0.5 * boxes.size[:, :2].max(axis=1) + inflate - 1e-2
+            )
     # the straight line would cross the table; the route is longer, but not absurdly
     length = sum(np.linalg.norm(b - a) for a, b in zip(path, path[1:]))
     assert np.linalg.norm([1.1, 1.1]) < length < 3.5
@@ -76,8 +78,16 @@ def test_bringup_yaml_sets_exactly_the_node_parameters():
         assert params[name] == pytest.approx(default) if not isinstance(default, str) else params[name] == default
 
 
-@pytest.mark.parametrize("wipe", [(0.994, 0.999, 3.44, 0.4), (0.5, 0.02, 0.0, 0.3), (0.02, 0.02, np.pi / 4, 0.9),
-                                  (0.98, 0.5, np.pi / 2, 0.45), (0.3, 0.4, 2.0, 0.2)])
+@pytest.mark.parametrize(
+    "wipe",
+    [
+        (0.994, 0.999, 3.44, 0.4),
+        (0.5, 0.02, 0.0, 0.3),
+        (0.02, 0.02, np.pi / 4, 0.9),
+        (0.98, 0.5, np.pi / 2, 0.45),
+        (0.3, 0.4, 2.0, 0.2),
+    ],
+)
 def test_the_pad_path_keeps_the_pads_width_on_the_table_and_its_end_no_farther(wipe):
     from wipe_trajopt.reference import onto_table
 
@@ -88,6 +98,6 @@ def test_the_pad_path_keeps_the_pads_width_on_the_table_and_its_end_no_farther(w
     assert np.all(corners >= -1e-9) and np.all(corners <= 1.0 + 1e-9)
     assert theta == wipe[2] and length <= wipe[3]
     old_end = np.array(wipe[:2]) + wipe[3] * d
-    assert ends[1] @ d <= old_end @ d + 1e-9                    # not farther along its direction
-    if np.all(np.abs(np.array(wipe[:2]) - 0.5) < 0.2):           # a wipe in the middle is left alone
+    assert ends[1] @ d <= old_end @ d + 1e-9  # not farther along its direction
+    if np.all(np.abs(np.array(wipe[:2]) - 0.5) < 0.2):  # a wipe in the middle is left alone
         assert (x, y, length) == pytest.approx(wipe[:2] + (wipe[3],))
