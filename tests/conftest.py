@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 from wipe_ros2cli import rosenv
 
@@ -18,15 +22,13 @@ for folder in sorted(Path(__file__).parent.iterdir()):
 # pytest runs on one machine do not see each other's nodes.
 rosenv.configure(int(os.environ["ROS_DOMAIN_ID"]) if "ROS_DOMAIN_ID" in os.environ else rosenv.pick_domain_id())
 
-_ROS_WORDS = ("rclpy", "subprocess", "Popen")
+_ROS_WORDS = ("rclpy", "subprocess", "Popen", "start_node", "client_node")
 _ros_modules: dict[Path, bool] = {}
 
 
 def pytest_collection_modifyitems(config, items):
     """Mark ``ros`` every test whose module uses rclpy or starts processes (``pytest -m "not ros"``:
     the pure tests alone)."""
-    import pytest
-
     for item in items:
         path = Path(item.path)
         if path not in _ros_modules:
@@ -36,3 +38,51 @@ def pytest_collection_modifyitems(config, items):
             )
         if _ros_modules[path]:
             item.add_marker(pytest.mark.ros)
+
+
+@pytest.fixture(scope="session")
+def start_node():
+    """``start_node(module, merge_output=False, **params)``: the node ``python -m module`` as a process
+    with this session's ROS environment, ``use_sim_time`` off unless given; text pipes (stderr into
+    stdout with ``merge_output``). The caller stops it; any still running at the session's end are killed."""
+    from wipe_ros2cli.rosenv import child_env
+
+    started: list[subprocess.Popen] = []
+
+    def start(module: str, merge_output: bool = False, **params) -> subprocess.Popen:
+        args = [sys.executable, "-m", module, "--ros-args"]
+        for name, value in {"use_sim_time": False, **params}.items():
+            args += ["-p", f"{name}:={str(value).lower() if isinstance(value, bool) else value}"]
+        err = subprocess.STDOUT if merge_output else subprocess.PIPE
+        started.append(subprocess.Popen(args, env=child_env(), stdout=subprocess.PIPE, stderr=err, text=True))
+        return started[-1]
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+
+
+@pytest.fixture(scope="session")
+def client_node():
+    """``with client_node(name) as (node, executor)``: a node in its own rclpy context, spun by a
+    single-threaded executor; destroyed, with its context, on leaving."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    @contextlib.contextmanager
+    def make(name: str):
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        node = rclpy.create_node(name, context=ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        try:
+            yield node, executor
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.shutdown(context=ctx)
+
+    return make

@@ -87,26 +87,11 @@ def plan():
 
 
 @pytest.fixture(scope="module")
-def ros(plan):
+def ros(plan, start_node):
     _, _, states = plan
-    proc = subprocess.Popen(
-        # On a loaded 2-core machine the fake robot's streams can pause for a couple of hundred ms,
-        # so the watchdog gets 0.5 s here (0.2 s by default).
-        [
-            sys.executable,
-            "-m",
-            "wipe_control.node",
-            "--ros-args",
-            "-p",
-            "use_sim_time:=false",
-            "-p",
-            "watchdog_timeout:=0.5",
-        ],
-        env=child_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+    # On a loaded 2-core machine the fake robot's streams can pause for a couple of hundred ms,
+    # so the watchdog gets 0.5 s here (0.2 s by default).
+    proc = start_node("wipe_control.node", merge_output=True, watchdog_timeout=0.5)
     fake = FakeRobot(states[0])
     rclpy.init()
     client_node = Node("control_test_client")

@@ -8,7 +8,6 @@ while the node keeps serving.
 from __future__ import annotations
 
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -25,7 +24,6 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 from wipe_msgs.msg import ObstacleArray  # noqa: E402
 from wipe_perception import dirt_mask as dm  # noqa: E402
 from wipe_perception.node import CRUMBS_HSV, SPILLS_HSV, cloud_to_xyz, image_to_array, xyz_to_cloud  # noqa: E402
-from wipe_ros2cli import rosenv  # noqa: E402
 from wipe_sim import robot  # noqa: E402
 from wipe_sim.dirt import DirtParams  # noqa: E402
 
@@ -130,14 +128,8 @@ def camera_pose():
 
 
 @pytest.fixture(scope="module")
-def harness():
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "wipe_perception.node", "--ros-args", "-p", "use_sim_time:=false"],
-        env=rosenv.child_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+def harness(start_node):
+    proc = start_node("wipe_perception.node", merge_output=True)
     rclpy.init()
     node = rclpy.create_node("perception_test_driver")
     h = Harness(node)

@@ -5,15 +5,11 @@ from __future__ import annotations
 
 import math
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
-import rclpy
 import torch
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import MarkerArray
 
@@ -23,7 +19,6 @@ from wipe_planner.bin_push import BinParams, next_push
 from wipe_planner.policy import cut_at_edge, read_policy, save_policy, swept_outline
 from wipe_planner.sac import Actor, Encoder
 from wipe_planner.selection import SelectionParams
-from wipe_ros2cli.rosenv import child_env
 from wipe_sim.env import inflate
 from wipe_sim.robot import urdf_path
 from wipe_trajopt.planner import Planner as TrajoptPlanner
@@ -59,57 +54,35 @@ def blob_mask() -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def planner(tmp_path_factory):
+def planner(tmp_path_factory, start_node, client_node):
     """(call, topics, process, policy_dir): the node running on two random policies."""
     policy_dir = tmp_path_factory.mktemp("policies")
     for seed, task in enumerate(("crumbs", "spills")):
         random_policy(policy_dir / task, seed)
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "wipe_planner.node",
-            "--ros-args",
-            "-p",
-            f"policy_dir:={policy_dir}",
-            "-p",
-            "use_sim_time:=false",
-        ],
-        env=child_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("test_planner_client", context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    topics = {"wipe": [], "markers": []}
-    node.create_subscription(WipeAction, "/planner/wipe", topics["wipe"].append, 10)
-    node.create_subscription(MarkerArray, "/planner/markers", topics["markers"].append, 10)
-    client = node.create_client(PlanWipe, "/planner/plan_wipe")
+    proc = start_node("wipe_planner.node", policy_dir=policy_dir)
+    with client_node("test_planner_client") as (node, executor):
+        topics = {"wipe": [], "markers": []}
+        node.create_subscription(WipeAction, "/planner/wipe", topics["wipe"].append, 10)
+        node.create_subscription(MarkerArray, "/planner/markers", topics["markers"].append, 10)
+        client = node.create_client(PlanWipe, "/planner/plan_wipe")
 
-    def call(mask_msg: Image, task: str, avoid=()) -> PlanWipe.Response:
-        future = client.call_async(PlanWipe.Request(mask=mask_msg, task=task, avoid=list(avoid)))
-        executor.spin_until_future_complete(future, timeout_sec=20.0)
-        assert future.done(), "no answer from /planner/plan_wipe"
-        return future.result()
+        def call(mask_msg: Image, task: str, avoid=()) -> PlanWipe.Response:
+            future = client.call_async(PlanWipe.Request(mask=mask_msg, task=task, avoid=list(avoid)))
+            executor.spin_until_future_complete(future, timeout_sec=20.0)
+            assert future.done(), "no answer from /planner/plan_wipe"
+            return future.result()
 
-    def spin_for(seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+        def spin_for(seconds: float) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
 
-    deadline = time.monotonic() + 60.0
-    while not client.wait_for_service(timeout_sec=0.5):
-        assert proc.poll() is None, f"planner node died: {proc.communicate()[1]}"
-        assert time.monotonic() < deadline, "planner node did not offer /planner/plan_wipe within 60 s"
-    spin_for(0.5)  # let the topic subscriptions match
-    yield call, spin_for, topics, proc, policy_dir
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
+        deadline = time.monotonic() + 60.0
+        while not client.wait_for_service(timeout_sec=0.5):
+            assert proc.poll() is None, f"planner node died: {proc.communicate()[1]}"
+            assert time.monotonic() < deadline, "planner node did not offer /planner/plan_wipe within 60 s"
+        spin_for(0.5)  # let the topic subscriptions match
+        yield call, spin_for, topics, proc, policy_dir
     if proc.poll() is None:
         proc.kill()
         proc.communicate()

@@ -3,21 +3,16 @@
 from __future__ import annotations
 
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import Pose, Quaternion, Vector3
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from wipe_msgs.msg import ObstacleArray, ObstacleBox, WipeAction
 from wipe_msgs.srv import PlanTrajectory
-from wipe_ros2cli.rosenv import child_env
 from wipe_sim.robot import HOME_ARM_Q, JOINT_NAMES
 
 CHAIRS = ((1.1, -0.85, np.pi / 2), (1.95, 0.1, np.pi))
@@ -39,37 +34,24 @@ def start_state(names=JOINT_NAMES) -> JointState:
 
 
 @pytest.fixture(scope="module")
-def trajopt():
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "wipe_trajopt.node", "--ros-args", "-p", "use_sim_time:=false"],
-        env=child_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("test_trajopt_client", context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    published: list[JointTrajectory] = []
-    node.create_subscription(JointTrajectory, "/trajopt/trajectory", published.append, 10)
-    client = node.create_client(PlanTrajectory, "/trajopt/plan")
+def trajopt(start_node, client_node):
+    proc = start_node("wipe_trajopt.node")
+    with client_node("test_trajopt_client") as (node, executor):
+        published: list[JointTrajectory] = []
+        node.create_subscription(JointTrajectory, "/trajopt/trajectory", published.append, 10)
+        client = node.create_client(PlanTrajectory, "/trajopt/plan")
 
-    def call(**request) -> PlanTrajectory.Response:
-        future = client.call_async(PlanTrajectory.Request(**request))
-        executor.spin_until_future_complete(future, timeout_sec=60.0)
-        assert future.done(), "no answer from /trajopt/plan"
-        return future.result()
+        def call(**request) -> PlanTrajectory.Response:
+            future = client.call_async(PlanTrajectory.Request(**request))
+            executor.spin_until_future_complete(future, timeout_sec=60.0)
+            assert future.done(), "no answer from /trajopt/plan"
+            return future.result()
 
-    deadline = time.monotonic() + 90.0
-    while not client.wait_for_service(timeout_sec=0.5):
-        assert proc.poll() is None, f"trajopt node died: {proc.communicate()[1]}"
-        assert time.monotonic() < deadline, "trajopt node did not offer /trajopt/plan within 90 s"
-    yield call, executor, published, proc
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
+        deadline = time.monotonic() + 90.0
+        while not client.wait_for_service(timeout_sec=0.5):
+            assert proc.poll() is None, f"trajopt node died: {proc.communicate()[1]}"
+            assert time.monotonic() < deadline, "trajopt node did not offer /trajopt/plan within 90 s"
+        yield call, executor, published, proc
     if proc.poll() is None:
         proc.kill()
         proc.communicate()
