@@ -43,6 +43,7 @@ from wipe_msgs.msg import ObstacleArray, ObstacleBox
 from wipe_perception import dirt_mask as dm
 from wipe_perception import obstacle_map as om
 from wipe_perception import obstacles as ob
+from wipe_ros.convert import mask_to_image
 from wipe_ros2cli import shutdown
 from wipe_sim import robot
 
@@ -150,20 +151,6 @@ def image_to_array(msg: Image) -> np.ndarray:
     if msg.encoding == "16UC1":  # REP 118: millimetres, 0 = no return
         return arr[..., 0].astype(np.float32) / 1000.0
     return arr if n == 3 else arr[..., 0].astype(np.float32 if msg.encoding == "32FC1" else np.uint8)
-
-
-def mask_to_image(mask: np.ndarray, stamp: TimeMsg, frame_id: str = "table") -> Image:
-    """A uint8 (H, W) mask as a ``mono8`` Image."""
-    h, w = mask.shape
-    return Image(
-        header=Header(stamp=stamp, frame_id=frame_id),
-        height=h,
-        width=w,
-        encoding="mono8",
-        is_bigendian=0,
-        step=w,
-        data=np.ascontiguousarray(mask, np.uint8).tobytes(),
-    )
 
 
 def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
@@ -322,7 +309,7 @@ class PerceptionNode(Node):
         except Exception as err:  # bad input (ValueError) or a failure inside: log, keep serving
             self._skip("camera frame", err)
             return
-        self.mask_pub.publish(mask_to_image(mask, color.header.stamp))
+        self.mask_pub.publish(mask_to_image(mask, Header(stamp=color.header.stamp, frame_id="table")))
         self.markers_pub.publish(MarkerArray(markers=[self._mask_marker(mask, color.header.stamp)]))
 
     def _base_pose_at(self, t: float) -> np.ndarray:

@@ -27,6 +27,7 @@ from wipe_msgs.action import ExecuteTrajectory, WipeTable
 from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
 from wipe_planner import loop, mission
+from wipe_ros.convert import mask_from_image, mask_to_image
 from wipe_ros2cli import shutdown
 from wipe_ros2cli.action_client import LockedActionClient
 from wipe_ros2cli.executors import HandOffExecutor
@@ -174,12 +175,6 @@ class Executive(Node):
             "(is wipe_perception running and the camera publishing?)"
         )
 
-    @staticmethod
-    def _mask_array(msg: Image) -> np.ndarray:
-        if msg.encoding != "mono8" or len(msg.data) != msg.height * msg.width:
-            raise RuntimeError(f"perceived mask is {msg.width}x{msg.height} {msg.encoding!r}; expected mono8")
-        return np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width)
-
     def _wait(self, future, timeout: float, what: str):
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
@@ -205,15 +200,7 @@ class Executive(Node):
     def _plan_wipe(self, mask: np.ndarray, task: str, avoid: list[loop.Wipe], header) -> loop.Wipe:
         if not self._plan.wait_for_service(timeout_sec=self.p("plan_timeout")):
             raise RuntimeError("/planner/plan_wipe is not available")
-        msg = Image(
-            header=header,
-            height=mask.shape[0],
-            width=mask.shape[1],
-            encoding="mono8",
-            step=mask.shape[1],
-            data=mask.tobytes(),
-        )
-        request = PlanWipe.Request(mask=msg, task=task, avoid=[wipe_msg(w) for w in avoid])
+        request = PlanWipe.Request(mask=mask_to_image(mask, header), task=task, avoid=[wipe_msg(w) for w in avoid])
         resp = self._wait(self._plan.call_async(request), self.p("plan_timeout"), "/planner/plan_wipe")
         if not resp.success:  # a bad mask is an error; no reachable push to the bin is an outcome
             raise (loop.NoWipe if task == "bin" else RuntimeError)(f"planner: {resp.message}")
@@ -311,7 +298,10 @@ class Executive(Node):
         def observe() -> np.ndarray:
             msg = self._fresh_mask(self._settled_after)
             header[0] = msg.header
-            return self._mask_array(msg)
+            try:
+                return mask_from_image(msg)
+            except ValueError as err:
+                raise RuntimeError(f"perceived mask: {err}") from None
 
         def progress(stage: str, index: int, mask: np.ndarray | None, wipe: loop.Wipe | None) -> None:
             feedback.stage, feedback.wipe_index = stage, index

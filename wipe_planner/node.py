@@ -40,6 +40,7 @@ from wipe_planner.bin_push import BinParams, CostToGo, cost_to_go, next_push
 from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, cut_at_edge, load_policy, swept_outline, wipe_test
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
+from wipe_ros.convert import mask_from_image
 from wipe_ros2cli import shutdown
 from wipe_sim.env import inflate
 from wipe_sim.robot import urdf_path
@@ -124,19 +125,6 @@ PARAMETERS = {
 
 
 BASE_JOINTS = JOINT_NAMES[:3]
-
-
-def mask_from_image(msg: Image) -> np.ndarray:
-    """The (64, 64) uint8 mask of a ``mono8`` Image; a ValueError saying what is wrong otherwise."""
-    if msg.encoding != "mono8":
-        raise ValueError(f"mask encoding must be mono8, got {msg.encoding!r}")
-    if (msg.height, msg.width) != (MASK_SIZE, MASK_SIZE):
-        raise ValueError(f"mask must be {MASK_SIZE}x{MASK_SIZE}, got {msg.height}x{msg.width}")
-    if msg.step != MASK_SIZE:
-        raise ValueError(f"mask step must be {MASK_SIZE} bytes per row (mono8, unpadded), got {msg.step}")
-    if len(msg.data) != MASK_SIZE * MASK_SIZE:
-        raise ValueError(f"mask data must hold {MASK_SIZE * MASK_SIZE} bytes, got {len(msg.data)}")
-    return np.frombuffer(bytes(msg.data), np.uint8).reshape(MASK_SIZE, MASK_SIZE)
 
 
 def same_boxes(boxes, others, tolerance: float = 0.05) -> bool:
@@ -255,7 +243,7 @@ class Planner(Node):
             raise ValueError(f"unknown task {task!r}: expected one of {', '.join(TASKS)}, bin")
         if task in TASKS and task not in self.policies:
             raise ValueError(self.load_errors[task])
-        mask = mask_from_image(image)
+        mask = mask_from_image(image, MASK_SIZE)
         if not mask.any():
             raise ValueError("the mask has no dirty pixel: nothing to wipe")
         if task == "bin":

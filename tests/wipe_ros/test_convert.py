@@ -1,0 +1,35 @@
+"""wipe_ros.convert: the dirt mask as a mono8 Image and back, and what a bad mask is refused for."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from std_msgs.msg import Header
+
+from wipe_ros.convert import mask_from_image, mask_to_image
+
+
+def test_a_mask_survives_the_round_trip_with_its_header():
+    mask = np.zeros((64, 64), np.uint8)
+    mask[10:20, 30:40] = 255
+    msg = mask_to_image(mask, Header(frame_id="table"))
+    assert (msg.encoding, msg.step, msg.header.frame_id) == ("mono8", 64, "table")
+    assert np.array_equal(mask_from_image(msg, 64), mask)
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        (dict(encoding="rgb8"), "mono8"),
+        (dict(step=65), "step"),
+        (dict(step=0), "step"),
+        (dict(data=bytes(10)), "4096 bytes"),
+        (dict(height=32, width=32, step=32, data=bytes(1024)), "64x64"),
+    ],
+)
+def test_a_bad_mask_is_refused_with_the_reason(change, words):
+    msg = mask_to_image(np.zeros((64, 64), np.uint8), Header())
+    for name, value in change.items():
+        setattr(msg, name, value)
+    with pytest.raises(ValueError, match=words):
+        mask_from_image(msg, 64)
