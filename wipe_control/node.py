@@ -45,6 +45,7 @@ from wipe_control.tracking import (
     WipeController,
 )
 from wipe_msgs.action import ExecuteTrajectory
+from wipe_ros.convert import yaw_from_quaternion
 from wipe_ros2cli import shutdown
 
 STREAMS = ("/joint_states", "base pose (/odom)", "/wiper/wrench")
@@ -165,11 +166,6 @@ class Execution:
     """Tool tracking error of the last tick (m)."""
     last_feedback: float = -np.inf
     """Steady-clock time of the last feedback message (s)."""
-
-
-def yaw_from_quaternion(q) -> float:
-    """Yaw of a geometry_msgs/Quaternion (rotation about world z)."""
-    return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
 
 
 class ControlNode(Node):

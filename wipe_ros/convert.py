@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from geometry_msgs.msg import Quaternion
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
@@ -26,3 +29,13 @@ def mask_from_image(msg: Image, size: int | None = None) -> np.ndarray:
     if len(msg.data) != msg.height * msg.width:
         raise ValueError(f"mask data must hold {msg.height * msg.width} bytes, got {len(msg.data)}")
     return np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width)
+
+
+def yaw_to_quaternion(yaw: float) -> Quaternion:
+    """The rotation by ``yaw`` (rad) about z as a geometry_msgs/Quaternion."""
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+
+def yaw_from_quaternion(q: Quaternion) -> float:
+    """The yaw (rad, about z) of a geometry_msgs/Quaternion."""
+    return float(math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))

@@ -45,7 +45,7 @@ import time
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
-from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3, WrenchStamped
+from geometry_msgs.msg import Point, Pose, Twist, Vector3, WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
@@ -59,6 +59,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
+from wipe_ros.convert import yaw_to_quaternion
 from wipe_ros2cli import shutdown
 from wipe_sim import robot
 from wipe_sim.dirt import DirtParams
@@ -147,10 +148,6 @@ def points_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:
         data=pts.tobytes(),
         is_dense=True,
     )
-
-
-def yaw_quaternion(yaw: float) -> Quaternion:
-    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
 
 
 def twist_to_unicycle(msg: Twist) -> tuple[float, float]:
@@ -402,7 +399,7 @@ class SimNode(Node):
         (x, y, yaw), (v, omega) = self.world.base_pose()
         odom = Odometry(header=Header(stamp=stamp, frame_id="odom"), child_frame_id=robot.BASE_LINK)
         odom.pose.pose.position.x, odom.pose.pose.position.y = float(x), float(y)
-        odom.pose.pose.orientation = yaw_quaternion(float(yaw))
+        odom.pose.pose.orientation = yaw_to_quaternion(float(yaw))
         odom.twist.twist.linear.x, odom.twist.twist.angular.z = float(v), float(omega)
         self.odom_pub.publish(odom)
         f = self.world.wrench()
@@ -433,7 +430,9 @@ class SimNode(Node):
         boxes = [
             ObstacleBox(
                 id=name,
-                pose=Pose(position=Point(x=float(c[0]), y=float(c[1]), z=float(c[2])), orientation=yaw_quaternion(yaw)),
+                pose=Pose(
+                    position=Point(x=float(c[0]), y=float(c[1]), z=float(c[2])), orientation=yaw_to_quaternion(yaw)
+                ),
                 size=Vector3(x=float(s[0]), y=float(s[1]), z=float(s[2])),
             )
             for name, c, s, yaw in self.world.obstacle_boxes()

@@ -22,6 +22,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from wipe_msgs.msg import ObstacleArray
 from wipe_msgs.srv import PlanTrajectory
+from wipe_ros.convert import yaw_from_quaternion
 from wipe_ros2cli import shutdown
 
 from .kinematics import JOINT_NAMES
@@ -46,10 +47,6 @@ PARAMETERS = {
         "perception places boxes to within ~5 cm and sees some from one side only",
     ),
 }
-
-
-def yaw_of(q) -> float:
-    return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
 
 
 def check_box(b, field: str) -> None:
@@ -81,7 +78,7 @@ def boxes_of(msg: ObstacleArray, margin: float = 0.0) -> list:
         (
             (b.pose.position.x, b.pose.position.y, b.pose.position.z),
             (b.size.x + 2.0 * margin, b.size.y + 2.0 * margin, b.size.z),
-            yaw_of(b.pose.orientation),
+            yaw_from_quaternion(b.pose.orientation),
         )
         for b in msg.boxes
         if b.id != "table"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from std_msgs.msg import Header
 
-from wipe_ros.convert import mask_from_image, mask_to_image
+from wipe_ros.convert import mask_from_image, mask_to_image, yaw_from_quaternion, yaw_to_quaternion
 
 
 def test_a_mask_survives_the_round_trip_with_its_header():
@@ -33,3 +33,10 @@ def test_a_bad_mask_is_refused_with_the_reason(change, words):
         setattr(msg, name, value)
     with pytest.raises(ValueError, match=words):
         mask_from_image(msg, 64)
+
+
+@pytest.mark.parametrize("yaw", [-3.0, -1.2, 0.0, 0.4, 2.9])
+def test_a_yaw_survives_the_quaternion(yaw):
+    q = yaw_to_quaternion(yaw)
+    assert np.hypot(np.hypot(q.x, q.y), np.hypot(q.z, q.w)) == pytest.approx(1.0)
+    assert yaw_from_quaternion(q) == pytest.approx(yaw)
