@@ -55,7 +55,7 @@ from bringup.demo import (  # noqa: E402
 from bringup.supervisor import GraphProbe, Supervisor  # noqa: E402
 from bringup.truth import Truth, contacts_text, dirt_text, force_text  # noqa: E402
 from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
-from wipe_perception.node import cloud_to_xyz  # noqa: E402
+from wipe_ros.convert import cloud_to_xyz  # noqa: E402
 
 TERMINAL = {
     GoalStatus.STATUS_SUCCEEDED: "succeeded",

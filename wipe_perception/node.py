@@ -34,7 +34,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from scipy.spatial.transform import Rotation
-from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_msgs.msg import ColorRGBA, Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
@@ -43,7 +43,7 @@ from wipe_msgs.msg import ObstacleArray, ObstacleBox
 from wipe_perception import dirt_mask as dm
 from wipe_perception import obstacle_map as om
 from wipe_perception import obstacles as ob
-from wipe_ros.convert import mask_to_image
+from wipe_ros.convert import cloud_to_xyz, mask_to_image, xyz_to_cloud
 from wipe_ros2cli import shutdown
 from wipe_sim import robot
 
@@ -120,8 +120,6 @@ PARAMETERS = {
     "chair_height": (0.91, "known chair height (m): a chair's box reaches at least this high (0: as seen)"),
 }
 
-_FLOAT_DTYPES = {PointField.FLOAT32: np.float32, PointField.FLOAT64: np.float64}
-
 
 # ---- message conversions (no sensor_msgs_py / cv_bridge on PyPI) ------------------------------------
 
@@ -151,46 +149,6 @@ def image_to_array(msg: Image) -> np.ndarray:
     if msg.encoding == "16UC1":  # REP 118: millimetres, 0 = no return
         return arr[..., 0].astype(np.float32) / 1000.0
     return arr if n == 3 else arr[..., 0].astype(np.float32 if msg.encoding == "32FC1" else np.uint8)
-
-
-def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
-    """The finite (x, y, z) of a PointCloud2 as (N, 3) float64, whatever its other fields."""
-    fields = {f.name: f for f in msg.fields}
-    if not {"x", "y", "z"} <= set(fields) or any(fields[a].datatype not in _FLOAT_DTYPES for a in "xyz"):
-        raise ValueError("PointCloud2 needs float32/float64 fields x, y, z")
-    order = ">" if msg.is_bigendian else "<"
-    dtype = np.dtype(
-        {
-            "names": list("xyz"),
-            "formats": [np.dtype(_FLOAT_DTYPES[fields[a].datatype]).newbyteorder(order) for a in "xyz"],
-            "offsets": [fields[a].offset for a in "xyz"],
-            "itemsize": msg.point_step,
-        }
-    )
-    n_rows, n_cols = msg.height, msg.width
-    if len(msg.data) < msg.row_step * n_rows or msg.row_step < msg.point_step * n_cols:
-        raise ValueError(f"PointCloud2 of {n_cols}x{n_rows} points has only {len(msg.data)} bytes")
-    raw = np.frombuffer(bytes(msg.data), np.uint8)[: msg.row_step * n_rows].reshape(n_rows, msg.row_step)
-    pts = raw[:, : msg.point_step * n_cols].copy().view(dtype).reshape(-1)
-    xyz = np.column_stack([pts[a].astype(np.float64) for a in "xyz"])
-    return xyz[np.all(np.isfinite(xyz), axis=1)]
-
-
-def xyz_to_cloud(points: np.ndarray, stamp: TimeMsg, frame_id: str) -> PointCloud2:
-    """(N, 3) points as an unorganised float32 PointCloud2 (x, y, z)."""
-    pts = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
-    fields = [PointField(name=a, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, a in enumerate("xyz")]
-    return PointCloud2(
-        header=Header(stamp=stamp, frame_id=frame_id),
-        height=1,
-        width=len(pts),
-        fields=fields,
-        is_bigendian=False,
-        point_step=12,
-        row_step=12 * len(pts),
-        data=pts.tobytes(),
-        is_dense=True,
-    )
 
 
 def pose_to_matrix(pose: Pose) -> np.ndarray:
@@ -479,7 +437,7 @@ class PerceptionNode(Node):
             self._skip("LiDAR cloud", err)
             return
         header = Header(stamp=msg.header.stamp, frame_id="world")
-        self.obstacle_points_pub.publish(xyz_to_cloud(others, msg.header.stamp, "world"))
+        self.obstacle_points_pub.publish(xyz_to_cloud(others, Header(stamp=msg.header.stamp, frame_id="world")))
         box_msgs = [box_to_msg(b) for b in boxes]
         self.obstacles_pub.publish(ObstacleArray(header=header, boxes=box_msgs))
         self.markers_pub.publish(MarkerArray(markers=self._box_markers(header, box_msgs)))

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 from geometry_msgs.msg import Quaternion
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import Image, PointCloud2, PointField
 from std_msgs.msg import Header
 
 
@@ -39,3 +39,36 @@ def yaw_to_quaternion(yaw: float) -> Quaternion:
 def yaw_from_quaternion(q: Quaternion) -> float:
     """The yaw (rad, about z) of a geometry_msgs/Quaternion."""
     return float(math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
+
+
+_FLOAT_DTYPES = {PointField.FLOAT32: np.float32, PointField.FLOAT64: np.float64}
+
+
+def xyz_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:
+    """(N, 3) points (m) as an unorganised float32 PointCloud2 with fields x, y, z."""
+    pts = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
+    fields = [PointField(name=a, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, a in enumerate("xyz")]
+    n = len(pts)
+    return PointCloud2(
+        header=header, height=1, width=n, fields=fields, is_bigendian=False, point_step=12, row_step=12 * n,
+        data=pts.tobytes(), is_dense=True,
+    )  # fmt: skip
+
+
+def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
+    """The finite (x, y, z) of a PointCloud2 as (N, 3) float64, whatever its other fields; a
+    ValueError saying what is wrong otherwise."""
+    fields = {f.name: f for f in msg.fields}
+    if not {"x", "y", "z"} <= set(fields) or any(fields[a].datatype not in _FLOAT_DTYPES for a in "xyz"):
+        raise ValueError("PointCloud2 needs float32/float64 fields x, y, z")
+    order = ">" if msg.is_bigendian else "<"
+    formats = [np.dtype(_FLOAT_DTYPES[fields[a].datatype]).newbyteorder(order) for a in "xyz"]
+    offsets = [fields[a].offset for a in "xyz"]
+    dtype = np.dtype({"names": list("xyz"), "formats": formats, "offsets": offsets, "itemsize": msg.point_step})
+    n_rows, n_cols = msg.height, msg.width
+    if len(msg.data) < msg.row_step * n_rows or msg.row_step < msg.point_step * n_cols:
+        raise ValueError(f"PointCloud2 of {n_cols}x{n_rows} points has only {len(msg.data)} bytes")
+    raw = np.frombuffer(bytes(msg.data), np.uint8)[: msg.row_step * n_rows].reshape(n_rows, msg.row_step)
+    pts = raw[:, : msg.point_step * n_cols].copy().view(dtype).reshape(-1)
+    xyz = np.column_stack([pts[a].astype(np.float64) for a in "xyz"])
+    return xyz[np.all(np.isfinite(xyz), axis=1)]

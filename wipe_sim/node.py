@@ -54,12 +54,12 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
-from wipe_ros.convert import yaw_to_quaternion
+from wipe_ros.convert import xyz_to_cloud, yaw_to_quaternion
 from wipe_ros2cli import shutdown
 from wipe_sim import robot
 from wipe_sim.dirt import DirtParams
@@ -130,23 +130,6 @@ def camera_info(K: np.ndarray, width: int, height: int, header: Header) -> Camer
         k=K.reshape(-1).tolist(),
         r=np.eye(3).reshape(-1).tolist(),
         p=P.reshape(-1).tolist(),
-    )
-
-
-def points_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:
-    """(N, 3) float32 points as an unorganised PointCloud2 with fields x, y, z."""
-    pts = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
-    fields = [PointField(name=a, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, a in enumerate("xyz")]
-    return PointCloud2(
-        header=header,
-        height=1,
-        width=len(pts),
-        fields=fields,
-        is_bigendian=False,
-        point_step=12,
-        row_step=12 * len(pts),
-        data=pts.tobytes(),
-        is_dense=True,
     )
 
 
@@ -423,7 +406,7 @@ class SimNode(Node):
 
     def publish_lidar(self, stamp: TimeMsg) -> None:
         points, _ = self.world.lidar()
-        self.lidar_pub.publish(points_to_cloud(points, Header(stamp=stamp, frame_id=robot.LIDAR_LINK)))
+        self.lidar_pub.publish(xyz_to_cloud(points, Header(stamp=stamp, frame_id=robot.LIDAR_LINK)))
 
     def publish_obstacles(self) -> None:
         """The true obstacle boxes (table, chairs, bin, boxes), latched: for evaluation only."""

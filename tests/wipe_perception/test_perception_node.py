@@ -23,7 +23,8 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from wipe_msgs.msg import ObstacleArray  # noqa: E402
 from wipe_perception import dirt_mask as dm  # noqa: E402
-from wipe_perception.node import CRUMBS_HSV, SPILLS_HSV, cloud_to_xyz, image_to_array, xyz_to_cloud  # noqa: E402
+from wipe_perception.node import CRUMBS_HSV, SPILLS_HSV, image_to_array  # noqa: E402
+from wipe_ros.convert import cloud_to_xyz, xyz_to_cloud  # noqa: E402
 from wipe_sim import robot  # noqa: E402
 from wipe_sim.dirt import DirtParams  # noqa: E402
 
@@ -140,7 +141,7 @@ def harness(start_node):
         assert time.monotonic() < end and proc.poll() is None, "perception node did not come up"
         h.publish_odom(1.0)
         h.publish_camera(1.0, rgb, depth)
-        h.pubs["/lidar/points"].publish(xyz_to_cloud(np.array([[1.0, 0.0, 0.3]]), h.stamp(1.0), "lidar_link"))
+        h.pubs["/lidar/points"].publish(xyz_to_cloud(np.array([[1.0, 0.0, 0.3]]), _header(h.stamp(1.0), "lidar_link")))
         h.spin_for(0.2)
     for got in h.got.values():
         got.clear()
@@ -230,8 +231,8 @@ def test_obstacles_from_a_cloud_in_the_lidar_frame(harness):
     lidar = dm.transform_points(np.linalg.inv(T_world_lidar), world)
     h.publish_odom(30.0)
     h.spin_for(0.2)
-    h.pubs["/lidar/points"].publish(xyz_to_cloud(np.empty((0, 3)), h.stamp(30.0), "lidar_link"))
-    h.pubs["/lidar/points"].publish(xyz_to_cloud(lidar, h.stamp(30.0), "lidar_link"))
+    h.pubs["/lidar/points"].publish(xyz_to_cloud(np.empty((0, 3)), _header(h.stamp(30.0), "lidar_link")))
+    h.pubs["/lidar/points"].publish(xyz_to_cloud(lidar, _header(h.stamp(30.0), "lidar_link")))
     msg = h.wait_for("obstacles")
     assert msg is not None and proc.poll() is None
     assert msg.header.frame_id == "world"

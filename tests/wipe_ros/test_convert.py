@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from std_msgs.msg import Header
 
-from wipe_ros.convert import mask_from_image, mask_to_image, yaw_from_quaternion, yaw_to_quaternion
+from wipe_ros.convert import (
+    cloud_to_xyz,
+    mask_from_image,
+    mask_to_image,
+    xyz_to_cloud,
+    yaw_from_quaternion,
+    yaw_to_quaternion,
+)
 
 
 def test_a_mask_survives_the_round_trip_with_its_header():
@@ -40,3 +47,20 @@ def test_a_yaw_survives_the_quaternion(yaw):
     q = yaw_to_quaternion(yaw)
     assert np.hypot(np.hypot(q.x, q.y), np.hypot(q.z, q.w)) == pytest.approx(1.0)
     assert yaw_from_quaternion(q) == pytest.approx(yaw)
+
+
+def test_a_cloud_survives_the_round_trip_without_its_non_finite_points():
+    points = np.array([[1.0, 2.0, 3.0], [np.nan, 0.0, 0.0], [-0.5, 0.25, 0.0]])
+    msg = xyz_to_cloud(points, Header(frame_id="lidar_link"))
+    assert (msg.width, msg.point_step, msg.header.frame_id) == (3, 12, "lidar_link")
+    assert np.array_equal(cloud_to_xyz(msg), points[[0, 2]])
+
+
+def test_a_cloud_without_xyz_or_with_too_few_bytes_is_refused():
+    msg = xyz_to_cloud(np.zeros((4, 3)), Header())
+    msg.data = msg.data[:20]
+    with pytest.raises(ValueError, match="only 20 bytes"):
+        cloud_to_xyz(msg)
+    msg.fields = msg.fields[:2]
+    with pytest.raises(ValueError, match="fields x, y, z"):
+        cloud_to_xyz(msg)
