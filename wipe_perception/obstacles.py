@@ -520,6 +520,7 @@ def boxes_from(
         if len(c) < params.min_points:
             continue
         center, size, yaw = fit_box(c, floor_z)
+        size[:2] = np.maximum(size[:2], params.voxel)  # a downsampled point stands for its voxel
         chair = is_chair(center, size, params)
         known = fit_known_rectangle(footprint(c, 0.02), params.chair_size, yaw_step_deg=2.0) if chair else None
         if known is not None:

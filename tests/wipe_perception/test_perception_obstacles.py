@@ -220,3 +220,15 @@ def test_a_bin_seen_too_wide_keeps_its_height():
         (box,) = ob.detect_obstacles(walls, T_BASE)
         assert box.id == "obstacle_0"
         assert box.center[2] + box.size[2] / 2 == pytest.approx(0.55, abs=0.02)
+
+
+def test_a_cluster_of_one_voxel_gets_a_box_with_a_footprint():
+    """Points remembered at one spot fit a box of zero width; deepened on one axis only it stayed
+    zero on the other, and the planner refused every request that carried it (spills seed 11)."""
+    params = ob.ObstacleParams()
+    points = (
+        np.tile([[0.59, 0.43, 0.3]], (params.min_points, 1))
+        + np.c_[np.zeros((params.min_points, 2)), np.linspace(0.0, 0.35, params.min_points)]
+    )
+    (box,) = ob.boxes_from(np.empty((0, 3)), points, np.eye(4), params)
+    assert np.all(box.size > 0) and min(box.size[:2]) >= params.voxel
