@@ -182,7 +182,7 @@ class Planner(Node):
         self.speeds = (trajopt.chain.velocity[0], trajopt.chain.velocity[2]) if trajopt is not None else (0.0, 0.0)
         self.obstacles: ObstacleArray | None = None
         self.out_of_reach, self.push_kind, self._bin_field = 0, "", None
-        self.create_subscription(ObstacleArray, "/perception/obstacles", lambda m: setattr(self, "obstacles", m), 10)
+        self.create_subscription(ObstacleArray, "/perception/obstacles", self._on_obstacles, 10)
         self.base: np.ndarray | None = None  # (x, y, yaw) from /joint_states, for the drive times
         self._joint_names, self._base_index = None, None
         self.create_subscription(JointState, "/joint_states", self._on_joints, 10)
@@ -311,6 +311,16 @@ class Planner(Node):
             return ok
 
         return test
+
+    def _on_obstacles(self, msg: ObstacleArray) -> None:
+        """Keep the latest obstacles whose every box is valid; a bad message is logged and dropped
+        (the last good one stays), so that it cannot fail every later request."""
+        try:
+            boxes_of(msg)
+        except ValueError as err:
+            self.get_logger().warning(f"dropping /perception/obstacles: {err}", throttle_duration_sec=5.0)
+            return
+        self.obstacles = msg
 
     def _boxes(self):
         """The boxes the robot must clear (the table and the latest perceived obstacles, as

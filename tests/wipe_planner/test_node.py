@@ -10,10 +10,11 @@ import time
 import numpy as np
 import pytest
 import torch
+from geometry_msgs.msg import Pose, Quaternion, Vector3
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import MarkerArray
 
-from wipe_msgs.msg import WipeAction
+from wipe_msgs.msg import ObstacleArray, ObstacleBox, WipeAction
 from wipe_msgs.srv import PlanWipe
 from wipe_planner.bin_push import BinParams, next_push
 from wipe_planner.policy import cut_at_edge, read_policy, save_policy, swept_outline
@@ -187,6 +188,24 @@ def test_swept_outline_covers_the_wipe():
     assert outline.shape == (5, 2) and np.allclose(outline[0], outline[-1])
     assert np.allclose(outline[:, 0].min(), 0.05) and np.allclose(outline[:, 0].max(), 0.35)
     assert np.allclose(outline[:, 1].min(), 0.275) and np.allclose(outline[:, 1].max(), 0.725)
+
+
+def test_a_bad_obstacle_message_is_dropped_and_the_planner_still_plans(planner, client_node):
+    """A perceived box of zero width (as perception once sent) must not fail every later request."""
+    call, spin_for, _, proc, _ = planner
+    bad = ObstacleArray(
+        boxes=[ObstacleBox(id="obstacle_0", pose=Pose(orientation=Quaternion(w=1.0)), size=Vector3(x=0.3, z=0.6))]
+    )
+    with client_node("test_bad_obstacles") as (node, executor):
+        pub = node.create_publisher(ObstacleArray, "/perception/obstacles", 10)
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            pub.publish(bad)
+            executor.spin_once(timeout_sec=0.05)
+    spin_for(0.3)
+    resp = call(image(blob_mask().tobytes()), "spills")
+    assert resp.success, resp.message
+    assert proc.poll() is None
 
 
 def test_sigint_stops_the_node_without_a_traceback(planner):
