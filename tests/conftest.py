@@ -43,7 +43,7 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(scope="session")
 def start_node():
     """``start_node(module, merge_output=False, **params)``: the node ``python -m module`` as a process
-    with this session's ROS environment, ``use_sim_time`` off unless given; text pipes (stderr into
+    with the tests' ROS domain and localhost-only discovery, ``use_sim_time`` off unless given; text pipes (stderr into
     stdout with ``merge_output``). The caller stops it; any still running at the session's end are killed."""
     from wipe_ros2cli.rosenv import child_env
 

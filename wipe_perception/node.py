@@ -437,7 +437,7 @@ class PerceptionNode(Node):
             self._skip("LiDAR cloud", err)
             return
         header = Header(stamp=msg.header.stamp, frame_id="world")
-        self.obstacle_points_pub.publish(xyz_to_cloud(others, Header(stamp=msg.header.stamp, frame_id="world")))
+        self.obstacle_points_pub.publish(xyz_to_cloud(others, header))
         box_msgs = [box_to_msg(b) for b in boxes]
         self.obstacles_pub.publish(ObstacleArray(header=header, boxes=box_msgs))
         self.markers_pub.publish(MarkerArray(markers=self._box_markers(header, box_msgs)))

@@ -313,7 +313,6 @@ class Policy:
         z = self.encoder(torch.from_numpy(masks))
         mean, log_std = self.actor(z)
         u, flat = mean, masks.reshape(len(masks), -1)
-        stalled = torch.zeros(len(masks), dtype=torch.bool)
         if self.explore_on_stall:
             if self._last_masks is not None and self._last_masks.shape == flat.shape:
                 changed = np.count_nonzero(flat != self._last_masks, axis=1)

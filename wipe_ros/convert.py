@@ -50,9 +50,16 @@ def xyz_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:
     fields = [PointField(name=a, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, a in enumerate("xyz")]
     n = len(pts)
     return PointCloud2(
-        header=header, height=1, width=n, fields=fields, is_bigendian=False, point_step=12, row_step=12 * n,
-        data=pts.tobytes(), is_dense=True,
-    )  # fmt: skip
+        header=header,
+        height=1,
+        width=n,
+        fields=fields,
+        is_bigendian=False,
+        point_step=12,
+        row_step=12 * n,
+        data=pts.tobytes(),
+        is_dense=True,
+    )
 
 
 def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
