@@ -17,7 +17,6 @@ OCP's pose cost (7) itself pulls the base along the route; the route is also the
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import networkx as nx
@@ -336,9 +335,88 @@ def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, p
     """The candidate base poses of ``place_base`` that reach both ends of the wipe and clear every
     box, lazily: (far shift, reach ratio, pose at the start, pose at the end, outward side normal);
     ``rejected`` counts those that fail the reach and the collision test."""
+    c = _candidates(wipe, table_pose, table_size, boxes, geo, params)
+    for k, why in enumerate(c.failed):
+        if why:
+            rejected[why] += 1
+            continue
+        yield c.far[k], c.ratio[k], c.b[k], c.b_end[k], c.n[k], c.ext[k]
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    """The candidate base poses of one wipe, tested at once (arrays over the candidates)."""
+
+    far: np.ndarray  # (m,) bool: shifted by 2 ``shift``
+    b: np.ndarray  # (m, 3) pose at the wipe's start
+    b_end: np.ndarray  # (m, 3) pose at its end
+    n: np.ndarray  # (m, 2) outward normal of the side
+    ext: np.ndarray  # (m,) base extent towards the side (m)
+    ratio: np.ndarray  # (m,) shoulder-wrist distance / stretched arm, the larger of both ends
+    failed: list  # (m,) the first test failed ("reach", "collision", "arm clearance") or ""
+
+
+def _candidates(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, params: ReferenceParams):
+    """Beside each side (its outward normal n, tangent t): the base facing the table with its
+    shoulder abreast of the wipe's start, middle or end, or parallel to the side (driving along
+    the wipe), each shifted along the side by k ``shift``, k = -2..2 (far: |k| = 2); then the
+    reach, collision and arm-clearance tests of every candidate, vectorized."""
     start, end, _ = wipe_poses(onto_table(wipe, table_size, params.pad_half_width), table_pose)
     T = T_world_table(table_pose)
     w, h = table_size
+    sides = np.array([(0.5 * w, 0.0, 0, -1), (w, 0.5 * h, 1, 0), (0.5 * w, h, 0, 1), (0.0, 0.5 * h, -1, 0)], float)
+    n = sides[:, 2:] @ T[:2, :2].T  # (4, 2) outward normals (world)
+    tan = np.c_[-n[:, 1], n[:, 0]]
+    edge_pt = sides[:, :2] @ T[:2, :2].T + T[:2, 3]
+    # modes: facing the table abreast of the start, middle, end; parallel to the side both ways
+    yaw_dir = np.stack([-n, -n, -n, tan, -tan], axis=1)  # (4, 5, 2)
+    ext = np.array([geo.front] * 3 + [geo.side] * 2)
+    at = np.array([0.0, 0.5, 1.0, 0.0, 0.0])
+    shift = params.shift * np.arange(-2, 3)
+    S, M, K = len(sides), len(at), len(shift)
+    yaw = np.arctan2(yaw_dir[..., 1], yaw_dir[..., 0])  # (4, 5)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    sh = np.stack([cy * geo.shoulder[0] - sy * geo.shoulder[1], sy * geo.shoulder[0] + cy * geo.shoulder[1]], -1)
+    anchor = start[:2] + at[:, None] * (end - start)[:2]  # (5, 2) the shoulder abreast of this point of the wipe
+    lateral = (
+        np.einsum("sd,smd->sm", tan, anchor[None, :, :] - edge_pt[:, None, :])[..., None]
+        - np.einsum("sd,smd->sm", tan, sh)[..., None]
+        + shift
+    )  # (4, 5, 5)
+    b_xy = (edge_pt + n * params.clearance)[:, None, None, :] + (n[:, None, :] * ext[None, :, None])[:, :, None, :]
+    b_xy = b_xy + tan[:, None, None, :] * lateral[..., None]
+    along = np.einsum("smd,smd->sm", yaw_dir, n[:, None, :]) > -0.5  # parallel to the side: drive along
+    drive = yaw_dir * (yaw_dir @ (end - start)[:2])[..., None] * along[..., None]
+    b_end_xy = b_xy + drive[:, :, None, :]
+    yaw3 = np.broadcast_to(yaw[..., None], (S, M, K))
+    b = np.concatenate([b_xy, yaw3[..., None]], -1).reshape(-1, 3)
+    b_end = np.concatenate([b_end_xy, yaw3[..., None]], -1).reshape(-1, 3)
+    sh_all = np.broadcast_to(sh[:, :, None, :], (S, M, K, 2)).reshape(-1, 2)
+    up = T[:3, 2] * geo.wrist_offset
+    ratio = (
+        np.maximum(
+            *(
+                np.linalg.norm(target + up - np.c_[bb[:, :2] + sh_all, np.full(len(bb), geo.shoulder[2])], axis=1)
+                for bb, target in ((b, start), (b_end, end))
+            )
+        )
+        / geo.reach
+    )
+    failed = np.where(ratio > params.reach_fraction, "reach", "").astype(object)
+    k = np.flatnonzero(failed == "")  # within reach: the collision test
+    c, s = np.cos(b[k, 2]), np.sin(b[k, 2])
+    Rc = np.stack(
+        [
+            np.outer(c, geo.centres[:, 0]) - np.outer(s, geo.centres[:, 1]),
+            np.outer(s, geo.centres[:, 0]) + np.outer(c, geo.centres[:, 1]),
+        ],
+        -1,
+    )  # (k, n_sph, 2)
+    C = np.concatenate([b[k, None, :2] + Rc, b_end[k, None, :2] + Rc], 1)
+    C = np.concatenate([C, np.full(C.shape[:2] + (1,), 0.2)], -1)
+    r2 = np.r_[geo.r, geo.r]
+    failed[k[np.any(boxes.signed_distance(C) < r2[None, :, None] + 0.5 * params.clearance, axis=(1, 2))]] = "collision"
+    k = np.flatnonzero(failed == "")  # clear of the boxes: the arm's clearance
     under = np.array(
         [
             np.all(np.abs(boxes.rot(i)[:2, :2].T @ (start[:2] - boxes.c[i, :2])) <= boxes.size[i, :2] / 2)
@@ -346,52 +424,25 @@ def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, p
         ],
         bool,
     )  # the table: the arm reaches over it
-    for mid_t, n_t in (
-        ((0.5 * w, 0.0), (0, -1)),
-        ((w, 0.5 * h), (1, 0)),
-        ((0.5 * w, h), (0, 1)),
-        ((0.0, 0.5 * h), (-1, 0)),
-    ):
-        n = T[:2, :2] @ np.array(n_t, float)  # outward normal of the side (world)
-        tan = np.array([-n[1], n[0]])
-        edge_pt = (T @ np.array([*mid_t, 0.0, 1.0]))[:2]
-        modes = [(-n, geo.front, a) for a in (0.0, 0.5, 1.0)] + [(tan, geo.side, 0.0), (-tan, geo.side, 0.0)]
-        for (yaw_dir, ext, at), shift in itertools.product(modes, params.shift * np.arange(-2, 3)):
-            yaw = float(np.arctan2(yaw_dir[1], yaw_dir[0]))
-            Rb = rotz(yaw)[:2, :2]
-            sh = Rb @ geo.shoulder[:2]
-            anchor = start + at * (end - start)  # the shoulder abreast of this point of the wipe
-            lateral = tan @ (anchor[:2] - edge_pt) - tan @ sh + shift
-            b = np.r_[edge_pt + n * (ext + params.clearance) + tan * lateral, yaw]
-            b_end = b.copy()
-            if yaw_dir @ n > -0.5:  # parallel to the side: drive along with the wipe
-                b_end[:2] += yaw_dir * (yaw_dir @ (end - start)[:2])
-            ratio = (
-                max(
-                    np.linalg.norm(target + T[:3, 2] * geo.wrist_offset - np.r_[bb[:2] + sh, geo.shoulder[2]])
-                    for bb, target in ((b, start), (b_end, end))
-                )
-                / geo.reach
-            )
-            if ratio > params.reach_fraction:
-                rejected["reach"] += 1
-                continue
-            C = np.vstack([np.c_[bb[:2] + geo.centres @ Rb.T, np.full(len(geo.r), 0.2)] for bb in (b, b_end)])
-            if np.any(boxes.signed_distance(C) < np.r_[geo.r, geo.r][:, None] + 0.5 * params.clearance):
-                rejected["collision"] += 1
-                continue
-            if np.any(boxes.signed_distance(_arm_lines(b, b_end, sh, start, end))[:, ~under] < params.arm_clearance):
-                rejected["arm clearance"] += 1
-                continue
-            yield abs(shift) > 1.5 * params.shift, ratio, b, b_end, n, ext
+    lines = _arm_lines(b[k], b_end[k], sh_all[k], start, end)  # (k, 2 n_line, 3)
+    failed[k[np.any(boxes.signed_distance(lines)[..., ~under] < params.arm_clearance, axis=(1, 2))]] = "arm clearance"
+    n_all = np.broadcast_to(n[:, None, None, :], (S, M, K, 2)).reshape(-1, 2)
+    ext_all = np.broadcast_to(ext[None, :, None], (S, M, K)).reshape(-1)
+    far = np.broadcast_to(np.abs(shift) > 1.5 * params.shift, (S, M, K)).reshape(-1)
+    return _Candidates(far, b, b_end, n_all, ext_all, ratio, list(failed))
 
 
 def _arm_lines(b, b_end, shoulder_offset, start, end, n: int = 12) -> np.ndarray:
-    """Points (2n, 3) on the straight lines from the shoulder (base poses b, b_end; its world xy
-    offset) to the wipe's start and end, 5 cm above them."""
-    a = np.linspace(0.0, 1.0, n)[:, None]
-    lines = [(bb[:2] + shoulder_offset) * (1 - a) + target[:2] * a for bb, target in ((b, start), (b_end, end))]
-    return np.c_[np.vstack(lines), np.r_[np.full(n, start[2]), np.full(n, end[2])] + 0.05]
+    """Points (m, 2n, 3) on the straight lines from the shoulder (base poses b, b_end (m, 3); its
+    world xy offset (m, 2)) to the wipe's start and end, 5 cm above them."""
+    a = np.linspace(0.0, 1.0, n)[None, :, None]
+    lines = [
+        (bb[:, None, :2] + shoulder_offset[:, None, :]) * (1 - a) + target[:2] * a
+        for bb, target in ((b, start), (b_end, end))
+    ]
+    z = np.r_[np.full(n, start[2]), np.full(n, end[2])] + 0.05
+    xy = np.concatenate(lines, 1)
+    return np.concatenate([xy, np.broadcast_to(z[None, :, None], xy.shape[:2] + (1,))], -1)
 
 
 def _staging(b, n, ext, geo: BaseGeometry) -> np.ndarray:
@@ -433,16 +484,8 @@ def reachable(
     wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, params: ReferenceParams = ReferenceParams()
 ) -> bool:
     """Whether some base pose beside the table, clear of every box, reaches both ends of the wipe:
-    ``place_base``'s reach and collision tests without its routing (fast: the first pose found)."""
-    return (
-        next(
-            _base_poses(
-                wipe, table_pose, table_size, boxes, geo, params, {"reach": 0, "collision": 0, "arm clearance": 0}
-            ),
-            None,
-        )
-        is not None
-    )
+    ``place_base``'s reach and collision tests without its routing."""
+    return not all(_candidates(wipe, table_pose, table_size, boxes, geo, params).failed)
 
 
 def place_base(

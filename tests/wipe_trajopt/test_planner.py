@@ -407,9 +407,9 @@ def test_base_poses_whose_arm_must_reach_past_a_chair_are_not_candidates():
             wipe, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, params, {"reach": 0, "collision": 0, "arm clearance": 0}
         )
         return [
-            boxes.signed_distance(_arm_lines(b, b_end, rotz(b[2])[:2, :2] @ planner.geo.shoulder[:2], start, end))[
-                :, 1:
-            ].min()
+            boxes.signed_distance(
+                _arm_lines(b[None], b_end[None], (rotz(b[2])[:2, :2] @ planner.geo.shoulder[:2])[None], start, end)
+            )[0, :, 1:].min()
             for _, _, b, b_end, _, _ in found
         ]
 
