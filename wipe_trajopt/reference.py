@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation, Slerp
 class ReferenceParams:
     v: float = 0.15
     """Wiping speed (m/s), paper §VI."""
-    hover: float = 0.08
+    hover: float = 0.05
     """Height above the table of the approach and retreat poses (m)."""
     v_vertical: float = 0.03
     """Speed of the descent and lift (m/s): the pad lands at this speed; with ~0.1 s of sensing

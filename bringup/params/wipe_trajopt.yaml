@@ -5,7 +5,7 @@
     table_pose: [0.6, -0.5, 0.75, 0.0]
     table_size: [1.0, 1.0]
     wipe_speed: 0.15
-    hover: 0.08
+    hover: 0.05
     drive_speed_fraction: 0.9  # the drive before the wipe, of the base's URDF limits (0.5 m/s, 1 rad/s)
     urdf_path: ""
     obstacle_margin: 0.05  # perceived obstacles but the table grow by this on every side (m)
