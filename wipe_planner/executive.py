@@ -47,6 +47,11 @@ PARAMETERS = {
     ),
     "trajopt_timeout": (60.0, "wall seconds to wait for /trajopt/plan"),
     "execute_timeout": (300.0, "wall seconds to wait for /control/execute"),
+    "vanish_time": (
+        1.0,
+        "wall seconds a server may be missing from the graph while a call or a wipe waits on it, before the goal "
+        "aborts (a process killed leaves the graph within Fast DDS's lease, 3 s with the project's profile)",
+    ),
     "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
     "crumbs_done_error": (0.02, "crumbs are gathered when the mask's eq. (2) error (m²) is below this"),
     "clean_tolerance_px": (0, "spills: stray dirty pixels that still count as clean"),
@@ -135,6 +140,7 @@ class Executive(Node):
         self._execute = LockedActionClient(self, ExecuteTrajectory, "/control/execute", callback_group=self._cb)
         self._clear_map = self.create_client(Trigger, "/perception/clear_map", callback_group=self._cb)
         self._busy = threading.Lock()
+        self._gone_since: float | None = None  # wall time a server awaited was first missing
         self._server = ActionServer(
             self,
             WipeTable,
@@ -175,12 +181,27 @@ class Executive(Node):
             "(is wipe_perception running and the camera publishing?)"
         )
 
-    def _wait(self, future, timeout: float, what: str):
-        done = threading.Event()
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(timeout):
-            raise RuntimeError(f"{what}: no answer within {timeout:.0f} s")
+    def _wait(self, future, timeout: float, what: str, alive=None):
+        """The future's result; RuntimeError when none came within ``timeout`` (wall s), or when
+        ``alive()`` (is the server in the graph?) has been false for ``vanish_time``."""
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"{what}: no answer within {timeout:.0f} s")
+            self._check_alive(alive, what)
+            time.sleep(0.02)
         return future.result()
+
+    def _check_alive(self, alive, what: str) -> None:
+        """RuntimeError when ``alive()`` has been false for ``vanish_time`` in a row (wall s)."""
+        if alive is None or alive():
+            self._gone_since = None
+            return
+        now = time.monotonic()
+        self._gone_since = self._gone_since or now
+        if now - self._gone_since >= self.p("vanish_time"):
+            self._gone_since = None
+            raise RuntimeError(f"{what}: its server left the graph (gone for {self.p('vanish_time'):.1f} s)")
 
     # ---- stages ---------------------------------------------------------------------------------
 
@@ -201,7 +222,9 @@ class Executive(Node):
         if not self._plan.wait_for_service(timeout_sec=self.p("plan_timeout")):
             raise RuntimeError("/planner/plan_wipe is not available")
         request = PlanWipe.Request(mask=mask_to_image(mask, header), task=task, avoid=[wipe_msg(w) for w in avoid])
-        resp = self._wait(self._plan.call_async(request), self.p("plan_timeout"), "/planner/plan_wipe")
+        resp = self._wait(
+            self._plan.call_async(request), self.p("plan_timeout"), "/planner/plan_wipe", self._plan.service_is_ready
+        )
         if not resp.success:  # a bad mask is an error; no reachable push to the bin is an outcome
             raise (loop.NoWipe if task == "bin" else RuntimeError)(f"planner: {resp.message}")
         return loop.Wipe(resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
@@ -215,6 +238,7 @@ class Executive(Node):
             self._trajopt.call_async(PlanTrajectory.Request(wipe=wipe_msg(wipe))),
             self.p("trajopt_timeout"),
             "/trajopt/plan",
+            self._trajopt.service_is_ready,
         )
         if not resp.success:
             raise loop.Refused(resp.message)
@@ -245,6 +269,7 @@ class Executive(Node):
                 if time.monotonic() > deadline:
                     handle.cancel_goal_async()
                     raise RuntimeError(f"execution did not finish within {self.p('execute_timeout'):.0f} s")
+                self._check_alive(self._execute.server_is_ready, "/control/execute (wipe_control) mid-wipe")
                 time.sleep(0.02)
         finally:
             self._settled_after = self.get_clock().now() + rclpy.duration.Duration(seconds=self.p("settle_time"))
