@@ -57,7 +57,8 @@ def main() -> None:
         fields.append(s)
         print(
             f"seed {seed}: {ms:.2f} ms per test, {np.mean(ok):.0%} reachable; "
-            f"cost-to-go {s:.2f} s ({field.tests} pushes tested, {np.isfinite(field.V).mean():.0%} of cells reach the bin)",
+            f"cost-to-go {s:.2f} s ({field.tests} pushes tested, "
+            f"{np.isfinite(field.V).mean():.0%} of cells reach the bin)",
             flush=True,
         )
     print(
