@@ -437,38 +437,66 @@ class WipeController:
         cfg = self.config
         x_ref, xd_ref = self.reference.sample(t)
         x_ref_meas = x_ref if t_meas is None else self.reference.sample(t_meas)[0]
-        # The base tracks the plan's moving average (``base_smoothing``), the pad the plan itself.
+        b_ref, bd_ref, base_now = self._base_reference(t, dt, x, x_ref, xd_ref, t_meas)
+        in_contact, feel = self._near(t, 0.0), self._near(t, cfg.force_window)
+        p_ref, R_ref, level, depth, plan_depth = self._pad_reference(t, x_ref, feel)
+        pressing, f_ref, f_ref_rate = self._pressing(t, f_n, feel, depth, plan_depth)
+        hold_before = self._hold_depth(pressing, depth)
+        d = self._admittance_offset(t, dt, f_n, f_ref, f_ref_rate, feel, pressing)
+        x_cmd = np.concatenate([base_now, x_ref[ARM]]) if cfg.arm_compensates_base else x_ref.copy()
+        J, J_pinv, free = self._solve_ik(x_cmd, p_ref + d * self.n_press, R_ref)
+        self._fade_levelling(level, free, dt)
+        qd_arm = self._arm_velocity(dt, xd_ref, bd_ref, J, J_pinv, hold_before)
+        q_arm, qd_arm = self._blend_start(t, x, x_ref, x_cmd, qd_arm)
+        u_r, u_psi = unicycle_tracking(base_now, b_ref, bd_ref, cfg.base)
+        p_e, _ = self.kin.pose(x)
+        p_ref_meas = p_ref if t_meas is None else self.kin.pose(x_ref_meas)[0]
+        tracking_error = float(np.linalg.norm(p_e - p_ref_meas))
+        abort = self.safety.check(now, f_n, tracking_error, self._near(t, self.safety.limits.contact_margin))
+        return ControlOutput(u_r, u_psi, q_arm, qd_arm, tracking_error, float(f_n), f_ref, in_contact, d, abort)
+
+    def _near(self, t: float, margin: float) -> bool:
+        """Whether ``t`` is within ``margin`` (s) of a non-empty contact window."""
+        t0, t1 = self.goal.contact_window
+        return t0 < t1 and t0 - margin <= t <= t1 + margin
+
+    def _base_reference(self, t, dt, x, x_ref, xd_ref, t_meas):
+        """The base's reference pose and rate (the plan's moving average over ``base_smoothing``)
+        and where the base is taken to be now: the reference plus its low-passed error
+        (``base_error_filter``: matching a 120 Hz state to the plan through quantized stamps
+        jitters by ~1 mm, which the arm's compensation amplified into 40-50 N spikes)."""
+        cfg = self.config
         if cfg.base_smoothing > 0:
             b_ref, bd_ref = (v[:3] for v in self.reference.sample_averaged(t, cfg.base_smoothing))
             b_ref_meas = b_ref if t_meas is None else self.reference.sample_averaged(t_meas, cfg.base_smoothing)[0][:3]
         else:
+            x_ref_meas = x_ref if t_meas is None else self.reference.sample(t_meas)[0]
             b_ref, bd_ref, b_ref_meas = x_ref[:3], xd_ref[:3], x_ref_meas[:3]
         base_error = x[:3] - b_ref_meas
         base_error[2] = wrap_angle(base_error[2])
-        # Low-passed (``base_error_filter``): the error is the base's slow lag plus the jitter of
-        # matching a 120 Hz state to the plan through quantized stamps (v x 4-8 ms: ~1 mm, ~1 mrad),
-        # which the arm's compensation amplified near a stretched elbow into 10-18 mrad steps
-        # of its command between ticks: 40-50 N spikes on the pad in the graph.
         if self._base_error is None or cfg.base_error_filter <= 0:
             self._base_error = base_error
         else:
             self._base_error = self._base_error + dt / (cfg.base_error_filter + dt) * (base_error - self._base_error)
-        base_now = b_ref + self._base_error
-        t0, t1 = self.goal.contact_window
+        return b_ref, bd_ref, b_ref + self._base_error
 
-        def near(margin: float) -> bool:  # within ``margin`` s of a (non-empty) contact window
-            return t0 < t1 and t0 - margin <= t <= t1 + margin
-
-        in_contact = near(0.0)
-        feel = near(cfg.force_window)
+    def _pad_reference(self, t, x_ref, feel: bool):
+        """The pad's reference pose (near the contact its long axis levelled, ``level_pad``), the
+        levelling's weight, and the deepest face point's depth of the commanded and of the planned pad."""
         p_ref, R_ref = self.kin.pose(x_ref)
         plan_depth = self._deepest(p_ref, R_ref)  # of the plan itself, for the landing's gate
-        level = self._level_weight(t) * self._level_scale if cfg.level_pad and feel else 0.0
+        level = self._level_weight(t) * self._level_scale if self.config.level_pad and feel else 0.0
         if level > 0:
             R_ref = level_long_axis(R_ref, -self.n_press, level)
-        depth = self._deepest(p_ref, R_ref)  # the commanded pad's deepest face point
-        # Pressing starts at the contact window or at a landing felt before it (``landing_force``),
-        # the setpoint ramping from the force measured then, and lasts to the window's end.
+        return p_ref, R_ref, level, self._deepest(p_ref, R_ref), plan_depth
+
+    def _pressing(self, t, f_n, feel: bool, depth: float, plan_depth: float):
+        """Whether the pad presses, the force setpoint and its rate: pressing starts at the contact
+        window or at a landing felt before it (``landing_force`` for ``landing_time``, the plan's
+        pad within ``landing_height``), the setpoint ramping from the force measured then, and
+        lasts to the window's end."""
+        cfg = self.config
+        t0, t1 = self.goal.contact_window
         touching = (
             feel and t < t0 and f_n >= cfg.landing_force and plan_depth >= self._depth_at_contact - cfg.landing_height
         )
@@ -482,36 +510,44 @@ class WipeController:
         pressing = self._landing is not None and t <= t1
         f_ref, f_ref_rate = 0.0, 0.0
         if pressing:
-            t_land, f_land, depth_land = self._landing
+            t_land, f_land, _ = self._landing
             f_ref = f_land + force_setpoint(t, (t_land, t1), self.goal.force_setpoint - f_land, cfg.force_ramp)
             if cfg.force_ramp > 0 and t < t_land + cfg.force_ramp:  # the ramp's rate, fed forward
                 f_ref_rate = (self.goal.force_setpoint - f_land) / cfg.force_ramp
+        return pressing, f_ref, f_ref_rate
+
+    def _hold_depth(self, pressing: bool, depth: float) -> float:
+        """Hybrid force/position (``hold_depth``): while pressing the pad keeps the depth it had at
+        the landing and the admittance alone moves it along the normal; when pressing ends the
+        admittance offset takes the hold over, so the target does not jump. Returns the hold before."""
         hold_before = self._hold
-        if pressing and cfg.hold_depth:  # hybrid force/position: the normal is the admittance's alone
-            self._hold = depth_land - depth
-        elif self._hold:  # pressing ended: the offset takes the hold over, so the target does not jump
+        if pressing and self.config.hold_depth:
+            self._hold = self._landing[2] - depth
+        elif self._hold:
             self.admittance.d += self._hold
             self._hold = hold_before = 0.0
-        approaching = feel and t < t0 and not pressing
-        d = (
-            self.admittance.step(
-                f_n if feel else 0.0,
-                f_ref,
-                dt,
-                pressing=pressing,
-                rest=-cfg.approach_offset if approaching else 0.0,
-                f_ref_rate=f_ref_rate,
-            )
-            + self._hold
+        return hold_before
+
+    def _admittance_offset(self, t, dt, f_n, f_ref, f_ref_rate, feel: bool, pressing: bool) -> float:
+        """The pad's offset along the pressing direction (m): the admittance's, plus the hold."""
+        approaching = feel and t < self.goal.contact_window[0] and not pressing
+        d = self.admittance.step(
+            f_n if feel else 0.0,
+            f_ref,
+            dt,
+            pressing=pressing,
+            rest=-self.config.approach_offset if approaching else 0.0,
+            f_ref_rate=f_ref_rate,
         )
-        # The arm goes where the pad must be given where the base *is*: Gauss-Newton steps at the
-        # base's pose, Δq_arm = J_arm⁺ [p_ref + d n − p; log(R_ref Rᵀ)], so a base lagging its plan (it
-        # cannot move sideways, eq. (6)) is absorbed by the arm, and the admittance offset d moves
-        # the pad along the pressing direction n with no rotation.
-        x_cmd = np.concatenate([base_now, x_ref[ARM]]) if cfg.arm_compensates_base else x_ref.copy()
-        target = p_ref + d * self.n_press
-        # Joint clamping: a joint a step pushes past its limit stays there and the next step solves
-        # with the other six (the arm is redundant), instead of silently losing the pad's target.
+        return d + self._hold
+
+    def _solve_ik(self, x_cmd: np.ndarray, target: np.ndarray, R_ref: np.ndarray):
+        """Gauss-Newton steps of the arm (in place on ``x_cmd``) at the base's pose,
+        Δq_arm = J_arm⁺ [target − p; log(R_ref Rᵀ)]: a base lagging its plan (it cannot move
+        sideways, eq. (6)) is absorbed by the arm. A joint a step pushes past its limit stays there
+        and the next step solves with the other six (the arm is redundant). Returns the last
+        Jacobian, its arm pseudo-inverse (7, 6) and the joints left free."""
+        cfg = self.config
         free = np.ones(7, dtype=bool)
         J_pinv = np.zeros((7, 6))
         for _ in range(cfg.ik_iterations):
@@ -526,39 +562,41 @@ class WipeController:
             q = x_cmd[ARM] + J_pinv @ e
             free &= (q > self.q_lower) & (q < self.q_upper)
             x_cmd[ARM] = np.clip(q, self.q_lower, self.q_upper)
-        # A levelling that drives a joint to its limit asks more than the arm has (plans run joints
-        # 1 and 3 at theirs): it fades out over ``level_fade`` for the rest of the goal, so the pad
-        # keeps its target (a tool 5 cm off near the table stopped a wipe of the crumbs demo).
+        return J, J_pinv, free
+
+    def _fade_levelling(self, level: float, free: np.ndarray, dt: float) -> None:
+        """A levelling that drives a joint to its limit asks more than the arm has: it fades out
+        over ``level_fade`` for the rest of the goal, so the pad keeps its target."""
         if level > 0 and not free.all():
             self._level_fading = True
         if self._level_fading:
-            self._level_scale = max(0.0, self._level_scale - dt / cfg.level_fade) if cfg.level_fade > 0 else 0.0
-        # Velocities: the plan's feedforward, plus the arm's rate of making up for the base
-        # driving its averaged path instead of the plan, q̇ = −J_arm⁺ J_base (ḃ_ref − ẋ_ref,base): a
-        # driver extrapolating a command along its velocities until the next one (the sim does,
-        # for up to 0.1 s) otherwise holds that part still and jumps at each command (a sawtooth
-        # on the pad: 30 N spikes with commands applied every 3 physics steps). The admittance
-        # offset goes by position: extrapolated, it would keep pushing the pad into the table at
-        # ḋ while the loop waits.
+            fade = self.config.level_fade
+            self._level_scale = max(0.0, self._level_scale - dt / fade) if fade > 0 else 0.0
+
+    def _arm_velocity(self, dt, xd_ref, bd_ref, J, J_pinv, hold_before: float) -> np.ndarray:
+        """The arm's velocity command: the plan's feedforward, plus the rate of making up for the
+        base driving its averaged path, q̇ = −J_arm⁺ J_base (ḃ_ref − ẋ_ref,base) (a driver that
+        extrapolates a command otherwise holds that part still and jumps at each command), plus
+        the hold's rate. The admittance offset goes by position only."""
         qd_arm = xd_ref[ARM].copy()
-        if cfg.arm_compensates_base:
+        if self.config.arm_compensates_base:
             qd_arm -= J_pinv @ (J[:, :3] @ (bd_ref - xd_ref[:3]))
-        if dt > 0 and self._hold != hold_before:  # and the rate of the hold (it cancels the plan's normal motion)
+        if dt > 0 and self._hold != hold_before:
             qd_arm += J_pinv[:, :3] @ (self.n_press * (self._hold - hold_before) / dt)
+        return qd_arm
+
+    def _blend_start(self, t, x, x_ref, x_cmd, qd_arm):
+        """The arm's command with the start's difference from the plan faded out over
+        ``start_blend`` (s), clipped to the joint limits (goals may touch a limit within 1e-6)."""
         if self._start is None:
             self._start = (t, x[ARM] - x_ref[ARM])
         t_start, gap = self._start
-        if cfg.start_blend > 0 and t - t_start < cfg.start_blend:  # fade the start's difference out
-            phase = np.pi * (t - t_start) / cfg.start_blend
+        blend = self.config.start_blend
+        if blend > 0 and t - t_start < blend:
+            phase = np.pi * (t - t_start) / blend
             x_cmd[ARM] += gap * 0.5 * (1 + np.cos(phase))
-            qd_arm -= gap * 0.5 * np.pi / cfg.start_blend * np.sin(phase)
-        q_arm = np.clip(x_cmd[ARM], self.q_lower, self.q_upper)  # goals may touch a limit within 1e-6
-        u_r, u_psi = unicycle_tracking(base_now, b_ref, bd_ref, cfg.base)
-        p_e, _ = self.kin.pose(x)
-        p_ref_meas = p_ref if t_meas is None else self.kin.pose(x_ref_meas)[0]
-        tracking_error = float(np.linalg.norm(p_e - p_ref_meas))
-        abort = self.safety.check(now, f_n, tracking_error, near(self.safety.limits.contact_margin))
-        return ControlOutput(u_r, u_psi, q_arm, qd_arm, tracking_error, float(f_n), f_ref, in_contact, d, abort)
+            qd_arm = qd_arm - gap * 0.5 * np.pi / blend * np.sin(phase)
+        return np.clip(x_cmd[ARM], self.q_lower, self.q_upper), qd_arm
 
     def hold(self, x: np.ndarray, lift: float) -> np.ndarray:
         """Arm positions that hold the measured arm still, the pad raised ``lift`` metres along the
