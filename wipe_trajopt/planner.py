@@ -10,7 +10,8 @@ listed pair, at the knots and half-way between them (the boxes also at the BETWE
 each step, along the motion the controller is given), and while any is violated, or the pad
 misses the wipe, re-select facets and directions at the new iterate (the paper's outer rounds)
 and solve again, warm-started. A plan that violates a constraint by more than 1e-3, or leaves
-the pad off the wipe, is never a success."""
+the pad off the wipe, is never a success; nor is one that runs past its PlanBudget (wall time,
+solver iterations), checked before each solver call, IK solve and drive step."""
 
 from __future__ import annotations
 
@@ -41,6 +42,10 @@ from .reference import (
     rotz,
 )
 from .spheres import SphereCover, sphere_cover
+from .validate import WORKSPACE_RADIUS
+from .validate import box as valid_box
+from .validate import start_state as valid_start_state
+from .validate import wipe as valid_wipe
 
 VIOLATION_TOL = 1e-3
 #: Solver rounds at most, each with the rows and facets re-selected at the previous solution.
@@ -61,8 +66,6 @@ MAX_TILT = np.deg2rad(15.0)
 #: ... and while it wipes: pressed tilted, one edge of the pad digs into the top (pitch is free in
 #: the cost, eq. 7 read as in §VI, and the optimizer used the full 15° to reach farther).
 MAX_TILT_WIPING = np.deg2rad(8.0)
-#: Start states up to this far (rad) past an arm joint limit are planned from the limit.
-START_LIMIT_TOLERANCE = 0.05
 #: Points of each step (sixteenths), as fractions of it, at which the check also evaluates eq. (9) along the
 #: motion the held controls produce (the base's arc, the arm linear): the OCP's rows sit at the
 #: knots and half-way only, and between them a plan's pad once went 2.8 cm into a chair's
@@ -81,6 +84,8 @@ IK_TABLE_WEIGHT = 1e4
 #: Boxes besides the table the guess IK keeps its arm spheres clear of (the nearest ones; perception
 #: reports two to four).
 IK_BOXES = 6
+#: Wall seconds one guess IK solve may take (IPOPT's max_wall_time; a solve takes milliseconds).
+IK_WALL_TIME = 1.0
 
 
 #: A route that drives longer than this (s) is driven first, the arm carried in CARRY_ARM_Q, to
@@ -98,6 +103,50 @@ def miss_where(errors) -> str:
     """Where along the wipe the pad's largest miss is, from the errors at its contact knots (start first)."""
     k = int(np.argmax(errors))
     return "at its start" if k == 0 else "at its end" if k == len(errors) - 1 else "along it"
+
+
+@dataclass(frozen=True)
+class PlanBudget:
+    """What one plan may spend over all its base poses and outer rounds. Checked before each
+    solver call, IK solve and drive step: one fatrop call runs on to its ``max_iter``."""
+
+    wall_time: float = 30.0
+    """Wall-clock seconds."""
+    iterations: int = 1500
+    """Solver iterations, all calls together."""
+
+
+class OutOfBudget(Exception):
+    """A plan ran past its PlanBudget; the message says which part and where."""
+
+
+class _Meter:
+    """One plan's clocks: CPU seconds charged to its steps in ``profile`` (:meth:`lap`), its wall
+    time and solver iterations held to a PlanBudget (:meth:`check`)."""
+
+    def __init__(self, budget: PlanBudget, profile: dict):
+        self.budget, self.profile = budget, profile
+        self.t0, self.cpu0 = time.perf_counter(), time.process_time()
+        self.cpu, self.iterations = self.cpu0, 0
+
+    def lap(self, step: str) -> None:
+        now = time.process_time()
+        self.profile[step] += now - self.cpu
+        self.cpu = now
+
+    def elapsed(self) -> tuple[float, float]:
+        """(wall, CPU) seconds since the plan started."""
+        return time.perf_counter() - self.t0, time.process_time() - self.cpu0
+
+    def check(self, where: str) -> None:
+        """OutOfBudget when the wall time or the iterations are spent."""
+        wall = self.elapsed()[0]
+        if wall > self.budget.wall_time:
+            raise OutOfBudget(f"out of budget: {wall:.1f} s of wall time, over its {self.budget.wall_time} s ({where})")
+        if self.iterations >= self.budget.iterations:
+            raise OutOfBudget(
+                f"out of budget: {self.iterations} solver iterations, over its {self.budget.iterations} ({where})"
+            )
 
 
 @dataclass
@@ -159,7 +208,10 @@ class Planner:
         weights: OcpWeights = OcpWeights(),
         options: SolverOptions = SolverOptions(),
         slots: Slots = Slots(),
+        budget: PlanBudget = PlanBudget(),
+        workspace_radius: float = WORKSPACE_RADIUS,
     ):
+        self.budget, self.workspace_radius = budget, workspace_radius
         self.chain = Chain.from_urdf(urdf, JOINT_NAMES)
         self.cover: SphereCover = sphere_cover(self.chain)
         self.tool_pose = tool_pose_function(self.chain, TOOL_FRAME)
@@ -249,7 +301,10 @@ class Planner:
             "ik",
             "ipopt",
             {"x": q, "p": par, "f": f},
-            {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 60, "tol": 1e-6}},
+            {
+                "print_time": False,
+                "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 60, "tol": 1e-6, "max_wall_time": IK_WALL_TIME},
+            },
         )
 
     def ik(self, base, p, R, q_reg, table: Boxes, seeds=()) -> np.ndarray:
@@ -288,15 +343,22 @@ class Planner:
 
     # ------------------------------------------------------------------------------ the plan
     def plan(
-        self, state, wipe, obstacles, table_pose, table_size=(1.0, 1.0), warm_start: PlanResult | None = None
+        self,
+        state,
+        wipe,
+        obstacles,
+        table_pose,
+        table_size=(1.0, 1.0),
+        warm_start: PlanResult | None = None,
+        budget: PlanBudget | None = None,
     ) -> PlanResult:
-        t_start, cpu_start = time.perf_counter(), time.process_time()
+        """The plan of ``wipe`` from ``state`` (see the module's docstring) within ``budget`` (None:
+        the planner's). ``warm_start``: a plan of a nearby request; when the solve from it fails,
+        the same base pose is solved again from the cold guess."""
         try:
             state, wipe, boxes = self._check(state, wipe, obstacles, table_pose, table_size)
         except ValueError as e:
             return PlanResult(False, f"bad request: {e}")
-        boxes = obstacle_boxes(boxes, table_pose, table_size)
-        wipe = onto_table(wipe, table_size, self.params.pad_half_width)  # the pad's path, its width on the table
         profile = {
             "place_base": 0.0,
             "reference": 0.0,
@@ -307,31 +369,41 @@ class Planner:
             "iterations": [],
             "violations": [],
         }
-        clock = [time.process_time()]
+        self.ocp()  # built once, outside any plan's budget
+        meter = _Meter(budget or self.budget, profile)
+        try:
+            result = self._plan(
+                state, wipe, obstacle_boxes(boxes, table_pose, table_size), table_pose, table_size, warm_start, meter
+            )
+        except OutOfBudget as e:
+            result = PlanResult(False, str(e), iterations=meter.iterations, profile=profile)
+        result.solve_time, result.cpu_time = meter.elapsed()
+        return result
 
-        def lap(step):  # charge the CPU time since the last lap to a step
-            now = time.process_time()
-            profile[step] += now - clock[0]
-            clock[0] = now
-
+    def _plan(self, state, wipe, boxes: Boxes, table_pose, table_size, warm_start, meter: _Meter) -> PlanResult:
+        wipe = onto_table(wipe, table_size, self.params.pad_half_width)  # the pad's path, its width on the table
+        profile = meter.profile
         v_max, w_max = self.chain.velocity[0], self.chain.velocity[2]
         plans = base_plans(wipe, table_pose, table_size, boxes, state[:3], self.geo, v_max, w_max, self.params)
-        lap("place_base")
+        meter.lap("place_base")
         if isinstance(plans, dict):
             why = ", ".join(f"{n} fail {k}" for k, n in plans.items() if n)
             return PlanResult(
                 False,
                 f"infeasible: no base pose beside the table reaches the whole wipe with a free route "
                 f"to it (of the candidate poses, {why})",
-                solve_time=time.perf_counter() - t_start,
-                cpu_time=time.process_time() - cpu_start,
                 profile=profile,
             )
         for i, plan in enumerate(plans[:BASE_TRIES]):  # the next base pose where the OCP fails from one
-            drive = self._drive(state, plan, boxes) if plan.route_times[-1] > DRIVE_FIRST else None
-            lap("place_base")
+            meter.check(f"before base pose {i + 1}")
+            drive = self._drive(state, plan, boxes, meter) if plan.route_times[-1] > DRIVE_FIRST else None
+            meter.lap("place_base")
             if drive is None:
-                result = self._solve(state, wipe, boxes, table_pose, plan, warm_start if i == 0 else None, profile, lap)
+                warm = warm_start if i == 0 else None
+                result = self._solve(state, wipe, boxes, table_pose, plan, warm, meter)
+                if warm is not None and not result.success:  # a warm start that failed is not trusted
+                    profile["warm_failed"] = result.message
+                    result = self._solve(state, wipe, boxes, table_pose, plan, None, meter)
             else:  # drive to the staging pose, then the OCP from there: the short route staging -> goal
                 heading = float(drive[1][-1, 2])
                 local = BasePlan(
@@ -346,17 +418,14 @@ class Planner:
                     ),
                     plan.staging,
                 )
-                result = _after_drive(
-                    drive, self._solve(drive[1][-1], wipe, boxes, table_pose, local, None, profile, lap)
-                )
+                result = _after_drive(drive, self._solve(drive[1][-1], wipe, boxes, table_pose, local, None, meter))
             profile["drive"] = 0.0 if drive is None else float(drive[0][-1])
             if result.success:
                 break
         result.profile["base_tries"] = i + 1
-        result.solve_time, result.cpu_time = time.perf_counter() - t_start, time.process_time() - cpu_start
         return result
 
-    def _solve(self, state, wipe, boxes: Boxes, table_pose, plan: BasePlan, warm_start, profile, lap) -> PlanResult:
+    def _solve(self, state, wipe, boxes: Boxes, table_pose, plan: BasePlan, warm_start, meter: _Meter) -> PlanResult:
         """The OCP of eq. (10) from ``state`` with the base placed by ``plan``, in outer rounds."""
         T_base_tool0 = np.linalg.inv(T_world_base(state[:3])) @ self._tool_T(state)
         ref = build_reference(
@@ -379,14 +448,14 @@ class Planner:
         z_dir = np.where(near[:, None], -T_world_table(table_pose)[:3, 2], 0.0)
         wiping = ref.phase[1:] == 2
         z_min = np.where(wiping, np.cos(MAX_TILT_WIPING), np.where(near, np.cos(MAX_TILT), -1.0))
-        lap("reference")
+        meter.lap("reference")
         warm = warm_start is not None and warm_start.states.shape == (self.K + 1, NX)
         if warm:
             X0, U0, lam = warm_start.states.copy(), warm_start.controls.copy(), warm_start.lam_g
             lam = lam if lam is not None and lam.shape == ocp.lbg.shape else None
             X0[0] = state
         else:
-            (X0, U0), lam = self._guess(state, ref, boxes), None
+            (X0, U0), lam = self._guess(state, ref, boxes, meter), None
         X, U, stats, iters = X0, U0, {}, 0
         t = ref.times
         allow = self._allowance(state, t[1:], boxes)  # at the knots 1..K
@@ -396,9 +465,11 @@ class Planner:
         extra = [np.zeros_like(a) for a in allow]  # padding added where a knot collided
         extra_mid = [np.zeros_like(a) for a in allow_mid]  # and where a half-way point did
         C, C_mid = self.cover.centres_np(X0)[1:], self.cover.centres_np(0.5 * (X0[:-1] + X0[1:]))
-        lap("guess")
+        meter.lap("guess")
         misses = []  # the pad's distance from the wipe after each feasible round
-        for _ in range(OUTER_ROUNDS):  # outer rounds: rows and facets j* (eq. 9) chosen at the current iterate
+        profile = meter.profile
+        for k_round in range(OUTER_ROUNDS):  # outer rounds: rows and facets j* (eq. 9) chosen at the current iterate
+            meter.check(f"before solver round {k_round + 1}")
             rows = self._rows(C, boxes, [a - x for a, x in zip(allow, extra)], near)
             mid = self._rows(C_mid, boxes, [a - x for a, x in zip(allow_mid, extra_mid)], near_mid, pad_on_table=True)
             params = ocp.pack(
@@ -412,10 +483,11 @@ class Planner:
                 **rows,
                 **{f"{k}_mid": v for k, v in mid.items()},
             )
-            lap("rows")
+            meter.lap("rows")
             X, U, lam, stats = ocp.solve(params, X, U, lam, warm=warm and not profile["iterations"])
-            lap("solve")
+            meter.lap("solve")
             iters += int(stats.get("iter_count", 0))
+            meter.iterations += int(stats.get("iter_count", 0))
             profile["iterations"].append(int(stats.get("iter_count", 0)))
             C, C_mid = self.cover.centres_np(X)[1:], self.cover.centres_np(0.5 * (X[:-1] + X[1:]))
             # Every constraint at the knots, and eqs. (8)-(9) half-way between knots (the motion
@@ -440,7 +512,7 @@ class Planner:
             violation = max(found.values())
             contact_errors = self._contact_errors(X, ref)
             contact_error = float(np.max(contact_errors))
-            lap("check")
+            meter.lap("check")
             if violation <= VIOLATION_TOL and contact_error <= CONTACT_TOL:
                 break
             if violation <= VIOLATION_TOL:  # feasible, the pad off the wipe: rounds re-linearize
@@ -491,7 +563,7 @@ class Planner:
             profile=profile,
         )
 
-    def _drive(self, state, plan: BasePlan, boxes: Boxes):
+    def _drive(self, state, plan: BasePlan, boxes: Boxes, meter: _Meter):
         """(times (n+1), states (n+1, 10), held controls (n, 9)) driving the base to the plan's
         staging pose, turned towards its goal: first straight back until it can turn in place
         (parked at a table or a chair, a turn swept its corners into it), then the shortest route
@@ -526,6 +598,7 @@ class Planner:
         speeds = (frac * self.chain.velocity[0], frac * self.chain.velocity[2])
         steps = []  # per step: (dt, u_r, u_psi)
         for kind, signed in segments:
+            meter.check("drive")
             dt, rate = _trapezoid(abs(signed), speeds[kind], DRIVE_ACCELERATION[kind])
             steps += [(dt, np.sign(signed) * r, 0.0) if kind == 0 else (dt, 0.0, np.sign(signed) * r) for r in rate]
 
@@ -554,6 +627,7 @@ class Planner:
             U = np.c_[[s[1:] for s in steps_k], np.diff(Q, axis=0) / dts[:, None]]
             X = [np.r_[state[:3], Q[0]]]
             for k in range(len(dts)):
+                meter.check("drive")
                 X.append(unicycle_step(X[-1], U[k], dts[k]))
             X = np.array(X)
             X[:, 3:] = Q
@@ -580,7 +654,7 @@ class Planner:
         T[:3, :3], T[:3, 3] = np.array(R), np.array(p).ravel()
         return T
 
-    def _guess(self, state, ref: Reference, boxes: Boxes):
+    def _guess(self, state, ref: Reference, boxes: Boxes, meter: _Meter):
         """States: the base on its route, the arm by IK at every knot near the table (descent, wipe,
         lift: the pose reference there, each IK started from the previous knot's answer) and
         linearly from the start posture to the first and from the last to CARRY_ARM_Q; controls by
@@ -591,6 +665,7 @@ class Planner:
         Q = np.empty((len(ref.times), 7))
         q = q0
         for i, k in enumerate(near):  # the first also from a forward-reaching seed
+            meter.check("guess IK")
             seeds = [self._reaching(ref.base[k], ref.p_ref[k - 1])] if i == 0 else []
             q = Q[k] = self.ik(ref.base[k], ref.p_ref[k - 1], ref.R_ref[k - 1], q, boxes, seeds)
         keys = np.r_[0, near, len(ref.times) - 1]
@@ -695,44 +770,21 @@ class Planner:
         return -gap - allow[0], -self_gap - allow[1]
 
     def _check(self, state, wipe, obstacles, table_pose, table_size):
-        state = np.asarray(state, float).ravel()
-        wipe = np.asarray(wipe, float).ravel()
-        if state.shape != (NX,) or not np.all(np.isfinite(state)):
-            raise ValueError(f"state must be 10 finite numbers, got {state.tolist()}")
-        if wipe.shape != (4,) or not np.all(np.isfinite(wipe)) or wipe[3] < 0:
-            raise ValueError(f"wipe must be 4 finite numbers (x, y, theta, length >= 0), got {wipe.tolist()}")
-        if not np.all(np.isfinite(table_pose)) or len(table_pose) != 4:
+        """(state, wipe, boxes) of a request as :mod:`validate` accepts them (ValueError otherwise);
+        an arm joint a little past its limit (a loaded stop pushes it over) is planned from the limit."""
+        if len(table_pose) != 4 or not np.all(np.isfinite(table_pose)):
             raise ValueError("table_pose must be 4 finite numbers")
-        w, h = table_size
-        end = wipe[:2] + wipe[3] * np.array([np.cos(wipe[2]), np.sin(wipe[2])])
-        for name, pt in (("start", wipe[:2]), ("end", end)):
-            if not (-1e-6 <= pt[0] <= w + 1e-6 and -1e-6 <= pt[1] <= h + 1e-6):
-                raise ValueError(f"wipe {name} ({pt[0]:.3f}, {pt[1]:.3f}) is off the {w} x {h} m table")
-        lo, hi = self.chain.lower[3:], self.chain.upper[3:]
-        # A measured state a little past a limit (a loaded stop pushes a joint over by a few mrad)
-        # starts from the limit; farther off, the state is wrong.
-        out = np.maximum(lo - state[3:], state[3:] - hi)
-        if np.any(out > START_LIMIT_TOLERANCE):
-            bad = [JOINT_NAMES[3 + j] for j in np.flatnonzero(out > START_LIMIT_TOLERANCE)]
-            raise ValueError(
-                f"arm joints {bad} of the start state are more than {START_LIMIT_TOLERANCE} rad outside the URDF limits"
-            )
-        state[3:] = np.clip(state[3:], lo, hi)
+        state = valid_start_state(
+            state, self.chain.lower, self.chain.upper, table_pose, self.workspace_radius, field="state"
+        )
+        wipe = valid_wipe(wipe, table_size)
         boxes = []
         for k, box in enumerate(obstacles):
             try:
-                c, s, yaw = (np.asarray(box[0], float), np.asarray(box[1], float), float(box[2]))
-            except (TypeError, ValueError, IndexError) as e:
-                raise ValueError(f"obstacle {k} is not (centre_xyz, size_xyz, yaw): {e}") from None
-            if (
-                c.shape != (3,)
-                or s.shape != (3,)
-                or not (np.all(np.isfinite(c)) and np.all(np.isfinite(s)) and np.isfinite(yaw))
-            ):
-                raise ValueError(f"obstacle {k} must have a finite 3-D centre and size and a yaw")
-            if np.any(s <= 0):
-                raise ValueError(f"obstacle {k} has a non-positive size {s.tolist()}")
-            boxes.append((c, s, yaw))
+                centre, size, yaw = box
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"obstacles[{k}] is not (centre_xyz, size_xyz, yaw): {e}") from None
+            boxes.append(valid_box(centre, size, yaw, f"obstacles[{k}]"))
         return state, wipe, boxes
 
 
@@ -850,6 +902,6 @@ def default_planner() -> Planner:
     return Planner(urdf_path())
 
 
-def plan_wipe(state, wipe, obstacles, table_pose, warm_start=None, table_size=(1.0, 1.0)) -> PlanResult:
+def plan_wipe(state, wipe, obstacles, table_pose, warm_start=None, table_size=(1.0, 1.0), budget=None) -> PlanResult:
     """DESIGN.md's entry point: see :meth:`Planner.plan` (the planner is built on the first call)."""
-    return default_planner().plan(state, wipe, obstacles, table_pose, table_size, warm_start)
+    return default_planner().plan(state, wipe, obstacles, table_pose, table_size, warm_start, budget)

@@ -1,4 +1,7 @@
-"""plan_wipe: bad requests are refused, a feasible wipe gives a plan that executes without collision."""
+"""plan_wipe: bad requests are refused, a feasible wipe gives a plan that executes without collision,
+no plan runs past its budget."""
+
+import time
 
 import numpy as np
 import pybullet as p
@@ -7,11 +10,14 @@ import pytest
 from wipe_sim.robot import HOME_ARM_Q, JOINT_NAMES
 from wipe_sim.world import TABLE_POSE, TABLE_SIZE, Scene, World
 from wipe_trajopt.ocp import unicycle_step
-from wipe_trajopt.planner import CARRY_ARM_Q, CONTACT_TOL, VIOLATION_TOL, default_planner, plan_wipe
+from wipe_trajopt.planner import CARRY_ARM_Q, CONTACT_TOL, VIOLATION_TOL, PlanBudget, default_planner, plan_wipe
 from wipe_trajopt.reference import wipe_poses
 
 CHAIRS = ((1.1, -0.85, np.pi / 2), (1.95, 0.1, np.pi))
 STATE = np.r_[0.0, 0.0, 0.0, HOME_ARM_Q]
+#: 9.6 m from the table, inside the workspace: without a budget 12 solver calls (~8 s), then refused.
+FAR = np.r_[-9.0, 0.0, 0.0, HOME_ARM_Q]
+WIPE = (0.5, 0.12, np.pi / 2, 0.3)
 
 
 @pytest.fixture(scope="module")
@@ -547,3 +553,37 @@ def test_a_wipe_missed_at_its_start_plans_without_its_start():
     tail = (x + skip * np.cos(theta), y + skip * np.sin(theta), theta, 0.6 * length)
     r = planner.plan(state, tail, boxes, TABLE_POSE, TABLE_SIZE)
     assert r.success, r.message
+
+
+@pytest.mark.timeout(60)
+def test_a_start_beyond_the_workspace_is_refused_before_any_work():
+    """Before, a base 1e6 m off drove a 2e7-step route to the table for minutes."""
+    t = time.perf_counter()
+    r = plan_wipe(np.r_[1e6, 0.0, 0.0, HOME_ARM_Q], WIPE, [], TABLE_POSE)
+    assert not r.success and "beyond workspace_radius 10.0 m" in r.message and r.message.startswith("bad request")
+    assert time.perf_counter() - t < 1.0
+
+
+def test_a_plan_past_its_wall_time_budget_returns_unsuccessful_soon_after_it():
+    default_planner().ocp()  # built once, before any plan
+    t = time.perf_counter()
+    r = plan_wipe(FAR, WIPE, [], TABLE_POSE, budget=PlanBudget(wall_time=1.0))
+    elapsed = time.perf_counter() - t
+    assert not r.success and r.message.startswith("out of budget") and "over its 1.0 s" in r.message, r.message
+    assert elapsed < 1.0 + 4.0  # the budget and at most one more solver call (150 iterations of ~10-20 ms)
+    assert r.solve_time == pytest.approx(elapsed, abs=0.1)
+
+
+def test_a_plan_past_its_iteration_budget_returns_unsuccessful():
+    r = plan_wipe(FAR, WIPE, [], TABLE_POSE, budget=PlanBudget(iterations=60))
+    assert not r.success and "solver iterations, over its 60" in r.message, r.message
+    assert 60 <= sum(r.profile["iterations"]) < 60 + 150  # one solver call may run to its max_iter
+
+
+def test_a_warm_start_that_fails_is_dropped_and_the_same_base_pose_solved_cold(world):
+    planner = default_planner()
+    other = planner.plan(STATE, (0.2, 0.7, 0.0, 0.5), obstacles(world), TABLE_POSE, TABLE_SIZE)
+    assert other.success, other.message
+    r = planner.plan(STATE, WIPE, obstacles(world), TABLE_POSE, TABLE_SIZE, warm_start=other)
+    assert "warm_failed" in r.profile  # from another wipe's plan the solve failed,
+    assert r.success and r.profile["base_tries"] == 1, r.message  # from the cold guess it did not
