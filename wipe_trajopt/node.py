@@ -1,20 +1,26 @@
 """ROS 2 node ``wipe_trajopt``: the service /trajopt/plan (wipe_msgs/srv/PlanTrajectory).
 
-Converts the request (wipe, obstacle boxes, start state; empty fields: the latest /joint_states
-and /perception/obstacles), calls :func:`wipe_trajopt.planner.Planner.plan`, answers with the
-JointTrajectory (base_x, base_y, base_yaw, arm_joint_1..7: positions and velocities at most 0.1 s
-apart along the plan's motion, see PlanResult.resampled),
-the contact window, solve time and largest violation, and publishes it on /trajopt/trajectory.
-A re-plan of the same wipe warm-starts from the previous plan. Bad requests get success=false and the reason.
+Checks the request (:mod:`wipe_trajopt.validate`; empty fields: the latest /joint_states and
+/perception/obstacles, refused when absent or older than ``max_state_age``, ``max_obstacle_age``),
+calls :func:`wipe_trajopt.planner.Planner.plan` within its budget, answers with the JointTrajectory
+(base_x, base_y, base_yaw, arm_joint_1..7: positions and velocities at most 0.1 s apart along the
+plan's motion, see PlanResult.resampled), the contact window, solve time and largest violation,
+and publishes it on /trajopt/trajectory. A re-plan of the same request warm-starts from the
+previous plan. Bad requests get success=false and the reason; a request while a plan runs gets
+success=false, busy (the service runs beside the subscriptions on a multi-threaded executor).
 """
 
 from __future__ import annotations
 
 import json
+import threading
+import time
 
 import numpy as np
 from builtin_interfaces.msg import Duration
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -22,11 +28,11 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from wipe_msgs.msg import ObstacleArray
 from wipe_msgs.srv import PlanTrajectory
-from wipe_ros.convert import yaw_from_quaternion
 from wipe_ros2cli import shutdown
 
+from . import validate
 from .kinematics import JOINT_NAMES
-from .planner import Planner
+from .planner import PlanBudget, Planner
 from .reference import ReferenceParams
 
 # name: (default, description). bringup/params/wipe_trajopt.yaml sets them.
@@ -40,65 +46,50 @@ PARAMETERS = {
         "speeds of the drive before the wipe (the arm carried) as a fraction of the base's URDF limits",
     ),
     "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
-    "workspace_radius": (10.0, "a start state's base must lie within this distance (m) of the table frame's origin"),
+    "workspace_radius": (
+        validate.WORKSPACE_RADIUS,
+        "a start state's base must lie within this distance (m) of the table frame's origin",
+    ),
     "obstacle_margin": (
         0.05,
         "perceived obstacles (all but the table) grow by this much on every side (m): "
         "perception places boxes to within ~5 cm and sees some from one side only",
     ),
+    "plan_time_budget": (
+        PlanBudget.wall_time,
+        "wall seconds one plan may take (checked before each solver call, IK solve and drive step); "
+        "past it the answer is success=false",
+    ),
+    "plan_iteration_budget": (PlanBudget.iterations, "solver iterations one plan may take, all its solves together"),
+    "max_state_age": (0.5, "a request without start_state is refused when the latest /joint_states is older (s)"),
+    "max_obstacle_age": (
+        3.0,
+        "a request without obstacles is refused when the latest /perception/obstacles is older (s; 2 Hz there)",
+    ),
+    "require_obstacles": (
+        True,
+        "a request without obstacles is refused until /perception/obstacles has arrived; false: the table alone",
+    ),
 }
+#: A request re-plans the previous one (and warm-starts from it) when its wipe is the same and its
+#: start state and boxes are within this (m, rad) of the previous one's.
+REPLAN_TOLERANCE = 0.05
+
+#: ObstacleArray -> (centre, size, yaw) boxes, checked (wipe_planner's node reads the perceived boxes so too).
+boxes_of = validate.obstacle_array
 
 
-def check_box(b, field: str) -> None:
-    """ValueError naming ``field`` unless the ObstacleBox has a finite centre, a finite positive
-    size and a finite, normalizable orientation."""
-    q = b.pose.orientation
-    numbers = {
-        "pose.position": (b.pose.position.x, b.pose.position.y, b.pose.position.z),
-        "pose.orientation": (q.x, q.y, q.z, q.w),
-        "size": (b.size.x, b.size.y, b.size.z),
-    }
-    for name, values in numbers.items():
-        if not np.all(np.isfinite(values)):
-            raise ValueError(f"{field}.{name} must be finite, got {values}")
-    if min(numbers["size"]) <= 0.0:
-        raise ValueError(f"{field}.size is non-positive on an axis (before any margin): {numbers['size']}")
-    if np.linalg.norm(numbers["pose.orientation"]) < 1e-6:
-        raise ValueError(f"{field}.pose.orientation is not a rotation (norm ~0)")
+def stamp_seconds(stamp) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
 
 
-def boxes_of(msg: ObstacleArray, margin: float = 0.0) -> list:
-    """ObstacleBox messages -> (centre, size, yaw) tuples (yaw only: the boxes stand on the floor),
-    each grown by ``margin`` on each side of its footprint, after :func:`check_box`. The box with id
-    ``table`` is left out: the table is the known one of ``table_pose`` (a LiDAR fit of it, its
-    legs hidden by the bin or a chair, can lie decimetres off and block the robot's own side)."""
-    for i, b in enumerate(msg.boxes):
-        check_box(b, f"obstacles.boxes[{i}]")
-    return [
-        (
-            (b.pose.position.x, b.pose.position.y, b.pose.position.z),
-            (b.size.x + 2.0 * margin, b.size.y + 2.0 * margin, b.size.z),
-            yaw_from_quaternion(b.pose.orientation),
-        )
-        for b in msg.boxes
-        if b.id != "table"
-    ]
-
-
-def state_of(msg: JointState) -> np.ndarray:
-    """The 10-D state from a JointState naming all of JOINT_NAMES (any order); ValueError otherwise."""
-    if len(msg.name) != len(msg.position):
-        raise ValueError(f"joint state has {len(msg.name)} names but {len(msg.position)} positions")
-    index = {n: i for i, n in enumerate(msg.name)}
-    missing = [n for n in JOINT_NAMES if n not in index]
-    if missing:
-        raise ValueError(f"joint state lacks joints {missing} (needs {list(JOINT_NAMES)})")
-    if len(index) != len(msg.name):
-        raise ValueError(f"joint state names a joint twice: {list(msg.name)}")
-    state = np.array([msg.position[index[n]] for n in JOINT_NAMES], float)
-    if not np.all(np.isfinite(state)):
-        raise ValueError(f"joint state positions must be finite, got {state.tolist()}")
-    return state
+def same_request(a, b) -> bool:
+    """Whether two (state, wipe, boxes) requests are one re-planned: see REPLAN_TOLERANCE."""
+    (xa, wa, ba), (xb, wb, bb) = a, b
+    if len(ba) != len(bb) or not np.allclose(wa, wb):
+        return False
+    flat = [np.concatenate([x] + [np.r_[c, s, yaw] for c, s, yaw in boxes]) for x, boxes in ((xa, ba), (xb, bb))]
+    return float(np.max(np.abs(flat[0] - flat[1]))) <= REPLAN_TOLERANCE
 
 
 def trajectory_msg(result, frame_id: str = "odom") -> JointTrajectory:
@@ -124,7 +115,7 @@ class TrajoptNode(Node):
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         for name, (default, description) in PARAMETERS.items():
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
-        p = {n: self.get_parameter(n).value for n in PARAMETERS}
+        self.p = p = {n: self.get_parameter(n).value for n in PARAMETERS}
         self.table_pose, self.table_size = tuple(p["table_pose"]), tuple(p["table_size"])
         if p["urdf_path"]:
             urdf = p["urdf_path"]
@@ -137,57 +128,93 @@ class TrajoptNode(Node):
             ReferenceParams(
                 v=float(p["wipe_speed"]), hover=float(p["hover"]), drive_speed_fraction=float(p["drive_speed_fraction"])
             ),
+            budget=PlanBudget(float(p["plan_time_budget"]), int(p["plan_iteration_budget"])),
+            workspace_radius=float(p["workspace_radius"]),
         )
         self.planner.ocp()  # build the solver now, not in the first request
-        self.previous = None
+        self.previous = None  # ((state, wipe, boxes), result) of the last plan, when it succeeded
         self.joint_state: JointState | None = None
-        self.obstacles: ObstacleArray | None = None
+        self.obstacles: tuple[float, list] | None = None  # the latest valid /perception/obstacles: stamp (s), boxes
+        self.busy, self.busy_since = threading.Lock(), 0.0
         self.create_subscription(JointState, "/joint_states", lambda m: setattr(self, "joint_state", m), 10)
-        self.create_subscription(ObstacleArray, "/perception/obstacles", lambda m: setattr(self, "obstacles", m), 10)
+        self.create_subscription(ObstacleArray, "/perception/obstacles", self.on_obstacles, 10)
         self.publisher = self.create_publisher(JointTrajectory, "/trajopt/trajectory", 10)
-        self.create_service(PlanTrajectory, "/trajopt/plan", self.on_plan)
+        self.create_service(PlanTrajectory, "/trajopt/plan", self.on_plan, callback_group=ReentrantCallbackGroup())
         self.get_logger().info("serving /trajopt/plan")
 
-    def check_state(self, state: np.ndarray) -> None:
-        """ValueError unless the base lies within ``workspace_radius`` of the table and every arm
-        joint within its URDF limits (1e-3 rad of slack)."""
-        radius = float(self.get_parameter("workspace_radius").value)
-        distance = float(np.hypot(state[0] - self.table_pose[0], state[1] - self.table_pose[1]))
-        if distance > radius:
-            raise ValueError(
-                f"start_state's base is {distance:.1f} m from the table, beyond workspace_radius {radius} m"
-            )
-        lower, upper = self.planner.chain.lower, self.planner.chain.upper
-        out = [
-            f"{JOINT_NAMES[i]} {state[i]:.3f} not in [{lower[i]:.3f}, {upper[i]:.3f}]"
-            for i in range(3, len(JOINT_NAMES))
-            if not lower[i] - 1e-3 <= state[i] <= upper[i] + 1e-3
-        ]
-        if out:
-            raise ValueError("start_state outside the joint limits: " + "; ".join(out))
+    def on_obstacles(self, msg: ObstacleArray) -> None:
+        """Keep the latest valid obstacles, grown by ``obstacle_margin``; a bad message is logged and
+        dropped (the last good one stays, until it is stale)."""
+        try:
+            boxes = boxes_of(msg, float(self.p["obstacle_margin"]), "/perception/obstacles")
+            self.obstacles = (stamp_seconds(msg.header.stamp), boxes)
+        except ValueError as err:
+            self.get_logger().warning(f"dropping /perception/obstacles: {err}", throttle_duration_sec=5.0)
+
+    def age(self, topic: str, stamp: float, limit: str) -> None:
+        """ValueError unless ``topic``'s data stamped ``stamp`` (s) is within ``limit`` (a parameter) of the clock."""
+        now = self.get_clock().now().nanoseconds * 1e-9
+        validate.age(f"{topic} ({limit})", stamp, now, float(self.p[limit]))
+
+    def refuse(self, response: PlanTrajectory.Response, message: str) -> PlanTrajectory.Response:
+        response.success, response.message = False, message
+        self.get_logger().warn(message)
+        return response
+
+    def start_state(self, msg: JointState) -> np.ndarray:
+        """The request's start state, or, when it is empty, the latest /joint_states if fresh."""
+        if len(msg.name) or len(msg.position) or len(msg.velocity) or len(msg.effort):
+            x = validate.joint_state(msg)
+        elif self.joint_state is None:
+            raise ValueError("start_state is empty and no /joint_states has arrived")
+        else:
+            latest = self.joint_state
+            self.age("/joint_states", stamp_seconds(latest.header.stamp), "max_state_age")
+            x = validate.joint_state(latest, "/joint_states")
+        chain = self.planner.chain
+        return validate.start_state(x, chain.lower, chain.upper, self.table_pose, self.planner.workspace_radius)
+
+    def obstacle_boxes(self, msg: ObstacleArray) -> list:
+        """The request's boxes, or, when it has none, the latest /perception/obstacles if fresh
+        (none: the table alone, unless ``require_obstacles``); grown by ``obstacle_margin``."""
+        if msg.boxes:
+            return boxes_of(msg, float(self.p["obstacle_margin"]))
+        latest = self.obstacles
+        if latest is None:
+            if self.p["require_obstacles"]:
+                raise ValueError("obstacles is empty and no /perception/obstacles has arrived (require_obstacles)")
+            return []
+        self.age("/perception/obstacles", latest[0], "max_obstacle_age")
+        return latest[1]
 
     def on_plan(self, request: PlanTrajectory.Request, response: PlanTrajectory.Response):
+        if not self.busy.acquire(blocking=False):
+            return self.refuse(
+                response,
+                f"busy: planning another request for {time.monotonic() - self.busy_since:.1f} s "
+                f"(plan_time_budget {self.planner.budget.wall_time} s); call again",
+            )
         try:
-            if request.start_state.name or len(request.start_state.position):
-                state = state_of(request.start_state)
-            elif self.joint_state is not None:
-                state = state_of(self.joint_state)
-            else:
-                raise ValueError("no start_state in the request and no /joint_states received yet")
-            self.check_state(state)
-            margin = float(self.get_parameter("obstacle_margin").value)
-            source = request.obstacles if request.obstacles.boxes else self.obstacles
-            boxes = boxes_of(source, margin) if source is not None else []
-            wipe = (request.wipe.x, request.wipe.y, request.wipe.theta, request.wipe.length)
-            if not np.all(np.isfinite(wipe)) or wipe[3] <= 0.0:
-                raise ValueError(f"wipe must be finite with a positive length, got {wipe}")
+            self.busy_since = time.monotonic()
+            return self.plan(request, response)
+        finally:
+            self.busy.release()
+
+    def plan(self, request: PlanTrajectory.Request, response: PlanTrajectory.Response):
+        try:
+            wipe = validate.wipe_msg(request.wipe, self.table_size)
+            state = self.start_state(request.start_state)
+            boxes = self.obstacle_boxes(request.obstacles)
         except ValueError as e:
-            response.success, response.message = False, f"bad request: {e}"
-            self.get_logger().warn(response.message)
-            return response
-        # Warm start from the previous plan when re-planning the same wipe (a new wipe: the cheap guess).
-        warm = self.previous[1] if self.previous is not None and np.allclose(self.previous[0], wipe) else None
-        result = self.planner.plan(state, wipe, boxes, self.table_pose, self.table_size, warm)
+            return self.refuse(response, f"bad request: {e}")
+        # A re-plan of the same request warm-starts from the previous plan (else: the cheap guess).
+        warm = self.previous[1] if self.previous and same_request(self.previous[0], (state, wipe, boxes)) else None
+        try:
+            result = self.planner.plan(state, wipe, boxes, self.table_pose, self.table_size, warm)
+        except Exception as e:  # a fault inside the planner: answered, and the node keeps serving
+            self.previous = None
+            return self.refuse(response, f"internal error: the planner raised {e!r}")
+        self.previous = ((state, wipe, boxes), result) if result.success else None
         response.success, response.message = result.success, result.message
         response.solve_time = float(result.solve_time)
         response.max_violation = float(min(result.max_violation, 1e300))
@@ -196,7 +223,6 @@ class TrajoptNode(Node):
             response.trajectory.header.stamp = self.get_clock().now().to_msg()
             response.contact_start, response.contact_end = map(float, result.contact_window)
         if result.success:
-            self.previous = (wipe, result)
             self.publisher.publish(response.trajectory)
         # Each answer names its request as Planner.plan takes it (the obstacles grown by the
         # margin), to replay it in-process.
@@ -219,7 +245,8 @@ class TrajoptNode(Node):
 
 
 def main(args=None) -> None:
-    shutdown.run_node(TrajoptNode, args)
+    # Threads: the plan, a second request's answer (busy), the subscriptions.
+    shutdown.run_node(TrajoptNode, args, make_executor=lambda: MultiThreadedExecutor(num_threads=3))
 
 
 if __name__ == "__main__":

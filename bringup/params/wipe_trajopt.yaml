@@ -10,3 +10,8 @@
     urdf_path: ""
     obstacle_margin: 0.05  # perceived obstacles but the table grow by this on every side (m)
     workspace_radius: 10.0  # m: a start state whose base lies farther from the table is refused
+    plan_time_budget: 30.0  # wall s one plan may take; past it: success=false
+    plan_iteration_budget: 1500  # solver iterations one plan may take
+    max_state_age: 0.5  # s: a request without start_state is refused when /joint_states is older
+    max_obstacle_age: 3.0  # s: a request without obstacles is refused when /perception/obstacles is older
+    require_obstacles: true  # a request without obstacles is refused until /perception/obstacles arrives

@@ -1,4 +1,5 @@
-"""The trajopt node in its own process: a good /trajopt/plan request, bad ones, its topic, SIGINT."""
+"""The trajopt node in its own process: a good /trajopt/plan request, bad ones, stale or absent
+inputs, its topic, SIGINT."""
 
 from __future__ import annotations
 
@@ -9,57 +10,21 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import Pose, Quaternion, Vector3
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory
+from std_msgs.msg import Header
+from trajopt_client import GOOD, chair_boxes, running, start_state
 
 from wipe_msgs.msg import ObstacleArray, ObstacleBox, WipeAction
-from wipe_msgs.srv import PlanTrajectory
-from wipe_sim.robot import HOME_ARM_Q, JOINT_NAMES
-
-CHAIRS = ((1.1, -0.85, np.pi / 2), (1.95, 0.1, np.pi))
-GOOD = WipeAction(x=0.5, y=0.12, theta=np.pi / 2, length=0.3)
-
-
-def chair_boxes() -> ObstacleArray:
-    boxes = []
-    for i, (x, y, yaw) in enumerate(CHAIRS):
-        pose = Pose()
-        pose.position.x, pose.position.y, pose.position.z = x, y, 0.455
-        pose.orientation.z, pose.orientation.w = np.sin(yaw / 2), np.cos(yaw / 2)
-        boxes.append(ObstacleBox(id=f"chair_{i}", pose=pose, size=Vector3(x=0.42, y=0.42, z=0.91)))
-    return ObstacleArray(boxes=boxes)
-
-
-def start_state(names=JOINT_NAMES) -> JointState:
-    return JointState(name=list(names), position=[0.0, 0.0, 0.0, *map(float, HOME_ARM_Q)])
+from wipe_sim.robot import JOINT_NAMES
 
 
 @pytest.fixture(scope="module")
 def trajopt(start_node, client_node):
-    proc = start_node("wipe_trajopt.node")
-    with client_node("test_trajopt_client") as (node, executor):
-        published: list[JointTrajectory] = []
-        node.create_subscription(JointTrajectory, "/trajopt/trajectory", published.append, 10)
-        client = node.create_client(PlanTrajectory, "/trajopt/plan")
-
-        def call(**request) -> PlanTrajectory.Response:
-            future = client.call_async(PlanTrajectory.Request(**request))
-            executor.spin_until_future_complete(future, timeout_sec=60.0)
-            assert future.done(), "no answer from /trajopt/plan"
-            return future.result()
-
-        deadline = time.monotonic() + 90.0
-        while not client.wait_for_service(timeout_sec=0.5):
-            assert proc.poll() is None, f"trajopt node died: {proc.communicate()[1]}"
-            assert time.monotonic() < deadline, "trajopt node did not offer /trajopt/plan within 90 s"
-        yield call, executor, published, proc
-    if proc.poll() is None:
-        proc.kill()
-        proc.communicate()
+    with running(start_node, client_node) as t:
+        yield t
 
 
 def test_good_request_gives_a_whole_body_trajectory_and_publishes_it(trajopt):
-    call, executor, published, _ = trajopt
-    resp = call(wipe=GOOD, obstacles=chair_boxes(), start_state=start_state())
+    resp = trajopt.call(wipe=GOOD, obstacles=chair_boxes(), start_state=start_state())
     assert resp.success, resp.message
     traj = resp.trajectory
     assert traj.joint_names == list(JOINT_NAMES)
@@ -70,9 +35,9 @@ def test_good_request_gives_a_whole_body_trajectory_and_publishes_it(trajopt):
     assert resp.contact_end - resp.contact_start == pytest.approx(GOOD.length / 0.15, abs=1e-6)
     assert resp.max_violation <= 1e-3 and resp.solve_time > 0
     end = time.monotonic() + 2.0
-    while not published and time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.05)
-    assert published and len(published[-1].points) == len(traj.points)
+    while not trajopt.published and time.monotonic() < end:
+        trajopt.executor.spin_once(timeout_sec=0.05)
+    assert trajopt.published and len(trajopt.published[-1].points) == len(traj.points)
 
 
 @pytest.mark.parametrize(
@@ -109,29 +74,84 @@ def test_good_request_gives_a_whole_body_trajectory_and_publishes_it(trajopt):
         ),
         (
             dict(wipe=GOOD, start_state=JointState(name=list(JOINT_NAMES), position=[0.0] * 4 + [3.0] + [0.0] * 5)),
-            "outside the joint limits",
+            "outside the URDF limits",
+        ),
+        (dict(wipe=GOOD, start_state=start_state(["", *JOINT_NAMES[1:]])), "start_state.name is empty at [0]"),
+        (
+            dict(wipe=GOOD, obstacles=ObstacleArray(header=Header(frame_id="base_link"), boxes=chair_boxes().boxes)),
+            "obstacles.header.frame_id must be one of",
         ),
     ],
 )
 def test_bad_request_gets_a_clear_error_and_the_node_keeps_serving(trajopt, request_, words):
-    call, _, _, proc = trajopt
     request_.setdefault("start_state", start_state())
-    resp = call(**request_)
+    resp = trajopt.call(**request_)
     assert not resp.success and words in resp.message, resp.message
-    assert proc.poll() is None
+    assert trajopt.proc.poll() is None
 
 
 def test_empty_state_without_joint_states_is_refused(trajopt):
-    call, _, _, _ = trajopt
-    resp = call(wipe=GOOD)
-    assert not resp.success and "/joint_states" in resp.message
+    resp = trajopt.call(wipe=GOOD, obstacles=chair_boxes())
+    assert not resp.success and "no /joint_states has arrived" in resp.message, resp.message
+
+
+def test_empty_obstacles_before_any_perceived_are_refused(trajopt):
+    """Before, the plan went against the table alone."""
+    resp = trajopt.call(wipe=GOOD, start_state=start_state())
+    assert not resp.success and "no /perception/obstacles has arrived (require_obstacles)" in resp.message, resp.message
+
+
+def test_after_a_bad_request_the_node_still_plans_a_good_one(trajopt):
+    bad = start_state()
+    bad.velocity = [0.0] * 3  # 10 names: before, the positions were read and the mismatch let pass
+    resp = trajopt.call(wipe=GOOD, obstacles=chair_boxes(), start_state=bad)
+    assert not resp.success and "start_state.velocity has 3 entries for 10 names" in resp.message, resp.message
+    resp = trajopt.call(wipe=GOOD, obstacles=chair_boxes(), start_state=start_state())
+    assert resp.success, resp.message
+
+
+def test_stale_joint_states_are_refused_with_their_age_and_fresh_ones_are_used(trajopt):
+    age = [5.0]
+    pub = trajopt.node.create_publisher(JointState, "/joint_states", 10)
+
+    def publish():
+        msg = start_state()
+        msg.header.stamp = trajopt.stamp(-age[0])
+        pub.publish(msg)
+
+    timer = trajopt.node.create_timer(0.05, publish)
+    trajopt.spin(1.0)
+    resp = trajopt.call(wipe=GOOD, obstacles=chair_boxes())
+    assert not resp.success and "/joint_states (max_state_age) is stale: 5.0" in resp.message, resp.message
+    age[0] = 0.0
+    trajopt.spin(0.5)
+    resp = trajopt.call(wipe=GOOD, obstacles=chair_boxes())
+    assert resp.success, resp.message
+    trajopt.node.destroy_timer(timer)
+    trajopt.node.destroy_publisher(pub)
+
+
+def test_stale_perceived_obstacles_are_refused_with_their_age_and_fresh_ones_are_used(trajopt):
+    pub = trajopt.node.create_publisher(ObstacleArray, "/perception/obstacles", 10)
+    for age in (10.0, 0.0):
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:  # until the node has it (discovery)
+            msg = chair_boxes()
+            msg.header = Header(stamp=trajopt.stamp(-age), frame_id="world")
+            pub.publish(msg)
+            trajopt.spin(0.1)
+        resp = trajopt.call(wipe=GOOD, start_state=start_state())
+        if age:
+            assert not resp.success and "/perception/obstacles (max_obstacle_age) is stale: 1" in resp.message
+        else:
+            assert resp.success, resp.message
+    trajopt.node.destroy_publisher(pub)
 
 
 def test_sigint_stops_the_node_without_a_traceback(trajopt):
-    _, _, _, proc = trajopt
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=20)
-    assert proc.returncode == 0 and "Traceback" not in stderr, stderr
+    trajopt.proc.send_signal(signal.SIGINT)
+    _, stderr = trajopt.proc.communicate(timeout=20)
+    assert trajopt.proc.returncode == 0 and "Traceback" not in stderr, stderr
 
 
 def test_perceived_obstacles_grow_by_the_margin_and_the_perceived_table_is_left_out():
