@@ -79,7 +79,7 @@ def node_loop(seconds: float, rate: float) -> np.ndarray:
             f"control_rate:={rate}",
             # Only the loop is measured: a loaded machine may starve this probe's publishers for a while.
             "-p",
-            "watchdog_timeout:=1.0",
+            "safety.watchdog_timeout:=1.0",
         ],
         env=rosenv.child_env(),
     )

@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
 from rclpy.clock import Clock, ClockType
@@ -35,118 +34,45 @@ from rclpy.task import Future
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
-from wipe_control.admittance import AdmittanceGains
-from wipe_control.safety import ARM_JOINTS, BASE_JOINTS, GoalError, SafetyLimits, validate_goal
+from wipe_control.safety import ARM_JOINTS, BASE_JOINTS, GoalError, validate_goal
 from wipe_control.tracking import (
     ControllerConfig,
     ExecutionStats,
-    UnicycleGains,
     WholeBodyKinematics,
     WipeController,
 )
 from wipe_msgs.action import ExecuteTrajectory
+from wipe_ros import params
 from wipe_ros.convert import yaw_from_quaternion
 from wipe_ros2cli import shutdown
 
 STREAMS = ("/joint_states", "base pose (/odom)", "/wiper/wrench")
 
-# name: (default, description). Declared in one place; bringup/params/wipe_control.yaml sets them.
-PARAMETERS = {
-    "control_rate": (250.0, "control loop rate (Hz, wall clock)"),
-    "feedback_rate": (20.0, "action feedback rate (Hz)"),
-    "force_setpoint": (10.0, "normal force while wiping (N), used when a goal's setpoint is 0"),
-    "force_ramp": (
-        ControllerConfig.force_ramp,
-        "seconds for the force setpoint to rise from the force felt at the landing (or 0) at the contact start",
-    ),
-    "approach_offset": (
-        ControllerConfig.approach_offset,
-        "the pad arrives this far (m) above its planned path at the "
-        "contact start and the admittance lowers it onto the table (a soft landing)",
-    ),
-    "force_window": (
-        ControllerConfig.force_window,
-        "seconds around the contact window in which the measured force "
-        "drives the admittance (outside, the pad is in the air and the reading is ignored)",
-    ),
-    "landing_force": (
-        ControllerConfig.landing_force,
-        "force (N) at which a pad touching the table within force_window "
-        "before the contact window counts as landed: pressing and the setpoint ramp start there",
-    ),
-    "landing_time": (ControllerConfig.landing_time, "seconds the force must hold landing_force for a landing"),
-    "landing_height": (
-        ControllerConfig.landing_height,
-        "a landing needs the plan's pad within this (m) above its depth at the contact start",
-    ),
-    "hold_depth": (
-        ControllerConfig.hold_depth,
-        "while pressing, the admittance alone sets the pad's depth along the "
-        "table normal (the plan's normal motion is dropped); false: plan + admittance offset",
-    ),
-    "level_pad": (
-        ControllerConfig.level_pad,
-        "near the contact, turn the pad's long side level with the table (the plan's roll dropped, its pitch kept)",
-    ),
-    "level_fade": (
-        ControllerConfig.level_fade,
-        "seconds over which level_pad fades out once it drives a joint to its limit",
-    ),
-    "pad_half_size": (list(ControllerConfig.pad_half_size), "half extents (m) of the pad's face along wiper x and y"),
-    "force_limit": (25.0, "abort above this normal force (N) held for force_limit_hold"),
-    "force_limit_hold": (
-        0.03,
-        "seconds the force must stay above force_limit before the abort (impacts read high for ms)",
-    ),
-    "watchdog_timeout": (0.2, "abort when joint states, base pose or wrench are older than this (s, wall clock)"),
-    "tracking_error_bound": (0.05, "abort when the end-effector position error exceeds this near the table (m)"),
-    "transit_tracking_error_bound": (0.15, "the same bound while the pad is in the air, away from the table (m)"),
-    "contact_margin": (1.5, "seconds around the contact window in which the near-table bound applies"),
-    "first_message_timeout": (2.0, "how long a goal waits for a sensor stream never heard yet (s, wall clock)"),
-    "retract_distance": (0.03, "on a stop with the pad loaded, raise it this far along the table normal (m)"),
-    "admittance_mass": (AdmittanceGains.mass, "admittance virtual mass M (kg)"),
-    "admittance_damping": (AdmittanceGains.damping, "admittance virtual damping D (N s/m)"),
-    "admittance_stiffness": (AdmittanceGains.stiffness, "admittance stiffness K while pressing (N/m)"),
-    "release_stiffness": (AdmittanceGains.release_stiffness, "stiffness pulling the offset to 0 outside contact (N/m)"),
-    "max_offset": (AdmittanceGains.max_offset, "largest pad offset into the table (m)"),
-    "min_offset": (AdmittanceGains.min_offset, "largest pad offset away from the table (m, negative)"),
-    "max_offset_speed": (AdmittanceGains.max_speed, "largest pad offset rate (m/s)"),
-    "contact_stiffness": (
-        AdmittanceGains.contact_stiffness,
-        "expected contact stiffness k_c (N/m): the pad moves in at "
-        "the setpoint's rate / k_c while it ramps (0: no feedforward)",
-    ),
-    "force_cutoff_hz": (AdmittanceGains.force_cutoff_hz, "low-pass cut-off on the measured force (Hz, 0: off)"),
-    "base_k_x": (UnicycleGains.k_x, "base along-track gain (1/s)"),
-    "base_k_y": (UnicycleGains.k_y, "base cross-track gain (1/m^2)"),
-    "base_k_psi": (UnicycleGains.k_psi, "base heading gain (1/s)"),
-    "max_linear": (UnicycleGains.max_linear, "base forward speed limit (m/s)"),
-    "max_angular": (UnicycleGains.max_angular, "base yaw rate limit (rad/s)"),
-    "ik_damping": (ControllerConfig.ik_damping, "largest damping of the least-squares steps to arm joints"),
-    "ik_singular_threshold": (
-        ControllerConfig.ik_singular_threshold,
-        "arm Jacobian singular value below which damping starts",
-    ),
-    "ik_iterations": (ControllerConfig.ik_iterations, "Gauss-Newton steps per control tick for the arm target"),
-    "interpolation": (ControllerConfig.interpolation, "trajectory interpolation: linear | cubic"),
-    "arm_compensates_base": (True, "the arm absorbs the base pose error so the pad stays on its path"),
-    "slow_down_error": (
-        list(ControllerConfig.slow_down_error),
-        "tool errors (m) between which the trajectory clock "
-        "slows from real time to min_time_scale, so a lagging robot catches up",
-    ),
-    "min_time_scale": (ControllerConfig.min_time_scale, "slowest rate of the trajectory clock (0 < s <= 1)"),
-    "base_smoothing": (
-        ControllerConfig.base_smoothing,
-        "width (s) of the moving average of the plan the base tracks "
-        "(the plan's velocity steps at its knots become ramps); 0: the plan itself",
-    ),
-    "base_error_filter": (
-        ControllerConfig.base_error_filter,
-        "time constant (s) of the low-pass on the base pose error the arm makes up for (0: none)",
-    ),
-    "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
-}
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """The node's own parameters (the controller's are :class:`ControllerConfig`'s fields)."""
+
+    control_rate: float = 250.0
+    """Control loop rate (Hz, wall clock); read at start."""
+    feedback_rate: float = 20.0
+    """Action feedback rate (Hz)."""
+    force_setpoint: float = 10.0
+    """Normal force while wiping (N), used when a goal's setpoint is 0."""
+    retract_distance: float = 0.03
+    """On a stop with the pad loaded, raise it this far along the table normal (m)."""
+    urdf_path: str = ""
+    """Robot URDF; empty: wipe_sim.robot.urdf_path(); read at start."""
+
+    def __post_init__(self):
+        if not (self.control_rate > 0 and self.feedback_rate > 0 and self.retract_distance >= 0):
+            raise ValueError("control_rate and feedback_rate must be > 0 and retract_distance >= 0")
+
+
+#: The node's parameters, declared from these (``python -m wipe_ros.params wipe_control.node``
+#: lists them); a change applies from the next goal, but to the ones read at start (STATIC).
+CONFIGS = (NodeSettings(), ControllerConfig())
+STATIC = ("control_rate", "urdf_path")
 
 
 @dataclass
@@ -175,59 +101,15 @@ class ControlNode(Node):
         # /clock) unless the command line or a parameter file sets it.
         if "use_sim_time" not in self._parameter_overrides:
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-        for name, (default, description) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=description))
-        p = {name: self.get_parameter(name).value for name in PARAMETERS}
-        self.p = p
-        if not (p["control_rate"] > 0 and p["feedback_rate"] > 0 and p["retract_distance"] >= 0):
-            raise ValueError("control_rate and feedback_rate must be > 0 and retract_distance >= 0")
-        self.config = ControllerConfig(
-            admittance=AdmittanceGains(
-                mass=p["admittance_mass"],
-                damping=p["admittance_damping"],
-                stiffness=p["admittance_stiffness"],
-                release_stiffness=p["release_stiffness"],
-                max_offset=p["max_offset"],
-                min_offset=p["min_offset"],
-                max_speed=p["max_offset_speed"],
-                force_cutoff_hz=p["force_cutoff_hz"],
-                contact_stiffness=p["contact_stiffness"],
-            ),
-            base=UnicycleGains(p["base_k_x"], p["base_k_y"], p["base_k_psi"], p["max_linear"], p["max_angular"]),
-            safety=SafetyLimits(
-                force_limit=p["force_limit"],
-                force_limit_hold=p["force_limit_hold"],
-                watchdog_timeout=p["watchdog_timeout"],
-                tracking_error_bound=p["tracking_error_bound"],
-                transit_tracking_error_bound=p["transit_tracking_error_bound"],
-                contact_margin=p["contact_margin"],
-                first_message_timeout=p["first_message_timeout"],
-            ),
-            force_ramp=p["force_ramp"],
-            force_window=p["force_window"],
-            approach_offset=p["approach_offset"],
-            landing_force=p["landing_force"],
-            landing_time=p["landing_time"],
-            landing_height=p["landing_height"],
-            hold_depth=p["hold_depth"],
-            level_pad=p["level_pad"],
-            level_fade=p["level_fade"],
-            pad_half_size=tuple(p["pad_half_size"]),
-            ik_damping=p["ik_damping"],
-            ik_singular_threshold=p["ik_singular_threshold"],
-            ik_iterations=p["ik_iterations"],
-            interpolation=p["interpolation"],
-            arm_compensates_base=p["arm_compensates_base"],
-            slow_down_error=tuple(p["slow_down_error"]),
-            min_time_scale=p["min_time_scale"],
-            base_smoothing=p["base_smoothing"],
-            base_error_filter=p["base_error_filter"],
-        )
-        if not p["urdf_path"]:
+        params.declare(self, *CONFIGS)
+        self._read_parameters()
+        params.watch(self, CONFIGS, self._read_parameters, static=STATIC)
+        urdf = self.settings.urdf_path
+        if not urdf:
             from wipe_sim.robot import urdf_path
 
-            p["urdf_path"] = urdf_path()
-        self.kin = WholeBodyKinematics(p["urdf_path"])
+            urdf = urdf_path()
+        self.kin = WholeBodyKinematics(urdf)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
 
         # Latest measurements: state x (10,), normal force, and when each stream last arrived.
@@ -253,8 +135,13 @@ class ControlNode(Node):
             goal_callback=self.on_goal,
             cancel_callback=lambda _: CancelResponse.ACCEPT,
         )
-        self.timer = self.create_timer(1.0 / p["control_rate"], self.tick, clock=self.steady)
-        self.get_logger().info(f"wipe_control ready: /control/execute, loop {p['control_rate']:.0f} Hz")
+        rate = self.settings.control_rate
+        self.timer = self.create_timer(1.0 / rate, self.tick, clock=self.steady)
+        self.get_logger().info(f"wipe_control ready: /control/execute, loop {rate:.0f} Hz")
+
+    def _read_parameters(self) -> None:
+        """The settings and the controller's config from the parameters (a goal takes them at its start)."""
+        self.settings, self.config = (params.read(self, c) for c in CONFIGS)
 
     # ----------------------------------------------------------------------------------- inputs
     def wall(self) -> float:
@@ -318,7 +205,7 @@ class ControlNode(Node):
         if any(have_vel) and not all(have_vel):
             raise GoalError("velocities must be given for every point or for none")
         velocities = np.array([pt.velocities for pt in points], dtype=float) if all(have_vel) and points else None
-        setpoint = request.force_setpoint if request.force_setpoint != 0.0 else self.p["force_setpoint"]
+        setpoint = request.force_setpoint if request.force_setpoint != 0.0 else self.settings.force_setpoint
         return validate_goal(
             list(traj.joint_names),
             times,
@@ -411,7 +298,7 @@ class ControlNode(Node):
         run.last_error = out.tracking_error
         run.stats.add(out, ctrl.goal.force_setpoint)
         self.publish(out.u_r, out.u_psi, out.q_arm, out.qd_arm)
-        if wall - run.last_feedback >= 1.0 / self.p["feedback_rate"]:
+        if wall - run.last_feedback >= 1.0 / self.settings.feedback_rate:
             run.last_feedback = wall
             fb = ExecuteTrajectory.Feedback(
                 time_from_start=t,
@@ -439,7 +326,7 @@ class ControlNode(Node):
         run = self.active
         if np.all(np.isfinite(self.x)):
             loaded = np.isfinite(self.f_n) and self.f_n > 1.0
-            q_hold = run.controller.hold(self.x, self.p["retract_distance"] if loaded else 0.0)
+            q_hold = run.controller.hold(self.x, self.settings.retract_distance if loaded else 0.0)
             self.publish(0.0, 0.0, q_hold, np.zeros(7))
         else:
             self.cmd_vel.publish(Twist())

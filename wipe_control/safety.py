@@ -138,10 +138,10 @@ class SafetyLimits:
     """Run-time limits of :class:`SafetyMonitor`."""
 
     force_limit: float = 25.0
-    """Abort when the measured normal force exceeds this (N) ..."""
+    """Abort when the measured normal force exceeds this (N) for ``force_limit_hold``."""
     force_limit_hold: float = 0.03
-    """... for this long (s): one sample of an impact (a contact forming at a few cm/s on a stiff
-    table) can read 30+ N for a few ms without loading anything; a press that stays does abort."""
+    """Seconds the force must stay above ``force_limit`` before the abort. One sample of an impact
+    can read 30+ N for a few ms without loading anything; a press that stays does abort."""
     watchdog_timeout: float = 0.2
     """Abort when joint states or the wrench have been silent this long (s)."""
     tracking_error_bound: float = 0.05

@@ -91,7 +91,7 @@ def ros(plan, start_node):
     _, _, states = plan
     # On a loaded 2-core machine the fake robot's streams can pause for a couple of hundred ms,
     # so the watchdog gets 0.5 s here (0.2 s by default).
-    proc = start_node("wipe_control.node", merge_output=True, watchdog_timeout=0.5)
+    proc = start_node("wipe_control.node", merge_output=True, **{"safety.watchdog_timeout": 0.5})
     fake = FakeRobot(states[0])
     rclpy.init()
     client_node = Node("control_test_client")

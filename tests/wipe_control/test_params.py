@@ -1,19 +1,57 @@
-"""bringup/params/wipe_control.yaml sets exactly the node's parameters, at their defaults."""
+"""wipe_control's parameters come from its config dataclasses; bringup/params/wipe_control.yaml
+names only real ones; ros2 param set applies from the next goal, and is refused with a reason on
+the parameters read at start and on values of the wrong type."""
 
 from pathlib import Path
 
 import pytest
 import yaml
 
-from wipe_control.node import PARAMETERS
+from wipe_control.node import CONFIGS, STATIC
+from wipe_ros import params
 
 YAML = Path(__file__).resolve().parents[2] / "bringup" / "params" / "wipe_control.yaml"
 
 
-def test_params_file_matches_the_node():
-    params = yaml.safe_load(YAML.read_text())["/**"]["ros__parameters"]
-    assert params.pop("use_sim_time") is True
-    assert set(params) == set(PARAMETERS)
-    for name, (default, description) in PARAMETERS.items():
-        assert description
-        assert params[name] == pytest.approx(default) if isinstance(default, float) else params[name] == default, name
+def flat(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in tree.items():
+        out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
+    return out
+
+
+def test_every_parameter_has_a_description_and_the_yaml_names_only_parameters():
+    specs = {s.name: s for c in CONFIGS for s in params.specs(c)}
+    assert {"safety.force_limit", "admittance.mass", "base.k_y", "force_ramp", "control_rate"} <= set(specs)
+    assert all(s.description for s in specs.values()), [n for n, s in specs.items() if not s.description]
+    assert specs["safety.force_limit"].default == 25.0
+    given = flat(yaml.safe_load(YAML.read_text())["/**"]["ros__parameters"])
+    assert given.pop("use_sim_time") is True
+    assert set(given) <= set(specs), set(given) - set(specs)
+    assert set(STATIC) <= set(specs)
+
+
+def test_the_node_declares_them_and_applies_a_change_live():
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.parameter import Parameter
+
+    from wipe_control.node import ControlNode
+
+    rclpy.init()
+    node = ControlNode()
+    try:
+        assert node.get_parameter("safety.force_limit").value == 25.0
+        assert node.config.safety.force_limit == 25.0
+        ok = node.set_parameters([Parameter("safety.force_limit", Parameter.Type.DOUBLE, 20.0)])[0]
+        assert ok.successful and node.config.safety.force_limit == 20.0
+        assert node.config.admittance == CONFIGS[1].admittance  # the rest as it was
+        ok = node.set_parameters([Parameter("slow_down_error", Parameter.Type.DOUBLE_ARRAY, [0.02, 0.08])])[0]
+        assert ok.successful and node.config.slow_down_error == (0.02, 0.08)
+        short = node.set_parameters([Parameter("slow_down_error", Parameter.Type.DOUBLE_ARRAY, [0.02])])[0]
+        assert not short.successful and "slow_down_error" in short.reason
+        static = node.set_parameters([Parameter("control_rate", Parameter.Type.DOUBLE, 100.0)])[0]
+        assert not static.successful and "restart" in static.reason
+        assert node.settings.control_rate == 250.0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
