@@ -12,13 +12,14 @@ success=false, busy (the service runs beside the subscriptions on a multi-thread
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Duration
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
@@ -28,6 +29,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from wipe_msgs.msg import ObstacleArray
 from wipe_msgs.srv import PlanTrajectory
+from wipe_ros import params
 from wipe_ros2cli import shutdown
 
 from . import validate
@@ -35,42 +37,38 @@ from .kinematics import JOINT_NAMES
 from .planner import PlanBudget, Planner
 from .reference import ReferenceParams
 
-# name: (default, description). bringup/params/wipe_trajopt.yaml sets them.
-PARAMETERS = {
-    "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z_top (m), yaw (rad)"),
-    "table_size": ([1.0, 1.0], "table width and depth (m)"),
-    "wipe_speed": (ReferenceParams.v, "pad speed along the wipe (m/s), paper §VI"),
-    "hover": (ReferenceParams.hover, "height of the approach and retreat poses above the table (m)"),
-    "drive_speed_fraction": (
-        ReferenceParams.drive_speed_fraction,
-        "speeds of the drive before the wipe (the arm carried) as a fraction of the base's URDF limits",
-    ),
-    "urdf_path": ("", "robot URDF; empty: wipe_sim.robot.urdf_path()"),
-    "workspace_radius": (
-        validate.WORKSPACE_RADIUS,
-        "a start state's base must lie within this distance (m) of the table frame's origin",
-    ),
-    "obstacle_margin": (
-        0.05,
-        "perceived obstacles (all but the table) grow by this much on every side (m): "
-        "perception places boxes to within ~5 cm and sees some from one side only",
-    ),
-    "plan_time_budget": (
-        PlanBudget.wall_time,
-        "wall seconds one plan may take (checked before each solver call, IK solve and drive step); "
-        "past it the answer is success=false",
-    ),
-    "plan_iteration_budget": (PlanBudget.iterations, "solver iterations one plan may take, all its solves together"),
-    "max_state_age": (0.5, "a request without start_state is refused when the latest /joint_states is older (s)"),
-    "max_obstacle_age": (
-        3.0,
-        "a request without obstacles is refused when the latest /perception/obstacles is older (s; 2 Hz there)",
-    ),
-    "require_obstacles": (
-        True,
-        "a request without obstacles is refused until /perception/obstacles has arrived; false: the table alone",
-    ),
-}
+
+@dataclass(frozen=True)
+class TrajoptSettings:
+    """The node's parameters: its own, the reference's (``reference.*``) and the budget's (``budget.*``)."""
+
+    table_pose: tuple[float, float, float, float] = (0.6, -0.5, 0.75, 0.0)
+    """Table frame in the world: x, y, z_top (m), yaw (rad)."""
+    table_size: tuple[float, float] = (1.0, 1.0)
+    """Table width and depth (m)."""
+    urdf_path: str = ""
+    """Robot URDF; empty: wipe_sim.robot.urdf_path()."""
+    workspace_radius: float = validate.WORKSPACE_RADIUS
+    """A start state's base must lie within this distance (m) of the table frame's origin."""
+    obstacle_margin: float = 0.05
+    """Perceived obstacles (all but the table) grow by this on every side (m): perception places
+    boxes to within ~5 cm and sees some from one side only."""
+    max_state_age: float = 0.5
+    """A request without start_state is refused when the latest /joint_states is older (s)."""
+    max_obstacle_age: float = 3.0
+    """A request without obstacles is refused when the latest /perception/obstacles is older (s)."""
+    require_obstacles: bool = True
+    """A request without obstacles is refused until /perception/obstacles has arrived; false: the table alone."""
+    reference: ReferenceParams = ReferenceParams()
+    budget: PlanBudget = PlanBudget()
+
+
+#: The node's parameters (``python -m wipe_ros.params wipe_trajopt.node``); a change applies to the
+#: next request, but to those the solver is built from (STATIC: restart the node).
+CONFIGS = (TrajoptSettings(),)
+STATIC = ("table_pose", "table_size", "urdf_path") + tuple(
+    f"reference.{f.name}" for f in dataclasses.fields(ReferenceParams)
+)
 #: A request re-plans the previous one (and warm-starts from it) when its wipe is the same and its
 #: start state and boxes are within this (m, rad) of the previous one's.
 REPLAN_TOLERANCE = 0.05
@@ -113,24 +111,21 @@ class TrajoptNode(Node):
         super().__init__("wipe_trajopt")
         if "use_sim_time" not in self._parameter_overrides:  # rclpy's default is False; the sim has /clock
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-        for name, (default, description) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=description))
-        self.p = p = {n: self.get_parameter(n).value for n in PARAMETERS}
-        self.table_pose, self.table_size = tuple(p["table_pose"]), tuple(p["table_size"])
-        if p["urdf_path"]:
-            urdf = p["urdf_path"]
-        else:
+        params.declare(self, *CONFIGS)
+        self.settings = params.read(self, CONFIGS[0])
+        self.table_pose, self.table_size = self.settings.table_pose, self.settings.table_size
+        urdf = self.settings.urdf_path
+        if not urdf:
             from wipe_sim.robot import urdf_path
 
             urdf = urdf_path()
         self.planner = Planner(
             urdf,
-            ReferenceParams(
-                v=float(p["wipe_speed"]), hover=float(p["hover"]), drive_speed_fraction=float(p["drive_speed_fraction"])
-            ),
-            budget=PlanBudget(float(p["plan_time_budget"]), int(p["plan_iteration_budget"])),
-            workspace_radius=float(p["workspace_radius"]),
+            self.settings.reference,
+            budget=self.settings.budget,
+            workspace_radius=self.settings.workspace_radius,
         )
+        params.watch(self, CONFIGS, self._read_parameters, static=STATIC)
         self.planner.ocp()  # build the solver now, not in the first request
         self.previous = None  # ((state, wipe, boxes), result) of the last plan, when it succeeded
         self.joint_state: JointState | None = None
@@ -142,11 +137,15 @@ class TrajoptNode(Node):
         self.create_service(PlanTrajectory, "/trajopt/plan", self.on_plan, callback_group=ReentrantCallbackGroup())
         self.get_logger().info("serving /trajopt/plan")
 
+    def _read_parameters(self) -> None:
+        self.settings = params.read(self, CONFIGS[0])
+        self.planner.budget, self.planner.workspace_radius = self.settings.budget, self.settings.workspace_radius
+
     def on_obstacles(self, msg: ObstacleArray) -> None:
         """Keep the latest valid obstacles, grown by ``obstacle_margin``; a bad message is logged and
         dropped (the last good one stays, until it is stale)."""
         try:
-            boxes = boxes_of(msg, float(self.p["obstacle_margin"]), "/perception/obstacles")
+            boxes = boxes_of(msg, self.settings.obstacle_margin, "/perception/obstacles")
             self.obstacles = (stamp_seconds(msg.header.stamp), boxes)
         except ValueError as err:
             self.get_logger().warning(f"dropping /perception/obstacles: {err}", throttle_duration_sec=5.0)
@@ -154,7 +153,7 @@ class TrajoptNode(Node):
     def age(self, topic: str, stamp: float, limit: str) -> None:
         """ValueError unless ``topic``'s data stamped ``stamp`` (s) is within ``limit`` (a parameter) of the clock."""
         now = self.get_clock().now().nanoseconds * 1e-9
-        validate.age(f"{topic} ({limit})", stamp, now, float(self.p[limit]))
+        validate.age(f"{topic} ({limit})", stamp, now, float(getattr(self.settings, limit)))
 
     def refuse(self, response: PlanTrajectory.Response, message: str) -> PlanTrajectory.Response:
         response.success, response.message = False, message
@@ -178,10 +177,10 @@ class TrajoptNode(Node):
         """The request's boxes, or, when it has none, the latest /perception/obstacles if fresh
         (none: the table alone, unless ``require_obstacles``); grown by ``obstacle_margin``."""
         if msg.boxes:
-            return boxes_of(msg, float(self.p["obstacle_margin"]))
+            return boxes_of(msg, self.settings.obstacle_margin)
         latest = self.obstacles
         if latest is None:
-            if self.p["require_obstacles"]:
+            if self.settings.require_obstacles:
                 raise ValueError("obstacles is empty and no /perception/obstacles has arrived (require_obstacles)")
             return []
         self.age("/perception/obstacles", latest[0], "max_obstacle_age")
@@ -192,7 +191,7 @@ class TrajoptNode(Node):
             return self.refuse(
                 response,
                 f"busy: planning another request for {time.monotonic() - self.busy_since:.1f} s "
-                f"(plan_time_budget {self.planner.budget.wall_time} s); call again",
+                f"(budget.wall_time {self.planner.budget.wall_time} s); call again",
             )
         try:
             self.busy_since = time.monotonic()

@@ -1,34 +1,10 @@
-"""wipe_control's parameters come from its config dataclasses; bringup/params/wipe_control.yaml
-names only real ones; ros2 param set applies from the next goal, and is refused with a reason on
-the parameters read at start and on values of the wrong type."""
-
-from pathlib import Path
+"""wipe_control's parameters come from its config dataclasses (tests/bringup/test_params.py checks
+its YAML); ros2 param set applies from the next goal, and is refused with a reason on the
+parameters read at start and on values of the wrong type."""
 
 import pytest
-import yaml
 
-from wipe_control.node import CONFIGS, STATIC
-from wipe_ros import params
-
-YAML = Path(__file__).resolve().parents[2] / "bringup" / "params" / "wipe_control.yaml"
-
-
-def flat(tree: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in tree.items():
-        out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
-    return out
-
-
-def test_every_parameter_has_a_description_and_the_yaml_names_only_parameters():
-    specs = {s.name: s for c in CONFIGS for s in params.specs(c)}
-    assert {"safety.force_limit", "admittance.mass", "base.k_y", "force_ramp", "control_rate"} <= set(specs)
-    assert all(s.description for s in specs.values()), [n for n, s in specs.items() if not s.description]
-    assert specs["safety.force_limit"].default == 25.0
-    given = flat(yaml.safe_load(YAML.read_text())["/**"]["ros__parameters"])
-    assert given.pop("use_sim_time") is True
-    assert set(given) <= set(specs), set(given) - set(specs)
-    assert set(STATIC) <= set(specs)
+from wipe_control.node import CONFIGS
 
 
 def test_the_node_declares_them_and_applies_a_change_live():

@@ -14,7 +14,7 @@ FAR = start_state(base=(-9.0, 0.0, 0.0))
 
 @pytest.fixture(scope="module")
 def trajopt(start_node, client_node):
-    with running(start_node, client_node, plan_iteration_budget=100, require_obstacles=False) as t:
+    with running(start_node, client_node, require_obstacles=False, **{"budget.iterations": 100}) as t:
         yield t
 
 

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import yaml
 
 from wipe_trajopt.reference import Boxes, _segment_hits_box, base_route, knot_counts, rotz, wipe_poses
 
@@ -64,18 +63,6 @@ def test_knots_follow_the_phase_durations():
     assert n.sum() == 28 and np.all(n >= (5, 2, 3, 2, 3))
     assert n[0] > n[2] > n[1]
     assert np.all(knot_counts([1, 1, 1, 1, 1], 12, (2, 2, 2, 2, 2)) >= 2)
-
-
-def test_bringup_yaml_sets_exactly_the_node_parameters():
-    from pathlib import Path
-
-    from wipe_trajopt.node import PARAMETERS
-
-    path = Path(__file__).resolve().parents[2] / "bringup" / "params" / "wipe_trajopt.yaml"
-    params = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
-    assert set(params) == set(PARAMETERS) | {"use_sim_time"}
-    for name, (default, _) in PARAMETERS.items():
-        assert params[name] == pytest.approx(default) if not isinstance(default, str) else params[name] == default
 
 
 @pytest.mark.parametrize(
