@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import dataclass, replace
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
@@ -27,6 +27,7 @@ from wipe_msgs.action import ExecuteTrajectory, WipeTable
 from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
 from wipe_planner import loop, mission
+from wipe_ros import params
 from wipe_ros.convert import mask_from_image, mask_to_image
 from wipe_ros2cli import shutdown
 from wipe_ros2cli.action_client import LockedActionClient
@@ -34,90 +35,33 @@ from wipe_ros2cli.executors import HandOffExecutor
 from wipe_sim.baselines import GreedyBaseline
 from wipe_sim.sde import SDEParams
 
-PARAMETERS = {
-    # name: (default, description)
-    "default_task": ("crumbs", "task used when a goal's task is empty: crumbs | spills"),
-    "max_wipes": (20, "wipes per goal when the goal's max_wipes is 0 (paper: N = 20)"),
-    "force_setpoint": (10.0, "normal force (N) the controller holds while wiping (paper: 10 N)"),
-    "settle_time": (1.0, "seconds (ROS time) to wait after a wipe before a mask counts as fresh"),
-    "mask_timeout": (20.0, "wall seconds to wait for a fresh /perception/dirt_mask"),
-    "plan_timeout": (
-        30.0,
-        "wall seconds to wait for /planner/plan_wipe (the first bin push computes the bin's cost-to-go: seconds)",
-    ),
-    "trajopt_timeout": (60.0, "wall seconds to wait for /trajopt/plan"),
-    "execute_timeout": (300.0, "wall seconds to wait for /control/execute"),
-    "vanish_time": (
-        1.0,
-        "wall seconds a server may be missing from the graph while a call or a wipe waits on it, before the goal "
-        "aborts (a process killed leaves the graph within Fast DDS's lease, 3 s with the project's profile)",
-    ),
-    "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
-    "crumbs_done_error": (0.02, "crumbs are gathered when the mask's eq. (2) error (m²) is below this"),
-    "clean_tolerance_px": (0, "spills: stray dirty pixels that still count as clean"),
-    "shorten_on_failure": (
-        [0.6, 0.35],
-        "when the optimizer refuses a wipe, retry it shortened to these fractions of its length, at each its "
-        "last part (the end kept), then its first part (the policy would propose the same wipe again)",
-    ),
-    "push_to_bin": (
-        True,
-        "crumbs: once gathered, push the pile into the bin (the planner's task bin) until the table is clean",
-    ),
-    "pile_spread": (
-        0.15,
-        "crumbs: once at the bin, the crumbs are pushed on while their spread about their "
-        "centroid is below this (m², eq. (2) about the pile); above it they are gathered again",
-    ),
-    "gather_spread": (
-        0.025,
-        "crumbs: crumbs closer together than this (m², eq. (2) about their centroid) are "
-        "pushed to the bin wherever they lie, as well as once gathered at the centre",
-    ),
-    "gather_stall": (
-        4,
-        "crumbs: crumbs whose eq. (2) error has not fallen 5 % below its best in this many "
-        "observations are pushed to the bin as they lie, for the rest of the goal (0: never)",
-    ),
-    "bin_progress": (
-        0.7,
-        "crumbs: once the bin pushes leave at most this fraction of the dirty pixels seen when "
-        "they began, the rest are pushed to the bin as they lie, however they spread (0: never)",
-    ),
-    "clear_map_on_start": (
-        True,
-        "each goal starts by calling /perception/clear_map (std_srvs/Trigger), so no "
-        "dirt remembered from before the goal (another scene, a /sim/reset) is wiped",
-    ),
-    "max_failed_wipes": (
-        3,
-        "wipes in a row that may fail (refused by the optimizer at every length, or stopped by the "
-        "controller's safety checks) before the goal aborts; after a failure the loop observes again",
-    ),
-    "replans": (
-        1,
-        "when the optimizer refuses the policy's wipe at every length, ask the planner this many more "
-        "times in the same round, every refused wipe avoided",
-    ),
-    "fallback_heuristic": (
-        True,
-        "when the optimizer refuses the planner's wipes at every length, try the greedy "
-        "heuristic's wipe on the same mask",
-    ),
-    "unchanged_px": (
-        2,
-        "a wipe that ran to its end changed nothing when at most this many mask pixels changed; "
-        "the planner's proposal of such a wipe again on that evidence is not executed "
-        "(fallback or skip)",
-    ),
-    "idle_gain": (
-        0.05,
-        "... or when the task's measure (crumbs being gathered: eq. (2) error; spills: dirty pixels) "
-        "fell by less than this fraction of itself; such wipes are avoided until it falls this far "
-        "below (0: pixels only)",
-    ),
-    "same_wipe_tolerance": (0.03, "two wipes are the same when their starts and their ends lie this close (m)"),
-}
+
+@dataclass(frozen=True)
+class ExecutiveSettings:
+    """The executive's own parameters; the loop's are :class:`wipe_planner.loop.Rules`' fields."""
+
+    force_setpoint: float = 10.0
+    """Normal force the controller holds while wiping (N; paper: 10 N)."""
+    settle_time: float = 1.0
+    """Seconds (ROS time) after a wipe before a mask counts as fresh."""
+    mask_timeout: float = 20.0
+    """Wall seconds to wait for a fresh /perception/dirt_mask."""
+    plan_timeout: float = 30.0
+    """Wall seconds to wait for /planner/plan_wipe (a bin push may compute the bin's cost-to-go first)."""
+    trajopt_timeout: float = 60.0
+    """Wall seconds to wait for /trajopt/plan."""
+    execute_timeout: float = 300.0
+    """Wall seconds to wait for /control/execute."""
+    vanish_time: float = 1.0
+    """Wall seconds a server may be missing from the graph while a call or a wipe waits on it,
+    before the goal aborts (a killed process leaves the graph within the 3 s Fast DDS lease)."""
+    clear_map_on_start: bool = True
+    """Each goal starts by calling /perception/clear_map, so no dirt remembered from before is wiped."""
+
+
+#: The node's parameters (``python -m wipe_ros.params wipe_planner.executive``), read at every
+#: use: ``ros2 param set`` applies from the next call or goal.
+CONFIGS = (ExecutiveSettings(), loop.Rules())
 
 
 def wipe_msg(wipe: loop.Wipe) -> WipeAction:
@@ -127,8 +71,9 @@ def wipe_msg(wipe: loop.Wipe) -> WipeAction:
 class Executive(Node):
     def __init__(self):
         super().__init__("wipe_executive")
-        for name, (default, description) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=description))
+        params.declare(self, *CONFIGS)
+        self._read_parameters()
+        params.watch(self, CONFIGS, self._read_parameters)
         self._cb = ReentrantCallbackGroup()
         self._mask_lock = threading.Lock()
         self._mask: Image | None = None
@@ -152,8 +97,8 @@ class Executive(Node):
         )
         self.get_logger().info("executive ready: action /wipe_table")
 
-    def p(self, name):
-        return self.get_parameter(name).value
+    def _read_parameters(self) -> None:
+        self.settings, self.rules = (params.read(self, c) for c in CONFIGS)
 
     # ---- inputs -------------------------------------------------------------------------------
 
@@ -169,7 +114,7 @@ class Executive(Node):
 
     def _fresh_mask(self, after: Time) -> Image:
         """The first mask stamped at or after `after` (perception's stamp is its camera frame's)."""
-        deadline = time.monotonic() + self.p("mask_timeout")
+        deadline = time.monotonic() + self.settings.mask_timeout
         while time.monotonic() < deadline:
             with self._mask_lock:
                 msg = self._mask
@@ -177,7 +122,7 @@ class Executive(Node):
                 return msg
             time.sleep(0.02)
         raise RuntimeError(
-            f"no fresh /perception/dirt_mask within {self.p('mask_timeout'):.0f} s "
+            f"no fresh /perception/dirt_mask within {self.settings.mask_timeout:.0f} s "
             "(is wipe_perception running and the camera publishing?)"
         )
 
@@ -199,9 +144,9 @@ class Executive(Node):
             return
         now = time.monotonic()
         self._gone_since = self._gone_since or now
-        if now - self._gone_since >= self.p("vanish_time"):
+        if now - self._gone_since >= self.settings.vanish_time:
             self._gone_since = None
-            raise RuntimeError(f"{what}: its server left the graph (gone for {self.p('vanish_time'):.1f} s)")
+            raise RuntimeError(f"{what}: its server left the graph (gone for {self.settings.vanish_time:.1f} s)")
 
     # ---- stages ---------------------------------------------------------------------------------
 
@@ -213,17 +158,20 @@ class Executive(Node):
             )
             return
         resp = self._wait(
-            self._clear_map.call_async(Trigger.Request()), self.p("plan_timeout"), "/perception/clear_map"
+            self._clear_map.call_async(Trigger.Request()), self.settings.plan_timeout, "/perception/clear_map"
         )
         if not resp.success:
             self.get_logger().warning(f"/perception/clear_map: {resp.message}")
 
     def _plan_wipe(self, mask: np.ndarray, task: str, avoid: list[loop.Wipe], header) -> loop.Wipe:
-        if not self._plan.wait_for_service(timeout_sec=self.p("plan_timeout")):
+        if not self._plan.wait_for_service(timeout_sec=self.settings.plan_timeout):
             raise RuntimeError("/planner/plan_wipe is not available")
         request = PlanWipe.Request(mask=mask_to_image(mask, header), task=task, avoid=[wipe_msg(w) for w in avoid])
         resp = self._wait(
-            self._plan.call_async(request), self.p("plan_timeout"), "/planner/plan_wipe", self._plan.service_is_ready
+            self._plan.call_async(request),
+            self.settings.plan_timeout,
+            "/planner/plan_wipe",
+            self._plan.service_is_ready,
         )
         if not resp.success:  # a bad mask is an error; no reachable push to the bin is an outcome
             raise (loop.NoWipe if task == "bin" else RuntimeError)(f"planner: {resp.message}")
@@ -231,12 +179,12 @@ class Executive(Node):
 
     def _optimize(self, wipe: loop.Wipe) -> PlanTrajectory.Response:
         """A trajectory for the wipe; raises loop.Refused with the optimizer's message."""
-        if not self._trajopt.wait_for_service(timeout_sec=self.p("plan_timeout")):
+        if not self._trajopt.wait_for_service(timeout_sec=self.settings.plan_timeout):
             raise RuntimeError("/trajopt/plan is not available")
         # Empty obstacles and start state: the optimizer uses the latest perception and joint states.
         resp = self._wait(
             self._trajopt.call_async(PlanTrajectory.Request(wipe=wipe_msg(wipe))),
-            self.p("trajopt_timeout"),
+            self.settings.trajopt_timeout,
             "/trajopt/plan",
             self._trajopt.service_is_ready,
         )
@@ -248,31 +196,31 @@ class Executive(Node):
     def _execute_plan(self, plan: PlanTrajectory.Response, goal_handle) -> None:
         """Run the plan on the controller; raises loop.Stopped or loop.Cancelled. Motion, finished
         or not, moves the time a fresh mask must be stamped after."""
-        if not self._execute.wait_for_server(timeout_sec=self.p("plan_timeout")):
+        if not self._execute.wait_for_server(timeout_sec=self.settings.plan_timeout):
             raise RuntimeError("/control/execute is not available")
         goal = ExecuteTrajectory.Goal(
             trajectory=plan.trajectory,
-            force_setpoint=float(self.p("force_setpoint")),
+            force_setpoint=float(self.settings.force_setpoint),
             contact_start=plan.contact_start,
             contact_end=plan.contact_end,
         )
-        handle = self._wait(self._execute.send_goal_async(goal), self.p("plan_timeout"), "/control/execute goal")
+        handle = self._wait(self._execute.send_goal_async(goal), self.settings.plan_timeout, "/control/execute goal")
         if not handle.accepted:
             raise RuntimeError("controller rejected the trajectory")
         try:
             result_future = handle.get_result_async()
-            deadline = time.monotonic() + self.p("execute_timeout")
+            deadline = time.monotonic() + self.settings.execute_timeout
             while not result_future.done():
                 if goal_handle.is_cancel_requested:
                     self._wait(handle.cancel_goal_async(), 5.0, "cancel /control/execute")
                     raise loop.Cancelled()
                 if time.monotonic() > deadline:
                     handle.cancel_goal_async()
-                    raise RuntimeError(f"execution did not finish within {self.p('execute_timeout'):.0f} s")
+                    raise RuntimeError(f"execution did not finish within {self.settings.execute_timeout:.0f} s")
                 self._check_alive(self._execute.server_is_ready, "/control/execute (wipe_control) mid-wipe")
                 time.sleep(0.02)
         finally:
-            self._settled_after = self.get_clock().now() + rclpy.duration.Duration(seconds=self.p("settle_time"))
+            self._settled_after = self.get_clock().now() + rclpy.duration.Duration(seconds=self.settings.settle_time)
         result = result_future.result().result
         if not result.success:  # the controller stopped the robot (force limit, tracking, watchdog)
             raise loop.Stopped(result.message)
@@ -284,37 +232,20 @@ class Executive(Node):
             return self._run_locked(goal_handle)
 
     def _rules(self, task: str, max_wipes: int) -> loop.Rules:
-        return loop.Rules(
-            task=task,
-            max_wipes=max_wipes,
-            table_size=tuple(self.p("table_size")),
-            criterion=mission.CleanCriterion(self.p("crumbs_done_error"), int(self.p("clean_tolerance_px"))),
-            shorten_on_failure=tuple(self.p("shorten_on_failure")),
-            push_to_bin=bool(self.p("push_to_bin")),
-            pile_spread=float(self.p("pile_spread")),
-            gather_spread=float(self.p("gather_spread")),
-            gather_stall=int(self.p("gather_stall")),
-            bin_progress=float(self.p("bin_progress")),
-            max_failed_wipes=int(self.p("max_failed_wipes")),
-            replans=int(self.p("replans")),
-            fallback_heuristic=bool(self.p("fallback_heuristic")),
-            unchanged_px=int(self.p("unchanged_px")),
-            idle_gain=float(self.p("idle_gain")),
-            same_wipe_tolerance=float(self.p("same_wipe_tolerance")),
-        )
+        return replace(self.rules, task=task, max_wipes=max_wipes)
 
     def _run_locked(self, goal_handle) -> WipeTable.Result:
         """Builds the loop's stages from the clients, runs wipe_planner.loop, reports its outcome."""
-        task = goal_handle.request.task or self.p("default_task")
+        task = goal_handle.request.task or self.rules.task
         result = WipeTable.Result()
         try:
-            rules = self._rules(task, int(goal_handle.request.max_wipes or self.p("max_wipes")))
+            rules = self._rules(task, int(goal_handle.request.max_wipes or self.rules.max_wipes))
         except ValueError as err:
             goal_handle.abort()
             result.message = str(err)
             self.get_logger().error(result.message)
             return result
-        if self.p("clear_map_on_start"):
+        if self.settings.clear_map_on_start:
             self._forget_dirt()
         self._settled_after = self.get_clock().now()
         header = [None]

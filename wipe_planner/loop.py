@@ -93,6 +93,7 @@ class Rules:
     """What one goal asks and how the loop treats failures (the executive's parameters)."""
 
     task: str = "crumbs"
+    """crumbs | spills: the task of a goal that names none"""
     max_wipes: int = 20
     """wipes that moved the robot (finished or stopped) before the goal ends unclean (paper: N = 20)"""
     table_size: tuple[float, float] = (1.0, 1.0)

@@ -60,8 +60,9 @@ class CleanCriterion:
     """
 
     crumbs_done_error: float = 0.02
-    # Perception noise: this many stray dirty pixels still count as clean.
+    """Crumbs are gathered when the mask's eq. (2) error is below this (m²)."""
     tolerance_px: int = 0
+    """Spills: this many stray dirty pixels still count as clean (perception noise)."""
 
     def done(self, task: str, mask: np.ndarray, table_size: tuple[float, float]) -> bool:
         if task == "spills":

@@ -43,7 +43,7 @@ def field_docs(cls) -> dict[str, str]:
             and isinstance(b.value, ast.Constant)
             and isinstance(b.value.value, str)
         ):
-            docs[a.target.id] = re.split(r"(?<=[.])\s+(?=[A-Z(])", " ".join(b.value.value.split()), maxsplit=1)[0]
+            docs[a.target.id] = re.split(r"(?<=[.])\s+(?=[A-Z])", " ".join(b.value.value.split()), maxsplit=1)[0]
     return docs
 
 
@@ -81,15 +81,17 @@ def declare(node, *configs) -> None:
             node.declare_parameter(spec.name, to_ros(spec.default), ParameterDescriptor(description=spec.description))
 
 
-def read(node, config, prefix: str = ""):
-    """``config`` with every field replaced by its parameter's current value."""
+def read(node, config, prefix: str = "", proposed: dict | None = None):
+    """``config`` with every field replaced by its parameter's current value (or its ``proposed``
+    one); the dataclasses' own checks (``__post_init__``) run on the result."""
+    proposed = proposed or {}
     changes = {}
     for f in dataclasses.fields(config):
-        value = getattr(config, f.name)
+        value, name = getattr(config, f.name), prefix + f.name
         if dataclasses.is_dataclass(value):
-            changes[f.name] = read(node, value, f"{prefix}{f.name}.")
+            changes[f.name] = read(node, value, f"{name}.", proposed)
         else:
-            changes[f.name] = from_ros(node.get_parameter(prefix + f.name).value, value)
+            changes[f.name] = from_ros(proposed[name] if name in proposed else node.get_parameter(name).value, value)
     return dataclasses.replace(config, **changes)
 
 
@@ -109,8 +111,9 @@ def _type_error(spec: Spec, value) -> str | None:
 
 
 def watch(node, configs, on_change: Callable[[], None], static: tuple[str, ...] = ()) -> None:
-    """Refuse a change of a ``static`` parameter (read once at start) or of a value of the wrong
-    type, with the reason; call ``on_change`` after every accepted change."""
+    """Refuse a change of a ``static`` parameter (read once at start), of a value of the wrong
+    type or one the config's own checks refuse, with the reason; call ``on_change`` after every
+    accepted change."""
     from rcl_interfaces.msg import SetParametersResult
 
     by_name = {s.name: s for c in configs for s in specs(c)}
@@ -123,6 +126,12 @@ def watch(node, configs, on_change: Callable[[], None], static: tuple[str, ...] 
                 )
             if p.name in by_name and (reason := _type_error(by_name[p.name], p.value)):
                 return SetParametersResult(successful=False, reason=reason)
+        proposed = {p.name: p.value for p in params}
+        try:
+            for config in configs:
+                read(node, config, proposed=proposed)
+        except (TypeError, ValueError) as err:
+            return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(check)

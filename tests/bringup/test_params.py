@@ -49,3 +49,25 @@ def test_every_yaml_key_names_a_parameter_of_its_type(node):
     for name, value in given.items():
         like = defaults[name]
         assert type(value) is type(like) or (isinstance(like, float) and type(value) is int), (name, value, like)
+
+
+def test_a_live_change_is_checked_by_the_config_and_applied():
+    """ros2 param set on the executive: a value its Rules refuse is refused with their reason; an
+    accepted one is what the next goal uses."""
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.parameter import Parameter
+
+    from wipe_planner.executive import Executive
+
+    rclpy.init()
+    node = Executive()
+    try:
+        bad = node.set_parameters([Parameter("task", Parameter.Type.STRING, "dishes")])[0]
+        assert not bad.successful and "unknown task 'dishes'" in bad.reason
+        assert node.rules.task == "crumbs"
+        ok = node.set_parameters([Parameter("criterion.tolerance_px", Parameter.Type.INTEGER, 3)])[0]
+        assert ok.successful and node.rules.criterion.tolerance_px == 3
+        assert node._rules("spills", 7).criterion.tolerance_px == 3
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
