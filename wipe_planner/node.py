@@ -24,13 +24,15 @@ A bad request gets ``success = false`` and a message; the node keeps serving.
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 from geometry_msgs.msg import Point
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -40,6 +42,7 @@ from wipe_planner.bin_push import BinParams, CostToGo, cost_to_go, next_push
 from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, cut_at_edge, load_policy, swept_outline, wipe_test
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
+from wipe_ros import params
 from wipe_ros.convert import mask_from_image
 from wipe_ros2cli import shutdown
 from wipe_sim.env import inflate
@@ -50,78 +53,59 @@ from wipe_trajopt.planner import Planner as TrajoptPlanner
 from wipe_trajopt.planner import obstacle_boxes
 from wipe_trajopt.reference import ReferenceParams, drive_time, reachable
 
-PARAMETERS = {
-    # name: (default, description)
-    "use_sim_time": (True, "use the /clock of the simulation (false: wall time)"),
-    "policy_dir": ("", "folder holding <task>.safetensors/.json ('' = the shipped wipe_planner/policies)"),
-    "inflate_px": (2, "dilate the perceived mask by this many pixels before the policy (paper §VI: 2)"),
-    "shield": (True, "shorten wipes that would push dirt of the mask over a table edge (false: the raw policy)"),
-    "stall_tolerance": (
-        0.05,
-        "stall rule: a task's mask counts as unchanged since the last request when at most this "
-        "fraction of its dirty pixels changed (perceived masks flicker; 0: identical masks only)",
-    ),
-    "idle_draws": (
-        16,
-        "idle-wipe rule: a wipe that reaches no dirty pixel of the mask is drawn again from the "
-        "policy, up to this many times (0: off; only without the selection)",
-    ),
-    "samples": (
-        SelectionParams.samples,
-        "model-predictive selection: K draws of the policy besides its mean, each "
-        "rolled out through eq. (1) (0: off, the mean wipe with the stall and idle rules)",
-    ),
-    "rollouts": (SelectionParams.rollouts, "model-predictive selection: M rollouts of eq. (1) per candidate wipe"),
-    "lookahead": (
-        SelectionParams.lookahead,
-        "model-predictive selection: value the best candidates by the best policy wipe after them (two wipes ahead)",
-    ),
-    "reachability": (
-        True,
-        "the selection takes the best wipe that some free base pose reaches, given "
-        "/perception/obstacles (wipe_trajopt.reference.reachable); false: the best wipe",
-    ),
-    "rate_selection": (
-        False,
-        "with reachability and /joint_states: of the best executable wipes, the one with the "
-        "most expected gain per second of driving to it and wipe_overhead",
-    ),
-    "wipe_overhead": (SelectionParams.wipe_overhead, "rate_selection: seconds a wipe takes besides the drive to it"),
-    "scored_as_executed": (
-        ["spills"],
-        "tasks whose candidate wipes the selection scores as wipe_trajopt executes them: "
-        "moved onto the table by the pad's half width (wiper_size), not as proposed",
-    ),
-    "table_pose": (
-        [0.6, -0.5, 0.75, 0.0],
-        "table frame in the world: x, y, z_top (m), yaw (rad), for the reachability",
-    ),
-    "table_size": ([1.0, 1.0], "table width and depth (m), for the reachability"),
-    "min_length": (
-        0.05,
-        "a policy wipe shorter than this (m) once cut at the table's edge is not proposed where "
-        "a longer one can be executed",
-    ),
-    "reach_fraction": (
-        ReferenceParams.reach_fraction,
-        "the reachability test's largest shoulder-wrist distance, "
-        "as a fraction of the stretched arm (wipe_trajopt's own)",
-    ),
-    "obstacle_margin": (
-        0.05,
-        "perceived obstacles (all but the table) grow by this much on every side (m), as in wipe_trajopt",
-    ),
-    "bin_target": (
-        list(BinParams.target),
-        "task bin: table-frame point (m) on the edge beside the bin, the middle of its opening",
-    ),
-    "bin_half_span": (
-        BinParams.half_span,
-        "task bin: crumbs pushed over the edge within this (m) of bin_target along the edge fall into the bin",
-    ),
-    "wiper_size": ([0.05, 0.30], "wiper pad (along the wipe, across it) in m, for the markers and scored_as_executed"),
-    "frame_id": ("table", "frame of the wipe and of the markers (DESIGN.md: the table frame)"),
-}
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """The planner node's parameters; the selection's are ``selection.*`` (:class:`SelectionParams`)."""
+
+    policy_dir: str = ""
+    """Folder holding <task>.safetensors/.json ('' = the shipped wipe_planner/policies); read at start."""
+    inflate_px: int = 2
+    """Dilate the perceived mask by this many pixels before the policy (paper §VI: 2)."""
+    shield: bool = True
+    """Shorten wipes that would push dirt of the mask over a table edge (false: the raw policy); read at start."""
+    stall_tolerance: float = 0.05
+    """Stall rule: a mask counts as unchanged since the last request when at most this fraction of
+    its dirty pixels changed (perceived masks flicker; 0: identical masks only); read at start."""
+    idle_draws: int = 16
+    """Idle-wipe rule: a wipe reaching no dirty pixel is drawn again up to this many times (0: off;
+    only without the selection); read at start."""
+    reachability: bool = True
+    """The selection takes the best wipe some free base pose reaches, given /perception/obstacles
+    (wipe_trajopt.reference.reachable); false: the best wipe; read at start."""
+    rate_selection: bool = False
+    """With reachability and /joint_states: of the best executable wipes, the one with the most
+    expected gain per second of driving to it and ``selection.wipe_overhead``."""
+    scored_as_executed: tuple[str, ...] = ("spills",)
+    """Tasks whose candidates the selection scores as wipe_trajopt executes them (moved onto the
+    table by the pad's half width); read at start."""
+    table_pose: tuple[float, float, float, float] = (0.6, -0.5, 0.75, 0.0)
+    """Table frame in the world: x, y, z_top (m), yaw (rad), for the reachability."""
+    table_size: tuple[float, float] = (1.0, 1.0)
+    """Table width and depth (m)."""
+    min_length: float = 0.05
+    """A policy wipe shorter than this (m) once cut at the table's edge is not proposed where a longer one can be."""
+    reach_fraction: float = ReferenceParams.reach_fraction
+    """The reachability test's largest shoulder-wrist distance, as a fraction of the stretched arm."""
+    obstacle_margin: float = 0.05
+    """Perceived obstacles (all but the table) grow by this on every side (m), as in wipe_trajopt."""
+    bin_target: tuple[float, float] = BinParams.target
+    """Task bin: table-frame point (m) on the edge beside the bin, the middle of its opening."""
+    bin_half_span: float = BinParams.half_span
+    """Task bin: crumbs pushed over the edge within this (m) of bin_target along the edge fall into the bin."""
+    wiper_size: tuple[float, float] = (0.05, 0.30)
+    """Wiper pad along and across the wipe (m), for the markers, the bin pushes and scored_as_executed."""
+    frame_id: str = "table"
+    """Frame of the wipe and of the markers (DESIGN.md: the table frame)."""
+    selection: SelectionParams = SelectionParams()
+
+
+#: The node's parameters (``python -m wipe_ros.params wipe_planner.node``); the policies are
+#: loaded at start with the ones in STATIC (ros2 param set refused), the rest apply to the next call.
+CONFIGS = (PlannerSettings(),)
+STATIC = ("policy_dir", "shield", "stall_tolerance", "idle_draws", "reachability", "scored_as_executed") + tuple(
+    f"selection.{f.name}" for f in dataclasses.fields(SelectionParams)
+)
 
 
 BASE_JOINTS = JOINT_NAMES[:3]
@@ -151,33 +135,32 @@ def same_boxes(boxes, others, tolerance: float = 0.05) -> bool:
 class Planner(Node):
     def __init__(self):
         super().__init__("wipe_planner")
-        self.undeclare_parameter("use_sim_time")  # re-declared below with default True + description
-        for name, (default, description) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=description))
-        policy_dir = Path(self.p("policy_dir") or POLICY_DIR)
+        if "use_sim_time" not in self._parameter_overrides:  # rclpy's default is False; the sim has /clock
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        params.declare(self, *CONFIGS)
+        self._read_parameters()
+        params.watch(self, CONFIGS, self._read_parameters, static=STATIC)
+        policy_dir = Path(self.settings.policy_dir or POLICY_DIR)
         self.policies, self.load_errors = {}, {}
         for task in TASKS:
             try:
-                executed = task in list(self.p("scored_as_executed"))
-                selection = SelectionParams(
-                    samples=int(self.p("samples")),
-                    rollouts=int(self.p("rollouts")),
-                    lookahead=bool(self.p("lookahead")),
-                    wipe_overhead=float(self.p("wipe_overhead")),
-                    pad_half_width=0.5 * float(self.p("wiper_size")[1]) if executed else 0.0,
+                executed = task in self.settings.scored_as_executed
+                selection = replace(
+                    self.settings.selection,
+                    pad_half_width=0.5 * self.settings.wiper_size[1] if executed else 0.0,
                 )
                 self.policies[task] = load_policy(
                     task,
                     policy_dir,
-                    SHIELD_MARGIN if self.p("shield") else None,
-                    stall_tolerance=self.p("stall_tolerance"),
-                    idle_draws=self.p("idle_draws"),
+                    SHIELD_MARGIN if self.settings.shield else None,
+                    stall_tolerance=self.settings.stall_tolerance,
+                    idle_draws=self.settings.idle_draws,
                     selection=selection,
                 )
             except (OSError, ValueError, KeyError, RuntimeError) as err:
                 self.load_errors[task] = f"no {task} policy: {err}"
                 self.get_logger().error(self.load_errors[task])
-        trajopt = TrajoptPlanner(urdf_path()) if self.p("reachability") else None
+        trajopt = TrajoptPlanner(urdf_path()) if self.settings.reachability else None
         self.geometry = trajopt.geo if trajopt is not None else None
         self.speeds = (trajopt.chain.velocity[0], trajopt.chain.velocity[2]) if trajopt is not None else (0.0, 0.0)
         self.obstacles: ObstacleArray | None = None
@@ -194,8 +177,8 @@ class Planner(Node):
             f"planner ready: /planner/plan_wipe ({', '.join(self.policies) or 'no policy'} from {policy_dir})"
         )
 
-    def p(self, name):
-        return self.get_parameter(name).value
+    def _read_parameters(self) -> None:
+        self.settings = params.read(self, CONFIGS[0])
 
     def _on_joints(self, msg: JointState) -> None:
         names = tuple(msg.name)
@@ -248,12 +231,12 @@ class Planner(Node):
             raise ValueError("the mask has no dirty pixel: nothing to wipe")
         if task == "bin":
             params = BinParams(
-                target=tuple(self.p("bin_target")),
-                half_span=float(self.p("bin_half_span")),
-                lead=0.5 * float(self.p("wiper_size")[0]),
-                pad_half_width=0.5 * float(self.p("wiper_size")[1]),
+                target=tuple(self.settings.bin_target),
+                half_span=float(self.settings.bin_half_span),
+                lead=0.5 * float(self.settings.wiper_size[0]),
+                pad_half_width=0.5 * float(self.settings.wiper_size[1]),
             )
-            table_size, self.out_of_reach = tuple(self.p("table_size")), 0
+            table_size, self.out_of_reach = tuple(self.settings.table_size), 0
             reach = self.reaches()
             wipe, self.push_kind = next_push(
                 mask,
@@ -266,20 +249,20 @@ class Planner(Node):
             return np.array(wipe)
         # the policy sees the inflated mask (§VI); the selection's rollouts start from the mask itself
         wipe = self.policies[task].act(
-            inflate(mask, int(self.p("inflate_px"))),
+            inflate(mask, int(self.settings.inflate_px)),
             evidence=mask,
             feasible=self.feasible(avoid, cut=True),
             drive=self.drive(),
         )
         if not np.all(np.isfinite(wipe)):
             raise ValueError(f"the {task} policy returned a non-finite wipe {wipe}")
-        return cut_at_edge(wipe, tuple(self.p("table_size")))
+        return cut_at_edge(wipe, tuple(self.settings.table_size))
 
     def reaches(self):
         """wipe -> whether a free base pose reaches it, given the latest obstacles (None: no test)."""
         if self.geometry is None:
             return None
-        table_pose, table_size = tuple(self.p("table_pose")), tuple(self.p("table_size"))
+        table_pose, table_size = tuple(self.settings.table_pose), tuple(self.settings.table_size)
         boxes, params = self._boxes()
         return lambda wipe: reachable(wipe, table_pose, table_size, boxes, self.geometry, params)
 
@@ -287,7 +270,7 @@ class Planner(Node):
         """The bin's cost-to-go for the latest obstacles, computed again (seconds) only when the
         table, the bin or the number of perceived boxes changed, or a box moved by 5 cm or more."""
         perceived = boxes_of(self.obstacles) if self.obstacles is not None and self.geometry is not None else []
-        key = (tuple(self.p("table_pose")), table_size, params)
+        key = (tuple(self.settings.table_pose), table_size, params)
         if self._bin_field is not None and self._bin_field[0] == key and same_boxes(self._bin_field[1], perceived):
             return self._bin_field[2]
         field = cost_to_go(table_size, params, reach)
@@ -303,7 +286,9 @@ class Planner(Node):
         reaches = self.reaches()
         if reaches is None and not avoid and not cut:
             return None
-        accepts = wipe_test(reaches, avoid, tuple(self.p("table_size")) if cut else None, float(self.p("min_length")))
+        accepts = wipe_test(
+            reaches, avoid, tuple(self.settings.table_size) if cut else None, float(self.settings.min_length)
+        )
 
         def test(wipe) -> bool:
             ok = accepts(wipe)
@@ -325,16 +310,16 @@ class Planner(Node):
     def _boxes(self):
         """The boxes the robot must clear (the table and the latest perceived obstacles, as
         wipe_trajopt takes them) and the reachability test's parameters."""
-        perceived = boxes_of(self.obstacles, float(self.p("obstacle_margin"))) if self.obstacles else []
-        boxes = obstacle_boxes(perceived, tuple(self.p("table_pose")), tuple(self.p("table_size")))
-        return boxes, ReferenceParams(reach_fraction=float(self.p("reach_fraction")))
+        perceived = boxes_of(self.obstacles, float(self.settings.obstacle_margin)) if self.obstacles else []
+        boxes = obstacle_boxes(perceived, tuple(self.settings.table_pose), tuple(self.settings.table_size))
+        return boxes, ReferenceParams(reach_fraction=float(self.settings.reach_fraction))
 
     def drive(self):
         """wipe -> seconds the base drives to it from where it is now, given the latest obstacles
         (None without rate_selection, reachability or a base pose yet)."""
-        if not (self.p("rate_selection") and self.geometry is not None and self.base is not None):
+        if not (self.settings.rate_selection and self.geometry is not None and self.base is not None):
             return None
-        table_pose, table_size = tuple(self.p("table_pose")), tuple(self.p("table_size"))
+        table_pose, table_size = tuple(self.settings.table_pose), tuple(self.settings.table_size)
         (boxes, params), base, (v, omega) = self._boxes(), self.base.copy(), self.speeds
 
         def seconds(wipe) -> float:
@@ -347,8 +332,8 @@ class Planner(Node):
     def markers(self, wipe) -> MarkerArray:
         """The wipe as an arrow (start -> end) and the swept area's outline, in the table frame."""
         x, y, theta, length = wipe
-        along, across = self.p("wiper_size")
-        stamp, frame = self.get_clock().now().to_msg(), self.p("frame_id")
+        along, across = self.settings.wiper_size
+        stamp, frame = self.get_clock().now().to_msg(), self.settings.frame_id
         end = (x + length * np.cos(theta), y + length * np.sin(theta))
         arrow = Marker(
             ns="wipe",

@@ -16,7 +16,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -70,7 +70,7 @@ class SelectionParams:
     retract, observing, planning), for the rate that the choice maximizes"""
     rate_pool: int = 8
     """with a drive-time estimate: executable candidates (best first) among which the choice is made"""
-    pad_half_width: float = 0.0
+    pad_half_width: float = field(default=0.0, metadata={"parameter": False})
     """> 0: the candidates are scored as wipe_trajopt executes them, moved onto the table so that
     this (m) to either side of the pad's path lies on it (``wipe_trajopt.reference.onto_table``);
     0: as proposed"""

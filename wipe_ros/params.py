@@ -50,13 +50,19 @@ def field_docs(cls) -> dict[str, str]:
 def specs(config, prefix: str = "") -> list[Spec]:
     """Every parameter of a config instance: nested dataclasses flattened to dotted names."""
     docs, out = field_docs(type(config)), []
-    for f in dataclasses.fields(config):
+    for f in _fields(config):
         value = getattr(config, f.name)
         if dataclasses.is_dataclass(value):
             out += specs(value, f"{prefix}{f.name}.")
         else:
             out.append(Spec(prefix + f.name, value, docs.get(f.name, "")))
     return out
+
+
+def _fields(config):
+    """The fields that are parameters: all but those marked ``metadata={"parameter": False}``
+    (set by the node from others)."""
+    return [f for f in dataclasses.fields(config) if f.metadata.get("parameter", True)]
 
 
 def to_ros(value):
@@ -86,7 +92,7 @@ def read(node, config, prefix: str = "", proposed: dict | None = None):
     one); the dataclasses' own checks (``__post_init__``) run on the result."""
     proposed = proposed or {}
     changes = {}
-    for f in dataclasses.fields(config):
+    for f in _fields(config):
         value, name = getattr(config, f.name), prefix + f.name
         if dataclasses.is_dataclass(value):
             changes[f.name] = read(node, value, f"{name}.", proposed)
