@@ -24,12 +24,12 @@ from __future__ import annotations
 import re
 import time
 from collections import deque
+from dataclasses import dataclass, replace
 
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -43,6 +43,7 @@ from wipe_msgs.msg import ObstacleArray, ObstacleBox
 from wipe_perception import dirt_mask as dm
 from wipe_perception import obstacle_map as om
 from wipe_perception import obstacles as ob
+from wipe_ros import params
 from wipe_ros.convert import cloud_to_xyz, mask_to_image, xyz_to_cloud
 from wipe_ros2cli import shutdown
 from wipe_sim import robot
@@ -50,75 +51,60 @@ from wipe_sim import robot
 # Dirt colours of the simulated world (wipe_sim.dirt.DirtParams), OpenCV 8-bit HSV: crumbs are
 # yellow (rendered H = 23, S ≈ 242, V 145-227), spills purple (H = 145, S ≈ 237, V 99-155). The
 # saturation floor keeps out the brown chairs (H ≈ 13, S ≈ 120) and the near-white table.
-CRUMBS_HSV = [15.0, 150.0, 60.0, 32.0, 255.0, 255.0]
-SPILLS_HSV = [135.0, 150.0, 50.0, 160.0, 255.0, 255.0]
+CRUMBS_HSV = (15.0, 150.0, 60.0, 32.0, 255.0, 255.0)
+SPILLS_HSV = (135.0, 150.0, 50.0, 160.0, 255.0, 255.0)
 TASKS = ("all", "crumbs", "spills")
 
-PARAMETERS = {
-    # name: (default, description)
-    "task": ("all", "which dirt the mask shows: all | crumbs | spills"),
-    "crumbs_hsv": (
-        CRUMBS_HSV,
-        "HSV ranges of crumbs, 6 numbers per range: h_lo s_lo v_lo h_hi s_hi v_hi "
-        "(OpenCV: H 0-179, S and V 0-255; h_lo > h_hi wraps through red)",
-    ),
-    "spills_hsv": (SPILLS_HSV, "HSV ranges of spills, same layout as crumbs_hsv"),
-    "inflate_px": (
-        0,
-        "dilate the detected dirt by this many mask pixels (0: the mask is the detected dirt; "
-        "the planner inflates it by 2 px for the policy, paper §VI)",
-    ),
-    "max_dirt_height": (0.03, "dirty points up to this height (m) above the table top count as on the table"),
-    "min_table_in_view": (0.9, "warn when a smaller fraction of the table's cells is in the camera's view"),
-    "min_obstacle_depth": (
-        ob.ObstacleParams.min_depth,
-        "obstacles other than chairs are at least this deep (m) behind the side the sensors saw",
-    ),
-    "memory": (
-        True,
-        "cells out of view keep their last observation (wipe_perception.dirt_mask.DirtMap); "
-        "false: each mask is one frame's, cells out of view read clean. /perception/clear_map forgets",
-    ),
-    "obstacle_memory": (
-        True,
-        "obstacle points outlive their sweep until a later ray passes through them "
-        "(wipe_perception.obstacle_map.ObstacleMemory); false: each sweep's boxes alone",
-    ),
-    "obstacle_rate": (
-        2.0,
-        "boxes are fitted and published at most this often (Hz, sim time; every sweep updates the memory)",
-    ),
-    "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z of the top (m), yaw (rad)"),
-    "table_size": ([1.0, 1.0], "table width and depth (m): the mask's extent"),
-    "sync_tolerance": (0.05, "colour and depth frames pair when their stamps differ by at most this (s)"),
-    "odom_tolerance": (0.2, "a sensor frame needs odometry stamped within this (s) of it"),
-    "log_throttle": (5.0, "each kind of skipped-input warning is logged at most once per this many (wall) seconds"),
-    "camera_depth_stride": (4, "obstacles also from every n-th depth pixel of the mast camera (0: LiDAR only)"),
-    "camera_depth_max_age": (1.0, "... from a depth image at most this (s) older or newer than the LiDAR sweep"),
-    "floor_height": (0.03, "LiDAR points at or below this height (m) are floor"),
-    "voxel": (0.02, "voxel edge (m) of the cloud downsampling before clustering (0: none)"),
-    "cluster_tolerance": (0.08, "points closer than this (m) belong to one fragment"),
-    "merge_distance": (0.5, "fragments closer than this (m, horizontally) merge into one obstacle ..."),
-    "merge_max_extent": (0.6, "... while the merged footprint's longer edge stays within this (m)"),
-    "min_cluster_points": (5, "obstacles with fewer points (after downsampling) are noise"),
-    "robot_box": ([-0.35, 0.35, -0.3, 0.3], "x_min x_max y_min y_max (m) in base_link: points above it are the robot"),
-    "robot_height": (2.0, "... up to this height (m)"),
-    "self_filter_radius": (0.18, "points within this (m) of the arm's links (from /joint_states) are the arm"),
-    "table_margin": (0.01, "points within the known table footprint grown by this (m) belong to the table"),
-    "table_edge_band": (
-        ob.ObstacleParams.table_edge_band,
-        "points this far (m) beyond the table's footprint and no more "
-        "than this below its top are its edge or falling dirt, not obstacles",
-    ),
-    "table_yaw_tolerance": (0.05, "the table's fitted yaw is searched within this (rad) of table_pose's"),
-    "chair_extent": ([0.38, 0.6], "boxes whose longer footprint edge lies in this range (m) are chairs"),
-    "bin_top": (
-        list(ob.ObstacleParams.bin_top),
-        "boxes whose top lies in this band (m) are not chairs (the bin's rim)",
-    ),
-    "chair_size": ([0.42, 0.42], "known chair footprint (m): chairs are refitted with it"),
-    "chair_height": (0.91, "known chair height (m): a chair's box reaches at least this high (0: as seen)"),
-}
+
+@dataclass(frozen=True)
+class PerceptionSettings:
+    """The perception node's parameters; the obstacle pipeline's are ``obstacles.*`` (:class:`ob.ObstacleParams`)."""
+
+    task: str = "all"
+    """Which dirt the mask shows: all | crumbs | spills."""
+    crumbs_hsv: tuple[float, ...] = CRUMBS_HSV
+    """HSV ranges of crumbs, 6 numbers per range: h_lo s_lo v_lo h_hi s_hi v_hi (OpenCV: H 0-179,
+    S and V 0-255; h_lo > h_hi wraps through red)."""
+    spills_hsv: tuple[float, ...] = SPILLS_HSV
+    """HSV ranges of spills, same layout as crumbs_hsv."""
+    inflate_px: int = 0
+    """Dilate the detected dirt by this many mask pixels (0: the detected dirt; the planner inflates it by 2 px)."""
+    max_dirt_height: float = 0.03
+    """Dirty points up to this height (m) above the table top count as on the table."""
+    min_table_in_view: float = 0.9
+    """Warn when a smaller fraction of the table's cells is in the camera's view."""
+    memory: bool = True
+    """Cells out of view keep their last observation (dirt_mask.DirtMap); false: each mask is one
+    frame's. /perception/clear_map forgets."""
+    obstacle_memory: bool = True
+    """Obstacle points outlive their sweep until a later ray passes through them (obstacle_map.ObstacleMemory)."""
+    obstacle_rate: float = 2.0
+    """Boxes are fitted and published at most this often (Hz, sim time; every sweep updates the memory)."""
+    table_pose: tuple[float, float, float, float] = (0.6, -0.5, 0.75, 0.0)
+    """Table frame in the world: x, y, z of the top (m), yaw (rad)."""
+    table_size: tuple[float, float] = (1.0, 1.0)
+    """Table width and depth (m): the mask's extent."""
+    sync_tolerance: float = 0.05
+    """Colour and depth frames pair when their stamps differ by at most this (s)."""
+    odom_tolerance: float = 0.2
+    """A sensor frame needs odometry stamped within this (s) of it."""
+    log_throttle: float = 5.0
+    """Each kind of skipped-input warning is logged at most once per this many (wall) seconds."""
+    camera_depth_stride: int = 4
+    """Obstacles also from every n-th depth pixel of the mast camera (0: LiDAR only)."""
+    camera_depth_max_age: float = 1.0
+    """... from a depth image at most this (s) older or newer than the LiDAR sweep."""
+    obstacles: ob.ObstacleParams = ob.ObstacleParams()
+
+    def __post_init__(self):
+        if self.task not in ("all", "crumbs", "spills"):
+            raise ValueError(f"task must be all, crumbs or spills, got {self.task!r}")
+
+
+#: The node's parameters (``python -m wipe_ros.params wipe_perception.node``), read at every use
+#: but ``obstacles.voxel`` (the obstacle memory's grid, built at start).
+CONFIGS = (PerceptionSettings(),)
+STATIC = ("obstacles.voxel",)
 
 
 # ---- message conversions (no sensor_msgs_py / cv_bridge on PyPI) ------------------------------------
@@ -187,8 +173,9 @@ class PerceptionNode(Node):
         # /clock) unless the command line or a parameter file sets it.
         if "use_sim_time" not in self._parameter_overrides:
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-        for name, (default, description) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=description))
+        params.declare(self, *CONFIGS)
+        self._read_parameters()
+        params.watch(self, CONFIGS, self._read_parameters, static=STATIC)
         self._frames: dict[str, deque[Image]] = {"color": deque(maxlen=5), "depth": deque(maxlen=5)}
         self._info: CameraInfo | None = None
         # (stamp, world points, those the robot did not occupy, camera origin) of the last depth image
@@ -199,7 +186,8 @@ class PerceptionNode(Node):
         self._n_boxes_shown = 0
         self._odom: deque[tuple[float, np.ndarray]] = deque(maxlen=200)
         self.map = dm.DirtMap()
-        self.obstacle_memory = om.ObstacleMemory(self.p("voxel") if self.p("voxel") > 0 else ob.ObstacleParams.voxel)
+        voxel = self.settings.obstacles.voxel
+        self.obstacle_memory = om.ObstacleMemory(voxel if voxel > 0 else ob.ObstacleParams.voxel)
         self._boxes_at = -np.inf  # sim time of the last published boxes
         self.create_service(Trigger, "/perception/clear_map", self._clear_map)
         self.mask_pub = self.create_publisher(Image, "/perception/dirt_mask", 1)
@@ -215,9 +203,8 @@ class PerceptionNode(Node):
         self.create_subscription(JointState, "/joint_states", self._on_joints, 10)
         self.get_logger().info("perception ready: /perception/dirt_mask, /perception/obstacles, /perception/markers")
 
-    def p(self, name: str):
-        """The current value of parameter ``name``."""
-        return self.get_parameter(name).value
+    def _read_parameters(self) -> None:
+        self.settings = params.read(self, CONFIGS[0])
 
     def _skip(self, what: str, err: Exception) -> None:
         """Log a skipped input (throttled, see :meth:`_warn`)."""
@@ -227,7 +214,7 @@ class PerceptionNode(Node):
         """Log a warning, each kind of message at most once per ``log_throttle`` seconds."""
         key = re.sub(r"[-+.\d]+", "#", text)  # one throttle per reason, whatever its numbers
         now = time.monotonic()
-        if now - self._last_log.get(key, -np.inf) >= self.p("log_throttle"):
+        if now - self._last_log.get(key, -np.inf) >= self.settings.log_throttle:
             self._last_log[key] = now
             self.get_logger().warning(text)
 
@@ -255,7 +242,7 @@ class PerceptionNode(Node):
         other = self._frames["depth" if kind == "color" else "color"]
         t = stamp_seconds(msg.header.stamp)
         match = min(other, key=lambda m: abs(stamp_seconds(m.header.stamp) - t), default=None)
-        if match is None or abs(stamp_seconds(match.header.stamp) - t) > self.p("sync_tolerance"):
+        if match is None or abs(stamp_seconds(match.header.stamp) - t) > self.settings.sync_tolerance:
             self._frames[kind].append(msg)
             return
         while other and other[0] is not match:  # frames older than the pair will never pair
@@ -275,7 +262,7 @@ class PerceptionNode(Node):
         if not self._odom:
             raise ValueError("no /odom received yet")
         stamp, T = min(self._odom, key=lambda s: abs(s[0] - t))
-        if abs(stamp - t) > self.p("odom_tolerance"):
+        if abs(stamp - t) > self.settings.odom_tolerance:
             raise ValueError(f"nearest /odom is {abs(stamp - t):.2f} s from the sensor frame")
         return T
 
@@ -284,7 +271,7 @@ class PerceptionNode(Node):
         if not self._joints:
             return None
         stamp, q = min(self._joints, key=lambda s: abs(s[0] - t))
-        return q if abs(stamp - t) <= self.p("odom_tolerance") else None
+        return q if abs(stamp - t) <= self.settings.odom_tolerance else None
 
     def _robot_at(self, t: float, params: ob.ObstacleParams, T_world_base: np.ndarray | None = None):
         """points (N, 3, world) -> which of them the robot occupied at time ``t`` (its base and arm then)."""
@@ -296,11 +283,11 @@ class PerceptionNode(Node):
 
     def hsv_ranges(self) -> np.ndarray:
         """The (k, 6) HSV ranges of the dirt the ``task`` parameter selects."""
-        task = self.p("task")
+        task = self.settings.task
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; expected one of {TASKS}")
         chosen = ("crumbs", "spills") if task == "all" else (task,)
-        return np.concatenate([dm.hsv_ranges_from_flat(self.p(f"{t}_hsv")) for t in chosen])
+        return np.concatenate([dm.hsv_ranges_from_flat(getattr(self.settings, f"{t}_hsv")) for t in chosen])
 
     def compute_mask(self, color: Image, depth: Image, t: float) -> np.ndarray:
         """The inflated 64×64 dirt mask of one colour/depth pair taken at time ``t`` (ValueError on bad input)."""
@@ -324,13 +311,13 @@ class PerceptionNode(Node):
             z,
             K,
             T_world_cam,
-            self.p("table_pose"),
-            self.p("table_size"),
+            self.settings.table_pose,
+            self.settings.table_size,
             self.hsv_ranges(),
             0,
-            self.p("max_dirt_height"),
+            self.settings.max_dirt_height,
         )
-        stride = int(self.p("camera_depth_stride"))
+        stride = int(self.settings.camera_depth_stride)
         if stride > 0:  # the robot filtered out at the image's own time: it moves before the next sweep
             cloud = ob.depth_points(z, K, T_world_cam, stride)
             robot_then = self._robot_at(t, self.obstacle_params())
@@ -338,17 +325,17 @@ class PerceptionNode(Node):
             self._depth_fused = False
         else:
             self._depth_cloud = None
-        in_view = dm.visible_cells(z, K, T_world_cam, self.p("table_pose"), self.p("table_size"))
-        if not self.p("memory"):
+        in_view = dm.visible_cells(z, K, T_world_cam, self.settings.table_pose, self.settings.table_size)
+        if not self.settings.memory:
             self.map.clear()  # this frame alone: the cells out of its view read clean
         self.map.update(raw, in_view)
-        if in_view.mean() < self.p("min_table_in_view"):
-            rest = "keep their last observation" if self.p("memory") else "read clean"
+        if in_view.mean() < self.settings.min_table_in_view:
+            rest = "keep their last observation" if self.settings.memory else "read clean"
             self._warn(
                 f"only {100 * in_view.mean():.0f} % of the table is in the camera's view: the other cells "
                 f"{rest} ({100 * self.map.unseen:.0f} % never seen, read clean)"
             )
-        return self.map.mask(int(self.p("inflate_px")))
+        return self.map.mask(int(self.settings.inflate_px))
 
     def _clear_map(self, _request, response: Trigger.Response) -> Trigger.Response:
         self.map.clear()
@@ -361,11 +348,11 @@ class PerceptionNode(Node):
 
     def _mask_marker(self, mask: np.ndarray, stamp: TimeMsg) -> Marker:
         """The dirty cells as a cube list on the table top, in the world frame."""
-        w, h = self.p("table_size")
+        w, h = self.settings.table_size
         rows, cols = np.nonzero(mask)
         xy = np.column_stack(((cols + 0.5) * w / mask.shape[1], (rows + 0.5) * h / mask.shape[0]))
         p_world = dm.transform_points(
-            dm.table_transform(self.p("table_pose")), np.column_stack((xy, np.zeros(len(xy))))
+            dm.table_transform(self.settings.table_pose), np.column_stack((xy, np.zeros(len(xy))))
         )
         marker = Marker(
             header=Header(stamp=stamp, frame_id="world"),
@@ -384,26 +371,7 @@ class PerceptionNode(Node):
 
     def obstacle_params(self) -> ob.ObstacleParams:
         """The obstacle pipeline's tunables, from the node's parameters."""
-        return ob.ObstacleParams(
-            floor_height=self.p("floor_height"),
-            voxel=self.p("voxel"),
-            cluster_tolerance=self.p("cluster_tolerance"),
-            merge_distance=self.p("merge_distance"),
-            merge_max_extent=self.p("merge_max_extent"),
-            min_points=int(self.p("min_cluster_points")),
-            robot_box=tuple(self.p("robot_box")),
-            robot_height=self.p("robot_height"),
-            self_filter_radius=self.p("self_filter_radius"),
-            table_size=tuple(self.p("table_size")),
-            table_margin=self.p("table_margin"),
-            table_edge_band=self.p("table_edge_band"),
-            table_yaw_tolerance=self.p("table_yaw_tolerance"),
-            chair_extent=tuple(self.p("chair_extent")),
-            bin_top=tuple(self.p("bin_top")),
-            chair_size=tuple(self.p("chair_size")),
-            chair_height=self.p("chair_height"),
-            min_depth=self.p("min_obstacle_depth"),
-        )
+        return replace(self.settings.obstacles, table_size=self.settings.table_size)
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         try:
@@ -419,20 +387,20 @@ class PerceptionNode(Node):
             rays = [(T_world_lidar[:3, 3], points_world)]
             returns = [points_world[~robot_now(points_world)]]
             depth = self._depth_cloud
-            if depth is not None and abs(depth[0] - t) <= self.p("camera_depth_max_age"):
+            if depth is not None and abs(depth[0] - t) <= self.settings.camera_depth_max_age:
                 returns.append(depth[2])
                 if not self._depth_fused:  # its rays clear the memory once: again they would clear nothing new
                     rays.append((depth[3], depth[1]))
                     self._depth_fused = True
             table_points, others = ob.obstacle_points(
-                np.concatenate(returns), T_world_base, params, self.p("table_pose")
+                np.concatenate(returns), T_world_base, params, self.settings.table_pose
             )
-            if self.p("obstacle_memory"):
+            if self.settings.obstacle_memory:
                 others = self.obstacle_memory.update(others, rays, robot_now)
-            if 0.0 <= t - self._boxes_at < 1.0 / max(float(self.p("obstacle_rate")), 1e-3):  # (t back: a sim reset)
+            if 0.0 <= t - self._boxes_at < 1.0 / max(float(self.settings.obstacle_rate), 1e-3):  # (t back: a sim reset)
                 return
             self._boxes_at = t
-            boxes = ob.boxes_from(table_points, others, T_world_base, params, self.p("table_pose"))
+            boxes = ob.boxes_from(table_points, others, T_world_base, params, self.settings.table_pose)
         except Exception as err:  # bad input (ValueError) or a failure inside: log, keep serving
             self._skip("LiDAR cloud", err)
             return

@@ -27,7 +27,7 @@ no ROS here.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -80,7 +80,7 @@ class ObstacleParams:
     """…up to this height (m) above the floor."""
     self_filter_radius: float = 0.18
     """Points within this distance (m) of the arm's skeleton (:func:`arm_segments`) are the arm."""
-    table_size: tuple[float, float] = (1.0, 1.0)
+    table_size: tuple[float, float] = field(default=(1.0, 1.0), metadata={"parameter": False})
     """Footprint (w̄, h̄) of the table (m)."""
     table_margin: float = 0.01
     """Points within the table's known footprint grown by this (m) belong to the table."""

@@ -266,12 +266,12 @@ def test_task_parameter_selects_the_colour_ranges(harness):
 
     node = PerceptionNode()
     try:
-        assert node.hsv_ranges().tolist() == [CRUMBS_HSV, SPILLS_HSV]
+        assert node.hsv_ranges().tolist() == [list(CRUMBS_HSV), list(SPILLS_HSV)]
         node.set_parameters([rclpy.parameter.Parameter("task", value="spills")])
-        assert node.hsv_ranges().tolist() == [SPILLS_HSV]
-        node.set_parameters([rclpy.parameter.Parameter("task", value="soup")])
-        with pytest.raises(ValueError, match="unknown task"):
-            node.hsv_ranges()
+        assert node.hsv_ranges().tolist() == [list(SPILLS_HSV)]
+        soup = node.set_parameters([rclpy.parameter.Parameter("task", value="soup")])[0]
+        assert not soup.successful and "task must be all, crumbs or spills" in soup.reason
+        assert node.hsv_ranges().tolist() == [list(SPILLS_HSV)]  # the refused value never applied
         assert node.get_parameter("use_sim_time").value is True  # the default for every node of the graph
     finally:
         node.destroy_node()

@@ -7,15 +7,12 @@ true chairs, to the targets of issue 4 (IoU ≥ 0.8; 5 cm, 10°).
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
-import yaml
 
 from wipe_perception import dirt_mask as dm
 from wipe_perception import obstacles as ob
-from wipe_perception.node import CRUMBS_HSV, PARAMETERS, SPILLS_HSV
+from wipe_perception.node import CRUMBS_HSV, SPILLS_HSV
 from wipe_sim import robot
 from wipe_sim.world import Scene, World
 
@@ -91,14 +88,6 @@ def check_boxes(world, boxes):
         assert box.id.startswith("chair")
         assert np.linalg.norm(box.center[:2] - center[:2]) <= 0.05
         assert ob.yaw_difference(box.yaw, yaw) <= np.deg2rad(10)
-
-
-def test_the_bringup_parameter_file_matches_the_node():
-    path = Path(__file__).resolve().parents[2] / "bringup" / "params" / "wipe_perception.yaml"
-    params = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
-    assert set(params) == set(PARAMETERS)  # every tunable is in the file bringup reads
-    for name, value in params.items():
-        assert type(value) is type(PARAMETERS[name][0]), name
 
 
 def test_the_bin_seen_from_the_start_is_as_deep_as_the_bin():
