@@ -60,18 +60,10 @@ class AdmittanceGains:
     max_speed: float = 0.05
     """Largest offset rate |ḋ| (m/s)."""
     contact_stiffness: float = 3000.0
-    """k_c: the contact's expected stiffness (N/m), for the feedforward of the setpoint's rate: the
-    pad moves in at ḟ_ref / k_c while the setpoint ramps, instead of only after a force error has
-    built up (a lag of ḟ_ref D / k_c: 3 N at the end of a 0.3 s ramp to 10 N). 0 disables it. The
-    simulated pad is 3000 N/m flat on the table and half that on one edge; the stiffer figure
-    errs towards too little feedforward, never an overshoot."""
+    """k_c: the contact's expected stiffness (N/m): while the setpoint ramps the pad moves in at
+    ḟ_ref / k_c (feedforward); 0 disables it."""
     force_cutoff_hz: float = 5.0
-    """Cut-off of the first-order low-pass on the measured force (Hz); 0 disables it. The pad's
-    contact is a damped sponge (4 x 60 N s/m in the sim), so above a few hertz the force answers
-    the pad's velocity more than its depth, and the loop's gain there is ~c/D: with 30 ms old
-    measurements and a command every second physics step, 13 of 26 benchmark plans fell into a
-    13 Hz limit cycle (0-24 N, 4-6 N RMS) that 5 Hz removes (0.6-1.5 N), for 17° of lag at the
-    loop's 1.6 Hz crossover (k_e / 2πD)."""
+    """Cut-off of the first-order low-pass on the measured force (Hz); 0 disables it."""
 
     def __post_init__(self) -> None:
         if not (

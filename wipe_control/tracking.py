@@ -222,18 +222,11 @@ class ControllerConfig:
     the contact window's start, or the force felt at a landing before it (``landing_force``)."""
     force_window: float = 2.0
     """Seconds before and after the contact window in which the measured force drives the
-    admittance law (a table higher than planned is met early; the pad leaves it late). Outside,
-    the pad is in the air: the F/T reading is the pad's inertia and noise, and feeding it back
-    would only shake the arm (the safety limit still watches it). It covers most of the descent
-    (8 cm at 3 cm/s): with 1 s, plans that tilt the pad pressed a corner on the table up to 2 s
-    before their wipe, unheard, at up to 25 N."""
+    admittance law; outside, the pad is in the air and the reading is ignored (the safety limit
+    still watches it)."""
     approach_offset: float = 0.0
-    """Height (m) above its planned path at which the pad arrives at the contact window's start
-    (the offset is pulled there during the ``force_window`` before it); the admittance law then
-    lowers it onto the table at f_ref / D at most, for plans that put the pad a few mm into the
-    table (one stiff millimetre is ~3 N). Off (0) by default: with 5 mm the search ate into the
-    contact phase and the force error over it grew from ~0.2 N to 0.5–5 N in
-    tests/wipe_control/test_node.py."""
+    """Height (m) above its planned path at which the pad arrives at the contact window's start;
+    the admittance law then lowers it onto the table (0: off)."""
     ik_damping: float = 0.1
     """Largest λ of the damped least-squares steps from pad target to arm joints."""
     ik_singular_threshold: float = 0.1
@@ -249,60 +242,36 @@ class ControllerConfig:
     """Let the arm absorb the base's pose error so the pad stays on its planned path."""
     slow_down_error: tuple[float, float] = (0.03, 0.10)
     """Tool tracking errors (m) between which the trajectory clock slows from real time down to
-    ``min_time_scale`` (:meth:`WipeController.time_scale`): a robot that lags its plan (a base
-    ramping up to a planned speed step, a loaded machine) gets time to catch up instead of
-    being aborted by the tracking bound."""
+    ``min_time_scale``, so a lagging robot catches up instead of being aborted."""
     min_time_scale: float = 0.25
     """Slowest rate of the trajectory clock (trajectory seconds per second), > 0."""
     start_blend: float = 0.5
-    """Seconds over which the arm's command blends from where the arm is at the goal's first tick
-    into the plan (a raised-cosine fade of the difference). A plan starts at the state the
-    executive read when it asked for it; an arm still moving then (lifting the pad after a
-    stopped wipe) is elsewhere by the time the goal starts, and commanding the plan's first
-    posture at once jumped it there: the pad's inertia read 40-45 N on the F/T sensor and the
-    force limit stopped the next two wipes in the spills demo."""
+    """Seconds over which the arm's command blends (raised cosine) from where the arm is at the
+    goal's first tick into the plan, which starts where the arm was when it was planned."""
 
     base_smoothing: float = 0.4
-    """Width (s) of the moving average the base tracks instead of the plan itself
-    (:meth:`TrajectoryReference.sample_averaged`); the arm still puts the pad on the plan. The
-    plan's base velocity is constant between knots 0.4-1.5 s apart and steps at each (by up to
-    the OCP's acceleration bound times the step): the Hermite reference turned a step into 0.1 s,
-    several m/s² that no base drives (the sim's ramp at 1.5 m/s²), and the base lagged its plan by
-    up to 12 cm in transit (``benchmarks/bench_trajopt.py --execute``). Centred, the average
-    anticipates the step instead; 0 tracks the plan."""
+    """Width (s) of the centred moving average of the plan that the base tracks (the plan's
+    velocity steps at its knots become ramps); the arm still puts the pad on the plan; 0: the plan."""
 
     base_error_filter: float = 0.05
     """Time constant (s) of the first-order low-pass on the base's pose error that the arm makes
     up for and the base's feedback corrects (0: none; see :meth:`WipeController.step`)."""
 
     landing_force: float = 3.0
-    """Measured normal force (N) at which the pad counts as landed when it touches within the
-    ``force_window`` before the contact window (a table higher than planned, or a plan whose
-    tilted pad meets the top with one edge before its descent ends): pressing starts there, the
-    setpoint ramping from the force measured at that tick. Without contact pressing starts at the
-    contact window's start. The force must hold for ``landing_time`` with the plan's pad within
-    ``landing_height`` of its depth at the window's start: in the full demo single F/T spikes of
-    5-12 N in the air started pressing 6 cm above the table, where the pad then hovered."""
+    """Measured normal force (N) at which a pad touching the table before the contact window
+    counts as landed (held for ``landing_time``, the plan's pad within ``landing_height``):
+    pressing starts there, the setpoint ramping from the force measured then."""
     landing_time: float = 0.03
     """Seconds the force must stay at ``landing_force`` for a landing."""
     landing_height: float = 0.025
     """Height (m) above its depth at the contact window's start within which the plan's deepest
     pad point must be for a landing (tilted plans touched with a corner 17 mm above)."""
     hold_depth: bool = True
-    """While pressing, the pad's deepest face point keeps the depth along the table normal it had
-    when pressing started, and the admittance offset alone moves it (hybrid force/position
-    control: the normal is force-controlled, the tangent and the orientation follow the plan).
-    The plan's own motion along the normal is dropped there: its descent continuing after an
-    early landing, and the few millimetres its pad height ripples over the wipe, which the
-    admittance otherwise has to undo through the contact (~3 N per mm)."""
+    """While pressing, the admittance alone sets the pad's depth along the table normal (hybrid
+    force/position control: the plan's normal motion is dropped, its tangent and orientation kept)."""
     level_pad: bool = True
-    """Near the contact (within ``force_window`` of it) turn the pad's long (y) axis level with the
-    table: the plan's roll is dropped, its pitch (free in eq. 7, §VI) kept. A roll left by the OCP
-    (median 0.9°, up to 6.6° in ``benchmarks/bench_trajopt.py``'s plans) lifts one end of the 30 cm
-    pad 5 mm per degree, more than the ~3 mm the pad sinks at 10 N: it pressed on one corner, a
-    quarter of the contact's stiffness, until the pad's pitch turned it flat, and the force
-    jumped from 9 to 25 N. The levelling fades in over the first half of the force window before
-    the contact and out over the half window after it."""
+    """Near the contact (within ``force_window``) turn the pad's long (y) axis level with the
+    table: the plan's roll is dropped, its pitch (free in eq. 7, §VI) kept."""
     level_fade: float = 0.5
     """Seconds over which ``level_pad`` fades out for the rest of a goal once it drives an arm
     joint to its limit."""
