@@ -4,8 +4,9 @@ and bin grown by the planner's 5 cm margin.
 
     python benchmarks/bench_reach.py [--scenes 5] [--wipes 400] [--first-seed 10]
 
-Per scene: milliseconds per test, the share of wipes reachable, and the seconds of one bin
-cost-to-go (``wipe_planner.bin_push.cost_to_go``); then a summary line.
+Per scene: milliseconds per test, the share of wipes reachable, the seconds of one bin cost-to-go
+(``wipe_planner.bin_push.cost_to_go``) and the table's cells (10 x 10) whose centre no base pose
+reaches; then a summary line.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=10)
     args = ap.parse_args()
     geo = default_planner().geo
-    per_test, fields = [], []
+    per_test, fields, out_of_reach = [], [], []
     for seed in range(args.first_seed, args.first_seed + args.scenes):
         table_pose, table_size, boxes = scene_boxes(seed)
         rng = np.random.default_rng(seed)
@@ -55,15 +56,20 @@ def main() -> None:
         s = time.process_time() - t0
         per_test.append(ms)
         fields.append(s)
+        n = 10
+        centres = [((c + 0.5) / n * table_size[0], (r + 0.5) / n * table_size[1]) for r in range(n) for c in range(n)]
+        dead = sum(not reachable((x, y, 0.0, 0.0), table_pose, table_size, boxes, geo) for x, y in centres)
+        out_of_reach.append(dead)
         print(
             f"seed {seed}: {ms:.2f} ms per test, {np.mean(ok):.0%} reachable; "
             f"cost-to-go {s:.2f} s ({field.tests} pushes tested, "
-            f"{np.isfinite(field.V).mean():.0%} of cells reach the bin)",
+            f"{np.isfinite(field.V).mean():.0%} of cells reach the bin); {dead} of {n * n} table cells out of reach",
             flush=True,
         )
     print(
         f"{args.scenes} scenes: median {np.median(per_test):.2f} ms per reach test (CPU), "
-        f"bin cost-to-go median {np.median(fields):.2f} s"
+        f"bin cost-to-go median {np.median(fields):.2f} s; cells out of reach {out_of_reach} "
+        f"({sum(d > 0 for d in out_of_reach)} of {len(out_of_reach)} scenes have some)"
     )
 
 

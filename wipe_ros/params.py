@@ -9,6 +9,7 @@ only at start (with the reason) and on values of the wrong type, and calls back 
 accepted change so that the node applies it.
 
     python -m wipe_ros.params wipe_control.node     # prints the node's parameters (a Markdown table)
+    python -m wipe_ros.params --all                 # every node's: docs/parameters.md
 """
 
 from __future__ import annotations
@@ -144,20 +145,57 @@ def watch(node, configs, on_change: Callable[[], None], static: tuple[str, ...] 
     node.add_post_set_parameters_callback(lambda params: on_change())
 
 
-def markdown(configs) -> str:
-    """The parameters as a Markdown table: name, default, description."""
+NODES = {
+    "wipe_sim": "wipe_sim.node",
+    "wipe_perception": "wipe_perception.node",
+    "wipe_planner": "wipe_planner.node",
+    "wipe_trajopt": "wipe_trajopt.node",
+    "wipe_control": "wipe_control.node",
+    "wipe_executive": "wipe_planner.executive",
+}
+"""Every node of the graph: its name and module."""
+
+
+def markdown(configs, static: tuple[str, ...] = ()) -> str:
+    """The parameters as a Markdown table: name, default, description (``static``: read at start)."""
     rows = ["| parameter | default | description |", "| --- | --- | --- |"]
     for config in configs:
         for s in specs(config):
-            rows.append(f"| `{s.name}` | `{to_ros(s.default)!r}` | {s.description} |")
+            note = " *(read at start)*" if s.name in static else ""
+            rows.append(f"| `{s.name}` | `{to_ros(s.default)!r}` | {s.description}{note} |")
     return "\n".join(rows)
+
+
+def document(nodes: dict[str, str] = NODES) -> str:
+    """docs/parameters.md: every node's parameters, from its CONFIGS."""
+    parts = [
+        "# Node parameters",
+        "",
+        "Generated from the nodes' config dataclasses by `python -m wipe_ros.params --all > docs/parameters.md`",
+        "(tests/bringup/test_params.py checks it is current). `ros2 param set` applies a change from the",
+        "next call or goal; the parameters marked *read at start* refuse it (restart the node).",
+    ]
+    for name, module_name in nodes.items():
+        module = importlib.import_module(module_name)
+        parts += [
+            "",
+            f"## {name} (`python -m {module_name}`)",
+            "",
+            markdown(module.CONFIGS, getattr(module, "STATIC", ())),
+        ]
+    return "\n".join(parts) + "\n"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description="Print a node's parameters (from its CONFIGS) as a Markdown table.")
-    ap.add_argument("module", help="the node's module, e.g. wipe_control.node")
+    ap.add_argument("module", nargs="?", help="the node's module, e.g. wipe_control.node")
+    ap.add_argument("--all", action="store_true", help="every node of the graph: docs/parameters.md")
     args = ap.parse_args()
-    print(markdown(importlib.import_module(args.module).CONFIGS))
+    if args.all or not args.module:
+        print(document(), end="")
+    else:
+        module = importlib.import_module(args.module)
+        print(markdown(module.CONFIGS, getattr(module, "STATIC", ())))
 
 
 if __name__ == "__main__":
