@@ -22,8 +22,10 @@ summary's contact tally runs every physics step while /sim/truth_summary has a s
 Takes /cmd_vel (geometry_msgs/Twist: linear.x and angular.z of the unicycle, eq. (6); any other
 non-zero component, NaN or a value over the limits is rejected) and /arm/joint_commands
 (sensor_msgs/JointState naming the arm joints it moves; unknown or repeated names, mismatched
-lengths, NaN or positions outside the limits are rejected). The base stops when no /cmd_vel came
-for ``cmd_vel_timeout`` seconds. Every rejection is logged with its reason; nothing is applied.
+lengths, NaN or positions outside the limits are rejected). Every rejection is logged with its
+reason; nothing of a rejected command is applied, the last good one stays. Like a robot's drivers, it
+expects streamed commands: when none came on /cmd_vel (resp. /arm/joint_commands) for
+``command_timeout`` seconds, the base brakes to rest (the arm holds where it is) until the next one.
 
 Service /sim/reset (std_srvs/Trigger) rebuilds the scene from the current parameters (``seed``,
 ``task``, ``chairs``, ``bin_xy``, ``n_particles``, ``base_start``, ...): set them with
@@ -97,8 +99,14 @@ PARAMETERS = {
     "pad_stiffness": (750.0, "pad contact stiffness per contact point (N/m; a flat pad has 4: ~3000 N/m in all)"),
     "pad_damping": (60.0, "pad contact damping per contact point (N s/m)"),
     "spill_absorption_rate": (2.0, "lambda: absorption rate of a spill particle touching the pad (1/s)"),
-    "cmd_vel_timeout": (0.5, "stop the base when no /cmd_vel arrived for this long (s, sim time; 0: never)"),
+    "command_timeout": (
+        0.1,
+        "brake the base (hold the arm) when no /cmd_vel (/arm/joint_commands) came for this long "
+        "(s of both sim and wall time; 0: never); wipe_control streams both at /clock's rate, 120 Hz",
+    ),
 }
+
+COMMAND_TOPICS = ("/cmd_vel", "/arm/joint_commands")
 
 
 # ---- message conversions (no cv_bridge / sensor_msgs_py on PyPI) -------------------------------------
@@ -194,7 +202,8 @@ class SimNode(Node):
         self.world = self._build_world()
         self.lock = threading.Lock()  # the world is stepped by run() and changed by callbacks
         self.t_offset = 0.0  # sim time of the current scene's start: the clock never runs back
-        self._last_cmd_vel = 0.0
+        self._last_command = {topic: (0.0, time.monotonic()) for topic in COMMAND_TOPICS}  # (sim, wall) s
+        self._stale: set[str] = set()  # command topics timed out, their stop applied
         self._last_reject: dict[str, float] = {}
         self._due = self._first_due(0.0)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
@@ -286,7 +295,7 @@ class SimNode(Node):
         try:
             with self.lock:
                 self.world.set_base_velocity(*twist_to_unicycle(msg))
-                self._last_cmd_vel = self.now_sim()
+                self._heard("/cmd_vel")
         except ValueError as err:
             self._reject("/cmd_vel", err)
 
@@ -300,8 +309,28 @@ class SimNode(Node):
                     arm_velocities(msg),
                     stamp - self.t_offset if stamp > 0 else None,
                 )
+                self._heard("/arm/joint_commands")
         except ValueError as err:
             self._reject("/arm/joint_commands", err)
+
+    def _heard(self, topic: str) -> None:
+        """A good command on ``topic`` was applied: its timeout starts again."""
+        self._last_command[topic] = (self.now_sim(), time.monotonic())
+        self._stale.discard(topic)
+
+    def _stop_stale(self) -> None:
+        """Brake the base (hold the arm) once its commands are ``command_timeout`` old in sim and wall time."""
+        timeout = self.p("command_timeout")
+        if timeout <= 0:
+            return
+        t, wall = self.now_sim(), time.monotonic()
+        for topic, (t_last, wall_last) in self._last_command.items():
+            if topic in self._stale or t - t_last <= timeout or wall - wall_last <= timeout:
+                continue
+            self._stale.add(topic)
+            if self.world.stop_base() if topic == "/cmd_vel" else self.world.hold_arm():
+                what = "base braking to rest" if topic == "/cmd_vel" else "arm held where it is"
+                self.get_logger().warning(f"no {topic} for {timeout:g} s: {what}")
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         try:
@@ -311,7 +340,8 @@ class SimNode(Node):
                 self.world.reset(scene)
                 self.tally = TruthTally()
                 self.t_offset = t  # the new scene starts where the clock is
-                self._last_cmd_vel = t
+                for topic in COMMAND_TOPICS:
+                    self._heard(topic)
                 self._due = self._first_due(t)
                 self.publish_obstacles()
         except ValueError as err:
@@ -330,9 +360,7 @@ class SimNode(Node):
 
     def step(self) -> None:
         """One physics step, then every output that is due."""
-        timeout = self.p("cmd_vel_timeout")
-        if timeout > 0 and self.now_sim() - self._last_cmd_vel > timeout and np.any(self.world.base_command != 0):
-            self.world.set_base_velocity(0.0, 0.0)
+        self._stop_stale()
         self.world.step()
         if self._tallying:
             self.tally.update(self.world, self.now_sim())

@@ -129,6 +129,9 @@ class PhysicsParams:
     """Largest base accelerations (linear [m/s²], angular [rad/s²]): the applied unicycle velocity
     ramps to the command, like a real drive; a velocity step in one physics step would shake the
     arm and show on the F/T sensor as tens of newtons of inertia."""
+    stop_deceleration: tuple[float, float] = (4.0, 8.0)
+    """Base deceleration of a :meth:`World.stop_base` (commands gone stale: linear [m/s²], angular
+    [rad/s²]): from the top speeds (0.5 m/s, 1 rad/s) to rest in 0.125 s."""
     base_force: float = 5000.0
     """Force (N) / torque (N m) the base joint motors may use."""
     wrench_cutoff_hz: float = 30.0
@@ -366,6 +369,7 @@ class World:
         self._pad_mass, self._pad_com = dyn[0], np.array(dyn[3])  # com in the wiper (link) frame
         self._cmd_base = np.zeros(2)
         self._base_velocity = np.zeros(2)  # applied (u^r, u^psi), ramping to _cmd_base
+        self._braking = False  # ramping down at stop_deceleration (stop_base) instead of base_acceleration
         self._arm_target = arm_start.copy()
         self._arm_target_velocity = np.zeros(7)
         self._arm_target_time = 0.0
@@ -396,7 +400,14 @@ class World:
             raise ValueError(f"base command is not finite: {u}")
         if np.any(np.abs(u) > limit + 1e-9):
             raise ValueError(f"base command (v, omega) = {u} exceeds the limits ±{limit}")
-        self._cmd_base = u
+        self._cmd_base, self._braking = u, False
+
+    def stop_base(self) -> bool:
+        """Brake the base to rest at ``PhysicsParams.stop_deceleration`` (until the next command);
+        whether it was commanded to move."""
+        moving = bool(np.any(self._cmd_base != 0))
+        self._cmd_base, self._braking = np.zeros(2), True
+        return moving
 
     def place_base(self, x: float, y: float, yaw: float) -> None:
         """Put the base at world (x [m], y [m], yaw [rad]) at rest, arm as it is (a teleport: for
@@ -439,6 +450,13 @@ class World:
         )
         self._arm_target, self._arm_target_velocity, self._arm_target_time = q.copy(), qd, t0
 
+    def hold_arm(self) -> bool:
+        """Hold the arm where its setpoint is now (no velocity carried on); whether that changed the target."""
+        held = self._arm_setpoint.copy()
+        moving = bool(np.any(self._arm_target_velocity != 0) or np.any(np.abs(self._arm_target - held) > 1e-9))
+        self._arm_target, self._arm_target_velocity, self._arm_target_time = held, np.zeros(7), self.time
+        return moving
+
     @property
     def arm_target(self) -> np.ndarray:
         """The arm's current joint position targets (7)."""
@@ -456,7 +474,7 @@ class World:
         vmax_arm = robot.V_MAX[3:] * self.dt
         for _ in range(n):
             psi = p.getJointState(self.robot, self._j[2], physicsClientId=c)[0]
-            dv = np.asarray(ph.base_acceleration) * self.dt
+            dv = np.asarray(ph.stop_deceleration if self._braking else ph.base_acceleration) * self.dt
             self._base_velocity += np.clip(self._cmd_base - self._base_velocity, -dv, dv)
             v, omega = self._base_velocity
             # eq. (6): r_x' = u^r cos(psi), r_y' = u^r sin(psi), psi' = u^psi

@@ -28,4 +28,4 @@
     pad_stiffness: 750.0  # pad contact stiffness per contact point (N/m; a flat pad has 4: ~3000 N/m in all)
     pad_damping: 60.0  # pad contact damping per contact point (N s/m)
     spill_absorption_rate: 2.0  # lambda: absorption rate of a spill particle touching the pad (1/s)
-    cmd_vel_timeout: 0.5  # stop the base when no /cmd_vel arrived for this long (s, sim time; 0: never)
+    command_timeout: 0.1  # brake the base (hold the arm) when no /cmd_vel (/arm/joint_commands) came for this long (s of both sim and wall time; 0: never); wipe_control streams both at /clock's rate, 120 Hz

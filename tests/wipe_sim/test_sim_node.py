@@ -228,19 +228,69 @@ def test_commands_move_the_robot_and_bad_ones_are_rejected_while_it_keeps_runnin
         JointState(name=["arm_joint_1"], position=[float("nan")]),
         JointState(name=["arm_joint_4"], position=[3.0]),
     ]
-    for bad in bad_arm:
-        sim.arm.publish(bad)
-        sim.spin(0.2)
     q_before = np.array(sim.last["/joint_states"].position[3:])
+    good = JointState(name=["arm_joint_2"], position=[q_before[1]])
+    for bad in bad_arm:
+        for _ in range(3):  # good, then bad: the good one stays (3 pairs: the sim's queue keeps them all)
+            sim.arm.publish(good)
+            sim.arm.publish(bad)
+            sim.spin(0.07)
     sim.spin(0.5)
     np.testing.assert_allclose(sim.last["/joint_states"].position[3:], q_before, atol=2e-3)
     q1 = robot.HOME_ARM_Q[0] + 0.3
-    sim.arm.publish(JointState(name=["arm_joint_1"], position=[q1]))
-    assert sim.spin(10.0, until=lambda: abs(sim.last["/joint_states"].position[3] - q1) < 0.01)
+    joint_1 = JointState(name=["arm_joint_1"], position=[q1])
+    assert sim.spin(
+        10.0,
+        until=lambda: abs(sim.last["/joint_states"].position[3] - q1) < 0.01,
+        publish=lambda: sim.arm.publish(joint_1),
+    )
     assert sim.sim_time() > t0 + 2.0  # the clock kept going
     text = sim.log.read_text()
     assert "rejected /cmd_vel" in text and "linear.y" in text and "exceeds the limits" in text
     assert "rejected /arm/joint_commands" in text and "base_x" in text and "positions" in text
+
+
+def test_stale_commands_brake_the_base_and_hold_the_arm_within_0_2_s(sim):
+    """Base at 0.24 m/s, arm joint 1 at 0.72 rad/s, then no more commands (their sender died): at
+    rest within 0.2 s of sim time, 0.3 s of wall time at this test (was 0.68 s: a 0.5 s /cmd_vel timeout)."""
+    assert sim.spin(60.0, until=lambda: "/joint_states" in sim.last and "/clock" in sim.last)
+    states = []  # (arrival wall time, stamp, base speed, arm joint 1 speed)
+
+    def on_state(m):
+        stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+        states.append((time.monotonic(), stamp, math.hypot(m.velocity[0], m.velocity[1]), abs(m.velocity[3])))
+
+    sub = sim.node.create_subscription(JointState, "/joint_states", on_state, 100)
+    back = Twist()
+    back.linear.x = -0.24  # away from the table
+    q0, t0 = sim.last["/joint_states"].position[3], sim.sim_time()
+    sent = [-1.0]
+
+    def publish():  # as wipe_control does: once a /clock tick, stamped with it, the position at that time
+        if sim.sim_time() == sent[0]:
+            return
+        sent[0] = sim.sim_time()
+        sim.cmd_vel.publish(back)
+        command = JointState(name=["arm_joint_1"], position=[q0 + 0.72 * (sim.sim_time() - t0)], velocity=[0.72])
+        command.header.stamp = sim.last["/clock"].clock
+        sim.arm.publish(command)
+
+    def moving():
+        return len(states) > 10 and all(s[2] > 0.23 and abs(s[3] - 0.72) < 0.05 for s in states[-10:])
+
+    assert sim.spin(10.0, until=moving, publish=publish), states[-10:]
+    wall_last, stamp_last = time.monotonic(), sent[0]
+    sim.spin(1.0)
+    sim.node.destroy_subscription(sub)
+    after = np.array([s for s in states if s[0] > wall_last])
+    still = (after[:, 2] < 0.005) & (after[:, 3] < 0.01)
+    assert still[-20:].all(), after[-20:]
+    first = len(still) - np.argmin(still[::-1]) if not still.all() else 0  # the first of the last run at rest
+    stop_sim, stop_wall = after[first, 1] - stamp_last, after[first, 0] - wall_last
+    assert stop_sim <= 0.2 + 1e-6 and stop_wall <= 0.3, (
+        f"at rest {stop_sim:.3f} s (sim), {stop_wall:.3f} s (wall) after the last command"
+    )
+    assert "no /cmd_vel for 0.1 s: base braking to rest" in sim.log.read_text()
 
 
 def test_reset_rebuilds_the_scene_and_refuses_a_bad_one(sim):

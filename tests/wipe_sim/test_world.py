@@ -169,6 +169,31 @@ def test_base_velocity_ramps_at_the_acceleration_limit():
         w.close()
 
 
+def test_a_stop_brakes_the_base_at_the_stop_deceleration_and_a_hold_keeps_the_arm_where_it_is():
+    w = World(Scene(particles=NO_DIRT))
+    try:
+        a_lin, a_ang = w.physics.stop_deceleration
+        w.set_base_velocity(-0.4, 0.8)
+        w.step(int(round(0.5 * w.physics.hz)))
+        q0 = w.joint_state()[0][3:]
+        w.set_arm_targets(q0 + np.where(np.arange(7) == 0, 1.0, 0.0))  # joint 1 on its way, at its top speed
+        w.step(int(round(0.2 * w.physics.hz)))
+        assert w.stop_base() and w.hold_arm()
+        held = w.arm_target
+        assert held[0] - q0[0] == pytest.approx(0.2 * robot.V_MAX[3], abs=0.01)
+        w.step(int(round(0.05 * w.physics.hz)))  # 50 ms: still braking
+        _, (v, om) = w.base_pose()
+        assert v == pytest.approx(-0.4 + 0.05 * a_lin, abs=5e-3) and om == pytest.approx(0.8 - 0.05 * a_ang, abs=1e-2)
+        w.step(int(round(0.5 * w.physics.hz)))
+        _, (v, om) = w.base_pose()
+        assert (v, om) == pytest.approx((0.0, 0.0), abs=1e-3)
+        np.testing.assert_allclose(w.joint_state()[0][3:], held, atol=2e-3)
+        np.testing.assert_allclose(w.joint_state()[1][3:], 0.0, atol=1e-3)
+        assert not w.stop_base() and not w.hold_arm()  # at rest already
+    finally:
+        w.close()
+
+
 def test_bad_commands_are_rejected_and_the_last_good_one_stays():
     w = World(Scene(particles=NO_DIRT), physics=INSTANT_BASE)
     try:
