@@ -22,8 +22,9 @@ summary's contact tally runs every physics step while /sim/truth_summary has a s
 Takes /cmd_vel (geometry_msgs/Twist: linear.x and angular.z of the unicycle, eq. (6); any other
 non-zero component, NaN or a value over the limits is rejected) and /arm/joint_commands
 (sensor_msgs/JointState naming the arm joints it moves; unknown or repeated names, mismatched
-lengths, NaN or positions outside the limits are rejected). Every rejection is logged with its
-reason; nothing of a rejected command is applied, the last good one stays. Like a robot's drivers, it
+lengths, NaN or positions outside the limits are rejected; velocities, a feed-forward between
+positions, are clamped to the URDF's limits). Every rejection (and clamp) is logged with its reason;
+nothing of a rejected command is applied, the last good one stays. Like a robot's drivers, it
 expects streamed commands: when none came on /cmd_vel (resp. /arm/joint_commands) for
 ``command_timeout`` seconds, the base brakes to rest (the arm holds where it is) until the next one.
 
@@ -204,7 +205,7 @@ class SimNode(Node):
         self.t_offset = 0.0  # sim time of the current scene's start: the clock never runs back
         self._last_command = {topic: (0.0, time.monotonic()) for topic in COMMAND_TOPICS}  # (sim, wall) s
         self._stale: set[str] = set()  # command topics timed out, their stop applied
-        self._last_reject: dict[str, float] = {}
+        self._last_warning: dict[str, float] = {}
         self._due = self._first_due(0.0)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.joint_pub = self.create_publisher(JointState, "/joint_states", 10)
@@ -283,12 +284,14 @@ class SimNode(Node):
     # ---- inputs -------------------------------------------------------------------------------------
 
     def _reject(self, what: str, err: Exception) -> None:
-        """Log a rejected command; each kind of reason (numbers aside) at most once a second."""
-        text = f"rejected {what}: {err}"
+        self._warn(f"rejected {what}: {err}")
+
+    def _warn(self, text: str) -> None:
+        """Log a warning about a command; each kind (numbers aside) at most once a second."""
         key = re.sub(r"[-+]?(\d+\.?\d*(e[-+]?\d+)?|nan|inf)", "#", text)
         now = time.monotonic()
-        if now - self._last_reject.get(key, -math.inf) >= 1.0:
-            self._last_reject[key] = now
+        if now - self._last_warning.get(key, -math.inf) >= 1.0:
+            self._last_warning[key] = now
             self.get_logger().warning(text)
 
     def _on_cmd_vel(self, msg: Twist) -> None:
@@ -304,12 +307,18 @@ class SimNode(Node):
             with self.lock:
                 stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
                 # A stamped command continues from its stamp (sim time); unstamped ones from now.
-                self.world.set_arm_targets(
+                clamped = self.world.set_arm_targets(
                     arm_targets(msg, self.world.arm_target),
                     arm_velocities(msg),
                     stamp - self.t_offset if stamp > 0 else None,
                 )
                 self._heard("/arm/joint_commands")
+            if clamped:
+                limits = dict(zip(robot.ARM_JOINT_NAMES, robot.V_MAX[3:]))
+                asked = ", ".join(
+                    f"{n} {v:.4g} to ±{limits[n]:.4g}" for n, v in zip(msg.name, msg.velocity) if n in clamped
+                )
+                self._warn(f"/arm/joint_commands velocities clamped to the URDF limits (rad/s): {asked}")
         except ValueError as err:
             self._reject("/arm/joint_commands", err)
 

@@ -428,11 +428,12 @@ class World:
             names = [n for n, b in zip(robot.ARM_JOINT_NAMES, bad) if b]
             raise ValueError(f"arm command outside the joint limits for {names}")
 
-    def set_arm_targets(self, q, qd=None, stamp: float | None = None) -> None:
+    def set_arm_targets(self, q, qd=None, stamp: float | None = None) -> list[str]:
         """Arm joint position targets (7, in ARM_JOINT_NAMES order) and optionally their velocities;
         ValueError if wrong length, NaN or outside the limits. The joints move there at most at
-        their velocity limits; with velocities the target moves on along them for at most
-        ``PhysicsParams.command_horizon`` until the next command.
+        their velocity limits; with velocities (clamped to those limits) the target moves on along
+        them for at most ``PhysicsParams.command_horizon`` until the next command. Returns the
+        names of the joints whose velocity was clamped.
 
         ``stamp``: the (world) time the command is meant for, e.g. its header stamp. The target
         moves on from then, not from when the command arrived, so a command delayed in transit
@@ -443,12 +444,16 @@ class World:
         qd = np.zeros(7) if qd is None else np.asarray(qd, dtype=float).reshape(-1)
         if qd.shape != (7,) or not np.all(np.isfinite(qd)):
             raise ValueError(f"arm velocities must be 7 finite values, got {qd}")
+        v_max = robot.V_MAX[3:]
+        clamped = [n for n, v, limit in zip(robot.ARM_JOINT_NAMES, qd, v_max) if abs(v) > limit * (1 + 1e-9)]
+        qd = np.clip(qd, -v_max, v_max)
         t0 = (
             self.time
             if stamp is None or not np.isfinite(stamp)
             else float(np.clip(stamp, self.time - self.physics.command_horizon, self.time))
         )
         self._arm_target, self._arm_target_velocity, self._arm_target_time = q.copy(), qd, t0
+        return clamped
 
     def hold_arm(self) -> bool:
         """Hold the arm where its setpoint is now (no velocity carried on); whether that changed the target."""

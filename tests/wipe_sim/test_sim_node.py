@@ -217,9 +217,9 @@ def test_commands_move_the_robot_and_bad_ones_are_rejected_while_it_keeps_runnin
     sideways.linear.y = 0.2
     nan = Twist()
     nan.angular.z = float("nan")
-    fast = Twist()
-    fast.linear.x = 5.0
-    for bad in (sideways, nan, fast):
+    fast, absurd = Twist(), Twist()
+    fast.linear.x, absurd.angular.z = 5.0, 1e300
+    for bad in (sideways, nan, fast, absurd):
         sim.spin(0.3, publish=lambda b=bad: sim.cmd_vel.publish(b))
     np.testing.assert_allclose(sim.pose(), held, atol=2e-3)
     bad_arm = [
@@ -237,6 +237,11 @@ def test_commands_move_the_robot_and_bad_ones_are_rejected_while_it_keeps_runnin
             sim.spin(0.07)
     sim.spin(0.5)
     np.testing.assert_allclose(sim.last["/joint_states"].position[3:], q_before, atol=2e-3)
+    # A finite velocity far over the URDF's limit (a feed-forward) is clamped to it: a stream of them
+    # holding a position keeps the arm there, instead of swinging it to the joint's limit.
+    absurd = JointState(name=["arm_joint_2"], position=[q_before[1]], velocity=[1e300])
+    sim.spin(0.5, publish=lambda: sim.arm.publish(absurd))
+    assert abs(sim.last["/joint_states"].position[4] - q_before[1]) < 0.1
     q1 = robot.HOME_ARM_Q[0] + 0.3
     joint_1 = JointState(name=["arm_joint_1"], position=[q1])
     assert sim.spin(
@@ -248,6 +253,7 @@ def test_commands_move_the_robot_and_bad_ones_are_rejected_while_it_keeps_runnin
     text = sim.log.read_text()
     assert "rejected /cmd_vel" in text and "linear.y" in text and "exceeds the limits" in text
     assert "rejected /arm/joint_commands" in text and "base_x" in text and "positions" in text
+    assert "velocities clamped to the URDF limits (rad/s): arm_joint_2 1e+300 to ±1.484" in text
 
 
 def test_stale_commands_brake_the_base_and_hold_the_arm_within_0_2_s(sim):

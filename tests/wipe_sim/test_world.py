@@ -251,9 +251,18 @@ def test_commanded_velocities_carry_the_target_on_for_the_command_horizon():
         w.step(int(round(1.0 * w.physics.hz)))  # 1 s: the target moved on for the horizon only
         moved = w.joint_state()[0][3] - q0[0]
         assert moved == pytest.approx(0.2 * w.physics.command_horizon, abs=2e-3)
+        # A finite velocity far over the URDF's limit moves it on as far as the limit would.
+        q1 = w.joint_state()[0][3:].copy()
+        assert w.set_arm_targets(q1, np.where(np.arange(7) == 2, -1e300, 0.0)) == ["arm_joint_3"]
+        w.step(int(round(1.0 * w.physics.hz)))
+        moved = w.joint_state()[0][3:] - q1
+        assert moved[2] == pytest.approx(-robot.V_MAX[5] * w.physics.command_horizon, abs=2e-3)
+        np.testing.assert_allclose(np.delete(moved, 2), 0.0, atol=2e-3)
+        assert w.set_arm_targets(q1, robot.V_MAX[3:]) == []  # at the limits: nothing clamped
+        w.set_arm_targets(q1)
+        w.step(int(round(0.5 * w.physics.hz)))
         # A command stamped 40 ms ago (delayed in transit) has already moved on for those 40 ms;
         # stamps older than the horizon count from the horizon's start, future ones from now.
-        q1 = w.joint_state()[0][3:].copy()
         n = 7  # physics steps after the command
         for age, expected in ((0.04, 0.04), (5.0, w.physics.command_horizon), (-5.0, 0.0), (None, 0.0)):
             w.set_arm_targets(q1, qd, stamp=None if age is None else w.time - age)
