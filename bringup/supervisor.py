@@ -6,6 +6,7 @@ There is no `ros2 launch` on PyPI; this is the plain-Python replacement the brin
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
@@ -88,8 +89,27 @@ class NodeDied(RuntimeError):
     pass
 
 
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+# Looked up before any fork: loading a library in the forked child of a threaded process can deadlock.
+_prctl = ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith("linux") else None
+
+
+def _child_setup(nice: int, parent: int) -> None:
+    """In the child before exec: lower its priority by ``nice``, and have the kernel SIGTERM it when
+    the thread that started it (in process ``parent``) ends, even by SIGKILL (Linux; elsewhere: nice only)."""
+    if nice:
+        os.nice(nice)
+    if _prctl is None:
+        return
+    _prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != parent:  # the parent died before the prctl: nobody would send the signal
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 class Supervisor:
-    """Starts NodeSpecs, logs each to `<log_dir>/<name>.log`, stops them in reverse order."""
+    """Starts NodeSpecs, logs each to `<log_dir>/<name>.log`, stops them in reverse order. The nodes
+    get SIGTERM from the kernel when the thread that called start_all ends, also by a SIGKILL of this
+    process (Linux): call it from the main thread."""
 
     def __init__(self, specs: list[NodeSpec], log_dir: Path, probe: GraphProbe, env: dict | None = None):
         self.specs = specs
@@ -117,7 +137,7 @@ class Supervisor:
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,
-                preexec_fn=(lambda n=spec.nice: os.nice(n)) if spec.nice else None,
+                preexec_fn=lambda n=spec.nice, parent=os.getpid(): _child_setup(n, parent),
             )
         t0 = time.monotonic()
         waiting = list(self.specs)

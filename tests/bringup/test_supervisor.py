@@ -3,11 +3,18 @@ a node that dies or never becomes ready is reported with its log."""
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from bringup.supervisor import GraphProbe, NodeDied, NodeSpec, Supervisor  # noqa: E402
+from bringup.supervisor import REPO, GraphProbe, NodeDied, NodeSpec, Supervisor  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -83,12 +90,6 @@ def test_a_client_alone_does_not_make_a_service_look_ready(probe):
 
 def test_cpu_shares_read_each_node_process_time(tmp_path):
     """A process that spins for its whole life uses about one core; one that sleeps, about none."""
-    import subprocess
-    import sys
-    import time
-
-    from bringup.supervisor import Supervisor
-
     sup = Supervisor([], tmp_path, probe=None, env={})
     busy = "import time\nt = time.monotonic()\nwhile time.monotonic() - t < 5: pass"
     for name, code in (("busy", busy), ("idle", "import time; time.sleep(5)")):
@@ -100,3 +101,49 @@ def test_cpu_shares_read_each_node_process_time(tmp_path):
         proc.kill()
         proc.wait()
     assert shares["busy"] > 0.25 and shares["idle"] < 0.1, shares  # busy: ~0.9 idle, ~0.5 with 2 cores loaded
+
+
+SUPERVISED_SLEEPER = """
+import os, sys, time
+from pathlib import Path
+from bringup.supervisor import NodeSpec, Supervisor
+
+class Sleeper(NodeSpec):
+    def command(self):
+        return [sys.executable, "-c", "import time; time.sleep(60)"]
+
+sup = Supervisor([Sleeper("sleeper", "", nice=3)], Path(sys.argv[1]), probe=None, env=dict(os.environ))
+sup.start_all(timeout=10.0)
+print("pid", sup.procs["sleeper"].pid, flush=True)
+time.sleep(60)
+"""
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` is a live (not zombie) process."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_nodes_die_with_a_sigkilled_supervisor(tmp_path):
+    """A SIGKILL of the bringup (a timeout's) leaves no node behind; the nodes keep their niceness."""
+    parent = subprocess.Popen(
+        [sys.executable, "-c", SUPERVISED_SLEEPER, str(tmp_path)], cwd=REPO, stdout=subprocess.PIPE, text=True
+    )
+    pid = int(next(line for line in parent.stdout if line.startswith("pid ")).split()[1])
+    try:
+        assert _running(pid) and os.getpriority(os.PRIO_PROCESS, pid) == os.getpriority(os.PRIO_PROCESS, 0) + 3
+        parent.kill()
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 2.0
+        while _running(pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _running(pid), "the node outlived its supervisor"
+    finally:
+        if _running(pid):
+            os.kill(pid, signal.SIGKILL)
+        parent.kill()
+        parent.stdout.close()
