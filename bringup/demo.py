@@ -289,8 +289,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
     args = ap.parse_args(argv)
 
-    domain = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    rosenv.configure(domain)
+    try:
+        domain = domain_from_env()
+    except ValueError as err:  # one line, no traceback
+        print(f"[demo] {err}", file=sys.stderr, flush=True)
+        return 2
     print(
         f"[demo] ROS_DOMAIN_ID={domain}, discovery {os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}; "
         f"report under {args.out}",
@@ -364,6 +367,19 @@ def main(argv: list[str] | None = None) -> int:
     node.destroy_node()
     rclpy.try_shutdown()
     return code
+
+
+def domain_from_env() -> int:
+    """ROS_DOMAIN_ID of the environment (unset or empty: 0), configured for this process and its
+    children; ValueError unless an integer in 0..101 (ROS's advice: on Linux larger ids may clash
+    with ephemeral ports)."""
+    text = os.environ.get("ROS_DOMAIN_ID", "").strip() or "0"
+    try:
+        domain = int(text)
+    except ValueError:
+        raise ValueError(f"ROS_DOMAIN_ID must be an integer in 0..101, got {text!r}") from None
+    rosenv.configure(domain)
+    return domain
 
 
 def spin_until(executor, done, seconds: float) -> bool:
