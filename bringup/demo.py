@@ -223,7 +223,11 @@ def run_task(
     result_future = handle.get_result_async()
     while not result_future.done():
         executor.spin_once(timeout_sec=0.05)
-        supervisor.check_alive()
+        try:
+            supervisor.check_alive()
+        except NodeDied:
+            handle.cancel_goal_async()  # the executive, if it lives, stops the controller and the robot
+            raise
         if time.monotonic() - t0 > timeout:
             handle.cancel_goal_async()
             raise GoalTimeout(f"{task}: no result within {timeout:.0f} s", history)
@@ -312,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
     recorder = Recorder(node)
     truth = Truth(node)
     summary: dict[str, dict] = {}
-    code = 0
+    code, stop = 0, False
     for task in tasks:
         specs = node_specs(task, args.seed, args.rtf, args.gui, overrides)
         missing = [s.name for s in specs if not available(s)]
@@ -349,13 +353,17 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt:
             print("[demo] interrupted", flush=True)
             code = 130
-        except (NodeDied, TimeoutError, RuntimeError) as err:
+        except NodeDied as err:  # a fault of the graph: no further task
+            print(f"[demo] {task}: FAILED: {err}", file=sys.stderr, flush=True)
+            code = 1
+            stop = True
+        except (TimeoutError, RuntimeError) as err:
             print(f"[demo] {task}: FAILED: {err}", file=sys.stderr, flush=True)
             code = 1
         finally:
             codes = supervisor.stop_all()
             print(f"[demo] stopped: {codes}", flush=True)
-        if code == 130:
+        if code == 130 or stop:
             break
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
