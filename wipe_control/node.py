@@ -139,6 +139,10 @@ class ControlNode(Node):
         self.timer = self.create_timer(1.0 / rate, self.tick, clock=self.steady)
         self.get_logger().info(f"wipe_control ready: /control/execute, loop {rate:.0f} Hz")
 
+    def destroy_node(self):
+        self.server.destroy()  # rclpy's destroy_node leaves an action server in the graph
+        return super().destroy_node()
+
     def _read_parameters(self) -> None:
         """The settings and the controller's config from the parameters (a goal takes them at its start)."""
         self.settings, self.config = (params.read(self, c) for c in CONFIGS)

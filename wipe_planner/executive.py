@@ -100,6 +100,10 @@ class Executive(Node):
     def _read_parameters(self) -> None:
         self.settings, self.rules = (params.read(self, c) for c in CONFIGS)
 
+    def destroy_node(self):
+        self._server.destroy()  # rclpy's destroy_node leaves an action server in the graph
+        return super().destroy_node()
+
     # ---- inputs -------------------------------------------------------------------------------
 
     def _on_mask(self, msg: Image) -> None:

@@ -44,13 +44,13 @@ import re
 import sys
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Point, Pose, Twist, Vector3, WrenchStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -62,50 +62,94 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
+from wipe_ros import params
 from wipe_ros.convert import xyz_to_cloud, yaw_to_quaternion
 from wipe_ros2cli import shutdown
 from wipe_sim import robot
-from wipe_sim.dirt import DirtParams
-from wipe_sim.world import CameraParams, LidarParams, PhysicsParams, Scene, TruthTally, World
+from wipe_sim.dirt import DirtParams, check_task
+from wipe_sim.world import TABLE_POSE, TABLE_SIZE, CameraParams, LidarParams, PhysicsParams, Scene, TruthTally, World
 
-PARAMETERS = {
-    # name: (default, description)
-    "real_time_factor": (1.0, "simulated seconds per wall second; <= 0: as fast as the machine allows"),
-    "physics_rate": (240.0, "physics steps per simulated second (Hz)"),
-    "state_rate": (120.0, "rate of /joint_states, /odom and /wiper/wrench (Hz, sim time)"),
-    "clock_rate": (
-        120.0,
-        "rate of /clock (Hz, sim time; 0: every physics step). Every node on sim time "
-        "deserializes each one: at 240 Hz that cost an idle Python node ~14 % of a core",
-    ),
-    "camera_rate": (5.0, "rate of the RGB-D images and camera_info (Hz, sim time; 0: off)"),
-    "lidar_rate": (5.0, "rate of /lidar/points (Hz, sim time; 0: off)"),
-    "dirt_truth_rate": (2.0, "rate of /sim/dirt_truth (Hz, sim time; 0: off)"),
-    "gui": (False, "open the PyBullet GUI (needs a display)"),
-    "task": ("crumbs", "dirt of the scene: crumbs | spills"),
-    "seed": (0, "seed of the random scene parts (chair poses, dirt, absorption)"),
-    "table_pose": ([0.6, -0.5, 0.75, 0.0], "table frame in the world: x, y, z of the top (m), yaw (rad)"),
-    "table_size": ([1.0, 1.0], "table width and depth (m)"),
-    "chairs": ([0.0], "chair poses x, y, yaw (world; 3 numbers per chair); [0.0] or []: two random chairs"),
-    "bin_xy": ([0.0], "bin centre x, y (world); [0.0] or []: beside the table's +y edge"),
-    "n_particles": (0, "number of dirt particles; 0: the task's default (300 crumbs, 250 spill particles)"),
-    "boxes": ([0.0], "extra box obstacles on the floor, 6 numbers each: cx, cy, sx, sy, sz, yaw (world); [0.0]: none"),
-    "base_start": ([0.0, 0.0, 0.0], "initial base pose x, y, yaw (world)"),
-    "camera_width": (160, "image width (px); 160x120 renders in ~15 ms, 320x240 in ~60 ms (benchmarks/bench_world.py)"),
-    "camera_height": (120, "image height (px)"),
-    "camera_vfov": (45.0, "vertical field of view (deg)"),
-    "lidar_azimuth_rays": (225, "LiDAR rays per beam"),
-    "lidar_fov": (240.0, "LiDAR horizontal field of view (deg)"),
-    "lidar_elevations": ([-8.0, -4.0, 0.0, 4.0, 8.0, 12.0, 16.0, 20.0], "LiDAR beam elevations (deg)"),
-    "pad_stiffness": (750.0, "pad contact stiffness per contact point (N/m; a flat pad has 4: ~3000 N/m in all)"),
-    "pad_damping": (60.0, "pad contact damping per contact point (N s/m)"),
-    "spill_absorption_rate": (2.0, "lambda: absorption rate of a spill particle touching the pad (1/s)"),
-    "command_timeout": (
-        0.1,
-        "brake the base (hold the arm) when no /cmd_vel (/arm/joint_commands) came for this long "
-        "(s of both sim and wall time; 0: never); wipe_control streams both at /clock's rate, 120 Hz",
-    ),
-}
+
+@dataclass(frozen=True)
+class SimSettings:
+    """The sim node's parameters. Rates and the real-time factor apply at once, the scene's from
+    the next /sim/reset; the world's sensors and physics are built at start (STATIC)."""
+
+    real_time_factor: float = 1.0
+    """Simulated seconds per wall second; <= 0: as fast as the machine allows."""
+    physics_rate: float = PhysicsParams.hz
+    """Physics steps per simulated second (Hz)."""
+    state_rate: float = 120.0
+    """Rate of /joint_states, /odom and /wiper/wrench (Hz, sim time)."""
+    clock_rate: float = 120.0
+    """Rate of /clock (Hz, sim time; 0: every physics step): every node on sim time deserializes each one."""
+    camera_rate: float = 5.0
+    """Rate of the RGB-D images and camera_info (Hz, sim time; 0: off)."""
+    lidar_rate: float = 5.0
+    """Rate of /lidar/points (Hz, sim time; 0: off)."""
+    dirt_truth_rate: float = 2.0
+    """Rate of /sim/dirt_truth (Hz, sim time; 0: off)."""
+    gui: bool = False
+    """Open the PyBullet GUI (needs a display)."""
+    task: str = "crumbs"
+    """Dirt of the scene: crumbs | spills."""
+    seed: int = 0
+    """Seed of the random scene parts (chair poses, dirt, absorption)."""
+    table_pose: tuple[float, float, float, float] = TABLE_POSE
+    """Table frame in the world: x, y, z of the top (m), yaw (rad)."""
+    table_size: tuple[float, float] = TABLE_SIZE
+    """Table width and depth (m)."""
+    chairs: tuple[float, ...] = (0.0,)
+    """Chair poses x, y, yaw (world; 3 numbers per chair); [0.0] or []: two random chairs."""
+    bin_xy: tuple[float, ...] = (0.0,)
+    """Bin centre x, y (world); [0.0] or []: beside the table's +y edge."""
+    n_particles: int = 0
+    """Number of dirt particles; 0: the task's default (300 crumbs, 250 spill particles)."""
+    boxes: tuple[float, ...] = (0.0,)
+    """Extra box obstacles on the floor, 6 numbers each: cx, cy, sx, sy, sz, yaw (world); [0.0]: none."""
+    base_start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Initial base pose x, y, yaw (world)."""
+    camera_width: int = 160
+    """Image width (px); 160x120 renders in ~15 ms, 320x240 in ~60 ms (benchmarks/bench_world.py)."""
+    camera_height: int = 120
+    """Image height (px)."""
+    camera_vfov: float = CameraParams.vfov_deg
+    """Vertical field of view (deg)."""
+    lidar_azimuth_rays: int = LidarParams.n_azimuth
+    """LiDAR rays per beam."""
+    lidar_fov: float = LidarParams.fov_deg
+    """LiDAR horizontal field of view (deg)."""
+    lidar_elevations: tuple[float, ...] = LidarParams.elevations_deg
+    """LiDAR beam elevations (deg)."""
+    pad_stiffness: float = PhysicsParams.pad_stiffness
+    """Pad contact stiffness per contact point (N/m; a flat pad has 4: ~3000 N/m in all)."""
+    pad_damping: float = PhysicsParams.pad_damping
+    """Pad contact damping per contact point (N s/m)."""
+    spill_absorption_rate: float = DirtParams.lam
+    """λ: absorption rate of a spill particle touching the pad (1/s)."""
+    command_timeout: float = 0.1
+    """Brake the base (hold the arm) when no /cmd_vel (/arm/joint_commands) came for this long
+    (s of both sim and wall time; 0: never)."""
+
+    def __post_init__(self):
+        check_task(self.task)
+
+
+#: The node's parameters (``python -m wipe_ros.params wipe_sim.node``).
+CONFIGS = (SimSettings(),)
+STATIC = (
+    "physics_rate",
+    "gui",
+    "camera_width",
+    "camera_height",
+    "camera_vfov",
+    "lidar_azimuth_rays",
+    "lidar_fov",
+    "lidar_elevations",
+    "pad_stiffness",
+    "pad_damping",
+    "spill_absorption_rate",
+)
 
 COMMAND_TOPICS = ("/cmd_vel", "/arm/joint_commands")
 
@@ -195,8 +239,9 @@ def _optional_tuple(values, size: int, what: str):
 class SimNode(Node):
     def __init__(self) -> None:
         super().__init__("wipe_sim")
-        for name, (default, description) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=description))
+        params.declare(self, *CONFIGS)
+        self._read_parameters()
+        params.watch(self, CONFIGS, self._read_parameters, static=STATIC)
         if self.get_parameter("use_sim_time").value:
             self.get_logger().warning("use_sim_time ignored: this node publishes /clock and runs on wall time")
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
@@ -225,57 +270,57 @@ class SimNode(Node):
         self.create_service(Trigger, "/sim/reset", self._on_reset)
         self.publish_obstacles()
         self.get_logger().info(
-            f"wipe_sim ready: task {self.p('task')}, seed {self.p('seed')}, "
-            f"{len(self.world.dirt)} particles, real-time factor {self.p('real_time_factor')}"
+            f"wipe_sim ready: task {self.settings.task}, seed {self.settings.seed}, "
+            f"{len(self.world.dirt)} particles, real-time factor {self.settings.real_time_factor}"
         )
 
-    def p(self, name: str):
-        return self.get_parameter(name).value
+    def _read_parameters(self) -> None:
+        self.settings = params.read(self, CONFIGS[0])
 
     def _first_due(self, t: float) -> dict[str, float]:
         """First publication times: LiDAR and truth half a camera period after the camera, so
         the slow outputs never fall into one physics step (the state stream stays regular)."""
-        offset = 0.5 / self.p("camera_rate") if self.p("camera_rate") > 0 else 0.0
+        offset = 0.5 / self.settings.camera_rate if self.settings.camera_rate > 0 else 0.0
         return {"state": t, "camera": t, "lidar": t + offset, "truth": t + 0.5 * offset, "clock": t}
 
     def now_sim(self) -> float:
         return self.t_offset + self.world.time
 
     def _scene(self) -> Scene:
-        n = int(self.p("n_particles"))
+        n = int(self.settings.n_particles)
         if n < 0:
             raise ValueError(f"n_particles must be >= 0, got {n}")
-        bin_xy = _optional_tuple(self.p("bin_xy"), 2, "bin_xy")
+        bin_xy = _optional_tuple(self.settings.bin_xy, 2, "bin_xy")
         return Scene(
-            task=self.p("task"),
-            seed=int(self.p("seed")),
-            table_pose=tuple(self.p("table_pose")),
-            table_size=tuple(self.p("table_size")),
-            chairs=_optional_tuple(self.p("chairs"), 3, "chairs"),
+            task=self.settings.task,
+            seed=int(self.settings.seed),
+            table_pose=tuple(self.settings.table_pose),
+            table_size=tuple(self.settings.table_size),
+            chairs=_optional_tuple(self.settings.chairs, 3, "chairs"),
             bin_xy=None if bin_xy is None else bin_xy[0],
             n_particles=n or None,
-            boxes=_optional_tuple(self.p("boxes"), 6, "boxes") or (),
-            base_start=tuple(self.p("base_start")),
+            boxes=_optional_tuple(self.settings.boxes, 6, "boxes") or (),
+            base_start=tuple(self.settings.base_start),
         )
 
     def _build_world(self) -> World:
         camera = CameraParams(
-            width=int(self.p("camera_width")),
-            height=int(self.p("camera_height")),
-            vfov_deg=float(self.p("camera_vfov")),
+            width=int(self.settings.camera_width),
+            height=int(self.settings.camera_height),
+            vfov_deg=float(self.settings.camera_vfov),
         )
         lidar = LidarParams(
-            n_azimuth=int(self.p("lidar_azimuth_rays")),
-            fov_deg=float(self.p("lidar_fov")),
-            elevations_deg=tuple(self.p("lidar_elevations")),
+            n_azimuth=int(self.settings.lidar_azimuth_rays),
+            fov_deg=float(self.settings.lidar_fov),
+            elevations_deg=tuple(self.settings.lidar_elevations),
         )
         physics = PhysicsParams(
-            hz=float(self.p("physics_rate")),
-            pad_stiffness=float(self.p("pad_stiffness")),
-            pad_damping=float(self.p("pad_damping")),
+            hz=float(self.settings.physics_rate),
+            pad_stiffness=float(self.settings.pad_stiffness),
+            pad_damping=float(self.settings.pad_damping),
         )
-        dirt = DirtParams(lam=float(self.p("spill_absorption_rate")))
-        gui = bool(self.p("gui"))
+        dirt = DirtParams(lam=float(self.settings.spill_absorption_rate))
+        gui = bool(self.settings.gui)
         if gui and not os.environ.get("DISPLAY"):
             self.get_logger().warning("gui requested but DISPLAY is not set: running headless")
             gui = False
@@ -329,7 +374,7 @@ class SimNode(Node):
 
     def _stop_stale(self) -> None:
         """Brake the base (hold the arm) once its commands are ``command_timeout`` old in sim and wall time."""
-        timeout = self.p("command_timeout")
+        timeout = self.settings.command_timeout
         if timeout <= 0:
             return
         t, wall = self.now_sim(), time.monotonic()
@@ -375,7 +420,7 @@ class SimNode(Node):
             self.tally.update(self.world, self.now_sim())
         t = self.now_sim()
         stamp = to_stamp(t)
-        rate = self.p("clock_rate")
+        rate = self.settings.clock_rate
         if rate <= 0 or t + 1e-9 >= self._due["clock"]:
             self._due["clock"] = max(self._due["clock"] + 1.0 / rate, t) if rate > 0 else t
             self.clock_pub.publish(Clock(clock=stamp))
@@ -386,7 +431,7 @@ class SimNode(Node):
             ("lidar", "lidar_rate"),
             ("truth", "dirt_truth_rate"),
         ):
-            rate = self.p(rate_param)
+            rate = getattr(self.settings, rate_param)
             if rate > 0 and t + 1e-9 >= self._due[key]:
                 self._due[key] = max(self._due[key] + 1.0 / rate, t)
                 due.append(key)
@@ -514,7 +559,7 @@ def _step_loop(node: SimNode, stop: threading.Event, failure: list) -> None:
             # burst of steps this thread would take it straight back, so commands queued up and were
             # applied in bunches (the controller's loop then runs open for tens of ms).
             time.sleep(0)
-            rtf = node.p("real_time_factor")
+            rtf = node.settings.real_time_factor
             if rtf <= 0:
                 continue
             next_wall += node.world.dt / rtf

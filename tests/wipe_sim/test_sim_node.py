@@ -8,12 +8,10 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 import rclpy
-import yaml
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
 from peers import interrupt
@@ -309,9 +307,10 @@ def test_reset_rebuilds_the_scene_and_refuses_a_bad_one(sim):
     assert sim.set_param("task", "spills").results[0].successful
     result = sim.call(Trigger, "/sim/reset", Trigger.Request())
     assert result.success and "spills" in result.message
-    assert sim.set_param("task", "soup").results[0].successful
+    soup = sim.set_param("task", "soup").results[0]  # refused where it enters, with the reason
+    assert not soup.successful and "unknown task" in soup.reason, soup.reason
     result = sim.call(Trigger, "/sim/reset", Trigger.Request())
-    assert not result.success and "unknown task" in result.message
+    assert result.success and "spills" in result.message  # the refused value never applied
     clock = sim.sim_time()
     assert sim.spin(5.0, until=lambda: sim.sim_time() > clock + 0.2)
 
@@ -322,16 +321,6 @@ def test_sigint_stops_it_cleanly(sim):
     rc = sim.proc.wait(timeout=20)
     text = sim.log.read_text()
     assert rc == 0 and "Traceback" not in text, f"exit code {rc}:\n{text[-3000:]}"
-
-
-def test_the_bringup_parameter_file_matches_the_node():
-    from wipe_sim.node import PARAMETERS
-
-    path = Path(__file__).resolve().parents[2] / "bringup" / "params" / "wipe_sim.yaml"
-    params = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
-    assert set(params) == set(PARAMETERS)
-    for name, value in params.items():
-        assert type(value) is type(PARAMETERS[name][0]) and value == PARAMETERS[name][0], name
 
 
 def test_command_conversions_replace_named_joints_and_refuse_mismatches():
