@@ -71,3 +71,9 @@ def test_a_live_change_is_checked_by_the_config_and_applied():
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def test_docs_parameters_md_is_current():
+    """docs/parameters.md is what `python -m wipe_ros.params --all` prints today."""
+    current = (PARAMS.parents[1] / "docs" / "parameters.md").read_text()
+    assert current == params.document(), "run: python -m wipe_ros.params --all > docs/parameters.md"
