@@ -162,6 +162,8 @@ class WholeBodyKinematics:
         lower, upper = self.model.lowerPositionLimit[self.idx_q], self.model.upperPositionLimit[self.idx_q]
         bounded = ~self.continuous & (lower < upper) & (upper - lower < 1e10)
         self.position_limits = (np.where(bounded, lower, -np.inf), np.where(bounded, upper, np.inf))
+        velocity = self.model.velocityLimit[self.idx_v]
+        self.velocity_limits = np.where(velocity > 0, velocity, np.inf)  # (10,) rad/s or m/s; 0 in a URDF: none
 
     def q(self, x: np.ndarray) -> np.ndarray:
         """Pinocchio configuration for state x (10,)."""
@@ -348,6 +350,7 @@ class WipeController:
             kinematics.position_limits[0][ARM] + 1e-9,
             kinematics.position_limits[1][ARM] - 1e-9,
         )
+        self.qd_max = kinematics.velocity_limits[ARM]
         self._start: tuple[float, np.ndarray] | None = None  # (t, arm minus plan) at the first tick
         self._base_error: np.ndarray | None = None  # low-passed base pose error (x, y, yaw)
         hx, hy = config.pad_half_size
@@ -556,7 +559,8 @@ class WipeController:
 
     def _blend_start(self, t, x, x_ref, x_cmd, qd_arm):
         """The arm's command with the start's difference from the plan faded out over
-        ``start_blend`` (s), clipped to the joint limits (goals may touch a limit within 1e-6)."""
+        ``start_blend`` (s), clipped to the joint limits (goals may touch a limit within 1e-6), its
+        velocity to the URDF's."""
         if self._start is None:
             self._start = (t, x[ARM] - x_ref[ARM])
         t_start, gap = self._start
@@ -565,7 +569,7 @@ class WipeController:
             phase = np.pi * (t - t_start) / blend
             x_cmd[ARM] += gap * 0.5 * (1 + np.cos(phase))
             qd_arm = qd_arm - gap * 0.5 * np.pi / blend * np.sin(phase)
-        return np.clip(x_cmd[ARM], self.q_lower, self.q_upper), qd_arm
+        return np.clip(x_cmd[ARM], self.q_lower, self.q_upper), np.clip(qd_arm, -self.qd_max, self.qd_max)
 
     def hold(self, x: np.ndarray, lift: float) -> np.ndarray:
         """Arm positions that hold the measured arm still, the pad raised ``lift`` metres along the

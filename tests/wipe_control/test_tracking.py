@@ -516,3 +516,18 @@ def test_the_levelling_fades_out_when_it_drives_a_joint_to_its_limit(kin):
     np.testing.assert_allclose(out.q_arm, q, atol=1e-5)  # faded out: the plan's posture
     _, R_plan = kin.pose(states[0])
     np.testing.assert_allclose(kin.pose(np.r_[states[0, :3], out.q_arm])[1], R_plan, atol=1e-5)
+
+
+def test_arm_velocity_commands_stay_within_the_urdf_limits(kin):
+    """A plan that turns joint 1 by 1 rad in 0.2 s (5 rad/s, its URDF limit 1.48 rad/s): the
+    commanded velocity is clipped to the limit (a driver refuses or clamps anything beyond)."""
+    times = np.array([0.0, 0.2, 2.0])
+    states = np.tile(np.concatenate([[0.5, 0.1, 0.2], ARM_Q]), (3, 1))
+    states[1:, 3] += 1.0
+    goal = validate_goal(list(STATE_JOINTS), times, states, None, (1.9, 2.0), 10.0, 25.0, kin.position_limits)
+    ctrl = WipeController(kin, goal, ControllerConfig(interpolation="linear", start_blend=0.0), ("s",))
+    ctrl.safety.watchdog.feed("s", 0.0)
+    out = ctrl.step(0.1, 0.004, states[0], 0.0, 0.0)
+    limit = kin.velocity_limits[3:]
+    assert np.all(np.abs(out.qd_arm) <= limit + 1e-12)
+    assert out.qd_arm[0] == pytest.approx(limit[0])  # the plan's 5 rad/s, clipped
