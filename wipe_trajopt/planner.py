@@ -550,12 +550,12 @@ class Planner:
             or "ok"
         )
         return PlanResult(
-            ok,
-            msg,
-            ref.times,
-            X,
-            U,
-            ref.contact_window,
+            success=ok,
+            message=msg,
+            times=ref.times,
+            states=X,
+            controls=U,
+            contact_window=ref.contact_window,
             max_violation=violation,
             contact_error=contact_error,
             iterations=iters,
