@@ -34,7 +34,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from wipe_control.safety import STATE_JOINTS, validate_goal
 from wipe_control.tracking import ControllerConfig, WholeBodyKinematics, WipeController
 from wipe_msgs.action import ExecuteTrajectory
-from wipe_ros2cli import rosenv
+from wipe_ros import rosenv
 from wipe_sim.robot import HOME_ARM_Q, urdf_path
 
 X0 = np.r_[0.0, 0.0, 0.0, HOME_ARM_Q]

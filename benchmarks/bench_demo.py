@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from wipe_ros2cli import rosenv  # noqa: E402
+from wipe_ros import rosenv  # noqa: E402
 
 rosenv.configure(rosenv.pick_domain_id())
 

@@ -23,7 +23,7 @@ from sensor_msgs.msg import Image
 from wipe_msgs.srv import PlanWipe
 from wipe_planner.policy import POLICY_DIR, TASKS, load_policy
 from wipe_planner.selection import SelectionParams
-from wipe_ros2cli import rosenv
+from wipe_ros import rosenv
 from wipe_sim.env import inflate, observe
 from wipe_sim.scenes import sample_mix
 from wipe_sim.sde import SDEParams

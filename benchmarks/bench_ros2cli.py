@@ -9,7 +9,7 @@ Fast DDS announcement period by design).
 
 Twice: with Fast DDS's default participant announcements (every 3 s: a running publisher answers
 a new participant only then, so discovery takes 0..3 s), and with every process loading
-wipe_ros2cli/fastdds_discovery.xml (every 0.5 s).
+wipe_ros/fastdds_discovery.xml (every 0.5 s).
 
     python benchmarks/bench_ros2cli.py [--runs 10]
 """
@@ -25,8 +25,8 @@ import sys
 import time
 from pathlib import Path
 
-from wipe_ros2cli import rosenv
-from wipe_ros2cli.graph import DISCOVERY_PROFILE
+from wipe_ros import rosenv
+from wipe_ros.rosenv import DISCOVERY_PROFILE
 
 ROS2 = str(Path(sys.executable).with_name("ros2"))
 PUBLISHER = """

@@ -68,7 +68,7 @@ def node_figures(seconds: float) -> list[tuple[str, float, str]]:
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 
-    from wipe_ros2cli import rosenv
+    from wipe_ros import rosenv
 
     rosenv.configure(rosenv.pick_domain_id())
     rows = []

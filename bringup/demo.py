@@ -21,7 +21,7 @@ from pathlib import Path
 
 from bringup.supervisor import PARAMS_DIR, REPO, GraphProbe, NodeDied, NodeSpec, Supervisor
 from bringup.truth import Truth, cleaned, verdict
-from wipe_ros2cli import rosenv
+from wipe_ros import rosenv
 
 
 def node_specs(task: str, seed: int, rtf: float, gui: bool, overrides: dict[str, dict]) -> list[NodeSpec]:

@@ -14,6 +14,6 @@ cat >> "$activate" <<ACT
 $marker
 export AMENT_PREFIX_PATH="$venv\${AMENT_PREFIX_PATH:+:\$AMENT_PREFIX_PATH}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="\${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
-export FASTRTPS_DEFAULT_PROFILES_FILE="\${FASTRTPS_DEFAULT_PROFILES_FILE:-$(cd "$venv/.." && pwd)/wipe_ros2cli/fastdds_discovery.xml}"
+export FASTRTPS_DEFAULT_PROFILES_FILE="\${FASTRTPS_DEFAULT_PROFILES_FILE:-$(cd "$venv/.." && pwd)/wipe_ros/fastdds_discovery.xml}"
 $end
 ACT

@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from wipe_ros2cli import rosenv
+from wipe_ros import rosenv
 
 REPO = Path(__file__).resolve().parent.parent
 PARAMS_DIR = REPO / "bringup" / "params"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from wipe_ros2cli import rosenv
+from wipe_ros import rosenv
 
 # With --import-mode=importlib (see pyproject.toml) a test folder is not put on sys.path; its helper
 # modules (tests/wipe_control/wipe_plans.py, ...) are imported by their plain names, so add them.
@@ -45,7 +45,7 @@ def start_node():
     """``start_node(module, merge_output=False, **params)``: the node ``python -m module`` as a process
     with the tests' ROS domain and localhost-only discovery, ``use_sim_time`` off unless given; text pipes (stderr into
     stdout with ``merge_output``). The caller stops it; any still running at the session's end are killed."""
-    from wipe_ros2cli.rosenv import child_env
+    from wipe_ros.rosenv import child_env
 
     started: list[subprocess.Popen] = []
 

@@ -42,9 +42,8 @@ from wipe_control.tracking import (
     WipeController,
 )
 from wipe_msgs.action import ExecuteTrajectory
-from wipe_ros import params
+from wipe_ros import params, shutdown
 from wipe_ros.convert import yaw_from_quaternion
-from wipe_ros2cli import shutdown
 
 STREAMS = ("/joint_states", "base pose (/odom)", "/wiper/wrench")
 

@@ -43,9 +43,8 @@ from wipe_msgs.msg import ObstacleArray, ObstacleBox
 from wipe_perception import dirt_mask as dm
 from wipe_perception import obstacle_map as om
 from wipe_perception import obstacles as ob
-from wipe_ros import params
+from wipe_ros import params, shutdown
 from wipe_ros.convert import cloud_to_xyz, mask_to_image, xyz_to_cloud
-from wipe_ros2cli import shutdown
 from wipe_sim import robot
 
 # Dirt colours of the simulated world (wipe_sim.dirt.DirtParams), OpenCV 8-bit HSV: crumbs are
@@ -450,7 +449,7 @@ class PerceptionNode(Node):
 
 
 def main(args=None) -> None:
-    # Signals are handled by wipe_ros2cli.shutdown, not by rclpy: under load rclpy's own SIGTERM
+    # Signals are handled by wipe_ros.shutdown, not by rclpy: under load rclpy's own SIGTERM
     # handler now and then left this node spinning (seen in tests/wipe_perception/test_perception_node.py).
     shutdown.run_node(PerceptionNode, args)
 

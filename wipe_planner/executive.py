@@ -27,11 +27,10 @@ from wipe_msgs.action import ExecuteTrajectory, WipeTable
 from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
 from wipe_planner import loop, mission
-from wipe_ros import params
+from wipe_ros import params, shutdown
+from wipe_ros.action_client import LockedActionClient
 from wipe_ros.convert import mask_from_image, mask_to_image
-from wipe_ros2cli import shutdown
-from wipe_ros2cli.action_client import LockedActionClient
-from wipe_ros2cli.executors import HandOffExecutor
+from wipe_ros.executors import HandOffExecutor
 from wipe_sim.baselines import GreedyBaseline
 from wipe_sim.sde import SDEParams
 
@@ -81,7 +80,7 @@ class Executive(Node):
         self._plan = self.create_client(PlanWipe, "/planner/plan_wipe", callback_group=self._cb)
         self._trajopt = self.create_client(PlanTrajectory, "/trajopt/plan", callback_group=self._cb)
         # Goals are sent from the /wipe_table thread while the executor spins: rclpy's plain client can
-        # then drop the goal response (see wipe_ros2cli.action_client).
+        # then drop the goal response (see wipe_ros.action_client).
         self._execute = LockedActionClient(self, ExecuteTrajectory, "/control/execute", callback_group=self._cb)
         self._clear_map = self.create_client(Trigger, "/perception/clear_map", callback_group=self._cb)
         self._busy = threading.Lock()

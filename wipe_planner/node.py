@@ -42,9 +42,8 @@ from wipe_planner.bin_push import BinParams, CostToGo, cost_to_go, next_push
 from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, cut_at_edge, load_policy, swept_outline, wipe_test
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
-from wipe_ros import params
+from wipe_ros import params, shutdown
 from wipe_ros.convert import mask_from_image
-from wipe_ros2cli import shutdown
 from wipe_sim.env import inflate
 from wipe_sim.robot import urdf_path
 from wipe_trajopt.kinematics import JOINT_NAMES

@@ -26,7 +26,8 @@ from rclpy.validate_full_topic_name import validate_full_topic_name
 from .errors import CliError, check_interrupt, pause
 
 POLL_S = 0.01  # graph queries read a local cache: polling them this often costs nothing
-DISCOVERY_PROFILE = Path(__file__).with_name("fastdds_discovery.xml")
+from wipe_ros.rosenv import DISCOVERY_PROFILE  # noqa: E402
+
 # A listing is complete after FULL_S (one participant announcement period, plus margin: 3 s by
 # default, 0.5 s when this environment loads DISCOVERY_PROFILE, taken to be the graph's setting),
 # once the graph has been quiet for QUIET_S and no endpoint's node is unknown; a lookup of one

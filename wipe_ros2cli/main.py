@@ -26,7 +26,8 @@ import importlib
 import os
 import sys
 
-from . import rosenv
+from wipe_ros import rosenv
+
 from .errors import CliError, catch_interrupts
 
 TRUNCATE_LENGTH = 128  # message.TRUNCATE_LENGTH, repeated so `--help` imports no ROS module

@@ -62,9 +62,8 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
-from wipe_ros import params
+from wipe_ros import params, shutdown
 from wipe_ros.convert import xyz_to_cloud, yaw_to_quaternion
-from wipe_ros2cli import shutdown
 from wipe_sim import robot
 from wipe_sim.dirt import DirtParams, check_task
 from wipe_sim.world import TABLE_POSE, TABLE_SIZE, CameraParams, LidarParams, PhysicsParams, Scene, TruthTally, World

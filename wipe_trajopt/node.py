@@ -29,8 +29,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from wipe_msgs.msg import ObstacleArray
 from wipe_msgs.srv import PlanTrajectory
-from wipe_ros import params
-from wipe_ros2cli import shutdown
+from wipe_ros import params, shutdown
 
 from . import validate
 from .kinematics import JOINT_NAMES

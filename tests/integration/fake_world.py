@@ -17,7 +17,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from wipe_msgs.action import ExecuteTrajectory, WipeTable
 from wipe_msgs.msg import WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
-from wipe_ros2cli import rosenv
+from wipe_ros import rosenv
 
 
 def start_executive() -> subprocess.Popen:

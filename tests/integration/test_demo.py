@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from wipe_ros2cli import rosenv
+from wipe_ros import rosenv
 
 
 @pytest.mark.slow

@@ -17,7 +17,7 @@ from rclpy.action import ActionClient  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 
 from wipe_msgs.action import WipeTable  # noqa: E402
-from wipe_ros2cli import rosenv  # noqa: E402
+from wipe_ros import rosenv  # noqa: E402
 
 
 def test_a_controller_killed_mid_wipe_aborts_the_goal_naming_it():

@@ -30,7 +30,7 @@ from wipe_plans import CONTACT, ik_wipe_plan
 from wipe_control.safety import STATE_JOINTS
 from wipe_control.tracking import ControllerConfig, WholeBodyKinematics
 from wipe_msgs.action import ExecuteTrajectory
-from wipe_ros2cli.rosenv import child_env
+from wipe_ros.rosenv import child_env
 from wipe_sim import robot
 
 

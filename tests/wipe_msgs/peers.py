@@ -11,7 +11,7 @@ import threading
 from contextlib import contextmanager
 from pathlib import Path
 
-from wipe_ros2cli.rosenv import child_env
+from wipe_ros.rosenv import child_env
 
 
 def spin(node) -> None:
@@ -34,7 +34,7 @@ def spin(node) -> None:
 def fast_discovery_env() -> dict:
     """child_env() with the project's Fast DDS profile (announcements every 0.5 s, not 3 s), so a
     freshly started process finds the others in well under a second."""
-    from wipe_ros2cli.graph import DISCOVERY_PROFILE
+    from wipe_ros.rosenv import DISCOVERY_PROFILE
 
     return child_env(FASTRTPS_DEFAULT_PROFILES_FILE=str(DISCOVERY_PROFILE))
 

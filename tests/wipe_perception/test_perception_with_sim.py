@@ -20,7 +20,7 @@ from sensor_msgs.msg import Image  # noqa: E402
 from wipe_msgs.msg import ObstacleArray  # noqa: E402
 from wipe_perception import dirt_mask as dm  # noqa: E402
 from wipe_perception.node import image_to_array  # noqa: E402
-from wipe_ros2cli import rosenv  # noqa: E402
+from wipe_ros import rosenv  # noqa: E402
 from wipe_sim.world import Scene, World  # noqa: E402
 
 SEED, TASK = 1, "spills"  # (seed 3 is the occluded-chair case of benchmarks/bench_perception.py)

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from wipe_ros2cli.rosenv import child_env
+from wipe_ros.rosenv import child_env
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "wipe_msgs"))
 from peers import fast_discovery_env, node_process  # noqa: E402

@@ -26,7 +26,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from wipe_msgs.msg import ObstacleArray
-from wipe_ros2cli import rosenv
+from wipe_ros import rosenv
 from wipe_sim import robot
 
 TOPICS = {

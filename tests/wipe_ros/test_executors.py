@@ -11,7 +11,7 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.callback_groups import ReentrantCallbackGroup  # noqa: E402
 from std_msgs.msg import Int32  # noqa: E402
 
-from wipe_ros2cli.executors import HandOffExecutor  # noqa: E402
+from wipe_ros.executors import HandOffExecutor  # noqa: E402
 
 
 def test_callbacks_run_while_another_one_blocks_and_none_is_lost():

@@ -13,7 +13,7 @@ from rclpy.action import ActionClient, ActionServer  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 
 from wipe_msgs.action import ExecuteTrajectory  # noqa: E402
-from wipe_ros2cli.action_client import LockedActionClient  # noqa: E402
+from wipe_ros.action_client import LockedActionClient  # noqa: E402
 
 
 class SlowHandle:
