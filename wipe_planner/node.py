@@ -45,8 +45,8 @@ from wipe_planner.selection import SelectionParams
 from wipe_ros import params, shutdown
 from wipe_ros.convert import mask_from_image
 from wipe_sim.env import inflate
+from wipe_sim.robot import BASE_JOINT_NAMES as BASE_JOINTS
 from wipe_sim.robot import urdf_path
-from wipe_trajopt.kinematics import JOINT_NAMES
 from wipe_trajopt.node import boxes_of
 from wipe_trajopt.planner import Planner as TrajoptPlanner
 from wipe_trajopt.planner import obstacle_boxes
@@ -105,9 +105,6 @@ CONFIGS = (PlannerSettings(),)
 STATIC = ("policy_dir", "shield", "stall_tolerance", "idle_draws", "reachability", "scored_as_executed") + tuple(
     f"selection.{f.name}" for f in dataclasses.fields(SelectionParams)
 )
-
-
-BASE_JOINTS = JOINT_NAMES[:3]
 
 
 def same_boxes(boxes, others, tolerance: float = 0.05) -> bool:

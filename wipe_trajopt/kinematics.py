@@ -21,8 +21,8 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-#: The 10-D state's joints, in order (DESIGN.md).
-JOINT_NAMES = ("base_x", "base_y", "base_yaw", *(f"arm_joint_{i}" for i in range(1, 8)))
+from wipe_sim.robot import JOINT_NAMES  # noqa: F401 (the 10-D state's joints, in order: the robot's description)
+
 #: The frame at the centre of the pad's contact surface.
 TOOL_FRAME = "wiper"
 
