@@ -110,7 +110,7 @@ class PlanBudget:
     """What one plan may spend over all its base poses and outer rounds. Checked before each
     solver call, IK solve and drive step: one fatrop call runs on to its ``max_iter``."""
 
-    wall_time: float = 30.0
+    wall_time: float = 16.0
     """Wall-clock seconds."""
     iterations: int = 1500
     """Solver iterations, all calls together."""
