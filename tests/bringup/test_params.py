@@ -51,26 +51,40 @@ def test_every_yaml_key_names_a_parameter_of_its_type(node):
         assert type(value) is type(like) or (isinstance(like, float) and type(value) is int), (name, value, like)
 
 
+LIVE_CHANGE = """
+import json, rclpy
+from rclpy.parameter import Parameter
+from wipe_planner.executive import Executive
+rclpy.init()
+node = Executive()
+bad = node.set_parameters([Parameter("task", Parameter.Type.STRING, "dishes")])[0]
+task_after = node.rules.task
+ok = node.set_parameters([Parameter("criterion.tolerance_px", Parameter.Type.INTEGER, 3)])[0]
+print(json.dumps({"bad": [bad.successful, bad.reason], "task": task_after, "ok": ok.successful,
+                  "tolerance": node._rules("spills", 7).criterion.tolerance_px}))
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
 def test_a_live_change_is_checked_by_the_config_and_applied():
-    """ros2 param set on the executive: a value its Rules refuse is refused with their reason; an
-    accepted one is what the next goal uses."""
-    rclpy = pytest.importorskip("rclpy")
-    from rclpy.parameter import Parameter
+    """ros2 param set on the executive (in its own process, so that this one's rclpy is left
+    alone): a value its Rules refuse is refused with their reason; an accepted one is what the
+    next goal uses."""
+    import json
+    import subprocess
+    import sys
 
-    from wipe_planner.executive import Executive
+    from wipe_ros import rosenv
 
-    rclpy.init()
-    node = Executive()
-    try:
-        bad = node.set_parameters([Parameter("task", Parameter.Type.STRING, "dishes")])[0]
-        assert not bad.successful and "unknown task 'dishes'" in bad.reason
-        assert node.rules.task == "crumbs"
-        ok = node.set_parameters([Parameter("criterion.tolerance_px", Parameter.Type.INTEGER, 3)])[0]
-        assert ok.successful and node.rules.criterion.tolerance_px == 3
-        assert node._rules("spills", 7).criterion.tolerance_px == 3
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    out = subprocess.run(
+        [sys.executable, "-c", LIVE_CHANGE], env=rosenv.child_env(), capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["bad"][0] is False and "unknown task 'dishes'" in got["bad"][1]
+    assert got["task"] == "crumbs"
+    assert got["ok"] is True and got["tolerance"] == 3
 
 
 def test_docs_parameters_md_is_current():
