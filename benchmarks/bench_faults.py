@@ -363,12 +363,13 @@ class Ros:
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = MultiThreadedExecutor(num_threads=3, context=self.context)
         self.executor.add_node(self.node)
+        self.stopping = threading.Event()
         self.thread = threading.Thread(target=self.spin, daemon=True)
         self.thread.start()
 
     def spin(self) -> None:
-        """Spin until shutdown; an error in this side's callbacks is printed, not fatal."""
-        while self.context.ok():
+        """Spin until closed; an error in this side's callbacks is printed, not fatal."""
+        while not self.stopping.is_set() and self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.1)
             except (ExternalShutdownException, ShutdownException):
@@ -389,8 +390,9 @@ class Ros:
         return self.node.get_clock().now().to_msg()
 
     def close(self) -> None:
-        self.executor.shutdown(timeout_sec=2.0)
+        self.stopping.set()
         self.thread.join(timeout=2.0)
+        self.executor.shutdown(timeout_sec=2.0)
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
 
@@ -465,6 +467,10 @@ class Interface:
     def note(self) -> str:
         """A figure for the interface's line (e.g. the largest velocity seen against its limit)."""
         return ""
+
+    def observations(self) -> list[str]:
+        """What the run saw that is no fault of the inputs but worth a line (the summary's)."""
+        return []
 
 
 class ServiceInterface(Interface):
@@ -736,7 +742,7 @@ class Execute(ActionInterface):
         return [f"the controller sent {o}" for o in out]
 
     def note(self) -> str:
-        return f"largest command / URDF velocity limit {self.worst:.2f}"
+        return f"largest command / URDF velocity limit {self.worst:.3g}"
 
     def base(self, rng) -> ExecuteTrajectory.Goal:
         k, duration = int(rng.integers(3, 12)), float(rng.uniform(0.5, 1.2))
@@ -825,6 +831,11 @@ class Execute(ActionInterface):
 
         return [times, ragged, velocities, window, force, shuffled, out_of_limits]
 
+    def call(self, case, timeout):
+        answer = super().call(case, timeout)
+        time.sleep(0.1)  # the goal's last commands are still on their way: they are this input's
+        return answer
+
     def result_timeout(self, case, timeout):
         p = case.msg.trajectory.points
         end = max((seconds_of(q.time_from_start) for q in p), default=0.0)
@@ -881,6 +892,7 @@ class TopicInterface(Interface):
 
     def setup(self) -> None:
         self.pubs = {key: self.node.create_publisher(t, topic, depth) for key, t, topic, depth in self.topics}
+        self.recent: deque[str] = deque(maxlen=5)  # the last inputs sent, oldest first
 
     def publish(self, bundle: Bundle) -> None:
         for key, _, _, _ in self.topics:
@@ -892,6 +904,7 @@ class TopicInterface(Interface):
         self.publish(bundle)
 
     def call(self, case: Case, timeout: float) -> Answer | None:
+        self.recent.append(case.text())
         self.send(case.msg)
         time.sleep(1.0 / self.rate)
         return Answer(True, "")
@@ -908,7 +921,8 @@ class SimCommands(TopicInterface):
 
     def setup(self) -> None:
         super().setup()
-        self.lock, self.last, self.bad, self.worst = threading.Lock(), 0.0, [], np.zeros(10)
+        self.lock, self.last, self.bad, self.worst, self.fastest = threading.Lock(), 0.0, [], np.zeros(10), ""
+        self.over = 0  # /joint_states with a joint over 1.1 x its URDF velocity limit
         self.node.create_subscription(JointState, "/joint_states", self.on_state, 10)
 
     def ready(self, timeout: float) -> bool:
@@ -926,13 +940,23 @@ class SimCommands(TopicInterface):
         inside = ok and np.all(q[3:] >= robot.Q_LOWER[3:] - 0.05) and np.all(q[3:] <= robot.Q_UPPER[3:] + 0.05)
         with self.lock:
             self.last = time.monotonic()
+            if ratio[3:].max() > max(self.worst[3:].max(), 1.0):
+                j = int(np.argmax(ratio[3:]))
+                self.fastest = f"{robot.ARM_JOINT_NAMES[j]} at {qd[3 + j]:.2f} rad/s after {' | '.join(self.recent)}"
             self.worst = np.maximum(self.worst, ratio)
+            self.over += bool(ratio.max() > 1.1)
             if not inside or ratio[:3].max() > 1.05:
                 self.bad.append(f"/joint_states q {short(q)} qd {short(qd)}")
 
     def note(self) -> str:
         w, j = self.worst, int(np.argmax(self.worst[3:])) + 3
-        return f"largest |qd| / URDF limit: base {w[:3].max():.2f}, arm {w[j]:.2f} ({robot.JOINT_NAMES[j]})"
+        return (
+            f"over 1.1 x the URDF velocity limit in {self.over} /joint_states; largest |qd| / limit: "
+            f"base {w[:3].max():.2f}, arm {w[j]:.2f} ({robot.JOINT_NAMES[j]})"
+        )
+
+    def observations(self) -> list[str]:
+        return [f"fastest arm joint: {self.fastest}"] if self.fastest else []
 
     def health(self, timeout: float) -> str | None:
         return None if self.ready(timeout) else f"no /joint_states for {timeout:.0f} s"
@@ -1356,6 +1380,7 @@ def fuzz(iface: Interface, n: int, rng, log_dir: Path, restarts: int = 3, verbos
                 tally.crashes += 1
                 finding("crash", f"exit {proc.proc.returncode} after {suspects}\n{proc.tail()}")
                 if not restart():
+                    finding("stopped", f"{proc.module} crashed or hung after its restarts (--restarts)")
                     break
                 continue
             if answer is None or problem or seconds > iface.allowed(case):
@@ -1382,6 +1407,7 @@ def fuzz(iface: Interface, n: int, rng, log_dir: Path, restarts: int = 3, verbos
             if verbose and (i + 1) % 50 == 0:
                 print(f"  {iface.name}: {i + 1}/{n} in {time.monotonic() - t_start:.0f} s", flush=True)
         tally.note = iface.note()
+        tally.findings += [f"observation: {o}" for o in iface.observations()]
     finally:
         proc.stop()
     return tally
@@ -1405,7 +1431,9 @@ def count(tally: Tally, case: Case, answer: Answer, aliases: dict, refused_bad: 
         tally.refusals[reason] = tally.refusals.get(reason, 0) + 1
 
 
-def run(names, per_interface: int = 500, seed: int = 0, log_dir: Path | None = None, verbose: bool = True):
+def run(
+    names, per_interface: int = 500, seed: int = 0, log_dir: Path | None = None, verbose: bool = True, restarts: int = 3
+):
     """The tallies of the interfaces ``names`` (keys of INTERFACES), ROS set up from this process's environment."""
     log_dir = Path(log_dir or tempfile.mkdtemp(prefix="bench_faults_"))
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -1416,7 +1444,7 @@ def run(names, per_interface: int = 500, seed: int = 0, log_dir: Path | None = N
             iface = INTERFACES[name](ros)
             if verbose:
                 print(f"{iface.name}: {per_interface} inputs to {iface.module} (log {log_dir})", flush=True)
-            tallies.append(fuzz(iface, per_interface, rng, log_dir, verbose=verbose))
+            tallies.append(fuzz(iface, per_interface, rng, log_dir, restarts, verbose))
         finally:
             ros.close()
         if verbose:
@@ -1439,6 +1467,7 @@ def main() -> None:
         "--interfaces", default=",".join(INTERFACES), help=f"comma-separated of {', '.join(INTERFACES)}"
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--restarts", type=int, default=3, help="restarts of a crashed or stuck node per interface")
     parser.add_argument("--log-dir", type=Path, default=None, help="the nodes' output (default: a fresh temp folder)")
     args = parser.parse_args()
     names = [n for n in args.interfaces.split(",") if n]
@@ -1446,7 +1475,7 @@ def main() -> None:
     if unknown:
         parser.error(f"unknown interfaces {unknown}; known: {', '.join(INTERFACES)}")
     rosenv.configure(rosenv.pick_domain_id())
-    tallies = run(names, args.per_interface, args.seed, args.log_dir)
+    tallies = run(names, args.per_interface, args.seed, args.log_dir, restarts=args.restarts)
     print("\nsummary")
     for t in tallies:
         print(t.line())
