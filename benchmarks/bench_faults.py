@@ -623,7 +623,7 @@ class PlanWipeInterface(ServiceInterface):
 
         def padded(rng, req):
             pad, m = int(rng.integers(1, 9)), req.mask
-            if m.height > 1024:
+            if (m.width + pad) * m.height > 1 << 22:  # a mutated size: no 4 MB of data
                 return None
             m.step = m.width + pad
             m.data = bytes(m.step * m.height)
@@ -1076,7 +1076,7 @@ class Perception(TopicInterface):
     def setup(self) -> None:
         super().setup()
         n, self.rng = self.node, np.random.default_rng(1)
-        self.lock, self.bad, self.seen = threading.Lock(), [], {}
+        self.lock, self.bad, self.seen, self.counts = threading.Lock(), [], {}, {}
         self.clear = n.create_client(Trigger, "/perception/clear_map")
         n.create_subscription(Image, "/perception/dirt_mask", self.on_mask, 5)
         n.create_subscription(ObstacleArray, "/perception/obstacles", self.on_boxes, 5)
@@ -1095,6 +1095,7 @@ class Perception(TopicInterface):
     def _saw(self, topic: str, problem: str | None) -> None:
         with self.lock:
             self.seen[topic] = time.monotonic()
+            self.counts[topic] = self.counts.get(topic, 0) + 1
             if problem:
                 self.bad.append(f"{topic}: {problem}")
 
@@ -1139,6 +1140,9 @@ class Perception(TopicInterface):
         with self.lock:
             out, self.bad = self.bad[:3], []
         return out
+
+    def note(self) -> str:
+        return "outputs: " + ", ".join(f"{n} {topic}" for topic, n in sorted(self.counts.items()))
 
 
 def now_minus(seen: dict, topic: str) -> float:
@@ -1325,7 +1329,7 @@ class Tally:
         head = f"{self.name:36s} tried {self.tried:4d}"
         tail = f"crashes {self.crashes}  hangs {self.hangs}  wrong accepts {self.wrong}"
         if self.topic:
-            return f"{head}  {tail}  {self.note}"
+            return f"{head}  {tail}  {self.note}".rstrip()
         return (
             f"{head}  answered {self.answered:4d}  refused {self.refused:4d} (named {self.named:4d})  "
             f"valid accepted {self.valid_accepted:3d} / refused {self.valid_refused:3d}  {tail}  "
@@ -1437,8 +1441,9 @@ def run(
     """The tallies of the interfaces ``names`` (keys of INTERFACES), ROS set up from this process's environment."""
     log_dir = Path(log_dir or tempfile.mkdtemp(prefix="bench_faults_"))
     log_dir.mkdir(parents=True, exist_ok=True)
-    rng, tallies = np.random.default_rng(seed), []
+    tallies = []
     for name in names:
+        rng = interface_rng(seed, name)
         ros = Ros()  # its own node per interface: the last one's subscriptions and timers gone
         try:
             iface = INTERFACES[name](ros)
@@ -1450,6 +1455,11 @@ def run(
         if verbose:
             print(tallies[-1].line(), flush=True)
     return tallies
+
+
+def interface_rng(seed: int, name: str):
+    """The inputs' generator of one interface: the same inputs whichever others run with it."""
+    return np.random.default_rng([seed, list(INTERFACES).index(name)])
 
 
 def summary(tallies) -> str:
