@@ -47,9 +47,9 @@ from wipe_msgs.action import ExecuteTrajectory, WipeTable
 from wipe_msgs.msg import ObstacleArray, ObstacleBox, WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
 from wipe_planner import loop
+from wipe_ros import rosenv
+from wipe_ros.action_client import LockedActionClient
 from wipe_ros.convert import mask_from_image, xyz_to_cloud, yaw_to_quaternion
-from wipe_ros2cli import rosenv
-from wipe_ros2cli.action_client import LockedActionClient
 from wipe_sim import robot
 from wipe_trajopt import validate
 from wipe_trajopt.kinematics import Chain
