@@ -136,12 +136,27 @@ def image_to_array(msg: Image) -> np.ndarray:
     return arr if n == 3 else arr[..., 0].astype(np.float32 if msg.encoding == "32FC1" else np.uint8)
 
 
+#: Points farther than this from the sensor (m) are no obstacle of this robot's (a broken sensor).
+MAX_POINT_RANGE = 100.0
+#: A pose farther than this from the world's origin (m) is a broken odometry, not a place.
+MAX_POSE_DISTANCE = 1e4
+
+
 def pose_to_matrix(pose: Pose) -> np.ndarray:
-    """4×4 transform of a geometry_msgs/Pose."""
+    """4×4 transform of a geometry_msgs/Pose; ValueError for a position that is not finite or
+    beyond MAX_POSE_DISTANCE, or a quaternion that is not finite and normalizable."""
     q = pose.orientation
+    quat = np.array([q.x, q.y, q.z, q.w], float)
+    xyz = np.array([pose.position.x, pose.position.y, pose.position.z], float)
+    norm = np.linalg.norm(quat) if np.all(np.isfinite(quat)) else np.nan
+    if not (np.all(np.abs(xyz) <= MAX_POSE_DISTANCE) and np.isfinite(norm) and norm > 1e-6):
+        raise ValueError(
+            f"pose must be finite, within {MAX_POSE_DISTANCE:.0e} m, with a normalizable quaternion, "
+            f"got position {xyz}, quaternion {quat}"
+        )
     T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
-    T[:3, 3] = (pose.position.x, pose.position.y, pose.position.z)
+    T[:3, :3] = Rotation.from_quat(quat / norm).as_matrix()
+    T[:3, 3] = xyz
     return T
 
 
@@ -234,7 +249,10 @@ class PerceptionNode(Node):
             )
 
     def _on_odom(self, msg: Odometry) -> None:
-        self._odom.append((stamp_seconds(msg.header.stamp), pose_to_matrix(msg.pose.pose)))
+        try:
+            self._odom.append((stamp_seconds(msg.header.stamp), pose_to_matrix(msg.pose.pose)))
+        except ValueError as err:
+            self._skip("/odom", err)
 
     def _on_frame(self, kind: str, msg: Image) -> None:
         """Approximate time sync: pair a frame with the other stream's frame nearest in stamp."""
@@ -375,8 +393,9 @@ class PerceptionNode(Node):
     def _on_cloud(self, msg: PointCloud2) -> None:
         try:
             points = cloud_to_xyz(msg)
+            points = points[np.linalg.norm(points, axis=1) <= MAX_POINT_RANGE]
             if len(points) == 0:
-                raise ValueError("the cloud has no finite points")
+                raise ValueError(f"the cloud has no finite points within {MAX_POINT_RANGE:.0f} m")
             t = stamp_seconds(msg.header.stamp)
             T_world_base = self._base_pose_at(t)
             T_world_lidar = T_world_base @ robot.T_base_lidar

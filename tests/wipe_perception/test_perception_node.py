@@ -275,3 +275,23 @@ def test_task_parameter_selects_the_colour_ranges(harness):
         assert node.get_parameter("use_sim_time").value is True  # the default for every node of the graph
     finally:
         node.destroy_node()
+
+
+def test_an_odometry_pose_that_is_not_a_pose_is_refused_not_fatal():
+    """bench_faults found wipe_perception exiting on an /odom with a zero quaternion: the pose is
+    now refused with a ValueError (the node logs and drops it); an unnormalized one is normalized."""
+    from geometry_msgs.msg import Pose
+
+    from wipe_perception.node import pose_to_matrix
+
+    pose = Pose()
+    pose.orientation.w = 0.0
+    with pytest.raises(ValueError, match="normalizable quaternion"):
+        pose_to_matrix(pose)
+    pose.orientation.w, pose.position.x = 1.0, float("nan")
+    with pytest.raises(ValueError, match="finite"):
+        pose_to_matrix(pose)
+    pose.position.x, pose.orientation.z, pose.orientation.w = 1.0, 2.0, 2.0  # 90 deg about z, norm 2.83
+    T = pose_to_matrix(pose)
+    np.testing.assert_allclose(T[:3, :3] @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-12)
+    assert T[0, 3] == 1.0
