@@ -1345,7 +1345,7 @@ def fuzz(iface: Interface, n: int, rng, log_dir: Path, restarts: int = 3, verbos
 
     def finding(kind: str, text: str) -> None:
         tally.findings.append(f"{kind}: {text}")
-        if verbose and len(tally.findings) <= 10:
+        if verbose and len(first_of_each(tally.findings)) > len(first_of_each(tally.findings[:-1])):
             print(f"  {iface.name}: {kind}: {text}", flush=True)
 
     def restart() -> bool:
@@ -1415,6 +1415,18 @@ def fuzz(iface: Interface, n: int, rng, log_dir: Path, restarts: int = 3, verbos
     finally:
         proc.stop()
     return tally
+
+
+def first_of_each(findings: list[str], most: int = 3) -> list[str]:
+    """The first ``most`` findings of each kind (crash, hang, wrong accept, ...)."""
+    seen: dict[str, int] = {}
+    out = []
+    for f in findings:
+        kind = f.split(":")[0]
+        seen[kind] = seen.get(kind, 0) + 1
+        if seen[kind] <= most:
+            out.append(f)
+    return out
 
 
 def count(tally: Tally, case: Case, answer: Answer, aliases: dict, refused_bad: bool) -> None:
@@ -1491,7 +1503,7 @@ def main() -> None:
         print(t.line())
         for reason, count in sorted(t.refusals.items(), key=lambda kv: -kv[1])[:4]:
             print(f"    valid refused {count}x: {reason}")
-        for f in t.findings[:10] + [f"unnamed refusal: {u}" for u in t.unnamed]:
+        for f in first_of_each(t.findings + [f"unnamed refusal: {u}" for u in t.unnamed]):
             print("    " + f.replace("\n", "\n      "))
     print(summary(tallies))
 
