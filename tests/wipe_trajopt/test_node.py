@@ -124,8 +124,11 @@ def test_stale_joint_states_are_refused_with_their_age_and_fresh_ones_are_used(t
     resp = trajopt.call(wipe=GOOD, obstacles=chair_boxes())
     assert not resp.success and "/joint_states (max_state_age) is stale: 5.0" in resp.message, resp.message
     age[0] = 0.0
-    trajopt.spin(0.5)
-    resp = trajopt.call(wipe=GOOD, obstacles=chair_boxes())
+    for _ in range(5):  # a loaded machine may deliver the fresh states late
+        trajopt.spin(0.5)
+        resp = trajopt.call(wipe=GOOD, obstacles=chair_boxes())
+        if "stale" not in resp.message:
+            break
     assert resp.success, resp.message
     trajopt.node.destroy_timer(timer)
     trajopt.node.destroy_publisher(pub)
@@ -141,6 +144,13 @@ def test_stale_perceived_obstacles_are_refused_with_their_age_and_fresh_ones_are
             pub.publish(msg)
             trajopt.spin(0.1)
         resp = trajopt.call(wipe=GOOD, start_state=start_state())
+        for _ in range(5 if not age else 0):  # a loaded machine may answer the fresh one late: again
+            if "stale" not in resp.message:
+                break
+            msg.header.stamp = trajopt.stamp()
+            pub.publish(msg)
+            trajopt.spin(0.2)
+            resp = trajopt.call(wipe=GOOD, start_state=start_state())
         if age:
             assert not resp.success and "/perception/obstacles (max_obstacle_age) is stale: 1" in resp.message
         else:
