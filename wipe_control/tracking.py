@@ -409,7 +409,7 @@ class WipeController:
         cfg = self.config
         x_ref, xd_ref = self.reference.sample(t)
         x_ref_meas = x_ref if t_meas is None else self.reference.sample(t_meas)[0]
-        b_ref, bd_ref, base_now = self._base_reference(t, dt, x, x_ref, xd_ref, t_meas)
+        b_ref, bd_ref, base_now = self._base_reference(t, dt, x, x_ref, xd_ref, x_ref_meas, t_meas)
         in_contact, feel = self._near(t, 0.0), self._near(t, cfg.force_window)
         p_ref, R_ref, level, depth, plan_depth = self._pad_reference(t, x_ref, feel)
         pressing, f_ref, f_ref_rate = self._pressing(t, f_n, feel, depth, plan_depth)
@@ -432,7 +432,7 @@ class WipeController:
         t0, t1 = self.goal.contact_window
         return t0 < t1 and t0 - margin <= t <= t1 + margin
 
-    def _base_reference(self, t, dt, x, x_ref, xd_ref, t_meas):
+    def _base_reference(self, t, dt, x, x_ref, xd_ref, x_ref_meas, t_meas):
         """The base's reference pose and rate (the plan's moving average over ``base_smoothing``)
         and where the base is taken to be now: the reference plus its low-passed error
         (``base_error_filter``: matching a 120 Hz state to the plan through quantized stamps
@@ -442,7 +442,6 @@ class WipeController:
             b_ref, bd_ref = (v[:3] for v in self.reference.sample_averaged(t, cfg.base_smoothing))
             b_ref_meas = b_ref if t_meas is None else self.reference.sample_averaged(t_meas, cfg.base_smoothing)[0][:3]
         else:
-            x_ref_meas = x_ref if t_meas is None else self.reference.sample(t_meas)[0]
             b_ref, bd_ref, b_ref_meas = x_ref[:3], xd_ref[:3], x_ref_meas[:3]
         base_error = x[:3] - b_ref_meas
         base_error[2] = wrap_angle(base_error[2])
