@@ -90,7 +90,17 @@ def execute(plan, scene: Scene, hover_time: float, kin, delay: float = 0.0, hold
     from wipe_control.tracking import ControllerConfig, ExecutionStats, WipeController
 
     times, states, vels = plan.resampled()
-    goal = validate_goal(list(STATE_JOINTS), times, states, vels, plan.contact_window, 10.0, 25.0, kin.position_limits)
+    goal = validate_goal(
+        list(STATE_JOINTS),
+        times,
+        states,
+        vels,
+        plan.contact_window,
+        10.0,
+        25.0,
+        kin.position_limits,
+        kin.velocity_limits,
+    )
     # Limits off: the figures say how far execution strays, the node's limits would stop it first.
     ctrl = WipeController(
         kin, goal, ControllerConfig(safety=SafetyLimits(force_limit=1e9, tracking_error_bound=1e9)), ("s",)

@@ -207,6 +207,13 @@ class ControlNode(Node):
         have_vel = [len(pt.velocities) > 0 for pt in points]
         if any(have_vel) and not all(have_vel):
             raise GoalError("velocities must be given for every point or for none")
+        ragged = [k for k, pt in enumerate(points) if have_vel[k] and len(pt.velocities) != len(traj.joint_names)]
+        if ragged:
+            k = ragged[0]
+            raise GoalError(
+                f"points[{k}].velocities has {len(points[k].velocities)} entries, one per joint name "
+                f"({len(traj.joint_names)}) needed"
+            )
         velocities = np.array([pt.velocities for pt in points], dtype=float) if all(have_vel) and points else None
         setpoint = request.force_setpoint if request.force_setpoint != 0.0 else self.settings.force_setpoint
         return validate_goal(
@@ -218,6 +225,7 @@ class ControlNode(Node):
             setpoint,
             self.config.safety.force_limit,
             self.kin.position_limits,
+            self.kin.velocity_limits,
         )
 
     async def execute(self, goal_handle) -> ExecuteTrajectory.Result:

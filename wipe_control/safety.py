@@ -43,12 +43,15 @@ def validate_goal(
     force_setpoint: float,
     force_limit: float,
     position_limits: tuple[np.ndarray, np.ndarray] | None = None,
+    velocity_limits: np.ndarray | None = None,
 ) -> Goal:
     """Check a whole-body trajectory goal and return it in :data:`STATE_JOINTS` order.
 
     ``joint_names`` may list the ten joints in any order (as joint_trajectory_controller allows);
     ``positions``/``velocities`` are (K, len(joint_names)); ``velocities`` may be None.
-    ``position_limits`` = (lower, upper) (10,) in STATE_JOINTS order; infinite entries are unbounded.
+    ``position_limits`` = (lower, upper) (10,) and ``velocity_limits`` (10,) (m/s, rad/s) in
+    STATE_JOINTS order; infinite entries are unbounded. Given velocities and the knots' finite
+    differences must stay within the velocity limits (the latter with :data:`SPEED_SLACK`).
     Raises :class:`GoalError` with the reason.
     """
     names = list(joint_names)
@@ -86,6 +89,8 @@ def validate_goal(
                 f"trajectory leaves the limits of {STATE_JOINTS[j]} [{lower[j]:.3f}, {upper[j]:.3f}]: "
                 f"range [{states[:, j].min():.3f}, {states[:, j].max():.3f}]"
             )
+    if velocity_limits is not None:
+        _check_speeds(times, states, velocities, np.asarray(velocity_limits, dtype=float))
     t0, t1 = (float(c) for c in contact_window)
     if not (np.isfinite(t0) and np.isfinite(t1) and times[0] <= t0 <= t1 <= times[-1]):
         raise GoalError(
@@ -94,6 +99,28 @@ def validate_goal(
     if not (np.isfinite(force_setpoint) and 0.0 < force_setpoint < force_limit):
         raise GoalError(f"force setpoint {force_setpoint} N must be > 0 and below the force limit {force_limit} N")
     return Goal(times, states, velocities, (t0, t1), float(force_setpoint))
+
+
+SPEED_SLACK = 1.05  # finite differences of the knots may exceed a velocity limit by 5 %
+
+
+def _check_speeds(times: np.ndarray, states: np.ndarray, velocities: np.ndarray | None, limits: np.ndarray) -> None:
+    """Raise GoalError where a given velocity or a knot-to-knot speed exceeds its joint's limit."""
+    implied = np.abs(np.diff(states, axis=0)) / np.diff(times)[:, None]  # (K-1, 10)
+    for what, speeds, slack in (("velocities", velocities, 1.0 + 1e-6), ("implied", implied, SPEED_SLACK)):
+        if speeds is None:
+            continue
+        ratio = np.abs(speeds) / limits
+        k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        if ratio[k, j] > slack:
+            if what == "velocities":
+                where = f"points[{k}].velocities of {STATE_JOINTS[j]} is {speeds[k, j]:.4g}"
+            else:
+                where = (
+                    f"points[{k}] -> points[{k + 1}] moves {STATE_JOINTS[j]} at {speeds[k, j]:.4g} "
+                    f"(a jump of {states[k + 1, j] - states[k, j]:.4g} in {times[k + 1] - times[k]:.4g} s)"
+                )
+            raise GoalError(f"trajectory too fast: {where}, over the URDF's velocity limit {limits[j]:.4g}")
 
 
 class Watchdog:

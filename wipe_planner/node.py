@@ -47,6 +47,7 @@ from wipe_ros.convert import mask_from_image
 from wipe_sim.env import inflate
 from wipe_sim.robot import BASE_JOINT_NAMES as BASE_JOINTS
 from wipe_sim.robot import urdf_path
+from wipe_trajopt import validate
 from wipe_trajopt.node import boxes_of
 from wipe_trajopt.planner import Planner as TrajoptPlanner
 from wipe_trajopt.planner import obstacle_boxes
@@ -102,6 +103,7 @@ class PlannerSettings:
 #: The node's parameters (``python -m wipe_ros.params wipe_planner.node``); the policies are
 #: loaded at start with the ones in STATIC (ros2 param set refused), the rest apply to the next call.
 CONFIGS = (PlannerSettings(),)
+MAX_AVOID = 1000  # wipes in one request's avoid list
 STATIC = ("policy_dir", "shield", "stall_tolerance", "idle_draws", "reachability", "scored_as_executed") + tuple(
     f"selection.{f.name}" for f in dataclasses.fields(SelectionParams)
 )
@@ -197,7 +199,10 @@ class Planner(Node):
 
     def on_plan_wipe(self, request: PlanWipe.Request, response: PlanWipe.Response) -> PlanWipe.Response:
         try:
-            wipe = self.plan(request.mask, request.task, [(a.x, a.y, a.theta, a.length) for a in request.avoid])
+            if len(request.avoid) > MAX_AVOID:
+                raise ValueError(f"avoid holds {len(request.avoid)} wipes, at most {MAX_AVOID} are served")
+            avoid = [validate.finite(f"avoid[{i}]", (a.x, a.y, a.theta, a.length)) for i, a in enumerate(request.avoid)]
+            wipe = self.plan(request.mask, request.task, avoid)
         except ValueError as err:
             response.success, response.message = False, str(err)
             self.get_logger().warning(f"plan_wipe rejected: {err}")

@@ -229,6 +229,7 @@ def test_cancel_stops_the_robot(ros, plan):
         (lambda t, s, n: (t, np.where(np.eye(len(t), 10, 3) > 0, np.nan, s), n), "NaN"),
         (lambda t, s, n: (t[::-1].copy(), s, n), "increase strictly"),
         (lambda t, s, n: (t[:0], s[:0], n), "at least 2 points"),
+        (lambda t, s, n: (t, s + 1.5 * np.outer(np.arange(len(t)) == len(t) - 1, np.arange(10) == 7), n), "too fast"),
     ],
 )
 def test_bad_goals_abort_with_a_reason_and_the_node_keeps_serving(ros, plan, edit, phrase):

@@ -10,8 +10,8 @@ TIMES = np.array([0.0, 1.0, 2.0])
 POS = np.arange(30, dtype=float).reshape(3, 10) * 0.01
 
 
-def check(names=NAMES, times=TIMES, pos=POS, vel=None, window=(0.5, 1.5), f_ref=10.0, limits=None):
-    return validate_goal(names, times, pos, vel, window, f_ref, 25.0, limits)
+def check(names=NAMES, times=TIMES, pos=POS, vel=None, window=(0.5, 1.5), f_ref=10.0, limits=None, speeds=None):
+    return validate_goal(names, times, pos, vel, window, f_ref, 25.0, limits, speeds)
 
 
 def test_accepts_a_good_goal_and_reorders_permuted_joints():
@@ -57,6 +57,22 @@ def test_rejects_a_trajectory_outside_the_joint_limits():
         check(limits=(lower, upper))
     upper[5] = 0.3
     check(limits=(lower, upper))
+
+
+def test_rejects_velocities_and_knot_jumps_over_the_velocity_limits():
+    speeds = np.full(10, 0.5)  # POS moves every joint 0.1 per second
+    check(vel=np.full((3, 10), 0.5), speeds=speeds)
+    vel = np.full((3, 10), 0.1)
+    vel[1, 4] = 1e300
+    with pytest.raises(GoalError, match=r"points\[1\]\.velocities of arm_joint_2 is 1e\+300"):
+        check(vel=vel, speeds=speeds)
+    jump = POS.copy()
+    jump[2, 7] += 3.5  # 3.5 rad in one second on arm_joint_5
+    with pytest.raises(GoalError, match=r"points\[1\] -> points\[2\] moves arm_joint_5 at 3\.6"):
+        check(pos=jump, speeds=speeds)
+    check(pos=POS * 5.2, speeds=speeds)  # 0.52 per second: within the 5 % slack of knot differences
+    with pytest.raises(GoalError, match="too fast"):
+        check(pos=POS * 5.5, speeds=speeds)
 
 
 def test_watchdog_reports_silent_and_missing_streams():

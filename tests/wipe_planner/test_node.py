@@ -130,6 +130,16 @@ def test_a_wipe_to_avoid_is_not_proposed_again(planner):
     assert math.hypot(w.x - first.x, w.y - first.y) > 0.05 or turn > math.radians(15)
 
 
+def test_a_bad_wipe_to_avoid_is_refused_naming_it(planner):
+    call, _, _, proc, _ = planner
+    bad = [WipeAction(x=0.5, y=0.5, theta=0.0, length=0.3), WipeAction(x=float("nan"), y=0.5, theta=0.0, length=0.3)]
+    resp = call(image(blob_mask().tobytes()), "spills", avoid=bad)
+    assert not resp.success and "avoid[1] must be finite" in resp.message, resp.message
+    resp = call(image(blob_mask().tobytes()), "spills", avoid=bad[:1] * 1001)
+    assert not resp.success and "at most 1000" in resp.message, resp.message
+    assert proc.poll() is None and call(image(blob_mask().tobytes()), "spills", avoid=bad[:1]).success
+
+
 def test_dirt_on_the_edge_gets_a_wipe_longer_than_min_length(planner):
     call, _, _, _, _ = planner
     for rows, cols in ((slice(0, 3), slice(30, 36)), (slice(60, 64), slice(60, 64))):  # an edge strip, a corner
