@@ -16,6 +16,9 @@ every tick, so it also fires when the whole sim (and /clock) freezes.
 One goal at a time: a goal arriving while another executes is rejected (a new plan starts from the
 state the old one left, so preempting mid-wipe would jump). A goal that fails validation is accepted
 and aborted at once, so the client reads the reason in the result's message.
+
+/diagnostics (:mod:`wipe_ros.diagnostics`): each stream's rate and its age on the watchdog's
+steady clock (STALE beyond ``safety.watchdog_timeout``), the last bad or aborted goal, the loop period.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ from wipe_control.tracking import (
     WipeController,
 )
 from wipe_msgs.action import ExecuteTrajectory
-from wipe_ros import params, shutdown
+from wipe_ros import diagnostics, params, shutdown
 from wipe_ros.convert import yaw_from_quaternion
 
 STREAMS = ("/joint_states", "base pose (/odom)", "/wiper/wrench")
@@ -120,9 +123,12 @@ class ControlNode(Node):
 
         self.cmd_vel = self.create_publisher(Twist, "/cmd_vel", 10)
         self.arm_cmd = self.create_publisher(JointState, "/arm/joint_commands", 10)
-        self.create_subscription(JointState, "/joint_states", self.on_joint_states, 20)
-        self.create_subscription(Odometry, "/odom", self.on_odom, 20)
-        self.create_subscription(WrenchStamped, "/wiper/wrench", self.on_wrench, 20)
+        self.health = diagnostics.publish(self)
+        for stream in STREAMS:
+            self.health.watch(stream, lambda: self.config.safety.watchdog_timeout, lambda s=stream: self.age(s))
+        self.create_subscription(JointState, "/joint_states", self.health.wrap(STREAMS[0], self.on_joint_states), 20)
+        self.create_subscription(Odometry, "/odom", self.health.wrap(STREAMS[1], self.on_odom), 20)
+        self.create_subscription(WrenchStamped, "/wiper/wrench", self.health.wrap(STREAMS[2], self.on_wrench), 20)
 
         self.active: Execution | None = None
         self.busy = False  # a goal is accepted and not finished
@@ -149,6 +155,10 @@ class ControlNode(Node):
     # ----------------------------------------------------------------------------------- inputs
     def wall(self) -> float:
         return self.steady.now().nanoseconds * 1e-9
+
+    def age(self, stream: str) -> float | None:
+        """Seconds (steady clock) since ``stream`` last gave a good message, as the watchdog sees it."""
+        return self.wall() - self.last_seen[stream] if stream in self.last_seen else None
 
     def on_joint_states(self, msg: JointState) -> None:
         pos = dict(zip(msg.name, msg.position))
@@ -233,6 +243,7 @@ class ControlNode(Node):
             controller = WipeController(self.kin, goal, self.config, STREAMS, start=self.wall())
         except ValueError as e:
             self.get_logger().error(f"goal aborted: {e}")
+            self.health.warn(f"bad goal: {e}")
             goal_handle.abort()
             result.message = f"bad goal: {e}"
             return result
@@ -260,10 +271,13 @@ class ControlNode(Node):
             self.get_logger().info(line)
         else:
             self.get_logger().warn(line)
+            if status != "canceled":
+                self.health.error(line)
         return result
 
     # ----------------------------------------------------------------------------------- loop
     def tick(self) -> None:
+        self.health.tick("control loop period")
         run = self.active
         if run is None or run.done.done():
             return

@@ -15,6 +15,9 @@ the obstacle points of every sweep until a later ray passes through them,
 /perception/markers (the boxes and the mask's dirty cells). The science is in
 :mod:`wipe_perception.dirt_mask` and :mod:`wipe_perception.obstacles`; this file converts messages.
 
+/diagnostics (:mod:`wipe_ros.diagnostics`): each input's rate and age (STALE when a sensor is
+silent for ``max_sensor_age``), the last skipped input, the mask and obstacle compute times.
+
 Bad input (wrong encoding, mismatched or NaN images, empty clouds, missing camera_info or odometry)
 is logged, throttled, and skipped: the node keeps running.
 """
@@ -43,7 +46,7 @@ from wipe_msgs.msg import ObstacleArray, ObstacleBox
 from wipe_perception import dirt_mask as dm
 from wipe_perception import obstacle_map as om
 from wipe_perception import obstacles as ob
-from wipe_ros import params, shutdown
+from wipe_ros import diagnostics, params, shutdown
 from wipe_ros.convert import cloud_to_xyz, mask_to_image, xyz_to_cloud
 from wipe_sim import robot
 
@@ -93,6 +96,8 @@ class PerceptionSettings:
     """Obstacles also from every n-th depth pixel of the mast camera (0: LiDAR only)."""
     camera_depth_max_age: float = 1.0
     """... from a depth image at most this (s) older or newer than the LiDAR sweep."""
+    max_sensor_age: float = 2.0
+    """/diagnostics reads STALE when a sensor (camera, camera_info, LiDAR, /odom) is silent this long (wall s)."""
     obstacles: ob.ObstacleParams = ob.ObstacleParams()
 
     def __post_init__(self):
@@ -208,21 +213,28 @@ class PerceptionNode(Node):
         self.obstacles_pub = self.create_publisher(ObstacleArray, "/perception/obstacles", 1)
         self.markers_pub = self.create_publisher(MarkerArray, "/perception/markers", 1)
         self.obstacle_points_pub = self.create_publisher(PointCloud2, "/perception/obstacle_points", 1)
-        sensor_qos = qos_profile_sensor_data
-        self.create_subscription(Image, "/camera/color/image_raw", lambda m: self._on_frame("color", m), sensor_qos)
-        self.create_subscription(Image, "/camera/depth/image_raw", lambda m: self._on_frame("depth", m), sensor_qos)
-        self.create_subscription(CameraInfo, "/camera/camera_info", self._on_info, sensor_qos)
-        self.create_subscription(PointCloud2, "/lidar/points", self._on_cloud, sensor_qos)
-        self.create_subscription(Odometry, "/odom", self._on_odom, 10)
-        self.create_subscription(JointState, "/joint_states", self._on_joints, 10)
+        self.health = diagnostics.publish(self)
+        inputs = [
+            (Image, "/camera/color/image_raw", lambda m: self._on_frame("color", m), qos_profile_sensor_data),
+            (Image, "/camera/depth/image_raw", lambda m: self._on_frame("depth", m), qos_profile_sensor_data),
+            (CameraInfo, "/camera/camera_info", self._on_info, qos_profile_sensor_data),
+            (PointCloud2, "/lidar/points", self._on_cloud, qos_profile_sensor_data),
+            (Odometry, "/odom", self._on_odom, 10),
+            (JointState, "/joint_states", self._on_joints, 10),  # optional: the arm self-filter
+        ]
+        for msg_type, topic, callback, qos in inputs:
+            self.health.watch(topic, lambda: self.settings.max_sensor_age, required=topic != "/joint_states")
+            self.create_subscription(msg_type, topic, self.health.wrap(topic, callback), qos)
         self.get_logger().info("perception ready: /perception/dirt_mask, /perception/obstacles, /perception/markers")
 
     def _read_parameters(self) -> None:
         self.settings = params.read(self, CONFIGS[0])
 
     def _skip(self, what: str, err: Exception) -> None:
-        """Log a skipped input (throttled, see :meth:`_warn`)."""
-        self._warn(f"skipping {what}: {err}" if isinstance(err, ValueError) else f"skipping {what}: {err!r}")
+        """Log a skipped input (throttled, see :meth:`_warn`); the last error of /diagnostics."""
+        text = f"skipping {what}: {err}" if isinstance(err, ValueError) else f"skipping {what}: {err!r}"
+        self.health.warn(text)
+        self._warn(text)
 
     def _warn(self, text: str) -> None:
         """Log a warning, each kind of message at most once per ``log_throttle`` seconds."""
@@ -267,7 +279,8 @@ class PerceptionNode(Node):
         other.popleft()
         color, depth = (msg, match) if kind == "color" else (match, msg)
         try:
-            mask = self.compute_mask(color, depth, t)
+            with self.health.timed("mask compute"):
+                mask = self.compute_mask(color, depth, t)
         except Exception as err:  # bad input (ValueError) or a failure inside: log, keep serving
             self._skip("camera frame", err)
             return
@@ -391,6 +404,10 @@ class PerceptionNode(Node):
         return replace(self.settings.obstacles, table_size=self.settings.table_size)
 
     def _on_cloud(self, msg: PointCloud2) -> None:
+        with self.health.timed("obstacles compute"):
+            self._obstacles_from(msg)
+
+    def _obstacles_from(self, msg: PointCloud2) -> None:
         try:
             points = cloud_to_xyz(msg)
             points = points[np.linalg.norm(points, axis=1) <= MAX_POINT_RANGE]

@@ -6,6 +6,10 @@ Run: python -m wipe_planner.executive   (then: ros2 action send_goal --feedback 
 wipe_msgs/action/WipeTable "{task: spills, max_wipes: 10}")
 The decisions (when to observe, which wipe, retry, fallback, skip, done, abort) live in
 wipe_planner.loop and wipe_planner.mission; this file builds the loop's stages from the clients.
+The ages of the inputs a wipe starts on (ROS time minus the latest stamp of the mask,
+/perception/obstacles and /joint_states) feed both the loop's stale-input rule and /diagnostics
+(:mod:`wipe_ros.diagnostics`, STALE beyond the same limits), beside the last aborted goal and the
+planner's and optimizer's call times.
 """
 
 from __future__ import annotations
@@ -20,14 +24,14 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.time import Time
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import Image, JointState
 from std_srvs.srv import Trigger
 
 from wipe_msgs.action import ExecuteTrajectory, WipeTable
-from wipe_msgs.msg import WipeAction
+from wipe_msgs.msg import ObstacleArray, WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
 from wipe_planner import loop, mission
-from wipe_ros import params, shutdown
+from wipe_ros import diagnostics, params, shutdown
 from wipe_ros.action_client import LockedActionClient
 from wipe_ros.convert import mask_from_image, mask_to_image
 from wipe_ros.executors import HandOffExecutor
@@ -76,7 +80,20 @@ class Executive(Node):
         self._cb = ReentrantCallbackGroup()
         self._mask_lock = threading.Lock()
         self._mask: Image | None = None
-        self.create_subscription(Image, "/perception/dirt_mask", self._on_mask, 1, callback_group=self._cb)
+        self._stamps: dict[str, float] = {}  # the latest header stamp (s) of each input of loop.INPUT_LIMITS
+        self.health = diagnostics.publish(self)
+        for topic, limit in loop.INPUT_LIMITS.items():
+            self.health.watch(
+                topic, lambda limit=limit: getattr(self.rules, limit), lambda topic=topic: self._age(topic)
+            )
+        inputs = (
+            (Image, "/perception/dirt_mask"),
+            (ObstacleArray, "/perception/obstacles"),
+            (JointState, "/joint_states"),
+        )
+        for msg_type, topic in inputs:
+            on_input = self.health.wrap(topic, lambda msg, topic=topic: self._on_input(topic, msg))
+            self.create_subscription(msg_type, topic, on_input, 1, callback_group=self._cb)
         self._plan = self.create_client(PlanWipe, "/planner/plan_wipe", callback_group=self._cb)
         self._trajopt = self.create_client(PlanTrajectory, "/trajopt/plan", callback_group=self._cb)
         # Goals are sent from the /wipe_table thread while the executor spins: rclpy's plain client can
@@ -105,13 +122,25 @@ class Executive(Node):
 
     # ---- inputs -------------------------------------------------------------------------------
 
-    def _on_mask(self, msg: Image) -> None:
-        with self._mask_lock:
-            self._mask = msg
+    def _on_input(self, topic: str, msg) -> None:
+        """Keep the latest stamp of an input (and the latest mask)."""
+        self._stamps[topic] = Time.from_msg(msg.header.stamp).nanoseconds * 1e-9
+        if topic == "/perception/dirt_mask":
+            with self._mask_lock:
+                self._mask = msg
+
+    def _age(self, topic: str) -> float | None:
+        """Seconds (ROS time) since the latest stamp of ``topic`` (None: none received)."""
+        stamp = self._stamps.get(topic)
+        return None if stamp is None else self.get_clock().now().nanoseconds * 1e-9 - stamp
+
+    def _input_ages(self) -> dict[str, float | None]:
+        return {topic: self._age(topic) for topic in loop.INPUT_LIMITS}
 
     def _on_goal(self, goal: WipeTable.Goal) -> GoalResponse:
         if self._busy.locked():
             self.get_logger().warning("rejecting /wipe_table goal: a goal is already running")
+            self.health.warn("rejected a /wipe_table goal: a goal is already running")
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
@@ -170,12 +199,13 @@ class Executive(Node):
         if not self._plan.wait_for_service(timeout_sec=self.settings.plan_timeout):
             raise RuntimeError("/planner/plan_wipe is not available")
         request = PlanWipe.Request(mask=mask_to_image(mask, header), task=task, avoid=[wipe_msg(w) for w in avoid])
-        resp = self._wait(
-            self._plan.call_async(request),
-            self.settings.plan_timeout,
-            "/planner/plan_wipe",
-            self._plan.service_is_ready,
-        )
+        with self.health.timed("plan_wipe call"):
+            resp = self._wait(
+                self._plan.call_async(request),
+                self.settings.plan_timeout,
+                "/planner/plan_wipe",
+                self._plan.service_is_ready,
+            )
         if not resp.success:  # a bad mask is an error; no reachable push to the bin is an outcome
             raise (loop.NoWipe if task == "bin" else RuntimeError)(f"planner: {resp.message}")
         return loop.Wipe(resp.wipe.x, resp.wipe.y, resp.wipe.theta, resp.wipe.length)
@@ -185,12 +215,13 @@ class Executive(Node):
         if not self._trajopt.wait_for_service(timeout_sec=self.settings.plan_timeout):
             raise RuntimeError("/trajopt/plan is not available")
         # Empty obstacles and start state: the optimizer uses the latest perception and joint states.
-        resp = self._wait(
-            self._trajopt.call_async(PlanTrajectory.Request(wipe=wipe_msg(wipe))),
-            self.settings.trajopt_timeout,
-            "/trajopt/plan",
-            self._trajopt.service_is_ready,
-        )
+        with self.health.timed("trajopt call"):
+            resp = self._wait(
+                self._trajopt.call_async(PlanTrajectory.Request(wipe=wipe_msg(wipe))),
+                self.settings.trajopt_timeout,
+                "/trajopt/plan",
+                self._trajopt.service_is_ready,
+            )
         if not resp.success:
             raise loop.Refused(resp.message)
         self.get_logger().info(f"trajectory solved in {resp.solve_time * 1e3:.0f} ms")
@@ -284,6 +315,7 @@ class Executive(Node):
                 progress=progress,
                 warn=logger.warning,
                 info=logger.info,
+                inputs=self._input_ages,
             ),
         ).run()
 
@@ -304,6 +336,7 @@ class Executive(Node):
         summary = f"/wipe_table {outcome.status}: {outcome.message}; {tally}"
         if outcome.status == "aborted":
             logger.error(summary)
+            self.health.error(summary)
         else:
             logger.info(summary)
         return result

@@ -35,6 +35,10 @@ Rules of one goal:
   depends on the wipe and the obstacles, not on the dirt): the planner is asked to avoid the
   refused and the idle wipes (``plan``'s third argument).
 - Failure messages quote the optimizer and the controller verbatim, beside the length that was sent.
+- No wipe starts on stale inputs: before each wipe is planned, the ages ``inputs()`` gives of the
+  mask, /perception/obstacles and /joint_states (what the optimizer plans from) are checked
+  against ``max_mask_age``, ``max_obstacle_age``, ``max_state_age``; one missing, older than its
+  limit or stamped further ahead aborts the goal, naming the input and its age.
 
 Wipes are (x, y, theta, length): start in the table frame (m), direction (rad), length (m).
 """
@@ -129,6 +133,12 @@ class Rules:
     forgotten once the measure falls this far below their evidence's (0: pixels only, both)"""
     same_wipe_tolerance: float = 0.03
     """two wipes are the same when their starts and their ends lie this close (m)"""
+    max_mask_age: float = 2.0
+    """a wipe starts only on a /perception/dirt_mask at most this old (s, ROS time; 0: unchecked)"""
+    max_obstacle_age: float = 3.0
+    """... and on /perception/obstacles at most this old (s; wipe_trajopt's max_obstacle_age; 0: unchecked)"""
+    max_state_age: float = 0.5
+    """... and on /joint_states at most this old (s; wipe_trajopt's max_state_age; 0: unchecked)"""
 
     def __post_init__(self):
         if self.task not in mission.TASKS:
@@ -155,6 +165,35 @@ class Stages:
     """(stage, wipe index, mask, wipe): observe | plan | optimize | execute, as the action's feedback"""
     warn: Callable[[str], None] = lambda text: None
     info: Callable[[str], None] = lambda text: None
+    inputs: Callable[[], dict[str, float | None]] = dict
+    """the age (s; None: none received) of each input a wipe starts on, by topic (INPUT_LIMITS);
+    a topic left out is not checked"""
+
+
+#: The inputs a wipe starts on and the Rules field of each one's age limit.
+INPUT_LIMITS = {
+    "/perception/dirt_mask": "max_mask_age",
+    "/perception/obstacles": "max_obstacle_age",
+    "/joint_states": "max_state_age",
+}
+
+
+def stale_inputs(ages: dict[str, float | None], rules: Rules) -> list[str]:
+    """Why each input of ``ages`` (seconds, by topic) is too old to start a wipe on: none received,
+    older than its limit, or stamped more than it ahead of the clock (a reset); [] when all are fresh."""
+    stale = []
+    for topic, limit_name in INPUT_LIMITS.items():
+        limit = getattr(rules, limit_name)
+        if limit <= 0 or topic not in ages:
+            continue
+        age = ages[topic]
+        if age is None:
+            stale.append(f"no {topic} received")
+        elif age > limit:
+            stale.append(f"{topic} is {age:.2f} s old (at most {limit:g} s, {limit_name})")
+        elif age < -limit:
+            stale.append(f"{topic} is stamped {-age:.2f} s ahead of the clock (at most {limit:g} s, {limit_name})")
+    return stale
 
 
 @dataclass
@@ -226,6 +265,9 @@ class WipeLoop:
                 if s.cancelled():
                     raise Cancelled()
                 index = out.wipes_used + 1
+                stale = stale_inputs(s.inputs(), r)
+                if stale:
+                    raise RuntimeError(f"refusing to start wipe {index} on stale inputs: {'; '.join(stale)}")
                 try:
                     s.progress("plan", index, mask, None)
                     if to_bin:  # crumbs gathered: push the pile into the bin (paper §VI)

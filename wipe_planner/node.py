@@ -20,6 +20,8 @@ published on ``/planner/wipe`` (wipe_msgs/msg/WipeAction) and drawn on ``/planne
 ``table``). With ``rate_selection`` (off by default), of the best executable wipes the one with the most expected
 gain per second (the drive to it from the base pose on /joint_states, plus ``wipe_overhead``).
 A bad request gets ``success = false`` and a message; the node keeps serving.
+/diagnostics (:mod:`wipe_ros.diagnostics`): the optional inputs' rates and ages, the last
+rejected request, the policy's act() time.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from wipe_planner.bin_push import BinParams, CostToGo, cost_to_go, next_push
 from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, cut_at_edge, load_policy, swept_outline, wipe_test
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
-from wipe_ros import params, shutdown
+from wipe_ros import diagnostics, params, shutdown
 from wipe_ros.convert import mask_from_image
 from wipe_sim.env import inflate
 from wipe_sim.robot import BASE_JOINT_NAMES as BASE_JOINTS
@@ -161,10 +163,14 @@ class Planner(Node):
         self.speeds = (trajopt.chain.velocity[0], trajopt.chain.velocity[2]) if trajopt is not None else (0.0, 0.0)
         self.obstacles: ObstacleArray | None = None
         self.out_of_reach, self.push_kind, self._bin_field = 0, "", None
-        self.create_subscription(ObstacleArray, "/perception/obstacles", self._on_obstacles, 10)
+        self.health = diagnostics.publish(self)
+        for topic in ("/perception/obstacles", "/joint_states"):  # optional: reachability, rate_selection
+            self.health.watch(topic)
+        obstacles = self.health.wrap("/perception/obstacles", self._on_obstacles)
+        self.create_subscription(ObstacleArray, "/perception/obstacles", obstacles, 10)
         self.base: np.ndarray | None = None  # (x, y, yaw) from /joint_states, for the drive times
         self._joint_names, self._base_index = None, None
-        self.create_subscription(JointState, "/joint_states", self._on_joints, 10)
+        self.create_subscription(JointState, "/joint_states", self.health.wrap("/joint_states", self._on_joints), 10)
         self._warm_up()
         self.wipe_pub = self.create_publisher(WipeAction, "/planner/wipe", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "/planner/markers", 10)
@@ -201,6 +207,7 @@ class Planner(Node):
         except ValueError as err:
             response.success, response.message = False, str(err)
             self.get_logger().warning(f"plan_wipe rejected: {err}")
+            self.health.warn(f"plan_wipe rejected: {err}")
             return response
         response.wipe = WipeAction(x=wipe[0], y=wipe[1], theta=wipe[2], length=wipe[3])
         response.success = True
@@ -244,12 +251,13 @@ class Planner(Node):
             )
             return np.array(wipe)
         # the policy sees the inflated mask (§VI); the selection's rollouts start from the mask itself
-        wipe = self.policies[task].act(
-            inflate(mask, int(self.settings.inflate_px)),
-            evidence=mask,
-            feasible=self.feasible(avoid, cut=True),
-            drive=self.drive(),
-        )
+        with self.health.timed("act"):
+            wipe = self.policies[task].act(
+                inflate(mask, int(self.settings.inflate_px)),
+                evidence=mask,
+                feasible=self.feasible(avoid, cut=True),
+                drive=self.drive(),
+            )
         if not np.all(np.isfinite(wipe)):
             raise ValueError(f"the {task} policy returned a non-finite wipe {wipe}")
         return cut_at_edge(wipe, tuple(self.settings.table_size))

@@ -32,6 +32,9 @@ Service /sim/reset (std_srvs/Trigger) rebuilds the scene from the current parame
 ``task``, ``chairs``, ``bin_xy``, ``n_particles``, ``base_start``, ...): set them with
 ``ros2 param set /wipe_sim seed 4`` and call the service. The clock keeps running across resets.
 
+/diagnostics (:mod:`wipe_ros.diagnostics`): the command topics' rates and ages (optional: an idle
+robot gets none), the last rejected command, the real-time factor achieved over the last 5 s.
+
 This node is the clock source, so it never uses sim time itself.
 """
 
@@ -62,7 +65,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
-from wipe_ros import params, shutdown
+from wipe_ros import diagnostics, params, shutdown
 from wipe_ros.convert import xyz_to_cloud, yaw_to_quaternion
 from wipe_sim import robot
 from wipe_sim.dirt import DirtParams, check_task
@@ -267,6 +270,11 @@ class SimNode(Node):
         self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, 10)
         self.create_subscription(JointState, "/arm/joint_commands", self._on_arm, 10)
         self.create_service(Trigger, "/sim/reset", self._on_reset)
+        self.health = diagnostics.publish(self)
+        for topic in COMMAND_TOPICS:
+            self.health.watch(topic)
+        self.health.gauge("real-time factor", self.now_sim, per_second=True)
+        self.health.gauge("real-time factor setting", lambda: self.settings.real_time_factor)
         self.publish_obstacles()
         self.get_logger().info(
             f"wipe_sim ready: task {self.settings.task}, seed {self.settings.seed}, "
@@ -328,6 +336,7 @@ class SimNode(Node):
     # ---- inputs -------------------------------------------------------------------------------------
 
     def _reject(self, what: str, err: Exception) -> None:
+        self.health.warn(f"rejected {what}: {err}")
         self._warn(f"rejected {what}: {err}")
 
     def _warn(self, text: str) -> None:
@@ -339,6 +348,7 @@ class SimNode(Node):
             self.get_logger().warning(text)
 
     def _on_cmd_vel(self, msg: Twist) -> None:
+        self.health.heard("/cmd_vel")
         try:
             with self.lock:
                 self.world.set_base_velocity(*twist_to_unicycle(msg))
@@ -347,6 +357,7 @@ class SimNode(Node):
             self._reject("/cmd_vel", err)
 
     def _on_arm(self, msg: JointState) -> None:
+        self.health.heard("/arm/joint_commands")
         try:
             with self.lock:
                 stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec

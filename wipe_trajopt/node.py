@@ -8,6 +8,8 @@ plan's motion, see PlanResult.resampled), the contact window, solve time and lar
 and publishes it on /trajopt/trajectory. A re-plan of the same request warm-starts from the
 previous plan. Bad requests get success=false and the reason; a request while a plan runs gets
 success=false, busy (the service runs beside the subscriptions on a multi-threaded executor).
+/diagnostics (:mod:`wipe_ros.diagnostics`): the inputs' rates and ages (ROS time minus the latest
+stamp, STALE beyond ``max_state_age``, ``max_obstacle_age``), the last refusal, the solve time.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from wipe_msgs.msg import ObstacleArray
 from wipe_msgs.srv import PlanTrajectory
-from wipe_ros import params, shutdown
+from wipe_ros import diagnostics, params, shutdown
 
 from . import validate
 from .kinematics import JOINT_NAMES
@@ -130,8 +132,16 @@ class TrajoptNode(Node):
         self.joint_state: JointState | None = None
         self.obstacles: tuple[float, list] | None = None  # the latest valid /perception/obstacles: stamp (s), boxes
         self.busy, self.busy_since = threading.Lock(), 0.0
-        self.create_subscription(JointState, "/joint_states", lambda m: setattr(self, "joint_state", m), 10)
-        self.create_subscription(ObstacleArray, "/perception/obstacles", self.on_obstacles, 10)
+        self.health = diagnostics.publish(self)
+        self.health.watch(
+            "/joint_states", lambda: self.settings.max_state_age, lambda: self.stamp_age(self.joint_state)
+        )
+        self.health.watch("/perception/obstacles", lambda: self.settings.max_obstacle_age, self.obstacles_age)
+        on_joints = self.health.wrap("/joint_states", lambda m: setattr(self, "joint_state", m))
+        self.create_subscription(JointState, "/joint_states", on_joints, 10)
+        self.create_subscription(
+            ObstacleArray, "/perception/obstacles", self.health.wrap("/perception/obstacles", self.on_obstacles), 10
+        )
         self.publisher = self.create_publisher(JointTrajectory, "/trajopt/trajectory", 10)
         self.create_service(PlanTrajectory, "/trajopt/plan", self.on_plan, callback_group=ReentrantCallbackGroup())
         self.get_logger().info("serving /trajopt/plan")
@@ -149,14 +159,27 @@ class TrajoptNode(Node):
         except ValueError as err:
             self.get_logger().warning(f"dropping /perception/obstacles: {err}", throttle_duration_sec=5.0)
 
+    def now(self) -> float:
+        """The node's clock (s; sim time on sim time): what input ages are measured against."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def stamp_age(self, msg) -> float | None:
+        """Seconds from ``msg``'s header stamp to the clock (None: no message)."""
+        return None if msg is None else self.now() - stamp_seconds(msg.header.stamp)
+
+    def obstacles_age(self) -> float | None:
+        latest = self.obstacles
+        return None if latest is None else self.now() - latest[0]
+
     def age(self, topic: str, stamp: float, limit: str) -> None:
         """ValueError unless ``topic``'s data stamped ``stamp`` (s) is within ``limit`` (a parameter) of the clock."""
-        now = self.get_clock().now().nanoseconds * 1e-9
-        validate.age(f"{topic} ({limit})", stamp, now, float(getattr(self.settings, limit)))
+        validate.age(f"{topic} ({limit})", stamp, self.now(), float(getattr(self.settings, limit)))
 
-    def refuse(self, response: PlanTrajectory.Response, message: str) -> PlanTrajectory.Response:
+    def refuse(self, response: PlanTrajectory.Response, message: str, fault: bool = False) -> PlanTrajectory.Response:
+        """Answer success=false with ``message``; the last error of /diagnostics (``fault``: an ERROR)."""
         response.success, response.message = False, message
         self.get_logger().warn(message)
+        (self.health.error if fault else self.health.warn)(message)
         return response
 
     def start_state(self, msg: JointState) -> np.ndarray:
@@ -211,8 +234,9 @@ class TrajoptNode(Node):
             result = self.planner.plan(state, wipe, boxes, self.table_pose, self.table_size, warm)
         except Exception as e:  # a fault inside the planner: answered, and the node keeps serving
             self.previous = None
-            return self.refuse(response, f"internal error: the planner raised {e!r}")
+            return self.refuse(response, f"internal error: the planner raised {e!r}", fault=True)
         self.previous = ((state, wipe, boxes), result) if result.success else None
+        self.health.timing("solve", result.solve_time)
         response.success, response.message = result.success, result.message
         response.solve_time = float(result.solve_time)
         response.max_violation = float(min(result.max_violation, 1e300))
@@ -239,6 +263,7 @@ class TrajoptNode(Node):
             )
         else:
             self.get_logger().warn(f"plan failed: {result.message}; request {request_json}")
+            self.health.warn(f"plan failed: {result.message}")
         return response
 
 

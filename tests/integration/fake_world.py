@@ -1,5 +1,5 @@
-"""Fakes of the executive's peers for its tests: perception's mask, the planner, the optimizer and
-(optionally) the controller, in the test process."""
+"""Fakes of the executive's peers for its tests: perception's mask and obstacles, the joint states,
+the planner, the optimizer and (optionally) the controller, in the test process."""
 
 from __future__ import annotations
 
@@ -10,12 +10,13 @@ import time
 import numpy as np
 import pytest
 from rclpy.action import ActionServer
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from wipe_msgs.action import ExecuteTrajectory, WipeTable
-from wipe_msgs.msg import WipeAction
+from wipe_msgs.msg import ObstacleArray, WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
 from wipe_ros import rosenv
 
@@ -56,6 +57,9 @@ class FakeWorld:
         self.executed: list[WipeAction] = []
         self.pending: WipeAction | None = None
         self.pub = node.create_publisher(Image, "/perception/dirt_mask", 1)
+        self.obstacles_pub = node.create_publisher(ObstacleArray, "/perception/obstacles", 1)
+        self.joints_pub = node.create_publisher(JointState, "/joint_states", 1)
+        self.publishing = {"/perception/obstacles": True, "/joint_states": True}  # False: that input stops
         node.create_timer(0.05, self.publish)
         node.create_service(PlanWipe, "/planner/plan_wipe", self.plan)
         node.create_service(PlanTrajectory, "/trajopt/plan", self.optimize)
@@ -69,6 +73,10 @@ class FakeWorld:
         msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.header.frame_id = "table"
         self.pub.publish(msg)
+        if self.publishing["/perception/obstacles"]:
+            self.obstacles_pub.publish(ObstacleArray(header=Header(stamp=msg.header.stamp, frame_id="world")))
+        if self.publishing["/joint_states"]:
+            self.joints_pub.publish(JointState(header=Header(stamp=msg.header.stamp)))
 
     def clear_map(self, req, resp):
         self.map_clears += 1

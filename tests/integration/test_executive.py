@@ -4,7 +4,9 @@ errors (unknown task, a failing planner), after which it keeps serving."""
 
 from __future__ import annotations
 
+import re
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -121,6 +123,49 @@ def test_a_refused_policy_wipe_falls_back_to_the_greedy_heuristic(graph):
     full = Wipe(*expected).ends()
     part = Wipe(wipe.x, wipe.y, wipe.theta, wipe.length).ends()
     assert min(np.linalg.norm(part[k] - full[k]) for k in (0, 1)) < 1e-6  # its first or its last part
+
+
+def test_a_stale_input_refuses_the_wipe_and_reads_stale_on_diagnostics(graph):
+    """/perception/obstacles stops: the next goal is refused before any wipe, naming the input and
+    its age, and the executive's /diagnostics turns STALE naming it; once it is back, wipes start again."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    world, client = graph
+    reports = []
+    sub = world.node.create_subscription(DiagnosticArray, "/diagnostics", reports.append, 10)
+    world.executed.clear()
+    world.mask[:] = 0
+    world.mask[10:14, 20:30] = 255
+    world.publishing["/perception/obstacles"] = False
+    try:
+        time.sleep(3.5)  # the executive's max_obstacle_age is 3 s
+        result, _ = send(client, "spills", max_wipes=1)
+        assert not result.success and world.executed == []
+        why = re.search(r"/perception/obstacles is ([\d.]+) s old \(at most 3 s, max_obstacle_age\)", result.message)
+        assert result.message.startswith("refusing to start wipe 1 on stale inputs") and why, result.message
+        assert 3.0 < float(why.group(1)) < 30.0
+        deadline = time.monotonic() + 5.0
+        while not any(stale_executive(r) for r in reports) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        status = next(s for r in reports if (s := stale_executive(r)))
+        values = {kv.key: kv.value for kv in status.values}
+        assert (
+            float(values["/perception/obstacles age (s)"]) > 3.0 and values["/joint_states age (s)"] != "none received"
+        )
+    finally:
+        world.publishing["/perception/obstacles"] = True
+        world.node.destroy_subscription(sub)
+    time.sleep(0.5)
+    result, _ = send(client, "spills", max_wipes=1)
+    assert result.wipes_used == 1, result.message
+
+
+def stale_executive(report):
+    """The executive's status in a DiagnosticArray when it is STALE naming /perception/obstacles, else None."""
+    for status in report.status:
+        if status.name == "wipe_executive" and status.level[0] == 3 and "/perception/obstacles" in status.message:
+            return status
+    return None
 
 
 def test_clean_criterion():

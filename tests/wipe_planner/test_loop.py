@@ -9,7 +9,20 @@ import numpy as np
 import pytest
 
 from wipe_planner import mission
-from wipe_planner.loop import Cancelled, NoWipe, Refused, Rules, Stages, Stopped, Wipe, WipeLoop, changed_px, same_wipe
+from wipe_planner.loop import (
+    INPUT_LIMITS,
+    Cancelled,
+    NoWipe,
+    Refused,
+    Rules,
+    Stages,
+    Stopped,
+    Wipe,
+    WipeLoop,
+    changed_px,
+    same_wipe,
+    stale_inputs,
+)
 
 FALLBACK = Wipe(0.7, 0.8, np.pi / 2, 0.1)
 
@@ -217,6 +230,55 @@ def test_a_planner_error_aborts_with_its_message():
 
     out = WipeLoop(Rules(task="spills"), table.stages(plan=plan)).run()
     assert out.status == "aborted" and out.message == "planner: policy exploded" and table.executed == []
+
+
+FRESH = {"/perception/dirt_mask": 0.2, "/perception/obstacles": 0.4, "/joint_states": 0.01}
+
+
+def test_wipes_start_while_every_input_is_fresh():
+    table = FakeTable(blobs=2)
+    out = WipeLoop(Rules(task="spills"), table.stages(inputs=lambda: dict(FRESH))).run()
+    assert out.success and len(table.executed) == 2
+
+
+@pytest.mark.parametrize(
+    "topic, age, why",
+    [
+        ("/perception/obstacles", 4.2, "/perception/obstacles is 4.20 s old (at most 3 s, max_obstacle_age)"),
+        ("/joint_states", 0.75, "/joint_states is 0.75 s old (at most 0.5 s, max_state_age)"),
+        ("/perception/dirt_mask", 2.5, "/perception/dirt_mask is 2.50 s old (at most 2 s, max_mask_age)"),
+        ("/joint_states", None, "no /joint_states received"),
+        ("/perception/obstacles", -5.0, "/perception/obstacles is stamped 5.00 s ahead of the clock"),
+    ],
+)
+def test_a_stale_input_refuses_the_next_wipe_naming_the_input_and_its_age(topic, age, why):
+    """The refusal comes before the wipe is planned: nothing is planned, optimized or moved on stale inputs."""
+    table, ages = FakeTable(blobs=3), dict(FRESH)
+
+    def inputs():  # the input goes stale after the first wipe
+        return {**ages, topic: age} if table.executed else ages
+
+    out = WipeLoop(Rules(task="spills"), table.stages(inputs=inputs)).run()
+    assert out.status == "aborted" and out.message.startswith("refusing to start wipe 2 on stale inputs: ")
+    assert why in out.message
+    assert len(table.executed) == 1 and len(table.proposed) == 1 and out.wipes_used == 1
+
+
+def test_every_stale_input_is_named_and_a_zero_limit_or_a_missing_topic_is_unchecked():
+    ages = {"/perception/dirt_mask": 9.0, "/perception/obstacles": 9.0, "/joint_states": 9.0}
+    assert len(stale_inputs(ages, Rules())) == 3 and set(INPUT_LIMITS) == set(ages)
+    assert stale_inputs(ages, Rules(max_mask_age=0, max_obstacle_age=0, max_state_age=0)) == []
+    assert stale_inputs({"/joint_states": 9.0}, Rules()) == [
+        "/joint_states is 9.00 s old (at most 0.5 s, max_state_age)"
+    ]
+    assert stale_inputs(FRESH, Rules()) == []
+
+
+def test_a_goal_already_clean_needs_no_fresh_inputs():
+    """The check guards a wipe's start: a table clean at the first observation succeeds whatever the inputs."""
+    table = FakeTable(blobs=0)
+    out = WipeLoop(Rules(task="spills"), table.stages(inputs=lambda: {"/joint_states": None})).run()
+    assert out.success and out.message == "spills: clean after 0 wipes"
 
 
 def test_cancel_before_a_wipe_and_during_one():
