@@ -35,6 +35,7 @@ from wipe_ros import diagnostics, params, shutdown
 from wipe_ros.action_client import LockedActionClient
 from wipe_ros.convert import mask_from_image, mask_to_image
 from wipe_ros.executors import HandOffExecutor
+from wipe_ros.latest import LatestReader
 from wipe_sim.baselines import GreedyBaseline
 from wipe_sim.sde import SDEParams
 
@@ -86,14 +87,10 @@ class Executive(Node):
             self.health.watch(
                 topic, lambda limit=limit: getattr(self.rules, limit), lambda topic=topic: self._age(topic)
             )
-        inputs = (
-            (Image, "/perception/dirt_mask"),
-            (ObstacleArray, "/perception/obstacles"),
-            (JointState, "/joint_states"),
-        )
-        for msg_type, topic in inputs:
+        for msg_type, topic in ((Image, "/perception/dirt_mask"), (ObstacleArray, "/perception/obstacles")):
             on_input = self.health.wrap(topic, lambda msg, topic=topic: self._on_input(topic, msg))
             self.create_subscription(msg_type, topic, on_input, 1, callback_group=self._cb)
+        self._joint_states = LatestReader(self, JointState, "/joint_states")  # 120 Hz: read when asked
         self._plan = self.create_client(PlanWipe, "/planner/plan_wipe", callback_group=self._cb)
         self._trajopt = self.create_client(PlanTrajectory, "/trajopt/plan", callback_group=self._cb)
         # Goals are sent from the /wipe_table thread while the executor spins: rclpy's plain client can
@@ -118,6 +115,7 @@ class Executive(Node):
 
     def destroy_node(self):
         self._server.destroy()  # rclpy's destroy_node leaves an action server in the graph
+        self._joint_states.destroy()
         return super().destroy_node()
 
     # ---- inputs -------------------------------------------------------------------------------
@@ -131,6 +129,11 @@ class Executive(Node):
 
     def _age(self, topic: str) -> float | None:
         """Seconds (ROS time) since the latest stamp of ``topic`` (None: none received)."""
+        if topic == "/joint_states":
+            msg, new = self._joint_states.take()
+            if new:
+                self.health.heard(topic, new)
+                self._on_input(topic, msg)
         stamp = self._stamps.get(topic)
         return None if stamp is None else self.get_clock().now().nanoseconds * 1e-9 - stamp
 

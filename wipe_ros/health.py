@@ -85,11 +85,11 @@ class Health:
         with self._lock:
             self._inputs[topic] = _Input(max_age, age, required)
 
-    def heard(self, topic: str) -> None:
-        """A message arrived on ``topic`` (declared with :meth:`watch`)."""
+    def heard(self, topic: str, count: int = 1) -> None:
+        """``count`` messages arrived on ``topic`` (declared with :meth:`watch`) since the last call."""
         now = self.clock()
         with self._lock:
-            self._inputs[topic].arrivals.append(now)
+            self._inputs[topic].arrivals.extend([now] * count)
 
     def wrap(self, topic: str, callback: Callable) -> Callable:
         """``callback`` that first records the message as :meth:`heard` (for create_subscription)."""
