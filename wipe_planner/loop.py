@@ -38,13 +38,15 @@ Rules of one goal:
 - No wipe starts on stale inputs: before each wipe is planned, the ages ``inputs()`` gives of the
   mask, /perception/obstacles and /joint_states (what the optimizer plans from) are checked
   against ``max_mask_age``, ``max_obstacle_age``, ``max_state_age``; one missing, older than its
-  limit or stamped further ahead aborts the goal, naming the input and its age.
+  limit or stamped further ahead is waited for up to ``input_wait``, then the goal aborts, naming
+  the input and its age.
 
 Wipes are (x, y, theta, length): start in the table frame (m), direction (rad), length (m).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, NamedTuple
 
@@ -139,6 +141,8 @@ class Rules:
     """... and on /perception/obstacles at most this old (s; wipe_trajopt's max_obstacle_age; 0: unchecked)"""
     max_state_age: float = 0.5
     """... and on /joint_states at most this old (s; wipe_trajopt's max_state_age; 0: unchecked)"""
+    input_wait: float = 5.0
+    """a stale input is waited for this long (wall s) before the wipe is refused and the goal aborts"""
 
     def __post_init__(self):
         if self.task not in mission.TASKS:
@@ -168,6 +172,8 @@ class Stages:
     inputs: Callable[[], dict[str, float | None]] = dict
     """the age (s; None: none received) of each input a wipe starts on, by topic (INPUT_LIMITS);
     a topic left out is not checked"""
+    wait: Callable[[float], None] = time.sleep
+    """wait this long (wall s) for a stale input"""
 
 
 #: The inputs a wipe starts on and the Rules field of each one's age limit.
@@ -265,9 +271,7 @@ class WipeLoop:
                 if s.cancelled():
                     raise Cancelled()
                 index = out.wipes_used + 1
-                stale = stale_inputs(s.inputs(), r)
-                if stale:
-                    raise RuntimeError(f"refusing to start wipe {index} on stale inputs: {'; '.join(stale)}")
+                self._await_inputs(index)
                 try:
                     s.progress("plan", index, mask, None)
                     if to_bin:  # crumbs gathered: push the pile into the bin (paper §VI)
@@ -303,6 +307,23 @@ class WipeLoop:
         if out.failures:
             out.message += f" ({len(out.failures)} failed along the way, the last: {out.failures[-1]})"
         return out
+
+    def _await_inputs(self, index: int, step: float = 0.1) -> None:
+        """Return once every input is fresh; RuntimeError naming the stale ones after ``input_wait``."""
+        r, s = self.rules, self.stages
+        steps = max(0, round(r.input_wait / step))
+        for k in range(steps + 1):
+            stale = stale_inputs(s.inputs(), r)
+            if not stale:
+                return
+            why = "; ".join(stale)
+            if k == steps:
+                raise RuntimeError(f"refusing to start wipe {index} on stale inputs (waited {k * step:.1f} s): {why}")
+            if k == 0:
+                s.warn(f"wipe {index} waits up to {r.input_wait:g} s for fresh inputs: {why}")
+            if s.cancelled():
+                raise Cancelled()
+            s.wait(step)
 
     def _phase(self, mask: np.ndarray, to_bin: bool) -> tuple[bool, bool]:
         """(pushing the pile to the bin, done) on this mask: crumbs go to the bin once gathered or

@@ -258,10 +258,32 @@ def test_a_stale_input_refuses_the_next_wipe_naming_the_input_and_its_age(topic,
     def inputs():  # the input goes stale after the first wipe
         return {**ages, topic: age} if table.executed else ages
 
-    out = WipeLoop(Rules(task="spills"), table.stages(inputs=inputs)).run()
-    assert out.status == "aborted" and out.message.startswith("refusing to start wipe 2 on stale inputs: ")
+    waits, warnings = [], []
+    out = WipeLoop(Rules(task="spills"), table.stages(inputs=inputs, wait=waits.append, warn=warnings.append)).run()
+    assert out.status == "aborted" and out.message.startswith(
+        "refusing to start wipe 2 on stale inputs (waited 5.0 s): "
+    )
     assert why in out.message
     assert len(table.executed) == 1 and len(table.proposed) == 1 and out.wipes_used == 1
+    assert sum(waits) == pytest.approx(5.0) and len(warnings) == 1
+    assert warnings[0].startswith("wipe 2 waits up to 5 s for fresh inputs: ") and why in warnings[0]
+
+
+def test_a_stale_input_that_comes_back_within_input_wait_lets_the_wipe_start():
+    table, waits = FakeTable(blobs=1), []
+
+    def inputs():  # fresh again after 1.5 s of waiting
+        return {**FRESH, "/perception/obstacles": 4.0 if sum(waits) < 1.5 else 0.1}
+
+    out = WipeLoop(Rules(task="spills"), table.stages(inputs=inputs, wait=waits.append)).run()
+    assert out.success and len(table.executed) == 1 and sum(waits) == pytest.approx(1.5)
+
+
+def test_a_goal_cancelled_while_waiting_for_inputs_is_cancelled():
+    table, waits = FakeTable(blobs=1), []
+    stages = table.stages(inputs=lambda: {"/joint_states": None}, wait=waits.append, cancelled=lambda: len(waits) >= 3)
+    out = WipeLoop(Rules(task="spills"), stages).run()
+    assert out.status == "cancelled" and table.executed == [] and len(waits) == 3
 
 
 def test_every_stale_input_is_named_and_a_zero_limit_or_a_missing_topic_is_unchecked():
