@@ -35,12 +35,18 @@ Rules of one goal:
   depends on the wipe and the obstacles, not on the dirt): the planner is asked to avoid the
   refused and the idle wipes (``plan``'s third argument).
 - Failure messages quote the optimizer and the controller verbatim, beside the length that was sent.
+- No wipe starts on stale inputs: before each wipe is planned, the ages ``inputs()`` gives of the
+  mask, /perception/obstacles and /joint_states (what the optimizer plans from) are checked
+  against ``max_mask_age``, ``max_obstacle_age``, ``max_state_age``; one missing, older than its
+  limit or stamped further ahead is waited for up to ``input_wait``, then the goal aborts, naming
+  the input and its age.
 
 Wipes are (x, y, theta, length): start in the table frame (m), direction (rad), length (m).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, NamedTuple
 
@@ -129,6 +135,14 @@ class Rules:
     forgotten once the measure falls this far below their evidence's (0: pixels only, both)"""
     same_wipe_tolerance: float = 0.03
     """two wipes are the same when their starts and their ends lie this close (m)"""
+    max_mask_age: float = 2.0
+    """a wipe starts only on a /perception/dirt_mask at most this old (s, ROS time; 0: unchecked)"""
+    max_obstacle_age: float = 3.0
+    """... and on /perception/obstacles at most this old (s; wipe_trajopt's max_obstacle_age; 0: unchecked)"""
+    max_state_age: float = 0.5
+    """... and on /joint_states at most this old (s; wipe_trajopt's max_state_age; 0: unchecked)"""
+    input_wait: float = 5.0
+    """a stale input is waited for this long (wall s) before the wipe is refused and the goal aborts"""
 
     def __post_init__(self):
         if self.task not in mission.TASKS:
@@ -155,6 +169,37 @@ class Stages:
     """(stage, wipe index, mask, wipe): observe | plan | optimize | execute, as the action's feedback"""
     warn: Callable[[str], None] = lambda text: None
     info: Callable[[str], None] = lambda text: None
+    inputs: Callable[[], dict[str, float | None]] = dict
+    """the age (s; None: none received) of each input a wipe starts on, by topic (INPUT_LIMITS);
+    a topic left out is not checked"""
+    wait: Callable[[float], None] = time.sleep
+    """wait this long (wall s) for a stale input"""
+
+
+#: The inputs a wipe starts on and the Rules field of each one's age limit.
+INPUT_LIMITS = {
+    "/perception/dirt_mask": "max_mask_age",
+    "/perception/obstacles": "max_obstacle_age",
+    "/joint_states": "max_state_age",
+}
+
+
+def stale_inputs(ages: dict[str, float | None], rules: Rules) -> list[str]:
+    """Why each input of ``ages`` (seconds, by topic) is too old to start a wipe on: none received,
+    older than its limit, or stamped more than it ahead of the clock (a reset); [] when all are fresh."""
+    stale = []
+    for topic, limit_name in INPUT_LIMITS.items():
+        limit = getattr(rules, limit_name)
+        if limit <= 0 or topic not in ages:
+            continue
+        age = ages[topic]
+        if age is None:
+            stale.append(f"no {topic} received")
+        elif age > limit:
+            stale.append(f"{topic} is {age:.2f} s old (at most {limit:g} s, {limit_name})")
+        elif age < -limit:
+            stale.append(f"{topic} is stamped {-age:.2f} s ahead of the clock (at most {limit:g} s, {limit_name})")
+    return stale
 
 
 @dataclass
@@ -226,6 +271,7 @@ class WipeLoop:
                 if s.cancelled():
                     raise Cancelled()
                 index = out.wipes_used + 1
+                self._await_inputs(index)
                 try:
                     s.progress("plan", index, mask, None)
                     if to_bin:  # crumbs gathered: push the pile into the bin (paper §VI)
@@ -261,6 +307,23 @@ class WipeLoop:
         if out.failures:
             out.message += f" ({len(out.failures)} failed along the way, the last: {out.failures[-1]})"
         return out
+
+    def _await_inputs(self, index: int, step: float = 0.1) -> None:
+        """Return once every input is fresh; RuntimeError naming the stale ones after ``input_wait``."""
+        r, s = self.rules, self.stages
+        steps = max(0, round(r.input_wait / step))
+        for k in range(steps + 1):
+            stale = stale_inputs(s.inputs(), r)
+            if not stale:
+                return
+            why = "; ".join(stale)
+            if k == steps:
+                raise RuntimeError(f"refusing to start wipe {index} on stale inputs (waited {k * step:.1f} s): {why}")
+            if k == 0:
+                s.warn(f"wipe {index} waits up to {r.input_wait:g} s for fresh inputs: {why}")
+            if s.cancelled():
+                raise Cancelled()
+            s.wait(step)
 
     def _phase(self, mask: np.ndarray, to_bin: bool) -> tuple[bool, bool]:
         """(pushing the pile to the bin, done) on this mask: crumbs go to the bin once gathered or
