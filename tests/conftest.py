@@ -24,12 +24,25 @@ rosenv.configure(int(os.environ["ROS_DOMAIN_ID"]) if "ROS_DOMAIN_ID" in os.envir
 
 _ROS_WORDS = ("rclpy", "subprocess", "Popen", "start_node", "client_node")
 _ros_modules: dict[Path, bool] = {}
+#: Pure tests of more than ~1.5 s each (a solver, a PyBullet episode, a policy's rollouts), by node id
+#: prefix: ``pytest -m "not ros and not slow"`` is the quick subset.
+SLOW = (
+    "tests/wipe_control/test_pybullet_wipe.py",
+    "tests/wipe_trajopt/test_planner.py",
+    "tests/wipe_planner/test_shipped.py",
+    "tests/wipe_planner/test_policy.py::test_saved_policy_acts_as_the_trained_agent",
+    "tests/wipe_planner/test_policy.py::test_training_run_writes_logs_checkpoints_and_is_reproducible",
+    "tests/wipe_planner/test_sac.py::test_update_learns_to_wipe_where_the_blob_is",
+    "tests/wipe_planner/test_bin_push.py::test_a_pile_in_front_of_the_opening_goes_over_the_edge",
+)
 
 
 def pytest_collection_modifyitems(config, items):
     """Mark ``ros`` every test whose module uses rclpy or starts processes (``pytest -m "not ros"``:
-    the pure tests alone)."""
+    the pure tests alone), and ``slow`` those of :data:`SLOW`."""
     for item in items:
+        if item.nodeid.startswith(SLOW):
+            item.add_marker(pytest.mark.slow)
         path = Path(item.path)
         if path not in _ros_modules:
             text = path.read_text()
