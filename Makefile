@@ -46,8 +46,9 @@ $(MSGS_STAMP): $(DEPS_STAMP) $(MSGS_SOURCES)
 	$(ROS_ENV) cmake --install build/wipe_msgs > build/wipe_msgs/install.log
 	touch $@
 
+# The demo records every topic to out/<task>/run.mcap (`python -m bringup.replay FILE` reads one).
 demo: setup
-	$(PY) -m bringup.demo
+	$(PY) -m bringup.demo --record
 
 test: lint
 	$(PY) -m pytest

@@ -1,10 +1,11 @@
 """The full simulated demo: start every node as its own process, ask the executive to wipe the
 table, follow its progress, write a report (images, plots, metrics) under out/, stop everything.
 
-    python -m bringup.demo --task spills --seed 3          (what `make demo` runs, both tasks)
+    python -m bringup.demo --task spills --seed 3 --record (`make demo`: both tasks, recorded)
     python -m bringup.demo --keep-running                  (leave the graph up for `ros2 ...`)
 
 Every node reads bringup/params/<node>.yaml; `--set node.param=value` overrides one parameter.
+With `--record` every topic goes to out/<task>/run.mcap (`python -m bringup.replay FILE` reads it).
 """
 
 from __future__ import annotations
@@ -24,8 +25,11 @@ from bringup.truth import Truth, cleaned, verdict
 from wipe_ros import rosenv
 
 
-def node_specs(task: str, seed: int, rtf: float, gui: bool, overrides: dict[str, dict]) -> list[NodeSpec]:
-    """The graph of DESIGN.md, in start order, with what makes each node ready. Perception, the
+def node_specs(
+    task: str, seed: int, rtf: float, gui: bool, overrides: dict[str, dict], record: Path | None = None
+) -> list[NodeSpec]:
+    """The graph of DESIGN.md, in start order, with what makes each node ready; with ``record``, the
+    recorder (``bringup.record_node``) first, writing every topic to that MCAP file. Perception, the
     two planners and the executive run at niceness 10: on 2 cores their bursts (a mask fusion, a
     trajectory solve) starved the control loop for up to 200 ms, and a controller that misses
     0.15 s of ticks while pressing lets the force run to 27-68 N (in-process, the commands held
@@ -46,6 +50,10 @@ def node_specs(task: str, seed: int, rtf: float, gui: bool, overrides: dict[str,
         NodeSpec("wipe_control", "wipe_control.node", [("action", "/control/execute")], overrides=sim_time),
         NodeSpec("wipe_executive", "wipe_planner.executive", [("action", "/wipe_table")], overrides=sim_time, nice=10),
     ]
+    if record is not None:
+        # First: it is stopped last, after every node's final messages. Ready at once (it offers
+        # nothing); it subscribes to each topic within a discovery period of its publisher.
+        specs.insert(0, NodeSpec("wipe_record", "bringup.record_node", [], overrides={"output": str(record)}, nice=10))
     for spec in specs:
         spec.params_file = PARAMS_DIR / f"{spec.name}.yaml"
         spec.overrides = {**spec.overrides, **overrides.get(spec.name, {})}
@@ -291,6 +299,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=1800.0, help="wall seconds per task")
     ap.add_argument("--keep-running", action="store_true", help="leave the graph up after the demo (Ctrl-C stops)")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
+    ap.add_argument(
+        "--record",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="record every topic to <out>/<task>/run.mcap (`make demo` passes it; see bringup.replay)",
+    )
     args = ap.parse_args(argv)
 
     try:
@@ -318,7 +332,8 @@ def main(argv: list[str] | None = None) -> int:
     summary: dict[str, dict] = {}
     code, stop = 0, False
     for task in tasks:
-        specs = node_specs(task, args.seed, args.rtf, args.gui, overrides)
+        record = args.out / task / "run.mcap" if args.record else None
+        specs = node_specs(task, args.seed, args.rtf, args.gui, overrides, record)
         missing = [s.name for s in specs if not available(s)]
         for name in missing:
             print(f"[demo] {name}: not built yet, skipped", flush=True)
@@ -335,6 +350,8 @@ def main(argv: list[str] | None = None) -> int:
                     node, executor, recorder, supervisor, task, args.max_wipes, args.out, args.timeout, truth=truth
                 )
                 print(f"[demo] {task}: {summary[task]['message']}", flush=True)
+                if record is not None:
+                    summary[task]["recording"] = str(record)
                 after = _fresh(executor, truth, before)
                 if before is not None and after is not None:
                     summary[task]["truth"] = {
@@ -363,6 +380,8 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             codes = supervisor.stop_all()
             print(f"[demo] stopped: {codes}", flush=True)
+            if record is not None and record.exists():
+                print(f"[demo] recording: {record} (python -m bringup.replay {record})", flush=True)
         if code == 130 or stop:
             break
     args.out.mkdir(parents=True, exist_ok=True)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import re
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,8 +56,14 @@ def split_type(type_name: str) -> tuple[str, str, str]:
 
 
 def _share(pkg: str) -> Path:
+    """share/<pkg> of the ament index (AMENT_PREFIX_PATH; unset: this virtual environment's)."""
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
+    if not os.environ.get("AMENT_PREFIX_PATH"):
+        share = Path(sys.prefix) / "share" / pkg
+        if share.is_dir():
+            return share
+        raise DefinitionNotFound(f"package {pkg!r} is not installed in {sys.prefix} (AMENT_PREFIX_PATH unset)")
     try:
         return Path(get_package_share_directory(pkg))
     except PackageNotFoundError:

@@ -37,10 +37,14 @@ class RecordSettings:
     """History depth of each subscription: messages DDS keeps while the recorder is behind."""
     compression: str = "zstd"
     """Compression of the file's chunks: zstd, lz4 or none."""
+    batch_period: float = 0.02
+    """Shortest time between two takes of the waiting messages (s): fewer wake-ups, less CPU."""
 
     def __post_init__(self):
         if self.discovery_period <= 0:
             raise ValueError(f"discovery_period must be > 0 s, got {self.discovery_period}")
+        if not 0 <= self.batch_period <= 1:
+            raise ValueError(f"batch_period must be in [0, 1] s, got {self.batch_period}")
         if self.queue_depth < 1:
             raise ValueError(f"queue_depth must be >= 1, got {self.queue_depth}")
         try:
@@ -73,51 +77,64 @@ def offer_of(qos) -> Offer:
     )
 
 
+@dataclass
+class _Recorded:
+    subscription: object
+    channel: int
+    request: tuple[str, str]
+    publishers: int
+
+
 class RecordNode(Node):
+    """Records from its own loop (:meth:`run`), not from an executor: one wait on every
+    subscription, then each ready one drained, at most every ``batch_period`` s. No parameter
+    services: the parameters are read once at start."""
+
     def __init__(self):
-        super().__init__("wipe_record")
+        super().__init__("wipe_record", start_parameter_services=False)
         params.declare(self, *CONFIGS)
         self.settings = params.read(self, RecordSettings())
         self.writer = BagWriter(self.settings.output, compression=self.settings.compression)
         self._exclude = re.compile(self.settings.exclude) if self.settings.exclude else None
-        self._subs: dict[str, tuple[object, tuple[str, str], int]] = {}  # topic -> (sub, request, publishers)
+        self._recorded: dict[str, _Recorded] = {}
         self._skipped: set[str] = set()
+        self._t0, self._cpu0 = time.monotonic(), time.process_time()
         self.get_logger().info(f"recording every topic to {self.writer.path}")
-        self.discover()
-        self.create_timer(self.settings.discovery_period, self.discover)
 
-    def discover(self) -> None:
-        """Subscribe to each new topic with a publisher; remake a subscription whose publishers changed."""
+    def discover(self) -> bool:
+        """Subscribe to each new topic with a publisher; remake a subscription whose publishers
+        changed what it must ask for. Whether any subscription changed."""
+        changed = False
         for topic, types in self.get_topic_names_and_types():
             if topic in self._skipped or (self._exclude is not None and self._exclude.search(topic)):
                 continue
             if not self.settings.include_hidden and any(part.startswith("_") for part in topic.split("/")):
                 continue
             count = self.count_publishers(topic)
-            known = self._subs.get(topic)
-            if count == 0 or (known is not None and known[2] == count):
+            known = self._recorded.get(topic)
+            if count == 0 or (known is not None and known.publishers == count):
                 continue
             offers = [offer_of(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)]
             request = request_for(offers)
-            if known is not None and known[1] == request:
-                self._subs[topic] = (known[0], request, count)
+            if known is not None and known.request == request:
+                known.publishers = count
                 continue
-            self._subscribe(topic, types[0], offers, request, count, known)
+            changed |= self._subscribe(topic, types[0], offers, request, count, known)
+        return changed
 
-    def _subscribe(self, topic, type_name, offers, request, count, known) -> None:
+    def _subscribe(self, topic, type_name, offers, request, count, known) -> bool:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         try:
             msg_type = message_class(type_name)
-            channel = self.writer.channels.get(topic)
-            if channel is None:
-                channel = self.writer.add_topic(topic, type_name, offers)
+            channel = known.channel if known is not None else self.writer.add_topic(topic, type_name, offers)
         except (DefinitionNotFound, ValueError, OSError) as err:  # an unknown type: said once
             self._skipped.add(topic)
             self.get_logger().warning(f"not recording {topic} ({type_name}): {err}")
-            return
+            return False
         if known is not None:
-            self.destroy_subscription(known[0])
+            self._drain(known)
+            self.destroy_subscription(known.subscription)
             self.get_logger().info(f"{topic}: publishers changed, subscription now {request}")
         qos = QoSProfile(
             history=HistoryPolicy.KEEP_LAST,
@@ -127,23 +144,75 @@ class RecordNode(Node):
             if request[1] == "transient_local"
             else DurabilityPolicy.VOLATILE,
         )
-        write = self.writer.write
+        sub = self.create_subscription(msg_type, topic, lambda _msg: None, qos, raw=True)
+        self._recorded[topic] = _Recorded(sub, channel, request, count)
+        return True
 
-        def on_message(data: bytes, info: dict, channel=channel) -> None:
-            write(channel, data, info["received_timestamp"] or time.time_ns(), info["source_timestamp"] or None)
+    def _drain(self, rec: _Recorded) -> None:
+        """Write every message waiting on one subscription."""
+        handle, msg_type, write = rec.subscription.handle, rec.subscription.msg_type, self.writer.write
+        while (taken := handle.take_message(msg_type, True)) is not None:
+            data, info = taken
+            write(rec.channel, data, info["received_timestamp"] or time.time_ns(), info["source_timestamp"] or None)
 
-        sub = self.create_subscription(msg_type, topic, on_message, qos, raw=True)
-        self._subs[topic] = (sub, request, count)
+    def run(self, stop) -> None:
+        """Record until ``stop`` (a threading.Event) is set or the context shuts down."""
+        import rclpy
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        period, batch = self.settings.discovery_period, self.settings.batch_period
+        next_look, wait_set, subs = 0.0, None, []
+        while not stop.is_set() and rclpy.ok():
+            now = time.monotonic()
+            if now >= next_look:
+                if self.discover() or wait_set is None:
+                    subs = list(self._recorded.values())
+                    wait_set = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.context.handle)
+                next_look = now + period
+            timeout = min(0.2, max(next_look - time.monotonic(), 0.0))
+            if not subs:
+                time.sleep(timeout)
+                continue
+            wait_set.clear_entities()
+            for rec in subs:
+                wait_set.add_subscription(rec.subscription.handle)
+            wait_set.wait(int(1e9 * timeout))
+            ready = set(wait_set.get_ready_entities("subscription"))
+            for rec in subs:
+                if rec.subscription.handle.pointer in ready:
+                    self._drain(rec)
+            time.sleep(max(0.0, now + batch - time.monotonic()))  # let messages gather: fewer wake-ups
+        for rec in subs:  # what arrived meanwhile
+            self._drain(rec)
 
     def destroy_node(self) -> None:
         self.writer.close()
         counts = {t: self.writer.counts[c] for t, c in self.writer.channels.items()}
-        self.get_logger().info(f"wrote {sum(counts.values())} messages on {len(counts)} topics to {self.writer.path}")
+        wall, cpu = time.monotonic() - self._t0, time.process_time() - self._cpu0
+        self.get_logger().info(
+            f"wrote {sum(counts.values())} messages on {len(counts)} topics to {self.writer.path}; "
+            f"cpu {cpu:.2f} s in {wall:.1f} s ({100 * cpu / max(wall, 1e-9):.1f} % of a core)"
+        )
         super().destroy_node()
 
 
 def main(args=None) -> None:
-    shutdown.run_node(RecordNode, args, bad_parameters="wipe_record")
+    import rclpy
+
+    stop = shutdown.init(args)
+    node = None
+    try:
+        node = RecordNode()
+        node.run(stop)
+    except ValueError as err:  # a bad parameter: one line, exit code 2
+        if node is not None:
+            raise
+        rclpy.logging.get_logger("wipe_record").fatal(f"bad parameter: {err}")
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":
