@@ -37,7 +37,7 @@ class RecordSettings:
     """History depth of each subscription: messages DDS keeps while the recorder is behind."""
     compression: str = "zstd"
     """Compression of the file's chunks: zstd, lz4 or none."""
-    batch_period: float = 0.02
+    batch_period: float = 0.05
     """Shortest time between two takes of the waiting messages (s): fewer wake-ups, less CPU."""
 
     def __post_init__(self):

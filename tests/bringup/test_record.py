@@ -199,16 +199,24 @@ def recording(tmp_path_factory, start_node, client_node):
             def recorder_subscribed(topic):
                 return any(i.node_name == "wipe_record" for i in node.get_subscriptions_info_by_topic(topic))
 
-            end = time.monotonic() + 20.0
-            while not all(recorder_subscribed(t) for t in ("/chatter", "/camera", "/latched")):
-                assert time.monotonic() < end, "the recorder did not subscribe to every topic"
-                assert recorder.poll() is None, recorder.communicate()[0]
-                executor.spin_once(timeout_sec=0.05)
+            def wait_subscribed(topics):
+                end = time.monotonic() + 20.0
+                while not all(recorder_subscribed(t) for t in topics):
+                    assert time.monotonic() < end, f"the recorder did not subscribe to all of {topics}"
+                    assert recorder.poll() is None, recorder.communicate()[0]
+                    executor.spin_once(timeout_sec=0.05)
+
+            wait_subscribed(("/chatter", "/camera", "/latched"))
+            late = node.create_publisher(String, "/late", 10)  # a topic that appears while recording
+            wait_subscribed(("/late",))
             for topic in counted:
                 counted[topic].clear()
+            counted["/late"] = []
             end = time.monotonic() + 4.0
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
+                counted["/late"].append(str(len(counted["/late"])))
+                late.publish(String(data=counted["/late"][-1]))
         recorder.send_signal(signal.SIGINT)
         log = recorder.communicate(timeout=15)[0]
         assert recorder.returncode == 0, log
@@ -231,7 +239,7 @@ def test_the_recorder_holds_every_topic_and_99_percent_of_what_a_subscriber_coun
     assert summary.complete
     assert {"/chatter", "/camera", "/latched", "/rosout", "/parameter_events"} <= set(summary.topics)
     assert summary.topics["/camera"].type == "sensor_msgs/msg/Image"
-    recorded = {"/chatter": set(), "/camera": set(), "/latched": set()}
+    recorded = {"/chatter": set(), "/camera": set(), "/latched": set(), "/late": set()}
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages(topics=list(recorded)):
             if channel.topic == "/camera":
@@ -240,6 +248,7 @@ def test_the_recorder_holds_every_topic_and_99_percent_of_what_a_subscriber_coun
             else:
                 recorded[channel.topic].add(deserialize_message(message.data, String).data)
     assert recorded["/latched"] == {"description"}  # published before the recorder started
+    assert recorded["/late"] >= set(counted["/late"]) and len(counted["/late"]) > 20
     for topic in ("/chatter", "/camera"):
         assert len(counted[topic]) >= (300 if topic == "/chatter" else 60), (topic, len(counted[topic]))
         caught = sum(v in recorded[topic] for v in counted[topic])
@@ -291,3 +300,20 @@ def test_a_replay_republishes_the_recorded_bytes_with_a_clock(recording, client_
     # No /clock in the run: made from the log times, 100 Hz of recorded time at twice the speed.
     assert len(got["/clock"]) > 100 and got["/clock"] == sorted(got["/clock"])
     assert got["/clock"][0] > 1.7e9  # wall-clock log times (s since the Unix epoch)
+
+
+def test_the_demo_records_only_when_asked_the_recorder_first(tmp_path):
+    from bringup.demo import node_specs
+
+    assert all(s.name != "wipe_record" for s in node_specs("spills", 0, 1.0, False, {}))
+    specs = node_specs("spills", 0, 1.0, False, {"wipe_record": {"exclude": "^/camera"}}, tmp_path / "run.mcap")
+    assert specs[0].name == "wipe_record" and specs[0].module == "bringup.record_node"
+    assert specs[0].overrides == {"output": str(tmp_path / "run.mcap"), "exclude": "^/camera"}
+
+
+@pytest.mark.parametrize("name, value", [("discovery_period", 0.0), ("exclude", "(")])
+def test_a_bad_parameter_is_one_fatal_line_and_exit_code_2(start_node, tmp_path, name, value):
+    proc = start_node("bringup.record_node", merge_output=True, output=str(tmp_path / "run.mcap"), **{name: value})
+    out = proc.communicate(timeout=30)[0]
+    assert proc.returncode == 2, out
+    assert "bad parameter" in out and name in out and "Traceback" not in out
