@@ -218,7 +218,8 @@ def demo_run(args, record: bool) -> dict:
     """One ``bringup.demo`` run with the counter beside it: wall times, real-time factor, coverage."""
     out = Path(tempfile.mkdtemp(prefix="bench_record_demo_"))
     cmd = [sys.executable, "-m", "bringup.demo", "--task", args.task, "--seed", str(args.seed)]
-    cmd += ["--max-wipes", str(args.max_wipes), "--out", str(out), "--record" if record else "--no-record"]
+    cmd += ["--max-wipes", str(args.max_wipes), "--timeout", str(args.timeout), "--out", str(out)]
+    cmd.append("--record" if record else "--no-record")
     rclpy.init()
     node = rclpy.create_node("_bench_record_counter")
     counter = TopicCounter(node)
@@ -258,6 +259,7 @@ def main() -> int:
     ap.add_argument("--task", choices=["crumbs", "spills"], default="spills")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-wipes", type=int, default=2)
+    ap.add_argument("--timeout", type=float, default=300.0, help="wall seconds of the goal")
     ap.add_argument("--baseline", action="store_true", help="then the same run without recording")
     args = ap.parse_args()
     if args.synthetic:

@@ -263,17 +263,26 @@ class BagWriter:
         self.counts: dict[int, int] = {}
         self.closed = False
 
-    def add_topic(self, topic: str, type_name: str, offers: list[Offer] = (), definition: str | None = None) -> int:
+    def add_topic(
+        self,
+        topic: str,
+        type_name: str,
+        offers: list[Offer] = (),
+        type_hash: str = "",
+        definition: str | None = None,
+    ) -> int:
         """Register ``topic`` of ``type_name`` (its definition read from the installed files unless
-        given); returns its channel id. A topic is added once; DefinitionNotFound if no definition."""
+        given; ``type_hash`` as ``RIHS01_<hex>``, rosbag2's ``topic_type_hash``); returns its
+        channel id. A topic is added once; DefinitionNotFound if no definition."""
         if topic in self.channels:
             raise ValueError(f"{topic} is already recorded")
         if type_name not in self._schemas:
             text = full_definition(type_name) if definition is None else definition
             self._schemas[type_name] = self._writer.register_schema(type_name, "ros2msg", text.encode())
-        channel = self._writer.register_channel(
-            topic, "cdr", self._schemas[type_name], metadata={"offered_qos_profiles": qos_yaml(list(offers))}
-        )
+        metadata = {"offered_qos_profiles": qos_yaml(list(offers))}
+        if type_hash:
+            metadata["topic_type_hash"] = type_hash
+        channel = self._writer.register_channel(topic, "cdr", self._schemas[type_name], metadata=metadata)
         self.channels[topic] = channel
         self.counts[channel] = 0
         return channel

@@ -114,20 +114,22 @@ class RecordNode(Node):
             known = self._recorded.get(topic)
             if count == 0 or (known is not None and known.publishers == count):
                 continue
-            offers = [offer_of(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)]
+            infos = self.get_publishers_info_by_topic(topic)
+            offers = [offer_of(info.qos_profile) for info in infos]
             request = request_for(offers)
             if known is not None and known.request == request:
                 known.publishers = count
                 continue
-            changed |= self._subscribe(topic, types[0], offers, request, count, known)
+            hashes = [str(i.topic_type_hash) for i in infos if i.topic_type_hash.version > 0]
+            changed |= self._subscribe(topic, types[0], offers, request, count, known, hashes[0] if hashes else "")
         return changed
 
-    def _subscribe(self, topic, type_name, offers, request, count, known) -> bool:
+    def _subscribe(self, topic, type_name, offers, request, count, known, type_hash) -> bool:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         try:
             msg_type = message_class(type_name)
-            channel = known.channel if known is not None else self.writer.add_topic(topic, type_name, offers)
+            channel = known.channel if known is not None else self.writer.add_topic(topic, type_name, offers, type_hash)
         except (DefinitionNotFound, ValueError, OSError) as err:  # an unknown type: said once
             self._skipped.add(topic)
             self.get_logger().warning(f"not recording {topic} ({type_name}): {err}")

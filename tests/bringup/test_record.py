@@ -125,6 +125,17 @@ def test_offered_qos_reads_back_from_its_yaml():
         ("best_effort", "volatile", 5),
         ("reliable", "transient_local", 0),
     ]
+    # rosbag2 (Jazzy) reads a string history as the version-9 format: every policy a name, every
+    # duration {sec, nsec}, all nine keys present.
+    import yaml
+
+    for row in yaml.safe_load(record.qos_yaml(offers)):
+        assert set(row) == {
+            "history", "depth", "reliability", "durability", "deadline", "lifespan", "liveliness",
+            "liveliness_lease_duration", "avoid_ros_namespace_conventions",
+        }  # fmt: skip
+        assert all(isinstance(row[k], str) for k in ("history", "reliability", "durability", "liveliness"))
+        assert row["deadline"] == {"sec": 9223372036, "nsec": 854775807}  # infinite
     assert record.offers_from_yaml("- {history: 1, depth: 1, reliability: 2, durability: 1}")[0] == record.Offer(
         "best_effort", "transient_local", "keep_last", 1
     )
@@ -245,6 +256,7 @@ def test_the_recorder_holds_every_topic_and_99_percent_of_what_a_subscriber_coun
             if channel.topic == "/camera":
                 recorded["/camera"].add(deserialize_message(message.data, Image).header.frame_id)
                 assert channel.metadata["offered_qos_profiles"].count("reliability: best_effort") == 1
+                assert channel.metadata["topic_type_hash"].startswith("RIHS01_")
             else:
                 recorded[channel.topic].add(deserialize_message(message.data, String).data)
     assert recorded["/latched"] == {"description"}  # published before the recorder started
