@@ -9,9 +9,11 @@ wall time and real-time factor that recording costs (target <= 10 % extra wall t
 ``--synthetic``: one process publishing the demo's stream (/clock, /joint_states, /odom and
 /wiper/wrench at 120 Hz, commands at 100 Hz, camera images and a cloud at 5 Hz) and the recorder
 alone. The demo: ``python -m bringup.demo --record`` as a subprocess, so the run is the real one.
-A message counts as recorded when its bytes appear in the file; the counter's first and last
-second of each topic are left out (the two subscribed at different moments), and topics with
-fewer than 20 messages are shown but not judged.
+A message counts as recorded when its bytes appear in the file. Per topic only the messages
+while both were subscribed are judged: from a second after the later of the two first messages
+to a second before the earlier of the two last ones (the recorder starts with the graph, after
+this counter; its own startup parameter events precede its subscription). Topics with fewer
+than 20 messages are shown but not judged.
 """
 
 from __future__ import annotations
@@ -100,15 +102,20 @@ class TopicCounter:
 def coverage(counted: dict[str, list[tuple[int, int]]], path: Path) -> list[tuple[str, int, int]]:
     """(topic, counted in the window, of those in the file) per topic the counter saw."""
     recorded: dict[str, Counter] = {}
+    span: dict[str, tuple[int, int]] = {}
     with open(path, "rb") as f:
         for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
             recorded.setdefault(channel.topic, Counter())[hash(message.data)] += 1
+            first, last = span.get(channel.topic, (message.log_time, message.log_time))
+            span[channel.topic] = (min(first, message.log_time), max(last, message.log_time))
     rows = []
     for topic, seen in sorted(counted.items()):
         if not seen:
             rows.append((topic, 0, 0))
             continue
-        first, last = seen[0][0] + EDGE_NS, seen[-1][0] - EDGE_NS
+        # While both were subscribed: from the later first message to the earlier last one.
+        rec_first, rec_last = span.get(topic, (seen[0][0], seen[-1][0]))
+        first, last = max(seen[0][0], rec_first) + EDGE_NS, min(seen[-1][0], rec_last) - EDGE_NS
         window = Counter(h for t, h in seen if first <= t <= last) if len(seen) > 20 else Counter(h for _, h in seen)
         held = recorded.get(topic, Counter())
         rows.append((topic, sum(window.values()), sum(min(n, held[h]) for h, n in window.items())))
