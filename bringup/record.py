@@ -36,9 +36,20 @@ PRIMITIVES = {
     "wstring",
 }
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
-# Types rosidl derives from an .action or .srv file: (suffix, definition built from the sections).
-_ACTION_SECTIONS = {"_Goal": 0, "_Result": 1, "_Feedback": 2}
-_SRV_SECTIONS = {"_Request": 0, "_Response": 1}
+# Types rosidl derives from an .action or .srv file:
+# kind -> (sections of its file, {suffix: section}, {suffix: definition made from the others}).
+_DERIVED = {
+    "action": (
+        3,
+        {"_Goal": 0, "_Result": 1, "_Feedback": 2},
+        {"_FeedbackMessage": "unique_identifier_msgs/UUID goal_id\n{base}_Feedback feedback\n"},
+    ),
+    "srv": (
+        2,
+        {"_Request": 0, "_Response": 1},
+        {"_Event": "service_msgs/ServiceEventInfo info\n{base}_Request[<=1] request\n{base}_Response[<=1] response\n"},
+    ),
+}
 
 
 class DefinitionNotFound(LookupError):
@@ -93,20 +104,14 @@ def definition_file_text(type_name: str) -> str:
         return path.read_text()
     base, _, suffix = name.rpartition("_")
     suffix = "_" + suffix
-    if kind == "action" and base:
-        path = share / "action" / f"{base}.action"
-        if suffix in _ACTION_SECTIONS:
-            return _sections(path, 3)[_ACTION_SECTIONS[suffix]]
-        if suffix == "_FeedbackMessage":
-            _sections(path, 3)
-            return f"unique_identifier_msgs/UUID goal_id\n{base}_Feedback feedback\n"
-    if kind == "srv" and base:
-        path = share / "srv" / f"{base}.srv"
-        if suffix in _SRV_SECTIONS:
-            return _sections(path, 2)[_SRV_SECTIONS[suffix]]
-        if suffix == "_Event":
-            _sections(path, 2)
-            return f"service_msgs/ServiceEventInfo info\n{base}_Request[<=1] request\n{base}_Response[<=1] response\n"
+    if kind in _DERIVED and base:
+        count, sections, composed = _DERIVED[kind]
+        path = share / kind / f"{base}.{kind}"
+        if suffix in sections:
+            return _sections(path, count)[sections[suffix]]
+        if suffix in composed:
+            _sections(path, count)  # the base type exists
+            return composed[suffix].format(base=base)
     raise DefinitionNotFound(f"no interface file defines {type_name!r}")
 
 

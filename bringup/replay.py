@@ -151,7 +151,8 @@ def format_summary(s: RunSummary) -> str:
         f"End:        {stamp(s.end_ns)}",
     ]
     if s.sim_start_s is not None:
-        lines.append(f"Sim time:   {s.sim_start_s:.2f} .. {s.sim_end_s:.2f} s (/clock)")
+        rtf = (s.sim_end_s - s.sim_start_s) / s.duration_s if s.duration_s > 0 else float("nan")
+        lines.append(f"Sim time:   {s.sim_start_s:.2f} .. {s.sim_end_s:.2f} s (/clock; {rtf:.2f} sim s per wall s)")
     lines += [f"Messages:   {s.message_count}", f"Topics:     {len(s.topics)}", ""]
     width = max(len(t) for t in s.topics)
     type_width = max(len(t.type) for t in s.topics.values())
@@ -160,6 +161,7 @@ def format_summary(s: RunSummary) -> str:
         t = s.topics[topic]
         rate = "-" if t.rate_hz is None else f"{t.rate_hz:.1f} Hz"
         lines.append(f"{topic:{width}}  {t.type:{type_width}}  {t.count:7d}  {rate:>9}  {t.bytes / 1e6:7.2f} MB")
+    lines.append("(rates per wall second; size: the serialized messages, before the file's compression)")
     return "\n".join(lines)
 
 
@@ -288,11 +290,13 @@ def main(argv: list[str] | None = None) -> int:
 
         rosenv.configure()
         try:
+            t0 = time.monotonic()
             counts = republish(args.file, args.rate, args.topics, args.exclude, args.clock_rate, args.delay)
         except KeyboardInterrupt:
             print("[replay] interrupted", flush=True)
             return 130
-        print(f"[replay] published {sum(counts.values())} messages on {len(counts)} topics", flush=True)
+        n, seconds = sum(counts.values()), time.monotonic() - t0
+        print(f"[replay] published {n} messages on {len(counts)} topics in {seconds:.1f} s", flush=True)
     return 0
 
 
