@@ -329,3 +329,44 @@ def test_a_bad_parameter_is_one_fatal_line_and_exit_code_2(start_node, tmp_path,
     out = proc.communicate(timeout=30)[0]
     assert proc.returncode == 2, out
     assert "bad parameter" in out and name in out and "Traceback" not in out
+
+
+def test_a_best_effort_publisher_joining_a_reliable_topic_is_recorded_too(start_node, client_node, tmp_path):
+    """The recorder remakes its subscription best effort (else it would not match the newcomer)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    path = tmp_path / "run.mcap"
+    recorder = start_node("bringup.record_node", merge_output=True, output=str(path), discovery_period=0.3)
+    with client_node("_record_test_mixed") as (node, executor):
+
+        def recorder_reliability():
+            infos = [i for i in node.get_subscriptions_info_by_topic("/mixed") if i.node_name == "wipe_record"]
+            return infos[0].qos_profile.reliability if infos else None
+
+        def spin_until(done, what):
+            end = time.monotonic() + 20.0
+            while not done():
+                assert time.monotonic() < end, what
+                assert recorder.poll() is None, recorder.communicate()[0]
+                executor.spin_once(timeout_sec=0.05)
+
+        reliable = node.create_publisher(String, "/mixed", 10)
+        spin_until(lambda: recorder_reliability() == ReliabilityPolicy.RELIABLE, "no reliable subscription")
+        reliable.publish(String(data="before"))
+        best_effort = node.create_publisher(
+            String, "/mixed", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        )
+        spin_until(lambda: recorder_reliability() == ReliabilityPolicy.BEST_EFFORT, "not remade best effort")
+        spin_until(lambda: best_effort.get_subscription_count() > 0, "the newcomer never matched")
+        for i in range(30):
+            reliable.publish(String(data=f"r{i}"))
+            best_effort.publish(String(data=f"b{i}"))
+            executor.spin_once(timeout_sec=0.02)
+    recorder.send_signal(signal.SIGINT)
+    log = recorder.communicate(timeout=15)[0]
+    assert recorder.returncode == 0 and "publishers changed" in log, log
+    with open(path, "rb") as f:
+        got = {deserialize_message(m.data, String).data for _, _, m in make_reader(f).iter_messages(["/mixed"])}
+    assert "before" in got  # taken before the old subscription went
+    assert {f"r{i}" for i in range(30)} <= got and {f"b{i}" for i in range(30)} <= got
