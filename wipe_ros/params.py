@@ -152,6 +152,7 @@ NODES = {
     "wipe_trajopt": "wipe_trajopt.node",
     "wipe_control": "wipe_control.node",
     "wipe_executive": "wipe_planner.executive",
+    "wipe_record": "bringup.record_node",
 }
 """Every node of the graph: its name and module."""
 
