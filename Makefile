@@ -1,6 +1,7 @@
 # Two commands: `make demo` and `make test`. Both build the environment from nothing when needed:
 # a virtual environment in .venv, the pinned packages of requirements.lock (installed with uv),
-# this project in editable mode, and the wipe_msgs interfaces built with ament_cmake into .venv.
+# this project in editable mode, and the interface packages (wipe_msgs; tf2_msgs, which has no wheel)
+# built with ament_cmake into .venv.
 # Re-running is incremental: each step is redone only when its inputs changed.
 
 PYTHON ?= python3
@@ -12,12 +13,15 @@ DEPS_STAMP := $(VENV)/.stamp-deps
 PROJECT_STAMP := $(VENV)/.stamp-project
 MSGS_STAMP := $(VENV)/.stamp-wipe_msgs
 MSGS_SOURCES := $(wildcard wipe_msgs/msg/*.msg wipe_msgs/srv/*.srv wipe_msgs/action/*.action) \
-                wipe_msgs/CMakeLists.txt wipe_msgs/package.xml
+                wipe_msgs/CMakeLists.txt wipe_msgs/package.xml interfaces/cmake/wheel_python_targets.cmake
+TF2_MSGS_STAMP := $(VENV)/.stamp-tf2_msgs
+TF2_MSGS_SOURCES := $(wildcard interfaces/tf2_msgs/msg/*.msg) interfaces/tf2_msgs/CMakeLists.txt \
+                    interfaces/tf2_msgs/package.xml interfaces/cmake/wheel_python_targets.cmake
 ROS_ENV := AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) PATH=$(CURDIR)/$(VENV)/bin:$$PATH
 
 .PHONY: setup demo test lint lock clean
 
-setup: $(MSGS_STAMP) $(PROJECT_STAMP)
+setup: $(MSGS_STAMP) $(TF2_MSGS_STAMP) $(PROJECT_STAMP)
 
 $(PY):
 	@echo "==> creating the virtual environment in $(VENV)"
@@ -29,7 +33,7 @@ $(DEPS_STAMP): requirements.lock | $(PY)
 	@# `pip install -r`, not `pip sync`: the ROS wheels ship colcon egg-info folders that uv would
 	@# take for unlisted distributions and uninstall, deleting modules such as rosidl_adapter.
 	$(UV) pip install --python $(PY) -r requirements.lock
-	@rm -f $(PROJECT_STAMP) $(MSGS_STAMP)
+	@rm -f $(PROJECT_STAMP) $(MSGS_STAMP) $(TF2_MSGS_STAMP)
 	touch $@
 
 $(PROJECT_STAMP): $(DEPS_STAMP) pyproject.toml bringup/patch_activate.sh
@@ -38,13 +42,23 @@ $(PROJECT_STAMP): $(DEPS_STAMP) pyproject.toml bringup/patch_activate.sh
 	bash bringup/patch_activate.sh $(VENV)
 	touch $@
 
-$(MSGS_STAMP): $(DEPS_STAMP) $(MSGS_SOURCES)
-	@echo "==> building wipe_msgs with ament_cmake into $(VENV)"
-	$(ROS_ENV) cmake -S wipe_msgs -B build/wipe_msgs -G Ninja -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) \
+# $(call build_interfaces,<package>,<source folder>): configure, build and install an ament_cmake
+# interface package into $(VENV), the ament prefix of this environment.
+define build_interfaces
+	@echo "==> building $(1) with ament_cmake into $(VENV)"
+	$(ROS_ENV) cmake -S $(2) -B build/$(1) -G Ninja -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) \
 	    -DPython3_EXECUTABLE=$(CURDIR)/$(PY) -DBUILD_TESTING=OFF --log-level=WARNING
-	$(ROS_ENV) cmake --build build/wipe_msgs
-	$(ROS_ENV) cmake --install build/wipe_msgs > build/wipe_msgs/install.log
+	$(ROS_ENV) cmake --build build/$(1)
+	$(ROS_ENV) cmake --install build/$(1) > build/$(1)/install.log
 	touch $@
+endef
+
+$(MSGS_STAMP): $(DEPS_STAMP) $(MSGS_SOURCES)
+	$(call build_interfaces,wipe_msgs,wipe_msgs)
+
+# tf2_msgs (TFMessage of /tf and /tf_static) has no wheel: built from its upstream definition.
+$(TF2_MSGS_STAMP): $(DEPS_STAMP) $(TF2_MSGS_SOURCES)
+	$(call build_interfaces,tf2_msgs,interfaces/tf2_msgs)
 
 demo: setup
 	$(PY) -m bringup.demo

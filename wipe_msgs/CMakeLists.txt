@@ -9,21 +9,8 @@ find_package(sensor_msgs REQUIRED)
 find_package(trajectory_msgs REQUIRED)
 find_package(action_msgs REQUIRED)
 
-# The PyPI wheels of ROS 2 Jazzy export their *__rosidl_generator_py targets with the include
-# directory of the machine that built them (/opt/python/...). Point those at this interpreter's
-# Python and NumPy headers instead; on a regular ROS installation nothing matches and this is a no-op.
-find_package(Python3 REQUIRED COMPONENTS Interpreter Development NumPy)
-get_directory_property(_imported IMPORTED_TARGETS)
-foreach(_target IN LISTS _imported)
-  if(_target MATCHES "__rosidl_generator_py$")
-    get_target_property(_dirs ${_target} INTERFACE_INCLUDE_DIRECTORIES)
-    if(_dirs)
-      list(FILTER _dirs EXCLUDE REGEX "^/opt/python/")
-      list(APPEND _dirs ${Python3_INCLUDE_DIRS} ${Python3_NumPy_INCLUDE_DIRS})
-      set_target_properties(${_target} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_dirs}")
-    endif()
-  endif()
-endforeach()
+# The ROS wheels' Python targets point at their build machine's headers: see the included file.
+include(${CMAKE_CURRENT_SOURCE_DIR}/../interfaces/cmake/wheel_python_targets.cmake)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/WipeAction.msg"
