@@ -28,6 +28,7 @@ BASE_LINK = "base_link"
 FLANGE_LINK = "flange"
 WIPER_LINK = "wiper"
 FT_JOINT = "wiper_ft_joint"
+CAMERA_LINK = "camera"
 CAMERA_OPTICAL_FRAME = "camera_optical_frame"
 LIDAR_LINK = "lidar_link"
 

@@ -44,7 +44,7 @@ def test_joint_order_is_the_shared_state(bullet, pinocchio_model):
     movable = [name for name, _ in sorted(joints.items(), key=lambda kv: kv[1]) if name in robot.JOINT_NAMES]
     assert tuple(movable) == robot.JOINT_NAMES
     assert tuple(model.names[1:]) == robot.JOINT_NAMES and model.nq == 10
-    for link in ("base_link", "flange", "wiper", "camera_link", "camera_optical_frame", "lidar_link"):
+    for link in ("base_link", "flange", "wiper", "camera", "camera_optical_frame", "lidar_link"):
         assert link in links
     assert "wiper_ft_joint" in joints
 

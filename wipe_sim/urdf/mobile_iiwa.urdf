@@ -16,8 +16,9 @@
 
   Frames: base_link on the floor at the base centre (x forward, z up). wiper: centre of the pad's
   contact surface, z along the outward pad normal (into the table while wiping), x along the pad's
-  5 cm side (the wiping direction), y along its 30 cm side. camera_optical_frame: z forward, x right,
-  y down (REP 103 optical convention).
+  5 cm side (the wiping direction), y along its 30 cm side. camera: the camera body (x forward, z up;
+  DESIGN.md's camera frame); camera_optical_frame: z forward, x right, y down (REP 103 optical
+  convention), the frame of the images. Link names are the frame names of /tf.
 -->
 <robot name="mobile_iiwa">
   <material name="base_grey"><color rgba="0.35 0.36 0.38 1"/></material>
@@ -111,10 +112,10 @@
   <!-- camera 1.6 m above the floor, pitched 0.65 rad down: sees a 1 m table 0.3 m ahead of the base -->
   <joint name="camera_joint" type="fixed">
     <parent link="mast_link"/>
-    <child link="camera_link"/>
+    <child link="camera"/>
     <origin xyz="0.03 0 1.20" rpy="0 0.65 0"/>
   </joint>
-  <link name="camera_link">
+  <link name="camera">
     <inertial><mass value="0.3"/><inertia ixx="3e-4" ixy="0" ixz="0" iyy="2e-4" iyz="0" izz="3e-4"/></inertial>
     <visual>
       <origin xyz="-0.015 0 0" rpy="0 0 0"/>
@@ -123,7 +124,7 @@
     </visual>
   </link>
   <joint name="camera_optical_joint" type="fixed">
-    <parent link="camera_link"/>
+    <parent link="camera"/>
     <child link="camera_optical_frame"/>
     <origin xyz="0 0 0" rpy="-1.5707963267948966 0 -1.5707963267948966"/>
   </joint>
