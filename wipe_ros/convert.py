@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import math
+import struct
+from collections.abc import Sequence
 
 import numpy as np
-from geometry_msgs.msg import Quaternion
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Quaternion, Transform, TransformStamped, Vector3
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image, PointCloud2, PointField
 from std_msgs.msg import Header
+from tf2_msgs.msg import TFMessage
 
 
 def mask_to_image(mask: np.ndarray, header: Header) -> Image:
@@ -79,3 +84,73 @@ def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
     pts = raw[:, : msg.point_step * n_cols].copy().view(dtype).reshape(-1)
     xyz = np.column_stack([pts[a].astype(np.float64) for a in "xyz"])
     return xyz[np.all(np.isfinite(xyz), axis=1)]
+
+
+def tf_message(edges, stamp: Time) -> TFMessage:
+    """A TFMessage of ``edges`` (parent, child, t (3,), q (4,) x, y, z, w: the child frame in the
+    parent's), all stamped ``stamp``."""
+    return TFMessage(
+        transforms=[
+            TransformStamped(
+                header=Header(stamp=stamp, frame_id=parent),
+                child_frame_id=child,
+                transform=Transform(
+                    translation=Vector3(x=float(t[0]), y=float(t[1]), z=float(t[2])),
+                    rotation=Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])),
+                ),
+            )
+            for parent, child, t, q in edges
+        ]
+    )
+
+
+def tf_edges(msg: TFMessage) -> list[tuple[str, str, np.ndarray, np.ndarray]]:
+    """The (parent, child, t (3,), q (4,)) of each transform of a TFMessage."""
+    edges = []
+    for ts in msg.transforms:
+        t, q = ts.transform.translation, ts.transform.rotation
+        edges.append((ts.header.frame_id, ts.child_frame_id, np.array([t.x, t.y, t.z]), np.array([q.x, q.y, q.z, q.w])))
+    return edges
+
+
+class TFPacker:
+    """Serialized TFMessages (CDR bytes for ``Publisher.publish``) of fixed (parent, child) frames.
+
+    Converting a 10-transform TFMessage from Python objects costs ~100 µs a publish; this writes the
+    stamps and the 7 doubles of each transform into a serialized template instead (a few µs). The
+    template is rclpy's own serialization of the message, and each field's offset is found in it from
+    a unique sentinel value, so the bytes are those of the message :func:`tf_message` would give.
+    """
+
+    def __init__(self, frames: Sequence[tuple[str, str]]):
+        n = len(frames)
+        values = 1.0e6 + 0.125 * np.arange(7 * n).reshape(n, 7)  # sentinels: distinct, exact in binary
+        secs = 0x5EC00000 + np.arange(n)
+        edges = [(p, c, v[:3], v[3:]) for (p, c), v in zip(frames, values)]
+        msg = tf_message(edges, Time())
+        for ts, sec in zip(msg.transforms, secs):
+            ts.header.stamp = Time(sec=int(sec), nanosec=int(sec) + 1)
+        raw = serialize_message(msg)
+        if raw[:2] != b"\x00\x01":  # CDR little-endian
+            raise RuntimeError(f"unexpected CDR encapsulation {raw[:4].hex()}")
+
+        def offset(pattern: bytes) -> int:
+            if raw.count(pattern) != 1:
+                raise RuntimeError("a TFMessage sentinel is not unique in its serialization")
+            return raw.find(pattern)
+
+        double_at = [offset(struct.pack("<d", v)) for v in values.ravel()]
+        stamp_at = [offset(struct.pack("<iI", int(sec), int(sec) + 1)) for sec in secs]
+        self.frames = tuple(frames)
+        self._template = np.frombuffer(raw, np.uint8).copy()
+        self._doubles = (np.array(double_at)[:, None] + np.arange(8)).ravel()
+        self._stamps = (np.array(stamp_at)[:, None] + np.arange(8)).ravel()
+        self._n = n
+
+    def pack(self, stamp: Time, t: np.ndarray, q: np.ndarray) -> bytes:
+        """The serialized TFMessage of the frames with translations ``t`` (n, 3) and rotations
+        ``q`` (n, 4) (x, y, z, w), all stamped ``stamp``."""
+        buf = self._template.copy()
+        buf[self._doubles] = np.ascontiguousarray(np.concatenate([t, q], axis=1), "<f8").view(np.uint8).ravel()
+        buf[self._stamps] = np.tile(np.frombuffer(struct.pack("<iI", stamp.sec, stamp.nanosec), np.uint8), self._n)
+        return buf.tobytes()

@@ -7,7 +7,11 @@ Publishes /clock (``clock_rate``, 120 Hz: with the state stream), /joint_states 
 /odom (frame ``odom`` = world, child ``base_link``; the true base pose), /wiper/wrench (frame
 ``wiper``; force.z > 0 = the pad pressing on the table), /camera/color/image_raw (rgb8),
 /camera/depth/image_raw (32FC1, z-depth in metres, NaN = no return), /camera/camera_info (frame
-``camera_optical_frame``), /lidar/points (PointCloud2 x, y, z float32 in ``lidar_link``) and
+``camera_optical_frame``), /lidar/points (PointCloud2 x, y, z float32 in ``lidar_link``), the
+frames of ``wipe_sim.frames`` (every URDF link, ``world -> table``, ``world -> odom``, ``odom ->
+base_link``; tf2_msgs/TFMessage) on /tf (the moving ones, with each /joint_states message and its
+stamp, while /tf has a subscriber) and /tf_static (latched; again after each /sim/reset: the table
+may have moved), /robot_description (std_msgs/String, latched: the URDF), and
 /sim/dirt_truth (mono8 64x64 true dirt mask, frame ``table``), /sim/obstacles_truth
 (wipe_msgs/ObstacleArray, frame ``world``, latched: table, chairs, bin) and /sim/truth_summary
 (std_msgs/String, JSON at ``dirt_truth_rate``: sim time ``t`` (s), ``dirt`` (``World.dirt_summary``
@@ -60,12 +64,14 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
 from wipe_ros import params, shutdown
-from wipe_ros.convert import xyz_to_cloud, yaw_to_quaternion
+from wipe_ros.convert import TFPacker, tf_message, xyz_to_cloud, yaw_to_quaternion
 from wipe_sim import robot
 from wipe_sim.dirt import DirtParams, check_task
+from wipe_sim.frames import FrameTree
 from wipe_sim.world import TABLE_POSE, TABLE_SIZE, CameraParams, LidarParams, PhysicsParams, Scene, TruthTally, World
 
 
@@ -79,7 +85,7 @@ class SimSettings:
     physics_rate: float = PhysicsParams.hz
     """Physics steps per simulated second (Hz)."""
     state_rate: float = 120.0
-    """Rate of /joint_states, /odom and /wiper/wrench (Hz, sim time)."""
+    """Rate of /joint_states, /odom, /wiper/wrench and /tf (Hz, sim time)."""
     clock_rate: float = 120.0
     """Rate of /clock (Hz, sim time; 0: every physics step): every node on sim time deserializes each one."""
     camera_rate: float = 5.0
@@ -264,10 +270,21 @@ class SimNode(Node):
         self.tally, self._tallying = TruthTally(), False
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.obstacles_pub = self.create_publisher(ObstacleArray, "/sim/obstacles_truth", latched)
+        # The robot's frames, as robot_state_publisher would give them from the same joint states:
+        # published here, by the robot's driver, instead of in a process of their own (tf2_ros's QoS).
+        with open(robot.urdf_path()) as f:
+            self.urdf = f.read()
+        self.frames = FrameTree(self.urdf)
+        self.tf_pub = self.create_publisher(TFMessage, "/tf", 100)
+        self.tf_static_pub = self.create_publisher(TFMessage, "/tf_static", latched)
+        self.description_pub = self.create_publisher(String, "/robot_description", latched)
+        self._tf_packer = TFPacker(self.frames.moving_edges)
         self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, 10)
         self.create_subscription(JointState, "/arm/joint_commands", self._on_arm, 10)
         self.create_service(Trigger, "/sim/reset", self._on_reset)
         self.publish_obstacles()
+        self.description_pub.publish(String(data=self.urdf))
+        self.publish_static_frames()
         self.get_logger().info(
             f"wipe_sim ready: task {self.settings.task}, seed {self.settings.seed}, "
             f"{len(self.world.dirt)} particles, real-time factor {self.settings.real_time_factor}"
@@ -397,6 +414,7 @@ class SimNode(Node):
                     self._heard(topic)
                 self._due = self._first_due(t)
                 self.publish_obstacles()
+                self.publish_static_frames()
         except ValueError as err:
             response.success, response.message = False, f"reset refused: {err}"
             self.get_logger().error(response.message)
@@ -477,6 +495,13 @@ class SimNode(Node):
             msg.wrench.torque.z,
         ) = (float(c) for c in f)
         self.wrench_pub.publish(msg)
+        if self.tf_pub.get_subscription_count() > 0:  # the moving frames of the same joint positions
+            self.tf_pub.publish(self._tf_packer.pack(stamp, *self.frames.moving_transforms(q)))
+
+    def publish_static_frames(self) -> None:
+        """/tf_static: the table in the world (this scene's), odom = world and the URDF's fixed joints."""
+        edges = self.frames.static_edges(self.world.scene.table_pose)
+        self.tf_static_pub.publish(tf_message(edges, to_stamp(self.now_sim())))
 
     def publish_camera(self, stamp: TimeMsg) -> None:
         rgb, depth, K, _ = self.world.camera()

@@ -8,8 +8,10 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 import rclpy
 from geometry_msgs.msg import Twist, WrenchStamped
@@ -24,10 +26,13 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
 from wipe_msgs.msg import ObstacleArray
 from wipe_ros import rosenv
-from wipe_sim import robot
+from wipe_ros.convert import tf_edges
+from wipe_sim import frames, robot
+from wipe_sim.world import TABLE_POSE, T_world_table
 
 TOPICS = {
     "/clock": Clock,
@@ -43,6 +48,7 @@ TOPICS = {
     "/sim/truth_summary": String,
 }
 BOX = (-1.0, 1.0, 0.4, 0.3, 0.5, 0.3)  # an extra box obstacle: cx, cy, sx, sy, sz, yaw
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 W, H, VFOV = 160, 120, 50.0
 
 
@@ -313,6 +319,84 @@ def test_reset_rebuilds_the_scene_and_refuses_a_bad_one(sim):
     assert result.success and "spills" in result.message  # the refused value never applied
     clock = sim.sim_time()
     assert sim.spin(5.0, until=lambda: sim.sim_time() > clock + 0.2)
+    static = []  # the static frames again, all of them, stamped by the new scene
+    sub = sim.node.create_subscription(TFMessage, "/tf_static", static.append, LATCHED)
+    assert sim.spin(10.0, until=lambda: static)
+    sim.node.destroy_subscription(sub)
+    assert len(static[0].transforms) == len(frames.FrameTree.from_file().static_edges(TABLE_POSE))
+    assert _seconds(static[0].transforms[0].header.stamp) >= t_before
+
+
+def _seconds(stamp) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def test_tf_static_and_tf_compose_world_to_wiper_with_every_joint_state(sim):
+    """A late subscriber gets /tf_static (latched) and then /tf with each /joint_states message (120 Hz
+    of sim time, the same stamps); world -> wiper composed from them is where Pinocchio puts the pad
+    for that joint state, and world -> table, odom -> base_link are the scene's table and /odom."""
+    assert sim.spin(60.0, until=lambda: "/clock" in sim.last)  # the node has been up a while
+    static, moving, states, odom = {}, [], {}, {}
+    subs = [
+        sim.node.create_subscription(TFMessage, "/tf_static", lambda m: static.update(_by_child(m)), LATCHED),
+        sim.node.create_subscription(TFMessage, "/tf", moving.append, 100),
+        sim.node.create_subscription(
+            JointState, "/joint_states", lambda m: states.__setitem__(_seconds(m.header.stamp), m.position), 100
+        ),
+        sim.node.create_subscription(Odometry, "/odom", lambda m: odom.__setitem__(_seconds(m.header.stamp), m), 100),
+    ]
+    assert sim.spin(30.0, until=lambda: static and len(moving) > 240), (len(static), len(moving))
+    for sub in subs:
+        sim.node.destroy_subscription(sub)
+    tree = frames.FrameTree.from_file()
+    assert set(static) | {ts.child_frame_id for ts in moving[-1].transforms} == set(tree.frames) - {"world"}
+    stamps = np.array([_seconds(m.transforms[0].header.stamp) for m in moving])
+    assert all(len({_seconds(ts.header.stamp) for ts in m.transforms}) == 1 for m in moving)
+    assert np.median(np.diff(stamps)) == pytest.approx(1 / 120, abs=1e-4)
+    assert (len(stamps) - 1) / (stamps[-1] - stamps[0]) > 100  # Hz of sim time (target >= 50)
+    assert np.isin(np.round(stamps, 6), np.round(list(states), 6)).mean() > 0.95
+    model = robot._pinocchio_model()
+    data = model.createData()
+    checked = 0
+    for msg, t in zip(moving[-60:], stamps[-60:]):
+        if t not in states:
+            continue
+        edges = {**static, **_by_child(msg)}
+        pin.framesForwardKinematics(model, data, np.array(states[t]))
+        T_world_wiper = frames.to_matrix(*frames.lookup(edges, "world", "wiper"))
+        np.testing.assert_allclose(T_world_wiper, data.oMf[model.getFrameId("wiper")].homogeneous, atol=1e-9)
+        pose = odom[t].pose.pose
+        yaw = 2 * math.atan2(pose.orientation.z, pose.orientation.w)
+        T_odom_base = frames.to_matrix(*frames.lookup(edges, "odom", "base_link"))
+        np.testing.assert_allclose(T_odom_base, robot.T_world_base(pose.position.x, pose.position.y, yaw), atol=1e-9)
+        checked += 1
+    assert checked > 40
+    np.testing.assert_allclose(frames.to_matrix(*frames.lookup(static, "world", "table")), T_world_table(TABLE_POSE))
+
+
+def _by_child(msg: TFMessage) -> dict:
+    return {child: (parent, t, q) for parent, child, t, q in tf_edges(msg)}
+
+
+def test_robot_description_reaches_a_late_subscriber(sim):
+    assert sim.spin(60.0, until=lambda: "/clock" in sim.last)
+    got = []
+    sub = sim.node.create_subscription(String, "/robot_description", got.append, LATCHED)
+    assert sim.spin(10.0, until=lambda: got)
+    sim.node.destroy_subscription(sub)
+    assert got[0].data == Path(robot.urdf_path()).read_text()
+
+
+def test_the_ros2_command_echoes_tf_and_tf_static(sim):
+    assert sim.spin(60.0, until=lambda: "/clock" in sim.last)
+    ros2 = str(Path(sys.executable).with_name("ros2"))
+    env = rosenv.child_env()
+    for topic, child in (("/tf_static", "wiper"), ("/tf", "arm_link_7")):
+        out = subprocess.run(
+            [ros2, "topic", "echo", "--once", topic], env=env, capture_output=True, text=True, timeout=60
+        )
+        assert out.returncode == 0, out.stderr
+        assert f"child_frame_id: {child}" in out.stdout and "rotation:" in out.stdout, out.stdout[:2000]
 
 
 def test_sigint_stops_it_cleanly(sim):
