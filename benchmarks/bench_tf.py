@@ -7,9 +7,11 @@ Two parts:
    (``wipe_ros.convert.TFPacker``, what the node publishes) and, for comparison, building the same
    message from Python objects and serializing it (what ``publish(msg)`` would do).
 2. The sim node in its own process and ROS domain (default parameters, headless): its CPU (user +
-   sys, from /proc) over windows with no /tf subscriber (the node skips /tf then) and windows with
-   one, alternated; the subscriber (this process) composes ``world -> wiper`` from /tf_static and
-   every /tf message, and counts the rates in sim time (the stamps) and wall time.
+   sys, from /proc) per simulated second over windows with no /tf subscriber (the node skips /tf
+   then) and windows with one, alternated; per simulated second (from /clock, subscribed in both)
+   so that a loaded machine's lower real-time factor does not count as a saving. The subscriber
+   (this process) composes ``world -> wiper`` from /tf_static and every /tf message, and counts
+   the rates in sim time (the stamps) and wall time.
 
     python benchmarks/bench_tf.py [--seconds 10] [--rounds 3]
 """
@@ -64,6 +66,7 @@ def cpu_seconds(pid: int) -> float:
 def graph_measure(seconds: float, rounds: int) -> None:
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile
+    from rosgraph_msgs.msg import Clock
     from tf2_msgs.msg import TFMessage
 
     from wipe_ros.convert import tf_edges
@@ -86,6 +89,12 @@ def graph_measure(seconds: float, rounds: int) -> None:
         node.create_subscription(
             TFMessage, "/tf_static", lambda m: static.update({c: (p, t, q) for p, c, t, q in tf_edges(m)}), latched
         )
+        clock = [0.0]  # the latest /clock (s)
+
+        def on_clock(msg) -> None:
+            clock[0] = msg.clock.sec + 1e-9 * msg.clock.nanosec
+
+        node.create_subscription(Clock, "/clock", on_clock, 10)
         deadline = time.monotonic() + 30
         while not static and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.1)
@@ -93,11 +102,18 @@ def graph_measure(seconds: float, rounds: int) -> None:
             sys.exit("no /tf_static within 30 s")
         time.sleep(2.0)  # start-up over
         idle, busy, sim_rates, wall_rates, resolved, total = [], [], [], [], 0, 0
-        for _ in range(rounds):
-            c0, w0 = cpu_seconds(sim.pid), time.monotonic()
+        rtfs = []
+
+        def window() -> float:
+            """CPU seconds of the sim node per simulated second over ``seconds`` of wall time."""
+            c0, s0, w0 = cpu_seconds(sim.pid), clock[0], time.monotonic()
             while time.monotonic() - w0 < seconds:
                 rclpy.spin_once(node, timeout_sec=0.1)
-            idle.append((cpu_seconds(sim.pid) - c0) / (time.monotonic() - w0))
+            rtfs.append((clock[0] - s0) / (time.monotonic() - w0))
+            return (cpu_seconds(sim.pid) - c0) / (clock[0] - s0)
+
+        for _ in range(rounds):
+            idle.append(window())
             stamps, arrivals = [], []
 
             def on_tf(msg):
@@ -115,10 +131,7 @@ def graph_measure(seconds: float, rounds: int) -> None:
             sub = node.create_subscription(TFMessage, "/tf", on_tf, 100)
             while not arrivals:  # matched
                 rclpy.spin_once(node, timeout_sec=0.1)
-            c0, w0 = cpu_seconds(sim.pid), time.monotonic()
-            while time.monotonic() - w0 < seconds:
-                rclpy.spin_once(node, timeout_sec=0.1)
-            busy.append((cpu_seconds(sim.pid) - c0) / (time.monotonic() - w0))
+            busy.append(window())
             node.destroy_subscription(sub)
             sim_rates.append((len(stamps) - 1) / (stamps[-1] - stamps[0]))
             wall_rates.append((len(arrivals) - 1) / (arrivals[-1] - arrivals[0]))
@@ -134,8 +147,10 @@ def graph_measure(seconds: float, rounds: int) -> None:
     )
     extra = np.array(busy) - np.array(idle)
     print(
-        f"sim node CPU: {np.median(idle):.1%} of a core without a /tf subscriber, {np.median(busy):.1%} with one: "
-        f"+{np.median(extra):.1%} (windows: {', '.join(f'{e:+.1%}' for e in extra)})"
+        f"sim node CPU per simulated second (= share of a core at a real-time factor of 1): "
+        f"{np.median(idle):.1%} without a /tf subscriber, {np.median(busy):.1%} with one: "
+        f"{np.median(extra):+.1%} (pairs: {', '.join(f'{e:+.1%}' for e in extra)}; "
+        f"real-time factor {min(rtfs):.2f}-{max(rtfs):.2f})"
     )
 
 

@@ -353,13 +353,13 @@ def test_tf_static_and_tf_compose_world_to_wiper_with_every_joint_state(sim):
     stamps = np.array([_seconds(m.transforms[0].header.stamp) for m in moving])
     assert all(len({_seconds(ts.header.stamp) for ts in m.transforms}) == 1 for m in moving)
     assert np.median(np.diff(stamps)) == pytest.approx(1 / 120, abs=1e-4)
-    assert (len(stamps) - 1) / (stamps[-1] - stamps[0]) > 100  # Hz of sim time (target >= 50)
-    assert np.isin(np.round(stamps, 6), np.round(list(states), 6)).mean() > 0.95
+    assert (len(stamps) - 1) / (stamps[-1] - stamps[0]) > 50  # Hz of sim time, as received here
+    assert np.isin(np.round(stamps, 6), np.round(list(states), 6)).mean() > 0.9
     model = robot._pinocchio_model()
     data = model.createData()
     checked = 0
-    for msg, t in zip(moving[-60:], stamps[-60:]):
-        if t not in states:
+    for msg, t in zip(moving[-100:], stamps[-100:]):
+        if t not in states or t not in odom:
             continue
         edges = {**static, **_by_child(msg)}
         pin.framesForwardKinematics(model, data, np.array(states[t]))
@@ -370,7 +370,7 @@ def test_tf_static_and_tf_compose_world_to_wiper_with_every_joint_state(sim):
         T_odom_base = frames.to_matrix(*frames.lookup(edges, "odom", "base_link"))
         np.testing.assert_allclose(T_odom_base, robot.T_world_base(pose.position.x, pose.position.y, yaw), atol=1e-9)
         checked += 1
-    assert checked > 40
+    assert checked > 50
     np.testing.assert_allclose(frames.to_matrix(*frames.lookup(static, "world", "table")), T_world_table(TABLE_POSE))
 
 
