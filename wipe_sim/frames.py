@@ -35,10 +35,9 @@ TABLE = "table"
 Edge = tuple[str, str, np.ndarray, np.ndarray]
 
 _MOVING_KINDS = ("revolute", "continuous", "prismatic")
-_IDENTITY_Q = np.array([0.0, 0.0, 0.0, 1.0])
 
 
-# ---- quaternions (x, y, z, w), vectorized over leading axes ----------------------------------------
+# ---- quaternions (x, y, z, w) and transforms (t, q) --------------------------------------------------
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -89,17 +88,14 @@ def quat_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     )
 
 
-def compose(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """T_a ∘ T_b: frame C in frame A from (B in A) ``a`` and (C in B) ``b``."""
-    (ta, qa), (tb, qb) = a, b
-    return np.asarray(ta, float) + quat_rotate(qa, tb), quat_multiply(qa, qb)
+def compose(a, b) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """T_a ∘ T_b: frame C in frame A from (B in A) ``a`` and (C in B) ``b``, each (t (3), q (4)).
 
-
-def _compose_floats(a, b):
-    """:func:`compose` on sequences of floats (t (3), q (4)), for short chains of single transforms."""
+    On plain floats: for the short chains of single transforms here, numpy's per-call cost would
+    be most of the time."""
     (tx, ty, tz), (x, y, z, w) = a
     (vx, vy, vz), (bx, by, bz, bw) = b
-    cx, cy, cz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
+    cx, cy, cz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx  # t_a + q_a t_b q_a*, written out
     t = (
         tx + vx + 2.0 * (w * cx + y * cz - z * cy),
         ty + vy + 2.0 * (w * cy + z * cx - x * cz),
@@ -114,11 +110,12 @@ def _compose_floats(a, b):
     return t, q
 
 
-def invert(a: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """The inverse transform: frame A in frame B from (B in A) ``a``."""
-    t, q = a
-    q_inv = np.asarray(q, float) * (-1.0, -1.0, -1.0, 1.0)
-    return -quat_rotate(q_inv, t), q_inv
+def invert(a) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The inverse transform: frame A in frame B from (B in A) ``a`` = (t (3), q (4))."""
+    t, (x, y, z, w) = a
+    q_inv = (-x, -y, -z, w)
+    t_inv, _ = compose(((0.0, 0.0, 0.0), q_inv), ([-float(v) for v in t], (0.0, 0.0, 0.0, 1.0)))
+    return t_inv, q_inv
 
 
 def to_matrix(t: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -204,7 +201,6 @@ class FrameTree:
         missing = [j.name for j in moving if j.name not in names]
         if missing:
             raise ValueError(f"moving joints {missing} are not among the joint names {names}")
-        self.base_link = base_link
         self.urdf_links = (WORLD, *by_child)
         self._fixed = [j for j in joints if j.kind == "fixed"]
         # Every moving joint's transform at once, linear in (sin θ/2, cos θ/2) and θ: revolute
@@ -259,8 +255,8 @@ class FrameTree:
         q = self._Bs * np.sin(half)[:, None] + self._Bc * np.cos(half)[:, None]
         t = self._t + self._d * theta[:, None]
         T = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
-        for link in self._chain:  # a handful of transforms: plain floats beat numpy's per-call cost
-            T = _compose_floats(T, (t[link].tolist(), q[link].tolist()) if isinstance(link, int) else link)
+        for link in self._chain:
+            T = compose(T, (t[link].tolist(), q[link].tolist()) if isinstance(link, int) else link)
         t[self._base_row], q[self._base_row] = T
         return t, q
 
@@ -281,7 +277,7 @@ def lookup(edges: Sequence[Edge] | Mapping[str, tuple[str, np.ndarray, np.ndarra
         T, seen = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)), {frame}
         while frame in by_child:
             parent, t, q = by_child[frame]
-            T, frame = _compose_floats((_floats(t), _floats(q)), T), parent
+            T, frame = compose((_floats(t), _floats(q)), T), parent
             if frame in seen:
                 raise LookupError(f"the frames form a loop through {frame!r}")
             seen.add(frame)
@@ -293,8 +289,7 @@ def lookup(edges: Sequence[Edge] | Mapping[str, tuple[str, np.ndarray, np.ndarra
         raise LookupError(
             f"{target!r} (tree of {root_target!r}) and {source!r} (tree of {root_source!r}) are not connected"
         )
-    t_inv, q_inv = invert((np.array(T_root_target[0]), np.array(T_root_target[1])))
-    t, q = _compose_floats((t_inv.tolist(), q_inv.tolist()), T_root_source)
+    t, q = compose(invert(T_root_target), T_root_source)
     return np.array(t), np.array(q)
 
 
