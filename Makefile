@@ -60,9 +60,10 @@ $(MSGS_STAMP): $(DEPS_STAMP) $(MSGS_SOURCES)
 $(TF2_MSGS_STAMP): $(DEPS_STAMP) $(TF2_MSGS_SOURCES)
 	$(call build_interfaces,tf2_msgs,interfaces/tf2_msgs)
 
-# The demo records every topic to out/<task>/run.mcap (`python -m bringup.replay FILE` reads one).
+# The demo records every topic to out/<task>/run.mcap (`python -m bringup.replay FILE` reads one)
+# and serves a Foxglove live view on ws://localhost:8765 (bringup/foxglove_layout.json).
 demo: setup
-	$(PY) -m bringup.demo --record
+	$(PY) -m bringup.demo --record --view
 
 test: lint
 	$(PY) -m pytest

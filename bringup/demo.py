@@ -1,11 +1,12 @@
 """The full simulated demo: start every node as its own process, ask the executive to wipe the
 table, follow its progress, write a report (images, plots, metrics) under out/, stop everything.
 
-    python -m bringup.demo --task spills --seed 3 --record (`make demo`: both tasks, recorded)
+    python -m bringup.demo --task spills --seed 3 --record --view (`make demo`: both tasks, both on)
     python -m bringup.demo --keep-running                  (leave the graph up for `ros2 ...`)
 
 Every node reads bringup/params/<node>.yaml; `--set node.param=value` overrides one parameter.
-With `--record` every topic goes to out/<task>/run.mcap (`python -m bringup.replay FILE` reads it).
+With `--record` every topic goes to out/<task>/run.mcap (`python -m bringup.replay FILE` reads it);
+with `--view` a Foxglove live view serves them on ws://localhost:8765 (bringup/view.py).
 """
 
 from __future__ import annotations
@@ -26,10 +27,17 @@ from wipe_ros import rosenv
 
 
 def node_specs(
-    task: str, seed: int, rtf: float, gui: bool, overrides: dict[str, dict], record: Path | None = None
+    task: str,
+    seed: int,
+    rtf: float,
+    gui: bool,
+    overrides: dict[str, dict],
+    record: Path | None = None,
+    view_port: int = 0,
 ) -> list[NodeSpec]:
-    """The graph of DESIGN.md, in start order, with what makes each node ready; with ``record``, the
-    recorder (``bringup.record_node``) first, writing every topic to that MCAP file. Perception, the
+    """The graph of DESIGN.md, in start order, with what makes each node ready; with ``record`` or
+    ``view_port``, the recorder (``bringup.record_node``) first, writing every topic to that MCAP
+    file and serving the live view on that port. Perception, the
     two planners and the executive run at niceness 10: on 2 cores their bursts (a mask fusion, a
     trajectory solve) starved the control loop for up to 200 ms, and a controller that misses
     0.15 s of ticks while pressing lets the force run to 27-68 N (in-process, the commands held
@@ -50,10 +58,11 @@ def node_specs(
         NodeSpec("wipe_control", "wipe_control.node", [("action", "/control/execute")], overrides=sim_time),
         NodeSpec("wipe_executive", "wipe_planner.executive", [("action", "/wipe_table")], overrides=sim_time, nice=10),
     ]
-    if record is not None:
+    if record is not None or view_port:
         # First: it is stopped last, after every node's final messages. Ready at once (it offers
         # nothing); it subscribes to each topic within a discovery period of its publisher.
-        specs.insert(0, NodeSpec("wipe_record", "bringup.record_node", [], overrides={"output": str(record)}, nice=10))
+        sinks = {"output": "" if record is None else str(record), "view_port": view_port}
+        specs.insert(0, NodeSpec("wipe_record", "bringup.record_node", [], overrides=sinks, nice=10))
     for spec in specs:
         spec.params_file = PARAMS_DIR / f"{spec.name}.yaml"
         spec.overrides = {**spec.overrides, **overrides.get(spec.name, {})}
@@ -305,6 +314,13 @@ def main(argv: list[str] | None = None) -> int:
         default=False,
         help="record every topic to <out>/<task>/run.mcap (`make demo` passes it; see bringup.replay)",
     )
+    ap.add_argument(
+        "--view",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="serve a Foxglove live view on ws://localhost:<view-port> (`make demo` passes it)",
+    )
+    ap.add_argument("--view-port", type=int, default=8765)
     args = ap.parse_args(argv)
 
     try:
@@ -333,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
     code, stop = 0, False
     for task in tasks:
         record = args.out / task / "run.mcap" if args.record else None
-        specs = node_specs(task, args.seed, args.rtf, args.gui, overrides, record)
+        specs = node_specs(task, args.seed, args.rtf, args.gui, overrides, record, args.view_port if args.view else 0)
         missing = [s.name for s in specs if not available(s)]
         for name in missing:
             print(f"[demo] {name}: not built yet, skipped", flush=True)

@@ -1,6 +1,8 @@
-"""The recorder node: every topic of the graph into one MCAP file (``bringup.record.BagWriter``).
+"""The recorder node: every topic of the graph into one MCAP file (``bringup.record.BagWriter``)
+and, with ``view_port``, onto the Foxglove live view (``bringup.view.LiveView``).
 
     python -m bringup.record_node --ros-args -p output:=out/run.mcap
+    python -m bringup.record_node --ros-args -p output:="" -p view_port:=8765   # the live view alone
 
 Subscribes raw (the CDR bytes, never deserialized) to each topic that has a publisher, looking for
 new topics every ``discovery_period`` s; each subscription asks for what its publishers offer
@@ -25,7 +27,9 @@ from wipe_ros import params, shutdown
 @dataclass(frozen=True)
 class RecordSettings:
     output: str = "run.mcap"
-    """Path of the MCAP file written (its folder is created; an existing file is replaced)."""
+    """Path of the MCAP file written (its folder is created; an existing file is replaced; empty: none)."""
+    view_port: int = 0
+    """Port of the Foxglove live view on localhost (0: no view)."""
     discovery_period: float = 1.0
     """Seconds between two looks at the graph for new topics and changed publishers."""
     include_hidden: bool = False
@@ -45,6 +49,10 @@ class RecordSettings:
             raise ValueError(f"discovery_period must be > 0 s, got {self.discovery_period}")
         if not 0 <= self.batch_period <= 1:
             raise ValueError(f"batch_period must be in [0, 1] s, got {self.batch_period}")
+        if not 0 <= self.view_port <= 65535:
+            raise ValueError(f"view_port must be in [0, 65535], got {self.view_port}")
+        if not self.output and not self.view_port:
+            raise ValueError("nothing to do: output is empty and view_port is 0")
         if self.queue_depth < 1:
             raise ValueError(f"queue_depth must be >= 1, got {self.queue_depth}")
         try:
@@ -80,7 +88,7 @@ def offer_of(qos) -> Offer:
 @dataclass
 class _Recorded:
     subscription: object
-    channel: int
+    channels: list  # (sink, its channel id) for each sink
     request: tuple[str, str]
     publishers: int
 
@@ -94,12 +102,23 @@ class RecordNode(Node):
         super().__init__("wipe_record", start_parameter_services=False)
         params.declare(self, *CONFIGS)
         self.settings = params.read(self, RecordSettings())
-        self.writer = BagWriter(self.settings.output, compression=self.settings.compression)
+        self.writer = (
+            BagWriter(self.settings.output, compression=self.settings.compression) if self.settings.output else None
+        )
+        self.view = None
+        if self.settings.view_port:
+            from bringup.view import LiveView
+
+            self.view = LiveView(self.settings.view_port)
+        self.sinks = [s for s in (self.writer, self.view) if s is not None]
         self._exclude = re.compile(self.settings.exclude) if self.settings.exclude else None
         self._recorded: dict[str, _Recorded] = {}
         self._skipped: set[str] = set()
         self._t0, self._cpu0 = time.monotonic(), time.process_time()
-        self.get_logger().info(f"recording every topic to {self.writer.path}")
+        if self.writer is not None:
+            self.get_logger().info(f"recording every topic to {self.writer.path}")
+        if self.view is not None:
+            self.get_logger().info(f"live view on ws://localhost:{self.view.port} (Foxglove)")
 
     def discover(self) -> bool:
         """Subscribe to each new topic with a publisher; remake a subscription whose publishers
@@ -129,7 +148,11 @@ class RecordNode(Node):
 
         try:
             msg_type = message_class(type_name)
-            channel = known.channel if known is not None else self.writer.add_topic(topic, type_name, offers, type_hash)
+            channels = (
+                known.channels
+                if known is not None
+                else [(sink, sink.add_topic(topic, type_name, offers, type_hash)) for sink in self.sinks]
+            )
         except (DefinitionNotFound, ValueError, OSError) as err:  # an unknown type: said once
             self._skipped.add(topic)
             self.get_logger().warning(f"not recording {topic} ({type_name}): {err}")
@@ -147,15 +170,17 @@ class RecordNode(Node):
             else DurabilityPolicy.VOLATILE,
         )
         sub = self.create_subscription(msg_type, topic, lambda _msg: None, qos, raw=True)
-        self._recorded[topic] = _Recorded(sub, channel, request, count)
+        self._recorded[topic] = _Recorded(sub, channels, request, count)
         return True
 
     def _drain(self, rec: _Recorded) -> None:
         """Write every message waiting on one subscription."""
-        handle, msg_type, write = rec.subscription.handle, rec.subscription.msg_type, self.writer.write
+        handle, msg_type = rec.subscription.handle, rec.subscription.msg_type
         while (taken := handle.take_message(msg_type, True)) is not None:
             data, info = taken
-            write(rec.channel, data, info["received_timestamp"] or time.time_ns(), info["source_timestamp"] or None)
+            received, sent = info["received_timestamp"] or time.time_ns(), info["source_timestamp"] or None
+            for sink, channel in rec.channels:
+                sink.write(channel, data, received, sent)
 
     def run(self, stop) -> None:
         """Record until ``stop`` (a threading.Event) is set or the context shuts down."""
@@ -188,13 +213,14 @@ class RecordNode(Node):
             self._drain(rec)
 
     def destroy_node(self) -> None:
-        self.writer.close()
-        counts = {t: self.writer.counts[c] for t, c in self.writer.channels.items()}
+        for sink in self.sinks:
+            sink.close()
         wall, cpu = time.monotonic() - self._t0, time.process_time() - self._cpu0
-        self.get_logger().info(
-            f"wrote {sum(counts.values())} messages on {len(counts)} topics to {self.writer.path}; "
-            f"cpu {cpu:.2f} s in {wall:.1f} s ({100 * cpu / max(wall, 1e-9):.1f} % of a core)"
-        )
+        for sink in self.sinks:
+            counts = {t: sink.counts[c] for t, c in sink.channels.items()}
+            where = f"to {sink.path}" if sink is self.writer else f"to the live view (port {sink.port})"
+            self.get_logger().info(f"wrote {sum(counts.values())} messages on {len(counts)} topics {where}")
+        self.get_logger().info(f"cpu {cpu:.2f} s in {wall:.1f} s ({100 * cpu / max(wall, 1e-9):.1f} % of a core)")
         super().destroy_node()
 
 

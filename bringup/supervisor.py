@@ -41,16 +41,18 @@ class NodeSpec:
         if self.params_file is not None and self.params_file.exists():
             cmd += ["--params-file", str(self.params_file)]
         for key, value in self.overrides.items():
-            cmd += ["-p", f"{key}:={_param_literal(value)}"]
+            cmd += ["-p", f"{key}:={param_literal(value)}"]
         return cmd
 
 
-def _param_literal(value: object) -> str:
+def param_literal(value: object) -> str:
+    """A value as ``-p name:=<literal>`` takes it (YAML): booleans lower case, lists in brackets,
+    the empty string quoted (rcl refuses a bare ``name:=``)."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, (list, tuple)):
-        return "[" + ",".join(_param_literal(v) for v in value) + "]"
-    return str(value)
+        return "[" + ",".join(param_literal(v) for v in value) + "]"
+    return str(value) if value != "" else "''"
 
 
 class GraphProbe:

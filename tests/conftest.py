@@ -58,6 +58,7 @@ def start_node():
     """``start_node(module, merge_output=False, **params)``: the node ``python -m module`` as a process
     with the tests' ROS domain and localhost-only discovery, ``use_sim_time`` off unless given; text pipes (stderr into
     stdout with ``merge_output``). The caller stops it; any still running at the session's end are killed."""
+    from bringup.supervisor import param_literal
     from wipe_ros.rosenv import child_env
 
     started: list[subprocess.Popen] = []
@@ -65,7 +66,7 @@ def start_node():
     def start(module: str, merge_output: bool = False, **params) -> subprocess.Popen:
         args = [sys.executable, "-m", module, "--ros-args"]
         for name, value in {"use_sim_time": False, **params}.items():
-            args += ["-p", f"{name}:={str(value).lower() if isinstance(value, bool) else value}"]
+            args += ["-p", f"{name}:={param_literal(value)}"]
         err = subprocess.STDOUT if merge_output else subprocess.PIPE
         started.append(subprocess.Popen(args, env=child_env(), stdout=subprocess.PIPE, stderr=err, text=True))
         return started[-1]

@@ -47,6 +47,7 @@ from wipe_control.tracking import (
 from wipe_msgs.action import ExecuteTrajectory
 from wipe_ros import diagnostics, params, shutdown
 from wipe_ros.convert import yaw_from_quaternion
+from wipe_sim.robot import WIPER_LINK
 
 STREAMS = ("/joint_states", "base pose (/odom)", "/wiper/wrench")
 
@@ -123,6 +124,9 @@ class ControlNode(Node):
 
         self.cmd_vel = self.create_publisher(Twist, "/cmd_vel", 10)
         self.arm_cmd = self.create_publisher(JointState, "/arm/joint_commands", 10)
+        # The normal-force setpoint (force.z, N, into the table) at the feedback rate during a goal:
+        # plotted against /wiper/wrench's force.z.
+        self.setpoint_pub = self.create_publisher(WrenchStamped, "/control/force_setpoint", 10)
         self.health = diagnostics.publish(self)
         for stream in STREAMS:
             self.health.watch(stream, lambda: self.config.safety.watchdog_timeout, lambda s=stream: self.age(s))
@@ -333,6 +337,10 @@ class ControlNode(Node):
                 in_contact_phase=out.in_contact_phase,
             )
             run.handle.publish_feedback(fb)
+            setpoint = WrenchStamped()
+            setpoint.header.stamp, setpoint.header.frame_id = self.get_clock().now().to_msg(), WIPER_LINK
+            setpoint.wrench.force.z = float(out.force_ref)
+            self.setpoint_pub.publish(setpoint)
         if t >= ctrl.duration:
             self.finish("succeeded", f"trajectory of {ctrl.duration:.2f} s executed")
 

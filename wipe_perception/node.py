@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -47,7 +47,7 @@ from wipe_perception import dirt_mask as dm
 from wipe_perception import obstacle_map as om
 from wipe_perception import obstacles as ob
 from wipe_ros import diagnostics, params, shutdown
-from wipe_ros.convert import cloud_to_xyz, mask_to_image, xyz_to_cloud
+from wipe_ros.convert import box_markers, cloud_to_xyz, mask_to_grid, mask_to_image, xyz_to_cloud
 from wipe_sim import robot
 
 # Dirt colours of the simulated world (wipe_sim.dirt.DirtParams), OpenCV 8-bit HSV: crumbs are
@@ -210,6 +210,7 @@ class PerceptionNode(Node):
         self._boxes_at = -np.inf  # sim time of the last published boxes
         self.create_service(Trigger, "/perception/clear_map", self._clear_map)
         self.mask_pub = self.create_publisher(Image, "/perception/dirt_mask", 1)
+        self.grid_pub = self.create_publisher(OccupancyGrid, "/perception/dirt_grid", 1)
         self.obstacles_pub = self.create_publisher(ObstacleArray, "/perception/obstacles", 1)
         self.markers_pub = self.create_publisher(MarkerArray, "/perception/markers", 1)
         self.obstacle_points_pub = self.create_publisher(PointCloud2, "/perception/obstacle_points", 1)
@@ -284,7 +285,9 @@ class PerceptionNode(Node):
         except Exception as err:  # bad input (ValueError) or a failure inside: log, keep serving
             self._skip("camera frame", err)
             return
-        self.mask_pub.publish(mask_to_image(mask, Header(stamp=color.header.stamp, frame_id="table")))
+        table = Header(stamp=color.header.stamp, frame_id="table")
+        self.mask_pub.publish(mask_to_image(mask, table))
+        self.grid_pub.publish(mask_to_grid(mask, table, tuple(self.settings.table_size)))
         self.markers_pub.publish(MarkerArray(markers=[self._mask_marker(mask, color.header.stamp)]))
 
     def _base_pose_at(self, t: float) -> np.ndarray:
@@ -443,45 +446,14 @@ class PerceptionNode(Node):
         self.obstacle_points_pub.publish(xyz_to_cloud(others, header))
         box_msgs = [box_to_msg(b) for b in boxes]
         self.obstacles_pub.publish(ObstacleArray(header=header, boxes=box_msgs))
-        self.markers_pub.publish(MarkerArray(markers=self._box_markers(header, box_msgs)))
-
-    def _box_markers(self, header: Header, boxes: list[ObstacleBox]) -> list[Marker]:
-        """A translucent cube and an id label per box; boxes gone since the last sweep are deleted."""
-        markers = []
-        for i, box in enumerate(boxes):
-            tint = ColorRGBA(r=0.6, g=0.4, b=0.2, a=0.4) if box.id == "table" else ColorRGBA(r=0.2, g=0.6, b=1.0, a=0.4)
-            markers.append(
-                Marker(
-                    header=header,
-                    ns="obstacles",
-                    id=i,
-                    type=Marker.CUBE,
-                    action=Marker.ADD,
-                    pose=box.pose,
-                    scale=box.size,
-                    color=tint,
-                )
-            )
-            label = Marker(
-                header=header,
-                ns="obstacle_ids",
-                id=i,
-                type=Marker.TEXT_VIEW_FACING,
-                action=Marker.ADD,
-                text=box.id,
-                scale=Vector3(z=0.08),
-                color=ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0),
-            )
-            label.pose.position = Point(
-                x=box.pose.position.x, y=box.pose.position.y, z=box.pose.position.z + box.size.z / 2 + 0.1
-            )
-            markers.append(label)
-        for i in range(len(boxes), self._n_boxes_shown):
-            markers += [
-                Marker(header=header, ns=ns, id=i, action=Marker.DELETE) for ns in ("obstacles", "obstacle_ids")
-            ]
-        self._n_boxes_shown = len(boxes)
-        return markers
+        # the table tinted brown, the other boxes blue
+        blue = ColorRGBA(r=0.2, g=0.6, b=1.0, a=0.4)
+        markers = box_markers(header, box_msgs, "obstacles", blue, self._n_boxes_shown, "obstacle_ids")
+        for m in markers:
+            if m.ns == "obstacles" and m.action == Marker.ADD and box_msgs[m.id].id == "table":
+                m.color = ColorRGBA(r=0.6, g=0.4, b=0.2, a=0.4)
+        self._n_boxes_shown = len(box_msgs)
+        self.markers_pub.publish(MarkerArray(markers=markers))
 
 
 def main(args=None) -> None:

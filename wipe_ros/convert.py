@@ -8,11 +8,14 @@ from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Quaternion, Transform, TransformStamped, Vector3
+from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Transform, TransformStamped, Vector3
+from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.serialization import serialize_message
+from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Image, PointCloud2, PointField
-from std_msgs.msg import Header
+from std_msgs.msg import ColorRGBA, Header
 from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import Marker
 
 
 def mask_to_image(mask: np.ndarray, header: Header) -> Image:
@@ -154,3 +157,49 @@ class TFPacker:
         buf[self._doubles] = np.ascontiguousarray(np.concatenate([t, q], axis=1), "<f8").view(np.uint8).ravel()
         buf[self._stamps] = np.tile(np.frombuffer(struct.pack("<iI", stamp.sec, stamp.nanosec), np.uint8), self._n)
         return buf.tobytes()
+
+
+def mask_to_grid(mask: np.ndarray, header: Header, table_size: tuple[float, float]) -> OccupancyGrid:
+    """A mask (rows along the table's y, 255 dirty) as an OccupancyGrid on the table top (frame
+    ``header.frame_id``, the table's; 100 = dirty, 0 = clean): the grid RViz and Foxglove draw."""
+    rows, cols = mask.shape
+    grid = OccupancyGrid(header=header)
+    grid.info.map_load_time = header.stamp
+    grid.info.resolution = float(table_size[0]) / cols
+    grid.info.width, grid.info.height = cols, rows
+    grid.info.origin.orientation.w = 1.0
+    grid.data = np.where(mask > 0, 100, 0).astype(np.int8).ravel().tolist()
+    return grid
+
+
+def path_msg(positions: np.ndarray, rotations: np.ndarray, header: Header) -> Path:
+    """A nav_msgs/Path of poses: ``positions`` (n, 3) m and ``rotations`` (n, 3, 3), in ``header``'s frame."""
+    path = Path(header=header)
+    quats = Rotation.from_matrix(np.asarray(rotations, float).reshape(-1, 3, 3)).as_quat()  # (x, y, z, w)
+    for p, q in zip(np.asarray(positions, float), quats):
+        pose = PoseStamped(header=header)
+        pose.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+        pose.pose.orientation = Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+        path.poses.append(pose)
+    return path
+
+
+def box_markers(header: Header, boxes, ns: str, color: ColorRGBA, shown: int = 0, label_ns: str = "") -> list[Marker]:
+    """A translucent cube (namespace ``ns``) and an id label (``label_ns``, default ``<ns>_ids``) per
+    wipe_msgs/ObstacleBox; ids ``len(boxes)..shown-1`` (boxes gone since the last call) are deleted."""
+    label_ns, markers = label_ns or f"{ns}_ids", []
+    for i, box in enumerate(boxes):
+        markers.append(
+            Marker(header=header, ns=ns, id=i, type=Marker.CUBE, action=Marker.ADD, pose=box.pose, scale=box.size)
+        )
+        markers[-1].color = color
+        label = Marker(header=header, ns=label_ns, id=i, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD)
+        label.text, label.scale, label.color = box.id, Vector3(z=0.08), ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
+        label.pose = Pose(
+            position=Point(x=box.pose.position.x, y=box.pose.position.y, z=box.pose.position.z + box.size.z / 2 + 0.1)
+        )
+        label.pose.orientation.w = 1.0
+        markers.append(label)
+    for i in range(len(boxes), shown):
+        markers += [Marker(header=header, ns=n, id=i, action=Marker.DELETE) for n in (ns, label_ns)]
+    return markers

@@ -65,13 +65,14 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
-from std_msgs.msg import Header, String
+from std_msgs.msg import ColorRGBA, Header, String
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import MarkerArray
 
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
 from wipe_ros import diagnostics, params, shutdown
-from wipe_ros.convert import TFPacker, tf_message, xyz_to_cloud, yaw_to_quaternion
+from wipe_ros.convert import TFPacker, box_markers, tf_message, xyz_to_cloud, yaw_to_quaternion
 from wipe_sim import robot
 from wipe_sim.dirt import DirtParams, check_task
 from wipe_sim.frames import FrameTree
@@ -273,6 +274,8 @@ class SimNode(Node):
         self.tally, self._tallying = TruthTally(), False
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.obstacles_pub = self.create_publisher(ObstacleArray, "/sim/obstacles_truth", latched)
+        self.world_markers_pub = self.create_publisher(MarkerArray, "/sim/markers", latched)
+        self._n_boxes_shown = 0
         # The robot's frames, as robot_state_publisher would give them from the same joint states:
         # published here, by the robot's driver, instead of in a process of their own (tf2_ros's QoS).
         with open(robot.urdf_path()) as f:
@@ -537,9 +540,12 @@ class SimNode(Node):
             )
             for name, c, s, yaw in self.world.obstacle_boxes()
         ]
-        self.obstacles_pub.publish(
-            ObstacleArray(header=Header(stamp=to_stamp(self.now_sim()), frame_id="world"), boxes=boxes)
-        )
+        header = Header(stamp=to_stamp(self.now_sim()), frame_id="world")
+        self.obstacles_pub.publish(ObstacleArray(header=header, boxes=boxes))
+        grey = ColorRGBA(r=0.55, g=0.5, b=0.45, a=0.6)  # the world as it is, for the view: table, chairs, bin
+        markers = box_markers(header, boxes, "world", grey, self._n_boxes_shown)
+        self._n_boxes_shown = len(boxes)
+        self.world_markers_pub.publish(MarkerArray(markers=markers))
 
     def publish_truth(self, stamp: TimeMsg) -> None:
         mask = self.world.dirt_mask()

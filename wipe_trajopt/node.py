@@ -22,16 +22,19 @@ from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Duration
+from nav_msgs.msg import Path
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from wipe_msgs.msg import ObstacleArray
 from wipe_msgs.srv import PlanTrajectory
 from wipe_ros import diagnostics, params, shutdown
+from wipe_ros.convert import path_msg
 
 from . import validate
 from .kinematics import JOINT_NAMES
@@ -143,6 +146,7 @@ class TrajoptNode(Node):
             ObstacleArray, "/perception/obstacles", self.health.wrap("/perception/obstacles", self.on_obstacles), 10
         )
         self.publisher = self.create_publisher(JointTrajectory, "/trajopt/trajectory", 10)
+        self.path_publisher = self.create_publisher(Path, "/trajopt/tool_path", 10)
         self.create_service(PlanTrajectory, "/trajopt/plan", self.on_plan, callback_group=ReentrantCallbackGroup())
         self.get_logger().info("serving /trajopt/plan")
 
@@ -208,6 +212,13 @@ class TrajoptNode(Node):
         self.age("/perception/obstacles", latest[0], "max_obstacle_age")
         return latest[1]
 
+    def publish_tool_path(self, states: np.ndarray, stamp) -> None:
+        """/trajopt/tool_path: the pad's planned pose at each point of the trajectory, in the world frame."""
+        poses = [self.planner.tool_pose(x) for x in states]
+        positions = np.array([np.asarray(p).ravel() for p, _ in poses])
+        rotations = np.array([np.asarray(R) for _, R in poses])
+        self.path_publisher.publish(path_msg(positions, rotations, Header(stamp=stamp, frame_id="world")))
+
     def on_plan(self, request: PlanTrajectory.Request, response: PlanTrajectory.Response):
         if not self.busy.acquire(blocking=False):
             return self.refuse(
@@ -246,6 +257,9 @@ class TrajoptNode(Node):
             response.contact_start, response.contact_end = map(float, result.contact_window)
         if result.success:
             self.publisher.publish(response.trajectory)
+            self.publish_tool_path(
+                np.array([p.positions for p in response.trajectory.points]), response.trajectory.header.stamp
+            )
         # Each answer names its request as Planner.plan takes it (the obstacles grown by the
         # margin), to replay it in-process.
         request_json = json.dumps(

@@ -320,7 +320,9 @@ def test_the_demo_records_only_when_asked_the_recorder_first(tmp_path):
     assert all(s.name != "wipe_record" for s in node_specs("spills", 0, 1.0, False, {}))
     specs = node_specs("spills", 0, 1.0, False, {"wipe_record": {"exclude": "^/camera"}}, tmp_path / "run.mcap")
     assert specs[0].name == "wipe_record" and specs[0].module == "bringup.record_node"
-    assert specs[0].overrides == {"output": str(tmp_path / "run.mcap"), "exclude": "^/camera"}
+    assert specs[0].overrides == {"output": str(tmp_path / "run.mcap"), "view_port": 0, "exclude": "^/camera"}
+    view = node_specs("spills", 0, 1.0, False, {}, None, 8765)[0]
+    assert view.name == "wipe_record" and view.overrides == {"output": "", "view_port": 8765}
 
 
 @pytest.mark.parametrize("name, value", [("discovery_period", 0.0), ("exclude", "(")])

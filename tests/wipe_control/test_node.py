@@ -21,6 +21,7 @@ import pytest
 import rclpy
 from action_msgs.msg import GoalStatus
 from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import WrenchStamped
 from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -86,6 +87,9 @@ def plan():
     return kin, times, states
 
 
+SETPOINTS: list = []  # /control/force_setpoint as the ros fixture's client heard it
+
+
 @pytest.fixture(scope="module")
 def ros(plan, start_node):
     _, _, states = plan
@@ -96,6 +100,8 @@ def ros(plan, start_node):
     rclpy.init()
     client_node = Node("control_test_client")
     client = ActionClient(client_node, ExecuteTrajectory, "/control/execute")
+    SETPOINTS.clear()
+    client_node.create_subscription(WrenchStamped, "/control/force_setpoint", SETPOINTS.append, 100)
     executor = SingleThreadedExecutor()
     executor.add_node(client_node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -189,6 +195,8 @@ def test_executes_a_wipe_with_feedback(ros, plan):
     assert max(fb.tracking_error for fb in feedback) < 0.02
     assert feedback[-1].time_from_start > times[-1] - 0.2
     assert fake.stopped()  # at the end
+    published = [m.wrench.force.z for m in SETPOINTS]  # for plots: the setpoint beside /wiper/wrench
+    assert len(published) > 20 and max(published) == 10.0 and SETPOINTS[-1].header.frame_id == "wiper"
 
 
 @retried

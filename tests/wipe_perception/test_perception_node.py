@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
-from nav_msgs.msg import Odometry  # noqa: E402
+from nav_msgs.msg import OccupancyGrid, Odometry  # noqa: E402
 from perception_synthetic import TABLE_POSE, TABLE_SIZE, box_surface, intrinsics, render  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
@@ -50,7 +50,8 @@ class Harness:
                 ("/odom", Odometry),
             ]
         }
-        self.got = {"mask": [], "obstacles": [], "markers": [], "points": []}
+        self.got = {"mask": [], "obstacles": [], "markers": [], "points": [], "grid": []}
+        node.create_subscription(OccupancyGrid, "/perception/dirt_grid", self.got["grid"].append, 10)
         node.create_subscription(PointCloud2, "/perception/obstacle_points", self.got["points"].append, 10)
         node.create_subscription(Image, "/perception/dirt_mask", self.got["mask"].append, 10)
         node.create_subscription(ObstacleArray, "/perception/obstacles", self.got["obstacles"].append, 10)
@@ -179,6 +180,10 @@ def test_mask_matches_the_pure_pipeline(harness):
     assert markers is not None
     (cubes,) = [m for m in markers.markers if m.ns == "dirt_mask"]
     assert cubes.header.frame_id == "world" and len(cubes.points) == np.count_nonzero(got)
+    grid = h.wait_for("grid")  # the same mask as an OccupancyGrid on the table top
+    assert grid is not None and grid.header.frame_id == "table" and (grid.info.width, grid.info.height) == (64, 64)
+    assert grid.info.resolution == pytest.approx(TABLE_SIZE[0] / 64)
+    assert np.array_equal(np.array(grid.data).reshape(64, 64), np.where(got > 0, 100, 0))
 
 
 def test_bad_camera_input_is_skipped_and_the_node_keeps_going(harness):

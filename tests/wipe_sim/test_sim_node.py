@@ -27,6 +27,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointFie
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import MarkerArray
 
 from wipe_msgs.msg import ObstacleArray
 from wipe_ros import rosenv
@@ -45,6 +46,7 @@ TOPICS = {
     "/lidar/points": PointCloud2,
     "/sim/dirt_truth": Image,
     "/sim/obstacles_truth": ObstacleArray,
+    "/sim/markers": MarkerArray,
     "/sim/truth_summary": String,
 }
 BOX = (-1.0, 1.0, 0.4, 0.3, 0.5, 0.3)  # an extra box obstacle: cx, cy, sx, sy, sz, yaw
@@ -88,7 +90,7 @@ def sim(tmp_path_factory):
     last: dict[str, object] = {}
     for topic, kind in TOPICS.items():
         qos = qos_profile_sensor_data if topic.startswith(("/camera", "/lidar")) else 10
-        if topic == "/sim/obstacles_truth":
+        if topic in ("/sim/obstacles_truth", "/sim/markers"):
             qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         node.create_subscription(kind, topic, lambda m, t=topic: last.__setitem__(t, m), qos)
     probe = Probe(proc, node, executor, last, log)
@@ -186,6 +188,12 @@ def test_every_topic_arrives_with_the_right_type_encoding_and_size(sim):
         [BOX[0], BOX[1], BOX[4] / 2, *BOX[2:5], BOX[5]],
         atol=1e-9,
     )
+    cubes = {m.id: m for m in sim.last["/sim/markers"].markers if m.ns == "world"}  # the same boxes, drawn
+    labels = {m.id: m.text for m in sim.last["/sim/markers"].markers if m.ns == "world_ids"}
+    assert sorted(labels.values()) == sorted(obstacles) and len(cubes) == len(obstacles)
+    for i, name in labels.items():
+        assert cubes[i].header.frame_id == "world" and cubes[i].pose == obstacles[name].pose
+        assert cubes[i].scale == obstacles[name].size
 
 
 def test_clock_ticks_at_its_rate_with_the_state_stream(sim):

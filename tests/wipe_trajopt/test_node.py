@@ -35,9 +35,13 @@ def test_good_request_gives_a_whole_body_trajectory_and_publishes_it(trajopt):
     assert resp.contact_end - resp.contact_start == pytest.approx(GOOD.length / 0.15, abs=1e-6)
     assert resp.max_violation <= 1e-3 and resp.solve_time > 0
     end = time.monotonic() + 2.0
-    while not trajopt.published and time.monotonic() < end:
+    while not (trajopt.published and trajopt.paths) and time.monotonic() < end:
         trajopt.executor.spin_once(timeout_sec=0.05)
     assert trajopt.published and len(trajopt.published[-1].points) == len(traj.points)
+    path = trajopt.paths[-1]  # the pad's poses: down on the table top (z 0.75 m) while wiping
+    assert path.header.frame_id == "world" and len(path.poses) == len(traj.points)
+    z = np.array([p.pose.position.z for p in path.poses])
+    assert z.min() == pytest.approx(0.75, abs=0.01) and z.max() > 0.78
 
 
 @pytest.mark.parametrize(

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, Vector3
+from nav_msgs.msg import Path
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -41,6 +42,7 @@ class Trajopt:
     executor: object
     client: object
     published: list
+    paths: list
 
     def call_async(self, **request):
         return self.client.call_async(PlanTrajectory.Request(**request))
@@ -70,12 +72,14 @@ def running(start_node, client_node, **params):
         with client_node("test_trajopt_client") as (node, executor):
             published: list[JointTrajectory] = []
             node.create_subscription(JointTrajectory, "/trajopt/trajectory", published.append, 10)
+            paths: list[Path] = []
+            node.create_subscription(Path, "/trajopt/tool_path", paths.append, 10)
             client = node.create_client(PlanTrajectory, "/trajopt/plan")
             deadline = time.monotonic() + 90.0
             while not client.wait_for_service(timeout_sec=0.5):
                 assert proc.poll() is None, f"trajopt node died: {proc.communicate()[1]}"
                 assert time.monotonic() < deadline, "trajopt node did not offer /trajopt/plan within 90 s"
-            yield Trajopt(proc, node, executor, client, published)
+            yield Trajopt(proc, node, executor, client, published, paths)
     finally:
         if proc.poll() is None:
             proc.kill()
