@@ -62,7 +62,10 @@ def node_specs(
         # First: it is stopped last, after every node's final messages. Ready at once (it offers
         # nothing); it subscribes to each topic within a discovery period of its publisher.
         sinks = {"output": "" if record is None else str(record), "view_port": view_port}
-        specs.insert(0, NodeSpec("wipe_record", "bringup.record_node", [], overrides=sinks, nice=10))
+        ready = [("port", str(view_port))] if view_port else []  # the view first: up within ~1 s of the start
+        specs.insert(
+            0, NodeSpec("wipe_record", "bringup.record_node", ready, overrides=sinks, nice=10, first=bool(view_port))
+        )
     for spec in specs:
         spec.params_file = PARAMS_DIR / f"{spec.name}.yaml"
         spec.overrides = {**spec.overrides, **overrides.get(spec.name, {})}

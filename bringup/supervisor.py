@@ -9,6 +9,7 @@ from __future__ import annotations
 import ctypes
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -28,13 +29,17 @@ class NodeSpec:
     name: str
     module: str
     # What must be visible in the graph before the node counts as ready:
-    # ("topic", "/clock") means a publisher on /clock, ("service", ...), ("action", ...).
+    # ("topic", "/clock") means a publisher on /clock, ("service", ...), ("action", ...), ("port", "8765")
+    # a TCP server on localhost:8765.
     ready: list[tuple[str, str]] = field(default_factory=list)
     params_file: Path | None = None
     overrides: dict[str, object] = field(default_factory=dict)
     nice: int = 0
     """Niceness added to the process (>= 0 needs no privileges): nodes off the real-time path
     yield the CPU to the simulator and the controller on a machine with few cores."""
+    first: bool = False
+    """Started alone, and ready, before the others start (the live view: up within a second or
+    two, not after the seven processes' imports shared two cores)."""
 
     def command(self) -> list[str]:
         cmd = [sys.executable, "-m", self.module, "--ros-args"]
@@ -68,6 +73,10 @@ class GraphProbe:
         return self.node.get_node_names_and_namespaces()
 
     def present(self, kind: str, name: str) -> bool:
+        if kind == "port":
+            with socket.socket() as s:
+                s.settimeout(0.2)
+                return s.connect_ex(("127.0.0.1", int(name))) == 0
         if kind == "topic":
             return self.node.count_publishers(name) > 0
         if kind == "service":
@@ -126,7 +135,15 @@ class Supervisor:
         """Start every node at once (each tolerates its inputs arriving late), then wait until all
         are ready; `spin(t)` lets the probe's node see the graph."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        for spec in self.specs:
+        first = [s for s in self.specs if s.first]
+        if first:
+            self._start(first)
+            self._wait_ready(first, timeout, spin)
+        self._start([s for s in self.specs if not s.first])
+        self._wait_ready([s for s in self.specs if not s.first], timeout, spin)
+
+    def _start(self, specs: list[NodeSpec]) -> None:
+        for spec in specs:
             log_path = self.log_dir / f"{spec.name}.log"
             print(f"[bringup] starting {spec.name}: python -m {spec.module} (log: {log_path})", flush=True)
             log = open(log_path, "w")
@@ -141,8 +158,10 @@ class Supervisor:
                 start_new_session=True,
                 preexec_fn=lambda n=spec.nice, parent=os.getpid(): _child_setup(n, parent),
             )
+
+    def _wait_ready(self, specs: list[NodeSpec], timeout: float, spin) -> None:
         t0 = time.monotonic()
-        waiting = list(self.specs)
+        waiting = list(specs)
         while waiting:
             self.check_alive()
             for spec in [s for s in waiting if all(self.probe.present(k, n) for k, n in s.ready)]:

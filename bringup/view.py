@@ -10,8 +10,10 @@ Open it in Foxglove: *Open connection* -> *Foxglove WebSocket* -> ``ws://localho
 
 from __future__ import annotations
 
+import json
 import struct
 import threading
+import time
 
 import foxglove
 from foxglove.websocket import Capability, ServerListener
@@ -95,3 +97,61 @@ class LiveView:
         if not self.closed:
             self.closed = True
             self.server.stop()
+
+
+MESSAGE_DATA, TIME = 0x01, 0x02  # binary opcodes of the Foxglove WebSocket protocol
+
+
+class Client:
+    """A Foxglove WebSocket client (``websockets``) for tests and benchmarks: the JSON ops it
+    received, binary messages as they come."""
+
+    def __init__(self, port: int, timeout: float = 5.0):
+        from websockets.sync.client import connect
+
+        end = time.monotonic() + timeout
+        while True:
+            try:
+                self._connection = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=1)
+                self.ws = self._connection.__enter__()
+                break
+            except OSError:
+                if time.monotonic() > end:
+                    raise
+                time.sleep(0.05)
+        self.ops: list[dict] = []
+
+    def op(self, name: str, timeout: float = 5.0) -> dict:
+        """The next JSON message with ``op`` = ``name`` (binary ones in between are dropped)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            msg = self.ws.recv(timeout=max(end - time.monotonic(), 0.01))
+            if isinstance(msg, str):
+                self.ops.append(json.loads(msg))
+                if self.ops[-1]["op"] == name:
+                    return self.ops[-1]
+        raise TimeoutError(f"no {name!r} within {timeout} s")
+
+    def binary(self, opcode: int, timeout: float = 5.0) -> bytes:
+        """The next binary message of ``opcode``, without its opcode byte."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            msg = self.ws.recv(timeout=max(end - time.monotonic(), 0.01))
+            if isinstance(msg, bytes) and msg[0] == opcode:
+                return msg[1:]
+        raise TimeoutError(f"no binary opcode {opcode} within {timeout} s")
+
+    def channels(self, want: set[str], timeout: float = 5.0) -> dict[str, dict]:
+        """Advertised channels by topic, once all of ``want`` are."""
+        seen: dict[str, dict] = {}
+        end = time.monotonic() + timeout
+        while not want <= set(seen):
+            for ch in self.op("advertise", timeout=max(end - time.monotonic(), 0.01))["channels"]:
+                seen[ch["topic"]] = ch
+        return seen
+
+    def subscribe(self, channel_id: int, sub_id: int = 7) -> None:
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sub_id, "channelId": channel_id}]}))
+
+    def close(self) -> None:
+        self._connection.__exit__(None, None, None)

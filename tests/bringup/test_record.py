@@ -323,6 +323,7 @@ def test_the_demo_records_only_when_asked_the_recorder_first(tmp_path):
     assert specs[0].overrides == {"output": str(tmp_path / "run.mcap"), "view_port": 0, "exclude": "^/camera"}
     view = node_specs("spills", 0, 1.0, False, {}, None, 8765)[0]
     assert view.name == "wipe_record" and view.overrides == {"output": "", "view_port": 8765}
+    assert view.first and view.ready == [("port", "8765")]  # up, alone, before the rest start
 
 
 @pytest.mark.parametrize("name, value", [("discovery_period", 0.0), ("exclude", "(")])

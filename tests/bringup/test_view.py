@@ -4,7 +4,6 @@ committed layout is the one bringup.foxglove_layout builds."""
 
 from __future__ import annotations
 
-import json
 import signal
 import socket
 import struct
@@ -15,67 +14,13 @@ from pathlib import Path
 
 import pytest
 from rclpy.serialization import serialize_message
-from websockets.sync.client import connect
 
 from bringup import foxglove_layout, view
 from bringup.record import Offer
+from bringup.view import MESSAGE_DATA, TIME, Client
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "wipe_msgs"))
 from peers import interrupt  # noqa: E402
-
-MESSAGE_DATA, TIME = 0x01, 0x02  # binary opcodes of the Foxglove WebSocket protocol
-
-
-class Client:
-    """A Foxglove WebSocket client: the JSON ops it received, and binary messages as they come."""
-
-    def __init__(self, port: int, timeout: float = 5.0):
-        end = time.monotonic() + timeout
-        while True:
-            try:
-                self._connection = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=1)
-                self.ws = self._connection.__enter__()
-                break
-            except OSError:
-                if time.monotonic() > end:
-                    raise
-                time.sleep(0.05)
-        self.ops: list[dict] = []
-
-    def op(self, name: str, timeout: float = 5.0) -> dict:
-        """The next JSON message with ``op`` = ``name`` (binary ones in between are dropped)."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            msg = self.ws.recv(timeout=max(end - time.monotonic(), 0.01))
-            if isinstance(msg, str):
-                self.ops.append(json.loads(msg))
-                if self.ops[-1]["op"] == name:
-                    return self.ops[-1]
-        raise TimeoutError(f"no {name!r} within {timeout} s")
-
-    def binary(self, opcode: int, timeout: float = 5.0) -> bytes:
-        """The next binary message of ``opcode``, without its opcode byte."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            msg = self.ws.recv(timeout=max(end - time.monotonic(), 0.01))
-            if isinstance(msg, bytes) and msg[0] == opcode:
-                return msg[1:]
-        raise TimeoutError(f"no binary opcode {opcode} within {timeout} s")
-
-    def channels(self, want: set[str], timeout: float = 5.0) -> dict[str, dict]:
-        """Advertised channels by topic, once all of ``want`` are."""
-        seen: dict[str, dict] = {}
-        end = time.monotonic() + timeout
-        while not want <= set(seen):
-            for ch in self.op("advertise", timeout=max(end - time.monotonic(), 0.01))["channels"]:
-                seen[ch["topic"]] = ch
-        return seen
-
-    def subscribe(self, channel_id: int, sub_id: int = 7) -> None:
-        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sub_id, "channelId": channel_id}]}))
-
-    def close(self) -> None:
-        self._connection.__exit__(None, None, None)
 
 
 def free_port() -> int:
