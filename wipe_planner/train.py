@@ -136,6 +136,78 @@ def command_line(cfg: Config) -> str:
     return " ".join(["python -m wipe_planner.train", *flags])
 
 
+LOG_COLUMNS = (
+    "update",
+    "env_steps",
+    "wall_s",
+    "updates_per_s",
+    "episodes",
+    "return",
+    "wipes",
+    "qf_loss",
+    "actor_loss",
+    "alpha",
+    "entropy",
+    "q_mean",
+    "eval_score",
+    "eval_median_wipes",
+    "eval_off_table",
+)
+
+
+class Collector:
+    """One environment step of every table into the replay buffer: uniform random wipes until
+    ``learning_starts``, then SAC's; the first ``guide_fraction`` of the tables follow the guide
+    heuristic with noise (off-policy data that shows SAC the good wipes its own exploration finds
+    only after far more updates than a CPU affords). Keeps the finished episodes' returns and wipes."""
+
+    def __init__(self, cfg: Config, envs: WipeVectorEnv, agent: SAC, rb: ReplayBuffer, rng: np.random.Generator):
+        self.cfg, self.envs, self.agent, self.rb, self.rng = cfg, envs, agent, rb, rng
+        self.low, self.high = envs.single_action_space.low, envs.single_action_space.high
+        n_guided = round(cfg.guide_fraction * cfg.num_envs) if cfg.guide else 0
+        self.guides = [getattr(baselines, cfg.guide)(envs.config.sde) for _ in range(n_guided)]
+        self.returns, self.wipes, self.env_steps = [], [], 0
+        self._return = np.zeros(cfg.num_envs)
+        self.obs, _ = envs.reset(seed=cfg.seed)
+
+    def step(self) -> None:
+        cfg, low, high = self.cfg, self.low, self.high
+        if self.env_steps < cfg.learning_starts:
+            actions = self.rng.uniform(low, high, size=(cfg.num_envs, len(low))).astype(np.float32)
+        else:
+            actions = self.agent.act(self.obs)
+        if self.guides:
+            guided = np.array([g.act(o[0]) for g, o in zip(self.guides, self.obs)])
+            guided += self.rng.normal(0.0, cfg.guide_noise, guided.shape) * (high - low)
+            actions[: len(self.guides)] = np.clip(guided, low, high)
+        next_obs, rewards, term, trunc, infos = self.envs.step(actions)
+        done = term | trunc
+        real_next = np.where(done[:, None, None, None], infos["final_obs"], next_obs) if done.any() else next_obs
+        # a truncated episode (N wipes) bootstraps, a terminated one does not
+        self.rb.add(self.obs, actions, rewards, real_next, term.astype(np.float32))
+        self._return += rewards
+        for i in np.nonzero(done)[0]:
+            if i < len(self.guides):
+                self.guides[i].reset()
+            self.returns.append(self._return[i])
+            self.wipes.append(infos["final_wipes"][i])
+            self._return[i] = 0.0
+        self.obs = next_obs
+        self.env_steps += cfg.num_envs
+
+
+def evaluate_agent(agent: SAC, task: str, scenes, seed: int) -> dict:
+    """A checkpoint's score: of the mean policy on the validation scenes."""
+    r = rollout(lambda m: agent.act(m, deterministic=True), task, scenes, seed=seed)
+    for module in (agent.encoder, agent.actor, agent.qf1, agent.qf2):
+        module.train()
+    return {
+        "eval_score": score(r),
+        "eval_median_wipes": float(np.median(r.wipes)),
+        "eval_off_table": float(np.mean(r.off_table)),
+    }
+
+
 def train(cfg: Config) -> dict:
     """Run SAC; returns a summary (best score, updates, wall time)."""
     torch.set_num_threads(cfg.torch_threads)
@@ -147,127 +219,45 @@ def train(cfg: Config) -> dict:
 
     env_config = EnvConfig(task=cfg.task, scene=cfg.scene, count_range=(cfg.count_min, cfg.count_max))
     envs = WipeVectorEnv(cfg.task, num_envs=cfg.num_envs, seed=cfg.seed, config=env_config)
-    low, high = envs.single_action_space.low, envs.single_action_space.high
-    agent = SAC(cfg, low, high).to(cfg.device)
+    agent = SAC(cfg, envs.single_action_space.low, envs.single_action_space.high).to(cfg.device)
     rb = ReplayBuffer(cfg.buffer_size, seed=cfg.seed)
     eval_scenes = initial_states(envs.config, np.random.default_rng(10_000 + cfg.seed), cfg.eval_episodes)
     rng = np.random.default_rng(cfg.seed)
     table_size = (envs.config.sde.table_w, envs.config.sde.table_h)
-    n_guided = round(cfg.guide_fraction * cfg.num_envs) if cfg.guide else 0
-    guides = [getattr(baselines, cfg.guide)(envs.config.sde) for _ in range(n_guided)]
-
-    def evaluate_agent() -> dict:
-        """The checkpoint's score: of the mean policy."""
-        r = rollout(lambda m: agent.act(m, deterministic=True), cfg.task, eval_scenes, seed=cfg.seed)
-        for module in (agent.encoder, agent.actor, agent.qf1, agent.qf2):
-            module.train()
-        return {
-            "eval_score": score(r),
-            "eval_median_wipes": float(np.median(r.wipes)),
-            "eval_off_table": float(np.mean(r.off_table)),
-        }
+    collector = Collector(cfg, envs, agent, rb, rng)
 
     log_file = open(run / "progress.csv", "w", newline="")
     log = csv.writer(log_file)
-    log.writerow(
-        [
-            "update",
-            "env_steps",
-            "wall_s",
-            "updates_per_s",
-            "episodes",
-            "return",
-            "wipes",
-            "qf_loss",
-            "actor_loss",
-            "alpha",
-            "entropy",
-            "q_mean",
-            "eval_score",
-            "eval_median_wipes",
-            "eval_off_table",
-        ]
-    )
+    log.writerow(LOG_COLUMNS)
     best = {"score": float("inf"), "update": 0}
-    returns, ep_wipes = [], []
-    ep_return = np.zeros(cfg.num_envs)
-    obs, _ = envs.reset(seed=cfg.seed)
-    start, update, env_steps, losses, last_eval = time.time(), 0, 0, {}, {}
+    start, update, losses, last_eval = time.time(), 0, {}, {}
     bar = tqdm(total=cfg.total_updates, desc=f"SAC {cfg.task}", unit="upd", dynamic_ncols=True)
     while update < cfg.total_updates:
-        # collect: one step of every table (uniform random wipes until learning_starts, then SAC's);
-        # the first n_guided tables follow the guide with noise, off-policy data that shows SAC
-        # the good wipes its own exploration finds only after far more updates than a CPU affords
-        if env_steps < cfg.learning_starts:
-            actions = rng.uniform(low, high, size=(cfg.num_envs, len(low))).astype(np.float32)
-        else:
-            actions = agent.act(obs)
-        if n_guided:
-            guided = np.array([g.act(o[0]) for g, o in zip(guides, obs)])
-            guided += rng.normal(0.0, cfg.guide_noise, guided.shape) * (high - low)
-            actions[:n_guided] = np.clip(guided, low, high)
-        next_obs, rewards, term, trunc, infos = envs.step(actions)
-        done = term | trunc
-        real_next = np.where(done[:, None, None, None], infos["final_obs"], next_obs) if done.any() else next_obs
-        # store; a truncated episode (N wipes) bootstraps, a terminated one does not
-        rb.add(obs, actions, rewards, real_next, term.astype(np.float32))
-        ep_return += rewards
-        for i in np.nonzero(done)[0]:
-            if i < n_guided:
-                guides[i].reset()
-            returns.append(ep_return[i])
-            ep_wipes.append(infos["final_wipes"][i])
-            ep_return[i] = 0.0
-        obs = next_obs
-        env_steps += cfg.num_envs
-        if env_steps < cfg.learning_starts:
+        collector.step()
+        if collector.env_steps < cfg.learning_starts:
             continue
-
-        # sample, critic loss, actor loss, entropy, target update: SAC.update
-        for _ in range(cfg.updates_per_step):
+        for _ in range(cfg.updates_per_step):  # sample, critic loss, actor loss, entropy, target: SAC.update
             obs_b, actions_b, rewards_b, next_obs_b, dones_b = rb.sample(cfg.batch_size)
             if cfg.augment:
                 obs_b, actions_b, next_obs_b = symmetry_augment(obs_b, actions_b, next_obs_b, table_size, rng)
-            batch = [t.to(cfg.device) for t in (obs_b, actions_b, rewards_b, next_obs_b, dones_b)]
-            losses = agent.update(*batch)
+            losses = agent.update(*[t.to(cfg.device) for t in (obs_b, actions_b, rewards_b, next_obs_b, dones_b)])
             update += 1
             bar.update(1)
-
             if update % cfg.eval_every == 0 or update == cfg.total_updates:
-                last_eval = evaluate_agent()
-                meta = policy_meta(
-                    cfg,
-                    agent,
-                    {
-                        "update": update,
-                        "env_steps": env_steps,
-                        "code": version,
-                        **last_eval,
-                    },
-                )
+                last_eval = evaluate_agent(agent, cfg.task, eval_scenes, cfg.seed)
+                progress = {"update": update, "env_steps": collector.env_steps, "code": version, **last_eval}
+                meta = policy_meta(cfg, agent, progress)
                 save_policy(run / "latest", agent.encoder, agent.actor, meta)
                 if last_eval["eval_score"] < best["score"]:
                     best = {"score": last_eval["eval_score"], "update": update}
                     save_policy(run / "best", agent.encoder, agent.actor, meta)
             if update % cfg.log_every == 0:
-                elapsed = time.time() - start
-                log.writerow(
-                    [
-                        update,
-                        env_steps,
-                        round(elapsed, 1),
-                        round(bar.format_dict["rate"] or 0.0, 2),
-                        len(returns),
-                        np.mean(returns[-100:]) if returns else "",
-                        np.mean(ep_wipes[-100:]) if ep_wipes else "",
-                        *(round(losses[k], 5) for k in ("qf_loss", "actor_loss", "alpha", "entropy", "q_mean")),
-                        *(last_eval.get(k, "") for k in ("eval_score", "eval_median_wipes", "eval_off_table")),
-                    ]
-                )
+                log.writerow(_log_row(update, collector, time.time() - start, bar, losses, last_eval))
                 log_file.flush()
+                returns = collector.returns
                 bar.set_postfix(
                     ret=f"{np.mean(returns[-100:]):.2f}" if returns else "-",
-                    steps_s=f"{env_steps / elapsed:.0f}",
+                    steps_s=f"{collector.env_steps / (time.time() - start):.0f}",
                     best=f"{best['score']:.2f}",
                 )
             if update >= cfg.total_updates:
@@ -281,7 +271,7 @@ def train(cfg: Config) -> dict:
         "best_score": best["score"],
         "best_update": best["update"],
         "updates": update,
-        "env_steps": env_steps,
+        "env_steps": collector.env_steps,
         "wall_s": round(time.time() - start, 1),
     }
     (run / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -290,6 +280,22 @@ def train(cfg: Config) -> dict:
             Path(cfg.export_dir).mkdir(parents=True, exist_ok=True)
             shutil.copy(run / f"best{suffix}", Path(cfg.export_dir) / f"{cfg.task}{suffix}")
     return summary
+
+
+def _log_row(update: int, collector: Collector, elapsed: float, bar, losses: dict, last_eval: dict) -> list:
+    """One row of progress.csv, in LOG_COLUMNS order."""
+    returns, wipes = collector.returns, collector.wipes
+    return [
+        update,
+        collector.env_steps,
+        round(elapsed, 1),
+        round(bar.format_dict["rate"] or 0.0, 2),
+        len(returns),
+        np.mean(returns[-100:]) if returns else "",
+        np.mean(wipes[-100:]) if wipes else "",
+        *(round(losses[k], 5) for k in ("qf_loss", "actor_loss", "alpha", "entropy", "q_mean")),
+        *(last_eval.get(k, "") for k in ("eval_score", "eval_median_wipes", "eval_off_table")),
+    ]
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -5,8 +5,7 @@ w = (x_0, b_0, u_0, x_1, b_1, u_1, ..., x_K, b_K), x = (r_x, r_y, psi, q1..q7), 
 b_k = (u_r, u_psi) of stage k - 1 (b_0 = 0: the base starts at rest).
 
 - Dynamics, eq. (6), integrated exactly over each step for controls held constant (the base
-  drives an arc; the paper's forward Euler drives the chord, which a real base cannot follow at
-  these step lengths): see :func:`unicycle_step`. The rest of the scheme is Euler's.
+  drives an arc, not the paper's Euler chord): see :func:`unicycle_step`. The arm is Euler's.
 - Cost, eq. (7) by the rectangle rule, with weights:
       sum_k dt_k ( u_k' W_u u_k + w_p,k |p_e(x_{k+1}) - p_ref,k|^2 + w_R |R_e(x_{k+1}) e_y - R_ref,k e_y|^2 ).
   The orientation term is the paper's |I - R_e^T R_ref| read as in §VI: roll and yaw penalized,
@@ -16,31 +15,23 @@ b_k = (u_r, u_psi) of stage k - 1 (b_0 = 0: the base starts at rest).
   for zero roll and yaw error. It is squared (the paper's plain norm is not differentiable at 0).
 - Joint position and velocity limits (box constraints on x_k and u_k), and a bound on the base's
   acceleration, |u_k - u_{k-1}| <= a min(dt_k, 0.3 s) for (u_r, u_psi) from rest
-  (``WipeOcp.base_acceleration``, ``base_ramp_time``; not in the paper: without it plans reversed
-  the base at a knot faster than a real base ramps). Each stage state carries the previous base
-  controls so that the bound stays stage-wise (``NB``).
+  (``WipeOcp.base_acceleration``, ``base_ramp_time``; not in the paper). Each stage state carries
+  the previous base controls so that the bound stays stage-wise (``NB``).
 - Near the table (descent, wipe, lift) a bound on the pad's tilt, z_e' n >= cos(beta_max): pitch is
   free in the cost, and this keeps the flange above the table when the pad touches it (the pad's
   own spheres may sink ``planner.CONTACT_SINK`` into the top; everything else keeps its radius).
 - Self-collision, eq. (8), for every listed pair at every knot, as the half-plane
   n'(p_i - p_j) >= r_i + r_j with n the pair's unit direction at the previous iterate (a
-  parameter): it implies |p_i - p_j| >= r_i + r_j. The squared-distance form has negative
-  curvature; with it fatrop regularized the exact Hessian by up to 1e2 and took 2-3x more
-  iterations. Obstacles, eq. (9): A_j*'(p_i - c) >= b_j* + r_i, a fixed number of rows per sphere
+  parameter): it implies |p_i - p_j| >= r_i + r_j, without the squared distance's negative
+  curvature. Obstacles, eq. (9): A_j*'(p_i - c) >= b_j* + r_i, a fixed number of rows per sphere
   and knot (``Slots``) whose facet normal and offset are parameters: the planner fills them with
   the facets of the boxes near each sphere, re-linearizes both between its outer rounds and
   checks every sphere, pair and box afterwards (``planner``).
-- Eqs. (8)-(9) also half-way between knots, at (x_k + x_{k+1}) / 2: the knots are up to 1.5 s
-  apart, and the check found most collisions there.
+- Eqs. (8)-(9) also half-way between knots, at (x_k + x_{k+1}) / 2 (the knots are up to 1.5 s apart).
 
-All the problem's data are parameters, so the solver is built once (a few seconds) and reused:
-a request only runs the solver's iterations. The solver is fatrop (shipped with CasADi), an
-interior-point method whose Newton steps are a Riccati recursion over the stages: its linear
-algebra is linear in K and in the rows per stage and was under 10 % of a solve here, where
-IPOPT's sparse LDL^T of the whole KKT matrix dominated (the issue's measurements). The exact
-Hessian is kept: without the sphere rows' curvature (Gauss-Newton-like) each iteration was 2.5x
-cheaper but it took 4x more of them. An iteration is ~10 ms, 70 % of it CasADi's SX virtual
-machine evaluating the Jacobian and Hessian through the kinematic chain (~0.5M operations each).
+All the problem's data are parameters, so the solver is built once (a few seconds) and reused.
+The solver is fatrop (shipped with CasADi), an interior-point method whose Newton steps are a
+Riccati recursion over the stages, with the exact Hessian (why: docs/decisions.md).
 """
 
 from __future__ import annotations
@@ -90,9 +81,8 @@ class SolverOptions:
     warm: dict = field(default_factory=lambda: {"mu_init": 1e-3, "bound_push": 1e-4, "bound_frac": 1e-4})
     """Options of a second solver instance for starts from the solution of a nearby problem (a
     re-plan from the previous plan): a small initial barrier parameter and bound push, so the
-    interior point does not first walk away from that solution (fatrop 1.1 takes no multipliers:
-    its CasADi interface has no warm_start_init_point). Re-plans took 40 % less CPU; the planner's
-    outer rounds, whose rows change between rounds, did better without it."""
+    interior point does not first walk away from that solution (fatrop 1.1's CasADi interface
+    takes no multipliers). Used for re-plans only, not for the planner's outer rounds."""
 
 
 def control_bounds(chain: Chain) -> tuple[np.ndarray, np.ndarray]:
@@ -145,10 +135,8 @@ class WipeOcp:
     Eq. (9): each sphere i has ``slots.facets`` rows a'p_i(x) >= e per knot whose facet normal a
     (the A_j* of the box the sphere is nearest to) and offset e are parameters, so the planner can
     re-select the facet j* (and leave a far box out: a = 0, e = -1) without rebuilding the solver.
-    Eq. (8): one row |p_i - p_j|^2 >= rho^2 per listed pair and knot, rho^2 a parameter (the start
-    state's overlap may shrink it). Rows of a sphere's own centre cost a few operations each: in
-    an earlier version each row picked its sphere by a one-hot parameter vector (a 3 x m product
-    per row), and evaluating those products was most of the solver's time.
+    Eq. (8): one half-plane row n'(p_i - p_j) >= rho per listed pair and knot, the direction n and
+    rho = r_i + r_j parameters (the start state's overlap may shrink rho).
     """
 
     chain: Chain
