@@ -50,8 +50,15 @@ class Pad:
 
     def _go(self, xyz, yaw: float, steps: int) -> None:
         q = p.getQuaternionFromEuler([0, 0, yaw])
-        p.changeConstraint(self.cid, list(map(float, xyz)), q, maxForce=500.0, physicsClientId=self.world.client)
-        self.world.step(steps)
+        c = self.world.client
+        p.changeConstraint(self.cid, list(map(float, xyz)), q, maxForce=500.0, physicsClientId=c)
+        if self.world.dirt.task != "spills":
+            self.world.step(steps)
+            return
+        for _ in range(steps):  # spills: the pad absorbs what it touches, as the robot's pad does
+            self.world.step()
+            touching = {cp[2] for cp in p.getContactPoints(bodyA=self.body, physicsClientId=c)}
+            self.world.dirt.absorb(touching, self.world.dt)
 
     def sweep(self, wipe, speed: float = ReferenceParams.v, hz: float = 60.0) -> None:
         """Lower the pad at the wipe's start, slide it to its end at ``speed`` (m/s), lift, park:
@@ -80,10 +87,11 @@ class Pad:
         self.world.step(int(0.5 * self.world.physics.hz))  # let the crumbs settle
 
 
-def run_seed(seed: int, args, geometry) -> dict:
-    world = World(Scene(task="crumbs", seed=seed))
-    world.place_base(-4.0, -4.0, 0.0)  # the robot out of the way: the pad does the wiping
-    pad = Pad(world)
+def planner(world: World, task: str, geometry, bin_overrides: dict | None = None, log: list | None = None):
+    """The planner node's ``plan`` and the optimizer's reachability as loop stages, for ``task`` in
+    ``world``: the deployed policy with the selection (and for crumbs the bin pushes), restricted to
+    wipes a base pose reaches against the scene's true chairs and bin grown by the planner's margin
+    (``optimize`` refuses the others). ``log`` collects the kind of every planned wipe."""
     scene = world.scene
     table_pose, table_size = scene.table_pose, scene.table_size
     perceived = [
@@ -94,18 +102,10 @@ def run_seed(seed: int, args, geometry) -> dict:
     def reaches(wipe) -> bool:
         return reachable(wipe, table_pose, table_size, boxes, geometry, ReferenceParams())
 
-    policy = load_policy("crumbs", shield_margin=SHIELD_MARGIN, stall_tolerance=0.05)
-    bin_params = BinParams(
-        lead=PAD[0] / 2,
-        pad_half_width=PAD[1] / 2,
-        **{
-            k: v
-            for k, v in (("half_span", args.half_span), ("over_edge_cos", args.over_edge_cos), ("plow", args.plow))
-            if v is not None
-        },
-    )
-    field = cost_to_go(table_size, bin_params, reaches)
-    log = []
+    policy = load_policy(task, shield_margin=SHIELD_MARGIN, stall_tolerance=0.05)
+    bin_params = BinParams(lead=PAD[0] / 2, pad_half_width=PAD[1] / 2, **(bin_overrides or {}))
+    field = cost_to_go(table_size, bin_params, reaches) if task == "crumbs" else None
+    log = [] if log is None else log
 
     def plan(mask, task, avoid=()):
         if task == "bin":
@@ -125,6 +125,19 @@ def run_seed(seed: int, args, geometry) -> dict:
         if not reaches(tuple(wipe)):
             raise loop.Refused("no base pose reaches the wipe")
         return wipe
+
+    return plan, optimize
+
+
+def run_seed(seed: int, args, geometry) -> dict:
+    world = World(Scene(task="crumbs", seed=seed))
+    world.place_base(-4.0, -4.0, 0.0)  # the robot out of the way: the pad does the wiping
+    pad = Pad(world)
+    scene = world.scene
+    table_size = scene.table_size
+    log = []
+    overrides = {k: getattr(args, k) for k in ("half_span", "over_edge_cos", "plow") if getattr(args, k) is not None}
+    plan, optimize = planner(world, "crumbs", geometry, overrides, log)
 
     def info(text: str) -> None:
         if args.log:

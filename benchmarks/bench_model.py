@@ -1,0 +1,165 @@
+"""The model against the world (issue 17, part 5; paper Fig. 10, measured): before each wipe of the
+executive's loop in the PyBullet world, predict the mask after it with eq. (1) and the naive
+predictors; after it, score them against the perceived and the true mask (``wipe_sim.model_check``).
+
+    python benchmarks/bench_model.py [--tune-seeds 400 401] [--seeds 300 301 302 303 304] [--max-wipes 8]
+
+In process, no ROS (as ``bench_crumbs_loop.py``): the deployed planner (policy with the selection,
+bin pushes for crumbs, reachability against the true chairs and bin), each wipe swept by a free pad
+(spills: absorbing what it touches at the world's λ), the wipe as wipe_trajopt executes it (moved
+onto the table). The perceived mask: the robot's camera (the sim node's 160x120) from the scene's
+start pose, the robot put there for each observation and out of the way for each sweep, through
+wipe_perception's colour filter (uninflated, as the perception node publishes it); the true mask:
+``World.dirt_mask``.
+
+Per task: the scenes of ``--tune-seeds`` identify (α, λ) once from all their wipes (pooled: row
+``sde_tuned``) and are reported on nothing else; on the ``--seeds`` the online identification
+uses each scene's own earlier wipes. The table: mean EMD [m] and IoU over the wipes after the
+third (``--first 4``), and over all wipes, against the perceived and the true masks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_crumbs_loop import PAD, Pad, planner  # noqa: E402
+
+from wipe_perception import dirt_mask as dm  # noqa: E402
+from wipe_perception.node import CRUMBS_HSV, SPILLS_HSV  # noqa: E402
+from wipe_planner import loop  # noqa: E402
+from wipe_sim import model_check as mc  # noqa: E402
+from wipe_sim.baselines import GreedyBaseline  # noqa: E402
+from wipe_sim.robot import urdf_path  # noqa: E402
+from wipe_sim.sde import SDEParams  # noqa: E402
+from wipe_sim.world import CameraParams, Scene, World  # noqa: E402
+from wipe_trajopt.planner import Planner as TrajoptPlanner  # noqa: E402
+from wipe_trajopt.reference import onto_table  # noqa: E402
+
+HSV = {"crumbs": CRUMBS_HSV, "spills": SPILLS_HSV}
+AWAY = (-4.0, -4.0, 0.0)  # the robot's base while the pad wipes
+
+
+def run_scene(task: str, seed: int, geometry, max_wipes: int, camera: tuple[int, int]) -> dict:
+    """One goal in the world: its perceived and true masks at every observation, and the executed
+    wipes as (observation before, wipe)."""
+    world = World(Scene(task=task, seed=seed), camera=CameraParams(width=camera[0], height=camera[1]))
+    scene = world.scene
+    pad = Pad(world)
+    plan, optimize = planner(world, task, geometry)
+    perceived, truths, executed = [], [], []
+
+    def observe() -> np.ndarray:
+        world.place_base(*scene.base_start)
+        rgb, depth, K, T = world.camera()
+        world.place_base(*AWAY)
+        mask = dm.dirt_mask(rgb, depth, K, T, scene.table_pose, scene.table_size, HSV[task], inflate_px=0)
+        perceived.append(mask)
+        truths.append(world.dirt_mask())
+        return mask
+
+    def execute(wipe) -> None:
+        executed.append((len(perceived) - 1, onto_table(wipe, scene.table_size, PAD[1] / 2)))
+        pad.sweep(wipe)
+
+    world.place_base(*AWAY)
+    stages = loop.Stages(
+        observe=observe,
+        plan=plan,
+        optimize=optimize,
+        execute=execute,
+        fallback=lambda mask, t: GreedyBaseline(SDEParams.for_task(t)).act(mask),
+    )
+    t0 = time.monotonic()
+    out = loop.WipeLoop(loop.Rules(task=task, max_wipes=max_wipes, table_size=scene.table_size), stages).run()
+    world.close()
+    return {
+        "seed": seed,
+        "status": out.status,
+        "perceived": perceived,
+        "truths": truths,
+        "executed": executed,
+        "table_size": scene.table_size,
+        "wall": time.monotonic() - t0,
+    }
+
+
+def table(task: str, results: list[mc.StepResult], first: int) -> str:
+    """The prediction-error table of one task: per predictor, mean EMD and IoU against the perceived
+    and the true masks, over the wipes from ``first`` on and over all."""
+    late, every = mc.summarize(results, first), mc.summarize(results, 1)
+    lines = [
+        f"{task}: mean over {late['nothing_moves']['n']} wipes >= {first} (all {every['nothing_moves']['n']} wipes)",
+        f"  {'predictor':16s} {'EMD perc. m':>16s} {'EMD true m':>16s} {'IoU perc.':>14s} {'IoU true':>14s}",
+    ]
+    for name in late:
+        cells = [
+            f"{late[name].get(m, np.nan):.4f} ({every[name].get(m, np.nan):.4f})"
+            if m.startswith("emd")
+            else f"{late[name].get(m, np.nan):.3f} ({every[name].get(m, np.nan):.3f})"
+            for m in ("emd_perceived", "emd_true", "iou_perceived", "iou_true")
+        ]
+        lines.append(f"  {name:16s} {cells[0]:>16s} {cells[1]:>16s} {cells[2]:>14s} {cells[3]:>14s}")
+    ident = late["sde_identified"]["emd_perceived"]
+    for ref in ("nothing_moves", "sde_default"):
+        gain = 1.0 - ident / late[ref]["emd_perceived"]
+        lines.append(f"  identified vs {ref}: EMD (perceived) {100 * gain:+.0f} % lower (target >= 30 %)")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--tasks", nargs="+", default=["crumbs", "spills"], choices=["crumbs", "spills"])
+    ap.add_argument("--tune-seeds", nargs="*", type=int, default=[400, 401])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[300, 301, 302, 303, 304])
+    ap.add_argument("--max-wipes", type=int, default=8)
+    ap.add_argument("--first", type=int, default=4, help="the table averages the wipes from this one on")
+    ap.add_argument("--camera", default="160x120", help="image size WxH (wipe_sim.node's default)")
+    ap.add_argument("--samples", type=int, default=mc.CheckParams.samples, help="M: rollouts per prediction")
+    ap.add_argument("--log", action="store_true", help="print every wipe's errors")
+    args = ap.parse_args()
+    camera = tuple(int(v) for v in args.camera.split("x"))
+    check = mc.CheckParams(samples=args.samples)
+    geometry = TrajoptPlanner(urdf_path()).geo
+    t_start = time.monotonic()
+    for task in args.tasks:
+        tune_steps = []
+        for seed in args.tune_seeds:
+            run = run_scene(task, seed, geometry, args.max_wipes, camera)
+            tune_steps += mc.steps_from_log(run["perceived"], run["executed"], run["truths"])
+            print(f"{task} tuning seed {seed}: {run['status']}, {len(run['executed'])} wipes, {run['wall']:.0f} s")
+        fixed = {}
+        if tune_steps:
+            tuned, _ = mc.identify(tune_steps, mc.sde_params(task), check)
+            fixed["sde_tuned"] = tuned
+            print(f"{task}: identified on the tuning seeds (alpha, lambda) = ({tuned.alpha}, {tuned.lam})")
+        results = []
+        for seed in args.seeds:
+            run = run_scene(task, seed, geometry, args.max_wipes, camera)
+            t0 = time.monotonic()
+            steps = mc.steps_from_log(run["perceived"], run["executed"], run["truths"])
+            rows = mc.evaluate_sequence(task, steps, run["table_size"], check, fixed)
+            results += rows
+            last = rows[-1].identified if rows else {"alpha": "-", "lam": "-"}
+            print(
+                f"{task} seed {seed}: {run['status']}, {len(steps)} wipes, world {run['wall']:.0f} s, "
+                f"model check {time.monotonic() - t0:.0f} s; identified for the last wipe: "
+                f"alpha {last['alpha']}, lambda {last['lam']}",
+                flush=True,
+            )
+            if args.log:
+                for r in rows:
+                    errs = ", ".join(f"{k} {v['emd_perceived']:.3f}" for k, v in r.errors.items())
+                    print(f"  wipe {r.index}: {r.identified} | EMD perceived: {errs}")
+        print(table(task, results, args.first), flush=True)
+    print(f"total {time.monotonic() - t_start:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
