@@ -37,10 +37,13 @@ MARGIN = 0.05  # the planner's obstacle_margin (m)
 
 
 class Pad:
-    """A pad held by a fixed constraint and moved along a wipe, 0.5 mm above the table top."""
+    """A pad held by a fixed constraint and moved along a wipe, 0.5 mm above the table top. On
+    spills it absorbs what it touches at the world's λ times ``saturation[0] ** (absorbed /
+    saturation[1])`` (a pad that saturates; None: λ throughout, as the world's own pad)."""
 
-    def __init__(self, world: World):
+    def __init__(self, world: World, saturation: tuple[float, float] | None = None):
         self.world, c = world, world.client
+        self.saturation = saturation
         shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[s / 2 for s in PAD], physicsClientId=c)
         self.park = [0.0, 0.0, 3.0]
         self.body = p.createMultiBody(1.0, shape, -1, self.park, physicsClientId=c)
@@ -55,10 +58,12 @@ class Pad:
         if self.world.dirt.task != "spills":
             self.world.step(steps)
             return
+        dirt = self.world.dirt
         for _ in range(steps):  # spills: the pad absorbs what it touches, as the robot's pad does
             self.world.step()
             touching = {cp[2] for cp in p.getContactPoints(bodyA=self.body, physicsClientId=c)}
-            self.world.dirt.absorb(touching, self.world.dt)
+            factor = 1.0 if self.saturation is None else self.saturation[0] ** (dirt.absorbed / self.saturation[1])
+            dirt.absorb(touching, self.world.dt * factor)  # rate λ·factor: P = 1 - exp(-λ factor dt)
 
     def sweep(self, wipe, speed: float = ReferenceParams.v, hz: float = 60.0) -> None:
         """Lower the pad at the wipe's start, slide it to its end at ``speed`` (m/s), lift, park:

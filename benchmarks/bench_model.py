@@ -21,6 +21,7 @@ third (``--first 4``), and over all wipes, against the perceived and the true ma
 from __future__ import annotations
 
 import argparse
+import pickle
 import sys
 import time
 from pathlib import Path
@@ -46,12 +47,12 @@ HSV = {"crumbs": CRUMBS_HSV, "spills": SPILLS_HSV}
 AWAY = (-4.0, -4.0, 0.0)  # the robot's base while the pad wipes
 
 
-def run_scene(task: str, seed: int, geometry, max_wipes: int, camera: tuple[int, int]) -> dict:
+def run_scene(task: str, seed: int, geometry, max_wipes: int, camera: tuple[int, int], saturation=None) -> dict:
     """One goal in the world: its perceived and true masks at every observation, and the executed
-    wipes as (observation before, wipe)."""
+    wipes as (observation before, wipe); ``saturation`` (d, particles): the pad's (``Pad``)."""
     world = World(Scene(task=task, seed=seed), camera=CameraParams(width=camera[0], height=camera[1]))
     scene = world.scene
-    pad = Pad(world)
+    pad = Pad(world, saturation)
     plan, optimize = planner(world, task, geometry)
     perceived, truths, executed = [], [], []
 
@@ -122,35 +123,46 @@ def main() -> None:
     ap.add_argument("--first", type=int, default=4, help="the table averages the wipes from this one on")
     ap.add_argument("--camera", default="160x120", help="image size WxH (wipe_sim.node's default)")
     ap.add_argument("--samples", type=int, default=mc.CheckParams.samples, help="M: rollouts per prediction")
+    ap.add_argument(
+        "--pad-saturation",
+        nargs=2,
+        type=float,
+        metavar=("D", "PARTICLES"),
+        help="spills: the pad's λ falls by the factor D per PARTICLES absorbed (default: it never saturates)",
+    )
+    ap.add_argument(
+        "--criterion", choices=["likelihood", "emd"], default=mc.CheckParams.criterion, help="of the identification"
+    )
+    ap.add_argument("--save", type=Path, help="pickle the world's runs (masks, wipes) to this file")
+    ap.add_argument("--load", type=Path, help="score the runs of a --save file instead of running the world")
     ap.add_argument("--log", action="store_true", help="print every wipe's errors")
     args = ap.parse_args()
-    camera = tuple(int(v) for v in args.camera.split("x"))
-    check = mc.CheckParams(samples=args.samples)
-    geometry = TrajoptPlanner(urdf_path()).geo
+    check = mc.CheckParams(samples=args.samples, criterion=args.criterion)
     t_start = time.monotonic()
-    for task in args.tasks:
-        tune_steps = []
-        for seed in args.tune_seeds:
-            run = run_scene(task, seed, geometry, args.max_wipes, camera)
-            tune_steps += mc.steps_from_log(run["perceived"], run["executed"], run["truths"])
-            print(f"{task} tuning seed {seed}: {run['status']}, {len(run['executed'])} wipes, {run['wall']:.0f} s")
+    if args.load:
+        runs = pickle.loads(args.load.read_bytes())
+    else:
+        runs = world_runs(args)
+        if args.save:
+            args.save.write_bytes(pickle.dumps(runs))
+    for task, by_role in runs.items():
+        tune_steps = [s for run in by_role["tune"] for s in mc.steps_from_log(run["perceived"], run["executed"])]
         fixed = {}
         if tune_steps:
             tuned, _ = mc.identify(tune_steps, mc.sde_params(task), check)
             fixed["sde_tuned"] = tuned
             print(f"{task}: identified on the tuning seeds (alpha, lambda) = ({tuned.alpha}, {tuned.lam})")
         results = []
-        for seed in args.seeds:
-            run = run_scene(task, seed, geometry, args.max_wipes, camera)
+        for run in by_role["eval"]:
             t0 = time.monotonic()
             steps = mc.steps_from_log(run["perceived"], run["executed"], run["truths"])
             rows = mc.evaluate_sequence(task, steps, run["table_size"], check, fixed)
             results += rows
             last = rows[-1].identified if rows else {"alpha": "-", "lam": "-"}
             print(
-                f"{task} seed {seed}: {run['status']}, {len(steps)} wipes, world {run['wall']:.0f} s, "
-                f"model check {time.monotonic() - t0:.0f} s; identified for the last wipe: "
-                f"alpha {last['alpha']}, lambda {last['lam']}",
+                f"{task} seed {run['seed']}: {len(steps)} wipes, model check {time.monotonic() - t0:.0f} s; "
+                f"identified for the last wipe: alpha {last['alpha']}, lambda {last['lam']}, "
+                f"saturation lambda0 {last.get('lam0', '-')}, d {last.get('decay', '-')}",
                 flush=True,
             )
             if args.log:
@@ -159,6 +171,26 @@ def main() -> None:
                     print(f"  wipe {r.index}: {r.identified} | EMD perceived: {errs}")
         print(table(task, results, args.first), flush=True)
     print(f"total {time.monotonic() - t_start:.0f} s")
+
+
+def world_runs(args) -> dict:
+    """{task: {"tune": [run, ...], "eval": [run, ...]}} of :func:`run_scene` on the seeds of ``args``."""
+    camera = tuple(int(v) for v in args.camera.split("x"))
+    geometry = TrajoptPlanner(urdf_path()).geo
+    runs = {}
+    for task in args.tasks:
+        runs[task] = {"tune": [], "eval": []}
+        for role, seeds in (("tune", args.tune_seeds), ("eval", args.seeds)):
+            for seed in seeds:
+                run = run_scene(task, seed, geometry, args.max_wipes, camera, args.pad_saturation)
+                runs[task][role].append(run)
+                print(
+                    f"{task} {role} seed {seed}: {run['status']}, {len(run['executed'])} wipes, "
+                    f"{np.count_nonzero(run['perceived'][0])} -> {np.count_nonzero(run['perceived'][-1])} "
+                    f"perceived dirty px, world {run['wall']:.0f} s",
+                    flush=True,
+                )
+    return runs
 
 
 if __name__ == "__main__":

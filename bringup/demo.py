@@ -187,6 +187,7 @@ def run_task(
         raise RuntimeError("/wipe_table is not available")
     history: list[dict] = []
     snapshots: list[tuple[str, object, object]] = []
+    executed: list[list[float]] = []  # [observation index before, x, y, theta, length] per wipe sent to execute
     t0 = time.monotonic()
 
     def feedback(fb_msg):
@@ -213,6 +214,9 @@ def run_task(
                 }
             )
             snapshots.append((f"after wipe {fb.wipe_index}", perceived, true_mask))
+        elif fb.stage == "execute" and snapshots:  # the wipe as sent to the optimizer, after the last observation
+            w = fb.last_wipe
+            executed.append([len(snapshots) - 1, float(w.x), float(w.y), float(w.theta), float(w.length)])
 
     goal_future = client.send_goal_async(WipeTable.Goal(task=task, max_wipes=max_wipes), feedback_callback=feedback)
     while not goal_future.done():
@@ -243,6 +247,7 @@ def run_task(
         "wall_time_s": round(time.monotonic() - t0, 1),
         "history": history,
         "wipes": [list(map(float, w)) for w in recorder.wipes],
+        "executed_wipes": executed,
         "executions": recorder.take_executions(),
     }
     true_mask = recorder.image("/sim/dirt_truth")

@@ -34,6 +34,8 @@ def _draw_wipe(ax, wipe, table_size, color="tab:orange") -> None:
 def write_task(folder: Path, metrics: dict, snapshots, camera, table_size=(1.0, 1.0)) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     metrics["execution_summary"] = [execution_summary(run) for run in metrics.get("executions", [])]
+    if snapshots and metrics.get("executed_wipes"):
+        metrics["model_check"] = write_model_check(folder / "prediction.png", metrics, snapshots, table_size)
     (folder / "metrics.json").write_text(json.dumps(metrics, indent=2))
     wipes = metrics.get("wipes", [])
     if snapshots:
@@ -77,6 +79,62 @@ def write_task(folder: Path, metrics: dict, snapshots, camera, table_size=(1.0, 
     executions = metrics.get("executions", [])
     if executions:
         plot_executions(executions, folder / "execution.png", metrics["task"])
+
+
+def write_model_check(path: Path, metrics: dict, snapshots, table_size=(1.0, 1.0)) -> dict:
+    """The model against the world (paper Fig. 10, per wipe): ``wipe_sim.model_check`` on the goal's
+    perceived and true masks and its executed wipes (``metrics["executed_wipes"]``: observation
+    index before, x, y, theta, length, as the executive sent them; moved onto the table as
+    wipe_trajopt executes them). Draws, per wipe, the mask before with the wipe, eq. (1)'s
+    prediction with (alpha, lambda) identified from the wipes before, and the perceived and true
+    masks after; returns the errors (JSON-able)."""
+    from wipe_sim import model_check as mc
+    from wipe_trajopt.reference import onto_table
+
+    perceived = [np.zeros((64, 64), np.uint8) if p is None else p for _, p, _ in snapshots]
+    truths = [t for _, _, t in snapshots]
+    half_width = WIPER_LENGTH / 2
+    executed = [
+        (int(row[0]), onto_table(row[1:], table_size, half_width))
+        for row in metrics["executed_wipes"]
+        if int(row[0]) + 1 < len(snapshots)  # a wipe after the last observation has no outcome
+    ]
+    steps, results, summary = mc.check_goal(metrics["task"], perceived, executed, truths, table_size)
+    if not results:
+        return summary
+    n = len(results)
+    fig, axes = plt.subplots(n, 4, figsize=(8.4, 2.3 * n), squeeze=False)
+    for row, (step, r) in enumerate(zip(steps, results)):
+        ident, naive = r.errors["sde_identified"], r.errors["nothing_moves"]
+        panels = [
+            (step.before, f"wipe {r.index}: before", None),
+            (r.predictions["sde_identified"], "predicted", ident),
+            (step.after, "perceived after", None),
+            (step.truth, "true after", None),
+        ]
+        for col, (img, title, err) in enumerate(panels):
+            ax = axes[row, col]
+            if img is not None:
+                shown = img / 255.0 if np.asarray(img).dtype == np.uint8 else img
+                ax.imshow(shown, cmap="gray_r", vmin=0, vmax=1, origin="lower")
+            if col < 2:
+                _draw_wipe(ax, r.wipe, table_size)
+            if err is not None:
+                title += (
+                    f"\nalpha {r.identified['alpha']:g}, lambda {r.identified['lam']:g}\n"
+                    f"EMD {100 * err['emd_perceived']:.1f} cm (nothing moves: {100 * naive['emd_perceived']:.1f})"
+                )
+            ax.set_title(title, fontsize=7)
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.suptitle(
+        f"{metrics['task']}: eq. (1)'s prediction (alpha, lambda identified from the wipes before) against the world",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return summary
 
 
 def execution_summary(run: dict) -> dict:
@@ -153,6 +211,7 @@ def write_index(out: Path, summary: dict) -> None:
             f"![camera]({task}/camera.png)",
             "",
         ]
+        lines += model_check_lines(task, m.get("model_check"))
         if m.get("executions"):
             lines += [
                 "| execution | s | peak force N | RMS force error N | max tool error cm |",
@@ -166,3 +225,31 @@ def write_index(out: Path, summary: dict) -> None:
                 )
             lines += ["", f"![execution]({task}/execution.png)", ""]
     (out / "report.md").write_text("\n".join(lines))
+
+
+def model_check_lines(task: str, check: dict | None) -> list[str]:
+    """The report's model-check section of one task: mean EMD (cm) and IoU of each predictor against
+    the perceived and the true masks, and the per-wipe figure."""
+    if not check or not check.get("per_wipe"):
+        return []
+    key = next(k for k in check if k.startswith("mean_from_wipe_"))
+    lines = [
+        f"Model check (eq. (1) against the world, per wipe: `{task}/prediction.png`): mean over all "
+        f"{check['mean_all']['nothing_moves']['n']} wipes (over wipes >= {key.rsplit('_', 1)[1]}: "
+        f"{check[key]['nothing_moves']['n']})",
+        "",
+        "| predictor | EMD perceived cm | EMD true cm | IoU perceived | IoU true |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+
+    def cell(name, measure, scale, fmt):
+        values = [check[k][name].get(measure, float("nan")) * scale for k in ("mean_all", key)]
+        text = format(values[0], fmt)
+        return text if check[key][name]["n"] == 0 else f"{text} ({format(values[1], fmt)})"
+
+    for name in check["mean_all"]:
+        lines.append(
+            f"| {name} | {cell(name, 'emd_perceived', 100, '.1f')} | {cell(name, 'emd_true', 100, '.1f')} | "
+            f"{cell(name, 'iou_perceived', 1, '.2f')} | {cell(name, 'iou_true', 1, '.2f')} |"
+        )
+    return lines + ["", f"![prediction]({task}/prediction.png)", ""]

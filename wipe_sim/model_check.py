@@ -78,6 +78,13 @@ class CheckParams:
     """half the pad's long side [m] (the swept area; a wipe is assumed already moved onto the table)"""
     seed: int = 0
     """seed of the rollouts (each prediction and each fit draws from its own stream of it)"""
+    criterion: str = "likelihood"
+    """what the identification maximizes over the grid: ``likelihood`` (of the observed masks, see
+    :func:`log_likelihood`) or ``emd`` (minus the mean EMD of the soft predictions to them)"""
+
+    def __post_init__(self):
+        if self.criterion not in ("likelihood", "emd"):
+            raise ValueError(f"criterion must be 'likelihood' or 'emd', got {self.criterion!r}")
 
 
 # ------------------------------------------------------------------------------------------ measures
@@ -257,8 +264,9 @@ def log_likelihood(prob: np.ndarray, observed: np.ndarray, blur_px: float = 1.0,
 
 
 def _score(steps: list[Step], params_per_step: list[SDEParams], check: CheckParams) -> float:
-    """Total log-likelihood of the steps' observed masks after them, each step under its params
-    (one batch per distinct params; the same random stream for every call: common random numbers)."""
+    """How well each step's params explain its observed mask after it (higher is better): the total
+    log-likelihood, or with ``check.criterion`` ``emd`` minus the total EMD [m]. One batch per
+    distinct params; the same random stream for every call (common random numbers)."""
     rng = np.random.default_rng(check.seed)
     total = 0.0
     groups: dict[SDEParams, list[int]] = {}
@@ -268,13 +276,17 @@ def _score(steps: list[Step], params_per_step: list[SDEParams], check: CheckPara
         masks = np.stack([steps[i].before for i in idx])
         wipes = np.array([steps[i].wipe for i in idx])
         probs = rollouts(masks, wipes, p, check.fit_samples, rng, check.per_pixel).mean(1) / 255.0
-        total += sum(log_likelihood(q, steps[i].after, check.blur_px, check.eps) for q, i in zip(probs, idx))
+        if check.criterion == "emd":
+            size, grid = (p.table_w, p.table_h), check.emd_grid
+            total -= sum(mask_emd(q, steps[i].after, size, grid, check.emd_penalty) for q, i in zip(probs, idx))
+        else:
+            total += sum(log_likelihood(q, steps[i].after, check.blur_px, check.eps) for q, i in zip(probs, idx))
     return total
 
 
 def identify(steps: list[Step], base: SDEParams, check: CheckParams = CheckParams()) -> tuple[SDEParams, float]:
-    """(α, λ) of the grid that maximizes the likelihood of the observed ``steps``: ``base`` with
-    them, and the log-likelihood. No steps: ``base`` as given (and 0)."""
+    """(α, λ) of the grid that best explains the observed ``steps`` (``check.criterion``): ``base``
+    with them, and the score. No steps: ``base`` as given (and 0)."""
     if not steps:
         return base, 0.0
     best = None
@@ -290,7 +302,7 @@ def identify(steps: list[Step], base: SDEParams, check: CheckParams = CheckParam
 def identify_saturation(
     steps: list[Step], base: SDEParams, check: CheckParams = CheckParams()
 ) -> tuple[Saturation, float]:
-    """(λ0, d) of the grid that maximizes the likelihood of ``steps`` under the saturation model,
+    """(λ0, d) of the grid that best explains ``steps`` under the saturation model (same criterion),
     α from :func:`identify` (in ``base``). No steps: (base.lam, 1)."""
     if not steps:
         return Saturation(base.lam, 1.0, check.saturation_scale), 0.0
@@ -412,3 +424,27 @@ def summarize(results: list[StepResult], first: int = 1) -> dict[str, dict[str, 
         out[name] = {m: float(np.mean([r.errors[name][m] for r in rows if m in r.errors[name]])) for m in measures}
         out[name]["n"] = len(rows)
     return out
+
+
+def check_goal(
+    task: str,
+    perceived: list[np.ndarray],
+    executed: list,
+    truths: list[np.ndarray | None] | None = None,
+    table_size=(1.0, 1.0),
+    check: CheckParams = CheckParams(),
+    first: int = 4,
+) -> tuple[list[Step], list[StepResult], dict]:
+    """The model check of one goal's log (see :func:`steps_from_log` for the arguments): its steps,
+    their results, and a JSON-able summary: per wipe the parameters used and every predictor's
+    errors, and the means over all wipes and over the wipes from ``first`` on."""
+    steps = steps_from_log(perceived, executed, truths)
+    results = evaluate_sequence(task, steps, table_size, check)
+    summary = {
+        "per_wipe": [
+            {"wipe": r.index, "executed": list(r.wipe), "identified": r.identified, "errors": r.errors} for r in results
+        ],
+        "mean_all": summarize(results, 1),
+        f"mean_from_wipe_{first}": summarize(results, first),
+    }
+    return steps, results, summary

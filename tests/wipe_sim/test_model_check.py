@@ -52,10 +52,10 @@ def test_emd_prices_missing_mass_and_stays_fast():
     assert mc.mask_emd(a, np.zeros((64, 64))) == pytest.approx(half)
     m1, m2 = _blob_mask(3, (0.3, 0.3), 0.15, 600), _blob_mask(4, (0.6, 0.6), 0.15, 600)
     mc.mask_emd(m1, m2)
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time: the wall clock of a shared machine measures its load
     for _ in range(5):
         mc.mask_emd(m1, m2)
-    assert (time.perf_counter() - t0) / 5 < 0.05  # < 50 ms a pair (about 10 ms here)
+    assert (time.process_time() - t0) / 5 < 0.05  # < 50 ms a pair (about 15 ms here)
     with pytest.raises(ValueError):
         mc.mask_emd(np.zeros((32, 32)), np.zeros((32, 32)))
 
@@ -118,8 +118,15 @@ def test_identification_recovers_alpha_and_lambda():
     # the paper's parameters explain the same data worse
     assert ll > mc._score(steps, [SDEParams.crumbs()] * len(steps), mc.CheckParams())
     # and crumbs data without absorption give λ = 0 back
-    found0, _ = mc.identify(_sde_steps(SDEParams(alpha=0.02, lam=0.0), 8, seed=1), SDEParams.spills())
+    crumbs = _sde_steps(SDEParams(alpha=0.02, lam=0.0), 8, seed=1)
+    found0, _ = mc.identify(crumbs, SDEParams.spills())
     assert found0.lam <= 0.25 and 0.01 <= found0.alpha <= 0.05, found0
+    # the EMD criterion finds both on the grid too
+    by_emd = mc.CheckParams(criterion="emd")
+    assert mc.identify(steps, SDEParams.crumbs(), by_emd)[0].lam == pytest.approx(1.0)
+    assert mc.identify(crumbs, SDEParams.spills(), by_emd)[0].lam == 0.0
+    with pytest.raises(ValueError):
+        mc.CheckParams(criterion="mse")
 
 
 def test_saturation_reduces_to_the_plain_model_at_decay_one():
