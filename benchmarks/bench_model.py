@@ -91,26 +91,36 @@ def run_scene(task: str, seed: int, geometry, max_wipes: int, camera: tuple[int,
     }
 
 
+MEASURES = (
+    ("emd_perceived", "EMD perc m/px", ".4f"),
+    ("work_perceived", "EMD perc px m", ".2f"),
+    ("emd_true", "EMD true m/px", ".4f"),
+    ("work_true", "EMD true px m", ".2f"),
+    ("iou_perceived", "IoU perc", ".3f"),
+    ("iou_true", "IoU true", ".3f"),
+)
+
+
 def table(task: str, results: list[mc.StepResult], first: int) -> str:
-    """The prediction-error table of one task: per predictor, mean EMD and IoU against the perceived
-    and the true masks, over the wipes from ``first`` on and over all."""
+    """The prediction-error table of one task: per predictor, the mean of each measure over the
+    wipes from ``first`` on (over all wipes in brackets); then the target's comparisons."""
     late, every = mc.summarize(results, first), mc.summarize(results, 1)
     lines = [
         f"{task}: mean over {late['nothing_moves']['n']} wipes >= {first} (all {every['nothing_moves']['n']} wipes)",
-        f"  {'predictor':16s} {'EMD perc. m':>16s} {'EMD true m':>16s} {'IoU perc.':>14s} {'IoU true':>14s}",
+        f"  {'predictor':15s}" + "".join(f"{title:>22s}" for _, title, _ in MEASURES),
     ]
     for name in late:
         cells = [
-            f"{late[name].get(m, np.nan):.4f} ({every[name].get(m, np.nan):.4f})"
-            if m.startswith("emd")
-            else f"{late[name].get(m, np.nan):.3f} ({every[name].get(m, np.nan):.3f})"
-            for m in ("emd_perceived", "emd_true", "iou_perceived", "iou_true")
+            f"{format(late[name].get(m, np.nan), f)} ({format(every[name].get(m, np.nan), f)})" for m, _, f in MEASURES
         ]
-        lines.append(f"  {name:16s} {cells[0]:>16s} {cells[1]:>16s} {cells[2]:>14s} {cells[3]:>14s}")
-    ident = late["sde_identified"]["emd_perceived"]
-    for ref in ("nothing_moves", "sde_default"):
-        gain = 1.0 - ident / late[ref]["emd_perceived"]
-        lines.append(f"  identified vs {ref}: EMD (perceived) {100 * gain:+.0f} % lower (target >= 30 %)")
+        lines.append(f"  {name:15s}" + "".join(f"{c:>22s}" for c in cells))
+    for measure in ("emd_perceived", "work_perceived"):
+        ident = late["sde_identified"][measure]
+        gains = [f"{100 * (1.0 - ident / late[ref][measure]):+.0f} %" for ref in ("nothing_moves", "sde_default")]
+        lines.append(
+            f"  {measure}: identified lower than nothing_moves by {gains[0]}, than sde_default by {gains[1]} "
+            f"(target >= 30 % each)"
+        )
     return "\n".join(lines)
 
 
@@ -130,11 +140,15 @@ def main() -> None:
         metavar=("D", "PARTICLES"),
         help="spills: the pad's λ falls by the factor D per PARTICLES absorbed (default: it never saturates)",
     )
-    ap.add_argument(
-        "--criterion", choices=["likelihood", "emd"], default=mc.CheckParams.criterion, help="of the identification"
-    )
+    ap.add_argument("--criterion", choices=mc.CRITERIA, default=mc.CheckParams.criterion, help="of the identification")
     ap.add_argument("--save", type=Path, help="pickle the world's runs (masks, wipes) to this file")
     ap.add_argument("--load", type=Path, help="score the runs of a --save file instead of running the world")
+    ap.add_argument(
+        "--score",
+        choices=["eval", "tune"],
+        default="eval",
+        help="score the evaluation seeds (default) or the tuning seeds (to choose a criterion: no sde_tuned row)",
+    )
     ap.add_argument("--log", action="store_true", help="print every wipe's errors")
     args = ap.parse_args()
     check = mc.CheckParams(samples=args.samples, criterion=args.criterion)
@@ -148,12 +162,12 @@ def main() -> None:
     for task, by_role in runs.items():
         tune_steps = [s for run in by_role["tune"] for s in mc.steps_from_log(run["perceived"], run["executed"])]
         fixed = {}
-        if tune_steps:
+        if tune_steps and args.score == "eval":
             tuned, _ = mc.identify(tune_steps, mc.sde_params(task), check)
             fixed["sde_tuned"] = tuned
             print(f"{task}: identified on the tuning seeds (alpha, lambda) = ({tuned.alpha}, {tuned.lam})")
         results = []
-        for run in by_role["eval"]:
+        for run in by_role[args.score]:
             t0 = time.monotonic()
             steps = mc.steps_from_log(run["perceived"], run["executed"], run["truths"])
             rows = mc.evaluate_sequence(task, steps, run["table_size"], check, fixed)

@@ -122,7 +122,7 @@ def write_model_check(path: Path, metrics: dict, snapshots, table_size=(1.0, 1.0
             if err is not None:
                 title += (
                     f"\nalpha {r.identified['alpha']:g}, lambda {r.identified['lam']:g}\n"
-                    f"EMD {100 * err['emd_perceived']:.1f} cm (nothing moves: {100 * naive['emd_perceived']:.1f})"
+                    f"EMD {err['work_perceived']:.2f} px m (nothing moves: {naive['work_perceived']:.2f})"
                 )
             ax.set_title(title, fontsize=7)
             ax.set_xticks([])
@@ -238,8 +238,9 @@ def model_check_lines(task: str, check: dict | None) -> list[str]:
         f"{check['mean_all']['nothing_moves']['n']} wipes (over wipes >= {key.rsplit('_', 1)[1]}: "
         f"{check[key]['nothing_moves']['n']})",
         "",
-        "| predictor | EMD perceived cm | EMD true cm | IoU perceived | IoU true |",
-        "| --- | --- | --- | --- | --- |",
+        "| predictor | EMD perceived cm/px | EMD perceived px m | EMD true cm/px | EMD true px m "
+        "| IoU perceived | IoU true |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
 
     def cell(name, measure, scale, fmt):
@@ -249,7 +250,8 @@ def model_check_lines(task: str, check: dict | None) -> list[str]:
 
     for name in check["mean_all"]:
         lines.append(
-            f"| {name} | {cell(name, 'emd_perceived', 100, '.1f')} | {cell(name, 'emd_true', 100, '.1f')} | "
+            f"| {name} | {cell(name, 'emd_perceived', 100, '.1f')} | {cell(name, 'work_perceived', 1, '.2f')} | "
+            f"{cell(name, 'emd_true', 100, '.1f')} | {cell(name, 'work_true', 1, '.2f')} | "
             f"{cell(name, 'iou_perceived', 1, '.2f')} | {cell(name, 'iou_true', 1, '.2f')} |"
         )
     return lines + ["", f"![prediction]({task}/prediction.png)", ""]

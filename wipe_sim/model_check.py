@@ -46,6 +46,8 @@ from wipe_sim.sde import SDEParams, simulate_wipe_batch
 MASK = 64
 PREDICTORS = ("sde_default", "sde_identified", "sde_saturation", "nothing_moves", "swept_clean")
 """Names of the predictors :func:`evaluate_sequence` scores, in table order."""
+CRITERIA = ("likelihood", "emd", "emd_work")
+"""What :func:`identify` may maximize (``CheckParams.criterion``)."""
 
 
 @dataclass(frozen=True)
@@ -80,11 +82,12 @@ class CheckParams:
     """seed of the rollouts (each prediction and each fit draws from its own stream of it)"""
     criterion: str = "likelihood"
     """what the identification maximizes over the grid: ``likelihood`` (of the observed masks, see
-    :func:`log_likelihood`) or ``emd`` (minus the mean EMD of the soft predictions to them)"""
+    :func:`log_likelihood`), ``emd`` or ``emd_work`` (minus the summed EMD of the soft predictions
+    to them, normalized or not: :func:`mask_emd`)"""
 
     def __post_init__(self):
-        if self.criterion not in ("likelihood", "emd"):
-            raise ValueError(f"criterion must be 'likelihood' or 'emd', got {self.criterion!r}")
+        if self.criterion not in CRITERIA:
+            raise ValueError(f"criterion must be one of {CRITERIA}, got {self.criterion!r}")
 
 
 # ------------------------------------------------------------------------------------------ measures
@@ -134,18 +137,30 @@ def emd_penalty(table_size=(1.0, 1.0), grid: int = 16) -> float:
 
 
 def mask_emd(
-    a: np.ndarray, b: np.ndarray, table_size=(1.0, 1.0), grid: int = 16, penalty: float | None = None
+    a: np.ndarray,
+    b: np.ndarray,
+    table_size=(1.0, 1.0),
+    grid: int = 16,
+    penalty: float | None = None,
+    normalize: bool = True,
 ) -> float:
-    """Earth mover's distance [m] between two masks (uint8 255 = dirty, or soft in [0, 1]).
+    """Earth mover's distance between two masks (uint8 255 = dirty, or soft in [0, 1]).
 
     Each mask is a mass distribution: its dirty pixels (soft: their probabilities) summed into a
     ``grid`` x ``grid`` coarse grid. The cost of moving mass is the L1 distance between cell
     centres (exact as a min-cost flow on the 4-neighbour grid, one sparse linear program for
     scipy's HiGHS); mass that one mask has and the other lacks (absorbed spills, crumbs piled into
     fewer pixels, dirt pushed off the table) costs ``penalty`` per pixel (default
-    :func:`emd_penalty`). The total is divided by the larger of the two masses: metres per dirty
-    pixel. 0 for equal masks and for two empty ones; symmetric.
+    :func:`emd_penalty`). ``normalize``: the total divided by the larger of the two masses, metres
+    per dirty pixel; else the total itself, pixel-metres (Pele & Werman's EMD-hat: a metric, and a
+    wipe that leaves little dirt weighs little). 0 for equal masks and for two empty ones; symmetric.
     """
+    cost, total = _emd(a, b, table_size, grid, penalty)
+    return cost / total if normalize and total > 0 else cost
+
+
+def _emd(a, b, table_size, grid: int, penalty: float | None) -> tuple[float, float]:
+    """(transport cost [px m], the larger mass [px]) of :func:`mask_emd`."""
     if MASK % grid:
         raise ValueError(f"grid must divide {MASK}, got {grid}")
     k = MASK // grid
@@ -153,14 +168,21 @@ def mask_emd(
     pb = _dirty(b).reshape(grid, k, grid, k).sum((1, 3)).ravel()
     total = max(pa.sum(), pb.sum())
     if total <= 1e-12:
-        return 0.0
+        return 0.0, 0.0
     penalty = emd_penalty(table_size, grid) if penalty is None else float(penalty)
     A, cost = _flow_graph(grid, table_size[0] / grid, table_size[1] / grid, penalty)
     supply = np.r_[pa - pb, pb.sum() - pa.sum()]
     res = linprog(cost, A_eq=A, b_eq=supply, bounds=(0, None), method="highs")
     if res.status != 0:
         raise RuntimeError(f"EMD linear program failed: {res.message}")
-    return float(res.fun) / total
+    return float(res.fun), float(total)
+
+
+def errors(pred: np.ndarray, observed: np.ndarray, table_size=(1.0, 1.0), grid: int = 16, penalty=None) -> dict:
+    """A prediction's errors against one observed mask: ``emd`` [m per dirty px] and ``work``
+    [px m] (:func:`mask_emd` normalized and not) and ``iou`` (:func:`mask_iou`)."""
+    cost, total = _emd(pred, observed, table_size, grid, penalty)
+    return {"emd": cost / total if total > 0 else 0.0, "work": cost, "iou": mask_iou(pred, observed)}
 
 
 # ---------------------------------------------------------------------------------------- predictors
@@ -265,7 +287,7 @@ def log_likelihood(prob: np.ndarray, observed: np.ndarray, blur_px: float = 1.0,
 
 def _score(steps: list[Step], params_per_step: list[SDEParams], check: CheckParams) -> float:
     """How well each step's params explain its observed mask after it (higher is better): the total
-    log-likelihood, or with ``check.criterion`` ``emd`` minus the total EMD [m]. One batch per
+    log-likelihood, or with ``check.criterion`` ``emd`` / ``emd_work`` minus the total EMD. One batch per
     distinct params; the same random stream for every call (common random numbers)."""
     rng = np.random.default_rng(check.seed)
     total = 0.0
@@ -276,9 +298,9 @@ def _score(steps: list[Step], params_per_step: list[SDEParams], check: CheckPara
         masks = np.stack([steps[i].before for i in idx])
         wipes = np.array([steps[i].wipe for i in idx])
         probs = rollouts(masks, wipes, p, check.fit_samples, rng, check.per_pixel).mean(1) / 255.0
-        if check.criterion == "emd":
-            size, grid = (p.table_w, p.table_h), check.emd_grid
-            total -= sum(mask_emd(q, steps[i].after, size, grid, check.emd_penalty) for q, i in zip(probs, idx))
+        if check.criterion in ("emd", "emd_work"):
+            size, grid, norm = (p.table_w, p.table_h), check.emd_grid, check.criterion == "emd"
+            total -= sum(mask_emd(q, steps[i].after, size, grid, check.emd_penalty, norm) for q, i in zip(probs, idx))
         else:
             total += sum(log_likelihood(q, steps[i].after, check.blur_px, check.eps) for q, i in zip(probs, idx))
     return total
@@ -331,7 +353,7 @@ class StepResult:
     predictions: dict[str, np.ndarray] = field(default_factory=dict)
     """soft masks (64, 64) per predictor"""
     errors: dict[str, dict[str, float]] = field(default_factory=dict)
-    """per predictor: emd_perceived, iou_perceived, and emd_true, iou_true where the truth is known [m, -]"""
+    """per predictor: emd_, work_ and iou_perceived, and _true where the truth is known (:func:`errors`)"""
 
 
 def evaluate_sequence(
@@ -363,16 +385,15 @@ def evaluate_sequence(
         }
         for name, params in (fixed or {}).items():
             preds[name] = predict_sde(step.before, step.wipe, params, check.samples, rng, check.per_pixel)
-        errors = {}
+        scores = {}
         for name, pred in preds.items():
-            e = {
-                "emd_perceived": mask_emd(pred, step.after, table_size, check.emd_grid, check.emd_penalty),
-                "iou_perceived": mask_iou(pred, step.after),
+            refs = {"perceived": step.after, "true": step.truth}
+            scores[name] = {
+                f"{measure}_{ref}": value
+                for ref, observed in refs.items()
+                if observed is not None
+                for measure, value in errors(pred, observed, table_size, check.emd_grid, check.emd_penalty).items()
             }
-            if step.truth is not None:
-                e["emd_true"] = mask_emd(pred, step.truth, table_size, check.emd_grid, check.emd_penalty)
-                e["iou_true"] = mask_iou(pred, step.truth)
-            errors[name] = e
         results.append(
             StepResult(
                 index=k + 1,
@@ -386,7 +407,7 @@ def evaluate_sequence(
                     "fitted_on": k,
                 },
                 predictions=preds,
-                errors=errors,
+                errors=scores,
             )
         )
     return results

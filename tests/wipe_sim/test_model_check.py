@@ -50,6 +50,14 @@ def test_emd_prices_missing_mass_and_stays_fast():
     half = mc.emd_penalty((1.0, 1.0), 16)
     assert mc.mask_emd(a, _mask([(10, 10)])) == pytest.approx(0.5 * half)  # one of two pixels gone
     assert mc.mask_emd(a, np.zeros((64, 64))) == pytest.approx(half)
+    # not normalized (pixel-metres): each missing pixel costs the penalty, a shift its distance
+    assert mc.mask_emd(a, _mask([(10, 10)]), normalize=False) == pytest.approx(half)
+    assert mc.mask_emd(a, np.zeros((64, 64)), normalize=False) == pytest.approx(2 * half)
+    big = _blob_mask(5, std=0.04)
+    work = mc.mask_emd(big, np.roll(big, 12, axis=1), normalize=False)
+    assert work == pytest.approx(np.count_nonzero(big) * 12 / 64, rel=0.15)
+    e = mc.errors(big / 255.0, np.roll(big, 12, axis=1))
+    assert e["work"] == pytest.approx(work) and e["emd"] == pytest.approx(work / np.count_nonzero(big))
     m1, m2 = _blob_mask(3, (0.3, 0.3), 0.15, 600), _blob_mask(4, (0.6, 0.6), 0.15, 600)
     mc.mask_emd(m1, m2)
     t0 = time.process_time()  # CPU time: the wall clock of a shared machine measures its load
@@ -122,9 +130,10 @@ def test_identification_recovers_alpha_and_lambda():
     found0, _ = mc.identify(crumbs, SDEParams.spills())
     assert found0.lam <= 0.25 and 0.01 <= found0.alpha <= 0.05, found0
     # the EMD criterion finds both on the grid too
-    by_emd = mc.CheckParams(criterion="emd")
-    assert mc.identify(steps, SDEParams.crumbs(), by_emd)[0].lam == pytest.approx(1.0)
-    assert mc.identify(crumbs, SDEParams.spills(), by_emd)[0].lam == 0.0
+    for criterion in ("emd", "emd_work"):
+        by_emd = mc.CheckParams(criterion=criterion)
+        assert mc.identify(steps, SDEParams.crumbs(), by_emd)[0].lam == pytest.approx(1.0)
+        assert mc.identify(crumbs, SDEParams.spills(), by_emd)[0].lam == 0.0
     with pytest.raises(ValueError):
         mc.CheckParams(criterion="mse")
 
@@ -167,7 +176,8 @@ def test_evaluate_sequence_scores_every_predictor_online():
     for r in rows:
         assert set(r.errors) == set(mc.PREDICTORS) | {"sde_other"}
         for e in r.errors.values():
-            assert e["emd_true"] == e["emd_perceived"] and 0.0 <= e["iou_true"] <= 1.0
+            assert e["emd_true"] == e["emd_perceived"] and e["work_true"] == e["work_perceived"]
+            assert 0.0 <= e["iou_true"] <= 1.0
     table = mc.summarize(rows, first=2)
     assert table["nothing_moves"]["n"] == 2 and "sde_other" in table
     # the wipes absorb: predicting that nothing moves is worse than eq. (1) with the true parameters
