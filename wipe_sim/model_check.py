@@ -80,7 +80,7 @@ class CheckParams:
     """half the pad's long side [m] (the swept area; a wipe is assumed already moved onto the table)"""
     seed: int = 0
     """seed of the rollouts (each prediction and each fit draws from its own stream of it)"""
-    criterion: str = "likelihood"
+    criterion: str = "emd_work"
     """what the identification maximizes over the grid: ``likelihood`` (of the observed masks, see
     :func:`log_likelihood`), ``emd`` or ``emd_work`` (minus the summed EMD of the soft predictions
     to them, normalized or not: :func:`mask_emd`)"""

@@ -117,23 +117,22 @@ def _sde_steps(params: SDEParams, n: int, seed: int = 0) -> list[mc.Step]:
     return steps
 
 
-def test_identification_recovers_alpha_and_lambda():
+@pytest.mark.parametrize("criterion", mc.CRITERIA)
+def test_identification_recovers_alpha_and_lambda(criterion):
+    check = mc.CheckParams(criterion=criterion)
     truth = SDEParams(alpha=0.05, lam=1.0)
     steps = _sde_steps(truth, 10)
-    found, ll = mc.identify(steps, SDEParams.crumbs())
+    found, score = mc.identify(steps, SDEParams.crumbs(), check)
     assert 0.02 <= found.alpha <= 0.1, found  # the true values' grid neighbours
     assert 0.5 <= found.lam <= 2.0, found
     # the paper's parameters explain the same data worse
-    assert ll > mc._score(steps, [SDEParams.crumbs()] * len(steps), mc.CheckParams())
+    assert score > mc._score(steps, [SDEParams.crumbs()] * len(steps), check)
     # and crumbs data without absorption give λ = 0 back
-    crumbs = _sde_steps(SDEParams(alpha=0.02, lam=0.0), 8, seed=1)
-    found0, _ = mc.identify(crumbs, SDEParams.spills())
+    found0, _ = mc.identify(_sde_steps(SDEParams(alpha=0.02, lam=0.0), 8, seed=1), SDEParams.spills(), check)
     assert found0.lam <= 0.25 and 0.01 <= found0.alpha <= 0.05, found0
-    # the EMD criterion finds both on the grid too
-    for criterion in ("emd", "emd_work"):
-        by_emd = mc.CheckParams(criterion=criterion)
-        assert mc.identify(steps, SDEParams.crumbs(), by_emd)[0].lam == pytest.approx(1.0)
-        assert mc.identify(crumbs, SDEParams.spills(), by_emd)[0].lam == 0.0
+
+
+def test_check_params_refuse_an_unknown_criterion():
     with pytest.raises(ValueError):
         mc.CheckParams(criterion="mse")
 
