@@ -16,13 +16,14 @@ earth mover's distance [m] between the soft prediction and the observed mask (se
 :func:`mask_emd`: exact min-cost flow on a coarse grid, L1 ground distance, unbalanced mass
 priced as in Pele & Werman's EMD-hat).
 
-Identification (:func:`identify`): over a grid of (α, λ), the log-likelihood of the observed masks
-after the wipes seen so far, each pixel a Bernoulli of the rollouts' probability (blurred by
-``blur_px`` and kept in [ε, 1 - ε]: perception jitter and flicker); common random numbers across
-the grid. The saturation model (:class:`Saturation`, the paper's last future work): the pad absorbs
-less the more it has absorbed, λ_k = λ0 · d^(A_k / scale) for the k-th wipe, A_k the dirty pixels
-the earlier wipes removed (observed); d = 1 is the plain model. (λ0, d) are fitted the same way,
-α kept from the plain fit.
+Identification (:func:`identify`): over a grid of (α, λ), the best fit to the observed masks
+after the wipes seen so far: by default the smallest summed EMD of the predictions (pixel-metres;
+chosen on the benchmark's tuning seeds), or the log-likelihood, each pixel a Bernoulli of the
+rollouts' probability (blurred by ``blur_px`` and kept in [ε, 1 - ε]: perception jitter and
+flicker); common random numbers across the grid. The saturation model (:class:`Saturation`, the
+paper's last future work): the pad absorbs less the more it has absorbed, λ_k = λ0 · d^(A_k /
+scale) for the k-th wipe, A_k the dirty pixels the earlier wipes removed (observed); d = 1 is the
+plain model. (λ0, d) are fitted the same way, α kept from the plain fit.
 
 :func:`evaluate_sequence` runs all of it over one goal's observations and executed wipes (the
 benchmark and the demo report call it); :func:`summarize` averages its rows.
