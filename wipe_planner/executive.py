@@ -274,18 +274,21 @@ class Executive(Node):
     def _run_locked(self, goal_handle) -> WipeTable.Result:
         """Builds the loop's stages from the clients, runs wipe_planner.loop, reports its outcome."""
         task = goal_handle.request.task or self.rules.task
-        result = WipeTable.Result()
         try:
             rules = self._rules(task, int(goal_handle.request.max_wipes or self.rules.max_wipes))
         except ValueError as err:
             goal_handle.abort()
-            result.message = str(err)
-            self.get_logger().error(result.message)
-            return result
+            self.get_logger().error(str(err))
+            return WipeTable.Result(message=str(err))
         if self.settings.clear_map_on_start:
             self._forget_dirt()
         self._settled_after = self.get_clock().now()
-        header = [None]
+        outcome = loop.WipeLoop(rules, self._stages(goal_handle, task, rules)).run()
+        return self._report(goal_handle, task, rules, outcome)
+
+    def _stages(self, goal_handle, task: str, rules: loop.Rules) -> loop.Stages:
+        """The loop's stages for one goal: observe the fresh mask, plan, optimize, execute, feedback."""
+        header = [None]  # the last observed mask's header: the plan request carries its stamp
         feedback = WipeTable.Feedback()
 
         def observe() -> np.ndarray:
@@ -306,23 +309,22 @@ class Executive(Node):
             goal_handle.publish_feedback(feedback)
 
         logger = self.get_logger()
-        outcome = loop.WipeLoop(
-            rules,
-            loop.Stages(
-                observe=observe,
-                plan=lambda mask, task, avoid: self._plan_wipe(mask, task, avoid, header[0]),
-                optimize=self._optimize,
-                execute=lambda plan: self._execute_plan(plan, goal_handle),
-                fallback=lambda mask, task: GreedyBaseline(SDEParams.for_task(task)).act(mask),
-                cancelled=lambda: goal_handle.is_cancel_requested,
-                progress=progress,
-                warn=logger.warning,
-                info=logger.info,
-                inputs=self._input_ages,
-            ),
-        ).run()
+        return loop.Stages(
+            observe=observe,
+            plan=lambda mask, task, avoid: self._plan_wipe(mask, task, avoid, header[0]),
+            optimize=self._optimize,
+            execute=lambda plan: self._execute_plan(plan, goal_handle),
+            fallback=lambda mask, task: GreedyBaseline(SDEParams.for_task(task)).act(mask),
+            cancelled=lambda: goal_handle.is_cancel_requested,
+            progress=progress,
+            warn=logger.warning,
+            info=logger.info,
+            inputs=self._input_ages,
+        )
 
-        result.success, result.message, result.wipes_used = outcome.success, outcome.message, outcome.wipes_used
+    def _report(self, goal_handle, task: str, rules: loop.Rules, outcome: loop.Outcome) -> WipeTable.Result:
+        """End the goal as the loop's outcome says, log its tally, and return its result."""
+        result = WipeTable.Result(success=outcome.success, message=outcome.message, wipes_used=outcome.wipes_used)
         if outcome.mask is not None:
             result.final_metric = mission.mask_metric(task, outcome.mask, rules.table_size)
             result.final_dirty_pixels = int(np.count_nonzero(outcome.mask))
@@ -338,10 +340,10 @@ class Executive(Node):
             goal_handle.abort()
         summary = f"/wipe_table {outcome.status}: {outcome.message}; {tally}"
         if outcome.status == "aborted":
-            logger.error(summary)
+            self.get_logger().error(summary)
             self.health.error(summary)
         else:
-            logger.info(summary)
+            self.get_logger().info(summary)
         return result
 
 

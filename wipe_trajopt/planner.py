@@ -441,13 +441,8 @@ class Planner:
             self._T_base_carry,
         )
         ocp = self.ocp()
-        dt = np.diff(ref.times)
-        w_p = np.where(ref.contact, self.weights.w_p_contact, self.weights.w_p)
-        near_all = np.isin(ref.phase, [1, 2, 3])  # descent, wipe, lift: the pad may touch the top
-        near, near_mid = near_all[1:], near_all[:-1] | near_all[1:]  # at knots 1..K, half-way before them
-        z_dir = np.where(near[:, None], -T_world_table(table_pose)[:3, 2], 0.0)
-        wiping = ref.phase[1:] == 2
-        z_min = np.where(wiping, np.cos(MAX_TILT_WIPING), np.where(near, np.cos(MAX_TILT), -1.0))
+        stage = self._stage_parameters(ref, table_pose)
+        dt, near, near_mid = stage["dt"], stage["near"], stage["near_mid"]
         meter.lap("reference")
         warm = warm_start is not None and warm_start.states.shape == (self.K + 1, NX)
         if warm:
@@ -461,7 +456,6 @@ class Planner:
         allow = self._allowance(state, t[1:], boxes)  # at the knots 1..K
         allow_mid = self._allowance(state, 0.5 * (t[:-1] + t[1:]), boxes)  # half-way between knots
         allow_sub = self._allowance(state, (t[:-1, None] + BETWEEN[None] * dt[:, None]).ravel(), boxes)
-        near_sub = np.repeat(near_mid, len(BETWEEN))
         extra = [np.zeros_like(a) for a in allow]  # padding added where a knot collided
         extra_mid = [np.zeros_like(a) for a in allow_mid]  # and where a half-way point did
         C, C_mid = self.cover.centres_np(X0)[1:], self.cover.centres_np(0.5 * (X0[:-1] + X0[1:]))
@@ -477,9 +471,9 @@ class Planner:
                 dt=dt,
                 p_ref=ref.p_ref,
                 y_ref=ref.R_ref[:, :, 1],
-                w_p=w_p,
-                z_dir=z_dir,
-                z_min=z_min,
+                w_p=stage["w_p"],
+                z_dir=stage["z_dir"],
+                z_min=stage["z_min"],
                 **rows,
                 **{f"{k}_mid": v for k, v in mid.items()},
             )
@@ -490,15 +484,9 @@ class Planner:
             meter.iterations += int(stats.get("iter_count", 0))
             profile["iterations"].append(int(stats.get("iter_count", 0)))
             C, C_mid = self.cover.centres_np(X)[1:], self.cover.centres_np(0.5 * (X[:-1] + X[1:]))
-            # Every constraint at the knots, and eqs. (8)-(9) half-way between knots (the motion
-            # between them is the straight line in joint space the controller interpolates).
-            at_knots = self._gap_violations(C, boxes, allow, near)
-            half_way = self._gap_violations(C_mid, boxes, allow_mid, near_mid)
-            half_way[0][near_mid[:, None] & (self.r_table < self.cover.r)[None], 0] = 0.0  # the pad on the top: contact
-            between = self._gap_violations(self.cover.centres_np(self._between(X, U, dt)), boxes, allow_sub, near_sub)[
-                :1
-            ]
-            between[0][near_sub[:, None] & (self.r_table < self.cover.r)[None], 0] = 0.0
+            at_knots, half_way, between = self._violations_along(
+                X, U, C, C_mid, boxes, stage, (allow, allow_mid, allow_sub)
+            )
             found = dict(
                 zip(
                     ("nlp", "obstacle_knots", "self_knots", "obstacle_half_way", "self_half_way", "obstacle_between"),
@@ -519,39 +507,13 @@ class Planner:
                 misses.append(contact_error)  # eq. (8)'s half-planes; stop when that stalls
                 if len(misses) >= 2 and misses[-1] > STALL_RATIO * misses[-2]:
                     break
-            for x, v in zip(extra + extra_mid, at_knots + half_way):  # pad the rows that were violated
-                x += np.where(v > 0, v + KNOT_MARGIN / 4, 0.0)
-            for x, x_mid, v in zip(extra, extra_mid, between):  # ... and the rows nearest a violation between them
-                pad = np.where(v > 0, v + KNOT_MARGIN / 4, 0.0).reshape(self.K, len(BETWEEN), *v.shape[1:])
-                x_mid += pad[:, (BETWEEN >= 0.25) & (BETWEEN <= 0.75)].max(axis=1, initial=0.0)
-                x[:] += pad[:, BETWEEN > 0.75].max(axis=1, initial=0.0)  # knot k + 1 is row k
-                x[:-1] += pad[1:, BETWEEN < 0.25].max(axis=1, initial=0.0)  # knot k >= 1 is row k - 1
-                x_mid[0] += pad[0, BETWEEN < 0.25].max(
-                    axis=0, initial=0.0
-                )  # knot 0 is the start: its step's half-way row
+            self._pad_violated(extra, extra_mid, at_knots, half_way, between)
         # Success is decided on the plan itself: every constraint within VIOLATION_TOL (checked
         # above on all spheres and boxes) and the pad on the wipe. A solver stopped at its
         # iteration limit short of its optimality tolerance can still return such a plan.
-        solved = bool(stats.get("success", False))
-        ok = violation <= VIOLATION_TOL and contact_error <= CONTACT_TOL
-        msg = (
-            "; ".join(
-                s
-                for s, bad in (
-                    (f"solver stopped before optimality (status {stats.get('return_status', '?')})", not solved),
-                    (f"constraint violation {violation:.2e} > {VIOLATION_TOL}", violation > VIOLATION_TOL),
-                    (
-                        f"tool misses the wipe by {contact_error:.3f} m {miss_where(contact_errors)}",
-                        contact_error > CONTACT_TOL,
-                    ),
-                )
-                if bad
-            )
-            or "ok"
-        )
         return PlanResult(
-            success=ok,
-            message=msg,
+            success=violation <= VIOLATION_TOL and contact_error <= CONTACT_TOL,
+            message=_verdict(stats, violation, contact_error, contact_errors),
             times=ref.times,
             states=X,
             controls=U,
@@ -562,6 +524,49 @@ class Planner:
             lam_g=lam,
             profile=profile,
         )
+
+    def _stage_parameters(self, ref: Reference, table_pose) -> dict:
+        """Per-knot data of the OCP besides the rows: steps ``dt`` (K,), weights ``w_p``, where the
+        pad may touch the top (``near`` at knots 1..K, ``near_mid`` half-way before them) and the
+        tilt bounds (``z_dir``, ``z_min``) of eq. (10)'s orientation rows."""
+        near_all = np.isin(ref.phase, [1, 2, 3])  # descent, wipe, lift: the pad may touch the top
+        near, near_mid = near_all[1:], near_all[:-1] | near_all[1:]
+        wiping = ref.phase[1:] == 2
+        return {
+            "dt": np.diff(ref.times),
+            "w_p": np.where(ref.contact, self.weights.w_p_contact, self.weights.w_p),
+            "near": near,
+            "near_mid": near_mid,
+            "z_dir": np.where(near[:, None], -T_world_table(table_pose)[:3, 2], 0.0),
+            "z_min": np.where(wiping, np.cos(MAX_TILT_WIPING), np.where(near, np.cos(MAX_TILT), -1.0)),
+        }
+
+    def _violations_along(self, X, U, C, C_mid, boxes: Boxes, stage: dict, allowances) -> tuple[list, list, list]:
+        """Violations of eqs. (8)-(9) at the knots, half-way between them and at the points
+        BETWEEN them (obstacles only): the motion between knots is the straight line in joint
+        space the controller interpolates. The pad on the table top is contact, not a violation."""
+        allow, allow_mid, allow_sub = allowances
+        near, near_mid = stage["near"], stage["near_mid"]
+        near_sub = np.repeat(near_mid, len(BETWEEN))
+        at_knots = self._gap_violations(C, boxes, allow, near)
+        half_way = self._gap_violations(C_mid, boxes, allow_mid, near_mid)
+        half_way[0][near_mid[:, None] & (self.r_table < self.cover.r)[None], 0] = 0.0
+        C_sub = self.cover.centres_np(self._between(X, U, stage["dt"]))
+        between = self._gap_violations(C_sub, boxes, allow_sub, near_sub)[:1]
+        between[0][near_sub[:, None] & (self.r_table < self.cover.r)[None], 0] = 0.0
+        return at_knots, half_way, between
+
+    def _pad_violated(self, extra, extra_mid, at_knots, half_way, between) -> None:
+        """Add padding, in place, to the rows that were violated and to the rows nearest a
+        violation between knots, so the next round keeps clear of them."""
+        for x, v in zip(extra + extra_mid, at_knots + half_way):
+            x += np.where(v > 0, v + KNOT_MARGIN / 4, 0.0)
+        for x, x_mid, v in zip(extra, extra_mid, between):
+            pad = np.where(v > 0, v + KNOT_MARGIN / 4, 0.0).reshape(self.K, len(BETWEEN), *v.shape[1:])
+            x_mid += pad[:, (BETWEEN >= 0.25) & (BETWEEN <= 0.75)].max(axis=1, initial=0.0)
+            x[:] += pad[:, BETWEEN > 0.75].max(axis=1, initial=0.0)  # knot k + 1 is row k
+            x[:-1] += pad[1:, BETWEEN < 0.25].max(axis=1, initial=0.0)  # knot k >= 1 is row k - 1
+            x_mid[0] += pad[0, BETWEEN < 0.25].max(axis=0, initial=0.0)  # knot 0: its step's half-way row
 
     def _drive(self, state, plan: BasePlan, boxes: Boxes, meter: _Meter):
         """(times (n+1), states (n+1, 10), held controls (n, 9)) driving the base to the plan's
@@ -900,6 +905,16 @@ def default_planner() -> Planner:
     from wipe_sim.robot import urdf_path
 
     return Planner(urdf_path())
+
+
+def _verdict(stats: dict, violation: float, contact_error: float, contact_errors) -> str:
+    """A plan's message: "ok", or each reason it falls short, in the order a user acts on them."""
+    reasons = (
+        (f"solver stopped before optimality (status {stats.get('return_status', '?')})", not stats.get("success")),
+        (f"constraint violation {violation:.2e} > {VIOLATION_TOL}", violation > VIOLATION_TOL),
+        (f"tool misses the wipe by {contact_error:.3f} m {miss_where(contact_errors)}", contact_error > CONTACT_TOL),
+    )
+    return "; ".join(text for text, bad in reasons if bad) or "ok"
 
 
 def plan_wipe(state, wipe, obstacles, table_pose, warm_start=None, table_size=(1.0, 1.0), budget=None) -> PlanResult:
