@@ -86,7 +86,7 @@ def write_model_check(path: Path, metrics: dict, snapshots, table_size=(1.0, 1.0
     perceived and true masks and its executed wipes (``metrics["executed_wipes"]``: observation
     index before, x, y, theta, length, as the executive sent them; moved onto the table as
     wipe_trajopt executes them). Draws, per wipe, the mask before with the wipe, eq. (1)'s
-    prediction with (alpha, lambda) identified from the wipes before, and the perceived and true
+    prediction with (alpha, lambda) identified (by likelihood) from the wipes before, and the perceived and true
     masks after; returns the errors (JSON-able)."""
     from wipe_sim import model_check as mc
     from wipe_trajopt.reference import onto_table
@@ -99,7 +99,9 @@ def write_model_check(path: Path, metrics: dict, snapshots, table_size=(1.0, 1.0
         for row in metrics["executed_wipes"]
         if int(row[0]) + 1 < len(snapshots)  # a wipe after the last observation has no outcome
     ]
-    steps, results, summary = mc.check_goal(metrics["task"], perceived, executed, truths, table_size)
+    # identified by likelihood, not the benchmark's EMD criterion (one LP per grid point and wipe)
+    check = mc.CheckParams(criterion="likelihood")
+    steps, results, summary = mc.check_goal(metrics["task"], perceived, executed, truths, table_size, check)
     if not results:
         return summary
     n = len(results)
