@@ -47,6 +47,7 @@ from wipe_msgs.action import ExecuteTrajectory, WipeTable
 from wipe_msgs.msg import ObstacleArray, ObstacleBox, WipeAction
 from wipe_msgs.srv import PlanTrajectory, PlanWipe
 from wipe_planner import loop
+from wipe_planner.node import MAX_AVOID
 from wipe_ros import rosenv
 from wipe_ros.action_client import LockedActionClient
 from wipe_ros.convert import mask_from_image, xyz_to_cloud, yaw_to_quaternion
@@ -608,7 +609,11 @@ class PlanWipeInterface(ServiceInterface):
     def oracle(self, req) -> str | None:
         if req.task not in self.tasks:
             return f"unknown task {req.task!r}"
+        if len(req.avoid) > MAX_AVOID:
+            return f"avoid holds {len(req.avoid)} wipes, over {MAX_AVOID}"
         try:
+            for i, w in enumerate(req.avoid):
+                validate.finite(f"avoid[{i}]", (w.x, w.y, w.theta, w.length))
             mask = mask_from_image(req.mask, 64)
         except ValueError as e:
             return str(e)
