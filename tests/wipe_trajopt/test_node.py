@@ -128,7 +128,7 @@ def test_stale_joint_states_are_refused_with_their_age_and_fresh_ones_are_used(t
     resp = trajopt.call(wipe=GOOD, obstacles=chair_boxes())
     assert not resp.success and "/joint_states (max_state_age) is stale: 5.0" in resp.message, resp.message
     age[0] = 0.0
-    for _ in range(5):  # a loaded machine may deliver the fresh states late
+    for _ in range(20):  # a loaded machine may deliver the fresh states late (CI once: > 2.5 s)
         trajopt.spin(0.5)
         resp = trajopt.call(wipe=GOOD, obstacles=chair_boxes())
         if "stale" not in resp.message:
@@ -148,7 +148,7 @@ def test_stale_perceived_obstacles_are_refused_with_their_age_and_fresh_ones_are
             pub.publish(msg)
             trajopt.spin(0.1)
         resp = trajopt.call(wipe=GOOD, start_state=start_state())
-        for _ in range(5 if not age else 0):  # a loaded machine may answer the fresh one late: again
+        for _ in range(20 if not age else 0):  # a loaded machine may answer the fresh one late: again
             if "stale" not in resp.message:
                 break
             msg.header.stamp = trajopt.stamp()
