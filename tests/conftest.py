@@ -34,6 +34,8 @@ SLOW = (
     "tests/wipe_planner/test_policy.py::test_training_run_writes_logs_checkpoints_and_is_reproducible",
     "tests/wipe_planner/test_sac.py::test_update_learns_to_wipe_where_the_blob_is",
     "tests/wipe_planner/test_bin_push.py::test_a_pile_in_front_of_the_opening_goes_over_the_edge",
+    "tests/wipe_sim/test_model_check.py::test_identification_recovers_alpha_and_lambda[emd",
+    "tests/bringup/test_report.py::test_report_writes_the_model_check_per_wipe",
 )
 
 
