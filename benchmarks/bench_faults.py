@@ -25,6 +25,7 @@ import tempfile
 import threading
 import time
 import traceback
+from abc import ABC, abstractmethod
 from collections import deque
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -408,7 +409,7 @@ class Answer:
 # ---- interfaces ------------------------------------------------------------------------------------
 
 
-class Interface:
+class Interface(ABC):
     """One interface under test: its node, inputs, how one is sent and how its answer is judged."""
 
     name = ""
@@ -430,9 +431,9 @@ class Interface:
     skip: str | None = None  # paths of fields the node does not read: not mutated
     structural: list = []  # the interface's own mutations (rng, msg) -> description
 
+    @abstractmethod
     def base(self, rng):
         """A valid input."""
-        raise NotImplementedError
 
     def oracle(self, msg) -> str | None:
         """The node's validators' refusal of ``msg`` (None: valid)."""
@@ -445,8 +446,9 @@ class Interface:
         """Seconds the answer may take (later: a hang)."""
         return self.timeout
 
+    @abstractmethod
     def call(self, case: Case, timeout: float) -> Answer | None:
-        raise NotImplementedError
+        """Send the case's input; its answer (None: none came within ``timeout``)."""
 
     def judge(self, case: Case, answer: Answer) -> str | None:
         """Why the answer is a wrong accept (None: it is not)."""

@@ -446,12 +446,10 @@ class PerceptionNode(Node):
         self.obstacle_points_pub.publish(xyz_to_cloud(others, header))
         box_msgs = [box_to_msg(b) for b in boxes]
         self.obstacles_pub.publish(ObstacleArray(header=header, boxes=box_msgs))
-        # the table tinted brown, the other boxes blue
-        blue = ColorRGBA(r=0.2, g=0.6, b=1.0, a=0.4)
-        markers = box_markers(header, box_msgs, "obstacles", blue, self._n_boxes_shown, "obstacle_ids")
-        for m in markers:
-            if m.ns == "obstacles" and m.action == Marker.ADD and box_msgs[m.id].id == "table":
-                m.color = ColorRGBA(r=0.6, g=0.4, b=0.2, a=0.4)
+        blue, brown = ColorRGBA(r=0.2, g=0.6, b=1.0, a=0.4), ColorRGBA(r=0.6, g=0.4, b=0.2, a=0.4)
+        markers = box_markers(
+            header, box_msgs, "obstacles", blue, self._n_boxes_shown, "obstacle_ids", tint={"table": brown}
+        )
         self._n_boxes_shown = len(box_msgs)
         self.markers_pub.publish(MarkerArray(markers=markers))
 

@@ -184,15 +184,18 @@ def path_msg(positions: np.ndarray, rotations: np.ndarray, header: Header) -> Pa
     return path
 
 
-def box_markers(header: Header, boxes, ns: str, color: ColorRGBA, shown: int = 0, label_ns: str = "") -> list[Marker]:
-    """A translucent cube (namespace ``ns``) and an id label (``label_ns``, default ``<ns>_ids``) per
-    wipe_msgs/ObstacleBox; ids ``len(boxes)..shown-1`` (boxes gone since the last call) are deleted."""
-    label_ns, markers = label_ns or f"{ns}_ids", []
+def box_markers(
+    header: Header, boxes, ns: str, color: ColorRGBA, shown: int = 0, label_ns: str = "", tint=None
+) -> list[Marker]:
+    """A translucent cube (namespace ``ns``, ``color`` or ``tint[box.id]``) and an id label
+    (``label_ns``, default ``<ns>_ids``) per wipe_msgs/ObstacleBox; ids ``len(boxes)..shown-1``
+    (boxes gone since the last call) are deleted."""
+    label_ns, markers, tint = label_ns or f"{ns}_ids", [], tint or {}
     for i, box in enumerate(boxes):
         markers.append(
             Marker(header=header, ns=ns, id=i, type=Marker.CUBE, action=Marker.ADD, pose=box.pose, scale=box.size)
         )
-        markers[-1].color = color
+        markers[-1].color = tint.get(box.id, color)
         label = Marker(header=header, ns=label_ns, id=i, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD)
         label.text, label.scale, label.color = box.id, Vector3(z=0.08), ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
         label.pose = Pose(
