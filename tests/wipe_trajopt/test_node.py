@@ -3,6 +3,7 @@ inputs, its topic, SIGINT."""
 
 from __future__ import annotations
 
+import re
 import signal
 import time
 
@@ -126,7 +127,9 @@ def test_stale_joint_states_are_refused_with_their_age_and_fresh_ones_are_used(t
     timer = trajopt.node.create_timer(0.05, publish)
     trajopt.spin(1.0)
     resp = trajopt.call(wipe=GOOD, obstacles=chair_boxes())
-    assert not resp.success and "/joint_states (max_state_age) is stale: 5.0" in resp.message, resp.message
+    stale = re.search(r"/joint_states \(max_state_age\) is stale: ([0-9.]+) s old", resp.message)
+    # the age is the newest state's at the call: 5 s plus delivery lag (CI once: 5.35 s)
+    assert not resp.success and stale and 5.0 <= float(stale.group(1)) < 7.0, resp.message
     age[0] = 0.0
     for _ in range(20):  # a loaded machine may deliver the fresh states late (CI once: > 2.5 s)
         trajopt.spin(0.5)
