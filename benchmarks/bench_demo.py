@@ -143,7 +143,33 @@ def reason_kind(message: str) -> str:
     return re.sub(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?", "#", message)
 
 
+def true_reach(task: str, seed: int, margin: float = 0.05) -> np.ndarray:
+    """(64, 64) bool: the pixels the pad can wipe from a free base pose, given the world's true
+    chairs and bin grown by the planner's ``obstacle_margin`` (the test of /planner/reach_mask)."""
+    from wipe_planner.reach_map import reach_map
+    from wipe_sim.world import Scene, World
+    from wipe_trajopt.planner import default_planner, obstacle_boxes
+    from wipe_trajopt.reference import reachable
+
+    world = World(Scene(task=task, seed=seed))
+    scene, grow = world.scene, 2 * margin * np.array([1.0, 1.0, 0.0])
+    grown = [(c, s + grow, yaw) for n, c, s, yaw in world.obstacle_boxes() if n != "table"]
+    boxes = obstacle_boxes(grown, scene.table_pose, scene.table_size)
+    world.close()
+    geo = default_planner().geo
+    return reach_map(lambda w: reachable(w, scene.table_pose, scene.table_size, boxes, geo), scene.table_size, 0.15)
+
+
+def in_reach(mask, reach: np.ndarray) -> tuple[int, int]:
+    """(dirty pixels in reach, out of reach) of a true mask (None: (0, 0))."""
+    if mask is None:
+        return 0, 0
+    dirty = np.squeeze(mask) > 0
+    return int(np.count_nonzero(dirty & reach)), int(np.count_nonzero(dirty & ~reach))
+
+
 def run_seed(node, executor, recorder, results, truth, points, args, seed: int, overrides) -> dict:
+    reach = true_reach(args.task, seed)
     specs = node_specs(args.task, seed, args.rtf, False, overrides)
     missing = [s.name for s in specs if not available(s)]
     if missing:
@@ -155,7 +181,8 @@ def run_seed(node, executor, recorder, results, truth, points, args, seed: int, 
         supervisor.start_all(timeout=120.0, spin=lambda t: executor.spin_once(timeout_sec=t))
         if not spin_until(executor, lambda: truth.latest is not None, 30.0):
             raise RuntimeError("no /sim/truth_summary from wipe_sim")
-        before, wall0 = truth.latest, time.monotonic()
+        spin_until(executor, lambda: recorder.image("/sim/dirt_truth") is not None, 10.0)
+        before, wall0, reach0 = truth.latest, time.monotonic(), in_reach(recorder.image("/sim/dirt_truth"), reach)
         rounds = Rounds()
 
         def on_feedback(fb):
@@ -192,7 +219,7 @@ def run_seed(node, executor, recorder, results, truth, points, args, seed: int, 
         points.save(args.out / f"{args.task}_{seed}" / "obstacle_points.npz")
         t_end = truth.latest["t"]
         spin_until(executor, lambda: truth.latest["t"] > t_end + 0.5 and not results.pending(), 10.0)
-        after, wall1 = truth.latest, time.monotonic()
+        after, wall1, reach1 = truth.latest, time.monotonic(), in_reach(recorder.image("/sim/dirt_truth"), reach)
         (args.out / f"{args.task}_{seed}" / "truth.json").write_text(json.dumps({"before": before, "after": after}))
         cpu = supervisor.cpu_shares()
     finally:
@@ -215,7 +242,17 @@ def run_seed(node, executor, recorder, results, truth, points, args, seed: int, 
         "cpu_share": cpu,
         "rtf": (after["t"] - before["t"]) / (wall1 - wall0),
         "iou": iou_stats(metrics["history"]),
+        "reach": {"before": reach0, "after": reach1, "out_of_reach_px": int(np.count_nonzero(~reach))},
     }
+
+
+def reach_text(r: dict) -> str:
+    """Spills: the true dirty pixels the pad can reach, before and after, and those it cannot."""
+    (b, out_b), (a, out_a) = r["reach"]["before"], r["reach"]["after"]
+    return (
+        f"in reach {b} -> {a} true dirty px ({1 - a / b if b else float('nan'):.0%} removed), "
+        f"out of reach {out_b} -> {out_a} ({r['reach']['out_of_reach_px']} px of the table)"
+    )
 
 
 def iou_text(iou) -> str:
@@ -228,7 +265,8 @@ def seed_line(task: str, r: dict) -> str:
     stops = "; ".join(f"{n}x {k}" for k, n in Counter(map(reason_kind, r["stopped"])).items()) or "none"
     return (
         f"seed {r['seed']}: {r['message']}\n"
-        f"  wipes executed {r['executed']}, refused {r['refused']}, stopped {len(r['stopped'])} | {dirt} | "
+        f"  wipes executed {r['executed']}, refused {r['refused']}, stopped {len(r['stopped'])} | {dirt}"
+        f"{'; ' + reach_text(r) if task == 'spills' else ''} | "
         f"{r['wall_s']:.0f} s (real-time factor {r['rtf']:.2f}) | {force_text(r['after'])}; F/T peak "
         f"{r['ft_peak_force']:.1f} N | "
         f"perceived-vs-true IoU {iou_text(r['iou'])}\n  other links touching the table, a chair or the "
@@ -249,6 +287,9 @@ def summary_line(task: str, rows: list[dict]) -> str:
         before = sum(r["before"]["dirty_cells"] for r in rows)
         after = sum(r["after"]["dirty_cells"] for r in rows)
         text += f"; true dirty cells {before} -> {after} ({1 - after / max(before, 1):.0%} removed)"
+        b, a = (sum(r["reach"][k][0] for r in rows) for k in ("before", "after"))
+        clean = sum(r["reach"]["after"][0] <= 0.01 * max(r["reach"]["before"][0], 1) for r in rows)
+        text += f", in reach {b} -> {a} ({1 - a / max(b, 1):.0%} removed; <= 1 % left in reach on {clean}/{n} seeds)"
     else:
         start = sum(r["after"]["dirt"]["start"] for r in rows)
         text += (

@@ -116,11 +116,12 @@ def execute(plan, scene: Scene, hover_time: float, kin, delay: float = 0.0, hold
             t_meas, q, f = measured[0]
             ctrl.safety.watchdog.feed("s", t)
             if k % hold == 0:
-                out = ctrl.step(clock, world.dt * hold, q, f, t, t_meas=clock - (t - t_meas))
+                rate = 1.0 if out is None else ctrl.clock_rate(out.tracking_error)
+                out = ctrl.step(clock, world.dt * hold, q, f, t, t_meas=clock - rate * (t - t_meas), rate=rate)
                 stats.add(out, goal.force_setpoint)
                 world.set_base_velocity(out.u_r, out.u_psi)
                 world.set_arm_targets(out.q_arm, out.qd_arm, t)
-            clock += world.dt * ctrl.time_scale(out.tracking_error)
+            clock += world.dt * ctrl.clock_rate(out.tracking_error)
             world.step()
             if c0 - 1.0 <= clock <= c1 + 0.5:
                 peak = max(peak, world.contact_normal_force())

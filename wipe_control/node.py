@@ -310,9 +310,10 @@ class ControlNode(Node):
             return  # no sim time passed since the last step: the same inputs, the same command
         dt = 0.0 if run.t_prev is None else now - run.t_prev
         run.t_prev = now
-        # The trajectory clock runs at real (sim) time while the tool tracks its plan and slower
-        # when it lags, so the robot catches up (ControllerConfig.slow_down_error).
-        scale = ctrl.time_scale(run.last_error)
+        # The trajectory clock runs at real (sim) time while the tool tracks its plan, slower when it
+        # lags, so the robot catches up (ControllerConfig.slow_down_error), and stands still while
+        # the pad presses before it slides (press_hold).
+        scale = ctrl.clock_rate(run.last_error)
         run.t_traj += dt * scale
         t = run.t_traj
         # Compare the plan with the state at the time it was measured, if the stamp is plausible.
@@ -321,7 +322,7 @@ class ControlNode(Node):
         t_meas = t - scale * latency if plausible else t
         if plausible:
             run.stats.latencies.append(latency)
-        out = ctrl.step(t, dt, self.x, self.f_n, wall, t_meas)
+        out = ctrl.step(t, dt, self.x, self.f_n, wall, t_meas, rate=scale)
         if out.abort:
             return self.finish("aborted", out.abort)
         run.last_error = out.tracking_error

@@ -247,6 +247,11 @@ class ControllerConfig:
     ``min_time_scale``, so a lagging robot catches up instead of being aborted."""
     min_time_scale: float = 0.25
     """Slowest rate of the trajectory clock (trajectory seconds per second), > 0."""
+    press_hold: float = 1.5
+    """Most seconds the trajectory clock stands still where pressing began, while the force builds
+    up, so the pad presses before it slides (0: off)."""
+    press_force: float = 0.8
+    """Share of the force setpoint, measured after the ramp, that ends ``press_hold`` early."""
     start_blend: float = 0.5
     """Seconds over which the arm's command blends (raised cosine) from where the arm is at the
     goal's first tick into the plan, which starts where the arm was when it was planned."""
@@ -290,6 +295,8 @@ class ControllerConfig:
             or self.force_window < 0
             or self.approach_offset < 0
             or not 0 < self.min_time_scale <= 1
+            or self.press_hold < 0
+            or not 0 <= self.press_force <= 1
             or self.start_blend < 0
             or self.base_smoothing < 0
             or self.base_error_filter < 0
@@ -303,8 +310,8 @@ class ControllerConfig:
             raise ValueError(
                 f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
                 f"force_window, approach_offset, start_blend, base_smoothing, base_error_filter, pad_half_size >= 0, "
-                f"landing_force > 0, landing_time, landing_height, level_fade >= 0, "
-                f"0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
+                f"landing_force > 0, landing_time, landing_height, level_fade >= 0, press_hold >= 0, "
+                f"0 <= press_force <= 1, 0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
             )
         if self.interpolation not in ("linear", "cubic"):
             raise ValueError(f"interpolation must be 'linear' or 'cubic', got {self.interpolation!r}")
@@ -362,6 +369,8 @@ class WipeController:
         p0, R0 = kinematics.pose(self.reference.sample(t0)[0])
         self._depth_at_contact = self._deepest(p0, R0)
         self._hold = 0.0  # ``hold_depth``'s correction of the plan along the pressing direction (m)
+        self._pressed = 0.0  # seconds (node clock) since pressing began
+        self._press_held = False  # whether the trajectory clock stands still for the press (``press_hold``)
 
     @property
     def duration(self) -> float:
@@ -396,23 +405,37 @@ class WipeController:
         e0, e1 = self.config.slow_down_error
         return float(np.clip(1.0 - (tracking_error - e0) / (e1 - e0), self.config.min_time_scale, 1.0))
 
+    def clock_rate(self, tracking_error: float) -> float:
+        """Rate of the trajectory clock for the next tick: 0 while the pad presses before it slides
+        (``press_hold``), else :meth:`time_scale` of the last tracking error."""
+        return 0.0 if self._press_held else self.time_scale(tracking_error)
+
     def step(
-        self, t: float, dt: float, x: np.ndarray, f_n: float, now: float, t_meas: float | None = None
+        self,
+        t: float,
+        dt: float,
+        x: np.ndarray,
+        f_n: float,
+        now: float,
+        t_meas: float | None = None,
+        rate: float = 1.0,
     ) -> ControlOutput:
         """One tick at trajectory time ``t`` (s), ``dt`` since the last tick, measured state ``x`` (10,)
         taken at trajectory time ``t_meas`` (default ``t``), measured normal force ``f_n`` (N, positive
-        when pressing), ``now`` on the watchdog's clock.
+        when pressing), ``now`` on the watchdog's clock, ``rate`` the trajectory clock's (it scales
+        the plan's velocities fed forward: 0 while the clock stands still).
 
         Errors compare the measurement with the plan at the measurement's time, so sensor latency
         is not mistaken for tracking error; the base is assumed to have kept its error since then.
         """
         cfg = self.config
         x_ref, xd_ref = self.reference.sample(t)
+        xd_ref = xd_ref * rate
         x_ref_meas = x_ref if t_meas is None else self.reference.sample(t_meas)[0]
-        b_ref, bd_ref, base_now = self._base_reference(t, dt, x, x_ref, xd_ref, x_ref_meas, t_meas)
+        b_ref, bd_ref, base_now = self._base_reference(t, dt, x, x_ref, xd_ref, x_ref_meas, t_meas, rate)
         in_contact, feel = self._near(t, 0.0), self._near(t, cfg.force_window)
         p_ref, R_ref, level, depth, plan_depth = self._pad_reference(t, x_ref, feel)
-        pressing, f_ref, f_ref_rate = self._pressing(t, f_n, feel, depth, plan_depth)
+        pressing, f_ref, f_ref_rate = self._pressing(t, dt, f_n, feel, depth, plan_depth)
         hold_before = self._hold_depth(pressing, depth)
         d = self._admittance_offset(t, dt, f_n, f_ref, f_ref_rate, feel, pressing)
         x_cmd = np.concatenate([base_now, x_ref[ARM]]) if cfg.arm_compensates_base else x_ref.copy()
@@ -432,7 +455,7 @@ class WipeController:
         t0, t1 = self.goal.contact_window
         return t0 < t1 and t0 - margin <= t <= t1 + margin
 
-    def _base_reference(self, t, dt, x, x_ref, xd_ref, x_ref_meas, t_meas):
+    def _base_reference(self, t, dt, x, x_ref, xd_ref, x_ref_meas, t_meas, rate: float):
         """The base's reference pose and rate (the plan's moving average over ``base_smoothing``)
         and where the base is taken to be now: the reference plus its low-passed error
         (``base_error_filter``: matching a 120 Hz state to the plan through quantized stamps
@@ -440,6 +463,7 @@ class WipeController:
         cfg = self.config
         if cfg.base_smoothing > 0:
             b_ref, bd_ref = (v[:3] for v in self.reference.sample_averaged(t, cfg.base_smoothing))
+            bd_ref = bd_ref * rate
             b_ref_meas = b_ref if t_meas is None else self.reference.sample_averaged(t_meas, cfg.base_smoothing)[0][:3]
         else:
             b_ref, bd_ref, b_ref_meas = x_ref[:3], xd_ref[:3], x_ref_meas[:3]
@@ -461,11 +485,12 @@ class WipeController:
             R_ref = level_long_axis(R_ref, -self.n_press, level)
         return p_ref, R_ref, level, self._deepest(p_ref, R_ref), plan_depth
 
-    def _pressing(self, t, f_n, feel: bool, depth: float, plan_depth: float):
+    def _pressing(self, t, dt, f_n, feel: bool, depth: float, plan_depth: float):
         """Whether the pad presses, the force setpoint and its rate: pressing starts at the contact
         window or at a landing felt before it (``landing_force`` for ``landing_time``, the plan's
-        pad within ``landing_height``), the setpoint ramping from the force measured then, and
-        lasts to the window's end."""
+        pad within ``landing_height``), the setpoint ramping over ``force_ramp`` seconds of the
+        node's clock from the force measured then (the trajectory clock stands still meanwhile,
+        ``press_hold``), and lasts to the window's end."""
         cfg = self.config
         t0, t1 = self.goal.contact_window
         touching = (
@@ -476,15 +501,21 @@ class WipeController:
         elif self._touching_since is None:
             self._touching_since = t
         landed = touching and t - self._touching_since >= cfg.landing_time
-        if self._landing is None and t0 < t1 and (t0 <= t <= t1 or landed):
+        started = self._landing is None and t0 < t1 and (t0 <= t <= t1 or landed)
+        if started:
             self._landing = (t, float(np.clip(f_n, 0.0, self.goal.force_setpoint)), depth)
         pressing = self._landing is not None and t <= t1
         f_ref, f_ref_rate = 0.0, 0.0
         if pressing:
-            t_land, f_land, _ = self._landing
-            f_ref = f_land + force_setpoint(t, (t_land, t1), self.goal.force_setpoint - f_land, cfg.force_ramp)
-            if cfg.force_ramp > 0 and t < t_land + cfg.force_ramp:  # the ramp's rate, fed forward
-                f_ref_rate = (self.goal.force_setpoint - f_land) / cfg.force_ramp
+            self._pressed += 0.0 if started else dt
+            f_land, goal_force = self._landing[1], self.goal.force_setpoint
+            f_ref = f_land + force_setpoint(self._pressed, (0.0, np.inf), goal_force - f_land, cfg.force_ramp)
+            if cfg.force_ramp > 0 and self._pressed < cfg.force_ramp:  # the ramp's rate, fed forward
+                f_ref_rate = (goal_force - f_land) / cfg.force_ramp
+            pressed = self._pressed >= cfg.force_ramp and f_n >= cfg.press_force * goal_force
+            self._press_held = self._pressed < cfg.press_hold and not pressed and (started or self._press_held)
+        else:
+            self._press_held = False
         return pressing, f_ref, f_ref_rate
 
     def _hold_depth(self, pressing: bool, depth: float) -> float:

@@ -433,12 +433,16 @@ class PerceptionNode(Node):
             table_points, others = ob.obstacle_points(
                 np.concatenate(returns), T_world_base, params, self.settings.table_pose
             )
+            remembered = None  # without memory every point is the latest sweep's
             if self.settings.obstacle_memory:
-                others = self.obstacle_memory.update(others, rays, robot_now)
+                sweep, others = others, self.obstacle_memory.update(others, rays, robot_now)
+                remembered = ~self.obstacle_memory.same_voxels(others, sweep)
             if 0.0 <= t - self._boxes_at < 1.0 / max(float(self.settings.obstacle_rate), 1e-3):  # (t back: a sim reset)
                 return
             self._boxes_at = t
-            boxes = ob.boxes_from(table_points, others, T_world_base, params, self.settings.table_pose)
+            boxes = ob.boxes_from(
+                table_points, others, T_world_base, params, self.settings.table_pose, remembered=remembered
+            )
         except Exception as err:  # bad input (ValueError) or a failure inside: log, keep serving
             self._skip("LiDAR cloud", err)
             return

@@ -60,6 +60,12 @@ class ObstacleMemory:
         self.keys, self.points = keys, points[::-1][first]
         return self.points
 
+    def same_voxels(self, points: np.ndarray, others: np.ndarray) -> np.ndarray:
+        """Boolean (N,): which of ``points`` lie in a voxel that one of ``others`` lies in."""
+        if len(points) == 0 or len(others) == 0:
+            return np.zeros(len(points), bool)
+        return np.isin(self._key(points), self._key(others))
+
     def _crossed(self, origin: np.ndarray, ends: np.ndarray) -> np.ndarray:
         """Keys of the remembered voxels that a ray origin → end passes (within one voxel of the
         voxel's point) and ends more than 1.5 voxels beyond: seen free."""

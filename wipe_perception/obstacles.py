@@ -9,7 +9,8 @@ a z-extent from the floor to the highest point). From a cloud in the world frame
 2. the points under the known table top (``table_pose``, which also defines the mask's frame) are
    the table: a base-mounted LiDAR sees it as four legs and a strip of its top's underside (the
    mast camera's depth, when fused, adds its top); points above the top are dropped;
-3. cluster the rest by Euclidean connectivity in the plane, then merge the fragments a sparse
+3. drop sparse stray points (a radius outlier filter), cluster the rest by Euclidean connectivity
+   in the plane, then merge the fragments a sparse
    LiDAR makes of one object (a chair's front legs and its backrest) while the merged footprint
    stays object-sized;
 4. fit each obstacle's rectangle with the closeness criterion (faces, not hull area), and refit
@@ -74,6 +75,12 @@ class ObstacleParams:
     """... as long as the merged footprint's longer edge stays within this (m)."""
     min_points: int = 5
     """Obstacles with fewer (downsampled) points are noise."""
+    outlier_radius: float = 0.06
+    """Remembered points (not returned by the latest sweep) with fewer than ``outlier_neighbours``
+    others within this distance (m, 3-D) are left out of the fit (0: none): stray returns, which
+    chained a chair to the next one."""
+    outlier_neighbours: int = 3
+    """See ``outlier_radius``."""
     robot_box: tuple[float, float, float, float] = (-0.35, 0.35, -0.3, 0.3)
     """(x_min, x_max, y_min, y_max) in ``base_link`` (m): points above this footprint are the robot."""
     robot_height: float = 2.0
@@ -206,6 +213,16 @@ def split_table(points: np.ndarray, table_pose, params: ObstacleParams) -> tuple
         & (points[:, 2] >= z_top - params.table_edge_band)
     )
     return points[over & below_top], points[~over & ~edge]
+
+
+def drop_sparse(points: np.ndarray, radius: float, neighbours: int, among: np.ndarray | None = None) -> np.ndarray:
+    """The points (N, 3) but those of ``among`` (N,; None: all) with fewer than ``neighbours``
+    other points within ``radius`` (m) (a radius outlier filter, scipy's k-d tree; none: ``radius`` <= 0)."""
+    among = np.ones(len(points), bool) if among is None else np.asarray(among, bool)
+    if radius <= 0 or neighbours <= 0 or not among.any():
+        return points
+    sparse = cKDTree(points).query_ball_point(points, radius, return_length=True) - 1 < neighbours
+    return points[~(sparse & among)]
 
 
 def cluster(points: np.ndarray, tolerance: float, min_points: int = 1) -> list[np.ndarray]:
@@ -503,8 +520,10 @@ def boxes_from(
     params: ObstacleParams = ObstacleParams(),
     table_pose=None,
     floor_z: float = 0.0,
+    remembered: np.ndarray | None = None,
 ) -> list[Box]:
-    """The boxes of :func:`obstacle_points`' output.
+    """The boxes of :func:`obstacle_points`' output; ``remembered`` (N,) marks the points the latest
+    sweep did not return, which ``outlier_radius`` filters (None: none).
 
     With ``table_pose`` the table's points form the table; without it the table is recognised by
     its size among the clusters. Chair-sized obstacles are refitted with the known chair footprint
@@ -514,6 +533,8 @@ def boxes_from(
     table_fit = None
     if table_pose is not None and len(table_points) >= params.min_points:
         table_fit = fit_table(table_points, table_pose, params, floor_z)
+    if remembered is not None:
+        points = drop_sparse(points, params.outlier_radius, params.outlier_neighbours, remembered)
     fragments = cluster(points, params.cluster_tolerance)
     fits = []
     for c in merge_fragments(fragments, params):

@@ -23,6 +23,7 @@ import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.time import Time
 from sensor_msgs.msg import Image, JointState
 from std_srvs.srv import Trigger
@@ -37,6 +38,7 @@ from wipe_ros.convert import mask_from_image, mask_to_image
 from wipe_ros.executors import HandOffExecutor
 from wipe_ros.latest import LatestReader
 from wipe_sim.baselines import GreedyBaseline
+from wipe_sim.env import MASK_SIZE
 from wipe_sim.sde import SDEParams
 
 
@@ -91,6 +93,9 @@ class Executive(Node):
             on_input = self.health.wrap(topic, lambda msg, topic=topic: self._on_input(topic, msg))
             self.create_subscription(msg_type, topic, on_input, 1, callback_group=self._cb)
         self._joint_states = LatestReader(self, JointState, "/joint_states")  # 120 Hz: read when asked
+        self._reach: np.ndarray | None = None  # the pixels the pad can wipe (/planner/reach_mask, latched)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(Image, "/planner/reach_mask", self._on_reach, latched, callback_group=self._cb)
         self._plan = self.create_client(PlanWipe, "/planner/plan_wipe", callback_group=self._cb)
         self._trajopt = self.create_client(PlanTrajectory, "/trajopt/plan", callback_group=self._cb)
         # Goals are sent from the /wipe_table thread while the executor spins: rclpy's plain client can
@@ -126,6 +131,12 @@ class Executive(Node):
         if topic == "/perception/dirt_mask":
             with self._mask_lock:
                 self._mask = msg
+
+    def _on_reach(self, msg: Image) -> None:
+        try:
+            self._reach = mask_from_image(msg, MASK_SIZE) > 0
+        except ValueError as err:
+            self.get_logger().warning(f"dropping /planner/reach_mask: {err}")
 
     def _age(self, topic: str) -> float | None:
         """Seconds (ROS time) since the latest stamp of ``topic`` (None: none received)."""
@@ -320,6 +331,7 @@ class Executive(Node):
             warn=logger.warning,
             info=logger.info,
             inputs=self._input_ages,
+            reach=lambda: self._reach if self.rules.reach_limited else None,
         )
 
     def _report(self, goal_handle, task: str, rules: loop.Rules, outcome: loop.Outcome) -> WipeTable.Result:

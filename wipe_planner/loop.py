@@ -3,6 +3,9 @@ execute until the table is clean. ``wipe_planner.executive`` hands it the stages
 
 Rules of one goal:
 - Observe before every decision: at the start and after every wipe tried (run, stopped or refused).
+- Dirt out of reach (``Stages.reach``: no free base pose puts the pad on it) is left out of the
+  mask the loop plans on and judges clean; once the rest is clean the goal ends unclean, naming
+  how many dirty pixels are out of reach.
 - Done when ``mission.CleanCriterion`` holds; for crumbs with ``push_to_bin`` the gathered pile is
   then pushed into the bin (paper §VI): from the first mask on which the crumbs are gathered, and
   while they stay one pile (``mission.pile_spread`` below ``pile_spread``), each wipe is the
@@ -53,6 +56,7 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from wipe_planner import mission
+from wipe_planner.reach_map import out_of_reach
 
 
 class Wipe(NamedTuple):
@@ -102,6 +106,8 @@ class Rules:
     """crumbs | spills: the task of a goal that names none"""
     max_wipes: int = 20
     """wipes that moved the robot (finished or stopped) before the goal ends unclean (paper: N = 20)"""
+    reach_limited: bool = True
+    """leave the dirt out of reach (/planner/reach_mask) out of the planning and the clean test"""
     table_size: tuple[float, float] = (1.0, 1.0)
     """table width and depth (m): the mask's extent"""
     criterion: mission.CleanCriterion = mission.CleanCriterion()
@@ -174,6 +180,9 @@ class Stages:
     a topic left out is not checked"""
     wait: Callable[[float], None] = time.sleep
     """wait this long (wall s) for a stale input"""
+    reach: Callable[[], np.ndarray | None] = lambda: None
+    """the 64x64 bool mask of the pixels the pad can wipe from some free base pose
+    (:func:`wipe_planner.reach_map.reach_map`; None: not known, all count)"""
 
 
 #: The inputs a wipe starts on and the Rules field of each one's age limit.
@@ -258,10 +267,19 @@ class WipeLoop:
         to_bin, failed_in_row, index = False, 0, 0
         try:
             while True:
-                out.mask = mask = s.observe()
-                s.progress("observe", index, mask, None)
+                out.mask = seen = s.observe()
+                s.progress("observe", index, seen, None)
+                lost = out_of_reach(seen, s.reach())  # the rest is planned on and judged clean
+                mask = np.where(lost, 0, seen).astype(seen.dtype)
                 self._note_evidence(mask)
                 to_bin, clean = self._phase(mask, to_bin)
+                if clean and np.count_nonzero(lost) > r.criterion.tolerance_px:
+                    out.status = "unclean"
+                    out.message = (
+                        f"{r.task}: clean within reach after {out.wipes_used} wipes; {np.count_nonzero(lost)} "
+                        f"dirty px left out of reach (no free base pose beside the table reaches them)"
+                    )
+                    break
                 if clean:
                     out.status, out.message = "succeeded", f"{r.task}: clean after {out.wipes_used} wipes"
                     break

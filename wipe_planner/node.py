@@ -35,17 +35,20 @@ import torch
 from geometry_msgs.msg import Point
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from wipe_msgs.msg import ObstacleArray, WipeAction
 from wipe_msgs.srv import PlanWipe
 from wipe_planner.bin_push import BinParams, CostToGo, cost_to_go, next_push
 from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, cut_at_edge, load_policy, swept_outline, wipe_test
+from wipe_planner.reach_map import reach_map
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
 from wipe_ros import diagnostics, params, shutdown
-from wipe_ros.convert import mask_from_image
+from wipe_ros.convert import mask_from_image, mask_to_image
 from wipe_sim.env import inflate
 from wipe_sim.robot import BASE_JOINT_NAMES as BASE_JOINTS
 from wipe_sim.robot import urdf_path
@@ -164,7 +167,7 @@ class Planner(Node):
         self.geometry = trajopt.geo if trajopt is not None else None
         self.speeds = (trajopt.chain.velocity[0], trajopt.chain.velocity[2]) if trajopt is not None else (0.0, 0.0)
         self.obstacles: ObstacleArray | None = None
-        self.out_of_reach, self.push_kind, self._bin_field = 0, "", None
+        self.out_of_reach, self.push_kind, self._bin_field, self._reach_map = 0, "", None, None
         self.health = diagnostics.publish(self)
         for topic in ("/perception/obstacles", "/joint_states"):  # optional: reachability, rate_selection
             self.health.watch(topic)
@@ -176,6 +179,8 @@ class Planner(Node):
         self._warm_up()
         self.wipe_pub = self.create_publisher(WipeAction, "/planner/wipe", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "/planner/markers", 10)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.reach_pub = self.create_publisher(Image, "/planner/reach_mask", latched)
         self.create_service(PlanWipe, "/planner/plan_wipe", self.on_plan_wipe)
         self.get_logger().info(
             f"planner ready: /planner/plan_wipe ({', '.join(self.policies) or 'no policy'} from {policy_dir})"
@@ -208,6 +213,7 @@ class Planner(Node):
             if len(request.avoid) > MAX_AVOID:
                 raise ValueError(f"avoid holds {len(request.avoid)} wipes, at most {MAX_AVOID} are served")
             avoid = [validate.finite(f"avoid[{i}]", (a.x, a.y, a.theta, a.length)) for i, a in enumerate(request.avoid)]
+            self.publish_reach_map()
             wipe = self.plan(request.mask, request.task, avoid)
         except ValueError as err:
             response.success, response.message = False, str(err)
@@ -274,6 +280,25 @@ class Planner(Node):
         table_pose, table_size = tuple(self.settings.table_pose), tuple(self.settings.table_size)
         boxes, params = self._boxes()
         return lambda wipe: reachable(wipe, table_pose, table_size, boxes, self.geometry, params)
+
+    def publish_reach_map(self) -> None:
+        """Publish /planner/reach_mask (mono8, 255: the pad can wipe the pixel from a free base pose,
+        latched), computed again (~0.4 s) only when the perceived boxes changed (as ``bin_field``)."""
+        reach = self.reaches()
+        if reach is None:
+            return
+        perceived = boxes_of(self.obstacles) if self.obstacles is not None else []
+        key = (tuple(self.settings.table_pose), tuple(self.settings.table_size), float(self.settings.reach_fraction))
+        if self._reach_map is not None and self._reach_map[0] == key and same_boxes(self._reach_map[1], perceived):
+            return
+        with self.health.timed("reach map"):
+            mask = reach_map(reach, key[1], 0.5 * float(self.settings.wiper_size[1]), size=MASK_SIZE)
+        self._reach_map = (key, perceived)
+        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.settings.frame_id)
+        self.reach_pub.publish(mask_to_image(np.where(mask, 255, 0).astype(np.uint8), header))
+        self.get_logger().info(
+            f"reach map for {len(perceived)} obstacles: {np.count_nonzero(~mask)} of {mask.size} px out of reach"
+        )
 
     def bin_field(self, table_size, params: BinParams, reach) -> CostToGo:
         """The bin's cost-to-go for the latest obstacles, computed again (seconds) only when the

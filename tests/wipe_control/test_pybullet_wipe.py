@@ -51,16 +51,19 @@ def run_plan(
     world = World(scene)
     stats, log, abort = ExecutionStats(), [], None
     lag = int(round(delay / world.dt))
-    measured = []  # (t, q, f_n) of the last lag + 1 steps
+    measured = []  # (trajectory time, q, f_n) of the last lag + 1 steps
+    t, error = 0.0, 0.0  # the trajectory clock, as the node runs it (it stands still for the press, press_hold)
     try:
-        n_steps = int(round(times[-1] / world.dt))
-        for k in range(n_steps + 1):
-            t = k * world.dt
+        for k in range(2 * int(round(times[-1] / world.dt)) + 1):
+            rate = ctrl.clock_rate(error)
+            t += world.dt * rate if k else 0.0
+            if t > times[-1] + 0.5 * world.dt:
+                break
             measured = measured[-lag:] if lag else []
             measured.append((t, world.joint_state()[0], world.wrench()[2]))  # f_n: the pad's push along wiper z
             t_meas, q, f_n = measured[0]
-            ctrl.safety.watchdog.feed("sensors", t)
-            out = ctrl.step(t, world.dt, q, f_n, t, t_meas=t_meas)
+            ctrl.safety.watchdog.feed("sensors", k * world.dt)
+            out = ctrl.step(t, world.dt, q, f_n, k * world.dt, t_meas=t_meas, rate=rate)
             if out.abort:
                 abort = out.abort
                 world.set_base_velocity(0.0, 0.0)
@@ -73,6 +76,7 @@ def run_plan(
             world.step()
             p_pad = world.link_pose(robot.WIPER_LINK)[:3, 3]
             log.append((t, out.tracking_error, f_n, world.contact_normal_force(), out.force_ref, *p_pad))
+            error = out.tracking_error
         final_contact = world.contact_normal_force()
     finally:
         world.close()

@@ -206,8 +206,8 @@ def test_execution_stats(kin):
     ctrl, x = make_controller(kin)
     stats = ExecutionStats()
     ctrl.safety.watchdog.feed("s", 0.0)
-    for t, f in [(0.1, 0.0), (1.0, 12.0), (1.5, 8.0)]:
-        stats.add(ctrl.step(t, 0.004, x, f, 0.0), 10.0)
+    for t, dt, f in [(0.1, 0.004, 0.0), (1.0, 0.9, 12.0), (1.5, 0.5, 8.0)]:
+        stats.add(ctrl.step(t, dt, x, f, 0.0), 10.0)
     assert stats.rms_force_error == pytest.approx(2.0)  # the ramp (t = 0.1) is not counted
     assert stats.max_force == 12.0
     assert stats.rms_tracking_error == pytest.approx(0.0, abs=1e-9)
@@ -378,8 +378,10 @@ def test_a_landing_felt_before_the_window_starts_pressing_there(kin):
     t_land = t - dt
     assert t_land - 2.508 == pytest.approx(0.03, abs=dt + 1e-9) and not out.in_contact_phase
     assert out.force_ref == pytest.approx(4.0)
-    assert ctrl.step(t_land + 0.15, dt, states[0], 4.0, 0.0).force_ref == pytest.approx(7.0)  # half-way up the ramp
-    assert ctrl.step(t_land + 0.31, dt, states[0], 4.0, 0.0).force_ref == pytest.approx(10.0)
+    # the ramp runs on the node's clock (dt), while the trajectory clock stands still (press_hold)
+    assert ctrl.step(t_land, 0.15, states[0], 4.0, 0.0).force_ref == pytest.approx(7.0)  # half-way up the ramp
+    assert ctrl.clock_rate(0.0) == 0.0
+    assert ctrl.step(t_land, 0.16, states[0], 4.0, 0.0).force_ref == pytest.approx(10.0)
     assert ctrl.step(5.1, dt, states[0], 0.0, 0.0).force_ref == 0.0  # the window's end still ends it
 
 

@@ -117,3 +117,11 @@ def test_the_bin_behind_the_table_is_remembered(world):
     for name, center, _, _ in world.obstacle_boxes():
         if name.startswith("chair"):
             assert min(np.linalg.norm(b.center[:2] - center[:2]) for b in chairs) <= 0.05
+
+
+def test_same_voxels_marks_the_points_of_the_given_voxels():
+    memory = om.ObstacleMemory(voxel=0.02)
+    points = np.array([[0.011, 0.011, 0.3], [0.5, 0.5, 0.3], [0.031, 0.011, 0.3]])
+    marked = memory.same_voxels(points, np.array([[0.019, 0.001, 0.315]]))
+    assert marked.tolist() == [True, False, False]
+    assert not memory.same_voxels(points, np.empty((0, 3))).any()

@@ -232,3 +232,20 @@ def test_a_cluster_of_one_voxel_gets_a_box_with_a_footprint():
     )
     (box,) = ob.boxes_from(np.empty((0, 3)), points, np.eye(4), params)
     assert np.all(box.size > 0) and min(box.size[:2]) >= params.voxel
+
+
+def test_stray_points_between_two_chairs_do_not_chain_them_into_one_box():
+    """Remembered stray returns (a few per sweep, 7-10 cm apart) chained two chairs 0.4 m apart
+    into one 1.5 x 1.0 m box over the table's corner in the graph (spills seed 50); the latest
+    sweep's own points are not filtered (a single far sweep sees a chair as sparse rings)."""
+    rng = np.random.default_rng(3)
+    chairs = [((1.3, -0.8, 0.45), (0.42, 0.42, 0.9), 0.0), ((1.3 + 0.82, -0.8, 0.45), (0.42, 0.42, 0.9), 0.0)]
+    cloud = np.concatenate([box_surface(*c, 1500, rng) for c in chairs])
+    chain = np.c_[np.linspace(1.51, 1.93, 7), np.full(7, -0.8), rng.uniform(0.3, 0.7, 7)]  # 7 cm apart
+    stray = np.concatenate([cloud, chain])
+    remembered = np.ones(len(stray), bool)
+    boxes = ob.boxes_from(np.empty((0, 3)), stray, T_BASE, remembered=remembered)
+    assert sorted(b.id for b in boxes) == ["chair_0", "chair_1"]
+    assert all(np.all(b.size[:2] < 0.5) for b in boxes)
+    unfiltered = ob.boxes_from(np.empty((0, 3)), stray, T_BASE)  # the latest sweep's: not filtered
+    assert any(np.max(b.size[:2]) > 0.5 for b in unfiltered)  # what the filter prevents

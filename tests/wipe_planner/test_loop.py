@@ -222,6 +222,26 @@ def test_max_wipes_ends_the_goal_unclean():
     assert len(table.executed) == 2 and table.observed == 3
 
 
+def test_dirt_out_of_reach_is_not_planned_on_and_ends_the_goal_unclean_once_the_rest_is_clean():
+    table = FakeTable(blobs=3)  # blobs in rows 10-13, 25-28, 40-43
+    reach = np.ones((64, 64), bool)
+    reach[36:, :] = False  # the third blob is out of reach
+    out = WipeLoop(Rules(task="spills"), table.stages(reach=lambda: reach)).run()
+    assert out.status == "unclean" and not out.success
+    assert out.message == (
+        "spills: clean within reach after 2 wipes; 40 dirty px left out of reach "
+        "(no free base pose beside the table reaches them)"
+    )
+    assert len(table.executed) == 2 and all(w.y < 36 / 64 for w in table.proposed)
+    assert np.count_nonzero(out.mask) == 40  # the goal reports the mask as seen, the dirt out of reach in it
+
+
+def test_without_a_reach_map_all_dirt_counts():
+    table = FakeTable(blobs=3)
+    out = WipeLoop(Rules(task="spills"), table.stages(reach=lambda: None)).run()
+    assert out.success and len(table.executed) == 3
+
+
 def test_a_planner_error_aborts_with_its_message():
     table = FakeTable()
 
