@@ -122,8 +122,8 @@ def same_boxes(boxes, others, tolerance: float = 0.05) -> bool:
     for centre, size, yaw in boxes:
         match = next(
             (
-                o
-                for o in left
+                i
+                for i, o in enumerate(left)
                 if np.max(np.abs(np.r_[centre, size] - np.r_[o[0], o[1]])) < tolerance
                 and abs((yaw - o[2] + np.pi / 2) % np.pi - np.pi / 2) < 2 * tolerance
             ),
@@ -131,7 +131,7 @@ def same_boxes(boxes, others, tolerance: float = 0.05) -> bool:
         )
         if match is None:
             return False
-        left.remove(match)
+        del left[match]  # by index: list.remove compares the arrays of the tuples with ==
     return True
 
 
