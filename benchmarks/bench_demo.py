@@ -6,7 +6,9 @@ scene seeds, one fresh graph per seed, scored from the simulator's ground truth.
 Per seed: the executive's result; wipes executed (the controller finished them), stopped (the
 controller's safety checks; with their reasons) and refused (a round whose wipes the optimizer
 refused at every length, fallback included: an ``optimize`` feedback with no ``execute`` after it);
-spills: the true dirty cells of /sim/dirt_truth's mask before and after and the share removed;
+the /trajopt/plan requests planned of those made (shortened retries included);
+spills: the true dirty cells of /sim/dirt_truth's mask before and after and the share removed, and
+of those the pixels in and out of the pad's reach (true chairs and bin, :func:`true_reach`);
 crumbs: particles in the bin and on the table within 15 cm of its centre (paper §VI); wall time;
 the largest pad normal force (PyBullet's contact forces, every physics step; on the table alone;
 the physics steps above 25 N; beside it the controller's F/T reading from its feedback); contacts
@@ -168,6 +170,14 @@ def in_reach(mask, reach: np.ndarray) -> tuple[int, int]:
     return int(np.count_nonzero(dirty & reach)), int(np.count_nonzero(dirty & ~reach))
 
 
+def trajopt_tally(log: Path) -> tuple[int, int]:
+    """(requests planned, requests) in a wipe_trajopt log (every /trajopt/plan call, retries included)."""
+    if not log.exists():
+        return 0, 0
+    lines = [line for line in log.read_text().splitlines() if "request {" in line]
+    return sum("planned in" in line for line in lines), len(lines)
+
+
 def run_seed(node, executor, recorder, results, truth, points, args, seed: int, overrides) -> dict:
     reach = true_reach(args.task, seed)
     specs = node_specs(args.task, seed, args.rtf, False, overrides)
@@ -243,6 +253,7 @@ def run_seed(node, executor, recorder, results, truth, points, args, seed: int, 
         "rtf": (after["t"] - before["t"]) / (wall1 - wall0),
         "iou": iou_stats(metrics["history"]),
         "reach": {"before": reach0, "after": reach1, "out_of_reach_px": int(np.count_nonzero(~reach))},
+        "trajopt": trajopt_tally(args.out / f"{args.task}_{seed}" / "wipe_trajopt.log"),
     }
 
 
@@ -265,7 +276,8 @@ def seed_line(task: str, r: dict) -> str:
     stops = "; ".join(f"{n}x {k}" for k, n in Counter(map(reason_kind, r["stopped"])).items()) or "none"
     return (
         f"seed {r['seed']}: {r['message']}\n"
-        f"  wipes executed {r['executed']}, refused {r['refused']}, stopped {len(r['stopped'])} | {dirt}"
+        f"  wipes executed {r['executed']}, refused {r['refused']}, stopped {len(r['stopped'])} "
+        f"(trajopt planned {r['trajopt'][0]} of {r['trajopt'][1]} requests) | {dirt}"
         f"{'; ' + reach_text(r) if task == 'spills' else ''} | "
         f"{r['wall_s']:.0f} s (real-time factor {r['rtf']:.2f}) | {force_text(r['after'])}; F/T peak "
         f"{r['ft_peak_force']:.1f} N | "
@@ -281,7 +293,8 @@ def summary_line(task: str, rows: list[dict]) -> str:
     text = (
         f"{task}, {n} seeds: {sum(r['success'] for r in rows)} succeeded; wipes executed "
         f"{sum(r['executed'] for r in rows)}, refused {sum(r['refused'] for r in rows)}, stopped "
-        f"{sum(len(r['stopped']) for r in rows)}"
+        f"{sum(len(r['stopped']) for r in rows)} (trajopt planned {sum(r['trajopt'][0] for r in rows)} of "
+        f"{sum(r['trajopt'][1] for r in rows)} requests)"
     )
     if task == "spills":
         before = sum(r["before"]["dirty_cells"] for r in rows)

@@ -81,7 +81,7 @@ class Recorder:
     the optimizer's trajectories and the controller's feedback."""
 
     def __init__(self, node):
-        from rclpy.qos import qos_profile_sensor_data
+        from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
         from sensor_msgs.msg import Image
         from trajectory_msgs.msg import JointTrajectory
 
@@ -94,6 +94,8 @@ class Recorder:
         for topic in ("/perception/dirt_mask", "/sim/dirt_truth", "/camera/color/image_raw"):
             # Best effort accepts both reliable and best-effort (sensor data) publishers.
             node.create_subscription(Image, topic, lambda m, t=topic: self._store(t, m), qos_profile_sensor_data)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        node.create_subscription(Image, "/planner/reach_mask", lambda m: self._store("/planner/reach_mask", m), latched)
         node.create_subscription(
             WipeAction, "/planner/wipe", lambda m: self.wipes.append((m.x, m.y, m.theta, m.length)), 10
         )
@@ -158,6 +160,10 @@ class Recorder:
     def _store(self, topic, msg) -> None:
         with self.lock:
             self.latest[topic] = msg
+
+    def reach_mask(self):
+        """The planner's latest /planner/reach_mask (64, 64) uint8, 255 where the pad reaches (None: none)."""
+        return self.image("/planner/reach_mask")
 
     def image(self, topic: str):
         import numpy as np
@@ -279,7 +285,9 @@ def run_task(
     if write_report:
         from bringup import report
 
-        report.write_task(out / task, metrics, snapshots, recorder.image("/camera/color/image_raw"))
+        report.write_task(
+            out / task, metrics, snapshots, recorder.image("/camera/color/image_raw"), reach=recorder.reach_mask()
+        )
         (out / task / "plans.json").write_text(json.dumps(recorder.take_plans()))
     else:
         recorder.take_plans()

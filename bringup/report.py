@@ -31,7 +31,9 @@ def _draw_wipe(ax, wipe, table_size, color="tab:orange") -> None:
     ax.plot([(x - n[0]) * sx, (x + n[0]) * sx], [(y - n[1]) * sy, (y + n[1]) * sy], color=color, lw=2)
 
 
-def write_task(folder: Path, metrics: dict, snapshots, camera, table_size=(1.0, 1.0)) -> None:
+def write_task(folder: Path, metrics: dict, snapshots, camera, table_size=(1.0, 1.0), reach=None) -> None:
+    """The task's figures and metrics.json under ``folder``; ``reach`` (64, 64; > 0: the pad can wipe
+    there, /planner/reach_mask) outlines the dirt out of reach on the perceived masks (None: not drawn)."""
     folder.mkdir(parents=True, exist_ok=True)
     metrics["execution_summary"] = [execution_summary(run) for run in metrics.get("executions", [])]
     if snapshots and metrics.get("executed_wipes"):
@@ -46,12 +48,17 @@ def write_task(folder: Path, metrics: dict, snapshots, camera, table_size=(1.0, 
                 ax = axes[row, i]
                 if img is not None:
                     ax.imshow(img, cmap="gray_r", vmin=0, vmax=255, origin="lower")
+                if row == 0 and reach is not None and not np.all(reach):
+                    ax.contour(np.asarray(reach) > 0, levels=[0.5], colors="tab:red", linewidths=0.8, origin="lower")
                 if row == 0 and i < len(wipes):  # the wipe planned from this observation
                     _draw_wipe(ax, wipes[i], table_size)
                 ax.set_title(f"{label}\n{name}" if row == 0 else name, fontsize=8)
                 ax.set_xticks([])
                 ax.set_yticks([])
-        fig.suptitle(f"{metrics['task']}: masks in the table frame (x right, y up), planned wipe in orange")
+        out_of_reach = ", the pad's reach in red" if reach is not None and not np.all(reach) else ""
+        fig.suptitle(
+            f"{metrics['task']}: masks in the table frame (x right, y up), planned wipe in orange{out_of_reach}"
+        )
         fig.tight_layout()
         fig.savefig(folder / "masks.png", dpi=110)
         plt.close(fig)

@@ -70,6 +70,9 @@ class SelectionParams:
     retract, observing, planning), for the rate that the choice maximizes"""
     rate_pool: int = 8
     """with a drive-time estimate: executable candidates (best first) among which the choice is made"""
+    rate_min_share: float = 0.5
+    """with a drive-time estimate: only candidates expected to gain at least this share of the
+    best one's gain are compared by gain per second (the model over-predicts small gains)"""
     pad_half_width: float = field(default=0.0, metadata={"parameter": False})
     """> 0: the candidates are scored as wipe_trajopt executes them, moved onto the table so that
     this (m) to either side of the pad's path lies on it (``wipe_trajopt.reference.onto_table``);
@@ -287,7 +290,9 @@ def _best_feasible(
         return pool[int(np.argmin(one_step))]
     now = float(np.mean(outcome(task, pos[0], absent[0], params, share[0], selection.particle_weight)))
     seconds = selection.wipe_overhead + np.array([drive(w) for w in pool])
-    rate = np.where(np.isfinite(one_step), (now - one_step) / seconds, -np.inf)  # gain per second
+    gain = np.where(np.isfinite(one_step), now - one_step, -np.inf)
+    eligible = gain >= selection.rate_min_share * np.max(gain)
+    rate = np.where(eligible, gain / seconds, -np.inf)  # gain per second
     if not np.any(rate > 0):
         return pool[int(np.argmin(one_step))]
     return pool[int(np.argmax(rate))]

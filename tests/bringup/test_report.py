@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import matplotlib.pyplot as plt
 import numpy as np
 
 from bringup import report
@@ -69,3 +70,18 @@ def test_report_without_executed_wipes_has_no_model_check(tmp_path):
     assert "model_check" not in json.loads((tmp_path / "crumbs" / "metrics.json").read_text())
     assert not (tmp_path / "crumbs" / "prediction.png").exists()
     assert report.model_check_lines("crumbs", None) == []
+
+
+def test_the_masks_figure_outlines_the_pads_reach_when_part_is_out_of_reach(tmp_path):
+    snapshots, _ = _goal("crumbs")
+    metrics = {"task": "crumbs", "wipes": [], "history": []}
+    report.write_task(tmp_path / "all", metrics, snapshots, None)
+    reach = np.full((64, 64), 255, np.uint8)
+    reach[40:, 40:] = 0
+    report.write_task(tmp_path / "part", dict(metrics), snapshots, None, reach=reach)
+    plain, outlined = (plt.imread(tmp_path / d / "masks.png") for d in ("all", "part"))
+
+    def red(img):  # tab:red is (0.84, 0.15, 0.16)
+        return np.count_nonzero((img[..., 0] > 0.7) & (img[..., 1] < 0.4) & (img[..., 2] < 0.4))
+
+    assert red(outlined) > red(plain) + 100

@@ -174,21 +174,24 @@ def test_with_drive_times_the_wipe_that_cleans_fastest_is_taken():
     mask = mask_of(np.r_[rng.normal((0.5, 0.75), 0.03, (400, 2)), rng.normal((0.5, 0.25), 0.02, (150, 2))])
     big, small = [0.3, 0.75, 0.0, 0.4], [0.35, 0.25, 0.0, 0.3]
     candidates = np.array([[big, small]])
-    params = SelectionParams(wipe_overhead=20.0)
 
-    def chosen(drive):
+    def chosen(drive, share=0.0):
         return select(
             "spills",
             mask[None],
             candidates,
             SPILLS,
             np.random.default_rng(0),
-            params,
+            SelectionParams(wipe_overhead=20.0, rate_min_share=share),
             feasible=lambda w: True,
             drive=drive,
         )[0]
 
+    far_big = lambda w: 60.0 if w[1] > 0.5 else 0.0  # noqa: E731
     np.testing.assert_array_equal(chosen(None), big)
-    np.testing.assert_array_equal(chosen(lambda w: 60.0 if w[1] > 0.5 else 0.0), small)
+    np.testing.assert_array_equal(chosen(far_big), small)
     np.testing.assert_array_equal(chosen(lambda w: 5.0), big)
     np.testing.assert_array_equal(chosen(lambda w: np.inf if w[1] < 0.5 else 5.0), big)  # no route: never
+    # rate_min_share: a near wipe expected to gain less than that share of the best's is not taken
+    np.testing.assert_array_equal(chosen(far_big, share=0.3), small)  # the small spill: ~150 of 550 particles
+    np.testing.assert_array_equal(chosen(far_big, share=0.9), big)
