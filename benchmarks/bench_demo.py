@@ -145,21 +145,17 @@ def reason_kind(message: str) -> str:
     return re.sub(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?", "#", message)
 
 
-def true_reach(task: str, seed: int, margin: float = 0.05) -> np.ndarray:
+def true_reach(task: str, seed: int) -> np.ndarray:
     """(64, 64) bool: the pixels the pad can wipe from a free base pose, given the world's true
     chairs and bin grown by the planner's ``obstacle_margin`` (the test of /planner/reach_mask)."""
+    from benchmarks.bench_reach import scene_boxes
     from wipe_planner.reach_map import reach_map
-    from wipe_sim.world import Scene, World
-    from wipe_trajopt.planner import default_planner, obstacle_boxes
+    from wipe_trajopt.planner import default_planner
     from wipe_trajopt.reference import reachable
 
-    world = World(Scene(task=task, seed=seed))
-    scene, grow = world.scene, 2 * margin * np.array([1.0, 1.0, 0.0])
-    grown = [(c, s + grow, yaw) for n, c, s, yaw in world.obstacle_boxes() if n != "table"]
-    boxes = obstacle_boxes(grown, scene.table_pose, scene.table_size)
-    world.close()
+    table_pose, table_size, boxes = scene_boxes(seed, task)
     geo = default_planner().geo
-    return reach_map(lambda w: reachable(w, scene.table_pose, scene.table_size, boxes, geo), scene.table_size, 0.15)
+    return reach_map(lambda w: reachable(w, table_pose, table_size, boxes, geo), table_size, 0.15)
 
 
 def in_reach(mask, reach: np.ndarray) -> tuple[int, int]:

@@ -24,8 +24,9 @@ from wipe_trajopt.reference import reachable
 MARGIN = 0.05  # the planner's obstacle_margin (m)
 
 
-def scene_boxes(seed: int):
-    world = World(Scene(task="crumbs", seed=seed))
+def scene_boxes(seed: int, task: str = "crumbs"):
+    """(table pose, table size, the world's true boxes grown by MARGIN as the planner takes them)."""
+    world = World(Scene(task=task, seed=seed))
     scene = world.scene
     grown = [(c, s + 2 * MARGIN * np.array([1, 1, 0]), yaw) for n, c, s, yaw in world.obstacle_boxes() if n != "table"]
     world.close()

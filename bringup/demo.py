@@ -25,6 +25,8 @@ from bringup.supervisor import PARAMS_DIR, REPO, GraphProbe, NodeDied, NodeSpec,
 from bringup.truth import Truth, cleaned, verdict
 from wipe_ros import rosenv
 
+REACH_MASK = "/planner/reach_mask"  # latched: the pixels the pad can wipe, outlined in the report's masks
+
 
 def node_specs(
     task: str,
@@ -95,7 +97,7 @@ class Recorder:
             # Best effort accepts both reliable and best-effort (sensor data) publishers.
             node.create_subscription(Image, topic, lambda m, t=topic: self._store(t, m), qos_profile_sensor_data)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        node.create_subscription(Image, "/planner/reach_mask", lambda m: self._store("/planner/reach_mask", m), latched)
+        node.create_subscription(Image, REACH_MASK, lambda m: self._store(REACH_MASK, m), latched)
         node.create_subscription(
             WipeAction, "/planner/wipe", lambda m: self.wipes.append((m.x, m.y, m.theta, m.length)), 10
         )
@@ -160,10 +162,6 @@ class Recorder:
     def _store(self, topic, msg) -> None:
         with self.lock:
             self.latest[topic] = msg
-
-    def reach_mask(self):
-        """The planner's latest /planner/reach_mask (64, 64) uint8, 255 where the pad reaches (None: none)."""
-        return self.image("/planner/reach_mask")
 
     def image(self, topic: str):
         import numpy as np
@@ -286,7 +284,7 @@ def run_task(
         from bringup import report
 
         report.write_task(
-            out / task, metrics, snapshots, recorder.image("/camera/color/image_raw"), reach=recorder.reach_mask()
+            out / task, metrics, snapshots, recorder.image("/camera/color/image_raw"), reach=recorder.image(REACH_MASK)
         )
         (out / task / "plans.json").write_text(json.dumps(recorder.take_plans()))
     else:

@@ -435,8 +435,8 @@ class PerceptionNode(Node):
             )
             remembered = None  # without memory every point is the latest sweep's
             if self.settings.obstacle_memory:
-                sweep, others = others, self.obstacle_memory.update(others, rays, robot_now)
-                remembered = ~self.obstacle_memory.same_voxels(others, sweep)
+                others = self.obstacle_memory.update(others, rays, robot_now)
+                remembered = self.obstacle_memory.remembered
             if 0.0 <= t - self._boxes_at < 1.0 / max(float(self.settings.obstacle_rate), 1e-3):  # (t back: a sim reset)
                 return
             self._boxes_at = t

@@ -28,9 +28,10 @@ class ObstacleMemory:
         self.voxel, self.max_range = float(voxel), float(max_range)
         self.keys = np.empty(0, np.int64)  # sorted
         self.points = np.empty((0, 3))
+        self.remembered = np.empty(0, bool)  # per point: not returned by the latest sweep
 
     def clear(self) -> None:
-        self.keys, self.points = np.empty(0, np.int64), np.empty((0, 3))
+        self.keys, self.points, self.remembered = np.empty(0, np.int64), np.empty((0, 3)), np.empty(0, bool)
 
     def _key(self, points: np.ndarray) -> np.ndarray:
         ijk = np.floor(points / self.voxel).astype(np.int64) + (1 << 20)  # ±20 km at 2 cm
@@ -39,7 +40,8 @@ class ObstacleMemory:
     def update(
         self, returns: np.ndarray, rays: list[tuple[np.ndarray, np.ndarray]], robot: Callable[[np.ndarray], np.ndarray]
     ) -> np.ndarray:
-        """Fuse one sweep; return the remembered points (K, 3).
+        """Fuse one sweep; return the remembered points (K, 3) (``remembered`` marks those the sweep
+        did not return).
 
         ``returns``: the sweep's obstacle points (N, 3) (floor, robot and arm dropped); ``rays``:
         (origin (3,), ends (M, 3)) per sensor, every return of the sweep, to clear along;
@@ -58,13 +60,8 @@ class ObstacleMemory:
         points = np.concatenate((self.points[keep], returns))
         keys, first = np.unique(keys[::-1], return_index=True)  # one point per voxel, the newest
         self.keys, self.points = keys, points[::-1][first]
+        self.remembered = ~np.isin(keys, new_keys)
         return self.points
-
-    def same_voxels(self, points: np.ndarray, others: np.ndarray) -> np.ndarray:
-        """Boolean (N,): which of ``points`` lie in a voxel that one of ``others`` lies in."""
-        if len(points) == 0 or len(others) == 0:
-            return np.zeros(len(points), bool)
-        return np.isin(self._key(points), self._key(others))
 
     def _crossed(self, origin: np.ndarray, ends: np.ndarray) -> np.ndarray:
         """Keys of the remembered voxels that a ray origin → end passes (within one voxel of the

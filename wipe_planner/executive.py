@@ -331,7 +331,7 @@ class Executive(Node):
             warn=logger.warning,
             info=logger.info,
             inputs=self._input_ages,
-            reach=lambda: self._reach if self.rules.reach_limited else None,
+            reach=lambda: self._reach,
         )
 
     def _report(self, goal_handle, task: str, rules: loop.Rules, outcome: loop.Outcome) -> WipeTable.Result:

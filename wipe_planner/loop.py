@@ -269,7 +269,7 @@ class WipeLoop:
             while True:
                 out.mask = seen = s.observe()
                 s.progress("observe", index, seen, None)
-                lost = out_of_reach(seen, s.reach())  # the rest is planned on and judged clean
+                lost = out_of_reach(seen, s.reach() if r.reach_limited else None)  # the rest is planned on
                 mask = np.where(lost, 0, seen).astype(seen.dtype)
                 self._note_evidence(mask)
                 to_bin, clean = self._phase(mask, to_bin)

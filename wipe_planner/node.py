@@ -167,7 +167,8 @@ class Planner(Node):
         self.geometry = trajopt.geo if trajopt is not None else None
         self.speeds = (trajopt.chain.velocity[0], trajopt.chain.velocity[2]) if trajopt is not None else (0.0, 0.0)
         self.obstacles: ObstacleArray | None = None
-        self.out_of_reach, self.push_kind, self._bin_field, self._reach_map = 0, "", None, None
+        self.out_of_reach, self.push_kind = 0, ""
+        self._cached: dict[str, tuple] = {}  # name -> (key, perceived boxes, value): see _for_obstacles
         self.health = diagnostics.publish(self)
         for topic in ("/perception/obstacles", "/joint_states"):  # optional: reachability, rate_selection
             self.health.watch(topic)
@@ -281,36 +282,45 @@ class Planner(Node):
         boxes, params = self._boxes()
         return lambda wipe: reachable(wipe, table_pose, table_size, boxes, self.geometry, params)
 
+    def _for_obstacles(self, name: str, key, compute, describe):
+        """(``compute()``, whether it ran now), logged with ``describe(value)``: computed again only
+        when ``key`` or the number of perceived boxes changed, or a box moved by 5 cm or more
+        (:func:`same_boxes`)."""
+        perceived = boxes_of(self.obstacles) if self.obstacles is not None and self.geometry is not None else []
+        cached = self._cached.get(name)
+        if cached is not None and cached[0] == key and same_boxes(cached[1], perceived):
+            return cached[2], False
+        with self.health.timed(name):
+            value = compute()
+        self._cached[name] = (key, perceived, value)
+        self.get_logger().info(f"{name} for {len(perceived)} obstacles: {describe(value)}")
+        return value, True
+
     def publish_reach_map(self) -> None:
         """Publish /planner/reach_mask (mono8, 255: the pad can wipe the pixel from a free base pose,
-        latched), computed again (~0.4 s) only when the perceived boxes changed (as ``bin_field``)."""
+        latched) when the perceived boxes changed (~0.4 s to compute)."""
         reach = self.reaches()
         if reach is None:
             return
-        perceived = boxes_of(self.obstacles) if self.obstacles is not None else []
-        key = (tuple(self.settings.table_pose), tuple(self.settings.table_size), float(self.settings.reach_fraction))
-        if self._reach_map is not None and self._reach_map[0] == key and same_boxes(self._reach_map[1], perceived):
-            return
-        with self.health.timed("reach map"):
-            mask = reach_map(reach, key[1], 0.5 * float(self.settings.wiper_size[1]), size=MASK_SIZE)
-        self._reach_map = (key, perceived)
-        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.settings.frame_id)
-        self.reach_pub.publish(mask_to_image(np.where(mask, 255, 0).astype(np.uint8), header))
-        self.get_logger().info(
-            f"reach map for {len(perceived)} obstacles: {np.count_nonzero(~mask)} of {mask.size} px out of reach"
+        table_size, half_width = tuple(self.settings.table_size), 0.5 * float(self.settings.wiper_size[1])
+        mask, new = self._for_obstacles(
+            "reach map",
+            (tuple(self.settings.table_pose), table_size, float(self.settings.reach_fraction)),
+            lambda: reach_map(reach, table_size, half_width, size=MASK_SIZE),
+            lambda mask: f"{np.count_nonzero(~mask)} of {mask.size} px out of reach",
         )
+        if new:
+            header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.settings.frame_id)
+            self.reach_pub.publish(mask_to_image(np.where(mask, 255, 0).astype(np.uint8), header))
 
     def bin_field(self, table_size, params: BinParams, reach) -> CostToGo:
-        """The bin's cost-to-go for the latest obstacles, computed again (seconds) only when the
-        table, the bin or the number of perceived boxes changed, or a box moved by 5 cm or more."""
-        perceived = boxes_of(self.obstacles) if self.obstacles is not None and self.geometry is not None else []
-        key = (tuple(self.settings.table_pose), table_size, params)
-        if self._bin_field is not None and self._bin_field[0] == key and same_boxes(self._bin_field[1], perceived):
-            return self._bin_field[2]
-        field = cost_to_go(table_size, params, reach)
-        self._bin_field = (key, perceived, field)
-        self.get_logger().info(f"bin cost-to-go for {len(perceived)} obstacles: {field.tests} pushes tested for reach")
-        return field
+        """The bin's cost-to-go for the latest obstacles (seconds to compute; see :meth:`_for_obstacles`)."""
+        return self._for_obstacles(
+            "bin cost-to-go",
+            (tuple(self.settings.table_pose), table_size, params),
+            lambda: cost_to_go(table_size, params, reach),
+            lambda field: f"{field.tests} pushes tested for reach",
+        )[0]
 
     def feasible(self, avoid=(), cut: bool = False):
         """wipe -> whether it avoids the ``avoid`` wipes (same start within 5 cm, direction within

@@ -119,9 +119,13 @@ def test_the_bin_behind_the_table_is_remembered(world):
             assert min(np.linalg.norm(b.center[:2] - center[:2]) for b in chairs) <= 0.05
 
 
-def test_same_voxels_marks_the_points_of_the_given_voxels():
-    memory = om.ObstacleMemory(voxel=0.02)
-    points = np.array([[0.011, 0.011, 0.3], [0.5, 0.5, 0.3], [0.031, 0.011, 0.3]])
-    marked = memory.same_voxels(points, np.array([[0.019, 0.001, 0.315]]))
-    assert marked.tolist() == [True, False, False]
-    assert not memory.same_voxels(points, np.empty((0, 3))).any()
+def test_the_points_the_latest_sweep_did_not_return_are_marked_remembered():
+    memory = om.ObstacleMemory(0.02)
+    first = memory.update(wall(1.0), [(ORIGIN, wall(1.0))], FAR_BASE)
+    assert len(first) and not memory.remembered.any()
+    side = wall(1.0) + [0.0, 1.0, 0.0]  # another wall beside it; rays toward it leave the first one
+    points = memory.update(side, [(ORIGIN, side)], FAR_BASE)
+    assert memory.remembered.shape == (len(points),)
+    np.testing.assert_array_equal(memory.remembered, points[:, 1] < 0.5)  # the first wall's
+    memory.clear()
+    assert memory.remembered.shape == (0,)

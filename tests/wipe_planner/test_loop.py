@@ -242,6 +242,13 @@ def test_without_a_reach_map_all_dirt_counts():
     assert out.success and len(table.executed) == 3
 
 
+def test_with_reach_limited_off_the_reach_map_is_ignored():
+    table = FakeTable(blobs=3)
+    reach = np.zeros((64, 64), bool)
+    out = WipeLoop(Rules(task="spills", reach_limited=False), table.stages(reach=lambda: reach)).run()
+    assert out.success and len(table.executed) == 3
+
+
 def test_a_planner_error_aborts_with_its_message():
     table = FakeTable()
 
