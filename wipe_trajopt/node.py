@@ -24,7 +24,6 @@ import numpy as np
 from builtin_interfaces.msg import Duration
 from nav_msgs.msg import Path
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -35,6 +34,7 @@ from wipe_msgs.msg import ObstacleArray
 from wipe_msgs.srv import PlanTrajectory
 from wipe_ros import diagnostics, params, shutdown
 from wipe_ros.convert import path_msg
+from wipe_ros.executors import HandOffExecutor
 
 from . import validate
 from .kinematics import JOINT_NAMES
@@ -283,7 +283,7 @@ class TrajoptNode(Node):
 
 def main(args=None) -> None:
     # Threads: the plan, a second request's answer (busy), the subscriptions.
-    shutdown.run_node(TrajoptNode, args, make_executor=lambda: MultiThreadedExecutor(num_threads=3))
+    shutdown.run_node(TrajoptNode, args, make_executor=lambda: HandOffExecutor(num_threads=3))
 
 
 if __name__ == "__main__":
