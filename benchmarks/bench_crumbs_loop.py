@@ -1,14 +1,20 @@
-"""The crumbs goal's planning without ROS, on the PyBullet world's rigid crumbs: the executive's
-wipe loop (``wipe_planner.loop``) with the planner as deployed (the crumbs policy with the
-selection, the bin pushes, both restricted to wipes the reachability test accepts against the
-scene's true chairs and bin grown by the planner's margin), each wipe swept by a free pad (no
-robot, no trajectory optimization, no perception: the true mask), per scene seed.
+"""A goal's planning without ROS, on the PyBullet world's rigid crumbs (or spill particles): the
+executive's wipe loop (``wipe_planner.loop``) with the planner as deployed (the policy with the
+selection, for crumbs the bin pushes, both restricted to wipes the reachability test accepts
+against the scene's true chairs and bin grown by the planner's margin), each wipe swept by a free
+pad (no robot, no trajectory optimization, no perception: the true mask), per scene seed.
 
-    python benchmarks/bench_crumbs_loop.py --seeds 5 --first-seed 10 [--max-wipes 20] [--log]
+    python benchmarks/bench_crumbs_loop.py --seeds 5 --first-seed 10 [--task spills] [--max-wipes 20]
+        [--rate-selection] [--log]
 
 Per seed: how the goal ended, wipes, crumbs in the bin / on the table / within 15 cm of the centre
-/ elsewhere (world truth), wall time; then a summary line. What it leaves out of the full graph
-(``bench_demo.py``): optimizer refusals, the controller and its forces, the perceived mask.
+/ elsewhere (world truth; spills: true dirty cells before and after), the robot's time as
+modelled (each wipe: the base's drive to it from where the last one left it, turn-then-drive
+around the boxes at wipe_trajopt's drive speeds, plus its length at the wiping speed, plus
+``--wipe-overhead`` for descent, lift, retract, observing and planning), wall time; then a
+summary line. ``--rate-selection``: the planner's ``rate_selection`` (the drive times from that
+base pose). What it leaves out of the full graph (``bench_demo.py``): optimizer refusals, the
+controller and its forces, the perceived mask.
 """
 
 from __future__ import annotations
@@ -28,9 +34,9 @@ from wipe_sim.env import inflate
 from wipe_sim.robot import urdf_path
 from wipe_sim.sde import SDEParams
 from wipe_sim.world import Scene, T_world_table, World
+from wipe_trajopt.planner import DRIVE_FIRST, obstacle_boxes
 from wipe_trajopt.planner import Planner as TrajoptPlanner
-from wipe_trajopt.planner import obstacle_boxes
-from wipe_trajopt.reference import ReferenceParams, onto_table, reachable
+from wipe_trajopt.reference import ReferenceParams, drive_time, onto_table, place_base, reachable
 
 PAD = (0.05, 0.30, 0.025)  # along, across, thick (m): the URDF's wiper
 MARGIN = 0.05  # the planner's obstacle_margin (m)
@@ -92,17 +98,65 @@ class Pad:
         self.world.step(int(0.5 * self.world.physics.hz))  # let the crumbs settle
 
 
-def planner(world: World, task: str, geometry, bin_overrides: dict | None = None, log: list | None = None):
-    """The planner node's ``plan`` and the optimizer's reachability as loop stages, for ``task`` in
-    ``world``: the deployed policy with the selection (and for crumbs the bin pushes), restricted to
-    wipes a base pose reaches against the scene's true chairs and bin grown by the planner's margin
-    (``optimize`` refuses the others). ``log`` collects the kind of every planned wipe."""
-    scene = world.scene
-    table_pose, table_size = scene.table_pose, scene.table_size
+class BaseTrack:
+    """Where the base is between wipes (world x, y, yaw) and the modelled seconds of the wipes so
+    far: the drive to each (the base placed as wipe_trajopt places it) plus its length at the
+    wiping speed plus ``overhead``."""
+
+    def __init__(self, boxes, table_pose, table_size, geometry, overhead: float):
+        self.base, self.seconds, self.drives = np.zeros(3), 0.0, []
+        self.boxes, self.table_pose, self.table_size, self.geometry = boxes, table_pose, table_size, geometry
+        self.overhead, self.params = overhead, ReferenceParams()
+        self.v, self.omega = geometry_speeds()
+
+    def drive(self, wipe) -> float:
+        """Seconds the base drives from where it is to a pose that executes ``wipe`` (inf: none)."""
+        wipe = onto_table(cut_at_edge(wipe, self.table_size), self.table_size, PAD[1] / 2)
+        args = (self.table_pose, self.table_size, self.boxes, self.geometry, self.base, self.v, self.omega)
+        return drive_time(wipe, *args, self.params)
+
+    def executed(self, wipe) -> None:
+        wipe = onto_table(np.asarray(wipe, float), self.table_size, PAD[1] / 2)
+        args = (self.table_pose, self.table_size, self.boxes, self.base, self.geometry, self.v, self.omega)
+        plan = place_base(wipe, *args, self.params)
+        if isinstance(plan, dict):  # no pose found now (the test passed): the drive unknown, the base stays
+            self.seconds += self.overhead + wipe[3] / self.params.v
+            return
+        t = drive_time(wipe, *args[:3], self.geometry, self.base, self.v, self.omega, self.params)
+        self.drives.append(float(t) if np.isfinite(t) else 0.0)
+        self.seconds += self.drives[-1] + self.overhead + wipe[3] / self.params.v
+        self.base = np.asarray(plan.wipe_end, float)
+
+
+def geometry_speeds() -> tuple[float, float]:
+    """The base's URDF speed limits (m/s, rad/s), as wipe_trajopt reads them."""
+    chain = TrajoptPlanner(urdf_path()).chain
+    return float(chain.velocity[0]), float(chain.velocity[2])
+
+
+def true_boxes(world: World):
+    """The table and the scene's true chairs and bin grown by the planner's margin, as wipe_trajopt takes them."""
     perceived = [
         (c, s + 2 * MARGIN * np.array([1, 1, 0]), yaw) for name, c, s, yaw in world.obstacle_boxes() if name != "table"
     ]
-    boxes = obstacle_boxes(perceived, table_pose, table_size)
+    return obstacle_boxes(perceived, world.scene.table_pose, world.scene.table_size)
+
+
+def planner(
+    world: World,
+    task: str,
+    geometry,
+    bin_overrides: dict | None = None,
+    log: list | None = None,
+    track: BaseTrack | None = None,
+):
+    """The planner node's ``plan`` and the optimizer's reachability as loop stages, for ``task`` in
+    ``world``: the deployed policy with the selection (and for crumbs the bin pushes), restricted to
+    wipes a base pose reaches against the scene's true chairs and bin grown by the planner's margin
+    (``optimize`` refuses the others). ``log`` collects the kind of every planned wipe; with
+    ``track``, the policy's choice uses its drive times (the planner's ``rate_selection``)."""
+    table_pose, table_size = world.scene.table_pose, world.scene.table_size
+    boxes = true_boxes(world)
 
     def reaches(wipe) -> bool:
         return reachable(wipe, table_pose, table_size, boxes, geometry, ReferenceParams())
@@ -122,7 +176,9 @@ def planner(world: World, task: str, geometry, bin_overrides: dict | None = None
                 raise loop.NoWipe(str(err)) from None
         else:
             feasible = wipe_test(reaches, avoid, table_size, min_length=0.05)  # the planner node's min_length
-            wipe, kind = cut_at_edge(policy.act(inflate(mask, 2), evidence=mask, feasible=feasible), table_size), task
+            drive = None if track is None else track.drive
+            wipe = policy.act(inflate(mask, 2), evidence=mask, feasible=feasible, drive=drive)
+            wipe, kind = cut_at_edge(wipe, table_size), task
         log.append(kind)
         return loop.Wipe(*map(float, wipe))
 
@@ -135,14 +191,20 @@ def planner(world: World, task: str, geometry, bin_overrides: dict | None = None
 
 
 def run_seed(seed: int, args, geometry) -> dict:
-    world = World(Scene(task="crumbs", seed=seed))
+    world = World(Scene(task=args.task, seed=seed))
     world.place_base(-4.0, -4.0, 0.0)  # the robot out of the way: the pad does the wiping
     pad = Pad(world)
     scene = world.scene
     table_size = scene.table_size
     log = []
     overrides = {k: getattr(args, k) for k in ("half_span", "over_edge_cos", "plow") if getattr(args, k) is not None}
-    plan, optimize = planner(world, "crumbs", geometry, overrides, log)
+    track = BaseTrack(true_boxes(world), scene.table_pose, table_size, geometry, args.wipe_overhead)
+    plan, optimize = planner(world, args.task, geometry, overrides, log, track if args.rate_selection else None)
+    dirty0 = int(np.count_nonzero(world.dirt_mask()))
+
+    def execute(wipe) -> None:
+        pad.sweep(wipe)
+        track.executed(wipe)
 
     def info(text: str) -> None:
         if args.log:
@@ -162,14 +224,14 @@ def run_seed(seed: int, args, geometry) -> dict:
         observe=world.dirt_mask,
         plan=plan,
         optimize=optimize,
-        execute=pad.sweep,
+        execute=execute,
         fallback=lambda mask, task: GreedyBaseline(SDEParams.for_task(task)).act(mask),
         progress=progress,
         info=info,
         warn=info,
     )
     t0 = time.monotonic()
-    rules = loop.Rules(task="crumbs", max_wipes=args.max_wipes, table_size=table_size)
+    rules = loop.Rules(task=args.task, max_wipes=args.max_wipes, table_size=table_size)
     rules = replace(
         rules,
         **{
@@ -184,7 +246,7 @@ def run_seed(seed: int, args, geometry) -> dict:
         },
     )
     out = loop.WipeLoop(rules, stages).run()
-    truth = world.dirt_summary()
+    truth, dirty1 = world.dirt_summary(), int(np.count_nonzero(world.dirt_mask()))
     world.close()
     return {
         "seed": seed,
@@ -192,6 +254,9 @@ def run_seed(seed: int, args, geometry) -> dict:
         "message": out.message,
         "wipes": out.wipes_used,
         "pushes": log.count("staging") + log.count("over the edge"),
+        "dirty": (dirty0, dirty1),
+        "robot_s": track.seconds,
+        "drives": sum(t > DRIVE_FIRST for t in track.drives),
         **truth,
         "wall": time.monotonic() - t0,
     }
@@ -210,25 +275,52 @@ def main() -> None:
     ap.add_argument("--half-span", type=float, help="the bin's half_span (m; default: the planner's)")
     ap.add_argument("--over-edge-cos", type=float, help="the bin's over_edge_cos (default: the planner's)")
     ap.add_argument("--plow", type=float, help="the bin's plow (m; default: the planner's)")
+    ap.add_argument("--task", choices=("crumbs", "spills"), default="crumbs")
+    ap.add_argument("--rate-selection", action="store_true", help="the planner's rate_selection (gain per second)")
+    ap.add_argument(
+        "--wipe-overhead",
+        type=float,
+        default=13.0,
+        help="modelled seconds of a wipe besides its drive and its length at the wiping speed (descent, lift, "
+        "retract, observing, planning)",
+    )
     args = ap.parse_args()
     geometry = TrajoptPlanner(urdf_path()).geo
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         r = run_seed(seed, args, geometry)
         rows.append(r)
+        if args.task == "crumbs":
+            dirt = (
+                f"in the bin {r['in_bin']}/{r['start']}, on the table {r['on_table']} ({r['near_centre']} within "
+                f"15 cm of the centre), elsewhere {r['elsewhere']}"
+            )
+        else:
+            dirt = f"true dirty cells {r['dirty'][0]} -> {r['dirty'][1]}, absorbed {r['absorbed']}/{r['start']}"
         print(
-            f"seed {seed}: {r['status']} after {r['wipes']} wipes ({r['pushes']} toward the bin) | in the bin "
-            f"{r['in_bin']}/{r['start']}, on the table {r['on_table']} ({r['near_centre']} within 15 cm of the "
-            f"centre), elsewhere {r['elsewhere']} | {r['wall']:.0f} s | {r['message']}",
+            f"seed {seed}: {r['status']} after {r['wipes']} wipes ({r['pushes']} toward the bin, {r['drives']} "
+            f"with a drive) | {dirt} | robot time {r['robot_s']:.0f} s (modelled) | {r['wall']:.0f} s | "
+            f"{r['message']}",
             flush=True,
         )
-    share = [r["in_bin"] / r["start"] for r in rows]
-    print(
-        f"all: {sum(r['in_bin'] for r in rows)} of {sum(r['start'] for r in rows)} crumbs in the bin, "
-        f"{sum(s >= 0.95 for s in share)}/{len(rows)} seeds with >= 95 %, median "
-        f"{np.median([r['wipes'] for r in rows]):.0f} "
-        f"wipes, {sum(r['elsewhere'] for r in rows)} elsewhere"
+    robot = f"robot time median {np.median([r['robot_s'] for r in rows]):.0f} s (modelled), " + (
+        f"{sum(r['drives'] for r in rows)} wipes with a drive"
     )
+    if args.task == "crumbs":
+        share = [r["in_bin"] / r["start"] for r in rows]
+        print(
+            f"all: {sum(r['in_bin'] for r in rows)} of {sum(r['start'] for r in rows)} crumbs in the bin, "
+            f"{sum(s >= 0.95 for s in share)}/{len(rows)} seeds with >= 95 %, median "
+            f"{np.median([r['wipes'] for r in rows]):.0f} "
+            f"wipes, {sum(r['elsewhere'] for r in rows)} elsewhere; {robot}"
+        )
+    else:
+        left = [r["dirty"][1] / max(r["dirty"][0], 1) for r in rows]
+        print(
+            f"all: true dirty cells {sum(r['dirty'][0] for r in rows)} -> {sum(r['dirty'][1] for r in rows)}, "
+            f"{sum(x <= 0.01 for x in left)}/{len(rows)} seeds with <= 1 % left, median "
+            f"{np.median([r['wipes'] for r in rows]):.0f} wipes; {robot}"
+        )
 
 
 if __name__ == "__main__":

@@ -91,8 +91,9 @@ IK_WALL_TIME = 1.0
 #: A route that drives longer than this (s) is driven first, the arm carried in CARRY_ARM_Q, to
 #: the route's staging pose; the OCP then plans the wipe from there (docs/decisions.md).
 DRIVE_FIRST = 3.0
-#: Accelerations of that drive's trapezoidal speed profiles (m/s^2, rad/s^2) and its sampling step (s).
-DRIVE_ACCELERATION = (0.5, 1.0)
+#: Accelerations of that drive's trapezoidal speed profiles (m/s^2, rad/s^2; the sim's base allows
+#: 1.5 and 3.0) and its sampling step (s).
+DRIVE_ACCELERATION = (1.0, 2.0)
 DRIVE_STEP = 0.1
 #: The arm raised over the base for that drive: beyond the base's 0.40 m radius every sphere of it
 #: is above 1.3 m (chairs' backrests: 0.91 m), and no listed pair is nearer than 2.5 cm.
@@ -573,9 +574,9 @@ class Planner:
         staging pose, turned towards its goal: first straight back until it can turn in place
         (parked at a table or a chair, a turn swept its corners into it), then the shortest route
         (turn, then drive, trapezoidal speeds), the arm raised to CARRY_ARM_Q meanwhile and
-        lowered to READY_ARM_Q at the staging pose (smoothsteps; left raised where lowering it
-        collides); None where a sphere comes nearer a box, or a listed pair nearer each other,
-        than allowed (the OCP then plans the whole route)."""
+        lowered to READY_ARM_Q as the base arrives (smoothsteps; after it arrived, or left
+        raised, where lowering it sooner collides); None where a sphere comes nearer a box, or a
+        listed pair nearer each other, than allowed (the OCP then plans the whole route)."""
         if plan.staging is None:
             return None
         geo, inflate = self.geo, self.geo.radius + self.params.clearance
@@ -616,11 +617,18 @@ class Planner:
             n_wait = int(np.ceil((t_carry - t_base) / DRIVE_STEP - 1e-9))
             steps += [(DRIVE_STEP, 0.0, 0.0)] * n_wait
             t_base += n_wait * DRIVE_STEP
-        for last in (READY_ARM_Q, None):  # at the staging pose, the arm lowered to READY_ARM_Q, or left carried
+        t_last = arm_time(READY_ARM_Q - CARRY_ARM_Q)
+        # the arm lowered to READY_ARM_Q on the drive's last stretch, or after it at the staging
+        # pose, or left carried: the first of these that keeps clear
+        for last, overlap in ((READY_ARM_Q, True), (READY_ARM_Q, False), (None, False)):
             keys = [(0.0, state[3:]), (t_carry, CARRY_ARM_Q)]
             steps_k = list(steps)
-            if last is not None:
-                t_last = arm_time(last - CARRY_ARM_Q)
+            if last is not None and overlap:
+                keys += [(max(t_carry, t_base - t_last), CARRY_ARM_Q), (max(t_carry, t_base - t_last) + t_last, last)]
+                t_end = keys[-1][0]
+                if t_end > t_base:
+                    steps_k += [(DRIVE_STEP, 0.0, 0.0)] * int(np.ceil((t_end - t_base) / DRIVE_STEP - 1e-9))
+            elif last is not None:
                 steps_k += [(DRIVE_STEP, 0.0, 0.0)] * int(np.ceil(t_last / DRIVE_STEP))
                 keys += [(t_base, CARRY_ARM_Q), (t_base + t_last, last)]
             dts = np.array([s[0] for s in steps_k])

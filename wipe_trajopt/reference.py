@@ -33,6 +33,9 @@ class ReferenceParams:
     v_vertical: float = 0.03
     """Speed of the descent and lift (m/s): the pad lands at this speed; with ~0.1 s of sensing
     latency in the graph, 3 cm/s overshoots the 10 N by a few newtons (8 cm/s passed 25 N)."""
+    t_transit: tuple[float, float] = (1.5, 1.0)
+    """The transit lasts max(route, first) + second (s): the base's route to its goal, then time
+    for the arm to reach above the wipe's start."""
     base_speed_fraction: float = 0.6
     """Planned base speeds as a fraction of the URDF's limits."""
     drive_speed_fraction: float = 0.9
@@ -253,7 +256,7 @@ def build_reference(
     length = float(wipe[3])
     t_wipe = max(length / params.v, 0.3)
     durations = [
-        max(route_times[-1], 2.0) + 1.0,
+        max(route_times[-1], params.t_transit[0]) + params.t_transit[1],
         params.hover / params.v_vertical,
         t_wipe,
         params.hover / params.v_vertical,

@@ -475,7 +475,7 @@ def test_ik_guess_keeps_the_arm_out_of_a_box(world):
 
 def test_a_long_route_is_driven_first_then_planned_from_the_staging_pose(world):
     """From the table's far side, the base drives around it with the arm raised (trapezoidal
-    speeds, eq. 6 exact for the held controls), lowers the arm at the staging pose, and the OCP
+    speeds, eq. 6 exact for the held controls), lowers the arm as it reaches the staging pose, and the OCP
     plans the wipe from there: one trajectory, clear of the chairs, the pad on the wipe."""
     from wipe_trajopt.planner import DRIVE_FIRST, READY_ARM_Q
     from wipe_trajopt.reference import Boxes
@@ -494,6 +494,8 @@ def test_a_long_route_is_driven_first_then_planned_from_the_staging_pose(world):
     assert np.all(np.abs(r.controls[:, 0]) <= v[0] + 1e-6) and np.all(np.abs(r.controls[:, 1:]) <= v[2:] + 1e-6)
     drive = r.times <= r.profile["drive"]
     np.testing.assert_allclose(r.states[drive][-1, 3:], READY_ARM_Q, atol=1e-6)
+    moving = np.flatnonzero(np.abs(r.controls[drive[:-1]][:, :2]).max(1) > 1e-9)
+    assert r.profile["drive"] - r.times[moving[-1] + 1] < 0.15  # the arm lowered as the base arrives, not after
     _, X_fine, _ = r.resampled(0.02)
     boxes = Boxes.of(obstacles(world)[1:])
     gap = boxes.signed_distance(planner.cover.centres_np(X_fine)) - planner.cover.r[None, :, None]
