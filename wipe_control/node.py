@@ -119,7 +119,7 @@ class ControlNode(Node):
         self.x = np.full(10, np.nan)
         self.x_stamp = 0.0  # header stamp of the joint states in x (node clock, s)
         self.f_n = np.nan
-        self.odom_seen = False
+        self.base_from_joints = False  # whether /joint_states names the base joints (then /odom is not read)
         self.last_seen: dict[str, float] = {}
 
         self.cmd_vel = self.create_publisher(Twist, "/cmd_vel", 10)
@@ -179,8 +179,9 @@ class ControlNode(Node):
         self.x[3:] = q
         self.x_stamp = Time.from_msg(msg.header.stamp).nanoseconds * 1e-9
         self.last_seen[STREAMS[0]] = self.wall()
-        if not self.odom_seen and all(j in pos for j in BASE_JOINTS):  # no /odom: base joints stand in
-            self.x[:3] = [pos[j] for j in BASE_JOINTS]
+        base = [pos.get(j, np.nan) for j in BASE_JOINTS]
+        if np.all(np.isfinite(base)):  # the base joints, measured with the arm's, before a slower /odom
+            self.x[:3], self.base_from_joints = base, True
             self.last_seen[STREAMS[1]] = self.wall()
 
     def on_odom(self, msg: Odometry) -> None:
@@ -189,7 +190,8 @@ class ControlNode(Node):
         if not np.all(np.isfinite(base)):
             self.get_logger().warn("/odom has a non-finite pose; ignored", throttle_duration_sec=2.0)
             return
-        self.odom_seen = True
+        if self.base_from_joints:  # /joint_states carries the base: /odom (slower, other stamps) only adds lag
+            return
         self.x[:3] = base
         self.last_seen[STREAMS[1]] = self.wall()
 

@@ -18,7 +18,7 @@ request (stall rule) or where it would reach no dirt (idle-wipe rule). Each plan
 published on ``/planner/wipe`` (wipe_msgs/msg/WipeAction) and drawn on ``/planner/markers``
 (an arrow from the start to the end of the wipe and the outline of the swept area, frame
 ``table``). With ``rate_selection`` (off by default), of the best executable wipes the one with the most expected
-gain per second (the drive to it from the base pose on /joint_states, plus ``wipe_overhead``).
+gain per second (the drive to it from the base pose on /odom, plus ``wipe_overhead``).
 A bad request gets ``success = false`` and a message; the node keeps serving.
 /diagnostics (:mod:`wipe_ros.diagnostics`): the optional inputs' rates and ages, the last
 rejected request, the policy's act() time.
@@ -33,10 +33,11 @@ from pathlib import Path
 import numpy as np
 import torch
 from geometry_msgs.msg import Point
+from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from sensor_msgs.msg import Image, JointState
+from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -48,9 +49,8 @@ from wipe_planner.reach_map import reach_map
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
 from wipe_ros import diagnostics, params, shutdown
-from wipe_ros.convert import mask_from_image, mask_to_image
+from wipe_ros.convert import mask_from_image, mask_to_image, yaw_from_quaternion
 from wipe_sim.env import inflate
-from wipe_sim.robot import BASE_JOINT_NAMES as BASE_JOINTS
 from wipe_sim.robot import urdf_path
 from wipe_trajopt import validate
 from wipe_trajopt.node import boxes_of
@@ -79,7 +79,7 @@ class PlannerSettings:
     """The selection takes the best wipe some free base pose reaches, given /perception/obstacles
     (wipe_trajopt.reference.reachable); false: the best wipe; read at start."""
     rate_selection: bool = False
-    """With reachability and /joint_states: of the best executable wipes, the one with the most
+    """With reachability and /odom: of the best executable wipes, the one with the most
     expected gain per second of driving to it and ``selection.wipe_overhead``."""
     scored_as_executed: tuple[str, ...] = ("spills",)
     """Tasks whose candidates the selection scores as wipe_trajopt executes them (moved onto the
@@ -170,13 +170,12 @@ class Planner(Node):
         self.out_of_reach, self.push_kind = 0, ""
         self._cached: dict[str, tuple] = {}  # name -> (key, perceived boxes, value): see _for_obstacles
         self.health = diagnostics.publish(self)
-        for topic in ("/perception/obstacles", "/joint_states"):  # optional: reachability, rate_selection
+        for topic in ("/perception/obstacles", "/odom"):  # optional: reachability, rate_selection
             self.health.watch(topic)
         obstacles = self.health.wrap("/perception/obstacles", self._on_obstacles)
         self.create_subscription(ObstacleArray, "/perception/obstacles", obstacles, 10)
-        self.base: np.ndarray | None = None  # (x, y, yaw) from /joint_states, for the drive times
-        self._joint_names, self._base_index = None, None
-        self.create_subscription(JointState, "/joint_states", self.health.wrap("/joint_states", self._on_joints), 10)
+        self.base: np.ndarray | None = None  # (x, y, yaw) from /odom, for the drive times
+        self.create_subscription(Odometry, "/odom", self.health.wrap("/odom", self._on_odom), 10)
         self._warm_up()
         self.wipe_pub = self.create_publisher(WipeAction, "/planner/wipe", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "/planner/markers", 10)
@@ -190,15 +189,11 @@ class Planner(Node):
     def _read_parameters(self) -> None:
         self.settings = params.read(self, CONFIGS[0])
 
-    def _on_joints(self, msg: JointState) -> None:
-        names = tuple(msg.name)
-        if names != self._joint_names:  # the base joints' indices, found once per name list
-            self._joint_names = names
-            self._base_index = [names.index(n) for n in BASE_JOINTS] if set(BASE_JOINTS) <= set(names) else None
-        if self._base_index is not None and len(msg.position) == len(names):
-            base = np.array([msg.position[i] for i in self._base_index], float)
-            if np.all(np.isfinite(base)):
-                self.base = base
+    def _on_odom(self, msg: Odometry) -> None:
+        pose = msg.pose.pose
+        base = np.array([pose.position.x, pose.position.y, yaw_from_quaternion(pose.orientation)], float)
+        if np.all(np.isfinite(base)):
+            self.base = base
 
     def _warm_up(self) -> None:
         """One plan per policy before the service is offered: the first compiles eq. (1)'s kernel

@@ -3,13 +3,13 @@
     python -m wipe_sim.node [--ros-args -p task:=spills -p seed:=3 -p real_time_factor:=2.0 ...]
 
 Publishes /clock (``clock_rate``, 120 Hz: with the state stream), /joint_states (all 10 joints,
-``robot.JOINT_NAMES``),
-/odom (frame ``odom`` = world, child ``base_link``; the true base pose), /wiper/wrench (frame
-``wiper``; force.z > 0 = the pad pressing on the table), /camera/color/image_raw (rgb8),
+``robot.JOINT_NAMES``) and /wiper/wrench (frame ``wiper``; force.z > 0 = the pad pressing on the
+table) at ``state_rate``, /odom (frame ``odom`` = world, child ``base_link``; the true base pose)
+at ``odom_rate``, /camera/color/image_raw (rgb8),
 /camera/depth/image_raw (32FC1, z-depth in metres, NaN = no return), /camera/camera_info (frame
 ``camera_optical_frame``), /lidar/points (PointCloud2 x, y, z float32 in ``lidar_link``), the
 frames of ``wipe_sim.frames`` (every URDF link, ``world -> table``, ``world -> odom``, ``odom ->
-base_link``; tf2_msgs/TFMessage) on /tf (the moving ones, with each /joint_states message and its
+base_link``; tf2_msgs/TFMessage) on /tf (the moving ones, with each /odom message and its
 stamp, while /tf has a subscriber) and /tf_static (latched; again after each /sim/reset: the table
 may have moved), /robot_description (std_msgs/String, latched: the URDF), and
 /sim/dirt_truth (mono8 64x64 true dirt mask, frame ``table``), /sim/obstacles_truth
@@ -89,7 +89,11 @@ class SimSettings:
     physics_rate: float = PhysicsParams.hz
     """Physics steps per simulated second (Hz)."""
     state_rate: float = 120.0
-    """Rate of /joint_states, /odom, /wiper/wrench and /tf (Hz, sim time)."""
+    """Rate of /joint_states and /wiper/wrench (Hz, sim time): the controller's inputs."""
+    odom_rate: float = 30.0
+    """Rate of /odom and /tf (Hz, sim time; 0: with every /joint_states): the base pose for the
+    nodes that place camera frames or plan drives (the controller reads the base joints of
+    /joint_states); every message costs each subscriber its callback."""
     clock_rate: float = 120.0
     """Rate of /clock (Hz, sim time; 0: every physics step): every node on sim time deserializes each one."""
     camera_rate: float = 5.0
@@ -308,7 +312,7 @@ class SimNode(Node):
         """First publication times: LiDAR and truth half a camera period after the camera, so
         the slow outputs never fall into one physics step (the state stream stays regular)."""
         offset = 0.5 / self.settings.camera_rate if self.settings.camera_rate > 0 else 0.0
-        return {"state": t, "camera": t, "lidar": t + offset, "truth": t + 0.5 * offset, "clock": t}
+        return {"state": t, "odom": t, "camera": t, "lidar": t + offset, "truth": t + 0.5 * offset, "clock": t}
 
     def now_sim(self) -> float:
         return self.t_offset + self.world.time
@@ -458,6 +462,7 @@ class SimNode(Node):
         due = []
         for key, rate_param in (
             ("state", "state_rate"),
+            ("odom", "odom_rate" if self.settings.odom_rate > 0 else "state_rate"),
             ("camera", "camera_rate"),
             ("lidar", "lidar_rate"),
             ("truth", "dirt_truth_rate"),
@@ -466,9 +471,11 @@ class SimNode(Node):
             if rate > 0 and t + 1e-9 >= self._due[key]:
                 self._due[key] = max(self._due[key] + 1.0 / rate, t)
                 due.append(key)
-        renders = [k for k in due if k != "state" and self._wanted(k)]
+        renders = [k for k in due if k not in ("state", "odom") and self._wanted(k)]
         if "state" in due or renders:
             self.publish_state(stamp)  # right before a render too: the state stream never waits on one
+        if "odom" in due or renders:
+            self.publish_odom(stamp)  # and the camera's and LiDAR's frames at their stamp
         for key in renders:
             {"camera": self.publish_camera, "lidar": self.publish_lidar, "truth": self.publish_truth}[key](stamp)
 
@@ -492,12 +499,6 @@ class SimNode(Node):
                 effort=tau.tolist(),
             )
         )
-        (x, y, yaw), (v, omega) = self.world.base_pose()
-        odom = Odometry(header=Header(stamp=stamp, frame_id="odom"), child_frame_id=robot.BASE_LINK)
-        odom.pose.pose.position.x, odom.pose.pose.position.y = float(x), float(y)
-        odom.pose.pose.orientation = yaw_to_quaternion(float(yaw))
-        odom.twist.twist.linear.x, odom.twist.twist.angular.z = float(v), float(omega)
-        self.odom_pub.publish(odom)
         f = self.world.wrench()
         msg = WrenchStamped(header=Header(stamp=stamp, frame_id=robot.WIPER_LINK))
         (
@@ -509,7 +510,17 @@ class SimNode(Node):
             msg.wrench.torque.z,
         ) = (float(c) for c in f)
         self.wrench_pub.publish(msg)
+
+    def publish_odom(self, stamp: TimeMsg) -> None:
+        """/odom and, while someone listens, the moving frames on /tf."""
+        (x, y, yaw), (v, omega) = self.world.base_pose()
+        odom = Odometry(header=Header(stamp=stamp, frame_id="odom"), child_frame_id=robot.BASE_LINK)
+        odom.pose.pose.position.x, odom.pose.pose.position.y = float(x), float(y)
+        odom.pose.pose.orientation = yaw_to_quaternion(float(yaw))
+        odom.twist.twist.linear.x, odom.twist.twist.angular.z = float(v), float(omega)
+        self.odom_pub.publish(odom)
         if self.tf_pub.get_subscription_count() > 0:  # the moving frames of the same joint positions
+            q, _, _ = self.world.joint_state()
             self.tf_pub.publish(self._tf_packer.pack(stamp, *self.frames.moving_transforms(q)))
 
     def publish_static_frames(self) -> None:

@@ -95,6 +95,10 @@ DRIVE_FIRST = 3.0
 #: 1.5 and 3.0) and its sampling step (s).
 DRIVE_ACCELERATION = (1.0, 2.0)
 DRIVE_STEP = 0.1
+#: Radius of the arcs that round the route's corners on that drive (m): a 90 degree corner of a
+#: route around the table then cuts 12 cm into the inflated corner (the turn in place, where the
+#: arcs collide).
+CORNER_RADIUS = 0.3
 #: The arm raised over the base for that drive: beyond the base's 0.40 m radius every sphere of it
 #: is above 1.3 m (chairs' backrests: 0.91 m), and no listed pair is nearer than 2.5 cm.
 CARRY_ARM_Q = np.array([0.0, -0.4, 0.0, -1.1, 0.0, 1.2, 0.0])
@@ -595,22 +599,40 @@ class Planner:
             return None
         to_goal = plan.goal[:2] - goal
         yaw_goal = float(np.arctan2(to_goal[1], to_goal[0])) if np.linalg.norm(to_goal) > 1e-6 else float(plan.goal[2])
-        _, poses = pose_path(path, float(state[2]), yaw_goal, 1.0, 1.0)
-        segments = [(0, -back)] if back > 0 else []  # (0: drive, 1: turn; signed length)
-        for p, q in zip(poses[:-1], poses[1:]):
-            d, turn = float(np.linalg.norm(q[:2] - p[:2])), float(q[2] - p[2])
-            segments.append((0, d) if d > 1e-6 else (1, turn))
         frac = self.params.drive_speed_fraction
         speeds = (frac * self.chain.velocity[0], frac * self.chain.velocity[2])
-        steps = []  # per step: (dt, u_r, u_psi)
-        for kind, signed in segments:
+
+        def trapezoid_steps(kind, signed):  # per step: (dt, u_r, u_psi)
             meter.check("drive")
             dt, rate = _trapezoid(abs(signed), speeds[kind], DRIVE_ACCELERATION[kind])
-            steps += [(dt, np.sign(signed) * r, 0.0) if kind == 0 else (dt, 0.0, np.sign(signed) * r) for r in rate]
+            return [(dt, np.sign(signed) * r, 0.0) if kind == 0 else (dt, 0.0, np.sign(signed) * r) for r in rate]
+
+        backing = trapezoid_steps(0, -back) if back > 0 else []
+        _, poses = pose_path(path, float(state[2]), yaw_goal, 1.0, 1.0)
+        turned = list(backing)  # turn in place at every waypoint, drive straight between them
+        for p, q in zip(poses[:-1], poses[1:]):
+            d, turn = float(np.linalg.norm(q[:2] - p[:2])), float(q[2] - p[2])
+            turned += trapezoid_steps(0, d) if d > 1e-6 else trapezoid_steps(1, turn)
+        routes = [turned]
+        if len(path) > 2:  # the corners rounded: turn in place only at the route's ends
+            first, last_heading = poses[1, 2], poses[-2, 2]
+            rounded = backing + trapezoid_steps(1, first - poses[0, 2])
+            rounded += _rounded_steps(path, speeds[0], speeds[1], DRIVE_ACCELERATION[0], CORNER_RADIUS)
+            routes.insert(0, rounded + trapezoid_steps(1, poses[-1, 2] - last_heading))
+        for steps in routes:
+            found = self._carry_arm(state, steps, boxes, meter)
+            if found is not None:
+                return found
+        return None
+
+    def _carry_arm(self, state, steps, boxes: Boxes, meter: _Meter):
+        """The drive of ``steps`` ((dt, u_r, u_psi) each) with the arm raised to CARRY_ARM_Q and
+        lowered to READY_ARM_Q as the base arrives (see :meth:`_drive`), or None where it collides."""
 
         def arm_time(dq):  # smoothstep at half the joints' speed limits at its peak
             return max(1.0, 1.5 * float(np.max(np.abs(dq) / self.chain.velocity[3:])) / 0.5)
 
+        steps = list(steps)
         t_carry = arm_time(CARRY_ARM_Q - state[3:])
         t_base = sum(step[0] for step in steps)
         if t_base < t_carry:  # the base waits for the arm
@@ -816,6 +838,47 @@ def _trapezoid(length: float, v: float, acc: float) -> tuple[float, np.ndarray]:
         np.where(t <= T - t_ramp, v_peak * (t - 0.5 * t_ramp), length - 0.5 * acc * (T - t) ** 2),
     )
     return T / n, np.diff(s_t) / (T / n)
+
+
+def _rounded_steps(points, v: float, omega: float, acc: float, radius: float) -> list:
+    """Held unicycle controls (dt, u_r, u_psi) from rest to rest along the polyline ``points``
+    (n, 2), its corners rounded by tangent arcs of ``radius`` (less where a side is short), at
+    most ``v`` and ``omega`` and accelerating at ``acc``; the base starts facing the first side."""
+    P = np.asarray(points, float)
+    P = P[np.r_[True, np.linalg.norm(np.diff(P, axis=0), axis=1) > 1e-6]]
+    side = np.diff(P, axis=0)
+    L, heading = np.linalg.norm(side, axis=1), np.arctan2(side[:, 1], side[:, 0])
+    phi = np.angle(np.exp(1j * np.diff(heading)))  # the turn at each corner
+    tan_half = np.tan(np.abs(phi) / 2)
+    R = np.where(tan_half > 1e-6, np.minimum(radius, 0.45 * np.minimum(L[:-1], L[1:]) / np.maximum(tan_half, 1e-9)), 0)
+    d = R * tan_half  # the arc's tangent points' distance from its corner
+    pieces = []  # (length, curvature)
+    for i in range(len(L)):
+        pieces.append((L[i] - (d[i - 1] if i > 0 else 0.0) - (d[i] if i < len(d) else 0.0), 0.0))
+        if i < len(d) and d[i] > 0:
+            pieces.append((R[i] * abs(phi[i]), np.sign(phi[i]) / R[i]))
+    ds = 0.005
+    kappa = np.concatenate([np.full(max(int(np.ceil(length / ds)), 1), k) for length, k in pieces if length > 1e-9])
+    step = np.concatenate(
+        [
+            np.full(max(int(np.ceil(length / ds)), 1), length / max(int(np.ceil(length / ds)), 1))
+            for length, k in pieces
+            if length > 1e-9
+        ]
+    )
+    v_top = np.minimum(v, omega / np.maximum(np.abs(kappa), 1e-9))  # on each interval
+    v_node = np.minimum(np.r_[v_top, 0.0], np.r_[0.0, v_top])  # at the interval ends: both sides' limit
+    speed = np.zeros(len(step) + 1)  # the fastest profile within v_node and acc
+    for k in range(len(step)):
+        speed[k + 1] = min(v_node[k + 1], np.sqrt(speed[k] ** 2 + 2 * acc * step[k]))
+    for k in range(len(step) - 1, -1, -1):
+        speed[k] = min(speed[k], np.sqrt(speed[k + 1] ** 2 + 2 * acc * step[k]))
+    dt = 2 * step / np.maximum(speed[:-1] + speed[1:], 1e-9)
+    t, s_, psi = np.r_[0.0, np.cumsum(dt)], np.r_[0.0, np.cumsum(step)], np.r_[0.0, np.cumsum(kappa * step)]
+    n = int(np.ceil(t[-1] / DRIVE_STEP))
+    ts = np.linspace(0.0, t[-1], n + 1)
+    h = t[-1] / n
+    return [(h, u, w) for u, w in zip(np.diff(np.interp(ts, t, s_)) / h, np.diff(np.interp(ts, t, psi)) / h)]
 
 
 def _after_drive(drive, result: PlanResult) -> PlanResult:

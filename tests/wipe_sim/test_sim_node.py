@@ -340,9 +340,10 @@ def _seconds(stamp) -> float:
 
 
 def test_tf_static_and_tf_compose_world_to_wiper_with_every_joint_state(sim):
-    """A late subscriber gets /tf_static (latched) and then /tf with each /joint_states message (120 Hz
-    of sim time, the same stamps); world -> wiper composed from them is where Pinocchio puts the pad
-    for that joint state, and world -> table, odom -> base_link are the scene's table and /odom."""
+    """A late subscriber gets /tf_static (latched) and then /tf with each /odom message (odom_rate,
+    30 Hz of sim time, the same stamps, each that of a /joint_states message); world -> wiper
+    composed from them is where Pinocchio puts the pad for that joint state, and world -> table,
+    odom -> base_link are the scene's table and /odom."""
     assert sim.spin(60.0, until=lambda: "/clock" in sim.last)  # the node has been up a while
     static, moving, states, odom = {}, [], {}, {}
     subs = [
@@ -353,15 +354,16 @@ def test_tf_static_and_tf_compose_world_to_wiper_with_every_joint_state(sim):
         ),
         sim.node.create_subscription(Odometry, "/odom", lambda m: odom.__setitem__(_seconds(m.header.stamp), m), 100),
     ]
-    assert sim.spin(30.0, until=lambda: static and len(moving) > 240), (len(static), len(moving))
+    assert sim.spin(30.0, until=lambda: static and len(moving) > 120), (len(static), len(moving))
     for sub in subs:
         sim.node.destroy_subscription(sub)
     tree = frames.FrameTree.from_file()
     assert set(static) | {ts.child_frame_id for ts in moving[-1].transforms} == set(tree.frames) - {"world"}
     stamps = np.array([_seconds(m.transforms[0].header.stamp) for m in moving])
     assert all(len({_seconds(ts.header.stamp) for ts in m.transforms}) == 1 for m in moving)
-    assert np.median(np.diff(stamps)) == pytest.approx(1 / 120, abs=1e-4)
-    assert (len(stamps) - 1) / (stamps[-1] - stamps[0]) > 50  # Hz of sim time, as received here
+    assert np.median(np.diff(stamps)) == pytest.approx(1 / 30, abs=1e-4)
+    assert (len(stamps) - 1) / (stamps[-1] - stamps[0]) > 20  # Hz of sim time, as received here
+    assert len(states) > 3 * len(moving)  # /joint_states at state_rate, 120 Hz
     assert np.isin(np.round(stamps, 6), np.round(list(states), 6)).mean() > 0.9
     model = robot._pinocchio_model()
     data = model.createData()

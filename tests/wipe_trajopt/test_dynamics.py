@@ -58,3 +58,43 @@ def test_resampled_plan_follows_the_arcs_and_meets_every_knot():
     lateral = np.abs(heading[:-1, 0] * v[:-1, 1] - heading[:-1, 1] * v[:-1, 0])  # the 2-D cross product
     assert np.max(lateral) < 1e-9  # never sideways
     assert np.all(v[-1] == 0)
+
+
+def test_a_rounded_route_follows_its_polyline_within_the_arcs_and_beats_turning_in_place():
+    """The drive's rounded corners (planner._rounded_steps): from rest to rest around a square
+    corner and a short zig, the held controls (eq. 6) end at the route's end facing its last side,
+    within the speed limits, never farther from the polyline than the arcs cut, and sooner than
+    stopping to turn at each corner."""
+    from wipe_trajopt.planner import DRIVE_ACCELERATION, DRIVE_STEP, _rounded_steps, _trapezoid
+
+    v, omega, acc, radius = 0.45, 0.9, DRIVE_ACCELERATION[0], 0.3
+    points = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.2], [0.4, 1.5]])
+    steps = _rounded_steps(points, v, omega, acc, radius)
+    x = np.r_[0.0, 0.0, 0.0, np.zeros(7)]
+    path = [x[:2]]
+    for dt, u_r, u_psi in steps:
+        assert 0.0 <= u_r <= v + 1e-9 and abs(u_psi) <= omega + 1e-9
+        for h in np.linspace(dt / 4, dt, 4):  # along the arc of each held control too
+            path.append(unicycle_step(x, np.r_[u_r, u_psi, np.zeros(7)], h)[:2])
+        x = unicycle_step(x, np.r_[u_r, u_psi, np.zeros(7)], dt)
+    assert np.linalg.norm(x[:2] - points[-1]) < 0.01
+    last = points[-1] - points[-2]
+    assert np.angle(np.exp(1j * (x[2] - np.arctan2(last[1], last[0])))) == pytest.approx(0.0, abs=1e-6)
+    assert max(steps[0][1], steps[-1][1]) <= 1.01 * acc * DRIVE_STEP / 2  # from rest, to rest
+
+    def to_polyline(p):
+        a, b = points[:-1], points[1:]
+        t = np.clip(np.einsum("ij,ij->i", p - a, b - a) / np.einsum("ij,ij->i", b - a, b - a), 0, 1)
+        return np.min(np.linalg.norm(a + t[:, None] * (b - a) - p, axis=1))
+
+    assert max(to_polyline(p) for p in path) <= radius * (np.sqrt(2) - 1) + 0.01  # the 90 deg corner's cut
+    sides = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    turns = np.abs(np.angle(np.exp(1j * np.diff(np.arctan2(*np.diff(points, axis=0).T[::-1])))))
+    in_place = sum(_trapezoid(d, v, acc)[0] * len(_trapezoid(d, v, acc)[1]) for d in sides) + sum(
+        _trapezoid(t, omega, DRIVE_ACCELERATION[1])[0] * len(_trapezoid(t, omega, DRIVE_ACCELERATION[1])[1])
+        for t in turns
+    )
+    assert sum(s[0] for s in steps) < in_place - 1.5
+    # a hairpin on short sides: tight arcs, slow on them, never turning faster than omega
+    hairpin = _rounded_steps(np.array([[0.0, 0.0], [0.5, 0.0], [0.5, 0.05], [0.0, 0.1]]), v, omega, acc, radius)
+    assert max(abs(w) for _, _, w in hairpin) <= omega * 1.01
