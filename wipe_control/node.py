@@ -370,7 +370,10 @@ class ControlNode(Node):
 
 
 def main(args=None) -> None:
-    shutdown.run_node(ControlNode, args, bad_parameters="wipe_control")  # a bad parameter: say which, exit 2
+    from rclpy.executors import SingleThreadedExecutor
+
+    # the stock executor: on rclpy's EventsExecutor this node's 250 Hz loop took 62 % of a core, not 35 %
+    shutdown.run_node(ControlNode, args, SingleThreadedExecutor, bad_parameters="wipe_control")  # bad parameter: exit 2
 
 
 if __name__ == "__main__":

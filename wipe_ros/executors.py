@@ -1,4 +1,5 @@
-"""A multi-threaded executor that does not spin while a worker picks up a callback.
+"""Executors: one multi-threaded executor that does not spin while a worker picks up a callback,
+and the single-threaded nodes' executor (:func:`single_threaded`).
 
 rclpy's MultiThreadedExecutor (Jazzy) submits a ready callback to its thread pool and waits for
 work again at once; until a worker has started that callback, the wait returns it again, so the
@@ -36,3 +37,13 @@ class HandOffExecutor(MultiThreadedExecutor):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._executor = _HandOff(self._executor)
+
+
+def single_threaded():
+    """rclpy's EventsExecutor (experimental, C++, in Jazzy's wheels): one thread, callbacks run as
+    their events arrive. The stock SingleThreadedExecutor rebuilds its wait set in Python for every
+    message: a node taking 120 Hz /clock and ~95 Hz JointState spent 10.7 % of a core there, 3.0 %
+    on this one."""
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor()

@@ -39,18 +39,20 @@ def spin(executor, stop: threading.Event, period: float = 0.2) -> None:
 
 
 def run_node(make_node, args=None, make_executor=None, bad_parameters: str | None = None) -> None:
-    """init, build the node, spin it on ``make_executor()`` (default: a single-threaded executor)
+    """init, build the node, spin it on ``make_executor()`` (default: ``executors.single_threaded``)
     until a signal, tear down. ``bad_parameters``: a logger name; a ValueError while building the
     node (a bad parameter) is then logged there as fatal, without a traceback, and the process
     exits with 2."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
 
     stop = init(args)
     node = None
     try:
         node = make_node()
-        executor = (make_executor or SingleThreadedExecutor)()
+        from wipe_ros.executors import single_threaded
+
+        executor = (make_executor or single_threaded)()
         executor.add_node(node)
         spin(executor, stop)
     except ExternalShutdownException:

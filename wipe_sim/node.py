@@ -59,7 +59,7 @@ from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Point, Pose, Twist, Vector3, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
@@ -71,7 +71,7 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from wipe_msgs.msg import ObstacleArray, ObstacleBox
-from wipe_ros import diagnostics, params, shutdown
+from wipe_ros import diagnostics, executors, params, shutdown
 from wipe_ros.convert import TFPacker, box_markers, tf_message, xyz_to_cloud, yaw_to_quaternion
 from wipe_sim import robot
 from wipe_sim.dirt import DirtParams, check_task
@@ -578,7 +578,7 @@ class SimNode(Node):
 MAX_CATCH_UP = 0.03
 
 
-def run(node: SimNode, executor: SingleThreadedExecutor, stop_spinning: threading.Event) -> None:
+def run(node: SimNode, executor: Executor, stop_spinning: threading.Event) -> None:
     """Serve callbacks in this (the main) thread while a physics thread steps the world.
 
     The physics thread steps at ``real_time_factor`` x wall time (in bursts between naps of at
@@ -638,7 +638,7 @@ def main(args=None) -> None:
         rclpy.try_shutdown()
         sys.exit(2)
     try:
-        executor = SingleThreadedExecutor()
+        executor = executors.single_threaded()
         executor.add_node(node)
         run(node, executor, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
