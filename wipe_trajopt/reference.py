@@ -33,7 +33,7 @@ class ReferenceParams:
     v_vertical: float = 0.03
     """Speed of the descent and lift (m/s): the pad lands at this speed; with ~0.1 s of sensing
     latency in the graph, 3 cm/s overshoots the 10 N by a few newtons (8 cm/s passed 25 N)."""
-    t_transit: tuple[float, float] = (1.5, 1.0)
+    t_transit: tuple[float, float] = (2.0, 1.0)
     """The transit lasts max(route, first) + second (s): the base's route to its goal, then time
     for the arm to reach above the wipe's start."""
     base_speed_fraction: float = 0.6
