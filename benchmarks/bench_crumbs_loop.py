@@ -103,11 +103,11 @@ class BaseTrack:
     far: the drive to each (the base placed as wipe_trajopt places it) plus its length at the
     wiping speed plus ``overhead``."""
 
-    def __init__(self, boxes, table_pose, table_size, geometry, overhead: float):
+    def __init__(self, boxes, table_pose, table_size, trajopt: TrajoptPlanner, overhead: float):
         self.base, self.seconds, self.drives = np.zeros(3), 0.0, []
-        self.boxes, self.table_pose, self.table_size, self.geometry = boxes, table_pose, table_size, geometry
+        self.boxes, self.table_pose, self.table_size, self.geometry = boxes, table_pose, table_size, trajopt.geo
         self.overhead, self.params = overhead, ReferenceParams()
-        self.v, self.omega = geometry_speeds()
+        self.v, self.omega = float(trajopt.chain.velocity[0]), float(trajopt.chain.velocity[2])  # the URDF's limits
 
     def drive(self, wipe) -> float:
         """Seconds the base drives from where it is to a pose that executes ``wipe`` (inf: none)."""
@@ -126,12 +126,6 @@ class BaseTrack:
         self.drives.append(float(t) if np.isfinite(t) else 0.0)
         self.seconds += self.drives[-1] + self.overhead + wipe[3] / self.params.v
         self.base = np.asarray(plan.wipe_end, float)
-
-
-def geometry_speeds() -> tuple[float, float]:
-    """The base's URDF speed limits (m/s, rad/s), as wipe_trajopt reads them."""
-    chain = TrajoptPlanner(urdf_path()).chain
-    return float(chain.velocity[0]), float(chain.velocity[2])
 
 
 def true_boxes(world: World):
@@ -190,7 +184,7 @@ def planner(
     return plan, optimize
 
 
-def run_seed(seed: int, args, geometry) -> dict:
+def run_seed(seed: int, args, trajopt: TrajoptPlanner) -> dict:
     world = World(Scene(task=args.task, seed=seed))
     world.place_base(-4.0, -4.0, 0.0)  # the robot out of the way: the pad does the wiping
     pad = Pad(world)
@@ -198,8 +192,8 @@ def run_seed(seed: int, args, geometry) -> dict:
     table_size = scene.table_size
     log = []
     overrides = {k: getattr(args, k) for k in ("half_span", "over_edge_cos", "plow") if getattr(args, k) is not None}
-    track = BaseTrack(true_boxes(world), scene.table_pose, table_size, geometry, args.wipe_overhead)
-    plan, optimize = planner(world, args.task, geometry, overrides, log, track if args.rate_selection else None)
+    track = BaseTrack(true_boxes(world), scene.table_pose, table_size, trajopt, args.wipe_overhead)
+    plan, optimize = planner(world, args.task, trajopt.geo, overrides, log, track if args.rate_selection else None)
     dirty0 = int(np.count_nonzero(world.dirt_mask()))
 
     def execute(wipe) -> None:
@@ -285,10 +279,10 @@ def main() -> None:
         "retract, observing, planning)",
     )
     args = ap.parse_args()
-    geometry = TrajoptPlanner(urdf_path()).geo
+    trajopt = TrajoptPlanner(urdf_path())
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
-        r = run_seed(seed, args, geometry)
+        r = run_seed(seed, args, trajopt)
         rows.append(r)
         if args.task == "crumbs":
             dirt = (

@@ -46,7 +46,7 @@ from wipe_control.tracking import (
 )
 from wipe_msgs.action import ExecuteTrajectory
 from wipe_ros import diagnostics, params, shutdown
-from wipe_ros.convert import yaw_from_quaternion
+from wipe_ros.convert import planar_pose
 from wipe_sim.robot import WIPER_LINK
 
 STREAMS = ("/joint_states", "base pose (/odom)", "/wiper/wrench")
@@ -185,8 +185,7 @@ class ControlNode(Node):
             self.last_seen[STREAMS[1]] = self.wall()
 
     def on_odom(self, msg: Odometry) -> None:
-        pose = msg.pose.pose
-        base = np.array([pose.position.x, pose.position.y, yaw_from_quaternion(pose.orientation)])
+        base = planar_pose(msg.pose.pose)
         if not np.all(np.isfinite(base)):
             self.get_logger().warn("/odom has a non-finite pose; ignored", throttle_duration_sec=2.0)
             return

@@ -49,7 +49,7 @@ from wipe_planner.reach_map import reach_map
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
 from wipe_ros import diagnostics, params, shutdown
-from wipe_ros.convert import mask_from_image, mask_to_image, yaw_from_quaternion
+from wipe_ros.convert import mask_from_image, mask_to_image, planar_pose
 from wipe_sim.env import inflate
 from wipe_sim.robot import urdf_path
 from wipe_trajopt import validate
@@ -190,8 +190,7 @@ class Planner(Node):
         self.settings = params.read(self, CONFIGS[0])
 
     def _on_odom(self, msg: Odometry) -> None:
-        pose = msg.pose.pose
-        base = np.array([pose.position.x, pose.position.y, yaw_from_quaternion(pose.orientation)], float)
+        base = planar_pose(msg.pose.pose)
         if np.all(np.isfinite(base)):
             self.base = base
 

@@ -49,6 +49,11 @@ def yaw_from_quaternion(q: Quaternion) -> float:
     return float(math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
 
 
+def planar_pose(pose: Pose) -> np.ndarray:
+    """(x [m], y [m], yaw [rad]) of a geometry_msgs/Pose, e.g. a base pose on /odom (NaN stays NaN)."""
+    return np.array([pose.position.x, pose.position.y, yaw_from_quaternion(pose.orientation)], float)
+
+
 _FLOAT_DTYPES = {PointField.FLOAT32: np.float32, PointField.FLOAT64: np.float64}
 
 

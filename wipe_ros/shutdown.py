@@ -46,12 +46,12 @@ def run_node(make_node, args=None, make_executor=None, bad_parameters: str | Non
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    from wipe_ros.executors import single_threaded
+
     stop = init(args)
     node = None
     try:
         node = make_node()
-        from wipe_ros.executors import single_threaded
-
         executor = (make_executor or single_threaded)()
         executor.add_node(node)
         spin(executor, stop)

@@ -642,17 +642,13 @@ class Planner:
         t_last = arm_time(READY_ARM_Q - CARRY_ARM_Q)
         # the arm lowered to READY_ARM_Q on the drive's last stretch, or after it at the staging
         # pose, or left carried: the first of these that keeps clear
-        for last, overlap in ((READY_ARM_Q, True), (READY_ARM_Q, False), (None, False)):
+        for t_lower in (max(t_carry, t_base - t_last), t_base, None):  # when the lowering starts
             keys = [(0.0, state[3:]), (t_carry, CARRY_ARM_Q)]
             steps_k = list(steps)
-            if last is not None and overlap:
-                keys += [(max(t_carry, t_base - t_last), CARRY_ARM_Q), (max(t_carry, t_base - t_last) + t_last, last)]
-                t_end = keys[-1][0]
-                if t_end > t_base:
-                    steps_k += [(DRIVE_STEP, 0.0, 0.0)] * int(np.ceil((t_end - t_base) / DRIVE_STEP - 1e-9))
-            elif last is not None:
-                steps_k += [(DRIVE_STEP, 0.0, 0.0)] * int(np.ceil(t_last / DRIVE_STEP))
-                keys += [(t_base, CARRY_ARM_Q), (t_base + t_last, last)]
+            if t_lower is not None:
+                keys += [(t_lower, CARRY_ARM_Q), (t_lower + t_last, READY_ARM_Q)]
+                if t_lower + t_last > t_base:  # the base waits at the staging pose for the arm
+                    steps_k += [(DRIVE_STEP, 0.0, 0.0)] * int(np.ceil((t_lower + t_last - t_base) / DRIVE_STEP - 1e-9))
             dts = np.array([s[0] for s in steps_k])
             times = np.r_[0.0, np.cumsum(dts)]
             Q = np.empty((len(times), 7))
@@ -857,15 +853,9 @@ def _rounded_steps(points, v: float, omega: float, acc: float, radius: float) ->
         pieces.append((L[i] - (d[i - 1] if i > 0 else 0.0) - (d[i] if i < len(d) else 0.0), 0.0))
         if i < len(d) and d[i] > 0:
             pieces.append((R[i] * abs(phi[i]), np.sign(phi[i]) / R[i]))
-    ds = 0.005
-    kappa = np.concatenate([np.full(max(int(np.ceil(length / ds)), 1), k) for length, k in pieces if length > 1e-9])
-    step = np.concatenate(
-        [
-            np.full(max(int(np.ceil(length / ds)), 1), length / max(int(np.ceil(length / ds)), 1))
-            for length, k in pieces
-            if length > 1e-9
-        ]
-    )
+    pieces = [(length, k, max(int(np.ceil(length / 0.005)), 1)) for length, k in pieces if length > 1e-9]
+    kappa = np.concatenate([np.full(n, k) for _, k, n in pieces])  # on intervals of at most 5 mm
+    step = np.concatenate([np.full(n, length / n) for length, _, n in pieces])
     v_top = np.minimum(v, omega / np.maximum(np.abs(kappa), 1e-9))  # on each interval
     v_node = np.minimum(np.r_[v_top, 0.0], np.r_[0.0, v_top])  # at the interval ends: both sides' limit
     speed = np.zeros(len(step) + 1)  # the fastest profile within v_node and acc
