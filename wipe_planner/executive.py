@@ -35,7 +35,7 @@ from wipe_planner import loop, mission
 from wipe_ros import diagnostics, params, shutdown
 from wipe_ros.action_client import LockedActionClient
 from wipe_ros.convert import mask_from_image, mask_to_image
-from wipe_ros.executors import HandOffExecutor
+from wipe_ros.executors import EventsWithWorkers, worker_node
 from wipe_ros.latest import LatestReader
 from wipe_sim.baselines import GreedyBaseline
 from wipe_sim.env import MASK_SIZE
@@ -96,16 +96,22 @@ class Executive(Node):
         self._reach: np.ndarray | None = None  # the pixels the pad can wipe (/planner/reach_mask, latched)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(Image, "/planner/reach_mask", self._on_reach, latched, callback_group=self._cb)
-        self._plan = self.create_client(PlanWipe, "/planner/plan_wipe", callback_group=self._cb)
-        self._trajopt = self.create_client(PlanTrajectory, "/trajopt/plan", callback_group=self._cb)
+        # The /wipe_table goal waits on the calls below for minutes: they live on a worker node with a
+        # thread pool (wipe_ros.executors.EventsWithWorkers); this node's inputs and /clock do not.
+        self._actions = worker_node(self, "actions")
+        self.worker_nodes = (self._actions,)
+        self._plan = self._actions.create_client(PlanWipe, "/planner/plan_wipe", callback_group=self._cb)
+        self._trajopt = self._actions.create_client(PlanTrajectory, "/trajopt/plan", callback_group=self._cb)
         # Goals are sent from the /wipe_table thread while the executor spins: rclpy's plain client can
         # then drop the goal response (see wipe_ros.action_client).
-        self._execute = LockedActionClient(self, ExecuteTrajectory, "/control/execute", callback_group=self._cb)
-        self._clear_map = self.create_client(Trigger, "/perception/clear_map", callback_group=self._cb)
+        self._execute = LockedActionClient(
+            self._actions, ExecuteTrajectory, "/control/execute", callback_group=self._cb
+        )
+        self._clear_map = self._actions.create_client(Trigger, "/perception/clear_map", callback_group=self._cb)
         self._busy = threading.Lock()
         self._gone_since: float | None = None  # wall time a server awaited was first missing
         self._server = ActionServer(
-            self,
+            self._actions,
             WipeTable,
             "/wipe_table",
             execute_callback=self._run,
@@ -121,6 +127,7 @@ class Executive(Node):
     def destroy_node(self):
         self._server.destroy()  # rclpy's destroy_node leaves an action server in the graph
         self._joint_states.destroy()
+        self._actions.destroy_node()
         return super().destroy_node()
 
     # ---- inputs -------------------------------------------------------------------------------
@@ -361,7 +368,7 @@ class Executive(Node):
 
 def main(args=None) -> None:
     # Several threads: the /wipe_table goal blocks one while services and actions are answered.
-    shutdown.run_node(Executive, args, lambda: HandOffExecutor(num_threads=4))
+    shutdown.run_node(Executive, args, lambda: EventsWithWorkers(num_threads=4))
 
 
 if __name__ == "__main__":

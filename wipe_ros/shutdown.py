@@ -46,10 +46,10 @@ def run_node(make_node, args=None, make_executor=None, bad_parameters: str | Non
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from wipe_ros.executors import single_threaded
+    from wipe_ros.executors import EventsWithWorkers, single_threaded
 
     stop = init(args)
-    node = None
+    node = executor = None
     try:
         node = make_node()
         executor = (make_executor or single_threaded)()
@@ -63,6 +63,8 @@ def run_node(make_node, args=None, make_executor=None, bad_parameters: str | Non
         rclpy.logging.get_logger(bad_parameters).fatal(f"bad parameter: {e}")
         raise SystemExit(2) from None
     finally:
+        if isinstance(executor, EventsWithWorkers):
+            executor.shutdown()  # its workers' thread first: they spin the node's worker_nodes
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -7,7 +7,7 @@ calls :func:`wipe_trajopt.planner.Planner.plan` within its budget, answers with 
 plan's motion, see PlanResult.resampled), the contact window, solve time and largest violation,
 and publishes it on /trajopt/trajectory. A re-plan of the same request warm-starts from the
 previous plan. Bad requests get success=false and the reason; a request while a plan runs gets
-success=false, busy (the service runs beside the subscriptions on a multi-threaded executor).
+success=false, busy (the service has a thread pool of its own, beside the subscriptions).
 /diagnostics (:mod:`wipe_ros.diagnostics`): the inputs' rates and ages (ROS time minus the latest
 stamp, STALE beyond ``max_state_age``, ``max_obstacle_age``), the last refusal, the solve time.
 """
@@ -34,7 +34,8 @@ from wipe_msgs.msg import ObstacleArray
 from wipe_msgs.srv import PlanTrajectory
 from wipe_ros import diagnostics, params, shutdown
 from wipe_ros.convert import path_msg
-from wipe_ros.executors import HandOffExecutor
+from wipe_ros.executors import EventsWithWorkers, worker_node
+from wipe_ros.latest import LatestReader
 
 from . import validate
 from .kinematics import JOINT_NAMES
@@ -132,23 +133,32 @@ class TrajoptNode(Node):
         params.watch(self, CONFIGS, self._read_parameters, static=STATIC)
         self.planner.ocp()  # build the solver now, not in the first request
         self.previous = None  # ((state, wipe, boxes), result) of the last plan, when it succeeded
-        self.joint_state: JointState | None = None
+        self._joint_states = LatestReader(self, JointState, "/joint_states")  # 120 Hz: read when asked
         self.obstacles: tuple[float, list] | None = None  # the latest valid /perception/obstacles: stamp (s), boxes
         self.busy, self.busy_since = threading.Lock(), 0.0
         self.health = diagnostics.publish(self)
         self.health.watch(
-            "/joint_states", lambda: self.settings.max_state_age, lambda: self.stamp_age(self.joint_state)
+            "/joint_states", lambda: self.settings.max_state_age, lambda: self.stamp_age(self.joint_state())
         )
         self.health.watch("/perception/obstacles", lambda: self.settings.max_obstacle_age, self.obstacles_age)
-        on_joints = self.health.wrap("/joint_states", lambda m: setattr(self, "joint_state", m))
-        self.create_subscription(JointState, "/joint_states", on_joints, 10)
         self.create_subscription(
             ObstacleArray, "/perception/obstacles", self.health.wrap("/perception/obstacles", self.on_obstacles), 10
         )
         self.publisher = self.create_publisher(JointTrajectory, "/trajopt/trajectory", 10)
         self.path_publisher = self.create_publisher(Path, "/trajopt/tool_path", 10)
-        self.create_service(PlanTrajectory, "/trajopt/plan", self.on_plan, callback_group=ReentrantCallbackGroup())
+        # The service's threads (a solve, and a "busy" answer meanwhile) on a worker node: this node's
+        # 120 Hz inputs and /clock stay on the EventsExecutor (wipe_ros.executors.EventsWithWorkers).
+        self._service_node = worker_node(self, "service")
+        self.worker_nodes = (self._service_node,)
+        self._service_node.create_service(
+            PlanTrajectory, "/trajopt/plan", self.on_plan, callback_group=ReentrantCallbackGroup()
+        )
         self.get_logger().info("serving /trajopt/plan")
+
+    def destroy_node(self):
+        self._joint_states.destroy()
+        self._service_node.destroy_node()
+        return super().destroy_node()
 
     def _read_parameters(self) -> None:
         self.settings = params.read(self, CONFIGS[0])
@@ -162,6 +172,13 @@ class TrajoptNode(Node):
             self.obstacles = (stamp_seconds(msg.header.stamp), boxes)
         except ValueError as err:
             self.get_logger().warning(f"dropping /perception/obstacles: {err}", throttle_duration_sec=5.0)
+
+    def joint_state(self) -> JointState | None:
+        """The newest /joint_states (None before the first); counts the arrivals for /diagnostics."""
+        msg, new = self._joint_states.take()
+        if new:
+            self.health.heard("/joint_states", new)
+        return msg
 
     def now(self) -> float:
         """The node's clock (s; sim time on sim time): what input ages are measured against."""
@@ -190,10 +207,9 @@ class TrajoptNode(Node):
         """The request's start state, or, when it is empty, the latest /joint_states if fresh."""
         if len(msg.name) or len(msg.position) or len(msg.velocity) or len(msg.effort):
             x = validate.joint_state(msg)
-        elif self.joint_state is None:
+        elif (latest := self.joint_state()) is None:
             raise ValueError("start_state is empty and no /joint_states has arrived")
         else:
-            latest = self.joint_state
             self.age("/joint_states", stamp_seconds(latest.header.stamp), "max_state_age")
             x = validate.joint_state(latest, "/joint_states")
         chain = self.planner.chain
@@ -283,7 +299,7 @@ class TrajoptNode(Node):
 
 def main(args=None) -> None:
     # Threads: the plan, a second request's answer (busy), the subscriptions.
-    shutdown.run_node(TrajoptNode, args, make_executor=lambda: HandOffExecutor(num_threads=3))
+    shutdown.run_node(TrajoptNode, args, make_executor=lambda: EventsWithWorkers(num_threads=3))
 
 
 if __name__ == "__main__":
