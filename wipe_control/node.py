@@ -5,13 +5,13 @@ regulating the pad's normal force from /wiper/wrench with the admittance law of
 :mod:`wipe_control.admittance`; the science is in :mod:`wipe_control.tracking` and
 :mod:`wipe_control.safety`, this file only wires ROS to it.
 
-Clocks: the control loop runs on a wall (steady) timer at ``control_rate`` so its rate does not
-depend on how often /clock ticks; the trajectory clock (time from start, admittance dt) is the
-node's clock, i.e. sim time with ``use_sim_time`` (default), so the plan advances with the
-physics even when the sim runs slower or faster than real time. A tick steps the controller only
-when that clock advanced (on sim time, at /clock's rate): a step on the same clock and the same
-state would repeat the last command. The watchdog measures message ages on the steady clock at
-every tick, so it also fires when the whole sim (and /clock) freezes.
+Clocks: the loop steps on every /wiper/wrench (the sim sends it with each /joint_states), as soon
+as the state is there, and a wall (steady) timer at ``control_rate`` checks the watchdog between
+states. The trajectory clock (time from start, admittance dt) is the node's clock, i.e. sim time
+with ``use_sim_time`` (default), so the plan advances with the physics even when the sim runs
+slower or faster than real time. A tick steps the controller only when that clock advanced: a
+step on the same clock and the same state would repeat the last command. The watchdog measures
+message ages on the steady clock, so it also fires when the whole sim (and /clock) freezes.
 
 One goal at a time: a goal arriving while another executes is rejected (a new plan starts from the
 state the old one left, so preempting mid-wipe would jump). A goal that fails validation is accepted
@@ -56,8 +56,9 @@ STREAMS = ("/joint_states", "base pose (/odom)", "/wiper/wrench")
 class NodeSettings:
     """The node's own parameters (the controller's are :class:`ControllerConfig`'s fields)."""
 
-    control_rate: float = 250.0
-    """Control loop rate (Hz, wall clock); read at start."""
+    control_rate: float = 50.0
+    """Rate of the wall-clock check between states (Hz): the watchdog, a cancel, a step if the
+    clock advanced with no new /wiper/wrench (the loop steps on each one); read at start."""
     feedback_rate: float = 20.0
     """Action feedback rate (Hz)."""
     force_setpoint: float = 10.0
@@ -146,7 +147,7 @@ class ControlNode(Node):
         )
         rate = self.settings.control_rate
         self.timer = self.create_timer(1.0 / rate, self.tick, clock=self.steady)
-        self.get_logger().info(f"wipe_control ready: /control/execute, loop {rate:.0f} Hz")
+        self.get_logger().info(f"wipe_control ready: /control/execute, steps on /wiper/wrench, watchdog {rate:.0f} Hz")
 
     def destroy_node(self):
         self.server.destroy()  # rclpy's destroy_node leaves an action server in the graph
@@ -203,6 +204,7 @@ class ControlNode(Node):
             return
         self.f_n = float(f_n)
         self.last_seen[STREAMS[2]] = self.wall()
+        self.tick()  # a new state (the sim sends the wrench after /joint_states): step now
 
     # ----------------------------------------------------------------------------------- goals
     def on_goal(self, request: ExecuteTrajectory.Goal) -> GoalResponse:
@@ -290,14 +292,16 @@ class ControlNode(Node):
 
     # ----------------------------------------------------------------------------------- loop
     def tick(self) -> None:
-        self.health.tick("control loop period")
+        """One pass of the loop: the watchdog, then a step if the clock advanced (from the timer and
+        on each /wiper/wrench)."""
         run = self.active
         if run is None or run.done.done():
             return
         ctrl = run.controller
         now = self.get_clock().now().nanoseconds * 1e-9
+        if 0.0 < self.x_stamp - now <= ctrl.config.safety.watchdog_timeout:
+            now = self.x_stamp  # the state is newer than the last /clock this node has taken
         wall = self.wall()
-        run.stats.ticks.append(wall)
         for stream, t in self.last_seen.items():
             ctrl.safety.watchdog.feed(stream, t)
         if run.handle.is_cancel_requested:
@@ -311,6 +315,8 @@ class ControlNode(Node):
             return  # no sim time passed since the last step: the same inputs, the same command
         dt = 0.0 if run.t_prev is None else now - run.t_prev
         run.t_prev = now
+        self.health.tick("control loop period")
+        run.stats.ticks.append(wall)
         # The trajectory clock runs at real (sim) time while the tool tracks its plan, slower when it
         # lags, so the robot catches up (ControllerConfig.slow_down_error), and stands still while
         # the pad presses before it slides (press_hold).
@@ -369,10 +375,7 @@ class ControlNode(Node):
 
 
 def main(args=None) -> None:
-    from rclpy.executors import SingleThreadedExecutor
-
-    # the stock executor: on rclpy's EventsExecutor this node's 250 Hz loop took 62 % of a core, not 35 %
-    shutdown.run_node(ControlNode, args, SingleThreadedExecutor, bad_parameters="wipe_control")  # bad parameter: exit 2
+    shutdown.run_node(ControlNode, args, bad_parameters="wipe_control")  # bad parameter: exit 2
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ def test_the_node_declares_them_and_applies_a_change_live():
         assert not short.successful and "slow_down_error" in short.reason
         static = node.set_parameters([Parameter("control_rate", Parameter.Type.DOUBLE, 100.0)])[0]
         assert not static.successful and "restart" in static.reason
-        assert node.settings.control_rate == 250.0
+        assert node.settings.control_rate == 50.0
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
