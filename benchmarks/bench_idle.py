@@ -2,7 +2,7 @@
 while it waits (the demo's nodes wait most of the time).
 
 One node at a time, alone, on sim time: this process publishes what the sim publishes at the
-demo's rates (/clock and /joint_states at 120 Hz, /odom at 30 Hz), and reads the node's CPU
+demo's rates (/clock, /joint_states and /wiper/wrench at 120 Hz, /odom at 30 Hz), and reads the node's CPU
 from /proc over ``--seconds``.
 
     python benchmarks/bench_idle.py [--nodes wipe_planner.executive wipe_trajopt.node ...] [--seconds 20]
@@ -18,7 +18,14 @@ import time
 
 from wipe_ros import rosenv
 
-NODES = ("wipe_planner.executive", "wipe_trajopt.node", "wipe_planner.node", "wipe_perception.node")
+NODES = (
+    "wipe_planner.executive",
+    "wipe_trajopt.node",
+    "wipe_planner.node",
+    "wipe_perception.node",
+    "wipe_control.node",
+)
+STREAMS = "/clock, /joint_states, /wiper/wrench 120 Hz, /odom 30 Hz"
 
 
 def cpu_seconds(pid: int) -> float:
@@ -29,6 +36,7 @@ def cpu_seconds(pid: int) -> float:
 def idle_share(module: str, seconds: float, warmup: float) -> float:
     """% of one core that ``python -m module`` takes over ``seconds`` of the sim's streams."""
     import rclpy
+    from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
@@ -41,6 +49,7 @@ def idle_share(module: str, seconds: float, warmup: float) -> float:
     clock_pub = node.create_publisher(Clock, "/clock", 10)
     joints_pub = node.create_publisher(JointState, "/joint_states", 10)
     odom_pub = node.create_publisher(Odometry, "/odom", 10)
+    wrench_pub = node.create_publisher(WrenchStamped, "/wiper/wrench", 10)
     names = list(robot.JOINT_NAMES)
     start = time.monotonic()
     try:
@@ -59,6 +68,9 @@ def idle_share(module: str, seconds: float, warmup: float) -> float:
             msg = JointState(name=names, position=[0.0] * len(names), velocity=[0.0] * len(names))
             msg.header.stamp = stamp.clock
             joints_pub.publish(msg)
+            wrench = WrenchStamped()
+            wrench.header.stamp, wrench.header.frame_id = stamp.clock, "wiper_link"
+            wrench_pub.publish(wrench)
             if tick % 4 == 0:
                 odom = Odometry()
                 odom.header.stamp, odom.header.frame_id, odom.child_frame_id = stamp.clock, "odom", "base_link"
@@ -86,7 +98,7 @@ def main() -> None:
     try:
         for module in args.nodes:
             share = idle_share(module, args.seconds, args.warmup)
-            print(f"{module:26s} idle CPU {share:5.1f} % of a core (/clock, /joint_states 120 Hz, /odom 30 Hz)")
+            print(f"{module:26s} idle CPU {share:5.1f} % of a core ({STREAMS})")
     finally:
         rclpy.shutdown()
 

@@ -23,6 +23,7 @@ steady clock (STALE beyond ``safety.watchdog_timeout``), the last bad or aborted
 
 from __future__ import annotations
 
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,7 +34,6 @@ from rclpy.action.server import ServerGoalHandle
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.task import Future
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
@@ -47,6 +47,7 @@ from wipe_control.tracking import (
 from wipe_msgs.action import ExecuteTrajectory
 from wipe_ros import diagnostics, params, shutdown
 from wipe_ros.convert import planar_pose
+from wipe_ros.executors import EventsWithWorkers, worker_node
 from wipe_sim.robot import WIPER_LINK
 
 STREAMS = ("/joint_states", "base pose (/odom)", "/wiper/wrench")
@@ -137,8 +138,13 @@ class ControlNode(Node):
 
         self.active: Execution | None = None
         self.busy = False  # a goal is accepted and not finished
+        # The goal's callback waits for minutes (on a thread of a worker node's pool) while the loop
+        # steps on this node's EventsExecutor (wipe_ros.executors.EventsWithWorkers). rclpy's
+        # EventsExecutor spins at 100 % of a core while an action's coroutine awaits a future.
+        self._actions = worker_node(self, "actions")
+        self.worker_nodes = (self._actions,)
         self.server = ActionServer(
-            self,
+            self._actions,
             ExecuteTrajectory,
             "/control/execute",
             self.execute,
@@ -151,6 +157,7 @@ class ControlNode(Node):
 
     def destroy_node(self):
         self.server.destroy()  # rclpy's destroy_node leaves an action server in the graph
+        self._actions.destroy_node()
         return super().destroy_node()
 
     def _read_parameters(self) -> None:
@@ -245,13 +252,14 @@ class ControlNode(Node):
             self.kin.velocity_limits,
         )
 
-    async def execute(self, goal_handle) -> ExecuteTrajectory.Result:
+    def execute(self, goal_handle) -> ExecuteTrajectory.Result:
         try:
-            return await self.run(goal_handle)
+            return self.run(goal_handle)
         finally:
             self.active, self.busy = None, False
 
-    async def run(self, goal_handle) -> ExecuteTrajectory.Result:
+    def run(self, goal_handle) -> ExecuteTrajectory.Result:
+        """Execute the goal (on a worker thread: it waits while the loop, on the node's thread, steps)."""
         result = ExecuteTrajectory.Result()
         try:  # GoalError: a bad request; ValueError: e.g. velocities no spline can honour
             goal = self.parse_goal(goal_handle.request)
@@ -262,7 +270,7 @@ class ControlNode(Node):
             goal_handle.abort()
             result.message = f"bad goal: {e}"
             return result
-        done = Future()
+        done = Future()  # concurrent.futures: set by the loop's thread, waited on here
         for stream, t in self.last_seen.items():
             controller.safety.watchdog.feed(stream, t)
         self.active = Execution(goal_handle, controller, done)
@@ -270,7 +278,7 @@ class ControlNode(Node):
             f"executing a {controller.duration:.2f} s trajectory, contact {goal.contact_window} s "
             f"at {goal.force_setpoint:.1f} N"
         )
-        status, message = await done
+        status, message = done.result()
         stats = self.active.stats
         result.success = status == "succeeded"
         result.message = f"{message} ({stats.loop_summary()})"
@@ -375,7 +383,8 @@ class ControlNode(Node):
 
 
 def main(args=None) -> None:
-    shutdown.run_node(ControlNode, args, bad_parameters="wipe_control")  # bad parameter: exit 2
+    make_executor = lambda: EventsWithWorkers(num_threads=2)  # noqa: E731
+    shutdown.run_node(ControlNode, args, make_executor, bad_parameters="wipe_control")  # bad parameter: exit 2
 
 
 if __name__ == "__main__":
