@@ -60,9 +60,11 @@ class SelectionParams:
     particle_weight: float = 0.05
     """spills: dirty pixels a whole table's particles count for, as a tie-break"""
     prefix_tries: int = 3
-    """with a feasibility test: better candidates out of reach whose first segment is also tried"""
+    """with a feasibility test: better candidates out of reach whose segments are also tried"""
     prefix_fractions: tuple[float, ...] = (0.7, 0.45)
-    """the segments tried: these fractions of ℓ (same start and direction), the first reachable one"""
+    """the segments tried: these fractions of ℓ at the wipe's start, then at its end (same
+    direction; spills also the whole wipe and these fractions of it reversed): the reachable ones
+    are compared with the rest in the model"""
     crumbs_done_error: float = 0.02
     """crumbs: eq. (2) error [m²] below which a rollout counts as finished (wipe_sim.env)"""
     wipe_overhead: float = 20.0
@@ -244,6 +246,23 @@ def select(
     return wipes
 
 
+def segments(task: str, wipe, fractions) -> list[np.ndarray]:
+    """Shorter wipes within ``wipe`` (x, y, θ, ℓ), to try where the whole one is out of reach: per
+    fraction f, its first f ℓ, then its last f ℓ (the same push); for spills (absorption does not
+    care which way the pad slides) also the whole wipe and its first f ℓ driven the other way."""
+    x, y, theta, length = (float(v) for v in wipe)
+    d = np.array([np.cos(theta), np.sin(theta)])
+    end = np.array([x, y]) + length * d
+    out = []
+    for f in fractions:
+        out.append(np.r_[x, y, theta, f * length])
+        out.append(np.r_[np.array([x, y]) + (1 - f) * length * d, theta, f * length])
+    if task == "spills":
+        back = (theta + np.pi) % (2 * np.pi)
+        out += [np.r_[end, back, f * length] for f in (1.0, *fractions)]
+    return out
+
+
 def _best_feasible(
     task,
     value,
@@ -259,26 +278,23 @@ def _best_feasible(
     drive: DriveTime | None = None,
 ) -> np.ndarray:
     """Of one table's candidates (C, 4), best first (by ``value``, then the safe ones the lookahead
-    left out by their ``one_step`` value): the first the robot can execute, unless the start of a
-    better one (its first ``prefix_fractions`` of ℓ, the first segment of a wipe too long for one
-    reach) does better in the model. With ``drive``, the first ``rate_pool`` executable ones (and
+    left out by their ``one_step`` value): the first the robot can execute, unless a reachable
+    segment of a better one (:func:`segments`: a wipe too long for one reach, or reached only from
+    its other end) does better in the model. With ``drive``, the first ``rate_pool`` executable ones (and
     those segments) are compared by expected gain per second instead. Where none can be executed,
     the best."""
     ranked = [c for c in np.argsort(value, kind="stable") if np.isfinite(value[c])]
     left_out = np.isfinite(one_step) & ~np.isfinite(value)
     order = ranked + [c for c in np.argsort(one_step, kind="stable") if left_out[c]]
-    prefixes, chosen = [], []
+    prefixes, chosen, tried = [], [], []
     for c in order:
         if feasible(candidates[c]):
             chosen.append(candidates[c])
             if drive is None or len(chosen) >= selection.rate_pool:
                 break
-        elif len(prefixes) < selection.prefix_tries and not chosen:
-            for f in selection.prefix_fractions:
-                segment = np.r_[candidates[c, :3], f * candidates[c, 3]]
-                if feasible(segment):
-                    prefixes.append(segment)
-                    break
+        elif len(tried) < selection.prefix_tries and not chosen:
+            tried.append(c)
+            prefixes += [w for w in segments(task, candidates[c], selection.prefix_fractions) if feasible(w)]
     if not chosen and not prefixes:
         return candidates[order[0]] if order else candidates[0]
     pool = np.array(chosen + prefixes)

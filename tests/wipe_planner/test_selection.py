@@ -108,11 +108,12 @@ def test_with_a_feasibility_test_the_best_feasible_candidate_is_taken():
 
     def feasible(wipe):
         asked.append(tuple(wipe))
-        return wipe[0] != through[0]  # the best one is out of reach, and so is its start
+        return wipe[1] != through[1]  # the best one is out of reach, and so is every piece of it
 
     chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=feasible)
     np.testing.assert_array_equal(chosen[0], short)
-    assert [w[3] for w in asked] == pytest.approx([0.4, 0.28, 0.18, 0.2])  # best first, its segments, then on
+    # best first, then its pieces (first and last 70 %, 45 %; reversed whole, 70 %, 45 %), then on
+    assert [w[3] for w in asked] == pytest.approx([0.4, 0.28, 0.28, 0.18, 0.18, 0.4, 0.28, 0.18, 0.2])
     none = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=lambda w: False)
     np.testing.assert_array_equal(none[0], through)  # nothing reachable: the best, for the loop to handle
 
@@ -133,7 +134,7 @@ def test_with_the_lookahead_a_reachable_candidate_outside_its_width_is_still_tak
         np.random.default_rng(0),
         params,
         propose=lambda masks: np.zeros((len(masks), 1, 4)),
-        feasible=lambda w: w[0] != through[0],
+        feasible=lambda w: w[1] != through[1],
     )
     np.testing.assert_array_equal(chosen[0], short)
 
@@ -154,7 +155,7 @@ def test_a_wipe_on_a_symmetric_image_maps_back_to_the_same_wipe_of_the_mask(g):
     assert len(table_symmetries((1.0, 1.0))) == 8 and len(table_symmetries((1.2, 0.8))) == 4
 
 
-def test_a_better_wipe_out_of_reach_gives_its_first_reachable_segment():
+def test_a_better_wipe_out_of_reach_gives_a_reachable_segment_of_it():
     mask = mask_of(np.random.default_rng(1).normal((0.5, 0.5), 0.04, (400, 2)))
     long_through, clean = [0.25, 0.5, 0.0, 0.6], [0.2, 0.9, 0.0, 0.5]
     candidates = np.array([[clean, long_through]])
@@ -163,7 +164,26 @@ def test_a_better_wipe_out_of_reach_gives_its_first_reachable_segment():
         return wipe[3] <= 0.45
 
     chosen = select("spills", mask[None], candidates, SPILLS, np.random.default_rng(0), feasible=feasible)
-    np.testing.assert_allclose(chosen[0], [0.25, 0.5, 0.0, 0.7 * 0.6])  # the segment, not the idle wipe
+    # a 70 % segment (its first or its last: both cross the spill), not the idle wipe
+    assert any(np.allclose(chosen[0], [x, 0.5, 0.0, 0.7 * 0.6]) for x in (0.25, 0.25 + 0.3 * 0.6)), chosen[0]
+
+
+def test_a_better_wipe_reached_only_from_its_far_end_gives_that_piece():
+    """The spills demo, seed 74: dirt in a corner between two chairs, every wipe π proposed through
+    it started out of reach, and the reachable one taken moved nothing for 8 wipes. A better wipe
+    whose start is out of reach is tried from its end: spills the whole wipe reversed (the pad
+    absorbs whichever way it slides), crumbs its last part (the same push)."""
+    spill = mask_of(np.random.default_rng(1).normal((0.5, 0.5), 0.03, (400, 2)))
+    candidates = np.array([[[0.3, 0.5, 0.0, 0.4], [0.2, 0.9, 0.0, 0.5]]])  # through the spill; idle
+    chosen = select("spills", spill[None], candidates, SPILLS, np.random.default_rng(0), feasible=lambda w: w[0] >= 0.4)
+    np.testing.assert_allclose(chosen[0], [0.7, 0.5, math.pi, 0.4], atol=1e-9)
+    # crumbs left of the centre: the push toward it, from x = 0.1, starts out of reach (x < 0.2)
+    crumbs = mask_of(np.random.default_rng(1).normal((0.3, 0.5), 0.03, (400, 2)))
+    candidates = np.array([[[0.1, 0.5, 0.0, 0.4], [0.2, 0.9, 0.0, 0.5]]])
+    chosen = select(
+        "crumbs", crumbs[None], candidates, CRUMBS, np.random.default_rng(0), feasible=lambda w: w[0] >= 0.2
+    )
+    np.testing.assert_allclose(chosen[0], [0.1 + 0.3 * 0.4, 0.5, 0.0, 0.7 * 0.4], atol=1e-9)  # its last 70 %
 
 
 def test_with_drive_times_the_wipe_that_cleans_fastest_is_taken():
