@@ -5,13 +5,14 @@ regulating the pad's normal force from /wiper/wrench with the admittance law of
 :mod:`wipe_control.admittance`; the science is in :mod:`wipe_control.tracking` and
 :mod:`wipe_control.safety`, this file only wires ROS to it.
 
-Clocks: the loop steps on every /wiper/wrench (the sim sends it with each /joint_states), as soon
-as the state is there, and a wall (steady) timer at ``control_rate`` checks the watchdog between
-states. The trajectory clock (time from start, admittance dt) is the node's clock, i.e. sim time
-with ``use_sim_time`` (default), so the plan advances with the physics even when the sim runs
-slower or faster than real time. A tick steps the controller only when that clock advanced: a
-step on the same clock and the same state would repeat the last command. The watchdog measures
-message ages on the steady clock, so it also fires when the whole sim (and /clock) freezes.
+Clocks: the loop steps once per measured instant, as soon as both /joint_states and /wiper/wrench
+of it are in (the sim sends both, same stamp, at its state rate); a wall (steady) timer at
+``control_rate`` checks the watchdog between them. The trajectory clock (time from start,
+admittance dt) is the measurements' stamp, on the node's clock (sim time with ``use_sim_time``,
+the default) where the stamps are more than the watchdog's timeout off it, so the plan advances
+with the physics even when the sim runs slower or faster than real time; a tick on the same time
+would repeat the last command and does not step. The watchdog measures message ages on the steady
+clock, so it also fires when the whole sim (and /clock) freezes.
 
 One goal at a time: a goal arriving while another executes is rejected (a new plan starts from the
 state the old one left, so preempting mid-wipe would jump). A goal that fails validation is accepted
@@ -58,8 +59,8 @@ class NodeSettings:
     """The node's own parameters (the controller's are :class:`ControllerConfig`'s fields)."""
 
     control_rate: float = 50.0
-    """Rate of the wall-clock check between states (Hz): the watchdog, a cancel, a step if the
-    clock advanced with no new /wiper/wrench (the loop steps on each one); read at start."""
+    """Rate of the wall-clock check between measurements (Hz): the watchdog, a cancel, a step if
+    the clock advanced where the stamps are off it (the loop steps on each new instant); read at start."""
     feedback_rate: float = 20.0
     """Action feedback rate (Hz)."""
     force_setpoint: float = 10.0
@@ -120,6 +121,7 @@ class ControlNode(Node):
         # Latest measurements: state x (10,), normal force, and when each stream last arrived.
         self.x = np.full(10, np.nan)
         self.x_stamp = 0.0  # header stamp of the joint states in x (node clock, s)
+        self.f_stamp = 0.0  # header stamp of the wrench in f_n (node clock, s)
         self.f_n = np.nan
         self.base_from_joints = False  # whether /joint_states names the base joints (then /odom is not read)
         self.last_seen: dict[str, float] = {}
@@ -153,9 +155,16 @@ class ControlNode(Node):
         )
         rate = self.settings.control_rate
         self.timer = self.create_timer(1.0 / rate, self.tick, clock=self.steady)
-        self.get_logger().info(f"wipe_control ready: /control/execute, steps on /wiper/wrench, watchdog {rate:.0f} Hz")
+        self.get_logger().info(f"wipe_control ready: /control/execute, steps on each state, watchdog {rate:.0f} Hz")
+
+    def end_goals(self) -> None:
+        """On shutdown: stop the robot and end the goal being executed (its thread waits for it)."""
+        run = self.active
+        if run is not None and not run.done.done():
+            self.finish("aborted", "wipe_control shut down; robot stopped")
 
     def destroy_node(self):
+        self.end_goals()
         self.server.destroy()  # rclpy's destroy_node leaves an action server in the graph
         self._actions.destroy_node()
         return super().destroy_node()
@@ -191,6 +200,7 @@ class ControlNode(Node):
         if np.all(np.isfinite(base)):  # the base joints, measured with the arm's, before a slower /odom
             self.x[:3], self.base_from_joints = base, True
             self.last_seen[STREAMS[1]] = self.wall()
+        self.tick()
 
     def on_odom(self, msg: Odometry) -> None:
         base = planar_pose(msg.pose.pose)
@@ -210,8 +220,9 @@ class ControlNode(Node):
             self.get_logger().warn("/wiper/wrench is not finite; ignored", throttle_duration_sec=2.0)
             return
         self.f_n = float(f_n)
+        self.f_stamp = Time.from_msg(msg.header.stamp).nanoseconds * 1e-9
         self.last_seen[STREAMS[2]] = self.wall()
-        self.tick()  # a new state (the sim sends the wrench after /joint_states): step now
+        self.tick()  # a new measurement: step once both of this instant are in
 
     # ----------------------------------------------------------------------------------- goals
     def on_goal(self, request: ExecuteTrajectory.Goal) -> GoalResponse:
@@ -307,8 +318,9 @@ class ControlNode(Node):
             return
         ctrl = run.controller
         now = self.get_clock().now().nanoseconds * 1e-9
-        if 0.0 < self.x_stamp - now <= ctrl.config.safety.watchdog_timeout:
-            now = self.x_stamp  # the state is newer than the last /clock this node has taken
+        measured = min(self.x_stamp, self.f_stamp)  # the instant both joint states and wrench reached
+        if abs(measured - now) <= ctrl.config.safety.watchdog_timeout:
+            now = measured  # step on the measurements' time: once per instant, when the second arrives
         wall = self.wall()
         for stream, t in self.last_seen.items():
             ctrl.safety.watchdog.feed(stream, t)

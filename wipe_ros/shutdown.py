@@ -64,6 +64,8 @@ def run_node(make_node, args=None, make_executor=None, bad_parameters: str | Non
         raise SystemExit(2) from None
     finally:
         if isinstance(executor, EventsWithWorkers):
+            if node is not None and hasattr(node, "end_goals"):
+                node.end_goals()  # a worker blocked on a goal would keep the process from exiting
             executor.shutdown()  # its workers' thread first: they spin the node's worker_nodes
         if node is not None:
             node.destroy_node()
