@@ -311,8 +311,8 @@ class ControlNode(Node):
 
     # ----------------------------------------------------------------------------------- loop
     def tick(self) -> None:
-        """One pass of the loop: the watchdog, then a step if the clock advanced (from the timer and
-        on each /wiper/wrench)."""
+        """One pass of the loop: the watchdog, then a step if the time advanced (from the timer and
+        on each /joint_states and /wiper/wrench)."""
         run = self.active
         if run is None or run.done.done():
             return

@@ -8,6 +8,7 @@ holds only the action client.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import subprocess
 import sys
@@ -90,6 +91,30 @@ def plan():
 SETPOINTS: list = []  # /control/force_setpoint as the ros fixture's client heard it
 
 
+@contextlib.contextmanager
+def execute_client(name: str, on_setpoint=None):
+    """An /control/execute action client (rclpy initialised here), once the server is there;
+    ``on_setpoint``: also a /control/force_setpoint subscriber."""
+    rclpy.init()
+    client_node = Node(name)
+    client = ActionClient(client_node, ExecuteTrajectory, "/control/execute")
+    if on_setpoint is not None:
+        client_node.create_subscription(WrenchStamped, "/control/force_setpoint", on_setpoint, 100)
+    executor = SingleThreadedExecutor()
+    executor.add_node(client_node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        assert client.wait_for_server(timeout_sec=30.0), "wipe_control.node did not offer /control/execute"
+        yield client
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=2.0)
+        client.destroy()
+        client_node.destroy_node()
+        rclpy.shutdown()
+
+
 @pytest.fixture(scope="module")
 def ros(plan, start_node):
     _, _, states = plan
@@ -97,24 +122,11 @@ def ros(plan, start_node):
     # so the watchdog gets 0.5 s here (0.2 s by default).
     proc = start_node("wipe_control.node", merge_output=True, **{"safety.watchdog_timeout": 0.5})
     fake = FakeRobot(states[0])
-    rclpy.init()
-    client_node = Node("control_test_client")
-    client = ActionClient(client_node, ExecuteTrajectory, "/control/execute")
     SETPOINTS.clear()
-    client_node.create_subscription(WrenchStamped, "/control/force_setpoint", SETPOINTS.append, 100)
-    executor = SingleThreadedExecutor()
-    executor.add_node(client_node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
     try:
-        assert client.wait_for_server(timeout_sec=30.0), "wipe_control.node did not offer /control/execute"
-        yield fake, client
+        with execute_client("control_test_client", SETPOINTS.append) as client:
+            yield fake, client
     finally:
-        executor.shutdown(timeout_sec=2.0)
-        spinner.join(timeout=2.0)
-        client.destroy()
-        client_node.destroy_node()
-        rclpy.shutdown()
         fake.close()
         proc.terminate()
         out, _ = proc.communicate(timeout=10)

@@ -5,18 +5,12 @@ the interpreter from exiting)."""
 from __future__ import annotations
 
 import subprocess
-import threading
 import time
 
-import rclpy
-from rclpy.action import ActionClient
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from test_node import FakeRobot, make_goal, send
+from test_node import FakeRobot, execute_client, make_goal, send
 from wipe_plans import ik_wipe_plan
 
 from wipe_control.tracking import WholeBodyKinematics
-from wipe_msgs.action import ExecuteTrajectory
 from wipe_sim import robot
 
 
@@ -24,35 +18,23 @@ def test_sigterm_mid_goal_stops_the_robot_and_exits(start_node):
     times, states = ik_wipe_plan(WholeBodyKinematics(robot.urdf_path()))
     proc = start_node("wipe_control.node", merge_output=True, **{"safety.watchdog_timeout": 0.5})
     fake = FakeRobot(states[0])
-    rclpy.init()
-    node = Node("control_shutdown_test_client")
-    client = ActionClient(node, ExecuteTrajectory, "/control/execute")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
     try:
-        assert client.wait_for_server(timeout_sec=30.0), "wipe_control.node did not offer /control/execute"
-        fake.reset(states[0])
-        handle = send(client, make_goal(times, states))
-        assert handle.accepted
-        time.sleep(1.0)  # executing (the plan lasts several seconds)
-        proc.terminate()
-        start = time.monotonic()
-        try:
-            out, _ = proc.communicate(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, _ = proc.communicate()
-            raise AssertionError(f"wipe_control.node did not exit after SIGTERM mid-goal: {out[-2000:]}") from None
-        assert time.monotonic() - start < 10.0
-        assert proc.returncode == 0, out[-4000:]
-        assert "shut down; robot stopped" in out, out[-4000:]
-        assert "Traceback" not in out, out[-4000:]
+        with execute_client("control_shutdown_test_client") as client:
+            fake.reset(states[0])
+            handle = send(client, make_goal(times, states))
+            assert handle.accepted
+            time.sleep(1.0)  # executing (the plan lasts several seconds)
+            proc.terminate()
+            start = time.monotonic()
+            try:
+                out, _ = proc.communicate(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                out, _ = proc.communicate()
+                raise AssertionError(f"wipe_control.node did not exit after SIGTERM mid-goal: {out[-2000:]}") from None
+            assert time.monotonic() - start < 10.0
+            assert proc.returncode == 0, out[-4000:]
+            assert "shut down; robot stopped" in out, out[-4000:]
+            assert "Traceback" not in out, out[-4000:]
     finally:
-        executor.shutdown(timeout_sec=2.0)
-        spinner.join(timeout=2.0)
-        client.destroy()
-        node.destroy_node()
-        rclpy.shutdown()
         fake.close()
