@@ -92,8 +92,7 @@ class Executive(Node):
         for msg_type, topic in ((Image, "/perception/dirt_mask"), (ObstacleArray, "/perception/obstacles")):
             on_input = self.health.wrap(topic, lambda msg, topic=topic: self._on_input(topic, msg))
             self.create_subscription(msg_type, topic, on_input, 1, callback_group=self._cb)
-        heard = lambda count: self.health.heard("/joint_states", count)  # noqa: E731
-        self._joint_states = LatestReader(self, JointState, "/joint_states", heard)  # 120 Hz: read when asked
+        self._joint_states = LatestReader(self, JointState, "/joint_states")  # 120 Hz: read when asked
         self._reach: np.ndarray | None = None  # the pixels the pad can wipe (/planner/reach_mask, latched)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(Image, "/planner/reach_mask", self._on_reach, latched, callback_group=self._cb)
@@ -151,6 +150,7 @@ class Executive(Node):
         if topic == "/joint_states":
             msg, new = self._joint_states.take()
             if new:
+                self.health.heard(topic, new)
                 self._on_input(topic, msg)
         stamp = self._stamps.get(topic)
         return None if stamp is None else self.get_clock().now().nanoseconds * 1e-9 - stamp

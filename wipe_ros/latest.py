@@ -17,16 +17,13 @@ from rclpy.node import Node
 class LatestReader:
     """The newest message on ``topic`` of ``node``'s context, read with :meth:`take`."""
 
-    def __init__(self, node: Node, msg_type, topic: str, heard=None):
-        """``heard(count)``: called by :meth:`take` with how many arrived, when any did (for
-        ``Health.heard``)."""
+    def __init__(self, node: Node, msg_type, topic: str):
         name = f"_{node.get_name()}_latest_{topic.strip('/').replace('/', '_')}"  # hidden: a leading underscore
         self._node = Node(name, context=node.context, start_parameter_services=False, enable_rosout=False)
         self._type = msg_type
         self._subscription = self._node.create_subscription(msg_type, topic, lambda _: None, 1)
         self._lock = threading.Lock()
         self._msg, self._sequence = None, None
-        self._heard = heard
 
     def take(self):
         """(the newest message, or the last one taken when none is newer, None before the first;
@@ -39,10 +36,7 @@ class LatestReader:
             sequence = info.get("publication_sequence_number")
             new = sequence - self._sequence if sequence and self._sequence and sequence > self._sequence else 1
             self._sequence = sequence
-            msg = self._msg
-        if self._heard is not None:
-            self._heard(new)
-        return msg, new
+            return self._msg, new
 
     def destroy(self) -> None:
         self._node.destroy_node()

@@ -133,8 +133,7 @@ class TrajoptNode(Node):
         params.watch(self, CONFIGS, self._read_parameters, static=STATIC)
         self.planner.ocp()  # build the solver now, not in the first request
         self.previous = None  # ((state, wipe, boxes), result) of the last plan, when it succeeded
-        heard = lambda count: self.health.heard("/joint_states", count)  # noqa: E731
-        self._joint_states = LatestReader(self, JointState, "/joint_states", heard)  # 120 Hz: read when asked
+        self._joint_states = LatestReader(self, JointState, "/joint_states")  # 120 Hz: read when asked
         self.obstacles: tuple[float, list] | None = None  # the latest valid /perception/obstacles: stamp (s), boxes
         self.busy, self.busy_since = threading.Lock(), 0.0
         self.health = diagnostics.publish(self)
@@ -176,7 +175,10 @@ class TrajoptNode(Node):
 
     def joint_state(self) -> JointState | None:
         """The newest /joint_states (None before the first); counts the arrivals for /diagnostics."""
-        return self._joint_states.take()[0]
+        msg, new = self._joint_states.take()
+        if new:
+            self.health.heard("/joint_states", new)
+        return msg
 
     def now(self) -> float:
         """The node's clock (s; sim time on sim time): what input ages are measured against."""
