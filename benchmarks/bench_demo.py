@@ -9,7 +9,8 @@ refused at every length, fallback included: an ``optimize`` feedback with no ``e
 the /trajopt/plan requests planned of those made (shortened retries included);
 spills: the true dirty cells of /sim/dirt_truth's mask before and after and the share removed, and
 of those the pixels in and out of the pad's reach (true chairs and bin, :func:`true_reach`);
-crumbs: particles in the bin and on the table within 15 cm of its centre (paper §VI); wall time;
+crumbs: particles in the bin and on the table within 15 cm of its centre (paper §VI), and those that
+start where no reachable push gets behind them (``bin_push.pushable``, true chairs and bin); wall time;
 the largest pad normal force (PyBullet's contact forces, every physics step; on the table alone;
 the physics steps above 25 N; beside it the controller's F/T reading from its feedback); contacts
 of robot links other than the pad with the
@@ -158,6 +159,32 @@ def true_reach(task: str, seed: int) -> np.ndarray:
     return reach_map(lambda w: reachable(w, table_pose, table_size, boxes, geo), table_size, 0.15)
 
 
+def unpushable_crumbs(seed: int) -> int:
+    """Crumbs that start where no reachable push gets behind them (``bin_push.pushable`` against the
+    true chairs and bin grown by the planner's margin): the bin's share can reach 1 - these/start at most."""
+    from benchmarks.bench_reach import scene_boxes
+    from wipe_planner.bin_push import BinParams, cost_to_go, pushable
+    from wipe_sim.world import Scene, World
+    from wipe_trajopt.planner import default_planner
+    from wipe_trajopt.reference import reachable
+
+    table_pose, table_size, boxes = scene_boxes(seed, "crumbs")
+    geo = default_planner().geo
+    params = BinParams(lead=0.025)
+
+    def reaches(wipe) -> bool:
+        return reachable(wipe, table_pose, table_size, boxes, geo)
+
+    ok = pushable(cost_to_go(table_size, params, reaches), table_size, params, reaches)
+    world = World(Scene(task="crumbs", seed=seed))
+    xy = world.dirt_table_frame()[0][:, :2]
+    world.close()
+    rows, cols = ok.shape
+    r = np.clip((xy[:, 1] / params.cell).astype(int), 0, rows - 1)
+    c = np.clip((xy[:, 0] / params.cell).astype(int), 0, cols - 1)
+    return int(np.count_nonzero(~ok[r, c]))
+
+
 def in_reach(mask, reach: np.ndarray) -> tuple[int, int]:
     """(dirty pixels in reach, out of reach) of a true mask (None: (0, 0))."""
     if mask is None:
@@ -176,6 +203,7 @@ def trajopt_tally(log: Path) -> tuple[int, int]:
 
 def run_seed(node, executor, recorder, results, truth, points, args, seed: int, overrides) -> dict:
     reach = true_reach(args.task, seed)
+    unpushable = unpushable_crumbs(seed) if args.task == "crumbs" else 0
     specs = node_specs(args.task, seed, args.rtf, False, overrides)
     missing = [s.name for s in specs if not available(s)]
     if missing:
@@ -250,6 +278,7 @@ def run_seed(node, executor, recorder, results, truth, points, args, seed: int, 
         "iou": iou_stats(metrics["history"]),
         "reach": {"before": reach0, "after": reach1, "out_of_reach_px": int(np.count_nonzero(~reach))},
         "trajopt": trajopt_tally(args.out / f"{args.task}_{seed}" / "wipe_trajopt.log"),
+        "unpushable": unpushable,
     }
 
 
@@ -269,6 +298,8 @@ def iou_text(iou) -> str:
 
 def seed_line(task: str, r: dict) -> str:
     dirt, contacts = dirt_text(task, r["before"], r["after"]), contacts_text(r["after"])
+    if task == "crumbs":
+        dirt += f" ({r['unpushable']} started where no reachable push gets behind them)"
     stops = "; ".join(f"{n}x {k}" for k, n in Counter(map(reason_kind, r["stopped"])).items()) or "none"
     return (
         f"seed {r['seed']}: {r['message']}\n"
@@ -303,7 +334,8 @@ def summary_line(task: str, rows: list[dict]) -> str:
         start = sum(r["after"]["dirt"]["start"] for r in rows)
         text += (
             f"; crumbs in the bin {sum(r['after']['dirt']['in_bin'] for r in rows)}/{start}, within 15 cm "
-            f"{sum(r['after']['dirt']['near_centre'] for r in rows)}"
+            f"{sum(r['after']['dirt']['near_centre'] for r in rows)}; {sum(r['unpushable'] for r in rows)} started "
+            f"where no reachable push gets behind them"
         )
     ious = [r["iou"] for r in rows if r["iou"][0] is not None]
     if ious:

@@ -68,6 +68,11 @@ class BinParams:
     """cost-to-go: a crumb is swept when it lies this far (m) inside the pad's band"""
     shifts: tuple[float, ...] = (0.05,)
     """next_push: each push of the cost-to-go also tried this far (m) to either side"""
+    escape_steps: tuple[float, ...] = (0.15, 0.30, 0.45)
+    """next_push: from a dirty cell with no push of the cost-to-go (beside an obstacle that blocks
+    every push toward the bin), pushes of these lengths (m) in every direction are candidates"""
+    escape_offsets: tuple[float, ...] = (0.0, 0.06, 0.11)
+    """... each from the cell's centre shifted this far (m) to either side: the pad's side sweeps it"""
 
 
 @dataclass
@@ -79,6 +84,9 @@ class CostToGo:
     cell: float
     pushes: dict = field(default_factory=dict)
     tests: int = 0
+    escapes: dict = field(default_factory=dict)
+    """``escapes[(r, c)]``: the reachable pushes of any direction out of a cell with no level
+    (:func:`escape_pushes`, filled as dirt is found there)"""
 
     def of(self, xy: np.ndarray, table_size, params: BinParams) -> np.ndarray:
         """Cost-to-go (pushes) of points (..., 2): 0 in the bin, ``lost`` off the table beside it."""
@@ -183,6 +191,39 @@ def cost_to_go(table_size, params: BinParams, reach: Feasible | None = None) -> 
             V[rc] = level
 
 
+def escape_pushes(rc, field: CostToGo, table_size, params: BinParams, reach: Feasible) -> list:
+    """The reachable pushes out of cell ``rc`` that the cost-to-go has none for: every direction,
+    ``escape_steps`` long, from ``run_up`` behind its centre shifted across by ``escape_offsets``
+    (tested once per cell and kept in ``field.escapes``). Where they leave the crumbs is for the
+    rollouts to judge."""
+    if rc not in field.escapes:
+        w, h = table_size
+        centre = (np.array(rc[::-1], float) + 0.5) * field.cell
+        found = []
+        for phi in np.arange(params.directions) * 2 * np.pi / params.directions:
+            d = np.array([np.cos(phi), np.sin(phi)])
+            for offset in sorted({o * s for o in params.escape_offsets for s in (1.0, -1.0)}):
+                start = centre - params.run_up * d + offset * np.array([-d[1], d[0]])
+                if not (0.0 <= start[0] <= w and 0.0 <= start[1] <= h):
+                    continue
+                for step in params.escape_steps:
+                    push = (float(start[0]), float(start[1]), float(phi), float(params.run_up + step - params.lead))
+                    field.tests += 1
+                    if reach(push):
+                        found.append(push)
+        field.escapes[rc] = found
+    return field.escapes[rc]
+
+
+def pushable(field: CostToGo, table_size, params: BinParams, reach: Feasible) -> np.ndarray:
+    """(rows, cols) bool over the cost-to-go's cells: a crumb there can be pushed at all (the cell
+    has a level or an escape push); the rest lie where no reachable push gets behind them."""
+    ok = np.isfinite(field.V)
+    for r, c in zip(*np.nonzero(~ok)):
+        ok[r, c] = bool(escape_pushes((int(r), int(c)), field, table_size, params, reach))
+    return ok
+
+
 def _extended(wipe, pile: np.ndarray, table_size, params: BinParams):
     """The push started ``run_up`` behind the rearmost crumb (within 0.3 m) in its band, to the
     same end: it carries along what lies just behind its cell. None when that is the push itself."""
@@ -216,7 +257,8 @@ def next_push(
     lowers their mean cost-to-go by ``min_gain``.
 
     Candidates: the cost-to-go's pushes from every cell holding dirt, each also started behind the
-    crumbs just behind it (when reachable) and allowed by ``avoid``, moved as wipe_trajopt moves a
+    crumbs just behind it (when reachable), and from a dirty cell it has none for its
+    :func:`escape_pushes`; those allowed by ``avoid``, moved as wipe_trajopt moves a
     wipe to keep the pad's width on the table; each is rolled out through eq. (1) (``sde``: the
     crumbs' parameters) and scored by the crumbs' mean cost-to-go after it."""
     reach = reach or (lambda wipe: True)
@@ -230,6 +272,8 @@ def next_push(
     cells = {(min(int(y / field.cell), rows - 1), min(int(x / field.cell), cols - 1)) for x, y in pile}
     candidates = []
     for rc in sorted(cells):
+        if rc not in field.pushes:  # no level here: any reachable push out of it may help
+            candidates += escape_pushes(rc, field, table_size, params, reach)
         for wipe in field.pushes.get(rc, []):
             longer = _extended(wipe, pile, table_size, params)
             candidates += ([longer] if longer is not None and reach(longer) else []) + [wipe]

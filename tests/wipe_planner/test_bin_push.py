@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wipe_planner.bin_push import BinParams, NoPush, cost_to_go, edge_frame, in_bin, next_push
+from wipe_planner.bin_push import BinParams, NoPush, cost_to_go, edge_frame, in_bin, next_push, pushable
 from wipe_planner.mission import pile_spread
 from wipe_trajopt.reference import onto_table
 
@@ -93,6 +93,35 @@ def test_a_pile_spread_along_the_pad_front_is_pushed_on():
     mask[50:52, 10:40] = 255  # a line 0.47 m long, as a push leaves the crumbs
     wipe, _ = next_push(mask, SIZE, reach=within(0.8))
     assert within(0.8)(wipe)
+
+
+def beside_a_chair(wipe) -> bool:
+    """Reach near the -x side, and from beside a chair only long pushes toward -x (0.4 m or more
+    from x <= 0.8 m): none of the cost-to-go's 0.15 and 0.30 m steps from the cells past x = 0.6 m."""
+    long_to_minus_x = wipe[3] >= 0.4 and np.cos(wipe[2]) < -0.9 and wipe[0] <= 0.8
+    return within(0.45)(wipe) or long_to_minus_x
+
+
+def test_dirt_where_the_cost_to_go_has_no_level_is_pushed_out_by_any_reachable_push():
+    field = cost_to_go(SIZE, BinParams(), beside_a_chair)
+    assert np.all(np.isinf(field.V[4:6, 6:8]))  # no push of the search from there is reachable
+    with pytest.raises(NoPush):
+        next_push(pile_at(0.7, 0.5), SIZE, BinParams(escape_steps=()), reach=beside_a_chair)
+    wipe, kind = next_push(pile_at(0.7, 0.5), SIZE, reach=beside_a_chair)
+    assert kind == "staging" and beside_a_chair(wipe)
+    assert np.cos(wipe[2]) < -0.9 and end_of(wipe)[0] < 0.45  # into the reachable part
+    assert field.escapes == {} and next_push(pile_at(0.7, 0.5), SIZE, reach=beside_a_chair, field=field)
+    assert set(field.escapes) == {(r, c) for r in (4, 5) for c in (6, 7)}  # tested once per dirty cell
+
+
+def test_pushable_cells_are_those_with_a_level_or_an_escape():
+    arm_only = cost_to_go(SIZE, BinParams(), within(0.45))
+    ok = pushable(arm_only, SIZE, BinParams(), within(0.45))
+    assert np.all(ok[np.isfinite(arm_only.V)]) and not ok[:, 6:].any()
+    assert ok[:, 4:6].all() and np.isinf(arm_only.V[:, 4:6]).all()  # pushes along y, the cell at the pad's side
+    chair = cost_to_go(SIZE, BinParams(), beside_a_chair)
+    ok = pushable(chair, SIZE, BinParams(), beside_a_chair)
+    assert ok[4:6, 6:8].all() and not ok[:, 9].any()  # long pushes leave x 0.6-0.8; none start past 0.8
 
 
 def test_avoided_pushes_are_passed_over():
