@@ -20,20 +20,24 @@ Rules of one goal:
   error, or on cancel.
 - A refused wipe is retried shortened (``shorten_on_failure``), at each fraction first its last
   part (same end and direction: the optimizer mostly misses a wipe's start, at the reach's edge),
-  then its first part (same start and direction); a policy
+  then its first part (same start and direction); a push to the bin first its first part (a
+  push moves the crumbs at its start: its last part starts past them); a policy
   wipe refused at every length gives way, in the same round, to up to ``replans`` further
   proposals of the planner (every refused wipe avoided), then to the fallback heuristic's wipe;
   a push to the bin, to up to ``replans`` further pushes (and, where the planner has none left,
   to the policy's wipe).
-- A wipe that changed nothing is not planned again on the same evidence. A wipe that ran to its
-  end is idle when at most ``unchanged_px`` pixels changed or the task's measure fell by less than
-  ``idle_gain`` of itself (crumbs being gathered: eq. (2)'s error; in the bin phase and for
-  spills: the dirty pixels, so a staging push is idle too, and the next push starts elsewhere):
+- A wipe that changed nothing is not planned again on the same evidence (the wipe as proposed,
+  which a shortened part stands for). A wipe that ran to its end is idle when at most
+  ``unchanged_px`` pixels changed or the task's measure fell by less than ``idle_gain`` of itself
+  (crumbs being gathered: eq. (2)'s error; in the bin phase and for spills: the dirty pixels, so
+  a staging push is idle too, and the next push starts elsewhere):
   a perceived mask flickers by more than a few pixels. Until the measure falls by ``idle_gain``
   below the mask the first idle wipe was planned on (by pixels: until the mask differs from it
   in more), the planner avoids the idle wipes, and a proposal with both ends within
   ``same_wipe_tolerance`` of one is replaced by the fallback's wipe (the round a failed, skipped
   wipe when that repeats one too).
+- Nor is a push to the bin that ran ``bin_repeats`` times in a row, whatever the mask shows: the
+  planner is asked to avoid it, and proposed anyway it is skipped.
 - Nor is a wipe the optimizer refused at every length, for the rest of the goal (a refusal
   depends on the wipe and the obstacles, not on the dirt): the planner is asked to avoid the
   refused and the idle wipes (``plan``'s third argument).
@@ -141,6 +145,10 @@ class Rules:
     forgotten once the measure falls this far below their evidence's (0: pixels only, both)"""
     same_wipe_tolerance: float = 0.03
     """two wipes are the same when their starts and their ends lie this close (m)"""
+    bin_repeats: int = 2
+    """in the bin phase the same push runs at most this many times in a row (0: no limit): the
+    perceived dirty pixels flicker by more than ``idle_gain``, so a push that moves no crumb can
+    look as if it did"""
     max_mask_age: float = 2.0
     """a wipe starts only on a /perception/dirt_mask at most this old (s, ROS time; 0: unchecked)"""
     max_obstacle_age: float = 3.0
@@ -261,6 +269,7 @@ class WipeLoop:
         self._errors: list[float] = []  # eq. (2) errors observed while gathering
         self._stalled = False  # the gathering stalled: in the bin phase for good
         self._bin_entry_px = 0  # dirty pixels when the bin phase began
+        self._streak: list[Wipe] = []  # the last wipes run to their end, while each was the same
 
     def run(self) -> Outcome:
         r, s, out = self.rules, self.stages, Outcome()
@@ -416,14 +425,23 @@ class WipeLoop:
     def _repeats_idle(self, wipe: Wipe) -> bool:
         return any(same_wipe(wipe, idle, self.rules.same_wipe_tolerance) for idle in self._idle)
 
+    def _worn_push(self, to_bin: bool) -> list[Wipe]:
+        """[the push that ran ``bin_repeats`` times in a row] in the bin phase, else []."""
+        n = self.rules.bin_repeats
+        return self._streak[-1:] if to_bin and n > 0 and len(self._streak) >= n else []
+
     def _proposals(
         self, mask: np.ndarray, task: str, name: str, next_name: str
     ) -> list[tuple[str, Callable[[], Wipe], bool]]:
         """The planner's wipe for ``task`` (asked for now) and its next ``replans`` (asked for when
         the one before was refused, avoiding it), as (name, thunk, the planner's)."""
         s = self.stages
-        wipe = Wipe(*s.plan(mask, task, self._idle + self._refused))
-        nxt = (next_name, lambda: Wipe(*s.plan(mask, task, self._idle + self._refused)), True)
+
+        def avoid() -> list[Wipe]:
+            return self._idle + self._refused + self._worn_push(task == "bin")
+
+        wipe = Wipe(*s.plan(mask, task, avoid()))
+        nxt = (next_name, lambda: Wipe(*s.plan(mask, task, avoid())), True)
         return [(name, lambda: wipe, True)] + [nxt] * self.rules.replans
 
     def _candidates(self, mask: np.ndarray) -> list[tuple[str, Callable[[], Wipe], bool]]:
@@ -448,6 +466,11 @@ class WipeLoop:
                     f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
                     f"{wipe.length:.2f} repeats a wipe that changed nothing on this mask"
                 )
+            elif any(same_wipe(wipe, worn, self.rules.same_wipe_tolerance) for worn in self._worn_push(to_bin)):
+                reasons.append(
+                    f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
+                    f"{wipe.length:.2f} ran {len(self._streak)} times in a row (bin_repeats)"
+                )
             elif any(same_wipe(wipe, no, self.rules.same_wipe_tolerance) for no in self._refused):
                 reasons.append(
                     f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
@@ -456,10 +479,11 @@ class WipeLoop:
             else:
                 s.progress("optimize", index, mask, wipe)
                 tried = []
+                parts = ((wipe.tail, "end"), (wipe.shortened, "start"))  # a push moves what lies at its start
                 attempts = [(1.0, wipe, "")] + [
-                    (f, part, kept)
+                    (f, part(f), kept)
                     for f in self.rules.shorten_on_failure
-                    for part, kept in ((wipe.tail(f), "end"), (wipe.shortened(f), "start"))
+                    for part, kept in parts[:: -1 if to_bin else 1]
                 ]
                 for fraction, attempt, kept in attempts:
                     try:
@@ -469,7 +493,7 @@ class WipeLoop:
                         continue
                     if fraction < 1.0:
                         s.warn(f"wipe shortened to {fraction:.0%} of its length, its {kept} kept: {'; '.join(tried)}")
-                    self._execute(index, mask, attempt, plan, to_bin)
+                    self._execute(index, mask, attempt, plan, to_bin, wipe)
                     return
                 refused = True
                 if planner:
@@ -479,11 +503,15 @@ class WipeLoop:
                 s.warn(f"{reasons[-1]}; trying the {candidates[k + 1][0]}")
         raise _Failed("; ".join(reasons), "refused" if refused else "skipped")
 
-    def _execute(self, index: int, mask: np.ndarray, wipe: Wipe, plan, to_bin: bool) -> None:
+    def _execute(self, index: int, mask: np.ndarray, wipe: Wipe, plan, to_bin: bool, proposal: Wipe) -> None:
+        """Run the plan of ``wipe`` (``proposal`` or a part of it); the idle and repeat rules
+        remember the proposal, which the planner proposes again on the same evidence."""
         self.stages.progress("execute", index, mask, wipe)
         self.stages.info(f"wipe {index}: ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length {wipe.length:.2f}")
         try:
             self.stages.execute(plan)
         except Stopped as why:
             raise _Failed(f"controller: {why}", "stopped") from None
-        self._last_finished = (wipe, mask, to_bin)
+        self._last_finished = (proposal, mask, to_bin)
+        same = self._streak and same_wipe(proposal, self._streak[-1], self.rules.same_wipe_tolerance)
+        self._streak = self._streak + [proposal] if same else [proposal]

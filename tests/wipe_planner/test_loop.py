@@ -660,6 +660,49 @@ def test_a_refused_push_gives_way_to_the_planners_next_push_avoiding_it():
     assert out.refused == 0 and out.wipes_used == 1
 
 
+@pytest.mark.parametrize("bin_repeats, runs", [(2, 2), (0, 3)])
+def test_a_push_runs_at_most_bin_repeats_times_in_a_row(bin_repeats, runs):
+    """The perceived pile loses 5 of 64 pixels each time (flicker: more than ``idle_gain``), so the
+    idle rule never holds; the same push still runs only ``bin_repeats`` times in a row."""
+    table = FakeTable(reach=1.0)
+    table.mask = np.zeros((64, 64), np.uint8)
+    table.mask[28:36, 28:36] = 255
+    other = Wipe(0.3, 0.4, np.pi / 2, 0.6)
+
+    def plan(mask, task, avoid=()):
+        table.avoided.append(list(avoid))
+        return other if any(same_wipe(PUSH, a, 0.01) for a in avoid) else PUSH
+
+    def execute(plan):
+        table.executed.append(plan)
+        rows, cols = np.nonzero(table.mask)
+        table.mask[rows[:5], cols[:5]] = 0
+
+    rules = Rules(task="crumbs", max_wipes=3, bin_repeats=bin_repeats)
+    WipeLoop(rules, table.stages(plan=plan, execute=execute)).run()
+    assert table.executed == [PUSH] * runs + [other] * (3 - runs)
+    assert [PUSH in a for a in table.avoided] == [False] * runs + [True] * (3 - runs)
+
+
+def test_a_refused_push_is_retried_by_its_first_part_first():
+    table = FakeTable(reach=0.5)
+    table.mask = gathered_pile()
+    table.plan = lambda mask, task, avoid=(): PUSH if task == "bin" else FakeTable.plan(table, mask, task, avoid)
+    WipeLoop(Rules(task="crumbs", max_wipes=1), table.stages()).run()
+    assert table.sent[:2] == [PUSH, PUSH.shortened(0.6)]  # the crumbs lie at its start
+    assert table.executed == [PUSH.shortened(0.6)]
+
+
+def test_an_idle_shortened_wipe_makes_its_proposal_idle():
+    table = FakeTable(blobs=1, reach=0.15)
+    table.erases = False
+    out = run(table, max_wipes=2)
+    policy = table.proposed[0]
+    assert table.proposed[1] == policy  # proposed again on the same evidence ...
+    assert table.executed == [policy.tail(0.6), FALLBACK]  # ... and its part not run again
+    assert out.wipes_used == 2
+
+
 def test_when_no_push_is_left_after_a_refusal_the_policy_gathers_on():
     table, tasks = FakeTable(reach=1.0), []
     table.mask = gathered_pile()
