@@ -8,7 +8,7 @@ controller's safety checks; with their reasons) and refused (a round whose wipes
 refused at every length, fallback included: an ``optimize`` feedback with no ``execute`` after it);
 the /trajopt/plan requests planned of those made (shortened retries included);
 spills: the true dirty cells of /sim/dirt_truth's mask before and after and the share removed, and
-of those the pixels in and out of the pad's reach (true chairs and bin, :func:`true_reach`);
+of those the pixels in and out of the pad's reach (true chairs and bin, :func:`true_reaches`);
 crumbs: particles in the bin and on the table within 15 cm of its centre (paper §VI), and those that
 start where no reachable push gets behind them (``bin_push.pushable``, true chairs and bin); wall time;
 the largest pad normal force (PyBullet's contact forces, every physics step; on the table alone;
@@ -146,35 +146,32 @@ def reason_kind(message: str) -> str:
     return re.sub(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?", "#", message)
 
 
-def true_reach(task: str, seed: int) -> np.ndarray:
-    """(64, 64) bool: the pixels the pad can wipe from a free base pose, given the world's true
-    chairs and bin grown by the planner's ``obstacle_margin`` (the test of /planner/reach_mask)."""
+def true_reaches(task: str, seed: int):
+    """(table size, wipe -> whether a free base pose reaches it), given the world's true chairs and
+    bin grown by the planner's ``obstacle_margin`` (the test of /planner/reach_mask)."""
     from benchmarks.bench_reach import scene_boxes
-    from wipe_planner.reach_map import reach_map
     from wipe_trajopt.planner import default_planner
     from wipe_trajopt.reference import reachable
 
     table_pose, table_size, boxes = scene_boxes(seed, task)
     geo = default_planner().geo
-    return reach_map(lambda w: reachable(w, table_pose, table_size, boxes, geo), table_size, 0.15)
+    return table_size, lambda wipe: reachable(wipe, table_pose, table_size, boxes, geo)
 
 
-def unpushable_crumbs(seed: int) -> int:
-    """Crumbs that start where no reachable push gets behind them (``bin_push.pushable`` against the
-    true chairs and bin grown by the planner's margin): the bin's share can reach 1 - these/start at most."""
-    from benchmarks.bench_reach import scene_boxes
+def true_reach(table_size, reaches) -> np.ndarray:
+    """(64, 64) bool: the pixels the pad can wipe from a free base pose (:func:`true_reaches`)."""
+    from wipe_planner.reach_map import reach_map
+
+    return reach_map(reaches, table_size, 0.15)
+
+
+def unpushable_crumbs(seed: int, table_size, reaches) -> int:
+    """Crumbs that start where no reachable push gets behind them (``bin_push.pushable`` with
+    :func:`true_reaches`): the bin's share can reach 1 - these/start at most."""
     from wipe_planner.bin_push import BinParams, cost_to_go, pushable
     from wipe_sim.world import Scene, World
-    from wipe_trajopt.planner import default_planner
-    from wipe_trajopt.reference import reachable
 
-    table_pose, table_size, boxes = scene_boxes(seed, "crumbs")
-    geo = default_planner().geo
     params = BinParams(lead=0.025)
-
-    def reaches(wipe) -> bool:
-        return reachable(wipe, table_pose, table_size, boxes, geo)
-
     ok = pushable(cost_to_go(table_size, params, reaches), table_size, params, reaches)
     world = World(Scene(task="crumbs", seed=seed))
     xy = world.dirt_table_frame()[0][:, :2]
@@ -202,8 +199,9 @@ def trajopt_tally(log: Path) -> tuple[int, int]:
 
 
 def run_seed(node, executor, recorder, results, truth, points, args, seed: int, overrides) -> dict:
-    reach = true_reach(args.task, seed)
-    unpushable = unpushable_crumbs(seed) if args.task == "crumbs" else 0
+    table_size, reaches = true_reaches(args.task, seed)
+    reach = true_reach(table_size, reaches)
+    unpushable = unpushable_crumbs(seed, table_size, reaches) if args.task == "crumbs" else 0
     specs = node_specs(args.task, seed, args.rtf, False, overrides)
     missing = [s.name for s in specs if not available(s)]
     if missing:

@@ -201,13 +201,12 @@ def escape_pushes(rc, field: CostToGo, table_size, params: BinParams, reach: Fea
         centre = (np.array(rc[::-1], float) + 0.5) * field.cell
         found = []
         for phi in np.arange(params.directions) * 2 * np.pi / params.directions:
-            d = np.array([np.cos(phi), np.sin(phi)])
+            across = np.array([-np.sin(phi), np.cos(phi)])
             for offset in sorted({o * s for o in params.escape_offsets for s in (1.0, -1.0)}):
-                start = centre - params.run_up * d + offset * np.array([-d[1], d[0]])
-                if not (0.0 <= start[0] <= w and 0.0 <= start[1] <= h):
-                    continue
                 for step in params.escape_steps:
-                    push = (float(start[0]), float(start[1]), float(phi), float(params.run_up + step - params.lead))
+                    push = _push(centre + offset * across, phi, step, params)
+                    if not (0.0 <= push[0] <= w and 0.0 <= push[1] <= h):
+                        break  # the start is off the table at every step
                     field.tests += 1
                     if reach(push):
                         found.append(push)

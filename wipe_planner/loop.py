@@ -269,7 +269,7 @@ class WipeLoop:
         self._errors: list[float] = []  # eq. (2) errors observed while gathering
         self._stalled = False  # the gathering stalled: in the bin phase for good
         self._bin_entry_px = 0  # dirty pixels when the bin phase began
-        self._streak: list[Wipe] = []  # the last wipes run to their end, while each was the same
+        self._streak: tuple[Wipe | None, int] = (None, 0)  # the last wipe run to its end, times in a row
 
     def run(self) -> Outcome:
         r, s, out = self.rules, self.stages, Outcome()
@@ -427,8 +427,8 @@ class WipeLoop:
 
     def _worn_push(self, to_bin: bool) -> list[Wipe]:
         """[the push that ran ``bin_repeats`` times in a row] in the bin phase, else []."""
-        n = self.rules.bin_repeats
-        return self._streak[-1:] if to_bin and n > 0 and len(self._streak) >= n else []
+        wipe, runs = self._streak
+        return [wipe] if to_bin and 0 < self.rules.bin_repeats <= runs else []
 
     def _proposals(
         self, mask: np.ndarray, task: str, name: str, next_name: str
@@ -461,21 +461,13 @@ class WipeLoop:
         for k, (name, make, planner) in enumerate(candidates):
             wipe = make()
             last = k == len(candidates) - 1
+            what = f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length {wipe.length:.2f}"
             if self._repeats_idle(wipe):
-                reasons.append(
-                    f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
-                    f"{wipe.length:.2f} repeats a wipe that changed nothing on this mask"
-                )
+                reasons.append(f"{what} repeats a wipe that changed nothing on this mask")
             elif any(same_wipe(wipe, worn, self.rules.same_wipe_tolerance) for worn in self._worn_push(to_bin)):
-                reasons.append(
-                    f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
-                    f"{wipe.length:.2f} ran {len(self._streak)} times in a row (bin_repeats)"
-                )
+                reasons.append(f"{what} ran {self._streak[1]} times in a row (bin_repeats)")
             elif any(same_wipe(wipe, no, self.rules.same_wipe_tolerance) for no in self._refused):
-                reasons.append(
-                    f"the {name} ({wipe.x:.2f}, {wipe.y:.2f}) theta {wipe.theta:.2f} length "
-                    f"{wipe.length:.2f} repeats a refused wipe"
-                )
+                reasons.append(f"{what} repeats a refused wipe")
             else:
                 s.progress("optimize", index, mask, wipe)
                 tried = []
@@ -513,5 +505,6 @@ class WipeLoop:
         except Stopped as why:
             raise _Failed(f"controller: {why}", "stopped") from None
         self._last_finished = (proposal, mask, to_bin)
-        same = self._streak and same_wipe(proposal, self._streak[-1], self.rules.same_wipe_tolerance)
-        self._streak = self._streak + [proposal] if same else [proposal]
+        last, runs = self._streak
+        same = last is not None and same_wipe(proposal, last, self.rules.same_wipe_tolerance)
+        self._streak = (proposal, runs + 1 if same else 1)
