@@ -48,14 +48,14 @@ class HandOffExecutor(MultiThreadedExecutor):
         self._executor = _HandOff(self._executor)
 
 
-def single_threaded():
+def single_threaded(context=None):
     """rclpy's EventsExecutor (experimental, C++, in Jazzy's wheels): one thread, callbacks run as
     their events arrive. The stock SingleThreadedExecutor rebuilds its wait set in Python for every
     message: a node taking 120 Hz /clock and ~95 Hz JointState spent 10.7 % of a core there, 3.0 %
     on this one."""
     from rclpy.experimental import EventsExecutor
 
-    return EventsExecutor()
+    return EventsExecutor(context=context)
 
 
 def worker_node(node, purpose: str):
@@ -80,9 +80,9 @@ class EventsWithWorkers:
     On the HandOffExecutor alone, /clock at 120 Hz and /joint_states cost the idle trajopt 17 % of a
     core (benchmarks/bench_idle.py)."""
 
-    def __init__(self, num_threads: int):
-        self._events = single_threaded()
-        self._workers = HandOffExecutor(num_threads=num_threads)
+    def __init__(self, num_threads: int, context=None):
+        self._events = single_threaded(context)
+        self._workers = HandOffExecutor(num_threads=num_threads, context=context)
         self._thread = threading.Thread(target=self._spin_workers, name="workers", daemon=True)
 
     def add_node(self, node) -> None:
@@ -104,7 +104,11 @@ class EventsWithWorkers:
             pass
 
     def shutdown(self, timeout_sec: float | None = 1.0) -> bool:
-        """Stop the workers' pool (waits at most ``timeout_sec`` for running callbacks) and the events."""
+        """Stop the workers' pool (waits at most ``timeout_sec`` for running callbacks), join its
+        spinning thread, stop the events. A daemon thread still inside rclpy's wait at interpreter
+        exit aborts the process (std::terminate when it retakes the GIL), so it is joined here."""
         done = self._workers.shutdown(timeout_sec=timeout_sec)
+        if self._thread.is_alive():
+            self._thread.join(timeout=timeout_sec)
         self._events.shutdown()
-        return done
+        return done and not self._thread.is_alive()

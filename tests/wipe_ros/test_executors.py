@@ -1,4 +1,5 @@
-"""HandOffExecutor: still a multi-threaded executor (a blocked callback does not stop the others)."""
+"""HandOffExecutor: still a multi-threaded executor (a blocked callback does not stop the others).
+EventsWithWorkers: its workers' thread is gone once it is shut down."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.callback_groups import ReentrantCallbackGroup  # noqa: E402
 from std_msgs.msg import Int32  # noqa: E402
 
-from wipe_ros.executors import HandOffExecutor  # noqa: E402
+from wipe_ros.executors import EventsWithWorkers, HandOffExecutor, worker_node  # noqa: E402
 
 
 def test_callbacks_run_while_another_one_blocks_and_none_is_lost():
@@ -41,3 +42,25 @@ def test_callbacks_run_while_another_one_blocks_and_none_is_lost():
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def test_events_with_workers_shutdown_joins_the_workers_thread():
+    # A daemon thread still in rclpy's wait when the interpreter exits aborts the process (exit -6).
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("with_workers", context=context)
+    node.worker_nodes = (worker_node(node, "work"),)
+    served = threading.Event()
+    node.worker_nodes[0].create_timer(0.01, served.set)
+    executor = EventsWithWorkers(num_threads=2, context=context)
+    executor.add_node(node)
+    try:
+        for _ in range(20):
+            executor.spin_once(timeout_sec=0.05)
+        assert served.wait(2.0)  # the workers' thread spins the worker node
+    finally:
+        assert executor.shutdown(timeout_sec=2.0)
+        node.worker_nodes[0].destroy_node()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    assert not [t for t in threading.enumerate() if t.name == "workers"]
