@@ -31,7 +31,7 @@ from wipe_planner.bin_push import BinParams, NoPush, cost_to_go, next_push
 from wipe_planner.policy import SHIELD_MARGIN, cut_at_edge, load_policy, wipe_test
 from wipe_sim.baselines import GreedyBaseline
 from wipe_sim.env import inflate
-from wipe_sim.robot import urdf_path
+from wipe_sim.robot import HOME_ARM_Q, urdf_path
 from wipe_sim.sde import SDEParams
 from wipe_sim.world import Scene, T_world_table, World
 from wipe_trajopt.planner import DRIVE_FIRST, obstacle_boxes
@@ -143,12 +143,17 @@ def planner(
     bin_overrides: dict | None = None,
     log: list | None = None,
     track: BaseTrack | None = None,
+    trajopt: TrajoptPlanner | None = None,
+    base=None,
+    refusals: list | None = None,
 ):
     """The planner node's ``plan`` and the optimizer's reachability as loop stages, for ``task`` in
     ``world``: the deployed policy with the selection (and for crumbs the bin pushes), restricted to
     wipes a base pose reaches against the scene's true chairs and bin grown by the planner's margin
     (``optimize`` refuses the others). ``log`` collects the kind of every planned wipe; with
-    ``track``, the policy's choice uses its drive times (the planner's ``rate_selection``)."""
+    ``track``, the policy's choice uses its drive times (the planner's ``rate_selection``); with
+    ``trajopt``, ``optimize`` also plans each wipe with it from the base pose ``base()`` (where the
+    last wipe left it), the arm at home, and refuses it as the node would (messages in ``refusals``)."""
     table_pose, table_size = world.scene.table_pose, world.scene.table_size
     boxes = true_boxes(world)
 
@@ -176,9 +181,20 @@ def planner(
         log.append(kind)
         return loop.Wipe(*map(float, wipe))
 
+    perceived = [
+        (c, s + 2 * MARGIN * np.array([1, 1, 0]), yaw) for name, c, s, yaw in world.obstacle_boxes() if name != "table"
+    ]
+
     def optimize(wipe):
         if not reaches(tuple(wipe)):
             raise loop.Refused("no base pose reaches the wipe")
+        if trajopt is not None:
+            state = np.r_[base(), HOME_ARM_Q]
+            result = trajopt.plan(state, tuple(map(float, wipe)), perceived, table_pose, table_size)
+            if not result.success:
+                refusals.append(result.message)
+                raise loop.Refused(result.message)
+            refusals.append("")
         return wipe
 
     return plan, optimize
@@ -193,7 +209,18 @@ def run_seed(seed: int, args, trajopt: TrajoptPlanner) -> dict:
     log = []
     overrides = {k: getattr(args, k) for k in ("half_span", "over_edge_cos", "plow") if getattr(args, k) is not None}
     track = BaseTrack(true_boxes(world), scene.table_pose, table_size, trajopt, args.wipe_overhead)
-    plan, optimize = planner(world, args.task, trajopt.geo, overrides, log, track if args.rate_selection else None)
+    refusals = []
+    plan, optimize = planner(
+        world,
+        args.task,
+        trajopt.geo,
+        overrides,
+        log,
+        track if args.rate_selection else None,
+        trajopt if args.trajopt else None,
+        lambda: track.base,
+        refusals,
+    )
     dirty0 = int(np.count_nonzero(world.dirt_mask()))
 
     def execute(wipe) -> None:
@@ -253,7 +280,23 @@ def run_seed(seed: int, args, trajopt: TrajoptPlanner) -> dict:
         "drives": sum(t > DRIVE_FIRST for t in track.drives),
         **truth,
         "wall": time.monotonic() - t0,
+        "refusals": refusals,
     }
+
+
+def trajopt_line(rows) -> str:
+    """Wipes trajopt planned of those the loop asked for (every one passed the reachability
+    test), and its refusals by kind (numbers replaced by #)."""
+    import re
+    from collections import Counter
+
+    asked = [m for r in rows for m in r["refusals"]]
+    kinds = Counter(re.sub(r"[-+]?\d[\d.e+-]*", "#", m.split(" (")[0]) for m in asked if m)
+    why = "; ".join(f"{n}x {k}" for k, n in kinds.most_common())
+    planned = sum(not m for m in asked)
+    return f"planned {planned}/{len(asked)} ({100 * planned / max(len(asked), 1):.0f} %) of the wipes asked" + (
+        f"; refused: {why}" if why else ""
+    )
 
 
 def main() -> None:
@@ -271,6 +314,9 @@ def main() -> None:
     ap.add_argument("--plow", type=float, help="the bin's plow (m; default: the planner's)")
     ap.add_argument("--task", choices=("crumbs", "spills"), default="crumbs")
     ap.add_argument("--rate-selection", action="store_true", help="the planner's rate_selection (gain per second)")
+    ap.add_argument(
+        "--trajopt", action="store_true", help="plan every wipe with wipe_trajopt too; its refusals are the loop's"
+    )
     ap.add_argument(
         "--wipe-overhead",
         type=float,
@@ -297,9 +343,13 @@ def main() -> None:
             f"{r['message']}",
             flush=True,
         )
+        if args.trajopt:
+            print(f"  trajopt: {trajopt_line([r])}", flush=True)
     robot = f"robot time median {np.median([r['robot_s'] for r in rows]):.0f} s (modelled), " + (
         f"{sum(r['drives'] for r in rows)} wipes with a drive"
     )
+    if args.trajopt:
+        print(f"trajopt, all seeds: {trajopt_line(rows)}")
     if args.task == "crumbs":
         share = [r["in_bin"] / r["start"] for r in rows]
         print(
