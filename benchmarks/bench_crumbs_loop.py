@@ -152,8 +152,8 @@ def planner(
     wipes a base pose reaches against the scene's true chairs and bin grown by the planner's margin
     (``optimize`` refuses the others). ``log`` collects the kind of every planned wipe; with
     ``track``, the policy's choice uses its drive times (the planner's ``rate_selection``); with
-    ``trajopt``, ``optimize`` also plans each wipe with it from the base pose ``base()`` (where the
-    last wipe left it), the arm at home, and refuses it as the node would (messages in ``refusals``)."""
+    ``trajopt``, ``optimize`` also plans each wipe with it from where its last plan left the robot
+    (first: the base at ``base()``, the arm at home), and refuses it as the node would (messages in ``refusals``)."""
     table_pose, table_size = world.scene.table_pose, world.scene.table_size
     boxes = true_boxes(world)
 
@@ -181,6 +181,7 @@ def planner(
         log.append(kind)
         return loop.Wipe(*map(float, wipe))
 
+    robot = {}  # the robot's state after the last plan (trajopt only)
     perceived = [
         (c, s + 2 * MARGIN * np.array([1, 1, 0]), yaw) for name, c, s, yaw in world.obstacle_boxes() if name != "table"
     ]
@@ -189,12 +190,13 @@ def planner(
         if not reaches(tuple(wipe)):
             raise loop.Refused("no base pose reaches the wipe")
         if trajopt is not None:
-            state = np.r_[base(), HOME_ARM_Q]
+            state = robot.get("state", np.r_[base(), HOME_ARM_Q])
             result = trajopt.plan(state, tuple(map(float, wipe)), perceived, table_pose, table_size)
             if not result.success:
                 refusals.append(result.message)
                 raise loop.Refused(result.message)
             refusals.append("")
+            robot["state"] = result.states[-1]  # where the plan leaves the robot: the next one starts there
         return wipe
 
     return plan, optimize
