@@ -253,16 +253,21 @@ class Planner:
             s, t = np.linalg.lstsq(A, [wa @ (pb - pa), wb @ (pb - pa)], rcond=None)[0]
             return 0.5 * (pa + s * wa + pb + t * wb)
 
-        shoulder, wrist = meet(3, 4), meet(8, 9)
+        shoulder, elbow, wrist = meet(3, 4), meet(5, 6), meet(8, 9)
         base = self.on_base
         C = self._home_centres()
         M, _ = self.chain.frame_home(TOOL_FRAME)
+        reach = float(np.linalg.norm(wrist - shoulder))
+        s = (C - shoulder) @ (wrist - shoulder) / reach  # along the stretched (home) arm
+        between = ~base & (s > 0) & (s < reach)
         return BaseGeometry(
             C[base, :2],
             self.cover.r[base],
             shoulder,
             float(np.linalg.norm(M[:3, 3] - wrist)),
-            float(np.linalg.norm(wrist - shoulder)),
+            reach,
+            float(np.linalg.norm(elbow - shoulder)),
+            np.c_[s[between], self.cover.r[between]],
         )
 
     def _build_ik(self) -> ca.Function:

@@ -17,7 +17,7 @@ OCP's pose cost (7) itself pulls the base along the route; the route is also the
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import networkx as nx
 import numpy as np
@@ -44,6 +44,9 @@ class ReferenceParams:
     """Gap kept between the base's spheres and an obstacle when placing and routing it (m)."""
     reach_fraction: float = 0.95
     """Largest shoulder-wrist distance used, as a fraction of the stretched arm."""
+    table_clearance: float = 0.012
+    """Least gap between the table and the arm's spheres at either wipe end, the arm as two links
+    in the vertical plane through shoulder and wrist, elbow up (m; docs/decisions.md)."""
     reach_weight: float = 10.0
     """Seconds of driving worth a reach of the whole stretched arm, when choosing the base pose."""
     shift: float = 0.15
@@ -311,6 +314,10 @@ class BaseGeometry:
     shoulder: np.ndarray  # (3,) arm shoulder (joint 1/2 axes) in base_link
     wrist_offset: float  # wrist centre to wiper frame (m)
     reach: float  # shoulder to wrist, arm stretched (m)
+    elbow: float = 0.0  # shoulder to elbow (m): the upper arm of the two-link arm
+    arm_spheres: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    """(n, 2) the spheres between shoulder and wrist: distance from the shoulder along the
+    stretched arm (m) and radius (m)."""
 
     @property
     def front(self) -> float:
@@ -356,7 +363,7 @@ class _Candidates:
     n: np.ndarray  # (m, 2) outward normal of the side
     ext: np.ndarray  # (m,) base extent towards the side (m)
     ratio: np.ndarray  # (m,) shoulder-wrist distance / stretched arm, the larger of both ends
-    failed: list  # (m,) the first test failed ("reach", "collision", "arm clearance") or ""
+    failed: list  # (m,) the first test failed ("reach", "table clearance", "collision", "arm clearance") or ""
 
 
 def _candidates(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, params: ReferenceParams):
@@ -406,7 +413,13 @@ def _candidates(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, p
         / geo.reach
     )
     failed = np.where(ratio > params.reach_fraction, "reach", "").astype(object)
-    k = np.flatnonzero(failed == "")  # within reach: the collision test
+    k = np.flatnonzero(failed == "")  # within reach: the arm over the table's edge
+    shoulder = np.c_[sh_all[k] + b[k, :2], np.full(len(k), geo.shoulder[2])]
+    shoulder_end = np.c_[sh_all[k] + b_end[k, :2], np.full(len(k), geo.shoulder[2])]
+    table = Boxes(boxes.c[:1], boxes.size[:1], boxes.yaw[:1])  # box 0: the table
+    gap = np.minimum(arm_gaps(shoulder, start + up, table, geo), arm_gaps(shoulder_end, end + up, table, geo))
+    failed[k[gap[:, 0] < params.table_clearance]] = "table clearance"
+    k = np.flatnonzero(failed == "")  # the collision test
     c, s = np.cos(b[k, 2]), np.sin(b[k, 2])
     Rc = np.stack(
         [
@@ -433,6 +446,33 @@ def _candidates(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, p
     ext_all = np.broadcast_to(ext[None, :, None], (S, M, K)).reshape(-1)
     far = np.broadcast_to(np.abs(shift) > 1.5 * params.shift, (S, M, K)).reshape(-1)
     return _Candidates(far, b, b_end, n_all, ext_all, ratio, list(failed))
+
+
+def arm_gaps(shoulder, wrist, boxes: Boxes, geo: BaseGeometry) -> np.ndarray:
+    """Least distance (m, n_boxes; m) between each box and the arm's spheres, the arm as two
+    links (``geo.elbow``, ``geo.reach - geo.elbow``) from ``shoulder`` to ``wrist`` ((m, 3) or
+    (3,)), the elbow up in their vertical plane; -inf where the wrist is out of reach."""
+    l1, l2 = geo.elbow, geo.reach - geo.elbow
+    shoulder = np.atleast_2d(shoulder)
+    wrist = np.broadcast_to(wrist, shoulder.shape)
+    d_xy = wrist[:, :2] - shoulder[:, :2]
+    d = np.maximum(np.linalg.norm(d_xy, axis=1), 1e-9)
+    u = d_xy / d[:, None]
+    h = wrist[:, 2] - shoulder[:, 2]
+    D = np.hypot(d, h)
+    cos_beta = (l1**2 + D**2 - l2**2) / (2 * l1 * D)
+    a1 = np.arctan2(h, d) + np.arccos(np.clip(cos_beta, -1.0, 1.0))  # the upper arm's elevation
+    upper = np.c_[np.cos(a1)[:, None] * u, np.sin(a1)]
+    elbow = shoulder + l1 * upper
+    fore = (wrist - elbow) / l2
+    s, r = geo.arm_spheres[:, 0], geo.arm_spheres[:, 1]
+    P = np.where(
+        (s <= l1)[None, :, None],
+        shoulder[:, None] + s[None, :, None] * upper[:, None],
+        elbow[:, None] + (s - l1)[None, :, None] * fore[:, None],
+    )  # (m, n, 3)
+    gap = (boxes.signed_distance(P) - r[None, :, None]).min(axis=1, initial=np.inf)
+    return np.where((D > l1 + l2)[:, None], -np.inf, gap)
 
 
 def _arm_lines(b, b_end, shoulder_offset, start, end, n: int = 12) -> np.ndarray:
@@ -469,7 +509,7 @@ def drive_time(
     """Seconds of driving (turn-then-drive at the planned speeds, around the boxes) from ``base0``
     to the quickest of the ``nearest`` (straight-line) base poses that execute the wipe; inf where
     no pose reaches it or none has a route."""
-    rejected = {"reach": 0, "collision": 0, "arm clearance": 0}
+    rejected = {"reach": 0, "table clearance": 0, "collision": 0, "arm clearance": 0}
     poses = [
         (b, n, ext) for _, _, b, _, n, ext in _base_poses(wipe, table_pose, table_size, boxes, geo, params, rejected)
     ]
@@ -516,7 +556,7 @@ def base_plans(
     routed, and they are ranked by the shortest drive plus ``reach_weight`` x reach ratio.
     """
     inflate = geo.radius + params.clearance
-    rejected = {"reach": 0, "collision": 0, "arm clearance": 0, "route": 0}
+    rejected = {"reach": 0, "table clearance": 0, "collision": 0, "arm clearance": 0, "route": 0}
     v, omega = params.base_speed_fraction * v_max, params.base_speed_fraction * omega_max
     feasible = []
     for far, ratio, b, b_end, n, ext in _base_poses(wipe, table_pose, table_size, boxes, geo, params, rejected):

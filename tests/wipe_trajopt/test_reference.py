@@ -3,7 +3,16 @@
 import numpy as np
 import pytest
 
-from wipe_trajopt.reference import Boxes, _segment_hits_box, base_route, knot_counts, rotz, wipe_poses
+from wipe_trajopt.reference import (
+    BaseGeometry,
+    Boxes,
+    _segment_hits_box,
+    arm_gaps,
+    base_route,
+    knot_counts,
+    rotz,
+    wipe_poses,
+)
 
 TABLE = (0.6, -0.5, 0.75, 0.3)
 
@@ -24,6 +33,30 @@ def test_signed_distance_to_an_oriented_box():
     P = np.array([[1.0, 0.0, 0.5], [1.0, 1.5, 0.5], [2.0, 0.0, 0.5], [1.0, 0.0, 2.0], [2.5, 1.0 + 1.0, 1.5]])
     d = boxes.signed_distance(P)[:, 0]
     assert np.allclose(d, [-0.5, 0.5, 0.5, 1.0, np.sqrt(1.0 + 1.0 + 0.25)])
+
+
+def test_arm_gaps_of_the_two_link_arm_elbow_up():
+    """Upper arm 0.42 m, forearm 0.40 m; a sphere (r 0.05) at the elbow, one half-way along the
+    forearm; the table top 0.1 m below the shoulder, its near edge 0.1 m in front of it."""
+    geo = BaseGeometry(
+        np.zeros((1, 2)), np.zeros(1), np.zeros(3), 0.2, 0.82, 0.42, np.array([[0.42, 0.05], [0.62, 0.05]])
+    )
+    table = Boxes.of([((1.1, 0.0, -0.6), (2.0, 2.0, 1.0), 0.0), ((0.4, 0.0, 0.6), (0.2, 0.2, 0.2), 0.0)])
+    # the table's top at z = -0.1 from x = 0.1; a box 0.5 above the shoulder, over the elbow
+    shoulder = np.zeros((1, 3))
+    stretched, above = arm_gaps(shoulder, np.array([0.82, 0.0, 0.0]), table, geo)[0]
+    assert np.allclose([stretched, above], [0.1 - 0.05, 0.5 - 0.05])  # the arm level with the shoulder
+    l1, l2, D = 0.42, 0.40, 0.6  # bent: the elbow rises by l1 sin(beta) above the shoulder-wrist line
+    beta = np.arccos((l1**2 + D**2 - l2**2) / (2 * l1 * D))
+    elbow_z, mid_z = l1 * np.sin(beta), 0.5 * l1 * np.sin(beta)
+    bent, above_bent = arm_gaps(shoulder, np.array([D, 0.0, 0.0]), table, geo)[0]
+    assert np.allclose(bent, min(elbow_z, mid_z) + 0.1 - 0.05)
+    assert np.isclose(above_bent, 0.5 - elbow_z - 0.05)  # the raised elbow, nearer the box
+    assert np.all(np.isneginf(arm_gaps(shoulder, np.array([0.83, 0.0, 0.0]), table, geo)))  # out of reach
+    turned = arm_gaps(shoulder, np.array([0.0, D, 0.0]), table, geo)[0, 0]  # beside the table's edge, not over it
+    assert turned > bent
+    many = arm_gaps(np.zeros((2, 3)), np.array([[0.82, 0.0, 0.0], [D, 0.0, 0.0]]), table, geo)
+    assert np.allclose(many, [[stretched, above], [bent, above_bent]])
 
 
 def test_segment_box_clipping():
