@@ -409,9 +409,7 @@ def test_base_poses_whose_arm_must_reach_past_a_chair_are_not_candidates():
 
     def clearances(wipe, params):
         start, end, _ = wipe_poses(onto_table(wipe, TABLE_SIZE, planner.params.pad_half_width), TABLE_POSE)
-        found = _base_poses(
-            wipe, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, params, {"reach": 0, "collision": 0, "arm clearance": 0}
-        )
+        found = _base_poses(wipe, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, params, dict.fromkeys(FAILED_TESTS, 0))
         return [
             boxes.signed_distance(
                 _arm_lines(b[None], b_end[None], (rotz(b[2])[:2, :2] @ planner.geo.shoulder[:2])[None], start, end)
@@ -426,6 +424,48 @@ def test_base_poses_whose_arm_must_reach_past_a_chair_are_not_candidates():
     clear = (0.4, 0.6, np.pi / 2, 0.3)
     kept = clearances(clear, planner.params)
     assert kept and min(kept) >= planner.params.arm_clearance
+
+
+#: The tests a candidate base pose can fail (``reference._candidates``).
+FAILED_TESTS = ("reach", "table clearance", "collision", "arm clearance")
+
+#: Crumbs seed 82's chairs and bin grown by the planner's 5 cm margin: only the table's -x side is free.
+SEED_82_BOXES = [
+    ((1.292, -0.772, 0.455), (0.52, 0.52, 0.91), 1.523),
+    ((1.944, -0.11, 0.455), (0.52, 0.52, 0.91), 3.04),
+    ((0.835, 0.6, 0.275), (0.4, 0.4, 0.55), 0.0),
+]
+
+
+def test_a_wipe_the_arm_reaches_only_low_over_the_tables_edge_fails_the_reach_test():
+    """Seed 82's push 0.54 m in from the free side: the shoulder-wrist distance passes (<= 0.95 of
+    the stretched arm), but the two-link arm comes within 1 cm of the table's edge, and the
+    optimizer stops the pad 4 cm short; the table clearance rejects it. A push 10 cm nearer the
+    side keeps its base poses and is planned."""
+    from dataclasses import replace
+
+    from wipe_trajopt.planner import obstacle_boxes
+    from wipe_trajopt.reference import reachable
+
+    planner = default_planner()
+    boxes = obstacle_boxes(SEED_82_BOXES, TABLE_POSE, TABLE_SIZE)
+    lenient = replace(planner.params, table_clearance=-np.inf)
+    far, near = (0.54, 0.3, np.pi / 2, 0.105), (0.44, 0.3, np.pi / 2, 0.105)
+    assert reachable(far, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, lenient)
+    assert not reachable(far, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, planner.params)
+    assert reachable(near, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, planner.params)
+    state = np.r_[0.23, -0.11, 0.0, CARRY_ARM_Q]  # beside the free side
+    strict = planner.params
+    try:
+        planner.params = lenient
+        missed = plan_wipe(state, far, SEED_82_BOXES, TABLE_POSE, table_size=TABLE_SIZE)
+    finally:
+        planner.params = strict
+    assert not missed.success and "misses the wipe" in missed.message
+    refused = plan_wipe(state, far, SEED_82_BOXES, TABLE_POSE, table_size=TABLE_SIZE)
+    assert not refused.success and "table clearance" in refused.message
+    planned = plan_wipe(state, near, SEED_82_BOXES, TABLE_POSE, table_size=TABLE_SIZE)
+    assert planned.success, planned.message
 
 
 def test_obstacle_boxes_are_cut_at_the_table_footprint():
