@@ -128,12 +128,16 @@ class BaseTrack:
         self.base = np.asarray(plan.wipe_end, float)
 
 
-def true_boxes(world: World):
-    """The table and the scene's true chairs and bin grown by the planner's margin, as wipe_trajopt takes them."""
-    perceived = [
+def grown_boxes(world: World) -> list:
+    """The scene's true chairs and bin as (centre, size, yaw), grown by the planner's margin."""
+    return [
         (c, s + 2 * MARGIN * np.array([1, 1, 0]), yaw) for name, c, s, yaw in world.obstacle_boxes() if name != "table"
     ]
-    return obstacle_boxes(perceived, world.scene.table_pose, world.scene.table_size)
+
+
+def true_boxes(world: World):
+    """The table and :func:`grown_boxes`, as wipe_trajopt takes them."""
+    return obstacle_boxes(grown_boxes(world), world.scene.table_pose, world.scene.table_size)
 
 
 def planner(
@@ -182,9 +186,7 @@ def planner(
         return loop.Wipe(*map(float, wipe))
 
     robot = {}  # the robot's state after the last plan (trajopt only)
-    perceived = [
-        (c, s + 2 * MARGIN * np.array([1, 1, 0]), yaw) for name, c, s, yaw in world.obstacle_boxes() if name != "table"
-    ]
+    perceived = grown_boxes(world)
 
     def optimize(wipe):
         if not reaches(tuple(wipe)):

@@ -353,6 +353,10 @@ def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, p
         yield c.far[k], c.ratio[k], c.b[k], c.b_end[k], c.n[k], c.ext[k]
 
 
+#: The tests of a candidate base pose, in the order ``_candidates`` applies them.
+CANDIDATE_TESTS = ("reach", "table clearance", "collision", "arm clearance")
+
+
 @dataclass(frozen=True)
 class _Candidates:
     """The candidate base poses of one wipe, tested at once (arrays over the candidates)."""
@@ -363,7 +367,7 @@ class _Candidates:
     n: np.ndarray  # (m, 2) outward normal of the side
     ext: np.ndarray  # (m,) base extent towards the side (m)
     ratio: np.ndarray  # (m,) shoulder-wrist distance / stretched arm, the larger of both ends
-    failed: list  # (m,) the first test failed ("reach", "table clearance", "collision", "arm clearance") or ""
+    failed: list  # (m,) the first of CANDIDATE_TESTS failed, or ""
 
 
 def _candidates(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, params: ReferenceParams):
@@ -403,22 +407,16 @@ def _candidates(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, p
     b_end = np.concatenate([b_end_xy, yaw3[..., None]], -1).reshape(-1, 3)
     sh_all = np.broadcast_to(sh[:, :, None, :], (S, M, K, 2)).reshape(-1, 2)
     up = T[:3, 2] * geo.wrist_offset
-    ratio = (
-        np.maximum(
-            *(
-                np.linalg.norm(target + up - np.c_[bb[:, :2] + sh_all, np.full(len(bb), geo.shoulder[2])], axis=1)
-                for bb, target in ((b, start), (b_end, end))
-            )
-        )
-        / geo.reach
-    )
+    ends = [  # (shoulder (m, 3) at the pose, wrist above the pad's target) at the wipe's start and end
+        (np.c_[bb[:, :2] + sh_all, np.full(len(bb), geo.shoulder[2])], target + up)
+        for bb, target in ((b, start), (b_end, end))
+    ]
+    ratio = np.maximum(*(np.linalg.norm(wrist - shoulder, axis=1) for shoulder, wrist in ends)) / geo.reach
     failed = np.where(ratio > params.reach_fraction, "reach", "").astype(object)
     k = np.flatnonzero(failed == "")  # within reach: the arm over the table's edge
-    shoulder = np.c_[sh_all[k] + b[k, :2], np.full(len(k), geo.shoulder[2])]
-    shoulder_end = np.c_[sh_all[k] + b_end[k, :2], np.full(len(k), geo.shoulder[2])]
     table = Boxes(boxes.c[:1], boxes.size[:1], boxes.yaw[:1])  # box 0: the table
-    gap = np.minimum(arm_gaps(shoulder, start + up, table, geo), arm_gaps(shoulder_end, end + up, table, geo))
-    failed[k[gap[:, 0] < params.table_clearance]] = "table clearance"
+    gap = np.minimum(*(arm_gaps(shoulder[k], wrist, table, geo)[:, 0] for shoulder, wrist in ends))
+    failed[k[gap < params.table_clearance]] = "table clearance"
     k = np.flatnonzero(failed == "")  # the collision test
     c, s = np.cos(b[k, 2]), np.sin(b[k, 2])
     Rc = np.stack(
@@ -509,7 +507,7 @@ def drive_time(
     """Seconds of driving (turn-then-drive at the planned speeds, around the boxes) from ``base0``
     to the quickest of the ``nearest`` (straight-line) base poses that execute the wipe; inf where
     no pose reaches it or none has a route."""
-    rejected = {"reach": 0, "table clearance": 0, "collision": 0, "arm clearance": 0}
+    rejected = dict.fromkeys(CANDIDATE_TESTS, 0)
     poses = [
         (b, n, ext) for _, _, b, _, n, ext in _base_poses(wipe, table_pose, table_size, boxes, geo, params, rejected)
     ]
@@ -556,7 +554,7 @@ def base_plans(
     routed, and they are ranked by the shortest drive plus ``reach_weight`` x reach ratio.
     """
     inflate = geo.radius + params.clearance
-    rejected = {"reach": 0, "table clearance": 0, "collision": 0, "arm clearance": 0, "route": 0}
+    rejected = dict.fromkeys(CANDIDATE_TESTS + ("route",), 0)
     v, omega = params.base_speed_fraction * v_max, params.base_speed_fraction * omega_max
     feasible = []
     for far, ratio, b, b_end, n, ext in _base_poses(wipe, table_pose, table_size, boxes, geo, params, rejected):

@@ -398,7 +398,15 @@ def test_base_poses_whose_arm_must_reach_past_a_chair_are_not_candidates():
     from dataclasses import replace
 
     from wipe_trajopt.planner import obstacle_boxes
-    from wipe_trajopt.reference import _arm_lines, _base_poses, onto_table, reachable, rotz, wipe_poses
+    from wipe_trajopt.reference import (
+        CANDIDATE_TESTS,
+        _arm_lines,
+        _base_poses,
+        onto_table,
+        reachable,
+        rotz,
+        wipe_poses,
+    )
 
     planner = default_planner()
     chairs = ((1.93, -0.14, np.pi), (1.18, -0.76, np.radians(100)))
@@ -409,7 +417,7 @@ def test_base_poses_whose_arm_must_reach_past_a_chair_are_not_candidates():
 
     def clearances(wipe, params):
         start, end, _ = wipe_poses(onto_table(wipe, TABLE_SIZE, planner.params.pad_half_width), TABLE_POSE)
-        found = _base_poses(wipe, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, params, dict.fromkeys(FAILED_TESTS, 0))
+        found = _base_poses(wipe, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, params, dict.fromkeys(CANDIDATE_TESTS, 0))
         return [
             boxes.signed_distance(
                 _arm_lines(b[None], b_end[None], (rotz(b[2])[:2, :2] @ planner.geo.shoulder[:2])[None], start, end)
@@ -425,9 +433,6 @@ def test_base_poses_whose_arm_must_reach_past_a_chair_are_not_candidates():
     kept = clearances(clear, planner.params)
     assert kept and min(kept) >= planner.params.arm_clearance
 
-
-#: The tests a candidate base pose can fail (``reference._candidates``).
-FAILED_TESTS = ("reach", "table clearance", "collision", "arm clearance")
 
 #: Crumbs seed 82's chairs and bin grown by the planner's 5 cm margin: only the table's -x side is free.
 SEED_82_BOXES = [
