@@ -37,7 +37,7 @@ from .reference import (
     base_plans,
     base_route,
     build_reference,
-    onto_table,
+    clear_of_boxes,
     pose_path,
     rotz,
 )
@@ -260,6 +260,7 @@ class Planner:
         reach = float(np.linalg.norm(wrist - shoulder))
         s = (C - shoulder) @ (wrist - shoulder) / reach  # along the stretched (home) arm
         between = ~base & (s > 0) & (s < reach)
+        pad = self.cover.indices(TOOL_FRAME)  # the tool frame is the pad link's frame
         return BaseGeometry(
             C[base, :2],
             self.cover.r[base],
@@ -268,6 +269,7 @@ class Planner:
             reach,
             float(np.linalg.norm(elbow - shoulder)),
             np.c_[s[between], self.cover.r[between]],
+            np.c_[self.cover.centres[pad], self.cover.r[pad]],
         )
 
     def _build_ik(self) -> ca.Function:
@@ -391,7 +393,8 @@ class Planner:
         return result
 
     def _plan(self, state, wipe, boxes: Boxes, table_pose, table_size, warm_start, meter: _Meter) -> PlanResult:
-        wipe = onto_table(wipe, table_size, self.params.pad_half_width)  # the pad's path, its width on the table
+        # the pad's path: its width on the table, its spheres off the chairs' boxes
+        wipe = clear_of_boxes(wipe, table_pose, table_size, boxes, self.geo, self.params)[0]
         profile = meter.profile
         v_max, w_max = self.chain.velocity[0], self.chain.velocity[2]
         plans = base_plans(wipe, table_pose, table_size, boxes, state[:3], self.geo, v_max, w_max, self.params)

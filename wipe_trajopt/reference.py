@@ -67,6 +67,9 @@ class ReferenceParams:
     pad_half_width: float = 0.15
     """Half the pad's width across the wipe (m; the URDF's wiper box is 0.30 m wide): the pad's
     path is moved sideways so that its width stays on the table (:func:`onto_table`)."""
+    pad_clearance: float = 0.005
+    """Least gap between the pad's spheres along the wipe and every box but the table (m): the
+    wipe is moved off a chair's box by that much (:func:`clear_of_boxes`)."""
 
 
 @dataclass(frozen=True)
@@ -150,6 +153,40 @@ def onto_table(wipe, table_size, half_width: float):
     shift = np.where(lo <= hi, np.clip(0.0, lo, hi), 0.5 * (lo + hi))
     ahead = float(shift @ (ends[1] - ends[0])) / max(length, 1e-9)  # the end never goes farther along
     return (x + shift[0], y + shift[1], theta, max(length - max(ahead, 0.0), 0.0))
+
+
+def clear_of_boxes(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, params: ReferenceParams):
+    """The wipe on the table (:func:`onto_table`), translated by steps along the gradient of the
+    worst gap until the pad's spheres at five points of its path keep ``params.pad_clearance`` off
+    every box but the table, the pad's width kept on the table, and shortened so that its end goes
+    no farther along; and the least gap left (m; inf without such boxes)."""
+    x0, y0, theta, length0 = (float(v) for v in wipe)
+    wipe = onto_table(wipe, table_size, params.pad_half_width)
+    if len(boxes) < 2 or not len(geo.pad):
+        return wipe, np.inf
+    others = Boxes(boxes.c[1:], boxes.size[1:], boxes.yaw[1:])
+    R_table = T_world_table(table_pose)[:2, :2]
+    along = np.linspace(0.0, 1.0, 5)[:, None, None]
+
+    def gaps(w):
+        start, end, R = wipe_poses(w, table_pose)
+        P = (start + along * (end - start) + geo.pad[:, :3] @ R.T).reshape(-1, 3)
+        return P, others.signed_distance(P) - np.tile(geo.pad[:, 3], len(along))[:, None]
+
+    xy = np.array(wipe[:2])
+    for _ in range(8):
+        P, g = gaps((*xy, theta, wipe[3]))
+        i, j = np.unravel_index(np.argmin(g), g.shape)
+        need = params.pad_clearance - g[i, j]
+        if need <= 0.0:
+            break
+        e = 1e-4 * np.eye(3)[:2]
+        grad = np.array([others.signed_distance(P[i] + d)[j] - others.signed_distance(P[i] - d)[j] for d in e]) / 2e-4
+        xy = xy + R_table.T @ (need * grad / max(grad @ grad, 1e-9))
+        xy = np.array(onto_table((*xy, theta, length0), table_size, params.pad_half_width)[:2])
+    ahead = float((xy - (x0, y0)) @ (np.cos(theta), np.sin(theta)))  # the end never goes farther along
+    wipe = (float(xy[0]), float(xy[1]), theta, max(length0 - max(ahead, 0.0), 0.0))
+    return wipe, float(gaps(wipe)[1].min())
 
 
 def _segment_hits_box(a, b, c, R, h) -> bool:
@@ -318,6 +355,8 @@ class BaseGeometry:
     arm_spheres: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     """(n, 2) the spheres between shoulder and wrist: distance from the shoulder along the
     stretched arm (m) and radius (m)."""
+    pad: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    """(n, 4) the pad's spheres: centre in the tool frame (m) and radius (m)."""
 
     @property
     def front(self) -> float:
@@ -354,7 +393,7 @@ def _base_poses(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, p
 
 
 #: The tests of a candidate base pose, in the order ``_candidates`` applies them.
-CANDIDATE_TESTS = ("reach", "table clearance", "collision", "arm clearance")
+CANDIDATE_TESTS = ("pad clearance", "reach", "table clearance", "collision", "arm clearance")
 
 
 @dataclass(frozen=True)
@@ -373,9 +412,10 @@ class _Candidates:
 def _candidates(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, params: ReferenceParams):
     """Beside each side (its outward normal n, tangent t): the base facing the table with its
     shoulder abreast of the wipe's start, middle or end, or parallel to the side (driving along
-    the wipe), each shifted along the side by k ``shift``, k = -2..2 (far: |k| = 2); then the
-    reach, collision and arm-clearance tests of every candidate, vectorized."""
-    start, end, _ = wipe_poses(onto_table(wipe, table_size, params.pad_half_width), table_pose)
+    the wipe), each shifted along the side by k ``shift``, k = -2..2 (far: |k| = 2), for the wipe
+    moved off the boxes (:func:`clear_of_boxes`); then CANDIDATE_TESTS of every candidate, vectorized."""
+    wipe, pad_gap = clear_of_boxes(wipe, table_pose, table_size, boxes, geo, params)
+    start, end, _ = wipe_poses(wipe, table_pose)
     T = T_world_table(table_pose)
     w, h = table_size
     sides = np.array([(0.5 * w, 0.0, 0, -1), (w, 0.5 * h, 1, 0), (0.5 * w, h, 0, 1), (0.0, 0.5 * h, -1, 0)], float)
@@ -413,6 +453,8 @@ def _candidates(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry, p
     ]
     ratio = np.maximum(*(np.linalg.norm(wrist - shoulder, axis=1) for shoulder, wrist in ends)) / geo.reach
     failed = np.where(ratio > params.reach_fraction, "reach", "").astype(object)
+    if pad_gap < 0.0:  # the pad in a chair's box wherever it is moved to
+        failed[:] = "pad clearance"
     k = np.flatnonzero(failed == "")  # within reach: the arm over the table's edge
     table = Boxes(boxes.c[:1], boxes.size[:1], boxes.yaw[:1])  # box 0: the table
     gap = np.minimum(*(arm_gaps(shoulder[k], wrist, table, geo)[:, 0] for shoulder, wrist in ends))

@@ -473,6 +473,41 @@ def test_a_wipe_the_arm_reaches_only_low_over_the_tables_edge_fails_the_reach_te
     assert planned.success, planned.message
 
 
+#: Crumbs seed 87's chairs and bin grown by the planner's 5 cm margin: a chair against the +x side.
+SEED_87_BOXES = [
+    ((1.867, -0.008, 0.455), (0.52, 0.52, 0.91), 3.104),
+    ((1.116, -0.769, 0.455), (0.52, 0.52, 0.91), 1.572),
+    ((0.835, 0.6, 0.275), (0.4, 0.4, 0.55), 0.0),
+]
+
+
+def test_a_push_from_beside_a_chair_is_moved_off_its_box_and_planned():
+    """Seed 87's push from the table's +x edge, 4 cm from the chair's box: the pad's spheres lie in
+    the box at its start, and the optimizer stopped the pad 3.3 cm short there; moved off the box
+    (``clear_of_boxes``), it is planned, and the pad wipes the moved path."""
+    from wipe_trajopt.planner import obstacle_boxes
+    from wipe_trajopt.reference import clear_of_boxes, onto_table
+
+    planner = default_planner()
+    boxes = obstacle_boxes(SEED_87_BOXES, TABLE_POSE, TABLE_SIZE)
+    push = (0.962, 0.809, 3.557, 0.327)
+    on = onto_table(push, TABLE_SIZE, planner.params.pad_half_width)
+    start, _, R = wipe_poses(on, TABLE_POSE)
+    pad = start + planner.geo.pad[:, :3] @ R.T
+    assert np.min(boxes.signed_distance(pad)[:, 1:] - planner.geo.pad[:, 3:]) < -0.03
+    moved, gap = clear_of_boxes(push, TABLE_POSE, TABLE_SIZE, boxes, planner.geo, planner.params)
+    assert gap >= planner.params.pad_clearance - 1e-6 and 0.02 < np.hypot(moved[0] - on[0], moved[1] - on[1]) < 0.06
+    result = plan_wipe(np.r_[0.0, 0.0, 0.0, CARRY_ARM_Q], push, SEED_87_BOXES, TABLE_POSE, table_size=TABLE_SIZE)
+    assert result.success, result.message
+    t0, t1 = result.contact_window
+    wiping = result.states[(result.times >= t0 - 1e-6) & (result.times <= t1 + 1e-6)]
+    tool = np.array([np.asarray(planner.tool_pose(x)[0]).ravel()[:2] for x in wiping])
+    start, end, _ = wipe_poses(moved, TABLE_POSE)
+    u = (end - start)[:2] / np.linalg.norm((end - start)[:2])
+    s = np.clip((tool - start[:2]) @ u, 0.0, moved[3])
+    assert np.max(np.linalg.norm(tool - (start[:2] + s[:, None] * u), axis=1)) < CONTACT_TOL  # on the moved path
+
+
 def test_obstacle_boxes_are_cut_at_the_table_footprint():
     """A perceived chair box reaching over the table's edge loses what is over the footprint (and
     no more, when it is square to the edge); a box beside the table is kept as it is."""
@@ -582,10 +617,11 @@ def test_miss_where_names_the_part_of_the_wipe_the_pad_misses():
     assert miss_where([0.004, 0.04, 0.005]) == "along it"
 
 
-def test_a_wipe_missed_at_its_start_plans_without_its_start():
+def test_a_wipe_from_beside_a_chair_plans_whole_and_without_its_start():
     """A request of the spills demo (seed 20) that the optimizer refused at every length with the
-    start kept: a wipe from the +y edge, where the bin and a chair leave no base pose, reached
-    from the -x side. Its last 60 % plans (the loop's first retry, wipe_planner.loop)."""
+    start kept ("misses the wipe at its start"): a wipe from the +y edge beside a chair, reached
+    from the -x side. Moved off the chair's box (``clear_of_boxes``) it plans whole; so does its
+    last 60 % (the loop's first retry, wipe_planner.loop)."""
     state = np.array([2.32447, -0.00236, -3.11116, -0.09479, 0.90283, -0.18942, -0.67558, 0.20777, 1.17819, -0.17265])
     boxes = [
         (np.array([0.835, 0.66, 0.275]), np.array([0.41, 0.4, 0.55]), 0.0),
@@ -595,7 +631,7 @@ def test_a_wipe_missed_at_its_start_plans_without_its_start():
     x, y, theta, length = 0.42244, 0.9988, 4.64498, 0.53796
     planner = default_planner()
     r = planner.plan(state, (x, y, theta, length), boxes, TABLE_POSE, TABLE_SIZE)
-    assert not r.success and r.message.startswith("tool misses the wipe by") and r.message.endswith("at its start")
+    assert r.success, r.message
     skip = 0.4 * length
     tail = (x + skip * np.cos(theta), y + skip * np.sin(theta), theta, 0.6 * length)
     r = planner.plan(state, tail, boxes, TABLE_POSE, TABLE_SIZE)

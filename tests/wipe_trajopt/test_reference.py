@@ -6,10 +6,13 @@ import pytest
 from wipe_trajopt.reference import (
     BaseGeometry,
     Boxes,
+    ReferenceParams,
     _segment_hits_box,
     arm_gaps,
     base_route,
+    clear_of_boxes,
     knot_counts,
+    onto_table,
     rotz,
     wipe_poses,
 )
@@ -57,6 +60,51 @@ def test_arm_gaps_of_the_two_link_arm_elbow_up():
     assert turned > bent
     many = arm_gaps(np.zeros((2, 3)), np.array([[0.82, 0.0, 0.0], [D, 0.0, 0.0]]), table, geo)
     assert np.allclose(many, [[stretched, above], [bent, above_bent]])
+
+
+#: The URDF's pad as the sphere cover has it: two spheres of 8.4 cm, 1.3 cm above the top.
+PAD = np.array([[0.0, 0.075, -0.013, 0.084], [0.0, -0.075, -0.013, 0.084]])
+
+
+def _pad_gap(wipe, table_pose, boxes):
+    start, end, R = wipe_poses(wipe, table_pose)
+    P = np.vstack([c + PAD[:, :3] @ R.T for c in (start, end)])
+    return float((boxes.signed_distance(P)[:, 1:] - np.tile(PAD[:, 3], 2)[:, None]).min())
+
+
+def test_clear_of_boxes_moves_the_pad_off_a_chair_no_farther_than_needed():
+    """A chair's box against the table's +x edge: a push from that edge towards -x is moved off it
+    by what puts the pad's spheres 0.005 m off the box and shortened by as much (its end stays
+    put); a push towards that edge is moved back as far, at its length. Both stay on the table."""
+    table_pose, size = (0.6, -0.5, 0.75, 0.0), (1.0, 1.0)
+    boxes = Boxes.of([((1.1, 0.0, 0.375), (1.0, 1.0, 0.75), 0.0), ((1.75, -0.3, 0.455), (0.3, 0.6, 0.91), 0.0)])
+    geo = BaseGeometry(np.zeros((1, 2)), np.zeros(1), np.zeros(3), 0.2, 0.82, pad=PAD)
+    params = ReferenceParams()
+    for wipe in ((0.97, 0.4, np.pi, 0.3), (0.67, 0.4, 0.0, 0.3)):
+        on = onto_table(wipe, size, params.pad_half_width)
+        assert _pad_gap(on, table_pose, boxes) < -0.05
+        moved, gap = clear_of_boxes(wipe, table_pose, size, boxes, geo, params)
+        assert gap == pytest.approx(_pad_gap(moved, table_pose, boxes)) and gap >= params.pad_clearance - 1e-6
+        back = on[0] - moved[0]
+        assert back == pytest.approx(params.pad_clearance - _pad_gap(on, table_pose, boxes), abs=1e-3)
+        assert moved[1:3] == pytest.approx(on[1:3])
+        assert moved[3] == pytest.approx(on[3] - back if wipe[2] == np.pi else on[3])
+        assert onto_table(moved, size, params.pad_half_width) == pytest.approx(moved)  # on the table
+
+
+def test_clear_of_boxes_reports_a_pad_it_cannot_clear():
+    """A table 0.3 m wide between two chairs' boxes: the pad's spheres (0.159 m to either side of
+    its path) fit nowhere; the least gap left is negative."""
+    geo = BaseGeometry(np.zeros((1, 2)), np.zeros(1), np.zeros(3), 0.2, 0.82, pad=PAD)
+    table_pose, size = (0.6, -0.15, 0.75, 0.0), (1.0, 0.3)
+    walls = Boxes.of(
+        [
+            ((1.1, 0.0, 0.375), (1.0, 0.3, 0.75), 0.0),
+            ((1.1, -0.25, 0.455), (0.6, 0.2, 0.91), 0.0),
+            ((1.1, 0.25, 0.455), (0.6, 0.2, 0.91), 0.0),
+        ]
+    )
+    assert clear_of_boxes((0.3, 0.15, 0.0, 0.3), table_pose, size, walls, geo, ReferenceParams())[1] < 0.0
 
 
 def test_segment_box_clipping():
