@@ -15,7 +15,8 @@ a z-extent from the floor to the highest point). From a cloud in the world frame
    stays object-sized;
 4. fit each obstacle's rectangle with the closeness criterion (faces, not hull area), and refit
    chair-sized ones with the known chair footprint, which places the side the LiDAR cannot see;
-5. name them ``table``, ``chair_<i>`` (chair-sized) and ``obstacle_<i>`` (the bin, clutter).
+5. name them ``table``, ``chair_<i>`` (chair-sized) and ``obstacle_<i>`` (the bin, clutter); a
+   chair whose backrest is seen is two boxes, ``chair_<i>`` its seat and ``chair_<i>_backrest``.
 
 The cloud is a LiDAR sweep, by default with the mast camera's depth points stacked on it (paper
 §III: "LiDAR pointclouds and camera depth"): a chair whose near side is hidden from the base
@@ -113,6 +114,11 @@ class ObstacleParams:
     """Known chair height (m, backrest top above the floor): a chair's box reaches at least this high.
     From some base poses the LiDAR's beams and the camera see only the seat; a box of that height
     let the optimizer swing the arm over the backrest (seen in the demo). 0: the points' height."""
+    seat_top: float = 0.51
+    """Top (m) of a chair's seat box where its backrest is seen (:func:`chair_parts`): the seat
+    (0.46 m) and 5 cm, as the planner's margin grows a footprint."""
+    backrest_depth: float = 0.06
+    """Depth (m) of a chair's backrest box along the chair: the backrest (4 cm) and 2 cm of the fit."""
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -392,8 +398,9 @@ def fit_box(points: np.ndarray, floor_z: float = 0.0, yaw_range=(-np.pi / 4, np.
     return np.r_[center_xy, 0.5 * (z_lo + z_hi)], np.r_[size_xy, z_hi - z_lo], yaw
 
 
-def label_boxes(fits, params: ObstacleParams, table_fit=None) -> list[Box]:
-    """Name the fitted boxes ``(center, size, yaw)``: ``table``, ``chair_<i>``, ``obstacle_<i>``.
+def label_boxes(fits, params: ObstacleParams, table_fit=None, backrests=None) -> list[Box]:
+    """Name the fitted boxes ``(center, size, yaw)``: ``table``, ``chair_<i>``, ``obstacle_<i>``;
+    ``backrests`` (per fit: a box or None) follow their seat as ``chair_<i>_backrest``.
 
     ``table_fit`` is the table's box when it was found from the known table pose; otherwise the box
     whose footprint matches ``table_size`` best (within ``table_tolerance``) is the table. Boxes
@@ -403,17 +410,21 @@ def label_boxes(fits, params: ObstacleParams, table_fit=None) -> list[Box]:
     table was seen), so ids are stable while the scene is.
     """
     fits = list(fits)
+    backrests = list(backrests) if backrests is not None else [None] * len(fits)
     if table_fit is None and fits:
         table_edges = np.sort(np.asarray(params.table_size, dtype=float))
         errors = [np.max(np.abs(np.sort(size[:2]) - table_edges)) for _, size, _ in fits]
         if min(errors) <= params.table_tolerance:
             table_fit = fits.pop(int(np.argmin(errors)))
+            backrests.pop(int(np.argmin(errors)))
     boxes = [Box("table", *table_fit)] if table_fit is not None else []
     ref = table_fit[0][:2] if table_fit is not None else np.zeros(2)
     counts = {"chair": 0, "obstacle": 0}
-    for center, size, yaw in sorted(fits, key=lambda f: np.linalg.norm(f[0][:2] - ref)):
-        kind = "chair" if is_chair(center, size, params) else "obstacle"
+    for (center, size, yaw), back in sorted(zip(fits, backrests), key=lambda f: np.linalg.norm(f[0][0][:2] - ref)):
+        kind = "chair" if back is not None or is_chair(center, size, params) else "obstacle"
         boxes.append(Box(f"{kind}_{counts[kind]}", center, size, yaw))
+        if back is not None:
+            boxes.append(Box(f"{kind}_{counts[kind]}_backrest", *back))
         counts[kind] += 1
     return boxes
 
@@ -536,7 +547,7 @@ def boxes_from(
     if remembered is not None:
         points = drop_sparse(points, params.outlier_radius, params.outlier_neighbours, remembered)
     fragments = cluster(points, params.cluster_tolerance)
-    fits = []
+    fits, backrests = [], []
     for c in merge_fragments(fragments, params):
         if len(c) < params.min_points:
             continue
@@ -551,8 +562,33 @@ def boxes_from(
             center[2] = z_lo + size[2] / 2
         elif not chair:
             center, size, yaw = deepen(center, size, yaw, T_world_base[:2, 3], params.min_depth)
-        fits.append(canonical(center, size, yaw))
-    return label_boxes(fits, params, table_fit)
+        parts = chair_parts(*canonical(center, size, yaw), c, params) if known is not None else None
+        fits.append(parts[0] if parts else canonical(center, size, yaw))
+        backrests.append(parts[1] if parts and len(parts) > 1 else None)
+    return label_boxes(fits, params, table_fit, backrests)
+
+
+def chair_parts(center, size, yaw, points, params: ObstacleParams) -> tuple:
+    """A chair's box as its seat (up to ``seat_top``) and its backrest (``backrest_depth`` deep, the
+    box's height) along the edge that its points above the seat lie next to; the box alone where
+    fewer than ``min_points`` lie above the seat or they are not next to one edge (a backrest
+    unseen, or something on the seat). The arm may reach over a seat, not over a backrest."""
+    high = points[points[:, 2] > params.seat_top]
+    if len(high) < params.min_points:
+        return ((center, size, yaw),)
+    h = 0.5 * np.asarray(size[:2], float)
+    mean = ((high[:, :2] - center[:2]) @ _rot2(yaw)).mean(axis=0)  # in the box's frame
+    axis = int(np.argmax(np.abs(mean) / h))
+    if abs(mean[axis]) < h[axis] - 2 * params.backrest_depth:
+        return ((center, size, yaw),)
+    z_lo = center[2] - size[2] / 2
+    seat = (np.r_[center[:2], z_lo + (params.seat_top - z_lo) / 2], np.r_[size[:2], params.seat_top - z_lo], yaw)
+    offset = np.zeros(2)
+    offset[axis] = np.sign(mean[axis]) * (h[axis] - params.backrest_depth / 2)
+    back_size = np.array(size, float)
+    back_size[axis] = params.backrest_depth
+    back = (np.r_[center[:2] + _rot2(yaw) @ offset, center[2]], back_size, yaw)
+    return seat, back
 
 
 def yaw_difference(a: float, b: float, period: float = np.pi / 2) -> float:

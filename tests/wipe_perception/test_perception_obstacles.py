@@ -201,6 +201,28 @@ def test_a_chair_seen_only_up_to_its_seat_gets_the_known_height():
     assert as_seen.center[2] + as_seen.size[2] / 2 == pytest.approx(0.46, abs=0.02)
 
 
+def test_a_chair_whose_backrest_is_seen_is_its_seat_and_its_backrest():
+    """The arm may reach over a seat (0.46 m), not over a backrest (0.91 m): one box of the
+    backrest's height over the whole chair forbade it. Something on the seat keeps the one box."""
+    rng = np.random.default_rng(4)
+    yaw, centre = 0.35, np.array([1.1, 1.0])
+    back_xy = centre - 0.19 * np.array([np.cos(yaw), np.sin(yaw)])  # the seat faces +x
+    seat = box_surface((*centre, 0.23), (0.42, 0.42, 0.46), yaw, 1500, rng)
+    back = box_surface((*back_xy, 0.685), (0.04, 0.42, 0.45), yaw, 600, rng)
+    params = ob.ObstacleParams()
+    boxes = {b.id: b for b in ob.detect_obstacles(np.concatenate([seat, back]), T_BASE, params)}
+    assert set(boxes) == {"chair_0", "chair_0_backrest"}
+    s, b = boxes["chair_0"], boxes["chair_0_backrest"]
+    assert (
+        s.center[2] + s.size[2] / 2 == pytest.approx(params.seat_top) and np.linalg.norm(s.center[:2] - centre) < 0.02
+    )
+    assert b.center[2] + b.size[2] / 2 == pytest.approx(0.91, abs=0.01) and b.center[2] - b.size[2] / 2 < 0.01
+    assert np.linalg.norm(b.center[:2] - back_xy) < 0.03 and sorted(b.size[:2]) == pytest.approx([0.06, 0.42], abs=0.03)
+    on_seat = box_surface((*centre, 0.6), (0.1, 0.1, 0.3), 0.0, 300, rng)  # a bag in the seat's middle
+    (whole,) = ob.detect_obstacles(np.concatenate([seat, on_seat]), T_BASE, params)
+    assert whole.id == "chair_0" and whole.center[2] + whole.size[2] / 2 == pytest.approx(0.91, abs=0.01)
+
+
 def test_a_thin_box_is_deepened_away_from_the_viewpoint():
     center, size = np.array([1.0, 0.0, 0.3]), np.array([0.02, 0.2, 0.6])
     c, s, _ = ob.deepen(center, size, 0.0, viewpoint=(0.0, 0.0), depth=0.3)

@@ -79,7 +79,12 @@ def test_obstacles_from_the_running_sim(graph):
     truth = world.obstacle_boxes()
     world.close()
     ids = [b.id for b in msg.boxes]
-    assert ids.count("table") == 1 and sum(i.startswith("chair") for i in ids) == 2
+    chairs = [i for i in ids if i.startswith("chair") and not i.endswith("_backrest")]
+    assert ids.count("table") == 1 and len(chairs) == 2
+    for box in msg.boxes:  # a backrest seen: on the chair's back, 4 cm thick at its far edge
+        if box.id.endswith("_backrest"):
+            backs = [c[:2] - 0.19 * np.array([np.cos(y), np.sin(y)]) for n, c, _, y in truth if n.startswith("chair")]
+            assert min(np.hypot(*(b - (box.pose.position.x, box.pose.position.y))) for b in backs) <= 0.05, box.id
     for name, center, _, _ in truth:
         if name == "table" or name.startswith("chair"):
             nearest = min(np.hypot(b.pose.position.x - center[0], b.pose.position.y - center[1]) for b in msg.boxes)

@@ -74,20 +74,28 @@ def test_arm_reaching_beside_the_table_is_not_an_obstacle(world):
     unfiltered = ob.detect_obstacles(cloud, robot.T_world_base(*q[:3]), ob.ObstacleParams(), scene.table_pose)
     boxes = ob.detect_obstacles(cloud, robot.T_world_base(*q[:3]), ob.ObstacleParams(), scene.table_pose, q=q)
     assert len(unfiltered) == len(boxes) + 1
-    assert len(boxes) == len(world.obstacle_boxes())  # table, two chairs, bin
+    assert len([b for b in boxes if not b.id.endswith("_backrest")]) == len(
+        world.obstacle_boxes()
+    )  # table, chairs, bin
     check_boxes(world, boxes)
 
 
 def check_boxes(world, boxes):
-    """One table; every true chair matched by a chair box within 5 cm and 10°."""
+    """One table; every true chair matched by a chair box within 5 cm and 10°, and a backrest box
+    (where one is seen) within 5 cm of the true backrest, at the chair's far edge."""
     assert sum(b.id == "table" for b in boxes) == 1
+    backs = []
     for name, center, _, yaw in world.obstacle_boxes():
         if not name.startswith("chair"):
             continue
         box = min(boxes, key=lambda b: np.linalg.norm(b.center[:2] - center[:2]))
-        assert box.id.startswith("chair")
+        assert box.id.startswith("chair") and not box.id.endswith("_backrest")
         assert np.linalg.norm(box.center[:2] - center[:2]) <= 0.05
         assert ob.yaw_difference(box.yaw, yaw) <= np.deg2rad(10)
+        backs.append(center[:2] - 0.19 * np.array([np.cos(yaw), np.sin(yaw)]))
+    for box in boxes:
+        if box.id.endswith("_backrest"):
+            assert min(np.linalg.norm(box.center[:2] - b) for b in backs) <= 0.05, box.id
 
 
 def test_the_bin_seen_from_the_start_is_as_deep_as_the_bin():
