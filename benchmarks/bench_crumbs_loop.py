@@ -26,7 +26,7 @@ from dataclasses import replace
 import numpy as np
 import pybullet as p
 
-from wipe_perception.obstacles import ObstacleParams
+from wipe_perception.obstacles import ObstacleParams, seat_and_backrest
 from wipe_planner import loop, mission
 from wipe_planner.bin_push import BinParams, NoPush, cost_to_go, next_push
 from wipe_planner.policy import SHIELD_MARGIN, cut_at_edge, load_policy, wipe_test
@@ -132,15 +132,10 @@ class BaseTrack:
 def grown_boxes(world: World) -> list:
     """The scene's true chairs (each its seat and its backrest, as perception gives a chair whose
     backrest it sees) and bin as (centre, size, yaw), grown by the planner's margin."""
-    seen = ObstacleParams()
     boxes = []
     for name, c, s, yaw in world.obstacle_boxes():
-        if name.startswith("chair"):
-            back = c[:2] - (s[0] / 2 - seen.backrest_depth / 2) * np.array([np.cos(yaw), np.sin(yaw)])
-            boxes += [
-                (np.r_[c[:2], seen.seat_top / 2], np.r_[s[:2], seen.seat_top], yaw),
-                (np.r_[back, c[2]], np.r_[seen.backrest_depth, s[1:]], yaw),
-            ]
+        if name.startswith("chair"):  # the seat faces the chair's +x: the backrest at its -x edge
+            boxes += seat_and_backrest(c, s, yaw, 0, -1.0, ObstacleParams())
         elif name != "table":
             boxes.append((c, s, yaw))
     return [(c, s + 2 * MARGIN * np.array([1, 1, 0]), yaw) for c, s, yaw in boxes]

@@ -416,7 +416,7 @@ def label_boxes(fits, params: ObstacleParams, table_fit=None, backrests=None) ->
         errors = [np.max(np.abs(np.sort(size[:2]) - table_edges)) for _, size, _ in fits]
         if min(errors) <= params.table_tolerance:
             table_fit = fits.pop(int(np.argmin(errors)))
-            backrests.pop(int(np.argmin(errors)))
+            del backrests[int(np.argmin(errors))]
     boxes = [Box("table", *table_fit)] if table_fit is not None else []
     ref = table_fit[0][:2] if table_fit is not None else np.zeros(2)
     counts = {"chair": 0, "obstacle": 0}
@@ -562,9 +562,10 @@ def boxes_from(
             center[2] = z_lo + size[2] / 2
         elif not chair:
             center, size, yaw = deepen(center, size, yaw, T_world_base[:2, 3], params.min_depth)
-        parts = chair_parts(*canonical(center, size, yaw), c, params) if known is not None else None
-        fits.append(parts[0] if parts else canonical(center, size, yaw))
-        backrests.append(parts[1] if parts and len(parts) > 1 else None)
+        fit = canonical(center, size, yaw)
+        seat, *back = chair_parts(*fit, c, params) if known is not None else (fit,)
+        fits.append(seat)
+        backrests.append(back[0] if back else None)
     return label_boxes(fits, params, table_fit, backrests)
 
 
@@ -581,14 +582,19 @@ def chair_parts(center, size, yaw, points, params: ObstacleParams) -> tuple:
     axis = int(np.argmax(np.abs(mean) / h))
     if abs(mean[axis]) < h[axis] - 2 * params.backrest_depth:
         return ((center, size, yaw),)
+    return seat_and_backrest(center, size, yaw, axis, float(np.sign(mean[axis])), params)
+
+
+def seat_and_backrest(center, size, yaw, axis: int, sign: float, params: ObstacleParams) -> tuple:
+    """A chair's box (center, size, yaw) as its seat box up to ``seat_top`` and its backrest box,
+    ``backrest_depth`` deep and the box's height, at the edge ``sign`` (+-1) along its ``axis``."""
     z_lo = center[2] - size[2] / 2
     seat = (np.r_[center[:2], z_lo + (params.seat_top - z_lo) / 2], np.r_[size[:2], params.seat_top - z_lo], yaw)
     offset = np.zeros(2)
-    offset[axis] = np.sign(mean[axis]) * (h[axis] - params.backrest_depth / 2)
+    offset[axis] = sign * (0.5 * size[axis] - params.backrest_depth / 2)
     back_size = np.array(size, float)
     back_size[axis] = params.backrest_depth
-    back = (np.r_[center[:2] + _rot2(yaw) @ offset, center[2]], back_size, yaw)
-    return seat, back
+    return seat, (np.r_[center[:2] + _rot2(yaw) @ offset, center[2]], back_size, yaw)
 
 
 def yaw_difference(a: float, b: float, period: float = np.pi / 2) -> float:

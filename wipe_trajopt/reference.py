@@ -173,17 +173,19 @@ def clear_of_boxes(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry
         P = (start + along * (end - start) + geo.pad[:, :3] @ R.T).reshape(-1, 3)
         return P, others.signed_distance(P) - np.tile(geo.pad[:, 3], len(along))[:, None]
 
-    xy = np.array(wipe[:2])
+    xy, e = np.array(wipe[:2]), 1e-4 * np.eye(3)[:2]  # e: the central differences' steps in x and y
+    P, g = gaps(wipe)
+    if g.min() >= params.pad_clearance:  # clear as it is: most wipes
+        return wipe, float(g.min())
     for _ in range(8):
-        P, g = gaps((*xy, theta, wipe[3]))
         i, j = np.unravel_index(np.argmin(g), g.shape)
         need = params.pad_clearance - g[i, j]
         if need <= 0.0:
             break
-        e = 1e-4 * np.eye(3)[:2]
         grad = np.array([others.signed_distance(P[i] + d)[j] - others.signed_distance(P[i] - d)[j] for d in e]) / 2e-4
         xy = xy + R_table.T @ (need * grad / max(grad @ grad, 1e-9))
         xy = np.array(onto_table((*xy, theta, length0), table_size, params.pad_half_width)[:2])
+        P, g = gaps((*xy, theta, wipe[3]))
     ahead = float((xy - (x0, y0)) @ (np.cos(theta), np.sin(theta)))  # the end never goes farther along
     wipe = (float(xy[0]), float(xy[1]), theta, max(length0 - max(ahead, 0.0), 0.0))
     return wipe, float(gaps(wipe)[1].min())

@@ -213,9 +213,8 @@ def test_a_chair_whose_backrest_is_seen_is_its_seat_and_its_backrest():
     boxes = {b.id: b for b in ob.detect_obstacles(np.concatenate([seat, back]), T_BASE, params)}
     assert set(boxes) == {"chair_0", "chair_0_backrest"}
     s, b = boxes["chair_0"], boxes["chair_0_backrest"]
-    assert (
-        s.center[2] + s.size[2] / 2 == pytest.approx(params.seat_top) and np.linalg.norm(s.center[:2] - centre) < 0.02
-    )
+    assert s.center[2] + s.size[2] / 2 == pytest.approx(params.seat_top)
+    assert np.linalg.norm(s.center[:2] - centre) < 0.02
     assert b.center[2] + b.size[2] / 2 == pytest.approx(0.91, abs=0.01) and b.center[2] - b.size[2] / 2 < 0.01
     assert np.linalg.norm(b.center[:2] - back_xy) < 0.03 and sorted(b.size[:2]) == pytest.approx([0.06, 0.42], abs=0.03)
     on_seat = box_surface((*centre, 0.6), (0.1, 0.1, 0.3), 0.0, 300, rng)  # a bag in the seat's middle

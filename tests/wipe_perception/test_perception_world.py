@@ -74,9 +74,8 @@ def test_arm_reaching_beside_the_table_is_not_an_obstacle(world):
     unfiltered = ob.detect_obstacles(cloud, robot.T_world_base(*q[:3]), ob.ObstacleParams(), scene.table_pose)
     boxes = ob.detect_obstacles(cloud, robot.T_world_base(*q[:3]), ob.ObstacleParams(), scene.table_pose, q=q)
     assert len(unfiltered) == len(boxes) + 1
-    assert len([b for b in boxes if not b.id.endswith("_backrest")]) == len(
-        world.obstacle_boxes()
-    )  # table, chairs, bin
+    objects = [b for b in boxes if not b.id.endswith("_backrest")]
+    assert len(objects) == len(world.obstacle_boxes())  # table, two chairs, bin
     check_boxes(world, boxes)
 
 
