@@ -30,10 +30,12 @@ class ReferenceParams:
     """Wiping speed (m/s), paper §VI."""
     hover: float = 0.05
     """Height above the table of the approach and retreat poses (m)."""
-    v_vertical: float = 0.03
-    """Speed of the descent and lift (m/s): the pad lands at this speed; with ~0.1 s of sensing
-    latency in the graph, 3 cm/s overshoots the 10 N by a few newtons (8 cm/s passed 25 N)."""
-    t_transit: tuple[float, float] = (2.0, 1.0)
+    t_descent: float = 1.0
+    """Duration of the descent from ``hover`` onto the table (s): the height eases out as
+    hover (1 - s)^2, so the pad starts down at 10 cm/s and lands at under 3 cm/s (8 cm/s passed 25 N)."""
+    v_lift: float = 0.1
+    """Speed of the lift off the table (m/s)."""
+    t_transit: tuple[float, float] = (1.5, 1.0)
     """The transit lasts max(route, first) + second (s): the base's route to its goal, then time
     for the arm to reach above the wipe's start."""
     base_speed_fraction: float = 0.6
@@ -299,9 +301,9 @@ def build_reference(
     t_wipe = max(length / params.v, 0.3)
     durations = [
         max(route_times[-1], params.t_transit[0]) + params.t_transit[1],
-        params.hover / params.v_vertical,
+        params.t_descent,
         t_wipe,
-        params.hover / params.v_vertical,
+        params.hover / params.v_lift,
         params.t_retract,
     ]
     n = knot_counts(durations, params.K, params.min_knots)
@@ -323,7 +325,7 @@ def build_reference(
             p = (1 - sigma) * Tc[:3, 3] + sigma * (start + up)
             R = Slerp([0, 1], Rotation.from_matrix([Tc[:3, :3], R_wipe]))(sigma).as_matrix()
         elif ph == 1:
-            b, p, R = base_goal, start + (1 - s) * up, R_wipe
+            b, p, R = base_goal, start + (1 - s) ** 2 * up, R_wipe  # eased out: a soft landing
         elif ph == 2:
             b = base_goal + (b_wipe_end - base_goal) * s
             p, R = start + s * (end - start), R_wipe
