@@ -212,7 +212,7 @@ def main() -> None:
             # The pad may touch the table from the descent's start to the lift's end: the contact
             # window grown by the time to descend (and lift) the hover height.
             t0, t1 = r.contact_window
-            reach = planner.params.t_descent + 0.5
+            reach = planner.params.hover / planner.params.v_vertical + 0.5
             times = np.r_[r.times, 0.5 * (r.times[:-1] + r.times[1:])]
             near = (times >= t0 - reach) & (times <= t1 + reach)
             free.append(not any(collides(world, x, n) for x, n in zip(np.vstack([X, mids]), near)))

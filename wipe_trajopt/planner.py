@@ -419,18 +419,15 @@ class Planner:
                     result = self._solve(state, wipe, boxes, table_pose, plan, None, meter)
             else:  # drive to the staging pose, then the OCP from there: the short route staging -> goal
                 heading = float(drive[1][-1, 2])
-                local = BasePlan(
-                    plan.goal,
-                    plan.wipe_end,
-                    *pose_path(
-                        [plan.staging, plan.goal[:2]],
-                        heading,
-                        float(plan.goal[2]),
-                        v_max * self.params.base_speed_fraction,
-                        w_max * self.params.base_speed_fraction,
-                    ),
-                    plan.staging,
+                times, poses = pose_path(
+                    [plan.staging, plan.goal[:2]],
+                    heading,
+                    float(plan.goal[2]),
+                    v_max * self.params.base_speed_fraction,
+                    w_max * self.params.base_speed_fraction,
                 )
+                turns = np.r_[0.0, 0.0, poses[-1, 2] - plan.goal[2]]  # the goal's yaw as this drive arrives at it
+                local = BasePlan(plan.goal + turns, plan.wipe_end + turns, times, poses, plan.staging)
                 result = _after_drive(drive, self._solve(drive[1][-1], wipe, boxes, table_pose, local, None, meter))
             profile["drive"] = 0.0 if drive is None else float(drive[0][-1])
             if result.success:
@@ -585,10 +582,11 @@ class Planner:
         """(times (n+1), states (n+1, 10), held controls (n, 9)) driving the base to the plan's
         staging pose, turned towards its goal: first straight back until it can turn in place
         (parked at a table or a chair, a turn swept its corners into it), then the shortest route
-        (turn, then drive, trapezoidal speeds), the arm raised to CARRY_ARM_Q meanwhile and
-        lowered to READY_ARM_Q as the base arrives (smoothsteps; after it arrived, or left
-        raised, where lowering it sooner collides); None where a sphere comes nearer a box, or a
-        listed pair nearer each other, than allowed (the OCP then plans the whole route)."""
+        (turn, then drive, trapezoidal speeds; forwards or backwards, whichever is quicker), the
+        arm raised to CARRY_ARM_Q meanwhile and lowered to READY_ARM_Q as the base arrives
+        (smoothsteps; after it arrived, or left raised, where lowering it sooner collides); None
+        where a sphere comes nearer a box, or a listed pair nearer each other, than allowed (the
+        OCP then plans the whole route)."""
         if plan.staging is None:
             return None
         geo, inflate = self.geo, self.geo.radius + self.params.clearance
@@ -616,17 +614,27 @@ class Planner:
             return [(dt, np.sign(signed) * r, 0.0) if kind == 0 else (dt, 0.0, np.sign(signed) * r) for r in rate]
 
         backing = trapezoid_steps(0, -back) if back > 0 else []
-        _, poses = pose_path(path, float(state[2]), yaw_goal, 1.0, 1.0)
-        turned = list(backing)  # turn in place at every waypoint, drive straight between them
-        for p, q in zip(poses[:-1], poses[1:]):
-            d, turn = float(np.linalg.norm(q[:2] - p[:2])), float(q[2] - p[2])
-            turned += trapezoid_steps(0, d) if d > 1e-6 else trapezoid_steps(1, turn)
-        routes = [turned]
-        if len(path) > 2:  # the corners rounded: turn in place only at the route's ends
-            first, last_heading = poses[1, 2], poses[-2, 2]
-            rounded = backing + trapezoid_steps(1, first - poses[0, 2])
-            rounded += _rounded_steps(path, speeds[0], speeds[1], DRIVE_ACCELERATION[0], CORNER_RADIUS)
-            routes.insert(0, rounded + trapezoid_steps(1, poses[-1, 2] - last_heading))
+        rounded_routes, turned_routes = [], []  # forwards and backwards
+        for sign in (1.0, -1.0) if self.params.drive_backwards else (1.0,):
+            _, poses = pose_path(path, float(state[2]), yaw_goal, 1.0, 1.0, reverse=sign < 0)
+            turned = list(backing)  # turn in place at every waypoint, drive straight between them
+            for p, q in zip(poses[:-1], poses[1:]):
+                d, turn = float(np.linalg.norm(q[:2] - p[:2])), float(q[2] - p[2])
+                turned += trapezoid_steps(0, sign * d) if d > 1e-6 else trapezoid_steps(1, turn)
+            turned_routes.append(turned)
+            if len(path) > 2:  # the corners rounded: turn in place only at the route's ends
+                first, last_heading = poses[1, 2], poses[-2, 2]
+                rounded = backing + trapezoid_steps(1, first - poses[0, 2])
+                arcs = _rounded_steps(path, speeds[0], speeds[1], DRIVE_ACCELERATION[0], CORNER_RADIUS)
+                rounded += [(dt, sign * u, w) for dt, u, w in arcs]  # backwards: the same arcs, reversed speed
+                rounded_routes.append(rounded + trapezoid_steps(1, poses[-1, 2] - last_heading))
+
+        def quicker_first(found):
+            return sorted(found, key=lambda steps: sum(step[0] for step in steps))
+
+        # rounded before turn-then-drive; of each, the quicker direction first (backwards saves the
+        # turns onto and off a route that starts behind the base)
+        routes = quicker_first(rounded_routes) + quicker_first(turned_routes)
         for steps in routes:
             found = self._carry_arm(state, steps, boxes, meter)
             if found is not None:

@@ -30,18 +30,18 @@ class ReferenceParams:
     """Wiping speed (m/s), paper §VI."""
     hover: float = 0.05
     """Height above the table of the approach and retreat poses (m)."""
-    t_descent: float = 1.0
-    """Duration of the descent from ``hover`` onto the table (s): the height eases out as
-    hover (1 - s)^2, so the pad starts down at 10 cm/s and lands at under 3 cm/s (8 cm/s passed 25 N)."""
-    v_lift: float = 0.1
-    """Speed of the lift off the table (m/s)."""
-    t_transit: tuple[float, float] = (1.5, 1.0)
+    v_vertical: float = 0.03
+    """Speed of the descent and lift (m/s): the pad lands at this speed; with ~0.1 s of sensing
+    latency in the graph, 3 cm/s overshoots the 10 N by a few newtons (8 cm/s passed 25 N)."""
+    t_transit: tuple[float, float] = (2.0, 1.0)
     """The transit lasts max(route, first) + second (s): the base's route to its goal, then time
     for the arm to reach above the wipe's start."""
     base_speed_fraction: float = 0.6
     """Planned base speeds as a fraction of the URDF's limits."""
     drive_speed_fraction: float = 0.9
     """... on a route driven before the OCP's plan (``planner.DRIVE_FIRST``)."""
+    drive_backwards: bool = True
+    """That route may be driven backwards where that is quicker (False: a base without rear sensing)."""
     clearance: float = 0.02
     """Gap kept between the base's spheres and an obstacle when placing and routing it (m)."""
     reach_fraction: float = 0.95
@@ -247,19 +247,27 @@ def base_route(start_xy, goal_xy, boxes: Boxes, inflate: float) -> list[np.ndarr
     return [nodes[i] for i in path]
 
 
-def pose_path(waypoints_xy, yaw0, yaw_goal, v, omega):
-    """Times and (x, y, yaw) poses of a turn-then-drive unicycle path through the waypoints."""
+def pose_path(waypoints_xy, yaw0, yaw_goal, v, omega, reverse: bool = False):
+    """Times and (x, y, yaw) poses of a turn-then-drive unicycle path through the waypoints
+    (``reverse``: driven backwards, the base facing away from each side)."""
     poses = [np.r_[waypoints_xy[0], yaw0]]
     for a, b in zip(waypoints_xy, waypoints_xy[1:]):
         if np.linalg.norm(b - a) < 1e-6:
             continue
-        heading = np.arctan2(*(b - a)[::-1])
+        heading = np.arctan2(*(b - a)[::-1]) + (np.pi if reverse else 0.0)
         yaw = poses[-1][2] + np.angle(np.exp(1j * (heading - poses[-1][2])))
         poses += [np.r_[a, yaw], np.r_[b, yaw]]
     poses.append(np.r_[waypoints_xy[-1], poses[-1][2] + np.angle(np.exp(1j * (yaw_goal - poses[-1][2])))])
     poses = np.array(poses)
     dt = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) / v + np.abs(np.diff(poses[:, 2])) / omega
     return np.r_[0.0, np.cumsum(dt)], poses
+
+
+def drive_seconds(waypoints_xy, yaw0, yaw_goal, v, omega, params: ReferenceParams) -> float:
+    """Seconds of the turn-then-drive path through the waypoints: forwards, or backwards where
+    that is quicker (``params.drive_backwards``)."""
+    directions = (False, True) if params.drive_backwards else (False,)
+    return min(float(pose_path(waypoints_xy, yaw0, yaw_goal, v, omega, reverse=r)[0][-1]) for r in directions)
 
 
 def interp_poses(t, times, poses) -> np.ndarray:
@@ -301,9 +309,9 @@ def build_reference(
     t_wipe = max(length / params.v, 0.3)
     durations = [
         max(route_times[-1], params.t_transit[0]) + params.t_transit[1],
-        params.t_descent,
+        params.hover / params.v_vertical,
         t_wipe,
-        params.hover / params.v_lift,
+        params.hover / params.v_vertical,
         params.t_retract,
     ]
     n = knot_counts(durations, params.K, params.min_knots)
@@ -325,7 +333,7 @@ def build_reference(
             p = (1 - sigma) * Tc[:3, 3] + sigma * (start + up)
             R = Slerp([0, 1], Rotation.from_matrix([Tc[:3, :3], R_wipe]))(sigma).as_matrix()
         elif ph == 1:
-            b, p, R = base_goal, start + (1 - s) ** 2 * up, R_wipe  # eased out: a soft landing
+            b, p, R = base_goal, start + (1 - s) * up, R_wipe
         elif ph == 2:
             b = base_goal + (b_wipe_end - base_goal) * s
             p, R = start + s * (end - start), R_wipe
@@ -550,7 +558,8 @@ def drive_time(
     params: ReferenceParams = ReferenceParams(),
     nearest: int = 3,
 ) -> float:
-    """Seconds of driving (turn-then-drive at the planned speeds, around the boxes) from ``base0``
+    """Seconds of driving (turn-then-drive at the planned speeds, around the boxes, forwards or
+    backwards) from ``base0``
     to the quickest of the ``nearest`` (straight-line) base poses that execute the wipe; inf where
     no pose reaches it or none has a route."""
     rejected = dict.fromkeys(CANDIDATE_TESTS, 0)
@@ -563,7 +572,7 @@ def drive_time(
     for b, n, ext in poses[:nearest]:
         path = base_route(np.asarray(base0[:2], float), _staging(b, n, ext, geo), boxes, geo.radius + params.clearance)
         if path is not None:
-            best = min(best, float(pose_path(path + [b[:2]], float(base0[2]), float(b[2]), v, omega)[0][-1]))
+            best = min(best, drive_seconds(path + [b[:2]], float(base0[2]), float(b[2]), v, omega, params))
     return best
 
 
@@ -615,7 +624,8 @@ def base_plans(
             continue
         times, poses = pose_path(path + [b[:2]], float(base0[2]), float(b[2]), v, omega)
         turns = poses[-1, 2] - b[2]  # the yaw the route arrives at, not its wrap to (-pi, pi]
-        score = (far, times[-1] + params.reach_weight * ratio)  # a short drive, then a comfortable reach
+        drive = drive_seconds(path + [b[:2]], float(base0[2]), float(b[2]), v, omega, params)
+        score = (far, drive + params.reach_weight * ratio)  # a short drive, then a comfortable reach
         ranked.append((score, BasePlan(b + np.r_[0, 0, turns], b_end + np.r_[0, 0, turns], times, poses, staging)))
     ranked.sort(key=lambda sp: sp[0])
     return [p for _, p in ranked] if ranked else rejected

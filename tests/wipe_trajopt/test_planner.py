@@ -587,6 +587,36 @@ def test_a_long_route_is_driven_first_then_planned_from_the_staging_pose(world):
     assert np.linalg.norm(np.array(p_e).ravel() - wipe_poses(wipe, TABLE_POSE)[0]) < CONTACT_TOL
 
 
+def test_a_route_behind_the_base_is_driven_backwards_where_that_is_quicker(world):
+    """The base beyond the table's +y side facing +x, its route around the -x end behind it: it
+    backs along the route instead of turning round first, and reaches the staging pose sooner
+    than the same drive forwards (``drive_backwards`` off), as collision-free."""
+    from dataclasses import replace
+
+    from wipe_trajopt.planner import READY_ARM_Q
+    from wipe_trajopt.reference import Boxes
+
+    start = np.r_[TABLE_POSE[0] + 0.5, TABLE_POSE[1] + TABLE_SIZE[1] + 0.8, 0.0, READY_ARM_Q]
+    wipe = (0.25, 0.3, -np.pi / 2, 0.2)
+    planner = default_planner()
+    saved = planner.params
+    try:
+        planner.params = replace(saved, drive_backwards=False)
+        forwards = planner.plan(start, wipe, obstacles(world), TABLE_POSE, TABLE_SIZE)
+        planner.params = replace(saved, drive_backwards=True)
+        r = planner.plan(start, wipe, obstacles(world), TABLE_POSE, TABLE_SIZE)
+    finally:
+        planner.params = saved
+    assert r.success and forwards.success, (r.message, forwards.message)
+    drive = r.times[:-1] < r.profile["drive"] - 1e-9
+    assert r.controls[drive, 0].min() < -0.3  # backing at speed along the route
+    assert r.profile["drive"] < forwards.profile["drive"] - 1.0
+    _, X_fine, _ = r.resampled(0.02)
+    boxes = Boxes.of(obstacles(world)[1:])
+    gap = boxes.signed_distance(planner.cover.centres_np(X_fine)) - planner.cover.r[None, :, None]
+    assert gap.min() > -VIOLATION_TOL
+
+
 def test_drive_time_is_short_beside_the_wipe_and_long_from_the_far_side(world):
     """The drive-time estimate of the selection: a wipe by the side the base stands at takes no
     long drive; the same wipe from the opposite side drives around the table; off reach: inf."""
