@@ -69,6 +69,9 @@ class ReferenceParams:
     pad_half_width: float = 0.15
     """Half the pad's width across the wipe (m; the URDF's wiper box is 0.30 m wide): the pad's
     path is moved sideways so that its width stays on the table (:func:`onto_table`)."""
+    pad_half_length: float = 0.025
+    """Half the pad's length along the wipe (m; the wiper box is 0.05 m long): the pad lands with
+    its whole footprint on the table (:func:`onto_table`)."""
     pad_clearance: float = 0.005
     """Least gap between the pad's spheres along the wipe and every box but the table (m): the
     wipe is moved off a chair's box by that much (:func:`clear_of_boxes`)."""
@@ -140,20 +143,21 @@ def wipe_poses(wipe, table_pose):
     return start[:3], end[:3], R
 
 
-def onto_table(wipe, table_size, half_width: float):
+def onto_table(wipe, table_size, half_width: float, half_length: float = 0.0):
     """The wipe translated by the least amount that puts the pad's width (``half_width`` to either
-    side of its path, at both ends) on the table (on an axis where none fits, centred), and
-    shortened by what that moved its end farther along its direction (the shield's bound holds).
-    A path along an edge had half the pad over it: pressed on a line, the force peaked at 40-56 N
-    in-process."""
+    side of its path, at both ends) and, where it lands, its length (``half_length`` behind the
+    start) on the table (on an axis where none fits, centred), and shortened by what that moved its
+    end farther along its direction (the shield's bound holds). A path along an edge had half the
+    pad over it: pressed on a line, the force peaked at 40-56 N in-process."""
     x, y, theta, length = (float(v) for v in wipe)
-    n = half_width * np.array([-np.sin(theta), np.cos(theta)])
+    d = np.array([np.cos(theta), np.sin(theta)])
+    n = half_width * np.array([-d[1], d[0]])
     start = np.array([x, y])
-    ends = np.array([start, start + length * np.array([np.cos(theta), np.sin(theta)])])
+    ends = np.array([start - half_length * d, start + length * d])
     corners = np.vstack([ends + n, ends - n])  # (4, 2)
     lo, hi = -corners.min(axis=0), np.asarray(table_size, float) - corners.max(axis=0)
     shift = np.where(lo <= hi, np.clip(0.0, lo, hi), 0.5 * (lo + hi))
-    ahead = float(shift @ (ends[1] - ends[0])) / max(length, 1e-9)  # the end never goes farther along
+    ahead = float(shift @ d)  # the end never goes farther along
     return (x + shift[0], y + shift[1], theta, max(length - max(ahead, 0.0), 0.0))
 
 
@@ -163,7 +167,7 @@ def clear_of_boxes(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry
     every box but the table, the pad's width kept on the table, and shortened so that its end goes
     no farther along; and the least gap left (m; inf without such boxes)."""
     x0, y0, theta, length0 = (float(v) for v in wipe)
-    wipe = onto_table(wipe, table_size, params.pad_half_width)
+    wipe = onto_table(wipe, table_size, params.pad_half_width, params.pad_half_length)
     if len(boxes) < 2 or not len(geo.pad):
         return wipe, np.inf
     others = Boxes(boxes.c[1:], boxes.size[1:], boxes.yaw[1:])
@@ -186,7 +190,7 @@ def clear_of_boxes(wipe, table_pose, table_size, boxes: Boxes, geo: BaseGeometry
             break
         grad = np.array([others.signed_distance(P[i] + d)[j] - others.signed_distance(P[i] - d)[j] for d in e]) / 2e-4
         xy = xy + R_table.T @ (need * grad / max(grad @ grad, 1e-9))
-        xy = np.array(onto_table((*xy, theta, length0), table_size, params.pad_half_width)[:2])
+        xy = np.array(onto_table((*xy, theta, length0), table_size, params.pad_half_width, params.pad_half_length)[:2])
         P, g = gaps((*xy, theta, wipe[3]))
     ahead = float((xy - (x0, y0)) @ (np.cos(theta), np.sin(theta)))  # the end never goes farther along
     wipe = (float(xy[0]), float(xy[1]), theta, max(length0 - max(ahead, 0.0), 0.0))

@@ -154,15 +154,17 @@ def test_knots_follow_the_phase_durations():
         (0.02, 0.02, np.pi / 4, 0.9),
         (0.98, 0.5, np.pi / 2, 0.45),
         (0.3, 0.4, 2.0, 0.2),
+        (0.995, 0.14, 2.61, 0.22),  # from the +x edge inward: it landed 2 cm over the edge (89 N in the graph)
     ],
 )
-def test_the_pad_path_keeps_the_pads_width_on_the_table_and_its_end_no_farther(wipe):
+def test_the_pad_path_keeps_the_pads_width_and_where_it_lands_on_the_table_and_its_end_no_farther(wipe):
     from wipe_trajopt.reference import onto_table
 
-    x, y, theta, length = onto_table(wipe, (1.0, 1.0), 0.15)
+    x, y, theta, length = onto_table(wipe, (1.0, 1.0), 0.15, 0.025)
     d, n = np.array([np.cos(theta), np.sin(theta)]), 0.15 * np.array([-np.sin(theta), np.cos(theta)])
     ends = np.array([[x, y], [x, y] + length * d])
-    corners = np.vstack([ends + n, ends - n])
+    landing = np.array([x, y]) - 0.025 * d  # the pad's rear edge where it lands
+    corners = np.vstack([ends + n, ends - n, landing + n, landing - n])
     assert np.all(corners >= -1e-9) and np.all(corners <= 1.0 + 1e-9)
     assert theta == wipe[2] and length <= wipe[3]
     old_end = np.array(wipe[:2]) + wipe[3] * d
