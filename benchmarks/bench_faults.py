@@ -9,8 +9,8 @@ crashes (the node exited), hangs (no answer within the timeout), wrong accepts (
 the node's own validators, run here on the same input, refuse it; or an answer or output holding
 non-finite numbers or values beyond the URDF limits) and the slowest answer. Topics have no answer:
 the node must stay alive, keep publishing and answering, and its outputs stay sane. Targets:
-0 crashes, 0 hangs, 0 wrong accepts, every refusal naming the field. Not done here: the graph-level
-part of the issue (kill each node mid-wipe: stop time, largest force).
+0 crashes, 0 hangs, 0 wrong accepts, every refusal naming the field. The graph-level part of the
+issue (kill each node mid-wipe: stop time, largest force) is ``benchmarks/bench_kills.py``.
 """
 
 from __future__ import annotations

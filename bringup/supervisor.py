@@ -204,10 +204,10 @@ class Supervisor:
         except OSError:
             return "(no log)"
 
-    def stop_all(self, grace: float = 5.0) -> dict[str, int | None]:
-        """SIGINT each node (reverse start order), then SIGTERM, then SIGKILL; returns exit codes."""
+    def stop_all(self, grace: float = 5.0, keep: tuple[str, ...] = ()) -> dict[str, int | None]:
+        """SIGINT each node but ``keep`` (reverse start order), then SIGTERM, then SIGKILL; returns exit codes."""
         codes: dict[str, int | None] = {}
-        for name in reversed(list(self.procs)):
+        for name in reversed([n for n in self.procs if n not in keep]):
             proc = self.procs[name]
             for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
                 if proc.poll() is not None:
@@ -222,5 +222,5 @@ class Supervisor:
                     continue
             codes[name] = proc.poll()
             self._logs[name].close()
-        self.procs.clear()
+            del self.procs[name]
         return codes

@@ -147,3 +147,24 @@ def test_nodes_die_with_a_sigkilled_supervisor(tmp_path):
             os.kill(pid, signal.SIGKILL)
         parent.kill()
         parent.stdout.close()
+
+
+def test_stop_all_can_keep_a_node_running_and_stops_it_later(tmp_path):
+    """``keep`` leaves that node running (the fault benchmark watches the sim stop the robot while
+    the rest of the graph is stopped); a later stop_all ends it."""
+
+    class Sleeper(NodeSpec):
+        def command(self):
+            return [sys.executable, "-c", "import time; time.sleep(60)"]
+
+    sup = Supervisor([Sleeper("sim", ""), Sleeper("control", "")], tmp_path, probe=None, env={})
+    sup.start_all(timeout=10.0)
+    pids = {name: proc.pid for name, proc in sup.procs.items()}
+    try:
+        codes = sup.stop_all(grace=2.0, keep=("sim",))
+        assert set(codes) == {"control"} and codes["control"] is not None
+        assert _running(pids["sim"]) and not _running(pids["control"])
+        assert list(sup.procs) == ["sim"]
+    finally:
+        codes = sup.stop_all(grace=2.0)
+    assert set(codes) == {"sim"} and not _running(pids["sim"])
