@@ -76,10 +76,12 @@ class Watch:
     def stopped_at(self, t_kill: float) -> float | None:
         """Wall time from which every later sample (for at least HOLD s) is still, or None."""
         after = [(t, v) for t, v in self.samples if t >= t_kill]
-        for i, (t, v) in enumerate(after):
-            if v < STILL and all(w < STILL for _, w in after[i:]) and after[-1][0] - t >= HOLD:
-                return t
-        return None
+        k = len(after)
+        while k > 0 and after[k - 1][1] < STILL:  # the still run at the end
+            k -= 1
+        if k == len(after) or after[-1][0] - after[k][0] < HOLD:
+            return None
+        return after[k][0]
 
 
 def trial(node, executor, watch: Watch, truth: Truth, args, victim: str, out: Path) -> dict:

@@ -415,8 +415,9 @@ def label_boxes(fits, params: ObstacleParams, table_fit=None, backrests=None) ->
         table_edges = np.sort(np.asarray(params.table_size, dtype=float))
         errors = [np.max(np.abs(np.sort(size[:2]) - table_edges)) for _, size, _ in fits]
         if min(errors) <= params.table_tolerance:
-            table_fit = fits.pop(int(np.argmin(errors)))
-            del backrests[int(np.argmin(errors))]
+            k = int(np.argmin(errors))
+            table_fit = fits.pop(k)
+            del backrests[k]
     boxes = [Box("table", *table_fit)] if table_fit is not None else []
     ref = table_fit[0][:2] if table_fit is not None else np.zeros(2)
     counts = {"chair": 0, "obstacle": 0}

@@ -615,6 +615,8 @@ class Planner:
 
         backing = trapezoid_steps(0, -back) if back > 0 else []
         rounded_routes, turned_routes = [], []  # forwards and backwards
+        if len(path) > 2:  # the same arcs either way: backwards at the reversed speed
+            arcs = _rounded_steps(path, speeds[0], speeds[1], DRIVE_ACCELERATION[0], CORNER_RADIUS)
         for sign in (1.0, -1.0) if self.params.drive_backwards else (1.0,):
             _, poses = pose_path(path, float(state[2]), yaw_goal, 1.0, 1.0, reverse=sign < 0)
             turned = list(backing)  # turn in place at every waypoint, drive straight between them
@@ -625,8 +627,7 @@ class Planner:
             if len(path) > 2:  # the corners rounded: turn in place only at the route's ends
                 first, last_heading = poses[1, 2], poses[-2, 2]
                 rounded = backing + trapezoid_steps(1, first - poses[0, 2])
-                arcs = _rounded_steps(path, speeds[0], speeds[1], DRIVE_ACCELERATION[0], CORNER_RADIUS)
-                rounded += [(dt, sign * u, w) for dt, u, w in arcs]  # backwards: the same arcs, reversed speed
+                rounded += [(dt, sign * u, w) for dt, u, w in arcs]
                 rounded_routes.append(rounded + trapezoid_steps(1, poses[-1, 2] - last_heading))
 
         def quicker_first(found):

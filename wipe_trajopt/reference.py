@@ -267,11 +267,14 @@ def pose_path(waypoints_xy, yaw0, yaw_goal, v, omega, reverse: bool = False):
     return np.r_[0.0, np.cumsum(dt)], poses
 
 
-def drive_seconds(waypoints_xy, yaw0, yaw_goal, v, omega, params: ReferenceParams) -> float:
-    """Seconds of the turn-then-drive path through the waypoints: forwards, or backwards where
-    that is quicker (``params.drive_backwards``)."""
-    directions = (False, True) if params.drive_backwards else (False,)
-    return min(float(pose_path(waypoints_xy, yaw0, yaw_goal, v, omega, reverse=r)[0][-1]) for r in directions)
+def drive_seconds(waypoints_xy, yaw0, yaw_goal, v, omega, params: ReferenceParams, forwards: float | None = None):
+    """Seconds of the turn-then-drive path through the waypoints: forwards (``forwards`` when
+    already known), or backwards where that is quicker (``params.drive_backwards``)."""
+    if forwards is None:
+        forwards = float(pose_path(waypoints_xy, yaw0, yaw_goal, v, omega)[0][-1])
+    if not params.drive_backwards:
+        return forwards
+    return min(forwards, float(pose_path(waypoints_xy, yaw0, yaw_goal, v, omega, reverse=True)[0][-1]))
 
 
 def interp_poses(t, times, poses) -> np.ndarray:
@@ -563,9 +566,8 @@ def drive_time(
     nearest: int = 3,
 ) -> float:
     """Seconds of driving (turn-then-drive at the planned speeds, around the boxes, forwards or
-    backwards) from ``base0``
-    to the quickest of the ``nearest`` (straight-line) base poses that execute the wipe; inf where
-    no pose reaches it or none has a route."""
+    backwards) from ``base0`` to the quickest of the ``nearest`` (straight-line) base poses that
+    execute the wipe; inf where no pose reaches it or none has a route."""
     rejected = dict.fromkeys(CANDIDATE_TESTS, 0)
     poses = [
         (b, n, ext) for _, _, b, _, n, ext in _base_poses(wipe, table_pose, table_size, boxes, geo, params, rejected)
@@ -628,7 +630,7 @@ def base_plans(
             continue
         times, poses = pose_path(path + [b[:2]], float(base0[2]), float(b[2]), v, omega)
         turns = poses[-1, 2] - b[2]  # the yaw the route arrives at, not its wrap to (-pi, pi]
-        drive = drive_seconds(path + [b[:2]], float(base0[2]), float(b[2]), v, omega, params)
+        drive = drive_seconds(path + [b[:2]], float(base0[2]), float(b[2]), v, omega, params, float(times[-1]))
         score = (far, drive + params.reach_weight * ratio)  # a short drive, then a comfortable reach
         ranked.append((score, BasePlan(b + np.r_[0, 0, turns], b_end + np.r_[0, 0, turns], times, poses, staging)))
     ranked.sort(key=lambda sp: sp[0])

@@ -146,10 +146,10 @@ def first_trajopt_plan():
 def contact_slice(plan):
     """(times, states, contact window, scene starting the robot there) of a plan's knots from ~2.5 s
     before its contact phase (the pad in the air, its descent starting: a tilted pad may touch
-    the table with a corner up to 2 s before the wipe) to ~2 s after it (lift and retract), or the end."""
+    the table with a corner up to 2 s before the wipe) to ~2 s after it (the pad lifts at 3 cm/s)."""
     times, (c0, c1) = plan.times, plan.contact_window
     k0 = int(np.flatnonzero(times <= c0 - 2.5)[-1])
-    k1 = min(int(np.searchsorted(times, c1 + 2.0 - 1e-9)), len(times) - 1)
+    k1 = int(np.flatnonzero(times >= c1 + 2.0)[0])
     states = plan.states[k0 : k1 + 1]
     scene = Scene(
         particles=np.zeros((0, 2)), chairs=(), base_start=tuple(states[0, :3]), arm_start=tuple(states[0, 3:])
