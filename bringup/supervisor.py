@@ -118,7 +118,7 @@ def _child_setup(nice: int, parent: int) -> None:
 
 
 class Supervisor:
-    """Starts NodeSpecs, logs each to `<log_dir>/<name>.log`, stops them in reverse order. The nodes
+    """Starts NodeSpecs, logs each to `<log_dir>/<name>.log`, stops them all at once. The nodes
     get SIGTERM from the kernel when the thread that called start_all ends, also by a SIGKILL of this
     process (Linux): call it from the main thread."""
 
@@ -205,22 +205,25 @@ class Supervisor:
             return "(no log)"
 
     def stop_all(self, grace: float = 5.0, keep: tuple[str, ...] = ()) -> dict[str, int | None]:
-        """SIGINT each node but ``keep`` (reverse start order), then SIGTERM, then SIGKILL; returns exit codes."""
-        codes: dict[str, int | None] = {}
-        for name in reversed([n for n in self.procs if n not in keep]):
-            proc = self.procs[name]
-            for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-                if proc.poll() is not None:
-                    break
+        """SIGINT every node but ``keep`` at once (the controller stops the robot without waiting for the
+        others to exit), then SIGTERM, then SIGKILL those still running; returns exit codes."""
+        names = list(reversed([n for n in self.procs if n not in keep]))
+        for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+            running = [n for n in names if self.procs[n].poll() is None]
+            for name in running:
                 try:
-                    os.killpg(proc.pid, sig)
+                    os.killpg(self.procs[name].pid, sig)
                 except ProcessLookupError:
-                    break
+                    pass
+            deadline = time.monotonic() + wait
+            for name in running:
                 try:
-                    proc.wait(timeout=wait)
+                    self.procs[name].wait(timeout=max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
-                    continue
-            codes[name] = proc.poll()
+                    pass
+        codes: dict[str, int | None] = {}
+        for name in names:
+            codes[name] = self.procs[name].poll()
             self._logs[name].close()
             del self.procs[name]
         return codes

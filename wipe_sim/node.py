@@ -30,7 +30,8 @@ lengths, NaN or positions outside the limits are rejected; velocities, a feed-fo
 positions, are clamped to the URDF's limits). Every rejection (and clamp) is logged with its reason;
 nothing of a rejected command is applied, the last good one stays. Like a robot's drivers, it
 expects streamed commands: when none came on /cmd_vel (resp. /arm/joint_commands) for
-``command_timeout`` seconds, the base brakes to rest (the arm holds where it is) until the next one.
+``command_timeout`` seconds, the base brakes to rest (the arm holds where it is) until the next one;
+a zero twist brakes the same way.
 
 Service /sim/reset (std_srvs/Trigger) rebuilds the scene from the current parameters (``seed``,
 ``task``, ``chairs``, ``bin_xy``, ``n_particles``, ``base_start``, ...): set them with
@@ -140,7 +141,7 @@ class SimSettings:
     """Pad contact damping per contact point (N s/m)."""
     spill_absorption_rate: float = DirtParams.lam
     """λ: absorption rate of a spill particle touching the pad (1/s)."""
-    command_timeout: float = 0.1
+    command_timeout: float = 0.05
     """Brake the base (hold the arm) when no /cmd_vel (/arm/joint_commands) came for this long
     (s of both sim and wall time; 0: never)."""
 

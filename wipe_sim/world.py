@@ -130,8 +130,8 @@ class PhysicsParams:
     ramps to the command, like a real drive; a velocity step in one physics step would shake the
     arm and show on the F/T sensor as tens of newtons of inertia."""
     stop_deceleration: tuple[float, float] = (4.0, 8.0)
-    """Base deceleration of a :meth:`World.stop_base` (commands gone stale: linear [m/s²], angular
-    [rad/s²]): from the top speeds (0.5 m/s, 1 rad/s) to rest in 0.125 s."""
+    """Base deceleration to a zero twist or a :meth:`World.stop_base` (commands gone stale: linear
+    [m/s²], angular [rad/s²]): from the top speeds (0.5 m/s, 1 rad/s) to rest in 0.125 s."""
     base_force: float = 5000.0
     """Force (N) / torque (N m) the base joint motors may use."""
     wrench_cutoff_hz: float = 30.0
@@ -369,7 +369,7 @@ class World:
         self._pad_mass, self._pad_com = dyn[0], np.array(dyn[3])  # com in the wiper (link) frame
         self._cmd_base = np.zeros(2)
         self._base_velocity = np.zeros(2)  # applied (u^r, u^psi), ramping to _cmd_base
-        self._braking = False  # ramping down at stop_deceleration (stop_base) instead of base_acceleration
+        self._braking = False  # ramping down at stop_deceleration (a stop) instead of base_acceleration
         self._arm_target = arm_start.copy()
         self._arm_target_velocity = np.zeros(7)
         self._arm_target_time = 0.0
@@ -400,7 +400,7 @@ class World:
             raise ValueError(f"base command is not finite: {u}")
         if np.any(np.abs(u) > limit + 1e-9):
             raise ValueError(f"base command (v, omega) = {u} exceeds the limits ±{limit}")
-        self._cmd_base, self._braking = u, False
+        self._cmd_base, self._braking = u, not np.any(u)  # a zero twist is a stop, like a drive's
 
     def stop_base(self) -> bool:
         """Brake the base to rest at ``PhysicsParams.stop_deceleration`` (until the next command);

@@ -168,3 +168,27 @@ def test_stop_all_can_keep_a_node_running_and_stops_it_later(tmp_path):
     finally:
         codes = sup.stop_all(grace=2.0)
     assert set(codes) == {"sim"} and not _running(pids["sim"])
+
+
+def test_stop_all_signals_every_node_before_waiting_for_any(tmp_path):
+    """A node slow to exit does not delay the others' SIGINT (the controller, stopping the robot,
+    must not wait for the executive to exit)."""
+
+    class Slow(NodeSpec):
+        def command(self):  # on SIGINT: note the time, take 1 s to exit
+            code = (
+                "import signal, sys, time\n"
+                f"def on_int(*_):\n open({str(tmp_path / self.name)!r}, 'w').write(repr(time.time()))\n"
+                " time.sleep(1.0); sys.exit(0)\n"
+                "signal.signal(signal.SIGINT, on_int)\n"
+                "time.sleep(60)\n"
+            )
+            return [sys.executable, "-c", code]
+
+    sup = Supervisor([Slow("control", ""), Slow("executive", "")], tmp_path, probe=None, env={})
+    sup.start_all(timeout=10.0)
+    time.sleep(0.5)  # both have their handler
+    codes = sup.stop_all(grace=5.0)
+    assert codes == {"executive": 0, "control": 0}
+    heard = [float((tmp_path / n).read_text()) for n in ("control", "executive")]
+    assert abs(heard[0] - heard[1]) < 0.5  # one after the other would be >= 1 s apart

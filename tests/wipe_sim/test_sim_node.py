@@ -270,7 +270,7 @@ def test_commands_move_the_robot_and_bad_ones_are_rejected_while_it_keeps_runnin
 
 def test_stale_commands_brake_the_base_and_hold_the_arm_within_0_2_s(sim):
     """Base at 0.24 m/s, arm joint 1 at 0.72 rad/s, then no more commands (their sender died): at
-    rest within 0.2 s of sim time, 0.3 s of wall time at this test (was 0.68 s: a 0.5 s /cmd_vel timeout)."""
+    rest within 0.2 s of sim time, 0.3 s of wall time at this test."""
     assert sim.spin(60.0, until=lambda: "/joint_states" in sim.last and "/clock" in sim.last)
     states = []  # (arrival wall time, stamp, base speed, arm joint 1 speed)
 
@@ -308,7 +308,7 @@ def test_stale_commands_brake_the_base_and_hold_the_arm_within_0_2_s(sim):
     assert stop_sim <= 0.2 + 1e-6 and stop_wall <= 0.3, (
         f"at rest {stop_sim:.3f} s (sim), {stop_wall:.3f} s (wall) after the last command"
     )
-    assert "no /cmd_vel for 0.1 s: base braking to rest" in sim.log.read_text()
+    assert "no /cmd_vel for 0.05 s: base braking to rest" in sim.log.read_text()
 
 
 def test_reset_rebuilds_the_scene_and_refuses_a_bad_one(sim):

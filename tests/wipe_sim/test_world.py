@@ -194,6 +194,26 @@ def test_a_stop_brakes_the_base_at_the_stop_deceleration_and_a_hold_keeps_the_ar
         w.close()
 
 
+def test_a_zero_twist_brakes_at_the_stop_deceleration_and_a_slower_one_ramps():
+    w = World(Scene(particles=NO_DIRT))
+    try:
+        a_lin = w.physics.base_acceleration[0]
+        d_lin = w.physics.stop_deceleration[0]
+        w.set_base_velocity(0.4, 0.0)
+        w.step(int(round(0.5 * w.physics.hz)))
+        w.set_base_velocity(0.2, 0.0)  # slower, not a stop: the acceleration limit
+        w.step(int(round(0.04 * w.physics.hz)))
+        assert w.base_pose()[1][0] == pytest.approx(0.4 - 0.04 * a_lin, abs=5e-3)
+        w.set_base_velocity(0.0, 0.0)  # a stop: the braking deceleration
+        v0 = w.base_pose()[1][0]
+        w.step(int(round(0.04 * w.physics.hz)))
+        assert w.base_pose()[1][0] == pytest.approx(v0 - 0.04 * d_lin, abs=0.01)  # 0.06 m/s less at a_lin
+        w.step(int(round(0.1 * w.physics.hz)))
+        assert w.base_pose()[1][0] == pytest.approx(0.0, abs=1e-3)
+    finally:
+        w.close()
+
+
 def test_bad_commands_are_rejected_and_the_last_good_one_stays():
     w = World(Scene(particles=NO_DIRT), physics=INSTANT_BASE)
     try:
