@@ -360,6 +360,7 @@ def peak_of(rows: list[dict]) -> dict:
         "over_limit": {
             k: f(o.get(k, 0) for o in overs) for k, f in (("steps", sum), ("onsets", sum), ("longest_s", max))
         },
+        "over_limit_onsets": [o for a in afters for o in a.get("over_limit_onsets", [])],
     }
 
 

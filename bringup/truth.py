@@ -42,6 +42,9 @@ def dirt_text(task: str, before: dict, after: dict) -> str:
     return f"crumbs in the bin {d['in_bin']}/{d['start']}, within 15 cm of the centre {d['near_centre']}"
 
 
+TOUCHDOWN = 0.05  # s after the pad met the table that count as its touchdown
+
+
 def contacts_text(after: dict) -> str:
     """Robot links other than the pad that touched the table, a chair, the bin or a box: onsets, seconds, peak."""
     return (
@@ -54,7 +57,7 @@ def contacts_text(after: dict) -> str:
 
 def force_text(after: dict) -> str:
     """The pad's largest normal force (PyBullet contacts, every physics step), on the table alone,
-    and its steps above the limit."""
+    its steps above the limit and where their onsets fell (the pad's touchdown or later)."""
     over = after.get("over_limit") or {}
     text = (
         f"largest pad normal force {after['peak_pad_force']:.1f} N "
@@ -64,8 +67,22 @@ def force_text(after: dict) -> str:
         return text + f", never above {after.get('force_limit', 25.0):.0f} N"
     return (
         text + f", above {after['force_limit']:.0f} N in {over['steps']} physics steps ({over['onsets']} times, "
-        f"the longest {1000 * over['longest_s']:.0f} ms)"
+        f"the longest {1000 * over['longest_s']:.0f} ms{onsets_text(after.get('over_limit_onsets'))})"
     )
+
+
+def onsets_text(onsets: list[dict] | None, touchdown: float = TOUCHDOWN) -> str:
+    """Of the onsets above the limit: how many fell within ``touchdown`` s of the pad meeting the
+    table, with the fastest descent the step before; how many while pressing longer; how many off it."""
+    if not onsets:
+        return ""
+    landing = [o for o in onsets if o["on_table_s"] is not None and o["on_table_s"] <= touchdown]
+    text = f"; {len(landing)} at a touchdown"
+    if landing:
+        text += f" (descending at up to {100 * max(-o['vz'] for o in landing):.1f} cm/s)"
+    pressed = sum(o["on_table_s"] is not None and o["on_table_s"] > touchdown for o in onsets)
+    off = sum(o["on_table_s"] is None for o in onsets)
+    return text + f", {pressed} while pressed" + (f", {off} off the table" if off else "")
 
 
 def verdict(task: str, before: dict, after: dict) -> str:

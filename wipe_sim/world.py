@@ -552,6 +552,11 @@ class World:
         )
         return pose_matrix(s[4], s[5])
 
+    def pad_velocity(self) -> np.ndarray:
+        """The pad link's linear velocity (3, world frame, m/s)."""
+        s = p.getLinkState(self.robot, self.wiper, computeLinkVelocity=True, physicsClientId=self.client)
+        return np.asarray(s[6], float)
+
     def wrench(self) -> np.ndarray:
         """(fx, fy, fz, tx, ty, tz) the pad applies to the world, in the wiper frame; fz > 0 = pressing."""
         return self._wrench.copy()
@@ -735,34 +740,47 @@ class World:
 class TruthTally:
     """What the physics did over a scene, fed after every step (for evaluation only): the largest
     normal force (N) between the pad and anything and between the pad and the table alone, the
-    physics steps and longest run (s) of the pad's force above ``force_limit`` (N), and per (robot
-    link, body) pair of ``World.robot_contacts`` its contact onsets, seconds in contact and largest
-    normal force (N)."""
+    physics steps and longest run (s) of the pad's force above ``force_limit`` (N), each onset of
+    such a run (the first ``max_onsets``: its time, force, seconds since the pad met the table and
+    the pad's vertical velocity the step before), and per (robot link, body) pair of
+    ``World.robot_contacts`` its contact onsets, seconds in contact and largest normal force (N)."""
 
-    def __init__(self, force_limit: float = 25.0) -> None:
-        self.force_limit = force_limit
+    def __init__(self, force_limit: float = 25.0, max_onsets: int = 50) -> None:
+        self.force_limit, self.max_onsets = force_limit, max_onsets
         self.peak_pad_force = 0.0
         self.peak_pad_force_t: float | None = None  # sim time (s) of the largest
         self.peak_pad_table_force = 0.0
         self.over_limit = {"steps": 0, "onsets": 0, "longest_s": 0.0}
+        self.onsets: list[dict] = []
         self._over_run = 0.0
+        self._on_table_since: float | None = None  # sim time the pad's contact with the table began
+        self._vz = 0.0  # the pad's vertical velocity (m/s) at the last step
         self.contacts: dict[str, dict[str, float]] = {}
         self._touching: set[str] = set()
 
     def update(self, world: World, t: float | None = None) -> None:
         """Tally this physics step; ``t`` (s) is its time on the caller's clock (None: the world's)."""
+        t = world.time if t is None else t
         table, other = world.pad_normal_forces()
         total = table + other
+        if table <= 0.0:
+            self._on_table_since = None
+        elif self._on_table_since is None:
+            self._on_table_since = t
         if total > self.peak_pad_force:
-            self.peak_pad_force, self.peak_pad_force_t = total, world.time if t is None else t
+            self.peak_pad_force, self.peak_pad_force_t = total, t
         self.peak_pad_table_force = max(self.peak_pad_table_force, table)
         if total > self.force_limit:
+            if self._over_run == 0.0 and len(self.onsets) < self.max_onsets:
+                since = None if self._on_table_since is None else t - self._on_table_since
+                self.onsets.append({"t": t, "force": total, "on_table_s": since, "vz": self._vz})
             self.over_limit["onsets"] += self._over_run == 0.0
             self.over_limit["steps"] += 1
             self._over_run += world.dt
             self.over_limit["longest_s"] = max(self.over_limit["longest_s"], self._over_run)
         else:
             self._over_run = 0.0
+        self._vz = float(world.pad_velocity()[2])
         forces: dict[str, float] = {}
         for link, body, force in world.robot_contacts():
             key = f"{link}>{body}"
@@ -781,5 +799,6 @@ class TruthTally:
             "peak_pad_table_force": self.peak_pad_table_force,
             "force_limit": self.force_limit,
             "over_limit": dict(self.over_limit),
+            "over_limit_onsets": list(self.onsets),
             "contacts": self.contacts,
         }

@@ -56,3 +56,19 @@ def test_the_force_above_the_limit_is_told_in_steps_and_its_longest_run():
         "over_limit": {"steps": 0, "onsets": 0, "longest_s": 0.0},
     }
     assert "(12.0 N on the table alone), never above 25 N" in verdict("spills", summary(dirty_cells=10), quiet)
+
+
+def test_the_onsets_above_the_limit_are_told_at_a_touchdown_or_while_pressed():
+    onsets = [
+        {"t": 10.0, "force": 40.0, "on_table_s": 0.0, "vz": -0.04},  # the step the pad met the table
+        {"t": 20.0, "force": 30.0, "on_table_s": 0.02, "vz": -0.01},
+        {"t": 30.0, "force": 28.0, "on_table_s": 1.5, "vz": 0.0},  # sliding, long after its touchdown
+        {"t": 40.0, "force": 26.0, "on_table_s": None, "vz": 0.0},  # on a crumb, not on the table
+    ]
+    after = summary(force=40.0) | {
+        "force_limit": 25.0,
+        "over_limit": {"steps": 4, "onsets": 4, "longest_s": 1 / 240},
+        "over_limit_onsets": onsets,
+    }
+    line = verdict("spills", summary(dirty_cells=10), after | {"dirty_cells": 0})
+    assert "; 2 at a touchdown (descending at up to 4.0 cm/s), 1 while pressed, 1 off the table)" in line

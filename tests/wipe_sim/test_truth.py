@@ -86,6 +86,13 @@ def test_the_tally_counts_onsets_seconds_and_the_pad_force():
             # pressed through the half-second hold at depth and the slide: a run above 1 N over 0.5 s
             assert low.over_limit["onsets"] >= 1 and low.over_limit["longest_s"] > 0.5
             assert low.over_limit["steps"] * w2.dt >= low.over_limit["longest_s"] - 1e-9
+            assert len(low.onsets) == min(low.over_limit["onsets"], low.max_onsets)
+            first = low.onsets[0]  # pressing the table: above 1 N once the pad met it, moving down or still
+            assert first["force"] > 1.0 and first["on_table_s"] is not None and first["on_table_s"] >= 0.0
+            assert first["vz"] <= 1e-3
+            # sweep_pad drops the pad onto the table fast: above 25 N at the touchdown step, moving down
+            touchdown = t2.onsets[0]
+            assert touchdown["on_table_s"] == 0.0 and touchdown["vz"] < -0.1 and touchdown["force"] > 25.0
         finally:
             w2.close()
     finally:
