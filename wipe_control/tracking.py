@@ -252,6 +252,9 @@ class ControllerConfig:
     up, so the pad presses before it slides (0: off)."""
     press_force: float = 0.8
     """Share of the force setpoint, measured after the ramp, that ends ``press_hold`` early."""
+    press_release: float = 0.4
+    """Seconds (node clock) over which the trajectory clock's rate ramps from 0 back up when
+    ``press_hold`` ends (the plan slides on at once: a velocity step jolts the pressed pad)."""
     start_blend: float = 0.5
     """Seconds over which the arm's command blends (raised cosine) from where the arm is at the
     goal's first tick into the plan, which starts where the arm was when it was planned."""
@@ -296,6 +299,7 @@ class ControllerConfig:
             or self.approach_offset < 0
             or not 0 < self.min_time_scale <= 1
             or self.press_hold < 0
+            or self.press_release < 0
             or not 0 <= self.press_force <= 1
             or self.start_blend < 0
             or self.base_smoothing < 0
@@ -310,7 +314,7 @@ class ControllerConfig:
             raise ValueError(
                 f"need ik_iterations >= 1, ik_damping >= 0, ik_singular_threshold > 0, force_ramp >= 0, "
                 f"force_window, approach_offset, start_blend, base_smoothing, base_error_filter, pad_half_size >= 0, "
-                f"landing_force > 0, landing_time, landing_height, level_fade >= 0, press_hold >= 0, "
+                f"landing_force > 0, landing_time, landing_height, level_fade >= 0, press_hold, press_release >= 0, "
                 f"0 <= press_force <= 1, 0 < min_time_scale <= 1, 0 <= slow_down_error[0] < [1], got {self}"
             )
         if self.interpolation not in ("linear", "cubic"):
@@ -371,6 +375,7 @@ class WipeController:
         self._hold = 0.0  # ``hold_depth``'s correction of the plan along the pressing direction (m)
         self._pressed = 0.0  # seconds (node clock) since pressing began
         self._press_held = False  # whether the trajectory clock stands still for the press (``press_hold``)
+        self._released: float | None = None  # seconds (node clock) since press_hold ended
 
     @property
     def duration(self) -> float:
@@ -407,8 +412,13 @@ class WipeController:
 
     def clock_rate(self, tracking_error: float) -> float:
         """Rate of the trajectory clock for the next tick: 0 while the pad presses before it slides
-        (``press_hold``), else :meth:`time_scale` of the last tracking error."""
-        return 0.0 if self._press_held else self.time_scale(tracking_error)
+        (``press_hold``), then ramping up over ``press_release``, times :meth:`time_scale` of the
+        last tracking error."""
+        if self._press_held:
+            return 0.0
+        release = self.config.press_release
+        ramp = 1.0 if self._released is None or release <= 0 else min(self._released / release, 1.0)
+        return ramp * self.time_scale(tracking_error)
 
     def step(
         self,
@@ -513,9 +523,14 @@ class WipeController:
             if cfg.force_ramp > 0 and self._pressed < cfg.force_ramp:  # the ramp's rate, fed forward
                 f_ref_rate = (goal_force - f_land) / cfg.force_ramp
             pressed = self._pressed >= cfg.force_ramp and f_n >= cfg.press_force * goal_force
-            self._press_held = self._pressed < cfg.press_hold and not pressed and (started or self._press_held)
+            held = self._press_held
+            self._press_held = self._pressed < cfg.press_hold and not pressed and (started or held)
         else:
-            self._press_held = False
+            held, self._press_held = self._press_held, False
+        if held and not self._press_held:
+            self._released = dt  # the clock runs again from the next tick, its rate ramping up
+        elif self._released is not None:
+            self._released += dt
         return pressing, f_ref, f_ref_rate
 
     def _hold_depth(self, pressing: bool, depth: float) -> float:

@@ -536,28 +536,38 @@ def test_arm_velocity_commands_stay_within_the_urdf_limits(kin):
 
 
 @pytest.mark.parametrize("force, released_after", [(9.0, 0.6), (2.0, 1.5)])
-def test_the_clock_stands_still_while_the_pad_presses_then_runs(kin, force, released_after):
+def test_the_clock_stands_still_while_the_pad_presses_then_ramps_up(kin, force, released_after):
     """At the contact window's start the trajectory clock stands still (``clock_rate`` 0, the plan's
     velocities not fed forward) until the force reads press_force of the setpoint after the ramp
-    (9 N: at the ramp's end, 0.6 s), or press_hold has passed (2 N: the table not felt, 1.5 s)."""
+    (9 N: at the ramp's end, 0.6 s), or press_hold has passed (2 N: the table not felt, 1.5 s);
+    then its rate ramps up to 1 over press_release (0.4 s), no step of the plan's velocity."""
     times = np.array([0.0, 6.0])
     states = np.vstack([np.r_[0.5, 0.1, 0.2, ARM_Q], np.r_[1.1, 0.1, 0.2, ARM_Q]])  # the base drives 0.1 m/s
     goal = validate_goal(list(STATE_JOINTS), times, states, None, (3.0, 5.0), 10.0, 25.0, kin.position_limits)
-    ctrl = WipeController(kin, goal, ControllerConfig(force_ramp=0.6, press_hold=1.5, press_force=0.8), ("s",))
+    cfg = ControllerConfig(force_ramp=0.6, press_hold=1.5, press_force=0.8, press_release=0.4)
+    ctrl = WipeController(kin, goal, cfg, ("s",))
     ctrl.safety.watchdog.feed("s", 0.0)
     dt, x = 0.004, np.r_[0.8, 0.1, 0.2, ARM_Q]  # where the plan is at the window's start
     assert ctrl.clock_rate(0.0) == 1.0
     ctrl.step(2.996, dt, x, 0.0, 0.0)
     assert ctrl.clock_rate(0.0) == 1.0  # before the window: the clock runs
     ctrl.step(3.0, dt, x, 0.0, 0.0)  # pressing begins
-    held = 0.0
+    held, t = 0.0, 3.0
     while True:
         rate = ctrl.clock_rate(0.0)
-        out = ctrl.step(3.0, dt, x, force, 0.0, rate=rate)  # the clock stands at the window's start
-        if rate == 1.0:
+        out = ctrl.step(t, dt, x, force, 0.0, rate=rate)  # the clock stands at the window's start
+        if rate > 0.0:
             break
-        assert rate == 0.0 and abs(out.u_r) < 0.01  # the plan's 0.1 m/s not fed forward
+        assert abs(out.u_r) < 0.01  # the plan's 0.1 m/s not fed forward
         held += dt
         assert held < 2.0
     assert held == pytest.approx(released_after, abs=2 * dt)
+    rates, ramp = [rate], 0.0
+    while rates[-1] < 1.0:
+        t += rates[-1] * dt
+        ctrl.step(t, dt, x, force, 0.0, rate=rates[-1])
+        rates.append(ctrl.clock_rate(0.0))
+        ramp += dt
+        assert ramp < 1.0
+    assert ramp == pytest.approx(0.4, abs=3 * dt) and np.max(np.diff(rates)) <= 2 * dt / 0.4 + 1e-9  # no step
     assert ctrl.clock_rate(0.0) == 1.0 and ctrl.step(3.1, dt, x, force, 0.0).force_ref == 10.0
