@@ -217,7 +217,8 @@ def run_seed(seed: int, args, trajopt: TrajoptPlanner) -> dict:
     scene = world.scene
     table_size = scene.table_size
     log = []
-    overrides = {k: getattr(args, k) for k in ("half_span", "over_edge_cos", "plow", "lost") if getattr(args, k) is not None}
+    bin_keys = ("half_span", "over_edge_cos", "plow", "lost")
+    overrides = {k: getattr(args, k) for k in bin_keys if getattr(args, k) is not None}
     track = BaseTrack(true_boxes(world), scene.table_pose, table_size, trajopt, args.wipe_overhead)
     refusals = []
     plan, optimize = planner(
@@ -322,7 +323,7 @@ def main() -> None:
     ap.add_argument("--half-span", type=float, help="the bin's half_span (m; default: the planner's)")
     ap.add_argument("--over-edge-cos", type=float, help="the bin's over_edge_cos (default: the planner's)")
     ap.add_argument("--plow", type=float, help="the bin's plow (m; default: the planner's)")
-    ap.add_argument("--lost", type=float, help="the bin's cost (pushes) of a crumb lost off the table (default: the planner's)")
+    ap.add_argument("--lost", type=float, help="the bin's cost (pushes) of a crumb lost off the table")
     ap.add_argument("--task", choices=("crumbs", "spills"), default="crumbs")
     ap.add_argument("--rate-selection", action="store_true", help="the planner's rate_selection (gain per second)")
     ap.add_argument(
