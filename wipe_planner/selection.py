@@ -61,6 +61,9 @@ class SelectionParams:
     """spills: dirty pixels a whole table's particles count for, as a tie-break"""
     prefix_tries: int = 3
     """with a feasibility test: better candidates out of reach whose segments are also tried"""
+    spills_prefix_tries: int = 12
+    """the same for spills, whose segments include the wipe reversed: the last dirt often lies where
+    only part of a wipe reaches"""
     prefix_fractions: tuple[float, ...] = (0.7, 0.45)
     """the segments tried: these fractions of ℓ at the wipe's start, then at its end (same
     direction; spills also the whole wipe and these fractions of it reversed): the reachable ones
@@ -283,6 +286,7 @@ def _best_feasible(
     its other end) does better in the model. With ``drive``, the first ``rate_pool`` executable ones (and
     those segments) are compared by expected gain per second instead. Where none can be executed,
     the best."""
+    tries = selection.spills_prefix_tries if task == "spills" else selection.prefix_tries
     ranked = [c for c in np.argsort(value, kind="stable") if np.isfinite(value[c])]
     left_out = np.isfinite(one_step) & ~np.isfinite(value)
     order = ranked + [c for c in np.argsort(one_step, kind="stable") if left_out[c]]
@@ -292,7 +296,7 @@ def _best_feasible(
             chosen.append(candidates[c])
             if drive is None or len(chosen) >= selection.rate_pool:
                 break
-        elif len(tried) < selection.prefix_tries and not chosen:
+        elif len(tried) < tries and not chosen:
             tried.append(c)
             prefixes += [w for w in segments(task, candidates[c], selection.prefix_fractions) if feasible(w)]
     if not chosen and not prefixes:
