@@ -42,9 +42,6 @@ def dirt_text(task: str, before: dict, after: dict) -> str:
     return f"crumbs in the bin {d['in_bin']}/{d['start']}, within 15 cm of the centre {d['near_centre']}"
 
 
-TOUCHDOWN = 0.05  # s after the pad met the table that count as its touchdown
-
-
 def contacts_text(after: dict) -> str:
     """Robot links other than the pad that touched the table, a chair, the bin or a box: onsets, seconds, peak."""
     return (
@@ -71,17 +68,25 @@ def force_text(after: dict) -> str:
     )
 
 
+TOUCHDOWN = 0.05  # s after the pad met the table that count as its touchdown
+
+
 def onsets_text(onsets: list[dict] | None, touchdown: float = TOUCHDOWN) -> str:
     """Of the onsets above the limit: how many fell within ``touchdown`` s of the pad meeting the
     table, with the fastest descent the step before; how many while pressing longer; how many off it."""
     if not onsets:
         return ""
-    landing = [o for o in onsets if o["on_table_s"] is not None and o["on_table_s"] <= touchdown]
+    landing, pressed, off = [], 0, 0
+    for o in onsets:
+        if o["on_table_s"] is None:
+            off += 1
+        elif o["on_table_s"] <= touchdown:
+            landing.append(o)
+        else:
+            pressed += 1
     text = f"; {len(landing)} at a touchdown"
     if landing:
         text += f" (descending at up to {100 * max(-o['vz'] for o in landing):.1f} cm/s)"
-    pressed = sum(o["on_table_s"] is not None and o["on_table_s"] > touchdown for o in onsets)
-    off = sum(o["on_table_s"] is None for o in onsets)
     return text + f", {pressed} while pressed" + (f", {off} off the table" if off else "")
 
 

@@ -406,7 +406,7 @@ class World:
         """Brake the base to rest at ``PhysicsParams.stop_deceleration`` (until the next command);
         whether it was commanded to move."""
         moving = bool(np.any(self._cmd_base != 0))
-        self._cmd_base, self._braking = np.zeros(2), True
+        self.set_base_velocity(0.0, 0.0)  # a zero twist is a stop
         return moving
 
     def place_base(self, x: float, y: float, yaw: float) -> None:
