@@ -109,7 +109,7 @@ def trial(node, executor, watch: Watch, truth: Truth, args, victim: str, out: Pa
         os.killpg(supervisor.procs[victim].pid, signal.SIGKILL)
         # what bringup.demo does on a dead node: cancel the goal, stop the graph (here the sim, the
         # robot's stand-in, is left running to be watched)
-        spin_until(executor, lambda: supervisor.procs[victim].poll() is not None, 5.0)
+        spin_until(executor, lambda: supervisor.dead(victim), 5.0)
         row["noticed_s"] = time.monotonic() - t_kill
         handle.cancel_goal_async()
         stopper = threading.Thread(target=supervisor.stop_all, kwargs={"keep": ("wipe_sim",)})

@@ -100,6 +100,19 @@ class NodeDied(RuntimeError):
     pass
 
 
+PF_EXITING = 0x4  # <linux/sched.h>: the task is in do_exit()
+
+
+def exiting(pid: int) -> bool:
+    """Whether process ``pid`` has begun to exit (Linux: its main thread's PF_EXITING flag, or a
+    zombie): a killed process frees its memory before it can be reaped, ~0.1 s per GB."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:  # gone, or no /proc: poll() decides
+        return False
+    return fields[0] in ("Z", "X") or bool(int(fields[6]) & PF_EXITING)  # state, flags (fields 3, 9)
+
+
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 # Looked up before any fork: loading a library in the forked child of a threaded process can deadlock.
 _prctl = ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith("linux") else None
@@ -196,6 +209,13 @@ class Supervisor:
             code = proc.poll()
             if code is not None:
                 raise NodeDied(f"{name} exited with code {code}; last lines of its log:\n{self.tail(name)}")
+            if exiting(proc.pid):
+                raise NodeDied(f"{name} is exiting (killed?); last lines of its log:\n{self.tail(name)}")
+
+    def dead(self, name: str) -> bool:
+        """Whether node ``name`` has exited or is exiting (see :func:`exiting`)."""
+        proc = self.procs[name]
+        return proc.poll() is not None or exiting(proc.pid)
 
     def tail(self, name: str, lines: int = 15) -> str:
         path = self.log_dir / f"{name}.log"

@@ -14,7 +14,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from bringup.supervisor import REPO, GraphProbe, NodeDied, NodeSpec, Supervisor  # noqa: E402
+from bringup.supervisor import REPO, GraphProbe, NodeDied, NodeSpec, Supervisor, exiting  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +54,43 @@ def test_dead_node_is_reported_with_its_log(probe, tmp_path):
     with pytest.raises(NodeDied, match="No module named"):
         sup.start_all(timeout=30.0, spin=spin(probe))
     sup.stop_all()
+
+
+#: Linux's exit(2) syscall number: ends the calling thread alone (Python's exits end the whole process).
+SYS_EXIT = {"x86_64": 60, "aarch64": 93}.get(os.uname().machine)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or SYS_EXIT is None, reason="Linux x86_64 or aarch64")
+def test_a_node_that_began_to_exit_is_dead_before_it_can_be_reaped(tmp_path):
+    """A process exits in the kernel before it can be reaped (a killed one frees its memory first,
+    ~0.1 s per GB): its main thread ends while another thread lives on, so it cannot be reaped yet,
+    and the supervisor counts it dead."""
+
+    class Half(NodeSpec):
+        def command(self):
+            code = (
+                "import ctypes, threading, time\n"
+                "threading.Thread(target=time.sleep, args=(30,), daemon=True).start()\n"
+                f"ctypes.CDLL(None).syscall({SYS_EXIT}, 0)\n"
+            )
+            return [sys.executable, "-c", code]
+
+    class Sleeper(NodeSpec):
+        def command(self):
+            return [sys.executable, "-c", "import time; time.sleep(30)"]
+
+    sup = Supervisor([Sleeper("alive", ""), Half("half", "")], tmp_path, probe=None, env={})
+    sup.start_all(timeout=10.0)
+    try:
+        deadline = time.monotonic() + 10.0
+        while not exiting(sup.procs["half"].pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert sup.procs["half"].poll() is None  # not reapable: its other thread runs
+        assert sup.dead("half") and not sup.dead("alive") and not exiting(sup.procs["alive"].pid)
+        with pytest.raises(NodeDied, match="half is exiting"):
+            sup.check_alive()
+    finally:
+        sup.stop_all(grace=2.0)
 
 
 def test_never_ready_times_out(probe, tmp_path):

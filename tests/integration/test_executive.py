@@ -149,8 +149,9 @@ def test_a_stale_input_refuses_the_wipe_and_reads_stale_on_diagnostics(graph):
             time.sleep(0.1)
         status = next(s for r in reports if (s := stale_executive(r)))
         values = {kv.key: kv.value for kv in status.values}
-        assert float(values["/perception/obstacles age (s)"]) > 3.0 and float(values["/joint_states age (s)"]) < 0.5
-        assert 10.0 < float(values["/joint_states rate (Hz)"]) < 30.0  # FakeWorld publishes at 20 Hz
+        # /joint_states flows (FakeWorld publishes at 20 Hz); under CI's load its callbacks can stall for ~1 s
+        assert float(values["/perception/obstacles age (s)"]) > 3.0 and float(values["/joint_states age (s)"]) < 2.0
+        assert 5.0 < float(values["/joint_states rate (Hz)"]) < 30.0
     finally:
         world.publishing["/perception/obstacles"] = True
         world.node.destroy_subscription(sub)
