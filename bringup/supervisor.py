@@ -191,17 +191,22 @@ class Supervisor:
                 time.sleep(0.05)
 
     def cpu_shares(self) -> dict[str, float]:
-        """Each running node's CPU time (user + system, all threads) since it started, as a share of
-        one core over the wall time since then, from /proc/<pid>/stat (Linux); exited nodes left out."""
+        """Each running node's CPU time (user + system, all threads, with the processes it started,
+        e.g. trajopt's solver) since it started, as a share of one core over the wall time since
+        then, from /proc/<pid>/stat (Linux); exited nodes left out."""
         tick = os.sysconf("SC_CLK_TCK")
-        used = {}
-        for name, proc in self.procs.items():
+        groups: dict[int, float] = {}  # each node leads its own process group (start_new_session)
+        for stat in Path("/proc").glob("[0-9]*/stat"):
             try:
-                fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+                fields = stat.read_text().rsplit(")", 1)[1].split()
             except OSError:
                 continue
-            seconds = (int(fields[11]) + int(fields[12])) / tick  # utime, stime (fields 14, 15)
-            used[name] = seconds / max(time.monotonic() - self._started[name], 1e-9)
+            pgrp = int(fields[2])  # field 5
+            groups[pgrp] = groups.get(pgrp, 0.0) + (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+        used = {}
+        for name, proc in self.procs.items():
+            if proc.poll() is None and proc.pid in groups:
+                used[name] = groups[proc.pid] / max(time.monotonic() - self._started[name], 1e-9)
         return used
 
     def check_alive(self) -> None:

@@ -2,7 +2,8 @@
 
 Checks the request (:mod:`wipe_trajopt.validate`; empty fields: the latest /joint_states and
 /perception/obstacles, refused when absent or older than ``max_state_age``, ``max_obstacle_age``),
-calls :func:`wipe_trajopt.planner.Planner.plan` within its budget, answers with the JointTrajectory
+calls :func:`wipe_trajopt.planner.Planner.plan` within its budget (in a child process, killed
+and restarted when one solver call runs past it: :mod:`wipe_trajopt.worker`), answers with the JointTrajectory
 (base_x, base_y, base_yaw, arm_joint_1..7: positions and velocities at most 0.1 s apart along the
 plan's motion, see PlanResult.resampled), the contact window, solve time and largest violation,
 and publishes it on /trajopt/trajectory. A re-plan of the same request warm-starts from the
@@ -38,9 +39,10 @@ from wipe_ros.executors import EventsWithWorkers, worker_node
 from wipe_ros.latest import LatestReader
 
 from . import validate
-from .kinematics import JOINT_NAMES
+from .kinematics import JOINT_NAMES, TOOL_FRAME, Chain, tool_pose_function
 from .planner import PlanBudget, Planner
 from .reference import ReferenceParams
+from .worker import SolveWorker, WorkerError
 
 
 @dataclass(frozen=True)
@@ -124,14 +126,14 @@ class TrajoptNode(Node):
             from wipe_sim.robot import urdf_path
 
             urdf = urdf_path()
-        self.planner = Planner(
-            urdf,
-            self.settings.reference,
-            budget=self.settings.budget,
-            workspace_radius=self.settings.workspace_radius,
-        )
+        # The planner in a child process that a plan past its budget can end (wipe_trajopt.worker);
+        # its solver is built now, not in the first request.
+        self.solver = SolveWorker(Planner, urdf, self.settings.reference)
+        self.chain = Chain.from_urdf(urdf, JOINT_NAMES)  # the limits the requests are checked against
+        self.tool_pose = tool_pose_function(self.chain, TOOL_FRAME)
+        if self.solver.start_error:
+            raise RuntimeError(self.solver.start_error)
         params.watch(self, CONFIGS, self._read_parameters, static=STATIC)
-        self.planner.ocp()  # build the solver now, not in the first request
         self.previous = None  # ((state, wipe, boxes), result) of the last plan, when it succeeded
         self._joint_states = LatestReader(self, JointState, "/joint_states")  # 120 Hz: read when asked
         self.obstacles: tuple[float, list] | None = None  # the latest valid /perception/obstacles: stamp (s), boxes
@@ -158,11 +160,11 @@ class TrajoptNode(Node):
     def destroy_node(self):
         self._joint_states.destroy()
         self._service_node.destroy_node()
+        self.solver.close()
         return super().destroy_node()
 
     def _read_parameters(self) -> None:
         self.settings = params.read(self, CONFIGS[0])
-        self.planner.budget, self.planner.workspace_radius = self.settings.budget, self.settings.workspace_radius
 
     def on_obstacles(self, msg: ObstacleArray) -> None:
         """Keep the latest valid obstacles, grown by ``obstacle_margin``; a bad message is logged and
@@ -212,8 +214,8 @@ class TrajoptNode(Node):
         else:
             self.age("/joint_states", stamp_seconds(latest.header.stamp), "max_state_age")
             x = validate.joint_state(latest, "/joint_states")
-        chain = self.planner.chain
-        return validate.start_state(x, chain.lower, chain.upper, self.table_pose, self.planner.workspace_radius)
+        chain = self.chain
+        return validate.start_state(x, chain.lower, chain.upper, self.table_pose, self.settings.workspace_radius)
 
     def obstacle_boxes(self, msg: ObstacleArray) -> list:
         """The request's boxes, or, when it has none, the latest /perception/obstacles if fresh
@@ -230,7 +232,7 @@ class TrajoptNode(Node):
 
     def publish_tool_path(self, states: np.ndarray, stamp) -> None:
         """/trajopt/tool_path: the pad's planned pose at each point of the trajectory, in the world frame."""
-        poses = [self.planner.tool_pose(x) for x in states]
+        poses = [self.tool_pose(x) for x in states]
         positions = np.array([np.asarray(p).ravel() for p, _ in poses])
         rotations = np.array([np.asarray(R) for _, R in poses])
         self.path_publisher.publish(path_msg(positions, rotations, Header(stamp=stamp, frame_id="world")))
@@ -240,7 +242,7 @@ class TrajoptNode(Node):
             return self.refuse(
                 response,
                 f"busy: planning another request for {time.monotonic() - self.busy_since:.1f} s "
-                f"(budget.wall_time {self.planner.budget.wall_time} s); call again",
+                f"(budget.wall_time {self.settings.budget.wall_time} s); call again",
             )
         try:
             self.busy_since = time.monotonic()
@@ -258,10 +260,22 @@ class TrajoptNode(Node):
         # A re-plan of the same request warm-starts from the previous plan (else: the cheap guess).
         warm = self.previous[1] if self.previous and same_request(self.previous[0], (state, wipe, boxes)) else None
         try:
-            result = self.planner.plan(state, wipe, boxes, self.table_pose, self.table_size, warm)
-        except Exception as e:  # a fault inside the planner: answered, and the node keeps serving
+            result = self.solver.plan(
+                state,
+                wipe,
+                boxes,
+                self.table_pose,
+                self.table_size,
+                warm,
+                budget=self.settings.budget,
+                workspace_radius=self.settings.workspace_radius,
+            )
+        except WorkerError as e:  # a fault inside the planner: answered, and the node keeps serving
             self.previous = None
-            return self.refuse(response, f"internal error: the planner raised {e!r}", fault=True)
+            return self.refuse(response, f"internal error: the planner raised {e}", fault=True)
+        except Exception as e:
+            self.previous = None
+            return self.refuse(response, f"internal error: {e!r}", fault=True)
         self.previous = ((state, wipe, boxes), result) if result.success else None
         self.health.timing("solve", result.solve_time)
         response.success, response.message = result.success, result.message

@@ -113,12 +113,16 @@ def miss_where(errors) -> str:
 @dataclass(frozen=True)
 class PlanBudget:
     """What one plan may spend over all its base poses and outer rounds. Checked before each
-    solver call, IK solve and drive step: one fatrop call runs on to its ``max_iter``."""
+    solver call, IK solve and drive step; one fatrop call runs on to its ``max_iter`` unless the
+    node's ``kill_after`` ends it."""
 
     wall_time: float = 16.0
     """Wall-clock seconds."""
     iterations: int = 1500
     """Solver iterations, all calls together."""
+    kill_after: float = 4.0
+    """Seconds past ``wall_time`` after which the node kills the plan's solver process and answers
+    out of budget (``wipe_trajopt.worker``: one fatrop call cannot be interrupted)."""
 
 
 class OutOfBudget(Exception):

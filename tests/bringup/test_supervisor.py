@@ -126,18 +126,21 @@ def test_a_client_alone_does_not_make_a_service_look_ready(probe):
 
 
 def test_cpu_shares_read_each_node_process_time(tmp_path):
-    """A process that spins for its whole life uses about one core; one that sleeps, about none."""
+    """A process that spins for its whole life uses about one core, as does one that sleeps while a
+    process it started spins (trajopt's solver); one that sleeps, about none."""
     sup = Supervisor([], tmp_path, probe=None, env={})
     busy = "import time\nt = time.monotonic()\nwhile time.monotonic() - t < 5: pass"
-    for name, code in (("busy", busy), ("idle", "import time; time.sleep(5)")):
-        sup.procs[name] = subprocess.Popen([sys.executable, "-c", code])
+    parent = f"import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', {busy!r}]); time.sleep(5)"
+    for name, code in (("busy", busy), ("parent", parent), ("idle", "import time; time.sleep(5)")):
+        sup.procs[name] = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
         sup._started[name] = time.monotonic()
     time.sleep(1.5)
     shares = sup.cpu_shares()
     for proc in sup.procs.values():
-        proc.kill()
+        os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    assert shares["busy"] > 0.25 and shares["idle"] < 0.1, shares  # busy: ~0.9 idle, ~0.5 with 2 cores loaded
+    # busy: ~0.9 idle, ~0.5 with 2 cores loaded
+    assert shares["busy"] > 0.2 and shares["parent"] > 0.2 and shares["idle"] < 0.1, shares
 
 
 SUPERVISED_SLEEPER = """
