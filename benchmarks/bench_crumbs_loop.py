@@ -272,6 +272,7 @@ def run_seed(seed: int, args, trajopt: TrajoptPlanner) -> dict:
                 ("pile_spread", args.pile_spread),
                 ("gather_spread", args.gather_spread),
                 ("gather_stall", args.gather_stall),
+                ("gather_gain", args.gather_gain),
                 ("bin_progress", args.bin_progress),
             )
             if v is not None
@@ -319,6 +320,7 @@ def main() -> None:
     ap.add_argument("--pile-spread", type=float, help="the loop's pile_spread (m²; default: the executive's)")
     ap.add_argument("--gather-spread", type=float, help="the loop's gather_spread (m²)")
     ap.add_argument("--gather-stall", type=int, help="the loop's gather_stall (observations)")
+    ap.add_argument("--gather-gain", type=float, help="the loop's gather_gain (share of eq. (2)'s best error)")
     ap.add_argument("--bin-progress", type=float, help="the loop's bin_progress (fraction of the dirty pixels)")
     ap.add_argument("--half-span", type=float, help="the bin's half_span (m; default: the planner's)")
     ap.add_argument("--over-edge-cos", type=float, help="the bin's over_edge_cos (default: the planner's)")

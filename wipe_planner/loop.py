@@ -127,8 +127,10 @@ class Rules:
     """crumbs closer together than this (m², about their own centroid) go to the bin wherever they
     lie (paper §VI: "once all crumbs are closely together"), not only once gathered at the centre"""
     gather_stall: int = 4
-    """crumbs whose eq. (2) error has not fallen 5 % below its best in this many observations go to
-    the bin as they lie, and stay in the bin phase however they spread (0: never)"""
+    """crumbs whose eq. (2) error has not fallen ``gather_gain`` below its best in this many
+    observations go to the bin as they lie, and stay in the bin phase however they spread (0: never)"""
+    gather_gain: float = 0.05
+    """share of its best eq. (2) error that the last ``gather_stall`` observations must gain"""
     bin_progress: float = 0.7
     """once the bin pushes leave at most this fraction of the dirty pixels seen when they began,
     the rest go to the bin as they lie, however they spread (0: never)"""
@@ -161,6 +163,8 @@ class Rules:
     def __post_init__(self):
         if self.task not in mission.TASKS:
             raise ValueError(f"unknown task {self.task!r}; expected one of {mission.TASKS}")
+        if not 0 <= self.gather_gain < 1:
+            raise ValueError(f"gather_gain must be in [0, 1), got {self.gather_gain}")
 
 
 @dataclass
@@ -373,7 +377,10 @@ class WipeLoop:
             self._bin_entry_px = px  # where the bin phase begins, if it does now
             self._errors.append(mission.crumbs_error(mask, r.table_size))
             k = r.gather_stall
-            self._stalled = k > 0 and len(self._errors) > k and min(self._errors[-k:]) > 0.95 * min(self._errors[:-k])
+            if k > 0 and len(self._errors) > k:
+                self._stalled = min(self._errors[-k:]) > (1 - r.gather_gain) * min(self._errors[:-k])
+            else:
+                self._stalled = False
         if to_bin and not pile:
             self.stages.info("the crumbs no longer form one pile: gathering them again")
             self._errors = []

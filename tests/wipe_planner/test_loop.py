@@ -442,6 +442,31 @@ def test_crumbs_the_policy_brings_no_closer_go_to_the_bin_as_they_lie():
     assert set(tasks) == {"crumbs"}
 
 
+def test_crumbs_gathered_too_slowly_go_to_the_bin_by_gather_gain():
+    """Each gathering wipe brings eq. (2)'s error ~3 % down, ~8 % over 3 observations: a stall where
+    ``gather_gain`` asks 10 % of them, gathering on where it asks 5 %."""
+    masks = []
+    for c in range(0, 14, 2):  # a far pile, and c crumbs at the centre
+        m = np.zeros((64, 64), np.uint8)
+        m[4:12, 4:12] = 255
+        m[32, 24 : 24 + c] = 255
+        masks.append(m)
+    table, tasks = FakeTable(reach=1.0), []
+
+    def execute(plan):
+        table.executed.append(plan)
+        table.mask = masks[min(len(table.executed), len(masks) - 1)].copy()
+
+    for gain, to_bin in ((0.10, True), (0.05, False)):
+        table.mask, tasks[:] = masks[0].copy(), []
+        table.executed.clear()
+        rules = Rules(task="crumbs", max_wipes=5, gather_stall=3, gather_gain=gain, gather_spread=0.0, idle_gain=0.0)
+        WipeLoop(rules, table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
+        assert tasks[:3] == ["crumbs"] * 3 and ("bin" in tasks) == to_bin, (gain, tasks)
+    with pytest.raises(ValueError, match="gather_gain"):
+        Rules(task="crumbs", gather_gain=1.0)
+
+
 def test_without_push_to_bin_gathered_crumbs_are_done_at_once():
     table = FakeTable(reach=1.0)
     table.mask = gathered_pile()
