@@ -29,7 +29,7 @@ import pybullet as p
 from wipe_perception.obstacles import ObstacleParams, seat_and_backrest
 from wipe_planner import loop, mission
 from wipe_planner.bin_push import BinParams, NoPush, cost_to_go, next_push
-from wipe_planner.policy import SHIELD_MARGIN, cut_at_edge, load_policy, wipe_test
+from wipe_planner.policy import SCORED_AS_EXECUTED, cut_at_edge, load_deployed, wipe_test
 from wipe_sim.baselines import GreedyBaseline
 from wipe_sim.env import inflate
 from wipe_sim.robot import HOME_ARM_Q, urdf_path
@@ -156,6 +156,7 @@ def planner(
     trajopt: TrajoptPlanner | None = None,
     base=None,
     refusals: list | None = None,
+    scored_as_executed: tuple[str, ...] = SCORED_AS_EXECUTED,
 ):
     """The planner node's ``plan`` and the optimizer's reachability as loop stages, for ``task`` in
     ``world``: the deployed policy with the selection (and for crumbs the bin pushes), restricted to
@@ -170,7 +171,7 @@ def planner(
     def reaches(wipe) -> bool:
         return reachable(wipe, table_pose, table_size, boxes, geometry, ReferenceParams())
 
-    policy = load_policy(task, shield_margin=SHIELD_MARGIN, stall_tolerance=0.05)
+    policy = load_deployed(task, scored_as_executed=scored_as_executed, pad_half_width=PAD[1] / 2)
     bin_params = BinParams(lead=PAD[0] / 2, pad_half_width=PAD[1] / 2, **(bin_overrides or {}))
     field = cost_to_go(table_size, bin_params, reaches) if task == "crumbs" else None
     log = [] if log is None else log
@@ -231,6 +232,7 @@ def run_seed(seed: int, args, trajopt: TrajoptPlanner) -> dict:
         trajopt if args.trajopt else None,
         lambda: track.base,
         refusals,
+        tuple(t for t in args.scored_as_executed.split(",") if t),
     )
     dirty0 = int(np.count_nonzero(world.dirt_mask()))
 
@@ -320,6 +322,11 @@ def main() -> None:
     ap.add_argument("--pile-spread", type=float, help="the loop's pile_spread (m²; default: the executive's)")
     ap.add_argument("--gather-spread", type=float, help="the loop's gather_spread (m²)")
     ap.add_argument("--gather-stall", type=int, help="the loop's gather_stall (observations)")
+    ap.add_argument(
+        "--scored-as-executed",
+        default=",".join(SCORED_AS_EXECUTED),
+        help="comma-separated tasks whose candidates the selection scores as executed (the node's default)",
+    )
     ap.add_argument("--gather-gain", type=float, help="the loop's gather_gain (share of eq. (2)'s best error)")
     ap.add_argument("--bin-progress", type=float, help="the loop's bin_progress (fraction of the dirty pixels)")
     ap.add_argument("--half-span", type=float, help="the bin's half_span (m; default: the planner's)")

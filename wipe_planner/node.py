@@ -27,7 +27,7 @@ rejected request, the policy's act() time.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +44,16 @@ from visualization_msgs.msg import Marker, MarkerArray
 from wipe_msgs.msg import ObstacleArray, WipeAction
 from wipe_msgs.srv import PlanWipe
 from wipe_planner.bin_push import BinParams, CostToGo, cost_to_go, next_push
-from wipe_planner.policy import POLICY_DIR, SHIELD_MARGIN, TASKS, cut_at_edge, load_policy, swept_outline, wipe_test
+from wipe_planner.policy import (
+    POLICY_DIR,
+    SCORED_AS_EXECUTED,
+    STALL_TOLERANCE,
+    TASKS,
+    cut_at_edge,
+    load_deployed,
+    swept_outline,
+    wipe_test,
+)
 from wipe_planner.reach_map import reach_map
 from wipe_planner.sac import MASK_SIZE
 from wipe_planner.selection import SelectionParams
@@ -69,7 +78,7 @@ class PlannerSettings:
     """Dilate the perceived mask by this many pixels before the policy (paper §VI: 2)."""
     shield: bool = True
     """Shorten wipes that would push dirt of the mask over a table edge (false: the raw policy); read at start."""
-    stall_tolerance: float = 0.05
+    stall_tolerance: float = STALL_TOLERANCE
     """Stall rule: a mask counts as unchanged since the last request when at most this fraction of
     its dirty pixels changed (perceived masks flicker; 0: identical masks only); read at start."""
     idle_draws: int = 16
@@ -81,7 +90,7 @@ class PlannerSettings:
     rate_selection: bool = False
     """With reachability and /odom: of the best executable wipes, the one with the most
     expected gain per second of driving to it and ``selection.wipe_overhead``."""
-    scored_as_executed: tuple[str, ...] = ("spills",)
+    scored_as_executed: tuple[str, ...] = SCORED_AS_EXECUTED
     """Tasks whose candidates the selection scores as wipe_trajopt executes them (moved onto the
     table by the pad's half width); read at start."""
     table_pose: tuple[float, float, float, float] = (0.6, -0.5, 0.75, 0.0)
@@ -147,18 +156,15 @@ class Planner(Node):
         self.policies, self.load_errors = {}, {}
         for task in TASKS:
             try:
-                executed = task in self.settings.scored_as_executed
-                selection = replace(
-                    self.settings.selection,
-                    pad_half_width=0.5 * self.settings.wiper_size[1] if executed else 0.0,
-                )
-                self.policies[task] = load_policy(
+                self.policies[task] = load_deployed(
                     task,
                     policy_dir,
-                    SHIELD_MARGIN if self.settings.shield else None,
-                    stall_tolerance=self.settings.stall_tolerance,
-                    idle_draws=self.settings.idle_draws,
-                    selection=selection,
+                    self.settings.shield,
+                    self.settings.stall_tolerance,
+                    self.settings.idle_draws,
+                    self.settings.selection,
+                    self.settings.scored_as_executed,
+                    0.5 * self.settings.wiper_size[1],
                 )
             except (OSError, ValueError, KeyError, RuntimeError) as err:
                 self.load_errors[task] = f"no {task} policy: {err}"

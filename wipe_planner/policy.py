@@ -61,6 +61,10 @@ IDLE_DRAWS = 16
 """K of the idle-wipe rule as deployed (:func:`load_policy`, :func:`read_policy`)"""
 SHIELD_MARGIN = 0.01
 """[m] the shield keeps carried dirt this far inside the table edges (the baselines' margin)"""
+STALL_TOLERANCE = 0.05
+"""the stall rule's tolerance as deployed (the planner node's ``stall_tolerance``)"""
+SCORED_AS_EXECUTED = ("spills",)
+"""tasks whose candidates the deployed selection scores as wipe_trajopt executes them"""
 SHIELD_SIGMAS = 5.0
 """the shield's bound on eq. (1)'s diffusion, in standard deviations of its noise over the wipe"""
 
@@ -464,6 +468,29 @@ def read_policy(
         stall_tolerance=stall_tolerance,
         idle_draws=idle_draws,
         selection=selection,
+    )
+
+
+def load_deployed(
+    task: str,
+    directory: str | Path = POLICY_DIR,
+    shield: bool = True,
+    stall_tolerance: float = STALL_TOLERANCE,
+    idle_draws: int = IDLE_DRAWS,
+    selection: SelectionParams = SelectionParams(),
+    scored_as_executed: tuple[str, ...] = SCORED_AS_EXECUTED,
+    pad_half_width: float = 0.15,
+) -> Policy:
+    """The policy of ``task`` as the planner node deploys it: shielded, the selection scoring the
+    tasks in ``scored_as_executed`` as executed (a wipe moved onto the table by the pad's half width, m)."""
+    executed = replace(selection, pad_half_width=pad_half_width if task in scored_as_executed else 0.0)
+    return load_policy(
+        task,
+        directory,
+        SHIELD_MARGIN if shield else None,
+        stall_tolerance=stall_tolerance,
+        idle_draws=idle_draws,
+        selection=executed,
     )
 
 

@@ -156,3 +156,15 @@ def test_candidates_scored_as_executed_keep_the_pad_on_the_table():
         moved = np.array([onto_table(w, (1.0, 1.0), 0.15) for w in wipes])
         off.append(int(np.sum(np.abs(moved[:, :2] - wipes[:, :2]).max(axis=1) > 1e-6)))
     assert off[0] > 0 and off[1] == 0, off
+
+
+def test_the_deployed_planner_scores_the_listed_tasks_as_executed():
+    """load_deployed (the planner node's and the loop bench's policies): the tasks in
+    ``scored_as_executed`` keep the pad's width on the table in the selection, the others not."""
+    from wipe_planner.policy import SCORED_AS_EXECUTED, load_deployed
+
+    assert SCORED_AS_EXECUTED == ("spills",)
+    assert load_deployed("spills").selection.pad_half_width == 0.15
+    assert load_deployed("crumbs").selection.pad_half_width == 0.0
+    both = load_deployed("crumbs", scored_as_executed=("crumbs", "spills"), pad_half_width=0.1)
+    assert both.selection.pad_half_width == 0.1 and both.shield_margin is not None
