@@ -74,8 +74,9 @@ class Pad:
 
     def sweep(self, wipe, speed: float = ReferenceParams.v, hz: float = 60.0) -> None:
         """Lower the pad at the wipe's start, slide it to its end at ``speed`` (m/s), lift, park:
-        the wipe as wipe_trajopt executes it (:func:`onto_table`: the pad's width on the table)."""
-        x, y, theta, length = onto_table(wipe, self.world.scene.table_size, PAD[1] / 2)
+        the wipe as wipe_trajopt executes it (:func:`onto_table`: the pad's width on the table, and
+        where it lands its length)."""
+        x, y, theta, length = onto_table(wipe, self.world.scene.table_size, PAD[1] / 2, PAD[0] / 2)
         T = T_world_table(self.world.scene.table_pose)
         yaw = theta + self.world.scene.table_pose[3]
         top = self.world.scene.table_pose[2] + PAD[2] / 2 + 0.0005
@@ -112,12 +113,12 @@ class BaseTrack:
 
     def drive(self, wipe) -> float:
         """Seconds the base drives from where it is to a pose that executes ``wipe`` (inf: none)."""
-        wipe = onto_table(cut_at_edge(wipe, self.table_size), self.table_size, PAD[1] / 2)
+        wipe = onto_table(cut_at_edge(wipe, self.table_size), self.table_size, PAD[1] / 2, PAD[0] / 2)
         args = (self.table_pose, self.table_size, self.boxes, self.geometry, self.base, self.v, self.omega)
         return drive_time(wipe, *args, self.params)
 
     def executed(self, wipe) -> None:
-        wipe = onto_table(np.asarray(wipe, float), self.table_size, PAD[1] / 2)
+        wipe = onto_table(np.asarray(wipe, float), self.table_size, PAD[1] / 2, PAD[0] / 2)
         args = (self.table_pose, self.table_size, self.boxes, self.base, self.geometry, self.v, self.omega)
         plan = place_base(wipe, *args, self.params)
         if isinstance(plan, dict):  # no pose found now (the test passed): the drive unknown, the base stays
