@@ -173,7 +173,8 @@ def planner(
         return reachable(wipe, table_pose, table_size, boxes, geometry, ReferenceParams())
 
     policy = load_deployed(task, scored_as_executed=scored_as_executed, pad_half_width=PAD[1] / 2)
-    bin_params = BinParams(lead=PAD[0] / 2, pad_half_width=PAD[1] / 2, **(bin_overrides or {}))
+    pad = dict(lead=PAD[0] / 2, pad_half_width=PAD[1] / 2, pad_half_length=PAD[0] / 2)
+    bin_params = BinParams(**pad, **(bin_overrides or {}))
     field = cost_to_go(table_size, bin_params, reaches) if task == "crumbs" else None
     log = [] if log is None else log
 

@@ -40,6 +40,8 @@ class BinParams:
     """crumbs pushed over the edge within this (m) of ``target`` along the edge fall into the bin"""
     pad_half_width: float = 0.15
     """half the pad's width across the wipe (m): the band a push sweeps"""
+    pad_half_length: float = 0.025
+    """half the pad's length along the wipe (m): wipe_trajopt lands the pad's whole footprint on the table"""
     run_up: float = 0.05
     """a push starts this far (m) behind the crumbs it moves"""
     lead: float = 0.025
@@ -144,10 +146,14 @@ def _moves(p: np.ndarray, table_size, params: BinParams):
                 if not (0.0 <= start[0] <= w and 0.0 <= start[1] <= h):
                     continue
                 push = _push(p + offset * across, phi, step, params)
-                x, y, _, length = onto_table(push, table_size, params.pad_half_width)
+                x, y, _, length = onto_table(push, table_size, params.pad_half_width, params.pad_half_length)
                 rel = p - np.array([x, y])
-                if abs(rel @ across) > params.pad_half_width - params.cover or rel @ d < 0.0 or length < 0.02:
-                    continue  # the push as executed leaves this crumb behind or beside the pad
+                if (
+                    abs(rel @ across) > params.pad_half_width - params.cover
+                    or rel @ d < params.pad_half_length - 1e-9
+                    or length < 0.02
+                ):
+                    continue  # the push as executed lands on this crumb or leaves it behind or beside the pad
                 yield push, p + step * d
                 break
 
@@ -279,8 +285,10 @@ def next_push(
             for shift in params.shifts:  # the same push beside the cell's centre: the pile's side in the band
                 across = shift * np.array([-np.sin(wipe[2]), np.cos(wipe[2]), 0.0, 0.0])
                 candidates += [w for w in (tuple(np.add(wipe, across)), tuple(np.subtract(wipe, across))) if reach(w)]
-    # scored, avoided and sent as wipe_trajopt executes them: the pad's width kept on the table
-    executed = {tuple(map(float, onto_table(c, table_size, params.pad_half_width))) for c in candidates}
+    # scored, avoided and sent as wipe_trajopt executes them: the pad's width on the table, its length where it lands
+    executed = {
+        tuple(map(float, onto_table(c, table_size, params.pad_half_width, params.pad_half_length))) for c in candidates
+    }
     candidates = sorted(c for c in executed if c[3] >= 0.02 and (avoid is None or avoid(c)))
     centre = pile.mean(axis=0)
     where = f"the crumbs at ({centre[0]:.2f}, {centre[1]:.2f}) m"

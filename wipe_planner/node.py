@@ -250,6 +250,7 @@ class Planner(Node):
                 half_span=float(self.settings.bin_half_span),
                 lead=0.5 * float(self.settings.wiper_size[0]),
                 pad_half_width=0.5 * float(self.settings.wiper_size[1]),
+                pad_half_length=0.5 * float(self.settings.wiper_size[0]),
             )
             table_size, self.out_of_reach = tuple(self.settings.table_size), 0
             reach = self.reaches()

@@ -63,10 +63,14 @@ def test_a_pile_in_front_of_the_opening_goes_over_the_edge():
     assert np.sin(wipe[2]) > 0.9 and end_of(wipe)[1] > 0.95  # toward the bin's edge and up to it
 
 
-@pytest.mark.parametrize("x, y", [(0.25, 0.75), (0.5, 0.5), (0.1, 0.9), (0.8, 0.85)])
-def test_each_push_is_the_wipe_the_optimizer_executes_with_the_pad_on_the_table(x, y):
-    wipe, _ = next_push(pile_at(x, y), SIZE)
-    assert np.allclose(onto_table(wipe, SIZE, BinParams.pad_half_width), wipe)
+@pytest.mark.parametrize(
+    "x, y, half", [(0.25, 0.75, 3), (0.5, 0.5, 3), (0.1, 0.9, 3), (0.8, 0.85, 3), (0.6, 0.99, 1), (0.04, 0.5, 2)]
+)
+def test_each_push_is_the_wipe_the_optimizer_executes_with_the_pad_on_the_table(x, y, half):
+    """The pad's width, and where it lands its length, on the table: crumbs along an edge got pushes
+    from the edge itself, which wipe_trajopt moved 2.5 cm in, onto them."""
+    wipe, _ = next_push(pile_at(x, y, half), SIZE)
+    assert np.allclose(onto_table(wipe, SIZE, BinParams.pad_half_width, BinParams.pad_half_length), wipe)
 
 
 def test_a_pile_at_the_centre_is_staged_by_a_reachable_push():
