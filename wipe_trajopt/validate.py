@@ -114,8 +114,10 @@ def obstacle_box(msg, field: str) -> tuple[np.ndarray, np.ndarray, float]:
     p, q, s = msg.pose.position, msg.pose.orientation, msg.size
     c = finite(f"{field}.pose.position", (p.x, p.y, p.z))
     x, y, z, w = finite(f"{field}.pose.orientation", (q.x, q.y, q.z, q.w))
-    if x * x + y * y + z * z + w * w < 1e-12:
+    scale = float(np.max(np.abs((x, y, z, w))))  # divided out first: the squares of 1e200 overflow
+    if scale < 1e-6:
         raise ValueError(f"{field}.pose.orientation is not a rotation (norm ~0)")
+    x, y, z, w = x / scale, y / scale, z / scale, w / scale
     size = finite(f"{field}.size", (s.x, s.y, s.z))
     if np.any(size <= 0.0):
         raise ValueError(f"{field}.size is non-positive on an axis (before any margin): {size.tolist()}")

@@ -57,6 +57,8 @@ def test_a_box_is_checked_before_its_margin_and_its_quaternion_need_not_be_norma
     )
     ((c, size, got_yaw),) = validate.obstacle_array(msg, margin=0.05)
     assert c == pytest.approx((1.1, -0.85, 0.455)) and got_yaw == pytest.approx(yaw)
+    huge = chair(q=(0.0, 0.0, 1e300 * np.sin(yaw / 2), 1e300 * np.cos(yaw / 2)))  # its squares overflow
+    assert validate.obstacle_box(huge, "obstacles.boxes[0]")[2] == pytest.approx(yaw)
     assert size == pytest.approx((0.52, 0.52, 0.91))
     assert validate.box((1.0, 1.0, 0.4), (0.4, 0.4, 0.9), 0.0, "obstacles[0]")[1] == pytest.approx((0.4, 0.4, 0.9))
 
