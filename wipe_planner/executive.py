@@ -48,8 +48,9 @@ class ExecutiveSettings:
 
     force_setpoint: float = 10.0
     """Normal force the controller holds while wiping (N; paper: 10 N)."""
-    settle_time: float = 1.0
-    """Seconds (ROS time) after a wipe before a mask counts as fresh."""
+    settle_time: float = 0.3
+    """Seconds (ROS time) after a wipe before a mask counts as fresh (the plan's last 4 s lift the
+    pad and stow the arm: the crumbs lie still by then)."""
     mask_timeout: float = 20.0
     """Wall seconds to wait for a fresh /perception/dirt_mask."""
     plan_timeout: float = 30.0
