@@ -495,17 +495,22 @@ class World:
             ahead = min(self.time - self._arm_target_time, ph.command_horizon)
             target = np.clip(self._arm_target + ahead * self._arm_target_velocity, robot.Q_LOWER[3:], robot.Q_UPPER[3:])
             self._arm_setpoint = previous + np.clip(target - previous, -vmax_arm, vmax_arm)
-            p.setJointMotorControlArray(
-                self.robot,
-                self._j[3:],
-                p.POSITION_CONTROL,
-                targetPositions=self._arm_setpoint.tolist(),
-                targetVelocities=((self._arm_setpoint - previous) / self.dt).tolist(),
-                positionGains=[ph.position_gain] * 7,
-                velocityGains=[ph.velocity_gain] * 7,
-                forces=self._effort[3:].tolist(),
-                physicsClientId=c,
-            )
+            # One call per joint: only setJointMotorControl2 takes maxVelocity, the drive's speed
+            # limit (the setpoint alone moving at it, the joints overshot it 1.5-20 times).
+            rates = (self._arm_setpoint - previous) / self.dt
+            for i, j in enumerate(self._j[3:]):
+                p.setJointMotorControl2(
+                    self.robot,
+                    j,
+                    p.POSITION_CONTROL,
+                    targetPosition=float(self._arm_setpoint[i]),
+                    targetVelocity=float(rates[i]),
+                    positionGain=ph.position_gain,
+                    velocityGain=ph.velocity_gain,
+                    force=float(self._effort[3 + i]),
+                    maxVelocity=float(robot.V_MAX[3 + i]),
+                    physicsClientId=c,
+                )
             p.stepSimulation(physicsClientId=c)
             self.time += self.dt
             self._filter_wrench()

@@ -258,6 +258,27 @@ def test_arm_moves_at_most_at_its_velocity_limit_then_holds_the_target():
         w.close()
 
 
+def test_the_arm_joints_keep_near_their_velocity_limits_on_any_move_within_the_joint_limits():
+    """Moves from home to random targets: the drives' speed limit holds (before, with only the
+    setpoint limited, the joints peaked at a median 2.2 times their limit, once 22 times)."""
+    rng = np.random.default_rng(0)
+    w = World(Scene(particles=NO_DIRT))
+    try:
+        peaks = []
+        for _ in range(10):
+            w.set_arm_targets(robot.HOME_ARM_Q)
+            w.step(int(2.0 * w.physics.hz))
+            w.set_arm_targets(rng.uniform(robot.Q_LOWER[3:], robot.Q_UPPER[3:]))
+            peak = 0.0
+            for _ in range(int(2.0 * w.physics.hz)):
+                w.step()
+                peak = max(peak, float(np.max(np.abs(w.joint_state()[1][3:]) / robot.V_MAX[3:])))
+            peaks.append(peak)
+        assert np.median(peaks) <= 1.5 and max(peaks) <= 2.0, np.round(peaks, 2)
+    finally:
+        w.close()
+
+
 # ------------------------------------------------------------------------------------------- F/T
 def test_commanded_velocities_carry_the_target_on_for_the_command_horizon():
     w = World(Scene(particles=NO_DIRT))
