@@ -125,12 +125,18 @@ def _push(p: np.ndarray, phi: float, step: float, params: BinParams) -> tuple[fl
     return float(start[0]), float(start[1]), float(phi % (2 * np.pi)), float(params.run_up + step - params.lead)
 
 
+def _as_executed(push, table_size, params: BinParams):
+    """The push as wipe_trajopt executes it (:func:`onto_table`): the pad's width on the table, and
+    where it lands its length."""
+    return onto_table(push, table_size, params.pad_half_width, params.pad_half_length)
+
+
 def _moves(p: np.ndarray, table_size, params: BinParams):
     """(push, where the crumb at ``p`` ends) of every push that keeps its start on the table, as
-    wipe_trajopt executes it (:func:`onto_table`: the pad's width on the table) and only where its
-    band still sweeps ``p``: the ``steps`` and, toward the bin's edge, the step that carries it 5 cm
-    past the edge; each from ``p`` and, where a push through ``p`` misses it once kept on the
-    table, shifted across by ``offsets`` (a crumb in a corner is swept by the pad's side)."""
+    wipe_trajopt executes it (:func:`_as_executed`) and only where its band still sweeps ``p``:
+    the ``steps`` and, toward the bin's edge, the step that carries it 5 cm past the edge; each
+    from ``p`` and, where a push through ``p`` misses it once kept on the table, shifted across by
+    ``offsets`` (a crumb in a corner is swept by the pad's side)."""
     n, _ = edge_frame(params.target, table_size)
     w, h = table_size
     for phi in np.arange(params.directions) * 2 * np.pi / params.directions:
@@ -146,7 +152,7 @@ def _moves(p: np.ndarray, table_size, params: BinParams):
                 if not (0.0 <= start[0] <= w and 0.0 <= start[1] <= h):
                     continue
                 push = _push(p + offset * across, phi, step, params)
-                x, y, _, length = onto_table(push, table_size, params.pad_half_width, params.pad_half_length)
+                x, y, _, length = _as_executed(push, table_size, params)
                 rel = p - np.array([x, y])
                 if (
                     abs(rel @ across) > params.pad_half_width - params.cover
@@ -286,9 +292,7 @@ def next_push(
                 across = shift * np.array([-np.sin(wipe[2]), np.cos(wipe[2]), 0.0, 0.0])
                 candidates += [w for w in (tuple(np.add(wipe, across)), tuple(np.subtract(wipe, across))) if reach(w)]
     # scored, avoided and sent as wipe_trajopt executes them: the pad's width on the table, its length where it lands
-    executed = {
-        tuple(map(float, onto_table(c, table_size, params.pad_half_width, params.pad_half_length))) for c in candidates
-    }
+    executed = {tuple(map(float, _as_executed(c, table_size, params))) for c in candidates}
     candidates = sorted(c for c in executed if c[3] >= 0.02 and (avoid is None or avoid(c)))
     centre = pile.mean(axis=0)
     where = f"the crumbs at ({centre[0]:.2f}, {centre[1]:.2f}) m"

@@ -349,6 +349,8 @@ class World:
         self.link_index = {i[12].decode(): i[0] for i in info}
         self._j = [self.joint_index[n] for n in robot.JOINT_NAMES]
         self._effort = np.array([i[10] for i in info])[self._j]
+        # (joint, force limit, speed limit) of each arm motor, as setJointMotorControl2 takes them
+        self._arm_motors = list(zip(self._j[3:], self._effort[3:].tolist(), robot.V_MAX[3:].tolist()))
         q0 = np.r_[scene.base_start, arm_start]
         for j, q in zip(self._j, q0):
             p.resetJointState(self.robot, j, q, 0.0, physicsClientId=c)
@@ -495,20 +497,19 @@ class World:
             ahead = min(self.time - self._arm_target_time, ph.command_horizon)
             target = np.clip(self._arm_target + ahead * self._arm_target_velocity, robot.Q_LOWER[3:], robot.Q_UPPER[3:])
             self._arm_setpoint = previous + np.clip(target - previous, -vmax_arm, vmax_arm)
-            # One call per joint: only setJointMotorControl2 takes maxVelocity, the drive's speed
-            # limit (the setpoint alone moving at it, the joints overshot it 1.5-20 times).
-            rates = (self._arm_setpoint - previous) / self.dt
-            for i, j in enumerate(self._j[3:]):
+            # One call per joint: only setJointMotorControl2 takes maxVelocity, the drive's speed limit.
+            rates = ((self._arm_setpoint - previous) / self.dt).tolist()
+            for (j, force, v_max), q, qd in zip(self._arm_motors, self._arm_setpoint.tolist(), rates):
                 p.setJointMotorControl2(
                     self.robot,
                     j,
                     p.POSITION_CONTROL,
-                    targetPosition=float(self._arm_setpoint[i]),
-                    targetVelocity=float(rates[i]),
+                    targetPosition=q,
+                    targetVelocity=qd,
                     positionGain=ph.position_gain,
                     velocityGain=ph.velocity_gain,
-                    force=float(self._effort[3 + i]),
-                    maxVelocity=float(robot.V_MAX[3 + i]),
+                    force=force,
+                    maxVelocity=v_max,
                     physicsClientId=c,
                 )
             p.stepSimulation(physicsClientId=c)
