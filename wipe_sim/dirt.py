@@ -144,6 +144,7 @@ class Dirt:
         self.half = params.half_extents(task)
         positions_world = np.asarray(positions_world, dtype=float).reshape(-1, 3)
         self.ids: list[int] = []
+        self.live: list[int] = []
         self.absorbed = 0
         if len(positions_world) == 0:
             return
@@ -184,8 +185,32 @@ class Dirt:
             if not crumbs:
                 p.setCollisionFilterGroupMask(body, -1, self.GROUP_SPILL, self.MASK_SPILL, physicsClientId=client)
 
+        self.live = list(self.ids)  # the bodies still simulated (the rest lie settled off the table)
+
     def __len__(self) -> int:
         return len(self.ids)
+
+    def live_positions(self) -> np.ndarray:
+        """World positions (k, 3) of the particles still simulated, in the order of ``live``."""
+        c = self.client
+        return np.array([p.getBasePositionAndOrientation(b, physicsClientId=c)[0] for b in self.live]).reshape(-1, 3)
+
+    def settle(self, indices: np.ndarray, positions_world: np.ndarray) -> None:
+        """Lay the live particles ``indices`` (into ``live``) at ``positions_world`` (k, 3), flat, and
+        take them out of the physics: no collisions, asleep. They stay in the world (poses, counts)."""
+        c = self.client
+        for i, xyz in zip(indices, np.asarray(positions_world, float)):
+            body = self.live[i]
+            _, q = p.getBasePositionAndOrientation(body, physicsClientId=c)
+            yaw = p.getEulerFromQuaternion(q)[2]
+            p.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=c)
+            p.resetBasePositionAndOrientation(
+                body, xyz.tolist(), p.getQuaternionFromEuler((0, 0, yaw)), physicsClientId=c
+            )
+            p.resetBaseVelocity(body, (0, 0, 0), (0, 0, 0), physicsClientId=c)
+            p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_SLEEP, physicsClientId=c)
+        gone = {self.live[i] for i in indices}
+        self.live = [b for b in self.live if b not in gone]
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions (m, 3) and yaws (m,) of the particles still in the world."""
@@ -207,5 +232,6 @@ class Dirt:
         if gone:
             gone_set = set(gone)
             self.ids = [b for b in self.ids if b not in gone_set]
+            self.live = [b for b in self.live if b not in gone_set]
             self.absorbed += len(gone)
         return len(gone)

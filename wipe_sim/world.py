@@ -136,6 +136,9 @@ class PhysicsParams:
     """Force (N) / torque (N m) the base joint motors may use."""
     wrench_cutoff_hz: float = 30.0
     """Cut-off of the first-order low-pass on the F/T reading [Hz]."""
+    settle_hz: float = 10.0
+    """Rate [Hz] of the check for dirt fallen below the bin's rim, which is then laid where it lands
+    (the bin's bottom or the floor) and taken out of the physics (0: never)."""
 
 
 def pose_xyz_yaw(x: float, y: float, z: float, yaw: float) -> np.ndarray:
@@ -258,6 +261,8 @@ class World:
         self._build_robot(scene, arm_start)
         self.dirt = Dirt(c, scene.task, self._dirt_start(scene, rng), self.dirt_params, rng)
         self.n_dirt_start = len(self.dirt)
+        self._steps = 0
+        self._settle_every = int(round(self.physics.hz / self.physics.settle_hz)) if self.physics.settle_hz > 0 else 0
         p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 1, physicsClientId=c)
 
     def _static_boxes(self, name, boxes, pose_xyyaw, rgba, record=True) -> int:
@@ -514,12 +519,34 @@ class World:
                 )
             p.stepSimulation(physicsClientId=c)
             self.time += self.dt
+            self._steps += 1
             self._filter_wrench()
+            if self._settle_every and self._steps % self._settle_every == 0:
+                self._settle_fallen()
             if self.dirt.task == "spills":
                 touching = {
                     cp[2] for cp in p.getContactPoints(bodyA=self.robot, linkIndexA=self.wiper, physicsClientId=c)
                 }
                 self.dirt.absorb(touching, self.dt)
+
+    def _settle_fallen(self) -> None:
+        # Dirt below the bin's rim can no longer reach the table: a crumb inside the bin's walls
+        # stays in the bin, one outside them is on its way to the floor. Laid where it would come to
+        # rest and out of the physics, a pile falling into the bin costs no solver time (a settling
+        # pile of 200 crumbs took the physics step from 0.5 to 3-4.5 ms).
+        pos = self.dirt.live_positions()
+        if len(pos) == 0:
+            return
+        fallen = np.flatnonzero(pos[:, 2] < BIN_SIZE[2] - 0.02)
+        if len(fallen) == 0:
+            return
+        bx, by = self.scene.bin_xy
+        inner = 0.5 * np.asarray(BIN_SIZE[:2]) - 0.01 - self.dirt.half[0]  # inside the walls
+        xy = pos[fallen, :2]
+        in_bin = (np.abs(xy[:, 0] - bx) < inner[0] + 0.01) & (np.abs(xy[:, 1] - by) < inner[1] + 0.01)
+        xy[in_bin] = np.clip(xy[in_bin], (bx - inner[0], by - inner[1]), (bx + inner[0], by + inner[1]))
+        z = np.where(in_bin, 0.01, 0.0) + self.dirt.half[2]  # the bin's bottom is 1 cm thick
+        self.dirt.settle(fallen, np.c_[xy, z])
 
     def _filter_wrench(self) -> None:
         # PyBullet reports the wrench (F_p, tau_p) the flange applies to the pad, in the pad's

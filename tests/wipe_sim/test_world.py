@@ -491,6 +491,28 @@ def test_crumbs_pushed_over_the_edge_by_the_bin_fall_into_it():
         w.close()
 
 
+def test_dirt_fallen_below_the_bins_rim_is_laid_in_the_bin_or_on_the_floor_and_leaves_the_physics():
+    w = World(Scene(task="crumbs", particles=patch(0.2, 0.4, 0.2, 0.4, 0.02)))
+    try:
+        n = len(w.dirt)
+        bx, by = w.scene.bin_xy
+        drops = [(bx + 0.05, by - 0.05, 0.9), (bx - 0.1, by + 0.12, 0.9), (bx + 0.5, by, 0.9), (bx, by + 0.4, 0.9)]
+        for body, xyz in zip(w.dirt.ids, drops):  # two into the bin (one beside its wall), two beside it
+            p.resetBasePositionAndOrientation(body, xyz, (0, 0, 0, 1), physicsClientId=w.client)
+            p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_WAKE_UP, physicsClientId=w.client)
+        w.step(int(w.physics.hz))
+        s = w.dirt_summary()
+        assert (s["in_bin"], s["elsewhere"], s["on_table"]) == (2, 2, n - 4)
+        assert len(w.dirt.live) == n - 4 and len(w.dirt) == n
+        pos, _ = w.dirt.poses()
+        assert np.all(pos[:2, 2] < 0.02) and np.all(pos[2:4, 2] < 0.01)  # on the bin's bottom, the floor
+        p.resetBaseVelocity(w.dirt.ids[0], (1, 0, 0), (0, 0, 0), physicsClientId=w.client)
+        w.step(24)
+        assert np.allclose(w.dirt.poses()[0][0], pos[0])  # out of the physics: nothing moves it
+    finally:
+        w.close()
+
+
 def test_spill_particles_vanish_under_the_pad_only():
     under = patch(0.30, 0.39, 0.42, 0.58, 0.02)
     aside = patch(0.30, 0.39, 0.80, 0.90, 0.02)  # outside the 30 cm swath
