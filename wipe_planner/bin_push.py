@@ -313,11 +313,15 @@ def next_push(
     v = field.of(s1.reshape(C, M, n, 2), table_size, params)
     score = np.sum(np.where(keep, v, 0.0), axis=-1).mean(axis=1) / max(int(np.sum(~absent[0])), 1)
     now = float(np.mean(field.of(pos[0][~absent[0]], table_size, params)))
-    best = int(np.argmin(score))
-    if score[best] > now - params.min_gain:
+    # The field's verdicts were cached for boxes within 5 cm of today's, and a push near a chair
+    # flips with the perceived box's 1-2 cm jitter: the best push is tested again, as sent, now.
+    order = [int(i) for i in np.argsort(score, kind="stable") if score[i] <= now - params.min_gain]
+    best = next((i for i in order if reach(candidates[i])), None)
+    if best is None:
+        lowest = f"{score[order[0]]:.2f} (out of reach now)" if order else f"{np.min(score):.2f}"
         raise NoPush(
             f"no reachable push brings {where} closer to the bin at {params.target}: the best of "
-            f"{C} lowers their mean cost-to-go from {now:.2f} to {score[best]:.2f} pushes"
+            f"{C} lowers their mean cost-to-go from {now:.2f} to {lowest} pushes"
         )
     binned = np.mean(np.sum(in_bin(s1.reshape(C, M, n, 2)[best], table_size, params) & keep[best], axis=-1))
     return candidates[best], ("over the edge" if binned >= 1.0 else "staging")

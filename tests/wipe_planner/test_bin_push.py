@@ -148,3 +148,15 @@ def test_pile_spread_is_eq2_about_the_pile():
     two = pile_at(0.2, 0.2) | pile_at(0.8, 0.8)
     assert pile_spread(two, SIZE) == pytest.approx(0.3**2 * 2, rel=0.05)
     assert pile_spread(np.zeros((64, 64), np.uint8), SIZE) == 0.0
+
+
+def test_the_push_sent_is_reachable_now_whatever_the_cached_field_found():
+    """The field is cached while the perceived boxes stay within 5 cm, but a push beside a chair
+    flips with their 1-2 cm jitter (graph, crumbs seed 102): the push sent is tested again now."""
+    field = cost_to_go(SIZE, BinParams())  # every push reachable when the field was built
+    now = lambda wipe: np.sin(wipe[2]) < 0.7  # noqa: E731 -- now no push toward the bin's edge
+    for x, y in [(0.5, 0.2), (0.8, 0.3)]:
+        wipe, kind = next_push(pile_at(x, y), SIZE, reach=now, field=field)
+        assert now(wipe) and kind == "staging"
+    with pytest.raises(NoPush, match="out of reach now"):
+        next_push(pile_at(0.25, 0.75), SIZE, reach=now, field=field)  # its one gaining push, refused
