@@ -277,6 +277,7 @@ def run_seed(seed: int, args, trajopt: TrajoptPlanner) -> dict:
                 ("gather_spread", args.gather_spread),
                 ("gather_stall", args.gather_stall),
                 ("gather_gain", args.gather_gain),
+                ("gather_share", args.gather_share),
                 ("bin_progress", args.bin_progress),
             )
             if v is not None
@@ -329,6 +330,7 @@ def main() -> None:
         default=",".join(SCORED_AS_EXECUTED),
         help="comma-separated tasks whose candidates the selection scores as executed (the node's default)",
     )
+    ap.add_argument("--gather-share", type=float, help="the loop's gather_share (share of the dirt in one pile)")
     ap.add_argument("--gather-gain", type=float, help="the loop's gather_gain (share of eq. (2)'s best error)")
     ap.add_argument("--bin-progress", type=float, help="the loop's bin_progress (fraction of the dirty pixels)")
     ap.add_argument("--half-span", type=float, help="the bin's half_span (m; default: the planner's)")

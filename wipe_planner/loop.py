@@ -126,6 +126,12 @@ class Rules:
     gather_spread: float = 0.025
     """crumbs closer together than this (m², about their own centroid) go to the bin wherever they
     lie (paper §VI: "once all crumbs are closely together"), not only once gathered at the centre"""
+    gather_share: float = 0.75
+    """crumbs of which this share lies within ``gather_radius`` of their median point go to the bin
+    as they lie: the few apart from the pile (where the pad cannot get behind them) no longer hold
+    back the pushes (0: never)"""
+    gather_radius: float = 0.15
+    """radius (m) of the pile ``gather_share`` counts (paper §VI: "within about 15 cm")"""
     gather_stall: int = 4
     """crumbs whose eq. (2) error has not fallen ``gather_gain`` below its best in this many
     observations go to the bin as they lie, and stay in the bin phase however they spread (0: never)"""
@@ -372,7 +378,10 @@ class WipeLoop:
                 f"the rest go to the bin as they lie"
             )
             self._stalled = True
-        pile, close = spread < r.pile_spread or self._stalled, spread < r.gather_spread
+        pile = spread < r.pile_spread or self._stalled
+        close = spread < r.gather_spread or 0 < r.gather_share <= mission.gathered_share(
+            mask, r.table_size, r.gather_radius
+        )
         if not to_bin:
             self._bin_entry_px = px  # where the bin phase begins, if it does now
             self._errors.append(mission.crumbs_error(mask, r.table_size))

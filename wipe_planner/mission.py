@@ -41,6 +41,15 @@ def pile_spread(mask: np.ndarray, table_size) -> float:
     return _mean_squared_distance(mask, table_size)
 
 
+def gathered_share(mask: np.ndarray, table_size, radius: float) -> float:
+    """Share of the dirty pixels within ``radius`` (m) of their median point (1 if clean): how much
+    of the dirt forms one pile, whatever lies apart from it."""
+    p = dirty_pixel_centres(mask, table_size)
+    if len(p) == 0:
+        return 1.0
+    return float(np.mean(np.hypot(*(p - np.median(p, axis=0)).T) <= radius))
+
+
 def mask_metric(task: str, mask: np.ndarray, table_size: tuple[float, float]) -> float:
     """The paper's metric of the task: crumbs, the eq. (2) error (m²); spills, the dirty pixels."""
     if task == "crumbs":

@@ -413,8 +413,24 @@ def test_crumbs_close_together_off_the_centre_go_to_the_bin():
     WipeLoop(Rules(task="crumbs", max_wipes=1), table.stages(plan=bin_planner(table, tasks))).run()
     assert tasks == ["bin"]
     tasks.clear()
-    WipeLoop(Rules(task="crumbs", max_wipes=1, gather_spread=0.0), table.stages(plan=bin_planner(table, tasks))).run()
+    rules = Rules(task="crumbs", max_wipes=1, gather_spread=0.0, gather_share=0.0)
+    WipeLoop(rules, table.stages(plan=bin_planner(table, tasks))).run()
     assert tasks == ["crumbs"]
+
+
+def test_crumbs_mostly_in_one_pile_go_to_the_bin_whatever_lies_apart():
+    mask = np.zeros((64, 64), np.uint8)
+    mask[28:36, 28:36] = 255  # 64 px at the centre
+    mask[2, 2:62:3] = 255  # 20 px strewn along an edge: eq. (2) and the spread far from done
+    assert mission.gathered_share(mask, (1.0, 1.0), 0.15) == pytest.approx(64 / 84)
+    assert mission.pile_spread(mask, (1.0, 1.0)) > Rules.gather_spread
+    assert not mission.CleanCriterion().done("crumbs", mask, (1.0, 1.0))
+    for gather_share, first in ((0.0, "crumbs"), (0.8, "crumbs"), (Rules.gather_share, "bin")):
+        table, tasks = FakeTable(reach=1.0), []
+        table.mask = mask.copy()
+        rules = Rules(task="crumbs", max_wipes=1, gather_share=gather_share)
+        WipeLoop(rules, table.stages(plan=bin_planner(table, tasks))).run()
+        assert tasks[0] == first, gather_share
 
 
 def test_crumbs_the_policy_brings_no_closer_go_to_the_bin_as_they_lie():
@@ -460,7 +476,15 @@ def test_crumbs_gathered_too_slowly_go_to_the_bin_by_gather_gain():
     for gain, to_bin in ((0.10, True), (0.05, False)):
         table.mask, tasks[:] = masks[0].copy(), []
         table.executed.clear()
-        rules = Rules(task="crumbs", max_wipes=5, gather_stall=3, gather_gain=gain, gather_spread=0.0, idle_gain=0.0)
+        rules = Rules(
+            task="crumbs",
+            max_wipes=5,
+            gather_stall=3,
+            gather_gain=gain,
+            gather_spread=0.0,
+            gather_share=0.0,
+            idle_gain=0.0,
+        )
         WipeLoop(rules, table.stages(plan=bin_planner(table, tasks), execute=execute)).run()
         assert tasks[:3] == ["crumbs"] * 3 and ("bin" in tasks) == to_bin, (gain, tasks)
     with pytest.raises(ValueError, match="gather_gain"):
