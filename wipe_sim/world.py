@@ -532,8 +532,7 @@ class World:
     def _settle_fallen(self) -> None:
         # Dirt below the bin's rim can no longer reach the table: a crumb inside the bin's walls
         # stays in the bin, one outside them is on its way to the floor. Laid where it would come to
-        # rest and out of the physics, a pile falling into the bin costs no solver time (a settling
-        # pile of 200 crumbs took the physics step from 0.5 to 3-4.5 ms).
+        # rest and out of the physics, a pile falling into the bin costs no solver time.
         pos = self.dirt.live_positions()
         if len(pos) == 0:
             return
