@@ -190,10 +190,12 @@ class Dirt:
     def __len__(self) -> int:
         return len(self.ids)
 
+    def _states(self, bodies: list[int]) -> list:
+        return [p.getBasePositionAndOrientation(b, physicsClientId=self.client) for b in bodies]
+
     def live_positions(self) -> np.ndarray:
         """World positions (k, 3) of the particles still simulated, in the order of ``live``."""
-        c = self.client
-        return np.array([p.getBasePositionAndOrientation(b, physicsClientId=c)[0] for b in self.live]).reshape(-1, 3)
+        return np.array([s[0] for s in self._states(self.live)]).reshape(-1, 3)
 
     def settle(self, indices: np.ndarray, positions_world: np.ndarray) -> None:
         """Lay the live particles ``indices`` (into ``live``) at ``positions_world`` (k, 3), flat, and
@@ -216,7 +218,7 @@ class Dirt:
         """World positions (m, 3) and yaws (m,) of the particles still in the world."""
         if not self.ids:
             return np.zeros((0, 3)), np.zeros(0)
-        states = [p.getBasePositionAndOrientation(b, physicsClientId=self.client) for b in self.ids]
+        states = self._states(self.ids)
         pos = np.array([s[0] for s in states])
         yaw = np.array([p.getEulerFromQuaternion(s[1])[2] for s in states])
         return pos, yaw

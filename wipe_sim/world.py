@@ -44,6 +44,7 @@ TABLE_THICKNESS = 0.04
 CHAIR_SIZE = (0.42, 0.42, 0.91)  # seat depth (x, facing the table), width (y), backrest top height
 CHAIR_SEAT_HEIGHT = 0.46
 BIN_SIZE = (0.30, 0.30, 0.55)
+BIN_WALL = 0.01  # thickness of the bin's walls and bottom [m]
 GRAVITY = 9.81
 
 
@@ -332,7 +333,7 @@ class World:
 
     def _build_bin(self, x: float, y: float) -> None:
         sx, sy, sz = BIN_SIZE
-        t = 0.01
+        t = BIN_WALL
         walls = [
             ((0, 0, t / 2), (sx, sy, t)),
             ((sx / 2 - t / 2, 0, sz / 2), (t, sy, sz)),
@@ -540,11 +541,12 @@ class World:
         if len(fallen) == 0:
             return
         bx, by = self.scene.bin_xy
-        inner = 0.5 * np.asarray(BIN_SIZE[:2]) - 0.01 - self.dirt.half[0]  # inside the walls
+        walls = 0.5 * np.asarray(BIN_SIZE[:2]) - BIN_WALL  # the walls' inner faces, from the bin's centre
+        inner = walls - self.dirt.half[0]  # where a particle's centre can lie between them
         xy = pos[fallen, :2]
-        in_bin = (np.abs(xy[:, 0] - bx) < inner[0] + 0.01) & (np.abs(xy[:, 1] - by) < inner[1] + 0.01)
+        in_bin = (np.abs(xy[:, 0] - bx) < walls[0]) & (np.abs(xy[:, 1] - by) < walls[1])
         xy[in_bin] = np.clip(xy[in_bin], (bx - inner[0], by - inner[1]), (bx + inner[0], by + inner[1]))
-        z = np.where(in_bin, 0.01, 0.0) + self.dirt.half[2]  # the bin's bottom is 1 cm thick
+        z = np.where(in_bin, BIN_WALL, 0.0) + self.dirt.half[2]  # on the bin's bottom, or the floor
         self.dirt.settle(fallen, np.c_[xy, z])
 
     def _filter_wrench(self) -> None:
